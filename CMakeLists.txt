@@ -1,0 +1,39 @@
+cmake_minimum_required(VERSION 3.25)
+# C is enabled because PCL's CMake config pulls VTK, whose MPI lookup needs it.
+project(hybridmap VERSION 0.1.0 LANGUAGES C CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+  set(CMAKE_C_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+endif()
+
+option(HYBRIDMAP_BUILD_TESTS "Build the test suite" ON)
+option(HYBRIDMAP_BUILD_BENCH "Build the benchmarks" ON)
+
+include(cmake/CompilerOptions.cmake)
+include(cmake/Dependencies.cmake)
+
+enable_testing()
+
+add_subdirectory(proto)
+add_subdirectory(core)
+add_subdirectory(io)
+add_subdirectory(storage)
+add_subdirectory(server)
+add_subdirectory(client)
+if(HYBRIDMAP_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+if(HYBRIDMAP_BUILD_BENCH AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt")
+  add_subdirectory(bench)
+endif()
