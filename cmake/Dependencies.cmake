@@ -2,11 +2,10 @@
 find_package(Threads REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(GRPCPP REQUIRED IMPORTED_TARGET grpc++>=1.51)
-pkg_check_modules(GRPCPP_REFLECTION REQUIRED IMPORTED_TARGET grpc++_reflection)
+find_package(gRPC 1.51 CONFIG REQUIRED)  # gRPC::grpc++, gRPC::grpc++_reflection
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3>=3.40)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
-find_program(GRPC_CPP_PLUGIN grpc_cpp_plugin REQUIRED)
+set(GRPC_CPP_PLUGIN $<TARGET_FILE:gRPC::grpc_cpp_plugin>)
 find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin)
 find_package(absl REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

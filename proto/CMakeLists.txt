@@ -19,11 +19,11 @@ foreach(proto ${HYBRIDMAP_PROTOS})
       --cpp_out=${GEN_DIR} --grpc_out=${GEN_DIR}
       --plugin=protoc-gen-grpc=${GRPC_CPP_PLUGIN}
       ${proto}
-    DEPENDS ${proto} protobuf::protoc
+    DEPENDS ${proto} protobuf::protoc gRPC::grpc_cpp_plugin
     COMMENT "protoc ${name}.proto"
     VERBATIM)
 endforeach()
 
 add_library(hybridmap_proto STATIC ${GEN_SRCS})
 target_include_directories(hybridmap_proto SYSTEM PUBLIC ${GEN_DIR})
-target_link_libraries(hybridmap_proto PUBLIC protobuf::libprotobuf PkgConfig::GRPCPP)
+target_link_libraries(hybridmap_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
