@@ -2,9 +2,15 @@
 find_package(Threads REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(PkgConfig REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(OpenSSL REQUIRED)
+find_package(c-ares CONFIG)
+find_package(re2 CONFIG)
 find_package(gRPC 1.51 CONFIG REQUIRED)  # gRPC::grpc++, gRPC::grpc++_reflection
-pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3>=3.40)
+# pkg-config views of the same libraries, for targets that link them that way.
+pkg_check_modules(GRPCPP REQUIRED IMPORTED_TARGET grpc++>=1.51)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
+pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3>=3.40)
 set(GRPC_CPP_PLUGIN $<TARGET_FILE:gRPC::grpc_cpp_plugin>)
 find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin)
 find_package(absl REQUIRED)

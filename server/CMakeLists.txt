@@ -1,1 +1,23 @@
-# placeholder: filled in by the module's owner
+# server/service: gRPC handlers, wire ↔ domain conversion, daemon options.
+add_library(hybridmap_service STATIC
+  service/admin_service.cc
+  service/conversion.cc
+  service/daemon_options.cc
+  service/ingest_service.cc
+  service/scan_intake.cc
+  service/status.cc)
+target_link_libraries(hybridmap_service
+  PUBLIC hybridmap_proto hybridmap_core hybridmap_storage gRPC::grpc++
+  PRIVATE spdlog::spdlog yaml-cpp ZLIB::ZLIB absl::str_format)
+hybridmap_set_warnings(hybridmap_service)
+
+add_executable(hybridmapd hybridmapd_main.cc)
+target_link_libraries(hybridmapd PRIVATE hybridmap_service gRPC::grpc++_reflection
+  CLI11::CLI11 spdlog::spdlog Threads::Threads)
+hybridmap_set_warnings(hybridmapd)
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME service_test
+    SOURCES service/scan_intake_test.cc service/daemon_options_test.cc
+    LIBS hybridmap_service hybridmap_core)
+endif()

@@ -1,1 +1,20 @@
-# placeholder: filled in by the module's owner
+# End-to-end and contract tests: real hybridmapd processes on 127.0.0.1, real SQLite files.
+add_library(hybridmap_testing STATIC testing/server_process.cc)
+target_include_directories(hybridmap_testing PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(hybridmap_testing PUBLIC GTest::gtest)
+hybridmap_set_warnings(hybridmap_testing)
+
+hybridmap_add_test(NAME ingest_e2e_test
+  SOURCES e2e/ingest_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client hybridmap_io PkgConfig::SQLITE3
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(ingest_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
+add_dependencies(ingest_e2e_test hybridmapd hybridmap)
+
+# Contract test from a second language: Debian's /usr/bin/python3 with python3-grpcio.
+add_test(NAME contract_python
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/contract/ingest_contract_test.py
+          --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+set_tests_properties(contract_python PROPERTIES TIMEOUT 300 LABELS contract)

@@ -1,0 +1,154 @@
+// hybridmapd: the hybridmap server process. Thin: parse options, open the store, serve, drain.
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <string>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <pthread.h>
+#include <spdlog/spdlog.h>
+
+#include "server/service/admin_service.h"
+#include "server/service/daemon_options.h"
+#include "server/service/ingest_limits.h"
+#include "server/service/ingest_service.h"
+#include "server/service/service_context.h"
+#include "storage/map_store.h"
+
+namespace hybridmap {
+namespace {
+
+// Exit codes.
+constexpr int kExitOk = 0;
+constexpr int kExitUsage = 2;
+constexpr int kExitStartup = 3;
+
+bool WritePortFile(const std::string& path, int port) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    out << port << "\n";
+    if (!out.good()) return false;
+  }
+  return std::rename(tmp.c_str(), path.c_str()) == 0;
+}
+
+absl::StatusOr<std::unique_ptr<storage::MapStore>> OpenStore(const service::DaemonOptions& o,
+                                                             bool read_only) {
+  storage::MapStoreOptions so;
+  so.path = o.db;
+  so.synchronous_full = o.durability == "full";
+  so.read_only = read_only;
+  return storage::MapStore::Open(so);
+}
+
+int Run(const service::DaemonOptions& options) {
+  spdlog::set_level(spdlog::level::from_str(options.log_level));
+  auto writer = OpenStore(options, /*read_only=*/false);
+  if (!writer.ok()) {
+    spdlog::error("cannot open database {}: {}", options.db, std::string(writer.status().message()));
+    return kExitStartup;
+  }
+  auto reader = OpenStore(options, /*read_only=*/true);
+  if (!reader.ok()) {
+    spdlog::error("cannot open database {} for reading: {}", options.db,
+                  std::string(reader.status().message()));
+    return kExitStartup;
+  }
+
+  service::ServiceContext context;
+  context.writer = writer->get();
+  context.reader = reader->get();
+  context.limits = options.limits;
+  service::IngestService ingest(&context);
+  service::AdminService admin(&context);
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &port);
+  builder.SetMaxReceiveMessageSize(static_cast<int>(service::kMaxMessageBytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
+  builder.RegisterService(&ingest);
+  builder.RegisterService(&admin);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server || port == 0) {
+    spdlog::error("cannot listen on {}", options.listen);
+    return kExitStartup;
+  }
+  spdlog::info("hybridmapd listening on port {} ({}), database {}", port, options.listen,
+               options.db);
+  if (!options.port_file.empty() && !WritePortFile(options.port_file, port)) {
+    spdlog::error("cannot write port file {}", options.port_file);
+    server->Shutdown();
+    return kExitStartup;
+  }
+
+  // SIGTERM/SIGINT are blocked in every thread (set in main before any thread exists) and taken
+  // here synchronously, so shutdown runs as ordinary code, not in a signal handler.
+  std::thread signal_thread([&] {
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGINT);
+    int sig = 0;
+    sigwait(&set, &sig);
+    spdlog::info("signal {} received: draining, no acknowledgement after this point", sig);
+    context.draining.store(true);
+    server->Shutdown(std::chrono::system_clock::now() +
+                     std::chrono::milliseconds(options.shutdown_grace_ms));
+  });
+  server->Wait();
+  signal_thread.join();
+  spdlog::info("hybridmapd stopped; every acknowledged scan is committed");
+  return kExitOk;
+}
+
+}  // namespace
+}  // namespace hybridmap
+
+int main(int argc, char** argv) {
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGTERM);
+  sigaddset(&set, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+
+  hybridmap::service::DaemonOptions options;
+  CLI::App app{"hybridmapd: the hybridmap mapping server"};
+  std::string config;
+  std::string listen, db, port_file, log_level, durability;
+  app.add_option("--config", config, "YAML config file (unknown keys are an error)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--listen", listen, "address to listen on, host:port (port 0: any free port)");
+  app.add_option("--db", db, "SQLite database file (created when absent)");
+  app.add_option("--port-file", port_file, "write the bound port to this file once listening");
+  app.add_option("--log-level", log_level, "trace|debug|info|warn|error");
+  app.add_option("--durability", durability, "full (survive power loss) | normal (survive crash)");
+  CLI11_PARSE(app, argc, argv);
+
+  if (!config.empty()) {
+    auto loaded = hybridmap::service::LoadDaemonConfig(config, options);
+    if (!loaded.ok()) {
+      std::fprintf(stderr, "hybridmapd: %s\n", std::string(loaded.status().message()).c_str());
+      return hybridmap::kExitUsage;
+    }
+    options = *loaded;
+  }
+  if (!listen.empty()) options.listen = listen;
+  if (!db.empty()) options.db = db;
+  if (!port_file.empty()) options.port_file = port_file;
+  if (!log_level.empty()) options.log_level = log_level;
+  if (!durability.empty()) options.durability = durability;
+  if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
+    std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
+    return hybridmap::kExitUsage;
+  }
+  return hybridmap::Run(options);
+}

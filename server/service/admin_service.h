@@ -1,0 +1,27 @@
+// hybridmap.v1.Admin: maps and their bookkeeping. See proto/hybridmap/v1/admin.proto.
+#ifndef HYBRIDMAP_SERVER_SERVICE_ADMIN_SERVICE_H_
+#define HYBRIDMAP_SERVER_SERVICE_ADMIN_SERVICE_H_
+
+#include "hybridmap/v1/admin.grpc.pb.h"
+#include "server/service/service_context.h"
+
+namespace hybridmap::service {
+
+class AdminService final : public v1::Admin::Service {
+ public:
+  explicit AdminService(ServiceContext* context) : context_(*context) {}
+
+  grpc::Status CreateMap(grpc::ServerContext* context, const v1::CreateMapRequest* request,
+                         v1::MapSummary* response) override;
+  grpc::Status ListMaps(grpc::ServerContext* context, const v1::ListMapsRequest* request,
+                        v1::ListMapsResponse* response) override;
+  grpc::Status GetMapInfo(grpc::ServerContext* context, const v1::GetMapInfoRequest* request,
+                          v1::MapInfo* response) override;
+
+ private:
+  ServiceContext& context_;
+};
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVER_SERVICE_ADMIN_SERVICE_H_

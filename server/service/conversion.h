@@ -1,0 +1,20 @@
+// Wire ↔ domain: the one place where generated hybridmap.v1 messages meet core types.
+#ifndef HYBRIDMAP_SERVER_SERVICE_CONVERSION_H_
+#define HYBRIDMAP_SERVER_SERVICE_CONVERSION_H_
+
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "core/pose.h"
+#include "hybridmap/v1/types.pb.h"
+
+namespace hybridmap::service {
+
+// Validates (finite, unit quaternion within core::kMaxQuaternionNormError) and normalises.
+// `field` names the pose in the error message. An absent pose (has_pose = false) is identity.
+absl::StatusOr<core::Pose> PoseFromProto(const v1::Pose& pose, bool has_pose,
+                                         absl::string_view field);
+void PoseToProto(const core::Pose& pose, v1::Pose* out);
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVER_SERVICE_CONVERSION_H_

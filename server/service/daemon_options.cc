@@ -1,0 +1,95 @@
+#include "server/service/daemon_options.h"
+
+#include <set>
+
+#include <yaml-cpp/yaml.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+
+namespace hybridmap::service {
+namespace {
+
+const std::set<std::string>& KnownKeys() {
+  static const std::set<std::string> kKeys = {
+      "listen",    "db",          "port_file",         "log_level",
+      "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes"};
+  return kKeys;
+}
+
+template <typename T>
+absl::Status Read(const YAML::Node& node, const std::string& key, const std::string& path, T* out) {
+  try {
+    *out = node.as<T>();
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": key \"", key, "\" has a value of the wrong type: ", e.what()));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    return absl::NotFoundError(absl::StrCat("cannot read config file ", path));
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not valid YAML: ", e.what()));
+  }
+  if (root.IsNull()) return base;  // empty file
+  if (!root.IsMap()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": expected a mapping of option: value"));
+  }
+  for (const auto& entry : root) {
+    const std::string key = entry.first.as<std::string>();
+    const YAML::Node& value = entry.second;
+    if (KnownKeys().count(key) == 0) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key \"", key,
+                                                     "\"; known keys: ",
+                                                     absl::StrJoin(KnownKeys(), ", ")));
+    }
+    absl::Status s;
+    if (key == "listen") s = Read(value, key, path, &base.listen);
+    if (key == "db") s = Read(value, key, path, &base.db);
+    if (key == "port_file") s = Read(value, key, path, &base.port_file);
+    if (key == "log_level") s = Read(value, key, path, &base.log_level);
+    if (key == "durability") s = Read(value, key, path, &base.durability);
+    if (key == "shutdown_grace_ms") s = Read(value, key, path, &base.shutdown_grace_ms);
+    if (key == "max_points_per_scan") s = Read(value, key, path, &base.limits.max_points_per_scan);
+    if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
+    if (!s.ok()) return s;
+  }
+  if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", s.message()));
+  }
+  return base;
+}
+
+absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
+  static const std::set<std::string> kLevels = {"trace", "debug", "info", "warn", "error"};
+  if (o.listen.empty()) return absl::InvalidArgumentError("listen is empty");
+  if (o.db.empty()) return absl::InvalidArgumentError("db is empty");
+  if (kLevels.count(o.log_level) == 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("log_level \"", o.log_level, "\" is not one of ", absl::StrJoin(kLevels, ", ")));
+  }
+  if (o.durability != "full" && o.durability != "normal") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("durability \"", o.durability, "\" is not one of full, normal"));
+  }
+  if (o.shutdown_grace_ms < 0 || o.shutdown_grace_ms > 600'000) {
+    return absl::InvalidArgumentError("shutdown_grace_ms must be within 0..600000");
+  }
+  if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
+    return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");
+  }
+  if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
+    return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace hybridmap::service

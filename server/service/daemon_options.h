@@ -1,0 +1,36 @@
+// hybridmapd's options: typed, with defaults and units in their names, parsed once at start-up.
+//
+// Sources, later ones winning: built-in defaults, the YAML config file (--config), command-line
+// flags. A config key that is not listed here is an error, never silently ignored.
+#ifndef HYBRIDMAP_SERVER_SERVICE_DAEMON_OPTIONS_H_
+#define HYBRIDMAP_SERVER_SERVICE_DAEMON_OPTIONS_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "server/service/ingest_limits.h"
+
+namespace hybridmap::service {
+
+struct DaemonOptions {
+  std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
+  std::string db = "hybridmap.sqlite";     // SQLite file, created when absent
+  std::string port_file;                   // when set, the bound port is written here
+  std::string log_level = "info";          // trace|debug|info|warn|error
+  // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
+  std::string durability = "full";
+  int shutdown_grace_ms = 2000;            // in-flight calls get this long after SIGTERM
+  IngestLimits limits;
+};
+
+// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
+// durability, shutdown_grace_ms, max_points_per_scan, max_scan_bytes) over `base`.
+// INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
+absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
+
+// Checks value ranges; called after all sources are merged.
+absl::Status ValidateDaemonOptions(const DaemonOptions& options);
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVER_SERVICE_DAEMON_OPTIONS_H_

@@ -1,0 +1,62 @@
+#include "server/service/daemon_options.h"
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace hybridmap::service {
+namespace {
+
+std::string WriteTemp(const std::string& text) {
+  char name[] = "/tmp/hybridmapd_config_XXXXXX";
+  const int fd = mkstemp(name);
+  EXPECT_GE(fd, 0);
+  std::FILE* f = fdopen(fd, "w");
+  std::fputs(text.c_str(), f);
+  std::fclose(f);
+  return name;
+}
+
+TEST(DaemonOptionsTest, ReadsKnownKeys) {
+  const std::string path = WriteTemp(
+      "listen: 127.0.0.1:0\ndb: /tmp/x.sqlite\ndurability: normal\nmax_points_per_scan: 1000\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->listen, "127.0.0.1:0");
+  EXPECT_EQ(o->db, "/tmp/x.sqlite");
+  EXPECT_EQ(o->durability, "normal");
+  EXPECT_EQ(o->limits.max_points_per_scan, 1000u);
+  EXPECT_EQ(o->log_level, "info");  // default kept
+}
+
+TEST(DaemonOptionsTest, UnknownKeyIsAnError) {
+  const std::string path = WriteTemp("listen: 127.0.0.1:0\nlisten_port: 5\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("unknown key \"listen_port\""), std::string::npos);
+}
+
+TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
+  std::string path = WriteTemp("max_points_per_scan: lots\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("max_points_per_scan"), std::string::npos);
+  path = WriteTemp("durability: sometimes\n");
+  o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("durability"), std::string::npos);
+}
+
+TEST(DaemonOptionsTest, MissingFileIsNotFound) {
+  EXPECT_EQ(LoadDaemonConfig("/nonexistent/h.yaml", DaemonOptions{}).status().code(),
+            absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace hybridmap::service

@@ -1,0 +1,26 @@
+// State the RPC handlers share. Owned by the daemon; handlers hold a const reference.
+//
+// Concurrency contract: RPC threads call the stores concurrently; each MapStore serialises its own
+// calls. `writer` is the one connection that writes scans; `reader` answers queries so that reads
+// never wait behind a writer's fsync (SQLite WAL). `draining` flips once, when shutdown begins.
+#ifndef HYBRIDMAP_SERVER_SERVICE_SERVICE_CONTEXT_H_
+#define HYBRIDMAP_SERVER_SERVICE_SERVICE_CONTEXT_H_
+
+#include <atomic>
+
+#include "server/service/ingest_limits.h"
+#include "storage/map_store.h"
+
+namespace hybridmap::service {
+
+struct ServiceContext {
+  storage::MapStore* writer = nullptr;  // not owned
+  storage::MapStore* reader = nullptr;  // not owned
+  IngestLimits limits;
+  // Set when shutdown begins: no acknowledgement is sent after it.
+  std::atomic<bool> draining{false};
+};
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVER_SERVICE_SERVICE_CONTEXT_H_
