@@ -2,7 +2,8 @@
 add_library(hybridmap_core STATIC
   pose.cc
   point_cloud.cc
-  draco_codec.cc)
+  draco_codec.cc
+  tile_key.cc)
 target_include_directories(hybridmap_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_core
   PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings
