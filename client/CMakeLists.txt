@@ -1,1 +1,19 @@
-# placeholder: filled in by the module's owner
+# The client library robots embed (core + proto + gRPC; no PCL, no SQLite) and the `hybridmap` CLI.
+add_library(hybridmap_client STATIC
+  backoff.cc
+  client.cc
+  scan_message.cc
+  scan_uploader.cc)
+target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(hybridmap_client
+  PUBLIC hybridmap_core hybridmap_proto absl::status absl::statusor absl::strings
+  PRIVATE PkgConfig::GRPCPP PkgConfig::ZLIB Threads::Threads)
+hybridmap_set_warnings(hybridmap_client)
+
+add_subdirectory(cli)
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME client_test
+    SOURCES backoff_test.cc scan_message_test.cc scan_uploader_test.cc
+    LIBS hybridmap_client PkgConfig::GRPCPP)
+endif()

@@ -1,0 +1,15 @@
+# `hybridmap`: a thin shell over hybridmap_client. One file per command group.
+add_library(hybridmap_cli STATIC
+  cli_common.cc
+  map_commands.cc
+  upload_command.cc)
+target_include_directories(hybridmap_cli PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(hybridmap_cli
+  PUBLIC hybridmap_client CLI11::CLI11
+  PRIVATE hybridmap_io spdlog::spdlog nlohmann_json::nlohmann_json absl::strings
+          absl::str_format)
+hybridmap_set_warnings(hybridmap_cli)
+
+add_executable(hybridmap hybridmap_main.cc)
+target_link_libraries(hybridmap PRIVATE hybridmap_cli spdlog::spdlog)
+hybridmap_set_warnings(hybridmap)

@@ -1,0 +1,42 @@
+// What every `hybridmap` command shares: exit codes, the --server option, error reporting.
+#ifndef HYBRIDMAP_CLIENT_CLI_CLI_COMMON_H_
+#define HYBRIDMAP_CLIENT_CLI_CLI_COMMON_H_
+
+#include <CLI/CLI.hpp>
+#include <cstdint>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/strings/string_view.h"
+
+namespace hybridmap::cli {
+
+inline constexpr int kExitOk = 0;
+// The server answered with an error (or could not be reached), or an upload is incomplete.
+inline constexpr int kExitFailure = 1;
+// Bad command line or bad local input (files, ids) — nothing was sent.
+inline constexpr int kExitBadArguments = 2;
+
+// Ends the running command with `code` (throws CLI::RuntimeError, which RunApp turns into the
+// process exit status).
+[[noreturn]] void ExitWith(int code);
+// Prints `error: <context>: <message> (<CODE>)` to stderr and ends with `code`.
+[[noreturn]] void Fail(const absl::Status& status, int code);
+
+// Adds --server, defaulting to $HYBRIDMAP_SERVER, else 127.0.0.1:50051.
+void AddServerOption(CLI::App& command, std::string* server);
+
+// Parses and runs the app; returns the process exit status (CLI11 usage errors: 2, help: 0).
+int RunApp(CLI::App& app, int argc, char** argv);
+
+// Ids per the API: 1..64 of [A-Za-z0-9_.-] (map, robot); 1..128 of [A-Za-z0-9_.:/-] (session).
+absl::Status CheckId(absl::string_view what, absl::string_view id, bool session);
+
+// "12.3 MiB"
+std::string FormatBytes(uint64_t bytes);
+// "2024-05-01T12:00:00.123Z" (UTC) from ns since the epoch.
+std::string FormatTimeNs(int64_t ns);
+
+}  // namespace hybridmap::cli
+
+#endif  // HYBRIDMAP_CLIENT_CLI_CLI_COMMON_H_

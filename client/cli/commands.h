@@ -1,0 +1,17 @@
+// Registration of the `hybridmap` subcommands. Each function adds one command (group) to the app;
+// its callback throws CLI::RuntimeError(exit code) on failure (see cli_common.h).
+#ifndef HYBRIDMAP_CLIENT_CLI_COMMANDS_H_
+#define HYBRIDMAP_CLIENT_CLI_COMMANDS_H_
+
+#include <CLI/CLI.hpp>
+
+namespace hybridmap::cli {
+
+// `map create|list|info`.
+void AddMapCommands(CLI::App& app);
+// `upload DIR`.
+void AddUploadCommand(CLI::App& app);
+
+}  // namespace hybridmap::cli
+
+#endif  // HYBRIDMAP_CLIENT_CLI_COMMANDS_H_

@@ -1,0 +1,21 @@
+// `hybridmap`: the command-line client of hybridmapd. Thin: builds the app, registers commands.
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "client/cli/cli_common.h"
+#include "client/cli/commands.h"
+
+int main(int argc, char** argv) {
+  spdlog::set_default_logger(spdlog::stderr_color_mt("hybridmap"));
+  spdlog::set_pattern("%^%l%$: %v");
+
+  CLI::App app{"hybridmap: command-line client of a hybridmapd server"};
+  app.require_subcommand(1);
+  bool verbose = false;
+  app.add_flag("-v,--verbose", verbose, "log details to stderr")->each([](const std::string&) {
+    spdlog::set_level(spdlog::level::debug);
+  });
+  hybridmap::cli::AddMapCommands(app);
+  hybridmap::cli::AddUploadCommand(app);
+  return hybridmap::cli::RunApp(app, argc, argv);
+}

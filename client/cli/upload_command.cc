@@ -1,0 +1,254 @@
+// `hybridmap upload DIR`: a recorded run (scan files + poses.txt + extrinsic.txt) to one session.
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "client/cli/cli_common.h"
+#include "client/cli/commands.h"
+#include "client/client.h"
+#include "client/scan_uploader.h"
+#include "io/scan_io.h"
+
+namespace hybridmap::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+inline constexpr char kPosesFile[] = "poses.txt";
+inline constexpr char kExtrinsicFile[] = "extrinsic.txt";
+// Progress: redraw the bar at most this often; without a TTY, one line this often.
+inline constexpr std::chrono::milliseconds kBarRedrawPeriod{100};
+inline constexpr std::chrono::milliseconds kPlainProgressPeriod{5'000};
+inline constexpr int kBarWidth = 30;
+
+struct UploadArgs {
+  std::string server;
+  std::string map_id;
+  std::string robot_id;
+  std::string session_id;
+  std::string sensor = "unspecified";
+  int quantization_bits = core::DracoEncodeOptions{}.quantization_bits;
+  int compression_level = core::DracoEncodeOptions{}.compression_level;
+  bool preserve_order = false;
+  bool create_map = false;
+  std::string directory;
+};
+
+const std::map<std::string, client::SensorKind>& SensorNames() {
+  static const auto* const kNames = new std::map<std::string, client::SensorKind>{
+      {"unspecified", client::SensorKind::kUnspecified},
+      {"lms200", client::SensorKind::kLidar2dRotating},
+      {"sr4000", client::SensorKind::kTofCamera},
+      {"lidar3d", client::SensorKind::kLidar3d},
+      {"depth", client::SensorKind::kDepthCamera}};
+  return *kNames;
+}
+
+// Scans of a run directory, read one file at a time when the uploader asks for it.
+class DirectoryScanSource : public client::ScanSource {
+ public:
+  DirectoryScanSource(std::vector<std::string> files, std::vector<io::StampedPose> poses,
+                      core::Pose extrinsic)
+      : files_(std::move(files)), poses_(std::move(poses)), extrinsic_(extrinsic) {}
+
+  size_t size() const override { return files_.size(); }
+
+  absl::StatusOr<client::Scan> Get(size_t index) override {
+    absl::StatusOr<core::PointCloud> cloud = io::ReadScanFile(files_[index]);
+    if (!cloud.ok()) {
+      failed_ = true;
+      return cloud.status();
+    }
+    if (cloud->empty()) {
+      failed_ = true;
+      return absl::InvalidArgumentError(absl::StrCat(files_[index], ": no finite points"));
+    }
+    client::Scan scan;
+    scan.stamp_ns = poses_[index].stamp_ns;
+    scan.odom_pose = poses_[index].pose;
+    scan.extrinsic = extrinsic_;
+    scan.cloud = *std::move(cloud);
+    scan.name = fs::path(files_[index]).filename().string();
+    return scan;
+  }
+
+  bool failed() const { return failed_; }
+
+ private:
+  const std::vector<std::string> files_;
+  const std::vector<io::StampedPose> poses_;
+  const core::Pose extrinsic_;
+  bool failed_ = false;
+};
+
+// A bar redrawn in place on a TTY; periodic plain lines otherwise (CI logs).
+class ProgressPrinter {
+ public:
+  ProgressPrinter() : tty_(isatty(STDERR_FILENO) == 1), start_(Clock::now()) {}
+
+  void Update(const client::UploadProgress& p) {
+    const auto now = Clock::now();
+    const bool finished = p.done >= p.total;
+    const auto period = tty_ ? kBarRedrawPeriod : kPlainProgressPeriod;
+    if (!finished && now - last_print_ < period) return;
+    if (finished && printed_final_) return;
+    last_print_ = now;
+    printed_final_ = finished;
+    const double seconds = std::chrono::duration<double>(now - start_).count();
+    const double rate = seconds > 0 ? static_cast<double>(p.bytes_sent) / seconds : 0.0;
+    const std::string stats =
+        absl::StrFormat("%d/%d scans  %s  %s/s%s", p.done, p.total, FormatBytes(p.bytes_sent),
+                        FormatBytes(static_cast<uint64_t>(rate)),
+                        p.retries > 0 ? absl::StrCat("  retries ", p.retries) : std::string());
+    if (tty_) {
+      const int filled = p.total == 0 ? kBarWidth : static_cast<int>(kBarWidth * p.done / p.total);
+      std::fprintf(stderr, "\r[%s%s] %s\x1b[K%s", std::string(filled, '#').c_str(),
+                   std::string(kBarWidth - filled, '.').c_str(), stats.c_str(),
+                   finished ? "\n" : "");
+    } else {
+      std::fprintf(stderr, "progress: %s\n", stats.c_str());
+    }
+    std::fflush(stderr);
+  }
+
+  // Ends a half-drawn bar line before other output.
+  void Finish() {
+    if (tty_ && !printed_final_ && last_print_ != Clock::time_point()) std::fputc('\n', stderr);
+  }
+
+ private:
+  const bool tty_;
+  const Clock::time_point start_;
+  Clock::time_point last_print_;
+  bool printed_final_ = false;
+};
+
+std::string RunName(const std::string& directory) {
+  fs::path path = fs::absolute(directory).lexically_normal();
+  if (path.filename().empty()) path = path.parent_path();
+  return path.filename().string();
+}
+
+void CheckOrExit(const absl::Status& status) {
+  if (!status.ok()) Fail(status, kExitBadArguments);
+}
+
+void Upload(UploadArgs args) {
+  CheckOrExit(CheckId("map id", args.map_id, false));
+  CheckOrExit(CheckId("robot id", args.robot_id, false));
+  if (args.session_id.empty())
+    args.session_id = client::MakeSessionId(args.robot_id, RunName(args.directory));
+  CheckOrExit(CheckId("session id", args.session_id, true));
+
+  // Everything local is checked before anything is sent.
+  absl::StatusOr<std::vector<std::string>> files = io::ListScanFiles(args.directory);
+  CheckOrExit(files.status());
+  if (files->empty()) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(args.directory, ": no .pcd or .ply scan files")),
+         kExitBadArguments);
+  }
+  const std::string poses_path = (fs::path(args.directory) / kPosesFile).string();
+  absl::StatusOr<std::vector<io::StampedPose>> poses = io::ReadTumFile(poses_path);
+  CheckOrExit(poses.status());
+  if (poses->size() != files->size()) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(
+             args.directory, " holds ", files->size(), " scan files but ", poses_path, " has ",
+             poses->size(), " poses; they must match one to one, in file-name order")),
+         kExitBadArguments);
+  }
+  for (size_t i = 0; i < poses->size(); ++i) {
+    if ((*poses)[i].stamp_ns < 0) {
+      Fail(absl::InvalidArgumentError(
+               absl::StrCat(poses_path, ": pose ", i + 1, " has a negative time stamp")),
+           kExitBadArguments);
+    }
+  }
+  absl::StatusOr<core::Pose> extrinsic =
+      io::ReadExtrinsicFile((fs::path(args.directory) / kExtrinsicFile).string());
+  CheckOrExit(extrinsic.status());
+
+  client::Client client(client::CreateChannel(args.server));
+  if (args.create_map) {
+    absl::StatusOr<client::MapSummary> created = client.CreateMap(args.map_id, "");
+    if (created.ok()) {
+      spdlog::info("created map {}", args.map_id);
+    } else if (created.status().code() != absl::StatusCode::kAlreadyExists) {
+      Fail(created.status(), kExitFailure);
+    }
+  }
+
+  client::UploadOptions options;
+  options.encode.quantization_bits = args.quantization_bits;
+  options.encode.compression_level = args.compression_level;
+  options.encode.preserve_order = args.preserve_order;
+  options.sensor_kind = SensorNames().at(args.sensor);
+  auto printer = std::make_shared<ProgressPrinter>();
+  options.on_progress = [printer](const client::UploadProgress& p) { printer->Update(p); };
+
+  spdlog::debug("uploading {} scans from {} to map {} as session {} on {}", files->size(),
+                args.directory, args.map_id, args.session_id, args.server);
+  DirectoryScanSource source(*std::move(files), *std::move(poses), *extrinsic);
+  client::ScanUploader uploader(client, {args.map_id, args.robot_id, args.session_id}, options);
+  const client::UploadResult result = uploader.Run(source);
+  printer->Finish();
+
+  const client::UploadSummary& s = result.summary;
+  std::cout << absl::StrFormat(
+      "%s: %d/%d scans stored in map %s, session %s\n"
+      "  sent %d (%s), duplicates %d, resumed from seq %d (%d skipped), retries %d\n",
+      result.status.ok() && s.complete() ? "done" : "incomplete", s.acked + s.skipped_by_resume,
+      s.total, args.map_id, args.session_id, s.scans_sent, FormatBytes(s.bytes_sent), s.duplicates,
+      s.resumed_from_seq, s.skipped_by_resume, s.retries);
+  if (!result.status.ok()) Fail(result.status, source.failed() ? kExitBadArguments : kExitFailure);
+  if (!s.complete()) {
+    Fail(absl::InternalError("not every scan was acknowledged"), kExitFailure);
+  }
+}
+
+}  // namespace
+
+void AddUploadCommand(CLI::App& app) {
+  auto args = std::make_shared<UploadArgs>();
+  CLI::App* upload = app.add_subcommand(
+      "upload",
+      "upload a recorded run: DIR holds one .pcd/.ply per scan (file-name order), poses.txt "
+      "(TUM, one odometry pose map<-base per scan) and optionally extrinsic.txt (base<-sensor)");
+  AddServerOption(*upload, &args->server);
+  upload->add_option("--map", args->map_id, "map id")->required();
+  upload->add_option("--robot", args->robot_id, "robot id: 1..64 of [A-Za-z0-9_.-]")->required();
+  upload->add_option("--session", args->session_id,
+                     "session id (default: <robot>.<basename of DIR>, so a re-run resumes)");
+  std::vector<std::string> sensors;
+  for (const auto& [name, kind] : SensorNames()) sensors.push_back(name);
+  upload->add_option("--sensor", args->sensor, "sensor kind")
+      ->check(CLI::IsMember(sensors))
+      ->capture_default_str();
+  upload
+      ->add_option("--quantization-bits", args->quantization_bits,
+                   "Draco position quantisation bits")
+      ->check(CLI::Range(1, 30))
+      ->capture_default_str();
+  upload
+      ->add_option("--compression-level", args->compression_level,
+                   "Draco compression level, 0 fastest .. 10 smallest")
+      ->check(CLI::Range(0, 10))
+      ->capture_default_str();
+  upload->add_flag("--preserve-order", args->preserve_order,
+                   "keep the point order (sequential Draco coding, for organised clouds)");
+  upload->add_flag("--create-map", args->create_map, "create the map first if it does not exist");
+  upload->add_option("dir", args->directory, "run directory")->required();
+  upload->callback([args] { Upload(*args); });
+}
+
+}  // namespace hybridmap::cli

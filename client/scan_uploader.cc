@@ -1,0 +1,410 @@
+#include "client/scan_uploader.h"
+
+#include <grpcpp/channel.h>
+#include <grpcpp/client_context.h>
+
+#include <algorithm>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "client/grpc_status.h"
+#include "client/scan_message.h"
+#include "hybridmap/v1/ingest.grpc.pb.h"
+
+namespace hybridmap::client {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Longest session id ingest.proto accepts.
+constexpr size_t kMaxSessionIdLength = 128;
+
+v1::SensorKind ToProto(SensorKind kind) {
+  switch (kind) {
+    case SensorKind::kLidar2dRotating:
+      return v1::SENSOR_KIND_LIDAR_2D_ROTATING;
+    case SensorKind::kTofCamera:
+      return v1::SENSOR_KIND_TOF_CAMERA;
+    case SensorKind::kLidar3d:
+      return v1::SENSOR_KIND_LIDAR_3D;
+    case SensorKind::kDepthCamera:
+      return v1::SENSOR_KIND_DEPTH_CAMERA;
+    case SensorKind::kUnspecified:
+      break;
+  }
+  return v1::SENSOR_KIND_UNSPECIFIED;
+}
+
+bool IsRetryable(absl::StatusCode code) {
+  return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded;
+}
+
+absl::Status Annotate(const absl::Status& status, absl::string_view context) {
+  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
+}
+
+// Cancels a stream that has been blocked (armed) for longer than `timeout`.
+class Watchdog {
+ public:
+  Watchdog(grpc::ClientContext* context, std::chrono::milliseconds timeout)
+      : context_(context), timeout_(timeout), thread_([this] { Loop(); }) {}
+  ~Watchdog() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  void Arm() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      armed_ = true;
+      ++generation_;
+    }
+    cv_.notify_all();
+  }
+  void Disarm() {
+    std::lock_guard<std::mutex> lock(mu_);
+    armed_ = false;
+  }
+  bool fired() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return fired_;
+  }
+
+ private:
+  void Loop() {
+    std::unique_lock<std::mutex> lock(mu_);
+    while (!stop_) {
+      if (!armed_) {
+        cv_.wait(lock);
+        continue;
+      }
+      const uint64_t generation = generation_;
+      const bool woken = cv_.wait_until(lock, Clock::now() + timeout_, [&] {
+        return stop_ || !armed_ || generation_ != generation;
+      });
+      if (!woken) {
+        fired_ = true;
+        context_->TryCancel();
+        return;
+      }
+    }
+  }
+
+  grpc::ClientContext* const context_;
+  const std::chrono::milliseconds timeout_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool stop_ = false;        // guarded by mu_
+  bool armed_ = false;       // guarded by mu_
+  bool fired_ = false;       // guarded by mu_
+  uint64_t generation_ = 0;  // guarded by mu_
+  std::thread thread_;       // last: starts after the members above exist
+};
+
+class ScopedArm {
+ public:
+  explicit ScopedArm(Watchdog& watchdog) : watchdog_(watchdog) { watchdog_.Arm(); }
+  ~ScopedArm() { watchdog_.Disarm(); }
+  ScopedArm(const ScopedArm&) = delete;
+  ScopedArm& operator=(const ScopedArm&) = delete;
+
+ private:
+  Watchdog& watchdog_;
+};
+
+// An encoded scan waiting for its acknowledgement.
+struct Pending {
+  uint64_t seq = 0;
+  std::string name;
+  uint64_t payload_bytes = 0;
+  std::vector<v1::ScanUpload> messages;
+};
+
+// The state of one ScanUploader::Run.
+class UploadRun {
+ public:
+  UploadRun(Client& client, const UploadTarget& target, const UploadOptions& options,
+            ScanSource& source)
+      : client_(client),
+        target_(target),
+        options_(options),
+        source_(source),
+        stub_(v1::Ingest::NewStub(client.channel())),
+        backoff_(options.backoff,
+                 options.jitter_seed != 0 ? options.jitter_seed : std::random_device{}()) {}
+
+  UploadResult Run();
+
+ private:
+  absl::Status Resume();
+  absl::Status Stream();
+  absl::Status LoadScan(uint64_t seq);
+  // Reads one ack for window_.front(); false when the stream ended (sets *read_failed) or the ack
+  // is out of order (sets fatal_).
+  bool ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream, Watchdog& watchdog,
+               size_t& written, bool* read_failed);
+  std::string ScanContext(uint64_t seq, absl::string_view name) const;
+  void MarkProgress();
+  void ReportProgress() const;
+  UploadResult Result(absl::Status status) const {
+    return {std::move(status), summary_, failed_seq_};
+  }
+
+  Client& client_;
+  const UploadTarget& target_;
+  const UploadOptions& options_;
+  ScanSource& source_;
+  std::unique_ptr<v1::Ingest::Stub> stub_;
+  Backoff backoff_;
+
+  UploadSummary summary_;
+  uint64_t confirmed_ = 0;      // highest seq known to be stored
+  std::deque<Pending> window_;  // consecutive seqs from confirmed_ + 1, encoded, not yet acked
+  bool resumed_once_ = false;
+  bool fatal_ = false;  // the last error must not be retried
+  uint64_t failed_seq_ = 0;
+  Clock::time_point last_progress_;
+};
+
+UploadResult UploadRun::Run() {
+  summary_.total = source_.size();
+  last_progress_ = Clock::now();
+  if (options_.max_unacked_scans == 0) {
+    return Result(absl::InvalidArgumentError("max_unacked_scans must be >= 1"));
+  }
+  while (true) {
+    absl::Status status = Resume();
+    if (status.ok() && confirmed_ < summary_.total) status = Stream();
+    if (status.ok()) return Result(absl::OkStatus());
+    if (fatal_ || !IsRetryable(status.code())) return Result(status);
+    const auto idle = Clock::now() - last_progress_;
+    if (idle >= options_.give_up_without_progress) {
+      return Result(absl::Status(
+          status.code(),
+          absl::StrCat(
+              "giving up after ", std::chrono::duration_cast<std::chrono::seconds>(idle).count(),
+              " s without progress (", summary_.retries, " retries): ", status.message())));
+    }
+    ++summary_.retries;
+    ReportProgress();
+    std::this_thread::sleep_for(backoff_.Next());
+  }
+}
+
+void UploadRun::MarkProgress() {
+  last_progress_ = Clock::now();
+  backoff_.Reset();
+  ReportProgress();
+}
+
+void UploadRun::ReportProgress() const {
+  if (!options_.on_progress) return;
+  UploadProgress progress;
+  progress.total = summary_.total;
+  progress.acked = summary_.acked;
+  progress.skipped_by_resume = summary_.skipped_by_resume;
+  progress.done = summary_.acked + summary_.skipped_by_resume;
+  progress.bytes_sent = summary_.bytes_sent;
+  progress.bytes_acked = summary_.bytes_acked;
+  progress.retries = summary_.retries;
+  options_.on_progress(progress);
+}
+
+std::string UploadRun::ScanContext(uint64_t seq, absl::string_view name) const {
+  return name.empty() ? absl::StrCat("scan seq ", seq)
+                      : absl::StrCat("scan seq ", seq, " (", name, ")");
+}
+
+absl::Status UploadRun::Resume() {
+  absl::StatusOr<SessionState> state = client_.GetSessionState(target_.map_id, target_.session_id);
+  if (!state.ok()) {
+    return Annotate(state.status(), absl::StrCat("GetSessionState(", target_.map_id, ", ",
+                                                 target_.session_id, ")"));
+  }
+  if (state->exists && state->robot_id != target_.robot_id) {
+    fatal_ = true;
+    return absl::FailedPreconditionError(absl::StrCat("session ", target_.session_id,
+                                                      " belongs to robot ", state->robot_id,
+                                                      ", not ", target_.robot_id));
+  }
+  if (!resumed_once_) {
+    summary_.resumed_from_seq = state->last_seq;
+    resumed_once_ = true;
+  }
+  if (state->last_seq < confirmed_) {
+    fatal_ = true;
+    return absl::DataLossError(absl::StrCat("session ", target_.session_id, " reports last seq ",
+                                            state->last_seq, " but seq ", confirmed_,
+                                            " was acknowledged"));
+  }
+  const uint64_t stored = std::min<uint64_t>(state->last_seq, summary_.total);
+  if (stored > confirmed_) {
+    summary_.skipped_by_resume += stored - confirmed_;
+    confirmed_ = stored;
+    while (!window_.empty() && window_.front().seq <= confirmed_) window_.pop_front();
+    if (!window_.empty() && window_.front().seq != confirmed_ + 1) window_.clear();
+    MarkProgress();
+  }
+  return absl::OkStatus();
+}
+
+absl::Status UploadRun::LoadScan(uint64_t seq) {
+  absl::StatusOr<Scan> scan = source_.Get(seq - 1);
+  if (!scan.ok()) return Annotate(scan.status(), ScanContext(seq, ""));
+  const std::string context = ScanContext(seq, scan->name);
+  if (scan->stamp_ns < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(context, ": negative time stamp"));
+  }
+  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(scan->cloud, options_.encode);
+  if (!encoded.ok()) return Annotate(encoded.status(), context);
+  ScanHeaderFields fields;
+  fields.map_id = target_.map_id;
+  fields.robot_id = target_.robot_id;
+  fields.session_id = target_.session_id;
+  fields.seq = seq;
+  fields.stamp_ns = scan->stamp_ns;
+  fields.odom_pose = scan->odom_pose;
+  fields.extrinsic = scan->extrinsic;
+  fields.sensor_kind = ToProto(options_.sensor_kind);
+  absl::StatusOr<std::vector<v1::ScanUpload>> messages = BuildScanUploads(fields, *encoded);
+  if (!messages.ok()) return Annotate(messages.status(), context);
+  window_.push_back(Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)});
+  return absl::OkStatus();
+}
+
+bool UploadRun::ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
+                        Watchdog& watchdog, size_t& written, bool* read_failed) {
+  v1::ScanAck ack;
+  {
+    ScopedArm arm(watchdog);
+    *read_failed = !stream.Read(&ack);
+  }
+  if (*read_failed) return false;
+  const Pending& front = window_.front();
+  if (ack.seq() != front.seq) {
+    fatal_ = true;
+    failed_seq_ = front.seq;
+    return false;
+  }
+  ++summary_.acked;
+  if (ack.duplicate()) ++summary_.duplicates;
+  summary_.bytes_acked += front.payload_bytes;
+  confirmed_ = front.seq;
+  window_.pop_front();
+  --written;
+  MarkProgress();
+  return true;
+}
+
+absl::Status UploadRun::Stream() {
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream =
+      stub_->StreamScans(&context);
+  Watchdog watchdog(&context, options_.ack_timeout);
+  size_t written = 0;  // entries of window_ written on this stream
+  absl::Status load_error;
+  uint64_t load_error_seq = 0;
+  bool write_failed = false;
+  bool read_failed = false;
+  while (true) {
+    while (load_error.ok() && written < options_.max_unacked_scans) {
+      if (written == window_.size()) {
+        const uint64_t next = window_.empty() ? confirmed_ + 1 : window_.back().seq + 1;
+        if (next > summary_.total) break;
+        load_error = LoadScan(next);
+        if (!load_error.ok()) {
+          load_error_seq = next;
+          break;
+        }
+      }
+      const Pending& pending = window_[written];
+      {
+        ScopedArm arm(watchdog);
+        for (const auto& message : pending.messages) {
+          if (!stream->Write(message)) {
+            write_failed = true;
+            break;
+          }
+        }
+      }
+      if (write_failed) break;
+      ++written;
+      ++summary_.scans_sent;
+      summary_.bytes_sent += pending.payload_bytes;
+    }
+    if (write_failed || written == 0) break;
+    if (!ReadAck(*stream, watchdog, written, &read_failed)) break;
+  }
+  // A failed write means the server ended the stream; the acks it sent before still count.
+  while (write_failed && written > 0 && ReadAck(*stream, watchdog, written, &read_failed)) {
+  }
+  if (fatal_) {
+    context.TryCancel();
+    stream->Finish();
+    return absl::InternalError(absl::StrCat(ScanContext(window_.front().seq, window_.front().name),
+                                            ": server acknowledged another seq (out of order)"));
+  }
+  grpc::Status status;
+  {
+    ScopedArm arm(watchdog);
+    if (!write_failed && !read_failed) stream->WritesDone();
+    status = stream->Finish();
+  }
+  const bool in_flight = !window_.empty() && written > 0;
+  if (watchdog.fired()) {
+    failed_seq_ = window_.empty() ? 0 : window_.front().seq;
+    return absl::DeadlineExceededError(absl::StrCat(
+        window_.empty() ? "stream" : ScanContext(window_.front().seq, window_.front().name),
+        ": no progress on the stream within ", options_.ack_timeout.count(), " ms"));
+  }
+  if (!status.ok()) {
+    if (in_flight || !window_.empty()) {
+      failed_seq_ = window_.front().seq;
+      return Annotate(FromGrpcStatus(status),
+                      ScanContext(window_.front().seq, window_.front().name));
+    }
+    return Annotate(FromGrpcStatus(status), "StreamScans");
+  }
+  if (!load_error.ok()) {
+    fatal_ = true;
+    failed_seq_ = load_error_seq;
+    return load_error;
+  }
+  if (confirmed_ < summary_.total) {
+    return absl::UnavailableError(absl::StrCat("StreamScans ended at seq ", confirmed_, " of ",
+                                               summary_.total, " without an error"));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+std::string MakeSessionId(absl::string_view robot_id, absl::string_view run_name) {
+  std::string id = absl::StrCat(robot_id, ".", run_name);
+  for (char& c : id) {
+    const bool allowed = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') ||
+                         (c >= '0' && c <= '9') || c == '_' || c == '.' || c == ':' || c == '/' ||
+                         c == '-';
+    if (!allowed) c = '_';
+  }
+  if (id.size() > kMaxSessionIdLength) id.resize(kMaxSessionIdLength);
+  return id;
+}
+
+ScanUploader::ScanUploader(Client& client, UploadTarget target, UploadOptions options)
+    : client_(client), target_(std::move(target)), options_(std::move(options)) {}
+
+UploadResult ScanUploader::Run(ScanSource& source) {
+  UploadRun run(client_, target_, options_, source);
+  return run.Run();
+}
+
+}  // namespace hybridmap::client

@@ -1,0 +1,288 @@
+// ScanUploader against a fake Ingest service on 127.0.0.1:0: chunk reassembly and CRC, resume
+// after a dropped stream, idempotent re-runs, non-retryable errors, giving up.
+#include "client/scan_uploader.h"
+
+#include <grpcpp/grpcpp.h>
+
+#include <map>
+#include <mutex>
+#include <random>
+#include <set>
+
+#include "client/scan_message.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "hybridmap/v1/ingest.grpc.pb.h"
+
+namespace hybridmap::client {
+namespace {
+
+using ::testing::HasSubstr;
+
+class FakeIngest final : public v1::Ingest::Service {
+ public:
+  struct Session {
+    std::string robot_id;
+    std::set<uint64_t> seqs;
+  };
+
+  grpc::Status StreamScans(grpc::ServerContext* /*context*/,
+                           grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) override {
+    v1::ScanUpload message;
+    v1::ScanHeader header;
+    std::string payload;
+    int stored_on_stream = 0;
+    while (stream->Read(&message)) {
+      if (message.ByteSizeLong() > kMaxMessageBytes) {
+        return {grpc::StatusCode::RESOURCE_EXHAUSTED, "message over 4 MiB"};
+      }
+      if (message.chunk_index() == 0) {
+        if (!message.has_header()) return {grpc::StatusCode::INVALID_ARGUMENT, "no header"};
+        header = message.header();
+        payload.clear();
+      } else if (message.has_header()) {
+        return {grpc::StatusCode::INVALID_ARGUMENT, "header on a later chunk"};
+      }
+      payload += message.data();
+      if (message.chunk_index() + 1 < message.chunk_count()) continue;
+      std::lock_guard<std::mutex> lock(mu_);
+      if (message.chunk_count() > 1) ++chunked_scans_;
+      if (payload.size() != header.payload_bytes() || Crc32(payload) != header.payload_crc32()) {
+        return {grpc::StatusCode::INVALID_ARGUMENT, "payload_crc32 mismatch"};
+      }
+      if (header.seq() == reject_seq_) {
+        return {grpc::StatusCode::INVALID_ARGUMENT, "header.odom_pose: quaternion not unit"};
+      }
+      auto decoded = core::DecodeDraco(payload, core::DracoDecodeLimits{});
+      if (!decoded.ok() || decoded->size() != header.encoding().point_count()) {
+        return {grpc::StatusCode::INVALID_ARGUMENT, "payload does not decode"};
+      }
+      Session& session = sessions_[header.session_id()];
+      session.robot_id = header.robot_id();
+      const bool duplicate = !session.seqs.insert(header.seq()).second;
+      if (!duplicate) ++stored_;
+      ++stored_on_stream;
+      if (drop_after_storing_ > 0 && --drop_after_storing_ == 0) {
+        return {grpc::StatusCode::UNAVAILABLE, "server shutting down"};
+      }
+      v1::ScanAck ack;
+      ack.set_session_id(header.session_id());
+      ack.set_seq(header.seq());
+      ack.set_state(v1::SCAN_STATE_RECEIVED);
+      ack.set_duplicate(duplicate);
+      stream->Write(ack);
+    }
+    return grpc::Status::OK;
+  }
+
+  grpc::Status GetSessionState(grpc::ServerContext* /*context*/,
+                               const v1::GetSessionStateRequest* request,
+                               v1::SessionState* response) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++state_calls_;
+    auto it = sessions_.find(request->session_id());
+    if (it == sessions_.end() || forget_state_) return grpc::Status::OK;
+    response->set_exists(true);
+    response->set_robot_id(it->second.robot_id);
+    response->set_last_seq(*it->second.seqs.rbegin());
+    response->set_scan_count(it->second.seqs.size());
+    return grpc::Status::OK;
+  }
+
+  std::mutex mu_;
+  std::map<std::string, Session> sessions_;
+  int stored_ = 0;
+  int chunked_scans_ = 0;
+  int state_calls_ = 0;
+  int drop_after_storing_ = 0;  // > 0: end the stream UNAVAILABLE right after storing that scan
+  uint64_t reject_seq_ = 0;
+  bool forget_state_ = false;  // GetSessionState pretends nothing is stored
+};
+
+class TestSource : public ScanSource {
+ public:
+  TestSource(size_t count, size_t points_per_scan) : count_(count), points_(points_per_scan) {}
+  size_t size() const override { return count_; }
+  absl::StatusOr<Scan> Get(size_t index) override {
+    ++gets_;
+    if (index == fail_index_) return absl::DataLossError("cannot read scan file");
+    std::mt19937 rng(static_cast<uint32_t>(index));
+    std::uniform_real_distribution<float> u(-4.0f, 4.0f);
+    Scan scan;
+    scan.stamp_ns = static_cast<int64_t>(index) * 100'000'000;
+    scan.odom_pose.translation = Eigen::Vector3d(0.1 * index, 0, 0);
+    scan.name = "scan" + std::to_string(index) + ".pcd";
+    for (size_t i = 0; i < points_; ++i) scan.cloud.points.emplace_back(u(rng), u(rng), u(rng));
+    return scan;
+  }
+  size_t gets_ = 0;
+  size_t fail_index_ = static_cast<size_t>(-1);
+
+ private:
+  size_t count_;
+  size_t points_;
+};
+
+class ScanUploaderTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    grpc::ServerBuilder builder;
+    int port = 0;
+    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+    builder.RegisterService(&service_);
+    server_ = builder.BuildAndStart();
+    ASSERT_NE(server_, nullptr);
+    client_ = std::make_unique<Client>(CreateChannel("127.0.0.1:" + std::to_string(port)));
+    options_.backoff.initial_backoff = std::chrono::milliseconds(5);
+    options_.backoff.max_backoff = std::chrono::milliseconds(20);
+    options_.jitter_seed = 1;
+  }
+  void TearDown() override { server_->Shutdown(); }
+
+  UploadResult Upload(ScanSource& source) {
+    ScanUploader uploader(*client_, UploadTarget{"lab", "r1", "r1.run"}, options_);
+    return uploader.Run(source);
+  }
+
+  FakeIngest service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<Client> client_;
+  UploadOptions options_;
+};
+
+TEST_F(ScanUploaderTest, UploadsEveryScanOnceAndChunksLargeOnes) {
+  TestSource source(40, 200);
+  size_t last_done = 0;
+  options_.on_progress = [&](const UploadProgress& p) {
+    EXPECT_GE(p.done, last_done);
+    EXPECT_EQ(p.total, 40u);
+    last_done = p.done;
+  };
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_TRUE(result.summary.complete());
+  EXPECT_EQ(result.summary.acked, 40u);
+  EXPECT_EQ(result.summary.duplicates, 0u);
+  EXPECT_EQ(result.summary.retries, 0u);
+  EXPECT_EQ(result.summary.bytes_acked, result.summary.bytes_sent);
+  EXPECT_EQ(last_done, 40u);
+  EXPECT_EQ(service_.stored_, 40);
+  EXPECT_EQ(service_.sessions_["r1.run"].seqs.size(), 40u);
+  EXPECT_EQ(*service_.sessions_["r1.run"].seqs.begin(), 1u);
+
+  // One scan of ~400k random points is well over 1 MiB.
+  TestSource big(1, 400'000);
+  options_.on_progress = nullptr;
+  ScanUploader uploader(*client_, UploadTarget{"lab", "r1", "r1.big"}, options_);
+  const UploadResult big_result = uploader.Run(big);
+  ASSERT_TRUE(big_result.status.ok()) << big_result.status;
+  EXPECT_GT(big_result.summary.bytes_sent, kMaxChunkBytes);
+  EXPECT_EQ(service_.chunked_scans_, 1);
+}
+
+TEST_F(ScanUploaderTest, ResumesAfterTheServerDropsTheStream) {
+  service_.drop_after_storing_ = 7;  // scan 7 is stored, its ack never arrives
+  TestSource source(20, 100);
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_TRUE(result.summary.complete());
+  EXPECT_EQ(result.summary.retries, 1u);
+  EXPECT_EQ(result.summary.acked, 19u);
+  EXPECT_EQ(result.summary.skipped_by_resume, 1u);
+  EXPECT_EQ(result.summary.duplicates, 0u);
+  EXPECT_EQ(service_.stored_, 20);
+}
+
+TEST_F(ScanUploaderTest, ReRunSendsNothing) {
+  TestSource source(10, 100);
+  ASSERT_TRUE(Upload(source).status.ok());
+  TestSource again(10, 100);
+  const UploadResult result = Upload(again);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.skipped_by_resume, 10u);
+  EXPECT_EQ(result.summary.resumed_from_seq, 10u);
+  EXPECT_EQ(result.summary.scans_sent, 0u);
+  EXPECT_EQ(again.gets_, 0u);
+  EXPECT_EQ(service_.stored_, 10);
+}
+
+TEST_F(ScanUploaderTest, DuplicateAcksAreCounted) {
+  TestSource source(5, 100);
+  ASSERT_TRUE(Upload(source).status.ok());
+  service_.forget_state_ = true;
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.duplicates, 5u);
+  EXPECT_EQ(service_.stored_, 5);
+}
+
+TEST_F(ScanUploaderTest, NonRetryableErrorNamesTheScan) {
+  service_.reject_seq_ = 3;
+  TestSource source(10, 100);
+  const UploadResult result = Upload(source);
+  EXPECT_EQ(result.status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(result.status.message(), HasSubstr("scan seq 3 (scan2.pcd)"));
+  EXPECT_THAT(result.status.message(), HasSubstr("quaternion not unit"));
+  EXPECT_EQ(result.failed_seq, 3u);
+  EXPECT_EQ(result.summary.acked, 2u);
+  EXPECT_EQ(result.summary.retries, 0u);
+  EXPECT_FALSE(result.summary.complete());
+}
+
+TEST_F(ScanUploaderTest, SourceErrorStopsAfterDrainingAcks) {
+  TestSource source(10, 100);
+  source.fail_index_ = 5;
+  const UploadResult result = Upload(source);
+  EXPECT_EQ(result.status.code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(result.status.message(), HasSubstr("scan seq 6"));
+  EXPECT_EQ(result.summary.acked, 5u);
+  EXPECT_EQ(service_.stored_, 5);
+}
+
+TEST_F(ScanUploaderTest, SessionOfAnotherRobotIsRefused) {
+  TestSource source(2, 100);
+  ASSERT_TRUE(Upload(source).status.ok());
+  ScanUploader uploader(*client_, UploadTarget{"lab", "r2", "r1.run"}, options_);
+  const UploadResult result = uploader.Run(source);
+  EXPECT_EQ(result.status.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(result.status.message(), HasSubstr("belongs to robot r1"));
+}
+
+TEST(ScanUploaderNoServerTest, GivesUpWithoutProgress) {
+  // A port nobody listens on: bind one, then shut it down.
+  int port = 0;
+  {
+    FakeIngest service;
+    grpc::ServerBuilder builder;
+    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+    builder.RegisterService(&service);
+    builder.BuildAndStart()->Shutdown();
+  }
+  Client client(CreateChannel("127.0.0.1:" + std::to_string(port)),
+                ClientOptions{std::chrono::milliseconds(50)});
+  UploadOptions options;
+  options.backoff.initial_backoff = std::chrono::milliseconds(5);
+  options.backoff.max_backoff = std::chrono::milliseconds(20);
+  options.give_up_without_progress = std::chrono::milliseconds(400);
+  ScanUploader uploader(client, UploadTarget{"lab", "r1", "s"}, options);
+  TestSource source(3, 10);
+  const auto start = std::chrono::steady_clock::now();
+  const UploadResult result = uploader.Run(source);
+  const auto elapsed = std::chrono::steady_clock::now() - start;
+  EXPECT_TRUE(result.status.code() == absl::StatusCode::kUnavailable ||
+              result.status.code() == absl::StatusCode::kDeadlineExceeded)
+      << result.status;
+  EXPECT_THAT(result.status.message(), HasSubstr("giving up"));
+  EXPECT_GT(result.summary.retries, 0u);
+  EXPECT_LT(elapsed, std::chrono::seconds(5));
+  EXPECT_EQ(source.gets_, 0u);
+}
+
+TEST(MakeSessionIdTest, SanitisesAndTruncates) {
+  EXPECT_EQ(MakeSessionId("r1", "run 2 (lab)"), "r1.run_2__lab_");
+  EXPECT_EQ(MakeSessionId("r1", "a:b/c-d_e.f"), "r1.a:b/c-d_e.f");
+  EXPECT_EQ(MakeSessionId("r", std::string(200, 'x')).size(), 128u);
+}
+
+}  // namespace
+}  // namespace hybridmap::client
