@@ -1,0 +1,31 @@
+# The two commands of the README, and the few others a developer wants.
+#   make demo   set-up if needed, build, run a simulated robot into a fresh hybridmapd, print the map
+#   make test   set-up if needed, build, run the whole test suite (ctest)
+BUILD_DIR ?= build
+JOBS ?= 2
+CMAKE_FLAGS ?=
+
+.PHONY: all setup configure build test demo bench clean
+
+all: build
+
+setup:
+	@bash scripts/setup
+
+configure: setup
+	@cmake -S . -B $(BUILD_DIR) -G Ninja -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS) >/dev/null
+
+build: configure
+	@cmake --build $(BUILD_DIR) -j$(JOBS)
+
+test: build
+	@ctest --test-dir $(BUILD_DIR) --output-on-failure -j$(JOBS)
+
+demo: build
+	@bash scripts/demo $(BUILD_DIR)
+
+bench: build
+	@bash scripts/bench $(BUILD_DIR)
+
+clean:
+	@rm -rf $(BUILD_DIR)

@@ -1,0 +1,12 @@
+# hybridmap on Debian 12, built with the same scripts the tests use.
+#   docker build -f docker/Dockerfile -t hybridmap .
+FROM debian:12
+WORKDIR /src/hybridmap
+COPY . .
+RUN bash scripts/setup && cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release \
+      -DHYBRIDMAP_BUILD_TESTS=OFF -DHYBRIDMAP_BUILD_BENCH=OFF \
+ && cmake --build build -j"$(nproc)" \
+ && install -m 755 build/server/hybridmapd build/client/cli/hybridmap /usr/local/bin/
+VOLUME /data
+EXPOSE 50051
+CMD ["hybridmapd", "--listen", "0.0.0.0:50051", "--db", "/data/hybridmap.sqlite"]
