@@ -10,19 +10,25 @@ find_package(tinyobjloader REQUIRED)
 add_library(hybridmap_sim STATIC
   mesh.cc
   furniture_catalog.cc
-  model_library.cc)
+  model_library.cc
+  scene.cc
+  raycaster.cc
+  sensors.cc
+  motion.cc
+  simulation.cc)
 target_include_directories(hybridmap_sim PUBLIC ${HYBRIDMAP_SIM_REPO_ROOT})
 target_link_libraries(hybridmap_sim
-  PUBLIC Eigen3::Eigen absl::status absl::statusor absl::strings
+  PUBLIC hybridmap_core Eigen3::Eigen absl::status absl::statusor absl::strings
   PRIVATE embree PkgConfig::LIBZIP tinyobjloader::tinyobjloader nlohmann_json::nlohmann_json
           spdlog::spdlog Threads::Threads)
 hybridmap_set_warnings(hybridmap_sim)
 
 # The `hybridmap simulate` / `hybridmap library` commands (CLI11) and the run writer.
 add_library(hybridmap_sim_commands STATIC
+  run_writer.cc
   sim_commands.cc)
 target_link_libraries(hybridmap_sim_commands
-  PUBLIC hybridmap_sim CLI11::CLI11
+  PUBLIC hybridmap_sim hybridmap_io CLI11::CLI11
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
 hybridmap_set_warnings(hybridmap_sim_commands)
 
@@ -33,8 +39,10 @@ hybridmap_set_warnings(hybridmap-sim)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME sim_test
-    SOURCES mesh_test.cc model_library_test.cc
-    LIBS hybridmap_sim nlohmann_json::nlohmann_json)
+    SOURCES mesh_test.cc model_library_test.cc sensors_test.cc simulation_test.cc run_writer_test.cc
+    LIBS hybridmap_sim hybridmap_sim_commands hybridmap_io nlohmann_json::nlohmann_json
+    TIMEOUT 60)
   target_compile_definitions(sim_test PRIVATE
-    HYBRIDMAP_MODELS_DIR="${HYBRIDMAP_SIM_REPO_ROOT}/models")
+    HYBRIDMAP_MODELS_DIR="${HYBRIDMAP_SIM_REPO_ROOT}/models"
+    HYBRIDMAP_SIM_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 endif()

@@ -1,10 +1,14 @@
 #include "sim/sim_commands.h"
 
+#include <cmath>
 #include <memory>
 #include <string>
 
 #include "sim/furniture_catalog.h"
 #include "sim/model_library.h"
+#include "sim/run_writer.h"
+#include "sim/scene.h"
+#include "sim/simulation.h"
 #include "spdlog/spdlog.h"
 
 namespace hybridmap::sim {
@@ -30,8 +34,102 @@ void AddLibraryCommand(CLI::App& app) {
   });
 }
 
+namespace {
+
+struct SimulateArgs {
+  std::string scene = "sim/scenes/lab.json";
+  std::string sensor = "lms200";
+  std::string mode;  // empty: by sensor
+  std::string out;
+  std::string low_amplitude = "noise";
+  bool mm_mode = false;
+  double yaw_drift_deg_per_m = 1.0;
+  SimulationOptions options;
+};
+
+absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
+  absl::StatusOr<SensorType> sensor = ParseSensorType(args.sensor);
+  if (!sensor.ok()) return sensor.status();
+  SimulationOptions& o = args.options;
+  o.sensor = *sensor;
+  if (args.mode.empty()) {
+    o.mode = frames_given ? RunMode::kContinuous
+             : stops_given ? RunMode::kStopAndScan
+             : (o.sensor == SensorType::kLms200 ? RunMode::kStopAndScan : RunMode::kContinuous);
+  } else if (args.mode == "stop-and-scan") {
+    o.mode = RunMode::kStopAndScan;
+  } else if (args.mode == "continuous") {
+    o.mode = RunMode::kContinuous;
+  } else {
+    return absl::InvalidArgumentError("--mode must be stop-and-scan or continuous");
+  }
+  if (args.mm_mode) {
+    const Lms200Options mm = Lms200Options::MmMode();
+    o.lms200.max_range_m = mm.max_range_m;
+    o.lms200.sigma_m = mm.sigma_m;
+    o.lms200.resolution_m = mm.resolution_m;
+  }
+  if (args.low_amplitude == "drop") {
+    o.sr4000.low_amplitude = LowAmplitudeMode::kDrop;
+  } else if (args.low_amplitude != "noise") {
+    return absl::InvalidArgumentError("--low-amplitude must be drop or noise");
+  }
+  o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
+  absl::StatusOr<Scene> scene = LoadScene(args.scene);
+  if (!scene.ok()) return scene.status();
+  absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
+  if (!simulator.ok()) return simulator.status();
+  spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),
+               args.sensor, o.mode == RunMode::kStopAndScan ? "stop-and-scan" : "continuous",
+               scene->name, args.out);
+  return WriteRun(**simulator, o, args.scene, args.out);
+}
+
+}  // namespace
+
 void AddSimulateCommand(CLI::App& app) {
-  app.add_subcommand("simulate", "Simulate a robot run in a scene (not yet)");
+  CLI::App* cmd = app.add_subcommand(
+      "simulate", "Simulate a robot run in a scene and write it as an upload directory");
+  auto args = std::make_shared<SimulateArgs>();
+  SimulationOptions& o = args->options;
+  cmd->add_option("--scene", args->scene, "scene file (docs/simulator.md)")->capture_default_str();
+  cmd->add_option("--sensor", args->sensor, "lms200 | sr4000")
+      ->check(CLI::IsMember({"lms200", "sr4000"}))
+      ->capture_default_str();
+  cmd->add_option("--out", args->out, "output directory")->required();
+  cmd->add_option("--seed", o.seed, "random seed (same seed, same bytes)")->capture_default_str();
+  CLI::Option* stops = cmd->add_option("--stops", o.stops, "stop-and-scan: number of stops")
+                           ->check(CLI::PositiveNumber)
+                           ->capture_default_str();
+  CLI::Option* frames = cmd->add_option("--frames", o.frames, "continuous: number of frames")
+                            ->check(CLI::PositiveNumber)
+                            ->capture_default_str();
+  cmd->add_option("--mode", args->mode,
+                  "stop-and-scan | continuous (default: lms200 stop-and-scan, sr4000 continuous)");
+  cmd->add_option("--rate", o.rate_hz, "continuous: frame rate, Hz")
+      ->check(CLI::Range(10.0, 30.0))
+      ->capture_default_str();
+  cmd->add_option("--speed", o.speed_m_s, "continuous: speed, m/s (0: cover the route)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--robot", o.robot, "which route of the scene (0: robot.path)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_flag("--people", o.people, "move the scene's people");
+  cmd->add_flag("--mm-mode", args->mm_mode, "lms200: 8 m mm mode instead of the 30 m cm mode");
+  cmd->add_option("--low-amplitude", args->low_amplitude, "sr4000: drop | noise")
+      ->capture_default_str();
+  cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
+      ->capture_default_str();
+  cmd->add_option("--odom-yaw-drift", args->yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
+      ->capture_default_str();
+  cmd->add_option("--threads", o.num_threads, "ray casting threads (0: all cores)")
+      ->capture_default_str();
+  cmd->callback([args, stops, frames] {
+    if (absl::Status s = RunSimulate(*args, stops->count() > 0, frames->count() > 0); !s.ok()) {
+      throw CLI::RuntimeError(std::string(s.message()), 1);
+    }
+  });
 }
 
 }  // namespace hybridmap::sim

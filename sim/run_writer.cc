@@ -1,0 +1,103 @@
+#include "sim/run_writer.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "absl/strings/str_cat.h"
+#include "io/scan_io.h"
+#include "nlohmann/json.hpp"
+
+namespace hybridmap::sim {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+absl::Status WriteText(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << text;
+  if (!out.good()) return absl::InternalError(absl::StrCat("cannot write ", path.string()));
+  return absl::OkStatus();
+}
+
+// Sizes come from float metadata: printed to 0.01 mm, not as 0.4000000059604645.
+double Round(float v) { return std::round(static_cast<double>(v) * 1e5) / 1e5; }
+
+}  // namespace
+
+std::string ScanFileName(int index) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "scan_%06d.pcd", index + 1);
+  return name;
+}
+
+std::string ObjectsJson(const std::vector<ObjectTruth>& objects) {
+  json array = json::array();
+  for (const ObjectTruth& o : objects) {
+    json j;
+    j["id"] = o.id;
+    j["model_id"] = o.model_id;
+    j["class"] = o.class_name;
+    j["in_library"] = o.in_library;
+    j["pose"] = {{"x", o.position.x()},   {"y", o.position.y()},   {"z", o.position.z()},
+                 {"qx", o.rotation.x()},  {"qy", o.rotation.y()},  {"qz", o.rotation.z()},
+                 {"qw", o.rotation.w()}};
+    j["size"] = {Round(o.size_m.x()), Round(o.size_m.y()), Round(o.size_m.z())};
+    array.push_back(j);
+  }
+  return array.dump(1) + "\n";
+}
+
+absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
+                      const std::string& scene_path, const std::string& out_dir) {
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", out_dir, ": ", ec.message()));
+  std::vector<io::StampedPose> odometry, truth;
+  size_t points = 0;
+  for (int i = 0; i < simulator.num_scans(); ++i) {
+    absl::StatusOr<SimulatedScan> scan = simulator.Scan(i);
+    if (!scan.ok()) return scan.status();
+    const std::string path = (fs::path(out_dir) / ScanFileName(i)).string();
+    if (absl::Status s = io::WriteScanFile(path, scan->cloud); !s.ok()) return s;
+    odometry.push_back({scan->stamp_ns, scan->odometry});
+    truth.push_back({scan->stamp_ns, scan->truth});
+    points += scan->cloud.size();
+  }
+  const fs::path dir(out_dir);
+  if (absl::Status s = io::WriteTumFile((dir / "poses.txt").string(), odometry); !s.ok()) return s;
+  if (absl::Status s = io::WriteTumFile((dir / "groundtruth.txt").string(), truth); !s.ok()) return s;
+  if (absl::Status s = io::WriteExtrinsicFile((dir / "extrinsic.txt").string(), simulator.extrinsic());
+      !s.ok()) {
+    return s;
+  }
+  if (absl::Status s = WriteText(dir / "objects.json", ObjectsJson(simulator.objects())); !s.ok()) {
+    return s;
+  }
+  if (!scene_path.empty()) {
+    fs::copy_file(scene_path, dir / fs::path(scene_path).filename(),
+                  fs::copy_options::overwrite_existing, ec);
+    if (ec) return absl::InternalError(absl::StrCat("cannot copy ", scene_path, ": ", ec.message()));
+  }
+  json info;
+  info["format"] = "hybridmap.simulation";
+  info["version"] = 1;
+  info["scene"] = fs::path(scene_path).filename().string();
+  info["sensor"] = SensorTypeName(options.sensor);
+  info["mode"] = options.mode == RunMode::kStopAndScan ? "stop_and_scan" : "continuous";
+  info["seed"] = options.seed;
+  info["robot"] = options.robot;
+  info["scans"] = simulator.num_scans();
+  info["points"] = points;
+  info["people"] = options.people;
+  info["odometry"] = {{"scale_error", options.odometry.scale_error},
+                      {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
+                      {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
+                      {"yaw_noise_rad_per_sqrt_m", options.odometry.yaw_noise_rad_per_sqrt_m}};
+  if (options.mode == RunMode::kContinuous) info["rate_hz"] = options.rate_hz;
+  return WriteText(dir / "simulation.json", info.dump(2) + "\n");
+}
+
+}  // namespace hybridmap::sim

@@ -1,0 +1,34 @@
+// Writes a simulated run as the directory `hybridmap upload` reads:
+//   scan_000001.pcd ...   one binary PCD per scan, sensor frame, with intensity
+//   poses.txt             TUM `t tx ty tz qx qy qz qw`, odometry map ← base
+//   extrinsic.txt         `tx ty tz qx qy qz qw`, base ← sensor
+//   groundtruth.txt       TUM, true map ← base, the same time stamps as poses.txt
+//   objects.json          ground truth of every placed instance
+//   <scene file name>     a copy of the scene
+//   simulation.json       what produced the run (seed, sensor, mode, counts)
+#ifndef HYBRIDMAP_SIM_RUN_WRITER_H_
+#define HYBRIDMAP_SIM_RUN_WRITER_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "sim/scene.h"
+#include "sim/simulation.h"
+
+namespace hybridmap::sim {
+
+// `scan_000001.pcd` for scan index 0.
+std::string ScanFileName(int index);
+
+// objects.json: [{"id","model_id","class","in_library","pose":{x,y,z,qx,qy,qz,qw},"size":[w,d,h]}]
+std::string ObjectsJson(const std::vector<ObjectTruth>& objects);
+
+// Generates every scan of `simulator` and writes the run into `out_dir` (created if missing).
+// `scene_path` is copied; `options` are recorded in simulation.json.
+absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
+                      const std::string& scene_path, const std::string& out_dir);
+
+}  // namespace hybridmap::sim
+
+#endif  // HYBRIDMAP_SIM_RUN_WRITER_H_

@@ -1,0 +1,81 @@
+// A written run is what `hybridmap upload` reads, and the same seed writes the same bytes.
+#include "sim/run_writer.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "io/scan_io.h"
+#include "nlohmann/json.hpp"
+
+namespace hybridmap::sim {
+namespace {
+
+namespace fs = std::filesystem;
+const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
+
+std::string ReadAll(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+absl::Status Write(uint64_t seed, const fs::path& out) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  if (!scene.ok()) return scene.status();
+  SimulationOptions o;
+  o.sensor = SensorType::kSr4000;
+  o.mode = RunMode::kContinuous;
+  o.frames = 5;
+  o.seed = seed;
+  auto sim = Simulator::Create(*scene, o);
+  if (!sim.ok()) return sim.status();
+  return WriteRun(**sim, o, kLabScene, out.string());
+}
+
+TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
+  const fs::path base = fs::temp_directory_path() /
+                        ("hybridmap_sim_run_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()));
+  fs::remove_all(base);
+  ASSERT_TRUE(Write(7, base / "a").ok());
+  ASSERT_TRUE(Write(7, base / "b").ok());
+  ASSERT_TRUE(Write(8, base / "c").ok());
+  for (const char* name : {"scan_000001.pcd", "scan_000005.pcd", "poses.txt", "groundtruth.txt",
+                           "extrinsic.txt", "objects.json", "lab.json", "simulation.json"}) {
+    ASSERT_TRUE(fs::exists(base / "a" / name)) << name;
+    EXPECT_EQ(ReadAll(base / "a" / name), ReadAll(base / "b" / name)) << name;
+  }
+  EXPECT_NE(ReadAll(base / "a" / "scan_000003.pcd"), ReadAll(base / "c" / "scan_000003.pcd"));
+  // Read back with the functions `hybridmap upload` uses.
+  auto files = io::ListScanFiles((base / "a").string());
+  ASSERT_TRUE(files.ok()) << files.status();
+  EXPECT_EQ(files->size(), 5u);
+  auto poses = io::ReadTumFile((base / "a" / "poses.txt").string());
+  auto truth = io::ReadTumFile((base / "a" / "groundtruth.txt").string());
+  ASSERT_TRUE(poses.ok() && truth.ok());
+  ASSERT_EQ(poses->size(), 5u);
+  ASSERT_EQ(truth->size(), 5u);
+  for (size_t i = 0; i < 5; ++i) EXPECT_EQ((*poses)[i].stamp_ns, (*truth)[i].stamp_ns);
+  EXPECT_EQ((*poses)[0].pose.translation, (*truth)[0].pose.translation);
+  auto extrinsic = io::ReadExtrinsicFile((base / "a" / "extrinsic.txt").string());
+  ASSERT_TRUE(extrinsic.ok());
+  EXPECT_NEAR(extrinsic->translation.x(), -0.77, 1e-9);
+  auto cloud = io::ReadScanFile(files->front());
+  ASSERT_TRUE(cloud.ok()) << cloud.status();
+  EXPECT_GT(cloud->size(), 20000u);
+  EXPECT_TRUE(cloud->has_intensity());
+  const nlohmann::json objects = nlohmann::json::parse(ReadAll(base / "a" / "objects.json"));
+  ASSERT_TRUE(objects.is_array());
+  EXPECT_GE(objects.size(), 30u);
+  for (const char* key : {"id", "model_id", "class", "in_library", "pose", "size"}) {
+    EXPECT_TRUE(objects[0].contains(key)) << key;
+  }
+  for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"}) EXPECT_TRUE(objects[0]["pose"].contains(key));
+  fs::remove_all(base);
+}
+
+}  // namespace
+}  // namespace hybridmap::sim

@@ -1,0 +1,154 @@
+#include "sim/simulation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "absl/strings/str_cat.h"
+
+namespace hybridmap::sim {
+namespace {
+
+// Distinct seeds per purpose, robot and scan, mixed through std::seed_seq.
+constexpr uint64_t kOdometryStream = 0x6f646f6dULL;  // "odom"
+constexpr uint64_t kScanStream = 0x7363616eULL;      // "scan"
+
+uint64_t MixSeed(uint64_t seed, uint64_t stream, uint64_t a, uint64_t b = 0) {
+  std::seed_seq seq{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32),
+                    static_cast<uint32_t>(stream), static_cast<uint32_t>(a),
+                    static_cast<uint32_t>(a >> 32), static_cast<uint32_t>(b),
+                    static_cast<uint32_t>(b >> 32)};
+  uint32_t out[2];
+  seq.generate(out, out + 2);
+  return (static_cast<uint64_t>(out[0]) << 32) | out[1];
+}
+
+int64_t SecondsToNs(double s) { return static_cast<int64_t>(std::llround(s * 1e9)); }
+
+}  // namespace
+
+absl::StatusOr<SensorType> ParseSensorType(const std::string& name) {
+  if (name == "lms200") return SensorType::kLms200;
+  if (name == "sr4000") return SensorType::kSr4000;
+  return absl::InvalidArgumentError(absl::StrCat("unknown sensor '", name, "' (lms200 | sr4000)"));
+}
+
+std::string SensorTypeName(SensorType type) {
+  return type == SensorType::kLms200 ? "lms200" : "sr4000";
+}
+
+absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
+                                                             const SimulationOptions& options) {
+  if (options.mode == RunMode::kStopAndScan && options.stops < 1) {
+    return absl::InvalidArgumentError("stops must be >= 1");
+  }
+  if (options.mode == RunMode::kContinuous && options.frames < 1) {
+    return absl::InvalidArgumentError("frames must be >= 1");
+  }
+  if (options.rate_hz < 10.0 || options.rate_hz > 30.0) {
+    return absl::InvalidArgumentError(absl::StrCat("rate_hz must be in [10, 30], got ", options.rate_hz));
+  }
+  if (options.robot < 0) return absl::InvalidArgumentError("robot must be >= 0");
+  std::unique_ptr<Simulator> sim(new Simulator());
+  sim->options_ = options;
+  absl::StatusOr<SceneGeometry> geometry = BuildSceneGeometry(scene);
+  if (!geometry.ok()) return geometry.status();
+  sim->geometry_ = std::move(*geometry);
+  if (options.people) sim->people_ = scene.people;
+  std::vector<const TriangleMesh*> meshes;
+  for (const Surface& s : sim->geometry_.surfaces) {
+    meshes.push_back(&s.mesh);
+    sim->reflectivity_.push_back(s.reflectivity);
+  }
+  for (size_t i = 0; i < sim->people_.size(); ++i) sim->reflectivity_.push_back(SurfaceReflectivity{}.person);
+  absl::StatusOr<std::unique_ptr<Raycaster>> raycaster =
+      Raycaster::Create(meshes, static_cast<int>(sim->people_.size()), options.num_threads);
+  if (!raycaster.ok()) return raycaster.status();
+  sim->raycaster_ = std::move(*raycaster);
+  sim->sensor_ = options.sensor == SensorType::kLms200 ? MakeLms200(options.lms200)
+                                                       : MakeSr4000(options.sr4000);
+  sim->extrinsic_ = sim->sensor_->default_extrinsic();
+  if (absl::Status s = sim->PlanTrajectory(scene); !s.ok()) return s;
+  return sim;
+}
+
+absl::Status Simulator::PlanTrajectory(const Scene& scene) {
+  const std::vector<Eigen::Vector2d>* route = &scene.robot_path;
+  if (options_.robot > 0) {
+    if (scene.extra_robot_paths.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("robot ", options_.robot, ": the scene has no robot.extra_paths"));
+    }
+    route = &scene.extra_robot_paths[static_cast<size_t>(options_.robot - 1) %
+                                     scene.extra_robot_paths.size()];
+  }
+  const PathFollower path(*route);
+  const double length = path.length_m();
+  // Arc length and time of every scan.
+  std::vector<double> s_of_scan, t_of_scan;
+  if (options_.mode == RunMode::kStopAndScan) {
+    for (int i = 0; i < options_.stops; ++i) {
+      const double s = options_.stops == 1 ? 0.0 : length * i / (options_.stops - 1);
+      s_of_scan.push_back(s);
+      t_of_scan.push_back(s / options_.stop_speed_m_s + i * options_.scan_duration_s);
+    }
+  } else {
+    const double duration = options_.frames / options_.rate_hz;
+    const double speed = options_.speed_m_s > 0.0
+                             ? options_.speed_m_s
+                             : std::min(kMaxContinuousSpeedMS,
+                                        length / std::max(duration - 1.0 / options_.rate_hz, 1e-9));
+    for (int i = 0; i < options_.frames; ++i) {
+      const double t = i / options_.rate_hz;
+      s_of_scan.push_back(std::min(length, speed * t));
+      t_of_scan.push_back(t);
+    }
+  }
+  OdometrySimulator odometry(options_.odometry, path.At(0.0),
+                             MixSeed(options_.seed, kOdometryStream,
+                                     static_cast<uint64_t>(options_.robot)));
+  double s_done = 0.0;
+  Pose2D previous = path.At(0.0);
+  for (size_t i = 0; i < s_of_scan.size(); ++i) {
+    // Integrate odometry along the route in small steps up to this scan.
+    while (s_done < s_of_scan[i]) {
+      s_done = std::min(s_of_scan[i], s_done + kOdometryStepM);
+      const Pose2D now = path.At(s_done);
+      odometry.Step(previous, now);
+      previous = now;
+    }
+    truth_.push_back(path.At(s_of_scan[i]).To3D());
+    odometry_.push_back(odometry.pose().To3D());
+    stamps_ns_.push_back(options_.start_stamp_ns + SecondsToNs(t_of_scan[i]));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Simulator::CastScan(int i, std::vector<RayHit>* hits) {
+  if (i < 0 || i >= num_scans()) return absl::OutOfRangeError(absl::StrCat("no scan ", i));
+  const double t = static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+  for (size_t p = 0; p < people_.size(); ++p) {
+    const TriangleMesh mesh = PersonMesh(people_[p], PersonPosition(people_[p], t));
+    if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(p), mesh); !s.ok()) return s;
+  }
+  const core::Pose map_from_sensor = truth_[static_cast<size_t>(i)] * extrinsic_;
+  raycaster_->Cast(map_from_sensor.ToIsometry().cast<float>(), sensor_->directions(),
+                   sensor_->trace_range_m(), hits);
+  return absl::OkStatus();
+}
+
+absl::StatusOr<SimulatedScan> Simulator::Scan(int i) {
+  std::vector<RayHit> hits;
+  if (absl::Status s = CastScan(i, &hits); !s.ok()) return s;
+  std::mt19937_64 rng(MixSeed(options_.seed, kScanStream, static_cast<uint64_t>(options_.robot),
+                              static_cast<uint64_t>(i)));
+  SimulatedScan scan;
+  scan.index = i;
+  scan.stamp_ns = stamps_ns_[static_cast<size_t>(i)];
+  scan.truth = truth_[static_cast<size_t>(i)];
+  scan.odometry = odometry_[static_cast<size_t>(i)];
+  scan.cloud = sensor_->Measure(hits, reflectivity_, &rng);
+  return scan;
+}
+
+}  // namespace hybridmap::sim

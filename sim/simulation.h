@@ -1,0 +1,97 @@
+// One simulated robot run in a scene: trajectory (truth and drifting odometry), and scans
+// generated on demand with Embree ray casting and a sensor model.
+//
+// Determinism: everything depends only on (scene, options). Scan(i) seeds its own
+// std::mt19937_64 from (seed, robot, i) and ray casting is order-independent, so scan i has the
+// same bytes whatever the thread count or the order scans are asked for.
+// Thread safety: one thread at a time per Simulator (Scan() moves the people).
+#ifndef HYBRIDMAP_SIM_SIMULATION_H_
+#define HYBRIDMAP_SIM_SIMULATION_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/point_cloud.h"
+#include "core/pose.h"
+#include "sim/motion.h"
+#include "sim/raycaster.h"
+#include "sim/scene.h"
+#include "sim/sensors.h"
+
+namespace hybridmap::sim {
+
+enum class SensorType { kLms200, kSr4000 };
+enum class RunMode { kStopAndScan, kContinuous };
+
+absl::StatusOr<SensorType> ParseSensorType(const std::string& name);  // "lms200" | "sr4000"
+std::string SensorTypeName(SensorType type);
+
+struct SimulationOptions {
+  SensorType sensor = SensorType::kLms200;
+  RunMode mode = RunMode::kStopAndScan;
+  uint64_t seed = 1;
+  int robot = 0;             // 0: scene.robot.path; k > 0: scene.robot.extra_paths[(k-1) % n]
+  int stops = 10;            // stop-and-scan: scans evenly spaced along the route, ends included
+  int frames = 300;          // continuous: frames at rate_hz
+  double rate_hz = 10.0;     // continuous: 10..30 Hz
+  double speed_m_s = 0.0;    // continuous: 0 = cover the route in `frames` (at most kMaxSpeed)
+  double stop_speed_m_s = 0.5;   // stop-and-scan: driving speed between stops (time stamps)
+  double scan_duration_s = 10.0; // stop-and-scan: time standing at each stop
+  int64_t start_stamp_ns = 1'000'000'000;
+  bool people = false;       // move the scene's people
+  int num_threads = 0;       // ray casting threads (0: all cores)
+  OdometryOptions odometry;
+  Lms200Options lms200;
+  Sr4000Options sr4000;
+};
+
+inline constexpr double kMaxContinuousSpeedMS = 1.2;
+inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at this spacing
+
+struct SimulatedScan {
+  int index = 0;
+  int64_t stamp_ns = 0;
+  core::Pose odometry;  // map ← base from drifting odometry
+  core::Pose truth;     // map ← base, true
+  core::PointCloud cloud;  // sensor frame
+};
+
+class Simulator {
+ public:
+  static absl::StatusOr<std::unique_ptr<Simulator>> Create(const Scene& scene,
+                                                           const SimulationOptions& options);
+  int num_scans() const { return static_cast<int>(stamps_ns_.size()); }
+  const core::Pose& extrinsic() const { return extrinsic_; }  // base ← sensor
+  const std::vector<ObjectTruth>& objects() const { return geometry_.objects; }
+  const SensorModel& sensor() const { return *sensor_; }
+  int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
+  const core::Pose& truth(int i) const { return truth_[static_cast<size_t>(i)]; }
+  const core::Pose& odometry(int i) const { return odometry_[static_cast<size_t>(i)]; }
+
+  // Scan i (0 <= i < num_scans()).
+  absl::StatusOr<SimulatedScan> Scan(int i);
+  // The true ray hits of scan i (what Scan measures), for tests and benchmarks.
+  absl::Status CastScan(int i, std::vector<RayHit>* hits);
+
+ private:
+  Simulator() = default;
+  absl::Status PlanTrajectory(const Scene& scene);
+
+  SimulationOptions options_;
+  std::vector<Person> people_;
+  SceneGeometry geometry_;
+  std::vector<float> reflectivity_;  // per surface, people last
+  std::unique_ptr<Raycaster> raycaster_;
+  std::unique_ptr<SensorModel> sensor_;
+  core::Pose extrinsic_;
+  std::vector<int64_t> stamps_ns_;
+  std::vector<core::Pose> truth_;
+  std::vector<core::Pose> odometry_;
+};
+
+}  // namespace hybridmap::sim
+
+#endif  // HYBRIDMAP_SIM_SIMULATION_H_

@@ -1,0 +1,227 @@
+// Whole runs in the default lab scene and in small synthetic scenes.
+#include "sim/simulation.h"
+
+#include <cstring>
+#include <map>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "sim/motion.h"
+#include "sim/scene.h"
+
+namespace hybridmap::sim {
+namespace {
+
+const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
+
+std::string Bytes(const SimulatedScan& s) {
+  std::string out(reinterpret_cast<const char*>(&s.stamp_ns), sizeof(s.stamp_ns));
+  for (const Eigen::Vector3f& p : s.cloud.points) out.append(reinterpret_cast<const char*>(p.data()), 12);
+  out.append(reinterpret_cast<const char*>(s.cloud.intensity.data()), 4 * s.cloud.intensity.size());
+  const core::Pose* poses[] = {&s.odometry, &s.truth};
+  for (const core::Pose* p : poses) {
+    out.append(reinterpret_cast<const char*>(p->translation.data()), 24);
+    out.append(reinterpret_cast<const char*>(p->rotation.coeffs().data()), 32);
+  }
+  return out;
+}
+
+TEST(SceneTest, DefaultLabHasWhatTheIssueAsksFor) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok()) << scene.status();
+  EXPECT_NEAR(scene->floor_max.x() - scene->floor_min.x(), 30.0, 3.0);
+  EXPECT_NEAR(scene->floor_max.y() - scene->floor_min.y(), 15.0, 2.0);
+  ASSERT_EQ(scene->ceilings.size(), 3u);  // corridor, hall, room
+  for (const CeilingRegion& c : scene->ceilings) {
+    EXPECT_GE(c.height_m, 2.8);
+    EXPECT_LE(c.height_m, 3.5);
+  }
+  size_t doorways = 0;
+  for (const Wall& w : scene->walls) doorways += w.openings.size();
+  EXPECT_GE(doorways, 3u);
+  absl::StatusOr<SceneGeometry> geometry = BuildSceneGeometry(*scene);
+  ASSERT_TRUE(geometry.ok()) << geometry.status();
+  size_t furniture = 0, distractors = 0, pillars = 0;
+  for (const ObjectTruth& o : geometry->objects) {
+    if (o.class_name == "pillar") {
+      ++pillars;
+    } else {
+      ++furniture;
+      distractors += o.in_library ? 0 : 1;
+    }
+  }
+  EXPECT_GE(furniture, 30u);
+  EXPECT_GE(distractors, 5u);
+  EXPECT_GE(pillars, 2u);
+}
+
+TEST(SceneTest, BadScenesAreClearErrors) {
+  const char* kMinimal = R"({"format":"hybridmap.scene","version":1,"name":"t",
+    "floor":{"min":[0,0],"max":[5,5]},"ceilings":[],"walls":[],"objects":[],
+    "robot":{"path":[[1,1],[2,1]]}})";
+  EXPECT_TRUE(ParseScene(kMinimal, ".").ok());
+  struct Case {
+    std::string text;
+    std::string message;
+  };
+  std::string unknown = kMinimal;
+  unknown.replace(unknown.find("\"name\""), 6, "\"nmae\"");
+  std::string version = kMinimal;
+  version.replace(version.find("\"version\":1"), 11, "\"version\":2");
+  std::string wall = kMinimal;
+  wall.replace(wall.find("\"walls\":[]"), 10,
+               R"("walls":[{"from":[0,0],"to":[1,0],"height_m":3,"openings":[{"at_m":0.5,"width_m":1}]}])");
+  std::string object = kMinimal;
+  object.replace(object.find("\"objects\":[]"), 12, R"("objects":[{"id":"a","model":"desk","x":"1","y":2}])");
+  for (const Case& c : std::vector<Case>{{"{", "not valid JSON"},
+                                         {unknown, "unknown key 'nmae'"},
+                                         {version, "scene.version: must be 1"},
+                                         {wall, "scene.walls[0].openings[0]: must lie within the wall"},
+                                         {object, "scene.objects[0].x: must be a number"}}) {
+    absl::StatusOr<Scene> s = ParseScene(c.text, ".");
+    ASSERT_FALSE(s.ok()) << c.message;
+    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_NE(s.status().message().find(c.message), std::string::npos) << s.status().message();
+  }
+}
+
+TEST(SceneTest, DoorwaysAreOpenAndWallsClosed) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  const TriangleMesh structure = BuildStructureMesh(*scene);
+  auto raycaster = Raycaster::Create({&structure}, 0);
+  ASSERT_TRUE(raycaster.ok());
+  // From the corridor (8, 1.25, 1 m up) north through the 1.8 m doorway at x 7.1..8.9: the ray
+  // crosses the hall to its north wall (inner face y = 14.9); at x = 5 it stops at the corridor
+  // wall (face y = 2.4).
+  std::vector<RayHit> hits;
+  for (const double x : {8.0, 5.0}) {
+    Eigen::Isometry3f pose = Eigen::Isometry3f::Identity();
+    pose.translation() = Eigen::Vector3f(static_cast<float>(x), 1.25f, 1.0f);
+    (*raycaster)->Cast(pose, {Eigen::Vector3f::UnitY()}, 50.0f, &hits);
+    ASSERT_TRUE(hits[0].hit());
+    EXPECT_NEAR(hits[0].range_m, x == 8.0 ? 14.9 - 1.25 : 2.4 - 1.25, 1e-4) << x;
+  }
+  // Straight up in the corridor: the 2.8 m ceiling.
+  Eigen::Isometry3f pose = Eigen::Isometry3f::Identity();
+  pose.translation() = Eigen::Vector3f(3.0f, 1.25f, 0.9f);
+  (*raycaster)->Cast(pose, {Eigen::Vector3f::UnitZ()}, 50.0f, &hits);
+  EXPECT_NEAR(hits[0].range_m, 2.8 - 0.9, 1e-4);
+}
+
+SimulationOptions SmallRun(SensorType sensor, uint64_t seed) {
+  SimulationOptions o;
+  o.sensor = sensor;
+  o.seed = seed;
+  o.mode = sensor == SensorType::kLms200 ? RunMode::kStopAndScan : RunMode::kContinuous;
+  o.stops = 3;
+  o.frames = 4;
+  o.people = true;
+  return o;
+}
+
+TEST(SimulationTest, SameSeedGivesTheSameBytesWhateverTheThreads) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  for (const SensorType sensor : {SensorType::kLms200, SensorType::kSr4000}) {
+    SimulationOptions a = SmallRun(sensor, 42), b = a, c = a;
+    a.num_threads = 2;
+    b.num_threads = 1;
+    c.seed = 43;
+    auto sa = Simulator::Create(*scene, a), sb = Simulator::Create(*scene, b), sc = Simulator::Create(*scene, c);
+    ASSERT_TRUE(sa.ok() && sb.ok() && sc.ok());
+    // Scans asked for in different orders: the bytes must not depend on it.
+    std::map<int, std::string> bytes_a, bytes_b;
+    for (int i : {2, 0, 1}) {
+      auto scan = (*sa)->Scan(i);
+      ASSERT_TRUE(scan.ok());
+      bytes_a[i] = Bytes(*scan);
+    }
+    for (int i : {0, 1, 2}) {
+      auto scan = (*sb)->Scan(i);
+      ASSERT_TRUE(scan.ok());
+      bytes_b[i] = Bytes(*scan);
+      auto other = (*sc)->Scan(i);
+      ASSERT_TRUE(other.ok());
+      EXPECT_NE(Bytes(*other), bytes_b[i]) << "a different seed must change scan " << i;
+    }
+    EXPECT_TRUE(bytes_a == bytes_b) << SensorTypeName(sensor);
+    EXPECT_GT(bytes_a[1].size(), 100000u);
+  }
+}
+
+TEST(SimulationTest, Lms200StopAndScanCastsTheFullRotatingFan) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kLms200, 1);
+  o.stops = 10;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok()) << sim.status();
+  EXPECT_EQ((*sim)->num_scans(), 10);
+  EXPECT_EQ((*sim)->sensor().directions().size(), 361u * 360u);
+  // Odometry starts at the true pose; the stops run from the start to the end of the route.
+  EXPECT_EQ((*sim)->odometry(0).translation, (*sim)->truth(0).translation);
+  EXPECT_NEAR((*sim)->truth(0).translation.x(), scene->robot_path.front().x(), 1e-9);
+  EXPECT_NEAR((*sim)->truth(9).translation.y(), scene->robot_path.back().y(), 1e-9);
+  auto scan = (*sim)->Scan(0);
+  ASSERT_TRUE(scan.ok());
+  EXPECT_GT(scan->cloud.size(), 120000u);  // the lab is closed: nearly every ray returns
+  EXPECT_EQ(scan->cloud.intensity.size(), scan->cloud.size());
+}
+
+TEST(SimulationTest, Sr4000ContinuousRunStaysAtTheConfiguredRate) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kSr4000, 1);
+  o.frames = 30;
+  o.rate_hz = 20.0;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  ASSERT_EQ((*sim)->num_scans(), 30);
+  for (int i = 1; i < 30; ++i) EXPECT_EQ((*sim)->stamp_ns(i) - (*sim)->stamp_ns(i - 1), 50'000'000);
+  EXPECT_EQ((*sim)->extrinsic().translation, Eigen::Vector3d(-0.77, 0.0, 1.4));
+  o.rate_hz = 5.0;
+  EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
+  // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
+  OdometryOptions o;
+  o.trans_noise_m_per_sqrt_m = 0.0;
+  o.yaw_noise_rad_per_sqrt_m = 0.0;
+  o.yaw_drift_rad_per_m = 0.0;
+  OdometrySimulator odom(o, {0, 0, 0}, 1);
+  for (int i = 0; i < 200; ++i) odom.Step({i * 0.05, 0, 0}, {(i + 1) * 0.05, 0, 0});
+  EXPECT_NEAR(odom.pose().x, 10.0 + odom.scale_sign() * 0.2, 1e-9);  // 2 % of 10 m
+  EXPECT_NEAR(odom.pose().y, 0.0, 1e-12);
+  // Yaw drift 1°/m: 10° after 10 m, whatever the step size.
+  for (const double step : {0.05, 1.0}) {
+    OdometryOptions y = o;
+    y.yaw_drift_rad_per_m = M_PI / 180.0;
+    OdometrySimulator yaw(y, {0, 0, 0}, 1);
+    const int n = static_cast<int>(std::lround(10.0 / step));
+    for (int i = 0; i < n; ++i) yaw.Step({i * step, 0, 0}, {(i + 1) * step, 0, 0});
+    EXPECT_NEAR(yaw.pose().yaw_rad, yaw.yaw_sign() * 10.0 * M_PI / 180.0, 1e-9) << step;
+  }
+}
+
+TEST(OdometryTest, RandomWalkGrowsWithTheSquareRootOfDistance) {
+  OdometryOptions o;
+  o.scale_error = 0.0;
+  o.yaw_drift_rad_per_m = 0.0;
+  o.yaw_noise_rad_per_sqrt_m = 0.0;
+  o.trans_noise_m_per_sqrt_m = 0.01;
+  double sum_sq = 0.0;
+  const int runs = 400;
+  for (int r = 0; r < runs; ++r) {
+    OdometrySimulator odom(o, {0, 0, 0}, static_cast<uint64_t>(r));
+    for (int i = 0; i < 100; ++i) odom.Step({i * 0.04, 0, 0}, {(i + 1) * 0.04, 0, 0});
+    sum_sq += odom.pose().y * odom.pose().y;
+  }
+  // Lateral σ after 4 m: 0.01 · sqrt(4) = 2 cm (±10 % for 400 runs).
+  EXPECT_NEAR(std::sqrt(sum_sq / runs), 0.02, 0.002);
+}
+
+}  // namespace
+}  // namespace hybridmap::sim
