@@ -1,6 +1,7 @@
 #include "storage/map_store.h"
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <filesystem>
 #include <iterator>
@@ -13,17 +14,13 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/synchronization/mutex.h"
+#include "storage/map_store_impl.h"
 #include "storage/schema_migrations.h"
 #include "storage/sqlite.h"
 #include "storage/status_macros.h"
 
 namespace hybridmap::storage {
-namespace {
-
-using internal::kMigrations;
-
-static_assert(kMigrations[std::size(kMigrations) - 1].version == kSchemaVersion,
-              "the last migration in storage/schema/ must produce kSchemaVersion");
+namespace internal {
 
 int64_t NowNs() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(
@@ -34,6 +31,84 @@ int64_t NowNs() {
 bool IsFinite(const core::Pose& pose) {
   return pose.translation.allFinite() && pose.rotation.coeffs().allFinite();
 }
+
+absl::Status Annotate(const absl::Status& status, absl::string_view prefix) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(prefix, ": ", status.message()));
+}
+
+core::Pose PoseFromColumns(const Statement& row, int first) {
+  core::Pose pose;
+  pose.translation = Eigen::Vector3d(row.ColumnDouble(first), row.ColumnDouble(first + 1),
+                                     row.ColumnDouble(first + 2));
+  pose.rotation = Eigen::Quaterniond(row.ColumnDouble(first + 6), row.ColumnDouble(first + 3),
+                                     row.ColumnDouble(first + 4), row.ColumnDouble(first + 5));
+  return pose;
+}
+
+absl::Status BindPose(Statement* statement, int first, const core::Pose& pose) {
+  const double values[7] = {pose.translation.x(), pose.translation.y(), pose.translation.z(),
+                            pose.rotation.x(),    pose.rotation.y(),    pose.rotation.z(),
+                            pose.rotation.w()};
+  for (int i = 0; i < 7; ++i) STORAGE_RETURN_IF_ERROR(statement->Bind(first + i, values[i]));
+  return absl::OkStatus();
+}
+
+absl::Status ValidateMapSettings(const MapSettings& settings) {
+  if (!IsRegistrationMethod(settings.registration_method)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown registration method '", settings.registration_method,
+                     "' (known: ", absl::StrJoin(kRegistrationMethods, ", "), ")"));
+  }
+  if (!(settings.tile_edge_m > 0.0) || !std::isfinite(settings.tile_edge_m)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("tile_edge_m must be a positive length, got ", settings.tile_edge_m));
+  }
+  if (!(settings.voxel_leaf_m > 0.0) || !std::isfinite(settings.voxel_leaf_m)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("voxel_leaf_m must be a positive length, got ", settings.voxel_leaf_m));
+  }
+  if (settings.history_keep_versions < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "history_keep_versions must be >= 0 (0 keeps all), got ", settings.history_keep_versions));
+  }
+  return absl::OkStatus();
+}
+
+MapRecord MapFromRow(const Statement& row) {
+  MapRecord map;
+  map.id = row.ColumnInt64(0);
+  map.name = row.ColumnText(1);
+  map.description = row.ColumnText(2);
+  map.created_ns = row.ColumnInt64(3);
+  map.settings.registration_method = row.ColumnText(4);
+  map.settings.tile_edge_m = row.ColumnDouble(5);
+  map.settings.voxel_leaf_m = row.ColumnDouble(6);
+  map.settings.history_keep_versions = row.ColumnInt64(7);
+  return map;
+}
+
+}  // namespace internal
+
+bool IsRegistrationMethod(const std::string& method) {
+  return std::find(std::begin(kRegistrationMethods), std::end(kRegistrationMethods), method) !=
+         std::end(kRegistrationMethods);
+}
+
+namespace {
+
+using internal::Annotate;
+using internal::BindPose;
+using internal::IsFinite;
+using internal::kMapColumns;
+using internal::MapFromRow;
+using internal::NowNs;
+using internal::PoseFromColumns;
+
+using internal::kMigrations;
+
+static_assert(kMigrations[std::size(kMigrations) - 1].version == kSchemaVersion,
+              "the last migration in storage/schema/ must produce kSchemaVersion");
 
 // Reads meta.schema_version; 0 for an empty database (nothing applied yet).
 absl::StatusOr<int> ReadSchemaVersion(Database* db) {
@@ -125,12 +200,6 @@ absl::Status ConfigureWriter(Database* db, const MapStoreOptions& options) {
                                            : "PRAGMA synchronous = NORMAL");
 }
 
-// Prefixes a status message, keeping its code.
-absl::Status Annotate(const absl::Status& status, absl::string_view prefix) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(prefix, ": ", status.message()));
-}
-
 // Columns of a scan row, in ScanFromRow's order. `%PAYLOAD%` is replaced by the payload or X''.
 constexpr absl::string_view kScanColumns =
     "sc.id, m.name, r.name, s.name, sc.seq, sc.stamp_ns, sc.received_ns, sc.sensor_kind, "
@@ -138,15 +207,6 @@ constexpr absl::string_view kScanColumns =
     "sc.ext_tx, sc.ext_ty, sc.ext_tz, sc.ext_qx, sc.ext_qy, sc.ext_qz, sc.ext_qw, "
     "sc.codec, sc.codec_version, sc.point_count, sc.quantization_bits, sc.has_intensity, "
     "sc.payload_crc32, ";
-
-core::Pose PoseFromColumns(const Statement& row, int first) {
-  core::Pose pose;
-  pose.translation = Eigen::Vector3d(row.ColumnDouble(first), row.ColumnDouble(first + 1),
-                                     row.ColumnDouble(first + 2));
-  pose.rotation = Eigen::Quaterniond(row.ColumnDouble(first + 6), row.ColumnDouble(first + 3),
-                                     row.ColumnDouble(first + 4), row.ColumnDouble(first + 5));
-  return pose;
-}
 
 ScanRecord ScanFromRow(const Statement& row) {
   ScanRecord scan;
@@ -170,14 +230,6 @@ ScanRecord ScanFromRow(const Statement& row) {
   return scan;
 }
 
-absl::Status BindPose(Statement* statement, int first, const core::Pose& pose) {
-  const double values[7] = {pose.translation.x(), pose.translation.y(), pose.translation.z(),
-                            pose.rotation.x(),    pose.rotation.y(),    pose.rotation.z(),
-                            pose.rotation.w()};
-  for (int i = 0; i < 7; ++i) STORAGE_RETURN_IF_ERROR(statement->Bind(first + i, values[i]));
-  return absl::OkStatus();
-}
-
 // Per-session aggregates over the session's scans (served by the (session_id, seq) index).
 constexpr absl::string_view kSessionColumns =
     "s.name, r.name, "
@@ -198,61 +250,24 @@ SessionRecord SessionFromRow(const Statement& row) {
   return session;
 }
 
-MapRecord MapFromRow(const Statement& row) {
-  MapRecord map;
-  map.id = row.ColumnInt64(0);
-  map.name = row.ColumnText(1);
-  map.description = row.ColumnText(2);
-  map.created_ns = row.ColumnInt64(3);
-  return map;
-}
-
 }  // namespace
 
-class MapStore::Impl {
- public:
-  Impl(std::unique_ptr<Database> db, MapStoreOptions options)
-      : options_(std::move(options)), db_(std::move(db)) {}
-
-  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description);
-  absl::StatusOr<std::vector<MapRecord>> ListMaps();
-  absl::StatusOr<MapRecord> GetMap(const std::string& name);
-  absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan);
-  absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
-                                           const std::string& session_name);
-  absl::StatusOr<MapStats> GetMapStats(const std::string& map_name);
-  absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
-                                                    const std::string& session_name,
-                                                    bool with_payload);
-  absl::StatusOr<std::string> IntegrityCheck();
-  absl::StatusOr<int> SchemaVersion();
-
- private:
-  absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  // Session id of (map, session); NOT_FOUND when absent.
-  absl::StatusOr<int64_t> SessionIdLocked(const MapRecord& map, const std::string& session_name)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  absl::StatusOr<InsertResult> InsertScanLocked(const ScanRecord& scan)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  absl::StatusOr<int64_t> GetOrCreateRobotLocked(const std::string& name, int64_t now_ns)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-
-  const MapStoreOptions options_;
-  absl::Mutex mu_;
-  std::unique_ptr<Database> db_ ABSL_GUARDED_BY(mu_);
-};
 
 absl::StatusOr<MapRecord> MapStore::Impl::CreateMap(const std::string& name,
-                                                    const std::string& description) {
+                                                    const std::string& description,
+                                                    const MapSettings& settings) {
   if (name.empty()) return absl::InvalidArgumentError("map name is empty");
+  STORAGE_RETURN_IF_ERROR(internal::ValidateMapSettings(settings));
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(
       Statement * insert,
-      db_->Cached("INSERT INTO maps(name, description, created_ns) VALUES (?, ?, ?)"));
+      db_->Cached("INSERT INTO maps(name, description, created_ns, registration_method, "
+                  "tile_edge_m, voxel_leaf_m, history_keep_versions) VALUES (?,?,?,?,?,?,?)"));
   ScopedReset reset(insert);
-  MapRecord map{0, name, description, NowNs()};
-  STORAGE_RETURN_IF_ERROR(insert->BindAll(map.name, map.description, map.created_ns));
+  MapRecord map{0, name, description, NowNs(), settings};
+  STORAGE_RETURN_IF_ERROR(insert->BindAll(map.name, map.description, map.created_ns,
+                                          settings.registration_method, settings.tile_edge_m,
+                                          settings.voxel_leaf_m, settings.history_keep_versions));
   const absl::Status status = insert->Run();
   if (absl::IsAlreadyExists(status)) {
     return absl::AlreadyExistsError(absl::StrCat("map '", name, "' already exists"));
@@ -262,11 +277,38 @@ absl::StatusOr<MapRecord> MapStore::Impl::CreateMap(const std::string& name,
   return map;
 }
 
+absl::Status MapStore::Impl::SetMapSettings(const std::string& map_name,
+                                            const MapSettings& settings) {
+  STORAGE_RETURN_IF_ERROR(internal::ValidateMapSettings(settings));
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  const bool geometry_changes = settings.tile_edge_m != map.settings.tile_edge_m ||
+                                settings.voxel_leaf_m != map.settings.voxel_leaf_m;
+  if (geometry_changes && bounds.latest > 0) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "map '", map_name, "' has ", bounds.latest,
+        " version(s): its tile_edge_m and voxel_leaf_m can no longer change"));
+  }
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * update,
+      db_->Cached("UPDATE maps SET registration_method = ?, tile_edge_m = ?, voxel_leaf_m = ?, "
+                  "history_keep_versions = ? WHERE id = ?"));
+  ScopedReset reset(update);
+  STORAGE_RETURN_IF_ERROR(update->BindAll(settings.registration_method, settings.tile_edge_m,
+                                          settings.voxel_leaf_m, settings.history_keep_versions,
+                                          map.id));
+  STORAGE_RETURN_IF_ERROR(update->Run());
+  return txn.Commit();
+}
+
 absl::StatusOr<std::vector<MapRecord>> MapStore::Impl::ListMaps() {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(
       Statement * list,
-      db_->Cached("SELECT id, name, description, created_ns FROM maps ORDER BY name"));
+      db_->Cached(absl::StrCat("SELECT ", kMapColumns, " FROM maps ORDER BY name")));
   ScopedReset reset(list);
   std::vector<MapRecord> maps;
   while (true) {
@@ -285,7 +327,7 @@ absl::StatusOr<MapRecord> MapStore::Impl::GetMap(const std::string& name) {
 absl::StatusOr<MapRecord> MapStore::Impl::GetMapLocked(const std::string& name) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
-      db_->Cached("SELECT id, name, description, created_ns FROM maps WHERE name = ?"));
+      db_->Cached(absl::StrCat("SELECT ", kMapColumns, " FROM maps WHERE name = ?")));
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(name));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
@@ -482,6 +524,13 @@ absl::StatusOr<MapStats> MapStore::Impl::GetMapStats(const std::string& map_name
   }
   stats.robots = stats.robot_names.size();
   stats.sessions = stats.session_list.size();
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(stats.map.id));
+  stats.latest_version = bounds.latest;
+  stats.oldest_version = bounds.oldest;
+  STORAGE_ASSIGN_OR_RETURN(const RegistrationCounts counts, RegistrationCountsLocked(stats.map.id));
+  stats.registered = counts.registered;
+  stats.unregistered = counts.unregistered;
+  stats.pending = counts.pending;
   return stats;
 }
 
@@ -577,7 +626,15 @@ MapStore::~MapStore() = default;
 
 absl::StatusOr<MapRecord> MapStore::CreateMap(const std::string& name,
                                               const std::string& description) {
-  return impl_->CreateMap(name, description);
+  return impl_->CreateMap(name, description, MapSettings());
+}
+absl::StatusOr<MapRecord> MapStore::CreateMap(const std::string& name,
+                                              const std::string& description,
+                                              const MapSettings& settings) {
+  return impl_->CreateMap(name, description, settings);
+}
+absl::Status MapStore::SetMapSettings(const std::string& map_name, const MapSettings& settings) {
+  return impl_->SetMapSettings(map_name, settings);
 }
 absl::StatusOr<std::vector<MapRecord>> MapStore::ListMaps() { return impl_->ListMaps(); }
 absl::StatusOr<MapRecord> MapStore::GetMap(const std::string& name) { return impl_->GetMap(name); }

@@ -1,4 +1,5 @@
-// The SQLite map store: maps, robots, sessions and the raw scans robots uploaded.
+// The SQLite map store: maps, robots, sessions and the raw scans robots uploaded; map versions,
+// copy-on-write tiles and the registration result of every scan (schema v2, docs/storage.md).
 //
 // One file per deployment, WAL mode. A MapStore owns exactly one connection and serialises the
 // calls made on it with an internal mutex, so it is safe to share, but writers and readers that
@@ -7,24 +8,45 @@
 #ifndef HYBRIDMAP_STORAGE_MAP_STORE_H_
 #define HYBRIDMAP_STORAGE_MAP_STORE_H_
 
+#include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/pose.h"
+#include "core/tile_key.h"
 
 namespace hybridmap::storage {
 
 // The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 1;
+inline constexpr int kSchemaVersion = 2;
+
+// Registration methods a map may use (MapSettings::registration_method).
+inline constexpr const char* kRegistrationMethods[] = {"ndt", "icp", "gicp"};
+bool IsRegistrationMethod(const std::string& method);
+
+// Per-map options, stored with the map. tile_edge_m and voxel_leaf_m are fixed once the map has a
+// version (its tiles depend on them); the others may change at any time.
+struct MapSettings {
+  std::string registration_method = "ndt";  // one of kRegistrationMethods
+  double tile_edge_m = 8.0;                 // edge of a tile cube, metres (> 0)
+  double voxel_leaf_m = 0.02;               // LOD 0 voxel leaf, metres (> 0)
+  // History retention: 0 keeps every version; N > 0 keeps the last N versions (each commit folds
+  // older ones as CompactHistory does).
+  int64_t history_keep_versions = 0;
+};
 
 struct MapRecord {
   int64_t id = 0;
   std::string name;
   std::string description;
   int64_t created_ns = 0;
+  MapSettings settings;
 };
 
 // One stored scan, as uploaded: the compressed payload is kept byte for byte.
@@ -71,6 +93,131 @@ struct MapStats {
   uint64_t points = 0;
   std::vector<std::string> robot_names;     // sorted
   std::vector<SessionRecord> session_list;  // sorted by name
+  // Versions and registration results (same snapshot as the figures above).
+  core::Version latest_version = 0;  // 0 = nothing committed yet
+  core::Version oldest_version = 0;  // oldest version still readable
+  uint64_t registered = 0;
+  uint64_t unregistered = 0;
+  uint64_t pending = 0;  // scans with no result yet (no row, or status pending)
+};
+
+// ---------------------------------------------------------------------------------------------
+// Versions and tiles
+
+// Reads at this "version" read the latest committed one.
+inline constexpr core::Version kLatestVersion = -1;
+// Tile payloads are meant to stay under kTargetTilePartBytes (the caller splits denser tiles into
+// parts); a part above kMaxTilePartBytes or a tile of more than kMaxTileParts is refused.
+inline constexpr size_t kTargetTilePartBytes = 256 * 1024;
+inline constexpr size_t kMaxTilePartBytes = 1024 * 1024;
+inline constexpr size_t kMaxTileParts = 4096;
+
+// One stored blob of a tile; every blob carries its codec and codec version.
+struct TilePart {
+  std::string codec;          // e.g. "draco"
+  std::string codec_version;  // e.g. "1.5.5"
+  uint32_t point_count = 0;
+  std::string payload;
+};
+
+// A tile as written by a commit: all its parts, in order (at least one).
+struct TileWrite {
+  core::TileKey key;
+  std::vector<TilePart> parts;
+};
+
+enum class RegistrationStatus : uint8_t { kPending = 0, kRegistered = 1, kUnregistered = 2 };
+const char* RegistrationStatusName(RegistrationStatus status);  // "registered", ...
+
+// The result of registering one scan, as written by CommitVersion.
+struct ScanRegistration {
+  int64_t scan_id = 0;  // ScanRecord::id; must belong to the commit's map
+  RegistrationStatus status = RegistrationStatus::kRegistered;
+  std::string reason;       // why unregistered (empty when registered)
+  core::Pose guess;         // initial guess map ← base
+  core::Pose corrected;     // result map ← base (the guess when unregistered)
+  double fitness = 0.0;     // the registration's own figure (finite)
+  int iterations = 0;
+  int64_t registered_ns = 0;  // server clock; now when 0
+};
+
+// Everything one commit changes; CommitVersion applies it in one transaction.
+struct VersionCommit {
+  std::string map_name;
+  std::string cause;     // e.g. "scan 17 registered"
+  int64_t scan_id = 0;   // the scan that caused the commit; 0 = none
+  int64_t created_ns = 0;  // now when 0
+  // When not kLatestVersion, the commit is refused (ABORTED, nothing written) unless the map's
+  // latest version is this one: guards against a second writer.
+  core::Version expected_latest = kLatestVersion;
+  std::vector<TileWrite> put_tiles;         // new or replaced tiles (each key at most once)
+  std::vector<core::TileKey> remove_tiles;  // tiles that must exist and are removed
+  std::vector<ScanRegistration> registrations;  // upserted; version = the new version
+};
+
+struct VersionRecord {
+  core::Version version = 0;
+  std::string cause;
+  int64_t created_ns = 0;
+  int64_t scan_id = 0;  // 0 = none
+  uint64_t tiles_put = 0;
+  uint64_t tiles_removed = 0;
+};
+
+// Inclusive ranges of tile indices.
+struct TileBox {
+  int32_t min_ix = INT32_MIN, min_iy = INT32_MIN, min_iz = INT32_MIN;
+  int32_t max_ix = INT32_MAX, max_iy = INT32_MAX, max_iz = INT32_MAX;
+};
+
+// A tile at a version, without payloads.
+struct TileInfo {
+  core::TileKey key;
+  core::Version written_in = 0;  // the version that wrote this content
+  uint32_t part_count = 0;
+  uint64_t payload_bytes = 0;  // all parts
+  uint64_t point_count = 0;    // all parts
+  uint64_t content_hash = 0;   // TileContentHash of the parts
+};
+
+// A tile at a version, with its parts in order.
+struct TileData {
+  core::TileKey key;
+  core::Version written_in = 0;
+  uint64_t content_hash = 0;
+  std::vector<TilePart> parts;
+};
+
+// FNV-1a 64 over the parts' payloads concatenated in part order (storage/content_hash.h).
+uint64_t TileContentHash(const std::vector<TilePart>& parts);
+
+// A scan's registration result with the scan's identity, for trajectories.
+struct RegistrationRecord {
+  int64_t scan_id = 0;
+  std::string session_name;
+  std::string robot_name;
+  uint64_t seq = 0;
+  int64_t stamp_ns = 0;  // the upload's time stamp
+  RegistrationStatus status = RegistrationStatus::kPending;
+  std::string reason;
+  core::Pose guess;
+  core::Pose corrected;
+  double fitness = 0.0;
+  int iterations = 0;
+  core::Version version = 0;  // the version that contains the scan
+  int64_t registered_ns = 0;
+};
+
+struct RegistrationCounts {
+  uint64_t registered = 0;
+  uint64_t unregistered = 0;
+  uint64_t pending = 0;
+};
+
+struct CompactionResult {
+  core::Version oldest_version = 0;  // oldest readable version afterwards
+  uint64_t tile_rows_deleted = 0;
+  uint64_t versions_deleted = 0;
 };
 
 struct MapStoreOptions {
@@ -90,8 +237,14 @@ class MapStore {
   MapStore(const MapStore&) = delete;
   MapStore& operator=(const MapStore&) = delete;
 
-  // ALREADY_EXISTS when taken.
+  // ALREADY_EXISTS when taken. The first form uses the default MapSettings.
   absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description);
+  // INVALID_ARGUMENT for an unknown method, a non-positive size or a negative retention.
+  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description,
+                                      const MapSettings& settings);
+  // Replaces the settings. FAILED_PRECONDITION when tile_edge_m or voxel_leaf_m would change on
+  // a map that has a version. Lowering history_keep_versions folds history at the next commit.
+  absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings);
   absl::StatusOr<std::vector<MapRecord>> ListMaps();
   // NOT_FOUND for an unknown map.
   absl::StatusOr<MapRecord> GetMap(const std::string& name);
@@ -115,6 +268,67 @@ class MapStore {
   absl::StatusOr<std::string> IntegrityCheck();
   // Schema version stored in the file.
   absl::StatusOr<int> SchemaVersion();
+
+  // --- Versions, tiles, registrations (schema v2) ---------------------------------------------
+  // Reads at a version take `version` = kLatestVersion for the latest one and run in one read
+  // snapshot. OUT_OF_RANGE when version > latest or version < the oldest kept version (after
+  // compaction); version 0 (the empty map) is readable until compaction folds it.
+
+  // Commits version v = latest + 1 in one IMMEDIATE transaction: the version row; every current
+  // row of each key in put_tiles and remove_tiles gets valid_to = v; put_tiles' parts are inserted
+  // valid from v; registrations are upserted with version v; history beyond the map's retention
+  // is folded. Returns v once committed; on any error nothing is written. NOT_FOUND: unknown map.
+  // INVALID_ARGUMENT: empty cause, bad key (layer, lod), a tile with no parts / too many / a part
+  // above kMaxTilePartBytes / empty codec, a key twice, non-finite pose or fitness.
+  // FAILED_PRECONDITION: a removed tile that is not current, a registration of a scan of another
+  // map or of no scan. ABORTED: expected_latest does not match. Cost: O(tiles + registrations)
+  // indexed statements, prepared once.
+  absl::StatusOr<core::Version> CommitVersion(const VersionCommit& commit);
+  // 0 when nothing was committed. NOT_FOUND: unknown map.
+  absl::StatusOr<core::Version> LatestVersion(const std::string& map_name);
+  // Oldest readable version (0 until compaction).
+  absl::StatusOr<core::Version> OldestVersion(const std::string& map_name);
+  // Kept versions, ascending.
+  absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name);
+  // Tiles of (layer, lod) visible at `version`, optionally within `box`, ordered by (ix, iy, iz).
+  // INVALID_ARGUMENT: bad layer or lod.
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(const std::string& map_name, core::Layer layer,
+                                                  int lod, core::Version version,
+                                                  const std::optional<TileBox>& box = {});
+  // NOT_FOUND when the tile does not exist at `version`; DATA_LOSS when its parts are not
+  // contiguous or do not match the stored hash.
+  absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
+                                   core::Version version);
+  // Keys whose content changed in `version` (put or removed), sorted. For watchers.
+  absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
+                                                              core::Version version);
+  // Registration results of the scans contained at `version` (result version <= version), all
+  // sessions when session_name is empty, ordered by session name then seq. A scan's latest
+  // result is the one returned. NOT_FOUND: unknown map or session.
+  absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,
+                                                                   const std::string& session_name,
+                                                                   core::Version version);
+  absl::StatusOr<RegistrationCounts> GetRegistrationCounts(const std::string& map_name);
+  // Folds every version below keep_from_version into it: deletes the tile rows no read at or
+  // after it can see (valid_to <= keep_from) and the version rows below it, and records it as the
+  // oldest kept version. Reads at/after it are unchanged. A keep_from at or below the oldest kept
+  // version is a no-op. OUT_OF_RANGE: keep_from > latest. The file does not shrink (freed pages
+  // are reused; VACUUM to shrink).
+  absl::StatusOr<CompactionResult> CompactHistory(const std::string& map_name,
+                                                  core::Version keep_from_version);
+
+  // Start-up of the mapping worker. Calls `visit` for every current tile of (layer, lod), with
+  // payloads, in (ix, iy, iz) order, inside one read snapshot; returns the version read. The
+  // callback must not call this MapStore (its lock is held); a non-OK status from it stops the
+  // walk and is returned.
+  absl::StatusOr<core::Version> ForEachCurrentTile(
+      const std::string& map_name, core::Layer layer, int lod,
+      const std::function<absl::Status(const TileData&)>& visit);
+  // The same, collected (the whole layer in memory).
+  absl::StatusOr<std::vector<TileData>> ListCurrentTiles(const std::string& map_name,
+                                                         core::Layer layer, int lod);
+  // Ids of the map's scans with no result yet (no row or status pending), ascending.
+  absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(const std::string& map_name);
 
  private:
   class Impl;

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite.h"
@@ -317,8 +318,9 @@ TEST_F(MapStoreTest, NewerSchemaIsRefusedAndFileLeftUnchanged) {
     ASSERT_FALSE(store.ok());
     EXPECT_EQ(store.status().code(), absl::StatusCode::kFailedPrecondition);
     EXPECT_THAT(std::string(store.status().message()),
-                HasSubstr("database schema version 99 is newer than this hybridmapd supports "
-                          "(1); upgrade hybridmapd"));
+                HasSubstr(absl::StrCat("database schema version 99 is newer than this "
+                                       "hybridmapd supports (",
+                                       kSchemaVersion, "); upgrade hybridmapd")));
   }
   EXPECT_TRUE(ReadFileBytes(path_) == before) << "the refused database was modified";
   auto raw = Database::Open(path_, {});

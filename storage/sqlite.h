@@ -140,6 +140,8 @@ class Database {
 
   bool InTransaction() const;
   int64_t LastInsertRowId() const;
+  // Rows changed by the last INSERT, UPDATE or DELETE on this connection (sqlite3_changes64).
+  int64_t Changes() const;
   const std::string& path() const { return path_; }
   sqlite3* handle() const { return db_; }
 

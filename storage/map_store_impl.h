@@ -1,0 +1,134 @@
+// Private to the storage library: MapStore::Impl and the helpers its .cc files share.
+// map_store.cc holds maps, sessions and scans; versioned_tiles.cc holds versions, tiles and
+// registration results.
+#ifndef HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_
+#define HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "absl/synchronization/mutex.h"
+#include "storage/map_store.h"
+#include "storage/sqlite.h"
+
+namespace hybridmap::storage::internal {
+
+int64_t NowNs();
+bool IsFinite(const core::Pose& pose);
+// Prefixes a status message, keeping its code.
+absl::Status Annotate(const absl::Status& status, absl::string_view prefix);
+// Reads 7 columns tx ty tz qx qy qz qw starting at `first`.
+core::Pose PoseFromColumns(const Statement& row, int first);
+// Binds tx ty tz qx qy qz qw to parameters first .. first + 6.
+absl::Status BindPose(Statement* statement, int first, const core::Pose& pose);
+absl::Status ValidateMapSettings(const MapSettings& settings);
+
+// Columns of a maps row, in MapFromRow's order.
+inline constexpr absl::string_view kMapColumns =
+    "id, name, description, created_ns, registration_method, tile_edge_m, voxel_leaf_m, "
+    "history_keep_versions";
+MapRecord MapFromRow(const Statement& row);
+
+// The versions of a map that reads may use: oldest .. latest.
+struct VersionBounds {
+  core::Version oldest = 0;
+  core::Version latest = 0;
+};
+
+}  // namespace hybridmap::storage::internal
+
+namespace hybridmap::storage {
+
+class MapStore::Impl {
+ public:
+  Impl(std::unique_ptr<Database> db, MapStoreOptions options)
+      : options_(std::move(options)), db_(std::move(db)) {}
+
+  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description,
+                                      const MapSettings& settings);
+  absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings);
+  absl::StatusOr<std::vector<MapRecord>> ListMaps();
+  absl::StatusOr<MapRecord> GetMap(const std::string& name);
+  absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan);
+  absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
+                                           const std::string& session_name);
+  absl::StatusOr<MapStats> GetMapStats(const std::string& map_name);
+  absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
+                                                    const std::string& session_name,
+                                                    bool with_payload);
+  absl::StatusOr<std::string> IntegrityCheck();
+  absl::StatusOr<int> SchemaVersion();
+
+  // versioned_tiles.cc
+  absl::StatusOr<core::Version> CommitVersion(const VersionCommit& commit);
+  absl::StatusOr<core::Version> LatestVersion(const std::string& map_name);
+  absl::StatusOr<core::Version> OldestVersion(const std::string& map_name);
+  absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name);
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(const std::string& map_name, core::Layer layer,
+                                                  int lod, core::Version version,
+                                                  const std::optional<TileBox>& box);
+  absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
+                                   core::Version version);
+  absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
+                                                              core::Version version);
+  absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,
+                                                                   const std::string& session_name,
+                                                                   core::Version version);
+  absl::StatusOr<RegistrationCounts> GetRegistrationCounts(const std::string& map_name);
+  absl::StatusOr<CompactionResult> CompactHistory(const std::string& map_name,
+                                                  core::Version keep_from_version);
+  absl::StatusOr<core::Version> ForEachCurrentTile(
+      const std::string& map_name, core::Layer layer, int lod,
+      const std::function<absl::Status(const TileData&)>& visit);
+  absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(const std::string& map_name);
+
+ private:
+  using VersionBounds = internal::VersionBounds;
+
+  absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Session id of (map, session); NOT_FOUND when absent.
+  absl::StatusOr<int64_t> SessionIdLocked(const MapRecord& map, const std::string& session_name)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<InsertResult> InsertScanLocked(const ScanRecord& scan)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<int64_t> GetOrCreateRobotLocked(const std::string& name, int64_t now_ns)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  // versioned_tiles.cc
+  absl::StatusOr<VersionBounds> VersionBoundsLocked(int64_t map_id)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<RegistrationCounts> RegistrationCountsLocked(int64_t map_id)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<CompactionResult> CompactLocked(const MapRecord& map, core::Version keep_from,
+                                                 const VersionBounds& bounds)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<core::Version> CommitLocked(const VersionCommit& commit)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Sets valid_to = version on the current rows of `key`; returns how many rows it closed.
+  absl::StatusOr<int64_t> CloseTileLocked(int64_t map_id, const core::TileKey& key,
+                                          core::Version version)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status InsertTileLocked(int64_t map_id, const TileWrite& tile, core::Version version)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status UpsertRegistrationLocked(int64_t map_id, const ScanRegistration& registration,
+                                        core::Version version, int64_t now_ns)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  const MapStoreOptions options_;
+  absl::Mutex mu_;
+  std::unique_ptr<Database> db_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace hybridmap::storage
+
+#endif  // HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_

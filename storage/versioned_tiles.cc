@@ -1,0 +1,787 @@
+// MapStore: map versions, copy-on-write tiles and registration results (schema v2).
+#include <cmath>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "storage/content_hash.h"
+#include "storage/map_store.h"
+#include "storage/map_store_impl.h"
+#include "storage/sqlite.h"
+#include "storage/status_macros.h"
+
+namespace hybridmap::storage {
+namespace {
+
+using internal::Annotate;
+using internal::BindPose;
+using internal::IsFinite;
+using internal::NowNs;
+using internal::PoseFromColumns;
+using internal::VersionBounds;
+
+// content_hash is a uint64 stored in SQLite's signed INTEGER (two's complement).
+int64_t HashToSql(uint64_t hash) { return static_cast<int64_t>(hash); }
+uint64_t HashFromSql(int64_t value) { return static_cast<uint64_t>(value); }
+
+bool ParseStatus(const std::string& name, RegistrationStatus* status) {
+  for (const auto s : {RegistrationStatus::kPending, RegistrationStatus::kRegistered,
+                       RegistrationStatus::kUnregistered}) {
+    if (name == RegistrationStatusName(s)) {
+      *status = s;
+      return true;
+    }
+  }
+  return false;
+}
+
+absl::Status ValidateKey(const core::TileKey& key) {
+  if (static_cast<int>(key.layer) >= core::kLayerCount) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown tile layer ", static_cast<int>(key.layer)));
+  }
+  if (key.lod < 0 || key.lod >= core::kLodCount) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("tile lod ", key.lod, " is outside 0..", core::kLodCount - 1));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ValidateTile(const TileWrite& tile) {
+  STORAGE_RETURN_IF_ERROR(ValidateKey(tile.key));
+  const std::string name = tile.key.ToString();
+  if (tile.parts.empty() || tile.parts.size() > kMaxTileParts) {
+    return absl::InvalidArgumentError(absl::StrCat("tile ", name, " has ", tile.parts.size(),
+                                                   " parts; 1..", kMaxTileParts, " allowed"));
+  }
+  for (size_t i = 0; i < tile.parts.size(); ++i) {
+    const TilePart& part = tile.parts[i];
+    if (part.payload.size() > kMaxTilePartBytes) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("part ", i, " of tile ", name, " is ", part.payload.size(),
+                       " bytes, above the limit of ", kMaxTilePartBytes, "; split the tile"));
+    }
+    if (part.codec.empty() || part.codec_version.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("part ", i, " of tile ", name, " has no codec or codec version"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ValidateRegistration(const ScanRegistration& registration) {
+  const std::string scan = absl::StrCat("registration of scan ", registration.scan_id);
+  if (registration.scan_id <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(scan, ": scan id must be positive"));
+  }
+  if (!IsFinite(registration.guess) || !IsFinite(registration.corrected)) {
+    return absl::InvalidArgumentError(absl::StrCat(scan, ": pose has a non-finite component"));
+  }
+  if (!std::isfinite(registration.fitness)) {
+    return absl::InvalidArgumentError(absl::StrCat(scan, ": fitness is not finite"));
+  }
+  if (registration.iterations < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(scan, ": negative iteration count"));
+  }
+  if (static_cast<int>(registration.status) > static_cast<int>(RegistrationStatus::kUnregistered)) {
+    return absl::InvalidArgumentError(absl::StrCat(scan, ": unknown status"));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ValidateCommit(const VersionCommit& commit) {
+  if (commit.map_name.empty()) return absl::InvalidArgumentError("commit names no map");
+  if (commit.cause.empty()) return absl::InvalidArgumentError("commit has no cause");
+  if (commit.scan_id < 0) return absl::InvalidArgumentError("commit scan id is negative");
+  std::set<core::TileKey> keys;
+  for (const TileWrite& tile : commit.put_tiles) {
+    STORAGE_RETURN_IF_ERROR(ValidateTile(tile));
+    if (!keys.insert(tile.key).second) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("tile ", tile.key.ToString(), " appears twice in one commit"));
+    }
+  }
+  for (const core::TileKey& key : commit.remove_tiles) {
+    STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+    if (!keys.insert(key).second) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("tile ", key.ToString(), " appears twice in one commit"));
+    }
+  }
+  std::set<int64_t> scans;
+  for (const ScanRegistration& registration : commit.registrations) {
+    STORAGE_RETURN_IF_ERROR(ValidateRegistration(registration));
+    if (!scans.insert(registration.scan_id).second) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("scan ", registration.scan_id, " is registered twice in one commit"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+// Resolves kLatestVersion and checks `version` against the readable range.
+absl::StatusOr<core::Version> ResolveVersion(const std::string& map_name, core::Version version,
+                                             const VersionBounds& bounds) {
+  if (version == kLatestVersion) return bounds.latest;
+  if (version < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("version ", version, " is negative"));
+  }
+  if (version > bounds.latest) {
+    return absl::OutOfRangeError(absl::StrCat("version ", version, " of map '", map_name,
+                                              "' does not exist (latest is ", bounds.latest, ")"));
+  }
+  if (version < bounds.oldest) {
+    return absl::OutOfRangeError(absl::StrCat(
+        "version ", version, " of map '", map_name,
+        "' was folded by history compaction (oldest kept version is ", bounds.oldest, ")"));
+  }
+  return version;
+}
+
+absl::Status BindKey(Statement* statement, int first, int64_t map_id, const core::TileKey& key) {
+  STORAGE_RETURN_IF_ERROR(statement->Bind(first, map_id));
+  STORAGE_RETURN_IF_ERROR(statement->Bind(first + 1, static_cast<int64_t>(key.layer)));
+  STORAGE_RETURN_IF_ERROR(statement->Bind(first + 2, key.lod));
+  STORAGE_RETURN_IF_ERROR(statement->Bind(first + 3, key.ix));
+  STORAGE_RETURN_IF_ERROR(statement->Bind(first + 4, key.iy));
+  return statement->Bind(first + 5, key.iz);
+}
+
+// Collects the part rows of one tile (columns: part, valid_from, codec, codec_version,
+// point_count, content_hash, payload, starting at `first`) and checks them when complete.
+class TileAssembler {
+ public:
+  explicit TileAssembler(const core::TileKey& key) { tile_.key = key; }
+  void Add(const Statement& row, int first) {
+    if (tile_.parts.empty()) {
+      tile_.written_in = row.ColumnInt64(first + 1);
+      tile_.content_hash = HashFromSql(row.ColumnInt64(first + 5));
+    }
+    contiguous_ = contiguous_ && row.ColumnInt64(first) == static_cast<int64_t>(tile_.parts.size());
+    TilePart part;
+    part.codec = row.ColumnText(first + 2);
+    part.codec_version = row.ColumnText(first + 3);
+    part.point_count = static_cast<uint32_t>(row.ColumnInt64(first + 4));
+    part.payload = row.ColumnBlob(first + 6);
+    tile_.parts.push_back(std::move(part));
+  }
+  bool empty() const { return tile_.parts.empty(); }
+  const core::TileKey& key() const { return tile_.key; }
+  // DATA_LOSS when parts are missing or the payloads do not match the stored hash.
+  absl::StatusOr<TileData> Finish() && {
+    if (!contiguous_) {
+      return absl::DataLossError(
+          absl::StrCat("tile ", tile_.key.ToString(), " has missing or duplicate parts"));
+    }
+    if (TileContentHash(tile_.parts) != tile_.content_hash) {
+      return absl::DataLossError(absl::StrCat("tile ", tile_.key.ToString(), " (version ",
+                                              tile_.written_in,
+                                              ") does not match its stored content hash"));
+    }
+    return std::move(tile_);
+  }
+
+ private:
+  TileData tile_;
+  bool contiguous_ = true;
+};
+
+constexpr absl::string_view kPartColumns =
+    "part, valid_from, codec, codec_version, point_count, content_hash, payload";
+
+}  // namespace
+
+const char* RegistrationStatusName(RegistrationStatus status) {
+  switch (status) {
+    case RegistrationStatus::kPending: return "pending";
+    case RegistrationStatus::kRegistered: return "registered";
+    case RegistrationStatus::kUnregistered: return "unregistered";
+  }
+  return "unknown";
+}
+
+uint64_t TileContentHash(const std::vector<TilePart>& parts) {
+  uint64_t hash = kFnv1a64Offset;
+  for (const TilePart& part : parts) hash = Fnv1a64(part.payload, hash);
+  return hash;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Versions
+
+absl::StatusOr<VersionBounds> MapStore::Impl::VersionBoundsLocked(int64_t map_id) {
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * get,
+      db_->Cached("SELECT m.oldest_version, COALESCE((SELECT version FROM map_versions "
+                  "WHERE map_id = m.id ORDER BY version DESC LIMIT 1), m.oldest_version) "
+                  "FROM maps m WHERE m.id = ?"));
+  ScopedReset reset(get);
+  STORAGE_RETURN_IF_ERROR(get->BindAll(map_id));
+  STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
+  if (!row) return absl::NotFoundError(absl::StrCat("map id ", map_id, " does not exist"));
+  return VersionBounds{get->ColumnInt64(0), get->ColumnInt64(1)};
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::CommitVersion(const VersionCommit& commit) {
+  STORAGE_RETURN_IF_ERROR(ValidateCommit(commit));
+  absl::MutexLock lock(&mu_);
+  return CommitLocked(commit);
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::CommitLocked(const VersionCommit& commit) {
+  const int64_t now_ns = NowNs();
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(commit.map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  if (commit.expected_latest != kLatestVersion && commit.expected_latest != bounds.latest) {
+    return absl::AbortedError(absl::StrCat("map '", map.name, "' is at version ", bounds.latest,
+                                           ", the commit expected ", commit.expected_latest,
+                                           "; another writer committed"));
+  }
+  const core::Version version = bounds.latest + 1;
+  {
+    STORAGE_ASSIGN_OR_RETURN(
+        Statement * insert,
+        db_->Cached("INSERT INTO map_versions(map_id, version, cause, created_ns, scan_id, "
+                    "tiles_put, tiles_removed) VALUES (?,?,?,?,?,?,?)"));
+    ScopedReset reset(insert);
+    STORAGE_RETURN_IF_ERROR(
+        insert->BindAll(map.id, version, commit.cause,
+                        commit.created_ns != 0 ? commit.created_ns : now_ns));
+    STORAGE_RETURN_IF_ERROR(commit.scan_id != 0 ? insert->Bind(5, commit.scan_id)
+                                                : insert->BindNull(5));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(6, commit.put_tiles.size()));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(7, commit.remove_tiles.size()));
+    // A foreign key failure here: commit.scan_id is no scan of this map.
+    STORAGE_RETURN_IF_ERROR(
+        Annotate(insert->Run(), absl::StrCat("recording version ", version, " of map '", map.name,
+                                             "' caused by scan ", commit.scan_id)));
+  }
+  for (const core::TileKey& key : commit.remove_tiles) {
+    STORAGE_ASSIGN_OR_RETURN(const int64_t closed, CloseTileLocked(map.id, key, version));
+    if (closed == 0) {
+      return absl::FailedPreconditionError(absl::StrCat("cannot remove tile ", key.ToString(),
+                                                        ": it is not in map '", map.name,
+                                                        "' at version ", bounds.latest));
+    }
+  }
+  for (const TileWrite& tile : commit.put_tiles) {
+    STORAGE_RETURN_IF_ERROR(CloseTileLocked(map.id, tile.key, version).status());
+    STORAGE_RETURN_IF_ERROR(InsertTileLocked(map.id, tile, version));
+  }
+  for (const ScanRegistration& registration : commit.registrations) {
+    STORAGE_RETURN_IF_ERROR(UpsertRegistrationLocked(map.id, registration, version, now_ns));
+  }
+  const int64_t keep = map.settings.history_keep_versions;
+  if (keep > 0 && version - keep + 1 > bounds.oldest) {
+    STORAGE_RETURN_IF_ERROR(
+        CompactLocked(map, version - keep + 1, VersionBounds{bounds.oldest, version}).status());
+  }
+  STORAGE_RETURN_IF_ERROR(txn.Commit());
+  return version;
+}
+
+absl::StatusOr<int64_t> MapStore::Impl::CloseTileLocked(int64_t map_id, const core::TileKey& key,
+                                                        core::Version version) {
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * close,
+      db_->Cached("UPDATE tiles SET valid_to = ?1 WHERE map_id = ?2 AND layer = ?3 AND lod = ?4 "
+                  "AND ix = ?5 AND iy = ?6 AND iz = ?7 AND valid_to IS NULL"));
+  ScopedReset reset(close);
+  STORAGE_RETURN_IF_ERROR(close->Bind(1, version));
+  STORAGE_RETURN_IF_ERROR(BindKey(close, 2, map_id, key));
+  STORAGE_RETURN_IF_ERROR(close->Run());
+  return db_->Changes();
+}
+
+absl::Status MapStore::Impl::InsertTileLocked(int64_t map_id, const TileWrite& tile,
+                                              core::Version version) {
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * insert,
+      db_->Cached("INSERT INTO tiles(map_id, layer, lod, ix, iy, iz, part, valid_from, codec, "
+                  "codec_version, point_count, content_hash, payload_bytes, payload) "
+                  "VALUES (?,?,?,?,?,?, ?,?,?,?,?,?,?,?)"));
+  const int64_t hash = HashToSql(TileContentHash(tile.parts));
+  for (size_t i = 0; i < tile.parts.size(); ++i) {
+    const TilePart& part = tile.parts[i];
+    ScopedReset reset(insert);
+    STORAGE_RETURN_IF_ERROR(BindKey(insert, 1, map_id, tile.key));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(7, i));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(8, version));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(9, part.codec));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(10, part.codec_version));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(11, part.point_count));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(12, hash));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(13, part.payload.size()));
+    STORAGE_RETURN_IF_ERROR(insert->Bind(14, Blob{part.payload}));
+    STORAGE_RETURN_IF_ERROR(Annotate(
+        insert->Run(), absl::StrCat("writing part ", i, " of tile ", tile.key.ToString())));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status MapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
+                                                      const ScanRegistration& registration,
+                                                      core::Version version, int64_t now_ns) {
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * upsert,
+      db_->Cached(
+          "INSERT INTO scan_registrations(scan_id, map_id, status, reason, "
+          "guess_tx, guess_ty, guess_tz, guess_qx, guess_qy, guess_qz, guess_qw, "
+          "corr_tx, corr_ty, corr_tz, corr_qx, corr_qy, corr_qz, corr_qw, "
+          "fitness, iterations, version, registered_ns) "
+          "VALUES (?,?,?,?, ?,?,?,?,?,?,?, ?,?,?,?,?,?,?, ?,?,?,?) "
+          "ON CONFLICT(scan_id) DO UPDATE SET map_id = excluded.map_id, "
+          "status = excluded.status, reason = excluded.reason, "
+          "guess_tx = excluded.guess_tx, guess_ty = excluded.guess_ty, "
+          "guess_tz = excluded.guess_tz, guess_qx = excluded.guess_qx, "
+          "guess_qy = excluded.guess_qy, guess_qz = excluded.guess_qz, "
+          "guess_qw = excluded.guess_qw, corr_tx = excluded.corr_tx, corr_ty = excluded.corr_ty, "
+          "corr_tz = excluded.corr_tz, corr_qx = excluded.corr_qx, corr_qy = excluded.corr_qy, "
+          "corr_qz = excluded.corr_qz, corr_qw = excluded.corr_qw, fitness = excluded.fitness, "
+          "iterations = excluded.iterations, version = excluded.version, "
+          "registered_ns = excluded.registered_ns"));
+  ScopedReset reset(upsert);
+  STORAGE_RETURN_IF_ERROR(upsert->BindAll(registration.scan_id, map_id,
+                                          RegistrationStatusName(registration.status),
+                                          registration.reason));
+  STORAGE_RETURN_IF_ERROR(BindPose(upsert, 5, registration.guess));
+  STORAGE_RETURN_IF_ERROR(BindPose(upsert, 12, registration.corrected));
+  STORAGE_RETURN_IF_ERROR(upsert->Bind(19, registration.fitness));
+  STORAGE_RETURN_IF_ERROR(upsert->Bind(20, registration.iterations));
+  STORAGE_RETURN_IF_ERROR(upsert->Bind(21, version));
+  STORAGE_RETURN_IF_ERROR(upsert->Bind(
+      22, registration.registered_ns != 0 ? registration.registered_ns : now_ns));
+  return Annotate(upsert->Run(), absl::StrCat("recording the registration of scan ",
+                                              registration.scan_id,
+                                              " (it must be a scan of this map)"));
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::LatestVersion(const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  return bounds.latest;
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::OldestVersion(const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  return bounds.oldest;
+}
+
+absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersions(
+    const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached("SELECT version, cause, created_ns, scan_id, tiles_put, tiles_removed "
+                  "FROM map_versions WHERE map_id = ? ORDER BY version"));
+  ScopedReset reset(list);
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id));
+  std::vector<VersionRecord> versions;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    VersionRecord record;
+    record.version = list->ColumnInt64(0);
+    record.cause = list->ColumnText(1);
+    record.created_ns = list->ColumnInt64(2);
+    record.scan_id = list->ColumnInt64(3);  // NULL reads as 0
+    record.tiles_put = static_cast<uint64_t>(list->ColumnInt64(4));
+    record.tiles_removed = static_cast<uint64_t>(list->ColumnInt64(5));
+    versions.push_back(std::move(record));
+  }
+  return versions;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tiles
+
+absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::string& map_name,
+                                                                core::Layer layer, int lod,
+                                                                core::Version version,
+                                                                const std::optional<TileBox>& box) {
+  core::TileKey probe;
+  probe.layer = layer;
+  probe.lod = lod;
+  STORAGE_RETURN_IF_ERROR(ValidateKey(probe));
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  // At the latest version the current rows are exactly the visible ones (partial index).
+  const bool latest = at == bounds.latest;
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached(absl::StrCat(
+          "SELECT ix, iy, iz, COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
+          "MIN(valid_from) FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND ",
+          latest ? "valid_to IS NULL" : "valid_from <= ?10 AND (valid_to IS NULL OR valid_to > ?10)",
+          " AND ix BETWEEN ?4 AND ?5 AND iy BETWEEN ?6 AND ?7 AND iz BETWEEN ?8 AND ?9 "
+          "GROUP BY ix, iy, iz ORDER BY ix, iy, iz")));
+  ScopedReset reset(list);
+  const TileBox range = box.value_or(TileBox{});
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id, static_cast<int64_t>(layer), lod, range.min_ix,
+                                        range.max_ix, range.min_iy, range.max_iy, range.min_iz,
+                                        range.max_iz));
+  if (!latest) STORAGE_RETURN_IF_ERROR(list->Bind(10, at));
+  std::vector<TileInfo> tiles;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    TileInfo info;
+    info.key = probe;
+    info.key.ix = static_cast<int32_t>(list->ColumnInt64(0));
+    info.key.iy = static_cast<int32_t>(list->ColumnInt64(1));
+    info.key.iz = static_cast<int32_t>(list->ColumnInt64(2));
+    info.part_count = static_cast<uint32_t>(list->ColumnInt64(3));
+    info.payload_bytes = static_cast<uint64_t>(list->ColumnInt64(4));
+    info.point_count = static_cast<uint64_t>(list->ColumnInt64(5));
+    info.content_hash = HashFromSql(list->ColumnInt64(6));
+    info.written_in = list->ColumnInt64(7);
+    tiles.push_back(info);
+  }
+  return tiles;
+}
+
+absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
+                                                 const core::TileKey& key, core::Version version) {
+  STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * get,
+      db_->Cached(absl::StrCat("SELECT ", kPartColumns,
+                               " FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND "
+                               "ix = ?4 AND iy = ?5 AND iz = ?6 AND valid_from <= ?7 AND "
+                               "(valid_to IS NULL OR valid_to > ?7) ORDER BY part")));
+  ScopedReset reset(get);
+  STORAGE_RETURN_IF_ERROR(BindKey(get, 1, map.id, key));
+  STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
+  TileAssembler tile(key);
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
+    if (!row) break;
+    tile.Add(*get, 0);
+  }
+  if (tile.empty()) {
+    return absl::NotFoundError(absl::StrCat("tile ", key.ToString(), " does not exist in map '",
+                                            map_name, "' at version ", at));
+  }
+  return std::move(tile).Finish();
+}
+
+absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
+    const std::string& map_name, core::Version version) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached("SELECT layer, lod, ix, iy, iz FROM tiles INDEXED BY tiles_by_valid_from "
+                  "WHERE map_id = ?1 AND valid_from = ?2 UNION "
+                  "SELECT layer, lod, ix, iy, iz FROM tiles INDEXED BY tiles_closed "
+                  "WHERE map_id = ?1 AND valid_to = ?2 ORDER BY 1, 2, 3, 4, 5"));
+  ScopedReset reset(list);
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id, at));
+  std::vector<core::TileKey> keys;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    core::TileKey key;
+    key.layer = static_cast<core::Layer>(list->ColumnInt64(0));
+    key.lod = static_cast<int>(list->ColumnInt64(1));
+    key.ix = static_cast<int32_t>(list->ColumnInt64(2));
+    key.iy = static_cast<int32_t>(list->ColumnInt64(3));
+    key.iz = static_cast<int32_t>(list->ColumnInt64(4));
+    keys.push_back(key);
+  }
+  return keys;
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::ForEachCurrentTile(
+    const std::string& map_name, core::Layer layer, int lod,
+    const std::function<absl::Status(const TileData&)>& visit) {
+  core::TileKey key;
+  key.layer = layer;
+  key.lod = lod;
+  STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached(absl::StrCat("SELECT ix, iy, iz, ", kPartColumns,
+                               " FROM tiles WHERE map_id = ? AND layer = ? AND lod = ? AND "
+                               "valid_to IS NULL ORDER BY ix, iy, iz, part")));
+  ScopedReset reset(list);
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id, static_cast<int64_t>(layer), lod));
+  std::optional<TileAssembler> tile;
+  auto flush = [&]() -> absl::Status {
+    if (!tile.has_value()) return absl::OkStatus();
+    STORAGE_ASSIGN_OR_RETURN(const TileData data, std::move(*tile).Finish());
+    tile.reset();
+    return visit(data);
+  };
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    key.ix = static_cast<int32_t>(list->ColumnInt64(0));
+    key.iy = static_cast<int32_t>(list->ColumnInt64(1));
+    key.iz = static_cast<int32_t>(list->ColumnInt64(2));
+    if (tile.has_value() && tile->key() != key) STORAGE_RETURN_IF_ERROR(flush());
+    if (!tile.has_value()) tile.emplace(key);
+    tile->Add(*list, 3);
+  }
+  STORAGE_RETURN_IF_ERROR(flush());
+  return bounds.latest;
+}
+
+// ---------------------------------------------------------------------------------------------
+// History
+
+absl::StatusOr<CompactionResult> MapStore::Impl::CompactHistory(const std::string& map_name,
+                                                                core::Version keep_from_version) {
+  if (keep_from_version < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("keep_from_version ", keep_from_version, " is negative"));
+  }
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const CompactionResult result,
+                           CompactLocked(map, keep_from_version, bounds));
+  STORAGE_RETURN_IF_ERROR(txn.Commit());
+  return result;
+}
+
+absl::StatusOr<CompactionResult> MapStore::Impl::CompactLocked(const MapRecord& map,
+                                                               core::Version keep_from,
+                                                               const VersionBounds& bounds) {
+  CompactionResult result;
+  result.oldest_version = bounds.oldest;
+  if (keep_from <= bounds.oldest) return result;
+  if (keep_from > bounds.latest) {
+    return absl::OutOfRangeError(absl::StrCat("cannot keep history from version ", keep_from,
+                                              " of map '", map.name, "': the latest is ",
+                                              bounds.latest));
+  }
+  {
+    STORAGE_ASSIGN_OR_RETURN(
+        Statement * drop,
+        db_->Cached("DELETE FROM tiles WHERE map_id = ? AND valid_to IS NOT NULL AND "
+                    "valid_to <= ?"));
+    ScopedReset reset(drop);
+    STORAGE_RETURN_IF_ERROR(drop->BindAll(map.id, keep_from));
+    STORAGE_RETURN_IF_ERROR(drop->Run());
+    result.tile_rows_deleted = static_cast<uint64_t>(db_->Changes());
+  }
+  {
+    STORAGE_ASSIGN_OR_RETURN(
+        Statement * drop, db_->Cached("DELETE FROM map_versions WHERE map_id = ? AND version < ?"));
+    ScopedReset reset(drop);
+    STORAGE_RETURN_IF_ERROR(drop->BindAll(map.id, keep_from));
+    STORAGE_RETURN_IF_ERROR(drop->Run());
+    result.versions_deleted = static_cast<uint64_t>(db_->Changes());
+  }
+  STORAGE_ASSIGN_OR_RETURN(Statement * mark,
+                           db_->Cached("UPDATE maps SET oldest_version = ? WHERE id = ?"));
+  ScopedReset reset(mark);
+  STORAGE_RETURN_IF_ERROR(mark->BindAll(keep_from, map.id));
+  STORAGE_RETURN_IF_ERROR(mark->Run());
+  result.oldest_version = keep_from;
+  return result;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Registrations
+
+absl::StatusOr<std::vector<RegistrationRecord>> MapStore::Impl::GetRegistrations(
+    const std::string& map_name, const std::string& session_name, core::Version version) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  int64_t session_id = 0;
+  if (!session_name.empty()) {
+    STORAGE_ASSIGN_OR_RETURN(session_id, SessionIdLocked(map, session_name));
+  }
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached(absl::StrCat(
+          "SELECT g.scan_id, s.name, r.name, sc.seq, sc.stamp_ns, g.status, g.reason, "
+          "g.guess_tx, g.guess_ty, g.guess_tz, g.guess_qx, g.guess_qy, g.guess_qz, g.guess_qw, "
+          "g.corr_tx, g.corr_ty, g.corr_tz, g.corr_qx, g.corr_qy, g.corr_qz, g.corr_qw, "
+          "g.fitness, g.iterations, g.version, g.registered_ns FROM scan_registrations g "
+          "JOIN scans sc ON sc.id = g.scan_id JOIN sessions s ON s.id = sc.session_id "
+          "JOIN robots r ON r.id = s.robot_id "
+          "WHERE g.map_id = ?1 AND g.version <= ?2 AND g.status != 'pending'",
+          session_name.empty() ? "" : " AND sc.session_id = ?3", " ORDER BY s.name, sc.seq")));
+  ScopedReset reset(list);
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id, at));
+  if (!session_name.empty()) STORAGE_RETURN_IF_ERROR(list->Bind(3, session_id));
+  std::vector<RegistrationRecord> records;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    RegistrationRecord record;
+    record.scan_id = list->ColumnInt64(0);
+    record.session_name = list->ColumnText(1);
+    record.robot_name = list->ColumnText(2);
+    record.seq = static_cast<uint64_t>(list->ColumnInt64(3));
+    record.stamp_ns = list->ColumnInt64(4);
+    if (!ParseStatus(list->ColumnText(5), &record.status)) {
+      return absl::DataLossError(absl::StrCat("scan ", record.scan_id, " has an unknown status '",
+                                              list->ColumnText(5), "'"));
+    }
+    record.reason = list->ColumnText(6);
+    record.guess = PoseFromColumns(*list, 7);
+    record.corrected = PoseFromColumns(*list, 14);
+    record.fitness = list->ColumnDouble(21);
+    record.iterations = static_cast<int>(list->ColumnInt64(22));
+    record.version = list->ColumnInt64(23);
+    record.registered_ns = list->ColumnInt64(24);
+    records.push_back(std::move(record));
+  }
+  return records;
+}
+
+absl::StatusOr<RegistrationCounts> MapStore::Impl::RegistrationCountsLocked(int64_t map_id) {
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * count,
+      db_->Cached("SELECT (SELECT COUNT(*) FROM scans WHERE map_id = ?1), "
+                  "(SELECT COUNT(*) FROM scan_registrations WHERE map_id = ?1 AND "
+                  "status = 'registered'), "
+                  "(SELECT COUNT(*) FROM scan_registrations WHERE map_id = ?1 AND "
+                  "status = 'unregistered')"));
+  ScopedReset reset(count);
+  STORAGE_RETURN_IF_ERROR(count->BindAll(map_id));
+  STORAGE_ASSIGN_OR_RETURN(const bool row, count->Step());
+  if (!row) return absl::InternalError("no row from the registration count query");
+  RegistrationCounts counts;
+  const auto scans = static_cast<uint64_t>(count->ColumnInt64(0));
+  counts.registered = static_cast<uint64_t>(count->ColumnInt64(1));
+  counts.unregistered = static_cast<uint64_t>(count->ColumnInt64(2));
+  counts.pending = scans - counts.registered - counts.unregistered;
+  return counts;
+}
+
+absl::StatusOr<RegistrationCounts> MapStore::Impl::GetRegistrationCounts(
+    const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  return RegistrationCountsLocked(map.id);
+}
+
+absl::StatusOr<std::vector<int64_t>> MapStore::Impl::ListScansWithoutRegistration(
+    const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * list,
+      db_->Cached("SELECT sc.id FROM scans sc WHERE sc.map_id = ? AND NOT EXISTS (SELECT 1 FROM "
+                  "scan_registrations g WHERE g.scan_id = sc.id AND g.status != 'pending') "
+                  "ORDER BY sc.id"));
+  ScopedReset reset(list);
+  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id));
+  std::vector<int64_t> ids;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
+    if (!row) break;
+    ids.push_back(list->ColumnInt64(0));
+  }
+  return ids;
+}
+
+// ---------------------------------------------------------------------------------------------
+// MapStore forwarding
+
+absl::StatusOr<core::Version> MapStore::CommitVersion(const VersionCommit& commit) {
+  return impl_->CommitVersion(commit);
+}
+absl::StatusOr<core::Version> MapStore::LatestVersion(const std::string& map_name) {
+  return impl_->LatestVersion(map_name);
+}
+absl::StatusOr<core::Version> MapStore::OldestVersion(const std::string& map_name) {
+  return impl_->OldestVersion(map_name);
+}
+absl::StatusOr<std::vector<VersionRecord>> MapStore::ListVersions(const std::string& map_name) {
+  return impl_->ListVersions(map_name);
+}
+absl::StatusOr<std::vector<TileInfo>> MapStore::ListTiles(const std::string& map_name,
+                                                          core::Layer layer, int lod,
+                                                          core::Version version,
+                                                          const std::optional<TileBox>& box) {
+  return impl_->ListTiles(map_name, layer, lod, version, box);
+}
+absl::StatusOr<TileData> MapStore::GetTile(const std::string& map_name, const core::TileKey& key,
+                                           core::Version version) {
+  return impl_->GetTile(map_name, key, version);
+}
+absl::StatusOr<std::vector<core::TileKey>> MapStore::ListChangedTiles(const std::string& map_name,
+                                                                      core::Version version) {
+  return impl_->ListChangedTiles(map_name, version);
+}
+absl::StatusOr<std::vector<RegistrationRecord>> MapStore::GetRegistrations(
+    const std::string& map_name, const std::string& session_name, core::Version version) {
+  return impl_->GetRegistrations(map_name, session_name, version);
+}
+absl::StatusOr<RegistrationCounts> MapStore::GetRegistrationCounts(const std::string& map_name) {
+  return impl_->GetRegistrationCounts(map_name);
+}
+absl::StatusOr<CompactionResult> MapStore::CompactHistory(const std::string& map_name,
+                                                          core::Version keep_from_version) {
+  return impl_->CompactHistory(map_name, keep_from_version);
+}
+absl::StatusOr<core::Version> MapStore::ForEachCurrentTile(
+    const std::string& map_name, core::Layer layer, int lod,
+    const std::function<absl::Status(const TileData&)>& visit) {
+  return impl_->ForEachCurrentTile(map_name, layer, lod, visit);
+}
+absl::StatusOr<std::vector<TileData>> MapStore::ListCurrentTiles(const std::string& map_name,
+                                                                 core::Layer layer, int lod) {
+  std::vector<TileData> tiles;
+  STORAGE_RETURN_IF_ERROR(ForEachCurrentTile(map_name, layer, lod, [&tiles](const TileData& tile) {
+                            tiles.push_back(tile);
+                            return absl::OkStatus();
+                          }).status());
+  return tiles;
+}
+absl::StatusOr<std::vector<int64_t>> MapStore::ListScansWithoutRegistration(
+    const std::string& map_name) {
+  return impl_->ListScansWithoutRegistration(map_name);
+}
+
+}  // namespace hybridmap::storage

@@ -1,0 +1,810 @@
+// Schema v2: map versions, copy-on-write tiles, registration results, compaction, migration.
+#include <chrono>
+#include <cstdint>
+#include <iostream>
+#include <map>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "storage/content_hash.h"
+#include "storage/map_store.h"
+#include "storage/schema_migrations.h"
+#include "storage/sqlite.h"
+#include "storage/test_util.h"
+
+namespace hybridmap::storage {
+namespace {
+
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+std::string Bytes(size_t size, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::string bytes(size, '\0');
+  for (char& c : bytes) c = static_cast<char>(rng() & 0xff);
+  return bytes;
+}
+
+core::TileKey Key(int32_t ix, int32_t iy, int32_t iz = 0, int lod = 0,
+                  core::Layer layer = core::Layer::kPoints) {
+  core::TileKey key;
+  key.layer = layer;
+  key.lod = lod;
+  key.ix = ix;
+  key.iy = iy;
+  key.iz = iz;
+  return key;
+}
+
+TileWrite Tile(const core::TileKey& key, uint32_t seed, int parts = 1, size_t bytes = 3000) {
+  TileWrite tile;
+  tile.key = key;
+  for (int i = 0; i < parts; ++i) {
+    TilePart part;
+    part.codec = "draco";
+    part.codec_version = "1.5.5";
+    part.point_count = 100 + seed + static_cast<uint32_t>(i);
+    part.payload = Bytes(bytes + static_cast<size_t>(i), seed * 31 + static_cast<uint32_t>(i));
+    tile.parts.push_back(std::move(part));
+  }
+  return tile;
+}
+
+core::Pose Pose(double x, double yaw) {
+  core::Pose pose;
+  pose.translation = Eigen::Vector3d(x, -0.25 * x, 0.1);
+  pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()));
+  return pose;
+}
+
+ScanRecord Scan(const std::string& map, const std::string& session, uint64_t seq) {
+  ScanRecord scan;
+  scan.map_name = map;
+  scan.robot_name = "r1";
+  scan.session_name = session;
+  scan.seq = seq;
+  scan.stamp_ns = 1'700'000'000'000'000'000 + static_cast<int64_t>(seq) * 50'000'000;
+  scan.sensor_kind = 1;
+  scan.odom_pose = Pose(static_cast<double>(seq), 0.01 * static_cast<double>(seq));
+  scan.extrinsic = Pose(0.2, 0.0);
+  scan.codec = "draco";
+  scan.codec_version = "1.5.5";
+  scan.point_count = 10;
+  scan.payload = Bytes(200, static_cast<uint32_t>(seq));
+  return scan;
+}
+
+ScanRegistration Registered(int64_t scan_id, double x) {
+  ScanRegistration registration;
+  registration.scan_id = scan_id;
+  registration.status = RegistrationStatus::kRegistered;
+  registration.guess = Pose(x, 0.3);
+  registration.corrected = Pose(x + 0.01, 0.31);
+  registration.fitness = 0.001 * x;
+  registration.iterations = 12;
+  return registration;
+}
+
+// Everything a read at a version returns, for byte-exact comparison.
+struct Snapshot {
+  std::vector<TileInfo> infos;
+  std::map<core::TileKey, TileData> tiles;
+};
+
+bool SameTile(const TileData& a, const TileData& b) {
+  if (a.key != b.key || a.written_in != b.written_in || a.content_hash != b.content_hash ||
+      a.parts.size() != b.parts.size()) {
+    return false;
+  }
+  for (size_t i = 0; i < a.parts.size(); ++i) {
+    const TilePart& x = a.parts[i];
+    const TilePart& y = b.parts[i];
+    if (x.codec != y.codec || x.codec_version != y.codec_version ||
+        x.point_count != y.point_count || x.payload != y.payload) {
+      return false;
+    }
+  }
+  return true;
+}
+
+bool SameInfos(const std::vector<TileInfo>& a, const std::vector<TileInfo>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i].key != b[i].key || a[i].written_in != b[i].written_in ||
+        a[i].part_count != b[i].part_count || a[i].payload_bytes != b[i].payload_bytes ||
+        a[i].point_count != b[i].point_count || a[i].content_hash != b[i].content_hash) {
+      return false;
+    }
+  }
+  return true;
+}
+
+class VersionedTilesTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    MapStoreOptions options;
+    options.path = path_;
+    auto store = MapStore::Open(options);
+    ASSERT_TRUE(store.ok()) << store.status();
+    store_ = std::move(*store);
+    ASSERT_TRUE(store_->CreateMap("lab", "").ok());
+  }
+
+  core::Version Commit(VersionCommit commit) {
+    if (commit.map_name.empty()) commit.map_name = "lab";
+    if (commit.cause.empty()) commit.cause = "test";
+    auto version = store_->CommitVersion(commit);
+    EXPECT_TRUE(version.ok()) << version.status();
+    return version.value_or(-1);
+  }
+
+  Snapshot Read(core::Version version) {
+    Snapshot snapshot;
+    auto infos = store_->ListTiles("lab", core::Layer::kPoints, 0, version);
+    EXPECT_TRUE(infos.ok()) << infos.status();
+    if (!infos.ok()) return snapshot;
+    snapshot.infos = *infos;
+    for (const TileInfo& info : *infos) {
+      auto tile = store_->GetTile("lab", info.key, version);
+      EXPECT_TRUE(tile.ok()) << tile.status();
+      if (tile.ok()) snapshot.tiles.emplace(info.key, *tile);
+    }
+    return snapshot;
+  }
+
+  void ExpectSame(const Snapshot& before, const Snapshot& after) {
+    EXPECT_TRUE(SameInfos(before.infos, after.infos));
+    ASSERT_EQ(before.tiles.size(), after.tiles.size());
+    for (const auto& [key, tile] : before.tiles) {
+      auto it = after.tiles.find(key);
+      ASSERT_NE(it, after.tiles.end()) << key.ToString();
+      EXPECT_TRUE(SameTile(tile, it->second)) << key.ToString() << " changed";
+    }
+  }
+
+  int64_t TileRows() {
+    auto db = Database::Open(path_, {true, false});
+    EXPECT_TRUE(db.ok());
+    auto rows = (*db)->QueryInt64("SELECT COUNT(*) FROM tiles");
+    EXPECT_TRUE(rows.ok()) << rows.status();
+    return rows.value_or(-1);
+  }
+
+  // v1: A, B, C (C in 3 parts); v2: B replaced, D added; v3: A removed.
+  void CommitThreeVersions() {
+    VersionCommit v1;
+    v1.put_tiles = {Tile(Key(0, 0), 1), Tile(Key(1, 0), 2), Tile(Key(-1, 2, 1), 3, 3)};
+    ASSERT_EQ(Commit(v1), 1);
+    VersionCommit v2;
+    v2.put_tiles = {Tile(Key(1, 0), 20, 2), Tile(Key(5, 5), 4)};
+    ASSERT_EQ(Commit(v2), 2);
+    VersionCommit v3;
+    v3.remove_tiles = {Key(0, 0)};
+    ASSERT_EQ(Commit(v3), 3);
+  }
+
+  TempDir dir_;
+  std::string path_ = dir_.File("map.db");
+  std::unique_ptr<MapStore> store_;
+};
+
+TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommits) {
+  VersionCommit v1;
+  v1.put_tiles = {Tile(Key(0, 0), 1), Tile(Key(1, 0), 2), Tile(Key(-1, 2, 1), 3, 3)};
+  ASSERT_EQ(Commit(v1), 1);
+  const Snapshot at1 = Read(1);
+  ASSERT_EQ(at1.infos.size(), 3u);
+
+  VersionCommit v2;
+  v2.put_tiles = {Tile(Key(1, 0), 20, 2), Tile(Key(5, 5), 4)};
+  ASSERT_EQ(Commit(v2), 2);
+  const Snapshot at2 = Read(2);
+  ExpectSame(at1, Read(1));
+
+  VersionCommit v3;
+  v3.remove_tiles = {Key(0, 0)};
+  ASSERT_EQ(Commit(v3), 3);
+  ExpectSame(at1, Read(1));
+  ExpectSame(at2, Read(2));
+
+  // Reopening changes nothing either.
+  store_.reset();
+  MapStoreOptions options;
+  options.path = path_;
+  options.read_only = true;
+  auto reader = MapStore::Open(options);
+  ASSERT_TRUE(reader.ok()) << reader.status();
+  store_ = std::move(*reader);
+  ExpectSame(at1, Read(1));
+  ExpectSame(at2, Read(2));
+
+  // What each version holds.
+  ASSERT_EQ(at2.infos.size(), 4u);
+  EXPECT_EQ(at2.tiles.at(Key(1, 0)).written_in, 2);
+  EXPECT_EQ(at2.tiles.at(Key(1, 0)).parts.size(), 2u);
+  EXPECT_EQ(at2.tiles.at(Key(0, 0)).written_in, 1);
+  EXPECT_EQ(at1.tiles.at(Key(-1, 2, 1)).parts.size(), 3u);
+  const Snapshot at3 = Read(kLatestVersion);
+  ASSERT_EQ(at3.infos.size(), 3u);
+  EXPECT_EQ(at3.tiles.count(Key(0, 0)), 0u);
+  // Infos sum the parts and carry the hash of the concatenated payloads.
+  const TileData& c = at1.tiles.at(Key(-1, 2, 1));
+  EXPECT_EQ(c.content_hash, Fnv1a64(c.parts[0].payload + c.parts[1].payload + c.parts[2].payload));
+  EXPECT_EQ(at1.infos[0].key, Key(-1, 2, 1));  // ordered by ix, iy, iz
+  EXPECT_EQ(at1.infos[0].part_count, 3u);
+  EXPECT_EQ(at1.infos[0].payload_bytes, 3000u + 3001u + 3002u);
+  EXPECT_EQ(at1.infos[0].point_count, 103u + 104u + 105u);
+  EXPECT_EQ(at1.infos[0].content_hash, c.content_hash);
+
+  auto changed2 = store_->ListChangedTiles("lab", 2);
+  ASSERT_TRUE(changed2.ok()) << changed2.status();
+  EXPECT_THAT(*changed2, ElementsAre(Key(1, 0), Key(5, 5)));
+  auto changed3 = store_->ListChangedTiles("lab", 3);
+  ASSERT_TRUE(changed3.ok());
+  EXPECT_THAT(*changed3, ElementsAre(Key(0, 0)));
+}
+
+TEST_F(VersionedTilesTest, MissingTilesAndVersionsOutOfRange) {
+  CommitThreeVersions();
+  auto before = store_->GetTile("lab", Key(5, 5), 1);  // written in v2
+  EXPECT_TRUE(absl::IsNotFound(before.status())) << before.status();
+  EXPECT_THAT(before.status().message(), HasSubstr("points/0/5_5_0"));
+  auto removed = store_->GetTile("lab", Key(0, 0), 3);
+  EXPECT_TRUE(absl::IsNotFound(removed.status())) << removed.status();
+  EXPECT_TRUE(store_->GetTile("lab", Key(0, 0), 2).ok());
+  auto future = store_->GetTile("lab", Key(0, 0), 4);
+  EXPECT_TRUE(absl::IsOutOfRange(future.status())) << future.status();
+  EXPECT_THAT(future.status().message(), HasSubstr("latest is 3"));
+  EXPECT_TRUE(absl::IsOutOfRange(store_->ListTiles("lab", core::Layer::kPoints, 0, 9).status()));
+  EXPECT_TRUE(absl::IsInvalidArgument(store_->GetTile("lab", Key(0, 0), -5).status()));
+  EXPECT_TRUE(absl::IsInvalidArgument(store_->GetTile("lab", Key(0, 0, 0, 7), 1).status()));
+  EXPECT_TRUE(absl::IsNotFound(store_->GetTile("nope", Key(0, 0), 1).status()));
+
+  // Version 0 is the empty map; other layers and LODs are empty.
+  auto empty = store_->ListTiles("lab", core::Layer::kPoints, 0, 0);
+  ASSERT_TRUE(empty.ok()) << empty.status();
+  EXPECT_TRUE(empty->empty());
+  EXPECT_TRUE(absl::IsNotFound(store_->GetTile("lab", Key(0, 0), 0).status()));
+  auto meshes = store_->ListTiles("lab", core::Layer::kMeshes, 0, kLatestVersion);
+  ASSERT_TRUE(meshes.ok());
+  EXPECT_TRUE(meshes->empty());
+
+  // Bounding box in tile indices (inclusive).
+  TileBox box;
+  box.min_ix = 0;
+  box.max_ix = 5;
+  box.min_iy = 0;
+  box.max_iy = 4;
+  auto boxed = store_->ListTiles("lab", core::Layer::kPoints, 0, 2, box);
+  ASSERT_TRUE(boxed.ok()) << boxed.status();
+  ASSERT_EQ(boxed->size(), 2u);
+  EXPECT_EQ((*boxed)[0].key, Key(0, 0));
+  EXPECT_EQ((*boxed)[1].key, Key(1, 0));
+}
+
+TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
+  auto none = store_->LatestVersion("lab");
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(*none, 0);
+  ASSERT_TRUE(store_->InsertScan(Scan("lab", "s", 1)).ok());
+  VersionCommit commit;
+  commit.cause = "scan 1 registered";
+  commit.scan_id = 1;
+  commit.created_ns = 123;
+  commit.put_tiles = {Tile(Key(0, 0), 1), Tile(Key(0, 1), 2)};
+  ASSERT_EQ(Commit(commit), 1);
+  VersionCommit second;
+  second.cause = "structure";
+  second.remove_tiles = {Key(0, 1)};
+  ASSERT_EQ(Commit(second), 2);
+  auto versions = store_->ListVersions("lab");
+  ASSERT_TRUE(versions.ok()) << versions.status();
+  ASSERT_EQ(versions->size(), 2u);
+  EXPECT_EQ((*versions)[0].version, 1);
+  EXPECT_EQ((*versions)[0].cause, "scan 1 registered");
+  EXPECT_EQ((*versions)[0].scan_id, 1);
+  EXPECT_EQ((*versions)[0].created_ns, 123);
+  EXPECT_EQ((*versions)[0].tiles_put, 2u);
+  EXPECT_EQ((*versions)[1].scan_id, 0);
+  EXPECT_EQ((*versions)[1].tiles_removed, 1u);
+  EXPECT_GT((*versions)[1].created_ns, 0);
+  auto latest = store_->LatestVersion("lab");
+  ASSERT_TRUE(latest.ok());
+  EXPECT_EQ(*latest, 2);
+  auto stats = store_->GetMapStats("lab");
+  ASSERT_TRUE(stats.ok()) << stats.status();
+  EXPECT_EQ(stats->latest_version, 2);
+  EXPECT_EQ(stats->oldest_version, 0);
+  EXPECT_EQ(stats->pending, 1u);
+}
+
+TEST_F(VersionedTilesTest, CompactionFoldsHistoryAndKeepsLaterReads) {
+  CommitThreeVersions();
+  const Snapshot at2 = Read(2);
+  const Snapshot at3 = Read(3);
+  const int64_t rows_before = TileRows();
+
+  auto compacted = store_->CompactHistory("lab", 2);
+  ASSERT_TRUE(compacted.ok()) << compacted.status();
+  EXPECT_EQ(compacted->oldest_version, 2);
+  EXPECT_EQ(compacted->tile_rows_deleted, 1u);  // B as written in v1, replaced in v2
+  EXPECT_EQ(compacted->versions_deleted, 1u);
+  EXPECT_EQ(TileRows(), rows_before - 1);
+
+  auto folded = store_->GetTile("lab", Key(0, 0), 1);
+  EXPECT_TRUE(absl::IsOutOfRange(folded.status())) << folded.status();
+  EXPECT_THAT(folded.status().message(), HasSubstr("oldest kept version is 2"));
+  EXPECT_TRUE(absl::IsOutOfRange(store_->ListTiles("lab", core::Layer::kPoints, 0, 0).status()));
+  EXPECT_TRUE(absl::IsOutOfRange(store_->GetRegistrations("lab", "", 1).status()));
+  ExpectSame(at2, Read(2));
+  ExpectSame(at3, Read(3));
+  auto versions = store_->ListVersions("lab");
+  ASSERT_TRUE(versions.ok());
+  ASSERT_EQ(versions->size(), 2u);
+  EXPECT_EQ(versions->front().version, 2);
+  auto oldest = store_->OldestVersion("lab");
+  ASSERT_TRUE(oldest.ok());
+  EXPECT_EQ(*oldest, 2);
+
+  // Folding to the latest leaves the current map only; lower targets are no-ops.
+  auto again = store_->CompactHistory("lab", 1);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->tile_rows_deleted, 0u);
+  EXPECT_EQ(again->oldest_version, 2);
+  auto all = store_->CompactHistory("lab", 3);
+  ASSERT_TRUE(all.ok());
+  EXPECT_EQ(all->tile_rows_deleted, 1u);  // A, removed in v3
+  ExpectSame(at3, Read(3));
+  EXPECT_EQ(TileRows(), 1 + 2 + 3);  // B (2 parts), D, C (3 parts)
+  EXPECT_TRUE(absl::IsOutOfRange(store_->CompactHistory("lab", 4).status()));
+
+  // Later commits continue from the latest version.
+  VersionCommit next;
+  next.put_tiles = {Tile(Key(9, 9), 9)};
+  EXPECT_EQ(Commit(next), 4);
+  ExpectSame(at3, Read(3));
+}
+
+TEST_F(VersionedTilesTest, RetentionKeepsTheLastVersions) {
+  MapSettings settings;
+  settings.history_keep_versions = 3;
+  ASSERT_TRUE(store_->CreateMap("kept", "", settings).ok());
+  for (int i = 1; i <= 10; ++i) {
+    VersionCommit commit;
+    commit.map_name = "kept";
+    commit.put_tiles = {Tile(Key(0, 0), static_cast<uint32_t>(i))};
+    ASSERT_EQ(Commit(commit), i);
+  }
+  auto oldest = store_->OldestVersion("kept");
+  ASSERT_TRUE(oldest.ok());
+  EXPECT_EQ(*oldest, 8);
+  EXPECT_TRUE(absl::IsOutOfRange(store_->GetTile("kept", Key(0, 0), 7).status()));
+  for (core::Version v = 8; v <= 10; ++v) {
+    auto tile = store_->GetTile("kept", Key(0, 0), v);
+    ASSERT_TRUE(tile.ok()) << tile.status();
+    EXPECT_EQ(tile->written_in, v);
+    EXPECT_EQ(tile->parts[0].payload, Tile(Key(0, 0), static_cast<uint32_t>(v)).parts[0].payload);
+  }
+  EXPECT_EQ(TileRows(), 3);
+}
+
+TEST_F(VersionedTilesTest, RegistrationsRoundTrip) {
+  std::vector<int64_t> ids;
+  for (const auto& [session, seq] : std::vector<std::pair<std::string, uint64_t>>{
+           {"b", 1}, {"a", 1}, {"a", 2}, {"b", 2}, {"a", 3}}) {
+    auto inserted = store_->InsertScan(Scan("lab", session, seq));
+    ASSERT_TRUE(inserted.ok()) << inserted.status();
+    ids.push_back(inserted->scan_id);
+  }
+  auto pending = store_->ListScansWithoutRegistration("lab");
+  ASSERT_TRUE(pending.ok());
+  EXPECT_EQ(*pending, ids);
+
+  VersionCommit v1;
+  v1.put_tiles = {Tile(Key(0, 0), 1)};
+  v1.registrations = {Registered(ids[0], 1.0), Registered(ids[1], 2.0)};
+  ASSERT_EQ(Commit(v1), 1);
+  VersionCommit v2;
+  ScanRegistration rejected = Registered(ids[2], 3.0);
+  rejected.status = RegistrationStatus::kUnregistered;
+  rejected.reason = "fitness 0.4 above 0.1";
+  rejected.corrected = rejected.guess;
+  rejected.registered_ns = 77;
+  v2.registrations = {rejected};
+  ASSERT_EQ(Commit(v2), 2);
+
+  auto at1 = store_->GetRegistrations("lab", "", 1);
+  ASSERT_TRUE(at1.ok()) << at1.status();
+  ASSERT_EQ(at1->size(), 2u);
+  EXPECT_EQ((*at1)[0].session_name, "a");  // session, then seq
+  EXPECT_EQ((*at1)[0].scan_id, ids[1]);
+  EXPECT_EQ((*at1)[1].session_name, "b");
+
+  auto all = store_->GetRegistrations("lab", "", kLatestVersion);
+  ASSERT_TRUE(all.ok()) << all.status();
+  ASSERT_EQ(all->size(), 3u);
+  const RegistrationRecord& a1 = (*all)[0];
+  const ScanRegistration expected = Registered(ids[1], 2.0);
+  EXPECT_EQ(a1.seq, 1u);
+  EXPECT_EQ(a1.robot_name, "r1");
+  EXPECT_EQ(a1.stamp_ns, Scan("lab", "a", 1).stamp_ns);
+  EXPECT_EQ(a1.status, RegistrationStatus::kRegistered);
+  EXPECT_EQ(a1.version, 1);
+  EXPECT_EQ(a1.iterations, 12);
+  EXPECT_EQ(a1.fitness, expected.fitness);
+  EXPECT_EQ(a1.guess.translation, expected.guess.translation);
+  EXPECT_EQ(a1.guess.rotation.coeffs(), expected.guess.rotation.coeffs());
+  EXPECT_EQ(a1.corrected.translation, expected.corrected.translation);
+  EXPECT_EQ(a1.corrected.rotation.coeffs(), expected.corrected.rotation.coeffs());
+  EXPECT_GT(a1.registered_ns, 0);
+  const RegistrationRecord& a2 = (*all)[1];
+  EXPECT_EQ(a2.status, RegistrationStatus::kUnregistered);
+  EXPECT_EQ(a2.reason, "fitness 0.4 above 0.1");
+  EXPECT_EQ(a2.version, 2);
+  EXPECT_EQ(a2.registered_ns, 77);
+
+  auto session_b = store_->GetRegistrations("lab", "b", kLatestVersion);
+  ASSERT_TRUE(session_b.ok());
+  ASSERT_EQ(session_b->size(), 1u);
+  EXPECT_EQ((*session_b)[0].scan_id, ids[0]);
+  EXPECT_TRUE(absl::IsNotFound(store_->GetRegistrations("lab", "zz", 1).status()));
+  EXPECT_TRUE(absl::IsOutOfRange(store_->GetRegistrations("lab", "", 3).status()));
+
+  auto counts = store_->GetRegistrationCounts("lab");
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->registered, 2u);
+  EXPECT_EQ(counts->unregistered, 1u);
+  EXPECT_EQ(counts->pending, 2u);
+  auto left = store_->ListScansWithoutRegistration("lab");
+  ASSERT_TRUE(left.ok());
+  EXPECT_THAT(*left, ElementsAre(ids[3], ids[4]));
+  auto stats = store_->GetMapStats("lab");
+  ASSERT_TRUE(stats.ok());
+  EXPECT_EQ(stats->registered, 2u);
+  EXPECT_EQ(stats->unregistered, 1u);
+  EXPECT_EQ(stats->pending, 2u);
+
+  // A later result replaces the earlier one (upsert).
+  VersionCommit v3;
+  v3.registrations = {Registered(ids[2], 3.5)};
+  ASSERT_EQ(Commit(v3), 3);
+  counts = store_->GetRegistrationCounts("lab");
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->registered, 3u);
+  EXPECT_EQ(counts->unregistered, 0u);
+}
+
+TEST_F(VersionedTilesTest, FailedCommitWritesNothing) {
+  ASSERT_TRUE(store_->CreateMap("other", "").ok());
+  auto foreign = store_->InsertScan(Scan("other", "s", 1));
+  ASSERT_TRUE(foreign.ok());
+  VersionCommit v1;
+  v1.put_tiles = {Tile(Key(0, 0), 1)};
+  ASSERT_EQ(Commit(v1), 1);
+  const Snapshot at1 = Read(1);
+  const int64_t rows = TileRows();
+
+  auto expect_nothing_written = [&](const absl::Status& status, absl::StatusCode code) {
+    EXPECT_EQ(status.code(), code) << status;
+    auto latest = store_->LatestVersion("lab");
+    ASSERT_TRUE(latest.ok());
+    EXPECT_EQ(*latest, 1);
+    EXPECT_EQ(TileRows(), rows);
+    ExpectSame(at1, Read(kLatestVersion));
+    auto counts = store_->GetRegistrationCounts("other");
+    ASSERT_TRUE(counts.ok());
+    EXPECT_EQ(counts->pending, 1u);
+  };
+
+  // Fails after tiles were closed and inserted: the registration names a scan of another map.
+  VersionCommit wrong_scan;
+  wrong_scan.map_name = "lab";
+  wrong_scan.cause = "x";
+  wrong_scan.put_tiles = {Tile(Key(0, 0), 5), Tile(Key(3, 3), 6)};
+  wrong_scan.registrations = {Registered(foreign->scan_id, 1.0)};
+  expect_nothing_written(store_->CommitVersion(wrong_scan).status(),
+                         absl::StatusCode::kFailedPrecondition);
+
+  VersionCommit bad_remove = wrong_scan;
+  bad_remove.registrations.clear();
+  bad_remove.remove_tiles = {Key(7, 7)};
+  expect_nothing_written(store_->CommitVersion(bad_remove).status(),
+                         absl::StatusCode::kFailedPrecondition);
+
+  VersionCommit wrong_cause_scan = wrong_scan;
+  wrong_cause_scan.registrations.clear();
+  wrong_cause_scan.scan_id = foreign->scan_id;
+  expect_nothing_written(store_->CommitVersion(wrong_cause_scan).status(),
+                         absl::StatusCode::kFailedPrecondition);
+
+  VersionCommit unknown_map = wrong_scan;
+  unknown_map.map_name = "nope";
+  expect_nothing_written(store_->CommitVersion(unknown_map).status(),
+                         absl::StatusCode::kNotFound);
+
+  VersionCommit stale = wrong_scan;
+  stale.registrations.clear();
+  stale.expected_latest = 0;
+  expect_nothing_written(store_->CommitVersion(stale).status(), absl::StatusCode::kAborted);
+
+  VersionCommit twice = stale;
+  twice.expected_latest = kLatestVersion;
+  twice.put_tiles.push_back(Tile(Key(0, 0), 8));
+  expect_nothing_written(store_->CommitVersion(twice).status(),
+                         absl::StatusCode::kInvalidArgument);
+
+  VersionCommit too_big = stale;
+  too_big.expected_latest = kLatestVersion;
+  too_big.put_tiles[1].parts[0].payload.assign(kMaxTilePartBytes + 1, 'x');
+  expect_nothing_written(store_->CommitVersion(too_big).status(),
+                         absl::StatusCode::kInvalidArgument);
+
+  VersionCommit no_parts = stale;
+  no_parts.expected_latest = kLatestVersion;
+  no_parts.put_tiles[1].parts.clear();
+  expect_nothing_written(store_->CommitVersion(no_parts).status(),
+                         absl::StatusCode::kInvalidArgument);
+
+  VersionCommit no_cause = stale;
+  no_cause.expected_latest = kLatestVersion;
+  no_cause.cause.clear();
+  expect_nothing_written(store_->CommitVersion(no_cause).status(),
+                         absl::StatusCode::kInvalidArgument);
+
+  // The store is still usable and the next version is 2.
+  VersionCommit good = stale;
+  good.expected_latest = 1;
+  EXPECT_EQ(Commit(good), 2);
+}
+
+TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
+  CommitThreeVersions();
+  const Snapshot at3 = Read(3);
+  store_.reset();
+  MapStoreOptions options;
+  options.path = path_;
+  auto reopened = MapStore::Open(options);
+  ASSERT_TRUE(reopened.ok()) << reopened.status();
+  store_ = std::move(*reopened);
+
+  std::vector<TileData> visited;
+  auto version = store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0,
+                                            [&visited](const TileData& tile) {
+                                              visited.push_back(tile);
+                                              return absl::OkStatus();
+                                            });
+  ASSERT_TRUE(version.ok()) << version.status();
+  EXPECT_EQ(*version, 3);
+  ASSERT_EQ(visited.size(), at3.tiles.size());
+  for (const TileData& tile : visited) {
+    EXPECT_TRUE(SameTile(tile, at3.tiles.at(tile.key))) << tile.key.ToString();
+  }
+  auto listed = store_->ListCurrentTiles("lab", core::Layer::kPoints, 0);
+  ASSERT_TRUE(listed.ok());
+  EXPECT_EQ(listed->size(), 3u);
+
+  // A visitor's error stops the walk and is returned as is.
+  int calls = 0;
+  auto stopped = store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0,
+                                            [&calls](const TileData&) {
+                                              ++calls;
+                                              return absl::CancelledError("enough");
+                                            });
+  EXPECT_TRUE(absl::IsCancelled(stopped.status()));
+  EXPECT_EQ(calls, 1);
+}
+
+TEST_F(VersionedTilesTest, DamagedPayloadIsReportedAsDataLoss) {
+  VersionCommit v1;
+  v1.put_tiles = {Tile(Key(0, 0), 1)};
+  ASSERT_EQ(Commit(v1), 1);
+  {
+    auto db = Database::Open(path_, {});
+    ASSERT_TRUE(db.ok());
+    ASSERT_TRUE((*db)->Exec("UPDATE tiles SET payload = X'00112233', payload_bytes = 4").ok());
+  }
+  auto tile = store_->GetTile("lab", Key(0, 0), 1);
+  EXPECT_TRUE(absl::IsDataLoss(tile.status())) << tile.status();
+}
+
+TEST_F(VersionedTilesTest, MapSettings) {
+  auto lab = store_->GetMap("lab");
+  ASSERT_TRUE(lab.ok());
+  EXPECT_EQ(lab->settings.registration_method, "ndt");
+  EXPECT_EQ(lab->settings.tile_edge_m, 8.0);
+  EXPECT_EQ(lab->settings.voxel_leaf_m, 0.02);
+  EXPECT_EQ(lab->settings.history_keep_versions, 0);
+
+  MapSettings icp;
+  icp.registration_method = "icp";
+  icp.tile_edge_m = 4.0;
+  ASSERT_TRUE(store_->CreateMap("hall", "", icp).ok());
+  auto hall = store_->GetMap("hall");
+  ASSERT_TRUE(hall.ok());
+  EXPECT_EQ(hall->settings.registration_method, "icp");
+  EXPECT_EQ(hall->settings.tile_edge_m, 4.0);
+
+  MapSettings bad;
+  bad.registration_method = "magic";
+  EXPECT_TRUE(absl::IsInvalidArgument(store_->CreateMap("x", "", bad).status()));
+  bad = MapSettings();
+  bad.tile_edge_m = 0.0;
+  EXPECT_TRUE(absl::IsInvalidArgument(store_->CreateMap("x", "", bad).status()));
+  EXPECT_TRUE(absl::IsNotFound(store_->GetMap("x").status()));
+
+  MapSettings gicp = lab->settings;
+  gicp.registration_method = "gicp";
+  ASSERT_TRUE(store_->SetMapSettings("lab", gicp).ok());
+  VersionCommit v1;
+  v1.put_tiles = {Tile(Key(0, 0), 1)};
+  ASSERT_EQ(Commit(v1), 1);
+  MapSettings wider = gicp;
+  wider.tile_edge_m = 16.0;
+  EXPECT_TRUE(absl::IsFailedPrecondition(store_->SetMapSettings("lab", wider)));
+  gicp.history_keep_versions = 5;
+  EXPECT_TRUE(store_->SetMapSettings("lab", gicp).ok());
+  lab = store_->GetMap("lab");
+  ASSERT_TRUE(lab.ok());
+  EXPECT_EQ(lab->settings.registration_method, "gicp");
+  EXPECT_EQ(lab->settings.history_keep_versions, 5);
+  EXPECT_EQ(lab->settings.tile_edge_m, 8.0);
+}
+
+// Measures (does not assert) the writer's hot path: one commit per registered scan.
+TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
+  constexpr int kCommits = 500;
+  constexpr int kTilesPerCommit = 10;
+  constexpr size_t kTileBytes = 16 * 1024;
+  std::vector<int64_t> scan_ids;
+  for (int i = 0; i < kCommits; ++i) {
+    auto inserted = store_->InsertScan(Scan("lab", "s", static_cast<uint64_t>(i)));
+    ASSERT_TRUE(inserted.ok());
+    scan_ids.push_back(inserted->scan_id);
+  }
+  // Prepare outside the timed loop; each commit rewrites 10 tiles of a sliding 8×8 window, so
+  // most puts replace a current tile.
+  std::vector<VersionCommit> commits(kCommits);
+  for (int i = 0; i < kCommits; ++i) {
+    VersionCommit& commit = commits[static_cast<size_t>(i)];
+    commit.map_name = "lab";
+    commit.cause = "scan registered";
+    commit.scan_id = scan_ids[static_cast<size_t>(i)];
+    for (int t = 0; t < kTilesPerCommit; ++t) {
+      commit.put_tiles.push_back(Tile(Key(i / 20 + t % 8, t / 8 + (i % 3)), 
+                                      static_cast<uint32_t>(i * 16 + t), 1, kTileBytes));
+    }
+    commit.registrations = {Registered(commit.scan_id, i)};
+  }
+  std::vector<double> ms;
+  ms.reserve(kCommits);
+  const auto start = std::chrono::steady_clock::now();
+  for (const VersionCommit& commit : commits) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto version = store_->CommitVersion(commit);
+    ASSERT_TRUE(version.ok()) << version.status();
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                     .count());
+  }
+  const double total_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  auto mean = [&ms](size_t from, size_t to) {
+    double sum = 0;
+    for (size_t i = from; i < to; ++i) sum += ms[i];
+    return sum / static_cast<double>(to - from);
+  };
+  std::cout << "[timing] " << kCommits << " CommitVersion x " << kTilesPerCommit << " tiles x "
+            << kTileBytes / 1024 << " KiB (synchronous=FULL, WAL): total " << total_ms
+            << " ms, mean " << total_ms / kCommits << " ms/commit, first 50 " << mean(0, 50)
+            << " ms, last 50 " << mean(kCommits - 50, kCommits) << " ms\n";
+  RecordProperty("commit_total_ms", std::to_string(total_ms));
+  auto counts = store_->GetRegistrationCounts("lab");
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->registered, static_cast<uint64_t>(kCommits));
+  auto latest = store_->LatestVersion("lab");
+  ASSERT_TRUE(latest.ok());
+  EXPECT_EQ(*latest, kCommits);
+}
+
+// --- Migration from schema version 1 ----------------------------------------------------------
+
+TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
+  TempDir dir;
+  const std::string path = dir.File("v1.db");
+  constexpr int kScans = 25;
+  {
+    auto db = Database::Open(path, {});
+    ASSERT_TRUE(db.ok()) << db.status();
+    ASSERT_EQ(internal::kMigrations[0].version, 1);
+    ASSERT_TRUE((*db)->Exec(internal::kMigrations[0].sql).ok());
+    ASSERT_TRUE((*db)->Exec("INSERT INTO meta VALUES ('schema_version', '1');"
+                            "INSERT INTO maps(id, name, description, created_ns) "
+                            "VALUES (1, 'old', 'from v1', 5);"
+                            "INSERT INTO robots(id, name, created_ns) VALUES (1, 'r1', 5);"
+                            "INSERT INTO sessions(id, map_id, robot_id, name, created_ns) "
+                            "VALUES (1, 1, 1, 's', 5);")
+                    .ok());
+    auto insert = (*db)->Prepare(
+        "INSERT INTO scans(map_id, session_id, seq, stamp_ns, received_ns, sensor_kind, "
+        "odom_tx, odom_ty, odom_tz, odom_qx, odom_qy, odom_qz, odom_qw, "
+        "ext_tx, ext_ty, ext_tz, ext_qx, ext_qy, ext_qz, ext_qw, codec, codec_version, "
+        "point_count, quantization_bits, has_intensity, payload_crc32, payload_bytes, payload) "
+        "VALUES (1, 1, ?, ?, 9, 1, ?, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 'draco', '1.5.5', "
+        "?, 11, 0, 7, ?, ?)");
+    ASSERT_TRUE(insert.ok()) << insert.status();
+    for (int i = 0; i < kScans; ++i) {
+      const std::string payload = Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i));
+      ASSERT_TRUE(insert->BindAll(int64_t{i}, int64_t{1000} + i, 0.5 * i, int64_t{10} + i,
+                                  static_cast<int64_t>(payload.size()))
+                      .ok());
+      ASSERT_TRUE(insert->Bind(6, Blob{payload}).ok());
+      ASSERT_TRUE(insert->Run().ok());
+      insert->Reset();
+    }
+  }
+  MapStoreOptions options;
+  options.path = path;
+  auto store = MapStore::Open(options);
+  ASSERT_TRUE(store.ok()) << store.status();
+  auto version = (*store)->SchemaVersion();
+  ASSERT_TRUE(version.ok());
+  EXPECT_EQ(*version, 2);
+  EXPECT_EQ(kSchemaVersion, 2);
+
+  auto scans = (*store)->ListScans("old", "", true);
+  ASSERT_TRUE(scans.ok()) << scans.status();
+  ASSERT_EQ(scans->size(), static_cast<size_t>(kScans));
+  for (int i = 0; i < kScans; ++i) {
+    const ScanRecord& scan = (*scans)[static_cast<size_t>(i)];
+    EXPECT_EQ(scan.seq, static_cast<uint64_t>(i));
+    EXPECT_EQ(scan.stamp_ns, 1000 + i);
+    EXPECT_EQ(scan.odom_pose.translation.x(), 0.5 * i);
+    EXPECT_EQ(scan.point_count, static_cast<uint32_t>(10 + i));
+    EXPECT_EQ(scan.payload, Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i)));
+  }
+  auto map = (*store)->GetMap("old");
+  ASSERT_TRUE(map.ok());
+  EXPECT_EQ(map->description, "from v1");
+  EXPECT_EQ(map->settings.registration_method, "ndt");
+  EXPECT_EQ(map->settings.tile_edge_m, 8.0);
+  EXPECT_EQ(map->settings.voxel_leaf_m, 0.02);
+  auto latest = (*store)->LatestVersion("old");
+  ASSERT_TRUE(latest.ok());
+  EXPECT_EQ(*latest, 0);
+  auto counts = (*store)->GetRegistrationCounts("old");
+  ASSERT_TRUE(counts.ok());
+  EXPECT_EQ(counts->pending, static_cast<uint64_t>(kScans));
+  auto unregistered = (*store)->ListScansWithoutRegistration("old");
+  ASSERT_TRUE(unregistered.ok());
+  ASSERT_EQ(unregistered->size(), static_cast<size_t>(kScans));
+  EXPECT_EQ(unregistered->front(), scans->front().id);
+
+  // The migrated map takes commits, and the file is sound.
+  VersionCommit commit;
+  commit.map_name = "old";
+  commit.cause = "scan registered";
+  commit.scan_id = scans->front().id;
+  commit.put_tiles = {Tile(Key(0, 0), 1)};
+  commit.registrations = {Registered(scans->front().id, 0.0)};
+  auto v1 = (*store)->CommitVersion(commit);
+  ASSERT_TRUE(v1.ok()) << v1.status();
+  EXPECT_EQ(*v1, 1);
+  auto check = (*store)->IntegrityCheck();
+  ASSERT_TRUE(check.ok());
+  EXPECT_EQ(*check, "ok");
+  // Re-opening an up-to-date file migrates nothing.
+  store->reset();
+  auto again = MapStore::Open(options);
+  ASSERT_TRUE(again.ok()) << again.status();
+  auto stats = (*again)->GetMapStats("old");
+  ASSERT_TRUE(stats.ok());
+  EXPECT_EQ(stats->scans, static_cast<uint64_t>(kScans));
+  EXPECT_EQ(stats->registered, 1u);
+  EXPECT_EQ(stats->latest_version, 1);
+}
+
+}  // namespace
+}  // namespace hybridmap::storage
