@@ -103,8 +103,8 @@ TEST(IngestE2ETest, SigkillMidUploadThenResumeStoresEveryAckedScanExactlyOnce) {
   // Upload on a thread; record every seq acknowledged.
   client::Client uploader_client(client::CreateChannel(server.address()));
   client::UploadOptions options;
-  options.backoff.initial = std::chrono::milliseconds(50);
-  options.backoff.max = std::chrono::milliseconds(500);
+  options.backoff.initial_backoff = std::chrono::milliseconds(50);
+  options.backoff.max_backoff = std::chrono::milliseconds(500);
   std::atomic<size_t> acked{0};
   options.on_progress = [&](const client::UploadProgress& p) { acked = p.acked; };
   client::ScanUploader uploader(uploader_client, {"lab", "robot-1", "robot-1.e2e"}, options);
