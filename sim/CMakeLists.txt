@@ -24,11 +24,13 @@ target_link_libraries(hybridmap_sim
 hybridmap_set_warnings(hybridmap_sim)
 
 # The `hybridmap simulate` / `hybridmap library` commands (CLI11) and the run writer.
+# Live streaming (`--server`) goes through the client library.
 add_library(hybridmap_sim_commands STATIC
   run_writer.cc
+  live_stream.cc
   sim_commands.cc)
 target_link_libraries(hybridmap_sim_commands
-  PUBLIC hybridmap_sim hybridmap_io CLI11::CLI11
+  PUBLIC hybridmap_sim hybridmap_io hybridmap_client CLI11::CLI11
   PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
 hybridmap_set_warnings(hybridmap_sim_commands)
 
@@ -40,6 +42,7 @@ hybridmap_set_warnings(hybridmap-sim)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME sim_test
     SOURCES mesh_test.cc model_library_test.cc sensors_test.cc simulation_test.cc run_writer_test.cc
+            live_stream_test.cc
     LIBS hybridmap_sim hybridmap_sim_commands hybridmap_io nlohmann_json::nlohmann_json
     TIMEOUT 60)
   target_compile_definitions(sim_test PRIVATE

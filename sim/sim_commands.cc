@@ -5,6 +5,7 @@
 #include <string>
 
 #include "sim/furniture_catalog.h"
+#include "sim/live_stream.h"
 #include "sim/model_library.h"
 #include "sim/run_writer.h"
 #include "sim/scene.h"
@@ -42,10 +43,42 @@ struct SimulateArgs {
   std::string mode;  // empty: by sensor
   std::string out;
   std::string low_amplitude = "noise";
+  std::string server;
+  std::string map_id = "sim";
+  bool create_map = false;
+  bool realtime = false;
+  int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
   SimulationOptions options;
 };
+
+absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
+  LiveStreamOptions live;
+  live.server = args.server;
+  live.map_id = args.map_id;
+  live.create_map = args.create_map;
+  live.robots = args.robots;
+  live.realtime = args.realtime;
+  live.simulation = args.options;
+  spdlog::info("streaming {} simulated robot(s) ({}) in scene '{}' to {} map '{}'", args.robots,
+               args.sensor, scene.name, args.server, args.map_id);
+  absl::StatusOr<std::vector<RobotStreamResult>> results = StreamRobots(scene, live);
+  if (!results.ok()) return results.status();
+  absl::Status first_error;
+  for (const RobotStreamResult& r : *results) {
+    const client::UploadSummary& s = r.upload.summary;
+    if (r.upload.status.ok()) {
+      spdlog::info("{} session {}: {} of {} scans stored ({} bytes, {} retries)", r.robot_id,
+                   r.session_id, s.acked + s.skipped_by_resume, s.total, s.bytes_acked, s.retries);
+    } else {
+      spdlog::error("{} session {}: failed at seq {}: {}", r.robot_id, r.session_id,
+                    r.upload.failed_seq, std::string(r.upload.status.message()));
+      if (first_error.ok()) first_error = r.upload.status;
+    }
+  }
+  return first_error;
+}
 
 absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
   absl::StatusOr<SensorType> sensor = ParseSensorType(args.sensor);
@@ -77,6 +110,8 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
   absl::StatusOr<Scene> scene = LoadScene(args.scene);
   if (!scene.ok()) return scene.status();
+  if (!args.server.empty()) return RunLive(args, *scene);
+  if (args.out.empty()) return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
   if (!simulator.ok()) return simulator.status();
   spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),
@@ -96,7 +131,14 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_option("--sensor", args->sensor, "lms200 | sr4000")
       ->check(CLI::IsMember({"lms200", "sr4000"}))
       ->capture_default_str();
-  cmd->add_option("--out", args->out, "output directory")->required();
+  cmd->add_option("--out", args->out, "output directory (without --server)");
+  cmd->add_option("--server", args->server, "stream live to this hybridmapd (host:port) instead");
+  cmd->add_option("--robots", args->robots, "--server: simulated robots, one session each")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--map", args->map_id, "--server: map to stream into")->capture_default_str();
+  cmd->add_flag("--create-map", args->create_map, "--server: create the map first");
+  cmd->add_flag("--realtime", args->realtime, "--server: send scans at their time stamps");
   cmd->add_option("--seed", o.seed, "random seed (same seed, same bytes)")->capture_default_str();
   CLI::Option* stops = cmd->add_option("--stops", o.stops, "stop-and-scan: number of stops")
                            ->check(CLI::PositiveNumber)

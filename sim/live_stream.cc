@@ -1,0 +1,105 @@
+#include "sim/live_stream.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "client/client.h"
+
+namespace hybridmap::sim {
+namespace {
+
+int64_t WallNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+client::SensorKind KindOf(SensorType type) {
+  return type == SensorType::kLms200 ? client::SensorKind::kLidar2dRotating
+                                     : client::SensorKind::kTofCamera;
+}
+
+}  // namespace
+
+SimulatorScanSource::SimulatorScanSource(std::unique_ptr<Simulator> simulator, std::string name,
+                                         bool realtime)
+    : simulator_(std::move(simulator)), name_(std::move(name)), realtime_(realtime) {}
+
+size_t SimulatorScanSource::size() const { return static_cast<size_t>(simulator_->num_scans()); }
+
+absl::StatusOr<client::Scan> SimulatorScanSource::Get(size_t index) {
+  if (index >= size()) return absl::OutOfRangeError(absl::StrCat(name_, ": no scan ", index));
+  const int i = static_cast<int>(index);
+  if (realtime_) {
+    if (!started_) {
+      started_ = true;
+      start_wall_ns_ = WallNs() - (simulator_->stamp_ns(i) - simulator_->stamp_ns(0));
+    }
+    const int64_t due = start_wall_ns_ + (simulator_->stamp_ns(i) - simulator_->stamp_ns(0));
+    const int64_t wait = due - WallNs();
+    if (wait > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(wait));
+  }
+  absl::StatusOr<SimulatedScan> simulated = simulator_->Scan(i);
+  if (!simulated.ok()) return simulated.status();
+  char scan_name[64];
+  std::snprintf(scan_name, sizeof(scan_name), "/scan_%06d", i + 1);
+  if (simulated->cloud.empty()) {
+    return absl::FailedPreconditionError(absl::StrCat(name_, scan_name, ": no returns"));
+  }
+  client::Scan scan;
+  scan.stamp_ns = simulated->stamp_ns;
+  scan.odom_pose = simulated->odometry;
+  scan.extrinsic = simulator_->extrinsic();
+  scan.cloud = std::move(simulated->cloud);
+  scan.name = name_ + scan_name;
+  return scan;
+}
+
+absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
+                                                            const LiveStreamOptions& options) {
+  if (options.robots < 1) return absl::InvalidArgumentError("robots must be >= 1");
+  if (options.map_id.empty()) return absl::InvalidArgumentError("a map id is required");
+  client::Client client(client::CreateChannel(options.server));
+  if (options.create_map) {
+    absl::StatusOr<client::MapSummary> created = client.CreateMap(options.map_id, "simulated run");
+    if (!created.ok() && created.status().code() != absl::StatusCode::kAlreadyExists) {
+      return created.status();
+    }
+  }
+  // Build every robot first so a bad scene or route fails before anything is sent.
+  const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+  std::vector<std::unique_ptr<SimulatorScanSource>> sources;
+  std::vector<RobotStreamResult> results(static_cast<size_t>(options.robots));
+  const std::string run = absl::StrCat(scene.name, "_", SensorTypeName(options.simulation.sensor),
+                                       "_seed", options.simulation.seed);
+  for (int k = 0; k < options.robots; ++k) {
+    SimulationOptions sim = options.simulation;
+    sim.robot = k;
+    sim.num_threads = static_cast<int>(std::max(1u, cores / static_cast<unsigned>(options.robots)));
+    absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(scene, sim);
+    if (!simulator.ok()) return simulator.status();
+    results[static_cast<size_t>(k)].robot_id = absl::StrCat("sim_robot_", k + 1);
+    results[static_cast<size_t>(k)].session_id =
+        client::MakeSessionId(results[static_cast<size_t>(k)].robot_id, run);
+    sources.push_back(std::make_unique<SimulatorScanSource>(
+        std::move(*simulator), results[static_cast<size_t>(k)].robot_id, options.realtime));
+  }
+  std::vector<std::thread> threads;
+  for (int k = 0; k < options.robots; ++k) {
+    threads.emplace_back([&, k] {
+      RobotStreamResult& r = results[static_cast<size_t>(k)];
+      client::UploadOptions upload;
+      upload.sensor_kind = KindOf(options.simulation.sensor);
+      upload.jitter_seed = options.simulation.seed + static_cast<uint64_t>(k) + 1;
+      client::ScanUploader uploader(client, {options.map_id, r.robot_id, r.session_id}, upload);
+      r.upload = uploader.Run(*sources[static_cast<size_t>(k)]);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  return results;
+}
+
+}  // namespace hybridmap::sim

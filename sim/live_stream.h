@@ -1,0 +1,57 @@
+// Simulated robots streaming live to a hybridmapd server through the client library
+// (`hybridmap simulate --server ADDR --robots N`): robot k follows route k of the scene, in its
+// own session, on its own thread, through client::ScanUploader (resume, retries, back-pressure).
+#ifndef HYBRIDMAP_SIM_LIVE_STREAM_H_
+#define HYBRIDMAP_SIM_LIVE_STREAM_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "client/scan_uploader.h"
+#include "sim/scene.h"
+#include "sim/simulation.h"
+
+namespace hybridmap::sim {
+
+// A Simulator as a client::ScanSource. Get(i) generates scan i (deterministic, so asking again
+// after a reconnect returns the same scan). With `realtime`, Get(i) first waits until scan i's
+// time stamp has come, measured from the first Get, as a live robot would.
+class SimulatorScanSource : public client::ScanSource {
+ public:
+  SimulatorScanSource(std::unique_ptr<Simulator> simulator, std::string name, bool realtime);
+  size_t size() const override;
+  absl::StatusOr<client::Scan> Get(size_t index) override;
+
+ private:
+  std::unique_ptr<Simulator> simulator_;
+  std::string name_;
+  bool realtime_ = false;
+  bool started_ = false;
+  int64_t start_wall_ns_ = 0;
+};
+
+struct LiveStreamOptions {
+  std::string server;          // host:port
+  std::string map_id;
+  bool create_map = false;     // create the map first (an existing one is fine)
+  int robots = 1;              // robot k (0-based) uses route k (docs/simulator.md)
+  bool realtime = false;       // pace scans at their time stamps
+  SimulationOptions simulation;  // robot and num_threads are set per robot
+};
+
+struct RobotStreamResult {
+  std::string robot_id;
+  std::string session_id;
+  client::UploadResult upload;
+};
+
+// Runs every robot to completion (or failure) and reports each. The returned status is not OK
+// only when the run could not start (bad options, scene, map creation).
+absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
+                                                            const LiveStreamOptions& options);
+
+}  // namespace hybridmap::sim
+
+#endif  // HYBRIDMAP_SIM_LIVE_STREAM_H_

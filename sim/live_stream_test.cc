@@ -1,0 +1,58 @@
+// The simulator as the client library's ScanSource.
+#include "sim/live_stream.h"
+
+#include <chrono>
+
+#include <gtest/gtest.h>
+
+namespace hybridmap::sim {
+namespace {
+
+const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
+
+std::unique_ptr<Simulator> MakeSim(int robot) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  EXPECT_TRUE(scene.ok());
+  SimulationOptions o;
+  o.sensor = SensorType::kSr4000;
+  o.mode = RunMode::kContinuous;
+  o.frames = 3;
+  o.rate_hz = 20.0;
+  o.robot = robot;
+  auto sim = Simulator::Create(*scene, o);
+  EXPECT_TRUE(sim.ok()) << sim.status();
+  return std::move(*sim);
+}
+
+TEST(SimulatorScanSourceTest, GivesEveryScanWithPosesAndTheSameScanWhenAskedAgain) {
+  SimulatorScanSource source(MakeSim(0), "sim_robot_1", /*realtime=*/false);
+  ASSERT_EQ(source.size(), 3u);
+  auto a = source.Get(1);
+  auto b = source.Get(1);
+  ASSERT_TRUE(a.ok() && b.ok()) << a.status();
+  EXPECT_EQ(a->stamp_ns, 1'050'000'000);
+  EXPECT_EQ(a->name, "sim_robot_1/scan_000002");
+  EXPECT_EQ(a->extrinsic.translation, Eigen::Vector3d(-0.77, 0.0, 1.4));
+  ASSERT_EQ(a->cloud.size(), b->cloud.size());
+  EXPECT_GT(a->cloud.size(), 20000u);
+  for (size_t i = 0; i < a->cloud.size(); i += 101) EXPECT_EQ(a->cloud.points[i], b->cloud.points[i]);
+  EXPECT_EQ(source.Get(3).status().code(), absl::StatusCode::kOutOfRange);
+}
+
+TEST(SimulatorScanSourceTest, RobotsStartInDifferentPlaces) {
+  SimulatorScanSource first(MakeSim(0), "r1", false), second(MakeSim(1), "r2", false);
+  auto a = first.Get(0), b = second.Get(0);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_GT((a->odom_pose.translation - b->odom_pose.translation).norm(), 10.0);
+}
+
+TEST(SimulatorScanSourceTest, RealtimePacesScansAtTheirStamps) {
+  SimulatorScanSource source(MakeSim(0), "r", /*realtime=*/true);
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < 3; ++i) ASSERT_TRUE(source.Get(i).ok());
+  // Frames 0, 1, 2 at 20 Hz: the last is due 100 ms after the first.
+  EXPECT_GE(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(100));
+}
+
+}  // namespace
+}  // namespace hybridmap::sim
