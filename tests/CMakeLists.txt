@@ -18,3 +18,11 @@ add_test(NAME contract_python
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/contract/ingest_contract_test.py
           --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(contract_python PROPERTIES TIMEOUT 300 LABELS contract)
+
+# The README's demo, shortened (2 stops): keeps `make demo` working.
+add_test(NAME demo_smoke
+  COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/demo ${CMAKE_BINARY_DIR}
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(demo_smoke PROPERTIES TIMEOUT 300 LABELS e2e
+  ENVIRONMENT "HYBRIDMAP_DEMO_DIR=${CMAKE_BINARY_DIR}/demo_smoke;HYBRIDMAP_DEMO_STOPS=2"
+  PASS_REGULAR_EXPRESSION "integrity: ok")

@@ -11,5 +11,6 @@ target_link_libraries(hybridmap_cli
 hybridmap_set_warnings(hybridmap_cli)
 
 add_executable(hybridmap hybridmap_main.cc)
-target_link_libraries(hybridmap PRIVATE hybridmap_cli spdlog::spdlog)
+# sim/ registers `simulate` and `library` (defined after client/ in the top level; CMake resolves it).
+target_link_libraries(hybridmap PRIVATE hybridmap_cli hybridmap_sim_commands spdlog::spdlog)
 hybridmap_set_warnings(hybridmap)

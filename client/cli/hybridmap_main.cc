@@ -4,6 +4,7 @@
 
 #include "client/cli/cli_common.h"
 #include "client/cli/commands.h"
+#include "sim/sim_commands.h"
 
 int main(int argc, char** argv) {
   spdlog::set_default_logger(spdlog::stderr_color_mt("hybridmap"));
@@ -17,5 +18,7 @@ int main(int argc, char** argv) {
   });
   hybridmap::cli::AddMapCommands(app);
   hybridmap::cli::AddUploadCommand(app);
+  hybridmap::sim::AddSimulateCommand(app);
+  hybridmap::sim::AddLibraryCommand(app);
   return hybridmap::cli::RunApp(app, argc, argv);
 }
