@@ -1,3 +1,4 @@
+add_subdirectory(mapping)
 # server/service: gRPC handlers, wire ↔ domain conversion, daemon options.
 add_library(hybridmap_service STATIC
   service/admin_service.cc

@@ -1,0 +1,51 @@
+// The registration methods behind one small interface; each implementation lives in its own .cc
+// (matcher_ndt.cc, matcher_icp.cc, matcher_gicp.cc) since PCL's registration headers cost ~1 min
+// of compile time per TU. Internal to server/mapping.
+#ifndef HYBRIDMAP_SERVER_MAPPING_INTERNAL_MATCHER_H_
+#define HYBRIDMAP_SERVER_MAPPING_INTERNAL_MATCHER_H_
+
+#include <memory>
+
+#include <Eigen/Core>
+
+#include "server/mapping/internal/pcl_util.h"
+
+namespace hybridmap::mapping::internal {
+
+struct MatchResult {
+  Eigen::Matrix4f transform = Eigen::Matrix4f::Identity();  // target ← source
+  bool converged = false;
+  int iterations = 0;
+};
+
+class Matcher {
+ public:
+  virtual ~Matcher() = default;
+  // Expensive (voxel grid, kd-tree, normals or covariances): done once per submap rebuild and
+  // cached for every Align until the next call.
+  virtual void SetTarget(const PclCloud::ConstPtr& target) = 0;
+  virtual MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) = 0;
+};
+
+struct NdtParams {
+  double resolution_m = 0.5;
+  double step_size_m = 0.1;
+  int max_iterations = 60;
+  double transformation_epsilon = 1e-5;
+};
+std::unique_ptr<Matcher> MakeNdtMatcher(const NdtParams& params);
+
+struct IcpParams {
+  double max_correspondence_m = 0.3;
+  int max_iterations = 60;
+  double transformation_epsilon = 1e-5;
+  int normal_neighbours = 12;  // point-to-plane: kNN of the target normals
+};
+// Point-to-plane ICP (target normals by PCA over normal_neighbours).
+std::unique_ptr<Matcher> MakePointToPlaneIcpMatcher(const IcpParams& params);
+// Generalized ICP (plane-to-plane covariances, PCL's defaults: 20 neighbours).
+std::unique_ptr<Matcher> MakeGicpMatcher(const IcpParams& params);
+
+}  // namespace hybridmap::mapping::internal
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_INTERNAL_MATCHER_H_

@@ -1,0 +1,50 @@
+// The rolling in-memory map registration matches against: voxel centroids at a fixed leaf, grouped
+// in cubic blocks so a radius query touches only the blocks around its centre (cost independent of
+// the map's size) and far blocks can be dropped whole. No PCL. Not thread-safe (one owner).
+#ifndef HYBRIDMAP_SERVER_MAPPING_LOCAL_MAP_H_
+#define HYBRIDMAP_SERVER_MAPPING_LOCAL_MAP_H_
+
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "absl/container/flat_hash_map.h"
+#include "core/point_cloud.h"
+
+namespace hybridmap::mapping {
+
+class LocalMap {
+ public:
+  // `leaf_m` voxel edge, `block_m` block edge (a multiple of the leaf is not required).
+  LocalMap(double leaf_m, double block_m);
+
+  // Adds map-frame points: each voxel keeps the running centroid of everything it received.
+  void Insert(const std::vector<Eigen::Vector3f>& map_points);
+  // Voxel centroids within `radius_m` of `center` (map frame).
+  core::PointCloud Extract(const Eigen::Vector3d& center, double radius_m) const;
+  // Drops every block whose centre is farther than `keep_radius_m` from `center`.
+  void EvictFarFrom(const Eigen::Vector3d& center, double keep_radius_m);
+
+  bool empty() const { return blocks_.empty(); }
+  size_t voxel_count() const { return voxel_count_; }
+  size_t block_count() const { return blocks_.size(); }
+
+ private:
+  struct Voxel {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    uint32_t count = 0;
+  };
+  using Block = absl::flat_hash_map<int64_t, Voxel>;
+
+  double leaf_m_;
+  double block_m_;
+  float inv_leaf_;
+  float inv_block_;
+  size_t voxel_count_ = 0;
+  absl::flat_hash_map<int64_t, Block> blocks_;  // by packed block index (voxel.h's key)
+};
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_LOCAL_MAP_H_

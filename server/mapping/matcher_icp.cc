@@ -1,0 +1,107 @@
+// Point-to-plane ICP (also the fine stage after NDT/GICP). The only TU that includes
+// pcl/registration/icp.h.
+#include <pcl/common/centroid.h>
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/registration/icp.h>
+#include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
+
+#include <Eigen/Eigenvalues>
+#include <vector>
+
+#include "server/mapping/internal/matcher.h"
+
+namespace hybridmap::mapping::internal {
+namespace {
+
+using NormalCloud = pcl::PointCloud<pcl::PointNormal>;
+
+// Target normals by PCA over the k nearest neighbours (smallest eigenvector of the covariance).
+// Points whose neighbourhood is not planar enough keep a normal anyway: point-to-plane ICP on a
+// corner still pulls along the local least-squares plane.
+NormalCloud::Ptr WithNormals(const PclCloud::ConstPtr& cloud, int neighbours) {
+  NormalCloud::Ptr out(new NormalCloud);
+  out->resize(cloud->size());
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  const int k = std::min<int>(neighbours, static_cast<int>(cloud->size()));
+  pcl::Indices indices;
+  std::vector<float> distances;
+  size_t kept = 0;
+  for (size_t i = 0; i < cloud->size(); ++i) {
+    const pcl::PointXYZ& p = (*cloud)[i];
+    if (k < 3 || tree.nearestKSearch(p, k, indices, distances) < 3) continue;
+    Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
+    Eigen::Vector4f centroid = Eigen::Vector4f::Zero();
+    pcl::computeMeanAndCovarianceMatrix(*cloud, indices, covariance, centroid);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
+    const Eigen::Vector3f normal = solver.eigenvectors().col(0);
+    pcl::PointNormal& q = (*out)[kept++];
+    q.x = p.x;
+    q.y = p.y;
+    q.z = p.z;
+    q.normal_x = normal.x();
+    q.normal_y = normal.y();
+    q.normal_z = normal.z();
+    const float sum = solver.eigenvalues().sum();
+    q.curvature = sum > 0.0f ? solver.eigenvalues()(0) / sum : 0.0f;
+  }
+  out->resize(kept);
+  return out;
+}
+
+NormalCloud::Ptr WithoutNormals(const PclCloud& cloud) {
+  NormalCloud::Ptr out(new NormalCloud);
+  out->resize(cloud.size());
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    pcl::PointNormal& q = (*out)[i];
+    q.x = cloud[i].x;
+    q.y = cloud[i].y;
+    q.z = cloud[i].z;
+    q.normal_x = q.normal_y = q.normal_z = 0.0f;
+    q.curvature = 0.0f;
+  }
+  return out;
+}
+
+class PointToPlaneIcpMatcher final : public Matcher {
+ public:
+  explicit PointToPlaneIcpMatcher(const IcpParams& params) : params_(params) {
+    icp_.setMaxCorrespondenceDistance(params.max_correspondence_m);
+    icp_.setMaximumIterations(params.max_iterations);
+    icp_.setTransformationEpsilon(params.transformation_epsilon);
+    icp_.setEuclideanFitnessEpsilon(1e-8);
+    icp_.setTransformationEstimation(
+        pcl::make_shared<pcl::registration::TransformationEstimationPointToPlaneLLS<
+            pcl::PointNormal, pcl::PointNormal>>());
+  }
+
+  void SetTarget(const PclCloud::ConstPtr& target) override {
+    icp_.setInputTarget(WithNormals(target, params_.normal_neighbours));
+  }
+
+  MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) override {
+    icp_.setInputSource(WithoutNormals(*source));
+    NormalCloud aligned;
+    icp_.align(aligned, guess);
+    MatchResult result;
+    result.converged = icp_.hasConverged();
+    result.iterations = icp_.nr_iterations_;
+    result.transform = icp_.getFinalTransformation();
+    return result;
+  }
+
+ private:
+  struct Icp : pcl::IterativeClosestPoint<pcl::PointNormal, pcl::PointNormal> {
+    using pcl::IterativeClosestPoint<pcl::PointNormal, pcl::PointNormal>::nr_iterations_;
+  };
+  IcpParams params_;
+  Icp icp_;
+};
+
+}  // namespace
+
+std::unique_ptr<Matcher> MakePointToPlaneIcpMatcher(const IcpParams& params) {
+  return std::make_unique<PointToPlaneIcpMatcher>(params);
+}
+
+}  // namespace hybridmap::mapping::internal

@@ -1,0 +1,104 @@
+#include "server/mapping/options.h"
+
+#include "absl/strings/str_cat.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+absl::Status Positive(double value, const char* name) {
+  if (value > 0.0) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat("mapping option ", name, " must be > 0, got ",
+                                                 value));
+}
+
+}  // namespace
+
+const char* RegistrationMethodName(RegistrationMethod method) {
+  switch (method) {
+    case RegistrationMethod::kNdt:
+      return "ndt";
+    case RegistrationMethod::kPointToPlaneIcp:
+      return "icp";
+    case RegistrationMethod::kGicp:
+      return "gicp";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name) {
+  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
+                                    RegistrationMethod::kGicp}) {
+    if (name == RegistrationMethodName(method)) return method;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown registration method \"", name, "\" (expected ndt, icp or gicp)"));
+}
+
+absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
+  const PreprocessOptions& p = o.preprocess;
+  for (const auto& [value, name] : std::initializer_list<std::pair<double, const char*>>{
+           {p.max_range_m, "preprocess.max_range_m"},
+           {p.voxel_leaf_m, "preprocess.voxel_leaf_m"},
+           {o.registration_leaf_m, "registration_leaf_m"},
+           {o.submap_leaf_m, "submap_leaf_m"},
+           {o.submap_radius_m, "submap_radius_m"},
+           {o.submap_rebuild_distance_m, "submap_rebuild_distance_m"},
+           {o.submap_rebuild_angle_rad, "submap_rebuild_angle_rad"},
+           {o.max_correspondence_m, "max_correspondence_m"},
+           {o.ndt_resolution_m, "ndt_resolution_m"},
+           {o.ndt_step_size_m, "ndt_step_size_m"},
+           {o.transformation_epsilon, "transformation_epsilon"},
+           {o.max_fitness_rmse_m, "max_fitness_rmse_m"},
+           {o.fitness_inlier_m, "fitness_inlier_m"},
+           {p.outlier_cell_m, "preprocess.outlier_cell_m"},
+           {o.max_correction_m, "max_correction_m"},
+           {o.max_correction_rad, "max_correction_rad"}}) {
+    if (absl::Status s = Positive(value, name); !s.ok()) return s;
+  }
+  if (!(p.min_range_m >= 0.0 && p.min_range_m < p.max_range_m)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "mapping option preprocess.min_range_m must be in [0, max_range_m), got ", p.min_range_m));
+  }
+  if (p.outlier_filter == OutlierFilter::kStatistical &&
+      (p.outlier_mean_k < 2 || !(p.outlier_stddev_multiplier > 0.0))) {
+    return absl::InvalidArgumentError("mapping option preprocess.outlier_mean_k must be ≥ 2 and "
+                                      "outlier_stddev_multiplier > 0");
+  }
+  if (o.max_iterations < 1 || o.refine_max_iterations < 0 || o.submap_rebuild_every_scans < 1 ||
+      o.min_scan_points < 3 || o.max_registration_points < o.min_scan_points ||
+      p.outlier_min_neighbours < 1) {
+    return absl::InvalidArgumentError(
+        "mapping options max_iterations ≥ 1, refine_max_iterations ≥ 0, "
+        "submap_rebuild_every_scans ≥ 1, min_scan_points ≥ 3, max_registration_points ≥ "
+        "min_scan_points, preprocess.outlier_min_neighbours ≥ 1");
+  }
+  if (!(o.min_inlier_ratio >= 0.0 && o.min_inlier_ratio <= 1.0)) {
+    return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
+  }
+  if (o.refine_correspondence_m < 0.0 || o.local_map_keep_radius_m < 0.0) {
+    return absl::InvalidArgumentError(
+        "mapping options refine_correspondence_m and local_map_keep_radius_m must be ≥ 0");
+  }
+  if (o.local_map_keep_radius_m > 0.0 && o.local_map_keep_radius_m < o.submap_radius_m) {
+    return absl::InvalidArgumentError(
+        "mapping option local_map_keep_radius_m must be 0 or ≥ submap_radius_m");
+  }
+  return absl::OkStatus();
+}
+
+ScanRegistrarOptions Lms200Options() {
+  ScanRegistrarOptions options;
+  options.preprocess.min_range_m = 0.10;
+  options.preprocess.max_range_m = 30.0;
+  return options;
+}
+
+ScanRegistrarOptions Sr4000Options() {
+  ScanRegistrarOptions options;
+  options.preprocess.min_range_m = 0.10;
+  options.preprocess.max_range_m = 10.0;
+  options.submap_radius_m = 10.0;
+  return options;
+}
+
+}  // namespace hybridmap::mapping

@@ -1,0 +1,106 @@
+// Options of the registration pipeline: typed, with defaults and units in their names. Parsed once
+// when a map's registrar is created (ValidateOptions), stored const afterwards. No PCL here.
+#ifndef HYBRIDMAP_SERVER_MAPPING_OPTIONS_H_
+#define HYBRIDMAP_SERVER_MAPPING_OPTIONS_H_
+
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+
+namespace hybridmap::mapping {
+
+// Registration method, chosen per map. Names on the wire/config: "ndt", "icp", "gicp".
+enum class RegistrationMethod {
+  kNdt = 0,              // pcl::NormalDistributionsTransform (the first paper; default)
+  kPointToPlaneIcp = 1,  // pcl::IterativeClosestPointWithNormals, point-to-plane LLS
+  kGicp = 2,             // pcl::GeneralizedIterativeClosestPoint
+};
+const char* RegistrationMethodName(RegistrationMethod method);
+// INVALID_ARGUMENT for an unknown name (never a silent default).
+absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name);
+
+// How isolated points are removed after the voxel grid.
+enum class OutlierFilter {
+  kNone = 0,
+  // pcl::StatisticalOutlierRemoval (meanK, stddev multiplier) on the voxel-downsampled cloud.
+  kStatistical = 1,
+  // Neighbour count on a hash grid: a voxel point is kept when the 3×3×3 cells of edge
+  // outlier_cell_m around it hold at least outlier_min_neighbours other points. O(n), no kNN;
+  // removes the same isolated returns as SOR (measured in preprocess_test) at a fraction of it.
+  kNeighbourCount = 2,
+};
+
+// Per sensor: sanitise, voxel grid, outlier removal (in that order).
+struct PreprocessOptions {
+  double min_range_m = 0.10;  // points closer to the sensor origin are dropped (robot body)
+  double max_range_m = 30.0;  // LMS200: 30 m (80 m mode off); SR4000: 10 m
+  double voxel_leaf_m = 0.02; // centroid voxel grid; the map's leaf size (tiles' LOD 0)
+  OutlierFilter outlier_filter = OutlierFilter::kNeighbourCount;
+  int outlier_mean_k = 50;                 // kStatistical: neighbours (second paper: 50)
+  double outlier_stddev_multiplier = 1.0;  // kStatistical: keep ≤ μ + m·σ (second paper: 1.0)
+  double outlier_cell_m = 0.05;            // kNeighbourCount: cell edge
+  int outlier_min_neighbours = 3;          // kNeighbourCount: fewer in the 27 cells → outlier
+};
+
+struct ScanRegistrarOptions {
+  PreprocessOptions preprocess;
+  RegistrationMethod method = RegistrationMethod::kNdt;
+
+  // Registration works on coarser copies: the scan at registration_leaf_m, the local map (the
+  // rolling in-memory map registration matches against) at submap_leaf_m.
+  double registration_leaf_m = 0.1;
+  double submap_leaf_m = 0.08;
+  // At most this many registration points (an even stride over the voxel cloud): bounds the
+  // matcher's cost for dense 360° stops.
+  int max_registration_points = 5000;
+  double submap_radius_m = 12.0;  // submap = local-map voxels within this of the guessed sensor
+  // The local map drops whole blocks farther than this from the latest pose (bounded memory);
+  // 0 keeps everything.
+  double local_map_keep_radius_m = 60.0;
+  // The matcher's target is rebuilt when the sensor moved this far / turned this much since the
+  // last build, or after this many inserted scans, whichever comes first.
+  double submap_rebuild_distance_m = 0.5;
+  double submap_rebuild_angle_rad = 0.25;
+  int submap_rebuild_every_scans = 5;
+
+  // Matcher parameters.
+  double max_correspondence_m = 0.3;   // ICP/GICP pairing distance; fitness inlier distance
+  double ndt_resolution_m = 0.5;       // NDT cell edge
+  double ndt_step_size_m = 0.1;        // NDT More-Thuente max step
+  int max_iterations = 60;
+  double transformation_epsilon = 1e-5;  // convergence: change of the transform between steps
+  // After the chosen method, a point-to-plane ICP pass with a tighter pairing distance (the
+  // fine stage; NDT's cells alone limit accuracy to a few cm). 0 disables it.
+  double refine_correspondence_m = 0.08;
+  int refine_max_iterations = 15;
+
+  // Acceptance: converged, inlier ratio ≥ min_inlier_ratio and inlier RMSE ≤ max_fitness_rmse_m
+  // (a registration point is an inlier when a map point lies within fitness_inlier_m), and the
+  // correction from the guess within both bounds.
+  double fitness_inlier_m = 0.1;
+  double min_inlier_ratio = 0.5;
+  double max_fitness_rmse_m = 0.05;
+  double max_correction_m = 0.5;
+  double max_correction_rad = 0.25;
+  int min_scan_points = 50;  // after preprocessing; fewer → unregistered
+
+  // Guess = odometry ∘ extrinsic, re-anchored on the last registered scan: the odometry's motion
+  // since that scan applied to its corrected pose. false: the raw odometry pose (the naive way;
+  // drift then grows until corrections exceed the bound).
+  bool reanchor_odometry = true;
+  // Unregistered scans keep their guessed pose; their points are not inserted unless this is set.
+  bool insert_unregistered = false;
+};
+
+// OK, or INVALID_ARGUMENT naming the first bad field.
+absl::Status ValidateOptions(const ScanRegistrarOptions& options);
+
+// Defaults for the two simulated sensors (ranges, and what suits their density).
+ScanRegistrarOptions Lms200Options();
+ScanRegistrarOptions Sr4000Options();
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_OPTIONS_H_

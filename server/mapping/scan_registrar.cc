@@ -1,0 +1,356 @@
+#include "server/mapping/scan_registrar.h"
+
+#include <pcl/kdtree/kdtree_flann.h>
+
+#include <chrono>
+#include <cmath>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "server/mapping/ate.h"
+#include "server/mapping/internal/matcher.h"
+#include "server/mapping/internal/pcl_util.h"
+#include "server/mapping/local_map.h"
+#include "server/mapping/preprocess.h"
+#include "server/mapping/voxel.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Local-map block edge: a radius query touches (2r/block)³ blocks at most.
+constexpr double kLocalMapBlockM = 2.0;
+
+double MsSince(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+bool IsFinite(const core::Pose& pose) {
+  return pose.translation.allFinite() && pose.rotation.coeffs().allFinite() &&
+         pose.rotation.norm() > 0.5;
+}
+
+Eigen::Matrix4f ToMatrix(const core::Pose& pose) {
+  return pose.ToIsometry().matrix().cast<float>();
+}
+
+core::Pose FromMatrix(const Eigen::Matrix4f& matrix) {
+  Eigen::Isometry3d iso = Eigen::Isometry3d::Identity();
+  // Re-orthonormalise: float matrices from the matchers drift slightly off SO(3).
+  const Eigen::Matrix3d r = matrix.block<3, 3>(0, 0).cast<double>();
+  iso.linear() = Eigen::Quaterniond(r).normalized().toRotationMatrix();
+  iso.translation() = matrix.block<3, 1>(0, 3).cast<double>();
+  return core::Pose::FromIsometry(iso);
+}
+
+core::PointCloud Transform(const core::PointCloud& cloud, const core::Pose& pose) {
+  const Eigen::Matrix3f r = pose.rotation.toRotationMatrix().cast<float>();
+  const Eigen::Vector3f t = pose.translation.cast<float>();
+  core::PointCloud out;
+  out.points.reserve(cloud.size());
+  for (const Eigen::Vector3f& p : cloud.points) out.points.push_back(r * p + t);
+  out.intensity = cloud.intensity;
+  return out;
+}
+
+// Points within `radius_m` of the sensor origin (sensor frame), at most `max_points` of them (an
+// even stride, so the whole field of view stays represented).
+core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int max_points) {
+  const float radius_sq = static_cast<float>(radius_m * radius_m);
+  core::PointCloud within;
+  for (const Eigen::Vector3f& p : cloud.points) {
+    if (p.squaredNorm() <= radius_sq) within.points.push_back(p);
+  }
+  const size_t limit = static_cast<size_t>(max_points);
+  if (within.size() <= limit) return within;
+  core::PointCloud out;
+  out.points.reserve(limit);
+  const double stride = static_cast<double>(within.size()) / static_cast<double>(limit);
+  for (size_t i = 0; i < limit; ++i) {
+    out.points.push_back(within.points[static_cast<size_t>(static_cast<double>(i) * stride)]);
+  }
+  return out;
+}
+
+}  // namespace
+
+const char* UnregisteredReasonName(UnregisteredReason reason) {
+  switch (reason) {
+    case UnregisteredReason::kNone:
+      return "none";
+    case UnregisteredReason::kTooFewPoints:
+      return "too_few_points";
+    case UnregisteredReason::kEmptySubmap:
+      return "empty_submap";
+    case UnregisteredReason::kNotConverged:
+      return "not_converged";
+    case UnregisteredReason::kPoorFitness:
+      return "poor_fitness";
+    case UnregisteredReason::kCorrectionTooLarge:
+      return "correction_too_large";
+  }
+  return "unknown";
+}
+
+class ScanRegistrar::Impl {
+ public:
+  explicit Impl(const ScanRegistrarOptions& options)
+      : options_(options), local_map_(options.submap_leaf_m, kLocalMapBlockM) {
+    internal::IcpParams icp;
+    icp.max_correspondence_m = options.max_correspondence_m;
+    icp.max_iterations = options.max_iterations;
+    icp.transformation_epsilon = options.transformation_epsilon;
+    switch (options.method) {
+      case RegistrationMethod::kNdt: {
+        internal::NdtParams ndt;
+        ndt.resolution_m = options.ndt_resolution_m;
+        ndt.step_size_m = options.ndt_step_size_m;
+        ndt.max_iterations = options.max_iterations;
+        ndt.transformation_epsilon = options.transformation_epsilon;
+        matcher_ = internal::MakeNdtMatcher(ndt);
+        break;
+      }
+      case RegistrationMethod::kPointToPlaneIcp:
+        matcher_ = internal::MakePointToPlaneIcpMatcher(icp);
+        break;
+      case RegistrationMethod::kGicp:
+        matcher_ = internal::MakeGicpMatcher(icp);
+        break;
+    }
+    if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0) {
+      internal::IcpParams refine = icp;
+      refine.max_correspondence_m = options.refine_correspondence_m;
+      refine.max_iterations = options.refine_max_iterations;
+      refiner_ = internal::MakePointToPlaneIcpMatcher(refine);
+    }
+  }
+
+  absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
+                                     const core::Pose& extrinsic);
+  void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
+               const core::Pose& last_odometry) {
+    local_map_.Insert(map_points.points);
+    has_map_ = !local_map_.empty();
+    anchor_pose_ = last_pose;
+    anchor_odometry_ = last_odometry;
+    target_valid_ = false;
+  }
+
+  const ScanRegistrarOptions& options() const { return options_; }
+  int64_t scans_added() const { return scans_added_; }
+  size_t local_map_voxels() const { return local_map_.voxel_count(); }
+
+ private:
+  // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
+  // local map has nothing near it.
+  bool EnsureTarget(const core::Pose& sensor, double* ms);
+  void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
+                core::Pose* corrected_sensor, ScanResult* result);
+  void Insert(const core::PointCloud& map_points, const core::Pose& pose);
+
+  const ScanRegistrarOptions options_;
+  LocalMap local_map_;
+  std::unique_ptr<internal::Matcher> matcher_;
+  std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
+  pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
+  internal::PclCloud::Ptr target_;
+
+  bool has_map_ = false;
+  bool target_valid_ = false;
+  core::Pose target_center_;  // sensor pose the target was built around
+  int scans_since_target_ = 0;
+  core::Pose anchor_pose_;      // corrected map ← base of the last registered scan
+  core::Pose anchor_odometry_;  // its odometry pose
+  int64_t scans_added_ = 0;
+};
+
+bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
+  const bool stale =
+      !target_valid_ || scans_since_target_ >= options_.submap_rebuild_every_scans ||
+      (scans_since_target_ > 0 &&
+       ((sensor.translation - target_center_.translation).norm() >
+            options_.submap_rebuild_distance_m ||
+        RotationAngleRad(sensor.rotation, target_center_.rotation) >
+            options_.submap_rebuild_angle_rad));
+  if (!stale) return true;
+  const Clock::time_point start = Clock::now();
+  const core::PointCloud submap = local_map_.Extract(sensor.translation, options_.submap_radius_m);
+  target_valid_ = false;
+  if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
+    *ms += MsSince(start);
+    return false;
+  }
+  target_ = internal::ToPcl(submap);
+  matcher_->SetTarget(target_);
+  if (refiner_ != nullptr) refiner_->SetTarget(target_);
+  target_tree_.setInputCloud(target_);
+  target_valid_ = true;
+  target_center_ = sensor;
+  scans_since_target_ = 0;
+  *ms += MsSince(start);
+  return true;
+}
+
+void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
+                                   const core::Pose& guess_sensor, core::Pose* corrected_sensor,
+                                   ScanResult* result) {
+  const internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
+  internal::MatchResult match = matcher_->Align(source, ToMatrix(guess_sensor));
+  result->converged = match.converged;
+  result->iterations = match.iterations;
+  if (match.converged && refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, match.transform);
+    if (fine.converged) match.transform = fine.transform;
+    result->iterations += fine.iterations;
+  }
+  *corrected_sensor = FromMatrix(match.transform);
+
+  // Fitness, the same for every method: nearest map point of each registration point.
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  const Eigen::Matrix4f t = match.transform;
+  pcl::Indices index(1);
+  std::vector<float> distance_sq(1);
+  size_t inliers = 0;
+  double sum_sq = 0.0;
+  for (const pcl::PointXYZ& p : *source) {
+    const Eigen::Vector4f q = t * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) ==
+            1 &&
+        distance_sq[0] <= max_sq) {
+      ++inliers;
+      sum_sq += distance_sq[0];
+    }
+  }
+  result->inlier_ratio = source->empty() ? 0.0 : static_cast<double>(inliers) / source->size();
+  result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+}
+
+void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& pose) {
+  local_map_.Insert(map_points.points);
+  has_map_ = true;
+  ++scans_since_target_;
+  if (options_.local_map_keep_radius_m > 0.0) {
+    local_map_.EvictFarFrom(pose.translation, options_.local_map_keep_radius_m);
+  }
+}
+
+absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& scan,
+                                                        const core::Pose& odometry,
+                                                        const core::Pose& extrinsic) {
+  if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
+    return absl::InvalidArgumentError("AddScan: odometry or extrinsic pose is not finite");
+  }
+  const Clock::time_point start = Clock::now();
+  ++scans_added_;
+  ScanResult result;
+  result.input_points = scan.size();
+
+  const core::PointCloud cloud = Preprocess(scan, options_.preprocess);
+  result.preprocessed_points = cloud.size();
+  result.times_ms.preprocess = MsSince(start);
+
+  result.guess = options_.reanchor_odometry && has_map_
+                     ? anchor_pose_ * (anchor_odometry_.Inverse() * odometry)
+                     : odometry;
+  result.pose = result.guess;
+  const core::Pose guess_sensor = result.guess * extrinsic;
+  core::Pose pose_sensor = guess_sensor;
+
+  auto finish = [&](UnregisteredReason reason, std::string detail) {
+    result.reason = reason;
+    result.detail = std::move(detail);
+    result.status =
+        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+    if (result.status == ScanStatus::kRegistered || options_.insert_unregistered) {
+      const Clock::time_point insert_start = Clock::now();
+      result.map_points = Transform(cloud, pose_sensor);
+      Insert(result.map_points, result.pose);
+      result.times_ms.insert = MsSince(insert_start);
+    }
+    if (result.status == ScanStatus::kRegistered) {
+      anchor_pose_ = result.pose;
+      anchor_odometry_ = odometry;
+    }
+    result.times_ms.total = MsSince(start);
+    return result;
+  };
+
+  if (cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
+    return finish(UnregisteredReason::kTooFewPoints,
+                  absl::StrCat(cloud.size(), " points after preprocessing, need ",
+                               options_.min_scan_points));
+  }
+  if (!has_map_) {
+    result.defined_map = true;
+    result.converged = true;
+    return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
+  }
+
+  if (!EnsureTarget(guess_sensor, &result.times_ms.submap)) {
+    return finish(UnregisteredReason::kEmptySubmap,
+                  absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
+                               options_.submap_radius_m, " m of the guess"));
+  }
+  const Clock::time_point registration_start = Clock::now();
+  const core::PointCloud source =
+      CropRange(VoxelDownsample(cloud, options_.registration_leaf_m), options_.submap_radius_m,
+                options_.max_registration_points);
+  if (source.size() < static_cast<size_t>(options_.min_scan_points)) {
+    result.times_ms.registration = MsSince(registration_start);
+    return finish(UnregisteredReason::kTooFewPoints,
+                  absl::StrCat(source.size(), " registration points within ",
+                               options_.submap_radius_m, " m, need ", options_.min_scan_points));
+  }
+  core::Pose corrected_sensor;
+  Register(source, guess_sensor, &corrected_sensor, &result);
+  result.times_ms.registration = MsSince(registration_start);
+
+  const core::Pose corrected = corrected_sensor * extrinsic.Inverse();
+  result.correction_m = (corrected.translation - result.guess.translation).norm();
+  result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
+  const std::string figures = absl::StrFormat(
+      "%s: %d iterations, inliers %.3f, rmse %.4f m, correction %.4f m / %.4f rad",
+      RegistrationMethodName(options_.method), result.iterations, result.inlier_ratio,
+      result.fitness_rmse_m, result.correction_m, result.correction_rad);
+  if (!result.converged) return finish(UnregisteredReason::kNotConverged, figures);
+  if (result.inlier_ratio < options_.min_inlier_ratio ||
+      result.fitness_rmse_m > options_.max_fitness_rmse_m) {
+    return finish(UnregisteredReason::kPoorFitness, figures);
+  }
+  if (result.correction_m > options_.max_correction_m ||
+      result.correction_rad > options_.max_correction_rad) {
+    return finish(UnregisteredReason::kCorrectionTooLarge, figures);
+  }
+  result.pose = corrected;
+  pose_sensor = corrected_sensor;
+  return finish(UnregisteredReason::kNone, figures);
+}
+
+absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
+    const ScanRegistrarOptions& options) {
+  if (absl::Status status = ValidateOptions(options); !status.ok()) return status;
+  return std::unique_ptr<ScanRegistrar>(new ScanRegistrar(std::make_unique<Impl>(options)));
+}
+
+ScanRegistrar::ScanRegistrar(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+ScanRegistrar::~ScanRegistrar() = default;
+
+absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
+                                                  const core::Pose& odometry,
+                                                  const core::Pose& extrinsic) {
+  return impl_->AddScan(scan, odometry, extrinsic);
+}
+
+void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
+                            const core::Pose& last_odometry) {
+  impl_->SeedMap(map_points, last_pose, last_odometry);
+}
+
+const ScanRegistrarOptions& ScanRegistrar::options() const { return impl_->options(); }
+int64_t ScanRegistrar::scans_added() const { return impl_->scans_added(); }
+size_t ScanRegistrar::local_map_voxels() const { return impl_->local_map_voxels(); }
+
+}  // namespace hybridmap::mapping

@@ -1,0 +1,100 @@
+// Registering scans into one map: preprocess, guess, match against a local submap, accept/reject.
+//
+// One ScanRegistrar per map. NOT thread-safe: it is driven by that map's single worker thread (the
+// one writer of the map); calls block for the scan's processing time (milliseconds to ~100 ms).
+// It holds a rolling in-memory local map (voxel centroids at submap_leaf_m, grouped in blocks and
+// evicted beyond local_map_keep_radius_m), so the cost per scan stays flat as the map grows.
+// Pure math: nothing here touches the network or the disk; PCL stays inside the .cc files.
+#ifndef HYBRIDMAP_SERVER_MAPPING_SCAN_REGISTRAR_H_
+#define HYBRIDMAP_SERVER_MAPPING_SCAN_REGISTRAR_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "core/point_cloud.h"
+#include "core/pose.h"
+#include "server/mapping/options.h"
+
+namespace hybridmap::mapping {
+
+enum class ScanStatus { kRegistered = 0, kUnregistered = 1 };
+
+// Why a scan is unregistered (kNone when registered). Values may be stored: never renumber.
+enum class UnregisteredReason {
+  kNone = 0,
+  kTooFewPoints = 1,      // fewer than min_scan_points after preprocessing
+  kEmptySubmap = 2,       // nothing of the map near the guess
+  kNotConverged = 3,      // the matcher did not converge
+  kPoorFitness = 4,       // inlier ratio or inlier RMSE outside the thresholds
+  kCorrectionTooLarge = 5 // correction from the guess beyond max_correction_m / _rad
+};
+const char* UnregisteredReasonName(UnregisteredReason reason);
+
+// Wall-clock milliseconds per stage of one scan.
+struct StageTimesMs {
+  double preprocess = 0.0;  // sanitise + voxel grid + outlier removal
+  double submap = 0.0;      // rebuilding the matcher's target (0 when the cached one is reused)
+  double registration = 0.0;
+  double insert = 0.0;      // transform to the map frame + local-map update
+  double total = 0.0;
+};
+
+struct ScanResult {
+  ScanStatus status = ScanStatus::kUnregistered;
+  UnregisteredReason reason = UnregisteredReason::kNone;
+  std::string detail;         // human-readable figures behind the status
+  bool defined_map = false;   // the first scan of the map: accepted at its guess
+
+  core::Pose guess;           // map ← base the registration started from
+  core::Pose pose;            // map ← base: corrected when registered, the guess otherwise
+  double fitness_rmse_m = 0.0;  // RMSE of inlier distances (≤ max_correspondence_m)
+  double inlier_ratio = 0.0;    // share of registration points with a map point that close
+  int iterations = 0;           // of the chosen method (plus the refine stage)
+  bool converged = false;
+  double correction_m = 0.0;    // |pose.t − guess.t|
+  double correction_rad = 0.0;  // angle of guess.R⁻¹ pose.R
+
+  size_t input_points = 0;
+  size_t preprocessed_points = 0;  // after sanitise + voxel + outliers (sensor frame)
+  // The accepted points in the map frame at `pose` (at voxel_leaf_m), for the tiles. Empty when
+  // the scan is unregistered (unless insert_unregistered).
+  core::PointCloud map_points;
+  StageTimesMs times_ms;
+};
+
+class ScanRegistrar {
+ public:
+  // INVALID_ARGUMENT when the options do not validate.
+  static absl::StatusOr<std::unique_ptr<ScanRegistrar>> Create(
+      const ScanRegistrarOptions& options);
+  ~ScanRegistrar();
+  ScanRegistrar(const ScanRegistrar&) = delete;
+  ScanRegistrar& operator=(const ScanRegistrar&) = delete;
+
+  // Registers one scan (`scan` in the sensor frame, `odometry` map ← base, `extrinsic`
+  // base ← sensor). INVALID_ARGUMENT only for a non-finite pose; a scan that cannot be registered
+  // is an OK result with status kUnregistered.
+  absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
+                                     const core::Pose& extrinsic);
+
+  // Seeds the local map with already registered map-frame points (e.g. LOD 0 tiles loaded from
+  // storage after a restart), with the pose they were seen from for the eviction radius. After
+  // seeding, the next scan is registered, not taken as the first.
+  void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
+               const core::Pose& last_odometry);
+
+  const ScanRegistrarOptions& options() const;
+  int64_t scans_added() const;
+  size_t local_map_voxels() const;
+
+ private:
+  class Impl;
+  explicit ScanRegistrar(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_SCAN_REGISTRAR_H_

@@ -1,0 +1,226 @@
+#include "server/mapping/scan_registrar.h"
+
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "gtest/gtest.h"
+#include "server/mapping/ate.h"
+#include "server/mapping/testing/synthetic_room.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+using testing::MakeLabRoom;
+using testing::PlanarPose;
+using testing::ScanRoom;
+
+constexpr double kDeg = M_PI / 180.0;
+
+// The LMS200 sits 0.4 m above the base, looking forward.
+core::Pose Extrinsic() {
+  core::Pose extrinsic;
+  extrinsic.translation = {0.1, 0.0, 0.4};
+  return extrinsic;
+}
+
+core::Pose Perturb(const core::Pose& pose, const Eigen::Vector3d& dt, double yaw, double roll) {
+  core::Pose out = pose;
+  out.translation += dt;
+  out.rotation = (pose.rotation * Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                  Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+                     .normalized();
+  return out;
+}
+
+std::unique_ptr<ScanRegistrar> MakeRegistrar(const ScanRegistrarOptions& options) {
+  absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
+  EXPECT_TRUE(registrar.ok()) << registrar.status();
+  return registrar.ok() ? std::move(*registrar) : nullptr;
+}
+
+TEST(OptionsTest, ParsesMethodsAndRejectsUnknownOnes) {
+  EXPECT_EQ(*ParseRegistrationMethod("ndt"), RegistrationMethod::kNdt);
+  EXPECT_EQ(*ParseRegistrationMethod("icp"), RegistrationMethod::kPointToPlaneIcp);
+  EXPECT_EQ(*ParseRegistrationMethod("gicp"), RegistrationMethod::kGicp);
+  EXPECT_FALSE(ParseRegistrationMethod("NDT2").ok());
+}
+
+TEST(OptionsTest, ValidationNamesTheBadField) {
+  ScanRegistrarOptions options;
+  EXPECT_TRUE(ValidateOptions(options).ok());
+  options.preprocess.voxel_leaf_m = 0.0;
+  const absl::Status status = ValidateOptions(options);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("voxel_leaf_m"), std::string::npos) << status;
+  EXPECT_FALSE(ScanRegistrar::Create(options).ok());
+}
+
+class ScanRegistrarTest : public ::testing::TestWithParam<RegistrationMethod> {
+ protected:
+  // A map from one stop at `first_`, then a scan from `second_` with a guess off by `guess_dt`,
+  // `guess_yaw` and `guess_roll`.
+  ScanResult RegisterPerturbed(const ScanRegistrarOptions& options, const Eigen::Vector3d& dt,
+                               double yaw, double roll) {
+    registrar_ = MakeRegistrar(options);
+    const testing::SensorModel model = testing::Lms200Stop();
+    const core::Pose first = PlanarPose(3.0, 2.5, 0.2);
+    const absl::StatusOr<ScanResult> defined =
+        registrar_->AddScan(ScanRoom(room_, first * Extrinsic(), model, 1), first, Extrinsic());
+    EXPECT_TRUE(defined.ok());
+    EXPECT_TRUE(defined->defined_map);
+    EXPECT_EQ(defined->status, ScanStatus::kRegistered);
+    EXPECT_GT(defined->map_points.size(), 1000u);
+    const core::Pose guess = Perturb(second_, dt, yaw, roll);
+    const absl::StatusOr<ScanResult> result = registrar_->AddScan(
+        ScanRoom(room_, second_ * Extrinsic(), model, 2), guess, Extrinsic());
+    EXPECT_TRUE(result.ok()) << result.status();
+    return *result;
+  }
+
+  testing::Room room_ = MakeLabRoom();
+  core::Pose second_ = PlanarPose(3.9, 3.1, 0.45);
+  std::unique_ptr<ScanRegistrar> registrar_;
+};
+
+TEST_P(ScanRegistrarTest, RecoversAKnownPerturbation) {
+  ScanRegistrarOptions options = Lms200Options();
+  options.method = GetParam();
+  const ScanResult result =
+      RegisterPerturbed(options, {0.08, -0.06, 0.03}, 2.5 * kDeg, 0.5 * kDeg);
+  ASSERT_EQ(result.status, ScanStatus::kRegistered)
+      << UnregisteredReasonName(result.reason) << ": " << result.detail;
+  const double dt = (result.pose.translation - second_.translation).norm();
+  const double dr = RotationAngleRad(result.pose.rotation, second_.rotation) / kDeg;
+  std::printf("%s: error %.4f m / %.4f deg, %s, pre %.1f submap %.1f reg %.1f ms\n",
+              RegistrationMethodName(GetParam()), dt, dr, result.detail.c_str(),
+              result.times_ms.preprocess, result.times_ms.submap, result.times_ms.registration);
+  EXPECT_LT(dt, 0.01);
+  EXPECT_LT(dr, 0.2);
+  EXPECT_GT(result.correction_m, 0.05);
+  EXPECT_FALSE(result.map_points.empty());
+  EXPECT_GT(result.iterations, 0);
+}
+
+TEST_P(ScanRegistrarTest, CorrectionBeyondTheBoundIsRejected) {
+  ScanRegistrarOptions options = Lms200Options();
+  options.method = GetParam();
+  options.max_correction_m = 0.05;  // the 10 cm error below is found, and refused
+  const ScanResult result = RegisterPerturbed(options, {0.10, 0.0, 0.0}, 0.0, 0.0);
+  EXPECT_EQ(result.status, ScanStatus::kUnregistered);
+  EXPECT_EQ(result.reason, UnregisteredReason::kCorrectionTooLarge) << result.detail;
+  EXPECT_TRUE(result.map_points.empty());
+  EXPECT_TRUE(result.pose.translation.isApprox(result.guess.translation));
+}
+
+TEST_P(ScanRegistrarTest, AWildGuessIsMarkedUnregistered) {
+  ScanRegistrarOptions options = Lms200Options();
+  options.method = GetParam();
+  const ScanResult result = RegisterPerturbed(options, {1.5, -1.0, 0.0}, 40 * kDeg, 0.0);
+  EXPECT_EQ(result.status, ScanStatus::kUnregistered) << result.detail;
+  EXPECT_NE(result.reason, UnregisteredReason::kNone);
+  EXPECT_TRUE(result.map_points.empty());
+  EXPECT_TRUE(result.pose.translation.isApprox(result.guess.translation));
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, ScanRegistrarTest,
+                         ::testing::Values(RegistrationMethod::kNdt,
+                                           RegistrationMethod::kPointToPlaneIcp,
+                                           RegistrationMethod::kGicp),
+                         [](const ::testing::TestParamInfo<RegistrationMethod>& info) {
+                           return std::string(RegistrationMethodName(info.param));
+                         });
+
+TEST(ScanRegistrarBasicsTest, TooFewPointsAndBadPoses) {
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(ScanRegistrarOptions());
+  core::PointCloud tiny;
+  tiny.points = {{1, 0, 0}, {0, 1, 0}};
+  absl::StatusOr<ScanResult> result = registrar->AddScan(tiny, core::Pose(), core::Pose());
+  ASSERT_TRUE(result.ok());
+  EXPECT_EQ(result->reason, UnregisteredReason::kTooFewPoints);
+  core::Pose bad;
+  bad.translation.x() = std::nan("");
+  EXPECT_EQ(registrar->AddScan(tiny, bad, core::Pose()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// A drifting stop-and-scan run through the synthetic room, registered scan by scan.
+struct RunFigures {
+  TrajectoryError registered;
+  TrajectoryError odometry;
+  int unregistered = 0;
+  double mean_total_ms = 0.0;
+};
+
+RunFigures RunSynthetic(const ScanRegistrarOptions& options, const testing::SensorModel& model,
+                        const std::vector<core::Pose>& truth, const core::Pose& extrinsic) {
+  const testing::Room room = MakeLabRoom();
+  const std::vector<core::Pose> odometry = DriftOdometry(truth, testing::DriftModel());
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(options);
+  std::vector<core::Pose> estimate;
+  RunFigures figures;
+  for (size_t i = 0; i < truth.size(); ++i) {
+    const absl::StatusOr<ScanResult> result = registrar->AddScan(
+        ScanRoom(room, truth[i] * extrinsic, model, static_cast<uint32_t>(100 + i)), odometry[i],
+        extrinsic);
+    EXPECT_TRUE(result.ok());
+    if (result->status != ScanStatus::kRegistered) {
+      ++figures.unregistered;
+      std::printf("scan %zu unregistered: %s %s\n", i, UnregisteredReasonName(result->reason),
+                  result->detail.c_str());
+    }
+    figures.mean_total_ms += result->times_ms.total / truth.size();
+    estimate.push_back(result->pose);
+  }
+  figures.registered = *ComputeTrajectoryError(estimate, truth);
+  figures.odometry = *ComputeTrajectoryError(odometry, truth);
+  return figures;
+}
+
+TEST(SyntheticRunTest, TenLms200StopsWithDefaultDrift) {
+  std::vector<core::Pose> truth;
+  // A loop of ten stops, ~1 m apart, turning as it goes.
+  const double xs[] = {1.8, 2.8, 3.8, 4.8, 5.6, 5.8, 5.0, 4.0, 3.0, 2.2};
+  const double ys[] = {1.5, 1.0, 0.9, 1.3, 2.0, 3.0, 3.8, 4.1, 3.7, 3.0};
+  for (int i = 0; i < 10; ++i) {
+    truth.push_back(PlanarPose(xs[i], ys[i], -0.3 + 0.55 * i));
+  }
+  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
+                                    RegistrationMethod::kGicp}) {
+    ScanRegistrarOptions options = Lms200Options();
+    options.method = method;
+    const RunFigures f = RunSynthetic(options, testing::Lms200Stop(), truth, Extrinsic());
+    std::printf("synthetic LMS200 10 stops, %s: ATE %.4f m (odometry %.4f m), rot %.3f deg "
+                "(odometry %.3f), %d unregistered, %.1f ms/scan\n",
+                RegistrationMethodName(method), f.registered.ate_rmse_m, f.odometry.ate_rmse_m,
+                f.registered.rotation_rmse_deg, f.odometry.rotation_rmse_deg, f.unregistered,
+                f.mean_total_ms);
+    EXPECT_LE(f.registered.ate_rmse_m, 0.02) << RegistrationMethodName(method);
+    EXPECT_LE(f.registered.ate_rmse_m, f.odometry.ate_rmse_m / 5) << RegistrationMethodName(method);
+    EXPECT_EQ(f.unregistered, 0);
+  }
+}
+
+TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
+  std::vector<core::Pose> truth;
+  // 150 frames at 30 Hz: 0.3 m/s forward while panning ±30°.
+  for (int i = 0; i < 150; ++i) {
+    const double t = i / 30.0;
+    truth.push_back(PlanarPose(1.5 + 0.3 * t, 2.0 + 0.1 * t, 0.5 * std::sin(0.8 * t)));
+  }
+  core::Pose extrinsic;
+  extrinsic.translation = {0.2, 0.0, 0.8};
+  extrinsic.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.15, Eigen::Vector3d::UnitY()));
+  const RunFigures f = RunSynthetic(Sr4000Options(), testing::Sr4000Frame(), truth, extrinsic);
+  std::printf("synthetic SR4000 150 frames, ndt: ATE %.4f m (odometry %.4f m), rot %.3f deg "
+              "(odometry %.3f), %d unregistered, %.1f ms/frame\n",
+              f.registered.ate_rmse_m, f.odometry.ate_rmse_m, f.registered.rotation_rmse_deg,
+              f.odometry.rotation_rmse_deg, f.unregistered, f.mean_total_ms);
+  EXPECT_LE(f.registered.ate_rmse_m, 0.03);
+  EXPECT_LE(f.unregistered, 5);
+}
+
+}  // namespace
+}  // namespace hybridmap::mapping
