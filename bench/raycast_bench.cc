@@ -52,18 +52,26 @@ void RunAll(benchmark::State& state, SensorType sensor, bool measure) {
   state.SetItemsProcessed(static_cast<int64_t>(rays));
   state.counters["scans"] = sim->num_scans();
   state.counters["rays_per_scan"] = static_cast<double>(sim->sensor().directions().size());
-  if (measure) state.counters["points_per_scan"] = static_cast<double>(points) / (rays / sim->sensor().directions().size());
+  if (measure)
+    state.counters["points_per_scan"] =
+        static_cast<double>(points) / (rays / sim->sensor().directions().size());
 }
 
 void BM_Lms200TenStops_Cast(benchmark::State& s) { RunAll(s, SensorType::kLms200, false); }
 void BM_Lms200TenStops_Scan(benchmark::State& s) { RunAll(s, SensorType::kLms200, true); }
-void BM_Sr4000ThreeHundredFrames_Cast(benchmark::State& s) { RunAll(s, SensorType::kSr4000, false); }
+void BM_Sr4000ThreeHundredFrames_Cast(benchmark::State& s) {
+  RunAll(s, SensorType::kSr4000, false);
+}
 void BM_Sr4000ThreeHundredFrames_Scan(benchmark::State& s) { RunAll(s, SensorType::kSr4000, true); }
 
 // Argument: ray casting threads.
 BENCHMARK(BM_Lms200TenStops_Cast)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Lms200TenStops_Scan)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_Sr4000ThreeHundredFrames_Cast)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Sr4000ThreeHundredFrames_Cast)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(BM_Sr4000ThreeHundredFrames_Scan)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

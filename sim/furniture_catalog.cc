@@ -116,8 +116,8 @@ absl::Status FurnitureCatalog::ParseProperties(const std::string& text) {
     if (const std::string rot = get("modelRotation"); !rot.empty()) {
       std::vector<std::string> parts = absl::StrSplit(rot, ' ', absl::SkipEmpty());
       if (parts.size() != 9) {
-        return absl::InvalidArgumentError(absl::StrCat("catalog: modelRotation of ", e.id,
-                                                       " needs 9 numbers"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("catalog: modelRotation of ", e.id, " needs 9 numbers"));
       }
       Eigen::Matrix3f m;
       for (int i = 0; i < 9; ++i) {

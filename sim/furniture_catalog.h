@@ -4,12 +4,11 @@
 #ifndef HYBRIDMAP_SIM_FURNITURE_CATALOG_H_
 #define HYBRIDMAP_SIM_FURNITURE_CATALOG_H_
 
+#include <Eigen/Core>
 #include <memory>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "sim/mesh.h"
@@ -22,12 +21,12 @@ inline constexpr char kDefaultCatalogPath[] =
 
 // One piece of furniture as the catalog describes it.
 struct CatalogEntry {
-  int index = 0;              // N of the `key#N` lines
-  std::string id;             // "Blend Swap CC-0#desk"
-  std::string key;            // "desk": the part of `id` after '#'
-  std::string name;           // "Desk"
-  std::string category;       // "Office"
-  std::string model;          // path inside the zip, "/blendswap-cc-0/desk/desk.obj"
+  int index = 0;         // N of the `key#N` lines
+  std::string id;        // "Blend Swap CC-0#desk"
+  std::string key;       // "desk": the part of `id` after '#'
+  std::string name;      // "Desk"
+  std::string category;  // "Office"
+  std::string model;     // path inside the zip, "/blendswap-cc-0/desk/desk.obj"
   std::string creator;
   Eigen::Vector3f size_cm = Eigen::Vector3f::Zero();  // width, depth, height
   std::optional<Eigen::Matrix3f> model_rotation;      // applied to the OBJ before scaling

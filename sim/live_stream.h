@@ -33,11 +33,11 @@ class SimulatorScanSource : public client::ScanSource {
 };
 
 struct LiveStreamOptions {
-  std::string server;          // host:port
+  std::string server;  // host:port
   std::string map_id;
-  bool create_map = false;     // create the map first (an existing one is fine)
-  int robots = 1;              // robot k (0-based) uses route k (docs/simulator.md)
-  bool realtime = false;       // pace scans at their time stamps
+  bool create_map = false;       // create the map first (an existing one is fine)
+  int robots = 1;                // robot k (0-based) uses route k (docs/simulator.md)
+  bool realtime = false;         // pace scans at their time stamps
   SimulationOptions simulation;  // robot and num_threads are set per robot
 };
 

@@ -1,9 +1,9 @@
 // The simulator as the client library's ScanSource.
 #include "sim/live_stream.h"
 
-#include <chrono>
-
 #include <gtest/gtest.h>
+
+#include <chrono>
 
 namespace hybridmap::sim {
 namespace {
@@ -35,7 +35,8 @@ TEST(SimulatorScanSourceTest, GivesEveryScanWithPosesAndTheSameScanWhenAskedAgai
   EXPECT_EQ(a->extrinsic.translation, Eigen::Vector3d(-0.77, 0.0, 1.4));
   ASSERT_EQ(a->cloud.size(), b->cloud.size());
   EXPECT_GT(a->cloud.size(), 20000u);
-  for (size_t i = 0; i < a->cloud.size(); i += 101) EXPECT_EQ(a->cloud.points[i], b->cloud.points[i]);
+  for (size_t i = 0; i < a->cloud.size(); i += 101)
+    EXPECT_EQ(a->cloud.points[i], b->cloud.points[i]);
   EXPECT_EQ(source.Get(3).status().code(), absl::StatusCode::kOutOfRange);
 }
 

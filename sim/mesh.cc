@@ -193,9 +193,12 @@ absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
     } else if (word == "element") {
       int64_t count = -1;
       words >> element >> count;
-      if (element == "vertex") num_vertices = count;
-      else if (element == "face") num_faces = count;
-      else return bad(absl::StrCat("unsupported element '", element, "'"));
+      if (element == "vertex")
+        num_vertices = count;
+      else if (element == "face")
+        num_faces = count;
+      else
+        return bad(absl::StrCat("unsupported element '", element, "'"));
     } else if (word == "property") {
       std::string type;
       words >> type;
@@ -205,7 +208,8 @@ absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
       } else if (element == "face") {
         std::string count_type, index_type;
         words >> count_type >> index_type;
-        if (type != "list" || count_type != "uchar" || (index_type != "int" && index_type != "uint")) {
+        if (type != "list" || count_type != "uchar" ||
+            (index_type != "int" && index_type != "uint")) {
           return bad("face property must be 'list uchar int'");
         }
       }

@@ -3,11 +3,10 @@
 #ifndef HYBRIDMAP_SIM_MESH_H_
 #define HYBRIDMAP_SIM_MESH_H_
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"

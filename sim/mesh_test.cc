@@ -1,11 +1,11 @@
 #include "sim/mesh.h"
 
+#include <gtest/gtest.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-
-#include <gtest/gtest.h>
 
 namespace hybridmap::sim {
 namespace {

@@ -26,12 +26,12 @@ double Round(double v, double step) { return std::round(v / step) * step; }
 
 Eigen::Vector3f ClassColour(const std::string& class_name) {
   static const std::map<std::string, Eigen::Vector3f> kColours = {
-      {"desk", {0.72f, 0.56f, 0.38f}},      {"table", {0.66f, 0.50f, 0.33f}},
-      {"workbench", {0.45f, 0.47f, 0.50f}}, {"chair", {0.20f, 0.25f, 0.45f}},
-      {"stool", {0.30f, 0.30f, 0.30f}},     {"bookcase", {0.55f, 0.40f, 0.25f}},
-      {"shelf", {0.75f, 0.75f, 0.72f}},     {"cupboard", {0.80f, 0.78f, 0.70f}},
-      {"cabinet", {0.70f, 0.72f, 0.75f}},   {"locker", {0.55f, 0.60f, 0.65f}},
-      {"dustbin", {0.25f, 0.45f, 0.30f}},   {"whiteboard", {0.95f, 0.95f, 0.95f}},
+      {"desk", {0.72f, 0.56f, 0.38f}},         {"table", {0.66f, 0.50f, 0.33f}},
+      {"workbench", {0.45f, 0.47f, 0.50f}},    {"chair", {0.20f, 0.25f, 0.45f}},
+      {"stool", {0.30f, 0.30f, 0.30f}},        {"bookcase", {0.55f, 0.40f, 0.25f}},
+      {"shelf", {0.75f, 0.75f, 0.72f}},        {"cupboard", {0.80f, 0.78f, 0.70f}},
+      {"cabinet", {0.70f, 0.72f, 0.75f}},      {"locker", {0.55f, 0.60f, 0.65f}},
+      {"dustbin", {0.25f, 0.45f, 0.30f}},      {"whiteboard", {0.95f, 0.95f, 0.95f}},
       {"extinguisher", {0.80f, 0.10f, 0.10f}}, {"pillar", {0.85f, 0.85f, 0.82f}},
       {"robot", {0.90f, 0.20f, 0.15f}}};
   auto it = kColours.find(class_name);
@@ -77,17 +77,19 @@ absl::StatusOr<ModelInfo> InfoFromJson(const json& j, const std::string& where) 
 }
 
 absl::Status WriteModel(const std::string& out_dir, const Model& model) {
-  const fs::path dir = model.info.in_library ? fs::path(out_dir) : fs::path(out_dir) / kDistractorDir;
+  const fs::path dir =
+      model.info.in_library ? fs::path(out_dir) : fs::path(out_dir) / kDistractorDir;
   std::error_code ec;
   fs::create_directories(dir, ec);
-  if (ec) return absl::InternalError(absl::StrCat("cannot create ", dir.string(), ": ", ec.message()));
+  if (ec)
+    return absl::InternalError(absl::StrCat("cannot create ", dir.string(), ": ", ec.message()));
   const std::vector<std::string> comments = {
       absl::StrCat("hybridmap model ", model.info.id, " (", model.info.class_name, ")"),
       absl::StrCat("source ", model.info.source, ", licence ", model.info.licence)};
   const std::string stem = (dir / model.info.id).string();
   if (absl::Status s = WritePlyMesh(stem + ".ply", model.mesh, comments); !s.ok()) return s;
-  if (absl::Status s = WriteVrmlMesh(stem + ".wrl", model.mesh, ClassColour(model.info.class_name),
-                                     comments);
+  if (absl::Status s =
+          WriteVrmlMesh(stem + ".wrl", model.mesh, ClassColour(model.info.class_name), comments);
       !s.ok()) {
     return s;
   }
@@ -158,16 +160,17 @@ std::vector<Model> ProceduralModels() {
   std::vector<Model> models;
   {
     Model pillar;
-    pillar.info = {"pillar", "pillar", "Pillar", Eigen::Vector3f(0.4f, 0.4f, 3.5f), true,
-                   "procedural", "hybridmap", kCatalogLicence};
+    pillar.info = {"pillar", "pillar",     "Pillar",    Eigen::Vector3f(0.4f, 0.4f, 3.5f),
+                   true,     "procedural", "hybridmap", kCatalogLicence};
     pillar.mesh.AddBox(Eigen::Vector3f(-0.2f, -0.2f, 0.0f), Eigen::Vector3f(0.2f, 0.2f, 3.5f));
     models.push_back(std::move(pillar));
   }
   {
     // A differential-drive base like a Pioneer 3-DX with a mast and a sensor head.
     Model robot;
-    robot.info = {"mobile_robot", "robot", "Mobile robot", Eigen::Vector3f(0.50f, 0.44f, 0.60f),
-                  true, "procedural", "hybridmap", kCatalogLicence};
+    robot.info = {
+        "mobile_robot", "robot",      "Mobile robot", Eigen::Vector3f(0.50f, 0.44f, 0.60f),
+        true,           "procedural", "hybridmap",    kCatalogLicence};
     TriangleMesh& m = robot.mesh;
     m.AddBox(Eigen::Vector3f(-0.22f, -0.19f, 0.06f), Eigen::Vector3f(0.22f, 0.19f, 0.26f));
     m.AddBox(Eigen::Vector3f(-0.25f, -0.15f, 0.26f), Eigen::Vector3f(0.25f, 0.15f, 0.28f));
@@ -201,9 +204,11 @@ absl::StatusOr<std::vector<ModelInfo>> BuildLibrary(const LibraryBuildOptions& o
     absl::StatusOr<TriangleMesh> mesh = (*catalog)->LoadMesh(*entry);
     if (!mesh.ok()) return mesh.status();
     Model model;
-    model.info = {sel.model_id, sel.class_name, entry->name, entry->size_cm / 100.0f,
-                  sel.in_library, absl::StrCat("sweethome3d-furniture:", catalog_name, "#", entry->key),
-                  entry->creator, kCatalogLicence};
+    model.info = {
+        sel.model_id,   sel.class_name,
+        entry->name,    entry->size_cm / 100.0f,
+        sel.in_library, absl::StrCat("sweethome3d-furniture:", catalog_name, "#", entry->key),
+        entry->creator, kCatalogLicence};
     absl::StatusOr<TriangleMesh> simplified = Simplify(*mesh, model.info.size_m, model.info.id);
     if (!simplified.ok()) return simplified.status();
     model.mesh = std::move(*simplified);
@@ -222,7 +227,8 @@ absl::StatusOr<std::vector<ModelInfo>> BuildLibrary(const LibraryBuildOptions& o
   for (const Model& model : models) {
     if (absl::Status s = WriteModel(options.out_dir, model); !s.ok()) return s;
     json entry = InfoToJson(model.info, model.mesh);
-    entry["path"] = model.info.in_library ? model.info.id : absl::StrCat(kDistractorDir, "/", model.info.id);
+    entry["path"] =
+        model.info.in_library ? model.info.id : absl::StrCat(kDistractorDir, "/", model.info.id);
     index["models"].push_back(entry);
     infos.push_back(model.info);
   }
@@ -264,8 +270,7 @@ absl::StatusOr<Model> LoadModel(const std::string& library_dir, const std::strin
     if (!mesh.ok()) return mesh.status();
     return Model{*info, std::move(*mesh)};
   }
-  return absl::NotFoundError(
-      absl::StrCat("model '", model_id, "' not in library ", library_dir));
+  return absl::NotFoundError(absl::StrCat("model '", model_id, "' not in library ", library_dir));
 }
 
 }  // namespace hybridmap::sim

@@ -10,10 +10,9 @@
 #ifndef HYBRIDMAP_SIM_MODEL_LIBRARY_H_
 #define HYBRIDMAP_SIM_MODEL_LIBRARY_H_
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -26,10 +25,10 @@ struct ModelInfo {
   std::string class_name;  // "desk", "chair", ... what recognition reports
   std::string name;        // human-readable
   Eigen::Vector3f size_m = Eigen::Vector3f::Zero();  // width (x), depth (y), height (z)
-  bool in_library = true;  // false: a distractor
-  std::string source;      // "sweethome3d-furniture:BlendSwap-CC-0.sh3f#desk" or "procedural"
+  bool in_library = true;                            // false: a distractor
+  std::string source;  // "sweethome3d-furniture:BlendSwap-CC-0.sh3f#desk" or "procedural"
   std::string creator;
-  std::string licence;     // SPDX id
+  std::string licence;  // SPDX id
 };
 
 struct Model {

@@ -1,11 +1,11 @@
 #include "sim/model_library.h"
 
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
-
-#include <gtest/gtest.h>
 
 #include "sim/furniture_catalog.h"
 
@@ -51,7 +51,8 @@ TEST(ModelLibraryTest, EveryModelBoundingBoxMatchesItsDimensionsWithinOnePercent
     ASSERT_TRUE(model.ok()) << model.status();
     EXPECT_GT(model->mesh.triangles.size(), 10u) << info.id;
     // Simplification stops early rather than lose a part, so the budget is soft.
-    const size_t soft_budget = static_cast<size_t>(kMaxTrianglesPerModel) * (info.in_library ? 2 : 4);
+    const size_t soft_budget =
+        static_cast<size_t>(kMaxTrianglesPerModel) * (info.in_library ? 2 : 4);
     EXPECT_LE(model->mesh.triangles.size(), soft_budget) << info.id;
     Eigen::Vector3f expected = info.size_m;
     if (catalog.ok() && info.source != "procedural") {  // the catalog's own numbers, in cm

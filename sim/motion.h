@@ -2,12 +2,11 @@
 #ifndef HYBRIDMAP_SIM_MOTION_H_
 #define HYBRIDMAP_SIM_MOTION_H_
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <random>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "core/pose.h"
 
@@ -40,11 +39,11 @@ class PathFollower {
 // drift (so the defaults give about 2 % of distance and 1°/m), plus a random walk whose variance
 // grows with distance (independent of how finely the motion is stepped).
 struct OdometryOptions {
-  double scale_error = 0.02;                     // fraction of distance travelled
-  double yaw_drift_rad_per_m = M_PI / 180.0;     // 1°/m
-  double trans_noise_m_per_sqrt_m = 0.005;       // σ of the random walk after 1 m
+  double scale_error = 0.02;                  // fraction of distance travelled
+  double yaw_drift_rad_per_m = M_PI / 180.0;  // 1°/m
+  double trans_noise_m_per_sqrt_m = 0.005;    // σ of the random walk after 1 m
   double yaw_noise_rad_per_sqrt_m = 0.002;
-  double rot_scale_error = 0.0;                  // fraction of the true rotation
+  double rot_scale_error = 0.0;  // fraction of the true rotation
 };
 
 class OdometrySimulator {

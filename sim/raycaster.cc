@@ -26,8 +26,9 @@ RTCGeometry NewTriangleGeometry(RTCDevice device, const TriangleMesh& mesh) {
   for (size_t i = 0; i < mesh.vertices.size(); ++i) {
     std::memcpy(v + 3 * i, mesh.vertices[i].data(), 3 * sizeof(float));
   }
-  auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-      geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), mesh.triangles.size()));
+  auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0,
+                                                             RTC_FORMAT_UINT3, 3 * sizeof(unsigned),
+                                                             mesh.triangles.size()));
   for (size_t i = 0; i < mesh.triangles.size(); ++i) {
     for (int k = 0; k < 3; ++k) idx[3 * i + k] = static_cast<unsigned>(mesh.triangles[i][k]);
   }
@@ -40,7 +41,7 @@ RTCGeometry NewTriangleGeometry(RTCDevice device, const TriangleMesh& mesh) {
 struct Raycaster::Impl {
   RTCDevice device = nullptr;
   RTCScene static_scene = nullptr;
-  RTCScene top_scene = nullptr;  // instance of static_scene + dynamic geometries
+  RTCScene top_scene = nullptr;      // instance of static_scene + dynamic geometries
   std::vector<RTCGeometry> dynamic;  // nullptr until first UpdateDynamic
   std::vector<size_t> dynamic_vertices;
   std::vector<unsigned> dynamic_geom_id;  // geomID in top_scene, per dynamic index
@@ -96,9 +97,11 @@ absl::StatusOr<std::unique_ptr<Raycaster>> Raycaster::Create(
   impl->dynamic_geom_id.assign(impl->dynamic.size(), RTC_INVALID_GEOMETRY_ID);
   impl->dynamic_of_geom_id.assign(impl->dynamic.size() + 1, -1);
   if (const RTCError e = rtcGetDeviceError(impl->device); e != RTC_ERROR_NONE) {
-    return absl::InternalError(absl::StrCat("Embree error ", static_cast<int>(e), " building the scene"));
+    return absl::InternalError(
+        absl::StrCat("Embree error ", static_cast<int>(e), " building the scene"));
   }
-  if (num_threads <= 0) num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  if (num_threads <= 0)
+    num_threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   return std::unique_ptr<Raycaster>(
       new Raycaster(std::move(impl), static_cast<int>(static_meshes.size()), num_threads));
 }

@@ -6,13 +6,12 @@
 #ifndef HYBRIDMAP_SIM_RAYCASTER_H_
 #define HYBRIDMAP_SIM_RAYCASTER_H_
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <limits>
 #include <memory>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -47,8 +46,9 @@ class Raycaster {
   // Casts one ray per direction (sensor frame, unit length) from the sensor origin
   // `map_from_sensor`, up to `max_range_m`. `hits` is resized to directions.size(); hit i
   // belongs to direction i whatever the thread schedule, so results are deterministic.
-  void Cast(const Eigen::Isometry3f& map_from_sensor, const std::vector<Eigen::Vector3f>& directions,
-            float max_range_m, std::vector<RayHit>* hits) const;
+  void Cast(const Eigen::Isometry3f& map_from_sensor,
+            const std::vector<Eigen::Vector3f>& directions, float max_range_m,
+            std::vector<RayHit>* hits) const;
 
  private:
   struct Impl;

@@ -41,8 +41,8 @@ std::string ObjectsJson(const std::vector<ObjectTruth>& objects) {
     j["model_id"] = o.model_id;
     j["class"] = o.class_name;
     j["in_library"] = o.in_library;
-    j["pose"] = {{"x", o.position.x()},   {"y", o.position.y()},   {"z", o.position.z()},
-                 {"qx", o.rotation.x()},  {"qy", o.rotation.y()},  {"qz", o.rotation.z()},
+    j["pose"] = {{"x", o.position.x()},  {"y", o.position.y()},  {"z", o.position.z()},
+                 {"qx", o.rotation.x()}, {"qy", o.rotation.y()}, {"qz", o.rotation.z()},
                  {"qw", o.rotation.w()}};
     j["size"] = {Round(o.size_m.x()), Round(o.size_m.y()), Round(o.size_m.z())};
     array.push_back(j);
@@ -68,8 +68,10 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   }
   const fs::path dir(out_dir);
   if (absl::Status s = io::WriteTumFile((dir / "poses.txt").string(), odometry); !s.ok()) return s;
-  if (absl::Status s = io::WriteTumFile((dir / "groundtruth.txt").string(), truth); !s.ok()) return s;
-  if (absl::Status s = io::WriteExtrinsicFile((dir / "extrinsic.txt").string(), simulator.extrinsic());
+  if (absl::Status s = io::WriteTumFile((dir / "groundtruth.txt").string(), truth); !s.ok())
+    return s;
+  if (absl::Status s =
+          io::WriteExtrinsicFile((dir / "extrinsic.txt").string(), simulator.extrinsic());
       !s.ok()) {
     return s;
   }
@@ -79,7 +81,8 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   if (!scene_path.empty()) {
     fs::copy_file(scene_path, dir / fs::path(scene_path).filename(),
                   fs::copy_options::overwrite_existing, ec);
-    if (ec) return absl::InternalError(absl::StrCat("cannot copy ", scene_path, ": ", ec.message()));
+    if (ec)
+      return absl::InternalError(absl::StrCat("cannot copy ", scene_path, ": ", ec.message()));
   }
   json info;
   info["format"] = "hybridmap.simulation";

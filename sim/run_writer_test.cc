@@ -1,11 +1,11 @@
 // A written run is what `hybridmap upload` reads, and the same seed writes the same bytes.
 #include "sim/run_writer.h"
 
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-
-#include <gtest/gtest.h>
 
 #include "io/scan_io.h"
 #include "nlohmann/json.hpp"
@@ -37,8 +37,9 @@ absl::Status Write(uint64_t seed, const fs::path& out) {
 }
 
 TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
-  const fs::path base = fs::temp_directory_path() /
-                        ("hybridmap_sim_run_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()));
+  const fs::path base =
+      fs::temp_directory_path() /
+      ("hybridmap_sim_run_" + std::to_string(::testing::UnitTest::GetInstance()->random_seed()));
   fs::remove_all(base);
   ASSERT_TRUE(Write(7, base / "a").ok());
   ASSERT_TRUE(Write(7, base / "b").ok());
@@ -73,7 +74,8 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   for (const char* key : {"id", "model_id", "class", "in_library", "pose", "size"}) {
     EXPECT_TRUE(objects[0].contains(key)) << key;
   }
-  for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"}) EXPECT_TRUE(objects[0]["pose"].contains(key));
+  for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"})
+    EXPECT_TRUE(objects[0]["pose"].contains(key));
   fs::remove_all(base);
 }
 

@@ -37,7 +37,8 @@ void CheckKeys(const json& j, const std::string& where, const std::set<std::stri
     if (!required.count(key) && !optional.count(key)) {
       std::vector<std::string> known(required.begin(), required.end());
       known.insert(known.end(), optional.begin(), optional.end());
-      Fail(where, absl::StrCat("unknown key '", key, "' (known: ", absl::StrJoin(known, ", "), ")"));
+      Fail(where,
+           absl::StrCat("unknown key '", key, "' (known: ", absl::StrJoin(known, ", "), ")"));
     }
   }
   for (const std::string& key : required) {
@@ -71,7 +72,8 @@ Eigen::Vector2d Point2(const json& j, const std::string& where) {
 std::vector<Eigen::Vector2d> Path(const json& j, const std::string& where) {
   if (!j.is_array() || j.size() < 2) Fail(where, "must be an array of at least two [x, y]");
   std::vector<Eigen::Vector2d> path;
-  for (size_t i = 0; i < j.size(); ++i) path.push_back(Point2(j[i], absl::StrCat(where, "[", i, "]")));
+  for (size_t i = 0; i < j.size(); ++i)
+    path.push_back(Point2(j[i], absl::StrCat(where, "[", i, "]")));
   return path;
 }
 
@@ -108,24 +110,29 @@ Wall ParseWall(const json& j, const std::string& where) {
 }
 
 Scene ParseSceneJson(const json& root, const std::string& base_dir, const std::string& what) {
-  CheckKeys(root, what, {"format", "version", "name", "floor", "ceilings", "walls", "objects", "robot"},
+  CheckKeys(root, what,
+            {"format", "version", "name", "floor", "ceilings", "walls", "objects", "robot"},
             {"models_dir", "people", "description"});
-  if (root["format"] != kSceneFormat) Fail(what + ".format", absl::StrCat("must be \"", kSceneFormat, "\""));
+  if (root["format"] != kSceneFormat)
+    Fail(what + ".format", absl::StrCat("must be \"", kSceneFormat, "\""));
   if (!root["version"].is_number_integer() || root["version"].get<int>() != kSceneFormatVersion) {
-    Fail(what + ".version", absl::StrCat("must be ", kSceneFormatVersion, " (this build reads version ",
-                                         kSceneFormatVersion, ")"));
+    Fail(what + ".version", absl::StrCat("must be ", kSceneFormatVersion,
+                                         " (this build reads version ", kSceneFormatVersion, ")"));
   }
   Scene s;
   s.name = String(root["name"], what + ".name");
   const std::string models = root.contains("models_dir")
                                  ? String(root["models_dir"], what + ".models_dir")
                                  : std::string("models");
-  s.models_dir = fs::path(models).is_absolute() ? models : (fs::path(base_dir) / models).lexically_normal().string();
+  s.models_dir = fs::path(models).is_absolute()
+                     ? models
+                     : (fs::path(base_dir) / models).lexically_normal().string();
   const json& floor = root["floor"];
   CheckKeys(floor, what + ".floor", {"min", "max"});
   s.floor_min = Point2(floor["min"], what + ".floor.min");
   s.floor_max = Point2(floor["max"], what + ".floor.max");
-  if ((s.floor_max.array() <= s.floor_min.array()).any()) Fail(what + ".floor", "max must exceed min");
+  if ((s.floor_max.array() <= s.floor_min.array()).any())
+    Fail(what + ".floor", "max must exceed min");
   auto array = [&](const char* key) -> const json& {
     if (!root[key].is_array()) Fail(absl::StrCat(what, ".", key), "must be an array");
     return root[key];
@@ -206,11 +213,13 @@ void AddHorizontalQuad(const Eigen::Vector2d& min, const Eigen::Vector2d& max, d
 
 // Appends a wall piece from s0 to s1 along the wall (plus the half-thickness end caps at the
 // wall's ends so corners close), between heights z0 and z1.
-void AddWallPiece(const Wall& wall, double s0, double s1, double z0, double z1, TriangleMesh* mesh) {
+void AddWallPiece(const Wall& wall, double s0, double s1, double z0, double z1,
+                  TriangleMesh* mesh) {
   const Eigen::Vector2d d = (wall.to - wall.from).normalized();
   const double angle = std::atan2(d.y(), d.x());
   Eigen::Isometry3f t = Eigen::Isometry3f::Identity();
-  t.translate(Eigen::Vector3f(static_cast<float>(wall.from.x()), static_cast<float>(wall.from.y()), 0.0f));
+  t.translate(
+      Eigen::Vector3f(static_cast<float>(wall.from.x()), static_cast<float>(wall.from.y()), 0.0f));
   t.rotate(Eigen::AngleAxisf(static_cast<float>(angle), Eigen::Vector3f::UnitZ()));
   TriangleMesh box;
   const float h = static_cast<float>(0.5 * wall.thickness_m);
@@ -224,7 +233,8 @@ void AddWallPiece(const Wall& wall, double s0, double s1, double z0, double z1, 
 absl::StatusOr<Scene> ParseScene(const std::string& json_text, const std::string& base_dir,
                                  const std::string& what) {
   json root = json::parse(json_text, nullptr, /*allow_exceptions=*/false);
-  if (root.is_discarded()) return absl::InvalidArgumentError(absl::StrCat(what, ": not valid JSON"));
+  if (root.is_discarded())
+    return absl::InvalidArgumentError(absl::StrCat(what, ": not valid JSON"));
   try {
     return ParseSceneJson(root, base_dir, what);
   } catch (const SceneError& e) {
@@ -288,7 +298,8 @@ absl::StatusOr<SceneGeometry> BuildSceneGeometry(const Scene& scene,
     surface.mesh.Append(model.mesh, pose.cast<float>());
     geometry.surfaces.push_back(std::move(surface));
     geometry.objects.push_back({o.id, o.model_id, model.info.class_name, model.info.in_library,
-                                o.position, Eigen::Quaterniond(pose.rotation()), model.info.size_m});
+                                o.position, Eigen::Quaterniond(pose.rotation()),
+                                model.info.size_m});
   }
   return geometry;
 }
@@ -314,9 +325,9 @@ Eigen::Vector2d PersonPosition(const Person& person, double t_s) {
 
 TriangleMesh PersonMesh(const Person& person, const Eigen::Vector2d& position) {
   TriangleMesh mesh;
-  mesh.AddCylinder(Eigen::Vector3f(static_cast<float>(position.x()), static_cast<float>(position.y()), 0.0f),
-                   static_cast<float>(person.radius_m), static_cast<float>(person.height_m),
-                   kPersonSides);
+  mesh.AddCylinder(
+      Eigen::Vector3f(static_cast<float>(position.x()), static_cast<float>(position.y()), 0.0f),
+      static_cast<float>(person.radius_m), static_cast<float>(person.height_m), kPersonSides);
   return mesh;
 }
 

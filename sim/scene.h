@@ -3,11 +3,10 @@
 #ifndef HYBRIDMAP_SIM_SCENE_H_
 #define HYBRIDMAP_SIM_SCENE_H_
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -20,7 +19,7 @@ inline constexpr char kSceneFormat[] = "hybridmap.scene";
 inline constexpr int kSceneFormatVersion = 1;
 
 struct WallOpening {
-  double at_m = 0.0;      // distance of the opening's start from the wall's `from` end
+  double at_m = 0.0;  // distance of the opening's start from the wall's `from` end
   double width_m = 0.9;
   double height_m = 2.1;  // doorway height; the wall continues above it
 };

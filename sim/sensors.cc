@@ -9,7 +9,7 @@ namespace {
 constexpr double kDegToRad = M_PI / 180.0;
 // Where the sensors sit on the robot (base ← sensor).
 constexpr double kLms200MountHeightM = 0.9;
-constexpr double kSr4000MountHeightM = 1.4;   // as in the SR4000 mapping paper
+constexpr double kSr4000MountHeightM = 1.4;  // as in the SR4000 mapping paper
 constexpr double kSr4000MountBackM = 0.77;
 
 float Quantise(float r, double resolution_m) {
@@ -21,7 +21,8 @@ class Lms200 final : public SensorModel {
  public:
   explicit Lms200(const Lms200Options& o) : options_(o) {
     const int beams = static_cast<int>(std::lround(180.0 / o.fan_step_deg)) + 1;
-    const int fans = std::max(1, static_cast<int>(std::lround(o.rotation_deg / o.rotation_step_deg)));
+    const int fans =
+        std::max(1, static_cast<int>(std::lround(o.rotation_deg / o.rotation_step_deg)));
     cols_ = beams;
     directions_.reserve(static_cast<size_t>(beams) * fans);
     for (int f = 0; f < fans; ++f) {
@@ -54,12 +55,13 @@ class Lms200 final : public SensorModel {
     cloud.intensity.reserve(hits.size());
     for (size_t i = 0; i < hits.size(); ++i) {
       const RayHit& h = hits[i];
-      if (!h.hit() || ranges[i] > options_.max_range_m || ranges[i] < options_.min_range_m) continue;
+      if (!h.hit() || ranges[i] > options_.max_range_m || ranges[i] < options_.min_range_m)
+        continue;
       const float r = Quantise(ranges[i] + noise(*rng), options_.resolution_m);
       if (r < options_.min_range_m || r > options_.max_range_m) continue;
       cloud.points.push_back(directions_[i] * r);
-      cloud.intensity.push_back(std::clamp(reflectivity[static_cast<size_t>(h.surface)] *
-                                               h.cos_incidence, 0.0f, 1.0f));
+      cloud.intensity.push_back(
+          std::clamp(reflectivity[static_cast<size_t>(h.surface)] * h.cos_incidence, 0.0f, 1.0f));
     }
     return cloud;
   }
@@ -78,7 +80,8 @@ class Sr4000 final : public SensorModel {
     directions_.reserve(static_cast<size_t>(o.width) * o.height);
     for (int v = 0; v < o.height; ++v) {
       for (int u = 0; u < o.width; ++u) {  // row 0 at the top, column 0 on the left
-        const Eigen::Vector3d d(1.0, -(u + 0.5 - 0.5 * o.width) / fx, -(v + 0.5 - 0.5 * o.height) / fy);
+        const Eigen::Vector3d d(1.0, -(u + 0.5 - 0.5 * o.width) / fx,
+                                -(v + 0.5 - 0.5 * o.height) / fy);
         directions_.push_back(d.normalized().cast<float>());
       }
     }
@@ -114,14 +117,16 @@ class Sr4000 final : public SensorModel {
         if (options_.low_amplitude == LowAmplitudeMode::kDrop) continue;
         measured = noise_range(*rng);
       } else {
-        const double sigma = std::min(options_.sigma_max_m,
-                                      options_.sigma_ref_m * std::sqrt(options_.amplitude_ref / amplitude));
+        const double sigma =
+            std::min(options_.sigma_max_m,
+                     options_.sigma_ref_m * std::sqrt(options_.amplitude_ref / amplitude));
         measured = std::fmod(static_cast<double>(ranges[i]), options_.ambiguity_range_m) +
                    sigma * unit_noise(*rng);
       }
       if (measured <= 0.0) continue;
       cloud.points.push_back(directions_[i] * static_cast<float>(measured));
-      cloud.intensity.push_back(static_cast<float>(std::min(1.0, amplitude / options_.amplitude_ref)));
+      cloud.intensity.push_back(
+          static_cast<float>(std::min(1.0, amplitude / options_.amplitude_ref)));
     }
     return cloud;
   }
@@ -155,8 +160,8 @@ void MixEdgePixels(const std::vector<RayHit>& hits, int cols, double step_rad, d
     const float jump = std::abs(a.range_m - b.range_m);
     if (jump <= jump_m) continue;
     const float c = std::max(std::min(a.cos_incidence, b.cos_incidence), 0.02f);
-    const float slope = std::max(a.range_m, b.range_m) * static_cast<float>(step_rad) *
-                        std::sqrt(1.0f - c * c) / c;
+    const float slope =
+        std::max(a.range_m, b.range_m) * static_cast<float>(step_rad) * std::sqrt(1.0f - c * c) / c;
     if (jump <= jump_m + 2.0f * slope) continue;
     if (unit(*rng) >= probability) continue;
     const size_t target = unit(*rng) < 0.5f ? i : i + 1;

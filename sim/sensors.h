@@ -4,12 +4,11 @@
 #ifndef HYBRIDMAP_SIM_SENSORS_H_
 #define HYBRIDMAP_SIM_SENSORS_H_
 
+#include <Eigen/Core>
 #include <memory>
 #include <random>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/point_cloud.h"
 #include "core/pose.h"
@@ -20,15 +19,15 @@ namespace hybridmap::sim {
 // A SICK LMS200 on a rotating unit: a vertical 180° fan (nadir to zenith through +x) turned
 // about the sensor's z axis, as in stop-and-scan 3D scanning. Defaults: the 30 m cm mode.
 struct Lms200Options {
-  double fan_step_deg = 0.5;        // angular resolution within the fan (361 beams)
-  double rotation_deg = 360.0;      // how far the unit turns in one scan
-  double rotation_step_deg = 1.0;   // fan positions: 360 → 129 960 rays a scan
-  double max_range_m = 30.0;        // cm mode; returns beyond are dropped
+  double fan_step_deg = 0.5;       // angular resolution within the fan (361 beams)
+  double rotation_deg = 360.0;     // how far the unit turns in one scan
+  double rotation_step_deg = 1.0;  // fan positions: 360 → 129 960 rays a scan
+  double max_range_m = 30.0;       // cm mode; returns beyond are dropped
   double min_range_m = 0.1;
-  double sigma_m = 0.01;            // Gaussian range noise, 1 σ
-  double resolution_m = 0.01;       // ranges are reported in multiples of this (0: off)
-  double mixed_pixel_jump_m = 0.15;        // neighbours differing more than this straddle an edge
-  double mixed_pixel_probability = 0.5;    // chance such an edge yields a mixed pixel
+  double sigma_m = 0.01;                 // Gaussian range noise, 1 σ
+  double resolution_m = 0.01;            // ranges are reported in multiples of this (0: off)
+  double mixed_pixel_jump_m = 0.15;      // neighbours differing more than this straddle an edge
+  double mixed_pixel_probability = 0.5;  // chance such an edge yields a mixed pixel
   // The 8 m mm mode: 1 mm resolution, σ 5 mm.
   static Lms200Options MmMode();
 };
@@ -46,11 +45,11 @@ struct Sr4000Options {
   double hfov_deg = 43.6;
   double vfov_deg = 34.6;
   double ambiguity_range_m = 10.0;
-  double trace_range_m = 40.0;     // rays are traced this far (beyond, no return)
-  double amplitude_ref = 0.25;     // amplitude at 2 m on white, normal incidence
-  double sigma_ref_m = 0.005;      // σ at amplitude_ref
+  double trace_range_m = 40.0;  // rays are traced this far (beyond, no return)
+  double amplitude_ref = 0.25;  // amplitude at 2 m on white, normal incidence
+  double sigma_ref_m = 0.005;   // σ at amplitude_ref
   double sigma_max_m = 0.25;
-  double min_amplitude = 0.004;    // ρ 0.6 at normal incidence: ~12 m
+  double min_amplitude = 0.004;  // ρ 0.6 at normal incidence: ~12 m
   LowAmplitudeMode low_amplitude = LowAmplitudeMode::kNoise;
   double noise_range_m = 1.5;
   double mixed_pixel_jump_m = 0.15;

@@ -1,10 +1,10 @@
 // Sensor models against synthetic scenes whose truth is known exactly.
 #include "sim/sensors.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <numeric>
-
-#include <gtest/gtest.h>
 
 #include "sim/raycaster.h"
 
@@ -30,7 +30,8 @@ Cast CastAgainst(const std::vector<TriangleMesh>& meshes, const SensorModel& sen
   auto raycaster = Raycaster::Create(ptrs, 0);
   EXPECT_TRUE(raycaster.ok()) << raycaster.status();
   Cast c;
-  (*raycaster)->Cast(Eigen::Isometry3f::Identity(), sensor.directions(), sensor.trace_range_m(), &c.hits);
+  (*raycaster)
+      ->Cast(Eigen::Isometry3f::Identity(), sensor.directions(), sensor.trace_range_m(), &c.hits);
   c.reflectivity.assign(meshes.size(), reflectivity);
   return c;
 }
@@ -169,7 +170,7 @@ Sr4000Options Sr(LowAmplitudeMode mode, double min_amplitude = 0.004) {
 TEST(Sr4000Test, HasTheSr4000ImageAndFieldOfView) {
   const auto sensor = MakeSr4000();
   ASSERT_EQ(sensor->directions().size(), 176u * 144u);
-  const Eigen::Vector3f left = sensor->directions()[72 * 176];          // row 72, column 0
+  const Eigen::Vector3f left = sensor->directions()[72 * 176];  // row 72, column 0
   const Eigen::Vector3f right = sensor->directions()[72 * 176 + 175];
   const double hfov = std::atan2(left.y(), left.x()) - std::atan2(right.y(), right.x());
   EXPECT_NEAR(hfov * 180.0 / M_PI, 43.6 * 175.0 / 176.0, 0.3);
@@ -184,12 +185,13 @@ TEST(Sr4000Test, NoiseFollowsTheAmplitudeModel) {
     std::mt19937_64 rng(13);
     const core::PointCloud cloud = sensor->Measure(c.hits, c.reflectivity, &rng);
     ASSERT_EQ(cloud.size(), c.hits.size());  // all above the amplitude threshold, in order
-    std::vector<double> z;  // normalised errors
+    std::vector<double> z;                   // normalised errors
     std::vector<double> raw;
     for (size_t i = 0; i < cloud.size(); ++i) {
       const RayHit& h = c.hits[i];
       const double amplitude = 0.8 * h.cos_incidence / (h.range_m * h.range_m);
-      const double sigma = std::min(o.sigma_max_m, o.sigma_ref_m * std::sqrt(o.amplitude_ref / amplitude));
+      const double sigma =
+          std::min(o.sigma_max_m, o.sigma_ref_m * std::sqrt(o.amplitude_ref / amplitude));
       raw.push_back(cloud.points[i].norm() - h.range_m);
       z.push_back(raw.back() / sigma);
     }
@@ -198,7 +200,7 @@ TEST(Sr4000Test, NoiseFollowsTheAmplitudeModel) {
     EXPECT_NEAR(sz.sigma, 1.0, 0.02) << distance;
     // Centre-pixel σ: 5 mm · sqrt(0.25 / (0.8 / d²)) = 5.3 mm at 1.5 m, 14 mm at 4 m.
     const double centre_sigma = 0.005 * std::sqrt(0.25 * distance * distance / 0.8);
-    EXPECT_GT(Compute(raw).sigma, centre_sigma) << distance;        // off-axis is noisier
+    EXPECT_GT(Compute(raw).sigma, centre_sigma) << distance;  // off-axis is noisier
     EXPECT_LT(Compute(raw).sigma, 1.3 * centre_sigma) << distance;
   }
 }
@@ -213,7 +215,7 @@ TEST(Sr4000Test, RangesBeyondTheAmbiguityRangeWrapAround) {
   for (size_t i = 0; i < cloud.size(); ++i) {
     const double wrapped = std::fmod(static_cast<double>(c.hits[i].range_m), 10.0);
     EXPECT_NEAR(cloud.points[i].norm(), wrapped, 0.25) << i;  // σ <= 4 cm here
-    EXPECT_LT(cloud.points[i].norm(), 3.7f);  // 13.45 m at the corners
+    EXPECT_LT(cloud.points[i].norm(), 3.7f);                  // 13.45 m at the corners
   }
 }
 
@@ -241,7 +243,10 @@ TEST(Sr4000Test, LowAmplitudePixelsBecomeANoiseConeFromTheOrigin) {
   // Wall at 14 m, ρ 0.6: a = 0.003 < 0.004 everywhere.
   const Cast drop_cast = CastAgainst({WallAt(14.0f)}, *MakeSr4000(), 0.6f);
   std::mt19937_64 rng(23);
-  EXPECT_EQ(MakeSr4000(Sr(LowAmplitudeMode::kDrop))->Measure(drop_cast.hits, drop_cast.reflectivity, &rng).size(), 0u);
+  EXPECT_EQ(MakeSr4000(Sr(LowAmplitudeMode::kDrop))
+                ->Measure(drop_cast.hits, drop_cast.reflectivity, &rng)
+                .size(),
+            0u);
   const auto sensor = MakeSr4000(Sr(LowAmplitudeMode::kNoise));
   const core::PointCloud cloud = sensor->Measure(drop_cast.hits, drop_cast.reflectivity, &rng);
   EXPECT_GT(cloud.size(), 0.99 * drop_cast.hits.size());

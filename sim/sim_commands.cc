@@ -87,8 +87,9 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   o.sensor = *sensor;
   if (args.mode.empty()) {
     o.mode = frames_given ? RunMode::kContinuous
-             : stops_given ? RunMode::kStopAndScan
-             : (o.sensor == SensorType::kLms200 ? RunMode::kStopAndScan : RunMode::kContinuous);
+             : stops_given
+                 ? RunMode::kStopAndScan
+                 : (o.sensor == SensorType::kLms200 ? RunMode::kStopAndScan : RunMode::kContinuous);
   } else if (args.mode == "stop-and-scan") {
     o.mode = RunMode::kStopAndScan;
   } else if (args.mode == "continuous") {
@@ -111,7 +112,8 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   absl::StatusOr<Scene> scene = LoadScene(args.scene);
   if (!scene.ok()) return scene.status();
   if (!args.server.empty()) return RunLive(args, *scene);
-  if (args.out.empty()) return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
+  if (args.out.empty())
+    return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
   if (!simulator.ok()) return simulator.status();
   spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),

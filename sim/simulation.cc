@@ -14,8 +14,8 @@ constexpr uint64_t kOdometryStream = 0x6f646f6dULL;  // "odom"
 constexpr uint64_t kScanStream = 0x7363616eULL;      // "scan"
 
 uint64_t MixSeed(uint64_t seed, uint64_t stream, uint64_t a, uint64_t b = 0) {
-  std::seed_seq seq{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32),
-                    static_cast<uint32_t>(stream), static_cast<uint32_t>(a),
+  std::seed_seq seq{static_cast<uint32_t>(seed),    static_cast<uint32_t>(seed >> 32),
+                    static_cast<uint32_t>(stream),  static_cast<uint32_t>(a),
                     static_cast<uint32_t>(a >> 32), static_cast<uint32_t>(b),
                     static_cast<uint32_t>(b >> 32)};
   uint32_t out[2];
@@ -46,7 +46,8 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
     return absl::InvalidArgumentError("frames must be >= 1");
   }
   if (options.rate_hz < 10.0 || options.rate_hz > 30.0) {
-    return absl::InvalidArgumentError(absl::StrCat("rate_hz must be in [10, 30], got ", options.rate_hz));
+    return absl::InvalidArgumentError(
+        absl::StrCat("rate_hz must be in [10, 30], got ", options.rate_hz));
   }
   if (options.robot < 0) return absl::InvalidArgumentError("robot must be >= 0");
   std::unique_ptr<Simulator> sim(new Simulator());
@@ -60,7 +61,8 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
     meshes.push_back(&s.mesh);
     sim->reflectivity_.push_back(s.reflectivity);
   }
-  for (size_t i = 0; i < sim->people_.size(); ++i) sim->reflectivity_.push_back(SurfaceReflectivity{}.person);
+  for (size_t i = 0; i < sim->people_.size(); ++i)
+    sim->reflectivity_.push_back(SurfaceReflectivity{}.person);
   absl::StatusOr<std::unique_ptr<Raycaster>> raycaster =
       Raycaster::Create(meshes, static_cast<int>(sim->people_.size()), options.num_threads);
   if (!raycaster.ok()) return raycaster.status();
@@ -104,9 +106,9 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
       t_of_scan.push_back(t);
     }
   }
-  OdometrySimulator odometry(options_.odometry, path.At(0.0),
-                             MixSeed(options_.seed, kOdometryStream,
-                                     static_cast<uint64_t>(options_.robot)));
+  OdometrySimulator odometry(
+      options_.odometry, path.At(0.0),
+      MixSeed(options_.seed, kOdometryStream, static_cast<uint64_t>(options_.robot)));
   double s_done = 0.0;
   Pose2D previous = path.At(0.0);
   for (size_t i = 0; i < s_of_scan.size(); ++i) {
@@ -126,7 +128,8 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
 
 absl::Status Simulator::CastScan(int i, std::vector<RayHit>* hits) {
   if (i < 0 || i >= num_scans()) return absl::OutOfRangeError(absl::StrCat("no scan ", i));
-  const double t = static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+  const double t =
+      static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
   for (size_t p = 0; p < people_.size(); ++p) {
     const TriangleMesh mesh = PersonMesh(people_[p], PersonPosition(people_[p], t));
     if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(p), mesh); !s.ok()) return s;

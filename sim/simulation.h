@@ -33,16 +33,16 @@ struct SimulationOptions {
   SensorType sensor = SensorType::kLms200;
   RunMode mode = RunMode::kStopAndScan;
   uint64_t seed = 1;
-  int robot = 0;             // 0: scene.robot.path; k > 0: scene.robot.extra_paths[(k-1) % n]
-  int stops = 10;            // stop-and-scan: scans evenly spaced along the route, ends included
-  int frames = 300;          // continuous: frames at rate_hz
-  double rate_hz = 10.0;     // continuous: 10..30 Hz
-  double speed_m_s = 0.0;    // continuous: 0 = cover the route in `frames` (at most kMaxSpeed)
-  double stop_speed_m_s = 0.5;   // stop-and-scan: driving speed between stops (time stamps)
-  double scan_duration_s = 10.0; // stop-and-scan: time standing at each stop
+  int robot = 0;                // 0: scene.robot.path; k > 0: scene.robot.extra_paths[(k-1) % n]
+  int stops = 10;               // stop-and-scan: scans evenly spaced along the route, ends included
+  int frames = 300;             // continuous: frames at rate_hz
+  double rate_hz = 10.0;        // continuous: 10..30 Hz
+  double speed_m_s = 0.0;       // continuous: 0 = cover the route in `frames` (at most kMaxSpeed)
+  double stop_speed_m_s = 0.5;  // stop-and-scan: driving speed between stops (time stamps)
+  double scan_duration_s = 10.0;  // stop-and-scan: time standing at each stop
   int64_t start_stamp_ns = 1'000'000'000;
-  bool people = false;       // move the scene's people
-  int num_threads = 0;       // ray casting threads (0: all cores)
+  bool people = false;  // move the scene's people
+  int num_threads = 0;  // ray casting threads (0: all cores)
   OdometryOptions odometry;
   Lms200Options lms200;
   Sr4000Options sr4000;
@@ -54,8 +54,8 @@ inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at thi
 struct SimulatedScan {
   int index = 0;
   int64_t stamp_ns = 0;
-  core::Pose odometry;  // map ← base from drifting odometry
-  core::Pose truth;     // map ← base, true
+  core::Pose odometry;     // map ← base from drifting odometry
+  core::Pose truth;        // map ← base, true
   core::PointCloud cloud;  // sensor frame
 };
 

@@ -1,11 +1,11 @@
 // Whole runs in the default lab scene and in small synthetic scenes.
 #include "sim/simulation.h"
 
+#include <gtest/gtest.h>
+
 #include <cstring>
 #include <map>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "sim/motion.h"
 #include "sim/scene.h"
@@ -17,7 +17,8 @@ const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
 
 std::string Bytes(const SimulatedScan& s) {
   std::string out(reinterpret_cast<const char*>(&s.stamp_ns), sizeof(s.stamp_ns));
-  for (const Eigen::Vector3f& p : s.cloud.points) out.append(reinterpret_cast<const char*>(p.data()), 12);
+  for (const Eigen::Vector3f& p : s.cloud.points)
+    out.append(reinterpret_cast<const char*>(p.data()), 12);
   out.append(reinterpret_cast<const char*>(s.cloud.intensity.data()), 4 * s.cloud.intensity.size());
   const core::Pose* poses[] = {&s.odometry, &s.truth};
   for (const core::Pose* p : poses) {
@@ -70,15 +71,18 @@ TEST(SceneTest, BadScenesAreClearErrors) {
   std::string version = kMinimal;
   version.replace(version.find("\"version\":1"), 11, "\"version\":2");
   std::string wall = kMinimal;
-  wall.replace(wall.find("\"walls\":[]"), 10,
-               R"("walls":[{"from":[0,0],"to":[1,0],"height_m":3,"openings":[{"at_m":0.5,"width_m":1}]}])");
+  wall.replace(
+      wall.find("\"walls\":[]"), 10,
+      R"("walls":[{"from":[0,0],"to":[1,0],"height_m":3,"openings":[{"at_m":0.5,"width_m":1}]}])");
   std::string object = kMinimal;
-  object.replace(object.find("\"objects\":[]"), 12, R"("objects":[{"id":"a","model":"desk","x":"1","y":2}])");
-  for (const Case& c : std::vector<Case>{{"{", "not valid JSON"},
-                                         {unknown, "unknown key 'nmae'"},
-                                         {version, "scene.version: must be 1"},
-                                         {wall, "scene.walls[0].openings[0]: must lie within the wall"},
-                                         {object, "scene.objects[0].x: must be a number"}}) {
+  object.replace(object.find("\"objects\":[]"), 12,
+                 R"("objects":[{"id":"a","model":"desk","x":"1","y":2}])");
+  for (const Case& c :
+       std::vector<Case>{{"{", "not valid JSON"},
+                         {unknown, "unknown key 'nmae'"},
+                         {version, "scene.version: must be 1"},
+                         {wall, "scene.walls[0].openings[0]: must lie within the wall"},
+                         {object, "scene.objects[0].x: must be a number"}}) {
     absl::StatusOr<Scene> s = ParseScene(c.text, ".");
     ASSERT_FALSE(s.ok()) << c.message;
     EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
@@ -129,7 +133,8 @@ TEST(SimulationTest, SameSeedGivesTheSameBytesWhateverTheThreads) {
     a.num_threads = 2;
     b.num_threads = 1;
     c.seed = 43;
-    auto sa = Simulator::Create(*scene, a), sb = Simulator::Create(*scene, b), sc = Simulator::Create(*scene, c);
+    auto sa = Simulator::Create(*scene, a), sb = Simulator::Create(*scene, b),
+         sc = Simulator::Create(*scene, c);
     ASSERT_TRUE(sa.ok() && sb.ok() && sc.ok());
     // Scans asked for in different orders: the bytes must not depend on it.
     std::map<int, std::string> bytes_a, bytes_b;
