@@ -49,3 +49,14 @@ if(HYBRIDMAP_BUILD_TESTS)
     HYBRIDMAP_MODELS_DIR="${HYBRIDMAP_SIM_REPO_ROOT}/models"
     HYBRIDMAP_SIM_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 endif()
+
+# Optional: the VRML files checked by an independent reader (Debian's libcoin-dev).
+find_package(Coin CONFIG QUIET)
+if(HYBRIDMAP_BUILD_TESTS AND Coin_FOUND)
+  hybridmap_add_test(NAME sim_vrml_test
+    SOURCES vrml_coin_test.cc
+    LIBS hybridmap_sim Coin::Coin
+    TIMEOUT 60)
+  target_compile_definitions(sim_vrml_test PRIVATE
+    HYBRIDMAP_MODELS_DIR="${HYBRIDMAP_SIM_REPO_ROOT}/models")
+endif()

@@ -71,6 +71,44 @@ TEST(RaycasterTest, RayToAKnownWallHitsAtTheExactRange) {
   EXPECT_GT(checked, 20000u);
 }
 
+TEST(RaycasterTest, DynamicSurfacesMoveAndAreReportedAfterTheStaticOnes) {
+  const TriangleMesh wall = WallAt(8.0f);
+  auto raycaster = Raycaster::Create({&wall}, 1, 2);
+  ASSERT_TRUE(raycaster.ok()) << raycaster.status();
+  const std::vector<Eigen::Vector3f> forward = {Eigen::Vector3f::UnitX()};
+  std::vector<RayHit> hits;
+  (*raycaster)->Cast(Eigen::Isometry3f::Identity(), forward, 50.0f, &hits);
+  EXPECT_NEAR(hits[0].range_m, 8.0f, 1e-4f);  // no person placed yet
+  EXPECT_EQ(hits[0].surface, 0);
+  for (const float x : {3.0f, 5.0f}) {
+    TriangleMesh person;
+    person.AddBox(Eigen::Vector3f(x, -0.3f, -1.0f), Eigen::Vector3f(x + 0.4f, 0.3f, 1.0f));
+    ASSERT_TRUE((*raycaster)->UpdateDynamic(0, person).ok());
+    (*raycaster)->Cast(Eigen::Isometry3f::Identity(), forward, 50.0f, &hits);
+    EXPECT_NEAR(hits[0].range_m, x, 1e-4f);
+    EXPECT_EQ(hits[0].surface, 1);  // num_static + 0
+  }
+  TriangleMesh other;
+  other.AddCylinder(Eigen::Vector3f::Zero(), 1.0f, 1.0f, 8);
+  EXPECT_EQ((*raycaster)->UpdateDynamic(0, other).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ((*raycaster)->UpdateDynamic(1, other).code(), absl::StatusCode::kOutOfRange);
+}
+
+TEST(RaycasterTest, RaysBeyondTheMaximumRangeMissAndSensorPoseIsApplied) {
+  const TriangleMesh wall = WallAt(8.0f);
+  auto raycaster = Raycaster::Create({&wall}, 0);
+  ASSERT_TRUE(raycaster.ok());
+  std::vector<RayHit> hits;
+  (*raycaster)->Cast(Eigen::Isometry3f::Identity(), {Eigen::Vector3f::UnitX()}, 7.5f, &hits);
+  EXPECT_FALSE(hits[0].hit());
+  // Sensor at x = 2 turned by 90°: its +y axis looks along the map's -x, its -y along +x.
+  Eigen::Isometry3f pose = Eigen::Isometry3f::Identity();
+  pose.translate(Eigen::Vector3f(2.0f, 0.0f, 0.0f));
+  pose.rotate(Eigen::AngleAxisf(static_cast<float>(M_PI_2), Eigen::Vector3f::UnitZ()));
+  (*raycaster)->Cast(pose, {-Eigen::Vector3f::UnitY()}, 50.0f, &hits);
+  EXPECT_NEAR(hits[0].range_m, 6.0f, 1e-4f);
+}
+
 TEST(Lms200Test, WallRangeIsRightWithinNoise) {
   const auto sensor = MakeLms200();  // cm mode: σ 1 cm, 1 cm resolution
   const Cast c = CastAgainst({WallAt(4.0f)}, *sensor);
