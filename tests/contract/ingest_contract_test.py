@@ -28,7 +28,7 @@ pb = {}  # generated modules
 
 def generate_stubs(proto_dir, out_dir):
     os.makedirs(out_dir, exist_ok=True)
-    protos = [os.path.join("hybridmap", "v1", f) for f in ("types.proto", "ingest.proto", "admin.proto")]
+    protos = [os.path.join("hybridmap", "v1", f) for f in ("types.proto", "ingest.proto", "admin.proto", "query.proto")]
     subprocess.run(
         ["protoc", f"--proto_path={proto_dir}", f"--python_out={out_dir}", f"--grpc_out={out_dir}",
          "--plugin=protoc-gen-grpc=/usr/bin/grpc_python_plugin", *protos],
