@@ -191,6 +191,27 @@ Scene ParseSceneJson(const json& root, const std::string& base_dir, const std::s
           Path(robot["extra_paths"][i], absl::StrCat(what, ".robot.extra_paths[", i, "]")));
     }
   }
+  // Everything that moves or stands must be on the floor.
+  auto inside = [&s](const Eigen::Vector2d& p) {
+    return (p.array() >= s.floor_min.array()).all() && (p.array() <= s.floor_max.array()).all();
+  };
+  auto check_path = [&](const std::vector<Eigen::Vector2d>& path, const std::string& where) {
+    for (size_t i = 0; i < path.size(); ++i) {
+      if (!inside(path[i])) Fail(absl::StrCat(where, "[", i, "]"), "is outside the floor");
+    }
+  };
+  check_path(s.robot_path, what + ".robot.path");
+  for (size_t k = 0; k < s.extra_robot_paths.size(); ++k) {
+    check_path(s.extra_robot_paths[k], absl::StrCat(what, ".robot.extra_paths[", k, "]"));
+  }
+  for (size_t i = 0; i < s.people.size(); ++i) {
+    check_path(s.people[i].path, absl::StrCat(what, ".people[", i, "].path"));
+  }
+  for (size_t i = 0; i < s.objects.size(); ++i) {
+    if (!inside(s.objects[i].position.head<2>())) {
+      Fail(absl::StrCat(what, ".objects[", i, "]"), "is outside the floor");
+    }
+  }
   return s;
 }
 
