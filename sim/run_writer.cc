@@ -50,6 +50,22 @@ std::string ObjectsJson(const std::vector<ObjectTruth>& objects) {
   return array.dump(1) + "\n";
 }
 
+std::string PeopleJson(const Simulator& simulator) {
+  json array = json::array();
+  for (const Person& person : simulator.people()) {
+    json track = json::array();
+    for (int i = 0; i < simulator.num_scans(); ++i) {
+      const Eigen::Vector2d p = PersonPosition(person, simulator.time_s(i));
+      track.push_back({{"t_ns", simulator.stamp_ns(i)}, {"x", p.x()}, {"y", p.y()}});
+    }
+    array.push_back({{"id", person.id},
+                     {"radius_m", person.radius_m},
+                     {"height_m", person.height_m},
+                     {"track", track}});
+  }
+  return array.dump(1) + "\n";
+}
+
 absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
                       const std::string& scene_path, const std::string& out_dir) {
   std::error_code ec;
@@ -77,6 +93,9 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   }
   if (absl::Status s = WriteText(dir / "objects.json", ObjectsJson(simulator.objects())); !s.ok()) {
     return s;
+  }
+  if (!simulator.people().empty()) {
+    if (absl::Status s = WriteText(dir / "people.json", PeopleJson(simulator)); !s.ok()) return s;
   }
   if (!scene_path.empty()) {
     fs::copy_file(scene_path, dir / fs::path(scene_path).filename(),

@@ -6,6 +6,7 @@
 //   objects.json          ground truth of every placed instance
 //   <scene file name>     a copy of the scene
 //   simulation.json       what produced the run (seed, sensor, mode, counts)
+//   people.json           with moving people only: where each was at each scan's time stamp
 #ifndef HYBRIDMAP_SIM_RUN_WRITER_H_
 #define HYBRIDMAP_SIM_RUN_WRITER_H_
 
@@ -23,6 +24,10 @@ std::string ScanFileName(int index);
 
 // objects.json: [{"id","model_id","class","in_library","pose":{x,y,z,qx,qy,qz,qw},"size":[w,d,h]}]
 std::string ObjectsJson(const std::vector<ObjectTruth>& objects);
+
+// people.json: [{"id","radius_m","height_m","track":[{"t_ns","x","y"}, ...]}], one track point
+// per scan (the person's centre on the floor, map frame).
+std::string PeopleJson(const Simulator& simulator);
 
 // Generates every scan of `simulator` and writes the run into `out_dir` (created if missing).
 // `scene_path` is copied; `options` are recorded in simulation.json.

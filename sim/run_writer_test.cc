@@ -76,7 +76,27 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   }
   for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"})
     EXPECT_TRUE(objects[0]["pose"].contains(key));
+  EXPECT_FALSE(fs::exists(base / "a" / "people.json"));  // people stand still unless asked
   fs::remove_all(base);
+}
+
+TEST(RunWriterTest, MovingPeopleAreRecordedAtEveryStamp) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o;
+  o.sensor = SensorType::kSr4000;
+  o.mode = RunMode::kContinuous;
+  o.frames = 3;
+  o.people = true;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  const nlohmann::json people = nlohmann::json::parse(PeopleJson(**sim));
+  ASSERT_EQ(people.size(), scene->people.size());
+  ASSERT_EQ(people[0]["track"].size(), 3u);
+  // person_1 walks from (4, 10.2) at 0.8 m/s; frame 2 is 0.2 s later: 16 cm further.
+  EXPECT_NEAR(people[0]["track"][0]["x"].get<double>(), 4.0, 1e-9);
+  EXPECT_NEAR(people[0]["track"][2]["x"].get<double>(), 4.16, 1e-9);
+  EXPECT_EQ(people[0]["track"][2]["t_ns"].get<int64_t>(), 1'200'000'000);
 }
 
 }  // namespace

@@ -128,8 +128,7 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
 
 absl::Status Simulator::CastScan(int i, std::vector<RayHit>* hits) {
   if (i < 0 || i >= num_scans()) return absl::OutOfRangeError(absl::StrCat("no scan ", i));
-  const double t =
-      static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+  const double t = time_s(i);
   for (size_t p = 0; p < people_.size(); ++p) {
     const TriangleMesh mesh = PersonMesh(people_[p], PersonPosition(people_[p], t));
     if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(p), mesh); !s.ok()) return s;

@@ -70,6 +70,12 @@ class Simulator {
   int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
   const core::Pose& truth(int i) const { return truth_[static_cast<size_t>(i)]; }
   const core::Pose& odometry(int i) const { return odometry_[static_cast<size_t>(i)]; }
+  // Seconds since the run's start (where the people are: PersonPosition(people()[k], time_s(i))).
+  double time_s(int i) const {
+    return static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+  }
+  // The people that move in this run (none without SimulationOptions::people).
+  const std::vector<Person>& people() const { return people_; }
 
   // Scan i (0 <= i < num_scans()).
   absl::StatusOr<SimulatedScan> Scan(int i);

@@ -175,6 +175,32 @@ TEST(SimulationTest, Lms200StopAndScanCastsTheFullRotatingFan) {
   EXPECT_EQ(scan->cloud.intensity.size(), scan->cloud.size());
 }
 
+TEST(SimulationTest, PointsMappedByTruthAndExtrinsicLieInsideTheLab) {
+  // Stop 0: the corridor's west end, floor z = 0, ceiling 2.8 m, walls at y = 0.1 and 2.4.
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kLms200, 3);
+  o.people = false;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  auto scan = (*sim)->Scan(0);
+  ASSERT_TRUE(scan.ok());
+  const core::Pose map_from_sensor = scan->truth * (*sim)->extrinsic();
+  size_t floor = 0, ceiling = 0, outside = 0;
+  for (const Eigen::Vector3f& p : scan->cloud.points) {
+    const Eigen::Vector3d q = map_from_sensor * p.cast<double>();
+    floor += std::abs(q.z()) < 0.04 ? 1 : 0;
+    ceiling += std::abs(q.z() - 2.8) < 0.04 ? 1 : 0;
+    const bool in_lab = q.z() > -0.04 && q.z() < 3.54 && q.x() > 0.06 && q.x() < 29.94 &&
+                        q.y() > 0.06 && q.y() < 14.94;
+    outside += in_lab ? 0 : 1;
+  }
+  const double n = static_cast<double>(scan->cloud.size());
+  EXPECT_GT(floor / n, 0.2);                                // the lower half of every fan
+  EXPECT_GT(ceiling / n, 0.2);                              // the upper half
+  EXPECT_LT(outside / n, 0.001) << outside << " of " << n;  // noise at 4 σ only
+}
+
 TEST(SimulationTest, Sr4000ContinuousRunStaysAtTheConfiguredRate) {
   absl::StatusOr<Scene> scene = LoadScene(kLabScene);
   ASSERT_TRUE(scene.ok());
