@@ -15,6 +15,8 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+constexpr char kLabelsDir[] = "labels";
+
 absl::Status WriteText(const fs::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out << text;
@@ -30,6 +32,12 @@ double Round(float v) { return std::round(static_cast<double>(v) * 1e5) / 1e5; }
 std::string ScanFileName(int index) {
   char name[32];
   std::snprintf(name, sizeof(name), "scan_%06d.pcd", index + 1);
+  return name;
+}
+
+std::string LabelFileName(int index) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "scan_%06d.labels", index + 1);
   return name;
 }
 
@@ -71,6 +79,10 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   std::error_code ec;
   fs::create_directories(out_dir, ec);
   if (ec) return absl::InternalError(absl::StrCat("cannot create ", out_dir, ": ", ec.message()));
+  const fs::path labels_dir = fs::path(out_dir) / kLabelsDir;
+  fs::create_directories(labels_dir, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", labels_dir.string()));
+  static_assert(sizeof(int32_t) == 4, "labels are int32");
   std::vector<io::StampedPose> odometry, truth;
   size_t points = 0;
   for (int i = 0; i < simulator.num_scans(); ++i) {
@@ -78,6 +90,9 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
     if (!scan.ok()) return scan.status();
     const std::string path = (fs::path(out_dir) / ScanFileName(i)).string();
     if (absl::Status s = io::WriteScanFile(path, scan->cloud); !s.ok()) return s;
+    const std::string labels(reinterpret_cast<const char*>(scan->labels.data()),
+                             sizeof(int32_t) * scan->labels.size());
+    if (absl::Status s = WriteText(labels_dir / LabelFileName(i), labels); !s.ok()) return s;
     odometry.push_back({scan->stamp_ns, scan->odometry});
     truth.push_back({scan->stamp_ns, scan->truth});
     points += scan->cloud.size();
@@ -92,6 +107,15 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
     return s;
   }
   if (absl::Status s = WriteText(dir / "objects.json", ObjectsJson(simulator.objects())); !s.ok()) {
+    return s;
+  }
+  json surfaces = json::array();
+  for (const std::string& id : simulator.surface_ids()) surfaces.push_back(id);
+  json legend = {{"labels", "int32 little-endian, one per point of the scan file, same order"},
+                 {"surfaces", surfaces},
+                 {"noise", kLabelNoise},
+                 {"mixed_pixel", kLabelMixedPixel}};
+  if (absl::Status s = WriteText(labels_dir / "surfaces.json", legend.dump(1) + "\n"); !s.ok()) {
     return s;
   }
   if (!simulator.people().empty()) {

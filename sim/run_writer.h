@@ -7,6 +7,8 @@
 //   <scene file name>     a copy of the scene
 //   simulation.json       what produced the run (seed, sensor, mode, counts)
 //   people.json           with moving people only: where each was at each scan's time stamp
+//   labels/scan_000001.labels  per point of the scan file (same order): int32 LE surface index,
+//                              -1 noise, -2 mixed pixel; labels/surfaces.json names the surfaces
 #ifndef HYBRIDMAP_SIM_RUN_WRITER_H_
 #define HYBRIDMAP_SIM_RUN_WRITER_H_
 
@@ -21,6 +23,9 @@ namespace hybridmap::sim {
 
 // `scan_000001.pcd` for scan index 0.
 std::string ScanFileName(int index);
+
+// `scan_000001.labels` for scan index 0.
+std::string LabelFileName(int index);
 
 // objects.json: [{"id","model_id","class","in_library","pose":{x,y,z,qx,qy,qz,qw},"size":[w,d,h]}]
 std::string ObjectsJson(const std::vector<ObjectTruth>& objects);

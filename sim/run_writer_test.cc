@@ -76,6 +76,11 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   }
   for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"})
     EXPECT_TRUE(objects[0]["pose"].contains(key));
+  EXPECT_EQ(fs::file_size(base / "a" / "labels" / "scan_000001.labels"), 4 * cloud->size());
+  const nlohmann::json legend =
+      nlohmann::json::parse(ReadAll(base / "a" / "labels" / "surfaces.json"));
+  EXPECT_EQ(legend["surfaces"][0], "structure");
+  EXPECT_EQ(legend["surfaces"].size(), 1 + objects.size());
   EXPECT_FALSE(fs::exists(base / "a" / "people.json"));  // people stand still unless asked
   fs::remove_all(base);
 }

@@ -12,6 +12,11 @@ constexpr double kLms200MountHeightM = 0.9;
 constexpr double kSr4000MountHeightM = 1.4;  // as in the SR4000 mapping paper
 constexpr double kSr4000MountBackM = 0.77;
 
+// A return whose range MixEdgePixels changed is a mixed pixel; any other is its surface's.
+int32_t Label(const RayHit& hit, float range_m) {
+  return range_m == hit.range_m ? hit.surface : kLabelMixedPixel;
+}
+
 float Quantise(float r, double resolution_m) {
   if (resolution_m <= 0.0) return r;
   return static_cast<float>(std::round(r / resolution_m) * resolution_m);
@@ -45,7 +50,8 @@ class Lms200 final : public SensorModel {
     return p;
   }
   core::PointCloud Measure(const std::vector<RayHit>& hits, const std::vector<float>& reflectivity,
-                           std::mt19937_64* rng) const override {
+                           std::mt19937_64* rng, std::vector<int32_t>* labels) const override {
+    if (labels != nullptr) labels->clear();
     std::vector<float> ranges;
     MixEdgePixels(hits, cols_, options_.fan_step_deg * kDegToRad, options_.mixed_pixel_jump_m,
                   options_.mixed_pixel_probability, rng, &ranges);
@@ -60,6 +66,7 @@ class Lms200 final : public SensorModel {
       const float r = Quantise(ranges[i] + noise(*rng), options_.resolution_m);
       if (r < options_.min_range_m || r > options_.max_range_m) continue;
       cloud.points.push_back(directions_[i] * r);
+      if (labels != nullptr) labels->push_back(Label(h, ranges[i]));
       cloud.intensity.push_back(
           std::clamp(reflectivity[static_cast<size_t>(h.surface)] * h.cos_incidence, 0.0f, 1.0f));
     }
@@ -96,7 +103,8 @@ class Sr4000 final : public SensorModel {
     return p;
   }
   core::PointCloud Measure(const std::vector<RayHit>& hits, const std::vector<float>& reflectivity,
-                           std::mt19937_64* rng) const override {
+                           std::mt19937_64* rng, std::vector<int32_t>* labels) const override {
+    if (labels != nullptr) labels->clear();
     std::vector<float> ranges;
     MixEdgePixels(hits, options_.width, options_.hfov_deg * kDegToRad / options_.width,
                   options_.mixed_pixel_jump_m, options_.mixed_pixel_probability, rng, &ranges);
@@ -113,10 +121,12 @@ class Sr4000 final : public SensorModel {
         amplitude = reflectivity[static_cast<size_t>(h.surface)] * h.cos_incidence / (r * r);
       }
       double measured = 0.0;
+      int32_t label = kLabelNoise;
       if (amplitude < options_.min_amplitude) {
         if (options_.low_amplitude == LowAmplitudeMode::kDrop) continue;
         measured = noise_range(*rng);
       } else {
+        label = Label(h, ranges[i]);
         const double sigma =
             std::min(options_.sigma_max_m,
                      options_.sigma_ref_m * std::sqrt(options_.amplitude_ref / amplitude));
@@ -125,6 +135,7 @@ class Sr4000 final : public SensorModel {
       }
       if (measured <= 0.0) continue;
       cloud.points.push_back(directions_[i] * static_cast<float>(measured));
+      if (labels != nullptr) labels->push_back(label);
       cloud.intensity.push_back(
           static_cast<float>(std::min(1.0, amplitude / options_.amplitude_ref)));
     }

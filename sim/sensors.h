@@ -5,6 +5,7 @@
 #define HYBRIDMAP_SIM_SENSORS_H_
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <memory>
 #include <random>
 #include <string>
@@ -56,6 +57,10 @@ struct Sr4000Options {
   double mixed_pixel_probability = 0.5;
 };
 
+// Ground-truth labels of points that belong to no surface.
+inline constexpr int32_t kLabelNoise = -1;       // a low-amplitude ToF pixel's noise point
+inline constexpr int32_t kLabelMixedPixel = -2;  // a range between two surfaces at an edge
+
 class SensorModel {
  public:
   virtual ~SensorModel() = default;
@@ -68,10 +73,12 @@ class SensorModel {
   // Where the sensor sits on the robot (base ← sensor) by default.
   virtual core::Pose default_extrinsic() const = 0;
   // True hits (one per direction) → measured scan in the sensor frame, with intensity (0..1).
-  // `reflectivity[s]` is surface s's reflectivity. Draws from `rng` in a fixed order.
+  // `reflectivity[s]` is surface s's reflectivity. Draws from `rng` in a fixed order. When
+  // `labels` is given it gets one label per point: the surface index the return came from,
+  // kLabelMixedPixel or kLabelNoise.
   virtual core::PointCloud Measure(const std::vector<RayHit>& hits,
-                                   const std::vector<float>& reflectivity,
-                                   std::mt19937_64* rng) const = 0;
+                                   const std::vector<float>& reflectivity, std::mt19937_64* rng,
+                                   std::vector<int32_t>* labels = nullptr) const = 0;
 };
 
 std::unique_ptr<SensorModel> MakeLms200(const Lms200Options& options = {});

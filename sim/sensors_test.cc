@@ -178,15 +178,27 @@ TEST(Lms200Test, MixedPixelsAppearAtDepthEdgesOnly) {
     const auto sensor = MakeLms200(o);
     const Cast c = CastAgainst({WallAt(6.0f), box}, *sensor);
     std::mt19937_64 rng(5);
-    const core::PointCloud cloud = sensor->Measure(c.hits, c.reflectivity, &rng);
+    std::vector<int32_t> labels;
+    const core::PointCloud cloud = sensor->Measure(c.hits, c.reflectivity, &rng, &labels);
+    ASSERT_EQ(labels.size(), cloud.size());
     size_t floating = 0;  // neither on the box's front face nor on the wall
-    for (const Eigen::Vector3f& p : cloud.points) {
+    for (size_t i = 0; i < cloud.size(); ++i) {
+      const Eigen::Vector3f& p = cloud.points[i];
       if (p.x() < 0.0f) continue;
       const bool on_box = std::abs(p.x() - 2.0f) < 0.01f ||
                           (std::abs(p.y()) > 0.49f && p.x() < 3.01f) ||
                           (std::abs(p.z()) > 0.49f && p.x() < 3.01f);
       const bool on_wall = std::abs(p.x() - 6.0f) < 0.01f;
       floating += (!on_box && !on_wall) ? 1 : 0;
+      if (!on_box && !on_wall) {
+        EXPECT_EQ(labels[i], kLabelMixedPixel);
+      }
+      if (labels[i] == 0) {
+        EXPECT_TRUE(on_wall);  // surface 0: the wall
+      }
+      if (labels[i] == 1) {
+        EXPECT_TRUE(on_box);
+      }
     }
     if (probability == 0.0) {
       EXPECT_EQ(floating, 0u);
@@ -286,7 +298,11 @@ TEST(Sr4000Test, LowAmplitudePixelsBecomeANoiseConeFromTheOrigin) {
                 .size(),
             0u);
   const auto sensor = MakeSr4000(Sr(LowAmplitudeMode::kNoise));
-  const core::PointCloud cloud = sensor->Measure(drop_cast.hits, drop_cast.reflectivity, &rng);
+  std::vector<int32_t> labels;
+  const core::PointCloud cloud =
+      sensor->Measure(drop_cast.hits, drop_cast.reflectivity, &rng, &labels);
+  ASSERT_EQ(labels.size(), cloud.size());
+  for (const int32_t label : labels) ASSERT_EQ(label, kLabelNoise);
   EXPECT_GT(cloud.size(), 0.99 * drop_cast.hits.size());
   std::vector<double> ranges;
   for (size_t i = 0; i < cloud.size(); ++i) {

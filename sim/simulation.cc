@@ -126,6 +126,13 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
   return absl::OkStatus();
 }
 
+std::vector<std::string> Simulator::surface_ids() const {
+  std::vector<std::string> ids;
+  for (const Surface& s : geometry_.surfaces) ids.push_back(s.id);
+  for (const Person& p : people_) ids.push_back(p.id);
+  return ids;
+}
+
 absl::Status Simulator::CastScan(int i, std::vector<RayHit>* hits) {
   if (i < 0 || i >= num_scans()) return absl::OutOfRangeError(absl::StrCat("no scan ", i));
   const double t = time_s(i);
@@ -149,7 +156,7 @@ absl::StatusOr<SimulatedScan> Simulator::Scan(int i) {
   scan.stamp_ns = stamps_ns_[static_cast<size_t>(i)];
   scan.truth = truth_[static_cast<size_t>(i)];
   scan.odometry = odometry_[static_cast<size_t>(i)];
-  scan.cloud = sensor_->Measure(hits, reflectivity_, &rng);
+  scan.cloud = sensor_->Measure(hits, reflectivity_, &rng, &scan.labels);
   return scan;
 }
 

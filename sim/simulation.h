@@ -57,6 +57,9 @@ struct SimulatedScan {
   core::Pose odometry;     // map ← base from drifting odometry
   core::Pose truth;        // map ← base, true
   core::PointCloud cloud;  // sensor frame
+  // Per point: the surface it came from (index into Simulator::surface_ids()), or
+  // kLabelNoise / kLabelMixedPixel.
+  std::vector<int32_t> labels;
 };
 
 class Simulator {
@@ -66,6 +69,8 @@ class Simulator {
   int num_scans() const { return static_cast<int>(stamps_ns_.size()); }
   const core::Pose& extrinsic() const { return extrinsic_; }  // base ← sensor
   const std::vector<ObjectTruth>& objects() const { return geometry_.objects; }
+  // What a label means: "structure", an object's id, a person's id; by surface index.
+  std::vector<std::string> surface_ids() const;
   const SensorModel& sensor() const { return *sensor_; }
   int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
   const core::Pose& truth(int i) const { return truth_[static_cast<size_t>(i)]; }

@@ -5,6 +5,7 @@
 
 #include <cstring>
 #include <map>
+#include <set>
 #include <string>
 
 #include "sim/motion.h"
@@ -199,6 +200,46 @@ TEST(SimulationTest, PointsMappedByTruthAndExtrinsicLieInsideTheLab) {
   EXPECT_GT(floor / n, 0.2);                                // the lower half of every fan
   EXPECT_GT(ceiling / n, 0.2);                              // the upper half
   EXPECT_LT(outside / n, 0.001) << outside << " of " << n;  // noise at 4 σ only
+}
+
+TEST(SimulationTest, PointsLabelledWithAnObjectLieInThatObjectsBox) {
+  // objects.json's poses and sizes against what the sensor saw, at three stops in the hall/room.
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kLms200, 5);
+  o.people = false;
+  o.stops = 10;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  const std::vector<std::string> ids = (*sim)->surface_ids();
+  ASSERT_EQ(ids.size(), 1 + (*sim)->objects().size());
+  EXPECT_EQ(ids[0], "structure");
+  size_t checked = 0;
+  std::set<std::string> seen;
+  for (const int stop : {3, 5, 8}) {
+    auto scan = (*sim)->Scan(stop);
+    ASSERT_TRUE(scan.ok());
+    ASSERT_EQ(scan->labels.size(), scan->cloud.size());
+    const core::Pose map_from_sensor = scan->truth * (*sim)->extrinsic();
+    for (size_t i = 0; i < scan->cloud.size(); ++i) {
+      const int32_t label = scan->labels[i];
+      if (label < 1) continue;  // structure, mixed pixels
+      const ObjectTruth& object = (*sim)->objects()[static_cast<size_t>(label - 1)];
+      ASSERT_EQ(ids[static_cast<size_t>(label)], object.id);
+      const Eigen::Vector3d p = map_from_sensor * scan->cloud.points[i].cast<double>();
+      const Eigen::Vector3d q = object.rotation.conjugate() * (p - object.position);
+      const Eigen::Vector3d half = 0.5 * object.size_m.cast<double>();
+      const double tol = 0.05;  // 1 cm noise + 1 cm rounding, at 2.5 σ
+      ASSERT_LE(std::abs(q.x()), half.x() + tol) << object.id;
+      ASSERT_LE(std::abs(q.y()), half.y() + tol) << object.id;
+      ASSERT_GE(q.z(), -tol) << object.id;
+      ASSERT_LE(q.z(), object.size_m.z() + tol) << object.id;
+      seen.insert(object.id);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 10000u);
+  EXPECT_GT(seen.size(), 15u);
 }
 
 TEST(SimulationTest, Sr4000ContinuousRunStaysAtTheConfiguredRate) {
