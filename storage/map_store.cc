@@ -563,6 +563,28 @@ absl::StatusOr<std::vector<ScanRecord>> MapStore::Impl::ListScans(const std::str
   return scans;
 }
 
+absl::StatusOr<std::vector<ScanRecord>> MapStore::Impl::ListScansById(
+    const std::string& map_name, const std::vector<int64_t>& ids) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  const std::string sql = absl::StrCat(
+      "SELECT ", kScanColumns, "sc.payload",
+      " FROM scans sc JOIN sessions s ON s.id = sc.session_id JOIN robots r ON r.id = s.robot_id"
+      " JOIN maps m ON m.id = sc.map_id WHERE sc.map_id = ? AND sc.id = ?");
+  STORAGE_ASSIGN_OR_RETURN(Statement * get, db_->Cached(sql));
+  std::vector<ScanRecord> scans;
+  for (int64_t id : ids) {
+    ScopedReset reset(get);
+    STORAGE_RETURN_IF_ERROR(get->Bind(1, map.id));
+    STORAGE_RETURN_IF_ERROR(get->Bind(2, id));
+    STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
+    if (row) scans.push_back(ScanFromRow(*get));
+  }
+  return scans;
+}
+
 absl::StatusOr<std::string> MapStore::Impl::IntegrityCheck() {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Statement check, db_->Prepare("PRAGMA integrity_check"));
@@ -652,6 +674,10 @@ absl::StatusOr<std::vector<ScanRecord>> MapStore::ListScans(const std::string& m
                                                             const std::string& session_name,
                                                             bool with_payload) {
   return impl_->ListScans(map_name, session_name, with_payload);
+}
+absl::StatusOr<std::vector<ScanRecord>> MapStore::ListScansById(const std::string& map_name,
+                                                                const std::vector<int64_t>& ids) {
+  return impl_->ListScansById(map_name, ids);
 }
 absl::StatusOr<std::string> MapStore::IntegrityCheck() { return impl_->IntegrityCheck(); }
 absl::StatusOr<int> MapStore::SchemaVersion() { return impl_->SchemaVersion(); }

@@ -264,6 +264,10 @@ class MapStore {
   absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
                                                     const std::string& session_name,
                                                     bool with_payload);
+  // The scans of `map_name` with these ids, with payloads, in the order of `ids`; ids that are
+  // not scans of the map are skipped. NOT_FOUND: unknown map.
+  absl::StatusOr<std::vector<ScanRecord>> ListScansById(const std::string& map_name,
+                                                        const std::vector<int64_t>& ids);
   // `PRAGMA integrity_check`: "ok" when the file is sound.
   absl::StatusOr<std::string> IntegrityCheck();
   // Schema version stored in the file.

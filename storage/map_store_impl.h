@@ -62,6 +62,8 @@ class MapStore::Impl {
   absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
                                            const std::string& session_name);
   absl::StatusOr<MapStats> GetMapStats(const std::string& map_name);
+  absl::StatusOr<std::vector<ScanRecord>> ListScansById(const std::string& map_name,
+                                                        const std::vector<int64_t>& ids);
   absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
                                                     const std::string& session_name,
                                                     bool with_payload);

@@ -188,6 +188,28 @@ TEST_F(MapStoreTest, InsertedScanReadsBackByteExact) {
   EXPECT_EQ(store->ListScans("nope", "", false).status().code(), absl::StatusCode::kNotFound);
 }
 
+TEST_F(MapStoreTest, ListScansByIdReturnsThoseScansOfTheMapInOrder) {
+  auto store = OpenWithMap();
+  ASSERT_NE(store, nullptr);
+  ASSERT_TRUE(store->CreateMap("other", "").ok());
+  std::vector<int64_t> ids;
+  for (uint64_t seq = 1; seq <= 3; ++seq) {
+    auto r = store->InsertScan(MakeScan("lab", "r1", "s1", seq));
+    ASSERT_TRUE(r.ok()) << r.status();
+    ids.push_back(r->scan_id);
+  }
+  auto foreign = store->InsertScan(MakeScan("other", "r1", "s9", 1));
+  ASSERT_TRUE(foreign.ok()) << foreign.status();
+  auto got = store->ListScansById("lab", {ids[2], foreign->scan_id, ids[0], 999'999});
+  ASSERT_TRUE(got.ok()) << got.status();
+  ASSERT_EQ(got->size(), 2u);  // the other map's scan and the unknown id are skipped
+  EXPECT_EQ((*got)[0].id, ids[2]);
+  EXPECT_EQ((*got)[0].seq, 3u);
+  EXPECT_EQ((*got)[1].id, ids[0]);
+  ExpectSameScan((*got)[1], MakeScan("lab", "r1", "s1", 1), /*with_payload=*/true);
+  EXPECT_EQ(store->ListScansById("nope", {ids[0]}).status().code(), absl::StatusCode::kNotFound);
+}
+
 TEST_F(MapStoreTest, DuplicateSeqIsAcknowledgedAndStoredOnce) {
   auto store = OpenWithMap();
   ASSERT_NE(store, nullptr);
