@@ -2,6 +2,7 @@
 add_library(hybridmap_client STATIC
   backoff.cc
   client.cc
+  proto_conversion.cc
   scan_message.cc
   scan_uploader.cc)
 target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})

@@ -4,10 +4,15 @@
 #include <grpcpp/security/credentials.h>
 
 #include <cstdlib>
+#include <utility>
 
+#include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
+#include "client/proto_conversion.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
+#include "hybridmap/v1/query.grpc.pb.h"
+#include "storage/content_hash.h"  // header-only FNV-1a, the tile hash (no storage library)
 
 namespace hybridmap::client {
 namespace {
@@ -21,7 +26,50 @@ SessionInfo FromProto(const v1::SessionInfo& proto) {
                      proto.last_seq(),   proto.first_stamp_ns(), proto.last_stamp_ns()};
 }
 
+v1::TileKey ToProto(const core::TileKey& key) {
+  v1::TileKey proto;
+  proto.set_layer(core::LayerName(key.layer));
+  proto.set_lod(static_cast<uint32_t>(key.lod));
+  proto.set_ix(key.ix);
+  proto.set_iy(key.iy);
+  proto.set_iz(key.iz);
+  return proto;
+}
+
+absl::StatusOr<core::TileKey> FromProto(const v1::TileKey& proto) {
+  core::TileKey key;
+  if (!core::ParseLayer(proto.layer(), &key.layer)) {
+    return absl::UnimplementedError(
+        absl::StrCat("server answered a tile of unknown layer \"", proto.layer(), "\""));
+  }
+  key.lod = static_cast<int>(proto.lod());
+  key.ix = proto.ix();
+  key.iy = proto.iy();
+  key.iz = proto.iz();
+  return key;
+}
+
+void ToProto(const Eigen::Vector3d& v, v1::Vector3* out) {
+  out->set_x(v.x());
+  out->set_y(v.y());
+  out->set_z(v.z());
+}
+
 }  // namespace
+
+const char* ScanStateName(ScanState state) {
+  switch (state) {
+    case ScanState::kReceived:
+      return "received";
+    case ScanState::kRegistered:
+      return "registered";
+    case ScanState::kUnregistered:
+      return "unregistered";
+    case ScanState::kUnspecified:
+      break;
+  }
+  return "unspecified";
+}
 
 std::string DefaultServerAddress() {
   const char* env = std::getenv(kServerAddressEnvVar);
@@ -35,22 +83,28 @@ std::shared_ptr<grpc::Channel> CreateChannel(const std::string& address) {
 struct Client::Stubs {
   std::unique_ptr<v1::Admin::Stub> admin;
   std::unique_ptr<v1::Ingest::Stub> ingest;
+  std::unique_ptr<v1::Query::Stub> query;
 };
 
 Client::Client(std::shared_ptr<grpc::Channel> channel, ClientOptions options)
     : channel_(std::move(channel)),
       options_(options),
-      stubs_(new Stubs{v1::Admin::NewStub(channel_), v1::Ingest::NewStub(channel_)}) {}
+      stubs_(new Stubs{v1::Admin::NewStub(channel_), v1::Ingest::NewStub(channel_),
+                       v1::Query::NewStub(channel_)}) {}
 
 Client::~Client() = default;
 
 absl::StatusOr<MapSummary> Client::CreateMap(const std::string& map_id,
-                                             const std::string& description) {
+                                             const std::string& description,
+                                             const MapSettings& settings) {
   grpc::ClientContext context;
   SetDeadline(context, options_.deadline);
   v1::CreateMapRequest request;
   request.set_map_id(map_id);
   request.set_description(description);
+  request.set_registration_method(settings.registration_method);
+  request.set_tile_edge_m(settings.tile_edge_m);
+  request.set_voxel_leaf_m(settings.voxel_leaf_m);
   v1::MapSummary response;
   if (grpc::Status s = stubs_->admin->CreateMap(&context, request, &response); !s.ok()) {
     return FromGrpcStatus(s);
@@ -91,6 +145,14 @@ absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   for (const auto& session : response.session_infos()) {
     info.session_infos.push_back(FromProto(session));
   }
+  info.version = response.version();
+  info.oldest_version = response.oldest_version();
+  info.registered = response.registered();
+  info.unregistered = response.unregistered();
+  info.pending = response.pending();
+  info.registration_method = response.registration_method();
+  info.tile_edge_m = response.tile_edge_m();
+  info.voxel_leaf_m = response.voxel_leaf_m();
   return info;
 }
 
@@ -108,6 +170,121 @@ absl::StatusOr<SessionState> Client::GetSessionState(const std::string& map_id,
   }
   return SessionState{response.exists(), response.robot_id(), response.last_seq(),
                       response.scan_count()};
+}
+
+absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::ListTilesRequest request;
+  request.set_map_id(query.map_id);
+  if (query.bbox.has_value()) {
+    ToProto(query.bbox->min, request.mutable_bbox()->mutable_min());
+    ToProto(query.bbox->max, request.mutable_bbox()->mutable_max());
+  }
+  request.set_layer(core::LayerName(query.layer));
+  request.set_lod(static_cast<uint32_t>(query.lod));
+  request.set_version(query.version);
+  v1::ListTilesResponse response;
+  if (grpc::Status s = stubs_->query->ListTiles(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  TileList list;
+  list.map_id = response.map_id();
+  list.version = response.version();
+  list.tile_edge_m = response.tile_edge_m();
+  list.voxel_leaf_m = response.voxel_leaf_m();
+  list.tiles.reserve(response.tiles_size());
+  for (const v1::TileInfo& proto : response.tiles()) {
+    absl::StatusOr<core::TileKey> key = FromProto(proto.key());
+    if (!key.ok()) return key.status();
+    list.tiles.push_back(TileInfo{*key, proto.written_in_version(), proto.parts(), proto.bytes(),
+                                  proto.point_count(), proto.content_hash()});
+  }
+  return list;
+}
+
+absl::StatusOr<Tile> Client::GetTile(const std::string& map_id, const core::TileKey& key,
+                                     int64_t version) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::GetTileRequest request;
+  request.set_map_id(map_id);
+  *request.mutable_key() = ToProto(key);
+  request.set_version(version);
+  std::unique_ptr<grpc::ClientReader<v1::TilePart>> reader =
+      stubs_->query->GetTile(&context, request);
+  Tile tile;
+  tile.key = key;
+  absl::Status problem;
+  uint32_t part_count = 0;
+  uint64_t hash = storage::kFnv1a64Offset;
+  v1::TilePart part;
+  while (reader->Read(&part)) {
+    if (!problem.ok()) continue;  // drain, then report
+    const uint32_t index = static_cast<uint32_t>(tile.parts.size());
+    if (index == 0) {
+      part_count = part.part_count();
+      tile.version = part.version();
+      tile.written_in_version = part.written_in_version();
+      tile.content_hash = part.content_hash();
+    }
+    if (part.part_index() != index || part.part_count() != part_count || index >= part_count ||
+        part.content_hash() != tile.content_hash) {
+      problem = absl::DataLossError(absl::StrCat(
+          "tile ", key.ToString(), ": part ", part.part_index(), "/", part.part_count(),
+          " arrived where part ", index, "/", part_count, " was expected"));
+      context.TryCancel();
+      continue;
+    }
+    hash = storage::Fnv1a64(part.data(), hash);
+    tile.parts.push_back(TilePartData{part.encoding().codec(), part.encoding().codec_version(),
+                                      part.encoding().point_count(),
+                                      std::move(*part.mutable_data())});
+  }
+  const grpc::Status status = reader->Finish();
+  if (!problem.ok()) return problem;
+  if (!status.ok()) return FromGrpcStatus(status);
+  if (tile.parts.empty() || tile.parts.size() != part_count) {
+    return absl::DataLossError(absl::StrCat("tile ", key.ToString(), ": received ",
+                                            tile.parts.size(), " of ", part_count, " parts"));
+  }
+  if (hash != tile.content_hash) {
+    return absl::DataLossError(
+        absl::StrCat("tile ", key.ToString(), ": parts do not match the content hash"));
+  }
+  return tile;
+}
+
+absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::GetTrajectoryRequest request;
+  request.set_map_id(query.map_id);
+  request.set_session_id(query.session_id);
+  request.set_robot_id(query.robot_id);
+  request.set_version(query.version);
+  v1::Trajectory response;
+  if (grpc::Status s = stubs_->query->GetTrajectory(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  Trajectory trajectory;
+  trajectory.map_id = response.map_id();
+  trajectory.version = response.version();
+  trajectory.poses.reserve(response.poses_size());
+  for (const v1::TrajectoryPose& p : response.poses()) {
+    TrajectoryPose pose;
+    pose.session_id = p.session_id();
+    pose.robot_id = p.robot_id();
+    pose.seq = p.seq();
+    pose.stamp_ns = p.stamp_ns();
+    pose.state = FromProto(p.state());
+    pose.odom_pose = FromProto(p.odom_pose());
+    pose.pose = FromProto(p.pose());
+    pose.quality = FromProto(p.quality());
+    pose.version = p.version();
+    trajectory.poses.push_back(std::move(pose));
+  }
+  return trajectory;
 }
 
 }  // namespace hybridmap::client

@@ -8,13 +8,17 @@
 #ifndef HYBRIDMAP_CLIENT_CLIENT_H_
 #define HYBRIDMAP_CLIENT_CLIENT_H_
 
+#include <Eigen/Core>
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/pose.h"
+#include "core/tile_key.h"
 
 namespace grpc {
 class Channel;
@@ -49,6 +53,13 @@ struct SessionInfo {
   int64_t last_stamp_ns = 0;
 };
 
+// Per-map settings of CreateMap (admin.proto). Empty / 0: the server's default.
+struct MapSettings {
+  std::string registration_method;  // "ndt" (default), "icp" or "gicp"
+  double tile_edge_m = 0.0;         // 1..64 m; 0: default 8 m
+  double voxel_leaf_m = 0.0;        // 0.005..0.5 m; 0: default 0.02 m
+};
+
 struct MapInfo {
   MapSummary summary;
   uint64_t scans = 0;
@@ -58,6 +69,102 @@ struct MapInfo {
   uint64_t points = 0;
   std::vector<std::string> robot_ids;
   std::vector<SessionInfo> session_infos;
+  int64_t version = 0;  // latest committed version (0: nothing registered yet)
+  int64_t oldest_version = 0;
+  uint64_t registered = 0;  // registered + unregistered + pending = scans
+  uint64_t unregistered = 0;
+  uint64_t pending = 0;
+  std::string registration_method;
+  double tile_edge_m = 0.0;
+  double voxel_leaf_m = 0.0;
+};
+
+// What the server has done with a scan (ingest.proto ScanState).
+enum class ScanState { kUnspecified, kReceived, kRegistered, kUnregistered };
+const char* ScanStateName(ScanState state);  // "received", "registered", ...
+
+// How well a scan matched the map (ingest.proto RegistrationQuality).
+struct RegistrationQuality {
+  double fitness_rmse_m = 0.0;
+  double inlier_ratio = 0.0;
+  int iterations = 0;
+  bool converged = false;
+  double correction_m = 0.0;  // from the guess (odometry ∘ extrinsic)
+  double correction_rad = 0.0;
+};
+
+// --- Query (query.proto) -----------------------------------------------------------------------
+
+// Axis-aligned box in the map frame, metres; min <= max, finite.
+struct BoundingBox {
+  Eigen::Vector3d min = Eigen::Vector3d::Zero();
+  Eigen::Vector3d max = Eigen::Vector3d::Zero();
+};
+
+struct TileQuery {
+  std::string map_id;
+  std::optional<BoundingBox> bbox;  // absent: the whole map
+  core::Layer layer = core::Layer::kPoints;
+  int lod = 0;          // 0..core::kLodCount-1
+  int64_t version = 0;  // 0: latest
+};
+
+struct TileInfo {
+  core::TileKey key;
+  int64_t written_in_version = 0;
+  uint32_t parts = 0;
+  uint64_t bytes = 0;  // encoded payload bytes over all parts
+  uint64_t point_count = 0;
+  uint64_t content_hash = 0;  // FNV-1a 64 over the parts' payloads in order
+};
+
+struct TileList {
+  std::string map_id;
+  int64_t version = 0;  // the version the answer was computed at (0 asked = latest, resolved)
+  double tile_edge_m = 0.0;
+  double voxel_leaf_m = 0.0;  // LOD 0; LOD l: voxel_leaf_m · 4^l
+  std::vector<TileInfo> tiles;
+};
+
+// One part of a tile: an independent Draco point cloud in the map frame (core::DecodeDraco).
+struct TilePartData {
+  std::string codec;
+  std::string codec_version;
+  uint32_t point_count = 0;
+  std::string data;
+};
+
+struct Tile {
+  core::TileKey key;
+  int64_t version = 0;
+  int64_t written_in_version = 0;
+  uint64_t content_hash = 0;
+  std::vector<TilePartData> parts;  // in part order, complete, hash checked
+};
+
+struct TrajectoryQuery {
+  std::string map_id;
+  std::string session_id;  // empty: every session
+  std::string robot_id;    // empty: every robot
+  int64_t version = 0;     // 0: latest
+};
+
+struct TrajectoryPose {
+  std::string session_id;
+  std::string robot_id;
+  uint64_t seq = 0;
+  int64_t stamp_ns = 0;                       // the upload's time stamp
+  ScanState state = ScanState::kUnspecified;  // kRegistered, kUnregistered or kReceived (pending)
+  core::Pose odom_pose;                       // map ← base from odometry
+  core::Pose pose;  // map ← base after registration (odom_pose when not registered)
+  RegistrationQuality quality;
+  int64_t version = 0;  // version that recorded the result (0 when pending)
+};
+
+struct Trajectory {
+  std::string map_id;
+  int64_t version = 0;
+  std::vector<TrajectoryPose> poses;  // by session, then seq
 };
 
 struct SessionState {
@@ -78,8 +185,9 @@ class Client {
   Client(const Client&) = delete;
   Client& operator=(const Client&) = delete;
 
-  // ALREADY_EXISTS when the name is taken, INVALID_ARGUMENT for a bad name.
-  absl::StatusOr<MapSummary> CreateMap(const std::string& map_id, const std::string& description);
+  // ALREADY_EXISTS when the name is taken, INVALID_ARGUMENT for a bad name or settings.
+  absl::StatusOr<MapSummary> CreateMap(const std::string& map_id, const std::string& description,
+                                       const MapSettings& settings = {});
   // Every map, ordered by name.
   absl::StatusOr<std::vector<MapSummary>> ListMaps();
   // NOT_FOUND for an unknown map.
@@ -87,6 +195,18 @@ class Client {
   // Last durable seq of a session (exists == false when nothing is stored yet).
   absl::StatusOr<SessionState> GetSessionState(const std::string& map_id,
                                                const std::string& session_id);
+
+  // Tiles of one layer and LOD intersecting a box, at one version. NOT_FOUND: unknown map;
+  // INVALID_ARGUMENT: bad layer / lod / box; OUT_OF_RANGE: version not (or no longer) readable.
+  absl::StatusOr<TileList> ListTiles(const TileQuery& query);
+  // One tile with all its parts (the streamed parts collected; the call's deadline covers the
+  // whole stream). NOT_FOUND when the tile does not exist at `version` (0: latest). DATA_LOSS
+  // when parts are missing, out of order or do not match the content hash.
+  absl::StatusOr<Tile> GetTile(const std::string& map_id, const core::TileKey& key,
+                               int64_t version);
+  // Poses of the map's scans at a version, by session then seq; scans without a result yet are
+  // listed as kReceived with pose = odometry.
+  absl::StatusOr<Trajectory> GetTrajectory(const TrajectoryQuery& query);
 
   const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
   const ClientOptions& options() const { return options_; }

@@ -7,12 +7,14 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <set>
 #include <thread>
 #include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
+#include "client/proto_conversion.h"
 #include "client/scan_message.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 
@@ -48,11 +50,15 @@ absl::Status Annotate(const absl::Status& status, absl::string_view context) {
   return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
 }
 
-// Cancels a stream that has been blocked (armed) for longer than `timeout`.
+bool IsRegistrationAck(const v1::ScanAck& ack) {
+  return ack.state() == v1::SCAN_STATE_REGISTERED || ack.state() == v1::SCAN_STATE_UNREGISTERED;
+}
+
+// Cancels a stream that has been blocked (armed) for longer than the timeout of the arming.
 class Watchdog {
  public:
-  Watchdog(grpc::ClientContext* context, std::chrono::milliseconds timeout)
-      : context_(context), timeout_(timeout), thread_([this] { Loop(); }) {}
+  explicit Watchdog(grpc::ClientContext* context)
+      : context_(context), thread_([this] { Loop(); }) {}
   ~Watchdog() {
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -61,10 +67,11 @@ class Watchdog {
     cv_.notify_all();
     thread_.join();
   }
-  void Arm() {
+  void Arm(std::chrono::milliseconds timeout) {
     {
       std::lock_guard<std::mutex> lock(mu_);
       armed_ = true;
+      timeout_ = timeout;
       ++generation_;
     }
     cv_.notify_all();
@@ -99,8 +106,8 @@ class Watchdog {
   }
 
   grpc::ClientContext* const context_;
-  const std::chrono::milliseconds timeout_;
   std::mutex mu_;
+  std::chrono::milliseconds timeout_{0};  // guarded by mu_
   std::condition_variable cv_;
   bool stop_ = false;        // guarded by mu_
   bool armed_ = false;       // guarded by mu_
@@ -111,7 +118,9 @@ class Watchdog {
 
 class ScopedArm {
  public:
-  explicit ScopedArm(Watchdog& watchdog) : watchdog_(watchdog) { watchdog_.Arm(); }
+  ScopedArm(Watchdog& watchdog, std::chrono::milliseconds timeout) : watchdog_(watchdog) {
+    watchdog_.Arm(timeout);
+  }
   ~ScopedArm() { watchdog_.Disarm(); }
   ScopedArm(const ScopedArm&) = delete;
   ScopedArm& operator=(const ScopedArm&) = delete;
@@ -147,15 +156,28 @@ class UploadRun {
   absl::Status Resume();
   absl::Status Stream();
   absl::Status LoadScan(uint64_t seq);
-  // Reads one ack for window_.front(); false when the stream ended (sets *read_failed) or the ack
-  // is out of order (sets fatal_).
+  // Reads acks until the RECEIVED ack of window_.front(), collecting registration acks on the
+  // way; false when the stream ended (sets *read_failed) or the ack is out of order (sets fatal_).
   bool ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream, Watchdog& watchdog,
                size_t& written, bool* read_failed);
+  // After the last RECEIVED ack: half-closes, then (wait_for_registration) reads the registration
+  // acks until the server ends the call. False for a RECEIVED ack nothing was written for.
+  bool DrainRegistrations(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
+                          grpc::ClientContext& context, Watchdog& watchdog);
+  void RecordRegistration(const v1::ScanAck& ack);
+  // How long one read or write may block: longer while registration acks are outstanding.
+  std::chrono::milliseconds WaitBound() const {
+    return awaiting_registration_.empty()
+               ? options_.ack_timeout
+               : std::max(options_.ack_timeout, options_.registration_wait);
+  }
   std::string ScanContext(uint64_t seq, absl::string_view name) const;
   void MarkProgress();
-  void ReportProgress() const;
-  UploadResult Result(absl::Status status) const {
-    return {std::move(status), summary_, failed_seq_};
+  void ReportProgress(const RegistrationResult* registration = nullptr) const;
+  UploadResult Result(absl::Status status) {
+    const size_t results = summary_.registered + summary_.unregistered;
+    summary_.registration_unknown = stored_new_ > results ? stored_new_ - results : 0;
+    return {std::move(status), summary_, failed_seq_, std::move(registrations_)};
   }
 
   Client& client_;
@@ -172,6 +194,11 @@ class UploadRun {
   bool fatal_ = false;  // the last error must not be retried
   uint64_t failed_seq_ = 0;
   Clock::time_point last_progress_;
+  // Registration acks: seqs newly stored on the current stream still waiting for theirs, scans
+  // newly stored by the run, the results received.
+  std::set<uint64_t> awaiting_registration_;
+  size_t stored_new_ = 0;
+  std::vector<RegistrationResult> registrations_;
 };
 
 UploadResult UploadRun::Run() {
@@ -205,7 +232,7 @@ void UploadRun::MarkProgress() {
   ReportProgress();
 }
 
-void UploadRun::ReportProgress() const {
+void UploadRun::ReportProgress(const RegistrationResult* registration) const {
   if (!options_.on_progress) return;
   UploadProgress progress;
   progress.total = summary_.total;
@@ -215,6 +242,9 @@ void UploadRun::ReportProgress() const {
   progress.bytes_sent = summary_.bytes_sent;
   progress.bytes_acked = summary_.bytes_acked;
   progress.retries = summary_.retries;
+  progress.registered = summary_.registered;
+  progress.unregistered = summary_.unregistered;
+  progress.registration = registration;
   options_.on_progress(progress);
 }
 
@@ -280,14 +310,37 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   return absl::OkStatus();
 }
 
+void UploadRun::RecordRegistration(const v1::ScanAck& ack) {
+  RegistrationResult result;
+  result.seq = ack.seq();
+  result.scan_id = ack.scan_id();
+  result.state = FromProto(ack.state());
+  result.corrected_pose = FromProto(ack.corrected_pose());
+  result.quality = FromProto(ack.quality());
+  result.version = ack.version();
+  result.reason = ack.reason();
+  if (result.state == ScanState::kRegistered) {
+    ++summary_.registered;
+  } else {
+    ++summary_.unregistered;
+  }
+  awaiting_registration_.erase(ack.seq());
+  registrations_.push_back(std::move(result));
+  ReportProgress(&registrations_.back());
+}
+
 bool UploadRun::ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
                         Watchdog& watchdog, size_t& written, bool* read_failed) {
   v1::ScanAck ack;
-  {
-    ScopedArm arm(watchdog);
-    *read_failed = !stream.Read(&ack);
+  while (true) {
+    {
+      ScopedArm arm(watchdog, WaitBound());
+      *read_failed = !stream.Read(&ack);
+    }
+    if (*read_failed) return false;
+    if (!IsRegistrationAck(ack)) break;
+    RecordRegistration(ack);
   }
-  if (*read_failed) return false;
   const Pending& front = window_.front();
   if (ack.seq() != front.seq) {
     fatal_ = true;
@@ -295,7 +348,12 @@ bool UploadRun::ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& s
     return false;
   }
   ++summary_.acked;
-  if (ack.duplicate()) ++summary_.duplicates;
+  if (ack.duplicate()) {
+    ++summary_.duplicates;  // stored before: no registration ack follows on this stream
+  } else {
+    ++stored_new_;
+    awaiting_registration_.insert(front.seq);
+  }
   summary_.bytes_acked += front.payload_bytes;
   confirmed_ = front.seq;
   window_.pop_front();
@@ -304,11 +362,38 @@ bool UploadRun::ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& s
   return true;
 }
 
+bool UploadRun::DrainRegistrations(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
+                                   grpc::ClientContext& context, Watchdog& watchdog) {
+  {
+    ScopedArm arm(watchdog, options_.ack_timeout);
+    stream.WritesDone();
+  }
+  if (!options_.wait_for_registration) {
+    if (!awaiting_registration_.empty()) context.TryCancel();
+    return true;
+  }
+  v1::ScanAck ack;
+  while (true) {
+    {
+      ScopedArm arm(watchdog, WaitBound());
+      if (!stream.Read(&ack)) return true;
+    }
+    if (!IsRegistrationAck(ack)) {
+      fatal_ = true;
+      failed_seq_ = ack.seq();
+      return false;
+    }
+    RecordRegistration(ack);
+  }
+}
+
 absl::Status UploadRun::Stream() {
   grpc::ClientContext context;
   std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream =
       stub_->StreamScans(&context);
-  Watchdog watchdog(&context, options_.ack_timeout);
+  // Scans of an earlier stream that still await a registration ack will not get it here.
+  awaiting_registration_.clear();
+  Watchdog watchdog(&context);
   size_t written = 0;  // entries of window_ written on this stream
   absl::Status load_error;
   uint64_t load_error_seq = 0;
@@ -327,7 +412,7 @@ absl::Status UploadRun::Stream() {
       }
       const Pending& pending = window_[written];
       {
-        ScopedArm arm(watchdog);
+        ScopedArm arm(watchdog, WaitBound());
         for (const auto& message : pending.messages) {
           if (!stream->Write(message)) {
             write_failed = true;
@@ -346,20 +431,32 @@ absl::Status UploadRun::Stream() {
   // A failed write means the server ended the stream; the acks it sent before still count.
   while (write_failed && written > 0 && ReadAck(*stream, watchdog, written, &read_failed)) {
   }
+  // Every written scan is acknowledged when the loop ended without a failed read or write.
+  const bool drained = !fatal_ && !write_failed && !read_failed;
+  if (drained) DrainRegistrations(*stream, context, watchdog);
   if (fatal_) {
     context.TryCancel();
     stream->Finish();
+    if (window_.empty()) {
+      return absl::InternalError(absl::StrCat("server acknowledged seq ", failed_seq_,
+                                              " as received, but nothing was waiting for it"));
+    }
     return absl::InternalError(absl::StrCat(ScanContext(window_.front().seq, window_.front().name),
                                             ": server acknowledged another seq (out of order)"));
   }
   grpc::Status status;
   {
-    ScopedArm arm(watchdog);
-    if (!write_failed && !read_failed) stream->WritesDone();
+    ScopedArm arm(watchdog, options_.ack_timeout);
     status = stream->Finish();
   }
+  if (drained && window_.empty()) {
+    // Nothing of the upload is at stake any more: a stream cancelled or ended with an error
+    // while waiting for registration acks leaves those results to the map
+    // (summary.registration_unknown); the scans are stored.
+    status = grpc::Status::OK;
+  }
   const bool in_flight = !window_.empty() && written > 0;
-  if (watchdog.fired()) {
+  if (watchdog.fired() && !(drained && window_.empty())) {
     failed_seq_ = window_.empty() ? 0 : window_.front().seq;
     return absl::DeadlineExceededError(absl::StrCat(
         window_.empty() ? "stream" : ScanContext(window_.front().seq, window_.front().name),

@@ -10,9 +10,18 @@
 //  - streams scan i of the source as seq i + 1 (Draco-encoded, chunked per ingest.proto), keeping
 //    at most `max_unacked_scans` un-acknowledged scans in flight, and reads one ack per scan in
 //    order (a `duplicate` ack counts as acknowledged);
+//  - registration: the server later sends one REGISTERED or UNREGISTERED ack per scan newly
+//    stored on the stream (interleaved with RECEIVED acks); they are collected
+//    (UploadResult::registrations, UploadSummary counts, the progress callback). After the last
+//    RECEIVED ack the uploader half-closes and, with `wait_for_registration`, reads until the
+//    server ends the call (the server first sends the stream's outstanding registration acks).
+//    Scans stored on a stream that broke get their result only in the map (poll
+//    Client::GetTrajectory for them, as `hybridmap upload --wait-registered` does);
 //  - retries UNAVAILABLE and DEADLINE_EXCEEDED with exponential backoff + jitter (backoff.h); a
-//    stream that waits longer than `ack_timeout` for an ack is cancelled and retried; it gives
-//    up after `give_up_without_progress` without a newly acknowledged scan;
+//    stream that waits longer than `ack_timeout` for an ack is cancelled and retried (while scans
+//    of the stream still await their registration ack, any ack within `registration_wait`
+//    counts: a registration backlog holds acks back legitimately); it gives up after
+//    `give_up_without_progress` without a newly acknowledged scan;
 //  - stops at the first non-retryable status (INVALID_ARGUMENT, NOT_FOUND, RESOURCE_EXHAUSTED,
 //    FAILED_PRECONDITION, ...), or at a scan the source cannot produce or encode, and reports it
 //    with the seq (and name) of the scan and the server's message. Scans acknowledged before stay
@@ -28,6 +37,7 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -74,6 +84,21 @@ struct UploadTarget {
 inline constexpr size_t kDefaultMaxUnackedScans = 16;
 // A stream waiting this long for an ack (or to write) is cancelled and retried.
 inline constexpr std::chrono::milliseconds kDefaultAckTimeout{30'000};
+// While scans of the stream await their registration ack, the stream may stay this long without
+// any ack (a backlog of registrations takes seconds) before it is cancelled. After the last
+// RECEIVED ack, a cancellation for this reason does not fail the upload (every scan is stored).
+inline constexpr std::chrono::milliseconds kDefaultRegistrationWait{120'000};
+
+// The registration result of one scan, from a REGISTERED / UNREGISTERED ack.
+struct RegistrationResult {
+  uint64_t seq = 0;
+  int64_t scan_id = 0;
+  ScanState state = ScanState::kUnspecified;  // kRegistered or kUnregistered
+  core::Pose corrected_pose;                  // map ← base (odometry when unregistered)
+  RegistrationQuality quality;
+  int64_t version = 0;  // first map version that contains the result
+  std::string reason;   // why unregistered
+};
 
 // Progress after each acknowledged (or resume-skipped) scan.
 struct UploadProgress {
@@ -84,6 +109,10 @@ struct UploadProgress {
   uint64_t bytes_sent = 0;   // payload bytes written, retransmissions included
   uint64_t bytes_acked = 0;  // payload bytes of acknowledged scans
   size_t retries = 0;
+  size_t registered = 0;    // REGISTERED acks received so far
+  size_t unregistered = 0;  // UNREGISTERED acks received so far
+  // The registration ack that caused this call; nullptr for other progress. Valid during the call.
+  const RegistrationResult* registration = nullptr;
 };
 
 struct UploadOptions {
@@ -93,6 +122,10 @@ struct UploadOptions {
   BackoffOptions backoff;
   std::chrono::milliseconds give_up_without_progress = kDefaultGiveUpWithoutProgress;
   std::chrono::milliseconds ack_timeout = kDefaultAckTimeout;
+  // After the last RECEIVED ack: true reads the registration acks until the server ends the
+  // call; false cancels the call at once (registration results only in the map).
+  bool wait_for_registration = true;
+  std::chrono::milliseconds registration_wait = kDefaultRegistrationWait;
   std::function<void(const UploadProgress&)> on_progress;  // optional
   uint64_t jitter_seed = 0;                                // 0: random
 };
@@ -107,6 +140,11 @@ struct UploadSummary {
   size_t scans_sent = 0;          // scans written, retransmissions included
   uint64_t bytes_sent = 0;        // payload bytes written, retransmissions included
   uint64_t bytes_acked = 0;
+  size_t registered = 0;    // REGISTERED acks received
+  size_t unregistered = 0;  // UNREGISTERED acks received
+  // Scans newly stored by this run whose registration ack did not arrive (the stream broke, was
+  // cancelled, or wait_for_registration is off): look them up with Client::GetTrajectory.
+  size_t registration_unknown = 0;
   // True when every scan of the source is stored (acked or skipped by resume).
   bool complete() const { return acked + skipped_by_resume >= total; }
 };
@@ -114,7 +152,8 @@ struct UploadSummary {
 struct UploadResult {
   absl::Status status;  // OK only when every scan is stored
   UploadSummary summary;
-  uint64_t failed_seq = 0;  // the scan the error is about (0 when none)
+  uint64_t failed_seq = 0;                        // the scan the error is about (0 when none)
+  std::vector<RegistrationResult> registrations;  // in arrival order, one per scan at most
 };
 
 // `<robot>.<run>` with every character outside [A-Za-z0-9_.:/-] replaced by '_', at most 128

@@ -1,5 +1,6 @@
 // ScanUploader against a fake Ingest service on 127.0.0.1:0: chunk reassembly and CRC, resume
-// after a dropped stream, idempotent re-runs, non-retryable errors, giving up.
+// after a dropped stream, idempotent re-runs, non-retryable errors, giving up; registration acks
+// (interleaved, after the half-close, delayed beyond the ack timeout, withheld).
 #include "client/scan_uploader.h"
 
 #include <grpcpp/grpcpp.h>
@@ -8,6 +9,8 @@
 #include <mutex>
 #include <random>
 #include <set>
+#include <thread>
+#include <vector>
 
 #include "client/scan_message.h"
 #include "gmock/gmock.h"
@@ -26,12 +29,13 @@ class FakeIngest final : public v1::Ingest::Service {
     std::set<uint64_t> seqs;
   };
 
-  grpc::Status StreamScans(grpc::ServerContext* /*context*/,
+  grpc::Status StreamScans(grpc::ServerContext* context,
                            grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) override {
     v1::ScanUpload message;
     v1::ScanHeader header;
     std::string payload;
     int stored_on_stream = 0;
+    std::vector<v1::ScanAck> registrations;  // of scans newly stored on this stream, not yet sent
     while (stream->Read(&message)) {
       if (message.ByteSizeLong() > kMaxMessageBytes) {
         return {grpc::StatusCode::RESOURCE_EXHAUSTED, "message over 4 MiB"};
@@ -71,8 +75,37 @@ class FakeIngest final : public v1::Ingest::Service {
       ack.set_state(v1::SCAN_STATE_RECEIVED);
       ack.set_duplicate(duplicate);
       stream->Write(ack);
+      if (!duplicate) registrations.push_back(RegistrationAck(header));
+      // Interleaved: the result of the scan before arrives before the next RECEIVED ack.
+      if (interleave_ && registrations.size() > 1) {
+        stream->Write(registrations.front());
+        registrations.erase(registrations.begin());
+      }
     }
+    // Half-closed by the client: the outstanding registration acks, then the end of the call.
+    if (withhold_registrations_ && !registrations.empty()) {
+      while (!context->IsCancelled()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      return {grpc::StatusCode::CANCELLED, "cancelled"};
+    }
+    std::this_thread::sleep_for(registration_delay_);
+    for (const v1::ScanAck& ack : registrations) stream->Write(ack);
     return grpc::Status::OK;
+  }
+
+  v1::ScanAck RegistrationAck(const v1::ScanHeader& header) const {
+    v1::ScanAck ack;
+    ack.set_session_id(header.session_id());
+    ack.set_seq(header.seq());
+    const bool ok = header.seq() != unregistered_seq_;
+    ack.set_state(ok ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
+    ack.mutable_corrected_pose()->mutable_translation()->set_x(
+        header.odom_pose().translation().x() + (ok ? 0.01 : 0.0));
+    ack.mutable_corrected_pose()->mutable_rotation()->set_w(1.0);
+    ack.mutable_quality()->set_fitness_rmse_m(0.004);
+    ack.mutable_quality()->set_converged(ok);
+    ack.set_version(static_cast<int64_t>(header.seq()));
+    if (!ok) ack.set_reason("poor fitness");
+    return ack;
   }
 
   grpc::Status GetSessionState(grpc::ServerContext* /*context*/,
@@ -97,6 +130,11 @@ class FakeIngest final : public v1::Ingest::Service {
   int drop_after_storing_ = 0;  // > 0: end the stream UNAVAILABLE right after storing that scan
   uint64_t reject_seq_ = 0;
   bool forget_state_ = false;  // GetSessionState pretends nothing is stored
+  // Registration acks: one per newly stored scan, after the half-close unless interleaved.
+  bool interleave_ = false;
+  bool withhold_registrations_ = false;  // never send them; hold the call until cancelled
+  std::chrono::milliseconds registration_delay_{0};  // before sending them after the half-close
+  uint64_t unregistered_seq_ = 0;                    // this seq is acked UNREGISTERED
 };
 
 class TestSource : public ScanSource {
@@ -276,6 +314,91 @@ TEST(ScanUploaderNoServerTest, GivesUpWithoutProgress) {
   EXPECT_GT(result.summary.retries, 0u);
   EXPECT_LT(elapsed, std::chrono::seconds(5));
   EXPECT_EQ(source.gets_, 0u);
+}
+
+TEST_F(ScanUploaderTest, CollectsRegistrationAcksAfterTheHalfClose) {
+  service_.unregistered_seq_ = 4;
+  TestSource source(12, 100);
+  size_t reported = 0;
+  options_.on_progress = [&](const UploadProgress& p) {
+    if (p.registration != nullptr) {
+      ++reported;
+      EXPECT_EQ(p.registered + p.unregistered, reported);
+    }
+  };
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.acked, 12u);
+  EXPECT_EQ(result.summary.registered, 11u);
+  EXPECT_EQ(result.summary.unregistered, 1u);
+  EXPECT_EQ(result.summary.registration_unknown, 0u);
+  EXPECT_EQ(reported, 12u);
+  ASSERT_EQ(result.registrations.size(), 12u);
+  for (size_t i = 0; i < result.registrations.size(); ++i) {
+    const RegistrationResult& r = result.registrations[i];
+    EXPECT_EQ(r.seq, i + 1);
+    EXPECT_EQ(r.version, static_cast<int64_t>(i + 1));
+    if (r.seq == 4) {
+      EXPECT_EQ(r.state, ScanState::kUnregistered);
+      EXPECT_EQ(r.reason, "poor fitness");
+    } else {
+      EXPECT_EQ(r.state, ScanState::kRegistered);
+      EXPECT_NEAR(r.corrected_pose.translation.x(), 0.1 * (r.seq - 1) + 0.01, 1e-9);
+    }
+  }
+}
+
+TEST_F(ScanUploaderTest, InterleavedRegistrationAcksKeepTheReceivedOrder) {
+  service_.interleave_ = true;
+  options_.max_unacked_scans = 3;
+  TestSource source(20, 100);
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.acked, 20u);
+  EXPECT_EQ(result.summary.registered, 20u);
+  EXPECT_EQ(result.summary.retries, 0u);
+  ASSERT_EQ(result.registrations.size(), 20u);
+  EXPECT_EQ(result.registrations.back().seq, 20u);
+}
+
+TEST_F(ScanUploaderTest, WaitsForRegistrationBeyondTheAckTimeout) {
+  // The results come 2.5 s after the half-close: longer than the ack timeout, within the
+  // registration wait. The stream is not cancelled and not retried.
+  service_.registration_delay_ = std::chrono::milliseconds(2'500);
+  options_.ack_timeout = std::chrono::milliseconds(1'000);
+  options_.registration_wait = std::chrono::milliseconds(5'000);
+  TestSource source(5, 100);
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.retries, 0u);
+  EXPECT_EQ(result.summary.registered, 5u);
+  EXPECT_EQ(result.summary.registration_unknown, 0u);
+}
+
+TEST_F(ScanUploaderTest, WithheldRegistrationAcksDoNotFailTheUpload) {
+  service_.withhold_registrations_ = true;
+  options_.registration_wait = std::chrono::milliseconds(1'500);
+  options_.ack_timeout = std::chrono::milliseconds(1'000);
+  TestSource source(4, 100);
+  const auto start = std::chrono::steady_clock::now();
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(8));
+  EXPECT_TRUE(result.summary.complete());
+  EXPECT_EQ(result.summary.retries, 0u);
+  EXPECT_EQ(result.summary.registered, 0u);
+  EXPECT_EQ(result.summary.registration_unknown, 4u);
+
+  // Without waiting: the call is cancelled at once after the last RECEIVED ack.
+  options_.wait_for_registration = false;
+  options_.registration_wait = std::chrono::milliseconds(60'000);
+  TestSource more(3, 100);
+  ScanUploader uploader(*client_, UploadTarget{"lab", "r1", "r1.nowait"}, options_);
+  const auto start2 = std::chrono::steady_clock::now();
+  const UploadResult quick = uploader.Run(more);
+  ASSERT_TRUE(quick.status.ok()) << quick.status;
+  EXPECT_LT(std::chrono::steady_clock::now() - start2, std::chrono::seconds(5));
+  EXPECT_EQ(quick.summary.registration_unknown, 3u);
 }
 
 TEST(MakeSessionIdTest, SanitisesAndTruncates) {

@@ -1,14 +1,25 @@
-// `hybridmap map create|list|info`.
+// `hybridmap map create|list|info|export|trajectory`.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
+#include <vector>
 
+#include "absl/strings/ascii.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "client/cli/cli_common.h"
 #include "client/cli/commands.h"
 #include "client/client.h"
+#include "core/draco_codec.h"
+#include "io/scan_io.h"
 
 namespace hybridmap::cli {
 namespace {
@@ -18,6 +29,18 @@ struct MapArgs {
   std::string map_id;
   std::string description;
   bool json = false;
+  // create
+  std::string method;
+  double tile_edge_m = 0.0;
+  double voxel_leaf_m = 0.0;
+  // export / trajectory
+  std::string format;
+  int lod = 0;
+  int64_t version = 0;
+  std::string bbox;
+  std::string out;
+  std::string robot_id;
+  std::string session_id;
 };
 
 nlohmann::json ToJson(const client::MapSummary& map) {
@@ -42,13 +65,26 @@ nlohmann::json ToJson(const client::MapInfo& info) {
   json["points"] = info.points;
   json["robot_ids"] = info.robot_ids;
   json["sessions_detail"] = sessions;
+  json["version"] = info.version;
+  json["oldest_version"] = info.oldest_version;
+  json["registered"] = info.registered;
+  json["unregistered"] = info.unregistered;
+  json["pending"] = info.pending;
+  json["registration_method"] = info.registration_method;
+  json["tile_edge_m"] = info.tile_edge_m;
+  json["voxel_leaf_m"] = info.voxel_leaf_m;
   return json;
 }
 
 void CreateMap(const MapArgs& args) {
   if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
   client::Client client(client::CreateChannel(args.server));
-  absl::StatusOr<client::MapSummary> map = client.CreateMap(args.map_id, args.description);
+  client::MapSettings settings;
+  settings.registration_method = args.method;
+  settings.tile_edge_m = args.tile_edge_m;
+  settings.voxel_leaf_m = args.voxel_leaf_m;
+  absl::StatusOr<client::MapSummary> map =
+      client.CreateMap(args.map_id, args.description, settings);
   if (!map.ok()) Fail(map.status(), kExitFailure);
   std::cout << "created map " << map->map_id << "\n";
 }
@@ -92,7 +128,15 @@ void MapInfo(const MapArgs& args) {
             << absl::StrFormat("robots       %d%s%s\n", info->robots,
                                info->robot_ids.empty() ? "" : ": ",
                                absl::StrJoin(info->robot_ids, ", "))
-            << absl::StrFormat("sessions     %d\n", info->sessions);
+            << absl::StrFormat("sessions     %d\n", info->sessions)
+            << absl::StrFormat("version      %d (oldest kept %d)\n", info->version,
+                               info->oldest_version)
+            << absl::StrFormat("registered   %d\n", info->registered)
+            << absl::StrFormat("unregistered %d\n", info->unregistered)
+            << absl::StrFormat("pending      %d\n", info->pending)
+            << absl::StrFormat("method       %s\n", info->registration_method)
+            << absl::StrFormat("tile edge    %g m\n", info->tile_edge_m)
+            << absl::StrFormat("voxel leaf   %g m\n", info->voxel_leaf_m);
   if (info->session_infos.empty()) return;
   std::cout << absl::StrFormat("  %-32s %-16s %8s %8s  %-24s %s\n", "SESSION", "ROBOT", "SCANS",
                                "LAST_SEQ", "FIRST_STAMP", "LAST_STAMP");
@@ -101,6 +145,144 @@ void MapInfo(const MapArgs& args) {
                                  s.scan_count, s.last_seq, FormatTimeNs(s.first_stamp_ns),
                                  FormatTimeNs(s.last_stamp_ns));
   }
+}
+
+// "minx,miny,minz,maxx,maxy,maxz" in metres, finite, min <= max.
+absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
+  const std::vector<std::string> parts = absl::StrSplit(text, ',');
+  double v[6];
+  bool ok = parts.size() == 6;
+  for (size_t i = 0; ok && i < 6; ++i) {
+    ok = absl::SimpleAtod(absl::StripAsciiWhitespace(parts[i]), &v[i]) && std::isfinite(v[i]);
+  }
+  if (!ok) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--bbox '", text, "' must be six finite numbers minx,miny,minz,maxx,maxy,maxz (metres)"));
+  }
+  client::BoundingBox box;
+  box.min = Eigen::Vector3d(v[0], v[1], v[2]);
+  box.max = Eigen::Vector3d(v[3], v[4], v[5]);
+  if ((box.min.array() > box.max.array()).any()) {
+    return absl::InvalidArgumentError(absl::StrCat("--bbox '", text, "' is inverted (min > max)"));
+  }
+  return box;
+}
+
+bool Inside(const Eigen::Vector3f& p, const client::BoundingBox& box) {
+  const Eigen::Vector3d q = p.cast<double>();
+  return (q.array() >= box.min.array()).all() && (q.array() <= box.max.array()).all();
+}
+
+// Appends the decoded points of every part of `tile` (cropped to `box` when given).
+absl::Status AppendTile(const client::Tile& tile, const std::optional<client::BoundingBox>& box,
+                        core::PointCloud* cloud, bool* all_have_intensity) {
+  for (size_t i = 0; i < tile.parts.size(); ++i) {
+    const client::TilePartData& part = tile.parts[i];
+    if (part.codec != core::kDracoCodecName) {
+      return absl::UnimplementedError(absl::StrCat("tile ", tile.key.ToString(), " part ", i,
+                                                   ": codec \"", part.codec, "\" is not draco"));
+    }
+    absl::StatusOr<core::PointCloud> decoded =
+        core::DecodeDraco(part.data, core::DracoDecodeLimits{});
+    if (!decoded.ok()) {
+      return absl::Status(decoded.status().code(),
+                          absl::StrCat("tile ", tile.key.ToString(), " part ", i, ": ",
+                                       decoded.status().message()));
+    }
+    if (!decoded->has_intensity()) *all_have_intensity = false;
+    for (size_t k = 0; k < decoded->size(); ++k) {
+      if (box.has_value() && !Inside(decoded->points[k], *box)) continue;
+      cloud->points.push_back(decoded->points[k]);
+      cloud->intensity.push_back(decoded->has_intensity() ? decoded->intensity[k] : 0.0f);
+    }
+  }
+  return absl::OkStatus();
+}
+
+void ExportMap(const MapArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  std::string extension =
+      absl::AsciiStrToLower(std::filesystem::path(args.out).extension().string());
+  if (!extension.empty()) extension.erase(0, 1);
+  const std::string format = args.format.empty() ? extension : args.format;
+  if (format != "pcd" && format != "ply") {
+    Fail(absl::InvalidArgumentError(
+             absl::StrCat(args.out, ": give --format pcd|ply or an output ending in .pcd/.ply")),
+         kExitBadArguments);
+  }
+  if (extension != format) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(args.out, ": the output file must end in .",
+                                                 format, " for --format ", format)),
+         kExitBadArguments);
+  }
+  std::optional<client::BoundingBox> box;
+  if (!args.bbox.empty()) {
+    absl::StatusOr<client::BoundingBox> parsed = ParseBox(args.bbox);
+    if (!parsed.ok()) Fail(parsed.status(), kExitBadArguments);
+    box = *parsed;
+  }
+
+  client::Client client(client::CreateChannel(args.server));
+  client::TileQuery query;
+  query.map_id = args.map_id;
+  query.bbox = box;
+  query.layer = core::Layer::kPoints;
+  query.lod = args.lod;
+  query.version = args.version;
+  absl::StatusOr<client::TileList> list = client.ListTiles(query);
+  if (!list.ok()) Fail(list.status(), kExitFailure);
+  core::PointCloud cloud;
+  bool all_have_intensity = true;
+  for (const client::TileInfo& info : list->tiles) {
+    // Every tile at the version the list was answered at: one consistent map.
+    absl::StatusOr<client::Tile> tile = client.GetTile(args.map_id, info.key, list->version);
+    if (!tile.ok()) Fail(tile.status(), kExitFailure);
+    if (absl::Status s = AppendTile(*tile, box, &cloud, &all_have_intensity); !s.ok()) {
+      Fail(s, kExitFailure);
+    }
+  }
+  if (!all_have_intensity) cloud.intensity.clear();
+  if (cloud.empty()) {
+    Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " has no points at version ",
+                                          list->version, " (layer points, lod ", args.lod,
+                                          box.has_value() ? ", in the box" : "",
+                                          "); nothing written")),
+         kExitFailure);
+  }
+  if (absl::Status s = io::WriteScanFile(args.out, cloud); !s.ok()) Fail(s, kExitFailure);
+  std::cout << absl::StrFormat(
+      "exported %d points from %d tiles of map %s at version %d "
+      "(lod %d) to %s\n",
+      cloud.size(), list->tiles.size(), args.map_id, list->version, args.lod, args.out);
+}
+
+void PrintTrajectory(const MapArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  if (!args.robot_id.empty()) {
+    if (absl::Status s = CheckId("robot id", args.robot_id, false); !s.ok()) {
+      Fail(s, kExitBadArguments);
+    }
+  }
+  if (!args.session_id.empty()) {
+    if (absl::Status s = CheckId("session id", args.session_id, true); !s.ok()) {
+      Fail(s, kExitBadArguments);
+    }
+  }
+  client::Client client(client::CreateChannel(args.server));
+  absl::StatusOr<client::Trajectory> trajectory =
+      client.GetTrajectory({args.map_id, args.session_id, args.robot_id, args.version});
+  if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
+  size_t counts[4] = {0, 0, 0, 0};
+  for (const client::TrajectoryPose& pose : trajectory->poses) {
+    std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, pose.pose}) << "\n";
+    ++counts[static_cast<int>(pose.state)];
+  }
+  std::cerr << absl::StrFormat(
+      "map %s at version %d: %d poses (%d registered, %d unregistered, %d pending)\n",
+      trajectory->map_id, trajectory->version, trajectory->poses.size(),
+      counts[static_cast<int>(client::ScanState::kRegistered)],
+      counts[static_cast<int>(client::ScanState::kUnregistered)],
+      counts[static_cast<int>(client::ScanState::kReceived)]);
 }
 
 }  // namespace
@@ -114,6 +296,14 @@ void AddMapCommands(CLI::App& app) {
   AddServerOption(*create, &args->server);
   create->add_option("map", args->map_id, "map id: 1..64 of [A-Za-z0-9_.-]")->required();
   create->add_option("--description", args->description, "free text, at most 1024 bytes");
+  create->add_option("--method", args->method, "registration method (default: ndt)")
+      ->check(CLI::IsMember({"ndt", "icp", "gicp"}));
+  create->add_option("--tile-edge", args->tile_edge_m, "tile cube edge, metres, 1..64 (default 8)")
+      ->check(CLI::Range(1.0, 64.0));
+  create
+      ->add_option("--voxel-leaf", args->voxel_leaf_m,
+                   "LOD 0 voxel leaf, metres, 0.005..0.5 (default 0.02)")
+      ->check(CLI::Range(0.005, 0.5));
   create->callback([args] { CreateMap(*args); });
 
   CLI::App* list = map->add_subcommand("list", "list every map, ordered by name");
@@ -126,6 +316,34 @@ void AddMapCommands(CLI::App& app) {
   info->add_option("map", args->map_id, "map id")->required();
   info->add_flag("--json", args->json, "print JSON");
   info->callback([args] { MapInfo(*args); });
+
+  CLI::App* exp = map->add_subcommand(
+      "export", "write the registered points (layer points) at one LOD and version to PCD/PLY");
+  AddServerOption(*exp, &args->server);
+  exp->add_option("map", args->map_id, "map id")->required();
+  exp->add_option("--format", args->format, "pcd or ply (default: from OUT's extension)")
+      ->check(CLI::IsMember({"pcd", "ply"}));
+  exp->add_option("--lod", args->lod, "level of detail, 0 (finest) .. 3")
+      ->check(CLI::Range(0, core::kLodCount - 1))
+      ->capture_default_str();
+  exp->add_option("--version", args->version, "map version (0: latest)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  exp->add_option("--bbox", args->bbox,
+                  "minx,miny,minz,maxx,maxy,maxz in metres: tiles touching it, points inside it");
+  exp->add_option("out", args->out, "output file, .pcd or .ply")->required();
+  exp->callback([args] { ExportMap(*args); });
+
+  CLI::App* trajectory = map->add_subcommand(
+      "trajectory", "print corrected poses map<-base in TUM format, one line per scan");
+  AddServerOption(*trajectory, &args->server);
+  trajectory->add_option("map", args->map_id, "map id")->required();
+  trajectory->add_option("--robot", args->robot_id, "only this robot");
+  trajectory->add_option("--session", args->session_id, "only this session");
+  trajectory->add_option("--version", args->version, "map version (0: latest)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  trajectory->callback([args] { PrintTrajectory(*args); });
 }
 
 }  // namespace hybridmap::cli

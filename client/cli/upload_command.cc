@@ -9,6 +9,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -31,6 +32,11 @@ inline constexpr char kExtrinsicFile[] = "extrinsic.txt";
 inline constexpr std::chrono::milliseconds kBarRedrawPeriod{100};
 inline constexpr std::chrono::milliseconds kPlainProgressPeriod{5'000};
 inline constexpr int kBarWidth = 30;
+// --wait-registered: how often the session's trajectory is polled, and the default bound on the
+// time without a newly registered (or unregistered) scan.
+inline constexpr std::chrono::milliseconds kRegistrationPollPeriod{500};
+inline constexpr int kDefaultRegistrationTimeoutS = static_cast<int>(
+    std::chrono::duration_cast<std::chrono::seconds>(client::kDefaultRegistrationWait).count());
 
 struct UploadArgs {
   std::string server;
@@ -42,6 +48,8 @@ struct UploadArgs {
   int compression_level = core::DracoEncodeOptions{}.compression_level;
   bool preserve_order = false;
   bool create_map = false;
+  bool wait_registered = false;
+  int registration_timeout_s = kDefaultRegistrationTimeoutS;
   std::string directory;
 };
 
@@ -134,6 +142,64 @@ class ProgressPrinter {
   bool printed_final_ = false;
 };
 
+// Polls the session's trajectory until none of its scans is pending. Registration acks of this
+// run arrive on the upload stream; scans stored by earlier runs (or on a stream that broke) only
+// show in the map. Fails with DEADLINE_EXCEEDED after `timeout` without a newly decided scan.
+void WaitRegistered(client::Client& client, const UploadArgs& args) {
+  const auto timeout = std::chrono::seconds(args.registration_timeout_s);
+  const bool tty = isatty(STDERR_FILENO) == 1;
+  size_t last_pending = SIZE_MAX;
+  auto last_change = Clock::now();
+  auto last_print = Clock::time_point();
+  while (true) {
+    absl::StatusOr<client::Trajectory> trajectory =
+        client.GetTrajectory({args.map_id, args.session_id, "", 0});
+    if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
+    size_t registered = 0, unregistered = 0, pending = 0;
+    for (const client::TrajectoryPose& pose : trajectory->poses) {
+      if (pose.state == client::ScanState::kRegistered)
+        ++registered;
+      else if (pose.state == client::ScanState::kUnregistered)
+        ++unregistered;
+      else
+        ++pending;
+    }
+    const auto now = Clock::now();
+    if (pending != last_pending) {
+      last_pending = pending;
+      last_change = now;
+    }
+    const std::string line =
+        absl::StrFormat("registration: %d registered, %d unregistered, %d pending (version %d)",
+                        registered, unregistered, pending, trajectory->version);
+    if (pending == 0) {
+      if (tty) std::fprintf(stderr, "\r\x1b[K");
+      std::cout << absl::StrFormat(
+          "registered: %d, unregistered: %d of %d scans in session %s (map version %d)\n",
+          registered, unregistered, trajectory->poses.size(), args.session_id, trajectory->version);
+      return;
+    }
+    if (now - last_change >= timeout) {
+      if (tty) std::fputc('\n', stderr);
+      Fail(absl::DeadlineExceededError(
+               absl::StrCat(pending, " scans of session ", args.session_id, " still pending after ",
+                            args.registration_timeout_s, " s without a newly registered scan (",
+                            registered, " registered, ", unregistered, " unregistered)")),
+           kExitFailure);
+    }
+    if (now - last_print >= (tty ? kBarRedrawPeriod : kPlainProgressPeriod)) {
+      last_print = now;
+      if (tty) {
+        std::fprintf(stderr, "\r%s\x1b[K", line.c_str());
+      } else {
+        std::fprintf(stderr, "%s\n", line.c_str());
+      }
+      std::fflush(stderr);
+    }
+    std::this_thread::sleep_for(kRegistrationPollPeriod);
+  }
+}
+
 std::string RunName(const std::string& directory) {
   fs::path path = fs::absolute(directory).lexically_normal();
   if (path.filename().empty()) path = path.parent_path();
@@ -193,6 +259,7 @@ void Upload(UploadArgs args) {
   options.encode.compression_level = args.compression_level;
   options.encode.preserve_order = args.preserve_order;
   options.sensor_kind = SensorNames().at(args.sensor);
+  options.wait_for_registration = args.wait_registered;
   auto printer = std::make_shared<ProgressPrinter>();
   options.on_progress = [printer](const client::UploadProgress& p) { printer->Update(p); };
 
@@ -214,6 +281,11 @@ void Upload(UploadArgs args) {
   if (!s.complete()) {
     Fail(absl::InternalError("not every scan was acknowledged"), kExitFailure);
   }
+  if (!args.wait_registered) return;
+  std::cout << absl::StrFormat(
+      "  registration acks on the stream: %d registered, %d unregistered\n", s.registered,
+      s.unregistered);
+  WaitRegistered(client, args);
 }
 
 }  // namespace
@@ -247,6 +319,15 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_flag("--preserve-order", args->preserve_order,
                    "keep the point order (sequential Draco coding, for organised clouds)");
   upload->add_flag("--create-map", args->create_map, "create the map first if it does not exist");
+  upload->add_flag("--wait-registered", args->wait_registered,
+                   "return only when every scan of the session is registered or marked "
+                   "unregistered; print how many of each");
+  upload
+      ->add_option("--registration-timeout", args->registration_timeout_s,
+                   "with --wait-registered: give up after this many seconds without a newly "
+                   "registered scan")
+      ->check(CLI::Range(1, 86400))
+      ->capture_default_str();
   upload->add_option("dir", args->directory, "run directory")->required();
   upload->callback([args] { Upload(*args); });
 }

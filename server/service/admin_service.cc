@@ -2,7 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
+#include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/string_view.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 
@@ -10,6 +13,48 @@ namespace hybridmap::service {
 namespace {
 
 constexpr size_t kMaxDescriptionBytes = 1024;
+// Ranges of the map settings (admin.proto); 0 in a request means the storage default.
+constexpr double kMinTileEdgeM = 1.0;
+constexpr double kMaxTileEdgeM = 64.0;
+constexpr double kMinVoxelLeafM = 0.005;
+constexpr double kMaxVoxelLeafM = 0.5;
+
+// `value` within [min, max] (false for NaN).
+absl::Status CheckRange(double value, double min, double max, absl::string_view field) {
+  if (value >= min && value <= max) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, " ", value, " is out of range ", min, "..", max, " (0: default)"));
+}
+
+// The request's settings over the defaults. INVALID_ARGUMENT naming the field.
+absl::StatusOr<storage::MapSettings> SettingsFromRequest(const v1::CreateMapRequest& request) {
+  storage::MapSettings settings;
+  if (!request.registration_method().empty()) {
+    if (!storage::IsRegistrationMethod(request.registration_method())) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("registration_method \"", request.registration_method(), "\" is not one of ",
+                       absl::StrJoin(storage::kRegistrationMethods, ", ")));
+    }
+    settings.registration_method = request.registration_method();
+  }
+  if (request.tile_edge_m() != 0.0) {
+    if (absl::Status s =
+            CheckRange(request.tile_edge_m(), kMinTileEdgeM, kMaxTileEdgeM, "tile_edge_m");
+        !s.ok()) {
+      return s;
+    }
+    settings.tile_edge_m = request.tile_edge_m();
+  }
+  if (request.voxel_leaf_m() != 0.0) {
+    if (absl::Status s =
+            CheckRange(request.voxel_leaf_m(), kMinVoxelLeafM, kMaxVoxelLeafM, "voxel_leaf_m");
+        !s.ok()) {
+      return s;
+    }
+    settings.voxel_leaf_m = request.voxel_leaf_m();
+  }
+  return settings;
+}
 
 void SummaryToProto(const storage::MapRecord& map, v1::MapSummary* out) {
   out->set_map_id(map.name);
@@ -24,13 +69,18 @@ grpc::Status AdminService::CreateMap(grpc::ServerContext* /*context*/,
                                      v1::MapSummary* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   if (request->description().size() > kMaxDescriptionBytes) {
-    return ToGrpcStatus(absl::InvalidArgumentError(absl::StrCat(
-        "description is ", request->description().size(), " bytes; at most ", kMaxDescriptionBytes)));
+    return ToGrpcStatus(
+        absl::InvalidArgumentError(absl::StrCat("description is ", request->description().size(),
+                                                " bytes; at most ", kMaxDescriptionBytes)));
   }
+  absl::StatusOr<storage::MapSettings> settings = SettingsFromRequest(*request);
+  if (!settings.ok()) return ToGrpcStatus(settings.status());
   absl::StatusOr<storage::MapRecord> map =
-      context_.writer->CreateMap(request->map_id(), request->description());
+      context_.writer->CreateMap(request->map_id(), request->description(), *settings);
   if (!map.ok()) return ToGrpcStatus(map.status());
-  spdlog::info("created map \"{}\"", map->name);
+  spdlog::info("created map \"{}\" ({}, tile edge {} m, voxel leaf {} m)", map->name,
+               map->settings.registration_method, map->settings.tile_edge_m,
+               map->settings.voxel_leaf_m);
   SummaryToProto(*map, response);
   return grpc::Status::OK;
 }
@@ -45,8 +95,7 @@ grpc::Status AdminService::ListMaps(grpc::ServerContext* /*context*/,
 }
 
 grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
-                                      const v1::GetMapInfoRequest* request,
-                                      v1::MapInfo* response) {
+                                      const v1::GetMapInfoRequest* request, v1::MapInfo* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   absl::StatusOr<storage::MapStats> stats = context_.reader->GetMapStats(request->map_id());
   if (!stats.ok()) return ToGrpcStatus(stats.status());
@@ -66,6 +115,14 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
     info->set_first_stamp_ns(s.first_stamp_ns);
     info->set_last_stamp_ns(s.last_stamp_ns);
   }
+  response->set_version(stats->latest_version);
+  response->set_oldest_version(stats->oldest_version);
+  response->set_registered(stats->registered);
+  response->set_unregistered(stats->unregistered);
+  response->set_pending(stats->pending);
+  response->set_registration_method(stats->map.settings.registration_method);
+  response->set_tile_edge_m(stats->map.settings.tile_edge_m);
+  response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
   return grpc::Status::OK;
 }
 

@@ -89,8 +89,14 @@ class IngestContractTest(unittest.TestCase):
         grpc.channel_ready_future(cls.channel).result(timeout=10)
         cls.admin = pb["admin_grpc"].AdminStub(cls.channel)
         cls.ingest = pb["ingest_grpc"].IngestStub(cls.channel)
+        # A corner of a room as a scanner sees it: floor and two walls sampled every 3 cm, with a
+        # little noise (a uniform random cloud would be filtered away as outliers).
         rng = random.Random(5)
-        cls.points = [(rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(0, 3)) for _ in range(3000)]
+        n = lambda: rng.gauss(0.0, 0.002)
+        grid = [i * 0.03 for i in range(40)]
+        cls.points = ([(x + n(), y + n(), n()) for x in grid for y in grid] +
+                      [(x + n(), n(), z + n()) for x in grid for z in grid[:30]] +
+                      [(n(), y + n(), z + n()) for y in grid for z in grid[:30]])
         cls.payload = draco_encode(cls.points, cls.tmp.name)
         cls.admin.CreateMap(pb["admin"].CreateMapRequest(map_id="contract", description="py"))
 
@@ -140,11 +146,18 @@ class IngestContractTest(unittest.TestCase):
     # -- tests ---------------------------------------------------------------------------------
     def test_01_upload_and_map_info(self):
         acks = self.upload(1)
-        self.assertEqual(len(acks), 1)
+        # RECEIVED after the commit, then (the stream was half-closed) the registration result:
+        # the first scan of a map defines it, so it is REGISTERED at its odometry pose.
+        self.assertEqual(len(acks), 2, acks)
         self.assertEqual(acks[0].state, pb["ingest"].SCAN_STATE_RECEIVED)
         self.assertEqual(acks[0].seq, 1)
         self.assertFalse(acks[0].duplicate)
         self.assertGreater(acks[0].scan_id, 0)
+        self.assertEqual(acks[1].state, pb["ingest"].SCAN_STATE_REGISTERED, acks[1].reason)
+        self.assertEqual(acks[1].scan_id, acks[0].scan_id)
+        self.assertGreaterEqual(acks[1].version, 1)
+        self.assertAlmostEqual(acks[1].corrected_pose.translation.x, 1.0, delta=0.01)
+        self.assertAlmostEqual(acks[1].corrected_pose.translation.y, 2.0, delta=0.01)
         info = self.admin.GetMapInfo(pb["admin"].GetMapInfoRequest(map_id="contract"))
         self.assertEqual(info.scans, 1)
         self.assertEqual(info.robots, 1)
@@ -161,6 +174,7 @@ class IngestContractTest(unittest.TestCase):
     def test_02_duplicate_is_acknowledged_and_stored_once(self):
         before = self.stored_rows()
         acks = self.upload(1)
+        self.assertEqual(len(acks), 1, "a duplicate gets no second registration ack")
         self.assertTrue(acks[0].duplicate)
         self.assertEqual(self.stored_rows(), before)
 
@@ -176,7 +190,10 @@ class IngestContractTest(unittest.TestCase):
                 out.append(m)
             return out
         acks = self.upload(2, chunks=chunks)
-        self.assertEqual([a.seq for a in acks], [2])
+        self.assertEqual([a.seq for a in acks], [2, 2])
+        self.assertEqual(acks[0].state, pb["ingest"].SCAN_STATE_RECEIVED)
+        self.assertIn(acks[1].state, (pb["ingest"].SCAN_STATE_REGISTERED,
+                                      pb["ingest"].SCAN_STATE_UNREGISTERED))
 
     def test_04_errors_and_nothing_stored(self):
         SC = self.grpc.StatusCode
@@ -248,6 +265,162 @@ class IngestContractTest(unittest.TestCase):
         self.assertIn(b"hybridmap.v1.Ingest", answer)
         self.assertIn(b"hybridmap.v1.Admin", answer)
 
+
+
+class QueryContractTest(unittest.TestCase):
+    """Query and the map settings of Admin, on maps without versions: every error code, and
+    version 0 of an empty map (latest = 0) answering an empty tile list at version 0."""
+
+    @classmethod
+    def setUpClass(cls):
+        import grpc
+        cls.grpc = grpc
+        cls.tmp = tempfile.TemporaryDirectory()
+        generate_stubs(ARGS.proto_dir, os.path.join(cls.tmp.name, "gen"))
+        from hybridmap.v1 import query_pb2, query_pb2_grpc
+        cls.q = query_pb2
+        cls.server = Server(ARGS.server_bin, os.path.join(cls.tmp.name, "query.sqlite"), cls.tmp.name)
+        cls.channel = grpc.insecure_channel(cls.server.address)
+        grpc.channel_ready_future(cls.channel).result(timeout=10)
+        cls.admin = pb["admin_grpc"].AdminStub(cls.channel)
+        cls.query = query_pb2_grpc.QueryStub(cls.channel)
+        cls.admin.CreateMap(pb["admin"].CreateMapRequest(map_id="fresh"))
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.channel.close()
+        code = cls.server.stop()
+        assert code == 0, "hybridmapd exit code %d after SIGTERM" % code
+        cls.tmp.cleanup()
+
+    def box(self, lo, hi):
+        V = pb["types"].Vector3
+        return self.q.BoundingBox(min=V(x=lo[0], y=lo[1], z=lo[2]), max=V(x=hi[0], y=hi[1], z=hi[2]))
+
+    def expect(self, code, field, call, request):
+        with self.assertRaises(self.grpc.RpcError) as ctx:
+            answer = call(request, timeout=10)
+            if not hasattr(answer, "ListFields"):  # a server stream: read it
+                list(answer)
+        self.assertEqual(ctx.exception.code(), code, ctx.exception.details())
+        self.assertIn(field, ctx.exception.details())
+
+    def test_01_list_tiles_of_an_empty_map(self):
+        answer = self.query.ListTiles(self.q.ListTilesRequest(map_id="fresh"), timeout=10)
+        self.assertEqual(answer.map_id, "fresh")
+        self.assertEqual(answer.version, 0)  # version 0 = latest = 0: the empty map
+        self.assertEqual(len(answer.tiles), 0)
+        self.assertEqual(answer.tile_edge_m, 8.0)
+        self.assertAlmostEqual(answer.voxel_leaf_m, 0.02)
+        boxed = self.query.ListTiles(self.q.ListTilesRequest(
+            map_id="fresh", layer="points", lod=3, bbox=self.box((-1e300, -5, 0), (1e300, 5, 0))),
+            timeout=10)
+        self.assertEqual(len(boxed.tiles), 0)
+
+    def test_02_list_tiles_errors(self):
+        SC = self.grpc.StatusCode
+        R = self.q.ListTilesRequest
+        call = self.query.ListTiles
+        self.expect(SC.NOT_FOUND, "nosuchmap", call, R(map_id="nosuchmap"))
+        self.expect(SC.OUT_OF_RANGE, "version 5", call, R(map_id="fresh", version=5))
+        self.expect(SC.INVALID_ARGUMENT, "version", call, R(map_id="fresh", version=-1))
+        self.expect(SC.INVALID_ARGUMENT, "layer", call, R(map_id="fresh", layer="lasagna"))
+        self.expect(SC.INVALID_ARGUMENT, "lod 9", call, R(map_id="fresh", lod=9))
+        self.expect(SC.INVALID_ARGUMENT, "bbox", call,
+                    R(map_id="fresh", bbox=self.box((0, 0, 5), (1, 1, 1))))
+        self.expect(SC.INVALID_ARGUMENT, "bbox.min.x", call,
+                    R(map_id="fresh", bbox=self.box((float("nan"), 0, 0), (1, 1, 1))))
+        self.expect(SC.INVALID_ARGUMENT, "bbox.max.y", call,
+                    R(map_id="fresh", bbox=self.box((0, 0, 0), (1, float("inf"), 1))))
+        self.expect(SC.INVALID_ARGUMENT, "map_id", call, R(map_id="bad name!"))
+
+    def test_03_get_tile_errors(self):
+        SC = self.grpc.StatusCode
+        R = self.q.GetTileRequest
+        K = self.q.TileKey
+        call = self.query.GetTile
+        self.expect(SC.NOT_FOUND, "does not exist at version 0", call,
+                    R(map_id="fresh", key=K(layer="points", lod=0, ix=0, iy=0, iz=0)))
+        self.expect(SC.NOT_FOUND, "nosuchmap", call, R(map_id="nosuchmap", key=K(layer="points")))
+        self.expect(SC.OUT_OF_RANGE, "version 5", call,
+                    R(map_id="fresh", key=K(layer="points"), version=5))
+        self.expect(SC.INVALID_ARGUMENT, "key.lod 9", call, R(map_id="fresh", key=K(layer="points", lod=9)))
+        self.expect(SC.INVALID_ARGUMENT, "key.layer", call, R(map_id="fresh", key=K(layer="lasagna")))
+        self.expect(SC.INVALID_ARGUMENT, "key", call, R(map_id="fresh"))
+
+    def test_04_trajectory_of_an_empty_map_and_errors(self):
+        SC = self.grpc.StatusCode
+        R = self.q.GetTrajectoryRequest
+        answer = self.query.GetTrajectory(R(map_id="fresh"), timeout=10)
+        self.assertEqual(answer.version, 0)
+        self.assertEqual(len(answer.poses), 0)
+        self.expect(SC.NOT_FOUND, "nosuchmap", self.query.GetTrajectory, R(map_id="nosuchmap"))
+        self.expect(SC.OUT_OF_RANGE, "version 5", self.query.GetTrajectory, R(map_id="fresh", version=5))
+        self.expect(SC.INVALID_ARGUMENT, "session_id", self.query.GetTrajectory,
+                    R(map_id="fresh", session_id="bad session!"))
+        self.expect(SC.INVALID_ARGUMENT, "robot_id", self.query.GetTrajectory,
+                    R(map_id="fresh", robot_id="bad robot!"))
+
+    def test_05_map_settings(self):
+        SC = self.grpc.StatusCode
+        C = pb["admin"].CreateMapRequest
+        self.admin.CreateMap(C(map_id="tuned", registration_method="gicp", tile_edge_m=4.0,
+                               voxel_leaf_m=0.05), timeout=10)
+        info = self.admin.GetMapInfo(pb["admin"].GetMapInfoRequest(map_id="tuned"), timeout=10)
+        self.assertEqual(info.registration_method, "gicp")
+        self.assertEqual(info.tile_edge_m, 4.0)
+        self.assertEqual(info.voxel_leaf_m, 0.05)
+        self.assertEqual((info.version, info.oldest_version), (0, 0))
+        self.assertEqual((info.registered, info.unregistered, info.pending), (0, 0, 0))
+        tiles = self.query.ListTiles(self.q.ListTilesRequest(map_id="tuned"), timeout=10)
+        self.assertEqual((tiles.tile_edge_m, tiles.voxel_leaf_m), (4.0, 0.05))
+        info = self.admin.GetMapInfo(pb["admin"].GetMapInfoRequest(map_id="fresh"), timeout=10)
+        self.assertEqual((info.registration_method, info.tile_edge_m, info.voxel_leaf_m),
+                         ("ndt", 8.0, 0.02))
+        for request, field in ((C(map_id="m1", registration_method="sift"), "registration_method"),
+                               (C(map_id="m2", tile_edge_m=0.5), "tile_edge_m"),
+                               (C(map_id="m3", tile_edge_m=65), "tile_edge_m"),
+                               (C(map_id="m4", voxel_leaf_m=0.001), "voxel_leaf_m"),
+                               (C(map_id="m5", voxel_leaf_m=float("nan")), "voxel_leaf_m")):
+            self.expect(SC.INVALID_ARGUMENT, field, self.admin.CreateMap, request)
+        names = [m.map_id for m in self.admin.ListMaps(pb["admin"].ListMapsRequest()).maps]
+        self.assertNotIn("m1", names)
+
+    def test_06_uploaded_scan_is_in_the_trajectory(self):
+        """A stored scan is listed: pending (RECEIVED, pose = odometry) or with its result."""
+        self.admin.CreateMap(pb["admin"].CreateMapRequest(map_id="traj"), timeout=10)
+        rng = random.Random(9)
+        points = [(rng.uniform(-4, 4), rng.uniform(-4, 4), rng.uniform(0, 3)) for _ in range(2000)]
+        payload = draco_encode(points, self.tmp.name)
+        header = pb["ingest"].ScanHeader(
+            map_id="traj", robot_id="pyrobot", session_id="py.traj", seq=1, stamp_ns=123_000_000_000,
+            odom_pose=pb["types"].Pose(translation=pb["types"].Vector3(x=1.5, y=-0.5),
+                                       rotation=pb["types"].Quaternion(w=1.0)),
+            sensor_kind=pb["types"].SENSOR_KIND_TOF_CAMERA,
+            encoding=pb["types"].PointCloudEncoding(
+                codec="draco", codec_version="%d.%d" % (payload[5], payload[6]),
+                point_count=len(points), quantization_bits=14),
+            payload_bytes=len(payload), payload_crc32=zlib.crc32(payload))
+        ingest = pb["ingest_grpc"].IngestStub(self.channel)
+        acks = list(ingest.StreamScans(iter([pb["ingest"].ScanUpload(
+            header=header, chunk_index=0, chunk_count=1, data=payload)]), timeout=60))
+        self.assertEqual(acks[0].state, pb["ingest"].SCAN_STATE_RECEIVED)
+        answer = self.query.GetTrajectory(self.q.GetTrajectoryRequest(map_id="traj"), timeout=10)
+        self.assertEqual(len(answer.poses), 1)
+        pose = answer.poses[0]
+        self.assertEqual((pose.session_id, pose.robot_id, pose.seq, pose.stamp_ns),
+                         ("py.traj", "pyrobot", 1, 123_000_000_000))
+        self.assertAlmostEqual(pose.odom_pose.translation.x, 1.5)
+        S = pb["ingest"]
+        self.assertIn(pose.state, (S.SCAN_STATE_RECEIVED, S.SCAN_STATE_REGISTERED, S.SCAN_STATE_UNREGISTERED))
+        if pose.state == S.SCAN_STATE_RECEIVED:
+            self.assertEqual(pose.version, 0)
+            self.assertAlmostEqual(pose.pose.translation.x, 1.5)
+        filtered = self.query.GetTrajectory(self.q.GetTrajectoryRequest(map_id="traj", robot_id="other"),
+                                            timeout=10)
+        self.assertEqual(len(filtered.poses), 0)
+        self.expect(self.grpc.StatusCode.NOT_FOUND, "", self.query.GetTrajectory,
+                    self.q.GetTrajectoryRequest(map_id="traj", session_id="no.such.session"))
 
 
 def main():
