@@ -1,14 +1,17 @@
 add_subdirectory(mapping)
 # server/service: gRPC handlers, wire ↔ domain conversion, daemon options.
 add_library(hybridmap_service STATIC
+  service/ack_stream.cc
   service/admin_service.cc
   service/conversion.cc
   service/daemon_options.cc
   service/ingest_service.cc
+  service/map_worker.cc
+  service/query_service.cc
   service/scan_intake.cc
   service/status.cc)
 target_link_libraries(hybridmap_service
-  PUBLIC hybridmap_proto hybridmap_core hybridmap_storage gRPC::grpc++
+  PUBLIC hybridmap_proto hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
   PRIVATE spdlog::spdlog yaml-cpp ZLIB::ZLIB absl::str_format)
 hybridmap_set_warnings(hybridmap_service)
 

@@ -43,8 +43,10 @@ hybridmap_set_warnings(hybridmap_mapping_baseline)
 
 if(HYBRIDMAP_BUILD_TESTS)
   # Synthetic scenes with known ground truth (plain Eigen ray casting), for tests and the bench.
-  add_library(hybridmap_mapping_testing STATIC testing/synthetic_room.cc)
-  target_link_libraries(hybridmap_mapping_testing PUBLIC hybridmap_core)
+  add_library(hybridmap_mapping_testing STATIC testing/synthetic_room.cc testing/sim_run.cc)
+  target_link_libraries(hybridmap_mapping_testing
+    PUBLIC hybridmap_mapping hybridmap_core
+    PRIVATE hybridmap_io absl::strings)
   hybridmap_set_warnings(hybridmap_mapping_testing)
 
   hybridmap_add_test(NAME mapping_test

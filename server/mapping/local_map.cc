@@ -26,7 +26,9 @@ LocalMap::LocalMap(double leaf_m, double block_m)
       inv_leaf_(static_cast<float>(1.0 / leaf_m)),
       inv_block_(static_cast<float>(1.0 / block_m)) {}
 
-void LocalMap::Insert(const std::vector<Eigen::Vector3f>& map_points) {
+void LocalMap::Insert(const std::vector<Eigen::Vector3f>& map_points,
+                      const Eigen::Vector3d& origin) {
+  const Eigen::Vector3f o = origin.cast<float>();
   for (const Eigen::Vector3f& p : map_points) {
     const int64_t block_key = VoxelKeyOf(p, inv_block_);
     const int64_t voxel_key = VoxelKeyOf(p, inv_leaf_);
@@ -34,12 +36,15 @@ void LocalMap::Insert(const std::vector<Eigen::Vector3f>& map_points) {
     Voxel& voxel = blocks_[block_key][voxel_key];
     if (voxel.count == 0) ++voxel_count_;
     voxel.sum += p.cast<double>();
+    voxel.view_sum += (o - p).normalized();
     ++voxel.count;
   }
 }
 
-core::PointCloud LocalMap::Extract(const Eigen::Vector3d& center, double radius_m) const {
+core::PointCloud LocalMap::Extract(const Eigen::Vector3d& center, double radius_m,
+                                   std::vector<Eigen::Vector3f>* views) const {
   core::PointCloud out;
+  if (views != nullptr) views->clear();
   const double radius_sq = radius_m * radius_m;
   int64_t lo[3];
   int64_t hi[3];
@@ -54,9 +59,10 @@ core::PointCloud LocalMap::Extract(const Eigen::Vector3d& center, double radius_
         if (it == blocks_.end()) continue;
         for (const auto& [key, voxel] : it->second) {
           const Eigen::Vector3d centroid = voxel.sum / voxel.count;
-          if ((centroid - center).squaredNorm() <= radius_sq) {
-            out.points.push_back(centroid.cast<float>());
-          }
+          const Eigen::Vector3d to_center = center - centroid;
+          if (to_center.squaredNorm() > radius_sq) continue;
+          out.points.push_back(centroid.cast<float>());
+          if (views != nullptr) views->push_back(voxel.view_sum / static_cast<float>(voxel.count));
         }
       }
     }

@@ -19,10 +19,14 @@ class LocalMap {
   // `leaf_m` voxel edge, `block_m` block edge (a multiple of the leaf is not required).
   LocalMap(double leaf_m, double block_m);
 
-  // Adds map-frame points: each voxel keeps the running centroid of everything it received.
-  void Insert(const std::vector<Eigen::Vector3f>& map_points);
-  // Voxel centroids within `radius_m` of `center` (map frame).
-  core::PointCloud Extract(const Eigen::Vector3d& center, double radius_m) const;
+  // Adds map-frame points seen from `origin` (the sensor, map frame): each voxel keeps the running
+  // centroid of its points and the sum of their viewing directions (unit vectors to the sensor).
+  void Insert(const std::vector<Eigen::Vector3f>& map_points, const Eigen::Vector3d& origin);
+  // Voxel centroids within `radius_m` of `center` (map frame); `views`, when not null, receives
+  // each one's mean viewing direction (mean of unit vectors to the sensors that saw it), for
+  // back-face culling by the caller.
+  core::PointCloud Extract(const Eigen::Vector3d& center, double radius_m,
+                           std::vector<Eigen::Vector3f>* views = nullptr) const;
   // Drops every block whose centre is farther than `keep_radius_m` from `center`.
   void EvictFarFrom(const Eigen::Vector3d& center, double keep_radius_m);
 
@@ -33,6 +37,7 @@ class LocalMap {
  private:
   struct Voxel {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3f view_sum = Eigen::Vector3f::Zero();
     uint32_t count = 0;
   };
   using Block = absl::flat_hash_map<int64_t, Voxel>;

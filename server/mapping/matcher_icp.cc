@@ -6,6 +6,7 @@
 #include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
 
 #include <Eigen/Eigenvalues>
+#include <cmath>
 #include <vector>
 
 #include "server/mapping/internal/matcher.h"
@@ -68,7 +69,9 @@ class PointToPlaneIcpMatcher final : public Matcher {
   explicit PointToPlaneIcpMatcher(const IcpParams& params) : params_(params) {
     icp_.setMaxCorrespondenceDistance(params.max_correspondence_m);
     icp_.setMaximumIterations(params.max_iterations);
-    icp_.setTransformationEpsilon(params.transformation_epsilon);
+    // PCL's ICP compares the squared translation step and the cosine of the rotation step.
+    icp_.setTransformationEpsilon(params.transformation_epsilon * params.transformation_epsilon);
+    icp_.setTransformationRotationEpsilon(std::cos(params.transformation_epsilon));
     icp_.setEuclideanFitnessEpsilon(1e-8);
     icp_.setTransformationEstimation(
         pcl::make_shared<pcl::registration::TransformationEstimationPointToPlaneLLS<

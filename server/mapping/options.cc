@@ -75,9 +75,11 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
   if (!(o.min_inlier_ratio >= 0.0 && o.min_inlier_ratio <= 1.0)) {
     return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
   }
-  if (o.refine_correspondence_m < 0.0 || o.local_map_keep_radius_m < 0.0) {
+  if (o.refine_correspondence_m < 0.0 || o.local_map_keep_radius_m < 0.0 ||
+      o.coarse_ndt_resolution_m < 0.0 || p.min_intensity < 0.0) {
     return absl::InvalidArgumentError(
-        "mapping options refine_correspondence_m and local_map_keep_radius_m must be ≥ 0");
+        "mapping options refine_correspondence_m, local_map_keep_radius_m, "
+        "coarse_ndt_resolution_m and preprocess.min_intensity must be ≥ 0");
   }
   if (o.local_map_keep_radius_m > 0.0 && o.local_map_keep_radius_m < o.submap_radius_m) {
     return absl::InvalidArgumentError(
@@ -90,6 +92,12 @@ ScanRegistrarOptions Lms200Options() {
   ScanRegistrarOptions options;
   options.preprocess.min_range_m = 0.10;
   options.preprocess.max_range_m = 30.0;
+  // Stops metres apart in corridors: match the whole 30 m range, or the corridor's length is
+  // unconstrained.
+  options.submap_radius_m = 30.0;
+  // A stop metres from the last one sees much the map has not seen yet (measured: 0.42 on a
+  // correct corridor → doorway stop).
+  options.min_inlier_ratio = 0.35;
   return options;
 }
 
@@ -97,6 +105,7 @@ ScanRegistrarOptions Sr4000Options() {
   ScanRegistrarOptions options;
   options.preprocess.min_range_m = 0.10;
   options.preprocess.max_range_m = 10.0;
+  options.preprocess.min_intensity = 0.02;  // amplitude below ~0.005: noise, wrapped phase
   options.submap_radius_m = 10.0;
   return options;
 }

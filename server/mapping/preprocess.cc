@@ -21,10 +21,16 @@ core::PointCloud Sanitise(const core::PointCloud& scan, const PreprocessOptions&
   if (with_intensity) out.intensity.reserve(scan.size());
   size_t non_finite = 0;
   size_t out_of_range = 0;
+  size_t low_intensity = 0;
+  const float min_intensity = static_cast<float>(options.min_intensity);
   for (size_t i = 0; i < scan.size(); ++i) {
     const Eigen::Vector3f& p = scan.points[i];
     if (!p.allFinite()) {
       ++non_finite;
+      continue;
+    }
+    if (with_intensity && scan.intensity[i] < min_intensity) {
+      ++low_intensity;
       continue;
     }
     const float range_sq = p.squaredNorm();
@@ -39,6 +45,7 @@ core::PointCloud Sanitise(const core::PointCloud& scan, const PreprocessOptions&
     stats->input = scan.size();
     stats->non_finite = non_finite;
     stats->out_of_range = out_of_range;
+    stats->low_intensity = low_intensity;
   }
   return out;
 }

@@ -14,12 +14,14 @@ struct PreprocessStats {
   size_t input = 0;
   size_t non_finite = 0;    // dropped: a NaN/Inf coordinate
   size_t out_of_range = 0;  // dropped: |p| < min_range_m or > max_range_m
+  size_t low_intensity = 0; // dropped: intensity < min_intensity
   size_t after_voxel = 0;
   size_t outliers = 0;      // dropped by the outlier filter
   size_t output = 0;
 };
 
-// Points with a non-finite coordinate or a range outside [min_range_m, max_range_m].
+// Drops points with a non-finite coordinate, a range outside [min_range_m, max_range_m] or an
+// intensity below min_intensity.
 core::PointCloud Sanitise(const core::PointCloud& scan, const PreprocessOptions& options,
                           PreprocessStats* stats = nullptr);
 

@@ -1,1 +1,87 @@
+// PCL's NDT tutorial pair (real scans of a room): room_scan2 registered onto room_scan1 from the
+// tutorial's guess. Skipped unless HYBRIDMAP_REAL_DATA is set (to the data root, or to 1 for
+// /work/shared/data/real) and the files exist.
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include <Eigen/Geometry>
+
 #include "gtest/gtest.h"
+#include "io/scan_io.h"
+#include "server/mapping/scan_registrar.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+std::string RealDataDir() {
+  const char* env = std::getenv("HYBRIDMAP_REAL_DATA");
+  if (env == nullptr || *env == '\0') return "";
+  const std::string root = std::string(env) == "1" ? "/work/shared/data/real" : env;
+  return root + "/pcl_room_scans";
+}
+
+class RealScansTest : public ::testing::TestWithParam<RegistrationMethod> {};
+
+TEST_P(RealScansTest, PclTutorialRoomPair) {
+  const std::string dir = RealDataDir();
+  if (dir.empty()) GTEST_SKIP() << "set HYBRIDMAP_REAL_DATA (data root, or 1) to run on real scans";
+  const std::string scan1 = dir + "/room_scan1.pcd";
+  const std::string scan2 = dir + "/room_scan2.pcd";
+  if (access(scan1.c_str(), R_OK) != 0 || access(scan2.c_str(), R_OK) != 0) {
+    GTEST_SKIP() << "real scans absent: " << scan1 << ", " << scan2;
+  }
+  const absl::StatusOr<core::PointCloud> target = io::ReadScanFile(scan1);
+  const absl::StatusOr<core::PointCloud> source = io::ReadScanFile(scan2);
+  ASSERT_TRUE(target.ok()) << target.status();
+  ASSERT_TRUE(source.ok()) << source.status();
+
+  ScanRegistrarOptions options;
+  options.method = GetParam();
+  options.preprocess.max_range_m = 50.0;
+  options.submap_radius_m = 40.0;
+  // The tutorial's settings: the guess is rough (tens of cm), the overlap partial.
+  options.ndt_resolution_m = 1.0;
+  options.registration_leaf_m = 0.2;
+  options.max_correction_m = 1.0;
+  options.max_correction_rad = 0.3;
+  absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
+  ASSERT_TRUE(registrar.ok());
+  ASSERT_TRUE((*registrar)->AddScan(*target, core::Pose(), core::Pose())->defined_map);
+
+  core::Pose guess;  // the tutorial's initial guess
+  guess.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.6931, Eigen::Vector3d::UnitZ()));
+  guess.translation = {1.79387, 0.720047, 0.0};
+  const absl::StatusOr<ScanResult> result = (*registrar)->AddScan(*source, guess, core::Pose());
+  ASSERT_TRUE(result.ok()) << result.status();
+  std::printf("real room pair, %s: %zu → %zu points, %s, pose t (%.4f %.4f %.4f) yaw %.4f rad, "
+              "%.1f ms (pre %.1f submap %.1f reg %.1f)\n",
+              RegistrationMethodName(GetParam()), result->input_points,
+              result->preprocessed_points, result->detail.c_str(), result->pose.translation.x(),
+              result->pose.translation.y(), result->pose.translation.z(),
+              2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w()),
+              result->times_ms.total, result->times_ms.preprocess, result->times_ms.submap,
+              result->times_ms.registration);
+  EXPECT_EQ(result->status, ScanStatus::kRegistered)
+      << UnregisteredReasonName(result->reason) << ": " << result->detail;
+  EXPECT_GE(result->inlier_ratio, 0.25);
+  EXPECT_LE(result->fitness_rmse_m, 0.05);
+  // The three methods agree on this pose to a few mm (measured 2026-12): a regression reference.
+  EXPECT_NEAR(result->pose.translation.x(), 1.965, 0.05);
+  EXPECT_NEAR(result->pose.translation.y(), 0.059, 0.05);
+  EXPECT_NEAR(2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w()), 0.713, 0.01);
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, RealScansTest,
+                         ::testing::Values(RegistrationMethod::kNdt,
+                                           RegistrationMethod::kPointToPlaneIcp,
+                                           RegistrationMethod::kGicp),
+                         [](const ::testing::TestParamInfo<RegistrationMethod>& info) {
+                           return std::string(RegistrationMethodName(info.param));
+                         });
+
+}  // namespace
+}  // namespace hybridmap::mapping

@@ -2,6 +2,8 @@
 
 #include <pcl/kdtree/kdtree_flann.h>
 
+#include <Eigen/Eigenvalues>
+
 #include <chrono>
 #include <cmath>
 #include <utility>
@@ -75,6 +77,52 @@ core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int m
   return out;
 }
 
+// Back-face culling of a submap seen from `center`: a point whose local plane (PCA over its
+// kBackFaceNeighbours nearest neighbours) was observed from the other side than `center` is on a
+// surface facing away, which the scan cannot contain (the corridor face of a wall, seen from the
+// hall). Points on non-planar or grazing neighbourhoods are kept.
+constexpr int kBackFaceNeighbours = 10;
+constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
+constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
+
+core::PointCloud CullBackFaces(const core::PointCloud& submap,
+                               const std::vector<Eigen::Vector3f>& views,
+                               const Eigen::Vector3d& center) {
+  const internal::PclCloud::Ptr cloud = internal::ToPcl(submap);
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  const Eigen::Vector3f c = center.cast<float>();
+  pcl::Indices indices;
+  std::vector<float> distances;
+  core::PointCloud out;
+  out.points.reserve(submap.size());
+  for (size_t i = 0; i < submap.size(); ++i) {
+    const Eigen::Vector3f& p = submap.points[i];
+    bool keep = true;
+    if (tree.nearestKSearch((*cloud)[i], kBackFaceNeighbours, indices, distances) >= 5) {
+      Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+      for (const auto j : indices) mean += submap.points[static_cast<size_t>(j)];
+      mean /= static_cast<float>(indices.size());
+      Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
+      for (const auto j : indices) {
+        const Eigen::Vector3f d = submap.points[static_cast<size_t>(j)] - mean;
+        covariance += d * d.transpose();
+      }
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
+      if (solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1)) {
+        const Eigen::Vector3f normal = solver.eigenvectors().col(0);
+        const float view_norm = views[i].norm();
+        const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
+        const float side_now = normal.dot((c - p).normalized());
+        keep = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
+                 side_seen * side_now < 0.0f);
+      }
+    }
+    if (keep) out.points.push_back(p);
+  }
+  return out;
+}
+
 }  // namespace
 
 const char* UnregisteredReasonName(UnregisteredReason reason) {
@@ -120,6 +168,14 @@ class ScanRegistrar::Impl {
         matcher_ = internal::MakeGicpMatcher(icp);
         break;
     }
+    if (options.coarse_ndt_resolution_m > 0.0) {
+      internal::NdtParams coarse;
+      coarse.resolution_m = options.coarse_ndt_resolution_m;
+      coarse.step_size_m = 2.0 * options.ndt_step_size_m;
+      coarse.max_iterations = options.max_iterations;
+      coarse.transformation_epsilon = 10.0 * options.transformation_epsilon;
+      coarse_ = internal::MakeNdtMatcher(coarse);
+    }
     if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0) {
       internal::IcpParams refine = icp;
       refine.max_correspondence_m = options.refine_correspondence_m;
@@ -132,7 +188,7 @@ class ScanRegistrar::Impl {
                                      const core::Pose& extrinsic);
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
-    local_map_.Insert(map_points.points);
+    local_map_.Insert(map_points.points, last_pose.translation);
     has_map_ = !local_map_.empty();
     anchor_pose_ = last_pose;
     anchor_odometry_ = last_odometry;
@@ -149,11 +205,12 @@ class ScanRegistrar::Impl {
   bool EnsureTarget(const core::Pose& sensor, double* ms);
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
                 core::Pose* corrected_sensor, ScanResult* result);
-  void Insert(const core::PointCloud& map_points, const core::Pose& pose);
+  void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
 
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
   std::unique_ptr<internal::Matcher> matcher_;
+  std::unique_ptr<internal::Matcher> coarse_;   // null when the coarse stage is off
   std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
   pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
   internal::PclCloud::Ptr target_;
@@ -177,7 +234,10 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
             options_.submap_rebuild_angle_rad));
   if (!stale) return true;
   const Clock::time_point start = Clock::now();
-  const core::PointCloud submap = local_map_.Extract(sensor.translation, options_.submap_radius_m);
+  std::vector<Eigen::Vector3f> views;
+  const core::PointCloud submap = CullBackFaces(
+      local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
+      sensor.translation);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -185,6 +245,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   }
   target_ = internal::ToPcl(submap);
   matcher_->SetTarget(target_);
+  if (coarse_ != nullptr) coarse_->SetTarget(target_);
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
   target_tree_.setInputCloud(target_);
   target_valid_ = true;
@@ -198,9 +259,16 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
                                    const core::Pose& guess_sensor, core::Pose* corrected_sensor,
                                    ScanResult* result) {
   const internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
-  internal::MatchResult match = matcher_->Align(source, ToMatrix(guess_sensor));
+  Eigen::Matrix4f start = ToMatrix(guess_sensor);
+  int coarse_iterations = 0;
+  if (coarse_ != nullptr) {
+    const internal::MatchResult coarse = coarse_->Align(source, start);
+    coarse_iterations = coarse.iterations;
+    if (coarse.converged) start = coarse.transform;
+  }
+  internal::MatchResult match = matcher_->Align(source, start);
   result->converged = match.converged;
-  result->iterations = match.iterations;
+  result->iterations = coarse_iterations + match.iterations;
   if (match.converged && refiner_ != nullptr) {
     const internal::MatchResult fine = refiner_->Align(source, match.transform);
     if (fine.converged) match.transform = fine.transform;
@@ -228,12 +296,12 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
 }
 
-void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& pose) {
-  local_map_.Insert(map_points.points);
+void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& sensor) {
+  local_map_.Insert(map_points.points, sensor.translation);
   has_map_ = true;
   ++scans_since_target_;
   if (options_.local_map_keep_radius_m > 0.0) {
-    local_map_.EvictFarFrom(pose.translation, options_.local_map_keep_radius_m);
+    local_map_.EvictFarFrom(sensor.translation, options_.local_map_keep_radius_m);
   }
 }
 
@@ -267,7 +335,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     if (result.status == ScanStatus::kRegistered || options_.insert_unregistered) {
       const Clock::time_point insert_start = Clock::now();
       result.map_points = Transform(cloud, pose_sensor);
-      Insert(result.map_points, result.pose);
+      Insert(result.map_points, pose_sensor);
       result.times_ms.insert = MsSince(insert_start);
     }
     if (result.status == ScanStatus::kRegistered) {

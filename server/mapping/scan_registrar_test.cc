@@ -118,7 +118,13 @@ TEST_P(ScanRegistrarTest, CorrectionBeyondTheBoundIsRejected) {
 TEST_P(ScanRegistrarTest, AWildGuessIsMarkedUnregistered) {
   ScanRegistrarOptions options = Lms200Options();
   options.method = GetParam();
+  // The default overlap threshold: wrong alignments in a room of planes still find 40 % inliers
+  // (floor, ceiling), a correct one here 87 %. Lms200Options' 0.35 trades this for new areas.
+  options.min_inlier_ratio = ScanRegistrarOptions().min_inlier_ratio;
   const ScanResult result = RegisterPerturbed(options, {1.5, -1.0, 0.0}, 40 * kDeg, 0.0);
+  const double error = (result.pose.translation - second_.translation).norm();
+  std::printf("wild guess, %s: %s, %s, error %.3f m\n", RegistrationMethodName(GetParam()),
+              UnregisteredReasonName(result.reason), result.detail.c_str(), error);
   EXPECT_EQ(result.status, ScanStatus::kUnregistered) << result.detail;
   EXPECT_NE(result.reason, UnregisteredReason::kNone);
   EXPECT_TRUE(result.map_points.empty());
@@ -152,6 +158,7 @@ struct RunFigures {
   TrajectoryError odometry;
   int unregistered = 0;
   double mean_total_ms = 0.0;
+  StageTimesMs mean_ms;
 };
 
 RunFigures RunSynthetic(const ScanRegistrarOptions& options, const testing::SensorModel& model,
@@ -172,6 +179,10 @@ RunFigures RunSynthetic(const ScanRegistrarOptions& options, const testing::Sens
                   result->detail.c_str());
     }
     figures.mean_total_ms += result->times_ms.total / truth.size();
+    figures.mean_ms.preprocess += result->times_ms.preprocess / truth.size();
+    figures.mean_ms.submap += result->times_ms.submap / truth.size();
+    figures.mean_ms.registration += result->times_ms.registration / truth.size();
+    figures.mean_ms.insert += result->times_ms.insert / truth.size();
     estimate.push_back(result->pose);
   }
   figures.registered = *ComputeTrajectoryError(estimate, truth);
@@ -218,6 +229,8 @@ TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
               "(odometry %.3f), %d unregistered, %.1f ms/frame\n",
               f.registered.ate_rmse_m, f.odometry.ate_rmse_m, f.registered.rotation_rmse_deg,
               f.odometry.rotation_rmse_deg, f.unregistered, f.mean_total_ms);
+  std::printf("  stages: pre %.1f submap %.1f reg %.1f insert %.1f ms\n", f.mean_ms.preprocess,
+              f.mean_ms.submap, f.mean_ms.registration, f.mean_ms.insert);
   EXPECT_LE(f.registered.ate_rmse_m, 0.03);
   EXPECT_LE(f.unregistered, 5);
 }

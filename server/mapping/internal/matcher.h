@@ -31,14 +31,14 @@ struct NdtParams {
   double resolution_m = 0.5;
   double step_size_m = 0.1;
   int max_iterations = 60;
-  double transformation_epsilon = 1e-5;
+  double transformation_epsilon = 1e-3;  // norm of the parameter step (m, rad)
 };
 std::unique_ptr<Matcher> MakeNdtMatcher(const NdtParams& params);
 
 struct IcpParams {
   double max_correspondence_m = 0.3;
   int max_iterations = 60;
-  double transformation_epsilon = 1e-5;
+  double transformation_epsilon = 1e-3;  // translation step (m) and rotation step (rad)
   int normal_neighbours = 12;  // point-to-plane: kNN of the target normals
 };
 // Point-to-plane ICP (target normals by PCA over normal_neighbours).

@@ -1,0 +1,47 @@
+// Recorded runs (the simulator's output directories) and registering one end to end, for the
+// accuracy tests and the pipeline benchmark.
+#ifndef HYBRIDMAP_SERVER_MAPPING_TESTING_SIM_RUN_H_
+#define HYBRIDMAP_SERVER_MAPPING_TESTING_SIM_RUN_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/point_cloud.h"
+#include "core/pose.h"
+#include "server/mapping/ate.h"
+#include "server/mapping/scan_registrar.h"
+
+namespace hybridmap::mapping::testing {
+
+struct SimRun {
+  std::vector<core::PointCloud> scans;  // sensor frame
+  std::vector<core::Pose> odometry;     // map ← base (poses.txt)
+  std::vector<core::Pose> truth;        // map ← base (groundtruth.txt); empty when absent
+  core::Pose extrinsic;                 // base ← sensor
+};
+// Reads scan_*.pcd, poses.txt, extrinsic.txt and groundtruth.txt (optional) of `directory`.
+absl::StatusOr<SimRun> LoadRun(const std::string& directory);
+
+// The simulator binary: $HYBRIDMAP_SIM_BINARY, else `default_path`; empty when not executable.
+std::string FindSimulator(const std::string& default_path);
+// Runs `simulator simulate --scene scene --sensor sensor --out out_dir [extra]`.
+absl::Status Simulate(const std::string& simulator, const std::string& scene,
+                      const std::string& sensor, const std::string& out_dir,
+                      const std::string& extra_args = "");
+
+struct RunReport {
+  std::vector<ScanResult> results;  // map_points dropped to save memory
+  std::vector<core::Pose> estimate;
+  TrajectoryError registered;
+  TrajectoryError odometry;
+  int unregistered = 0;
+  StageTimesMs median_ms;  // per stage, over the scans after the first
+  double scans_per_s = 0.0;
+};
+// Registers every scan of `run` with a fresh ScanRegistrar.
+absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOptions& options);
+
+}  // namespace hybridmap::mapping::testing
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_TESTING_SIM_RUN_H_
