@@ -17,6 +17,8 @@
 #include "server/service/daemon_options.h"
 #include "server/service/ingest_limits.h"
 #include "server/service/ingest_service.h"
+#include "server/service/map_worker.h"
+#include "server/service/query_service.h"
 #include "server/service/service_context.h"
 #include "storage/map_store.h"
 
@@ -61,12 +63,23 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
 
+  service::MapWorkerOptions worker_options;
+  worker_options.db_path = options.db;
+  worker_options.synchronous_full = options.durability == "full";
+  service::MapWorkerPool workers(worker_options);
+  if (absl::Status s = workers.Recover(**reader); !s.ok()) {
+    spdlog::error("cannot resume registration: {}", std::string(s.message()));
+    return kExitStartup;
+  }
+
   service::ServiceContext context;
   context.writer = writer->get();
   context.reader = reader->get();
+  context.workers = &workers;
   context.limits = options.limits;
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
+  service::QueryService query(&context);
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
@@ -77,6 +90,7 @@ int Run(const service::DaemonOptions& options) {
   builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
   builder.RegisterService(&ingest);
   builder.RegisterService(&admin);
+  builder.RegisterService(&query);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (!server || port == 0) {
     spdlog::error("cannot listen on {}", options.listen);
@@ -106,6 +120,7 @@ int Run(const service::DaemonOptions& options) {
   });
   server->Wait();
   signal_thread.join();
+  workers.Stop();  // finishes each map's batch in progress; queued scans stay pending on disk
   spdlog::info("hybridmapd stopped; every acknowledged scan is committed");
   return kExitOk;
 }

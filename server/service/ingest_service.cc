@@ -1,5 +1,6 @@
 #include "server/service/ingest_service.h"
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -7,6 +8,9 @@
 #include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
+#include "server/service/ack_stream.h"
+#include "server/service/conversion.h"
+#include "server/service/map_worker.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 
@@ -25,55 +29,107 @@ grpc::Status ScanError(const v1::ScanHeader& header, const absl::Status& status)
                                   "\": ", status.message())));
 }
 
+v1::ScanAck RegistrationAck(const RegistrationOutcome& outcome) {
+  v1::ScanAck ack;
+  ack.set_session_id(outcome.session);
+  ack.set_seq(outcome.seq);
+  ack.set_scan_id(outcome.scan_id);
+  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
+  PoseToProto(outcome.pose, ack.mutable_corrected_pose());
+  v1::RegistrationQuality* q = ack.mutable_quality();
+  q->set_fitness_rmse_m(outcome.fitness_rmse_m);
+  q->set_inlier_ratio(outcome.inlier_ratio);
+  q->set_iterations(outcome.iterations);
+  q->set_converged(outcome.converged);
+  q->set_correction_m(outcome.correction_m);
+  q->set_correction_rad(outcome.correction_rad);
+  ack.set_version(outcome.version);
+  ack.set_reason(outcome.reason);
+  return ack;
+}
+
 }  // namespace
 
 grpc::Status IngestService::StreamScans(
     grpc::ServerContext* context, grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) {
+  auto acks = std::make_shared<AckStream>(stream, &context_.draining);
   ScanAssembler assembler(context_.limits);
   v1::ScanUpload message;
   uint64_t acked = 0;
   uint64_t duplicates = 0;
+  // Every return goes through here: the writer thread stops before the stream goes away.
+  auto finish = [&](grpc::Status status) {
+    acks->Close();
+    return status;
+  };
   while (stream->Read(&message)) {
-    if (context_.draining.load()) return DrainingStatus();
+    if (context_.draining.load()) return finish(DrainingStatus());
+    if (acks->broken()) return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
       spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
-      return ToGrpcStatus(step.status());
+      return finish(ToGrpcStatus(step.status()));
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
     const v1::ScanHeader header = (*step)->header;
-    absl::StatusOr<storage::ScanRecord> record = ValidateScan(std::move(**step), context_.limits);
-    if (!record.ok()) {
-      spdlog::warn("{}: scan refused: {}", context->peer(), std::string(record.status().message()));
-      return ScanError(header, record.status());
+    absl::StatusOr<ValidatedScan> scan = ValidateScan(std::move(**step), context_.limits);
+    if (!scan.ok()) {
+      spdlog::warn("{}: scan refused: {}", context->peer(), std::string(scan.status().message()));
+      return finish(ScanError(header, scan.status()));
     }
-    absl::StatusOr<storage::InsertResult> stored = context_.writer->InsertScan(*record);
+    absl::StatusOr<storage::InsertResult> stored = context_.writer->InsertScan(scan->record);
     if (!stored.ok()) {
-      spdlog::warn("{}: scan not stored: {}", context->peer(), std::string(stored.status().message()));
-      return ScanError(header, stored.status());
+      spdlog::warn("{}: scan not stored: {}", context->peer(),
+                   std::string(stored.status().message()));
+      return finish(ScanError(header, stored.status()));
     }
     // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
-    // duplicate acknowledgement for it.
-    if (context_.draining.load()) return DrainingStatus();
+    // duplicate acknowledgement for it (and the worker registers it at the next start).
+    if (context_.draining.load()) return finish(DrainingStatus());
     v1::ScanAck ack;
     ack.set_session_id(header.session_id());
     ack.set_seq(header.seq());
     ack.set_state(v1::SCAN_STATE_RECEIVED);
     ack.set_scan_id(stored->scan_id);
     ack.set_duplicate(stored->duplicate);
-    if (!stream->Write(ack)) {
-      return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
-    }
+    acks->Push(std::move(ack));
     ++acked;
-    if (stored->duplicate) ++duplicates;
+    if (stored->duplicate) {
+      ++duplicates;
+      continue;
+    }
+    if (context_.workers == nullptr) continue;
+    RegistrationJob job;
+    job.scan_id = stored->scan_id;
+    job.map_name = scan->record.map_name;
+    job.session = scan->record.session_name;
+    job.seq = scan->record.seq;
+    job.sensor_kind = scan->record.sensor_kind;
+    job.cloud = std::move(scan->cloud);
+    job.odom_pose = scan->record.odom_pose;
+    job.extrinsic = scan->record.extrinsic;
+    acks->ExpectRegistration();
+    job.on_done = [acks](const RegistrationOutcome& outcome) {
+      if (outcome.status.ok()) acks->Push(RegistrationAck(outcome));
+      acks->RegistrationDone();
+    };
+    // Blocks while the map's queue is full: this stream is not read meanwhile (flow control).
+    if (absl::Status s = context_.workers->Enqueue(std::move(job)); !s.ok()) {
+      acks->RegistrationDone();
+      if (absl::IsUnavailable(s)) return finish(DrainingStatus());
+      spdlog::error("map {}: {}", header.map_id(), std::string(s.message()));
+    }
   }
   if (assembler.in_progress()) {
-    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                        "stream ended in the middle of a chunked scan; its chunks do not add up");
+    return finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                               "stream ended in the middle of a chunked scan; its chunks do not add up"));
   }
+  // The client half-closed: send the registration acks still owed on this stream, then end.
+  acks->WaitForRegistrations(context);
+  if (context_.draining.load()) return finish(DrainingStatus());
   spdlog::info("{}: upload stream closed, {} scans acknowledged ({} duplicates)", context->peer(),
                acked, duplicates);
-  return grpc::Status::OK;
+  return finish(grpc::Status::OK);
 }
 
 grpc::Status IngestService::GetSessionState(grpc::ServerContext* /*context*/,

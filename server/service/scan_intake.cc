@@ -173,7 +173,7 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
   return std::optional<AssembledScan>(std::move(done));
 }
 
-absl::StatusOr<storage::ScanRecord> ValidateScan(AssembledScan scan, const IngestLimits& limits) {
+absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const IngestLimits& limits) {
   const v1::ScanHeader& h = scan.header;
   if (absl::Status s = ValidateHeader(h, limits); !s.ok()) return s;
   core::DracoDecodeLimits decode_limits;
@@ -204,7 +204,9 @@ absl::StatusOr<storage::ScanRecord> ValidateScan(AssembledScan scan, const Inges
         " but the payload ", cloud->has_intensity() ? "has" : "has no", " intensity attribute"));
   }
 
-  storage::ScanRecord record;
+  ValidatedScan out;
+  out.cloud = std::move(*cloud);
+  storage::ScanRecord& record = out.record;
   record.map_name = h.map_id();
   record.robot_name = h.robot_id();
   record.session_name = h.session_id();
@@ -220,7 +222,7 @@ absl::StatusOr<storage::ScanRecord> ValidateScan(AssembledScan scan, const Inges
   record.has_intensity = h.encoding().has_intensity();
   record.payload_crc32 = h.payload_crc32();
   record.payload = std::move(scan.payload);
-  return record;
+  return out;
 }
 
 }  // namespace hybridmap::service

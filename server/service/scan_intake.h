@@ -12,6 +12,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "core/point_cloud.h"
 #include "hybridmap/v1/ingest.pb.h"
 #include "server/service/ingest_limits.h"
 #include "storage/map_store.h"
@@ -52,9 +53,15 @@ class ScanAssembler {
   AssembledScan current_;
 };
 
+// A scan ready to store, with its decoded cloud (sensor frame) for the registration worker.
+struct ValidatedScan {
+  storage::ScanRecord record;
+  core::PointCloud cloud;
+};
+
 // Decodes the payload and checks it against its header (codec, version, point count, finite
 // points), then builds the record to store. Nothing is written here.
-absl::StatusOr<storage::ScanRecord> ValidateScan(AssembledScan scan, const IngestLimits& limits);
+absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const IngestLimits& limits);
 
 }  // namespace hybridmap::service
 

@@ -73,9 +73,10 @@ TEST_F(ScanIntakeTest, AcceptsValidSingleChunkScan) {
   ASSERT_TRUE(r->has_value());
   auto record = ValidateScan(std::move(**r), limits_);
   ASSERT_TRUE(record.ok()) << record.status();
-  EXPECT_EQ(record->payload, encoded_.bytes);
-  EXPECT_EQ(record->point_count, 2000u);
-  EXPECT_EQ(record->seq, 1u);
+  EXPECT_EQ(record->record.payload, encoded_.bytes);
+  EXPECT_EQ(record->record.point_count, 2000u);
+  EXPECT_EQ(record->record.seq, 1u);
+  EXPECT_EQ(record->cloud.size(), 2000u);
 }
 
 TEST_F(ScanIntakeTest, ReassemblesChunks) {

@@ -9,6 +9,7 @@
 #include <atomic>
 
 #include "server/service/ingest_limits.h"
+#include "server/service/map_worker.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -16,6 +17,7 @@ namespace hybridmap::service {
 struct ServiceContext {
   storage::MapStore* writer = nullptr;  // not owned
   storage::MapStore* reader = nullptr;  // not owned
+  MapWorkerPool* workers = nullptr;     // not owned; registers what `writer` stored
   IngestLimits limits;
   // Set when shutdown begins: no acknowledgement is sent after it.
   std::atomic<bool> draining{false};

@@ -1,0 +1,466 @@
+#include "server/service/map_worker.h"
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <numeric>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/str_cat.h"
+#include "core/draco_codec.h"
+#include "server/mapping/options.h"
+#include "server/mapping/scan_registrar.h"
+#include "server/mapping/tiles.h"
+
+namespace hybridmap::service {
+namespace {
+
+constexpr int kSensorKindTofCamera = 2;  // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
+
+double MillisSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+      .count();
+}
+
+// Encodes a tile's points as Draco parts of about kTargetTilePartBytes or less: a denser tile is
+// cut into slabs along its longest axis, each an independent point cloud.
+absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::PointCloud& cloud) {
+  core::DracoEncodeOptions options;
+  options.quantization_bits = kTileQuantizationBits;
+  auto whole = core::EncodeDraco(cloud, options);
+  if (!whole.ok()) return whole.status();
+  auto to_part = [](core::EncodedCloud&& e) {
+    storage::TilePart part;
+    part.codec = e.codec;
+    part.codec_version = e.codec_version;
+    part.point_count = e.point_count;
+    part.payload = std::move(e.bytes);
+    return part;
+  };
+  std::vector<storage::TilePart> parts;
+  if (whole->bytes.size() <= storage::kTargetTilePartBytes) {
+    parts.push_back(to_part(std::move(*whole)));
+    return parts;
+  }
+  const size_t n_parts = whole->bytes.size() / (storage::kTargetTilePartBytes * 9 / 10) + 1;
+  const core::Bounds b = core::ComputeBounds(cloud);
+  int axis = 0;
+  (b.max - b.min).maxCoeff(&axis);
+  std::vector<uint32_t> order(cloud.size());
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t c) {
+    return cloud.points[a][axis] < cloud.points[c][axis];
+  });
+  const size_t per_part = (cloud.size() + n_parts - 1) / n_parts;
+  for (size_t begin = 0; begin < cloud.size(); begin += per_part) {
+    core::PointCloud slab;
+    const size_t end = std::min(cloud.size(), begin + per_part);
+    slab.points.reserve(end - begin);
+    for (size_t i = begin; i < end; ++i) slab.points.push_back(cloud.points[order[i]]);
+    auto e = core::EncodeDraco(slab, options);
+    if (!e.ok()) return e.status();
+    if (e->bytes.size() > storage::kMaxTilePartBytes) {
+      return absl::InternalError(absl::StrCat("tile part of ", e->bytes.size(),
+                                              " bytes exceeds the part cap"));
+    }
+    parts.push_back(to_part(std::move(*e)));
+  }
+  return parts;
+}
+
+absl::StatusOr<core::PointCloud> DecodeTile(const storage::TileData& tile) {
+  core::PointCloud cloud;
+  core::DracoDecodeLimits limits;
+  limits.max_points = 50'000'000;
+  for (const storage::TilePart& part : tile.parts) {
+    auto decoded = core::DecodeDraco(part.payload, limits);
+    if (!decoded.ok()) {
+      return absl::DataLossError(absl::StrCat("tile ", tile.key.ToString(), ": ",
+                                              decoded.status().message()));
+    }
+    cloud.points.insert(cloud.points.end(), decoded->points.begin(), decoded->points.end());
+  }
+  return cloud;
+}
+
+}  // namespace
+
+// One map's worker. Everything below `mu_` is touched only by the worker thread.
+class MapWorker {
+ public:
+  MapWorker(std::string map_name, MapWorkerOptions options,
+            std::unique_ptr<storage::MapStore> store, storage::MapSettings settings)
+      : map_name_(std::move(map_name)),
+        options_(std::move(options)),
+        store_(std::move(store)),
+        settings_(std::move(settings)) {}
+
+  ~MapWorker() { Stop(); }
+
+  absl::Status Start() {
+    auto pending = store_->ListScansWithoutRegistration(map_name_);
+    if (!pending.ok()) return pending.status();
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (int64_t id : *pending) recovering_[id] = nullptr;
+    }
+    if (!pending->empty()) {
+      spdlog::info("map {}: {} stored scans await registration; recovering them first", map_name_,
+                   pending->size());
+    }
+    thread_ = std::thread([this] { Run(); });
+    return absl::OkStatus();
+  }
+
+  absl::Status Enqueue(RegistrationJob job) {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (auto it = recovering_.find(job.scan_id); it != recovering_.end()) {
+      it->second = std::move(job.on_done);  // the recovery pass registers it
+      return absl::OkStatus();
+    }
+    space_.wait(lock, [&] { return stopping_ || queue_.size() < options_.queue_scans; });
+    if (stopping_) return absl::UnavailableError("server is shutting down");
+    queue_.push_back(std::move(job));
+    work_.notify_one();
+    return absl::OkStatus();
+  }
+
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_ && !thread_.joinable()) return;
+      stopping_ = true;
+    }
+    work_.notify_all();
+    space_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  void Run() {
+    while (true) {
+      std::vector<RegistrationJob> batch;
+      if (!TakeRecoveryBatch(&batch)) {
+        std::unique_lock<std::mutex> lock(mu_);
+        work_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+        if (stopping_) break;
+        while (!queue_.empty() && batch.size() < options_.max_batch_scans) {
+          batch.push_back(std::move(queue_.front()));
+          queue_.pop_front();
+        }
+        space_.notify_all();
+      }
+      if (batch.empty()) continue;
+      ProcessBatch(batch);
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_) break;
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!queue_.empty() || !recovering_.empty()) {
+      spdlog::info("map {}: stopping with {} scans pending; they are registered at next start",
+                   map_name_, queue_.size() + recovering_.size());
+    }
+  }
+
+  // Loads the next scans of the start-up recovery from the database. False when none is left.
+  bool TakeRecoveryBatch(std::vector<RegistrationJob>* batch) {
+    std::vector<int64_t> ids;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_) return false;
+      for (const auto& [id, done] : recovering_) {
+        ids.push_back(id);
+        if (ids.size() >= options_.max_batch_scans) break;
+      }
+    }
+    if (ids.empty()) return false;
+    auto scans = store_->ListScansById(map_name_, ids);
+    if (!scans.ok()) {
+      spdlog::error("map {}: cannot load pending scans: {}", map_name_,
+                    std::string(scans.status().message()));
+      std::lock_guard<std::mutex> lock(mu_);
+      for (int64_t id : ids) recovering_.erase(id);
+      return true;
+    }
+    core::DracoDecodeLimits limits;
+    limits.max_points = 50'000'000;
+    limits.max_bytes = size_t{1} << 30;
+    for (storage::ScanRecord& s : *scans) {
+      RegistrationJob job;
+      job.scan_id = s.id;
+      job.map_name = map_name_;
+      job.session = s.session_name;
+      job.seq = s.seq;
+      job.sensor_kind = s.sensor_kind;
+      job.odom_pose = s.odom_pose;
+      job.extrinsic = s.extrinsic;
+      auto cloud = core::DecodeDraco(s.payload, limits);
+      if (cloud.ok()) job.cloud = std::move(*cloud);
+      batch->push_back(std::move(job));
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    for (RegistrationJob& job : *batch) {
+      auto it = recovering_.find(job.scan_id);
+      if (it != recovering_.end()) {
+        job.on_done = std::move(it->second);
+        recovering_.erase(it);
+      }
+    }
+    for (int64_t id : ids) recovering_.erase(id);  // ids that no longer exist
+    return true;
+  }
+
+  absl::Status EnsureRegistrar(int sensor_kind) {
+    if (registrar_) return absl::OkStatus();
+    mapping::ScanRegistrarOptions options = sensor_kind == kSensorKindTofCamera
+                                                ? mapping::Sr4000Options()
+                                                : mapping::Lms200Options();
+    auto method = mapping::ParseRegistrationMethod(settings_.registration_method);
+    if (!method.ok()) return method.status();
+    options.method = *method;
+    options.preprocess.voxel_leaf_m = settings_.voxel_leaf_m;
+    auto registrar = mapping::ScanRegistrar::Create(options);
+    if (!registrar.ok()) return registrar.status();
+    registrar_ = std::move(*registrar);
+    tile_options_.tile_edge_m = settings_.tile_edge_m;
+    tile_options_.leaf_m = settings_.voxel_leaf_m;
+    return LoadMapState();
+  }
+
+  // After a restart: the current tiles into the cache, LOD 0 into the registrar's local map.
+  absl::Status LoadMapState() {
+    core::PointCloud lod0;
+    for (int lod = 0; lod < tile_options_.lod_count; ++lod) {
+      auto version = store_->ForEachCurrentTile(
+          map_name_, core::Layer::kPoints, lod, [&](const storage::TileData& tile) -> absl::Status {
+            auto cloud = DecodeTile(tile);
+            if (!cloud.ok()) return cloud.status();
+            if (lod == 0) {
+              lod0.points.insert(lod0.points.end(), cloud->points.begin(), cloud->points.end());
+            }
+            tiles_[tile.key] = std::move(*cloud);
+            return absl::OkStatus();
+          });
+      if (!version.ok()) return version.status();
+    }
+    if (lod0.empty()) return absl::OkStatus();
+    auto registrations = store_->GetRegistrations(map_name_, "", storage::kLatestVersion);
+    if (!registrations.ok()) return registrations.status();
+    const storage::RegistrationRecord* last = nullptr;
+    for (const auto& r : *registrations) {
+      if (r.status == storage::RegistrationStatus::kRegistered &&
+          (last == nullptr || r.scan_id > last->scan_id)) {
+        last = &r;
+      }
+    }
+    core::Pose last_pose, last_odom;
+    if (last != nullptr) {
+      last_pose = last->corrected;
+      last_odom = last->guess;
+      if (auto scan = store_->ListScansById(map_name_, {last->scan_id}); scan.ok() && !scan->empty()) {
+        last_odom = scan->front().odom_pose;
+      }
+    }
+    registrar_->SeedMap(lod0, last_pose, last_odom);
+    spdlog::info("map {}: continued from {} tiles ({} LOD 0 points)", map_name_, tiles_.size(),
+                 lod0.size());
+    return absl::OkStatus();
+  }
+
+  void ProcessBatch(std::vector<RegistrationJob>& batch) {
+    const auto start = std::chrono::steady_clock::now();
+    std::vector<RegistrationOutcome> outcomes(batch.size());
+    std::vector<storage::ScanRegistration> registrations;
+    mapping::TileClouds added;  // per key, over the whole batch
+    size_t n_registered = 0;
+    absl::Status batch_status = EnsureRegistrar(batch.front().sensor_kind);
+    for (size_t i = 0; i < batch.size() && batch_status.ok(); ++i) {
+      RegistrationJob& job = batch[i];
+      RegistrationOutcome& out = outcomes[i];
+      out.scan_id = job.scan_id;
+      out.session = job.session;
+      out.seq = job.seq;
+      storage::ScanRegistration reg;
+      reg.scan_id = job.scan_id;
+      reg.guess = job.odom_pose;
+      reg.corrected = job.odom_pose;
+      if (job.cloud.empty()) {
+        reg.status = storage::RegistrationStatus::kUnregistered;
+        reg.reason = "payload could not be decoded";
+      } else {
+        absl::StatusOr<mapping::ScanResult> r =
+            registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic);
+        if (!r.ok()) {
+          reg.status = storage::RegistrationStatus::kUnregistered;
+          reg.reason = std::string(r.status().message());
+        } else {
+          reg.guess = r->guess;
+          reg.corrected = r->pose;
+          reg.fitness = r->fitness_rmse_m;
+          reg.iterations = r->iterations;
+          out.inlier_ratio = r->inlier_ratio;
+          out.converged = r->converged;
+          out.correction_m = r->correction_m;
+          out.correction_rad = r->correction_rad;
+          if (r->status == mapping::ScanStatus::kRegistered) {
+            reg.status = storage::RegistrationStatus::kRegistered;
+            ++n_registered;
+            r->map_points.intensity.clear();
+            for (auto& [key, cloud] : mapping::BinIntoTilesAllLods(r->map_points, tile_options_)) {
+              core::PointCloud& acc = added[key];
+              acc.points.insert(acc.points.end(), cloud.points.begin(), cloud.points.end());
+            }
+          } else {
+            reg.status = storage::RegistrationStatus::kUnregistered;
+            reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
+          }
+        }
+      }
+      out.registered = reg.status == storage::RegistrationStatus::kRegistered;
+      out.reason = reg.reason;
+      out.pose = reg.corrected;
+      out.fitness_rmse_m = reg.fitness;
+      out.iterations = reg.iterations;
+      registrations.push_back(std::move(reg));
+    }
+
+    const double register_ms = MillisSince(start);
+    const auto tiles_start = std::chrono::steady_clock::now();
+    storage::VersionCommit commit;
+    std::map<core::TileKey, core::PointCloud> merged;
+    if (batch_status.ok()) {
+      for (auto& [key, points] : added) {
+        auto it = tiles_.find(key);
+        core::PointCloud m = it == tiles_.end()
+                                 ? mapping::MergeTile(core::PointCloud{}, points, tile_options_, key.lod)
+                                 : mapping::MergeTile(it->second, points, tile_options_, key.lod);
+        auto parts = EncodeTileParts(m);
+        if (!parts.ok()) {
+          batch_status = parts.status();
+          break;
+        }
+        commit.put_tiles.push_back({key, std::move(*parts)});
+        merged[key] = std::move(m);
+      }
+    }
+    const double tiles_ms = MillisSince(tiles_start);
+    const auto commit_start = std::chrono::steady_clock::now();
+    core::Version version = 0;
+    if (batch_status.ok()) {
+      commit.map_name = map_name_;
+      commit.scan_id = batch.back().scan_id;
+      commit.cause = batch.size() == 1
+                         ? absl::StrCat("scan ", batch.front().scan_id,
+                                        n_registered == 1 ? " registered" : " unregistered")
+                         : absl::StrCat("scans ", batch.front().scan_id, "..", batch.back().scan_id,
+                                        ": ", n_registered, " registered, ",
+                                        batch.size() - n_registered, " unregistered");
+      commit.registrations = std::move(registrations);
+      auto committed = store_->CommitVersion(commit);
+      if (committed.ok()) {
+        version = *committed;
+        for (auto& [key, cloud] : merged) tiles_[key] = std::move(cloud);
+      } else {
+        batch_status = committed.status();
+      }
+    }
+    if (!batch_status.ok()) {
+      spdlog::error("map {}: batch of {} scans not committed: {}", map_name_, batch.size(),
+                    std::string(batch_status.message()));
+    } else {
+      spdlog::debug("map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
+                    "commit {:.0f} ms", map_name_, version, commit.cause, commit.put_tiles.size(),
+                    register_ms, tiles_ms, MillisSince(commit_start));
+    }
+    for (size_t i = 0; i < batch.size(); ++i) {
+      outcomes[i].version = version;
+      outcomes[i].status = batch_status;
+      if (batch[i].on_done) batch[i].on_done(outcomes[i]);
+    }
+  }
+
+  const std::string map_name_;
+  const MapWorkerOptions options_;
+  const std::unique_ptr<storage::MapStore> store_;
+  const storage::MapSettings settings_;
+
+  std::mutex mu_;
+  std::condition_variable work_;   // queue not empty, or stopping
+  std::condition_variable space_;  // queue has space, or stopping
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::deque<RegistrationJob> queue_ ABSL_GUARDED_BY(mu_);
+  // Scans found pending at start, with the on_done of a stream that re-sent one meanwhile.
+  std::map<int64_t, std::function<void(const RegistrationOutcome&)>> recovering_
+      ABSL_GUARDED_BY(mu_);
+  std::thread thread_;
+
+  // Worker thread only.
+  std::unique_ptr<mapping::ScanRegistrar> registrar_;
+  mapping::TileOptions tile_options_;
+  std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
+};
+
+MapWorkerPool::MapWorkerPool(MapWorkerOptions options) : options_(std::move(options)) {}
+
+MapWorkerPool::~MapWorkerPool() { Stop(); }
+
+absl::StatusOr<MapWorker*> MapWorkerPool::WorkerFor(const std::string& map_name) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (stopping_) return absl::UnavailableError("server is shutting down");
+  if (auto it = workers_.find(map_name); it != workers_.end()) return it->second.get();
+  storage::MapStoreOptions so;
+  so.path = options_.db_path;
+  so.synchronous_full = options_.synchronous_full;
+  auto store = storage::MapStore::Open(so);
+  if (!store.ok()) return store.status();
+  auto map = (*store)->GetMap(map_name);
+  if (!map.ok()) return map.status();
+  auto worker = std::make_unique<MapWorker>(map_name, options_, std::move(*store), map->settings);
+  if (absl::Status s = worker->Start(); !s.ok()) return s;
+  MapWorker* raw = worker.get();
+  workers_[map_name] = std::move(worker);
+  return raw;
+}
+
+absl::Status MapWorkerPool::Recover(storage::MapStore& reader) {
+  auto maps = reader.ListMaps();
+  if (!maps.ok()) return maps.status();
+  for (const storage::MapRecord& map : *maps) {
+    auto counts = reader.GetRegistrationCounts(map.name);
+    if (!counts.ok()) return counts.status();
+    if (counts->pending == 0) continue;
+    if (auto w = WorkerFor(map.name); !w.ok()) {
+      spdlog::error("map {}: worker did not start: {}", map.name, std::string(w.status().message()));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status MapWorkerPool::Enqueue(RegistrationJob job) {
+  auto worker = WorkerFor(job.map_name);
+  if (!worker.ok()) {
+    if (absl::IsUnavailable(worker.status())) return worker.status();
+    return absl::InternalError(absl::StrCat("registration worker of map ", job.map_name,
+                                            " did not start: ", worker.status().message()));
+  }
+  return (*worker)->Enqueue(std::move(job));
+}
+
+void MapWorkerPool::Stop() {
+  // Workers stay allocated until the pool is destroyed: an Enqueue racing with Stop may still
+  // hold a pointer to one (it returns UNAVAILABLE).
+  std::vector<MapWorker*> workers;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    stopping_ = true;
+    for (auto& [name, worker] : workers_) workers.push_back(worker.get());
+  }
+  for (MapWorker* worker : workers) worker->Stop();
+}
+
+}  // namespace hybridmap::service
