@@ -105,11 +105,31 @@ absl::StatusOr<MapSummary> Client::CreateMap(const std::string& map_id,
   request.set_registration_method(settings.registration_method);
   request.set_tile_edge_m(settings.tile_edge_m);
   request.set_voxel_leaf_m(settings.voxel_leaf_m);
+  request.set_history_keep_versions(settings.history_keep_versions);
   v1::MapSummary response;
   if (grpc::Status s = stubs_->admin->CreateMap(&context, request, &response); !s.ok()) {
     return FromGrpcStatus(s);
   }
   return FromProto(response);
+}
+
+absl::StatusOr<CompactionResult> Client::CompactMap(const std::string& map_id,
+                                                    int64_t keep_from_version, int64_t keep_last) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::CompactMapRequest request;
+  request.set_map_id(map_id);
+  request.set_keep_from_version(keep_from_version);
+  request.set_keep_last(keep_last);
+  v1::CompactMapResponse response;
+  if (grpc::Status s = stubs_->admin->CompactMap(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  CompactionResult result;
+  result.oldest_version = response.oldest_version();
+  result.versions_deleted = response.versions_deleted();
+  result.tile_rows_deleted = response.tile_rows_deleted();
+  return result;
 }
 
 absl::StatusOr<std::vector<MapSummary>> Client::ListMaps() {

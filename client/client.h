@@ -58,6 +58,14 @@ struct MapSettings {
   std::string registration_method;  // "ndt" (default), "icp" or "gicp"
   double tile_edge_m = 0.0;         // 1..64 m; 0: default 8 m
   double voxel_leaf_m = 0.0;        // 0.005..0.5 m; 0: default 0.02 m
+  int64_t history_keep_versions = 0;  // 0: keep every version; N: the last N
+};
+
+// What CompactMap did.
+struct CompactionResult {
+  int64_t oldest_version = 0;  // oldest readable version afterwards
+  uint64_t versions_deleted = 0;
+  uint64_t tile_rows_deleted = 0;
 };
 
 struct MapInfo {
@@ -188,6 +196,10 @@ class Client {
   // ALREADY_EXISTS when the name is taken, INVALID_ARGUMENT for a bad name or settings.
   absl::StatusOr<MapSummary> CreateMap(const std::string& map_id, const std::string& description,
                                        const MapSettings& settings = {});
+  // Folds old versions: keep `keep_from_version` and later, or (keep_from_version = 0) the last
+  // `keep_last` versions.
+  absl::StatusOr<CompactionResult> CompactMap(const std::string& map_id,
+                                              int64_t keep_from_version, int64_t keep_last);
   // Every map, ordered by name.
   absl::StatusOr<std::vector<MapSummary>> ListMaps();
   // NOT_FOUND for an unknown map.

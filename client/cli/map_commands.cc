@@ -33,6 +33,10 @@ struct MapArgs {
   std::string method;
   double tile_edge_m = 0.0;
   double voxel_leaf_m = 0.0;
+  int64_t keep_versions = 0;
+  // compact
+  int64_t keep_from_version = 0;
+  int64_t keep_last = 0;
   // export / trajectory
   std::string format;
   int lod = 0;
@@ -83,10 +87,34 @@ void CreateMap(const MapArgs& args) {
   settings.registration_method = args.method;
   settings.tile_edge_m = args.tile_edge_m;
   settings.voxel_leaf_m = args.voxel_leaf_m;
+  settings.history_keep_versions = args.keep_versions;
   absl::StatusOr<client::MapSummary> map =
       client.CreateMap(args.map_id, args.description, settings);
   if (!map.ok()) Fail(map.status(), kExitFailure);
   std::cout << "created map " << map->map_id << "\n";
+}
+
+void CompactMap(const MapArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  if ((args.keep_from_version > 0) == (args.keep_last > 0)) {
+    Fail(absl::InvalidArgumentError("give exactly one of --keep-from and --keep-last"),
+         kExitBadArguments);
+  }
+  client::Client client(client::CreateChannel(args.server));
+  absl::StatusOr<client::CompactionResult> r =
+      client.CompactMap(args.map_id, args.keep_from_version, args.keep_last);
+  if (!r.ok()) Fail(r.status(), kExitFailure);
+  if (args.json) {
+    std::cout << nlohmann::json{{"oldest_version", r->oldest_version},
+                                {"versions_deleted", r->versions_deleted},
+                                {"tile_rows_deleted", r->tile_rows_deleted}}
+                     .dump(2)
+              << "\n";
+    return;
+  }
+  std::cout << absl::StrFormat(
+      "map %s: oldest readable version now %d (%d versions folded, %d tile rows freed)\n",
+      args.map_id, r->oldest_version, r->versions_deleted, r->tile_rows_deleted);
 }
 
 void ListMaps(const MapArgs& args) {
@@ -304,7 +332,22 @@ void AddMapCommands(CLI::App& app) {
       ->add_option("--voxel-leaf", args->voxel_leaf_m,
                    "LOD 0 voxel leaf, metres, 0.005..0.5 (default 0.02)")
       ->check(CLI::Range(0.005, 0.5));
+  create
+      ->add_option("--keep-versions", args->keep_versions,
+                   "history kept: the last N versions (default 0: every version)")
+      ->check(CLI::NonNegativeNumber);
   create->callback([args] { CreateMap(*args); });
+
+  CLI::App* compact = map->add_subcommand(
+      "compact", "fold old versions; reads below the new oldest version fail afterwards");
+  AddServerOption(*compact, &args->server);
+  compact->add_option("map", args->map_id, "map id")->required();
+  compact->add_option("--keep-from", args->keep_from_version, "keep this version and later")
+      ->check(CLI::PositiveNumber);
+  compact->add_option("--keep-last", args->keep_last, "keep the last N versions")
+      ->check(CLI::PositiveNumber);
+  compact->add_flag("--json", args->json, "print JSON");
+  compact->callback([args] { CompactMap(*args); });
 
   CLI::App* list = map->add_subcommand("list", "list every map, ordered by name");
   AddServerOption(*list, &args->server);

@@ -53,6 +53,12 @@ absl::StatusOr<storage::MapSettings> SettingsFromRequest(const v1::CreateMapRequ
     }
     settings.voxel_leaf_m = request.voxel_leaf_m();
   }
+  if (request.history_keep_versions() < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("history_keep_versions ",
+                                                   request.history_keep_versions(),
+                                                   " is negative (0 keeps every version)"));
+  }
+  settings.history_keep_versions = request.history_keep_versions();
   return settings;
 }
 
@@ -123,6 +129,38 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
   response->set_registration_method(stats->map.settings.registration_method);
   response->set_tile_edge_m(stats->map.settings.tile_edge_m);
   response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
+  response->set_history_keep_versions(stats->map.settings.history_keep_versions);
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
+                                      const v1::CompactMapRequest* request,
+                                      v1::CompactMapResponse* response) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  const bool by_version = request->keep_from_version() != 0;
+  const bool by_count = request->keep_last() != 0;
+  if (by_version == by_count) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        "give exactly one of keep_from_version and keep_last"));
+  }
+  if (request->keep_from_version() < 0 || request->keep_last() < 0) {
+    return ToGrpcStatus(absl::InvalidArgumentError("keep_from_version and keep_last must be >= 1"));
+  }
+  core::Version keep_from = request->keep_from_version();
+  if (by_count) {
+    absl::StatusOr<core::Version> latest = context_.writer->LatestVersion(request->map_id());
+    if (!latest.ok()) return ToGrpcStatus(latest.status());
+    keep_from = std::max<core::Version>(0, *latest - request->keep_last() + 1);
+  }
+  absl::StatusOr<storage::CompactionResult> result =
+      context_.writer->CompactHistory(request->map_id(), keep_from);
+  if (!result.ok()) return ToGrpcStatus(result.status());
+  spdlog::info("map \"{}\": history compacted, oldest version {} ({} versions, {} tile rows freed)",
+               request->map_id(), result->oldest_version, result->versions_deleted,
+               result->tile_rows_deleted);
+  response->set_oldest_version(result->oldest_version);
+  response->set_versions_deleted(result->versions_deleted);
+  response->set_tile_rows_deleted(result->tile_rows_deleted);
   return grpc::Status::OK;
 }
 

@@ -17,6 +17,8 @@ class AdminService final : public v1::Admin::Service {
                         v1::ListMapsResponse* response) override;
   grpc::Status GetMapInfo(grpc::ServerContext* context, const v1::GetMapInfoRequest* request,
                           v1::MapInfo* response) override;
+  grpc::Status CompactMap(grpc::ServerContext* context, const v1::CompactMapRequest* request,
+                          v1::CompactMapResponse* response) override;
 
  private:
   ServiceContext& context_;

@@ -35,6 +35,8 @@ def generate_stubs(proto_dir, out_dir):
         check=True)
     sys.path.insert(0, out_dir)
     from hybridmap.v1 import types_pb2, ingest_pb2, ingest_pb2_grpc, admin_pb2, admin_pb2_grpc
+    from hybridmap.v1 import query_pb2, query_pb2_grpc
+    pb.update(query=query_pb2, query_grpc=query_pb2_grpc)
     pb.update(types=types_pb2, ingest=ingest_pb2, ingest_grpc=ingest_pb2_grpc,
               admin=admin_pb2, admin_grpc=admin_pb2_grpc)
 
@@ -265,6 +267,38 @@ class IngestContractTest(unittest.TestCase):
         self.assertIn(b"hybridmap.v1.Ingest", answer)
         self.assertIn(b"hybridmap.v1.Admin", answer)
 
+
+
+    def test_07_compaction_folds_history(self):
+        SC = self.grpc.StatusCode
+        A = pb["admin"]
+        for bad in (A.CompactMapRequest(map_id="contract"),
+                    A.CompactMapRequest(map_id="contract", keep_from_version=1, keep_last=1)):
+            with self.assertRaises(self.grpc.RpcError) as ctx:
+                self.admin.CompactMap(bad)
+            self.assertEqual(ctx.exception.code(), SC.INVALID_ARGUMENT)
+        with self.assertRaises(self.grpc.RpcError) as ctx:
+            self.admin.CompactMap(A.CompactMapRequest(map_id="unknown", keep_last=1))
+        self.assertEqual(ctx.exception.code(), SC.NOT_FOUND)
+        info = self.admin.GetMapInfo(A.GetMapInfoRequest(map_id="contract"))
+        self.assertGreaterEqual(info.version, 2, "every processed scan commits a version")
+        with self.assertRaises(self.grpc.RpcError) as ctx:
+            self.admin.CompactMap(A.CompactMapRequest(map_id="contract",
+                                                      keep_from_version=info.version + 1))
+        self.assertEqual(ctx.exception.code(), SC.OUT_OF_RANGE)
+        Q = pb["query"]
+        query = pb["query_grpc"].QueryStub(self.channel)
+        before = query.ListTiles(Q.ListTilesRequest(map_id="contract", version=info.version))
+        result = self.admin.CompactMap(A.CompactMapRequest(map_id="contract", keep_last=1))
+        self.assertEqual(result.oldest_version, info.version)
+        self.assertGreaterEqual(result.versions_deleted, 1)
+        with self.assertRaises(self.grpc.RpcError) as ctx:
+            query.ListTiles(Q.ListTilesRequest(map_id="contract", version=info.version - 1))
+        self.assertEqual(ctx.exception.code(), SC.OUT_OF_RANGE)
+        after = query.ListTiles(Q.ListTilesRequest(map_id="contract", version=info.version))
+        self.assertEqual(before, after, "a kept version reads the same after compaction")
+        self.assertEqual(self.admin.GetMapInfo(A.GetMapInfoRequest(map_id="contract")).oldest_version,
+                         info.version)
 
 
 class QueryContractTest(unittest.TestCase):
