@@ -11,6 +11,8 @@ namespace hybridmap::cli {
 void AddMapCommands(CLI::App& app);
 // `upload DIR`.
 void AddUploadCommand(CLI::App& app);
+// `eval ate ESTIMATE TRUTH [--baseline B]`.
+void AddEvalCommand(CLI::App& app);
 
 }  // namespace hybridmap::cli
 

@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   });
   hybridmap::cli::AddMapCommands(app);
   hybridmap::cli::AddUploadCommand(app);
+  hybridmap::cli::AddEvalCommand(app);
   hybridmap::sim::AddSimulateCommand(app);
   hybridmap::sim::AddLibraryCommand(app);
   return hybridmap::cli::RunApp(app, argc, argv);
