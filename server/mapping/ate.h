@@ -12,9 +12,9 @@ namespace hybridmap::mapping {
 
 struct TrajectoryError {
   size_t count = 0;
-  double ate_rmse_m = 0.0;           // RMSE of translation errors |t_est − t_gt|
+  double ate_rmse_m = 0.0;  // RMSE of translation errors |t_est − t_gt|
   double max_translation_m = 0.0;
-  double rotation_rmse_deg = 0.0;    // RMSE of the angle of R_gt⁻¹ R_est
+  double rotation_rmse_deg = 0.0;  // RMSE of the angle of R_gt⁻¹ R_est
   double max_rotation_deg = 0.0;
 };
 

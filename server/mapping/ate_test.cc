@@ -1,8 +1,7 @@
 #include "server/mapping/ate.h"
 
-#include <cmath>
-
 #include <Eigen/Geometry>
+#include <cmath>
 
 #include "gtest/gtest.h"
 
@@ -13,7 +12,8 @@ TEST(AteTest, TranslationAndRotationErrors) {
   std::vector<core::Pose> truth(2);
   std::vector<core::Pose> estimate(2);
   estimate[0].translation = {0.03, 0.0, 0.04};  // 5 cm
-  estimate[1].rotation = Eigen::Quaterniond(Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()));
+  estimate[1].rotation =
+      Eigen::Quaterniond(Eigen::AngleAxisd(2.0 * M_PI / 180.0, Eigen::Vector3d::UnitZ()));
   const absl::StatusOr<TrajectoryError> error = ComputeTrajectoryError(estimate, truth);
   ASSERT_TRUE(error.ok()) << error.status();
   EXPECT_EQ(error->count, 2u);

@@ -4,10 +4,9 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_LOCAL_MAP_H_
 #define HYBRIDMAP_SERVER_MAPPING_LOCAL_MAP_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/container/flat_hash_map.h"
 #include "core/point_cloud.h"

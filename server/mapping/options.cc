@@ -7,8 +7,8 @@ namespace {
 
 absl::Status Positive(double value, const char* name) {
   if (value > 0.0) return absl::OkStatus();
-  return absl::InvalidArgumentError(absl::StrCat("mapping option ", name, " must be > 0, got ",
-                                                 value));
+  return absl::InvalidArgumentError(
+      absl::StrCat("mapping option ", name, " must be > 0, got ", value));
 }
 
 }  // namespace
@@ -61,8 +61,9 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
   }
   if (p.outlier_filter == OutlierFilter::kStatistical &&
       (p.outlier_mean_k < 2 || !(p.outlier_stddev_multiplier > 0.0))) {
-    return absl::InvalidArgumentError("mapping option preprocess.outlier_mean_k must be ≥ 2 and "
-                                      "outlier_stddev_multiplier > 0");
+    return absl::InvalidArgumentError(
+        "mapping option preprocess.outlier_mean_k must be ≥ 2 and "
+        "outlier_stddev_multiplier > 0");
   }
   if (o.max_iterations < 1 || o.refine_max_iterations < 0 || o.submap_rebuild_every_scans < 1 ||
       o.min_scan_points < 3 || o.max_registration_points < o.min_scan_points ||

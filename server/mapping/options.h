@@ -34,9 +34,9 @@ enum class OutlierFilter {
 
 // Per sensor: sanitise, voxel grid, outlier removal (in that order).
 struct PreprocessOptions {
-  double min_range_m = 0.10;  // points closer to the sensor origin are dropped (robot body)
-  double max_range_m = 30.0;  // LMS200: 30 m (80 m mode off); SR4000: 10 m
-  double voxel_leaf_m = 0.02; // centroid voxel grid; the map's leaf size (tiles' LOD 0)
+  double min_range_m = 0.10;   // points closer to the sensor origin are dropped (robot body)
+  double max_range_m = 30.0;   // LMS200: 30 m (80 m mode off); SR4000: 10 m
+  double voxel_leaf_m = 0.02;  // centroid voxel grid; the map's leaf size (tiles' LOD 0)
   // Points whose intensity is below this are dropped (only when the scan has intensity). ToF
   // cameras: low amplitude means noise or phase wrap-around. 0 keeps all.
   double min_intensity = 0.0;
@@ -69,12 +69,12 @@ struct ScanRegistrarOptions {
   int submap_rebuild_every_scans = 5;
 
   // Matcher parameters.
-  double max_correspondence_m = 0.3;   // ICP/GICP pairing distance; fitness inlier distance
-  double ndt_resolution_m = 0.5;       // NDT cell edge
+  double max_correspondence_m = 0.3;  // ICP/GICP pairing distance; fitness inlier distance
+  double ndt_resolution_m = 0.5;      // NDT cell edge
   // A coarse NDT pass at this cell edge before the chosen method, for guesses off by tens of cm
   // and several degrees (stop-and-scan stops metres apart). 0 disables it.
   double coarse_ndt_resolution_m = 0.0;
-  double ndt_step_size_m = 0.1;        // NDT More-Thuente max step
+  double ndt_step_size_m = 0.1;  // NDT More-Thuente max step
   int max_iterations = 60;
   // Convergence: the step between iterations below this, in metres and radians.
   double transformation_epsilon = 5e-4;

@@ -5,7 +5,6 @@
 #include <vector>
 
 #include "absl/container/flat_hash_map.h"
-
 #include "server/mapping/internal/pcl_util.h"
 #include "server/mapping/voxel.h"
 
@@ -115,8 +114,8 @@ core::PointCloud Preprocess(const core::PointCloud& scan, const PreprocessOption
   cloud = VoxelDownsample(cloud, options.voxel_leaf_m);
   local.after_voxel = cloud.size();
   if (options.outlier_filter == OutlierFilter::kStatistical) {
-    cloud = RemoveStatisticalOutliers(cloud, options.outlier_mean_k,
-                                      options.outlier_stddev_multiplier);
+    cloud =
+        RemoveStatisticalOutliers(cloud, options.outlier_mean_k, options.outlier_stddev_multiplier);
   } else if (options.outlier_filter == OutlierFilter::kNeighbourCount) {
     cloud = RemoveIsolatedPoints(cloud, options.outlier_cell_m, options.outlier_min_neighbours);
   }

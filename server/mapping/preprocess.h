@@ -12,11 +12,11 @@ namespace hybridmap::mapping {
 
 struct PreprocessStats {
   size_t input = 0;
-  size_t non_finite = 0;    // dropped: a NaN/Inf coordinate
-  size_t out_of_range = 0;  // dropped: |p| < min_range_m or > max_range_m
-  size_t low_intensity = 0; // dropped: intensity < min_intensity
+  size_t non_finite = 0;     // dropped: a NaN/Inf coordinate
+  size_t out_of_range = 0;   // dropped: |p| < min_range_m or > max_range_m
+  size_t low_intensity = 0;  // dropped: intensity < min_intensity
   size_t after_voxel = 0;
-  size_t outliers = 0;      // dropped by the outlier filter
+  size_t outliers = 0;  // dropped by the outlier filter
   size_t output = 0;
 };
 

@@ -86,20 +86,22 @@ TEST_F(PreprocessTest, RemovesOutliersAsCleanlyAsSorOnTheFullScanAndRespectsTheL
   const double ours_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   start = std::chrono::steady_clock::now();
-  const core::PointCloud naive = VoxelDownsample(
-      RemoveStatisticalOutliers(sanitised, options_.outlier_mean_k,
-                                options_.outlier_stddev_multiplier),
-      options_.voxel_leaf_m);
+  const core::PointCloud naive =
+      VoxelDownsample(RemoveStatisticalOutliers(sanitised, options_.outlier_mean_k,
+                                                options_.outlier_stddev_multiplier),
+                      options_.voxel_leaf_m);
   const double naive_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 
   const size_t ours_off = CountOffSurface(room_, sensor_, ours);
   const size_t naive_off = CountOffSurface(room_, sensor_, naive);
-  const size_t clean_voxels = VoxelDownsample(Sanitise(clean_, options_), options_.voxel_leaf_m).size();
-  std::printf("preprocess: %zu in, %zu injected outliers; ours %zu out (%zu off-surface) %.1f ms; "
-              "SOR-on-full %zu out (%zu off-surface) %.1f ms; clean voxels %zu\n",
-              dirty_.size(), injected, ours.size(), ours_off, ours_ms, naive.size(), naive_off,
-              naive_ms, clean_voxels);
+  const size_t clean_voxels =
+      VoxelDownsample(Sanitise(clean_, options_), options_.voxel_leaf_m).size();
+  std::printf(
+      "preprocess: %zu in, %zu injected outliers; ours %zu out (%zu off-surface) %.1f ms; "
+      "SOR-on-full %zu out (%zu off-surface) %.1f ms; clean voxels %zu\n",
+      dirty_.size(), injected, ours.size(), ours_off, ours_ms, naive.size(), naive_off, naive_ms,
+      clean_voxels);
   EXPECT_EQ(stats.output, ours.size());
   EXPECT_EQ(stats.after_voxel - stats.outliers, ours.size());
   EXPECT_GT(stats.outliers, 0u);

@@ -3,12 +3,11 @@
 // /work/shared/data/real) and the files exist.
 #include <unistd.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
-
-#include <Eigen/Geometry>
 
 #include "gtest/gtest.h"
 #include "io/scan_io.h"
@@ -48,6 +47,7 @@ TEST_P(RealScansTest, PclTutorialRoomPair) {
   options.registration_leaf_m = 0.2;
   options.max_correction_m = 1.0;
   options.max_correction_rad = 0.3;
+  options.min_inlier_ratio = 0.35;  // the pair overlaps partly (measured 0.495)
   absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
   ASSERT_TRUE(registrar.ok());
   ASSERT_TRUE((*registrar)->AddScan(*target, core::Pose(), core::Pose())->defined_map);
@@ -57,17 +57,18 @@ TEST_P(RealScansTest, PclTutorialRoomPair) {
   guess.translation = {1.79387, 0.720047, 0.0};
   const absl::StatusOr<ScanResult> result = (*registrar)->AddScan(*source, guess, core::Pose());
   ASSERT_TRUE(result.ok()) << result.status();
-  std::printf("real room pair, %s: %zu → %zu points, %s, pose t (%.4f %.4f %.4f) yaw %.4f rad, "
-              "%.1f ms (pre %.1f submap %.1f reg %.1f)\n",
-              RegistrationMethodName(GetParam()), result->input_points,
-              result->preprocessed_points, result->detail.c_str(), result->pose.translation.x(),
-              result->pose.translation.y(), result->pose.translation.z(),
-              2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w()),
-              result->times_ms.total, result->times_ms.preprocess, result->times_ms.submap,
-              result->times_ms.registration);
+  std::printf(
+      "real room pair, %s: %zu → %zu points, %s, pose t (%.4f %.4f %.4f) yaw %.4f rad, "
+      "%.1f ms (pre %.1f submap %.1f reg %.1f)\n",
+      RegistrationMethodName(GetParam()), result->input_points, result->preprocessed_points,
+      result->detail.c_str(), result->pose.translation.x(), result->pose.translation.y(),
+      result->pose.translation.z(),
+      2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w()),
+      result->times_ms.total, result->times_ms.preprocess, result->times_ms.submap,
+      result->times_ms.registration);
   EXPECT_EQ(result->status, ScanStatus::kRegistered)
       << UnregisteredReasonName(result->reason) << ": " << result->detail;
-  EXPECT_GE(result->inlier_ratio, 0.25);
+  EXPECT_GE(result->inlier_ratio, 0.35);
   EXPECT_LE(result->fitness_rmse_m, 0.05);
   // The three methods agree on this pose to a few mm (measured 2026-12): a regression reference.
   EXPECT_NEAR(result->pose.translation.x(), 1.965, 0.05);

@@ -3,7 +3,6 @@
 #include <pcl/kdtree/kdtree_flann.h>
 
 #include <Eigen/Eigenvalues>
-
 #include <chrono>
 #include <cmath>
 #include <utility>
@@ -210,8 +209,8 @@ class ScanRegistrar::Impl {
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
   std::unique_ptr<internal::Matcher> matcher_;
-  std::unique_ptr<internal::Matcher> coarse_;   // null when the coarse stage is off
-  std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
+  std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
+  std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
   pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
   internal::PclCloud::Ptr target_;
 
@@ -227,17 +226,16 @@ class ScanRegistrar::Impl {
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   const bool stale =
       !target_valid_ || scans_since_target_ >= options_.submap_rebuild_every_scans ||
-      (scans_since_target_ > 0 &&
-       ((sensor.translation - target_center_.translation).norm() >
-            options_.submap_rebuild_distance_m ||
-        RotationAngleRad(sensor.rotation, target_center_.rotation) >
-            options_.submap_rebuild_angle_rad));
+      (sensor.translation - target_center_.translation).norm() >
+          options_.submap_rebuild_distance_m ||
+      (scans_since_target_ > 0 && RotationAngleRad(sensor.rotation, target_center_.rotation) >
+                                      options_.submap_rebuild_angle_rad);
   if (!stale) return true;
   const Clock::time_point start = Clock::now();
   std::vector<Eigen::Vector3f> views;
-  const core::PointCloud submap = CullBackFaces(
-      local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
-      sensor.translation);
+  const core::PointCloud submap =
+      CullBackFaces(local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
+                    sensor.translation);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -347,9 +345,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   };
 
   if (cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
-    return finish(UnregisteredReason::kTooFewPoints,
-                  absl::StrCat(cloud.size(), " points after preprocessing, need ",
-                               options_.min_scan_points));
+    return finish(
+        UnregisteredReason::kTooFewPoints,
+        absl::StrCat(cloud.size(), " points after preprocessing, need ", options_.min_scan_points));
   }
   if (!has_map_) {
     result.defined_map = true;

@@ -24,11 +24,11 @@ enum class ScanStatus { kRegistered = 0, kUnregistered = 1 };
 // Why a scan is unregistered (kNone when registered). Values may be stored: never renumber.
 enum class UnregisteredReason {
   kNone = 0,
-  kTooFewPoints = 1,      // fewer than min_scan_points after preprocessing
-  kEmptySubmap = 2,       // nothing of the map near the guess
-  kNotConverged = 3,      // the matcher did not converge
-  kPoorFitness = 4,       // inlier ratio or inlier RMSE outside the thresholds
-  kCorrectionTooLarge = 5 // correction from the guess beyond max_correction_m / _rad
+  kTooFewPoints = 1,       // fewer than min_scan_points after preprocessing
+  kEmptySubmap = 2,        // nothing of the map near the guess
+  kNotConverged = 3,       // the matcher did not converge
+  kPoorFitness = 4,        // inlier ratio or inlier RMSE outside the thresholds
+  kCorrectionTooLarge = 5  // correction from the guess beyond max_correction_m / _rad
 };
 const char* UnregisteredReasonName(UnregisteredReason reason);
 
@@ -37,18 +37,18 @@ struct StageTimesMs {
   double preprocess = 0.0;  // sanitise + voxel grid + outlier removal
   double submap = 0.0;      // rebuilding the matcher's target (0 when the cached one is reused)
   double registration = 0.0;
-  double insert = 0.0;      // transform to the map frame + local-map update
+  double insert = 0.0;  // transform to the map frame + local-map update
   double total = 0.0;
 };
 
 struct ScanResult {
   ScanStatus status = ScanStatus::kUnregistered;
   UnregisteredReason reason = UnregisteredReason::kNone;
-  std::string detail;         // human-readable figures behind the status
-  bool defined_map = false;   // the first scan of the map: accepted at its guess
+  std::string detail;        // human-readable figures behind the status
+  bool defined_map = false;  // the first scan of the map: accepted at its guess
 
-  core::Pose guess;           // map ← base the registration started from
-  core::Pose pose;            // map ← base: corrected when registered, the guess otherwise
+  core::Pose guess;             // map ← base the registration started from
+  core::Pose pose;              // map ← base: corrected when registered, the guess otherwise
   double fitness_rmse_m = 0.0;  // RMSE of inlier distances (≤ max_correspondence_m)
   double inlier_ratio = 0.0;    // share of registration points with a map point that close
   int iterations = 0;           // of the chosen method (plus the refine stage)
@@ -67,8 +67,7 @@ struct ScanResult {
 class ScanRegistrar {
  public:
   // INVALID_ARGUMENT when the options do not validate.
-  static absl::StatusOr<std::unique_ptr<ScanRegistrar>> Create(
-      const ScanRegistrarOptions& options);
+  static absl::StatusOr<std::unique_ptr<ScanRegistrar>> Create(const ScanRegistrarOptions& options);
   ~ScanRegistrar();
   ScanRegistrar(const ScanRegistrar&) = delete;
   ScanRegistrar& operator=(const ScanRegistrar&) = delete;

@@ -1,10 +1,9 @@
 #include "server/mapping/scan_registrar.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "gtest/gtest.h"
 #include "server/mapping/ate.h"
@@ -74,8 +73,8 @@ class ScanRegistrarTest : public ::testing::TestWithParam<RegistrationMethod> {
     EXPECT_EQ(defined->status, ScanStatus::kRegistered);
     EXPECT_GT(defined->map_points.size(), 1000u);
     const core::Pose guess = Perturb(second_, dt, yaw, roll);
-    const absl::StatusOr<ScanResult> result = registrar_->AddScan(
-        ScanRoom(room_, second_ * Extrinsic(), model, 2), guess, Extrinsic());
+    const absl::StatusOr<ScanResult> result =
+        registrar_->AddScan(ScanRoom(room_, second_ * Extrinsic(), model, 2), guess, Extrinsic());
     EXPECT_TRUE(result.ok()) << result.status();
     return *result;
   }
@@ -88,8 +87,7 @@ class ScanRegistrarTest : public ::testing::TestWithParam<RegistrationMethod> {
 TEST_P(ScanRegistrarTest, RecoversAKnownPerturbation) {
   ScanRegistrarOptions options = Lms200Options();
   options.method = GetParam();
-  const ScanResult result =
-      RegisterPerturbed(options, {0.08, -0.06, 0.03}, 2.5 * kDeg, 0.5 * kDeg);
+  const ScanResult result = RegisterPerturbed(options, {0.08, -0.06, 0.03}, 2.5 * kDeg, 0.5 * kDeg);
   ASSERT_EQ(result.status, ScanStatus::kRegistered)
       << UnregisteredReasonName(result.reason) << ": " << result.detail;
   const double dt = (result.pose.translation - second_.translation).norm();
@@ -203,11 +201,12 @@ TEST(SyntheticRunTest, TenLms200StopsWithDefaultDrift) {
     ScanRegistrarOptions options = Lms200Options();
     options.method = method;
     const RunFigures f = RunSynthetic(options, testing::Lms200Stop(), truth, Extrinsic());
-    std::printf("synthetic LMS200 10 stops, %s: ATE %.4f m (odometry %.4f m), rot %.3f deg "
-                "(odometry %.3f), %d unregistered, %.1f ms/scan\n",
-                RegistrationMethodName(method), f.registered.ate_rmse_m, f.odometry.ate_rmse_m,
-                f.registered.rotation_rmse_deg, f.odometry.rotation_rmse_deg, f.unregistered,
-                f.mean_total_ms);
+    std::printf(
+        "synthetic LMS200 10 stops, %s: ATE %.4f m (odometry %.4f m), rot %.3f deg "
+        "(odometry %.3f), %d unregistered, %.1f ms/scan\n",
+        RegistrationMethodName(method), f.registered.ate_rmse_m, f.odometry.ate_rmse_m,
+        f.registered.rotation_rmse_deg, f.odometry.rotation_rmse_deg, f.unregistered,
+        f.mean_total_ms);
     EXPECT_LE(f.registered.ate_rmse_m, 0.02) << RegistrationMethodName(method);
     EXPECT_LE(f.registered.ate_rmse_m, f.odometry.ate_rmse_m / 5) << RegistrationMethodName(method);
     EXPECT_EQ(f.unregistered, 0);
@@ -225,10 +224,11 @@ TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
   extrinsic.translation = {0.2, 0.0, 0.8};
   extrinsic.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.15, Eigen::Vector3d::UnitY()));
   const RunFigures f = RunSynthetic(Sr4000Options(), testing::Sr4000Frame(), truth, extrinsic);
-  std::printf("synthetic SR4000 150 frames, ndt: ATE %.4f m (odometry %.4f m), rot %.3f deg "
-              "(odometry %.3f), %d unregistered, %.1f ms/frame\n",
-              f.registered.ate_rmse_m, f.odometry.ate_rmse_m, f.registered.rotation_rmse_deg,
-              f.odometry.rotation_rmse_deg, f.unregistered, f.mean_total_ms);
+  std::printf(
+      "synthetic SR4000 150 frames, ndt: ATE %.4f m (odometry %.4f m), rot %.3f deg "
+      "(odometry %.3f), %d unregistered, %.1f ms/frame\n",
+      f.registered.ate_rmse_m, f.odometry.ate_rmse_m, f.registered.rotation_rmse_deg,
+      f.odometry.rotation_rmse_deg, f.unregistered, f.mean_total_ms);
   std::printf("  stages: pre %.1f submap %.1f reg %.1f insert %.1f ms\n", f.mean_ms.preprocess,
               f.mean_ms.submap, f.mean_ms.registration, f.mean_ms.insert);
   EXPECT_LE(f.registered.ate_rmse_m, 0.03);

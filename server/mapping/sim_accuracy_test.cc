@@ -4,12 +4,11 @@
 // binary (build target hybridmap-sim, or $HYBRIDMAP_SIM_BINARY) or the scene is not available.
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <string>
-
-#include <cmath>
 
 #include "gtest/gtest.h"
 #include "server/mapping/testing/sim_run.h"
@@ -17,8 +16,8 @@
 namespace hybridmap::mapping {
 namespace {
 
-using testing::SimRun;
 using testing::RunReport;
+using testing::SimRun;
 
 constexpr char kScene[] = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
 
@@ -28,8 +27,7 @@ class SimAccuracyTest : public ::testing::Test {
   static const SimRun* GetRun(const std::string& sensor, std::string* skip_reason) {
     static std::map<std::string, SimRun>* runs = new std::map<std::string, SimRun>();
     if (auto it = runs->find(sensor); it != runs->end()) return &it->second;
-    const std::string simulator =
-        testing::FindSimulator(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim");
+    const std::string simulator = testing::FindSimulator(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim");
     if (simulator.empty()) {
       *skip_reason = "simulator not built: build target hybridmap-sim or set HYBRIDMAP_SIM_BINARY";
       return nullptr;
@@ -38,8 +36,8 @@ class SimAccuracyTest : public ::testing::Test {
       *skip_reason = std::string("scene missing: ") + kScene;
       return nullptr;
     }
-    const std::string dir = ::testing::TempDir() + "mapping_sim_" + sensor + "_" +
-                            std::to_string(getpid());
+    const std::string dir =
+        ::testing::TempDir() + "mapping_sim_" + sensor + "_" + std::to_string(getpid());
     if (absl::Status s = testing::Simulate(simulator, kScene, sensor, dir); !s.ok()) {
       ADD_FAILURE() << s;
       return nullptr;
@@ -62,27 +60,29 @@ class SimAccuracyTest : public ::testing::Test {
       const ScanResult& r = report->results[i];
       if (std::getenv("HYBRIDMAP_MAPPING_VERBOSE") != nullptr && !run.truth.empty()) {
         const Eigen::Vector3d d = r.pose.translation - run.truth[i].translation;
-        std::printf("  %s scan %zu: (%.3f %.3f %.3f) guess off %.3f m / %.2f deg, result off %.3f m / %.2f deg\n",
-                    label, i, d.x(), d.y(), d.z(), (r.guess.translation - run.truth[i].translation).norm(),
-                    RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
-                    (r.pose.translation - run.truth[i].translation).norm(),
-                    RotationAngleRad(r.pose.rotation, run.truth[i].rotation) * 180 / M_PI);
+        std::printf(
+            "  %s scan %zu: (%.3f %.3f %.3f) guess off %.3f m / %.2f deg, result off %.3f m / %.2f "
+            "deg\n",
+            label, i, d.x(), d.y(), d.z(), (r.guess.translation - run.truth[i].translation).norm(),
+            RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
+            (r.pose.translation - run.truth[i].translation).norm(),
+            RotationAngleRad(r.pose.rotation, run.truth[i].rotation) * 180 / M_PI);
       }
       if (r.status != ScanStatus::kRegistered) {
         std::printf("  %s scan %zu unregistered (%s): %s\n", label, i,
                     UnregisteredReasonName(r.reason), r.detail.c_str());
       }
     }
-    std::printf("%s %s: %zu scans, ATE %.4f m (odometry %.4f m), rotation %.3f deg (odometry "
-                "%.3f deg), max %.4f m, %d unregistered; median ms pre %.1f submap %.1f reg %.1f "
-                "insert %.1f total %.1f; %.1f scans/s\n",
-                label, RegistrationMethodName(options.method), report->estimate.size(),
-                report->registered.ate_rmse_m, report->odometry.ate_rmse_m,
-                report->registered.rotation_rmse_deg, report->odometry.rotation_rmse_deg,
-                report->registered.max_translation_m, report->unregistered,
-                report->median_ms.preprocess, report->median_ms.submap,
-                report->median_ms.registration, report->median_ms.insert,
-                report->median_ms.total, report->scans_per_s);
+    std::printf(
+        "%s %s: %zu scans, ATE %.4f m (odometry %.4f m), rotation %.3f deg (odometry "
+        "%.3f deg), max %.4f m, %d unregistered; median ms pre %.1f submap %.1f reg %.1f "
+        "insert %.1f total %.1f; %.1f scans/s\n",
+        label, RegistrationMethodName(options.method), report->estimate.size(),
+        report->registered.ate_rmse_m, report->odometry.ate_rmse_m,
+        report->registered.rotation_rmse_deg, report->odometry.rotation_rmse_deg,
+        report->registered.max_translation_m, report->unregistered, report->median_ms.preprocess,
+        report->median_ms.submap, report->median_ms.registration, report->median_ms.insert,
+        report->median_ms.total, report->scans_per_s);
     return *std::move(report);
   }
 };
@@ -138,7 +138,8 @@ TEST_F(SimAccuracyTest, DISABLED_StopsFromTruth) {
   std::string skip;
   const SimRun* run = GetRun("lms200", &skip);
   if (run == nullptr) GTEST_SKIP() << skip;
-  for (RegistrationMethod method : {RegistrationMethod::kPointToPlaneIcp, RegistrationMethod::kNdt}) {
+  for (RegistrationMethod method :
+       {RegistrationMethod::kPointToPlaneIcp, RegistrationMethod::kNdt}) {
     for (size_t k = 1; k < run->scans.size(); ++k) {
       ScanRegistrarOptions options = Lms200Options();
       options.method = method;

@@ -10,8 +10,7 @@ namespace {
 
 void Append(const core::PointCloud& from, core::PointCloud* to) {
   const bool to_had_points = !to->empty();
-  const bool keep_intensity =
-      from.has_intensity() && (!to_had_points || to->has_intensity());
+  const bool keep_intensity = from.has_intensity() && (!to_had_points || to->has_intensity());
   to->points.insert(to->points.end(), from.points.begin(), from.points.end());
   if (keep_intensity) {
     to->intensity.insert(to->intensity.end(), from.intensity.begin(), from.intensity.end());

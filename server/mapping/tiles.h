@@ -16,10 +16,10 @@
 namespace hybridmap::mapping {
 
 struct TileOptions {
-  double tile_edge_m = 8.0;                   // cube edge of one tile
-  double leaf_m = 0.02;                       // LOD 0 voxel: the map's leaf size
-  int lod_count = core::kLodCount;            // LODs 0 .. lod_count-1 (at least 4)
-  int lod_leaf_factor = core::kLodLeafFactor; // each LOD's voxel is this × the previous one
+  double tile_edge_m = 8.0;                    // cube edge of one tile
+  double leaf_m = 0.02;                        // LOD 0 voxel: the map's leaf size
+  int lod_count = core::kLodCount;             // LODs 0 .. lod_count-1 (at least 4)
+  int lod_leaf_factor = core::kLodLeafFactor;  // each LOD's voxel is this × the previous one
   core::Layer layer = core::Layer::kPoints;
 };
 // OK when edge, leaf > 0, leaf < edge, lod_count in [1, 16], lod_leaf_factor ≥ 2.

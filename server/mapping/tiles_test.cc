@@ -11,7 +11,8 @@ core::PointCloud Grid(float spacing, float extent) {
   core::PointCloud cloud;
   const int n = static_cast<int>(extent / spacing);
   for (int i = 0; i < n; ++i) {
-    for (int j = 0; j < n; ++j) cloud.points.emplace_back(-extent / 2 + i * spacing, -extent / 2 + j * spacing, 1.0f);
+    for (int j = 0; j < n; ++j)
+      cloud.points.emplace_back(-extent / 2 + i * spacing, -extent / 2 + j * spacing, 1.0f);
   }
   return cloud;
 }

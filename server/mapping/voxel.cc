@@ -12,7 +12,7 @@ int64_t VoxelKeyOf(const Eigen::Vector3f& p, float inv_leaf) {
   for (int axis = 0; axis < 3; ++axis) {
     const float scaled = std::floor(p[axis] * inv_leaf);
     if (!(std::abs(scaled) <= static_cast<float>(kMaxVoxelIndex))) return -1;  // also NaN
-    const int64_t index = static_cast<int64_t>(scaled) + kMaxVoxelIndex + 1;  // 0 .. 2^21-1
+    const int64_t index = static_cast<int64_t>(scaled) + kMaxVoxelIndex + 1;   // 0 .. 2^21-1
     key = (key << 21) | index;
   }
   return key;

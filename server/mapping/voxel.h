@@ -4,9 +4,8 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_VOXEL_H_
 #define HYBRIDMAP_SERVER_MAPPING_VOXEL_H_
 
-#include <cstdint>
-
 #include <Eigen/Core>
+#include <cstdint>
 
 #include "core/point_cloud.h"
 
@@ -20,8 +19,8 @@ inline constexpr int64_t kMaxVoxelIndex = (int64_t{1} << 20) - 1;
 int64_t VoxelKeyOf(const Eigen::Vector3f& p, float inv_leaf);
 
 // One point per occupied voxel: the centroid of the points in it (intensity averaged too when
-// present). `leaf_m` > 0. Output order: by voxel key (deterministic). Non-finite points are dropped.
-// `counts`, when not null, receives how many input points each output point stands for.
+// present). `leaf_m` > 0. Output order: by voxel key (deterministic). Non-finite points are
+// dropped. `counts`, when not null, receives how many input points each output point stands for.
 core::PointCloud VoxelDownsample(const core::PointCloud& cloud, double leaf_m,
                                  std::vector<uint32_t>* counts = nullptr);
 

@@ -10,8 +10,8 @@ namespace {
 
 TEST(VoxelDownsampleTest, OnePointPerVoxelAtTheCentroid) {
   core::PointCloud cloud;
-  cloud.points = {{0.01f, 0.01f, 0.01f}, {0.03f, 0.03f, 0.03f}, {0.15f, 0.0f, 0.0f},
-                  {-0.01f, 0.0f, 0.0f}};
+  cloud.points = {
+      {0.01f, 0.01f, 0.01f}, {0.03f, 0.03f, 0.03f}, {0.15f, 0.0f, 0.0f}, {-0.01f, 0.0f, 0.0f}};
   cloud.intensity = {1.0f, 3.0f, 5.0f, 7.0f};
   std::vector<uint32_t> counts;
   const core::PointCloud out = VoxelDownsample(cloud, 0.1, &counts);

@@ -4,9 +4,8 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_INTERNAL_MATCHER_H_
 #define HYBRIDMAP_SERVER_MAPPING_INTERNAL_MATCHER_H_
 
-#include <memory>
-
 #include <Eigen/Core>
+#include <memory>
 
 #include "server/mapping/internal/pcl_util.h"
 
@@ -39,7 +38,7 @@ struct IcpParams {
   double max_correspondence_m = 0.3;
   int max_iterations = 60;
   double transformation_epsilon = 1e-3;  // translation step (m) and rotation step (rad)
-  int normal_neighbours = 12;  // point-to-plane: kNN of the target normals
+  int normal_neighbours = 12;            // point-to-plane: kNN of the target normals
 };
 // Point-to-plane ICP (target normals by PCA over normal_neighbours).
 std::unique_ptr<Matcher> MakePointToPlaneIcpMatcher(const IcpParams& params);

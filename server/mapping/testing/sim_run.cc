@@ -29,8 +29,7 @@ absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
     if (!scan.ok()) return scan.status();
     run.scans.push_back(*std::move(scan));
   }
-  absl::StatusOr<std::vector<io::StampedPose>> odometry =
-      io::ReadTumFile(directory + "/poses.txt");
+  absl::StatusOr<std::vector<io::StampedPose>> odometry = io::ReadTumFile(directory + "/poses.txt");
   if (!odometry.ok()) return odometry.status();
   for (const io::StampedPose& p : *odometry) run.odometry.push_back(p.pose);
   if (access((directory + "/groundtruth.txt").c_str(), R_OK) == 0) {
@@ -60,9 +59,9 @@ std::string FindSimulator(const std::string& default_path) {
 absl::Status Simulate(const std::string& simulator, const std::string& scene,
                       const std::string& sensor, const std::string& out_dir,
                       const std::string& extra_args) {
-  const std::string command = absl::StrCat("'", simulator, "' simulate --scene '", scene,
-                                           "' --sensor ", sensor, " --out '", out_dir, "' ",
-                                           extra_args, " > /dev/null 2>&1");
+  const std::string command =
+      absl::StrCat("'", simulator, "' simulate --scene '", scene, "' --sensor ", sensor, " --out '",
+                   out_dir, "' ", extra_args, " > /dev/null 2>&1");
   if (std::system(command.c_str()) != 0) {
     return absl::InternalError(absl::StrCat("simulator failed: ", command));
   }

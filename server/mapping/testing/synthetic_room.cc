@@ -1,11 +1,10 @@
 #include "server/mapping/testing/synthetic_room.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
-
-#include <Eigen/Geometry>
 
 namespace hybridmap::mapping::testing {
 namespace {
@@ -64,12 +63,12 @@ double Room::Cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) const {
 Room MakeLabRoom() {
   Room room;
   room.boxes = {
-      {{1.0, 4.0, 0.0}, {2.6, 4.8, 0.75}},   // table
-      {{6.9, 0.3, 0.0}, {7.8, 1.0, 1.9}},    // cabinet
-      {{0.2, 0.2, 0.0}, {0.8, 1.6, 1.2}},    // shelf
-      {{4.5, 2.5, 0.0}, {5.1, 3.0, 0.45}},   // crate
-      {{3.0, 5.6, 1.0}, {5.0, 6.0, 1.6}},    // wall-mounted board
-      {{5.5, 4.8, 0.0}, {6.2, 5.5, 1.0}},    // desk block
+      {{1.0, 4.0, 0.0}, {2.6, 4.8, 0.75}},  // table
+      {{6.9, 0.3, 0.0}, {7.8, 1.0, 1.9}},   // cabinet
+      {{0.2, 0.2, 0.0}, {0.8, 1.6, 1.2}},   // shelf
+      {{4.5, 2.5, 0.0}, {5.1, 3.0, 0.45}},  // crate
+      {{3.0, 5.6, 1.0}, {5.0, 6.0, 1.6}},   // wall-mounted board
+      {{5.5, 4.8, 0.0}, {6.2, 5.5, 1.0}},   // desk block
   };
   room.pillars = {{{3.2, 1.5}, 0.18, 2.8}, {{6.0, 3.6}, 0.12, 1.1}};
   return room;

@@ -4,10 +4,9 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_TESTING_SYNTHETIC_ROOM_H_
 #define HYBRIDMAP_SERVER_MAPPING_TESTING_SYNTHETIC_ROOM_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/point_cloud.h"
 #include "core/pose.h"
@@ -59,7 +58,7 @@ core::PointCloud ScanRoom(const Room& room, const core::Pose& sensor, const Sens
                           uint32_t seed);
 
 struct DriftModel {
-  double distance_scale_error = 0.02;               // 2 % of distance travelled
+  double distance_scale_error = 0.02;                           // 2 % of distance travelled
   double yaw_drift_rad_per_m = 1.0 * 3.14159265358979 / 180.0;  // 1°/m
 };
 // Odometry of a ground-truth trajectory (map ← base): starts at truth[0], then integrates each
