@@ -81,6 +81,9 @@ struct ScanRegistrarOptions {
   // After the chosen method, a point-to-plane ICP pass with a tighter pairing distance (the
   // fine stage; NDT's cells alone limit accuracy to a few cm). 0 disables it.
   double refine_correspondence_m = 0.08;
+  // Degeneracy-aware update: along directions the geometry does not observe (eigenvalue of the
+  // point-to-plane information below this × paired points), keep the guess. 0 disables it.
+  double degeneracy_min_eigen_ratio = 0.0;
   int refine_max_iterations = 15;
 
   // Acceptance: converged, inlier ratio ≥ min_inlier_ratio and inlier RMSE ≤ max_fitness_rmse_m

@@ -46,8 +46,7 @@ SimRun SyntheticRun(bool lms, int frames) {
     // 30 Hz, 0.2 m/s forward through the room while panning ±30° (as scan_registrar_test).
     for (int i = 0; i < frames; ++i) {
       const double t = i / 30.0;
-      truth.push_back(
-          testing::PlanarPose(1.5 + 0.2 * t, 2.0 + 0.05 * t, 0.5 * std::sin(0.8 * t)));
+      truth.push_back(testing::PlanarPose(1.5 + 0.2 * t, 2.0 + 0.05 * t, 0.5 * std::sin(0.8 * t)));
     }
     run.extrinsic.translation = {0.2, 0.0, 0.8};
     run.extrinsic.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.15, Eigen::Vector3d::UnitY()));

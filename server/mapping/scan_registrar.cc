@@ -86,7 +86,9 @@ constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direct
 
 core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const std::vector<Eigen::Vector3f>& views,
-                               const Eigen::Vector3d& center) {
+                               const Eigen::Vector3d& center,
+                               std::vector<Eigen::Vector3f>* normals) {
+  normals->clear();
   const internal::PclCloud::Ptr cloud = internal::ToPcl(submap);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
@@ -98,6 +100,7 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   for (size_t i = 0; i < submap.size(); ++i) {
     const Eigen::Vector3f& p = submap.points[i];
     bool keep = true;
+    Eigen::Vector3f kept_normal = Eigen::Vector3f::Zero();
     if (tree.nearestKSearch((*cloud)[i], kBackFaceNeighbours, indices, distances) >= 5) {
       Eigen::Vector3f mean = Eigen::Vector3f::Zero();
       for (const auto j : indices) mean += submap.points[static_cast<size_t>(j)];
@@ -115,9 +118,13 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
         const float side_now = normal.dot((c - p).normalized());
         keep = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
                  side_seen * side_now < 0.0f);
+        kept_normal = normal;
       }
     }
-    if (keep) out.points.push_back(p);
+    if (keep) {
+      out.points.push_back(p);
+      normals->push_back(kept_normal);
+    }
   }
   return out;
 }
@@ -205,6 +212,9 @@ class ScanRegistrar::Impl {
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
                 core::Pose* corrected_sensor, ScanResult* result);
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
+  Eigen::Matrix4f ProjectOutDegenerate(const internal::PclCloud& source,
+                                       const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result,
+                                       int* degenerate);
 
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
@@ -212,6 +222,7 @@ class ScanRegistrar::Impl {
   std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
   std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
   pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
+  std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
   internal::PclCloud::Ptr target_;
 
   bool has_map_ = false;
@@ -235,7 +246,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   std::vector<Eigen::Vector3f> views;
   const core::PointCloud submap =
       CullBackFaces(local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
-                    sensor.translation);
+                    sensor.translation, &target_normals_);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -272,6 +283,10 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     if (fine.converged) match.transform = fine.transform;
     result->iterations += fine.iterations;
   }
+  if (options_.degeneracy_min_eigen_ratio > 0.0) {
+    match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
+                                           &result->degenerate_directions);
+  }
   *corrected_sensor = FromMatrix(match.transform);
 
   // Fitness, the same for every method: nearest map point of each registration point.
@@ -292,6 +307,65 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   }
   result->inlier_ratio = source->empty() ? 0.0 : static_cast<double>(inliers) / source->size();
   result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+}
+
+// Degeneracy-aware update: the point-to-plane information matrix H = Σ J Jᵀ at the result,
+// J = [n; (q − c) × n / L] (c: the guessed sensor position, L: kDegeneracyLengthM, so rotations
+// count as metres at that lever arm). Directions whose eigenvalue is below
+// degeneracy_min_eigen_ratio × (number of paired points) are not observed by the geometry (a
+// corridor's length): there the correction is dropped and the guess (odometry) kept.
+constexpr double kDegeneracyLengthM = 3.0;
+
+Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclCloud& source,
+                                                          const Eigen::Matrix4f& guess,
+                                                          const Eigen::Matrix4f& result,
+                                                          int* degenerate) {
+  const Eigen::Vector3d c = guess.block<3, 1>(0, 3).cast<double>();
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
+  pcl::Indices index(1);
+  std::vector<float> distance_sq(1);
+  int rows = 0;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector4f q = result * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) !=
+            1 ||
+        distance_sq[0] > max_sq) {
+      continue;
+    }
+    const Eigen::Vector3d n = target_normals_[static_cast<size_t>(index[0])].cast<double>();
+    if (n.squaredNorm() < 0.5) continue;
+    Eigen::Matrix<double, 6, 1> j;
+    j.head<3>() = n;
+    j.tail<3>() = (q.head<3>().cast<double>() - c).cross(n) / kDegeneracyLengthM;
+    h += j * j.transpose();
+    ++rows;
+  }
+  *degenerate = 0;
+  if (rows < 6) return result;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> solver(h);
+  const Eigen::Matrix3d rg = guess.block<3, 3>(0, 0).cast<double>();
+  const Eigen::Matrix3d rr = result.block<3, 3>(0, 0).cast<double>();
+  Eigen::Matrix<double, 6, 1> delta;
+  delta.head<3>() = (result.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).cast<double>();
+  const Eigen::AngleAxisd rotation(rr * rg.transpose());
+  delta.tail<3>() = rotation.axis() * rotation.angle() * kDegeneracyLengthM;
+  for (int i = 0; i < 6; ++i) {
+    if (solver.eigenvalues()(i) < options_.degeneracy_min_eigen_ratio * rows) {
+      const Eigen::Matrix<double, 6, 1> v = solver.eigenvectors().col(i);
+      delta -= v * v.dot(delta);
+      ++*degenerate;
+    }
+  }
+  if (*degenerate == 0) return result;
+  Eigen::Matrix4f out = Eigen::Matrix4f::Identity();
+  const Eigen::Vector3d w = delta.tail<3>() / kDegeneracyLengthM;
+  const Eigen::Matrix3d dr = w.norm() > 1e-12
+                                 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                 : Eigen::Matrix3d::Identity();
+  out.block<3, 3>(0, 0) = (dr * rg).cast<float>();
+  out.block<3, 1>(0, 3) = (c + delta.head<3>()).cast<float>();
+  return out;
 }
 
 void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& sensor) {

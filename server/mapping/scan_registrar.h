@@ -53,8 +53,9 @@ struct ScanResult {
   double inlier_ratio = 0.0;    // share of registration points with a map point that close
   int iterations = 0;           // of the chosen method (plus the refine stage)
   bool converged = false;
-  double correction_m = 0.0;    // |pose.t − guess.t|
-  double correction_rad = 0.0;  // angle of guess.R⁻¹ pose.R
+  int degenerate_directions = 0;  // of 6, where the guess was kept (degeneracy_min_eigen_ratio)
+  double correction_m = 0.0;      // |pose.t − guess.t|
+  double correction_rad = 0.0;    // angle of guess.R⁻¹ pose.R
 
   size_t input_points = 0;
   size_t preprocessed_points = 0;  // after sanitise + voxel + outliers (sensor frame)

@@ -131,6 +131,20 @@ TEST_F(SimAccuracyTest, DISABLED_Sr4000ThreeHundredFrames) {
 
 namespace hybridmap::mapping {
 namespace {
+TEST_F(SimAccuracyTest, DISABLED_DegeneracySweep) {
+  std::string skip;
+  for (const char* sensor : {"lms200", "sr4000"}) {
+    const SimRun* run = GetRun(sensor, &skip);
+    if (run == nullptr) GTEST_SKIP() << skip;
+    for (double ratio : {0.0, 0.02, 0.05}) {
+      ScanRegistrarOptions o = std::string(sensor) == "lms200" ? Lms200Options() : Sr4000Options();
+      o.degeneracy_min_eigen_ratio = ratio;
+      const std::string label = std::string(sensor) + " degeneracy " + std::to_string(ratio);
+      Register(*run, o, label.c_str());
+    }
+  }
+}
+
 // Diagnostic: each stop registered onto the map of the previous stops placed at their TRUE poses,
 // starting from its true pose. A consistent run stays put (mm); a shift shows where the scan data
 // and groundtruth.txt disagree.
