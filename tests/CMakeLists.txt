@@ -26,3 +26,13 @@ add_test(NAME demo_smoke
 set_tests_properties(demo_smoke PROPERTIES TIMEOUT 300 LABELS e2e
   ENVIRONMENT "HYBRIDMAP_DEMO_DIR=${CMAKE_BINARY_DIR}/demo_smoke;HYBRIDMAP_DEMO_STOPS=2"
   PASS_REGULAR_EXPRESSION "integrity: ok")
+
+hybridmap_add_test(NAME mapping_e2e_test
+  SOURCES e2e/mapping_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_io hybridmap_mapping_geometry
+  LABELS e2e TIMEOUT 600)
+target_compile_definitions(mapping_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(mapping_e2e_test hybridmapd hybridmap)
