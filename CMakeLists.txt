@@ -20,6 +20,17 @@ endif()
 option(HYBRIDMAP_BUILD_TESTS "Build the test suite" ON)
 option(HYBRIDMAP_BUILD_BENCH "Build the benchmarks" ON)
 
+# Real scans recorded by others (see ../shared/data/real/README.md): tests that need them run when
+# they are found here or given with -DHYBRIDMAP_REAL_DATA_DIR / $HYBRIDMAP_REAL_DATA, and say that
+# they were skipped otherwise.
+if(NOT HYBRIDMAP_REAL_DATA_DIR)
+  if(DEFINED ENV{HYBRIDMAP_REAL_DATA} AND NOT "$ENV{HYBRIDMAP_REAL_DATA}" STREQUAL "1")
+    set(HYBRIDMAP_REAL_DATA_DIR "$ENV{HYBRIDMAP_REAL_DATA}")
+  elseif(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data/real/pcl_room_scans")
+    get_filename_component(HYBRIDMAP_REAL_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data/real"
+                           ABSOLUTE)
+  endif()
+endif()
 include(cmake/CompilerOptions.cmake)
 include(cmake/Dependencies.cmake)
 
