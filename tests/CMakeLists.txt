@@ -36,3 +36,13 @@ target_compile_definitions(mapping_e2e_test PRIVATE
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(mapping_e2e_test hybridmapd hybridmap)
+
+hybridmap_add_test(NAME recovery_e2e_test
+  SOURCES e2e/recovery_e2e_test.cc
+  LIBS hybridmap_testing nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(recovery_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(recovery_e2e_test hybridmapd hybridmap)
