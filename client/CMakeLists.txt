@@ -7,8 +7,8 @@ add_library(hybridmap_client STATIC
   scan_uploader.cc)
 target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_client
-  PUBLIC hybridmap_core hybridmap_proto absl::status absl::statusor absl::strings
-  PRIVATE PkgConfig::GRPCPP PkgConfig::ZLIB Threads::Threads)
+  PUBLIC hybridmap_core hybridmap_proto hybridmap_wire absl::status absl::statusor absl::strings
+  PRIVATE PkgConfig::GRPCPP Threads::Threads)
 hybridmap_set_warnings(hybridmap_client)
 
 add_subdirectory(cli)

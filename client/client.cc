@@ -26,35 +26,6 @@ SessionInfo FromProto(const v1::SessionInfo& proto) {
                      proto.last_seq(),   proto.first_stamp_ns(), proto.last_stamp_ns()};
 }
 
-v1::TileKey ToProto(const core::TileKey& key) {
-  v1::TileKey proto;
-  proto.set_layer(core::LayerName(key.layer));
-  proto.set_lod(static_cast<uint32_t>(key.lod));
-  proto.set_ix(key.ix);
-  proto.set_iy(key.iy);
-  proto.set_iz(key.iz);
-  return proto;
-}
-
-absl::StatusOr<core::TileKey> FromProto(const v1::TileKey& proto) {
-  core::TileKey key;
-  if (!core::ParseLayer(proto.layer(), &key.layer)) {
-    return absl::UnimplementedError(
-        absl::StrCat("server answered a tile of unknown layer \"", proto.layer(), "\""));
-  }
-  key.lod = static_cast<int>(proto.lod());
-  key.ix = proto.ix();
-  key.iy = proto.iy();
-  key.iz = proto.iz();
-  return key;
-}
-
-void ToProto(const Eigen::Vector3d& v, v1::Vector3* out) {
-  out->set_x(v.x());
-  out->set_y(v.y());
-  out->set_z(v.z());
-}
-
 }  // namespace
 
 const char* ScanStateName(ScanState state) {
@@ -198,8 +169,8 @@ absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
   v1::ListTilesRequest request;
   request.set_map_id(query.map_id);
   if (query.bbox.has_value()) {
-    ToProto(query.bbox->min, request.mutable_bbox()->mutable_min());
-    ToProto(query.bbox->max, request.mutable_bbox()->mutable_max());
+    wire::ToProto(query.bbox->min, request.mutable_bbox()->mutable_min());
+    wire::ToProto(query.bbox->max, request.mutable_bbox()->mutable_max());
   }
   request.set_layer(core::LayerName(query.layer));
   request.set_lod(static_cast<uint32_t>(query.lod));
@@ -215,8 +186,11 @@ absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
   list.voxel_leaf_m = response.voxel_leaf_m();
   list.tiles.reserve(response.tiles_size());
   for (const v1::TileInfo& proto : response.tiles()) {
-    absl::StatusOr<core::TileKey> key = FromProto(proto.key());
-    if (!key.ok()) return key.status();
+    absl::StatusOr<core::TileKey> key = FromProto(proto.key(), "tiles.key");
+    if (!key.ok()) {
+      return absl::UnimplementedError(
+          absl::StrCat("server answered an unusable tile: ", key.status().message()));
+    }
     list.tiles.push_back(TileInfo{*key, proto.written_in_version(), proto.parts(), proto.bytes(),
                                   proto.point_count(), proto.content_hash()});
   }
@@ -229,7 +203,7 @@ absl::StatusOr<Tile> Client::GetTile(const std::string& map_id, const core::Tile
   SetDeadline(context, options_.deadline);
   v1::GetTileRequest request;
   request.set_map_id(map_id);
-  *request.mutable_key() = ToProto(key);
+  wire::ToProto(key, request.mutable_key());
   request.set_version(version);
   std::unique_ptr<grpc::ClientReader<v1::TilePart>> reader =
       stubs_->query->GetTile(&context, request);

@@ -2,18 +2,6 @@
 
 namespace hybridmap::client {
 
-core::Pose FromProto(const v1::Pose& proto) {
-  core::Pose pose;
-  pose.translation =
-      Eigen::Vector3d(proto.translation().x(), proto.translation().y(), proto.translation().z());
-  if (proto.has_rotation()) {
-    pose.rotation = Eigen::Quaterniond(proto.rotation().w(), proto.rotation().x(),
-                                       proto.rotation().y(), proto.rotation().z())
-                        .normalized();
-  }
-  return pose;
-}
-
 ScanState FromProto(v1::ScanState state) {
   switch (state) {
     case v1::SCAN_STATE_RECEIVED:

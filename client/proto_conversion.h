@@ -7,11 +7,12 @@
 #include "core/pose.h"
 #include "hybridmap/v1/ingest.pb.h"
 #include "hybridmap/v1/types.pb.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
 
-// The server validated and normalised the pose; an absent rotation is identity.
-core::Pose FromProto(const v1::Pose& proto);
+// Poses, vectors and tile keys: the shared wire conversions (the server validated them).
+using wire::FromProto;
 ScanState FromProto(v1::ScanState state);
 RegistrationQuality FromProto(const v1::RegistrationQuality& proto);
 

@@ -1,38 +1,17 @@
 #include "client/scan_message.h"
 
-#include <zlib.h>
-
 #include <algorithm>
 #include <limits>
 #include <memory>
 
 #include "absl/strings/str_cat.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
-
-uint32_t Crc32(absl::string_view bytes) {
-  uLong crc = crc32(0L, Z_NULL, 0);
-  constexpr size_t kStep = std::numeric_limits<uInt>::max();
-  for (size_t offset = 0; offset < bytes.size(); offset += kStep) {
-    const size_t n = std::min(kStep, bytes.size() - offset);
-    crc = crc32(crc, reinterpret_cast<const Bytef*>(bytes.data() + offset), static_cast<uInt>(n));
-  }
-  return static_cast<uint32_t>(crc);
-}
 
 uint32_t ChunkCount(size_t payload_bytes, size_t chunk_bytes) {
   if (payload_bytes == 0) return 1;
   return static_cast<uint32_t>((payload_bytes + chunk_bytes - 1) / chunk_bytes);
-}
-
-void ToProto(const core::Pose& pose, v1::Pose* proto) {
-  proto->mutable_translation()->set_x(pose.translation.x());
-  proto->mutable_translation()->set_y(pose.translation.y());
-  proto->mutable_translation()->set_z(pose.translation.z());
-  proto->mutable_rotation()->set_x(pose.rotation.x());
-  proto->mutable_rotation()->set_y(pose.rotation.y());
-  proto->mutable_rotation()->set_z(pose.rotation.z());
-  proto->mutable_rotation()->set_w(pose.rotation.w());
 }
 
 absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFields& fields,
@@ -53,8 +32,8 @@ absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFie
   header.set_session_id(fields.session_id);
   header.set_seq(fields.seq);
   header.set_stamp_ns(fields.stamp_ns);
-  ToProto(fields.odom_pose, header.mutable_odom_pose());
-  ToProto(fields.extrinsic, header.mutable_extrinsic());
+  wire::ToProto(fields.odom_pose, header.mutable_odom_pose());
+  wire::ToProto(fields.extrinsic, header.mutable_extrinsic());
   header.set_sensor_kind(fields.sensor_kind);
   v1::PointCloudEncoding& encoding = *header.mutable_encoding();
   encoding.set_codec(encoded.codec);
@@ -63,7 +42,7 @@ absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFie
   encoding.set_quantization_bits(static_cast<uint32_t>(encoded.quantization_bits));
   encoding.set_has_intensity(encoded.has_intensity);
   header.set_payload_bytes(encoded.bytes.size());
-  header.set_payload_crc32(Crc32(encoded.bytes));
+  header.set_payload_crc32(wire::PayloadCrc32(encoded.bytes));
   messages[0].set_allocated_header(owned_header.release());
   for (uint32_t i = 0; i < count; ++i) {
     const size_t offset = size_t{i} * chunk_bytes;

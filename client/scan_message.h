@@ -21,14 +21,8 @@ inline constexpr size_t kMaxChunkBytes = size_t{1} << 20;
 // No message of the stream may exceed this (ingest.proto); a chunk plus its header stays far below.
 inline constexpr size_t kMaxMessageBytes = size_t{4} << 20;
 
-// CRC-32 (ISO-HDLC), as zlib's crc32 and as the server checks it.
-uint32_t Crc32(absl::string_view bytes);
-
 // Number of chunks for a payload: ceil(payload_bytes / chunk_bytes), at least 1.
 uint32_t ChunkCount(size_t payload_bytes, size_t chunk_bytes = kMaxChunkBytes);
-
-// Fills a v1::Pose.
-void ToProto(const core::Pose& pose, v1::Pose* proto);
 
 // What a scan header carries besides the payload facts BuildScanUploads fills in.
 struct ScanHeaderFields {

@@ -3,13 +3,14 @@
 #include <string>
 
 #include "gtest/gtest.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
 namespace {
 
 TEST(Crc32Test, MatchesTheCheckValue) {
-  EXPECT_EQ(Crc32("123456789"), 0xCBF43926u);  // CRC-32/ISO-HDLC check value
-  EXPECT_EQ(Crc32(""), 0u);
+  EXPECT_EQ(wire::PayloadCrc32("123456789"), 0xCBF43926u);  // CRC-32/ISO-HDLC check value
+  EXPECT_EQ(wire::PayloadCrc32(""), 0u);
 }
 
 TEST(ChunkCountTest, Arithmetic) {
@@ -66,7 +67,7 @@ TEST(BuildScanUploadsTest, SmallPayloadIsOneMessage) {
   EXPECT_EQ(h.encoding().quantization_bits(), 14u);
   EXPECT_TRUE(h.encoding().has_intensity());
   EXPECT_EQ(h.payload_bytes(), 1000u);
-  EXPECT_EQ(h.payload_crc32(), Crc32(encoded.bytes));
+  EXPECT_EQ(h.payload_crc32(), wire::PayloadCrc32(encoded.bytes));
 }
 
 TEST(BuildScanUploadsTest, LargePayloadIsChunked) {

@@ -28,3 +28,15 @@ endforeach()
 add_library(hybridmap_proto STATIC ${GEN_SRCS})
 target_include_directories(hybridmap_proto SYSTEM PUBLIC ${GEN_DIR})
 target_link_libraries(hybridmap_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+
+# Wire ↔ domain conversions shared by server and client (the one place they meet).
+add_library(hybridmap_wire STATIC wire.cc)
+target_include_directories(hybridmap_wire PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(hybridmap_wire
+  PUBLIC hybridmap_proto hybridmap_core absl::statusor absl::strings
+  PRIVATE ZLIB::ZLIB)
+hybridmap_set_warnings(hybridmap_wire)
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME wire_test SOURCES wire_test.cc LIBS hybridmap_wire)
+endif()

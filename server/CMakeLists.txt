@@ -11,8 +11,8 @@ add_library(hybridmap_service STATIC
   service/scan_intake.cc
   service/status.cc)
 target_link_libraries(hybridmap_service
-  PUBLIC hybridmap_proto hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
-  PRIVATE spdlog::spdlog yaml-cpp ZLIB::ZLIB absl::str_format)
+  PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
+  PRIVATE spdlog::spdlog yaml-cpp absl::str_format)
 hybridmap_set_warnings(hybridmap_service)
 
 add_executable(hybridmapd hybridmapd_main.cc)

@@ -1,4 +1,4 @@
-// Wire ↔ domain: the one place where generated hybridmap.v1 messages meet core types.
+// Checked conversion of what clients send: the validation in front of proto/wire.h.
 #ifndef HYBRIDMAP_SERVER_SERVICE_CONVERSION_H_
 #define HYBRIDMAP_SERVER_SERVICE_CONVERSION_H_
 
@@ -13,7 +13,6 @@ namespace hybridmap::service {
 // `field` names the pose in the error message. An absent pose (has_pose = false) is identity.
 absl::StatusOr<core::Pose> PoseFromProto(const v1::Pose& pose, bool has_pose,
                                          absl::string_view field);
-void PoseToProto(const core::Pose& pose, v1::Pose* out);
 
 }  // namespace hybridmap::service
 

@@ -9,7 +9,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/service/ack_stream.h"
-#include "server/service/conversion.h"
+#include "proto/wire.h"
 #include "server/service/map_worker.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
@@ -35,7 +35,7 @@ v1::ScanAck RegistrationAck(const RegistrationOutcome& outcome) {
   ack.set_seq(outcome.seq);
   ack.set_scan_id(outcome.scan_id);
   ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
-  PoseToProto(outcome.pose, ack.mutable_corrected_pose());
+  wire::ToProto(outcome.pose, ack.mutable_corrected_pose());
   v1::RegistrationQuality* q = ack.mutable_quality();
   q->set_fitness_rmse_m(outcome.fitness_rmse_m);
   q->set_inlier_ratio(outcome.inlier_ratio);

@@ -14,7 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 #include "core/tile_key.h"
-#include "server/service/conversion.h"
+#include "proto/wire.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 #include "storage/map_store.h"
@@ -137,29 +137,16 @@ absl::StatusOr<core::Version> ResolveMapVersion(storage::MapStore& store, const 
 
 // --- Wire conversion ------------------------------------------------------------------------
 
-void TileKeyToProto(const core::TileKey& key, v1::TileKey* out) {
-  out->set_layer(core::LayerName(key.layer));
-  out->set_lod(static_cast<uint32_t>(key.lod));
-  out->set_ix(key.ix);
-  out->set_iy(key.iy);
-  out->set_iz(key.iz);
-}
-
+// An empty key.layer means the default layer, as in ListTiles.
 absl::StatusOr<core::TileKey> TileKeyFromProto(const v1::TileKey& proto) {
-  absl::StatusOr<core::Layer> layer = ParseLayerArg(proto.layer(), "key.layer");
-  if (!layer.ok()) return layer.status();
-  if (absl::Status s = CheckLod(proto.lod(), "key.lod"); !s.ok()) return s;
-  core::TileKey key;
-  key.layer = *layer;
-  key.lod = static_cast<int>(proto.lod());
-  key.ix = proto.ix();
-  key.iy = proto.iy();
-  key.iz = proto.iz();
-  return key;
+  if (!proto.layer().empty()) return wire::FromProto(proto, "key");
+  v1::TileKey with_layer = proto;
+  with_layer.set_layer(kDefaultLayer);
+  return wire::FromProto(with_layer, "key");
 }
 
 void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
-  TileKeyToProto(tile.key, out->mutable_key());
+  wire::ToProto(tile.key, out->mutable_key());
   out->set_written_in_version(tile.written_in);
   out->set_parts(tile.part_count);
   out->set_bytes(tile.payload_bytes);
@@ -185,8 +172,8 @@ void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPos
   out->set_seq(r.seq);
   out->set_stamp_ns(r.stamp_ns);
   out->set_state(ToProto(r.status));
-  PoseToProto(r.guess, out->mutable_odom_pose());
-  PoseToProto(r.corrected, out->mutable_pose());
+  wire::ToProto(r.guess, out->mutable_odom_pose());
+  wire::ToProto(r.corrected, out->mutable_pose());
   v1::RegistrationQuality* quality = out->mutable_quality();
   quality->set_fitness_rmse_m(r.fitness);
   quality->set_iterations(r.iterations);
@@ -204,8 +191,8 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_seq(scan.seq);
   out->set_stamp_ns(scan.stamp_ns);
   out->set_state(v1::SCAN_STATE_RECEIVED);
-  PoseToProto(scan.odom_pose, out->mutable_odom_pose());
-  PoseToProto(scan.odom_pose, out->mutable_pose());
+  wire::ToProto(scan.odom_pose, out->mutable_odom_pose());
+  wire::ToProto(scan.odom_pose, out->mutable_pose());
   out->set_version(0);
 }
 
@@ -271,7 +258,7 @@ grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTi
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
     const storage::TilePart& part = tile->parts[i];
     v1::TilePart message;
-    TileKeyToProto(tile->key, message.mutable_key());
+    wire::ToProto(tile->key, message.mutable_key());
     message.set_version(*version);
     message.set_written_in_version(tile->written_in);
     message.set_content_hash(tile->content_hash);

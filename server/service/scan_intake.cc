@@ -2,10 +2,9 @@
 
 #include <utility>
 
-#include <zlib.h>
-
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
+#include "proto/wire.h"
 #include "server/service/conversion.h"
 
 namespace hybridmap::service {
@@ -27,17 +26,6 @@ absl::Status ValidateChars(absl::string_view value, absl::string_view field, siz
     }
   }
   return absl::OkStatus();
-}
-
-uint32_t Crc32(absl::string_view bytes) {
-  uLong crc = crc32(0L, Z_NULL, 0);
-  // zlib takes uInt lengths; feed large payloads in pieces.
-  constexpr size_t kPiece = size_t{1} << 30;
-  for (size_t off = 0; off < bytes.size(); off += kPiece) {
-    const size_t n = std::min(kPiece, bytes.size() - off);
-    crc = crc32(crc, reinterpret_cast<const Bytef*>(bytes.data() + off), static_cast<uInt>(n));
-  }
-  return static_cast<uint32_t>(crc);
 }
 
 }  // namespace
@@ -162,7 +150,7 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
         "chunks add up to ", current_.payload.size(), " bytes; header.payload_bytes says ",
         current_.header.payload_bytes())));
   }
-  const uint32_t crc = Crc32(current_.payload);
+  const uint32_t crc = wire::PayloadCrc32(current_.payload);
   if (crc != current_.header.payload_crc32()) {
     return Fail(absl::InvalidArgumentError(
         absl::StrCat("header.payload_crc32 mismatch: header says ", current_.header.payload_crc32(),
@@ -174,8 +162,7 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
 }
 
 absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const IngestLimits& limits) {
-  const v1::ScanHeader& h = scan.header;
-  if (absl::Status s = ValidateHeader(h, limits); !s.ok()) return s;
+  const v1::ScanHeader& h = scan.header;  // validated by ScanAssembler at chunk 0
   core::DracoDecodeLimits decode_limits;
   decode_limits.max_points = limits.max_points_per_scan;
   decode_limits.max_bytes = limits.max_scan_bytes;
@@ -213,8 +200,8 @@ absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const IngestLimit
   record.seq = h.seq();
   record.stamp_ns = h.stamp_ns();
   record.sensor_kind = h.sensor_kind();
-  record.odom_pose = *PoseFromProto(h.odom_pose(), true, "header.odom_pose");
-  record.extrinsic = *PoseFromProto(h.extrinsic(), h.has_extrinsic(), "header.extrinsic");
+  record.odom_pose = wire::FromProto(h.odom_pose());
+  record.extrinsic = h.has_extrinsic() ? wire::FromProto(h.extrinsic()) : core::Pose::Identity();
   record.codec = h.encoding().codec();
   record.codec_version = h.encoding().codec_version();
   record.point_count = h.encoding().point_count();

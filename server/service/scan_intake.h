@@ -60,7 +60,8 @@ struct ValidatedScan {
 };
 
 // Decodes the payload and checks it against its header (codec, version, point count, finite
-// points), then builds the record to store. Nothing is written here.
+// points), then builds the record to store. Nothing is written here. `scan` comes from a
+// ScanAssembler, which validated its header (ValidateHeader) when the scan's first chunk arrived.
 absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const IngestLimits& limits);
 
 }  // namespace hybridmap::service
