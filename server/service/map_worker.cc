@@ -27,27 +27,36 @@ double MillisSince(std::chrono::steady_clock::time_point start) {
       .count();
 }
 
-// Encodes a tile's points as Draco parts of about kTargetTilePartBytes or less: a denser tile is
-// cut into slabs along its longest axis, each an independent point cloud.
+// Encodes a tile's points as Draco parts of about kTargetTilePartBytes or less, in one pass: a
+// denser tile is cut by point count into slabs along its longest axis, each an independent point
+// cloud. kTilePartPoints × the measured ~3.3 bytes per point (LOD 0, 16 bits) ≈ 210 KiB; even at
+// 16 bits uncompressed (6 bytes per point) a part stays far below kMaxTilePartBytes.
+constexpr size_t kTilePartPoints = 65'536;
+
 absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::PointCloud& cloud) {
   core::DracoEncodeOptions options;
   options.quantization_bits = kTileQuantizationBits;
-  auto whole = core::EncodeDraco(cloud, options);
-  if (!whole.ok()) return whole.status();
-  auto to_part = [](core::EncodedCloud&& e) {
+  auto encode = [&](const core::PointCloud& points) -> absl::StatusOr<storage::TilePart> {
+    auto e = core::EncodeDraco(points, options);
+    if (!e.ok()) return e.status();
+    if (e->bytes.size() > storage::kMaxTilePartBytes) {
+      return absl::InternalError(absl::StrCat("tile part of ", e->bytes.size(),
+                                              " bytes exceeds the part cap"));
+    }
     storage::TilePart part;
-    part.codec = e.codec;
-    part.codec_version = e.codec_version;
-    part.point_count = e.point_count;
-    part.payload = std::move(e.bytes);
+    part.codec = e->codec;
+    part.codec_version = e->codec_version;
+    part.point_count = e->point_count;
+    part.payload = std::move(e->bytes);
     return part;
   };
   std::vector<storage::TilePart> parts;
-  if (whole->bytes.size() <= storage::kTargetTilePartBytes) {
-    parts.push_back(to_part(std::move(*whole)));
+  if (cloud.size() <= kTilePartPoints) {
+    auto part = encode(cloud);
+    if (!part.ok()) return part.status();
+    parts.push_back(std::move(*part));
     return parts;
   }
-  const size_t n_parts = whole->bytes.size() / (storage::kTargetTilePartBytes * 9 / 10) + 1;
   const core::Bounds b = core::ComputeBounds(cloud);
   int axis = 0;
   (b.max - b.min).maxCoeff(&axis);
@@ -56,19 +65,16 @@ absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::Point
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t c) {
     return cloud.points[a][axis] < cloud.points[c][axis];
   });
-  const size_t per_part = (cloud.size() + n_parts - 1) / n_parts;
+  const size_t n_parts = (cloud.size() + kTilePartPoints - 1) / kTilePartPoints;
+  const size_t per_part = (cloud.size() + n_parts - 1) / n_parts;  // balanced slabs
   for (size_t begin = 0; begin < cloud.size(); begin += per_part) {
     core::PointCloud slab;
     const size_t end = std::min(cloud.size(), begin + per_part);
     slab.points.reserve(end - begin);
     for (size_t i = begin; i < end; ++i) slab.points.push_back(cloud.points[order[i]]);
-    auto e = core::EncodeDraco(slab, options);
-    if (!e.ok()) return e.status();
-    if (e->bytes.size() > storage::kMaxTilePartBytes) {
-      return absl::InternalError(absl::StrCat("tile part of ", e->bytes.size(),
-                                              " bytes exceeds the part cap"));
-    }
-    parts.push_back(to_part(std::move(*e)));
+    auto part = encode(slab);
+    if (!part.ok()) return part.status();
+    parts.push_back(std::move(*part));
   }
   return parts;
 }
