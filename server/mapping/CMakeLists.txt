@@ -6,7 +6,8 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common filters registration kdtree sea
 add_library(hybridmap_mapping_geometry STATIC
   voxel.cc
   tiles.cc
-  ate.cc)
+  ate.cc
+  correlative_search.cc)
 target_include_directories(hybridmap_mapping_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping_geometry
   PUBLIC hybridmap_core absl::status absl::statusor
@@ -54,6 +55,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       voxel_test.cc
       tiles_test.cc
       ate_test.cc
+      correlative_search_test.cc
       preprocess_test.cc
       scan_registrar_test.cc
       sim_accuracy_test.cc

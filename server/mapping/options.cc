@@ -1,5 +1,7 @@
 #include "server/mapping/options.h"
 
+#include <cmath>
+
 #include "absl/strings/str_cat.h"
 
 namespace hybridmap::mapping {
@@ -77,10 +79,19 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
     return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
   }
   if (o.refine_correspondence_m < 0.0 || o.local_map_keep_radius_m < 0.0 ||
-      o.coarse_ndt_resolution_m < 0.0 || p.min_intensity < 0.0) {
+      o.coarse_ndt_resolution_m < 0.0 || p.min_intensity < 0.0 || p.outlier_cell_per_m < 0.0) {
     return absl::InvalidArgumentError(
         "mapping options refine_correspondence_m, local_map_keep_radius_m, "
-        "coarse_ndt_resolution_m and preprocess.min_intensity must be ≥ 0");
+        "coarse_ndt_resolution_m, preprocess.min_intensity and preprocess.outlier_cell_per_m "
+        "must be ≥ 0");
+  }
+  if (o.correlative_search) {
+    if (absl::Status s = ValidateCorrelativeSearchOptions(o.correlative); !s.ok()) return s;
+    if (!(std::isfinite(o.correlative_min_height_m) &&
+          o.correlative_max_height_m > o.correlative_min_height_m)) {
+      return absl::InvalidArgumentError(
+          "mapping option correlative_max_height_m must be > correlative_min_height_m");
+    }
   }
   if (o.local_map_keep_radius_m > 0.0 && o.local_map_keep_radius_m < o.submap_radius_m) {
     return absl::InvalidArgumentError(
@@ -96,9 +107,17 @@ ScanRegistrarOptions Lms200Options() {
   // Stops metres apart in corridors: match the whole 30 m range, or the corridor's length is
   // unconstrained.
   options.submap_radius_m = 30.0;
+  // 1° steps of the rotating unit: 17 cm between columns at 10 m. Fixed 5 cm cells would drop
+  // every surface beyond ~5 m as isolated.
+  options.preprocess.outlier_cell_per_m = 0.035;
   // A stop metres from the last one sees much the map has not seen yet (measured: 0.42 on a
   // correct corridor → doorway stop).
   options.min_inlier_ratio = 0.35;
+  options.max_fitness_rmse_m = 0.07;
+  // Stops 3–4 m apart with 1°/m heading drift: the guess is off by up to ~0.5 m and ~7°.
+  options.correlative_search = true;
+  options.correlative.window_xy_m = 1.0;
+  options.correlative.window_yaw_rad = 0.26;
   return options;
 }
 
@@ -107,6 +126,7 @@ ScanRegistrarOptions Sr4000Options() {
   options.preprocess.min_range_m = 0.10;
   options.preprocess.max_range_m = 10.0;
   options.preprocess.min_intensity = 0.02;  // amplitude below ~0.005: noise, wrapped phase
+  options.preprocess.outlier_cell_per_m = 0.01;  // 0.25° pixels: 4 mm/m
   options.submap_radius_m = 10.0;
   return options;
 }

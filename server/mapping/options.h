@@ -8,6 +8,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "server/mapping/correlative_search.h"
 
 namespace hybridmap::mapping {
 
@@ -44,6 +45,10 @@ struct PreprocessOptions {
   int outlier_mean_k = 50;                 // kStatistical: neighbours (second paper: 50)
   double outlier_stddev_multiplier = 1.0;  // kStatistical: keep ≤ μ + m·σ (second paper: 1.0)
   double outlier_cell_m = 0.05;            // kNeighbourCount: cell edge
+  // kNeighbourCount: beyond the range where this × range exceeds outlier_cell_m, cells grow with
+  // the range (the sensor's angular step spreads far returns apart). About twice the coarsest
+  // angular step in radians; 0 keeps cells fixed (far surfaces then look isolated and are lost).
+  double outlier_cell_per_m = 0.0;
   int outlier_min_neighbours = 3;          // kNeighbourCount: fewer in the 27 cells → outlier
 };
 
@@ -71,6 +76,19 @@ struct ScanRegistrarOptions {
   // Matcher parameters.
   double max_correspondence_m = 0.3;  // ICP/GICP pairing distance; fitness inlier distance
   double ndt_resolution_m = 0.5;      // NDT cell edge
+  // Global stage in the plane before the local matchers: correlative search over (x, y, yaw)
+  // inside a window around the guess, on the vertical structure of scan and submap
+  // (correlative_search.h). Fixes heading errors of several degrees and guesses off by up to a
+  // metre, where the local matchers slide to the nearest wrong minimum. Assumes the robot moves
+  // on a floor (z up); roll, pitch and z are left to the 3D matchers.
+  bool correlative_search = false;
+  CorrelativeSearchOptions correlative;
+  // What the search matches: points in this height band above the robot's base frame (the floor
+  // for a ground robot): walls, furniture and pillars, not the floor or the ceiling. Must lie
+  // below the lowest ceiling.
+  double correlative_min_height_m = 0.15;
+  double correlative_max_height_m = 2.2;
+
   // A coarse NDT pass at this cell edge before the chosen method, for guesses off by tens of cm
   // and several degrees (stop-and-scan stops metres apart). 0 disables it.
   double coarse_ndt_resolution_m = 0.0;

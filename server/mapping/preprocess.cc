@@ -2,6 +2,8 @@
 
 #include <pcl/filters/statistical_outlier_removal.h>
 
+#include <algorithm>
+#include <limits>
 #include <vector>
 
 #include "absl/container/flat_hash_map.h"
@@ -69,22 +71,26 @@ core::PointCloud RemoveStatisticalOutliers(const core::PointCloud& cloud, int me
   return out;
 }
 
-core::PointCloud RemoveIsolatedPoints(const core::PointCloud& cloud, double cell_m,
-                                      int min_neighbours) {
+namespace {
+
+// For the points with keep[i] unset and a range (|p|, sensor frame) in [lo, hi): the count of
+// other points of `cloud` (any range) in the 27 cells of edge cell_m around them, and whether it
+// reaches min_neighbours.
+void MarkSupported(const core::PointCloud& cloud, const std::vector<float>& range, float lo,
+                   float hi, double cell_m, int min_neighbours, std::vector<uint8_t>* keep) {
   const float inv_cell = static_cast<float>(1.0 / cell_m);
-  std::vector<int64_t> keys(cloud.size());
+  const float margin = static_cast<float>(2.0 * cell_m);
   absl::flat_hash_map<int64_t, uint32_t> counts;
-  counts.reserve(cloud.size());
   for (size_t i = 0; i < cloud.size(); ++i) {
-    keys[i] = VoxelKeyOf(cloud.points[i], inv_cell);
-    ++counts[keys[i]];
+    if (range[i] >= lo - margin && range[i] < hi + margin) {
+      ++counts[VoxelKeyOf(cloud.points[i], inv_cell)];
+    }
   }
-  // Neighbourhood sums once per occupied cell (fewer cells than points). Keys pack 21 bits per
-  // axis, so a neighbour is a key ± (dx·2^42 + dy·2^21 + dz); cells on the packing's edge are
-  // never reached (±20 000 km at 1 cm).
+  // Keys pack 21 bits per axis, so a neighbour is a key ± (dx·2^42 + dy·2^21 + dz); cells on
+  // the packing's edge are never reached (±20 000 km at 1 cm).
   absl::flat_hash_map<int64_t, uint32_t> neighbourhood;
-  neighbourhood.reserve(counts.size());
-  for (const auto& [key, count] : counts) {
+  auto sum_around = [&](int64_t key) {
+    if (const auto it = neighbourhood.find(key); it != neighbourhood.end()) return it->second;
     uint32_t sum = 0;
     for (int64_t dx = -1; dx <= 1; ++dx) {
       for (int64_t dy = -1; dy <= 1; ++dy) {
@@ -94,13 +100,46 @@ core::PointCloud RemoveIsolatedPoints(const core::PointCloud& cloud, double cell
         }
       }
     }
-    neighbourhood[key] = sum;
+    neighbourhood.emplace(key, sum);
+    return sum;
+  };
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    if ((*keep)[i] != 0 || range[i] < lo || range[i] >= hi) continue;
+    const int64_t key = VoxelKeyOf(cloud.points[i], inv_cell);
+    if (key >= 0 && sum_around(key) >= static_cast<uint32_t>(min_neighbours) + 1) (*keep)[i] = 1;
+  }
+}
+
+}  // namespace
+
+core::PointCloud RemoveIsolatedPoints(const core::PointCloud& cloud, double cell_m,
+                                      int min_neighbours, double cell_per_m) {
+  std::vector<float> range(cloud.size());
+  float max_range = 0.0f;
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    range[i] = cloud.points[i].norm();
+    max_range = std::max(max_range, range[i]);
+  }
+  std::vector<uint8_t> keep(cloud.size(), 0);
+  // Up to the range where the angular spacing reaches the fixed cell: one grid at cell_m.
+  // Beyond: shells of ranges growing by kShellGrowth, each with cells of cell_per_m × its outer
+  // range, so a far surface sampled sparsely by the sensor's angular steps is not taken for
+  // isolated returns.
+  constexpr float kShellGrowth = 1.5f;
+  float lo = 0.0f;
+  float hi = cell_per_m > 0.0 ? static_cast<float>(cell_m / cell_per_m)
+                              : std::numeric_limits<float>::infinity();
+  while (lo <= max_range) {
+    const double cell = std::max(cell_m, cell_per_m * std::min(hi, max_range));
+    MarkSupported(cloud, range, lo, hi, cell, min_neighbours, &keep);
+    lo = hi;
+    hi *= kShellGrowth;
   }
   const bool with_intensity = cloud.has_intensity() && cloud.intensity.size() == cloud.size();
   core::PointCloud out;
   out.points.reserve(cloud.size());
   for (size_t i = 0; i < cloud.size(); ++i) {
-    if (keys[i] < 0 || neighbourhood[keys[i]] < static_cast<uint32_t>(min_neighbours) + 1) continue;
+    if (keep[i] == 0) continue;
     out.points.push_back(cloud.points[i]);
     if (with_intensity) out.intensity.push_back(cloud.intensity[i]);
   }
@@ -117,7 +156,8 @@ core::PointCloud Preprocess(const core::PointCloud& scan, const PreprocessOption
     cloud =
         RemoveStatisticalOutliers(cloud, options.outlier_mean_k, options.outlier_stddev_multiplier);
   } else if (options.outlier_filter == OutlierFilter::kNeighbourCount) {
-    cloud = RemoveIsolatedPoints(cloud, options.outlier_cell_m, options.outlier_min_neighbours);
+    cloud = RemoveIsolatedPoints(cloud, options.outlier_cell_m, options.outlier_min_neighbours,
+                                 options.outlier_cell_per_m);
   }
   local.outliers = local.after_voxel - cloud.size();
   local.output = cloud.size();

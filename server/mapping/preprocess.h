@@ -30,10 +30,12 @@ core::PointCloud Sanitise(const core::PointCloud& scan, const PreprocessOptions&
 core::PointCloud RemoveStatisticalOutliers(const core::PointCloud& cloud, int mean_k,
                                            double stddev_multiplier);
 
-// The points with at least `min_neighbours` other points in the 3×3×3 cells of edge `cell_m`
-// around their own cell.
+// The points with at least `min_neighbours` other points in the 3×3×3 cells around their own
+// cell. Cells have edge `cell_m`, or cell_per_m × the range for points farther from the origin
+// (the sensor: clouds in the sensor frame) than cell_m / cell_per_m, in shells of ranges growing
+// by 1.5× — a sensor's angular steps sample far surfaces sparsely. cell_per_m = 0: fixed cells.
 core::PointCloud RemoveIsolatedPoints(const core::PointCloud& cloud, double cell_m,
-                                      int min_neighbours);
+                                      int min_neighbours, double cell_per_m = 0.0);
 
 // Sanitise → VoxelDownsample(voxel_leaf_m) → outlier filter. Removing outliers after the voxel
 // grid costs a fraction of SOR on the full scan (the kNN runs on far fewer points) and removes

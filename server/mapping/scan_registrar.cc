@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "server/mapping/ate.h"
+#include "server/mapping/correlative_search.h"
 #include "server/mapping/internal/matcher.h"
 #include "server/mapping/internal/pcl_util.h"
 #include "server/mapping/local_map.h"
@@ -84,6 +85,33 @@ constexpr int kBackFaceNeighbours = 10;
 constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 
+// Unit normal of each point's local plane (PCA over its `neighbours` nearest neighbours in
+// `tree`, built on `cloud`); zero where the neighbourhood is not planar (λ0 ≥ kMaxFlatness·λ1)
+// or too small.
+std::vector<Eigen::Vector3f> PlaneNormals(const internal::PclCloud& cloud,
+                                          const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+                                          int neighbours) {
+  std::vector<Eigen::Vector3f> normals(cloud.size(), Eigen::Vector3f::Zero());
+  pcl::Indices indices;
+  std::vector<float> distances;
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    if (tree.nearestKSearch(cloud[i], neighbours, indices, distances) < 5) continue;
+    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+    for (const auto j : indices) mean += cloud[static_cast<size_t>(j)].getVector3fMap();
+    mean /= static_cast<float>(indices.size());
+    Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
+    for (const auto j : indices) {
+      const Eigen::Vector3f d = cloud[static_cast<size_t>(j)].getVector3fMap() - mean;
+      covariance += d * d.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
+    if (solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1)) {
+      normals[i] = solver.eigenvectors().col(0);
+    }
+  }
+  return normals;
+}
+
 core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const std::vector<Eigen::Vector3f>& views,
                                const Eigen::Vector3d& center,
@@ -92,39 +120,38 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   const internal::PclCloud::Ptr cloud = internal::ToPcl(submap);
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   tree.setInputCloud(cloud);
+  const std::vector<Eigen::Vector3f> planes = PlaneNormals(*cloud, tree, kBackFaceNeighbours);
   const Eigen::Vector3f c = center.cast<float>();
-  pcl::Indices indices;
-  std::vector<float> distances;
   core::PointCloud out;
   out.points.reserve(submap.size());
   for (size_t i = 0; i < submap.size(); ++i) {
     const Eigen::Vector3f& p = submap.points[i];
+    const Eigen::Vector3f& normal = planes[i];
     bool keep = true;
-    Eigen::Vector3f kept_normal = Eigen::Vector3f::Zero();
-    if (tree.nearestKSearch((*cloud)[i], kBackFaceNeighbours, indices, distances) >= 5) {
-      Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-      for (const auto j : indices) mean += submap.points[static_cast<size_t>(j)];
-      mean /= static_cast<float>(indices.size());
-      Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
-      for (const auto j : indices) {
-        const Eigen::Vector3f d = submap.points[static_cast<size_t>(j)] - mean;
-        covariance += d * d.transpose();
-      }
-      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
-      if (solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1)) {
-        const Eigen::Vector3f normal = solver.eigenvectors().col(0);
-        const float view_norm = views[i].norm();
-        const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
-        const float side_now = normal.dot((c - p).normalized());
-        keep = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
-                 side_seen * side_now < 0.0f);
-        kept_normal = normal;
-      }
+    if (normal.squaredNorm() > 0.5f) {
+      const float view_norm = views[i].norm();
+      const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
+      const float side_now = normal.dot((c - p).normalized());
+      keep = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
+               side_seen * side_now < 0.0f);
     }
     if (keep) {
       out.points.push_back(p);
-      normals->push_back(kept_normal);
+      normals->push_back(normal);
     }
+  }
+  return out;
+}
+
+// The plane projection of the points in the height band [z_min, z_max] (map frame): walls,
+// furniture, pillars; not the floor or the ceiling. The structure a correlative search in
+// (x, y, yaw) can use.
+std::vector<Eigen::Vector2f> HeightBand(const std::vector<Eigen::Vector3f>& points, float z_min,
+                                        float z_max) {
+  std::vector<Eigen::Vector2f> out;
+  out.reserve(points.size());
+  for (const Eigen::Vector3f& p : points) {
+    if (p.z() >= z_min && p.z() <= z_max) out.push_back(p.head<2>());
   }
   return out;
 }
@@ -212,6 +239,15 @@ class ScanRegistrar::Impl {
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
                 core::Pose* corrected_sensor, ScanResult* result);
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
+  // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
+  // when too little would be left): points beyond the map's reach would pull the local matchers
+  // back onto the known part, the bias that makes them slide along corridors.
+  internal::PclCloud::Ptr KnownOverlap(const internal::PclCloud::Ptr& source,
+                                       const Eigen::Matrix4f& pose) const;
+  // The guess moved by the correlative search's winner (unchanged when the search has nothing
+  // to work with).
+  Eigen::Matrix4f CorrelativeStart(const internal::PclCloud& source, const Eigen::Matrix4f& guess,
+                                   ScanResult* result);
   Eigen::Matrix4f ProjectOutDegenerate(const internal::PclCloud& source,
                                        const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result,
                                        int* degenerate);
@@ -224,6 +260,7 @@ class ScanRegistrar::Impl {
   pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
   std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
   internal::PclCloud::Ptr target_;
+  std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
 
   bool has_map_ = false;
   bool target_valid_ = false;
@@ -257,6 +294,16 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   if (coarse_ != nullptr) coarse_->SetTarget(target_);
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
   target_tree_.setInputCloud(target_);
+  if (options_.correlative_search) {
+    std::vector<Eigen::Vector2f> seen;
+    seen.reserve(submap.size());
+    for (const Eigen::Vector3f& p : submap.points) seen.push_back(p.head<2>());
+    const float floor_z = static_cast<float>(anchor_pose_.translation.z());
+    correlative_grid_ = std::make_unique<CorrelativeGrid>(
+        HeightBand(submap.points, floor_z + static_cast<float>(options_.correlative_min_height_m),
+                   floor_z + static_cast<float>(options_.correlative_max_height_m)),
+        seen, options_.correlative);
+  }
   target_valid_ = true;
   target_center_ = sensor;
   scans_since_target_ = 0;
@@ -267,8 +314,12 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
                                    const core::Pose& guess_sensor, core::Pose* corrected_sensor,
                                    ScanResult* result) {
-  const internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
+  internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
   Eigen::Matrix4f start = ToMatrix(guess_sensor);
+  if (options_.correlative_search) {
+    start = CorrelativeStart(*source, start, result);
+    source = KnownOverlap(source, start);
+  }
   int coarse_iterations = 0;
   if (coarse_ != nullptr) {
     const internal::MatchResult coarse = coarse_->Align(source, start);
@@ -366,6 +417,49 @@ Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclClo
   out.block<3, 3>(0, 0) = (dr * rg).cast<float>();
   out.block<3, 1>(0, 3) = (c + delta.head<3>()).cast<float>();
   return out;
+}
+
+internal::PclCloud::Ptr ScanRegistrar::Impl::KnownOverlap(const internal::PclCloud::Ptr& source,
+                                                         const Eigen::Matrix4f& pose) const {
+  if (correlative_grid_ == nullptr || correlative_grid_->empty()) return source;
+  internal::PclCloud::Ptr known(new internal::PclCloud);
+  known->reserve(source->size());
+  for (const pcl::PointXYZ& p : *source) {
+    const Eigen::Vector4f q = pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (correlative_grid_->Known(q.head<2>())) known->push_back(p);
+  }
+  if (known->size() < static_cast<size_t>(options_.min_scan_points)) return source;
+  return known;
+}
+
+Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& source,
+                                                      const Eigen::Matrix4f& guess,
+                                                      ScanResult* result) {
+  if (correlative_grid_ == nullptr || correlative_grid_->empty()) return guess;
+  const Eigen::Matrix3f r = guess.block<3, 3>(0, 0);
+  const Eigen::Vector3f t = guess.block<3, 1>(0, 3);
+  std::vector<Eigen::Vector3f> points;
+  points.reserve(source.size());
+  for (const pcl::PointXYZ& p : source) points.push_back(r * p.getVector3fMap() + t);
+  const float floor_z = static_cast<float>(anchor_pose_.translation.z());
+  const std::vector<Eigen::Vector2f> scan =
+      HeightBand(points, floor_z + static_cast<float>(options_.correlative_min_height_m),
+                 floor_z + static_cast<float>(options_.correlative_max_height_m));
+  if (scan.size() < static_cast<size_t>(options_.min_scan_points)) return guess;
+  const Eigen::Vector2f pivot = t.head<2>();
+  const absl::StatusOr<CorrelativeResult> found =
+      CorrelativeSearch(*correlative_grid_, scan, pivot, options_.correlative);
+  if (!found.ok()) return guess;  // options were validated; an empty grid was checked above
+  result->search_guess_score = found->guess_score;
+  result->search_score = found->score;
+  // p' = Rz (p − pivot) + pivot + (dx, dy), applied after the guess.
+  Eigen::Matrix4f delta = Eigen::Matrix4f::Identity();
+  const Eigen::Matrix2f rz = Eigen::Rotation2D<float>(static_cast<float>(found->dyaw_rad)).matrix();
+  delta.block<2, 2>(0, 0) = rz;
+  delta.block<2, 1>(0, 3) =
+      pivot - rz * pivot + Eigen::Vector2f(static_cast<float>(found->dx_m),
+                                           static_cast<float>(found->dy_m));
+  return delta * guess;
 }
 
 void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& sensor) {

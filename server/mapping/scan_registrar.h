@@ -54,6 +54,10 @@ struct ScanResult {
   int iterations = 0;           // of the chosen method (plus the refine stage)
   bool converged = false;
   int degenerate_directions = 0;  // of 6, where the guess was kept (degeneracy_min_eigen_ratio)
+  // Correlative search (when on): mean likelihood of the scan's vertical structure at the guess
+  // and at the search's winner, in [0, 1].
+  double search_guess_score = 0.0;
+  double search_score = 0.0;
   double correction_m = 0.0;      // |pose.t − guess.t|
   double correction_rad = 0.0;    // angle of guess.R⁻¹ pose.R
 

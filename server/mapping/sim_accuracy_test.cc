@@ -90,10 +90,9 @@ class SimAccuracyTest : public ::testing::Test {
 class SimLms200Test : public SimAccuracyTest,
                       public ::testing::WithParamInterface<RegistrationMethod> {};
 
-// DISABLED: fails today (see docs/mapping.md, "Status on the simulator"): stops 3.7 m apart
-// from the corridor into the hall; stop 4 is registered 0.2 m off along y (weakly constrained
-// there), and later stops inherit it. Run with --gtest_also_run_disabled_tests.
-TEST_P(SimLms200Test, DISABLED_TenStopsWithDefaultDrift) {
+// Stops 3.7 m apart from the corridor through a doorway into the hall, 1°/m heading drift: the
+// guesses are off by up to 0.16 m and 4° after re-anchoring (odometry alone: 3.5 m, 20°).
+TEST_P(SimLms200Test, TenStopsWithDefaultDrift) {
   std::string skip;
   const SimRun* run = GetRun("lms200", &skip);
   if (run == nullptr) GTEST_SKIP() << skip;

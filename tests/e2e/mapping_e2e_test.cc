@@ -111,9 +111,8 @@ TEST_F(MappingE2ETest, TrajectoryHasOnePosePerScanAndIsNoWorseThanOdometry) {
   EXPECT_LE(err->ate_rmse_m, odom_err->ate_rmse_m);
 }
 
-// The acceptance figure. Not met yet (see docs/mapping.md, "Status on the simulator"):
-// run with --gtest_also_run_disabled_tests.
-TEST_F(MappingE2ETest, DISABLED_StopAndScanAccuracyMeetsTheTarget) {
+// The acceptance figure: ATE RMSE ≤ 2 cm and ≤ 1/5 of the odometry's.
+TEST_F(MappingE2ETest, StopAndScanAccuracyMeetsTheTarget) {
   auto err = mapping::ComputeTrajectoryError(Poses(*estimate_), Poses(*truth_));
   auto odom_err = mapping::ComputeTrajectoryError(Poses(*odometry_), Poses(*truth_));
   ASSERT_TRUE(err.ok() && odom_err.ok());
