@@ -452,6 +452,7 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   if (!found.ok()) return guess;  // options were validated; an empty grid was checked above
   result->search_guess_score = found->guess_score;
   result->search_score = found->score;
+  result->search_correction = Eigen::Vector3d(found->dx_m, found->dy_m, found->dyaw_rad);
   // p' = Rz (p − pivot) + pivot + (dx, dy), applied after the guess.
   Eigen::Matrix4f delta = Eigen::Matrix4f::Identity();
   const Eigen::Matrix2f rz = Eigen::Rotation2D<float>(static_cast<float>(found->dyaw_rad)).matrix();

@@ -61,10 +61,12 @@ class SimAccuracyTest : public ::testing::Test {
       if (std::getenv("HYBRIDMAP_MAPPING_VERBOSE") != nullptr && !run.truth.empty()) {
         const Eigen::Vector3d d = r.pose.translation - run.truth[i].translation;
         std::printf(
-            "  %s scan %zu: (%.3f %.3f %.3f) guess off %.3f m / %.2f deg, result off %.3f m / %.2f "
-            "deg\n",
+            "  %s scan %zu: (%.3f %.3f %.3f) guess off %.3f m / %.2f deg, search (%.2f %.2f "
+            "%.2f deg, score %.2f ← %.2f), result off %.3f m / %.2f deg\n",
             label, i, d.x(), d.y(), d.z(), (r.guess.translation - run.truth[i].translation).norm(),
             RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
+            r.search_correction.x(), r.search_correction.y(),
+            r.search_correction.z() * 180 / M_PI, r.search_score, r.search_guess_score,
             (r.pose.translation - run.truth[i].translation).norm(),
             RotationAngleRad(r.pose.rotation, run.truth[i].rotation) * 180 / M_PI);
       }
