@@ -3,7 +3,9 @@
 // same scans; per-stage medians, scans/s, ATE; cost flatness (scan 500 vs scan 10); peak RSS.
 //
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
-// Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h).
+//                          [--method ndt|icp|gicp]...
+// Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h);
+// `none` skips that sensor. --method (repeatable) limits the methods (default: all three).
 #include <sys/resource.h>
 
 #include <Eigen/Geometry>
@@ -126,6 +128,7 @@ int Main(int argc, char** argv) {
   std::string tof_dir;
   bool baseline = true;
   int flat_frames = 520;
+  std::vector<RegistrationMethod> methods;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -135,11 +138,24 @@ int Main(int argc, char** argv) {
       baseline = false;
     else if (!std::strcmp(argv[i], "--flat-frames") && i + 1 < argc)
       flat_frames = std::atoi(argv[++i]);
-    else {
-      std::fprintf(stderr, "usage: %s [--lms DIR] [--tof DIR] [--no-baseline] [--flat-frames N]\n",
+    else if (!std::strcmp(argv[i], "--method") && i + 1 < argc) {
+      absl::StatusOr<RegistrationMethod> method = ParseRegistrationMethod(argv[++i]);
+      if (!method.ok()) {
+        std::fprintf(stderr, "%s\n", method.status().ToString().c_str());
+        return 2;
+      }
+      methods.push_back(*method);
+    } else {
+      std::fprintf(stderr,
+                   "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
+                   "[--method ndt|icp|gicp]...\n",
                    argv[0]);
       return 2;
     }
+  }
+  if (methods.empty()) {
+    methods = {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
+               RegistrationMethod::kGicp};
   }
   struct Case {
     std::string label;
@@ -148,6 +164,7 @@ int Main(int argc, char** argv) {
   };
   std::vector<Case> cases;
   for (const auto& [dir, lms] : {std::pair{lms_dir, true}, std::pair{tof_dir, false}}) {
+    if (dir == "none") continue;
     if (dir.empty()) {
       cases.push_back({lms ? "synthetic LMS200 10 stops" : "synthetic SR4000 300 frames",
                        SyntheticRun(lms, 300), lms});
@@ -162,9 +179,7 @@ int Main(int argc, char** argv) {
                      *std::move(run), lms});
   }
   for (const Case& c : cases) {
-    for (RegistrationMethod method :
-         {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
-          RegistrationMethod::kGicp}) {
+    for (RegistrationMethod method : methods) {
       ScanRegistrarOptions options = c.lms ? Lms200Options() : Sr4000Options();
       options.method = method;
       BenchOurs(c.label.c_str(), c.run, options);
