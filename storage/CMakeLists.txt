@@ -4,7 +4,7 @@
 # Migrations, in order: schema/v<N>.sql takes a database from version N-1 to N. They are embedded
 # into the library (a generated header), so the binary never reads the source tree at run time.
 # Editing a .sql file re-runs CMake, which regenerates the header.
-set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql)
+set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql)
 
 set(_migration_entries "")
 set(_expected_version 1)
@@ -49,7 +49,8 @@ inline constexpr Migration kMigrations[] = {
 add_library(hybridmap_storage STATIC
   map_store.cc
   sqlite.cc
-  versioned_tiles.cc)
+  versioned_tiles.cc
+  hybrid_store.cc)
 target_include_directories(hybridmap_storage
   PUBLIC ${PROJECT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -60,7 +61,7 @@ hybridmap_set_warnings(hybridmap_storage)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME storage_test
-    SOURCES map_store_test.cc sqlite_test.cc versioned_tiles_test.cc
+    SOURCES map_store_test.cc sqlite_test.cc versioned_tiles_test.cc hybrid_store_test.cc
     LIBS hybridmap_storage)
   # The migration test builds a version 1 file from the embedded v1 script.
   target_include_directories(storage_test PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

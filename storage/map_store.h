@@ -24,7 +24,7 @@
 namespace hybridmap::storage {
 
 // The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 2;
+inline constexpr int kSchemaVersion = 3;
 
 // Registration methods a map may use (MapSettings::registration_method).
 inline constexpr const char* kRegistrationMethods[] = {"ndt", "icp", "gicp"};
@@ -153,6 +153,9 @@ struct VersionCommit {
   std::vector<TileWrite> put_tiles;         // new or replaced tiles (each key at most once)
   std::vector<core::TileKey> remove_tiles;  // tiles that must exist and are removed
   std::vector<ScanRegistration> registrations;  // upserted; version = the new version
+  // Schema v3: set (> 0) by the hybrid pass to the version whose points it computed the hybrid
+  // layers from; recorded in hybrid_state in the same transaction (see GetHybridState).
+  core::Version hybrid_source_version = 0;
 };
 
 struct VersionRecord {
@@ -218,6 +221,38 @@ struct CompactionResult {
   core::Version oldest_version = 0;  // oldest readable version afterwards
   uint64_t tile_rows_deleted = 0;
   uint64_t versions_deleted = 0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Schema v3: per-map uploaded library models and the hybrid pass (storage/hybrid_store.cc)
+
+inline constexpr size_t kMaxModelMeshBytes = 16 << 20;  // a stored model's mesh, at most
+
+// A model an operator added to a map's library.
+struct ModelRecord {
+  std::string model_id;    // unique per map, 1..64 bytes
+  std::string class_name;  // 1..64 bytes
+  std::string mesh_format = "ply";
+  uint32_t vertices = 0;
+  uint32_t triangles = 0;
+  Eigen::Vector3d size_m = Eigen::Vector3d::Zero();  // model-frame extent (w, d, h)
+  int64_t uploaded_ns = 0;  // now when 0
+  std::string mesh;         // the file as uploaded (empty in listings without meshes)
+  uint64_t mesh_bytes = 0;
+};
+
+// Where the hybrid pass of a map stands.
+struct HybridState {
+  core::Version source_version = 0;  // points version of the newest hybrid layers (0: no pass)
+  core::Version pass_version = 0;    // the version the last committing pass made (0: none)
+  uint64_t passes = 0;               // commits made by the pass
+  int64_t updated_ns = 0;
+  core::Version latest_version = 0;  // the map's latest version, same snapshot
+  // The newest version whose hybrid layers cover every point registered up to it: the pass's
+  // commit when nothing was registered while it ran, or the source version when the pass found
+  // no point tile changed. Equals latest_version when the pass for the latest version is done.
+  core::Version hybrid_version = 0;
+  bool current() const { return latest_version > 0 && hybrid_version == latest_version; }
 };
 
 struct MapStoreOptions {
@@ -333,6 +368,23 @@ class MapStore {
                                                          core::Layer layer, int lod);
   // Ids of the map's scans with no result yet (no row or status pending), ascending.
   absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(const std::string& map_name);
+
+  // --- Schema v3: uploaded models, hybrid pass (storage/hybrid_store.cc) ----------------------
+  // Stores a model in the map's library. INVALID_ARGUMENT: bad id/class length, empty mesh or
+  // counts, non-finite size, format other than "ply". RESOURCE_EXHAUSTED: mesh above
+  // kMaxModelMeshBytes. ALREADY_EXISTS: the id is taken and replace is false. NOT_FOUND: map.
+  absl::Status PutModel(const std::string& map_name, const ModelRecord& model, bool replace);
+  // The map's models ordered by id; meshes only with with_mesh.
+  absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name,
+                                                      bool with_mesh);
+  // NOT_FOUND: unknown map or model.
+  absl::StatusOr<ModelRecord> GetModel(const std::string& map_name, const std::string& model_id);
+  // NOT_FOUND: unknown map. A map without a pass has everything 0.
+  absl::StatusOr<HybridState> GetHybridState(const std::string& map_name);
+  // The pass found nothing to do for `source_version` (no point tile changed since the last
+  // pass): records it as covered without a commit. FAILED_PRECONDITION when source_version is
+  // below the recorded one or above the latest version.
+  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version);
 
  private:
   class Impl;

@@ -93,6 +93,13 @@ class MapStore::Impl {
       const std::function<absl::Status(const TileData&)>& visit);
   absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(const std::string& map_name);
 
+  // hybrid_store.cc (schema v3)
+  absl::Status PutModel(const std::string& map_name, const ModelRecord& model, bool replace);
+  absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name, bool with_mesh);
+  absl::StatusOr<ModelRecord> GetModel(const std::string& map_name, const std::string& model_id);
+  absl::StatusOr<HybridState> GetHybridState(const std::string& map_name);
+  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version);
+
  private:
   using VersionBounds = internal::VersionBounds;
 
@@ -125,6 +132,12 @@ class MapStore::Impl {
   absl::Status UpsertRegistrationLocked(int64_t map_id, const ScanRegistration& registration,
                                         core::Version version, int64_t now_ns)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  // hybrid_store.cc: called by CommitLocked inside its transaction.
+  absl::Status RecordHybridPassLocked(int64_t map_id, core::Version source_version,
+                                      core::Version pass_version, int64_t now_ns)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<HybridState> HybridStateLocked(int64_t map_id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   const MapStoreOptions options_;
   absl::Mutex mu_;
