@@ -116,6 +116,54 @@ absl::StatusOr<std::vector<MapSummary>> Client::ListMaps() {
   return maps;
 }
 
+namespace {
+ModelInfo ModelFromProto(const v1::ModelInfo& m) {
+  ModelInfo out;
+  out.model_id = m.model_id();
+  out.class_name = m.class_name();
+  out.size_m = {m.size_m().x(), m.size_m().y(), m.size_m().z()};
+  out.vertices = m.vertices();
+  out.triangles = m.triangles();
+  out.uploaded = m.source() == v1::MODEL_SOURCE_UPLOADED;
+  out.uploaded_ns = m.uploaded_ns();
+  out.mesh_bytes = m.mesh_bytes();
+  return out;
+}
+}  // namespace
+
+absl::StatusOr<ModelInfo> Client::UploadModel(const std::string& map_id,
+                                              const std::string& model_id,
+                                              const std::string& class_name,
+                                              const std::string& mesh_ply, bool replace) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::UploadModelRequest request;
+  request.set_map_id(map_id);
+  request.set_model_id(model_id);
+  request.set_class_name(class_name);
+  request.set_mesh_ply(mesh_ply);
+  request.set_replace(replace);
+  v1::ModelInfo response;
+  if (grpc::Status s = stubs_->admin->UploadModel(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return ModelFromProto(response);
+}
+
+absl::StatusOr<std::vector<ModelInfo>> Client::ListModels(const std::string& map_id) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::ListModelsRequest request;
+  request.set_map_id(map_id);
+  v1::ListModelsResponse response;
+  if (grpc::Status s = stubs_->admin->ListModels(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  std::vector<ModelInfo> out;
+  for (const auto& m : response.models()) out.push_back(ModelFromProto(m));
+  return out;
+}
+
 absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   grpc::ClientContext context;
   SetDeadline(context, options_.deadline);
@@ -138,6 +186,10 @@ absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   }
   info.version = response.version();
   info.oldest_version = response.oldest_version();
+  info.hybrid_version = response.hybrid_version();
+  info.hybrid_source_version = response.hybrid_source_version();
+  info.hybrid_passes = response.hybrid_passes();
+  info.models = response.models();
   info.registered = response.registered();
   info.unregistered = response.unregistered();
   info.pending = response.pending();

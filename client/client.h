@@ -85,6 +85,24 @@ struct MapInfo {
   std::string registration_method;
   double tile_edge_m = 0.0;
   double voxel_leaf_m = 0.0;
+  // The hybrid pass (admin.proto): newest version whose hybrid layers cover every registered
+  // point up to it (== version when the pass for the latest version is done; 0: no pass yet).
+  int64_t hybrid_version = 0;
+  int64_t hybrid_source_version = 0;
+  uint64_t hybrid_passes = 0;
+  uint64_t models = 0;  // built-in + uploaded
+};
+
+// A model of a map's library (admin.proto ModelInfo).
+struct ModelInfo {
+  std::string model_id;
+  std::string class_name;
+  Eigen::Vector3d size_m = Eigen::Vector3d::Zero();
+  uint32_t vertices = 0;
+  uint32_t triangles = 0;
+  bool uploaded = false;  // false: built in
+  int64_t uploaded_ns = 0;
+  uint64_t mesh_bytes = 0;
 };
 
 // What the server has done with a scan (ingest.proto ScanState).
@@ -204,6 +222,12 @@ class Client {
   absl::StatusOr<std::vector<MapSummary>> ListMaps();
   // NOT_FOUND for an unknown map.
   absl::StatusOr<MapInfo> GetMapInfo(const std::string& map_id);
+  // Adds a PLY model to the map's library (admin.proto UploadModel for the codes).
+  absl::StatusOr<ModelInfo> UploadModel(const std::string& map_id, const std::string& model_id,
+                                        const std::string& class_name, const std::string& mesh_ply,
+                                        bool replace);
+  // Built-in and uploaded models of the map, by id.
+  absl::StatusOr<std::vector<ModelInfo>> ListModels(const std::string& map_id);
   // Last durable seq of a session (exists == false when nothing is stored yet).
   absl::StatusOr<SessionState> GetSessionState(const std::string& map_id,
                                                const std::string& session_id);

@@ -5,6 +5,7 @@ add_library(hybridmap_service STATIC
   service/admin_service.cc
   service/conversion.cc
   service/daemon_options.cc
+  service/hybrid_models.cc
   service/ingest_service.cc
   service/map_worker.cc
   service/query_service.cc
@@ -12,7 +13,7 @@ add_library(hybridmap_service STATIC
   service/status.cc)
 target_link_libraries(hybridmap_service
   PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
-  PRIVATE spdlog::spdlog yaml-cpp absl::str_format)
+  PRIVATE hybridmap_export spdlog::spdlog yaml-cpp nlohmann_json::nlohmann_json absl::str_format)
 hybridmap_set_warnings(hybridmap_service)
 
 add_executable(hybridmapd hybridmapd_main.cc)

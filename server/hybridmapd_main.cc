@@ -15,6 +15,7 @@
 
 #include "server/service/admin_service.h"
 #include "server/service/daemon_options.h"
+#include "server/service/hybrid_models.h"
 #include "server/service/ingest_limits.h"
 #include "server/service/ingest_service.h"
 #include "server/service/map_worker.h"
@@ -77,6 +78,17 @@ int Run(const service::DaemonOptions& options) {
   context.reader = reader->get();
   context.workers = &workers;
   context.limits = options.limits;
+  context.models_dir = options.models_dir;
+  if (!options.models_dir.empty()) {
+    auto builtin = service::LoadBuiltinModels(options.models_dir);
+    if (!builtin.ok()) {
+      spdlog::error("cannot read the model library: {}", std::string(builtin.status().message()));
+      return kExitStartup;
+    }
+    context.builtin_models = std::move(*builtin);
+    spdlog::info("model library {}: {} built-in models", options.models_dir,
+                 context.builtin_models.size());
+  }
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
   service::QueryService query(&context);
@@ -138,7 +150,8 @@ int main(int argc, char** argv) {
   hybridmap::service::DaemonOptions options;
   CLI::App app{"hybridmapd: the hybridmap mapping server"};
   std::string config;
-  std::string listen, db, port_file, log_level, durability;
+  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  int hybrid_settle_ms = -1;
   app.add_option("--config", config, "YAML config file (unknown keys are an error)")
       ->check(CLI::ExistingFile);
   app.add_option("--listen", listen, "address to listen on, host:port (port 0: any free port)");
@@ -146,6 +159,11 @@ int main(int argc, char** argv) {
   app.add_option("--port-file", port_file, "write the bound port to this file once listening");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error");
   app.add_option("--durability", durability, "full (survive power loss) | normal (survive crash)");
+  app.add_option("--models", models_dir, "built-in model library (a models/ dir with library.json)");
+  app.add_option("--hybrid-pass", hybrid_pass, "on|off: the background hybrid pass")
+      ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--hybrid-settle-ms", hybrid_settle_ms,
+                 "wait this long after a registration commit before a hybrid pass");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -161,6 +179,9 @@ int main(int argc, char** argv) {
   if (!port_file.empty()) options.port_file = port_file;
   if (!log_level.empty()) options.log_level = log_level;
   if (!durability.empty()) options.durability = durability;
+  if (!models_dir.empty()) options.models_dir = models_dir;
+  if (!hybrid_pass.empty()) options.hybrid_pass = hybrid_pass == "on";
+  if (hybrid_settle_ms >= 0) options.hybrid_settle_ms = hybrid_settle_ms;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

@@ -9,6 +9,8 @@ namespace hybridmap::cli {
 
 // `map create|list|info`.
 void AddMapCommands(CLI::App& app);
+// `objects MAP` (client/cli/hybrid_commands.cc).
+void AddObjectsCommand(CLI::App& app);
 // `upload DIR`.
 void AddUploadCommand(CLI::App& app);
 // `eval ate ESTIMATE TRUTH [--baseline B]`.

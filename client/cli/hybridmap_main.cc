@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
     spdlog::set_level(spdlog::level::debug);
   });
   hybridmap::cli::AddMapCommands(app);
+  hybridmap::cli::AddObjectsCommand(app);
   hybridmap::cli::AddUploadCommand(app);
   hybridmap::cli::AddEvalCommand(app);
   hybridmap::sim::AddSimulateCommand(app);

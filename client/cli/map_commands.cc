@@ -17,7 +17,9 @@
 #include "absl/strings/str_split.h"
 #include "client/cli/cli_common.h"
 #include "client/cli/commands.h"
+#include "client/cli/hybrid_commands.h"
 #include "client/client.h"
+#include "export/hybrid_export.h"
 #include "core/draco_codec.h"
 #include "io/scan_io.h"
 
@@ -45,6 +47,11 @@ struct MapArgs {
   std::string out;
   std::string robot_id;
   std::string session_id;
+  // hybrid export
+  bool hybrid = false;
+  bool draco = false;
+  bool clusters = false;
+  std::string models_dir;
 };
 
 nlohmann::json ToJson(const client::MapSummary& map) {
@@ -77,6 +84,11 @@ nlohmann::json ToJson(const client::MapInfo& info) {
   json["registration_method"] = info.registration_method;
   json["tile_edge_m"] = info.tile_edge_m;
   json["voxel_leaf_m"] = info.voxel_leaf_m;
+  json["hybrid_version"] = info.hybrid_version;
+  json["hybrid_source_version"] = info.hybrid_source_version;
+  json["hybrid_passes"] = info.hybrid_passes;
+  json["hybrid_current"] = info.version > 0 && info.hybrid_version == info.version;
+  json["models"] = info.models;
   return json;
 }
 
@@ -164,7 +176,14 @@ void MapInfo(const MapArgs& args) {
             << absl::StrFormat("pending      %d\n", info->pending)
             << absl::StrFormat("method       %s\n", info->registration_method)
             << absl::StrFormat("tile edge    %g m\n", info->tile_edge_m)
-            << absl::StrFormat("voxel leaf   %g m\n", info->voxel_leaf_m);
+            << absl::StrFormat("voxel leaf   %g m\n", info->voxel_leaf_m)
+            << absl::StrFormat("hybrid       version %d%s (%d passes, from points of version %d)\n",
+                               info->hybrid_version,
+                               info->version > 0 && info->hybrid_version == info->version
+                                   ? " = latest"
+                                   : "",
+                               info->hybrid_passes, info->hybrid_source_version)
+            << absl::StrFormat("models       %d\n", info->models);
   if (info->session_infos.empty()) return;
   std::cout << absl::StrFormat("  %-32s %-16s %8s %8s  %-24s %s\n", "SESSION", "ROBOT", "SCANS",
                                "LAST_SEQ", "FIRST_STAMP", "LAST_STAMP");
@@ -227,16 +246,72 @@ absl::Status AppendTile(const client::Tile& tile, const std::optional<client::Bo
   return absl::OkStatus();
 }
 
+// The hybrid map (structure, objects, meshes) at a version, in one of the export formats.
+void ExportHybrid(const MapArgs& args, exports::ExportFormat format) {
+  client::Client client(client::CreateChannel(args.server));
+  absl::StatusOr<FetchedHybridMap> fetched =
+      FetchHybridMap(client, args.map_id, args.version, args.clusters);
+  if (!fetched.ok()) Fail(fetched.status(), kExitFailure);
+  const core::HybridMap& map = fetched->map;
+  if (map.planes.empty() && map.objects.empty() && map.meshes.empty()) {
+    Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " has no hybrid layers at version ",
+                                          fetched->version,
+                                          " (has the hybrid pass run? see map info)")),
+         kExitFailure);
+  }
+  std::vector<std::string> ids;
+  for (const auto& o : map.objects) ids.push_back(o.model_id);
+  // Models the directory has; objects of other (uploaded) models are written as their box.
+  exports::ModelLibrary library;
+  for (const std::string& id : ids) {
+    absl::StatusOr<exports::ModelLibrary> one =
+        exports::LoadModelLibrary(args.models_dir.empty() ? DefaultModelsDir() : args.models_dir,
+                                  {id});
+    if (one.ok()) library.merge(*one);
+  }
+  exports::ExportOptions options;
+  options.map_name = args.map_id;
+  options.version = fetched->version;
+  options.gltf_draco = args.draco;
+  options.include_clusters = args.clusters;
+  absl::StatusOr<exports::ExportResult> result =
+      exports::ExportHybridMap(map, library, format, args.out, options);
+  if (!result.ok()) Fail(result.status(), kExitFailure);
+  for (const std::string& id : result->objects_without_model) {
+    std::cerr << "warning: object " << id << ": model not found in the models directory, "
+              << "written as its bounding box\n";
+  }
+  std::cout << absl::StrFormat(
+      "exported the hybrid map of %s at version %d (%d planes, %d objects, %d meshes) as %s: "
+      "%d files, %s, main file %s\n",
+      args.map_id, fetched->version, map.planes.size(), map.objects.size(), map.meshes.size(),
+      exports::ExportFormatName(format), result->files.size(), FormatBytes(result->total_bytes),
+      args.out);
+}
+
 void ExportMap(const MapArgs& args) {
   if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
   std::string extension =
       absl::AsciiStrToLower(std::filesystem::path(args.out).extension().string());
   if (!extension.empty()) extension.erase(0, 1);
+  if (extension == "wrl") extension = "vrml";
+  if (extension == "glb") extension = "gltf";
   const std::string format = args.format.empty() ? extension : args.format;
-  if (format != "pcd" && format != "ply") {
-    Fail(absl::InvalidArgumentError(
-             absl::StrCat(args.out, ": give --format pcd|ply or an output ending in .pcd/.ply")),
+  exports::ExportFormat hybrid_format;
+  if (!exports::ParseExportFormat(format, &hybrid_format)) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(
+             args.out, ": give --format vrml|gltf|ply|pcd|xml or an output ending in "
+                       ".wrl/.glb/.ply/.pcd/.xml")),
          kExitBadArguments);
+  }
+  // pcd and ply are the registered points unless --hybrid; the others are always the hybrid map.
+  if (args.hybrid || (format != "pcd" && format != "ply")) {
+    if (args.lod != 0 || !args.bbox.empty()) {
+      Fail(absl::InvalidArgumentError("--lod and --bbox apply to the points export only"),
+           kExitBadArguments);
+    }
+    ExportHybrid(args, hybrid_format);
+    return;
   }
   if (extension != format) {
     Fail(absl::InvalidArgumentError(absl::StrCat(args.out, ": the output file must end in .",
@@ -361,11 +436,19 @@ void AddMapCommands(CLI::App& app) {
   info->callback([args] { MapInfo(*args); });
 
   CLI::App* exp = map->add_subcommand(
-      "export", "write the registered points (layer points) at one LOD and version to PCD/PLY");
+      "export",
+      "write the hybrid map (vrml, gltf, xml; ply/pcd with --hybrid) or the registered points "
+      "(ply, pcd) at one version (docs/export.md)");
   AddServerOption(*exp, &args->server);
   exp->add_option("map", args->map_id, "map id")->required();
-  exp->add_option("--format", args->format, "pcd or ply (default: from OUT's extension)")
-      ->check(CLI::IsMember({"pcd", "ply"}));
+  exp->add_option("--format", args->format,
+                  "vrml|gltf|ply|pcd|xml (default: from OUT's extension .wrl .glb .ply .pcd .xml)")
+      ->check(CLI::IsMember({"vrml", "gltf", "ply", "pcd", "xml"}));
+  exp->add_flag("--hybrid", args->hybrid, "ply/pcd: the hybrid map instead of the points");
+  exp->add_flag("--draco", args->draco, "gltf: KHR_draco_mesh_compression for the meshes");
+  exp->add_flag("--clusters", args->clusters, "also write the clusters layer as points");
+  exp->add_option("--models", args->models_dir,
+                  "library models directory (default: $HYBRIDMAP_MODELS, else ./models)");
   exp->add_option("--lod", args->lod, "level of detail, 0 (finest) .. 3")
       ->check(CLI::Range(0, core::kLodCount - 1))
       ->capture_default_str();
@@ -374,7 +457,7 @@ void AddMapCommands(CLI::App& app) {
       ->capture_default_str();
   exp->add_option("--bbox", args->bbox,
                   "minx,miny,minz,maxx,maxy,maxz in metres: tiles touching it, points inside it");
-  exp->add_option("out", args->out, "output file, .pcd or .ply")->required();
+  exp->add_option("out", args->out, "output file (.wrl .glb .ply .pcd .xml)")->required();
   exp->callback([args] { ExportMap(*args); });
 
   CLI::App* trajectory = map->add_subcommand(
@@ -387,6 +470,8 @@ void AddMapCommands(CLI::App& app) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   trajectory->callback([args] { PrintTrajectory(*args); });
+
+  AddMapStatsCommand(*map);
 }
 
 }  // namespace hybridmap::cli

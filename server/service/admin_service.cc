@@ -1,11 +1,15 @@
 #include "server/service/admin_service.h"
 
+#include <map>
+#include <utility>
+
 #include <spdlog/spdlog.h>
 
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
+#include "server/service/hybrid_models.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 
@@ -66,6 +70,19 @@ void SummaryToProto(const storage::MapRecord& map, v1::MapSummary* out) {
   out->set_map_id(map.name);
   out->set_description(map.description);
   out->set_created_ns(map.created_ns);
+}
+
+void ModelToProto(const storage::ModelRecord& m, v1::ModelSource source, v1::ModelInfo* out) {
+  out->set_model_id(m.model_id);
+  out->set_class_name(m.class_name);
+  out->mutable_size_m()->set_x(m.size_m.x());
+  out->mutable_size_m()->set_y(m.size_m.y());
+  out->mutable_size_m()->set_z(m.size_m.z());
+  out->set_vertices(m.vertices);
+  out->set_triangles(m.triangles);
+  out->set_source(source);
+  out->set_uploaded_ns(m.uploaded_ns);
+  out->set_mesh_bytes(m.mesh_bytes);
 }
 
 }  // namespace
@@ -130,6 +147,57 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
   response->set_tile_edge_m(stats->map.settings.tile_edge_m);
   response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
   response->set_history_keep_versions(stats->map.settings.history_keep_versions);
+  absl::StatusOr<storage::HybridState> hybrid = context_.reader->GetHybridState(request->map_id());
+  if (!hybrid.ok()) return ToGrpcStatus(hybrid.status());
+  response->set_hybrid_version(hybrid->hybrid_version);
+  response->set_hybrid_source_version(hybrid->source_version);
+  response->set_hybrid_passes(hybrid->passes);
+  absl::StatusOr<std::vector<storage::ModelRecord>> models =
+      context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
+  if (!models.ok()) return ToGrpcStatus(models.status());
+  response->set_models(context_.builtin_models.size() + models->size());
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
+                                       const v1::UploadModelRequest* request,
+                                       v1::ModelInfo* response) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<storage::ModelRecord> model =
+      ModelFromUpload(request->model_id(), request->class_name(), request->mesh_ply());
+  if (!model.ok()) return ToGrpcStatus(model.status());
+  for (const storage::ModelRecord& builtin : context_.builtin_models) {
+    if (builtin.model_id == model->model_id) {
+      return ToGrpcStatus(absl::AlreadyExistsError(
+          absl::StrCat("model '", model->model_id,
+                       "' is a built-in library model and cannot be replaced; pick another id")));
+    }
+  }
+  if (absl::Status s = context_.writer->PutModel(request->map_id(), *model, request->replace());
+      !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  absl::StatusOr<storage::ModelRecord> stored =
+      context_.writer->GetModel(request->map_id(), model->model_id);
+  if (!stored.ok()) return ToGrpcStatus(stored.status());
+  spdlog::info("map \"{}\": model \"{}\" ({}) uploaded, {} triangles, {:.3f} x {:.3f} x {:.3f} m",
+               request->map_id(), stored->model_id, stored->class_name, stored->triangles,
+               stored->size_m.x(), stored->size_m.y(), stored->size_m.z());
+  ModelToProto(*stored, v1::MODEL_SOURCE_UPLOADED, response);
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::ListModels(grpc::ServerContext* /*context*/,
+                                      const v1::ListModelsRequest* request,
+                                      v1::ListModelsResponse* response) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<storage::ModelRecord>> uploaded =
+      context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
+  if (!uploaded.ok()) return ToGrpcStatus(uploaded.status());
+  std::map<std::string, std::pair<const storage::ModelRecord*, v1::ModelSource>> all;
+  for (const auto& m : context_.builtin_models) all[m.model_id] = {&m, v1::MODEL_SOURCE_BUILTIN};
+  for (const auto& m : *uploaded) all[m.model_id] = {&m, v1::MODEL_SOURCE_UPLOADED};
+  for (const auto& [id, entry] : all) ModelToProto(*entry.first, entry.second, response->add_models());
   return grpc::Status::OK;
 }
 

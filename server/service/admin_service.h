@@ -19,6 +19,10 @@ class AdminService final : public v1::Admin::Service {
                           v1::MapInfo* response) override;
   grpc::Status CompactMap(grpc::ServerContext* context, const v1::CompactMapRequest* request,
                           v1::CompactMapResponse* response) override;
+  grpc::Status UploadModel(grpc::ServerContext* context, const v1::UploadModelRequest* request,
+                           v1::ModelInfo* response) override;
+  grpc::Status ListModels(grpc::ServerContext* context, const v1::ListModelsRequest* request,
+                          v1::ListModelsResponse* response) override;
 
  private:
   ServiceContext& context_;

@@ -13,7 +13,8 @@ namespace {
 const std::set<std::string>& KnownKeys() {
   static const std::set<std::string> kKeys = {
       "listen",    "db",          "port_file",         "log_level",
-      "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes"};
+      "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
+      "models_dir", "hybrid_pass", "hybrid_settle_ms"};
   return kKeys;
 }
 
@@ -60,6 +61,9 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "shutdown_grace_ms") s = Read(value, key, path, &base.shutdown_grace_ms);
     if (key == "max_points_per_scan") s = Read(value, key, path, &base.limits.max_points_per_scan);
     if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
+    if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
+    if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
+    if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -82,6 +86,9 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.shutdown_grace_ms < 0 || o.shutdown_grace_ms > 600'000) {
     return absl::InvalidArgumentError("shutdown_grace_ms must be within 0..600000");
+  }
+  if (o.hybrid_settle_ms < 0 || o.hybrid_settle_ms > 600'000) {
+    return absl::InvalidArgumentError("hybrid_settle_ms must be within 0..600000");
   }
   if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
     return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");

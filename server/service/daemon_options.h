@@ -20,11 +20,18 @@ struct DaemonOptions {
   // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
   std::string durability = "full";
   int shutdown_grace_ms = 2000;            // in-flight calls get this long after SIGTERM
+  // The hybrid pass: the built-in model library (a models/ directory with library.json; empty:
+  // none, only uploaded models are recognised), whether the background pass runs, and how long
+  // it waits after a registration commit for more to coalesce.
+  std::string models_dir;
+  bool hybrid_pass = true;
+  int hybrid_settle_ms = 1000;
   IngestLimits limits;
 };
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
-// durability, shutdown_grace_ms, max_points_per_scan, max_scan_bytes) over `base`.
+// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, max_points_per_scan,
+// max_scan_bytes) over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 

@@ -7,6 +7,8 @@
 #define HYBRIDMAP_SERVER_SERVICE_SERVICE_CONTEXT_H_
 
 #include <atomic>
+#include <string>
+#include <vector>
 
 #include "server/service/ingest_limits.h"
 #include "server/service/map_worker.h"
@@ -19,6 +21,10 @@ struct ServiceContext {
   storage::MapStore* reader = nullptr;  // not owned
   MapWorkerPool* workers = nullptr;     // not owned; registers what `writer` stored
   IngestLimits limits;
+  // The server's built-in model library (daemon option models_dir; empty: none), read at
+  // start-up: metadata only. Uploaded models live in the store per map.
+  std::string models_dir;
+  std::vector<storage::ModelRecord> builtin_models;
   // Set when shutdown begins: no acknowledgement is sent after it.
   std::atomic<bool> draining{false};
 };
