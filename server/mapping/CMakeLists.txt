@@ -41,6 +41,22 @@ target_include_directories(hybridmap_mapping_baseline SYSTEM PRIVATE ${PCL_INCLU
 target_compile_definitions(hybridmap_mapping_baseline PRIVATE ${PCL_DEFINITIONS})
 hybridmap_set_warnings(hybridmap_mapping_baseline)
 
+# The hybrid pass (planes, clusters, recognition, meshes) and the library's view signatures.
+# PCL-free public header (hybrid_pass.h); segmentation/features/surface stay in its .cc files.
+find_package(PCL 1.13 REQUIRED COMPONENTS common filters kdtree search sample_consensus
+             segmentation features surface registration io)
+add_library(hybridmap_hybrid STATIC
+  hybrid_options.cc
+  hybrid_size.cc
+  hybrid_pass.cc)
+target_include_directories(hybridmap_hybrid PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(hybridmap_hybrid
+  PUBLIC hybridmap_core Eigen3::Eigen absl::status absl::statusor
+  PRIVATE ${PCL_LIBRARIES} absl::strings absl::str_format nlohmann_json::nlohmann_json)
+target_include_directories(hybridmap_hybrid SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(hybridmap_hybrid PRIVATE ${PCL_DEFINITIONS})
+hybridmap_set_warnings(hybridmap_hybrid)
+
 if(HYBRIDMAP_BUILD_TESTS)
   # Synthetic scenes with known ground truth (plain Eigen ray casting), for tests and the bench.
   add_library(hybridmap_mapping_testing STATIC testing/synthetic_room.cc testing/sim_run.cc)

@@ -1,0 +1,235 @@
+// The hybrid pass (first paper, "hybrid map"): a registered point map becomes structure planes
+// (floor, ceilings, walls), Euclidean clusters of the rest, recognised library objects with a
+// 6-DoF pose, and triangle meshes of the clusters nothing in the library explains.
+//
+//   map points ─► voxel grid (leaf_m) ─► orientation-constrained RANSAC planes (floor near the
+//   bottom, a ceiling per region at the top, vertical walls; inliers trimmed) ─► Euclidean
+//   clusters of the remainder (kd-tree) ─► VFH of each cluster vs the library's view signatures
+//   (k nearest, distance threshold) ─► yaw search + ICP of each candidate model ─► accepted when
+//   the aligned model explains the cluster (fitness) ─► objects; the rest ─► meshes.
+//
+// PCL-free header: PCL stays inside the .cc files of server/mapping (see CMakeLists.txt).
+// Errors: INVALID_ARGUMENT for bad options or input (non-finite points, empty region),
+// NOT_FOUND / INVALID_ARGUMENT (naming the file) for a missing or malformed library file.
+// Thread-safety: every function here is reentrant; a RecognitionLibrary is immutable after Load /
+// AddModel* returns and may be shared by concurrent passes (const methods only).
+#ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
+#define HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/hybrid_map.h"
+#include "core/point_cloud.h"
+
+namespace hybridmap::mapping {
+
+// pcl::VFHSignature308: 45 + 45 + 45 (angles) + 45 (distance) + 128 (viewpoint) bins.
+inline constexpr int kVfhBins = 308;
+using VfhSignature = std::array<float, kVfhBins>;
+
+// The paper's minimum cluster size (800 points) was taken at this point spacing.
+inline constexpr int kPaperMinClusterPoints = 800;
+inline constexpr double kPaperLeafM = 0.01;
+
+struct HybridOptions {
+  // Input: the map is voxel-downsampled to this leaf (centroid voxel grid) before the pass.
+  double leaf_m = 0.03;
+
+  // Structure. RANSAC distance threshold, and how far a plane's normal may be from vertical
+  // (floor/ceiling) or from horizontal (walls).
+  double plane_distance_m = 0.03;
+  double plane_angle_tolerance_rad = 0.035;  // 2°
+  int ransac_max_iterations = 500;
+  // Horizontal planes: the floor is the largest horizontal plane whose mean height is within
+  // floor_band_m of the lowest map points; ceilings are horizontal planes whose mean height is
+  // within ceiling_band_m of the highest points of their region (the map is split into
+  // ceiling_region_m square columns so rooms with different ceiling heights each get theirs).
+  double floor_band_m = 0.25;
+  double ceiling_band_m = 0.25;
+  double ceiling_region_m = 4.0;
+  // Walls: vertical planes with at least this many inliers and this much length and height.
+  int min_wall_inliers = 400;
+  double min_wall_height_m = 1.0;
+  double min_wall_length_m = 1.0;
+  int max_walls = 64;
+  // Plane inliers are kept at this spacing (StructurePlane::inliers); 0 keeps them at leaf_m.
+  double plane_inlier_leaf_m = 0.05;
+  // Outline: concave hull (alpha) in the plane; 0 = convex hull.
+  double outline_alpha_m = 0.0;
+
+  // Clusters: Euclidean clustering on a kd-tree of the remainder.
+  double cluster_tolerance_m = 0.06;
+  // Minimum cluster size; <= 0 = the paper's 800 points scaled by the area a point covers,
+  // 800 · (kPaperLeafM / leaf_m)², never below 30 (see EffectiveMinClusterPoints).
+  int min_cluster_points = 0;
+  int max_cluster_points = 400000;
+
+  // Recognition. VFH candidates: the k nearest library view signatures (chi-square-like L1
+  // distance on normalised histograms) below vfh_max_distance; each candidate model is aligned
+  // by a yaw search (yaw_steps over 2π) and ICP; accepted when at least min_explained_fraction of
+  // the cluster lies within fitness_distance_m of the aligned model and the RMSE of those points
+  // is at most max_fitness_rmse_m.
+  double normal_radius_m = 0.08;
+  int vfh_neighbours = 12;
+  double vfh_max_distance = 1.2;
+  int yaw_steps = 36;
+  int icp_max_iterations = 40;
+  double fitness_distance_m = 0.05;
+  double max_fitness_rmse_m = 0.03;
+  double min_explained_fraction = 0.85;
+  // The aligned model must also not predict surface where the map is empty: at least this
+  // fraction of the model's visible-side samples must have map points within fitness_distance_m.
+  double min_model_coverage = 0.4;
+  // Candidate models whose size differs from the cluster's extent by more than this (per axis,
+  // after the yaw search) are skipped.
+  double max_size_mismatch_m = 0.25;
+
+  // Meshes of unrecognised clusters (greedy projection triangulation).
+  double mesh_search_radius_m = 0.12;
+  double mesh_mu = 2.5;
+  int mesh_max_neighbours = 60;
+};
+
+// OK, or INVALID_ARGUMENT naming the first bad field and its allowed range.
+absl::Status ValidateHybridOptions(const HybridOptions& options);
+// min_cluster_points, or the paper's figure scaled by leaf size when it is <= 0.
+int EffectiveMinClusterPoints(const HybridOptions& options);
+
+// One library model as recognition sees it.
+struct RecognitionModel {
+  std::string id;          // "chair_plastic"
+  std::string class_name;  // "chair"
+  Eigen::Vector3f size_m = Eigen::Vector3f::Zero();  // width (x), depth (y), height (z)
+  std::string mesh_path;                             // the PLY it came from ("" if in memory)
+  // Model frame as the library's: origin at the bottom centre, z up, front -y.
+  std::vector<Eigen::Vector3f> surface_points;  // evenly sampled surface (alignment, fitness)
+  std::vector<VfhSignature> signatures;         // one per simulated viewpoint (+ all around)
+};
+
+// How view signatures are generated (at library build time and for uploaded models). Changing
+// any value changes the committed signature files: bump kSignatureFormatVersion then.
+struct SignatureOptions {
+  int azimuth_steps = 12;            // viewpoints around the model
+  std::vector<double> elevations_rad = {0.15, 0.45};
+  double view_distance_m = 3.0;      // viewpoint distance from the model centre
+  double sample_spacing_m = 0.015;   // surface sampling before the visibility test
+  double leaf_m = 0.03;              // must match HybridOptions::leaf_m of the pass
+  double normal_radius_m = 0.08;     // must match HybridOptions::normal_radius_m
+};
+inline constexpr int kSignatureFormatVersion = 1;
+
+// A mesh in the model frame (see RecognitionModel).
+struct ModelMesh {
+  std::vector<Eigen::Vector3f> vertices;
+  std::vector<Eigen::Vector3i> triangles;
+};
+
+// VFH signatures of `mesh` seen from the viewpoints of `options` (visible surface only), plus
+// one of the whole model. Deterministic: same mesh and options → same bytes.
+absl::StatusOr<std::vector<VfhSignature>> ComputeViewSignatures(const ModelMesh& mesh,
+                                                                const SignatureOptions& options);
+// `<dir>/<id>.vfh`: a text file ("hybridmap.vfh <version> <count> 308" then one signature per
+// line, %.6g), written deterministically.
+absl::Status WriteSignatureFile(const std::string& path,
+                                const std::vector<VfhSignature>& signatures);
+absl::StatusOr<std::vector<VfhSignature>> ReadSignatureFile(const std::string& path);
+
+class RecognitionLibrary {
+ public:
+  RecognitionLibrary() = default;
+
+  // Reads `<models_dir>/library.json` and, for each model with in_library true, `<id>.ply` and
+  // `<id>.vfh` (signatures computed with SignatureOptions defaults when the file is missing).
+  // Distractors are not loaded.
+  static absl::StatusOr<RecognitionLibrary> Load(const std::string& models_dir);
+
+  // Adds one model at run time (operators upload models): mesh read from a binary or ASCII PLY
+  // in the model frame, signatures computed here. INVALID_ARGUMENT for an empty id, a duplicate
+  // id, or a mesh without triangles; the library is unchanged on error. Not thread-safe with
+  // concurrent readers: build the library, then share it.
+  absl::Status AddModelFromMeshFile(const std::string& id, const std::string& class_name,
+                                    const std::string& mesh_path);
+  absl::Status AddModel(const std::string& id, const std::string& class_name,
+                        const ModelMesh& mesh, const std::string& mesh_path = "");
+
+  const std::vector<RecognitionModel>& models() const { return models_; }
+  const RecognitionModel* Find(const std::string& id) const;
+  bool empty() const { return models_.empty(); }
+
+ private:
+  absl::Status AddModelWithSignatures(RecognitionModel model, const ModelMesh& mesh);
+  std::vector<RecognitionModel> models_;
+};
+
+// What a pass did, for logs and benchmarks.
+struct HybridStats {
+  size_t input_points = 0;
+  size_t downsampled_points = 0;
+  size_t structure_points = 0;  // inliers of all planes (at leaf_m)
+  size_t remainder_points = 0;
+  int planes = 0;
+  int clusters = 0;
+  int objects = 0;
+  int meshes = 0;
+  double downsample_s = 0, structure_s = 0, cluster_s = 0, recognition_s = 0, mesh_s = 0,
+         total_s = 0;
+};
+
+// The full pass over `map_points` (map frame). An empty library recognises nothing (every
+// cluster becomes a mesh). When `previous` is given, planes that match one of its planes (same
+// kind, normal within 3°, offset within 5 cm) keep its id, and so do objects of the same model
+// within 10 cm; new ids continue after the largest previous one.
+absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_points,
+                                               const RecognitionLibrary& library,
+                                               const HybridOptions& options,
+                                               HybridStats* stats = nullptr,
+                                               const core::HybridMap* previous = nullptr);
+
+// Incremental pass after new scans changed `dirty` (axis-aligned, map frame): `map_points` is
+// the whole current map. Planes of `previous` are kept (their inliers and outlines refreshed
+// with the new points they explain) and new planes are searched in the dirty region; clusters,
+// objects and meshes touching the dirty region (grown by cluster_tolerance_m and the largest
+// library model) are recomputed, everything else is carried over. INVALID_ARGUMENT for an empty
+// box.
+absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_points,
+                                                const Eigen::AlignedBox3f& dirty,
+                                                const core::HybridMap& previous,
+                                                const RecognitionLibrary& library,
+                                                const HybridOptions& options,
+                                                HybridStats* stats = nullptr);
+
+// The paper's size report: raw registered cloud → downsampled → hybrid map. Bytes as stored
+// uncompressed: a point is 3 float32 (+1 with intensity); a plane 4 float64 + its inlier and
+// outline points; an object its ids, pose (7 float64), size and box; a mesh 3 float32 per vertex
+// and 3 int32 per triangle. Clusters are an intermediate layer and reported apart.
+struct HybridSizeReport {
+  size_t raw_points = 0;
+  size_t raw_bytes = 0;
+  size_t downsampled_points = 0;
+  size_t downsampled_bytes = 0;
+  size_t structure_bytes = 0;
+  size_t object_bytes = 0;
+  size_t mesh_bytes = 0;
+  size_t hybrid_bytes = 0;  // structure + objects + meshes
+  size_t cluster_bytes = 0;
+  double RawToHybridRatio() const {
+    return hybrid_bytes == 0 ? 0.0 : static_cast<double>(raw_bytes) / hybrid_bytes;
+  }
+};
+HybridSizeReport ComputeHybridSizeReport(size_t raw_points, bool raw_has_intensity,
+                                         size_t downsampled_points, const core::HybridMap& map);
+// Multi-line human-readable form (what `hybridmap map stats` prints).
+std::string FormatHybridSizeReport(const HybridSizeReport& report);
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
