@@ -6,13 +6,15 @@ add_library(hybridmap_service STATIC
   service/conversion.cc
   service/daemon_options.cc
   service/hybrid_models.cc
+  service/hybrid_scheduler.cc
   service/ingest_service.cc
   service/map_worker.cc
   service/query_service.cc
   service/scan_intake.cc
   service/status.cc)
 target_link_libraries(hybridmap_service
-  PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
+  PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping
+         hybridmap_hybrid gRPC::grpc++
   PRIVATE hybridmap_export spdlog::spdlog yaml-cpp nlohmann_json::nlohmann_json absl::str_format)
 hybridmap_set_warnings(hybridmap_service)
 
@@ -25,4 +27,8 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME service_test
     SOURCES service/scan_intake_test.cc service/daemon_options_test.cc
     LIBS hybridmap_service hybridmap_core)
+  hybridmap_add_test(NAME hybrid_scheduler_test
+    SOURCES service/hybrid_scheduler_test.cc
+    LIBS hybridmap_service hybridmap_core
+    TIMEOUT 120)
 endif()

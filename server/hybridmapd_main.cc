@@ -16,6 +16,7 @@
 #include "server/service/admin_service.h"
 #include "server/service/daemon_options.h"
 #include "server/service/hybrid_models.h"
+#include "server/service/hybrid_scheduler.h"
 #include "server/service/ingest_limits.h"
 #include "server/service/ingest_service.h"
 #include "server/service/map_worker.h"
@@ -89,6 +90,22 @@ int Run(const service::DaemonOptions& options) {
     spdlog::info("model library {}: {} built-in models", options.models_dir,
                  context.builtin_models.size());
   }
+  // The background hybrid pass: its own thread and connections, below registration's priority.
+  std::unique_ptr<service::HybridScheduler> hybrid;
+  if (options.hybrid_pass) {
+    service::HybridSchedulerOptions hybrid_options;
+    hybrid_options.db_path = options.db;
+    hybrid_options.synchronous_full = options.durability == "full";
+    hybrid_options.models_dir = options.models_dir;
+    hybrid_options.settle_ms = options.hybrid_settle_ms;
+    hybrid = std::make_unique<service::HybridScheduler>(
+        hybrid_options, service::PaperHybridBuilder(mapping::HybridOptions{}));
+    if (absl::Status s = hybrid->Start(); !s.ok()) {
+      // Serving goes on without it: registration and queries do not depend on the pass.
+      spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
+      hybrid.reset();
+    }
+  }
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
   service::QueryService query(&context);
@@ -133,6 +150,7 @@ int Run(const service::DaemonOptions& options) {
   server->Wait();
   signal_thread.join();
   workers.Stop();  // finishes each map's batch in progress; queued scans stay pending on disk
+  if (hybrid) hybrid->Stop();  // finishes the pass in progress; the next start resumes
   spdlog::info("hybridmapd stopped; every acknowledged scan is committed");
   return kExitOk;
 }

@@ -1,0 +1,229 @@
+// The background hybrid pass's mechanics against a real SQLite store, with a small deterministic
+// builder standing in for the first paper's algorithm (tested in server/mapping): one pass = one
+// version, only changed tiles written, the dirty box is the changed point tiles, bursts coalesce,
+// a restart resumes, a failing builder commits nothing.
+#include "server/service/hybrid_scheduler.h"
+
+#include <filesystem>
+#include <mutex>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "core/draco_codec.h"
+#include "core/hybrid_codec.h"
+
+namespace hybridmap::service {
+namespace {
+
+namespace fs = std::filesystem;
+using std::chrono::milliseconds;
+
+// A floor plane through the lowest points and one cluster per point tile: enough structure for
+// the scheduler to store, replace and carry over.
+struct TestBuilder {
+  std::mutex mu;
+  std::vector<std::optional<Eigen::AlignedBox3f>> dirty_seen;
+  std::vector<size_t> points_seen;
+  bool fail = false;
+
+  absl::StatusOr<core::HybridMap> Build(const HybridPassInput& in) {
+    std::lock_guard<std::mutex> lock(mu);
+    dirty_seen.push_back(in.dirty);
+    points_seen.push_back(in.points->size());
+    if (fail) return absl::InternalError("builder failed on purpose");
+    core::HybridMap out;
+    core::StructurePlane floor;
+    floor.id = 1;
+    floor.kind = core::PlaneKind::kFloor;
+    floor.coefficients = {0, 0, 1, 0};
+    std::map<std::tuple<int, int>, core::Cluster> per_tile;
+    for (const Eigen::Vector3f& p : in.points->points) {
+      if (p.z() < 0.01f) {
+        floor.inliers.push_back(p);
+      } else {
+        auto& c = per_tile[{static_cast<int>(std::floor(p.x() / 8)),
+                            static_cast<int>(std::floor(p.y() / 8))}];
+        c.points.push_back(p);
+      }
+    }
+    floor.outline = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}};
+    out.planes.push_back(floor);
+    uint64_t id = 100;
+    for (auto& [key, c] : per_tile) {
+      c.id = ++id;
+      out.clusters.push_back(c);
+    }
+    return out;
+  }
+};
+
+class HybridSchedulerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("hybrid_sched_" + std::to_string(getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::create_directories(dir_);
+    storage::MapStoreOptions o;
+    o.path = (dir_ / "map.db").string();
+    o.synchronous_full = false;
+    store_ = std::move(*storage::MapStore::Open(o));
+    ASSERT_TRUE(store_->CreateMap("lab", "").ok());
+  }
+  void TearDown() override {
+    scheduler_.reset();
+    store_.reset();
+    fs::remove_all(dir_);
+  }
+  void StartScheduler() {
+    HybridSchedulerOptions o;
+    o.db_path = (dir_ / "map.db").string();
+    o.synchronous_full = false;
+    o.settle_ms = 150;
+    o.poll_ms = 20;
+    o.retry_ms = 100;
+    scheduler_ = std::make_unique<HybridScheduler>(
+        o, [this](const HybridPassInput& in) { return builder_.Build(in); });
+    ASSERT_TRUE(scheduler_->Start().ok());
+  }
+  // A registration-like commit: a floor patch and a box of points in tile (ix, 0, 0).
+  core::Version CommitPoints(int ix, float height = 1.0f) {
+    core::PointCloud cloud;
+    for (int i = 0; i < 20; ++i) {
+      for (int j = 0; j < 20; ++j) {
+        cloud.points.emplace_back(ix * 8.0f + 1 + 0.1f * i, 1 + 0.1f * j, 0.0f);
+        cloud.points.emplace_back(ix * 8.0f + 3 + 0.02f * i, 3 + 0.02f * j, height);
+      }
+    }
+    auto enc = core::EncodeDraco(cloud, {});
+    storage::VersionCommit c;
+    c.map_name = "lab";
+    c.cause = "scans registered";
+    storage::TileWrite t;
+    t.key.layer = core::Layer::kPoints;
+    t.key.ix = ix;
+    t.parts = {{"draco", enc->codec_version, enc->point_count, enc->bytes}};
+    c.put_tiles = {t};
+    auto v = store_->CommitVersion(c);
+    EXPECT_TRUE(v.ok()) << v.status();
+    return *v;
+  }
+  storage::HybridState WaitCurrent(int timeout_ms = 10000) {
+    const auto end = std::chrono::steady_clock::now() + milliseconds(timeout_ms);
+    while (std::chrono::steady_clock::now() < end) {
+      auto s = store_->GetHybridState("lab");
+      if (s.ok() && s->current()) return *s;
+      std::this_thread::sleep_for(milliseconds(20));
+    }
+    ADD_FAILURE() << "hybrid pass not done within " << timeout_ms << " ms";
+    return *store_->GetHybridState("lab");
+  }
+  std::vector<storage::VersionRecord> Versions() { return *store_->ListVersions("lab"); }
+  core::HybridMap Hybrid(core::Version v) {
+    core::HybridMap out;
+    for (core::Layer layer : {core::Layer::kStructure, core::Layer::kClusters}) {
+      const auto infos = store_->ListTiles("lab", layer, 0, v);
+      EXPECT_TRUE(infos.ok()) << infos.status();
+      for (const auto& info : *infos) {
+        const auto tile = store_->GetTile("lab", info.key, v);
+        EXPECT_TRUE(tile.ok()) << tile.status();
+        for (const auto& part : tile->parts) {
+          EXPECT_EQ(part.codec, core::kHybridCodecName);
+          EXPECT_TRUE(core::DecodeHybridPayload(part.payload, {}, &out).ok());
+        }
+      }
+    }
+    return out;
+  }
+
+  fs::path dir_;
+  std::unique_ptr<storage::MapStore> store_;
+  TestBuilder builder_;
+  std::unique_ptr<HybridScheduler> scheduler_;
+};
+
+TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
+  const core::Version v1 = CommitPoints(0);
+  StartScheduler();
+  storage::HybridState s = WaitCurrent();
+  EXPECT_EQ(s.source_version, v1);
+  EXPECT_EQ(s.hybrid_version, v1 + 1);
+  std::vector<storage::VersionRecord> versions = Versions();
+  ASSERT_EQ(versions.size(), 2u);
+  EXPECT_EQ(versions[1].cause, kHybridPassCause);
+  EXPECT_EQ(versions[1].tiles_put, 2u);  // structure and clusters tile of (0, 0, 0)
+  ASSERT_EQ(builder_.dirty_seen.size(), 1u);
+  EXPECT_FALSE(builder_.dirty_seen[0].has_value()) << "the first pass covers the whole map";
+  core::HybridMap h = Hybrid(v1 + 1);
+  ASSERT_EQ(h.planes.size(), 1u);
+  EXPECT_EQ(h.planes[0].inliers.size(), 400u);
+  EXPECT_EQ(h.clusters.size(), 1u);
+
+  // New points in tile 2 only: the builder sees that tile as the dirty box, the pass writes the
+  // changed tiles (the plane's new fragment, the new cluster) and leaves tile 0's cluster alone.
+  const core::Version v3 = CommitPoints(2);
+  s = WaitCurrent();
+  EXPECT_EQ(s.source_version, v3);
+  ASSERT_EQ(builder_.dirty_seen.size(), 2u);
+  ASSERT_TRUE(builder_.dirty_seen[1].has_value());
+  EXPECT_EQ(builder_.dirty_seen[1]->min(), Eigen::Vector3f(16, 0, 0));
+  EXPECT_EQ(builder_.dirty_seen[1]->max(), Eigen::Vector3f(24, 8, 8));
+  EXPECT_EQ(builder_.points_seen[1], 1600u);  // the whole map's points are given
+  versions = Versions();
+  ASSERT_EQ(versions.size(), 4u);
+  EXPECT_EQ(versions[3].cause, kHybridPassCause);
+  EXPECT_EQ(versions[3].tiles_put, 2u);
+  EXPECT_EQ(versions[3].tiles_removed, 0u);
+  h = Hybrid(s.hybrid_version);
+  ASSERT_EQ(h.planes.size(), 1u);
+  EXPECT_EQ(h.planes[0].inliers.size(), 800u);
+  EXPECT_EQ(h.clusters.size(), 2u);
+  // The old version still reads as it was.
+  EXPECT_EQ(Hybrid(v1 + 1).clusters.size(), 1u);
+}
+
+TEST_F(HybridSchedulerTest, BurstsCoalesceAndARestartResumes) {
+  StartScheduler();
+  for (int i = 0; i < 6; ++i) {
+    CommitPoints(i % 3, 1.0f + 0.1f * i);
+    std::this_thread::sleep_for(milliseconds(30));  // faster than the settle delay
+  }
+  const storage::HybridState s = WaitCurrent();
+  EXPECT_EQ(s.source_version, 6);
+  EXPECT_LE(builder_.dirty_seen.size(), 2u) << "six commits in a burst: one or two passes";
+  scheduler_->Stop();
+  scheduler_.reset();
+
+  // Registered while no scheduler runs: the next start finds the map behind and catches up.
+  const core::Version v = CommitPoints(5);
+  EXPECT_FALSE(store_->GetHybridState("lab")->current());
+  StartScheduler();
+  const storage::HybridState after = WaitCurrent();
+  EXPECT_EQ(after.source_version, v);
+  EXPECT_EQ(Hybrid(after.hybrid_version).clusters.size(), 4u);  // tiles 0, 1, 2, 5
+}
+
+TEST_F(HybridSchedulerTest, FailingBuilderCommitsNothingAndIsRetried) {
+  builder_.fail = true;
+  const core::Version v1 = CommitPoints(0);
+  StartScheduler();
+  const auto end = std::chrono::steady_clock::now() + milliseconds(3000);
+  while (std::chrono::steady_clock::now() < end) {
+    {
+      std::lock_guard<std::mutex> lock(builder_.mu);
+      if (builder_.dirty_seen.size() >= 2) break;
+    }
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  {
+    std::lock_guard<std::mutex> lock(builder_.mu);
+    EXPECT_GE(builder_.dirty_seen.size(), 2u) << "a failed pass is retried";
+    builder_.fail = false;
+  }
+  EXPECT_EQ(*store_->LatestVersion("lab"), v1) << "a failed pass commits nothing";
+  const storage::HybridState s = WaitCurrent();
+  EXPECT_EQ(s.hybrid_version, v1 + 1);
+}
+
+}  // namespace
+}  // namespace hybridmap::service
