@@ -46,3 +46,19 @@ target_compile_definitions(recovery_e2e_test PRIVATE
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(recovery_e2e_test hybridmapd hybridmap)
+
+# The hybrid map through hybridmapd and the CLI (exports read back by the independent readers).
+find_program(HYBRIDMAP_NODE_E2E node)
+hybridmap_add_test(NAME hybrid_e2e_test
+  SOURCES e2e/hybrid_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
+       nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(hybrid_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  HYBRIDMAP_EXPORT_CHECKER="${PROJECT_SOURCE_DIR}/export/testing/check_exports.py"
+  HYBRIDMAP_GLTF_VALIDATOR="${PROJECT_SOURCE_DIR}/tools/validate_gltf.js"
+  HYBRIDMAP_NODE="${HYBRIDMAP_NODE_E2E}")
+add_dependencies(hybrid_e2e_test hybridmapd hybridmap)
