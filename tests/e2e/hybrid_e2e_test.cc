@@ -288,3 +288,92 @@ TEST_F(HybridE2ETest, UploadModelAndListModelsWithTheirErrors) {
 
 }  // namespace
 }  // namespace hybridmap
+
+namespace hybridmap {
+namespace {
+
+// The daemon's own background pass on a simulated run: registration first (pass off), then a
+// restart with the pass on (it resumes from the database), then one more upload that the pass
+// follows incrementally.
+class HybridPassE2ETest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string out;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                          HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "lms200",
+                          "--stops", "4", "--seed", "5", "--out", dir_.File("run")},
+                         &out),
+              0)
+        << out;
+  }
+  json Info(const ServerProcess& server) {
+    std::string out;
+    EXPECT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server.address(), "lab",
+                          "--json"},
+                         &out),
+              0)
+        << out;
+    return json::parse(out, nullptr, false);
+  }
+  bool WaitHybridCurrent(const ServerProcess& server, int timeout_s) {
+    for (int i = 0; i < timeout_s * 4; ++i) {
+      const json info = Info(server);
+      if (info.is_object() && info["hybrid_current"].get<bool>()) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    }
+    return false;
+  }
+  TempDir dir_;
+};
+
+TEST_F(HybridPassE2ETest, PassRunsAfterRegistrationResumesAfterRestartAndCommitsOneVersion) {
+  const std::string db = dir_.File("map.sqlite");
+  std::string out;
+  {
+    ServerProcess server(HYBRIDMAPD_PATH, db, dir_.path());
+    ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
+                         &out),
+              0);
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "upload", "--server", server.address(), "--map",
+                          "lab", "--robot", "r1", "--sensor", "lms200", "--wait-registered",
+                          dir_.File("run")},
+                         &out),
+              0)
+        << out;
+    EXPECT_EQ(Info(server)["hybrid_version"], 0);
+    server.Kill();  // no clean shutdown: the pass state lives in the database only
+  }
+  ServerProcess server(HYBRIDMAPD_PATH, db, dir_.path());
+  ASSERT_TRUE(server.Start(0, {"--models", HYBRIDMAP_SOURCE_DIR "/models", "--hybrid-settle-ms",
+                               "200"}));
+  const int64_t registered_version = Info(server)["version"];
+  ASSERT_TRUE(WaitHybridCurrent(server, 240)) << Info(server).dump(1);
+  json info = Info(server);
+  EXPECT_EQ(info["version"], registered_version + 1) << "one pass, one version";
+  EXPECT_EQ(info["hybrid_version"], info["version"]);
+  EXPECT_EQ(info["hybrid_source_version"], registered_version);
+  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "objects", "--server", server.address(), "lab",
+                        "--json"},
+                       &out),
+            0);
+  const json objects = json::parse(out);
+  for (const auto& o : objects) {
+    EXPECT_TRUE(fs::exists(std::string(HYBRIDMAP_SOURCE_DIR "/models/") +
+                           o["model_id"].get<std::string>() + ".ply"))
+        << o.dump();
+    EXPECT_GT(o["confidence"].get<double>(), 0.0);
+  }
+  const std::string glb = dir_.File("pass.glb");
+  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "export", "--server", server.address(), "lab",
+                        "--models", HYBRIDMAP_SOURCE_DIR "/models", glb},
+                       &out),
+            0)
+      << out;
+  ASSERT_EQ(RunCommand({HYBRIDMAP_NODE, HYBRIDMAP_GLTF_VALIDATOR, glb}, &out), 0) << out;
+  EXPECT_EQ(Info(server)["hybrid_passes"], 1);
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+}  // namespace
+}  // namespace hybridmap
