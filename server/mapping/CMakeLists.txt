@@ -48,11 +48,16 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common filters kdtree search sample_co
 add_library(hybridmap_hybrid STATIC
   hybrid_options.cc
   hybrid_size.cc
-  hybrid_pass.cc)
+  hybrid_pass.cc
+  hybrid_structure.cc
+  hybrid_recognition.cc
+  hybrid_library.cc
+  hybrid_mesh.cc)
 target_include_directories(hybridmap_hybrid PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_hybrid
   PUBLIC hybridmap_core Eigen3::Eigen absl::status absl::statusor
-  PRIVATE ${PCL_LIBRARIES} absl::strings absl::str_format nlohmann_json::nlohmann_json)
+  PRIVATE hybridmap_mapping_geometry ${PCL_LIBRARIES} absl::strings absl::str_format
+          nlohmann_json::nlohmann_json)
 target_include_directories(hybridmap_hybrid SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(hybridmap_hybrid PRIVATE ${PCL_DEFINITIONS})
 hybridmap_set_warnings(hybridmap_hybrid)
@@ -85,4 +90,13 @@ if(HYBRIDMAP_BUILD_TESTS)
   target_link_libraries(mapping_pipeline_bench PRIVATE
     hybridmap_mapping hybridmap_mapping_baseline hybridmap_mapping_testing hybridmap_io)
   hybridmap_set_warnings(mapping_pipeline_bench)
+endif()
+
+if(HYBRIDMAP_BUILD_TESTS)
+  # Simulated lab maps with ground truth and scoring, for the hybrid tests and benchmark.
+  add_library(hybridmap_hybrid_testing STATIC hybrid_testing.cc)
+  target_link_libraries(hybridmap_hybrid_testing
+    PUBLIC hybridmap_hybrid hybridmap_sim hybridmap_core
+    PRIVATE absl::strings absl::str_format)
+  hybridmap_set_warnings(hybridmap_hybrid_testing)
 endif()

@@ -34,6 +34,8 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
       {"min_wall_inliers", static_cast<double>(o.min_wall_inliers), 3, 1e8},
       {"min_wall_height_m", o.min_wall_height_m, 0.0, 100.0},
       {"min_wall_length_m", o.min_wall_length_m, 0.0, 1000.0},
+      {"wall_top_below_ceiling_m", o.wall_top_below_ceiling_m, 0.0, 100.0},
+      {"wall_connect_cell_m", o.wall_connect_cell_m, 0.01, 10.0},
       {"max_walls", static_cast<double>(o.max_walls), 0, 10000},
       {"plane_inlier_leaf_m", o.plane_inlier_leaf_m, 0.0, 5.0},
       {"outline_alpha_m", o.outline_alpha_m, 0.0, 100.0},

@@ -55,14 +55,18 @@ struct HybridOptions {
   // ceiling_region_m square columns so rooms with different ceiling heights each get theirs).
   double floor_band_m = 0.25;
   double ceiling_band_m = 0.25;
-  double ceiling_region_m = 4.0;
-  // Walls: vertical planes with at least this many inliers and this much length and height.
+  double ceiling_region_m = 1.0;
+  // Walls: vertical planes whose largest connected piece (in the plane, cells of
+  // wall_connect_cell_m) has at least this many inliers and this much length and height.
   int min_wall_inliers = 400;
   double min_wall_height_m = 1.0;
   double min_wall_length_m = 1.0;
   int max_walls = 64;
+  double wall_connect_cell_m = 0.15;
+  // A wall reaches up to at least the lowest ceiling minus this (tall furniture faces do not).
+  double wall_top_below_ceiling_m = 0.4;
   // Plane inliers are kept at this spacing (StructurePlane::inliers); 0 keeps them at leaf_m.
-  double plane_inlier_leaf_m = 0.05;
+  double plane_inlier_leaf_m = 0.08;
   // Outline: concave hull (alpha) in the plane; 0 = convex hull.
   double outline_alpha_m = 0.0;
 

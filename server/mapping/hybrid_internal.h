@@ -1,0 +1,70 @@
+// Internals of the hybrid pass shared between its translation units (one TU per heavy PCL
+// module: structure, recognition, library, mesh). PCL-free; not for use outside server/mapping.
+#ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_INTERNAL_H_
+#define HYBRIDMAP_SERVER_MAPPING_HYBRID_INTERNAL_H_
+
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/hybrid_map.h"
+#include "server/mapping/hybrid_pass.h"
+
+namespace hybridmap::mapping::internal {
+
+using Points = std::vector<Eigen::Vector3f>;
+
+// Unit normals (k nearest within `radius_m`, flipped towards +z for horizontal ones and, for the
+// rest, towards `view_hint`'s side when finite: not needed by the pass). Points without enough
+// neighbours get a NaN normal.
+Points EstimateNormals(const Points& points, double radius_m);
+
+// Orientation-constrained RANSAC structure extraction. Returns the planes (ids 0, inliers at the
+// pass leaf, outline empty) and sets `remainder` to the indices of the points no plane took.
+std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Points& normals,
+                                                const HybridOptions& options,
+                                                std::vector<int>* remainder);
+
+// Euclidean clusters (indices into `points`) of at least min_points and at most max_points,
+// largest first.
+std::vector<std::vector<int>> EuclideanClusters(const Points& points, double tolerance_m,
+                                                int min_points, int max_points);
+
+// VFH signature (normalised to sum 1) of a cloud with its normals; viewpoint at `viewpoint`.
+VfhSignature ComputeVfh(const Points& points, const Points& normals,
+                        const Eigen::Vector3f& viewpoint);
+
+// Recognises library objects in clusters. Built once per pass (per-model search structures);
+// Recognise is const and may run concurrently.
+class Recogniser {
+ public:
+  Recogniser(const RecognitionLibrary& library, const HybridOptions& options);
+  ~Recogniser();
+  Recogniser(const Recogniser&) = delete;
+  Recogniser& operator=(const Recogniser&) = delete;
+
+  // `cluster` at the pass leaf with its normals; objects stand on the floor at `floor_z`
+  // (upright: the pose is x, y, yaw). Appends accepted objects (id empty, cluster_id set) and
+  // returns the indices of the cluster points none of them explains.
+  std::vector<int> Recognise(const Points& cluster, const Points& normals, uint64_t cluster_id,
+                             double floor_z, std::vector<core::ObjectInstance>* objects) const;
+
+ private:
+  struct Impl;
+  Impl* impl_;
+};
+
+// Greedy projection triangulation of one cluster.
+core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& options);
+// Convex hull of plane inliers projected into the plane, counter-clockwise against the normal.
+Points PlaneOutline(const Points& inliers, const Eigen::Vector4d& coefficients);
+
+// Evenly spaced surface samples of a mesh (deterministic), and the subset visible from
+// viewpoints around the model (z-buffer), for alignment and view signatures.
+Points SampleSurface(const ModelMesh& mesh, double spacing_m);
+Points VisibleFrom(const Points& samples, const Eigen::Vector3f& viewpoint, double pixel_rad);
+
+}  // namespace hybridmap::mapping::internal
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_HYBRID_INTERNAL_H_

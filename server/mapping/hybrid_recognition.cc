@@ -1,0 +1,510 @@
+// Recognition: VFH candidates, a yaw × position search on an occupancy grid, 2-D ICP, and a
+// joint verification of the hypotheses that explain one cluster.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+
+#include <pcl/features/vfh.h>
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+#include <pcl/search/kdtree.h>
+
+#include "server/mapping/hybrid_internal.h"
+#include "server/mapping/voxel.h"
+
+namespace hybridmap::mapping::internal {
+namespace {
+
+using Cloud = pcl::PointCloud<pcl::PointXYZ>;
+
+Cloud::Ptr ToPcl(const Points& points) {
+  Cloud::Ptr cloud(new Cloud);
+  cloud->resize(points.size());
+  for (size_t i = 0; i < points.size(); ++i) (*cloud)[i].getVector3fMap() = points[i];
+  return cloud;
+}
+
+Points Downsample(const Points& points, double leaf) {
+  core::PointCloud c;
+  c.points = points;
+  return VoxelDownsample(c, leaf).points;
+}
+
+constexpr double kCoarseCellM = 0.05;       // occupancy grid of the position search
+constexpr double kPositionStepM = 0.1;      // two cells
+constexpr double kCoarseSampleLeafM = 0.08;
+constexpr double kFineSampleLeafM = 0.04;
+constexpr int kHypothesesPerModel = 3;
+constexpr double kBoxMarginM = 0.05;        // a point "in the model's box"
+constexpr double kSpillMarginM = 0.15;      // unexplained points this close speak against it
+constexpr double kMaxSpillFraction = 0.2;
+constexpr double kLoosePrecision = 0.6;     // greedy selection; strict check afterwards
+
+struct ModelData {
+  const RecognitionModel* model = nullptr;
+  Points coarse, fine;
+  Cloud::Ptr dense;
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;  // dense surface samples, model frame
+  Eigen::Vector3f lo, hi;
+  float radius_xy = 0;  // half the diagonal of the footprint
+};
+
+// Pose of an upright model: p_map = R(yaw) p_model + (x, y, z).
+struct Planar {
+  double x = 0, y = 0, z = 0, yaw = 0;
+  Eigen::Vector3f Apply(const Eigen::Vector3f& p) const {
+    const float c = std::cos(yaw), s = std::sin(yaw);
+    return {c * p.x() - s * p.y() + static_cast<float>(x), s * p.x() + c * p.y() + static_cast<float>(y),
+            p.z() + static_cast<float>(z)};
+  }
+  Eigen::Vector3f Inverse(const Eigen::Vector3f& p) const {
+    const float c = std::cos(yaw), s = std::sin(yaw);
+    const float dx = p.x() - static_cast<float>(x), dy = p.y() - static_cast<float>(y);
+    return {c * dx + s * dy, -s * dx + c * dy, p.z() - static_cast<float>(z)};
+  }
+};
+
+struct Hypothesis {
+  const ModelData* model = nullptr;
+  Planar pose;
+  double coverage = 0;
+  std::vector<int> explained;  // cluster indices within fitness distance of the model
+  std::vector<float> sq_dist;  // of `explained`
+  std::vector<int> in_box, in_spill;
+  double vfh_distance = 0;
+};
+
+// Dilated occupancy of the cluster on a dense grid.
+class Occupancy {
+ public:
+  Occupancy(const Points& pts, double cell, double margin) : cell_(cell) {
+    lo_ = Eigen::Vector3f::Constant(1e9f);
+    Eigen::Vector3f hi = -lo_;
+    for (const Eigen::Vector3f& p : pts) {
+      lo_ = lo_.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+    lo_ -= Eigen::Vector3f::Constant(margin);
+    hi += Eigen::Vector3f::Constant(margin);
+    for (int k = 0; k < 3; ++k) dim_[k] = static_cast<int>((hi[k] - lo_[k]) / cell) + 1;
+    cells_.assign(static_cast<size_t>(dim_[0]) * dim_[1] * dim_[2], 0);
+    for (const Eigen::Vector3f& p : pts) {
+      const Eigen::Vector3i c = CellOf(p);
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) Set(c + Eigen::Vector3i(dx, dy, dz));
+    }
+  }
+  Eigen::Vector3i CellOf(const Eigen::Vector3f& p) const {
+    return ((p - lo_) / cell_).array().floor().cast<int>();
+  }
+  bool At(const Eigen::Vector3i& c) const {
+    if ((c.array() < 0).any() || c.x() >= dim_[0] || c.y() >= dim_[1] || c.z() >= dim_[2]) {
+      return false;
+    }
+    return cells_[(static_cast<size_t>(c.z()) * dim_[1] + c.y()) * dim_[0] + c.x()] != 0;
+  }
+
+ private:
+  void Set(const Eigen::Vector3i& c) {
+    if ((c.array() < 0).any() || c.x() >= dim_[0] || c.y() >= dim_[1] || c.z() >= dim_[2]) return;
+    cells_[(static_cast<size_t>(c.z()) * dim_[1] + c.y()) * dim_[0] + c.x()] = 1;
+  }
+  double cell_;
+  Eigen::Vector3f lo_;
+  int dim_[3];
+  std::vector<char> cells_;
+};
+
+double SignatureDistance(const VfhSignature& a, const VfhSignature& b) {
+  double d = 0;
+  for (int i = 0; i < kVfhBins; ++i) d += std::abs(a[i] - b[i]);
+  return d;
+}
+
+}  // namespace
+
+VfhSignature ComputeVfh(const Points& points, const Points& normals,
+                        const Eigen::Vector3f& viewpoint) {
+  VfhSignature out{};
+  if (points.size() < 3) return out;
+  Cloud::Ptr cloud = ToPcl(points);
+  pcl::PointCloud<pcl::Normal>::Ptr n(new pcl::PointCloud<pcl::Normal>);
+  n->resize(normals.size());
+  for (size_t i = 0; i < normals.size(); ++i) (*n)[i].getNormalVector3fMap() = normals[i];
+  pcl::VFHEstimation<pcl::PointXYZ, pcl::Normal, pcl::VFHSignature308> vfh;
+  vfh.setInputCloud(cloud);
+  vfh.setInputNormals(n);
+  pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
+  vfh.setSearchMethod(tree);
+  vfh.setViewPoint(viewpoint.x(), viewpoint.y(), viewpoint.z());
+  pcl::PointCloud<pcl::VFHSignature308> result;
+  vfh.compute(result);
+  if (result.empty()) return out;
+  double sum = 0;
+  for (int i = 0; i < kVfhBins; ++i) sum += result[0].histogram[i];
+  for (int i = 0; i < kVfhBins; ++i) {
+    out[i] = sum > 0 ? static_cast<float>(result[0].histogram[i] / sum) : 0.0f;
+  }
+  return out;
+}
+
+struct Recogniser::Impl {
+  HybridOptions options;
+  std::vector<std::unique_ptr<ModelData>> models;
+  double largest_radius = 0;
+
+  std::vector<Hypothesis> Search(const ModelData& m, const Points& cluster, const Occupancy& occ,
+                                 const Eigen::Vector3f& lo, const Eigen::Vector3f& hi,
+                                 double floor_z) const;
+  void Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+              Hypothesis* h) const;
+  void Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+             Hypothesis* h) const;
+};
+
+Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& options)
+    : impl_(new Impl) {
+  impl_->options = options;
+  for (const RecognitionModel& rm : library.models()) {
+    if (rm.surface_points.empty()) continue;
+    auto m = std::make_unique<ModelData>();
+    m->model = &rm;
+    m->coarse = Downsample(rm.surface_points, kCoarseSampleLeafM);
+    m->fine = Downsample(rm.surface_points, kFineSampleLeafM);
+    m->dense = ToPcl(rm.surface_points);
+    m->tree.setInputCloud(m->dense);
+    m->lo = Eigen::Vector3f::Constant(1e9f);
+    m->hi = -m->lo;
+    for (const Eigen::Vector3f& p : rm.surface_points) {
+      m->lo = m->lo.cwiseMin(p);
+      m->hi = m->hi.cwiseMax(p);
+    }
+    m->radius_xy = 0.5f * (m->hi - m->lo).head<2>().norm();
+    impl_->largest_radius = std::max<double>(impl_->largest_radius, m->radius_xy);
+    impl_->models.push_back(std::move(m));
+  }
+}
+
+Recogniser::~Recogniser() { delete impl_; }
+
+std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, const Points& cluster,
+                                                 const Occupancy& occ, const Eigen::Vector3f& lo,
+                                                 const Eigen::Vector3f& hi, double floor_z) const {
+  (void)cluster;
+  struct Cand {
+    int hits;
+    double x, y, yaw;
+  };
+  std::vector<Cand> cands;
+  const int n = static_cast<int>(m.coarse.size());
+  const int min_hits = static_cast<int>(std::ceil(0.8 * options.min_model_coverage * n));
+  const int nx = static_cast<int>((hi.x() - lo.x()) / kPositionStepM) + 1;
+  const int ny = static_cast<int>((hi.y() - lo.y()) / kPositionStepM) + 1;
+  std::vector<Eigen::Vector3f> rotated(n);
+  for (int k = 0; k < options.yaw_steps; ++k) {
+    const double yaw = 2 * M_PI * k / options.yaw_steps;
+    Planar at{0, 0, floor_z, yaw};
+    for (int i = 0; i < n; ++i) rotated[i] = at.Apply(m.coarse[i]);
+    for (int ix = 0; ix < nx; ++ix) {
+      for (int iy = 0; iy < ny; ++iy) {
+        const Eigen::Vector3f t(lo.x() + ix * kPositionStepM, lo.y() + iy * kPositionStepM, 0);
+        int hits = 0;
+        for (int i = 0; i < n; ++i) hits += occ.At(occ.CellOf(rotated[i] + t)) ? 1 : 0;
+        if (hits >= min_hits) cands.push_back({hits, t.x(), t.y(), yaw});
+      }
+    }
+  }
+  std::sort(cands.begin(), cands.end(), [](const Cand& a, const Cand& b) {
+    if (a.hits != b.hits) return a.hits > b.hits;
+    if (a.x != b.x) return a.x < b.x;
+    if (a.y != b.y) return a.y < b.y;
+    return a.yaw < b.yaw;
+  });
+  std::vector<Hypothesis> out;
+  for (const Cand& c : cands) {
+    bool near = false;
+    for (const Hypothesis& h : out) {
+      const double dyaw = std::abs(std::remainder(c.yaw - h.pose.yaw, 2 * M_PI));
+      if (std::hypot(c.x - h.pose.x, c.y - h.pose.y) < 0.3 && dyaw < 0.6) near = true;
+    }
+    if (near) continue;
+    Hypothesis h;
+    h.model = &m;
+    h.pose = {c.x, c.y, floor_z, c.yaw};
+    out.push_back(h);
+    if (static_cast<int>(out.size()) >= kHypothesesPerModel) break;
+  }
+  return out;
+}
+
+// Point-to-point ICP in the plane (x, y, yaw) of the model's fine samples to the cluster, with a
+// shrinking pairing distance.
+void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+                              Hypothesis* h) const {
+  const Points& src = h->model->fine;
+  std::vector<int> idx(1);
+  std::vector<float> d2(1);
+  for (int it = 0; it < options.icp_max_iterations; ++it) {
+    const double frac = static_cast<double>(it) / std::max(1, options.icp_max_iterations - 1);
+    const double max_d = 0.2 + (options.fitness_distance_m - 0.2) * std::min(1.0, 1.5 * frac);
+    Eigen::Vector2d ms = Eigen::Vector2d::Zero(), mt = Eigen::Vector2d::Zero();
+    std::vector<std::pair<Eigen::Vector2d, Eigen::Vector2d>> pairs;
+    for (const Eigen::Vector3f& s : src) {
+      const Eigen::Vector3f p = h->pose.Apply(s);
+      pcl::PointXYZ q;
+      q.getVector3fMap() = p;
+      if (tree.nearestKSearch(q, 1, idx, d2) < 1 || d2[0] > max_d * max_d) continue;
+      pairs.emplace_back(p.head<2>().cast<double>(), cluster[idx[0]].head<2>().cast<double>());
+      ms += pairs.back().first;
+      mt += pairs.back().second;
+    }
+    if (pairs.size() < 10) return;
+    ms /= pairs.size();
+    mt /= pairs.size();
+    double sxx = 0, sxy = 0;
+    for (const auto& [a, b] : pairs) {
+      const Eigen::Vector2d u = a - ms, v = b - mt;
+      sxx += u.x() * v.x() + u.y() * v.y();
+      sxy += u.x() * v.y() - u.y() * v.x();
+    }
+    const double dyaw = std::atan2(sxy, sxx);
+    const double c = std::cos(dyaw), s = std::sin(dyaw);
+    // New pose: rotate about the source mean by dyaw, move the mean onto the target mean.
+    const Eigen::Vector2d t0(h->pose.x, h->pose.y);
+    const Eigen::Vector2d rel = t0 - ms;
+    const Eigen::Vector2d t1 = mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
+    h->pose.x = t1.x();
+    h->pose.y = t1.y();
+    h->pose.yaw = std::remainder(h->pose.yaw + dyaw, 2 * M_PI);
+    if (std::abs(dyaw) < 1e-4 && (t1 - t0).norm() < 1e-4 && frac > 0.7) break;
+  }
+}
+
+void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+                             Hypothesis* h) const {
+  const ModelData& m = *h->model;
+  const float fd2 = static_cast<float>(options.fitness_distance_m * options.fitness_distance_m);
+  std::vector<int> idx(1);
+  std::vector<float> d2(1);
+  int covered = 0;
+  for (const Eigen::Vector3f& s : m.fine) {
+    pcl::PointXYZ q;
+    q.getVector3fMap() = h->pose.Apply(s);
+    if (tree.nearestKSearch(q, 1, idx, d2) == 1 && d2[0] <= fd2) ++covered;
+  }
+  h->coverage = m.fine.empty() ? 0.0 : static_cast<double>(covered) / m.fine.size();
+  h->explained.clear();
+  h->sq_dist.clear();
+  h->in_box.clear();
+  h->in_spill.clear();
+  const Eigen::Vector3f box_m = Eigen::Vector3f::Constant(kBoxMarginM);
+  const Eigen::Vector3f spill_m = Eigen::Vector3f::Constant(kSpillMarginM);
+  for (size_t i = 0; i < cluster.size(); ++i) {
+    const Eigen::Vector3f q = h->pose.Inverse(cluster[i]);
+    if ((q.array() < (m.lo - spill_m).array()).any() ||
+        (q.array() > (m.hi + spill_m).array()).any()) {
+      continue;
+    }
+    h->in_spill.push_back(static_cast<int>(i));
+    if ((q.array() < (m.lo - box_m).array()).any() || (q.array() > (m.hi + box_m).array()).any()) {
+      continue;
+    }
+    h->in_box.push_back(static_cast<int>(i));
+    pcl::PointXYZ p;
+    p.getVector3fMap() = q;
+    if (m.tree.nearestKSearch(p, 1, idx, d2) == 1 && d2[0] <= fd2) {
+      h->explained.push_back(static_cast<int>(i));
+      h->sq_dist.push_back(d2[0]);
+    }
+  }
+}
+
+namespace {
+
+struct Counts {
+  int explained = 0, box = 0, spill = 0;
+  double rmse = 0;
+};
+
+// Counts of a hypothesis given which cluster points others explain (`owner` != self).
+Counts CountFor(const Hypothesis& h, int self, const std::vector<int>& owner) {
+  Counts c;
+  double sum = 0;
+  for (size_t k = 0; k < h.explained.size(); ++k) {
+    const int o = owner[h.explained[k]];
+    if (o >= 0 && o != self) continue;
+    ++c.explained;
+    sum += h.sq_dist[k];
+  }
+  for (int i : h.in_box) c.box += (owner[i] < 0 || owner[i] == self) ? 1 : 0;
+  for (int i : h.in_spill) c.spill += owner[i] < 0 ? 1 : 0;
+  c.rmse = c.explained ? std::sqrt(sum / c.explained) : 0;
+  return c;
+}
+
+}  // namespace
+
+std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& normals,
+                                       uint64_t cluster_id, double floor_z,
+                                       std::vector<core::ObjectInstance>* objects) const {
+  const HybridOptions& o = impl_->options;
+  std::vector<int> rest(cluster.size());
+  for (size_t i = 0; i < cluster.size(); ++i) rest[i] = static_cast<int>(i);
+  if (impl_->models.empty() || cluster.size() < 10) return rest;
+
+  Eigen::Vector3f lo = Eigen::Vector3f::Constant(1e9f), hi = -lo;
+  for (const Eigen::Vector3f& p : cluster) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const Eigen::Vector3f extent = hi - lo;
+  // VFH of the whole cluster: the nearest library views give the candidates' order and, when
+  // the cluster has the size of one object, the candidates.
+  Points kept, kept_n;
+  for (size_t i = 0; i < cluster.size(); ++i) {
+    if (!std::isfinite(normals[i].x())) continue;
+    kept.push_back(cluster[i]);
+    kept_n.push_back(normals[i]);
+  }
+  const Eigen::Vector3f centre = 0.5f * (lo + hi);
+  const VfhSignature sig = ComputeVfh(kept, kept_n, centre + Eigen::Vector3f(0, 0, 3));
+  std::vector<std::pair<double, const ModelData*>> ranked;
+  for (const auto& m : impl_->models) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const VfhSignature& s : m->model->signatures) best = std::min(best, SignatureDistance(sig, s));
+    const Eigen::Vector3f size = m->hi - m->lo;
+    // Size gate: the model must fit in the cluster (allowing for what the floor trimmed).
+    const bool fits = size.z() <= extent.z() + 0.15f &&
+                      size.head<2>().maxCoeff() <= extent.head<2>().norm() + 0.15f &&
+                      size.z() >= 0.3f * extent.z();
+    if (fits) ranked.emplace_back(best, m.get());
+  }
+  std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) {
+    return a.first != b.first ? a.first < b.first : a.second->model->id < b.second->model->id;
+  });
+  const double single_radius = 0.5 * extent.head<2>().norm();
+  std::vector<std::pair<double, const ModelData*>> candidates;
+  for (size_t k = 0; k < ranked.size(); ++k) {
+    const bool single = single_radius <= ranked[k].second->radius_xy + 0.25;
+    if (single && (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
+      continue;
+    }
+    candidates.push_back(ranked[k]);
+  }
+  if (candidates.empty()) {
+    if (std::getenv("HYBRID_DEBUG")) {
+      std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), no candidates of %zu\n",
+                   static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(), ranked.size());
+    }
+    return rest;
+  }
+
+  Cloud::Ptr pc = ToPcl(cluster);
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  tree.setInputCloud(pc);
+  const Occupancy occ(cluster, kCoarseCellM, 0.3);
+  std::vector<Hypothesis> hyps;
+  for (const auto& [dist, m] : candidates) {
+    for (Hypothesis& h : impl_->Search(*m, cluster, occ, lo, hi, floor_z)) {
+      impl_->Refine(cluster, tree, &h);
+      impl_->Score(cluster, tree, &h);
+      h.vfh_distance = dist;
+      if (h.coverage >= o.min_model_coverage) hyps.push_back(std::move(h));
+    }
+  }
+
+  static const bool debug = std::getenv("HYBRID_DEBUG") != nullptr;
+  if (debug) {
+    std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), %zu candidates of %zu\n",
+                 static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(),
+                 candidates.size(), ranked.size());
+    for (const Hypothesis& h : hyps) {
+      std::vector<int> none(cluster.size(), -1);
+      const Counts c = CountFor(h, 0, none);
+      std::fprintf(stderr, "  %-18s vfh %.2f at %.2f %.2f yaw %6.1f cov %.2f expl %d box %d spill %d rmse %.3f\n",
+                   h.model->model->id.c_str(), h.vfh_distance, h.pose.x, h.pose.y, h.pose.yaw * 180 / M_PI,
+                   h.coverage, c.explained, c.box, c.spill, c.rmse);
+    }
+  }
+  // Greedy selection by explained points, then a joint strict check; rejected ones are banned
+  // and the selection redone.
+  const int min_new = std::max(10, EffectiveMinClusterPoints(o) / 2);
+  std::vector<char> banned(hyps.size(), 0);
+  std::vector<int> accepted;
+  std::vector<int> owner(cluster.size(), -1);
+  for (int round = 0; round < 4; ++round) {
+    accepted.clear();
+    std::fill(owner.begin(), owner.end(), -1);
+    while (true) {
+      int best = -1;
+      double best_score = 0;
+      for (size_t k = 0; k < hyps.size(); ++k) {
+        if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) continue;
+        const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
+        if (c.explained < min_new || c.box == 0) continue;
+        const double precision = static_cast<double>(c.explained) / c.box;
+        if (precision < kLoosePrecision || c.rmse > o.max_fitness_rmse_m) continue;
+        const double score = c.explained * hyps[k].coverage * precision;
+        if (score > best_score) {
+          best_score = score;
+          best = static_cast<int>(k);
+        }
+      }
+      if (best < 0) break;
+      accepted.push_back(best);
+      for (int i : hyps[best].explained) {
+        if (owner[i] < 0) owner[i] = best;
+      }
+    }
+    bool rejected = false;
+    for (int k : accepted) {
+      const Counts c = CountFor(hyps[k], k, owner);
+      const double precision = c.box ? static_cast<double>(c.explained) / c.box : 0;
+      if (precision < o.min_explained_fraction || c.spill > kMaxSpillFraction * c.explained) {
+        banned[k] = 1;
+        rejected = true;
+      }
+    }
+    if (!rejected) break;
+  }
+
+  for (int k : accepted) {
+    if (banned[k]) continue;
+    const Hypothesis& h = hyps[k];
+    const Counts c = CountFor(h, k, owner);
+    core::ObjectInstance obj;
+    obj.model_id = h.model->model->id;
+    obj.class_name = h.model->model->class_name;
+    obj.pose.translation = Eigen::Vector3d(h.pose.x, h.pose.y, h.pose.z);
+    obj.pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(h.pose.yaw, Eigen::Vector3d::UnitZ()));
+    obj.size = h.model->model->size_m.cast<double>();
+    const double precision = c.box ? static_cast<double>(c.explained) / c.box : 0;
+    obj.confidence = std::clamp(precision * std::min(1.0, h.coverage / 0.8), 0.0, 1.0);
+    obj.fitness_rmse_m = c.rmse;
+    obj.cluster_id = cluster_id;
+    Eigen::Vector3d bmin = Eigen::Vector3d::Constant(1e18), bmax = -bmin;
+    for (int corner = 0; corner < 8; ++corner) {
+      const Eigen::Vector3f q((corner & 1) ? h.model->hi.x() : h.model->lo.x(),
+                              (corner & 2) ? h.model->hi.y() : h.model->lo.y(),
+                              (corner & 4) ? h.model->hi.z() : h.model->lo.z());
+      const Eigen::Vector3d p = h.pose.Apply(q).cast<double>();
+      bmin = bmin.cwiseMin(p);
+      bmax = bmax.cwiseMax(p);
+    }
+    obj.bbox_min = bmin;
+    obj.bbox_max = bmax;
+    objects->push_back(std::move(obj));
+  }
+  rest.clear();
+  for (size_t i = 0; i < cluster.size(); ++i) {
+    if (owner[i] < 0 || banned[owner[i]]) rest.push_back(static_cast<int>(i));
+  }
+  return rest;
+}
+
+}  // namespace hybridmap::mapping::internal
