@@ -150,7 +150,7 @@ void PrintStats(const HybridArgs& args) {
   std::cout << absl::StrFormat("map %s at version %d (hybrid pass %s)\n", args.map_id,
                                points->version,
                                current ? "done" : absl::StrCat("at version ", info->hybrid_version))
-            << absl::StrFormat("  raw registered cloud  %10d points  %10s  (stored Draco %s)\n",
+            << absl::StrFormat("  raw cloud (all scans) %10d points  %10s  (stored Draco %s)\n",
                                r.raw_points, FormatBytes(r.raw_bytes),
                                FormatBytes(r.raw_stored_bytes))
             << absl::StrFormat("  downsampled (LOD 0)   %10d points  %10s  (stored Draco %s)\n",

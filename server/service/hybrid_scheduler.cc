@@ -123,12 +123,6 @@ absl::Status HybridScheduler::Start() {
   if (!reader.ok()) return reader.status();
   writer_ = std::move(*writer);
   reader_ = std::move(*reader);
-  if (!options_.models_dir.empty()) {
-    absl::StatusOr<mapping::RecognitionLibrary> lib =
-        mapping::RecognitionLibrary::Load(options_.models_dir);
-    if (!lib.ok()) return Annotate(lib.status(), "hybrid pass library " + options_.models_dir);
-    builtin_ = std::move(*lib);
-  }
   {
     std::lock_guard<std::mutex> lock(mu_);
     stopping_ = false;
@@ -175,6 +169,11 @@ void HybridScheduler::Loop() {
   if (errno == 0 && setpriority(PRIO_PROCESS, tid, nice_now + options_.nice_increment) != 0) {
     spdlog::warn("hybrid pass: cannot lower the thread's priority");
   }
+  // The library (view signatures) may take a while: here, not in Start, so serving starts now.
+  if (absl::Status s = LoadBuiltinLibrary(); !s.ok()) {
+    spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
+    return;
+  }
   while (true) {
     {
       std::unique_lock<std::mutex> lock(mu_);
@@ -212,8 +211,23 @@ void HybridScheduler::Loop() {
   }
 }
 
+absl::Status HybridScheduler::LoadBuiltinLibrary() {
+  if (options_.models_dir.empty() || builtin_loaded_) return absl::OkStatus();
+  const Clock::time_point start = Clock::now();
+  absl::StatusOr<mapping::RecognitionLibrary> lib =
+      mapping::RecognitionLibrary::Load(options_.models_dir);
+  if (!lib.ok()) return Annotate(lib.status(), "hybrid pass library " + options_.models_dir);
+  builtin_ = std::move(*lib);
+  builtin_loaded_ = true;
+  spdlog::info("hybrid pass: {} library models from {} in {:.1f} s", builtin_.models().size(),
+               options_.models_dir,
+               std::chrono::duration<double>(Clock::now() - start).count());
+  return absl::OkStatus();
+}
+
 absl::StatusOr<HybridPassReport> HybridScheduler::RunPassNow(const std::string& map_name) {
   if (!writer_) return absl::FailedPreconditionError("scheduler not started");
+  if (absl::Status s = LoadBuiltinLibrary(); !s.ok()) return s;
   return Pass(map_name);
 }
 

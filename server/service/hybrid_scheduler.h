@@ -87,8 +87,9 @@ class HybridScheduler {
   HybridScheduler(const HybridScheduler&) = delete;
   HybridScheduler& operator=(const HybridScheduler&) = delete;
 
-  // Opens the connections, loads the built-in library and starts the thread. Maps already behind
-  // their hybrid state (e.g. after a restart) get a pass soon after.
+  // Opens the connections and starts the thread, which first loads the built-in library (an
+  // unreadable library disables the pass, logged). Maps already behind their hybrid state (e.g.
+  // after a restart) get a pass soon after.
   absl::Status Start();
   // Finishes the pass in progress (if any), then joins.
   void Stop();
@@ -111,12 +112,14 @@ class HybridScheduler {
   absl::Status Poll();
   absl::StatusOr<HybridPassReport> Pass(const std::string& map_name);
   absl::StatusOr<const mapping::RecognitionLibrary*> LibraryFor(const std::string& map_name);
+  absl::Status LoadBuiltinLibrary();
 
   const HybridSchedulerOptions options_;
   const HybridBuilder builder_;
   std::unique_ptr<storage::MapStore> writer_;
   std::unique_ptr<storage::MapStore> reader_;
-  mapping::RecognitionLibrary builtin_;
+  mapping::RecognitionLibrary builtin_;  // scheduler thread only (after Start)
+  bool builtin_loaded_ = false;
   // Per map: the library (built-in + uploaded) and the uploads it was built from.
   struct MapLibrary {
     std::string key;  // model ids and upload times
