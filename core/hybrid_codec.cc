@@ -57,8 +57,7 @@ class Writer {
 
 class Reader {
  public:
-  explicit Reader(absl::string_view in, size_t base_offset)
-      : in_(in), base_(base_offset) {}
+  explicit Reader(absl::string_view in, size_t base_offset) : in_(in), base_(base_offset) {}
   template <typename T>
   absl::Status Get(const char* what, T* value) {
     if (in_.size() - pos_ < sizeof(T)) return Truncated(what, sizeof(T));
@@ -117,9 +116,9 @@ class Reader {
   size_t pos_ = 0;
 };
 
-#define HYBRID_RETURN_IF_ERROR(expr)            \
-  do {                                          \
-    const ::absl::Status hybrid_status_ = (expr); \
+#define HYBRID_RETURN_IF_ERROR(expr)                 \
+  do {                                               \
+    const ::absl::Status hybrid_status_ = (expr);    \
     if (!hybrid_status_.ok()) return hybrid_status_; \
   } while (false)
 
@@ -229,9 +228,9 @@ absl::Status DecodeMesh(absl::string_view blob, const HybridDecodeLimits& limits
     return absl::InvalidArgumentError("mesh blob is not Draco data (no DRACO magic)");
   }
   if (static_cast<uint8_t>(blob[7]) != kDracoMeshGeometry) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "mesh blob holds Draco geometry type ", int{static_cast<uint8_t>(blob[7])},
-        ", expected a triangular mesh"));
+    return absl::InvalidArgumentError(absl::StrCat("mesh blob holds Draco geometry type ",
+                                                   int{static_cast<uint8_t>(blob[7])},
+                                                   ", expected a triangular mesh"));
   }
   draco::DecoderBuffer buffer;
   buffer.Init(blob.data(), blob.size());
@@ -244,10 +243,9 @@ absl::Status DecodeMesh(absl::string_view blob, const HybridDecodeLimits& limits
   const std::unique_ptr<draco::Mesh> dm = std::move(decoded).value();
   if (dm->num_points() > limits.max_points_per_record ||
       dm->num_faces() > limits.max_points_per_record) {
-    return absl::ResourceExhaustedError(absl::StrCat("mesh has ", dm->num_points(),
-                                                     " vertices and ", dm->num_faces(),
-                                                     " faces, over the limit of ",
-                                                     limits.max_points_per_record));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("mesh has ", dm->num_points(), " vertices and ", dm->num_faces(),
+                     " faces, over the limit of ", limits.max_points_per_record));
   }
   const draco::PointAttribute* pos = dm->GetNamedAttribute(draco::GeometryAttribute::POSITION);
   if (pos == nullptr || pos->num_components() != 3 || pos->data_type() != draco::DT_FLOAT32) {
@@ -304,11 +302,12 @@ absl::Status DecodePlaneRecord(Reader& r, const HybridDecodeLimits& limits, Stru
   uint8_t kind = 0;
   HYBRID_RETURN_IF_ERROR(r.Get("plane kind", &kind));
   if (kind > static_cast<uint8_t>(PlaneKind::kWall)) {
-    return absl::InvalidArgumentError(absl::StrCat("plane ", p->id, " has unknown kind ",
-                                                   int{kind}));
+    return absl::InvalidArgumentError(
+        absl::StrCat("plane ", p->id, " has unknown kind ", int{kind}));
   }
   p->kind = static_cast<PlaneKind>(kind);
-  for (int i = 0; i < 4; ++i) HYBRID_RETURN_IF_ERROR(r.Get("plane coefficients", &p->coefficients[i]));
+  for (int i = 0; i < 4; ++i)
+    HYBRID_RETURN_IF_ERROR(r.Get("plane coefficients", &p->coefficients[i]));
   HYBRID_RETURN_IF_ERROR(r.FiniteOrError("plane coefficients", p->coefficients.allFinite()));
   uint32_t n = 0;
   HYBRID_RETURN_IF_ERROR(r.Get("outline size", &n));
@@ -318,7 +317,8 @@ absl::Status DecodePlaneRecord(Reader& r, const HybridDecodeLimits& limits, Stru
                                                      limits.max_outline_points));
   }
   p->outline.resize(n);
-  for (uint32_t i = 0; i < n; ++i) HYBRID_RETURN_IF_ERROR(r.GetVec3f("outline point", &p->outline[i]));
+  for (uint32_t i = 0; i < n; ++i)
+    HYBRID_RETURN_IF_ERROR(r.GetVec3f("outline point", &p->outline[i]));
   absl::string_view blob;
   HYBRID_RETURN_IF_ERROR(r.GetBlob("plane inliers", &blob));
   return DecodePoints(blob, limits, "plane inliers", &p->inliers);
@@ -329,7 +329,8 @@ absl::Status EncodeObjectRecord(const ObjectInstance& ob, std::string* out) {
   HYBRID_RETURN_IF_ERROR(CheckString(ob.model_id, "object model_id"));
   HYBRID_RETURN_IF_ERROR(CheckString(ob.class_name, "object class"));
   const Eigen::Vector4d q = ob.pose.rotation.coeffs();
-  HYBRID_RETURN_IF_ERROR(ValidatePose(ob.pose.translation, q, absl::StrCat("object ", ob.id, " pose")));
+  HYBRID_RETURN_IF_ERROR(
+      ValidatePose(ob.pose.translation, q, absl::StrCat("object ", ob.id, " pose")));
   if (!ob.size.allFinite() || !ob.bbox_min.allFinite() || !ob.bbox_max.allFinite() ||
       !std::isfinite(ob.confidence) || !std::isfinite(ob.fitness_rmse_m)) {
     return absl::InvalidArgumentError(absl::StrCat("object ", ob.id, " has non-finite values"));
@@ -356,7 +357,8 @@ absl::Status DecodeObjectRecord(Reader& r, const HybridDecodeLimits& limits, Obj
   HYBRID_RETURN_IF_ERROR(r.GetVec3d("object position", &ob->pose.translation));
   Eigen::Vector4d q;
   for (int i = 0; i < 4; ++i) HYBRID_RETURN_IF_ERROR(r.Get("object rotation", &q[i]));
-  HYBRID_RETURN_IF_ERROR(ValidatePose(ob->pose.translation, q, absl::StrCat("object ", ob->id, " pose")));
+  HYBRID_RETURN_IF_ERROR(
+      ValidatePose(ob->pose.translation, q, absl::StrCat("object ", ob->id, " pose")));
   ob->pose.rotation.coeffs() = q;
   HYBRID_RETURN_IF_ERROR(r.GetVec3d("object size", &ob->size));
   HYBRID_RETURN_IF_ERROR(r.Get("object confidence", &ob->confidence));
@@ -374,8 +376,8 @@ absl::Status EncodeMeshRecord(const TriangleMesh& m, const HybridEncodeOptions& 
   const int n = static_cast<int>(m.vertices.size());
   for (size_t f = 0; f < m.triangles.size(); ++f) {
     if ((m.triangles[f].array() < 0).any() || (m.triangles[f].array() >= n).any()) {
-      return absl::InvalidArgumentError(absl::StrCat("mesh ", m.id, " triangle ", f,
-                                                     " has an index out of 0..", n - 1));
+      return absl::InvalidArgumentError(
+          absl::StrCat("mesh ", m.id, " triangle ", f, " has an index out of 0..", n - 1));
     }
   }
   absl::StatusOr<std::string> blob = EncodeMesh(m, o);
@@ -470,14 +472,13 @@ absl::StatusOr<Header> ParseHeader(absl::string_view payload, const HybridDecode
     return absl::InvalidArgumentError(absl::StrCat("hybrid payload has unknown flags ", flags));
   }
   if (count > limits.max_records) {
-    return absl::ResourceExhaustedError(absl::StrCat("hybrid payload claims ", count,
-                                                     " records, over the limit of ",
-                                                     limits.max_records));
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "hybrid payload claims ", count, " records, over the limit of ", limits.max_records));
   }
   if (body != payload.size() - kHybridHeaderBytes) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "hybrid payload body is ", payload.size() - kHybridHeaderBytes, " bytes, its header says ",
-        body, " (truncated or corrupt)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("hybrid payload body is ", payload.size() - kHybridHeaderBytes,
+                     " bytes, its header says ", body, " (truncated or corrupt)"));
   }
   return Header{static_cast<Layer>(layer), count};
 }
@@ -589,23 +590,22 @@ absl::Status MergeInto(HybridMap part, HybridMap* map) {
     if (auto s = seen.find(p.id); s != seen.end()) known = s->second;
     if (known != nullptr && (known->kind != p.kind || known->coefficients != p.coefficients ||
                              known->outline != p.outline)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "fragments of plane ", p.id, " disagree on kind, coefficients or outline"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("fragments of plane ", p.id, " disagree on kind, coefficients or outline"));
     }
     seen.emplace(p.id, &p);
   }
   if (!part.objects.empty())
-    HYBRID_RETURN_IF_ERROR(AppendUnique(std::move(part.objects),
-                                        [](const ObjectInstance& o) { return o.id; }, "object",
-                                        &map->objects));
+    HYBRID_RETURN_IF_ERROR(AppendUnique(
+        std::move(part.objects), [](const ObjectInstance& o) { return o.id; }, "object",
+        &map->objects));
   if (!part.meshes.empty())
-    HYBRID_RETURN_IF_ERROR(AppendUnique(std::move(part.meshes),
-                                        [](const TriangleMesh& m) { return m.id; }, "mesh",
-                                        &map->meshes));
+    HYBRID_RETURN_IF_ERROR(AppendUnique(
+        std::move(part.meshes), [](const TriangleMesh& m) { return m.id; }, "mesh", &map->meshes));
   if (!part.clusters.empty())
-    HYBRID_RETURN_IF_ERROR(AppendUnique(std::move(part.clusters),
-                                        [](const Cluster& c) { return c.id; }, "cluster",
-                                        &map->clusters));
+    HYBRID_RETURN_IF_ERROR(AppendUnique(
+        std::move(part.clusters), [](const Cluster& c) { return c.id; }, "cluster",
+        &map->clusters));
   for (StructurePlane& p : part.planes) {
     auto it = index.find(p.id);
     if (it == index.end()) {
@@ -661,13 +661,17 @@ absl::StatusOr<std::vector<HybridTile>> EncodeHybridTiles(const HybridMap& map,
                                                           const HybridEncodeOptions& options) {
   HYBRID_RETURN_IF_ERROR(CheckOptions(options));
   if (!map.planes.empty())
-    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(map.planes, [](const auto& p) { return p.id; }, "plane"));
+    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
+        map.planes, [](const auto& p) { return p.id; }, "plane"));
   if (!map.objects.empty())
-    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(map.objects, [](const auto& o) { return o.id; }, "object"));
+    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
+        map.objects, [](const auto& o) { return o.id; }, "object"));
   if (!map.meshes.empty())
-    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(map.meshes, [](const auto& m) { return m.id; }, "mesh"));
+    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
+        map.meshes, [](const auto& m) { return m.id; }, "mesh"));
   if (!map.clusters.empty())
-    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(map.clusters, [](const auto& c) { return c.id; }, "cluster"));
+    HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
+        map.clusters, [](const auto& c) { return c.id; }, "cluster"));
   const double edge = options.tile_edge_m;
   std::map<TileKey, std::vector<PendingRecord>> tiles;
   auto add = [&](const TileKey& key, std::string body, size_t points) {

@@ -1,11 +1,11 @@
 #include "core/hybrid_codec.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "core/draco_codec.h"
 #include "core/testing/hybrid_fixture.h"
@@ -121,8 +121,8 @@ TEST(HybridCodecTest, RoundTripAcrossTiles) {
 // Triangles as sets of corner positions: each decoded triangle matches a distinct original one
 // with every corner within the bound, in the same cyclic order (orientation kept).
 TEST(HybridCodecTest, MeshRoundTripKeepsTrianglesAndOrientation) {
-  const TriangleMesh mesh = MakeBox(42, 7, Eigen::Vector3f(1.0f, 2.0f, 0.0f),
-                                    Eigen::Vector3f(1.6f, 2.5f, 0.8f));
+  const TriangleMesh mesh =
+      MakeBox(42, 7, Eigen::Vector3f(1.0f, 2.0f, 0.0f), Eigen::Vector3f(1.6f, 2.5f, 0.8f));
   HybridEncodeOptions options;
   absl::StatusOr<std::string> payload = EncodeMeshesPayload({mesh}, options);
   ASSERT_TRUE(payload.ok()) << payload.status();

@@ -2,7 +2,6 @@
 #include <cstring>
 #include <map>
 #include <memory>
-
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
@@ -30,7 +29,8 @@ class GlbBuilder {
     doc_["asset"] = {{"version", "2.0"},
                      {"generator", "hybridmap export"},
                      {"extras", {{"map", options.map_name}, {"version", options.version}}}};
-    for (const char* key : {"buffers", "bufferViews", "accessors", "meshes", "materials", "nodes"}) {
+    for (const char* key :
+         {"buffers", "bufferViews", "accessors", "meshes", "materials", "nodes"}) {
       doc_[key] = json::array();
     }
   }
@@ -39,13 +39,12 @@ class GlbBuilder {
     auto it = materials_.find(name);
     if (it != materials_.end()) return it->second;
     const int index = static_cast<int>(doc_["materials"].size());
-    doc_["materials"].push_back(
-        {{"name", name},
-         {"doubleSided", double_sided},
-         {"pbrMetallicRoughness",
-          {{"baseColorFactor", {rgb.x(), rgb.y(), rgb.z(), 1.0}},
-           {"metallicFactor", 0.0},
-           {"roughnessFactor", 1.0}}}});
+    doc_["materials"].push_back({{"name", name},
+                                 {"doubleSided", double_sided},
+                                 {"pbrMetallicRoughness",
+                                  {{"baseColorFactor", {rgb.x(), rgb.y(), rgb.z(), 1.0}},
+                                   {"metallicFactor", 0.0},
+                                   {"roughnessFactor", 1.0}}}});
     materials_[name] = index;
     return index;
   }
@@ -54,9 +53,8 @@ class GlbBuilder {
   int PointsMesh(const std::string& name, const std::vector<Eigen::Vector3f>& pts, int material) {
     if (pts.empty()) return -1;
     const int pos = PositionAccessor(pts, /*with_view=*/true);
-    return AddMesh(name, {{"attributes", {{"POSITION", pos}}},
-                          {"mode", kModePoints},
-                          {"material", material}});
+    return AddMesh(
+        name, {{"attributes", {{"POSITION", pos}}}, {"mode", kModePoints}, {"material", material}});
   }
 
   // A TRIANGLES mesh, Draco-compressed when asked; -1 when there are no triangles.
@@ -106,8 +104,8 @@ class GlbBuilder {
     }
     std::string text = doc_.dump();
     while (text.size() % 4) text += ' ';
-    const uint32_t total = static_cast<uint32_t>(12 + 8 + text.size() +
-                                                 (bin_.empty() ? 0 : 8 + bin_.size()));
+    const uint32_t total =
+        static_cast<uint32_t>(12 + 8 + text.size() + (bin_.empty() ? 0 : 8 + bin_.size()));
     std::string out;
     Put(&out, 0x46546C67u);  // "glTF"
     Put(&out, 2u);
@@ -188,7 +186,8 @@ class GlbBuilder {
     encoder.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
     draco::EncoderBuffer buffer;
     if (draco::Status s = encoder.EncodeMeshToBuffer(*dm, &buffer); !s.ok()) {
-      return absl::InternalError(absl::StrCat("Draco encode of ", name, ": ", s.error_msg_string()));
+      return absl::InternalError(
+          absl::StrCat("Draco encode of ", name, ": ", s.error_msg_string()));
     }
     // The accessors must describe what a decoder gets: decode once and take counts and bounds.
     draco::DecoderBuffer in;
@@ -207,15 +206,14 @@ class GlbBuilder {
         {{"componentType", kUnsignedInt}, {"count", back->num_faces() * 3}, {"type", "SCALAR"}});
     const int view = View(std::string(buffer.data(), buffer.size()), 0);
     used_draco_ = true;
-    return AddMesh(
-        name, {{"attributes", {{"POSITION", position}}},
-               {"indices", indices},
-               {"mode", kModeTriangles},
-               {"material", material},
-               {"extensions",
-                {{kDracoExtension,
-                  {{"bufferView", view},
-                   {"attributes", {{"POSITION", dm->attribute(att)->unique_id()}}}}}}}});
+    return AddMesh(name, {{"attributes", {{"POSITION", position}}},
+                          {"indices", indices},
+                          {"mode", kModeTriangles},
+                          {"material", material},
+                          {"extensions",
+                           {{kDracoExtension,
+                             {{"bufferView", view},
+                              {"attributes", {{"POSITION", dm->attribute(att)->unique_id()}}}}}}}});
   }
 
   const ExportOptions& options_;
@@ -236,9 +234,10 @@ absl::StatusOr<ExportResult> WriteGlb(const core::HybridMap& map, const ModelLib
     const int mat = glb.Material(PlaneKindName(p.kind), PlaneColour(p.kind), false);
     const int mesh = glb.PointsMesh(absl::StrCat("plane_", p.id), p.inliers, mat);
     if (mesh < 0) continue;
-    children.push_back(glb.Node({{"name", absl::StrCat("plane_", p.id)},
-                                 {"mesh", mesh},
-                                 {"extras", {{"layer", "structure"}, {"kind", PlaneKindName(p.kind)}}}}));
+    children.push_back(
+        glb.Node({{"name", absl::StrCat("plane_", p.id)},
+                  {"mesh", mesh},
+                  {"extras", {{"layer", "structure"}, {"kind", PlaneKindName(p.kind)}}}}));
   }
   // One glTF mesh per model; a node per object instance with its pose.
   std::map<std::string, int> model_mesh;
@@ -248,10 +247,9 @@ absl::StatusOr<ExportResult> WriteGlb(const core::HybridMap& map, const ModelLib
     const std::string key = have ? o.model_id : absl::StrCat("box:", o.id);
     if (!have) result.objects_without_model.push_back(o.id);
     if (!model_mesh.count(key)) {
-      absl::StatusOr<int> mesh =
-          glb.TriangleMesh(have ? o.model_id : absl::StrCat("box_", o.id),
-                           have ? it->second.mesh : BoxMesh(o.size),
-                           glb.Material("object", kObjectColour, true));
+      absl::StatusOr<int> mesh = glb.TriangleMesh(have ? o.model_id : absl::StrCat("box_", o.id),
+                                                  have ? it->second.mesh : BoxMesh(o.size),
+                                                  glb.Material("object", kObjectColour, true));
       if (!mesh.ok()) return mesh.status();
       model_mesh[key] = *mesh;
     }
@@ -262,12 +260,14 @@ absl::StatusOr<ExportResult> WriteGlb(const core::HybridMap& map, const ModelLib
          {"translation", {o.pose.translation.x(), o.pose.translation.y(), o.pose.translation.z()}},
          {"rotation", {q.x(), q.y(), q.z(), q.w()}},
          {"extras",
-          {{"layer", "objects"}, {"model_id", o.model_id}, {"class", o.class_name},
+          {{"layer", "objects"},
+           {"model_id", o.model_id},
+           {"class", o.class_name},
            {"confidence", o.confidence}}}}));
   }
   for (const auto& m : map.meshes) {
-    absl::StatusOr<int> mesh = glb.TriangleMesh(absl::StrCat("mesh_", m.id), m,
-                                                glb.Material("mesh", kMeshColour, true));
+    absl::StatusOr<int> mesh =
+        glb.TriangleMesh(absl::StrCat("mesh_", m.id), m, glb.Material("mesh", kMeshColour, true));
     if (!mesh.ok()) return mesh.status();
     if (*mesh < 0) continue;
     children.push_back(glb.Node({{"name", absl::StrCat("mesh_", m.id)},

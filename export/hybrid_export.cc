@@ -1,13 +1,12 @@
 #include "export/hybrid_export.h"
 
+#include <Eigen/Geometry>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
-
-#include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "export/internal.h"
@@ -18,18 +17,24 @@ namespace internal {
 
 Eigen::Vector3f PlaneColour(core::PlaneKind kind) {
   switch (kind) {
-    case core::PlaneKind::kFloor: return {0.55f, 0.50f, 0.45f};
-    case core::PlaneKind::kCeiling: return {0.90f, 0.90f, 0.88f};
-    case core::PlaneKind::kWall: return {0.75f, 0.72f, 0.62f};
+    case core::PlaneKind::kFloor:
+      return {0.55f, 0.50f, 0.45f};
+    case core::PlaneKind::kCeiling:
+      return {0.90f, 0.90f, 0.88f};
+    case core::PlaneKind::kWall:
+      return {0.75f, 0.72f, 0.62f};
   }
   return {1.0f, 0.0f, 1.0f};
 }
 
 const char* PlaneKindName(core::PlaneKind kind) {
   switch (kind) {
-    case core::PlaneKind::kFloor: return "floor";
-    case core::PlaneKind::kCeiling: return "ceiling";
-    case core::PlaneKind::kWall: return "wall";
+    case core::PlaneKind::kFloor:
+      return "floor";
+    case core::PlaneKind::kCeiling:
+      return "ceiling";
+    case core::PlaneKind::kWall:
+      return "wall";
   }
   return "plane";
 }
@@ -77,7 +82,8 @@ absl::Status ValidateMap(const core::HybridMap& map) {
 }
 
 core::TriangleMesh BoxMesh(const Eigen::Vector3d& size) {
-  const Eigen::Vector3f lo(-0.5f * static_cast<float>(size.x()), -0.5f * static_cast<float>(size.y()), 0.0f);
+  const Eigen::Vector3f lo(-0.5f * static_cast<float>(size.x()),
+                           -0.5f * static_cast<float>(size.y()), 0.0f);
   const Eigen::Vector3f hi(0.5f * static_cast<float>(size.x()), 0.5f * static_cast<float>(size.y()),
                            static_cast<float>(size.z()));
   core::TriangleMesh m;
@@ -165,11 +171,11 @@ std::string EncodePcd(const ColouredGeometry& g, const std::string& comment) {
 }
 
 std::string EncodePly(const ColouredGeometry& g, const std::string& comment, bool with_faces) {
-  std::string out = absl::StrCat(
-      "ply\nformat binary_little_endian 1.0\ncomment ", comment, "\nelement vertex ",
-      g.points.size(),
-      "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
-      "property uchar green\nproperty uchar blue\n");
+  std::string out =
+      absl::StrCat("ply\nformat binary_little_endian 1.0\ncomment ", comment, "\nelement vertex ",
+                   g.points.size(),
+                   "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+                   "property uchar green\nproperty uchar blue\n");
   if (with_faces) {
     absl::StrAppend(&out, "element face ", g.triangles.size(),
                     "\nproperty list uchar int vertex_indices\n");
@@ -226,7 +232,8 @@ absl::StatusOr<ExportResult> WritePly(const core::HybridMap& map, const ModelLib
 absl::StatusOr<ExportResult> WritePcd(const core::HybridMap& map, const ModelLibrary& library,
                                       const std::string& out_path, const ExportOptions& options) {
   ExportResult result;
-  const std::string bytes = EncodePcd(SceneGeometry(map, library, options, &result), Header(options));
+  const std::string bytes =
+      EncodePcd(SceneGeometry(map, library, options, &result), Header(options));
   if (absl::Status s = WriteFile(out_path, bytes); !s.ok()) return s;
   result.files.push_back({out_path, bytes.size()});
   return result;
@@ -259,11 +266,21 @@ absl::StatusOr<ExportResult> ExportHybridMap(const core::HybridMap& map,
   }
   absl::StatusOr<ExportResult> r;
   switch (format) {
-    case ExportFormat::kVrml: r = internal::WriteVrml(map, library, out_path, options); break;
-    case ExportFormat::kGltf: r = internal::WriteGlb(map, library, out_path, options); break;
-    case ExportFormat::kPly: r = internal::WritePly(map, library, out_path, options); break;
-    case ExportFormat::kPcd: r = internal::WritePcd(map, library, out_path, options); break;
-    case ExportFormat::kXml: r = internal::WriteXml(map, library, out_path, options); break;
+    case ExportFormat::kVrml:
+      r = internal::WriteVrml(map, library, out_path, options);
+      break;
+    case ExportFormat::kGltf:
+      r = internal::WriteGlb(map, library, out_path, options);
+      break;
+    case ExportFormat::kPly:
+      r = internal::WritePly(map, library, out_path, options);
+      break;
+    case ExportFormat::kPcd:
+      r = internal::WritePcd(map, library, out_path, options);
+      break;
+    case ExportFormat::kXml:
+      r = internal::WriteXml(map, library, out_path, options);
+      break;
   }
   if (!r.ok()) return r;
   r->total_bytes = 0;
@@ -357,9 +374,12 @@ absl::StatusOr<core::TriangleMesh> ParsePlyMesh(absl::string_view bytes, uint32_
       int64_t n = -1;
       w >> element >> n;
       if (n < 0) return bad(absl::StrCat("element '", element, "' has no count"));
-      if (element == "vertex") vertices = n;
-      else if (element == "face") faces = n;
-      else return bad(absl::StrCat("unsupported element '", element, "' (vertex and face only)"));
+      if (element == "vertex")
+        vertices = n;
+      else if (element == "face")
+        faces = n;
+      else
+        return bad(absl::StrCat("unsupported element '", element, "' (vertex and face only)"));
     } else if (word == "property") {
       PlyProperty p;
       w >> p.type;
@@ -372,16 +392,17 @@ absl::StatusOr<core::TriangleMesh> ParsePlyMesh(absl::string_view bytes, uint32_
     }
   }
   if (format != "binary_little_endian" && format != "ascii") {
-    return bad(absl::StrCat("format '", format, "' is not supported (binary_little_endian, ascii)"));
+    return bad(
+        absl::StrCat("format '", format, "' is not supported (binary_little_endian, ascii)"));
   }
   if (vertices <= 0 || faces <= 0) return bad("needs a vertex and a face element, both non-empty");
   if (vertices > max_vertices || faces > max_faces) {
     return absl::ResourceExhaustedError(absl::StrCat("PLY has ", vertices, " vertices and ", faces,
-                                                     " faces; the limit is ", max_vertices,
-                                                     " and ", max_faces));
+                                                     " faces; the limit is ", max_vertices, " and ",
+                                                     max_faces));
   }
-  if (vprops.size() < 3 || vprops[0].name != "x" || vprops[1].name != "y" || vprops[2].name != "z" ||
-      !vprops[0].count_type.empty()) {
+  if (vprops.size() < 3 || vprops[0].name != "x" || vprops[1].name != "y" ||
+      vprops[2].name != "z" || !vprops[0].count_type.empty()) {
     return bad("vertex must start with x y z");
   }
   if (fprops.size() != 1 || fprops[0].count_type.empty()) {

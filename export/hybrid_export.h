@@ -37,14 +37,14 @@ struct LibraryModel {
   std::string id;
   std::string class_name;
   core::TriangleMesh mesh;  // id/cluster_id unused
-  std::string vrml_path;    // the model's .wrl, "" when there is none (an IndexedFaceSet is inlined)
+  std::string vrml_path;  // the model's .wrl, "" when there is none (an IndexedFaceSet is inlined)
 };
 using ModelLibrary = std::map<std::string, LibraryModel>;  // by id
 
 struct ExportOptions {
-  std::string map_name;       // written into headers and the manifest
-  int64_t version = 0;        // map version the content comes from
-  bool gltf_draco = false;    // KHR_draco_mesh_compression for triangle meshes
+  std::string map_name;     // written into headers and the manifest
+  int64_t version = 0;      // map version the content comes from
+  bool gltf_draco = false;  // KHR_draco_mesh_compression for triangle meshes
   int draco_quantization_bits = 14;
   bool include_clusters = false;  // clusters as an extra point layer (gltf, ply, pcd, vrml)
 };

@@ -1,13 +1,13 @@
 #include "export/hybrid_export.h"
 
+#include <gtest/gtest.h>
+
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
-
-#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "core/testing/hybrid_fixture.h"
 
@@ -44,9 +44,8 @@ json Check(const std::string& kind, const std::string& path) {
 
 json ValidateGltf(const std::string& path) {
   int status = 0;
-  const std::string out = Run(std::string(HYBRIDMAP_NODE) + " " HYBRIDMAP_GLTF_VALIDATOR " '" +
-                                  path + "'",
-                              &status);
+  const std::string out =
+      Run(std::string(HYBRIDMAP_NODE) + " " HYBRIDMAP_GLTF_VALIDATOR " '" + path + "'", &status);
   EXPECT_NE(status, 2) << "glTF validator could not run (npm ci --prefix tools: scripts/setup)";
   return json::parse(out, nullptr, false);
 }
@@ -249,7 +248,8 @@ TEST_F(ExportTest, ObjectsWithoutModelBecomeBoxesAndBadInputIsRefused) {
 TEST(PlyMeshTest, AsciiAndBinaryAndBadInput) {
   const std::string ascii =
       "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
-      "property float z\nproperty uchar red\nelement face 2\nproperty list uchar int vertex_indices\n"
+      "property float z\nproperty uchar red\nelement face 2\nproperty list uchar int "
+      "vertex_indices\n"
       "end_header\n0 0 0 1\n1 0 0 1\n1 1 0 1\n0 1 0 1\n3 0 1 2\n3 0 2 3\n";
   absl::StatusOr<core::TriangleMesh> m = ParsePlyMesh(ascii, 100, 100);
   ASSERT_TRUE(m.ok()) << m.status();

@@ -2,10 +2,9 @@
 #ifndef HYBRIDMAP_EXPORT_INTERNAL_H_
 #define HYBRIDMAP_EXPORT_INTERNAL_H_
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"

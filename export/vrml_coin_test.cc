@@ -75,8 +75,8 @@ TEST(ExportVrmlCoinTest, SceneParsesWithInlinedModelsPointsAndMeshes) {
   size_t inliers = 0;
   for (const auto& p : map.planes) inliers += p.inliers.size();
   EXPECT_EQ(got.points, inliers);
-  EXPECT_EQ(got.triangles, lib->at("chair").mesh.triangles.size() +
-                               lib->at("desk").mesh.triangles.size() + 12);
+  EXPECT_EQ(got.triangles,
+            lib->at("chair").mesh.triangles.size() + lib->at("desk").mesh.triangles.size() + 12);
   float x0, y0, z0, x1, y1, z1;
   got.box.getBounds(x0, y0, z0, x1, y1, z1);
   EXPECT_NEAR(x0, 0.0f, 1e-3f);

@@ -1,10 +1,9 @@
 // VRML 2.0 scene writer (docs/export.md).
+#include <Eigen/Geometry>
 #include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <set>
-
-#include <Eigen/Geometry>
 
 #include "absl/strings/str_cat.h"
 #include "export/internal.h"
@@ -33,8 +32,7 @@ std::string Vec(const Eigen::Vector3f& v) {
 std::string Appearance(const Eigen::Vector3f& rgb, bool emissive) {
   // Points are unlit in VRML: an emissive colour makes them visible.
   return absl::StrCat("appearance Appearance { material Material { diffuseColor ", Vec(rgb),
-                      emissive ? absl::StrCat(" emissiveColor ", Vec(rgb)) : std::string(),
-                      " } }");
+                      emissive ? absl::StrCat(" emissiveColor ", Vec(rgb)) : std::string(), " } }");
 }
 
 void PointSet(const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3f& rgb,
@@ -47,9 +45,10 @@ void PointSet(const std::vector<Eigen::Vector3f>& pts, const Eigen::Vector3f& rg
 
 void FaceSet(const core::TriangleMesh& m, const Eigen::Vector3f& rgb, const std::string& def,
              std::string* out) {
-  absl::StrAppend(out, "    DEF ", def, " Shape {\n      ", Appearance(rgb, false),
-                  "\n      geometry IndexedFaceSet {\n        solid FALSE\n        creaseAngle 0.5\n"
-                  "        coord Coordinate { point [\n");
+  absl::StrAppend(
+      out, "    DEF ", def, " Shape {\n      ", Appearance(rgb, false),
+      "\n      geometry IndexedFaceSet {\n        solid FALSE\n        creaseAngle 0.5\n"
+      "        coord Coordinate { point [\n");
   for (const Eigen::Vector3f& v : m.vertices) absl::StrAppend(out, "          ", Vec(v), ",\n");
   absl::StrAppend(out, "        ] }\n        coordIndex [\n");
   for (const Eigen::Vector3i& t : m.triangles) {
@@ -64,9 +63,9 @@ absl::StatusOr<ExportResult> WriteVrml(const core::HybridMap& map, const ModelLi
                                        const std::string& out_path, const ExportOptions& options) {
   ExportResult result;
   result.files.push_back({out_path, 0});
-  std::string out = absl::StrCat("#VRML V2.0 utf8\n# hybridmap map '", options.map_name,
-                                 "' version ", options.version,
-                                 "; map frame, metres, z up (docs/export.md)\n");
+  std::string out =
+      absl::StrCat("#VRML V2.0 utf8\n# hybridmap map '", options.map_name, "' version ",
+                   options.version, "; map frame, metres, z up (docs/export.md)\n");
   absl::StrAppend(&out, "WorldInfo { title \"hybridmap ", options.map_name, " v", options.version,
                   "\" info [ \"planes ", map.planes.size(), "\" \"objects ", map.objects.size(),
                   "\" \"meshes ", map.meshes.size(), "\" ] }\n");
@@ -107,8 +106,8 @@ absl::StatusOr<ExportResult> WriteVrml(const core::HybridMap& map, const ModelLi
     } else {
       const bool have_mesh = it != library.end() && !it->second.mesh.triangles.empty();
       if (!have_mesh) result.objects_without_model.push_back(o.id);
-      FaceSet(have_mesh ? it->second.mesh : BoxMesh(o.size), kObjectColour,
-              DefName("model_", o.id), &out);
+      FaceSet(have_mesh ? it->second.mesh : BoxMesh(o.size), kObjectColour, DefName("model_", o.id),
+              &out);
     }
     absl::StrAppend(&out, "    ]\n  }\n");
   }
@@ -122,7 +121,8 @@ absl::StatusOr<ExportResult> WriteVrml(const core::HybridMap& map, const ModelLi
   if (options.include_clusters) {
     absl::StrAppend(&out, "DEF clusters Group { children [\n");
     for (const auto& c : map.clusters) {
-      if (!c.points.empty()) PointSet(c.points, kClusterColour, absl::StrCat("cluster_", c.id), &out);
+      if (!c.points.empty())
+        PointSet(c.points, kClusterColour, absl::StrCat("cluster_", c.id), &out);
     }
     absl::StrAppend(&out, "] }\n");
   }

@@ -15,12 +15,23 @@ std::string Escape(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      case '\'': out += "&apos;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      case '\'':
+        out += "&apos;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -57,9 +68,10 @@ absl::StatusOr<ExportResult> WriteXml(const core::HybridMap& map, const ModelLib
   const std::string rel = SideDirName(out_path, "files");
   std::error_code ec;
   fs::create_directories(dir, ec);
-  if (ec) return absl::FailedPreconditionError(absl::StrCat("cannot create ", dir, ": ", ec.message()));
-  const std::string header = absl::StrCat("hybridmap map '", options.map_name, "' version ",
-                                          options.version);
+  if (ec)
+    return absl::FailedPreconditionError(absl::StrCat("cannot create ", dir, ": ", ec.message()));
+  const std::string header =
+      absl::StrCat("hybridmap map '", options.map_name, "' version ", options.version);
 
   // structure.pcd: every plane's inliers, coloured by kind, planes one after the other.
   ColouredGeometry structure;
@@ -81,7 +93,8 @@ absl::StatusOr<ExportResult> WriteXml(const core::HybridMap& map, const ModelLib
                   Escape(options.map_name), "\" version=\"", options.version,
                   "\" frame=\"map\" units=\"m\" up=\"+z\">\n  <layers>\n");
   absl::StrAppend(&x, "    <layer name=\"structure\" planes=\"", map.planes.size(), "\" points=\"",
-                  structure.points.size(), "\" file=\"", rel, "/structure.pcd\" format=\"pcd\"/>\n");
+                  structure.points.size(), "\" file=\"", rel,
+                  "/structure.pcd\" format=\"pcd\"/>\n");
   absl::StrAppend(&x, "    <layer name=\"objects\" count=\"", map.objects.size(), "\"/>\n");
   absl::StrAppend(&x, "    <layer name=\"meshes\" count=\"", map.meshes.size(), "\" triangles=\"",
                   total_triangles, "\" file=\"", rel, "/meshes.ply\" format=\"ply\"/>\n");
@@ -115,8 +128,8 @@ absl::StatusOr<ExportResult> WriteXml(const core::HybridMap& map, const ModelLib
     auto it = library.find(o.model_id);
     if (it != library.end() && !it->second.vrml_path.empty()) {
       if (copied.insert(o.model_id).second) {
-        if (absl::Status s = CopyInto(it->second.vrml_path, dir + "/models", o.model_id + ".wrl",
-                                      &result);
+        if (absl::Status s =
+                CopyInto(it->second.vrml_path, dir + "/models", o.model_id + ".wrl", &result);
             !s.ok()) {
           return s;
         }
@@ -131,8 +144,8 @@ absl::StatusOr<ExportResult> WriteXml(const core::HybridMap& map, const ModelLib
   absl::StrAppend(&x, "  </objects>\n  <meshes>\n");
   size_t first_triangle = 0;
   for (const auto& m : map.meshes) {
-    absl::StrAppend(&x, "    <mesh id=\"", m.id, "\" cluster_id=\"", m.cluster_id,
-                    "\" vertices=\"", m.vertices.size(), "\" triangles=\"", m.triangles.size(),
+    absl::StrAppend(&x, "    <mesh id=\"", m.id, "\" cluster_id=\"", m.cluster_id, "\" vertices=\"",
+                    m.vertices.size(), "\" triangles=\"", m.triangles.size(),
                     "\" first_triangle=\"", first_triangle, "\"/>\n");
     first_triangle += m.triangles.size();
   }

@@ -19,8 +19,8 @@ absl::Status ValidateModel(const ModelRecord& m) {
        {std::pair<const std::string&, const char*>{m.model_id, "model id"},
         std::pair<const std::string&, const char*>{m.class_name, "model class"}}) {
     if (value.empty() || value.size() > kMaxModelNameBytes) {
-      return absl::InvalidArgumentError(absl::StrCat(field, " must have 1..", kMaxModelNameBytes,
-                                                     " bytes, got ", value.size()));
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " must have 1..", kMaxModelNameBytes, " bytes, got ", value.size()));
     }
   }
   if (m.mesh_format != "ply") {
@@ -78,8 +78,8 @@ absl::Status MapStore::Impl::PutModel(const std::string& map_name, const ModelRe
                             "mesh_bytes, mesh) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)"));
   ScopedReset reset(insert);
   STORAGE_RETURN_IF_ERROR(insert->BindAll(
-      map.id, model.model_id, model.class_name, model.mesh_format, model.vertices,
-      model.triangles, model.size_m.x(), model.size_m.y(), model.size_m.z(),
+      map.id, model.model_id, model.class_name, model.mesh_format, model.vertices, model.triangles,
+      model.size_m.x(), model.size_m.y(), model.size_m.z(),
       model.uploaded_ns != 0 ? model.uploaded_ns : NowNs(), model.mesh.size(), Blob{model.mesh}));
   const absl::Status status = insert->Run();
   if (absl::IsAlreadyExists(status)) {
@@ -164,9 +164,9 @@ absl::Status MapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Versio
                                                     core::Version pass_version, int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map_id));
   if (source_version >= pass_version || source_version < before.source_version) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "hybrid pass over version ", source_version, " cannot commit version ", pass_version,
-        " (the last pass covered version ", before.source_version, ")"));
+    return absl::FailedPreconditionError(
+        absl::StrCat("hybrid pass over version ", source_version, " cannot commit version ",
+                     pass_version, " (the last pass covered version ", before.source_version, ")"));
   }
   // The pass's commit is complete when nothing else was committed since its source version.
   const core::Version complete =
@@ -190,10 +190,10 @@ absl::Status MapStore::Impl::RecordHybridCovered(const std::string& map_name,
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map.id));
   if (source_version < before.source_version || source_version > before.latest_version) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", map_name, "': hybrid coverage of version ", source_version,
-        " is outside the last pass's ", before.source_version, " .. latest ",
-        before.latest_version));
+    return absl::FailedPreconditionError(
+        absl::StrCat("map '", map_name, "': hybrid coverage of version ", source_version,
+                     " is outside the last pass's ", before.source_version, " .. latest ",
+                     before.latest_version));
   }
   STORAGE_ASSIGN_OR_RETURN(
       Statement * upsert,

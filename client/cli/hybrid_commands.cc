@@ -3,7 +3,6 @@
 #include <cstdlib>
 #include <iostream>
 #include <memory>
-
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
@@ -27,8 +26,12 @@ nlohmann::json ObjectJson(const core::ObjectInstance& o) {
           {"model_id", o.model_id},
           {"class", o.class_name},
           {"pose",
-           {{"x", o.pose.translation.x()}, {"y", o.pose.translation.y()},
-            {"z", o.pose.translation.z()}, {"qx", q.x()}, {"qy", q.y()}, {"qz", q.z()},
+           {{"x", o.pose.translation.x()},
+            {"y", o.pose.translation.y()},
+            {"z", o.pose.translation.z()},
+            {"qx", q.x()},
+            {"qy", q.y()},
+            {"qz", q.z()},
             {"qw", q.w()}}},
           {"size", {o.size.x(), o.size.y(), o.size.z()}},
           {"confidence", o.confidence},
@@ -60,8 +63,8 @@ void PrintObjects(const HybridArgs& args) {
                                  o.pose.translation.y(), o.pose.translation.z(),
                                  std::atan2(x.y(), x.x()) * 180.0 / M_PI, o.confidence);
   }
-  std::cerr << absl::StrFormat("map %s at version %d: %d objects\n", args.map_id,
-                               fetched->version, objects.size());
+  std::cerr << absl::StrFormat("map %s at version %d: %d objects\n", args.map_id, fetched->version,
+                               objects.size());
 }
 
 // Bytes as the first paper counts them (uncompressed): a point is 3 float32; a plane 4 float64
@@ -123,26 +126,29 @@ void PrintStats(const HybridArgs& args) {
   const SizeReport r = ComputeSizes(*info, *points, *hybrid);
   const bool current = info->hybrid_version == points->version && points->version > 0;
   if (args.json) {
-    std::cout << nlohmann::json{
-                     {"map_id", args.map_id},
-                     {"version", points->version},
-                     {"hybrid_version", info->hybrid_version},
-                     {"hybrid_current", current},
-                     {"raw", {{"points", r.raw_points}, {"bytes", r.raw_bytes},
-                              {"stored_bytes", r.raw_stored_bytes}}},
-                     {"downsampled", {{"points", r.downsampled_points},
-                                      {"bytes", r.downsampled_bytes},
-                                      {"stored_bytes", r.downsampled_stored_bytes}}},
-                     {"hybrid", {{"bytes", r.hybrid_bytes},
-                                 {"structure_bytes", r.structure_bytes},
-                                 {"object_bytes", r.object_bytes},
-                                 {"mesh_bytes", r.mesh_bytes},
-                                 {"stored_bytes", r.hybrid_stored_bytes},
-                                 {"planes", r.planes},
-                                 {"objects", r.objects},
-                                 {"meshes", r.meshes}}},
-                     {"raw_to_hybrid", Ratio(r.raw_bytes, r.hybrid_bytes)},
-                     {"raw_to_downsampled", Ratio(r.raw_bytes, r.downsampled_bytes)}}
+    std::cout << nlohmann::json{{"map_id", args.map_id},
+                                {"version", points->version},
+                                {"hybrid_version", info->hybrid_version},
+                                {"hybrid_current", current},
+                                {"raw",
+                                 {{"points", r.raw_points},
+                                  {"bytes", r.raw_bytes},
+                                  {"stored_bytes", r.raw_stored_bytes}}},
+                                {"downsampled",
+                                 {{"points", r.downsampled_points},
+                                  {"bytes", r.downsampled_bytes},
+                                  {"stored_bytes", r.downsampled_stored_bytes}}},
+                                {"hybrid",
+                                 {{"bytes", r.hybrid_bytes},
+                                  {"structure_bytes", r.structure_bytes},
+                                  {"object_bytes", r.object_bytes},
+                                  {"mesh_bytes", r.mesh_bytes},
+                                  {"stored_bytes", r.hybrid_stored_bytes},
+                                  {"planes", r.planes},
+                                  {"objects", r.objects},
+                                  {"meshes", r.meshes}}},
+                                {"raw_to_hybrid", Ratio(r.raw_bytes, r.hybrid_bytes)},
+                                {"raw_to_downsampled", Ratio(r.raw_bytes, r.downsampled_bytes)}}
                      .dump(2)
               << "\n";
     return;
@@ -205,8 +211,8 @@ absl::StatusOr<FetchedHybridMap> FetchHybridMap(client::Client& client, const st
                                                        core::kHybridCodecName));
         }
         if (absl::Status s = core::DecodeHybridPayload(part.data, {}, &out.map); !s.ok()) {
-          return absl::Status(s.code(), absl::StrCat("tile ", info.key.ToString(), " part ", i,
-                                                     ": ", s.message()));
+          return absl::Status(
+              s.code(), absl::StrCat("tile ", info.key.ToString(), " part ", i, ": ", s.message()));
         }
       }
     }

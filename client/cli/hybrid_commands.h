@@ -3,10 +3,9 @@
 #ifndef HYBRIDMAP_CLIENT_CLI_HYBRID_COMMANDS_H_
 #define HYBRIDMAP_CLIENT_CLI_HYBRID_COMMANDS_H_
 
+#include <CLI/CLI.hpp>
 #include <cstdint>
 #include <string>
-
-#include <CLI/CLI.hpp>
 
 #include "absl/status/statusor.h"
 #include "client/client.h"

@@ -6,6 +6,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -259,8 +260,8 @@ void ExportHybrid(const MapArgs& args, exports::ExportFormat format) {
                                           " (has the hybrid pass run? see map info)")),
          kExitFailure);
   }
-  std::vector<std::string> ids;
-  for (const auto& o : map.objects) ids.push_back(o.model_id);
+  std::set<std::string> ids;
+  for (const auto& o : map.objects) ids.insert(o.model_id);
   // Models the directory has; objects of other (uploaded) models are written as their box.
   exports::ModelLibrary library;
   for (const std::string& id : ids) {

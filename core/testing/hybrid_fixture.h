@@ -4,11 +4,10 @@
 #ifndef HYBRIDMAP_CORE_TESTING_HYBRID_FIXTURE_H_
 #define HYBRIDMAP_CORE_TESTING_HYBRID_FIXTURE_H_
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <string>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "core/hybrid_map.h"
 
@@ -93,14 +92,14 @@ inline Cluster MakeCluster(uint64_t id, const Eigen::Vector3f& lo, const Eigen::
 inline HybridMap MakeTestHybridMap() {
   HybridMap map;
   const float step = 0.25f;
-  map.planes.push_back(MakePlane(1, PlaneKind::kFloor, {0, 0, 1}, {0, 0, 0}, {10, 0, 0},
-                                 {0, 6, 0}, step));
-  map.planes.push_back(MakePlane(2, PlaneKind::kCeiling, {0, 0, -1}, {0, 0, 3}, {0, 6, 0},
-                                 {10, 0, 0}, step));
-  map.planes.push_back(MakePlane(3, PlaneKind::kWall, {1, 0, 0}, {0, 0, 0}, {0, 6, 0},
-                                 {0, 0, 3}, step));
-  map.planes.push_back(MakePlane(4, PlaneKind::kWall, {0, -1, 0}, {0, 6, 0}, {10, 0, 0},
-                                 {0, 0, 3}, step));
+  map.planes.push_back(
+      MakePlane(1, PlaneKind::kFloor, {0, 0, 1}, {0, 0, 0}, {10, 0, 0}, {0, 6, 0}, step));
+  map.planes.push_back(
+      MakePlane(2, PlaneKind::kCeiling, {0, 0, -1}, {0, 0, 3}, {0, 6, 0}, {10, 0, 0}, step));
+  map.planes.push_back(
+      MakePlane(3, PlaneKind::kWall, {1, 0, 0}, {0, 0, 0}, {0, 6, 0}, {0, 0, 3}, step));
+  map.planes.push_back(
+      MakePlane(4, PlaneKind::kWall, {0, -1, 0}, {0, 6, 0}, {10, 0, 0}, {0, 0, 3}, step));
   map.objects.push_back(MakeObject("obj-000001", "chair", "chair", {2.0, 2.0, 0.0}, M_PI / 6,
                                    {0.513, 0.531, 0.8}, 11));
   map.objects.push_back(MakeObject("obj-000002", "desk", "desk", {6.0, 4.5, 0.0}, -M_PI / 2,

@@ -1,9 +1,8 @@
 #include "server/service/hybrid_models.h"
 
 #include <fstream>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "export/hybrid_export.h"
@@ -46,14 +45,14 @@ absl::StatusOr<storage::ModelRecord> ModelFromUpload(const std::string& model_id
   if (absl::Status s = ValidateName(class_name, "class_name"); !s.ok()) return s;
   if (mesh_ply.empty()) return absl::InvalidArgumentError("mesh_ply is empty");
   if (mesh_ply.size() > kMaxUploadMeshBytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("mesh_ply has ", mesh_ply.size(),
-                                                     " bytes; at most ", kMaxUploadMeshBytes));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("mesh_ply has ", mesh_ply.size(), " bytes; at most ", kMaxUploadMeshBytes));
   }
   absl::StatusOr<core::TriangleMesh> mesh =
       exports::ParsePlyMesh(mesh_ply, kMaxUploadVertices, kMaxUploadTriangles);
   if (!mesh.ok()) {
-    return absl::Status(mesh.status().code(),
-                        absl::StrCat("mesh_ply of model '", model_id, "': ", mesh.status().message()));
+    return absl::Status(mesh.status().code(), absl::StrCat("mesh_ply of model '", model_id,
+                                                           "': ", mesh.status().message()));
   }
   Eigen::Vector3f lo = mesh->vertices[0], hi = mesh->vertices[0];
   for (const Eigen::Vector3f& v : mesh->vertices) {
@@ -62,10 +61,10 @@ absl::StatusOr<storage::ModelRecord> ModelFromUpload(const std::string& model_id
   }
   const Eigen::Vector3d extent = (hi - lo).cast<double>();
   if (extent.minCoeff() < kMinModelExtentM || extent.maxCoeff() > kMaxModelExtentM) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "mesh_ply of model '", model_id, "' spans ", extent.x(), " x ", extent.y(), " x ",
-        extent.z(), " m; each extent must be within ", kMinModelExtentM, "..", kMaxModelExtentM,
-        " m (metres, model frame)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("mesh_ply of model '", model_id, "' spans ", extent.x(), " x ", extent.y(),
+                     " x ", extent.z(), " m; each extent must be within ", kMinModelExtentM, "..",
+                     kMaxModelExtentM, " m (metres, model frame)"));
   }
   storage::ModelRecord r;
   r.model_id = model_id;

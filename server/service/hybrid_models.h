@@ -18,8 +18,8 @@ namespace hybridmap::service {
 inline constexpr size_t kMaxUploadMeshBytes = size_t{3} << 20;
 inline constexpr uint32_t kMaxUploadVertices = 200'000;
 inline constexpr uint32_t kMaxUploadTriangles = 400'000;
-inline constexpr double kMaxModelExtentM = 20.0;   // no furniture is larger
-inline constexpr double kMinModelExtentM = 0.01;   // per axis
+inline constexpr double kMaxModelExtentM = 20.0;  // no furniture is larger
+inline constexpr double kMinModelExtentM = 0.01;  // per axis
 
 // Metadata (no mesh bytes) of every model with in_library true in `<models_dir>/library.json`.
 // NOT_FOUND / INVALID_ARGUMENT naming the file.

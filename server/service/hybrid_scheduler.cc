@@ -1,13 +1,12 @@
 #include "server/service/hybrid_scheduler.h"
 
+#include <spdlog/spdlog.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <set>
-
-#include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
@@ -70,8 +69,7 @@ absl::Status LoadHybrid(storage::MapStore& store, const std::string& map, core::
 
 // The box of the LOD-0 point tiles changed in versions (after, upto]; empty when none.
 absl::StatusOr<Eigen::AlignedBox3f> DirtyBox(storage::MapStore& store, const std::string& map,
-                                             core::Version after, core::Version upto,
-                                             double edge) {
+                                             core::Version after, core::Version upto, double edge) {
   Eigen::AlignedBox3f box;  // empty
   for (core::Version v = after + 1; v <= upto; ++v) {
     absl::StatusOr<std::vector<core::TileKey>> keys = store.ListChangedTiles(map, v);
@@ -97,8 +95,8 @@ std::string LibraryKey(const std::vector<storage::ModelRecord>& uploaded) {
 
 HybridBuilder PaperHybridBuilder(const mapping::HybridOptions& options) {
   return [options](const HybridPassInput& in) -> absl::StatusOr<core::HybridMap> {
-    const bool have_previous = in.previous != nullptr &&
-                               (!in.previous->planes.empty() || !in.previous->clusters.empty());
+    const bool have_previous =
+        in.previous != nullptr && (!in.previous->planes.empty() || !in.previous->clusters.empty());
     if (in.dirty.has_value() && have_previous) {
       return mapping::UpdateHybridMap(*in.points, *in.dirty, *in.previous, *in.library, options);
     }
@@ -189,7 +187,8 @@ void HybridScheduler::Loop() {
     for (auto& [name, clock] : clocks_) {
       if (!clock.last_change) continue;
       if (clock.retry_after && now < *clock.retry_after) continue;
-      const bool settled = now - *clock.last_change >= std::chrono::milliseconds(options_.settle_ms);
+      const bool settled =
+          now - *clock.last_change >= std::chrono::milliseconds(options_.settle_ms);
       const bool overdue =
           now - *clock.first_change >= std::chrono::milliseconds(options_.max_delay_ms);
       if (!settled && !overdue) continue;
@@ -220,8 +219,7 @@ absl::Status HybridScheduler::LoadBuiltinLibrary() {
   builtin_ = std::move(*lib);
   builtin_loaded_ = true;
   spdlog::info("hybrid pass: {} library models from {} in {:.1f} s", builtin_.models().size(),
-               options_.models_dir,
-               std::chrono::duration<double>(Clock::now() - start).count());
+               options_.models_dir, std::chrono::duration<double>(Clock::now() - start).count());
   return absl::OkStatus();
 }
 
@@ -278,8 +276,8 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   std::optional<Eigen::AlignedBox3f> dirty;
   report.full = state->source_version == 0 || state->source_version < *oldest || hashes.empty();
   if (!report.full) {
-    absl::StatusOr<Eigen::AlignedBox3f> box = DirtyBox(
-        *reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
+    absl::StatusOr<Eigen::AlignedBox3f> box =
+        DirtyBox(*reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
     if (!box.ok()) return box.status();
     if (box->isEmpty()) {  // only versions without point changes since the last pass
       if (absl::Status s = writer_->RecordHybridCovered(map_name, source); !s.ok()) return s;
@@ -339,8 +337,7 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
       "map \"{}\": hybrid pass over version {} ({}, {} points) -> {} planes, {} objects, {} "
       "meshes, {} clusters; version {} ({} tiles put, {} removed) in {:.2f} s",
       map_name, source, report.full ? "full" : "dirty region", report.input_points,
-      result->planes.size(), result->objects.size(), result->meshes.size(),
-      result->clusters.size(),
+      result->planes.size(), result->objects.size(), result->meshes.size(), result->clusters.size(),
       report.committed_version, report.tiles_put, report.tiles_removed, report.seconds);
   return report;
 }

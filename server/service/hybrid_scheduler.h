@@ -17,6 +17,7 @@
 #ifndef HYBRIDMAP_SERVER_SERVICE_HYBRID_SCHEDULER_H_
 #define HYBRIDMAP_SERVER_SERVICE_HYBRID_SCHEDULER_H_
 
+#include <Eigen/Geometry>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -28,8 +29,6 @@
 #include <optional>
 #include <string>
 #include <thread>
-
-#include <Eigen/Geometry>
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
@@ -46,7 +45,7 @@ inline constexpr char kHybridPassCause[] = "hybrid pass";
 
 // What a builder gets for one pass.
 struct HybridPassInput {
-  const core::PointCloud* points = nullptr;  // LOD-0 points of the whole map at the source version
+  const core::PointCloud* points = nullptr;   // LOD-0 points of the whole map at the source version
   const core::HybridMap* previous = nullptr;  // hybrid layers at the source version (may be empty)
   std::optional<Eigen::AlignedBox3f> dirty;   // absent: recompute everything
   const mapping::RecognitionLibrary* library = nullptr;
@@ -60,12 +59,12 @@ HybridBuilder PaperHybridBuilder(const mapping::HybridOptions& options);
 struct HybridSchedulerOptions {
   std::string db_path;
   bool synchronous_full = true;
-  std::string models_dir;  // built-in library (RecognitionLibrary::Load); empty: none
-  int settle_ms = 1000;        // quiet time after the last commit before a pass
-  int max_delay_ms = 15'000;   // a pass starts at the latest this long after the first change
-  int poll_ms = 200;           // how often latest versions are looked at
-  int retry_ms = 5000;         // after a failed pass
-  int nice_increment = 10;     // the scheduler thread's CPU priority below registration
+  std::string models_dir;     // built-in library (RecognitionLibrary::Load); empty: none
+  int settle_ms = 1000;       // quiet time after the last commit before a pass
+  int max_delay_ms = 15'000;  // a pass starts at the latest this long after the first change
+  int poll_ms = 200;          // how often latest versions are looked at
+  int retry_ms = 5000;        // after a failed pass
+  int nice_increment = 10;    // the scheduler thread's CPU priority below registration
 };
 
 // One pass's outcome, for logs and tests.

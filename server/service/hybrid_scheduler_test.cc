@@ -4,11 +4,11 @@
 // a restart resumes, a failing builder commits nothing.
 #include "server/service/hybrid_scheduler.h"
 
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <mutex>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
@@ -61,8 +61,9 @@ struct TestBuilder {
 class HybridSchedulerTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("hybrid_sched_" + std::to_string(getpid()) + "_" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() /
+           ("hybrid_sched_" + std::to_string(getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::create_directories(dir_);
     storage::MapStoreOptions o;
     o.path = (dir_ / "map.db").string();

@@ -4,14 +4,14 @@
 // --json` (hybrid_version), `objects --json`, `map export` in every format (checked by the
 // independent readers), `map stats`; Admin.UploadModel / ListModels with their error codes.
 // The last suite runs the daemon's own background pass on a simulated run.
+#include <gtest/gtest.h>
+
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <thread>
-
-#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <thread>
 
 #include "client/client.h"
 #include "core/draco_codec.h"
@@ -35,8 +35,8 @@ constexpr int kPointsPerScan = 5000;
 core::PointCloud ScanCloud(int i) {
   core::PointCloud c;
   for (int k = 0; k < kPointsPerScan; ++k) {
-    c.points.emplace_back(0.002f * static_cast<float>(k % 5000), 0.5f + 0.3f * static_cast<float>(i),
-                          0.0001f * static_cast<float>(k));
+    c.points.emplace_back(0.002f * static_cast<float>(k % 5000),
+                          0.5f + 0.3f * static_cast<float>(i), 0.0001f * static_cast<float>(k));
   }
   return c;
 }
@@ -93,7 +93,8 @@ void BuildDatabase(const std::string& path, size_t* lod0_points) {
     storage::TileWrite w;
     w.key = t.key;
     for (auto& p : t.parts) {
-      w.parts.push_back({core::kHybridCodecName, core::kHybridCodecVersion, p.point_count, p.payload});
+      w.parts.push_back(
+          {core::kHybridCodecName, core::kHybridCodecVersion, p.point_count, p.payload});
     }
     pass.put_tiles.push_back(w);
   }
@@ -102,11 +103,15 @@ void BuildDatabase(const std::string& path, size_t* lod0_points) {
 
 std::string BoxPly(float w, float d, float h) {
   const core::TriangleMesh m = core::testing::MakeBox(0, 0, {-w / 2, -d / 2, 0}, {w / 2, d / 2, h});
-  std::string s = "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
-                  "property float z\nelement face 12\nproperty list uchar int vertex_indices\n"
-                  "end_header\n";
-  for (const auto& v : m.vertices) s += std::to_string(v.x()) + " " + std::to_string(v.y()) + " " + std::to_string(v.z()) + "\n";
-  for (const auto& t : m.triangles) s += "3 " + std::to_string(t[0]) + " " + std::to_string(t[1]) + " " + std::to_string(t[2]) + "\n";
+  std::string s =
+      "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 12\nproperty list uchar int vertex_indices\n"
+      "end_header\n";
+  for (const auto& v : m.vertices)
+    s += std::to_string(v.x()) + " " + std::to_string(v.y()) + " " + std::to_string(v.z()) + "\n";
+  for (const auto& t : m.triangles)
+    s += "3 " + std::to_string(t[0]) + " " + std::to_string(t[1]) + " " + std::to_string(t[2]) +
+         "\n";
   return s;
 }
 
@@ -116,8 +121,8 @@ class HybridE2ETest : public ::testing::Test {
     dir_ = new TempDir();
     BuildDatabase(dir_->File("map.sqlite"), &lod0_points_);
     server_ = new ServerProcess(HYBRIDMAPD_PATH, dir_->File("map.sqlite"), dir_->path());
-    ASSERT_TRUE(server_->Start(0, {"--hybrid-pass", "off", "--models",
-                                   HYBRIDMAP_SOURCE_DIR "/models"}));
+    ASSERT_TRUE(
+        server_->Start(0, {"--hybrid-pass", "off", "--models", HYBRIDMAP_SOURCE_DIR "/models"}));
   }
   static void TearDownTestSuite() {
     if (server_ != nullptr) EXPECT_EQ(server_->Terminate(), 0);
@@ -335,28 +340,28 @@ TEST_F(HybridPassE2ETest, PassRunsAfterRegistrationResumesAfterRestartAndCommits
     ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
                          &out),
               0);
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "upload", "--server", server.address(), "--map",
-                          "lab", "--robot", "r1", "--sensor", "lms200", "--wait-registered",
-                          dir_.File("run")},
-                         &out),
-              0)
+    ASSERT_EQ(
+        RunCommand({HYBRIDMAP_CLI_PATH, "upload", "--server", server.address(), "--map", "lab",
+                    "--robot", "r1", "--sensor", "lms200", "--wait-registered", dir_.File("run")},
+                   &out),
+        0)
         << out;
     EXPECT_EQ(Info(server)["hybrid_version"], 0);
     server.Kill();  // no clean shutdown: the pass state lives in the database only
   }
   ServerProcess server(HYBRIDMAPD_PATH, db, dir_.path());
-  ASSERT_TRUE(server.Start(0, {"--models", HYBRIDMAP_SOURCE_DIR "/models", "--hybrid-settle-ms",
-                               "200"}));
+  ASSERT_TRUE(
+      server.Start(0, {"--models", HYBRIDMAP_SOURCE_DIR "/models", "--hybrid-settle-ms", "200"}));
   const int64_t registered_version = Info(server)["version"];
   ASSERT_TRUE(WaitHybridCurrent(server, 240)) << Info(server).dump(1);
   json info = Info(server);
   EXPECT_EQ(info["version"], registered_version + 1) << "one pass, one version";
   EXPECT_EQ(info["hybrid_version"], info["version"]);
   EXPECT_EQ(info["hybrid_source_version"], registered_version);
-  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "objects", "--server", server.address(), "lab",
-                        "--json"},
-                       &out),
-            0);
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "objects", "--server", server.address(), "lab", "--json"},
+                 &out),
+      0);
   const json objects = json::parse(out);
   for (const auto& o : objects) {
     EXPECT_TRUE(fs::exists(std::string(HYBRIDMAP_SOURCE_DIR "/models/") +
