@@ -31,4 +31,11 @@ if(HYBRIDMAP_BUILD_TESTS)
     SOURCES service/hybrid_scheduler_test.cc
     LIBS hybridmap_service hybridmap_core
     TIMEOUT 120)
+  # The real pass through the scheduler on the simulated lab (server/mapping's test support).
+  hybridmap_add_test(NAME hybrid_pass_service_test
+    SOURCES service/hybrid_pass_service_test.cc
+    LIBS hybridmap_service hybridmap_hybrid_testing hybridmap_mapping_geometry hybridmap_core
+    TIMEOUT 180)
+  target_compile_definitions(hybrid_pass_service_test PRIVATE
+    HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

@@ -125,7 +125,7 @@ absl::Status HybridScheduler::Start() {
     std::lock_guard<std::mutex> lock(mu_);
     stopping_ = false;
   }
-  thread_ = std::thread([this] { Loop(); });
+  if (options_.background) thread_ = std::thread([this] { Loop(); });
   return absl::OkStatus();
 }
 
@@ -225,6 +225,9 @@ absl::Status HybridScheduler::LoadBuiltinLibrary() {
 
 absl::StatusOr<HybridPassReport> HybridScheduler::RunPassNow(const std::string& map_name) {
   if (!writer_) return absl::FailedPreconditionError("scheduler not started");
+  if (options_.background) {
+    return absl::FailedPreconditionError("RunPassNow needs background = false");
+  }
   if (absl::Status s = LoadBuiltinLibrary(); !s.ok()) return s;
   return Pass(map_name);
 }

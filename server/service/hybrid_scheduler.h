@@ -65,6 +65,7 @@ struct HybridSchedulerOptions {
   int poll_ms = 200;          // how often latest versions are looked at
   int retry_ms = 5000;        // after a failed pass
   int nice_increment = 10;    // the scheduler thread's CPU priority below registration
+  bool background = true;     // false: no thread; passes only through RunPassNow (tools, tests)
 };
 
 // One pass's outcome, for logs and tests.
@@ -93,8 +94,7 @@ class HybridScheduler {
   // Finishes the pass in progress (if any), then joins.
   void Stop();
 
-  // Runs one pass of `map_name` now, on the calling thread (tests and tools; not while the
-  // scheduler thread runs).
+  // Runs one pass of `map_name` now, on the calling thread (only with background = false).
   absl::StatusOr<HybridPassReport> RunPassNow(const std::string& map_name);
 
   // Passes committed or recorded since Start (for tests and logs).
