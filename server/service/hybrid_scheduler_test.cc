@@ -12,6 +12,7 @@
 
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
+#include "server/service/hybrid_models.h"
 
 namespace hybridmap::service {
 namespace {
@@ -25,12 +26,15 @@ struct TestBuilder {
   std::mutex mu;
   std::vector<std::optional<Eigen::AlignedBox3f>> dirty_seen;
   std::vector<size_t> points_seen;
+  std::vector<std::vector<std::string>> models_seen;
   bool fail = false;
 
   absl::StatusOr<core::HybridMap> Build(const HybridPassInput& in) {
     std::lock_guard<std::mutex> lock(mu);
     dirty_seen.push_back(in.dirty);
     points_seen.push_back(in.points->size());
+    models_seen.emplace_back();
+    for (const auto& m : in.library->models()) models_seen.back().push_back(m.id);
     if (fail) return absl::InternalError("builder failed on purpose");
     core::HybridMap out;
     core::StructurePlane floor;
@@ -181,6 +185,23 @@ TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
   EXPECT_EQ(h.clusters.size(), 2u);
   // The old version still reads as it was.
   EXPECT_EQ(Hybrid(v1 + 1).clusters.size(), 1u);
+}
+
+// An operator's upload is part of the map's library at the next pass.
+TEST_F(HybridSchedulerTest, UploadedModelsJoinTheLibrary) {
+  std::string ply =
+      "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 4\nproperty list uchar int vertex_indices\nend_header\n"
+      "-0.2 -0.2 0\n0.2 -0.2 0\n0 0.2 0\n0 0 0.5\n3 0 2 1\n3 0 1 3\n3 1 2 3\n3 2 0 3\n";
+  absl::StatusOr<storage::ModelRecord> model = ModelFromUpload("spike", "marker", ply);
+  ASSERT_TRUE(model.ok()) << model.status();
+  ASSERT_TRUE(store_->PutModel("lab", *model, false).ok());
+  CommitPoints(0);
+  StartScheduler();
+  WaitCurrent();
+  std::lock_guard<std::mutex> lock(builder_.mu);
+  ASSERT_EQ(builder_.models_seen.size(), 1u);
+  EXPECT_EQ(builder_.models_seen[0], std::vector<std::string>{"spike"});
 }
 
 TEST_F(HybridSchedulerTest, BurstsCoalesceAndARestartResumes) {
