@@ -10,7 +10,7 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
-  if (argc > 1) mo.stops = std::stoi(argv[1]);
+  if (argc > 3) { mo.scene_path = argv[3]; mo.stops_per_route = {8}; }
   absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
   if (!map.ok()) { std::fprintf(stderr, "%s\n", map.status().ToString().c_str()); return 1; }
   absl::StatusOr<RecognitionLibrary> lib = RecognitionLibrary::Load(HYBRIDMAP_SOURCE_DIR "/models");
@@ -21,13 +21,16 @@ int main(int argc, char** argv) {
     std::printf("raw points on table_long top: %d; objects in truth %zu\n", n, map->objects.size());
   }
   HybridOptions o;
+  for (const auto& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
+  if (argc > 1) o.leaf_m = std::stod(argv[1]);
+  if (argc > 2) o.threads = std::stoi(argv[2]);
   HybridStats st;
   absl::StatusOr<hybridmap::core::HybridMap> h = BuildHybridMap(map->points, *lib, o, &st);
   if (!h.ok()) { std::fprintf(stderr, "%s\n", h.status().ToString().c_str()); return 1; }
   std::printf("structure %zu remainder %zu\n", st.structure_points, st.remainder_points);
-  std::printf("points %zu -> %zu; planes %d clusters %d objects %d meshes %d; %.2f s (ds %.2f st %.2f cl %.2f rec %.2f mesh %.2f)\n",
+  std::printf("points %zu -> %zu; planes %d clusters %d objects %d meshes %d; %.2f s (ds %.2f normals %.2f st %.2f cl %.2f rec %.2f mesh %.2f)\n",
               st.input_points, st.downsampled_points, st.planes, st.clusters, st.objects, st.meshes,
-              st.total_s, st.downsample_s, st.structure_s, st.cluster_s, st.recognition_s, st.mesh_s);
+              st.total_s, st.downsample_s, st.normals_s, st.structure_s, st.cluster_s, st.recognition_s, st.mesh_s);
   for (const auto& p : h->planes) {
     int near = 0;
     for (const auto& q : p.inliers) near += ((q - Eigen::Vector3f(9, 12.8, 0.5)).norm() < 1.2);

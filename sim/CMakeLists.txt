@@ -23,6 +23,13 @@ target_link_libraries(hybridmap_sim
           spdlog::spdlog Threads::Threads)
 hybridmap_set_warnings(hybridmap_sim)
 
+# The library's VFH view signatures, computed by the hybrid pass's code (PCL lives there).
+add_library(hybridmap_sim_signatures STATIC model_signatures.cc)
+target_link_libraries(hybridmap_sim_signatures
+  PUBLIC hybridmap_sim absl::statusor
+  PRIVATE hybridmap_hybrid absl::strings)
+hybridmap_set_warnings(hybridmap_sim_signatures)
+
 # The `hybridmap simulate` / `hybridmap library` commands (CLI11) and the run writer.
 # Live streaming (`--server`) goes through the client library.
 add_library(hybridmap_sim_commands STATIC
@@ -31,7 +38,7 @@ add_library(hybridmap_sim_commands STATIC
   sim_commands.cc)
 target_link_libraries(hybridmap_sim_commands
   PUBLIC hybridmap_sim hybridmap_io hybridmap_client CLI11::CLI11
-  PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
+  PRIVATE hybridmap_sim_signatures spdlog::spdlog nlohmann_json::nlohmann_json)
 hybridmap_set_warnings(hybridmap_sim_commands)
 
 # Development binary until the `hybridmap` CLI wires the commands in.

@@ -7,6 +7,7 @@
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
 #include "sim/model_library.h"
+#include "sim/model_signatures.h"
 #include "sim/run_writer.h"
 #include "sim/scene.h"
 #include "sim/simulation.h"
@@ -32,6 +33,18 @@ void AddLibraryCommand(CLI::App& app) {
     for (const ModelInfo& m : *models) in_library += m.in_library ? 1 : 0;
     spdlog::info("wrote {} library models and {} distractors to {}", in_library,
                  models->size() - in_library, options->out_dir);
+    absl::StatusOr<int> signatures = WriteLibrarySignatures(options->out_dir, options->out_dir);
+    if (!signatures.ok()) throw CLI::RuntimeError(std::string(signatures.status().message()), 1);
+    spdlog::info("wrote the VFH view signatures of {} models", *signatures);
+  });
+  CLI::App* signatures = library->add_subcommand(
+      "signatures", "Recompute the VFH view signatures (<id>.vfh) of a library's models");
+  auto models_dir = std::make_shared<std::string>("models");
+  signatures->add_option("--models", *models_dir, "library directory")->capture_default_str();
+  signatures->callback([models_dir] {
+    absl::StatusOr<int> n = WriteLibrarySignatures(*models_dir, *models_dir);
+    if (!n.ok()) throw CLI::RuntimeError(std::string(n.status().message()), 1);
+    spdlog::info("wrote the VFH view signatures of {} models to {}", *n, *models_dir);
   });
 }
 

@@ -100,3 +100,11 @@ if(HYBRIDMAP_BUILD_TESTS)
     PRIVATE absl::strings absl::str_format)
   hybridmap_set_warnings(hybridmap_hybrid_testing)
 endif()
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME hybrid_test
+    SOURCES hybrid_pass_test.cc
+    LIBS hybridmap_hybrid hybridmap_hybrid_testing hybridmap_sim_signatures
+    TIMEOUT 120)
+  target_compile_definitions(hybrid_test PRIVATE HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()

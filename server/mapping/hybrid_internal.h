@@ -22,9 +22,12 @@ Points EstimateNormals(const Points& points, double radius_m);
 
 // Orientation-constrained RANSAC structure extraction. Returns the planes (ids 0, inliers at the
 // pass leaf, outline empty) and sets `remainder` to the indices of the points no plane took.
+// `known_lowest_ceiling` (NaN when none): the lowest ceiling height already known (incremental
+// passes), for the walls' height test when the region's own ceiling points are taken.
 std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Points& normals,
                                                 const HybridOptions& options,
-                                                std::vector<int>* remainder);
+                                                std::vector<int>* remainder,
+                                                double known_lowest_ceiling);
 
 // Euclidean clusters (indices into `points`) of at least min_points and at most max_points,
 // largest first.
@@ -64,6 +67,8 @@ Points PlaneOutline(const Points& inliers, const Eigen::Vector4d& coefficients);
 // viewpoints around the model (z-buffer), for alignment and view signatures.
 Points SampleSurface(const ModelMesh& mesh, double spacing_m);
 Points VisibleFrom(const Points& samples, const Eigen::Vector3f& viewpoint, double pixel_rad);
+std::vector<int> VisibleIndices(const Points& samples, const Eigen::Vector3f& viewpoint,
+                                double pixel_rad);
 
 }  // namespace hybridmap::mapping::internal
 

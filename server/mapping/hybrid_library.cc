@@ -45,6 +45,13 @@ Points SampleSurface(const ModelMesh& mesh, double spacing_m) {
 }
 
 Points VisibleFrom(const Points& samples, const Eigen::Vector3f& viewpoint, double pixel_rad) {
+  Points out;
+  for (int i : VisibleIndices(samples, viewpoint, pixel_rad)) out.push_back(samples[i]);
+  return out;
+}
+
+std::vector<int> VisibleIndices(const Points& samples, const Eigen::Vector3f& viewpoint,
+                                double pixel_rad) {
   // Spherical z-buffer around the viewpoint: a sample is visible when it is within a depth
   // tolerance of the nearest sample of its pixel.
   constexpr float kDepthToleranceM = 0.03f;
@@ -63,9 +70,9 @@ Points VisibleFrom(const Points& samples, const Eigen::Vector3f& viewpoint, doub
     auto [it, inserted] = nearest.try_emplace(keys[i], range);
     if (!inserted) it->second = std::min(it->second, range);
   }
-  Points out;
+  std::vector<int> out;
   for (size_t i = 0; i < samples.size(); ++i) {
-    if (depth[i] <= nearest[keys[i]] + kDepthToleranceM) out.push_back(samples[i]);
+    if (depth[i] <= nearest[keys[i]] + kDepthToleranceM) out.push_back(static_cast<int>(i));
   }
   return out;
 }
@@ -301,6 +308,8 @@ absl::Status RecognitionLibrary::AddModelWithSignatures(RecognitionModel model,
         absl::StrCat("model '", model.id, "': mesh bounds must be finite, 0 < extent <= 50 m"));
   }
   model.size_m = hi - lo;
+  model.bounds_min = lo;
+  model.bounds_max = hi;
   const SignatureOptions o;
   if (model.signatures.empty()) {
     absl::StatusOr<std::vector<VfhSignature>> s = ComputeViewSignatures(mesh, o);

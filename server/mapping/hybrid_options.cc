@@ -31,6 +31,7 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
       {"floor_band_m", o.floor_band_m, 0.0, 5.0},
       {"ceiling_band_m", o.ceiling_band_m, 0.0, 5.0},
       {"ceiling_region_m", o.ceiling_region_m, 0.5, 1000.0},
+      {"min_ceiling_height_m", o.min_ceiling_height_m, 0.0, 100.0},
       {"min_wall_inliers", static_cast<double>(o.min_wall_inliers), 3, 1e8},
       {"min_wall_height_m", o.min_wall_height_m, 0.0, 100.0},
       {"min_wall_length_m", o.min_wall_length_m, 0.0, 1000.0},
@@ -51,6 +52,8 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
       {"max_fitness_rmse_m", o.max_fitness_rmse_m, 0.0005, 2.0},
       {"min_explained_fraction", o.min_explained_fraction, 0.0, 1.0},
       {"min_model_coverage", o.min_model_coverage, 0.0, 1.0},
+      {"viewpoint_range_m", o.viewpoint_range_m, 0.1, 1000.0},
+      {"threads", static_cast<double>(o.threads), 1, 256},
       {"max_size_mismatch_m", o.max_size_mismatch_m, 0.0, 100.0},
       {"mesh_search_radius_m", o.mesh_search_radius_m, 0.001, 10.0},
       {"mesh_mu", o.mesh_mu, 1.0, 100.0},
@@ -58,6 +61,9 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
   };
   for (const Check& c : checks) {
     if (absl::Status s = CheckRange(c.field, c.value, c.lo, c.hi); !s.ok()) return s;
+  }
+  for (const Eigen::Vector3f& v : o.viewpoints) {
+    if (!v.allFinite()) return absl::InvalidArgumentError("hybrid option viewpoints: not finite");
   }
   if (o.cluster_tolerance_m < o.leaf_m) {
     return absl::InvalidArgumentError(absl::StrFormat(

@@ -3,9 +3,11 @@
 #include "server/mapping/hybrid_pass.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <thread>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_format.h"
@@ -121,6 +123,39 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
   }
 }
 
+// Furniture stands upright: pieces of one object the sensor saw apart (a table top over its
+// legs) lie one above the other. Clusters whose x-y boxes overlap by more than half of the
+// smaller one are merged (largest first, deterministic).
+std::vector<std::vector<int>> MergeStacked(const Points& points,
+                                           std::vector<std::vector<int>> clusters) {
+  constexpr double kMinOverlap = 0.5;
+  auto box2 = [&](const std::vector<int>& c) {
+    Eigen::AlignedBox2f b;
+    for (int i : c) b.extend(points[i].head<2>());
+    return b;
+  };
+  bool merged = true;
+  while (merged) {
+    merged = false;
+    for (size_t a = 0; a < clusters.size() && !merged; ++a) {
+      const Eigen::AlignedBox2f ba = box2(clusters[a]);
+      for (size_t b = a + 1; b < clusters.size() && !merged; ++b) {
+        const Eigen::AlignedBox2f bb = box2(clusters[b]);
+        const Eigen::AlignedBox2f i = ba.intersection(bb);
+        if (i.isEmpty()) continue;
+        const double smaller = std::min(ba.volume(), bb.volume());
+        if (smaller > 0 && i.volume() > kMinOverlap * smaller) {
+          clusters[a].insert(clusters[a].end(), clusters[b].begin(), clusters[b].end());
+          std::sort(clusters[a].begin(), clusters[a].end());
+          clusters.erase(clusters.begin() + b);
+          merged = true;
+        }
+      }
+    }
+  }
+  return clusters;
+}
+
 // Clusters of `remainder` → clusters, objects, meshes appended to `map`.
 void ClustersObjectsMeshes(const Points& points, const Points& normals,
                            const std::vector<int>& remainder, double floor_z,
@@ -134,38 +169,65 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
     rest_n[i] = normals[remainder[i]];
   }
   const int min_points = EffectiveMinClusterPoints(o);
-  const std::vector<std::vector<int>> clusters =
-      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points);
+  const std::vector<std::vector<int>> clusters = MergeStacked(
+      rest, internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points,
+                                        o.max_cluster_points));
   stats->cluster_s += Since(t);
   const internal::Recogniser recogniser(library, o);
-  for (const std::vector<int>& members : clusters) {
+  // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
+  // appended in cluster order, so they do not depend on the thread count.
+  struct Result {
     core::Cluster cluster;
-    cluster.id = (*next_cluster)++;
-    Points cn;
-    for (int i : members) {
-      cluster.points.push_back(rest[i]);
-      cn.push_back(rest_n[i]);
+    std::vector<core::ObjectInstance> objects;
+    std::vector<core::TriangleMesh> meshes;
+    double recognition_s = 0, mesh_s = 0;
+  };
+  std::vector<Result> results(clusters.size());
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t k = next++; k < clusters.size(); k = next++) {
+      Result& r = results[k];
+      Points cn;
+      for (int i : clusters[k]) {
+        r.cluster.points.push_back(rest[i]);
+        cn.push_back(rest_n[i]);
+      }
+      Clock::time_point t0 = Clock::now();
+      const std::vector<int> unexplained =
+          recogniser.Recognise(r.cluster.points, cn, 0, floor_z, &r.objects);
+      r.recognition_s = Since(t0);
+      t0 = Clock::now();
+      // What no object explains: one mesh per connected piece.
+      Points left;
+      for (int i : unexplained) left.push_back(r.cluster.points[i]);
+      for (const std::vector<int>& piece : internal::EuclideanClusters(
+               left, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
+        Points pts;
+        for (int i : piece) pts.push_back(left[i]);
+        core::TriangleMesh mesh = internal::TriangulateCluster(pts, o);
+        if (!mesh.triangles.empty()) r.meshes.push_back(std::move(mesh));
+      }
+      r.mesh_s = Since(t0);
     }
-    t = Clock::now();
-    const std::vector<int> unexplained =
-        recogniser.Recognise(cluster.points, cn, cluster.id, floor_z, &map->objects);
-    stats->recognition_s += Since(t);
-    t = Clock::now();
-    // What no object explains: one mesh per connected piece.
-    Points left;
-    for (int i : unexplained) left.push_back(cluster.points[i]);
-    for (const std::vector<int>& piece :
-         internal::EuclideanClusters(left, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
-      Points pts;
-      for (int i : piece) pts.push_back(left[i]);
-      core::TriangleMesh mesh = internal::TriangulateCluster(pts, o);
-      if (mesh.triangles.empty()) continue;
+  };
+  std::vector<std::thread> workers;
+  for (int w = 1; w < o.threads; ++w) workers.emplace_back(work);
+  work();
+  for (std::thread& w : workers) w.join();
+  for (Result& r : results) {
+    r.cluster.id = (*next_cluster)++;
+    for (core::ObjectInstance& obj : r.objects) {
+      obj.cluster_id = r.cluster.id;
+      map->objects.push_back(std::move(obj));
+    }
+    for (core::TriangleMesh& mesh : r.meshes) {
       mesh.id = (*next_mesh)++;
-      mesh.cluster_id = cluster.id;
+      mesh.cluster_id = r.cluster.id;
       map->meshes.push_back(std::move(mesh));
     }
-    stats->mesh_s += Since(t);
-    map->clusters.push_back(std::move(cluster));
+    map->clusters.push_back(std::move(r.cluster));
+    stats->recognition_s += r.recognition_s;
+    stats->mesh_s += r.mesh_s;
   }
 }
 
@@ -196,9 +258,11 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
 
   t = Clock::now();
   const Points normals = internal::EstimateNormals(points, options.normal_radius_m);
+  st.normals_s = Since(t);
   std::vector<int> remainder;
   core::HybridMap map;
-  map.planes = internal::ExtractPlanes(points, normals, options, &remainder);
+  map.planes = internal::ExtractPlanes(points, normals, options, &remainder,
+                                       std::numeric_limits<double>::quiet_NaN());
   for (core::StructurePlane& plane : map.planes) {
     st.structure_points += plane.inliers.size();
     FinishPlane(options, &plane);
@@ -247,16 +311,19 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   grown.max().z() = std::numeric_limits<float>::infinity();
 
   core::HybridMap map;
+  // Every previous cluster the region touches is recomputed, and the region grows to cover it
+  // (transitively), so no carried-over cluster overlaps what is recomputed.
   std::vector<char> drop_cluster(previous.clusters.size(), 0);
+  std::vector<Eigen::AlignedBox3f> boxes;
+  for (const core::Cluster& c : previous.clusters) boxes.push_back(BoxOf(c.points));
   Eigen::AlignedBox3f crop = grown;
-  std::vector<Eigen::AlignedBox3f> kept_boxes;
-  for (size_t k = 0; k < previous.clusters.size(); ++k) {
-    const Eigen::AlignedBox3f box = BoxOf(previous.clusters[k].points);
-    if (box.intersects(grown)) {
+  for (bool grew = true; grew;) {
+    grew = false;
+    for (size_t k = 0; k < boxes.size(); ++k) {
+      if (drop_cluster[k] || !boxes[k].intersects(crop)) continue;
       drop_cluster[k] = 1;
-      crop.extend(box);
-    } else {
-      kept_boxes.push_back(box);
+      crop.extend(boxes[k]);
+      grew = true;
     }
   }
   // Carry over what lies outside.
@@ -328,7 +395,14 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
     left_n[i] = normals[unassigned[i]];
   }
   std::vector<int> left_rest;
-  std::vector<core::StructurePlane> found = internal::ExtractPlanes(left, left_n, options, &left_rest);
+  double lowest_ceiling = std::numeric_limits<double>::quiet_NaN();
+  for (const core::StructurePlane& p : previous.planes) {
+    if (p.kind != core::PlaneKind::kCeiling) continue;
+    const double h = -p.coefficients(3) / p.coefficients(2);
+    if (!(h >= lowest_ceiling)) lowest_ceiling = h;
+  }
+  std::vector<core::StructurePlane> found =
+      internal::ExtractPlanes(left, left_n, options, &left_rest, lowest_ceiling);
   for (core::StructurePlane& plane : found) {
     st.structure_points += plane.inliers.size();
     bool merged = false;
@@ -360,12 +434,7 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
 
   // Clusters of the region; pieces of clusters kept from before are not duplicated.
   std::vector<int> remainder;
-  for (int i : left_rest) {
-    const Eigen::Vector3f& p = points[unassigned[i]];
-    bool in_kept = false;
-    for (const Eigen::AlignedBox3f& b : kept_boxes) in_kept = in_kept || b.contains(p);
-    if (!in_kept) remainder.push_back(unassigned[i]);
-  }
+  for (int i : left_rest) remainder.push_back(unassigned[i]);
   st.remainder_points = remainder.size();
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();

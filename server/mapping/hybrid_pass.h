@@ -42,7 +42,7 @@ inline constexpr double kPaperLeafM = 0.01;
 
 struct HybridOptions {
   // Input: the map is voxel-downsampled to this leaf (centroid voxel grid) before the pass.
-  double leaf_m = 0.03;
+  double leaf_m = 0.04;
 
   // Structure. RANSAC distance threshold, and how far a plane's normal may be from vertical
   // (floor/ceiling) or from horizontal (walls).
@@ -56,6 +56,8 @@ struct HybridOptions {
   double floor_band_m = 0.25;
   double ceiling_band_m = 0.25;
   double ceiling_region_m = 1.0;
+  // No ceiling lower than this above the bottom of the map (table tops are never ceilings).
+  double min_ceiling_height_m = 1.8;
   // Walls: vertical planes whose largest connected piece (in the plane, cells of
   // wall_connect_cell_m) has at least this many inliers and this much length and height.
   int min_wall_inliers = 400;
@@ -71,7 +73,7 @@ struct HybridOptions {
   double outline_alpha_m = 0.0;
 
   // Clusters: Euclidean clustering on a kd-tree of the remainder.
-  double cluster_tolerance_m = 0.06;
+  double cluster_tolerance_m = 0.10;
   // Minimum cluster size; <= 0 = the paper's 800 points scaled by the area a point covers,
   // 800 · (kPaperLeafM / leaf_m)², never below 30 (see EffectiveMinClusterPoints).
   int min_cluster_points = 0;
@@ -86,13 +88,21 @@ struct HybridOptions {
   int vfh_neighbours = 12;
   double vfh_max_distance = 1.2;
   int yaw_steps = 36;
-  int icp_max_iterations = 40;
+  int icp_max_iterations = 16;
   double fitness_distance_m = 0.05;
   double max_fitness_rmse_m = 0.03;
   double min_explained_fraction = 0.85;
   // The aligned model must also not predict surface where the map is empty: at least this
-  // fraction of the model's visible-side samples must have map points within fitness_distance_m.
-  double min_model_coverage = 0.4;
+  // fraction of the model's samples that a viewpoint could see (self-occlusion, z-buffer) must
+  // have map points within fitness_distance_m.
+  double min_model_coverage = 0.6;
+  // Sensor origins (map frame) of the scans that made the map, e.g. the registered trajectory
+  // composed with the extrinsic. Empty: every exterior model sample counts for the coverage.
+  std::vector<Eigen::Vector3f> viewpoints;
+  // Viewpoints farther than this from a hypothesis are not used for its coverage.
+  double viewpoint_range_m = 12.0;
+  // Recognition runs on this many threads (clusters in parallel; results do not depend on it).
+  int threads = 2;
   // Candidate models whose size differs from the cluster's extent by more than this (per axis,
   // after the yaw search) are skipped.
   double max_size_mismatch_m = 0.25;
@@ -113,6 +123,8 @@ struct RecognitionModel {
   std::string id;          // "chair_plastic"
   std::string class_name;  // "chair"
   Eigen::Vector3f size_m = Eigen::Vector3f::Zero();  // width (x), depth (y), height (z)
+  Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero();  // mesh bounds, model frame
+  Eigen::Vector3f bounds_max = Eigen::Vector3f::Zero();
   std::string mesh_path;                             // the PLY it came from ("" if in memory)
   // Model frame as the library's: origin at the bottom centre, z up, front -y.
   std::vector<Eigen::Vector3f> surface_points;  // evenly sampled surface (alignment, fitness)
@@ -126,7 +138,7 @@ struct SignatureOptions {
   std::vector<double> elevations_rad = {0.15, 0.45};
   double view_distance_m = 3.0;      // viewpoint distance from the model centre
   double sample_spacing_m = 0.015;   // surface sampling before the visibility test
-  double leaf_m = 0.03;              // must match HybridOptions::leaf_m of the pass
+  double leaf_m = 0.04;              // must match HybridOptions::leaf_m of the pass
   double normal_radius_m = 0.08;     // must match HybridOptions::normal_radius_m
 };
 inline constexpr int kSignatureFormatVersion = 1;
@@ -184,6 +196,9 @@ struct HybridStats {
   int clusters = 0;
   int objects = 0;
   int meshes = 0;
+  // Seconds (wall clock); recognition_s and mesh_s are summed over the clusters (CPU time of
+  // the workers). structure_s includes normals_s.
+  double normals_s = 0;
   double downsample_s = 0, structure_s = 0, cluster_s = 0, recognition_s = 0, mesh_s = 0,
          total_s = 0;
 };

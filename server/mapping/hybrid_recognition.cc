@@ -1,6 +1,7 @@
 // Recognition: VFH candidates, a yaw × position search on an occupancy grid, 2-D ICP, and a
 // joint verification of the hypotheses that explain one cluster.
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <cstdio>
@@ -37,8 +38,8 @@ Points Downsample(const Points& points, double leaf) {
 constexpr double kCoarseCellM = 0.05;       // occupancy grid of the position search
 constexpr double kPositionStepM = 0.1;      // two cells
 constexpr double kCoarseSampleLeafM = 0.08;
-constexpr double kFineSampleLeafM = 0.04;
-constexpr int kHypothesesPerModel = 3;
+constexpr double kFineSampleLeafM = 0.05;
+constexpr int kHypothesesPerModel = 4;
 constexpr double kBoxMarginM = 0.05;        // a point "in the model's box"
 constexpr double kSpillMarginM = 0.15;      // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
@@ -246,11 +247,12 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, const Point
 // shrinking pairing distance.
 void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
                               Hypothesis* h) const {
-  const Points& src = h->model->fine;
   std::vector<int> idx(1);
   std::vector<float> d2(1);
   for (int it = 0; it < options.icp_max_iterations; ++it) {
     const double frac = static_cast<double>(it) / std::max(1, options.icp_max_iterations - 1);
+    // Coarse samples while the pairing distance is large, the fine ones at the end.
+    const Points& src = frac < 0.7 ? h->model->coarse : h->model->fine;
     const double max_d = 0.2 + (options.fitness_distance_m - 0.2) * std::min(1.0, 1.5 * frac);
     Eigen::Vector2d ms = Eigen::Vector2d::Zero(), mt = Eigen::Vector2d::Zero();
     std::vector<std::pair<Eigen::Vector2d, Eigen::Vector2d>> pairs;
@@ -258,12 +260,12 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
       const Eigen::Vector3f p = h->pose.Apply(s);
       pcl::PointXYZ q;
       q.getVector3fMap() = p;
-      if (tree.nearestKSearch(q, 1, idx, d2) < 1 || d2[0] > max_d * max_d) continue;
+      if (tree.radiusSearch(q, max_d, idx, d2, 1) < 1) continue;
       pairs.emplace_back(p.head<2>().cast<double>(), cluster[idx[0]].head<2>().cast<double>());
       ms += pairs.back().first;
       mt += pairs.back().second;
     }
-    if (pairs.size() < 10) return;
+    if (pairs.size() < 5) return;
     ms /= pairs.size();
     mt /= pairs.size();
     double sxx = 0, sxy = 0;
@@ -281,7 +283,7 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
     h->pose.x = t1.x();
     h->pose.y = t1.y();
     h->pose.yaw = std::remainder(h->pose.yaw + dyaw, 2 * M_PI);
-    if (std::abs(dyaw) < 1e-4 && (t1 - t0).norm() < 1e-4 && frac > 0.7) break;
+    if (std::abs(dyaw) < 1e-4 && (t1 - t0).norm() < 1e-4 && frac >= 0.7) break;
   }
 }
 
@@ -291,13 +293,25 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
   const float fd2 = static_cast<float>(options.fitness_distance_m * options.fitness_distance_m);
   std::vector<int> idx(1);
   std::vector<float> d2(1);
-  int covered = 0;
-  for (const Eigen::Vector3f& s : m.fine) {
-    pcl::PointXYZ q;
-    q.getVector3fMap() = h->pose.Apply(s);
-    if (tree.nearestKSearch(q, 1, idx, d2) == 1 && d2[0] <= fd2) ++covered;
+  Points placed(m.fine.size());
+  for (size_t i = 0; i < m.fine.size(); ++i) placed[i] = h->pose.Apply(m.fine[i]);
+  std::vector<char> visible(placed.size(), options.viewpoints.empty() ? 1 : 0);
+  const Eigen::Vector3f at(static_cast<float>(h->pose.x), static_cast<float>(h->pose.y),
+                           static_cast<float>(h->pose.z));
+  for (const Eigen::Vector3f& vp : options.viewpoints) {
+    if ((vp - at).head<2>().norm() > options.viewpoint_range_m) continue;
+    const double pixel = 1.5 * kFineSampleLeafM / std::max(0.5f, (vp - at).norm());
+    for (int i : VisibleIndices(placed, vp, pixel)) visible[i] = 1;
   }
-  h->coverage = m.fine.empty() ? 0.0 : static_cast<double>(covered) / m.fine.size();
+  int covered = 0, seen = 0;
+  for (size_t i = 0; i < placed.size(); ++i) {
+    if (!visible[i]) continue;
+    ++seen;
+    pcl::PointXYZ q;
+    q.getVector3fMap() = placed[i];
+    if (tree.radiusSearch(q, options.fitness_distance_m, idx, d2, 1) >= 1) ++covered;
+  }
+  h->coverage = seen == 0 ? 0.0 : static_cast<double>(covered) / seen;
   h->explained.clear();
   h->sq_dist.clear();
   h->in_box.clear();
@@ -317,7 +331,7 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
     h->in_box.push_back(static_cast<int>(i));
     pcl::PointXYZ p;
     p.getVector3fMap() = q;
-    if (m.tree.nearestKSearch(p, 1, idx, d2) == 1 && d2[0] <= fd2) {
+    if (m.tree.radiusSearch(p, options.fitness_distance_m, idx, d2, 1) >= 1 && d2[0] <= fd2) {
       h->explained.push_back(static_cast<int>(i));
       h->sq_dist.push_back(d2[0]);
     }
@@ -325,6 +339,34 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
 }
 
 namespace {
+
+// Fraction of the smaller footprint (x-y, 5 cm grid) that lies inside the other's footprint, when
+// their height ranges overlap by more than half the smaller height; else 0.
+double Overlap(const Hypothesis& a, const Hypothesis& b) {
+  const ModelData& ma = *a.model;
+  const ModelData& mb = *b.model;
+  const double ha = ma.hi.z() - ma.lo.z(), hb = mb.hi.z() - mb.lo.z();
+  const bool a_small = (ma.hi - ma.lo).head<2>().prod() <= (mb.hi - mb.lo).head<2>().prod();
+  const Hypothesis& s = a_small ? a : b;
+  const Hypothesis& l = a_small ? b : a;
+  const double z_overlap = std::min(a.pose.z + ma.hi.z(), b.pose.z + mb.hi.z()) -
+                           std::max(a.pose.z + ma.lo.z(), b.pose.z + mb.lo.z());
+  if (z_overlap < 0.5 * std::min(ha, hb)) return 0;
+  int inside = 0, total = 0;
+  const float step = 0.05f;
+  for (float x = s.model->lo.x(); x <= s.model->hi.x(); x += step) {
+    for (float y = s.model->lo.y(); y <= s.model->hi.y(); y += step) {
+      const Eigen::Vector3f q = l.pose.Inverse(s.pose.Apply(Eigen::Vector3f(x, y, 0)));
+      ++total;
+      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() &&
+                 q.y() >= l.model->lo.y() && q.y() <= l.model->hi.y())
+                    ? 1
+                    : 0;
+    }
+  }
+  return total ? static_cast<double>(inside) / total : 0;
+}
+constexpr double kMaxFootprintOverlap = 0.3;
 
 struct Counts {
   int explained = 0, box = 0, spill = 0;
@@ -409,10 +451,20 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   tree.setInputCloud(pc);
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
+  const auto t_start = std::chrono::steady_clock::now();
+  double t_search = 0, t_refine = 0, t_score = 0;
   for (const auto& [dist, m] : candidates) {
-    for (Hypothesis& h : impl_->Search(*m, cluster, occ, lo, hi, floor_z)) {
+    auto t0 = std::chrono::steady_clock::now();
+    std::vector<Hypothesis> found = impl_->Search(*m, cluster, occ, lo, hi, floor_z);
+    auto t1 = std::chrono::steady_clock::now();
+    t_search += std::chrono::duration<double>(t1 - t0).count();
+    for (Hypothesis& h : found) {
+      t0 = std::chrono::steady_clock::now();
       impl_->Refine(cluster, tree, &h);
+      t1 = std::chrono::steady_clock::now();
       impl_->Score(cluster, tree, &h);
+      t_refine += std::chrono::duration<double>(t1 - t0).count();
+      t_score += std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
       h.vfh_distance = dist;
       if (h.coverage >= o.min_model_coverage) hyps.push_back(std::move(h));
     }
@@ -420,6 +472,9 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
 
   static const bool debug = std::getenv("HYBRID_DEBUG") != nullptr;
   if (debug) {
+    std::fprintf(stderr, "time %.2f s: search %.2f refine %.2f score %.2f\n",
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(),
+                 t_search, t_refine, t_score);
     std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), %zu candidates of %zu\n",
                  static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(),
                  candidates.size(), ranked.size());
@@ -437,7 +492,29 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<char> banned(hyps.size(), 0);
   std::vector<int> accepted;
   std::vector<int> owner(cluster.size(), -1);
-  for (int round = 0; round < 4; ++round) {
+  auto rebuild_owner = [&] {
+    std::fill(owner.begin(), owner.end(), -1);
+    for (int k : accepted) {
+      if (banned[k]) continue;
+      for (int i : hyps[k].explained) {
+        if (owner[i] < 0) owner[i] = k;
+      }
+    }
+  };
+  auto verify = [&] {  // strict check of every accepted one against the others' claims
+    bool rejected = false;
+    for (int k : accepted) {
+      if (banned[k]) continue;
+      const Counts c = CountFor(hyps[k], k, owner);
+      const double precision = c.box ? static_cast<double>(c.explained) / c.box : 0;
+      if (precision < o.min_explained_fraction || c.spill > kMaxSpillFraction * c.explained) {
+        banned[k] = 1;
+        rejected = true;
+      }
+    }
+    return rejected;
+  };
+  for (int round = 0; round < 10; ++round) {
     accepted.clear();
     std::fill(owner.begin(), owner.end(), -1);
     while (true) {
@@ -445,6 +522,9 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
       double best_score = 0;
       for (size_t k = 0; k < hyps.size(); ++k) {
         if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) continue;
+        bool overlaps = false;
+        for (int a : accepted) overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
+        if (overlaps) continue;
         const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
         if (c.explained < min_new || c.box == 0) continue;
         const double precision = static_cast<double>(c.explained) / c.box;
@@ -461,17 +541,14 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
         if (owner[i] < 0) owner[i] = best;
       }
     }
-    bool rejected = false;
-    for (int k : accepted) {
-      const Counts c = CountFor(hyps[k], k, owner);
-      const double precision = c.box ? static_cast<double>(c.explained) / c.box : 0;
-      if (precision < o.min_explained_fraction || c.spill > kMaxSpillFraction * c.explained) {
-        banned[k] = 1;
-        rejected = true;
-      }
-    }
-    if (!rejected) break;
+    if (!verify()) break;
   }
+  // The last verification may have banned some: re-check the survivors without them.
+  for (int pass = 0; pass < 5; ++pass) {
+    rebuild_owner();
+    if (!verify()) break;
+  }
+  rebuild_owner();
 
   for (int k : accepted) {
     if (banned[k]) continue;
@@ -489,9 +566,10 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     obj.cluster_id = cluster_id;
     Eigen::Vector3d bmin = Eigen::Vector3d::Constant(1e18), bmax = -bmin;
     for (int corner = 0; corner < 8; ++corner) {
-      const Eigen::Vector3f q((corner & 1) ? h.model->hi.x() : h.model->lo.x(),
-                              (corner & 2) ? h.model->hi.y() : h.model->lo.y(),
-                              (corner & 4) ? h.model->hi.z() : h.model->lo.z());
+      const RecognitionModel& rm = *h.model->model;
+      const Eigen::Vector3f q((corner & 1) ? rm.bounds_max.x() : rm.bounds_min.x(),
+                              (corner & 2) ? rm.bounds_max.y() : rm.bounds_min.y(),
+                              (corner & 4) ? rm.bounds_max.z() : rm.bounds_min.z());
       const Eigen::Vector3d p = h.pose.Apply(q).cast<double>();
       bmin = bmin.cwiseMin(p);
       bmax = bmax.cwiseMax(p);

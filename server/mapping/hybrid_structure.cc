@@ -225,7 +225,8 @@ Points EstimateNormals(const Points& points, double radius_m) {
 
 std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Points& normals,
                                                 const HybridOptions& o,
-                                                std::vector<int>* remainder) {
+                                                std::vector<int>* remainder,
+                                                double known_lowest_ceiling) {
   std::vector<core::StructurePlane> planes;
   Cloud::Ptr cloud = ToPcl(points);
   const size_t n = points.size();
@@ -258,7 +259,9 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Poin
 
   // Horizontal planes: floor, ceilings; others (table tops) stay in the remainder.
   bool have_floor = false;
-  double lowest_ceiling = std::numeric_limits<double>::infinity();
+  double lowest_ceiling = std::isfinite(known_lowest_ceiling)
+                              ? known_lowest_ceiling
+                              : std::numeric_limits<double>::infinity();
   for (int round = 0; round < kMaxHorizontalPlanes; ++round) {
     Fit fit = FitPlane(cloud, normals, horizontal_pool, free, true, o);
     if (static_cast<int>(fit.inliers.size()) < o.min_wall_inliers) break;
@@ -275,7 +278,7 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Poin
       for (int i : fit.inliers) {
         const auto it = column_top.find(ColumnOf(points[i], o.ceiling_region_m));
         if (it != column_top.end() && height >= it->second - o.ceiling_band_m &&
-            height > bottom + o.floor_band_m) {
+            height > bottom + o.min_ceiling_height_m) {
           kept.push_back(i);
         }
       }

@@ -56,17 +56,21 @@ absl::StatusOr<SimulatedMap> SimulateMap(const SimulatedMapOptions& options) {
   absl::StatusOr<sim::Scene> scene = sim::LoadScene(options.scene_path);
   if (!scene.ok()) return scene.status();
   out.scene = *scene;
-  sim::SimulationOptions so;
-  so.stops = options.stops;
-  so.robot = options.robot;
-  so.seed = options.seed;
-  absl::StatusOr<std::unique_ptr<sim::Simulator>> simulator = sim::Simulator::Create(*scene, so);
-  if (!simulator.ok()) return simulator.status();
   auto inside = [&](const Eigen::Vector3d& p) {
     return options.crop.isEmpty() || options.crop.contains(p.head<2>());
   };
-  for (const sim::ObjectTruth& o : (*simulator)->objects()) {
-    if (inside(o.position)) out.objects.push_back(o);
+  for (size_t route = 0; route < options.stops_per_route.size(); ++route) {
+  if (options.stops_per_route[route] <= 0) continue;
+  sim::SimulationOptions so;
+  so.stops = options.stops_per_route[route];
+  so.robot = static_cast<int>(route);
+  so.seed = options.seed;
+  absl::StatusOr<std::unique_ptr<sim::Simulator>> simulator = sim::Simulator::Create(*scene, so);
+  if (!simulator.ok()) return simulator.status();
+  if (out.objects.empty()) {
+    for (const sim::ObjectTruth& o : (*simulator)->objects()) {
+      if (inside(o.position)) out.objects.push_back(o);
+    }
   }
   for (int i = 0; i < (*simulator)->num_scans(); ++i) {
     absl::StatusOr<sim::SimulatedScan> scan = (*simulator)->Scan(i);
@@ -81,6 +85,7 @@ absl::StatusOr<SimulatedMap> SimulateMap(const SimulatedMapOptions& options) {
     out.points.points.insert(out.points.points.end(), in_map.points.begin(), in_map.points.end());
     out.scans.push_back(std::move(in_map));
     out.sensor_poses.push_back(sensor);
+  }
   }
   return out;
 }

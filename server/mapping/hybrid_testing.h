@@ -27,8 +27,9 @@ struct SimulatedMap {
 
 struct SimulatedMapOptions {
   std::string scene_path;
-  int stops = 24;
-  int robot = 0;
+  // Stops per route: robot.path then the scene's extra routes (robot k follows route k), so the
+  // survey covers the whole lab. {24} = 24 stops along the main route only.
+  std::vector<int> stops_per_route = {9, 5, 5, 5};
   uint64_t seed = 1;
   // Only points (and truth objects) whose x, y lie in this box; empty box = all.
   Eigen::AlignedBox2d crop;

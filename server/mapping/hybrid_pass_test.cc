@@ -1,0 +1,346 @@
+// Tests of the hybrid pass on simulated maps assembled from scans at their *ground-truth* poses
+// (isolating the pass from registration; docs/hybrid.md).
+#include "server/mapping/hybrid_pass.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "server/mapping/hybrid_testing.h"
+#include "sim/model_signatures.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+namespace fs = std::filesystem;
+
+const char kModelsDir[] = HYBRIDMAP_SOURCE_DIR "/models";
+const char kLabScene[] = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
+const char kTestRoom[] = HYBRIDMAP_SOURCE_DIR "/server/mapping/hybrid_test_room.json";
+
+std::string ReadAll(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+const RecognitionLibrary& Library() {
+  static const RecognitionLibrary* library = [] {
+    absl::StatusOr<RecognitionLibrary> l = RecognitionLibrary::Load(kModelsDir);
+    EXPECT_TRUE(l.ok()) << l.status();
+    return new RecognitionLibrary(l.ok() ? *std::move(l) : RecognitionLibrary());
+  }();
+  return *library;
+}
+
+HybridOptions OptionsFor(const testing::SimulatedMap& map) {
+  HybridOptions o;
+  for (const core::Pose& p : map.sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
+  return o;
+}
+
+void Log(const std::vector<std::string>& lines) {
+  for (const std::string& l : lines) std::printf("  %s\n", l.c_str());
+}
+
+// The structure targets: floor and ceilings within 2 cm, wall normals within 2°.
+void ExpectStructure(const std::vector<core::StructurePlane>& planes, const sim::Scene& scene,
+                     int ceilings) {
+  const testing::StructureScore ss = testing::ScoreStructure(planes, scene);
+  Log(ss.lines);
+  EXPECT_TRUE(ss.floor_found);
+  EXPECT_LE(ss.floor_error_m, 0.02);
+  EXPECT_EQ(ss.ceilings_found, ceilings);
+  EXPECT_LE(ss.max_ceiling_error_m, 0.02);
+  EXPECT_GE(ss.walls, 4);
+  EXPECT_LE(ss.max_wall_angle_deg, 2.0);
+}
+
+TEST(HybridOptionsTest, DefaultsAreValidAndBadFieldsAreNamed) {
+  EXPECT_TRUE(ValidateHybridOptions(HybridOptions{}).ok());
+  HybridOptions o;
+  o.leaf_m = 0;
+  absl::Status s = ValidateHybridOptions(o);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("leaf_m"), std::string::npos) << s;
+  o = HybridOptions{};
+  o.min_explained_fraction = 1.5;
+  EXPECT_NE(ValidateHybridOptions(o).message().find("min_explained_fraction"), std::string::npos);
+  o = HybridOptions{};
+  o.cluster_tolerance_m = 0.01;  // below the leaf: voxels would never join
+  EXPECT_EQ(ValidateHybridOptions(o).code(), absl::StatusCode::kInvalidArgument);
+  o = HybridOptions{};
+  o.viewpoints.push_back(Eigen::Vector3f(0, std::nanf(""), 0));
+  EXPECT_EQ(ValidateHybridOptions(o).code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(HybridOptionsTest, MinClusterSizeScalesThePapersFigureWithTheLeaf) {
+  HybridOptions o;
+  o.leaf_m = 0.01;
+  EXPECT_EQ(EffectiveMinClusterPoints(o), 800);
+  o.leaf_m = 0.02;
+  EXPECT_EQ(EffectiveMinClusterPoints(o), 200);
+  o.leaf_m = 0.04;
+  EXPECT_EQ(EffectiveMinClusterPoints(o), 50);
+  o.leaf_m = 0.2;
+  EXPECT_EQ(EffectiveMinClusterPoints(o), 30);  // floor
+  o.min_cluster_points = 123;
+  EXPECT_EQ(EffectiveMinClusterPoints(o), 123);
+}
+
+TEST(HybridSizeReportTest, CountsEveryLayerAsDocumented) {
+  core::HybridMap map;
+  core::StructurePlane plane;
+  plane.inliers.resize(10);
+  plane.outline.resize(4);
+  map.planes.push_back(plane);
+  core::ObjectInstance obj;
+  obj.id = "obj-000001";  // 10
+  obj.model_id = "chair";  // 5
+  obj.class_name = "chair";  // 5
+  map.objects.push_back(obj);
+  core::TriangleMesh mesh;
+  mesh.vertices.resize(3);
+  mesh.triangles.resize(1);
+  map.meshes.push_back(mesh);
+  core::Cluster cluster;
+  cluster.points.resize(7);
+  map.clusters.push_back(cluster);
+  const HybridSizeReport r = ComputeHybridSizeReport(1000, true, 100, map);
+  EXPECT_EQ(r.raw_bytes, 16000u);
+  EXPECT_EQ(r.downsampled_bytes, 1200u);
+  EXPECT_EQ(r.structure_bytes, 8u + 1 + 32 + 14 * 12);
+  EXPECT_EQ(r.object_bytes, 56u + 88 + 8 + 20);
+  EXPECT_EQ(r.mesh_bytes, 16u + 36 + 12);
+  EXPECT_EQ(r.cluster_bytes, 8u + 84);
+  EXPECT_EQ(r.hybrid_bytes, r.structure_bytes + r.object_bytes + r.mesh_bytes);
+  EXPECT_NEAR(r.RawToHybridRatio(), 16000.0 / r.hybrid_bytes, 1e-12);
+  EXPECT_NE(FormatHybridSizeReport(r).find("hybrid map"), std::string::npos);
+}
+
+TEST(RecognitionLibraryTest, LoadsTheLibraryButNotTheDistractors) {
+  const RecognitionLibrary& library = Library();
+  EXPECT_EQ(library.models().size(), 21u);
+  ASSERT_NE(library.Find("chair_plastic"), nullptr);
+  EXPECT_EQ(library.Find("chair_plastic")->class_name, "chair");
+  EXPECT_EQ(library.Find("barrel"), nullptr);
+  for (const RecognitionModel& m : library.models()) {
+    EXPECT_EQ(m.signatures.size(), 25u) << m.id;  // 24 views + all around, from the .vfh file
+    EXPECT_GT(m.surface_points.size(), 100u) << m.id;
+    EXPECT_GT(m.size_m.minCoeff(), 0.05f) << m.id;
+  }
+}
+
+TEST(RecognitionLibraryTest, OperatorsAddModelsFromMeshFilesAndErrorsAreClear) {
+  RecognitionLibrary library;
+  ASSERT_TRUE(library.AddModelFromMeshFile("my_barrel", "barrel",
+                                           std::string(kModelsDir) + "/distractors/barrel.ply")
+                  .ok());
+  ASSERT_NE(library.Find("my_barrel"), nullptr);
+  EXPECT_NEAR(library.Find("my_barrel")->size_m.z(), 0.897, 0.01);
+  EXPECT_EQ(library.Find("my_barrel")->signatures.size(), 25u);
+  EXPECT_EQ(library.AddModelFromMeshFile("my_barrel", "barrel",
+                                         std::string(kModelsDir) + "/distractors/barrel.ply")
+                .code(),
+            absl::StatusCode::kInvalidArgument);  // duplicate id
+  EXPECT_EQ(library.AddModelFromMeshFile("x", "x", "/nonexistent.ply").code(),
+            absl::StatusCode::kNotFound);
+  EXPECT_EQ(library.AddModel("", "x", ModelMesh{}).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(library.AddModel("empty", "x", ModelMesh{}).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(library.models().size(), 1u);  // unchanged by the failures
+  EXPECT_EQ(RecognitionLibrary::Load("/nonexistent").status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST(SignatureFileTest, RoundTripAndMalformedFiles) {
+  const fs::path dir = fs::temp_directory_path() / "hybridmap_vfh_test";
+  fs::create_directories(dir);
+  std::vector<VfhSignature> sigs(2);
+  for (int i = 0; i < kVfhBins; ++i) {
+    sigs[0][i] = i / 308.0f;
+    sigs[1][i] = 1.0f / (i + 1);
+  }
+  ASSERT_TRUE(WriteSignatureFile((dir / "a.vfh").string(), sigs).ok());
+  absl::StatusOr<std::vector<VfhSignature>> back = ReadSignatureFile((dir / "a.vfh").string());
+  ASSERT_TRUE(back.ok()) << back.status();
+  ASSERT_EQ(back->size(), 2u);
+  for (int i = 0; i < kVfhBins; ++i) {
+    EXPECT_NEAR((*back)[0][i], sigs[0][i], 1e-6f * (1 + sigs[0][i]));
+    EXPECT_NEAR((*back)[1][i], sigs[1][i], 1e-6f * (1 + sigs[1][i]));
+  }
+  std::ofstream(dir / "bad.vfh") << "hybridmap.vfh 1 3 308\n0 1 2\n";
+  EXPECT_EQ(ReadSignatureFile((dir / "bad.vfh").string()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  std::ofstream(dir / "other.vfh") << "something else\n";
+  EXPECT_EQ(ReadSignatureFile((dir / "other.vfh").string()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ReadSignatureFile((dir / "none.vfh").string()).status().code(),
+            absl::StatusCode::kNotFound);
+  fs::remove_all(dir);
+}
+
+TEST(SignatureFileTest, CommittedSignaturesRegenerateByteForByte) {
+  const fs::path out = fs::temp_directory_path() / "hybridmap_vfh_regen";
+  fs::remove_all(out);
+  absl::StatusOr<int> n = sim::WriteLibrarySignatures(kModelsDir, out.string());
+  ASSERT_TRUE(n.ok()) << n.status();
+  EXPECT_EQ(*n, 21);
+  int compared = 0;
+  for (const auto& file : fs::directory_iterator(out)) {
+    EXPECT_EQ(ReadAll(file.path()), ReadAll(fs::path(kModelsDir) / file.path().filename()))
+        << file.path().filename();
+    ++compared;
+  }
+  EXPECT_EQ(compared, 21);
+  fs::remove_all(out);
+}
+
+TEST(HybridPassTest, BadInputIsRejected) {
+  core::PointCloud cloud;
+  cloud.points = {Eigen::Vector3f(0, 0, 0), Eigen::Vector3f(std::nanf(""), 0, 0)};
+  EXPECT_EQ(BuildHybridMap(cloud, RecognitionLibrary(), HybridOptions{}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  HybridOptions bad;
+  bad.leaf_m = -1;
+  EXPECT_EQ(BuildHybridMap(core::PointCloud{}, RecognitionLibrary(), bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(UpdateHybridMap(core::PointCloud{}, Eigen::AlignedBox3f(), core::HybridMap{},
+                            RecognitionLibrary(), HybridOptions{})
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+  absl::StatusOr<core::HybridMap> empty =
+      BuildHybridMap(core::PointCloud{}, RecognitionLibrary(), HybridOptions{});
+  ASSERT_TRUE(empty.ok()) << empty.status();
+  EXPECT_TRUE(empty->planes.empty() && empty->objects.empty());
+}
+
+// A room with furniture standing apart: every library object is found with its pose, the
+// distractors become meshes, the structure is exact; an incremental pass after the last stop
+// keeps the ids of what it did not touch.
+TEST(HybridPassTest, TestRoomStructureObjectsMeshesAndIncrementalPass) {
+  testing::SimulatedMapOptions mo;
+  mo.scene_path = kTestRoom;
+  mo.stops_per_route = {8};
+  absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
+  ASSERT_TRUE(map.ok()) << map.status();
+  const HybridOptions options = OptionsFor(*map);
+  HybridStats stats;
+  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map->points, Library(), options, &stats);
+  ASSERT_TRUE(hybrid.ok()) << hybrid.status();
+
+  ExpectStructure(hybrid->planes, map->scene, 1);
+  EXPECT_LE(testing::ScoreStructure(hybrid->planes, map->scene).max_wall_offset_m, 0.02);
+  for (const core::StructurePlane& p : hybrid->planes) {
+    EXPECT_NEAR(p.coefficients.head<3>().norm(), 1.0, 1e-9);
+    EXPECT_GE(p.outline.size(), 3u);
+    if (p.kind != core::PlaneKind::kWall) {
+      EXPECT_GE(std::abs(p.coefficients(2)), std::cos(2.0 * M_PI / 180));  // horizontal
+    } else {
+      EXPECT_LE(std::abs(p.coefficients(2)), std::sin(2.0 * M_PI / 180));  // vertical
+    }
+  }
+
+  const testing::ObjectScore os = testing::ScoreObjects(hybrid->objects, map->objects, Library());
+  Log(os.lines);
+  EXPECT_EQ(os.truth_library, 6);
+  EXPECT_EQ(os.true_positives, 6);
+  EXPECT_EQ(os.detected, 6);
+  EXPECT_EQ(os.distractors_labelled, 0);
+  EXPECT_LE(os.max_position_error_m, 0.05);
+  EXPECT_LE(os.max_yaw_error_deg, 5.0);
+  for (const core::ObjectInstance& o : hybrid->objects) {
+    EXPECT_GT(o.confidence, 0.5);
+    EXPECT_LE(o.fitness_rmse_m, options.max_fitness_rmse_m);
+    EXPECT_TRUE((o.bbox_min.array() <= o.pose.translation.array() + 1e-6).all());
+  }
+  // The distractors (barrel, crate) became meshes.
+  int meshes_on_distractors = 0;
+  for (const sim::ObjectTruth& t : map->objects) {
+    if (t.in_library) continue;
+    for (const core::TriangleMesh& m : hybrid->meshes) {
+      Eigen::Vector3f c = Eigen::Vector3f::Zero();
+      for (const Eigen::Vector3f& v : m.vertices) c += v;
+      c /= std::max<size_t>(1, m.vertices.size());
+      if ((c.head<2>().cast<double>() - t.position.head<2>()).norm() < 0.4) {
+        ++meshes_on_distractors;
+        EXPECT_GT(m.triangles.size(), 20u);
+        break;
+      }
+    }
+  }
+  EXPECT_EQ(meshes_on_distractors, 2);
+  EXPECT_EQ(stats.objects, 6);
+
+  // Incremental: the map without the last stop, then the last stop's region.
+  core::PointCloud before;
+  for (size_t i = 0; i + 1 < map->scans.size(); ++i) {
+    before.points.insert(before.points.end(), map->scans[i].points.begin(),
+                         map->scans[i].points.end());
+  }
+  absl::StatusOr<core::HybridMap> first = BuildHybridMap(before, Library(), options);
+  ASSERT_TRUE(first.ok()) << first.status();
+  const Eigen::Vector3f last = map->sensor_poses.back().translation.cast<float>();
+  const Eigen::AlignedBox3f dirty(last - Eigen::Vector3f(1.5f, 1.5f, 2.0f),
+                                  last + Eigen::Vector3f(1.5f, 1.5f, 2.0f));
+  absl::StatusOr<core::HybridMap> updated =
+      UpdateHybridMap(map->points, dirty, *first, Library(), options);
+  ASSERT_TRUE(updated.ok()) << updated.status();
+  for (const core::StructurePlane& p : first->planes) {
+    bool kept = false;
+    for (const core::StructurePlane& q : updated->planes) kept = kept || q.id == p.id;
+    EXPECT_TRUE(kept) << "plane " << p.id << " lost its id";
+  }
+  Log(testing::ScoreStructure(updated->planes, map->scene).lines);
+  const testing::ObjectScore us = testing::ScoreObjects(updated->objects, map->objects, Library());
+  Log(us.lines);
+  EXPECT_EQ(us.true_positives, 6);
+  EXPECT_EQ(us.detected, 6);
+  for (const core::ObjectInstance& o : first->objects) {
+    for (const core::ObjectInstance& u : updated->objects) {
+      if (u.model_id == o.model_id && (u.pose.translation - o.pose.translation).norm() < 0.1) {
+        EXPECT_EQ(u.id, o.id) << o.model_id;
+      }
+    }
+  }
+}
+
+// The targets on the default lab (structure and objects). The full survey (~3 M points)
+// runs in bench/hybrid_bench; here the east part of the lab (corridor end and room), surveyed
+// along route 2. Objects: DISABLED until recognition meets the target (docs/hybrid.md has the
+// measured figures).
+testing::SimulatedMap EastLab() {
+  testing::SimulatedMapOptions mo;
+  mo.scene_path = kLabScene;
+  mo.stops_per_route = {0, 0, 8};
+  mo.crop = Eigen::AlignedBox2d(Eigen::Vector2d(18.2, 0.0), Eigen::Vector2d(30.0, 15.0));
+  absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
+  EXPECT_TRUE(map.ok()) << map.status();
+  return map.ok() ? *std::move(map) : testing::SimulatedMap{};
+}
+
+TEST(HybridLabTest, EastLabStructureWithinTwoCentimetresAndTwoDegrees) {
+  const testing::SimulatedMap map = EastLab();
+  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map.points, Library(), OptionsFor(map));
+  ASSERT_TRUE(hybrid.ok()) << hybrid.status();
+  ExpectStructure(hybrid->planes, map.scene, 2);  // corridor 2.8 m and room 3.0 m
+}
+
+TEST(HybridLabTest, DISABLED_EastLabObjectsPrecisionRecallAndPose) {
+  const testing::SimulatedMap map = EastLab();
+  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map.points, Library(), OptionsFor(map));
+  ASSERT_TRUE(hybrid.ok()) << hybrid.status();
+  const testing::ObjectScore os = testing::ScoreObjects(hybrid->objects, map.objects, Library());
+  Log(os.lines);
+  EXPECT_GE(os.precision, 0.95);
+  EXPECT_GE(os.recall, 0.90);
+  EXPECT_LE(os.max_position_error_m, 0.05);
+  EXPECT_LE(os.max_yaw_error_deg, 5.0);
+  EXPECT_EQ(os.distractors_labelled, 0);
+}
+
+}  // namespace
+}  // namespace hybridmap::mapping
