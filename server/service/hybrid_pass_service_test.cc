@@ -45,7 +45,7 @@ void CommitStop(storage::MapStore& store, const core::PointCloud& cloud,
 TEST(HybridPassServiceTest, FullThenIncrementalPassOnTheSimulatedLab) {
   mapping::testing::SimulatedMapOptions so;
   so.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
-  so.stops = 4;
+  so.stops_per_route = {4};
   so.seed = 2;
   absl::StatusOr<mapping::testing::SimulatedMap> sim = mapping::testing::SimulateMap(so);
   ASSERT_TRUE(sim.ok()) << sim.status();
