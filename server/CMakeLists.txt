@@ -7,7 +7,14 @@ add_library(hybridmap_service STATIC
   service/daemon_options.cc
   service/ingest_service.cc
   service/map_worker.cc
+  service/occupancy_grid.cc
+  service/query_args.cc
+  service/query_grid.cc
+  service/query_map_info.cc
+  service/query_reader_pool.cc
   service/query_service.cc
+  service/tile_cache.cc
+  service/watch_hub.cc
   service/scan_intake.cc
   service/status.cc)
 target_link_libraries(hybridmap_service
@@ -24,4 +31,7 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME service_test
     SOURCES service/scan_intake_test.cc service/daemon_options_test.cc
     LIBS hybridmap_service hybridmap_core)
+  hybridmap_add_test(NAME query_units_test
+    SOURCES service/tile_cache_test.cc service/occupancy_grid_test.cc service/watch_hub_test.cc
+    LIBS hybridmap_service)
 endif()

@@ -79,7 +79,14 @@ int Run(const service::DaemonOptions& options) {
   context.limits = options.limits;
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
-  service::QueryService query(&context);
+  service::QueryServiceOptions query_options;
+  query_options.db_path = options.db;
+  auto query = service::QueryService::Create(&context, query_options);
+  if (!query.ok()) {
+    spdlog::error("cannot open database {} for queries: {}", options.db,
+                  std::string(query.status().message()));
+    return kExitStartup;
+  }
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
@@ -90,7 +97,7 @@ int Run(const service::DaemonOptions& options) {
   builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
   builder.RegisterService(&ingest);
   builder.RegisterService(&admin);
-  builder.RegisterService(&query);
+  builder.RegisterService(query->get());
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (!server || port == 0) {
     spdlog::error("cannot listen on {}", options.listen);

@@ -214,6 +214,12 @@ struct RegistrationCounts {
   uint64_t pending = 0;
 };
 
+// The versions of a map that reads may use, read in one snapshot.
+struct VersionRange {
+  core::Version oldest = 0;  // oldest readable version (0 until compaction)
+  core::Version latest = 0;  // latest committed version (0 = nothing committed)
+};
+
 struct CompactionResult {
   core::Version oldest_version = 0;  // oldest readable version afterwards
   uint64_t tile_rows_deleted = 0;
@@ -294,11 +300,21 @@ class MapStore {
   absl::StatusOr<core::Version> OldestVersion(const std::string& map_name);
   // Kept versions, ascending.
   absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name);
+  // Kept versions above `after`, ascending, at most `max_count` (for watchers).
+  absl::StatusOr<std::vector<VersionRecord>> ListVersionsAfter(const std::string& map_name,
+                                                               core::Version after,
+                                                               size_t max_count);
   // Tiles of (layer, lod) visible at `version`, optionally within `box`, ordered by (ix, iy, iz).
   // INVALID_ARGUMENT: bad layer or lod.
   absl::StatusOr<std::vector<TileInfo>> ListTiles(const std::string& map_name, core::Layer layer,
                                                   int lod, core::Version version,
                                                   const std::optional<TileBox>& box = {});
+  // The tiles `keys` at `version`, without payloads, in one read snapshot: element i describes
+  // keys[i], or is empty when that tile does not exist at `version`. INVALID_ARGUMENT: bad key.
+  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
+  // Oldest and latest version in one snapshot. NOT_FOUND: unknown map.
+  absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
   // NOT_FOUND when the tile does not exist at `version`; DATA_LOSS when its parts are not
   // contiguous or do not match the stored hash.
   absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,

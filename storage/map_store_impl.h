@@ -75,11 +75,17 @@ class MapStore::Impl {
   absl::StatusOr<core::Version> LatestVersion(const std::string& map_name);
   absl::StatusOr<core::Version> OldestVersion(const std::string& map_name);
   absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name);
+  absl::StatusOr<std::vector<VersionRecord>> ListVersionsAfter(const std::string& map_name,
+                                                               core::Version after,
+                                                               size_t max_count);
   absl::StatusOr<std::vector<TileInfo>> ListTiles(const std::string& map_name, core::Layer layer,
                                                   int lod, core::Version version,
                                                   const std::optional<TileBox>& box);
   absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
                                    core::Version version);
+  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
+  absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
   absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
                                                               core::Version version);
   absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,

@@ -1,5 +1,7 @@
 // MapStore: map versions, copy-on-write tiles and registration results (schema v2).
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <set>
 #include <string>
 #include <utility>
@@ -381,6 +383,11 @@ absl::StatusOr<core::Version> MapStore::Impl::OldestVersion(const std::string& m
 
 absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersions(
     const std::string& map_name) {
+  return ListVersionsAfter(map_name, -1, static_cast<size_t>(INT64_MAX));
+}
+
+absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersionsAfter(
+    const std::string& map_name, core::Version after, size_t max_count) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -388,9 +395,10 @@ absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersions(
   STORAGE_ASSIGN_OR_RETURN(
       Statement * list,
       db_->Cached("SELECT version, cause, created_ns, scan_id, tiles_put, tiles_removed "
-                  "FROM map_versions WHERE map_id = ? ORDER BY version"));
+                  "FROM map_versions WHERE map_id = ? AND version > ? ORDER BY version LIMIT ?"));
   ScopedReset reset(list);
-  STORAGE_RETURN_IF_ERROR(list->BindAll(map.id));
+  STORAGE_RETURN_IF_ERROR(
+      list->BindAll(map.id, after, static_cast<int64_t>(std::min<size_t>(max_count, INT64_MAX))));
   std::vector<VersionRecord> versions;
   while (true) {
     STORAGE_ASSIGN_OR_RETURN(const bool row, list->Step());
@@ -488,6 +496,53 @@ absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
                                             map_name, "' at version ", at));
   }
   return std::move(tile).Finish();
+}
+
+absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfos(
+    const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
+  for (const core::TileKey& key : keys) STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * get,
+      db_->Cached("SELECT COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
+                  "MIN(valid_from) FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND "
+                  "ix = ?4 AND iy = ?5 AND iz = ?6 AND valid_from <= ?7 AND "
+                  "(valid_to IS NULL OR valid_to > ?7)"));
+  std::vector<std::optional<TileInfo>> infos;
+  infos.reserve(keys.size());
+  for (const core::TileKey& key : keys) {
+    ScopedReset reset(get);
+    STORAGE_RETURN_IF_ERROR(BindKey(get, 1, map.id, key));
+    STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
+    STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
+    if (!row || get->ColumnInt64(0) == 0) {
+      infos.emplace_back();
+      continue;
+    }
+    TileInfo info;
+    info.key = key;
+    info.part_count = static_cast<uint32_t>(get->ColumnInt64(0));
+    info.payload_bytes = static_cast<uint64_t>(get->ColumnInt64(1));
+    info.point_count = static_cast<uint64_t>(get->ColumnInt64(2));
+    info.content_hash = HashFromSql(get->ColumnInt64(3));
+    info.written_in = get->ColumnInt64(4);
+    infos.push_back(info);
+  }
+  return infos;
+}
+
+absl::StatusOr<VersionRange> MapStore::Impl::GetVersionRange(const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  return VersionRange{bounds.oldest, bounds.latest};
 }
 
 absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
@@ -740,6 +795,11 @@ absl::StatusOr<core::Version> MapStore::OldestVersion(const std::string& map_nam
 absl::StatusOr<std::vector<VersionRecord>> MapStore::ListVersions(const std::string& map_name) {
   return impl_->ListVersions(map_name);
 }
+absl::StatusOr<std::vector<VersionRecord>> MapStore::ListVersionsAfter(const std::string& map_name,
+                                                                       core::Version after,
+                                                                       size_t max_count) {
+  return impl_->ListVersionsAfter(map_name, after, max_count);
+}
 absl::StatusOr<std::vector<TileInfo>> MapStore::ListTiles(const std::string& map_name,
                                                           core::Layer layer, int lod,
                                                           core::Version version,
@@ -749,6 +809,13 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::ListTiles(const std::string& map
 absl::StatusOr<TileData> MapStore::GetTile(const std::string& map_name, const core::TileKey& key,
                                            core::Version version) {
   return impl_->GetTile(map_name, key, version);
+}
+absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::GetTileInfos(
+    const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
+  return impl_->GetTileInfos(map_name, keys, version);
+}
+absl::StatusOr<VersionRange> MapStore::GetVersionRange(const std::string& map_name) {
+  return impl_->GetVersionRange(map_name);
 }
 absl::StatusOr<std::vector<core::TileKey>> MapStore::ListChangedTiles(const std::string& map_name,
                                                                       core::Version version) {

@@ -286,6 +286,36 @@ TEST_F(VersionedTilesTest, MissingTilesAndVersionsOutOfRange) {
   EXPECT_EQ((*boxed)[1].key, Key(1, 0));
 }
 
+TEST_F(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
+  CommitThreeVersions();
+  const std::vector<core::TileKey> keys = {Key(5, 5), Key(0, 0), Key(1, 0), Key(9, 9)};
+  for (core::Version v = 1; v <= 3; ++v) {
+    auto listed = store_->ListTiles("lab", core::Layer::kPoints, 0, v);
+    ASSERT_TRUE(listed.ok()) << listed.status();
+    std::map<core::TileKey, TileInfo> by_key;
+    for (const TileInfo& info : *listed) by_key[info.key] = info;
+    auto infos = store_->GetTileInfos("lab", keys, v);
+    ASSERT_TRUE(infos.ok()) << infos.status();
+    ASSERT_EQ(infos->size(), keys.size());
+    for (size_t i = 0; i < keys.size(); ++i) {
+      const auto it = by_key.find(keys[i]);
+      ASSERT_EQ((*infos)[i].has_value(), it != by_key.end()) << keys[i].ToString() << " at " << v;
+      if (it == by_key.end()) continue;
+      EXPECT_EQ((*infos)[i]->content_hash, it->second.content_hash);
+      EXPECT_EQ((*infos)[i]->payload_bytes, it->second.payload_bytes);
+      EXPECT_EQ((*infos)[i]->written_in, it->second.written_in);
+      EXPECT_EQ((*infos)[i]->part_count, it->second.part_count);
+    }
+  }
+  EXPECT_TRUE(absl::IsOutOfRange(store_->GetTileInfos("lab", keys, 4).status()));
+  EXPECT_TRUE(absl::IsInvalidArgument(store_->GetTileInfos("lab", {Key(0, 0, 0, 9)}, 1).status()));
+  auto range = store_->GetVersionRange("lab");
+  ASSERT_TRUE(range.ok()) << range.status();
+  EXPECT_EQ(range->latest, 3);
+  EXPECT_EQ(range->oldest, 0);
+  EXPECT_TRUE(absl::IsNotFound(store_->GetVersionRange("nope").status()));
+}
+
 TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
   auto none = store_->LatestVersion("lab");
   ASSERT_TRUE(none.ok());

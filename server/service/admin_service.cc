@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
+#include "server/service/query_map_info.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 
@@ -130,6 +131,9 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
   response->set_tile_edge_m(stats->map.settings.tile_edge_m);
   response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
   response->set_history_keep_versions(stats->map.settings.history_keep_versions);
+  if (absl::Status s = FillMapContent(*context_.reader, stats->map.name, response); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
   return grpc::Status::OK;
 }
 

@@ -1,20 +1,21 @@
 #include "server/service/query_service.h"
 
 #include <algorithm>
-#include <cmath>
 #include <cstdint>
-#include <limits>
+#include <map>
 #include <optional>
+#include <set>
 #include <string>
 #include <tuple>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/string_view.h"
 #include "core/tile_key.h"
 #include "proto/wire.h"
+#include "server/service/query_args.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
 #include "storage/map_store.h"
@@ -22,128 +23,8 @@
 namespace hybridmap::service {
 namespace {
 
-// The layer a request with an empty `layer` asks for.
-constexpr char kDefaultLayer[] = "points";
-
-// --- Pure argument checks (no I/O) ------------------------------------------------------------
-
-// Empty: the default layer. INVALID_ARGUMENT naming `field` for an unknown name.
-absl::StatusOr<core::Layer> ParseLayerArg(const std::string& name, absl::string_view field) {
-  core::Layer layer = core::Layer::kPoints;
-  if (!core::ParseLayer(name.empty() ? std::string(kDefaultLayer) : name, &layer)) {
-    std::string known;
-    for (int i = 0; i < core::kLayerCount; ++i) {
-      absl::StrAppend(&known, i == 0 ? "" : ", ", core::LayerName(static_cast<core::Layer>(i)));
-    }
-    return absl::InvalidArgumentError(
-        absl::StrCat(field, " \"", name, "\" is not a known layer (", known, ")"));
-  }
-  return layer;
-}
-
-absl::Status CheckLod(uint32_t lod, absl::string_view field) {
-  if (lod >= static_cast<uint32_t>(core::kLodCount)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(field, " ", lod, " is out of range 0..", core::kLodCount - 1));
-  }
-  return absl::OkStatus();
-}
-
-absl::Status CheckVersionArg(int64_t version) {
-  if (version < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("version ", version, " is negative (0 asks for the latest version)"));
-  }
-  return absl::OkStatus();
-}
-
-// Checks a box in metres: both corners present, finite, min <= max on every axis.
-absl::Status CheckBox(const v1::BoundingBox& box) {
-  if (!box.has_min() || !box.has_max()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("bbox.", box.has_min() ? "max" : "min", " is missing"));
-  }
-  const double min[3] = {box.min().x(), box.min().y(), box.min().z()};
-  const double max[3] = {box.max().x(), box.max().y(), box.max().z()};
-  constexpr const char* kAxes[3] = {"x", "y", "z"};
-  for (int a = 0; a < 3; ++a) {
-    if (!std::isfinite(min[a]) || !std::isfinite(max[a])) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "bbox.", std::isfinite(min[a]) ? "max." : "min.", kAxes[a], " is not finite"));
-    }
-    if (min[a] > max[a]) {
-      return absl::InvalidArgumentError(absl::StrCat("bbox is inverted: min.", kAxes[a], " ",
-                                                     min[a], " > max.", kAxes[a], " ", max[a]));
-    }
-  }
-  return absl::OkStatus();
-}
-
-// floor(v / edge) clamped to int32 (a box reaching beyond the index range covers its ends).
-int32_t TileIndex(double v, double edge) {
-  const double index = std::floor(v / edge);
-  if (index <= static_cast<double>(std::numeric_limits<int32_t>::min())) {
-    return std::numeric_limits<int32_t>::min();
-  }
-  if (index >= static_cast<double>(std::numeric_limits<int32_t>::max())) {
-    return std::numeric_limits<int32_t>::max();
-  }
-  return static_cast<int32_t>(index);
-}
-
-// The tiles a checked box (CheckBox) touches: tile i covers [i·edge, (i+1)·edge), and a box is
-// closed, so a box whose max lies on a tile boundary also selects the tile starting there.
-storage::TileBox ToTileBox(const v1::BoundingBox& box, double tile_edge_m) {
-  storage::TileBox tiles;
-  tiles.min_ix = TileIndex(box.min().x(), tile_edge_m);
-  tiles.min_iy = TileIndex(box.min().y(), tile_edge_m);
-  tiles.min_iz = TileIndex(box.min().z(), tile_edge_m);
-  tiles.max_ix = TileIndex(box.max().x(), tile_edge_m);
-  tiles.max_iy = TileIndex(box.max().y(), tile_edge_m);
-  tiles.max_iz = TileIndex(box.max().z(), tile_edge_m);
-  return tiles;
-}
-
-// The version a request is answered at, resolved once per call: 0 = the latest; otherwise it
-// must lie in [oldest kept, latest]. OUT_OF_RANGE naming `version` when it does not.
-absl::StatusOr<core::Version> ResolveVersion(int64_t requested, core::Version latest,
-                                             core::Version oldest, const std::string& map) {
-  if (requested == 0) return latest;
-  if (requested > latest) {
-    return absl::OutOfRangeError(absl::StrCat("version ", requested,
-                                              " is above the latest committed version ", latest,
-                                              " of map \"", map, "\""));
-  }
-  if (requested < oldest) {
-    return absl::OutOfRangeError(
-        absl::StrCat("version ", requested, " of map \"", map,
-                     "\" was folded by history compaction (oldest kept version is ", oldest, ")"));
-  }
-  return requested;
-}
-
-// --- Store access ---------------------------------------------------------------------------
-
-// Reads the map's latest and oldest versions and resolves `requested` against them.
-// NOT_FOUND for an unknown map.
-absl::StatusOr<core::Version> ResolveMapVersion(storage::MapStore& store, const std::string& map,
-                                                int64_t requested) {
-  absl::StatusOr<core::Version> latest = store.LatestVersion(map);
-  if (!latest.ok()) return latest.status();
-  absl::StatusOr<core::Version> oldest = store.OldestVersion(map);
-  if (!oldest.ok()) return oldest.status();
-  return ResolveVersion(requested, *latest, *oldest, map);
-}
-
-// --- Wire conversion ------------------------------------------------------------------------
-
-// An empty key.layer means the default layer, as in ListTiles.
-absl::StatusOr<core::TileKey> TileKeyFromProto(const v1::TileKey& proto) {
-  if (!proto.layer().empty()) return wire::FromProto(proto, "key");
-  v1::TileKey with_layer = proto;
-  with_layer.set_layer(kDefaultLayer);
-  return wire::FromProto(with_layer, "key");
-}
+// How long a watcher sleeps between checks of its call's cancellation.
+constexpr std::chrono::milliseconds kWatchWakeInterval{250};
 
 void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
   wire::ToProto(tile.key, out->mutable_key());
@@ -152,6 +33,21 @@ void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
   out->set_bytes(tile.payload_bytes);
   out->set_point_count(tile.point_count);
   out->set_content_hash(tile.content_hash);
+}
+
+void PartToProto(const storage::TileData& tile, uint32_t index, core::Version version,
+                 v1::TilePart* out) {
+  const storage::TilePart& part = tile.parts[index];
+  wire::ToProto(tile.key, out->mutable_key());
+  out->set_version(version);
+  out->set_written_in_version(tile.written_in);
+  out->set_content_hash(tile.content_hash);
+  out->set_part_index(index);
+  out->set_part_count(static_cast<uint32_t>(tile.parts.size()));
+  out->mutable_encoding()->set_codec(part.codec);
+  out->mutable_encoding()->set_codec_version(part.codec_version);
+  out->mutable_encoding()->set_point_count(part.point_count);
+  out->set_data(part.payload);
 }
 
 v1::ScanState ToProto(storage::RegistrationStatus status) {
@@ -196,35 +92,151 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_version(0);
 }
 
+absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {
+  return absl::ResourceExhaustedError(
+      absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
+}
+
 }  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Construction and shared steps
+
+absl::StatusOr<std::unique_ptr<QueryService>> QueryService::Create(
+    ServiceContext* context, const QueryServiceOptions& options) {
+  std::unique_ptr<QueryReaderPool> pool;
+  if (options.db_path.empty()) {
+    pool = std::make_unique<QueryReaderPool>(context->reader);
+  } else {
+    absl::StatusOr<std::unique_ptr<QueryReaderPool>> opened =
+        QueryReaderPool::Open(options.db_path, options.reader_connections);
+    if (!opened.ok()) return opened.status();
+    pool = std::move(*opened);
+  }
+  return std::unique_ptr<QueryService>(new QueryService(context, std::move(pool), options));
+}
+
+QueryService::QueryService(ServiceContext* context)
+    : QueryService(context, std::make_unique<QueryReaderPool>(context->reader),
+                   QueryServiceOptions{}) {}
+
+QueryService::QueryService(ServiceContext* context, std::unique_ptr<QueryReaderPool> pool,
+                           const QueryServiceOptions& options)
+    : context_(*context), pool_(std::move(pool)), cache_(options.tile_cache_bytes) {
+  hub_ = std::make_unique<WatchHub>(
+      [this](const std::string& map) -> absl::StatusOr<core::Version> {
+        QueryReaderPool::Lease store = pool_->Acquire();
+        return store->LatestVersion(map);
+      },
+      kMaxWatchers, options.watch_poll_interval);
+}
+
+absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+                                                             int64_t requested,
+                                                             const char* field) {
+  if (absl::Status s = ValidateName(map_id, "map_id"); !s.ok()) return s;
+  if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
+  QueryReaderPool::Lease store = pool_->Acquire();
+  MapAt at;
+  absl::StatusOr<storage::MapRecord> map = store->GetMap(map_id);
+  if (!map.ok()) return map.status();
+  at.map = std::move(*map);
+  absl::StatusOr<storage::VersionRange> range = store->GetVersionRange(map_id);
+  if (!range.ok()) return range.status();
+  at.range = *range;
+  absl::StatusOr<core::Version> version = ResolveVersion(requested, at.range, map_id, field);
+  if (!version.ok()) return version.status();
+  at.version = *version;
+  return at;
+}
+
+absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
+    const MapAt& at, const std::vector<core::Layer>& layers, int lod,
+    const v1::BoundingBox* bbox) {
+  std::optional<storage::TileBox> box;
+  if (bbox != nullptr) box = ToTileBox(*bbox, at.map.settings.tile_edge_m);
+  const size_t limit = kMaxListedTiles;
+  std::vector<storage::TileInfo> tiles;
+  QueryReaderPool::Lease store = pool_->Acquire();
+  for (const core::Layer layer : layers) {
+    absl::StatusOr<std::vector<storage::TileInfo>> listed =
+        store->ListTiles(at.map.name, layer, lod, at.version, box);
+    if (!listed.ok()) return listed.status();
+    tiles.insert(tiles.end(), listed->begin(), listed->end());
+    if (tiles.size() > limit) {
+      return TooMany("tiles in the region", tiles.size(), limit,
+                     "narrow the bbox or ask for fewer layers");
+    }
+  }
+  return tiles;
+}
+
+absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile(
+    const std::string& map, const storage::TileInfo& info, core::Version version) {
+  if (std::shared_ptr<const storage::TileData> hit = cache_.Find(map, info)) return hit;
+  absl::StatusOr<storage::TileData> tile;
+  {
+    QueryReaderPool::Lease store = pool_->Acquire();
+    tile = store->GetTile(map, info.key, version);
+  }
+  if (!tile.ok()) return tile.status();
+  if (tile->written_in != info.written_in || tile->content_hash != info.content_hash) {
+    return absl::InternalError(absl::StrCat("tile ", info.key.ToString(), " at version ", version,
+                                            " changed between two reads"));
+  }
+  auto shared = std::make_shared<const storage::TileData>(std::move(*tile));
+  cache_.Insert(map, shared);
+  return shared;
+}
+
+grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
+                                       const std::vector<storage::TileInfo>& tiles,
+                                       core::Version version,
+                                       const std::function<bool(v1::TilePart&)>& write) {
+  v1::TilePart message;
+  for (const storage::TileInfo& info : tiles) {
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
+        FetchTile(map, info, version);
+    if (!tile.ok()) return ToGrpcStatus(tile.status());
+    for (uint32_t i = 0; i < (*tile)->parts.size(); ++i) {
+      if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+      PartToProto(**tile, i, version, &message);
+      if (!write(message)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+    }
+  }
+  return grpc::Status::OK;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tiles
 
 grpc::Status QueryService::ListTiles(grpc::ServerContext* /*context*/,
                                      const v1::ListTilesRequest* request,
                                      v1::ListTilesResponse* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
-  absl::StatusOr<core::Layer> layer = ParseLayerArg(request->layer(), "layer");
-  if (!layer.ok()) return ToGrpcStatus(layer.status());
+  if (!request->layer().empty() && !request->layers().empty()) {
+    return ToGrpcStatus(absl::InvalidArgumentError("give layer or layers, not both"));
+  }
+  absl::StatusOr<core::Layer> single = ParseLayerArg(request->layer(), "layer");
+  if (!single.ok()) return ToGrpcStatus(single.status());
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", {*single});
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
   if (absl::Status s = CheckLod(request->lod(), "lod"); !s.ok()) return ToGrpcStatus(s);
   if (request->has_bbox()) {
     if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
   }
-  if (absl::Status s = CheckVersionArg(request->version()); !s.ok()) return ToGrpcStatus(s);
-
-  absl::StatusOr<storage::MapRecord> map = context_.reader->GetMap(request->map_id());
-  if (!map.ok()) return ToGrpcStatus(map.status());
-  absl::StatusOr<core::Version> version =
-      ResolveMapVersion(*context_.reader, map->name, request->version());
-  if (!version.ok()) return ToGrpcStatus(version.status());
-  std::optional<storage::TileBox> box;
-  if (request->has_bbox()) box = ToTileBox(request->bbox(), map->settings.tile_edge_m);
-  absl::StatusOr<std::vector<storage::TileInfo>> tiles = context_.reader->ListTiles(
-      map->name, *layer, static_cast<int>(request->lod()), *version, box);
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  absl::StatusOr<std::vector<storage::TileInfo>> tiles =
+      ListLayers(*at, *layers, static_cast<int>(request->lod()),
+                 request->has_bbox() ? &request->bbox() : nullptr);
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
 
-  response->set_map_id(map->name);
-  response->set_version(*version);
-  response->set_tile_edge_m(map->settings.tile_edge_m);
-  response->set_voxel_leaf_m(map->settings.voxel_leaf_m);
+  response->set_map_id(at->map.name);
+  response->set_version(at->version);
+  response->set_tile_edge_m(at->map.settings.tile_edge_m);
+  response->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
   for (const storage::TileInfo& tile : *tiles) TileInfoToProto(tile, response->add_tiles());
   return grpc::Status::OK;
 }
@@ -232,48 +244,330 @@ grpc::Status QueryService::ListTiles(grpc::ServerContext* /*context*/,
 grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                                    grpc::ServerWriter<v1::TilePart>* writer) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
-  if (!request->has_key()) {
-    return ToGrpcStatus(absl::InvalidArgumentError("key is missing"));
-  }
-  absl::StatusOr<core::TileKey> key = TileKeyFromProto(request->key());
-  if (!key.ok()) return ToGrpcStatus(key.status());
-  if (absl::Status s = CheckVersionArg(request->version()); !s.ok()) return ToGrpcStatus(s);
+  if (!request->has_key()) return ToGrpcStatus(absl::InvalidArgumentError("key is missing"));
+  v1::GetTilesRequest many;
+  many.set_map_id(request->map_id());
+  *many.add_keys() = request->key();
+  many.set_version(request->version());
+  return GetTiles(context, &many, writer);
+}
 
-  absl::StatusOr<core::Version> version =
-      ResolveMapVersion(*context_.reader, request->map_id(), request->version());
-  if (!version.ok()) return ToGrpcStatus(version.status());
-  absl::StatusOr<storage::TileData> tile =
-      context_.reader->GetTile(request->map_id(), *key, *version);
-  if (!tile.ok()) {
-    if (tile.status().code() == absl::StatusCode::kNotFound) {
+grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
+                                    const v1::GetTilesRequest* request,
+                                    grpc::ServerWriter<v1::TilePart>* writer) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (request->keys().empty()) return ToGrpcStatus(absl::InvalidArgumentError("keys is empty"));
+  if (static_cast<size_t>(request->keys_size()) > kMaxGetTilesKeys) {
+    return ToGrpcStatus(TooMany("keys", request->keys_size(), kMaxGetTilesKeys,
+                                "split the request into several calls"));
+  }
+  std::vector<core::TileKey> keys;
+  std::set<core::TileKey> seen;
+  for (int i = 0; i < request->keys_size(); ++i) {
+    const std::string field = request->keys_size() == 1 ? "key" : absl::StrCat("keys[", i, "]");
+    absl::StatusOr<core::TileKey> key = TileKeyArg(request->keys(i), field);
+    if (!key.ok()) return ToGrpcStatus(key.status());
+    if (!seen.insert(*key).second) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          absl::StrCat(field, " ", key->ToString(), " is asked for twice")));
+    }
+    keys.push_back(*key);
+  }
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos;
+  {
+    QueryReaderPool::Lease store = pool_->Acquire();
+    infos = store->GetTileInfos(at->map.name, keys, at->version);
+  }
+  if (!infos.ok()) return ToGrpcStatus(infos.status());
+  std::vector<storage::TileInfo> tiles;
+  uint64_t bytes = 0;
+  for (size_t i = 0; i < keys.size(); ++i) {
+    if (!(*infos)[i].has_value()) {
+      return ToGrpcStatus(absl::NotFoundError(
+          absl::StrCat("tile ", keys[i].ToString(), " does not exist at version ", at->version,
+                       " of map \"", at->map.name, "\"")));
+    }
+    bytes += (*infos)[i]->payload_bytes;
+    tiles.push_back(*(*infos)[i]);
+  }
+  if (bytes > kMaxStreamBytes) {
+    return ToGrpcStatus(TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
+                                "ask for fewer tiles per call"));
+  }
+  return StreamTiles(context, at->map.name, tiles, at->version,
+                     [writer](v1::TilePart& part) { return writer->Write(part); });
+}
+
+grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
+                                       const v1::QueryRegionRequest* request,
+                                       grpc::ServerWriter<v1::RegionMessage>* writer) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", {core::Layer::kPoints});
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  if (absl::Status s = CheckLod(request->lod(), "lod"); !s.ok()) return ToGrpcStatus(s);
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  if (static_cast<size_t>(request->known_size()) > kMaxKnownTiles) {
+    return ToGrpcStatus(TooMany("known tiles", request->known_size(), kMaxKnownTiles,
+                                "send the tiles of a smaller region"));
+  }
+  std::map<core::TileKey, uint64_t> known;
+  for (int i = 0; i < request->known_size(); ++i) {
+    const std::string field = absl::StrCat("known[", i, "].key");
+    absl::StatusOr<core::TileKey> key = TileKeyArg(request->known(i).key(), field);
+    if (!key.ok()) return ToGrpcStatus(key.status());
+    if (!known.emplace(*key, request->known(i).content_hash()).second) {
       return ToGrpcStatus(
-          absl::NotFoundError(absl::StrCat("tile ", key->ToString(), " does not exist at version ",
-                                           *version, " of map \"", request->map_id(), "\"")));
+          absl::InvalidArgumentError(absl::StrCat(field, " ", key->ToString(), " is given twice")));
     }
-    return ToGrpcStatus(tile.status());
   }
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  absl::StatusOr<std::vector<storage::TileInfo>> tiles =
+      ListLayers(*at, *layers, static_cast<int>(request->lod()),
+                 request->has_bbox() ? &request->bbox() : nullptr);
+  if (!tiles.ok()) return ToGrpcStatus(tiles.status());
 
-  const uint32_t part_count = static_cast<uint32_t>(tile->parts.size());
-  for (uint32_t i = 0; i < part_count; ++i) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    const storage::TilePart& part = tile->parts[i];
-    v1::TilePart message;
-    wire::ToProto(tile->key, message.mutable_key());
-    message.set_version(*version);
-    message.set_written_in_version(tile->written_in);
-    message.set_content_hash(tile->content_hash);
-    message.set_part_index(i);
-    message.set_part_count(part_count);
-    message.mutable_encoding()->set_codec(part.codec);
-    message.mutable_encoding()->set_codec_version(part.codec_version);
-    message.mutable_encoding()->set_point_count(part.point_count);
-    message.set_data(part.payload);
-    if (!writer->Write(message)) {
-      return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+  v1::RegionMessage first;
+  v1::RegionSummary* summary = first.mutable_summary();
+  summary->set_map_id(at->map.name);
+  summary->set_version(at->version);
+  summary->set_tile_edge_m(at->map.settings.tile_edge_m);
+  summary->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
+  std::vector<storage::TileInfo> send;
+  std::set<core::TileKey> in_region;
+  uint64_t bytes = 0;
+  uint32_t unchanged = 0;
+  for (const storage::TileInfo& tile : *tiles) {
+    in_region.insert(tile.key);
+    const auto it = known.find(tile.key);
+    if (it != known.end() && it->second == tile.content_hash) {
+      ++unchanged;
+      continue;
+    }
+    bytes += tile.payload_bytes;
+    send.push_back(tile);
+    TileInfoToProto(tile, summary->add_send());
+  }
+  if (bytes > kMaxStreamBytes) {
+    return ToGrpcStatus(TooMany("payload bytes of the missing tiles", bytes, kMaxStreamBytes,
+                                "narrow the bbox"));
+  }
+  for (const auto& [key, hash] : known) {
+    if (in_region.count(key) == 0) wire::ToProto(key, summary->add_drop());
+  }
+  summary->set_unchanged(unchanged);
+  if (!writer->Write(first)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+  v1::RegionMessage message;
+  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part) {
+    message.mutable_part()->Swap(&part);
+    return writer->Write(message);
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Diff and watch
+
+grpc::Status QueryService::GetDiff(grpc::ServerContext* /*context*/,
+                                   const v1::GetDiffRequest* request, v1::MapDiff* response) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", AllLayers());
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  std::vector<int> lods;
+  for (int i = 0; i < request->lods_size(); ++i) {
+    if (absl::Status s = CheckLod(request->lods(i), absl::StrCat("lods[", i, "]")); !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+    lods.push_back(static_cast<int>(request->lods(i)));
+  }
+  if (lods.empty()) {
+    for (int lod = 0; lod < core::kLodCount; ++lod) lods.push_back(lod);
+  }
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  if (absl::Status s = CheckVersionArg(request->from_version(), "from_version"); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  absl::StatusOr<MapAt> to = ResolveMap(request->map_id(), request->to_version(), "to_version");
+  if (!to.ok()) return ToGrpcStatus(to.status());
+  const core::Version from_version = request->from_version();
+  if (from_version > to->version) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("from_version ", from_version, " is after to_version ", to->version)));
+  }
+  if (from_version < to->range.oldest) {
+    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+        "from_version ", from_version, " of map \"", to->map.name,
+        "\" was folded by history compaction; the oldest readable version is ", to->range.oldest)));
+  }
+  MapAt from = *to;
+  from.version = from_version;
+  const v1::BoundingBox* bbox = request->has_bbox() ? &request->bbox() : nullptr;
+
+  response->set_map_id(to->map.name);
+  response->set_from_version(from_version);
+  response->set_to_version(to->version);
+  std::vector<std::pair<core::TileKey, v1::TileChange>> found;
+  for (const int lod : lods) {
+    absl::StatusOr<std::vector<storage::TileInfo>> before =
+        ListLayers(from, *layers, lod, bbox);
+    if (!before.ok()) return ToGrpcStatus(before.status());
+    absl::StatusOr<std::vector<storage::TileInfo>> after =
+        ListLayers(*to, *layers, lod, bbox);
+    if (!after.ok()) return ToGrpcStatus(after.status());
+    std::map<core::TileKey, const storage::TileInfo*> old_tiles;
+    for (const storage::TileInfo& tile : *before) old_tiles[tile.key] = &tile;
+    for (const storage::TileInfo& tile : *after) {
+      const auto it = old_tiles.find(tile.key);
+      v1::TileChange change;
+      if (it == old_tiles.end()) {
+        change.set_kind(v1::CHANGE_KIND_ADDED);
+      } else {
+        const uint64_t from_hash = it->second->content_hash;
+        old_tiles.erase(it);
+        if (from_hash == tile.content_hash) continue;  // rewritten with the same bytes
+        change.set_kind(v1::CHANGE_KIND_CHANGED);
+        change.set_from_hash(from_hash);
+      }
+      wire::ToProto(tile.key, change.mutable_key());
+      change.set_to_hash(tile.content_hash);
+      change.set_to_bytes(tile.payload_bytes);
+      change.set_written_in_version(tile.written_in);
+      found.emplace_back(tile.key, std::move(change));
+    }
+    for (const auto& [key, tile] : old_tiles) {
+      v1::TileChange change;
+      change.set_kind(v1::CHANGE_KIND_REMOVED);
+      wire::ToProto(key, change.mutable_key());
+      change.set_from_hash(tile->content_hash);
+      found.emplace_back(key, std::move(change));
+    }
+    if (found.size() > kMaxDiffChanges) {
+      return ToGrpcStatus(TooMany("tile changes", found.size(), kMaxDiffChanges,
+                                  "narrow the bbox, layers, lods or the version range"));
     }
   }
+  std::sort(found.begin(), found.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (auto& [key, change] : found) *response->add_tiles() = std::move(change);
   return grpc::Status::OK;
 }
+
+grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
+                                    const v1::WatchMapRequest* request,
+                                    grpc::ServerWriter<v1::MapEvent>* writer) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", AllLayers());
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  const int64_t from = request->start_at_latest() ? 0 : request->from_version();
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), from, "from_version");
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  // from_version 0 is the empty map (events from version 1), not "the latest".
+  core::Version sent = request->start_at_latest() ? at->range.latest : from;
+  if (sent < at->range.oldest) {
+    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+        "from_version ", sent, " of map \"", at->map.name,
+        "\" was folded by history compaction; the oldest readable version is ", at->range.oldest)));
+  }
+  absl::StatusOr<WatchHub::Subscription> subscription = hub_->Subscribe(at->map.name);
+  if (!subscription.ok()) return ToGrpcStatus(subscription.status());
+  std::set<core::Layer> wanted(layers->begin(), layers->end());
+  std::optional<storage::TileBox> box;
+  if (request->has_bbox()) box = ToTileBox(request->bbox(), at->map.settings.tile_edge_m);
+  hub_->Notify(at->map.name, at->range.latest);
+
+  while (!context->IsCancelled() && !context_.draining.load()) {
+    const core::Version latest = subscription->WaitAbove(sent, kWatchWakeInterval);
+    if (latest <= sent) continue;
+    // Read what changed after `sent`, one version at a time: nothing is buffered per watcher.
+    absl::StatusOr<std::vector<storage::VersionRecord>> versions;
+    {
+      QueryReaderPool::Lease store = pool_->Acquire();
+      versions = store->ListVersionsAfter(at->map.name, sent, /*max_count=*/64);
+    }
+    if (!versions.ok()) return ToGrpcStatus(versions.status());
+    if (versions->empty() || versions->front().version != sent + 1) {
+      // The versions after `sent` are gone: compaction passed this watcher.
+      return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+          "watcher of map \"", at->map.name, "\" fell behind history compaction after version ",
+          sent, "; list the region again and watch from the oldest readable version")));
+    }
+    for (const storage::VersionRecord& record : *versions) {
+      absl::StatusOr<std::vector<core::TileKey>> changed;
+      {
+        QueryReaderPool::Lease store = pool_->Acquire();
+        changed = store->ListChangedTiles(at->map.name, record.version);
+      }
+      if (!changed.ok()) {
+        if (absl::IsOutOfRange(changed.status())) {
+          return ToGrpcStatus(absl::OutOfRangeError(
+              absl::StrCat("watcher of map \"", at->map.name,
+                           "\" fell behind history compaction at version ", record.version)));
+        }
+        return ToGrpcStatus(changed.status());
+      }
+      // Compaction up to record.version deletes the rows that version closed: the read was
+      // complete only when the oldest readable version is still below it afterwards.
+      absl::StatusOr<storage::VersionRange> range;
+      {
+        QueryReaderPool::Lease store = pool_->Acquire();
+        range = store->GetVersionRange(at->map.name);
+      }
+      if (!range.ok()) return ToGrpcStatus(range.status());
+      if (range->oldest >= record.version) {
+        return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+            "watcher of map \"", at->map.name, "\" fell behind history compaction at version ",
+            record.version, "; the oldest readable version is ", range->oldest)));
+      }
+      v1::MapEvent event;
+      for (const core::TileKey& key : *changed) {
+        if (wanted.count(key.layer) == 0 || (box.has_value() && !InTileBox(key, *box))) continue;
+        wire::ToProto(key, event.add_changed());
+      }
+      sent = record.version;
+      if (event.changed().empty()) continue;
+      event.set_map_id(at->map.name);
+      event.set_version(record.version);
+      event.set_cause(record.cause);
+      event.set_created_ns(record.created_ns);
+      if (!writer->Write(event)) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      }
+    }
+  }
+  return grpc::Status(grpc::StatusCode::CANCELLED,
+                      context_.draining.load() ? "server shutting down" : "cancelled");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Objects (not stored yet)
+
+grpc::Status QueryService::ListObjects(grpc::ServerContext* /*context*/,
+                                       const v1::ListObjectsRequest* /*request*/,
+                                       v1::ListObjectsResponse* /*response*/) {
+  return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
+                      "ListObjects: the objects layer is not stored by this server version yet");
+}
+
+grpc::Status QueryService::GetModel(grpc::ServerContext* /*context*/,
+                                    const v1::GetModelRequest* /*request*/,
+                                    v1::Model* /*response*/) {
+  return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
+                      "GetModel: library models are not served by this server version yet");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Trajectory
 
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* /*context*/,
                                          const v1::GetTrajectoryRequest* request,
@@ -289,18 +583,16 @@ grpc::Status QueryService::GetTrajectory(grpc::ServerContext* /*context*/,
       return ToGrpcStatus(s);
     }
   }
-  if (absl::Status s = CheckVersionArg(request->version()); !s.ok()) return ToGrpcStatus(s);
-
-  absl::StatusOr<core::Version> version =
-      ResolveMapVersion(*context_.reader, request->map_id(), request->version());
-  if (!version.ok()) return ToGrpcStatus(version.status());
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  QueryReaderPool::Lease store = pool_->Acquire();
   // Results first, then the scans: a scan registered in between is listed as pending, which it
-  // was at `version`.
+  // was at the answered version.
   absl::StatusOr<std::vector<storage::RegistrationRecord>> results =
-      context_.reader->GetRegistrations(request->map_id(), request->session_id(), *version);
+      store->GetRegistrations(request->map_id(), request->session_id(), at->version);
   if (!results.ok()) return ToGrpcStatus(results.status());
   absl::StatusOr<std::vector<storage::ScanRecord>> scans =
-      context_.reader->ListScans(request->map_id(), request->session_id(), /*with_payload=*/false);
+      store->ListScans(request->map_id(), request->session_id(), /*with_payload=*/false);
   if (!scans.ok()) return ToGrpcStatus(scans.status());
 
   std::vector<std::tuple<std::string, uint64_t>> with_result;
@@ -327,7 +619,7 @@ grpc::Status QueryService::GetTrajectory(grpc::ServerContext* /*context*/,
               return a.seq() < b.seq();
             });
   response->set_map_id(request->map_id());
-  response->set_version(*version);
+  response->set_version(at->version);
   return grpc::Status::OK;
 }
 

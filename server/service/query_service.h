@@ -1,26 +1,103 @@
-// hybridmap.v1.Query: reading the map at a version. See proto/hybridmap/v1/query.proto.
-// Every answer is computed at one committed version (resolved once per call) and says which.
+// hybridmap.v1.Query: reading the map at a version. See proto/hybridmap/v1/query.proto and
+// docs/query.md (limits, error codes, cache, watch semantics).
+//
+// Every answer is computed at one committed version, resolved once per call (0 = the latest) and
+// named in the answer. Versions are immutable in the copy-on-write store, so the several store
+// reads of one answer (each on a leased read-only connection) all see that version; a compaction
+// racing a call makes it fail with OUT_OF_RANGE, never mix versions.
+//
+// Thread safety: handlers run concurrently on gRPC threads. Store connections are leased from a
+// pool and never held while writing to the network; the tile cache and the watch hub are
+// internally synchronised.
 #ifndef HYBRIDMAP_SERVER_SERVICE_QUERY_SERVICE_H_
 #define HYBRIDMAP_SERVER_SERVICE_QUERY_SERVICE_H_
 
+#include <chrono>
+#include <cstddef>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "server/service/query_reader_pool.h"
 #include "server/service/service_context.h"
+#include "server/service/tile_cache.h"
+#include "server/service/watch_hub.h"
 
 namespace hybridmap::service {
 
+struct QueryServiceOptions {
+  // Database file for the service's own read-only connections; empty: share context->reader.
+  std::string db_path;
+  int reader_connections = kDefaultQueryReaders;
+  size_t tile_cache_bytes = kDefaultTileCacheBytes;
+  std::chrono::milliseconds watch_poll_interval = kDefaultWatchPollInterval;
+};
+
 class QueryService final : public v1::Query::Service {
  public:
-  explicit QueryService(ServiceContext* context) : context_(*context) {}
+  // Opens the reader connections. UNAVAILABLE/INTERNAL when the database cannot be opened.
+  static absl::StatusOr<std::unique_ptr<QueryService>> Create(ServiceContext* context,
+                                                              const QueryServiceOptions& options);
+  // Shares context->reader (one connection), default cache.
+  explicit QueryService(ServiceContext* context);
 
   grpc::Status ListTiles(grpc::ServerContext* context, const v1::ListTilesRequest* request,
                          v1::ListTilesResponse* response) override;
   grpc::Status GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                        grpc::ServerWriter<v1::TilePart>* writer) override;
+  grpc::Status GetTiles(grpc::ServerContext* context, const v1::GetTilesRequest* request,
+                        grpc::ServerWriter<v1::TilePart>* writer) override;
+  grpc::Status QueryRegion(grpc::ServerContext* context, const v1::QueryRegionRequest* request,
+                           grpc::ServerWriter<v1::RegionMessage>* writer) override;
+  grpc::Status GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
+                       v1::MapDiff* response) override;
+  grpc::Status WatchMap(grpc::ServerContext* context, const v1::WatchMapRequest* request,
+                        grpc::ServerWriter<v1::MapEvent>* writer) override;
+  grpc::Status GetOccupancyGrid(grpc::ServerContext* context,
+                                const v1::GetOccupancyGridRequest* request,
+                                v1::OccupancyGrid* response) override;
+  grpc::Status ListObjects(grpc::ServerContext* context, const v1::ListObjectsRequest* request,
+                           v1::ListObjectsResponse* response) override;
+  grpc::Status GetModel(grpc::ServerContext* context, const v1::GetModelRequest* request,
+                        v1::Model* response) override;
   grpc::Status GetTrajectory(grpc::ServerContext* context, const v1::GetTrajectoryRequest* request,
                              v1::Trajectory* response) override;
 
+  TileCacheStats cache_stats() const { return cache_.stats(); }
+  // Lets a committer wake watchers at once (otherwise they see a commit one poll interval late).
+  WatchHub& watch_hub() { return *hub_; }
+
  private:
+  QueryService(ServiceContext* context, std::unique_ptr<QueryReaderPool> pool,
+               const QueryServiceOptions& options);
+
+  // A map and the version one answer is computed at.
+  struct MapAt {
+    storage::MapRecord map;
+    storage::VersionRange range;
+    core::Version version = 0;
+  };
+  absl::StatusOr<MapAt> ResolveMap(const std::string& map_id, int64_t requested,
+                                   const char* field = "version");
+  // Tiles of `layers` at (lod, version) within a checked `bbox` (null: the whole map), ordered by
+  // layer then index; RESOURCE_EXHAUSTED above kMaxListedTiles.
+  absl::StatusOr<std::vector<storage::TileInfo>> ListLayers(const MapAt& at,
+                                                            const std::vector<core::Layer>& layers,
+                                                            int lod, const v1::BoundingBox* bbox);
+  // The tile `info` describes at `version`, from the cache or the store.
+  absl::StatusOr<std::shared_ptr<const storage::TileData>> FetchTile(
+      const std::string& map, const storage::TileInfo& info, core::Version version);
+  // Streams the parts of `tiles`, in order, through `write` (false: the client went away).
+  grpc::Status StreamTiles(grpc::ServerContext* context, const std::string& map,
+                           const std::vector<storage::TileInfo>& tiles, core::Version version,
+                           const std::function<bool(v1::TilePart&)>& write);
+
   ServiceContext& context_;
+  std::unique_ptr<QueryReaderPool> pool_;
+  TileCache cache_;
+  std::unique_ptr<WatchHub> hub_;
 };
 
 }  // namespace hybridmap::service
