@@ -4,7 +4,9 @@
 #include <grpcpp/security/credentials.h>
 
 #include <cstdlib>
+#include <functional>
 #include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
@@ -25,6 +27,86 @@ SessionInfo FromProto(const v1::SessionInfo& proto) {
   return SessionInfo{proto.session_id(), proto.robot_id(),       proto.scan_count(),
                      proto.last_seq(),   proto.first_stamp_ns(), proto.last_stamp_ns()};
 }
+
+void BoxToProto(const BoundingBox& box, v1::BoundingBox* out) {
+  wire::ToProto(box.min, out->mutable_min());
+  wire::ToProto(box.max, out->mutable_max());
+}
+
+// Collects streamed tile parts into complete tiles, checking order, counts and content hashes.
+class PartCollector {
+ public:
+  // False once a part is out of place (the caller cancels; Finish reports it).
+  bool Add(v1::TilePart& part) {
+    if (!problem_.ok()) return false;
+    absl::StatusOr<core::TileKey> key = wire::FromProto(part.key(), "part.key");
+    if (!key.ok()) {
+      problem_ = absl::DataLossError(key.status().message());
+      return false;
+    }
+    if (tiles_.empty() || next_ == expected_) {
+      if (!CloseLast()) return false;
+      if (part.part_index() != 0 || part.part_count() == 0) return Fail(*key, part, 0);
+      Tile tile;
+      tile.key = *key;
+      tile.version = part.version();
+      tile.written_in_version = part.written_in_version();
+      tile.content_hash = part.content_hash();
+      expected_ = part.part_count();
+      tile.parts.reserve(expected_);
+      tiles_.push_back(std::move(tile));
+      next_ = 0;
+      hash_ = storage::kFnv1a64Offset;
+    }
+    Tile& tile = tiles_.back();
+    if (*key != tile.key || part.part_index() != next_ ||
+        part.part_count() != expected_ || part.content_hash() != tile.content_hash) {
+      return Fail(*key, part, next_);
+    }
+    hash_ = storage::Fnv1a64(part.data(), hash_);
+    tile.parts.push_back(TilePartData{part.encoding().codec(), part.encoding().codec_version(),
+                                      part.encoding().point_count(),
+                                      std::move(*part.mutable_data())});
+    ++next_;
+    return true;
+  }
+  // The tiles, or the first problem, or the call's status.
+  absl::StatusOr<std::vector<Tile>> Finish(const grpc::Status& status) {
+    if (!problem_.ok()) return problem_;
+    if (!status.ok()) return FromGrpcStatus(status);
+    if (!tiles_.empty() && next_ != expected_) {
+      return absl::DataLossError(absl::StrCat("tile ", tiles_.back().key.ToString(), ": received ",
+                                              next_, " of ", expected_, " parts"));
+    }
+    if (!CloseLast()) return problem_;
+    return std::move(tiles_);
+  }
+
+ private:
+  bool CloseLast() {
+    if (tiles_.empty() || closed_ == tiles_.size()) return true;
+    closed_ = tiles_.size();
+    if (hash_ != tiles_.back().content_hash) {
+      problem_ = absl::DataLossError(absl::StrCat(
+          "tile ", tiles_.back().key.ToString(), ": parts do not match the content hash"));
+      return false;
+    }
+    return true;
+  }
+  bool Fail(const core::TileKey& key, const v1::TilePart& part, size_t expected) {
+    problem_ = absl::DataLossError(absl::StrCat("tile ", key.ToString(), ": part ",
+                                                part.part_index(), "/", part.part_count(),
+                                                " arrived where part ", expected, " was expected"));
+    return false;
+  }
+
+  std::vector<Tile> tiles_;
+  size_t next_ = 0;      // next part index of the last tile
+  size_t expected_ = 0;  // part count of the last tile
+  size_t closed_ = 0;   // tiles whose hash was checked
+  uint64_t hash_ = storage::kFnv1a64Offset;
+  absl::Status problem_;
+};
 
 }  // namespace
 
@@ -144,6 +226,20 @@ absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   info.registration_method = response.registration_method();
   info.tile_edge_m = response.tile_edge_m();
   info.voxel_leaf_m = response.voxel_leaf_m();
+  for (const v1::VersionInfo& v : response.versions()) {
+    info.versions.push_back(
+        VersionInfo{v.version(), v.cause(), v.created_ns(), v.tiles_put(), v.tiles_removed()});
+  }
+  info.versions_omitted = response.versions_omitted();
+  for (const v1::LayerInfo& l : response.layers()) {
+    info.layers.push_back(LayerInfo{l.layer(), l.lod(), l.tiles(), l.bytes(), l.points()});
+  }
+  if (response.has_bounds_min() && response.has_bounds_max()) {
+    info.bounds_min = FromProto(response.bounds_min());
+    info.bounds_max = FromProto(response.bounds_max());
+  }
+  info.tiles = response.tiles();
+  info.tile_bytes = response.tile_bytes();
   return info;
 }
 
@@ -168,10 +264,7 @@ absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
   SetDeadline(context, options_.deadline);
   v1::ListTilesRequest request;
   request.set_map_id(query.map_id);
-  if (query.bbox.has_value()) {
-    wire::ToProto(query.bbox->min, request.mutable_bbox()->mutable_min());
-    wire::ToProto(query.bbox->max, request.mutable_bbox()->mutable_max());
-  }
+  if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());
   request.set_layer(core::LayerName(query.layer));
   request.set_lod(static_cast<uint32_t>(query.lod));
   request.set_version(query.version);
@@ -199,54 +292,218 @@ absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
 
 absl::StatusOr<Tile> Client::GetTile(const std::string& map_id, const core::TileKey& key,
                                      int64_t version) {
+  absl::StatusOr<std::vector<Tile>> tiles = GetTiles(map_id, {key}, version);
+  if (!tiles.ok()) return tiles.status();
+  return std::move(tiles->front());
+}
+
+absl::StatusOr<std::vector<Tile>> Client::GetTiles(const std::string& map_id,
+                                                   const std::vector<core::TileKey>& keys,
+                                                   int64_t version) {
   grpc::ClientContext context;
   SetDeadline(context, options_.deadline);
-  v1::GetTileRequest request;
+  v1::GetTilesRequest request;
   request.set_map_id(map_id);
-  wire::ToProto(key, request.mutable_key());
+  for (const core::TileKey& key : keys) wire::ToProto(key, request.add_keys());
   request.set_version(version);
   std::unique_ptr<grpc::ClientReader<v1::TilePart>> reader =
-      stubs_->query->GetTile(&context, request);
-  Tile tile;
-  tile.key = key;
-  absl::Status problem;
-  uint32_t part_count = 0;
-  uint64_t hash = storage::kFnv1a64Offset;
+      stubs_->query->GetTiles(&context, request);
+  PartCollector collector;
   v1::TilePart part;
   while (reader->Read(&part)) {
-    if (!problem.ok()) continue;  // drain, then report
-    const uint32_t index = static_cast<uint32_t>(tile.parts.size());
-    if (index == 0) {
-      part_count = part.part_count();
-      tile.version = part.version();
-      tile.written_in_version = part.written_in_version();
-      tile.content_hash = part.content_hash();
+    if (!collector.Add(part)) context.TryCancel();
+  }
+  absl::StatusOr<std::vector<Tile>> tiles = collector.Finish(reader->Finish());
+  if (!tiles.ok()) return tiles.status();
+  if (tiles->size() != keys.size()) {
+    return absl::DataLossError(absl::StrCat("asked for ", keys.size(), " tiles, received ",
+                                            tiles->size()));
+  }
+  for (size_t i = 0; i < keys.size(); ++i) {
+    if ((*tiles)[i].key != keys[i]) {
+      return absl::DataLossError(absl::StrCat("tile ", i, " is ", (*tiles)[i].key.ToString(),
+                                              ", expected ", keys[i].ToString()));
     }
-    if (part.part_index() != index || part.part_count() != part_count || index >= part_count ||
-        part.content_hash() != tile.content_hash) {
-      problem = absl::DataLossError(absl::StrCat(
-          "tile ", key.ToString(), ": part ", part.part_index(), "/", part.part_count(),
-          " arrived where part ", index, "/", part_count, " was expected"));
+  }
+  return tiles;
+}
+
+absl::StatusOr<RegionUpdate> Client::QueryRegion(const RegionQuery& query) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::QueryRegionRequest request;
+  request.set_map_id(query.map_id);
+  if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());
+  for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
+  request.set_lod(static_cast<uint32_t>(query.lod));
+  request.set_version(query.version);
+  for (const KnownTile& known : query.known) {
+    v1::KnownTile* out = request.add_known();
+    wire::ToProto(known.key, out->mutable_key());
+    out->set_content_hash(known.content_hash);
+  }
+  std::unique_ptr<grpc::ClientReader<v1::RegionMessage>> reader =
+      stubs_->query->QueryRegion(&context, request);
+  RegionUpdate update;
+  PartCollector collector;
+  v1::RegionMessage message;
+  bool have_summary = false;
+  size_t expected = 0;
+  absl::Status problem;
+  while (reader->Read(&message)) {
+    if (message.has_summary() && !have_summary) {
+      have_summary = true;
+      update.map_id = message.summary().map_id();
+      update.version = message.summary().version();
+      update.unchanged = message.summary().unchanged();
+      expected = static_cast<size_t>(message.summary().send_size());
+      for (const v1::TileKey& key : message.summary().drop()) {
+        absl::StatusOr<core::TileKey> k = FromProto(key, "drop");
+        if (!k.ok()) problem = absl::DataLossError(k.status().message());
+        if (k.ok()) update.drop.push_back(*k);
+      }
+    } else if (message.has_part() && have_summary) {
+      if (!collector.Add(*message.mutable_part())) context.TryCancel();
+    } else {
+      problem = absl::DataLossError("QueryRegion: the summary is not the first message");
       context.TryCancel();
-      continue;
     }
-    hash = storage::Fnv1a64(part.data(), hash);
-    tile.parts.push_back(TilePartData{part.encoding().codec(), part.encoding().codec_version(),
-                                      part.encoding().point_count(),
-                                      std::move(*part.mutable_data())});
+  }
+  absl::StatusOr<std::vector<Tile>> tiles = collector.Finish(reader->Finish());
+  if (!problem.ok()) return problem;
+  if (!tiles.ok()) return tiles.status();
+  if (!have_summary || tiles->size() != expected) {
+    return absl::DataLossError(absl::StrCat("QueryRegion: received ", tiles->size(), " of ",
+                                            expected, " tiles"));
+  }
+  update.tiles = std::move(*tiles);
+  return update;
+}
+
+const char* ChangeKindName(ChangeKind kind) {
+  switch (kind) {
+    case ChangeKind::kAdded:
+      return "added";
+    case ChangeKind::kChanged:
+      return "changed";
+    case ChangeKind::kRemoved:
+      return "removed";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<MapDiff> Client::GetDiff(const DiffQuery& query) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::GetDiffRequest request;
+  request.set_map_id(query.map_id);
+  request.set_from_version(query.from_version);
+  request.set_to_version(query.to_version);
+  if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());
+  for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
+  for (const int lod : query.lods) request.add_lods(static_cast<uint32_t>(lod));
+  v1::MapDiff response;
+  if (grpc::Status s = stubs_->query->GetDiff(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  MapDiff diff;
+  diff.map_id = response.map_id();
+  diff.from_version = response.from_version();
+  diff.to_version = response.to_version();
+  for (const v1::TileChange& c : response.tiles()) {
+    absl::StatusOr<core::TileKey> key = FromProto(c.key(), "tiles.key");
+    if (!key.ok()) return absl::DataLossError(key.status().message());
+    TileChange change;
+    change.kind = c.kind() == v1::CHANGE_KIND_ADDED     ? ChangeKind::kAdded
+                  : c.kind() == v1::CHANGE_KIND_CHANGED ? ChangeKind::kChanged
+                                                        : ChangeKind::kRemoved;
+    change.key = *key;
+    change.from_hash = c.from_hash();
+    change.to_hash = c.to_hash();
+    change.to_bytes = c.to_bytes();
+    change.written_in_version = c.written_in_version();
+    diff.tiles.push_back(change);
+  }
+  return diff;
+}
+
+absl::Status Client::WatchMap(const WatchQuery& query,
+                              const std::function<bool(const MapEvent&)>& on_event) {
+  grpc::ClientContext context;
+  const bool timed = query.duration.count() > 0;
+  if (timed) SetDeadline(context, query.duration);
+  v1::WatchMapRequest request;
+  request.set_map_id(query.map_id);
+  if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());
+  for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
+  request.set_from_version(query.from_version);
+  request.set_start_at_latest(query.start_at_latest);
+  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader =
+      stubs_->query->WatchMap(&context, request);
+  v1::MapEvent proto;
+  bool stopped = false;
+  absl::Status problem;
+  while (reader->Read(&proto)) {
+    if (stopped) continue;
+    MapEvent event;
+    event.map_id = proto.map_id();
+    event.version = proto.version();
+    event.cause = proto.cause();
+    event.created_ns = proto.created_ns();
+    for (const v1::TileKey& key : proto.changed()) {
+      absl::StatusOr<core::TileKey> k = FromProto(key, "changed");
+      if (!k.ok()) {
+        problem = absl::DataLossError(k.status().message());
+        break;
+      }
+      event.changed.push_back(*k);
+    }
+    if (!problem.ok() || !on_event(event)) {
+      stopped = true;
+      context.TryCancel();
+    }
   }
   const grpc::Status status = reader->Finish();
   if (!problem.ok()) return problem;
-  if (!status.ok()) return FromGrpcStatus(status);
-  if (tile.parts.empty() || tile.parts.size() != part_count) {
-    return absl::DataLossError(absl::StrCat("tile ", key.ToString(), ": received ",
-                                            tile.parts.size(), " of ", part_count, " parts"));
+  if (stopped) return absl::OkStatus();
+  if (timed && status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
+    return absl::OkStatus();
   }
-  if (hash != tile.content_hash) {
-    return absl::DataLossError(
-        absl::StrCat("tile ", key.ToString(), ": parts do not match the content hash"));
+  return FromGrpcStatus(status);
+}
+
+absl::StatusOr<OccupancyGrid> Client::GetOccupancyGrid(const GridQuery& query) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::GetOccupancyGridRequest request;
+  request.set_map_id(query.map_id);
+  BoxToProto(query.bbox, request.mutable_bbox());
+  request.set_resolution_m(query.resolution_m);
+  request.set_min_z(query.min_z);
+  request.set_max_z(query.max_z);
+  request.set_max_range_m(query.max_range_m);
+  request.set_version(query.version);
+  v1::OccupancyGrid response;
+  if (grpc::Status s = stubs_->query->GetOccupancyGrid(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
   }
-  return tile;
+  if (response.cells().size() != static_cast<size_t>(response.width()) * response.height()) {
+    return absl::DataLossError(absl::StrCat("grid of ", response.width(), " x ", response.height(),
+                                            " has ", response.cells().size(), " cells"));
+  }
+  OccupancyGrid grid;
+  grid.map_id = response.map_id();
+  grid.version = response.version();
+  grid.resolution_m = response.resolution_m();
+  grid.width = response.width();
+  grid.height = response.height();
+  grid.origin = FromProto(response.origin());
+  grid.cells.assign(response.cells().begin(), response.cells().end());
+  grid.lod = static_cast<int>(response.lod());
+  grid.occupied = response.occupied();
+  grid.free = response.free();
+  grid.poses = response.poses();
+  return grid;
 }
 
 absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {

@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -68,6 +69,24 @@ struct CompactionResult {
   uint64_t tile_rows_deleted = 0;
 };
 
+// One kept version of a map (admin.proto VersionInfo).
+struct VersionInfo {
+  int64_t version = 0;
+  std::string cause;
+  int64_t created_ns = 0;
+  uint64_t tiles_put = 0;
+  uint64_t tiles_removed = 0;
+};
+
+// Tiles of one layer and LOD at the latest version (admin.proto LayerInfo).
+struct LayerInfo {
+  std::string layer;
+  uint32_t lod = 0;
+  uint64_t tiles = 0;
+  uint64_t bytes = 0;
+  uint64_t points = 0;
+};
+
 struct MapInfo {
   MapSummary summary;
   uint64_t scans = 0;
@@ -85,6 +104,15 @@ struct MapInfo {
   std::string registration_method;
   double tile_edge_m = 0.0;
   double voxel_leaf_m = 0.0;
+  // Content at `version`: kept versions newest first (at most 1000; versions_omitted more),
+  // tiles per layer and LOD, bounds of the points tiles (min > max when empty), totals.
+  std::vector<VersionInfo> versions;
+  uint64_t versions_omitted = 0;
+  std::vector<LayerInfo> layers;
+  Eigen::Vector3d bounds_min = Eigen::Vector3d::Constant(1.0);
+  Eigen::Vector3d bounds_max = Eigen::Vector3d::Constant(-1.0);
+  uint64_t tiles = 0;
+  uint64_t tile_bytes = 0;
 };
 
 // What the server has done with a scan (ingest.proto ScanState).
@@ -148,6 +176,102 @@ struct Tile {
   int64_t written_in_version = 0;
   uint64_t content_hash = 0;
   std::vector<TilePartData> parts;  // in part order, complete, hash checked
+};
+
+// A tile the client holds (QueryRegion).
+struct KnownTile {
+  core::TileKey key;
+  uint64_t content_hash = 0;
+};
+
+struct RegionQuery {
+  std::string map_id;
+  std::optional<BoundingBox> bbox;  // absent: the whole map
+  std::vector<core::Layer> layers;  // empty: points
+  int lod = 0;
+  int64_t version = 0;  // 0: latest
+  std::vector<KnownTile> known;
+};
+
+// The answer of QueryRegion: only what the client is missing, plus what it should drop.
+struct RegionUpdate {
+  std::string map_id;
+  int64_t version = 0;
+  std::vector<Tile> tiles;           // missing or changed, complete and hash-checked
+  std::vector<core::TileKey> drop;   // known tiles no longer in the region at `version`
+  uint32_t unchanged = 0;
+};
+
+struct DiffQuery {
+  std::string map_id;
+  int64_t from_version = 0;  // literal (0: the empty map)
+  int64_t to_version = 0;    // 0: latest
+  std::optional<BoundingBox> bbox;
+  std::vector<core::Layer> layers;  // empty: every layer
+  std::vector<int> lods;            // empty: every LOD
+};
+
+enum class ChangeKind { kAdded, kChanged, kRemoved };
+const char* ChangeKindName(ChangeKind kind);  // "added", "changed", "removed"
+
+struct TileChange {
+  ChangeKind kind = ChangeKind::kAdded;
+  core::TileKey key;
+  uint64_t from_hash = 0;  // 0 when added
+  uint64_t to_hash = 0;    // 0 when removed
+  uint64_t to_bytes = 0;
+  int64_t written_in_version = 0;
+};
+
+struct MapDiff {
+  std::string map_id;
+  int64_t from_version = 0;
+  int64_t to_version = 0;
+  std::vector<TileChange> tiles;  // by key
+};
+
+struct WatchQuery {
+  std::string map_id;
+  std::optional<BoundingBox> bbox;
+  std::vector<core::Layer> layers;  // empty: every layer
+  int64_t from_version = 0;         // events for versions > from_version
+  bool start_at_latest = false;     // only versions committed after the call starts
+  // Ends the watch (OK) after this long; 0: until the callback returns false or an error.
+  std::chrono::milliseconds duration{0};
+};
+
+struct MapEvent {
+  std::string map_id;
+  int64_t version = 0;
+  std::string cause;
+  int64_t created_ns = 0;
+  std::vector<core::TileKey> changed;
+};
+
+struct GridQuery {
+  std::string map_id;
+  BoundingBox bbox;  // x, y extent
+  double resolution_m = 0.05;
+  double min_z = 0.0;  // obstacles: min_z <= z <= max_z (both 0: every z)
+  double max_z = 0.0;
+  double max_range_m = 0.0;  // 0: server default (10 m)
+  int64_t version = 0;
+};
+
+// ROS nav_msgs/OccupancyGrid values: 0 free, 100 occupied, -1 unknown; row-major from the
+// lower-left cell, x along a row.
+struct OccupancyGrid {
+  std::string map_id;
+  int64_t version = 0;
+  double resolution_m = 0.0;
+  uint32_t width = 0;
+  uint32_t height = 0;
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  std::vector<int8_t> cells;
+  int lod = 0;
+  uint64_t occupied = 0;
+  uint64_t free = 0;
+  uint32_t poses = 0;
 };
 
 struct TrajectoryQuery {
@@ -216,6 +340,23 @@ class Client {
   // when parts are missing, out of order or do not match the content hash.
   absl::StatusOr<Tile> GetTile(const std::string& map_id, const core::TileKey& key,
                                int64_t version);
+  // Several tiles at one version, in `keys` order (one streamed call; the deadline covers it).
+  // NOT_FOUND names the first key that does not exist at `version`; DATA_LOSS as GetTile.
+  absl::StatusOr<std::vector<Tile>> GetTiles(const std::string& map_id,
+                                             const std::vector<core::TileKey>& keys,
+                                             int64_t version);
+  // The tiles of a region the client is missing (or holds in another content), plus the known
+  // keys to drop.
+  absl::StatusOr<RegionUpdate> QueryRegion(const RegionQuery& query);
+  // Tiles added, changed, removed between two versions.
+  absl::StatusOr<MapDiff> GetDiff(const DiffQuery& query);
+  // Calls `on_event` for every committed version touching the region, in order, until it returns
+  // false (then OK), `duration` passes (OK) or the stream fails (the server's status; OUT_OF_RANGE
+  // when the watcher fell behind compaction). Blocks the calling thread.
+  absl::Status WatchMap(const WatchQuery& query,
+                        const std::function<bool(const MapEvent&)>& on_event);
+  // A 2D occupancy grid of the points layer.
+  absl::StatusOr<OccupancyGrid> GetOccupancyGrid(const GridQuery& query);
   // Poses of the map's scans at a version, by session then seq; scans without a result yet are
   // listed as kReceived with pose = odometry.
   absl::StatusOr<Trajectory> GetTrajectory(const TrajectoryQuery& query);

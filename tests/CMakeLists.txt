@@ -50,3 +50,10 @@ target_compile_definitions(recovery_e2e_test PRIVATE
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(recovery_e2e_test hybridmapd hybridmap)
+
+hybridmap_add_test(NAME query_consistency_test
+  SOURCES e2e/query_consistency_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 120)
+target_compile_definitions(query_consistency_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(query_consistency_test hybridmapd)
