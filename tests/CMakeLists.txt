@@ -20,7 +20,8 @@ add_test(NAME contract_python
 set_tests_properties(contract_python PROPERTIES TIMEOUT 300 LABELS contract)
 add_test(NAME contract_query_python
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/contract/query_contract_test.py
-          --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+          --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto
+          --cli-bin $<TARGET_FILE:hybridmap>)
 set_tests_properties(contract_query_python PROPERTIES TIMEOUT 300 LABELS contract)
 
 # The README's demo, shortened (2 stops): keeps `make demo` working.

@@ -3,11 +3,14 @@ add_library(hybridmap_cli STATIC
   cli_common.cc
   eval_command.cc
   map_commands.cc
+  query_commands.cc
   upload_command.cc)
+find_package(PNG REQUIRED)  # `hybridmap render`
 target_include_directories(hybridmap_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_cli
   PUBLIC hybridmap_client CLI11::CLI11
   PRIVATE hybridmap_io hybridmap_mapping_geometry spdlog::spdlog nlohmann_json::nlohmann_json absl::strings
+          PNG::PNG yaml-cpp
           absl::str_format)
 hybridmap_set_warnings(hybridmap_cli)
 

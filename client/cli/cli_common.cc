@@ -1,14 +1,40 @@
 #include "client/cli/cli_common.h"
 
+#include <cmath>
 #include <ctime>
 #include <iostream>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
+#include "absl/strings/ascii.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
 #include "client/client.h"
 
 namespace hybridmap::cli {
+
+absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
+  const std::vector<std::string> parts = absl::StrSplit(text, ',');
+  double v[6];
+  bool ok = parts.size() == 6;
+  for (size_t i = 0; ok && i < 6; ++i) {
+    ok = absl::SimpleAtod(absl::StripAsciiWhitespace(parts[i]), &v[i]) && std::isfinite(v[i]);
+  }
+  if (!ok) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--bbox '", text, "' must be six finite numbers minx,miny,minz,maxx,maxy,maxz (metres)"));
+  }
+  client::BoundingBox box;
+  box.min = Eigen::Vector3d(v[0], v[1], v[2]);
+  box.max = Eigen::Vector3d(v[3], v[4], v[5]);
+  if ((box.min.array() > box.max.array()).any()) {
+    return absl::InvalidArgumentError(absl::StrCat("--bbox '", text, "' is inverted (min > max)"));
+  }
+  return box;
+}
 
 void ExitWith(int code) { throw CLI::RuntimeError(code); }
 

@@ -7,7 +7,9 @@
 #include <string>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "client/client.h"
 
 namespace hybridmap::cli {
 
@@ -31,6 +33,9 @@ int RunApp(CLI::App& app, int argc, char** argv);
 
 // Ids per the API: 1..64 of [A-Za-z0-9_.-] (map, robot); 1..128 of [A-Za-z0-9_.:/-] (session).
 absl::Status CheckId(absl::string_view what, absl::string_view id, bool session);
+
+// --bbox "minx,miny,minz,maxx,maxy,maxz" in metres, finite, min <= max. INVALID_ARGUMENT.
+absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text);
 
 // "12.3 MiB"
 std::string FormatBytes(uint64_t bytes);

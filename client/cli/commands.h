@@ -13,6 +13,8 @@ void AddMapCommands(CLI::App& app);
 void AddUploadCommand(CLI::App& app);
 // `eval ate ESTIMATE TRUTH [--baseline B]`.
 void AddEvalCommand(CLI::App& app);
+// `tiles`, `diff`, `watch`, `grid`, `render` (query_commands.cc).
+void AddQueryCommands(CLI::App& app);
 
 }  // namespace hybridmap::cli
 

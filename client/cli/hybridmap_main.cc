@@ -19,6 +19,7 @@ int main(int argc, char** argv) {
   hybridmap::cli::AddMapCommands(app);
   hybridmap::cli::AddUploadCommand(app);
   hybridmap::cli::AddEvalCommand(app);
+  hybridmap::cli::AddQueryCommands(app);
   hybridmap::sim::AddSimulateCommand(app);
   hybridmap::sim::AddLibraryCommand(app);
   return hybridmap::cli::RunApp(app, argc, argv);

@@ -175,27 +175,6 @@ void MapInfo(const MapArgs& args) {
   }
 }
 
-// "minx,miny,minz,maxx,maxy,maxz" in metres, finite, min <= max.
-absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
-  const std::vector<std::string> parts = absl::StrSplit(text, ',');
-  double v[6];
-  bool ok = parts.size() == 6;
-  for (size_t i = 0; ok && i < 6; ++i) {
-    ok = absl::SimpleAtod(absl::StripAsciiWhitespace(parts[i]), &v[i]) && std::isfinite(v[i]);
-  }
-  if (!ok) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "--bbox '", text, "' must be six finite numbers minx,miny,minz,maxx,maxy,maxz (metres)"));
-  }
-  client::BoundingBox box;
-  box.min = Eigen::Vector3d(v[0], v[1], v[2]);
-  box.max = Eigen::Vector3d(v[3], v[4], v[5]);
-  if ((box.min.array() > box.max.array()).any()) {
-    return absl::InvalidArgumentError(absl::StrCat("--bbox '", text, "' is inverted (min > max)"));
-  }
-  return box;
-}
-
 bool Inside(const Eigen::Vector3f& p, const client::BoundingBox& box) {
   const Eigen::Vector3d q = p.cast<double>();
   return (q.array() >= box.min.array()).all() && (q.array() <= box.max.array()).all();

@@ -390,6 +390,61 @@ class QueryContract(unittest.TestCase):
         self.expect(self.SC.UNIMPLEMENTED, "objects", self.query.ListObjects, self.Q.ListObjectsRequest(map_id=MAP))
         self.expect(self.SC.UNIMPLEMENTED, "models", self.query.GetModel, self.Q.GetModelRequest(model_id="chair"))
 
+    def test_09b_cli(self):
+        """`hybridmap tiles|diff|grid|render|watch` against the same server."""
+        import json
+        import struct
+        import subprocess
+        if not ARGS.cli_bin:
+            self.skipTest("no --cli-bin")
+        run = lambda *a: subprocess.run([ARGS.cli_bin, *a, "--server", self.server.address],
+                                        check=True, capture_output=True, text=True, timeout=60).stdout
+        tiles = json.loads(run("tiles", MAP, "--json", "--version", str(self.v1)))
+        rpc = self.tiles(self.v1)
+        self.assertEqual(tiles["version"], self.v1)
+        self.assertEqual([(t["key"]["ix"], t["key"]["iy"], t["key"]["iz"], int(t["content_hash"], 16))
+                          for t in tiles["tiles"]],
+                         [(t.key.ix, t.key.iy, t.key.iz, t.content_hash) for t in rpc.tiles])
+        human = run("tiles", MAP, "--version", str(self.v1))
+        self.assertIn("version %d: %d tiles" % (self.v1, len(rpc.tiles)), human)
+        diff = json.loads(run("diff", MAP, "--from", str(self.v1), "--version", str(self.v2), "--json"))
+        rpc_diff = self.query.GetDiff(self.Q.GetDiffRequest(map_id=MAP, from_version=self.v1, to_version=self.v2))
+        self.assertEqual(len(diff["tiles"]), len(rpc_diff.tiles))
+        base = os.path.join(self.tmp.name, "gridmap")
+        grid = json.loads(run("grid", MAP, "--bbox", "-1.5,-1.5,-1,1.5,1.5,2", "--resolution", "0.1",
+                              "--min-z", "-0.3", "--max-z", "1.0", "--version", str(self.v1),
+                              "--out", base, "--json"))
+        with open(base + ".pgm", "rb") as f:
+            data = f.read()
+        self.assertTrue(data.startswith(b"P5\n"))
+        header = data.split(b"\n", 4)
+        self.assertEqual(header[2], b"30 30")
+        pixels = header[4]
+        self.assertEqual(len(pixels), 900)
+        # Row 0 of the PGM is the top (max y): the wall y=-1 is in the bottom rows.
+        self.assertEqual(pixels.count(bytes([0])), grid["occupied"])
+        self.assertEqual(pixels.count(bytes([254])), grid["free"])
+        row_of_wall = 29 - int((-0.99 + 1.5) / 0.1)
+        self.assertEqual(pixels[row_of_wall * 30 + int((0.0 + 1.5) / 0.1)], 0)
+        with open(base + ".yaml") as f:
+            yaml_text = f.read()
+        self.assertIn("image: gridmap.pgm", yaml_text)
+        self.assertIn("resolution: 0.1", yaml_text)
+        self.assertIn("origin: [-1.5, -1.5, 0]", yaml_text)
+        png = os.path.join(self.tmp.name, "map.png")
+        rendered = json.loads(run("render", MAP, "--out", png, "--pixel", "0.05", "--json"))
+        with open(png, "rb") as f:
+            head = f.read(24)
+        self.assertEqual(head[:8], b"\x89PNG\r\n\x1a\n")
+        self.assertEqual(struct.unpack(">II", head[16:24]), (rendered["width"], rendered["height"]))
+        self.assertGreater(rendered["points_drawn"], 0)
+        lines = run("watch", MAP, "--version", "0", "--count", "2", "--json").strip().splitlines()
+        self.assertEqual([json.loads(l)["version"] for l in lines][:1], [1])
+        bad = subprocess.run([ARGS.cli_bin, "tiles", MAP, "--bbox", "1,0,0,0,0,0", "--server",
+                              self.server.address], capture_output=True, text=True, timeout=30)
+        self.assertEqual(bad.returncode, 2)
+        self.assertIn("inverted", bad.stderr)
+
     def test_10_compacted_versions_answer_out_of_range_with_the_oldest(self):
         before = self.tiles(0)
         result = self.admin.CompactMap(self.A.CompactMapRequest(map_id=MAP, keep_last=1), timeout=10)
@@ -410,6 +465,7 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--server-bin", required=True)
     parser.add_argument("--proto-dir", required=True)
+    parser.add_argument("--cli-bin", default="")
     ARGS, rest = parser.parse_known_args()
     base.ARGS = ARGS
     unittest.main(argv=[sys.argv[0]] + rest, verbosity=2)
