@@ -8,3 +8,18 @@ if(TARGET hybridmap_sim)
     HYBRIDMAP_LAB_SCENE="${CMAKE_CURRENT_SOURCE_DIR}/../sim/scenes/lab.json")
   hybridmap_set_warnings(raycast_bench)
 endif()
+
+# Query throughput beside the loopback TCP and bare SQLite rates (scripts/bench); a short smoke
+# run in ctest keeps it working (no timing is asserted).
+if(TARGET hybridmap_testing)
+add_executable(query_bench query_bench.cc)
+target_link_libraries(query_bench PRIVATE hybridmap_client hybridmap_storage hybridmap_core
+  hybridmap_testing PkgConfig::SQLITE3 Threads::Threads)
+target_compile_definitions(query_bench PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(query_bench hybridmapd)
+hybridmap_set_warnings(query_bench)
+if(HYBRIDMAP_BUILD_TESTS)
+  add_test(NAME query_bench_smoke COMMAND query_bench --smoke)
+  set_tests_properties(query_bench_smoke PROPERTIES TIMEOUT 120 LABELS bench)
+endif()
+endif()

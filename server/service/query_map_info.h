@@ -1,4 +1,4 @@
-// The map-content part of Admin.GetMapInfo (admin.proto fields 18..24): versions with cause and
+// The map-content part of Admin.GetMapInfo (admin.proto fields 30..36): versions with cause and
 // time, tiles per layer and LOD, bounds and bytes, all at the map's latest version.
 #ifndef HYBRIDMAP_SERVER_SERVICE_QUERY_MAP_INFO_H_
 #define HYBRIDMAP_SERVER_SERVICE_QUERY_MAP_INFO_H_
