@@ -5,12 +5,15 @@ add_library(hybridmap_service STATIC
   service/admin_service.cc
   service/conversion.cc
   service/daemon_options.cc
+  service/hybrid_models.cc
+  service/hybrid_scheduler.cc
   service/ingest_service.cc
   service/map_worker.cc
   service/occupancy_grid.cc
   service/query_args.cc
   service/query_grid.cc
   service/query_map_info.cc
+  service/query_objects.cc
   service/query_reader_pool.cc
   service/query_service.cc
   service/tile_cache.cc
@@ -18,8 +21,9 @@ add_library(hybridmap_service STATIC
   service/scan_intake.cc
   service/status.cc)
 target_link_libraries(hybridmap_service
-  PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping gRPC::grpc++
-  PRIVATE spdlog::spdlog yaml-cpp absl::str_format)
+  PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_mapping
+         hybridmap_hybrid gRPC::grpc++
+  PRIVATE hybridmap_export spdlog::spdlog yaml-cpp nlohmann_json::nlohmann_json absl::str_format)
 hybridmap_set_warnings(hybridmap_service)
 
 add_executable(hybridmapd hybridmapd_main.cc)
@@ -34,4 +38,8 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME query_units_test
     SOURCES service/tile_cache_test.cc service/occupancy_grid_test.cc service/watch_hub_test.cc
     LIBS hybridmap_service)
+  hybridmap_add_test(NAME hybrid_scheduler_test
+    SOURCES service/hybrid_scheduler_test.cc
+    LIBS hybridmap_service hybridmap_core
+    TIMEOUT 120)
 endif()

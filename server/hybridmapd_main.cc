@@ -15,6 +15,8 @@
 
 #include "server/service/admin_service.h"
 #include "server/service/daemon_options.h"
+#include "server/service/hybrid_models.h"
+#include "server/service/hybrid_scheduler.h"
 #include "server/service/ingest_limits.h"
 #include "server/service/ingest_service.h"
 #include "server/service/map_worker.h"
@@ -77,6 +79,33 @@ int Run(const service::DaemonOptions& options) {
   context.reader = reader->get();
   context.workers = &workers;
   context.limits = options.limits;
+  context.models_dir = options.models_dir;
+  if (!options.models_dir.empty()) {
+    auto builtin = service::LoadBuiltinModels(options.models_dir);
+    if (!builtin.ok()) {
+      spdlog::error("cannot read the model library: {}", std::string(builtin.status().message()));
+      return kExitStartup;
+    }
+    context.builtin_models = std::move(*builtin);
+    spdlog::info("model library {}: {} built-in models", options.models_dir,
+                 context.builtin_models.size());
+  }
+  // The background hybrid pass: its own thread and connections, below registration's priority.
+  std::unique_ptr<service::HybridScheduler> hybrid;
+  if (options.hybrid_pass) {
+    service::HybridSchedulerOptions hybrid_options;
+    hybrid_options.db_path = options.db;
+    hybrid_options.synchronous_full = options.durability == "full";
+    hybrid_options.models_dir = options.models_dir;
+    hybrid_options.settle_ms = options.hybrid_settle_ms;
+    hybrid = std::make_unique<service::HybridScheduler>(
+        hybrid_options, service::PaperHybridBuilder(mapping::HybridOptions{}));
+    if (absl::Status s = hybrid->Start(); !s.ok()) {
+      // Serving goes on without it: registration and queries do not depend on the pass.
+      spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
+      hybrid.reset();
+    }
+  }
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
   service::QueryServiceOptions query_options;
@@ -128,6 +157,7 @@ int Run(const service::DaemonOptions& options) {
   server->Wait();
   signal_thread.join();
   workers.Stop();  // finishes each map's batch in progress; queued scans stay pending on disk
+  if (hybrid) hybrid->Stop();  // finishes the pass in progress; the next start resumes
   spdlog::info("hybridmapd stopped; every acknowledged scan is committed");
   return kExitOk;
 }
@@ -145,7 +175,8 @@ int main(int argc, char** argv) {
   hybridmap::service::DaemonOptions options;
   CLI::App app{"hybridmapd: the hybridmap mapping server"};
   std::string config;
-  std::string listen, db, port_file, log_level, durability;
+  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  int hybrid_settle_ms = -1;
   app.add_option("--config", config, "YAML config file (unknown keys are an error)")
       ->check(CLI::ExistingFile);
   app.add_option("--listen", listen, "address to listen on, host:port (port 0: any free port)");
@@ -153,6 +184,11 @@ int main(int argc, char** argv) {
   app.add_option("--port-file", port_file, "write the bound port to this file once listening");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error");
   app.add_option("--durability", durability, "full (survive power loss) | normal (survive crash)");
+  app.add_option("--models", models_dir, "built-in model library (a models/ dir with library.json)");
+  app.add_option("--hybrid-pass", hybrid_pass, "on|off: the background hybrid pass")
+      ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--hybrid-settle-ms", hybrid_settle_ms,
+                 "wait this long after a registration commit before a hybrid pass");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -168,6 +204,9 @@ int main(int argc, char** argv) {
   if (!port_file.empty()) options.port_file = port_file;
   if (!log_level.empty()) options.log_level = log_level;
   if (!durability.empty()) options.durability = durability;
+  if (!models_dir.empty()) options.models_dir = models_dir;
+  if (!hybrid_pass.empty()) options.hybrid_pass = hybrid_pass == "on";
+  if (hybrid_settle_ms >= 0) options.hybrid_settle_ms = hybrid_settle_ms;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

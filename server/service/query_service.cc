@@ -550,23 +550,6 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
 }
 
 // ---------------------------------------------------------------------------------------------
-// Objects (not stored yet)
-
-grpc::Status QueryService::ListObjects(grpc::ServerContext* /*context*/,
-                                       const v1::ListObjectsRequest* /*request*/,
-                                       v1::ListObjectsResponse* /*response*/) {
-  return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
-                      "ListObjects: the objects layer is not stored by this server version yet");
-}
-
-grpc::Status QueryService::GetModel(grpc::ServerContext* /*context*/,
-                                    const v1::GetModelRequest* /*request*/,
-                                    v1::Model* /*response*/) {
-  return grpc::Status(grpc::StatusCode::UNIMPLEMENTED,
-                      "GetModel: library models are not served by this server version yet");
-}
-
-// ---------------------------------------------------------------------------------------------
 // Trajectory
 
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* /*context*/,

@@ -386,9 +386,90 @@ class QueryContract(unittest.TestCase):
         self.assertEqual(info.bounds_min.x, min(t.key.ix for t in pts) * 1.0)
         self.assertEqual(info.bounds_max.x, (max(t.key.ix for t in pts) + 1) * 1.0)
 
-    def test_09_objects_are_not_served_yet(self):
-        self.expect(self.SC.UNIMPLEMENTED, "objects", self.query.ListObjects, self.Q.ListObjectsRequest(map_id=MAP))
-        self.expect(self.SC.UNIMPLEMENTED, "models", self.query.GetModel, self.Q.GetModelRequest(model_id="chair"))
+    @staticmethod
+    def objects_payload(objects):
+        """Objects-layer tile part, encoded here from docs/hybrid_map_format.md (an independent
+        writer of the format)."""
+        import struct
+        st = lambda text: struct.pack("<H", len(text.encode())) + text.encode()
+        body = b""
+        for o in objects:
+            body += st(o["id"]) + st(o["model_id"]) + st(o["class"])
+            body += struct.pack("<3d4d3dd3d3dQd", *o["position"], *o["rotation"], *o["size"],
+                                o["confidence"], *o["bbox_min"], *o["bbox_max"], o["cluster_id"],
+                                o["fitness"])
+        return b"HMHL" + struct.pack("<BBHII", 1, 2, 0, len(objects), len(body)) + body
+
+    def write_objects_version(self, map_id, payload, ix=0):
+        """Commits version 1 of an empty map holding one objects tile, straight into the SQLite
+        file (WAL: beside the running server; the map has no scans, so no worker writes it)."""
+        import sqlite3
+        h = fnv1a64([payload])
+        con = sqlite3.connect(os.path.join(self.tmp.name, "q.sqlite"), timeout=10)
+        with con:
+            mid = con.execute("SELECT id FROM maps WHERE name = ?", (map_id,)).fetchone()[0]
+            con.execute("INSERT INTO map_versions(map_id, version, cause, created_ns, scan_id, tiles_put, "
+                        "tiles_removed) VALUES (?, 1, 'objects from the contract test', ?, NULL, 1, 0)",
+                        (mid, time.time_ns()))
+            con.execute("INSERT INTO tiles(map_id, layer, lod, ix, iy, iz, part, valid_from, codec, codec_version, "
+                        "point_count, content_hash, payload_bytes, payload) VALUES (?, 2, 0, ?, 0, 0, 0, 1, "
+                        "'hybridmap-layer', '1', 0, ?, ?, ?)",
+                        (mid, ix, h - (1 << 64) if h >= (1 << 63) else h, len(payload), payload))
+        con.close()
+
+    def test_09_objects_and_models(self):
+        SC, R, V = self.SC, self.Q.ListObjectsRequest, self.T.Vector3
+        self.admin.CreateMap(self.A.CreateMapRequest(map_id="objs", tile_edge_m=4.0), timeout=10)
+        empty = self.query.ListObjects(R(map_id="objs"), timeout=10)
+        self.assertEqual((empty.version, len(empty.objects)), (0, 0))
+        objects = [
+            dict(id="obj-2", model_id="chair_plastic", **{"class": "chair"}, position=(1.0, 2.0, 0.0),
+                 rotation=(0.0, 0.0, 0.38268343236508984, 0.9238795325112867), size=(0.5, 0.5, 0.9),
+                 confidence=0.8, bbox_min=(0.7, 1.7, 0.0), bbox_max=(1.3, 2.3, 0.9), cluster_id=7, fitness=0.01),
+            dict(id="obj-1", model_id="table", **{"class": "table"}, position=(3.0, 1.0, 0.0),
+                 rotation=(0.0, 0.0, 0.0, 1.0), size=(1.2, 0.8, 0.75), confidence=0.9,
+                 bbox_min=(2.4, 0.6, 0.0), bbox_max=(3.6, 1.4, 0.75), cluster_id=8, fitness=0.02),
+            dict(id="obj-3", model_id="chair", **{"class": "chair"}, position=(3.5, 3.5, 0.0),
+                 rotation=(0.0, 0.0, 0.0, 1.0), size=(0.5, 0.5, 0.9), confidence=0.6,
+                 bbox_min=(3.25, 3.25, 0.0), bbox_max=(3.75, 3.75, 0.9), cluster_id=9, fitness=0.03)]
+        self.write_objects_version("objs", self.objects_payload(objects))
+        answer = self.query.ListObjects(R(map_id="objs"), timeout=10)
+        self.assertEqual(answer.version, 1)
+        self.assertEqual([o.object_id for o in answer.objects], ["obj-1", "obj-2", "obj-3"])
+        chair = answer.objects[1]
+        self.assertEqual((chair.class_name, chair.model_id, chair.score), ("chair", "chair_plastic", 0.8))
+        self.assertEqual((chair.pose.translation.x, chair.pose.translation.y), (1.0, 2.0))
+        self.assertAlmostEqual(chair.pose.rotation.z, 0.38268343236508984, places=12)
+        self.assertEqual((chair.bbox.min.x, chair.bbox.max.z, chair.size.z, chair.fitness_rmse_m),
+                         (0.7, 0.9, 0.9, 0.01))
+        chairs = self.query.ListObjects(R(map_id="objs", class_name="chair"), timeout=10)
+        self.assertEqual([o.object_id for o in chairs.objects], ["obj-2", "obj-3"])
+        boxed = self.query.ListObjects(R(map_id="objs", bbox=self.Q.BoundingBox(min=V(x=2, y=0, z=-1),
+                                                                                  max=V(x=4, y=4, z=1))))
+        self.assertEqual([o.object_id for o in boxed.objects], ["obj-1", "obj-3"])
+        self.expect(SC.OUT_OF_RANGE, "never committed", self.query.ListObjects, R(map_id="objs", version=2))
+        self.expect(SC.INVALID_ARGUMENT, "inverted", self.query.ListObjects,
+                    R(map_id="objs", bbox=self.Q.BoundingBox(min=V(x=1), max=V())))
+        self.expect(SC.NOT_FOUND, "nosuchmap", self.query.ListObjects, R(map_id="nosuchmap"))
+        # A damaged objects tile is reported, not served.
+        self.admin.CreateMap(self.A.CreateMapRequest(map_id="badobjs"), timeout=10)
+        self.write_objects_version("badobjs", self.objects_payload(objects)[:-5])
+        self.expect(SC.DATA_LOSS, "does not decode", self.query.ListObjects, R(map_id="badobjs"))
+        # Models: an uploaded model comes back byte for byte.
+        ply = (b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+               b"property float z\nelement face 4\nproperty list uchar int vertex_indices\nend_header\n"
+               b"0 0 0\n0.4 0 0\n0 0.3 0\n0 0 0.5\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n")
+        self.admin.UploadModel(self.A.UploadModelRequest(map_id="objs", model_id="stool", class_name="chair",
+                                                         mesh_ply=ply), timeout=10)
+        M = self.Q.GetModelRequest
+        model = self.query.GetModel(M(map_id="objs", model_id="stool"), timeout=10)
+        self.assertEqual((model.model_id, model.class_name, model.mesh, model.uploaded, model.mesh_format),
+                         ("stool", "chair", ply, True, "ply"))
+        self.assertAlmostEqual(model.size.x, 0.4, places=6)
+        self.assertAlmostEqual(model.size.z, 0.5, places=6)
+        self.expect(SC.NOT_FOUND, "sofa", self.query.GetModel, M(map_id="objs", model_id="sofa"))
+        self.expect(SC.INVALID_ARGUMENT, "model_id", self.query.GetModel, M(map_id="objs", model_id="bad id!"))
+        self.expect(SC.NOT_FOUND, "nosuchmap", self.query.GetModel, M(map_id="nosuchmap", model_id="stool"))
 
     def test_09b_cli(self):
         """`hybridmap tiles|diff|grid|render|watch` against the same server."""
