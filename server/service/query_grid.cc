@@ -96,20 +96,18 @@ grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
   OccupancyGridBuilder grid(spec);
   core::DracoDecodeLimits limits;
-  for (const storage::TileInfo& info : *tiles) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
-        FetchTile(at->map.name, info, at->version);
-    if (!tile.ok()) return ToGrpcStatus(tile.status());
-    for (const storage::TilePart& part : (*tile)->parts) {
-      absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(part.payload, limits);
-      if (!cloud.ok()) {
-        return ToGrpcStatus(absl::DataLossError(absl::StrCat(
-            "tile ", info.key.ToString(), " does not decode: ", cloud.status().message())));
-      }
-      for (const Eigen::Vector3f& p : cloud->points) grid.AddPoint(p);
-    }
-  }
+  grpc::Status points = VisitParts(
+      context, *at, *tiles,
+      [&](const storage::TileInfo& info, const storage::TilePart& part) -> absl::Status {
+        absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(part.payload, limits);
+        if (!cloud.ok()) {
+          return absl::DataLossError(absl::StrCat("tile ", info.key.ToString(),
+                                                  " does not decode: ", cloud.status().message()));
+        }
+        for (const Eigen::Vector3f& p : cloud->points) grid.AddPoint(p);
+        return absl::OkStatus();
+      });
+  if (!points.ok()) return points;
 
   // Sensor positions: registered scans at the version, pose ∘ extrinsic.
   absl::StatusOr<std::vector<storage::RegistrationRecord>> results;

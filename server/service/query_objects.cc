@@ -63,22 +63,20 @@ grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
   core::HybridMap objects;
   const core::HybridDecodeLimits limits;
-  for (const storage::TileInfo& info : *tiles) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
-        FetchTile(at->map.name, info, at->version);
-    if (!tile.ok()) return ToGrpcStatus(tile.status());
-    for (const storage::TilePart& part : (*tile)->parts) {
-      if (absl::Status s = core::DecodeHybridPayload(part.payload, limits, &objects); !s.ok()) {
-        return ToGrpcStatus(absl::DataLossError(
-            absl::StrCat("objects tile ", info.key.ToString(), " does not decode: ", s.message())));
-      }
-    }
-    if (objects.objects.size() > kMaxListedObjects) {
-      return ToGrpcStatus(absl::ResourceExhaustedError(
-          absl::StrCat("more than ", kMaxListedObjects, " objects; narrow the bbox")));
-    }
-  }
+  grpc::Status read = VisitParts(
+      context, *at, *tiles,
+      [&](const storage::TileInfo& info, const storage::TilePart& part) -> absl::Status {
+        if (absl::Status s = core::DecodeHybridPayload(part.payload, limits, &objects); !s.ok()) {
+          return absl::DataLossError(absl::StrCat("objects tile ", info.key.ToString(),
+                                                  " does not decode: ", s.message()));
+        }
+        if (objects.objects.size() > kMaxListedObjects) {
+          return absl::ResourceExhaustedError(
+              absl::StrCat("more than ", kMaxListedObjects, " objects; narrow the bbox"));
+        }
+        return absl::OkStatus();
+      });
+  if (!read.ok()) return read;
   std::sort(objects.objects.begin(), objects.objects.end(),
             [](const core::ObjectInstance& a, const core::ObjectInstance& b) { return a.id < b.id; });
   for (const core::ObjectInstance& o : objects.objects) {

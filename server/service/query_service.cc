@@ -189,6 +189,21 @@ absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile
   return shared;
 }
 
+grpc::Status QueryService::VisitParts(
+    grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
+    const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit) {
+  for (const storage::TileInfo& info : tiles) {
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
+        FetchTile(at.map.name, info, at.version);
+    if (!tile.ok()) return ToGrpcStatus(tile.status());
+    for (const storage::TilePart& part : (*tile)->parts) {
+      if (absl::Status s = visit(info, part); !s.ok()) return ToGrpcStatus(s);
+    }
+  }
+  return grpc::Status::OK;
+}
+
 grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
                                        const std::vector<storage::TileInfo>& tiles,
                                        core::Version version,

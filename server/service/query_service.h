@@ -89,6 +89,11 @@ class QueryService final : public v1::Query::Service {
   // The tile `info` describes at `version`, from the cache or the store.
   absl::StatusOr<std::shared_ptr<const storage::TileData>> FetchTile(
       const std::string& map, const storage::TileInfo& info, core::Version version);
+  // Calls `visit` for every part of `tiles` at `at.version`, in order; a non-OK status from it
+  // (or a cancelled call) stops the walk and is returned.
+  grpc::Status VisitParts(
+      grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
+      const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit);
   // Streams the parts of `tiles`, in order, through `write` (false: the client went away).
   grpc::Status StreamTiles(grpc::ServerContext* context, const std::string& map,
                            const std::vector<storage::TileInfo>& tiles, core::Version version,
