@@ -310,7 +310,8 @@ int Run(const Options& o) {
               med(sq, &Rate::p99_ms));
 
   testing::ServerProcess server(HYBRIDMAPD_PATH, db, dir.path());
-  if (!server.Start()) return 1;
+  // The hybrid pass is off: this measures queries and ingest, not segmentation.
+  if (!server.Start(0, {"--hybrid-pass", "off"})) return 1;
   QueryRate(server.address(), keys, 4, std::min(o.seconds, 1.0));  // warm the tile cache
 
   std::printf("%-8s %10s %10s %9s %9s %14s\n", "CLIENTS", "TILES/S", "MB/S", "P50 MS", "P99 MS",

@@ -50,6 +50,20 @@ def room(extra=False):
     return [(x + 0.001 * math.sin(i), y + 0.001 * math.cos(i), z) for i, (x, y, z) in enumerate(pts)]
 
 
+class Server(base.Server):
+    """base.Server with extra daemon flags: the hybrid pass is off, so that only the scans this
+    test uploads commit versions (the pass would add versions at times the test does not know)."""
+
+    def __init__(self, binary, db, workdir, extra=("--hybrid-pass", "off")):
+        import subprocess
+        real = subprocess.Popen
+        base.subprocess.Popen = lambda args, **kw: real(list(args) + list(extra), **kw)
+        try:
+            super().__init__(binary, db, workdir)
+        finally:
+            base.subprocess.Popen = real
+
+
 class QueryContract(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
@@ -59,7 +73,7 @@ class QueryContract(unittest.TestCase):
         cls.tmp = tempfile.TemporaryDirectory()
         base.generate_stubs(ARGS.proto_dir, os.path.join(cls.tmp.name, "gen"))
         cls.Q, cls.A, cls.T, cls.I = pb["query"], pb["admin"], pb["types"], pb["ingest"]
-        cls.server = base.Server(ARGS.server_bin, os.path.join(cls.tmp.name, "q.sqlite"), cls.tmp.name)
+        cls.server = Server(ARGS.server_bin, os.path.join(cls.tmp.name, "q.sqlite"), cls.tmp.name)
         cls.channel = grpc.insecure_channel(cls.server.address)
         grpc.channel_ready_future(cls.channel).result(timeout=10)
         cls.admin = pb["admin_grpc"].AdminStub(cls.channel)
@@ -320,6 +334,16 @@ class QueryContract(unittest.TestCase):
         self.assertGreater(len(e3.changed), 0)
         call.cancel()
         thread.join(timeout=10)
+        # A watcher that does not read holds nothing back: the next commit goes through, and the
+        # watcher later reads every version in order.
+        slow = self.query.WatchMap(self.Q.WatchMapRequest(map_id=MAP, from_version=self.v2), timeout=60)
+        v4 = self.upload(MAP, 4, room(extra=True))
+        got = []
+        while not got or got[-1] < v4:
+            got.append(next(slow).version)
+        self.assertEqual(got, sorted(set(got)))
+        self.assertEqual((got[0], got[-1]), (v3, v4))
+        slow.cancel()
         # A region nothing touches gets no events (the call ends at its deadline).
         far = self.Q.BoundingBox(min=self.T.Vector3(x=40, y=40, z=40), max=self.T.Vector3(x=41, y=41, z=41))
         quiet = self.query.WatchMap(self.Q.WatchMapRequest(map_id=MAP, from_version=0, bbox=far), timeout=1.5)

@@ -218,7 +218,9 @@ std::map<core::TileKey, client::TileInfo> ListAll(client::Client& client, int lo
 TEST(QueryConsistencyE2ETest, EightReadersWhileThreeRobotsIngestSeeExactlyOneVersionEach) {
   TempDir dir;
   ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
-  ASSERT_TRUE(server.Start());
+  // The hybrid pass is off: its segmentation would take the CPU the readers and robots need here
+  // (its commits are versions like any other; the comparison below does not depend on who wrote).
+  ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
   client::Client admin(client::CreateChannel(server.address()));
   client::MapSettings settings;
   settings.tile_edge_m = 4.0;
