@@ -29,12 +29,30 @@ void OccupancyGridBuilder::AddPoint(const Eigen::Vector3f& p) {
   }
 }
 
+namespace {
+constexpr double kTwoPi = 6.283185307179586;
+}  // namespace
+
+bool OccupancyGridBuilder::Contains(double x, double y) const {
+  int64_t cx = 0, cy = 0;
+  return CellOf(x, y, &cx, &cy);
+}
+
+int OccupancyGridBuilder::RayCount() const {
+  const double step = spec_.resolution_m / std::max(spec_.max_range_m, spec_.resolution_m);
+  return std::clamp(static_cast<int>(std::ceil(kTwoPi / step)), 8, 1 << 16);
+}
+
+double OccupancyGridBuilder::RayCellsPerPosition() const {
+  const double range_cells = std::min(spec_.max_range_m / spec_.resolution_m,
+                                      static_cast<double>(spec_.width) + spec_.height);
+  return RayCount() * (range_cells + 1.0);
+}
+
 void OccupancyGridBuilder::CastFrom(const Eigen::Vector3d& sensor) {
   int64_t cx = 0, cy = 0;
   if (!CellOf(sensor.x(), sensor.y(), &cx, &cy)) return;
-  constexpr double kTwoPi = 6.283185307179586;
-  const double step = spec_.resolution_m / std::max(spec_.max_range_m, spec_.resolution_m);
-  const int rays = std::clamp(static_cast<int>(std::ceil(kTwoPi / step)), 8, 1 << 16);
+  const int rays = RayCount();
   for (int i = 0; i < rays; ++i) {
     const double angle = kTwoPi * i / rays;
     CastRay(sensor.x(), sensor.y(), std::cos(angle), std::sin(angle));

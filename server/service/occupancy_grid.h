@@ -43,6 +43,11 @@ class OccupancyGridBuilder {
   // Casts rays from `sensor` (x, y used) when it lies in the grid; call after every AddPoint.
   void CastFrom(const Eigen::Vector3d& sensor);
 
+  // True when (x, y) lies in the grid (CastFrom casts only from such positions).
+  bool Contains(double x, double y) const;
+  // Upper bound of the cells one CastFrom visits: rays × min(range, grid diagonal) in cells.
+  double RayCellsPerPosition() const;
+
   const GridSpec& spec() const { return spec_; }
   // Row-major from the lower-left cell, x along a row.
   const std::vector<int8_t>& cells() const { return cells_; }
@@ -51,6 +56,7 @@ class OccupancyGridBuilder {
 
  private:
   bool CellOf(double x, double y, int64_t* cx, int64_t* cy) const;
+  int RayCount() const;
   void CastRay(double x0, double y0, double dx, double dy);
 
   const GridSpec spec_;

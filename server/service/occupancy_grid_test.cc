@@ -72,5 +72,15 @@ TEST_F(RoomGridTest, RaysThatMeetNothingInRangeMarkNothing) {
   EXPECT_EQ(outside.free(), 0u);
 }
 
+TEST_F(RoomGridTest, RayWorkBoundCoversWhatACastVisits) {
+  OccupancyGridBuilder grid(spec_);
+  EXPECT_TRUE(grid.Contains(-0.99, -0.99));
+  EXPECT_TRUE(grid.Contains(4.99, 4.99));
+  EXPECT_FALSE(grid.Contains(5.01, 0.0));
+  EXPECT_FALSE(grid.Contains(0.0, -1.01));
+  // 2π / (0.1 / 10) rays, each at most min(10 m / 0.1 m, 60 + 60) + 1 cells.
+  EXPECT_DOUBLE_EQ(grid.RayCellsPerPosition(), 629.0 * 101.0);
+}
+
 }  // namespace
 }  // namespace hybridmap::service

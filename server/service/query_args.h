@@ -26,6 +26,7 @@ inline constexpr size_t kMaxKnownTiles = 100'000;       // QueryRegion known til
 inline constexpr size_t kMaxDiffChanges = 100'000;      // GetDiff changes
 inline constexpr size_t kMaxWatchers = 64;              // concurrent WatchMap streams
 inline constexpr uint64_t kMaxGridCells = uint64_t{1} << 24;  // GetOccupancyGrid width · height
+inline constexpr double kMaxGridRayCells = 2e9;         // cells visited by all rays of one grid
 inline constexpr double kDefaultGridRangeM = 10.0;      // SR4000: 0..10 m
 inline constexpr double kMaxGridRangeM = 100.0;
 

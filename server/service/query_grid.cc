@@ -121,15 +121,27 @@ grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
   if (!scans.ok()) return ToGrpcStatus(scans.status());
   std::map<int64_t, core::Pose> extrinsics;
   for (const storage::ScanRecord& scan : *scans) extrinsics[scan.id] = scan.extrinsic;
-  uint32_t poses = 0;
+  std::vector<Eigen::Vector3d> sensors;
   for (const storage::RegistrationRecord& r : *results) {
     if (r.status != storage::RegistrationStatus::kRegistered) continue;
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
     const auto it = extrinsics.find(r.scan_id);
     const core::Pose sensor = it != extrinsics.end() ? r.corrected * it->second : r.corrected;
-    grid.CastFrom(sensor.translation);
-    ++poses;
+    if (grid.Contains(sensor.translation.x(), sensor.translation.y())) {
+      sensors.push_back(sensor.translation);
+    }
   }
+  const double work = grid.RayCellsPerPosition() * static_cast<double>(sensors.size());
+  if (work > kMaxGridRayCells) {
+    return ToGrpcStatus(absl::ResourceExhaustedError(absl::StrCat(
+        "casting rays from ", sensors.size(), " sensor positions would visit about ", work,
+        " cells, above the limit of ", kMaxGridRayCells,
+        "; use a coarser resolution_m, a smaller max_range_m or a smaller bbox")));
+  }
+  for (const Eigen::Vector3d& sensor : sensors) {
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    grid.CastFrom(sensor);
+  }
+  const auto poses = static_cast<uint32_t>(sensors.size());
 
   response->set_map_id(at->map.name);
   response->set_version(at->version);
