@@ -14,6 +14,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -350,6 +351,9 @@ class MapStore {
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
   // Oldest and latest version in one snapshot. NOT_FOUND: unknown map.
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
+  // The map's record and version range in one snapshot (one transaction). NOT_FOUND.
+  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
+      const std::string& map_name);
   // NOT_FOUND when the tile does not exist at `version`; DATA_LOSS when its parts are not
   // contiguous or do not match the stored hash.
   absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,

@@ -86,6 +86,8 @@ class MapStore::Impl {
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
+  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
+      const std::string& map_name);
   absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
                                                               core::Version version);
   absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,

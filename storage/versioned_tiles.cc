@@ -541,12 +541,18 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfo
 }
 
 absl::StatusOr<VersionRange> MapStore::Impl::GetVersionRange(const std::string& map_name) {
+  STORAGE_ASSIGN_OR_RETURN(auto map_and_range, GetMapAndVersions(map_name));
+  return map_and_range.second;
+}
+
+absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::Impl::GetMapAndVersions(
+    const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
-  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  return VersionRange{bounds.oldest, bounds.latest};
+  return std::make_pair(std::move(map), VersionRange{bounds.oldest, bounds.latest});
 }
 
 absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
@@ -820,6 +826,10 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::GetTileInfos(
 }
 absl::StatusOr<VersionRange> MapStore::GetVersionRange(const std::string& map_name) {
   return impl_->GetVersionRange(map_name);
+}
+absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::GetMapAndVersions(
+    const std::string& map_name) {
+  return impl_->GetMapAndVersions(map_name);
 }
 absl::StatusOr<std::vector<core::TileKey>> MapStore::ListChangedTiles(const std::string& map_name,
                                                                       core::Version version) {

@@ -314,6 +314,11 @@ TEST_F(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
   EXPECT_EQ(range->latest, 3);
   EXPECT_EQ(range->oldest, 0);
   EXPECT_TRUE(absl::IsNotFound(store_->GetVersionRange("nope").status()));
+  auto both = store_->GetMapAndVersions("lab");
+  ASSERT_TRUE(both.ok()) << both.status();
+  EXPECT_EQ(both->first.name, "lab");
+  EXPECT_EQ(both->second.latest, 3);
+  EXPECT_TRUE(absl::IsNotFound(store_->GetMapAndVersions("nope").status()));
 }
 
 TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {

@@ -136,14 +136,15 @@ absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& 
                                                              const char* field) {
   if (absl::Status s = ValidateName(map_id, "map_id"); !s.ok()) return s;
   if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
-  QueryReaderPool::Lease store = pool_->Acquire();
-  MapAt at;
-  absl::StatusOr<storage::MapRecord> map = store->GetMap(map_id);
+  absl::StatusOr<std::pair<storage::MapRecord, storage::VersionRange>> map;
+  {
+    QueryReaderPool::Lease store = pool_->Acquire();
+    map = store->GetMapAndVersions(map_id);
+  }
   if (!map.ok()) return map.status();
-  at.map = std::move(*map);
-  absl::StatusOr<storage::VersionRange> range = store->GetVersionRange(map_id);
-  if (!range.ok()) return range.status();
-  at.range = *range;
+  MapAt at;
+  at.map = std::move(map->first);
+  at.range = map->second;
   absl::StatusOr<core::Version> version = ResolveVersion(requested, at.range, map_id, field);
   if (!version.ok()) return version.status();
   at.version = *version;
