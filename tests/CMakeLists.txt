@@ -18,6 +18,11 @@ add_test(NAME contract_python
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/contract/ingest_contract_test.py
           --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(contract_python PROPERTIES TIMEOUT 300 LABELS contract)
+add_test(NAME contract_query_python
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/contract/query_contract_test.py
+          --server-bin $<TARGET_FILE:hybridmapd> --proto-dir ${PROJECT_SOURCE_DIR}/proto
+          --cli-bin $<TARGET_FILE:hybridmap>)
+set_tests_properties(contract_query_python PROPERTIES TIMEOUT 300 LABELS contract)
 
 # The README's demo, shortened (2 stops): keeps `make demo` working.
 add_test(NAME demo_smoke
@@ -62,3 +67,11 @@ target_compile_definitions(hybrid_e2e_test PRIVATE
   HYBRIDMAP_GLTF_VALIDATOR="${PROJECT_SOURCE_DIR}/tools/validate_gltf.js"
   HYBRIDMAP_NODE="${HYBRIDMAP_NODE_E2E}")
 add_dependencies(hybrid_e2e_test hybridmapd hybridmap)
+
+# 8 readers while 3 robots ingest: every answer equals the map at the version it names.
+hybridmap_add_test(NAME query_consistency_test
+  SOURCES e2e/query_consistency_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 120)
+target_compile_definitions(query_consistency_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(query_consistency_test hybridmapd)

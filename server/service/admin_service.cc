@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
+#include "server/service/query_map_info.h"
 #include "server/service/hybrid_models.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
@@ -147,6 +148,9 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
   response->set_tile_edge_m(stats->map.settings.tile_edge_m);
   response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
   response->set_history_keep_versions(stats->map.settings.history_keep_versions);
+  if (absl::Status s = FillMapContent(*context_.reader, stats->map.name, response); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
   absl::StatusOr<storage::HybridState> hybrid = context_.reader->GetHybridState(request->map_id());
   if (!hybrid.ok()) return ToGrpcStatus(hybrid.status());
   response->set_hybrid_version(hybrid->hybrid_version);
