@@ -129,6 +129,13 @@ class MapWorker {
       it->second = std::move(job.on_done);  // the recovery pass registers it
       return absl::OkStatus();
     }
+    // Already taken by the recovery pass (the first scan of a map is stored, then enqueued, and
+    // the worker created by that enqueue finds it pending): registering it again would commit
+    // it twice. Its outcome reaches this caller when the recovery batch is done.
+    if (auto it = recovery_in_flight_.find(job.scan_id); it != recovery_in_flight_.end()) {
+      if (job.on_done) it->second.push_back(std::move(job.on_done));
+      return absl::OkStatus();
+    }
     space_.wait(lock, [&] { return stopping_ || queue_.size() < options_.queue_scans; });
     if (stopping_) return absl::UnavailableError("server is shutting down");
     queue_.push_back(std::move(job));
@@ -216,6 +223,7 @@ class MapWorker {
         job.on_done = std::move(it->second);
         recovering_.erase(it);
       }
+      recovery_in_flight_[job.scan_id];
     }
     for (int64_t id : ids) recovering_.erase(id);  // ids that no longer exist
     return true;
@@ -387,6 +395,16 @@ class MapWorker {
       outcomes[i].version = version;
       outcomes[i].status = batch_status;
       if (batch[i].on_done) batch[i].on_done(outcomes[i]);
+      std::vector<std::function<void(const RegistrationOutcome&)>> late;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (auto it = recovery_in_flight_.find(batch[i].scan_id);
+            it != recovery_in_flight_.end()) {
+          late = std::move(it->second);
+          recovery_in_flight_.erase(it);
+        }
+      }
+      for (const auto& done : late) done(outcomes[i]);
     }
   }
 
@@ -403,6 +421,10 @@ class MapWorker {
   // Scans found pending at start, with the on_done of a stream that re-sent one meanwhile.
   std::map<int64_t, std::function<void(const RegistrationOutcome&)>> recovering_
       ABSL_GUARDED_BY(mu_);
+  // Scans the recovery pass is registering now, with the on_done of streams that sent one
+  // meanwhile.
+  std::map<int64_t, std::vector<std::function<void(const RegistrationOutcome&)>>>
+      recovery_in_flight_ ABSL_GUARDED_BY(mu_);
   std::thread thread_;
 
   // Worker thread only.

@@ -2,10 +2,10 @@
 // --wait-registered` into hybridmapd → `hybridmap map trajectory` and `map export`, scored against
 // the simulator's ground truth. The library-level accuracy tests live in server/mapping/; this
 // one proves the service wiring (worker, versions, tiles, queries) keeps that accuracy.
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -118,6 +118,24 @@ TEST_F(MappingE2ETest, StopAndScanAccuracyMeetsTheTarget) {
   ASSERT_TRUE(err.ok() && odom_err.ok());
   EXPECT_LE(err->ate_rmse_m, 0.02);
   EXPECT_LE(err->ate_rmse_m, odom_err->ate_rmse_m / 5.0);
+}
+
+// Every scan is in exactly one registration commit. The first scan of a new map is stored, then
+// enqueued; the worker that enqueue creates finds it pending at start-up and registers it in its
+// recovery pass — the stream's job must not register it a second time.
+TEST_F(MappingE2ETest, EveryScanIsCommittedOnce) {
+  std::string out;
+  ASSERT_EQ(RunCommand({"sqlite3", dir_->File("map.sqlite"),
+                        "SELECT COUNT(*), COUNT(DISTINCT cause) FROM map_versions "
+                        "WHERE cause NOT LIKE 'hybrid%';"},
+                       &out),
+            0)
+      << out;
+  int versions = 0;
+  int distinct = 0;
+  ASSERT_EQ(std::sscanf(out.c_str(), "%d|%d", &versions, &distinct), 2) << out;
+  EXPECT_GE(versions, 1);
+  EXPECT_EQ(versions, distinct) << "a registration cause was committed twice";
 }
 
 TEST_F(MappingE2ETest, RegisteredMapExportsAtEveryLodAndReadsBack) {
