@@ -12,7 +12,8 @@ endif()
 # The hybrid pass on the simulated lab map, beside the naive PCL sequence (docs/hybrid.md).
 if(TARGET hybridmap_hybrid_testing)
   add_executable(hybrid_bench hybrid_bench.cc)
-  target_link_libraries(hybrid_bench PRIVATE hybridmap_hybrid hybridmap_hybrid_testing)
+  target_link_libraries(hybrid_bench PRIVATE
+    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_hybrid_baseline hybridmap_mapping_geometry)
   target_compile_definitions(hybrid_bench PRIVATE HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   hybridmap_set_warnings(hybrid_bench)
 endif()

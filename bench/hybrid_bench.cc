@@ -1,48 +1,146 @@
-// The hybrid pass on the simulated lab (not part of ctest). Placeholder driver: see below.
+// The hybrid pass on the simulated lab map (not part of ctest): full pass and incremental pass
+// after one new stop, beside the naive PCL sequence (server/mapping/hybrid_baseline.h) on the
+// same points; accuracy against the simulator's truth and the paper's size report.
+//
+//   hybrid_bench [--runs N] [--no-baseline] [--threads N] [--scene PATH]
+// The map: LMS200 stops along the lab's four routes (9 + 5 + 5 + 5 = 24 stops, ~3.1 M points),
+// every scan at its ground-truth pose (docs/hybrid.md).
+#include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <string>
+#include <vector>
 
+#include "server/mapping/hybrid_baseline.h"
 #include "server/mapping/hybrid_pass.h"
 #include "server/mapping/hybrid_testing.h"
+#include "server/mapping/voxel.h"
 
-int main(int argc, char** argv) {
-  using namespace hybridmap::mapping;
+namespace hybridmap::mapping {
+namespace {
+
+double Median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+int Main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
+  int runs = 3, threads = 2;
+  bool baseline = true;
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
-  if (argc > 3) { mo.scene_path = argv[3]; mo.stops_per_route = {8}; }
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--runs" && i + 1 < argc) runs = std::max(1, std::stoi(argv[++i]));
+    else if (a == "--threads" && i + 1 < argc) threads = std::stoi(argv[++i]);
+    else if (a == "--no-baseline") baseline = false;
+    else if (a == "--scene" && i + 1 < argc) { mo.scene_path = argv[++i]; mo.stops_per_route = {8}; }
+    else { std::fprintf(stderr, "unknown argument %s\n", a.c_str()); return 2; }
+  }
   absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
   if (!map.ok()) { std::fprintf(stderr, "%s\n", map.status().ToString().c_str()); return 1; }
-  absl::StatusOr<RecognitionLibrary> lib = RecognitionLibrary::Load(HYBRIDMAP_SOURCE_DIR "/models");
-  if (!lib.ok()) { std::fprintf(stderr, "%s\n", lib.status().ToString().c_str()); return 1; }
-  {
-    int n = 0;
-    for (const auto& q : map->points.points) n += (q.x() > 8 && q.x() < 10 && q.y() > 12.5 && q.y() < 13.1 && q.z() > 0.6 && q.z() < 0.8);
-    std::printf("raw points on table_long top: %d; objects in truth %zu\n", n, map->objects.size());
-  }
+  absl::StatusOr<RecognitionLibrary> library =
+      RecognitionLibrary::Load(HYBRIDMAP_SOURCE_DIR "/models");
+  if (!library.ok()) { std::fprintf(stderr, "%s\n", library.status().ToString().c_str()); return 1; }
   HybridOptions o;
-  for (const auto& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
-  if (argc > 1) o.leaf_m = std::stod(argv[1]);
-  if (argc > 2) o.threads = std::stoi(argv[2]);
+  o.threads = threads;
+  for (const core::Pose& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
+  std::printf("map: %zu scans, %zu points; %d runs each, %d recognition threads\n",
+              map->scans.size(), map->points.size(), runs, threads);
+
+  // Full pass.
+  std::vector<double> full;
+  core::HybridMap hybrid;
   HybridStats st;
-  absl::StatusOr<hybridmap::core::HybridMap> h = BuildHybridMap(map->points, *lib, o, &st);
-  if (!h.ok()) { std::fprintf(stderr, "%s\n", h.status().ToString().c_str()); return 1; }
-  std::printf("structure %zu remainder %zu\n", st.structure_points, st.remainder_points);
-  std::printf("points %zu -> %zu; planes %d clusters %d objects %d meshes %d; %.2f s (ds %.2f normals %.2f st %.2f cl %.2f rec %.2f mesh %.2f)\n",
-              st.input_points, st.downsampled_points, st.planes, st.clusters, st.objects, st.meshes,
-              st.total_s, st.downsample_s, st.normals_s, st.structure_s, st.cluster_s, st.recognition_s, st.mesh_s);
-  for (const auto& p : h->planes) {
-    int near = 0;
-    for (const auto& q : p.inliers) near += ((q - Eigen::Vector3f(9, 12.8, 0.5)).norm() < 1.2);
-    if (near) std::printf("plane %d kind %d has %d inliers near table_long\n", (int)p.id, (int)p.kind, near);
+  for (int r = 0; r < runs; ++r) {
+    absl::StatusOr<core::HybridMap> h = BuildHybridMap(map->points, *library, o, &st);
+    if (!h.ok()) { std::fprintf(stderr, "%s\n", h.status().ToString().c_str()); return 1; }
+    full.push_back(st.total_s);
+    hybrid = *std::move(h);
   }
-  testing::StructureScore ss = testing::ScoreStructure(h->planes, map->scene);
-  for (auto& l : ss.lines) std::printf("%s\n", l.c_str());
-  testing::ObjectScore os = testing::ScoreObjects(h->objects, map->objects, *lib);
-  for (auto& l : os.lines) std::printf("%s\n", l.c_str());
-  std::printf("precision %.3f recall %.3f (tp %d / truth %d, detected %d, distractors %d) max pos %.3f yaw %.2f\n",
+  std::printf("full pass: median %.2f s (target <= 60 s); last run: downsample %.2f, normals %.2f, "
+              "structure %.2f (incl. normals), clusters %.2f, recognition %.2f and meshes %.2f "
+              "(summed over workers)\n",
+              Median(full), st.downsample_s, st.normals_s, st.structure_s, st.cluster_s,
+              st.recognition_s, st.mesh_s);
+  std::printf("  %zu -> %zu points; %d planes, %d clusters, %d objects, %d meshes\n",
+              st.input_points, st.downsampled_points, st.planes, st.clusters, st.objects,
+              st.meshes);
+  const testing::StructureScore ss = testing::ScoreStructure(hybrid.planes, map->scene);
+  std::printf("structure: floor %s error %.4f m; ceilings %d/%d, max error %.4f m; %d walls, max "
+              "normal error %.3f deg\n",
+              ss.floor_found ? "found" : "MISSING", ss.floor_error_m, ss.ceilings_found,
+              ss.ceilings_expected, ss.max_ceiling_error_m, ss.walls, ss.max_wall_angle_deg);
+  const testing::ObjectScore os = testing::ScoreObjects(hybrid.objects, map->objects, *library);
+  for (const std::string& l : os.lines) std::printf("  %s\n", l.c_str());
+  std::printf("objects: precision %.3f, recall %.3f (%d true positives of %d library instances, "
+              "%d detections, %d on distractors); position error max %.3f m median %.3f m; yaw "
+              "error max %.2f deg median %.2f deg\n",
               os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
-              os.distractors_labelled, os.max_position_error_m, os.max_yaw_error_deg);
-  std::printf("%s", FormatHybridSizeReport(ComputeHybridSizeReport(st.input_points, true, st.downsampled_points, *h)).c_str());
+              os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
+              os.max_yaw_error_deg, os.median_yaw_error_deg);
+  std::printf("%s", FormatHybridSizeReport(ComputeHybridSizeReport(
+                        map->points.size(), true, st.downsampled_points, hybrid))
+                        .c_str());
+
+  // Incremental pass after the last stop: the dirty region is where that stop added voxels the
+  // map did not have (the tiles it changed), limited to 4 m around the stop.
+  core::PointCloud before;
+  for (size_t i = 0; i + 1 < map->scans.size(); ++i) {
+    before.points.insert(before.points.end(), map->scans[i].points.begin(),
+                         map->scans[i].points.end());
+  }
+  absl::StatusOr<core::HybridMap> first = BuildHybridMap(before, *library, o);
+  if (!first.ok()) { std::fprintf(stderr, "%s\n", first.status().ToString().c_str()); return 1; }
+  const float inv = static_cast<float>(1.0 / o.leaf_m);
+  std::vector<int64_t> old_keys;
+  for (const Eigen::Vector3f& p : before.points) old_keys.push_back(VoxelKeyOf(p, inv));
+  std::sort(old_keys.begin(), old_keys.end());
+  const Eigen::Vector3f stop = map->sensor_poses.back().translation.cast<float>();
+  Eigen::AlignedBox3f dirty;
+  for (const Eigen::Vector3f& p : map->scans.back().points) {
+    if ((p - stop).head<2>().norm() > 4.0f) continue;
+    if (!std::binary_search(old_keys.begin(), old_keys.end(), VoxelKeyOf(p, inv))) dirty.extend(p);
+  }
+  if (dirty.isEmpty()) dirty.extend(stop);
+  std::vector<double> incremental;
+  HybridStats ist;
+  core::HybridMap updated;
+  for (int r = 0; r < runs; ++r) {
+    absl::StatusOr<core::HybridMap> u = UpdateHybridMap(map->points, dirty, *first, *library, o, &ist);
+    if (!u.ok()) { std::fprintf(stderr, "%s\n", u.status().ToString().c_str()); return 1; }
+    incremental.push_back(ist.total_s);
+    updated = *std::move(u);
+  }
+  const testing::ObjectScore us = testing::ScoreObjects(updated.objects, map->objects, *library);
+  std::printf("incremental pass (dirty %.1f x %.1f m around the last stop): median %.2f s (target "
+              "<= 5 s), %zu points recomputed; %.1fx faster than the full pass; objects after it: "
+              "precision %.3f recall %.3f\n",
+              dirty.sizes().x(), dirty.sizes().y(), Median(incremental), ist.downsampled_points,
+              Median(full) / Median(incremental), us.precision, us.recall);
+  std::printf("  incremental last run: downsample %.2f, normals %.2f, structure %.2f, clusters "
+              "%.2f, recognition %.2f and meshes %.2f (summed over workers); %d clusters\n",
+              ist.downsample_s, ist.normals_s, ist.structure_s, ist.cluster_s, ist.recognition_s,
+              ist.mesh_s, ist.clusters);
+
+  if (baseline) {
+    std::vector<double> naive;
+    NaiveHybridResult nr;
+    for (int r = 0; r < runs; ++r) {
+      nr = RunNaiveHybridBaseline(map->points, *library, o.leaf_m);
+      naive.push_back(nr.total_s);
+    }
+    std::printf("naive PCL sequence (RANSAC on the whole cloud, Euclidean clusters, VFH nearest "
+                "neighbour, GP3 per cluster): median %.2f s; %d planes, %d clusters, %d labelled, "
+                "%d triangles; hybrid full pass / naive = %.2f\n",
+                Median(naive), nr.planes, nr.clusters, nr.labelled, nr.triangles,
+                Median(full) / Median(naive));
+  }
   return 0;
 }
+
+}  // namespace
+}  // namespace hybridmap::mapping
+
+int main(int argc, char** argv) { return hybridmap::mapping::Main(argc, argv); }

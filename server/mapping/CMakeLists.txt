@@ -92,6 +92,15 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_set_warnings(mapping_pipeline_bench)
 endif()
 
+# The naive PCL sequence the hybrid benchmark compares against (not used by the service).
+add_library(hybridmap_hybrid_baseline STATIC hybrid_baseline.cc)
+target_link_libraries(hybridmap_hybrid_baseline
+  PUBLIC hybridmap_hybrid hybridmap_core
+  PRIVATE ${PCL_LIBRARIES})
+target_include_directories(hybridmap_hybrid_baseline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(hybridmap_hybrid_baseline PRIVATE ${PCL_DEFINITIONS})
+hybridmap_set_warnings(hybridmap_hybrid_baseline)
+
 if(HYBRIDMAP_BUILD_TESTS)
   # Simulated lab maps with ground truth and scoring, for the hybrid tests and benchmark.
   add_library(hybridmap_hybrid_testing STATIC hybrid_testing.cc)

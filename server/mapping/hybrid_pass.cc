@@ -157,11 +157,33 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
 }
 
 // Clusters of `remainder` → clusters, objects, meshes appended to `map`.
+// Incremental passes: a recomputed cluster with the same extent (within two leaves) and point
+// count (within 2 %) as one of `reuse`'s keeps that cluster's objects and meshes.
+struct Reusable {
+  const core::HybridMap* previous = nullptr;
+  std::vector<const core::Cluster*> clusters;
+};
+
+const core::Cluster* FindSame(const Reusable* reuse, const Points& points, double leaf) {
+  if (reuse == nullptr) return nullptr;
+  const Eigen::AlignedBox3f box = BoxOf(points);
+  for (const core::Cluster* c : reuse->clusters) {
+    const double n = static_cast<double>(c->points.size());
+    if (std::abs(n - static_cast<double>(points.size())) > 0.02 * n) continue;
+    const Eigen::AlignedBox3f b = BoxOf(c->points);
+    if ((b.min() - box.min()).cwiseAbs().maxCoeff() <= 2 * leaf &&
+        (b.max() - box.max()).cwiseAbs().maxCoeff() <= 2 * leaf) {
+      return c;
+    }
+  }
+  return nullptr;
+}
+
 void ClustersObjectsMeshes(const Points& points, const Points& normals,
                            const std::vector<int>& remainder, double floor_z,
                            const RecognitionLibrary& library, const HybridOptions& o,
                            uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
-                           HybridStats* stats) {
+                           HybridStats* stats, const Reusable* reuse = nullptr) {
   Clock::time_point t = Clock::now();
   Points rest(remainder.size()), rest_n(remainder.size());
   for (size_t i = 0; i < remainder.size(); ++i) {
@@ -191,6 +213,15 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
       for (int i : clusters[k]) {
         r.cluster.points.push_back(rest[i]);
         cn.push_back(rest_n[i]);
+      }
+      if (const core::Cluster* same = FindSame(reuse, r.cluster.points, o.leaf_m)) {
+        for (const core::ObjectInstance& obj : reuse->previous->objects) {
+          if (obj.cluster_id == same->id) r.objects.push_back(obj);
+        }
+        for (const core::TriangleMesh& mesh : reuse->previous->meshes) {
+          if (mesh.cluster_id == same->id) r.meshes.push_back(mesh);
+        }
+        continue;
       }
       Clock::time_point t0 = Clock::now();
       const std::vector<int> unexplained =
@@ -360,6 +391,7 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   // Structure: points explained by a previous plane go to it; the rest may hold new planes.
   t = Clock::now();
   const Points normals = internal::EstimateNormals(points, options.normal_radius_m);
+  st.normals_s = Since(t);
   map.planes = previous.planes;
   std::vector<Points> plane_points(map.planes.size());
   std::vector<int> unassigned;
@@ -439,8 +471,13 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
   core::HybridMap fresh;
+  Reusable reuse;
+  reuse.previous = &previous;
+  for (size_t k = 0; k < previous.clusters.size(); ++k) {
+    if (drop_cluster[k]) reuse.clusters.push_back(&previous.clusters[k]);
+  }
   ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &fresh, &st);
+                        &next_mesh, &fresh, &st, &reuse);
   std::vector<core::ObjectInstance> kept_objects = map.objects;
   AssignObjectIds(&previous, &fresh.objects);
   // A fresh object may not reuse the id of an object carried over.
