@@ -54,6 +54,7 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
       {"min_model_coverage", o.min_model_coverage, 0.0, 1.0},
       {"viewpoint_range_m", o.viewpoint_range_m, 0.1, 1000.0},
       {"threads", static_cast<double>(o.threads), 1, 256},
+      {"max_recognition_extent_m", o.max_recognition_extent_m, 0.1, 1000.0},
       {"max_size_mismatch_m", o.max_size_mismatch_m, 0.0, 100.0},
       {"mesh_search_radius_m", o.mesh_search_radius_m, 0.001, 10.0},
       {"mesh_mu", o.mesh_mu, 1.0, 100.0},
@@ -61,6 +62,10 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
   };
   for (const Check& c : checks) {
     if (absl::Status s = CheckRange(c.field, c.value, c.lo, c.hi); !s.ok()) return s;
+  }
+  if (o.outline_alpha_m != 0.0) {
+    return absl::InvalidArgumentError(
+        "hybrid option outline_alpha_m: only 0 (convex outline) is implemented");
   }
   for (const Eigen::Vector3f& v : o.viewpoints) {
     if (!v.allFinite()) return absl::InvalidArgumentError("hybrid option viewpoints: not finite");

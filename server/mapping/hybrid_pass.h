@@ -69,7 +69,7 @@ struct HybridOptions {
   double wall_top_below_ceiling_m = 0.4;
   // Plane inliers are kept at this spacing (StructurePlane::inliers); 0 keeps them at leaf_m.
   double plane_inlier_leaf_m = 0.08;
-  // Outline: concave hull (alpha) in the plane; 0 = convex hull.
+  // Outline: 0 = convex hull in the plane (the only one implemented; other values are refused).
   double outline_alpha_m = 0.0;
 
   // Clusters: Euclidean clustering on a kd-tree of the remainder.
@@ -103,9 +103,12 @@ struct HybridOptions {
   double viewpoint_range_m = 12.0;
   // Recognition runs on this many threads (clusters in parallel; results do not depend on it).
   int threads = 2;
-  // Candidate models whose size differs from the cluster's extent by more than this (per axis,
-  // after the yaw search) are skipped.
-  double max_size_mismatch_m = 0.25;
+  // Clusters whose x-y extent (box diagonal) exceeds this are not furniture (strips of wall
+  // left by doorways and corners): they go straight to meshes.
+  double max_recognition_extent_m = 6.0;
+  // Candidate models taller than the cluster, or wider than its diagonal, by more than this
+  // are skipped (the floor trims the bottom of a cluster).
+  double max_size_mismatch_m = 0.15;
 
   // Meshes of unrecognised clusters (greedy projection triangulation).
   double mesh_search_radius_m = 0.12;

@@ -1,11 +1,8 @@
 // Recognition: VFH candidates, a yaw × position search on an occupancy grid, 2-D ICP, and a
 // joint verification of the hypotheses that explain one cluster.
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
-#include <cstdio>
-#include <cstdlib>
 #include <memory>
 
 #include <pcl/features/vfh.h>
@@ -405,6 +402,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     hi = hi.cwiseMax(p);
   }
   const Eigen::Vector3f extent = hi - lo;
+  if (extent.head<2>().norm() > o.max_recognition_extent_m) return rest;
   // VFH of the whole cluster: the nearest library views give the candidates' order and, when
   // the cluster has the size of one object, the candidates.
   Points kept, kept_n;
@@ -421,8 +419,9 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     for (const VfhSignature& s : m->model->signatures) best = std::min(best, SignatureDistance(sig, s));
     const Eigen::Vector3f size = m->hi - m->lo;
     // Size gate: the model must fit in the cluster (allowing for what the floor trimmed).
-    const bool fits = size.z() <= extent.z() + 0.15f &&
-                      size.head<2>().maxCoeff() <= extent.head<2>().norm() + 0.15f &&
+    const float slack = static_cast<float>(o.max_size_mismatch_m);
+    const bool fits = size.z() <= extent.z() + slack &&
+                      size.head<2>().maxCoeff() <= extent.head<2>().norm() + slack &&
                       size.z() >= 0.3f * extent.z();
     if (fits) ranked.emplace_back(best, m.get());
   }
@@ -439,10 +438,6 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     candidates.push_back(ranked[k]);
   }
   if (candidates.empty()) {
-    if (std::getenv("HYBRID_DEBUG")) {
-      std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), no candidates of %zu\n",
-                   static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(), ranked.size());
-    }
     return rest;
   }
 
@@ -451,41 +446,15 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   tree.setInputCloud(pc);
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
-  const auto t_start = std::chrono::steady_clock::now();
-  double t_search = 0, t_refine = 0, t_score = 0;
   for (const auto& [dist, m] : candidates) {
-    auto t0 = std::chrono::steady_clock::now();
-    std::vector<Hypothesis> found = impl_->Search(*m, cluster, occ, lo, hi, floor_z);
-    auto t1 = std::chrono::steady_clock::now();
-    t_search += std::chrono::duration<double>(t1 - t0).count();
-    for (Hypothesis& h : found) {
-      t0 = std::chrono::steady_clock::now();
+    for (Hypothesis& h : impl_->Search(*m, cluster, occ, lo, hi, floor_z)) {
       impl_->Refine(cluster, tree, &h);
-      t1 = std::chrono::steady_clock::now();
       impl_->Score(cluster, tree, &h);
-      t_refine += std::chrono::duration<double>(t1 - t0).count();
-      t_score += std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
       h.vfh_distance = dist;
       if (h.coverage >= o.min_model_coverage) hyps.push_back(std::move(h));
     }
   }
 
-  static const bool debug = std::getenv("HYBRID_DEBUG") != nullptr;
-  if (debug) {
-    std::fprintf(stderr, "time %.2f s: search %.2f refine %.2f score %.2f\n",
-                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(),
-                 t_search, t_refine, t_score);
-    std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), %zu candidates of %zu\n",
-                 static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(),
-                 candidates.size(), ranked.size());
-    for (const Hypothesis& h : hyps) {
-      std::vector<int> none(cluster.size(), -1);
-      const Counts c = CountFor(h, 0, none);
-      std::fprintf(stderr, "  %-18s vfh %.2f at %.2f %.2f yaw %6.1f cov %.2f expl %d box %d spill %d rmse %.3f\n",
-                   h.model->model->id.c_str(), h.vfh_distance, h.pose.x, h.pose.y, h.pose.yaw * 180 / M_PI,
-                   h.coverage, c.explained, c.box, c.spill, c.rmse);
-    }
-  }
   // Greedy selection by explained points, then a joint strict check; rejected ones are banned
   // and the selection redone.
   const int min_new = std::max(10, EffectiveMinClusterPoints(o) / 2);
