@@ -32,17 +32,31 @@ int Main(int argc, char** argv) {
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--runs" && i + 1 < argc) runs = std::max(1, std::stoi(argv[++i]));
-    else if (a == "--threads" && i + 1 < argc) threads = std::stoi(argv[++i]);
-    else if (a == "--no-baseline") baseline = false;
-    else if (a == "--scene" && i + 1 < argc) { mo.scene_path = argv[++i]; mo.stops_per_route = {8}; }
-    else { std::fprintf(stderr, "unknown argument %s\n", a.c_str()); return 2; }
+    if (a == "--runs" && i + 1 < argc)
+      runs = std::max(1, std::stoi(argv[++i]));
+    else if (a == "--threads" && i + 1 < argc)
+      threads = std::stoi(argv[++i]);
+    else if (a == "--no-baseline")
+      baseline = false;
+    else if (a == "--scene" && i + 1 < argc) {
+      mo.scene_path = argv[++i];
+      mo.stops_per_route = {8};
+    } else {
+      std::fprintf(stderr, "unknown argument %s\n", a.c_str());
+      return 2;
+    }
   }
   absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
-  if (!map.ok()) { std::fprintf(stderr, "%s\n", map.status().ToString().c_str()); return 1; }
+  if (!map.ok()) {
+    std::fprintf(stderr, "%s\n", map.status().ToString().c_str());
+    return 1;
+  }
   absl::StatusOr<RecognitionLibrary> library =
       RecognitionLibrary::Load(HYBRIDMAP_SOURCE_DIR "/models");
-  if (!library.ok()) { std::fprintf(stderr, "%s\n", library.status().ToString().c_str()); return 1; }
+  if (!library.ok()) {
+    std::fprintf(stderr, "%s\n", library.status().ToString().c_str());
+    return 1;
+  }
   HybridOptions o;
   o.threads = threads;
   for (const core::Pose& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
@@ -55,33 +69,39 @@ int Main(int argc, char** argv) {
   HybridStats st;
   for (int r = 0; r < runs; ++r) {
     absl::StatusOr<core::HybridMap> h = BuildHybridMap(map->points, *library, o, &st);
-    if (!h.ok()) { std::fprintf(stderr, "%s\n", h.status().ToString().c_str()); return 1; }
+    if (!h.ok()) {
+      std::fprintf(stderr, "%s\n", h.status().ToString().c_str());
+      return 1;
+    }
     full.push_back(st.total_s);
     hybrid = *std::move(h);
   }
-  std::printf("full pass: median %.2f s (target <= 60 s); last run: downsample %.2f, normals %.2f, "
-              "structure %.2f (incl. normals), clusters %.2f, recognition %.2f and meshes %.2f "
-              "(summed over workers)\n",
-              Median(full), st.downsample_s, st.normals_s, st.structure_s, st.cluster_s,
-              st.recognition_s, st.mesh_s);
+  std::printf(
+      "full pass: median %.2f s (target <= 60 s); last run: downsample %.2f, normals %.2f, "
+      "structure %.2f (incl. normals), clusters %.2f, recognition %.2f and meshes %.2f "
+      "(summed over workers)\n",
+      Median(full), st.downsample_s, st.normals_s, st.structure_s, st.cluster_s, st.recognition_s,
+      st.mesh_s);
   std::printf("  %zu -> %zu points; %d planes, %d clusters, %d objects, %d meshes\n",
               st.input_points, st.downsampled_points, st.planes, st.clusters, st.objects,
               st.meshes);
   const testing::StructureScore ss = testing::ScoreStructure(hybrid.planes, map->scene);
-  std::printf("structure: floor %s error %.4f m; ceilings %d/%d, max error %.4f m; %d walls, max "
-              "normal error %.3f deg\n",
-              ss.floor_found ? "found" : "MISSING", ss.floor_error_m, ss.ceilings_found,
-              ss.ceilings_expected, ss.max_ceiling_error_m, ss.walls, ss.max_wall_angle_deg);
+  std::printf(
+      "structure: floor %s error %.4f m; ceilings %d/%d, max error %.4f m; %d walls, max "
+      "normal error %.3f deg\n",
+      ss.floor_found ? "found" : "MISSING", ss.floor_error_m, ss.ceilings_found,
+      ss.ceilings_expected, ss.max_ceiling_error_m, ss.walls, ss.max_wall_angle_deg);
   const testing::ObjectScore os = testing::ScoreObjects(hybrid.objects, map->objects, *library);
   for (const std::string& l : os.lines) std::printf("  %s\n", l.c_str());
-  std::printf("objects: precision %.3f, recall %.3f (%d true positives of %d library instances, "
-              "%d detections, %d on distractors); position error max %.3f m median %.3f m; yaw "
-              "error max %.2f deg median %.2f deg\n",
-              os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
-              os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
-              os.max_yaw_error_deg, os.median_yaw_error_deg);
-  std::printf("%s", FormatHybridSizeReport(ComputeHybridSizeReport(
-                        map->points.size(), true, st.downsampled_points, hybrid))
+  std::printf(
+      "objects: precision %.3f, recall %.3f (%d true positives of %d library instances, "
+      "%d detections, %d on distractors); position error max %.3f m median %.3f m; yaw "
+      "error max %.2f deg median %.2f deg\n",
+      os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
+      os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
+      os.max_yaw_error_deg, os.median_yaw_error_deg);
+  std::printf("%s", FormatHybridSizeReport(ComputeHybridSizeReport(map->points.size(), true,
+                                                                   st.downsampled_points, hybrid))
                         .c_str());
 
   // Incremental pass after the last stop: the dirty region is where that stop added voxels the
@@ -92,7 +112,10 @@ int Main(int argc, char** argv) {
                          map->scans[i].points.end());
   }
   absl::StatusOr<core::HybridMap> first = BuildHybridMap(before, *library, o);
-  if (!first.ok()) { std::fprintf(stderr, "%s\n", first.status().ToString().c_str()); return 1; }
+  if (!first.ok()) {
+    std::fprintf(stderr, "%s\n", first.status().ToString().c_str());
+    return 1;
+  }
   const float inv = static_cast<float>(1.0 / o.leaf_m);
   std::vector<int64_t> old_keys;
   for (const Eigen::Vector3f& p : before.points) old_keys.push_back(VoxelKeyOf(p, inv));
@@ -108,21 +131,27 @@ int Main(int argc, char** argv) {
   HybridStats ist;
   core::HybridMap updated;
   for (int r = 0; r < runs; ++r) {
-    absl::StatusOr<core::HybridMap> u = UpdateHybridMap(map->points, dirty, *first, *library, o, &ist);
-    if (!u.ok()) { std::fprintf(stderr, "%s\n", u.status().ToString().c_str()); return 1; }
+    absl::StatusOr<core::HybridMap> u =
+        UpdateHybridMap(map->points, dirty, *first, *library, o, &ist);
+    if (!u.ok()) {
+      std::fprintf(stderr, "%s\n", u.status().ToString().c_str());
+      return 1;
+    }
     incremental.push_back(ist.total_s);
     updated = *std::move(u);
   }
   const testing::ObjectScore us = testing::ScoreObjects(updated.objects, map->objects, *library);
-  std::printf("incremental pass (dirty %.1f x %.1f m around the last stop): median %.2f s (target "
-              "<= 5 s), %zu points recomputed; %.1fx faster than the full pass; objects after it: "
-              "precision %.3f recall %.3f\n",
-              dirty.sizes().x(), dirty.sizes().y(), Median(incremental), ist.downsampled_points,
-              Median(full) / Median(incremental), us.precision, us.recall);
-  std::printf("  incremental last run: downsample %.2f, normals %.2f, structure %.2f, clusters "
-              "%.2f, recognition %.2f and meshes %.2f (summed over workers); %d clusters\n",
-              ist.downsample_s, ist.normals_s, ist.structure_s, ist.cluster_s, ist.recognition_s,
-              ist.mesh_s, ist.clusters);
+  std::printf(
+      "incremental pass (dirty %.1f x %.1f m around the last stop): median %.2f s (target "
+      "<= 5 s), %zu points recomputed; %.1fx faster than the full pass; objects after it: "
+      "precision %.3f recall %.3f\n",
+      dirty.sizes().x(), dirty.sizes().y(), Median(incremental), ist.downsampled_points,
+      Median(full) / Median(incremental), us.precision, us.recall);
+  std::printf(
+      "  incremental last run: downsample %.2f, normals %.2f, structure %.2f, clusters "
+      "%.2f, recognition %.2f and meshes %.2f (summed over workers); %d clusters\n",
+      ist.downsample_s, ist.normals_s, ist.structure_s, ist.cluster_s, ist.recognition_s,
+      ist.mesh_s, ist.clusters);
 
   if (baseline) {
     std::vector<double> naive;
@@ -131,11 +160,12 @@ int Main(int argc, char** argv) {
       nr = RunNaiveHybridBaseline(map->points, *library, o.leaf_m);
       naive.push_back(nr.total_s);
     }
-    std::printf("naive PCL sequence (RANSAC on the whole cloud, Euclidean clusters, VFH nearest "
-                "neighbour, GP3 per cluster): median %.2f s; %d planes, %d clusters, %d labelled, "
-                "%d triangles; hybrid full pass / naive = %.2f\n",
-                Median(naive), nr.planes, nr.clusters, nr.labelled, nr.triangles,
-                Median(full) / Median(naive));
+    std::printf(
+        "naive PCL sequence (RANSAC on the whole cloud, Euclidean clusters, VFH nearest "
+        "neighbour, GP3 per cluster): median %.2f s; %d planes, %d clusters, %d labelled, "
+        "%d triangles; hybrid full pass / naive = %.2f\n",
+        Median(naive), nr.planes, nr.clusters, nr.labelled, nr.triangles,
+        Median(full) / Median(naive));
   }
   return 0;
 }

@@ -1,8 +1,5 @@
 #include "server/mapping/hybrid_baseline.h"
 
-#include <chrono>
-#include <limits>
-
 #include <pcl/features/normal_3d.h>
 #include <pcl/features/vfh.h>
 #include <pcl/filters/extract_indices.h>
@@ -13,6 +10,9 @@
 #include <pcl/segmentation/sac_segmentation.h>
 #include <pcl/surface/gp3.h>
 
+#include <chrono>
+#include <limits>
+
 namespace hybridmap::mapping {
 
 NaiveHybridResult RunNaiveHybridBaseline(const core::PointCloud& map_points,
@@ -21,7 +21,8 @@ NaiveHybridResult RunNaiveHybridBaseline(const core::PointCloud& map_points,
   const auto start = std::chrono::steady_clock::now();
   NaiveHybridResult r;
   Cloud::Ptr raw(new Cloud);
-  for (const Eigen::Vector3f& p : map_points.points) raw->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  for (const Eigen::Vector3f& p : map_points.points)
+    raw->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
   Cloud::Ptr cloud(new Cloud);
   pcl::VoxelGrid<pcl::PointXYZ> grid;
   grid.setInputCloud(raw);

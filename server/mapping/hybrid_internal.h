@@ -3,10 +3,9 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_INTERNAL_H_
 #define HYBRIDMAP_SERVER_MAPPING_HYBRID_INTERNAL_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/hybrid_map.h"
 #include "server/mapping/hybrid_pass.h"

@@ -1,17 +1,17 @@
 // The recognition library: models, their surface samples and their VFH view signatures.
+#include <pcl/PolygonMesh.h>
+#include <pcl/conversions.h>
+#include <pcl/io/ply_io.h>
+#include <pcl/point_types.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <unordered_map>
-
-#include <nlohmann/json.hpp>
-#include <pcl/PolygonMesh.h>
-#include <pcl/conversions.h>
-#include <pcl/io/ply_io.h>
-#include <pcl/point_types.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -25,8 +25,7 @@ Points SampleSurface(const ModelMesh& mesh, double spacing_m) {
   core::PointCloud dense;
   const double cell_area = spacing_m * spacing_m / 4;
   for (const Eigen::Vector3i& t : mesh.triangles) {
-    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]],
-                          c = mesh.vertices[t[2]];
+    const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
     const double area = 0.5 * (b - a).cross(c - a).norm();
     const int m = std::max(1, static_cast<int>(std::ceil(std::sqrt(area / cell_area))));
     // Centroids of the m² sub-triangles of a regular subdivision.
@@ -211,11 +210,11 @@ absl::StatusOr<std::vector<VfhSignature>> ReadSignatureFile(const std::string& p
   int version = 0, bins = 0;
   long count = -1;
   in >> magic >> version >> count >> bins;
-  if (!in || magic != "hybridmap.vfh" || version != kSignatureFormatVersion ||
-      bins != kVfhBins || count < 0 || count > 100000) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "signature file %s: expected header 'hybridmap.vfh %d <count> %d'", path,
-        kSignatureFormatVersion, kVfhBins));
+  if (!in || magic != "hybridmap.vfh" || version != kSignatureFormatVersion || bins != kVfhBins ||
+      count < 0 || count > 100000) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("signature file %s: expected header 'hybridmap.vfh %d <count> %d'", path,
+                        kSignatureFormatVersion, kVfhBins));
   }
   std::vector<VfhSignature> out(count);
   for (VfhSignature& s : out) {
@@ -245,8 +244,7 @@ absl::StatusOr<RecognitionLibrary> RecognitionLibrary::Load(const std::string& m
       if (!m.at("in_library").get<bool>()) continue;
       const std::string id = m.at("id").get<std::string>();
       const fs::path base = fs::path(models_dir) / m.at("path").get<std::string>();
-      const std::string mesh_path =
-          (base.parent_path() / m.at("mesh").get<std::string>()).string();
+      const std::string mesh_path = (base.parent_path() / m.at("mesh").get<std::string>()).string();
       absl::StatusOr<ModelMesh> mesh = internal::ReadMeshPly(mesh_path);
       if (!mesh.ok()) return mesh.status();
       RecognitionModel model;

@@ -1,12 +1,12 @@
 // Surfaces: greedy projection triangulation of unrecognised clusters, convex outlines of planes.
-#include <algorithm>
-#include <cmath>
-
 #include <pcl/features/normal_3d.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
 #include <pcl/surface/gp3.h>
+
+#include <algorithm>
+#include <cmath>
 
 #include "server/mapping/hybrid_internal.h"
 
@@ -83,9 +83,9 @@ Points PlaneOutline(const Points& inliers, const Eigen::Vector4d& coefficients) 
   // Andrew's monotone chain in plane coordinates (u, v) with u × v = n: counter-clockwise
   // seen from the side the normal points to.
   const Eigen::Vector3d n = coefficients.head<3>().normalized();
-  const Eigen::Vector3d u = (std::abs(n.z()) > 0.9 ? Eigen::Vector3d::UnitX()
-                                                   : Eigen::Vector3d::UnitZ().cross(n))
-                                .normalized();
+  const Eigen::Vector3d u =
+      (std::abs(n.z()) > 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitZ().cross(n))
+          .normalized();
   const Eigen::Vector3d v = n.cross(u);
   std::vector<Eigen::Vector2d> q;
   q.reserve(inliers.size());

@@ -97,7 +97,8 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
   constexpr double kSameObjectM = 0.10;
   uint64_t next = 1;
   if (previous) {
-    for (const core::ObjectInstance& o : previous->objects) next = std::max(next, ObjectNumber(o.id) + 1);
+    for (const core::ObjectInstance& o : previous->objects)
+      next = std::max(next, ObjectNumber(o.id) + 1);
   }
   for (core::ObjectInstance& obj : *objects) {
     if (!obj.id.empty()) continue;
@@ -192,8 +193,8 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
   }
   const int min_points = EffectiveMinClusterPoints(o);
   const std::vector<std::vector<int>> clusters = MergeStacked(
-      rest, internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points,
-                                        o.max_cluster_points));
+      rest,
+      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points));
   stats->cluster_s += Since(t);
   const internal::Recogniser recogniser(library, o);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
@@ -482,8 +483,10 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   AssignObjectIds(&previous, &fresh.objects);
   // A fresh object may not reuse the id of an object carried over.
   uint64_t next_obj = 1;
-  for (const core::ObjectInstance& o : previous.objects) next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
-  for (const core::ObjectInstance& o : fresh.objects) next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
+  for (const core::ObjectInstance& o : previous.objects)
+    next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
+  for (const core::ObjectInstance& o : fresh.objects)
+    next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
   for (core::ObjectInstance& o : fresh.objects) {
     for (const core::ObjectInstance& k : kept_objects) {
       if (k.id == o.id) o.id = absl::StrFormat("obj-%06d", next_obj++);

@@ -16,14 +16,13 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
 #define HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -123,12 +122,12 @@ int EffectiveMinClusterPoints(const HybridOptions& options);
 
 // One library model as recognition sees it.
 struct RecognitionModel {
-  std::string id;          // "chair_plastic"
-  std::string class_name;  // "chair"
-  Eigen::Vector3f size_m = Eigen::Vector3f::Zero();  // width (x), depth (y), height (z)
+  std::string id;                                        // "chair_plastic"
+  std::string class_name;                                // "chair"
+  Eigen::Vector3f size_m = Eigen::Vector3f::Zero();      // width (x), depth (y), height (z)
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero();  // mesh bounds, model frame
   Eigen::Vector3f bounds_max = Eigen::Vector3f::Zero();
-  std::string mesh_path;                             // the PLY it came from ("" if in memory)
+  std::string mesh_path;  // the PLY it came from ("" if in memory)
   // Model frame as the library's: origin at the bottom centre, z up, front -y.
   std::vector<Eigen::Vector3f> surface_points;  // evenly sampled surface (alignment, fitness)
   std::vector<VfhSignature> signatures;         // one per simulated viewpoint (+ all around)
@@ -137,12 +136,12 @@ struct RecognitionModel {
 // How view signatures are generated (at library build time and for uploaded models). Changing
 // any value changes the committed signature files: bump kSignatureFormatVersion then.
 struct SignatureOptions {
-  int azimuth_steps = 12;            // viewpoints around the model
+  int azimuth_steps = 12;  // viewpoints around the model
   std::vector<double> elevations_rad = {0.15, 0.45};
-  double view_distance_m = 3.0;      // viewpoint distance from the model centre
-  double sample_spacing_m = 0.015;   // surface sampling before the visibility test
-  double leaf_m = 0.04;              // must match HybridOptions::leaf_m of the pass
-  double normal_radius_m = 0.08;     // must match HybridOptions::normal_radius_m
+  double view_distance_m = 3.0;     // viewpoint distance from the model centre
+  double sample_spacing_m = 0.015;  // surface sampling before the visibility test
+  double leaf_m = 0.04;             // must match HybridOptions::leaf_m of the pass
+  double normal_radius_m = 0.08;    // must match HybridOptions::normal_radius_m
 };
 inline constexpr int kSignatureFormatVersion = 1;
 
@@ -177,8 +176,8 @@ class RecognitionLibrary {
   // concurrent readers: build the library, then share it.
   absl::Status AddModelFromMeshFile(const std::string& id, const std::string& class_name,
                                     const std::string& mesh_path);
-  absl::Status AddModel(const std::string& id, const std::string& class_name,
-                        const ModelMesh& mesh, const std::string& mesh_path = "");
+  absl::Status AddModel(const std::string& id, const std::string& class_name, const ModelMesh& mesh,
+                        const std::string& mesh_path = "");
 
   const std::vector<RecognitionModel>& models() const { return models_; }
   const RecognitionModel* Find(const std::string& id) const;

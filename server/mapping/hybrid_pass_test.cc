@@ -98,8 +98,8 @@ TEST(HybridSizeReportTest, CountsEveryLayerAsDocumented) {
   plane.outline.resize(4);
   map.planes.push_back(plane);
   core::ObjectInstance obj;
-  obj.id = "obj-000001";  // 10
-  obj.model_id = "chair";  // 5
+  obj.id = "obj-000001";     // 10
+  obj.model_id = "chair";    // 5
   obj.class_name = "chair";  // 5
   map.objects.push_back(obj);
   core::TriangleMesh mesh;
@@ -136,21 +136,22 @@ TEST(RecognitionLibraryTest, LoadsTheLibraryButNotTheDistractors) {
 
 TEST(RecognitionLibraryTest, OperatorsAddModelsFromMeshFilesAndErrorsAreClear) {
   RecognitionLibrary library;
-  ASSERT_TRUE(library.AddModelFromMeshFile("my_barrel", "barrel",
-                                           std::string(kModelsDir) + "/distractors/barrel.ply")
+  ASSERT_TRUE(library
+                  .AddModelFromMeshFile("my_barrel", "barrel",
+                                        std::string(kModelsDir) + "/distractors/barrel.ply")
                   .ok());
   ASSERT_NE(library.Find("my_barrel"), nullptr);
   EXPECT_NEAR(library.Find("my_barrel")->size_m.z(), 0.897, 0.01);
   EXPECT_EQ(library.Find("my_barrel")->signatures.size(), 25u);
-  EXPECT_EQ(library.AddModelFromMeshFile("my_barrel", "barrel",
-                                         std::string(kModelsDir) + "/distractors/barrel.ply")
+  EXPECT_EQ(library
+                .AddModelFromMeshFile("my_barrel", "barrel",
+                                      std::string(kModelsDir) + "/distractors/barrel.ply")
                 .code(),
             absl::StatusCode::kInvalidArgument);  // duplicate id
   EXPECT_EQ(library.AddModelFromMeshFile("x", "x", "/nonexistent.ply").code(),
             absl::StatusCode::kNotFound);
   EXPECT_EQ(library.AddModel("", "x", ModelMesh{}).code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(library.AddModel("empty", "x", ModelMesh{}).code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(library.AddModel("empty", "x", ModelMesh{}).code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(library.models().size(), 1u);  // unchanged by the failures
   EXPECT_EQ(RecognitionLibrary::Load("/nonexistent").status().code(), absl::StatusCode::kNotFound);
 }

@@ -1,15 +1,15 @@
 // Recognition: VFH candidates, a yaw × position search on an occupancy grid, 2-D ICP, and a
 // joint verification of the hypotheses that explain one cluster.
-#include <algorithm>
-#include <cmath>
-#include <limits>
-#include <memory>
-
 #include <pcl/features/vfh.h>
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
 
 #include "server/mapping/hybrid_internal.h"
 #include "server/mapping/voxel.h"
@@ -32,15 +32,15 @@ Points Downsample(const Points& points, double leaf) {
   return VoxelDownsample(c, leaf).points;
 }
 
-constexpr double kCoarseCellM = 0.05;       // occupancy grid of the position search
-constexpr double kPositionStepM = 0.1;      // two cells
+constexpr double kCoarseCellM = 0.05;   // occupancy grid of the position search
+constexpr double kPositionStepM = 0.1;  // two cells
 constexpr double kCoarseSampleLeafM = 0.08;
 constexpr double kFineSampleLeafM = 0.05;
 constexpr int kHypothesesPerModel = 4;
-constexpr double kBoxMarginM = 0.05;        // a point "in the model's box"
-constexpr double kSpillMarginM = 0.15;      // unexplained points this close speak against it
+constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
+constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
-constexpr double kLoosePrecision = 0.6;     // greedy selection; strict check afterwards
+constexpr double kLoosePrecision = 0.6;  // greedy selection; strict check afterwards
 
 struct ModelData {
   const RecognitionModel* model = nullptr;
@@ -56,8 +56,8 @@ struct Planar {
   double x = 0, y = 0, z = 0, yaw = 0;
   Eigen::Vector3f Apply(const Eigen::Vector3f& p) const {
     const float c = std::cos(yaw), s = std::sin(yaw);
-    return {c * p.x() - s * p.y() + static_cast<float>(x), s * p.x() + c * p.y() + static_cast<float>(y),
-            p.z() + static_cast<float>(z)};
+    return {c * p.x() - s * p.y() + static_cast<float>(x),
+            s * p.x() + c * p.y() + static_cast<float>(y), p.z() + static_cast<float>(z)};
   }
   Eigen::Vector3f Inverse(const Eigen::Vector3f& p) const {
     const float c = std::cos(yaw), s = std::sin(yaw);
@@ -276,7 +276,8 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
     // New pose: rotate about the source mean by dyaw, move the mean onto the target mean.
     const Eigen::Vector2d t0(h->pose.x, h->pose.y);
     const Eigen::Vector2d rel = t0 - ms;
-    const Eigen::Vector2d t1 = mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
+    const Eigen::Vector2d t1 =
+        mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
     h->pose.x = t1.x();
     h->pose.y = t1.y();
     h->pose.yaw = std::remainder(h->pose.yaw + dyaw, 2 * M_PI);
@@ -355,8 +356,8 @@ double Overlap(const Hypothesis& a, const Hypothesis& b) {
     for (float y = s.model->lo.y(); y <= s.model->hi.y(); y += step) {
       const Eigen::Vector3f q = l.pose.Inverse(s.pose.Apply(Eigen::Vector3f(x, y, 0)));
       ++total;
-      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() &&
-                 q.y() >= l.model->lo.y() && q.y() <= l.model->hi.y())
+      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() && q.y() >= l.model->lo.y() &&
+                 q.y() <= l.model->hi.y())
                     ? 1
                     : 0;
     }
@@ -416,7 +417,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> ranked;
   for (const auto& m : impl_->models) {
     double best = std::numeric_limits<double>::infinity();
-    for (const VfhSignature& s : m->model->signatures) best = std::min(best, SignatureDistance(sig, s));
+    for (const VfhSignature& s : m->model->signatures)
+      best = std::min(best, SignatureDistance(sig, s));
     const Eigen::Vector3f size = m->hi - m->lo;
     // Size gate: the model must fit in the cluster (allowing for what the floor trimmed).
     const float slack = static_cast<float>(o.max_size_mismatch_m);
@@ -432,7 +434,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> candidates;
   for (size_t k = 0; k < ranked.size(); ++k) {
     const bool single = single_radius <= ranked[k].second->radius_xy + 0.25;
-    if (single && (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
+    if (single &&
+        (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
       continue;
     }
     candidates.push_back(ranked[k]);
@@ -492,7 +495,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
       for (size_t k = 0; k < hyps.size(); ++k) {
         if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) continue;
         bool overlaps = false;
-        for (int a : accepted) overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
+        for (int a : accepted)
+          overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
         if (overlaps) continue;
         const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
         if (c.explained < min_new || c.box == 0) continue;

@@ -28,8 +28,7 @@ HybridSizeReport ComputeHybridSizeReport(size_t raw_points, bool raw_has_intensi
     r.structure_bytes += kPlaneHeaderBytes + (p.inliers.size() + p.outline.size()) * kPointBytes;
   }
   for (const core::ObjectInstance& o : map.objects) {
-    r.object_bytes +=
-        kObjectFixedBytes + o.id.size() + o.model_id.size() + o.class_name.size();
+    r.object_bytes += kObjectFixedBytes + o.id.size() + o.model_id.size() + o.class_name.size();
   }
   for (const core::TriangleMesh& m : map.meshes) {
     r.mesh_bytes +=

@@ -1,10 +1,4 @@
 // Structure (orientation-constrained RANSAC planes), normals and Euclidean clusters.
-#include <algorithm>
-#include <cmath>
-#include <limits>
-#include <map>
-#include <numeric>
-
 #include <pcl/features/normal_3d_omp.h>
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_cloud.h>
@@ -14,6 +8,12 @@
 #include <pcl/search/kdtree.h>
 #include <pcl/segmentation/extract_clusters.h>
 #include <pcl/segmentation/sac_segmentation.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <numeric>
 
 #include "server/mapping/hybrid_internal.h"
 #include "server/mapping/voxel.h"
@@ -34,7 +34,7 @@ Cloud::Ptr ToPcl(const Points& points) {
 
 // How far a point's normal may be from the plane's for the point to count as its inlier (edges
 // and corners have tilted normals; legs touching the floor have horizontal ones).
-constexpr float kInlierNormalCos = 0.5f;     // 60°
+constexpr float kInlierNormalCos = 0.5f;      // 60°
 constexpr float kCandidateNormalCos = 0.96f;  // 16°: pools for horizontal / vertical planes
 constexpr int kMaxHorizontalPlanes = 24;
 constexpr int kMaxFailedWalls = 40;
@@ -224,8 +224,7 @@ Points EstimateNormals(const Points& points, double radius_m) {
 }
 
 std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Points& normals,
-                                                const HybridOptions& o,
-                                                std::vector<int>* remainder,
+                                                const HybridOptions& o, std::vector<int>* remainder,
                                                 double known_lowest_ceiling) {
   std::vector<core::StructurePlane> planes;
   Cloud::Ptr cloud = ToPcl(points);
@@ -251,8 +250,9 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Poin
   const float bottom = sorted[k];
   std::map<int64_t, float> column_top;
   for (int i : horizontal_pool) {
-    float& top = column_top.try_emplace(ColumnOf(points[i], o.ceiling_region_m),
-                                        -std::numeric_limits<float>::infinity())
+    float& top = column_top
+                     .try_emplace(ColumnOf(points[i], o.ceiling_region_m),
+                                  -std::numeric_limits<float>::infinity())
                      .first->second;
     top = std::max(top, points[i].z());
   }
@@ -307,8 +307,8 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Poin
     Fit fit = FitPlane(cloud, normals, vertical_pool, free, false, o);
     if (fit.inliers.empty()) break;
     // Only the largest piece is judged; the rest of the plane's points may form other walls.
-    fit.inliers = LargestPiece(*cloud, fit.inliers, fit.coefficients.head<3>(),
-                               o.wall_connect_cell_m);
+    fit.inliers =
+        LargestPiece(*cloud, fit.inliers, fit.coefficients.head<3>(), o.wall_connect_cell_m);
     std::vector<char> tried(n, 0);
     for (int i : fit.inliers) tried[i] = 1;
     double length = 0, z_min = 0, z_max = 0;

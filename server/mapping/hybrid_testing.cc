@@ -60,32 +60,32 @@ absl::StatusOr<SimulatedMap> SimulateMap(const SimulatedMapOptions& options) {
     return options.crop.isEmpty() || options.crop.contains(p.head<2>());
   };
   for (size_t route = 0; route < options.stops_per_route.size(); ++route) {
-  if (options.stops_per_route[route] <= 0) continue;
-  sim::SimulationOptions so;
-  so.stops = options.stops_per_route[route];
-  so.robot = static_cast<int>(route);
-  so.seed = options.seed;
-  absl::StatusOr<std::unique_ptr<sim::Simulator>> simulator = sim::Simulator::Create(*scene, so);
-  if (!simulator.ok()) return simulator.status();
-  if (out.objects.empty()) {
-    for (const sim::ObjectTruth& o : (*simulator)->objects()) {
-      if (inside(o.position)) out.objects.push_back(o);
+    if (options.stops_per_route[route] <= 0) continue;
+    sim::SimulationOptions so;
+    so.stops = options.stops_per_route[route];
+    so.robot = static_cast<int>(route);
+    so.seed = options.seed;
+    absl::StatusOr<std::unique_ptr<sim::Simulator>> simulator = sim::Simulator::Create(*scene, so);
+    if (!simulator.ok()) return simulator.status();
+    if (out.objects.empty()) {
+      for (const sim::ObjectTruth& o : (*simulator)->objects()) {
+        if (inside(o.position)) out.objects.push_back(o);
+      }
     }
-  }
-  for (int i = 0; i < (*simulator)->num_scans(); ++i) {
-    absl::StatusOr<sim::SimulatedScan> scan = (*simulator)->Scan(i);
-    if (!scan.ok()) return scan.status();
-    const core::Pose sensor = scan->truth * (*simulator)->extrinsic();
-    const Eigen::Isometry3f t = sensor.ToIsometry().cast<float>();
-    core::PointCloud in_map;
-    for (const Eigen::Vector3f& p : scan->cloud.points) {
-      const Eigen::Vector3f q = t * p;
-      if (inside(q.cast<double>())) in_map.points.push_back(q);
+    for (int i = 0; i < (*simulator)->num_scans(); ++i) {
+      absl::StatusOr<sim::SimulatedScan> scan = (*simulator)->Scan(i);
+      if (!scan.ok()) return scan.status();
+      const core::Pose sensor = scan->truth * (*simulator)->extrinsic();
+      const Eigen::Isometry3f t = sensor.ToIsometry().cast<float>();
+      core::PointCloud in_map;
+      for (const Eigen::Vector3f& p : scan->cloud.points) {
+        const Eigen::Vector3f q = t * p;
+        if (inside(q.cast<double>())) in_map.points.push_back(q);
+      }
+      out.points.points.insert(out.points.points.end(), in_map.points.begin(), in_map.points.end());
+      out.scans.push_back(std::move(in_map));
+      out.sensor_poses.push_back(sensor);
     }
-    out.points.points.insert(out.points.points.end(), in_map.points.begin(), in_map.points.end());
-    out.scans.push_back(std::move(in_map));
-    out.sensor_poses.push_back(sensor);
-  }
   }
   return out;
 }
@@ -132,10 +132,10 @@ ObjectScore ScoreObjects(const std::vector<core::ObjectInstance>& detected,
     pos.push_back(e);
     yaw.push_back(dy);
     ++s.true_positives;
-    s.lines.push_back(absl::StrFormat("ok     %s (%s): position error %.3f m, yaw error %.2f deg "
-                                      "(symmetry %.0f deg), confidence %.2f",
-                                      truth[t].id, truth[t].model_id, e, dy, period * 180 / M_PI,
-                                      d.confidence));
+    s.lines.push_back(
+        absl::StrFormat("ok     %s (%s): position error %.3f m, yaw error %.2f deg "
+                        "(symmetry %.0f deg), confidence %.2f",
+                        truth[t].id, truth[t].model_id, e, dy, period * 180 / M_PI, d.confidence));
   }
   for (size_t d = 0; d < detected.size(); ++d) {
     if (used[d]) continue;
@@ -189,8 +189,8 @@ StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
     if (p.kind == core::PlaneKind::kFloor) {
       s.floor_found = true;
       s.floor_error_m = std::max(s.floor_error_m, std::abs(height));
-      s.lines.push_back(absl::StrFormat("floor   id %d at z %.4f m, %d inliers", p.id, height,
-                                        p.inliers.size()));
+      s.lines.push_back(
+          absl::StrFormat("floor   id %d at z %.4f m, %d inliers", p.id, height, p.inliers.size()));
     } else if (p.kind == core::PlaneKind::kCeiling) {
       size_t best = 0;
       for (size_t k = 0; k < ceiling_truth.size(); ++k) {
@@ -199,8 +199,8 @@ StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
       const double e = ceiling_truth.empty() ? 1e9 : std::abs(ceiling_truth[best] - height);
       if (e <= 0.05) ceiling_hit[best] = 1;
       s.max_ceiling_error_m = std::max(s.max_ceiling_error_m, e);
-      s.lines.push_back(absl::StrFormat("ceiling id %d at z %.4f m (error %.4f), %d inliers",
-                                        p.id, height, e, p.inliers.size()));
+      s.lines.push_back(absl::StrFormat("ceiling id %d at z %.4f m (error %.4f), %d inliers", p.id,
+                                        height, e, p.inliers.size()));
     } else {
       ++s.walls;
       const Eigen::Vector2d n = p.coefficients.head<2>().normalized();
@@ -208,8 +208,8 @@ StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
       for (const Face& f : faces) {
         const double angle = std::acos(std::min(1.0, std::abs(n.dot(f.n)))) * 180 / M_PI;
         const double sign = n.dot(f.n) >= 0 ? 1 : -1;
-        const double offset = std::abs(p.coefficients(3) / p.coefficients.head<2>().norm() -
-                                       sign * f.d);
+        const double offset =
+            std::abs(p.coefficients(3) / p.coefficients.head<2>().norm() - sign * f.d);
         if (angle < 5 && offset < best_offset) {
           best_offset = offset;
           best_angle = angle;
@@ -219,10 +219,10 @@ StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
       }
       s.max_wall_angle_deg = std::max(s.max_wall_angle_deg, best_angle);
       s.max_wall_offset_m = std::max(s.max_wall_offset_m, best_offset);
-      s.lines.push_back(absl::StrFormat("wall    id %d normal (%.3f %.3f) d %.3f: angle %.3f deg, "
-                                        "offset %.3f m to the nearest true face, %d inliers",
-                                        p.id, n.x(), n.y(), p.coefficients(3), best_angle,
-                                        best_offset, p.inliers.size()));
+      s.lines.push_back(absl::StrFormat(
+          "wall    id %d normal (%.3f %.3f) d %.3f: angle %.3f deg, "
+          "offset %.3f m to the nearest true face, %d inliers",
+          p.id, n.x(), n.y(), p.coefficients(3), best_angle, best_offset, p.inliers.size()));
     }
   }
   for (char h : ceiling_hit) s.ceilings_found += h;

@@ -4,10 +4,9 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_TESTING_H_
 #define HYBRIDMAP_SERVER_MAPPING_HYBRID_TESTING_H_
 
+#include <Eigen/Geometry>
 #include <string>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/hybrid_map.h"
