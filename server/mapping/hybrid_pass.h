@@ -16,14 +16,13 @@
 #ifndef HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
 #define HYBRIDMAP_SERVER_MAPPING_HYBRID_PASS_H_
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -69,7 +68,7 @@ struct HybridOptions {
   double wall_top_below_ceiling_m = 0.4;
   // Plane inliers are kept at this spacing (StructurePlane::inliers); 0 keeps them at leaf_m.
   double plane_inlier_leaf_m = 0.08;
-  // Outline: concave hull (alpha) in the plane; 0 = convex hull.
+  // Outline: 0 = convex hull in the plane (the only one implemented; other values are refused).
   double outline_alpha_m = 0.0;
 
   // Clusters: Euclidean clustering on a kd-tree of the remainder.
@@ -103,9 +102,12 @@ struct HybridOptions {
   double viewpoint_range_m = 12.0;
   // Recognition runs on this many threads (clusters in parallel; results do not depend on it).
   int threads = 2;
-  // Candidate models whose size differs from the cluster's extent by more than this (per axis,
-  // after the yaw search) are skipped.
-  double max_size_mismatch_m = 0.25;
+  // Clusters whose x-y extent (box diagonal) exceeds this are not furniture (strips of wall
+  // left by doorways and corners): they go straight to meshes.
+  double max_recognition_extent_m = 6.0;
+  // Candidate models taller than the cluster, or wider than its diagonal, by more than this
+  // are skipped (the floor trims the bottom of a cluster).
+  double max_size_mismatch_m = 0.15;
 
   // Meshes of unrecognised clusters (greedy projection triangulation).
   double mesh_search_radius_m = 0.12;
@@ -120,12 +122,12 @@ int EffectiveMinClusterPoints(const HybridOptions& options);
 
 // One library model as recognition sees it.
 struct RecognitionModel {
-  std::string id;          // "chair_plastic"
-  std::string class_name;  // "chair"
-  Eigen::Vector3f size_m = Eigen::Vector3f::Zero();  // width (x), depth (y), height (z)
+  std::string id;                                        // "chair_plastic"
+  std::string class_name;                                // "chair"
+  Eigen::Vector3f size_m = Eigen::Vector3f::Zero();      // width (x), depth (y), height (z)
   Eigen::Vector3f bounds_min = Eigen::Vector3f::Zero();  // mesh bounds, model frame
   Eigen::Vector3f bounds_max = Eigen::Vector3f::Zero();
-  std::string mesh_path;                             // the PLY it came from ("" if in memory)
+  std::string mesh_path;  // the PLY it came from ("" if in memory)
   // Model frame as the library's: origin at the bottom centre, z up, front -y.
   std::vector<Eigen::Vector3f> surface_points;  // evenly sampled surface (alignment, fitness)
   std::vector<VfhSignature> signatures;         // one per simulated viewpoint (+ all around)
@@ -134,12 +136,12 @@ struct RecognitionModel {
 // How view signatures are generated (at library build time and for uploaded models). Changing
 // any value changes the committed signature files: bump kSignatureFormatVersion then.
 struct SignatureOptions {
-  int azimuth_steps = 12;            // viewpoints around the model
+  int azimuth_steps = 12;  // viewpoints around the model
   std::vector<double> elevations_rad = {0.15, 0.45};
-  double view_distance_m = 3.0;      // viewpoint distance from the model centre
-  double sample_spacing_m = 0.015;   // surface sampling before the visibility test
-  double leaf_m = 0.04;              // must match HybridOptions::leaf_m of the pass
-  double normal_radius_m = 0.08;     // must match HybridOptions::normal_radius_m
+  double view_distance_m = 3.0;     // viewpoint distance from the model centre
+  double sample_spacing_m = 0.015;  // surface sampling before the visibility test
+  double leaf_m = 0.04;             // must match HybridOptions::leaf_m of the pass
+  double normal_radius_m = 0.08;    // must match HybridOptions::normal_radius_m
 };
 inline constexpr int kSignatureFormatVersion = 1;
 
@@ -174,8 +176,8 @@ class RecognitionLibrary {
   // concurrent readers: build the library, then share it.
   absl::Status AddModelFromMeshFile(const std::string& id, const std::string& class_name,
                                     const std::string& mesh_path);
-  absl::Status AddModel(const std::string& id, const std::string& class_name,
-                        const ModelMesh& mesh, const std::string& mesh_path = "");
+  absl::Status AddModel(const std::string& id, const std::string& class_name, const ModelMesh& mesh,
+                        const std::string& mesh_path = "");
 
   const std::vector<RecognitionModel>& models() const { return models_; }
   const RecognitionModel* Find(const std::string& id) const;

@@ -1,18 +1,15 @@
 // Recognition: VFH candidates, a yaw × position search on an occupancy grid, 2-D ICP, and a
 // joint verification of the hypotheses that explain one cluster.
-#include <algorithm>
-#include <chrono>
-#include <cmath>
-#include <limits>
-#include <cstdio>
-#include <cstdlib>
-#include <memory>
-
 #include <pcl/features/vfh.h>
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
 
 #include "server/mapping/hybrid_internal.h"
 #include "server/mapping/voxel.h"
@@ -35,15 +32,15 @@ Points Downsample(const Points& points, double leaf) {
   return VoxelDownsample(c, leaf).points;
 }
 
-constexpr double kCoarseCellM = 0.05;       // occupancy grid of the position search
-constexpr double kPositionStepM = 0.1;      // two cells
+constexpr double kCoarseCellM = 0.05;   // occupancy grid of the position search
+constexpr double kPositionStepM = 0.1;  // two cells
 constexpr double kCoarseSampleLeafM = 0.08;
 constexpr double kFineSampleLeafM = 0.05;
 constexpr int kHypothesesPerModel = 4;
-constexpr double kBoxMarginM = 0.05;        // a point "in the model's box"
-constexpr double kSpillMarginM = 0.15;      // unexplained points this close speak against it
+constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
+constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
-constexpr double kLoosePrecision = 0.6;     // greedy selection; strict check afterwards
+constexpr double kLoosePrecision = 0.6;  // greedy selection; strict check afterwards
 
 struct ModelData {
   const RecognitionModel* model = nullptr;
@@ -59,8 +56,8 @@ struct Planar {
   double x = 0, y = 0, z = 0, yaw = 0;
   Eigen::Vector3f Apply(const Eigen::Vector3f& p) const {
     const float c = std::cos(yaw), s = std::sin(yaw);
-    return {c * p.x() - s * p.y() + static_cast<float>(x), s * p.x() + c * p.y() + static_cast<float>(y),
-            p.z() + static_cast<float>(z)};
+    return {c * p.x() - s * p.y() + static_cast<float>(x),
+            s * p.x() + c * p.y() + static_cast<float>(y), p.z() + static_cast<float>(z)};
   }
   Eigen::Vector3f Inverse(const Eigen::Vector3f& p) const {
     const float c = std::cos(yaw), s = std::sin(yaw);
@@ -279,7 +276,8 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
     // New pose: rotate about the source mean by dyaw, move the mean onto the target mean.
     const Eigen::Vector2d t0(h->pose.x, h->pose.y);
     const Eigen::Vector2d rel = t0 - ms;
-    const Eigen::Vector2d t1 = mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
+    const Eigen::Vector2d t1 =
+        mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
     h->pose.x = t1.x();
     h->pose.y = t1.y();
     h->pose.yaw = std::remainder(h->pose.yaw + dyaw, 2 * M_PI);
@@ -358,8 +356,8 @@ double Overlap(const Hypothesis& a, const Hypothesis& b) {
     for (float y = s.model->lo.y(); y <= s.model->hi.y(); y += step) {
       const Eigen::Vector3f q = l.pose.Inverse(s.pose.Apply(Eigen::Vector3f(x, y, 0)));
       ++total;
-      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() &&
-                 q.y() >= l.model->lo.y() && q.y() <= l.model->hi.y())
+      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() && q.y() >= l.model->lo.y() &&
+                 q.y() <= l.model->hi.y())
                     ? 1
                     : 0;
     }
@@ -405,6 +403,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     hi = hi.cwiseMax(p);
   }
   const Eigen::Vector3f extent = hi - lo;
+  if (extent.head<2>().norm() > o.max_recognition_extent_m) return rest;
   // VFH of the whole cluster: the nearest library views give the candidates' order and, when
   // the cluster has the size of one object, the candidates.
   Points kept, kept_n;
@@ -418,11 +417,13 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> ranked;
   for (const auto& m : impl_->models) {
     double best = std::numeric_limits<double>::infinity();
-    for (const VfhSignature& s : m->model->signatures) best = std::min(best, SignatureDistance(sig, s));
+    for (const VfhSignature& s : m->model->signatures)
+      best = std::min(best, SignatureDistance(sig, s));
     const Eigen::Vector3f size = m->hi - m->lo;
     // Size gate: the model must fit in the cluster (allowing for what the floor trimmed).
-    const bool fits = size.z() <= extent.z() + 0.15f &&
-                      size.head<2>().maxCoeff() <= extent.head<2>().norm() + 0.15f &&
+    const float slack = static_cast<float>(o.max_size_mismatch_m);
+    const bool fits = size.z() <= extent.z() + slack &&
+                      size.head<2>().maxCoeff() <= extent.head<2>().norm() + slack &&
                       size.z() >= 0.3f * extent.z();
     if (fits) ranked.emplace_back(best, m.get());
   }
@@ -433,16 +434,13 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> candidates;
   for (size_t k = 0; k < ranked.size(); ++k) {
     const bool single = single_radius <= ranked[k].second->radius_xy + 0.25;
-    if (single && (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
+    if (single &&
+        (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
       continue;
     }
     candidates.push_back(ranked[k]);
   }
   if (candidates.empty()) {
-    if (std::getenv("HYBRID_DEBUG")) {
-      std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), no candidates of %zu\n",
-                   static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(), ranked.size());
-    }
     return rest;
   }
 
@@ -451,41 +449,15 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   tree.setInputCloud(pc);
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
-  const auto t_start = std::chrono::steady_clock::now();
-  double t_search = 0, t_refine = 0, t_score = 0;
   for (const auto& [dist, m] : candidates) {
-    auto t0 = std::chrono::steady_clock::now();
-    std::vector<Hypothesis> found = impl_->Search(*m, cluster, occ, lo, hi, floor_z);
-    auto t1 = std::chrono::steady_clock::now();
-    t_search += std::chrono::duration<double>(t1 - t0).count();
-    for (Hypothesis& h : found) {
-      t0 = std::chrono::steady_clock::now();
+    for (Hypothesis& h : impl_->Search(*m, cluster, occ, lo, hi, floor_z)) {
       impl_->Refine(cluster, tree, &h);
-      t1 = std::chrono::steady_clock::now();
       impl_->Score(cluster, tree, &h);
-      t_refine += std::chrono::duration<double>(t1 - t0).count();
-      t_score += std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
       h.vfh_distance = dist;
       if (h.coverage >= o.min_model_coverage) hyps.push_back(std::move(h));
     }
   }
 
-  static const bool debug = std::getenv("HYBRID_DEBUG") != nullptr;
-  if (debug) {
-    std::fprintf(stderr, "time %.2f s: search %.2f refine %.2f score %.2f\n",
-                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(),
-                 t_search, t_refine, t_score);
-    std::fprintf(stderr, "cluster %lu: %zu pts, box (%.2f %.2f %.2f)-(%.2f %.2f %.2f), %zu candidates of %zu\n",
-                 static_cast<unsigned long>(cluster_id), cluster.size(), lo.x(), lo.y(), lo.z(), hi.x(), hi.y(), hi.z(),
-                 candidates.size(), ranked.size());
-    for (const Hypothesis& h : hyps) {
-      std::vector<int> none(cluster.size(), -1);
-      const Counts c = CountFor(h, 0, none);
-      std::fprintf(stderr, "  %-18s vfh %.2f at %.2f %.2f yaw %6.1f cov %.2f expl %d box %d spill %d rmse %.3f\n",
-                   h.model->model->id.c_str(), h.vfh_distance, h.pose.x, h.pose.y, h.pose.yaw * 180 / M_PI,
-                   h.coverage, c.explained, c.box, c.spill, c.rmse);
-    }
-  }
   // Greedy selection by explained points, then a joint strict check; rejected ones are banned
   // and the selection redone.
   const int min_new = std::max(10, EffectiveMinClusterPoints(o) / 2);
@@ -523,7 +495,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
       for (size_t k = 0; k < hyps.size(); ++k) {
         if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) continue;
         bool overlaps = false;
-        for (int a : accepted) overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
+        for (int a : accepted)
+          overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
         if (overlaps) continue;
         const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
         if (c.explained < min_new || c.box == 0) continue;
