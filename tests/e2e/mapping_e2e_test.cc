@@ -125,7 +125,7 @@ TEST_F(MappingE2ETest, StopAndScanAccuracyMeetsTheTarget) {
 // recovery pass — the stream's job must not register it a second time.
 TEST_F(MappingE2ETest, EveryScanIsCommittedOnce) {
   std::string out;
-  ASSERT_EQ(RunCommand({"sqlite3", dir_->File("map.sqlite"),
+  ASSERT_EQ(RunCommand({"/usr/bin/sqlite3", dir_->File("map.sqlite"),
                         "SELECT COUNT(*), COUNT(DISTINCT cause) FROM map_versions "
                         "WHERE cause NOT LIKE 'hybrid%';"},
                        &out),
