@@ -124,6 +124,9 @@ class MapStore::Impl {
   // versioned_tiles.cc
   absl::StatusOr<VersionBounds> VersionBoundsLocked(int64_t map_id)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // `version` (kLatestVersion: the latest) checked against the map's readable range.
+  absl::StatusOr<core::Version> VersionAtLocked(const MapRecord& map, core::Version version)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<RegistrationCounts> RegistrationCountsLocked(int64_t map_id)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<CompactionResult> CompactLocked(const MapRecord& map, core::Version keep_from,

@@ -227,6 +227,12 @@ absl::StatusOr<VersionBounds> MapStore::Impl::VersionBoundsLocked(int64_t map_id
   return VersionBounds{get->ColumnInt64(0), get->ColumnInt64(1)};
 }
 
+absl::StatusOr<core::Version> MapStore::Impl::VersionAtLocked(const MapRecord& map,
+                                                              core::Version version) {
+  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
+  return ResolveVersion(map.name, version, bounds);
+}
+
 absl::StatusOr<core::Version> MapStore::Impl::CommitVersion(const VersionCommit& commit) {
   STORAGE_RETURN_IF_ERROR(ValidateCommit(commit));
   absl::MutexLock lock(&mu_);
@@ -435,7 +441,7 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::strin
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
   // At the latest version the current rows are exactly the visible ones (partial index).
   const bool latest = at == bounds.latest;
   STORAGE_ASSIGN_OR_RETURN(
@@ -478,8 +484,7 @@ absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
       db_->Cached(absl::StrCat("SELECT ", kPartColumns,
@@ -509,8 +514,7 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfo
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
       db_->Cached("SELECT COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
@@ -561,8 +565,7 @@ absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * list,
       db_->Cached("SELECT layer, lod, ix, iy, iz FROM tiles INDEXED BY tiles_by_valid_from "
@@ -697,8 +700,7 @@ absl::StatusOr<std::vector<RegistrationRecord>> MapStore::Impl::GetRegistrations
   if (!session_name.empty()) {
     STORAGE_ASSIGN_OR_RETURN(session_id, SessionIdLocked(map, session_name));
   }
-  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map_name, version, bounds));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * list,
       db_->Cached(absl::StrCat(

@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -133,35 +134,36 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
   // Coarse level at the fine grid's size: coarse(x, y) = max of fine over [x, x+f) × [y, y+f).
   // A scan point that lands at p under the coarse pose lands in that square under each of the
   // f × f fine translations the coarse pose stands for.
-  factor_ = options.coarse_factor;
+  const int factor = options.coarse_factor;
   std::vector<float> rows(size);
   for (int y = 0; y < height_; ++y) {
     const size_t row = static_cast<size_t>(y) * static_cast<size_t>(width_);
-    SlidingMax(&fine_[row], width_, 1, factor_, &rows[row]);
+    SlidingMax(&fine_[row], width_, 1, factor, &rows[row]);
   }
   coarse_.assign(size, 0.0f);
-  for (int x = 0; x < width_; ++x) SlidingMax(&rows[x], height_, width_, factor_, &coarse_[x]);
+  for (int x = 0; x < width_; ++x) SlidingMax(&rows[x], height_, width_, factor, &coarse_[x]);
+}
+
+std::optional<size_t> CorrelativeGrid::CellOf(const Eigen::Vector2f& p) const {
+  const int x = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
+  const int y = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
+  if (x < 0 || y < 0 || x >= width_ || y >= height_) return std::nullopt;
+  return static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x);
 }
 
 float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const {
-  const int x = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
-  const int y = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
-  if (x < 0 || y < 0 || x >= width_ || y >= height_) return kUnknown;
-  return fine_[static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x)];
+  const std::optional<size_t> cell = CellOf(p);
+  return cell ? fine_[*cell] : kUnknown;
 }
 
 float CorrelativeGrid::Coarse(const Eigen::Vector2f& p) const {
-  const int x = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
-  const int y = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
-  if (x < 0 || y < 0 || x >= width_ || y >= height_) return kUnknown;
-  return coarse_[static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x)];
+  const std::optional<size_t> cell = CellOf(p);
+  return cell ? coarse_[*cell] : kUnknown;
 }
 
 bool CorrelativeGrid::Known(const Eigen::Vector2f& p) const {
-  const int x = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
-  const int y = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
-  if (x < 0 || y < 0 || x >= width_ || y >= height_) return false;
-  return known_[static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x)] != 0;
+  const std::optional<size_t> cell = CellOf(p);
+  return cell && known_[*cell] != 0;
 }
 
 absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,

@@ -23,7 +23,9 @@
 #define HYBRIDMAP_SERVER_MAPPING_CORRELATIVE_SEARCH_H_
 
 #include <Eigen/Core>
+#include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -72,9 +74,11 @@ class CorrelativeGrid {
   bool empty() const { return width_ == 0; }
 
  private:
+  // Index of the cell holding `p` in fine_/coarse_/known_; nullopt outside the grid.
+  std::optional<size_t> CellOf(const Eigen::Vector2f& p) const;
+
   Eigen::Vector2f origin_ = Eigen::Vector2f::Zero();
   float inv_resolution_ = 1.0f;
-  int factor_ = 1;
   int width_ = 0;
   int height_ = 0;
   std::vector<uint8_t> known_;
