@@ -64,6 +64,28 @@ NormalCloud::Ptr WithoutNormals(const PclCloud& cloud) {
   return out;
 }
 
+// Point-to-plane LLS that never returns a non-finite step. On a degenerate pairing (a corridor
+// seen along its length: nothing constrains one direction) the 6×6 system is singular and
+// PCL's solve yields NaN, which the next correspondence search would assert on (the process
+// would abort). A non-finite step is replaced by no step, so ICP stops there as converged
+// onto what it had.
+class FiniteTransformationEstimation final
+    : public pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
+                                                                         pcl::PointNormal> {
+ public:
+  using Base =
+      pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
+                                                                 pcl::PointNormal>;
+  using Base::estimateRigidTransformation;
+  void estimateRigidTransformation(const pcl::PointCloud<pcl::PointNormal>& source,
+                                   const pcl::PointCloud<pcl::PointNormal>& target,
+                                   const pcl::Correspondences& correspondences,
+                                   Matrix4& transformation) const override {
+    Base::estimateRigidTransformation(source, target, correspondences, transformation);
+    if (!transformation.allFinite()) transformation.setIdentity();
+  }
+};
+
 class PointToPlaneIcpMatcher final : public Matcher {
  public:
   explicit PointToPlaneIcpMatcher(const IcpParams& params) : params_(params) {
@@ -73,9 +95,7 @@ class PointToPlaneIcpMatcher final : public Matcher {
     icp_.setTransformationEpsilon(params.transformation_epsilon * params.transformation_epsilon);
     icp_.setTransformationRotationEpsilon(std::cos(params.transformation_epsilon));
     icp_.setEuclideanFitnessEpsilon(1e-8);
-    icp_.setTransformationEstimation(
-        pcl::make_shared<pcl::registration::TransformationEstimationPointToPlaneLLS<
-            pcl::PointNormal, pcl::PointNormal>>());
+    icp_.setTransformationEstimation(pcl::make_shared<FiniteTransformationEstimation>());
   }
 
   void SetTarget(const PclCloud::ConstPtr& target) override {
@@ -90,6 +110,10 @@ class PointToPlaneIcpMatcher final : public Matcher {
     result.converged = icp_.hasConverged();
     result.iterations = icp_.nr_iterations_;
     result.transform = icp_.getFinalTransformation();
+    if (!result.transform.allFinite()) {  // defensive: never hand a NaN pose on
+      result.converged = false;
+      result.transform = guess;
+    }
     return result;
   }
 

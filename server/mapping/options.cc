@@ -85,6 +85,18 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "coarse_ndt_resolution_m, preprocess.min_intensity and preprocess.outlier_cell_per_m "
         "must be ≥ 0");
   }
+  if (o.odometry_prior &&
+      !(o.registration_point_sigma_m > 0.0 && o.odometry_sigma_per_m >= 0.0 &&
+        o.odometry_yaw_sigma_rad_per_m >= 0.0 && o.odometry_min_sigma_m > 0.0 &&
+        o.odometry_min_sigma_rad > 0.0 && o.odometry_z_sigma_m > 0.0 &&
+        o.odometry_tilt_sigma_rad > 0.0 && o.matcher_min_motion_m >= 0.0 &&
+        o.matcher_min_turn_rad >= 0.0)) {
+    return absl::InvalidArgumentError(
+        "mapping options with odometry_prior: registration_point_sigma_m, odometry_min_sigma_m, "
+        "odometry_min_sigma_rad, odometry_z_sigma_m and odometry_tilt_sigma_rad must be > 0, "
+        "odometry_sigma_per_m, odometry_yaw_sigma_rad_per_m, matcher_min_motion_m and "
+        "matcher_min_turn_rad ≥ 0");
+  }
   if (o.correlative_search) {
     if (absl::Status s = ValidateCorrelativeSearchOptions(o.correlative); !s.ok()) return s;
     if (!(std::isfinite(o.correlative_min_height_m) &&
@@ -128,6 +140,19 @@ ScanRegistrarOptions Sr4000Options() {
   options.preprocess.min_intensity = 0.02;  // amplitude below ~0.005: noise, wrapped phase
   options.preprocess.outlier_cell_per_m = 0.01;  // 0.25° pixels: 4 mm/m
   options.submap_radius_m = 10.0;
+  // A 43° camera looking along a corridor sees its walls from ~3 to ~5 m and the floor only at
+  // the far edge: the corridor's length and, in a wide hall, x, y and yaw are barely observed.
+  // The odometry prior keeps those directions on the odometry; planar odometry keeps the map
+  // level. In turns the view is mostly unmapped: such scans keep the prior's pose and are still
+  // inserted into the local map, or it stops growing after the first turn.
+  options.odometry_prior = true;
+  options.planar_odometry = true;
+  options.odometry_z_sigma_m = 0.01;
+  options.odometry_tilt_sigma_rad = 0.003;
+  options.min_inlier_ratio = 0.1;
+  options.insert_unregistered = true;
+  options.matcher_min_motion_m = 0.3;
+  options.matcher_min_turn_rad = 0.1;
   return options;
 }
 

@@ -103,6 +103,26 @@ struct ScanRegistrarOptions {
   // point-to-plane information below this × paired points), keep the guess. 0 disables it.
   double degeneracy_min_eigen_ratio = 0.0;
   int refine_max_iterations = 15;
+  // Odometry prior: the registration's correction from the guess is fused with the odometry's
+  // motion since the last registered scan, each weighted by its information — the
+  // point-to-plane information of the paired points (σ registration_point_sigma_m each) and the
+  // odometry's (σ growing with the distance driven). Directions the geometry barely observes (a
+  // corridor's length for a camera looking along it) follow the odometry, well observed ones
+  // the scan: the soft form of degeneracy_min_eigen_ratio, which it replaces when on.
+  bool odometry_prior = false;
+  double registration_point_sigma_m = 0.02;
+  double odometry_sigma_per_m = 0.02;            // x, y: σ per metre driven (scale error)
+  double odometry_yaw_sigma_rad_per_m = 0.0175;  // yaw: σ per metre driven (1°/m drift)
+  double odometry_min_sigma_m = 0.005;           // x, y floor (a robot standing still)
+  double odometry_min_sigma_rad = 0.002;         // yaw floor
+  double odometry_z_sigma_m = 0.02;        // z: a ground robot's odometry is planar
+  double odometry_tilt_sigma_rad = 0.01;   // roll, pitch
+  // With odometry_prior: the method's matcher (and the coarse stage) run only when the odometry
+  // moved at least this far or turned at least matcher_min_turn_rad since the last registered
+  // scan; closer, the fine stage alone converges from the guess (consecutive frames of a ToF
+  // camera at 10–30 Hz). 0: always run.
+  double matcher_min_motion_m = 0.0;
+  double matcher_min_turn_rad = 0.0;
 
   // Acceptance: converged, inlier ratio ≥ min_inlier_ratio and inlier RMSE ≤ max_fitness_rmse_m
   // (a registration point is an inlier when a map point lies within fitness_inlier_m), and the
@@ -118,6 +138,11 @@ struct ScanRegistrarOptions {
   // since that scan applied to its corrected pose. false: the raw odometry pose (the naive way;
   // drift then grows until corrections exceed the bound).
   bool reanchor_odometry = true;
+  // A ground robot on a level floor: the odometry's height, roll and pitch are absolute, so the
+  // re-anchored guess takes them from the odometry instead of carrying the last scan's errors
+  // in them (with odometry_prior they then act as an absolute prior, a forward-looking camera
+  // that sees the floor only at its far edge cannot tilt the map).
+  bool planar_odometry = false;
   // Unregistered scans keep their guessed pose; their points are not inserted unless this is set.
   bool insert_unregistered = false;
 };

@@ -3,7 +3,8 @@
 // same scans; per-stage medians, scans/s, ATE; cost flatness (scan 500 vs scan 10); peak RSS.
 //
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
-//                          [--method ndt|icp|gicp]...
+//                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
+//                          [--verbose]
 // Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h);
 // `none` skips that sensor. --method (repeatable) limits the methods (default: all three).
 #include <sys/resource.h>
@@ -13,7 +14,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -63,11 +66,26 @@ SimRun SyntheticRun(bool lms, int frames) {
   return run;
 }
 
-void BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions& options) {
+void BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions& options,
+               bool verbose) {
   absl::StatusOr<testing::RunReport> report = testing::RegisterRun(run, options);
   if (!report.ok()) {
     std::printf("%s: %s\n", label, report.status().ToString().c_str());
     return;
+  }
+  for (size_t i = 0; verbose && i < report->results.size() && i < run.truth.size(); ++i) {
+    const ScanResult& r = report->results[i];
+    const Eigen::Vector3d d = r.pose.translation - run.truth[i].translation;
+    // Rotation error as roll, pitch, yaw of R_estimate · R_truthᵀ (small angles).
+    const Eigen::AngleAxisd e(r.pose.rotation * run.truth[i].rotation.inverse());
+    const Eigen::Vector3d rpy = e.axis() * e.angle() * 180 / M_PI;
+    std::printf(
+        "  scan %zu: error (%.3f %.3f %.3f) m (%.2f %.2f %.2f) deg, guess off %.3f m %.2f deg, "
+        "%s%s\n",
+        i, d.x(), d.y(), d.z(), rpy.x(), rpy.y(), rpy.z(),
+                (r.guess.translation - run.truth[i].translation).norm(),
+                RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
+                r.status == ScanStatus::kRegistered ? "" : "UNREGISTERED ", r.detail.c_str());
   }
   std::printf(
       "%-28s ours/%s   %4zu scans  %6.1f scans/s  median ms: pre %6.1f submap %6.1f "
@@ -123,12 +141,78 @@ void BenchFlatness(int frames) {
       frames, early, late, late / early, report->registered.ate_rmse_m);
 }
 
+// `--set name=value`: one registration option by its field name (the numeric and boolean ones
+// used for tuning), applied over the sensor's defaults.
+absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
+  const size_t eq = assignment.find('=');
+  if (eq == std::string::npos) return absl::InvalidArgumentError("--set expects name=value");
+  const std::string name = assignment.substr(0, eq);
+  const std::string value = assignment.substr(eq + 1);
+  const std::map<std::string, double*> doubles = {
+      {"registration_leaf_m", &o->registration_leaf_m},
+      {"submap_leaf_m", &o->submap_leaf_m},
+      {"submap_radius_m", &o->submap_radius_m},
+      {"max_correspondence_m", &o->max_correspondence_m},
+      {"ndt_resolution_m", &o->ndt_resolution_m},
+      {"refine_correspondence_m", &o->refine_correspondence_m},
+      {"degeneracy_min_eigen_ratio", &o->degeneracy_min_eigen_ratio},
+      {"registration_point_sigma_m", &o->registration_point_sigma_m},
+      {"odometry_sigma_per_m", &o->odometry_sigma_per_m},
+      {"odometry_yaw_sigma_rad_per_m", &o->odometry_yaw_sigma_rad_per_m},
+      {"odometry_min_sigma_m", &o->odometry_min_sigma_m},
+      {"odometry_min_sigma_rad", &o->odometry_min_sigma_rad},
+      {"odometry_z_sigma_m", &o->odometry_z_sigma_m},
+      {"odometry_tilt_sigma_rad", &o->odometry_tilt_sigma_rad},
+      {"matcher_min_motion_m", &o->matcher_min_motion_m},
+      {"matcher_min_turn_rad", &o->matcher_min_turn_rad},
+      {"min_inlier_ratio", &o->min_inlier_ratio},
+      {"max_fitness_rmse_m", &o->max_fitness_rmse_m},
+      {"max_correction_m", &o->max_correction_m},
+      {"transformation_epsilon", &o->transformation_epsilon},
+      {"correlative.window_xy_m", &o->correlative.window_xy_m},
+      {"correlative.window_yaw_rad", &o->correlative.window_yaw_rad},
+  };
+  const std::map<std::string, int*> ints = {
+      {"max_registration_points", &o->max_registration_points},
+      {"max_iterations", &o->max_iterations},
+      {"refine_max_iterations", &o->refine_max_iterations},
+      {"submap_rebuild_every_scans", &o->submap_rebuild_every_scans},
+  };
+  const std::map<std::string, bool*> bools = {
+      {"odometry_prior", &o->odometry_prior},
+      {"correlative_search", &o->correlative_search},
+      {"insert_unregistered", &o->insert_unregistered},
+      {"planar_odometry", &o->planar_odometry},
+  };
+  char* end = nullptr;
+  if (auto it = doubles.find(name); it != doubles.end()) {
+    *it->second = std::strtod(value.c_str(), &end);
+  } else if (auto in = ints.find(name); in != ints.end()) {
+    *in->second = static_cast<int>(std::strtol(value.c_str(), &end, 10));
+  } else if (auto b = bools.find(name); b != bools.end()) {
+    if (value != "true" && value != "false") {
+      return absl::InvalidArgumentError("--set " + name + " expects true or false");
+    }
+    *b->second = value == "true";
+    return absl::OkStatus();
+  } else {
+    return absl::InvalidArgumentError("--set: unknown option " + name);
+  }
+  if (end == value.c_str() || *end != '\0') {
+    return absl::InvalidArgumentError("--set " + name + ": not a number: " + value);
+  }
+  return absl::OkStatus();
+}
+
 int Main(int argc, char** argv) {
   std::string lms_dir;
   std::string tof_dir;
   bool baseline = true;
   int flat_frames = 520;
   std::vector<RegistrationMethod> methods;
+  std::vector<std::string> assignments;
+  bool verbose = false;
+  size_t max_frames = 0;  // 0: all
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -145,10 +229,16 @@ int Main(int argc, char** argv) {
         return 2;
       }
       methods.push_back(*method);
+    } else if (!std::strcmp(argv[i], "--verbose")) {
+      verbose = true;
+    } else if (!std::strcmp(argv[i], "--frames") && i + 1 < argc) {
+      max_frames = static_cast<size_t>(std::atoi(argv[++i]));
+    } else if (!std::strcmp(argv[i], "--set") && i + 1 < argc) {
+      assignments.push_back(argv[++i]);
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
-                   "[--method ndt|icp|gicp]...\n",
+                   "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose]\n",
                    argv[0]);
       return 2;
     }
@@ -175,6 +265,11 @@ int Main(int argc, char** argv) {
       std::fprintf(stderr, "%s\n", run.status().ToString().c_str());
       return 1;
     }
+    if (max_frames > 0 && run->scans.size() > max_frames) {
+      run->scans.resize(max_frames);
+      run->odometry.resize(max_frames);
+      if (!run->truth.empty()) run->truth.resize(max_frames);
+    }
     cases.push_back({(lms ? "sim LMS200 " : "sim SR4000 ") + std::to_string(run->scans.size()),
                      *std::move(run), lms});
   }
@@ -182,7 +277,13 @@ int Main(int argc, char** argv) {
     for (RegistrationMethod method : methods) {
       ScanRegistrarOptions options = c.lms ? Lms200Options() : Sr4000Options();
       options.method = method;
-      BenchOurs(c.label.c_str(), c.run, options);
+      for (const std::string& assignment : assignments) {
+        if (absl::Status s = SetOption(assignment, &options); !s.ok()) {
+          std::fprintf(stderr, "%s\n", s.ToString().c_str());
+          return 2;
+        }
+      }
+      BenchOurs(c.label.c_str(), c.run, options, verbose);
     }
     if (baseline) BenchBaseline(c.label.c_str(), c.run, c.lms ? 30.0 : 10.0);
   }

@@ -2,9 +2,12 @@
 
 #include <pcl/kdtree/kdtree_flann.h>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <unordered_set>
 #include <utility>
 #include <vector>
 
@@ -22,6 +25,8 @@ namespace hybridmap::mapping {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
 
 // Local-map block edge: a radius query touches (2r/block)³ blocks at most.
 constexpr double kLocalMapBlockM = 2.0;
@@ -55,6 +60,22 @@ core::PointCloud Transform(const core::PointCloud& cloud, const core::Pose& pose
   out.points.reserve(cloud.size());
   for (const Eigen::Vector3f& p : cloud.points) out.points.push_back(r * p + t);
   out.intensity = cloud.intensity;
+  return out;
+}
+
+// `pose` with the height, roll and pitch of `tilt`: rotation Rz(yaw of pose) · Rz(yaw of tilt)ᵀ ·
+// R(tilt), translation (x, y of pose, z of tilt).
+core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
+  auto yaw_of = [](const Eigen::Quaterniond& q) {
+    const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
+    return std::atan2(x.y(), x.x());
+  };
+  core::Pose out = pose;
+  out.rotation = (Eigen::AngleAxisd(yaw_of(pose.rotation) - yaw_of(tilt.rotation),
+                                    Eigen::Vector3d::UnitZ()) *
+                  tilt.rotation)
+                     .normalized();
+  out.translation.z() = tilt.translation.z();
   return out;
 }
 
@@ -224,6 +245,7 @@ class ScanRegistrar::Impl {
     local_map_.Insert(map_points.points, last_pose.translation);
     has_map_ = !local_map_.empty();
     anchor_pose_ = last_pose;
+    anchor_covariance_.setZero();
     anchor_odometry_ = last_odometry;
     target_valid_ = false;
   }
@@ -237,7 +259,8 @@ class ScanRegistrar::Impl {
   // local map has nothing near it.
   bool EnsureTarget(const core::Pose& sensor, double* ms);
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
-                core::Pose* corrected_sensor, ScanResult* result);
+                const core::Pose& motion, core::Pose* corrected_sensor,
+                Matrix6d* posterior_covariance, ScanResult* result);
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
   // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
   // when too little would be left): points beyond the map's reach would pull the local matchers
@@ -248,12 +271,47 @@ class ScanRegistrar::Impl {
   // to work with).
   Eigen::Matrix4f CorrelativeStart(const internal::PclCloud& source, const Eigen::Matrix4f& guess,
                                    ScanResult* result);
+  // Point-to-plane information H = Σ J Jᵀ of `source` placed by `result` (see below), over the
+  // `*rows` points paired with a planar map point.
+  Eigen::Matrix<double, 6, 6> Information(const internal::PclCloud& source,
+                                          const Eigen::Matrix4f& result,
+                                          const Eigen::Vector3d& center, int* rows) const;
   Eigen::Matrix4f ProjectOutDegenerate(const internal::PclCloud& source,
                                        const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result,
                                        int* degenerate);
+  // The fine stage with the odometry prior (options_.odometry_prior): Gauss-Newton on the
+  // point-to-plane residuals of `source` from `start`, plus the odometry's information on the
+  // correction from `guess`; `motion`: the odometry's motion since the last registered scan.
+  internal::MatchResult RefineWithOdometryPrior(const internal::PclCloud& source,
+                                                const Eigen::Matrix4f& guess,
+                                                const Eigen::Matrix4f& start,
+                                                const Matrix6d& prior_information,
+                                                Matrix6d* posterior_covariance) const;
+  // Covariance of the odometry's motion since the anchor, in correction coordinates.
+  Matrix6d MotionCovariance(const core::Pose& motion) const;
 
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
+  uint64_t TargetCell(const Eigen::Vector3f& p) const {
+    const Eigen::Vector3f c = p / static_cast<float>(options_.submap_leaf_m);
+    auto bits = [](float v) {
+      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v)) + (1 << 20)) & 0x1FFFFF;
+    };
+    return bits(c.x()) << 42 | bits(c.y()) << 21 | bits(c.z());
+  }
+  // Whether the target surface continues on all four sides of `m` along its plane (normal `n`).
+  bool Interior(const Eigen::Vector3f& m, const Eigen::Vector3f& n) const {
+    const Eigen::Vector3f u = n.unitOrthogonal();
+    const Eigen::Vector3f v = n.cross(u);
+    const float a = static_cast<float>(kInteriorLeaves * options_.submap_leaf_m);
+    const Eigen::Vector3f steps[] = {u, -u, v, -v};
+    for (const Eigen::Vector3f& step : steps) {
+      if (target_cells_.count(TargetCell(m + a * step)) == 0) return false;
+    }
+    return true;
+  }
+  static constexpr double kInteriorLeaves = 1.5;
+
   std::unique_ptr<internal::Matcher> matcher_;
   std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
   std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
@@ -261,6 +319,9 @@ class ScanRegistrar::Impl {
   std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
   internal::PclCloud::Ptr target_;
   std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
+  // Occupied cells (edge submap_leaf_m) of the target, when odometry_prior is on: whether a
+  // pair's map point lies inside the observed surface or on its edge.
+  std::unordered_set<uint64_t> target_cells_;
 
   bool has_map_ = false;
   bool target_valid_ = false;
@@ -268,6 +329,9 @@ class ScanRegistrar::Impl {
   int scans_since_target_ = 0;
   core::Pose anchor_pose_;      // corrected map ← base of the last registered scan
   core::Pose anchor_odometry_;  // its odometry pose
+  // odometry_prior: covariance of the anchor pose's correction (zero for the map's first scan);
+  // with planar_odometry its z, roll and pitch stay zero (they are absolute).
+  Matrix6d anchor_covariance_ = Matrix6d::Zero();
   int64_t scans_added_ = 0;
 };
 
@@ -294,6 +358,11 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   if (coarse_ != nullptr) coarse_->SetTarget(target_);
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
   target_tree_.setInputCloud(target_);
+  if (options_.odometry_prior) {
+    target_cells_.clear();
+    target_cells_.reserve(submap.size());
+    for (const Eigen::Vector3f& p : submap.points) target_cells_.insert(TargetCell(p));
+  }
   if (options_.correlative_search) {
     std::vector<Eigen::Vector2f> seen;
     seen.reserve(submap.size());
@@ -312,7 +381,8 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
 }
 
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
-                                   const core::Pose& guess_sensor, core::Pose* corrected_sensor,
+                                   const core::Pose& guess_sensor, const core::Pose& motion,
+                                   core::Pose* corrected_sensor, Matrix6d* posterior_covariance,
                                    ScanResult* result) {
   internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
   Eigen::Matrix4f start = ToMatrix(guess_sensor);
@@ -320,21 +390,42 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     start = CorrelativeStart(*source, start, result);
     source = KnownOverlap(source, start);
   }
+  const bool fine_only =
+      options_.odometry_prior &&
+      motion.translation.norm() < options_.matcher_min_motion_m &&
+      Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
   int coarse_iterations = 0;
-  if (coarse_ != nullptr) {
+  if (coarse_ != nullptr && !fine_only) {
     const internal::MatchResult coarse = coarse_->Align(source, start);
     coarse_iterations = coarse.iterations;
     if (coarse.converged) start = coarse.transform;
   }
-  internal::MatchResult match = matcher_->Align(source, start);
+  internal::MatchResult match;
+  if (fine_only) {
+    match.transform = start;
+    match.converged = true;
+  } else {
+    match = matcher_->Align(source, start);
+  }
   result->converged = match.converged;
   result->iterations = coarse_iterations + match.iterations;
-  if (match.converged && refiner_ != nullptr) {
+  if (match.converged && options_.odometry_prior) {
+    const Matrix6d predicted = anchor_covariance_ + MotionCovariance(motion);
+    Matrix6d posterior = predicted;
+    const internal::MatchResult fine =
+        RefineWithOdometryPrior(*source, ToMatrix(guess_sensor), match.transform,
+                                predicted.inverse(), &posterior);
+    if (fine.converged) {
+      match.transform = fine.transform;
+      *posterior_covariance = posterior;
+    }
+    result->iterations += fine.iterations;
+  } else if (match.converged && refiner_ != nullptr) {
     const internal::MatchResult fine = refiner_->Align(source, match.transform);
     if (fine.converged) match.transform = fine.transform;
     result->iterations += fine.iterations;
   }
-  if (options_.degeneracy_min_eigen_ratio > 0.0) {
+  if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
   }
@@ -360,23 +451,42 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
 }
 
-// Degeneracy-aware update: the point-to-plane information matrix H = Σ J Jᵀ at the result,
-// J = [n; (q − c) × n / L] (c: the guessed sensor position, L: kDegeneracyLengthM, so rotations
-// count as metres at that lever arm). Directions whose eigenvalue is below
-// degeneracy_min_eigen_ratio × (number of paired points) are not observed by the geometry (a
-// corridor's length): there the correction is dropped and the guess (odometry) kept.
+// Point-to-plane information H = Σ J Jᵀ at the result, J = [n; (q − c) × n / L] (c: the
+// guessed sensor position, L: kDegeneracyLengthM, so rotations count as metres at that lever
+// arm), over the registration points whose nearest map point (within fitness_inlier_m) is
+// planar. A correction is the 6-vector δ = [Δt; ω L] about c in the same coordinates.
 constexpr double kDegeneracyLengthM = 3.0;
 
-Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclCloud& source,
-                                                          const Eigen::Matrix4f& guess,
-                                                          const Eigen::Matrix4f& result,
-                                                          int* degenerate) {
-  const Eigen::Vector3d c = guess.block<3, 1>(0, 3).cast<double>();
+Vector6d CorrectionOf(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result) {
+  const Eigen::Matrix3d rg = guess.block<3, 3>(0, 0).cast<double>();
+  const Eigen::Matrix3d rr = result.block<3, 3>(0, 0).cast<double>();
+  Vector6d delta;
+  delta.head<3>() = (result.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).cast<double>();
+  const Eigen::AngleAxisd rotation(rr * rg.transpose());
+  delta.tail<3>() = rotation.axis() * rotation.angle() * kDegeneracyLengthM;
+  return delta;
+}
+
+Eigen::Matrix4f ApplyCorrection(const Eigen::Matrix4f& guess, const Vector6d& delta) {
+  const Eigen::Vector3d w = delta.tail<3>() / kDegeneracyLengthM;
+  const Eigen::Matrix3d dr = w.norm() > 1e-12
+                                 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                 : Eigen::Matrix3d::Identity();
+  Eigen::Matrix4f out = Eigen::Matrix4f::Identity();
+  out.block<3, 3>(0, 0) = (dr * guess.block<3, 3>(0, 0).cast<double>()).cast<float>();
+  out.block<3, 1>(0, 3) =
+      (guess.block<3, 1>(0, 3).cast<double>() + delta.head<3>()).cast<float>();
+  return out;
+}
+
+Matrix6d ScanRegistrar::Impl::Information(const internal::PclCloud& source,
+                                          const Eigen::Matrix4f& result,
+                                          const Eigen::Vector3d& center, int* rows) const {
   const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
-  Eigen::Matrix<double, 6, 6> h = Eigen::Matrix<double, 6, 6>::Zero();
+  Matrix6d h = Matrix6d::Zero();
   pcl::Indices index(1);
   std::vector<float> distance_sq(1);
-  int rows = 0;
+  *rows = 0;
   for (const pcl::PointXYZ& p : source) {
     const Eigen::Vector4f q = result * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
     if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) !=
@@ -386,36 +496,121 @@ Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclClo
     }
     const Eigen::Vector3d n = target_normals_[static_cast<size_t>(index[0])].cast<double>();
     if (n.squaredNorm() < 0.5) continue;
-    Eigen::Matrix<double, 6, 1> j;
+    Vector6d j;
     j.head<3>() = n;
-    j.tail<3>() = (q.head<3>().cast<double>() - c).cross(n) / kDegeneracyLengthM;
+    j.tail<3>() = (q.head<3>().cast<double>() - center).cross(n) / kDegeneracyLengthM;
     h += j * j.transpose();
-    ++rows;
+    ++*rows;
   }
+  return h;
+}
+
+// Directions whose eigenvalue of H is below degeneracy_min_eigen_ratio × (paired points) are not
+// observed by the geometry (a corridor's length): there the correction is dropped and the guess
+// (odometry) kept.
+Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclCloud& source,
+                                                          const Eigen::Matrix4f& guess,
+                                                          const Eigen::Matrix4f& result,
+                                                          int* degenerate) {
+  int rows = 0;
+  const Matrix6d h = Information(source, result, guess.block<3, 1>(0, 3).cast<double>(), &rows);
   *degenerate = 0;
   if (rows < 6) return result;
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> solver(h);
-  const Eigen::Matrix3d rg = guess.block<3, 3>(0, 0).cast<double>();
-  const Eigen::Matrix3d rr = result.block<3, 3>(0, 0).cast<double>();
-  Eigen::Matrix<double, 6, 1> delta;
-  delta.head<3>() = (result.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).cast<double>();
-  const Eigen::AngleAxisd rotation(rr * rg.transpose());
-  delta.tail<3>() = rotation.axis() * rotation.angle() * kDegeneracyLengthM;
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(h);
+  Vector6d delta = CorrectionOf(guess, result);
   for (int i = 0; i < 6; ++i) {
     if (solver.eigenvalues()(i) < options_.degeneracy_min_eigen_ratio * rows) {
-      const Eigen::Matrix<double, 6, 1> v = solver.eigenvectors().col(i);
+      const Vector6d v = solver.eigenvectors().col(i);
       delta -= v * v.dot(delta);
       ++*degenerate;
     }
   }
-  if (*degenerate == 0) return result;
-  Eigen::Matrix4f out = Eigen::Matrix4f::Identity();
-  const Eigen::Vector3d w = delta.tail<3>() / kDegeneracyLengthM;
-  const Eigen::Matrix3d dr = w.norm() > 1e-12
-                                 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
-                                 : Eigen::Matrix3d::Identity();
-  out.block<3, 3>(0, 0) = (dr * rg).cast<float>();
-  out.block<3, 1>(0, 3) = (c + delta.head<3>()).cast<float>();
+  return *degenerate == 0 ? result : ApplyCorrection(guess, delta);
+}
+
+// Gauss-Newton on Σ w (nᵀ(q − m))² / σ² + δᵀ Λ δ: q a registration point placed by the pose, m its
+// nearest map point within refine_correspondence_m and n that point's plane normal (points
+// whose map neighbour is not planar are skipped), w a Huber weight (k = 2σ); δ the correction
+// from the guess, Λ the odometry's information (diagonal; x, y and yaw σ grow with the distance
+// driven since the anchor, floored; z, roll, pitch fixed — a ground robot's odometry is planar).
+// Point-to-plane residuals carry no information along a plane, so directions the scan does not
+// observe (a corridor's length for a camera looking along it, whose floor is out of view) keep
+// the odometry instead of sliding towards the end of the known map, which is what NDT's cells
+// and point-to-point pairs do there.
+// σ of x, y and yaw grow with the distance driven (floored); z, roll, pitch are fixed.
+Matrix6d ScanRegistrar::Impl::MotionCovariance(const core::Pose& motion) const {
+  const double driven = motion.translation.head<2>().norm();
+  const double sigma_xy =
+      std::max(options_.odometry_min_sigma_m, options_.odometry_sigma_per_m * driven);
+  const double sigma_yaw =
+      std::max(options_.odometry_min_sigma_rad, options_.odometry_yaw_sigma_rad_per_m * driven);
+  Vector6d sigma;
+  sigma << sigma_xy, sigma_xy, options_.odometry_z_sigma_m,
+      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM,
+      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM, sigma_yaw * kDegeneracyLengthM;
+  return sigma.cwiseAbs2().asDiagonal();
+}
+
+constexpr double kMaxTangentialLeaves = 0.3;  // in submap leaves
+
+internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
+    const internal::PclCloud& source, const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start,
+    const Matrix6d& lambda, Matrix6d* posterior_covariance) const {
+  const double point_sigma = options_.registration_point_sigma_m;
+  const double huber = 2.0 * point_sigma;
+  const float max_sq =
+      static_cast<float>(options_.refine_correspondence_m * options_.refine_correspondence_m);
+
+  const double max_tangential_sq =
+      kMaxTangentialLeaves * kMaxTangentialLeaves * options_.submap_leaf_m * options_.submap_leaf_m;
+
+  internal::MatchResult out;
+  out.transform = start;
+  pcl::Indices index(1);
+  std::vector<float> distance_sq(1);
+  for (int iteration = 0; iteration < options_.refine_max_iterations; ++iteration) {
+    const Eigen::Vector3d center = out.transform.block<3, 1>(0, 3).cast<double>();
+    Matrix6d h = Matrix6d::Zero();
+    Vector6d g = Vector6d::Zero();
+    int pairs = 0;
+    for (const pcl::PointXYZ& p : source) {
+      const Eigen::Vector4f q = out.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+      if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index,
+                                      distance_sq) != 1 ||
+          distance_sq[0] > max_sq) {
+        continue;
+      }
+      const size_t m = static_cast<size_t>(index[0]);
+      const Eigen::Vector3d n = target_normals_[m].cast<double>();
+      if (n.squaredNorm() < 0.5) continue;
+      const Eigen::Vector3d qd = q.head<3>().cast<double>();
+      const Eigen::Vector3d offset = qd - (*target_)[m].getVector3fMap().cast<double>();
+      const double r = n.dot(offset);
+      // A point beyond the edge of the known surface pairs with the edge's last point, off
+      // along the plane: its residual under a slightly tilted normal pulls the scan back onto
+      // the known part. Pairs are taken only within the surface.
+      if ((offset - r * n).squaredNorm() > max_tangential_sq) continue;
+      if (!Interior((*target_)[m].getVector3fMap(), target_normals_[m])) continue;
+      const double w = std::abs(r) <= huber ? 1.0 : huber / std::abs(r);
+      Vector6d j;
+      j.head<3>() = n;
+      j.tail<3>() = (qd - center).cross(n) / kDegeneracyLengthM;
+      h += (w / (point_sigma * point_sigma)) * j * j.transpose();
+      g += (w * r / (point_sigma * point_sigma)) * j;
+      ++pairs;
+    }
+    if (pairs < 6) return out;  // not converged: too little overlap
+    *posterior_covariance = (h + lambda).inverse();
+    const Vector6d delta = CorrectionOf(guess, out.transform);
+    const Vector6d step = (h + lambda).ldlt().solve(-(g + lambda * delta));
+    out.transform = ApplyCorrection(out.transform, step);
+    out.iterations = iteration + 1;
+    if (step.head<3>().norm() < options_.transformation_epsilon &&
+        step.tail<3>().norm() / kDegeneracyLengthM < options_.transformation_epsilon) {
+      break;
+    }
+  }
+  out.converged = out.iterations > 0;
   return out;
 }
 
@@ -490,6 +685,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   result.guess = options_.reanchor_odometry && has_map_
                      ? anchor_pose_ * (anchor_odometry_.Inverse() * odometry)
                      : odometry;
+  if (options_.planar_odometry) result.guess = WithTiltOf(result.guess, odometry);
   result.pose = result.guess;
   const core::Pose guess_sensor = result.guess * extrinsic;
   core::Pose pose_sensor = guess_sensor;
@@ -540,7 +736,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
                                options_.submap_radius_m, " m, need ", options_.min_scan_points));
   }
   core::Pose corrected_sensor;
-  Register(source, guess_sensor, &corrected_sensor, &result);
+  const core::Pose motion = anchor_odometry_.Inverse() * odometry;  // since the anchor
+  Matrix6d posterior_covariance = anchor_covariance_ + MotionCovariance(motion);
+  Register(source, guess_sensor, motion, &corrected_sensor, &posterior_covariance, &result);
   result.times_ms.registration = MsSince(registration_start);
 
   const core::Pose corrected = corrected_sensor * extrinsic.Inverse();
@@ -561,6 +759,13 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   result.pose = corrected;
   pose_sensor = corrected_sensor;
+  anchor_covariance_ = posterior_covariance;
+  if (options_.planar_odometry) {  // z, roll, pitch are absolute: never carried
+    for (int i : {2, 3, 4}) {
+      anchor_covariance_.row(i).setZero();
+      anchor_covariance_.col(i).setZero();
+    }
+  }
   return finish(UnregisteredReason::kNone, figures);
 }
 

@@ -150,6 +150,90 @@ TEST(ScanRegistrarBasicsTest, TooFewPointsAndBadPoses) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// What a forward-looking ToF camera sees in a corridor: its two walls (y = ±1.2 m, every 2 cm)
+// from 2.9 to 5 m ahead, 0.5–2.3 m above the floor, and the floor from 4.6 m on; sensor frame,
+// the sensor `sensor_x` along the corridor (z up, looking along +x, 1.4 m above the floor).
+core::PointCloud CorridorView(const core::Pose& sensor) {
+  const Eigen::Isometry3d map_to_sensor = sensor.ToIsometry().inverse();
+  core::PointCloud cloud;
+  const double x0 = sensor.translation.x();
+  for (double x = x0 + 2.9; x <= x0 + 5.0; x += 0.02) {
+    for (double z = 0.5; z <= 2.3; z += 0.02) {
+      for (double y : {-1.2, 1.2}) {
+        cloud.points.push_back((map_to_sensor * Eigen::Vector3d(x, y, z)).cast<float>());
+      }
+    }
+    for (double y = -1.2; y <= 1.2 && x >= x0 + 4.6; y += 0.02) {
+      cloud.points.push_back((map_to_sensor * Eigen::Vector3d(x, y, 0.0)).cast<float>());
+    }
+  }
+  return cloud;
+}
+
+// With the odometry prior, the corridor's length (which nothing in view observes) keeps the
+// odometry while the observed directions (across, heading) are corrected from the walls; the
+// result neither slides towards the end of the known walls nor stays at a wrong heading.
+TEST(OdometryPriorTest, CorridorLengthKeepsTheOdometryWhileAcrossAndHeadingAreCorrected) {
+  ScanRegistrarOptions options = Sr4000Options();
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(options);
+  core::Pose extrinsic;
+  extrinsic.translation = {0.0, 0.0, 1.4};
+  core::Pose truth;  // base at the origin, looking along +x
+  ASSERT_TRUE(registrar->AddScan(CorridorView(truth * extrinsic), truth, extrinsic).ok());
+
+  core::Pose truth1 = truth;
+  truth1.translation.x() = 0.1;
+  // Odometry: 3 cm too far along, 2 cm to the left, 0.8° to the left.
+  const core::Pose odometry1 = Perturb(truth1, {0.03, 0.02, 0.0}, 0.8 * kDeg, 0.0);
+  absl::StatusOr<ScanResult> r =
+      registrar->AddScan(CorridorView(truth1 * extrinsic), odometry1, extrinsic);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->status, ScanStatus::kRegistered) << r->detail;
+  const Eigen::Vector3d error = r->pose.translation - truth1.translation;
+  EXPECT_NEAR(error.x(), 0.03, 0.01) << r->detail;  // unobserved: the odometry's
+  EXPECT_NEAR(error.y(), 0.0, 0.005) << r->detail;
+  EXPECT_NEAR(error.z(), 0.0, 0.005) << r->detail;
+  EXPECT_LT(RotationAngleRad(r->pose.rotation, truth1.rotation), 0.1 * kDeg) << r->detail;
+
+  // Without the prior the same scan is free to move along the corridor (measured: it slides
+  // 17 cm back towards the end of the known walls). Its point-to-plane ICP stage meets a
+  // singular system here; that once gave a NaN step and PCL aborted the process: the pose must
+  // come back finite.
+  options.odometry_prior = false;
+  options.planar_odometry = false;
+  std::unique_ptr<ScanRegistrar> plain = MakeRegistrar(options);
+  ASSERT_TRUE(plain->AddScan(CorridorView(truth * extrinsic), truth, extrinsic).ok());
+  absl::StatusOr<ScanResult> p =
+      plain->AddScan(CorridorView(truth1 * extrinsic), odometry1, extrinsic);
+  ASSERT_TRUE(p.ok()) << p.status();
+  EXPECT_TRUE(p->pose.translation.allFinite() && p->pose.rotation.coeffs().allFinite());
+  std::printf("corridor: prior x error %.4f m (odometry 0.03), without %.4f m\n", error.x(),
+              p->pose.translation.x() - truth1.translation.x());
+}
+
+TEST(OdometryPriorTest, PlanarOdometryKeepsHeightRollAndPitchOfTheOdometry) {
+  ScanRegistrarOptions options = Sr4000Options();
+  options.odometry_prior = false;  // isolate the guess
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(options);
+  core::Pose extrinsic;
+  extrinsic.translation = {0.0, 0.0, 1.4};
+  // The first scan defines the map at a tilted, raised pose (its odometry said so).
+  const core::Pose tilted = Perturb(core::Pose(), {0.0, 0.0, 0.05}, 0.0, 2.0 * kDeg);
+  ASSERT_TRUE(registrar->AddScan(CorridorView(core::Pose() * extrinsic), tilted, extrinsic).ok());
+  // The next odometry pose is level at z = 0 and 10 cm ahead, turned by 1°.
+  core::Pose odometry = Perturb(core::Pose(), {0.1, 0.0, 0.0}, 1.0 * kDeg, 0.0);
+  absl::StatusOr<ScanResult> r =
+      registrar->AddScan(CorridorView(odometry * extrinsic), odometry, extrinsic);
+  ASSERT_TRUE(r.ok()) << r.status();
+  // The re-anchored guess carries x, y and yaw from the anchor but z, roll, pitch from the
+  // odometry.
+  EXPECT_NEAR(r->guess.translation.z(), 0.0, 1e-9);
+  const Eigen::Vector3d up = r->guess.rotation * Eigen::Vector3d::UnitZ();
+  EXPECT_NEAR(up.z(), 1.0, 1e-9);
+  const Eigen::Vector3d forward = r->guess.rotation * Eigen::Vector3d::UnitX();
+  EXPECT_NEAR(std::atan2(forward.y(), forward.x()), 1.0 * kDeg, 1e-9);
+}
+
 // A drifting stop-and-scan run through the synthetic room, registered scan by scan.
 struct RunFigures {
   TrajectoryError registered;
