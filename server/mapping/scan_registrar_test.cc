@@ -195,20 +195,25 @@ TEST(OdometryPriorTest, CorridorLengthKeepsTheOdometryWhileAcrossAndHeadingAreCo
   EXPECT_NEAR(error.z(), 0.0, 0.005) << r->detail;
   EXPECT_LT(RotationAngleRad(r->pose.rotation, truth1.rotation), 0.1 * kDeg) << r->detail;
 
-  // Without the prior the same scan is free to move along the corridor (measured: it slides
-  // 17 cm back towards the end of the known walls). Its point-to-plane ICP stage meets a
+  // Without the prior the same scan is free to move along the corridor (measured: NDT slides
+  // 17 cm back towards the end of the known walls). The point-to-plane ICP stages meet a
   // singular system here; that once gave a NaN step and PCL aborted the process: the pose must
-  // come back finite.
+  // come back finite, for every method.
   options.odometry_prior = false;
   options.planar_odometry = false;
-  std::unique_ptr<ScanRegistrar> plain = MakeRegistrar(options);
-  ASSERT_TRUE(plain->AddScan(CorridorView(truth * extrinsic), truth, extrinsic).ok());
-  absl::StatusOr<ScanResult> p =
-      plain->AddScan(CorridorView(truth1 * extrinsic), odometry1, extrinsic);
-  ASSERT_TRUE(p.ok()) << p.status();
-  EXPECT_TRUE(p->pose.translation.allFinite() && p->pose.rotation.coeffs().allFinite());
-  std::printf("corridor: prior x error %.4f m (odometry 0.03), without %.4f m\n", error.x(),
-              p->pose.translation.x() - truth1.translation.x());
+  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
+                                    RegistrationMethod::kGicp}) {
+    options.method = method;
+    std::unique_ptr<ScanRegistrar> plain = MakeRegistrar(options);
+    ASSERT_TRUE(plain->AddScan(CorridorView(truth * extrinsic), truth, extrinsic).ok());
+    absl::StatusOr<ScanResult> p =
+        plain->AddScan(CorridorView(truth1 * extrinsic), odometry1, extrinsic);
+    ASSERT_TRUE(p.ok()) << p.status();
+    EXPECT_TRUE(p->pose.translation.allFinite() && p->pose.rotation.coeffs().allFinite());
+    std::printf("corridor: prior x error %.4f m (odometry 0.03), %s without it %.4f m\n",
+                error.x(), RegistrationMethodName(method),
+                p->pose.translation.x() - truth1.translation.x());
+  }
 }
 
 TEST(OdometryPriorTest, PlanarOdometryKeepsHeightRollAndPitchOfTheOdometry) {
