@@ -230,7 +230,9 @@ class ScanRegistrar::Impl {
       coarse.transformation_epsilon = 10.0 * options.transformation_epsilon;
       coarse_ = internal::MakeNdtMatcher(coarse);
     }
-    if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0) {
+    // With the odometry prior the fine stage is our own (RefineWithOdometryPrior).
+    if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0 &&
+        !options.odometry_prior) {
       internal::IcpParams refine = icp;
       refine.max_correspondence_m = options.refine_correspondence_m;
       refine.max_iterations = options.refine_max_iterations;
@@ -258,6 +260,11 @@ class ScanRegistrar::Impl {
   // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
   // local map has nothing near it.
   bool EnsureTarget(const core::Pose& sensor, double* ms);
+  void SetMatcherTargets() {
+    matcher_->SetTarget(target_);
+    if (coarse_ != nullptr) coarse_->SetTarget(target_);
+    matchers_have_target_ = true;
+  }
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
                 const core::Pose& motion, core::Pose* corrected_sensor,
                 Matrix6d* posterior_covariance, ScanResult* result);
@@ -325,6 +332,7 @@ class ScanRegistrar::Impl {
 
   bool has_map_ = false;
   bool target_valid_ = false;
+  bool matchers_have_target_ = false;  // matcher_ and coarse_ hold the current target_
   core::Pose target_center_;  // sensor pose the target was built around
   int scans_since_target_ = 0;
   core::Pose anchor_pose_;      // corrected map ← base of the last registered scan
@@ -354,8 +362,10 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
     return false;
   }
   target_ = internal::ToPcl(submap);
-  matcher_->SetTarget(target_);
-  if (coarse_ != nullptr) coarse_->SetTarget(target_);
+  // With the odometry prior most scans use the fine stage alone: the matchers' own structures
+  // (NDT cells, ICP normals) are then built when first needed.
+  matchers_have_target_ = false;
+  if (!options_.odometry_prior) SetMatcherTargets();
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
   target_tree_.setInputCloud(target_);
   if (options_.odometry_prior) {
@@ -394,6 +404,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
       options_.odometry_prior &&
       motion.translation.norm() < options_.matcher_min_motion_m &&
       Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
+  if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
   int coarse_iterations = 0;
   if (coarse_ != nullptr && !fine_only) {
     const internal::MatchResult coarse = coarse_->Align(source, start);
