@@ -11,10 +11,10 @@
 #include <string>
 #include <vector>
 
+#include "core/hybrid_size.h"
 #include "server/mapping/hybrid_baseline.h"
 #include "server/mapping/hybrid_pass.h"
 #include "server/mapping/hybrid_testing.h"
-#include "server/mapping/voxel.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -100,12 +100,12 @@ int Main(int argc, char** argv) {
       os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
       os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
       os.max_yaw_error_deg, os.median_yaw_error_deg);
-  std::printf("%s", FormatHybridSizeReport(ComputeHybridSizeReport(map->points.size(), true,
+  std::printf("%s", core::FormatHybridSizeReport(core::ComputeHybridSizeReport(map->points.size(), true,
                                                                    st.downsampled_points, hybrid))
                         .c_str());
 
   // Incremental pass after the last stop: the dirty region is where that stop added voxels the
-  // map did not have (the tiles it changed), limited to 4 m around the stop.
+  // map did not have, limited to 4 m around the stop, as the 0.5 m columns holding them.
   core::PointCloud before;
   for (size_t i = 0; i + 1 < map->scans.size(); ++i) {
     before.points.insert(before.points.end(), map->scans[i].points.begin(),
@@ -116,17 +116,11 @@ int Main(int argc, char** argv) {
     std::fprintf(stderr, "%s\n", first.status().ToString().c_str());
     return 1;
   }
-  const float inv = static_cast<float>(1.0 / o.leaf_m);
-  std::vector<int64_t> old_keys;
-  for (const Eigen::Vector3f& p : before.points) old_keys.push_back(VoxelKeyOf(p, inv));
-  std::sort(old_keys.begin(), old_keys.end());
-  const Eigen::Vector3f stop = map->sensor_poses.back().translation.cast<float>();
-  Eigen::AlignedBox3f dirty;
-  for (const Eigen::Vector3f& p : map->scans.back().points) {
-    if ((p - stop).head<2>().norm() > 4.0f) continue;
-    if (!std::binary_search(old_keys.begin(), old_keys.end(), VoxelKeyOf(p, inv))) dirty.extend(p);
-  }
-  if (dirty.isEmpty()) dirty.extend(stop);
+  const std::vector<Eigen::AlignedBox3f> dirty =
+      testing::NewVoxelCells(before, map->scans.back(), o.leaf_m, 0.5,
+                             map->sensor_poses.back().translation.cast<float>(), 4.0);
+  Eigen::AlignedBox3f dirty_bounds;
+  for (const Eigen::AlignedBox3f& b : dirty) dirty_bounds.extend(b);
   std::vector<double> incremental;
   HybridStats ist;
   core::HybridMap updated;
@@ -142,11 +136,20 @@ int Main(int argc, char** argv) {
   }
   const testing::ObjectScore us = testing::ScoreObjects(updated.objects, map->objects, *library);
   std::printf(
-      "incremental pass (dirty %.1f x %.1f m around the last stop): median %.2f s (target "
-      "<= 5 s), %zu points recomputed; %.1fx faster than the full pass; objects after it: "
-      "precision %.3f recall %.3f\n",
-      dirty.sizes().x(), dirty.sizes().y(), Median(incremental), ist.downsampled_points,
+      "incremental pass (dirty: %zu cells of 0.5 m within %.1f x %.1f m around the last "
+      "stop): median %.2f s (target <= 5 s), %zu points read, %zu after the voxel grid; "
+      "%d clusters recognised, %d unchanged kept; %.1fx faster than the full pass; objects "
+      "after it: precision %.3f recall %.3f\n",
+      dirty.size(), dirty_bounds.sizes().x(), dirty_bounds.sizes().y(), Median(incremental),
+      ist.input_points, ist.downsampled_points, ist.recognised_clusters, ist.reused_clusters,
       Median(full) / Median(incremental), us.precision, us.recall);
+  const testing::HybridDifference diff = testing::CompareHybridMaps(updated, hybrid, *library);
+  std::printf(
+      "  incremental vs full pass over the same map: %d planes unmatched, max %.3f deg / %.4f m; "
+      "%d objects unmatched, max %.4f m / %.2f deg\n",
+      diff.unmatched_planes, diff.max_plane_angle_deg, diff.max_plane_offset_m,
+      diff.unmatched_objects, diff.max_object_position_m, diff.max_object_yaw_deg);
+  for (const std::string& l : diff.lines) std::printf("    %s\n", l.c_str());
   std::printf(
       "  incremental last run: downsample %.2f, normals %.2f, structure %.2f, clusters "
       "%.2f, recognition %.2f and meshes %.2f (summed over workers); %d clusters\n",

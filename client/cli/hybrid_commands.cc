@@ -9,6 +9,7 @@
 #include "absl/strings/str_format.h"
 #include "client/cli/cli_common.h"
 #include "core/hybrid_codec.h"
+#include "core/hybrid_size.h"
 
 namespace hybridmap::cli {
 namespace {
@@ -67,47 +68,6 @@ void PrintObjects(const HybridArgs& args) {
                                objects.size());
 }
 
-// Bytes as the first paper counts them (uncompressed): a point is 3 float32; a plane 4 float64
-// plus its inlier and outline points; an object its strings, pose (7 float64), size and box
-// (6 float64); a mesh 3 float32 per vertex and 3 int32 per triangle.
-struct SizeReport {
-  uint64_t raw_points = 0, raw_bytes = 0, raw_stored_bytes = 0;
-  uint64_t downsampled_points = 0, downsampled_bytes = 0, downsampled_stored_bytes = 0;
-  uint64_t structure_bytes = 0, object_bytes = 0, mesh_bytes = 0, hybrid_bytes = 0;
-  uint64_t hybrid_stored_bytes = 0;
-  int planes = 0, objects = 0, meshes = 0;
-};
-
-SizeReport ComputeSizes(const client::MapInfo& info, const client::TileList& points,
-                        const FetchedHybridMap& hybrid) {
-  SizeReport r;
-  r.raw_points = info.points;
-  r.raw_bytes = info.points * 12;
-  r.raw_stored_bytes = info.bytes;
-  for (const auto& t : points.tiles) {
-    r.downsampled_points += t.point_count;
-    r.downsampled_stored_bytes += t.bytes;
-  }
-  r.downsampled_bytes = r.downsampled_points * 12;
-  for (const auto& p : hybrid.map.planes) {
-    r.structure_bytes += 4 * 8 + 12 * (p.inliers.size() + p.outline.size());
-  }
-  for (const auto& o : hybrid.map.objects) {
-    r.object_bytes += o.id.size() + o.model_id.size() + o.class_name.size() + 7 * 8 + 3 * 8 + 6 * 8;
-  }
-  for (const auto& m : hybrid.map.meshes) {
-    r.mesh_bytes += 12 * m.vertices.size() + 12 * m.triangles.size();
-  }
-  r.hybrid_bytes = r.structure_bytes + r.object_bytes + r.mesh_bytes;
-  r.hybrid_stored_bytes = hybrid.stored_bytes;
-  r.planes = static_cast<int>(hybrid.map.planes.size());
-  r.objects = static_cast<int>(hybrid.map.objects.size());
-  r.meshes = static_cast<int>(hybrid.map.meshes.size());
-  return r;
-}
-
-double Ratio(uint64_t a, uint64_t b) { return b == 0 ? 0.0 : static_cast<double>(a) / b; }
-
 void PrintStats(const HybridArgs& args) {
   if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
   client::Client client(client::CreateChannel(args.server));
@@ -121,9 +81,17 @@ void PrintStats(const HybridArgs& args) {
   absl::StatusOr<client::TileList> points = client.ListTiles(query);
   if (!points.ok()) Fail(points.status(), kExitFailure);
   absl::StatusOr<FetchedHybridMap> hybrid =
-      FetchHybridMap(client, args.map_id, points->version, /*with_clusters=*/false);
+      FetchHybridMap(client, args.map_id, points->version, /*with_clusters=*/true);
   if (!hybrid.ok()) Fail(hybrid.status(), kExitFailure);
-  const SizeReport r = ComputeSizes(*info, *points, *hybrid);
+  // Bytes as the first paper counts them (uncompressed; core/hybrid_size.h): raw = every stored
+  // scan's points, downsampled = the LOD-0 points.
+  uint64_t downsampled_points = 0, downsampled_stored = 0;
+  for (const auto& t : points->tiles) {
+    downsampled_points += t.point_count;
+    downsampled_stored += t.bytes;
+  }
+  const core::HybridSizeReport r =
+      core::ComputeHybridSizeReport(info->points, false, downsampled_points, hybrid->map);
   const bool current = info->hybrid_version == points->version && points->version > 0;
   if (args.json) {
     std::cout << nlohmann::json{{"map_id", args.map_id},
@@ -133,22 +101,33 @@ void PrintStats(const HybridArgs& args) {
                                 {"raw",
                                  {{"points", r.raw_points},
                                   {"bytes", r.raw_bytes},
-                                  {"stored_bytes", r.raw_stored_bytes}}},
+                                  {"stored_bytes", info->bytes}}},
                                 {"downsampled",
                                  {{"points", r.downsampled_points},
                                   {"bytes", r.downsampled_bytes},
-                                  {"stored_bytes", r.downsampled_stored_bytes}}},
+                                  {"stored_bytes", downsampled_stored}}},
                                 {"hybrid",
                                  {{"bytes", r.hybrid_bytes},
                                   {"structure_bytes", r.structure_bytes},
+                                  {"inlier_points", r.inlier_points},
+                                  {"inlier_bytes", r.inlier_bytes},
+                                  {"outline_points", r.outline_points},
+                                  {"outline_bytes", r.outline_bytes},
                                   {"object_bytes", r.object_bytes},
                                   {"mesh_bytes", r.mesh_bytes},
-                                  {"stored_bytes", r.hybrid_stored_bytes},
+                                  {"mesh_vertices", r.mesh_vertices},
+                                  {"mesh_triangles", r.mesh_triangles},
+                                  {"stored_bytes", hybrid->stored_bytes},
                                   {"planes", r.planes},
                                   {"objects", r.objects},
                                   {"meshes", r.meshes}}},
-                                {"raw_to_hybrid", Ratio(r.raw_bytes, r.hybrid_bytes)},
-                                {"raw_to_downsampled", Ratio(r.raw_bytes, r.downsampled_bytes)}}
+                                {"clusters_not_counted",
+                                 {{"clusters", r.clusters},
+                                  {"points", r.cluster_points},
+                                  {"bytes", r.cluster_bytes},
+                                  {"stored_bytes", hybrid->cluster_stored_bytes}}},
+                                {"raw_to_hybrid", r.RawToHybridRatio()},
+                                {"raw_to_downsampled", r.RawToDownsampledRatio()}}
                      .dump(2)
               << "\n";
     return;
@@ -157,22 +136,28 @@ void PrintStats(const HybridArgs& args) {
                                points->version,
                                current ? "done" : absl::StrCat("at version ", info->hybrid_version))
             << absl::StrFormat("  raw cloud (all scans) %10d points  %10s  (stored Draco %s)\n",
-                               r.raw_points, FormatBytes(r.raw_bytes),
-                               FormatBytes(r.raw_stored_bytes))
+                               r.raw_points, FormatBytes(r.raw_bytes), FormatBytes(info->bytes))
             << absl::StrFormat("  downsampled (LOD 0)   %10d points  %10s  (stored Draco %s)\n",
                                r.downsampled_points, FormatBytes(r.downsampled_bytes),
-                               FormatBytes(r.downsampled_stored_bytes))
+                               FormatBytes(downsampled_stored))
             << absl::StrFormat("  hybrid map                               %10s  (stored %s)\n",
-                               FormatBytes(r.hybrid_bytes), FormatBytes(r.hybrid_stored_bytes))
-            << absl::StrFormat("    structure  %3d planes   %10s\n", r.planes,
-                               FormatBytes(r.structure_bytes))
+                               FormatBytes(r.hybrid_bytes), FormatBytes(hybrid->stored_bytes))
+            << absl::StrFormat("    structure  %3d planes   %10s  (inliers %d points %s, outlines "
+                               "%d points %s; 2 float32 a point in the plane)\n",
+                               r.planes, FormatBytes(r.structure_bytes), r.inlier_points,
+                               FormatBytes(r.inlier_bytes), r.outline_points,
+                               FormatBytes(r.outline_bytes))
             << absl::StrFormat("    objects    %3d          %10s\n", r.objects,
                                FormatBytes(r.object_bytes))
-            << absl::StrFormat("    meshes     %3d          %10s\n", r.meshes,
-                               FormatBytes(r.mesh_bytes))
+            << absl::StrFormat("    meshes     %3d          %10s  (%d vertices, %d triangles)\n",
+                               r.meshes, FormatBytes(r.mesh_bytes), r.mesh_vertices,
+                               r.mesh_triangles)
+            << absl::StrFormat("  clusters   %3d          %10s  (stored %s; %d points; the pass's "
+                               "intermediate data, not part of the hybrid map)\n",
+                               r.clusters, FormatBytes(r.cluster_bytes),
+                               FormatBytes(hybrid->cluster_stored_bytes), r.cluster_points)
             << absl::StrFormat("  raw → downsampled %.1fx, raw → hybrid %.1fx\n",
-                               Ratio(r.raw_bytes, r.downsampled_bytes),
-                               Ratio(r.raw_bytes, r.hybrid_bytes));
+                               r.RawToDownsampledRatio(), r.RawToHybridRatio());
 }
 
 }  // namespace
@@ -204,7 +189,8 @@ absl::StatusOr<FetchedHybridMap> FetchHybridMap(client::Client& client, const st
       ++out.tiles;
       for (size_t i = 0; i < tile->parts.size(); ++i) {
         const client::TilePartData& part = tile->parts[i];
-        out.stored_bytes += part.data.size();
+        (layer == core::Layer::kClusters ? out.cluster_stored_bytes : out.stored_bytes) +=
+            part.data.size();
         if (part.codec != core::kHybridCodecName) {
           return absl::UnimplementedError(absl::StrCat("tile ", info.key.ToString(), " part ", i,
                                                        ": codec \"", part.codec, "\" is not ",

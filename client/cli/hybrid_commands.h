@@ -16,7 +16,8 @@ namespace hybridmap::cli {
 struct FetchedHybridMap {
   core::HybridMap map;
   int64_t version = 0;        // the version read (0 asked = latest, resolved)
-  uint64_t stored_bytes = 0;  // encoded bytes of the tiles read
+  uint64_t stored_bytes = 0;  // encoded bytes of the tiles read, clusters not included
+  uint64_t cluster_stored_bytes = 0;
   uint64_t tiles = 0;
 };
 

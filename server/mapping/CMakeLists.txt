@@ -48,7 +48,6 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common filters kdtree search sample_co
              segmentation features surface registration io)
 add_library(hybridmap_hybrid STATIC
   hybrid_options.cc
-  hybrid_size.cc
   hybrid_pass.cc
   hybrid_structure.cc
   hybrid_recognition.cc

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <set>
+#include <unordered_set>
 #include <thread>
 
 #include "absl/strings/numbers.h"
@@ -53,8 +55,15 @@ double PlaneHeightOrNan(const std::vector<core::StructurePlane>& planes) {
   return std::numeric_limits<double>::quiet_NaN();
 }
 
+// Inliers downsampled to the structure leaf and projected onto the plane (the plane is the
+// structure; 2 coordinates in it describe an inlier, core/hybrid_size.h), then the outline.
 void FinishPlane(const HybridOptions& o, core::StructurePlane* plane) {
   if (o.plane_inlier_leaf_m > 0) plane->inliers = Downsample(plane->inliers, o.plane_inlier_leaf_m);
+  const Eigen::Vector3d n = plane->coefficients.head<3>();
+  for (Eigen::Vector3f& p : plane->inliers) {
+    const Eigen::Vector3d q = p.cast<double>();
+    p = (q - (n.dot(q) + plane->coefficients(3)) * n).cast<float>();
+  }
   plane->outline = internal::PlaneOutline(plane->inliers, plane->coefficients);
 }
 
@@ -92,10 +101,17 @@ uint64_t ObjectNumber(const std::string& id) {
   return (id.size() > 4 && id.rfind("obj-", 0) == 0 && absl::SimpleAtoi(id.substr(4), &n)) ? n : 0;
 }
 
-// Object ids from `previous` for the same model within 10 cm; others numbered after.
+// Object ids from `previous` for the same model within 10 cm; others numbered after. Objects
+// that already have an id (carried over by an incremental pass) keep it, and no other object
+// takes it.
 void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectInstance>* objects) {
   constexpr double kSameObjectM = 0.10;
   uint64_t next = 1;
+  std::set<std::string> used;
+  for (const core::ObjectInstance& o : *objects) {
+    if (!o.id.empty()) used.insert(o.id);
+    next = std::max(next, ObjectNumber(o.id) + 1);
+  }
   if (previous) {
     for (const core::ObjectInstance& o : previous->objects)
       next = std::max(next, ObjectNumber(o.id) + 1);
@@ -104,7 +120,7 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
     if (!obj.id.empty()) continue;
     if (previous) {
       for (const core::ObjectInstance& p : previous->objects) {
-        if (p.model_id == obj.model_id &&
+        if (p.model_id == obj.model_id && !used.count(p.id) &&
             (p.pose.translation - obj.pose.translation).norm() <= kSameObjectM) {
           obj.id = p.id;
           break;
@@ -112,15 +128,7 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
       }
     }
     if (obj.id.empty()) obj.id = absl::StrFormat("obj-%06d", next++);
-  }
-  // Two objects that took the same previous id: the later gets a new one.
-  for (size_t i = 0; i < objects->size(); ++i) {
-    for (size_t j = 0; j < i; ++j) {
-      if ((*objects)[j].id == (*objects)[i].id) {
-        (*objects)[i].id = absl::StrFormat("obj-%06d", next++);
-        break;
-      }
-    }
+    used.insert(obj.id);
   }
 }
 
@@ -158,22 +166,27 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
 }
 
 // Clusters of `remainder` → clusters, objects, meshes appended to `map`.
-// Incremental passes: a recomputed cluster with the same extent (within two leaves) and point
-// count (within 2 %) as one of `reuse`'s keeps that cluster's objects and meshes.
+// Incremental passes: a recomputed cluster equal to a previous one (`reuse`: the same point count
+// within 2 % and the same box within two leaves) IS that cluster: it keeps its id, its objects
+// and its meshes (ids too); recognition and meshing run only for new or changed clusters.
 struct Reusable {
   const core::HybridMap* previous = nullptr;
   std::vector<const core::Cluster*> clusters;
 };
 
-const core::Cluster* FindSame(const Reusable* reuse, const Points& points, double leaf) {
+const core::Cluster* FindSame(const Reusable* reuse, const Points& points, double leaf,
+                              std::vector<char>* taken) {
   if (reuse == nullptr) return nullptr;
   const Eigen::AlignedBox3f box = BoxOf(points);
-  for (const core::Cluster* c : reuse->clusters) {
+  for (size_t k = 0; k < reuse->clusters.size(); ++k) {
+    const core::Cluster* c = reuse->clusters[k];
+    if ((*taken)[k]) continue;
     const double n = static_cast<double>(c->points.size());
     if (std::abs(n - static_cast<double>(points.size())) > 0.02 * n) continue;
     const Eigen::AlignedBox3f b = BoxOf(c->points);
     if ((b.min() - box.min()).cwiseAbs().maxCoeff() <= 2 * leaf &&
         (b.max() - box.max()).cwiseAbs().maxCoeff() <= 2 * leaf) {
+      (*taken)[k] = 1;
       return c;
     }
   }
@@ -195,35 +208,30 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
   const std::vector<std::vector<int>> clusters = MergeStacked(
       rest,
       internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points));
-  stats->cluster_s += Since(t);
-  const internal::Recogniser recogniser(library, o);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
   // appended in cluster order, so they do not depend on the thread count.
   struct Result {
     core::Cluster cluster;
+    const core::Cluster* same = nullptr;  // the previous cluster it equals (incremental passes)
     std::vector<core::ObjectInstance> objects;
     std::vector<core::TriangleMesh> meshes;
     double recognition_s = 0, mesh_s = 0;
   };
   std::vector<Result> results(clusters.size());
+  std::vector<char> taken(reuse ? reuse->clusters.size() : 0, 0);
+  for (size_t k = 0; k < clusters.size(); ++k) {
+    for (int i : clusters[k]) results[k].cluster.points.push_back(rest[i]);
+    results[k].same = FindSame(reuse, results[k].cluster.points, o.leaf_m, &taken);
+  }
+  stats->cluster_s += Since(t);
+  const internal::Recogniser recogniser(library, o);
   std::atomic<size_t> next{0};
   auto work = [&] {
     for (size_t k = next++; k < clusters.size(); k = next++) {
       Result& r = results[k];
+      if (r.same != nullptr) continue;
       Points cn;
-      for (int i : clusters[k]) {
-        r.cluster.points.push_back(rest[i]);
-        cn.push_back(rest_n[i]);
-      }
-      if (const core::Cluster* same = FindSame(reuse, r.cluster.points, o.leaf_m)) {
-        for (const core::ObjectInstance& obj : reuse->previous->objects) {
-          if (obj.cluster_id == same->id) r.objects.push_back(obj);
-        }
-        for (const core::TriangleMesh& mesh : reuse->previous->meshes) {
-          if (mesh.cluster_id == same->id) r.meshes.push_back(mesh);
-        }
-        continue;
-      }
+      for (int i : clusters[k]) cn.push_back(rest_n[i]);
       Clock::time_point t0 = Clock::now();
       const std::vector<int> unexplained =
           recogniser.Recognise(r.cluster.points, cn, 0, floor_z, &r.objects);
@@ -247,6 +255,18 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
   work();
   for (std::thread& w : workers) w.join();
   for (Result& r : results) {
+    if (r.same != nullptr) {  // the previous cluster, with its objects and meshes as they were
+      ++stats->reused_clusters;
+      for (const core::ObjectInstance& obj : reuse->previous->objects) {
+        if (obj.cluster_id == r.same->id) map->objects.push_back(obj);
+      }
+      for (const core::TriangleMesh& mesh : reuse->previous->meshes) {
+        if (mesh.cluster_id == r.same->id) map->meshes.push_back(mesh);
+      }
+      map->clusters.push_back(*r.same);
+      continue;
+    }
+    ++stats->recognised_clusters;
     r.cluster.id = (*next_cluster)++;
     for (core::ObjectInstance& obj : r.objects) {
       obj.cluster_id = r.cluster.id;
@@ -314,82 +334,162 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
   return map;
 }
 
+// Cell (ix, iy) packed as (ix + 2^30) · 2^32 + (iy + 2^30): |index| < 2^30 (±268 000 km at 25 cm).
+constexpr int64_t kCellOffset = int64_t{1} << 30;
+
+int64_t HybridUpdateRegion::CellKey(float x, float y) const {
+  const auto ix = static_cast<int64_t>(std::floor(x / cell_m));
+  const auto iy = static_cast<int64_t>(std::floor(y / cell_m));
+  return (ix + kCellOffset) << 32 | (iy + kCellOffset);
+}
+
+bool HybridUpdateRegion::ReadsAny(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi) const {
+  const Eigen::AlignedBox2f square(lo, hi);
+  if (!square.intersects(read_bounds)) return false;
+  const Eigen::AlignedBox2f clipped = square.intersection(read_bounds);
+  for (float x = clipped.min().x(); x < clipped.max().x() + cell_m; x += cell_m) {
+    for (float y = clipped.min().y(); y < clipped.max().y() + cell_m; y += cell_m) {
+      if (read.count(CellKey(std::min(x, clipped.max().x()), std::min(y, clipped.max().y())))) {
+        return true;
+      }
+    }
+  }
+  return false;
+}
+
+namespace {
+
+// Marks the cells of the x-y box [lo - grow, hi + grow].
+void AddCells(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi, float grow,
+              HybridUpdateRegion* r, std::unordered_set<int64_t>* cells) {
+  const float c = static_cast<float>(r->cell_m);
+  const int64_t x0 = static_cast<int64_t>(std::floor((lo.x() - grow) / c));
+  const int64_t x1 = static_cast<int64_t>(std::floor((hi.x() + grow) / c));
+  const int64_t y0 = static_cast<int64_t>(std::floor((lo.y() - grow) / c));
+  const int64_t y1 = static_cast<int64_t>(std::floor((hi.y() + grow) / c));
+  for (int64_t ix = x0; ix <= x1; ++ix) {
+    for (int64_t iy = y0; iy <= y1; ++iy) {
+      cells->insert(r->CellKey((static_cast<float>(ix) + 0.5f) * c,
+                               (static_cast<float>(iy) + 0.5f) * c));
+    }
+  }
+}
+
+}  // namespace
+
+absl::StatusOr<HybridUpdateRegion> PlanHybridUpdate(const std::vector<Eigen::AlignedBox3f>& dirty,
+                                                    const core::HybridMap& previous,
+                                                    const HybridOptions& options) {
+  if (absl::Status s = ValidateHybridOptions(options); !s.ok()) return s;
+  if (dirty.empty()) return absl::InvalidArgumentError("dirty region is empty (no box)");
+  for (size_t i = 0; i < dirty.size(); ++i) {
+    if (dirty[i].isEmpty() || !dirty[i].min().allFinite() || !dirty[i].max().allFinite()) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("dirty region box %d is empty or not finite", i));
+    }
+  }
+  HybridUpdateRegion r;
+  const float tol = static_cast<float>(options.cluster_tolerance_m);
+  std::vector<Eigen::AlignedBox2f> grown;
+  for (const Eigen::AlignedBox3f& b : dirty) {
+    grown.emplace_back(b.min().head<2>() - Eigen::Vector2f::Constant(tol),
+                       b.max().head<2>() + Eigen::Vector2f::Constant(tol));
+    AddCells(b.min().head<2>(), b.max().head<2>(), tol, &r, &r.work);
+  }
+  // Previous clusters within reach of new points are re-clustered whole.
+  for (const core::Cluster& c : previous.clusters) {
+    const Eigen::AlignedBox3f box = BoxOf(c.points);
+    if (box.isEmpty()) continue;
+    const Eigen::AlignedBox2f xy(box.min().head<2>(), box.max().head<2>());
+    if (std::none_of(grown.begin(), grown.end(),
+                     [&](const Eigen::AlignedBox2f& g) { return g.intersects(xy); })) {
+      continue;
+    }
+    r.recomputed_clusters.push_back(c.id);
+    AddCells(xy.min(), xy.max(), tol, &r, &r.work);
+  }
+  // Read = work dilated by the normal radius and a leaf.
+  const int dilate =
+      static_cast<int>(std::ceil((options.normal_radius_m + options.leaf_m) / r.cell_m));
+  const float c = static_cast<float>(r.cell_m);
+  for (int64_t key : r.work) {
+    const float x = (static_cast<float>((key >> 32) - kCellOffset) + 0.5f) * c;
+    const float y = (static_cast<float>((key & 0xffffffff) - kCellOffset) + 0.5f) * c;
+    for (int dx = -dilate; dx <= dilate; ++dx) {
+      for (int dy = -dilate; dy <= dilate; ++dy) {
+        const Eigen::Vector2f p(x + dx * c, y + dy * c);
+        r.read.insert(r.CellKey(p.x(), p.y()));
+        r.read_bounds.extend(p - Eigen::Vector2f::Constant(0.5f * c));
+        r.read_bounds.extend(p + Eigen::Vector2f::Constant(0.5f * c));
+      }
+    }
+  }
+  return r;
+}
+
 absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_points,
                                                 const Eigen::AlignedBox3f& dirty,
                                                 const core::HybridMap& previous,
                                                 const RecognitionLibrary& library,
                                                 const HybridOptions& options, HybridStats* stats) {
-  if (absl::Status s = ValidateHybridOptions(options); !s.ok()) return s;
-  if (dirty.isEmpty() || !dirty.min().allFinite() || !dirty.max().allFinite()) {
-    return absl::InvalidArgumentError("dirty region is empty or not finite");
-  }
+  return UpdateHybridMap(map_points, std::vector<Eigen::AlignedBox3f>{dirty}, previous, library,
+                         options, stats);
+}
+
+absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_points,
+                                                const std::vector<Eigen::AlignedBox3f>& dirty,
+                                                const core::HybridMap& previous,
+                                                const RecognitionLibrary& library,
+                                                const HybridOptions& options, HybridStats* stats) {
+  absl::StatusOr<HybridUpdateRegion> planned = PlanHybridUpdate(dirty, previous, options);
+  if (!planned.ok()) return planned.status();
+  const HybridUpdateRegion& region = *planned;
   if (absl::Status s = CheckFinite(map_points); !s.ok()) return s;
   HybridStats local;
   HybridStats& st = stats ? *stats : local;
   st = HybridStats{};
   const Clock::time_point start = Clock::now();
-  st.input_points = map_points.size();
 
-  // Everything within reach of the dirty region: its clusters may extend by a model's size.
-  double largest_model = 0;
-  for (const RecognitionModel& m : library.models()) {
-    largest_model = std::max<double>(largest_model, m.size_m.head<2>().norm());
-  }
-  Eigen::AlignedBox3f grown = dirty;
-  const float margin = static_cast<float>(options.cluster_tolerance_m + largest_model);
-  grown.min() -= Eigen::Vector3f(margin, margin, 0);
-  grown.max() += Eigen::Vector3f(margin, margin, 0);
-  grown.min().z() = -std::numeric_limits<float>::infinity();
-  grown.max().z() = std::numeric_limits<float>::infinity();
-
+  // Carry over the clusters (and their objects and meshes) outside the work region.
   core::HybridMap map;
-  // Every previous cluster the region touches is recomputed, and the region grows to cover it
-  // (transitively), so no carried-over cluster overlaps what is recomputed.
-  std::vector<char> drop_cluster(previous.clusters.size(), 0);
-  std::vector<Eigen::AlignedBox3f> boxes;
-  for (const core::Cluster& c : previous.clusters) boxes.push_back(BoxOf(c.points));
-  Eigen::AlignedBox3f crop = grown;
-  for (bool grew = true; grew;) {
-    grew = false;
-    for (size_t k = 0; k < boxes.size(); ++k) {
-      if (drop_cluster[k] || !boxes[k].intersects(crop)) continue;
-      drop_cluster[k] = 1;
-      crop.extend(boxes[k]);
-      grew = true;
-    }
-  }
-  // Carry over what lies outside.
+  const std::set<uint64_t> dropped(region.recomputed_clusters.begin(),
+                                   region.recomputed_clusters.end());
   uint64_t next_cluster = 1, next_mesh = 1;
-  std::vector<uint64_t> dropped_ids;
-  for (size_t k = 0; k < previous.clusters.size(); ++k) {
-    next_cluster = std::max(next_cluster, previous.clusters[k].id + 1);
-    if (drop_cluster[k]) {
-      dropped_ids.push_back(previous.clusters[k].id);
-    } else {
-      map.clusters.push_back(previous.clusters[k]);
+  const float inv_leaf = static_cast<float>(1.0 / options.leaf_m);
+  std::unordered_set<int64_t> carried_voxels;  // voxels of carried clusters: not re-clustered
+  Reusable reuse;
+  reuse.previous = &previous;
+  for (const core::Cluster& c : previous.clusters) {
+    next_cluster = std::max(next_cluster, c.id + 1);
+    if (dropped.count(c.id)) {
+      reuse.clusters.push_back(&c);
+      continue;
+    }
+    map.clusters.push_back(c);
+    for (const Eigen::Vector3f& p : c.points) {
+      if (region.Works(p)) carried_voxels.insert(VoxelKeyOf(p, inv_leaf));
     }
   }
-  auto dropped = [&](uint64_t id) {
-    return std::find(dropped_ids.begin(), dropped_ids.end(), id) != dropped_ids.end();
-  };
   for (const core::ObjectInstance& o : previous.objects) {
-    if (!dropped(o.cluster_id)) map.objects.push_back(o);
+    if (!dropped.count(o.cluster_id)) map.objects.push_back(o);
   }
   for (const core::TriangleMesh& m : previous.meshes) {
     next_mesh = std::max(next_mesh, m.id + 1);
-    if (!dropped(m.cluster_id)) map.meshes.push_back(m);
+    if (!dropped.count(m.cluster_id)) map.meshes.push_back(m);
   }
 
+  // The map points of the read region only.
   Clock::time_point t = Clock::now();
   core::PointCloud cropped;
   for (const Eigen::Vector3f& p : map_points.points) {
-    if (crop.contains(p)) cropped.points.push_back(p);
+    if (region.Reads(p)) cropped.points.push_back(p);
   }
+  st.input_points = cropped.points.size();
   const Points points = VoxelDownsample(cropped, options.leaf_m).points;
   st.downsampled_points = points.size();
   st.downsample_s = Since(t);
 
-  // Structure: points explained by a previous plane go to it; the rest may hold new planes.
+  // Structure: work points explained by a previous plane go to it; the rest may hold new planes.
   t = Clock::now();
   const Points normals = internal::EstimateNormals(points, options.normal_radius_m);
   st.normals_s = Since(t);
@@ -404,6 +504,9 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
     plane_boxes.push_back(b);
   }
   for (size_t i = 0; i < points.size(); ++i) {
+    if (!region.Works(points[i]) || carried_voxels.count(VoxelKeyOf(points[i], inv_leaf))) {
+      continue;
+    }
     int owner = -1;
     for (size_t k = 0; k < map.planes.size() && owner < 0; ++k) {
       const Eigen::Vector3d n = map.planes[k].coefficients.head<3>();
@@ -437,7 +540,6 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   std::vector<core::StructurePlane> found =
       internal::ExtractPlanes(left, left_n, options, &left_rest, lowest_ceiling);
   for (core::StructurePlane& plane : found) {
-    st.structure_points += plane.inliers.size();
     bool merged = false;
     for (size_t k = 0; k < map.planes.size() && !merged; ++k) {
       if (SamePlane(plane, map.planes[k])) {
@@ -450,51 +552,32 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
       plane_points.emplace_back();
     }
   }
+  // A previous plane's inliers in the work region are replaced by the points it explains now.
   for (size_t k = 0; k < map.planes.size(); ++k) {
-    if (plane_points[k].empty()) continue;
-    st.structure_points += plane_points[k].size();
     core::StructurePlane& plane = map.planes[k];
+    const bool is_new = k >= previous.planes.size();
     Points inliers;
     for (const Eigen::Vector3f& p : plane.inliers) {
-      if (!crop.contains(p)) inliers.push_back(p);
+      if (is_new || !region.Works(p)) inliers.push_back(p);
     }
+    if (inliers.size() == plane.inliers.size() && plane_points[k].empty() && !is_new) continue;
     inliers.insert(inliers.end(), plane_points[k].begin(), plane_points[k].end());
     plane.inliers = std::move(inliers);
+    st.structure_points += plane.inliers.size();
     FinishPlane(options, &plane);
   }
   AssignPlaneIds(&previous, &map.planes);
   st.structure_s = Since(t);
 
-  // Clusters of the region; pieces of clusters kept from before are not duplicated.
+  // Clusters of the work region; unchanged ones keep what they had.
   std::vector<int> remainder;
   for (int i : left_rest) remainder.push_back(unassigned[i]);
   st.remainder_points = remainder.size();
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
-  core::HybridMap fresh;
-  Reusable reuse;
-  reuse.previous = &previous;
-  for (size_t k = 0; k < previous.clusters.size(); ++k) {
-    if (drop_cluster[k]) reuse.clusters.push_back(&previous.clusters[k]);
-  }
   ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &fresh, &st, &reuse);
-  std::vector<core::ObjectInstance> kept_objects = map.objects;
-  AssignObjectIds(&previous, &fresh.objects);
-  // A fresh object may not reuse the id of an object carried over.
-  uint64_t next_obj = 1;
-  for (const core::ObjectInstance& o : previous.objects)
-    next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
-  for (const core::ObjectInstance& o : fresh.objects)
-    next_obj = std::max(next_obj, ObjectNumber(o.id) + 1);
-  for (core::ObjectInstance& o : fresh.objects) {
-    for (const core::ObjectInstance& k : kept_objects) {
-      if (k.id == o.id) o.id = absl::StrFormat("obj-%06d", next_obj++);
-    }
-  }
-  map.clusters.insert(map.clusters.end(), fresh.clusters.begin(), fresh.clusters.end());
-  map.objects.insert(map.objects.end(), fresh.objects.begin(), fresh.objects.end());
-  map.meshes.insert(map.meshes.end(), fresh.meshes.begin(), fresh.meshes.end());
+                        &next_mesh, &map, &st, &reuse);
+  AssignObjectIds(&previous, &map.objects);
   FillCounts(map, &st);
   st.total_s = Since(start);
   return map;

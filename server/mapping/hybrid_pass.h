@@ -22,6 +22,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <unordered_set>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -66,8 +67,10 @@ struct HybridOptions {
   double wall_connect_cell_m = 0.15;
   // A wall reaches up to at least the lowest ceiling minus this (tall furniture faces do not).
   double wall_top_below_ceiling_m = 0.4;
-  // Plane inliers are kept at this spacing (StructurePlane::inliers); 0 keeps them at leaf_m.
-  double plane_inlier_leaf_m = 0.08;
+  // Plane inliers are kept at this spacing (StructurePlane::inliers), projected onto the plane;
+  // 0 keeps them at leaf_m. The plane (coefficients, outline) is the structure; its points are a
+  // sparse picture of it, so 15 cm (the paper downsamples the structure too; docs/hybrid.md).
+  double plane_inlier_leaf_m = 0.15;
   // Outline: 0 = convex hull in the plane (the only one implemented; other values are refused).
   double outline_alpha_m = 0.0;
 
@@ -198,6 +201,10 @@ struct HybridStats {
   int clusters = 0;
   int objects = 0;
   int meshes = 0;
+  // Clusters that went through recognition and meshing, and (incremental passes) clusters equal
+  // to a previous one that kept its objects and meshes without recognition.
+  int recognised_clusters = 0;
+  int reused_clusters = 0;
   // Seconds (wall clock); recognition_s and mesh_s are summed over the clusters (CPU time of
   // the workers). structure_s includes normals_s.
   double normals_s = 0;
@@ -215,12 +222,45 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
                                                HybridStats* stats = nullptr,
                                                const core::HybridMap* previous = nullptr);
 
-// Incremental pass after new scans changed `dirty` (axis-aligned, map frame): `map_points` is
-// the whole current map. Planes of `previous` are kept (their inliers and outlines refreshed
-// with the new points they explain) and new planes are searched in the dirty region; clusters,
-// objects and meshes touching the dirty region (grown by cluster_tolerance_m and the largest
-// library model) are recomputed, everything else is carried over. INVALID_ARGUMENT for an empty
-// box.
+// Where an incremental pass works, in x-y columns (z unbounded) of cell_m square cells:
+//   work = the dirty boxes and the previous clusters whose x-y box they touch, each grown by
+//          cluster_tolerance_m: points here are re-assigned to planes and re-clustered;
+//   read = work grown by the normal radius and one leaf: the map points the pass needs (normals
+//          of the work points see their whole neighbourhood).
+// Everything outside `work` is carried over from the previous pass unchanged (ids too).
+struct HybridUpdateRegion {
+  double cell_m = 0.25;
+  std::unordered_set<int64_t> work, read;  // packed cell keys (CellKey)
+  std::vector<uint64_t> recomputed_clusters;  // ids of the previous clusters re-clustered
+  Eigen::AlignedBox2f read_bounds;            // x-y bounds of `read`
+
+  int64_t CellKey(float x, float y) const;
+  bool Works(const Eigen::Vector3f& p) const { return work.count(CellKey(p.x(), p.y())) > 0; }
+  bool Reads(const Eigen::Vector3f& p) const { return read.count(CellKey(p.x(), p.y())) > 0; }
+  // True when the x-y square [lo, hi] (e.g. a tile) holds a read cell.
+  bool ReadsAny(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi) const;
+};
+// INVALID_ARGUMENT for no box, an empty or non-finite box, or bad options.
+absl::StatusOr<HybridUpdateRegion> PlanHybridUpdate(const std::vector<Eigen::AlignedBox3f>& dirty,
+                                                    const core::HybridMap& previous,
+                                                    const HybridOptions& options);
+
+// Incremental pass after new scans changed the `dirty` boxes (axis-aligned, map frame; e.g. the
+// cells that gained points). `map_points` needs to hold only the points PlanHybridUpdate's `read`
+// region covers (more are ignored). Planes of `previous` are kept (ids and coefficients; their
+// inliers in the work region refreshed with the points they explain) and new planes are searched
+// in the work region's points no plane explains; the previous clusters the dirty boxes touch are
+// re-clustered with the rest of the work region, and only clusters that are new or changed go
+// through recognition and meshing (an unchanged one keeps its id, objects and meshes); clusters,
+// objects and meshes outside are carried over. The result matches a full pass over the same map
+// within the bounds the tests state (docs/hybrid.md). INVALID_ARGUMENT for an empty region.
+absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_points,
+                                                const std::vector<Eigen::AlignedBox3f>& dirty,
+                                                const core::HybridMap& previous,
+                                                const RecognitionLibrary& library,
+                                                const HybridOptions& options,
+                                                HybridStats* stats = nullptr);
+// One dirty box.
 absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_points,
                                                 const Eigen::AlignedBox3f& dirty,
                                                 const core::HybridMap& previous,
@@ -228,28 +268,7 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
                                                 const HybridOptions& options,
                                                 HybridStats* stats = nullptr);
 
-// The paper's size report: raw registered cloud → downsampled → hybrid map. Bytes as stored
-// uncompressed: a point is 3 float32 (+1 with intensity); a plane 4 float64 + its inlier and
-// outline points; an object its ids, pose (7 float64), size and box; a mesh 3 float32 per vertex
-// and 3 int32 per triangle. Clusters are an intermediate layer and reported apart.
-struct HybridSizeReport {
-  size_t raw_points = 0;
-  size_t raw_bytes = 0;
-  size_t downsampled_points = 0;
-  size_t downsampled_bytes = 0;
-  size_t structure_bytes = 0;
-  size_t object_bytes = 0;
-  size_t mesh_bytes = 0;
-  size_t hybrid_bytes = 0;  // structure + objects + meshes
-  size_t cluster_bytes = 0;
-  double RawToHybridRatio() const {
-    return hybrid_bytes == 0 ? 0.0 : static_cast<double>(raw_bytes) / hybrid_bytes;
-  }
-};
-HybridSizeReport ComputeHybridSizeReport(size_t raw_points, bool raw_has_intensity,
-                                         size_t downsampled_points, const core::HybridMap& map);
-// Multi-line human-readable form (what `hybridmap map stats` prints).
-std::string FormatHybridSizeReport(const HybridSizeReport& report);
+// The paper's size report is core::ComputeHybridSizeReport (core/hybrid_size.h).
 
 }  // namespace hybridmap::mapping
 

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 
 #include "server/mapping/hybrid_testing.h"
@@ -89,36 +90,6 @@ TEST(HybridOptionsTest, MinClusterSizeScalesThePapersFigureWithTheLeaf) {
   EXPECT_EQ(EffectiveMinClusterPoints(o), 30);  // floor
   o.min_cluster_points = 123;
   EXPECT_EQ(EffectiveMinClusterPoints(o), 123);
-}
-
-TEST(HybridSizeReportTest, CountsEveryLayerAsDocumented) {
-  core::HybridMap map;
-  core::StructurePlane plane;
-  plane.inliers.resize(10);
-  plane.outline.resize(4);
-  map.planes.push_back(plane);
-  core::ObjectInstance obj;
-  obj.id = "obj-000001";     // 10
-  obj.model_id = "chair";    // 5
-  obj.class_name = "chair";  // 5
-  map.objects.push_back(obj);
-  core::TriangleMesh mesh;
-  mesh.vertices.resize(3);
-  mesh.triangles.resize(1);
-  map.meshes.push_back(mesh);
-  core::Cluster cluster;
-  cluster.points.resize(7);
-  map.clusters.push_back(cluster);
-  const HybridSizeReport r = ComputeHybridSizeReport(1000, true, 100, map);
-  EXPECT_EQ(r.raw_bytes, 16000u);
-  EXPECT_EQ(r.downsampled_bytes, 1200u);
-  EXPECT_EQ(r.structure_bytes, 8u + 1 + 32 + 14 * 12);
-  EXPECT_EQ(r.object_bytes, 56u + 88 + 8 + 20);
-  EXPECT_EQ(r.mesh_bytes, 16u + 36 + 12);
-  EXPECT_EQ(r.cluster_bytes, 8u + 84);
-  EXPECT_EQ(r.hybrid_bytes, r.structure_bytes + r.object_bytes + r.mesh_bytes);
-  EXPECT_NEAR(r.RawToHybridRatio(), 16000.0 / r.hybrid_bytes, 1e-12);
-  EXPECT_NE(FormatHybridSizeReport(r).find("hybrid map"), std::string::npos);
 }
 
 TEST(RecognitionLibraryTest, LoadsTheLibraryButNotTheDistractors) {
@@ -219,19 +190,54 @@ TEST(HybridPassTest, BadInputIsRejected) {
   EXPECT_TRUE(empty->planes.empty() && empty->objects.empty());
 }
 
+// The test room surveyed with 8 stops: the full pass over every stop, the full pass without the
+// last stop, and the incremental pass after it (dirty: the 0.5 m columns where the last stop
+// added voxels). Computed once for the tests below.
+struct RoomPasses {
+  testing::SimulatedMap map;
+  HybridOptions options;
+  HybridStats full_stats, incremental_stats;
+  absl::StatusOr<core::HybridMap> full, first, updated;
+  std::vector<Eigen::AlignedBox3f> dirty;
+};
+
+const RoomPasses& Room() {
+  static const RoomPasses* passes = [] {
+    auto* r = new RoomPasses;
+    testing::SimulatedMapOptions mo;
+    mo.scene_path = kTestRoom;
+    mo.stops_per_route = {8};
+    absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
+    EXPECT_TRUE(map.ok()) << map.status();
+    if (!map.ok()) return r;
+    r->map = *std::move(map);
+    r->options = OptionsFor(r->map);
+    r->full = BuildHybridMap(r->map.points, Library(), r->options, &r->full_stats);
+    core::PointCloud before;
+    for (size_t i = 0; i + 1 < r->map.scans.size(); ++i) {
+      before.points.insert(before.points.end(), r->map.scans[i].points.begin(),
+                           r->map.scans[i].points.end());
+    }
+    r->first = BuildHybridMap(before, Library(), r->options);
+    r->dirty = testing::NewVoxelCells(before, r->map.scans.back(), r->options.leaf_m, 0.5,
+                                      r->map.sensor_poses.back().translation.cast<float>(), 4.0);
+    if (r->first.ok()) {
+      r->updated = UpdateHybridMap(r->map.points, r->dirty, *r->first, Library(), r->options,
+                                   &r->incremental_stats);
+    }
+    return r;
+  }();
+  return *passes;
+}
+
 // A room with furniture standing apart: every library object is found with its pose, the
-// distractors become meshes, the structure is exact; an incremental pass after the last stop
-// keeps the ids of what it did not touch.
-TEST(HybridPassTest, TestRoomStructureObjectsMeshesAndIncrementalPass) {
-  testing::SimulatedMapOptions mo;
-  mo.scene_path = kTestRoom;
-  mo.stops_per_route = {8};
-  absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
-  ASSERT_TRUE(map.ok()) << map.status();
-  const HybridOptions options = OptionsFor(*map);
-  HybridStats stats;
-  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map->points, Library(), options, &stats);
-  ASSERT_TRUE(hybrid.ok()) << hybrid.status();
+// distractors become meshes, the structure is exact.
+TEST(HybridPassTest, TestRoomStructureObjectsAndMeshes) {
+  const RoomPasses& room = Room();
+  ASSERT_TRUE(room.full.ok()) << room.full.status();
+  const core::HybridMap* hybrid = &*room.full;
+  const HybridOptions& options = room.options;
+  const testing::SimulatedMap* map = &room.map;
 
   ExpectStructure(hybrid->planes, map->scene, 1);
   EXPECT_LE(testing::ScoreStructure(hybrid->planes, map->scene).max_wall_offset_m, 0.02);
@@ -274,39 +280,66 @@ TEST(HybridPassTest, TestRoomStructureObjectsMeshesAndIncrementalPass) {
     }
   }
   EXPECT_EQ(meshes_on_distractors, 2);
-  EXPECT_EQ(stats.objects, 6);
+  EXPECT_EQ(room.full_stats.objects, 6);
+}
 
-  // Incremental: the map without the last stop, then the last stop's region.
-  core::PointCloud before;
-  for (size_t i = 0; i + 1 < map->scans.size(); ++i) {
-    before.points.insert(before.points.end(), map->scans[i].points.begin(),
-                         map->scans[i].points.end());
-  }
-  absl::StatusOr<core::HybridMap> first = BuildHybridMap(before, Library(), options);
-  ASSERT_TRUE(first.ok()) << first.status();
-  const Eigen::Vector3f last = map->sensor_poses.back().translation.cast<float>();
-  const Eigen::AlignedBox3f dirty(last - Eigen::Vector3f(1.5f, 1.5f, 2.0f),
-                                  last + Eigen::Vector3f(1.5f, 1.5f, 2.0f));
-  absl::StatusOr<core::HybridMap> updated =
-      UpdateHybridMap(map->points, dirty, *first, Library(), options);
-  ASSERT_TRUE(updated.ok()) << updated.status();
-  for (const core::StructurePlane& p : first->planes) {
-    bool kept = false;
-    for (const core::StructurePlane& q : updated->planes) kept = kept || q.id == p.id;
-    EXPECT_TRUE(kept) << "plane " << p.id << " lost its id";
-  }
-  Log(testing::ScoreStructure(updated->planes, map->scene).lines);
-  const testing::ObjectScore us = testing::ScoreObjects(updated->objects, map->objects, Library());
+// The incremental pass after the last stop gives the full pass's result over the same map
+// (planes within 1 cm and 0.5°, the same objects within 1 cm and 1°), keeps every id of what
+// it did not change, and does work proportional to the change: it reads part of the map and
+// runs recognition only on the clusters that changed.
+TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
+  const RoomPasses& room = Room();
+  ASSERT_TRUE(room.full.ok()) << room.full.status();
+  ASSERT_TRUE(room.first.ok()) << room.first.status();
+  ASSERT_TRUE(room.updated.ok()) << room.updated.status();
+  ASSERT_FALSE(room.dirty.empty());
+  const core::HybridMap& first = *room.first;
+  const core::HybridMap& updated = *room.updated;
+
+  const testing::HybridDifference d = testing::CompareHybridMaps(updated, *room.full, Library());
+  Log(d.lines);
+  std::printf("  incremental vs full: planes %.4f deg / %.4f m, objects %.4f m / %.3f deg\n",
+              d.max_plane_angle_deg, d.max_plane_offset_m, d.max_object_position_m,
+              d.max_object_yaw_deg);
+  EXPECT_EQ(d.unmatched_planes, 0);
+  EXPECT_LE(d.max_plane_angle_deg, 0.5);
+  EXPECT_LE(d.max_plane_offset_m, 0.01);
+  EXPECT_EQ(d.unmatched_objects, 0);
+  EXPECT_LE(d.max_object_position_m, 0.01);
+  EXPECT_LE(d.max_object_yaw_deg, 1.0);
+  ExpectStructure(updated.planes, room.map.scene, 1);
+  const testing::ObjectScore us = testing::ScoreObjects(updated.objects, room.map.objects, Library());
   Log(us.lines);
   EXPECT_EQ(us.true_positives, 6);
   EXPECT_EQ(us.detected, 6);
-  for (const core::ObjectInstance& o : first->objects) {
-    for (const core::ObjectInstance& u : updated->objects) {
+
+  // Stable ids: every plane; every object and cluster carried over or unchanged.
+  for (const core::StructurePlane& p : first.planes) {
+    bool kept = false;
+    for (const core::StructurePlane& q : updated.planes) kept = kept || q.id == p.id;
+    EXPECT_TRUE(kept) << "plane " << p.id << " lost its id";
+  }
+  for (const core::ObjectInstance& o : first.objects) {
+    for (const core::ObjectInstance& u : updated.objects) {
       if (u.model_id == o.model_id && (u.pose.translation - o.pose.translation).norm() < 0.1) {
         EXPECT_EQ(u.id, o.id) << o.model_id;
       }
     }
   }
+  std::set<std::string> ids;
+  for (const core::ObjectInstance& u : updated.objects) EXPECT_TRUE(ids.insert(u.id).second) << u.id;
+
+  // Proportional work: part of the map read, unchanged clusters not recognised again.
+  const HybridStats& st = room.incremental_stats;
+  std::printf("  incremental: %zu of %zu points read; %d clusters recognised, %d kept; %.2f s "
+              "(full %.2f s)\n",
+              st.input_points, room.map.points.size(), st.recognised_clusters,
+              st.reused_clusters, st.total_s, room.full_stats.total_s);
+  EXPECT_LT(st.input_points, room.map.points.size());
+  absl::StatusOr<HybridUpdateRegion> region = PlanHybridUpdate(room.dirty, first, room.options);
+  ASSERT_TRUE(region.ok()) << region.status();
+  EXPECT_LT(region->recomputed_clusters.size(), first.clusters.size());
+  EXPECT_LT(st.recognised_clusters, room.full_stats.clusters);
 }
 
 // The targets on the default lab (structure and objects). The full survey (~3 M points)

@@ -2,9 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <unordered_set>
+#include <utility>
 
 #include "absl/strings/str_format.h"
+#include "server/mapping/voxel.h"
 #include "sim/simulation.h"
 
 namespace hybridmap::mapping::testing {
@@ -227,6 +230,105 @@ StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
   }
   for (char h : ceiling_hit) s.ceilings_found += h;
   return s;
+}
+
+std::vector<Eigen::AlignedBox3f> NewVoxelCells(const core::PointCloud& before,
+                                               const core::PointCloud& scan, double leaf_m,
+                                               double cell_m, const Eigen::Vector3f& origin,
+                                               double range_m) {
+  const float inv = static_cast<float>(1.0 / leaf_m);
+  std::unordered_set<int64_t> old_voxels;
+  for (const Eigen::Vector3f& p : before.points) old_voxels.insert(VoxelKeyOf(p, inv));
+  std::map<std::pair<int64_t, int64_t>, Eigen::AlignedBox3f> cells;
+  for (const Eigen::Vector3f& p : scan.points) {
+    if ((p - origin).head<2>().norm() > range_m || old_voxels.count(VoxelKeyOf(p, inv))) continue;
+    const std::pair<int64_t, int64_t> c(static_cast<int64_t>(std::floor(p.x() / cell_m)),
+                                        static_cast<int64_t>(std::floor(p.y() / cell_m)));
+    Eigen::AlignedBox3f& box = cells[c];
+    if (box.isEmpty()) {
+      const Eigen::Vector3f lo(static_cast<float>(c.first * cell_m),
+                               static_cast<float>(c.second * cell_m), p.z());
+      box = Eigen::AlignedBox3f(lo, lo + Eigen::Vector3f(static_cast<float>(cell_m),
+                                                         static_cast<float>(cell_m), 0));
+    }
+    box.extend(p);
+  }
+  std::vector<Eigen::AlignedBox3f> out;
+  for (const auto& [c, box] : cells) out.push_back(box);
+  return out;
+}
+
+HybridDifference CompareHybridMaps(const core::HybridMap& a, const core::HybridMap& b,
+                                   const RecognitionLibrary& library) {
+  HybridDifference d;
+  std::vector<char> used(b.planes.size(), 0);
+  for (const core::StructurePlane& p : a.planes) {
+    int best = -1;
+    double best_offset = 0.05;
+    for (size_t k = 0; k < b.planes.size(); ++k) {
+      const core::StructurePlane& q = b.planes[k];
+      const double cosine = std::min(1.0, p.coefficients.head<3>().dot(q.coefficients.head<3>()));
+      const double offset = std::abs(p.coefficients(3) - q.coefficients(3));
+      if (used[k] || q.kind != p.kind || cosine < std::cos(3 * M_PI / 180) ||
+          offset > best_offset) {
+        continue;
+      }
+      best = static_cast<int>(k);
+      best_offset = offset;
+    }
+    if (best < 0) {
+      ++d.unmatched_planes;
+      d.lines.push_back(absl::StrFormat("plane %d (kind %d, d %.3f) only in the first map", p.id,
+                                        static_cast<int>(p.kind), p.coefficients(3)));
+      continue;
+    }
+    used[best] = 1;
+    const double cosine =
+        std::min(1.0, p.coefficients.head<3>().dot(b.planes[best].coefficients.head<3>()));
+    d.max_plane_angle_deg = std::max(d.max_plane_angle_deg, std::acos(cosine) * 180 / M_PI);
+    d.max_plane_offset_m = std::max(d.max_plane_offset_m, best_offset);
+  }
+  for (size_t k = 0; k < b.planes.size(); ++k) {
+    if (used[k]) continue;
+    ++d.unmatched_planes;
+    d.lines.push_back(absl::StrFormat("plane %d (kind %d, d %.3f) only in the second map",
+                                      b.planes[k].id, static_cast<int>(b.planes[k].kind),
+                                      b.planes[k].coefficients(3)));
+  }
+  std::vector<char> taken(b.objects.size(), 0);
+  for (const core::ObjectInstance& o : a.objects) {
+    int best = -1;
+    double best_m = 0.10;
+    for (size_t k = 0; k < b.objects.size(); ++k) {
+      const double m = (b.objects[k].pose.translation - o.pose.translation).norm();
+      if (taken[k] || b.objects[k].model_id != o.model_id || m > best_m) continue;
+      best = static_cast<int>(k);
+      best_m = m;
+    }
+    if (best < 0) {
+      ++d.unmatched_objects;
+      d.lines.push_back(absl::StrFormat("object %s (%s) at %.2f %.2f only in the first map", o.id,
+                                        o.model_id, o.pose.translation.x(),
+                                        o.pose.translation.y()));
+      continue;
+    }
+    taken[best] = 1;
+    const RecognitionModel* model = library.Find(o.model_id);
+    const double period = model ? SymmetryPeriodRad(*model) : 2 * M_PI;
+    const double yaw = std::abs(std::remainder(
+        YawOf(o.pose.rotation) - YawOf(b.objects[best].pose.rotation), period));
+    d.max_object_position_m = std::max(d.max_object_position_m, best_m);
+    d.max_object_yaw_deg = std::max(d.max_object_yaw_deg, yaw * 180 / M_PI);
+  }
+  for (size_t k = 0; k < b.objects.size(); ++k) {
+    if (taken[k]) continue;
+    ++d.unmatched_objects;
+    d.lines.push_back(absl::StrFormat("object %s (%s) at %.2f %.2f only in the second map",
+                                      b.objects[k].id, b.objects[k].model_id,
+                                      b.objects[k].pose.translation.x(),
+                                      b.objects[k].pose.translation.y()));
+  }
+  return d;
 }
 
 }  // namespace hybridmap::mapping::testing

@@ -67,6 +67,27 @@ struct StructureScore {
 StructureScore ScoreStructure(const std::vector<core::StructurePlane>& planes,
                               const sim::Scene& scene);
 
+// The dirty region of a new scan: the x-y cells (cell_m) holding the scan's points within
+// range_m (x-y) of `origin` whose leaf_m voxel `before` has no point in, one box per cell (z: the
+// new points' extent). Empty when the scan adds nothing.
+std::vector<Eigen::AlignedBox3f> NewVoxelCells(const core::PointCloud& before,
+                                               const core::PointCloud& scan, double leaf_m,
+                                               double cell_m, const Eigen::Vector3f& origin,
+                                               double range_m);
+
+// How far two hybrid maps of the same points are apart (an incremental pass vs a full pass).
+// Planes are paired by kind, normal within 3° and offset within 5 cm; objects by model and
+// position within 10 cm (nearest first). Yaw differences modulo the model's symmetry.
+struct HybridDifference {
+  int unmatched_planes = 0;  // in either map
+  double max_plane_angle_deg = 0, max_plane_offset_m = 0;
+  int unmatched_objects = 0;  // in either map
+  double max_object_position_m = 0, max_object_yaw_deg = 0;
+  std::vector<std::string> lines;
+};
+HybridDifference CompareHybridMaps(const core::HybridMap& a, const core::HybridMap& b,
+                                   const RecognitionLibrary& library);
+
 }  // namespace hybridmap::mapping::testing
 
 #endif  // HYBRIDMAP_SERVER_MAPPING_HYBRID_TESTING_H_

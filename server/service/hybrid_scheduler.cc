@@ -26,9 +26,10 @@ absl::Status Annotate(const absl::Status& s, const std::string& what) {
   return s.ok() ? s : absl::Status(s.code(), absl::StrCat(what, ": ", s.message()));
 }
 
-// LOD-0 points of the map at `version`.
+// LOD-0 points of the map at `version`, from the tiles `wanted` accepts (null: all).
 absl::StatusOr<core::PointCloud> LoadPoints(storage::MapStore& store, const std::string& map,
-                                            core::Version version) {
+                                            core::Version version, double edge,
+                                            const TileFilter& wanted) {
   absl::StatusOr<std::vector<storage::TileInfo>> tiles =
       store.ListTiles(map, core::Layer::kPoints, 0, version);
   if (!tiles.ok()) return tiles.status();
@@ -36,6 +37,9 @@ absl::StatusOr<core::PointCloud> LoadPoints(storage::MapStore& store, const std:
   core::DracoDecodeLimits limits;
   limits.max_bytes = storage::kMaxTilePartBytes;
   for (const storage::TileInfo& info : *tiles) {
+    const Eigen::Vector2f lo(static_cast<float>(info.key.ix * edge),
+                             static_cast<float>(info.key.iy * edge));
+    if (wanted && !wanted(lo, lo + Eigen::Vector2f::Constant(static_cast<float>(edge)))) continue;
     absl::StatusOr<storage::TileData> tile = store.GetTile(map, info.key, version);
     if (!tile.ok()) return tile.status();
     for (const storage::TilePart& part : tile->parts) {
@@ -67,22 +71,27 @@ absl::Status LoadHybrid(storage::MapStore& store, const std::string& map, core::
   return absl::OkStatus();
 }
 
-// The box of the LOD-0 point tiles changed in versions (after, upto]; empty when none.
-absl::StatusOr<Eigen::AlignedBox3f> DirtyBox(storage::MapStore& store, const std::string& map,
-                                             core::Version after, core::Version upto, double edge) {
-  Eigen::AlignedBox3f box;  // empty
+// The boxes of the LOD-0 point tiles changed in versions (after, upto], one per tile; empty
+// when none.
+absl::StatusOr<std::vector<Eigen::AlignedBox3f>> DirtyBoxes(storage::MapStore& store,
+                                                            const std::string& map,
+                                                            core::Version after,
+                                                            core::Version upto, double edge) {
+  std::set<core::TileKey> changed;
   for (core::Version v = after + 1; v <= upto; ++v) {
     absl::StatusOr<std::vector<core::TileKey>> keys = store.ListChangedTiles(map, v);
     if (!keys.ok()) return keys.status();
     for (const core::TileKey& k : *keys) {
-      if (k.layer != core::Layer::kPoints || k.lod != 0) continue;
-      const Eigen::Vector3f lo(static_cast<float>(k.ix * edge), static_cast<float>(k.iy * edge),
-                               static_cast<float>(k.iz * edge));
-      box.extend(lo);
-      box.extend(lo + Eigen::Vector3f::Constant(static_cast<float>(edge)));
+      if (k.layer == core::Layer::kPoints && k.lod == 0) changed.insert(k);
     }
   }
-  return box;
+  std::vector<Eigen::AlignedBox3f> boxes;
+  for (const core::TileKey& k : changed) {
+    const Eigen::Vector3f lo(static_cast<float>(k.ix * edge), static_cast<float>(k.iy * edge),
+                             static_cast<float>(k.iz * edge));
+    boxes.emplace_back(lo, lo + Eigen::Vector3f::Constant(static_cast<float>(edge)));
+  }
+  return boxes;
 }
 
 std::string LibraryKey(const std::vector<storage::ModelRecord>& uploaded) {
@@ -98,9 +107,19 @@ HybridBuilder PaperHybridBuilder(const mapping::HybridOptions& options) {
     const bool have_previous =
         in.previous != nullptr && (!in.previous->planes.empty() || !in.previous->clusters.empty());
     if (in.dirty.has_value() && have_previous) {
-      return mapping::UpdateHybridMap(*in.points, *in.dirty, *in.previous, *in.library, options);
+      absl::StatusOr<mapping::HybridUpdateRegion> region =
+          mapping::PlanHybridUpdate(*in.dirty, *in.previous, options);
+      if (!region.ok()) return region.status();
+      absl::StatusOr<core::PointCloud> points =
+          in.load_points([&](const Eigen::Vector2f& lo, const Eigen::Vector2f& hi) {
+            return region->ReadsAny(lo, hi);
+          });
+      if (!points.ok()) return points.status();
+      return mapping::UpdateHybridMap(*points, *in.dirty, *in.previous, *in.library, options);
     }
-    return mapping::BuildHybridMap(*in.points, *in.library, options, nullptr,
+    absl::StatusOr<core::PointCloud> points = in.load_points(nullptr);
+    if (!points.ok()) return points.status();
+    return mapping::BuildHybridMap(*points, *in.library, options, nullptr,
                                    have_previous ? in.previous : nullptr);
   };
 }
@@ -276,27 +295,30 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
     return s;
   }
   // Incremental when the last pass's source is still readable history; else the whole map.
-  std::optional<Eigen::AlignedBox3f> dirty;
+  std::optional<std::vector<Eigen::AlignedBox3f>> dirty;
   report.full = state->source_version == 0 || state->source_version < *oldest || hashes.empty();
   if (!report.full) {
-    absl::StatusOr<Eigen::AlignedBox3f> box =
-        DirtyBox(*reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
-    if (!box.ok()) return box.status();
-    if (box->isEmpty()) {  // only versions without point changes since the last pass
+    absl::StatusOr<std::vector<Eigen::AlignedBox3f>> boxes =
+        DirtyBoxes(*reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
+    if (!boxes.ok()) return boxes.status();
+    if (boxes->empty()) {  // only versions without point changes since the last pass
       if (absl::Status s = writer_->RecordHybridCovered(map_name, source); !s.ok()) return s;
       ++passes_done_;
       return report;
     }
-    dirty = *box;
+    dirty = *std::move(boxes);
   }
-  absl::StatusOr<core::PointCloud> points = LoadPoints(*reader_, map_name, source);
-  if (!points.ok()) return points.status();
-  report.input_points = points->size();
   absl::StatusOr<const mapping::RecognitionLibrary*> library = LibraryFor(map_name);
   if (!library.ok()) return library.status();
+  const double edge = map->settings.tile_edge_m;
+  PointLoader load = [&](const TileFilter& wanted) -> absl::StatusOr<core::PointCloud> {
+    absl::StatusOr<core::PointCloud> points = LoadPoints(*reader_, map_name, source, edge, wanted);
+    if (points.ok()) report.input_points += points->size();
+    return points;
+  };
 
   absl::StatusOr<core::HybridMap> result =
-      builder_(HybridPassInput{&*points, &previous, dirty, *library});
+      builder_(HybridPassInput{load, &previous, dirty, *library});
   if (!result.ok()) return result.status();
 
   core::HybridEncodeOptions encode;

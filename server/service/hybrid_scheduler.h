@@ -3,9 +3,10 @@
 // committed as ONE new version per pass (cause "hybrid pass").
 //
 //   poll latest versions ─► map behind its hybrid state? ─► wait settle_ms without a new commit
-//   (at most max_delay_ms) ─► dirty box = LOD-0 point tiles changed in versions (S_prev, S]
-//   ─► points = LOD-0 points at S, previous = hybrid layers at S ─► builder (UpdateHybridMap over
-//   the dirty box, BuildHybridMap for the first pass) ─► tiles (core/hybrid_codec.h) ─► commit
+//   (at most max_delay_ms) ─► dirty boxes = LOD-0 point tiles changed in versions (S_prev, S]
+//   ─► previous = hybrid layers at S ─► builder (UpdateHybridMap over the dirty boxes, reading
+//   the LOD-0 point tiles at S its region needs; BuildHybridMap over every point for the first
+//   pass) ─► tiles (core/hybrid_codec.h) ─► commit
 //   only the tiles whose content changed, with hybrid_source_version = S.
 //
 // Concurrency contract: one scheduler thread for every map, with its own writer and reader
@@ -43,17 +44,24 @@ namespace hybridmap::service {
 
 inline constexpr char kHybridPassCause[] = "hybrid pass";
 
+// Reads the map's LOD-0 points at the source version from the point tiles `wanted` accepts
+// (x-y square of the tile: lo, hi; a null function = every tile).
+using TileFilter = std::function<bool(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi)>;
+using PointLoader = std::function<absl::StatusOr<core::PointCloud>(const TileFilter& wanted)>;
+
 // What a builder gets for one pass.
 struct HybridPassInput {
-  const core::PointCloud* points = nullptr;   // LOD-0 points of the whole map at the source version
+  PointLoader load_points;                    // LOD-0 points at the source version
   const core::HybridMap* previous = nullptr;  // hybrid layers at the source version (may be empty)
-  std::optional<Eigen::AlignedBox3f> dirty;   // absent: recompute everything
+  // One box per LOD-0 point tile changed since the last pass; absent: recompute everything.
+  std::optional<std::vector<Eigen::AlignedBox3f>> dirty;
   const mapping::RecognitionLibrary* library = nullptr;
 };
 using HybridBuilder = std::function<absl::StatusOr<core::HybridMap>(const HybridPassInput&)>;
 
-// The first paper's pass (server/mapping/hybrid_pass.h): UpdateHybridMap over the dirty box,
-// BuildHybridMap (ids kept from `previous`) when there is no box or no previous map.
+// The first paper's pass (server/mapping/hybrid_pass.h): UpdateHybridMap over the dirty boxes,
+// reading only the point tiles its region needs (PlanHybridUpdate); BuildHybridMap over every
+// point (ids kept from `previous`) when there is no dirty region or no previous map.
 HybridBuilder PaperHybridBuilder(const mapping::HybridOptions& options);
 
 struct HybridSchedulerOptions {

@@ -24,7 +24,7 @@ using std::chrono::milliseconds;
 // the scheduler to store, replace and carry over.
 struct TestBuilder {
   std::mutex mu;
-  std::vector<std::optional<Eigen::AlignedBox3f>> dirty_seen;
+  std::vector<std::optional<std::vector<Eigen::AlignedBox3f>>> dirty_seen;
   std::vector<size_t> points_seen;
   std::vector<std::vector<std::string>> models_seen;
   bool fail = false;
@@ -32,7 +32,9 @@ struct TestBuilder {
   absl::StatusOr<core::HybridMap> Build(const HybridPassInput& in) {
     std::lock_guard<std::mutex> lock(mu);
     dirty_seen.push_back(in.dirty);
-    points_seen.push_back(in.points->size());
+    absl::StatusOr<core::PointCloud> points = in.load_points(nullptr);
+    if (!points.ok()) return points.status();
+    points_seen.push_back(points->size());
     models_seen.emplace_back();
     for (const auto& m : in.library->models()) models_seen.back().push_back(m.id);
     if (fail) return absl::InternalError("builder failed on purpose");
@@ -42,7 +44,7 @@ struct TestBuilder {
     floor.kind = core::PlaneKind::kFloor;
     floor.coefficients = {0, 0, 1, 0};
     std::map<std::tuple<int, int>, core::Cluster> per_tile;
-    for (const Eigen::Vector3f& p : in.points->points) {
+    for (const Eigen::Vector3f& p : points->points) {
       if (p.z() < 0.01f) {
         floor.inliers.push_back(p);
       } else {
@@ -171,9 +173,10 @@ TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
   EXPECT_EQ(s.source_version, v3);
   ASSERT_EQ(builder_.dirty_seen.size(), 2u);
   ASSERT_TRUE(builder_.dirty_seen[1].has_value());
-  EXPECT_EQ(builder_.dirty_seen[1]->min(), Eigen::Vector3f(16, 0, 0));
-  EXPECT_EQ(builder_.dirty_seen[1]->max(), Eigen::Vector3f(24, 8, 8));
-  EXPECT_EQ(builder_.points_seen[1], 1600u);  // the whole map's points are given
+  ASSERT_EQ(builder_.dirty_seen[1]->size(), 1u);  // one box per changed tile
+  EXPECT_EQ(builder_.dirty_seen[1]->front().min(), Eigen::Vector3f(16, 0, 0));
+  EXPECT_EQ(builder_.dirty_seen[1]->front().max(), Eigen::Vector3f(24, 8, 8));
+  EXPECT_EQ(builder_.points_seen[1], 1600u);  // every tile, when the builder asks for all
   versions = Versions();
   ASSERT_EQ(versions.size(), 4u);
   EXPECT_EQ(versions[3].cause, kHybridPassCause);

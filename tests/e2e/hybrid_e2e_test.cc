@@ -228,10 +228,22 @@ TEST_F(HybridE2ETest, StatsReportRawDownsampledAndHybridBytes) {
   EXPECT_EQ(s["raw"]["bytes"], kScans * kPointsPerScan * 12);
   EXPECT_EQ(s["downsampled"]["points"], lod0_points_);
   const core::HybridMap truth = core::testing::MakeTestHybridMap();
-  uint64_t structure = 0;
-  for (const auto& p : truth.planes) structure += 32 + 12 * (p.inliers.size() + p.outline.size());
+  // core/hybrid_size.h: a plane is id + kind + 4 float64, its inlier and outline points 2
+  // float32 each (in the plane); a mesh 2 ids + 12 B a vertex and a triangle.
+  uint64_t structure = 0, inliers = 0;
+  for (const auto& p : truth.planes) {
+    structure += 8 + 1 + 32 + 8 * (p.inliers.size() + p.outline.size());
+    inliers += p.inliers.size();
+  }
   EXPECT_EQ(s["hybrid"]["structure_bytes"], structure);
-  EXPECT_EQ(s["hybrid"]["mesh_bytes"], 12 * 8 + 12 * 12);
+  EXPECT_EQ(s["hybrid"]["inlier_points"], inliers);
+  EXPECT_EQ(s["hybrid"]["inlier_bytes"], 8 * inliers);
+  ASSERT_EQ(truth.meshes.size(), 1u);
+  EXPECT_EQ(s["hybrid"]["mesh_bytes"], 16 + 12 * 8 + 12 * 12);
+  EXPECT_EQ(s["hybrid"]["bytes"], s["hybrid"]["structure_bytes"].get<uint64_t>() +
+                                      s["hybrid"]["object_bytes"].get<uint64_t>() +
+                                      s["hybrid"]["mesh_bytes"].get<uint64_t>());
+  EXPECT_EQ(s["clusters_not_counted"]["clusters"], truth.clusters.size());
   EXPECT_EQ(s["hybrid"]["planes"], 4);
   EXPECT_EQ(s["hybrid"]["objects"], 2);
   EXPECT_GT(s["hybrid"]["stored_bytes"].get<uint64_t>(), 0u);
