@@ -394,8 +394,9 @@ absl::StatusOr<HybridUpdateRegion> PlanHybridUpdate(const std::vector<Eigen::Ali
   for (const Eigen::AlignedBox3f& b : dirty) {
     grown.emplace_back(b.min().head<2>() - Eigen::Vector2f::Constant(tol),
                        b.max().head<2>() + Eigen::Vector2f::Constant(tol));
-    AddCells(b.min().head<2>(), b.max().head<2>(), tol, &r, &r.work);
+    AddCells(b.min().head<2>(), b.max().head<2>(), tol, &r, &r.dirty);
   }
+  r.work = r.dirty;
   // Previous clusters within reach of new points are re-clustered whole.
   for (const core::Cluster& c : previous.clusters) {
     const Eigen::AlignedBox3f box = BoxOf(c.points);
@@ -524,11 +525,14 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
       unassigned.push_back(static_cast<int>(i));
     }
   }
-  // New planes in what is left (their floor/ceiling tests see the region only).
-  Points left(unassigned.size()), left_n(unassigned.size());
-  for (size_t i = 0; i < unassigned.size(); ++i) {
-    left[i] = points[unassigned[i]];
-    left_n[i] = normals[unassigned[i]];
+  // New planes in what is left in the dirty cells (their floor/ceiling tests see those only);
+  // the rest of the work region was judged by the previous pass and stays remainder.
+  std::vector<int> searched, remainder;
+  for (int i : unassigned) (region.Dirty(points[i]) ? searched : remainder).push_back(i);
+  Points left(searched.size()), left_n(searched.size());
+  for (size_t i = 0; i < searched.size(); ++i) {
+    left[i] = points[searched[i]];
+    left_n[i] = normals[searched[i]];
   }
   std::vector<int> left_rest;
   double lowest_ceiling = std::numeric_limits<double>::quiet_NaN();
@@ -570,8 +574,8 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   st.structure_s = Since(t);
 
   // Clusters of the work region; unchanged ones keep what they had.
-  std::vector<int> remainder;
-  for (int i : left_rest) remainder.push_back(unassigned[i]);
+  for (int i : left_rest) remainder.push_back(searched[i]);
+  std::sort(remainder.begin(), remainder.end());
   st.remainder_points = remainder.size();
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();

@@ -223,18 +223,21 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
                                                const core::HybridMap* previous = nullptr);
 
 // Where an incremental pass works, in x-y columns (z unbounded) of cell_m square cells:
-//   work = the dirty boxes and the previous clusters whose x-y box they touch, each grown by
-//          cluster_tolerance_m: points here are re-assigned to planes and re-clustered;
+//   dirty = the dirty boxes grown by cluster_tolerance_m: only points here may start new planes
+//          (elsewhere the previous pass already decided what is structure);
+//   work = dirty and the previous clusters whose x-y box it touches, grown likewise: points here
+//          are re-assigned to planes and re-clustered;
 //   read = work grown by the normal radius and one leaf: the map points the pass needs (normals
 //          of the work points see their whole neighbourhood).
 // Everything outside `work` is carried over from the previous pass unchanged (ids too).
 struct HybridUpdateRegion {
   double cell_m = 0.25;
-  std::unordered_set<int64_t> work, read;  // packed cell keys (CellKey)
+  std::unordered_set<int64_t> dirty, work, read;  // packed cell keys (CellKey); dirty ⊆ work
   std::vector<uint64_t> recomputed_clusters;  // ids of the previous clusters re-clustered
   Eigen::AlignedBox2f read_bounds;            // x-y bounds of `read`
 
   int64_t CellKey(float x, float y) const;
+  bool Dirty(const Eigen::Vector3f& p) const { return dirty.count(CellKey(p.x(), p.y())) > 0; }
   bool Works(const Eigen::Vector3f& p) const { return work.count(CellKey(p.x(), p.y())) > 0; }
   bool Reads(const Eigen::Vector3f& p) const { return read.count(CellKey(p.x(), p.y())) > 0; }
   // True when the x-y square [lo, hi] (e.g. a tile) holds a read cell.

@@ -26,6 +26,7 @@ struct TestBuilder {
   std::mutex mu;
   std::vector<std::optional<std::vector<Eigen::AlignedBox3f>>> dirty_seen;
   std::vector<size_t> points_seen;
+  std::vector<size_t> dirty_tile_points_seen;  // points of the tiles of the dirty boxes only
   std::vector<std::vector<std::string>> models_seen;
   bool fail = false;
 
@@ -35,6 +36,17 @@ struct TestBuilder {
     absl::StatusOr<core::PointCloud> points = in.load_points(nullptr);
     if (!points.ok()) return points.status();
     points_seen.push_back(points->size());
+    if (in.dirty.has_value()) {
+      absl::StatusOr<core::PointCloud> only =
+          in.load_points([&](const Eigen::Vector2f& lo, const Eigen::Vector2f& hi) {
+            for (const Eigen::AlignedBox3f& b : *in.dirty) {
+              if (b.min().head<2>() == lo && b.max().head<2>() == hi) return true;
+            }
+            return false;
+          });
+      if (!only.ok()) return only.status();
+      dirty_tile_points_seen.push_back(only->size());
+    }
     models_seen.emplace_back();
     for (const auto& m : in.library->models()) models_seen.back().push_back(m.id);
     if (fail) return absl::InternalError("builder failed on purpose");
@@ -177,6 +189,8 @@ TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
   EXPECT_EQ(builder_.dirty_seen[1]->front().min(), Eigen::Vector3f(16, 0, 0));
   EXPECT_EQ(builder_.dirty_seen[1]->front().max(), Eigen::Vector3f(24, 8, 8));
   EXPECT_EQ(builder_.points_seen[1], 1600u);  // every tile, when the builder asks for all
+  ASSERT_EQ(builder_.dirty_tile_points_seen.size(), 1u);
+  EXPECT_EQ(builder_.dirty_tile_points_seen[0], 800u);  // only the tiles it asks for
   versions = Versions();
   ASSERT_EQ(versions.size(), 4u);
   EXPECT_EQ(versions[3].cause, kHybridPassCause);
