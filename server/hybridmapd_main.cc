@@ -1,4 +1,5 @@
 // hybridmapd: the hybridmap server process. Thin: parse options, open the store, serve, drain.
+#include <chrono>
 #include <csignal>
 #include <cstdio>
 #include <fstream>
@@ -14,6 +15,7 @@
 #include <spdlog/spdlog.h>
 
 #include "server/service/admin_service.h"
+#include "server/service/commit_listener.h"
 #include "server/service/daemon_options.h"
 #include "server/service/hybrid_models.h"
 #include "server/service/hybrid_scheduler.h"
@@ -65,20 +67,36 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
 
+  service::ServiceContext context;
+  context.writer = writer->get();
+  context.reader = reader->get();
+  context.limits = options.limits;
+  // The query service first: its watch hub is told of every commit by the committers below, so
+  // it outlives them.
+  service::QueryServiceOptions query_options;
+  query_options.db_path = options.db;
+  query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
+  auto query = service::QueryService::Create(&context, query_options);
+  if (!query.ok()) {
+    spdlog::error("cannot open database {} for queries: {}", options.db,
+                  std::string(query.status().message()));
+    return kExitStartup;
+  }
+  service::WatchHub* hub = &(*query)->watch_hub();
+  const service::CommitListener on_commit = [hub](const std::string& map, core::Version version) {
+    hub->Notify(map, version);
+  };
+
   service::MapWorkerOptions worker_options;
   worker_options.db_path = options.db;
   worker_options.synchronous_full = options.durability == "full";
+  worker_options.on_commit = on_commit;
   service::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(**reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
     return kExitStartup;
   }
-
-  service::ServiceContext context;
-  context.writer = writer->get();
-  context.reader = reader->get();
   context.workers = &workers;
-  context.limits = options.limits;
   context.models_dir = options.models_dir;
   if (!options.models_dir.empty()) {
     auto builtin = service::LoadBuiltinModels(options.models_dir);
@@ -98,6 +116,7 @@ int Run(const service::DaemonOptions& options) {
     hybrid_options.synchronous_full = options.durability == "full";
     hybrid_options.models_dir = options.models_dir;
     hybrid_options.settle_ms = options.hybrid_settle_ms;
+    hybrid_options.on_commit = on_commit;
     hybrid = std::make_unique<service::HybridScheduler>(
         hybrid_options, service::PaperHybridBuilder(mapping::HybridOptions{}));
     if (absl::Status s = hybrid->Start(); !s.ok()) {
@@ -108,15 +127,6 @@ int Run(const service::DaemonOptions& options) {
   }
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
-  service::QueryServiceOptions query_options;
-  query_options.db_path = options.db;
-  auto query = service::QueryService::Create(&context, query_options);
-  if (!query.ok()) {
-    spdlog::error("cannot open database {} for queries: {}", options.db,
-                  std::string(query.status().message()));
-    return kExitStartup;
-  }
-
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
@@ -189,6 +199,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-settle-ms", hybrid_settle_ms,
                  "wait this long after a registration commit before a hybrid pass");
+  int watch_poll_ms = -1;
+  app.add_option("--watch-poll-ms", watch_poll_ms,
+                 "how often watchers poll for commits made by another process");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -207,6 +220,7 @@ int main(int argc, char** argv) {
   if (!models_dir.empty()) options.models_dir = models_dir;
   if (!hybrid_pass.empty()) options.hybrid_pass = hybrid_pass == "on";
   if (hybrid_settle_ms >= 0) options.hybrid_settle_ms = hybrid_settle_ms;
+  if (watch_poll_ms >= 0) options.watch_poll_ms = watch_poll_ms;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

@@ -75,3 +75,14 @@ hybridmap_add_test(NAME query_consistency_test
   LABELS e2e TIMEOUT 120)
 target_compile_definitions(query_consistency_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
 add_dependencies(query_consistency_test hybridmapd)
+
+# Watch wake-up by the commit, GetDiff's objects, GetModel of a built-in model.
+hybridmap_add_test(NAME query_e2e_test
+  SOURCES e2e/query_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
+       nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 120)
+target_compile_definitions(query_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(query_e2e_test hybridmapd)

@@ -14,7 +14,7 @@ const std::set<std::string>& KnownKeys() {
   static const std::set<std::string> kKeys = {
       "listen",    "db",          "port_file",         "log_level",
       "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
-      "models_dir", "hybrid_pass", "hybrid_settle_ms"};
+      "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms"};
   return kKeys;
 }
 
@@ -64,6 +64,7 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
+    if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -89,6 +90,9 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.hybrid_settle_ms < 0 || o.hybrid_settle_ms > 600'000) {
     return absl::InvalidArgumentError("hybrid_settle_ms must be within 0..600000");
+  }
+  if (o.watch_poll_ms < 1 || o.watch_poll_ms > 600'000) {
+    return absl::InvalidArgumentError("watch_poll_ms must be within 1..600000");
   }
   if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
     return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");

@@ -26,12 +26,15 @@ struct DaemonOptions {
   std::string models_dir;
   bool hybrid_pass = true;
   int hybrid_settle_ms = 1000;
+  // WatchMap: commits made by this process wake watchers at once; the store is also polled this
+  // often for commits made by another process on the same database file.
+  int watch_poll_ms = 20;
   IngestLimits limits;
 };
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
-// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, max_points_per_scan,
-// max_scan_bytes) over `base`.
+// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
+// max_points_per_scan, max_scan_bytes) over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 

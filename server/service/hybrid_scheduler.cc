@@ -333,6 +333,7 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
     absl::StatusOr<core::Version> v = writer_->CommitVersion(commit);
     if (!v.ok()) return Annotate(v.status(), "committing the hybrid pass");
     report.committed_version = *v;
+    if (options_.on_commit) options_.on_commit(map_name, *v);
   }
   ++passes_done_;
   report.seconds = std::chrono::duration<double>(Clock::now() - start).count();

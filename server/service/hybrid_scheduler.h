@@ -37,6 +37,7 @@
 #include "core/point_cloud.h"
 #include "core/tile_key.h"
 #include "server/mapping/hybrid_pass.h"
+#include "server/service/commit_listener.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -66,6 +67,7 @@ struct HybridSchedulerOptions {
   int retry_ms = 5000;        // after a failed pass
   int nice_increment = 10;    // the scheduler thread's CPU priority below registration
   bool background = true;     // false: no thread; passes only through RunPassNow (tools, tests)
+  CommitListener on_commit;   // called after each version a pass commits (scheduler thread)
 };
 
 // One pass's outcome, for logs and tests.

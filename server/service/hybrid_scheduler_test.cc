@@ -87,6 +87,10 @@ class HybridSchedulerTest : public ::testing::Test {
     o.settle_ms = 150;
     o.poll_ms = 20;
     o.retry_ms = 100;
+    o.on_commit = [this](const std::string& map, core::Version version) {
+      std::lock_guard<std::mutex> lock(commits_mu_);
+      commits_.emplace_back(map, version);
+    };
     scheduler_ = std::make_unique<HybridScheduler>(
         o, [this](const HybridPassInput& in) { return builder_.Build(in); });
     ASSERT_TRUE(scheduler_->Start().ok());
@@ -124,6 +128,19 @@ class HybridSchedulerTest : public ::testing::Test {
     return *store_->GetHybridState("lab");
   }
   std::vector<storage::VersionRecord> Versions() { return *store_->ListVersions("lab"); }
+  // The (map, version) pairs on_commit reported, once there are `count` of them (the call follows
+  // the commit on the scheduler thread).
+  std::vector<std::pair<std::string, core::Version>> Commits(size_t count) {
+    for (int i = 0; i < 500; ++i) {
+      {
+        std::lock_guard<std::mutex> lock(commits_mu_);
+        if (commits_.size() >= count) return commits_;
+      }
+      std::this_thread::sleep_for(milliseconds(10));
+    }
+    std::lock_guard<std::mutex> lock(commits_mu_);
+    return commits_;
+  }
   core::HybridMap Hybrid(core::Version v) {
     core::HybridMap out;
     for (core::Layer layer : {core::Layer::kStructure, core::Layer::kClusters}) {
@@ -145,6 +162,8 @@ class HybridSchedulerTest : public ::testing::Test {
   std::unique_ptr<storage::MapStore> store_;
   TestBuilder builder_;
   std::unique_ptr<HybridScheduler> scheduler_;
+  std::mutex commits_mu_;
+  std::vector<std::pair<std::string, core::Version>> commits_;
 };
 
 TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
@@ -185,6 +204,10 @@ TEST_F(HybridSchedulerTest, OnePassOneVersionThenOnlyTheDirtyRegion) {
   EXPECT_EQ(h.clusters.size(), 2u);
   // The old version still reads as it was.
   EXPECT_EQ(Hybrid(v1 + 1).clusters.size(), 1u);
+  // Both pass versions were reported to the commit listener (what wakes map watchers), the
+  // registration-like commits of this test (made beside the scheduler) were not.
+  using Commit = std::pair<std::string, core::Version>;
+  EXPECT_EQ(Commits(2), (std::vector<Commit>{{"lab", v1 + 1}, {"lab", s.hybrid_version}}));
 }
 
 // An operator's upload is part of the map's library at the next pass.

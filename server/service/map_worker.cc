@@ -379,6 +379,7 @@ class MapWorker {
       if (committed.ok()) {
         version = *committed;
         for (auto& [key, cloud] : merged) tiles_[key] = std::move(cloud);
+        if (options_.on_commit) options_.on_commit(map_name_, version);
       } else {
         batch_status = committed.status();
       }

@@ -6,7 +6,8 @@
 // read), never dropped. The worker takes up to `max_batch_scans` queued scans at a time,
 // registers each (mapping::ScanRegistrar), merges the accepted points into the tiles of every
 // LOD, and commits ONE version that contains the whole batch (per-scan registration results
-// included), then calls each job's `on_done` with the outcome and that version.
+// included), then calls `on_commit` (e.g. to wake map watchers) and each job's `on_done` with the
+// outcome and that version.
 //
 // Start-up recovery: scans stored but not yet registered (a crash, a shutdown with a backlog) are
 // re-queued from the database, and the registrar's local map is seeded from the current LOD 0
@@ -28,6 +29,7 @@
 #include "core/point_cloud.h"
 #include "core/pose.h"
 #include "core/tile_key.h"
+#include "server/service/commit_listener.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -42,6 +44,8 @@ struct MapWorkerOptions {
   bool synchronous_full = true;
   size_t queue_scans = kDefaultQueueScans;       // per map; Enqueue blocks beyond it
   size_t max_batch_scans = kDefaultMaxBatchScans;  // scans per committed version, at most
+  // Called after every committed version (before the jobs' on_done), on the worker thread.
+  CommitListener on_commit;
 };
 
 // What happened to one scan.

@@ -96,7 +96,7 @@ grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
   OccupancyGridBuilder grid(spec);
   core::DracoDecodeLimits limits;
-  grpc::Status points = VisitParts(
+  absl::Status points = VisitParts(
       context, *at, *tiles,
       [&](const storage::TileInfo& info, const storage::TilePart& part) -> absl::Status {
         absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(part.payload, limits);
@@ -107,7 +107,7 @@ grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
         for (const Eigen::Vector3f& p : cloud->points) grid.AddPoint(p);
         return absl::OkStatus();
       });
-  if (!points.ok()) return points;
+  if (!points.ok()) return ToGrpcStatus(points);
 
   // Sensor positions: registered scans at the version, pose ∘ extrinsic.
   absl::StatusOr<std::vector<storage::RegistrationRecord>> results;

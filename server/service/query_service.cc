@@ -190,19 +190,19 @@ absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile
   return shared;
 }
 
-grpc::Status QueryService::VisitParts(
+absl::Status QueryService::VisitParts(
     grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
     const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit) {
   for (const storage::TileInfo& info : tiles) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    if (context->IsCancelled()) return absl::CancelledError("cancelled");
     absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
         FetchTile(at.map.name, info, at.version);
-    if (!tile.ok()) return ToGrpcStatus(tile.status());
+    if (!tile.ok()) return tile.status();
     for (const storage::TilePart& part : (*tile)->parts) {
-      if (absl::Status s = visit(info, part); !s.ok()) return ToGrpcStatus(s);
+      if (absl::Status s = visit(info, part); !s.ok()) return s;
     }
   }
-  return grpc::Status::OK;
+  return absl::OkStatus();
 }
 
 grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
@@ -388,7 +388,7 @@ grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
 // ---------------------------------------------------------------------------------------------
 // Diff and watch
 
-grpc::Status QueryService::GetDiff(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::GetDiff(grpc::ServerContext* context,
                                    const v1::GetDiffRequest* request, v1::MapDiff* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =
@@ -472,7 +472,11 @@ grpc::Status QueryService::GetDiff(grpc::ServerContext* /*context*/,
   std::sort(found.begin(), found.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
   for (auto& [key, change] : found) *response->add_tiles() = std::move(change);
-  return grpc::Status::OK;
+  const bool objects =
+      std::find(layers->begin(), layers->end(), core::Layer::kObjects) != layers->end() &&
+      std::find(lods.begin(), lods.end(), 0) != lods.end();
+  if (!objects) return grpc::Status::OK;
+  return DiffObjects(context, from, *to, bbox, kMaxDiffChanges - found.size(), response);
 }
 
 grpc::Status QueryService::WatchMap(grpc::ServerContext* context,

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "server/service/query_reader_pool.h"
 #include "server/service/service_context.h"
@@ -91,9 +92,19 @@ class QueryService final : public v1::Query::Service {
       const std::string& map, const storage::TileInfo& info, core::Version version);
   // Calls `visit` for every part of `tiles` at `at.version`, in order; a non-OK status from it
   // (or a cancelled call) stops the walk and is returned.
-  grpc::Status VisitParts(
+  absl::Status VisitParts(
       grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
       const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit);
+  // The objects of the objects-layer `tiles` at `at.version`, in tile order. DATA_LOSS when a
+  // part does not decode, RESOURCE_EXHAUSTED above kMaxListedObjects.
+  absl::StatusOr<std::vector<core::ObjectInstance>> ReadObjects(
+      grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles);
+  // GetDiff's object changes between `from` and `to`, by id, into `response`: the objects of the
+  // objects tiles that differ (over the whole map, so that an object moving into `bbox` is
+  // CHANGED, not ADDED), kept when their position at either version is inside `bbox` (null: all).
+  // RESOURCE_EXHAUSTED beyond `limit` changes.
+  grpc::Status DiffObjects(grpc::ServerContext* context, const MapAt& from, const MapAt& to,
+                           const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
   // Streams the parts of `tiles`, in order, through `write` (false: the client went away).
   grpc::Status StreamTiles(grpc::ServerContext* context, const std::string& map,
                            const std::vector<storage::TileInfo>& tiles, core::Version version,

@@ -424,21 +424,28 @@ class QueryContract(unittest.TestCase):
                                 o["fitness"])
         return b"HMHL" + struct.pack("<BBHII", 1, 2, 0, len(objects), len(body)) + body
 
-    def write_objects_version(self, map_id, payload, ix=0):
-        """Commits version 1 of an empty map holding one objects tile, straight into the SQLite
-        file (WAL: beside the running server; the map has no scans, so no worker writes it)."""
+    def write_objects_version(self, map_id, tiles, version=1):
+        """Commits `version` of a map without scans, straight into the SQLite file (WAL: beside the
+        running server; no worker writes such a map): `tiles` maps ix -> the objects tile payload
+        of (ix, 0, 0) at that version (None: the tile is removed); other tiles stay as they were."""
         import sqlite3
-        h = fnv1a64([payload])
         con = sqlite3.connect(os.path.join(self.tmp.name, "q.sqlite"), timeout=10)
         with con:
             mid = con.execute("SELECT id FROM maps WHERE name = ?", (map_id,)).fetchone()[0]
+            put = sum(1 for p in tiles.values() if p is not None)
             con.execute("INSERT INTO map_versions(map_id, version, cause, created_ns, scan_id, tiles_put, "
-                        "tiles_removed) VALUES (?, 1, 'objects from the contract test', ?, NULL, 1, 0)",
-                        (mid, time.time_ns()))
-            con.execute("INSERT INTO tiles(map_id, layer, lod, ix, iy, iz, part, valid_from, codec, codec_version, "
-                        "point_count, content_hash, payload_bytes, payload) VALUES (?, 2, 0, ?, 0, 0, 0, 1, "
-                        "'hybridmap-layer', '1', 0, ?, ?, ?)",
-                        (mid, ix, h - (1 << 64) if h >= (1 << 63) else h, len(payload), payload))
+                        "tiles_removed) VALUES (?, ?, 'objects from the contract test', ?, NULL, ?, ?)",
+                        (mid, version, time.time_ns(), put, len(tiles) - put))
+            for ix, payload in tiles.items():
+                con.execute("UPDATE tiles SET valid_to = ? WHERE map_id = ? AND layer = 2 AND lod = 0 AND "
+                            "ix = ? AND iy = 0 AND iz = 0 AND valid_to IS NULL", (version, mid, ix))
+                if payload is None:
+                    continue
+                h = fnv1a64([payload])
+                con.execute("INSERT INTO tiles(map_id, layer, lod, ix, iy, iz, part, valid_from, codec, "
+                            "codec_version, point_count, content_hash, payload_bytes, payload) VALUES "
+                            "(?, 2, 0, ?, 0, 0, 0, ?, 'hybridmap-layer', '1', 0, ?, ?, ?)",
+                            (mid, ix, version, h - (1 << 64) if h >= (1 << 63) else h, len(payload), payload))
         con.close()
 
     def test_09_objects_and_models(self):
@@ -456,7 +463,7 @@ class QueryContract(unittest.TestCase):
             dict(id="obj-3", model_id="chair", **{"class": "chair"}, position=(3.5, 3.5, 0.0),
                  rotation=(0.0, 0.0, 0.0, 1.0), size=(0.5, 0.5, 0.9), confidence=0.6,
                  bbox_min=(3.25, 3.25, 0.0), bbox_max=(3.75, 3.75, 0.9), cluster_id=9, fitness=0.03)]
-        self.write_objects_version("objs", self.objects_payload(objects))
+        self.write_objects_version("objs", {0: self.objects_payload(objects)})
         answer = self.query.ListObjects(R(map_id="objs"), timeout=10)
         self.assertEqual(answer.version, 1)
         self.assertEqual([o.object_id for o in answer.objects], ["obj-1", "obj-2", "obj-3"])
@@ -477,7 +484,7 @@ class QueryContract(unittest.TestCase):
         self.expect(SC.NOT_FOUND, "nosuchmap", self.query.ListObjects, R(map_id="nosuchmap"))
         # A damaged objects tile is reported, not served.
         self.admin.CreateMap(self.A.CreateMapRequest(map_id="badobjs"), timeout=10)
-        self.write_objects_version("badobjs", self.objects_payload(objects)[:-5])
+        self.write_objects_version("badobjs", {0: self.objects_payload(objects)[:-5]})
         self.expect(SC.DATA_LOSS, "does not decode", self.query.ListObjects, R(map_id="badobjs"))
         # Models: an uploaded model comes back byte for byte.
         ply = (b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
@@ -494,6 +501,55 @@ class QueryContract(unittest.TestCase):
         self.expect(SC.NOT_FOUND, "sofa", self.query.GetModel, M(map_id="objs", model_id="sofa"))
         self.expect(SC.INVALID_ARGUMENT, "model_id", self.query.GetModel, M(map_id="objs", model_id="bad id!"))
         self.expect(SC.NOT_FOUND, "nosuchmap", self.query.GetModel, M(map_id="nosuchmap", model_id="stool"))
+
+    def test_09a_diff_lists_object_changes(self):
+        """GetDiff's objects: added / changed / removed by id, with both versions' records."""
+        SC, R, V = self.SC, self.Q.GetDiffRequest, self.T.Vector3
+        self.admin.CreateMap(self.A.CreateMapRequest(map_id="objdiff", tile_edge_m=4.0), timeout=10)
+        def obj(oid, x, y, model="chair", conf=0.5):
+            return dict(id=oid, model_id=model, **{"class": model}, position=(x, y, 0.0),
+                        rotation=(0.0, 0.0, 0.0, 1.0), size=(0.5, 0.5, 0.9), confidence=conf,
+                        bbox_min=(x - 0.25, y - 0.25, 0.0), bbox_max=(x + 0.25, y + 0.25, 0.9),
+                        cluster_id=1, fitness=0.01)
+        # v1: tile 0 holds a, b; tile 1 holds c; tile 2 holds d.
+        self.write_objects_version("objdiff", {0: self.objects_payload([obj("a", 1, 1), obj("b", 2, 2)]),
+                                               1: self.objects_payload([obj("c", 5, 1)]),
+                                               2: self.objects_payload([obj("d", 9, 1)])}, version=1)
+        # v2: a's confidence changes, b is gone, e is new (tile 0); tile 1 untouched; tile 2 removed.
+        self.write_objects_version("objdiff", {0: self.objects_payload([obj("a", 1, 1, conf=0.9),
+                                                                        obj("e", 3, 3, "stool")]),
+                                               2: None}, version=2)
+        diff = self.query.GetDiff(R(map_id="objdiff", from_version=1, to_version=2), timeout=10)
+        self.assertEqual([(c.object_id, c.kind) for c in diff.objects],
+                         [("a", self.Q.CHANGE_KIND_CHANGED), ("b", self.Q.CHANGE_KIND_REMOVED),
+                          ("d", self.Q.CHANGE_KIND_REMOVED), ("e", self.Q.CHANGE_KIND_ADDED)])
+        a, b, d, e = diff.objects
+        self.assertEqual((getattr(a, "from").score, a.to.score), (0.5, 0.9))
+        self.assertEqual((getattr(a, "from").pose.translation.x, a.to.pose.translation.x), (1.0, 1.0))
+        self.assertFalse(b.HasField("to"))
+        self.assertEqual((getattr(b, "from").model_id, getattr(b, "from").pose.translation.y), ("chair", 2.0))
+        self.assertEqual(getattr(d, "from").pose.translation.x, 9.0)
+        self.assertFalse(e.HasField("from"))
+        self.assertEqual((e.to.model_id, e.to.class_name, e.to.bbox.max.x), ("stool", "stool", 3.25))
+        # The tiles beside them: tile 0 changed, tile 2 removed, tile 1 not listed.
+        self.assertEqual([(t.key.layer, t.key.ix, t.kind) for t in diff.tiles],
+                         [("objects", 0, self.Q.CHANGE_KIND_CHANGED), ("objects", 2, self.Q.CHANGE_KIND_REMOVED)])
+        # A bbox keeps the objects whose position at either version is inside it.
+        boxed = self.query.GetDiff(R(map_id="objdiff", from_version=1, to_version=2,
+                                     bbox=self.Q.BoundingBox(min=V(x=2.5, y=2.5, z=-1), max=V(x=10, y=4, z=1))),
+                                   timeout=10)
+        self.assertEqual([c.object_id for c in boxed.objects], ["e"])
+        # Layers without "objects", or lods without 0: no object changes.
+        self.assertEqual(len(self.query.GetDiff(R(map_id="objdiff", from_version=1, to_version=2,
+                                                  layers=["points"]), timeout=10).objects), 0)
+        self.assertEqual(len(self.query.GetDiff(R(map_id="objdiff", from_version=1, to_version=2,
+                                                  lods=[1]), timeout=10).objects), 0)
+        # From the empty map: every object of v2 added.
+        full = self.query.GetDiff(R(map_id="objdiff", from_version=0, to_version=2), timeout=10)
+        self.assertEqual([(c.object_id, c.kind) for c in full.objects],
+                         [(i, self.Q.CHANGE_KIND_ADDED) for i in ("a", "c", "e")])
+        self.expect(SC.INVALID_ARGUMENT, "after to_version", self.query.GetDiff,
+                    R(map_id="objdiff", from_version=2, to_version=1))
 
     def test_09b_cli(self):
         """`hybridmap tiles|diff|grid|render|watch` against the same server."""
