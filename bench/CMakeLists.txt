@@ -23,7 +23,7 @@ endif()
 if(TARGET hybridmap_testing)
   add_executable(query_bench query_bench.cc)
   target_link_libraries(query_bench PRIVATE hybridmap_client hybridmap_storage hybridmap_core
-    hybridmap_testing PkgConfig::SQLITE3 Threads::Threads)
+    hybridmap_testing PkgConfig::SQLITE3 absl::synchronization Threads::Threads)
   target_compile_definitions(query_bench PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
   add_dependencies(query_bench hybridmapd)
   hybridmap_set_warnings(query_bench)

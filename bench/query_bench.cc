@@ -1,37 +1,60 @@
-// Query throughput of the real hybridmapd on realistic tiles (Draco, 50–100 KB), beside two
-// baselines measured in the same run: the raw loopback TCP rate (one socket, 64 KiB writes) and
-// the bare SQLite read rate (SELECT payload by id on the same file). Also ingest throughput
-// (scans stored per second) with and without a read load of 8 clients.
+// Query throughput and latency of the real hybridmapd on realistic tiles (Draco, 50–100 KB),
+// beside two baselines measured in the same run: the raw loopback TCP rate (one socket, 64 KiB
+// writes) and the bare SQLite read rate (SELECT payload by id on the same file). Also ingest
+// throughput (scans stored per second) alone and under a read load.
 //
-//   query_bench [--seconds S] [--repeats N] [--tiles T] [--smoke]
+//   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
+//               [--server-bin HYBRIDMAPD] [--no-ingest] [--smoke]
 //
-// Figures are medians over the repeats. Nothing is asserted: this is a benchmark (--smoke runs
-// every step briefly so that ctest keeps it working).
+// Two load models, both GetTiles of one random tile per request, each client on its own TCP
+// connection, driven by the gRPC callback API (no thread per client, so the client side costs the
+// shared cores as little as possible; the client parses every message but does not re-hash the
+// payload the way client::Client does):
+//  - closed loop (saturation): 1, 8 and 64 clients, each sending its next request as soon as the
+//    previous answer is complete. By Little's law the mean latency is clients / throughput, so at
+//    64 clients it measures the queue, not the service time.
+//  - open loop (a fleet): 64 clients, each sending at a fixed mean rate (Poisson arrivals,
+//    independent of the answers); latency is measured from the SCHEDULED send time, so a server
+//    that falls behind is charged for the wait (no coordinated omission). Reported per offered
+//    aggregate rate, with the highest rate whose p99 is <= 5 ms.
+//
+// Figures are medians over the repeats (ranges printed beside them). Nothing is asserted: this is a
+// benchmark (--smoke runs every step briefly so that ctest keeps it working).
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sqlite3.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
 #include <grpcpp/create_channel.h>
+#include <grpcpp/grpcpp.h>
 #include <grpcpp/security/credentials.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <iostream>
+#include <mutex>
+#include <queue>
 #include <random>
 #include <string>
 #include <thread>
 #include <vector>
 
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "absl/synchronization/mutex.h"
 #include "client/client.h"
 #include "client/scan_uploader.h"
 #include "core/draco_codec.h"
+#include "hybridmap/v1/query.grpc.pb.h"
+#include "proto/wire.h"
 #include "storage/map_store.h"
 #include "tests/testing/server_process.h"
 
@@ -40,12 +63,19 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
+constexpr int kOpenLoopClients = 64;
+constexpr double kP99TargetMs = 5.0;
+
 struct Options {
   double seconds = 3.0;
   int repeats = 3;
   int tiles = 64;
   int ingest_scans = 24;
+  // Offered aggregate rates (tiles/s) of the open-loop model.
+  std::vector<double> rates = {250, 500, 1000, 1500, 2000, 3000};
   bool smoke = false;
+  bool ingest = true;
+  std::string server_bin = HYBRIDMAPD_PATH;  // another build's daemon, for before/after figures
 };
 
 double Median(std::vector<double> v) {
@@ -62,6 +92,14 @@ double Percentile(std::vector<double> v, double q) {
 
 double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// "median (min-max)" of a figure over the repeats, with `decimals` decimals.
+std::string Spread(const std::vector<double>& v, int decimals) {
+  if (v.empty()) return "-";
+  const auto [lo, hi] = std::minmax_element(v.begin(), v.end());
+  if (v.size() == 1) return absl::StrFormat("%.*f", decimals, v.front());
+  return absl::StrFormat("%.*f (%.*f-%.*f)", decimals, Median(v), decimals, *lo, decimals, *hi);
 }
 
 // A tile as the worker writes it: wall and floor surfaces of an 8 m cube, 16-bit Draco.
@@ -151,11 +189,38 @@ double LoopbackMBps(size_t total_bytes) {
 }
 
 struct Rate {
+  double offered_per_s = 0;  // open loop only
   double tiles_per_s = 0;
   double mb_per_s = 0;
   double p50_ms = 0;
   double p99_ms = 0;
+  int errors = 0;
+  // CPU time (user + system) per answered tile: of the server process and of this process (the
+  // clients). Unlike the rates, these hardly depend on how busy the shared machine is.
+  double server_cpu_us = 0;
+  double client_cpu_us = 0;
 };
+
+// CPU seconds (user + system) used so far by process `pid` (/proc/<pid>/stat fields 14 and 15).
+double ProcessCpuSeconds(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string stat;
+  std::getline(in, stat);
+  const size_t end_of_name = stat.rfind(')');
+  if (end_of_name == std::string::npos) return 0.0;
+  std::vector<std::string> fields = absl::StrSplit(stat.substr(end_of_name + 2), ' ');
+  if (fields.size() < 13) return 0.0;
+  // fields[0] is field 3 (state): utime is field 14, stime field 15.
+  return (std::atof(fields[11].c_str()) + std::atof(fields[12].c_str())) /
+         static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+double SelfCpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
 
 // Bare SQLite: SELECT payload by row id on the same file, one connection.
 Rate SqliteRate(const std::string& db, double seconds) {
@@ -183,11 +248,11 @@ Rate SqliteRate(const std::string& db, double seconds) {
   const double secs = SecondsSince(start);
   sqlite3_finalize(get);
   sqlite3_close(con);
-  return {static_cast<double>(lat.size()) / secs, bytes / secs / 1e6, Percentile(lat, 0.5),
-          Percentile(lat, 0.99)};
+  return {0.0, static_cast<double>(lat.size()) / secs, bytes / secs / 1e6, Percentile(lat, 0.5),
+          Percentile(lat, 0.99), 0};
 }
 
-// --- the server -------------------------------------------------------------------------------
+// --- the load generator -------------------------------------------------------------------------
 
 std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   grpc::ChannelArguments args;
@@ -196,43 +261,195 @@ std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
 }
 
-// `clients` threads, each on its own connection, fetch random tiles (GetTiles, one key) for
-// `seconds`.
-Rate QueryRate(const std::string& address, const std::vector<core::TileKey>& keys, int clients,
-               double seconds, const std::atomic<bool>* stop_early = nullptr) {
-  std::vector<std::vector<double>> lat(static_cast<size_t>(clients));
-  std::vector<double> bytes(static_cast<size_t>(clients), 0.0);
-  std::atomic<int> errors{0};
-  std::vector<std::thread> threads;
-  const auto start = Clock::now();
-  for (int c = 0; c < clients; ++c) {
-    threads.emplace_back([&, c] {
-      client::Client client(OwnChannel(address));
-      std::mt19937 rng(static_cast<uint32_t>(c + 7));
-      while (SecondsSince(start) < seconds && (stop_early == nullptr || !stop_early->load())) {
-        const auto t = Clock::now();
-        auto tiles = client.GetTiles("bench", {keys[rng() % keys.size()]}, 1);
-        if (!tiles.ok()) {
-          ++errors;
-          continue;
-        }
-        lat[static_cast<size_t>(c)].push_back(SecondsSince(t) * 1e3);
-        for (const auto& part : tiles->front().parts) bytes[static_cast<size_t>(c)] += part.data.size();
+// Requests GetTiles of random tiles from `clients` connections and records the latency of each
+// answer from its scheduled send time. Thread-safe: callbacks run on gRPC's threads.
+class Load {
+ public:
+  // `server_pid`: the server process whose CPU time is measured (-1: none).
+  Load(const std::string& address, pid_t server_pid, const std::vector<core::TileKey>& keys,
+       int clients)
+      : keys_(keys), server_pid_(server_pid) {
+    for (int c = 0; c < clients; ++c) {
+      stubs_.push_back(v1::Query::NewStub(OwnChannel(address)));
+      rngs_.emplace_back(static_cast<uint32_t>(c + 7));
+    }
+    // Connect every channel before measuring.
+    for (auto& stub : stubs_) {
+      grpc::ClientContext context;
+      v1::ListTilesRequest request;
+      request.set_map_id("bench");
+      v1::ListTilesResponse response;
+      context.set_wait_for_ready(true);
+      context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+      stub->ListTiles(&context, request, &response);
+    }
+  }
+
+  // Closed loop: every client keeps one request in flight until `seconds` pass or *stop is set.
+  Rate Closed(double seconds, const std::atomic<bool>* stop = nullptr) {
+    Reset();
+    closed_ = true;
+    end_ = start_ + std::chrono::duration_cast<Clock::duration>(
+                        std::chrono::duration<double>(seconds));
+    stop_ = stop;
+    for (int c = 0; c < static_cast<int>(stubs_.size()); ++c) Send(c, Clock::now());
+    return Wait(seconds);
+  }
+
+  // Open loop: Poisson arrivals at `aggregate_per_s` spread evenly over the clients.
+  Rate Open(double aggregate_per_s, double seconds) {
+    Reset();
+    closed_ = false;
+    const double per_client = aggregate_per_s / static_cast<double>(stubs_.size());
+    using Slot = std::pair<Clock::time_point, int>;
+    std::priority_queue<Slot, std::vector<Slot>, std::greater<Slot>> next;
+    std::mt19937 rng(99);
+    std::exponential_distribution<double> gap(per_client);
+    auto after = [&](Clock::time_point t) {
+      return t + std::chrono::duration_cast<Clock::duration>(
+                     std::chrono::duration<double>(gap(rng)));
+    };
+    for (int c = 0; c < static_cast<int>(stubs_.size()); ++c) next.push({after(start_), c});
+    const auto end = start_ + std::chrono::duration_cast<Clock::duration>(
+                                  std::chrono::duration<double>(seconds));
+    int sent = 0;
+    while (true) {
+      const auto [at, c] = next.top();
+      if (at >= end) break;
+      next.pop();
+      std::this_thread::sleep_until(at);
+      Send(c, at);  // latency counts from `at`, however late this thread got here
+      ++sent;
+      next.push({after(at), c});
+    }
+    Rate r = Wait(seconds);
+    r.offered_per_s = static_cast<double>(sent) / seconds;
+    return r;
+  }
+
+ private:
+  class Call : public grpc::ClientReadReactor<v1::TilePart> {
+   public:
+    Call(Load* load, int client, Clock::time_point scheduled)
+        : load_(load), client_(client), scheduled_(scheduled) {}
+    void Start(v1::Query::Stub* stub, const core::TileKey& key) {
+      request_.set_map_id("bench");
+      wire::ToProto(key, request_.add_keys());
+      context_.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+      stub->async()->GetTiles(&context_, &request_, this);
+      StartRead(&part_);
+      StartCall();
+    }
+    void OnReadDone(bool ok) override {
+      if (!ok) return;
+      bytes_ += part_.data().size();
+      StartRead(&part_);
+    }
+    void OnDone(const grpc::Status& status) override {
+      // The call is gone before the load hears of it: once the last one reports, the load (and
+      // its channels) may be destroyed.
+      Load* const load = load_;
+      const int client = client_;
+      const Clock::time_point scheduled = scheduled_;
+      const double bytes = bytes_;
+      const bool ok = status.ok();
+      delete this;
+      load->Finished(client, scheduled, bytes, ok);
+    }
+
+   private:
+    Load* const load_;
+    const int client_;
+    const Clock::time_point scheduled_;
+    grpc::ClientContext context_;
+    v1::GetTilesRequest request_;
+    v1::TilePart part_;
+    double bytes_ = 0;
+  };
+
+  void Reset() {
+    std::lock_guard<std::mutex> lock(mu_);
+    latencies_.clear();
+    bytes_ = 0;
+    errors_ = 0;
+    in_flight_ = 0;
+    start_ = Clock::now();
+    server_cpu_start_ = server_pid_ > 0 ? ProcessCpuSeconds(server_pid_) : 0.0;
+    client_cpu_start_ = SelfCpuSeconds();
+  }
+
+  // Starts a request of `client`; `counted`: its slot in in_flight_ is taken already (a closed
+  // loop's next request replaces the one that just finished).
+  void Send(int client, Clock::time_point scheduled, bool counted = false) {
+    core::TileKey key;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!counted) ++in_flight_;
+      key = keys_[rngs_[static_cast<size_t>(client)]() % keys_.size()];
+    }
+    auto* call = new Call(this, client, scheduled);
+    call->Start(stubs_[static_cast<size_t>(client)].get(), key);
+  }
+
+  void Finished(int client, Clock::time_point scheduled, double bytes, bool ok) {
+    const auto now = Clock::now();
+    bool again = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (ok) {
+        latencies_.push_back(std::chrono::duration<double, std::milli>(now - scheduled).count());
+        bytes_ += bytes;
+        last_done_ = now;
+      } else {
+        ++errors_;
       }
-    });
+      again = closed_ && now < end_ && (stop_ == nullptr || !stop_->load());
+      if (!again) {
+        --in_flight_;
+        done_.notify_all();  // under the lock: Wait() may destroy the load right after
+        return;
+      }
+    }
+    Send(client, now, /*counted=*/true);
   }
-  for (std::thread& t : threads) t.join();
-  const double secs = SecondsSince(start);
-  std::vector<double> all;
-  double total = 0;
-  for (int c = 0; c < clients; ++c) {
-    all.insert(all.end(), lat[static_cast<size_t>(c)].begin(), lat[static_cast<size_t>(c)].end());
-    total += bytes[static_cast<size_t>(c)];
+
+  // Waits for every request in flight, then summarises.
+  Rate Wait(double seconds) {
+    std::unique_lock<std::mutex> lock(mu_);
+    done_.wait(lock, [&] { return in_flight_ == 0; });
+    const double secs = std::max(seconds * 0.5, std::chrono::duration<double>(last_done_ - start_).count());
+    Rate r;
+    r.tiles_per_s = static_cast<double>(latencies_.size()) / secs;
+    r.mb_per_s = bytes_ / secs / 1e6;
+    r.p50_ms = Percentile(latencies_, 0.5);
+    r.p99_ms = Percentile(latencies_, 0.99);
+    r.errors = errors_;
+    const double tiles = std::max<double>(1.0, static_cast<double>(latencies_.size()));
+    if (server_pid_ > 0) {
+      r.server_cpu_us = (ProcessCpuSeconds(server_pid_) - server_cpu_start_) * 1e6 / tiles;
+    }
+    r.client_cpu_us = (SelfCpuSeconds() - client_cpu_start_) * 1e6 / tiles;
+    if (errors_ > 0) std::cerr << "query_bench: " << errors_ << " failed calls\n";
+    return r;
   }
-  if (errors > 0) std::cerr << "query_bench: " << errors << " failed calls\n";
-  return {static_cast<double>(all.size()) / secs, total / secs / 1e6, Percentile(all, 0.5),
-          Percentile(all, 0.99)};
-}
+
+  const std::vector<core::TileKey> keys_;
+  const pid_t server_pid_;
+  double server_cpu_start_ = 0, client_cpu_start_ = 0;
+  std::vector<std::unique_ptr<v1::Query::Stub>> stubs_;
+  std::mutex mu_;
+  std::condition_variable done_;
+  std::vector<std::mt19937> rngs_;
+  std::vector<double> latencies_;
+  double bytes_ = 0;
+  int errors_ = 0;
+  int in_flight_ = 0;
+  bool closed_ = true;
+  const std::atomic<bool>* stop_ = nullptr;
+  Clock::time_point start_, end_, last_done_;
+};
+
+// --- ingest ---------------------------------------------------------------------------------
 
 class SyntheticScans : public client::ScanSource {
  public:
@@ -278,6 +495,12 @@ double IngestRate(const std::string& address, const std::string& map, int scans)
   return static_cast<double>(result.summary.acked) / secs;
 }
 
+std::vector<double> Field(const std::vector<Rate>& v, double Rate::*f) {
+  std::vector<double> x;
+  for (const Rate& r : v) x.push_back(r.*f);
+  return x;
+}
+
 int Run(const Options& o) {
   testing::TempDir dir;
   const std::string db = dir.File("bench.sqlite");
@@ -290,7 +513,7 @@ int Run(const Options& o) {
     keys.push_back(key);
   }
   std::printf("query_bench: %d tiles of %.1f KB mean (Draco, 16-bit), %.1f s per point, median of "
-              "%d\n",
+              "%d (min-max)\n",
               o.tiles, tile_bytes / 1024.0, o.seconds, o.repeats);
 
   std::vector<double> loop;
@@ -298,50 +521,96 @@ int Run(const Options& o) {
   const double loopback = Median(loop);
   std::vector<Rate> sq;
   for (int r = 0; r < o.repeats; ++r) sq.push_back(SqliteRate(db, o.seconds));
-  auto med = [](const std::vector<Rate>& v, double Rate::*f) {
-    std::vector<double> x;
-    for (const Rate& r : v) x.push_back(r.*f);
-    return Median(x);
-  };
-  std::printf("baseline loopback TCP (1 stream, 64 KiB writes): %.0f MB/s\n", loopback);
-  std::printf("baseline bare SQLite read (1 connection):       %.0f tiles/s, %.0f MB/s, p50 %.3f ms, "
+  std::printf("baseline loopback TCP (1 stream, 64 KiB writes): %s MB/s\n", Spread(loop, 0).c_str());
+  std::printf("baseline bare SQLite read (1 connection):       %s tiles/s, %s MB/s, p50 %.3f ms, "
               "p99 %.3f ms\n",
-              med(sq, &Rate::tiles_per_s), med(sq, &Rate::mb_per_s), med(sq, &Rate::p50_ms),
-              med(sq, &Rate::p99_ms));
+              Spread(Field(sq, &Rate::tiles_per_s), 0).c_str(),
+              Spread(Field(sq, &Rate::mb_per_s), 0).c_str(), Median(Field(sq, &Rate::p50_ms)),
+              Median(Field(sq, &Rate::p99_ms)));
 
-  testing::ServerProcess server(HYBRIDMAPD_PATH, db, dir.path());
+  testing::ServerProcess server(o.server_bin, db, dir.path());
   // The hybrid pass is off: this measures queries and ingest, not segmentation.
   if (!server.Start(0, {"--hybrid-pass", "off"})) return 1;
-  QueryRate(server.address(), keys, 4, std::min(o.seconds, 1.0));  // warm the tile cache
-
-  std::printf("%-8s %10s %10s %9s %9s %14s\n", "CLIENTS", "TILES/S", "MB/S", "P50 MS", "P99 MS",
-              "MB/S / LOOP");
-  for (const int clients : {1, 8, 64}) {
-    std::vector<Rate> runs;
-    for (int r = 0; r < o.repeats; ++r) runs.push_back(QueryRate(server.address(), keys, clients, o.seconds));
-    const double mbps = med(runs, &Rate::mb_per_s);
-    std::printf("%-8d %10.0f %10.1f %9.2f %9.2f %13.0f%%\n", clients, med(runs, &Rate::tiles_per_s),
-                mbps, med(runs, &Rate::p50_ms), med(runs, &Rate::p99_ms), 100.0 * mbps / loopback);
+  {
+    Load warm(server.address(), server.pid(), keys, 4);
+    warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
   }
 
-  // Ingest alone, then under 8 reading clients (alternating, median of the repeats).
-  std::vector<double> alone, loaded;
+  std::printf("\nclosed loop (each client sends its next request when the answer is complete)\n");
+  std::printf("%-8s %22s %22s %20s %20s %12s %11s %11s\n", "CLIENTS", "TILES/S", "MB/S",
+              "P50 MS", "P99 MS", "MB/S / LOOP", "SERVER CPU", "CLIENT CPU");
+  for (const int clients : {1, 8, 64}) {
+    Load load(server.address(), server.pid(), keys, clients);
+    std::vector<Rate> runs;
+    for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Closed(o.seconds));
+    const double mbps = Median(Field(runs, &Rate::mb_per_s));
+    std::printf("%-8d %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us\n", clients,
+                Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
+                Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
+                Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
+                Spread(Field(runs, &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
+                Median(Field(runs, &Rate::server_cpu_us)), Median(Field(runs, &Rate::client_cpu_us)));
+  }
+
+  std::printf("\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
+              kOpenLoopClients);
+  std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
+              "P99<=5", "SERVER CPU");
+  double best = 0;
+  {
+    Load load(server.address(), server.pid(), keys, kOpenLoopClients);
+    for (const double rate : o.rates) {
+      std::vector<Rate> runs;
+      for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
+      const double p99 = Median(Field(runs, &Rate::p99_ms));
+      if (p99 <= kP99TargetMs) best = std::max(best, rate);
+      std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
+                  Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
+                  Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
+                  Spread(Field(runs, &Rate::p99_ms), 2).c_str(), p99 <= kP99TargetMs ? "yes" : "no",
+                  Median(Field(runs, &Rate::server_cpu_us)));
+    }
+  }
+  std::printf("highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
+              "MB/s, %.0f%% of loopback)\n",
+              kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
+              100.0 * best * tile_bytes / 1e6 / loopback);
+
+  // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
+  // the rate found above (alternating, median of the repeats).
+  if (!o.ingest) return server.Terminate() == 0 ? 0 : 1;
+  std::vector<double> alone, closed8, open64;
+  const double fleet_rate = best > 0 ? best : o.rates.front();
   for (int r = 0; r < o.repeats; ++r) {
     client::Client admin(OwnChannel(server.address()));
-    alone.push_back(IngestRate(server.address(), "alone" + std::to_string(r), o.ingest_scans));
-    WaitRegistered(admin, "alone" + std::to_string(r));
-    std::atomic<bool> stop{false};
-    std::thread readers([&] { QueryRate(server.address(), keys, 8, 3600.0, &stop); });
-    const double rate = IngestRate(server.address(), "loaded" + std::to_string(r), o.ingest_scans);
-    stop = true;
-    loaded.push_back(rate);
-    readers.join();
-    WaitRegistered(admin, "loaded" + std::to_string(r));
+    const std::string n = std::to_string(r);
+    alone.push_back(IngestRate(server.address(), "alone" + n, o.ingest_scans));
+    WaitRegistered(admin, "alone" + n);
+    for (int mode = 0; mode < 2; ++mode) {
+      std::atomic<bool> stop{false};
+      double rate = 0;
+      std::thread ingest([&] {
+        rate = IngestRate(server.address(), (mode == 0 ? "closed" : "open") + n, o.ingest_scans);
+        stop = true;
+      });
+      if (mode == 0) {
+        Load readers(server.address(), server.pid(), keys, 8);
+        readers.Closed(3600.0, &stop);
+      } else {
+        Load fleet(server.address(), server.pid(), keys, kOpenLoopClients);
+        while (!stop.load()) fleet.Open(fleet_rate, 0.5);
+      }
+      ingest.join();
+      (mode == 0 ? closed8 : open64).push_back(rate);
+      WaitRegistered(admin, (mode == 0 ? "closed" : "open") + n);
+    }
   }
-  const double a = Median(alone), l = Median(loaded);
-  std::printf("ingest (scans of 20k points stored/s): alone %.1f, under 8 readers %.1f (%.0f%% of "
-              "alone)\n",
-              a, l, a > 0 ? 100.0 * l / a : 0.0);
+  const double a = Median(alone);
+  std::printf("\ningest (scans of 20k points stored/s): alone %s; under 8 closed-loop readers %s "
+              "(%.0f%% of alone); under the open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
+              Spread(alone, 1).c_str(), Spread(closed8, 1).c_str(),
+              a > 0 ? 100.0 * Median(closed8) / a : 0.0, fleet_rate, Spread(open64, 1).c_str(),
+              a > 0 ? 100.0 * Median(open64) / a : 0.0);
   return server.Terminate() == 0 ? 0 : 1;
 }
 
@@ -352,26 +621,40 @@ int main(int argc, char** argv) {
   hybridmap::Options o;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
-    auto next = [&]() -> double {
+    auto next = [&]() -> std::string {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "query_bench: %s needs a value\n", arg.c_str());
         std::exit(2);
       }
-      return std::atof(argv[++i]);
+      return argv[++i];
     };
-    if (arg == "--seconds") o.seconds = next();
-    else if (arg == "--repeats") o.repeats = static_cast<int>(next());
-    else if (arg == "--tiles") o.tiles = static_cast<int>(next());
-    else if (arg == "--smoke") {
+    if (arg == "--seconds") o.seconds = std::atof(next().c_str());
+    else if (arg == "--repeats") o.repeats = std::atoi(next().c_str());
+    else if (arg == "--tiles") o.tiles = std::atoi(next().c_str());
+    else if (arg == "--server-bin") o.server_bin = next();
+    else if (arg == "--no-ingest") o.ingest = false;
+    else if (arg == "--rates") {
+      o.rates.clear();
+      for (absl::string_view r : absl::StrSplit(next(), ',')) {
+        o.rates.push_back(std::atof(std::string(r).c_str()));
+      }
+    } else if (arg == "--smoke") {
       o.smoke = true;
       o.seconds = 0.2;
       o.repeats = 1;
       o.tiles = 8;
       o.ingest_scans = 3;
+      o.rates = {200};
     } else {
-      std::fprintf(stderr, "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--smoke]\n");
+      std::fprintf(stderr,
+                   "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
+                   "[--server-bin HYBRIDMAPD] [--no-ingest] [--smoke]\n");
       return 2;
     }
   }
+  setvbuf(stdout, nullptr, _IOLBF, 0);
+  // As in hybridmapd: Debian's Abseil tracks every Mutex acquisition for deadlock detection,
+  // which would make the clients' gRPC calls several times dearer than a real client's.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   return hybridmap::Run(o);
 }

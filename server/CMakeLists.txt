@@ -28,7 +28,7 @@ hybridmap_set_warnings(hybridmap_service)
 
 add_executable(hybridmapd hybridmapd_main.cc)
 target_link_libraries(hybridmapd PRIVATE hybridmap_service gRPC::grpc++_reflection
-  CLI11::CLI11 spdlog::spdlog Threads::Threads)
+  CLI11::CLI11 spdlog::spdlog absl::synchronization Threads::Threads)
 hybridmap_set_warnings(hybridmapd)
 
 if(HYBRIDMAP_BUILD_TESTS)

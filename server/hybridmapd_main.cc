@@ -14,6 +14,7 @@
 #include <pthread.h>
 #include <spdlog/spdlog.h>
 
+#include "absl/synchronization/mutex.h"
 #include "server/service/admin_service.h"
 #include "server/service/commit_listener.h"
 #include "server/service/daemon_options.h"
@@ -176,6 +177,10 @@ int Run(const service::DaemonOptions& options) {
 }  // namespace hybridmap
 
 int main(int argc, char** argv) {
+  // Debian builds Abseil with the Mutex deadlock detector on: it records every lock acquisition in
+  // a global graph (measured ~4x the cost of an uncontended lock), and gRPC takes absl::Mutex
+  // locks many times per call. The daemon's lock order is reviewed, not discovered at run time.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
   sigset_t set;
   sigemptyset(&set);
   sigaddset(&set, SIGTERM);

@@ -208,16 +208,19 @@ absl::Status QueryService::VisitParts(
 grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
                                        const std::vector<storage::TileInfo>& tiles,
                                        core::Version version,
-                                       const std::function<bool(v1::TilePart&)>& write) {
+                                       const std::function<bool(v1::TilePart&, bool)>& write) {
   v1::TilePart message;
-  for (const storage::TileInfo& info : tiles) {
+  for (size_t t = 0; t < tiles.size(); ++t) {
     absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
-        FetchTile(map, info, version);
+        FetchTile(map, tiles[t], version);
     if (!tile.ok()) return ToGrpcStatus(tile.status());
     for (uint32_t i = 0; i < (*tile)->parts.size(); ++i) {
       if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
       PartToProto(**tile, i, version, &message);
-      if (!write(message)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      const bool last = t + 1 == tiles.size() && i + 1 == (*tile)->parts.size();
+      if (!write(message, last)) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      }
     }
   }
   return grpc::Status::OK;
@@ -312,8 +315,13 @@ grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
     return ToGrpcStatus(TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
                                 "ask for fewer tiles per call"));
   }
-  return StreamTiles(context, at->map.name, tiles, at->version,
-                     [writer](v1::TilePart& part) { return writer->Write(part); });
+  return StreamTiles(context, at->map.name, tiles, at->version, [writer](v1::TilePart& part,
+                                                                          bool last) {
+    if (!last) return writer->Write(part);
+    // Buffered and sent with the status in one batch: one wake-up fewer per call.
+    writer->WriteLast(part, grpc::WriteOptions());
+    return true;
+  });
 }
 
 grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
@@ -379,9 +387,11 @@ grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
   summary->set_unchanged(unchanged);
   if (!writer->Write(first)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
   v1::RegionMessage message;
-  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part) {
+  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part, bool last) {
     message.mutable_part()->Swap(&part);
-    return writer->Write(message);
+    if (!last) return writer->Write(message);
+    writer->WriteLast(message, grpc::WriteOptions());
+    return true;
   });
 }
 

@@ -105,10 +105,11 @@ class QueryService final : public v1::Query::Service {
   // RESOURCE_EXHAUSTED beyond `limit` changes.
   grpc::Status DiffObjects(grpc::ServerContext* context, const MapAt& from, const MapAt& to,
                            const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
-  // Streams the parts of `tiles`, in order, through `write` (false: the client went away).
+  // Streams the parts of `tiles`, in order, through `write(part, last)` (false: the client went
+  // away); `last` is set for the final part of the answer.
   grpc::Status StreamTiles(grpc::ServerContext* context, const std::string& map,
                            const std::vector<storage::TileInfo>& tiles, core::Version version,
-                           const std::function<bool(v1::TilePart&)>& write);
+                           const std::function<bool(v1::TilePart&, bool)>& write);
 
   ServiceContext& context_;
   std::unique_ptr<QueryReaderPool> pool_;

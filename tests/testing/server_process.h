@@ -32,6 +32,7 @@ class ServerProcess {
   void Kill();           // SIGKILL, waits for the process
   int Terminate();       // SIGTERM, returns the exit status (-1 on signal death)
   bool running() const { return pid_ > 0; }
+  pid_t pid() const { return pid_; }  // -1 when not running
   int port() const { return port_; }
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
 
