@@ -5,9 +5,10 @@
 // from the store itself, at its own pace. So a slow watcher only falls behind; it never holds back
 // the writer and costs the server one small record, however far behind it is.
 //
-// Versions reach the hub two ways: Notify() (called by whoever commits, when wired), and a poller
-// thread that reads the latest version of every watched map each `poll_interval` (a commit by
-// another process or an unwired writer is seen at most one interval late).
+// Versions reach the hub two ways: Notify(), which the daemon's committers call after each commit
+// (map worker, hybrid scheduler: server/service/commit_listener.h), and a poller thread that reads
+// the latest version of every watched map each `poll_interval` (a commit by another process on the
+// same database is seen at most one interval late).
 //
 // Thread safety: every method may be called from any thread. The destructor stops the poller
 // and wakes every waiter.
