@@ -476,6 +476,19 @@ absl::StatusOr<MapDiff> Client::GetDiff(const DiffQuery& query) {
     change.written_in_version = c.written_in_version();
     diff.tiles.push_back(change);
   }
+  const auto record = [](const v1::MapObject& o) {
+    return ObjectRecord{o.class_name(), o.model_id(), wire::FromProto(o.pose()), o.score()};
+  };
+  for (const v1::ObjectChange& c : response.objects()) {
+    ObjectChange change;
+    change.kind = c.kind() == v1::CHANGE_KIND_ADDED     ? ChangeKind::kAdded
+                  : c.kind() == v1::CHANGE_KIND_CHANGED ? ChangeKind::kChanged
+                                                        : ChangeKind::kRemoved;
+    change.object_id = c.object_id();
+    if (c.has_from()) change.from = record(c.from());
+    if (c.has_to()) change.to = record(c.to());
+    diff.objects.push_back(std::move(change));
+  }
   return diff;
 }
 

@@ -241,11 +241,27 @@ struct TileChange {
   int64_t written_in_version = 0;
 };
 
+// A recognised object (objects layer) as a diff reports it.
+struct ObjectRecord {
+  std::string class_name;
+  std::string model_id;
+  core::Pose pose;  // map ← model
+  double score = 0.0;
+};
+
+struct ObjectChange {
+  ChangeKind kind = ChangeKind::kAdded;
+  std::string object_id;
+  std::optional<ObjectRecord> from;  // absent when added
+  std::optional<ObjectRecord> to;    // absent when removed
+};
+
 struct MapDiff {
   std::string map_id;
   int64_t from_version = 0;
   int64_t to_version = 0;
-  std::vector<TileChange> tiles;  // by key
+  std::vector<TileChange> tiles;      // by key
+  std::vector<ObjectChange> objects;  // by object_id
 };
 
 struct WatchQuery {
@@ -372,7 +388,7 @@ class Client {
   // The tiles of a region the client is missing (or holds in another content), plus the known
   // keys to drop.
   absl::StatusOr<RegionUpdate> QueryRegion(const RegionQuery& query);
-  // Tiles added, changed, removed between two versions.
+  // Tiles and recognised objects added, changed, removed between two versions.
   absl::StatusOr<MapDiff> GetDiff(const DiffQuery& query);
   // Calls `on_event` for every committed version touching the region, in order, until it returns
   // false (then OK), `duration` passes (OK) or the stream fails (the server's status; OUT_OF_RANGE

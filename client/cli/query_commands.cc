@@ -167,10 +167,23 @@ void Diff(const QueryArgs& args) {
                          {"to_bytes", c.to_bytes},
                          {"written_in_version", c.written_in_version}});
     }
+    const auto record = [](const client::ObjectRecord& o) {
+      const Eigen::Vector3d& p = o.pose.translation;
+      return nlohmann::json{{"class", o.class_name}, {"model_id", o.model_id},
+                            {"position", {p.x(), p.y(), p.z()}}, {"score", o.score}};
+    };
+    nlohmann::json objects = nlohmann::json::array();
+    for (const client::ObjectChange& c : diff->objects) {
+      nlohmann::json change{{"kind", client::ChangeKindName(c.kind)}, {"object_id", c.object_id}};
+      if (c.from.has_value()) change["from"] = record(*c.from);
+      if (c.to.has_value()) change["to"] = record(*c.to);
+      objects.push_back(std::move(change));
+    }
     std::cout << nlohmann::json{{"map_id", diff->map_id},
                                 {"from_version", diff->from_version},
                                 {"to_version", diff->to_version},
-                                {"tiles", changes}}
+                                {"tiles", changes},
+                                {"objects", objects}}
                      .dump(2)
               << "\n";
     return;
@@ -187,6 +200,13 @@ void Diff(const QueryArgs& args) {
                                      ? std::string()
                                      : absl::StrCat(FormatBytes(c.to_bytes), ", written in ",
                                                     c.written_in_version));
+  }
+  for (const client::ObjectChange& c : diff->objects) {
+    const client::ObjectRecord& o = c.to.has_value() ? *c.to : *c.from;
+    const Eigen::Vector3d& p = o.pose.translation;
+    std::cout << absl::StrFormat("%-8s object %s (%s, %s) at %.2f, %.2f, %.2f\n",
+                                 client::ChangeKindName(c.kind), c.object_id, o.class_name,
+                                 o.model_id, p.x(), p.y(), p.z());
   }
 }
 

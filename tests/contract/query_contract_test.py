@@ -571,6 +571,16 @@ class QueryContract(unittest.TestCase):
         diff = json.loads(run("diff", MAP, "--from", str(self.v1), "--version", str(self.v2), "--json"))
         rpc_diff = self.query.GetDiff(self.Q.GetDiffRequest(map_id=MAP, from_version=self.v1, to_version=self.v2))
         self.assertEqual(len(diff["tiles"]), len(rpc_diff.tiles))
+        # Object changes (the map of test_09a): kind, id and both records.
+        objs = json.loads(run("diff", "objdiff", "--from", "1", "--version", "2", "--json"))["objects"]
+        self.assertEqual([(o["kind"], o["object_id"]) for o in objs],
+                         [("changed", "a"), ("removed", "b"), ("removed", "d"), ("added", "e")])
+        self.assertEqual((objs[0]["from"]["score"], objs[0]["to"]["score"], objs[3]["to"]["model_id"]),
+                         (0.5, 0.9, "stool"))
+        self.assertEqual(objs[1]["from"]["position"], [2.0, 2.0, 0.0])
+        self.assertNotIn("to", objs[1])
+        self.assertIn("added    object e (stool, stool) at 3.00, 3.00, 0.00",
+                      run("diff", "objdiff", "--from", "1", "--version", "2"))
         base = os.path.join(self.tmp.name, "gridmap")
         grid = json.loads(run("grid", MAP, "--bbox", "-1.5,-1.5,-1,1.5,1.5,2", "--resolution", "0.1",
                               "--min-z", "-0.3", "--max-z", "1.0", "--version", str(self.v1),
