@@ -190,34 +190,37 @@ absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile
   return shared;
 }
 
-grpc::Status QueryService::VisitParts(
+absl::Status QueryService::VisitParts(
     grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
     const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit) {
   for (const storage::TileInfo& info : tiles) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+    if (context->IsCancelled()) return absl::CancelledError("cancelled");
     absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
         FetchTile(at.map.name, info, at.version);
-    if (!tile.ok()) return ToGrpcStatus(tile.status());
+    if (!tile.ok()) return tile.status();
     for (const storage::TilePart& part : (*tile)->parts) {
-      if (absl::Status s = visit(info, part); !s.ok()) return ToGrpcStatus(s);
+      if (absl::Status s = visit(info, part); !s.ok()) return s;
     }
   }
-  return grpc::Status::OK;
+  return absl::OkStatus();
 }
 
 grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
                                        const std::vector<storage::TileInfo>& tiles,
                                        core::Version version,
-                                       const std::function<bool(v1::TilePart&)>& write) {
+                                       const std::function<bool(v1::TilePart&, bool)>& write) {
   v1::TilePart message;
-  for (const storage::TileInfo& info : tiles) {
+  for (size_t t = 0; t < tiles.size(); ++t) {
     absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
-        FetchTile(map, info, version);
+        FetchTile(map, tiles[t], version);
     if (!tile.ok()) return ToGrpcStatus(tile.status());
     for (uint32_t i = 0; i < (*tile)->parts.size(); ++i) {
       if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
       PartToProto(**tile, i, version, &message);
-      if (!write(message)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      const bool last = t + 1 == tiles.size() && i + 1 == (*tile)->parts.size();
+      if (!write(message, last)) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      }
     }
   }
   return grpc::Status::OK;
@@ -312,8 +315,13 @@ grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
     return ToGrpcStatus(TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
                                 "ask for fewer tiles per call"));
   }
-  return StreamTiles(context, at->map.name, tiles, at->version,
-                     [writer](v1::TilePart& part) { return writer->Write(part); });
+  return StreamTiles(context, at->map.name, tiles, at->version, [writer](v1::TilePart& part,
+                                                                          bool last) {
+    if (!last) return writer->Write(part);
+    // Buffered and sent with the status in one batch: one wake-up fewer per call.
+    writer->WriteLast(part, grpc::WriteOptions());
+    return true;
+  });
 }
 
 grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
@@ -379,16 +387,18 @@ grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
   summary->set_unchanged(unchanged);
   if (!writer->Write(first)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
   v1::RegionMessage message;
-  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part) {
+  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part, bool last) {
     message.mutable_part()->Swap(&part);
-    return writer->Write(message);
+    if (!last) return writer->Write(message);
+    writer->WriteLast(message, grpc::WriteOptions());
+    return true;
   });
 }
 
 // ---------------------------------------------------------------------------------------------
 // Diff and watch
 
-grpc::Status QueryService::GetDiff(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::GetDiff(grpc::ServerContext* context,
                                    const v1::GetDiffRequest* request, v1::MapDiff* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =
@@ -472,7 +482,11 @@ grpc::Status QueryService::GetDiff(grpc::ServerContext* /*context*/,
   std::sort(found.begin(), found.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
   for (auto& [key, change] : found) *response->add_tiles() = std::move(change);
-  return grpc::Status::OK;
+  const bool objects =
+      std::find(layers->begin(), layers->end(), core::Layer::kObjects) != layers->end() &&
+      std::find(lods.begin(), lods.end(), 0) != lods.end();
+  if (!objects) return grpc::Status::OK;
+  return DiffObjects(context, from, *to, bbox, kMaxDiffChanges - found.size(), response);
 }
 
 grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
