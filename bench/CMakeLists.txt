@@ -32,3 +32,13 @@ if(TARGET hybridmap_testing)
     set_tests_properties(query_bench_smoke PROPERTIES TIMEOUT 120 LABELS bench)
   endif()
 endif()
+
+# Recognition diagnostics on the lab map: per true object, segmentation, VFH rank, hypotheses.
+if(TARGET hybridmap_hybrid_testing)
+  add_executable(hybrid_recognition_diag hybrid_recognition_diag.cc)
+  target_link_libraries(hybrid_recognition_diag PRIVATE
+    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_mapping_geometry)
+  target_compile_definitions(hybrid_recognition_diag PRIVATE
+    HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  hybridmap_set_warnings(hybrid_recognition_diag)
+endif()

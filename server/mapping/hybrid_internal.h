@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "core/hybrid_map.h"
@@ -37,11 +38,36 @@ std::vector<std::vector<int>> EuclideanClusters(const Points& points, double tol
 VfhSignature ComputeVfh(const Points& points, const Points& normals,
                         const Eigen::Vector3f& viewpoint);
 
+// What recognition considered for one cluster (diagnostics: bench/hybrid_recognition_diag).
+struct RecognitionTrace {
+  struct Candidate {
+    std::string model_id;
+    double vfh_distance = 0;
+    bool fits = false;      // size gate
+    bool searched = false;  // among the candidates aligned
+  };
+  struct Hypothesis {
+    std::string model_id;
+    double x = 0, y = 0, yaw = 0;  // refined pose
+    double coverage = 0, rmse = 0, fitness = 0;
+    int explained = 0, in_box = 0, spill = 0;  // spill: unexplained points near the box
+    bool kept = false;      // passed the coverage gate
+    bool accepted = false;  // in the final selection
+  };
+  std::vector<Candidate> candidates;  // every library model, nearest VFH first
+  std::vector<Hypothesis> hypotheses;
+  std::string note;  // why recognition stopped early, if it did
+};
+
 // Recognises library objects in clusters. Built once per pass (per-model search structures);
 // Recognise is const and may run concurrently.
 class Recogniser {
  public:
-  Recogniser(const RecognitionLibrary& library, const HybridOptions& options);
+  // `structure`: the pass's planes, whose walls hide the hypotheses behind them from a
+  // viewpoint; `map_points`: every point of the map (occluders of the coverage test).
+  Recogniser(const RecognitionLibrary& library, const HybridOptions& options,
+             const std::vector<core::StructurePlane>& structure = {},
+             const Points& map_points = {});
   ~Recogniser();
   Recogniser(const Recogniser&) = delete;
   Recogniser& operator=(const Recogniser&) = delete;
@@ -50,7 +76,8 @@ class Recogniser {
   // (upright: the pose is x, y, yaw). Appends accepted objects (id empty, cluster_id set) and
   // returns the indices of the cluster points none of them explains.
   std::vector<int> Recognise(const Points& cluster, const Points& normals, uint64_t cluster_id,
-                             double floor_z, std::vector<core::ObjectInstance>* objects) const;
+                             double floor_z, std::vector<core::ObjectInstance>* objects,
+                             RecognitionTrace* trace = nullptr) const;
 
  private:
   struct Impl;

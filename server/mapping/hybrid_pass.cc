@@ -182,6 +182,7 @@ const core::Cluster* FindSame(const Reusable* reuse, const Points& points, doubl
 
 void ClustersObjectsMeshes(const Points& points, const Points& normals,
                            const std::vector<int>& remainder, double floor_z,
+                           const std::vector<core::StructurePlane>& structure,
                            const RecognitionLibrary& library, const HybridOptions& o,
                            uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
                            HybridStats* stats, const Reusable* reuse = nullptr) {
@@ -196,7 +197,7 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
       rest,
       internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points));
   stats->cluster_s += Since(t);
-  const internal::Recogniser recogniser(library, o);
+  const internal::Recogniser recogniser(library, o, structure, points);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
   // appended in cluster order, so they do not depend on the thread count.
   struct Result {
@@ -306,8 +307,8 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
   uint64_t next_cluster = 1, next_mesh = 1;
-  ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &map, &st);
+  ClustersObjectsMeshes(points, normals, remainder, floor_z, map.planes, library, options,
+                        &next_cluster, &next_mesh, &map, &st);
   AssignObjectIds(previous, &map.objects);
   FillCounts(map, &st);
   st.total_s = Since(start);
@@ -477,8 +478,8 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   for (size_t k = 0; k < previous.clusters.size(); ++k) {
     if (drop_cluster[k]) reuse.clusters.push_back(&previous.clusters[k]);
   }
-  ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &fresh, &st, &reuse);
+  ClustersObjectsMeshes(points, normals, remainder, floor_z, map.planes, library, options,
+                        &next_cluster, &next_mesh, &fresh, &st, &reuse);
   std::vector<core::ObjectInstance> kept_objects = map.objects;
   AssignObjectIds(&previous, &fresh.objects);
   // A fresh object may not reuse the id of an object carried over.

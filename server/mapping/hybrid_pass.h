@@ -91,6 +91,9 @@ struct HybridOptions {
   double fitness_distance_m = 0.05;
   double max_fitness_rmse_m = 0.03;
   double min_explained_fraction = 0.85;
+  // ... and the truncated quadratic fitness of the points in its box, mean of 1 − d²/T² with
+  // T = fitness_distance_m (0 for points farther), at least this: it also ranks hypotheses.
+  double min_fitness_score = 0.75;
   // The aligned model must also not predict surface where the map is empty: at least this
   // fraction of the model's samples that a viewpoint could see (self-occlusion, z-buffer) must
   // have map points within fitness_distance_m.
@@ -100,6 +103,12 @@ struct HybridOptions {
   std::vector<Eigen::Vector3f> viewpoints;
   // Viewpoints farther than this from a hypothesis are not used for its coverage.
   double viewpoint_range_m = 12.0;
+  // Angular spacing of the sensor's beams (geometric mean of the two directions; the LMS200 on
+  // its rotating unit: 0.5° in the fan × 1° between fans → 0.71°). A model sample a viewpoint
+  // sees (no wall of the pass's structure in between, not self-occluded) is expected to have a
+  // return within fitness_distance_m with the chance π·fitness² / beam footprint on its surface
+  // ((distance·step)² / cos incidence), at most 1.
+  double sensor_angular_step_rad = 0.012341;
   // Recognition runs on this many threads (clusters in parallel; results do not depend on it).
   int threads = 2;
   // Clusters whose x-y extent (box diagonal) exceeds this are not furniture (strips of wall

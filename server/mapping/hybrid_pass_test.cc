@@ -311,8 +311,7 @@ TEST(HybridPassTest, TestRoomStructureObjectsMeshesAndIncrementalPass) {
 
 // The targets on the default lab (structure and objects). The full survey (~3 M points)
 // runs in bench/hybrid_bench; here the east part of the lab (corridor end and room), surveyed
-// along route 2. Objects: DISABLED until recognition meets the target (docs/hybrid.md has the
-// measured figures).
+// along route 2: structure, and the objects against the targets.
 testing::SimulatedMap EastLab() {
   testing::SimulatedMapOptions mo;
   mo.scene_path = kLabScene;
@@ -330,7 +329,7 @@ TEST(HybridLabTest, EastLabStructureWithinTwoCentimetresAndTwoDegrees) {
   ExpectStructure(hybrid->planes, map.scene, 2);  // corridor 2.8 m and room 3.0 m
 }
 
-TEST(HybridLabTest, DISABLED_EastLabObjectsPrecisionRecallAndPose) {
+TEST(HybridLabTest, EastLabObjectsPrecisionRecallAndPose) {
   const testing::SimulatedMap map = EastLab();
   absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map.points, Library(), OptionsFor(map));
   ASSERT_TRUE(hybrid.ok()) << hybrid.status();

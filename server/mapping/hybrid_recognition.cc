@@ -6,10 +6,12 @@
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <unordered_set>
 
 #include "server/mapping/hybrid_internal.h"
 #include "server/mapping/voxel.h"
@@ -41,10 +43,12 @@ constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
 constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
 constexpr double kLoosePrecision = 0.6;  // greedy selection; strict check afterwards
+constexpr double kOcclusionCellM = 0.08;  // voxels of the map that occlude model samples
 
 struct ModelData {
   const RecognitionModel* model = nullptr;
   Points coarse, fine;
+  Points fine_normals;  // unit surface normals of `fine` (sign arbitrary)
   Cloud::Ptr dense;
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;  // dense surface samples, model frame
   Eigen::Vector3f lo, hi;
@@ -66,6 +70,22 @@ struct Planar {
   }
 };
 
+// A wall as an occluder: its plane and the extent of its outline along the wall and in height.
+struct Wall {
+  Eigen::Vector3f n;  // unit normal
+  float d = 0;        // n·p + d = 0
+  Eigen::Vector3f u;  // along the wall
+  float u_lo = 0, u_hi = 0, z_lo = 0, z_hi = 0;
+  // Whether the segment a → b crosses the wall.
+  bool Blocks(const Eigen::Vector3f& a, const Eigen::Vector3f& b) const {
+    const float da = n.dot(a) + d, db = n.dot(b) + d;
+    if (da * db >= 0) return false;
+    const Eigen::Vector3f x = a + (da / (da - db)) * (b - a);
+    const float ux = u.dot(x);
+    return ux >= u_lo && ux <= u_hi && x.z() >= z_lo && x.z() <= z_hi;
+  }
+};
+
 struct Hypothesis {
   const ModelData* model = nullptr;
   Planar pose;
@@ -74,6 +94,7 @@ struct Hypothesis {
   std::vector<float> sq_dist;  // of `explained`
   std::vector<int> in_box, in_spill;
   double vfh_distance = 0;
+  int trace_slot = -1;  // index in RecognitionTrace::hypotheses
 };
 
 // Dilated occupancy of the cluster on a dense grid.
@@ -153,6 +174,10 @@ VfhSignature ComputeVfh(const Points& points, const Points& normals,
 
 struct Recogniser::Impl {
   HybridOptions options;
+  std::vector<Wall> walls;
+  std::unordered_set<int64_t> occupied;  // map voxels (kOcclusionCellM) that block a beam
+
+  bool LineOfSight(const Eigen::Vector3f& from, const Eigen::Vector3f& to) const;
   std::vector<std::unique_ptr<ModelData>> models;
   double largest_radius = 0;
 
@@ -165,9 +190,30 @@ struct Recogniser::Impl {
              Hypothesis* h) const;
 };
 
-Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& options)
+Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& options,
+                       const std::vector<core::StructurePlane>& structure,
+                       const Points& map_points)
     : impl_(new Impl) {
   impl_->options = options;
+  const float inv = static_cast<float>(1.0 / kOcclusionCellM);
+  impl_->occupied.reserve(map_points.size() / 2);
+  for (const Eigen::Vector3f& p : map_points) impl_->occupied.insert(VoxelKeyOf(p, inv));
+  for (const core::StructurePlane& p : structure) {
+    if (p.kind != core::PlaneKind::kWall || p.outline.empty()) continue;
+    Wall w;
+    w.n = p.coefficients.head<3>().cast<float>().normalized();
+    w.d = static_cast<float>(p.coefficients(3) / p.coefficients.head<3>().norm());
+    w.u = Eigen::Vector3f(-w.n.y(), w.n.x(), 0).normalized();
+    w.u_lo = w.z_lo = std::numeric_limits<float>::max();
+    w.u_hi = w.z_hi = -w.u_lo;
+    for (const Eigen::Vector3f& q : p.outline) {
+      w.u_lo = std::min(w.u_lo, w.u.dot(q));
+      w.u_hi = std::max(w.u_hi, w.u.dot(q));
+      w.z_lo = std::min(w.z_lo, q.z());
+      w.z_hi = std::max(w.z_hi, q.z());
+    }
+    impl_->walls.push_back(w);
+  }
   for (const RecognitionModel& rm : library.models()) {
     if (rm.surface_points.empty()) continue;
     auto m = std::make_unique<ModelData>();
@@ -176,6 +222,27 @@ Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& o
     m->fine = Downsample(rm.surface_points, kFineSampleLeafM);
     m->dense = ToPcl(rm.surface_points);
     m->tree.setInputCloud(m->dense);
+    // Normals of the fine samples: the plane of the dense samples within 3 cm.
+    std::vector<int> nidx;
+    std::vector<float> nd2;
+    for (const Eigen::Vector3f& p : m->fine) {
+      pcl::PointXYZ q;
+      q.getVector3fMap() = p;
+      Eigen::Vector3f normal = Eigen::Vector3f::UnitZ();
+      if (m->tree.radiusSearch(q, 0.03, nidx, nd2) >= 3) {
+        Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+        for (int i : nidx) mean += rm.surface_points[i];
+        mean /= static_cast<float>(nidx.size());
+        Eigen::Matrix3f cov = Eigen::Matrix3f::Zero();
+        for (int i : nidx) {
+          const Eigen::Vector3f e = rm.surface_points[i] - mean;
+          cov += e * e.transpose();
+        }
+        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es(cov);
+        normal = es.eigenvectors().col(0);
+      }
+      m->fine_normals.push_back(normal);
+    }
     m->lo = Eigen::Vector3f::Constant(1e9f);
     m->hi = -m->lo;
     for (const Eigen::Vector3f& p : rm.surface_points) {
@@ -189,6 +256,25 @@ Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& o
 }
 
 Recogniser::~Recogniser() { delete impl_; }
+
+// Whether the beam from `from` (a model sample) to the viewpoint `to` passes no occupied map
+// voxel, beyond twice the fitness distance from the sample (the object's own points).
+bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vector3f& to) const {
+  const Eigen::Vector3f ray = to - from;
+  const float length = ray.norm();
+  const Eigen::Vector3f dir = ray / std::max(length, 1e-6f);
+  const float inv = static_cast<float>(1.0 / kOcclusionCellM);
+  const float step = static_cast<float>(0.5 * kOcclusionCellM);
+  int64_t last = std::numeric_limits<int64_t>::min();
+  for (float t = static_cast<float>(2 * options.fitness_distance_m); t < length - 0.3f;
+       t += step) {
+    const int64_t key = VoxelKeyOf(from + t * dir, inv);
+    if (key == last) continue;
+    last = key;
+    if (occupied.count(key)) return false;
+  }
+  return true;
+}
 
 std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, const Points& cluster,
                                                  const Occupancy& occ, const Eigen::Vector3f& lo,
@@ -296,20 +382,67 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
   std::vector<char> visible(placed.size(), options.viewpoints.empty() ? 1 : 0);
   const Eigen::Vector3f at(static_cast<float>(h->pose.x), static_cast<float>(h->pose.y),
                            static_cast<float>(h->pose.z));
+  const Eigen::Vector3f centre = at + Eigen::Vector3f(0, 0, 0.5f * (m.hi.z() + m.lo.z()));
+  // The chance that a visible sample has a return within the fitness distance: the disc of that
+  // radius over the area one beam covers on its surface ((r·step)² / cos incidence), at most 1.
+  const float disc = static_cast<float>(M_PI * options.fitness_distance_m *
+                                        options.fitness_distance_m);
+  const float step = static_cast<float>(options.sensor_angular_step_rad);
+  const float c = std::cos(static_cast<float>(h->pose.yaw)),
+              s = std::sin(static_cast<float>(h->pose.yaw));
+  std::vector<float> chance(placed.size(), options.viewpoints.empty() ? 1.0f : 0.0f);
+  std::vector<std::pair<const Eigen::Vector3f*, std::vector<std::pair<int, float>>>> seen_from;
   for (const Eigen::Vector3f& vp : options.viewpoints) {
     if ((vp - at).head<2>().norm() > options.viewpoint_range_m) continue;
+    bool blocked = false;
+    for (const Wall& w : walls) blocked = blocked || w.Blocks(vp, centre);
+    if (blocked) continue;
     const double pixel = 1.5 * kFineSampleLeafM / std::max(0.5f, (vp - at).norm());
-    for (int i : VisibleIndices(placed, vp, pixel)) visible[i] = 1;
+    seen_from.emplace_back(&vp, std::vector<std::pair<int, float>>());
+    for (int i : VisibleIndices(placed, vp, pixel)) {
+      const Eigen::Vector3f& nm = m.fine_normals[i];
+      const Eigen::Vector3f n(c * nm.x() - s * nm.y(), s * nm.x() + c * nm.y(), nm.z());
+      const Eigen::Vector3f ray = vp - placed[i];
+      const float r = ray.norm();
+      const float cosine = std::abs(n.dot(ray)) / std::max(r, 1e-3f);
+      const float p = std::min(1.0f, disc * cosine / std::max(1e-8f, (r * step) * (r * step)));
+      if (p < 0.05f) continue;
+      visible[i] = 1;
+      chance[i] = std::max(chance[i], p);
+      seen_from.back().second.emplace_back(i, p);
+    }
   }
-  int covered = 0, seen = 0;
+  // Coverage: the covered samples over those plus the returns the uncovered ones should have had.
+  std::vector<char> covered_at(placed.size(), 0);
+  int covered = 0;
+  double missing = 0;
   for (size_t i = 0; i < placed.size(); ++i) {
     if (!visible[i]) continue;
-    ++seen;
     pcl::PointXYZ q;
     q.getVector3fMap() = placed[i];
-    if (tree.radiusSearch(q, options.fitness_distance_m, idx, d2, 1) >= 1) ++covered;
+    if (tree.radiusSearch(q, options.fitness_distance_m, idx, d2, 1) >= 1) {
+      ++covered;
+      covered_at[i] = 1;
+    } else {
+      missing += chance[i];
+    }
   }
-  h->coverage = seen == 0 ? 0.0 : static_cast<double>(covered) / seen;
+  h->coverage = covered + missing > 0 ? covered / (covered + missing) : 0.0;
+  // Below the gate: a sample without map points only speaks against the model when some
+  // viewpoint had a free line of sight to it; samples behind other map content (a chair under
+  // a table, a shelf beside a bookcase) were not seen either way.
+  if (h->coverage < options.min_model_coverage && !occupied.empty() && covered > 0) {
+    std::vector<float> expected(placed.size(), 0.0f);
+    for (const auto& [vp, indices] : seen_from) {
+      for (const auto& [i, p] : indices) {
+        if (covered_at[i] || expected[i] >= p) continue;
+        if (LineOfSight(placed[i], *vp)) expected[i] = p;
+      }
+    }
+    missing = 0;
+    for (float e : expected) missing += e;
+    h->coverage = covered / (covered + missing);
+  }
   h->explained.clear();
   h->sq_dist.clear();
   h->in_box.clear();
@@ -369,6 +502,13 @@ constexpr double kMaxFootprintOverlap = 0.3;
 struct Counts {
   int explained = 0, box = 0, spill = 0;
   double rmse = 0;
+  double Precision() const { return box ? static_cast<double>(explained) / box : 0; }
+  // The truncated quadratic (MSAC) fitness of the points in the model's box: the mean of
+  // 1 − d²/T² (T = the fitness distance, 0 beyond): how many points the model explains and how
+  // closely. A model of the wrong shape (a cabinet inside a barrel) explains points only loosely.
+  double Fitness(double fitness_distance) const {
+    return Precision() * (1 - rmse * rmse / (fitness_distance * fitness_distance));
+  }
 };
 
 // Counts of a hypothesis given which cluster points others explain (`owner` != self).
@@ -391,7 +531,8 @@ Counts CountFor(const Hypothesis& h, int self, const std::vector<int>& owner) {
 
 std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& normals,
                                        uint64_t cluster_id, double floor_z,
-                                       std::vector<core::ObjectInstance>* objects) const {
+                                       std::vector<core::ObjectInstance>* objects,
+                                       RecognitionTrace* trace) const {
   const HybridOptions& o = impl_->options;
   std::vector<int> rest(cluster.size());
   for (size_t i = 0; i < cluster.size(); ++i) rest[i] = static_cast<int>(i);
@@ -403,7 +544,10 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     hi = hi.cwiseMax(p);
   }
   const Eigen::Vector3f extent = hi - lo;
-  if (extent.head<2>().norm() > o.max_recognition_extent_m) return rest;
+  if (extent.head<2>().norm() > o.max_recognition_extent_m) {
+    if (trace) trace->note = "cluster wider than max_recognition_extent_m";
+    return rest;
+  }
   // VFH of the whole cluster: the nearest library views give the candidates' order and, when
   // the cluster has the size of one object, the candidates.
   Points kept, kept_n;
@@ -415,6 +559,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   const Eigen::Vector3f centre = 0.5f * (lo + hi);
   const VfhSignature sig = ComputeVfh(kept, kept_n, centre + Eigen::Vector3f(0, 0, 3));
   std::vector<std::pair<double, const ModelData*>> ranked;
+  std::vector<const ModelData*> box_match;
   for (const auto& m : impl_->models) {
     double best = std::numeric_limits<double>::infinity();
     for (const VfhSignature& s : m->model->signatures)
@@ -422,10 +567,21 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     const Eigen::Vector3f size = m->hi - m->lo;
     // Size gate: the model must fit in the cluster (allowing for what the floor trimmed).
     const float slack = static_cast<float>(o.max_size_mismatch_m);
-    const bool fits = size.z() <= extent.z() + slack &&
+    // Heights from the floor the models stand on: an occluded lower part (chair legs behind a
+    // table) does not make the object shorter.
+    const float height = hi.z() - static_cast<float>(floor_z);
+    const bool fits = size.z() <= height + slack &&
                       size.head<2>().maxCoeff() <= extent.head<2>().norm() + slack &&
                       size.z() >= 0.3f * extent.z();
     if (fits) ranked.emplace_back(best, m.get());
+    // A second retrieval cue beside the view signatures: the model's box matches the cluster's
+    // (height from the floor, footprint diagonal), so a cluster seen from all around, unlike
+    // any single library view, still gets its model.
+    if (fits && std::abs(size.z() - height) <= slack &&
+        std::abs(size.head<2>().norm() - extent.head<2>().norm()) <= 2 * slack) {
+      box_match.push_back(m.get());
+    }
+    if (trace) trace->candidates.push_back({m->model->id, best, fits, false});
   }
   std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) {
     return a.first != b.first ? a.first < b.first : a.second->model->id < b.second->model->id;
@@ -434,13 +590,23 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> candidates;
   for (size_t k = 0; k < ranked.size(); ++k) {
     const bool single = single_radius <= ranked[k].second->radius_xy + 0.25;
-    if (single &&
+    const bool by_box = std::find(box_match.begin(), box_match.end(), ranked[k].second) !=
+                        box_match.end();
+    if (single && !by_box &&
         (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
       continue;
     }
     candidates.push_back(ranked[k]);
   }
+  if (trace) {
+    std::sort(trace->candidates.begin(), trace->candidates.end(),
+              [](const auto& a, const auto& b) { return a.vfh_distance < b.vfh_distance; });
+    for (RecognitionTrace::Candidate& t : trace->candidates) {
+      for (const auto& c : candidates) t.searched = t.searched || c.second->model->id == t.model_id;
+    }
+  }
   if (candidates.empty()) {
+    if (trace) trace->note = "no candidate model";
     return rest;
   }
 
@@ -454,7 +620,25 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
       impl_->Refine(cluster, tree, &h);
       impl_->Score(cluster, tree, &h);
       h.vfh_distance = dist;
-      if (h.coverage >= o.min_model_coverage) hyps.push_back(std::move(h));
+      const bool passes = h.coverage >= o.min_model_coverage;
+      if (trace) {
+        RecognitionTrace::Hypothesis t;
+        t.model_id = m->model->id;
+        t.x = h.pose.x;
+        t.y = h.pose.y;
+        t.yaw = h.pose.yaw;
+        t.coverage = h.coverage;
+        const Counts c = CountFor(h, 0, std::vector<int>(cluster.size(), -1));
+        t.rmse = c.rmse;
+        t.fitness = c.Fitness(o.fitness_distance_m);
+        t.explained = c.explained;
+        t.in_box = c.box;
+        t.spill = c.spill - c.explained;
+        t.kept = passes;
+        h.trace_slot = static_cast<int>(trace->hypotheses.size());
+        trace->hypotheses.push_back(t);
+      }
+      if (passes) hyps.push_back(std::move(h));
     }
   }
 
@@ -478,8 +662,9 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     for (int k : accepted) {
       if (banned[k]) continue;
       const Counts c = CountFor(hyps[k], k, owner);
-      const double precision = c.box ? static_cast<double>(c.explained) / c.box : 0;
-      if (precision < o.min_explained_fraction || c.spill > kMaxSpillFraction * c.explained) {
+      if (c.Precision() < o.min_explained_fraction ||
+          c.Fitness(o.fitness_distance_m) < o.min_fitness_score ||
+          c.spill > kMaxSpillFraction * c.explained) {
         banned[k] = 1;
         rejected = true;
       }
@@ -500,9 +685,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
         if (overlaps) continue;
         const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
         if (c.explained < min_new || c.box == 0) continue;
-        const double precision = static_cast<double>(c.explained) / c.box;
-        if (precision < kLoosePrecision || c.rmse > o.max_fitness_rmse_m) continue;
-        const double score = c.explained * hyps[k].coverage * precision;
+        if (c.Precision() < kLoosePrecision || c.rmse > o.max_fitness_rmse_m) continue;
+        const double score = c.explained * hyps[k].coverage * c.Fitness(o.fitness_distance_m);
         if (score > best_score) {
           best_score = score;
           best = static_cast<int>(k);
@@ -526,6 +710,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   for (int k : accepted) {
     if (banned[k]) continue;
     const Hypothesis& h = hyps[k];
+    if (trace) trace->hypotheses[h.trace_slot].accepted = true;
     const Counts c = CountFor(h, k, owner);
     core::ObjectInstance obj;
     obj.model_id = h.model->model->id;

@@ -22,7 +22,9 @@ double YawOf(const Eigen::Quaterniond& q) {
 }
 
 // Smallest rotation about z (22.5° … 180°, or 360° = none) that maps the model's surface onto
-// itself: 95 % of the rotated samples land on an occupied 2 cm voxel (or a neighbour).
+// itself: 95 % of the rotated samples land on an occupied 2 cm voxel (or a neighbour). 0 for a
+// surface of revolution (a round dustbin), whose yaw is not observable: it maps onto itself at
+// 22.5° and at 33.75°, which only a prism of 32 or more sides (as good as round) does.
 double SymmetryPeriodRad(const RecognitionModel& model) {
   constexpr double kCell = 0.02;
   auto key = [](const Eigen::Vector3i& c) {
@@ -33,8 +35,8 @@ double SymmetryPeriodRad(const RecognitionModel& model) {
   for (const Eigen::Vector3f& p : model.surface_points) {
     occupied.insert(key((p.cast<double>() / kCell).array().floor().cast<int>()));
   }
-  for (double period : {M_PI / 8, M_PI / 6, M_PI / 4, M_PI / 3, M_PI / 2, M_PI}) {
-    const Eigen::AngleAxisd r(period, Eigen::Vector3d::UnitZ());
+  auto maps = [&](double angle) {
+    const Eigen::AngleAxisd r(angle, Eigen::Vector3d::UnitZ());
     size_t hits = 0;
     for (const Eigen::Vector3f& p : model.surface_points) {
       const Eigen::Vector3i c = ((r * p.cast<double>()) / kCell).array().floor().cast<int>();
@@ -44,7 +46,11 @@ double SymmetryPeriodRad(const RecognitionModel& model) {
           hit = occupied.count(key(c + Eigen::Vector3i(dx, dy, 0))) > 0;
       hits += hit ? 1 : 0;
     }
-    if (hits >= 0.95 * model.surface_points.size()) return period;
+    return hits >= 0.95 * model.surface_points.size();
+  };
+  if (maps(M_PI / 8) && maps(3 * M_PI / 16)) return 0;
+  for (double period : {M_PI / 8, M_PI / 6, M_PI / 4, M_PI / 3, M_PI / 2, M_PI}) {
+    if (maps(period)) return period;
   }
   return 2 * M_PI;
 }
@@ -127,7 +133,9 @@ ObjectScore ScoreObjects(const std::vector<core::ObjectInstance>& detected,
     const double e = (d.pose.translation - truth[t].position).norm();
     double period = 2 * M_PI;
     if (const RecognitionModel* m = library.Find(d.model_id)) period = SymmetryPeriodRad(*m);
-    double dy = std::remainder(YawOf(d.pose.rotation) - YawOf(truth[t].rotation), period);
+    double dy = period > 0
+                    ? std::remainder(YawOf(d.pose.rotation) - YawOf(truth[t].rotation), period)
+                    : 0.0;
     dy = std::abs(dy) * 180 / M_PI;
     pos.push_back(e);
     yaw.push_back(dy);

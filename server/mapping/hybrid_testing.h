@@ -49,7 +49,8 @@ struct ObjectScore {
 };
 // A detection is a true positive when a truth instance of the same model lies within 0.5 m (one
 // detection per instance, nearest first). Yaw errors are taken modulo the model's rotational
-// symmetry (90° or 180° when the model's surface maps onto itself).
+// symmetry (90° or 180° when the model's surface maps onto itself; none for a surface of
+// revolution, whose yaw is not observable).
 ObjectScore ScoreObjects(const std::vector<core::ObjectInstance>& detected,
                          const std::vector<sim::ObjectTruth>& truth,
                          const RecognitionLibrary& library);
