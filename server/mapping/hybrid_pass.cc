@@ -126,9 +126,12 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
 
 // Furniture stands upright: pieces of one object the sensor saw apart (a table top over its
 // legs) lie one above the other. Clusters whose x-y boxes overlap by more than half of the
-// smaller one are merged (largest first, deterministic).
+// smaller one are merged (largest first, deterministic); so are pieces closer than `gap_m`
+// whose union still fits in the footprint of one library model (`object_diagonal_m`: the
+// largest footprint diagonal), e.g. the side panel and the front of an open shelf.
 std::vector<std::vector<int>> MergeStacked(const Points& points,
-                                           std::vector<std::vector<int>> clusters) {
+                                           std::vector<std::vector<int>> clusters, double gap_m,
+                                           double object_diagonal_m) {
   constexpr double kMinOverlap = 0.5;
   auto box2 = [&](const std::vector<int>& c) {
     Eigen::AlignedBox2f b;
@@ -143,9 +146,11 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
       for (size_t b = a + 1; b < clusters.size() && !merged; ++b) {
         const Eigen::AlignedBox2f bb = box2(clusters[b]);
         const Eigen::AlignedBox2f i = ba.intersection(bb);
-        if (i.isEmpty()) continue;
         const double smaller = std::min(ba.volume(), bb.volume());
-        if (smaller > 0 && i.volume() > kMinOverlap * smaller) {
+        const bool stacked = !i.isEmpty() && smaller > 0 && i.volume() > kMinOverlap * smaller;
+        const float gap = (ba.min() - bb.max()).cwiseMax(bb.min() - ba.max()).maxCoeff();
+        const bool pieces = gap <= gap_m && ba.merged(bb).diagonal().norm() <= object_diagonal_m;
+        if (stacked || pieces) {
           clusters[a].insert(clusters[a].end(), clusters[b].begin(), clusters[b].end());
           std::sort(clusters[a].begin(), clusters[a].end());
           clusters.erase(clusters.begin() + b);
@@ -193,9 +198,14 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
     rest_n[i] = normals[remainder[i]];
   }
   const int min_points = EffectiveMinClusterPoints(o);
+  double object_diagonal = 0;
+  for (const RecognitionModel& m : library.models()) {
+    object_diagonal = std::max<double>(object_diagonal, m.size_m.head<2>().norm());
+  }
   const std::vector<std::vector<int>> clusters = MergeStacked(
       rest,
-      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points));
+      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points),
+      2 * o.cluster_tolerance_m, object_diagonal);
   stats->cluster_s += Since(t);
   const internal::Recogniser recogniser(library, o, structure, points);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and

@@ -312,29 +312,40 @@ TEST(HybridPassTest, TestRoomStructureObjectsMeshesAndIncrementalPass) {
 // The targets on the default lab (structure and objects). The full survey (~3 M points)
 // runs in bench/hybrid_bench; here the east part of the lab (corridor end and room), surveyed
 // along route 2: structure, and the objects against the targets.
-testing::SimulatedMap EastLab() {
-  testing::SimulatedMapOptions mo;
-  mo.scene_path = kLabScene;
-  mo.stops_per_route = {0, 0, 8};
-  mo.crop = Eigen::AlignedBox2d(Eigen::Vector2d(18.2, 0.0), Eigen::Vector2d(30.0, 15.0));
-  absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
-  EXPECT_TRUE(map.ok()) << map.status();
-  return map.ok() ? *std::move(map) : testing::SimulatedMap{};
+// Simulated and passed once for both tests (about 15 s).
+const testing::SimulatedMap& EastLab() {
+  static const testing::SimulatedMap* map = [] {
+    testing::SimulatedMapOptions mo;
+    mo.scene_path = kLabScene;
+    mo.stops_per_route = {0, 0, 8};
+    mo.crop = Eigen::AlignedBox2d(Eigen::Vector2d(18.2, 0.0), Eigen::Vector2d(30.0, 15.0));
+    absl::StatusOr<testing::SimulatedMap> m = testing::SimulateMap(mo);
+    EXPECT_TRUE(m.ok()) << m.status();
+    return new testing::SimulatedMap(m.ok() ? *std::move(m) : testing::SimulatedMap{});
+  }();
+  return *map;
+}
+
+const absl::StatusOr<core::HybridMap>& EastLabHybrid() {
+  static const absl::StatusOr<core::HybridMap>* hybrid = new absl::StatusOr<core::HybridMap>(
+      BuildHybridMap(EastLab().points, Library(), OptionsFor(EastLab())));
+  return *hybrid;
 }
 
 TEST(HybridLabTest, EastLabStructureWithinTwoCentimetresAndTwoDegrees) {
-  const testing::SimulatedMap map = EastLab();
-  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map.points, Library(), OptionsFor(map));
+  const absl::StatusOr<core::HybridMap>& hybrid = EastLabHybrid();
   ASSERT_TRUE(hybrid.ok()) << hybrid.status();
-  ExpectStructure(hybrid->planes, map.scene, 2);  // corridor 2.8 m and room 3.0 m
+  ExpectStructure(hybrid->planes, EastLab().scene, 2);  // corridor 2.8 m and room 3.0 m
 }
 
+// Precision, recall, pose of every true positive, distractors (docs/hybrid.md, recognition).
 TEST(HybridLabTest, EastLabObjectsPrecisionRecallAndPose) {
-  const testing::SimulatedMap map = EastLab();
-  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map.points, Library(), OptionsFor(map));
+  const absl::StatusOr<core::HybridMap>& hybrid = EastLabHybrid();
   ASSERT_TRUE(hybrid.ok()) << hybrid.status();
-  const testing::ObjectScore os = testing::ScoreObjects(hybrid->objects, map.objects, Library());
+  const testing::ObjectScore os =
+      testing::ScoreObjects(hybrid->objects, EastLab().objects, Library());
   Log(os.lines);
+  EXPECT_EQ(os.truth_library, 14);
   EXPECT_GE(os.precision, 0.95);
   EXPECT_GE(os.recall, 0.90);
   EXPECT_LE(os.max_position_error_m, 0.05);
