@@ -38,7 +38,8 @@ constexpr double kCoarseCellM = 0.05;   // occupancy grid of the position search
 constexpr double kPositionStepM = 0.1;  // two cells
 constexpr double kCoarseSampleLeafM = 0.08;
 constexpr double kFineSampleLeafM = 0.05;
-constexpr int kHypothesesPerModel = 4;
+constexpr int kHypothesesPerModel = 4;  // per place the model could stand in the cluster
+constexpr int kMaxPlacesPerModel = 3;
 constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
 constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
@@ -181,7 +182,7 @@ struct Recogniser::Impl {
   std::vector<std::unique_ptr<ModelData>> models;
   double largest_radius = 0;
 
-  std::vector<Hypothesis> Search(const ModelData& m, const Points& cluster, const Occupancy& occ,
+  std::vector<Hypothesis> Search(const ModelData& m, int max_hypotheses, const Occupancy& occ,
                                  const Eigen::Vector3f& lo, const Eigen::Vector3f& hi,
                                  double floor_z) const;
   void Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
@@ -276,10 +277,9 @@ bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vec
   return true;
 }
 
-std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, const Points& cluster,
+std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int max_hypotheses,
                                                  const Occupancy& occ, const Eigen::Vector3f& lo,
                                                  const Eigen::Vector3f& hi, double floor_z) const {
-  (void)cluster;
   struct Cand {
     int hits;
     double x, y, yaw;
@@ -321,7 +321,7 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, const Point
     h.model = &m;
     h.pose = {c.x, c.y, floor_z, c.yaw};
     out.push_back(h);
-    if (static_cast<int>(out.size()) >= kHypothesesPerModel) break;
+    if (static_cast<int>(out.size()) >= max_hypotheses) break;
   }
   return out;
 }
@@ -428,10 +428,10 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
     }
   }
   h->coverage = covered + missing > 0 ? covered / (covered + missing) : 0.0;
-  // Below the gate: a sample without map points only speaks against the model when some
-  // viewpoint had a free line of sight to it; samples behind other map content (a chair under
-  // a table, a shelf beside a bookcase) were not seen either way.
-  if (h->coverage < options.min_model_coverage && !occupied.empty() && covered > 0) {
+  // A sample without map points only speaks against the model when some viewpoint had a free
+  // line of sight to it; samples behind other map content (a chair under a table, a shelf
+  // beside a bookcase, a locker beside another) were not seen either way.
+  if (!occupied.empty() && covered > 0 && missing > 0) {
     std::vector<float> expected(placed.size(), 0.0f);
     for (const auto& [vp, indices] : seen_from) {
       for (const auto& [i, p] : indices) {
@@ -616,7 +616,14 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
   for (const auto& [dist, m] : candidates) {
-    for (Hypothesis& h : impl_->Search(*m, cluster, occ, lo, hi, floor_z)) {
+    // A cluster of several objects (a row of bookcases, a desk with its chair) has room for the
+    // model in several places: hypotheses for each, so the best ones are not all in one place.
+    const double places = std::clamp(
+        std::floor(static_cast<double>(extent.x() * extent.y()) /
+                   std::max(1e-3f, (m->hi - m->lo).head<2>().prod())),
+        1.0, static_cast<double>(kMaxPlacesPerModel));
+    for (Hypothesis& h : impl_->Search(*m, kHypothesesPerModel * static_cast<int>(places), occ,
+                                       lo, hi, floor_z)) {
       impl_->Refine(cluster, tree, &h);
       impl_->Score(cluster, tree, &h);
       h.vfh_distance = dist;
