@@ -94,9 +94,10 @@ struct HybridOptions {
   // ... and the truncated quadratic fitness of the points in its box, mean of 1 − d²/T² with
   // T = fitness_distance_m (0 for points farther), at least this: it also ranks hypotheses.
   double min_fitness_score = 0.75;
-  // The aligned model must also not predict surface where the map is empty: at least this
-  // fraction of the model's samples that a viewpoint could see (self-occlusion, z-buffer) must
-  // have map points within fitness_distance_m.
+  // The aligned model must also not predict surface where the map is empty: the covered samples
+  // (map points within fitness_distance_m) over those plus the returns the uncovered samples a
+  // viewpoint could see (self-occlusion z-buffer, no wall or map content in between) should
+  // have had (see sensor_angular_step_rad) must be at least this (docs/hybrid.md, Recognition).
   double min_model_coverage = 0.6;
   // Sensor origins (map frame) of the scans that made the map, e.g. the registered trajectory
   // composed with the extrinsic. Empty: every exterior model sample counts for the coverage.

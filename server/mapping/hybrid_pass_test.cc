@@ -70,6 +70,12 @@ TEST(HybridOptionsTest, DefaultsAreValidAndBadFieldsAreNamed) {
   o.min_explained_fraction = 1.5;
   EXPECT_NE(ValidateHybridOptions(o).message().find("min_explained_fraction"), std::string::npos);
   o = HybridOptions{};
+  o.min_fitness_score = -0.1;
+  EXPECT_NE(ValidateHybridOptions(o).message().find("min_fitness_score"), std::string::npos);
+  o = HybridOptions{};
+  o.sensor_angular_step_rad = 0;
+  EXPECT_NE(ValidateHybridOptions(o).message().find("sensor_angular_step_rad"), std::string::npos);
+  o = HybridOptions{};
   o.cluster_tolerance_m = 0.01;  // below the leaf: voxels would never join
   EXPECT_EQ(ValidateHybridOptions(o).code(), absl::StatusCode::kInvalidArgument);
   o = HybridOptions{};

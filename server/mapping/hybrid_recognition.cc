@@ -45,6 +45,7 @@ constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak a
 constexpr double kMaxSpillFraction = 0.2;
 constexpr double kLoosePrecision = 0.6;  // greedy selection; strict check afterwards
 constexpr double kOcclusionCellM = 0.08;  // voxels of the map that occlude model samples
+constexpr double kLeastPrecisionForOcclusion = 0.2;
 
 struct ModelData {
   const RecognitionModel* model = nullptr;
@@ -265,7 +266,7 @@ bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vec
   const float length = ray.norm();
   const Eigen::Vector3f dir = ray / std::max(length, 1e-6f);
   const float inv = static_cast<float>(1.0 / kOcclusionCellM);
-  const float step = static_cast<float>(0.5 * kOcclusionCellM);
+  const float step = static_cast<float>(0.75 * kOcclusionCellM);
   int64_t last = std::numeric_limits<int64_t>::min();
   for (float t = static_cast<float>(2 * options.fitness_distance_m); t < length - 0.3f;
        t += step) {
@@ -428,21 +429,6 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
     }
   }
   h->coverage = covered + missing > 0 ? covered / (covered + missing) : 0.0;
-  // A sample without map points only speaks against the model when some viewpoint had a free
-  // line of sight to it; samples behind other map content (a chair under a table, a shelf
-  // beside a bookcase, a locker beside another) were not seen either way.
-  if (!occupied.empty() && covered > 0 && missing > 0) {
-    std::vector<float> expected(placed.size(), 0.0f);
-    for (const auto& [vp, indices] : seen_from) {
-      for (const auto& [i, p] : indices) {
-        if (covered_at[i] || expected[i] >= p) continue;
-        if (LineOfSight(placed[i], *vp)) expected[i] = p;
-      }
-    }
-    missing = 0;
-    for (float e : expected) missing += e;
-    h->coverage = covered / (covered + missing);
-  }
   h->explained.clear();
   h->sq_dist.clear();
   h->in_box.clear();
@@ -466,6 +452,24 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
       h->explained.push_back(static_cast<int>(i));
       h->sq_dist.push_back(d2[0]);
     }
+  }
+  // A sample without map points only speaks against the model when some viewpoint had a free
+  // line of sight to it; samples behind other map content (a chair under a table, a shelf
+  // beside a bookcase, a locker beside another) were not seen either way.
+  // (Skipped for hypotheses that cannot be accepted: they explain under a fifth of the points
+  // in their box; the ray marching is the costly part of the coverage.)
+  if (!occupied.empty() && covered > 0 && missing > 0 &&
+      h->explained.size() >= kLeastPrecisionForOcclusion * h->in_box.size()) {
+    std::vector<float> expected(placed.size(), 0.0f);
+    for (const auto& [vp, indices] : seen_from) {
+      for (const auto& [i, p] : indices) {
+        if (covered_at[i] || expected[i] >= p) continue;
+        if (LineOfSight(placed[i], *vp)) expected[i] = p;
+      }
+    }
+    missing = 0;
+    for (float e : expected) missing += e;
+    h->coverage = covered / (covered + missing);
   }
 }
 
