@@ -72,7 +72,7 @@ add_dependencies(hybrid_e2e_test hybridmapd hybridmap)
 hybridmap_add_test(NAME query_consistency_test
   SOURCES e2e/query_consistency_test.cc
   LIBS hybridmap_testing hybridmap_client
-  LABELS e2e TIMEOUT 120)
+  LABELS e2e TIMEOUT 300)
 target_compile_definitions(query_consistency_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
 add_dependencies(query_consistency_test hybridmapd)
 

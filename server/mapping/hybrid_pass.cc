@@ -134,9 +134,12 @@ void AssignObjectIds(const core::HybridMap* previous, std::vector<core::ObjectIn
 
 // Furniture stands upright: pieces of one object the sensor saw apart (a table top over its
 // legs) lie one above the other. Clusters whose x-y boxes overlap by more than half of the
-// smaller one are merged (largest first, deterministic).
+// smaller one are merged (largest first, deterministic); so are pieces closer than `gap_m`
+// whose union still fits in the footprint of one library model (`object_diagonal_m`: the
+// largest footprint diagonal), e.g. the side panel and the front of an open shelf.
 std::vector<std::vector<int>> MergeStacked(const Points& points,
-                                           std::vector<std::vector<int>> clusters) {
+                                           std::vector<std::vector<int>> clusters, double gap_m,
+                                           double object_diagonal_m) {
   constexpr double kMinOverlap = 0.5;
   auto box2 = [&](const std::vector<int>& c) {
     Eigen::AlignedBox2f b;
@@ -151,9 +154,11 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
       for (size_t b = a + 1; b < clusters.size() && !merged; ++b) {
         const Eigen::AlignedBox2f bb = box2(clusters[b]);
         const Eigen::AlignedBox2f i = ba.intersection(bb);
-        if (i.isEmpty()) continue;
         const double smaller = std::min(ba.volume(), bb.volume());
-        if (smaller > 0 && i.volume() > kMinOverlap * smaller) {
+        const bool stacked = !i.isEmpty() && smaller > 0 && i.volume() > kMinOverlap * smaller;
+        const float gap = (ba.min() - bb.max()).cwiseMax(bb.min() - ba.max()).maxCoeff();
+        const bool pieces = gap <= gap_m && ba.merged(bb).diagonal().norm() <= object_diagonal_m;
+        if (stacked || pieces) {
           clusters[a].insert(clusters[a].end(), clusters[b].begin(), clusters[b].end());
           std::sort(clusters[a].begin(), clusters[a].end());
           clusters.erase(clusters.begin() + b);
@@ -195,6 +200,7 @@ const core::Cluster* FindSame(const Reusable* reuse, const Points& points, doubl
 
 void ClustersObjectsMeshes(const Points& points, const Points& normals,
                            const std::vector<int>& remainder, double floor_z,
+                           const std::vector<core::StructurePlane>& structure,
                            const RecognitionLibrary& library, const HybridOptions& o,
                            uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
                            HybridStats* stats, const Reusable* reuse = nullptr) {
@@ -205,9 +211,14 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
     rest_n[i] = normals[remainder[i]];
   }
   const int min_points = EffectiveMinClusterPoints(o);
+  double object_diagonal = 0;
+  for (const RecognitionModel& m : library.models()) {
+    object_diagonal = std::max<double>(object_diagonal, m.size_m.head<2>().norm());
+  }
   const std::vector<std::vector<int>> clusters = MergeStacked(
       rest,
-      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points));
+      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points),
+      2 * o.cluster_tolerance_m, object_diagonal);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
   // appended in cluster order, so they do not depend on the thread count.
   struct Result {
@@ -224,7 +235,7 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
     results[k].same = FindSame(reuse, results[k].cluster.points, o.leaf_m, &taken);
   }
   stats->cluster_s += Since(t);
-  const internal::Recogniser recogniser(library, o);
+  const internal::Recogniser recogniser(library, o, structure, points);
   std::atomic<size_t> next{0};
   auto work = [&] {
     for (size_t k = next++; k < clusters.size(); k = next++) {
@@ -326,8 +337,8 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
   uint64_t next_cluster = 1, next_mesh = 1;
-  ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &map, &st);
+  ClustersObjectsMeshes(points, normals, remainder, floor_z, map.planes, library, options,
+                        &next_cluster, &next_mesh, &map, &st);
   AssignObjectIds(previous, &map.objects);
   FillCounts(map, &st);
   st.total_s = Since(start);
@@ -579,8 +590,8 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   st.remainder_points = remainder.size();
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
-  ClustersObjectsMeshes(points, normals, remainder, floor_z, library, options, &next_cluster,
-                        &next_mesh, &map, &st, &reuse);
+  ClustersObjectsMeshes(points, normals, remainder, floor_z, map.planes, library, options,
+                        &next_cluster, &next_mesh, &map, &st, &reuse);
   AssignObjectIds(&previous, &map.objects);
   FillCounts(map, &st);
   st.total_s = Since(start);
