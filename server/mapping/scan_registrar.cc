@@ -299,24 +299,10 @@ class ScanRegistrar::Impl {
 
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
-  uint64_t TargetCell(const Eigen::Vector3f& p) const {
-    const Eigen::Vector3f c = p / static_cast<float>(options_.submap_leaf_m);
-    auto bits = [](float v) {
-      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v)) + (1 << 20)) & 0x1FFFFF;
-    };
-    return bits(c.x()) << 42 | bits(c.y()) << 21 | bits(c.z());
-  }
-  // Whether the target surface continues on all four sides of `m` along its plane (normal `n`).
-  bool Interior(const Eigen::Vector3f& m, const Eigen::Vector3f& n) const {
-    const Eigen::Vector3f u = n.unitOrthogonal();
-    const Eigen::Vector3f v = n.cross(u);
-    const float a = static_cast<float>(kInteriorLeaves * options_.submap_leaf_m);
-    const Eigen::Vector3f steps[] = {u, -u, v, -v};
-    for (const Eigen::Vector3f& step : steps) {
-      if (target_cells_.count(TargetCell(m + a * step)) == 0) return false;
-    }
-    return true;
-  }
+  // Per target point: whether its surface continues on all four sides along its plane (a cell
+  // of edge submap_leaf_m occupied kInteriorLeaves leaves away); false where not planar.
+  // Computed once per target, when odometry_prior is on.
+  std::vector<char> InteriorFlags() const;
   static constexpr double kInteriorLeaves = 1.5;
 
   std::unique_ptr<internal::Matcher> matcher_;
@@ -326,9 +312,8 @@ class ScanRegistrar::Impl {
   std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
   internal::PclCloud::Ptr target_;
   std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
-  // Occupied cells (edge submap_leaf_m) of the target, when odometry_prior is on: whether a
-  // pair's map point lies inside the observed surface or on its edge.
-  std::unordered_set<uint64_t> target_cells_;
+  // Per target point, when odometry_prior is on: inside the observed surface, not on its edge.
+  std::vector<char> target_interior_;
 
   bool has_map_ = false;
   bool target_valid_ = false;
@@ -368,11 +353,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   if (!options_.odometry_prior) SetMatcherTargets();
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
   target_tree_.setInputCloud(target_);
-  if (options_.odometry_prior) {
-    target_cells_.clear();
-    target_cells_.reserve(submap.size());
-    for (const Eigen::Vector3f& p : submap.points) target_cells_.insert(TargetCell(p));
-  }
+  if (options_.odometry_prior) target_interior_ = InteriorFlags();
   if (options_.correlative_search) {
     std::vector<Eigen::Vector2f> seen;
     seen.reserve(submap.size());
@@ -562,6 +543,32 @@ Matrix6d ScanRegistrar::Impl::MotionCovariance(const core::Pose& motion) const {
   return sigma.cwiseAbs2().asDiagonal();
 }
 
+std::vector<char> ScanRegistrar::Impl::InteriorFlags() const {
+  const float leaf = static_cast<float>(options_.submap_leaf_m);
+  auto cell = [leaf](const Eigen::Vector3f& p) {
+    auto bits = [](float v) {
+      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v)) + (1 << 20)) & 0x1FFFFF;
+    };
+    const Eigen::Vector3f c = p / leaf;
+    return bits(c.x()) << 42 | bits(c.y()) << 21 | bits(c.z());
+  };
+  std::unordered_set<uint64_t> occupied;
+  occupied.reserve(target_->size());
+  for (const pcl::PointXYZ& p : *target_) occupied.insert(cell(p.getVector3fMap()));
+  const float a = static_cast<float>(kInteriorLeaves) * leaf;
+  std::vector<char> interior(target_->size(), 0);
+  for (size_t i = 0; i < target_->size(); ++i) {
+    const Eigen::Vector3f& n = target_normals_[i];
+    if (n.squaredNorm() < 0.5f) continue;
+    const Eigen::Vector3f m = (*target_)[i].getVector3fMap();
+    const Eigen::Vector3f u = n.unitOrthogonal();
+    const Eigen::Vector3f v = n.cross(u);
+    interior[i] = occupied.count(cell(m + a * u)) && occupied.count(cell(m - a * u)) &&
+                  occupied.count(cell(m + a * v)) && occupied.count(cell(m - a * v));
+  }
+  return interior;
+}
+
 constexpr double kMaxTangentialLeaves = 0.3;  // in submap leaves
 
 internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
@@ -601,7 +608,7 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
       // along the plane: its residual under a slightly tilted normal pulls the scan back onto
       // the known part. Pairs are taken only within the surface.
       if ((offset - r * n).squaredNorm() > max_tangential_sq) continue;
-      if (!Interior((*target_)[m].getVector3fMap(), target_normals_[m])) continue;
+      if (!target_interior_[m]) continue;
       const double w = std::abs(r) <= huber ? 1.0 : huber / std::abs(r);
       Vector6d j;
       j.head<3>() = n;
