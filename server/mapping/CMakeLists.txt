@@ -7,7 +7,8 @@ add_library(hybridmap_mapping_geometry STATIC
   voxel.cc
   tiles.cc
   ate.cc
-  correlative_search.cc)
+  correlative_search.cc
+  point_index.cc)
 target_include_directories(hybridmap_mapping_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping_geometry
   PUBLIC hybridmap_core absl::status absl::statusor

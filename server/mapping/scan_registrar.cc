@@ -1,6 +1,7 @@
 #include "server/mapping/scan_registrar.h"
 
-#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -18,6 +19,7 @@
 #include "server/mapping/internal/matcher.h"
 #include "server/mapping/internal/pcl_util.h"
 #include "server/mapping/local_map.h"
+#include "server/mapping/point_index.h"
 #include "server/mapping/preprocess.h"
 #include "server/mapping/voxel.h"
 
@@ -102,27 +104,26 @@ core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int m
 // kBackFaceNeighbours nearest neighbours) was observed from the other side than `center` is on a
 // surface facing away, which the scan cannot contain (the corridor face of a wall, seen from the
 // hall). Points on non-planar or grazing neighbourhoods are kept.
-constexpr int kBackFaceNeighbours = 10;
+constexpr size_t kBackFaceNeighbours = 10;
 constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 
 // Unit normal of each point's local plane (PCA over its `neighbours` nearest neighbours in
 // `tree`, built on `cloud`); zero where the neighbourhood is not planar (λ0 ≥ kMaxFlatness·λ1)
 // or too small.
-std::vector<Eigen::Vector3f> PlaneNormals(const internal::PclCloud& cloud,
-                                          const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
-                                          int neighbours) {
+std::vector<Eigen::Vector3f> PlaneNormals(const std::vector<Eigen::Vector3f>& cloud,
+                                          const PointIndex& tree, size_t neighbours) {
   std::vector<Eigen::Vector3f> normals(cloud.size(), Eigen::Vector3f::Zero());
-  pcl::Indices indices;
+  std::vector<size_t> indices;
   std::vector<float> distances;
   for (size_t i = 0; i < cloud.size(); ++i) {
-    if (tree.nearestKSearch(cloud[i], neighbours, indices, distances) < 5) continue;
+    if (tree.Knn(cloud[i], neighbours, &indices, &distances) < 5) continue;
     Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-    for (const auto j : indices) mean += cloud[static_cast<size_t>(j)].getVector3fMap();
+    for (const size_t j : indices) mean += cloud[j];
     mean /= static_cast<float>(indices.size());
     Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
-    for (const auto j : indices) {
-      const Eigen::Vector3f d = cloud[static_cast<size_t>(j)].getVector3fMap() - mean;
+    for (const size_t j : indices) {
+      const Eigen::Vector3f d = cloud[j] - mean;
       covariance += d * d.transpose();
     }
     const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
@@ -138,10 +139,10 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const Eigen::Vector3d& center,
                                std::vector<Eigen::Vector3f>* normals) {
   normals->clear();
-  const internal::PclCloud::Ptr cloud = internal::ToPcl(submap);
-  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-  tree.setInputCloud(cloud);
-  const std::vector<Eigen::Vector3f> planes = PlaneNormals(*cloud, tree, kBackFaceNeighbours);
+  PointIndex tree;
+  tree.Build(submap.points);
+  const std::vector<Eigen::Vector3f> planes =
+      PlaneNormals(submap.points, tree, kBackFaceNeighbours);
   const Eigen::Vector3f c = center.cast<float>();
   core::PointCloud out;
   out.points.reserve(submap.size());
@@ -308,7 +309,7 @@ class ScanRegistrar::Impl {
   std::unique_ptr<internal::Matcher> matcher_;
   std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
   std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
-  pcl::KdTreeFLANN<pcl::PointXYZ> target_tree_;  // fitness: inlier ratio and RMSE
+  PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
   std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
   internal::PclCloud::Ptr target_;
   std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
@@ -352,7 +353,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   matchers_have_target_ = false;
   if (!options_.odometry_prior) SetMatcherTargets();
   if (refiner_ != nullptr) refiner_->SetTarget(target_);
-  target_tree_.setInputCloud(target_);
+  target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
   if (options_.odometry_prior) target_interior_ = InteriorFlags();
   if (options_.correlative_search) {
     std::vector<Eigen::Vector2f> seen;
@@ -426,17 +427,15 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   // Fitness, the same for every method: nearest map point of each registration point.
   const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
   const Eigen::Matrix4f t = match.transform;
-  pcl::Indices index(1);
-  std::vector<float> distance_sq(1);
+  size_t index = 0;
+  float distance_sq = 0.0f;
   size_t inliers = 0;
   double sum_sq = 0.0;
   for (const pcl::PointXYZ& p : *source) {
     const Eigen::Vector4f q = t * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-    if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) ==
-            1 &&
-        distance_sq[0] <= max_sq) {
+    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
       ++inliers;
-      sum_sq += distance_sq[0];
+      sum_sq += distance_sq;
     }
   }
   result->inlier_ratio = source->empty() ? 0.0 : static_cast<double>(inliers) / source->size();
@@ -476,17 +475,13 @@ Matrix6d ScanRegistrar::Impl::Information(const internal::PclCloud& source,
                                           const Eigen::Vector3d& center, int* rows) const {
   const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
   Matrix6d h = Matrix6d::Zero();
-  pcl::Indices index(1);
-  std::vector<float> distance_sq(1);
+  size_t index = 0;
+  float distance_sq = 0.0f;
   *rows = 0;
   for (const pcl::PointXYZ& p : source) {
     const Eigen::Vector4f q = result * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-    if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) !=
-            1 ||
-        distance_sq[0] > max_sq) {
-      continue;
-    }
-    const Eigen::Vector3d n = target_normals_[static_cast<size_t>(index[0])].cast<double>();
+    if (!target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) continue;
+    const Eigen::Vector3d n = target_normals_[index].cast<double>();
     if (n.squaredNorm() < 0.5) continue;
     Vector6d j;
     j.head<3>() = n;
@@ -584,8 +579,8 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
 
   internal::MatchResult out;
   out.transform = start;
-  pcl::Indices index(1);
-  std::vector<float> distance_sq(1);
+  size_t m = 0;
+  float distance_sq = 0.0f;
   for (int iteration = 0; iteration < options_.refine_max_iterations; ++iteration) {
     const Eigen::Vector3d center = out.transform.block<3, 1>(0, 3).cast<double>();
     Matrix6d h = Matrix6d::Zero();
@@ -593,12 +588,7 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
     int pairs = 0;
     for (const pcl::PointXYZ& p : source) {
       const Eigen::Vector4f q = out.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-      if (target_tree_.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index,
-                                      distance_sq) != 1 ||
-          distance_sq[0] > max_sq) {
-        continue;
-      }
-      const size_t m = static_cast<size_t>(index[0]);
+      if (!target_index_.Nearest(q.head<3>(), max_sq, &m, &distance_sq)) continue;
       const Eigen::Vector3d n = target_normals_[m].cast<double>();
       if (n.squaredNorm() < 0.5) continue;
       const Eigen::Vector3d qd = q.head<3>().cast<double>();

@@ -18,6 +18,13 @@ double Median(std::vector<double> values) {
   return values[values.size() / 2];
 }
 
+double Mean(const std::vector<double>& values) {
+  if (values.empty()) return 0.0;
+  double sum = 0.0;
+  for (double v : values) sum += v;
+  return sum / static_cast<double>(values.size());
+}
+
 }  // namespace
 
 absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
@@ -94,6 +101,7 @@ absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOpti
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   report.scans_per_s = seconds > 0 ? static_cast<double>(run.scans.size()) / seconds : 0.0;
   report.median_ms = {Median(pre), Median(submap), Median(reg), Median(insert), Median(total)};
+  report.mean_ms = {Mean(pre), Mean(submap), Mean(reg), Mean(insert), Mean(total)};
   if (!run.truth.empty()) {
     absl::StatusOr<TrajectoryError> registered = ComputeTrajectoryError(report.estimate, run.truth);
     if (!registered.ok()) return registered.status();

@@ -37,6 +37,7 @@ struct RunReport {
   TrajectoryError odometry;
   int unregistered = 0;
   StageTimesMs median_ms;  // per stage, over the scans after the first
+  StageTimesMs mean_ms;    // the same scans: periodic work (submap rebuilds) shows here
   double scans_per_s = 0.0;
 };
 // Registers every scan of `run` with a fresh ScanRegistrar.
