@@ -104,8 +104,9 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
   auto splat = [&](const std::vector<Eigen::Vector2f>& points, double radius_m, auto&& apply) {
     const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution_));
     for (const Eigen::Vector2f& p : points) {
-      const int cx = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
-      const int cy = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
+      const Eigen::Vector2i cell = Cell(p);
+      const int cx = cell.x();
+      const int cy = cell.y();
       for (int dy = -radius; dy <= radius; ++dy) {
         const int y = cy + dy;
         if (y < 0 || y >= height_) continue;
@@ -144,26 +145,42 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
   for (int x = 0; x < width_; ++x) SlidingMax(&rows[x], height_, width_, factor, &coarse_[x]);
 }
 
-std::optional<size_t> CorrelativeGrid::CellOf(const Eigen::Vector2f& p) const {
-  const int x = static_cast<int>(std::lround((p.x() - origin_.x()) * inv_resolution_));
-  const int y = static_cast<int>(std::lround((p.y() - origin_.y()) * inv_resolution_));
-  if (x < 0 || y < 0 || x >= width_ || y >= height_) return std::nullopt;
-  return static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x);
+Eigen::Vector2i CorrelativeGrid::Cell(const Eigen::Vector2f& p) const {
+  // Round half up, inline (std::lround is a libm call, and this runs per point and pose).
+  auto round = [](float v) {
+    const float shifted = v + 0.5f;
+    const int i = static_cast<int>(shifted);
+    return static_cast<float>(i) > shifted ? i - 1 : i;
+  };
+  return {round((p.x() - origin_.x()) * inv_resolution_),
+          round((p.y() - origin_.y()) * inv_resolution_)};
 }
 
-float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const {
-  const std::optional<size_t> cell = CellOf(p);
-  return cell ? fine_[*cell] : kUnknown;
+std::optional<size_t> CorrelativeGrid::IndexOf(const Eigen::Vector2i& cell) const {
+  if (cell.x() < 0 || cell.y() < 0 || cell.x() >= width_ || cell.y() >= height_) {
+    return std::nullopt;
+  }
+  return static_cast<size_t>(cell.y()) * static_cast<size_t>(width_) +
+         static_cast<size_t>(cell.x());
 }
 
-float CorrelativeGrid::Coarse(const Eigen::Vector2f& p) const {
-  const std::optional<size_t> cell = CellOf(p);
-  return cell ? coarse_[*cell] : kUnknown;
+float CorrelativeGrid::FineAt(const Eigen::Vector2i& cell) const {
+  const std::optional<size_t> i = IndexOf(cell);
+  return i ? fine_[*i] : kUnknown;
 }
+
+float CorrelativeGrid::CoarseAt(const Eigen::Vector2i& cell) const {
+  const std::optional<size_t> i = IndexOf(cell);
+  return i ? coarse_[*i] : kUnknown;
+}
+
+float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const { return FineAt(Cell(p)); }
+
+float CorrelativeGrid::Coarse(const Eigen::Vector2f& p) const { return CoarseAt(Cell(p)); }
 
 bool CorrelativeGrid::Known(const Eigen::Vector2f& p) const {
-  const std::optional<size_t> cell = CellOf(p);
-  return cell && known_[*cell] != 0;
+  const std::optional<size_t> i = IndexOf(Cell(p));
+  return i && known_[*i] != 0;
 }
 
 absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
@@ -174,6 +191,11 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
   if (scan.empty()) return absl::InvalidArgumentError("correlative search: empty scan");
   if (grid.empty()) {
     return absl::FailedPreconditionError("correlative search: the map grid is empty");
+  }
+  if (std::abs(grid.resolution_m() - options.resolution_m) > 1e-6 * options.resolution_m) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "correlative search: resolution_m ", options.resolution_m,
+        " differs from the grid's ", grid.resolution_m(), " (translations step whole cells)"));
   }
   // Scan points relative to the pivot, and their reach: the yaw step moves the farthest point by
   // about one cell (Olson).
@@ -215,12 +237,14 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
 
   const double min_denominator = options.min_known_fraction * n;
   // Mean likelihood over the points in known space (denominator at least min_denominator).
-  auto score_of = [&](const std::vector<Eigen::Vector2f>& pts, const Eigen::Vector2f& t,
+  // Translations are whole cells: each point's cell is rounded once per yaw, a translation
+  // adds the integer offset `t`.
+  auto score_of = [&](const std::vector<Eigen::Vector2i>& cells, const Eigen::Vector2i& t,
                       bool coarse, double* known_fraction) {
     double sum = 0.0;
     int known = 0;
-    for (const Eigen::Vector2f& p : pts) {
-      const float v = coarse ? grid.Coarse(p + t) : grid.Fine(p + t);
+    for (const Eigen::Vector2i& c : cells) {
+      const float v = coarse ? grid.CoarseAt(c + t) : grid.FineAt(c + t);
       if (v >= 0.0f) {
         sum += v;
         ++known;
@@ -231,19 +255,18 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
   };
 
   CorrelativeResult result;
-  std::vector<std::vector<Eigen::Vector2f>> rotated(static_cast<size_t>(2 * yaw_half + 1));
+  std::vector<std::vector<Eigen::Vector2i>> rotated(static_cast<size_t>(2 * yaw_half + 1));
   std::vector<Candidate> candidates;
   candidates.reserve(static_cast<size_t>(2 * yaw_half + 1) * coarse_count * coarse_count);
   for (int k = -yaw_half; k <= yaw_half; ++k) {
     const double yaw = k * yaw_step;
     const Eigen::Rotation2D<float> r(static_cast<float>(yaw));
-    std::vector<Eigen::Vector2f>& pts = rotated[static_cast<size_t>(k + yaw_half)];
+    std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(k + yaw_half)];
     pts.reserve(local.size());
-    for (const Eigen::Vector2f& p : local) pts.push_back(r * p + pivot);
+    for (const Eigen::Vector2f& p : local) pts.push_back(grid.Cell(r * p + pivot));
     for (int iy = 0; iy < coarse_count; ++iy) {
       for (int ix = 0; ix < coarse_count; ++ix) {
-        const Eigen::Vector2f t(static_cast<float>((-fine_half + ix * f) * res),
-                                static_cast<float>((-fine_half + iy * f) * res));
+        const Eigen::Vector2i t(-fine_half + ix * f, -fine_half + iy * f);
         ++result.poses_scored;
         candidates.push_back({score_of(pts, t, true, nullptr) *
                                   cost(block_min_distance(ix, iy), yaw),
@@ -260,7 +283,7 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
   double best = -1.0;
   for (size_t i = 0; i < keep; ++i) {
     const Candidate& c = candidates[i];
-    const std::vector<Eigen::Vector2f>& pts = rotated[static_cast<size_t>(c.yaw_index)];
+    const std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(c.yaw_index)];
     const double yaw = (c.yaw_index - yaw_half) * yaw_step;
     for (int sy = 0; sy < f; ++sy) {
       const int fy = -fine_half + c.iy * f + sy;
@@ -268,15 +291,14 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
       for (int sx = 0; sx < f; ++sx) {
         const int fx = -fine_half + c.ix * f + sx;
         if (fx > fine_half) break;
-        const Eigen::Vector2f t(static_cast<float>(fx * res), static_cast<float>(fy * res));
         double known_fraction = 0.0;
-        const double score = score_of(pts, t, false, &known_fraction);
+        const double score = score_of(pts, Eigen::Vector2i(fx, fy), false, &known_fraction);
         ++result.poses_scored;
-        const double objective = score * cost(t.norm(), yaw);
+        const double objective = score * cost(std::hypot(fx, fy) * res, yaw);
         if (objective > best) {
           best = objective;
-          result.dx_m = t.x();
-          result.dy_m = t.y();
+          result.dx_m = fx * res;
+          result.dy_m = fy * res;
           result.dyaw_rad = yaw;
           result.score = score;
           result.known_fraction = known_fraction;
@@ -284,7 +306,10 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
       }
     }
   }
-  result.guess_score = score_of(scan, Eigen::Vector2f::Zero(), false, nullptr);
+  std::vector<Eigen::Vector2i> guess_cells;
+  guess_cells.reserve(scan.size());
+  for (const Eigen::Vector2f& p : scan) guess_cells.push_back(grid.Cell(p));
+  result.guess_score = score_of(guess_cells, Eigen::Vector2i::Zero(), false, nullptr);
   return result;
 }
 

@@ -72,10 +72,18 @@ class CorrelativeGrid {
   // Whether the map has seen the position (within known_radius_m of a map point).
   bool Known(const Eigen::Vector2f& p) const;
   bool empty() const { return width_ == 0; }
+  double resolution_m() const { return 1.0 / static_cast<double>(inv_resolution_); }
+
+  // Integer cell coordinates of a map-frame position (outside the grid too). A translation by
+  // whole cells moves them by whole cells: the search rounds each rotated point once and scores
+  // every translation by integer offsets.
+  Eigen::Vector2i Cell(const Eigen::Vector2f& p) const;
+  float FineAt(const Eigen::Vector2i& cell) const;    // kUnknown outside the grid
+  float CoarseAt(const Eigen::Vector2i& cell) const;  // kUnknown outside the grid
 
  private:
-  // Index of the cell holding `p` in fine_/coarse_/known_; nullopt outside the grid.
-  std::optional<size_t> CellOf(const Eigen::Vector2f& p) const;
+  // Index of the cell in fine_/coarse_/known_; nullopt outside the grid.
+  std::optional<size_t> IndexOf(const Eigen::Vector2i& cell) const;
 
   Eigen::Vector2f origin_ = Eigen::Vector2f::Zero();
   float inv_resolution_ = 1.0f;

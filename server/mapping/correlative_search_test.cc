@@ -107,6 +107,11 @@ TEST(CorrelativeSearchTest, RefusesBadInput) {
   EXPECT_TRUE(empty.empty());
   EXPECT_EQ(CorrelativeSearch(empty, Room(0.1f), {0, 0}, options).status().code(),
             absl::StatusCode::kFailedPrecondition);
+  CorrelativeSearchOptions finer = options;  // valid, but not the grid's cell size
+  finer.resolution_m = options.resolution_m / 2;
+  ASSERT_TRUE(ValidateCorrelativeSearchOptions(finer).ok());
+  EXPECT_EQ(CorrelativeSearch(grid, Room(0.1f), {0, 0}, finer).status().code(),
+            absl::StatusCode::kInvalidArgument);
   for (auto mutate : std::vector<void (*)(CorrelativeSearchOptions&)>{
            [](CorrelativeSearchOptions& o) { o.resolution_m = 0; },
            [](CorrelativeSearchOptions& o) { o.window_xy_m = -1; },
@@ -135,6 +140,11 @@ TEST(CorrelativeGridTest, LikelihoodAndKnownSpace) {
   EXPECT_TRUE(grid.Known({1.5f, 1.5f}));
   EXPECT_FALSE(grid.Known({5.0f, 5.0f}));
   EXPECT_EQ(grid.Fine({50.0f, 50.0f}), CorrelativeGrid::kUnknown);
+  // A cell is the rounded position; whole-cell offsets of it are the translated positions.
+  const Eigen::Vector2i cell = grid.Cell({1.0f, 1.0f});
+  EXPECT_EQ(grid.Cell({1.024f, 0.976f}), cell);  // within half a 0.05 m cell
+  EXPECT_EQ(grid.FineAt(cell + Eigen::Vector2i(1, 0)), grid.Fine({1.05f, 1.0f}));
+  EXPECT_EQ(grid.FineAt(Eigen::Vector2i(-1, -1)), CorrelativeGrid::kUnknown);
   // Coarse bounds fine over the block it stands for.
   for (float x = 0.7f; x < 1.3f; x += 0.01f) {
     EXPECT_GE(grid.Coarse({x - 0.15f, 1.0f}) + 1e-6f, grid.Fine({x, 1.0f})) << x;
