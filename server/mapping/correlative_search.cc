@@ -3,7 +3,6 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -156,31 +155,13 @@ Eigen::Vector2i CorrelativeGrid::Cell(const Eigen::Vector2f& p) const {
           round((p.y() - origin_.y()) * inv_resolution_)};
 }
 
-std::optional<size_t> CorrelativeGrid::IndexOf(const Eigen::Vector2i& cell) const {
-  if (cell.x() < 0 || cell.y() < 0 || cell.x() >= width_ || cell.y() >= height_) {
-    return std::nullopt;
-  }
-  return static_cast<size_t>(cell.y()) * static_cast<size_t>(width_) +
-         static_cast<size_t>(cell.x());
-}
-
-float CorrelativeGrid::FineAt(const Eigen::Vector2i& cell) const {
-  const std::optional<size_t> i = IndexOf(cell);
-  return i ? fine_[*i] : kUnknown;
-}
-
-float CorrelativeGrid::CoarseAt(const Eigen::Vector2i& cell) const {
-  const std::optional<size_t> i = IndexOf(cell);
-  return i ? coarse_[*i] : kUnknown;
-}
-
 float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const { return FineAt(Cell(p)); }
 
 float CorrelativeGrid::Coarse(const Eigen::Vector2f& p) const { return CoarseAt(Cell(p)); }
 
 bool CorrelativeGrid::Known(const Eigen::Vector2f& p) const {
-  const std::optional<size_t> i = IndexOf(Cell(p));
-  return i && known_[*i] != 0;
+  const Eigen::Vector2i cell = Cell(p);
+  return Inside(cell) && known_[IndexOf(cell)] != 0;
 }
 
 absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,

@@ -25,7 +25,6 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
-#include <optional>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -78,12 +77,23 @@ class CorrelativeGrid {
   // whole cells moves them by whole cells: the search rounds each rotated point once and scores
   // every translation by integer offsets.
   Eigen::Vector2i Cell(const Eigen::Vector2f& p) const;
-  float FineAt(const Eigen::Vector2i& cell) const;    // kUnknown outside the grid
-  float CoarseAt(const Eigen::Vector2i& cell) const;  // kUnknown outside the grid
+  // kUnknown outside the grid. Inline: the search's inner loop.
+  float FineAt(const Eigen::Vector2i& cell) const {
+    return Inside(cell) ? fine_[IndexOf(cell)] : kUnknown;
+  }
+  float CoarseAt(const Eigen::Vector2i& cell) const {
+    return Inside(cell) ? coarse_[IndexOf(cell)] : kUnknown;
+  }
 
  private:
-  // Index of the cell in fine_/coarse_/known_; nullopt outside the grid.
-  std::optional<size_t> IndexOf(const Eigen::Vector2i& cell) const;
+  bool Inside(const Eigen::Vector2i& cell) const {
+    return cell.x() >= 0 && cell.y() >= 0 && cell.x() < width_ && cell.y() < height_;
+  }
+  // Index of an Inside cell in fine_/coarse_/known_.
+  size_t IndexOf(const Eigen::Vector2i& cell) const {
+    return static_cast<size_t>(cell.y()) * static_cast<size_t>(width_) +
+           static_cast<size_t>(cell.x());
+  }
 
   Eigen::Vector2f origin_ = Eigen::Vector2f::Zero();
   float inv_resolution_ = 1.0f;

@@ -1,15 +1,15 @@
 // Point-to-plane ICP (also the fine stage after NDT/GICP). The only TU that includes
 // pcl/registration/icp.h.
-#include <pcl/common/centroid.h>
-#include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/registration/icp.h>
 #include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
 #include "server/mapping/internal/matcher.h"
+#include "server/mapping/point_index.h"
 
 namespace hybridmap::mapping::internal {
 namespace {
@@ -22,18 +22,25 @@ using NormalCloud = pcl::PointCloud<pcl::PointNormal>;
 NormalCloud::Ptr WithNormals(const PclCloud::ConstPtr& cloud, int neighbours) {
   NormalCloud::Ptr out(new NormalCloud);
   out->resize(cloud->size());
-  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-  tree.setInputCloud(cloud);
-  const int k = std::min<int>(neighbours, static_cast<int>(cloud->size()));
-  pcl::Indices indices;
+  if (cloud->empty()) return out;
+  PointIndex tree;
+  tree.Build(&cloud->front().x, cloud->size(), sizeof(pcl::PointXYZ));
+  const size_t k = std::min<size_t>(static_cast<size_t>(std::max(neighbours, 0)), cloud->size());
+  std::vector<size_t> indices;
   std::vector<float> distances;
   size_t kept = 0;
   for (size_t i = 0; i < cloud->size(); ++i) {
     const pcl::PointXYZ& p = (*cloud)[i];
-    if (k < 3 || tree.nearestKSearch(p, k, indices, distances) < 3) continue;
+    if (k < 3 || tree.Knn(p.getVector3fMap(), k, &indices, &distances) < 3) continue;
+    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+    for (const size_t j : indices) mean += tree.point(j);
+    mean /= static_cast<float>(indices.size());
     Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
-    Eigen::Vector4f centroid = Eigen::Vector4f::Zero();
-    pcl::computeMeanAndCovarianceMatrix(*cloud, indices, covariance, centroid);
+    for (const size_t j : indices) {
+      const Eigen::Vector3f d = tree.point(j) - mean;
+      covariance += d * d.transpose();
+    }
+    covariance /= static_cast<float>(indices.size());
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
     const Eigen::Vector3f normal = solver.eigenvectors().col(0);
     pcl::PointNormal& q = (*out)[kept++];
