@@ -15,6 +15,7 @@ class GicpMatcher final : public Matcher {
   }
 
   // The target's covariances are computed on the first Align and kept until the next target.
+  using Matcher::SetTarget;
   void SetTarget(const PclCloud::ConstPtr& target) override { gicp_.setInputTarget(target); }
 
   MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) override {

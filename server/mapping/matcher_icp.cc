@@ -108,6 +108,25 @@ class PointToPlaneIcpMatcher final : public Matcher {
   void SetTarget(const PclCloud::ConstPtr& target) override {
     icp_.setInputTarget(WithNormals(target, params_.normal_neighbours));
   }
+  void SetTarget(const PclCloud::ConstPtr& target,
+                 const std::vector<Eigen::Vector3f>& normals) override {
+    if (normals.size() != target->size()) return SetTarget(target);
+    NormalCloud::Ptr out(new NormalCloud);
+    out->reserve(target->size());
+    for (size_t i = 0; i < target->size(); ++i) {
+      if (normals[i].squaredNorm() < 0.5f) continue;  // too few neighbours for a normal
+      pcl::PointNormal q;
+      q.x = (*target)[i].x;  // component-wise: a Vector3f → 4-float map copy reads 16 bytes
+      q.y = (*target)[i].y;
+      q.z = (*target)[i].z;
+      q.normal_x = normals[i].x();
+      q.normal_y = normals[i].y();
+      q.normal_z = normals[i].z();
+      q.curvature = 0.0f;  // unused by the point-to-plane estimation
+      out->push_back(q);
+    }
+    icp_.setInputTarget(out);
+  }
 
   MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) override {
     icp_.setInputSource(WithoutNormals(*source));

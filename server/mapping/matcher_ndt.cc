@@ -15,6 +15,7 @@ class NdtMatcher final : public Matcher {
     ndt_.setTransformationEpsilon(params.transformation_epsilon);
   }
 
+  using Matcher::SetTarget;
   void SetTarget(const PclCloud::ConstPtr& target) override { ndt_.setInputTarget(target); }
 
   MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) override {

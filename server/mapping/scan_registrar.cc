@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <unordered_set>
 #include <utility>
 #include <vector>
@@ -108,59 +109,86 @@ constexpr size_t kBackFaceNeighbours = 10;
 constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 
-// Unit normal of each point's local plane (PCA over its `neighbours` nearest neighbours in
-// `tree`, built on `cloud`); zero where the neighbourhood is not planar (λ0 ≥ kMaxFlatness·λ1)
-// or too small.
-std::vector<Eigen::Vector3f> PlaneNormals(const std::vector<Eigen::Vector3f>& cloud,
-                                          const PointIndex& tree, size_t neighbours) {
-  std::vector<Eigen::Vector3f> normals(cloud.size(), Eigen::Vector3f::Zero());
-  std::vector<size_t> indices;
-  std::vector<float> distances;
-  for (size_t i = 0; i < cloud.size(); ++i) {
-    if (tree.Knn(cloud[i], neighbours, &indices, &distances) < 5) continue;
-    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-    for (const size_t j : indices) mean += cloud[j];
-    mean /= static_cast<float>(indices.size());
-    Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
-    for (const size_t j : indices) {
-      const Eigen::Vector3f d = cloud[j] - mean;
-      covariance += d * d.transpose();
-    }
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
-    if (solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1)) {
-      normals[i] = solver.eigenvectors().col(0);
-    }
+// Unit normal of the plane through `indices` (PCA: the smallest eigenvector of the covariance)
+// and whether the points are planar (λ0 < kMaxFlatness·λ1).
+Eigen::Vector3f PcaNormal(const std::vector<Eigen::Vector3f>& cloud,
+                          const std::vector<uint32_t>& indices, bool* planar) {
+  Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+  for (const uint32_t j : indices) mean += cloud[j];
+  mean /= static_cast<float>(indices.size());
+  Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
+  for (const uint32_t j : indices) {
+    const Eigen::Vector3f d = cloud[j] - mean;
+    covariance += d * d.transpose();
   }
-  return normals;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
+  *planar = solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1);
+  return solver.eigenvectors().col(0);
 }
 
+// Back-face culling, and the kept points' normals from one k-nearest search per point (the
+// costliest part of a submap rebuild). `normals`: over the kBackFaceNeighbours nearest, zero
+// where that neighbourhood is not planar or has fewer than 5 points. `fitted` (when not null):
+// over those of the `fit_neighbours` nearest that were kept too (a back face's points would
+// bend a thin wall's normals), for every kept point with at least 3 of them, corners too; zero
+// otherwise. The point-to-plane ICP's target normals.
 core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const std::vector<Eigen::Vector3f>& views,
-                               const Eigen::Vector3d& center,
-                               std::vector<Eigen::Vector3f>* normals) {
+                               const Eigen::Vector3d& center, size_t fit_neighbours,
+                               std::vector<Eigen::Vector3f>* normals,
+                               std::vector<Eigen::Vector3f>* fitted) {
   normals->clear();
+  if (fitted != nullptr) fitted->clear();
+  const std::vector<Eigen::Vector3f>& cloud = submap.points;
   PointIndex tree;
-  tree.Build(submap.points);
-  const std::vector<Eigen::Vector3f> planes =
-      PlaneNormals(submap.points, tree, kBackFaceNeighbours);
+  tree.Build(cloud);
+  const size_t k = fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours)
+                                     : kBackFaceNeighbours;
+  // Each point's k nearest (closest first), kept for the fitted normals.
+  std::vector<uint32_t> neighbours(cloud.size() * k);
+  std::vector<uint8_t> neighbour_count(cloud.size(), 0);
+  std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
+  std::vector<size_t> found;
+  std::vector<float> distances;
+  std::vector<uint32_t> subset;
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    const size_t n = tree.Knn(cloud[i], k, &found, &distances);
+    neighbour_count[i] = static_cast<uint8_t>(n);
+    for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
+    const size_t planar_count = std::min(n, kBackFaceNeighbours);
+    if (planar_count < 5) continue;
+    subset.assign(neighbours.begin() + static_cast<ptrdiff_t>(i * k),
+                  neighbours.begin() + static_cast<ptrdiff_t>(i * k + planar_count));
+    bool planar = false;
+    const Eigen::Vector3f normal = PcaNormal(cloud, subset, &planar);
+    if (planar) planes[i] = normal;
+  }
   const Eigen::Vector3f c = center.cast<float>();
-  core::PointCloud out;
-  out.points.reserve(submap.size());
-  for (size_t i = 0; i < submap.size(); ++i) {
-    const Eigen::Vector3f& p = submap.points[i];
+  std::vector<char> keep(cloud.size(), 1);
+  for (size_t i = 0; i < cloud.size(); ++i) {
     const Eigen::Vector3f& normal = planes[i];
-    bool keep = true;
-    if (normal.squaredNorm() > 0.5f) {
-      const float view_norm = views[i].norm();
-      const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
-      const float side_now = normal.dot((c - p).normalized());
-      keep = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
-               side_seen * side_now < 0.0f);
+    if (normal.squaredNorm() < 0.5f) continue;  // not planar: kept
+    const float view_norm = views[i].norm();
+    const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
+    const float side_now = normal.dot((c - cloud[i]).normalized());
+    keep[i] = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
+                side_seen * side_now < 0.0f);
+  }
+  core::PointCloud out;
+  out.points.reserve(cloud.size());
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    if (!keep[i]) continue;
+    out.points.push_back(cloud[i]);
+    normals->push_back(planes[i]);
+    if (fitted == nullptr) continue;
+    subset.clear();
+    const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
+    for (size_t j = 0; j < n; ++j) {
+      if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
     }
-    if (keep) {
-      out.points.push_back(p);
-      normals->push_back(normal);
-    }
+    bool planar = false;
+    fitted->push_back(subset.size() >= 3 ? PcaNormal(cloud, subset, &planar)
+                                         : Eigen::Vector3f::Zero());
   }
   return out;
 }
@@ -262,8 +290,8 @@ class ScanRegistrar::Impl {
   // local map has nothing near it.
   bool EnsureTarget(const core::Pose& sensor, double* ms);
   void SetMatcherTargets() {
-    matcher_->SetTarget(target_);
-    if (coarse_ != nullptr) coarse_->SetTarget(target_);
+    matcher_->SetTarget(target_, target_fitted_normals_);
+    if (coarse_ != nullptr) coarse_->SetTarget(target_, target_fitted_normals_);
     matchers_have_target_ = true;
   }
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
@@ -311,6 +339,7 @@ class ScanRegistrar::Impl {
   std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
   PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
   std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
+  std::vector<Eigen::Vector3f> target_fitted_normals_;  // per target point: the ICP's normals
   internal::PclCloud::Ptr target_;
   std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
   // Per target point, when odometry_prior is on: inside the observed surface, not on its edge.
@@ -341,7 +370,8 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   std::vector<Eigen::Vector3f> views;
   const core::PointCloud submap =
       CullBackFaces(local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
-                    sensor.translation, &target_normals_);
+                    sensor.translation, static_cast<size_t>(internal::IcpParams().normal_neighbours),
+                    &target_normals_, &target_fitted_normals_);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -352,7 +382,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   // (NDT cells, ICP normals) are then built when first needed.
   matchers_have_target_ = false;
   if (!options_.odometry_prior) SetMatcherTargets();
-  if (refiner_ != nullptr) refiner_->SetTarget(target_);
+  if (refiner_ != nullptr) refiner_->SetTarget(target_, target_fitted_normals_);
   target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
   if (options_.odometry_prior) target_interior_ = InteriorFlags();
   if (options_.correlative_search) {

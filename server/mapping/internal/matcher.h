@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 #include <memory>
+#include <vector>
 
 #include "server/mapping/internal/pcl_util.h"
 
@@ -23,6 +24,13 @@ class Matcher {
   // Expensive (voxel grid, kd-tree, normals or covariances): done once per submap rebuild and
   // cached for every Align until the next call.
   virtual void SetTarget(const PclCloud::ConstPtr& target) = 0;
+  // The same with the target's surface normals already estimated (one per point, zero where
+  // there is none), which point-to-plane ICP uses instead of a k-nearest search of its own;
+  // the other methods ignore them.
+  virtual void SetTarget(const PclCloud::ConstPtr& target,
+                         const std::vector<Eigen::Vector3f>& /*normals*/) {
+    SetTarget(target);
+  }
   virtual MatchResult Align(const PclCloud::ConstPtr& source, const Eigen::Matrix4f& guess) = 0;
 };
 
