@@ -12,7 +12,7 @@ add_library(hybridmap_mapping_geometry STATIC
 target_include_directories(hybridmap_mapping_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping_geometry
   PUBLIC hybridmap_core absl::status absl::statusor
-  PRIVATE absl::flat_hash_map absl::strings)
+  PRIVATE absl::flat_hash_map absl::strings nanoflann::nanoflann)
 hybridmap_set_warnings(hybridmap_mapping_geometry)
 
 # The pipeline. Each TU that includes PCL registration headers costs ~1 min: one per method.
@@ -77,6 +77,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       tiles_test.cc
       ate_test.cc
       correlative_search_test.cc
+      point_index_test.cc
       preprocess_test.cc
       scan_registrar_test.cc
       sim_accuracy_test.cc
