@@ -72,6 +72,11 @@ struct ScanRegistrarOptions {
   double submap_rebuild_distance_m = 0.5;
   double submap_rebuild_angle_rad = 0.25;
   int submap_rebuild_every_scans = 5;
+  // The target holds only the part of the submap the sensor can see from its guessed pose: the
+  // cone around the scan's mean viewing direction that holds all of its points, widened by what
+  // the rebuild thresholds above let the sensor turn or move before the next rebuild. A camera's
+  // 43° view needs a tenth of the 10 m sphere; a 360° scanner's cone is everything (no change).
+  bool submap_view_cone = true;
 
   // Matcher parameters.
   double max_correspondence_m = 0.3;  // ICP/GICP pairing distance; fitness inlier distance

@@ -188,6 +188,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"correlative_search", &o->correlative_search},
       {"insert_unregistered", &o->insert_unregistered},
       {"planar_odometry", &o->planar_odometry},
+      {"submap_view_cone", &o->submap_view_cone},
   };
   char* end = nullptr;
   if (auto it = doubles.find(name); it != doubles.end()) {

@@ -193,6 +193,58 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   return out;
 }
 
+// The viewing cone of a scan (sensor frame): the normalised mean of its points' directions and
+// the largest angle of any point from it. Half-angle π when the scan sees all around.
+struct ViewCone {
+  Eigen::Vector3f axis = Eigen::Vector3f::UnitX();
+  float half_angle_rad = static_cast<float>(M_PI);
+};
+
+ViewCone ViewConeOf(const core::PointCloud& scan) {
+  ViewCone cone;
+  Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+  for (const Eigen::Vector3f& p : scan.points) {
+    const float n = p.norm();
+    if (n > 0.0f) sum += p / n;
+  }
+  // A mean direction shorter than this: the points surround the sensor.
+  if (sum.norm() < 0.2f * static_cast<float>(scan.size())) return cone;
+  cone.axis = sum.normalized();
+  float min_cos = 1.0f;
+  for (const Eigen::Vector3f& p : scan.points) {
+    const float n = p.norm();
+    if (n > 0.0f) min_cos = std::min(min_cos, cone.axis.dot(p) / n);
+  }
+  cone.half_angle_rad = std::acos(std::clamp(min_cos, -1.0f, 1.0f));
+  return cone;
+}
+
+// The points of `submap` (and their views) inside `cone` placed at `sensor`, widened by
+// `turn_rad` and, per point, by the angle a move of `move_m` makes at its distance: what the
+// sensor can see until the next rebuild.
+void KeepInCone(const ViewCone& cone, const core::Pose& sensor, double turn_rad, double move_m,
+                core::PointCloud* submap, std::vector<Eigen::Vector3f>* views) {
+  const float base = cone.half_angle_rad + static_cast<float>(turn_rad);
+  if (base >= static_cast<float>(M_PI)) return;
+  const Eigen::Vector3f axis = (sensor.rotation.cast<float>() * cone.axis).normalized();
+  const Eigen::Vector3f c = sensor.translation.cast<float>();
+  size_t kept = 0;
+  for (size_t i = 0; i < submap->size(); ++i) {
+    const Eigen::Vector3f d = submap->points[i] - c;
+    const float distance = d.norm();
+    const float widen = distance > static_cast<float>(move_m)
+                            ? std::asin(static_cast<float>(move_m) / distance)
+                            : static_cast<float>(M_PI);
+    const float limit = base + widen;
+    if (limit < static_cast<float>(M_PI) && axis.dot(d) < std::cos(limit) * distance) continue;
+    submap->points[kept] = submap->points[i];
+    (*views)[kept] = (*views)[i];
+    ++kept;
+  }
+  submap->points.resize(kept);
+  views->resize(kept);
+}
+
 // The plane projection of the points in the height band [z_min, z_max] (map frame): walls,
 // furniture, pillars; not the floor or the ceiling. The structure a correlative search in
 // (x, y, yaw) can use.
@@ -288,7 +340,8 @@ class ScanRegistrar::Impl {
  private:
   // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
   // local map has nothing near it.
-  bool EnsureTarget(const core::Pose& sensor, double* ms);
+  // `scan`: the preprocessed scan (sensor frame), for the view cone.
+  bool EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan, double* ms);
   void SetMatcherTargets() {
     matcher_->SetTarget(target_, target_fitted_normals_);
     if (coarse_ != nullptr) coarse_->SetTarget(target_, target_fitted_normals_);
@@ -358,7 +411,8 @@ class ScanRegistrar::Impl {
   int64_t scans_added_ = 0;
 };
 
-bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
+bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
+                                       double* ms) {
   const bool stale =
       !target_valid_ || scans_since_target_ >= options_.submap_rebuild_every_scans ||
       (sensor.translation - target_center_.translation).norm() >
@@ -368,10 +422,15 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, double* ms) {
   if (!stale) return true;
   const Clock::time_point start = Clock::now();
   std::vector<Eigen::Vector3f> views;
+  core::PointCloud around = local_map_.Extract(sensor.translation, options_.submap_radius_m, &views);
+  if (options_.submap_view_cone) {
+    KeepInCone(ViewConeOf(scan), sensor, options_.submap_rebuild_angle_rad,
+               options_.submap_rebuild_distance_m, &around, &views);
+  }
   const core::PointCloud submap =
-      CullBackFaces(local_map_.Extract(sensor.translation, options_.submap_radius_m, &views), views,
-                    sensor.translation, static_cast<size_t>(internal::IcpParams().normal_neighbours),
-                    &target_normals_, &target_fitted_normals_);
+      CullBackFaces(around, views, sensor.translation,
+                    static_cast<size_t>(internal::IcpParams().normal_neighbours), &target_normals_,
+                    &target_fitted_normals_);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -758,7 +817,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
   }
 
-  if (!EnsureTarget(guess_sensor, &result.times_ms.submap)) {
+  if (!EnsureTarget(guess_sensor, cloud, &result.times_ms.submap)) {
     return finish(UnregisteredReason::kEmptySubmap,
                   absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
                                options_.submap_radius_m, " m of the guess"));
