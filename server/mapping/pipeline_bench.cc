@@ -4,10 +4,14 @@
 //
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
 //                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
-//                          [--verbose]
+//                          [--verbose] [--repeats N]
 // Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h);
 // `none` skips that sensor. --method (repeatable) limits the methods (default: all three).
+// Each case prints, per method, our throughput over the baseline's, by wall clock and by process
+// CPU time (the CPU ratio depends far less on the other load of a shared machine), each the
+// median over --repeats runs of both (default 1).
 #include <sys/resource.h>
+#include <time.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -66,12 +70,26 @@ SimRun SyntheticRun(bool lms, int frames) {
   return run;
 }
 
-void BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions& options,
-               bool verbose) {
+double ProcessCpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+struct Throughput {
+  double wall_scans_per_s = 0.0;
+  double cpu_scans_per_s = 0.0;  // scans per second of process CPU time
+  double ate_m = -1.0;
+};
+
+Throughput BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions& options,
+                     bool verbose) {
+  const double cpu_start = ProcessCpuSeconds();
   absl::StatusOr<testing::RunReport> report = testing::RegisterRun(run, options);
+  const double cpu_s = ProcessCpuSeconds() - cpu_start;
   if (!report.ok()) {
     std::printf("%s: %s\n", label, report.status().ToString().c_str());
-    return;
+    return {};
   }
   for (size_t i = 0; verbose && i < report->results.size() && i < run.truth.size(); ++i) {
     const ScanResult& r = report->results[i];
@@ -100,14 +118,17 @@ void BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions&
       report->registered.rotation_rmse_deg, report->odometry.ate_rmse_m, report->unregistered, "",
       report->mean_ms.preprocess, report->mean_ms.submap, report->mean_ms.registration,
       report->mean_ms.insert, report->mean_ms.total);
+  return {report->scans_per_s, cpu_s > 0 ? static_cast<double>(run.scans.size()) / cpu_s : 0.0,
+          report->registered.ate_rmse_m};
 }
 
-void BenchBaseline(const char* label, const SimRun& run, double max_range_m) {
+Throughput BenchBaseline(const char* label, const SimRun& run, double max_range_m) {
   BaselineOptions options;
   options.max_range_m = max_range_m;
   NaiveBaseline baseline(options);
   std::vector<double> sor, voxel, ndt, insert, total;
   std::vector<core::Pose> estimate;
+  const double cpu_start = ProcessCpuSeconds();
   const auto start = std::chrono::steady_clock::now();
   for (size_t i = 0; i < run.scans.size(); ++i) {
     const BaselineResult r = baseline.AddScan(run.scans[i], run.odometry[i], run.extrinsic);
@@ -120,6 +141,7 @@ void BenchBaseline(const char* label, const SimRun& run, double max_range_m) {
     total.push_back(r.total_ms);
   }
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double cpu_s = ProcessCpuSeconds() - cpu_start;
   const absl::StatusOr<TrajectoryError> ate = ComputeTrajectoryError(estimate, run.truth);
   std::printf(
       "%-28s baseline    %4zu scans  %6.1f scans/s  median ms: SOR %6.1f voxel %6.1f "
@@ -127,6 +149,8 @@ void BenchBaseline(const char* label, const SimRun& run, double max_range_m) {
       label, run.scans.size(), run.scans.size() / s, Median(sor), Median(voxel), Median(ndt),
       Median(insert), Median(total), ate.ok() ? ate->ate_rmse_m : -1.0,
       ate.ok() ? ate->rotation_rmse_deg : -1.0);
+  const double n = static_cast<double>(run.scans.size());
+  return {n / s, cpu_s > 0 ? n / cpu_s : 0.0, ate.ok() ? ate->ate_rmse_m : -1.0};
 }
 
 void BenchFlatness(int frames) {
@@ -219,6 +243,7 @@ int Main(int argc, char** argv) {
   std::vector<std::string> assignments;
   bool verbose = false;
   size_t max_frames = 0;  // 0: all
+  int repeats = 1;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -239,12 +264,15 @@ int Main(int argc, char** argv) {
       verbose = true;
     } else if (!std::strcmp(argv[i], "--frames") && i + 1 < argc) {
       max_frames = static_cast<size_t>(std::atoi(argv[++i]));
+    } else if (!std::strcmp(argv[i], "--repeats") && i + 1 < argc) {
+      repeats = std::max(1, std::atoi(argv[++i]));
     } else if (!std::strcmp(argv[i], "--set") && i + 1 < argc) {
       assignments.push_back(argv[++i]);
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
-                   "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose]\n",
+                   "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose] "
+                   "[--repeats N]\n",
                    argv[0]);
       return 2;
     }
@@ -280,18 +308,35 @@ int Main(int argc, char** argv) {
                      *std::move(run), lms});
   }
   for (const Case& c : cases) {
-    for (RegistrationMethod method : methods) {
-      ScanRegistrarOptions options = c.lms ? Lms200Options() : Sr4000Options();
-      options.method = method;
-      for (const std::string& assignment : assignments) {
-        if (absl::Status s = SetOption(assignment, &options); !s.ok()) {
-          std::fprintf(stderr, "%s\n", s.ToString().c_str());
-          return 2;
+    // Per method: the ratios of each repeat (ours over the baseline of the same repeat).
+    std::map<RegistrationMethod, std::vector<double>> wall_ratio, cpu_ratio;
+    for (int repeat = 0; repeat < repeats; ++repeat) {
+      std::map<RegistrationMethod, Throughput> ours;
+      for (RegistrationMethod method : methods) {
+        ScanRegistrarOptions options = c.lms ? Lms200Options() : Sr4000Options();
+        options.method = method;
+        for (const std::string& assignment : assignments) {
+          if (absl::Status s = SetOption(assignment, &options); !s.ok()) {
+            std::fprintf(stderr, "%s\n", s.ToString().c_str());
+            return 2;
+          }
         }
+        ours[method] = BenchOurs(c.label.c_str(), c.run, options, verbose && repeat == 0);
       }
-      BenchOurs(c.label.c_str(), c.run, options, verbose);
+      if (!baseline) continue;
+      const Throughput base = BenchBaseline(c.label.c_str(), c.run, c.lms ? 30.0 : 10.0);
+      for (const auto& [method, t] : ours) {
+        if (base.wall_scans_per_s <= 0 || base.cpu_scans_per_s <= 0) continue;
+        wall_ratio[method].push_back(t.wall_scans_per_s / base.wall_scans_per_s);
+        cpu_ratio[method].push_back(t.cpu_scans_per_s / base.cpu_scans_per_s);
+      }
     }
-    if (baseline) BenchBaseline(c.label.c_str(), c.run, c.lms ? 30.0 : 10.0);
+    for (const auto& [method, ratios] : wall_ratio) {
+      std::printf(
+          "%-28s ours/%s over baseline: %.2fx by wall clock, %.2fx by CPU time (median of %zu)\n",
+          c.label.c_str(), RegistrationMethodName(method), Median(ratios),
+          Median(cpu_ratio[method]), ratios.size());
+    }
   }
   if (flat_frames >= 506) BenchFlatness(flat_frames);
   rusage usage{};

@@ -110,20 +110,22 @@ constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 
 // Unit normal of the plane through `indices` (PCA: the smallest eigenvector of the covariance)
-// and whether the points are planar (λ0 < kMaxFlatness·λ1).
+// and whether the points are planar (λ0 < kMaxFlatness·λ1). In double, with the closed-form 3×3
+// solver (the iterative one was 13 % of an LMS200 run).
 Eigen::Vector3f PcaNormal(const std::vector<Eigen::Vector3f>& cloud,
                           const std::vector<uint32_t>& indices, bool* planar) {
-  Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-  for (const uint32_t j : indices) mean += cloud[j];
-  mean /= static_cast<float>(indices.size());
-  Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const uint32_t j : indices) mean += cloud[j].cast<double>();
+  mean /= static_cast<double>(indices.size());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   for (const uint32_t j : indices) {
-    const Eigen::Vector3f d = cloud[j] - mean;
+    const Eigen::Vector3d d = cloud[j].cast<double>() - mean;
     covariance += d * d.transpose();
   }
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
+  solver.computeDirect(covariance);
   *planar = solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1);
-  return solver.eigenvectors().col(0);
+  return solver.eigenvectors().col(0).cast<float>().normalized();
 }
 
 // Back-face culling, and the kept points' normals from one k-nearest search per point (the
