@@ -170,6 +170,84 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
   return clusters;
 }
 
+// A cluster wider than any furniture (max_recognition_extent_m) is mostly a strip of wall
+// residue (points just beyond the plane distance of a wall: door frames, uneven plaster) with
+// whatever stands against the wall in it. Its points within twice the plane distance of a wall
+// (inside the wall's outline) are taken out and the rest is clustered again, so an object
+// against the wall reaches recognition on its own; the residue and the pieces below the
+// minimum size stay together as one cluster (meshed as before).
+std::vector<std::vector<int>> SplitWallResidue(const Points& points,
+                                               std::vector<std::vector<int>> clusters,
+                                               const std::vector<core::StructurePlane>& structure,
+                                               const HybridOptions& o, int min_points) {
+  struct WallBand {
+    Eigen::Vector3f n, u;
+    float d = 0, u_lo = 0, u_hi = 0;
+  };
+  std::vector<WallBand> walls;
+  for (const core::StructurePlane& p : structure) {
+    if (p.kind != core::PlaneKind::kWall || p.outline.empty()) continue;
+    WallBand w;
+    const double norm = p.coefficients.head<3>().norm();
+    w.n = (p.coefficients.head<3>() / norm).cast<float>();
+    w.d = static_cast<float>(p.coefficients(3) / norm);
+    w.u = Eigen::Vector3f(-w.n.y(), w.n.x(), 0).normalized();
+    w.u_lo = std::numeric_limits<float>::max();
+    w.u_hi = -w.u_lo;
+    for (const Eigen::Vector3f& q : p.outline) {
+      w.u_lo = std::min(w.u_lo, w.u.dot(q));
+      w.u_hi = std::max(w.u_hi, w.u.dot(q));
+    }
+    walls.push_back(w);
+  }
+  const float band = static_cast<float>(2 * o.plane_distance_m);
+  std::vector<std::vector<int>> out;
+  for (std::vector<int>& c : clusters) {
+    Eigen::AlignedBox2f box;
+    for (int i : c) box.extend(points[i].head<2>());
+    if (walls.empty() || box.diagonal().norm() <= o.max_recognition_extent_m) {
+      out.push_back(std::move(c));
+      continue;
+    }
+    std::vector<int> residue;
+    Points off_wall;
+    std::vector<int> off_index;
+    for (int i : c) {
+      const Eigen::Vector3f& q = points[i];
+      bool near = false;
+      for (const WallBand& w : walls) {
+        const float u = w.u.dot(q);
+        near = near || (std::abs(w.n.dot(q) + w.d) <= band && u >= w.u_lo && u <= w.u_hi);
+      }
+      if (near) {
+        residue.push_back(i);
+      } else {
+        off_wall.push_back(q);
+        off_index.push_back(i);
+      }
+    }
+    std::vector<char> placed(off_wall.size(), 0);
+    for (const std::vector<int>& piece : internal::EuclideanClusters(
+             off_wall, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
+      std::vector<int> members;
+      for (int k : piece) {
+        members.push_back(off_index[k]);
+        placed[k] = 1;
+      }
+      std::sort(members.begin(), members.end());
+      out.push_back(std::move(members));
+    }
+    for (size_t k = 0; k < off_wall.size(); ++k) {
+      if (!placed[k]) residue.push_back(off_index[k]);
+    }
+    if (!residue.empty()) {
+      std::sort(residue.begin(), residue.end());
+      out.push_back(std::move(residue));
+    }
+  }
+  return out;
+}
+
 // Clusters of `remainder` → clusters, objects, meshes appended to `map`.
 // Incremental passes: a recomputed cluster equal to a previous one (`reuse`: the same point count
 // within 2 % and the same box within two leaves) IS that cluster: it keeps its id, its objects
@@ -215,10 +293,13 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
   for (const RecognitionModel& m : library.models()) {
     object_diagonal = std::max<double>(object_diagonal, m.size_m.head<2>().norm());
   }
-  const std::vector<std::vector<int>> clusters = MergeStacked(
+  const std::vector<std::vector<int>> clusters = SplitWallResidue(
       rest,
-      internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points, o.max_cluster_points),
-      2 * o.cluster_tolerance_m, object_diagonal);
+      MergeStacked(rest,
+                   internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points,
+                                               o.max_cluster_points),
+                   2 * o.cluster_tolerance_m, object_diagonal),
+      structure, o, min_points);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
   // appended in cluster order, so they do not depend on the thread count.
   struct Result {
