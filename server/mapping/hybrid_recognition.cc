@@ -40,6 +40,13 @@ constexpr double kCoarseSampleLeafM = 0.08;
 constexpr double kFineSampleLeafM = 0.05;
 constexpr int kHypothesesPerModel = 4;  // per place the model could stand in the cluster
 constexpr int kMaxPlacesPerModel = 2;
+// Search thresholds (× min_model_coverage × the model's coarse samples): a cluster, and what
+// the selected objects leave of it (an object its neighbours partly hide from the viewpoints).
+constexpr double kClusterHits = 0.8;
+constexpr double kResidualHits = 0.5;
+// Two models at one place whose scores are this close are a near tie (a cupboard or a bookcase
+// in a row of bookcases): each is tried with what the search finds in the rest of the cluster.
+constexpr double kNearTie = 0.9;
 constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
 constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
@@ -96,6 +103,9 @@ struct Hypothesis {
   std::vector<float> sq_dist;  // of `explained`
   std::vector<int> in_box, in_spill;
   double vfh_distance = 0;
+  // How far the placed model reaches past a wall plane (inside its outline) that its centre
+  // stands in front of: walls are solid, so a pose that puts the model into one is wrong.
+  double wall_penetration = 0;
   int trace_slot = -1;  // index in RecognitionTrace::hypotheses
 };
 
@@ -141,6 +151,34 @@ class Occupancy {
   std::vector<char> cells_;
 };
 
+// Fraction of the smaller footprint (x-y, 5 cm grid) that lies inside the other's footprint, when
+// their height ranges overlap by more than half the smaller height; else 0.
+double Overlap(const Hypothesis& a, const Hypothesis& b) {
+  const ModelData& ma = *a.model;
+  const ModelData& mb = *b.model;
+  const double ha = ma.hi.z() - ma.lo.z(), hb = mb.hi.z() - mb.lo.z();
+  const bool a_small = (ma.hi - ma.lo).head<2>().prod() <= (mb.hi - mb.lo).head<2>().prod();
+  const Hypothesis& s = a_small ? a : b;
+  const Hypothesis& l = a_small ? b : a;
+  const double z_overlap = std::min(a.pose.z + ma.hi.z(), b.pose.z + mb.hi.z()) -
+                           std::max(a.pose.z + ma.lo.z(), b.pose.z + mb.lo.z());
+  if (z_overlap < 0.5 * std::min(ha, hb)) return 0;
+  int inside = 0, total = 0;
+  const float step = 0.05f;
+  for (float x = s.model->lo.x(); x <= s.model->hi.x(); x += step) {
+    for (float y = s.model->lo.y(); y <= s.model->hi.y(); y += step) {
+      const Eigen::Vector3f q = l.pose.Inverse(s.pose.Apply(Eigen::Vector3f(x, y, 0)));
+      ++total;
+      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() && q.y() >= l.model->lo.y() &&
+                 q.y() <= l.model->hi.y())
+                    ? 1
+                    : 0;
+    }
+  }
+  return total ? static_cast<double>(inside) / total : 0;
+}
+constexpr double kMaxFootprintOverlap = 0.3;
+
 double SignatureDistance(const VfhSignature& a, const VfhSignature& b) {
   double d = 0;
   for (int i = 0; i < kVfhBins; ++i) d += std::abs(a[i] - b[i]);
@@ -183,7 +221,8 @@ struct Recogniser::Impl {
   std::vector<std::unique_ptr<ModelData>> models;
   double largest_radius = 0;
 
-  std::vector<Hypothesis> Search(const ModelData& m, int max_hypotheses, const Occupancy& occ,
+  std::vector<Hypothesis> Search(const ModelData& m, int places, double hit_fraction,
+                                 const Occupancy& occ,
                                  const Eigen::Vector3f& lo, const Eigen::Vector3f& hi,
                                  double floor_z) const;
   void Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
@@ -278,7 +317,8 @@ bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vec
   return true;
 }
 
-std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int max_hypotheses,
+std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int places,
+                                                 double hit_fraction,
                                                  const Occupancy& occ, const Eigen::Vector3f& lo,
                                                  const Eigen::Vector3f& hi, double floor_z) const {
   struct Cand {
@@ -287,7 +327,8 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int max_hyp
   };
   std::vector<Cand> cands;
   const int n = static_cast<int>(m.coarse.size());
-  const int min_hits = static_cast<int>(std::ceil(0.8 * options.min_model_coverage * n));
+  // Placements hitting the cluster's occupancy with at least this many coarse samples.
+  const int min_hits = static_cast<int>(std::ceil(hit_fraction * options.min_model_coverage * n));
   const int nx = static_cast<int>((hi.x() - lo.x()) / kPositionStepM) + 1;
   const int ny = static_cast<int>((hi.y() - lo.y()) / kPositionStepM) + 1;
   std::vector<Eigen::Vector3f> rotated(n);
@@ -310,7 +351,13 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int max_hyp
     if (a.y != b.y) return a.y < b.y;
     return a.yaw < b.yaw;
   });
+  // The best distinct poses per place: a place is where the first (best) pose of it stands;
+  // a pose overlapping a place's first one as two objects may not (kMaxFootprintOverlap) is of
+  // that place, else it opens the next place.
   std::vector<Hypothesis> out;
+  std::vector<const Hypothesis*> first;  // of each place, in `out` (reserved: no reallocation)
+  std::vector<int> at_place;
+  out.reserve(static_cast<size_t>(kHypothesesPerModel) * places);
   for (const Cand& c : cands) {
     bool near = false;
     for (const Hypothesis& h : out) {
@@ -321,8 +368,22 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int max_hyp
     Hypothesis h;
     h.model = &m;
     h.pose = {c.x, c.y, floor_z, c.yaw};
-    out.push_back(h);
-    if (static_cast<int>(out.size()) >= max_hypotheses) break;
+    int place = places == 1 && !first.empty() ? 0 : -1;  // one place: any distinct pose
+    for (size_t k = 0; k < first.size() && place < 0; ++k) {
+      if (Overlap(h, *first[k]) > kMaxFootprintOverlap) place = static_cast<int>(k);
+    }
+    if (place < 0) {
+      if (static_cast<int>(first.size()) >= places) continue;
+      place = static_cast<int>(first.size());
+      at_place.push_back(0);
+      out.push_back(h);
+      first.push_back(&out.back());
+    } else {
+      if (at_place[place] >= kHypothesesPerModel) continue;
+      out.push_back(h);
+    }
+    ++at_place[place];
+    if (static_cast<int>(out.size()) >= kHypothesesPerModel * places) break;
   }
   return out;
 }
@@ -384,6 +445,19 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
   const Eigen::Vector3f at(static_cast<float>(h->pose.x), static_cast<float>(h->pose.y),
                            static_cast<float>(h->pose.z));
   const Eigen::Vector3f centre = at + Eigen::Vector3f(0, 0, 0.5f * (m.hi.z() + m.lo.z()));
+  h->wall_penetration = 0;
+  for (const Wall& w : walls) {
+    const float side = w.n.dot(at) + w.d;
+    if (std::abs(side) > m.radius_xy + options.fitness_distance_m) continue;
+    const float away = side >= 0 ? -1.0f : 1.0f;  // towards the wall's other side
+    for (const Eigen::Vector3f& p : placed) {
+      const float past = away * (w.n.dot(p) + w.d);
+      if (past <= h->wall_penetration) continue;
+      const float u = w.u.dot(p);
+      if (u < w.u_lo || u > w.u_hi || p.z() < w.z_lo || p.z() > w.z_hi) continue;
+      h->wall_penetration = past;
+    }
+  }
   // The chance that a visible sample has a return within the fitness distance: the disc of that
   // radius over the area one beam covers on its surface ((r·step)² / cos incidence), at most 1.
   const float disc = static_cast<float>(M_PI * options.fitness_distance_m *
@@ -475,33 +549,14 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
 
 namespace {
 
-// Fraction of the smaller footprint (x-y, 5 cm grid) that lies inside the other's footprint, when
-// their height ranges overlap by more than half the smaller height; else 0.
-double Overlap(const Hypothesis& a, const Hypothesis& b) {
-  const ModelData& ma = *a.model;
-  const ModelData& mb = *b.model;
-  const double ha = ma.hi.z() - ma.lo.z(), hb = mb.hi.z() - mb.lo.z();
-  const bool a_small = (ma.hi - ma.lo).head<2>().prod() <= (mb.hi - mb.lo).head<2>().prod();
-  const Hypothesis& s = a_small ? a : b;
-  const Hypothesis& l = a_small ? b : a;
-  const double z_overlap = std::min(a.pose.z + ma.hi.z(), b.pose.z + mb.hi.z()) -
-                           std::max(a.pose.z + ma.lo.z(), b.pose.z + mb.lo.z());
-  if (z_overlap < 0.5 * std::min(ha, hb)) return 0;
-  int inside = 0, total = 0;
-  const float step = 0.05f;
-  for (float x = s.model->lo.x(); x <= s.model->hi.x(); x += step) {
-    for (float y = s.model->lo.y(); y <= s.model->hi.y(); y += step) {
-      const Eigen::Vector3f q = l.pose.Inverse(s.pose.Apply(Eigen::Vector3f(x, y, 0)));
-      ++total;
-      inside += (q.x() >= l.model->lo.x() && q.x() <= l.model->hi.x() && q.y() >= l.model->lo.y() &&
-                 q.y() <= l.model->hi.y())
-                    ? 1
-                    : 0;
-    }
-  }
-  return total ? static_cast<double>(inside) / total : 0;
+
+// The truncated quadratic of the wall penetration, 1 − p²/T² (0 from T on): a model reaching
+// the fitness distance into a wall is not selected; one touching it (its back against the
+// wall, within the pose's error) hardly loses.
+double WallFactor(const Hypothesis& h, double fitness_distance) {
+  const double r = h.wall_penetration / fitness_distance;
+  return std::max(0.0, 1 - r * r);
 }
-constexpr double kMaxFootprintOverlap = 0.3;
 
 struct Counts {
   int explained = 0, box = 0, spill = 0;
@@ -619,44 +674,54 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   tree.setInputCloud(pc);
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
+  // A hypothesis refined against `fit` (the cluster, or what the selected objects leave of it)
+  // and scored against the whole cluster; kept when it passes the coverage gate.
+  auto add = [&](Hypothesis h, const Points& fit, const pcl::KdTreeFLANN<pcl::PointXYZ>& fit_tree,
+                 double dist) {
+    impl_->Refine(fit, fit_tree, &h);
+    impl_->Score(cluster, tree, &h);
+    h.vfh_distance = dist;
+    const bool passes = h.coverage >= o.min_model_coverage;
+    if (trace) {
+      RecognitionTrace::Hypothesis t;
+      t.model_id = h.model->model->id;
+      t.x = h.pose.x;
+      t.y = h.pose.y;
+      t.yaw = h.pose.yaw;
+      t.coverage = h.coverage;
+      t.wall_penetration = h.wall_penetration;
+      const Counts c = CountFor(h, 0, std::vector<int>(cluster.size(), -1));
+      t.rmse = c.rmse;
+      t.fitness = c.Fitness(o.fitness_distance_m);
+      t.explained = c.explained;
+      t.in_box = c.box;
+      t.spill = c.spill - c.explained;
+      t.kept = passes;
+      h.trace_slot = static_cast<int>(trace->hypotheses.size());
+      trace->hypotheses.push_back(t);
+    }
+    if (passes) hyps.push_back(std::move(h));
+  };
+  // A cluster of several objects (a row of bookcases, a desk with its chair) has room for the
+  // model in several places: hypotheses for each, so the best ones are not all in one place.
+  auto places_for = [](const ModelData& m, const Eigen::Vector3f& size) {
+    return static_cast<int>(std::clamp(
+        std::floor(static_cast<double>(size.x() * size.y()) /
+                   std::max(1e-3f, (m.hi - m.lo).head<2>().prod())),
+        1.0, static_cast<double>(kMaxPlacesPerModel)));
+  };
   for (const auto& [dist, m] : candidates) {
-    // A cluster of several objects (a row of bookcases, a desk with its chair) has room for the
-    // model in several places: hypotheses for each, so the best ones are not all in one place.
-    const double places = std::clamp(
-        std::floor(static_cast<double>(extent.x() * extent.y()) /
-                   std::max(1e-3f, (m->hi - m->lo).head<2>().prod())),
-        1.0, static_cast<double>(kMaxPlacesPerModel));
-    for (Hypothesis& h : impl_->Search(*m, kHypothesesPerModel * static_cast<int>(places), occ,
-                                       lo, hi, floor_z)) {
-      impl_->Refine(cluster, tree, &h);
-      impl_->Score(cluster, tree, &h);
-      h.vfh_distance = dist;
-      const bool passes = h.coverage >= o.min_model_coverage;
-      if (trace) {
-        RecognitionTrace::Hypothesis t;
-        t.model_id = m->model->id;
-        t.x = h.pose.x;
-        t.y = h.pose.y;
-        t.yaw = h.pose.yaw;
-        t.coverage = h.coverage;
-        const Counts c = CountFor(h, 0, std::vector<int>(cluster.size(), -1));
-        t.rmse = c.rmse;
-        t.fitness = c.Fitness(o.fitness_distance_m);
-        t.explained = c.explained;
-        t.in_box = c.box;
-        t.spill = c.spill - c.explained;
-        t.kept = passes;
-        h.trace_slot = static_cast<int>(trace->hypotheses.size());
-        trace->hypotheses.push_back(t);
-      }
-      if (passes) hyps.push_back(std::move(h));
+    for (Hypothesis& h :
+         impl_->Search(*m, places_for(*m, extent), kClusterHits, occ, lo, hi, floor_z)) {
+      add(std::move(h), cluster, tree, dist);
     }
   }
 
   // Greedy selection by explained points, then a joint strict check; rejected ones are banned
   // and the selection redone.
   const int min_new = std::max(10, EffectiveMinClusterPoints(o) / 2);
-  std::vector<char> banned(hyps.size(), 0);
+  const double fd = o.fitness_distance_m;
+  std::vector<char> banned;
   std::vector<int> accepted;
   std::vector<int> owner(cluster.size(), -1);
   auto rebuild_owner = [&] {
@@ -673,8 +738,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     for (int k : accepted) {
       if (banned[k]) continue;
       const Counts c = CountFor(hyps[k], k, owner);
-      if (c.Precision() < o.min_explained_fraction ||
-          c.Fitness(o.fitness_distance_m) < o.min_fitness_score ||
+      if (c.Precision() < o.min_explained_fraction || c.Fitness(fd) < o.min_fitness_score ||
           c.spill > kMaxSpillFraction * c.explained) {
         banned[k] = 1;
         rejected = true;
@@ -682,41 +746,127 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     }
     return rejected;
   };
-  for (int round = 0; round < 10; ++round) {
-    accepted.clear();
-    std::fill(owner.begin(), owner.end(), -1);
-    while (true) {
-      int best = -1;
-      double best_score = 0;
-      for (size_t k = 0; k < hyps.size(); ++k) {
-        if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) continue;
-        bool overlaps = false;
-        for (int a : accepted)
-          overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
-        if (overlaps) continue;
-        const Counts c = CountFor(hyps[k], static_cast<int>(k), owner);
-        if (c.explained < min_new || c.box == 0) continue;
-        if (c.Precision() < kLoosePrecision || c.rmse > o.max_fitness_rmse_m) continue;
-        const double score = c.explained * hyps[k].coverage * c.Fitness(o.fitness_distance_m);
-        if (score > best_score) {
-          best_score = score;
-          best = static_cast<int>(k);
+  // The ranking score given `claims` (explained × coverage × fitness × wall factor); 0 when the
+  // hypothesis fails the loose gates.
+  auto score_of = [&](int k, const std::vector<int>& claims) {
+    const Counts c = CountFor(hyps[k], k, claims);
+    if (c.explained < min_new || c.box == 0) return 0.0;
+    if (c.Precision() < kLoosePrecision || c.rmse > o.max_fitness_rmse_m) return 0.0;
+    return c.explained * hyps[k].coverage * c.Fitness(fd) * WallFactor(hyps[k], fd);
+  };
+  auto claim = [&](int k) {
+    accepted.push_back(k);
+    for (int i : hyps[k].explained) {
+      if (owner[i] < 0) owner[i] = k;
+    }
+  };
+  // The selection, with `forced` (if >= 0) taken first; returns the selection's total score.
+  auto select = [&](int forced) {
+    banned.assign(hyps.size(), 0);
+    for (int round = 0; round < 10; ++round) {
+      accepted.clear();
+      std::fill(owner.begin(), owner.end(), -1);
+      if (forced >= 0 && !banned[forced]) claim(forced);
+      while (true) {
+        int best = -1;
+        double best_score = 0;
+        for (size_t k = 0; k < hyps.size(); ++k) {
+          if (banned[k] || std::find(accepted.begin(), accepted.end(), k) != accepted.end()) {
+            continue;
+          }
+          bool overlaps = false;
+          for (int a : accepted)
+            overlaps = overlaps || Overlap(hyps[k], hyps[a]) > kMaxFootprintOverlap;
+          if (overlaps) continue;
+          const double score = score_of(static_cast<int>(k), owner);
+          if (score > best_score) {
+            best_score = score;
+            best = static_cast<int>(k);
+          }
         }
+        if (best < 0) break;
+        claim(best);
       }
-      if (best < 0) break;
-      accepted.push_back(best);
-      for (int i : hyps[best].explained) {
-        if (owner[i] < 0) owner[i] = best;
+      if (!verify()) break;
+    }
+    // The last verification may have banned some: re-check the survivors without them.
+    for (int pass = 0; pass < 5; ++pass) {
+      rebuild_owner();
+      if (!verify()) break;
+    }
+    rebuild_owner();
+    double total = 0;
+    for (int k : accepted) total += banned[k] ? 0.0 : score_of(k, owner);
+    return total;
+  };
+  select(-1);
+
+  // Near ties between two models at one place (a cupboard 9 cm wider than a bookcase explains
+  // more of a row of two bookcases): each is taken first, the models are searched again in what
+  // the selection leaves of the cluster, and the selection with the best total score wins.
+  std::vector<int> tied;
+  {
+    const std::vector<int> none(cluster.size(), -1);
+    std::vector<int> first;
+    for (int k : accepted) {
+      if (!banned[k]) first.push_back(k);
+    }
+    for (int a : first) {
+      const double sa = score_of(a, none);
+      for (size_t k = 0; k < hyps.size(); ++k) {
+        if (hyps[k].model == hyps[a].model || Overlap(hyps[k], hyps[a]) <= kMaxFootprintOverlap ||
+            std::find(first.begin(), first.end(), static_cast<int>(k)) != first.end()) {
+          continue;
+        }
+        if (score_of(static_cast<int>(k), none) < kNearTie * sa) continue;
+        if (std::find(tied.begin(), tied.end(), a) == tied.end()) tied.push_back(a);
+        tied.push_back(static_cast<int>(k));
       }
     }
-    if (!verify()) break;
   }
-  // The last verification may have banned some: re-check the survivors without them.
-  for (int pass = 0; pass < 5; ++pass) {
-    rebuild_owner();
-    if (!verify()) break;
+  if (!tied.empty()) {
+    std::vector<const ModelData*> models;
+    for (int k : tied) {
+      if (std::find(models.begin(), models.end(), hyps[k].model) == models.end()) {
+        models.push_back(hyps[k].model);
+      }
+    }
+    for (int k : tied) {
+      select(k);
+      Points left;
+      for (size_t i = 0; i < cluster.size(); ++i) {
+        if (owner[i] < 0) left.push_back(cluster[i]);
+      }
+      if (static_cast<int>(left.size()) < min_new) continue;
+      Eigen::Vector3f left_lo = Eigen::Vector3f::Constant(1e9f), left_hi = -left_lo;
+      for (const Eigen::Vector3f& p : left) {
+        left_lo = left_lo.cwiseMin(p);
+        left_hi = left_hi.cwiseMax(p);
+      }
+      Cloud::Ptr left_pc = ToPcl(left);
+      pcl::KdTreeFLANN<pcl::PointXYZ> left_tree;
+      left_tree.setInputCloud(left_pc);
+      const Occupancy left_occ(left, kCoarseCellM, 0.3);
+      for (const ModelData* m : models) {
+        double dist = 0;
+        for (const auto& [d, cm] : candidates) dist = cm == m ? d : dist;
+        for (Hypothesis& h : impl_->Search(*m, places_for(*m, left_hi - left_lo), kResidualHits,
+                                           left_occ, left_lo, left_hi, floor_z)) {
+          add(std::move(h), left, left_tree, dist);
+        }
+      }
+    }
+    int best = -1;
+    double best_total = select(-1);
+    for (int k : tied) {
+      const double total = select(k);
+      if (total > best_total) {
+        best_total = total;
+        best = k;
+      }
+    }
+    select(best);
   }
-  rebuild_owner();
 
   for (int k : accepted) {
     if (banned[k]) continue;
