@@ -171,9 +171,8 @@ int Main(int argc, char** argv) {
           "%.2f) spill %d rmse %.3f fitness %.2f wall %.3f%s\n",
           h.accepted ? "ACCEPTED" : "hyp     ", h.model_id.c_str(), e,
           Deg(std::remainder(h.yaw - truth_yaw, 2 * M_PI)), h.coverage, h.explained, h.in_box,
-          h.in_box ? static_cast<double>(h.explained) / h.in_box : 0.0, h.spill, h.rmse,
-          h.fitness, h.wall_penetration,
-          h.kept ? "" : " (coverage gate)");
+          h.in_box ? static_cast<double>(h.explained) / h.in_box : 0.0, h.spill, h.rmse, h.fitness,
+          h.wall_penetration, h.kept ? "" : " (coverage gate)");
     }
   }
   return 0;

@@ -50,7 +50,7 @@ struct RecognitionTrace {
     std::string model_id;
     double x = 0, y = 0, yaw = 0;  // refined pose
     double coverage = 0, rmse = 0, fitness = 0;
-    double wall_penetration = 0;  // how far the model reaches into a wall (m)
+    double wall_penetration = 0;               // how far the model reaches into a wall (m)
     int explained = 0, in_box = 0, spill = 0;  // spill: unexplained points near the box
     bool kept = false;      // passed the coverage gate
     bool accepted = false;  // in the final selection

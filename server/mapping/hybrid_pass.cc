@@ -293,13 +293,13 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
   for (const RecognitionModel& m : library.models()) {
     object_diagonal = std::max<double>(object_diagonal, m.size_m.head<2>().norm());
   }
-  const std::vector<std::vector<int>> clusters = SplitWallResidue(
-      rest,
-      MergeStacked(rest,
-                   internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points,
-                                               o.max_cluster_points),
-                   2 * o.cluster_tolerance_m, object_diagonal),
-      structure, o, min_points);
+  const std::vector<std::vector<int>> clusters =
+      SplitWallResidue(rest,
+                       MergeStacked(rest,
+                                    internal::EuclideanClusters(rest, o.cluster_tolerance_m,
+                                                                min_points, o.max_cluster_points),
+                                    2 * o.cluster_tolerance_m, object_diagonal),
+                       structure, o, min_points);
   // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
   // appended in cluster order, so they do not depend on the thread count.
   struct Result {

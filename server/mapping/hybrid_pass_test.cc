@@ -392,5 +392,34 @@ TEST(HybridLabTest, EastLabObjectsPrecisionRecallAndPose) {
   EXPECT_EQ(os.distractors_labelled, 0);
 }
 
+// The west part of the lab (x <= 8 m, corridor included; every route's stops, the
+// points cropped): the row of two bookcases against the north wall (a cupboard 9 cm wider
+// explains more of it: settled by the joint explanation), fire_extinguisher_2 inside the strip of
+// wall residue along the corridor (8 m here, 10.5 m in the whole lab: split at the residue), the
+// desk group. Fails on the pass without those fixes (precision 0.92, recall 0.80, a 92° yaw).
+TEST(HybridLabTest, WestLabObjectsPrecisionRecallAndPose) {
+  testing::SimulatedMapOptions mo;
+  mo.scene_path = kLabScene;
+  mo.crop = Eigen::AlignedBox2d(Eigen::Vector2d(0.0, 0.0), Eigen::Vector2d(8.0, 15.0));
+  absl::StatusOr<testing::SimulatedMap> map = testing::SimulateMap(mo);
+  ASSERT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<core::HybridMap> hybrid = BuildHybridMap(map->points, Library(), OptionsFor(*map));
+  ASSERT_TRUE(hybrid.ok()) << hybrid.status();
+  const testing::ObjectScore os = testing::ScoreObjects(hybrid->objects, map->objects, Library());
+  Log(os.lines);
+  EXPECT_EQ(os.truth_library, 15);
+  for (const char* id : {"bookcase_1", "bookcase_2", "fire_extinguisher_2"}) {
+    bool found = false;
+    for (const std::string& l : os.lines)
+      found = found || l.rfind(std::string("ok     ") + id + " (", 0) == 0;
+    EXPECT_TRUE(found) << id;
+  }
+  EXPECT_GE(os.precision, 0.95);
+  EXPECT_GE(os.recall, 0.90);
+  EXPECT_LE(os.max_position_error_m, 0.05);
+  EXPECT_LE(os.max_yaw_error_deg, 5.0);
+  EXPECT_EQ(os.distractors_labelled, 0);
+}
+
 }  // namespace
 }  // namespace hybridmap::mapping

@@ -222,9 +222,8 @@ struct Recogniser::Impl {
   double largest_radius = 0;
 
   std::vector<Hypothesis> Search(const ModelData& m, int places, double hit_fraction,
-                                 const Occupancy& occ,
-                                 const Eigen::Vector3f& lo, const Eigen::Vector3f& hi,
-                                 double floor_z) const;
+                                 const Occupancy& occ, const Eigen::Vector3f& lo,
+                                 const Eigen::Vector3f& hi, double floor_z) const;
   void Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
               Hypothesis* h) const;
   void Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
@@ -318,8 +317,8 @@ bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vec
 }
 
 std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int places,
-                                                 double hit_fraction,
-                                                 const Occupancy& occ, const Eigen::Vector3f& lo,
+                                                 double hit_fraction, const Occupancy& occ,
+                                                 const Eigen::Vector3f& lo,
                                                  const Eigen::Vector3f& hi, double floor_z) const {
   struct Cand {
     int hits;
@@ -549,7 +548,6 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
 
 namespace {
 
-
 // The truncated quadratic of the wall penetration, 1 − p²/T² (0 from T on): a model reaching
 // the fitness distance into a wall is not selected; one touching it (its back against the
 // wall, within the pose's error) hardly loses.
@@ -705,10 +703,9 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   // A cluster of several objects (a row of bookcases, a desk with its chair) has room for the
   // model in several places: hypotheses for each, so the best ones are not all in one place.
   auto places_for = [](const ModelData& m, const Eigen::Vector3f& size) {
-    return static_cast<int>(std::clamp(
-        std::floor(static_cast<double>(size.x() * size.y()) /
-                   std::max(1e-3f, (m.hi - m.lo).head<2>().prod())),
-        1.0, static_cast<double>(kMaxPlacesPerModel)));
+    return static_cast<int>(std::clamp(std::floor(static_cast<double>(size.x() * size.y()) /
+                                                  std::max(1e-3f, (m.hi - m.lo).head<2>().prod())),
+                                       1.0, static_cast<double>(kMaxPlacesPerModel)));
   };
   for (const auto& [dist, m] : candidates) {
     for (Hypothesis& h :
