@@ -4,7 +4,12 @@
 // throughput (scans stored per second) alone and under a read load.
 //
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
-//               [--server-bin HYBRIDMAPD] [--no-ingest] [--smoke]
+//               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
+//               [--region-tiles N] [--no-ingest] [--smoke]
+//
+// --server-args: extra hybridmapd flags. --ab-args: the ingest phases also run against a second
+// daemon started with these flags (e.g. "--query-threads 0"), interleaved with the first.
+// --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
 //
 // Two load models, both GetTiles of one random tile per request, each client on its own TCP
 // connection, driven by the gRPC callback API (no thread per client, so the client side costs the
@@ -48,6 +53,7 @@
 #include <vector>
 
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
 #include "client/client.h"
@@ -76,6 +82,13 @@ struct Options {
   bool smoke = false;
   bool ingest = true;
   std::string server_bin = HYBRIDMAPD_PATH;  // another build's daemon, for before/after figures
+  std::vector<std::string> server_args;      // extra hybridmapd flags
+  // When set: the ingest phases also run against a second daemon (same binary, its own copy of
+  // the database) started with these flags instead, alternating with the first, for A/B figures
+  // of a daemon option in the same run.
+  std::vector<std::string> ab_args;
+  bool ab = false;
+  int region_tiles = 16;  // tiles per GetTiles call of the "region" rows
 };
 
 double Median(std::vector<double> v) {
@@ -266,9 +279,11 @@ std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
 class Load {
  public:
   // `server_pid`: the server process whose CPU time is measured (-1: none).
+  // `tiles_per_call`: distinct random tiles per GetTiles call (1: one tile per call).
   Load(const std::string& address, pid_t server_pid, const std::vector<core::TileKey>& keys,
-       int clients)
-      : keys_(keys), server_pid_(server_pid) {
+       int clients, int tiles_per_call = 1)
+      : keys_(keys), server_pid_(server_pid),
+        tiles_per_call_(std::min<int>(tiles_per_call, static_cast<int>(keys.size()))) {
     for (int c = 0; c < clients; ++c) {
       stubs_.push_back(v1::Query::NewStub(OwnChannel(address)));
       rngs_.emplace_back(static_cast<uint32_t>(c + 7));
@@ -332,9 +347,9 @@ class Load {
    public:
     Call(Load* load, int client, Clock::time_point scheduled)
         : load_(load), client_(client), scheduled_(scheduled) {}
-    void Start(v1::Query::Stub* stub, const core::TileKey& key) {
+    void Start(v1::Query::Stub* stub, const std::vector<core::TileKey>& keys) {
       request_.set_map_id("bench");
-      wire::ToProto(key, request_.add_keys());
+      for (const core::TileKey& key : keys) wire::ToProto(key, request_.add_keys());
       context_.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
       stub->async()->GetTiles(&context_, &request_, this);
       StartRead(&part_);
@@ -343,6 +358,7 @@ class Load {
     void OnReadDone(bool ok) override {
       if (!ok) return;
       bytes_ += part_.data().size();
+      ++parts_;
       StartRead(&part_);
     }
     void OnDone(const grpc::Status& status) override {
@@ -352,9 +368,10 @@ class Load {
       const int client = client_;
       const Clock::time_point scheduled = scheduled_;
       const double bytes = bytes_;
+      const int parts = parts_;
       const bool ok = status.ok();
       delete this;
-      load->Finished(client, scheduled, bytes, ok);
+      load->Finished(client, scheduled, bytes, parts, ok);
     }
 
    private:
@@ -365,11 +382,13 @@ class Load {
     v1::GetTilesRequest request_;
     v1::TilePart part_;
     double bytes_ = 0;
+    int parts_ = 0;
   };
 
   void Reset() {
     std::lock_guard<std::mutex> lock(mu_);
     latencies_.clear();
+    tiles_ = 0;
     bytes_ = 0;
     errors_ = 0;
     in_flight_ = 0;
@@ -381,23 +400,27 @@ class Load {
   // Starts a request of `client`; `counted`: its slot in in_flight_ is taken already (a closed
   // loop's next request replaces the one that just finished).
   void Send(int client, Clock::time_point scheduled, bool counted = false) {
-    core::TileKey key;
+    std::vector<core::TileKey> keys;
     {
       std::lock_guard<std::mutex> lock(mu_);
       if (!counted) ++in_flight_;
-      key = keys_[rngs_[static_cast<size_t>(client)]() % keys_.size()];
+      std::mt19937& rng = rngs_[static_cast<size_t>(client)];
+      const size_t first = rng() % keys_.size();
+      // Distinct tiles: consecutive indices from a random start (a region of the map).
+      for (int i = 0; i < tiles_per_call_; ++i) keys.push_back(keys_[(first + i) % keys_.size()]);
     }
     auto* call = new Call(this, client, scheduled);
-    call->Start(stubs_[static_cast<size_t>(client)].get(), key);
+    call->Start(stubs_[static_cast<size_t>(client)].get(), keys);
   }
 
-  void Finished(int client, Clock::time_point scheduled, double bytes, bool ok) {
+  void Finished(int client, Clock::time_point scheduled, double bytes, int parts, bool ok) {
     const auto now = Clock::now();
     bool again = false;
     {
       std::lock_guard<std::mutex> lock(mu_);
       if (ok) {
         latencies_.push_back(std::chrono::duration<double, std::milli>(now - scheduled).count());
+        tiles_ += parts;
         bytes_ += bytes;
         last_done_ = now;
       } else {
@@ -419,12 +442,12 @@ class Load {
     done_.wait(lock, [&] { return in_flight_ == 0; });
     const double secs = std::max(seconds * 0.5, std::chrono::duration<double>(last_done_ - start_).count());
     Rate r;
-    r.tiles_per_s = static_cast<double>(latencies_.size()) / secs;
+    r.tiles_per_s = static_cast<double>(tiles_) / secs;
     r.mb_per_s = bytes_ / secs / 1e6;
     r.p50_ms = Percentile(latencies_, 0.5);
     r.p99_ms = Percentile(latencies_, 0.99);
     r.errors = errors_;
-    const double tiles = std::max<double>(1.0, static_cast<double>(latencies_.size()));
+    const double tiles = std::max<double>(1.0, static_cast<double>(tiles_));
     if (server_pid_ > 0) {
       r.server_cpu_us = (ProcessCpuSeconds(server_pid_) - server_cpu_start_) * 1e6 / tiles;
     }
@@ -435,12 +458,14 @@ class Load {
 
   const std::vector<core::TileKey> keys_;
   const pid_t server_pid_;
+  const int tiles_per_call_;
   double server_cpu_start_ = 0, client_cpu_start_ = 0;
   std::vector<std::unique_ptr<v1::Query::Stub>> stubs_;
   std::mutex mu_;
   std::condition_variable done_;
   std::vector<std::mt19937> rngs_;
-  std::vector<double> latencies_;
+  std::vector<double> latencies_;  // per call
+  int64_t tiles_ = 0;              // parts answered (one per tile here)
   double bytes_ = 0;
   int errors_ = 0;
   int in_flight_ = 0;
@@ -501,6 +526,43 @@ std::vector<double> Field(const std::vector<Rate>& v, double Rate::*f) {
   return x;
 }
 
+// A daemon the ingest phases run against, with its figures.
+struct Daemon {
+  std::string label;
+  testing::ServerProcess* server;
+  std::vector<double> alone, closed8, open64;
+};
+
+// One repeat of the ingest phases: alone, under 8 closed-loop readers, under the open-loop
+// fleet at `fleet_rate`, each into a fresh map.
+void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fleet_rate,
+                   int scans, int repeat) {
+  const std::string address = d.server->address();
+  client::Client admin(OwnChannel(address));
+  const std::string n = std::to_string(repeat);
+  d.alone.push_back(IngestRate(address, "alone" + n, scans));
+  WaitRegistered(admin, "alone" + n);
+  for (int mode = 0; mode < 2; ++mode) {
+    std::atomic<bool> stop{false};
+    double rate = 0;
+    const std::string map = (mode == 0 ? "closed" : "open") + n;
+    std::thread ingest([&] {
+      rate = IngestRate(address, map, scans);
+      stop = true;
+    });
+    if (mode == 0) {
+      Load readers(address, d.server->pid(), keys, 8);
+      readers.Closed(3600.0, &stop);
+    } else {
+      Load fleet(address, d.server->pid(), keys, kOpenLoopClients);
+      while (!stop.load()) fleet.Open(fleet_rate, 0.5);
+    }
+    ingest.join();
+    (mode == 0 ? d.closed8 : d.open64).push_back(rate);
+    WaitRegistered(admin, map);
+  }
+}
+
 int Run(const Options& o) {
   testing::TempDir dir;
   const std::string db = dir.File("bench.sqlite");
@@ -528,9 +590,11 @@ int Run(const Options& o) {
               Spread(Field(sq, &Rate::mb_per_s), 0).c_str(), Median(Field(sq, &Rate::p50_ms)),
               Median(Field(sq, &Rate::p99_ms)));
 
-  testing::ServerProcess server(o.server_bin, db, dir.path());
   // The hybrid pass is off: this measures queries and ingest, not segmentation.
-  if (!server.Start(0, {"--hybrid-pass", "off"})) return 1;
+  std::vector<std::string> args = {"--hybrid-pass", "off"};
+  args.insert(args.end(), o.server_args.begin(), o.server_args.end());
+  testing::ServerProcess server(o.server_bin, db, dir.path());
+  if (!server.Start(0, args)) return 1;
   {
     Load warm(server.address(), server.pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
@@ -539,18 +603,26 @@ int Run(const Options& o) {
   std::printf("\nclosed loop (each client sends its next request when the answer is complete)\n");
   std::printf("%-8s %22s %22s %20s %20s %12s %11s %11s\n", "CLIENTS", "TILES/S", "MB/S",
               "P50 MS", "P99 MS", "MB/S / LOOP", "SERVER CPU", "CLIENT CPU");
-  for (const int clients : {1, 8, 64}) {
-    Load load(server.address(), server.pid(), keys, clients);
+  // The last rows: the operator pattern, a region of `region_tiles` tiles in one GetTiles stream
+  // (latency per call, tiles/s and CPU per tile).
+  const int region = std::min(o.region_tiles, o.tiles);
+  for (const auto& [clients, per_call] : std::vector<std::pair<int, int>>{
+           {1, 1}, {8, 1}, {64, 1}, {1, region}, {8, region}, {64, region}}) {
+    Load load(server.address(), server.pid(), keys, clients, per_call);
     std::vector<Rate> runs;
     for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Closed(o.seconds));
     const double mbps = Median(Field(runs, &Rate::mb_per_s));
-    std::printf("%-8d %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us\n", clients,
+    const std::string label =
+        per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
+    std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us\n", label.c_str(),
                 Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
                 Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
                 Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
                 Spread(Field(runs, &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
                 Median(Field(runs, &Rate::server_cpu_us)), Median(Field(runs, &Rate::client_cpu_us)));
   }
+  std::printf("(\"C xN\": C clients, each asking for a region of N tiles per GetTiles call; "
+              "latencies per call)\n");
 
   std::printf("\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
               kOpenLoopClients);
@@ -577,40 +649,37 @@ int Run(const Options& o) {
               100.0 * best * tile_bytes / 1e6 / loopback);
 
   // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
-  // the rate found above (alternating, median of the repeats).
+  // the rate found above (alternating, median of the repeats). With --ab-args, the same against a
+  // second daemon started with those flags, interleaved repeat by repeat.
   if (!o.ingest) return server.Terminate() == 0 ? 0 : 1;
-  std::vector<double> alone, closed8, open64;
   const double fleet_rate = best > 0 ? best : o.rates.front();
-  for (int r = 0; r < o.repeats; ++r) {
-    client::Client admin(OwnChannel(server.address()));
-    const std::string n = std::to_string(r);
-    alone.push_back(IngestRate(server.address(), "alone" + n, o.ingest_scans));
-    WaitRegistered(admin, "alone" + n);
-    for (int mode = 0; mode < 2; ++mode) {
-      std::atomic<bool> stop{false};
-      double rate = 0;
-      std::thread ingest([&] {
-        rate = IngestRate(server.address(), (mode == 0 ? "closed" : "open") + n, o.ingest_scans);
-        stop = true;
-      });
-      if (mode == 0) {
-        Load readers(server.address(), server.pid(), keys, 8);
-        readers.Closed(3600.0, &stop);
-      } else {
-        Load fleet(server.address(), server.pid(), keys, kOpenLoopClients);
-        while (!stop.load()) fleet.Open(fleet_rate, 0.5);
-      }
-      ingest.join();
-      (mode == 0 ? closed8 : open64).push_back(rate);
-      WaitRegistered(admin, (mode == 0 ? "closed" : "open") + n);
-    }
+  std::vector<Daemon> daemons;
+  daemons.push_back({"this daemon", &server, {}, {}, {}});
+  std::unique_ptr<testing::ServerProcess> other;
+  if (o.ab) {
+    const std::string other_db = dir.File("bench_b.sqlite");
+    PrepareTiles(other_db, o.tiles);
+    std::vector<std::string> other_args = {"--hybrid-pass", "off"};
+    other_args.insert(other_args.end(), o.ab_args.begin(), o.ab_args.end());
+    other = std::make_unique<testing::ServerProcess>(o.server_bin, other_db, dir.path());
+    if (!other->Start(0, other_args)) return 1;
+    Load warm(other->address(), other->pid(), keys, 4);
+    warm.Closed(std::min(o.seconds, 1.0));
+    daemons.push_back({"with " + absl::StrJoin(o.ab_args, " "), other.get(), {}, {}, {}});
   }
-  const double a = Median(alone);
-  std::printf("\ningest (scans of 20k points stored/s): alone %s; under 8 closed-loop readers %s "
-              "(%.0f%% of alone); under the open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
-              Spread(alone, 1).c_str(), Spread(closed8, 1).c_str(),
-              a > 0 ? 100.0 * Median(closed8) / a : 0.0, fleet_rate, Spread(open64, 1).c_str(),
-              a > 0 ? 100.0 * Median(open64) / a : 0.0);
+  for (int r = 0; r < o.repeats; ++r) {
+    for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r);
+  }
+  std::printf("\ningest (scans of 20k points stored/s)\n");
+  for (const Daemon& d : daemons) {
+    const double a = Median(d.alone);
+    std::printf("%s: alone %s; under 8 closed-loop readers %s (%.0f%% of alone); under the "
+                "open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
+                d.label.c_str(), Spread(d.alone, 1).c_str(), Spread(d.closed8, 1).c_str(),
+                a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, fleet_rate,
+                Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
+  }
+  if (other && other->Terminate() != 0) return 1;
   return server.Terminate() == 0 ? 0 : 1;
 }
 
@@ -632,6 +701,11 @@ int main(int argc, char** argv) {
     else if (arg == "--repeats") o.repeats = std::atoi(next().c_str());
     else if (arg == "--tiles") o.tiles = std::atoi(next().c_str());
     else if (arg == "--server-bin") o.server_bin = next();
+    else if (arg == "--server-args") o.server_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
+    else if (arg == "--ab-args") {
+      o.ab = true;
+      o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
+    } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
     else if (arg == "--no-ingest") o.ingest = false;
     else if (arg == "--rates") {
       o.rates.clear();
@@ -645,10 +719,12 @@ int main(int argc, char** argv) {
       o.tiles = 8;
       o.ingest_scans = 3;
       o.rates = {200};
+      o.region_tiles = 4;
     } else {
       std::fprintf(stderr,
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
-                   "[--server-bin HYBRIDMAPD] [--no-ingest] [--smoke]\n");
+                   "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
+                   "[--region-tiles N] [--no-ingest] [--smoke]\n");
       return 2;
     }
   }

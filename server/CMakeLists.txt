@@ -12,6 +12,7 @@ add_library(hybridmap_service STATIC
   service/occupancy_grid.cc
   service/query_args.cc
   service/query_grid.cc
+  service/query_lane.cc
   service/query_map_info.cc
   service/query_objects.cc
   service/query_reader_pool.cc
@@ -37,6 +38,7 @@ if(HYBRIDMAP_BUILD_TESTS)
     LIBS hybridmap_service hybridmap_core)
   hybridmap_add_test(NAME query_units_test
     SOURCES service/tile_cache_test.cc service/occupancy_grid_test.cc service/watch_hub_test.cc
+            service/query_lane_test.cc
     LIBS hybridmap_service)
   hybridmap_add_test(NAME hybrid_scheduler_test
     SOURCES service/hybrid_scheduler_test.cc

@@ -77,6 +77,8 @@ int Run(const service::DaemonOptions& options) {
   service::QueryServiceOptions query_options;
   query_options.db_path = options.db;
   query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
+  query_options.lane.threads = options.query_threads;
+  query_options.lane.nice_increment = options.query_nice_increment;
   auto query = service::QueryService::Create(&context, query_options);
   if (!query.ok()) {
     spdlog::error("cannot open database {} for queries: {}", options.db,
@@ -207,6 +209,11 @@ int main(int argc, char** argv) {
   int watch_poll_ms = -1;
   app.add_option("--watch-poll-ms", watch_poll_ms,
                  "how often watchers poll for commits made by another process");
+  int query_threads = -1, query_nice_increment = -1;
+  app.add_option("--query-threads", query_threads,
+                 "query RPCs run on this many threads below ingest's priority (0: on gRPC's)");
+  app.add_option("--query-nice-increment", query_nice_increment,
+                 "how far below the daemon's CPU priority the query threads run (nice, 0..19)");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -226,6 +233,8 @@ int main(int argc, char** argv) {
   if (!hybrid_pass.empty()) options.hybrid_pass = hybrid_pass == "on";
   if (hybrid_settle_ms >= 0) options.hybrid_settle_ms = hybrid_settle_ms;
   if (watch_poll_ms >= 0) options.watch_poll_ms = watch_poll_ms;
+  if (query_threads >= 0) options.query_threads = query_threads;
+  if (query_nice_increment >= 0) options.query_nice_increment = query_nice_increment;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

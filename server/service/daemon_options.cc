@@ -14,7 +14,8 @@ const std::set<std::string>& KnownKeys() {
   static const std::set<std::string> kKeys = {
       "listen",    "db",          "port_file",         "log_level",
       "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
-      "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms"};
+      "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
+      "query_threads", "query_nice_increment"};
   return kKeys;
 }
 
@@ -65,6 +66,8 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
     if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
+    if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
+    if (key == "query_nice_increment") s = Read(value, key, path, &base.query_nice_increment);
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -93,6 +96,13 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.watch_poll_ms < 1 || o.watch_poll_ms > 600'000) {
     return absl::InvalidArgumentError("watch_poll_ms must be within 1..600000");
+  }
+  if (o.query_threads < 0 || o.query_threads > kMaxQueryThreads) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("query_threads must be within 0..", kMaxQueryThreads, " (0: no query lane)"));
+  }
+  if (o.query_nice_increment < 0 || o.query_nice_increment > 19) {
+    return absl::InvalidArgumentError("query_nice_increment must be within 0..19");
   }
   if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
     return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");

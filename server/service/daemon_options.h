@@ -9,6 +9,7 @@
 
 #include "absl/status/statusor.h"
 #include "server/service/ingest_limits.h"
+#include "server/service/query_lane.h"
 
 namespace hybridmap::service {
 
@@ -29,12 +30,17 @@ struct DaemonOptions {
   // WatchMap: commits made by this process wake watchers at once; the store is also polled this
   // often for commits made by another process on the same database file.
   int watch_poll_ms = 20;
+  // The query lane (docs/query.md, "Ingest before reads"): query RPCs run on this many threads
+  // (at most this many at once, the rest queued; 0: inline on gRPC's threads, all at once), each
+  // this much below the daemon's CPU priority (nice), so that readers do not starve ingest.
+  int query_threads = kDefaultQueryThreads;
+  int query_nice_increment = kDefaultQueryNiceIncrement;
   IngestLimits limits;
 };
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
 // durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// max_points_per_scan, max_scan_bytes) over `base`.
+// query_threads, query_nice_increment, max_points_per_scan, max_scan_bytes) over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 

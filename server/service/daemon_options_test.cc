@@ -53,6 +53,28 @@ TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
   EXPECT_NE(o.status().message().find("durability"), std::string::npos);
 }
 
+TEST(DaemonOptionsTest, QueryLaneOptions) {
+  EXPECT_EQ(DaemonOptions{}.query_threads, kDefaultQueryThreads);
+  EXPECT_EQ(DaemonOptions{}.query_nice_increment, kDefaultQueryNiceIncrement);
+  std::string path = WriteTemp("query_threads: 0\nquery_nice_increment: 5\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->query_threads, 0);
+  EXPECT_EQ(o->query_nice_increment, 5);
+  for (const char* bad : {"query_threads: -1\n", "query_threads: 65\n",
+                          "query_nice_increment: 20\n", "query_nice_increment: -3\n",
+                          "query_threads: two\n"}) {
+    path = WriteTemp(bad);
+    o = LoadDaemonConfig(path, DaemonOptions{});
+    std::remove(path.c_str());
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_NE(o.status().message().find(std::string(bad).substr(0, std::string(bad).find(':'))),
+              std::string::npos)
+        << o.status();
+  }
+}
+
 TEST(DaemonOptionsTest, MissingFileIsNotFound) {
   EXPECT_EQ(LoadDaemonConfig("/nonexistent/h.yaml", DaemonOptions{}).status().code(),
             absl::StatusCode::kNotFound);

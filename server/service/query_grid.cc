@@ -65,7 +65,7 @@ int LodFor(double resolution_m, double voxel_leaf_m) {
 
 }  // namespace
 
-grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
+grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
                                             const v1::GetOccupancyGridRequest* request,
                                             v1::OccupancyGrid* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);

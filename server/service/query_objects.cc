@@ -138,7 +138,7 @@ grpc::Status QueryService::DiffObjects(grpc::ServerContext* context, const MapAt
   return grpc::Status::OK;
 }
 
-grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
+grpc::Status QueryService::ListObjectsNow(grpc::ServerContext* context,
                                        const v1::ListObjectsRequest* request,
                                        v1::ListObjectsResponse* response) {
   if (request->has_bbox()) {
@@ -164,7 +164,7 @@ grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
   return grpc::Status::OK;
 }
 
-grpc::Status QueryService::GetModel(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::GetModelNow(grpc::ServerContext* /*context*/,
                                     const v1::GetModelRequest* request, v1::Model* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   if (absl::Status s = ValidateName(request->model_id(), "model_id"); !s.ok()) {

@@ -122,7 +122,10 @@ QueryService::QueryService(ServiceContext* context)
 
 QueryService::QueryService(ServiceContext* context, std::unique_ptr<QueryReaderPool> pool,
                            const QueryServiceOptions& options)
-    : context_(*context), pool_(std::move(pool)), cache_(options.tile_cache_bytes) {
+    : context_(*context),
+      pool_(std::move(pool)),
+      cache_(options.tile_cache_bytes),
+      lane_(std::make_unique<QueryLane>(options.lane)) {
   hub_ = std::make_unique<WatchHub>(
       [this](const std::string& map) -> absl::StatusOr<core::Version> {
         QueryReaderPool::Lease store = pool_->Acquire();
@@ -227,9 +230,55 @@ grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::
 }
 
 // ---------------------------------------------------------------------------------------------
+// The RPCs: every one but WatchMap (which mostly sleeps) on the query lane
+
+grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
+                                     const v1::ListTilesRequest* request,
+                                     v1::ListTilesResponse* response) {
+  return lane_->Run(context, [&] { return ListTilesNow(context, request, response); });
+}
+grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
+                                   grpc::ServerWriter<v1::TilePart>* writer) {
+  return lane_->Run(context, [&] { return GetTileNow(context, request, writer); });
+}
+grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
+                                    const v1::GetTilesRequest* request,
+                                    grpc::ServerWriter<v1::TilePart>* writer) {
+  return lane_->Run(context, [&] { return GetTilesNow(context, request, writer); });
+}
+grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
+                                       const v1::QueryRegionRequest* request,
+                                       grpc::ServerWriter<v1::RegionMessage>* writer) {
+  return lane_->Run(context, [&] { return QueryRegionNow(context, request, writer); });
+}
+grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
+                                   v1::MapDiff* response) {
+  return lane_->Run(context, [&] { return GetDiffNow(context, request, response); });
+}
+grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
+                                            const v1::GetOccupancyGridRequest* request,
+                                            v1::OccupancyGrid* response) {
+  return lane_->Run(context, [&] { return GetOccupancyGridNow(context, request, response); });
+}
+grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
+                                       const v1::ListObjectsRequest* request,
+                                       v1::ListObjectsResponse* response) {
+  return lane_->Run(context, [&] { return ListObjectsNow(context, request, response); });
+}
+grpc::Status QueryService::GetModel(grpc::ServerContext* context, const v1::GetModelRequest* request,
+                                    v1::Model* response) {
+  return lane_->Run(context, [&] { return GetModelNow(context, request, response); });
+}
+grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
+                                         const v1::GetTrajectoryRequest* request,
+                                         v1::Trajectory* response) {
+  return lane_->Run(context, [&] { return GetTrajectoryNow(context, request, response); });
+}
+
+// ---------------------------------------------------------------------------------------------
 // Tiles
 
-grpc::Status QueryService::ListTiles(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
                                      const v1::ListTilesRequest* request,
                                      v1::ListTilesResponse* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
@@ -260,7 +309,7 @@ grpc::Status QueryService::ListTiles(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
+grpc::Status QueryService::GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
                                    grpc::ServerWriter<v1::TilePart>* writer) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   if (!request->has_key()) return ToGrpcStatus(absl::InvalidArgumentError("key is missing"));
@@ -268,10 +317,10 @@ grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTi
   many.set_map_id(request->map_id());
   *many.add_keys() = request->key();
   many.set_version(request->version());
-  return GetTiles(context, &many, writer);
+  return GetTilesNow(context, &many, writer);
 }
 
-grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
+grpc::Status QueryService::GetTilesNow(grpc::ServerContext* context,
                                     const v1::GetTilesRequest* request,
                                     grpc::ServerWriter<v1::TilePart>* writer) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
@@ -324,7 +373,7 @@ grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
   });
 }
 
-grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
+grpc::Status QueryService::QueryRegionNow(grpc::ServerContext* context,
                                        const v1::QueryRegionRequest* request,
                                        grpc::ServerWriter<v1::RegionMessage>* writer) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
@@ -398,7 +447,7 @@ grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
 // ---------------------------------------------------------------------------------------------
 // Diff and watch
 
-grpc::Status QueryService::GetDiff(grpc::ServerContext* context,
+grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
                                    const v1::GetDiffRequest* request, v1::MapDiff* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =
@@ -582,7 +631,7 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
 // ---------------------------------------------------------------------------------------------
 // Trajectory
 
-grpc::Status QueryService::GetTrajectory(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
                                          const v1::GetTrajectoryRequest* request,
                                          v1::Trajectory* response) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);

@@ -21,6 +21,7 @@
 #include "absl/status/statusor.h"
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "server/service/query_lane.h"
 #include "server/service/query_reader_pool.h"
 #include "server/service/service_context.h"
 #include "server/service/tile_cache.h"
@@ -34,6 +35,9 @@ struct QueryServiceOptions {
   int reader_connections = kDefaultQueryReaders;
   size_t tile_cache_bytes = kDefaultTileCacheBytes;
   std::chrono::milliseconds watch_poll_interval = kDefaultWatchPollInterval;
+  // Every RPC but WatchMap runs on the query lane (see query_lane.h): below the map writer's CPU
+  // priority, at most lane.threads at once.
+  QueryLaneOptions lane;
 };
 
 class QueryService final : public v1::Query::Service {
@@ -67,12 +71,35 @@ class QueryService final : public v1::Query::Service {
                              v1::Trajectory* response) override;
 
   TileCacheStats cache_stats() const { return cache_.stats(); }
+  QueryLaneStats lane_stats() const { return lane_->stats(); }
   // Lets a committer wake watchers at once (otherwise they see a commit one poll interval late).
   WatchHub& watch_hub() { return *hub_; }
 
  private:
   QueryService(ServiceContext* context, std::unique_ptr<QueryReaderPool> pool,
                const QueryServiceOptions& options);
+
+  // The handlers' bodies, run on the query lane by the overrides above.
+  grpc::Status ListTilesNow(grpc::ServerContext* context, const v1::ListTilesRequest* request,
+                            v1::ListTilesResponse* response);
+  grpc::Status GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
+                          grpc::ServerWriter<v1::TilePart>* writer);
+  grpc::Status GetTilesNow(grpc::ServerContext* context, const v1::GetTilesRequest* request,
+                           grpc::ServerWriter<v1::TilePart>* writer);
+  grpc::Status QueryRegionNow(grpc::ServerContext* context, const v1::QueryRegionRequest* request,
+                              grpc::ServerWriter<v1::RegionMessage>* writer);
+  grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
+                          v1::MapDiff* response);
+  grpc::Status GetOccupancyGridNow(grpc::ServerContext* context,
+                                   const v1::GetOccupancyGridRequest* request,
+                                   v1::OccupancyGrid* response);
+  grpc::Status ListObjectsNow(grpc::ServerContext* context, const v1::ListObjectsRequest* request,
+                              v1::ListObjectsResponse* response);
+  grpc::Status GetModelNow(grpc::ServerContext* context, const v1::GetModelRequest* request,
+                           v1::Model* response);
+  grpc::Status GetTrajectoryNow(grpc::ServerContext* context,
+                                const v1::GetTrajectoryRequest* request,
+                                v1::Trajectory* response);
 
   // A map and the version one answer is computed at.
   struct MapAt {
@@ -115,6 +142,8 @@ class QueryService final : public v1::Query::Service {
   std::unique_ptr<QueryReaderPool> pool_;
   TileCache cache_;
   std::unique_ptr<WatchHub> hub_;
+  // Last: its threads stop (after the calls in flight) before the members they use go.
+  std::unique_ptr<QueryLane> lane_;
 };
 
 }  // namespace hybridmap::service

@@ -1,0 +1,90 @@
+// QueryLane: the query RPCs' own CPU lane, below the map writer's priority.
+//
+// On two shared cores the readers' gRPC cost (~0.4 ms of CPU per 77 KB tile) would otherwise take
+// the CPU that ingest and registration need: every gRPC handler thread runs at the same priority,
+// and a sync-server thread cannot lower its priority for one call and raise it again afterwards
+// without CAP_SYS_NICE. So query bodies do not run on gRPC's threads: a fixed set of `threads`
+// worker threads, each lowered once by `nice_increment` when it starts (lowering needs no
+// privilege), runs them one call per thread at a time. The gRPC handler thread hands its call over
+// and sleeps until the body has returned (it then only sends the trailing status).
+//
+// Admission: at most `threads` query calls execute at once; further calls wait in FIFO order
+// (queued, never refused). A call cancelled (or past its deadline) while still queued is withdrawn
+// without running: CANCELLED. threads = 0 runs bodies inline on the gRPC thread (no lane: every
+// call at once, at gRPC's priority), as before this lane existed.
+//
+// Thread safety: Run may be called from any number of threads at once.
+#ifndef HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
+#define HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
+
+#include <grpcpp/grpcpp.h>
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace hybridmap::service {
+
+inline constexpr int kDefaultQueryThreads = 2;
+inline constexpr int kDefaultQueryNiceIncrement = 10;
+inline constexpr int kMaxQueryThreads = 64;
+
+struct QueryLaneOptions {
+  int threads = kDefaultQueryThreads;               // 0: no lane, bodies run inline
+  int nice_increment = kDefaultQueryNiceIncrement;  // 0..19, added to the daemon's nice
+};
+
+struct QueryLaneStats {
+  uint64_t executed = 0;   // bodies run to completion
+  uint64_t withdrawn = 0;  // calls cancelled while queued
+  int running = 0;         // bodies executing now
+  int queued = 0;          // calls waiting now
+  int peak_running = 0;    // most bodies ever executing at once
+};
+
+class QueryLane {
+ public:
+  explicit QueryLane(const QueryLaneOptions& options);
+  // Runs the calls already queued, then stops the threads.
+  ~QueryLane();
+  QueryLane(const QueryLane&) = delete;
+  QueryLane& operator=(const QueryLane&) = delete;
+
+  // Runs `body` on a lane thread once the calls queued before it have started, and returns its
+  // status; blocks the caller until then. `cancelled` (may be empty) is polled while the call is
+  // queued: once it returns true the call is withdrawn (CANCELLED) and `body` never runs.
+  grpc::Status Run(const std::function<bool()>& cancelled,
+                   const std::function<grpc::Status()>& body);
+  // The same for the gRPC call `context`.
+  grpc::Status Run(grpc::ServerContext* context, const std::function<grpc::Status()>& body) {
+    return Run([context] { return context->IsCancelled(); }, body);
+  }
+
+  QueryLaneStats stats() const;
+  // The nice value the lane threads run at (after the increment); the daemon's own without a lane
+  // or when lowering failed.
+  int thread_nice() const;
+
+ private:
+  struct Job;
+  void Loop();
+
+  const QueryLaneOptions options_;
+  mutable std::mutex mu_;
+  std::condition_variable work_;  // lane threads: a job was queued or stopping_
+  std::condition_variable done_;  // callers: a job finished
+  std::deque<std::shared_ptr<Job>> queue_;
+  bool stopping_ = false;
+  QueryLaneStats stats_;
+  int thread_nice_ = 0;
+  std::vector<std::thread> threads_;
+};
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
