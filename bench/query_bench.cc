@@ -5,11 +5,13 @@
 //
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
-//               [--region-tiles N] [--no-ingest] [--smoke]
+//               [--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only]
+//               [--smoke]
 //
 // --server-args: extra hybridmapd flags. --ab-args: the ingest phases also run against a second
 // daemon started with these flags (e.g. "--query-threads 0"), interleaved with the first.
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
+// --client-window: the load generator's HTTP/2 stream receive window (a client-side setting).
 //
 // Two load models, both GetTiles of one random tile per request, each client on its own TCP
 // connection, driven by the gRPC callback API (no thread per client, so the client side costs the
@@ -43,6 +45,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <mutex>
@@ -71,6 +74,7 @@ using Clock = std::chrono::steady_clock;
 
 constexpr int kOpenLoopClients = 64;
 constexpr double kP99TargetMs = 5.0;
+constexpr char kLaneThreads[] = "hm-query-lane";  // the daemon's query lane threads' name
 
 struct Options {
   double seconds = 3.0;
@@ -81,6 +85,7 @@ struct Options {
   std::vector<double> rates = {250, 500, 1000, 1500, 2000, 3000};
   bool smoke = false;
   bool ingest = true;
+  bool queries = true;  // false (--ingest-only): only the ingest phases, the fleet at rates[0]
   std::string server_bin = HYBRIDMAPD_PATH;  // another build's daemon, for before/after figures
   std::vector<std::string> server_args;      // extra hybridmapd flags
   // When set: the ingest phases also run against a second daemon (same binary, its own copy of
@@ -212,11 +217,13 @@ struct Rate {
   // clients). Unlike the rates, these hardly depend on how busy the shared machine is.
   double server_cpu_us = 0;
   double client_cpu_us = 0;
+  double lane_share = 0;  // of the server's CPU time, the share its query lane's threads used
 };
 
-// CPU seconds (user + system) used so far by process `pid` (/proc/<pid>/stat fields 14 and 15).
-double ProcessCpuSeconds(pid_t pid) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+// CPU seconds (user + system) used so far by a process or thread (`path`: /proc/<pid>/stat or
+// /proc/<pid>/task/<tid>/stat; fields 14 and 15).
+double StatCpuSeconds(const std::string& path) {
+  std::ifstream in(path);
   std::string stat;
   std::getline(in, stat);
   const size_t end_of_name = stat.rfind(')');
@@ -226,6 +233,22 @@ double ProcessCpuSeconds(pid_t pid) {
   // fields[0] is field 3 (state): utime is field 14, stime field 15.
   return (std::atof(fields[11].c_str()) + std::atof(fields[12].c_str())) /
          static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+double ProcessCpuSeconds(pid_t pid) { return StatCpuSeconds("/proc/" + std::to_string(pid) + "/stat"); }
+
+// CPU seconds of the threads of `pid` named `name` (the daemon's query lane: "hm-query-lane").
+double ThreadsCpuSeconds(pid_t pid, const std::string& name) {
+  const std::string dir = "/proc/" + std::to_string(pid) + "/task";
+  double total = 0;
+  std::error_code ec;
+  for (const auto& task : std::filesystem::directory_iterator(dir, ec)) {
+    std::ifstream comm(task.path() / "comm");
+    std::string thread_name;
+    std::getline(comm, thread_name);
+    if (thread_name == name) total += StatCpuSeconds(task.path() / "stat");
+  }
+  return total;
 }
 
 double SelfCpuSeconds() {
@@ -267,9 +290,14 @@ Rate SqliteRate(const std::string& db, double seconds) {
 
 // --- the load generator -------------------------------------------------------------------------
 
+// The readers' HTTP/2 stream receive window (--client-window; 0: gRPC's default, 64 KiB grown by
+// BDP probing). Below one tile, each answer waits for a WINDOW_UPDATE round trip.
+int g_client_window = 0;
+
 std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // one TCP connection per client
+  if (g_client_window > 0) args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, g_client_window);
   args.SetMaxReceiveMessageSize(8 << 20);
   return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
 }
@@ -315,6 +343,7 @@ class Load {
   Rate Open(double aggregate_per_s, double seconds) {
     Reset();
     closed_ = false;
+    stop_ = nullptr;
     const double per_client = aggregate_per_s / static_cast<double>(stubs_.size());
     using Slot = std::pair<Clock::time_point, int>;
     std::priority_queue<Slot, std::vector<Slot>, std::greater<Slot>> next;
@@ -394,6 +423,7 @@ class Load {
     in_flight_ = 0;
     start_ = Clock::now();
     server_cpu_start_ = server_pid_ > 0 ? ProcessCpuSeconds(server_pid_) : 0.0;
+    lane_cpu_start_ = server_pid_ > 0 ? ThreadsCpuSeconds(server_pid_, kLaneThreads) : 0.0;
     client_cpu_start_ = SelfCpuSeconds();
   }
 
@@ -440,7 +470,9 @@ class Load {
   Rate Wait(double seconds) {
     std::unique_lock<std::mutex> lock(mu_);
     done_.wait(lock, [&] { return in_flight_ == 0; });
-    const double secs = std::max(seconds * 0.5, std::chrono::duration<double>(last_done_ - start_).count());
+    const double active = std::chrono::duration<double>(last_done_ - start_).count();
+    // A load stopped from outside (*stop_) ran for as long as it answered.
+    const double secs = stop_ != nullptr ? std::max(active, 1e-3) : std::max(seconds * 0.5, active);
     Rate r;
     r.tiles_per_s = static_cast<double>(tiles_) / secs;
     r.mb_per_s = bytes_ / secs / 1e6;
@@ -449,7 +481,11 @@ class Load {
     r.errors = errors_;
     const double tiles = std::max<double>(1.0, static_cast<double>(tiles_));
     if (server_pid_ > 0) {
-      r.server_cpu_us = (ProcessCpuSeconds(server_pid_) - server_cpu_start_) * 1e6 / tiles;
+      const double server_cpu = ProcessCpuSeconds(server_pid_) - server_cpu_start_;
+      r.server_cpu_us = server_cpu * 1e6 / tiles;
+      r.lane_share = server_cpu > 0
+                         ? (ThreadsCpuSeconds(server_pid_, kLaneThreads) - lane_cpu_start_) / server_cpu
+                         : 0.0;
     }
     r.client_cpu_us = (SelfCpuSeconds() - client_cpu_start_) * 1e6 / tiles;
     if (errors_ > 0) std::cerr << "query_bench: " << errors_ << " failed calls\n";
@@ -459,7 +495,7 @@ class Load {
   const std::vector<core::TileKey> keys_;
   const pid_t server_pid_;
   const int tiles_per_call_;
-  double server_cpu_start_ = 0, client_cpu_start_ = 0;
+  double server_cpu_start_ = 0, client_cpu_start_ = 0, lane_cpu_start_ = 0;
   std::vector<std::unique_ptr<v1::Query::Stub>> stubs_;
   std::mutex mu_;
   std::condition_variable done_;
@@ -531,6 +567,7 @@ struct Daemon {
   std::string label;
   testing::ServerProcess* server;
   std::vector<double> alone, closed8, open64;
+  std::vector<double> reader_tiles;  // the 8 closed-loop readers' tiles/s during ingest
 };
 
 // One repeat of the ingest phases: alone, under 8 closed-loop readers, under the open-loop
@@ -552,7 +589,7 @@ void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fle
     });
     if (mode == 0) {
       Load readers(address, d.server->pid(), keys, 8);
-      readers.Closed(3600.0, &stop);
+      d.reader_tiles.push_back(readers.Closed(3600.0, &stop).tiles_per_s);
     } else {
       Load fleet(address, d.server->pid(), keys, kOpenLoopClients);
       while (!stop.load()) fleet.Open(fleet_rate, 0.5);
@@ -574,21 +611,25 @@ int Run(const Options& o) {
     key.iy = i / 8;
     keys.push_back(key);
   }
-  std::printf("query_bench: %d tiles of %.1f KB mean (Draco, 16-bit), %.1f s per point, median of "
-              "%d (min-max)\n",
-              o.tiles, tile_bytes / 1024.0, o.seconds, o.repeats);
+  std::printf(
+      "query_bench: %d tiles of %.1f KB mean (Draco, 16-bit), %.1f s per point, median of "
+      "%d (min-max)\n",
+      o.tiles, tile_bytes / 1024.0, o.seconds, o.repeats);
 
   std::vector<double> loop;
-  for (int r = 0; r < o.repeats; ++r) loop.push_back(LoopbackMBps(o.smoke ? (16u << 20) : (512u << 20)));
+  for (int r = 0; r < o.repeats; ++r)
+    loop.push_back(LoopbackMBps(o.smoke ? (16u << 20) : (512u << 20)));
   const double loopback = Median(loop);
   std::vector<Rate> sq;
   for (int r = 0; r < o.repeats; ++r) sq.push_back(SqliteRate(db, o.seconds));
-  std::printf("baseline loopback TCP (1 stream, 64 KiB writes): %s MB/s\n", Spread(loop, 0).c_str());
-  std::printf("baseline bare SQLite read (1 connection):       %s tiles/s, %s MB/s, p50 %.3f ms, "
-              "p99 %.3f ms\n",
-              Spread(Field(sq, &Rate::tiles_per_s), 0).c_str(),
-              Spread(Field(sq, &Rate::mb_per_s), 0).c_str(), Median(Field(sq, &Rate::p50_ms)),
-              Median(Field(sq, &Rate::p99_ms)));
+  std::printf("baseline loopback TCP (1 stream, 64 KiB writes): %s MB/s\n",
+              Spread(loop, 0).c_str());
+  std::printf(
+      "baseline bare SQLite read (1 connection):       %s tiles/s, %s MB/s, p50 %.3f ms, "
+      "p99 %.3f ms\n",
+      Spread(Field(sq, &Rate::tiles_per_s), 0).c_str(),
+      Spread(Field(sq, &Rate::mb_per_s), 0).c_str(), Median(Field(sq, &Rate::p50_ms)),
+      Median(Field(sq, &Rate::p99_ms)));
 
   // The hybrid pass is off: this measures queries and ingest, not segmentation.
   std::vector<std::string> args = {"--hybrid-pass", "off"};
@@ -600,53 +641,61 @@ int Run(const Options& o) {
     warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
   }
 
-  std::printf("\nclosed loop (each client sends its next request when the answer is complete)\n");
-  std::printf("%-8s %22s %22s %20s %20s %12s %11s %11s\n", "CLIENTS", "TILES/S", "MB/S",
-              "P50 MS", "P99 MS", "MB/S / LOOP", "SERVER CPU", "CLIENT CPU");
-  // The last rows: the operator pattern, a region of `region_tiles` tiles in one GetTiles stream
-  // (latency per call, tiles/s and CPU per tile).
-  const int region = std::min(o.region_tiles, o.tiles);
-  for (const auto& [clients, per_call] : std::vector<std::pair<int, int>>{
-           {1, 1}, {8, 1}, {64, 1}, {1, region}, {8, region}, {64, region}}) {
-    Load load(server.address(), server.pid(), keys, clients, per_call);
-    std::vector<Rate> runs;
-    for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Closed(o.seconds));
-    const double mbps = Median(Field(runs, &Rate::mb_per_s));
-    const std::string label =
-        per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
-    std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us\n", label.c_str(),
-                Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
-                Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
-                Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
-                Spread(Field(runs, &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
-                Median(Field(runs, &Rate::server_cpu_us)), Median(Field(runs, &Rate::client_cpu_us)));
-  }
-  std::printf("(\"C xN\": C clients, each asking for a region of N tiles per GetTiles call; "
-              "latencies per call)\n");
-
-  std::printf("\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
-              kOpenLoopClients);
-  std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
-              "P99<=5", "SERVER CPU");
   double best = 0;
-  {
-    Load load(server.address(), server.pid(), keys, kOpenLoopClients);
-    for (const double rate : o.rates) {
+  if (o.queries) {
+    std::printf("\nclosed loop (each client sends its next request when the answer is complete)\n");
+    std::printf("%-8s %22s %22s %20s %20s %12s %11s %11s %6s\n", "CLIENTS", "TILES/S", "MB/S",
+                "P50 MS", "P99 MS", "MB/S / LOOP", "SERVER CPU", "CLIENT CPU", "LANE");
+    // The last rows: the operator pattern, a region of `region_tiles` tiles in one GetTiles stream
+    // (latency per call, tiles/s and CPU per tile).
+    const int region = std::min(o.region_tiles, o.tiles);
+    for (const auto& [clients, per_call] : std::vector<std::pair<int, int>>{
+             {1, 1}, {8, 1}, {64, 1}, {1, region}, {8, region}, {64, region}}) {
+      Load load(server.address(), server.pid(), keys, clients, per_call);
       std::vector<Rate> runs;
-      for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
-      const double p99 = Median(Field(runs, &Rate::p99_ms));
-      if (p99 <= kP99TargetMs) best = std::max(best, rate);
-      std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
+      for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Closed(o.seconds));
+      const double mbps = Median(Field(runs, &Rate::mb_per_s));
+      const std::string label =
+          per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
+      std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us %5.0f%%\n", label.c_str(),
                   Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
+                  Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
                   Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
-                  Spread(Field(runs, &Rate::p99_ms), 2).c_str(), p99 <= kP99TargetMs ? "yes" : "no",
-                  Median(Field(runs, &Rate::server_cpu_us)));
+                  Spread(Field(runs, &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
+                  Median(Field(runs, &Rate::server_cpu_us)),
+                  Median(Field(runs, &Rate::client_cpu_us)),
+                  100.0 * Median(Field(runs, &Rate::lane_share)));
     }
+    std::printf("(LANE: the share of the server's CPU time spent on its query lane threads)\n");
+    std::printf(
+        "(\"C xN\": C clients, each asking for a region of N tiles per GetTiles call; "
+        "latencies per call)\n");
+
+    std::printf(
+        "\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
+        kOpenLoopClients);
+    std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
+                "P99<=5", "SERVER CPU");
+    {
+      Load load(server.address(), server.pid(), keys, kOpenLoopClients);
+      for (const double rate : o.rates) {
+        std::vector<Rate> runs;
+        for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
+        const double p99 = Median(Field(runs, &Rate::p99_ms));
+        if (p99 <= kP99TargetMs) best = std::max(best, rate);
+        std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
+                    Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
+                    Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
+                    Spread(Field(runs, &Rate::p99_ms), 2).c_str(),
+                    p99 <= kP99TargetMs ? "yes" : "no", Median(Field(runs, &Rate::server_cpu_us)));
+      }
+    }
+    std::printf(
+        "highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
+        "MB/s, %.0f%% of loopback)\n",
+        kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
+        100.0 * best * tile_bytes / 1e6 / loopback);
   }
-  std::printf("highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
-              "MB/s, %.0f%% of loopback)\n",
-              kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
-              100.0 * best * tile_bytes / 1e6 / loopback);
 
   // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
   // the rate found above (alternating, median of the repeats). With --ab-args, the same against a
@@ -654,7 +703,7 @@ int Run(const Options& o) {
   if (!o.ingest) return server.Terminate() == 0 ? 0 : 1;
   const double fleet_rate = best > 0 ? best : o.rates.front();
   std::vector<Daemon> daemons;
-  daemons.push_back({"this daemon", &server, {}, {}, {}});
+  daemons.push_back({"this daemon", &server, {}, {}, {}, {}});
   std::unique_ptr<testing::ServerProcess> other;
   if (o.ab) {
     const std::string other_db = dir.File("bench_b.sqlite");
@@ -665,7 +714,7 @@ int Run(const Options& o) {
     if (!other->Start(0, other_args)) return 1;
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));
-    daemons.push_back({"with " + absl::StrJoin(o.ab_args, " "), other.get(), {}, {}, {}});
+    daemons.push_back({"with " + absl::StrJoin(o.ab_args, " "), other.get(), {}, {}, {}, {}});
   }
   for (int r = 0; r < o.repeats; ++r) {
     for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r);
@@ -673,10 +722,11 @@ int Run(const Options& o) {
   std::printf("\ningest (scans of 20k points stored/s)\n");
   for (const Daemon& d : daemons) {
     const double a = Median(d.alone);
-    std::printf("%s: alone %s; under 8 closed-loop readers %s (%.0f%% of alone); under the "
-                "open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
+    std::printf("%s: alone %s; under 8 closed-loop readers %s (%.0f%% of alone; the readers got "
+                "%s tiles/s); under the open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
                 d.label.c_str(), Spread(d.alone, 1).c_str(), Spread(d.closed8, 1).c_str(),
-                a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, fleet_rate,
+                a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, Spread(d.reader_tiles, 0).c_str(),
+                fleet_rate,
                 Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
   }
   if (other && other->Terminate() != 0) return 1;
@@ -706,7 +756,9 @@ int main(int argc, char** argv) {
       o.ab = true;
       o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
     } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
+    else if (arg == "--client-window") hybridmap::g_client_window = std::atoi(next().c_str());
     else if (arg == "--no-ingest") o.ingest = false;
+    else if (arg == "--ingest-only") o.queries = false;
     else if (arg == "--rates") {
       o.rates.clear();
       for (absl::string_view r : absl::StrSplit(next(), ',')) {
@@ -724,7 +776,8 @@ int main(int argc, char** argv) {
       std::fprintf(stderr,
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
-                   "[--region-tiles N] [--no-ingest] [--smoke]\n");
+                   "[--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only] "
+                   "[--smoke]\n");
       return 2;
     }
   }

@@ -1,6 +1,7 @@
 #include "server/service/query_lane.h"
 
 #include <spdlog/spdlog.h>
+#include <pthread.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -72,6 +73,7 @@ grpc::Status QueryLane::Run(const std::function<bool()>& cancelled,
 }
 
 void QueryLane::Loop() {
+  pthread_setname_np(pthread_self(), kQueryLaneThreadName);  // for top -H and query_bench
   // Below the map writer: lowering needs no privilege, and the thread never raises it again.
   const id_t tid = ThreadId();
   errno = 0;

@@ -33,6 +33,7 @@ namespace hybridmap::service {
 inline constexpr int kDefaultQueryThreads = 2;
 inline constexpr int kDefaultQueryNiceIncrement = 10;
 inline constexpr int kMaxQueryThreads = 64;
+inline constexpr char kQueryLaneThreadName[] = "hm-query-lane";  // at most 15 characters
 
 struct QueryLaneOptions {
   int threads = kDefaultQueryThreads;               // 0: no lane, bodies run inline
@@ -66,6 +67,8 @@ class QueryLane {
   }
 
   QueryLaneStats stats() const;
+  // The lane's threads (0: bodies run inline).
+  int threads() const { return static_cast<int>(threads_.size()); }
   // The nice value the lane threads run at (after the increment); the daemon's own without a lane
   // or when lowering failed.
   int thread_nice() const;

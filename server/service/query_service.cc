@@ -92,6 +92,16 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_version(0);
 }
 
+// Writes one message of a stream. `with_status`: the last one, buffered and sent with the status
+// in one batch (one wake-up fewer per call). Not done on the query lane: the batch would leave from
+// gRPC's thread after the body returns, outside the lane's CPU share.
+template <typename Message>
+bool WriteMessage(grpc::ServerWriter<Message>* writer, const Message& message, bool with_status) {
+  if (!with_status) return writer->Write(message);
+  writer->WriteLast(message, grpc::WriteOptions());
+  return true;
+}
+
 absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {
   return absl::ResourceExhaustedError(
       absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
@@ -364,13 +374,10 @@ grpc::Status QueryService::GetTilesNow(grpc::ServerContext* context,
     return ToGrpcStatus(TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
                                 "ask for fewer tiles per call"));
   }
-  return StreamTiles(context, at->map.name, tiles, at->version, [writer](v1::TilePart& part,
-                                                                          bool last) {
-    if (!last) return writer->Write(part);
-    // Buffered and sent with the status in one batch: one wake-up fewer per call.
-    writer->WriteLast(part, grpc::WriteOptions());
-    return true;
-  });
+  return StreamTiles(context, at->map.name, tiles, at->version,
+                     [this, writer](v1::TilePart& part, bool last) {
+                       return WriteMessage(writer, part, last && !lane_->threads());
+                     });
 }
 
 grpc::Status QueryService::QueryRegionNow(grpc::ServerContext* context,
@@ -438,9 +445,7 @@ grpc::Status QueryService::QueryRegionNow(grpc::ServerContext* context,
   v1::RegionMessage message;
   return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part, bool last) {
     message.mutable_part()->Swap(&part);
-    if (!last) return writer->Write(message);
-    writer->WriteLast(message, grpc::WriteOptions());
-    return true;
+    return WriteMessage(writer, message, last && !lane_->threads());
   });
 }
 
