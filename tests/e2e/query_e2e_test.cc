@@ -1,9 +1,11 @@
 // End to end through the real hybridmapd: a watcher is woken by the commit itself (not by the
 // store poll), GetDiff lists the objects added, changed and removed between two versions, and
-// GetModel serves a built-in model of the library (mesh and VRML as in models/).
+// GetModel serves a built-in model of the library (mesh and VRML as in models/), and the query
+// lane options reach the daemon.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -412,6 +414,70 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
   const grpc::Status s = query_->GetModel(&context, request, &model);
   EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND);
   EXPECT_NE(s.error_message().find("nosuchmap"), std::string::npos) << s.error_message();
+}
+
+// Field 19 (nice) of a /proc/<pid>/stat or /proc/<pid>/task/<tid>/stat file.
+int StatNice(const std::string& path) {
+  std::ifstream in(path);
+  std::string stat;
+  std::getline(in, stat);
+  std::istringstream fields(stat.substr(stat.rfind(')') + 2));
+  std::string field;
+  for (int i = 3; i <= 19 && fields >> field; ++i) {
+  }
+  return std::stoi(field);
+}
+
+// The nice values of the threads of `pid` named `name`.
+std::vector<int> ThreadNices(pid_t pid, const std::string& name) {
+  std::vector<int> nices;
+  const std::string dir = "/proc/" + std::to_string(pid) + "/task";
+  std::error_code ec;
+  for (const auto& task : std::filesystem::directory_iterator(dir, ec)) {
+    std::ifstream comm(task.path() / "comm");
+    std::string thread_name;
+    std::getline(comm, thread_name);
+    if (thread_name == name) nices.push_back(StatNice(task.path() / "stat"));
+  }
+  return nices;
+}
+
+// The query lane options reach the daemon: queries are answered through exactly --query-threads
+// lane threads, each --query-nice-increment below the daemon's main thread; 0 threads: none; an
+// out-of-range value is a usage error (exit 2).
+TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriority) {
+  TempDir dir;
+  for (const auto& [threads, increment] : std::vector<std::pair<int, int>>{{3, 7}, {0, 10}}) {
+    ServerProcess server(HYBRIDMAPD_PATH, dir.File("lane.sqlite"), dir.path());
+    ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off", "--query-threads", std::to_string(threads),
+                                 "--query-nice-increment", std::to_string(increment)}));
+    auto stub = v1::Query::NewStub(
+        grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+    v1::ListTilesRequest request;
+    request.set_map_id("nosuchmap");
+    v1::ListTilesResponse response;
+    const grpc::Status s = stub->ListTiles(&context, request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND) << s.error_message();
+
+    const int daemon_nice = StatNice("/proc/" + std::to_string(server.pid()) + "/stat");
+    std::vector<int> lane;
+    for (int i = 0; i < 100; ++i) {  // every lane thread lowers itself as it starts
+      lane = ThreadNices(server.pid(), "hm-query-lane");
+      if (std::count(lane.begin(), lane.end(), daemon_nice + increment) == threads) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_EQ(lane, std::vector<int>(static_cast<size_t>(threads), daemon_nice + increment))
+        << "threads " << threads;
+    EXPECT_EQ(server.Terminate(), 0);
+  }
+  std::string out;
+  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
+                                 "--query-threads", "65"},
+                                &out),
+            2)
+      << out;
 }
 
 }  // namespace
