@@ -137,6 +137,8 @@ int Run(const service::DaemonOptions& options) {
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &port);
   builder.SetMaxReceiveMessageSize(static_cast<int>(service::kMaxMessageBytes));
   builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
+  builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
+                              options.grpc_max_pollers);
   builder.RegisterService(&ingest);
   builder.RegisterService(&admin);
   builder.RegisterService(query->get());
@@ -214,6 +216,9 @@ int main(int argc, char** argv) {
                  "query RPCs run on this many threads below ingest's priority (0: on gRPC's)");
   app.add_option("--query-nice-increment", query_nice_increment,
                  "how far below the daemon's CPU priority the query threads run (nice, 0..19)");
+  int grpc_max_pollers = -1;
+  app.add_option("--grpc-max-pollers", grpc_max_pollers,
+                 "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -235,6 +240,7 @@ int main(int argc, char** argv) {
   if (watch_poll_ms >= 0) options.watch_poll_ms = watch_poll_ms;
   if (query_threads >= 0) options.query_threads = query_threads;
   if (query_nice_increment >= 0) options.query_nice_increment = query_nice_increment;
+  if (grpc_max_pollers >= 0) options.grpc_max_pollers = grpc_max_pollers;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

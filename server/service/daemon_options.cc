@@ -15,7 +15,7 @@ const std::set<std::string>& KnownKeys() {
       "listen",    "db",          "port_file",         "log_level",
       "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
       "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
-      "query_threads", "query_nice_increment"};
+      "query_threads", "query_nice_increment", "grpc_max_pollers"};
   return kKeys;
 }
 
@@ -68,6 +68,7 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
     if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
     if (key == "query_nice_increment") s = Read(value, key, path, &base.query_nice_increment);
+    if (key == "grpc_max_pollers") s = Read(value, key, path, &base.grpc_max_pollers);
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -103,6 +104,9 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.query_nice_increment < 0 || o.query_nice_increment > 19) {
     return absl::InvalidArgumentError("query_nice_increment must be within 0..19");
+  }
+  if (o.grpc_max_pollers < 1 || o.grpc_max_pollers > 1024) {
+    return absl::InvalidArgumentError("grpc_max_pollers must be within 1..1024");
   }
   if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
     return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");

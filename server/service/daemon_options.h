@@ -35,12 +35,17 @@ struct DaemonOptions {
   // this much below the daemon's CPU priority (nice), so that readers do not starve ingest.
   int query_threads = kDefaultQueryThreads;
   int query_nice_increment = kDefaultQueryNiceIncrement;
+  // gRPC's sync server: a handler thread that finishes a call goes back to polling only while
+  // fewer than this many threads poll, otherwise it exits (and the next call spawns a new one).
+  // gRPC's default, 2, made a thread per call under concurrent reads (docs/query.md).
+  int grpc_max_pollers = 64;
   IngestLimits limits;
 };
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
 // durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// query_threads, query_nice_increment, max_points_per_scan, max_scan_bytes) over `base`.
+// query_threads, query_nice_increment, grpc_max_pollers, max_points_per_scan, max_scan_bytes)
+// over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 

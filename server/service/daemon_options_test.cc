@@ -1,10 +1,10 @@
 #include "server/service/daemon_options.h"
 
+#include <gtest/gtest.h>
+
 #include <cstdio>
 #include <fstream>
 #include <string>
-
-#include <gtest/gtest.h>
 
 namespace hybridmap::service {
 namespace {
@@ -56,15 +56,18 @@ TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
 TEST(DaemonOptionsTest, QueryLaneOptions) {
   EXPECT_EQ(DaemonOptions{}.query_threads, kDefaultQueryThreads);
   EXPECT_EQ(DaemonOptions{}.query_nice_increment, kDefaultQueryNiceIncrement);
-  std::string path = WriteTemp("query_threads: 0\nquery_nice_increment: 5\n");
+  EXPECT_EQ(DaemonOptions{}.grpc_max_pollers, 64);
+  std::string path = WriteTemp("query_threads: 0\nquery_nice_increment: 5\ngrpc_max_pollers: 3\n");
   auto o = LoadDaemonConfig(path, DaemonOptions{});
   std::remove(path.c_str());
   ASSERT_TRUE(o.ok()) << o.status();
   EXPECT_EQ(o->query_threads, 0);
   EXPECT_EQ(o->query_nice_increment, 5);
-  for (const char* bad : {"query_threads: -1\n", "query_threads: 65\n",
-                          "query_nice_increment: 20\n", "query_nice_increment: -3\n",
-                          "query_threads: two\n"}) {
+  EXPECT_EQ(o->grpc_max_pollers, 3);
+  for (const char* bad :
+       {"query_threads: -1\n", "query_threads: 65\n", "query_nice_increment: 20\n",
+        "query_nice_increment: -3\n", "query_threads: two\n", "grpc_max_pollers: 0\n",
+        "grpc_max_pollers: 2000\n"}) {
     path = WriteTemp(bad);
     o = LoadDaemonConfig(path, DaemonOptions{});
     std::remove(path.c_str());
