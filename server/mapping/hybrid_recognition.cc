@@ -14,6 +14,7 @@
 #include <unordered_set>
 
 #include "server/mapping/hybrid_internal.h"
+#include "server/mapping/point_index.h"
 #include "server/mapping/voxel.h"
 
 namespace hybridmap::mapping::internal {
@@ -58,8 +59,9 @@ struct ModelData {
   const RecognitionModel* model = nullptr;
   Points coarse, fine;
   Points fine_normals;  // unit surface normals of `fine` (sign arbitrary)
-  Cloud::Ptr dense;
-  pcl::KdTreeFLANN<pcl::PointXYZ> tree;  // dense surface samples, model frame
+  // Dense surface samples, model frame: nearest-sample queries of every hypothesis' scoring
+  // (nanoflann; PCL's KdTreeFLANN enters an OpenMP region per query).
+  PointIndex index;
   Eigen::Vector3f lo, hi;
   float radius_xy = 0;  // half the diagonal of the footprint
 };
@@ -224,10 +226,9 @@ struct Recogniser::Impl {
   std::vector<Hypothesis> Search(const ModelData& m, int places, double hit_fraction,
                                  const Occupancy& occ, const Eigen::Vector3f& lo,
                                  const Eigen::Vector3f& hi, double floor_z) const;
-  void Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
-              Hypothesis* h) const;
-  void Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
-             Hypothesis* h) const;
+  // `index`: over `cluster`.
+  void Refine(const Points& cluster, const PointIndex& index, Hypothesis* h) const;
+  void Score(const Points& cluster, const PointIndex& index, Hypothesis* h) const;
 };
 
 Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& options,
@@ -260,8 +261,11 @@ Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& o
     m->model = &rm;
     m->coarse = Downsample(rm.surface_points, kCoarseSampleLeafM);
     m->fine = Downsample(rm.surface_points, kFineSampleLeafM);
-    m->dense = ToPcl(rm.surface_points);
-    m->tree.setInputCloud(m->dense);
+    m->index.Build(rm.surface_points);
+    // Library load only: the full radius search stays PCL's.
+    const Cloud::Ptr dense = ToPcl(rm.surface_points);
+    pcl::KdTreeFLANN<pcl::PointXYZ> dense_tree;
+    dense_tree.setInputCloud(dense);
     // Normals of the fine samples: the plane of the dense samples within 3 cm.
     std::vector<int> nidx;
     std::vector<float> nd2;
@@ -269,7 +273,7 @@ Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& o
       pcl::PointXYZ q;
       q.getVector3fMap() = p;
       Eigen::Vector3f normal = Eigen::Vector3f::UnitZ();
-      if (m->tree.radiusSearch(q, 0.03, nidx, nd2) >= 3) {
+      if (dense_tree.radiusSearch(q, 0.03, nidx, nd2) >= 3) {
         Eigen::Vector3f mean = Eigen::Vector3f::Zero();
         for (int i : nidx) mean += rm.surface_points[i];
         mean /= static_cast<float>(nidx.size());
@@ -389,10 +393,10 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int places,
 
 // Point-to-point ICP in the plane (x, y, yaw) of the model's fine samples to the cluster, with a
 // shrinking pairing distance.
-void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+void Recogniser::Impl::Refine(const Points& cluster, const PointIndex& index,
                               Hypothesis* h) const {
-  std::vector<int> idx(1);
-  std::vector<float> d2(1);
+  size_t nearest = 0;
+  float nearest_sq = 0.0f;
   for (int it = 0; it < options.icp_max_iterations; ++it) {
     const double frac = static_cast<double>(it) / std::max(1, options.icp_max_iterations - 1);
     // Coarse samples while the pairing distance is large, the fine ones at the end.
@@ -402,10 +406,8 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
     std::vector<std::pair<Eigen::Vector2d, Eigen::Vector2d>> pairs;
     for (const Eigen::Vector3f& s : src) {
       const Eigen::Vector3f p = h->pose.Apply(s);
-      pcl::PointXYZ q;
-      q.getVector3fMap() = p;
-      if (tree.radiusSearch(q, max_d, idx, d2, 1) < 1) continue;
-      pairs.emplace_back(p.head<2>().cast<double>(), cluster[idx[0]].head<2>().cast<double>());
+      if (!index.Nearest(p, static_cast<float>(max_d * max_d), &nearest, &nearest_sq)) continue;
+      pairs.emplace_back(p.head<2>().cast<double>(), cluster[nearest].head<2>().cast<double>());
       ms += pairs.back().first;
       mt += pairs.back().second;
     }
@@ -432,12 +434,12 @@ void Recogniser::Impl::Refine(const Points& cluster, const pcl::KdTreeFLANN<pcl:
   }
 }
 
-void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::PointXYZ>& tree,
+void Recogniser::Impl::Score(const Points& cluster, const PointIndex& index,
                              Hypothesis* h) const {
   const ModelData& m = *h->model;
   const float fd2 = static_cast<float>(options.fitness_distance_m * options.fitness_distance_m);
-  std::vector<int> idx(1);
-  std::vector<float> d2(1);
+  size_t nearest = 0;
+  float nearest_sq = 0.0f;
   Points placed(m.fine.size());
   for (size_t i = 0; i < m.fine.size(); ++i) placed[i] = h->pose.Apply(m.fine[i]);
   std::vector<char> visible(placed.size(), options.viewpoints.empty() ? 1 : 0);
@@ -492,9 +494,7 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
   double missing = 0;
   for (size_t i = 0; i < placed.size(); ++i) {
     if (!visible[i]) continue;
-    pcl::PointXYZ q;
-    q.getVector3fMap() = placed[i];
-    if (tree.radiusSearch(q, options.fitness_distance_m, idx, d2, 1) >= 1) {
+    if (index.Nearest(placed[i], fd2, &nearest, &nearest_sq)) {
       ++covered;
       covered_at[i] = 1;
     } else {
@@ -519,11 +519,9 @@ void Recogniser::Impl::Score(const Points& cluster, const pcl::KdTreeFLANN<pcl::
       continue;
     }
     h->in_box.push_back(static_cast<int>(i));
-    pcl::PointXYZ p;
-    p.getVector3fMap() = q;
-    if (m.tree.radiusSearch(p, options.fitness_distance_m, idx, d2, 1) >= 1 && d2[0] <= fd2) {
+    if (m.index.Nearest(q, fd2, &nearest, &nearest_sq)) {
       h->explained.push_back(static_cast<int>(i));
-      h->sq_dist.push_back(d2[0]);
+      h->sq_dist.push_back(nearest_sq);
     }
   }
   // A sample without map points only speaks against the model when some viewpoint had a free
@@ -667,14 +665,13 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
     return rest;
   }
 
-  Cloud::Ptr pc = ToPcl(cluster);
-  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-  tree.setInputCloud(pc);
+  PointIndex tree;
+  tree.Build(cluster);
   const Occupancy occ(cluster, kCoarseCellM, 0.3);
   std::vector<Hypothesis> hyps;
   // A hypothesis refined against `fit` (the cluster, or what the selected objects leave of it)
   // and scored against the whole cluster; kept when it passes the coverage gate.
-  auto add = [&](Hypothesis h, const Points& fit, const pcl::KdTreeFLANN<pcl::PointXYZ>& fit_tree,
+  auto add = [&](Hypothesis h, const Points& fit, const PointIndex& fit_tree,
                  double dist) {
     impl_->Refine(fit, fit_tree, &h);
     impl_->Score(cluster, tree, &h);
@@ -840,9 +837,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
         left_lo = left_lo.cwiseMin(p);
         left_hi = left_hi.cwiseMax(p);
       }
-      Cloud::Ptr left_pc = ToPcl(left);
-      pcl::KdTreeFLANN<pcl::PointXYZ> left_tree;
-      left_tree.setInputCloud(left_pc);
+      PointIndex left_tree;
+      left_tree.Build(left);
       const Occupancy left_occ(left, kCoarseCellM, 0.3);
       for (const ModelData* m : models) {
         double dist = 0;
