@@ -209,8 +209,8 @@ ViewCone ViewConeOf(const core::PointCloud& scan) {
     const float n = p.norm();
     if (n > 0.0f) sum += p / n;
   }
-  // A mean direction shorter than this: the points surround the sensor.
-  if (sum.norm() < 0.2f * static_cast<float>(scan.size())) return cone;
+  // A mean direction shorter than this (or none): the points surround the sensor.
+  if (scan.empty() || sum.norm() < 0.2f * static_cast<float>(scan.size())) return cone;
   cone.axis = sum.normalized();
   float min_cos = 1.0f;
   for (const Eigen::Vector3f& p : scan.points) {

@@ -246,6 +246,7 @@ struct RunFigures {
   int unregistered = 0;
   double mean_total_ms = 0.0;
   StageTimesMs mean_ms;
+  std::vector<core::Pose> estimate;
 };
 
 RunFigures RunSynthetic(const ScanRegistrarOptions& options, const testing::SensorModel& model,
@@ -274,6 +275,7 @@ RunFigures RunSynthetic(const ScanRegistrarOptions& options, const testing::Sens
   }
   figures.registered = *ComputeTrajectoryError(estimate, truth);
   figures.odometry = *ComputeTrajectoryError(odometry, truth);
+  figures.estimate = std::move(estimate);
   return figures;
 }
 
@@ -302,16 +304,26 @@ TEST(SyntheticRunTest, TenLms200StopsWithDefaultDrift) {
   }
 }
 
-TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
+// 150 frames at 30 Hz: 0.3 m/s forward while panning ±30°; the camera 0.8 m up, pitched 0.15 rad.
+std::vector<core::Pose> SweepTruth() {
   std::vector<core::Pose> truth;
-  // 150 frames at 30 Hz: 0.3 m/s forward while panning ±30°.
   for (int i = 0; i < 150; ++i) {
     const double t = i / 30.0;
     truth.push_back(PlanarPose(1.5 + 0.3 * t, 2.0 + 0.1 * t, 0.5 * std::sin(0.8 * t)));
   }
+  return truth;
+}
+
+core::Pose SweepExtrinsic() {
   core::Pose extrinsic;
   extrinsic.translation = {0.2, 0.0, 0.8};
   extrinsic.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.15, Eigen::Vector3d::UnitY()));
+  return extrinsic;
+}
+
+TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
+  const std::vector<core::Pose> truth = SweepTruth();
+  const core::Pose extrinsic = SweepExtrinsic();
   const RunFigures f = RunSynthetic(Sr4000Options(), testing::Sr4000Frame(), truth, extrinsic);
   std::printf(
       "synthetic SR4000 150 frames, ndt: ATE %.4f m (odometry %.4f m), rot %.3f deg "
@@ -322,6 +334,31 @@ TEST(SyntheticRunTest, Sr4000FramesAlongASweep) {
               f.mean_ms.submap, f.mean_ms.registration, f.mean_ms.insert);
   EXPECT_LE(f.registered.ate_rmse_m, 0.03);
   EXPECT_LE(f.unregistered, 5);
+}
+
+// The view-cone submap keeps what the camera can see until the next rebuild: registering the
+// panning sweep with it must give the same poses as with the whole sphere of the submap. A cone
+// about the wrong axis (or too narrow for the pan between rebuilds) would leave frames without
+// their map and move or unregister them.
+TEST(SyntheticRunTest, ViewConeSubmapRegistersLikeTheWholeSphere) {
+  const std::vector<core::Pose> truth = SweepTruth();
+  const core::Pose extrinsic = SweepExtrinsic();
+  ScanRegistrarOptions sphere = Sr4000Options();
+  sphere.submap_view_cone = false;
+  ScanRegistrarOptions cone = Sr4000Options();
+  ASSERT_TRUE(cone.submap_view_cone);  // the default
+  const RunFigures a = RunSynthetic(sphere, testing::Sr4000Frame(), truth, extrinsic);
+  const RunFigures b = RunSynthetic(cone, testing::Sr4000Frame(), truth, extrinsic);
+  std::printf("view cone: ATE %.4f m (sphere %.4f m), %.1f vs %.1f ms submap per frame\n",
+              b.registered.ate_rmse_m, a.registered.ate_rmse_m, b.mean_ms.submap,
+              a.mean_ms.submap);
+  EXPECT_LE(b.registered.ate_rmse_m, 0.03);
+  EXPECT_EQ(b.unregistered, a.unregistered);
+  ASSERT_EQ(a.estimate.size(), b.estimate.size());
+  for (size_t i = 0; i < a.estimate.size(); ++i) {
+    EXPECT_LE((a.estimate[i].translation - b.estimate[i].translation).norm(), 0.01) << i;
+    EXPECT_LE(RotationAngleRad(a.estimate[i].rotation, b.estimate[i].rotation), 0.0035) << i;
+  }
 }
 
 }  // namespace
