@@ -3,7 +3,6 @@
 #include <pcl/registration/icp.h>
 #include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -32,17 +31,8 @@ NormalCloud::Ptr WithNormals(const PclCloud::ConstPtr& cloud, int neighbours) {
   for (size_t i = 0; i < cloud->size(); ++i) {
     const pcl::PointXYZ& p = (*cloud)[i];
     if (k < 3 || tree.Knn(p.getVector3fMap(), k, &indices, &distances) < 3) continue;
-    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-    for (const size_t j : indices) mean += tree.point(j);
-    mean /= static_cast<float>(indices.size());
-    Eigen::Matrix3f covariance = Eigen::Matrix3f::Zero();
-    for (const size_t j : indices) {
-      const Eigen::Vector3f d = tree.point(j) - mean;
-      covariance += d * d.transpose();
-    }
-    covariance /= static_cast<float>(indices.size());
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver(covariance);
-    const Eigen::Vector3f normal = solver.eigenvectors().col(0);
+    const LocalPlane plane = FitLocalPlane(tree, indices);
+    const Eigen::Vector3f& normal = plane.normal;
     pcl::PointNormal& q = (*out)[kept++];
     q.x = p.x;
     q.y = p.y;
@@ -50,8 +40,8 @@ NormalCloud::Ptr WithNormals(const PclCloud::ConstPtr& cloud, int neighbours) {
     q.normal_x = normal.x();
     q.normal_y = normal.y();
     q.normal_z = normal.z();
-    const float sum = solver.eigenvalues().sum();
-    q.curvature = sum > 0.0f ? solver.eigenvalues()(0) / sum : 0.0f;
+    const float sum = plane.eigenvalues.sum();
+    q.curvature = sum > 0.0f ? plane.eigenvalues(0) / sum : 0.0f;
   }
   out->resize(kept);
   return out;

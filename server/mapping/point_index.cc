@@ -1,5 +1,6 @@
 #include "server/mapping/point_index.h"
 
+#include <Eigen/Eigenvalues>
 #include <cstring>
 #include <nanoflann.hpp>
 
@@ -95,6 +96,25 @@ size_t PointIndex::Knn(const Eigen::Vector3f& query, size_t k, std::vector<size_
   indices->resize(found);
   distances_sq->resize(found);
   return found;
+}
+
+LocalPlane FitLocalPlane(const PointIndex& index, const std::vector<size_t>& indices) {
+  LocalPlane plane;
+  if (indices.empty()) return plane;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const size_t j : indices) mean += index.point(j).cast<double>();
+  mean /= static_cast<double>(indices.size());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  for (const size_t j : indices) {
+    const Eigen::Vector3d d = index.point(j).cast<double>() - mean;
+    covariance += d * d.transpose();
+  }
+  covariance /= static_cast<double>(indices.size());
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
+  solver.computeDirect(covariance);
+  plane.normal = solver.eigenvectors().col(0).cast<float>().normalized();
+  plane.eigenvalues = solver.eigenvalues().cast<float>();
+  return plane;
 }
 
 }  // namespace hybridmap::mapping

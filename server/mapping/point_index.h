@@ -47,6 +47,15 @@ class PointIndex {
   std::unique_ptr<Impl> impl_;
 };
 
+// Principal axes of the indexed points `indices` of `index` (PCA: the covariance's closed-form
+// 3×3 eigen solve, in double): `normal` the unit axis of least spread, `eigenvalues` ascending.
+// The local plane of a k-nearest neighbourhood, for surface normals and flatness tests.
+struct LocalPlane {
+  Eigen::Vector3f normal = Eigen::Vector3f::UnitZ();
+  Eigen::Vector3f eigenvalues = Eigen::Vector3f::Zero();
+};
+LocalPlane FitLocalPlane(const PointIndex& index, const std::vector<size_t>& indices);
+
 }  // namespace hybridmap::mapping
 
 #endif  // HYBRIDMAP_SERVER_MAPPING_POINT_INDEX_H_

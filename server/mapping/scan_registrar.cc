@@ -109,23 +109,9 @@ constexpr size_t kBackFaceNeighbours = 10;
 constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 
-// Unit normal of the plane through `indices` (PCA: the smallest eigenvector of the covariance)
-// and whether the points are planar (λ0 < kMaxFlatness·λ1). In double, with the closed-form 3×3
-// solver (the iterative one was 13 % of an LMS200 run).
-Eigen::Vector3f PcaNormal(const std::vector<Eigen::Vector3f>& cloud,
-                          const std::vector<uint32_t>& indices, bool* planar) {
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const uint32_t j : indices) mean += cloud[j].cast<double>();
-  mean /= static_cast<double>(indices.size());
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (const uint32_t j : indices) {
-    const Eigen::Vector3d d = cloud[j].cast<double>() - mean;
-    covariance += d * d.transpose();
-  }
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
-  solver.computeDirect(covariance);
-  *planar = solver.eigenvalues()(0) < kMaxFlatness * solver.eigenvalues()(1);
-  return solver.eigenvectors().col(0).cast<float>().normalized();
+// Whether a local plane is flat: λ0 < kMaxFlatness·λ1.
+bool IsPlanar(const LocalPlane& plane) {
+  return plane.eigenvalues(0) < kMaxFlatness * plane.eigenvalues(1);
 }
 
 // Back-face culling, and the kept points' normals from one k-nearest search per point (the
@@ -152,7 +138,7 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
   std::vector<size_t> found;
   std::vector<float> distances;
-  std::vector<uint32_t> subset;
+  std::vector<size_t> subset;
   for (size_t i = 0; i < cloud.size(); ++i) {
     const size_t n = tree.Knn(cloud[i], k, &found, &distances);
     neighbour_count[i] = static_cast<uint8_t>(n);
@@ -161,9 +147,8 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
     if (planar_count < 5) continue;
     subset.assign(neighbours.begin() + static_cast<ptrdiff_t>(i * k),
                   neighbours.begin() + static_cast<ptrdiff_t>(i * k + planar_count));
-    bool planar = false;
-    const Eigen::Vector3f normal = PcaNormal(cloud, subset, &planar);
-    if (planar) planes[i] = normal;
+    const LocalPlane plane = FitLocalPlane(tree, subset);
+    if (IsPlanar(plane)) planes[i] = plane.normal;
   }
   const Eigen::Vector3f c = center.cast<float>();
   std::vector<char> keep(cloud.size(), 1);
@@ -188,8 +173,7 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
     for (size_t j = 0; j < n; ++j) {
       if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
     }
-    bool planar = false;
-    fitted->push_back(subset.size() >= 3 ? PcaNormal(cloud, subset, &planar)
+    fitted->push_back(subset.size() >= 3 ? FitLocalPlane(tree, subset).normal
                                          : Eigen::Vector3f::Zero());
   }
   return out;
@@ -429,10 +413,15 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
     KeepInCone(ViewConeOf(scan), sensor, options_.submap_rebuild_angle_rad,
                options_.submap_rebuild_distance_m, &around, &views);
   }
+  // The ICP's target normals only when PCL's point-to-plane ICP (the method or the refine stage)
+  // will use them: with the odometry prior and NDT they would be computed for nothing.
+  const bool icp_normals =
+      options_.method == RegistrationMethod::kPointToPlaneIcp || refiner_ != nullptr;
+  if (!icp_normals) target_fitted_normals_.clear();
   const core::PointCloud submap =
       CullBackFaces(around, views, sensor.translation,
                     static_cast<size_t>(internal::IcpParams().normal_neighbours), &target_normals_,
-                    &target_fitted_normals_);
+                    icp_normals ? &target_fitted_normals_ : nullptr);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
