@@ -27,7 +27,7 @@ add_library(hybridmap_mapping STATIC
 target_include_directories(hybridmap_mapping PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping
   PUBLIC hybridmap_mapping_geometry hybridmap_core absl::status absl::statusor
-  PRIVATE ${PCL_LIBRARIES} absl::flat_hash_map absl::strings absl::str_format)
+  PRIVATE ${PCL_LIBRARIES} absl::flat_hash_map absl::strings absl::str_format Threads::Threads)
 target_include_directories(hybridmap_mapping SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(hybridmap_mapping PRIVATE ${PCL_DEFINITIONS})
 hybridmap_set_warnings(hybridmap_mapping)

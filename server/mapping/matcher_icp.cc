@@ -3,8 +3,11 @@
 #include <pcl/registration/icp.h>
 #include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
 
+#include <pcl/search/kdtree.h>
+
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "server/mapping/internal/matcher.h"
@@ -83,9 +86,77 @@ class FiniteTransformationEstimation final
   }
 };
 
+// PCL's search interface over our nanoflann PointIndex, for the ICP's correspondence search.
+// PCL's own KdTreeFLANN enters an OpenMP parallel region on every single-point query (see
+// point_index.h), which cost more than the search in the refine stage. PCL calls the virtual
+// setInputCloud / nearestKSearch / radiusSearch; the FLANN tree of the base class is never built.
+class NanoflannSearch final : public pcl::search::KdTree<pcl::PointNormal> {
+ public:
+  using Base = pcl::search::KdTree<pcl::PointNormal>;
+  using Base::nearestKSearch;
+  using Base::radiusSearch;
+
+  NanoflannSearch() : Base(/*sorted=*/true) {}
+
+  void setInputCloud(const PointCloudConstPtr& cloud,
+                     const IndicesConstPtr& indices = IndicesConstPtr()) override {
+    input_ = cloud;
+    indices_ = indices;
+    subset_.clear();
+    if (cloud == nullptr || cloud->empty()) {
+      index_.Build(nullptr, 0, sizeof(pcl::PointNormal));
+      return;
+    }
+    if (indices == nullptr) {
+      index_.Build(&cloud->front().x, cloud->size(), sizeof(pcl::PointNormal));
+      return;
+    }
+    std::vector<Eigen::Vector3f> points;
+    points.reserve(indices->size());
+    for (const pcl::index_t i : *indices) points.push_back((*cloud)[i].getVector3fMap());
+    subset_.assign(indices->begin(), indices->end());
+    index_.Build(points);
+  }
+
+  int nearestKSearch(const pcl::PointNormal& point, int k, pcl::Indices& k_indices,
+                     std::vector<float>& k_sqr_distances) const override {
+    index_.Knn(point.getVector3fMap(), static_cast<size_t>(std::max(k, 0)), &found_,
+               &k_sqr_distances);
+    return Output(k_indices);
+  }
+
+  int radiusSearch(const pcl::PointNormal& point, double radius, pcl::Indices& k_indices,
+                   std::vector<float>& k_sqr_distances, unsigned int max_nn = 0) const override {
+    // PCL's radius is inclusive; ours is a strict bound on the squared distance.
+    const float bound = std::nextafter(static_cast<float>(radius * radius),
+                                       std::numeric_limits<float>::max());
+    index_.Within(point.getVector3fMap(), bound, &found_, &k_sqr_distances);
+    if (max_nn > 0 && found_.size() > max_nn) {
+      found_.resize(max_nn);
+      k_sqr_distances.resize(max_nn);
+    }
+    return Output(k_indices);
+  }
+
+ private:
+  // found_ (our indices) → PCL's, through the subset when the input had indices.
+  int Output(pcl::Indices& k_indices) const {
+    k_indices.resize(found_.size());
+    for (size_t j = 0; j < found_.size(); ++j) {
+      k_indices[j] = subset_.empty() ? static_cast<pcl::index_t>(found_[j]) : subset_[found_[j]];
+    }
+    return static_cast<int>(k_indices.size());
+  }
+
+  PointIndex index_;
+  pcl::Indices subset_;
+  mutable std::vector<size_t> found_;  // PCL's const search: scratch for one query at a time
+};
+
 class PointToPlaneIcpMatcher final : public Matcher {
  public:
   explicit PointToPlaneIcpMatcher(const IcpParams& params) : params_(params) {
+    icp_.setSearchMethodTarget(pcl::make_shared<NanoflannSearch>());
     icp_.setMaxCorrespondenceDistance(params.max_correspondence_m);
     icp_.setMaximumIterations(params.max_iterations);
     // PCL's ICP compares the squared translation step and the cosine of the rotation step.

@@ -75,6 +75,10 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "submap_rebuild_every_scans ≥ 1, min_scan_points ≥ 3, max_registration_points ≥ "
         "min_scan_points, preprocess.outlier_min_neighbours ≥ 1");
   }
+  if (o.threads < 1 || o.threads > kMaxRegistrationThreads) {
+    return absl::InvalidArgumentError(absl::StrCat("mapping option threads must be within 1..",
+                                                   kMaxRegistrationThreads, ", got ", o.threads));
+  }
   if (!(o.min_inlier_ratio >= 0.0 && o.min_inlier_ratio <= 1.0)) {
     return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
   }
@@ -130,6 +134,10 @@ ScanRegistrarOptions Lms200Options() {
   options.correlative_search = true;
   options.correlative.window_xy_m = 1.0;
   options.correlative.window_yaw_rad = 0.26;
+  // Half the default: a 360° stop keeps ~2500 well spread points at the 0.1 m registration
+  // leaf, enough for NDT and the ICP refine (measured on three seeds: ATE 5.2 / 3.4 / 3.5 mm
+  // against 6.8 / 3.5 / 4.0 mm with 5000) at 60 % of the registration time.
+  options.max_registration_points = 2500;
   return options;
 }
 

@@ -12,6 +12,9 @@
 
 namespace hybridmap::mapping {
 
+// Upper bound of ScanRegistrarOptions::threads.
+inline constexpr int kMaxRegistrationThreads = 64;
+
 // Registration method, chosen per map. Names on the wire/config: "ndt", "icp", "gicp".
 enum class RegistrationMethod {
   kNdt = 0,              // pcl::NormalDistributionsTransform (the first paper; default)
@@ -77,6 +80,9 @@ struct ScanRegistrarOptions {
   // the rebuild thresholds above let the sensor turn or move before the next rebuild. A camera's
   // 43° view needs a tenth of the 10 m sphere; a 360° scanner's cone is everything (no change).
   bool submap_view_cone = true;
+  // The submap rebuild's k-nearest normals (its costliest part) run on this many threads. The
+  // result does not depend on it; 1 keeps a map's registration on its worker thread alone.
+  int threads = 2;
 
   // Matcher parameters.
   double max_correspondence_m = 0.3;  // ICP/GICP pairing distance; fitness inlier distance

@@ -206,6 +206,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"max_iterations", &o->max_iterations},
       {"refine_max_iterations", &o->refine_max_iterations},
       {"submap_rebuild_every_scans", &o->submap_rebuild_every_scans},
+      {"threads", &o->threads},
   };
   const std::map<std::string, bool*> bools = {
       {"odometry_prior", &o->odometry_prior},

@@ -98,6 +98,21 @@ size_t PointIndex::Knn(const Eigen::Vector3f& query, size_t k, std::vector<size_
   return found;
 }
 
+size_t PointIndex::Within(const Eigen::Vector3f& query, float max_distance_sq,
+                          std::vector<size_t>* indices, std::vector<float>* distances_sq) const {
+  indices->clear();
+  distances_sq->clear();
+  if (impl_->tree == nullptr || impl_->cloud.points.empty()) return 0;
+  std::vector<std::pair<size_t, float>> found;
+  impl_->tree->radiusSearch(query.data(), max_distance_sq, found, nanoflann::SearchParams());
+  for (const auto& [index, distance_sq] : found) {
+    if (distance_sq >= max_distance_sq) continue;  // nanoflann's bound is inclusive
+    indices->push_back(index);
+    distances_sq->push_back(distance_sq);
+  }
+  return indices->size();
+}
+
 LocalPlane FitLocalPlane(const PointIndex& index, const std::vector<size_t>& indices) {
   LocalPlane plane;
   if (indices.empty()) return plane;

@@ -41,6 +41,9 @@ class PointIndex {
   // The k nearest (fewer when the index holds fewer), closest first; returns how many.
   size_t Knn(const Eigen::Vector3f& query, size_t k, std::vector<size_t>* indices,
              std::vector<float>* distances_sq) const;
+  // Every indexed point with squared distance < max_distance_sq, closest first; returns how many.
+  size_t Within(const Eigen::Vector3f& query, float max_distance_sq, std::vector<size_t>* indices,
+                std::vector<float>* distances_sq) const;
 
  private:
   struct Impl;

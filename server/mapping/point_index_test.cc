@@ -37,6 +37,7 @@ TEST(PointIndexTest, NearestAndKnnEqualBruteForce) {
   std::vector<size_t> knn;
   std::vector<float> knn_sq;
   int bounded_misses = 0;
+  size_t within_total = 0;
   for (const Eigen::Vector3f& q : queries) {
     const auto truth = BruteForce(points, q);
     size_t i = 0;
@@ -53,7 +54,18 @@ TEST(PointIndexTest, NearestAndKnnEqualBruteForce) {
       EXPECT_EQ(knn[k], truth[k].second) << k;
       EXPECT_FLOAT_EQ(knn_sq[k], truth[k].first) << k;
     }
+    // Within a radius: exactly the points strictly inside, closest first.
+    const float r_sq = 0.36f;
+    const size_t inside = static_cast<size_t>(
+        std::count_if(truth.begin(), truth.end(), [&](const auto& t) { return t.first < r_sq; }));
+    ASSERT_EQ(index.Within(q, r_sq, &knn, &knn_sq), inside);
+    for (size_t k = 0; k < inside; ++k) {
+      EXPECT_EQ(knn[k], truth[k].second) << k;
+      EXPECT_FLOAT_EQ(knn_sq[k], truth[k].first) << k;
+    }
+    within_total += inside;
   }
+  EXPECT_GT(within_total, 200u);  // the radius held points, more than one per query
   EXPECT_GT(bounded_misses, 0);  // the bound case was exercised both ways
   EXPECT_LT(bounded_misses, 200);
 }
@@ -69,6 +81,7 @@ TEST(PointIndexTest, StridedInputEmptyAndSmallSets) {
   EXPECT_EQ(index.size(), 0u);
   EXPECT_FALSE(index.Nearest({0, 0, 0}, 1.0f, &i, &d));
   EXPECT_EQ(index.Knn({0, 0, 0}, 3, &knn, &knn_sq), 0u);
+  EXPECT_EQ(index.Within({0, 0, 0}, 1.0f, &knn, &knn_sq), 0u);
   // Four floats per point (x, y, z, padding), as pcl::PointXYZ lays them out.
   const float xyzw[] = {0, 0, 0, 99, 1, 0, 0, 99, 0, 2, 0, 99};
   index.Build(xyzw, 3, 4 * sizeof(float));

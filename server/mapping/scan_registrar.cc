@@ -15,6 +15,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/parallel_for.h"
 #include "server/mapping/ate.h"
 #include "server/mapping/correlative_search.h"
 #include "server/mapping/internal/matcher.h"
@@ -108,6 +109,8 @@ core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int m
 constexpr size_t kBackFaceNeighbours = 10;
 constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
+// Fewer points than this per thread: not worth a thread (its start costs ~50 µs).
+constexpr size_t kMinPointsPerThread = 4096;
 
 // Whether a local plane is flat: λ0 < kMaxFlatness·λ1.
 bool IsPlanar(const LocalPlane& plane) {
@@ -122,7 +125,7 @@ bool IsPlanar(const LocalPlane& plane) {
 // otherwise. The point-to-plane ICP's target normals.
 core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const std::vector<Eigen::Vector3f>& views,
-                               const Eigen::Vector3d& center, size_t fit_neighbours,
+                               const Eigen::Vector3d& center, size_t fit_neighbours, int threads,
                                std::vector<Eigen::Vector3f>* normals,
                                std::vector<Eigen::Vector3f>* fitted) {
   normals->clear();
@@ -132,24 +135,27 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   tree.Build(cloud);
   const size_t k = fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours)
                                      : kBackFaceNeighbours;
-  // Each point's k nearest (closest first), kept for the fitted normals.
+  // Each point's k nearest (closest first), kept for the fitted normals. Every pass below writes
+  // only the entries of its own points: the threads' chunks never share one.
   std::vector<uint32_t> neighbours(cloud.size() * k);
   std::vector<uint8_t> neighbour_count(cloud.size(), 0);
   std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
-  std::vector<size_t> found;
-  std::vector<float> distances;
-  std::vector<size_t> subset;
-  for (size_t i = 0; i < cloud.size(); ++i) {
-    const size_t n = tree.Knn(cloud[i], k, &found, &distances);
-    neighbour_count[i] = static_cast<uint8_t>(n);
-    for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
-    const size_t planar_count = std::min(n, kBackFaceNeighbours);
-    if (planar_count < 5) continue;
-    subset.assign(neighbours.begin() + static_cast<ptrdiff_t>(i * k),
-                  neighbours.begin() + static_cast<ptrdiff_t>(i * k + planar_count));
-    const LocalPlane plane = FitLocalPlane(tree, subset);
-    if (IsPlanar(plane)) planes[i] = plane.normal;
-  }
+  core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
+                    [&](size_t begin, size_t end, size_t /*chunk*/) {
+    std::vector<size_t> found;
+    std::vector<float> distances;
+    std::vector<size_t> subset;
+    for (size_t i = begin; i < end; ++i) {
+      const size_t n = tree.Knn(cloud[i], k, &found, &distances);
+      neighbour_count[i] = static_cast<uint8_t>(n);
+      for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
+      const size_t planar_count = std::min(n, kBackFaceNeighbours);
+      if (planar_count < 5) continue;
+      subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
+      const LocalPlane plane = FitLocalPlane(tree, subset);
+      if (IsPlanar(plane)) planes[i] = plane.normal;
+    }
+  });
   const Eigen::Vector3f c = center.cast<float>();
   std::vector<char> keep(cloud.size(), 1);
   for (size_t i = 0; i < cloud.size(); ++i) {
@@ -161,20 +167,31 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
     keep[i] = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
                 side_seen * side_now < 0.0f);
   }
+  // The fitted normals over the kept neighbours, by point, then compacted with the kept points.
+  std::vector<Eigen::Vector3f> fitted_all;
+  if (fitted != nullptr) {
+    fitted_all.assign(cloud.size(), Eigen::Vector3f::Zero());
+    core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
+                      [&](size_t begin, size_t end, size_t /*chunk*/) {
+      std::vector<size_t> subset;
+      for (size_t i = begin; i < end; ++i) {
+        if (!keep[i]) continue;
+        subset.clear();
+        const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
+        for (size_t j = 0; j < n; ++j) {
+          if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
+        }
+        if (subset.size() >= 3) fitted_all[i] = FitLocalPlane(tree, subset).normal;
+      }
+    });
+  }
   core::PointCloud out;
   out.points.reserve(cloud.size());
   for (size_t i = 0; i < cloud.size(); ++i) {
     if (!keep[i]) continue;
     out.points.push_back(cloud[i]);
     normals->push_back(planes[i]);
-    if (fitted == nullptr) continue;
-    subset.clear();
-    const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
-    for (size_t j = 0; j < n; ++j) {
-      if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
-    }
-    fitted->push_back(subset.size() >= 3 ? FitLocalPlane(tree, subset).normal
-                                         : Eigen::Vector3f::Zero());
+    if (fitted != nullptr) fitted->push_back(fitted_all[i]);
   }
   return out;
 }
@@ -420,7 +437,8 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   if (!icp_normals) target_fitted_normals_.clear();
   const core::PointCloud submap =
       CullBackFaces(around, views, sensor.translation,
-                    static_cast<size_t>(internal::IcpParams().normal_neighbours), &target_normals_,
+                    static_cast<size_t>(internal::IcpParams().normal_neighbours),
+                    options_.threads, &target_normals_,
                     icp_normals ? &target_fitted_normals_ : nullptr);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {

@@ -55,6 +55,13 @@ TEST(OptionsTest, ValidationNamesTheBadField) {
   EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(status.message().find("voxel_leaf_m"), std::string::npos) << status;
   EXPECT_FALSE(ScanRegistrar::Create(options).ok());
+  for (int threads : {0, -1, kMaxRegistrationThreads + 1}) {
+    ScanRegistrarOptions bad;
+    bad.threads = threads;
+    const absl::Status s = ValidateOptions(bad);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << threads;
+    EXPECT_NE(s.message().find("threads"), std::string::npos) << s;
+  }
 }
 
 class ScanRegistrarTest : public ::testing::TestWithParam<RegistrationMethod> {
@@ -301,6 +308,32 @@ TEST(SyntheticRunTest, TenLms200StopsWithDefaultDrift) {
     EXPECT_LE(f.registered.ate_rmse_m, 0.02) << RegistrationMethodName(method);
     EXPECT_LE(f.registered.ate_rmse_m, f.odometry.ate_rmse_m / 5) << RegistrationMethodName(method);
     EXPECT_EQ(f.unregistered, 0);
+  }
+}
+
+// The submap's k-nearest pass runs on `threads` threads, each writing only its own points:
+// the poses must not depend on the thread count. ICP takes the path that also fits the target
+// normals over the kept neighbours (the second parallel pass).
+TEST(SyntheticRunTest, ThreadCountDoesNotChangeTheResult) {
+  std::vector<core::Pose> truth;
+  for (int i = 0; i < 6; ++i) truth.push_back(PlanarPose(1.8 + 0.8 * i, 1.5 + 0.3 * i, 0.4 * i));
+  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp}) {
+    ScanRegistrarOptions one = Lms200Options();
+    one.method = method;
+    one.threads = 1;
+    ScanRegistrarOptions three = one;
+    three.threads = 3;
+    const RunFigures a = RunSynthetic(one, testing::Lms200Stop(), truth, Extrinsic());
+    const RunFigures b = RunSynthetic(three, testing::Lms200Stop(), truth, Extrinsic());
+    EXPECT_LE(a.registered.ate_rmse_m, 0.02) << RegistrationMethodName(method);
+    EXPECT_EQ(a.unregistered, b.unregistered);
+    ASSERT_EQ(a.estimate.size(), b.estimate.size());
+    for (size_t i = 0; i < a.estimate.size(); ++i) {
+      EXPECT_LE((a.estimate[i].translation - b.estimate[i].translation).norm(), 1e-4)
+          << RegistrationMethodName(method) << " " << i;
+      EXPECT_LE(RotationAngleRad(a.estimate[i].rotation, b.estimate[i].rotation), 1e-4)
+          << RegistrationMethodName(method) << " " << i;
+    }
   }
 }
 
