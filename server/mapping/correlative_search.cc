@@ -99,13 +99,23 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
   const size_t size = static_cast<size_t>(width_) * static_cast<size_t>(height_);
 
   // Splat a disc (known space) or a Gaussian (likelihood; max, not sum: a dense wall is not more
-  // likely than a sparse one) around each point.
+  // likely than a sparse one) around each point. Both are idempotent per centre cell, so a cell
+  // is splatted once however many points fall into it (a wall's points at every height: the
+  // submap's 3D points project onto far fewer 2D cells).
+  std::vector<uint8_t> centred;
   auto splat = [&](const std::vector<Eigen::Vector2f>& points, double radius_m, auto&& apply) {
     const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution_));
+    centred.assign(size, 0);
     for (const Eigen::Vector2f& p : points) {
       const Eigen::Vector2i cell = Cell(p);
       const int cx = cell.x();
       const int cy = cell.y();
+      if (cx >= 0 && cx < width_ && cy >= 0 && cy < height_) {
+        uint8_t& done =
+            centred[static_cast<size_t>(cy) * static_cast<size_t>(width_) + static_cast<size_t>(cx)];
+        if (done != 0) continue;
+        done = 1;
+      }
       for (int dy = -radius; dy <= radius; ++dy) {
         const int y = cy + dy;
         if (y < 0 || y >= height_) continue;
