@@ -134,6 +134,16 @@ struct ScanRegistrarOptions {
   // camera at 10–30 Hz). 0: always run.
   double matcher_min_motion_m = 0.0;
   double matcher_min_turn_rad = 0.0;
+  // With odometry_prior: Manhattan heading. Indoors most walls run along two perpendicular
+  // axes; the first scan that sees walls fixes those axes (map frame, mod 90°), and every later
+  // scan's own wall normals, placed by the estimate, measure its heading against them (σ
+  // manhattan_sigma_rad) when they agree on an offset within manhattan_max_offset_rad. An
+  // absolute heading: matching each frame against the map its predecessors built cannot see a
+  // slow heading drift that bends map and trajectory together (a narrow camera looking ahead).
+  // Wrong where walls do not follow two axes; walls of other directions are ignored as outliers.
+  bool manhattan_heading = false;
+  double manhattan_sigma_rad = 0.003;
+  double manhattan_max_offset_rad = 0.17;
 
   // Acceptance: converged, inlier ratio ≥ min_inlier_ratio and inlier RMSE ≤ max_fitness_rmse_m
   // (a registration point is an inlier when a map point lies within fitness_inlier_m), and the

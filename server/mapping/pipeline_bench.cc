@@ -194,6 +194,8 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"odometry_tilt_sigma_rad", &o->odometry_tilt_sigma_rad},
       {"matcher_min_motion_m", &o->matcher_min_motion_m},
       {"matcher_min_turn_rad", &o->matcher_min_turn_rad},
+      {"manhattan_sigma_rad", &o->manhattan_sigma_rad},
+      {"manhattan_max_offset_rad", &o->manhattan_max_offset_rad},
       {"min_inlier_ratio", &o->min_inlier_ratio},
       {"max_fitness_rmse_m", &o->max_fitness_rmse_m},
       {"max_correction_m", &o->max_correction_m},
@@ -214,6 +216,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"insert_unregistered", &o->insert_unregistered},
       {"planar_odometry", &o->planar_odometry},
       {"submap_view_cone", &o->submap_view_cone},
+      {"manhattan_heading", &o->manhattan_heading},
   };
   char* end = nullptr;
   if (auto it = doubles.find(name); it != doubles.end()) {

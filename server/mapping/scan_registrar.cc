@@ -196,6 +196,68 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   return out;
 }
 
+// Manhattan heading (options.manhattan_heading). A wall normal is within kWallMaxNormalZ of
+// horizontal in the map frame; its yaw φ counts modulo 90°, as the angle 4φ on the circle.
+constexpr float kWallMaxNormalZ = 0.2f;
+constexpr double kManhattanInlierRad = 0.05;  // of the walls' common offset (~3°)
+constexpr int kManhattanMinWalls = 20;
+constexpr double kManhattanMinInlierShare = 0.3;
+
+// Unit normals (the cloud's frame) of the planar k-nearest neighbourhoods of `cloud`.
+std::vector<Eigen::Vector3f> PlanarNormals(const std::vector<Eigen::Vector3f>& cloud) {
+  std::vector<Eigen::Vector3f> out;
+  PointIndex tree;
+  tree.Build(cloud);
+  std::vector<size_t> found;
+  std::vector<float> distances;
+  for (const Eigen::Vector3f& p : cloud) {
+    if (tree.Knn(p, kBackFaceNeighbours, &found, &distances) < 5) continue;
+    const LocalPlane plane = FitLocalPlane(tree, found);
+    if (IsPlanar(plane)) out.push_back(plane.normal);
+  }
+  return out;
+}
+
+double WrapPi(double a) { return std::remainder(a, 2.0 * M_PI); }
+
+// The common yaw offset of the wall normals `normals` (rotated into the map frame by
+// `rotation`) from the axes at `axis_rad` and every 90° from it, in (−45°, 45°]: the circular
+// mean of 4(φ − axis) over the walls within kManhattanInlierRad of a first mean. False when
+// fewer than kManhattanMinWalls walls agree, or they are fewer than kManhattanMinInlierShare of
+// all walls (clutter, or walls of many directions).
+bool ManhattanOffset(const std::vector<Eigen::Vector3f>& normals, const Eigen::Matrix3d& rotation,
+                     double axis_rad, double* offset_rad) {
+  std::vector<double> angles;
+  angles.reserve(normals.size());
+  for (const Eigen::Vector3f& n : normals) {
+    const Eigen::Vector3d m = rotation * n.cast<double>();
+    if (std::abs(m.z()) > kWallMaxNormalZ) continue;
+    angles.push_back(WrapPi(4.0 * (std::atan2(m.y(), m.x()) - axis_rad)));
+  }
+  if (angles.size() < static_cast<size_t>(kManhattanMinWalls)) return false;
+  double s = 0.0;
+  double c = 0.0;
+  for (const double a : angles) {
+    s += std::sin(a);
+    c += std::cos(a);
+  }
+  const double first = std::atan2(s, c);
+  s = c = 0.0;
+  int inliers = 0;
+  for (const double a : angles) {
+    if (std::abs(WrapPi(a - first)) > 4.0 * kManhattanInlierRad) continue;
+    s += std::sin(a);
+    c += std::cos(a);
+    ++inliers;
+  }
+  if (inliers < kManhattanMinWalls ||
+      inliers < kManhattanMinInlierShare * static_cast<double>(angles.size())) {
+    return false;
+  }
+  *offset_rad = std::atan2(s, c) / 4.0;
+  return true;
+}
+
 // The viewing cone of a scan (sensor frame): the normalised mean of its points' directions and
 // the largest angle of any point from it. Half-angle π when the scan sees all around.
 struct ViewCone {
@@ -381,6 +443,9 @@ class ScanRegistrar::Impl {
                                                 Matrix6d* posterior_covariance) const;
   // Covariance of the odometry's motion since the anchor, in correction coordinates.
   Matrix6d MotionCovariance(const core::Pose& motion) const;
+  // Manhattan heading: fixes the axes from the first scan whose walls agree on them (its
+  // sensor-frame wall normals `walls`, placed by `pose`); no-op once fixed or when off.
+  void MaybeFixManhattanAxes(const std::vector<Eigen::Vector3f>& walls, const core::Pose& pose);
 
   const ScanRegistrarOptions options_;
   LocalMap local_map_;
@@ -389,6 +454,12 @@ class ScanRegistrar::Impl {
   // Computed once per target, when odometry_prior is on.
   std::vector<char> InteriorFlags() const;
   static constexpr double kInteriorLeaves = 1.5;
+
+  // Manhattan heading: the map-frame yaw of the wall axes (mod 90°), once a scan fixed them.
+  bool manhattan_fixed_ = false;
+  double manhattan_axis_rad_ = 0.0;
+  // The current scan's sensor-frame wall normals (manhattan_heading, after the map is defined).
+  std::vector<Eigen::Vector3f> scan_walls_;
 
   std::unique_ptr<internal::Matcher> matcher_;
   std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
@@ -706,6 +777,18 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
       ++pairs;
     }
     if (pairs < 6) return out;  // not converged: too little overlap
+    // Manhattan heading: residual = the walls' offset from the axes under the current estimate,
+    // d/d(step yaw) = 1 (a map-frame yaw turns every wall normal by as much); step yaw is
+    // step(5) / L in correction coordinates.
+    double manhattan_offset = 0.0;
+    if (manhattan_fixed_ &&
+        ManhattanOffset(scan_walls_, out.transform.block<3, 3>(0, 0).cast<double>(),
+                        manhattan_axis_rad_, &manhattan_offset) &&
+        std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
+      const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
+      h(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
+      g(5) += info * manhattan_offset / kDegeneracyLengthM;
+    }
     *posterior_covariance = (h + lambda).inverse();
     const Vector6d delta = CorrectionOf(guess, out.transform);
     const Vector6d step = (h + lambda).ldlt().solve(-(g + lambda * delta));
@@ -718,6 +801,15 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
   }
   out.converged = out.iterations > 0;
   return out;
+}
+
+void ScanRegistrar::Impl::MaybeFixManhattanAxes(const std::vector<Eigen::Vector3f>& walls,
+                                                const core::Pose& pose) {
+  if (manhattan_fixed_) return;
+  double axis = 0.0;
+  if (!ManhattanOffset(walls, pose.rotation.toRotationMatrix(), 0.0, &axis)) return;
+  manhattan_axis_rad_ = axis;
+  manhattan_fixed_ = true;
 }
 
 internal::PclCloud::Ptr ScanRegistrar::Impl::KnownOverlap(const internal::PclCloud::Ptr& source,
@@ -820,7 +912,13 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
         UnregisteredReason::kTooFewPoints,
         absl::StrCat(cloud.size(), " points after preprocessing, need ", options_.min_scan_points));
   }
+  const bool manhattan = options_.manhattan_heading && options_.odometry_prior;
   if (!has_map_) {
+    if (manhattan) {
+      MaybeFixManhattanAxes(
+          PlanarNormals(VoxelDownsample(cloud, options_.registration_leaf_m).points),
+          guess_sensor);
+    }
     result.defined_map = true;
     result.converged = true;
     return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
@@ -841,6 +939,8 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
                   absl::StrCat(source.size(), " registration points within ",
                                options_.submap_radius_m, " m, need ", options_.min_scan_points));
   }
+  scan_walls_.clear();
+  if (manhattan) scan_walls_ = PlanarNormals(source.points);
   core::Pose corrected_sensor;
   const core::Pose motion = anchor_odometry_.Inverse() * odometry;  // since the anchor
   Matrix6d posterior_covariance = anchor_covariance_ + MotionCovariance(motion);
@@ -865,6 +965,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   result.pose = corrected;
   pose_sensor = corrected_sensor;
+  if (manhattan) MaybeFixManhattanAxes(scan_walls_, corrected_sensor);
   anchor_covariance_ = posterior_covariance;
   if (options_.planar_odometry) {  // z, roll, pitch are absolute: never carried
     for (int i : {2, 3, 4}) {

@@ -127,6 +127,24 @@ TEST_F(SimAccuracyTest, DISABLED_Sr4000ThreeHundredFrames) {
   EXPECT_LE(report.unregistered, 15);  // ≤ 5 %
 }
 
+// The Manhattan heading (Sr4000Options' default) against the same run without it: matching each
+// frame against the map its predecessors built follows the odometry's 1°/m heading drift
+// (rotation RMSE ~10°); the walls' axes bound it.
+TEST_F(SimAccuracyTest, Sr4000ManhattanHeadingBoundsTheHeadingDrift) {
+  std::string skip;
+  const SimRun* run = GetRun("sr4000", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  ScanRegistrarOptions without = Sr4000Options();
+  ASSERT_TRUE(without.manhattan_heading);
+  without.manhattan_heading = false;
+  const RunReport off = Register(*run, without, "sim SR4000 without Manhattan heading");
+  const RunReport on = Register(*run, Sr4000Options(), "sim SR4000");
+  EXPECT_LE(on.registered.rotation_rmse_deg, 1.5);
+  EXPECT_LE(on.registered.rotation_rmse_deg, off.registered.rotation_rmse_deg / 4);
+  EXPECT_LE(on.registered.ate_rmse_m, 0.6 * off.registered.ate_rmse_m);
+  EXPECT_LE(on.unregistered, 15);  // ≤ 5 %
+}
+
 }  // namespace
 }  // namespace hybridmap::mapping
 
