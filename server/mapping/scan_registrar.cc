@@ -203,14 +203,19 @@ constexpr double kManhattanInlierRad = 0.05;  // of the walls' common offset (~3
 constexpr int kManhattanMinWalls = 20;
 constexpr double kManhattanMinInlierShare = 0.3;
 
-// Unit normals (the cloud's frame) of the planar k-nearest neighbourhoods of `cloud`.
+constexpr size_t kManhattanMaxNormals = 1000;  // an even stride over the scan's points
+
+// Unit normals (the cloud's frame) of the planar k-nearest neighbourhoods of at most
+// kManhattanMaxNormals points of `cloud`, at an even stride.
 std::vector<Eigen::Vector3f> PlanarNormals(const std::vector<Eigen::Vector3f>& cloud) {
   std::vector<Eigen::Vector3f> out;
   PointIndex tree;
   tree.Build(cloud);
   std::vector<size_t> found;
   std::vector<float> distances;
-  for (const Eigen::Vector3f& p : cloud) {
+  const size_t stride = (cloud.size() + kManhattanMaxNormals - 1) / kManhattanMaxNormals;
+  for (size_t i = 0; i < cloud.size(); i += std::max<size_t>(stride, 1)) {
+    const Eigen::Vector3f& p = cloud[i];
     if (tree.Knn(p, kBackFaceNeighbours, &found, &distances) < 5) continue;
     const LocalPlane plane = FitLocalPlane(tree, found);
     if (IsPlanar(plane)) out.push_back(plane.normal);
