@@ -15,5 +15,6 @@ hybridmap_set_warnings(hybridmap_core)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME core_test
     SOURCES pose_test.cc draco_codec_test.cc hybrid_codec_test.cc hybrid_size_test.cc
-    LIBS hybridmap_core)
+      parallel_for_test.cc
+    LIBS hybridmap_core Threads::Threads)
 endif()
