@@ -78,6 +78,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       ate_test.cc
       correlative_search_test.cc
       point_index_test.cc
+      local_map_test.cc
       preprocess_test.cc
       scan_registrar_test.cc
       sim_accuracy_test.cc

@@ -33,8 +33,14 @@ void LocalMap::Insert(const std::vector<Eigen::Vector3f>& map_points,
     const int64_t block_key = VoxelKeyOf(p, inv_block_);
     const int64_t voxel_key = VoxelKeyOf(p, inv_leaf_);
     if (block_key < 0 || voxel_key < 0) continue;
-    Voxel& voxel = blocks_[block_key][voxel_key];
-    if (voxel.count == 0) ++voxel_count_;
+    Block& block = blocks_[block_key];
+    const auto [slot, added] =
+        block.slot.try_emplace(voxel_key, static_cast<uint32_t>(block.voxels.size()));
+    if (added) {
+      block.voxels.emplace_back();
+      ++voxel_count_;
+    }
+    Voxel& voxel = block.voxels[slot->second];
     voxel.sum += p.cast<double>();
     voxel.view_sum += (o - p).normalized();
     ++voxel.count;
@@ -57,7 +63,7 @@ core::PointCloud LocalMap::Extract(const Eigen::Vector3d& center, double radius_
       for (int64_t iz = lo[2]; iz <= hi[2]; ++iz) {
         const auto it = blocks_.find(PackBlock(ix, iy, iz));
         if (it == blocks_.end()) continue;
-        for (const auto& [key, voxel] : it->second) {
+        for (const Voxel& voxel : it->second.voxels) {
           const Eigen::Vector3d centroid = voxel.sum / voxel.count;
           const Eigen::Vector3d to_center = center - centroid;
           if (to_center.squaredNorm() > radius_sq) continue;
@@ -78,7 +84,7 @@ void LocalMap::EvictFarFrom(const Eigen::Vector3d& center, double keep_radius_m)
         (static_cast<double>(UnpackAxis(it->first, 1)) + 0.5) * block_m_,
         (static_cast<double>(UnpackAxis(it->first, 2)) + 0.5) * block_m_);
     if ((block_center - center).squaredNorm() > keep_sq) {
-      voxel_count_ -= it->second.size();
+      voxel_count_ -= it->second.voxels.size();
       blocks_.erase(it++);
     } else {
       ++it;

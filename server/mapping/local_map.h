@@ -39,7 +39,13 @@ class LocalMap {
     Eigen::Vector3f view_sum = Eigen::Vector3f::Zero();
     uint32_t count = 0;
   };
-  using Block = absl::flat_hash_map<int64_t, Voxel>;
+  // A block's voxels in insertion order, so Extract's output order (and every result computed
+  // from it) does not depend on the heap: absl's hash tables salt their iteration order with
+  // the table's address.
+  struct Block {
+    absl::flat_hash_map<int64_t, uint32_t> slot;  // voxel key → index into voxels
+    std::vector<Voxel> voxels;
+  };
 
   double leaf_m_;
   double block_m_;
