@@ -6,12 +6,14 @@
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
 //               [--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only]
-//               [--smoke]
+//               [--rows 1,8,64,64x16] [--no-open] [--smoke]
 //
 // --server-args: extra hybridmapd flags. --ab-args: the ingest phases also run against a second
 // daemon started with these flags (e.g. "--query-threads 0"), interleaved with the first.
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
 // --client-window: the load generator's HTTP/2 stream receive window (a client-side setting).
+// --rows: only these closed-loop rows ("C": C clients, one tile per call; "CxN": N tiles per
+// call); --no-open: no open-loop rows (both for profiling one row, e.g. perf -p <server pid>).
 //
 // Two load models, both GetTiles of one random tile per request, each client on its own TCP
 // connection, driven by the gRPC callback API (no thread per client, so the client side costs the
@@ -94,6 +96,9 @@ struct Options {
   std::vector<std::string> ab_args;
   bool ab = false;
   int region_tiles = 16;  // tiles per GetTiles call of the "region" rows
+  // --rows: only these closed-loop rows ("64" one tile per call, "64x16" regions); empty: all.
+  std::vector<std::string> rows;
+  bool open_loop = true;  // false (--no-open): skip the open-loop rows
 };
 
 double Median(std::vector<double> v) {
@@ -636,6 +641,7 @@ int Run(const Options& o) {
   args.insert(args.end(), o.server_args.begin(), o.server_args.end());
   testing::ServerProcess server(o.server_bin, db, dir.path());
   if (!server.Start(0, args)) return 1;
+  std::printf("server pid %d\n", static_cast<int>(server.pid()));
   {
     Load warm(server.address(), server.pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
@@ -657,6 +663,12 @@ int Run(const Options& o) {
       const double mbps = Median(Field(runs, &Rate::mb_per_s));
       const std::string label =
           per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
+      if (!o.rows.empty() &&
+          std::find(o.rows.begin(), o.rows.end(),
+                    per_call == 1 ? label : absl::StrFormat("%dx%d", clients, per_call)) ==
+              o.rows.end()) {
+        continue;
+      }
       std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us %5.0f%%\n", label.c_str(),
                   Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
                   Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
@@ -671,30 +683,33 @@ int Run(const Options& o) {
         "(\"C xN\": C clients, each asking for a region of N tiles per GetTiles call; "
         "latencies per call)\n");
 
-    std::printf(
-        "\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
-        kOpenLoopClients);
-    std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
-                "P99<=5", "SERVER CPU");
-    {
-      Load load(server.address(), server.pid(), keys, kOpenLoopClients);
-      for (const double rate : o.rates) {
-        std::vector<Rate> runs;
-        for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
-        const double p99 = Median(Field(runs, &Rate::p99_ms));
-        if (p99 <= kP99TargetMs) best = std::max(best, rate);
-        std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
-                    Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
-                    Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
-                    Spread(Field(runs, &Rate::p99_ms), 2).c_str(),
-                    p99 <= kP99TargetMs ? "yes" : "no", Median(Field(runs, &Rate::server_cpu_us)));
+    if (o.open_loop) {
+      std::printf(
+          "\nopen loop (%d clients, Poisson arrivals; latency from the scheduled send time)\n",
+          kOpenLoopClients);
+      std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
+                  "P99<=5", "SERVER CPU");
+      {
+        Load load(server.address(), server.pid(), keys, kOpenLoopClients);
+        for (const double rate : o.rates) {
+          std::vector<Rate> runs;
+          for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
+          const double p99 = Median(Field(runs, &Rate::p99_ms));
+          if (p99 <= kP99TargetMs) best = std::max(best, rate);
+          std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
+                      Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
+                      Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
+                      Spread(Field(runs, &Rate::p99_ms), 2).c_str(),
+                      p99 <= kP99TargetMs ? "yes" : "no",
+                      Median(Field(runs, &Rate::server_cpu_us)));
+        }
       }
+      std::printf(
+          "highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
+          "MB/s, %.0f%% of loopback)\n",
+          kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
+          100.0 * best * tile_bytes / 1e6 / loopback);
     }
-    std::printf(
-        "highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
-        "MB/s, %.0f%% of loopback)\n",
-        kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
-        100.0 * best * tile_bytes / 1e6 / loopback);
   }
 
   // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
@@ -758,6 +773,8 @@ int main(int argc, char** argv) {
     } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
     else if (arg == "--client-window") hybridmap::g_client_window = std::atoi(next().c_str());
     else if (arg == "--no-ingest") o.ingest = false;
+    else if (arg == "--no-open") o.open_loop = false;
+    else if (arg == "--rows") o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
     else if (arg == "--ingest-only") o.queries = false;
     else if (arg == "--rates") {
       o.rates.clear();
@@ -777,7 +794,7 @@ int main(int argc, char** argv) {
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
                    "[--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only] "
-                   "[--smoke]\n");
+                   "[--rows 1,8,64,64x16] [--no-open] [--smoke]\n");
       return 2;
     }
   }

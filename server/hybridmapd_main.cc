@@ -55,6 +55,9 @@ absl::StatusOr<std::unique_ptr<storage::MapStore>> OpenStore(const service::Daem
 }
 
 int Run(const service::DaemonOptions& options) {
+  if (absl::Status s = service::ApplyMallocOptions(options); !s.ok()) {
+    spdlog::warn("{}; glibc's defaults stay", std::string(s.message()));
+  }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
   auto writer = OpenStore(options, /*read_only=*/false);
   if (!writer.ok()) {
@@ -219,6 +222,9 @@ int main(int argc, char** argv) {
   int grpc_max_pollers = -1;
   app.add_option("--grpc-max-pollers", grpc_max_pollers,
                  "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
+  int malloc_trim_threshold_mb = -1;
+  app.add_option("--malloc-trim-threshold-mb", malloc_trim_threshold_mb,
+                 "return free heap memory to the kernel only above this many MiB (0: glibc's)");
   CLI11_PARSE(app, argc, argv);
 
   if (!config.empty()) {
@@ -241,6 +247,7 @@ int main(int argc, char** argv) {
   if (query_threads >= 0) options.query_threads = query_threads;
   if (query_nice_increment >= 0) options.query_nice_increment = query_nice_increment;
   if (grpc_max_pollers >= 0) options.grpc_max_pollers = grpc_max_pollers;
+  if (malloc_trim_threshold_mb >= 0) options.malloc_trim_threshold_mb = malloc_trim_threshold_mb;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

@@ -1,5 +1,7 @@
 #include "server/service/daemon_options.h"
 
+#include <malloc.h>
+
 #include <set>
 
 #include <yaml-cpp/yaml.h>
@@ -15,7 +17,8 @@ const std::set<std::string>& KnownKeys() {
       "listen",    "db",          "port_file",         "log_level",
       "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
       "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
-      "query_threads", "query_nice_increment", "grpc_max_pollers"};
+      "query_threads", "query_nice_increment", "grpc_max_pollers",
+      "malloc_trim_threshold_mb"};
   return kKeys;
 }
 
@@ -69,6 +72,9 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
     if (key == "query_nice_increment") s = Read(value, key, path, &base.query_nice_increment);
     if (key == "grpc_max_pollers") s = Read(value, key, path, &base.grpc_max_pollers);
+    if (key == "malloc_trim_threshold_mb") {
+      s = Read(value, key, path, &base.malloc_trim_threshold_mb);
+    }
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -108,11 +114,26 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   if (o.grpc_max_pollers < 1 || o.grpc_max_pollers > 1024) {
     return absl::InvalidArgumentError("grpc_max_pollers must be within 1..1024");
   }
+  if (o.malloc_trim_threshold_mb < 0 || o.malloc_trim_threshold_mb > kMaxMallocTrimThresholdMb) {
+    return absl::InvalidArgumentError(absl::StrCat("malloc_trim_threshold_mb must be within 0..",
+                                                   kMaxMallocTrimThresholdMb,
+                                                   " (0: glibc's defaults)"));
+  }
   if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
     return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");
   }
   if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
     return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ApplyMallocOptions(const DaemonOptions& options) {
+  if (options.malloc_trim_threshold_mb == 0) return absl::OkStatus();
+  // Either call also turns off glibc's dynamic thresholds, which would otherwise move them again.
+  if (mallopt(M_MMAP_THRESHOLD, kMallocMmapThresholdBytes) != 1 ||
+      mallopt(M_TRIM_THRESHOLD, options.malloc_trim_threshold_mb * (1 << 20)) != 1) {
+    return absl::InternalError("mallopt refused the malloc thresholds");
   }
   return absl::OkStatus();
 }

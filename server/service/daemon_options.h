@@ -13,6 +13,11 @@
 
 namespace hybridmap::service {
 
+inline constexpr int kDefaultMallocTrimThresholdMb = 64;
+inline constexpr int kMaxMallocTrimThresholdMb = 1024;  // mallopt takes an int
+// The mmap threshold set with a trim threshold: above glibc's ceiling (32 MiB) mallopt fails.
+inline constexpr int kMallocMmapThresholdBytes = 4 << 20;
+
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   std::string db = "hybridmap.sqlite";     // SQLite file, created when absent
@@ -39,18 +44,28 @@ struct DaemonOptions {
   // fewer than this many threads poll, otherwise it exits (and the next call spawns a new one).
   // gRPC's default, 2, made a thread per call under concurrent reads (docs/query.md).
   int grpc_max_pollers = 64;
+  // glibc malloc: free memory at the top of a heap is returned to the kernel only above this many
+  // MiB (and blocks up to 4 MiB come from the heaps, not from mmap). glibc's default (128 KiB,
+  // raised dynamically) made every 50-100 KB tile answer return its buffers with madvise/brk and
+  // fault them in again: a third of the server's CPU per call (docs/query.md). 0: glibc's defaults.
+  int malloc_trim_threshold_mb = kDefaultMallocTrimThresholdMb;
   IngestLimits limits;
 };
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
 // durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// query_threads, query_nice_increment, grpc_max_pollers, max_points_per_scan, max_scan_bytes)
+// query_threads, query_nice_increment, grpc_max_pollers, malloc_trim_threshold_mb,
+// max_points_per_scan, max_scan_bytes)
 // over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 
 // Checks value ranges; called after all sources are merged.
 absl::Status ValidateDaemonOptions(const DaemonOptions& options);
+
+// Applies malloc_trim_threshold_mb to this process's glibc malloc (mallopt M_TRIM_THRESHOLD and
+// M_MMAP_THRESHOLD; nothing for 0). Call once at start-up. INTERNAL when mallopt refuses.
+absl::Status ApplyMallocOptions(const DaemonOptions& options);
 
 }  // namespace hybridmap::service
 

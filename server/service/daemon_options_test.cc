@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <string>
+#include <vector>
 
 namespace hybridmap::service {
 namespace {
@@ -17,6 +18,24 @@ std::string WriteTemp(const std::string& text) {
   std::fputs(text.c_str(), f);
   std::fclose(f);
   return name;
+}
+
+// Loads a config file holding `text`.
+absl::StatusOr<DaemonOptions> LoadText(const std::string& text) {
+  const std::string path = WriteTemp(text);
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  return o;
+}
+
+// Every line of `bad` ("key: value") is rejected with INVALID_ARGUMENT naming the key.
+void ExpectRejected(const std::vector<std::string>& bad) {
+  for (const std::string& line : bad) {
+    const auto o = LoadText(line);
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << line;
+    EXPECT_NE(o.status().message().find(line.substr(0, line.find(':'))), std::string::npos)
+        << o.status();
+  }
 }
 
 TEST(DaemonOptionsTest, ReadsKnownKeys) {
@@ -64,18 +83,27 @@ TEST(DaemonOptionsTest, QueryLaneOptions) {
   EXPECT_EQ(o->query_threads, 0);
   EXPECT_EQ(o->query_nice_increment, 5);
   EXPECT_EQ(o->grpc_max_pollers, 3);
-  for (const char* bad :
-       {"query_threads: -1\n", "query_threads: 65\n", "query_nice_increment: 20\n",
-        "query_nice_increment: -3\n", "query_threads: two\n", "grpc_max_pollers: 0\n",
-        "grpc_max_pollers: 2000\n"}) {
-    path = WriteTemp(bad);
-    o = LoadDaemonConfig(path, DaemonOptions{});
-    std::remove(path.c_str());
-    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << bad;
-    EXPECT_NE(o.status().message().find(std::string(bad).substr(0, std::string(bad).find(':'))),
-              std::string::npos)
-        << o.status();
-  }
+  ExpectRejected({"query_threads: -1\n", "query_threads: 65\n", "query_nice_increment: 20\n",
+                  "query_nice_increment: -3\n", "query_threads: two\n", "grpc_max_pollers: 0\n",
+                  "grpc_max_pollers: 2000\n"});
+}
+
+TEST(DaemonOptionsTest, MallocTrimThreshold) {
+  EXPECT_EQ(DaemonOptions{}.malloc_trim_threshold_mb, 64);
+  auto o = LoadText("malloc_trim_threshold_mb: 0\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->malloc_trim_threshold_mb, 0);
+  ExpectRejected({"malloc_trim_threshold_mb: -1\n", "malloc_trim_threshold_mb: 1025\n",
+                  "malloc_trim_threshold_mb: lots\n"});
+  // The largest value is accepted by glibc (the byte count fits mallopt's int), and 0 changes
+  // nothing.
+  DaemonOptions largest;
+  largest.malloc_trim_threshold_mb = kMaxMallocTrimThresholdMb;
+  EXPECT_TRUE(ValidateDaemonOptions(largest).ok());
+  EXPECT_TRUE(ApplyMallocOptions(largest).ok());
+  DaemonOptions off;
+  off.malloc_trim_threshold_mb = 0;
+  EXPECT_TRUE(ApplyMallocOptions(off).ok());
 }
 
 TEST(DaemonOptionsTest, MissingFileIsNotFound) {

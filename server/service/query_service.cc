@@ -218,7 +218,7 @@ absl::Status QueryService::VisitParts(
   return absl::OkStatus();
 }
 
-grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::string& map,
+grpc::Status QueryService::StreamTiles(grpc::ServerContext* /*context*/, const std::string& map,
                                        const std::vector<storage::TileInfo>& tiles,
                                        core::Version version,
                                        const std::function<bool(v1::TilePart&, bool)>& write) {
@@ -228,7 +228,8 @@ grpc::Status QueryService::StreamTiles(grpc::ServerContext* context, const std::
         FetchTile(map, tiles[t], version);
     if (!tile.ok()) return ToGrpcStatus(tile.status());
     for (uint32_t i = 0; i < (*tile)->parts.size(); ++i) {
-      if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
+      // No context->IsCancelled() here: on the sync server it polls the call's completion queue
+      // (~7 % of the CPU of a one-tile call); a cancelled call's next Write fails instead.
       PartToProto(**tile, i, version, &message);
       const bool last = t + 1 == tiles.size() && i + 1 == (*tile)->parts.size();
       if (!write(message, last)) {

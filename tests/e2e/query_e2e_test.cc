@@ -444,7 +444,7 @@ std::vector<int> ThreadNices(pid_t pid, const std::string& name) {
 
 // The query lane options reach the daemon: queries are answered through exactly --query-threads
 // lane threads, each --query-nice-increment below the daemon's main thread; 0 threads: none; an
-// out-of-range value is a usage error (exit 2).
+// out-of-range value (of these or of --malloc-trim-threshold-mb) is a usage error (exit 2).
 TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriority) {
   TempDir dir;
   for (const auto& [threads, increment] : std::vector<std::pair<int, int>>{{3, 7}, {0, 10}}) {
@@ -475,6 +475,11 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
   std::string out;
   EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
                                  "--query-threads", "65"},
+                                &out),
+            2)
+      << out;
+  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
+                                 "--malloc-trim-threshold-mb", "1025"},
                                 &out),
             2)
       << out;
