@@ -20,11 +20,11 @@ id_t ThreadId() { return static_cast<id_t>(syscall(SYS_gettid)); }
 
 }  // namespace
 
-struct QueryLane::Job {
+class QueryLane::Ticket {
+ public:
   enum class State { kQueued, kRunning, kDone };
-  const std::function<grpc::Status()>* body = nullptr;
+  std::function<void()> task;
   State state = State::kQueued;
-  grpc::Status status;
   std::condition_variable finished;  // under mu_
 };
 
@@ -54,11 +54,10 @@ grpc::Status QueryLane::Run(const std::function<bool()>& cancelled,
     return status;
   }
   auto job = std::make_shared<Job>();
-  job->body = &body;
+  grpc::Status status;
+  job->task = [&status, &body] { status = body(); };
   std::unique_lock<std::mutex> lock(mu_);
-  queue_.push_back(job);
-  stats_.queued = static_cast<int>(queue_.size());
-  work_.notify_one();
+  EnqueueLocked(job);
   while (job->state != Job::State::kDone) {
     job->finished.wait_for(lock, kCancelPollInterval);
     if (job->state == Job::State::kQueued && cancelled && cancelled()) {
@@ -69,7 +68,41 @@ grpc::Status QueryLane::Run(const std::function<bool()>& cancelled,
                           "cancelled while waiting for a query thread");
     }
   }
-  return job->status;
+  return status;
+}
+
+std::shared_ptr<QueryLane::Ticket> QueryLane::Submit(std::function<void()> task) {
+  auto job = std::make_shared<Job>();
+  if (threads_.empty()) {
+    job->state = Job::State::kDone;
+    task();
+    std::lock_guard<std::mutex> lock(mu_);
+    ++stats_.executed;
+    return job;
+  }
+  job->task = std::move(task);
+  std::lock_guard<std::mutex> lock(mu_);
+  EnqueueLocked(job);
+  return job;
+}
+
+bool QueryLane::Withdraw(const std::shared_ptr<Ticket>& ticket) {
+  if (!ticket) return false;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (ticket->state != Job::State::kQueued) return false;
+  const auto it = std::find(queue_.begin(), queue_.end(), ticket);
+  if (it == queue_.end()) return false;
+  queue_.erase(it);
+  ticket->state = Job::State::kDone;
+  stats_.queued = static_cast<int>(queue_.size());
+  ++stats_.withdrawn;
+  return true;
+}
+
+void QueryLane::EnqueueLocked(const std::shared_ptr<Job>& job) {
+  queue_.push_back(job);
+  stats_.queued = static_cast<int>(queue_.size());
+  work_.notify_one();
 }
 
 void QueryLane::Loop() {
@@ -96,9 +129,9 @@ void QueryLane::Loop() {
     job->state = Job::State::kRunning;
     stats_.peak_running = std::max(stats_.peak_running, ++stats_.running);
     lock.unlock();
-    grpc::Status status = (*job->body)();
+    job->task();
+    job->task = nullptr;  // what it captured goes now, not when the last ticket holder lets go
     lock.lock();
-    job->status = std::move(status);
     job->state = Job::State::kDone;
     --stats_.running;
     ++stats_.executed;

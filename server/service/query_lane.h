@@ -10,7 +10,8 @@
 //
 // Admission: at most `threads` query calls execute at once; further calls wait in FIFO order
 // (queued, never refused). A call cancelled (or past its deadline) while still queued is withdrawn
-// without running: CANCELLED. threads = 0 runs bodies inline on the gRPC thread (no lane: every
+// without running: CANCELLED. Run blocks its caller (sync handlers); Submit queues a task and
+// returns (callback handlers: the gRPC thread is not held and not woken when the task ends). threads = 0 runs bodies inline on the gRPC thread (no lane: every
 // call at once, at gRPC's priority), as before this lane existed.
 //
 // Thread safety: Run may be called from any number of threads at once.
@@ -66,6 +67,16 @@ class QueryLane {
     return Run([context] { return context->IsCancelled(); }, body);
   }
 
+  // The non-blocking form, for callback (reactor) handlers: queues `task` to run on a lane thread
+  // under the same admission (FIFO, at most `threads` at once) and returns at once. Without
+  // threads, `task` runs right here before Submit returns. The ticket lets the caller withdraw the
+  // task while it is still queued (e.g. from ServerReactor::OnCancel).
+  class Ticket;
+  std::shared_ptr<Ticket> Submit(std::function<void()> task);
+  // True when `ticket`'s task was still queued: it is removed and never runs (counted as
+  // withdrawn). False when it has started or finished (or ran inline).
+  bool Withdraw(const std::shared_ptr<Ticket>& ticket);
+
   QueryLaneStats stats() const;
   // The lane's threads (0: bodies run inline).
   int threads() const { return static_cast<int>(threads_.size()); }
@@ -74,7 +85,9 @@ class QueryLane {
   int thread_nice() const;
 
  private:
-  struct Job;
+  using Job = Ticket;
+  // Queues `job` (under mu_) and wakes a lane thread.
+  void EnqueueLocked(const std::shared_ptr<Job>& job);
   void Loop();
 
   const QueryLaneOptions options_;

@@ -5,7 +5,9 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <memory>
 #include <chrono>
 #include <condition_variable>
 #include <mutex>
@@ -201,6 +203,90 @@ TEST(QueryLaneTest, WithoutThreadsBodiesRunInlineAllAtOnce) {
   gate.Open();
   for (std::thread& t : callers) t.join();
   EXPECT_EQ(gate.peak(), 4);
+}
+
+// Submit (the callback handlers' form) returns at once; its tasks share Run's admission (at most
+// `threads` at once with Run's bodies, FIFO) and run on the lane threads at the lane's priority.
+TEST(QueryLaneTest, SubmittedTasksShareTheAdmissionAndReturnAtOnce) {
+  const int caller_nice = ThreadNice();
+  if (caller_nice > 19 - 3) GTEST_SKIP() << "already at nice " << caller_nice;
+  QueryLane lane({/*threads=*/2, /*nice_increment=*/3});
+  Gate gate;
+  std::mutex mu;
+  std::vector<int> order;
+  std::vector<int> nices;
+  std::thread blocker([&] {
+    lane.Run(std::function<bool()>(), [&] {
+      gate.Enter();
+      return grpc::Status::OK;
+    });
+  });
+  ASSERT_TRUE(gate.WaitInside(1));
+  std::vector<std::shared_ptr<QueryLane::Ticket>> tickets;
+  tickets.push_back(lane.Submit([&] { gate.Enter(); }));  // takes the second thread
+  ASSERT_TRUE(gate.WaitInside(2));
+  for (int i = 1; i <= 3; ++i) {  // none of these blocks the caller although no thread is free
+    tickets.push_back(lane.Submit([&, i] {
+      std::lock_guard<std::mutex> lock(mu);
+      order.push_back(i);
+      nices.push_back(ThreadNice());
+    }));
+  }
+  EXPECT_EQ(lane.stats().queued, 3);
+  EXPECT_EQ(lane.stats().running, 2);
+  EXPECT_FALSE(lane.Withdraw(tickets[0]));  // already running
+  gate.Open();
+  blocker.join();
+  for (int i = 0; i < 1000 && lane.stats().executed < 5; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(lane.stats().executed, 5u);
+  EXPECT_EQ(gate.peak(), 2);
+  std::lock_guard<std::mutex> lock(mu);
+  std::sort(order.begin(), order.end());  // two threads: started in order, may finish out of it
+  EXPECT_EQ(order, (std::vector<int>{1, 2, 3}));
+  EXPECT_EQ(nices, (std::vector<int>(3, caller_nice + 3)));
+  EXPECT_FALSE(lane.Withdraw(tickets[3]));  // finished
+}
+
+// A submitted task withdrawn while queued never runs; the others still do, in arrival order.
+TEST(QueryLaneTest, ASubmittedTaskWithdrawnWhileQueuedNeverRuns) {
+  QueryLane lane({/*threads=*/1, /*nice_increment=*/0});
+  Gate gate;
+  std::mutex mu;
+  std::vector<int> order;
+  auto record = [&](int i) {
+    std::lock_guard<std::mutex> lock(mu);
+    order.push_back(i);
+  };
+  lane.Submit([&] { gate.Enter(); });
+  ASSERT_TRUE(gate.WaitInside(1));
+  const auto first = lane.Submit([&] { record(1); });
+  const auto withdrawn = lane.Submit([&] { record(100); });
+  const auto last = lane.Submit([&] { record(3); });
+  EXPECT_TRUE(lane.Withdraw(withdrawn));
+  EXPECT_FALSE(lane.Withdraw(withdrawn));  // only once
+  EXPECT_FALSE(lane.Withdraw(nullptr));
+  EXPECT_EQ(lane.stats().withdrawn, 1u);
+  EXPECT_EQ(lane.stats().queued, 2);
+  gate.Open();
+  for (int i = 0; i < 1000 && lane.stats().executed < 3; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(lane.stats().executed, 3u);
+  std::lock_guard<std::mutex> lock(mu);
+  EXPECT_EQ(order, (std::vector<int>{1, 3}));
+  EXPECT_FALSE(lane.Withdraw(last));
+}
+
+// Without threads a submitted task runs on the caller's thread before Submit returns.
+TEST(QueryLaneTest, WithoutThreadsASubmittedTaskRunsBeforeSubmitReturns) {
+  QueryLane lane({/*threads=*/0, /*nice_increment=*/10});
+  std::thread::id where;
+  const auto ticket = lane.Submit([&] { where = std::this_thread::get_id(); });
+  EXPECT_EQ(where, std::this_thread::get_id());
+  EXPECT_FALSE(lane.Withdraw(ticket));
+  EXPECT_EQ(lane.stats().executed, 1u);
 }
 
 }  // namespace

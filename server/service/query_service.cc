@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cstdint>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <string>
@@ -106,6 +108,107 @@ absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::s
   return absl::ResourceExhaustedError(
       absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
 }
+
+// One streamed answer, produced one message at a time: a sync handler loops over it (WriteAll), a
+// callback handler runs each step on the query lane (LaneWriteReactor).
+template <typename Message>
+class MessageSource {
+ public:
+  virtual ~MessageSource() = default;
+  // Fills *out with the next message and returns true (*last: it is the final one), or returns
+  // false when the answer is complete. The first call also checks the request and resolves the
+  // version; an error ends the call with that status (before any message: nothing is sent).
+  virtual absl::StatusOr<bool> Next(Message* out, bool* last) = 0;
+};
+
+// Writes every message of `source` through a sync writer. `last_with_status`: the final message
+// is buffered and sent with the status in one batch (WriteMessage).
+template <typename Message>
+grpc::Status WriteAll(MessageSource<Message>& source, grpc::ServerWriter<Message>* writer,
+                      bool last_with_status) {
+  Message message;
+  while (true) {
+    bool last = false;
+    absl::StatusOr<bool> produced = source.Next(&message, &last);
+    if (!produced.ok()) return ToGrpcStatus(produced.status());
+    if (!*produced) return grpc::Status::OK;
+    if (!WriteMessage(writer, message, last && last_with_status)) {
+      return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+    }
+    if (last) return grpc::Status::OK;
+  }
+}
+
+// A server-streaming call on gRPC's callback API whose steps run on the query lane: each step
+// produces one message of `source` and starts its write (the final one together with the status,
+// StartWriteAndFinish), then returns; the write's completion queues the next step. No gRPC thread
+// waits for the lane, and a lane thread is not held while the client reads (between two steps the
+// call is queued behind the others). A call cancelled while a step is queued is withdrawn at once.
+// Without lane threads the steps run on gRPC's callback threads. Deletes itself when done.
+template <typename Message>
+class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
+ public:
+  LaneWriteReactor(QueryLane* lane, std::unique_ptr<MessageSource<Message>> source)
+      : lane_(*lane), source_(std::move(source)) {
+    Schedule();
+  }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      this->Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+      return;
+    }
+    Schedule();
+  }
+  void OnCancel() override {
+    bool withdrawn = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      withdrawn = lane_.Withdraw(ticket_);
+      if (withdrawn) ticket_.reset();
+    }
+    if (withdrawn) {
+      this->Finish(grpc::Status(grpc::StatusCode::CANCELLED,
+                                "cancelled while waiting for a query thread"));
+    }
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  void Schedule() {
+    if (lane_.threads() == 0) {
+      Step();
+      return;
+    }
+    // Under mu_: the step (already running on a lane thread, maybe) waits until ticket_ is set.
+    std::lock_guard<std::mutex> lock(mu_);
+    ticket_ = lane_.Submit([this] { Step(); });
+  }
+  // Nothing of `this` is touched after the write or Finish is started: OnDone may delete it.
+  void Step() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      ticket_.reset();
+    }
+    bool last = false;
+    absl::StatusOr<bool> produced = source_->Next(&message_, &last);
+    if (!produced.ok()) {
+      this->Finish(ToGrpcStatus(produced.status()));
+    } else if (!*produced) {
+      this->Finish(grpc::Status::OK);
+    } else if (last) {
+      this->StartWriteAndFinish(&message_, grpc::WriteOptions(), grpc::Status::OK);
+    } else {
+      this->StartWrite(&message_);
+    }
+  }
+
+  QueryLane& lane_;
+  const std::unique_ptr<MessageSource<Message>> source_;
+  Message message_;  // being written; reused by the next step
+  std::mutex mu_;
+  std::shared_ptr<QueryLane::Ticket> ticket_;  // the queued step, if any (under mu_)
+};
 
 }  // namespace
 
@@ -218,28 +321,6 @@ absl::Status QueryService::VisitParts(
   return absl::OkStatus();
 }
 
-grpc::Status QueryService::StreamTiles(grpc::ServerContext* /*context*/, const std::string& map,
-                                       const std::vector<storage::TileInfo>& tiles,
-                                       core::Version version,
-                                       const std::function<bool(v1::TilePart&, bool)>& write) {
-  v1::TilePart message;
-  for (size_t t = 0; t < tiles.size(); ++t) {
-    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
-        FetchTile(map, tiles[t], version);
-    if (!tile.ok()) return ToGrpcStatus(tile.status());
-    for (uint32_t i = 0; i < (*tile)->parts.size(); ++i) {
-      // No context->IsCancelled() here: on the sync server it polls the call's completion queue
-      // (~7 % of the CPU of a one-tile call); a cancelled call's next Write fails instead.
-      PartToProto(**tile, i, version, &message);
-      const bool last = t + 1 == tiles.size() && i + 1 == (*tile)->parts.size();
-      if (!write(message, last)) {
-        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
-      }
-    }
-  }
-  return grpc::Status::OK;
-}
-
 // ---------------------------------------------------------------------------------------------
 // The RPCs: every one but WatchMap (which mostly sleeps) on the query lane
 
@@ -251,16 +332,6 @@ grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
 grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                                    grpc::ServerWriter<v1::TilePart>* writer) {
   return lane_->Run(context, [&] { return GetTileNow(context, request, writer); });
-}
-grpc::Status QueryService::GetTiles(grpc::ServerContext* context,
-                                    const v1::GetTilesRequest* request,
-                                    grpc::ServerWriter<v1::TilePart>* writer) {
-  return lane_->Run(context, [&] { return GetTilesNow(context, request, writer); });
-}
-grpc::Status QueryService::QueryRegion(grpc::ServerContext* context,
-                                       const v1::QueryRegionRequest* request,
-                                       grpc::ServerWriter<v1::RegionMessage>* writer) {
-  return lane_->Run(context, [&] { return QueryRegionNow(context, request, writer); });
 }
 grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                                    v1::MapDiff* response) {
@@ -320,134 +391,205 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-grpc::Status QueryService::GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
-                                   grpc::ServerWriter<v1::TilePart>* writer) {
+// The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles.
+class QueryService::TilesSource : public MessageSource<v1::TilePart> {
+ public:
+  TilesSource(QueryService* service, const v1::GetTilesRequest* request)
+      : service_(*service), request_(request) {}
+  // The parts of `tiles` (already listed at `version` of `map`).
+  TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
+              core::Version version)
+      : service_(*service), map_(std::move(map)), tiles_(std::move(tiles)), version_(version) {}
+
+  absl::StatusOr<bool> Next(v1::TilePart* out, bool* last) override {
+    if (request_ != nullptr) {
+      if (absl::Status s = Prepare(*request_); !s.ok()) return s;
+      request_ = nullptr;
+    }
+    if (next_tile_ >= tiles_.size()) return false;
+    if (tile_ == nullptr) {
+      absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
+          service_.FetchTile(map_, tiles_[next_tile_], version_);
+      if (!tile.ok()) return tile.status();
+      tile_ = std::move(*tile);
+      next_part_ = 0;
+    }
+    // No IsCancelled() per part: on the sync server it polls the call's completion queue (~7 % of
+    // the CPU of a one-tile call); a cancelled call's next write fails instead.
+    PartToProto(*tile_, next_part_, version_, out);
+    if (++next_part_ == tile_->parts.size()) {
+      tile_.reset();
+      ++next_tile_;
+    }
+    *last = next_tile_ == tiles_.size();
+    return true;
+  }
+
+ private:
+  // Checks every key and the limits before the first byte is sent.
+  absl::Status Prepare(const v1::GetTilesRequest& request) {
+    if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+    if (request.keys().empty()) return absl::InvalidArgumentError("keys is empty");
+    if (static_cast<size_t>(request.keys_size()) > kMaxGetTilesKeys) {
+      return TooMany("keys", request.keys_size(), kMaxGetTilesKeys,
+                     "split the request into several calls");
+    }
+    std::vector<core::TileKey> keys;
+    std::set<core::TileKey> seen;
+    for (int i = 0; i < request.keys_size(); ++i) {
+      const std::string field = request.keys_size() == 1 ? "key" : absl::StrCat("keys[", i, "]");
+      absl::StatusOr<core::TileKey> key = TileKeyArg(request.keys(i), field);
+      if (!key.ok()) return key.status();
+      if (!seen.insert(*key).second) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(field, " ", key->ToString(), " is asked for twice"));
+      }
+      keys.push_back(*key);
+    }
+    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
+    if (!at.ok()) return at.status();
+    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos;
+    {
+      QueryReaderPool::Lease store = service_.pool_->Acquire();
+      infos = store->GetTileInfos(at->map.name, keys, at->version);
+    }
+    if (!infos.ok()) return infos.status();
+    uint64_t bytes = 0;
+    for (size_t i = 0; i < keys.size(); ++i) {
+      if (!(*infos)[i].has_value()) {
+        return absl::NotFoundError(absl::StrCat("tile ", keys[i].ToString(),
+                                                " does not exist at version ", at->version,
+                                                " of map \"", at->map.name, "\""));
+      }
+      bytes += (*infos)[i]->payload_bytes;
+      tiles_.push_back(*(*infos)[i]);
+    }
+    if (bytes > kMaxStreamBytes) {
+      return TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
+                     "ask for fewer tiles per call");
+    }
+    map_ = at->map.name;
+    version_ = at->version;
+    return absl::OkStatus();
+  }
+
+  QueryService& service_;
+  const v1::GetTilesRequest* request_ = nullptr;  // not yet checked; null once prepared
+  std::string map_;
+  std::vector<storage::TileInfo> tiles_;
+  core::Version version_ = 0;
+  size_t next_tile_ = 0;
+  uint32_t next_part_ = 0;
+  std::shared_ptr<const storage::TileData> tile_;  // tiles_[next_tile_] once fetched
+};
+
+// QueryRegion's answer: the RegionSummary, then the parts of the missing or changed tiles.
+class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
+ public:
+  RegionSource(QueryService* service, const v1::QueryRegionRequest* request)
+      : service_(*service), request_(*request) {}
+
+  absl::StatusOr<bool> Next(v1::RegionMessage* out, bool* last) override {
+    if (parts_ != nullptr) return parts_->Next(out->mutable_part(), last);
+    if (absl::Status s = Summarise(out->mutable_summary(), last); !s.ok()) return s;
+    return true;
+  }
+
+ private:
+  // The first message; sets parts_ to the tiles that follow.
+  absl::Status Summarise(v1::RegionSummary* summary, bool* last) {
+    const v1::QueryRegionRequest& request = request_;
+    if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+    absl::StatusOr<std::vector<core::Layer>> layers =
+        ParseLayersArg(request.layers(), "layers", {core::Layer::kPoints});
+    if (!layers.ok()) return layers.status();
+    if (absl::Status s = CheckLod(request.lod(), "lod"); !s.ok()) return s;
+    if (request.has_bbox()) {
+      if (absl::Status s = CheckBox(request.bbox()); !s.ok()) return s;
+    }
+    if (static_cast<size_t>(request.known_size()) > kMaxKnownTiles) {
+      return TooMany("known tiles", request.known_size(), kMaxKnownTiles,
+                     "send the tiles of a smaller region");
+    }
+    std::map<core::TileKey, uint64_t> known;
+    for (int i = 0; i < request.known_size(); ++i) {
+      const std::string field = absl::StrCat("known[", i, "].key");
+      absl::StatusOr<core::TileKey> key = TileKeyArg(request.known(i).key(), field);
+      if (!key.ok()) return key.status();
+      if (!known.emplace(*key, request.known(i).content_hash()).second) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(field, " ", key->ToString(), " is given twice"));
+      }
+    }
+    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
+    if (!at.ok()) return at.status();
+    absl::StatusOr<std::vector<storage::TileInfo>> tiles =
+        service_.ListLayers(*at, *layers, static_cast<int>(request.lod()),
+                            request.has_bbox() ? &request.bbox() : nullptr);
+    if (!tiles.ok()) return tiles.status();
+
+    summary->set_map_id(at->map.name);
+    summary->set_version(at->version);
+    summary->set_tile_edge_m(at->map.settings.tile_edge_m);
+    summary->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
+    std::vector<storage::TileInfo> send;
+    std::set<core::TileKey> in_region;
+    uint64_t bytes = 0;
+    uint32_t unchanged = 0;
+    for (const storage::TileInfo& tile : *tiles) {
+      in_region.insert(tile.key);
+      const auto it = known.find(tile.key);
+      if (it != known.end() && it->second == tile.content_hash) {
+        ++unchanged;
+        continue;
+      }
+      bytes += tile.payload_bytes;
+      send.push_back(tile);
+      TileInfoToProto(tile, summary->add_send());
+    }
+    if (bytes > kMaxStreamBytes) {
+      return TooMany("payload bytes of the missing tiles", bytes, kMaxStreamBytes,
+                     "narrow the bbox");
+    }
+    for (const auto& [key, hash] : known) {
+      if (in_region.count(key) == 0) wire::ToProto(key, summary->add_drop());
+    }
+    summary->set_unchanged(unchanged);
+    *last = send.empty();
+    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version);
+    return absl::OkStatus();
+  }
+
+  QueryService& service_;
+  const v1::QueryRegionRequest& request_;  // gRPC keeps it until the call is done
+  std::unique_ptr<TilesSource> parts_;     // after the summary
+};
+
+// GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
+grpc::ServerWriteReactor<v1::TilePart>* QueryService::GetTiles(
+    grpc::CallbackServerContext* /*context*/, const v1::GetTilesRequest* request) {
+  return new LaneWriteReactor<v1::TilePart>(lane_.get(),
+                                            std::make_unique<TilesSource>(this, request));
+}
+grpc::ServerWriteReactor<v1::RegionMessage>* QueryService::QueryRegion(
+    grpc::CallbackServerContext* /*context*/, const v1::QueryRegionRequest* request) {
+  return new LaneWriteReactor<v1::RegionMessage>(lane_.get(),
+                                                 std::make_unique<RegionSource>(this, request));
+}
+
+grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
+                                      const v1::GetTileRequest* request,
+                                      grpc::ServerWriter<v1::TilePart>* writer) {
   if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
   if (!request->has_key()) return ToGrpcStatus(absl::InvalidArgumentError("key is missing"));
   v1::GetTilesRequest many;
   many.set_map_id(request->map_id());
   *many.add_keys() = request->key();
   many.set_version(request->version());
-  return GetTilesNow(context, &many, writer);
-}
-
-grpc::Status QueryService::GetTilesNow(grpc::ServerContext* context,
-                                    const v1::GetTilesRequest* request,
-                                    grpc::ServerWriter<v1::TilePart>* writer) {
-  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
-  if (request->keys().empty()) return ToGrpcStatus(absl::InvalidArgumentError("keys is empty"));
-  if (static_cast<size_t>(request->keys_size()) > kMaxGetTilesKeys) {
-    return ToGrpcStatus(TooMany("keys", request->keys_size(), kMaxGetTilesKeys,
-                                "split the request into several calls"));
-  }
-  std::vector<core::TileKey> keys;
-  std::set<core::TileKey> seen;
-  for (int i = 0; i < request->keys_size(); ++i) {
-    const std::string field = request->keys_size() == 1 ? "key" : absl::StrCat("keys[", i, "]");
-    absl::StatusOr<core::TileKey> key = TileKeyArg(request->keys(i), field);
-    if (!key.ok()) return ToGrpcStatus(key.status());
-    if (!seen.insert(*key).second) {
-      return ToGrpcStatus(absl::InvalidArgumentError(
-          absl::StrCat(field, " ", key->ToString(), " is asked for twice")));
-    }
-    keys.push_back(*key);
-  }
-  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
-  if (!at.ok()) return ToGrpcStatus(at.status());
-  absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos;
-  {
-    QueryReaderPool::Lease store = pool_->Acquire();
-    infos = store->GetTileInfos(at->map.name, keys, at->version);
-  }
-  if (!infos.ok()) return ToGrpcStatus(infos.status());
-  std::vector<storage::TileInfo> tiles;
-  uint64_t bytes = 0;
-  for (size_t i = 0; i < keys.size(); ++i) {
-    if (!(*infos)[i].has_value()) {
-      return ToGrpcStatus(absl::NotFoundError(
-          absl::StrCat("tile ", keys[i].ToString(), " does not exist at version ", at->version,
-                       " of map \"", at->map.name, "\"")));
-    }
-    bytes += (*infos)[i]->payload_bytes;
-    tiles.push_back(*(*infos)[i]);
-  }
-  if (bytes > kMaxStreamBytes) {
-    return ToGrpcStatus(TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
-                                "ask for fewer tiles per call"));
-  }
-  return StreamTiles(context, at->map.name, tiles, at->version,
-                     [this, writer](v1::TilePart& part, bool last) {
-                       return WriteMessage(writer, part, last && !lane_->threads());
-                     });
-}
-
-grpc::Status QueryService::QueryRegionNow(grpc::ServerContext* context,
-                                       const v1::QueryRegionRequest* request,
-                                       grpc::ServerWriter<v1::RegionMessage>* writer) {
-  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
-  absl::StatusOr<std::vector<core::Layer>> layers =
-      ParseLayersArg(request->layers(), "layers", {core::Layer::kPoints});
-  if (!layers.ok()) return ToGrpcStatus(layers.status());
-  if (absl::Status s = CheckLod(request->lod(), "lod"); !s.ok()) return ToGrpcStatus(s);
-  if (request->has_bbox()) {
-    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
-  }
-  if (static_cast<size_t>(request->known_size()) > kMaxKnownTiles) {
-    return ToGrpcStatus(TooMany("known tiles", request->known_size(), kMaxKnownTiles,
-                                "send the tiles of a smaller region"));
-  }
-  std::map<core::TileKey, uint64_t> known;
-  for (int i = 0; i < request->known_size(); ++i) {
-    const std::string field = absl::StrCat("known[", i, "].key");
-    absl::StatusOr<core::TileKey> key = TileKeyArg(request->known(i).key(), field);
-    if (!key.ok()) return ToGrpcStatus(key.status());
-    if (!known.emplace(*key, request->known(i).content_hash()).second) {
-      return ToGrpcStatus(
-          absl::InvalidArgumentError(absl::StrCat(field, " ", key->ToString(), " is given twice")));
-    }
-  }
-  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
-  if (!at.ok()) return ToGrpcStatus(at.status());
-  absl::StatusOr<std::vector<storage::TileInfo>> tiles =
-      ListLayers(*at, *layers, static_cast<int>(request->lod()),
-                 request->has_bbox() ? &request->bbox() : nullptr);
-  if (!tiles.ok()) return ToGrpcStatus(tiles.status());
-
-  v1::RegionMessage first;
-  v1::RegionSummary* summary = first.mutable_summary();
-  summary->set_map_id(at->map.name);
-  summary->set_version(at->version);
-  summary->set_tile_edge_m(at->map.settings.tile_edge_m);
-  summary->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
-  std::vector<storage::TileInfo> send;
-  std::set<core::TileKey> in_region;
-  uint64_t bytes = 0;
-  uint32_t unchanged = 0;
-  for (const storage::TileInfo& tile : *tiles) {
-    in_region.insert(tile.key);
-    const auto it = known.find(tile.key);
-    if (it != known.end() && it->second == tile.content_hash) {
-      ++unchanged;
-      continue;
-    }
-    bytes += tile.payload_bytes;
-    send.push_back(tile);
-    TileInfoToProto(tile, summary->add_send());
-  }
-  if (bytes > kMaxStreamBytes) {
-    return ToGrpcStatus(TooMany("payload bytes of the missing tiles", bytes, kMaxStreamBytes,
-                                "narrow the bbox"));
-  }
-  for (const auto& [key, hash] : known) {
-    if (in_region.count(key) == 0) wire::ToProto(key, summary->add_drop());
-  }
-  summary->set_unchanged(unchanged);
-  if (!writer->Write(first)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
-  v1::RegionMessage message;
-  return StreamTiles(context, at->map.name, send, at->version, [&](v1::TilePart& part, bool last) {
-    message.mutable_part()->Swap(&part);
-    return WriteMessage(writer, message, last && !lane_->threads());
-  });
+  TilesSource source(this, &many);
+  // With the lane the last message is written by the lane thread, so that its send is charged to
+  // the lane; without it, with the status.
+  return WriteAll(source, writer, /*last_with_status=*/lane_->threads() == 0);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -40,7 +40,12 @@ struct QueryServiceOptions {
   QueryLaneOptions lane;
 };
 
-class QueryService final : public v1::Query::Service {
+// GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps run on the
+// query lane: no gRPC thread waits for the lane), the other RPCs the sync API.
+using QueryServiceBase =
+    v1::Query::WithCallbackMethod_GetTiles<v1::Query::WithCallbackMethod_QueryRegion<v1::Query::Service>>;
+
+class QueryService final : public QueryServiceBase {
  public:
   // Opens the reader connections. UNAVAILABLE/INTERNAL when the database cannot be opened.
   static absl::StatusOr<std::unique_ptr<QueryService>> Create(ServiceContext* context,
@@ -52,10 +57,10 @@ class QueryService final : public v1::Query::Service {
                          v1::ListTilesResponse* response) override;
   grpc::Status GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                        grpc::ServerWriter<v1::TilePart>* writer) override;
-  grpc::Status GetTiles(grpc::ServerContext* context, const v1::GetTilesRequest* request,
-                        grpc::ServerWriter<v1::TilePart>* writer) override;
-  grpc::Status QueryRegion(grpc::ServerContext* context, const v1::QueryRegionRequest* request,
-                           grpc::ServerWriter<v1::RegionMessage>* writer) override;
+  grpc::ServerWriteReactor<v1::TilePart>* GetTiles(grpc::CallbackServerContext* context,
+                                                   const v1::GetTilesRequest* request) override;
+  grpc::ServerWriteReactor<v1::RegionMessage>* QueryRegion(
+      grpc::CallbackServerContext* context, const v1::QueryRegionRequest* request) override;
   grpc::Status GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                        v1::MapDiff* response) override;
   grpc::Status WatchMap(grpc::ServerContext* context, const v1::WatchMapRequest* request,
@@ -84,10 +89,9 @@ class QueryService final : public v1::Query::Service {
                             v1::ListTilesResponse* response);
   grpc::Status GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
                           grpc::ServerWriter<v1::TilePart>* writer);
-  grpc::Status GetTilesNow(grpc::ServerContext* context, const v1::GetTilesRequest* request,
-                           grpc::ServerWriter<v1::TilePart>* writer);
-  grpc::Status QueryRegionNow(grpc::ServerContext* context, const v1::QueryRegionRequest* request,
-                              grpc::ServerWriter<v1::RegionMessage>* writer);
+  // The streamed answers, one message per Next (see MessageSource in query_service.cc).
+  class TilesSource;
+  class RegionSource;
   grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                           v1::MapDiff* response);
   grpc::Status GetOccupancyGridNow(grpc::ServerContext* context,
@@ -132,12 +136,6 @@ class QueryService final : public v1::Query::Service {
   // RESOURCE_EXHAUSTED beyond `limit` changes.
   grpc::Status DiffObjects(grpc::ServerContext* context, const MapAt& from, const MapAt& to,
                            const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
-  // Streams the parts of `tiles`, in order, through `write(part, last)` (false: the client went
-  // away); `last` is set for the final part of the answer.
-  grpc::Status StreamTiles(grpc::ServerContext* context, const std::string& map,
-                           const std::vector<storage::TileInfo>& tiles, core::Version version,
-                           const std::function<bool(v1::TilePart&, bool)>& write);
-
   ServiceContext& context_;
   std::unique_ptr<QueryReaderPool> pool_;
   TileCache cache_;
