@@ -5,13 +5,16 @@
 //
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
-//               [--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only]
-//               [--rows 1,8,64,64x16] [--no-open] [--smoke]
+//               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
+//               [--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16]
+//               [--no-open] [--smoke]
 //
 // --server-args: extra hybridmapd flags. --ab-args: the ingest phases also run against a second
 // daemon started with these flags (e.g. "--query-threads 0"), interleaved with the first.
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
-// --client-window: the load generator's HTTP/2 stream receive window (a client-side setting).
+// --client-window, --client-frame, --client-no-bdp: the load generator's HTTP/2 stream receive
+// window, largest frame it accepts, and no BDP probing (client-side settings: they decide how the
+// server frames and paces its answers).
 // --rows: only these closed-loop rows ("C": C clients, one tile per call; "CxN": N tiles per
 // call); --no-open: no open-loop rows (both for profiling one row, e.g. perf -p <server pid>).
 //
@@ -298,11 +301,17 @@ Rate SqliteRate(const std::string& db, double seconds) {
 // The readers' HTTP/2 stream receive window (--client-window; 0: gRPC's default, 64 KiB grown by
 // BDP probing). Below one tile, each answer waits for a WINDOW_UPDATE round trip.
 int g_client_window = 0;
+// The largest HTTP/2 frame the readers accept (--client-frame; 0: gRPC's default, 16 KiB): the
+// server cuts each answer into DATA frames of at most this size.
+int g_client_frame = 0;
+bool g_client_bdp = true;  // --client-no-bdp: no BDP probing (pings) by the readers
 
 std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // one TCP connection per client
   if (g_client_window > 0) args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, g_client_window);
+  if (g_client_frame > 0) args.SetInt(GRPC_ARG_HTTP2_MAX_FRAME_SIZE, g_client_frame);
+  if (!g_client_bdp) args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
   args.SetMaxReceiveMessageSize(8 << 20);
   return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
 }
@@ -772,6 +781,8 @@ int main(int argc, char** argv) {
       o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
     } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
     else if (arg == "--client-window") hybridmap::g_client_window = std::atoi(next().c_str());
+    else if (arg == "--client-frame") hybridmap::g_client_frame = std::atoi(next().c_str());
+    else if (arg == "--client-no-bdp") hybridmap::g_client_bdp = false;
     else if (arg == "--no-ingest") o.ingest = false;
     else if (arg == "--no-open") o.open_loop = false;
     else if (arg == "--rows") o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
@@ -793,8 +804,8 @@ int main(int argc, char** argv) {
       std::fprintf(stderr,
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
-                   "[--region-tiles N] [--client-window BYTES] [--no-ingest] [--ingest-only] "
-                   "[--rows 1,8,64,64x16] [--no-open] [--smoke]\n");
+                   "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
+                   "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] [--no-open] [--smoke]\n");
       return 2;
     }
   }
