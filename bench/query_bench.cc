@@ -805,7 +805,8 @@ int main(int argc, char** argv) {
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
-                   "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] [--no-open] [--smoke]\n");
+                   "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] "
+                   "[--no-open] [--smoke]\n");
       return 2;
     }
   }

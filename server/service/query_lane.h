@@ -11,10 +11,11 @@
 // Admission: at most `threads` query calls execute at once; further calls wait in FIFO order
 // (queued, never refused). A call cancelled (or past its deadline) while still queued is withdrawn
 // without running: CANCELLED. Run blocks its caller (sync handlers); Submit queues a task and
-// returns (callback handlers: the gRPC thread is not held and not woken when the task ends). threads = 0 runs bodies inline on the gRPC thread (no lane: every
-// call at once, at gRPC's priority), as before this lane existed.
+// returns (callback handlers: the gRPC thread is not held and not woken when the task ends).
+// threads = 0 runs bodies inline on the gRPC thread (no lane: every call at once, at gRPC's
+// priority), as before this lane existed.
 //
-// Thread safety: Run may be called from any number of threads at once.
+// Thread safety: Run, Submit and Withdraw may be called from any number of threads at once.
 #ifndef HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
 #define HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
 

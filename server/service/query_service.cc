@@ -168,8 +168,8 @@ class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
       if (withdrawn) ticket_.reset();
     }
     if (withdrawn) {
-      this->Finish(grpc::Status(grpc::StatusCode::CANCELLED,
-                                "cancelled while waiting for a query thread"));
+      this->Finish(
+          grpc::Status(grpc::StatusCode::CANCELLED, "cancelled while waiting for a query thread"));
     }
   }
   void OnDone() override { delete this; }

@@ -42,8 +42,8 @@ struct QueryServiceOptions {
 
 // GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps run on the
 // query lane: no gRPC thread waits for the lane), the other RPCs the sync API.
-using QueryServiceBase =
-    v1::Query::WithCallbackMethod_GetTiles<v1::Query::WithCallbackMethod_QueryRegion<v1::Query::Service>>;
+using QueryServiceBase = v1::Query::WithCallbackMethod_GetTiles<
+    v1::Query::WithCallbackMethod_QueryRegion<v1::Query::Service>>;
 
 class QueryService final : public QueryServiceBase {
  public:
