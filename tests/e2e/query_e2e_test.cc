@@ -1,7 +1,8 @@
 // End to end through the real hybridmapd: a watcher is woken by the commit itself (not by the
 // store poll), GetDiff lists the objects added, changed and removed between two versions, and
 // GetModel serves a built-in model of the library (mesh and VRML as in models/), and the query
-// lane options reach the daemon.
+// lane options reach the daemon; GetTiles streams cancelled or expired in the lane's queue or
+// mid-stream leave the daemon answering exactly.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -25,6 +26,8 @@
 #include "core/hybrid_codec.h"
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "proto/wire.h"
+#include "storage/content_hash.h"
 #include "storage/map_store.h"
 #include "tests/testing/server_process.h"
 
@@ -417,6 +420,95 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
 }
 
 // Field 19 (nice) of a /proc/<pid>/stat or /proc/<pid>/task/<tid>/stat file.
+// GetTiles runs on the callback API, one lane step per message. With one lane thread, many
+// concurrent calls that expire while queued or mid-stream, or are cancelled after their first
+// message, end with DEADLINE_EXCEEDED / CANCELLED (or OK when fast enough), and afterwards the
+// daemon still answers a full GetTiles exactly (every tile's bytes hash to its content hash).
+TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly) {
+  StartServer({"--hybrid-pass", "off", "--query-threads", "1"});
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  storage::MapStoreOptions so;
+  so.path = dir_.File("q.sqlite");
+  auto store = storage::MapStore::Open(so);
+  ASSERT_TRUE(store.ok()) << store.status();
+  storage::VersionCommit commit;
+  commit.map_name = "big";
+  commit.cause = "tiles";
+  std::mt19937 rng(5);
+  constexpr int kTiles = 8;
+  for (int i = 0; i < kTiles; ++i) {
+    storage::TileWrite tile;
+    tile.key.ix = i;
+    std::string payload(200'000 + 1000 * i, '\0');
+    for (char& c : payload) c = static_cast<char>(rng());
+    tile.parts.push_back({"raw", "1", 100, payload});
+    commit.put_tiles.push_back(std::move(tile));
+  }
+  ASSERT_TRUE((*store)->CommitVersion(commit).ok());
+
+  v1::GetTilesRequest request;
+  request.set_map_id("big");
+  for (int i = 0; i < kTiles; ++i) {
+    core::TileKey key;
+    key.ix = i;
+    wire::ToProto(key, request.add_keys());
+  }
+  std::mutex mu;
+  std::map<grpc::StatusCode, int> codes;
+  std::vector<std::thread> callers;
+  for (int c = 0; c < 8; ++c) {
+    callers.emplace_back([&, c] {
+      for (int k = 0; k < 6; ++k) {
+        grpc::ClientContext context;
+        const bool cancel = (c + k) % 2 == 0;
+        context.set_deadline(std::chrono::system_clock::now() +
+                             std::chrono::milliseconds(cancel ? 5000 : 1 + k));
+        auto reader = query_->GetTiles(&context, request);
+        v1::TilePart part;
+        if (cancel && reader->Read(&part)) context.TryCancel();
+        while (reader->Read(&part)) {
+        }
+        const grpc::Status s = reader->Finish();
+        std::lock_guard<std::mutex> lock(mu);
+        ++codes[s.error_code()];
+        if (cancel) {
+          EXPECT_EQ(s.error_code(), grpc::StatusCode::CANCELLED) << s.error_message();
+        } else {
+          EXPECT_TRUE(s.ok() || s.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED)
+              << s.error_code() << " " << s.error_message();
+        }
+      }
+    });
+  }
+  for (std::thread& t : callers) t.join();
+  EXPECT_EQ(codes[grpc::StatusCode::CANCELLED], 24);
+  EXPECT_GT(codes[grpc::StatusCode::DEADLINE_EXCEEDED], 0);
+
+  v1::ListTilesRequest list;
+  list.set_map_id("big");
+  v1::ListTilesResponse listed;
+  {
+    grpc::ClientContext context;
+    ASSERT_TRUE(query_->ListTiles(&context, list, &listed).ok());
+  }
+  ASSERT_EQ(listed.tiles_size(), kTiles);
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  auto reader = query_->GetTiles(&context, request);
+  v1::TilePart part;
+  int received = 0;
+  while (reader->Read(&part)) {
+    ASSERT_LT(received, kTiles);
+    EXPECT_EQ(part.key().ix(), received);
+    EXPECT_EQ(storage::Fnv1a64(part.data()), listed.tiles(received).content_hash());
+    EXPECT_EQ(part.data().size(), 200'000u + 1000u * static_cast<unsigned>(received));
+    ++received;
+  }
+  const grpc::Status s = reader->Finish();
+  EXPECT_TRUE(s.ok()) << s.error_message();
+  EXPECT_EQ(received, kTiles);
+}
+
 int StatNice(const std::string& path) {
   std::ifstream in(path);
   std::string stat;
