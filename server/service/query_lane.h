@@ -1,7 +1,7 @@
 // QueryLane: the query RPCs' own CPU lane, below the map writer's priority.
 //
-// On two shared cores the readers' gRPC cost (~0.4 ms of CPU per 77 KB tile) would otherwise take
-// the CPU that ingest and registration need: every gRPC handler thread runs at the same priority,
+// On two shared cores the readers' gRPC cost (0.14-0.27 ms of CPU per 77 KB tile) would otherwise
+// take the CPU that ingest and registration need: every gRPC handler thread runs at the same priority,
 // and a sync-server thread cannot lower its priority for one call and raise it again afterwards
 // without CAP_SYS_NICE. So query bodies do not run on gRPC's threads: a fixed set of `threads`
 // worker threads, each lowered once by `nice_increment` when it starts (lowering needs no
