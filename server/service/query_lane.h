@@ -1,12 +1,13 @@
 // QueryLane: the query RPCs' own CPU lane, below the map writer's priority.
 //
 // On two shared cores the readers' gRPC cost (0.14-0.27 ms of CPU per 77 KB tile) would otherwise
-// take the CPU that ingest and registration need: every gRPC handler thread runs at the same priority,
-// and a sync-server thread cannot lower its priority for one call and raise it again afterwards
+// take the CPU that ingest and registration need: every gRPC handler thread runs at the same
+// priority, and a thread cannot lower its priority for one call and raise it again afterwards
 // without CAP_SYS_NICE. So query bodies do not run on gRPC's threads: a fixed set of `threads`
 // worker threads, each lowered once by `nice_increment` when it starts (lowering needs no
-// privilege), runs them one call per thread at a time. The gRPC handler thread hands its call over
-// and sleeps until the body has returned (it then only sends the trailing status).
+// privilege), runs them one call (or one step of a callback call) per thread at a time. A sync
+// handler thread hands its call over and sleeps until the body has returned (it then only sends
+// the trailing status); a callback handler submits its steps and returns.
 //
 // Admission: at most `threads` query calls execute at once; further calls wait in FIFO order
 // (queued, never refused). A call cancelled (or past its deadline) while still queued is withdrawn
