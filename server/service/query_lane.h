@@ -1,19 +1,22 @@
 // QueryLane: the query RPCs' own CPU lane, below the map writer's priority.
 //
-// On two shared cores the readers' gRPC cost (~0.4 ms of CPU per 77 KB tile) would otherwise take
-// the CPU that ingest and registration need: every gRPC handler thread runs at the same priority,
-// and a sync-server thread cannot lower its priority for one call and raise it again afterwards
+// On two shared cores the readers' gRPC cost (0.14-0.27 ms of CPU per 77 KB tile) would otherwise
+// take the CPU that ingest and registration need: every gRPC handler thread runs at the same
+// priority, and a thread cannot lower its priority for one call and raise it again afterwards
 // without CAP_SYS_NICE. So query bodies do not run on gRPC's threads: a fixed set of `threads`
 // worker threads, each lowered once by `nice_increment` when it starts (lowering needs no
-// privilege), runs them one call per thread at a time. The gRPC handler thread hands its call over
-// and sleeps until the body has returned (it then only sends the trailing status).
+// privilege), runs them one call (or one step of a callback call) per thread at a time. A sync
+// handler thread hands its call over and sleeps until the body has returned (it then only sends
+// the trailing status); a callback handler submits its steps and returns.
 //
 // Admission: at most `threads` query calls execute at once; further calls wait in FIFO order
 // (queued, never refused). A call cancelled (or past its deadline) while still queued is withdrawn
-// without running: CANCELLED. threads = 0 runs bodies inline on the gRPC thread (no lane: every
-// call at once, at gRPC's priority), as before this lane existed.
+// without running: CANCELLED. Run blocks its caller (sync handlers); Submit queues a task and
+// returns (callback handlers: the gRPC thread is not held and not woken when the task ends).
+// threads = 0 runs bodies inline on the gRPC thread (no lane: every call at once, at gRPC's
+// priority), as before this lane existed.
 //
-// Thread safety: Run may be called from any number of threads at once.
+// Thread safety: Run, Submit and Withdraw may be called from any number of threads at once.
 #ifndef HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
 #define HYBRIDMAP_SERVER_SERVICE_QUERY_LANE_H_
 
@@ -66,6 +69,16 @@ class QueryLane {
     return Run([context] { return context->IsCancelled(); }, body);
   }
 
+  // The non-blocking form, for callback (reactor) handlers: queues `task` to run on a lane thread
+  // under the same admission (FIFO, at most `threads` at once) and returns at once. Without
+  // threads, `task` runs right here before Submit returns. The ticket lets the caller withdraw the
+  // task while it is still queued (e.g. from ServerReactor::OnCancel).
+  class Ticket;
+  std::shared_ptr<Ticket> Submit(std::function<void()> task);
+  // True when `ticket`'s task was still queued: it is removed and never runs (counted as
+  // withdrawn). False when it has started or finished (or ran inline).
+  bool Withdraw(const std::shared_ptr<Ticket>& ticket);
+
   QueryLaneStats stats() const;
   // The lane's threads (0: bodies run inline).
   int threads() const { return static_cast<int>(threads_.size()); }
@@ -74,7 +87,9 @@ class QueryLane {
   int thread_nice() const;
 
  private:
-  struct Job;
+  using Job = Ticket;
+  // Queues `job` (under mu_) and wakes a lane thread.
+  void EnqueueLocked(const std::shared_ptr<Job>& job);
   void Loop();
 
   const QueryLaneOptions options_;
