@@ -417,9 +417,12 @@ class ScanRegistrar::Impl {
     if (coarse_ != nullptr) coarse_->SetTarget(target_, target_fitted_normals_);
     matchers_have_target_ = true;
   }
+  // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
+  // when it is off).
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
-                const core::Pose& motion, core::Pose* corrected_sensor,
-                Matrix6d* posterior_covariance, ScanResult* result);
+                const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
+                core::Pose* corrected_sensor, Matrix6d* posterior_covariance,
+                ScanResult* result);
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
   // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
   // when too little would be left): points beyond the map's reach would pull the local matchers
@@ -440,8 +443,10 @@ class ScanRegistrar::Impl {
                                        int* degenerate);
   // The fine stage with the odometry prior (options_.odometry_prior): Gauss-Newton on the
   // point-to-plane residuals of `source` from `start`, plus the odometry's information on the
-  // correction from `guess`; `motion`: the odometry's motion since the last registered scan.
+  // correction from `guess`; `motion`: the odometry's motion since the last registered scan;
+  // with the Manhattan axes fixed, the heading residual of `walls` (see Register).
   internal::MatchResult RefineWithOdometryPrior(const internal::PclCloud& source,
+                                                const std::vector<Eigen::Vector3f>& walls,
                                                 const Eigen::Matrix4f& guess,
                                                 const Eigen::Matrix4f& start,
                                                 const Matrix6d& prior_information,
@@ -463,8 +468,6 @@ class ScanRegistrar::Impl {
   // Manhattan heading: the map-frame yaw of the wall axes (mod 90°), once a scan fixed them.
   bool manhattan_fixed_ = false;
   double manhattan_axis_rad_ = 0.0;
-  // The current scan's sensor-frame wall normals (manhattan_heading, after the map is defined).
-  std::vector<Eigen::Vector3f> scan_walls_;
 
   std::unique_ptr<internal::Matcher> matcher_;
   std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
@@ -548,6 +551,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
 
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
                                    const core::Pose& guess_sensor, const core::Pose& motion,
+                                   const std::vector<Eigen::Vector3f>& walls,
                                    core::Pose* corrected_sensor, Matrix6d* posterior_covariance,
                                    ScanResult* result) {
   internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
@@ -580,7 +584,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     const Matrix6d predicted = anchor_covariance_ + MotionCovariance(motion);
     Matrix6d posterior = predicted;
     const internal::MatchResult fine =
-        RefineWithOdometryPrior(*source, ToMatrix(guess_sensor), match.transform,
+        RefineWithOdometryPrior(*source, walls, ToMatrix(guess_sensor), match.transform,
                                 predicted.inverse(), &posterior);
     if (fine.converged) {
       match.transform = fine.transform;
@@ -741,8 +745,9 @@ std::vector<char> ScanRegistrar::Impl::InteriorFlags() const {
 constexpr double kMaxTangentialLeaves = 0.3;  // in submap leaves
 
 internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
-    const internal::PclCloud& source, const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start,
-    const Matrix6d& lambda, Matrix6d* posterior_covariance) const {
+    const internal::PclCloud& source, const std::vector<Eigen::Vector3f>& walls,
+    const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start, const Matrix6d& lambda,
+    Matrix6d* posterior_covariance) const {
   const double point_sigma = options_.registration_point_sigma_m;
   const double huber = 2.0 * point_sigma;
   const float max_sq =
@@ -787,7 +792,7 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
     // step(5) / L in correction coordinates.
     double manhattan_offset = 0.0;
     if (manhattan_fixed_ &&
-        ManhattanOffset(scan_walls_, out.transform.block<3, 3>(0, 0).cast<double>(),
+        ManhattanOffset(walls, out.transform.block<3, 3>(0, 0).cast<double>(),
                         manhattan_axis_rad_, &manhattan_offset) &&
         std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
       const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
@@ -944,12 +949,13 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
                   absl::StrCat(source.size(), " registration points within ",
                                options_.submap_radius_m, " m, need ", options_.min_scan_points));
   }
-  scan_walls_.clear();
-  if (manhattan) scan_walls_ = PlanarNormals(source.points);
+  const std::vector<Eigen::Vector3f> walls =
+      manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
   core::Pose corrected_sensor;
   const core::Pose motion = anchor_odometry_.Inverse() * odometry;  // since the anchor
   Matrix6d posterior_covariance = anchor_covariance_ + MotionCovariance(motion);
-  Register(source, guess_sensor, motion, &corrected_sensor, &posterior_covariance, &result);
+  Register(source, guess_sensor, motion, walls, &corrected_sensor, &posterior_covariance,
+           &result);
   result.times_ms.registration = MsSince(registration_start);
 
   const core::Pose corrected = corrected_sensor * extrinsic.Inverse();
@@ -970,7 +976,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   result.pose = corrected;
   pose_sensor = corrected_sensor;
-  if (manhattan) MaybeFixManhattanAxes(scan_walls_, corrected_sensor);
+  if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
   anchor_covariance_ = posterior_covariance;
   if (options_.planar_odometry) {  // z, roll, pitch are absolute: never carried
     for (int i : {2, 3, 4}) {
