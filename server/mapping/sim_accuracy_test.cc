@@ -11,6 +11,7 @@
 #include <string>
 
 #include "gtest/gtest.h"
+#include "server/mapping/preprocess.h"
 #include "server/mapping/testing/sim_run.h"
 
 namespace hybridmap::mapping {
@@ -65,8 +66,8 @@ class SimAccuracyTest : public ::testing::Test {
             "%.2f deg, score %.2f ← %.2f), result off %.3f m / %.2f deg\n",
             label, i, d.x(), d.y(), d.z(), (r.guess.translation - run.truth[i].translation).norm(),
             RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
-            r.search_correction.x(), r.search_correction.y(),
-            r.search_correction.z() * 180 / M_PI, r.search_score, r.search_guess_score,
+            r.search_correction.x(), r.search_correction.y(), r.search_correction.z() * 180 / M_PI,
+            r.search_score, r.search_guess_score,
             (r.pose.translation - run.truth[i].translation).norm(),
             RotationAngleRad(r.pose.rotation, run.truth[i].rotation) * 180 / M_PI);
       }
@@ -193,6 +194,38 @@ TEST_F(SimAccuracyTest, DISABLED_StopsFromTruth) {
                   RotationAngleRad(r.pose.rotation, run->truth[k].rotation) * 180 / M_PI,
                   r.detail.c_str());
     }
+  }
+}
+
+// Diagnostic: every tenth SR4000 frame registered onto the map of all the frames before it, placed
+// at their TRUE poses, starting from its true pose. An unbiased registration stays put (mm); a
+// shift along the motion shows a bias that would accumulate over a run. (Lab seed 1, 2026-12-13:
+// along-track mean +0.7 mm, no bias; the run's own drift comes from its map and state.)
+TEST_F(SimAccuracyTest, DISABLED_FramesFromTruth) {
+  std::string skip;
+  const SimRun* run = GetRun("sr4000", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  for (size_t k = 20; k < run->scans.size(); k += 10) {
+    ScanRegistrarOptions options = Sr4000Options();
+    auto registrar = *ScanRegistrar::Create(options);
+    core::PointCloud map;
+    for (size_t i = 0; i < k; ++i) {
+      const core::PointCloud c = Preprocess(run->scans[i], options.preprocess);
+      const core::Pose sensor = run->truth[i] * run->extrinsic;
+      for (const Eigen::Vector3f& p : c.points) {
+        map.points.push_back(
+            (sensor.rotation * p.cast<double>() + sensor.translation).cast<float>());
+      }
+    }
+    registrar->SeedMap(map, run->truth[k - 1], run->truth[k - 1]);
+    const ScanResult r = *registrar->AddScan(run->scans[k], run->truth[k], run->extrinsic);
+    const Eigen::Vector3d motion = run->truth[k].translation - run->truth[k - 1].translation;
+    const Eigen::Vector3d along = motion.normalized();
+    const Eigen::Vector3d d = r.pose.translation - run->truth[k].translation;
+    std::printf("frame %zu from truth: along %+.4f across %+.4f z %+.4f m, yaw %+.3f deg, %s\n", k,
+                d.dot(along), d.x() * along.y() - d.y() * along.x(), d.z(),
+                RotationAngleRad(r.pose.rotation, run->truth[k].rotation) * 180 / M_PI,
+                r.detail.c_str());
   }
 }
 }  // namespace
