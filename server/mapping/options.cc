@@ -162,7 +162,10 @@ ScanRegistrarOptions Sr4000Options() {
   options.min_inlier_ratio = 0.1;
   options.insert_unregistered = true;
   options.matcher_min_motion_m = 0.3;
-  options.matcher_min_turn_rad = 0.1;
+  // Not for a turn alone: the odometry's heading is good over a frame, and NDT slides along a
+  // corridor towards the end of the known walls (exact odometry, lab seed 1: ATE 0.16 m with
+  // 0.1 rad, 0.11 m with 0.3 rad; seeds 1, 2, 3: 0.39 / 0.23 / 0.33 → 0.40 / 0.18 / 0.26 m).
+  options.matcher_min_turn_rad = 0.3;
   // The odometry's 1°/m heading drift bends the map the camera matches against along with the
   // trajectory (lab run, seed 1: rotation RMSE 10.5° without, 0.9° with; ATE 1.74 → 0.71 m).
   options.manhattan_heading = true;

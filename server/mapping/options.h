@@ -162,7 +162,8 @@ struct ScanRegistrarOptions {
   // A ground robot on a level floor: the odometry's height, roll and pitch are absolute, so the
   // re-anchored guess takes them from the odometry instead of carrying the last scan's errors
   // in them (with odometry_prior they then act as an absolute prior, a forward-looking camera
-  // that sees the floor only at its far edge cannot tilt the map).
+  // that sees the floor only at its far edge cannot tilt the map). A registered scan is levelled
+  // the same way, about the sensor, before it is inserted, reported and re-anchored on.
   bool planar_odometry = false;
   // Unregistered scans keep their guessed pose; their points are not inserted unless this is set.
   bool insert_unregistered = false;

@@ -83,6 +83,20 @@ core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
   return out;
 }
 
+// planar_odometry: the registered sensor pose `sensor` levelled onto the odometry's height, roll
+// and pitch about the sensor, as the base pose. The registration's tilt correction turns about
+// the sensor (its points are measured from there), so its x, y and yaw are kept there; levelling
+// about the base instead would move the base by the mast's lever arm times the tilt (1.4 m ×
+// 1 mrad = 1.4 mm), which the next guess carries on, frame after frame.
+core::Pose LevelAboutSensor(const core::Pose& sensor, const core::Pose& odometry,
+                            const core::Pose& extrinsic) {
+  core::Pose level = WithTiltOf(sensor * extrinsic.Inverse(), odometry);
+  const Eigen::Vector3d at = (level * extrinsic).translation;
+  level.translation.x() += sensor.translation.x() - at.x();
+  level.translation.y() += sensor.translation.y() - at.y();
+  return level;
+}
+
 // Points within `radius_m` of the sensor origin (sensor frame), at most `max_points` of them (an
 // even stride, so the whole field of view stays represented).
 core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int max_points) {
@@ -976,6 +990,10 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   result.pose = corrected;
   pose_sensor = corrected_sensor;
+  if (options_.planar_odometry) {  // the scan is placed, reported and carried on level
+    result.pose = LevelAboutSensor(corrected_sensor, odometry, extrinsic);
+    pose_sensor = result.pose * extrinsic;
+  }
   if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
   anchor_covariance_ = posterior_covariance;
   if (options_.planar_odometry) {  // z, roll, pitch are absolute: never carried

@@ -246,6 +246,41 @@ TEST(OdometryPriorTest, PlanarOdometryKeepsHeightRollAndPitchOfTheOdometry) {
   EXPECT_NEAR(std::atan2(forward.y(), forward.x()), 1.0 * kDeg, 1e-9);
 }
 
+// A camera that pitches while the base stays level (a jolt, a soft mount): each frame's
+// registration corrects some pitch about the sensor. Levelling the result about the base would
+// move the base along the corridor by the mast's 1.4 m times that pitch (here 4.3 mm, checked
+// with the old levelling), and the next guess would start from there. In the lab run the
+// estimate fell behind along the corridors by 1–2 mm per frame that way (0.32 m ATE with the
+// exact odometry, 0.16 m after the fix).
+TEST(OdometryPriorTest, PlanarOdometryLevelsAboutTheSensor) {
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(Sr4000Options());
+  core::Pose extrinsic;
+  extrinsic.translation = {0.0, 0.0, 1.4};
+  constexpr int kFrames = 20;
+  constexpr double kPitch = 0.3 * kDeg;  // the camera's, nose up; the odometry says level
+  const Eigen::AngleAxisd pitch(-kPitch, Eigen::Vector3d::UnitY());
+  double max_pitch_correction = 0.0;
+  for (int frame = 0; frame < kFrames; ++frame) {
+    core::Pose truth;  // level, 10 cm per frame along the corridor: exactly the odometry
+    truth.translation.x() = 0.1 * frame;
+    core::Pose camera = truth * extrinsic;
+    if (frame > 0) camera.rotation = (camera.rotation * pitch).normalized();
+    absl::StatusOr<ScanResult> r = registrar->AddScan(CorridorView(camera), truth, extrinsic);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_EQ(r->status, ScanStatus::kRegistered) << "frame " << frame << ": " << r->detail;
+    max_pitch_correction = std::max(max_pitch_correction, r->correction_rad);
+    // Reported, inserted and carried on level at the odometry's height, where the sensor was.
+    EXPECT_NEAR(r->pose.translation.z(), 0.0, 1e-6) << "frame " << frame;
+    EXPECT_NEAR((r->pose.rotation * Eigen::Vector3d::UnitZ()).z(), 1.0, 1e-9) << "frame " << frame;
+    EXPECT_NEAR(r->pose.translation.x(), truth.translation.x(), 0.002)
+        << "frame " << frame << ": " << r->detail;
+    EXPECT_NEAR(r->pose.translation.y(), 0.0, 0.002) << "frame " << frame << ": " << r->detail;
+  }
+  // The registration did see the pitch (else the test shows nothing): 1.4 m × this per frame
+  // would have been carried on.
+  EXPECT_GT(max_pitch_correction, 0.2 * kPitch);
+}
+
 // A drifting stop-and-scan run through the synthetic room, registered scan by scan.
 struct RunFigures {
   TrajectoryError registered;
