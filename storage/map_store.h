@@ -270,8 +270,12 @@ struct MapStoreOptions {
   bool read_only = false;
 };
 
+class Transaction;  // storage/sqlite.h
+
 class MapStore {
  public:
+  class ReadSnapshot;
+
   // Opens (creating when absent and not read_only) and migrates the database to kSchemaVersion.
   // FAILED_PRECONDITION for a database written by newer code; UNAVAILABLE/INTERNAL for I/O errors.
   static absl::StatusOr<std::unique_ptr<MapStore>> Open(const MapStoreOptions& options);
@@ -349,6 +353,10 @@ class MapStore {
   // keys[i], or is empty when that tile does not exist at `version`. INVALID_ARGUMENT: bad key.
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
+  // Begins one read transaction on this store's connection for `map_name`: the reads made
+  // through the ReadSnapshot (see below) all see the same committed state, and the map's record
+  // and version range are read once, here, not once per read. NOT_FOUND: unknown map.
+  absl::StatusOr<std::unique_ptr<ReadSnapshot>> BeginRead(const std::string& map_name);
   // Oldest and latest version in one snapshot. NOT_FOUND: unknown map.
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
   // The map's record and version range in one snapshot (one transaction). NOT_FOUND.
@@ -410,6 +418,43 @@ class MapStore {
   class Impl;
   explicit MapStore(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
+};
+
+// One read transaction of a map (MapStore::BeginRead). The map's record and version range are
+// those of the snapshot; the reads below are those of MapStore with the same name and contract
+// (`version` = kLatestVersion for the snapshot's latest, OUT_OF_RANGE outside its range), without
+// re-reading the map or its versions and all in the same snapshot: however many commits or
+// compactions land meanwhile, they see none of them.
+//
+// It holds the MapStore's lock and the connection's read transaction until destroyed: keep it
+// short (not across network writes: it blocks the connection's other users and keeps the WAL from
+// being checkpointed past its snapshot), make no other call on that MapStore while it lives (the
+// call would wait for it: a deadlock on the same thread), and destroy it on the thread that began
+// it, before the MapStore.
+class MapStore::ReadSnapshot {
+ public:
+  ~ReadSnapshot();
+  ReadSnapshot(const ReadSnapshot&) = delete;
+  ReadSnapshot& operator=(const ReadSnapshot&) = delete;
+
+  const MapRecord& map() const { return map_; }
+  const VersionRange& versions() const { return versions_; }
+
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod,
+                                                  core::Version version,
+                                                  const std::optional<TileBox>& box = {});
+  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::vector<core::TileKey>& keys, core::Version version);
+  absl::StatusOr<TileData> GetTile(const core::TileKey& key, core::Version version);
+
+ private:
+  friend class MapStore;
+  ReadSnapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map, VersionRange versions);
+
+  Impl* const impl_;
+  std::unique_ptr<Transaction> txn_;
+  const MapRecord map_;
+  const VersionRange versions_;
 };
 
 }  // namespace hybridmap::storage

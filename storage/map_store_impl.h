@@ -50,6 +50,8 @@ namespace hybridmap::storage {
 
 class MapStore::Impl {
  public:
+  using VersionBounds = internal::VersionBounds;
+
   Impl(std::unique_ptr<Database> db, MapStoreOptions options)
       : options_(std::move(options)), db_(std::move(db)) {}
 
@@ -85,6 +87,34 @@ class MapStore::Impl {
                                    core::Version version);
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
+  // MapStore::BeginRead: takes mu_ and, when it succeeds, returns with mu_ still held and a read
+  // transaction open in which the map and its bounds were read; EndRead ends both.
+  absl::Status BeginRead(const std::string& map_name, std::unique_ptr<Transaction>* txn,
+                         MapRecord* map, VersionBounds* bounds) ABSL_NO_THREAD_SAFETY_ANALYSIS;
+  void EndRead(std::unique_ptr<Transaction> txn) ABSL_NO_THREAD_SAFETY_ANALYSIS;
+  // Runs read(map, bounds) in a read transaction of its own, between BeginRead and EndRead.
+  template <typename Read>
+  auto InRead(const std::string& map_name, Read&& read)
+      -> decltype(read(std::declval<const MapRecord&>(), std::declval<const VersionBounds&>())) {
+    std::unique_ptr<Transaction> txn;
+    MapRecord map;
+    VersionBounds bounds;
+    if (absl::Status s = BeginRead(map_name, &txn, &map, &bounds); !s.ok()) return s;
+    auto result = read(map, bounds);
+    EndRead(std::move(txn));
+    return result;
+  }
+  // The reads of MapStore::ReadSnapshot, inside its transaction (mu_ held): `version` checked
+  // against `bounds`, the snapshot's own.
+  absl::StatusOr<std::vector<TileInfo>> ListTilesIn(const MapRecord& map,
+                                                    const VersionBounds& bounds, core::Layer layer,
+                                                    int lod, core::Version version,
+                                                    const std::optional<TileBox>& box);
+  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfosIn(
+      const MapRecord& map, const VersionBounds& bounds, const std::vector<core::TileKey>& keys,
+      core::Version version);
+  absl::StatusOr<TileData> GetTileIn(const MapRecord& map, const VersionBounds& bounds,
+                                     const core::TileKey& key, core::Version version);
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
   absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
       const std::string& map_name);
@@ -109,7 +139,6 @@ class MapStore::Impl {
   absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version);
 
  private:
-  using VersionBounds = internal::VersionBounds;
 
   absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

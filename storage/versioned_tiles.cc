@@ -435,12 +435,62 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::strin
   core::TileKey probe;
   probe.layer = layer;
   probe.lod = lod;
+  STORAGE_RETURN_IF_ERROR(ValidateKey(probe));  // before the map: as INVALID_ARGUMENT first
+  return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
+    return ListTilesIn(map, bounds, layer, lod, version, box);
+  });
+}
+
+absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
+                                                 const core::TileKey& key, core::Version version) {
+  STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+  return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
+    return GetTileIn(map, bounds, key, version);
+  });
+}
+
+absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfos(
+    const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
+  for (const core::TileKey& key : keys) STORAGE_RETURN_IF_ERROR(ValidateKey(key));
+  return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
+    return GetTileInfosIn(map, bounds, keys, version);
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Read snapshots
+
+absl::Status MapStore::Impl::BeginRead(const std::string& map_name,
+                                       std::unique_ptr<Transaction>* txn, MapRecord* map,
+                                       VersionBounds* bounds) {
+  mu_.Lock();
+  absl::Status status = [&]() -> absl::Status {
+    STORAGE_ASSIGN_OR_RETURN(Transaction begun,
+                             Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
+    // The snapshot starts at the first read (BEGIN is deferred): the map row.
+    STORAGE_ASSIGN_OR_RETURN(*map, GetMapLocked(map_name));
+    STORAGE_ASSIGN_OR_RETURN(*bounds, VersionBoundsLocked(map->id));
+    *txn = std::make_unique<Transaction>(std::move(begun));
+    return absl::OkStatus();
+  }();
+  if (!status.ok()) mu_.Unlock();  // the transaction (if begun) rolled back already
+  return status;
+}
+
+void MapStore::Impl::EndRead(std::unique_ptr<Transaction> txn) {
+  mu_.AssertHeld();
+  txn.reset();  // a read transaction: nothing to commit, the rollback ends the snapshot
+  mu_.Unlock();
+}
+
+absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTilesIn(
+    const MapRecord& map, const VersionBounds& bounds, core::Layer layer, int lod,
+    core::Version version, const std::optional<TileBox>& box) {
+  mu_.AssertHeld();
+  core::TileKey probe;
+  probe.layer = layer;
+  probe.lod = lod;
   STORAGE_RETURN_IF_ERROR(ValidateKey(probe));
-  absl::MutexLock lock(&mu_);
-  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
-                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
-  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
   STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
   // At the latest version the current rows are exactly the visible ones (partial index).
   const bool latest = at == bounds.latest;
@@ -477,14 +527,13 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::strin
   return tiles;
 }
 
-absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
-                                                 const core::TileKey& key, core::Version version) {
+absl::StatusOr<TileData> MapStore::Impl::GetTileIn(const MapRecord& map,
+                                                   const VersionBounds& bounds,
+                                                   const core::TileKey& key,
+                                                   core::Version version) {
+  mu_.AssertHeld();
   STORAGE_RETURN_IF_ERROR(ValidateKey(key));
-  absl::MutexLock lock(&mu_);
-  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
-                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
-  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
       db_->Cached(absl::StrCat("SELECT ", kPartColumns,
@@ -502,19 +551,17 @@ absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
   }
   if (tile.empty()) {
     return absl::NotFoundError(absl::StrCat("tile ", key.ToString(), " does not exist in map '",
-                                            map_name, "' at version ", at));
+                                            map.name, "' at version ", at));
   }
   return std::move(tile).Finish();
 }
 
-absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfos(
-    const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
+absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfosIn(
+    const MapRecord& map, const VersionBounds& bounds, const std::vector<core::TileKey>& keys,
+    core::Version version) {
+  mu_.AssertHeld();
   for (const core::TileKey& key : keys) STORAGE_RETURN_IF_ERROR(ValidateKey(key));
-  absl::MutexLock lock(&mu_);
-  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
-                           Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
-  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
-  STORAGE_ASSIGN_OR_RETURN(const core::Version at, VersionAtLocked(map, version));
+  STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
       db_->Cached("SELECT COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
@@ -829,6 +876,37 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::GetTileInfos(
 absl::StatusOr<VersionRange> MapStore::GetVersionRange(const std::string& map_name) {
   return impl_->GetVersionRange(map_name);
 }
+absl::StatusOr<std::unique_ptr<MapStore::ReadSnapshot>> MapStore::BeginRead(
+    const std::string& map_name) {
+  std::unique_ptr<Transaction> txn;
+  MapRecord map;
+  VersionBounds bounds;
+  STORAGE_RETURN_IF_ERROR(impl_->BeginRead(map_name, &txn, &map, &bounds));
+  return std::unique_ptr<ReadSnapshot>(new ReadSnapshot(
+      impl_.get(), std::move(txn), std::move(map), VersionRange{bounds.oldest, bounds.latest}));
+}
+
+MapStore::ReadSnapshot::ReadSnapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map,
+                                     VersionRange versions)
+    : impl_(impl), txn_(std::move(txn)), map_(std::move(map)), versions_(versions) {}
+
+MapStore::ReadSnapshot::~ReadSnapshot() { impl_->EndRead(std::move(txn_)); }
+
+absl::StatusOr<std::vector<TileInfo>> MapStore::ReadSnapshot::ListTiles(
+    core::Layer layer, int lod, core::Version version, const std::optional<TileBox>& box) {
+  return impl_->ListTilesIn(map_, {versions_.oldest, versions_.latest}, layer, lod, version, box);
+}
+
+absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::ReadSnapshot::GetTileInfos(
+    const std::vector<core::TileKey>& keys, core::Version version) {
+  return impl_->GetTileInfosIn(map_, {versions_.oldest, versions_.latest}, keys, version);
+}
+
+absl::StatusOr<TileData> MapStore::ReadSnapshot::GetTile(const core::TileKey& key,
+                                                         core::Version version) {
+  return impl_->GetTileIn(map_, {versions_.oldest, versions_.latest}, key, version);
+}
+
 absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::GetMapAndVersions(
     const std::string& map_name) {
   return impl_->GetMapAndVersions(map_name);

@@ -1,10 +1,14 @@
 // Schema v2: map versions, copy-on-write tiles, registration results, compaction, migration.
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <random>
+#include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "gmock/gmock.h"
@@ -319,6 +323,214 @@ TEST_F(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
   EXPECT_EQ(both->first.name, "lab");
   EXPECT_EQ(both->second.latest, 3);
   EXPECT_TRUE(absl::IsNotFound(store_->GetMapAndVersions("nope").status()));
+}
+
+// MapStore::BeginRead: everything a snapshot reads equals the one-call reads at that version.
+TEST_F(VersionedTilesTest, ReadSnapshotReadsEqualTheOneCallReadsAtEveryVersion) {
+  CommitThreeVersions();
+  const std::vector<core::TileKey> keys = {Key(5, 5), Key(0, 0), Key(1, 0), Key(9, 9)};
+  struct Reads {
+    Snapshot snapshot;
+    std::vector<std::optional<TileInfo>> infos;
+  };
+  std::map<core::Version, Reads> in_snapshot;
+  {
+    auto read = store_->BeginRead("lab");
+    ASSERT_TRUE(read.ok()) << read.status();
+    MapStore::ReadSnapshot& snapshot = **read;
+    EXPECT_EQ(snapshot.map().name, "lab");
+    EXPECT_EQ(snapshot.versions().latest, 3);
+    EXPECT_EQ(snapshot.versions().oldest, 0);
+    for (const core::Version v : {core::Version{1}, core::Version{2}, core::Version{3},
+                                  kLatestVersion}) {
+      Reads& reads = in_snapshot[v];
+      auto listed = snapshot.ListTiles(core::Layer::kPoints, 0, v);
+      ASSERT_TRUE(listed.ok()) << listed.status();
+      reads.snapshot.infos = *listed;
+      for (const TileInfo& info : *listed) {
+        auto tile = snapshot.GetTile(info.key, v);
+        ASSERT_TRUE(tile.ok()) << tile.status();
+        reads.snapshot.tiles.emplace(info.key, *tile);
+      }
+      auto infos = snapshot.GetTileInfos(keys, v);
+      ASSERT_TRUE(infos.ok()) << infos.status();
+      reads.infos = *infos;
+    }
+  }  // the snapshot ends: the store answers one-call reads again
+  for (const auto& [v, reads] : in_snapshot) {
+    SCOPED_TRACE(v);
+    ExpectSame(Read(v), reads.snapshot);
+    auto infos = store_->GetTileInfos("lab", keys, v);
+    ASSERT_TRUE(infos.ok()) << infos.status();
+    ASSERT_EQ(infos->size(), reads.infos.size());
+    for (size_t i = 0; i < keys.size(); ++i) {
+      ASSERT_EQ((*infos)[i].has_value(), reads.infos[i].has_value()) << keys[i].ToString();
+      if (!reads.infos[i].has_value()) continue;
+      EXPECT_TRUE(SameInfos({*(*infos)[i]}, {*reads.infos[i]})) << keys[i].ToString();
+    }
+  }
+  // Version 3 (latest) has B (v2), D (v2), C (v1); A was removed in v3.
+  EXPECT_EQ(in_snapshot[3].snapshot.infos.size(), 3u);
+  EXPECT_FALSE(in_snapshot[3].infos[1].has_value());  // A
+  EXPECT_TRUE(in_snapshot[2].infos[1].has_value());
+  ExpectSame(in_snapshot[3].snapshot, in_snapshot[kLatestVersion].snapshot);
+}
+
+TEST_F(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
+  CommitThreeVersions();
+  auto unknown = store_->BeginRead("nope");
+  EXPECT_TRUE(absl::IsNotFound(unknown.status())) << unknown.status();
+  EXPECT_THAT(unknown.status().message(), HasSubstr("'nope'"));
+  // The failed BeginRead released the store (this would wait forever otherwise).
+  ASSERT_TRUE(store_->LatestVersion("lab").ok());
+  {
+    auto read = store_->BeginRead("lab");
+    ASSERT_TRUE(read.ok()) << read.status();
+    MapStore::ReadSnapshot& snapshot = **read;
+    auto future = snapshot.GetTile(Key(1, 0), 4);
+    EXPECT_TRUE(absl::IsOutOfRange(future.status())) << future.status();
+    EXPECT_THAT(future.status().message(), HasSubstr("latest is 3"));
+    EXPECT_TRUE(absl::IsInvalidArgument(snapshot.GetTile(Key(1, 0), -3).status()));
+    EXPECT_TRUE(absl::IsInvalidArgument(snapshot.GetTile(Key(1, 0, 0, 7), 1).status()));
+    EXPECT_TRUE(absl::IsOutOfRange(snapshot.ListTiles(core::Layer::kPoints, 0, 9).status()));
+    EXPECT_TRUE(
+        absl::IsInvalidArgument(snapshot.GetTileInfos({Key(0, 0, 0, 9)}, 1).status()));
+    auto removed = snapshot.GetTile(Key(0, 0), 3);
+    EXPECT_TRUE(absl::IsNotFound(removed.status())) << removed.status();
+    EXPECT_THAT(removed.status().message(), HasSubstr("points/0/0_0_0"));
+    // Still reading the same snapshot after the errors.
+    auto tile = snapshot.GetTile(Key(1, 0), kLatestVersion);
+    ASSERT_TRUE(tile.ok()) << tile.status();
+    EXPECT_EQ(tile->written_in, 2);
+    EXPECT_EQ(tile->parts.size(), 2u);
+  }
+  // Ended: the store writes and reads again.
+  VersionCommit next;
+  next.put_tiles = {Tile(Key(7, 7), 7)};
+  EXPECT_EQ(Commit(next), 4);
+  auto read = store_->BeginRead("lab");
+  ASSERT_TRUE(read.ok()) << read.status();
+  EXPECT_EQ((*read)->versions().latest, 4);
+}
+
+// A snapshot on a reader connection sees none of the commits and compactions a writer makes
+// while it is open, then the next snapshot sees all of them.
+TEST_F(VersionedTilesTest, ReadSnapshotIgnoresCommitsAndCompactionWhileOpen) {
+  CommitThreeVersions();
+  const Snapshot at3 = Read(3);
+  MapStoreOptions options;
+  options.path = path_;
+  options.read_only = true;
+  auto reader = MapStore::Open(options);
+  ASSERT_TRUE(reader.ok()) << reader.status();
+  {
+    auto read = (*reader)->BeginRead("lab");
+    ASSERT_TRUE(read.ok()) << read.status();
+    MapStore::ReadSnapshot& snapshot = **read;
+    auto first = snapshot.ListTiles(core::Layer::kPoints, 0, kLatestVersion);
+    ASSERT_TRUE(first.ok()) << first.status();
+    // The writer replaces B and C, removes D, then folds every version below 5.
+    VersionCommit v4;
+    v4.put_tiles = {Tile(Key(1, 0), 40), Tile(Key(-1, 2, 1), 41)};
+    ASSERT_EQ(Commit(v4), 4);
+    VersionCommit v5;
+    v5.remove_tiles = {Key(5, 5)};
+    ASSERT_EQ(Commit(v5), 5);
+    auto compacted = store_->CompactHistory("lab", 5);
+    ASSERT_TRUE(compacted.ok()) << compacted.status();
+    ASSERT_GT(compacted->tile_rows_deleted, 0u);
+
+    EXPECT_EQ(snapshot.versions().latest, 3);
+    Snapshot seen;
+    auto listed = snapshot.ListTiles(core::Layer::kPoints, 0, kLatestVersion);
+    ASSERT_TRUE(listed.ok()) << listed.status();
+    seen.infos = *listed;
+    for (const TileInfo& info : *listed) {
+      auto tile = snapshot.GetTile(info.key, 3);
+      ASSERT_TRUE(tile.ok()) << tile.status();
+      seen.tiles.emplace(info.key, *tile);
+    }
+    ExpectSame(at3, seen);
+    EXPECT_TRUE(SameInfos(*first, seen.infos));
+    EXPECT_TRUE(absl::IsOutOfRange(snapshot.GetTile(Key(1, 0), 4).status()));
+  }
+  auto read = (*reader)->BeginRead("lab");
+  ASSERT_TRUE(read.ok()) << read.status();
+  EXPECT_EQ((*read)->versions().latest, 5);
+  EXPECT_EQ((*read)->versions().oldest, 5);
+  auto folded = (*read)->GetTile(Key(1, 0), 3);
+  EXPECT_TRUE(absl::IsOutOfRange(folded.status())) << folded.status();
+  auto b = (*read)->GetTile(Key(1, 0), kLatestVersion);
+  ASSERT_TRUE(b.ok()) << b.status();
+  EXPECT_EQ(b->written_in, 4);
+  auto d = (*read)->GetTileInfos({Key(5, 5)}, 5);  // removed in v5
+  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_EQ(d->size(), 1u);
+  EXPECT_FALSE((*d)[0].has_value());
+}
+
+// While a writer thread commits version after version (each rewriting every tile), every
+// snapshot taken meanwhile reads one version only: the listing, the infos and the payloads of all
+// tiles are those that version wrote.
+TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
+  const std::vector<core::TileKey> keys = {Key(0, 0), Key(1, 0), Key(0, 1), Key(1, 1)};
+  auto commit_all = [&](uint32_t seed) {
+    VersionCommit commit;
+    for (const core::TileKey& key : keys) commit.put_tiles.push_back(Tile(key, seed, 2, 2000));
+    return Commit(commit);
+  };
+  ASSERT_EQ(commit_all(1), 1);
+  MapStoreOptions options;
+  options.path = path_;
+  options.read_only = true;
+  auto reader = MapStore::Open(options);
+  ASSERT_TRUE(reader.ok()) << reader.status();
+
+  constexpr int kCommits = 40;
+  std::atomic<bool> done{false};
+  std::thread writer([&] {
+    for (int i = 2; i <= kCommits; ++i) commit_all(static_cast<uint32_t>(i));
+    done = true;
+  });
+  int snapshots = 0;
+  std::set<core::Version> seen;
+  while (!done || snapshots == 0) {
+    auto read = (*reader)->BeginRead("lab");
+    ASSERT_TRUE(read.ok()) << read.status();
+    MapStore::ReadSnapshot& snapshot = **read;
+    const core::Version latest = snapshot.versions().latest;
+    seen.insert(latest);
+    ++snapshots;
+    auto listed = snapshot.ListTiles(core::Layer::kPoints, 0, kLatestVersion);
+    ASSERT_TRUE(listed.ok()) << listed.status();
+    ASSERT_EQ(listed->size(), keys.size());
+    auto infos = snapshot.GetTileInfos(keys, kLatestVersion);
+    ASSERT_TRUE(infos.ok()) << infos.status();
+    for (size_t i = 0; i < keys.size(); ++i) {
+      ASSERT_TRUE((*infos)[i].has_value());
+      EXPECT_EQ((*infos)[i]->written_in, latest);
+      EXPECT_EQ((*listed)[i].written_in, latest);
+      auto tile = snapshot.GetTile(keys[i], kLatestVersion);
+      ASSERT_TRUE(tile.ok()) << tile.status();
+      EXPECT_EQ(tile->written_in, latest);
+      // The payload is the one version `latest` wrote (seed = version), and matches the info.
+      EXPECT_TRUE(SameTile(*tile, [&] {
+        TileData expected;
+        expected.key = keys[i];
+        expected.written_in = latest;
+        expected.parts = Tile(keys[i], static_cast<uint32_t>(latest), 2, 2000).parts;
+        expected.content_hash = TileContentHash(expected.parts);
+        return expected;
+      }())) << keys[i].ToString() << " at " << latest;
+      EXPECT_EQ(tile->content_hash, (*infos)[i]->content_hash);
+    }
+  }
+  writer.join();
+  EXPECT_GT(snapshots, 0);
+  std::cout << "snapshots " << snapshots << ", distinct versions seen " << seen.size() << "\n";
+  auto last = (*reader)->GetVersionRange("lab");
+  ASSERT_TRUE(last.ok());
+  EXPECT_EQ(last->latest, kCommits);
 }
 
 TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
