@@ -247,37 +247,52 @@ QueryService::QueryService(ServiceContext* context, std::unique_ptr<QueryReaderP
       kMaxWatchers, options.watch_poll_interval);
 }
 
-absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string& map_id,
                                                              int64_t requested,
                                                              const char* field) {
   if (absl::Status s = ValidateName(map_id, "map_id"); !s.ok()) return s;
   if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
-  absl::StatusOr<std::pair<storage::MapRecord, storage::VersionRange>> map;
-  {
-    QueryReaderPool::Lease store = pool_->Acquire();
-    map = store->GetMapAndVersions(map_id);
-  }
-  if (!map.ok()) return map.status();
-  MapAt at;
-  at.map = std::move(map->first);
-  at.range = map->second;
-  absl::StatusOr<core::Version> version = ResolveVersion(requested, at.range, map_id, field);
+  MapRead read{pool_->Acquire(), nullptr, {}};
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      read.store->BeginRead(map_id);
+  if (!snapshot.ok()) return snapshot.status();
+  read.snapshot = std::move(*snapshot);
+  read.at.map = read.snapshot->map();
+  read.at.range = read.snapshot->versions();
+  absl::StatusOr<core::Version> version = ResolveVersion(requested, read.at.range, map_id, field);
   if (!version.ok()) return version.status();
-  at.version = *version;
-  return at;
+  read.at.version = *version;
+  return read;
+}
+
+absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+                                                             int64_t requested,
+                                                             const char* field) {
+  absl::StatusOr<MapRead> read = BeginRead(map_id, requested, field);
+  if (!read.ok()) return read.status();
+  return std::move(read->at);
 }
 
 absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
     const MapAt& at, const std::vector<core::Layer>& layers, int lod,
     const v1::BoundingBox* bbox) {
+  QueryReaderPool::Lease store = pool_->Acquire();
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      store->BeginRead(at.map.name);
+  if (!snapshot.ok()) return snapshot.status();
+  return ListLayersIn(**snapshot, at, layers, lod, bbox);
+}
+
+absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayersIn(
+    storage::MapStore::ReadSnapshot& snapshot, const MapAt& at,
+    const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox) {
   std::optional<storage::TileBox> box;
   if (bbox != nullptr) box = ToTileBox(*bbox, at.map.settings.tile_edge_m);
   const size_t limit = kMaxListedTiles;
   std::vector<storage::TileInfo> tiles;
-  QueryReaderPool::Lease store = pool_->Acquire();
   for (const core::Layer layer : layers) {
     absl::StatusOr<std::vector<storage::TileInfo>> listed =
-        store->ListTiles(at.map.name, layer, lod, at.version, box);
+        snapshot.ListTiles(layer, lod, at.version, box);
     if (!listed.ok()) return listed.status();
     tiles.insert(tiles.end(), listed->begin(), listed->end());
     if (tiles.size() > limit) {
@@ -289,10 +304,13 @@ absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
 }
 
 absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile(
-    const std::string& map, const storage::TileInfo& info, core::Version version) {
+    const std::string& map, const storage::TileInfo& info, core::Version version,
+    storage::MapStore::ReadSnapshot* snapshot) {
   if (std::shared_ptr<const storage::TileData> hit = cache_.Find(map, info)) return hit;
   absl::StatusOr<storage::TileData> tile;
-  {
+  if (snapshot != nullptr) {
+    tile = snapshot->GetTile(info.key, version);
+  } else {
     QueryReaderPool::Lease store = pool_->Acquire();
     tile = store->GetTile(map, info.key, version);
   }
@@ -376,11 +394,12 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
   if (request->has_bbox()) {
     if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
   }
-  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
-  if (!at.ok()) return ToGrpcStatus(at.status());
+  absl::StatusOr<MapRead> read = BeginRead(request->map_id(), request->version());
+  if (!read.ok()) return ToGrpcStatus(read.status());
+  const MapAt* at = &read->at;
   absl::StatusOr<std::vector<storage::TileInfo>> tiles =
-      ListLayers(*at, *layers, static_cast<int>(request->lod()),
-                 request->has_bbox() ? &request->bbox() : nullptr);
+      ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request->lod()),
+                   request->has_bbox() ? &request->bbox() : nullptr);
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
 
   response->set_map_id(at->map.name);
@@ -396,10 +415,15 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
  public:
   TilesSource(QueryService* service, const v1::GetTilesRequest* request)
       : service_(*service), request_(request) {}
-  // The parts of `tiles` (already listed at `version` of `map`).
+  // The parts of `tiles` (already listed at `version` of `map`); `first`: tiles[0], when already
+  // fetched.
   TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
-              core::Version version)
-      : service_(*service), map_(std::move(map)), tiles_(std::move(tiles)), version_(version) {}
+              core::Version version, std::shared_ptr<const storage::TileData> first)
+      : service_(*service),
+        map_(std::move(map)),
+        tiles_(std::move(tiles)),
+        version_(version),
+        tile_(std::move(first)) {}
 
   absl::StatusOr<bool> Next(v1::TilePart* out, bool* last) override {
     if (request_ != nullptr) {
@@ -446,13 +470,13 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
       }
       keys.push_back(*key);
     }
-    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
-    if (!at.ok()) return at.status();
-    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos;
-    {
-      QueryReaderPool::Lease store = service_.pool_->Acquire();
-      infos = store->GetTileInfos(at->map.name, keys, at->version);
-    }
+    // One read transaction: the map, its versions, every key's tile and the first tile's payload
+    // unless cached (the whole call's store reads when it asks for one tile).
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
+    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos =
+        read->snapshot->GetTileInfos(keys, at->version);
     if (!infos.ok()) return infos.status();
     uint64_t bytes = 0;
     for (size_t i = 0; i < keys.size(); ++i) {
@@ -470,6 +494,10 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
     }
     map_ = at->map.name;
     version_ = at->version;
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> first =
+        service_.FetchTile(map_, tiles_.front(), version_, read->snapshot.get());
+    if (!first.ok()) return first.status();
+    tile_ = std::move(*first);
     return absl::OkStatus();
   }
 
@@ -521,11 +549,14 @@ class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
             absl::StrCat(field, " ", key->ToString(), " is given twice"));
       }
     }
-    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
-    if (!at.ok()) return at.status();
+    // One read transaction: the map, its versions, the listing of every layer and the first
+    // missing tile's payload unless cached.
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
     absl::StatusOr<std::vector<storage::TileInfo>> tiles =
-        service_.ListLayers(*at, *layers, static_cast<int>(request.lod()),
-                            request.has_bbox() ? &request.bbox() : nullptr);
+        service_.ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request.lod()),
+                              request.has_bbox() ? &request.bbox() : nullptr);
     if (!tiles.ok()) return tiles.status();
 
     summary->set_map_id(at->map.name);
@@ -556,7 +587,15 @@ class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
     }
     summary->set_unchanged(unchanged);
     *last = send.empty();
-    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version);
+    std::shared_ptr<const storage::TileData> first;
+    if (!send.empty()) {
+      absl::StatusOr<std::shared_ptr<const storage::TileData>> fetched =
+          service_.FetchTile(at->map.name, send.front(), at->version, read->snapshot.get());
+      if (!fetched.ok()) return fetched.status();
+      first = std::move(*fetched);
+    }
+    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version,
+                                           std::move(first));
     return absl::OkStatus();
   }
 

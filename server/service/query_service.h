@@ -111,16 +111,34 @@ class QueryService final : public QueryServiceBase {
     storage::VersionRange range;
     core::Version version = 0;
   };
+  // One read snapshot of a map (one SQLite read transaction: the map, its versions and every read
+  // made through it) on a leased connection, and the version resolved in it. Short-lived: never
+  // held while writing to the network, and no other lease is taken while it lives (a pool of one
+  // connection would deadlock).
+  struct MapRead {
+    QueryReaderPool::Lease store;
+    std::unique_ptr<storage::MapStore::ReadSnapshot> snapshot;  // ends before the lease
+    MapAt at;
+  };
+  absl::StatusOr<MapRead> BeginRead(const std::string& map_id, int64_t requested,
+                                    const char* field = "version");
+  // BeginRead's map and version, the snapshot ended.
   absl::StatusOr<MapAt> ResolveMap(const std::string& map_id, int64_t requested,
                                    const char* field = "version");
   // Tiles of `layers` at (lod, version) within a checked `bbox` (null: the whole map), ordered by
-  // layer then index; RESOURCE_EXHAUSTED above kMaxListedTiles.
+  // layer then index; RESOURCE_EXHAUSTED above kMaxListedTiles. ListLayers reads in a snapshot of
+  // its own, ListLayersIn in `snapshot`.
   absl::StatusOr<std::vector<storage::TileInfo>> ListLayers(const MapAt& at,
                                                             const std::vector<core::Layer>& layers,
                                                             int lod, const v1::BoundingBox* bbox);
-  // The tile `info` describes at `version`, from the cache or the store.
+  absl::StatusOr<std::vector<storage::TileInfo>> ListLayersIn(
+      storage::MapStore::ReadSnapshot& snapshot, const MapAt& at,
+      const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox);
+  // The tile `info` describes at `version`, from the cache or the store (read in `snapshot` when
+  // given, else on a connection leased for it).
   absl::StatusOr<std::shared_ptr<const storage::TileData>> FetchTile(
-      const std::string& map, const storage::TileInfo& info, core::Version version);
+      const std::string& map, const storage::TileInfo& info, core::Version version,
+      storage::MapStore::ReadSnapshot* snapshot = nullptr);
   // Calls `visit` for every part of `tiles` at `at.version`, in order; a non-OK status from it
   // (or a cancelled call) stops the walk and is returned.
   absl::Status VisitParts(
