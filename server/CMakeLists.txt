@@ -18,6 +18,7 @@ add_library(hybridmap_service STATIC
   service/query_reader_pool.cc
   service/query_service.cc
   service/tile_cache.cc
+  service/tile_encoding.cc
   service/watch_hub.cc
   service/scan_intake.cc
   service/status.cc)
@@ -37,7 +38,8 @@ if(HYBRIDMAP_BUILD_TESTS)
     SOURCES service/scan_intake_test.cc service/daemon_options_test.cc
     LIBS hybridmap_service hybridmap_core)
   hybridmap_add_test(NAME query_units_test
-    SOURCES service/tile_cache_test.cc service/occupancy_grid_test.cc service/watch_hub_test.cc
+    SOURCES service/tile_cache_test.cc service/tile_encoding_test.cc service/occupancy_grid_test.cc
+            service/watch_hub_test.cc
             service/query_lane_test.cc
     LIBS hybridmap_service)
   hybridmap_add_test(NAME hybrid_scheduler_test

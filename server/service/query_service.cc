@@ -20,6 +20,7 @@
 #include "server/service/query_args.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
+#include "server/service/tile_encoding.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -35,21 +36,6 @@ void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
   out->set_bytes(tile.payload_bytes);
   out->set_point_count(tile.point_count);
   out->set_content_hash(tile.content_hash);
-}
-
-void PartToProto(const storage::TileData& tile, uint32_t index, core::Version version,
-                 v1::TilePart* out) {
-  const storage::TilePart& part = tile.parts[index];
-  wire::ToProto(tile.key, out->mutable_key());
-  out->set_version(version);
-  out->set_written_in_version(tile.written_in);
-  out->set_content_hash(tile.content_hash);
-  out->set_part_index(index);
-  out->set_part_count(static_cast<uint32_t>(tile.parts.size()));
-  out->mutable_encoding()->set_codec(part.codec);
-  out->mutable_encoding()->set_codec_version(part.codec_version);
-  out->mutable_encoding()->set_point_count(part.point_count);
-  out->set_data(part.payload);
 }
 
 v1::ScanState ToProto(storage::RegistrationStatus status) {
@@ -102,6 +88,14 @@ bool WriteMessage(grpc::ServerWriter<Message>* writer, const Message& message, b
   if (!with_status) return writer->Write(message);
   writer->WriteLast(message, grpc::WriteOptions());
   return true;
+}
+
+// A raw method's request, parsed as gRPC's typed handlers do (their status when it does not parse).
+template <typename Request>
+absl::Status ParseRequest(grpc::ByteBuffer* raw, Request* out) {
+  const grpc::Status parsed = grpc::SerializationTraits<Request>::Deserialize(raw, out);
+  if (parsed.ok()) return absl::OkStatus();
+  return absl::Status(static_cast<absl::StatusCode>(parsed.error_code()), parsed.error_message());
 }
 
 absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {
@@ -411,21 +405,34 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
 }
 
 // The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles.
-class QueryService::TilesSource : public MessageSource<v1::TilePart> {
+// Message: v1::TilePart (the payload copied in), or grpc::ByteBuffer (encoded, the payload by
+// reference: EncodeTilePart).
+template <typename Message>
+class QueryService::TilesSource : public MessageSource<Message> {
  public:
   TilesSource(QueryService* service, const v1::GetTilesRequest* request)
       : service_(*service), request_(request) {}
+  // A raw GetTilesRequest (parsed on the first Next).
+  TilesSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
   // The parts of `tiles` (already listed at `version` of `map`); `first`: tiles[0], when already
-  // fetched.
+  // fetched; `in_region`: encoded as QueryRegion's RegionMessage.
   TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
-              core::Version version, std::shared_ptr<const storage::TileData> first)
+              core::Version version, std::shared_ptr<const storage::TileData> first,
+              bool in_region)
       : service_(*service),
         map_(std::move(map)),
         tiles_(std::move(tiles)),
         version_(version),
+        in_region_(in_region),
         tile_(std::move(first)) {}
 
-  absl::StatusOr<bool> Next(v1::TilePart* out, bool* last) override {
+  absl::StatusOr<bool> Next(Message* out, bool* last) override {
+    if (raw_.has_value()) {
+      if (absl::Status s = ParseRequest(&*raw_, &parsed_); !s.ok()) return s;
+      raw_.reset();
+      request_ = &parsed_;
+    }
     if (request_ != nullptr) {
       if (absl::Status s = Prepare(*request_); !s.ok()) return s;
       request_ = nullptr;
@@ -440,7 +447,7 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
     }
     // No IsCancelled() per part: on the sync server it polls the call's completion queue (~7 % of
     // the CPU of a one-tile call); a cancelled call's next write fails instead.
-    PartToProto(*tile_, next_part_, version_, out);
+    Emit(out);
     if (++next_part_ == tile_->parts.size()) {
       tile_.reset();
       ++next_tile_;
@@ -450,6 +457,11 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
   }
 
  private:
+  void Emit(v1::TilePart* out) const { PartToProto(*tile_, next_part_, version_, out); }
+  void Emit(grpc::ByteBuffer* out) const {
+    EncodeTilePart(tile_, next_part_, version_, in_region_, out);
+  }
+
   // Checks every key and the limits before the first byte is sent.
   absl::Status Prepare(const v1::GetTilesRequest& request) {
     if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
@@ -502,24 +514,34 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
   }
 
   QueryService& service_;
+  std::optional<grpc::ByteBuffer> raw_;  // not yet parsed (into parsed_)
+  v1::GetTilesRequest parsed_;
   const v1::GetTilesRequest* request_ = nullptr;  // not yet checked; null once prepared
   std::string map_;
   std::vector<storage::TileInfo> tiles_;
   core::Version version_ = 0;
+  bool in_region_ = false;
   size_t next_tile_ = 0;
   uint32_t next_part_ = 0;
   std::shared_ptr<const storage::TileData> tile_;  // tiles_[next_tile_] once fetched
 };
 
 // QueryRegion's answer: the RegionSummary, then the parts of the missing or changed tiles.
-class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
+// Encoded (grpc::ByteBuffer): the parts by reference (EncodeTilePart), the summary serialised.
+class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
  public:
-  RegionSource(QueryService* service, const v1::QueryRegionRequest* request)
-      : service_(*service), request_(*request) {}
+  RegionSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
 
-  absl::StatusOr<bool> Next(v1::RegionMessage* out, bool* last) override {
-    if (parts_ != nullptr) return parts_->Next(out->mutable_part(), last);
-    if (absl::Status s = Summarise(out->mutable_summary(), last); !s.ok()) return s;
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (parts_ != nullptr) return parts_->Next(out, last);
+    if (absl::Status s = ParseRequest(&raw_, &request_); !s.ok()) return s;
+    v1::RegionMessage first;
+    if (absl::Status s = Summarise(first.mutable_summary(), last); !s.ok()) return s;
+    bool own_buffer = false;
+    const grpc::Status encoded =
+        grpc::SerializationTraits<v1::RegionMessage>::Serialize(first, out, &own_buffer);
+    if (!encoded.ok()) return absl::InternalError(encoded.error_message());
     return true;
   }
 
@@ -594,26 +616,28 @@ class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
       if (!fetched.ok()) return fetched.status();
       first = std::move(*fetched);
     }
-    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version,
-                                           std::move(first));
+    parts_ = std::make_unique<TilesSource<grpc::ByteBuffer>>(
+        &service_, at->map.name, std::move(send), at->version, std::move(first),
+        /*in_region=*/true);
     return absl::OkStatus();
   }
 
   QueryService& service_;
-  const v1::QueryRegionRequest& request_;  // gRPC keeps it until the call is done
-  std::unique_ptr<TilesSource> parts_;     // after the summary
+  grpc::ByteBuffer raw_;  // the request, parsed into request_ by the first Next
+  v1::QueryRegionRequest request_;
+  std::unique_ptr<TilesSource<grpc::ByteBuffer>> parts_;  // after the summary
 };
 
 // GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
-grpc::ServerWriteReactor<v1::TilePart>* QueryService::GetTiles(
-    grpc::CallbackServerContext* /*context*/, const v1::GetTilesRequest* request) {
-  return new LaneWriteReactor<v1::TilePart>(lane_.get(),
-                                            std::make_unique<TilesSource>(this, request));
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(
+      lane_.get(), std::make_unique<TilesSource<grpc::ByteBuffer>>(this, *request));
 }
-grpc::ServerWriteReactor<v1::RegionMessage>* QueryService::QueryRegion(
-    grpc::CallbackServerContext* /*context*/, const v1::QueryRegionRequest* request) {
-  return new LaneWriteReactor<v1::RegionMessage>(lane_.get(),
-                                                 std::make_unique<RegionSource>(this, request));
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<RegionSource>(this, *request));
 }
 
 grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
@@ -625,7 +649,7 @@ grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
   many.set_map_id(request->map_id());
   *many.add_keys() = request->key();
   many.set_version(request->version());
-  TilesSource source(this, &many);
+  TilesSource<v1::TilePart> source(this, &many);
   // With the lane the last message is written by the lane thread, so that its send is charged to
   // the lane; without it, with the status.
   return WriteAll(source, writer, /*last_with_status=*/lane_->threads() == 0);

@@ -41,9 +41,11 @@ struct QueryServiceOptions {
 };
 
 // GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps run on the
-// query lane: no gRPC thread waits for the lane), the other RPCs the sync API.
-using QueryServiceBase = v1::Query::WithCallbackMethod_GetTiles<
-    v1::Query::WithCallbackMethod_QueryRegion<v1::Query::Service>>;
+// query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those two are raw
+// methods (requests and messages as grpc::ByteBuffer, parsed and encoded here): their tile parts
+// go out without copying the payload (tile_encoding.h).
+using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTiles<
+    v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>;
 
 class QueryService final : public QueryServiceBase {
  public:
@@ -57,10 +59,12 @@ class QueryService final : public QueryServiceBase {
                          v1::ListTilesResponse* response) override;
   grpc::Status GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                        grpc::ServerWriter<v1::TilePart>* writer) override;
-  grpc::ServerWriteReactor<v1::TilePart>* GetTiles(grpc::CallbackServerContext* context,
-                                                   const v1::GetTilesRequest* request) override;
-  grpc::ServerWriteReactor<v1::RegionMessage>* QueryRegion(
-      grpc::CallbackServerContext* context, const v1::QueryRegionRequest* request) override;
+  // A v1::GetTilesRequest, streaming v1::TilePart messages.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* GetTiles(grpc::CallbackServerContext* context,
+                                                       const grpc::ByteBuffer* request) override;
+  // A v1::QueryRegionRequest, streaming v1::RegionMessage messages.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryRegion(grpc::CallbackServerContext* context,
+                                                          const grpc::ByteBuffer* request) override;
   grpc::Status GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                        v1::MapDiff* response) override;
   grpc::Status WatchMap(grpc::ServerContext* context, const v1::WatchMapRequest* request,
@@ -89,7 +93,9 @@ class QueryService final : public QueryServiceBase {
                             v1::ListTilesResponse* response);
   grpc::Status GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
                           grpc::ServerWriter<v1::TilePart>* writer);
-  // The streamed answers, one message per Next (see MessageSource in query_service.cc).
+  // The streamed answers, one message per Next (see MessageSource in query_service.cc); tile parts
+  // as v1::TilePart (sync GetTile) or encoded (grpc::ByteBuffer).
+  template <typename Message>
   class TilesSource;
   class RegionSource;
   grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
