@@ -5,12 +5,15 @@
 //
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
+//               [--ab-bin HYBRIDMAPD]
 //               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
 //               [--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16]
 //               [--no-open] [--smoke]
 //
-// --server-args: extra hybridmapd flags. --ab-args: the ingest phases also run against a second
-// daemon started with these flags (e.g. "--query-threads 0"), interleaved with the first.
+// --server-args: extra hybridmapd flags (both daemons). --ab-args / --ab-bin: every phase also runs
+// against a second daemon B started with these extra flags (e.g. "--query-threads 0") and/or from
+// another build's binary (a before/after of a change), interleaved repeat by repeat with A; rows
+// are then labelled "A" and "B".
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
 // --client-window, --client-frame, --client-no-bdp: the load generator's HTTP/2 stream receive
 // window, largest frame it accepts, and no BDP probing (client-side settings: they decide how the
@@ -53,6 +56,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <mutex>
 #include <queue>
 #include <random>
@@ -97,6 +101,7 @@ struct Options {
   // the database) started with these flags instead, alternating with the first, for A/B figures
   // of a daemon option in the same run.
   std::vector<std::string> ab_args;
+  std::string ab_bin;  // --ab-bin: daemon B is this binary (another build) instead
   bool ab = false;
   int region_tiles = 16;  // tiles per GetTiles call of the "region" rows
   // --rows: only these closed-loop rows ("64" one tile per call, "64x16" regions); empty: all.
@@ -655,6 +660,32 @@ int Run(const Options& o) {
     Load warm(server.address(), server.pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
   }
+  std::vector<Daemon> daemons;
+  daemons.push_back({"A", &server, {}, {}, {}, {}});
+  // With --ab-args / --ab-bin: a second daemon B (its own copy of the database) that every phase
+  // also runs against, interleaved repeat by repeat.
+  std::unique_ptr<testing::ServerProcess> other;
+  if (o.ab) {
+    const std::string other_db = dir.File("bench_b.sqlite");
+    PrepareTiles(other_db, o.tiles);
+    std::vector<std::string> other_args = {"--hybrid-pass", "off"};
+    other_args.insert(other_args.end(), o.server_args.begin(), o.server_args.end());
+    other_args.insert(other_args.end(), o.ab_args.begin(), o.ab_args.end());
+    const std::string& bin = o.ab_bin.empty() ? o.server_bin : o.ab_bin;
+    other = std::make_unique<testing::ServerProcess>(bin, other_db, dir.path());
+    if (!other->Start(0, other_args)) return 1;
+    std::printf("server B pid %d\n", static_cast<int>(other->pid()));
+    Load warm(other->address(), other->pid(), keys, 4);
+    warm.Closed(std::min(o.seconds, 1.0));
+    daemons.push_back({"B", other.get(), {}, {}, {}, {}});
+    std::printf("A: %s %s\nB: %s %s\n", o.server_bin.c_str(),
+                absl::StrJoin(args, " ").c_str(), bin.c_str(),
+                absl::StrJoin(other_args, " ").c_str());
+  }
+  // "64" for A alone, "64 A" / "64 B" with two daemons.
+  auto labelled = [&](const std::string& row, const Daemon& d) {
+    return daemons.size() == 1 ? row : row + " " + d.label;
+  };
 
   double best = 0;
   if (o.queries) {
@@ -666,10 +697,6 @@ int Run(const Options& o) {
     const int region = std::min(o.region_tiles, o.tiles);
     for (const auto& [clients, per_call] : std::vector<std::pair<int, int>>{
              {1, 1}, {8, 1}, {64, 1}, {1, region}, {8, region}, {64, region}}) {
-      Load load(server.address(), server.pid(), keys, clients, per_call);
-      std::vector<Rate> runs;
-      for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Closed(o.seconds));
-      const double mbps = Median(Field(runs, &Rate::mb_per_s));
       const std::string label =
           per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
       if (!o.rows.empty() &&
@@ -678,14 +705,27 @@ int Run(const Options& o) {
               o.rows.end()) {
         continue;
       }
-      std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us %5.0f%%\n", label.c_str(),
-                  Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
-                  Spread(Field(runs, &Rate::mb_per_s), 1).c_str(),
-                  Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
-                  Spread(Field(runs, &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
-                  Median(Field(runs, &Rate::server_cpu_us)),
-                  Median(Field(runs, &Rate::client_cpu_us)),
-                  100.0 * Median(Field(runs, &Rate::lane_share)));
+      std::vector<std::unique_ptr<Load>> loads;
+      for (const Daemon& d : daemons) {
+        loads.push_back(std::make_unique<Load>(d.server->address(), d.server->pid(), keys,
+                                               clients, per_call));
+      }
+      std::vector<std::vector<Rate>> runs(daemons.size());
+      for (int r = 0; r < o.repeats; ++r) {
+        for (size_t i = 0; i < daemons.size(); ++i) runs[i].push_back(loads[i]->Closed(o.seconds));
+      }
+      for (size_t i = 0; i < daemons.size(); ++i) {
+        const double mbps = Median(Field(runs[i], &Rate::mb_per_s));
+        std::printf("%-8s %22s %22s %20s %20s %11.0f%% %8.0f us %8.0f us %5.0f%%\n",
+                    labelled(label, daemons[i]).c_str(),
+                    Spread(Field(runs[i], &Rate::tiles_per_s), 0).c_str(),
+                    Spread(Field(runs[i], &Rate::mb_per_s), 1).c_str(),
+                    Spread(Field(runs[i], &Rate::p50_ms), 2).c_str(),
+                    Spread(Field(runs[i], &Rate::p99_ms), 2).c_str(), 100.0 * mbps / loopback,
+                    Median(Field(runs[i], &Rate::server_cpu_us)),
+                    Median(Field(runs[i], &Rate::client_cpu_us)),
+                    100.0 * Median(Field(runs[i], &Rate::lane_share)));
+      }
     }
     std::printf("(LANE: the share of the server's CPU time spent on its query lane threads)\n");
     std::printf(
@@ -698,48 +738,51 @@ int Run(const Options& o) {
           kOpenLoopClients);
       std::printf("%-14s %22s %20s %20s %8s %11s\n", "OFFERED/S", "TILES/S", "P50 MS", "P99 MS",
                   "P99<=5", "SERVER CPU");
-      {
-        Load load(server.address(), server.pid(), keys, kOpenLoopClients);
-        for (const double rate : o.rates) {
-          std::vector<Rate> runs;
-          for (int r = 0; r < o.repeats; ++r) runs.push_back(load.Open(rate, o.seconds));
-          const double p99 = Median(Field(runs, &Rate::p99_ms));
-          if (p99 <= kP99TargetMs) best = std::max(best, rate);
-          std::printf("%-14.0f %22s %20s %20s %8s %8.0f us\n", rate,
-                      Spread(Field(runs, &Rate::tiles_per_s), 0).c_str(),
-                      Spread(Field(runs, &Rate::p50_ms), 2).c_str(),
-                      Spread(Field(runs, &Rate::p99_ms), 2).c_str(),
+      std::vector<std::unique_ptr<Load>> loads;
+      for (const Daemon& d : daemons) {
+        loads.push_back(std::make_unique<Load>(d.server->address(), d.server->pid(), keys,
+                                               kOpenLoopClients));
+      }
+      std::vector<double> best_of(daemons.size(), 0.0);
+      for (const double rate : o.rates) {
+        std::vector<std::vector<Rate>> runs(daemons.size());
+        for (int r = 0; r < o.repeats; ++r) {
+          for (size_t i = 0; i < daemons.size(); ++i) {
+            runs[i].push_back(loads[i]->Open(rate, o.seconds));
+          }
+        }
+        for (size_t i = 0; i < daemons.size(); ++i) {
+          const double p99 = Median(Field(runs[i], &Rate::p99_ms));
+          if (p99 <= kP99TargetMs) best_of[i] = std::max(best_of[i], rate);
+          std::printf("%-14s %22s %20s %20s %8s %8.0f us\n",
+                      labelled(absl::StrFormat("%.0f", rate), daemons[i]).c_str(),
+                      Spread(Field(runs[i], &Rate::tiles_per_s), 0).c_str(),
+                      Spread(Field(runs[i], &Rate::p50_ms), 2).c_str(),
+                      Spread(Field(runs[i], &Rate::p99_ms), 2).c_str(),
                       p99 <= kP99TargetMs ? "yes" : "no",
-                      Median(Field(runs, &Rate::server_cpu_us)));
+                      Median(Field(runs[i], &Rate::server_cpu_us)));
         }
       }
-      std::printf(
-          "highest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
-          "MB/s, %.0f%% of loopback)\n",
-          kP99TargetMs, kOpenLoopClients, best, best * tile_bytes / 1e6,
-          100.0 * best * tile_bytes / 1e6 / loopback);
+      for (size_t i = 0; i < daemons.size(); ++i) {
+        std::printf(
+            "%shighest offered rate with median p99 <= %.0f ms at %d clients: %.0f tiles/s (%.0f "
+            "MB/s, %.0f%% of loopback)\n",
+            daemons.size() == 1 ? "" : (daemons[i].label + ": ").c_str(), kP99TargetMs,
+            kOpenLoopClients, best_of[i], best_of[i] * tile_bytes / 1e6,
+            100.0 * best_of[i] * tile_bytes / 1e6 / loopback);
+      }
+      best = best_of[0];
     }
   }
 
   // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
-  // the rate found above (alternating, median of the repeats). With --ab-args, the same against a
-  // second daemon started with those flags, interleaved repeat by repeat.
-  if (!o.ingest) return server.Terminate() == 0 ? 0 : 1;
-  const double fleet_rate = best > 0 ? best : o.rates.front();
-  std::vector<Daemon> daemons;
-  daemons.push_back({"this daemon", &server, {}, {}, {}, {}});
-  std::unique_ptr<testing::ServerProcess> other;
-  if (o.ab) {
-    const std::string other_db = dir.File("bench_b.sqlite");
-    PrepareTiles(other_db, o.tiles);
-    std::vector<std::string> other_args = {"--hybrid-pass", "off"};
-    other_args.insert(other_args.end(), o.ab_args.begin(), o.ab_args.end());
-    other = std::make_unique<testing::ServerProcess>(o.server_bin, other_db, dir.path());
-    if (!other->Start(0, other_args)) return 1;
-    Load warm(other->address(), other->pid(), keys, 4);
-    warm.Closed(std::min(o.seconds, 1.0));
-    daemons.push_back({"with " + absl::StrJoin(o.ab_args, " "), other.get(), {}, {}, {}, {}});
+  // the rate found above for A (alternating, median of the repeats), against every daemon,
+  // interleaved repeat by repeat.
+  if (!o.ingest) {
+    if (other && other->Terminate() != 0) return 1;
+    return server.Terminate() == 0 ? 0 : 1;
   }
+  const double fleet_rate = best > 0 ? best : o.rates.front();
   for (int r = 0; r < o.repeats; ++r) {
     for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r);
   }
@@ -779,6 +822,9 @@ int main(int argc, char** argv) {
     else if (arg == "--ab-args") {
       o.ab = true;
       o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
+    } else if (arg == "--ab-bin") {
+      o.ab = true;
+      o.ab_bin = next();
     } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
     else if (arg == "--client-window") hybridmap::g_client_window = std::atoi(next().c_str());
     else if (arg == "--client-frame") hybridmap::g_client_frame = std::atoi(next().c_str());
@@ -804,6 +850,7 @@ int main(int argc, char** argv) {
       std::fprintf(stderr,
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
+                   "[--ab-bin HYBRIDMAPD] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
                    "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] "
                    "[--no-open] [--smoke]\n");
