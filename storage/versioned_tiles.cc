@@ -194,6 +194,20 @@ class TileAssembler {
 constexpr absl::string_view kPartColumns =
     "part, valid_from, codec, codec_version, point_count, content_hash, payload";
 
+// FROM and WHERE of the rows of one tile key (?1 map id, ?2..?6 the key) visible at a version:
+// at the latest one its current rows (the partial index tiles_current: one row per part), else
+// the rows of the key's history alive at ?7 (tiles_by_key). The indexes are named: without
+// statistics SQLite's planner picks tiles_by_valid_from (map_id, valid_from) for the aggregate of
+// GetTileInfos, i.e. it visits every row of the map written up to the version, per key.
+std::string KeyRowsAt(bool latest) {
+  constexpr absl::string_view kKey =
+      "map_id = ?1 AND layer = ?2 AND lod = ?3 AND ix = ?4 AND iy = ?5 AND iz = ?6";
+  return latest ? absl::StrCat(" FROM tiles INDEXED BY tiles_current WHERE ", kKey,
+                               " AND valid_to IS NULL")
+                : absl::StrCat(" FROM tiles INDEXED BY tiles_by_key WHERE ", kKey,
+                               " AND valid_from <= ?7 AND (valid_to IS NULL OR valid_to > ?7)");
+}
+
 }  // namespace
 
 const char* RegistrationStatusName(RegistrationStatus status) {
@@ -534,15 +548,15 @@ absl::StatusOr<TileData> MapStore::Impl::GetTileIn(const MapRecord& map,
   mu_.AssertHeld();
   STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
-  STORAGE_ASSIGN_OR_RETURN(
-      Statement * get,
-      db_->Cached(absl::StrCat("SELECT ", kPartColumns,
-                               " FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND "
-                               "ix = ?4 AND iy = ?5 AND iz = ?6 AND valid_from <= ?7 AND "
-                               "(valid_to IS NULL OR valid_to > ?7) ORDER BY part")));
+  const bool latest = at == bounds.latest;
+  static const std::string kAtLatest =
+      absl::StrCat("SELECT ", kPartColumns, KeyRowsAt(true), " ORDER BY part");
+  static const std::string kAtVersion =
+      absl::StrCat("SELECT ", kPartColumns, KeyRowsAt(false), " ORDER BY part");
+  STORAGE_ASSIGN_OR_RETURN(Statement * get, db_->Cached(latest ? kAtLatest : kAtVersion));
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(BindKey(get, 1, map.id, key));
-  STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
+  if (!latest) STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
   TileAssembler tile(key);
   while (true) {
     STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
@@ -562,18 +576,18 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfo
   mu_.AssertHeld();
   for (const core::TileKey& key : keys) STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
-  STORAGE_ASSIGN_OR_RETURN(
-      Statement * get,
-      db_->Cached("SELECT COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
-                  "MIN(valid_from) FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND "
-                  "ix = ?4 AND iy = ?5 AND iz = ?6 AND valid_from <= ?7 AND "
-                  "(valid_to IS NULL OR valid_to > ?7)"));
+  const bool latest = at == bounds.latest;
+  constexpr absl::string_view kSums =
+      "SELECT COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), MIN(valid_from)";
+  static const std::string kAtLatest = absl::StrCat(kSums, KeyRowsAt(true));
+  static const std::string kAtVersion = absl::StrCat(kSums, KeyRowsAt(false));
+  STORAGE_ASSIGN_OR_RETURN(Statement * get, db_->Cached(latest ? kAtLatest : kAtVersion));
   std::vector<std::optional<TileInfo>> infos;
   infos.reserve(keys.size());
   for (const core::TileKey& key : keys) {
     ScopedReset reset(get);
     STORAGE_RETURN_IF_ERROR(BindKey(get, 1, map.id, key));
-    STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
+    if (!latest) STORAGE_RETURN_IF_ERROR(get->Bind(7, at));
     STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
     if (!row || get->ColumnInt64(0) == 0) {
       infos.emplace_back();
