@@ -90,12 +90,14 @@ bool WriteMessage(grpc::ServerWriter<Message>* writer, const Message& message, b
   return true;
 }
 
-// A raw method's request, parsed as gRPC's typed handlers do (their status when it does not parse).
+// A raw method's request, parsed as gRPC's typed handlers do. INVALID_ARGUMENT when it does not
+// parse (gRPC's own handlers answer INTERNAL with an empty message).
 template <typename Request>
 absl::Status ParseRequest(grpc::ByteBuffer* raw, Request* out) {
   const grpc::Status parsed = grpc::SerializationTraits<Request>::Deserialize(raw, out);
   if (parsed.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(parsed.error_code()), parsed.error_message());
+  return absl::InvalidArgumentError(absl::StrCat("the request does not parse as ",
+                                                 out->GetTypeName(), " (protobuf wire format)"));
 }
 
 absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {

@@ -17,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -507,6 +508,69 @@ TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly
   const grpc::Status s = reader->Finish();
   EXPECT_TRUE(s.ok()) << s.error_message();
   EXPECT_EQ(received, kTiles);
+}
+
+// GetTiles and QueryRegion parse their requests themselves (raw methods): bytes that are not a
+// request answer INVALID_ARGUMENT naming the message type, and the daemon goes on answering.
+TEST_F(QueryE2ETest, RawTileMethodsRefuseRequestsThatDoNotParse) {
+  StartServer({"--hybrid-pass", "off"});
+  ASSERT_TRUE(client_->CreateMap("m", "").ok());
+  grpc::GenericStub generic(client_->channel());
+  // Field 1 (map_id) announced with 5 bytes, followed by 1: truncated.
+  const std::string garbage("\x0a\x05m", 3);
+  for (const std::string method : {"GetTiles", "QueryRegion"}) {
+    SCOPED_TRACE(method);
+    grpc::CompletionQueue cq;
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+    auto call = generic.PrepareCall(&context, "/hybridmap.v1.Query/" + method, &cq);
+    void* tag = nullptr;
+    bool ok = false;
+    auto step = [&](int expected) {
+      ASSERT_TRUE(cq.Next(&tag, &ok));
+      ASSERT_EQ(tag, reinterpret_cast<void*>(static_cast<intptr_t>(expected)));
+    };
+    call->StartCall(reinterpret_cast<void*>(1));
+    step(1);
+    ASSERT_TRUE(ok);
+    grpc::Slice slice(garbage);
+    grpc::ByteBuffer request(&slice, 1);
+    call->WriteLast(request, grpc::WriteOptions(), reinterpret_cast<void*>(2));
+    step(2);
+    grpc::ByteBuffer response;
+    call->Read(&response, reinterpret_cast<void*>(3));
+    step(3);
+    EXPECT_FALSE(ok);  // no message: the call ends with its status
+    grpc::Status status;
+    call->Finish(&status, reinterpret_cast<void*>(4));
+    step(4);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
+    const std::string type = method == "GetTiles" ? "hybridmap.v1.GetTilesRequest"
+                                                  : "hybridmap.v1.QueryRegionRequest";
+    EXPECT_NE(status.error_message().find(type), std::string::npos) << status.error_message();
+    cq.Shutdown();
+    while (cq.Next(&tag, &ok)) {
+    }
+  }
+  // Still answering, with the right codes.
+  v1::QueryRegionRequest region;
+  region.set_map_id("m");
+  grpc::ClientContext context;
+  auto reader = query_->QueryRegion(&context, region);
+  v1::RegionMessage message;
+  ASSERT_TRUE(reader->Read(&message));
+  ASSERT_TRUE(message.has_summary());
+  EXPECT_EQ(message.summary().send_size(), 0);
+  EXPECT_FALSE(reader->Read(&message));
+  EXPECT_TRUE(reader->Finish().ok());
+  v1::GetTilesRequest tiles;
+  tiles.set_map_id("m");
+  wire::ToProto(core::TileKey{}, tiles.add_keys());
+  grpc::ClientContext context2;
+  auto tile_reader = query_->GetTiles(&context2, tiles);
+  v1::TilePart part;
+  EXPECT_FALSE(tile_reader->Read(&part));
+  EXPECT_EQ(tile_reader->Finish().error_code(), grpc::StatusCode::NOT_FOUND);
 }
 
 int StatNice(const std::string& path) {
