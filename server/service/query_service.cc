@@ -20,6 +20,7 @@
 #include "server/service/query_args.h"
 #include "server/service/scan_intake.h"
 #include "server/service/status.h"
+#include "server/service/tile_encoding.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -35,21 +36,6 @@ void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
   out->set_bytes(tile.payload_bytes);
   out->set_point_count(tile.point_count);
   out->set_content_hash(tile.content_hash);
-}
-
-void PartToProto(const storage::TileData& tile, uint32_t index, core::Version version,
-                 v1::TilePart* out) {
-  const storage::TilePart& part = tile.parts[index];
-  wire::ToProto(tile.key, out->mutable_key());
-  out->set_version(version);
-  out->set_written_in_version(tile.written_in);
-  out->set_content_hash(tile.content_hash);
-  out->set_part_index(index);
-  out->set_part_count(static_cast<uint32_t>(tile.parts.size()));
-  out->mutable_encoding()->set_codec(part.codec);
-  out->mutable_encoding()->set_codec_version(part.codec_version);
-  out->mutable_encoding()->set_point_count(part.point_count);
-  out->set_data(part.payload);
 }
 
 v1::ScanState ToProto(storage::RegistrationStatus status) {
@@ -102,6 +88,16 @@ bool WriteMessage(grpc::ServerWriter<Message>* writer, const Message& message, b
   if (!with_status) return writer->Write(message);
   writer->WriteLast(message, grpc::WriteOptions());
   return true;
+}
+
+// A raw method's request, parsed as gRPC's typed handlers do. INVALID_ARGUMENT when it does not
+// parse (gRPC's own handlers answer INTERNAL with an empty message).
+template <typename Request>
+absl::Status ParseRequest(grpc::ByteBuffer* raw, Request* out) {
+  const grpc::Status parsed = grpc::SerializationTraits<Request>::Deserialize(raw, out);
+  if (parsed.ok()) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat("the request does not parse as ",
+                                                 out->GetTypeName(), " (protobuf wire format)"));
 }
 
 absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {
@@ -247,37 +243,52 @@ QueryService::QueryService(ServiceContext* context, std::unique_ptr<QueryReaderP
       kMaxWatchers, options.watch_poll_interval);
 }
 
-absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string& map_id,
                                                              int64_t requested,
                                                              const char* field) {
   if (absl::Status s = ValidateName(map_id, "map_id"); !s.ok()) return s;
   if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
-  absl::StatusOr<std::pair<storage::MapRecord, storage::VersionRange>> map;
-  {
-    QueryReaderPool::Lease store = pool_->Acquire();
-    map = store->GetMapAndVersions(map_id);
-  }
-  if (!map.ok()) return map.status();
-  MapAt at;
-  at.map = std::move(map->first);
-  at.range = map->second;
-  absl::StatusOr<core::Version> version = ResolveVersion(requested, at.range, map_id, field);
+  MapRead read{pool_->Acquire(), nullptr, {}};
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      read.store->BeginRead(map_id);
+  if (!snapshot.ok()) return snapshot.status();
+  read.snapshot = std::move(*snapshot);
+  read.at.map = read.snapshot->map();
+  read.at.range = read.snapshot->versions();
+  absl::StatusOr<core::Version> version = ResolveVersion(requested, read.at.range, map_id, field);
   if (!version.ok()) return version.status();
-  at.version = *version;
-  return at;
+  read.at.version = *version;
+  return read;
+}
+
+absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+                                                             int64_t requested,
+                                                             const char* field) {
+  absl::StatusOr<MapRead> read = BeginRead(map_id, requested, field);
+  if (!read.ok()) return read.status();
+  return std::move(read->at);
 }
 
 absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
     const MapAt& at, const std::vector<core::Layer>& layers, int lod,
     const v1::BoundingBox* bbox) {
+  QueryReaderPool::Lease store = pool_->Acquire();
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      store->BeginRead(at.map.name);
+  if (!snapshot.ok()) return snapshot.status();
+  return ListLayersIn(**snapshot, at, layers, lod, bbox);
+}
+
+absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayersIn(
+    storage::MapStore::ReadSnapshot& snapshot, const MapAt& at,
+    const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox) {
   std::optional<storage::TileBox> box;
   if (bbox != nullptr) box = ToTileBox(*bbox, at.map.settings.tile_edge_m);
   const size_t limit = kMaxListedTiles;
   std::vector<storage::TileInfo> tiles;
-  QueryReaderPool::Lease store = pool_->Acquire();
   for (const core::Layer layer : layers) {
     absl::StatusOr<std::vector<storage::TileInfo>> listed =
-        store->ListTiles(at.map.name, layer, lod, at.version, box);
+        snapshot.ListTiles(layer, lod, at.version, box);
     if (!listed.ok()) return listed.status();
     tiles.insert(tiles.end(), listed->begin(), listed->end());
     if (tiles.size() > limit) {
@@ -289,10 +300,13 @@ absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
 }
 
 absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile(
-    const std::string& map, const storage::TileInfo& info, core::Version version) {
+    const std::string& map, const storage::TileInfo& info, core::Version version,
+    storage::MapStore::ReadSnapshot* snapshot) {
   if (std::shared_ptr<const storage::TileData> hit = cache_.Find(map, info)) return hit;
   absl::StatusOr<storage::TileData> tile;
-  {
+  if (snapshot != nullptr) {
+    tile = snapshot->GetTile(info.key, version);
+  } else {
     QueryReaderPool::Lease store = pool_->Acquire();
     tile = store->GetTile(map, info.key, version);
   }
@@ -376,11 +390,12 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
   if (request->has_bbox()) {
     if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
   }
-  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
-  if (!at.ok()) return ToGrpcStatus(at.status());
+  absl::StatusOr<MapRead> read = BeginRead(request->map_id(), request->version());
+  if (!read.ok()) return ToGrpcStatus(read.status());
+  const MapAt* at = &read->at;
   absl::StatusOr<std::vector<storage::TileInfo>> tiles =
-      ListLayers(*at, *layers, static_cast<int>(request->lod()),
-                 request->has_bbox() ? &request->bbox() : nullptr);
+      ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request->lod()),
+                   request->has_bbox() ? &request->bbox() : nullptr);
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
 
   response->set_map_id(at->map.name);
@@ -392,16 +407,34 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
 }
 
 // The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles.
-class QueryService::TilesSource : public MessageSource<v1::TilePart> {
+// Message: v1::TilePart (the payload copied in), or grpc::ByteBuffer (encoded, the payload by
+// reference: EncodeTilePart).
+template <typename Message>
+class QueryService::TilesSource : public MessageSource<Message> {
  public:
   TilesSource(QueryService* service, const v1::GetTilesRequest* request)
       : service_(*service), request_(request) {}
-  // The parts of `tiles` (already listed at `version` of `map`).
+  // A raw GetTilesRequest (parsed on the first Next).
+  TilesSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
+  // The parts of `tiles` (already listed at `version` of `map`); `first`: tiles[0], when already
+  // fetched; `in_region`: encoded as QueryRegion's RegionMessage.
   TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
-              core::Version version)
-      : service_(*service), map_(std::move(map)), tiles_(std::move(tiles)), version_(version) {}
+              core::Version version, std::shared_ptr<const storage::TileData> first,
+              bool in_region)
+      : service_(*service),
+        map_(std::move(map)),
+        tiles_(std::move(tiles)),
+        version_(version),
+        in_region_(in_region),
+        tile_(std::move(first)) {}
 
-  absl::StatusOr<bool> Next(v1::TilePart* out, bool* last) override {
+  absl::StatusOr<bool> Next(Message* out, bool* last) override {
+    if (raw_.has_value()) {
+      if (absl::Status s = ParseRequest(&*raw_, &parsed_); !s.ok()) return s;
+      raw_.reset();
+      request_ = &parsed_;
+    }
     if (request_ != nullptr) {
       if (absl::Status s = Prepare(*request_); !s.ok()) return s;
       request_ = nullptr;
@@ -416,7 +449,7 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
     }
     // No IsCancelled() per part: on the sync server it polls the call's completion queue (~7 % of
     // the CPU of a one-tile call); a cancelled call's next write fails instead.
-    PartToProto(*tile_, next_part_, version_, out);
+    Emit(out);
     if (++next_part_ == tile_->parts.size()) {
       tile_.reset();
       ++next_tile_;
@@ -426,6 +459,11 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
   }
 
  private:
+  void Emit(v1::TilePart* out) const { PartToProto(*tile_, next_part_, version_, out); }
+  void Emit(grpc::ByteBuffer* out) const {
+    EncodeTilePart(tile_, next_part_, version_, in_region_, out);
+  }
+
   // Checks every key and the limits before the first byte is sent.
   absl::Status Prepare(const v1::GetTilesRequest& request) {
     if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
@@ -446,13 +484,13 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
       }
       keys.push_back(*key);
     }
-    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
-    if (!at.ok()) return at.status();
-    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos;
-    {
-      QueryReaderPool::Lease store = service_.pool_->Acquire();
-      infos = store->GetTileInfos(at->map.name, keys, at->version);
-    }
+    // One read transaction: the map, its versions, every key's tile and the first tile's payload
+    // unless cached (the whole call's store reads when it asks for one tile).
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
+    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos =
+        read->snapshot->GetTileInfos(keys, at->version);
     if (!infos.ok()) return infos.status();
     uint64_t bytes = 0;
     for (size_t i = 0; i < keys.size(); ++i) {
@@ -470,28 +508,42 @@ class QueryService::TilesSource : public MessageSource<v1::TilePart> {
     }
     map_ = at->map.name;
     version_ = at->version;
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> first =
+        service_.FetchTile(map_, tiles_.front(), version_, read->snapshot.get());
+    if (!first.ok()) return first.status();
+    tile_ = std::move(*first);
     return absl::OkStatus();
   }
 
   QueryService& service_;
+  std::optional<grpc::ByteBuffer> raw_;  // not yet parsed (into parsed_)
+  v1::GetTilesRequest parsed_;
   const v1::GetTilesRequest* request_ = nullptr;  // not yet checked; null once prepared
   std::string map_;
   std::vector<storage::TileInfo> tiles_;
   core::Version version_ = 0;
+  bool in_region_ = false;
   size_t next_tile_ = 0;
   uint32_t next_part_ = 0;
   std::shared_ptr<const storage::TileData> tile_;  // tiles_[next_tile_] once fetched
 };
 
 // QueryRegion's answer: the RegionSummary, then the parts of the missing or changed tiles.
-class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
+// Encoded (grpc::ByteBuffer): the parts by reference (EncodeTilePart), the summary serialised.
+class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
  public:
-  RegionSource(QueryService* service, const v1::QueryRegionRequest* request)
-      : service_(*service), request_(*request) {}
+  RegionSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
 
-  absl::StatusOr<bool> Next(v1::RegionMessage* out, bool* last) override {
-    if (parts_ != nullptr) return parts_->Next(out->mutable_part(), last);
-    if (absl::Status s = Summarise(out->mutable_summary(), last); !s.ok()) return s;
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (parts_ != nullptr) return parts_->Next(out, last);
+    if (absl::Status s = ParseRequest(&raw_, &request_); !s.ok()) return s;
+    v1::RegionMessage first;
+    if (absl::Status s = Summarise(first.mutable_summary(), last); !s.ok()) return s;
+    bool own_buffer = false;
+    const grpc::Status encoded =
+        grpc::SerializationTraits<v1::RegionMessage>::Serialize(first, out, &own_buffer);
+    if (!encoded.ok()) return absl::InternalError(encoded.error_message());
     return true;
   }
 
@@ -521,11 +573,14 @@ class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
             absl::StrCat(field, " ", key->ToString(), " is given twice"));
       }
     }
-    absl::StatusOr<MapAt> at = service_.ResolveMap(request.map_id(), request.version());
-    if (!at.ok()) return at.status();
+    // One read transaction: the map, its versions, the listing of every layer and the first
+    // missing tile's payload unless cached.
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
     absl::StatusOr<std::vector<storage::TileInfo>> tiles =
-        service_.ListLayers(*at, *layers, static_cast<int>(request.lod()),
-                            request.has_bbox() ? &request.bbox() : nullptr);
+        service_.ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request.lod()),
+                              request.has_bbox() ? &request.bbox() : nullptr);
     if (!tiles.ok()) return tiles.status();
 
     summary->set_map_id(at->map.name);
@@ -556,25 +611,35 @@ class QueryService::RegionSource : public MessageSource<v1::RegionMessage> {
     }
     summary->set_unchanged(unchanged);
     *last = send.empty();
-    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version);
+    std::shared_ptr<const storage::TileData> first;
+    if (!send.empty()) {
+      absl::StatusOr<std::shared_ptr<const storage::TileData>> fetched =
+          service_.FetchTile(at->map.name, send.front(), at->version, read->snapshot.get());
+      if (!fetched.ok()) return fetched.status();
+      first = std::move(*fetched);
+    }
+    parts_ = std::make_unique<TilesSource<grpc::ByteBuffer>>(
+        &service_, at->map.name, std::move(send), at->version, std::move(first),
+        /*in_region=*/true);
     return absl::OkStatus();
   }
 
   QueryService& service_;
-  const v1::QueryRegionRequest& request_;  // gRPC keeps it until the call is done
-  std::unique_ptr<TilesSource> parts_;     // after the summary
+  grpc::ByteBuffer raw_;  // the request, parsed into request_ by the first Next
+  v1::QueryRegionRequest request_;
+  std::unique_ptr<TilesSource<grpc::ByteBuffer>> parts_;  // after the summary
 };
 
 // GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
-grpc::ServerWriteReactor<v1::TilePart>* QueryService::GetTiles(
-    grpc::CallbackServerContext* /*context*/, const v1::GetTilesRequest* request) {
-  return new LaneWriteReactor<v1::TilePart>(lane_.get(),
-                                            std::make_unique<TilesSource>(this, request));
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(
+      lane_.get(), std::make_unique<TilesSource<grpc::ByteBuffer>>(this, *request));
 }
-grpc::ServerWriteReactor<v1::RegionMessage>* QueryService::QueryRegion(
-    grpc::CallbackServerContext* /*context*/, const v1::QueryRegionRequest* request) {
-  return new LaneWriteReactor<v1::RegionMessage>(lane_.get(),
-                                                 std::make_unique<RegionSource>(this, request));
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<RegionSource>(this, *request));
 }
 
 grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
@@ -586,7 +651,7 @@ grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
   many.set_map_id(request->map_id());
   *many.add_keys() = request->key();
   many.set_version(request->version());
-  TilesSource source(this, &many);
+  TilesSource<v1::TilePart> source(this, &many);
   // With the lane the last message is written by the lane thread, so that its send is charged to
   // the lane; without it, with the status.
   return WriteAll(source, writer, /*last_with_status=*/lane_->threads() == 0);

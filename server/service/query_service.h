@@ -41,9 +41,11 @@ struct QueryServiceOptions {
 };
 
 // GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps run on the
-// query lane: no gRPC thread waits for the lane), the other RPCs the sync API.
-using QueryServiceBase = v1::Query::WithCallbackMethod_GetTiles<
-    v1::Query::WithCallbackMethod_QueryRegion<v1::Query::Service>>;
+// query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those two are raw
+// methods (requests and messages as grpc::ByteBuffer, parsed and encoded here): their tile parts
+// go out without copying the payload (tile_encoding.h).
+using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTiles<
+    v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>;
 
 class QueryService final : public QueryServiceBase {
  public:
@@ -57,10 +59,12 @@ class QueryService final : public QueryServiceBase {
                          v1::ListTilesResponse* response) override;
   grpc::Status GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
                        grpc::ServerWriter<v1::TilePart>* writer) override;
-  grpc::ServerWriteReactor<v1::TilePart>* GetTiles(grpc::CallbackServerContext* context,
-                                                   const v1::GetTilesRequest* request) override;
-  grpc::ServerWriteReactor<v1::RegionMessage>* QueryRegion(
-      grpc::CallbackServerContext* context, const v1::QueryRegionRequest* request) override;
+  // A v1::GetTilesRequest, streaming v1::TilePart messages.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* GetTiles(grpc::CallbackServerContext* context,
+                                                       const grpc::ByteBuffer* request) override;
+  // A v1::QueryRegionRequest, streaming v1::RegionMessage messages.
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryRegion(grpc::CallbackServerContext* context,
+                                                          const grpc::ByteBuffer* request) override;
   grpc::Status GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                        v1::MapDiff* response) override;
   grpc::Status WatchMap(grpc::ServerContext* context, const v1::WatchMapRequest* request,
@@ -89,7 +93,9 @@ class QueryService final : public QueryServiceBase {
                             v1::ListTilesResponse* response);
   grpc::Status GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
                           grpc::ServerWriter<v1::TilePart>* writer);
-  // The streamed answers, one message per Next (see MessageSource in query_service.cc).
+  // The streamed answers, one message per Next (see MessageSource in query_service.cc); tile parts
+  // as v1::TilePart (sync GetTile) or encoded (grpc::ByteBuffer).
+  template <typename Message>
   class TilesSource;
   class RegionSource;
   grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
@@ -111,16 +117,34 @@ class QueryService final : public QueryServiceBase {
     storage::VersionRange range;
     core::Version version = 0;
   };
+  // One read snapshot of a map (one SQLite read transaction: the map, its versions and every read
+  // made through it) on a leased connection, and the version resolved in it. Short-lived: never
+  // held while writing to the network, and no other lease is taken while it lives (a pool of one
+  // connection would deadlock).
+  struct MapRead {
+    QueryReaderPool::Lease store;
+    std::unique_ptr<storage::MapStore::ReadSnapshot> snapshot;  // ends before the lease
+    MapAt at;
+  };
+  absl::StatusOr<MapRead> BeginRead(const std::string& map_id, int64_t requested,
+                                    const char* field = "version");
+  // BeginRead's map and version, the snapshot ended.
   absl::StatusOr<MapAt> ResolveMap(const std::string& map_id, int64_t requested,
                                    const char* field = "version");
   // Tiles of `layers` at (lod, version) within a checked `bbox` (null: the whole map), ordered by
-  // layer then index; RESOURCE_EXHAUSTED above kMaxListedTiles.
+  // layer then index; RESOURCE_EXHAUSTED above kMaxListedTiles. ListLayers reads in a snapshot of
+  // its own, ListLayersIn in `snapshot`.
   absl::StatusOr<std::vector<storage::TileInfo>> ListLayers(const MapAt& at,
                                                             const std::vector<core::Layer>& layers,
                                                             int lod, const v1::BoundingBox* bbox);
-  // The tile `info` describes at `version`, from the cache or the store.
+  absl::StatusOr<std::vector<storage::TileInfo>> ListLayersIn(
+      storage::MapStore::ReadSnapshot& snapshot, const MapAt& at,
+      const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox);
+  // The tile `info` describes at `version`, from the cache or the store (read in `snapshot` when
+  // given, else on a connection leased for it).
   absl::StatusOr<std::shared_ptr<const storage::TileData>> FetchTile(
-      const std::string& map, const storage::TileInfo& info, core::Version version);
+      const std::string& map, const storage::TileInfo& info, core::Version version,
+      storage::MapStore::ReadSnapshot* snapshot = nullptr);
   // Calls `visit` for every part of `tiles` at `at.version`, in order; a non-OK status from it
   // (or a cancelled call) stops the walk and is returned.
   absl::Status VisitParts(
