@@ -4,7 +4,9 @@
 //
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
 //                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
-//                          [--verbose] [--repeats N]
+//                          [--verbose] [--repeats N] [--exact-odometry]
+// --exact-odometry registers the runs with their ground truth as the odometry: what is left of
+// the ATE then is the registration's own drift (docs/mapping.md, SR4000).
 // Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h);
 // `none` skips that sensor. --method (repeatable) limits the methods (default: all three).
 // Each case prints, per method, our throughput over the baseline's, by wall clock and by process
@@ -248,6 +250,7 @@ int Main(int argc, char** argv) {
   bool verbose = false;
   size_t max_frames = 0;  // 0: all
   int repeats = 1;
+  bool exact_odometry = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -272,11 +275,13 @@ int Main(int argc, char** argv) {
       repeats = std::max(1, std::atoi(argv[++i]));
     } else if (!std::strcmp(argv[i], "--set") && i + 1 < argc) {
       assignments.push_back(argv[++i]);
+    } else if (!std::strcmp(argv[i], "--exact-odometry")) {
+      exact_odometry = true;
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
                    "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose] "
-                   "[--repeats N]\n",
+                   "[--repeats N] [--exact-odometry]\n",
                    argv[0]);
       return 2;
     }
@@ -302,6 +307,14 @@ int Main(int argc, char** argv) {
     if (!run.ok()) {
       std::fprintf(stderr, "%s\n", run.status().ToString().c_str());
       return 1;
+    }
+    if (exact_odometry) {
+      if (run->truth.size() != run->scans.size()) {
+        std::fprintf(stderr, "--exact-odometry: %s has no groundtruth.txt for every scan\n",
+                     dir.c_str());
+        return 1;
+      }
+      run->odometry = run->truth;
     }
     if (max_frames > 0 && run->scans.size() > max_frames) {
       run->scans.resize(max_frames);
