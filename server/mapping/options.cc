@@ -167,7 +167,7 @@ ScanRegistrarOptions Sr4000Options() {
   // 0.1 rad, 0.11 m with 0.3 rad; seeds 1, 2, 3: 0.39 / 0.23 / 0.33 → 0.40 / 0.18 / 0.26 m).
   options.matcher_min_turn_rad = 0.3;
   // The odometry's 1°/m heading drift bends the map the camera matches against along with the
-  // trajectory (lab run, seed 1: rotation RMSE 10.5° without, 0.9° with; ATE 1.74 → 0.71 m).
+  // trajectory (lab run, seed 1: rotation RMSE 9.6° without, 0.94° with; ATE 1.49 → 0.40 m).
   options.manhattan_heading = true;
   return options;
 }
