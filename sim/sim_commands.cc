@@ -63,6 +63,7 @@ struct SimulateArgs {
   int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
+  double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
 };
 
@@ -122,6 +123,10 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     return absl::InvalidArgumentError("--low-amplitude must be drop or noise");
   }
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
+  if (args.mixed_pixel_probability >= 0.0) {
+    o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
+    o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
+  }
   absl::StatusOr<Scene> scene = LoadScene(args.scene);
   if (!scene.ok()) return scene.status();
   if (!args.server.empty()) return RunLive(args, *scene);
@@ -176,6 +181,10 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_flag("--mm-mode", args->mm_mode, "lms200: 8 m mm mode instead of the 30 m cm mode");
   cmd->add_option("--low-amplitude", args->low_amplitude, "sr4000: drop | noise")
       ->capture_default_str();
+  cmd->add_option("--mixed-pixel-probability", args->mixed_pixel_probability,
+                  "chance that a ray at a depth edge returns a range between the two surfaces "
+                  "(default: the sensor's, 0.5)")
+      ->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
       ->capture_default_str();
   cmd->add_option("--odom-yaw-drift", args->yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
