@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <memory>
 #include <string>
 
 #include "gtest/gtest.h"
@@ -200,14 +201,16 @@ TEST_F(SimAccuracyTest, DISABLED_StopsFromTruth) {
 // Diagnostic: every tenth SR4000 frame registered onto the map of all the frames before it, placed
 // at their TRUE poses, starting from its true pose. An unbiased registration stays put (mm); a
 // shift along the motion shows a bias that would accumulate over a run. (Lab seed 1, 2026-12-13:
-// along-track mean +0.7 mm, no bias; the run's own drift comes from its map and state.)
+// along-track mean +0.7 mm, no bias; the run's own drift came from levelling about the base and
+// from NDT in turning frames, see docs/mapping.md.)
 TEST_F(SimAccuracyTest, DISABLED_FramesFromTruth) {
   std::string skip;
   const SimRun* run = GetRun("sr4000", &skip);
   if (run == nullptr) GTEST_SKIP() << skip;
   for (size_t k = 20; k < run->scans.size(); k += 10) {
-    ScanRegistrarOptions options = Sr4000Options();
-    auto registrar = *ScanRegistrar::Create(options);
+    const ScanRegistrarOptions options = Sr4000Options();
+    absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
     core::PointCloud map;
     for (size_t i = 0; i < k; ++i) {
       const core::PointCloud c = Preprocess(run->scans[i], options.preprocess);
@@ -217,8 +220,11 @@ TEST_F(SimAccuracyTest, DISABLED_FramesFromTruth) {
             (sensor.rotation * p.cast<double>() + sensor.translation).cast<float>());
       }
     }
-    registrar->SeedMap(map, run->truth[k - 1], run->truth[k - 1]);
-    const ScanResult r = *registrar->AddScan(run->scans[k], run->truth[k], run->extrinsic);
+    (*registrar)->SeedMap(map, run->truth[k - 1], run->truth[k - 1]);
+    const absl::StatusOr<ScanResult> added =
+        (*registrar)->AddScan(run->scans[k], run->truth[k], run->extrinsic);
+    ASSERT_TRUE(added.ok()) << added.status();
+    const ScanResult& r = *added;
     const Eigen::Vector3d motion = run->truth[k].translation - run->truth[k - 1].translation;
     const Eigen::Vector3d along = motion.normalized();
     const Eigen::Vector3d d = r.pose.translation - run->truth[k].translation;
