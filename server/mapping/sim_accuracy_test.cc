@@ -207,12 +207,13 @@ TEST_F(SimAccuracyTest, DISABLED_FramesFromTruth) {
   std::string skip;
   const SimRun* run = GetRun("sr4000", &skip);
   if (run == nullptr) GTEST_SKIP() << skip;
+  const ScanRegistrarOptions options = Sr4000Options();
+  core::PointCloud map;  // the frames before k at their true poses, each preprocessed once
+  size_t mapped = 0;
   for (size_t k = 20; k < run->scans.size(); k += 10) {
-    const ScanRegistrarOptions options = Sr4000Options();
     absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
     ASSERT_TRUE(registrar.ok()) << registrar.status();
-    core::PointCloud map;
-    for (size_t i = 0; i < k; ++i) {
+    for (size_t i = mapped; i < k; ++i) {
       const core::PointCloud c = Preprocess(run->scans[i], options.preprocess);
       const core::Pose sensor = run->truth[i] * run->extrinsic;
       for (const Eigen::Vector3f& p : c.points) {
@@ -220,6 +221,7 @@ TEST_F(SimAccuracyTest, DISABLED_FramesFromTruth) {
             (sensor.rotation * p.cast<double>() + sensor.translation).cast<float>());
       }
     }
+    mapped = k;
     (*registrar)->SeedMap(map, run->truth[k - 1], run->truth[k - 1]);
     const absl::StatusOr<ScanResult> added =
         (*registrar)->AddScan(run->scans[k], run->truth[k], run->extrinsic);
