@@ -219,6 +219,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"planar_odometry", &o->planar_odometry},
       {"submap_view_cone", &o->submap_view_cone},
       {"manhattan_heading", &o->manhattan_heading},
+      {"reanchor_odometry", &o->reanchor_odometry},
   };
   char* end = nullptr;
   if (auto it = doubles.find(name); it != doubles.end()) {
