@@ -42,3 +42,16 @@ if(TARGET hybridmap_hybrid_testing)
     HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   hybridmap_set_warnings(hybrid_recognition_diag)
 endif()
+
+# The gRPC floor beside hybridmapd in query_bench (`--ab-bin`): prebuilt GetTiles answers, nothing
+# else per call (bench/grpc_floor_server.cc).
+if(TARGET hybridmap_service)
+  add_executable(grpc_floor_server grpc_floor_server.cc)
+  target_link_libraries(grpc_floor_server PRIVATE hybridmap_service CLI11::CLI11)
+  hybridmap_set_warnings(grpc_floor_server)
+  if(HYBRIDMAP_BUILD_TESTS AND TARGET query_bench)
+    add_test(NAME query_bench_floor_smoke
+      COMMAND query_bench --smoke --no-ingest --ab-bin $<TARGET_FILE:grpc_floor_server>)
+    set_tests_properties(query_bench_floor_smoke PROPERTIES TIMEOUT 120 LABELS bench)
+  endif()
+endif()
