@@ -79,9 +79,14 @@ class FloorQuery final : public v1::Query::WithRawCallbackMethod_GetTiles<v1::Qu
         return;
       }
       buffer_ = grpc::ByteBuffer(parts[next_++], 1);
-      StartWrite(&buffer_);
+      if (next_ == parts.size()) {  // the status goes out with the last message, as hybridmapd's
+        StartWriteAndFinish(&buffer_, grpc::WriteOptions(), grpc::Status::OK);
+      } else {
+        StartWrite(&buffer_);
+      }
     }
     void OnWriteDone(bool ok) override {
+      if (next_ == parts.size()) return;  // finished with the last write
       if (!ok) {
         Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the client went away"));
         return;
