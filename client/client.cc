@@ -185,6 +185,18 @@ absl::StatusOr<CompactionResult> Client::CompactMap(const std::string& map_id,
   return result;
 }
 
+absl::StatusOr<int64_t> Client::RebuildHybrid(const std::string& map_id) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::RebuildHybridRequest request;
+  request.set_map_id(map_id);
+  v1::RebuildHybridResponse response;
+  if (grpc::Status s = stubs_->admin->RebuildHybrid(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return response.version();
+}
+
 absl::StatusOr<std::vector<MapSummary>> Client::ListMaps() {
   grpc::ClientContext context;
   SetDeadline(context, options_.deadline);
@@ -271,6 +283,7 @@ absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   info.hybrid_version = response.hybrid_version();
   info.hybrid_source_version = response.hybrid_source_version();
   info.hybrid_passes = response.hybrid_passes();
+  info.hybrid_rebuild_pending = response.hybrid_rebuild_pending();
   info.models = response.models();
   info.registered = response.registered();
   info.unregistered = response.unregistered();

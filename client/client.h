@@ -118,7 +118,12 @@ struct MapInfo {
   int64_t hybrid_version = 0;
   int64_t hybrid_source_version = 0;
   uint64_t hybrid_passes = 0;
-  uint64_t models = 0;  // built-in + uploaded
+  bool hybrid_rebuild_pending = false;  // a requested full rebuild is not done yet
+  uint64_t models = 0;                  // built-in + uploaded
+  // The hybrid layers are done for the latest version (and no rebuild is pending).
+  bool hybrid_current() const {
+    return version > 0 && hybrid_version == version && !hybrid_rebuild_pending;
+  }
 };
 
 // A model of a map's library (admin.proto ModelInfo).
@@ -358,6 +363,9 @@ class Client {
   // `keep_last` versions.
   absl::StatusOr<CompactionResult> CompactMap(const std::string& map_id,
                                               int64_t keep_from_version, int64_t keep_last);
+  // Asks for one full hybrid pass over the latest version (admin.proto RebuildHybrid); returns
+  // that version. NOT_FOUND: unknown map; FAILED_PRECONDITION: the map has no version.
+  absl::StatusOr<int64_t> RebuildHybrid(const std::string& map_id);
   // Every map, ordered by name.
   absl::StatusOr<std::vector<MapSummary>> ListMaps();
   // NOT_FOUND for an unknown map.

@@ -4,7 +4,7 @@
 # Migrations, in order: schema/v<N>.sql takes a database from version N-1 to N. They are embedded
 # into the library (a generated header), so the binary never reads the source tree at run time.
 # Editing a .sql file re-runs CMake, which regenerates the header.
-set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql)
+set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql)
 
 set(_migration_entries "")
 set(_expected_version 1)

@@ -1,4 +1,5 @@
 // Schema v3: the models operators upload into a map's library, and the hybrid pass's state.
+#include <algorithm>
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
@@ -137,8 +138,8 @@ absl::StatusOr<HybridState> MapStore::Impl::HybridStateLocked(int64_t map_id) {
   state.latest_version = bounds.latest;
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
-      db_->Cached("SELECT source_version, pass_version, complete_version, passes, updated_ns "
-                  "FROM hybrid_state WHERE map_id = ?"));
+      db_->Cached("SELECT source_version, pass_version, complete_version, passes, updated_ns, "
+                  "rebuild_requested_ns FROM hybrid_state WHERE map_id = ?"));
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(map_id));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
@@ -148,6 +149,7 @@ absl::StatusOr<HybridState> MapStore::Impl::HybridStateLocked(int64_t map_id) {
     state.hybrid_version = get->ColumnInt64(2);
     state.passes = static_cast<uint64_t>(get->ColumnInt64(3));
     state.updated_ns = get->ColumnInt64(4);
+    state.rebuild_requested_ns = get->ColumnInt64(5);
   }
   return state;
 }
@@ -161,7 +163,8 @@ absl::StatusOr<HybridState> MapStore::Impl::GetHybridState(const std::string& ma
 }
 
 absl::Status MapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Version source_version,
-                                                    core::Version pass_version, int64_t now_ns) {
+                                                    core::Version pass_version, int64_t rebuild_ns,
+                                                    int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map_id));
   if (source_version >= pass_version || source_version < before.source_version) {
     return absl::FailedPreconditionError(
@@ -179,11 +182,50 @@ absl::Status MapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Versio
                   "complete_version = ?4, passes = passes + 1, updated_ns = ?5"));
   ScopedReset reset(upsert);
   STORAGE_RETURN_IF_ERROR(upsert->BindAll(map_id, source_version, pass_version, complete, now_ns));
-  return upsert->Run();
+  STORAGE_RETURN_IF_ERROR(upsert->Run());
+  return ClearRebuildLocked(map_id, rebuild_ns);
+}
+
+// The request a full pass answered is cleared only if it is still the recorded one: a request
+// made while the pass ran asks for a pass over newer points.
+absl::Status MapStore::Impl::ClearRebuildLocked(int64_t map_id, int64_t rebuild_ns) {
+  if (rebuild_ns <= 0) return absl::OkStatus();
+  STORAGE_ASSIGN_OR_RETURN(Statement * clear,
+                           db_->Cached("UPDATE hybrid_state SET rebuild_requested_ns = 0 "
+                                       "WHERE map_id = ?1 AND rebuild_requested_ns = ?2"));
+  ScopedReset reset(clear);
+  STORAGE_RETURN_IF_ERROR(clear->BindAll(map_id, rebuild_ns));
+  return clear->Run();
+}
+
+absl::StatusOr<core::Version> MapStore::Impl::RequestHybridRebuild(const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map.id));
+  if (before.latest_version == 0) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "map '", map_name, "' has no version yet: there is nothing to build hybrid layers from"));
+  }
+  // Strictly newer than any earlier request, so that a pass answering that one does not clear
+  // this one.
+  const int64_t requested = std::max(NowNs(), before.rebuild_requested_ns + 1);
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * upsert,
+      db_->Cached("INSERT INTO hybrid_state(map_id, source_version, pass_version, "
+                  "complete_version, passes, updated_ns, rebuild_requested_ns) "
+                  "VALUES (?1, 0, 0, 0, 0, ?2, ?2) "
+                  "ON CONFLICT(map_id) DO UPDATE SET rebuild_requested_ns = ?2, updated_ns = ?2"));
+  ScopedReset reset(upsert);
+  STORAGE_RETURN_IF_ERROR(upsert->BindAll(map.id, requested));
+  STORAGE_RETURN_IF_ERROR(upsert->Run());
+  STORAGE_RETURN_IF_ERROR(txn.Commit());
+  return before.latest_version;
 }
 
 absl::Status MapStore::Impl::RecordHybridCovered(const std::string& map_name,
-                                                 core::Version source_version) {
+                                                 core::Version source_version, int64_t rebuild_ns) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
@@ -204,6 +246,7 @@ absl::Status MapStore::Impl::RecordHybridCovered(const std::string& map_name,
   ScopedReset reset(upsert);
   STORAGE_RETURN_IF_ERROR(upsert->BindAll(map.id, source_version, NowNs()));
   STORAGE_RETURN_IF_ERROR(upsert->Run());
+  STORAGE_RETURN_IF_ERROR(ClearRebuildLocked(map.id, rebuild_ns));
   return txn.Commit();
 }
 
@@ -225,8 +268,11 @@ absl::StatusOr<HybridState> MapStore::GetHybridState(const std::string& map_name
   return impl_->GetHybridState(map_name);
 }
 absl::Status MapStore::RecordHybridCovered(const std::string& map_name,
-                                           core::Version source_version) {
-  return impl_->RecordHybridCovered(map_name, source_version);
+                                           core::Version source_version, int64_t rebuild_ns) {
+  return impl_->RecordHybridCovered(map_name, source_version, rebuild_ns);
+}
+absl::StatusOr<core::Version> MapStore::RequestHybridRebuild(const std::string& map_name) {
+  return impl_->RequestHybridRebuild(map_name);
 }
 
 }  // namespace hybridmap::storage

@@ -1,4 +1,4 @@
-// Schema v3: uploaded models and the hybrid pass's state.
+// Schema v3: uploaded models and the hybrid pass's state; v4: requested rebuilds.
 #include <gtest/gtest.h>
 
 #include "storage/map_store.h"
@@ -38,8 +38,9 @@ class HybridStoreTest : public ::testing::Test {
     store_ = std::move(*store);
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
   }
-  // A commit of one tile of `layer`; returns the version.
-  core::Version Commit(core::Layer layer, core::Version hybrid_source = 0) {
+  // A commit of one tile of `layer`; returns the version. `rebuild_ns`: the request a hybrid
+  // pass answers.
+  core::Version Commit(core::Layer layer, core::Version hybrid_source = 0, int64_t rebuild_ns = 0) {
     VersionCommit c;
     c.map_name = "lab";
     c.cause = hybrid_source ? "hybrid pass" : "scans registered";
@@ -49,6 +50,7 @@ class HybridStoreTest : public ::testing::Test {
     t.parts = {Part()};
     c.put_tiles = {t};
     c.hybrid_source_version = hybrid_source;
+    c.hybrid_rebuild_ns = rebuild_ns;
     auto v = store_->CommitVersion(c);
     EXPECT_TRUE(v.ok()) << v.status();
     return v.value_or(-1);
@@ -156,10 +158,50 @@ TEST_F(HybridStoreTest, HybridVersionFollowsPassesAndRegistrations) {
   EXPECT_EQ(*store_->LatestVersion("lab"), v7);
 }
 
+TEST_F(HybridStoreTest, RebuildRequestIsClearedOnlyByThePassThatAnswersIt) {
+  EXPECT_EQ(store_->RequestHybridRebuild("nomap").status().code(), absl::StatusCode::kNotFound);
+  auto empty = store_->RequestHybridRebuild("lab");
+  EXPECT_EQ(empty.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(empty.status().message().find("no version"), std::string::npos) << empty.status();
+  EXPECT_EQ(State().rebuild_requested_ns, 0);
+
+  const core::Version v1 = Commit(core::Layer::kPoints);
+  const core::Version v2 = Commit(core::Layer::kStructure, v1);
+  ASSERT_TRUE(State().current());
+  auto at = store_->RequestHybridRebuild("lab");
+  ASSERT_TRUE(at.ok()) << at.status();
+  EXPECT_EQ(*at, v2);
+  const int64_t first = State().rebuild_requested_ns;
+  EXPECT_GT(first, 0);
+  EXPECT_FALSE(State().current()) << "a pending rebuild is not current";
+  EXPECT_EQ(State().hybrid_version, v2) << "the layers at v2 stay readable meanwhile";
+
+  // A second request while a pass answering the first runs: that pass clears nothing.
+  ASSERT_TRUE(store_->RequestHybridRebuild("lab").ok());
+  const int64_t second = State().rebuild_requested_ns;
+  EXPECT_GT(second, first);
+  const core::Version v3 = Commit(core::Layer::kStructure, v2, first);
+  EXPECT_EQ(State().rebuild_requested_ns, second);
+  EXPECT_EQ(State().hybrid_version, v3);
+  EXPECT_FALSE(State().current());
+  // The pass answering the second request finds nothing to change: covered, and current.
+  ASSERT_TRUE(store_->RecordHybridCovered("lab", v3, second).ok());
+  EXPECT_EQ(State().rebuild_requested_ns, 0);
+  EXPECT_TRUE(State().current());
+
+  // A request made and answered by a committing pass, then a plain pass: nothing left over.
+  ASSERT_TRUE(store_->RequestHybridRebuild("lab").ok());
+  const core::Version v4 = Commit(core::Layer::kObjects, v3, State().rebuild_requested_ns);
+  EXPECT_EQ(State().rebuild_requested_ns, 0);
+  EXPECT_EQ(State().hybrid_version, v4);
+  EXPECT_TRUE(State().current());
+}
+
 TEST_F(HybridStoreTest, StateSurvivesReopen) {
   const core::Version v1 = Commit(core::Layer::kPoints);
   const core::Version v2 = Commit(core::Layer::kStructure, v1);
   ASSERT_TRUE(store_->PutModel("lab", Model("m"), false).ok());
+  ASSERT_TRUE(store_->RequestHybridRebuild("lab").ok());
   store_.reset();
   MapStoreOptions options;
   options.path = dir_.File("map.db");
@@ -169,8 +211,9 @@ TEST_F(HybridStoreTest, StateSurvivesReopen) {
   auto s = (*store)->GetHybridState("lab");
   ASSERT_TRUE(s.ok());
   EXPECT_EQ(s->hybrid_version, v2);
+  EXPECT_GT(s->rebuild_requested_ns, 0) << "a pending rebuild survives a restart";
   EXPECT_EQ((*store)->ListModels("lab", false)->size(), 1u);
-  EXPECT_EQ(*(*store)->SchemaVersion(), 3);
+  EXPECT_EQ(*(*store)->SchemaVersion(), kSchemaVersion);
 }
 
 }  // namespace

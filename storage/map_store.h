@@ -25,7 +25,7 @@
 namespace hybridmap::storage {
 
 // The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 3;
+inline constexpr int kSchemaVersion = 4;
 
 // Registration methods a map may use (MapSettings::registration_method).
 inline constexpr const char* kRegistrationMethods[] = {"ndt", "icp", "gicp"};
@@ -157,6 +157,10 @@ struct VersionCommit {
   // Schema v3: set (> 0) by the hybrid pass to the version whose points it computed the hybrid
   // layers from; recorded in hybrid_state in the same transaction (see GetHybridState).
   core::Version hybrid_source_version = 0;
+  // Schema v4: with hybrid_source_version, the rebuild request (HybridState::rebuild_requested_ns
+  // read when the pass started) this full pass answers; cleared in the same transaction unless a
+  // newer request was recorded meanwhile. 0: none.
+  int64_t hybrid_rebuild_ns = 0;
 };
 
 struct VersionRecord {
@@ -259,7 +263,12 @@ struct HybridState {
   // commit when nothing was registered while it ran, or the source version when the pass found
   // no point tile changed. Equals latest_version when the pass for the latest version is done.
   core::Version hybrid_version = 0;
-  bool current() const { return latest_version > 0 && hybrid_version == latest_version; }
+  // Schema v4: when a full rebuild was requested (RequestHybridRebuild; 0: none pending). While
+  // one is pending the layers are not current, whatever hybrid_version says.
+  int64_t rebuild_requested_ns = 0;
+  bool current() const {
+    return latest_version > 0 && hybrid_version == latest_version && rebuild_requested_ns == 0;
+  }
 };
 
 struct MapStoreOptions {
@@ -412,7 +421,12 @@ class MapStore {
   // The pass found nothing to do for `source_version` (no point tile changed since the last
   // pass): records it as covered without a commit. FAILED_PRECONDITION when source_version is
   // below the recorded one or above the latest version.
-  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version);
+  // `rebuild_ns`: as VersionCommit::hybrid_rebuild_ns.
+  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version,
+                                   int64_t rebuild_ns = 0);
+  // Records a request for one full hybrid pass over the latest version (Admin.RebuildHybrid) and
+  // returns that version. NOT_FOUND: unknown map; FAILED_PRECONDITION: no version yet.
+  absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name);
 
  private:
   class Impl;

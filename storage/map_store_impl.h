@@ -136,7 +136,9 @@ class MapStore::Impl {
   absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name, bool with_mesh);
   absl::StatusOr<ModelRecord> GetModel(const std::string& map_name, const std::string& model_id);
   absl::StatusOr<HybridState> GetHybridState(const std::string& map_name);
-  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version);
+  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version,
+                                   int64_t rebuild_ns);
+  absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name);
 
  private:
 
@@ -175,7 +177,9 @@ class MapStore::Impl {
 
   // hybrid_store.cc: called by CommitLocked inside its transaction.
   absl::Status RecordHybridPassLocked(int64_t map_id, core::Version source_version,
-                                      core::Version pass_version, int64_t now_ns)
+                                      core::Version pass_version, int64_t rebuild_ns,
+                                      int64_t now_ns) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status ClearRebuildLocked(int64_t map_id, int64_t rebuild_ns)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<HybridState> HybridStateLocked(int64_t map_id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 

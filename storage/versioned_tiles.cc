@@ -304,8 +304,8 @@ absl::StatusOr<core::Version> MapStore::Impl::CommitLocked(const VersionCommit& 
         CompactLocked(map, version - keep + 1, VersionBounds{bounds.oldest, version}).status());
   }
   if (commit.hybrid_source_version > 0) {  // schema v3: the hybrid pass's bookkeeping
-    STORAGE_RETURN_IF_ERROR(
-        RecordHybridPassLocked(map.id, commit.hybrid_source_version, version, now_ns));
+    STORAGE_RETURN_IF_ERROR(RecordHybridPassLocked(map.id, commit.hybrid_source_version, version,
+                                                   commit.hybrid_rebuild_ns, now_ns));
   }
   STORAGE_RETURN_IF_ERROR(txn.Commit());
   return version;

@@ -92,7 +92,8 @@ void PrintStats(const HybridArgs& args) {
   }
   const core::HybridSizeReport r =
       core::ComputeHybridSizeReport(info->points, false, downsampled_points, hybrid->map);
-  const bool current = info->hybrid_version == points->version && points->version > 0;
+  const bool current = info->hybrid_version == points->version && points->version > 0 &&
+                       !info->hybrid_rebuild_pending;
   if (args.json) {
     std::cout << nlohmann::json{{"map_id", args.map_id},
                                 {"version", points->version},

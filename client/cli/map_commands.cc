@@ -1,5 +1,6 @@
-// `hybridmap map create|list|info|export|trajectory`.
+// `hybridmap map create|list|info|compact|rebuild-hybrid|export|trajectory`.
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -8,6 +9,7 @@
 #include <optional>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/ascii.h"
@@ -40,6 +42,9 @@ struct MapArgs {
   // compact
   int64_t keep_from_version = 0;
   int64_t keep_last = 0;
+  // rebuild-hybrid
+  bool wait = false;
+  double timeout_s = 600.0;
   // export / trajectory
   std::string format;
   int lod = 0;
@@ -88,7 +93,8 @@ nlohmann::json ToJson(const client::MapInfo& info) {
   json["hybrid_version"] = info.hybrid_version;
   json["hybrid_source_version"] = info.hybrid_source_version;
   json["hybrid_passes"] = info.hybrid_passes;
-  json["hybrid_current"] = info.version > 0 && info.hybrid_version == info.version;
+  json["hybrid_rebuild_pending"] = info.hybrid_rebuild_pending;
+  json["hybrid_current"] = info.hybrid_current();
   json["models"] = info.models;
   return json;
 }
@@ -128,6 +134,58 @@ void CompactMap(const MapArgs& args) {
   std::cout << absl::StrFormat(
       "map %s: oldest readable version now %d (%d versions folded, %d tile rows freed)\n",
       args.map_id, r->oldest_version, r->versions_deleted, r->tile_rows_deleted);
+}
+
+// Admin.RebuildHybrid, and with --wait the polling of GetMapInfo until the pass is done.
+void RebuildHybrid(const MapArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  client::Client client(client::CreateChannel(args.server));
+  absl::StatusOr<int64_t> requested = client.RebuildHybrid(args.map_id);
+  if (!requested.ok()) Fail(requested.status(), kExitFailure);
+  if (!args.json) {
+    std::cout << absl::StrFormat("map %s: full hybrid rebuild requested at version %d\n",
+                                 args.map_id, *requested)
+              << std::flush;
+  }
+  absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
+  if (args.wait) {
+    const auto start = std::chrono::steady_clock::now();
+    auto last_report = start;
+    while (info.ok() && !info->hybrid_current()) {
+      const auto now = std::chrono::steady_clock::now();
+      const double waited = std::chrono::duration<double>(now - start).count();
+      if (waited > args.timeout_s) {
+        Fail(absl::DeadlineExceededError(absl::StrFormat(
+                 "the hybrid pass of map %s was not done within %.0f s (it runs in the background "
+                 "at low priority; see hybridmapd's log, or wait longer with --timeout)",
+                 args.map_id, args.timeout_s)),
+             kExitFailure);
+      }
+      if (now - last_report >= std::chrono::seconds(10)) {
+        std::cerr << absl::StrFormat("waiting for the hybrid pass of map %s: %.0f s\n", args.map_id,
+                                     waited);
+        last_report = now;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+      info = client.GetMapInfo(args.map_id);
+    }
+  }
+  if (!info.ok()) Fail(info.status(), kExitFailure);
+  if (args.json) {
+    std::cout << nlohmann::json{{"map_id", args.map_id},
+                                {"requested_version", *requested},
+                                {"version", info->version},
+                                {"hybrid_version", info->hybrid_version},
+                                {"hybrid_rebuild_pending", info->hybrid_rebuild_pending},
+                                {"hybrid_current", info->hybrid_current()}}
+                     .dump(2)
+              << "\n";
+    return;
+  }
+  if (args.wait) {
+    std::cout << absl::StrFormat("done: hybrid layers current at version %d (%d passes)\n",
+                                 info->hybrid_version, info->hybrid_passes);
+  }
 }
 
 void ListMaps(const MapArgs& args) {
@@ -180,9 +238,9 @@ void MapInfo(const MapArgs& args) {
             << absl::StrFormat("voxel leaf   %g m\n", info->voxel_leaf_m)
             << absl::StrFormat("hybrid       version %d%s (%d passes, from points of version %d)\n",
                                info->hybrid_version,
-                               info->version > 0 && info->hybrid_version == info->version
-                                   ? " = latest"
-                                   : "",
+                               info->hybrid_current()         ? " = latest"
+                               : info->hybrid_rebuild_pending ? ", full rebuild pending"
+                                                              : "",
                                info->hybrid_passes, info->hybrid_source_version)
             << absl::StrFormat("models       %d\n", info->models);
   if (info->session_infos.empty()) return;
@@ -403,6 +461,19 @@ void AddMapCommands(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   compact->add_flag("--json", args->json, "print JSON");
   compact->callback([args] { CompactMap(*args); });
+
+  CLI::App* rebuild = map->add_subcommand(
+      "rebuild-hybrid",
+      "recompute the hybrid layers of the latest version by one full pass (after a library "
+      "change, or for a result that does not depend on how scans fell into incremental passes)");
+  AddServerOption(*rebuild, &args->server);
+  rebuild->add_option("map", args->map_id, "map id")->required();
+  rebuild->add_flag("--wait", args->wait, "return when the pass is done (progress on stderr)");
+  rebuild->add_option("--timeout", args->timeout_s, "with --wait: give up after S seconds")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  rebuild->add_flag("--json", args->json, "print JSON");
+  rebuild->callback([args] { RebuildHybrid(*args); });
 
   CLI::App* list = map->add_subcommand("list", "list every map, ordered by name");
   AddServerOption(*list, &args->server);

@@ -156,6 +156,7 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
   response->set_hybrid_version(hybrid->hybrid_version);
   response->set_hybrid_source_version(hybrid->source_version);
   response->set_hybrid_passes(hybrid->passes);
+  response->set_hybrid_rebuild_pending(hybrid->rebuild_requested_ns > 0);
   absl::StatusOr<std::vector<storage::ModelRecord>> models =
       context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
   if (!models.ok()) return ToGrpcStatus(models.status());
@@ -233,6 +234,20 @@ grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
   response->set_oldest_version(result->oldest_version);
   response->set_versions_deleted(result->versions_deleted);
   response->set_tile_rows_deleted(result->tile_rows_deleted);
+  return grpc::Status::OK;
+}
+
+// Recorded in the store (MapStore::RequestHybridRebuild): the background pass answers it, now or
+// after a restart; this daemon may even run with the pass off (another start will do it).
+grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* /*context*/,
+                                         const v1::RebuildHybridRequest* request,
+                                         v1::RebuildHybridResponse* response) {
+  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<core::Version> version = context_.writer->RequestHybridRebuild(request->map_id());
+  if (!version.ok()) return ToGrpcStatus(version.status());
+  spdlog::info("map \"{}\": full hybrid rebuild requested at version {}", request->map_id(),
+               *version);
+  response->set_version(*version);
   return grpc::Status::OK;
 }
 

@@ -23,6 +23,8 @@ class AdminService final : public v1::Admin::Service {
                            v1::ModelInfo* response) override;
   grpc::Status ListModels(grpc::ServerContext* context, const v1::ListModelsRequest* request,
                           v1::ListModelsResponse* response) override;
+  grpc::Status RebuildHybrid(grpc::ServerContext* context, const v1::RebuildHybridRequest* request,
+                             v1::RebuildHybridResponse* response) override;
 
  private:
   ServiceContext& context_;

@@ -169,7 +169,9 @@ absl::Status HybridScheduler::Poll() {
       clock = MapClock{state->latest_version, {}, {}, clock.retry_after};
       continue;
     }
-    if (state->latest_version != clock.seen) {  // a commit since the last poll (or a restart)
+    // A commit since the last poll, a restart, or a rebuild requested (Admin.RebuildHybrid) of a
+    // map whose layers were current: behind, and no pass scheduled yet.
+    if (state->latest_version != clock.seen || !clock.last_change) {
       clock.seen = state->latest_version;
       clock.last_change = now;
       if (!clock.first_change) clock.first_change = now;
@@ -296,7 +298,10 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   }
   // Incremental when the last pass's source is still readable history; else the whole map.
   std::optional<std::vector<Eigen::AlignedBox3f>> dirty;
-  report.full = state->source_version == 0 || state->source_version < *oldest || hashes.empty();
+  // A requested rebuild is a full pass whatever the history (docs/hybrid.md, "Rebuilds").
+  report.rebuild = state->rebuild_requested_ns > 0;
+  report.full = report.rebuild || state->source_version == 0 || state->source_version < *oldest ||
+                hashes.empty();
   if (!report.full) {
     absl::StatusOr<std::vector<Eigen::AlignedBox3f>> boxes =
         DirtyBoxes(*reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
@@ -331,6 +336,7 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   commit.map_name = map_name;
   commit.cause = kHybridPassCause;
   commit.hybrid_source_version = source;
+  commit.hybrid_rebuild_ns = state->rebuild_requested_ns;
   std::set<core::TileKey> written;
   for (core::HybridTile& tile : *tiles) {
     storage::TileWrite write;
@@ -350,7 +356,11 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   report.tiles_put = commit.put_tiles.size();
   report.tiles_removed = commit.remove_tiles.size();
   if (commit.put_tiles.empty() && commit.remove_tiles.empty()) {
-    if (absl::Status s = writer_->RecordHybridCovered(map_name, source); !s.ok()) return s;
+    if (absl::Status s =
+            writer_->RecordHybridCovered(map_name, source, state->rebuild_requested_ns);
+        !s.ok()) {
+      return s;
+    }
   } else {
     absl::StatusOr<core::Version> v = writer_->CommitVersion(commit);
     if (!v.ok()) return Annotate(v.status(), "committing the hybrid pass");
@@ -362,9 +372,11 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   spdlog::info(
       "map \"{}\": hybrid pass over version {} ({}, {} points) -> {} planes, {} objects, {} "
       "meshes, {} clusters; version {} ({} tiles put, {} removed) in {:.2f} s",
-      map_name, source, report.full ? "full" : "dirty region", report.input_points,
-      result->planes.size(), result->objects.size(), result->meshes.size(), result->clusters.size(),
-      report.committed_version, report.tiles_put, report.tiles_removed, report.seconds);
+      map_name, source,
+      report.rebuild ? "full, requested" : (report.full ? "full" : "dirty region"),
+      report.input_points, result->planes.size(), result->objects.size(), result->meshes.size(),
+      result->clusters.size(), report.committed_version, report.tiles_put, report.tiles_removed,
+      report.seconds);
   return report;
 }
 

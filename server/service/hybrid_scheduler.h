@@ -86,7 +86,8 @@ struct HybridPassReport {
   size_t input_points = 0;
   size_t tiles_put = 0;
   size_t tiles_removed = 0;
-  bool full = false;  // whole map, not a dirty box
+  bool full = false;     // whole map, not a dirty box
+  bool rebuild = false;  // answered a requested rebuild (MapStore::RequestHybridRebuild)
   double seconds = 0.0;
 };
 

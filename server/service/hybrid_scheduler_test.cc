@@ -244,6 +244,38 @@ TEST_F(HybridSchedulerTest, UploadedModelsJoinTheLibrary) {
   EXPECT_EQ(builder_.models_seen[0], std::vector<std::string>{"spike"});
 }
 
+// Admin.RebuildHybrid: the request is recorded in the store; the background pass picks it up by
+// itself (no commit of points needed) and answers it with one full pass, then the map is current.
+TEST_F(HybridSchedulerTest, ARequestedRebuildIsOneFullPassOverTheLatestPoints) {
+  CommitPoints(0);
+  StartScheduler();
+  WaitCurrent();
+  const core::Version v_points = CommitPoints(2);
+  const storage::HybridState incremental = WaitCurrent();
+  ASSERT_EQ(builder_.dirty_seen.size(), 2u);
+  ASSERT_TRUE(builder_.dirty_seen[1].has_value()) << "the second pass is incremental";
+  const size_t versions_before = Versions().size();
+
+  auto requested = store_->RequestHybridRebuild("lab");
+  ASSERT_TRUE(requested.ok()) << requested.status();
+  EXPECT_EQ(*requested, incremental.hybrid_version);
+  EXPECT_FALSE(store_->GetHybridState("lab")->current());
+  const storage::HybridState rebuilt = WaitCurrent();
+  ASSERT_EQ(builder_.dirty_seen.size(), 3u) << "exactly one more pass";
+  EXPECT_FALSE(builder_.dirty_seen[2].has_value()) << "the rebuild covers the whole map";
+  EXPECT_EQ(builder_.points_seen[2], 1600u);
+  EXPECT_EQ(rebuilt.rebuild_requested_ns, 0);
+  EXPECT_EQ(rebuilt.source_version, *requested);
+  // Same points, same builder: the full pass reproduces the layers, so nothing is committed and
+  // the map reads as before.
+  EXPECT_EQ(Versions().size(), versions_before);
+  const core::HybridMap h = Hybrid(rebuilt.hybrid_version);
+  ASSERT_EQ(h.planes.size(), 1u);
+  EXPECT_EQ(h.planes[0].inliers.size(), 800u);
+  EXPECT_EQ(h.clusters.size(), 2u);
+  EXPECT_GT(rebuilt.hybrid_version, v_points);
+}
+
 TEST_F(HybridSchedulerTest, BurstsCoalesceAndARestartResumes) {
   StartScheduler();
   for (int i = 0; i < 6; ++i) {

@@ -389,6 +389,48 @@ TEST_F(HybridPassE2ETest, PassRunsAfterRegistrationResumesAfterRestartAndCommits
       << out;
   ASSERT_EQ(RunCommand({HYBRIDMAP_NODE, HYBRIDMAP_GLTF_VALIDATOR, glb}, &out), 0) << out;
   EXPECT_EQ(Info(server)["hybrid_passes"], 1);
+
+  // Admin.RebuildHybrid: one more full pass over the same points. It reproduces the layers the
+  // first (full) pass made, so it commits no version and the objects are the same records.
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "objects", "--server", server.address(), "lab", "--json"},
+                 &out),
+      0);
+  const json before = json::parse(out);
+  const int64_t version_before = Info(server)["version"];
+  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "rebuild-hybrid", "--server", server.address(),
+                        "lab", "--wait", "--timeout", "240", "--json"},
+                       &out),
+            0)
+      << out;
+  const json rebuilt = json::parse(out.substr(out.find('{')), nullptr, false);
+  ASSERT_TRUE(rebuilt.is_object()) << out;
+  EXPECT_EQ(rebuilt["requested_version"], version_before);
+  EXPECT_EQ(rebuilt["hybrid_current"], true);
+  EXPECT_EQ(rebuilt["hybrid_rebuild_pending"], false);
+  info = Info(server);
+  EXPECT_EQ(info["version"], version_before) << "the same points give the same layers";
+  EXPECT_EQ(info["hybrid_current"], true);
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "objects", "--server", server.address(), "lab", "--json"},
+                 &out),
+      0);
+  EXPECT_EQ(json::parse(out), before);
+
+  // Its errors, with their exact codes; the daemon keeps serving.
+  client::Client c(client::CreateChannel(server.address()));
+  EXPECT_EQ(c.RebuildHybrid("nomap").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(c.RebuildHybrid("bad name!").status().code(), absl::StatusCode::kInvalidArgument);
+  ASSERT_TRUE(c.CreateMap("empty", "").ok());
+  const absl::Status empty = c.RebuildHybrid("empty").status();
+  EXPECT_EQ(empty.code(), absl::StatusCode::kFailedPrecondition) << empty;
+  EXPECT_NE(empty.message().find("no version"), std::string::npos) << empty;
+  EXPECT_NE(RunCommand({HYBRIDMAP_CLI_PATH, "map", "rebuild-hybrid", "--server", server.address(),
+                        "nomap"},
+                       &out),
+            0)
+      << "an unknown map fails the command (the message goes to stderr)";
+  EXPECT_EQ(Info(server)["version"], version_before);
   EXPECT_EQ(server.Terminate(), 0);
 }
 
