@@ -335,6 +335,26 @@ TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
   std::set<std::string> ids;
   for (const core::ObjectInstance& u : updated.objects) EXPECT_TRUE(ids.insert(u.id).second) << u.id;
 
+  auto cluster_points = [](const core::HybridMap& m) {
+    size_t n = 0;
+    for (const core::Cluster& c : m.clusters) n += c.points.size();
+    return n;
+  };
+  auto mesh_vertices = [](const core::HybridMap& m) {
+    size_t n = 0;
+    for (const core::TriangleMesh& t : m.meshes) n += t.vertices.size();
+    return n;
+  };
+  std::printf("  clusters: incremental %zu (%zu points), full %zu (%zu points); meshes %zu (%zu "
+              "vertices) vs %zu (%zu)\n",
+              updated.clusters.size(), cluster_points(updated), room.full->clusters.size(),
+              cluster_points(*room.full), updated.meshes.size(), mesh_vertices(updated),
+              room.full->meshes.size(), mesh_vertices(*room.full));
+  // The clutter too, not only planes and objects: on the demo's lab map a pass over 7 new stops
+  // left ~70 000 of the full pass's cluster points in no cluster (docs/hybrid.md, "Rebuilds").
+  EXPECT_NEAR(static_cast<double>(cluster_points(updated)),
+              static_cast<double>(cluster_points(*room.full)),
+              0.01 * static_cast<double>(cluster_points(*room.full)));
   // Proportional work: part of the map read, unchanged clusters not recognised again.
   const HybridStats& st = room.incremental_stats;
   std::printf("  incremental: %zu of %zu points read; %d clusters recognised, %d kept; %.2f s "
