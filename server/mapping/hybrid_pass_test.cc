@@ -350,8 +350,7 @@ TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
               updated.clusters.size(), cluster_points(updated), room.full->clusters.size(),
               cluster_points(*room.full), updated.meshes.size(), mesh_vertices(updated),
               room.full->meshes.size(), mesh_vertices(*room.full));
-  // The clutter too, not only planes and objects: on the demo's lab map a pass over 7 new stops
-  // left ~70 000 of the full pass's cluster points in no cluster (docs/hybrid.md, "Rebuilds").
+  // The clutter too, not only planes and objects.
   EXPECT_NEAR(static_cast<double>(cluster_points(updated)),
               static_cast<double>(cluster_points(*room.full)),
               0.01 * static_cast<double>(cluster_points(*room.full)));
