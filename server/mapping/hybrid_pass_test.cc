@@ -6,9 +6,11 @@
 
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <set>
 #include <sstream>
 
+#include "server/mapping/hybrid_internal.h"
 #include "server/mapping/hybrid_testing.h"
 #include "sim/model_signatures.h"
 
@@ -442,3 +444,52 @@ TEST(HybridLabTest, WestLabObjectsPrecisionRecallAndPose) {
 
 }  // namespace
 }  // namespace hybridmap::mapping
+
+namespace hybridmap::mapping {
+namespace {
+
+// Two ceilings 20 cm apart, seen in patches as a range sensor sees far ceilings: a corridor's at
+// 2.8 m and the next room's at 3.0 m, 7 m apart along x. A plane tilted by 1.6°, within the 2°
+// RANSAC allows a horizontal model, runs through both patches and holds more points than either
+// alone, so RANSAC picks it. Forced horizontal through the mean of its inliers (2.9 m), it took
+// neither (the demo's lab map lost its corridor ceiling that way); each must come out whole at
+// its height.
+TEST(HybridPassTest, ATiltedRansacModelThroughTwoCeilingsYieldsBoth) {
+  std::mt19937 rng(3);
+  std::normal_distribution<float> noise(0.0f, 0.01f);
+  internal::Points points;
+  const float step = 0.04f;
+  size_t corridor = 0, room = 0;
+  for (float x = 0; x < 9.0f; x += step) {
+    for (float y = 0; y < 2.5f; y += step) {
+      points.emplace_back(x, y, noise(rng));  // floor
+      if (x < 1.0f) {
+        points.emplace_back(x, y, 2.8f + noise(rng));
+        ++corridor;
+      } else if (x >= 7.0f && x < 7.8f) {
+        points.emplace_back(x, y, 3.0f + noise(rng));
+        ++room;
+      }
+    }
+  }
+  HybridOptions o;
+  const internal::Points normals = internal::EstimateNormals(points, o.normal_radius_m);
+  std::vector<int> remainder;
+  const std::vector<core::StructurePlane> planes = internal::ExtractPlanes(
+      points, normals, o, &remainder, std::numeric_limits<double>::quiet_NaN());
+  size_t found_corridor = 0, found_room = 0;
+  for (const core::StructurePlane& p : planes) {
+    if (p.kind != core::PlaneKind::kCeiling) continue;
+    const double height = -p.coefficients(3) / p.coefficients(2);
+    std::printf("  ceiling at %.3f m, %zu inliers\n", height, p.inliers.size());
+    if (std::abs(height - 2.8) <= 0.01) found_corridor += p.inliers.size();
+    if (std::abs(height - 3.0) <= 0.01) found_room += p.inliers.size();
+  }
+  // A ±3 cm band holds 99.7 % of σ 1 cm noise.
+  EXPECT_GE(static_cast<double>(found_corridor), 0.95 * static_cast<double>(corridor));
+  EXPECT_GE(static_cast<double>(found_room), 0.95 * static_cast<double>(room));
+}
+
+}  // namespace
+}  // namespace hybridmap::mapping
+

@@ -71,30 +71,54 @@ Fit FitPlane(const Cloud::Ptr& cloud, const Points& normals, const std::vector<i
   if (!(norm > 0)) return fit;
   n /= norm;
   d /= norm;
-  if (horizontal) {  // exactly horizontal; height = the mean height of the inliers
-    double z = 0;
-    for (int i : inliers.indices) z += (*cloud)[i].z;
-    z /= inliers.indices.size();
+  // Exactly horizontal (vertical), through the median offset of RANSAC's inliers along the
+  // normal; the mean shift below then centres it on the surface the median lies on.
+  if (horizontal) {
     n = Eigen::Vector3d::UnitZ();
-    d = -z;
-  } else {  // exactly vertical, refitted through the inliers' mean
+  } else {
     n.z() = 0;
     n.normalize();
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (int i : inliers.indices) mean += (*cloud)[i].getVector3fMap().cast<double>();
-    mean /= inliers.indices.size();
-    d = -n.dot(mean);
+  }
+  const Eigen::Vector3f nf = n.cast<float>();
+  {
+    std::vector<float> along(inliers.indices.size());
+    for (size_t k = 0; k < along.size(); ++k) {
+      along[k] = nf.dot((*cloud)[inliers.indices[k]].getVector3fMap());
+    }
+    std::nth_element(along.begin(), along.begin() + along.size() / 2, along.end());
+    d = -static_cast<double>(along[along.size() / 2]);
+  }
+  auto inliers_at = [&](double offset) {
+    std::vector<int> in;
+    for (size_t i = 0; i < cloud->size(); ++i) {
+      if (!free[i]) continue;
+      const Eigen::Vector3f p = (*cloud)[i].getVector3fMap();
+      if (std::abs(nf.dot(p) + static_cast<float>(offset)) > o.plane_distance_m) continue;
+      const Eigen::Vector3f& pn = normals[i];
+      if (std::isfinite(pn.x()) && std::abs(pn.dot(nf)) < kInlierNormalCos) continue;
+      in.push_back(static_cast<int>(i));
+    }
+    return in;
+  };
+  // RANSAC's model may be tilted by up to plane_angle_tolerance_rad, enough to run through two
+  // parallel surfaces: across 6 m, 2° spans a corridor ceiling at 2.8 m and the next room's at
+  // 3.0 m. The mean of such a model's inliers lies between the two, and the band around it took
+  // half of one surface and none of the other (the demo's lab map lost its corridor ceiling so).
+  // From the median, which lies on the surface with more of them, the offset moves to the mean of
+  // its own inliers until it settles (mean shift, a few rounds).
+  constexpr int kOffsetRounds = 8;
+  constexpr double kOffsetSettledM = 5e-4;
+  fit.inliers = inliers_at(d);
+  for (int round = 0; round < kOffsetRounds && !fit.inliers.empty(); ++round) {
+    double sum = 0;
+    for (int i : fit.inliers) sum += nf.dot((*cloud)[i].getVector3fMap());
+    const double settled = -sum / static_cast<double>(fit.inliers.size());
+    const bool done = std::abs(settled - d) < kOffsetSettledM;
+    d = settled;
+    fit.inliers = inliers_at(d);
+    if (done) break;
   }
   fit.coefficients << n, d;
-  const Eigen::Vector3f nf = n.cast<float>();
-  for (size_t i = 0; i < cloud->size(); ++i) {
-    if (!free[i]) continue;
-    const Eigen::Vector3f p = (*cloud)[i].getVector3fMap();
-    if (std::abs(nf.dot(p) + static_cast<float>(d)) > o.plane_distance_m) continue;
-    const Eigen::Vector3f& pn = normals[i];
-    if (std::isfinite(pn.x()) && std::abs(pn.dot(nf)) < kInlierNormalCos) continue;
-    fit.inliers.push_back(static_cast<int>(i));
-  }
   return fit;
 }
 
