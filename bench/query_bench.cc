@@ -3,7 +3,7 @@
 // writes) and the bare SQLite read rate (SELECT payload by id on the same file). Also ingest
 // throughput (scans stored per second) alone and under a read load.
 //
-//   query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...]
+//   query_bench [--seconds S] [--repeats N] [--tiles T] [--ingest-scans N] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
 //               [--ab-bin HYBRIDMAPD]
 //               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
@@ -14,6 +14,7 @@
 // against a second daemon B started with these extra flags (e.g. "--query-threads 0") and/or from
 // another build's binary (a before/after of a change), interleaved repeat by repeat with A; rows
 // are then labelled "A" and "B".
+// --ingest-scans: scans uploaded per ingest measurement (default 24; more: less noise).
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
 // --client-window, --client-frame, --client-no-bdp: the load generator's HTTP/2 stream receive
 // window, largest frame it accepts, and no BDP probing (client-side settings: they decide how the
@@ -89,7 +90,7 @@ struct Options {
   double seconds = 3.0;
   int repeats = 3;
   int tiles = 64;
-  int ingest_scans = 24;
+  int ingest_scans = 24;  // per ingest measurement (--ingest-scans)
   // Offered aggregate rates (tiles/s) of the open-loop model.
   std::vector<double> rates = {250, 500, 1000, 1500, 2000, 3000};
   bool smoke = false;
@@ -589,34 +590,45 @@ struct Daemon {
   std::vector<double> reader_tiles;  // the 8 closed-loop readers' tiles/s during ingest
 };
 
-// One repeat of the ingest phases: alone, under 8 closed-loop readers, under the open-loop
-// fleet at `fleet_rate`, each into a fresh map.
+// One ingest phase of one repeat against `d`, into a fresh map: 0 alone, 1 under 8 closed-loop
+// readers, 2 under the open-loop fleet at `fleet_rate`.
 void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fleet_rate,
-                   int scans, int repeat) {
+                   int scans, int repeat, int mode) {
   const std::string address = d.server->address();
   client::Client admin(OwnChannel(address));
   const std::string n = std::to_string(repeat);
-  d.alone.push_back(IngestRate(address, "alone" + n, scans));
-  WaitRegistered(admin, "alone" + n);
-  for (int mode = 0; mode < 2; ++mode) {
-    std::atomic<bool> stop{false};
-    double rate = 0;
-    const std::string map = (mode == 0 ? "closed" : "open") + n;
-    std::thread ingest([&] {
-      rate = IngestRate(address, map, scans);
-      stop = true;
-    });
-    if (mode == 0) {
-      Load readers(address, d.server->pid(), keys, 8);
-      d.reader_tiles.push_back(readers.Closed(3600.0, &stop).tiles_per_s);
-    } else {
-      Load fleet(address, d.server->pid(), keys, kOpenLoopClients);
-      while (!stop.load()) fleet.Open(fleet_rate, 0.5);
-    }
-    ingest.join();
-    (mode == 0 ? d.closed8 : d.open64).push_back(rate);
+  const std::string map = (mode == 0 ? "alone" : mode == 1 ? "closed" : "open") + n;
+  if (mode == 0) {
+    d.alone.push_back(IngestRate(address, map, scans));
     WaitRegistered(admin, map);
+    return;
   }
+  std::atomic<bool> stop{false};
+  double rate = 0;
+  std::thread ingest([&] {
+    rate = IngestRate(address, map, scans);
+    stop = true;
+  });
+  if (mode == 1) {
+    Load readers(address, d.server->pid(), keys, 8);
+    d.reader_tiles.push_back(readers.Closed(3600.0, &stop).tiles_per_s);
+  } else {
+    Load fleet(address, d.server->pid(), keys, kOpenLoopClients);
+    while (!stop.load()) fleet.Open(fleet_rate, 0.5);
+  }
+  ingest.join();
+  (mode == 1 ? d.closed8 : d.open64).push_back(rate);
+  WaitRegistered(admin, map);
+}
+
+// Per repeat, the kept share under load (`loaded[r] / alone[r]`): less sensitive to the shared
+// machine's slow swings than a ratio of medians.
+std::vector<double> Kept(const std::vector<double>& loaded, const std::vector<double>& alone) {
+  std::vector<double> kept;
+  for (size_t r = 0; r < std::min(loaded.size(), alone.size()); ++r) {
+    if (alone[r] > 0) kept.push_back(100.0 * loaded[r] / alone[r]);
+  }
+  return kept;
 }
 
 int Run(const Options& o) {
@@ -783,8 +795,11 @@ int Run(const Options& o) {
     return server.Terminate() == 0 ? 0 : 1;
   }
   const double fleet_rate = best > 0 ? best : o.rates.front();
+  // Phase by phase, daemon by daemon: A and B measured back to back under the same machine load.
   for (int r = 0; r < o.repeats; ++r) {
-    for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r);
+    for (int mode = 0; mode < 3; ++mode) {
+      for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r, mode);
+    }
   }
   std::printf("\ningest (scans of 20k points stored/s)\n");
   for (const Daemon& d : daemons) {
@@ -795,6 +810,10 @@ int Run(const Options& o) {
                 a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, Spread(d.reader_tiles, 0).c_str(),
                 fleet_rate,
                 Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
+    std::printf("%s: kept per repeat (loaded / alone of the same repeat): under 8 readers %s %%, "
+                "under the fleet %s %%\n",
+                d.label.c_str(), Spread(Kept(d.closed8, d.alone), 0).c_str(),
+                Spread(Kept(d.open64, d.alone), 0).c_str());
   }
   if (other && other->Terminate() != 0) return 1;
   return server.Terminate() == 0 ? 0 : 1;
@@ -817,6 +836,7 @@ int main(int argc, char** argv) {
     if (arg == "--seconds") o.seconds = std::atof(next().c_str());
     else if (arg == "--repeats") o.repeats = std::atoi(next().c_str());
     else if (arg == "--tiles") o.tiles = std::atoi(next().c_str());
+    else if (arg == "--ingest-scans") o.ingest_scans = std::max(1, std::atoi(next().c_str()));
     else if (arg == "--server-bin") o.server_bin = next();
     else if (arg == "--server-args") o.server_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
     else if (arg == "--ab-args") {
@@ -848,7 +868,8 @@ int main(int argc, char** argv) {
       o.region_tiles = 4;
     } else {
       std::fprintf(stderr,
-                   "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--rates R1,R2,...] "
+                   "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--ingest-scans N] "
+                   "[--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
                    "[--ab-bin HYBRIDMAPD] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "

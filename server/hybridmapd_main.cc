@@ -82,6 +82,9 @@ int Run(const service::DaemonOptions& options) {
   query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
   query_options.lane.threads = options.query_threads;
   query_options.lane.nice_increment = options.query_nice_increment;
+  query_options.lane.writer_busy = [&context] { return context.writer_activity.Busy(); };
+  query_options.lane.inline_when_idle = options.query_inline_when_idle;
+  query_options.lane.share_while_writing = options.query_share_while_writing;
   auto query = service::QueryService::Create(&context, query_options);
   if (!query.ok()) {
     spdlog::error("cannot open database {} for queries: {}", options.db,
@@ -219,6 +222,13 @@ int main(int argc, char** argv) {
                  "query RPCs run on this many threads below ingest's priority (0: on gRPC's)");
   app.add_option("--query-nice-increment", query_nice_increment,
                  "how far below the daemon's CPU priority the query threads run (nice, 0..19)");
+  std::string query_inline_when_idle;
+  app.add_option("--query-inline-when-idle", query_inline_when_idle,
+                 "on|off: tile streams run on gRPC's threads while no scan arrives")
+      ->check(CLI::IsMember({"on", "off"}));
+  double query_share_while_writing = -1;
+  app.add_option("--query-share-while-writing", query_share_while_writing,
+                 "while scans arrive, query threads use at most this share of a core (1: no cap)");
   int grpc_max_pollers = -1;
   app.add_option("--grpc-max-pollers", grpc_max_pollers,
                  "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
@@ -246,6 +256,10 @@ int main(int argc, char** argv) {
   if (watch_poll_ms >= 0) options.watch_poll_ms = watch_poll_ms;
   if (query_threads >= 0) options.query_threads = query_threads;
   if (query_nice_increment >= 0) options.query_nice_increment = query_nice_increment;
+  if (!query_inline_when_idle.empty()) {
+    options.query_inline_when_idle = query_inline_when_idle == "on";
+  }
+  if (query_share_while_writing >= 0) options.query_share_while_writing = query_share_while_writing;
   if (grpc_max_pollers >= 0) options.grpc_max_pollers = grpc_max_pollers;
   if (malloc_trim_threshold_mb >= 0) options.malloc_trim_threshold_mb = malloc_trim_threshold_mb;
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {

@@ -17,7 +17,8 @@ const std::set<std::string>& KnownKeys() {
       "listen",    "db",          "port_file",         "log_level",
       "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
       "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
-      "query_threads", "query_nice_increment", "grpc_max_pollers",
+      "query_threads", "query_nice_increment", "query_inline_when_idle",
+      "query_share_while_writing", "grpc_max_pollers",
       "malloc_trim_threshold_mb"};
   return kKeys;
 }
@@ -71,6 +72,10 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
     if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
     if (key == "query_nice_increment") s = Read(value, key, path, &base.query_nice_increment);
+    if (key == "query_inline_when_idle") s = Read(value, key, path, &base.query_inline_when_idle);
+    if (key == "query_share_while_writing") {
+      s = Read(value, key, path, &base.query_share_while_writing);
+    }
     if (key == "grpc_max_pollers") s = Read(value, key, path, &base.grpc_max_pollers);
     if (key == "malloc_trim_threshold_mb") {
       s = Read(value, key, path, &base.malloc_trim_threshold_mb);
@@ -110,6 +115,10 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.query_nice_increment < 0 || o.query_nice_increment > 19) {
     return absl::InvalidArgumentError("query_nice_increment must be within 0..19");
+  }
+  if (!(o.query_share_while_writing > 0.0 && o.query_share_while_writing <= 1.0)) {
+    return absl::InvalidArgumentError(
+        "query_share_while_writing must be within 0 (excluded)..1 (1: no cap while writing)");
   }
   if (o.grpc_max_pollers < 1 || o.grpc_max_pollers > 1024) {
     return absl::InvalidArgumentError("grpc_max_pollers must be within 1..1024");

@@ -40,6 +40,13 @@ struct DaemonOptions {
   // this much below the daemon's CPU priority (nice), so that readers do not starve ingest.
   int query_threads = kDefaultQueryThreads;
   int query_nice_increment = kDefaultQueryNiceIncrement;
+  // GetTiles / QueryRegion steps run right on gRPC's callback threads while the writer is idle
+  // (no scan message for a moment, no registration outstanding) and nothing is queued: the lane's
+  // hand-off is paid only while there is a writer to yield to.
+  bool query_inline_when_idle = true;
+  // While the writer is busy, the lane threads use at most this share of one core (0 < s <= 1;
+  // 1: no cap, only the lower priority).
+  double query_share_while_writing = kDefaultQueryShareWhileWriting;
   // gRPC's sync server: a handler thread that finishes a call goes back to polling only while
   // fewer than this many threads poll, otherwise it exits (and the next call spawns a new one).
   // gRPC's default, 2, made a thread per call under concurrent reads (docs/query.md).
@@ -54,7 +61,8 @@ struct DaemonOptions {
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
 // durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// query_threads, query_nice_increment, grpc_max_pollers, malloc_trim_threshold_mb,
+// query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
+// grpc_max_pollers, malloc_trim_threshold_mb,
 // max_points_per_scan, max_scan_bytes)
 // over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.

@@ -88,6 +88,21 @@ TEST(DaemonOptionsTest, QueryLaneOptions) {
                   "grpc_max_pollers: 2000\n"});
 }
 
+TEST(DaemonOptionsTest, QueryLaneWhileWriting) {
+  EXPECT_TRUE(DaemonOptions{}.query_inline_when_idle);
+  EXPECT_EQ(DaemonOptions{}.query_share_while_writing, kDefaultQueryShareWhileWriting);
+  auto o = LoadText("query_inline_when_idle: false\nquery_share_while_writing: 0.25\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_FALSE(o->query_inline_when_idle);
+  EXPECT_EQ(o->query_share_while_writing, 0.25);
+  o = LoadText("query_share_while_writing: 1\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->query_share_while_writing, 1.0);
+  ExpectRejected({"query_share_while_writing: 0\n", "query_share_while_writing: -0.5\n",
+                  "query_share_while_writing: 1.5\n", "query_share_while_writing: .nan\n",
+                  "query_share_while_writing: half\n", "query_inline_when_idle: sometimes\n"});
+}
+
 TEST(DaemonOptionsTest, MallocTrimThreshold) {
   EXPECT_EQ(DaemonOptions{}.malloc_trim_threshold_mb, 64);
   auto o = LoadText("malloc_trim_threshold_mb: 0\n");

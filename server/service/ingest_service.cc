@@ -63,6 +63,7 @@ grpc::Status IngestService::StreamScans(
     return status;
   };
   while (stream->Read(&message)) {
+    context_.writer_activity.Touch();  // the query lane yields while scans arrive
     if (context_.draining.load()) return finish(DrainingStatus());
     if (acks->broken()) return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
@@ -109,10 +110,16 @@ grpc::Status IngestService::StreamScans(
     job.odom_pose = scan->record.odom_pose;
     job.extrinsic = scan->record.extrinsic;
     acks->ExpectRegistration();
-    job.on_done = [acks](const RegistrationOutcome& outcome) {
+    // Registration is the writer too: the query lane yields until the job is gone (done, or
+    // dropped unrun at shutdown: the count goes down when the last copy of on_done is destroyed).
+    WriterActivity* activity = &context_.writer_activity;
+    activity->Begin();
+    std::shared_ptr<void> outstanding(nullptr, [activity](void*) { activity->End(); });
+    job.on_done = [acks, outstanding](const RegistrationOutcome& outcome) {
       if (outcome.status.ok()) acks->Push(RegistrationAck(outcome));
       acks->RegistrationDone();
     };
+    outstanding.reset();
     // Blocks while the map's queue is full: this stream is not read meanwhile (flow control).
     if (absl::Status s = context_.workers->Enqueue(std::move(job)); !s.ok()) {
       acks->RegistrationDone();

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <ctime>
 
 namespace hybridmap::service {
 namespace {
@@ -17,6 +18,16 @@ namespace {
 constexpr std::chrono::milliseconds kCancelPollInterval{100};
 
 id_t ThreadId() { return static_cast<id_t>(syscall(SYS_gettid)); }
+
+// The budget's bucket holds at most this much CPU time: a lane thread that waited for the budget
+// may then run about one 77 KB tile's step (50-70 µs) or a few of them, not a long burst.
+constexpr int64_t kBudgetBurstNs = 200'000;
+
+int64_t ThreadCpuNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
 
 }  // namespace
 
@@ -86,6 +97,17 @@ std::shared_ptr<QueryLane::Ticket> QueryLane::Submit(std::function<void()> task)
   return job;
 }
 
+bool QueryLane::TakeInline() {
+  if (threads_.empty()) return true;
+  if (!options_.inline_when_idle) return false;
+  std::lock_guard<std::mutex> lock(mu_);
+  // Nothing waits and nobody writes: no reason to pay for the hand-off.
+  if (!queue_.empty() || (options_.writer_busy && options_.writer_busy())) return false;
+  ++stats_.executed;
+  ++stats_.inlined;
+  return true;
+}
+
 bool QueryLane::Withdraw(const std::shared_ptr<Ticket>& ticket) {
   if (!ticket) return false;
   std::lock_guard<std::mutex> lock(mu_);
@@ -123,20 +145,57 @@ void QueryLane::Loop() {
   while (true) {
     work_.wait(lock, [this] { return stopping_ || !queue_.empty(); });
     if (queue_.empty()) return;  // stopping, and every queued call has run
+    if (!stopping_ && Budgeted()) {
+      const std::chrono::nanoseconds wait = BudgetWaitLocked();
+      if (wait.count() > 0) {
+        ++stats_.budget_waits;
+        // Woken early by stopping_ or new work; either way the budget is checked again.
+        work_.wait_for(lock, wait);
+        continue;
+      }
+    }
     std::shared_ptr<Job> job = queue_.front();
     queue_.pop_front();
     stats_.queued = static_cast<int>(queue_.size());
     job->state = Job::State::kRunning;
     stats_.peak_running = std::max(stats_.peak_running, ++stats_.running);
     lock.unlock();
+    const int64_t cpu_before = Budgeted() ? ThreadCpuNs() : 0;
     job->task();
     job->task = nullptr;  // what it captured goes now, not when the last ticket holder lets go
+    const int64_t cpu_used = Budgeted() ? ThreadCpuNs() - cpu_before : 0;
     lock.lock();
+    budget_ns_ -= cpu_used;
     job->state = Job::State::kDone;
     --stats_.running;
     ++stats_.executed;
     job->finished.notify_one();
   }
+}
+
+std::chrono::nanoseconds QueryLane::BudgetWaitLocked() {
+  const auto now = std::chrono::steady_clock::now();
+  if (!options_.writer_busy()) {
+    budget_full_ = true;  // idle: no limit, and a full bucket when the writer starts
+    return std::chrono::nanoseconds(0);
+  }
+  if (budget_full_) {
+    budget_full_ = false;
+    budget_ns_ = kBudgetBurstNs;
+    budget_refilled_ = now;
+  }
+  const double elapsed = static_cast<double>(
+      std::chrono::duration_cast<std::chrono::nanoseconds>(now - budget_refilled_).count());
+  budget_refilled_ = now;
+  budget_ns_ = std::min<int64_t>(
+      kBudgetBurstNs,
+      budget_ns_ + static_cast<int64_t>(elapsed * options_.share_while_writing));
+  if (budget_ns_ > 0) return std::chrono::nanoseconds(0);
+  // Until the debt is repaid (and at least a millisecond: no busy polling).
+  const double share = std::max(options_.share_while_writing, 1e-3);
+  return std::chrono::nanoseconds(
+      std::max<int64_t>(1'000'000, static_cast<int64_t>(static_cast<double>(1 - budget_ns_) /
+                                                        share)));
 }
 
 QueryLaneStats QueryLane::stats() const {

@@ -22,6 +22,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -35,12 +36,26 @@ namespace hybridmap::service {
 
 inline constexpr int kDefaultQueryThreads = 2;
 inline constexpr int kDefaultQueryNiceIncrement = 10;
+// The daemon's default for QueryLaneOptions::share_while_writing (docs/query.md).
+inline constexpr double kDefaultQueryShareWhileWriting = 0.1;
 inline constexpr int kMaxQueryThreads = 64;
 inline constexpr char kQueryLaneThreadName[] = "hm-query-lane";  // at most 15 characters
 
 struct QueryLaneOptions {
   int threads = kDefaultQueryThreads;               // 0: no lane, bodies run inline
   int nice_increment = kDefaultQueryNiceIncrement;  // 0..19, added to the daemon's nice
+  // Whether the map writer is busy now (WriterActivity::Busy); empty: never. Called often, from
+  // any thread, under the lane's lock: must be cheap and must not block.
+  std::function<bool()> writer_busy;
+  // TakeInline (the callback handlers' steps): while the writer is idle and no task is queued, the
+  // caller runs its step inline on its own (gRPC's) thread instead of handing it to a lane thread,
+  // saving the hand-off (a wake-up and a context switch per step). Run (sync handlers) always
+  // uses the lane threads.
+  bool inline_when_idle = false;
+  // While the writer is busy, the lane threads together run tasks for at most this share of one
+  // core's time (their own CPU time, CLOCK_THREAD_CPUTIME_ID, against a token bucket refilled at
+  // this rate); a thread waits for the bucket before it starts the next task. >= 1: no budget.
+  double share_while_writing = 1.0;
 };
 
 struct QueryLaneStats {
@@ -49,6 +64,8 @@ struct QueryLaneStats {
   int running = 0;         // bodies executing now
   int queued = 0;          // calls waiting now
   int peak_running = 0;    // most bodies ever executing at once
+  uint64_t inlined = 0;    // of `executed`: submitted tasks run inline (inline_when_idle)
+  uint64_t budget_waits = 0;  // times a lane thread waited for the budget (share_while_writing)
 };
 
 class QueryLane {
@@ -75,6 +92,10 @@ class QueryLane {
   // task while it is still queued (e.g. from ServerReactor::OnCancel).
   class Ticket;
   std::shared_ptr<Ticket> Submit(std::function<void()> task);
+  // True when the caller should run its next step itself, now, instead of submitting it: without
+  // threads, or with inline_when_idle while nothing is queued and the writer is idle (the step is
+  // then counted as executed and inlined). Never blocks.
+  bool TakeInline();
   // True when `ticket`'s task was still queued: it is removed and never runs (counted as
   // withdrawn). False when it has started or finished (or ran inline).
   bool Withdraw(const std::shared_ptr<Ticket>& ticket);
@@ -91,6 +112,9 @@ class QueryLane {
   // Queues `job` (under mu_) and wakes a lane thread.
   void EnqueueLocked(const std::shared_ptr<Job>& job);
   void Loop();
+  bool Budgeted() const { return options_.share_while_writing < 1.0 && options_.writer_busy; }
+  // Under mu_: how long the next task must wait for the budget (zero: it may start now).
+  std::chrono::nanoseconds BudgetWaitLocked();
 
   const QueryLaneOptions options_;
   mutable std::mutex mu_;
@@ -100,6 +124,11 @@ class QueryLane {
   bool stopping_ = false;
   QueryLaneStats stats_;
   int thread_nice_ = 0;
+  // The budget while the writer is busy: CPU nanoseconds the lane may still spend (negative: in
+  // debt), refilled at share_while_writing per wall-clock nanosecond up to kBudgetBurst.
+  int64_t budget_ns_ = 0;
+  std::chrono::steady_clock::time_point budget_refilled_;
+  bool budget_full_ = true;  // the writer was idle at the last check: the bucket is full
   std::vector<std::thread> threads_;
 };
 

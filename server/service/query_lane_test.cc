@@ -9,14 +9,24 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <ctime>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "server/service/writer_activity.h"
+
 namespace hybridmap::service {
 namespace {
+
+QueryLaneOptions LaneOptions(int threads, int nice_increment) {
+  QueryLaneOptions options;
+  options.threads = threads;
+  options.nice_increment = nice_increment;
+  return options;
+}
 
 int ThreadNice() { return getpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid))); }
 
@@ -80,7 +90,7 @@ bool WaitQueued(const QueryLane& lane, int n) {
 }
 
 TEST(QueryLaneTest, AtMostThreadsBodiesRunAtOnceAndEveryCallGetsItsOwnStatus) {
-  QueryLane lane({/*threads=*/2, /*nice_increment=*/0});
+  QueryLane lane(LaneOptions(2, 0));
   Gate gate;
   constexpr int kCalls = 6;
   std::vector<grpc::Status> results(kCalls);
@@ -111,7 +121,7 @@ TEST(QueryLaneTest, AtMostThreadsBodiesRunAtOnceAndEveryCallGetsItsOwnStatus) {
 }
 
 TEST(QueryLaneTest, QueuedCallsRunInArrivalOrder) {
-  QueryLane lane({/*threads=*/1, /*nice_increment=*/0});
+  QueryLane lane(LaneOptions(1, 0));
   Gate gate;
   std::mutex mu;
   std::vector<int> order;
@@ -139,7 +149,7 @@ TEST(QueryLaneTest, QueuedCallsRunInArrivalOrder) {
 }
 
 TEST(QueryLaneTest, ACallCancelledWhileQueuedIsWithdrawnWithoutRunning) {
-  QueryLane lane({/*threads=*/1, /*nice_increment=*/0});
+  QueryLane lane(LaneOptions(1, 0));
   Gate gate;
   std::thread first([&] {
     lane.Run(std::function<bool()>(), [&] {
@@ -173,7 +183,7 @@ TEST(QueryLaneTest, ACallCancelledWhileQueuedIsWithdrawnWithoutRunning) {
 TEST(QueryLaneTest, BodiesRunOnLaneThreadsBelowTheCallersPriority) {
   const int caller_nice = ThreadNice();
   if (caller_nice > 19 - 5) GTEST_SKIP() << "already at nice " << caller_nice;
-  QueryLane lane({/*threads=*/2, /*nice_increment=*/5});
+  QueryLane lane(LaneOptions(2, 5));
   const BodyThread body = RunOnce(lane);
   ASSERT_TRUE(body.status.ok());
   EXPECT_NE(body.thread, std::this_thread::get_id());
@@ -183,7 +193,7 @@ TEST(QueryLaneTest, BodiesRunOnLaneThreadsBelowTheCallersPriority) {
 }
 
 TEST(QueryLaneTest, WithoutThreadsBodiesRunInlineAllAtOnce) {
-  QueryLane lane({/*threads=*/0, /*nice_increment=*/10});
+  QueryLane lane(LaneOptions(0, 10));
   const int caller_nice = ThreadNice();
   const BodyThread body = RunOnce(lane);
   ASSERT_TRUE(body.status.ok());
@@ -210,7 +220,7 @@ TEST(QueryLaneTest, WithoutThreadsBodiesRunInlineAllAtOnce) {
 TEST(QueryLaneTest, SubmittedTasksShareTheAdmissionAndReturnAtOnce) {
   const int caller_nice = ThreadNice();
   if (caller_nice > 19 - 3) GTEST_SKIP() << "already at nice " << caller_nice;
-  QueryLane lane({/*threads=*/2, /*nice_increment=*/3});
+  QueryLane lane(LaneOptions(2, 3));
   Gate gate;
   std::mutex mu;
   std::vector<int> order;
@@ -251,7 +261,7 @@ TEST(QueryLaneTest, SubmittedTasksShareTheAdmissionAndReturnAtOnce) {
 
 // A submitted task withdrawn while queued never runs; the others still do, in arrival order.
 TEST(QueryLaneTest, ASubmittedTaskWithdrawnWhileQueuedNeverRuns) {
-  QueryLane lane({/*threads=*/1, /*nice_increment=*/0});
+  QueryLane lane(LaneOptions(1, 0));
   Gate gate;
   std::mutex mu;
   std::vector<int> order;
@@ -281,12 +291,115 @@ TEST(QueryLaneTest, ASubmittedTaskWithdrawnWhileQueuedNeverRuns) {
 
 // Without threads a submitted task runs on the caller's thread before Submit returns.
 TEST(QueryLaneTest, WithoutThreadsASubmittedTaskRunsBeforeSubmitReturns) {
-  QueryLane lane({/*threads=*/0, /*nice_increment=*/10});
+  QueryLane lane(LaneOptions(0, 10));
   std::thread::id where;
   const auto ticket = lane.Submit([&] { where = std::this_thread::get_id(); });
   EXPECT_EQ(where, std::this_thread::get_id());
   EXPECT_FALSE(lane.Withdraw(ticket));
   EXPECT_EQ(lane.stats().executed, 1u);
+}
+
+// TakeInline: the caller runs its step itself only while the writer is idle and nothing waits;
+// otherwise its step goes to the lane threads (below the writer's priority).
+TEST(QueryLaneTest, StepsRunInlineOnlyWhileTheWriterIsIdleAndNothingIsQueued) {
+  WriterActivity activity;
+  QueryLaneOptions options;
+  options.threads = 1;
+  options.nice_increment = 0;
+  options.inline_when_idle = true;
+  options.writer_busy = [&activity] { return activity.Busy(); };
+  QueryLane lane(options);
+  EXPECT_TRUE(lane.TakeInline());
+  EXPECT_EQ(lane.stats().inlined, 1u);
+
+  activity.Touch();  // a scan message just arrived
+  EXPECT_TRUE(activity.Busy());
+  EXPECT_FALSE(lane.TakeInline());
+
+  // An outstanding registration keeps the writer busy however long ago the last message was.
+  WriterActivity registering(std::chrono::milliseconds(0));
+  registering.Begin();
+  options.writer_busy = [&registering] { return registering.Busy(); };
+  QueryLane lane2(options);
+  EXPECT_FALSE(lane2.TakeInline());
+  registering.End();
+  EXPECT_FALSE(registering.Busy());
+  EXPECT_TRUE(lane2.TakeInline());
+
+  // Idle writer, but a task queued behind a running one: no overtaking.
+  Gate gate;
+  lane2.Submit([&] { gate.Enter(); });
+  ASSERT_TRUE(gate.WaitInside(1));
+  lane2.Submit([] {});
+  EXPECT_FALSE(lane2.TakeInline());
+  gate.Open();
+  for (int i = 0; i < 1000 && lane2.stats().executed < 3; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(lane2.stats().executed, 3u);  // 1 inline + 2 on the thread
+  EXPECT_EQ(lane2.stats().inlined, 1u);
+  EXPECT_TRUE(lane2.TakeInline());
+
+  options.inline_when_idle = false;
+  QueryLane never(options);
+  EXPECT_FALSE(never.TakeInline());
+  QueryLane none(LaneOptions(0, 0));
+  EXPECT_TRUE(none.TakeInline());  // no threads: always inline, as before
+}
+
+// Burns `ms` of this thread's CPU time.
+void BurnCpu(double ms) {
+  auto cpu_ms = [] {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+  };
+  const double start = cpu_ms();
+  while (cpu_ms() - start < ms) {
+  }
+}
+
+// While the writer is busy the lane threads together use at most share_while_writing of one core:
+// 40 ms of tasks at a share of 0.1 take at least ~0.4 s of wall time however fast the machine is
+// (a lower bound: a slow machine only makes it longer). With the writer idle there is no budget.
+TEST(QueryLaneTest, WhileTheWriterIsBusyTheLaneKeepsToItsShareOfACore) {
+  std::atomic<bool> busy{true};
+  QueryLaneOptions options;
+  options.threads = 2;
+  options.nice_increment = 0;
+  options.share_while_writing = 0.1;
+  options.writer_busy = [&busy] { return busy.load(); };
+  constexpr int kTasks = 20;
+  constexpr double kTaskMs = 2.0;
+  auto run_all = [&](QueryLane& lane) {
+    std::atomic<int> done{0};
+    const auto start = std::chrono::steady_clock::now();
+    for (int i = 0; i < kTasks; ++i) {
+      lane.Submit([&] {
+        BurnCpu(kTaskMs);
+        ++done;
+      });
+    }
+    while (done.load() < kTasks) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+        .count();
+  };
+  {
+    QueryLane lane(options);
+    const double wall_ms = run_all(lane);
+    // Budget: 0.2 ms to start with, each of the 2 threads may overrun by one task.
+    const double allowed_cpu_ms = 0.2 + 2 * kTaskMs;
+    EXPECT_GE(wall_ms, (kTasks * kTaskMs - allowed_cpu_ms) / options.share_while_writing);
+    EXPECT_GT(lane.stats().budget_waits, 0u);
+    EXPECT_EQ(lane.stats().executed, static_cast<uint64_t>(kTasks));
+  }
+  busy = false;
+  {
+    QueryLane lane(options);
+    run_all(lane);
+    EXPECT_EQ(lane.stats().budget_waits, 0u);
+    EXPECT_EQ(lane.stats().executed, static_cast<uint64_t>(kTasks));
+  }
 }
 
 }  // namespace

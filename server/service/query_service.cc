@@ -140,7 +140,8 @@ grpc::Status WriteAll(MessageSource<Message>& source, grpc::ServerWriter<Message
 // StartWriteAndFinish), then returns; the write's completion queues the next step. No gRPC thread
 // waits for the lane, and a lane thread is not held while the client reads (between two steps the
 // call is queued behind the others). A call cancelled while a step is queued is withdrawn at once.
-// Without lane threads the steps run on gRPC's callback threads. Deletes itself when done.
+// Without lane threads, and with inline_when_idle while the writer is idle and nothing is queued
+// (QueryLane::TakeInline), a step runs right on gRPC's callback thread. Deletes itself when done.
 template <typename Message>
 class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
  public:
@@ -172,7 +173,7 @@ class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
 
  private:
   void Schedule() {
-    if (lane_.threads() == 0) {
+    if (lane_.TakeInline()) {  // no lane threads, or the writer idle and nothing queued
       Step();
       return;
     }

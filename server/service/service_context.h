@@ -12,6 +12,7 @@
 
 #include "server/service/ingest_limits.h"
 #include "server/service/map_worker.h"
+#include "server/service/writer_activity.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {
@@ -27,6 +28,8 @@ struct ServiceContext {
   std::vector<storage::ModelRecord> builtin_models;
   // Set when shutdown begins: no acknowledgement is sent after it.
   std::atomic<bool> draining{false};
+  // Scans arriving or registrations outstanding: the query lane yields to them (query_lane.h).
+  WriterActivity writer_activity;
 };
 
 }  // namespace hybridmap::service

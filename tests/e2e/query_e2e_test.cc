@@ -426,7 +426,7 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
 // message, end with DEADLINE_EXCEEDED / CANCELLED (or OK when fast enough), and afterwards the
 // daemon still answers a full GetTiles exactly (every tile's bytes hash to its content hash).
 TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly) {
-  StartServer({"--hybrid-pass", "off", "--query-threads", "1"});
+  StartServer({"--hybrid-pass", "off", "--query-threads", "1", "--query-inline-when-idle", "off"});
   ASSERT_TRUE(client_->CreateMap("big", "").ok());
   storage::MapStoreOptions so;
   so.path = dir_.File("q.sqlite");
@@ -638,6 +638,17 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
                                  "--malloc-trim-threshold-mb", "1025"},
                                 &out),
             2)
+      << out;
+  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
+                                 "--query-share-while-writing", "0"},
+                                &out),
+            2)
+      << out;
+  // Refused by CLI11's on|off check (its own exit code, as for --hybrid-pass).
+  EXPECT_NE(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
+                                 "--query-inline-when-idle", "maybe"},
+                                &out),
+            0)
       << out;
 }
 
