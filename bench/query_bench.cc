@@ -587,6 +587,9 @@ struct Daemon {
   std::string label;
   testing::ServerProcess* server;
   std::vector<double> alone, closed8, open64;
+  // The alone rate measured right before each closed8 / open64 figure (pairs a few seconds
+  // apart: the shared machine's other load drifts less between the two).
+  std::vector<double> alone_before_closed8, alone_before_open64;
   std::vector<double> reader_tiles;  // the 8 closed-loop readers' tiles/s during ingest
 };
 
@@ -621,8 +624,8 @@ void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fle
   WaitRegistered(admin, map);
 }
 
-// Per repeat, the kept share under load (`loaded[r] / alone[r]`): less sensitive to the shared
-// machine's slow swings than a ratio of medians.
+// Per pair, the kept share under load (`loaded[r] / alone[r]`, alone measured right before):
+// less sensitive to the shared machine's slow swings than a ratio of medians.
 std::vector<double> Kept(const std::vector<double>& loaded, const std::vector<double>& alone) {
   std::vector<double> kept;
   for (size_t r = 0; r < std::min(loaded.size(), alone.size()); ++r) {
@@ -673,7 +676,7 @@ int Run(const Options& o) {
     warm.Closed(std::min(o.seconds, 1.0));  // warm the tile cache
   }
   std::vector<Daemon> daemons;
-  daemons.push_back({"A", &server, {}, {}, {}, {}});
+  daemons.push_back({"A", &server, {}, {}, {}, {}, {}, {}});
   // With --ab-args / --ab-bin: a second daemon B (its own copy of the database) that every phase
   // also runs against, interleaved repeat by repeat.
   std::unique_ptr<testing::ServerProcess> other;
@@ -689,7 +692,7 @@ int Run(const Options& o) {
     std::printf("server B pid %d\n", static_cast<int>(other->pid()));
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));
-    daemons.push_back({"B", other.get(), {}, {}, {}, {}});
+    daemons.push_back({"B", other.get(), {}, {}, {}, {}, {}, {}});
     std::printf("A: %s %s\nB: %s %s\n", o.server_bin.c_str(),
                 absl::StrJoin(args, " ").c_str(), bin.c_str(),
                 absl::StrJoin(other_args, " ").c_str());
@@ -795,10 +798,15 @@ int Run(const Options& o) {
     return server.Terminate() == 0 ? 0 : 1;
   }
   const double fleet_rate = best > 0 ? best : o.rates.front();
-  // Phase by phase, daemon by daemon: A and B measured back to back under the same machine load.
+  // Per repeat and load, daemon by daemon: alone, then under the load right after it, A and B back
+  // to back, so that each pair (and A against B) sees about the same machine load.
   for (int r = 0; r < o.repeats; ++r) {
-    for (int mode = 0; mode < 3; ++mode) {
-      for (Daemon& d : daemons) MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r, mode);
+    for (int mode = 1; mode < 3; ++mode) {
+      for (Daemon& d : daemons) {
+        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, 2 * r + mode - 1, 0);
+        (mode == 1 ? d.alone_before_closed8 : d.alone_before_open64).push_back(d.alone.back());
+        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r, mode);
+      }
     }
   }
   std::printf("\ningest (scans of 20k points stored/s)\n");
@@ -810,10 +818,10 @@ int Run(const Options& o) {
                 a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, Spread(d.reader_tiles, 0).c_str(),
                 fleet_rate,
                 Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
-    std::printf("%s: kept per repeat (loaded / alone of the same repeat): under 8 readers %s %%, "
-                "under the fleet %s %%\n",
-                d.label.c_str(), Spread(Kept(d.closed8, d.alone), 0).c_str(),
-                Spread(Kept(d.open64, d.alone), 0).c_str());
+    std::printf("%s: kept per pair (loaded / alone measured right before it): under 8 readers %s "
+                "%%, under the fleet %s %%\n",
+                d.label.c_str(), Spread(Kept(d.closed8, d.alone_before_closed8), 0).c_str(),
+                Spread(Kept(d.open64, d.alone_before_open64), 0).c_str());
   }
   if (other && other->Terminate() != 0) return 1;
   return server.Terminate() == 0 ? 0 : 1;

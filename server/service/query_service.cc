@@ -80,16 +80,6 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_version(0);
 }
 
-// Writes one message of a stream. `with_status`: the last one, buffered and sent with the status
-// in one batch (one wake-up fewer per call). Not done on the query lane: the batch would leave from
-// gRPC's thread after the body returns, outside the lane's CPU share.
-template <typename Message>
-bool WriteMessage(grpc::ServerWriter<Message>* writer, const Message& message, bool with_status) {
-  if (!with_status) return writer->Write(message);
-  writer->WriteLast(message, grpc::WriteOptions());
-  return true;
-}
-
 // A raw method's request, parsed as gRPC's typed handlers do. INVALID_ARGUMENT when it does not
 // parse (gRPC's own handlers answer INTERNAL with an empty message).
 template <typename Request>
@@ -105,8 +95,8 @@ absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::s
       absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
 }
 
-// One streamed answer, produced one message at a time: a sync handler loops over it (WriteAll), a
-// callback handler runs each step on the query lane (LaneWriteReactor).
+// One streamed answer, produced one message at a time: a callback handler runs each step on the
+// query lane (LaneWriteReactor).
 template <typename Message>
 class MessageSource {
  public:
@@ -116,24 +106,6 @@ class MessageSource {
   // version; an error ends the call with that status (before any message: nothing is sent).
   virtual absl::StatusOr<bool> Next(Message* out, bool* last) = 0;
 };
-
-// Writes every message of `source` through a sync writer. `last_with_status`: the final message
-// is buffered and sent with the status in one batch (WriteMessage).
-template <typename Message>
-grpc::Status WriteAll(MessageSource<Message>& source, grpc::ServerWriter<Message>* writer,
-                      bool last_with_status) {
-  Message message;
-  while (true) {
-    bool last = false;
-    absl::StatusOr<bool> produced = source.Next(&message, &last);
-    if (!produced.ok()) return ToGrpcStatus(produced.status());
-    if (!*produced) return grpc::Status::OK;
-    if (!WriteMessage(writer, message, last && last_with_status)) {
-      return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
-    }
-    if (last) return grpc::Status::OK;
-  }
-}
 
 // A server-streaming call on gRPC's callback API whose steps run on the query lane: each step
 // produces one message of `source` and starts its write (the final one together with the status,
@@ -344,10 +316,6 @@ grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
                                      v1::ListTilesResponse* response) {
   return lane_->Run(context, [&] { return ListTilesNow(context, request, response); });
 }
-grpc::Status QueryService::GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
-                                   grpc::ServerWriter<v1::TilePart>* writer) {
-  return lane_->Run(context, [&] { return GetTileNow(context, request, writer); });
-}
 grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                                    v1::MapDiff* response) {
   return lane_->Run(context, [&] { return GetDiffNow(context, request, response); });
@@ -407,11 +375,9 @@ grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-// The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles.
-// Message: v1::TilePart (the payload copied in), or grpc::ByteBuffer (encoded, the payload by
-// reference: EncodeTilePart).
-template <typename Message>
-class QueryService::TilesSource : public MessageSource<Message> {
+// The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles,
+// encoded with the payload by reference (EncodeTilePart).
+class QueryService::TilesSource : public MessageSource<grpc::ByteBuffer> {
  public:
   TilesSource(QueryService* service, const v1::GetTilesRequest* request)
       : service_(*service), request_(request) {}
@@ -430,7 +396,7 @@ class QueryService::TilesSource : public MessageSource<Message> {
         in_region_(in_region),
         tile_(std::move(first)) {}
 
-  absl::StatusOr<bool> Next(Message* out, bool* last) override {
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
     if (raw_.has_value()) {
       if (absl::Status s = ParseRequest(&*raw_, &parsed_); !s.ok()) return s;
       raw_.reset();
@@ -448,9 +414,8 @@ class QueryService::TilesSource : public MessageSource<Message> {
       tile_ = std::move(*tile);
       next_part_ = 0;
     }
-    // No IsCancelled() per part: on the sync server it polls the call's completion queue (~7 % of
-    // the CPU of a one-tile call); a cancelled call's next write fails instead.
-    Emit(out);
+    // No IsCancelled() per part: a cancelled call's next write fails instead.
+    EncodeTilePart(tile_, next_part_, version_, in_region_, out);
     if (++next_part_ == tile_->parts.size()) {
       tile_.reset();
       ++next_tile_;
@@ -460,11 +425,6 @@ class QueryService::TilesSource : public MessageSource<Message> {
   }
 
  private:
-  void Emit(v1::TilePart* out) const { PartToProto(*tile_, next_part_, version_, out); }
-  void Emit(grpc::ByteBuffer* out) const {
-    EncodeTilePart(tile_, next_part_, version_, in_region_, out);
-  }
-
   // Checks every key and the limits before the first byte is sent.
   absl::Status Prepare(const v1::GetTilesRequest& request) {
     if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
@@ -619,7 +579,7 @@ class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
       if (!fetched.ok()) return fetched.status();
       first = std::move(*fetched);
     }
-    parts_ = std::make_unique<TilesSource<grpc::ByteBuffer>>(
+    parts_ = std::make_unique<TilesSource>(
         &service_, at->map.name, std::move(send), at->version, std::move(first),
         /*in_region=*/true);
     return absl::OkStatus();
@@ -628,34 +588,51 @@ class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
   QueryService& service_;
   grpc::ByteBuffer raw_;  // the request, parsed into request_ by the first Next
   v1::QueryRegionRequest request_;
-  std::unique_ptr<TilesSource<grpc::ByteBuffer>> parts_;  // after the summary
+  std::unique_ptr<TilesSource> parts_;  // after the summary
 };
 
-// GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
+// GetTile: a GetTiles of one key (the same checks, messages and errors, "key" for the field).
+class QueryService::GetTileSource : public MessageSource<grpc::ByteBuffer> {
+ public:
+  GetTileSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
+
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (tiles_ == nullptr) {
+      v1::GetTileRequest request;
+      if (absl::Status s = ParseRequest(&raw_, &request); !s.ok()) return s;
+      if (absl::Status s = ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+      if (!request.has_key()) return absl::InvalidArgumentError("key is missing");
+      many_.set_map_id(request.map_id());
+      *many_.add_keys() = request.key();
+      many_.set_version(request.version());
+      tiles_ = std::make_unique<TilesSource>(&service_, &many_);
+    }
+    return tiles_->Next(out, last);
+  }
+
+ private:
+  QueryService& service_;
+  grpc::ByteBuffer raw_;  // the request, parsed by the first Next
+  v1::GetTilesRequest many_;
+  std::unique_ptr<TilesSource> tiles_;  // reads many_
+};
+
+// GetTile, GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTile(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<GetTileSource>(this, *request));
+}
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
     grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
   return new LaneWriteReactor<grpc::ByteBuffer>(
-      lane_.get(), std::make_unique<TilesSource<grpc::ByteBuffer>>(this, *request));
+      lane_.get(), std::make_unique<TilesSource>(this, *request));
 }
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
     grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
   return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
                                                 std::make_unique<RegionSource>(this, *request));
-}
-
-grpc::Status QueryService::GetTileNow(grpc::ServerContext* /*context*/,
-                                      const v1::GetTileRequest* request,
-                                      grpc::ServerWriter<v1::TilePart>* writer) {
-  if (absl::Status s = ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
-  if (!request->has_key()) return ToGrpcStatus(absl::InvalidArgumentError("key is missing"));
-  v1::GetTilesRequest many;
-  many.set_map_id(request->map_id());
-  *many.add_keys() = request->key();
-  many.set_version(request->version());
-  TilesSource<v1::TilePart> source(this, &many);
-  // With the lane the last message is written by the lane thread, so that its send is charged to
-  // the lane; without it, with the status.
-  return WriteAll(source, writer, /*last_with_status=*/lane_->threads() == 0);
 }
 
 // ---------------------------------------------------------------------------------------------

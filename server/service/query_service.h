@@ -40,12 +40,13 @@ struct QueryServiceOptions {
   QueryLaneOptions lane;
 };
 
-// GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps run on the
-// query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those two are raw
-// methods (requests and messages as grpc::ByteBuffer, parsed and encoded here): their tile parts
-// go out without copying the payload (tile_encoding.h).
-using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTiles<
-    v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>;
+// GetTile, GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps
+// run on the query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those
+// three are raw methods (requests and messages as grpc::ByteBuffer, parsed and encoded here):
+// their tile parts go out without copying the payload (tile_encoding.h).
+using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTile<
+    v1::Query::WithRawCallbackMethod_GetTiles<
+        v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>>;
 
 class QueryService final : public QueryServiceBase {
  public:
@@ -57,8 +58,9 @@ class QueryService final : public QueryServiceBase {
 
   grpc::Status ListTiles(grpc::ServerContext* context, const v1::ListTilesRequest* request,
                          v1::ListTilesResponse* response) override;
-  grpc::Status GetTile(grpc::ServerContext* context, const v1::GetTileRequest* request,
-                       grpc::ServerWriter<v1::TilePart>* writer) override;
+  // A v1::GetTileRequest, streaming v1::TilePart messages (GetTiles of one key).
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* GetTile(grpc::CallbackServerContext* context,
+                                                      const grpc::ByteBuffer* request) override;
   // A v1::GetTilesRequest, streaming v1::TilePart messages.
   grpc::ServerWriteReactor<grpc::ByteBuffer>* GetTiles(grpc::CallbackServerContext* context,
                                                        const grpc::ByteBuffer* request) override;
@@ -91,12 +93,10 @@ class QueryService final : public QueryServiceBase {
   // The handlers' bodies, run on the query lane by the overrides above.
   grpc::Status ListTilesNow(grpc::ServerContext* context, const v1::ListTilesRequest* request,
                             v1::ListTilesResponse* response);
-  grpc::Status GetTileNow(grpc::ServerContext* context, const v1::GetTileRequest* request,
-                          grpc::ServerWriter<v1::TilePart>* writer);
   // The streamed answers, one message per Next (see MessageSource in query_service.cc); tile parts
-  // as v1::TilePart (sync GetTile) or encoded (grpc::ByteBuffer).
-  template <typename Message>
+  // encoded (grpc::ByteBuffer, the payload by reference).
   class TilesSource;
+  class GetTileSource;
   class RegionSource;
   grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                           v1::MapDiff* response);

@@ -22,6 +22,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "absl/strings/str_cat.h"
 #include "client/client.h"
 #include "client/scan_uploader.h"
 #include "core/hybrid_codec.h"
@@ -510,7 +511,130 @@ TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly
   EXPECT_EQ(received, kTiles);
 }
 
-// GetTiles and QueryRegion parse their requests themselves (raw methods): bytes that are not a
+// One server-streaming call through the generic stub: the request's bytes in, each message's bytes
+// out (exactly as they came off the wire).
+grpc::Status RawStream(grpc::GenericStub& generic, const std::string& method,
+                       const std::string& request, std::vector<std::string>* messages) {
+  grpc::CompletionQueue cq;
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+  auto call = generic.PrepareCall(&context, "/hybridmap.v1.Query/" + method, &cq);
+  void* tag = nullptr;
+  bool ok = false;
+  call->StartCall(&cq);
+  cq.Next(&tag, &ok);
+  grpc::Slice slice(request);
+  grpc::ByteBuffer buffer(&slice, 1);
+  call->WriteLast(buffer, grpc::WriteOptions(), &cq);
+  cq.Next(&tag, &ok);
+  while (true) {
+    grpc::ByteBuffer response;
+    call->Read(&response, &cq);
+    cq.Next(&tag, &ok);
+    if (!ok) break;
+    std::vector<grpc::Slice> slices;
+    EXPECT_TRUE(response.Dump(&slices).ok());
+    std::string bytes;
+    for (const grpc::Slice& s : slices) {
+      bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    }
+    messages->push_back(std::move(bytes));
+  }
+  grpc::Status status;
+  call->Finish(&status, &cq);
+  cq.Next(&tag, &ok);
+  cq.Shutdown();
+  while (cq.Next(&tag, &ok)) {
+  }
+  return status;
+}
+
+// GetTile (a raw callback method like GetTiles, the payload sent by reference) answers exactly
+// the bytes GetTiles answers for the same key, and they parse to the stored payload: payloads at
+// the lengths where the length varint of `data` grows (127/128, 16383/16384 bytes), the largest
+// part, a tile of three parts; cached (second read) and not.
+TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
+  StartServer({"--hybrid-pass", "off"});
+  ASSERT_TRUE(client_->CreateMap("sizes", "").ok());
+  // Per tile, its parts' payload lengths; the largest part the store accepts is 1 MiB.
+  const std::vector<std::vector<size_t>> sizes = {{1},     {127},     {128},      {16383},
+                                                  {16384}, {1 << 20}, {16384, 128, 1}};
+  storage::MapStoreOptions so;
+  so.path = dir_.File("q.sqlite");
+  auto store = storage::MapStore::Open(so);
+  ASSERT_TRUE(store.ok()) << store.status();
+  storage::VersionCommit commit;
+  commit.map_name = "sizes";
+  commit.cause = "tiles";
+  std::mt19937 rng(11);
+  std::vector<std::vector<std::string>> payloads;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    storage::TileWrite tile;
+    tile.key.ix = static_cast<int32_t>(i);
+    payloads.emplace_back();
+    for (const size_t size : sizes[i]) {
+      std::string payload(size, '\0');
+      for (char& c : payload) c = static_cast<char>(rng());
+      payloads.back().push_back(payload);
+      tile.parts.push_back({"raw", "1", 7, payload});
+    }
+    commit.put_tiles.push_back(std::move(tile));
+  }
+  const auto committed = (*store)->CommitVersion(commit);
+  ASSERT_TRUE(committed.ok()) << committed.status();
+
+  grpc::GenericStub generic(client_->channel());
+  for (int pass = 0; pass < 2; ++pass) {
+    for (size_t i = 0; i < sizes.size(); ++i) {
+      SCOPED_TRACE(absl::StrCat("pass ", pass, ", tile ", i, " of ", sizes[i].size(), " parts"));
+      core::TileKey key;
+      key.ix = static_cast<int32_t>(i);
+      v1::GetTileRequest one;
+      one.set_map_id("sizes");
+      wire::ToProto(key, one.mutable_key());
+      v1::GetTilesRequest many;
+      many.set_map_id("sizes");
+      wire::ToProto(key, many.add_keys());
+      std::vector<std::string> from_one, from_many;
+      ASSERT_TRUE(RawStream(generic, "GetTile", one.SerializeAsString(), &from_one).ok());
+      ASSERT_TRUE(RawStream(generic, "GetTiles", many.SerializeAsString(), &from_many).ok());
+      ASSERT_EQ(from_one.size(), sizes[i].size());
+      EXPECT_EQ(from_one, from_many);
+      std::string all;
+      for (const std::string& p : payloads[i]) all += p;
+      for (size_t j = 0; j < from_one.size(); ++j) {
+        v1::TilePart part;
+        ASSERT_TRUE(part.ParseFromString(from_one[j]));
+        EXPECT_EQ(part.data(), payloads[i][j]);
+        EXPECT_EQ(part.key().ix(), key.ix);
+        EXPECT_EQ(part.version(), 1);
+        EXPECT_EQ(part.part_index(), j);
+        EXPECT_EQ(part.part_count(), sizes[i].size());
+        EXPECT_EQ(part.encoding().codec(), "raw");
+        EXPECT_EQ(part.encoding().point_count(), 7u);
+        EXPECT_EQ(part.content_hash(), storage::Fnv1a64(all));
+        EXPECT_EQ(part.ByteSizeLong(), from_one[j].size());
+      }
+    }
+  }
+  // Its errors are those of GetTiles, naming `key`.
+  v1::GetTileRequest missing;
+  missing.set_map_id("sizes");
+  std::vector<std::string> none;
+  grpc::Status s = RawStream(generic, "GetTile", missing.SerializeAsString(), &none);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(s.error_message(), "key is missing");
+  core::TileKey absent;
+  absent.ix = 99;
+  wire::ToProto(absent, missing.mutable_key());
+  s = RawStream(generic, "GetTile", missing.SerializeAsString(), &none);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_NE(s.error_message().find("does not exist at version 1"), std::string::npos)
+      << s.error_message();
+  EXPECT_TRUE(none.empty());
+}
+
+// GetTile, GetTiles and QueryRegion parse their requests themselves (raw methods): bytes that are not a
 // request answer INVALID_ARGUMENT naming the message type, and the daemon goes on answering.
 TEST_F(QueryE2ETest, RawTileMethodsRefuseRequestsThatDoNotParse) {
   StartServer({"--hybrid-pass", "off"});
@@ -518,7 +642,7 @@ TEST_F(QueryE2ETest, RawTileMethodsRefuseRequestsThatDoNotParse) {
   grpc::GenericStub generic(client_->channel());
   // Field 1 (map_id) announced with 5 bytes, followed by 1: truncated.
   const std::string garbage("\x0a\x05m", 3);
-  for (const std::string method : {"GetTiles", "QueryRegion"}) {
+  for (const std::string method : {"GetTile", "GetTiles", "QueryRegion"}) {
     SCOPED_TRACE(method);
     grpc::CompletionQueue cq;
     grpc::ClientContext context;
@@ -545,8 +669,7 @@ TEST_F(QueryE2ETest, RawTileMethodsRefuseRequestsThatDoNotParse) {
     call->Finish(&status, reinterpret_cast<void*>(4));
     step(4);
     EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << status.error_message();
-    const std::string type = method == "GetTiles" ? "hybridmap.v1.GetTilesRequest"
-                                                  : "hybridmap.v1.QueryRegionRequest";
+    const std::string type = "hybridmap.v1." + method + "Request";
     EXPECT_NE(status.error_message().find(type), std::string::npos) << status.error_message();
     cq.Shutdown();
     while (cq.Next(&tag, &ok)) {
