@@ -421,6 +421,37 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
   EXPECT_NE(s.error_message().find("nosuchmap"), std::string::npos) << s.error_message();
 }
 
+// Commits, straight into the database at `db`, one version of map `map` with tile ix = i of random
+// parts of sizes[i] bytes ("raw" codec, 100 points each); returns the parts' payloads.
+absl::StatusOr<std::vector<std::vector<std::string>>> CommitRandomTiles(
+    const std::string& db, const std::string& map, const std::vector<std::vector<size_t>>& sizes,
+    uint32_t seed) {
+  storage::MapStoreOptions so;
+  so.path = db;
+  auto store = storage::MapStore::Open(so);
+  if (!store.ok()) return store.status();
+  storage::VersionCommit commit;
+  commit.map_name = map;
+  commit.cause = "tiles";
+  std::mt19937 rng(seed);
+  std::vector<std::vector<std::string>> payloads;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    storage::TileWrite tile;
+    tile.key.ix = static_cast<int32_t>(i);
+    payloads.emplace_back();
+    for (const size_t size : sizes[i]) {
+      std::string payload(size, '\0');
+      for (char& c : payload) c = static_cast<char>(rng());
+      payloads.back().push_back(payload);
+      tile.parts.push_back({"raw", "1", 100, payload});
+    }
+    commit.put_tiles.push_back(std::move(tile));
+  }
+  absl::StatusOr<core::Version> committed = (*store)->CommitVersion(commit);
+  if (!committed.ok()) return committed.status();
+  return payloads;
+}
+
 // Field 19 (nice) of a /proc/<pid>/stat or /proc/<pid>/task/<tid>/stat file.
 // GetTiles runs on the callback API, one lane step per message. With one lane thread, many
 // concurrent calls that expire while queued or mid-stream, or are cancelled after their first
@@ -429,24 +460,10 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
 TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly) {
   StartServer({"--hybrid-pass", "off", "--query-threads", "1", "--query-inline-when-idle", "off"});
   ASSERT_TRUE(client_->CreateMap("big", "").ok());
-  storage::MapStoreOptions so;
-  so.path = dir_.File("q.sqlite");
-  auto store = storage::MapStore::Open(so);
-  ASSERT_TRUE(store.ok()) << store.status();
-  storage::VersionCommit commit;
-  commit.map_name = "big";
-  commit.cause = "tiles";
-  std::mt19937 rng(5);
   constexpr int kTiles = 8;
-  for (int i = 0; i < kTiles; ++i) {
-    storage::TileWrite tile;
-    tile.key.ix = i;
-    std::string payload(200'000 + 1000 * i, '\0');
-    for (char& c : payload) c = static_cast<char>(rng());
-    tile.parts.push_back({"raw", "1", 100, payload});
-    commit.put_tiles.push_back(std::move(tile));
-  }
-  ASSERT_TRUE((*store)->CommitVersion(commit).ok());
+  std::vector<std::vector<size_t>> sizes;
+  for (int i = 0; i < kTiles; ++i) sizes.push_back({200'000 + 1000 * static_cast<size_t>(i)});
+  ASSERT_TRUE(CommitRandomTiles(dir_.File("q.sqlite"), "big", sizes, 5).ok());
 
   v1::GetTilesRequest request;
   request.set_map_id("big");
@@ -559,29 +576,9 @@ TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
   // Per tile, its parts' payload lengths; the largest part the store accepts is 1 MiB.
   const std::vector<std::vector<size_t>> sizes = {{1},     {127},     {128},      {16383},
                                                   {16384}, {1 << 20}, {16384, 128, 1}};
-  storage::MapStoreOptions so;
-  so.path = dir_.File("q.sqlite");
-  auto store = storage::MapStore::Open(so);
-  ASSERT_TRUE(store.ok()) << store.status();
-  storage::VersionCommit commit;
-  commit.map_name = "sizes";
-  commit.cause = "tiles";
-  std::mt19937 rng(11);
-  std::vector<std::vector<std::string>> payloads;
-  for (size_t i = 0; i < sizes.size(); ++i) {
-    storage::TileWrite tile;
-    tile.key.ix = static_cast<int32_t>(i);
-    payloads.emplace_back();
-    for (const size_t size : sizes[i]) {
-      std::string payload(size, '\0');
-      for (char& c : payload) c = static_cast<char>(rng());
-      payloads.back().push_back(payload);
-      tile.parts.push_back({"raw", "1", 7, payload});
-    }
-    commit.put_tiles.push_back(std::move(tile));
-  }
-  const auto committed = (*store)->CommitVersion(commit);
-  ASSERT_TRUE(committed.ok()) << committed.status();
+  const absl::StatusOr<std::vector<std::vector<std::string>>> payloads =
+      CommitRandomTiles(dir_.File("q.sqlite"), "sizes", sizes, 11);
+  ASSERT_TRUE(payloads.ok()) << payloads.status();
 
   grpc::GenericStub generic(client_->channel());
   for (int pass = 0; pass < 2; ++pass) {
@@ -601,17 +598,17 @@ TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
       ASSERT_EQ(from_one.size(), sizes[i].size());
       EXPECT_EQ(from_one, from_many);
       std::string all;
-      for (const std::string& p : payloads[i]) all += p;
+      for (const std::string& p : (*payloads)[i]) all += p;
       for (size_t j = 0; j < from_one.size(); ++j) {
         v1::TilePart part;
         ASSERT_TRUE(part.ParseFromString(from_one[j]));
-        EXPECT_EQ(part.data(), payloads[i][j]);
+        EXPECT_EQ(part.data(), (*payloads)[i][j]);
         EXPECT_EQ(part.key().ix(), key.ix);
         EXPECT_EQ(part.version(), 1);
         EXPECT_EQ(part.part_index(), j);
         EXPECT_EQ(part.part_count(), sizes[i].size());
         EXPECT_EQ(part.encoding().codec(), "raw");
-        EXPECT_EQ(part.encoding().point_count(), 7u);
+        EXPECT_EQ(part.encoding().point_count(), 100u);
         EXPECT_EQ(part.content_hash(), storage::Fnv1a64(all));
         EXPECT_EQ(part.ByteSizeLong(), from_one[j].size());
       }
