@@ -8,13 +8,14 @@
 //               [--ab-bin HYBRIDMAPD]
 //               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
 //               [--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16]
-//               [--no-open] [--smoke]
+//               [--no-open] [--reader-process] [--smoke]
 //
 // --server-args: extra hybridmapd flags (both daemons). --ab-args / --ab-bin: every phase also runs
 // against a second daemon B started with these extra flags (e.g. "--query-threads 0") and/or from
 // another build's binary (a before/after of a change), interleaved repeat by repeat with A; rows
 // are then labelled "A" and "B".
 // --ingest-scans: scans uploaded per ingest measurement (default 24; more: less noise).
+// --reader-process: the ingest phases' readers run in a child process (their own gRPC runtime).
 // --region-tiles: tiles per call of the region rows (the operator pattern, default 16).
 // --client-window, --client-frame, --client-no-bdp: the load generator's HTTP/2 stream receive
 // window, largest frame it accepts, and no BDP probing (client-side settings: they decide how the
@@ -34,13 +35,17 @@
 //    that falls behind is charged for the wait (no coordinated omission). Reported per offered
 //    aggregate rate, with the highest rate whose p99 is <= 5 ms.
 //
-// Figures are medians over the repeats (ranges printed beside them). Nothing is asserted: this is a
-// benchmark (--smoke runs every step briefly so that ctest keeps it working).
+// Figures are medians over the repeats (ranges printed beside them); the ingest phases pair each
+// loaded figure with an alone one measured right before it and also print the kept share per pair.
+// Nothing is asserted: this is a benchmark (--smoke runs every step briefly so that ctest keeps it
+// working).
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sqlite3.h>
 #include <sys/resource.h>
+#include <spawn.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <grpcpp/create_channel.h>
@@ -108,7 +113,13 @@ struct Options {
   // --rows: only these closed-loop rows ("64" one tile per call, "64x16" regions); empty: all.
   std::vector<std::string> rows;
   bool open_loop = true;  // false (--no-open): skip the open-loop rows
+  // --reader-process: during the ingest phases the readers run in a child process (this binary
+  // again, --reader-child), so that they do not share this process's gRPC runtime (its polling
+  // threads) with the uploader; they still share the machine's two cores.
+  bool reader_process = false;
 };
+
+std::string g_self_exe;  // this binary, for --reader-process
 
 double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
@@ -593,16 +604,111 @@ struct Daemon {
   std::vector<double> reader_tiles;  // the 8 closed-loop readers' tiles/s during ingest
 };
 
+// The keys of the bench's `count` tiles (PrepareTiles).
+std::vector<core::TileKey> BenchKeys(int count) {
+  std::vector<core::TileKey> keys;
+  for (int i = 0; i < count; ++i) {
+    core::TileKey key;
+    key.ix = i % 8;
+    key.iy = i / 8;
+    keys.push_back(key);
+  }
+  return keys;
+}
+
+// --reader-child ADDRESS MODE RATE TILES: the readers of one ingest phase in their own process
+// (MODE 1: 8 closed-loop clients, 2: the 64-client open-loop fleet at RATE). Prints "ready" once
+// connected, reads until its stdin closes, then prints the tiles/s it got and exits.
+int ReaderChild(const std::string& address, int mode, double rate, int tiles) {
+  const std::vector<core::TileKey> keys = BenchKeys(tiles);
+  std::atomic<bool> stop{false};
+  Load load(address, -1, keys, mode == 1 ? 8 : kOpenLoopClients);
+  std::printf("ready\n");
+  std::fflush(stdout);
+  std::thread watch([&] {
+    char c;
+    while (read(STDIN_FILENO, &c, 1) > 0) {
+    }
+    stop = true;
+  });
+  double tiles_per_s = 0;
+  if (mode == 1) {
+    tiles_per_s = load.Closed(3600.0, &stop).tiles_per_s;
+  } else {
+    while (!stop.load()) tiles_per_s = load.Open(rate, 0.5).tiles_per_s;
+  }
+  watch.join();
+  std::printf("%f\n", tiles_per_s);
+  return 0;
+}
+
+// The readers of an ingest phase in a child process (--reader-process).
+class ReaderProcess {
+ public:
+  ReaderProcess(const std::string& address, int mode, double rate, int tiles) {
+    int in[2], out[2];
+    if (pipe(in) != 0 || pipe(out) != 0) std::abort();
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, in[0], STDIN_FILENO);
+    posix_spawn_file_actions_adddup2(&actions, out[1], STDOUT_FILENO);
+    posix_spawn_file_actions_addclose(&actions, in[1]);
+    posix_spawn_file_actions_addclose(&actions, out[0]);
+    const std::vector<std::string> args = {g_self_exe,          "--reader-child", address,
+                                           std::to_string(mode), std::to_string(rate),
+                                           std::to_string(tiles)};
+    std::vector<char*> argv;
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    if (posix_spawn(&pid_, g_self_exe.c_str(), &actions, nullptr, argv.data(), environ) != 0) {
+      std::abort();
+    }
+    posix_spawn_file_actions_destroy(&actions);
+    close(in[0]);
+    close(out[1]);
+    stdin_ = in[1];
+    stdout_ = fdopen(out[0], "r");
+    char line[64] = {0};
+    if (std::fgets(line, sizeof(line), stdout_) == nullptr) std::abort();  // "ready"
+  }
+  // Stops the readers; their tiles/s.
+  double Stop() {
+    close(stdin_);
+    char line[64] = {0};
+    const double tiles_per_s =
+        std::fgets(line, sizeof(line), stdout_) != nullptr ? std::atof(line) : 0.0;
+    std::fclose(stdout_);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    return tiles_per_s;
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int stdin_ = -1;
+  FILE* stdout_ = nullptr;
+};
+
 // One ingest phase of one repeat against `d`, into a fresh map: 0 alone, 1 under 8 closed-loop
 // readers, 2 under the open-loop fleet at `fleet_rate`.
 void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fleet_rate,
-                   int scans, int repeat, int mode) {
+                   int scans, int repeat, int mode, bool reader_process) {
   const std::string address = d.server->address();
   client::Client admin(OwnChannel(address));
   const std::string n = std::to_string(repeat);
   const std::string map = (mode == 0 ? "alone" : mode == 1 ? "closed" : "open") + n;
   if (mode == 0) {
     d.alone.push_back(IngestRate(address, map, scans));
+    WaitRegistered(admin, map);
+    return;
+  }
+  if (reader_process) {
+    // The readers connected first, in their own process; then the upload.
+    ReaderProcess readers(address, mode, fleet_rate, static_cast<int>(keys.size()));
+    const double rate = IngestRate(address, map, scans);
+    const double read = readers.Stop();
+    if (mode == 1) d.reader_tiles.push_back(read);
+    (mode == 1 ? d.closed8 : d.open64).push_back(rate);
     WaitRegistered(admin, map);
     return;
   }
@@ -638,13 +744,7 @@ int Run(const Options& o) {
   testing::TempDir dir;
   const std::string db = dir.File("bench.sqlite");
   const double tile_bytes = PrepareTiles(db, o.tiles);
-  std::vector<core::TileKey> keys;
-  for (int i = 0; i < o.tiles; ++i) {
-    core::TileKey key;
-    key.ix = i % 8;
-    key.iy = i / 8;
-    keys.push_back(key);
-  }
+  const std::vector<core::TileKey> keys = BenchKeys(o.tiles);
   std::printf(
       "query_bench: %d tiles of %.1f KB mean (Draco, 16-bit), %.1f s per point, median of "
       "%d (min-max)\n",
@@ -803,9 +903,9 @@ int Run(const Options& o) {
   for (int r = 0; r < o.repeats; ++r) {
     for (int mode = 1; mode < 3; ++mode) {
       for (Daemon& d : daemons) {
-        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, 2 * r + mode - 1, 0);
+        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, 2 * r + mode - 1, 0, false);
         (mode == 1 ? d.alone_before_closed8 : d.alone_before_open64).push_back(d.alone.back());
-        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r, mode);
+        MeasureIngest(d, keys, fleet_rate, o.ingest_scans, r, mode, o.reader_process);
       }
     }
   }
@@ -832,6 +932,12 @@ int Run(const Options& o) {
 
 int main(int argc, char** argv) {
   hybridmap::Options o;
+  hybridmap::g_self_exe = argv[0];
+  if (argc == 6 && std::string(argv[1]) == "--reader-child") {
+    absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
+    return hybridmap::ReaderChild(argv[2], std::atoi(argv[3]), std::atof(argv[4]),
+                                  std::atoi(argv[5]));
+  }
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto next = [&]() -> std::string {
@@ -859,6 +965,7 @@ int main(int argc, char** argv) {
     else if (arg == "--client-no-bdp") hybridmap::g_client_bdp = false;
     else if (arg == "--no-ingest") o.ingest = false;
     else if (arg == "--no-open") o.open_loop = false;
+    else if (arg == "--reader-process") o.reader_process = true;
     else if (arg == "--rows") o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
     else if (arg == "--ingest-only") o.queries = false;
     else if (arg == "--rates") {
@@ -882,7 +989,7 @@ int main(int argc, char** argv) {
                    "[--ab-bin HYBRIDMAPD] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
                    "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] "
-                   "[--no-open] [--smoke]\n");
+                   "[--no-open] [--reader-process] [--smoke]\n");
       return 2;
     }
   }
