@@ -191,11 +191,11 @@ std::chrono::nanoseconds QueryLane::BudgetWaitLocked() {
       kBudgetBurstNs,
       budget_ns_ + static_cast<int64_t>(elapsed * options_.share_while_writing));
   if (budget_ns_ > 0) return std::chrono::nanoseconds(0);
-  // Until the debt is repaid (and at least a millisecond: no busy polling).
+  // Until the debt is repaid (at least a millisecond: no busy polling; at most 20 ms, so that a
+  // writer gone idle meanwhile is noticed soon even after a long step left a large debt).
   const double share = std::max(options_.share_while_writing, 1e-3);
-  return std::chrono::nanoseconds(
-      std::max<int64_t>(1'000'000, static_cast<int64_t>(static_cast<double>(1 - budget_ns_) /
-                                                        share)));
+  const int64_t repaid_ns = static_cast<int64_t>(static_cast<double>(1 - budget_ns_) / share);
+  return std::chrono::nanoseconds(std::clamp<int64_t>(repaid_ns, 1'000'000, 20'000'000));
 }
 
 QueryLaneStats QueryLane::stats() const {

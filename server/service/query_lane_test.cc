@@ -402,5 +402,36 @@ TEST(QueryLaneTest, WhileTheWriterIsBusyTheLaneKeepsToItsShareOfACore) {
   }
 }
 
+// A step that left a large debt (50 ms of CPU at a share of 0.01: 5 s to repay) does not hold the
+// lane once the writer goes idle: the lane checks again at least every 20 ms, so the next queued
+// step starts long before the debt would have been repaid.
+TEST(QueryLaneTest, AWriterGoneIdleEndsTheBudgetWaitSoon) {
+  std::atomic<bool> busy{true};
+  QueryLaneOptions options = LaneOptions(1, 0);
+  options.share_while_writing = 0.01;
+  options.writer_busy = [&busy] { return busy.load(); };
+  QueryLane lane(options);
+  std::atomic<bool> second{false};
+  lane.Submit([] { BurnCpu(50.0); });
+  for (int i = 0; i < 1000 && lane.stats().executed < 1; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_EQ(lane.stats().executed, 1u);
+  lane.Submit([&] { second = true; });
+  for (int i = 0; i < 1000 && lane.stats().budget_waits == 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ASSERT_GT(lane.stats().budget_waits, 0u);  // in debt: the second step waits
+  EXPECT_FALSE(second.load());
+  const auto idle_at = std::chrono::steady_clock::now();
+  busy = false;
+  while (!second.load() && std::chrono::steady_clock::now() - idle_at < std::chrono::seconds(10)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_TRUE(second.load());
+  // Far below the 5 s the debt would take to repay (the lane re-checks every 20 ms at most).
+  EXPECT_LT(std::chrono::steady_clock::now() - idle_at, std::chrono::milliseconds(2500));
+}
+
 }  // namespace
 }  // namespace hybridmap::service
