@@ -10,6 +10,7 @@
 #include <pcl/segmentation/sac_segmentation.h>
 
 #include <algorithm>
+#include <utility>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -88,34 +89,42 @@ Fit FitPlane(const Cloud::Ptr& cloud, const Points& normals, const std::vector<i
     std::nth_element(along.begin(), along.begin() + along.size() / 2, along.end());
     d = -static_cast<double>(along[along.size() / 2]);
   }
-  auto inliers_at = [&](double offset) {
-    std::vector<int> in;
-    for (size_t i = 0; i < cloud->size(); ++i) {
-      if (!free[i]) continue;
-      const Eigen::Vector3f p = (*cloud)[i].getVector3fMap();
-      if (std::abs(nf.dot(p) + static_cast<float>(offset)) > o.plane_distance_m) continue;
-      const Eigen::Vector3f& pn = normals[i];
-      if (std::isfinite(pn.x()) && std::abs(pn.dot(nf)) < kInlierNormalCos) continue;
-      in.push_back(static_cast<int>(i));
-    }
-    return in;
-  };
   // RANSAC's model may be tilted by up to plane_angle_tolerance_rad, enough to run through two
   // parallel surfaces: across 6 m, 2° spans a corridor ceiling at 2.8 m and the next room's at
   // 3.0 m. The mean of such a model's inliers lies between the two, and the band around it took
   // half of one surface and none of the other (the demo's lab map lost its corridor ceiling so).
   // From the median, which lies on the surface with more of them, the offset moves to the mean of
-  // its own inliers until it settles (mean shift, a few rounds).
+  // its own inliers until it settles (mean shift, a few rounds). Each round moves it by at most
+  // plane_distance_m, so the rounds only look at the points within reach, collected in one scan.
   constexpr int kOffsetRounds = 8;
   constexpr double kOffsetSettledM = 5e-4;
-  fit.inliers = inliers_at(d);
+  const float reach = static_cast<float>((kOffsetRounds + 1) * o.plane_distance_m);
+  std::vector<std::pair<int, float>> near;  // (index, offset along the normal)
+  for (size_t i = 0; i < cloud->size(); ++i) {
+    if (!free[i]) continue;
+    const float along = nf.dot((*cloud)[i].getVector3fMap());
+    if (std::abs(along + static_cast<float>(d)) > reach) continue;
+    const Eigen::Vector3f& pn = normals[i];
+    if (std::isfinite(pn.x()) && std::abs(pn.dot(nf)) < kInlierNormalCos) continue;
+    near.emplace_back(static_cast<int>(i), along);
+  }
+  auto inliers_at = [&](double offset, double* sum) {
+    std::vector<int> in;
+    *sum = 0;
+    for (const auto& [i, along] : near) {
+      if (std::abs(along + static_cast<float>(offset)) > o.plane_distance_m) continue;
+      in.push_back(i);
+      *sum += along;
+    }
+    return in;
+  };
+  double sum = 0;
+  fit.inliers = inliers_at(d, &sum);
   for (int round = 0; round < kOffsetRounds && !fit.inliers.empty(); ++round) {
-    double sum = 0;
-    for (int i : fit.inliers) sum += nf.dot((*cloud)[i].getVector3fMap());
     const double settled = -sum / static_cast<double>(fit.inliers.size());
     const bool done = std::abs(settled - d) < kOffsetSettledM;
     d = settled;
-    fit.inliers = inliers_at(d);
+    fit.inliers = inliers_at(d, &sum);
     if (done) break;
   }
   fit.coefficients << n, d;
