@@ -147,6 +147,7 @@ void RebuildHybrid(const MapArgs& args) {
                                  args.map_id, *requested)
               << std::flush;
   }
+  if (!args.wait && !args.json) return;  // the request is recorded; nothing more to print
   absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
   if (args.wait) {
     const auto start = std::chrono::steady_clock::now();
@@ -182,10 +183,8 @@ void RebuildHybrid(const MapArgs& args) {
               << "\n";
     return;
   }
-  if (args.wait) {
-    std::cout << absl::StrFormat("done: hybrid layers current at version %d (%d passes)\n",
-                                 info->hybrid_version, info->hybrid_passes);
-  }
+  std::cout << absl::StrFormat("done: hybrid layers current at version %d (%d passes)\n",
+                               info->hybrid_version, info->hybrid_passes);
 }
 
 void ListMaps(const MapArgs& args) {

@@ -749,21 +749,15 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
     EXPECT_EQ(server.Terminate(), 0);
   }
   std::string out;
-  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
-                                 "--query-threads", "65"},
-                                &out),
-            2)
-      << out;
-  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
-                                 "--malloc-trim-threshold-mb", "1025"},
-                                &out),
-            2)
-      << out;
-  EXPECT_EQ(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
-                                 "--query-share-while-writing", "0"},
-                                &out),
-            2)
-      << out;
+  for (const auto& [flag, value] : std::vector<std::pair<std::string, std::string>>{
+           {"--query-threads", "65"},
+           {"--malloc-trim-threshold-mb", "1025"},
+           {"--query-share-while-writing", "0"}}) {
+    EXPECT_EQ(
+        testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"), flag, value}, &out),
+        2)
+        << flag << " " << value << ": " << out;
+  }
   // Refused by CLI11's on|off check (its own exit code, as for --hybrid-pass).
   EXPECT_NE(testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"),
                                  "--query-inline-when-idle", "maybe"},
