@@ -27,6 +27,27 @@ absl::Status WriteText(const fs::path& path, const std::string& text) {
 // Sizes come from float metadata: printed to 0.01 mm, not as 0.4000000059604645.
 double Round(float v) { return std::round(static_cast<double>(v) * 1e5) / 1e5; }
 
+// The planar laser's scans as their own upload directory (scans, poses.txt, extrinsic.txt,
+// groundtruth.txt), at the same time stamps as the main sensor's.
+absl::Status WriteLaserRun(Simulator& simulator, const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", dir.string(), ": ", ec.message()));
+  std::vector<io::StampedPose> odometry, truth;
+  for (int i = 0; i < simulator.num_scans(); ++i) {
+    absl::StatusOr<SimulatedScan> scan = simulator.LaserScan(i);
+    if (!scan.ok()) return scan.status();
+    if (absl::Status s = io::WriteScanFile((dir / ScanFileName(i)).string(), scan->cloud); !s.ok())
+      return s;
+    odometry.push_back({scan->stamp_ns, scan->odometry});
+    truth.push_back({scan->stamp_ns, scan->truth});
+  }
+  if (absl::Status s = io::WriteTumFile((dir / "poses.txt").string(), odometry); !s.ok()) return s;
+  if (absl::Status s = io::WriteTumFile((dir / "groundtruth.txt").string(), truth); !s.ok())
+    return s;
+  return io::WriteExtrinsicFile((dir / "extrinsic.txt").string(), simulator.laser_extrinsic());
+}
+
 }  // namespace
 
 std::string ScanFileName(int index) {
@@ -121,6 +142,9 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   if (!simulator.people().empty()) {
     if (absl::Status s = WriteText(dir / "people.json", PeopleJson(simulator)); !s.ok()) return s;
   }
+  if (simulator.has_planar_laser()) {
+    if (absl::Status s = WriteLaserRun(simulator, dir / kLaserDir); !s.ok()) return s;
+  }
   if (!scene_path.empty()) {
     fs::copy_file(scene_path, dir / fs::path(scene_path).filename(),
                   fs::copy_options::overwrite_existing, ec);
@@ -143,6 +167,7 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
                       {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
                       {"yaw_noise_rad_per_sqrt_m", options.odometry.yaw_noise_rad_per_sqrt_m}};
   if (options.mode == RunMode::kContinuous) info["rate_hz"] = options.rate_hz;
+  if (simulator.has_planar_laser()) info["planar_laser"] = kLaserDir;
   return WriteText(dir / "simulation.json", info.dump(2) + "\n");
 }
 

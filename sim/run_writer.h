@@ -9,6 +9,10 @@
 //   people.json           with moving people only: where each was at each scan's time stamp
 //   labels/scan_000001.labels  per point of the scan file (same order): int32 LE surface index,
 //                              -1 noise, -2 mixed pixel; labels/surfaces.json names the surfaces
+//   laser/                with --planar-laser: the planar laser's run, itself an upload
+//                         directory (scan_000001.pcd ..., poses.txt, extrinsic.txt,
+//                         groundtruth.txt; the same time stamps), which `hybridmap upload DIR`
+//                         interleaves with the main sensor's scans
 #ifndef HYBRIDMAP_SIM_RUN_WRITER_H_
 #define HYBRIDMAP_SIM_RUN_WRITER_H_
 
@@ -20,6 +24,9 @@
 #include "sim/simulation.h"
 
 namespace hybridmap::sim {
+
+// The planar laser's subdirectory of a run.
+inline constexpr char kLaserDir[] = "laser";
 
 // `scan_000001.pcd` for scan index 0.
 std::string ScanFileName(int index);

@@ -12,6 +12,7 @@ namespace {
 // Distinct seeds per purpose, robot and scan, mixed through std::seed_seq.
 constexpr uint64_t kOdometryStream = 0x6f646f6dULL;  // "odom"
 constexpr uint64_t kScanStream = 0x7363616eULL;      // "scan"
+constexpr uint64_t kLaserStream = 0x6c617372ULL;     // "lasr"
 
 uint64_t MixSeed(uint64_t seed, uint64_t stream, uint64_t a, uint64_t b = 0) {
   std::seed_seq seq{static_cast<uint32_t>(seed),    static_cast<uint32_t>(seed >> 32),
@@ -70,6 +71,13 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
   sim->sensor_ = options.sensor == SensorType::kLms200 ? MakeLms200(options.lms200)
                                                        : MakeSr4000(options.sr4000);
   sim->extrinsic_ = sim->sensor_->default_extrinsic();
+  if (options.planar_laser) {
+    if (options.mode != RunMode::kContinuous) {
+      return absl::InvalidArgumentError("the planar laser is for continuous runs");
+    }
+    sim->laser_ = MakeLms200(options.planar_laser_options);
+    sim->laser_extrinsic_ = PlanarLaserExtrinsic();
+  }
   if (absl::Status s = sim->PlanTrajectory(scene); !s.ok()) return s;
   return sim;
 }
@@ -134,30 +142,58 @@ std::vector<std::string> Simulator::surface_ids() const {
 }
 
 absl::Status Simulator::CastScan(int i, std::vector<RayHit>* hits) {
+  return Cast(i, *sensor_, extrinsic_, hits);
+}
+
+absl::Status Simulator::Cast(int i, const SensorModel& sensor, const core::Pose& extrinsic,
+                             std::vector<RayHit>* hits) {
   if (i < 0 || i >= num_scans()) return absl::OutOfRangeError(absl::StrCat("no scan ", i));
   const double t = time_s(i);
   for (size_t p = 0; p < people_.size(); ++p) {
     const TriangleMesh mesh = PersonMesh(people_[p], PersonPosition(people_[p], t));
     if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(p), mesh); !s.ok()) return s;
   }
-  const core::Pose map_from_sensor = truth_[static_cast<size_t>(i)] * extrinsic_;
-  raycaster_->Cast(map_from_sensor.ToIsometry().cast<float>(), sensor_->directions(),
-                   sensor_->trace_range_m(), hits);
+  const core::Pose map_from_sensor = truth_[static_cast<size_t>(i)] * extrinsic;
+  raycaster_->Cast(map_from_sensor.ToIsometry().cast<float>(), sensor.directions(),
+                   sensor.trace_range_m(), hits);
   return absl::OkStatus();
 }
 
-absl::StatusOr<SimulatedScan> Simulator::Scan(int i) {
+absl::StatusOr<SimulatedScan> Simulator::Measure(int i, const SensorModel& sensor,
+                                                 const core::Pose& extrinsic, uint64_t stream) {
   std::vector<RayHit> hits;
-  if (absl::Status s = CastScan(i, &hits); !s.ok()) return s;
-  std::mt19937_64 rng(MixSeed(options_.seed, kScanStream, static_cast<uint64_t>(options_.robot),
+  if (absl::Status s = Cast(i, sensor, extrinsic, &hits); !s.ok()) return s;
+  std::mt19937_64 rng(MixSeed(options_.seed, stream, static_cast<uint64_t>(options_.robot),
                               static_cast<uint64_t>(i)));
   SimulatedScan scan;
   scan.index = i;
   scan.stamp_ns = stamps_ns_[static_cast<size_t>(i)];
   scan.truth = truth_[static_cast<size_t>(i)];
   scan.odometry = odometry_[static_cast<size_t>(i)];
-  scan.cloud = sensor_->Measure(hits, reflectivity_, &rng, &scan.labels);
+  scan.cloud = sensor.Measure(hits, reflectivity_, &rng, &scan.labels);
   return scan;
+}
+
+Lms200Options SimulationOptions::PlanarLaserDefaults() {
+  Lms200Options o;  // a SICK LMS200 in its 30 m cm mode, σ 1 cm, not rotated: one fan
+  o.rotation_deg = 0.0;
+  return o;
+}
+
+core::Pose PlanarLaserExtrinsic() {
+  core::Pose p;
+  p.translation = Eigen::Vector3d(0.2, 0.0, 0.3);
+  p.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(-M_PI / 2.0, Eigen::Vector3d::UnitX()));
+  return p;
+}
+
+absl::StatusOr<SimulatedScan> Simulator::LaserScan(int i) {
+  if (laser_ == nullptr) return absl::FailedPreconditionError("the run has no planar laser");
+  return Measure(i, *laser_, laser_extrinsic_, kLaserStream);
+}
+
+absl::StatusOr<SimulatedScan> Simulator::Scan(int i) {
+  return Measure(i, *sensor_, extrinsic_, kScanStream);
 }
 
 }  // namespace hybridmap::sim

@@ -46,7 +46,17 @@ struct SimulationOptions {
   OdometryOptions odometry;
   Lms200Options lms200;
   Sr4000Options sr4000;
+  // Continuous runs: a fixed horizontal 2D laser beside the main sensor, as on the SR4000
+  // paper's robot (its poses came from 2D laser SLAM): one 180° fan per frame, at the frame's
+  // time stamp and pose, mounted `PlanarLaserExtrinsic()`.
+  bool planar_laser = false;
+  Lms200Options planar_laser_options = PlanarLaserDefaults();
+  static Lms200Options PlanarLaserDefaults();
 };
+
+// Where the planar laser sits (base ← laser): 0.2 m ahead of the base, 0.3 m up, its fan
+// (the sensor's x–z plane) turned into the horizontal.
+core::Pose PlanarLaserExtrinsic();
 
 inline constexpr double kMaxContinuousSpeedMS = 1.2;
 inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at this spacing
@@ -87,9 +97,19 @@ class Simulator {
   // The true ray hits of scan i (what Scan measures), for tests and benchmarks.
   absl::Status CastScan(int i, std::vector<RayHit>* hits);
 
+  // With SimulationOptions::planar_laser: the planar laser's scan at frame i (same time stamp,
+  // odometry and truth as Scan(i); points in the laser frame, extrinsic laser_extrinsic()).
+  bool has_planar_laser() const { return laser_ != nullptr; }
+  const core::Pose& laser_extrinsic() const { return laser_extrinsic_; }
+  absl::StatusOr<SimulatedScan> LaserScan(int i);
+
  private:
   Simulator() = default;
   absl::Status PlanTrajectory(const Scene& scene);
+  absl::Status Cast(int i, const SensorModel& sensor, const core::Pose& extrinsic,
+                    std::vector<RayHit>* hits);
+  absl::StatusOr<SimulatedScan> Measure(int i, const SensorModel& sensor,
+                                        const core::Pose& extrinsic, uint64_t stream);
 
   SimulationOptions options_;
   std::vector<Person> people_;
@@ -98,6 +118,8 @@ class Simulator {
   std::unique_ptr<Raycaster> raycaster_;
   std::unique_ptr<SensorModel> sensor_;
   core::Pose extrinsic_;
+  std::unique_ptr<SensorModel> laser_;  // with planar_laser
+  core::Pose laser_extrinsic_;
   std::vector<int64_t> stamps_ns_;
   std::vector<core::Pose> truth_;
   std::vector<core::Pose> odometry_;

@@ -257,6 +257,45 @@ TEST(SimulationTest, Sr4000ContinuousRunStaysAtTheConfiguredRate) {
   EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(SimulationTest, PlanarLaserScansAHorizontalFanAtItsMountHeight) {
+  // Frame 0: the corridor's west end (walls at y = 0.1 and 2.4), the laser 0.3 m up.
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kSr4000, 1);
+  o.frames = 10;
+  o.people = false;
+  o.planar_laser = true;
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok()) << sim.status();
+  ASSERT_TRUE((*sim)->has_planar_laser());
+  auto laser = (*sim)->LaserScan(0);
+  ASSERT_TRUE(laser.ok());
+  auto camera = (*sim)->Scan(0);
+  ASSERT_TRUE(camera.ok());
+  EXPECT_EQ(laser->stamp_ns, camera->stamp_ns);
+  EXPECT_EQ(laser->truth.translation, camera->truth.translation);
+  ASSERT_GT(laser->cloud.size(), 300u);  // of 361 beams: everything in a closed lab but misses
+  ASSERT_LE(laser->cloud.size(), 361u);
+  const core::Pose map_from_laser = laser->truth * (*sim)->laser_extrinsic();
+  size_t side_walls = 0;
+  for (const Eigen::Vector3f& p : laser->cloud.points) {
+    const Eigen::Vector3d q = map_from_laser * p.cast<double>();
+    EXPECT_NEAR(q.z(), 0.3, 1e-4);  // a horizontal fan
+    EXPECT_LE(p.norm(), 30.0f);
+    EXPECT_GE(p.x(), -1e-4f);  // 180° ahead of the robot
+    side_walls += std::abs(q.y() - 0.1) < 0.04 || std::abs(q.y() - 2.4) < 0.04 ? 1 : 0;
+  }
+  EXPECT_GT(side_walls, laser->cloud.size() / 2);
+  // Without the option there is no laser; stop-and-scan runs refuse it.
+  o.planar_laser = false;
+  auto plain = Simulator::Create(*scene, o);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ((*plain)->LaserScan(0).status().code(), absl::StatusCode::kFailedPrecondition);
+  SimulationOptions stops = SmallRun(SensorType::kLms200, 3);
+  stops.planar_laser = true;
+  EXPECT_EQ(Simulator::Create(*scene, stops).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
   // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
   OdometryOptions o;

@@ -8,7 +8,8 @@ add_library(hybridmap_mapping_geometry STATIC
   tiles.cc
   ate.cc
   correlative_search.cc
-  point_index.cc)
+  point_index.cc
+  planar_laser.cc)
 target_include_directories(hybridmap_mapping_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping_geometry
   PUBLIC hybridmap_core absl::status absl::statusor
@@ -78,6 +79,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       ate_test.cc
       correlative_search_test.cc
       point_index_test.cc
+      planar_laser_test.cc
       local_map_test.cc
       preprocess_test.cc
       scan_registrar_test.cc

@@ -9,6 +9,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "server/mapping/correlative_search.h"
+#include "server/mapping/planar_laser.h"
 
 namespace hybridmap::mapping {
 
@@ -57,6 +58,7 @@ struct PreprocessOptions {
 
 struct ScanRegistrarOptions {
   PreprocessOptions preprocess;
+  PlanarLaserOptions planar_laser;  // scans given to AddPlanarLaserScan
   RegistrationMethod method = RegistrationMethod::kNdt;
 
   // Registration works on coarser copies: the scan at registration_leaf_m, the local map (the

@@ -252,6 +252,7 @@ int Main(int argc, char** argv) {
   size_t max_frames = 0;  // 0: all
   int repeats = 1;
   bool exact_odometry = false;
+  bool no_laser = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -278,11 +279,13 @@ int Main(int argc, char** argv) {
       assignments.push_back(argv[++i]);
     } else if (!std::strcmp(argv[i], "--exact-odometry")) {
       exact_odometry = true;
+    } else if (!std::strcmp(argv[i], "--no-laser")) {
+      no_laser = true;  // ignore a run's laser/ directory
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
                    "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose] "
-                   "[--repeats N] [--exact-odometry]\n",
+                   "[--repeats N] [--exact-odometry] [--no-laser]\n",
                    argv[0]);
       return 2;
     }
@@ -317,12 +320,15 @@ int Main(int argc, char** argv) {
       }
       run->odometry = run->truth;
     }
+    if (no_laser) run->laser_scans.clear();
     if (max_frames > 0 && run->scans.size() > max_frames) {
       run->scans.resize(max_frames);
       run->odometry.resize(max_frames);
+      if (!run->laser_scans.empty()) run->laser_scans.resize(max_frames);
       if (!run->truth.empty()) run->truth.resize(max_frames);
     }
-    cases.push_back({(lms ? "sim LMS200 " : "sim SR4000 ") + std::to_string(run->scans.size()),
+    cases.push_back({(lms ? "sim LMS200 " : "sim SR4000 ") + std::to_string(run->scans.size()) +
+                         (run->laser_scans.empty() ? "" : " + laser"),
                      *std::move(run), lms});
   }
   for (const Case& c : cases) {

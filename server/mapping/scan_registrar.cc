@@ -21,6 +21,7 @@
 #include "server/mapping/internal/matcher.h"
 #include "server/mapping/internal/pcl_util.h"
 #include "server/mapping/local_map.h"
+#include "server/mapping/planar_laser.h"
 #include "server/mapping/point_index.h"
 #include "server/mapping/preprocess.h"
 #include "server/mapping/voxel.h"
@@ -407,6 +408,10 @@ class ScanRegistrar::Impl {
 
   absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
                                      const core::Pose& extrinsic);
+  absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
+                                                const core::Pose& odometry,
+                                                const core::Pose& extrinsic);
+  size_t laser_map_cells() const { return laser_map_.cells(); }
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
@@ -418,6 +423,14 @@ class ScanRegistrar::Impl {
   }
 
   const ScanRegistrarOptions& options() const { return options_; }
+  // The guess of a scan taken at `odometry`: re-anchored on the last registered scan (3D or
+  // laser), levelled by the odometry with planar_odometry.
+  core::Pose Guess(const core::Pose& odometry) const {
+    core::Pose guess = options_.reanchor_odometry && (has_map_ || !laser_map_.empty())
+                           ? anchor_pose_ * (anchor_odometry_.Inverse() * odometry)
+                           : odometry;
+    return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
+  }
   int64_t scans_added() const { return scans_added_; }
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
 
@@ -505,6 +518,7 @@ class ScanRegistrar::Impl {
   // with planar_odometry its z, roll and pitch stay zero (they are absolute).
   Matrix6d anchor_covariance_ = Matrix6d::Zero();
   int64_t scans_added_ = 0;
+  PlanarLaserMap laser_map_{options_.planar_laser};
 };
 
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
@@ -904,10 +918,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   result.preprocessed_points = cloud.size();
   result.times_ms.preprocess = MsSince(start);
 
-  result.guess = options_.reanchor_odometry && has_map_
-                     ? anchor_pose_ * (anchor_odometry_.Inverse() * odometry)
-                     : odometry;
-  if (options_.planar_odometry) result.guess = WithTiltOf(result.guess, odometry);
+  result.guess = Guess(odometry);
   result.pose = result.guess;
   const core::Pose guess_sensor = result.guess * extrinsic;
   core::Pose pose_sensor = guess_sensor;
@@ -1005,6 +1016,113 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   return finish(UnregisteredReason::kNone, figures);
 }
 
+namespace {
+
+double YawOf(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
+  return std::atan2(x.y(), x.x());
+}
+
+}  // namespace
+
+absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
+                                                                   const core::Pose& odometry,
+                                                                   const core::Pose& extrinsic) {
+  if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
+    return absl::InvalidArgumentError(
+        "AddPlanarLaserScan: odometry or extrinsic pose is not finite");
+  }
+  const Clock::time_point start = Clock::now();
+  ++scans_added_;
+  ScanResult result;
+  result.input_points = scan.size();
+  std::vector<Eigen::Vector3d> base_points;
+  base_points.reserve(scan.size());
+  const Eigen::Isometry3d base_from_laser = extrinsic.ToIsometry();
+  for (const Eigen::Vector3f& p : scan.points) base_points.push_back(base_from_laser * p.cast<double>());
+  const std::vector<Eigen::Vector2d> returns =
+      laser_map_.PlanarReturns(base_points, extrinsic.translation.head<2>());
+  result.preprocessed_points = returns.size();
+  result.times_ms.preprocess = MsSince(start);
+
+  result.guess = Guess(odometry);
+  result.pose = result.guess;
+  const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
+                    YawOf(result.guess.rotation));
+  auto finish = [&](UnregisteredReason reason, std::string detail, const Pose2& pose) {
+    result.reason = reason;
+    result.detail = std::move(detail);
+    result.status =
+        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+    if (result.status == ScanStatus::kRegistered) {
+      core::Pose planar;
+      planar.translation = Eigen::Vector3d(pose.x(), pose.y(), 0.0);
+      planar.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(pose.z(), Eigen::Vector3d::UnitZ()));
+      result.pose = WithTiltOf(planar, odometry);
+      const Clock::time_point insert_start = Clock::now();
+      laser_map_.Insert(returns, pose);
+      result.times_ms.insert = MsSince(insert_start);
+      anchor_pose_ = result.pose;
+      anchor_odometry_ = odometry;
+    }
+    result.times_ms.total = MsSince(start);
+    return result;
+  };
+  const int min_points = options_.planar_laser.min_points;
+  if (returns.size() < static_cast<size_t>(min_points)) {
+    return finish(UnregisteredReason::kTooFewPoints,
+                  absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points),
+                  guess);
+  }
+  if (laser_map_.empty()) {
+    result.converged = true;
+    anchor_covariance_.setZero();
+    return finish(UnregisteredReason::kNone, "first laser scan: defines the laser map at its guess",
+                  guess);
+  }
+  // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).
+  const Matrix6d predicted = anchor_covariance_ + MotionCovariance(anchor_odometry_.Inverse() * odometry);
+  Eigen::Matrix3d prior;
+  const int idx[3] = {0, 1, 5};
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      prior(a, b) = predicted(idx[a], idx[b]) / ((a == 2 ? kDegeneracyLengthM : 1.0) *
+                                                 (b == 2 ? kDegeneracyLengthM : 1.0));
+    }
+  }
+  const Clock::time_point registration_start = Clock::now();
+  const PlanarMatch match = laser_map_.Match(returns, guess, prior.inverse());
+  result.times_ms.registration = MsSince(registration_start);
+  result.converged = match.converged;
+  result.iterations = match.iterations;
+  result.inlier_ratio = match.inlier_ratio;
+  result.fitness_rmse_m = match.rmse_m;
+  result.correction_m = (match.pose.head<2>() - guess.head<2>()).norm();
+  result.correction_rad = std::abs(std::remainder(match.pose.z() - guess.z(), 2.0 * M_PI));
+  const PlanarLaserOptions& o = options_.planar_laser;
+  const std::string figures = absl::StrFormat(
+      "planar laser: %d iterations, %d pairs, inliers %.3f, rmse %.4f m, correction %.4f m / "
+      "%.4f rad",
+      match.iterations, match.pairs, match.inlier_ratio, match.rmse_m, result.correction_m,
+      result.correction_rad);
+  if (!match.converged) return finish(UnregisteredReason::kNotConverged, figures, guess);
+  if (match.inlier_ratio < o.min_inlier_ratio) {
+    return finish(UnregisteredReason::kPoorFitness, figures, guess);
+  }
+  if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
+    return finish(UnregisteredReason::kCorrectionTooLarge, figures, guess);
+  }
+  anchor_covariance_.setZero();
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      anchor_covariance_(idx[a], idx[b]) = match.covariance(a, b) *
+                                           (a == 2 ? kDegeneracyLengthM : 1.0) *
+                                           (b == 2 ? kDegeneracyLengthM : 1.0);
+    }
+  }
+  return finish(UnregisteredReason::kNone, figures, match.pose);
+}
+
 absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
     const ScanRegistrarOptions& options) {
   if (absl::Status status = ValidateOptions(options); !status.ok()) return status;
@@ -1019,6 +1137,14 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
                                                   const core::Pose& extrinsic) {
   return impl_->AddScan(scan, odometry, extrinsic);
 }
+
+absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCloud& scan,
+                                                             const core::Pose& odometry,
+                                                             const core::Pose& extrinsic) {
+  return impl_->AddPlanarLaserScan(scan, odometry, extrinsic);
+}
+
+size_t ScanRegistrar::laser_map_cells() const { return impl_->laser_map_cells(); }
 
 void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                             const core::Pose& last_odometry) {

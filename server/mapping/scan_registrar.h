@@ -87,12 +87,24 @@ class ScanRegistrar {
   // Seeds the local map with already registered map-frame points (e.g. LOD 0 tiles loaded from
   // storage after a restart), with the pose they were seen from for the eviction radius. After
   // seeding, the next scan is registered, not taken as the first.
+  // A scan of a fixed horizontal 2D laser (planar_laser.h): registered in (x, y, yaw) against the
+  // map's 2D laser map, starting from the same re-anchored odometry guess, with the same prior.
+  // When registered, its pose (height, roll and pitch from the odometry) re-anchors the next
+  // scans' guesses and its covariance becomes their prior's anchor part, so 3D scans taken
+  // between laser scans start from the laser's pose. Its returns go into the laser map only:
+  // `map_points` stays empty (a single line of points adds nothing to the 3D map's surfaces).
+  // Unregistered laser scans change nothing. The laser map lives in memory (not in SeedMap).
+  absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
+                                                const core::Pose& odometry,
+                                                const core::Pose& extrinsic);
+
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry);
 
   const ScanRegistrarOptions& options() const;
   int64_t scans_added() const;
   size_t local_map_voxels() const;
+  size_t laser_map_cells() const;
 
  private:
   class Impl;

@@ -26,9 +26,11 @@ constexpr char kScene[] = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
 class SimAccuracyTest : public ::testing::Test {
  protected:
   // Simulates each sensor's run once for the whole suite.
-  static const SimRun* GetRun(const std::string& sensor, std::string* skip_reason) {
+  static const SimRun* GetRun(const std::string& sensor, std::string* skip_reason,
+                              const std::string& extra_args = "") {
     static std::map<std::string, SimRun>* runs = new std::map<std::string, SimRun>();
-    if (auto it = runs->find(sensor); it != runs->end()) return &it->second;
+    const std::string key = sensor + extra_args;
+    if (auto it = runs->find(key); it != runs->end()) return &it->second;
     const std::string simulator = testing::FindSimulator(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim");
     if (simulator.empty()) {
       *skip_reason = "simulator not built: build target hybridmap-sim or set HYBRIDMAP_SIM_BINARY";
@@ -40,7 +42,7 @@ class SimAccuracyTest : public ::testing::Test {
     }
     const std::string dir =
         ::testing::TempDir() + "mapping_sim_" + sensor + "_" + std::to_string(getpid());
-    if (absl::Status s = testing::Simulate(simulator, kScene, sensor, dir); !s.ok()) {
+    if (absl::Status s = testing::Simulate(simulator, kScene, sensor, dir, extra_args); !s.ok()) {
       ADD_FAILURE() << s;
       return nullptr;
     }
@@ -50,7 +52,7 @@ class SimAccuracyTest : public ::testing::Test {
       return nullptr;
     }
     std::system(("rm -rf '" + dir + "'").c_str());
-    return &runs->emplace(sensor, *std::move(run)).first->second;
+    return &runs->emplace(key, *std::move(run)).first->second;
   }
 
   static RunReport Register(const SimRun& run, const ScanRegistrarOptions& options,
@@ -127,6 +129,27 @@ TEST_F(SimAccuracyTest, DISABLED_Sr4000ThreeHundredFrames) {
   const RunReport report = Register(*run, Sr4000Options(), "sim SR4000");
   EXPECT_LE(report.registered.ate_rmse_m, 0.03);
   EXPECT_LE(report.unregistered, 15);  // ≤ 5 %
+}
+
+// The SR4000 paper's robot: the camera plus a horizontal 2D laser as its pose source (that
+// paper's poses came from 2D laser SLAM). The same 300 frames as above, default drift; each
+// frame's laser scan is registered first and anchors the frame's guess. The camera-only run
+// of the same scans is the comparison (0.18–0.40 m on seeds 1–3, docs/mapping.md).
+TEST_F(SimAccuracyTest, Sr4000WithPlanarLaserThreeHundredFrames) {
+  std::string skip;
+  const SimRun* run = GetRun("sr4000", &skip, "--planar-laser");
+  if (run == nullptr) GTEST_SKIP() << skip;
+  ASSERT_EQ(run->scans.size(), 300u);
+  ASSERT_EQ(run->laser_scans.size(), 300u);
+  const RunReport report = Register(*run, Sr4000Options(), "sim SR4000 + planar laser");
+  EXPECT_LE(report.registered.ate_rmse_m, 0.03);
+  EXPECT_LE(report.registered.rotation_rmse_deg, 0.5);
+  EXPECT_LE(report.unregistered, 15);        // ≤ 5 %
+  EXPECT_LE(report.laser_unregistered, 15);  // ≤ 5 %
+  SimRun camera_only = *run;
+  camera_only.laser_scans.clear();
+  const RunReport without = Register(camera_only, Sr4000Options(), "sim SR4000 camera only");
+  EXPECT_LE(report.registered.ate_rmse_m, without.registered.ate_rmse_m / 5);
 }
 
 // The Manhattan heading (Sr4000Options' default) against the same run without it: matching each

@@ -54,6 +54,18 @@ absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
                                                    run.odometry.size(), " poses, ",
                                                    run.truth.size(), " ground-truth poses"));
   }
+  const std::string laser_dir = directory + "/laser";
+  if (access((laser_dir + "/poses.txt").c_str(), R_OK) == 0) {
+    absl::StatusOr<SimRun> laser = LoadRun(laser_dir);
+    if (!laser.ok()) return laser.status();
+    if (laser->scans.size() != run.scans.size()) {
+      return absl::InvalidArgumentError(absl::StrCat(laser_dir, ": ", laser->scans.size(),
+                                                     " laser scans for ", run.scans.size(),
+                                                     " scans"));
+    }
+    run.laser_scans = std::move(laser->scans);
+    run.laser_extrinsic = laser->extrinsic;
+  }
   return run;
 }
 
@@ -82,9 +94,21 @@ absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOpti
   std::vector<double> pre, submap, reg, insert, total;
   const auto start = std::chrono::steady_clock::now();
   for (size_t i = 0; i < run.scans.size(); ++i) {
+    StageTimesMs laser_ms;
+    if (i < run.laser_scans.size()) {
+      absl::StatusOr<ScanResult> laser =
+          (*registrar)->AddPlanarLaserScan(run.laser_scans[i], run.odometry[i], run.laser_extrinsic);
+      if (!laser.ok()) return laser.status();
+      if (laser->status != ScanStatus::kRegistered) ++report.laser_unregistered;
+      laser_ms = laser->times_ms;
+    }
     absl::StatusOr<ScanResult> result =
         (*registrar)->AddScan(run.scans[i], run.odometry[i], run.extrinsic);
     if (!result.ok()) return result.status();
+    result->times_ms.preprocess += laser_ms.preprocess;
+    result->times_ms.registration += laser_ms.registration;
+    result->times_ms.insert += laser_ms.insert;
+    result->times_ms.total += laser_ms.total;
     result->map_points = core::PointCloud();
     if (result->status != ScanStatus::kRegistered) ++report.unregistered;
     if (i > 0) {

@@ -19,8 +19,13 @@ struct SimRun {
   std::vector<core::Pose> odometry;     // map ← base (poses.txt)
   std::vector<core::Pose> truth;        // map ← base (groundtruth.txt); empty when absent
   core::Pose extrinsic;                 // base ← sensor
+  // The planar laser's scans (the run's laser/ directory), one per scan at the same odometry;
+  // empty when the run has none.
+  std::vector<core::PointCloud> laser_scans;
+  core::Pose laser_extrinsic;  // base ← laser
 };
-// Reads scan_*.pcd, poses.txt, extrinsic.txt and groundtruth.txt (optional) of `directory`.
+// Reads scan_*.pcd, poses.txt, extrinsic.txt and groundtruth.txt (optional) of `directory`, and
+// its laser/ run when there is one.
 absl::StatusOr<SimRun> LoadRun(const std::string& directory);
 
 // The simulator binary: $HYBRIDMAP_SIM_BINARY, else `default_path`; empty when not executable.
@@ -36,11 +41,14 @@ struct RunReport {
   TrajectoryError registered;
   TrajectoryError odometry;
   int unregistered = 0;
+  int laser_unregistered = 0;  // of the planar laser's scans
   StageTimesMs median_ms;  // per stage, over the scans after the first
   StageTimesMs mean_ms;    // the same scans: periodic work (submap rebuilds) shows here
   double scans_per_s = 0.0;
 };
-// Registers every scan of `run` with a fresh ScanRegistrar.
+// Registers every scan of `run` with a fresh ScanRegistrar: with a planar laser, its scan i
+// (AddPlanarLaserScan) just before scan i. Times per stage include the laser's; the errors are
+// the main sensor's scans'.
 absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOptions& options);
 
 }  // namespace hybridmap::mapping::testing

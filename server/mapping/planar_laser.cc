@@ -1,0 +1,197 @@
+#include "server/mapping/planar_laser.h"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+#include "Eigen/Eigenvalues"
+#include "server/mapping/point_index.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
+
+Eigen::Matrix2d Rotation(double yaw) {
+  return Eigen::Rotation2Dd(yaw).toRotationMatrix();
+}
+
+// A map line for a target centroid: its unit normal, or zero when the neighbourhood is no line.
+struct Line {
+  bool computed = false;
+  Eigen::Vector2d normal = Eigen::Vector2d::Zero();
+};
+
+}  // namespace
+
+struct PlanarLaserMap::Impl {
+  struct Cell {
+    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+    double count = 0.0;
+  };
+  std::unordered_map<uint64_t, Cell> cells;
+
+  uint64_t Key(const Eigen::Vector2d& p, double cell_m) const {
+    const auto ix = static_cast<int64_t>(std::floor(p.x() / cell_m)) + (int64_t{1} << 31);
+    const auto iy = static_cast<int64_t>(std::floor(p.y() / cell_m)) + (int64_t{1} << 31);
+    return static_cast<uint64_t>(ix) << 32 | (static_cast<uint64_t>(iy) & 0xFFFFFFFFu);
+  }
+};
+
+PlanarLaserMap::PlanarLaserMap(const PlanarLaserOptions& options)
+    : options_(options), impl_(std::make_unique<Impl>()) {}
+PlanarLaserMap::~PlanarLaserMap() = default;
+
+bool PlanarLaserMap::empty() const { return impl_->cells.empty(); }
+size_t PlanarLaserMap::cells() const { return impl_->cells.size(); }
+
+std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
+    const std::vector<Eigen::Vector3d>& base_points, const Eigen::Vector2d& sensor_xy) const {
+  std::vector<double> heights;
+  heights.reserve(base_points.size());
+  for (const Eigen::Vector3d& p : base_points) {
+    if (p.allFinite()) heights.push_back(p.z());
+  }
+  std::vector<Eigen::Vector2d> out;
+  if (heights.empty()) return out;
+  std::nth_element(heights.begin(), heights.begin() + heights.size() / 2, heights.end());
+  const double median = heights[heights.size() / 2];
+  out.reserve(base_points.size());
+  for (const Eigen::Vector3d& p : base_points) {
+    if (!p.allFinite() || std::abs(p.z() - median) > options_.max_plane_offset_m) continue;
+    const double range = (p.head<2>() - sensor_xy).norm();
+    if (range < options_.min_range_m || range > options_.max_range_m) continue;
+    out.push_back(p.head<2>());
+  }
+  return out;
+}
+
+void PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
+  const Eigen::Matrix2d r = Rotation(pose.z());
+  for (const Eigen::Vector2d& q : returns) {
+    const Eigen::Vector2d p = r * q + pose.head<2>();
+    Impl::Cell& cell = impl_->cells[impl_->Key(p, options_.cell_m)];
+    if (options_.cell_settled_returns > 0 && cell.count >= options_.cell_settled_returns) continue;
+    cell.sum += p;
+    cell.count += 1.0;
+  }
+}
+
+PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, const Pose2& guess,
+                                  const Eigen::Matrix3d& prior_information) const {
+  PlanarMatch out;
+  out.pose = guess;
+  if (returns.size() < static_cast<size_t>(options_.min_points) || impl_->cells.empty()) {
+    return out;
+  }
+  // The target: the centroids of the cells within reach of the guess.
+  std::vector<Eigen::Vector3f> centroids;
+  const double reach_sq = options_.match_radius_m * options_.match_radius_m;
+  for (const auto& [key, cell] : impl_->cells) {
+    const Eigen::Vector2d c = cell.sum / cell.count;
+    if ((c - guess.head<2>()).squaredNorm() <= reach_sq) {
+      centroids.emplace_back(static_cast<float>(c.x()), static_cast<float>(c.y()), 0.0f);
+    }
+  }
+  if (centroids.size() < static_cast<size_t>(options_.min_points)) return out;
+  PointIndex index;
+  index.Build(centroids);
+  std::vector<Line> lines(centroids.size());
+  std::vector<size_t> neighbours;
+  std::vector<float> distances;
+  const float normal_sq = static_cast<float>(options_.normal_radius_m * options_.normal_radius_m);
+  auto line_of = [&](size_t m) -> const Line& {
+    Line& line = lines[m];
+    if (line.computed) return line;
+    line.computed = true;
+    if (index.Within(centroids[m], normal_sq, &neighbours, &distances) < 3) return line;
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (size_t k : neighbours) mean += centroids[k].head<2>().cast<double>();
+    mean /= static_cast<double>(neighbours.size());
+    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+    for (size_t k : neighbours) {
+      const Eigen::Vector2d d = centroids[k].head<2>().cast<double>() - mean;
+      cov += d * d.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
+    const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
+    if (lambda(1) <= 0.0 || lambda(0) > options_.max_line_ratio * lambda(1)) return line;
+    line.normal = solver.eigenvectors().col(0);
+    return line;
+  };
+
+  const double sigma_sq = options_.point_sigma_m * options_.point_sigma_m;
+  const double huber = 2.0 * options_.point_sigma_m;
+  Eigen::Matrix3d h_last = Eigen::Matrix3d::Zero();
+  size_t m = 0;
+  float distance_sq = 0.0f;
+  bool fine = false;
+  for (int iteration = 0; iteration < options_.max_iterations; ++iteration) {
+    const double reach = fine ? options_.fine_correspondence_m : options_.correspondence_m;
+    const float max_sq = static_cast<float>(reach * reach);
+    const Eigen::Matrix2d r = Rotation(out.pose.z());
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d g = Eigen::Vector3d::Zero();
+    int pairs = 0;
+    for (const Eigen::Vector2d& q : returns) {
+      const Eigen::Vector2d rq = r * q;
+      const Eigen::Vector2d p = rq + out.pose.head<2>();
+      const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+      if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
+      const Line& line = line_of(m);
+      if (line.normal.squaredNorm() < 0.5) continue;
+      const double residual = line.normal.dot(p - centroids[m].head<2>().cast<double>());
+      const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
+      Eigen::Vector3d j;
+      j << line.normal.x(), line.normal.y(), line.normal.dot(Eigen::Vector2d(-rq.y(), rq.x()));
+      h += (w / sigma_sq) * j * j.transpose();
+      g += (w * residual / sigma_sq) * j;
+      ++pairs;
+    }
+    out.pairs = pairs;
+    if (pairs < options_.min_points) return out;  // not converged: too little overlap
+    Eigen::Vector3d delta = out.pose - guess;
+    delta.z() = WrapAngle(delta.z());
+    const Eigen::Matrix3d a = h + prior_information;
+    const Eigen::Vector3d step = a.ldlt().solve(-(g + prior_information * delta));
+    out.pose += step;
+    out.pose.z() = WrapAngle(out.pose.z());
+    out.iterations = iteration + 1;
+    h_last = a;
+    if (step.head<2>().norm() < options_.epsilon && std::abs(step.z()) < options_.epsilon) {
+      if (fine) break;
+      fine = true;
+    }
+  }
+  out.converged = out.iterations > 0;
+  out.covariance = h_last.inverse();
+  const double min_var_m = options_.min_sigma_m * options_.min_sigma_m;
+  const double min_var_rad = options_.min_sigma_rad * options_.min_sigma_rad;
+  out.covariance(0, 0) = std::max(out.covariance(0, 0), min_var_m);
+  out.covariance(1, 1) = std::max(out.covariance(1, 1), min_var_m);
+  out.covariance(2, 2) = std::max(out.covariance(2, 2), min_var_rad);
+
+  // Fitness over every return: the share within the fine distance of the map, and the RMSE of
+  // the point-to-line residuals of those paired with a line.
+  const float inlier_sq =
+      static_cast<float>(options_.fine_correspondence_m * options_.fine_correspondence_m);
+  const Eigen::Matrix2d r = Rotation(out.pose.z());
+  size_t inliers = 0, on_lines = 0;
+  double sum_sq = 0.0;
+  for (const Eigen::Vector2d& q : returns) {
+    const Eigen::Vector2d p = r * q + out.pose.head<2>();
+    const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    if (!index.Nearest(pf, inlier_sq, &m, &distance_sq)) continue;
+    ++inliers;
+    const Line& line = line_of(m);
+    if (line.normal.squaredNorm() < 0.5) continue;
+    const double e = line.normal.dot(p - centroids[m].head<2>().cast<double>());
+    sum_sq += e * e;
+    ++on_lines;
+  }
+  out.inlier_ratio = static_cast<double>(inliers) / static_cast<double>(returns.size());
+  out.rmse_m = on_lines == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(on_lines));
+  return out;
+}
+
+}  // namespace hybridmap::mapping

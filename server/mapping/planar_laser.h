@@ -1,0 +1,106 @@
+// A 2D laser map and scan-to-map matching in (x, y, yaw): the robot's pose source when it
+// carries a fixed horizontal laser scanner beside its 3D sensor, as the SR4000 paper's robot did
+// (its poses came from 2D laser SLAM composed with the camera's extrinsic).
+//
+// Why a 2D laser bounds what a forward-looking ToF camera cannot: the camera sees 3–5 m of a
+// corridor's side walls, which say nothing about the corridor's length, so each frame matched
+// against the map its predecessors built adds its error to the last (a random walk along track,
+// plus the odometry's scale error). A 180° laser that reaches 30 m keeps seeing the same far
+// walls, door frames and pillars for many metres; each scan is matched against a map built from
+// its predecessors' views of those same surfaces, so the reference does not move with the robot.
+//
+// The map keeps, per `cell_m` square, the running centroid of every return that fell in it
+// (the count weighs it, so a cell seen a thousand times is not moved by the next scan). A scan is
+// matched by Gauss-Newton on point-to-line residuals (each map centroid's line from the PCA of
+// its neighbours within `normal_radius_m`) plus the prior's information on the correction, as
+// the 3D fine stage does: directions the scan does not observe keep the prior.
+//
+// Not thread-safe; one per map, used on the map's worker. Own code rather than a library's:
+// Debian has no 2D SLAM library (Cartographer and slam_toolbox are ROS packages not in Debian
+// 12), and what is needed here is the prior-weighted matcher the 3D stage already uses.
+#ifndef HYBRIDMAP_SERVER_MAPPING_PLANAR_LASER_H_
+#define HYBRIDMAP_SERVER_MAPPING_PLANAR_LASER_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+
+namespace hybridmap::mapping {
+
+struct PlanarLaserOptions {
+  double cell_m = 0.03;           // map cells (running centroids)
+  // A cell's centroid settles after this many returns and is not moved afterwards (0: never
+  // settles). Otherwise the map follows the poses it is built from, with their errors (lab,
+  // SR4000 + laser, seeds 1 / 2 / 3: ATE 1.6 / 1.6 / 1.8 cm with 5; 1.7 / 3.4 / 1.1 cm never).
+  int cell_settled_returns = 5;
+  double min_range_m = 0.1;       // returns closer or farther are ignored
+  double max_range_m = 30.0;
+  double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
+  double match_radius_m = 30.0;   // map cells within this of the guess take part
+  double normal_radius_m = 0.12;  // a cell's line: PCA of the cells within this
+  double max_line_ratio = 0.1;    // λmin / λmax above this: not a line (corner, clutter)
+  double correspondence_m = 0.3;  // first iterations' pair distance; then `fine_correspondence_m`
+  double fine_correspondence_m = 0.1;
+  double point_sigma_m = 0.01;    // σ of one return's point-to-line residual
+  int max_iterations = 20;
+  double epsilon = 1e-5;          // stop when the step is below this (m, rad)
+  int min_points = 20;            // fewer usable returns: unregistered
+  double min_inlier_ratio = 0.3;  // returns within fine_correspondence_m of the map
+  double max_correction_m = 0.5;  // beyond: unregistered (the guess is kept)
+  double max_correction_rad = 0.2;
+  // Floors of the reported pose σ: the matcher's information counts every return as independent,
+  // which overstates it (neighbouring returns share their map cells' errors).
+  double min_sigma_m = 0.003;
+  double min_sigma_rad = 0.001;
+};
+
+// Pose in the plane: x, y (m) and yaw (rad), map ← base.
+using Pose2 = Eigen::Vector3d;
+
+struct PlanarMatch {
+  bool converged = false;
+  Pose2 pose = Pose2::Zero();
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of pose: x, y, yaw
+  int iterations = 0;
+  int pairs = 0;             // returns paired with a map line in the last iteration
+  double inlier_ratio = 0.0;  // share of the scan's returns within fine_correspondence_m
+  double rmse_m = 0.0;       // point-to-line residuals of the inliers paired with a line
+};
+
+class PlanarLaserMap {
+ public:
+  explicit PlanarLaserMap(const PlanarLaserOptions& options);
+  ~PlanarLaserMap();
+  PlanarLaserMap(const PlanarLaserMap&) = delete;
+  PlanarLaserMap& operator=(const PlanarLaserMap&) = delete;
+
+  const PlanarLaserOptions& options() const { return options_; }
+  bool empty() const;
+  size_t cells() const;
+
+  // The returns of one scan in the base frame, projected onto the plane: points of `base_points`
+  // that are finite, within [min_range_m, max_range_m] of `sensor_xy` and within
+  // max_plane_offset_m of the scan's median height.
+  std::vector<Eigen::Vector2d> PlanarReturns(const std::vector<Eigen::Vector3d>& base_points,
+                                             const Eigen::Vector2d& sensor_xy) const;
+
+  // Matches `returns` (base frame) against the map, starting from `guess`, minimising the
+  // point-to-line residuals plus (pose − guess)ᵀ prior_information (pose − guess).
+  PlanarMatch Match(const std::vector<Eigen::Vector2d>& returns, const Pose2& guess,
+                    const Eigen::Matrix3d& prior_information) const;
+
+  // Adds `returns` (base frame) placed at `pose` to the cells' running centroids.
+  void Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
+
+ private:
+  struct Impl;
+  PlanarLaserOptions options_;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_SERVER_MAPPING_PLANAR_LASER_H_

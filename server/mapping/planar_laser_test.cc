@@ -1,0 +1,206 @@
+#include "server/mapping/planar_laser.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "server/mapping/options.h"
+#include "server/mapping/scan_registrar.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+struct Segment {
+  Eigen::Vector2d a, b;
+};
+
+// A 180° fan of 361 beams from `pose` (x, y, yaw) against `walls`, range noise σ `sigma_m`, in
+// the laser frame (x ahead, y left); misses beyond 30 m are dropped.
+std::vector<Eigen::Vector2d> CastFan(const std::vector<Segment>& walls, const Pose2& pose,
+                                     double sigma_m, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, sigma_m);
+  std::vector<Eigen::Vector2d> out;
+  for (int b = 0; b <= 360; ++b) {
+    const double local = (-90.0 + 0.5 * b) * M_PI / 180.0;
+    const Eigen::Vector2d d(std::cos(pose.z() + local), std::sin(pose.z() + local));
+    double best = 30.0;
+    for (const Segment& w : walls) {
+      const Eigen::Vector2d e = w.b - w.a;
+      const double den = d.x() * (-e.y()) - d.y() * (-e.x());
+      if (std::abs(den) < 1e-12) continue;
+      const Eigen::Vector2d r = w.a - pose.head<2>();
+      const double t = (r.x() * (-e.y()) - r.y() * (-e.x())) / den;
+      const double u = (d.x() * r.y() - d.y() * r.x()) / den;
+      if (t > 0.05 && u >= 0.0 && u <= 1.0) best = std::min(best, t);
+    }
+    if (best >= 30.0) continue;
+    const double range = best + noise(rng);
+    out.emplace_back(range * std::cos(local), range * std::sin(local));
+  }
+  return out;
+}
+
+std::vector<Segment> Box(double x0, double y0, double x1, double y1) {
+  return {{{x0, y0}, {x1, y0}}, {{x1, y0}, {x1, y1}}, {{x1, y1}, {x0, y1}}, {{x0, y1}, {x0, y0}}};
+}
+
+std::vector<Segment> Room() {
+  std::vector<Segment> walls = Box(0.0, 0.0, 12.0, 7.0);
+  for (const Segment& s : Box(6.0, 3.0, 6.4, 3.4)) walls.push_back(s);  // a pillar
+  return walls;
+}
+
+Eigen::Matrix3d Information(double sigma_m, double sigma_rad) {
+  return Eigen::Vector3d(1.0 / (sigma_m * sigma_m), 1.0 / (sigma_m * sigma_m),
+                         1.0 / (sigma_rad * sigma_rad))
+      .asDiagonal();
+}
+
+TEST(PlanarLaserMapTest, RecoversAnOffsetGuessInARoom) {
+  const std::vector<Segment> walls = Room();
+  PlanarLaserMap map({});
+  const Pose2 first(1.5, 2.0, 0.1);
+  map.Insert(CastFan(walls, first, 0.01, 1), first);
+  const Pose2 truth(1.9, 2.15, 0.1 + 3.0 * M_PI / 180.0);
+  const Pose2 guess = truth + Pose2(0.04, -0.03, 1.0 * M_PI / 180.0);
+  const PlanarMatch match =
+      map.Match(CastFan(walls, truth, 0.01, 2), guess, Information(0.1, 5.0 * M_PI / 180.0));
+  ASSERT_TRUE(match.converged);
+  EXPECT_NEAR(match.pose.x(), truth.x(), 0.005);
+  EXPECT_NEAR(match.pose.y(), truth.y(), 0.005);
+  EXPECT_NEAR(match.pose.z(), truth.z(), 0.1 * M_PI / 180.0);
+  EXPECT_GT(match.inlier_ratio, 0.9);
+  EXPECT_LT(match.rmse_m, 0.02);
+  EXPECT_GT(match.pairs, 200);
+}
+
+TEST(PlanarLaserMapTest, KeepsThePriorAlongACorridorWhoseEndsItCannotSee) {
+  // Two walls 2 m apart, 100 m long: nothing observes the position along them.
+  const std::vector<Segment> walls = {{{-50.0, -1.0}, {50.0, -1.0}}, {{-50.0, 1.0}, {50.0, 1.0}}};
+  PlanarLaserMap map({});
+  const Pose2 first(0.0, 0.0, 0.0);
+  map.Insert(CastFan(walls, first, 0.01, 3), first);
+  const Pose2 truth(0.5, 0.1, 0.0);
+  const Pose2 guess = truth + Pose2(0.05, 0.03, 0.0);
+  const PlanarMatch match =
+      map.Match(CastFan(walls, truth, 0.01, 4), guess, Information(0.01, 0.01));
+  ASSERT_TRUE(match.converged);
+  EXPECT_NEAR(match.pose.y(), truth.y(), 0.003);  // across: the walls
+  // Along: the prior (5 cm off the truth) holds; the data moves it by under a tenth of that.
+  EXPECT_NEAR(match.pose.x(), guess.x(), 0.005);
+  EXPECT_GT(match.covariance(0, 0), 0.5 * 0.01 * 0.01);  // the data adds little information
+  EXPECT_LT(match.covariance(1, 1), 0.1 * 0.01 * 0.01);  // across, it decides
+}
+
+TEST(PlanarLaserMapTest, ReturnsOutOfThePlaneOrRangeAreDropped) {
+  PlanarLaserMap map({});
+  const std::vector<Eigen::Vector3d> points = {
+      {1.0, 0.0, 0.3}, {2.0, 0.5, 0.31}, {3.0, -1.0, 0.29},  // the scan plane
+      {1.0, 1.0, 1.3},                                      // 1 m above it
+      {0.05, 0.0, 0.3},                                     // closer than min_range_m
+      {40.0, 0.0, 0.3},                                     // beyond max_range_m
+      {std::nan(""), 0.0, 0.3}};
+  const std::vector<Eigen::Vector2d> kept = map.PlanarReturns(points, Eigen::Vector2d::Zero());
+  ASSERT_EQ(kept.size(), 3u);
+  EXPECT_EQ(kept[1], Eigen::Vector2d(2.0, 0.5));
+}
+
+TEST(PlanarLaserMapTest, ASettledCellIsNotMovedByLaterReturns) {
+  // A wall along x at y = 1.0 m, seen twice, then ten times 15 mm further out (a drifted pose),
+  // all in the same 3 cm cells. A scan of the wall at y = 1.0 m then matches at y offset 0 when
+  // cells settle after 2 returns, and is pulled by the drifted returns when they never settle.
+  std::vector<Eigen::Vector2d> wall, drifted;
+  for (int i = 0; i <= 300; ++i) {
+    wall.emplace_back(0.01 * i, 1.0);
+    drifted.emplace_back(0.01 * i, 1.015);
+  }
+  for (int settle : {2, 0}) {
+    PlanarLaserOptions options;
+    options.cell_settled_returns = settle;
+    PlanarLaserMap map(options);
+    map.Insert(wall, Pose2::Zero());
+    map.Insert(wall, Pose2::Zero());
+    for (int k = 0; k < 10; ++k) map.Insert(drifted, Pose2::Zero());
+    const PlanarMatch match = map.Match(wall, Pose2::Zero(), Information(0.1, 0.1));
+    ASSERT_TRUE(match.converged);
+    if (settle == 2) {
+      EXPECT_NEAR(match.pose.y(), 0.0, 0.001);
+    } else {
+      EXPECT_GT(match.pose.y(), 0.010);  // the centroids moved 12.5 mm towards the drifted wall
+    }
+  }
+}
+
+// The planar laser scan 3D-embedded (laser frame = fan in its x–y plane) for the registrar.
+core::PointCloud ToCloud(const std::vector<Eigen::Vector2d>& fan) {
+  core::PointCloud cloud;
+  for (const Eigen::Vector2d& p : fan) {
+    cloud.points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+  }
+  return cloud;
+}
+
+core::Pose PoseOf(const Pose2& p) {
+  core::Pose pose;
+  pose.translation = Eigen::Vector3d(p.x(), p.y(), 0.0);
+  pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(p.z(), Eigen::Vector3d::UnitZ()));
+  return pose;
+}
+
+TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess) {
+  const std::vector<Segment> walls = Room();
+  ScanRegistrarOptions options = Sr4000Options();
+  auto registrar = ScanRegistrar::Create(options);
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  core::Pose extrinsic;  // laser at the base, fan horizontal
+  extrinsic.translation = Eigen::Vector3d(0.0, 0.0, 0.3);
+
+  const Pose2 t0(1.5, 2.0, 0.0);
+  auto first = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, 5)), PoseOf(t0),
+                                                extrinsic);
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_EQ(first->status, ScanStatus::kRegistered);
+  EXPECT_TRUE(first->map_points.empty());
+  EXPECT_GT((*registrar)->laser_map_cells(), 100u);
+
+  // The robot drove 0.3 m; the odometry says 0.33 m and 0.5° more.
+  const Pose2 t1(1.8, 2.0, 0.0);
+  const Pose2 odom1(1.83, 2.0, 0.5 * M_PI / 180.0);
+  auto second = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 6)),
+                                                 PoseOf(odom1), extrinsic);
+  ASSERT_TRUE(second.ok()) << second.status();
+  ASSERT_EQ(second->status, ScanStatus::kRegistered) << second->detail;
+  EXPECT_NEAR(second->pose.translation.x(), t1.x(), 0.006);
+  EXPECT_NEAR(second->pose.translation.y(), t1.y(), 0.006);
+  EXPECT_LT(std::abs(Eigen::AngleAxisd(second->pose.rotation).angle()), 0.15 * M_PI / 180.0);
+  EXPECT_GT(second->correction_m, 0.02);
+
+  // The next scan's guess starts from the laser's pose, moved by the odometry since then.
+  const Pose2 odom2(2.13, 2.0, 0.5 * M_PI / 180.0);
+  auto third = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, Pose2(2.1, 2.0, 0.0), 0.01, 7)),
+                                                PoseOf(odom2), extrinsic);
+  ASSERT_TRUE(third.ok());
+  const core::Pose expected_guess = second->pose * (PoseOf(odom1).Inverse() * PoseOf(odom2));
+  EXPECT_NEAR((third->guess.translation - expected_guess.translation).norm(), 0.0, 1e-6);
+
+  // Too few returns: unregistered, nothing changes.
+  auto sparse = (*registrar)->AddPlanarLaserScan(ToCloud({{1.0, 0.0}, {2.0, 0.0}}), PoseOf(odom2),
+                                                 extrinsic);
+  ASSERT_TRUE(sparse.ok());
+  EXPECT_EQ(sparse->status, ScanStatus::kUnregistered);
+  EXPECT_EQ(sparse->reason, UnregisteredReason::kTooFewPoints);
+
+  // Non-finite poses are the caller's error.
+  core::Pose bad = PoseOf(odom2);
+  bad.translation.x() = std::nan("");
+  EXPECT_EQ((*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 8)), bad, extrinsic)
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace hybridmap::mapping
