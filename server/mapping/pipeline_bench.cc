@@ -204,6 +204,15 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"transformation_epsilon", &o->transformation_epsilon},
       {"correlative.window_xy_m", &o->correlative.window_xy_m},
       {"correlative.window_yaw_rad", &o->correlative.window_yaw_rad},
+      {"planar_laser.min_spacing_m", &o->planar_laser.min_spacing_m},
+      {"planar_laser.normal_radius_m", &o->planar_laser.normal_radius_m},
+      {"planar_laser.max_line_ratio", &o->planar_laser.max_line_ratio},
+      {"planar_laser.correspondence_m", &o->planar_laser.correspondence_m},
+      {"planar_laser.fine_correspondence_m", &o->planar_laser.fine_correspondence_m},
+      {"planar_laser.point_sigma_m", &o->planar_laser.point_sigma_m},
+      {"planar_laser.min_sigma_m", &o->planar_laser.min_sigma_m},
+      {"planar_laser.min_sigma_rad", &o->planar_laser.min_sigma_rad},
+      {"planar_laser.match_radius_m", &o->planar_laser.match_radius_m},
   };
   const std::map<std::string, int*> ints = {
       {"max_registration_points", &o->max_registration_points},
@@ -211,6 +220,8 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"refine_max_iterations", &o->refine_max_iterations},
       {"submap_rebuild_every_scans", &o->submap_rebuild_every_scans},
       {"threads", &o->threads},
+
+      {"planar_laser.normal_neighbours", &o->planar_laser.normal_neighbours},
   };
   const std::map<std::string, bool*> bools = {
       {"odometry_prior", &o->odometry_prior},
@@ -220,6 +231,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"submap_view_cone", &o->submap_view_cone},
       {"manhattan_heading", &o->manhattan_heading},
       {"reanchor_odometry", &o->reanchor_odometry},
+      {"follow_planar_laser", &o->follow_planar_laser},
   };
   char* end = nullptr;
   if (auto it = doubles.find(name); it != doubles.end()) {

@@ -16,25 +16,48 @@ Eigen::Matrix2d Rotation(double yaw) {
   return Eigen::Rotation2Dd(yaw).toRotationMatrix();
 }
 
-// A map line for a target centroid: its unit normal, or zero when the neighbourhood is no line.
+// A map line for a target centroid: a point on it and its unit normal (zero when the
+// neighbourhood is no line).
 struct Line {
   bool computed = false;
+  Eigen::Vector2d point = Eigen::Vector2d::Zero();
   Eigen::Vector2d normal = Eigen::Vector2d::Zero();
 };
 
 }  // namespace
 
+// The map's returns, each kept as measured: a return is added only where the map has none within
+// min_spacing_m, so a surface is densified up to that spacing by the first scans that see it and
+// is not moved by later ones (a map rebuilt from every scan follows the poses it is built from,
+// with their errors). A hash grid of min_spacing_m cells finds the neighbours for that test; a
+// kd-tree over all returns, rebuilt after inserts, serves the matching.
 struct PlanarLaserMap::Impl {
-  struct Cell {
-    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
-    double count = 0.0;
-  };
-  std::unordered_map<uint64_t, Cell> cells;
+  std::vector<Eigen::Vector3f> points;  // z = 0
+  std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
+  PointIndex index;
+  size_t indexed = 0;       // points in `index`
+  std::vector<Line> lines;  // per indexed point, computed on first use
 
-  uint64_t Key(const Eigen::Vector2d& p, double cell_m) const {
-    const auto ix = static_cast<int64_t>(std::floor(p.x() / cell_m)) + (int64_t{1} << 31);
-    const auto iy = static_cast<int64_t>(std::floor(p.y() / cell_m)) + (int64_t{1} << 31);
-    return static_cast<uint64_t>(ix) << 32 | (static_cast<uint64_t>(iy) & 0xFFFFFFFFu);
+  static uint64_t Key(int64_t ix, int64_t iy) {
+    return static_cast<uint64_t>(ix + (int64_t{1} << 31)) << 32 |
+           (static_cast<uint64_t>(iy + (int64_t{1} << 31)) & 0xFFFFFFFFu);
+  }
+  // True when some point lies within `spacing` of p; `cell` gets p's grid cell.
+  bool Occupied(const Eigen::Vector2d& p, double spacing, uint64_t* cell) const {
+    const auto ix = static_cast<int64_t>(std::floor(p.x() / spacing));
+    const auto iy = static_cast<int64_t>(std::floor(p.y() / spacing));
+    *cell = Key(ix, iy);
+    const double spacing_sq = spacing * spacing;
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      for (int64_t dy = -1; dy <= 1; ++dy) {
+        const auto it = grid.find(Key(ix + dx, iy + dy));
+        if (it == grid.end()) continue;
+        for (uint32_t i : it->second) {
+          if ((points[i].head<2>().cast<double>() - p).squaredNorm() < spacing_sq) return true;
+        }
+      }
+    }
+    return false;
   }
 };
 
@@ -42,8 +65,8 @@ PlanarLaserMap::PlanarLaserMap(const PlanarLaserOptions& options)
     : options_(options), impl_(std::make_unique<Impl>()) {}
 PlanarLaserMap::~PlanarLaserMap() = default;
 
-bool PlanarLaserMap::empty() const { return impl_->cells.empty(); }
-size_t PlanarLaserMap::cells() const { return impl_->cells.size(); }
+bool PlanarLaserMap::empty() const { return impl_->points.empty(); }
+size_t PlanarLaserMap::points() const { return impl_->points.size(); }
 
 std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
     const std::vector<Eigen::Vector3d>& base_points, const Eigen::Vector2d& sensor_xy) const {
@@ -66,37 +89,36 @@ std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
   return out;
 }
 
-void PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
+size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
   const Eigen::Matrix2d r = Rotation(pose.z());
+  size_t added = 0;
   for (const Eigen::Vector2d& q : returns) {
     const Eigen::Vector2d p = r * q + pose.head<2>();
-    Impl::Cell& cell = impl_->cells[impl_->Key(p, options_.cell_m)];
-    if (options_.cell_settled_returns > 0 && cell.count >= options_.cell_settled_returns) continue;
-    cell.sum += p;
-    cell.count += 1.0;
+    uint64_t cell = 0;
+    if (impl_->Occupied(p, options_.min_spacing_m, &cell)) continue;
+    impl_->grid[cell].push_back(static_cast<uint32_t>(impl_->points.size()));
+    impl_->points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    ++added;
   }
+  return added;
 }
 
 PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, const Pose2& guess,
-                                  const Eigen::Matrix3d& prior_information) const {
+                                  const Eigen::Matrix3d& prior_information) {
   PlanarMatch out;
   out.pose = guess;
-  if (returns.size() < static_cast<size_t>(options_.min_points) || impl_->cells.empty()) {
+  if (returns.size() < static_cast<size_t>(options_.min_points) ||
+      impl_->points.size() < static_cast<size_t>(options_.min_points)) {
     return out;
   }
-  // The target: the centroids of the cells within reach of the guess.
-  std::vector<Eigen::Vector3f> centroids;
-  const double reach_sq = options_.match_radius_m * options_.match_radius_m;
-  for (const auto& [key, cell] : impl_->cells) {
-    const Eigen::Vector2d c = cell.sum / cell.count;
-    if ((c - guess.head<2>()).squaredNorm() <= reach_sq) {
-      centroids.emplace_back(static_cast<float>(c.x()), static_cast<float>(c.y()), 0.0f);
-    }
+  if (impl_->indexed != impl_->points.size()) {
+    impl_->index.Build(impl_->points);
+    impl_->indexed = impl_->points.size();
+    impl_->lines.assign(impl_->indexed, Line());
   }
-  if (centroids.size() < static_cast<size_t>(options_.min_points)) return out;
-  PointIndex index;
-  index.Build(centroids);
-  std::vector<Line> lines(centroids.size());
+  const PointIndex& index = impl_->index;
+  const std::vector<Eigen::Vector3f>& map_points = impl_->points;
+  std::vector<Line>& lines = impl_->lines;
   std::vector<size_t> neighbours;
   std::vector<float> distances;
   const float normal_sq = static_cast<float>(options_.normal_radius_m * options_.normal_radius_m);
@@ -104,18 +126,27 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
     Line& line = lines[m];
     if (line.computed) return line;
     line.computed = true;
-    if (index.Within(centroids[m], normal_sq, &neighbours, &distances) < 3) return line;
+    const size_t found = index.Knn(map_points[m], static_cast<size_t>(options_.normal_neighbours),
+                                   &neighbours, &distances);
+    while (!neighbours.empty() && distances.back() > normal_sq) {
+      neighbours.pop_back();
+      distances.pop_back();
+    }
+    if (found < 3 || neighbours.size() < 3) return line;
+    // The line through the neighbours' mean: single returns carry the sensor's noise, their mean
+    // over the neighbourhood much less.
     Eigen::Vector2d mean = Eigen::Vector2d::Zero();
-    for (size_t k : neighbours) mean += centroids[k].head<2>().cast<double>();
+    for (size_t k : neighbours) mean += map_points[k].head<2>().cast<double>();
     mean /= static_cast<double>(neighbours.size());
     Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
     for (size_t k : neighbours) {
-      const Eigen::Vector2d d = centroids[k].head<2>().cast<double>() - mean;
+      const Eigen::Vector2d d = map_points[k].head<2>().cast<double>() - mean;
       cov += d * d.transpose();
     }
     const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
     const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
     if (lambda(1) <= 0.0 || lambda(0) > options_.max_line_ratio * lambda(1)) return line;
+    line.point = mean;
     line.normal = solver.eigenvectors().col(0);
     return line;
   };
@@ -140,7 +171,7 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
       if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
       const Line& line = line_of(m);
       if (line.normal.squaredNorm() < 0.5) continue;
-      const double residual = line.normal.dot(p - centroids[m].head<2>().cast<double>());
+      const double residual = line.normal.dot(p - line.point);
       const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
       Eigen::Vector3d j;
       j << line.normal.x(), line.normal.y(), line.normal.dot(Eigen::Vector2d(-rq.y(), rq.x()));
@@ -185,7 +216,7 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
     ++inliers;
     const Line& line = line_of(m);
     if (line.normal.squaredNorm() < 0.5) continue;
-    const double e = line.normal.dot(p - centroids[m].head<2>().cast<double>());
+    const double e = line.normal.dot(p - line.point);
     sum_sq += e * e;
     ++on_lines;
   }

@@ -31,16 +31,16 @@
 namespace hybridmap::mapping {
 
 struct PlanarLaserOptions {
-  double cell_m = 0.03;           // map cells (running centroids)
-  // A cell's centroid settles after this many returns and is not moved afterwards (0: never
-  // settles). Otherwise the map follows the poses it is built from, with their errors (lab,
-  // SR4000 + laser, seeds 1 / 2 / 3: ATE 1.6 / 1.6 / 1.8 cm with 5; 1.7 / 3.4 / 1.1 cm never).
-  int cell_settled_returns = 5;
+  // A return is added to the map only where it has none within this (see the file comment).
+  double min_spacing_m = 0.02;
   double min_range_m = 0.1;       // returns closer or farther are ignored
   double max_range_m = 30.0;
   double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
   double match_radius_m = 30.0;   // map cells within this of the guess take part
-  double normal_radius_m = 0.12;  // a cell's line: PCA of the cells within this
+  // A map return's line: PCA of its `normal_neighbours` nearest map returns within
+  // `normal_radius_m` (far walls are sampled sparsely: 0.5° beams are 17 cm apart at 20 m).
+  int normal_neighbours = 10;
+  double normal_radius_m = 0.3;
   double max_line_ratio = 0.1;    // λmin / λmax above this: not a line (corner, clutter)
   double correspondence_m = 0.3;  // first iterations' pair distance; then `fine_correspondence_m`
   double fine_correspondence_m = 0.1;
@@ -79,7 +79,7 @@ class PlanarLaserMap {
 
   const PlanarLaserOptions& options() const { return options_; }
   bool empty() const;
-  size_t cells() const;
+  size_t points() const;
 
   // The returns of one scan in the base frame, projected onto the plane: points of `base_points`
   // that are finite, within [min_range_m, max_range_m] of `sensor_xy` and within
@@ -89,11 +89,13 @@ class PlanarLaserMap {
 
   // Matches `returns` (base frame) against the map, starting from `guess`, minimising the
   // point-to-line residuals plus (pose − guess)ᵀ prior_information (pose − guess).
+  // Not const: the kd-tree over the map and the lines are rebuilt after inserts.
   PlanarMatch Match(const std::vector<Eigen::Vector2d>& returns, const Pose2& guess,
-                    const Eigen::Matrix3d& prior_information) const;
+                    const Eigen::Matrix3d& prior_information);
 
-  // Adds `returns` (base frame) placed at `pose` to the cells' running centroids.
-  void Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
+  // Adds the returns (base frame) placed at `pose` that have no map return within
+  // min_spacing_m; returns how many were added.
+  size_t Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
 
  private:
   struct Impl;

@@ -8,6 +8,7 @@
 
 #include "server/mapping/options.h"
 #include "server/mapping/scan_registrar.h"
+#include "server/mapping/testing/synthetic_room.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -108,30 +109,27 @@ TEST(PlanarLaserMapTest, ReturnsOutOfThePlaneOrRangeAreDropped) {
   EXPECT_EQ(kept[1], Eigen::Vector2d(2.0, 0.5));
 }
 
-TEST(PlanarLaserMapTest, ASettledCellIsNotMovedByLaterReturns) {
-  // A wall along x at y = 1.0 m, seen twice, then ten times 15 mm further out (a drifted pose),
-  // all in the same 3 cm cells. A scan of the wall at y = 1.0 m then matches at y offset 0 when
-  // cells settle after 2 returns, and is pulled by the drifted returns when they never settle.
+TEST(PlanarLaserMapTest, LaterReturnsWhereTheMapHasSomeAreNotAdded) {
+  // A wall along x at y = 1.0 m, returns 1 cm apart, then the same wall 15 mm further out (a
+  // drifted pose): the map keeps the first returns at min_spacing_m (2 cm) and adds none of the
+  // drifted ones, so a scan of the wall at y = 1.0 m matches at y offset 0.
   std::vector<Eigen::Vector2d> wall, drifted;
   for (int i = 0; i <= 300; ++i) {
     wall.emplace_back(0.01 * i, 1.0);
     drifted.emplace_back(0.01 * i, 1.015);
   }
-  for (int settle : {2, 0}) {
-    PlanarLaserOptions options;
-    options.cell_settled_returns = settle;
-    PlanarLaserMap map(options);
-    map.Insert(wall, Pose2::Zero());
-    map.Insert(wall, Pose2::Zero());
-    for (int k = 0; k < 10; ++k) map.Insert(drifted, Pose2::Zero());
-    const PlanarMatch match = map.Match(wall, Pose2::Zero(), Information(0.1, 0.1));
-    ASSERT_TRUE(match.converged);
-    if (settle == 2) {
-      EXPECT_NEAR(match.pose.y(), 0.0, 0.001);
-    } else {
-      EXPECT_GT(match.pose.y(), 0.010);  // the centroids moved 12.5 mm towards the drifted wall
-    }
-  }
+  PlanarLaserMap map({});
+  const size_t first = map.Insert(wall, Pose2::Zero());
+  EXPECT_GE(first, 100u);  // every second or third return: 2–3 cm apart
+  EXPECT_LE(first, 151u);
+  EXPECT_EQ(map.Insert(drifted, Pose2::Zero()), 0u);
+  EXPECT_EQ(map.points(), first);
+  const PlanarMatch match = map.Match(wall, Pose2::Zero(), Information(0.1, 0.1));
+  ASSERT_TRUE(match.converged);
+  EXPECT_NEAR(match.pose.y(), 0.0, 0.001);
+  EXPECT_LT(match.rmse_m, 0.001);
+  // A new stretch of the wall is added.
+  EXPECT_EQ(map.Insert({{3.5, 1.0}, {3.51, 1.0}, {3.6, 1.0}}, Pose2::Zero()), 2u);
 }
 
 // The planar laser scan 3D-embedded (laser frame = fan in its x–y plane) for the registrar.
@@ -164,7 +162,7 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   ASSERT_TRUE(first.ok()) << first.status();
   EXPECT_EQ(first->status, ScanStatus::kRegistered);
   EXPECT_TRUE(first->map_points.empty());
-  EXPECT_GT((*registrar)->laser_map_cells(), 100u);
+  EXPECT_GT((*registrar)->laser_map_points(), 100u);
 
   // The robot drove 0.3 m; the odometry says 0.33 m and 0.5° more.
   const Pose2 t1(1.8, 2.0, 0.0);
@@ -185,6 +183,21 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   ASSERT_TRUE(third.ok());
   const core::Pose expected_guess = second->pose * (PoseOf(odom1).Inverse() * PoseOf(odom2));
   EXPECT_NEAR((third->guess.translation - expected_guess.translation).norm(), 0.0, 1e-6);
+
+  // A camera frame taken at the third laser scan's odometry is placed at that laser scan's pose
+  // (follow_planar_laser), not matched.
+  const testing::Room room = testing::MakeLabRoom();
+  core::Pose camera_extrinsic;
+  camera_extrinsic.translation = Eigen::Vector3d(-0.77, 0.0, 1.4);
+  const core::Pose camera_truth = PoseOf(Pose2(2.1, 2.0, 0.0)) * camera_extrinsic;
+  const core::PointCloud frame =
+      testing::ScanRoom(room, camera_truth, testing::Sr4000Frame(), 11);
+  auto placed = (*registrar)->AddScan(frame, PoseOf(odom2), camera_extrinsic);
+  ASSERT_TRUE(placed.ok()) << placed.status();
+  EXPECT_EQ(placed->status, ScanStatus::kRegistered);
+  EXPECT_NEAR((placed->pose.translation - third->pose.translation).norm(), 0.0, 1e-6);
+  EXPECT_NE(placed->detail.find("placed by the planar laser"), std::string::npos) << placed->detail;
+  EXPECT_FALSE(placed->map_points.empty());  // the camera's points make the 3D map
 
   // Too few returns: unregistered, nothing changes.
   auto sparse = (*registrar)->AddPlanarLaserScan(ToCloud({{1.0, 0.0}, {2.0, 0.0}}), PoseOf(odom2),

@@ -411,7 +411,7 @@ class ScanRegistrar::Impl {
   absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
                                                 const core::Pose& odometry,
                                                 const core::Pose& extrinsic);
-  size_t laser_map_cells() const { return laser_map_.cells(); }
+  size_t laser_map_points() const { return laser_map_.points(); }
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
@@ -519,6 +519,11 @@ class ScanRegistrar::Impl {
   Matrix6d anchor_covariance_ = Matrix6d::Zero();
   int64_t scans_added_ = 0;
   PlanarLaserMap laser_map_{options_.planar_laser};
+  // The anchor is a registered planar-laser scan (with follow_planar_laser: the next scans are
+  // placed, not matched); its quality figures, reported with the scans it places.
+  bool anchor_from_laser_ = false;
+  double laser_fitness_rmse_m_ = 0.0;
+  double laser_inlier_ratio_ = 0.0;
 };
 
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
@@ -935,8 +940,11 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
       result.times_ms.insert = MsSince(insert_start);
     }
     if (result.status == ScanStatus::kRegistered) {
+      // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
+      // nothing, and the laser stays the anchor.
       anchor_pose_ = result.pose;
       anchor_odometry_ = odometry;
+      if (!options_.follow_planar_laser) anchor_from_laser_ = false;
     }
     result.times_ms.total = MsSince(start);
     return result;
@@ -947,7 +955,21 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
         UnregisteredReason::kTooFewPoints,
         absl::StrCat(cloud.size(), " points after preprocessing, need ", options_.min_scan_points));
   }
-  const bool manhattan = options_.manhattan_heading && options_.odometry_prior;
+  // With a planar laser the laser holds the heading, better than the walls' axes do: the
+  // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
+  // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
+  const bool manhattan =
+      options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
+  if (anchor_from_laser_ && options_.follow_planar_laser) {
+    result.converged = true;
+    result.fitness_rmse_m = laser_fitness_rmse_m_;
+    result.inlier_ratio = laser_inlier_ratio_;
+    if (!has_map_) result.defined_map = true;
+    return finish(UnregisteredReason::kNone,
+                  absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
+                                  "and the odometry since",
+                                  laser_inlier_ratio_, laser_fitness_rmse_m_));
+  }
   if (!has_map_) {
     if (manhattan) {
       MaybeFixManhattanAxes(
@@ -1064,6 +1086,11 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
       result.times_ms.insert = MsSince(insert_start);
       anchor_pose_ = result.pose;
       anchor_odometry_ = odometry;
+      anchor_from_laser_ = true;
+      laser_fitness_rmse_m_ = result.fitness_rmse_m;
+      laser_inlier_ratio_ = result.inlier_ratio;
+    } else {
+      anchor_from_laser_ = false;  // the next scans are matched, from the older anchor
     }
     result.times_ms.total = MsSince(start);
     return result;
@@ -1144,7 +1171,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCl
   return impl_->AddPlanarLaserScan(scan, odometry, extrinsic);
 }
 
-size_t ScanRegistrar::laser_map_cells() const { return impl_->laser_map_cells(); }
+size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(); }
 
 void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                             const core::Pose& last_odometry) {

@@ -104,7 +104,7 @@ class ScanRegistrar {
   const ScanRegistrarOptions& options() const;
   int64_t scans_added() const;
   size_t local_map_voxels() const;
-  size_t laser_map_cells() const;
+  size_t laser_map_points() const;
 
  private:
   class Impl;

@@ -132,24 +132,31 @@ TEST_F(SimAccuracyTest, DISABLED_Sr4000ThreeHundredFrames) {
 }
 
 // The SR4000 paper's robot: the camera plus a horizontal 2D laser as its pose source (that
-// paper's poses came from 2D laser SLAM). The same 300 frames as above, default drift; each
-// frame's laser scan is registered first and anchors the frame's guess. The camera-only run
-// of the same scans is the comparison (0.18–0.40 m on seeds 1–3, docs/mapping.md).
+// paper's poses came from 2D laser SLAM). 300 frames as above, default drift, seeds 1–3; each
+// frame's laser scan is registered first and places the frame. The camera-only run of the same
+// scans is the comparison (0.18–0.40 m on these seeds, docs/mapping.md).
 TEST_F(SimAccuracyTest, Sr4000WithPlanarLaserThreeHundredFrames) {
-  std::string skip;
-  const SimRun* run = GetRun("sr4000", &skip, "--planar-laser");
-  if (run == nullptr) GTEST_SKIP() << skip;
-  ASSERT_EQ(run->scans.size(), 300u);
-  ASSERT_EQ(run->laser_scans.size(), 300u);
-  const RunReport report = Register(*run, Sr4000Options(), "sim SR4000 + planar laser");
-  EXPECT_LE(report.registered.ate_rmse_m, 0.03);
-  EXPECT_LE(report.registered.rotation_rmse_deg, 0.5);
-  EXPECT_LE(report.unregistered, 15);        // ≤ 5 %
-  EXPECT_LE(report.laser_unregistered, 15);  // ≤ 5 %
-  SimRun camera_only = *run;
-  camera_only.laser_scans.clear();
-  const RunReport without = Register(camera_only, Sr4000Options(), "sim SR4000 camera only");
-  EXPECT_LE(report.registered.ate_rmse_m, without.registered.ate_rmse_m / 5);
+  for (int seed : {1, 2, 3}) {
+    SCOPED_TRACE(seed);
+    std::string skip;
+    const SimRun* run =
+        GetRun("sr4000", &skip, "--planar-laser --seed " + std::to_string(seed));
+    if (run == nullptr) GTEST_SKIP() << skip;
+    ASSERT_EQ(run->scans.size(), 300u);
+    ASSERT_EQ(run->laser_scans.size(), 300u);
+    const std::string label = "sim SR4000 + planar laser, seed " + std::to_string(seed);
+    const RunReport report = Register(*run, Sr4000Options(), label.c_str());
+    EXPECT_LE(report.registered.ate_rmse_m, 0.03);
+    EXPECT_LE(report.registered.rotation_rmse_deg, 0.2);
+    EXPECT_EQ(report.unregistered, 0);
+    EXPECT_LE(report.laser_unregistered, 3);  // ≤ 1 %
+    if (seed == 1) {
+      SimRun camera_only = *run;
+      camera_only.laser_scans.clear();
+      const RunReport without = Register(camera_only, Sr4000Options(), "sim SR4000 camera only");
+      EXPECT_LE(report.registered.ate_rmse_m, without.registered.ate_rmse_m / 10);
+    }
+  }
 }
 
 // The Manhattan heading (Sr4000Options' default) against the same run without it: matching each
