@@ -611,6 +611,7 @@ absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {
     pose.pose = FromProto(p.pose());
     pose.quality = FromProto(p.quality());
     pose.version = p.version();
+    pose.sensor_kind = FromProto(p.sensor_kind());
     trajectory.poses.push_back(std::move(pose));
   }
   return trajectory;

@@ -138,6 +138,17 @@ struct ModelInfo {
   uint64_t mesh_bytes = 0;
 };
 
+// What produced a scan (types.proto SensorKind). kLidar2dPlanar: a fixed horizontal 2D scanner
+// beside the 3D sensor, the robot's pose source (registered in the plane; no map points).
+enum class SensorKind {
+  kUnspecified,
+  kLidar2dRotating,
+  kTofCamera,
+  kLidar3d,
+  kDepthCamera,
+  kLidar2dPlanar
+};
+
 // What the server has done with a scan (ingest.proto ScanState).
 enum class ScanState { kUnspecified, kReceived, kRegistered, kUnregistered };
 const char* ScanStateName(ScanState state);  // "received", "registered", ...
@@ -330,6 +341,8 @@ struct TrajectoryPose {
   core::Pose pose;  // map ← base after registration (odom_pose when not registered)
   RegistrationQuality quality;
   int64_t version = 0;  // version that recorded the result (0 when pending)
+  // As uploaded; a session with a planar laser has two poses per stamp (laser and 3D scan).
+  SensorKind sensor_kind = SensorKind::kUnspecified;
 };
 
 struct Trajectory {

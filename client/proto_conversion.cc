@@ -16,6 +16,35 @@ ScanState FromProto(v1::ScanState state) {
   return ScanState::kUnspecified;
 }
 
+namespace {
+
+struct SensorKindPair {
+  SensorKind kind;
+  v1::SensorKind proto;
+};
+constexpr SensorKindPair kSensorKinds[] = {
+    {SensorKind::kLidar2dRotating, v1::SENSOR_KIND_LIDAR_2D_ROTATING},
+    {SensorKind::kTofCamera, v1::SENSOR_KIND_TOF_CAMERA},
+    {SensorKind::kLidar3d, v1::SENSOR_KIND_LIDAR_3D},
+    {SensorKind::kDepthCamera, v1::SENSOR_KIND_DEPTH_CAMERA},
+    {SensorKind::kLidar2dPlanar, v1::SENSOR_KIND_LIDAR_2D_PLANAR}};
+
+}  // namespace
+
+SensorKind FromProto(v1::SensorKind kind) {
+  for (const SensorKindPair& pair : kSensorKinds) {
+    if (pair.proto == kind) return pair.kind;
+  }
+  return SensorKind::kUnspecified;
+}
+
+v1::SensorKind ToProto(SensorKind kind) {
+  for (const SensorKindPair& pair : kSensorKinds) {
+    if (pair.kind == kind) return pair.proto;
+  }
+  return v1::SENSOR_KIND_UNSPECIFIED;
+}
+
 RegistrationQuality FromProto(const v1::RegistrationQuality& proto) {
   RegistrationQuality quality;
   quality.fitness_rmse_m = proto.fitness_rmse_m();

@@ -14,6 +14,8 @@ namespace hybridmap::client {
 // Poses, vectors and tile keys: the shared wire conversions (the server validated them).
 using wire::FromProto;
 ScanState FromProto(v1::ScanState state);
+SensorKind FromProto(v1::SensorKind kind);  // kUnspecified for a value this client does not know
+v1::SensorKind ToProto(SensorKind kind);
 RegistrationQuality FromProto(const v1::RegistrationQuality& proto);
 
 }  // namespace hybridmap::client

@@ -26,22 +26,6 @@ using Clock = std::chrono::steady_clock;
 // Longest session id ingest.proto accepts.
 constexpr size_t kMaxSessionIdLength = 128;
 
-v1::SensorKind ToProto(SensorKind kind) {
-  switch (kind) {
-    case SensorKind::kLidar2dRotating:
-      return v1::SENSOR_KIND_LIDAR_2D_ROTATING;
-    case SensorKind::kTofCamera:
-      return v1::SENSOR_KIND_TOF_CAMERA;
-    case SensorKind::kLidar3d:
-      return v1::SENSOR_KIND_LIDAR_3D;
-    case SensorKind::kDepthCamera:
-      return v1::SENSOR_KIND_DEPTH_CAMERA;
-    case SensorKind::kUnspecified:
-      break;
-  }
-  return v1::SENSOR_KIND_UNSPECIFIED;
-}
-
 bool IsRetryable(absl::StatusCode code) {
   return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded;
 }
@@ -303,7 +287,7 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   fields.stamp_ns = scan->stamp_ns;
   fields.odom_pose = scan->odom_pose;
   fields.extrinsic = scan->extrinsic;
-  fields.sensor_kind = ToProto(options_.sensor_kind);
+  fields.sensor_kind = ToProto(scan->sensor_kind.value_or(options_.sensor_kind));
   absl::StatusOr<std::vector<v1::ScanUpload>> messages = BuildScanUploads(fields, *encoded);
   if (!messages.ok()) return Annotate(messages.status(), context);
   window_.push_back(Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)});

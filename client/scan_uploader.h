@@ -36,6 +36,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -57,6 +58,10 @@ struct Scan {
   core::Pose extrinsic;    // sensor mounting `base ← sensor`
   core::PointCloud cloud;  // points in the sensor frame, metres; not empty
   std::string name;        // what error messages call the scan (a file path); may be empty
+  // This scan's sensor kind; unset: UploadOptions::sensor_kind. One session may mix kinds, e.g.
+  // a ToF camera's frames with the planar laser's scans (kLidar2dPlanar), each scan with its own
+  // extrinsic; upload them in time order, a laser scan before the 3D scan of the same stamp.
+  std::optional<SensorKind> sensor_kind;
 };
 
 // Where the scans come from. Scan i is uploaded as seq i + 1.
@@ -71,8 +76,6 @@ class ScanSource {
   virtual size_t size() const = 0;
   virtual absl::StatusOr<Scan> Get(size_t index) = 0;
 };
-
-enum class SensorKind { kUnspecified, kLidar2dRotating, kTofCamera, kLidar3d, kDepthCamera };
 
 struct UploadTarget {
   std::string map_id;  // must exist
@@ -117,7 +120,7 @@ struct UploadProgress {
 
 struct UploadOptions {
   core::DracoEncodeOptions encode;
-  SensorKind sensor_kind = SensorKind::kUnspecified;
+  SensorKind sensor_kind = SensorKind::kUnspecified;  // of scans that do not name their own
   size_t max_unacked_scans = kDefaultMaxUnackedScans;  // >= 1
   BackoffOptions backoff;
   std::chrono::milliseconds give_up_without_progress = kDefaultGiveUpWithoutProgress;

@@ -5,6 +5,7 @@ add_library(hybridmap_cli STATIC
   hybrid_commands.cc
   map_commands.cc
   query_commands.cc
+  run_directory.cc
   upload_command.cc)
 find_package(PNG REQUIRED)  # `hybridmap render`
 target_include_directories(hybridmap_cli PUBLIC ${PROJECT_SOURCE_DIR})

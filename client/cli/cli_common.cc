@@ -36,6 +36,23 @@ absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
   return box;
 }
 
+const std::map<std::string, client::SensorKind>& SensorNames() {
+  static const auto* const kNames = new std::map<std::string, client::SensorKind>{
+      {"unspecified", client::SensorKind::kUnspecified},
+      {"lms200", client::SensorKind::kLidar2dRotating},
+      {"sr4000", client::SensorKind::kTofCamera},
+      {"lidar3d", client::SensorKind::kLidar3d},
+      {"depth", client::SensorKind::kDepthCamera},
+      {"planar-laser", client::SensorKind::kLidar2dPlanar}};
+  return *kNames;
+}
+
+std::vector<std::string> SensorNameList() {
+  std::vector<std::string> names;
+  for (const auto& [name, kind] : SensorNames()) names.push_back(name);
+  return names;
+}
+
 void ExitWith(int code) { throw CLI::RuntimeError(code); }
 
 void Fail(const absl::Status& status, int code) {

@@ -4,7 +4,9 @@
 
 #include <CLI/CLI.hpp>
 #include <cstdint>
+#include <map>
 #include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -36,6 +38,12 @@ absl::Status CheckId(absl::string_view what, absl::string_view id, bool session)
 
 // --bbox "minx,miny,minz,maxx,maxy,maxz" in metres, finite, min <= max. INVALID_ARGUMENT.
 absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text);
+
+// --sensor names: "lms200" (rotating 2D lidar), "sr4000" (ToF camera), "lidar3d", "depth",
+// "planar-laser" (a fixed horizontal 2D scanner, the pose source), "unspecified".
+const std::map<std::string, client::SensorKind>& SensorNames();
+// The names above, for CLI::IsMember.
+std::vector<std::string> SensorNameList();
 
 // "12.3 MiB"
 std::string FormatBytes(uint64_t bytes);

@@ -1,6 +1,8 @@
 // `hybridmap eval ate`: trajectory error of an estimate against ground truth (both TUM), so users
 // can score their own set-ups on the simulator the way the tests do.
+#include <algorithm>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -35,17 +37,42 @@ std::vector<core::Pose> ReadPoses(const std::string& path, std::vector<int64_t>*
   return out;
 }
 
+// Every pose of `path` against the ground-truth pose of its time stamp. A stamp may appear more
+// than once (a session with a planar laser has the laser scan's and the 3D scan's pose at each
+// stamp: both are map <- base there, both are scored); every ground-truth stamp must appear.
 mapping::TrajectoryError Score(const std::string& path, const std::vector<core::Pose>& truth,
                                const std::vector<int64_t>& truth_stamps) {
+  std::map<int64_t, size_t> truth_at;
+  for (size_t i = 0; i < truth_stamps.size(); ++i) {
+    if (!truth_at.emplace(truth_stamps[i], i).second) {
+      Fail(absl::InvalidArgumentError(absl::StrCat("the ground truth has time stamp ",
+                                                   truth_stamps[i], " twice")),
+           kExitBadArguments);
+    }
+  }
   std::vector<int64_t> stamps;
   const std::vector<core::Pose> estimate = ReadPoses(path, &stamps);
-  if (stamps != truth_stamps) {
-    Fail(absl::InvalidArgumentError(absl::StrCat(
-             path, ": its time stamps are not those of the ground truth (", stamps.size(), " vs ",
-             truth_stamps.size(), " poses); both must list the same scans in the same order")),
+  std::vector<core::Pose> matched;
+  std::vector<bool> covered(truth.size(), false);
+  matched.reserve(estimate.size());
+  for (size_t i = 0; i < estimate.size(); ++i) {
+    auto it = truth_at.find(stamps[i]);
+    if (it == truth_at.end()) {
+      Fail(absl::InvalidArgumentError(absl::StrCat(
+               path, ": pose ", i + 1, " has time stamp ", stamps[i],
+               ", which the ground truth does not have; both must list the same scans")),
+           kExitBadArguments);
+    }
+    matched.push_back(truth[it->second]);
+    covered[it->second] = true;
+  }
+  const size_t missing = std::count(covered.begin(), covered.end(), false);
+  if (missing > 0) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(path, ": ", missing, " of the ground truth's ",
+                                                 truth.size(), " time stamps have no pose")),
          kExitBadArguments);
   }
-  absl::StatusOr<mapping::TrajectoryError> e = mapping::ComputeTrajectoryError(estimate, truth);
+  absl::StatusOr<mapping::TrajectoryError> e = mapping::ComputeTrajectoryError(estimate, matched);
   if (!e.ok()) Fail(e.status(), kExitBadArguments);
   return *e;
 }
@@ -86,7 +113,9 @@ void AddEvalCommand(CLI::App& app) {
   CLI::App* eval = app.add_subcommand("eval", "score results against ground truth");
   eval->require_subcommand(1);
   CLI::App* ate = eval->add_subcommand(
-      "ate", "trajectory error (no alignment: the map frame is the ground-truth frame)");
+      "ate",
+      "trajectory error (no alignment: the map frame is the ground-truth frame); each estimate "
+      "pose is scored against the ground truth at its time stamp");
   ate->add_option("estimate", args->estimate, "TUM file, e.g. from `hybridmap map trajectory`")
       ->required();
   ate->add_option("truth", args->truth, "TUM ground truth, e.g. a simulated run's groundtruth.txt")

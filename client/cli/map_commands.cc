@@ -53,6 +53,7 @@ struct MapArgs {
   std::string out;
   std::string robot_id;
   std::string session_id;
+  std::string sensor;  // trajectory: only this sensor kind (empty: all)
   // hybrid export
   bool hybrid = false;
   bool draco = false;
@@ -414,12 +415,15 @@ void PrintTrajectory(const MapArgs& args) {
   if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
   size_t counts[4] = {0, 0, 0, 0};
   for (const client::TrajectoryPose& pose : trajectory->poses) {
+    if (!args.sensor.empty() && pose.sensor_kind != SensorNames().at(args.sensor)) continue;
     std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, pose.pose}) << "\n";
     ++counts[static_cast<int>(pose.state)];
   }
   std::cerr << absl::StrFormat(
-      "map %s at version %d: %d poses (%d registered, %d unregistered, %d pending)\n",
-      trajectory->map_id, trajectory->version, trajectory->poses.size(),
+      "map %s at version %d: %d poses%s (%d registered, %d unregistered, %d pending)\n",
+      trajectory->map_id, trajectory->version,
+      counts[0] + counts[1] + counts[2] + counts[3],
+      args.sensor.empty() ? std::string() : absl::StrCat(" of sensor ", args.sensor),
       counts[static_cast<int>(client::ScanState::kRegistered)],
       counts[static_cast<int>(client::ScanState::kUnregistered)],
       counts[static_cast<int>(client::ScanState::kReceived)]);
@@ -511,11 +515,18 @@ void AddMapCommands(CLI::App& app) {
   exp->callback([args] { ExportMap(*args); });
 
   CLI::App* trajectory = map->add_subcommand(
-      "trajectory", "print corrected poses map<-base in TUM format, one line per scan");
+      "trajectory",
+      "print corrected poses map<-base in TUM format, one line per scan (planar-laser scans "
+      "included: --sensor selects one kind)");
   AddServerOption(*trajectory, &args->server);
   trajectory->add_option("map", args->map_id, "map id")->required();
   trajectory->add_option("--robot", args->robot_id, "only this robot");
   trajectory->add_option("--session", args->session_id, "only this session");
+  trajectory
+      ->add_option("--sensor", args->sensor,
+                   "only the scans of this sensor kind (a session with a planar laser has a laser "
+                   "pose and a 3D scan's pose per time stamp; e.g. --sensor sr4000)")
+      ->check(CLI::IsMember(SensorNameList()));
   trajectory->add_option("--version", args->version, "map version (0: latest)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();

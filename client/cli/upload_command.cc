@@ -16,9 +16,9 @@
 #include "absl/strings/str_format.h"
 #include "client/cli/cli_common.h"
 #include "client/cli/commands.h"
+#include "client/cli/run_directory.h"
 #include "client/client.h"
 #include "client/scan_uploader.h"
-#include "io/scan_io.h"
 
 namespace hybridmap::cli {
 namespace {
@@ -26,8 +26,6 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-inline constexpr char kPosesFile[] = "poses.txt";
-inline constexpr char kExtrinsicFile[] = "extrinsic.txt";
 // Progress: redraw the bar at most this often; without a TTY, one line this often.
 inline constexpr std::chrono::milliseconds kBarRedrawPeriod{100};
 inline constexpr std::chrono::milliseconds kPlainProgressPeriod{5'000};
@@ -49,55 +47,9 @@ struct UploadArgs {
   bool preserve_order = false;
   bool create_map = false;
   bool wait_registered = false;
+  bool no_laser = false;
   int registration_timeout_s = kDefaultRegistrationTimeoutS;
   std::string directory;
-};
-
-const std::map<std::string, client::SensorKind>& SensorNames() {
-  static const auto* const kNames = new std::map<std::string, client::SensorKind>{
-      {"unspecified", client::SensorKind::kUnspecified},
-      {"lms200", client::SensorKind::kLidar2dRotating},
-      {"sr4000", client::SensorKind::kTofCamera},
-      {"lidar3d", client::SensorKind::kLidar3d},
-      {"depth", client::SensorKind::kDepthCamera}};
-  return *kNames;
-}
-
-// Scans of a run directory, read one file at a time when the uploader asks for it.
-class DirectoryScanSource : public client::ScanSource {
- public:
-  DirectoryScanSource(std::vector<std::string> files, std::vector<io::StampedPose> poses,
-                      core::Pose extrinsic)
-      : files_(std::move(files)), poses_(std::move(poses)), extrinsic_(extrinsic) {}
-
-  size_t size() const override { return files_.size(); }
-
-  absl::StatusOr<client::Scan> Get(size_t index) override {
-    absl::StatusOr<core::PointCloud> cloud = io::ReadScanFile(files_[index]);
-    if (!cloud.ok()) {
-      failed_ = true;
-      return cloud.status();
-    }
-    if (cloud->empty()) {
-      failed_ = true;
-      return absl::InvalidArgumentError(absl::StrCat(files_[index], ": no finite points"));
-    }
-    client::Scan scan;
-    scan.stamp_ns = poses_[index].stamp_ns;
-    scan.odom_pose = poses_[index].pose;
-    scan.extrinsic = extrinsic_;
-    scan.cloud = *std::move(cloud);
-    scan.name = fs::path(files_[index]).filename().string();
-    return scan;
-  }
-
-  bool failed() const { return failed_; }
-
- private:
-  const std::vector<std::string> files_;
-  const std::vector<io::StampedPose> poses_;
-  const core::Pose extrinsic_;
-  bool failed_ = false;
 };
 
 // A bar redrawn in place on a TTY; periodic plain lines otherwise (CI logs).
@@ -155,8 +107,9 @@ void WaitRegistered(client::Client& client, const UploadArgs& args) {
     absl::StatusOr<client::Trajectory> trajectory =
         client.GetTrajectory({args.map_id, args.session_id, "", 0});
     if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
-    size_t registered = 0, unregistered = 0, pending = 0;
+    size_t registered = 0, unregistered = 0, pending = 0, laser = 0;
     for (const client::TrajectoryPose& pose : trajectory->poses) {
+      if (pose.sensor_kind == client::SensorKind::kLidar2dPlanar) ++laser;
       if (pose.state == client::ScanState::kRegistered)
         ++registered;
       else if (pose.state == client::ScanState::kUnregistered)
@@ -175,8 +128,10 @@ void WaitRegistered(client::Client& client, const UploadArgs& args) {
     if (pending == 0) {
       if (tty) std::fprintf(stderr, "\r\x1b[K");
       std::cout << absl::StrFormat(
-          "registered: %d, unregistered: %d of %d scans in session %s (map version %d)\n",
-          registered, unregistered, trajectory->poses.size(), args.session_id, trajectory->version);
+          "registered: %d, unregistered: %d of %d scans%s in session %s (map version %d)\n",
+          registered, unregistered, trajectory->poses.size(),
+          laser > 0 ? absl::StrCat(" (", laser, " planar-laser)") : std::string(),
+          args.session_id, trajectory->version);
       return;
     }
     if (now - last_change >= timeout) {
@@ -218,31 +173,13 @@ void Upload(UploadArgs args) {
   CheckOrExit(CheckId("session id", args.session_id, true));
 
   // Everything local is checked before anything is sent.
-  absl::StatusOr<std::vector<std::string>> files = io::ListScanFiles(args.directory);
-  CheckOrExit(files.status());
-  if (files->empty()) {
-    Fail(absl::InvalidArgumentError(absl::StrCat(args.directory, ": no .pcd or .ply scan files")),
-         kExitBadArguments);
-  }
-  const std::string poses_path = (fs::path(args.directory) / kPosesFile).string();
-  absl::StatusOr<std::vector<io::StampedPose>> poses = io::ReadTumFile(poses_path);
-  CheckOrExit(poses.status());
-  if (poses->size() != files->size()) {
-    Fail(absl::InvalidArgumentError(absl::StrCat(
-             args.directory, " holds ", files->size(), " scan files but ", poses_path, " has ",
-             poses->size(), " poses; they must match one to one, in file-name order")),
-         kExitBadArguments);
-  }
-  for (size_t i = 0; i < poses->size(); ++i) {
-    if ((*poses)[i].stamp_ns < 0) {
-      Fail(absl::InvalidArgumentError(
-               absl::StrCat(poses_path, ": pose ", i + 1, " has a negative time stamp")),
-           kExitBadArguments);
-    }
-  }
-  absl::StatusOr<core::Pose> extrinsic =
-      io::ReadExtrinsicFile((fs::path(args.directory) / kExtrinsicFile).string());
-  CheckOrExit(extrinsic.status());
+  absl::StatusOr<RunDirectory> run = ReadRunDirectory(args.directory, args.no_laser);
+  CheckOrExit(run.status());
+  std::cout << (run->laser_scans > 0
+                    ? absl::StrFormat("%s: %d scans + %d planar-laser scans (%s/)\n",
+                                      args.directory, run->main_scans, run->laser_scans,
+                                      kLaserSubdirectory)
+                    : absl::StrFormat("%s: %d scans\n", args.directory, run->main_scans));
 
   client::Client client(client::CreateChannel(args.server));
   if (args.create_map) {
@@ -263,9 +200,9 @@ void Upload(UploadArgs args) {
   auto printer = std::make_shared<ProgressPrinter>();
   options.on_progress = [printer](const client::UploadProgress& p) { printer->Update(p); };
 
-  spdlog::debug("uploading {} scans from {} to map {} as session {} on {}", files->size(),
+  spdlog::debug("uploading {} scans from {} to map {} as session {} on {}", run->entries.size(),
                 args.directory, args.map_id, args.session_id, args.server);
-  DirectoryScanSource source(*std::move(files), *std::move(poses), *extrinsic);
+  RunDirectorySource source(*std::move(run));
   client::ScanUploader uploader(client, {args.map_id, args.robot_id, args.session_id}, options);
   const client::UploadResult result = uploader.Run(source);
   printer->Finish();
@@ -295,16 +232,16 @@ void AddUploadCommand(CLI::App& app) {
   CLI::App* upload = app.add_subcommand(
       "upload",
       "upload a recorded run: DIR holds one .pcd/.ply per scan (file-name order), poses.txt "
-      "(TUM, one odometry pose map<-base per scan) and optionally extrinsic.txt (base<-sensor)");
+      "(TUM, one odometry pose map<-base per scan) and optionally extrinsic.txt (base<-sensor); "
+      "a planar laser's run in DIR/laser/ (same layout, extrinsic.txt required) is uploaded in "
+      "the same session, interleaved by time stamp");
   AddServerOption(*upload, &args->server);
   upload->add_option("--map", args->map_id, "map id")->required();
   upload->add_option("--robot", args->robot_id, "robot id: 1..64 of [A-Za-z0-9_.-]")->required();
   upload->add_option("--session", args->session_id,
                      "session id (default: <robot>.<basename of DIR>, so a re-run resumes)");
-  std::vector<std::string> sensors;
-  for (const auto& [name, kind] : SensorNames()) sensors.push_back(name);
-  upload->add_option("--sensor", args->sensor, "sensor kind")
-      ->check(CLI::IsMember(sensors))
+  upload->add_option("--sensor", args->sensor, "sensor kind of DIR's scans")
+      ->check(CLI::IsMember(SensorNameList()))
       ->capture_default_str();
   upload
       ->add_option("--quantization-bits", args->quantization_bits,
@@ -319,6 +256,8 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_flag("--preserve-order", args->preserve_order,
                    "keep the point order (sequential Draco coding, for organised clouds)");
   upload->add_flag("--create-map", args->create_map, "create the map first if it does not exist");
+  upload->add_flag("--no-laser", args->no_laser,
+                   "ignore DIR/laser/ (a planar laser's run, uploaded interleaved by default)");
   upload->add_flag("--wait-registered", args->wait_registered,
                    "return only when every scan of the session is registered or marked "
                    "unregistered; print how many of each");

@@ -412,6 +412,8 @@ class ScanRegistrar::Impl {
                                                 const core::Pose& odometry,
                                                 const core::Pose& extrinsic);
   size_t laser_map_cells() const { return laser_map_.cells(); }
+  void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                     const core::Pose& extrinsic);
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
@@ -1025,6 +1027,16 @@ double YawOf(const Eigen::Quaterniond& q) {
 
 }  // namespace
 
+void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                        const core::Pose& extrinsic) {
+  std::vector<Eigen::Vector3d> base_points;
+  base_points.reserve(scan.size());
+  const Eigen::Isometry3d base_from_laser = extrinsic.ToIsometry();
+  for (const Eigen::Vector3f& p : scan.points) base_points.push_back(base_from_laser * p.cast<double>());
+  laser_map_.Insert(laser_map_.PlanarReturns(base_points, extrinsic.translation.head<2>()),
+                    Pose2(pose.translation.x(), pose.translation.y(), YawOf(pose.rotation)));
+}
+
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
                                                                    const core::Pose& odometry,
                                                                    const core::Pose& extrinsic) {
@@ -1145,6 +1157,11 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCl
 }
 
 size_t ScanRegistrar::laser_map_cells() const { return impl_->laser_map_cells(); }
+
+void ScanRegistrar::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                  const core::Pose& extrinsic) {
+  impl_->SeedLaserScan(scan, pose, extrinsic);
+}
 
 void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                             const core::Pose& last_odometry) {

@@ -100,6 +100,12 @@ class ScanRegistrar {
 
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry);
+  // Rebuilds the laser map after a restart: adds the returns of one already registered planar
+  // laser scan (as given to AddPlanarLaserScan) at its registered pose `pose` (map ← base; its x,
+  // y and yaw are used), exactly as AddPlanarLaserScan inserted them. Call for every registered
+  // laser scan in the order they were added, then SeedMap (which sets the guesses' anchor).
+  void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                     const core::Pose& extrinsic);
 
   const ScanRegistrarOptions& options() const;
   int64_t scans_added() const;

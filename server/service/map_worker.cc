@@ -20,7 +20,10 @@
 namespace hybridmap::service {
 namespace {
 
-constexpr int kSensorKindTofCamera = 2;  // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
+constexpr int kSensorKindTofCamera = 2;     // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
+constexpr int kSensorKindPlanarLaser = 5;   // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
+// Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
+constexpr size_t kLaserSeedChunkScans = 256;
 
 double MillisSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
@@ -229,9 +232,27 @@ class MapWorker {
     return true;
   }
 
-  absl::Status EnsureRegistrar(int sensor_kind) {
+  // The registrar's options follow the map's main sensor: the kind of its first stored scan that
+  // is not a planar-laser scan (a planar laser is the pose source beside a 3D sensor and says
+  // nothing about how the 3D scans move). A ToF camera gets Sr4000Options, every other kind
+  // Lms200Options. When only planar-laser scans are stored so far, Sr4000Options: a robot with a
+  // pose laser moves continuously, which those defaults are made for (the registrar is not
+  // re-created when the first 3D scan arrives: its laser map and anchor are the map's state).
+  // Every scan is stored before it is queued, so the first batch's scans are among those read.
+  absl::StatusOr<int> MainSensorKind() {
+    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
+    if (!scans.ok()) return scans.status();
+    for (const storage::ScanRecord& scan : *scans) {
+      if (scan.sensor_kind != kSensorKindPlanarLaser) return scan.sensor_kind;
+    }
+    return kSensorKindTofCamera;
+  }
+
+  absl::Status EnsureRegistrar() {
     if (registrar_) return absl::OkStatus();
-    mapping::ScanRegistrarOptions options = sensor_kind == kSensorKindTofCamera
+    absl::StatusOr<int> sensor_kind = MainSensorKind();
+    if (!sensor_kind.ok()) return sensor_kind.status();
+    mapping::ScanRegistrarOptions options = *sensor_kind == kSensorKindTofCamera
                                                 ? mapping::Sr4000Options()
                                                 : mapping::Lms200Options();
     auto method = mapping::ParseRegistrationMethod(settings_.registration_method);
@@ -262,9 +283,11 @@ class MapWorker {
           });
       if (!version.ok()) return version.status();
     }
-    if (lod0.empty()) return absl::OkStatus();
     auto registrations = store_->GetRegistrations(map_name_, "", storage::kLatestVersion);
     if (!registrations.ok()) return registrations.status();
+    auto laser_scans = SeedLaserMap(*registrations);
+    if (!laser_scans.ok()) return laser_scans.status();
+    if (lod0.empty() && *laser_scans == 0) return absl::OkStatus();
     const storage::RegistrationRecord* last = nullptr;
     for (const auto& r : *registrations) {
       if (r.status == storage::RegistrationStatus::kRegistered &&
@@ -281,9 +304,45 @@ class MapWorker {
       }
     }
     registrar_->SeedMap(lod0, last_pose, last_odom);
-    spdlog::info("map {}: continued from {} tiles ({} LOD 0 points)", map_name_, tiles_.size(),
-                 lod0.size());
+    spdlog::info("map {}: continued from {} tiles ({} LOD 0 points), laser map of {} scans",
+                 map_name_, tiles_.size(), lod0.size(), *laser_scans);
     return absl::OkStatus();
+  }
+
+  // After a restart: the 2D laser map rebuilt from the registered planar-laser scans at their
+  // corrected poses, in upload (scan id) order as the registrar first built it, so the next laser
+  // scan is matched against the same map instead of starting a new one. Returns their count.
+  absl::StatusOr<size_t> SeedLaserMap(const std::vector<storage::RegistrationRecord>& results) {
+    std::map<int64_t, core::Pose> corrected;  // registered scans, by id
+    for (const storage::RegistrationRecord& r : results) {
+      if (r.status == storage::RegistrationStatus::kRegistered) corrected[r.scan_id] = r.corrected;
+    }
+    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
+    if (!scans.ok()) return scans.status();
+    std::vector<int64_t> ids;
+    for (const storage::ScanRecord& scan : *scans) {
+      if (scan.sensor_kind == kSensorKindPlanarLaser && corrected.count(scan.id) > 0) {
+        ids.push_back(scan.id);
+      }
+    }
+    std::sort(ids.begin(), ids.end());
+    core::DracoDecodeLimits limits;
+    limits.max_points = 50'000'000;
+    limits.max_bytes = size_t{1} << 30;
+    size_t seeded = 0;
+    for (size_t begin = 0; begin < ids.size(); begin += kLaserSeedChunkScans) {
+      const std::vector<int64_t> chunk(
+          ids.begin() + begin, ids.begin() + std::min(ids.size(), begin + kLaserSeedChunkScans));
+      auto records = store_->ListScansById(map_name_, chunk);
+      if (!records.ok()) return records.status();
+      for (const storage::ScanRecord& record : *records) {
+        auto cloud = core::DecodeDraco(record.payload, limits);
+        if (!cloud.ok()) continue;  // it was not registered from this payload either
+        registrar_->SeedLaserScan(*cloud, corrected.at(record.id), record.extrinsic);
+        ++seeded;
+      }
+    }
+    return seeded;
   }
 
   void ProcessBatch(std::vector<RegistrationJob>& batch) {
@@ -292,7 +351,8 @@ class MapWorker {
     std::vector<storage::ScanRegistration> registrations;
     mapping::TileClouds added;  // per key, over the whole batch
     size_t n_registered = 0;
-    absl::Status batch_status = EnsureRegistrar(batch.front().sensor_kind);
+    size_t n_laser = 0;
+    absl::Status batch_status = EnsureRegistrar();
     for (size_t i = 0; i < batch.size() && batch_status.ok(); ++i) {
       RegistrationJob& job = batch[i];
       RegistrationOutcome& out = outcomes[i];
@@ -307,8 +367,14 @@ class MapWorker {
         reg.status = storage::RegistrationStatus::kUnregistered;
         reg.reason = "payload could not be decoded";
       } else {
+        // A planar laser's scan registers in the plane and anchors the next scans' guesses; its
+        // map_points are empty, so it adds no tile points (the batch's version still records
+        // its result, as for an unregistered scan).
+        const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
+        n_laser += laser ? 1 : 0;
         absl::StatusOr<mapping::ScanResult> r =
-            registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic);
+            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic)
+                  : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic);
         if (!r.ok()) {
           reg.status = storage::RegistrationStatus::kUnregistered;
           reg.reason = std::string(r.status().message());
@@ -374,6 +440,7 @@ class MapWorker {
                          : absl::StrCat("scans ", batch.front().scan_id, "..", batch.back().scan_id,
                                         ": ", n_registered, " registered, ",
                                         batch.size() - n_registered, " unregistered");
+      if (n_laser > 0) absl::StrAppend(&commit.cause, " (", n_laser, " planar laser)");
       commit.registrations = std::move(registrations);
       auto committed = store_->CommitVersion(commit);
       if (committed.ok()) {

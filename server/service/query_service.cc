@@ -75,6 +75,7 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_seq(scan.seq);
   out->set_stamp_ns(scan.stamp_ns);
   out->set_state(v1::SCAN_STATE_RECEIVED);
+  out->set_sensor_kind(static_cast<v1::SensorKind>(scan.sensor_kind));
   wire::ToProto(scan.odom_pose, out->mutable_odom_pose());
   wire::ToProto(scan.odom_pose, out->mutable_pose());
   out->set_version(0);
@@ -848,13 +849,22 @@ grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
       store->ListScans(request->map_id(), request->session_id(), /*with_payload=*/false);
   if (!scans.ok()) return ToGrpcStatus(scans.status());
 
+  // The results carry no sensor kind; the scans (listed after them, so a superset) do.
+  std::map<std::tuple<std::string, uint64_t>, int> sensor_kinds;
+  for (const storage::ScanRecord& scan : *scans) {
+    sensor_kinds[std::make_tuple(scan.session_name, scan.seq)] = scan.sensor_kind;
+  }
   std::vector<std::tuple<std::string, uint64_t>> with_result;
   with_result.reserve(results->size());
   for (const storage::RegistrationRecord& r : *results) {
     if (!request->robot_id().empty() && r.robot_name != request->robot_id()) continue;
     if (r.status == storage::RegistrationStatus::kPending) continue;
     with_result.emplace_back(r.session_name, r.seq);
-    RegistrationToProto(r, response->add_poses());
+    v1::TrajectoryPose* pose = response->add_poses();
+    RegistrationToProto(r, pose);
+    if (auto it = sensor_kinds.find(with_result.back()); it != sensor_kinds.end()) {
+      pose->set_sensor_kind(static_cast<v1::SensorKind>(it->second));
+    }
   }
   std::sort(with_result.begin(), with_result.end());
   for (const storage::ScanRecord& scan : *scans) {
