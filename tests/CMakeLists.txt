@@ -42,6 +42,17 @@ target_compile_definitions(mapping_e2e_test PRIVATE
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(mapping_e2e_test hybridmapd hybridmap)
 
+# SR4000 + planar laser through hybridmapd (one session, and a restart halfway): ATE <= 3 cm.
+hybridmap_add_test(NAME planar_laser_e2e_test
+  SOURCES e2e/planar_laser_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_io hybridmap_mapping_geometry nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(planar_laser_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(planar_laser_e2e_test hybridmapd hybridmap)
+
 hybridmap_add_test(NAME recovery_e2e_test
   SOURCES e2e/recovery_e2e_test.cc
   LIBS hybridmap_testing nlohmann_json::nlohmann_json
