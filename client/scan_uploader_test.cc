@@ -67,6 +67,7 @@ class FakeIngest final : public v1::Ingest::Service {
       session.robot_id = header.robot_id();
       const bool duplicate = !session.seqs.insert(header.seq()).second;
       if (!duplicate) ++stored_;
+      sensor_kinds_[header.seq()] = header.sensor_kind();
       ++stored_on_stream;
       if (drop_after_storing_ > 0 && --drop_after_storing_ == 0) {
         return {grpc::StatusCode::UNAVAILABLE, "server shutting down"};
@@ -128,6 +129,7 @@ class FakeIngest final : public v1::Ingest::Service {
   std::map<std::string, Session> sessions_;
   int stored_ = 0;
   int chunked_scans_ = 0;
+  std::map<uint64_t, v1::SensorKind> sensor_kinds_;  // by seq, as last received
   int state_calls_ = 0;
   int drop_after_storing_ = 0;  // > 0: end the stream UNAVAILABLE right after storing that scan
   uint64_t reject_seq_ = 0;
@@ -152,11 +154,13 @@ class TestSource : public ScanSource {
     scan.stamp_ns = static_cast<int64_t>(index) * 100'000'000;
     scan.odom_pose.translation = Eigen::Vector3d(0.1 * index, 0, 0);
     scan.name = "scan" + std::to_string(index) + ".pcd";
+    if (odd_planar_laser_ && index % 2 == 1) scan.sensor_kind = SensorKind::kLidar2dPlanar;
     for (size_t i = 0; i < points_; ++i) scan.cloud.points.emplace_back(u(rng), u(rng), u(rng));
     return scan;
   }
   size_t gets_ = 0;
   size_t fail_index_ = static_cast<size_t>(-1);
+  bool odd_planar_laser_ = false;  // odd indices name their own kind: kLidar2dPlanar
 
  private:
   size_t count_;
@@ -218,6 +222,22 @@ TEST_F(ScanUploaderTest, UploadsEveryScanOnceAndChunksLargeOnes) {
   ASSERT_TRUE(big_result.status.ok()) << big_result.status;
   EXPECT_GT(big_result.summary.bytes_sent, kMaxChunkBytes);
   EXPECT_EQ(service_.chunked_scans_, 1);
+}
+
+// A scan's own sensor kind overrides UploadOptions::sensor_kind (a camera's frames and a planar
+// laser's scans in one session).
+TEST_F(ScanUploaderTest, PerScanSensorKindOverridesTheOptions) {
+  TestSource source(6, 50);
+  source.odd_planar_laser_ = true;
+  options_.sensor_kind = SensorKind::kTofCamera;
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  ASSERT_EQ(service_.sensor_kinds_.size(), 6u);
+  for (uint64_t seq = 1; seq <= 6; ++seq) {
+    EXPECT_EQ(service_.sensor_kinds_[seq],
+              seq % 2 == 0 ? v1::SENSOR_KIND_LIDAR_2D_PLANAR : v1::SENSOR_KIND_TOF_CAMERA)
+        << "seq " << seq;
+  }
 }
 
 TEST_F(ScanUploaderTest, ResumesAfterTheServerDropsTheStream) {

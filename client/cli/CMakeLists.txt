@@ -20,3 +20,9 @@ add_executable(hybridmap hybridmap_main.cc)
 # sim/ registers `simulate` and `library` (defined after client/ in the top level; CMake resolves it).
 target_link_libraries(hybridmap PRIVATE hybridmap_cli hybridmap_sim_commands spdlog::spdlog)
 hybridmap_set_warnings(hybridmap)
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME client_cli_test
+    SOURCES run_directory_test.cc
+    LIBS hybridmap_cli hybridmap_io)
+endif()

@@ -214,6 +214,8 @@ class IngestContractTest(unittest.TestCase):
                           mutate=lambda h: setattr(h.odom_pose.translation, "y", float("inf")))
         self.expect_error(SC.INVALID_ARGUMENT, "odom_pose.rotation", seq=10,
                           mutate=lambda h: setattr(h.odom_pose.rotation, "w", 1.2))
+        self.expect_error(SC.INVALID_ARGUMENT, "header.sensor_kind 6 is not a known SensorKind",
+                          seq=10, mutate=lambda h: setattr(h, "sensor_kind", 6))
 
         def bad_chunks(header, payload):
             first = pb["ingest"].ScanUpload(header=header, chunk_index=0, chunk_count=3, data=payload[:100])
@@ -268,6 +270,26 @@ class IngestContractTest(unittest.TestCase):
         self.assertIn(b"hybridmap.v1.Admin", answer)
 
 
+
+    def test_08_planar_laser_scan_is_stored_registered_and_adds_no_tiles(self):
+        Q = pb["query"]
+        query = pb["query_grpc"].QueryStub(self.channel)
+        def tiles():
+            listed = query.ListTiles(Q.ListTilesRequest(map_id="contract"))
+            return listed.version, [(t.key.ix, t.key.iy, t.key.iz, t.content_hash) for t in listed.tiles]
+        version_before, tiles_before = tiles()
+        acks = self.upload(1, session="py.laser",
+                           mutate=lambda h: setattr(h, "sensor_kind", pb["types"].SENSOR_KIND_LIDAR_2D_PLANAR))
+        self.assertEqual(acks[0].state, pb["ingest"].SCAN_STATE_RECEIVED)
+        self.assertEqual(len(acks), 2, acks)
+        self.assertIn(acks[1].state, (pb["ingest"].SCAN_STATE_REGISTERED, pb["ingest"].SCAN_STATE_UNREGISTERED))
+        version_after, tiles_after = tiles()
+        self.assertEqual(version_after, version_before + 1, "its result is committed as a version")
+        self.assertEqual(tiles_after, tiles_before, "a planar laser's returns are not tile points")
+        trajectory = query.GetTrajectory(Q.GetTrajectoryRequest(map_id="contract", session_id="py.laser"))
+        self.assertEqual(len(trajectory.poses), 1)
+        self.assertEqual(trajectory.poses[0].sensor_kind, pb["types"].SENSOR_KIND_LIDAR_2D_PLANAR)
+        self.assertEqual(trajectory.poses[0].state, acks[1].state)
 
     def test_07_compaction_folds_history(self):
         SC = self.grpc.StatusCode
