@@ -79,6 +79,20 @@ TEST_F(ScanIntakeTest, AcceptsValidSingleChunkScan) {
   EXPECT_EQ(record->cloud.size(), 2000u);
 }
 
+// Kind 5 (a planar laser, registered in the plane) is accepted; a value the API does not know
+// is refused with a message naming the field.
+TEST_F(ScanIntakeTest, SensorKindPlanarLaserIsAcceptedAndUnknownKindsAreNot) {
+  v1::ScanUpload m = MakeUpload(encoded_);
+  m.mutable_header()->set_sensor_kind(v1::SENSOR_KIND_LIDAR_2D_PLANAR);
+  EXPECT_TRUE(Feed(m).ok());
+  m.mutable_header()->set_sensor_kind(static_cast<v1::SensorKind>(6));
+  const absl::Status status = Feed(m);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("header.sensor_kind 6 is not a known SensorKind"),
+            std::string::npos)
+      << status;
+}
+
 TEST_F(ScanIntakeTest, ReassemblesChunks) {
   v1::ScanUpload full = MakeUpload(encoded_);
   const std::string bytes = full.data();
