@@ -26,13 +26,19 @@ client::SensorKind KindOf(SensorType type) {
 
 SimulatorScanSource::SimulatorScanSource(std::unique_ptr<Simulator> simulator, std::string name,
                                          bool realtime)
-    : simulator_(std::move(simulator)), name_(std::move(name)), realtime_(realtime) {}
+    : simulator_(std::move(simulator)),
+      name_(std::move(name)),
+      per_frame_(simulator_->has_planar_laser() ? 2 : 1),
+      realtime_(realtime) {}
 
-size_t SimulatorScanSource::size() const { return static_cast<size_t>(simulator_->num_scans()); }
+size_t SimulatorScanSource::size() const {
+  return static_cast<size_t>(simulator_->num_scans()) * static_cast<size_t>(per_frame_);
+}
 
 absl::StatusOr<client::Scan> SimulatorScanSource::Get(size_t index) {
   if (index >= size()) return absl::OutOfRangeError(absl::StrCat(name_, ": no scan ", index));
-  const int i = static_cast<int>(index);
+  const int i = static_cast<int>(index) / per_frame_;
+  const bool laser = per_frame_ == 2 && index % 2 == 0;
   if (realtime_) {
     if (!started_) {
       started_ = true;
@@ -42,17 +48,18 @@ absl::StatusOr<client::Scan> SimulatorScanSource::Get(size_t index) {
     const int64_t wait = due - WallNs();
     if (wait > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(wait));
   }
-  absl::StatusOr<SimulatedScan> simulated = simulator_->Scan(i);
+  absl::StatusOr<SimulatedScan> simulated = laser ? simulator_->LaserScan(i) : simulator_->Scan(i);
   if (!simulated.ok()) return simulated.status();
   char scan_name[64];
-  std::snprintf(scan_name, sizeof(scan_name), "/scan_%06d", i + 1);
+  std::snprintf(scan_name, sizeof(scan_name), "%s/scan_%06d", laser ? "/laser" : "", i + 1);
   if (simulated->cloud.empty()) {
     return absl::FailedPreconditionError(absl::StrCat(name_, scan_name, ": no returns"));
   }
   client::Scan scan;
   scan.stamp_ns = simulated->stamp_ns;
   scan.odom_pose = simulated->odometry;
-  scan.extrinsic = simulator_->extrinsic();
+  scan.extrinsic = laser ? simulator_->laser_extrinsic() : simulator_->extrinsic();
+  if (laser) scan.sensor_kind = client::SensorKind::kLidar2dPlanar;
   scan.cloud = std::move(simulated->cloud);
   scan.name = name_ + scan_name;
   return scan;
@@ -74,7 +81,8 @@ absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
   std::vector<std::unique_ptr<SimulatorScanSource>> sources;
   std::vector<RobotStreamResult> results(static_cast<size_t>(options.robots));
   const std::string run = absl::StrCat(scene.name, "_", SensorTypeName(options.simulation.sensor),
-                                       "_seed", options.simulation.seed);
+                                       "_seed", options.simulation.seed,
+                                       options.simulation.planar_laser ? "_laser" : "");
   for (int k = 0; k < options.robots; ++k) {
     SimulationOptions sim = options.simulation;
     sim.robot = k;

@@ -17,7 +17,10 @@ namespace hybridmap::sim {
 
 // A Simulator as a client::ScanSource. Get(i) generates scan i (deterministic, so asking again
 // after a reconnect returns the same scan). With `realtime`, Get(i) first waits until scan i's
-// time stamp has come, measured from the first Get, as a live robot would.
+// time stamp has come, measured from the first Get, as a live robot would. With a planar laser
+// (SimulationOptions::planar_laser) the source interleaves it: index 2f is the laser's scan of
+// frame f (sensor kind kLidar2dPlanar, the laser's extrinsic), 2f + 1 the main sensor's frame f
+// (same stamp: the laser first, as `hybridmap upload` orders a run with a laser/ directory).
 class SimulatorScanSource : public client::ScanSource {
  public:
   SimulatorScanSource(std::unique_ptr<Simulator> simulator, std::string name, bool realtime);
@@ -27,6 +30,7 @@ class SimulatorScanSource : public client::ScanSource {
  private:
   std::unique_ptr<Simulator> simulator_;
   std::string name_;
+  int per_frame_ = 1;  // 2 with a planar laser
   bool realtime_ = false;
   bool started_ = false;
   int64_t start_wall_ns_ = 0;

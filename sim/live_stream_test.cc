@@ -10,7 +10,7 @@ namespace {
 
 const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
 
-std::unique_ptr<Simulator> MakeSim(int robot) {
+std::unique_ptr<Simulator> MakeSim(int robot, bool planar_laser = false) {
   absl::StatusOr<Scene> scene = LoadScene(kLabScene);
   EXPECT_TRUE(scene.ok());
   SimulationOptions o;
@@ -19,6 +19,7 @@ std::unique_ptr<Simulator> MakeSim(int robot) {
   o.frames = 3;
   o.rate_hz = 20.0;
   o.robot = robot;
+  o.planar_laser = planar_laser;
   auto sim = Simulator::Create(*scene, o);
   EXPECT_TRUE(sim.ok()) << sim.status();
   return std::move(*sim);
@@ -38,6 +39,39 @@ TEST(SimulatorScanSourceTest, GivesEveryScanWithPosesAndTheSameScanWhenAskedAgai
   for (size_t i = 0; i < a->cloud.size(); i += 101)
     EXPECT_EQ(a->cloud.points[i], b->cloud.points[i]);
   EXPECT_EQ(source.Get(3).status().code(), absl::StatusCode::kOutOfRange);
+}
+
+// With a planar laser: per frame its scan first, then the camera's, at the same stamp and
+// odometry, each with its own kind, extrinsic and points.
+TEST(SimulatorScanSourceTest, InterleavesThePlanarLaserBeforeEachFrame) {
+  std::unique_ptr<Simulator> reference = MakeSim(0, true);
+  SimulatorScanSource source(MakeSim(0, true), "r1", false);
+  ASSERT_EQ(source.size(), 6u);
+  for (size_t index = 0; index < 6; ++index) {
+    SCOPED_TRACE(index);
+    const int frame = static_cast<int>(index / 2);
+    const bool laser = index % 2 == 0;
+    auto scan = source.Get(index);
+    ASSERT_TRUE(scan.ok()) << scan.status();
+    auto expected = laser ? reference->LaserScan(frame) : reference->Scan(frame);
+    ASSERT_TRUE(expected.ok());
+    EXPECT_EQ(scan->stamp_ns, reference->stamp_ns(frame));
+    EXPECT_EQ(scan->odom_pose.translation, expected->odometry.translation);
+    ASSERT_EQ(scan->cloud.size(), expected->cloud.size());
+    EXPECT_EQ(scan->cloud.points.front(), expected->cloud.points.front());
+    if (laser) {
+      ASSERT_TRUE(scan->sensor_kind.has_value());
+      EXPECT_EQ(*scan->sensor_kind, client::SensorKind::kLidar2dPlanar);
+      EXPECT_EQ(scan->extrinsic.translation, reference->laser_extrinsic().translation);
+      EXPECT_LE(scan->cloud.size(), 361u);
+      EXPECT_EQ(scan->name, "r1/laser/scan_00000" + std::to_string(frame + 1));
+    } else {
+      EXPECT_FALSE(scan->sensor_kind.has_value());
+      EXPECT_EQ(scan->extrinsic.translation, reference->extrinsic().translation);
+      EXPECT_GT(scan->cloud.size(), 20000u);
+    }
+  }
+  EXPECT_EQ(source.Get(6).status().code(), absl::StatusCode::kOutOfRange);
 }
 
 TEST(SimulatorScanSourceTest, RobotsStartInDifferentPlaces) {

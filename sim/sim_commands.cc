@@ -129,14 +129,7 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   }
   absl::StatusOr<Scene> scene = LoadScene(args.scene);
   if (!scene.ok()) return scene.status();
-  if (!args.server.empty()) {
-    if (o.planar_laser) {
-      return absl::InvalidArgumentError(
-          "--planar-laser is written with --out (then `hybridmap upload DIR`); live streaming "
-          "sends the main sensor only");
-    }
-    return RunLive(args, *scene);
-  }
+  if (!args.server.empty()) return RunLive(args, *scene);
   if (args.out.empty())
     return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
@@ -187,7 +180,8 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_flag("--people", o.people, "move the scene's people");
   cmd->add_flag("--planar-laser", o.planar_laser,
                 "continuous: add a horizontal 2D laser (180°, 30 m) as the robot's pose sensor; "
-                "its scans go to DIR/laser/");
+                "its scans go to DIR/laser/ (with --server: into each robot's session, "
+                "interleaved)");
   cmd->add_flag("--mm-mode", args->mm_mode, "lms200: 8 m mm mode instead of the 30 m cm mode");
   cmd->add_option("--low-amplitude", args->low_amplitude, "sr4000: drop | noise")
       ->capture_default_str();
