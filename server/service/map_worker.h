@@ -7,11 +7,16 @@
 // registers each (mapping::ScanRegistrar), merges the accepted points into the tiles of every
 // LOD, and commits ONE version that contains the whole batch (per-scan registration results
 // included), then calls `on_commit` (e.g. to wake map watchers) and each job's `on_done` with the
-// outcome and that version.
+// outcome and that version. A planar laser's scan (sensor kind 5, SENSOR_KIND_LIDAR_2D_PLANAR)
+// goes to ScanRegistrar::AddPlanarLaserScan: its result is stored and acked like any scan's, it
+// adds no tile points; a batch of only such scans still commits a version (it records their
+// results, as a batch of unregistered scans does). The registrar's options follow the map's main
+// sensor, the first stored scan that is not a planar laser's (see EnsureRegistrar).
 //
 // Start-up recovery: scans stored but not yet registered (a crash, a shutdown with a backlog) are
-// re-queued from the database, and the registrar's local map is seeded from the current LOD 0
-// tiles, so a restart continues the map instead of starting a new one.
+// re-queued from the database, the registrar's local map is seeded from the current LOD 0 tiles
+// and its 2D laser map rebuilt from the registered planar-laser scans at their corrected poses,
+// so a restart continues the map instead of starting a new one.
 //
 // Thread safety: Enqueue/Stop may be called from any thread. on_done runs on the worker thread.
 #ifndef HYBRIDMAP_SERVER_SERVICE_MAP_WORKER_H_
