@@ -277,7 +277,13 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   if (scan->stamp_ns < 0) {
     return absl::InvalidArgumentError(absl::StrCat(context, ": negative time stamp"));
   }
-  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(scan->cloud, options_.encode);
+  const SensorKind kind = scan->sensor_kind.value_or(options_.sensor_kind);
+  core::DracoEncodeOptions encode = options_.encode;
+  if (kind == SensorKind::kLidar2dPlanar) {
+    encode.quantization_bits =
+        std::max(encode.quantization_bits, options_.planar_laser_quantization_bits);
+  }
+  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(scan->cloud, encode);
   if (!encoded.ok()) return Annotate(encoded.status(), context);
   ScanHeaderFields fields;
   fields.map_id = target_.map_id;
@@ -287,7 +293,7 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   fields.stamp_ns = scan->stamp_ns;
   fields.odom_pose = scan->odom_pose;
   fields.extrinsic = scan->extrinsic;
-  fields.sensor_kind = ToProto(scan->sensor_kind.value_or(options_.sensor_kind));
+  fields.sensor_kind = ToProto(kind);
   absl::StatusOr<std::vector<v1::ScanUpload>> messages = BuildScanUploads(fields, *encoded);
   if (!messages.ok()) return Annotate(messages.status(), context);
   window_.push_back(Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)});

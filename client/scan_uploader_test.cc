@@ -68,6 +68,7 @@ class FakeIngest final : public v1::Ingest::Service {
       const bool duplicate = !session.seqs.insert(header.seq()).second;
       if (!duplicate) ++stored_;
       sensor_kinds_[header.seq()] = header.sensor_kind();
+      quantization_bits_[header.seq()] = header.encoding().quantization_bits();
       ++stored_on_stream;
       if (drop_after_storing_ > 0 && --drop_after_storing_ == 0) {
         return {grpc::StatusCode::UNAVAILABLE, "server shutting down"};
@@ -130,6 +131,7 @@ class FakeIngest final : public v1::Ingest::Service {
   int stored_ = 0;
   int chunked_scans_ = 0;
   std::map<uint64_t, v1::SensorKind> sensor_kinds_;  // by seq, as last received
+  std::map<uint64_t, uint32_t> quantization_bits_;   // by seq, as last received
   int state_calls_ = 0;
   int drop_after_storing_ = 0;  // > 0: end the stream UNAVAILABLE right after storing that scan
   uint64_t reject_seq_ = 0;
@@ -225,17 +227,22 @@ TEST_F(ScanUploaderTest, UploadsEveryScanOnceAndChunksLargeOnes) {
 }
 
 // A scan's own sensor kind overrides UploadOptions::sensor_kind (a camera's frames and a planar
-// laser's scans in one session).
+// laser's scans in one session); the laser's scans are quantised finer.
 TEST_F(ScanUploaderTest, PerScanSensorKindOverridesTheOptions) {
   TestSource source(6, 50);
   source.odd_planar_laser_ = true;
   options_.sensor_kind = SensorKind::kTofCamera;
+  ASSERT_LT(options_.encode.quantization_bits, kDefaultPlanarLaserQuantizationBits);
   const UploadResult result = Upload(source);
   ASSERT_TRUE(result.status.ok()) << result.status;
   ASSERT_EQ(service_.sensor_kinds_.size(), 6u);
   for (uint64_t seq = 1; seq <= 6; ++seq) {
     EXPECT_EQ(service_.sensor_kinds_[seq],
               seq % 2 == 0 ? v1::SENSOR_KIND_LIDAR_2D_PLANAR : v1::SENSOR_KIND_TOF_CAMERA)
+        << "seq " << seq;
+    EXPECT_EQ(service_.quantization_bits_[seq],
+              seq % 2 == 0 ? static_cast<uint32_t>(kDefaultPlanarLaserQuantizationBits)
+                           : static_cast<uint32_t>(options_.encode.quantization_bits))
         << "seq " << seq;
   }
 }
