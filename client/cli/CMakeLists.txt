@@ -5,6 +5,7 @@ add_library(hybridmap_cli STATIC
   hybrid_commands.cc
   map_commands.cc
   query_commands.cc
+  run_directory.cc
   upload_command.cc)
 find_package(PNG REQUIRED)  # `hybridmap render`
 target_include_directories(hybridmap_cli PUBLIC ${PROJECT_SOURCE_DIR})
@@ -19,3 +20,9 @@ add_executable(hybridmap hybridmap_main.cc)
 # sim/ registers `simulate` and `library` (defined after client/ in the top level; CMake resolves it).
 target_link_libraries(hybridmap PRIVATE hybridmap_cli hybridmap_sim_commands spdlog::spdlog)
 hybridmap_set_warnings(hybridmap)
+
+if(HYBRIDMAP_BUILD_TESTS)
+  hybridmap_add_test(NAME client_cli_test
+    SOURCES run_directory_test.cc
+    LIBS hybridmap_cli hybridmap_io)
+endif()

@@ -412,6 +412,19 @@ class ScanRegistrar::Impl {
                                                 const core::Pose& odometry,
                                                 const core::Pose& extrinsic);
   size_t laser_map_points() const { return laser_map_.points(); }
+  void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                     const core::Pose& extrinsic);
+  // A laser scan's returns in the base frame, in the scan plane (PlanarLaserMap::PlanarReturns).
+  std::vector<Eigen::Vector2d> LaserReturns(const core::PointCloud& scan,
+                                            const core::Pose& extrinsic) const {
+    std::vector<Eigen::Vector3d> base_points;
+    base_points.reserve(scan.size());
+    const Eigen::Isometry3d base_from_laser = extrinsic.ToIsometry();
+    for (const Eigen::Vector3f& p : scan.points) {
+      base_points.push_back(base_from_laser * p.cast<double>());
+    }
+    return laser_map_.PlanarReturns(base_points, extrinsic.translation.head<2>());
+  }
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
@@ -1047,6 +1060,12 @@ double YawOf(const Eigen::Quaterniond& q) {
 
 }  // namespace
 
+void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                        const core::Pose& extrinsic) {
+  laser_map_.Insert(LaserReturns(scan, extrinsic),
+                    Pose2(pose.translation.x(), pose.translation.y(), YawOf(pose.rotation)));
+}
+
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
                                                                    const core::Pose& odometry,
                                                                    const core::Pose& extrinsic) {
@@ -1058,12 +1077,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   ++scans_added_;
   ScanResult result;
   result.input_points = scan.size();
-  std::vector<Eigen::Vector3d> base_points;
-  base_points.reserve(scan.size());
-  const Eigen::Isometry3d base_from_laser = extrinsic.ToIsometry();
-  for (const Eigen::Vector3f& p : scan.points) base_points.push_back(base_from_laser * p.cast<double>());
-  const std::vector<Eigen::Vector2d> returns =
-      laser_map_.PlanarReturns(base_points, extrinsic.translation.head<2>());
+  const std::vector<Eigen::Vector2d> returns = LaserReturns(scan, extrinsic);
   result.preprocessed_points = returns.size();
   result.times_ms.preprocess = MsSince(start);
 
@@ -1172,6 +1186,11 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCl
 }
 
 size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(); }
+
+void ScanRegistrar::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                  const core::Pose& extrinsic) {
+  impl_->SeedLaserScan(scan, pose, extrinsic);
+}
 
 void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                             const core::Pose& last_odometry) {
