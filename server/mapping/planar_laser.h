@@ -9,15 +9,20 @@
 // walls, door frames and pillars for many metres; each scan is matched against a map built from
 // its predecessors' views of those same surfaces, so the reference does not move with the robot.
 //
-// The map keeps, per `cell_m` square, the running centroid of every return that fell in it
-// (the count weighs it, so a cell seen a thousand times is not moved by the next scan). A scan is
-// matched by Gauss-Newton on point-to-line residuals (each map centroid's line from the PCA of
-// its neighbours within `normal_radius_m`) plus the prior's information on the correction, as
-// the 3D fine stage does: directions the scan does not observe keep the prior.
+// The map keeps the returns themselves: a return is added only where the map has none within
+// `min_spacing_m`, so the first scans that see a surface fill it in and later scans, with
+// their own pose errors, do not move it (cell centroids did, and their results depended on
+// where the grid cut the walls: docs/mapping.md). A scan is matched by Gauss-Newton on
+// point-to-line residuals (the line of the `normal_neighbours` nearest map returns) plus the
+// prior's information on the correction, as the 3D fine stage does: directions the scan does
+// not observe keep the prior.
 //
 // Not thread-safe; one per map, used on the map's worker. Own code rather than a library's:
-// Debian has no 2D SLAM library (Cartographer and slam_toolbox are ROS packages not in Debian
-// 12), and what is needed here is the prior-weighted matcher the 3D stage already uses.
+// Debian 12 has MRPT 2.5 (libmrpt-slam-dev: ICP-SLAM, RBPF mapping), but it brings 85 packages
+// (OpenCV among them) and its ICP-SLAM has no Gaussian odometry prior whose covariance could
+// become the 3D stage's anchor; this matcher is that stage's prior-weighted Gauss-Newton in 2D,
+// on the nanoflann index the pipeline already uses. Comparing against MRPT's ICP-SLAM on the
+// same runs is a benchmark still to write.
 #ifndef HYBRIDMAP_SERVER_MAPPING_PLANAR_LASER_H_
 #define HYBRIDMAP_SERVER_MAPPING_PLANAR_LASER_H_
 
