@@ -112,12 +112,13 @@ Throughput BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOp
   std::printf(
       "%-28s ours/%s   %4zu scans  %6.1f scans/s  median ms: pre %6.1f submap %6.1f "
       "reg %6.1f insert %5.1f total %6.1f  ATE %.4f m rot %.3f deg (odom %.4f m)  "
-      "unregistered %d\n%-28s             mean ms: pre %6.1f submap %6.1f reg %6.1f insert %5.1f "
+      "unregistered %d (laser %d)\n%-28s             mean ms: pre %6.1f submap %6.1f reg %6.1f insert %5.1f "
       "total %6.1f\n",
       label, RegistrationMethodName(options.method), run.scans.size(), report->scans_per_s,
       report->median_ms.preprocess, report->median_ms.submap, report->median_ms.registration,
       report->median_ms.insert, report->median_ms.total, report->registered.ate_rmse_m,
-      report->registered.rotation_rmse_deg, report->odometry.ate_rmse_m, report->unregistered, "",
+      report->registered.rotation_rmse_deg, report->odometry.ate_rmse_m, report->unregistered,
+      report->laser_unregistered, "",
       report->mean_ms.preprocess, report->mean_ms.submap, report->mean_ms.registration,
       report->mean_ms.insert, report->mean_ms.total);
   return {report->scans_per_s, cpu_s > 0 ? static_cast<double>(run.scans.size()) / cpu_s : 0.0,
@@ -205,6 +206,8 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"correlative.window_xy_m", &o->correlative.window_xy_m},
       {"correlative.window_yaw_rad", &o->correlative.window_yaw_rad},
       {"planar_laser.min_spacing_m", &o->planar_laser.min_spacing_m},
+      {"planar_laser.confirm_radius_m", &o->planar_laser.confirm_radius_m},
+      {"planar_laser.confirm_radius_per_m", &o->planar_laser.confirm_radius_per_m},
       {"planar_laser.normal_radius_m", &o->planar_laser.normal_radius_m},
       {"planar_laser.max_line_ratio", &o->planar_laser.max_line_ratio},
       {"planar_laser.correspondence_m", &o->planar_laser.correspondence_m},
@@ -222,6 +225,8 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"threads", &o->threads},
 
       {"planar_laser.normal_neighbours", &o->planar_laser.normal_neighbours},
+      {"planar_laser.confirm_scans", &o->planar_laser.confirm_scans},
+      {"planar_laser.candidate_lifetime_scans", &o->planar_laser.candidate_lifetime_scans},
   };
   const std::map<std::string, bool*> bools = {
       {"odometry_prior", &o->odometry_prior},

@@ -35,8 +35,104 @@ struct PlanarLaserMap::Impl {
   std::vector<Eigen::Vector3f> points;  // z = 0
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
   PointIndex index;
-  size_t indexed = 0;       // points in `index`
+  std::vector<Eigen::Vector3f> target;  // the confirmed points, in `index`
+  bool index_stale = true;  // points changed since `index` was built
+  // The first scan's returns, in the map at once (the second scan needs a target) but only
+  // provisionally: each must be confirmed like a candidate or it is taken out again.
+  struct Provisional {
+    int scans = 1;
+    int64_t last_scan = 1;
+  };
+  std::unordered_map<uint32_t, Provisional> provisional;  // by index into `points`
   std::vector<Line> lines;  // per indexed point, computed on first use
+
+  // Returns not yet in the map: each waits until returns of confirm_scans different scans fell
+  // within its confirmation radius (a wall), and is dropped when that does not happen within
+  // candidate_lifetime_scans (a person walking by). Bucketed by kCandidateCellM.
+  struct Candidate {
+    Eigen::Vector2d position;
+    double radius_sq = 0.0;
+    int scans = 1;
+    int64_t last_scan = 0;
+  };
+  static constexpr double kCandidateCellM = 0.1;
+  std::unordered_map<uint64_t, std::vector<Candidate>> candidates;
+  int64_t scans_inserted = 0;
+
+  // The candidate within its radius of p, or null; `cell` gets p's candidate cell.
+  Candidate* FindCandidate(const Eigen::Vector2d& p, double max_radius, uint64_t* cell) {
+    const auto ix = static_cast<int64_t>(std::floor(p.x() / kCandidateCellM));
+    const auto iy = static_cast<int64_t>(std::floor(p.y() / kCandidateCellM));
+    *cell = Key(ix, iy);
+    const auto reach = static_cast<int64_t>(std::ceil(max_radius / kCandidateCellM));
+    Candidate* best = nullptr;
+    double best_sq = 0.0;
+    for (int64_t dx = -reach; dx <= reach; ++dx) {
+      for (int64_t dy = -reach; dy <= reach; ++dy) {
+        const auto it = candidates.find(Key(ix + dx, iy + dy));
+        if (it == candidates.end()) continue;
+        for (Candidate& c : it->second) {
+          const double d_sq = (c.position - p).squaredNorm();
+          if (d_sq < c.radius_sq && (best == nullptr || d_sq < best_sq)) {
+            best = &c;
+            best_sq = d_sq;
+          }
+        }
+      }
+    }
+    return best;
+  }
+  void ExpireCandidates(int64_t lifetime) {
+    for (auto it = candidates.begin(); it != candidates.end();) {
+      std::vector<Candidate>& list = it->second;
+      list.erase(std::remove_if(list.begin(), list.end(),
+                                [&](const Candidate& c) {
+                                  return scans_inserted - c.last_scan > lifetime;
+                                }),
+                 list.end());
+      it = list.empty() ? candidates.erase(it) : std::next(it);
+    }
+  }
+  void AddPoint(const Eigen::Vector2d& p, uint64_t cell) {
+    grid[cell].push_back(static_cast<uint32_t>(points.size()));
+    points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    index_stale = true;
+  }
+  // Takes the provisional points that were not confirmed in time out of the map.
+  void ExpireProvisional(int64_t lifetime, double spacing) {
+    std::vector<char> drop(points.size(), 0);
+    size_t dropped = 0;
+    for (auto it = provisional.begin(); it != provisional.end();) {
+      if (scans_inserted - it->second.last_scan > lifetime) {
+        drop[it->first] = 1;
+        ++dropped;
+        it = provisional.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    if (dropped == 0) return;
+    std::vector<Eigen::Vector3f> kept;
+    kept.reserve(points.size() - dropped);
+    std::unordered_map<uint32_t, Provisional> renumbered;
+    for (size_t i = 0; i < points.size(); ++i) {
+      if (drop[i]) continue;
+      if (auto it = provisional.find(static_cast<uint32_t>(i)); it != provisional.end()) {
+        renumbered[static_cast<uint32_t>(kept.size())] = it->second;
+      }
+      kept.push_back(points[i]);
+    }
+    points = std::move(kept);
+    provisional = std::move(renumbered);
+    grid.clear();
+    for (size_t i = 0; i < points.size(); ++i) {
+      const Eigen::Vector3f& q = points[i];
+      grid[Key(static_cast<int64_t>(std::floor(q.x() / spacing)),
+               static_cast<int64_t>(std::floor(q.y() / spacing)))]
+          .push_back(static_cast<uint32_t>(i));
+    }
+    index_stale = true;
+  }
 
   static uint64_t Key(int64_t ix, int64_t iy) {
     return static_cast<uint64_t>(ix + (int64_t{1} << 31)) << 32 |
@@ -67,6 +163,9 @@ PlanarLaserMap::~PlanarLaserMap() = default;
 
 bool PlanarLaserMap::empty() const { return impl_->points.empty(); }
 size_t PlanarLaserMap::points() const { return impl_->points.size(); }
+size_t PlanarLaserMap::confirmed_points() const {
+  return impl_->points.size() - impl_->provisional.size();
+}
 
 std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
     const std::vector<Eigen::Vector3d>& base_points, const Eigen::Vector2d& sensor_xy) const {
@@ -91,15 +190,59 @@ std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
 
 size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
   const Eigen::Matrix2d r = Rotation(pose.z());
+  const bool define = impl_->points.empty() || options_.confirm_scans <= 1;
+  const int64_t scan = ++impl_->scans_inserted;
   size_t added = 0;
   for (const Eigen::Vector2d& q : returns) {
     const Eigen::Vector2d p = r * q + pose.head<2>();
     uint64_t cell = 0;
+    const double radius = std::max(options_.confirm_radius_m, options_.confirm_radius_per_m * q.norm());
+    if (!impl_->provisional.empty() && !define) {
+      // A return near one of the first scan's points confirms it (there are at most a scan's
+      // worth of them, for the map's first few scans).
+      auto best = impl_->provisional.end();
+      double best_sq = radius * radius;
+      for (auto it = impl_->provisional.begin(); it != impl_->provisional.end(); ++it) {
+        const double d_sq = (impl_->points[it->first].head<2>().cast<double>() - p).squaredNorm();
+        if (d_sq < best_sq) {
+          best = it;
+          best_sq = d_sq;
+        }
+      }
+      if (best != impl_->provisional.end() && best->second.last_scan != scan) {
+        best->second.last_scan = scan;
+        if (++best->second.scans >= options_.confirm_scans) {
+          impl_->provisional.erase(best);
+          impl_->index_stale = true;  // it joins the match target
+        }
+      }
+    }
     if (impl_->Occupied(p, options_.min_spacing_m, &cell)) continue;
-    impl_->grid[cell].push_back(static_cast<uint32_t>(impl_->points.size()));
-    impl_->points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    if (define) {  // the map's first scan: in at once, provisionally
+      if (options_.confirm_scans > 1) {
+        impl_->provisional[static_cast<uint32_t>(impl_->points.size())] = {1, scan};
+      }
+      impl_->AddPoint(p, cell);
+      ++added;
+      continue;
+    }
+    uint64_t candidate_cell = 0;
+    Impl::Candidate* c = impl_->FindCandidate(p, options_.confirm_radius_per_m * options_.max_range_m +
+                                                     options_.confirm_radius_m,
+                                              &candidate_cell);
+    if (c == nullptr) {
+      impl_->candidates[candidate_cell].push_back({p, radius * radius, 1, scan});
+      continue;
+    }
+    if (c->last_scan == scan) continue;  // the same scan twice: no confirmation
+    c->last_scan = scan;
+    if (++c->scans < options_.confirm_scans) continue;
+    impl_->AddPoint(p, cell);  // confirmed: this scan's return enters the map
+    c->scans = 0;  // the candidate may confirm a neighbouring return of a later scan
     ++added;
   }
+  if (scan % 10 == 0) impl_->ExpireCandidates(options_.candidate_lifetime_scans);
+  impl_->ExpireProvisional(options_.candidate_lifetime_scans, options_.min_spacing_m);
   return added;
 }
 
@@ -108,16 +251,22 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
   PlanarMatch out;
   out.pose = guess;
   if (returns.size() < static_cast<size_t>(options_.min_points) ||
-      impl_->points.size() < static_cast<size_t>(options_.min_points)) {
+      confirmed_points() < static_cast<size_t>(options_.min_points)) {
     return out;
   }
-  if (impl_->indexed != impl_->points.size()) {
-    impl_->index.Build(impl_->points);
-    impl_->indexed = impl_->points.size();
-    impl_->lines.assign(impl_->indexed, Line());
+  if (impl_->index_stale) {  // the target: the confirmed points
+    impl_->index_stale = false;
+    impl_->target.clear();
+    for (size_t i = 0; i < impl_->points.size(); ++i) {
+      if (impl_->provisional.count(static_cast<uint32_t>(i)) == 0) {
+        impl_->target.push_back(impl_->points[i]);
+      }
+    }
+    impl_->index.Build(impl_->target);
+    impl_->lines.assign(impl_->target.size(), Line());
   }
   const PointIndex& index = impl_->index;
-  const std::vector<Eigen::Vector3f>& map_points = impl_->points;
+  const std::vector<Eigen::Vector3f>& map_points = impl_->target;
   std::vector<Line>& lines = impl_->lines;
   std::vector<size_t> neighbours;
   std::vector<float> distances;

@@ -38,6 +38,15 @@ namespace hybridmap::mapping {
 struct PlanarLaserOptions {
   // A return is added to the map only where it has none within this (see the file comment).
   double min_spacing_m = 0.02;
+  // ... and only once returns of `confirm_scans` scans fell within max(confirm_radius_m,
+  // confirm_radius_per_m × range) of where it was first seen, within candidate_lifetime_scans:
+  // a person walking past leaves no trail in the map. The map's first scan is taken whole but
+  // provisionally: its returns are matched against only once confirmed the same way, and taken
+  // out again if they are not. 1: every return at once.
+  int confirm_scans = 3;
+  double confirm_radius_m = 0.03;
+  double confirm_radius_per_m = 0.01;  // about the beams' spacing at that range, 0.5° apart
+  int candidate_lifetime_scans = 10;
   double min_range_m = 0.1;       // returns closer or farther are ignored
   double max_range_m = 30.0;
   double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
@@ -48,7 +57,7 @@ struct PlanarLaserOptions {
   double normal_radius_m = 0.3;
   double max_line_ratio = 0.1;    // λmin / λmax above this: not a line (corner, clutter)
   double correspondence_m = 0.3;  // first iterations' pair distance; then `fine_correspondence_m`
-  double fine_correspondence_m = 0.1;
+  double fine_correspondence_m = 0.05;  // 0.1 let a person beside a wall pull the scan (docs/mapping.md)
   double point_sigma_m = 0.01;    // σ of one return's point-to-line residual
   int max_iterations = 20;
   double epsilon = 1e-5;          // stop when the step is below this (m, rad)
@@ -85,6 +94,8 @@ class PlanarLaserMap {
   const PlanarLaserOptions& options() const { return options_; }
   bool empty() const;
   size_t points() const;
+  // Those matched against: all but the map's first scan's returns not confirmed yet.
+  size_t confirmed_points() const;
 
   // The returns of one scan in the base frame, projected onto the plane: points of `base_points`
   // that are finite, within [min_range_m, max_range_m] of `sensor_xy` and within

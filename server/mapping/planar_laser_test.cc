@@ -60,9 +60,16 @@ Eigen::Matrix3d Information(double sigma_m, double sigma_rad) {
       .asDiagonal();
 }
 
+// The matcher alone: every return enters the map at once.
+PlanarLaserOptions Immediate() {
+  PlanarLaserOptions o;
+  o.confirm_scans = 1;
+  return o;
+}
+
 TEST(PlanarLaserMapTest, RecoversAnOffsetGuessInARoom) {
   const std::vector<Segment> walls = Room();
-  PlanarLaserMap map({});
+  PlanarLaserMap map(Immediate());
   const Pose2 first(1.5, 2.0, 0.1);
   map.Insert(CastFan(walls, first, 0.01, 1), first);
   const Pose2 truth(1.9, 2.15, 0.1 + 3.0 * M_PI / 180.0);
@@ -81,7 +88,7 @@ TEST(PlanarLaserMapTest, RecoversAnOffsetGuessInARoom) {
 TEST(PlanarLaserMapTest, KeepsThePriorAlongACorridorWhoseEndsItCannotSee) {
   // Two walls 2 m apart, 100 m long: nothing observes the position along them.
   const std::vector<Segment> walls = {{{-50.0, -1.0}, {50.0, -1.0}}, {{-50.0, 1.0}, {50.0, 1.0}}};
-  PlanarLaserMap map({});
+  PlanarLaserMap map(Immediate());
   const Pose2 first(0.0, 0.0, 0.0);
   map.Insert(CastFan(walls, first, 0.01, 3), first);
   const Pose2 truth(0.5, 0.1, 0.0);
@@ -118,7 +125,7 @@ TEST(PlanarLaserMapTest, LaterReturnsWhereTheMapHasSomeAreNotAdded) {
     wall.emplace_back(0.01 * i, 1.0);
     drifted.emplace_back(0.01 * i, 1.015);
   }
-  PlanarLaserMap map({});
+  PlanarLaserMap map(Immediate());
   const size_t first = map.Insert(wall, Pose2::Zero());
   EXPECT_GE(first, 100u);  // every second or third return: 2–3 cm apart
   EXPECT_LE(first, 151u);
@@ -130,6 +137,46 @@ TEST(PlanarLaserMapTest, LaterReturnsWhereTheMapHasSomeAreNotAdded) {
   EXPECT_LT(match.rmse_m, 0.001);
   // A new stretch of the wall is added.
   EXPECT_EQ(map.Insert({{3.5, 1.0}, {3.51, 1.0}, {3.6, 1.0}}, Pose2::Zero()), 2u);
+}
+
+TEST(PlanarLaserMapTest, AWalkingPersonLeavesNoTrailAndTheFirstScansGhostIsTakenOut) {
+  // The room seen from a standing robot, with a person (a 0.5 m box) walking 0.11 m per scan
+  // across its view: the person is in the first scan too.
+  const std::vector<Segment> room = Room();
+  const Pose2 robot(1.5, 2.0, 0.0);
+  PlanarLaserMap map({});  // confirm_scans 3 within 10 scans
+  auto scan_at = [&](int k) {
+    std::vector<Segment> walls = room;
+    const double x = 3.0 + 0.11 * k;
+    for (const Segment& s : Box(x, 1.75, x + 0.5, 2.25)) walls.push_back(s);
+    return CastFan(walls, robot, 0.01, 100 + k);
+  };
+  auto person_points = [&]() {
+    size_t n = 0;
+    // Count map returns inside the band the person walked through (x 2.9–6.5, y 1.7–2.3),
+    // probing the matcher: returns placed there pair with a map line only if the map has one.
+    std::vector<Eigen::Vector2d> probe;
+    for (double x = 2.9; x < 6.5; x += 0.05) {
+      for (double y = 1.7; y < 2.3; y += 0.05) probe.emplace_back(x - robot.x(), y - robot.y());
+    }
+    const PlanarMatch m = map.Match(probe, Pose2(robot.x(), robot.y(), 0.0), Information(1e-4, 1e-4));
+    n = static_cast<size_t>(m.pairs);
+    return n;
+  };
+  map.Insert(scan_at(0), robot);
+  EXPECT_GT(map.points(), 200u);
+  EXPECT_EQ(map.confirmed_points(), 0u);  // the first scan: provisional
+  for (int k = 1; k <= 20; ++k) map.Insert(scan_at(k), robot);
+  // The room's walls were confirmed by the later scans; the first scan's view of the person and
+  // every later one were not.
+  EXPECT_GT(map.confirmed_points(), 200u);
+  EXPECT_EQ(map.confirmed_points(), map.points());
+  EXPECT_EQ(person_points(), 0u);
+  // Standing still, the same person would have been confirmed: the test can fail.
+  PlanarLaserMap still({});
+  for (int k = 0; k <= 5; ++k) still.Insert(scan_at(0), robot);
+  const PlanarMatch m = still.Match(scan_at(0), robot, Information(0.1, 0.1));
+  EXPECT_GT(m.inlier_ratio, 0.95);  // the person's returns pair with the map
 }
 
 // The planar laser scan 3D-embedded (laser frame = fan in its x–y plane) for the registrar.
@@ -163,6 +210,15 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   EXPECT_EQ(first->status, ScanStatus::kRegistered);
   EXPECT_TRUE(first->map_points.empty());
   EXPECT_GT((*registrar)->laser_map_points(), 100u);
+  // Standing, two more scans confirm the first one's returns; until then a scan is placed at its
+  // guess (nothing confirmed to match against).
+  for (uint32_t seed : {51u, 52u}) {
+    auto standing = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, seed)),
+                                                     PoseOf(t0), extrinsic);
+    ASSERT_TRUE(standing.ok());
+    EXPECT_EQ(standing->status, ScanStatus::kRegistered);
+    EXPECT_NE(standing->detail.find("not confirmed yet"), std::string::npos) << standing->detail;
+  }
 
   // The robot drove 0.3 m; the odometry says 0.33 m and 0.5° more.
   const Pose2 t1(1.8, 2.0, 0.0);

@@ -1115,10 +1115,23 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
                   absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points),
                   guess);
   }
-  if (laser_map_.empty()) {
+  if (laser_map_.confirmed_points() < static_cast<size_t>(min_points)) {
     result.converged = true;
-    anchor_covariance_.setZero();
-    return finish(UnregisteredReason::kNone, "first laser scan: defines the laser map at its guess",
+    // The first scan defines the map; the next ones, until its returns are confirmed, keep the
+    // prior's pose and covariance.
+    if (laser_map_.empty()) {
+      anchor_covariance_.setZero();
+    } else {
+      anchor_covariance_ += MotionCovariance(anchor_odometry_.Inverse() * odometry);
+      for (int i : {2, 3, 4}) {  // z, roll, pitch come from the odometry: never carried
+        anchor_covariance_.row(i).setZero();
+        anchor_covariance_.col(i).setZero();
+      }
+    }
+    return finish(UnregisteredReason::kNone,
+                  laser_map_.empty()
+                      ? "first laser scan: defines the laser map at its guess"
+                      : "the laser map's first returns are not confirmed yet: placed at its guess",
                   guess);
   }
   // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).

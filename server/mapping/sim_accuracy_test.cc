@@ -151,6 +151,13 @@ TEST_F(SimAccuracyTest, Sr4000WithPlanarLaserThreeHundredFrames) {
     EXPECT_EQ(report.unregistered, 0);
     EXPECT_LE(report.laser_unregistered, 3);  // ≤ 1 %
     if (seed == 1) {
+      // People walking through the laser's view, one of them just ahead of the robot at its
+      // speed: their returns are never confirmed into the laser map.
+      const SimRun* people = GetRun("sr4000", &skip, "--planar-laser --people --seed 1");
+      ASSERT_NE(people, nullptr);
+      const RunReport with_people = Register(*people, Sr4000Options(), "sim SR4000 + laser, people");
+      EXPECT_LE(with_people.registered.ate_rmse_m, 0.03);
+      EXPECT_EQ(with_people.unregistered, 0);
       SimRun camera_only = *run;
       camera_only.laser_scans.clear();
       const RunReport without = Register(camera_only, Sr4000Options(), "sim SR4000 camera only");
