@@ -172,8 +172,8 @@ struct ScanRegistrarOptions {
   // With a planar laser (AddPlanarLaserScan): a scan whose anchor is a registered laser scan is
   // placed at the laser's pose moved by the odometry since, not matched. Matching the camera's
   // frames on top moved them by its own errors and fed those into the next laser scan's guess:
-  // lab, SR4000 + laser, seeds 1–8, ATE 0.6–2.1 cm matched (median 1.0), 0.4–2.3 cm placed
-  // (median 0.8). When the laser scan before was not registered, the scan is matched as usual.
+  // lab, SR4000 + laser, seeds 1–8, ATE 0.7–1.6 cm matched (median 1.0), 0.3–1.7 cm placed
+  // (median 0.9). When the laser scan before was not registered, the scan is matched as usual.
   bool follow_planar_laser = true;
 };
 
