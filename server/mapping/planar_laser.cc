@@ -16,7 +16,7 @@ Eigen::Matrix2d Rotation(double yaw) {
   return Eigen::Rotation2Dd(yaw).toRotationMatrix();
 }
 
-// A map line for a target centroid: a point on it and its unit normal (zero when the
+// A map line for a target return: a point on it and its unit normal (zero when the
 // neighbourhood is no line).
 struct Line {
   bool computed = false;
@@ -30,7 +30,7 @@ struct Line {
 // min_spacing_m, so a surface is densified up to that spacing by the first scans that see it and
 // is not moved by later ones (a map rebuilt from every scan follows the poses it is built from,
 // with their errors). A hash grid of min_spacing_m cells finds the neighbours for that test; a
-// kd-tree over all returns, rebuilt after inserts, serves the matching.
+// kd-tree over the confirmed returns, rebuilt after they change, serves the matching.
 struct PlanarLaserMap::Impl {
   std::vector<Eigen::Vector3f> points;  // z = 0
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
@@ -100,6 +100,7 @@ struct PlanarLaserMap::Impl {
   }
   // Takes the provisional points that were not confirmed in time out of the map.
   void ExpireProvisional(int64_t lifetime, double spacing) {
+    if (provisional.empty()) return;
     std::vector<char> drop(points.size(), 0);
     size_t dropped = 0;
     for (auto it = provisional.begin(); it != provisional.end();) {
