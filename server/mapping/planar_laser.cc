@@ -30,12 +30,13 @@ struct Line {
 // min_spacing_m, so a surface is densified up to that spacing by the first scans that see it and
 // is not moved by later ones (a map rebuilt from every scan follows the poses it is built from,
 // with their errors). A hash grid of min_spacing_m cells finds the neighbours for that test; a
-// kd-tree over the confirmed returns, rebuilt after they change, serves the matching.
+// kd-tree over the confirmed returns around the scan serves the matching.
 struct PlanarLaserMap::Impl {
   std::vector<Eigen::Vector3f> points;  // z = 0
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
   PointIndex index;
-  std::vector<Eigen::Vector3f> target;  // the confirmed points, in `index`
+  std::vector<Eigen::Vector3f> target;  // the confirmed points near target_centre, in `index`
+  Eigen::Vector2f target_centre = Eigen::Vector2f::Zero();
   bool index_stale = true;  // points changed since `index` was built
   // The first scan's returns, in the map at once (the second scan needs a target) but only
   // provisionally: each must be confirmed like a candidate or it is taken out again.
@@ -255,17 +256,26 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
       confirmed_points() < static_cast<size_t>(options_.min_points)) {
     return out;
   }
-  if (impl_->index_stale) {  // the target: the confirmed points
+  // The target: the confirmed points within match_radius_m of the guess, so a scan's cost is
+  // bounded by what lies around it, not by the size of the map. Rebuilt after inserts (nearly
+  // every scan) and when the guess moved a tenth of the radius.
+  const Eigen::Vector2f centre = guess.head<2>().cast<float>();
+  const float reach = static_cast<float>(options_.match_radius_m);
+  if (impl_->index_stale || (centre - impl_->target_centre).norm() > 0.1f * reach) {
     impl_->index_stale = false;
+    impl_->target_centre = centre;
     impl_->target.clear();
+    const float reach_sq = (1.1f * reach) * (1.1f * reach);
     for (size_t i = 0; i < impl_->points.size(); ++i) {
-      if (impl_->provisional.count(static_cast<uint32_t>(i)) == 0) {
+      if ((impl_->points[i].head<2>() - centre).squaredNorm() <= reach_sq &&
+          impl_->provisional.count(static_cast<uint32_t>(i)) == 0) {
         impl_->target.push_back(impl_->points[i]);
       }
     }
     impl_->index.Build(impl_->target);
     impl_->lines.assign(impl_->target.size(), Line());
   }
+  if (impl_->target.size() < static_cast<size_t>(options_.min_points)) return out;
   const PointIndex& index = impl_->index;
   const std::vector<Eigen::Vector3f>& map_points = impl_->target;
   std::vector<Line>& lines = impl_->lines;

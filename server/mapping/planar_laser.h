@@ -50,7 +50,7 @@ struct PlanarLaserOptions {
   double min_range_m = 0.1;       // returns closer or farther are ignored
   double max_range_m = 30.0;
   double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
-  double match_radius_m = 30.0;   // map cells within this of the guess take part
+  double match_radius_m = 30.0;   // map returns within this of the guess take part
   // A map return's line: PCA of its `normal_neighbours` nearest map returns within
   // `normal_radius_m` (far walls are sampled sparsely: 0.5° beams are 17 cm apart at 20 m).
   int normal_neighbours = 10;
