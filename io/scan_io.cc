@@ -369,4 +369,11 @@ absl::StatusOr<std::vector<std::string>> ListScanFiles(const std::string& direct
   return files;
 }
 
+std::vector<core::Pose> PosesOf(const std::vector<StampedPose>& stamped) {
+  std::vector<core::Pose> out;
+  out.reserve(stamped.size());
+  for (const StampedPose& p : stamped) out.push_back(p.pose);
+  return out;
+}
+
 }  // namespace hybridmap::io

@@ -33,6 +33,8 @@ struct StampedPose {
 absl::StatusOr<std::vector<StampedPose>> ReadTumFile(const std::string& path);
 // Writes `t tx ty tz qx qy qz qw` with nanosecond-exact time stamps (t printed with 9 decimals).
 absl::Status WriteTumFile(const std::string& path, const std::vector<StampedPose>& poses);
+// The poses of `stamped`, without their time stamps.
+std::vector<core::Pose> PosesOf(const std::vector<StampedPose>& stamped);
 std::string FormatTumLine(const StampedPose& pose);
 
 // Reads `tx ty tz qx qy qz qw` (one line, `base ← sensor`). Identity when the file is absent.

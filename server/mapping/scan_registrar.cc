@@ -70,13 +70,14 @@ core::PointCloud Transform(const core::PointCloud& cloud, const core::Pose& pose
 
 // `pose` with the height, roll and pitch of `tilt`: rotation Rz(yaw of pose) · Rz(yaw of tilt)ᵀ ·
 // R(tilt), translation (x, y of pose, z of tilt).
+double YawOf(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
+  return std::atan2(x.y(), x.x());
+}
+
 core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
-  auto yaw_of = [](const Eigen::Quaterniond& q) {
-    const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
-    return std::atan2(x.y(), x.x());
-  };
   core::Pose out = pose;
-  out.rotation = (Eigen::AngleAxisd(yaw_of(pose.rotation) - yaw_of(tilt.rotation),
+  out.rotation = (Eigen::AngleAxisd(YawOf(pose.rotation) - YawOf(tilt.rotation),
                                     Eigen::Vector3d::UnitZ()) *
                   tilt.rotation)
                      .normalized();
@@ -682,6 +683,39 @@ Vector6d CorrectionOf(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& resul
   return delta;
 }
 
+// planar_odometry: z, roll and pitch are absolute (from the odometry), never carried in a
+// covariance.
+void ClearTilt(Matrix6d* covariance) {
+  for (int i : {2, 3, 4}) {
+    covariance->row(i).setZero();
+    covariance->col(i).setZero();
+  }
+}
+
+// The (x, y, yaw) block of a covariance in correction coordinates (yaw scaled by
+// kDegeneracyLengthM there), in metres and radians; and back.
+constexpr int kPlanarIndex[3] = {0, 1, 5};
+Eigen::Matrix3d PlanarBlock(const Matrix6d& c) {
+  Eigen::Matrix3d out;
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      out(a, b) = c(kPlanarIndex[a], kPlanarIndex[b]) /
+                  ((a == 2 ? kDegeneracyLengthM : 1.0) * (b == 2 ? kDegeneracyLengthM : 1.0));
+    }
+  }
+  return out;
+}
+Matrix6d FromPlanarBlock(const Eigen::Matrix3d& c) {
+  Matrix6d out = Matrix6d::Zero();
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      out(kPlanarIndex[a], kPlanarIndex[b]) =
+          c(a, b) * (a == 2 ? kDegeneracyLengthM : 1.0) * (b == 2 ? kDegeneracyLengthM : 1.0);
+    }
+  }
+  return out;
+}
+
 Eigen::Matrix4f ApplyCorrection(const Eigen::Matrix4f& guess, const Vector6d& delta) {
   const Eigen::Vector3d w = delta.tail<3>() / kDegeneracyLengthM;
   const Eigen::Matrix3d dr = w.norm() > 1e-12
@@ -1042,23 +1076,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
   anchor_covariance_ = posterior_covariance;
-  if (options_.planar_odometry) {  // z, roll, pitch are absolute: never carried
-    for (int i : {2, 3, 4}) {
-      anchor_covariance_.row(i).setZero();
-      anchor_covariance_.col(i).setZero();
-    }
-  }
+  if (options_.planar_odometry) ClearTilt(&anchor_covariance_);
   return finish(UnregisteredReason::kNone, figures);
 }
-
-namespace {
-
-double YawOf(const Eigen::Quaterniond& q) {
-  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
-  return std::atan2(x.y(), x.x());
-}
-
-}  // namespace
 
 void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
                                         const core::Pose& extrinsic) {
@@ -1123,10 +1143,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
       anchor_covariance_.setZero();
     } else {
       anchor_covariance_ += MotionCovariance(anchor_odometry_.Inverse() * odometry);
-      for (int i : {2, 3, 4}) {  // z, roll, pitch come from the odometry: never carried
-        anchor_covariance_.row(i).setZero();
-        anchor_covariance_.col(i).setZero();
-      }
+      ClearTilt(&anchor_covariance_);
     }
     return finish(UnregisteredReason::kNone,
                   laser_map_.empty()
@@ -1136,16 +1153,8 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   }
   // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).
   const Matrix6d predicted = anchor_covariance_ + MotionCovariance(anchor_odometry_.Inverse() * odometry);
-  Eigen::Matrix3d prior;
-  const int idx[3] = {0, 1, 5};
-  for (int a = 0; a < 3; ++a) {
-    for (int b = 0; b < 3; ++b) {
-      prior(a, b) = predicted(idx[a], idx[b]) / ((a == 2 ? kDegeneracyLengthM : 1.0) *
-                                                 (b == 2 ? kDegeneracyLengthM : 1.0));
-    }
-  }
   const Clock::time_point registration_start = Clock::now();
-  const PlanarMatch match = laser_map_.Match(returns, guess, prior.inverse());
+  const PlanarMatch match = laser_map_.Match(returns, guess, PlanarBlock(predicted).inverse());
   result.times_ms.registration = MsSince(registration_start);
   result.converged = match.converged;
   result.iterations = match.iterations;
@@ -1166,14 +1175,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
     return finish(UnregisteredReason::kCorrectionTooLarge, figures, guess);
   }
-  anchor_covariance_.setZero();
-  for (int a = 0; a < 3; ++a) {
-    for (int b = 0; b < 3; ++b) {
-      anchor_covariance_(idx[a], idx[b]) = match.covariance(a, b) *
-                                           (a == 2 ? kDegeneracyLengthM : 1.0) *
-                                           (b == 2 ? kDegeneracyLengthM : 1.0);
-    }
-  }
+  anchor_covariance_ = FromPlanarBlock(match.covariance);
   return finish(UnregisteredReason::kNone, figures, match.pose);
 }
 

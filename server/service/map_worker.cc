@@ -25,6 +25,14 @@ constexpr int kSensorKindPlanarLaser = 5;   // hybridmap.v1.SENSOR_KIND_LIDAR_2D
 // Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
 constexpr size_t kLaserSeedChunkScans = 256;
 
+// Limits for decoding stored scans (already checked against the per-scan cap at intake).
+core::DracoDecodeLimits StoredScanDecodeLimits() {
+  core::DracoDecodeLimits limits;
+  limits.max_points = 50'000'000;
+  limits.max_bytes = size_t{1} << 30;
+  return limits;
+}
+
 double MillisSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
       .count();
@@ -203,9 +211,7 @@ class MapWorker {
       for (int64_t id : ids) recovering_.erase(id);
       return true;
     }
-    core::DracoDecodeLimits limits;
-    limits.max_points = 50'000'000;
-    limits.max_bytes = size_t{1} << 30;
+    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
     for (storage::ScanRecord& s : *scans) {
       RegistrationJob job;
       job.scan_id = s.id;
@@ -239,10 +245,8 @@ class MapWorker {
   // pose laser moves continuously, which those defaults are made for (the registrar is not
   // re-created when the first 3D scan arrives: its laser map and anchor are the map's state).
   // Every scan is stored before it is queued, so the first batch's scans are among those read.
-  absl::StatusOr<int> MainSensorKind() {
-    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
-    if (!scans.ok()) return scans.status();
-    for (const storage::ScanRecord& scan : *scans) {
+  static int MainSensorKind(const std::vector<storage::ScanRecord>& scans) {
+    for (const storage::ScanRecord& scan : scans) {
       if (scan.sensor_kind != kSensorKindPlanarLaser) return scan.sensor_kind;
     }
     return kSensorKindTofCamera;
@@ -250,9 +254,10 @@ class MapWorker {
 
   absl::Status EnsureRegistrar() {
     if (registrar_) return absl::OkStatus();
-    absl::StatusOr<int> sensor_kind = MainSensorKind();
-    if (!sensor_kind.ok()) return sensor_kind.status();
-    mapping::ScanRegistrarOptions options = *sensor_kind == kSensorKindTofCamera
+    // The map's stored scans (without payloads), for the options and the laser map's rebuild.
+    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
+    if (!scans.ok()) return scans.status();
+    mapping::ScanRegistrarOptions options = MainSensorKind(*scans) == kSensorKindTofCamera
                                                 ? mapping::Sr4000Options()
                                                 : mapping::Lms200Options();
     auto method = mapping::ParseRegistrationMethod(settings_.registration_method);
@@ -264,11 +269,11 @@ class MapWorker {
     registrar_ = std::move(*registrar);
     tile_options_.tile_edge_m = settings_.tile_edge_m;
     tile_options_.leaf_m = settings_.voxel_leaf_m;
-    return LoadMapState();
+    return LoadMapState(*scans);
   }
 
   // After a restart: the current tiles into the cache, LOD 0 into the registrar's local map.
-  absl::Status LoadMapState() {
+  absl::Status LoadMapState(const std::vector<storage::ScanRecord>& scans) {
     core::PointCloud lod0;
     for (int lod = 0; lod < tile_options_.lod_count; ++lod) {
       auto version = store_->ForEachCurrentTile(
@@ -285,7 +290,7 @@ class MapWorker {
     }
     auto registrations = store_->GetRegistrations(map_name_, "", storage::kLatestVersion);
     if (!registrations.ok()) return registrations.status();
-    auto laser_scans = SeedLaserMap(*registrations);
+    auto laser_scans = SeedLaserMap(*registrations, scans);
     if (!laser_scans.ok()) return laser_scans.status();
     if (lod0.empty() && *laser_scans == 0) return absl::OkStatus();
     const storage::RegistrationRecord* last = nullptr;
@@ -312,23 +317,20 @@ class MapWorker {
   // After a restart: the 2D laser map rebuilt from the registered planar-laser scans at their
   // corrected poses, in upload (scan id) order as the registrar first built it, so the next laser
   // scan is matched against the same map instead of starting a new one. Returns their count.
-  absl::StatusOr<size_t> SeedLaserMap(const std::vector<storage::RegistrationRecord>& results) {
+  absl::StatusOr<size_t> SeedLaserMap(const std::vector<storage::RegistrationRecord>& results,
+                                      const std::vector<storage::ScanRecord>& scans) {
     std::map<int64_t, core::Pose> corrected;  // registered scans, by id
     for (const storage::RegistrationRecord& r : results) {
       if (r.status == storage::RegistrationStatus::kRegistered) corrected[r.scan_id] = r.corrected;
     }
-    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
-    if (!scans.ok()) return scans.status();
     std::vector<int64_t> ids;
-    for (const storage::ScanRecord& scan : *scans) {
+    for (const storage::ScanRecord& scan : scans) {
       if (scan.sensor_kind == kSensorKindPlanarLaser && corrected.count(scan.id) > 0) {
         ids.push_back(scan.id);
       }
     }
     std::sort(ids.begin(), ids.end());
-    core::DracoDecodeLimits limits;
-    limits.max_points = 50'000'000;
-    limits.max_bytes = size_t{1} << 30;
+    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
     size_t seeded = 0;
     for (size_t begin = 0; begin < ids.size(); begin += kLaserSeedChunkScans) {
       const std::vector<int64_t> chunk(

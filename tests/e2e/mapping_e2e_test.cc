@@ -22,12 +22,6 @@ using testing::RunCommand;
 using testing::ServerProcess;
 using testing::TempDir;
 
-std::vector<core::Pose> Poses(const std::vector<io::StampedPose>& stamped) {
-  std::vector<core::Pose> out;
-  for (const io::StampedPose& p : stamped) out.push_back(p.pose);
-  return out;
-}
-
 // One simulated run through the real processes, shared by the tests below.
 class MappingE2ETest : public ::testing::Test {
  protected:
@@ -99,8 +93,8 @@ TEST_F(MappingE2ETest, TrajectoryHasOnePosePerScanAndIsNoWorseThanOdometry) {
   for (size_t i = 0; i < truth_->size(); ++i) {
     EXPECT_EQ((*estimate_)[i].stamp_ns, (*truth_)[i].stamp_ns) << "line " << i;
   }
-  auto err = mapping::ComputeTrajectoryError(Poses(*estimate_), Poses(*truth_));
-  auto odom_err = mapping::ComputeTrajectoryError(Poses(*odometry_), Poses(*truth_));
+  auto err = mapping::ComputeTrajectoryError(io::PosesOf(*estimate_), io::PosesOf(*truth_));
+  auto odom_err = mapping::ComputeTrajectoryError(io::PosesOf(*odometry_), io::PosesOf(*truth_));
   ASSERT_TRUE(err.ok() && odom_err.ok());
   std::printf("service ATE RMSE %.4f m (max %.4f m), rotation RMSE %.3f deg; odometry ATE %.4f m, "
               "rotation RMSE %.3f deg\n",
@@ -113,8 +107,8 @@ TEST_F(MappingE2ETest, TrajectoryHasOnePosePerScanAndIsNoWorseThanOdometry) {
 
 // The acceptance figure: ATE RMSE ≤ 2 cm and ≤ 1/5 of the odometry's.
 TEST_F(MappingE2ETest, StopAndScanAccuracyMeetsTheTarget) {
-  auto err = mapping::ComputeTrajectoryError(Poses(*estimate_), Poses(*truth_));
-  auto odom_err = mapping::ComputeTrajectoryError(Poses(*odometry_), Poses(*truth_));
+  auto err = mapping::ComputeTrajectoryError(io::PosesOf(*estimate_), io::PosesOf(*truth_));
+  auto odom_err = mapping::ComputeTrajectoryError(io::PosesOf(*odometry_), io::PosesOf(*truth_));
   ASSERT_TRUE(err.ok() && odom_err.ok());
   EXPECT_LE(err->ate_rmse_m, 0.02);
   EXPECT_LE(err->ate_rmse_m, odom_err->ate_rmse_m / 5.0);

@@ -29,12 +29,6 @@ using testing::TempDir;
 constexpr double kMaxAteM = 0.03;  // issue 4's SR4000 target
 constexpr size_t kFrames = 300;
 
-std::vector<core::Pose> Poses(const std::vector<io::StampedPose>& stamped) {
-  std::vector<core::Pose> out;
-  for (const io::StampedPose& p : stamped) out.push_back(p.pose);
-  return out;
-}
-
 // Frames [begin, end) of the run in `from` (and of its laser/ run) as a run directory `to`.
 void CopyFrames(const std::string& from, const std::string& to, size_t begin, size_t end) {
   for (const char* sub : {"", "laser"}) {
@@ -110,7 +104,7 @@ class PlanarLaserE2ETest : public ::testing::Test {
     for (size_t i = 0; i < camera.size(); ++i) {
       EXPECT_EQ(camera[i].stamp_ns, (*truth_)[i].stamp_ns) << "pose " << i;
     }
-    auto err = mapping::ComputeTrajectoryError(Poses(camera), Poses(*truth_));
+    auto err = mapping::ComputeTrajectoryError(io::PosesOf(camera), io::PosesOf(*truth_));
     EXPECT_TRUE(err.ok()) << err.status();
     return err.ok() ? *err : mapping::TrajectoryError{};
   }
@@ -200,7 +194,7 @@ TEST_F(PlanarLaserE2ETest, RestartHalfwayKeepsTheLaserMap) {
   const mapping::TrajectoryError err = CameraError(camera);
   std::vector<io::StampedPose> second_half(camera.begin() + kFrames / 2, camera.end());
   std::vector<io::StampedPose> second_truth(truth_->begin() + kFrames / 2, truth_->end());
-  auto second_err = mapping::ComputeTrajectoryError(Poses(second_half), Poses(second_truth));
+  auto second_err = mapping::ComputeTrajectoryError(io::PosesOf(second_half), io::PosesOf(second_truth));
   ASSERT_TRUE(second_err.ok());
   std::printf("service SR4000 + planar laser, restart after %zu frames: ATE RMSE %.4f m, "
               "rotation RMSE %.3f deg; frames after the restart: ATE RMSE %.4f m\n",

@@ -38,12 +38,12 @@ absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
   }
   absl::StatusOr<std::vector<io::StampedPose>> odometry = io::ReadTumFile(directory + "/poses.txt");
   if (!odometry.ok()) return odometry.status();
-  for (const io::StampedPose& p : *odometry) run.odometry.push_back(p.pose);
+  run.odometry = io::PosesOf(*odometry);
   if (access((directory + "/groundtruth.txt").c_str(), R_OK) == 0) {
     absl::StatusOr<std::vector<io::StampedPose>> truth =
         io::ReadTumFile(directory + "/groundtruth.txt");
     if (!truth.ok()) return truth.status();
-    for (const io::StampedPose& p : *truth) run.truth.push_back(p.pose);
+    run.truth = io::PosesOf(*truth);
   }
   absl::StatusOr<core::Pose> extrinsic = io::ReadExtrinsicFile(directory + "/extrinsic.txt");
   if (!extrinsic.ok()) return extrinsic.status();
