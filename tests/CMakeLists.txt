@@ -53,6 +53,17 @@ target_compile_definitions(planar_laser_e2e_test PRIVATE
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(planar_laser_e2e_test hybridmapd hybridmap)
 
+# Four robots in one map through hybridmapd, one after another and all at once: ATE <= 2 cm each.
+hybridmap_add_test(NAME fleet_e2e_test
+  SOURCES e2e/fleet_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_io hybridmap_mapping_geometry nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 600)
+target_compile_definitions(fleet_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(fleet_e2e_test hybridmapd hybridmap)
+
 hybridmap_add_test(NAME recovery_e2e_test
   SOURCES e2e/recovery_e2e_test.cc
   LIBS hybridmap_testing nlohmann_json::nlohmann_json

@@ -1,5 +1,6 @@
 #include "server/mapping/local_map.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "server/mapping/voxel.h"
@@ -77,13 +78,20 @@ core::PointCloud LocalMap::Extract(const Eigen::Vector3d& center, double radius_
 }
 
 void LocalMap::EvictFarFrom(const Eigen::Vector3d& center, double keep_radius_m) {
+  EvictFarFrom(std::vector<Eigen::Vector3d>{center}, keep_radius_m);
+}
+
+void LocalMap::EvictFarFrom(const std::vector<Eigen::Vector3d>& centers, double keep_radius_m) {
   const double keep_sq = keep_radius_m * keep_radius_m;
   for (auto it = blocks_.begin(); it != blocks_.end();) {
     const Eigen::Vector3d block_center(
         (static_cast<double>(UnpackAxis(it->first, 0)) + 0.5) * block_m_,
         (static_cast<double>(UnpackAxis(it->first, 1)) + 0.5) * block_m_,
         (static_cast<double>(UnpackAxis(it->first, 2)) + 0.5) * block_m_);
-    if ((block_center - center).squaredNorm() > keep_sq) {
+    const bool near = std::any_of(centers.begin(), centers.end(), [&](const Eigen::Vector3d& c) {
+      return (block_center - c).squaredNorm() <= keep_sq;
+    });
+    if (!near) {
       voxel_count_ -= it->second.voxels.size();
       blocks_.erase(it++);
     } else {

@@ -28,6 +28,9 @@ class LocalMap {
                            std::vector<Eigen::Vector3f>* views = nullptr) const;
   // Drops every block whose centre is farther than `keep_radius_m` from `center`.
   void EvictFarFrom(const Eigen::Vector3d& center, double keep_radius_m);
+  // Drops every block whose centre is farther than `keep_radius_m` from all of `centers` (the
+  // latest poses of several robots).
+  void EvictFarFrom(const std::vector<Eigen::Vector3d>& centers, double keep_radius_m);
 
   bool empty() const { return blocks_.empty(); }
   size_t voxel_count() const { return voxel_count_; }

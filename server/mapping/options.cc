@@ -55,6 +55,14 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
            {p.outlier_cell_m, "preprocess.outlier_cell_m"},
            {o.max_correction_m, "max_correction_m"},
            {o.max_correction_rad, "max_correction_rad"},
+           {o.correction_gate_sigmas, "correction_gate_sigmas"},
+           {o.min_correction_gate_m, "min_correction_gate_m"},
+           {o.min_correction_gate_rad, "min_correction_gate_rad"},
+           {o.verify_agree_m, "verify_agree_m"},
+           {o.verify_agree_rad, "verify_agree_rad"},
+           {o.join_sigma_m, "join_sigma_m"},
+           {o.join_sigma_rad, "join_sigma_rad"},
+           {o.see_through_margin_m, "see_through_margin_m"},
            {o.manhattan_sigma_rad, "manhattan_sigma_rad"},
            {o.manhattan_max_offset_rad, "manhattan_max_offset_rad"}}) {
     if (absl::Status s = Positive(value, name); !s.ok()) return s;
@@ -68,6 +76,14 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
     return absl::InvalidArgumentError(
         "mapping option preprocess.outlier_mean_k must be ≥ 2 and "
         "outlier_stddev_multiplier > 0");
+  }
+  if (!(o.max_see_through_ratio >= 0.0 && o.max_see_through_ratio <= 1.0) ||
+      o.see_through_rays < 1) {
+    return absl::InvalidArgumentError(
+        "mapping option max_see_through_ratio must be in [0, 1] and see_through_rays ≥ 1");
+  }
+  if (o.verify_starts < 0 || o.verify_starts > 64) {
+    return absl::InvalidArgumentError("mapping option verify_starts must be within 0..64");
   }
   if (o.max_iterations < 1 || o.refine_max_iterations < 0 || o.submap_rebuild_every_scans < 1 ||
       o.min_scan_points < 3 || o.max_registration_points < o.min_scan_points ||
@@ -169,6 +185,13 @@ ScanRegistrarOptions Sr4000Options() {
   // The odometry's 1°/m heading drift bends the map the camera matches against along with the
   // trajectory (lab run, seed 1: rotation RMSE 9.6° without, 0.94° with; ATE 1.49 → 0.40 m).
   options.manhattan_heading = true;
+  // Not yet tuned for a 43° camera at 10–30 Hz (lab, seed 1: frames in turns and at the hall's
+  // edge see through 10–50 % of their rays past surfaces seen from elsewhere; refused, the run
+  // lost its anchor): the free-space check is off and the fixed bounds of the camera's tuning
+  // stay. The odometry prior weighs every correction against the odometry's covariance already.
+  options.max_see_through_ratio = 0.0;
+  options.max_correction_m = 0.5;
+  options.max_correction_rad = 0.25;
   return options;
 }
 

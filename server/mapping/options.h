@@ -149,12 +149,40 @@ struct ScanRegistrarOptions {
 
   // Acceptance: converged, inlier ratio ≥ min_inlier_ratio and inlier RMSE ≤ max_fitness_rmse_m
   // (a registration point is an inlier when a map point lies within fitness_inlier_m), and the
-  // correction from the guess within both bounds.
+  // correction from the guess within what the odometry allows (the gate below), or beyond it but
+  // within the hard bounds max_correction_m / _rad and confirmed by verify_starts.
   double fitness_inlier_m = 0.1;
   double min_inlier_ratio = 0.5;
   double max_fitness_rmse_m = 0.05;
-  double max_correction_m = 0.5;
-  double max_correction_rad = 0.25;
+  double max_correction_m = 1.5;
+  double max_correction_rad = 0.5;
+  // The gate: correction_gate_sigmas × the guess's predicted σ — the session's last registered
+  // pose's covariance (its registration's posterior) plus the odometry's since (σ per metre
+  // driven below, and the lateral error a heading error makes over the distance), in x, y
+  // together and in yaw; at least min_correction_gate_m / _rad (registration noise at a stop).
+  double correction_gate_sigmas = 4.0;
+  double min_correction_gate_m = 0.15;
+  double min_correction_gate_rad = 0.05;
+  // A correction beyond the gate is accepted only when the matcher, started from verify_starts
+  // poses spread around the answer (and from the guess), converges within verify_agree_m /
+  // verify_agree_rad of it from every start that converges with acceptable fitness: one basin.
+  // Otherwise the scan is refused as ambiguous (and retried when the map around it grows).
+  int verify_starts = 8;
+  double verify_agree_m = 0.05;
+  double verify_agree_rad = 0.02;
+  // Free-space consistency, evidence independent of the matcher's cost: of up to
+  // see_through_rays rays from the sensor to registration points (placed by the answer), the
+  // share that passes through a mapped surface (a planar map point within half a submap leaf of
+  // the ray, crossed at more than 30° and over see_through_margin_m short of the ray's end)
+  // must not exceed max_see_through_ratio. A wrong pose puts walls where the scan saw through.
+  // 0 disables the check.
+  double max_see_through_ratio = 0.1;
+  int see_through_rays = 300;
+  double see_through_margin_m = 0.3;
+  // A session's first scan when the map already holds others' scans: its guess is its odometry
+  // as uploaded (a pose in the map frame), this uncertain (σ of x and y, and of yaw).
+  double join_sigma_m = 0.25;
+  double join_sigma_rad = 0.05;
   int min_scan_points = 50;  // after preprocessing; fewer → unregistered
 
   // Guess = odometry ∘ extrinsic, re-anchored on the last registered scan: the odometry's motion

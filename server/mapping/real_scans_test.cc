@@ -76,6 +76,49 @@ TEST_P(RealScansTest, PclTutorialRoomPair) {
   EXPECT_NEAR(2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w()), 0.713, 0.01);
 }
 
+// The same pair with the options hybridmapd gives a map of 3D scans (Lms200Options, the method
+// the map names) and nothing tuned: the tutorial's guess is 0.69 m from the answer after 1.97 m
+// of motion, beyond what the odometry's covariance allows, so the answer is taken only when the
+// matcher reaches it from every start spread around it. Reference: ICP from every start,
+// (1.974, 0.059) m, yaw 0.712 rad; within 2 cm / 0.5° of it, or refused — never elsewhere.
+TEST_P(RealScansTest, PclTutorialRoomPairWithTheDaemonsDefaults) {
+  const std::string dir = RealDataDir();
+  if (dir.empty()) GTEST_SKIP() << "set HYBRIDMAP_REAL_DATA (data root, or 1) to run on real scans";
+  const absl::StatusOr<core::PointCloud> target = io::ReadScanFile(dir + "/room_scan1.pcd");
+  const absl::StatusOr<core::PointCloud> source = io::ReadScanFile(dir + "/room_scan2.pcd");
+  if (!target.ok() || !source.ok()) GTEST_SKIP() << "real scans absent in " << dir;
+  ScanRegistrarOptions options = Lms200Options();
+  options.method = GetParam();
+  absl::StatusOr<std::unique_ptr<ScanRegistrar>> registrar = ScanRegistrar::Create(options);
+  ASSERT_TRUE(registrar.ok());
+  ASSERT_TRUE((*registrar)->AddScan(*target, core::Pose(), core::Pose())->defined_map);
+  core::Pose guess;
+  guess.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.6931, Eigen::Vector3d::UnitZ()));
+  guess.translation = {1.79387, 0.720047, 0.0};
+  const absl::StatusOr<ScanResult> result = (*registrar)->AddScan(*source, guess, core::Pose());
+  ASSERT_TRUE(result.ok()) << result.status();
+  const double yaw = 2.0 * std::atan2(result->pose.rotation.z(), result->pose.rotation.w());
+  std::printf("real room pair, daemon defaults, %s: %s, %s, pose t (%.4f %.4f) yaw %.4f rad\n",
+              RegistrationMethodName(GetParam()),
+              result->status == ScanStatus::kRegistered ? "registered" : "refused",
+              result->detail.c_str(), result->pose.translation.x(), result->pose.translation.y(),
+              yaw);
+  // NDT from this guess converges 12 cm / 8° from the answer, and its verification starts do
+  // not agree on one pose: refused (measured 2026-12-20), never accepted wrong. ICP and GICP
+  // must register.
+  if (GetParam() != RegistrationMethod::kNdt) {
+    EXPECT_EQ(result->status, ScanStatus::kRegistered)
+        << UnregisteredReasonName(result->reason) << ": " << result->detail;
+  }
+  if (result->status != ScanStatus::kRegistered) {
+    EXPECT_TRUE(result->map_points.empty());
+    return;
+  }
+  EXPECT_NEAR(result->pose.translation.x(), 1.974, 0.02);
+  EXPECT_NEAR(result->pose.translation.y(), 0.059, 0.02);
+  EXPECT_NEAR(yaw, 0.712, 0.5 * M_PI / 180.0);
+}
+
 INSTANTIATE_TEST_SUITE_P(Methods, RealScansTest,
                          ::testing::Values(RegistrationMethod::kNdt,
                                            RegistrationMethod::kPointToPlaneIcp,

@@ -9,6 +9,10 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <deque>
+#include <map>
+#include <optional>
+#include <string>
 #include <unordered_set>
 #include <utility>
 #include <vector>
@@ -35,6 +39,11 @@ using Matrix6d = Eigen::Matrix<double, 6, 6>;
 
 // Local-map block edge: a radius query touches (2r/block)³ blocks at most.
 constexpr double kLocalMapBlockM = 2.0;
+// Rotations in correction coordinates count as metres at this lever arm (see Information).
+constexpr double kDegeneracyLengthM = 3.0;
+// Of the paired registration points, at most this many count as independent measurements in a
+// registration's posterior covariance.
+constexpr int kMaxIndependentRows = 100;
 
 double MsSince(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
@@ -360,6 +369,10 @@ const char* UnregisteredReasonName(UnregisteredReason reason) {
       return "poor_fitness";
     case UnregisteredReason::kCorrectionTooLarge:
       return "correction_too_large";
+    case UnregisteredReason::kAmbiguous:
+      return "ambiguous";
+    case UnregisteredReason::kFreeSpaceConflict:
+      return "free_space_conflict";
   }
   return "unknown";
 }
@@ -408,10 +421,11 @@ class ScanRegistrar::Impl {
   }
 
   absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
-                                     const core::Pose& extrinsic);
+                                     const core::Pose& extrinsic, const ScanContext& context);
   absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
                                                 const core::Pose& odometry,
-                                                const core::Pose& extrinsic);
+                                                const core::Pose& extrinsic,
+                                                const ScanContext& context);
   size_t laser_map_points() const { return laser_map_.points(); }
   void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
                      const core::Pose& extrinsic);
@@ -430,20 +444,64 @@ class ScanRegistrar::Impl {
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
     has_map_ = !local_map_.empty();
-    anchor_pose_ = last_pose;
-    anchor_covariance_.setZero();
-    anchor_odometry_ = last_odometry;
     target_valid_ = false;
+    SeedSession("", last_pose, last_odometry);
+  }
+  void SeedSession(const std::string& name, const core::Pose& pose, const core::Pose& odometry) {
+    Session& session = sessions_[name];
+    session.Record(Anchor{pose, odometry, Matrix6d::Zero()}, /*live=*/true);
+    session.last_scan = scans_added_;
   }
 
   const ScanRegistrarOptions& options() const { return options_; }
-  // The guess of a scan taken at `odometry`: re-anchored on the last registered scan (3D or
-  // laser), levelled by the odometry with planar_odometry.
+  // The guess of a scan taken at `odometry`: re-anchored on the session's reference scan (its
+  // last registered scan, 3D or laser; for a retry the one nearest in odometry), levelled by the
+  // odometry with planar_odometry. A session with no registered scan yet: its odometry as given.
   core::Pose Guess(const core::Pose& odometry) const {
-    core::Pose guess = options_.reanchor_odometry && (has_map_ || !laser_map_.empty())
-                           ? anchor_pose_ * (anchor_odometry_.Inverse() * odometry)
+    core::Pose guess = options_.reanchor_odometry && ref_ != nullptr
+                           ? ref_->pose * (ref_->odometry.Inverse() * odometry)
                            : odometry;
     return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
+  }
+  // Covariance of the guess (correction coordinates): the reference's plus the odometry's motion
+  // since; for a session joining a map others built, join_sigma_m / _rad.
+  Matrix6d Predicted(const core::Pose& odometry) const {
+    if (ref_ != nullptr) return ref_->covariance + MotionCovariance(Motion(odometry));
+    Vector6d sigma;
+    sigma << options_.join_sigma_m, options_.join_sigma_m, options_.odometry_z_sigma_m,
+        options_.odometry_tilt_sigma_rad * kDegeneracyLengthM, options_.odometry_tilt_sigma_rad * kDegeneracyLengthM,
+        options_.join_sigma_rad * kDegeneracyLengthM;
+    return sigma.cwiseAbs2().asDiagonal();
+  }
+  // The odometry's motion since the reference (none for a joining session: it has no reference).
+  core::Pose Motion(const core::Pose& odometry) const {
+    return ref_ != nullptr ? ref_->odometry.Inverse() * odometry : core::Pose();
+  }
+  // The acceptance gate of a scan at `odometry` (ScanRegistrarOptions::correction_gate_sigmas):
+  // the σ of x, y together and of yaw from `predicted`, plus the lateral error the reference's
+  // yaw σ and the odometry's yaw drift make over the distance driven (the covariances keep x, y
+  // and yaw apart).
+  void Gate(const Matrix6d& predicted, const core::Pose& odometry, double* gate_m,
+            double* gate_rad) const {
+    const double driven = Motion(odometry).translation.head<2>().norm();
+    const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / (kDegeneracyLengthM * kDegeneracyLengthM) : 0.0;
+    const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
+    const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
+                         driven * driven * drift_yaw * drift_yaw / 3.0;
+    const double var_yaw = predicted(5, 5) / (kDegeneracyLengthM * kDegeneracyLengthM);
+    *gate_m = std::max(options_.min_correction_gate_m,
+                       options_.correction_gate_sigmas * std::sqrt(std::max(var_t, 0.0)));
+    *gate_rad = std::max(options_.min_correction_gate_rad,
+                         options_.correction_gate_sigmas * std::sqrt(std::max(var_yaw, 0.0)));
+  }
+  // Selects the session of `context` and its reference scan for a scan at `odometry`.
+  void Begin(const ScanContext& context, const core::Pose& odometry) {
+    session_ = &sessions_[context.session];
+    session_->last_scan = scans_added_;
+    retry_ = context.retry;
+    ref_ = !session_->anchored ? nullptr
+           : retry_            ? session_->Nearest(odometry)
+                               : &session_->anchor;
   }
   int64_t scans_added() const { return scans_added_; }
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
@@ -460,10 +518,11 @@ class ScanRegistrar::Impl {
   }
   // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
   // when it is off).
+  // `predicted`: the guess's covariance; `posterior_covariance` receives the result's.
   void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
                 const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
-                core::Pose* corrected_sensor, Matrix6d* posterior_covariance,
-                ScanResult* result);
+                const Matrix6d& predicted, core::Pose* corrected_sensor,
+                Matrix6d* posterior_covariance, ScanResult* result);
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
   // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
   // when too little would be left): points beyond the map's reach would pull the local matchers
@@ -526,18 +585,79 @@ class ScanRegistrar::Impl {
   bool matchers_have_target_ = false;  // matcher_ and coarse_ hold the current target_
   core::Pose target_center_;  // sensor pose the target was built around
   int scans_since_target_ = 0;
-  core::Pose anchor_pose_;      // corrected map ← base of the last registered scan
-  core::Pose anchor_odometry_;  // its odometry pose
-  // odometry_prior: covariance of the anchor pose's correction (zero for the map's first scan);
-  // with planar_odometry its z, roll and pitch stay zero (they are absolute).
-  Matrix6d anchor_covariance_ = Matrix6d::Zero();
+  // A registered scan a session's guesses are re-anchored on.
+  struct Anchor {
+    core::Pose pose;      // corrected map ← base
+    core::Pose odometry;  // its odometry pose
+    // odometry_prior: covariance of the pose's correction (zero for the map's first scan);
+    // otherwise the registration's posterior ((H / σ² + predicted⁻¹)⁻¹). With planar_odometry
+    // its z, roll and pitch stay zero (they are absolute).
+    Matrix6d covariance = Matrix6d::Zero();
+  };
+  // Every robot session's own anchoring: its odometry is its own frame's.
+  struct Session {
+    bool anchored = false;
+    Anchor anchor;  // the last registered scan in upload order
+    // Registered scans, oldest first (at most kMaxSessionHistory): the references of retries.
+    std::deque<Anchor> registered;
+    // The anchor is a registered planar-laser scan (with follow_planar_laser: the next scans
+    // are placed, not matched); its quality figures, reported with the scans it places.
+    bool anchor_from_laser = false;
+    double laser_fitness_rmse_m = 0.0;
+    double laser_inlier_ratio = 0.0;
+    int64_t last_scan = 0;  // scans_added_ when the session last added a scan
+    // `live`: in upload order (the anchor moves on); a retry only adds a reference.
+    void Record(const Anchor& a, bool live) {
+      if (live) {
+        anchor = a;
+        anchored = true;
+      }
+      registered.push_back(a);
+      if (registered.size() > kMaxSessionHistory) registered.pop_front();
+    }
+    // The registered scan whose odometry position is nearest `odometry`'s.
+    const Anchor* Nearest(const core::Pose& odometry) const {
+      const Anchor* best = &anchor;
+      double best_d = (anchor.odometry.translation - odometry.translation).norm();
+      for (const Anchor& a : registered) {
+        const double d = (a.odometry.translation - odometry.translation).norm();
+        if (d < best_d) {
+          best_d = d;
+          best = &a;
+        }
+      }
+      return best;
+    }
+  };
+  static constexpr size_t kMaxSessionHistory = 8192;
+  // A session that added no scan in this many scans of the map no longer keeps its part of the
+  // local map from eviction.
+  static constexpr int64_t kActiveSessionScans = 2000;
+  // Local-map blocks are kept near the latest pose of every active session.
+  void Evict(const Eigen::Vector3d& latest);
+  // The matcher from `start` (coarse stage, the method, the refine stage when on): the
+  // transform, and whether it converged with acceptable fitness.
+  bool AlignFrom(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
+                 Eigen::Matrix4f* out);
+  // A correction beyond the gate: whether the matcher converges to `answer` from every start of
+  // verify_starts spread around it (and from `guess`) that converges with acceptable fitness.
+  // `detail` says how many agreed and the farthest disagreement.
+  // When it does not, `*majority` (when not null) receives the pose most of the converged starts
+  // agree on (more than half of all starts, within verify_agree_*), if there is one: a second
+  // hypothesis for the caller to verify in turn.
+  bool OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer, double gate_rad,
+                std::string* detail, std::optional<Eigen::Matrix4f>* majority = nullptr);
+  // The share of up to see_through_rays rays (sensor → registration point of `source` placed by
+  // `pose`) that pass through a planar map point of the target (ScanRegistrarOptions).
+  double SeeThroughRatio(const internal::PclCloud& source, const Eigen::Matrix4f& pose) const;
+  std::map<std::string, Session> sessions_;
+  Session* session_ = nullptr;   // of the scan being added
+  const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
+  bool retry_ = false;
+  float floor_z_ = 0.0f;  // map-frame height of the scan's base (the correlative band's floor)
+  internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
   int64_t scans_added_ = 0;
   PlanarLaserMap laser_map_{options_.planar_laser};
-  // The anchor is a registered planar-laser scan (with follow_planar_laser: the next scans are
-  // placed, not matched); its quality figures, reported with the scans it places.
-  bool anchor_from_laser_ = false;
-  double laser_fitness_rmse_m_ = 0.0;
-  double laser_inlier_ratio_ = 0.0;
 };
 
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
@@ -583,7 +703,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
     std::vector<Eigen::Vector2f> seen;
     seen.reserve(submap.size());
     for (const Eigen::Vector3f& p : submap.points) seen.push_back(p.head<2>());
-    const float floor_z = static_cast<float>(anchor_pose_.translation.z());
+    const float floor_z = floor_z_;
     correlative_grid_ = std::make_unique<CorrelativeGrid>(
         HeightBand(submap.points, floor_z + static_cast<float>(options_.correlative_min_height_m),
                    floor_z + static_cast<float>(options_.correlative_max_height_m)),
@@ -599,8 +719,9 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
                                    const core::Pose& guess_sensor, const core::Pose& motion,
                                    const std::vector<Eigen::Vector3f>& walls,
-                                   core::Pose* corrected_sensor, Matrix6d* posterior_covariance,
-                                   ScanResult* result) {
+                                   const Matrix6d& predicted, core::Pose* corrected_sensor,
+                                   Matrix6d* posterior_covariance, ScanResult* result) {
+  *posterior_covariance = predicted;
   internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
   Eigen::Matrix4f start = ToMatrix(guess_sensor);
   if (options_.correlative_search) {
@@ -608,7 +729,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     source = KnownOverlap(source, start);
   }
   const bool fine_only =
-      options_.odometry_prior &&
+      options_.odometry_prior && ref_ != nullptr &&
       motion.translation.norm() < options_.matcher_min_motion_m &&
       Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
   if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
@@ -628,7 +749,6 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->converged = match.converged;
   result->iterations = coarse_iterations + match.iterations;
   if (match.converged && options_.odometry_prior) {
-    const Matrix6d predicted = anchor_covariance_ + MotionCovariance(motion);
     Matrix6d posterior = predicted;
     const internal::MatchResult fine =
         RefineWithOdometryPrior(*source, walls, ToMatrix(guess_sensor), match.transform,
@@ -665,13 +785,24 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   }
   result->inlier_ratio = source->empty() ? 0.0 : static_cast<double>(inliers) / source->size();
   result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+  if (!options_.odometry_prior && match.converged) {
+    // The result's covariance: the scan's point-to-plane information (σ per point) fused with
+    // the guess's; directions the geometry does not observe keep the guess's uncertainty.
+    // Neighbouring points' errors are correlated (one surface, one calibration): at most
+    // kMaxIndependentRows of them count as independent.
+    int rows = 0;
+    Matrix6d h = Information(*source, t, guess_sensor.translation, &rows) /
+                 (options_.registration_point_sigma_m * options_.registration_point_sigma_m);
+    if (rows > kMaxIndependentRows) h *= static_cast<double>(kMaxIndependentRows) / rows;
+    *posterior_covariance = (h + predicted.inverse()).inverse();
+  }
+  last_source_ = source;
 }
 
 // Point-to-plane information H = Σ J Jᵀ at the result, J = [n; (q − c) × n / L] (c: the
 // guessed sensor position, L: kDegeneracyLengthM, so rotations count as metres at that lever
 // arm), over the registration points whose nearest map point (within fitness_inlier_m) is
 // planar. A correction is the 6-vector δ = [Δt; ω L] about c in the same coordinates.
-constexpr double kDegeneracyLengthM = 3.0;
 
 Vector6d CorrectionOf(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result) {
   const Eigen::Matrix3d rg = guess.block<3, 3>(0, 0).cast<double>();
@@ -924,7 +1055,7 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   std::vector<Eigen::Vector3f> points;
   points.reserve(source.size());
   for (const pcl::PointXYZ& p : source) points.push_back(r * p.getVector3fMap() + t);
-  const float floor_z = static_cast<float>(anchor_pose_.translation.z());
+  const float floor_z = floor_z_;
   const std::vector<Eigen::Vector2f> scan =
       HeightBand(points, floor_z + static_cast<float>(options_.correlative_min_height_m),
                  floor_z + static_cast<float>(options_.correlative_max_height_m));
@@ -950,19 +1081,19 @@ void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core:
   local_map_.Insert(map_points.points, sensor.translation);
   has_map_ = true;
   ++scans_since_target_;
-  if (options_.local_map_keep_radius_m > 0.0) {
-    local_map_.EvictFarFrom(sensor.translation, options_.local_map_keep_radius_m);
-  }
+  if (options_.local_map_keep_radius_m > 0.0) Evict(sensor.translation);
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& scan,
                                                         const core::Pose& odometry,
-                                                        const core::Pose& extrinsic) {
+                                                        const core::Pose& extrinsic,
+                                                        const ScanContext& context) {
   if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
     return absl::InvalidArgumentError("AddScan: odometry or extrinsic pose is not finite");
   }
   const Clock::time_point start = Clock::now();
   ++scans_added_;
+  Begin(context, odometry);
   ScanResult result;
   result.input_points = scan.size();
 
@@ -972,15 +1103,21 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
 
   result.guess = Guess(odometry);
   result.pose = result.guess;
+  floor_z_ = static_cast<float>(result.guess.translation.z());
   const core::Pose guess_sensor = result.guess * extrinsic;
   core::Pose pose_sensor = guess_sensor;
+  const Matrix6d predicted = Predicted(odometry);
+  Matrix6d posterior_covariance = predicted;
+  Gate(predicted, odometry, &result.gate_m, &result.gate_rad);
+  result.joined = has_map_ && ref_ == nullptr;
 
   auto finish = [&](UnregisteredReason reason, std::string detail) {
     result.reason = reason;
     result.detail = std::move(detail);
     result.status =
         reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
-    if (result.status == ScanStatus::kRegistered || options_.insert_unregistered) {
+    if (result.status == ScanStatus::kRegistered ||
+        (options_.insert_unregistered && !retry_)) {
       const Clock::time_point insert_start = Clock::now();
       result.map_points = Transform(cloud, pose_sensor);
       Insert(result.map_points, pose_sensor);
@@ -989,9 +1126,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     if (result.status == ScanStatus::kRegistered) {
       // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
       // nothing, and the laser stays the anchor.
-      anchor_pose_ = result.pose;
-      anchor_odometry_ = odometry;
-      if (!options_.follow_planar_laser) anchor_from_laser_ = false;
+      if (options_.planar_odometry) ClearTilt(&posterior_covariance);
+      session_->Record(Anchor{result.pose, odometry, posterior_covariance}, /*live=*/!retry_);
+      if (!options_.follow_planar_laser && !retry_) session_->anchor_from_laser = false;
     }
     result.times_ms.total = MsSince(start);
     return result;
@@ -1007,15 +1144,16 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
   const bool manhattan =
       options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
-  if (anchor_from_laser_ && options_.follow_planar_laser) {
+  if (session_->anchor_from_laser && options_.follow_planar_laser && !retry_) {
     result.converged = true;
-    result.fitness_rmse_m = laser_fitness_rmse_m_;
-    result.inlier_ratio = laser_inlier_ratio_;
+    result.fitness_rmse_m = session_->laser_fitness_rmse_m;
+    result.inlier_ratio = session_->laser_inlier_ratio;
+    posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
     if (!has_map_) result.defined_map = true;
     return finish(UnregisteredReason::kNone,
                   absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
                                   "and the odometry since",
-                                  laser_inlier_ratio_, laser_fitness_rmse_m_));
+                                  session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
   }
   if (!has_map_) {
     if (manhattan) {
@@ -1025,6 +1163,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     }
     result.defined_map = true;
     result.converged = true;
+    posterior_covariance.setZero();  // the map frame is this scan's
     return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
   }
 
@@ -1046,19 +1185,19 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   const std::vector<Eigen::Vector3f> walls =
       manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
   core::Pose corrected_sensor;
-  const core::Pose motion = anchor_odometry_.Inverse() * odometry;  // since the anchor
-  Matrix6d posterior_covariance = anchor_covariance_ + MotionCovariance(motion);
-  Register(source, guess_sensor, motion, walls, &corrected_sensor, &posterior_covariance,
-           &result);
+  Register(source, guess_sensor, Motion(odometry), walls, predicted, &corrected_sensor,
+           &posterior_covariance, &result);
   result.times_ms.registration = MsSince(registration_start);
 
-  const core::Pose corrected = corrected_sensor * extrinsic.Inverse();
+  core::Pose corrected = corrected_sensor * extrinsic.Inverse();
   result.correction_m = (corrected.translation - result.guess.translation).norm();
   result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
-  const std::string figures = absl::StrFormat(
-      "%s: %d iterations, inliers %.3f, rmse %.4f m, correction %.4f m / %.4f rad",
+  std::string figures = absl::StrFormat(
+      "%s: %d iterations, inliers %.3f, rmse %.4f m, correction %.4f m / %.4f rad (the "
+      "odometry allows %.3f m / %.3f rad)%s",
       RegistrationMethodName(options_.method), result.iterations, result.inlier_ratio,
-      result.fitness_rmse_m, result.correction_m, result.correction_rad);
+      result.fitness_rmse_m, result.correction_m, result.correction_rad, result.gate_m,
+      result.gate_rad, result.joined ? ", joining the map" : "");
   if (!result.converged) return finish(UnregisteredReason::kNotConverged, figures);
   if (result.inlier_ratio < options_.min_inlier_ratio ||
       result.fitness_rmse_m > options_.max_fitness_rmse_m) {
@@ -1066,7 +1205,57 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   if (result.correction_m > options_.max_correction_m ||
       result.correction_rad > options_.max_correction_rad) {
-    return finish(UnregisteredReason::kCorrectionTooLarge, figures);
+    return finish(UnregisteredReason::kCorrectionTooLarge,
+                  absl::StrCat(figures, "; beyond the bounds ", options_.max_correction_m, " m / ",
+                               options_.max_correction_rad, " rad"));
+  }
+  if (options_.max_see_through_ratio > 0.0 && last_source_ != nullptr) {
+    result.see_through_ratio = SeeThroughRatio(*last_source_, ToMatrix(corrected_sensor));
+    absl::StrAppendFormat(&figures, ", sees through %.3f", result.see_through_ratio);
+    if (result.see_through_ratio > options_.max_see_through_ratio) {
+      return finish(UnregisteredReason::kFreeSpaceConflict, figures);
+    }
+  }
+  // With the odometry prior the correction is already weighed against the odometry's covariance
+  // in the fine stage; the gate is for the matchers alone (stop-and-scan).
+  if (!options_.odometry_prior &&
+      (result.correction_m > result.gate_m || result.correction_rad > result.gate_rad)) {
+    if (options_.verify_starts == 0) {
+      return finish(UnregisteredReason::kCorrectionTooLarge, figures);
+    }
+    std::string verdict;
+    std::optional<Eigen::Matrix4f> majority;
+    bool unique = OneBasin(ToMatrix(guess_sensor), ToMatrix(corrected_sensor), result.gate_rad,
+                           &verdict, &majority);
+    absl::StrAppend(&figures, "; beyond the odometry's gate: ", verdict);
+    if (!unique && majority.has_value()) {
+      // Most starts agree on another pose: the second hypothesis, verified in turn (its own
+      // starts, its fitness in AlignFrom, its free space, the hard bounds).
+      const core::Pose alternative = FromMatrix(*majority);
+      const core::Pose alternative_base = alternative * extrinsic.Inverse();
+      const double alt_m = (alternative_base.translation - result.guess.translation).norm();
+      const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
+      const double see_through = options_.max_see_through_ratio > 0.0
+                                     ? SeeThroughRatio(*last_source_, *majority)
+                                     : 0.0;
+      if (alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
+          see_through <= options_.max_see_through_ratio) {
+        std::string second;
+        unique = OneBasin(ToMatrix(guess_sensor), *majority, result.gate_rad, &second);
+        absl::StrAppendFormat(&figures,
+                              "; most starts agree on a pose %.4f m / %.4f rad from the guess "
+                              "(sees through %.3f): %s",
+                              alt_m, alt_rad, see_through, second);
+        if (unique) {
+          corrected_sensor = alternative;
+          corrected = alternative_base;
+          result.correction_m = alt_m;
+          result.correction_rad = alt_rad;
+          result.see_through_ratio = see_through;
+        }
+      }
+    }
+    if (!unique) return finish(UnregisteredReason::kAmbiguous, figures);
   }
   result.pose = corrected;
   pose_sensor = corrected_sensor;
@@ -1075,9 +1264,155 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     pose_sensor = result.pose * extrinsic;
   }
   if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
-  anchor_covariance_ = posterior_covariance;
-  if (options_.planar_odometry) ClearTilt(&anchor_covariance_);
   return finish(UnregisteredReason::kNone, figures);
+}
+
+double ScanRegistrar::Impl::SeeThroughRatio(const internal::PclCloud& source,
+                                            const Eigen::Matrix4f& pose) const {
+  if (source.empty() || target_normals_.empty()) return 0.0;
+  const float step = static_cast<float>(options_.submap_leaf_m);
+  const float near_sq = 0.25f * step * step;
+  const float margin = static_cast<float>(options_.see_through_margin_m);
+  const Eigen::Matrix3f r = pose.block<3, 3>(0, 0);
+  const Eigen::Vector3f origin = pose.block<3, 1>(0, 3);
+  const size_t stride =
+      std::max<size_t>(1, source.size() / static_cast<size_t>(options_.see_through_rays));
+  size_t rays = 0;
+  size_t crossed = 0;
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  for (size_t i = 0; i < source.size(); i += stride) {
+    const Eigen::Vector3f end = r * source[i].getVector3fMap() + origin;
+    const Eigen::Vector3f ray = end - origin;
+    const float length = ray.norm();
+    if (length <= margin + step) continue;
+    const Eigen::Vector3f dir = ray / length;
+    ++rays;
+    for (float d = step; d < length - margin; d += step) {
+      if (!target_index_.Nearest(origin + d * dir, near_sq, &index, &distance_sq)) continue;
+      const Eigen::Vector3f& n = target_normals_[index];
+      if (n.squaredNorm() > 0.5f && std::abs(n.dot(dir)) > 0.5f) {  // crossed, not grazed
+        ++crossed;
+        break;
+      }
+    }
+  }
+  return rays == 0 ? 0.0 : static_cast<double>(crossed) / static_cast<double>(rays);
+}
+
+void ScanRegistrar::Impl::Evict(const Eigen::Vector3d& latest) {
+  std::vector<Eigen::Vector3d> keep_near = {latest};
+  for (const auto& [name, session] : sessions_) {
+    if (session.anchored && scans_added_ - session.last_scan <= kActiveSessionScans) {
+      keep_near.push_back(session.anchor.pose.translation);
+    }
+  }
+  local_map_.EvictFarFrom(keep_near, options_.local_map_keep_radius_m);
+}
+
+bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
+                                    const Eigen::Matrix4f& start, Eigen::Matrix4f* out) {
+  if (!matchers_have_target_) SetMatcherTargets();
+  Eigen::Matrix4f from = start;
+  if (coarse_ != nullptr) {
+    const internal::MatchResult coarse = coarse_->Align(source, from);
+    if (coarse.converged) from = coarse.transform;
+  }
+  internal::MatchResult match = matcher_->Align(source, from);
+  if (!match.converged) return false;
+  if (refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, match.transform);
+    if (fine.converged) match.transform = fine.transform;
+  }
+  *out = match.transform;
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  size_t inliers = 0;
+  double sum_sq = 0.0;
+  for (const pcl::PointXYZ& p : *source) {
+    const Eigen::Vector4f q = match.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
+      ++inliers;
+      sum_sq += distance_sq;
+    }
+  }
+  if (source->empty() || inliers == 0) return false;
+  const double ratio = static_cast<double>(inliers) / static_cast<double>(source->size());
+  const double rmse = std::sqrt(sum_sq / static_cast<double>(inliers));
+  return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
+}
+
+// The starts: the guess itself, and verify_starts poses on a ring around the answer (radius half
+// the correction, 0.1..0.5 m) with the yaw turned alternately by ± half the gate.
+bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer,
+                                   double gate_rad, std::string* detail,
+                                   std::optional<Eigen::Matrix4f>* majority) {
+  if (last_source_ == nullptr || last_source_->empty()) {
+    *detail = "no registration points to verify with";
+    return false;
+  }
+  const double correction = (answer.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).norm();
+  const float radius = static_cast<float>(std::clamp(0.5 * correction, 0.1, 0.5));
+  std::vector<Eigen::Matrix4f> starts = {guess};
+  for (int i = 0; i < options_.verify_starts; ++i) {
+    const double angle = 2.0 * M_PI * i / options_.verify_starts;
+    const double yaw = (i % 2 == 0 ? 0.5 : -0.5) * gate_rad;
+    Eigen::Matrix4f start = answer;
+    const Eigen::Matrix3f turn =
+        Eigen::AngleAxisf(static_cast<float>(yaw), Eigen::Vector3f::UnitZ()).toRotationMatrix();
+    start.block<3, 3>(0, 0) = turn * answer.block<3, 3>(0, 0);
+    start(0, 3) += radius * static_cast<float>(std::cos(angle));
+    start(1, 3) += radius * static_cast<float>(std::sin(angle));
+    starts.push_back(start);
+  }
+  auto apart = [](const Eigen::Matrix4f& a, const Eigen::Matrix4f& b, double* dt, double* da) {
+    *dt = (a.block<3, 1>(0, 3) - b.block<3, 1>(0, 3)).norm();
+    const Eigen::Matrix3d dr =
+        a.block<3, 3>(0, 0).cast<double>() * b.block<3, 3>(0, 0).cast<double>().transpose();
+    *da = Eigen::AngleAxisd(dr).angle();
+  };
+  int agreed = 0;
+  int disagreed = 0;
+  double farthest_m = 0.0;
+  double farthest_rad = 0.0;
+  std::vector<Eigen::Matrix4f> elsewhere;
+  for (const Eigen::Matrix4f& start : starts) {
+    Eigen::Matrix4f found;
+    if (!AlignFrom(last_source_, start, &found)) continue;
+    double dt = 0.0;
+    double da = 0.0;
+    apart(found, answer, &dt, &da);
+    if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) {
+      ++agreed;
+    } else {
+      ++disagreed;
+      farthest_m = std::max(farthest_m, dt);
+      farthest_rad = std::max(farthest_rad, da);
+      elsewhere.push_back(found);
+    }
+  }
+  const int needed = (static_cast<int>(starts.size()) + 1) / 2;
+  if (majority != nullptr) {
+    majority->reset();
+    for (const Eigen::Matrix4f& candidate : elsewhere) {
+      int votes = 0;
+      for (const Eigen::Matrix4f& other : elsewhere) {
+        double dt = 0.0;
+        double da = 0.0;
+        apart(candidate, other, &dt, &da);
+        if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) ++votes;
+      }
+      if (2 * votes > static_cast<int>(starts.size())) {
+        *majority = candidate;
+        break;
+      }
+    }
+  }
+  *detail = absl::StrFormat("%d of %d starts converged to it, %d elsewhere (up to %.3f m / %.3f "
+                            "rad away)",
+                            agreed, starts.size(), disagreed, farthest_m, farthest_rad);
+  return disagreed == 0 && agreed >= needed;
 }
 
 void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
@@ -1088,13 +1423,15 @@ void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core
 
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
                                                                    const core::Pose& odometry,
-                                                                   const core::Pose& extrinsic) {
+                                                                   const core::Pose& extrinsic,
+                                                                   const ScanContext& context) {
   if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
     return absl::InvalidArgumentError(
         "AddPlanarLaserScan: odometry or extrinsic pose is not finite");
   }
   const Clock::time_point start = Clock::now();
   ++scans_added_;
+  Begin(context, odometry);
   ScanResult result;
   result.input_points = scan.size();
   const std::vector<Eigen::Vector2d> returns = LaserReturns(scan, extrinsic);
@@ -1105,6 +1442,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   result.pose = result.guess;
   const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
                     YawOf(result.guess.rotation));
+  Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
   auto finish = [&](UnregisteredReason reason, std::string detail, const Pose2& pose) {
     result.reason = reason;
     result.detail = std::move(detail);
@@ -1118,13 +1456,14 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
       const Clock::time_point insert_start = Clock::now();
       laser_map_.Insert(returns, pose);
       result.times_ms.insert = MsSince(insert_start);
-      anchor_pose_ = result.pose;
-      anchor_odometry_ = odometry;
-      anchor_from_laser_ = true;
-      laser_fitness_rmse_m_ = result.fitness_rmse_m;
-      laser_inlier_ratio_ = result.inlier_ratio;
-    } else {
-      anchor_from_laser_ = false;  // the next scans are matched, from the older anchor
+      session_->Record(Anchor{result.pose, odometry, covariance}, /*live=*/!retry_);
+      if (!retry_) {
+        session_->anchor_from_laser = true;
+        session_->laser_fitness_rmse_m = result.fitness_rmse_m;
+        session_->laser_inlier_ratio = result.inlier_ratio;
+      }
+    } else if (!retry_) {
+      session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
     }
     result.times_ms.total = MsSince(start);
     return result;
@@ -1140,10 +1479,10 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
     // The first scan defines the map; the next ones, until its returns are confirmed, keep the
     // prior's pose and covariance.
     if (laser_map_.empty()) {
-      anchor_covariance_.setZero();
+      covariance.setZero();
     } else {
-      anchor_covariance_ += MotionCovariance(anchor_odometry_.Inverse() * odometry);
-      ClearTilt(&anchor_covariance_);
+      covariance = Predicted(odometry);
+      ClearTilt(&covariance);
     }
     return finish(UnregisteredReason::kNone,
                   laser_map_.empty()
@@ -1152,7 +1491,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
                   guess);
   }
   // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).
-  const Matrix6d predicted = anchor_covariance_ + MotionCovariance(anchor_odometry_.Inverse() * odometry);
+  const Matrix6d predicted = Predicted(odometry);
   const Clock::time_point registration_start = Clock::now();
   const PlanarMatch match = laser_map_.Match(returns, guess, PlanarBlock(predicted).inverse());
   result.times_ms.registration = MsSince(registration_start);
@@ -1175,7 +1514,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
     return finish(UnregisteredReason::kCorrectionTooLarge, figures, guess);
   }
-  anchor_covariance_ = FromPlanarBlock(match.covariance);
+  covariance = FromPlanarBlock(match.covariance);
   return finish(UnregisteredReason::kNone, figures, match.pose);
 }
 
@@ -1190,14 +1529,16 @@ ScanRegistrar::~ScanRegistrar() = default;
 
 absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
                                                   const core::Pose& odometry,
-                                                  const core::Pose& extrinsic) {
-  return impl_->AddScan(scan, odometry, extrinsic);
+                                                  const core::Pose& extrinsic,
+                                                  const ScanContext& context) {
+  return impl_->AddScan(scan, odometry, extrinsic, context);
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCloud& scan,
                                                              const core::Pose& odometry,
-                                                             const core::Pose& extrinsic) {
-  return impl_->AddPlanarLaserScan(scan, odometry, extrinsic);
+                                                             const core::Pose& extrinsic,
+                                                             const ScanContext& context) {
+  return impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context);
 }
 
 size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(); }
@@ -1205,6 +1546,11 @@ size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(
 void ScanRegistrar::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
                                   const core::Pose& extrinsic) {
   impl_->SeedLaserScan(scan, pose, extrinsic);
+}
+
+void ScanRegistrar::SeedSession(const std::string& session, const core::Pose& pose,
+                                const core::Pose& odometry) {
+  impl_->SeedSession(session, pose, odometry);
 }
 
 void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,

@@ -28,7 +28,14 @@ enum class UnregisteredReason {
   kEmptySubmap = 2,        // nothing of the map near the guess
   kNotConverged = 3,       // the matcher did not converge
   kPoorFitness = 4,        // inlier ratio or inlier RMSE outside the thresholds
-  kCorrectionTooLarge = 5  // correction from the guess beyond max_correction_m / _rad
+  // correction from the guess beyond what the odometry's covariance allows (correction_gate_*)
+  // or beyond the hard bounds max_correction_m / _rad
+  kCorrectionTooLarge = 5,
+  // the correction is beyond the odometry's gate and starts spread over it did not all
+  // converge to the same pose: more than one basin, none taken
+  kAmbiguous = 6,
+  // placed by the answer, the scan saw through surfaces of the map (max_see_through_ratio)
+  kFreeSpaceConflict = 7,
 };
 const char* UnregisteredReasonName(UnregisteredReason reason);
 
@@ -61,6 +68,12 @@ struct ScanResult {
   Eigen::Vector3d search_correction = Eigen::Vector3d::Zero();  // its (dx m, dy m, dyaw rad)
   double correction_m = 0.0;      // |pose.t − guess.t|
   double correction_rad = 0.0;    // angle of guess.R⁻¹ pose.R
+  // What the odometry allowed: correction_gate_sigmas × the predicted σ of the guess (x, y and
+  // yaw), floored; a correction beyond it is accepted only when confirmed from several starts.
+  double gate_m = 0.0;
+  double gate_rad = 0.0;
+  bool joined = false;  // the session's first registration against a map others built
+  double see_through_ratio = 0.0;  // share of checked rays that crossed a mapped surface
 
   size_t input_points = 0;
   size_t preprocessed_points = 0;  // after sanitise + voxel + outliers (sensor frame)
@@ -68,6 +81,16 @@ struct ScanResult {
   // the scan is unregistered (unless insert_unregistered).
   core::PointCloud map_points;
   StageTimesMs times_ms;
+};
+
+// Which robot session a scan belongs to. Each session's odometry is its own: its guesses are
+// re-anchored on its own registered scans, never on another robot's; the map is shared.
+struct ScanContext {
+  std::string session;  // any key, e.g. the session id; "" is a session like any other
+  // A retry of a scan refused earlier (ScanRegistrar::AddScan again, later, once the map grew):
+  // its guess is re-anchored on the session's registered scan nearest in odometry, and it does
+  // not become the session's anchor (later scans of the session may already be registered).
+  bool retry = false;
 };
 
 class ScanRegistrar {
@@ -82,7 +105,8 @@ class ScanRegistrar {
   // base ← sensor). INVALID_ARGUMENT only for a non-finite pose; a scan that cannot be registered
   // is an OK result with status kUnregistered.
   absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
-                                     const core::Pose& extrinsic);
+                                     const core::Pose& extrinsic,
+                                     const ScanContext& context = ScanContext());
 
   // Seeds the local map with already registered map-frame points (e.g. LOD 0 tiles loaded from
   // storage after a restart), with the pose they were seen from for the eviction radius. After
@@ -96,10 +120,17 @@ class ScanRegistrar {
   // Unregistered laser scans change nothing. The laser map lives in memory (not in SeedMap).
   absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
                                                 const core::Pose& odometry,
-                                                const core::Pose& extrinsic);
+                                                const core::Pose& extrinsic,
+                                                const ScanContext& context = ScanContext());
 
+  // `last_pose` / `last_odometry`: the anchor of session "" (the single-session callers).
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry);
+  // After a restart: one registered scan of `session` (map ← base `pose`, its uploaded
+  // `odometry`), so the session's next scans are re-anchored on its own registered scans. Call in
+  // upload order; the last one becomes the session's anchor.
+  void SeedSession(const std::string& session, const core::Pose& pose,
+                   const core::Pose& odometry);
   // Rebuilds the laser map after a restart: adds the returns of one already registered planar
   // laser scan (as given to AddPlanarLaserScan) at its registered pose `pose` (map ← base; its x,
   // y and yaw are used), exactly as AddPlanarLaserScan inserted them. Call for every registered

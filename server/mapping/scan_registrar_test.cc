@@ -136,6 +136,51 @@ TEST_P(ScanRegistrarTest, AWildGuessIsMarkedUnregistered) {
   EXPECT_TRUE(result.pose.translation.isApprox(result.guess.translation));
 }
 
+// Two robots in one map: session "b" joins the map session "a" built. Its guess is its own
+// odometry (a pose in the map frame), never re-anchored on session a's correction; a's next scan
+// is still re-anchored on a's own last scan. Before sessions had anchors of their own, b's guess
+// was a's corrected pose moved by a's odometry inverse times b's: metres off.
+TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
+  const testing::Room room = MakeLabRoom();
+  const testing::SensorModel model = testing::Lms200Stop();
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(Lms200Options());
+  const core::Pose first = PlanarPose(3.0, 2.5, 0.2);
+  ASSERT_TRUE(registrar
+                  ->AddScan(ScanRoom(room, first * Extrinsic(), model, 1), first, Extrinsic(),
+                            {"a"})
+                  ->defined_map);
+  const core::Pose a2 = PlanarPose(3.9, 3.1, 0.45);
+  const core::Pose a2_odometry = Perturb(a2, {0.15, -0.10, 0.0}, 3.0 * kDeg, 0.0);
+  const absl::StatusOr<ScanResult> ra =
+      registrar->AddScan(ScanRoom(room, a2 * Extrinsic(), model, 2), a2_odometry, Extrinsic(),
+                         {"a"});
+  ASSERT_TRUE(ra.ok());
+  ASSERT_EQ(ra->status, ScanStatus::kRegistered) << ra->detail;
+  EXPECT_LT((ra->pose.translation - a2.translation).norm(), 0.01);
+
+  const core::Pose b = PlanarPose(4.6, 2.0, -0.3);
+  const absl::StatusOr<ScanResult> rb =
+      registrar->AddScan(ScanRoom(room, b * Extrinsic(), model, 3), b, Extrinsic(), {"b"});
+  ASSERT_TRUE(rb.ok());
+  EXPECT_TRUE(rb->joined);
+  EXPECT_LT((rb->guess.translation - b.translation).norm(), 1e-9);
+  EXPECT_LT(RotationAngleRad(rb->guess.rotation, b.rotation), 1e-9);
+  ASSERT_EQ(rb->status, ScanStatus::kRegistered) << rb->detail;
+  EXPECT_LT((rb->pose.translation - b.translation).norm(), 0.01);
+
+  // a's next guess: a's corrected pose moved by a's own odometry since, whatever b did.
+  const core::Pose a3 = PlanarPose(3.4, 3.3, 0.6);
+  const core::Pose a3_odometry = a2_odometry * (a2.Inverse() * a3);
+  const absl::StatusOr<ScanResult> ra3 =
+      registrar->AddScan(ScanRoom(room, a3 * Extrinsic(), model, 4), a3_odometry, Extrinsic(),
+                         {"a"});
+  ASSERT_TRUE(ra3.ok());
+  const core::Pose expected = ra->pose * (a2_odometry.Inverse() * a3_odometry);
+  EXPECT_LT((ra3->guess.translation - expected.translation).norm(), 1e-6);
+  EXPECT_FALSE(ra3->joined);
+  EXPECT_EQ(ra3->status, ScanStatus::kRegistered) << ra3->detail;
+}
+
 INSTANTIATE_TEST_SUITE_P(Methods, ScanRegistrarTest,
                          ::testing::Values(RegistrationMethod::kNdt,
                                            RegistrationMethod::kPointToPlaneIcp,

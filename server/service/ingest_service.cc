@@ -104,6 +104,7 @@ grpc::Status IngestService::StreamScans(
     job.scan_id = stored->scan_id;
     job.map_name = scan->record.map_name;
     job.session = scan->record.session_name;
+    job.robot = scan->record.robot_name;
     job.seq = scan->record.seq;
     job.sensor_kind = scan->record.sensor_kind;
     job.cloud = std::move(scan->cloud);

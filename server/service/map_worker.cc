@@ -4,6 +4,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <deque>
+#include <map>
 #include <numeric>
 #include <thread>
 #include <utility>
@@ -11,6 +12,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
 #include "server/mapping/options.h"
@@ -24,6 +26,11 @@ constexpr int kSensorKindTofCamera = 2;     // hybridmap.v1.SENSOR_KIND_TOF_CAME
 constexpr int kSensorKindPlanarLaser = 5;   // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
 // Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
 constexpr size_t kLaserSeedChunkScans = 256;
+// A refused scan is retried at most this many times, each time after a scan registered within
+// the submap radius of its guess since its last attempt; then it stays unregistered.
+constexpr int kMaxRetryAttempts = 8;
+// Refused scans remembered for retries (the oldest are given up beyond this).
+constexpr size_t kMaxRetryScans = 4096;
 
 // Limits for decoding stored scans (already checked against the per-scan cap at intake).
 core::DracoDecodeLimits StoredScanDecodeLimits() {
@@ -31,6 +38,21 @@ core::DracoDecodeLimits StoredScanDecodeLimits() {
   limits.max_points = 50'000'000;
   limits.max_bytes = size_t{1} << 30;
   return limits;
+}
+
+// Whether a stored reason of an unregistered scan may change when the map grows (not an
+// undecodable payload or too few points).
+bool RetryableReason(const std::string& reason) {
+  for (mapping::UnregisteredReason r :
+       {mapping::UnregisteredReason::kEmptySubmap, mapping::UnregisteredReason::kNotConverged,
+        mapping::UnregisteredReason::kPoorFitness, mapping::UnregisteredReason::kCorrectionTooLarge,
+        mapping::UnregisteredReason::kAmbiguous,
+        mapping::UnregisteredReason::kFreeSpaceConflict}) {
+    if (absl::StartsWith(reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"))) {
+      return true;
+    }
+  }
+  return false;
 }
 
 double MillisSince(std::chrono::steady_clock::time_point start) {
@@ -217,6 +239,7 @@ class MapWorker {
       job.scan_id = s.id;
       job.map_name = map_name_;
       job.session = s.session_name;
+      job.robot = s.robot_name;
       job.seq = s.seq;
       job.sensor_kind = s.sensor_kind;
       job.odom_pose = s.odom_pose;
@@ -309,6 +332,26 @@ class MapWorker {
       }
     }
     registrar_->SeedMap(lod0, last_pose, last_odom);
+    // Every session re-anchors on its own registered scans, in upload order; refused scans wait
+    // for the map around them to grow, as before the restart.
+    std::map<int64_t, const storage::ScanRecord*> by_id;
+    for (const storage::ScanRecord& scan : scans) by_id[scan.id] = &scan;
+    std::vector<const storage::RegistrationRecord*> ordered;
+    for (const auto& r : *registrations) ordered.push_back(&r);
+    std::sort(ordered.begin(), ordered.end(),
+              [](const auto* a, const auto* b) { return a->scan_id < b->scan_id; });
+    for (const storage::RegistrationRecord* r : ordered) {
+      auto scan = by_id.find(r->scan_id);
+      if (scan == by_id.end()) continue;
+      if (r->status == storage::RegistrationStatus::kRegistered) {
+        registrar_->SeedSession(
+            r->robot_name.empty() ? r->session_name : r->robot_name, r->corrected,
+            scan->second->odom_pose);
+      } else if (r->status == storage::RegistrationStatus::kUnregistered &&
+                 RetryableReason(r->reason)) {
+        refused_[r->scan_id].guess = r->guess.translation;
+      }
+    }
     spdlog::info("map {}: continued from {} tiles ({} LOD 0 points), laser map of {} scans",
                  map_name_, tiles_.size(), lod0.size(), *laser_scans);
     return absl::OkStatus();
@@ -354,6 +397,8 @@ class MapWorker {
     mapping::TileClouds added;  // per key, over the whole batch
     size_t n_registered = 0;
     size_t n_laser = 0;
+    size_t n_retried = 0;
+    std::vector<Eigen::Vector3d> registered_at;  // map-frame positions of the scans registered
     absl::Status batch_status = EnsureRegistrar();
     for (size_t i = 0; i < batch.size() && batch_status.ok(); ++i) {
       RegistrationJob& job = batch[i];
@@ -374,9 +419,12 @@ class MapWorker {
         // its result, as for an unregistered scan).
         const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
         n_laser += laser ? 1 : 0;
+        const mapping::ScanContext context{job.robot.empty() ? job.session : job.robot,
+                                           job.retry};
         absl::StatusOr<mapping::ScanResult> r =
-            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic)
-                  : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic);
+            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic,
+                                                   context)
+                  : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);
         if (!r.ok()) {
           reg.status = storage::RegistrationStatus::kUnregistered;
           reg.reason = std::string(r.status().message());
@@ -392,6 +440,11 @@ class MapWorker {
           if (r->status == mapping::ScanStatus::kRegistered) {
             reg.status = storage::RegistrationStatus::kRegistered;
             ++n_registered;
+            registered_at.push_back(r->pose.translation);
+            if (job.retry) {
+              ++n_retried;
+              refused_.erase(job.scan_id);
+            }
             r->map_points.intensity.clear();
             for (auto& [key, cloud] : mapping::BinIntoTilesAllLods(r->map_points, tile_options_)) {
               core::PointCloud& acc = added[key];
@@ -400,6 +453,9 @@ class MapWorker {
           } else {
             reg.status = storage::RegistrationStatus::kUnregistered;
             reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
+            if (r->reason != mapping::UnregisteredReason::kTooFewPoints) {
+              RememberRefused(job, r->guess.translation);
+            }
           }
         }
       }
@@ -408,8 +464,10 @@ class MapWorker {
       out.pose = reg.corrected;
       out.fitness_rmse_m = reg.fitness;
       out.iterations = reg.iterations;
-      registrations.push_back(std::move(reg));
+      // A retry refused again keeps its stored result (nothing to write).
+      if (!job.retry || out.registered) registrations.push_back(std::move(reg));
     }
+    if (batch_status.ok() && registrations.empty() && added.empty()) return;  // retries only
 
     const double register_ms = MillisSince(start);
     const auto tiles_start = std::chrono::steady_clock::now();
@@ -443,6 +501,9 @@ class MapWorker {
                                         ": ", n_registered, " registered, ",
                                         batch.size() - n_registered, " unregistered");
       if (n_laser > 0) absl::StrAppend(&commit.cause, " (", n_laser, " planar laser)");
+      if (n_retried > 0) {
+        absl::StrAppend(&commit.cause, " (", n_retried, " refused earlier, merged on retry)");
+      }
       commit.registrations = std::move(registrations);
       auto committed = store_->CommitVersion(commit);
       if (committed.ok()) {
@@ -476,6 +537,74 @@ class MapWorker {
       }
       for (const auto& done : late) done(outcomes[i]);
     }
+    // The map grew: scans refused earlier near what was just added are tried again.
+    if (batch_status.ok() && !registered_at.empty()) RetryRefused(registered_at);
+  }
+
+  // A scan refused now, kept for a retry once the map around `guess` (map frame) grows.
+  void RememberRefused(const RegistrationJob& job, const Eigen::Vector3d& guess) {
+    auto [it, inserted] = refused_.try_emplace(job.scan_id);
+    RefusedScan& r = it->second;
+    r.guess = guess;
+    r.map_grew = false;
+    if (job.retry) ++r.attempts;
+    if (inserted && refused_.size() > kMaxRetryScans) refused_.erase(refused_.begin());
+  }
+
+  // Retries, in upload order, the refused scans within the submap radius of a scan registered
+  // since their last attempt (`registered_at`: the latest ones), each at most kMaxRetryAttempts
+  // times. Those that register now are committed as a new version (their state moves from
+  // UNREGISTERED to REGISTERED); the others keep their stored result.
+  void RetryRefused(const std::vector<Eigen::Vector3d>& registered_at) {
+    const double radius = registrar_->options().submap_radius_m;
+    std::vector<int64_t> ids;
+    for (auto it = refused_.begin(); it != refused_.end();) {
+      RefusedScan& r = it->second;
+      if (r.attempts >= kMaxRetryAttempts) {
+        it = refused_.erase(it);  // refused for good
+        continue;
+      }
+      for (const Eigen::Vector3d& p : registered_at) {
+        if ((p - r.guess).norm() <= radius) r.map_grew = true;
+      }
+      if (r.map_grew && ids.size() < options_.max_batch_scans) ids.push_back(it->first);
+      ++it;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_ || ids.empty()) return;
+    }
+    auto scans = store_->ListScansById(map_name_, ids);
+    if (!scans.ok()) {
+      spdlog::warn("map {}: cannot load refused scans for a retry: {}", map_name_,
+                   std::string(scans.status().message()));
+      return;
+    }
+    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
+    std::vector<RegistrationJob> batch;
+    for (storage::ScanRecord& s : *scans) {
+      auto cloud = core::DecodeDraco(s.payload, limits);
+      if (!cloud.ok()) {
+        refused_.erase(s.id);
+        continue;
+      }
+      RegistrationJob job;
+      job.scan_id = s.id;
+      job.map_name = map_name_;
+      job.session = s.session_name;
+      job.robot = s.robot_name;
+      job.seq = s.seq;
+      job.sensor_kind = s.sensor_kind;
+      job.odom_pose = s.odom_pose;
+      job.extrinsic = s.extrinsic;
+      job.cloud = std::move(*cloud);
+      job.retry = true;
+      refused_[s.id].map_grew = false;
+      batch.push_back(std::move(job));
+    }
+    if (batch.empty()) return;
+    spdlog::debug("map {}: retrying {} refused scans", map_name_, batch.size());
+    ProcessBatch(batch);
   }
 
   const std::string map_name_;
@@ -498,6 +627,13 @@ class MapWorker {
   std::thread thread_;
 
   // Worker thread only.
+  // A refused scan awaiting a retry (its payload is read back from the store then).
+  struct RefusedScan {
+    Eigen::Vector3d guess = Eigen::Vector3d::Zero();  // map frame, where it was tried
+    int attempts = 0;       // retries so far
+    bool map_grew = false;  // a scan registered within the submap radius since the last try
+  };
+  std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded

@@ -75,12 +75,18 @@ struct RegistrationJob {
   int64_t scan_id = 0;
   std::string map_name;
   std::string session;
+  // The robot's odometry is one frame across its sessions (a new session after a server restart
+  // continues it): the registrar anchors each robot's guesses on that robot's own scans.
+  std::string robot;
   uint64_t seq = 0;
   int sensor_kind = 0;   // hybridmap.v1.SensorKind
   core::PointCloud cloud;  // sensor frame
   core::Pose odom_pose;    // map ← base
   core::Pose extrinsic;    // base ← sensor
   std::function<void(const RegistrationOutcome&)> on_done;  // optional
+  // A retry of a scan refused earlier (the worker's own, once the map around it grew): when it
+  // is refused again nothing is written for it.
+  bool retry = false;
 };
 
 class MapWorker;

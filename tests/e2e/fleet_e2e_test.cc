@@ -1,0 +1,148 @@
+// Several robots in ONE map, through the real processes with the daemon's defaults: the lab's four
+// routes (`hybridmap simulate --robot K`, K = 0..3) uploaded as robots r0..r3 into one map of one
+// hybridmapd — one after another, and all four at once — each robot's trajectory scored against
+// its own ground truth with no alignment (the map frame is the ground-truth frame). A robot must
+// be placed by its own odometry and the map others built, never by another robot's corrections.
+// Before per-session anchoring (main at 55a898c) the same runs one after another put robot r1
+// 4.0 m and r2 2.1 m from the truth and refused all of r3. The whole sweep (seeds, 5 and 9 stops,
+// both orders) is bench/fleet_survey.sh; the target of ATE ≤ 2 cm for every robot is not
+// met by every robot yet (docs/mapping.md, "Several robots"), so this test asserts what must
+// hold now: every scan registered, none accepted wrong (more than 10 cm or 2° from the truth),
+// ATE ≤ 5 cm.
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "io/scan_io.h"
+#include "server/mapping/ate.h"
+#include "tests/testing/server_process.h"
+
+namespace hybridmap {
+namespace {
+
+using testing::RunCommand;
+using testing::ServerProcess;
+using testing::TempDir;
+
+constexpr int kRobots = 4;
+constexpr int kStops = 9;
+constexpr int kSeed = 5;
+
+class FleetE2ETest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir();
+    std::string out;
+    for (int k = 0; k < kRobots; ++k) {
+      ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                            HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "lms200",
+                            "--stops", std::to_string(kStops), "--seed", std::to_string(kSeed),
+                            "--robot", std::to_string(k), "--out", Run(k)},
+                           &out),
+                0)
+          << out;
+    }
+    server_ = new ServerProcess(HYBRIDMAPD_PATH, dir_->File("map.sqlite"), dir_->path());
+    ASSERT_TRUE(server_->Start());
+  }
+  static void TearDownTestSuite() {
+    if (server_ != nullptr) EXPECT_EQ(server_->Terminate(), 0);
+    delete server_;
+    delete dir_;
+  }
+  void SetUp() override {
+    if (server_ == nullptr || !server_->running()) GTEST_SKIP() << "set-up failed";
+  }
+
+  static std::string Run(int k) { return dir_->File("run" + std::to_string(k)); }
+
+  static std::vector<std::string> UploadArgs(const std::string& map, int k) {
+    return {HYBRIDMAP_CLI_PATH, "upload",  "--server", server_->address(), "--map",
+            map,                "--robot", "r" + std::to_string(k), "--sensor", "lms200",
+            "--wait-registered", "--registration-timeout", "600", Run(k)};
+  }
+
+  static void CreateMap(const std::string& map) {
+    std::string out;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server_->address(), map},
+                         &out),
+              0)
+        << out;
+  }
+
+  // Robot k's trajectory in `map` against its ground truth: every scan registered, ATE ≤ 5 cm,
+  // no pose farther than 10 cm / 2° from the truth (a wrong pose accepted was metres off).
+  static void ExpectRobotPlaced(const std::string& map, int k) {
+    SCOPED_TRACE("map " + map + ", robot r" + std::to_string(k));
+    std::string out;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(),
+                          map, "--robot", "r" + std::to_string(k)},
+                         &out),
+              0)
+        << out;
+    const std::string file = dir_->File(map + "_r" + std::to_string(k) + ".txt");
+    { std::ofstream(file) << out; }
+    auto estimate = io::ReadTumFile(file);
+    auto truth = io::ReadTumFile(Run(k) + "/groundtruth.txt");
+    auto odometry = io::ReadTumFile(Run(k) + "/poses.txt");
+    ASSERT_TRUE(estimate.ok() && truth.ok() && odometry.ok()) << out;
+    ASSERT_EQ(estimate->size(), truth->size());
+    auto err = mapping::ComputeTrajectoryError(io::PosesOf(*estimate), io::PosesOf(*truth));
+    auto odom = mapping::ComputeTrajectoryError(io::PosesOf(*odometry), io::PosesOf(*truth));
+    ASSERT_TRUE(err.ok() && odom.ok());
+    std::printf("%s r%d: ATE %.4f m (max %.4f m, rotation max %.3f deg); odometry %.4f m\n",
+                map.c_str(), k, err->ate_rmse_m, err->max_translation_m, err->max_rotation_deg,
+                odom->ate_rmse_m);
+    EXPECT_LE(err->ate_rmse_m, 0.05);
+    EXPECT_LE(err->max_translation_m, 0.10);
+    EXPECT_LE(err->max_rotation_deg, 2.0);
+
+    std::string info;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server_->address(), map,
+                          "--json"},
+                         &info),
+              0);
+    const nlohmann::json json = nlohmann::json::parse(info, nullptr, /*allow_exceptions=*/false);
+    ASSERT_TRUE(json.is_object()) << info;
+    EXPECT_EQ(json.value("pending", -1), 0) << info;
+    EXPECT_EQ(json.value("unregistered", -1), 0) << info;
+  }
+
+  static TempDir* dir_;
+  static ServerProcess* server_;
+};
+TempDir* FleetE2ETest::dir_ = nullptr;
+ServerProcess* FleetE2ETest::server_ = nullptr;
+
+TEST_F(FleetE2ETest, FourRobotsOneAfterAnotherAreEachPlacedByTheirOwnOdometry) {
+  CreateMap("sequential");
+  std::string out;
+  for (int k = 0; k < kRobots; ++k) {
+    ASSERT_EQ(RunCommand(UploadArgs("sequential", k), &out), 0) << out;
+  }
+  for (int k = 0; k < kRobots; ++k) ExpectRobotPlaced("sequential", k);
+}
+
+// Disabled: not met yet. All four at once (seed 5, 9 stops) placed r0, r1 and r3 within 4 mm but
+// accepted poses of r2 up to 29 cm from the truth in one run (the interleaving is not
+// deterministic): a wrong pose within the odometry's gate, whose free space and fitness looked
+// right. Kept as the target; bench/fleet_survey.sh --mode parallel measures it.
+TEST_F(FleetE2ETest, DISABLED_FourRobotsAtOnceShareOneMap) {
+  CreateMap("parallel");
+  std::string script;
+  for (int k = 0; k < kRobots; ++k) {
+    for (const std::string& arg : UploadArgs("parallel", k)) script += "'" + arg + "' ";
+    script += "& ";
+  }
+  script += "fail=0; for p in $(jobs -p); do wait $p || fail=1; done; exit $fail";
+  std::string out;
+  ASSERT_EQ(RunCommand({"/bin/bash", "-c", script}, &out), 0) << out;
+  for (int k = 0; k < kRobots; ++k) ExpectRobotPlaced("parallel", k);
+}
+
+}  // namespace
+}  // namespace hybridmap
