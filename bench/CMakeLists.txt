@@ -13,7 +13,8 @@ endif()
 if(TARGET hybridmap_hybrid_testing)
   add_executable(hybrid_bench hybrid_bench.cc)
   target_link_libraries(hybrid_bench PRIVATE
-    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_hybrid_baseline hybridmap_mapping_geometry)
+    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_hybrid_baseline hybridmap_mapping_geometry
+    nlohmann_json::nlohmann_json)
   target_compile_definitions(hybrid_bench PRIVATE HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   hybridmap_set_warnings(hybrid_bench)
 endif()

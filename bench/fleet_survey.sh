@@ -6,8 +6,13 @@
 # `hybridmap eval ate` against each run's ground truth (no alignment: the map frame is the
 # ground-truth frame). Prints one line per robot and seed: ATE, odometry ATE, registered / scans.
 #
-#   bench/fleet_survey.sh [BUILD_DIR] [--stops N] [--seeds "1 2 3"] [--mode sequential|parallel]
-#                         [--sensor lms200|sr4000] [--frames N]
+#   bench/fleet_survey.sh [BUILD_DIR] [--stops N | --stops "9 5 5 5"] [--seeds "1 2 3"]
+#                         [--mode sequential|parallel] [--sensor lms200|sr4000] [--frames N]
+#                         [--objects]
+# --stops with four numbers: stops per route (the hybrid bench's survey is "9 5 5 5").
+# --objects: the daemon runs with --models models; after the uploads one full hybrid pass
+# (`map rebuild-hybrid --wait`), and its objects (`map objects --json`) are scored against the
+# lab's truth by `hybrid_bench --score-objects` (precision, recall).
 # Not part of ctest (minutes); the suite's multi-robot test is tests/e2e/fleet_e2e_test.cc.
 set -euo pipefail
 BUILD_DIR=build
@@ -17,6 +22,7 @@ SEEDS="5"
 MODE=sequential
 SENSOR=lms200
 FRAMES=200
+OBJECTS=0
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --stops) STOPS=$2; shift 2 ;;
@@ -24,6 +30,7 @@ while [[ $# -gt 0 ]]; do
     --mode) MODE=$2; shift 2 ;;
     --sensor) SENSOR=$2; shift 2 ;;
     --frames) FRAMES=$2; shift 2 ;;
+    --objects) OBJECTS=1; shift ;;
     *) echo "fleet_survey: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -43,17 +50,20 @@ echo "# fleet survey: sensor $SENSOR, mode $MODE, $([[ $SENSOR == lms200 ]] && e
 printf "%-5s %-6s %10s %10s %12s\n" seed robot ate_m odom_ate_m registered
 for SEED in $SEEDS; do
   rm -rf "$WORK/s"; mkdir -p "$WORK/s"
+  read -r -a STOPS_OF <<<"$STOPS"
   for K in 0 1 2 3; do
     if [[ $SENSOR == lms200 ]]; then
       "$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor lms200 --seed "$SEED" --robot "$K" \
-        --stops "$STOPS" --out "$WORK/s/run$K" >/dev/null 2>&1
+        --stops "${STOPS_OF[$K]:-${STOPS_OF[0]}}" --out "$WORK/s/run$K" >/dev/null 2>&1
     else
       "$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor sr4000 --seed "$SEED" --robot "$K" \
         --frames "$FRAMES" --out "$WORK/s/run$K" >/dev/null 2>&1
     fi
   done
+  MODELS_ARGS=()
+  [[ $OBJECTS == 1 ]] && MODELS_ARGS=(--models models)
   "$HYBRIDMAPD" --listen 127.0.0.1:0 --db "$WORK/s/map.sqlite" --port-file "$WORK/s/port" \
-    --log-level warn 2>"$WORK/s/server.log" &
+    --log-level warn "${MODELS_ARGS[@]}" 2>"$WORK/s/server.log" &
   SERVER_PID=$!
   for _ in $(seq 1 200); do [[ -s "$WORK/s/port" ]] && break; sleep 0.05; done
   [[ -s "$WORK/s/port" ]] || { echo "fleet_survey: hybridmapd did not start" >&2; exit 1; }
@@ -81,5 +91,11 @@ for SEED in $SEEDS; do
     REG=$(sed -n 's/.*: \([0-9]*\) poses (\([0-9]*\) registered.*/\2\/\1/p' "$WORK/s/count$K.txt")
     printf "%-5s %-6s %10s %10s %12s\n" "$SEED" "r$K" "$ATE" "$ODOM" "$REG"
   done
+  if [[ $OBJECTS == 1 ]]; then
+    "$HYBRIDMAP" map rebuild-hybrid --server "$ADDR" lab --wait >/dev/null
+    "$HYBRIDMAP" map objects --server "$ADDR" lab --json >"$WORK/s/objects.json"
+    "$BUILD_DIR/bench/hybrid_bench" --score-objects "$WORK/s/objects.json" | tail -1 |
+      sed "s/^/seed $SEED: /"
+  fi
   kill "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true; SERVER_PID=
 done

@@ -3,13 +3,18 @@
 // same points; accuracy against the simulator's truth and the paper's size report.
 //
 //   hybrid_bench [--runs N] [--no-baseline] [--threads N] [--scene PATH]
+//   hybrid_bench --score-objects OBJECTS.json   the objects a hybridmapd built of the same survey
+//                                               (bench/fleet_survey.sh --objects) scored instead
 // The map: LMS200 stops along the lab's four routes (9 + 5 + 5 + 5 = 24 stops, ~3.1 M points),
 // every scan at its ground-truth pose (docs/hybrid.md).
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
+#include <fstream>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "core/hybrid_size.h"
 #include "server/mapping/hybrid_baseline.h"
@@ -24,15 +29,54 @@ double Median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
+// The objects a hybridmapd built of the survey (the JSON array `hybridmap map objects --json`
+// prints) scored against the survey's ground truth, as the in-process pass is scored below.
+int ScoreServerObjects(const std::string& path, const testing::SimulatedMap& map,
+                       const RecognitionLibrary& library) {
+  std::ifstream in(path);
+  const nlohmann::json json = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (!json.is_array()) {
+    std::fprintf(stderr, "%s: not a JSON array of objects (hybridmap map objects --json)\n",
+                 path.c_str());
+    return 2;
+  }
+  std::vector<core::ObjectInstance> detected;
+  for (const nlohmann::json& o : json) {
+    core::ObjectInstance d;
+    d.id = o.value("id", "");
+    d.model_id = o.value("model_id", "");
+    const nlohmann::json& pose = o.at("pose");
+    d.pose.translation = {pose.value("x", 0.0), pose.value("y", 0.0), pose.value("z", 0.0)};
+    d.pose.rotation = Eigen::Quaterniond(pose.value("qw", 1.0), pose.value("qx", 0.0),
+                                         pose.value("qy", 0.0), pose.value("qz", 0.0))
+                          .normalized();
+    d.confidence = o.value("confidence", 0.0);
+    detected.push_back(std::move(d));
+  }
+  const testing::ObjectScore os = testing::ScoreObjects(detected, map.objects, library);
+  for (const std::string& l : os.lines) std::printf("  %s\n", l.c_str());
+  std::printf(
+      "server objects: precision %.3f, recall %.3f (%d true positives of %d library instances, "
+      "%d detections, %d on distractors); position error max %.3f m median %.3f m; yaw "
+      "error max %.2f deg median %.2f deg\n",
+      os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
+      os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
+      os.max_yaw_error_deg, os.median_yaw_error_deg);
+  return 0;
+}
+
 int Main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   int runs = 3, threads = 2;
   bool baseline = true;
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
+  std::string score_objects;  // `hybridmap map objects --json` of a map of the same survey
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--runs" && i + 1 < argc)
+    if (a == "--score-objects" && i + 1 < argc)
+      score_objects = argv[++i];
+    else if (a == "--runs" && i + 1 < argc)
       runs = std::max(1, std::stoi(argv[++i]));
     else if (a == "--threads" && i + 1 < argc)
       threads = std::stoi(argv[++i]);
@@ -57,6 +101,7 @@ int Main(int argc, char** argv) {
     std::fprintf(stderr, "%s\n", library.status().ToString().c_str());
     return 1;
   }
+  if (!score_objects.empty()) return ScoreServerObjects(score_objects, *map, *library);
   HybridOptions o;
   o.threads = threads;
   for (const core::Pose& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());

@@ -49,10 +49,17 @@ Pose2D PathFollower::At(double s) const {
 
 OdometrySimulator::OdometrySimulator(const OdometryOptions& options, const Pose2D& start,
                                      uint64_t seed)
-    : options_(options), pose_(start), rng_(seed) {
+    : options_(options), pose_(start), rng_(seed), slip_rng_(seed ^ 0x5d1b5eedULL) {
   std::bernoulli_distribution coin(0.5);
   scale_sign_ = coin(rng_) ? 1.0 : -1.0;
   yaw_sign_ = coin(rng_) ? 1.0 : -1.0;
+  const double c = std::cos(start.yaw_rad), s = std::sin(start.yaw_rad);
+  pose_.x += c * options_.start_offset_x_m - s * options_.start_offset_y_m;
+  pose_.y += s * options_.start_offset_x_m + c * options_.start_offset_y_m;
+  pose_.yaw_rad = WrapAngle(pose_.yaw_rad + options_.start_offset_yaw_rad);
+  if (options_.slip_every_m > 0.0) {
+    next_slip_m_ = std::exponential_distribution<double>(1.0 / options_.slip_every_m)(slip_rng_);
+  }
 }
 
 Pose2D OdometrySimulator::Step(const Pose2D& from, const Pose2D& to) {
@@ -78,6 +85,18 @@ Pose2D OdometrySimulator::Step(const Pose2D& from, const Pose2D& to) {
   pose_.x += co * dx - so * dy;
   pose_.y += so * dx + co * dy;
   pose_.yaw_rad = WrapAngle(pose_.yaw_rad + dyaw);
+  driven_m_ += d;
+  while (options_.slip_every_m > 0.0 && driven_m_ >= next_slip_m_) {
+    std::uniform_real_distribution<double> angle(-M_PI, M_PI);
+    std::bernoulli_distribution coin(0.5);
+    const double direction = angle(slip_rng_);
+    pose_.x += options_.slip_m * std::cos(direction);
+    pose_.y += options_.slip_m * std::sin(direction);
+    pose_.yaw_rad = WrapAngle(pose_.yaw_rad + (coin(slip_rng_) ? 1.0 : -1.0) * options_.slip_rad);
+    next_slip_m_ +=
+        std::exponential_distribution<double>(1.0 / options_.slip_every_m)(slip_rng_);
+    ++slips_;
+  }
   return pose_;
 }
 

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cmath>
 #include <cstdint>
 #include <random>
 #include <vector>
@@ -44,22 +45,40 @@ struct OdometryOptions {
   double trans_noise_m_per_sqrt_m = 0.005;    // σ of the random walk after 1 m
   double yaw_noise_rad_per_sqrt_m = 0.002;
   double rot_scale_error = 0.0;  // fraction of the true rotation
+  // Wheel slips: on average one every slip_every_m metres driven (exponential gaps; 0: none),
+  // each a jump of slip_m in a random direction and ±slip_rad in yaw (a robot bumping over a
+  // threshold or spinning a wheel). Drawn from their own random stream, so a run without slips
+  // is unchanged by this option.
+  double slip_every_m = 0.0;
+  double slip_m = 0.10;
+  double slip_rad = 3.0 * M_PI / 180.0;
+  // The odometry starts at the true start composed with this offset (in the start's frame): a
+  // robot told its map pose roughly (0: exactly).
+  double start_offset_x_m = 0.0;
+  double start_offset_y_m = 0.0;
+  double start_offset_yaw_rad = 0.0;
 };
 
 class OdometrySimulator {
  public:
-  // Odometry starts at the true pose `start` (so the map frame is the ground-truth frame).
+  // Odometry starts at the true pose `start` (so the map frame is the ground-truth frame), moved
+  // by the options' start offset.
   OdometrySimulator(const OdometryOptions& options, const Pose2D& start, uint64_t seed);
   // Advances by the true motion from `true_from` to `true_to`; returns the odometry pose.
   Pose2D Step(const Pose2D& true_from, const Pose2D& true_to);
   const Pose2D& pose() const { return pose_; }
   double scale_sign() const { return scale_sign_; }
+  int slips() const { return slips_; }
   double yaw_sign() const { return yaw_sign_; }
 
  private:
   OdometryOptions options_;
   Pose2D pose_;
   std::mt19937_64 rng_;
+  std::mt19937_64 slip_rng_;
+  double next_slip_m_ = 0.0;  // distance driven at which the next slip happens
+  double driven_m_ = 0.0;
+  int slips_ = 0;
   double scale_sign_ = 1.0;
   double yaw_sign_ = 1.0;
 };

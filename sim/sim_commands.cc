@@ -3,7 +3,11 @@
 #include <cmath>
 #include <memory>
 #include <string>
+#include <vector>
 
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
 #include "sim/model_library.h"
@@ -63,6 +67,7 @@ struct SimulateArgs {
   int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
+  std::string start_offset;  // "dx,dy,dyaw_deg", empty: none
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
 };
@@ -123,6 +128,19 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     return absl::InvalidArgumentError("--low-amplitude must be drop or noise");
   }
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
+  if (!args.start_offset.empty()) {
+    const std::vector<std::string> parts = absl::StrSplit(args.start_offset, ',');
+    double v[3] = {0.0, 0.0, 0.0};
+    if (parts.size() != 3 || !absl::SimpleAtod(parts[0], &v[0]) ||
+        !absl::SimpleAtod(parts[1], &v[1]) || !absl::SimpleAtod(parts[2], &v[2])) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--odom-start-offset: expected DX,DY,DYAW_DEG (metres, metres, degrees), got \"",
+          args.start_offset, "\""));
+    }
+    o.odometry.start_offset_x_m = v[0];
+    o.odometry.start_offset_y_m = v[1];
+    o.odometry.start_offset_yaw_rad = v[2] * M_PI / 180.0;
+  }
   if (args.mixed_pixel_probability >= 0.0) {
     o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
     o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
@@ -193,6 +211,12 @@ void AddSimulateCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--odom-yaw-drift", args->yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
       ->capture_default_str();
+  cmd->add_option("--odom-slip-every", o.odometry.slip_every_m,
+                  "odometry: a wheel slip (10 cm, 3°) on average every this many metres (0: none)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--odom-start-offset", args->start_offset,
+                  "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
   cmd->add_option("--threads", o.num_threads, "ray casting threads (0: all cores)")
       ->capture_default_str();
   cmd->callback([args, stops, frames] {

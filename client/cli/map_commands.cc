@@ -414,10 +414,30 @@ void PrintTrajectory(const MapArgs& args) {
       client.GetTrajectory({args.map_id, args.session_id, args.robot_id, args.version});
   if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
   size_t counts[4] = {0, 0, 0, 0};
+  nlohmann::json poses = nlohmann::json::array();
   for (const client::TrajectoryPose& pose : trajectory->poses) {
     if (!args.sensor.empty() && pose.sensor_kind != SensorNames().at(args.sensor)) continue;
-    std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, pose.pose}) << "\n";
+    if (args.json) {
+      const core::Pose& p = pose.pose;
+      poses.push_back({{"session", pose.session_id},
+                       {"robot", pose.robot_id},
+                       {"seq", pose.seq},
+                       {"stamp_ns", pose.stamp_ns},
+                       {"state", client::ScanStateName(pose.state)},
+                       {"version", pose.version},
+                       {"t", {p.translation.x(), p.translation.y(), p.translation.z()}},
+                       {"q", {p.rotation.x(), p.rotation.y(), p.rotation.z(), p.rotation.w()}}});
+    } else {
+      std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, pose.pose}) << "\n";
+    }
     ++counts[static_cast<int>(pose.state)];
+  }
+  if (args.json) {
+    std::cout << nlohmann::json{{"map", trajectory->map_id},
+                                {"version", trajectory->version},
+                                {"poses", poses}}
+                     .dump(2)
+              << "\n";
   }
   std::cerr << absl::StrFormat(
       "map %s at version %d: %d poses%s (%d registered, %d unregistered, %d pending)\n",
@@ -530,6 +550,9 @@ void AddMapCommands(CLI::App& app) {
   trajectory->add_option("--version", args->version, "map version (0: latest)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  trajectory->add_flag("--json", args->json,
+                       "print JSON: per scan its session, robot, seq, stamp, state "
+                       "(registered | unregistered | received), version and pose (t, q xyzw)");
   trajectory->callback([args] { PrintTrajectory(*args); });
 
   AddMapStatsCommand(*map);

@@ -63,6 +63,8 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
            {o.join_sigma_m, "join_sigma_m"},
            {o.join_sigma_rad, "join_sigma_rad"},
            {o.see_through_margin_m, "see_through_margin_m"},
+           {o.max_search_window_m, "max_search_window_m"},
+           {o.max_search_window_rad, "max_search_window_rad"},
            {o.manhattan_sigma_rad, "manhattan_sigma_rad"},
            {o.manhattan_max_offset_rad, "manhattan_max_offset_rad"}}) {
     if (absl::Status s = Positive(value, name); !s.ok()) return s;

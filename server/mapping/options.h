@@ -164,9 +164,16 @@ struct ScanRegistrarOptions {
   double min_correction_gate_m = 0.15;
   double min_correction_gate_rad = 0.05;
   // A correction beyond the gate is accepted only when the matcher, started from verify_starts
-  // poses spread around the answer (and from the guess), converges within verify_agree_m /
-  // verify_agree_rad of it from every start that converges with acceptable fitness: one basin.
-  // Otherwise the scan is refused as ambiguous (and retried when the map around it grows).
+  // poses spread around the answer (and from the guess), reaches it (within verify_agree_m /
+  // verify_agree_rad) from at least two starts and from no start converges elsewhere to a pose
+  // that explains nearly as many points (90 % of its inlier ratio): one basin. Otherwise the scan
+  // is refused as ambiguous (and retried when the map around it grows).
+  // The correlative search's window widens with the gate up to these (stop-and-scan): a guess
+  // whose uncertainty exceeds the window could have its answer outside it, and the local
+  // matchers would settle in the nearest wrong basin (lab, odometry drift × 4: a stop accepted
+  // 26° off within a 0.5 rad gate while the window was 0.26 rad).
+  double max_search_window_m = 2.5;
+  double max_search_window_rad = 0.6;
   int verify_starts = 8;
   double verify_agree_m = 0.05;
   double verify_agree_rad = 0.02;

@@ -41,6 +41,15 @@ using Matrix6d = Eigen::Matrix<double, 6, 6>;
 constexpr double kLocalMapBlockM = 2.0;
 // Rotations in correction coordinates count as metres at this lever arm (see Information).
 constexpr double kDegeneracyLengthM = 3.0;
+// Verification starts turn the answer by at most ± half this.
+constexpr double kMaxVerifyTurnRad = 0.3;
+// A verification start competes with the answer when it converges elsewhere explaining at least
+// this share of the answer's inlier ratio; the answer must be reached from at least
+// kMinAgreeingStarts starts (the answer reproduced, not a one-off).
+constexpr double kCompetingInlierShare = 0.9;
+constexpr int kMinAgreeingStarts = 2;
+// Starts that end within this × verify_agree_* of the answer are in its basin, short of it.
+constexpr double kDistinctBasins = 3.0;
 // Of the paired registration points, at most this many count as independent measurements in a
 // registration's posterior covariance.
 constexpr int kMaxIndependentRows = 100;
@@ -449,6 +458,10 @@ class ScanRegistrar::Impl {
   }
   void SeedSession(const std::string& name, const core::Pose& pose, const core::Pose& odometry) {
     Session& session = sessions_[name];
+    if (!session.started) {
+      session.started = true;
+      session.first_odometry = odometry;
+    }
     session.Record(Anchor{pose, odometry, Matrix6d::Zero()}, /*live=*/true);
     session.last_scan = scans_added_;
   }
@@ -464,18 +477,21 @@ class ScanRegistrar::Impl {
     return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
   }
   // Covariance of the guess (correction coordinates): the reference's plus the odometry's motion
-  // since; for a session joining a map others built, join_sigma_m / _rad.
+  // since; for a session joining a map others built, join_sigma_m / _rad at its first scan plus
+  // the odometry's motion since that scan (its odometry is the only link to the map frame).
   Matrix6d Predicted(const core::Pose& odometry) const {
     if (ref_ != nullptr) return ref_->covariance + MotionCovariance(Motion(odometry));
+    const double tilt = options_.odometry_tilt_sigma_rad * kDegeneracyLengthM;
     Vector6d sigma;
-    sigma << options_.join_sigma_m, options_.join_sigma_m, options_.odometry_z_sigma_m,
-        options_.odometry_tilt_sigma_rad * kDegeneracyLengthM, options_.odometry_tilt_sigma_rad * kDegeneracyLengthM,
+    sigma << options_.join_sigma_m, options_.join_sigma_m, options_.odometry_z_sigma_m, tilt, tilt,
         options_.join_sigma_rad * kDegeneracyLengthM;
-    return sigma.cwiseAbs2().asDiagonal();
+    const Matrix6d join = sigma.cwiseAbs2().asDiagonal();
+    return join + MotionCovariance(Motion(odometry));
   }
-  // The odometry's motion since the reference (none for a joining session: it has no reference).
+  // The odometry's motion since the reference, or, with none yet, since the session's first scan.
   core::Pose Motion(const core::Pose& odometry) const {
-    return ref_ != nullptr ? ref_->odometry.Inverse() * odometry : core::Pose();
+    if (ref_ != nullptr) return ref_->odometry.Inverse() * odometry;
+    return session_->first_odometry.Inverse() * odometry;
   }
   // The acceptance gate of a scan at `odometry` (ScanRegistrarOptions::correction_gate_sigmas):
   // the σ of x, y together and of yaw from `predicted`, plus the lateral error the reference's
@@ -484,7 +500,10 @@ class ScanRegistrar::Impl {
   void Gate(const Matrix6d& predicted, const core::Pose& odometry, double* gate_m,
             double* gate_rad) const {
     const double driven = Motion(odometry).translation.head<2>().norm();
-    const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / (kDegeneracyLengthM * kDegeneracyLengthM) : 0.0;
+    const double ref_yaw_var =
+        (ref_ != nullptr ? ref_->covariance(5, 5) : options_.join_sigma_rad * options_.join_sigma_rad *
+                                                        kDegeneracyLengthM * kDegeneracyLengthM) /
+        (kDegeneracyLengthM * kDegeneracyLengthM);
     const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
     const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
                          driven * driven * drift_yaw * drift_yaw / 3.0;
@@ -497,6 +516,10 @@ class ScanRegistrar::Impl {
   // Selects the session of `context` and its reference scan for a scan at `odometry`.
   void Begin(const ScanContext& context, const core::Pose& odometry) {
     session_ = &sessions_[context.session];
+    if (!session_->started) {
+      session_->started = true;
+      session_->first_odometry = odometry;
+    }
     session_->last_scan = scans_added_;
     retry_ = context.retry;
     ref_ = !session_->anchored ? nullptr
@@ -606,6 +629,8 @@ class ScanRegistrar::Impl {
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
     int64_t last_scan = 0;  // scans_added_ when the session last added a scan
+    bool started = false;      // it added a scan
+    core::Pose first_odometry;  // the odometry of its first scan
     // `live`: in upload order (the anchor moves on); a retry only adds a reference.
     void Record(const Anchor& a, bool live) {
       if (live) {
@@ -638,7 +663,7 @@ class ScanRegistrar::Impl {
   // The matcher from `start` (coarse stage, the method, the refine stage when on): the
   // transform, and whether it converged with acceptable fitness.
   bool AlignFrom(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
-                 Eigen::Matrix4f* out);
+                 Eigen::Matrix4f* out, double* inlier_ratio = nullptr);
   // A correction beyond the gate: whether the matcher converges to `answer` from every start of
   // verify_starts spread around it (and from `guess`) that converges with acceptable fitness.
   // `detail` says how many agreed and the farthest disagreement.
@@ -655,6 +680,7 @@ class ScanRegistrar::Impl {
   const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
   bool retry_ = false;
   float floor_z_ = 0.0f;  // map-frame height of the scan's base (the correlative band's floor)
+  CorrelativeSearchOptions search_;  // of the scan being added: the window follows its gate
   internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
   int64_t scans_added_ = 0;
   PlanarLaserMap laser_map_{options_.planar_laser};
@@ -1062,7 +1088,7 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   if (scan.size() < static_cast<size_t>(options_.min_scan_points)) return guess;
   const Eigen::Vector2f pivot = t.head<2>();
   const absl::StatusOr<CorrelativeResult> found =
-      CorrelativeSearch(*correlative_grid_, scan, pivot, options_.correlative);
+      CorrelativeSearch(*correlative_grid_, scan, pivot, search_);
   if (!found.ok()) return guess;  // options were validated; an empty grid was checked above
   result->search_guess_score = found->guess_score;
   result->search_score = found->score;
@@ -1110,6 +1136,17 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   Matrix6d posterior_covariance = predicted;
   Gate(predicted, odometry, &result.gate_m, &result.gate_rad);
   result.joined = has_map_ && ref_ == nullptr;
+  // Stop-and-scan: the search covers what the odometry allows (up to max_search_window_*), so an
+  // answer inside the gate was the best of everything the gate admits.
+  search_ = options_.correlative;
+  if (!options_.odometry_prior) {
+    search_.window_xy_m =
+        std::clamp(result.gate_m, search_.window_xy_m,
+                   std::max(search_.window_xy_m, options_.max_search_window_m));
+    search_.window_yaw_rad =
+        std::clamp(result.gate_rad, search_.window_yaw_rad,
+                   std::max(search_.window_yaw_rad, options_.max_search_window_rad));
+  }
 
   auto finish = [&](UnregisteredReason reason, std::string detail) {
     result.reason = reason;
@@ -1218,8 +1255,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   // With the odometry prior the correction is already weighed against the odometry's covariance
   // in the fine stage; the gate is for the matchers alone (stop-and-scan).
-  if (!options_.odometry_prior &&
-      (result.correction_m > result.gate_m || result.correction_rad > result.gate_rad)) {
+  const bool beyond_gate =
+      result.correction_m > result.gate_m || result.correction_rad > result.gate_rad;
+  if (!options_.odometry_prior && beyond_gate) {
     if (options_.verify_starts == 0) {
       return finish(UnregisteredReason::kCorrectionTooLarge, figures);
     }
@@ -1311,7 +1349,8 @@ void ScanRegistrar::Impl::Evict(const Eigen::Vector3d& latest) {
 }
 
 bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
-                                    const Eigen::Matrix4f& start, Eigen::Matrix4f* out) {
+                                    const Eigen::Matrix4f& start, Eigen::Matrix4f* out,
+                                    double* inlier_ratio) {
   if (!matchers_have_target_) SetMatcherTargets();
   Eigen::Matrix4f from = start;
   if (coarse_ != nullptr) {
@@ -1340,6 +1379,7 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
   if (source->empty() || inliers == 0) return false;
   const double ratio = static_cast<double>(inliers) / static_cast<double>(source->size());
   const double rmse = std::sqrt(sum_sq / static_cast<double>(inliers));
+  if (inlier_ratio != nullptr) *inlier_ratio = ratio;
   return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
 }
 
@@ -1354,6 +1394,7 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
   }
   const double correction = (answer.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).norm();
   const float radius = static_cast<float>(std::clamp(0.5 * correction, 0.1, 0.5));
+  gate_rad = std::min(gate_rad, kMaxVerifyTurnRad);
   std::vector<Eigen::Matrix4f> starts = {guess};
   for (int i = 0; i < options_.verify_starts; ++i) {
     const double angle = 2.0 * M_PI * i / options_.verify_starts;
@@ -1377,14 +1418,28 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
   double farthest_m = 0.0;
   double farthest_rad = 0.0;
   std::vector<Eigen::Matrix4f> elsewhere;
+  // The answer's own inlier ratio: a start that ends in a basin explaining clearly fewer points
+  // (a local minimum) does not compete with it.
+  double answer_ratio = 0.0;
+  {
+    Eigen::Matrix4f unused;
+    AlignFrom(last_source_, answer, &unused, &answer_ratio);
+  }
+  int weaker = 0;
   for (const Eigen::Matrix4f& start : starts) {
     Eigen::Matrix4f found;
-    if (!AlignFrom(last_source_, start, &found)) continue;
+    double ratio = 0.0;
+    if (!AlignFrom(last_source_, start, &found, &ratio)) continue;
     double dt = 0.0;
     double da = 0.0;
     apart(found, answer, &dt, &da);
     if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) {
       ++agreed;
+    } else if (dt <= kDistinctBasins * options_.verify_agree_m &&
+               da <= kDistinctBasins * options_.verify_agree_rad) {
+      continue;  // the same basin, a start that stopped short: neither for nor against
+    } else if (ratio < kCompetingInlierShare * answer_ratio) {
+      ++weaker;
     } else {
       ++disagreed;
       farthest_m = std::max(farthest_m, dt);
@@ -1392,7 +1447,7 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
       elsewhere.push_back(found);
     }
   }
-  const int needed = (static_cast<int>(starts.size()) + 1) / 2;
+  const int needed = kMinAgreeingStarts;
   if (majority != nullptr) {
     majority->reset();
     for (const Eigen::Matrix4f& candidate : elsewhere) {
@@ -1409,9 +1464,9 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
       }
     }
   }
-  *detail = absl::StrFormat("%d of %d starts converged to it, %d elsewhere (up to %.3f m / %.3f "
-                            "rad away)",
-                            agreed, starts.size(), disagreed, farthest_m, farthest_rad);
+  *detail = absl::StrFormat("%d of %d starts converged to it, %d to weaker minima, %d elsewhere "
+                            "as good (up to %.3f m / %.3f rad away)",
+                            agreed, starts.size(), weaker, disagreed, farthest_m, farthest_rad);
   return disagreed == 0 && agreed >= needed;
 }
 
