@@ -11,7 +11,7 @@
 #                         [--objects]
 # --stops with four numbers: stops per route (the hybrid bench's survey is "9 5 5 5").
 # --objects: the daemon runs with --models models; after the uploads one full hybrid pass
-# (`map rebuild-hybrid --wait`), and its objects (`map objects --json`) are scored against the
+# (`map rebuild-hybrid --wait`), and its objects (`hybridmap objects --json`) are scored against the
 # lab's truth by `hybrid_bench --score-objects` (precision, recall).
 # Not part of ctest (minutes); the suite's multi-robot test is tests/e2e/fleet_e2e_test.cc.
 set -euo pipefail
@@ -45,6 +45,17 @@ cleanup() {
   rm -rf "$WORK"
 }
 trap cleanup EXIT
+
+settle() {  # ADDR: until map lab's registered count is the same in 3 polls 0.5 s apart
+  local last="" same=0 now
+  for _ in $(seq 1 240); do
+    now=$("$HYBRIDMAP" map info --server "$1" lab --json |
+          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
+    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
+    [[ $same -ge 2 ]] && return 0
+    sleep 0.5
+  done
+}
 
 echo "# fleet survey: sensor $SENSOR, mode $MODE, $([[ $SENSOR == lms200 ]] && echo "$STOPS stops" || echo "$FRAMES frames") per route"
 printf "%-5s %-6s %10s %10s %12s\n" seed robot ate_m odom_ate_m registered
@@ -80,6 +91,7 @@ for SEED in $SEEDS; do
   else
     for K in 0 1 2 3; do upload "$K" || true; done
   fi
+  settle "$ADDR"  # retries of refused scans run after the uploads' last batch
   for K in 0 1 2 3; do
     "$HYBRIDMAP" map trajectory --server "$ADDR" lab --robot "r$K" >"$WORK/s/traj$K.txt" \
       2>"$WORK/s/count$K.txt"
@@ -93,7 +105,7 @@ for SEED in $SEEDS; do
   done
   if [[ $OBJECTS == 1 ]]; then
     "$HYBRIDMAP" map rebuild-hybrid --server "$ADDR" lab --wait >/dev/null
-    "$HYBRIDMAP" map objects --server "$ADDR" lab --json >"$WORK/s/objects.json"
+    "$HYBRIDMAP" objects --server "$ADDR" lab --json >"$WORK/s/objects.json"
     "$BUILD_DIR/bench/hybrid_bench" --score-objects "$WORK/s/objects.json" | tail -1 |
       sed "s/^/seed $SEED: /"
   fi

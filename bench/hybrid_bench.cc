@@ -29,14 +29,14 @@ double Median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// The objects a hybridmapd built of the survey (the JSON array `hybridmap map objects --json`
+// The objects a hybridmapd built of the survey (the JSON array `hybridmap objects --json`
 // prints) scored against the survey's ground truth, as the in-process pass is scored below.
 int ScoreServerObjects(const std::string& path, const testing::SimulatedMap& map,
                        const RecognitionLibrary& library) {
   std::ifstream in(path);
   const nlohmann::json json = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
   if (!json.is_array()) {
-    std::fprintf(stderr, "%s: not a JSON array of objects (hybridmap map objects --json)\n",
+    std::fprintf(stderr, "%s: not a JSON array of objects (hybridmap objects --json)\n",
                  path.c_str());
     return 2;
   }
@@ -71,7 +71,7 @@ int Main(int argc, char** argv) {
   bool baseline = true;
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
-  std::string score_objects;  // `hybridmap map objects --json` of a map of the same survey
+  std::string score_objects;  // `hybridmap objects --json` of a map of the same survey
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--score-objects" && i + 1 < argc)

@@ -35,6 +35,17 @@ cleanup() {
 }
 trap cleanup EXIT
 
+settle() {  # ADDR: until map lab's registered count is the same in 3 polls 0.5 s apart
+  local last="" same=0 now
+  for _ in $(seq 1 240); do
+    now=$("$HYBRIDMAP" map info --server "$1" lab --json |
+          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
+    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
+    [[ $same -ge 2 ]] && return 0
+    sleep 0.5
+  done
+}
+
 # name | simulate options of the joining robot (route length ~20-31 m: --stops sets the spacing)
 CELLS=(
   "default|--stops 9"
@@ -105,8 +116,10 @@ for SEED in $SEEDS; do
         --wait-registered "$RUN" >"$WORK/upload.log" 2>&1 || true
       ACKED=$(sed -n 's/.*registration acks on the stream: \([0-9]*\) registered.*/\1/p' \
         "$WORK/upload.log")
-      # Retries run after the batch that grew the map: wait until nothing is pending.
-      "$HYBRIDMAP" map trajectory --server "$ADDR" lab --robot r1 --json >"$WORK/traj.json"
+      # Retries of refused scans run after the batch that grew the map: wait until the count of
+      # registered scans has not changed for 1.5 s.
+      settle "$ADDR"
+      "$HYBRIDMAP" map trajectory --server "$ADDR" lab --robot r1 --json >"$WORK/traj.json" 2>/dev/null
       read -r R W M F N < <(score "$WORK/traj.json" "$RUN/groundtruth.txt" "${ACKED:-0}")
       printf "%-18s %-5s %-5s %6s %6s %7s %8s %6s\n" "$NAME" "$SEED" "$K" "$R" "$W" "$M" "$F" "$N"
       TOTAL_RIGHT=$((TOTAL_RIGHT + R)); TOTAL_WRONG=$((TOTAL_WRONG + W))

@@ -271,6 +271,12 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
                     [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
 
   // The best coarse poses at the fine resolution (each stands for f × f fine translations).
+  // Every refined pose is kept for the runner-up below.
+  struct Refined {
+    double objective, score, dx, dy, yaw;
+  };
+  std::vector<Refined> refined;
+  refined.reserve(keep * static_cast<size_t>(f * f));
   double best = -1.0;
   for (size_t i = 0; i < keep; ++i) {
     const Candidate& c = candidates[i];
@@ -286,6 +292,7 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
         const double score = score_of(pts, Eigen::Vector2i(fx, fy), false, &known_fraction);
         ++result.poses_scored;
         const double objective = score * cost(std::hypot(fx, fy) * res, yaw);
+        refined.push_back({objective, score, fx * res, fy * res, yaw});
         if (objective > best) {
           best = objective;
           result.dx_m = fx * res;
@@ -295,6 +302,21 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
           result.known_fraction = known_fraction;
         }
       }
+    }
+  }
+  // The runner-up: the best refined pose in another basin (farther from the winner than
+  // options.distinct_m or options.distinct_rad).
+  double runner_up = -1.0;
+  for (const Refined& r : refined) {
+    const bool distinct =
+        std::hypot(r.dx - result.dx_m, r.dy - result.dy_m) > options.distinct_m ||
+        std::abs(r.yaw - result.dyaw_rad) > options.distinct_rad;
+    if (distinct && r.objective > runner_up) {
+      runner_up = r.objective;
+      result.runner_up_score = r.score;
+      result.runner_up_dx_m = r.dx;
+      result.runner_up_dy_m = r.dy;
+      result.runner_up_dyaw_rad = r.yaw;
     }
   }
   std::vector<Eigen::Vector2i> guess_cells;

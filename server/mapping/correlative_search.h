@@ -42,6 +42,10 @@ struct CorrelativeSearchOptions {
   double known_radius_m = 0.3;
   double min_known_fraction = 0.5;
   int candidates = 16;  // coarse poses refined at the fine resolution
+  // Two refined poses farther apart than this (either) are in different basins: the runner-up
+  // (CorrelativeResult) is the best pose in a basin other than the winner's.
+  double distinct_m = 0.3;
+  double distinct_rad = 0.07;
   // Odometry prior: the score is multiplied by exp(−(c_t·|t| + c_r·|yaw|)) (Cartographer's
   // translation/rotation_delta_cost_weight). Along a direction the map does not constrain (a
   // corridor's length) the score is flat up to noise of a few per cent, and the guess must win:
@@ -113,6 +117,12 @@ struct CorrelativeResult {
   double guess_score = 0.0;  // the same at the guess (no correction)
   double known_fraction = 0.0;  // of the scan points, in known space at the winner
   int poses_scored = 0;
+  // The best refined pose in another basin (options.distinct_*): its score (0 when none) and its
+  // correction. A runner-up that scores nearly as well as the winner makes the answer ambiguous.
+  double runner_up_score = 0.0;
+  double runner_up_dx_m = 0.0;
+  double runner_up_dy_m = 0.0;
+  double runner_up_dyaw_rad = 0.0;
 };
 
 // Searches the window around the guess. `scan`: the scan's vertical structure in the map frame

@@ -84,6 +84,9 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
     return absl::InvalidArgumentError(
         "mapping option max_see_through_ratio must be in [0, 1] and see_through_rays ≥ 1");
   }
+  if (!(o.max_runner_up_share > 0.0 && o.max_runner_up_share <= 1.0)) {
+    return absl::InvalidArgumentError("mapping option max_runner_up_share must be in (0, 1]");
+  }
   if (o.verify_starts < 0 || o.verify_starts > 64) {
     return absl::InvalidArgumentError("mapping option verify_starts must be within 0..64");
   }

@@ -172,6 +172,11 @@ struct ScanRegistrarOptions {
   // whose uncertainty exceeds the window could have its answer outside it, and the local
   // matchers would settle in the nearest wrong basin (lab, odometry drift × 4: a stop accepted
   // 26° off within a 0.5 rad gate while the window was 0.26 rad).
+  // When the gate exceeds correlative.window_* (a robot joining, or far from its last
+  // registered scan), the search's answer is ambiguous (refused, retried later) if its runner-up
+  // — the best pose in another basin (CorrelativeSearchOptions::distinct_*) — scores at least
+  // this share of the winner's: a symmetric room or a corridor whose two readings fit alike.
+  double max_runner_up_share = 0.9;
   double max_search_window_m = 2.5;
   double max_search_window_rad = 0.6;
   int verify_starts = 8;

@@ -5,6 +5,8 @@
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
 //                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
 //                          [--verbose] [--repeats N] [--exact-odometry]
+// --draco-bits N round-trips every scan through the upload's Draco codec (N position bits), as
+// hybridmapd receives it.
 // --exact-odometry registers the runs with their ground truth as the odometry: what is left of
 // the ATE then is the registration's own drift (docs/mapping.md, SR4000).
 // Without run directories it uses the synthetic room (server/mapping/testing/synthetic_room.h);
@@ -26,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "core/draco_codec.h"
 #include "server/mapping/ate.h"
 #include "server/mapping/baseline.h"
 #include "server/mapping/scan_registrar.h"
@@ -269,6 +272,7 @@ int Main(int argc, char** argv) {
   size_t max_frames = 0;  // 0: all
   int repeats = 1;
   bool exact_odometry = false;
+  int draco_bits = 0;  // 0: the files as read
   bool no_laser = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
@@ -296,13 +300,15 @@ int Main(int argc, char** argv) {
       assignments.push_back(argv[++i]);
     } else if (!std::strcmp(argv[i], "--exact-odometry")) {
       exact_odometry = true;
+    } else if (!std::strcmp(argv[i], "--draco-bits") && i + 1 < argc) {
+      draco_bits = std::atoi(argv[++i]);  // scans as hybridmapd receives them
     } else if (!std::strcmp(argv[i], "--no-laser")) {
       no_laser = true;  // ignore a run's laser/ directory
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
                    "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose] "
-                   "[--repeats N] [--exact-odometry] [--no-laser]\n",
+                   "[--repeats N] [--exact-odometry] [--no-laser] [--draco-bits N]\n",
                    argv[0]);
       return 2;
     }
@@ -338,6 +344,23 @@ int Main(int argc, char** argv) {
       run->odometry = run->truth;
     }
     if (no_laser) run->laser_scans.clear();
+    if (draco_bits > 0) {
+      // The upload's Draco round trip (hybridmap upload --quantization-bits, default 14): what
+      // the daemon registers is the decoded scan, not the file.
+      core::DracoEncodeOptions encode;
+      encode.quantization_bits = draco_bits;
+      for (core::PointCloud& scan : run->scans) {
+        absl::StatusOr<core::EncodedCloud> bytes = core::EncodeDraco(scan, encode);
+        absl::StatusOr<core::PointCloud> decoded =
+            bytes.ok() ? core::DecodeDraco(bytes->bytes, core::DracoDecodeLimits())
+                       : absl::StatusOr<core::PointCloud>(bytes.status());
+        if (!decoded.ok()) {
+          std::fprintf(stderr, "--draco-bits: %s\n", decoded.status().ToString().c_str());
+          return 1;
+        }
+        scan = *std::move(decoded);
+      }
+    }
     if (max_frames > 0 && run->scans.size() > max_frames) {
       run->scans.resize(max_frames);
       run->odometry.resize(max_frames);

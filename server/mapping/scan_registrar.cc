@@ -662,6 +662,10 @@ class ScanRegistrar::Impl {
   void Evict(const Eigen::Vector3d& latest);
   // The matcher from `start` (coarse stage, the method, the refine stage when on): the
   // transform, and whether it converged with acceptable fitness.
+  // Inlier ratio and inlier RMSE of `source` placed by `pose` (fitness_inlier_m); false when no
+  // point has a map point that close.
+  bool Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
+               double* inlier_ratio, double* rmse_m) const;
   bool AlignFrom(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
                  Eigen::Matrix4f* out, double* inlier_ratio = nullptr);
   // A correction beyond the gate: whether the matcher converges to `answer` from every start of
@@ -795,22 +799,8 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   }
   *corrected_sensor = FromMatrix(match.transform);
 
-  // Fitness, the same for every method: nearest map point of each registration point.
-  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
   const Eigen::Matrix4f t = match.transform;
-  size_t index = 0;
-  float distance_sq = 0.0f;
-  size_t inliers = 0;
-  double sum_sq = 0.0;
-  for (const pcl::PointXYZ& p : *source) {
-    const Eigen::Vector4f q = t * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
-      ++inliers;
-      sum_sq += distance_sq;
-    }
-  }
-  result->inlier_ratio = source->empty() ? 0.0 : static_cast<double>(inliers) / source->size();
-  result->fitness_rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+  Fitness(*source, t, &result->inlier_ratio, &result->fitness_rmse_m);
   if (!options_.odometry_prior && match.converged) {
     // The result's covariance: the scan's point-to-plane information (σ per point) fused with
     // the guess's; directions the geometry does not observe keep the guess's uncertainty.
@@ -1092,6 +1082,7 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   if (!found.ok()) return guess;  // options were validated; an empty grid was checked above
   result->search_guess_score = found->guess_score;
   result->search_score = found->score;
+  result->search_runner_up_score = found->runner_up_score;
   result->search_correction = Eigen::Vector3d(found->dx_m, found->dy_m, found->dyaw_rad);
   // p' = Rz (p − pivot) + pivot + (dx, dy), applied after the guess.
   Eigen::Matrix4f delta = Eigen::Matrix4f::Identity();
@@ -1204,6 +1195,18 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
   }
 
+  // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
+  // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
+  // Refused; retried once the robot has a registered scan nearer in odometry.
+  if (!options_.odometry_prior && options_.correlative_search &&
+      (result.gate_m > options_.max_search_window_m ||
+       result.gate_rad > options_.max_search_window_rad)) {
+    return finish(UnregisteredReason::kAmbiguous,
+                  absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
+                                  "scan, more than the search covers (%.3f m / %.3f rad)",
+                                  result.gate_m, result.gate_rad, options_.max_search_window_m,
+                                  options_.max_search_window_rad));
+  }
   if (!EnsureTarget(guess_sensor, cloud, &result.times_ms.submap)) {
     return finish(UnregisteredReason::kEmptySubmap,
                   absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
@@ -1235,7 +1238,21 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
       RegistrationMethodName(options_.method), result.iterations, result.inlier_ratio,
       result.fitness_rmse_m, result.correction_m, result.correction_rad, result.gate_m,
       result.gate_rad, result.joined ? ", joining the map" : "");
+  if (result.search_score > 0.0) {
+    absl::StrAppendFormat(&figures, ", search %.3f (runner-up %.3f)", result.search_score,
+                          result.search_runner_up_score);
+  }
   if (!result.converged) return finish(UnregisteredReason::kNotConverged, figures);
+  // Only where the odometry leaves more room than the default window: within it, the search's
+  // distance cost rightly prefers the basin nearer the guess (a corridor's stops score alike
+  // along it; lab seed 1, 10 stops: 3 of them within 0.9 of their runner-up, all right).
+  const bool uncertain = result.gate_m > options_.correlative.window_xy_m ||
+                         result.gate_rad > options_.correlative.window_yaw_rad;
+  if (uncertain && result.search_score > 0.0 &&
+      result.search_runner_up_score >= options_.max_runner_up_share * result.search_score) {
+    return finish(UnregisteredReason::kAmbiguous,
+                  absl::StrCat(figures, "; another basin scores nearly as well"));
+  }
   if (result.inlier_ratio < options_.min_inlier_ratio ||
       result.fitness_rmse_m > options_.max_fitness_rmse_m) {
     return finish(UnregisteredReason::kPoorFitness, figures);
@@ -1348,6 +1365,26 @@ void ScanRegistrar::Impl::Evict(const Eigen::Vector3d& latest) {
   local_map_.EvictFarFrom(keep_near, options_.local_map_keep_radius_m);
 }
 
+// Fitness, the same for every method: the nearest map point of each registration point.
+bool ScanRegistrar::Impl::Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
+                                  double* inlier_ratio, double* rmse_m) const {
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  size_t inliers = 0;
+  double sum_sq = 0.0;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector4f q = pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
+      ++inliers;
+      sum_sq += distance_sq;
+    }
+  }
+  *inlier_ratio = source.empty() ? 0.0 : static_cast<double>(inliers) / source.size();
+  *rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+  return inliers > 0;
+}
+
 bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
                                     const Eigen::Matrix4f& start, Eigen::Matrix4f* out,
                                     double* inlier_ratio) {
@@ -1364,21 +1401,9 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
     if (fine.converged) match.transform = fine.transform;
   }
   *out = match.transform;
-  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
-  size_t index = 0;
-  float distance_sq = 0.0f;
-  size_t inliers = 0;
-  double sum_sq = 0.0;
-  for (const pcl::PointXYZ& p : *source) {
-    const Eigen::Vector4f q = match.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
-      ++inliers;
-      sum_sq += distance_sq;
-    }
-  }
-  if (source->empty() || inliers == 0) return false;
-  const double ratio = static_cast<double>(inliers) / static_cast<double>(source->size());
-  const double rmse = std::sqrt(sum_sq / static_cast<double>(inliers));
+  double ratio = 0.0;
+  double rmse = 0.0;
+  if (!Fitness(*source, match.transform, &ratio, &rmse)) return false;
   if (inlier_ratio != nullptr) *inlier_ratio = ratio;
   return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
 }
@@ -1421,10 +1446,8 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
   // The answer's own inlier ratio: a start that ends in a basin explaining clearly fewer points
   // (a local minimum) does not compete with it.
   double answer_ratio = 0.0;
-  {
-    Eigen::Matrix4f unused;
-    AlignFrom(last_source_, answer, &unused, &answer_ratio);
-  }
+  double answer_rmse = 0.0;
+  Fitness(*last_source_, answer, &answer_ratio, &answer_rmse);
   int weaker = 0;
   for (const Eigen::Matrix4f& start : starts) {
     Eigen::Matrix4f found;

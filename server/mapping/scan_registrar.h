@@ -65,6 +65,7 @@ struct ScanResult {
   // and at the search's winner, in [0, 1].
   double search_guess_score = 0.0;
   double search_score = 0.0;
+  double search_runner_up_score = 0.0;  // the best pose in another basin (0: none)
   Eigen::Vector3d search_correction = Eigen::Vector3d::Zero();  // its (dx m, dy m, dyaw rad)
   double correction_m = 0.0;      // |pose.t − guess.t|
   double correction_rad = 0.0;    // angle of guess.R⁻¹ pose.R

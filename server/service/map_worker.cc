@@ -213,6 +213,22 @@ class MapWorker {
     }
   }
 
+  // A stored scan as a job of this map (an empty cloud when its payload does not decode).
+  RegistrationJob JobOf(const storage::ScanRecord& s) const {
+    RegistrationJob job;
+    job.scan_id = s.id;
+    job.map_name = map_name_;
+    job.session = s.session_name;
+    job.robot = s.robot_name;
+    job.seq = s.seq;
+    job.sensor_kind = s.sensor_kind;
+    job.odom_pose = s.odom_pose;
+    job.extrinsic = s.extrinsic;
+    auto cloud = core::DecodeDraco(s.payload, StoredScanDecodeLimits());
+    if (cloud.ok()) job.cloud = std::move(*cloud);
+    return job;
+  }
+
   // Loads the next scans of the start-up recovery from the database. False when none is left.
   bool TakeRecoveryBatch(std::vector<RegistrationJob>* batch) {
     std::vector<int64_t> ids;
@@ -233,21 +249,7 @@ class MapWorker {
       for (int64_t id : ids) recovering_.erase(id);
       return true;
     }
-    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
-    for (storage::ScanRecord& s : *scans) {
-      RegistrationJob job;
-      job.scan_id = s.id;
-      job.map_name = map_name_;
-      job.session = s.session_name;
-      job.robot = s.robot_name;
-      job.seq = s.seq;
-      job.sensor_kind = s.sensor_kind;
-      job.odom_pose = s.odom_pose;
-      job.extrinsic = s.extrinsic;
-      auto cloud = core::DecodeDraco(s.payload, limits);
-      if (cloud.ok()) job.cloud = std::move(*cloud);
-      batch->push_back(std::move(job));
-    }
+    for (const storage::ScanRecord& s : *scans) batch->push_back(JobOf(s));
     std::lock_guard<std::mutex> lock(mu_);
     for (RegistrationJob& job : *batch) {
       auto it = recovering_.find(job.scan_id);
@@ -429,6 +431,12 @@ class MapWorker {
           reg.status = storage::RegistrationStatus::kUnregistered;
           reg.reason = std::string(r.status().message());
         } else {
+          spdlog::debug("map {}: scan {} (session {}, seq {}){}: {} — {}", map_name_, job.scan_id,
+                        job.session, job.seq, job.retry ? " retried" : "",
+                        r->status == mapping::ScanStatus::kRegistered
+                            ? "registered"
+                            : mapping::UnregisteredReasonName(r->reason),
+                        r->detail);
           reg.guess = r->guess;
           reg.corrected = r->pose;
           reg.fitness = r->fitness_rmse_m;
@@ -580,24 +588,13 @@ class MapWorker {
                    std::string(scans.status().message()));
       return;
     }
-    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
     std::vector<RegistrationJob> batch;
-    for (storage::ScanRecord& s : *scans) {
-      auto cloud = core::DecodeDraco(s.payload, limits);
-      if (!cloud.ok()) {
+    for (const storage::ScanRecord& s : *scans) {
+      RegistrationJob job = JobOf(s);
+      if (job.cloud.empty()) {  // undecodable: it was not registered from this payload either
         refused_.erase(s.id);
         continue;
       }
-      RegistrationJob job;
-      job.scan_id = s.id;
-      job.map_name = map_name_;
-      job.session = s.session_name;
-      job.robot = s.robot_name;
-      job.seq = s.seq;
-      job.sensor_kind = s.sensor_kind;
-      job.odom_pose = s.odom_pose;
-      job.extrinsic = s.extrinsic;
-      job.cloud = std::move(*cloud);
       job.retry = true;
       refused_[s.id].map_grew = false;
       batch.push_back(std::move(job));
