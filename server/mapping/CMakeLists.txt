@@ -118,8 +118,9 @@ endif()
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME hybrid_test
-    SOURCES hybrid_pass_test.cc
-    LIBS hybridmap_hybrid hybridmap_hybrid_testing hybridmap_sim_signatures
+    SOURCES hybrid_pass_test.cc hybrid_real_test.cc
+    LIBS hybridmap_hybrid hybridmap_hybrid_testing hybridmap_sim_signatures hybridmap_io
+         hybridmap_mapping_geometry
     TIMEOUT 120)
   target_compile_definitions(hybrid_test PRIVATE HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

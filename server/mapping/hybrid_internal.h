@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -20,14 +21,24 @@ using Points = std::vector<Eigen::Vector3f>;
 // neighbours get a NaN normal.
 Points EstimateNormals(const Points& points, double radius_m);
 
-// Orientation-constrained RANSAC structure extraction. Returns the planes (ids 0, inliers at the
-// pass leaf, outline empty) and sets `remainder` to the indices of the points no plane took.
-// `known_lowest_ceiling` (NaN when none): the lowest ceiling height already known (incremental
-// passes), for the walls' height test when the region's own ceiling points are taken.
-std::vector<core::StructurePlane> ExtractPlanes(const Points& points, const Points& normals,
-                                                const HybridOptions& options,
-                                                std::vector<int>* remainder,
-                                                double known_lowest_ceiling);
+// The map's up (unit, map frame): the dominant direction of the normals within
+// max_map_tilt_rad of z (floors and ceilings), to plane_angle_tolerance_rad; z when
+// max_map_tilt_rad is 0 or fewer than min_wall_inliers normals are that close to z.
+Eigen::Vector3d EstimateUp(const Points& normals, const HybridOptions& options);
+
+// Orientation-constrained RANSAC structure extraction in the level frame (the map rotated about
+// its origin so that `known_up`, or EstimateUp(normals) when it is not finite, is z): horizontal
+// and vertical there within plane_angle_tolerance_rad, each surface one plane. Returns the planes
+// in the map frame (unit normals; ids 0, inliers at the pass leaf, outline empty) and sets
+// `remainder` to the indices of the points no plane took. `known_lowest_ceiling` (NaN when none):
+// the lowest ceiling's height along up (its offset, coefficients(3), the normal facing down)
+// already known (incremental passes), for the walls' height test when the region's own ceiling
+// points are taken.
+std::vector<core::StructurePlane> ExtractPlanes(
+    const Points& points, const Points& normals, const HybridOptions& options,
+    std::vector<int>* remainder, double known_lowest_ceiling,
+    const Eigen::Vector3d& known_up = Eigen::Vector3d::Constant(
+        std::numeric_limits<double>::quiet_NaN()));
 
 // Euclidean clusters (indices into `points`) of at least min_points and at most max_points,
 // largest first.

@@ -48,11 +48,25 @@ Eigen::AlignedBox3f BoxOf(const Points& points) {
   return box;
 }
 
+// The floor's height above the map origin's x-y, NaN without a floor.
 double PlaneHeightOrNan(const std::vector<core::StructurePlane>& planes) {
   for (const core::StructurePlane& p : planes) {
-    if (p.kind == core::PlaneKind::kFloor) return -p.coefficients(3);
+    if (p.kind == core::PlaneKind::kFloor) return -p.coefficients(3) / p.coefficients(2);
   }
   return std::numeric_limits<double>::quiet_NaN();
+}
+
+// The up of a previous pass's level frame: the mean of its floor's and ceilings' normals (facing
+// up), weighted by their inliers; NaN without horizontal planes.
+Eigen::Vector3d UpOfPlanes(const std::vector<core::StructurePlane>& planes) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (const core::StructurePlane& p : planes) {
+    if (p.kind == core::PlaneKind::kWall) continue;
+    const Eigen::Vector3d n = p.coefficients.head<3>().normalized();
+    sum += static_cast<double>(p.inliers.size()) * (n.z() < 0 ? -n : n);
+  }
+  if (!(sum.norm() > 0)) return Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  return sum.normalized();
 }
 
 // Inliers downsampled to the structure leaf and projected onto the plane (the plane is the
@@ -630,11 +644,12 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   double lowest_ceiling = std::numeric_limits<double>::quiet_NaN();
   for (const core::StructurePlane& p : previous.planes) {
     if (p.kind != core::PlaneKind::kCeiling) continue;
-    const double h = -p.coefficients(3) / p.coefficients(2);
+    const double h = p.coefficients(3);  // along up: the normal faces down
     if (!(h >= lowest_ceiling)) lowest_ceiling = h;
   }
-  std::vector<core::StructurePlane> found =
-      internal::ExtractPlanes(left, left_n, options, &left_rest, lowest_ceiling);
+  // The previous pass's level frame (the dirty cells alone may show too little floor to tell).
+  std::vector<core::StructurePlane> found = internal::ExtractPlanes(
+      left, left_n, options, &left_rest, lowest_ceiling, UpOfPlanes(previous.planes));
   for (core::StructurePlane& plane : found) {
     bool merged = false;
     for (size_t k = 0; k < map.planes.size() && !merged; ++k) {

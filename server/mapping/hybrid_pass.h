@@ -2,8 +2,10 @@
 // (floor, ceilings, walls), Euclidean clusters of the rest, recognised library objects with a
 // 6-DoF pose, and triangle meshes of the clusters nothing in the library explains.
 //
-//   map points ─► voxel grid (leaf_m) ─► orientation-constrained RANSAC planes (floor near the
-//   bottom, a ceiling per region at the top, vertical walls; inliers trimmed) ─► Euclidean
+//   map points ─► voxel grid (leaf_m) ─► orientation-constrained RANSAC planes in the map's
+//   level frame (up from the normals; each plane's own normal by least squares within the
+//   tolerance; one plane per surface; floor the lowest large horizontal plane, a ceiling per
+//   region at the top, vertical walls; inliers trimmed) ─► Euclidean
 //   clusters of the remainder (kd-tree) ─► VFH of each cluster vs the library's view signatures
 //   (k nearest, distance threshold) ─► yaw search + ICP of each candidate model ─► accepted when
 //   the aligned model explains the cluster (fitness) ─► objects; the rest ─► meshes.
@@ -49,10 +51,30 @@ struct HybridOptions {
   double plane_distance_m = 0.03;
   double plane_angle_tolerance_rad = 0.035;  // 2°
   int ransac_max_iterations = 500;
-  // Horizontal planes: the floor is the largest horizontal plane whose mean height is within
-  // floor_band_m of the lowest map points; ceilings are horizontal planes whose mean height is
-  // within ceiling_band_m of the highest points of their region (the map is split into
-  // ceiling_region_m square columns so rooms with different ceiling heights each get theirs).
+  // The level frame: real map frames are not level (registered maps without gravity 0.6–2.7°,
+  // the nodding-laser scans of pcl_place_recognition 14°), so the planes are fitted in the frame
+  // whose up is the map's: the dominant direction of the normals within this of z (floors and
+  // ceilings; EstimateUp). 20° covers the tilts seen on real data and stays far from walls
+  // (90°). 0 takes z as up.
+  double max_map_tilt_rad = 0.35;
+  // One surface, one plane: planes of one kind whose normals are within plane_merge_angle_rad
+  // and whose offsets differ by at most plane_merge_distance_m (walls: overlapping along the wall
+  // too) are merged. 6 cm = 2 × plane_distance_m: the two planes' inlier bands touch, and a
+  // surface seen with the sensor's range noise (LMS200: σ ≈ 1 cm, ±3 cm at 3σ) plus a few cm of
+  // registration error cannot be told from two surfaces that close. A real ceiling tilted
+  // against a level plane came out as 3–7 "ceilings" 2–7 cm apart without it.
+  double plane_merge_distance_m = 0.06;
+  double plane_merge_angle_rad = 0.035;  // 2°, as plane_angle_tolerance_rad
+  // Horizontal planes: the floor is the lowest horizontal plane of at least min_floor_area_m2
+  // (inliers × leaf_m²) with at most max_points_below_floor_fraction of the map's points more
+  // than floor_band_m below it (a table top has its legs, chairs and the walls' lower parts
+  // below it; a floor only noise, reflections and the odd return of the robot itself). 1 m²: a
+  // cluttered office shows ~2 m² of its floor between desks (A601); smaller low patches are
+  // steps and pits. Ceilings are horizontal planes whose height is within ceiling_band_m of the
+  // highest points of their region (the map is split into ceiling_region_m square columns so
+  // rooms with different ceiling heights each get theirs).
+  double min_floor_area_m2 = 1.0;
+  double max_points_below_floor_fraction = 0.01;
   double floor_band_m = 0.25;
   double ceiling_band_m = 0.25;
   double ceiling_region_m = 1.0;

@@ -79,6 +79,13 @@ TEST(HybridOptionsTest, DefaultsAreValidAndBadFieldsAreNamed) {
   o.sensor_angular_step_rad = 0;
   EXPECT_NE(ValidateHybridOptions(o).message().find("sensor_angular_step_rad"), std::string::npos);
   o = HybridOptions{};
+  o.max_map_tilt_rad = 1.0;  // 57°: walls would be candidates for the map's up
+  EXPECT_NE(ValidateHybridOptions(o).message().find("max_map_tilt_rad"), std::string::npos);
+  o = HybridOptions{};
+  o.max_points_below_floor_fraction = 2;
+  EXPECT_NE(ValidateHybridOptions(o).message().find("max_points_below_floor_fraction"),
+            std::string::npos);
+  o = HybridOptions{};
   o.cluster_tolerance_m = 0.01;  // below the leaf: voxels would never join
   EXPECT_EQ(ValidateHybridOptions(o).code(), absl::StatusCode::kInvalidArgument);
   o = HybridOptions{};
@@ -488,6 +495,100 @@ TEST(HybridPassTest, ATiltedRansacModelThroughTwoCeilingsYieldsBoth) {
   // A ±3 cm band holds 99.7 % of σ 1 cm noise.
   EXPECT_GE(static_cast<double>(found_corridor), 0.95 * static_cast<double>(corridor));
   EXPECT_GE(static_cast<double>(found_room), 0.95 * static_cast<double>(room));
+}
+
+// A room as a real map frame shows it: tilted by 2.5° (a map registered without gravity), with
+// returns 0.74 m below its floor (a floor grate; more than the 0.1 % the map's robust bottom
+// ignores). Fitted exactly level in the map frame, the floor and the ceiling came out as slabs
+// of themselves, the walls as strips, and the floor was missed. In the level frame: one floor,
+// one ceiling, one wall per face, each with the surface's own normal and all of its points.
+TEST(HybridPassTest, ATiltedRoomIsOneFloorOneCeilingAndOneWallPerFace) {
+  std::mt19937 rng(5);
+  std::normal_distribution<float> noise(0.0f, 0.01f);
+  const float step = 0.04f, lx = 8.0f, ly = 5.0f, lz = 3.0f;
+  const Eigen::Matrix3f tilt =
+      Eigen::AngleAxisf(2.5f * static_cast<float>(M_PI) / 180, Eigen::Vector3f(1, 2, 0).normalized())
+          .toRotationMatrix();
+  internal::Points points;
+  auto add = [&](float x, float y, float z) {
+    points.push_back(tilt * Eigen::Vector3f(x + noise(rng), y + noise(rng), z + noise(rng)));
+  };
+  size_t floor_points = 0;
+  for (float x = step / 2; x < lx; x += step) {
+    for (float y = step / 2; y < ly; y += step) {
+      add(x, y, 0);
+      add(x, y, lz);
+      ++floor_points;
+    }
+  }
+  for (float z = step / 2; z < lz; z += step) {
+    for (float x = step / 2; x < lx; x += step) {
+      add(x, 0, z);
+      add(x, ly, z);
+    }
+    for (float y = step / 2; y < ly; y += step) {
+      add(0, y, z);
+      add(lx, y, z);
+    }
+  }
+  size_t grate = 0;
+  for (float x = 3; x < 3.6f; x += step) {
+    for (float y = 2; y < 2.6f; y += step) {
+      add(x, y, -0.74f);
+      ++grate;
+    }
+  }
+  ASSERT_GT(static_cast<double>(grate), 0.001 * static_cast<double>(points.size()));
+
+  HybridOptions o;
+  const internal::Points normals = internal::EstimateNormals(points, o.normal_radius_m);
+  const Eigen::Vector3d up = internal::EstimateUp(normals, o);
+  const Eigen::Vector3d true_up = (tilt * Eigen::Vector3f::UnitZ()).cast<double>();
+  std::printf("  up %.3f° from the room's\n",
+              std::acos(std::min(1.0, up.dot(true_up))) * 180 / M_PI);
+  // Noisy point normals (8 cm radius, σ 1 cm): the up is good to a fraction of the 2° plane
+  // tolerance; the planes then take their own normals by least squares (below).
+  EXPECT_LE(std::acos(std::min(1.0, up.dot(true_up))), 0.5 * M_PI / 180);
+  std::vector<int> remainder;
+  const std::vector<core::StructurePlane> planes = internal::ExtractPlanes(
+      points, normals, o, &remainder, std::numeric_limits<double>::quiet_NaN());
+  // Floor: through the origin, facing up; ceiling: 3 m up, facing down; walls facing in.
+  struct Face {
+    core::PlaneKind kind;
+    Eigen::Vector3f normal;  // room frame
+    double offset;
+    int found = 0;
+  };
+  std::vector<Face> faces = {{core::PlaneKind::kFloor, {0, 0, 1}, 0},
+                             {core::PlaneKind::kCeiling, {0, 0, -1}, lz},
+                             {core::PlaneKind::kWall, {1, 0, 0}, 0},
+                             {core::PlaneKind::kWall, {-1, 0, 0}, lx},
+                             {core::PlaneKind::kWall, {0, 1, 0}, 0},
+                             {core::PlaneKind::kWall, {0, -1, 0}, ly}};
+  for (const core::StructurePlane& p : planes) {
+    std::printf("  kind %d n (%.4f %.4f %.4f) d %.4f, %zu inliers\n", static_cast<int>(p.kind),
+                p.coefficients(0), p.coefficients(1), p.coefficients(2), p.coefficients(3),
+                p.inliers.size());
+    bool matched = false;
+    for (Face& f : faces) {
+      const Eigen::Vector3d n = (tilt * f.normal).cast<double>();
+      if (p.kind != f.kind || p.coefficients.head<3>().dot(n) < std::cos(0.5 * M_PI / 180) ||
+          std::abs(p.coefficients(3) - f.offset) > 0.01) {
+        continue;
+      }
+      ++f.found;
+      matched = true;
+      if (f.kind == core::PlaneKind::kFloor) {
+        // A ±3 cm band holds 99.7 % of σ 1 cm noise.
+        EXPECT_GE(static_cast<double>(p.inliers.size()), 0.95 * static_cast<double>(floor_points));
+      }
+    }
+    EXPECT_TRUE(matched) << "a plane on no face of the room";
+  }
+  for (const Face& f : faces) {
+    EXPECT_EQ(f.found, 1) << "face of kind " << static_cast<int>(f.kind) << " at "
+                          << f.offset;
+  }
 }
 
 }  // namespace
