@@ -33,12 +33,15 @@ Eigen::Vector3d EstimateUp(const Points& normals, const HybridOptions& options);
 // `remainder` to the indices of the points no plane took. `known_lowest_ceiling` (NaN when none):
 // the lowest ceiling's height along up (its offset, coefficients(3), the normal facing down)
 // already known (incremental passes), for the walls' height test when the region's own ceiling
-// points are taken.
+// points are taken. `floor_known`: the map already has its floor (incremental passes: its points
+// in the region were explained by it before), so no floor is searched; the lowest large
+// horizontal plane of a region's remaining points is a table top.
 std::vector<core::StructurePlane> ExtractPlanes(
     const Points& points, const Points& normals, const HybridOptions& options,
     std::vector<int>* remainder, double known_lowest_ceiling,
-    const Eigen::Vector3d& known_up = Eigen::Vector3d::Constant(
-        std::numeric_limits<double>::quiet_NaN()));
+    const Eigen::Vector3d& known_up =
+        Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()),
+    bool floor_known = false);
 
 // Euclidean clusters (indices into `points`) of at least min_points and at most max_points,
 // largest first.

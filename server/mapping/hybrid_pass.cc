@@ -647,9 +647,13 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
     const double h = p.coefficients(3);  // along up: the normal faces down
     if (!(h >= lowest_ceiling)) lowest_ceiling = h;
   }
-  // The previous pass's level frame (the dirty cells alone may show too little floor to tell).
+  // The previous pass's level frame (the dirty cells alone may show too little floor to tell),
+  // and its floor if it has one.
+  const bool floor_known =
+      std::any_of(previous.planes.begin(), previous.planes.end(),
+                  [](const core::StructurePlane& p) { return p.kind == core::PlaneKind::kFloor; });
   std::vector<core::StructurePlane> found = internal::ExtractPlanes(
-      left, left_n, options, &left_rest, lowest_ceiling, UpOfPlanes(previous.planes));
+      left, left_n, options, &left_rest, lowest_ceiling, UpOfPlanes(previous.planes), floor_known);
   for (core::StructurePlane& plane : found) {
     bool merged = false;
     for (size_t k = 0; k < map.planes.size() && !merged; ++k) {

@@ -497,6 +497,33 @@ TEST(HybridPassTest, ATiltedRansacModelThroughTwoCeilingsYieldsBoth) {
   EXPECT_GE(static_cast<double>(found_room), 0.95 * static_cast<double>(room));
 }
 
+// The floor is the lowest large horizontal plane with nothing below it: a table top alone is
+// one. An incremental pass over a region whose floor points the map's floor explained already
+// sees just that, so when the map has its floor no other is searched.
+TEST(HybridPassTest, NoSecondFloorWhenTheMapHasItsFloor) {
+  std::mt19937 rng(7);
+  std::normal_distribution<float> noise(0.0f, 0.005f);
+  internal::Points points;
+  const float step = 0.04f;
+  for (float x = 0; x < 2.0f; x += step) {
+    for (float y = 0; y < 1.0f; y += step) points.emplace_back(x, y, 0.75f + noise(rng));
+  }
+  HybridOptions o;
+  const internal::Points normals = internal::EstimateNormals(points, o.normal_radius_m);
+  auto floors = [&](bool floor_known) {
+    std::vector<int> remainder;
+    int n = 0;
+    for (const core::StructurePlane& p : internal::ExtractPlanes(
+             points, normals, o, &remainder, std::numeric_limits<double>::quiet_NaN(),
+             Eigen::Vector3d::UnitZ(), floor_known)) {
+      n += p.kind == core::PlaneKind::kFloor;
+    }
+    return n;
+  };
+  EXPECT_EQ(floors(false), 1);
+  EXPECT_EQ(floors(true), 0);
+}
+
 // A room as a real map frame shows it: tilted by 2.5° (a map registered without gravity), with
 // returns 0.74 m below its floor (a floor grate; more than the 0.1 % the map's robust bottom
 // ignores). Fitted exactly level in the map frame, the floor and the ceiling came out as slabs
@@ -506,9 +533,9 @@ TEST(HybridPassTest, ATiltedRoomIsOneFloorOneCeilingAndOneWallPerFace) {
   std::mt19937 rng(5);
   std::normal_distribution<float> noise(0.0f, 0.01f);
   const float step = 0.04f, lx = 8.0f, ly = 5.0f, lz = 3.0f;
-  const Eigen::Matrix3f tilt =
-      Eigen::AngleAxisf(2.5f * static_cast<float>(M_PI) / 180, Eigen::Vector3f(1, 2, 0).normalized())
-          .toRotationMatrix();
+  const Eigen::Matrix3f tilt = Eigen::AngleAxisf(2.5f * static_cast<float>(M_PI) / 180,
+                                                 Eigen::Vector3f(1, 2, 0).normalized())
+                                   .toRotationMatrix();
   internal::Points points;
   auto add = [&](float x, float y, float z) {
     points.push_back(tilt * Eigen::Vector3f(x + noise(rng), y + noise(rng), z + noise(rng)));
@@ -559,12 +586,10 @@ TEST(HybridPassTest, ATiltedRoomIsOneFloorOneCeilingAndOneWallPerFace) {
     double offset;
     int found = 0;
   };
-  std::vector<Face> faces = {{core::PlaneKind::kFloor, {0, 0, 1}, 0},
-                             {core::PlaneKind::kCeiling, {0, 0, -1}, lz},
-                             {core::PlaneKind::kWall, {1, 0, 0}, 0},
-                             {core::PlaneKind::kWall, {-1, 0, 0}, lx},
-                             {core::PlaneKind::kWall, {0, 1, 0}, 0},
-                             {core::PlaneKind::kWall, {0, -1, 0}, ly}};
+  std::vector<Face> faces = {
+      {core::PlaneKind::kFloor, {0, 0, 1}, 0}, {core::PlaneKind::kCeiling, {0, 0, -1}, lz},
+      {core::PlaneKind::kWall, {1, 0, 0}, 0},  {core::PlaneKind::kWall, {-1, 0, 0}, lx},
+      {core::PlaneKind::kWall, {0, 1, 0}, 0},  {core::PlaneKind::kWall, {0, -1, 0}, ly}};
   for (const core::StructurePlane& p : planes) {
     std::printf("  kind %d n (%.4f %.4f %.4f) d %.4f, %zu inliers\n", static_cast<int>(p.kind),
                 p.coefficients(0), p.coefficients(1), p.coefficients(2), p.coefficients(3),
@@ -586,8 +611,7 @@ TEST(HybridPassTest, ATiltedRoomIsOneFloorOneCeilingAndOneWallPerFace) {
     EXPECT_TRUE(matched) << "a plane on no face of the room";
   }
   for (const Face& f : faces) {
-    EXPECT_EQ(f.found, 1) << "face of kind " << static_cast<int>(f.kind) << " at "
-                          << f.offset;
+    EXPECT_EQ(f.found, 1) << "face of kind " << static_cast<int>(f.kind) << " at " << f.offset;
   }
 }
 

@@ -1,9 +1,8 @@
 // The hybrid pass's structure step on real scans (not level: their frames are tilted by 1–19°).
 // Skipped unless HYBRIDMAP_REAL_DATA is set (to the data root, or to 1 for /work/shared/data/real)
 // and the files exist (../shared/data/real/README.md says where they come from).
-#include <unistd.h>
-
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <Eigen/Core>
 #include <algorithm>
@@ -56,11 +55,11 @@ struct Scan {
   const char* path;  // under the data root
   // Where the floor is, measured independently of the pass (RANSAC then least squares, in a
   // script, on the points of the lowest large surface seen in side views of the scan levelled):
-  // its height above the origin's x-y and the angle of its normal from the frame's z. The
-  // room is 2.9 m high, tilted 1°; A601 and B602 are offices 3.1 m high seen by a nodding laser
-  // whose frame is tilted 13–15°, their floor mostly hidden by desks; the lowest returns of
-  // their frame (z = 0.825–0.9 m near the sensor) are a slab level in the scan's frame, not in
-  // the room's: no floor.
+  // its height above the origin's x-y and the angle of its normal from the frame's z. The room
+  // is 2.9 m high, tilted 1.0° and 1.7° in its two scans; A601 and B602 are offices 3.1 m high
+  // seen by a nodding laser whose frame is tilted 13–15°, their floor mostly hidden by desks;
+  // the lowest returns of their frame (z = 0.825–0.9 m near the sensor) are a slab level in the
+  // scan's frame, not in the room's: no floor.
   double floor_height_m, floor_tilt_deg;
 };
 
@@ -73,7 +72,8 @@ class HybridRealScansTest : public ::testing::TestWithParam<Scan> {};
 // distance, overlapping along the wall).
 TEST_P(HybridRealScansTest, OneFloorOneCeilingPerHeightOneWallPerFace) {
   const std::string root = RealDataRoot();
-  if (root.empty()) GTEST_SKIP() << "set HYBRIDMAP_REAL_DATA (data root, or 1) to run on real scans";
+  if (root.empty())
+    GTEST_SKIP() << "set HYBRIDMAP_REAL_DATA (data root, or 1) to run on real scans";
   const std::string path = root + "/" + GetParam().path;
   if (access(path.c_str(), R_OK) != 0) GTEST_SKIP() << "real scan absent: " << path;
   const absl::StatusOr<core::PointCloud> scan = io::ReadScanFile(path);
@@ -94,10 +94,10 @@ TEST_P(HybridRealScansTest, OneFloorOneCeilingPerHeightOneWallPerFace) {
   for (const core::StructurePlane& p : planes) {
     const Eigen::Vector3d n = p.coefficients.head<3>();
     if (Horizontal(p)) {
-      std::printf("    %-7s height %.3f m at the origin, n (%.3f %.3f %.3f), tilt %.2f°, %zu inliers\n",
-                  p.kind == core::PlaneKind::kFloor ? "floor" : "ceiling", HeightAtOrigin(p),
-                  n.x(), n.y(), n.z(), AngleDeg(n.z() < 0 ? -n : n, Eigen::Vector3d::UnitZ()),
-                  p.inliers.size());
+      std::printf(
+          "    %-7s height %.3f m at the origin, n (%.3f %.3f %.3f), tilt %.2f°, %zu inliers\n",
+          p.kind == core::PlaneKind::kFloor ? "floor" : "ceiling", HeightAtOrigin(p), n.x(), n.y(),
+          n.z(), AngleDeg(n.z() < 0 ? -n : n, Eigen::Vector3d::UnitZ()), p.inliers.size());
     } else {
       const Eigen::Vector3d along = Eigen::Vector3d(-n.y(), n.x(), 0).normalized();
       double lo = 0, hi = 0;
@@ -159,16 +159,16 @@ TEST_P(HybridRealScansTest, OneFloorOneCeilingPerHeightOneWallPerFace) {
   EXPECT_GE(walls, 2);
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Scans, HybridRealScansTest,
-    ::testing::Values(Scan{"pcl_room_scans/room_scan1.pcd", -1.271, 1.00},
-                      Scan{"pcl_place_recognition/A601.pcd", 0.299, 13.16},
-                      Scan{"pcl_place_recognition/B602.pcd", 0.287, 13.50}),
-    [](const ::testing::TestParamInfo<Scan>& param) {
-      std::string name = param.param.path;
-      name = name.substr(name.rfind('/') + 1);
-      return name.substr(0, name.find('.'));
-    });
+INSTANTIATE_TEST_SUITE_P(Scans, HybridRealScansTest,
+                         ::testing::Values(Scan{"pcl_room_scans/room_scan1.pcd", -1.271, 1.00},
+                                           Scan{"pcl_room_scans/room_scan2.pcd", -1.277, 1.70},
+                                           Scan{"pcl_place_recognition/A601.pcd", 0.299, 13.16},
+                                           Scan{"pcl_place_recognition/B602.pcd", 0.287, 13.50}),
+                         [](const ::testing::TestParamInfo<Scan>& param) {
+                           std::string name = param.param.path;
+                           name = name.substr(name.rfind('/') + 1);
+                           return name.substr(0, name.find('.'));
+                         });
 
 }  // namespace
 }  // namespace hybridmap::mapping

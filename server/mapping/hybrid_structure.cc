@@ -388,8 +388,8 @@ void MergeSurfaces(const Cloud& cloud, const Points& normals, bool horizontal,
         Fit m = MergeFits(cloud, (*fits)[a], (*fits)[b], horizontal, o);
         if (horizontal) {
           for (int i : m.inliers) (*free)[i] = 1;
-          Fit again = CollectInliers(cloud, normals, *free, m.coefficients.head<3>(),
-                                     m.coefficients(3), o);
+          Fit again =
+              CollectInliers(cloud, normals, *free, m.coefficients.head<3>(), m.coefficients(3), o);
           RefineNormal(cloud, normals, *free, horizontal, o, &again);
           if (again.inliers.size() >= m.inliers.size()) m = std::move(again);
           std::sort(m.inliers.begin(), m.inliers.end());
@@ -481,7 +481,7 @@ Eigen::Vector3d EstimateUp(const Points& normals, const HybridOptions& o) {
 std::vector<core::StructurePlane> ExtractPlanes(const Points& map_points, const Points& map_normals,
                                                 const HybridOptions& o, std::vector<int>* remainder,
                                                 double known_lowest_ceiling,
-                                                const Eigen::Vector3d& known_up) {
+                                                const Eigen::Vector3d& known_up, bool floor_known) {
   std::vector<core::StructurePlane> planes;
   remainder->clear();
   const size_t n = map_points.size();
@@ -555,6 +555,7 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& map_points, const 
   const double leaf_area = o.leaf_m * o.leaf_m;
   int floor_fit = -1;
   for (size_t f : by_height) {
+    if (floor_known) break;
     const Fit& fit = horizontal[f];
     if (static_cast<double>(fit.inliers.size()) * leaf_area < o.min_floor_area_m2) continue;
     size_t below = 0;
