@@ -137,7 +137,10 @@ TEST_P(HybridRealScansTest, OneFloorOneCeilingPerHeightOneWallPerFace) {
       const core::StructurePlane& pb = planes[b];
       if (pa.kind != pb.kind) continue;
       const Eigen::Vector3d na = pa.coefficients.head<3>(), nb = pb.coefficients.head<3>();
-      if (na.dot(nb) < cos_merge) continue;
+      // Walls: their horizontal directions (each may lean by up to the plane tolerance).
+      const double cosine =
+          Horizontal(pa) ? na.dot(nb) : na.head<2>().normalized().dot(nb.head<2>().normalized());
+      if (cosine < cos_merge) continue;
       const double apart = std::abs(pa.coefficients(3) - pb.coefficients(3));
       if (Horizontal(pa)) {
         EXPECT_GT(apart, o.plane_merge_distance_m)

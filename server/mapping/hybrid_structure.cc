@@ -138,9 +138,10 @@ Fit CollectInliers(const Cloud& cloud, const Points& normals, const std::vector<
 }
 
 // The inliers' least-squares plane where it is within the plane angle tolerance of level, and
-// the inliers of that plane; `fit` unchanged when the least-squares plane is not level enough.
-// A surface tilted against the level frame (a real floor is rarely exactly level: 0.5° spans
-// 9 cm over 10 m) then comes out as one plane, not as slabs of it ±plane_distance_m thick.
+// the inliers of that plane; `fit` unchanged when the least-squares plane is not level enough or
+// holds fewer points. A surface tilted against the level frame (a real floor is rarely exactly
+// level: 0.5° spans 9 cm over 10 m) then comes out as one plane, not as slabs of it
+// ±plane_distance_m thick.
 void RefineNormal(const Cloud& cloud, const Points& normals, const std::vector<char>& free,
                   bool horizontal, const HybridOptions& o, Fit* fit) {
   for (int round = 0; round < kNormalRounds; ++round) {
@@ -327,11 +328,15 @@ Eigen::Vector3d MeanOf(const Cloud& cloud, const std::vector<int>& indices) {
 // Whether two fits of one kind are one surface: normals within plane_merge_angle_rad, each
 // one's inlier mean within plane_merge_distance_m of the other's plane and, for walls, their
 // inliers overlapping along the wall (two pieces of one line with a doorway between them stay
-// two walls).
+// two walls). Walls compare the horizontal directions of their normals only: each may lean by
+// up to the plane tolerance (a real scan's walls are not all square to its floor), so two
+// pieces of one face may lean apart by twice that.
 bool SameSurface(const Cloud& cloud, const Fit& a, const Fit& b, bool wall,
                  const HybridOptions& o) {
   const Eigen::Vector3d na = a.coefficients.head<3>(), nb = b.coefficients.head<3>();
-  if (na.dot(nb) < std::cos(o.plane_merge_angle_rad)) return false;
+  const double cosine =
+      wall ? na.head<2>().normalized().dot(nb.head<2>().normalized()) : na.dot(nb);
+  if (cosine < std::cos(o.plane_merge_angle_rad)) return false;
   const Eigen::Vector3d ma = MeanOf(cloud, a.inliers), mb = MeanOf(cloud, b.inliers);
   if (std::abs(na.dot(mb) + a.coefficients(3)) > o.plane_merge_distance_m ||
       std::abs(nb.dot(ma) + b.coefficients(3)) > o.plane_merge_distance_m) {
