@@ -52,14 +52,14 @@ struct HybridOptions {
   double plane_angle_tolerance_rad = 0.035;  // 2°
   int ransac_max_iterations = 500;
   // The level frame: real map frames are not level (registered maps without gravity 0.6–2.7°,
-  // the nodding-laser scans of pcl_place_recognition 14°), so the planes are fitted in the frame
+  // the nodding-laser scans of pcl_place_recognition 13–15°), so the planes are fitted in the frame
   // whose up is the map's: the dominant direction of the normals within this of z (floors and
   // ceilings; EstimateUp). 20° covers the tilts seen on real data and stays far from walls
   // (90°). 0 takes z as up.
   double max_map_tilt_rad = 0.35;
-  // One surface, one plane: planes of one kind whose normals are within plane_merge_angle_rad
-  // and whose offsets differ by at most plane_merge_distance_m (walls: overlapping along the wall
-  // too) are merged. 6 cm = 2 × plane_distance_m: the two planes' inlier bands touch, and a
+  // One surface, one plane: planes of one kind whose normals (walls: their horizontal
+  // directions) are within plane_merge_angle_rad and whose offsets differ by at most
+  // plane_merge_distance_m (walls: overlapping along the wall too) are merged. 6 cm = 2 × plane_distance_m: the two planes' inlier bands touch, and a
   // surface seen with the sensor's range noise (LMS200: σ ≈ 1 cm, ±3 cm at 3σ) plus a few cm of
   // registration error cannot be told from two surfaces that close. A real ceiling tilted
   // against a level plane came out as 3–7 "ceilings" 2–7 cm apart without it.
@@ -68,9 +68,9 @@ struct HybridOptions {
   // Horizontal planes: the floor is the lowest horizontal plane of at least min_floor_area_m2
   // (inliers × leaf_m²) with at most max_points_below_floor_fraction of the map's points more
   // than floor_band_m below it (a table top has its legs, chairs and the walls' lower parts
-  // below it; a floor only noise, reflections and the odd return of the robot itself). 1 m²: a
-  // cluttered office shows ~2 m² of its floor between desks (A601); smaller low patches are
-  // steps and pits. Ceilings are horizontal planes whose height is within ceiling_band_m of the
+  // below it, a few to tens of percent of the map; a floor only noise, reflections and the odd
+  // return of the robot itself: almost none in the real scans). 1 m²: a cluttered office
+  // shows ~2 m² of its floor between desks (A601); smaller low patches are steps and pits. Ceilings are horizontal planes whose height is within ceiling_band_m of the
   // highest points of their region (the map is split into ceiling_region_m square columns so
   // rooms with different ceiling heights each get theirs).
   double min_floor_area_m2 = 1.0;
