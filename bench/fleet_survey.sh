@@ -34,28 +34,9 @@ while [[ $# -gt 0 ]]; do
     *) echo "fleet_survey: unknown argument $1" >&2; exit 2 ;;
   esac
 done
-HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
-HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
-for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
-  [[ -x "$bin" ]] || { echo "fleet_survey: $bin is missing; build first" >&2; exit 1; }
-done
-WORK=$(mktemp -d "${TMPDIR:-/tmp}/hybridmap-fleet.XXXXXX")
-cleanup() {
-  [[ -n "${SERVER_PID:-}" ]] && kill "$SERVER_PID" 2>/dev/null || true
-  rm -rf "$WORK"
-}
-trap cleanup EXIT
-
-settle() {  # ADDR: until map lab's registered count is the same in 3 polls 0.5 s apart
-  local last="" same=0 now
-  for _ in $(seq 1 240); do
-    now=$("$HYBRIDMAP" map info --server "$1" lab --json |
-          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
-    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
-    [[ $same -ge 2 ]] && return 0
-    sleep 0.5
-  done
-}
+NAME=fleet
+# shellcheck source=bench/fleet_lib.sh
+source "$(dirname "$0")/fleet_lib.sh"
 
 echo "# fleet survey: sensor $SENSOR, mode $MODE, $([[ $SENSOR == lms200 ]] && echo "$STOPS stops" || echo "$FRAMES frames") per route"
 printf "%-5s %-6s %10s %10s %12s\n" seed robot ate_m odom_ate_m registered
@@ -73,12 +54,7 @@ for SEED in $SEEDS; do
   done
   MODELS_ARGS=()
   [[ $OBJECTS == 1 ]] && MODELS_ARGS=(--models models)
-  "$HYBRIDMAPD" --listen 127.0.0.1:0 --db "$WORK/s/map.sqlite" --port-file "$WORK/s/port" \
-    --log-level warn "${MODELS_ARGS[@]}" 2>"$WORK/s/server.log" &
-  SERVER_PID=$!
-  for _ in $(seq 1 200); do [[ -s "$WORK/s/port" ]] && break; sleep 0.05; done
-  [[ -s "$WORK/s/port" ]] || { echo "fleet_survey: hybridmapd did not start" >&2; exit 1; }
-  ADDR="127.0.0.1:$(cat "$WORK/s/port")"
+  start_server "$WORK/s" "${MODELS_ARGS[@]}"
   "$HYBRIDMAP" map create --server "$ADDR" lab >/dev/null
   upload() {
     "$HYBRIDMAP" upload --server "$ADDR" --map lab --robot "r$1" --sensor "$SENSOR" \
@@ -91,7 +67,7 @@ for SEED in $SEEDS; do
   else
     for K in 0 1 2 3; do upload "$K" || true; done
   fi
-  settle "$ADDR"  # retries of refused scans run after the uploads' last batch
+  settle  # retries of refused scans run after the uploads' last batch
   for K in 0 1 2 3; do
     "$HYBRIDMAP" map trajectory --server "$ADDR" lab --robot "r$K" >"$WORK/s/traj$K.txt" \
       2>"$WORK/s/count$K.txt"
@@ -109,5 +85,5 @@ for SEED in $SEEDS; do
     "$BUILD_DIR/bench/hybrid_bench" --score-objects "$WORK/s/objects.json" | tail -1 |
       sed "s/^/seed $SEED: /"
   fi
-  kill "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true; SERVER_PID=
+  stop_server
 done

@@ -23,28 +23,9 @@ while [[ $# -gt 0 ]]; do
     *) echo "trust_sweep: unknown argument $1" >&2; exit 2 ;;
   esac
 done
-HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
-HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
-for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
-  [[ -x "$bin" ]] || { echo "trust_sweep: $bin is missing; build first" >&2; exit 1; }
-done
-WORK=$(mktemp -d "${TMPDIR:-/tmp}/hybridmap-sweep.XXXXXX")
-cleanup() {
-  [[ -n "${SERVER_PID:-}" ]] && kill "$SERVER_PID" 2>/dev/null || true
-  rm -rf "$WORK"
-}
-trap cleanup EXIT
-
-settle() {  # ADDR: until map lab's registered count is the same in 3 polls 0.5 s apart
-  local last="" same=0 now
-  for _ in $(seq 1 240); do
-    now=$("$HYBRIDMAP" map info --server "$1" lab --json |
-          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
-    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
-    [[ $same -ge 2 ]] && return 0
-    sleep 0.5
-  done
-}
+NAME=sweep
+# shellcheck source=bench/fleet_lib.sh
+source "$(dirname "$0")/fleet_lib.sh"
 
 # name | simulate options of the joining robot (route length ~20-31 m: --stops sets the spacing)
 CELLS=(
@@ -99,16 +80,11 @@ for SEED in $SEEDS; do
     OPTS=${CELL#*|}
     for K in $ROUTES; do
       RUN="$WORK/run_${NAME}_${SEED}_${K}"
-      rm -rf "$RUN" "$WORK/db"*
+      rm -rf "$RUN" "$WORK/cell"; mkdir -p "$WORK/cell"
       # shellcheck disable=SC2086
       "$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor lms200 --seed "$SEED" \
         --robot "$K" $OPTS --out "$RUN" >/dev/null 2>&1
-      rm -f "$WORK/port"
-      "$HYBRIDMAPD" --listen 127.0.0.1:0 --db "$WORK/db.sqlite" --port-file "$WORK/port" \
-        --log-level warn --hybrid-pass off 2>>"$WORK/server.log" &
-      SERVER_PID=$!
-      for _ in $(seq 1 200); do [[ -s "$WORK/port" ]] && break; sleep 0.05; done
-      ADDR="127.0.0.1:$(cat "$WORK/port")"
+      start_server "$WORK/cell" --hybrid-pass off
       "$HYBRIDMAP" map create --server "$ADDR" lab >/dev/null
       "$HYBRIDMAP" upload --server "$ADDR" --map lab --robot r0 --sensor lms200 \
         --wait-registered "$WORK/base$SEED" >/dev/null 2>&1
@@ -118,13 +94,13 @@ for SEED in $SEEDS; do
         "$WORK/upload.log")
       # Retries of refused scans run after the batch that grew the map: wait until the count of
       # registered scans has not changed for 1.5 s.
-      settle "$ADDR"
+      settle
       "$HYBRIDMAP" map trajectory --server "$ADDR" lab --robot r1 --json >"$WORK/traj.json" 2>/dev/null
       read -r R W M F N < <(score "$WORK/traj.json" "$RUN/groundtruth.txt" "${ACKED:-0}")
       printf "%-18s %-5s %-5s %6s %6s %7s %8s %6s\n" "$NAME" "$SEED" "$K" "$R" "$W" "$M" "$F" "$N"
       TOTAL_RIGHT=$((TOTAL_RIGHT + R)); TOTAL_WRONG=$((TOTAL_WRONG + W))
       TOTAL_MERGED=$((TOTAL_MERGED + M)); TOTAL_REFUSED=$((TOTAL_REFUSED + F))
-      kill "$SERVER_PID"; wait "$SERVER_PID" 2>/dev/null || true; SERVER_PID=
+      stop_server
     done
   done
 done

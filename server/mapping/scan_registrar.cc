@@ -500,10 +500,9 @@ class ScanRegistrar::Impl {
   void Gate(const Matrix6d& predicted, const core::Pose& odometry, double* gate_m,
             double* gate_rad) const {
     const double driven = Motion(odometry).translation.head<2>().norm();
-    const double ref_yaw_var =
-        (ref_ != nullptr ? ref_->covariance(5, 5) : options_.join_sigma_rad * options_.join_sigma_rad *
-                                                        kDegeneracyLengthM * kDegeneracyLengthM) /
-        (kDegeneracyLengthM * kDegeneracyLengthM);
+    constexpr double kLeverSq = kDegeneracyLengthM * kDegeneracyLengthM;
+    const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / kLeverSq
+                                               : options_.join_sigma_rad * options_.join_sigma_rad;
     const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
     const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
                          driven * driven * drift_yaw * drift_yaw / 3.0;

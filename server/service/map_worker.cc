@@ -4,6 +4,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <deque>
+#include <iterator>
 #include <map>
 #include <numeric>
 #include <thread>
@@ -40,19 +41,25 @@ core::DracoDecodeLimits StoredScanDecodeLimits() {
   return limits;
 }
 
-// Whether a stored reason of an unregistered scan may change when the map grows (not an
-// undecodable payload or too few points).
+// The reasons of a refusal that may change when the map grows (not too few points; an
+// undecodable payload has no reason of the registrar's).
+using Reason = mapping::UnregisteredReason;
+constexpr Reason kRetryableReasons[] = {Reason::kEmptySubmap,  Reason::kNotConverged,
+                                        Reason::kPoorFitness,  Reason::kCorrectionTooLarge,
+                                        Reason::kAmbiguous,    Reason::kFreeSpaceConflict};
+
+bool Retryable(Reason reason) {
+  return std::find(std::begin(kRetryableReasons), std::end(kRetryableReasons), reason) !=
+         std::end(kRetryableReasons);
+}
+
+// The same for a stored reason ("name: detail", as ProcessBatch writes it).
 bool RetryableReason(const std::string& reason) {
-  for (mapping::UnregisteredReason r :
-       {mapping::UnregisteredReason::kEmptySubmap, mapping::UnregisteredReason::kNotConverged,
-        mapping::UnregisteredReason::kPoorFitness, mapping::UnregisteredReason::kCorrectionTooLarge,
-        mapping::UnregisteredReason::kAmbiguous,
-        mapping::UnregisteredReason::kFreeSpaceConflict}) {
-    if (absl::StartsWith(reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"))) {
-      return true;
-    }
-  }
-  return false;
+  return std::any_of(std::begin(kRetryableReasons), std::end(kRetryableReasons),
+                     [&](Reason r) {
+                       return absl::StartsWith(
+                           reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"));
+                     });
 }
 
 double MillisSince(std::chrono::steady_clock::time_point start) {
@@ -461,9 +468,7 @@ class MapWorker {
           } else {
             reg.status = storage::RegistrationStatus::kUnregistered;
             reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
-            if (r->reason != mapping::UnregisteredReason::kTooFewPoints) {
-              RememberRefused(job, r->guess.translation);
-            }
+            if (Retryable(r->reason)) RememberRefused(job, r->guess.translation);
           }
         }
       }

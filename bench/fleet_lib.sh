@@ -1,0 +1,47 @@
+# Shared by bench/fleet_survey.sh and bench/trust_sweep.sh (sourced, not run): the binaries, a
+# scratch directory removed on exit, a hybridmapd on a free loopback port, and waiting until the
+# worker's retries of refused scans have settled. Expects BUILD_DIR and NAME (for messages).
+HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
+HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
+for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
+  [[ -x "$bin" ]] || { echo "$NAME: $bin is missing; build first" >&2; exit 1; }
+done
+WORK=$(mktemp -d "${TMPDIR:-/tmp}/hybridmap-$NAME.XXXXXX")
+cleanup() {
+  [[ -n "${SERVER_PID:-}" ]] && kill "$SERVER_PID" 2>/dev/null || true
+  rm -rf "$WORK"
+}
+trap cleanup EXIT
+
+# start_server DIR [hybridmapd options...]: a fresh hybridmapd on DIR/map.sqlite; sets SERVER_PID
+# and ADDR.
+start_server() {
+  local dir=$1
+  shift
+  rm -f "$dir/port"
+  "$HYBRIDMAPD" --listen 127.0.0.1:0 --db "$dir/map.sqlite" --port-file "$dir/port" \
+    --log-level warn "$@" 2>>"$dir/server.log" &
+  SERVER_PID=$!
+  for _ in $(seq 1 200); do [[ -s "$dir/port" ]] && break; sleep 0.05; done
+  [[ -s "$dir/port" ]] || { echo "$NAME: hybridmapd did not start" >&2; exit 1; }
+  ADDR="127.0.0.1:$(cat "$dir/port")"
+}
+
+stop_server() {
+  kill "$SERVER_PID"
+  wait "$SERVER_PID" 2>/dev/null || true
+  SERVER_PID=
+}
+
+# settle: until map lab's registered count is the same in 3 polls 0.5 s apart (the worker retries
+# refused scans after the uploads' last batch).
+settle() {
+  local last="" same=0 now
+  for _ in $(seq 1 240); do
+    now=$("$HYBRIDMAP" map info --server "$ADDR" lab --json |
+          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
+    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
+    [[ $same -ge 2 ]] && return 0
+    sleep 0.5
+  done
+}
