@@ -56,3 +56,11 @@ if(TARGET hybridmap_service)
     set_tests_properties(query_bench_floor_smoke PROPERTIES TIMEOUT 120 LABELS bench)
   endif()
 endif()
+
+# Registration pipeline against the naive PCL baseline on the same runs (medians printed).
+if(TARGET hybridmap_mapping_testing)
+  add_executable(mapping_pipeline_bench mapping_pipeline_bench.cc)
+  target_link_libraries(mapping_pipeline_bench PRIVATE
+    hybridmap_mapping hybridmap_mapping_baseline hybridmap_mapping_testing hybridmap_io)
+  hybridmap_set_warnings(mapping_pipeline_bench)
+endif()

@@ -2,7 +2,7 @@
 # scratch directory removed on exit, a hybridmapd on a free loopback port, and waiting until the
 # worker's retries of refused scans have settled. Expects BUILD_DIR and NAME (for messages).
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
-HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
+HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
 for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
   [[ -x "$bin" ]] || { echo "$NAME: $bin is missing; build first" >&2; exit 1; }
 done

@@ -30,8 +30,8 @@
 
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "server/service/ingest_limits.h"
-#include "server/service/tile_encoding.h"
+#include "engine/ingest_limits.h"
+#include "service/tile_encoding.h"
 #include "storage/map_store.h"
 
 namespace hybridmap {
@@ -165,8 +165,8 @@ int Main(int argc, char** argv) {
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), &port);
-  builder.SetMaxReceiveMessageSize(static_cast<int>(service::kMaxMessageBytes));
-  builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
+  builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
   builder.RegisterService(&query);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (!server || port == 0) {

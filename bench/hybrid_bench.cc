@@ -1,5 +1,5 @@
 // The hybrid pass on the simulated lab map (not part of ctest): full pass and incremental pass
-// after one new stop, beside the naive PCL sequence (server/mapping/hybrid_baseline.h) on the
+// after one new stop, beside the naive PCL sequence (mapping/baselines/hybrid_baseline.h) on the
 // same points; accuracy against the simulator's truth and the paper's size report.
 //
 //   hybrid_bench [--runs N] [--no-baseline] [--threads N] [--scene PATH]
@@ -17,9 +17,9 @@
 #include <nlohmann/json.hpp>
 
 #include "core/hybrid_size.h"
-#include "server/mapping/hybrid_baseline.h"
-#include "server/mapping/hybrid_pass.h"
-#include "server/mapping/hybrid_testing.h"
+#include "mapping/baselines/hybrid_baseline.h"
+#include "mapping/hybrid/pass.h"
+#include "mapping/testing/hybrid_lab.h"
 
 namespace hybridmap::mapping {
 namespace {

@@ -12,10 +12,10 @@
 #include <string>
 #include <vector>
 
-#include "server/mapping/hybrid_internal.h"
-#include "server/mapping/hybrid_pass.h"
-#include "server/mapping/hybrid_testing.h"
-#include "server/mapping/voxel.h"
+#include "mapping/hybrid/internal.h"
+#include "mapping/hybrid/pass.h"
+#include "mapping/testing/hybrid_lab.h"
+#include "mapping/geometry/voxel.h"
 
 namespace hybridmap::mapping {
 namespace {

@@ -10,7 +10,7 @@ set -euo pipefail
 BUILD_DIR=${1:-build}
 FRAMES=${2:-1000}
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
-HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
+HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
 for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
   [[ -x "$bin" ]] || { echo "ingest_memory: $bin is missing; build first" >&2; exit 1; }
 done

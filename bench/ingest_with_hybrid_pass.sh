@@ -8,7 +8,7 @@ set -euo pipefail
 BUILD_DIR=${1:-build}
 REPS=${HYBRIDMAP_BENCH_REPS:-3}
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
-HYBRIDMAP="$BUILD_DIR/client/cli/hybridmap"
+HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 

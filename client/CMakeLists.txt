@@ -11,8 +11,6 @@ target_link_libraries(hybridmap_client
   PRIVATE PkgConfig::GRPCPP Threads::Threads)
 hybridmap_set_warnings(hybridmap_client)
 
-add_subdirectory(cli)
-
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME client_test
     SOURCES backoff_test.cc scan_message_test.cc scan_uploader_test.cc

@@ -14,7 +14,7 @@
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
-#include "storage/content_hash.h"  // header-only FNV-1a, the tile hash (no storage library)
+#include "core/content_hash.h"
 
 namespace hybridmap::client {
 namespace {
@@ -56,14 +56,14 @@ class PartCollector {
       tile.parts.reserve(expected_);
       tiles_.push_back(std::move(tile));
       next_ = 0;
-      hash_ = storage::kFnv1a64Offset;
+      hash_ = core::kFnv1a64Offset;
     }
     Tile& tile = tiles_.back();
     if (*key != tile.key || part.part_index() != next_ ||
         part.part_count() != expected_ || part.content_hash() != tile.content_hash) {
       return Fail(*key, part, next_);
     }
-    hash_ = storage::Fnv1a64(part.data(), hash_);
+    hash_ = core::Fnv1a64(part.data(), hash_);
     tile.parts.push_back(TilePartData{part.encoding().codec(), part.encoding().codec_version(),
                                       part.encoding().point_count(),
                                       std::move(*part.mutable_data())});
@@ -104,7 +104,7 @@ class PartCollector {
   size_t next_ = 0;      // next part index of the last tile
   size_t expected_ = 0;  // part count of the last tile
   size_t closed_ = 0;   // tiles whose hash was checked
-  uint64_t hash_ = storage::kFnv1a64Offset;
+  uint64_t hash_ = core::kFnv1a64Offset;
   absl::Status problem_;
 };
 

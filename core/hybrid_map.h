@@ -1,7 +1,7 @@
 // The hybrid map in memory: structure as planes with points, recognised furniture as library
 // models with a pose, the rest as triangle meshes (first paper, section "hybrid map").
 //
-// Value types only: no PCL, no protobuf, no SQLite. The hybrid pass (server/mapping) produces a
+// Value types only: no PCL, no protobuf, no SQLite. The hybrid pass (mapping/hybrid) produces a
 // HybridMap; the tile codec stores its parts in the layers `structure`, `objects`, `meshes` and
 // `clusters`; the exporters (export/) write it as VRML, glTF, PLY, PCD and an XML manifest.
 // All coordinates are in the map frame, metres.

@@ -6,7 +6,7 @@ COPY . .
 RUN bash scripts/setup && cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release \
       -DHYBRIDMAP_BUILD_TESTS=OFF -DHYBRIDMAP_BUILD_BENCH=OFF \
  && cmake --build build -j"$(nproc)" \
- && install -m 755 build/server/hybridmapd build/client/cli/hybridmap /usr/local/bin/
+ && install -m 755 build/server/hybridmapd build/cli/hybridmap /usr/local/bin/
 VOLUME /data
 EXPOSE 50051
 CMD ["hybridmapd", "--listen", "0.0.0.0:50051", "--db", "/data/hybridmap.sqlite"]

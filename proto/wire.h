@@ -1,6 +1,6 @@
 // Wire ↔ domain: the one place where hybridmap.v1 messages and core value types meet, shared by
-// the server (server/service) and the client library. Conversions from the wire here do not
-// validate: the server checks what clients send (server/service/conversion.h) before converting.
+// the server (service/) and the client library. Conversions from the wire here do not
+// validate: the server checks what clients send (service/conversion.h) before converting.
 #ifndef HYBRIDMAP_PROTO_WIRE_H_
 #define HYBRIDMAP_PROTO_WIRE_H_
 

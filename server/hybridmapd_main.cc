@@ -15,16 +15,16 @@
 #include <spdlog/spdlog.h>
 
 #include "absl/synchronization/mutex.h"
-#include "server/service/admin_service.h"
-#include "server/service/commit_listener.h"
-#include "server/service/daemon_options.h"
-#include "server/service/hybrid_models.h"
-#include "server/service/hybrid_scheduler.h"
-#include "server/service/ingest_limits.h"
-#include "server/service/ingest_service.h"
-#include "server/service/map_worker.h"
-#include "server/service/query_service.h"
-#include "server/service/service_context.h"
+#include "service/admin_service.h"
+#include "engine/commit_listener.h"
+#include "service/daemon_options.h"
+#include "engine/hybrid_models.h"
+#include "engine/hybrid_scheduler.h"
+#include "engine/ingest_limits.h"
+#include "service/ingest_service.h"
+#include "engine/map_worker.h"
+#include "service/query_service.h"
+#include "engine/service_context.h"
 #include "storage/map_store.h"
 
 namespace hybridmap {
@@ -71,7 +71,7 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
 
-  service::ServiceContext context;
+  engine::ServiceContext context;
   context.writer = writer->get();
   context.reader = reader->get();
   context.limits = options.limits;
@@ -91,16 +91,16 @@ int Run(const service::DaemonOptions& options) {
                   std::string(query.status().message()));
     return kExitStartup;
   }
-  service::WatchHub* hub = &(*query)->watch_hub();
-  const service::CommitListener on_commit = [hub](const std::string& map, core::Version version) {
+  engine::WatchHub* hub = &(*query)->watch_hub();
+  const engine::CommitListener on_commit = [hub](const std::string& map, core::Version version) {
     hub->Notify(map, version);
   };
 
-  service::MapWorkerOptions worker_options;
+  engine::MapWorkerOptions worker_options;
   worker_options.db_path = options.db;
   worker_options.synchronous_full = options.durability == "full";
   worker_options.on_commit = on_commit;
-  service::MapWorkerPool workers(worker_options);
+  engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(**reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
     return kExitStartup;
@@ -108,7 +108,7 @@ int Run(const service::DaemonOptions& options) {
   context.workers = &workers;
   context.models_dir = options.models_dir;
   if (!options.models_dir.empty()) {
-    auto builtin = service::LoadBuiltinModels(options.models_dir);
+    auto builtin = engine::LoadBuiltinModels(options.models_dir);
     if (!builtin.ok()) {
       spdlog::error("cannot read the model library: {}", std::string(builtin.status().message()));
       return kExitStartup;
@@ -118,16 +118,16 @@ int Run(const service::DaemonOptions& options) {
                  context.builtin_models.size());
   }
   // The background hybrid pass: its own thread and connections, below registration's priority.
-  std::unique_ptr<service::HybridScheduler> hybrid;
+  std::unique_ptr<engine::HybridScheduler> hybrid;
   if (options.hybrid_pass) {
-    service::HybridSchedulerOptions hybrid_options;
+    engine::HybridSchedulerOptions hybrid_options;
     hybrid_options.db_path = options.db;
     hybrid_options.synchronous_full = options.durability == "full";
     hybrid_options.models_dir = options.models_dir;
     hybrid_options.settle_ms = options.hybrid_settle_ms;
     hybrid_options.on_commit = on_commit;
-    hybrid = std::make_unique<service::HybridScheduler>(
-        hybrid_options, service::PaperHybridBuilder(mapping::HybridOptions{}));
+    hybrid = std::make_unique<engine::HybridScheduler>(
+        hybrid_options, engine::PaperHybridBuilder(mapping::HybridOptions{}));
     if (absl::Status s = hybrid->Start(); !s.ok()) {
       // Serving goes on without it: registration and queries do not depend on the pass.
       spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
@@ -141,8 +141,8 @@ int Run(const service::DaemonOptions& options) {
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &port);
-  builder.SetMaxReceiveMessageSize(static_cast<int>(service::kMaxMessageBytes));
-  builder.SetMaxSendMessageSize(static_cast<int>(service::kMaxMessageBytes));
+  builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
   builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
                               options.grpc_max_pollers);
   builder.RegisterService(&ingest);

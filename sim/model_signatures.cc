@@ -3,7 +3,7 @@
 #include <filesystem>
 
 #include "absl/strings/str_cat.h"
-#include "server/mapping/hybrid_pass.h"
+#include "mapping/hybrid/pass.h"
 #include "sim/model_library.h"
 
 namespace hybridmap::sim {

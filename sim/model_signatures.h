@@ -1,5 +1,5 @@
 // VFH view signatures of the library models (`<id>.vfh` beside `<id>.ply`), computed at library
-// build time by the hybrid pass's own signature code (server/mapping/hybrid_pass.h) so that
+// build time by the hybrid pass's own signature code (mapping/hybrid/pass.h) so that
 // recognition compares like with like. Kept out of hybridmap_sim, which has no PCL.
 #ifndef HYBRIDMAP_SIM_MODEL_SIGNATURES_H_
 #define HYBRIDMAP_SIM_MODEL_SIGNATURES_H_

@@ -2,7 +2,7 @@
 #include <gtest/gtest.h>
 
 #include "storage/map_store.h"
-#include "storage/test_util.h"
+#include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
 namespace {

@@ -196,7 +196,7 @@ struct TileData {
   std::vector<TilePart> parts;
 };
 
-// FNV-1a 64 over the parts' payloads concatenated in part order (storage/content_hash.h).
+// FNV-1a 64 over the parts' payloads concatenated in part order (core/content_hash.h).
 uint64_t TileContentHash(const std::vector<TilePart>& parts);
 
 // A scan's registration result with the scan's identity, for trajectories.

@@ -11,7 +11,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite.h"
-#include "storage/test_util.h"
+#include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
 namespace {

@@ -7,7 +7,7 @@
 #include <string>
 
 #include "gtest/gtest.h"
-#include "storage/test_util.h"
+#include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
 namespace {

@@ -9,7 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "storage/content_hash.h"
+#include "core/content_hash.h"
 #include "storage/map_store.h"
 #include "storage/map_store_impl.h"
 #include "storage/sqlite.h"
@@ -220,8 +220,8 @@ const char* RegistrationStatusName(RegistrationStatus status) {
 }
 
 uint64_t TileContentHash(const std::vector<TilePart>& parts) {
-  uint64_t hash = kFnv1a64Offset;
-  for (const TilePart& part : parts) hash = Fnv1a64(part.payload, hash);
+  uint64_t hash = core::kFnv1a64Offset;
+  for (const TilePart& part : parts) hash = core::Fnv1a64(part.payload, hash);
   return hash;
 }
 

@@ -13,11 +13,11 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "storage/content_hash.h"
+#include "core/content_hash.h"
 #include "storage/map_store.h"
 #include "storage/schema_migrations.h"
 #include "storage/sqlite.h"
-#include "storage/test_util.h"
+#include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
 namespace {
@@ -237,7 +237,7 @@ TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommit
   EXPECT_EQ(at3.tiles.count(Key(0, 0)), 0u);
   // Infos sum the parts and carry the hash of the concatenated payloads.
   const TileData& c = at1.tiles.at(Key(-1, 2, 1));
-  EXPECT_EQ(c.content_hash, Fnv1a64(c.parts[0].payload + c.parts[1].payload + c.parts[2].payload));
+  EXPECT_EQ(c.content_hash, core::Fnv1a64(c.parts[0].payload + c.parts[1].payload + c.parts[2].payload));
   EXPECT_EQ(at1.infos[0].key, Key(-1, 2, 1));  // ordered by ix, iy, iz
   EXPECT_EQ(at1.infos[0].part_count, 3u);
   EXPECT_EQ(at1.infos[0].payload_bytes, 3000u + 3001u + 3002u);

@@ -108,3 +108,12 @@ target_compile_definitions(query_e2e_test PRIVATE
   HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(query_e2e_test hybridmapd)
+
+# The folder dependency rules (tools/layering/rules.txt) on the whole tree, and the checker's own
+# tests (it fails on a deliberately wrong include, link, forbidden header and rule cycle).
+add_test(NAME layering
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/layering/check.py --root ${PROJECT_SOURCE_DIR})
+set_tests_properties(layering PROPERTIES TIMEOUT 60 LABELS lint)
+add_test(NAME layering_check_test
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/layering/check_test.py)
+set_tests_properties(layering_check_test PROPERTIES TIMEOUT 60 LABELS lint)

@@ -18,7 +18,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/scan_io.h"
-#include "server/mapping/ate.h"
+#include "mapping/geometry/ate.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -50,7 +50,9 @@ class FleetE2ETest : public ::testing::Test {
     ASSERT_TRUE(server_->Start());
   }
   static void TearDownTestSuite() {
-    if (server_ != nullptr) EXPECT_EQ(server_->Terminate(), 0);
+    if (server_ != nullptr) {
+      EXPECT_EQ(server_->Terminate(), 0);
+    }
     delete server_;
     delete dir_;
   }

@@ -125,7 +125,9 @@ class HybridE2ETest : public ::testing::Test {
         server_->Start(0, {"--hybrid-pass", "off", "--models", HYBRIDMAP_SOURCE_DIR "/models"}));
   }
   static void TearDownTestSuite() {
-    if (server_ != nullptr) EXPECT_EQ(server_->Terminate(), 0);
+    if (server_ != nullptr) {
+      EXPECT_EQ(server_->Terminate(), 0);
+    }
     delete server_;
     delete dir_;
   }

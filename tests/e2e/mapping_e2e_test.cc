@@ -1,6 +1,6 @@
 // End to end through the real processes: `hybridmap simulate` → `hybridmap upload
 // --wait-registered` into hybridmapd → `hybridmap map trajectory` and `map export`, scored against
-// the simulator's ground truth. The library-level accuracy tests live in server/mapping/; this
+// the simulator's ground truth. The library-level accuracy tests live in mapping/registration/; this
 // one proves the service wiring (worker, versions, tiles, queries) keeps that accuracy.
 #include <cstdint>
 #include <cstdio>
@@ -12,7 +12,7 @@
 #include <gtest/gtest.h>
 
 #include "io/scan_io.h"
-#include "server/mapping/ate.h"
+#include "mapping/geometry/ate.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -63,7 +63,9 @@ class MappingE2ETest : public ::testing::Test {
     odometry_ = new std::vector<io::StampedPose>(*odometry);
   }
   static void TearDownTestSuite() {
-    if (server_ != nullptr) EXPECT_EQ(server_->Terminate(), 0);
+    if (server_ != nullptr) {
+      EXPECT_EQ(server_->Terminate(), 0);
+    }
     delete server_;
     delete estimate_;
     delete truth_;

@@ -15,7 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/scan_io.h"
-#include "server/mapping/ate.h"
+#include "mapping/geometry/ate.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {

@@ -18,7 +18,7 @@
 
 #include "client/client.h"
 #include "client/scan_uploader.h"
-#include "storage/content_hash.h"
+#include "core/content_hash.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -92,8 +92,8 @@ struct Answer {
 };
 
 uint64_t BytesHash(const client::Tile& tile) {
-  uint64_t h = storage::kFnv1a64Offset;
-  for (const client::TilePartData& part : tile.parts) h = storage::Fnv1a64(part.data, h);
+  uint64_t h = core::kFnv1a64Offset;
+  for (const client::TilePartData& part : tile.parts) h = core::Fnv1a64(part.data, h);
   return h;
 }
 

@@ -29,7 +29,7 @@
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "storage/content_hash.h"
+#include "core/content_hash.h"
 #include "storage/map_store.h"
 #include "tests/testing/server_process.h"
 
@@ -519,7 +519,7 @@ TEST_F(QueryE2ETest, TileStreamsCancelledInTheLaneLeaveTheDaemonAnsweringExactly
   while (reader->Read(&part)) {
     ASSERT_LT(received, kTiles);
     EXPECT_EQ(part.key().ix(), received);
-    EXPECT_EQ(storage::Fnv1a64(part.data()), listed.tiles(received).content_hash());
+    EXPECT_EQ(core::Fnv1a64(part.data()), listed.tiles(received).content_hash());
     EXPECT_EQ(part.data().size(), 200'000u + 1000u * static_cast<unsigned>(received));
     ++received;
   }
@@ -609,7 +609,7 @@ TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
         EXPECT_EQ(part.part_count(), sizes[i].size());
         EXPECT_EQ(part.encoding().codec(), "raw");
         EXPECT_EQ(part.encoding().point_count(), 100u);
-        EXPECT_EQ(part.content_hash(), storage::Fnv1a64(all));
+        EXPECT_EQ(part.content_hash(), core::Fnv1a64(all));
         EXPECT_EQ(part.ByteSizeLong(), from_one[j].size());
       }
     }

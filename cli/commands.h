@@ -1,0 +1,23 @@
+// Registration of the `hybridmap` subcommands. Each function adds one command (group) to the app;
+// its callback throws CLI::RuntimeError(exit code) on failure (see cli_common.h).
+#ifndef HYBRIDMAP_CLI_COMMANDS_H_
+#define HYBRIDMAP_CLI_COMMANDS_H_
+
+#include <CLI/CLI.hpp>
+
+namespace hybridmap::cli {
+
+// `map create|list|info`.
+void AddMapCommands(CLI::App& app);
+// `objects MAP` (cli/hybrid_commands.cc).
+void AddObjectsCommand(CLI::App& app);
+// `upload DIR`.
+void AddUploadCommand(CLI::App& app);
+// `eval ate ESTIMATE TRUTH [--baseline B]`.
+void AddEvalCommand(CLI::App& app);
+// `tiles`, `diff`, `watch`, `grid`, `render` (query_commands.cc).
+void AddQueryCommands(CLI::App& app);
+
+}  // namespace hybridmap::cli
+
+#endif  // HYBRIDMAP_CLI_COMMANDS_H_

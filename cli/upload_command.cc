@@ -1,0 +1,274 @@
+// `hybridmap upload DIR`: a recorded run (scan files + poses.txt + extrinsic.txt) to one session.
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "cli/cli_common.h"
+#include "cli/commands.h"
+#include "cli/run_directory.h"
+#include "client/client.h"
+#include "client/scan_uploader.h"
+
+namespace hybridmap::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// Progress: redraw the bar at most this often; without a TTY, one line this often.
+inline constexpr std::chrono::milliseconds kBarRedrawPeriod{100};
+inline constexpr std::chrono::milliseconds kPlainProgressPeriod{5'000};
+inline constexpr int kBarWidth = 30;
+// --wait-registered: how often the session's trajectory is polled, and the default bound on the
+// time without a newly registered (or unregistered) scan.
+inline constexpr std::chrono::milliseconds kRegistrationPollPeriod{500};
+inline constexpr int kDefaultRegistrationTimeoutS = static_cast<int>(
+    std::chrono::duration_cast<std::chrono::seconds>(client::kDefaultRegistrationWait).count());
+
+struct UploadArgs {
+  std::string server;
+  std::string map_id;
+  std::string robot_id;
+  std::string session_id;
+  std::string sensor = "unspecified";
+  int quantization_bits = core::DracoEncodeOptions{}.quantization_bits;
+  int compression_level = core::DracoEncodeOptions{}.compression_level;
+  bool preserve_order = false;
+  bool create_map = false;
+  bool wait_registered = false;
+  bool no_laser = false;
+  int registration_timeout_s = kDefaultRegistrationTimeoutS;
+  std::string directory;
+};
+
+// A bar redrawn in place on a TTY; periodic plain lines otherwise (CI logs).
+class ProgressPrinter {
+ public:
+  ProgressPrinter() : tty_(isatty(STDERR_FILENO) == 1), start_(Clock::now()) {}
+
+  void Update(const client::UploadProgress& p) {
+    const auto now = Clock::now();
+    const bool finished = p.done >= p.total;
+    const auto period = tty_ ? kBarRedrawPeriod : kPlainProgressPeriod;
+    if (!finished && now - last_print_ < period) return;
+    if (finished && printed_final_) return;
+    last_print_ = now;
+    printed_final_ = finished;
+    const double seconds = std::chrono::duration<double>(now - start_).count();
+    const double rate = seconds > 0 ? static_cast<double>(p.bytes_sent) / seconds : 0.0;
+    const std::string stats =
+        absl::StrFormat("%d/%d scans  %s  %s/s%s", p.done, p.total, FormatBytes(p.bytes_sent),
+                        FormatBytes(static_cast<uint64_t>(rate)),
+                        p.retries > 0 ? absl::StrCat("  retries ", p.retries) : std::string());
+    if (tty_) {
+      const int filled = p.total == 0 ? kBarWidth : static_cast<int>(kBarWidth * p.done / p.total);
+      std::fprintf(stderr, "\r[%s%s] %s\x1b[K%s", std::string(filled, '#').c_str(),
+                   std::string(kBarWidth - filled, '.').c_str(), stats.c_str(),
+                   finished ? "\n" : "");
+    } else {
+      std::fprintf(stderr, "progress: %s\n", stats.c_str());
+    }
+    std::fflush(stderr);
+  }
+
+  // Ends a half-drawn bar line before other output.
+  void Finish() {
+    if (tty_ && !printed_final_ && last_print_ != Clock::time_point()) std::fputc('\n', stderr);
+  }
+
+ private:
+  const bool tty_;
+  const Clock::time_point start_;
+  Clock::time_point last_print_;
+  bool printed_final_ = false;
+};
+
+// Polls the session's trajectory until none of its scans is pending. Registration acks of this
+// run arrive on the upload stream; scans stored by earlier runs (or on a stream that broke) only
+// show in the map. Fails with DEADLINE_EXCEEDED after `timeout` without a newly decided scan.
+void WaitRegistered(client::Client& client, const UploadArgs& args) {
+  const auto timeout = std::chrono::seconds(args.registration_timeout_s);
+  const bool tty = isatty(STDERR_FILENO) == 1;
+  size_t last_pending = SIZE_MAX;
+  auto last_change = Clock::now();
+  auto last_print = Clock::time_point();
+  while (true) {
+    absl::StatusOr<client::Trajectory> trajectory =
+        client.GetTrajectory({args.map_id, args.session_id, "", 0});
+    if (!trajectory.ok()) Fail(trajectory.status(), kExitFailure);
+    size_t registered = 0, unregistered = 0, pending = 0, laser = 0;
+    for (const client::TrajectoryPose& pose : trajectory->poses) {
+      if (pose.sensor_kind == client::SensorKind::kLidar2dPlanar) ++laser;
+      if (pose.state == client::ScanState::kRegistered)
+        ++registered;
+      else if (pose.state == client::ScanState::kUnregistered)
+        ++unregistered;
+      else
+        ++pending;
+    }
+    const auto now = Clock::now();
+    if (pending != last_pending) {
+      last_pending = pending;
+      last_change = now;
+    }
+    const std::string line =
+        absl::StrFormat("registration: %d registered, %d unregistered, %d pending (version %d)",
+                        registered, unregistered, pending, trajectory->version);
+    if (pending == 0) {
+      if (tty) std::fprintf(stderr, "\r\x1b[K");
+      std::cout << absl::StrFormat(
+          "registered: %d, unregistered: %d of %d scans%s in session %s (map version %d)\n",
+          registered, unregistered, trajectory->poses.size(),
+          laser > 0 ? absl::StrCat(" (", laser, " planar-laser)") : std::string(),
+          args.session_id, trajectory->version);
+      return;
+    }
+    if (now - last_change >= timeout) {
+      if (tty) std::fputc('\n', stderr);
+      Fail(absl::DeadlineExceededError(
+               absl::StrCat(pending, " scans of session ", args.session_id, " still pending after ",
+                            args.registration_timeout_s, " s without a newly registered scan (",
+                            registered, " registered, ", unregistered, " unregistered)")),
+           kExitFailure);
+    }
+    if (now - last_print >= (tty ? kBarRedrawPeriod : kPlainProgressPeriod)) {
+      last_print = now;
+      if (tty) {
+        std::fprintf(stderr, "\r%s\x1b[K", line.c_str());
+      } else {
+        std::fprintf(stderr, "%s\n", line.c_str());
+      }
+      std::fflush(stderr);
+    }
+    std::this_thread::sleep_for(kRegistrationPollPeriod);
+  }
+}
+
+std::string RunName(const std::string& directory) {
+  fs::path path = fs::absolute(directory).lexically_normal();
+  if (path.filename().empty()) path = path.parent_path();
+  return path.filename().string();
+}
+
+void CheckOrExit(const absl::Status& status) {
+  if (!status.ok()) Fail(status, kExitBadArguments);
+}
+
+void Upload(UploadArgs args) {
+  CheckOrExit(CheckId("map id", args.map_id, false));
+  CheckOrExit(CheckId("robot id", args.robot_id, false));
+  if (args.session_id.empty())
+    args.session_id = client::MakeSessionId(args.robot_id, RunName(args.directory));
+  CheckOrExit(CheckId("session id", args.session_id, true));
+
+  // Everything local is checked before anything is sent.
+  absl::StatusOr<RunDirectory> run = ReadRunDirectory(args.directory, args.no_laser);
+  CheckOrExit(run.status());
+  std::cout << (run->laser_scans > 0
+                    ? absl::StrFormat("%s: %d scans + %d planar-laser scans (%s/)\n",
+                                      args.directory, run->main_scans, run->laser_scans,
+                                      kLaserSubdirectory)
+                    : absl::StrFormat("%s: %d scans\n", args.directory, run->main_scans));
+
+  client::Client client(client::CreateChannel(args.server));
+  if (args.create_map) {
+    absl::StatusOr<client::MapSummary> created = client.CreateMap(args.map_id, "");
+    if (created.ok()) {
+      spdlog::info("created map {}", args.map_id);
+    } else if (created.status().code() != absl::StatusCode::kAlreadyExists) {
+      Fail(created.status(), kExitFailure);
+    }
+  }
+
+  client::UploadOptions options;
+  options.encode.quantization_bits = args.quantization_bits;
+  options.encode.compression_level = args.compression_level;
+  options.encode.preserve_order = args.preserve_order;
+  options.sensor_kind = SensorNames().at(args.sensor);
+  options.wait_for_registration = args.wait_registered;
+  auto printer = std::make_shared<ProgressPrinter>();
+  options.on_progress = [printer](const client::UploadProgress& p) { printer->Update(p); };
+
+  spdlog::debug("uploading {} scans from {} to map {} as session {} on {}", run->entries.size(),
+                args.directory, args.map_id, args.session_id, args.server);
+  RunDirectorySource source(*std::move(run));
+  client::ScanUploader uploader(client, {args.map_id, args.robot_id, args.session_id}, options);
+  const client::UploadResult result = uploader.Run(source);
+  printer->Finish();
+
+  const client::UploadSummary& s = result.summary;
+  std::cout << absl::StrFormat(
+      "%s: %d/%d scans stored in map %s, session %s\n"
+      "  sent %d (%s), duplicates %d, resumed from seq %d (%d skipped), retries %d\n",
+      result.status.ok() && s.complete() ? "done" : "incomplete", s.acked + s.skipped_by_resume,
+      s.total, args.map_id, args.session_id, s.scans_sent, FormatBytes(s.bytes_sent), s.duplicates,
+      s.resumed_from_seq, s.skipped_by_resume, s.retries);
+  if (!result.status.ok()) Fail(result.status, source.failed() ? kExitBadArguments : kExitFailure);
+  if (!s.complete()) {
+    Fail(absl::InternalError("not every scan was acknowledged"), kExitFailure);
+  }
+  if (!args.wait_registered) return;
+  std::cout << absl::StrFormat(
+      "  registration acks on the stream: %d registered, %d unregistered\n", s.registered,
+      s.unregistered);
+  WaitRegistered(client, args);
+}
+
+}  // namespace
+
+void AddUploadCommand(CLI::App& app) {
+  auto args = std::make_shared<UploadArgs>();
+  CLI::App* upload = app.add_subcommand(
+      "upload",
+      "upload a recorded run: DIR holds one .pcd/.ply per scan (file-name order), poses.txt "
+      "(TUM, one odometry pose map<-base per scan) and optionally extrinsic.txt (base<-sensor); "
+      "a planar laser's run in DIR/laser/ (same layout, extrinsic.txt required) is uploaded in "
+      "the same session, interleaved by time stamp");
+  AddServerOption(*upload, &args->server);
+  upload->add_option("--map", args->map_id, "map id")->required();
+  upload->add_option("--robot", args->robot_id, "robot id: 1..64 of [A-Za-z0-9_.-]")->required();
+  upload->add_option("--session", args->session_id,
+                     "session id (default: <robot>.<basename of DIR>, so a re-run resumes)");
+  upload->add_option("--sensor", args->sensor, "sensor kind of DIR's scans")
+      ->check(CLI::IsMember(SensorNameList()))
+      ->capture_default_str();
+  upload
+      ->add_option("--quantization-bits", args->quantization_bits,
+                   "Draco position quantisation bits")
+      ->check(CLI::Range(1, 30))
+      ->capture_default_str();
+  upload
+      ->add_option("--compression-level", args->compression_level,
+                   "Draco compression level, 0 fastest .. 10 smallest")
+      ->check(CLI::Range(0, 10))
+      ->capture_default_str();
+  upload->add_flag("--preserve-order", args->preserve_order,
+                   "keep the point order (sequential Draco coding, for organised clouds)");
+  upload->add_flag("--create-map", args->create_map, "create the map first if it does not exist");
+  upload->add_flag("--no-laser", args->no_laser,
+                   "ignore DIR/laser/ (a planar laser's run, uploaded interleaved by default)");
+  upload->add_flag("--wait-registered", args->wait_registered,
+                   "return only when every scan of the session is registered or marked "
+                   "unregistered; print how many of each");
+  upload
+      ->add_option("--registration-timeout", args->registration_timeout_s,
+                   "with --wait-registered: give up after this many seconds without a newly "
+                   "registered scan")
+      ->check(CLI::Range(1, 86400))
+      ->capture_default_str();
+  upload->add_option("dir", args->directory, "run directory")->required();
+  upload->callback([args] { Upload(*args); });
+}
+
+}  // namespace hybridmap::cli

@@ -1,0 +1,26 @@
+// Hard limits of the ingest path. Defaults are named constants; hybridmapd's config can lower or
+// raise them within the bounds documented in docs/api.md.
+#ifndef HYBRIDMAP_ENGINE_INGEST_LIMITS_H_
+#define HYBRIDMAP_ENGINE_INGEST_LIMITS_H_
+
+#include <cstddef>
+#include <cstdint>
+
+namespace hybridmap::engine {
+
+// No gRPC message may exceed this (enforced by the transport: RESOURCE_EXHAUSTED).
+inline constexpr size_t kMaxMessageBytes = size_t{4} << 20;
+// Clients split payloads into chunks of at most this size.
+inline constexpr size_t kChunkBytes = size_t{1} << 20;
+
+inline constexpr uint32_t kDefaultMaxPointsPerScan = 5'000'000;
+inline constexpr size_t kDefaultMaxScanBytes = size_t{64} << 20;
+
+struct IngestLimits {
+  uint32_t max_points_per_scan = kDefaultMaxPointsPerScan;
+  size_t max_scan_bytes = kDefaultMaxScanBytes;
+};
+
+}  // namespace hybridmap::engine
+
+#endif  // HYBRIDMAP_ENGINE_INGEST_LIMITS_H_

@@ -1,0 +1,702 @@
+#include "engine/map_worker.h"
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <iterator>
+#include <map>
+#include <numeric>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "core/draco_codec.h"
+#include "mapping/registration/options.h"
+#include "mapping/registration/scan_registrar.h"
+#include "mapping/geometry/tiles.h"
+
+namespace hybridmap::engine {
+namespace {
+
+constexpr int kSensorKindTofCamera = 2;     // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
+constexpr int kSensorKindPlanarLaser = 5;   // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
+// Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
+constexpr size_t kLaserSeedChunkScans = 256;
+// A refused scan is retried at most this many times, each time after a scan registered within
+// the submap radius of its guess since its last attempt; then it stays unregistered.
+constexpr int kMaxRetryAttempts = 8;
+// Refused scans remembered for retries (the oldest are given up beyond this).
+constexpr size_t kMaxRetryScans = 4096;
+
+// Limits for decoding stored scans (already checked against the per-scan cap at intake).
+core::DracoDecodeLimits StoredScanDecodeLimits() {
+  core::DracoDecodeLimits limits;
+  limits.max_points = 50'000'000;
+  limits.max_bytes = size_t{1} << 30;
+  return limits;
+}
+
+// The reasons of a refusal that may change when the map grows (not too few points; an
+// undecodable payload has no reason of the registrar's).
+using Reason = mapping::UnregisteredReason;
+constexpr Reason kRetryableReasons[] = {Reason::kEmptySubmap,  Reason::kNotConverged,
+                                        Reason::kPoorFitness,  Reason::kCorrectionTooLarge,
+                                        Reason::kAmbiguous,    Reason::kFreeSpaceConflict};
+
+bool Retryable(Reason reason) {
+  return std::find(std::begin(kRetryableReasons), std::end(kRetryableReasons), reason) !=
+         std::end(kRetryableReasons);
+}
+
+// The same for a stored reason ("name: detail", as ProcessBatch writes it).
+bool RetryableReason(const std::string& reason) {
+  return std::any_of(std::begin(kRetryableReasons), std::end(kRetryableReasons),
+                     [&](Reason r) {
+                       return absl::StartsWith(
+                           reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"));
+                     });
+}
+
+double MillisSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+      .count();
+}
+
+// Encodes a tile's points as Draco parts of about kTargetTilePartBytes or less, in one pass: a
+// denser tile is cut by point count into slabs along its longest axis, each an independent point
+// cloud. kTilePartPoints × the measured ~3.3 bytes per point (LOD 0, 16 bits) ≈ 210 KiB; even at
+// 16 bits uncompressed (6 bytes per point) a part stays far below kMaxTilePartBytes.
+constexpr size_t kTilePartPoints = 65'536;
+
+absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::PointCloud& cloud) {
+  core::DracoEncodeOptions options;
+  options.quantization_bits = kTileQuantizationBits;
+  auto encode = [&](const core::PointCloud& points) -> absl::StatusOr<storage::TilePart> {
+    auto e = core::EncodeDraco(points, options);
+    if (!e.ok()) return e.status();
+    if (e->bytes.size() > storage::kMaxTilePartBytes) {
+      return absl::InternalError(absl::StrCat("tile part of ", e->bytes.size(),
+                                              " bytes exceeds the part cap"));
+    }
+    storage::TilePart part;
+    part.codec = e->codec;
+    part.codec_version = e->codec_version;
+    part.point_count = e->point_count;
+    part.payload = std::move(e->bytes);
+    return part;
+  };
+  std::vector<storage::TilePart> parts;
+  if (cloud.size() <= kTilePartPoints) {
+    auto part = encode(cloud);
+    if (!part.ok()) return part.status();
+    parts.push_back(std::move(*part));
+    return parts;
+  }
+  const core::Bounds b = core::ComputeBounds(cloud);
+  int axis = 0;
+  (b.max - b.min).maxCoeff(&axis);
+  std::vector<uint32_t> order(cloud.size());
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t c) {
+    return cloud.points[a][axis] < cloud.points[c][axis];
+  });
+  const size_t n_parts = (cloud.size() + kTilePartPoints - 1) / kTilePartPoints;
+  const size_t per_part = (cloud.size() + n_parts - 1) / n_parts;  // balanced slabs
+  for (size_t begin = 0; begin < cloud.size(); begin += per_part) {
+    core::PointCloud slab;
+    const size_t end = std::min(cloud.size(), begin + per_part);
+    slab.points.reserve(end - begin);
+    for (size_t i = begin; i < end; ++i) slab.points.push_back(cloud.points[order[i]]);
+    auto part = encode(slab);
+    if (!part.ok()) return part.status();
+    parts.push_back(std::move(*part));
+  }
+  return parts;
+}
+
+absl::StatusOr<core::PointCloud> DecodeTile(const storage::TileData& tile) {
+  core::PointCloud cloud;
+  core::DracoDecodeLimits limits;
+  limits.max_points = 50'000'000;
+  for (const storage::TilePart& part : tile.parts) {
+    auto decoded = core::DecodeDraco(part.payload, limits);
+    if (!decoded.ok()) {
+      return absl::DataLossError(absl::StrCat("tile ", tile.key.ToString(), ": ",
+                                              decoded.status().message()));
+    }
+    cloud.points.insert(cloud.points.end(), decoded->points.begin(), decoded->points.end());
+  }
+  return cloud;
+}
+
+}  // namespace
+
+// One map's worker. Everything below `mu_` is touched only by the worker thread.
+class MapWorker {
+ public:
+  MapWorker(std::string map_name, MapWorkerOptions options,
+            std::unique_ptr<storage::MapStore> store, storage::MapSettings settings)
+      : map_name_(std::move(map_name)),
+        options_(std::move(options)),
+        store_(std::move(store)),
+        settings_(std::move(settings)) {}
+
+  ~MapWorker() { Stop(); }
+
+  absl::Status Start() {
+    auto pending = store_->ListScansWithoutRegistration(map_name_);
+    if (!pending.ok()) return pending.status();
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (int64_t id : *pending) recovering_[id] = nullptr;
+    }
+    if (!pending->empty()) {
+      spdlog::info("map {}: {} stored scans await registration; recovering them first", map_name_,
+                   pending->size());
+    }
+    thread_ = std::thread([this] { Run(); });
+    return absl::OkStatus();
+  }
+
+  absl::Status Enqueue(RegistrationJob job) {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (auto it = recovering_.find(job.scan_id); it != recovering_.end()) {
+      it->second = std::move(job.on_done);  // the recovery pass registers it
+      return absl::OkStatus();
+    }
+    // Already taken by the recovery pass (the first scan of a map is stored, then enqueued, and
+    // the worker created by that enqueue finds it pending): registering it again would commit
+    // it twice. Its outcome reaches this caller when the recovery batch is done.
+    if (auto it = recovery_in_flight_.find(job.scan_id); it != recovery_in_flight_.end()) {
+      if (job.on_done) it->second.push_back(std::move(job.on_done));
+      return absl::OkStatus();
+    }
+    space_.wait(lock, [&] { return stopping_ || queue_.size() < options_.queue_scans; });
+    if (stopping_) return absl::UnavailableError("server is shutting down");
+    queue_.push_back(std::move(job));
+    work_.notify_one();
+    return absl::OkStatus();
+  }
+
+  void Stop() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_ && !thread_.joinable()) return;
+      stopping_ = true;
+    }
+    work_.notify_all();
+    space_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  void Run() {
+    while (true) {
+      std::vector<RegistrationJob> batch;
+      if (!TakeRecoveryBatch(&batch)) {
+        std::unique_lock<std::mutex> lock(mu_);
+        work_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+        if (stopping_) break;
+        while (!queue_.empty() && batch.size() < options_.max_batch_scans) {
+          batch.push_back(std::move(queue_.front()));
+          queue_.pop_front();
+        }
+        space_.notify_all();
+      }
+      if (batch.empty()) continue;
+      ProcessBatch(batch);
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_) break;
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!queue_.empty() || !recovering_.empty()) {
+      spdlog::info("map {}: stopping with {} scans pending; they are registered at next start",
+                   map_name_, queue_.size() + recovering_.size());
+    }
+  }
+
+  // A stored scan as a job of this map (an empty cloud when its payload does not decode).
+  RegistrationJob JobOf(const storage::ScanRecord& s) const {
+    RegistrationJob job;
+    job.scan_id = s.id;
+    job.map_name = map_name_;
+    job.session = s.session_name;
+    job.robot = s.robot_name;
+    job.seq = s.seq;
+    job.sensor_kind = s.sensor_kind;
+    job.odom_pose = s.odom_pose;
+    job.extrinsic = s.extrinsic;
+    auto cloud = core::DecodeDraco(s.payload, StoredScanDecodeLimits());
+    if (cloud.ok()) job.cloud = std::move(*cloud);
+    return job;
+  }
+
+  // Loads the next scans of the start-up recovery from the database. False when none is left.
+  bool TakeRecoveryBatch(std::vector<RegistrationJob>* batch) {
+    std::vector<int64_t> ids;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_) return false;
+      for (const auto& [id, done] : recovering_) {
+        ids.push_back(id);
+        if (ids.size() >= options_.max_batch_scans) break;
+      }
+    }
+    if (ids.empty()) return false;
+    auto scans = store_->ListScansById(map_name_, ids);
+    if (!scans.ok()) {
+      spdlog::error("map {}: cannot load pending scans: {}", map_name_,
+                    std::string(scans.status().message()));
+      std::lock_guard<std::mutex> lock(mu_);
+      for (int64_t id : ids) recovering_.erase(id);
+      return true;
+    }
+    for (const storage::ScanRecord& s : *scans) batch->push_back(JobOf(s));
+    std::lock_guard<std::mutex> lock(mu_);
+    for (RegistrationJob& job : *batch) {
+      auto it = recovering_.find(job.scan_id);
+      if (it != recovering_.end()) {
+        job.on_done = std::move(it->second);
+        recovering_.erase(it);
+      }
+      recovery_in_flight_[job.scan_id];
+    }
+    for (int64_t id : ids) recovering_.erase(id);  // ids that no longer exist
+    return true;
+  }
+
+  // The registrar's options follow the map's main sensor: the kind of its first stored scan that
+  // is not a planar-laser scan (a planar laser is the pose source beside a 3D sensor and says
+  // nothing about how the 3D scans move). A ToF camera gets Sr4000Options, every other kind
+  // Lms200Options. When only planar-laser scans are stored so far, Sr4000Options: a robot with a
+  // pose laser moves continuously, which those defaults are made for (the registrar is not
+  // re-created when the first 3D scan arrives: its laser map and anchor are the map's state).
+  // Every scan is stored before it is queued, so the first batch's scans are among those read.
+  static int MainSensorKind(const std::vector<storage::ScanRecord>& scans) {
+    for (const storage::ScanRecord& scan : scans) {
+      if (scan.sensor_kind != kSensorKindPlanarLaser) return scan.sensor_kind;
+    }
+    return kSensorKindTofCamera;
+  }
+
+  absl::Status EnsureRegistrar() {
+    if (registrar_) return absl::OkStatus();
+    // The map's stored scans (without payloads), for the options and the laser map's rebuild.
+    auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
+    if (!scans.ok()) return scans.status();
+    mapping::ScanRegistrarOptions options = MainSensorKind(*scans) == kSensorKindTofCamera
+                                                ? mapping::Sr4000Options()
+                                                : mapping::Lms200Options();
+    auto method = mapping::ParseRegistrationMethod(settings_.registration_method);
+    if (!method.ok()) return method.status();
+    options.method = *method;
+    options.preprocess.voxel_leaf_m = settings_.voxel_leaf_m;
+    auto registrar = mapping::ScanRegistrar::Create(options);
+    if (!registrar.ok()) return registrar.status();
+    registrar_ = std::move(*registrar);
+    tile_options_.tile_edge_m = settings_.tile_edge_m;
+    tile_options_.leaf_m = settings_.voxel_leaf_m;
+    return LoadMapState(*scans);
+  }
+
+  // After a restart: the current tiles into the cache, LOD 0 into the registrar's local map.
+  absl::Status LoadMapState(const std::vector<storage::ScanRecord>& scans) {
+    core::PointCloud lod0;
+    for (int lod = 0; lod < tile_options_.lod_count; ++lod) {
+      auto version = store_->ForEachCurrentTile(
+          map_name_, core::Layer::kPoints, lod, [&](const storage::TileData& tile) -> absl::Status {
+            auto cloud = DecodeTile(tile);
+            if (!cloud.ok()) return cloud.status();
+            if (lod == 0) {
+              lod0.points.insert(lod0.points.end(), cloud->points.begin(), cloud->points.end());
+            }
+            tiles_[tile.key] = std::move(*cloud);
+            return absl::OkStatus();
+          });
+      if (!version.ok()) return version.status();
+    }
+    auto registrations = store_->GetRegistrations(map_name_, "", storage::kLatestVersion);
+    if (!registrations.ok()) return registrations.status();
+    auto laser_scans = SeedLaserMap(*registrations, scans);
+    if (!laser_scans.ok()) return laser_scans.status();
+    if (lod0.empty() && *laser_scans == 0) return absl::OkStatus();
+    const storage::RegistrationRecord* last = nullptr;
+    for (const auto& r : *registrations) {
+      if (r.status == storage::RegistrationStatus::kRegistered &&
+          (last == nullptr || r.scan_id > last->scan_id)) {
+        last = &r;
+      }
+    }
+    core::Pose last_pose, last_odom;
+    if (last != nullptr) {
+      last_pose = last->corrected;
+      last_odom = last->guess;
+      if (auto scan = store_->ListScansById(map_name_, {last->scan_id}); scan.ok() && !scan->empty()) {
+        last_odom = scan->front().odom_pose;
+      }
+    }
+    registrar_->SeedMap(lod0, last_pose, last_odom);
+    // Every session re-anchors on its own registered scans, in upload order; refused scans wait
+    // for the map around them to grow, as before the restart.
+    std::map<int64_t, const storage::ScanRecord*> by_id;
+    for (const storage::ScanRecord& scan : scans) by_id[scan.id] = &scan;
+    std::vector<const storage::RegistrationRecord*> ordered;
+    for (const auto& r : *registrations) ordered.push_back(&r);
+    std::sort(ordered.begin(), ordered.end(),
+              [](const auto* a, const auto* b) { return a->scan_id < b->scan_id; });
+    for (const storage::RegistrationRecord* r : ordered) {
+      auto scan = by_id.find(r->scan_id);
+      if (scan == by_id.end()) continue;
+      if (r->status == storage::RegistrationStatus::kRegistered) {
+        registrar_->SeedSession(
+            r->robot_name.empty() ? r->session_name : r->robot_name, r->corrected,
+            scan->second->odom_pose);
+      } else if (r->status == storage::RegistrationStatus::kUnregistered &&
+                 RetryableReason(r->reason)) {
+        refused_[r->scan_id].guess = r->guess.translation;
+      }
+    }
+    spdlog::info("map {}: continued from {} tiles ({} LOD 0 points), laser map of {} scans",
+                 map_name_, tiles_.size(), lod0.size(), *laser_scans);
+    return absl::OkStatus();
+  }
+
+  // After a restart: the 2D laser map rebuilt from the registered planar-laser scans at their
+  // corrected poses, in upload (scan id) order as the registrar first built it, so the next laser
+  // scan is matched against the same map instead of starting a new one. Returns their count.
+  absl::StatusOr<size_t> SeedLaserMap(const std::vector<storage::RegistrationRecord>& results,
+                                      const std::vector<storage::ScanRecord>& scans) {
+    std::map<int64_t, core::Pose> corrected;  // registered scans, by id
+    for (const storage::RegistrationRecord& r : results) {
+      if (r.status == storage::RegistrationStatus::kRegistered) corrected[r.scan_id] = r.corrected;
+    }
+    std::vector<int64_t> ids;
+    for (const storage::ScanRecord& scan : scans) {
+      if (scan.sensor_kind == kSensorKindPlanarLaser && corrected.count(scan.id) > 0) {
+        ids.push_back(scan.id);
+      }
+    }
+    std::sort(ids.begin(), ids.end());
+    const core::DracoDecodeLimits limits = StoredScanDecodeLimits();
+    size_t seeded = 0;
+    for (size_t begin = 0; begin < ids.size(); begin += kLaserSeedChunkScans) {
+      const std::vector<int64_t> chunk(
+          ids.begin() + begin, ids.begin() + std::min(ids.size(), begin + kLaserSeedChunkScans));
+      auto records = store_->ListScansById(map_name_, chunk);
+      if (!records.ok()) return records.status();
+      for (const storage::ScanRecord& record : *records) {
+        auto cloud = core::DecodeDraco(record.payload, limits);
+        if (!cloud.ok()) continue;  // it was not registered from this payload either
+        registrar_->SeedLaserScan(*cloud, corrected.at(record.id), record.extrinsic);
+        ++seeded;
+      }
+    }
+    return seeded;
+  }
+
+  void ProcessBatch(std::vector<RegistrationJob>& batch) {
+    const auto start = std::chrono::steady_clock::now();
+    std::vector<RegistrationOutcome> outcomes(batch.size());
+    std::vector<storage::ScanRegistration> registrations;
+    mapping::TileClouds added;  // per key, over the whole batch
+    size_t n_registered = 0;
+    size_t n_laser = 0;
+    size_t n_retried = 0;
+    std::vector<Eigen::Vector3d> registered_at;  // map-frame positions of the scans registered
+    absl::Status batch_status = EnsureRegistrar();
+    for (size_t i = 0; i < batch.size() && batch_status.ok(); ++i) {
+      RegistrationJob& job = batch[i];
+      RegistrationOutcome& out = outcomes[i];
+      out.scan_id = job.scan_id;
+      out.session = job.session;
+      out.seq = job.seq;
+      storage::ScanRegistration reg;
+      reg.scan_id = job.scan_id;
+      reg.guess = job.odom_pose;
+      reg.corrected = job.odom_pose;
+      if (job.cloud.empty()) {
+        reg.status = storage::RegistrationStatus::kUnregistered;
+        reg.reason = "payload could not be decoded";
+      } else {
+        // A planar laser's scan registers in the plane and anchors the next scans' guesses; its
+        // map_points are empty, so it adds no tile points (the batch's version still records
+        // its result, as for an unregistered scan).
+        const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
+        n_laser += laser ? 1 : 0;
+        const mapping::ScanContext context{job.robot.empty() ? job.session : job.robot,
+                                           job.retry};
+        absl::StatusOr<mapping::ScanResult> r =
+            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic,
+                                                   context)
+                  : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);
+        if (!r.ok()) {
+          reg.status = storage::RegistrationStatus::kUnregistered;
+          reg.reason = std::string(r.status().message());
+        } else {
+          spdlog::debug("map {}: scan {} (session {}, seq {}){}: {} — {}", map_name_, job.scan_id,
+                        job.session, job.seq, job.retry ? " retried" : "",
+                        r->status == mapping::ScanStatus::kRegistered
+                            ? "registered"
+                            : mapping::UnregisteredReasonName(r->reason),
+                        r->detail);
+          reg.guess = r->guess;
+          reg.corrected = r->pose;
+          reg.fitness = r->fitness_rmse_m;
+          reg.iterations = r->iterations;
+          out.inlier_ratio = r->inlier_ratio;
+          out.converged = r->converged;
+          out.correction_m = r->correction_m;
+          out.correction_rad = r->correction_rad;
+          if (r->status == mapping::ScanStatus::kRegistered) {
+            reg.status = storage::RegistrationStatus::kRegistered;
+            ++n_registered;
+            registered_at.push_back(r->pose.translation);
+            if (job.retry) {
+              ++n_retried;
+              refused_.erase(job.scan_id);
+            }
+            r->map_points.intensity.clear();
+            for (auto& [key, cloud] : mapping::BinIntoTilesAllLods(r->map_points, tile_options_)) {
+              core::PointCloud& acc = added[key];
+              acc.points.insert(acc.points.end(), cloud.points.begin(), cloud.points.end());
+            }
+          } else {
+            reg.status = storage::RegistrationStatus::kUnregistered;
+            reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
+            if (Retryable(r->reason)) RememberRefused(job, r->guess.translation);
+          }
+        }
+      }
+      out.registered = reg.status == storage::RegistrationStatus::kRegistered;
+      out.reason = reg.reason;
+      out.pose = reg.corrected;
+      out.fitness_rmse_m = reg.fitness;
+      out.iterations = reg.iterations;
+      // A retry refused again keeps its stored result (nothing to write).
+      if (!job.retry || out.registered) registrations.push_back(std::move(reg));
+    }
+    if (batch_status.ok() && registrations.empty() && added.empty()) return;  // retries only
+
+    const double register_ms = MillisSince(start);
+    const auto tiles_start = std::chrono::steady_clock::now();
+    storage::VersionCommit commit;
+    std::map<core::TileKey, core::PointCloud> merged;
+    if (batch_status.ok()) {
+      for (auto& [key, points] : added) {
+        auto it = tiles_.find(key);
+        core::PointCloud m = it == tiles_.end()
+                                 ? mapping::MergeTile(core::PointCloud{}, points, tile_options_, key.lod)
+                                 : mapping::MergeTile(it->second, points, tile_options_, key.lod);
+        auto parts = EncodeTileParts(m);
+        if (!parts.ok()) {
+          batch_status = parts.status();
+          break;
+        }
+        commit.put_tiles.push_back({key, std::move(*parts)});
+        merged[key] = std::move(m);
+      }
+    }
+    const double tiles_ms = MillisSince(tiles_start);
+    const auto commit_start = std::chrono::steady_clock::now();
+    core::Version version = 0;
+    if (batch_status.ok()) {
+      commit.map_name = map_name_;
+      commit.scan_id = batch.back().scan_id;
+      commit.cause = batch.size() == 1
+                         ? absl::StrCat("scan ", batch.front().scan_id,
+                                        n_registered == 1 ? " registered" : " unregistered")
+                         : absl::StrCat("scans ", batch.front().scan_id, "..", batch.back().scan_id,
+                                        ": ", n_registered, " registered, ",
+                                        batch.size() - n_registered, " unregistered");
+      if (n_laser > 0) absl::StrAppend(&commit.cause, " (", n_laser, " planar laser)");
+      if (n_retried > 0) {
+        absl::StrAppend(&commit.cause, " (", n_retried, " refused earlier, merged on retry)");
+      }
+      commit.registrations = std::move(registrations);
+      auto committed = store_->CommitVersion(commit);
+      if (committed.ok()) {
+        version = *committed;
+        for (auto& [key, cloud] : merged) tiles_[key] = std::move(cloud);
+        if (options_.on_commit) options_.on_commit(map_name_, version);
+      } else {
+        batch_status = committed.status();
+      }
+    }
+    if (!batch_status.ok()) {
+      spdlog::error("map {}: batch of {} scans not committed: {}", map_name_, batch.size(),
+                    std::string(batch_status.message()));
+    } else {
+      spdlog::debug("map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
+                    "commit {:.0f} ms", map_name_, version, commit.cause, commit.put_tiles.size(),
+                    register_ms, tiles_ms, MillisSince(commit_start));
+    }
+    for (size_t i = 0; i < batch.size(); ++i) {
+      outcomes[i].version = version;
+      outcomes[i].status = batch_status;
+      if (batch[i].on_done) batch[i].on_done(outcomes[i]);
+      std::vector<std::function<void(const RegistrationOutcome&)>> late;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (auto it = recovery_in_flight_.find(batch[i].scan_id);
+            it != recovery_in_flight_.end()) {
+          late = std::move(it->second);
+          recovery_in_flight_.erase(it);
+        }
+      }
+      for (const auto& done : late) done(outcomes[i]);
+    }
+    // The map grew: scans refused earlier near what was just added are tried again.
+    if (batch_status.ok() && !registered_at.empty()) RetryRefused(registered_at);
+  }
+
+  // A scan refused now, kept for a retry once the map around `guess` (map frame) grows.
+  void RememberRefused(const RegistrationJob& job, const Eigen::Vector3d& guess) {
+    auto [it, inserted] = refused_.try_emplace(job.scan_id);
+    RefusedScan& r = it->second;
+    r.guess = guess;
+    r.map_grew = false;
+    if (job.retry) ++r.attempts;
+    if (inserted && refused_.size() > kMaxRetryScans) refused_.erase(refused_.begin());
+  }
+
+  // Retries, in upload order, the refused scans within the submap radius of a scan registered
+  // since their last attempt (`registered_at`: the latest ones), each at most kMaxRetryAttempts
+  // times. Those that register now are committed as a new version (their state moves from
+  // UNREGISTERED to REGISTERED); the others keep their stored result.
+  void RetryRefused(const std::vector<Eigen::Vector3d>& registered_at) {
+    const double radius = registrar_->options().submap_radius_m;
+    std::vector<int64_t> ids;
+    for (auto it = refused_.begin(); it != refused_.end();) {
+      RefusedScan& r = it->second;
+      if (r.attempts >= kMaxRetryAttempts) {
+        it = refused_.erase(it);  // refused for good
+        continue;
+      }
+      for (const Eigen::Vector3d& p : registered_at) {
+        if ((p - r.guess).norm() <= radius) r.map_grew = true;
+      }
+      if (r.map_grew && ids.size() < options_.max_batch_scans) ids.push_back(it->first);
+      ++it;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stopping_ || ids.empty()) return;
+    }
+    auto scans = store_->ListScansById(map_name_, ids);
+    if (!scans.ok()) {
+      spdlog::warn("map {}: cannot load refused scans for a retry: {}", map_name_,
+                   std::string(scans.status().message()));
+      return;
+    }
+    std::vector<RegistrationJob> batch;
+    for (const storage::ScanRecord& s : *scans) {
+      RegistrationJob job = JobOf(s);
+      if (job.cloud.empty()) {  // undecodable: it was not registered from this payload either
+        refused_.erase(s.id);
+        continue;
+      }
+      job.retry = true;
+      refused_[s.id].map_grew = false;
+      batch.push_back(std::move(job));
+    }
+    if (batch.empty()) return;
+    spdlog::debug("map {}: retrying {} refused scans", map_name_, batch.size());
+    ProcessBatch(batch);
+  }
+
+  const std::string map_name_;
+  const MapWorkerOptions options_;
+  const std::unique_ptr<storage::MapStore> store_;
+  const storage::MapSettings settings_;
+
+  std::mutex mu_;
+  std::condition_variable work_;   // queue not empty, or stopping
+  std::condition_variable space_;  // queue has space, or stopping
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::deque<RegistrationJob> queue_ ABSL_GUARDED_BY(mu_);
+  // Scans found pending at start, with the on_done of a stream that re-sent one meanwhile.
+  std::map<int64_t, std::function<void(const RegistrationOutcome&)>> recovering_
+      ABSL_GUARDED_BY(mu_);
+  // Scans the recovery pass is registering now, with the on_done of streams that sent one
+  // meanwhile.
+  std::map<int64_t, std::vector<std::function<void(const RegistrationOutcome&)>>>
+      recovery_in_flight_ ABSL_GUARDED_BY(mu_);
+  std::thread thread_;
+
+  // Worker thread only.
+  // A refused scan awaiting a retry (its payload is read back from the store then).
+  struct RefusedScan {
+    Eigen::Vector3d guess = Eigen::Vector3d::Zero();  // map frame, where it was tried
+    int attempts = 0;       // retries so far
+    bool map_grew = false;  // a scan registered within the submap radius since the last try
+  };
+  std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
+  std::unique_ptr<mapping::ScanRegistrar> registrar_;
+  mapping::TileOptions tile_options_;
+  std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
+};
+
+MapWorkerPool::MapWorkerPool(MapWorkerOptions options) : options_(std::move(options)) {}
+
+MapWorkerPool::~MapWorkerPool() { Stop(); }
+
+absl::StatusOr<MapWorker*> MapWorkerPool::WorkerFor(const std::string& map_name) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (stopping_) return absl::UnavailableError("server is shutting down");
+  if (auto it = workers_.find(map_name); it != workers_.end()) return it->second.get();
+  storage::MapStoreOptions so;
+  so.path = options_.db_path;
+  so.synchronous_full = options_.synchronous_full;
+  auto store = storage::MapStore::Open(so);
+  if (!store.ok()) return store.status();
+  auto map = (*store)->GetMap(map_name);
+  if (!map.ok()) return map.status();
+  auto worker = std::make_unique<MapWorker>(map_name, options_, std::move(*store), map->settings);
+  if (absl::Status s = worker->Start(); !s.ok()) return s;
+  MapWorker* raw = worker.get();
+  workers_[map_name] = std::move(worker);
+  return raw;
+}
+
+absl::Status MapWorkerPool::Recover(storage::MapStore& reader) {
+  auto maps = reader.ListMaps();
+  if (!maps.ok()) return maps.status();
+  for (const storage::MapRecord& map : *maps) {
+    auto counts = reader.GetRegistrationCounts(map.name);
+    if (!counts.ok()) return counts.status();
+    if (counts->pending == 0) continue;
+    if (auto w = WorkerFor(map.name); !w.ok()) {
+      spdlog::error("map {}: worker did not start: {}", map.name, std::string(w.status().message()));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status MapWorkerPool::Enqueue(RegistrationJob job) {
+  auto worker = WorkerFor(job.map_name);
+  if (!worker.ok()) {
+    if (absl::IsUnavailable(worker.status())) return worker.status();
+    return absl::InternalError(absl::StrCat("registration worker of map ", job.map_name,
+                                            " did not start: ", worker.status().message()));
+  }
+  return (*worker)->Enqueue(std::move(job));
+}
+
+void MapWorkerPool::Stop() {
+  // Workers stay allocated until the pool is destroyed: an Enqueue racing with Stop may still
+  // hold a pointer to one (it returns UNAVAILABLE).
+  std::vector<MapWorker*> workers;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    stopping_ = true;
+    for (auto& [name, worker] : workers_) workers.push_back(worker.get());
+  }
+  for (MapWorker* worker : workers) worker->Stop();
+}
+
+}  // namespace hybridmap::engine

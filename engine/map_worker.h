@@ -1,0 +1,124 @@
+// The per-map registration workers: one thread and one writer connection per map, the only code
+// that changes a map's tiles and versions (STYLE: RPC threads enqueue; one owner changes a map).
+//
+// Ingest handlers Enqueue() each stored scan with its decoded cloud. Enqueue blocks while the
+// map's queue is full, so a fast robot is slowed down by flow control (its stream stops being
+// read), never dropped. The worker takes up to `max_batch_scans` queued scans at a time,
+// registers each (mapping::ScanRegistrar), merges the accepted points into the tiles of every
+// LOD, and commits ONE version that contains the whole batch (per-scan registration results
+// included), then calls `on_commit` (e.g. to wake map watchers) and each job's `on_done` with the
+// outcome and that version. A planar laser's scan (sensor kind 5, SENSOR_KIND_LIDAR_2D_PLANAR)
+// goes to ScanRegistrar::AddPlanarLaserScan: its result is stored and acked like any scan's, it
+// adds no tile points; a batch of only such scans still commits a version (it records their
+// results, as a batch of unregistered scans does). The registrar's options follow the map's main
+// sensor, the first stored scan that is not a planar laser's (see EnsureRegistrar).
+//
+// Start-up recovery: scans stored but not yet registered (a crash, a shutdown with a backlog) are
+// re-queued from the database, the registrar's local map is seeded from the current LOD 0 tiles
+// and its 2D laser map rebuilt from the registered planar-laser scans at their corrected poses,
+// so a restart continues the map instead of starting a new one.
+//
+// Thread safety: Enqueue/Stop may be called from any thread. on_done runs on the worker thread.
+#ifndef HYBRIDMAP_ENGINE_MAP_WORKER_H_
+#define HYBRIDMAP_ENGINE_MAP_WORKER_H_
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "core/point_cloud.h"
+#include "core/pose.h"
+#include "core/tile_key.h"
+#include "engine/commit_listener.h"
+#include "storage/map_store.h"
+
+namespace hybridmap::engine {
+
+inline constexpr size_t kDefaultQueueScans = 64;
+inline constexpr size_t kDefaultMaxBatchScans = 16;
+// Tile parts: Draco quantisation of positions over a tile's extent (8 m / 2^16 ≈ 0.12 mm).
+inline constexpr int kTileQuantizationBits = 16;
+
+struct MapWorkerOptions {
+  std::string db_path;
+  bool synchronous_full = true;
+  size_t queue_scans = kDefaultQueueScans;       // per map; Enqueue blocks beyond it
+  size_t max_batch_scans = kDefaultMaxBatchScans;  // scans per committed version, at most
+  // Called after every committed version (before the jobs' on_done), on the worker thread.
+  CommitListener on_commit;
+};
+
+// What happened to one scan.
+struct RegistrationOutcome {
+  int64_t scan_id = 0;
+  std::string session;
+  uint64_t seq = 0;
+  bool registered = false;
+  std::string reason;  // when not registered
+  core::Pose pose;     // corrected map ← base (the guess when not registered)
+  double fitness_rmse_m = 0.0;
+  double inlier_ratio = 0.0;
+  int iterations = 0;
+  bool converged = false;
+  double correction_m = 0.0;
+  double correction_rad = 0.0;
+  core::Version version = 0;  // the commit containing the result; 0 when the commit failed
+  absl::Status status;        // not OK when the result could not be committed
+};
+
+struct RegistrationJob {
+  int64_t scan_id = 0;
+  std::string map_name;
+  std::string session;
+  // The robot's odometry is one frame across its sessions (a new session after a server restart
+  // continues it): the registrar anchors each robot's guesses on that robot's own scans.
+  std::string robot;
+  uint64_t seq = 0;
+  int sensor_kind = 0;   // hybridmap.v1.SensorKind
+  core::PointCloud cloud;  // sensor frame
+  core::Pose odom_pose;    // map ← base
+  core::Pose extrinsic;    // base ← sensor
+  std::function<void(const RegistrationOutcome&)> on_done;  // optional
+  // A retry of a scan refused earlier (the worker's own, once the map around it grew): when it
+  // is refused again nothing is written for it.
+  bool retry = false;
+};
+
+class MapWorker;
+
+class MapWorkerPool {
+ public:
+  explicit MapWorkerPool(MapWorkerOptions options);
+  ~MapWorkerPool();  // Stop()s
+  MapWorkerPool(const MapWorkerPool&) = delete;
+  MapWorkerPool& operator=(const MapWorkerPool&) = delete;
+
+  // Starts a worker for every map with pending scans and re-queues them. Call once, before
+  // serving. Errors are per map and logged; the pool keeps going.
+  absl::Status Recover(storage::MapStore& reader);
+
+  // Queues a stored scan for registration; blocks while the map's queue is full.
+  // UNAVAILABLE once stopping; INTERNAL when the map's worker could not start.
+  absl::Status Enqueue(RegistrationJob job);
+
+  // Finishes the batch in progress of every map, then joins. Scans still queued stay pending in
+  // the database and are recovered at the next start.
+  void Stop();
+
+ private:
+  absl::StatusOr<MapWorker*> WorkerFor(const std::string& map_name);
+
+  const MapWorkerOptions options_;
+  std::mutex mu_;
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::map<std::string, std::unique_ptr<MapWorker>> workers_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace hybridmap::engine
+
+#endif  // HYBRIDMAP_ENGINE_MAP_WORKER_H_

@@ -1,0 +1,329 @@
+#include "mapping/geometry/correlative_search.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+// Guard against a window or a reach that would make the search explode.
+constexpr int kMaxGridCells = 64 * 1024 * 1024;
+constexpr int kMaxYawSteps = 2000;
+constexpr double kMinYawStepRad = 0.002;
+constexpr double kMaxYawStepRad = 0.02;
+
+// Sliding maximum over `k` consecutive entries starting at each index (van Herk / Gil–Werman
+// would be O(n); k is ≤ 8 here, so the direct form is as fast and obviously right).
+void SlidingMax(const float* in, int n, int stride, int k, float* out) {
+  for (int i = 0; i < n; ++i) {
+    float m = CorrelativeGrid::kUnknown;
+    for (int j = i; j < std::min(n, i + k); ++j) m = std::max(m, in[j * stride]);
+    out[i * stride] = m;
+  }
+}
+
+struct Candidate {
+  double bound = 0.0;  // coarse score × the smallest cost factor in its block
+  int yaw_index = 0;
+  int ix = 0;  // coarse translation index (fine steps: ix·factor .. ix·factor + factor − 1)
+  int iy = 0;
+};
+
+}  // namespace
+
+absl::Status ValidateCorrelativeSearchOptions(const CorrelativeSearchOptions& o) {
+  auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!positive(o.window_xy_m)) {
+    return absl::InvalidArgumentError("correlative search: window_xy_m must be > 0");
+  }
+  if (!std::isfinite(o.window_yaw_rad) || o.window_yaw_rad < 0.0 || o.window_yaw_rad > M_PI) {
+    return absl::InvalidArgumentError("correlative search: window_yaw_rad must be in [0, pi]");
+  }
+  if (!positive(o.resolution_m)) {
+    return absl::InvalidArgumentError("correlative search: resolution_m must be > 0");
+  }
+  if (o.coarse_factor < 1 || o.coarse_factor > 16) {
+    return absl::InvalidArgumentError("correlative search: coarse_factor must be in [1, 16]");
+  }
+  if (!positive(o.sigma_m)) {
+    return absl::InvalidArgumentError("correlative search: sigma_m must be > 0");
+  }
+  if (!std::isfinite(o.known_radius_m) || o.known_radius_m < 0.0 ||
+      !(o.min_known_fraction > 0.0 && o.min_known_fraction <= 1.0)) {
+    return absl::InvalidArgumentError(
+        "correlative search: known_radius_m must be >= 0 and min_known_fraction in (0, 1]");
+  }
+  if (o.candidates < 1) {
+    return absl::InvalidArgumentError("correlative search: candidates must be >= 1");
+  }
+  if (!std::isfinite(o.translation_cost_per_m) || o.translation_cost_per_m < 0.0 ||
+      !std::isfinite(o.rotation_cost_per_rad) || o.rotation_cost_per_rad < 0.0) {
+    return absl::InvalidArgumentError("correlative search: costs must be finite and >= 0");
+  }
+  if (o.window_xy_m / o.resolution_m > 2000.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("correlative search: window_xy_m / resolution_m = ",
+                     o.window_xy_m / o.resolution_m, " steps, at most 2000"));
+  }
+  return absl::OkStatus();
+}
+
+CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
+                                 const std::vector<Eigen::Vector2f>& seen,
+                                 const CorrelativeSearchOptions& options) {
+  if (structure.empty()) return;
+  const float resolution = static_cast<float>(options.resolution_m);
+  inv_resolution_ = 1.0f / resolution;
+  Eigen::Vector2f lo = structure.front();
+  Eigen::Vector2f hi = structure.front();
+  for (const std::vector<Eigen::Vector2f>* points : {&structure, &seen}) {
+    for (const Eigen::Vector2f& p : *points) {
+      lo = lo.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+  }
+  const float margin =
+      static_cast<float>(std::max(3.0 * options.sigma_m, options.known_radius_m)) +
+      2.0f * resolution;
+  origin_ = lo - Eigen::Vector2f::Constant(margin);
+  const Eigen::Vector2f extent = hi - lo + Eigen::Vector2f::Constant(2.0f * margin);
+  const double cells =
+      std::ceil(extent.x() * inv_resolution_) * std::ceil(extent.y() * inv_resolution_);
+  if (cells > kMaxGridCells) return;  // empty(): the caller reports it
+  width_ = static_cast<int>(std::ceil(extent.x() * inv_resolution_)) + 1;
+  height_ = static_cast<int>(std::ceil(extent.y() * inv_resolution_)) + 1;
+  const size_t size = static_cast<size_t>(width_) * static_cast<size_t>(height_);
+
+  // Splat a disc (known space) or a Gaussian (likelihood; max, not sum: a dense wall is not more
+  // likely than a sparse one) around each point. Both are idempotent per centre cell, so a cell
+  // is splatted once however many points fall into it (a wall's points at every height: the
+  // submap's 3D points project onto far fewer 2D cells).
+  std::vector<uint8_t> centred;
+  auto splat = [&](const std::vector<Eigen::Vector2f>& points, double radius_m, auto&& apply) {
+    const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution_));
+    centred.assign(size, 0);
+    for (const Eigen::Vector2f& p : points) {
+      const Eigen::Vector2i cell = Cell(p);
+      const int cx = cell.x();
+      const int cy = cell.y();
+      if (cx >= 0 && cx < width_ && cy >= 0 && cy < height_) {
+        uint8_t& done =
+            centred[static_cast<size_t>(cy) * static_cast<size_t>(width_) + static_cast<size_t>(cx)];
+        if (done != 0) continue;
+        done = 1;
+      }
+      for (int dy = -radius; dy <= radius; ++dy) {
+        const int y = cy + dy;
+        if (y < 0 || y >= height_) continue;
+        for (int dx = -radius; dx <= radius; ++dx) {
+          const int x = cx + dx;
+          if (x < 0 || x >= width_ || dx * dx + dy * dy > radius * radius) continue;
+          apply(static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x),
+                dx * dx + dy * dy);
+        }
+      }
+    }
+  };
+  known_.assign(size, 0);
+  splat(seen, options.known_radius_m, [&](size_t i, int) { known_[i] = 1; });
+  splat(structure, options.known_radius_m, [&](size_t i, int) { known_[i] = 1; });
+  std::vector<float> likelihood(size, 0.0f);
+  const double inv_two_sigma_sq = 1.0 / (2.0 * options.sigma_m * options.sigma_m);
+  const double cell_sq = options.resolution_m * options.resolution_m;
+  splat(structure, 3.0 * options.sigma_m, [&](size_t i, int d_sq) {
+    likelihood[i] =
+        std::max(likelihood[i], static_cast<float>(std::exp(-d_sq * cell_sq * inv_two_sigma_sq)));
+  });
+  fine_.resize(size);
+  for (size_t i = 0; i < size; ++i) fine_[i] = known_[i] != 0 ? likelihood[i] : kUnknown;
+
+  // Coarse level at the fine grid's size: coarse(x, y) = max of fine over [x, x+f) × [y, y+f).
+  // A scan point that lands at p under the coarse pose lands in that square under each of the
+  // f × f fine translations the coarse pose stands for.
+  const int factor = options.coarse_factor;
+  std::vector<float> rows(size);
+  for (int y = 0; y < height_; ++y) {
+    const size_t row = static_cast<size_t>(y) * static_cast<size_t>(width_);
+    SlidingMax(&fine_[row], width_, 1, factor, &rows[row]);
+  }
+  coarse_.assign(size, 0.0f);
+  for (int x = 0; x < width_; ++x) SlidingMax(&rows[x], height_, width_, factor, &coarse_[x]);
+}
+
+Eigen::Vector2i CorrelativeGrid::Cell(const Eigen::Vector2f& p) const {
+  // Round half up, inline (std::lround is a libm call, and this runs per point and pose).
+  auto round = [](float v) {
+    const float shifted = v + 0.5f;
+    const int i = static_cast<int>(shifted);
+    return static_cast<float>(i) > shifted ? i - 1 : i;
+  };
+  return {round((p.x() - origin_.x()) * inv_resolution_),
+          round((p.y() - origin_.y()) * inv_resolution_)};
+}
+
+float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const { return FineAt(Cell(p)); }
+
+float CorrelativeGrid::Coarse(const Eigen::Vector2f& p) const { return CoarseAt(Cell(p)); }
+
+bool CorrelativeGrid::Known(const Eigen::Vector2f& p) const {
+  const Eigen::Vector2i cell = Cell(p);
+  return Inside(cell) && known_[IndexOf(cell)] != 0;
+}
+
+absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
+                                                    const std::vector<Eigen::Vector2f>& scan,
+                                                    const Eigen::Vector2f& pivot,
+                                                    const CorrelativeSearchOptions& options) {
+  if (absl::Status s = ValidateCorrelativeSearchOptions(options); !s.ok()) return s;
+  if (scan.empty()) return absl::InvalidArgumentError("correlative search: empty scan");
+  if (grid.empty()) {
+    return absl::FailedPreconditionError("correlative search: the map grid is empty");
+  }
+  if (std::abs(grid.resolution_m() - options.resolution_m) > 1e-6 * options.resolution_m) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "correlative search: resolution_m ", options.resolution_m,
+        " differs from the grid's ", grid.resolution_m(), " (translations step whole cells)"));
+  }
+  // Scan points relative to the pivot, and their reach: the yaw step moves the farthest point by
+  // about one cell (Olson).
+  std::vector<Eigen::Vector2f> local;
+  local.reserve(scan.size());
+  float reach = 0.0f;
+  for (const Eigen::Vector2f& p : scan) {
+    local.push_back(p - pivot);
+    reach = std::max(reach, local.back().norm());
+  }
+  const double yaw_step =
+      std::clamp(options.resolution_m / std::max(1e-3, static_cast<double>(reach)),
+                 kMinYawStepRad, kMaxYawStepRad);
+  const int yaw_half = static_cast<int>(std::ceil(options.window_yaw_rad / yaw_step));
+  if (2 * yaw_half + 1 > kMaxYawSteps) {
+    return absl::InvalidArgumentError("correlative search: yaw window too wide for the reach");
+  }
+  const int f = options.coarse_factor;
+  const double res = options.resolution_m;
+  const int fine_half = static_cast<int>(std::ceil(options.window_xy_m / res));
+  // Coarse translation blocks cover fine steps [-fine_half, fine_half].
+  const int coarse_count = (2 * fine_half + 1 + f - 1) / f;
+  const double n = static_cast<double>(local.size());
+
+  auto cost = [&](double t_m, double yaw_rad) {
+    return std::exp(-(options.translation_cost_per_m * t_m +
+                      options.rotation_cost_per_rad * std::abs(yaw_rad)));
+  };
+  // Smallest distance from the guess of any translation in a coarse block (for the bound).
+  auto block_min_distance = [&](int ix, int iy) {
+    auto axis = [&](int i) {
+      const int lo = -fine_half + i * f;
+      const int hi = std::min(fine_half, lo + f - 1);
+      if (lo <= 0 && hi >= 0) return 0.0;
+      return std::min(std::abs(lo), std::abs(hi)) * res;
+    };
+    return std::hypot(axis(ix), axis(iy));
+  };
+
+  const double min_denominator = options.min_known_fraction * n;
+  // Mean likelihood over the points in known space (denominator at least min_denominator).
+  // Translations are whole cells: each point's cell is rounded once per yaw, a translation
+  // adds the integer offset `t`.
+  auto score_of = [&](const std::vector<Eigen::Vector2i>& cells, const Eigen::Vector2i& t,
+                      bool coarse, double* known_fraction) {
+    double sum = 0.0;
+    int known = 0;
+    for (const Eigen::Vector2i& c : cells) {
+      const float v = coarse ? grid.CoarseAt(c + t) : grid.FineAt(c + t);
+      if (v >= 0.0f) {
+        sum += v;
+        ++known;
+      }
+    }
+    if (known_fraction != nullptr) *known_fraction = known / n;
+    return sum / std::max(static_cast<double>(known), min_denominator);
+  };
+
+  CorrelativeResult result;
+  std::vector<std::vector<Eigen::Vector2i>> rotated(static_cast<size_t>(2 * yaw_half + 1));
+  std::vector<Candidate> candidates;
+  candidates.reserve(static_cast<size_t>(2 * yaw_half + 1) * coarse_count * coarse_count);
+  for (int k = -yaw_half; k <= yaw_half; ++k) {
+    const double yaw = k * yaw_step;
+    const Eigen::Rotation2D<float> r(static_cast<float>(yaw));
+    std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(k + yaw_half)];
+    pts.reserve(local.size());
+    for (const Eigen::Vector2f& p : local) pts.push_back(grid.Cell(r * p + pivot));
+    for (int iy = 0; iy < coarse_count; ++iy) {
+      for (int ix = 0; ix < coarse_count; ++ix) {
+        const Eigen::Vector2i t(-fine_half + ix * f, -fine_half + iy * f);
+        ++result.poses_scored;
+        candidates.push_back({score_of(pts, t, true, nullptr) *
+                                  cost(block_min_distance(ix, iy), yaw),
+                              k + yaw_half, ix, iy});
+      }
+    }
+  }
+  const size_t keep = std::min(candidates.size(), static_cast<size_t>(options.candidates));
+  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<ptrdiff_t>(keep),
+                    candidates.end(),
+                    [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
+
+  // The best coarse poses at the fine resolution (each stands for f × f fine translations).
+  // Every refined pose is kept for the runner-up below.
+  struct Refined {
+    double objective, score, dx, dy, yaw;
+  };
+  std::vector<Refined> refined;
+  refined.reserve(keep * static_cast<size_t>(f * f));
+  double best = -1.0;
+  for (size_t i = 0; i < keep; ++i) {
+    const Candidate& c = candidates[i];
+    const std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(c.yaw_index)];
+    const double yaw = (c.yaw_index - yaw_half) * yaw_step;
+    for (int sy = 0; sy < f; ++sy) {
+      const int fy = -fine_half + c.iy * f + sy;
+      if (fy > fine_half) break;
+      for (int sx = 0; sx < f; ++sx) {
+        const int fx = -fine_half + c.ix * f + sx;
+        if (fx > fine_half) break;
+        double known_fraction = 0.0;
+        const double score = score_of(pts, Eigen::Vector2i(fx, fy), false, &known_fraction);
+        ++result.poses_scored;
+        const double objective = score * cost(std::hypot(fx, fy) * res, yaw);
+        refined.push_back({objective, score, fx * res, fy * res, yaw});
+        if (objective > best) {
+          best = objective;
+          result.dx_m = fx * res;
+          result.dy_m = fy * res;
+          result.dyaw_rad = yaw;
+          result.score = score;
+          result.known_fraction = known_fraction;
+        }
+      }
+    }
+  }
+  // The runner-up: the best refined pose in another basin (farther from the winner than
+  // options.distinct_m or options.distinct_rad).
+  double runner_up = -1.0;
+  for (const Refined& r : refined) {
+    const bool distinct =
+        std::hypot(r.dx - result.dx_m, r.dy - result.dy_m) > options.distinct_m ||
+        std::abs(r.yaw - result.dyaw_rad) > options.distinct_rad;
+    if (distinct && r.objective > runner_up) {
+      runner_up = r.objective;
+      result.runner_up_score = r.score;
+      result.runner_up_dx_m = r.dx;
+      result.runner_up_dy_m = r.dy;
+      result.runner_up_dyaw_rad = r.yaw;
+    }
+  }
+  std::vector<Eigen::Vector2i> guess_cells;
+  guess_cells.reserve(scan.size());
+  for (const Eigen::Vector2f& p : scan) guess_cells.push_back(grid.Cell(p));
+  result.guess_score = score_of(guess_cells, Eigen::Vector2i::Zero(), false, nullptr);
+  return result;
+}
+
+}  // namespace hybridmap::mapping

@@ -1,0 +1,388 @@
+#include "mapping/geometry/planar_laser.h"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+#include "Eigen/Eigenvalues"
+#include "mapping/geometry/point_index.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
+
+Eigen::Matrix2d Rotation(double yaw) {
+  return Eigen::Rotation2Dd(yaw).toRotationMatrix();
+}
+
+// A map line for a target return: a point on it and its unit normal (zero when the
+// neighbourhood is no line).
+struct Line {
+  bool computed = false;
+  Eigen::Vector2d point = Eigen::Vector2d::Zero();
+  Eigen::Vector2d normal = Eigen::Vector2d::Zero();
+};
+
+}  // namespace
+
+// The map's returns, each kept as measured: a return is added only where the map has none within
+// min_spacing_m, so a surface is densified up to that spacing by the first scans that see it and
+// is not moved by later ones (a map rebuilt from every scan follows the poses it is built from,
+// with their errors). A hash grid of min_spacing_m cells finds the neighbours for that test; a
+// kd-tree over the confirmed returns around the scan serves the matching.
+struct PlanarLaserMap::Impl {
+  std::vector<Eigen::Vector3f> points;  // z = 0
+  std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
+  PointIndex index;
+  std::vector<Eigen::Vector3f> target;  // the confirmed points near target_centre, in `index`
+  Eigen::Vector2f target_centre = Eigen::Vector2f::Zero();
+  bool index_stale = true;  // points changed since `index` was built
+  // The first scan's returns, in the map at once (the second scan needs a target) but only
+  // provisionally: each must be confirmed like a candidate or it is taken out again.
+  struct Provisional {
+    int scans = 1;
+    int64_t last_scan = 1;
+  };
+  std::unordered_map<uint32_t, Provisional> provisional;  // by index into `points`
+  std::vector<Line> lines;  // per indexed point, computed on first use
+
+  // Returns not yet in the map: each waits until returns of confirm_scans different scans fell
+  // within its confirmation radius (a wall), and is dropped when that does not happen within
+  // candidate_lifetime_scans (a person walking by). Bucketed by kCandidateCellM.
+  struct Candidate {
+    Eigen::Vector2d position;
+    double radius_sq = 0.0;
+    int scans = 1;
+    int64_t last_scan = 0;
+  };
+  static constexpr double kCandidateCellM = 0.1;
+  std::unordered_map<uint64_t, std::vector<Candidate>> candidates;
+  int64_t scans_inserted = 0;
+
+  // The candidate within its radius of p, or null; `cell` gets p's candidate cell.
+  Candidate* FindCandidate(const Eigen::Vector2d& p, double max_radius, uint64_t* cell) {
+    const auto ix = static_cast<int64_t>(std::floor(p.x() / kCandidateCellM));
+    const auto iy = static_cast<int64_t>(std::floor(p.y() / kCandidateCellM));
+    *cell = Key(ix, iy);
+    const auto reach = static_cast<int64_t>(std::ceil(max_radius / kCandidateCellM));
+    Candidate* best = nullptr;
+    double best_sq = 0.0;
+    for (int64_t dx = -reach; dx <= reach; ++dx) {
+      for (int64_t dy = -reach; dy <= reach; ++dy) {
+        const auto it = candidates.find(Key(ix + dx, iy + dy));
+        if (it == candidates.end()) continue;
+        for (Candidate& c : it->second) {
+          const double d_sq = (c.position - p).squaredNorm();
+          if (d_sq < c.radius_sq && (best == nullptr || d_sq < best_sq)) {
+            best = &c;
+            best_sq = d_sq;
+          }
+        }
+      }
+    }
+    return best;
+  }
+  void ExpireCandidates(int64_t lifetime) {
+    for (auto it = candidates.begin(); it != candidates.end();) {
+      std::vector<Candidate>& list = it->second;
+      list.erase(std::remove_if(list.begin(), list.end(),
+                                [&](const Candidate& c) {
+                                  return scans_inserted - c.last_scan > lifetime;
+                                }),
+                 list.end());
+      it = list.empty() ? candidates.erase(it) : std::next(it);
+    }
+  }
+  void AddPoint(const Eigen::Vector2d& p, uint64_t cell) {
+    grid[cell].push_back(static_cast<uint32_t>(points.size()));
+    points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    index_stale = true;
+  }
+  // Takes the provisional points that were not confirmed in time out of the map.
+  void ExpireProvisional(int64_t lifetime, double spacing) {
+    if (provisional.empty()) return;
+    std::vector<char> drop(points.size(), 0);
+    size_t dropped = 0;
+    for (auto it = provisional.begin(); it != provisional.end();) {
+      if (scans_inserted - it->second.last_scan > lifetime) {
+        drop[it->first] = 1;
+        ++dropped;
+        it = provisional.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    if (dropped == 0) return;
+    std::vector<Eigen::Vector3f> kept;
+    kept.reserve(points.size() - dropped);
+    std::unordered_map<uint32_t, Provisional> renumbered;
+    for (size_t i = 0; i < points.size(); ++i) {
+      if (drop[i]) continue;
+      if (auto it = provisional.find(static_cast<uint32_t>(i)); it != provisional.end()) {
+        renumbered[static_cast<uint32_t>(kept.size())] = it->second;
+      }
+      kept.push_back(points[i]);
+    }
+    points = std::move(kept);
+    provisional = std::move(renumbered);
+    grid.clear();
+    for (size_t i = 0; i < points.size(); ++i) {
+      const Eigen::Vector3f& q = points[i];
+      grid[Key(static_cast<int64_t>(std::floor(q.x() / spacing)),
+               static_cast<int64_t>(std::floor(q.y() / spacing)))]
+          .push_back(static_cast<uint32_t>(i));
+    }
+    index_stale = true;
+  }
+
+  static uint64_t Key(int64_t ix, int64_t iy) {
+    return static_cast<uint64_t>(ix + (int64_t{1} << 31)) << 32 |
+           (static_cast<uint64_t>(iy + (int64_t{1} << 31)) & 0xFFFFFFFFu);
+  }
+  // True when some point lies within `spacing` of p; `cell` gets p's grid cell.
+  bool Occupied(const Eigen::Vector2d& p, double spacing, uint64_t* cell) const {
+    const auto ix = static_cast<int64_t>(std::floor(p.x() / spacing));
+    const auto iy = static_cast<int64_t>(std::floor(p.y() / spacing));
+    *cell = Key(ix, iy);
+    const double spacing_sq = spacing * spacing;
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      for (int64_t dy = -1; dy <= 1; ++dy) {
+        const auto it = grid.find(Key(ix + dx, iy + dy));
+        if (it == grid.end()) continue;
+        for (uint32_t i : it->second) {
+          if ((points[i].head<2>().cast<double>() - p).squaredNorm() < spacing_sq) return true;
+        }
+      }
+    }
+    return false;
+  }
+};
+
+PlanarLaserMap::PlanarLaserMap(const PlanarLaserOptions& options)
+    : options_(options), impl_(std::make_unique<Impl>()) {}
+PlanarLaserMap::~PlanarLaserMap() = default;
+
+bool PlanarLaserMap::empty() const { return impl_->points.empty(); }
+size_t PlanarLaserMap::points() const { return impl_->points.size(); }
+size_t PlanarLaserMap::confirmed_points() const {
+  return impl_->points.size() - impl_->provisional.size();
+}
+
+std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
+    const std::vector<Eigen::Vector3d>& base_points, const Eigen::Vector2d& sensor_xy) const {
+  std::vector<double> heights;
+  heights.reserve(base_points.size());
+  for (const Eigen::Vector3d& p : base_points) {
+    if (p.allFinite()) heights.push_back(p.z());
+  }
+  std::vector<Eigen::Vector2d> out;
+  if (heights.empty()) return out;
+  std::nth_element(heights.begin(), heights.begin() + heights.size() / 2, heights.end());
+  const double median = heights[heights.size() / 2];
+  out.reserve(base_points.size());
+  for (const Eigen::Vector3d& p : base_points) {
+    if (!p.allFinite() || std::abs(p.z() - median) > options_.max_plane_offset_m) continue;
+    const double range = (p.head<2>() - sensor_xy).norm();
+    if (range < options_.min_range_m || range > options_.max_range_m) continue;
+    out.push_back(p.head<2>());
+  }
+  return out;
+}
+
+size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
+  const Eigen::Matrix2d r = Rotation(pose.z());
+  const bool define = impl_->points.empty() || options_.confirm_scans <= 1;
+  const int64_t scan = ++impl_->scans_inserted;
+  size_t added = 0;
+  for (const Eigen::Vector2d& q : returns) {
+    const Eigen::Vector2d p = r * q + pose.head<2>();
+    uint64_t cell = 0;
+    const double radius = std::max(options_.confirm_radius_m, options_.confirm_radius_per_m * q.norm());
+    if (!impl_->provisional.empty() && !define) {
+      // A return near one of the first scan's points confirms it (there are at most a scan's
+      // worth of them, for the map's first few scans).
+      auto best = impl_->provisional.end();
+      double best_sq = radius * radius;
+      for (auto it = impl_->provisional.begin(); it != impl_->provisional.end(); ++it) {
+        const double d_sq = (impl_->points[it->first].head<2>().cast<double>() - p).squaredNorm();
+        if (d_sq < best_sq) {
+          best = it;
+          best_sq = d_sq;
+        }
+      }
+      if (best != impl_->provisional.end() && best->second.last_scan != scan) {
+        best->second.last_scan = scan;
+        if (++best->second.scans >= options_.confirm_scans) {
+          impl_->provisional.erase(best);
+          impl_->index_stale = true;  // it joins the match target
+        }
+      }
+    }
+    if (impl_->Occupied(p, options_.min_spacing_m, &cell)) continue;
+    if (define) {  // the map's first scan: in at once, provisionally
+      if (options_.confirm_scans > 1) {
+        impl_->provisional[static_cast<uint32_t>(impl_->points.size())] = {1, scan};
+      }
+      impl_->AddPoint(p, cell);
+      ++added;
+      continue;
+    }
+    uint64_t candidate_cell = 0;
+    Impl::Candidate* c = impl_->FindCandidate(p, options_.confirm_radius_per_m * options_.max_range_m +
+                                                     options_.confirm_radius_m,
+                                              &candidate_cell);
+    if (c == nullptr) {
+      impl_->candidates[candidate_cell].push_back({p, radius * radius, 1, scan});
+      continue;
+    }
+    if (c->last_scan == scan) continue;  // the same scan twice: no confirmation
+    c->last_scan = scan;
+    if (++c->scans < options_.confirm_scans) continue;
+    impl_->AddPoint(p, cell);  // confirmed: this scan's return enters the map
+    c->scans = 0;  // the candidate may confirm a neighbouring return of a later scan
+    ++added;
+  }
+  if (scan % 10 == 0) impl_->ExpireCandidates(options_.candidate_lifetime_scans);
+  impl_->ExpireProvisional(options_.candidate_lifetime_scans, options_.min_spacing_m);
+  return added;
+}
+
+PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, const Pose2& guess,
+                                  const Eigen::Matrix3d& prior_information) {
+  PlanarMatch out;
+  out.pose = guess;
+  if (returns.size() < static_cast<size_t>(options_.min_points) ||
+      confirmed_points() < static_cast<size_t>(options_.min_points)) {
+    return out;
+  }
+  // The target: the confirmed points within match_radius_m of the guess, so a scan's cost is
+  // bounded by what lies around it, not by the size of the map. Rebuilt after inserts (nearly
+  // every scan) and when the guess moved a tenth of the radius.
+  const Eigen::Vector2f centre = guess.head<2>().cast<float>();
+  const float reach = static_cast<float>(options_.match_radius_m);
+  if (impl_->index_stale || (centre - impl_->target_centre).norm() > 0.1f * reach) {
+    impl_->index_stale = false;
+    impl_->target_centre = centre;
+    impl_->target.clear();
+    const float reach_sq = (1.1f * reach) * (1.1f * reach);
+    for (size_t i = 0; i < impl_->points.size(); ++i) {
+      if ((impl_->points[i].head<2>() - centre).squaredNorm() <= reach_sq &&
+          impl_->provisional.count(static_cast<uint32_t>(i)) == 0) {
+        impl_->target.push_back(impl_->points[i]);
+      }
+    }
+    impl_->index.Build(impl_->target);
+    impl_->lines.assign(impl_->target.size(), Line());
+  }
+  if (impl_->target.size() < static_cast<size_t>(options_.min_points)) return out;
+  const PointIndex& index = impl_->index;
+  const std::vector<Eigen::Vector3f>& map_points = impl_->target;
+  std::vector<Line>& lines = impl_->lines;
+  std::vector<size_t> neighbours;
+  std::vector<float> distances;
+  const float normal_sq = static_cast<float>(options_.normal_radius_m * options_.normal_radius_m);
+  auto line_of = [&](size_t m) -> const Line& {
+    Line& line = lines[m];
+    if (line.computed) return line;
+    line.computed = true;
+    const size_t found = index.Knn(map_points[m], static_cast<size_t>(options_.normal_neighbours),
+                                   &neighbours, &distances);
+    while (!neighbours.empty() && distances.back() > normal_sq) {
+      neighbours.pop_back();
+      distances.pop_back();
+    }
+    if (found < 3 || neighbours.size() < 3) return line;
+    // The line through the neighbours' mean: single returns carry the sensor's noise, their mean
+    // over the neighbourhood much less.
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (size_t k : neighbours) mean += map_points[k].head<2>().cast<double>();
+    mean /= static_cast<double>(neighbours.size());
+    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+    for (size_t k : neighbours) {
+      const Eigen::Vector2d d = map_points[k].head<2>().cast<double>() - mean;
+      cov += d * d.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
+    const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
+    if (lambda(1) <= 0.0 || lambda(0) > options_.max_line_ratio * lambda(1)) return line;
+    line.point = mean;
+    line.normal = solver.eigenvectors().col(0);
+    return line;
+  };
+
+  const double sigma_sq = options_.point_sigma_m * options_.point_sigma_m;
+  const double huber = 2.0 * options_.point_sigma_m;
+  Eigen::Matrix3d h_last = Eigen::Matrix3d::Zero();
+  size_t m = 0;
+  float distance_sq = 0.0f;
+  bool fine = false;
+  for (int iteration = 0; iteration < options_.max_iterations; ++iteration) {
+    const double pair_reach = fine ? options_.fine_correspondence_m : options_.correspondence_m;
+    const float max_sq = static_cast<float>(pair_reach * pair_reach);
+    const Eigen::Matrix2d r = Rotation(out.pose.z());
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d g = Eigen::Vector3d::Zero();
+    int pairs = 0;
+    for (const Eigen::Vector2d& q : returns) {
+      const Eigen::Vector2d rq = r * q;
+      const Eigen::Vector2d p = rq + out.pose.head<2>();
+      const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+      if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
+      const Line& line = line_of(m);
+      if (line.normal.squaredNorm() < 0.5) continue;
+      const double residual = line.normal.dot(p - line.point);
+      const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
+      Eigen::Vector3d j;
+      j << line.normal.x(), line.normal.y(), line.normal.dot(Eigen::Vector2d(-rq.y(), rq.x()));
+      h += (w / sigma_sq) * j * j.transpose();
+      g += (w * residual / sigma_sq) * j;
+      ++pairs;
+    }
+    out.pairs = pairs;
+    if (pairs < options_.min_points) return out;  // not converged: too little overlap
+    Eigen::Vector3d delta = out.pose - guess;
+    delta.z() = WrapAngle(delta.z());
+    const Eigen::Matrix3d a = h + prior_information;
+    const Eigen::Vector3d step = a.ldlt().solve(-(g + prior_information * delta));
+    out.pose += step;
+    out.pose.z() = WrapAngle(out.pose.z());
+    out.iterations = iteration + 1;
+    h_last = a;
+    if (step.head<2>().norm() < options_.epsilon && std::abs(step.z()) < options_.epsilon) {
+      if (fine) break;
+      fine = true;
+    }
+  }
+  out.converged = out.iterations > 0;
+  out.covariance = h_last.inverse();
+  const double min_var_m = options_.min_sigma_m * options_.min_sigma_m;
+  const double min_var_rad = options_.min_sigma_rad * options_.min_sigma_rad;
+  out.covariance(0, 0) = std::max(out.covariance(0, 0), min_var_m);
+  out.covariance(1, 1) = std::max(out.covariance(1, 1), min_var_m);
+  out.covariance(2, 2) = std::max(out.covariance(2, 2), min_var_rad);
+
+  // Fitness over every return: the share within the fine distance of the map, and the RMSE of
+  // the point-to-line residuals of those paired with a line.
+  const float inlier_sq =
+      static_cast<float>(options_.fine_correspondence_m * options_.fine_correspondence_m);
+  const Eigen::Matrix2d r = Rotation(out.pose.z());
+  size_t inliers = 0, on_lines = 0;
+  double sum_sq = 0.0;
+  for (const Eigen::Vector2d& q : returns) {
+    const Eigen::Vector2d p = r * q + out.pose.head<2>();
+    const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    if (!index.Nearest(pf, inlier_sq, &m, &distance_sq)) continue;
+    ++inliers;
+    const Line& line = line_of(m);
+    if (line.normal.squaredNorm() < 0.5) continue;
+    const double e = line.normal.dot(p - line.point);
+    sum_sq += e * e;
+    ++on_lines;
+  }
+  out.inlier_ratio = static_cast<double>(inliers) / static_cast<double>(returns.size());
+  out.rmse_m = on_lines == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(on_lines));
+  return out;
+}
+
+}  // namespace hybridmap::mapping

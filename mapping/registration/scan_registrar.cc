@@ -1,0 +1,1642 @@
+#include "mapping/registration/scan_registrar.h"
+
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <optional>
+#include <string>
+#include <unordered_set>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/parallel_for.h"
+#include "mapping/geometry/ate.h"
+#include "mapping/geometry/correlative_search.h"
+#include "mapping/registration/matchers/matcher.h"
+#include "mapping/internal/pcl_util.h"
+#include "mapping/registration/local_map.h"
+#include "mapping/geometry/planar_laser.h"
+#include "mapping/geometry/point_index.h"
+#include "mapping/registration/preprocess.h"
+#include "mapping/geometry/voxel.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+// Local-map block edge: a radius query touches (2r/block)³ blocks at most.
+constexpr double kLocalMapBlockM = 2.0;
+// Rotations in correction coordinates count as metres at this lever arm (see Information).
+constexpr double kDegeneracyLengthM = 3.0;
+// Verification starts turn the answer by at most ± half this.
+constexpr double kMaxVerifyTurnRad = 0.3;
+// A verification start competes with the answer when it converges elsewhere explaining at least
+// this share of the answer's inlier ratio; the answer must be reached from at least
+// kMinAgreeingStarts starts (the answer reproduced, not a one-off).
+constexpr double kCompetingInlierShare = 0.9;
+constexpr int kMinAgreeingStarts = 2;
+// Starts that end within this × verify_agree_* of the answer are in its basin, short of it.
+constexpr double kDistinctBasins = 3.0;
+// Of the paired registration points, at most this many count as independent measurements in a
+// registration's posterior covariance.
+constexpr int kMaxIndependentRows = 100;
+
+double MsSince(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+bool IsFinite(const core::Pose& pose) {
+  return pose.translation.allFinite() && pose.rotation.coeffs().allFinite() &&
+         pose.rotation.norm() > 0.5;
+}
+
+Eigen::Matrix4f ToMatrix(const core::Pose& pose) {
+  return pose.ToIsometry().matrix().cast<float>();
+}
+
+core::Pose FromMatrix(const Eigen::Matrix4f& matrix) {
+  Eigen::Isometry3d iso = Eigen::Isometry3d::Identity();
+  // Re-orthonormalise: float matrices from the matchers drift slightly off SO(3).
+  const Eigen::Matrix3d r = matrix.block<3, 3>(0, 0).cast<double>();
+  iso.linear() = Eigen::Quaterniond(r).normalized().toRotationMatrix();
+  iso.translation() = matrix.block<3, 1>(0, 3).cast<double>();
+  return core::Pose::FromIsometry(iso);
+}
+
+core::PointCloud Transform(const core::PointCloud& cloud, const core::Pose& pose) {
+  const Eigen::Matrix3f r = pose.rotation.toRotationMatrix().cast<float>();
+  const Eigen::Vector3f t = pose.translation.cast<float>();
+  core::PointCloud out;
+  out.points.reserve(cloud.size());
+  for (const Eigen::Vector3f& p : cloud.points) out.points.push_back(r * p + t);
+  out.intensity = cloud.intensity;
+  return out;
+}
+
+// `pose` with the height, roll and pitch of `tilt`: rotation Rz(yaw of pose) · Rz(yaw of tilt)ᵀ ·
+// R(tilt), translation (x, y of pose, z of tilt).
+double YawOf(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
+  return std::atan2(x.y(), x.x());
+}
+
+core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
+  core::Pose out = pose;
+  out.rotation = (Eigen::AngleAxisd(YawOf(pose.rotation) - YawOf(tilt.rotation),
+                                    Eigen::Vector3d::UnitZ()) *
+                  tilt.rotation)
+                     .normalized();
+  out.translation.z() = tilt.translation.z();
+  return out;
+}
+
+// planar_odometry: the registered sensor pose `sensor` levelled onto the odometry's height, roll
+// and pitch about the sensor, as the base pose. The registration's tilt correction turns about
+// the sensor (its points are measured from there), so its x, y and yaw are kept there; levelling
+// about the base instead would move the base by the mast's lever arm times the tilt (1.4 m ×
+// 1 mrad = 1.4 mm), which the next guess carries on, frame after frame.
+core::Pose LevelAboutSensor(const core::Pose& sensor, const core::Pose& odometry,
+                            const core::Pose& extrinsic) {
+  core::Pose level = WithTiltOf(sensor * extrinsic.Inverse(), odometry);
+  const Eigen::Vector3d at = (level * extrinsic).translation;
+  level.translation.x() += sensor.translation.x() - at.x();
+  level.translation.y() += sensor.translation.y() - at.y();
+  return level;
+}
+
+// Points within `radius_m` of the sensor origin (sensor frame), at most `max_points` of them (an
+// even stride, so the whole field of view stays represented).
+core::PointCloud CropRange(const core::PointCloud& cloud, double radius_m, int max_points) {
+  const float radius_sq = static_cast<float>(radius_m * radius_m);
+  core::PointCloud within;
+  for (const Eigen::Vector3f& p : cloud.points) {
+    if (p.squaredNorm() <= radius_sq) within.points.push_back(p);
+  }
+  const size_t limit = static_cast<size_t>(max_points);
+  if (within.size() <= limit) return within;
+  core::PointCloud out;
+  out.points.reserve(limit);
+  const double stride = static_cast<double>(within.size()) / static_cast<double>(limit);
+  for (size_t i = 0; i < limit; ++i) {
+    out.points.push_back(within.points[static_cast<size_t>(static_cast<double>(i) * stride)]);
+  }
+  return out;
+}
+
+// Back-face culling of a submap seen from `center`: a point whose local plane (PCA over its
+// kBackFaceNeighbours nearest neighbours) was observed from the other side than `center` is on a
+// surface facing away, which the scan cannot contain (the corridor face of a wall, seen from the
+// hall). Points on non-planar or grazing neighbourhoods are kept.
+constexpr size_t kBackFaceNeighbours = 10;
+constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
+constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
+// Fewer points than this per thread: not worth a thread (its start costs ~50 µs).
+constexpr size_t kMinPointsPerThread = 4096;
+
+// Whether a local plane is flat: λ0 < kMaxFlatness·λ1.
+bool IsPlanar(const LocalPlane& plane) {
+  return plane.eigenvalues(0) < kMaxFlatness * plane.eigenvalues(1);
+}
+
+// Back-face culling, and the kept points' normals from one k-nearest search per point (the
+// costliest part of a submap rebuild). `normals`: over the kBackFaceNeighbours nearest, zero
+// where that neighbourhood is not planar or has fewer than 5 points. `fitted` (when not null):
+// over those of the `fit_neighbours` nearest that were kept too (a back face's points would
+// bend a thin wall's normals), for every kept point with at least 3 of them, corners too; zero
+// otherwise. The point-to-plane ICP's target normals.
+core::PointCloud CullBackFaces(const core::PointCloud& submap,
+                               const std::vector<Eigen::Vector3f>& views,
+                               const Eigen::Vector3d& center, size_t fit_neighbours, int threads,
+                               std::vector<Eigen::Vector3f>* normals,
+                               std::vector<Eigen::Vector3f>* fitted) {
+  normals->clear();
+  if (fitted != nullptr) fitted->clear();
+  const std::vector<Eigen::Vector3f>& cloud = submap.points;
+  PointIndex tree;
+  tree.Build(cloud);
+  const size_t k = fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours)
+                                     : kBackFaceNeighbours;
+  // Each point's k nearest (closest first), kept for the fitted normals. Every pass below writes
+  // only the entries of its own points: the threads' chunks never share one.
+  std::vector<uint32_t> neighbours(cloud.size() * k);
+  std::vector<uint8_t> neighbour_count(cloud.size(), 0);
+  std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
+  core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
+                    [&](size_t begin, size_t end, size_t /*chunk*/) {
+    std::vector<size_t> found;
+    std::vector<float> distances;
+    std::vector<size_t> subset;
+    for (size_t i = begin; i < end; ++i) {
+      const size_t n = tree.Knn(cloud[i], k, &found, &distances);
+      neighbour_count[i] = static_cast<uint8_t>(n);
+      for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
+      const size_t planar_count = std::min(n, kBackFaceNeighbours);
+      if (planar_count < 5) continue;
+      subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
+      const LocalPlane plane = FitLocalPlane(tree, subset);
+      if (IsPlanar(plane)) planes[i] = plane.normal;
+    }
+  });
+  const Eigen::Vector3f c = center.cast<float>();
+  std::vector<char> keep(cloud.size(), 1);
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    const Eigen::Vector3f& normal = planes[i];
+    if (normal.squaredNorm() < 0.5f) continue;  // not planar: kept
+    const float view_norm = views[i].norm();
+    const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
+    const float side_now = normal.dot((c - cloud[i]).normalized());
+    keep[i] = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
+                side_seen * side_now < 0.0f);
+  }
+  // The fitted normals over the kept neighbours, by point, then compacted with the kept points.
+  std::vector<Eigen::Vector3f> fitted_all;
+  if (fitted != nullptr) {
+    fitted_all.assign(cloud.size(), Eigen::Vector3f::Zero());
+    core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
+                      [&](size_t begin, size_t end, size_t /*chunk*/) {
+      std::vector<size_t> subset;
+      for (size_t i = begin; i < end; ++i) {
+        if (!keep[i]) continue;
+        subset.clear();
+        const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
+        for (size_t j = 0; j < n; ++j) {
+          if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
+        }
+        if (subset.size() >= 3) fitted_all[i] = FitLocalPlane(tree, subset).normal;
+      }
+    });
+  }
+  core::PointCloud out;
+  out.points.reserve(cloud.size());
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    if (!keep[i]) continue;
+    out.points.push_back(cloud[i]);
+    normals->push_back(planes[i]);
+    if (fitted != nullptr) fitted->push_back(fitted_all[i]);
+  }
+  return out;
+}
+
+// Manhattan heading (options.manhattan_heading). A wall normal is within kWallMaxNormalZ of
+// horizontal in the map frame; its yaw φ counts modulo 90°, as the angle 4φ on the circle.
+constexpr float kWallMaxNormalZ = 0.2f;
+constexpr double kManhattanInlierRad = 0.05;  // of the walls' common offset (~3°)
+constexpr int kManhattanMinWalls = 20;
+constexpr double kManhattanMinInlierShare = 0.3;
+
+constexpr size_t kManhattanMaxNormals = 1000;  // an even stride over the scan's points
+
+// Unit normals (the cloud's frame) of the planar k-nearest neighbourhoods of at most
+// kManhattanMaxNormals points of `cloud`, at an even stride.
+std::vector<Eigen::Vector3f> PlanarNormals(const std::vector<Eigen::Vector3f>& cloud) {
+  std::vector<Eigen::Vector3f> out;
+  PointIndex tree;
+  tree.Build(cloud);
+  std::vector<size_t> found;
+  std::vector<float> distances;
+  const size_t stride = (cloud.size() + kManhattanMaxNormals - 1) / kManhattanMaxNormals;
+  for (size_t i = 0; i < cloud.size(); i += std::max<size_t>(stride, 1)) {
+    const Eigen::Vector3f& p = cloud[i];
+    if (tree.Knn(p, kBackFaceNeighbours, &found, &distances) < 5) continue;
+    const LocalPlane plane = FitLocalPlane(tree, found);
+    if (IsPlanar(plane)) out.push_back(plane.normal);
+  }
+  return out;
+}
+
+double WrapPi(double a) { return std::remainder(a, 2.0 * M_PI); }
+
+// The common yaw offset of the wall normals `normals` (rotated into the map frame by
+// `rotation`) from the axes at `axis_rad` and every 90° from it, in (−45°, 45°]: the circular
+// mean of 4(φ − axis) over the walls within kManhattanInlierRad of a first mean. False when
+// fewer than kManhattanMinWalls walls agree, or they are fewer than kManhattanMinInlierShare of
+// all walls (clutter, or walls of many directions).
+bool ManhattanOffset(const std::vector<Eigen::Vector3f>& normals, const Eigen::Matrix3d& rotation,
+                     double axis_rad, double* offset_rad) {
+  std::vector<double> angles;
+  angles.reserve(normals.size());
+  for (const Eigen::Vector3f& n : normals) {
+    const Eigen::Vector3d m = rotation * n.cast<double>();
+    if (std::abs(m.z()) > kWallMaxNormalZ) continue;
+    angles.push_back(WrapPi(4.0 * (std::atan2(m.y(), m.x()) - axis_rad)));
+  }
+  if (angles.size() < static_cast<size_t>(kManhattanMinWalls)) return false;
+  double s = 0.0;
+  double c = 0.0;
+  for (const double a : angles) {
+    s += std::sin(a);
+    c += std::cos(a);
+  }
+  const double first = std::atan2(s, c);
+  s = c = 0.0;
+  int inliers = 0;
+  for (const double a : angles) {
+    if (std::abs(WrapPi(a - first)) > 4.0 * kManhattanInlierRad) continue;
+    s += std::sin(a);
+    c += std::cos(a);
+    ++inliers;
+  }
+  if (inliers < kManhattanMinWalls ||
+      inliers < kManhattanMinInlierShare * static_cast<double>(angles.size())) {
+    return false;
+  }
+  *offset_rad = std::atan2(s, c) / 4.0;
+  return true;
+}
+
+// The viewing cone of a scan (sensor frame): the normalised mean of its points' directions and
+// the largest angle of any point from it. Half-angle π when the scan sees all around.
+struct ViewCone {
+  Eigen::Vector3f axis = Eigen::Vector3f::UnitX();
+  float half_angle_rad = static_cast<float>(M_PI);
+};
+
+ViewCone ViewConeOf(const core::PointCloud& scan) {
+  ViewCone cone;
+  Eigen::Vector3f sum = Eigen::Vector3f::Zero();
+  for (const Eigen::Vector3f& p : scan.points) {
+    const float n = p.norm();
+    if (n > 0.0f) sum += p / n;
+  }
+  // A mean direction shorter than this (or none): the points surround the sensor.
+  if (scan.empty() || sum.norm() < 0.2f * static_cast<float>(scan.size())) return cone;
+  cone.axis = sum.normalized();
+  float min_cos = 1.0f;
+  for (const Eigen::Vector3f& p : scan.points) {
+    const float n = p.norm();
+    if (n > 0.0f) min_cos = std::min(min_cos, cone.axis.dot(p) / n);
+  }
+  cone.half_angle_rad = std::acos(std::clamp(min_cos, -1.0f, 1.0f));
+  return cone;
+}
+
+// The points of `submap` (and their views) inside `cone` placed at `sensor`, widened by
+// `turn_rad` and, per point, by the angle a move of `move_m` makes at its distance: what the
+// sensor can see until the next rebuild.
+void KeepInCone(const ViewCone& cone, const core::Pose& sensor, double turn_rad, double move_m,
+                core::PointCloud* submap, std::vector<Eigen::Vector3f>* views) {
+  const float base = cone.half_angle_rad + static_cast<float>(turn_rad);
+  if (base >= static_cast<float>(M_PI)) return;
+  const Eigen::Vector3f axis = (sensor.rotation.cast<float>() * cone.axis).normalized();
+  const Eigen::Vector3f c = sensor.translation.cast<float>();
+  size_t kept = 0;
+  for (size_t i = 0; i < submap->size(); ++i) {
+    const Eigen::Vector3f d = submap->points[i] - c;
+    const float distance = d.norm();
+    const float widen = distance > static_cast<float>(move_m)
+                            ? std::asin(static_cast<float>(move_m) / distance)
+                            : static_cast<float>(M_PI);
+    const float limit = base + widen;
+    if (limit < static_cast<float>(M_PI) && axis.dot(d) < std::cos(limit) * distance) continue;
+    submap->points[kept] = submap->points[i];
+    (*views)[kept] = (*views)[i];
+    ++kept;
+  }
+  submap->points.resize(kept);
+  views->resize(kept);
+}
+
+// The plane projection of the points in the height band [z_min, z_max] (map frame): walls,
+// furniture, pillars; not the floor or the ceiling. The structure a correlative search in
+// (x, y, yaw) can use.
+std::vector<Eigen::Vector2f> HeightBand(const std::vector<Eigen::Vector3f>& points, float z_min,
+                                        float z_max) {
+  std::vector<Eigen::Vector2f> out;
+  out.reserve(points.size());
+  for (const Eigen::Vector3f& p : points) {
+    if (p.z() >= z_min && p.z() <= z_max) out.push_back(p.head<2>());
+  }
+  return out;
+}
+
+}  // namespace
+
+const char* UnregisteredReasonName(UnregisteredReason reason) {
+  switch (reason) {
+    case UnregisteredReason::kNone:
+      return "none";
+    case UnregisteredReason::kTooFewPoints:
+      return "too_few_points";
+    case UnregisteredReason::kEmptySubmap:
+      return "empty_submap";
+    case UnregisteredReason::kNotConverged:
+      return "not_converged";
+    case UnregisteredReason::kPoorFitness:
+      return "poor_fitness";
+    case UnregisteredReason::kCorrectionTooLarge:
+      return "correction_too_large";
+    case UnregisteredReason::kAmbiguous:
+      return "ambiguous";
+    case UnregisteredReason::kFreeSpaceConflict:
+      return "free_space_conflict";
+  }
+  return "unknown";
+}
+
+class ScanRegistrar::Impl {
+ public:
+  explicit Impl(const ScanRegistrarOptions& options)
+      : options_(options), local_map_(options.submap_leaf_m, kLocalMapBlockM) {
+    internal::IcpParams icp;
+    icp.max_correspondence_m = options.max_correspondence_m;
+    icp.max_iterations = options.max_iterations;
+    icp.transformation_epsilon = options.transformation_epsilon;
+    switch (options.method) {
+      case RegistrationMethod::kNdt: {
+        internal::NdtParams ndt;
+        ndt.resolution_m = options.ndt_resolution_m;
+        ndt.step_size_m = options.ndt_step_size_m;
+        ndt.max_iterations = options.max_iterations;
+        ndt.transformation_epsilon = options.transformation_epsilon;
+        matcher_ = internal::MakeNdtMatcher(ndt);
+        break;
+      }
+      case RegistrationMethod::kPointToPlaneIcp:
+        matcher_ = internal::MakePointToPlaneIcpMatcher(icp);
+        break;
+      case RegistrationMethod::kGicp:
+        matcher_ = internal::MakeGicpMatcher(icp);
+        break;
+    }
+    if (options.coarse_ndt_resolution_m > 0.0) {
+      internal::NdtParams coarse;
+      coarse.resolution_m = options.coarse_ndt_resolution_m;
+      coarse.step_size_m = 2.0 * options.ndt_step_size_m;
+      coarse.max_iterations = options.max_iterations;
+      coarse.transformation_epsilon = 10.0 * options.transformation_epsilon;
+      coarse_ = internal::MakeNdtMatcher(coarse);
+    }
+    // With the odometry prior the fine stage is our own (RefineWithOdometryPrior).
+    if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0 &&
+        !options.odometry_prior) {
+      internal::IcpParams refine = icp;
+      refine.max_correspondence_m = options.refine_correspondence_m;
+      refine.max_iterations = options.refine_max_iterations;
+      refiner_ = internal::MakePointToPlaneIcpMatcher(refine);
+    }
+  }
+
+  absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
+                                     const core::Pose& extrinsic, const ScanContext& context);
+  absl::StatusOr<ScanResult> AddPlanarLaserScan(const core::PointCloud& scan,
+                                                const core::Pose& odometry,
+                                                const core::Pose& extrinsic,
+                                                const ScanContext& context);
+  size_t laser_map_points() const { return laser_map_.points(); }
+  void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                     const core::Pose& extrinsic);
+  // A laser scan's returns in the base frame, in the scan plane (PlanarLaserMap::PlanarReturns).
+  std::vector<Eigen::Vector2d> LaserReturns(const core::PointCloud& scan,
+                                            const core::Pose& extrinsic) const {
+    std::vector<Eigen::Vector3d> base_points;
+    base_points.reserve(scan.size());
+    const Eigen::Isometry3d base_from_laser = extrinsic.ToIsometry();
+    for (const Eigen::Vector3f& p : scan.points) {
+      base_points.push_back(base_from_laser * p.cast<double>());
+    }
+    return laser_map_.PlanarReturns(base_points, extrinsic.translation.head<2>());
+  }
+  void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
+               const core::Pose& last_odometry) {
+    local_map_.Insert(map_points.points, last_pose.translation);
+    has_map_ = !local_map_.empty();
+    target_valid_ = false;
+    SeedSession("", last_pose, last_odometry);
+  }
+  void SeedSession(const std::string& name, const core::Pose& pose, const core::Pose& odometry) {
+    Session& session = sessions_[name];
+    if (!session.started) {
+      session.started = true;
+      session.first_odometry = odometry;
+    }
+    session.Record(Anchor{pose, odometry, Matrix6d::Zero()}, /*live=*/true);
+    session.last_scan = scans_added_;
+  }
+
+  const ScanRegistrarOptions& options() const { return options_; }
+  // The guess of a scan taken at `odometry`: re-anchored on the session's reference scan (its
+  // last registered scan, 3D or laser; for a retry the one nearest in odometry), levelled by the
+  // odometry with planar_odometry. A session with no registered scan yet: its odometry as given.
+  core::Pose Guess(const core::Pose& odometry) const {
+    core::Pose guess = options_.reanchor_odometry && ref_ != nullptr
+                           ? ref_->pose * (ref_->odometry.Inverse() * odometry)
+                           : odometry;
+    return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
+  }
+  // Covariance of the guess (correction coordinates): the reference's plus the odometry's motion
+  // since; for a session joining a map others built, join_sigma_m / _rad at its first scan plus
+  // the odometry's motion since that scan (its odometry is the only link to the map frame).
+  Matrix6d Predicted(const core::Pose& odometry) const {
+    if (ref_ != nullptr) return ref_->covariance + MotionCovariance(Motion(odometry));
+    const double tilt = options_.odometry_tilt_sigma_rad * kDegeneracyLengthM;
+    Vector6d sigma;
+    sigma << options_.join_sigma_m, options_.join_sigma_m, options_.odometry_z_sigma_m, tilt, tilt,
+        options_.join_sigma_rad * kDegeneracyLengthM;
+    const Matrix6d join = sigma.cwiseAbs2().asDiagonal();
+    return join + MotionCovariance(Motion(odometry));
+  }
+  // The odometry's motion since the reference, or, with none yet, since the session's first scan.
+  core::Pose Motion(const core::Pose& odometry) const {
+    if (ref_ != nullptr) return ref_->odometry.Inverse() * odometry;
+    return session_->first_odometry.Inverse() * odometry;
+  }
+  // The acceptance gate of a scan at `odometry` (ScanRegistrarOptions::correction_gate_sigmas):
+  // the σ of x, y together and of yaw from `predicted`, plus the lateral error the reference's
+  // yaw σ and the odometry's yaw drift make over the distance driven (the covariances keep x, y
+  // and yaw apart).
+  void Gate(const Matrix6d& predicted, const core::Pose& odometry, double* gate_m,
+            double* gate_rad) const {
+    const double driven = Motion(odometry).translation.head<2>().norm();
+    constexpr double kLeverSq = kDegeneracyLengthM * kDegeneracyLengthM;
+    const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / kLeverSq
+                                               : options_.join_sigma_rad * options_.join_sigma_rad;
+    const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
+    const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
+                         driven * driven * drift_yaw * drift_yaw / 3.0;
+    const double var_yaw = predicted(5, 5) / (kDegeneracyLengthM * kDegeneracyLengthM);
+    *gate_m = std::max(options_.min_correction_gate_m,
+                       options_.correction_gate_sigmas * std::sqrt(std::max(var_t, 0.0)));
+    *gate_rad = std::max(options_.min_correction_gate_rad,
+                         options_.correction_gate_sigmas * std::sqrt(std::max(var_yaw, 0.0)));
+  }
+  // Selects the session of `context` and its reference scan for a scan at `odometry`.
+  void Begin(const ScanContext& context, const core::Pose& odometry) {
+    session_ = &sessions_[context.session];
+    if (!session_->started) {
+      session_->started = true;
+      session_->first_odometry = odometry;
+    }
+    session_->last_scan = scans_added_;
+    retry_ = context.retry;
+    ref_ = !session_->anchored ? nullptr
+           : retry_            ? session_->Nearest(odometry)
+                               : &session_->anchor;
+  }
+  int64_t scans_added() const { return scans_added_; }
+  size_t local_map_voxels() const { return local_map_.voxel_count(); }
+
+ private:
+  // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
+  // local map has nothing near it.
+  // `scan`: the preprocessed scan (sensor frame), for the view cone.
+  bool EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan, double* ms);
+  void SetMatcherTargets() {
+    matcher_->SetTarget(target_, target_fitted_normals_);
+    if (coarse_ != nullptr) coarse_->SetTarget(target_, target_fitted_normals_);
+    matchers_have_target_ = true;
+  }
+  // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
+  // when it is off).
+  // `predicted`: the guess's covariance; `posterior_covariance` receives the result's.
+  void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
+                const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
+                const Matrix6d& predicted, core::Pose* corrected_sensor,
+                Matrix6d* posterior_covariance, ScanResult* result);
+  void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
+  // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
+  // when too little would be left): points beyond the map's reach would pull the local matchers
+  // back onto the known part, the bias that makes them slide along corridors.
+  internal::PclCloud::Ptr KnownOverlap(const internal::PclCloud::Ptr& source,
+                                       const Eigen::Matrix4f& pose) const;
+  // The guess moved by the correlative search's winner (unchanged when the search has nothing
+  // to work with).
+  Eigen::Matrix4f CorrelativeStart(const internal::PclCloud& source, const Eigen::Matrix4f& guess,
+                                   ScanResult* result);
+  // Point-to-plane information H = Σ J Jᵀ of `source` placed by `result` (see below), over the
+  // `*rows` points paired with a planar map point.
+  Eigen::Matrix<double, 6, 6> Information(const internal::PclCloud& source,
+                                          const Eigen::Matrix4f& result,
+                                          const Eigen::Vector3d& center, int* rows) const;
+  Eigen::Matrix4f ProjectOutDegenerate(const internal::PclCloud& source,
+                                       const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result,
+                                       int* degenerate);
+  // The fine stage with the odometry prior (options_.odometry_prior): Gauss-Newton on the
+  // point-to-plane residuals of `source` from `start`, plus the odometry's information on the
+  // correction from `guess`; `motion`: the odometry's motion since the last registered scan;
+  // with the Manhattan axes fixed, the heading residual of `walls` (see Register).
+  internal::MatchResult RefineWithOdometryPrior(const internal::PclCloud& source,
+                                                const std::vector<Eigen::Vector3f>& walls,
+                                                const Eigen::Matrix4f& guess,
+                                                const Eigen::Matrix4f& start,
+                                                const Matrix6d& prior_information,
+                                                Matrix6d* posterior_covariance) const;
+  // Covariance of the odometry's motion since the anchor, in correction coordinates.
+  Matrix6d MotionCovariance(const core::Pose& motion) const;
+  // Manhattan heading: fixes the axes from the first scan whose walls agree on them (its
+  // sensor-frame wall normals `walls`, placed by `pose`); no-op once fixed or when off.
+  void MaybeFixManhattanAxes(const std::vector<Eigen::Vector3f>& walls, const core::Pose& pose);
+
+  const ScanRegistrarOptions options_;
+  LocalMap local_map_;
+  // Per target point: whether its surface continues on all four sides along its plane (a cell
+  // of edge submap_leaf_m occupied kInteriorLeaves leaves away); false where not planar.
+  // Computed once per target, when odometry_prior is on.
+  std::vector<char> InteriorFlags() const;
+  static constexpr double kInteriorLeaves = 1.5;
+
+  // Manhattan heading: the map-frame yaw of the wall axes (mod 90°), once a scan fixed them.
+  bool manhattan_fixed_ = false;
+  double manhattan_axis_rad_ = 0.0;
+
+  std::unique_ptr<internal::Matcher> matcher_;
+  std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
+  std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
+  PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
+  std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
+  std::vector<Eigen::Vector3f> target_fitted_normals_;  // per target point: the ICP's normals
+  internal::PclCloud::Ptr target_;
+  std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
+  // Per target point, when odometry_prior is on: inside the observed surface, not on its edge.
+  std::vector<char> target_interior_;
+
+  bool has_map_ = false;
+  bool target_valid_ = false;
+  bool matchers_have_target_ = false;  // matcher_ and coarse_ hold the current target_
+  core::Pose target_center_;  // sensor pose the target was built around
+  int scans_since_target_ = 0;
+  // A registered scan a session's guesses are re-anchored on.
+  struct Anchor {
+    core::Pose pose;      // corrected map ← base
+    core::Pose odometry;  // its odometry pose
+    // odometry_prior: covariance of the pose's correction (zero for the map's first scan);
+    // otherwise the registration's posterior ((H / σ² + predicted⁻¹)⁻¹). With planar_odometry
+    // its z, roll and pitch stay zero (they are absolute).
+    Matrix6d covariance = Matrix6d::Zero();
+  };
+  // Every robot session's own anchoring: its odometry is its own frame's.
+  struct Session {
+    bool anchored = false;
+    Anchor anchor;  // the last registered scan in upload order
+    // Registered scans, oldest first (at most kMaxSessionHistory): the references of retries.
+    std::deque<Anchor> registered;
+    // The anchor is a registered planar-laser scan (with follow_planar_laser: the next scans
+    // are placed, not matched); its quality figures, reported with the scans it places.
+    bool anchor_from_laser = false;
+    double laser_fitness_rmse_m = 0.0;
+    double laser_inlier_ratio = 0.0;
+    int64_t last_scan = 0;  // scans_added_ when the session last added a scan
+    bool started = false;      // it added a scan
+    core::Pose first_odometry;  // the odometry of its first scan
+    // `live`: in upload order (the anchor moves on); a retry only adds a reference.
+    void Record(const Anchor& a, bool live) {
+      if (live) {
+        anchor = a;
+        anchored = true;
+      }
+      registered.push_back(a);
+      if (registered.size() > kMaxSessionHistory) registered.pop_front();
+    }
+    // The registered scan whose odometry position is nearest `odometry`'s.
+    const Anchor* Nearest(const core::Pose& odometry) const {
+      const Anchor* best = &anchor;
+      double best_d = (anchor.odometry.translation - odometry.translation).norm();
+      for (const Anchor& a : registered) {
+        const double d = (a.odometry.translation - odometry.translation).norm();
+        if (d < best_d) {
+          best_d = d;
+          best = &a;
+        }
+      }
+      return best;
+    }
+  };
+  static constexpr size_t kMaxSessionHistory = 8192;
+  // A session that added no scan in this many scans of the map no longer keeps its part of the
+  // local map from eviction.
+  static constexpr int64_t kActiveSessionScans = 2000;
+  // Local-map blocks are kept near the latest pose of every active session.
+  void Evict(const Eigen::Vector3d& latest);
+  // The matcher from `start` (coarse stage, the method, the refine stage when on): the
+  // transform, and whether it converged with acceptable fitness.
+  // Inlier ratio and inlier RMSE of `source` placed by `pose` (fitness_inlier_m); false when no
+  // point has a map point that close.
+  bool Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
+               double* inlier_ratio, double* rmse_m) const;
+  bool AlignFrom(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
+                 Eigen::Matrix4f* out, double* inlier_ratio = nullptr);
+  // A correction beyond the gate: whether the matcher converges to `answer` from every start of
+  // verify_starts spread around it (and from `guess`) that converges with acceptable fitness.
+  // `detail` says how many agreed and the farthest disagreement.
+  // When it does not, `*majority` (when not null) receives the pose most of the converged starts
+  // agree on (more than half of all starts, within verify_agree_*), if there is one: a second
+  // hypothesis for the caller to verify in turn.
+  bool OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer, double gate_rad,
+                std::string* detail, std::optional<Eigen::Matrix4f>* majority = nullptr);
+  // The share of up to see_through_rays rays (sensor → registration point of `source` placed by
+  // `pose`) that pass through a planar map point of the target (ScanRegistrarOptions).
+  double SeeThroughRatio(const internal::PclCloud& source, const Eigen::Matrix4f& pose) const;
+  std::map<std::string, Session> sessions_;
+  Session* session_ = nullptr;   // of the scan being added
+  const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
+  bool retry_ = false;
+  float floor_z_ = 0.0f;  // map-frame height of the scan's base (the correlative band's floor)
+  CorrelativeSearchOptions search_;  // of the scan being added: the window follows its gate
+  internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
+  int64_t scans_added_ = 0;
+  PlanarLaserMap laser_map_{options_.planar_laser};
+};
+
+bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
+                                       double* ms) {
+  const bool stale =
+      !target_valid_ || scans_since_target_ >= options_.submap_rebuild_every_scans ||
+      (sensor.translation - target_center_.translation).norm() >
+          options_.submap_rebuild_distance_m ||
+      (scans_since_target_ > 0 && RotationAngleRad(sensor.rotation, target_center_.rotation) >
+                                      options_.submap_rebuild_angle_rad);
+  if (!stale) return true;
+  const Clock::time_point start = Clock::now();
+  std::vector<Eigen::Vector3f> views;
+  core::PointCloud around = local_map_.Extract(sensor.translation, options_.submap_radius_m, &views);
+  if (options_.submap_view_cone) {
+    KeepInCone(ViewConeOf(scan), sensor, options_.submap_rebuild_angle_rad,
+               options_.submap_rebuild_distance_m, &around, &views);
+  }
+  // The ICP's target normals only when PCL's point-to-plane ICP (the method or the refine stage)
+  // will use them: with the odometry prior and NDT they would be computed for nothing.
+  const bool icp_normals =
+      options_.method == RegistrationMethod::kPointToPlaneIcp || refiner_ != nullptr;
+  if (!icp_normals) target_fitted_normals_.clear();
+  const core::PointCloud submap =
+      CullBackFaces(around, views, sensor.translation,
+                    static_cast<size_t>(internal::IcpParams().normal_neighbours),
+                    options_.threads, &target_normals_,
+                    icp_normals ? &target_fitted_normals_ : nullptr);
+  target_valid_ = false;
+  if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
+    *ms += MsSince(start);
+    return false;
+  }
+  target_ = internal::ToPcl(submap);
+  // With the odometry prior most scans use the fine stage alone: the matchers' own structures
+  // (NDT cells, ICP normals) are then built when first needed.
+  matchers_have_target_ = false;
+  if (!options_.odometry_prior) SetMatcherTargets();
+  if (refiner_ != nullptr) refiner_->SetTarget(target_, target_fitted_normals_);
+  target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
+  if (options_.odometry_prior) target_interior_ = InteriorFlags();
+  if (options_.correlative_search) {
+    std::vector<Eigen::Vector2f> seen;
+    seen.reserve(submap.size());
+    for (const Eigen::Vector3f& p : submap.points) seen.push_back(p.head<2>());
+    const float floor_z = floor_z_;
+    correlative_grid_ = std::make_unique<CorrelativeGrid>(
+        HeightBand(submap.points, floor_z + static_cast<float>(options_.correlative_min_height_m),
+                   floor_z + static_cast<float>(options_.correlative_max_height_m)),
+        seen, options_.correlative);
+  }
+  target_valid_ = true;
+  target_center_ = sensor;
+  scans_since_target_ = 0;
+  *ms += MsSince(start);
+  return true;
+}
+
+void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
+                                   const core::Pose& guess_sensor, const core::Pose& motion,
+                                   const std::vector<Eigen::Vector3f>& walls,
+                                   const Matrix6d& predicted, core::Pose* corrected_sensor,
+                                   Matrix6d* posterior_covariance, ScanResult* result) {
+  *posterior_covariance = predicted;
+  internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
+  Eigen::Matrix4f start = ToMatrix(guess_sensor);
+  if (options_.correlative_search) {
+    start = CorrelativeStart(*source, start, result);
+    source = KnownOverlap(source, start);
+  }
+  const bool fine_only =
+      options_.odometry_prior && ref_ != nullptr &&
+      motion.translation.norm() < options_.matcher_min_motion_m &&
+      Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
+  if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
+  int coarse_iterations = 0;
+  if (coarse_ != nullptr && !fine_only) {
+    const internal::MatchResult coarse = coarse_->Align(source, start);
+    coarse_iterations = coarse.iterations;
+    if (coarse.converged) start = coarse.transform;
+  }
+  internal::MatchResult match;
+  if (fine_only) {
+    match.transform = start;
+    match.converged = true;
+  } else {
+    match = matcher_->Align(source, start);
+  }
+  result->converged = match.converged;
+  result->iterations = coarse_iterations + match.iterations;
+  if (match.converged && options_.odometry_prior) {
+    Matrix6d posterior = predicted;
+    const internal::MatchResult fine =
+        RefineWithOdometryPrior(*source, walls, ToMatrix(guess_sensor), match.transform,
+                                predicted.inverse(), &posterior);
+    if (fine.converged) {
+      match.transform = fine.transform;
+      *posterior_covariance = posterior;
+    }
+    result->iterations += fine.iterations;
+  } else if (match.converged && refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, match.transform);
+    if (fine.converged) match.transform = fine.transform;
+    result->iterations += fine.iterations;
+  }
+  if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
+    match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
+                                           &result->degenerate_directions);
+  }
+  *corrected_sensor = FromMatrix(match.transform);
+
+  const Eigen::Matrix4f t = match.transform;
+  Fitness(*source, t, &result->inlier_ratio, &result->fitness_rmse_m);
+  if (!options_.odometry_prior && match.converged) {
+    // The result's covariance: the scan's point-to-plane information (σ per point) fused with
+    // the guess's; directions the geometry does not observe keep the guess's uncertainty.
+    // Neighbouring points' errors are correlated (one surface, one calibration): at most
+    // kMaxIndependentRows of them count as independent.
+    int rows = 0;
+    Matrix6d h = Information(*source, t, guess_sensor.translation, &rows) /
+                 (options_.registration_point_sigma_m * options_.registration_point_sigma_m);
+    if (rows > kMaxIndependentRows) h *= static_cast<double>(kMaxIndependentRows) / rows;
+    *posterior_covariance = (h + predicted.inverse()).inverse();
+  }
+  last_source_ = source;
+}
+
+// Point-to-plane information H = Σ J Jᵀ at the result, J = [n; (q − c) × n / L] (c: the
+// guessed sensor position, L: kDegeneracyLengthM, so rotations count as metres at that lever
+// arm), over the registration points whose nearest map point (within fitness_inlier_m) is
+// planar. A correction is the 6-vector δ = [Δt; ω L] about c in the same coordinates.
+
+Vector6d CorrectionOf(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result) {
+  const Eigen::Matrix3d rg = guess.block<3, 3>(0, 0).cast<double>();
+  const Eigen::Matrix3d rr = result.block<3, 3>(0, 0).cast<double>();
+  Vector6d delta;
+  delta.head<3>() = (result.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).cast<double>();
+  const Eigen::AngleAxisd rotation(rr * rg.transpose());
+  delta.tail<3>() = rotation.axis() * rotation.angle() * kDegeneracyLengthM;
+  return delta;
+}
+
+// planar_odometry: z, roll and pitch are absolute (from the odometry), never carried in a
+// covariance.
+void ClearTilt(Matrix6d* covariance) {
+  for (int i : {2, 3, 4}) {
+    covariance->row(i).setZero();
+    covariance->col(i).setZero();
+  }
+}
+
+// The (x, y, yaw) block of a covariance in correction coordinates (yaw scaled by
+// kDegeneracyLengthM there), in metres and radians; and back.
+constexpr int kPlanarIndex[3] = {0, 1, 5};
+Eigen::Matrix3d PlanarBlock(const Matrix6d& c) {
+  Eigen::Matrix3d out;
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      out(a, b) = c(kPlanarIndex[a], kPlanarIndex[b]) /
+                  ((a == 2 ? kDegeneracyLengthM : 1.0) * (b == 2 ? kDegeneracyLengthM : 1.0));
+    }
+  }
+  return out;
+}
+Matrix6d FromPlanarBlock(const Eigen::Matrix3d& c) {
+  Matrix6d out = Matrix6d::Zero();
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      out(kPlanarIndex[a], kPlanarIndex[b]) =
+          c(a, b) * (a == 2 ? kDegeneracyLengthM : 1.0) * (b == 2 ? kDegeneracyLengthM : 1.0);
+    }
+  }
+  return out;
+}
+
+Eigen::Matrix4f ApplyCorrection(const Eigen::Matrix4f& guess, const Vector6d& delta) {
+  const Eigen::Vector3d w = delta.tail<3>() / kDegeneracyLengthM;
+  const Eigen::Matrix3d dr = w.norm() > 1e-12
+                                 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                 : Eigen::Matrix3d::Identity();
+  Eigen::Matrix4f out = Eigen::Matrix4f::Identity();
+  out.block<3, 3>(0, 0) = (dr * guess.block<3, 3>(0, 0).cast<double>()).cast<float>();
+  out.block<3, 1>(0, 3) =
+      (guess.block<3, 1>(0, 3).cast<double>() + delta.head<3>()).cast<float>();
+  return out;
+}
+
+Matrix6d ScanRegistrar::Impl::Information(const internal::PclCloud& source,
+                                          const Eigen::Matrix4f& result,
+                                          const Eigen::Vector3d& center, int* rows) const {
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  Matrix6d h = Matrix6d::Zero();
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  *rows = 0;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector4f q = result * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (!target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) continue;
+    const Eigen::Vector3d n = target_normals_[index].cast<double>();
+    if (n.squaredNorm() < 0.5) continue;
+    Vector6d j;
+    j.head<3>() = n;
+    j.tail<3>() = (q.head<3>().cast<double>() - center).cross(n) / kDegeneracyLengthM;
+    h += j * j.transpose();
+    ++*rows;
+  }
+  return h;
+}
+
+// Directions whose eigenvalue of H is below degeneracy_min_eigen_ratio × (paired points) are not
+// observed by the geometry (a corridor's length): there the correction is dropped and the guess
+// (odometry) kept.
+Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclCloud& source,
+                                                          const Eigen::Matrix4f& guess,
+                                                          const Eigen::Matrix4f& result,
+                                                          int* degenerate) {
+  int rows = 0;
+  const Matrix6d h = Information(source, result, guess.block<3, 1>(0, 3).cast<double>(), &rows);
+  *degenerate = 0;
+  if (rows < 6) return result;
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(h);
+  Vector6d delta = CorrectionOf(guess, result);
+  for (int i = 0; i < 6; ++i) {
+    if (solver.eigenvalues()(i) < options_.degeneracy_min_eigen_ratio * rows) {
+      const Vector6d v = solver.eigenvectors().col(i);
+      delta -= v * v.dot(delta);
+      ++*degenerate;
+    }
+  }
+  return *degenerate == 0 ? result : ApplyCorrection(guess, delta);
+}
+
+// Gauss-Newton on Σ w (nᵀ(q − m))² / σ² + δᵀ Λ δ: q a registration point placed by the pose, m its
+// nearest map point within refine_correspondence_m and n that point's plane normal (points
+// whose map neighbour is not planar are skipped), w a Huber weight (k = 2σ); δ the correction
+// from the guess, Λ the odometry's information (diagonal; x, y and yaw σ grow with the distance
+// driven since the anchor, floored; z, roll, pitch fixed — a ground robot's odometry is planar).
+// Point-to-plane residuals carry no information along a plane, so directions the scan does not
+// observe (a corridor's length for a camera looking along it, whose floor is out of view) keep
+// the odometry instead of sliding towards the end of the known map, which is what NDT's cells
+// and point-to-point pairs do there.
+// σ of x, y and yaw grow with the distance driven (floored); z, roll, pitch are fixed.
+Matrix6d ScanRegistrar::Impl::MotionCovariance(const core::Pose& motion) const {
+  const double driven = motion.translation.head<2>().norm();
+  const double sigma_xy =
+      std::max(options_.odometry_min_sigma_m, options_.odometry_sigma_per_m * driven);
+  const double sigma_yaw =
+      std::max(options_.odometry_min_sigma_rad, options_.odometry_yaw_sigma_rad_per_m * driven);
+  Vector6d sigma;
+  sigma << sigma_xy, sigma_xy, options_.odometry_z_sigma_m,
+      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM,
+      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM, sigma_yaw * kDegeneracyLengthM;
+  return sigma.cwiseAbs2().asDiagonal();
+}
+
+std::vector<char> ScanRegistrar::Impl::InteriorFlags() const {
+  const float leaf = static_cast<float>(options_.submap_leaf_m);
+  auto cell = [leaf](const Eigen::Vector3f& p) {
+    auto bits = [](float v) {
+      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v)) + (1 << 20)) & 0x1FFFFF;
+    };
+    const Eigen::Vector3f c = p / leaf;
+    return bits(c.x()) << 42 | bits(c.y()) << 21 | bits(c.z());
+  };
+  std::unordered_set<uint64_t> occupied;
+  occupied.reserve(target_->size());
+  for (const pcl::PointXYZ& p : *target_) occupied.insert(cell(p.getVector3fMap()));
+  const float a = static_cast<float>(kInteriorLeaves) * leaf;
+  std::vector<char> interior(target_->size(), 0);
+  for (size_t i = 0; i < target_->size(); ++i) {
+    const Eigen::Vector3f& n = target_normals_[i];
+    if (n.squaredNorm() < 0.5f) continue;
+    const Eigen::Vector3f m = (*target_)[i].getVector3fMap();
+    const Eigen::Vector3f u = n.unitOrthogonal();
+    const Eigen::Vector3f v = n.cross(u);
+    interior[i] = occupied.count(cell(m + a * u)) && occupied.count(cell(m - a * u)) &&
+                  occupied.count(cell(m + a * v)) && occupied.count(cell(m - a * v));
+  }
+  return interior;
+}
+
+constexpr double kMaxTangentialLeaves = 0.3;  // in submap leaves
+
+internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
+    const internal::PclCloud& source, const std::vector<Eigen::Vector3f>& walls,
+    const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start, const Matrix6d& lambda,
+    Matrix6d* posterior_covariance) const {
+  const double point_sigma = options_.registration_point_sigma_m;
+  const double huber = 2.0 * point_sigma;
+  const float max_sq =
+      static_cast<float>(options_.refine_correspondence_m * options_.refine_correspondence_m);
+
+  const double max_tangential_sq =
+      kMaxTangentialLeaves * kMaxTangentialLeaves * options_.submap_leaf_m * options_.submap_leaf_m;
+
+  internal::MatchResult out;
+  out.transform = start;
+  size_t m = 0;
+  float distance_sq = 0.0f;
+  for (int iteration = 0; iteration < options_.refine_max_iterations; ++iteration) {
+    const Eigen::Vector3d center = out.transform.block<3, 1>(0, 3).cast<double>();
+    Matrix6d h = Matrix6d::Zero();
+    Vector6d g = Vector6d::Zero();
+    int pairs = 0;
+    for (const pcl::PointXYZ& p : source) {
+      const Eigen::Vector4f q = out.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+      if (!target_index_.Nearest(q.head<3>(), max_sq, &m, &distance_sq)) continue;
+      const Eigen::Vector3d n = target_normals_[m].cast<double>();
+      if (n.squaredNorm() < 0.5) continue;
+      const Eigen::Vector3d qd = q.head<3>().cast<double>();
+      const Eigen::Vector3d offset = qd - (*target_)[m].getVector3fMap().cast<double>();
+      const double r = n.dot(offset);
+      // A point beyond the edge of the known surface pairs with the edge's last point, off
+      // along the plane: its residual under a slightly tilted normal pulls the scan back onto
+      // the known part. Pairs are taken only within the surface.
+      if ((offset - r * n).squaredNorm() > max_tangential_sq) continue;
+      if (!target_interior_[m]) continue;
+      const double w = std::abs(r) <= huber ? 1.0 : huber / std::abs(r);
+      Vector6d j;
+      j.head<3>() = n;
+      j.tail<3>() = (qd - center).cross(n) / kDegeneracyLengthM;
+      h += (w / (point_sigma * point_sigma)) * j * j.transpose();
+      g += (w * r / (point_sigma * point_sigma)) * j;
+      ++pairs;
+    }
+    if (pairs < 6) return out;  // not converged: too little overlap
+    // Manhattan heading: residual = the walls' offset from the axes under the current estimate,
+    // d/d(step yaw) = 1 (a map-frame yaw turns every wall normal by as much); step yaw is
+    // step(5) / L in correction coordinates.
+    double manhattan_offset = 0.0;
+    if (manhattan_fixed_ &&
+        ManhattanOffset(walls, out.transform.block<3, 3>(0, 0).cast<double>(),
+                        manhattan_axis_rad_, &manhattan_offset) &&
+        std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
+      const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
+      h(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
+      g(5) += info * manhattan_offset / kDegeneracyLengthM;
+    }
+    *posterior_covariance = (h + lambda).inverse();
+    const Vector6d delta = CorrectionOf(guess, out.transform);
+    const Vector6d step = (h + lambda).ldlt().solve(-(g + lambda * delta));
+    out.transform = ApplyCorrection(out.transform, step);
+    out.iterations = iteration + 1;
+    if (step.head<3>().norm() < options_.transformation_epsilon &&
+        step.tail<3>().norm() / kDegeneracyLengthM < options_.transformation_epsilon) {
+      break;
+    }
+  }
+  out.converged = out.iterations > 0;
+  return out;
+}
+
+void ScanRegistrar::Impl::MaybeFixManhattanAxes(const std::vector<Eigen::Vector3f>& walls,
+                                                const core::Pose& pose) {
+  if (manhattan_fixed_) return;
+  double axis = 0.0;
+  if (!ManhattanOffset(walls, pose.rotation.toRotationMatrix(), 0.0, &axis)) return;
+  manhattan_axis_rad_ = axis;
+  manhattan_fixed_ = true;
+}
+
+internal::PclCloud::Ptr ScanRegistrar::Impl::KnownOverlap(const internal::PclCloud::Ptr& source,
+                                                         const Eigen::Matrix4f& pose) const {
+  if (correlative_grid_ == nullptr || correlative_grid_->empty()) return source;
+  internal::PclCloud::Ptr known(new internal::PclCloud);
+  known->reserve(source->size());
+  for (const pcl::PointXYZ& p : *source) {
+    const Eigen::Vector4f q = pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (correlative_grid_->Known(q.head<2>())) known->push_back(p);
+  }
+  if (known->size() < static_cast<size_t>(options_.min_scan_points)) return source;
+  return known;
+}
+
+Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& source,
+                                                      const Eigen::Matrix4f& guess,
+                                                      ScanResult* result) {
+  if (correlative_grid_ == nullptr || correlative_grid_->empty()) return guess;
+  const Eigen::Matrix3f r = guess.block<3, 3>(0, 0);
+  const Eigen::Vector3f t = guess.block<3, 1>(0, 3);
+  std::vector<Eigen::Vector3f> points;
+  points.reserve(source.size());
+  for (const pcl::PointXYZ& p : source) points.push_back(r * p.getVector3fMap() + t);
+  const float floor_z = floor_z_;
+  const std::vector<Eigen::Vector2f> scan =
+      HeightBand(points, floor_z + static_cast<float>(options_.correlative_min_height_m),
+                 floor_z + static_cast<float>(options_.correlative_max_height_m));
+  if (scan.size() < static_cast<size_t>(options_.min_scan_points)) return guess;
+  const Eigen::Vector2f pivot = t.head<2>();
+  const absl::StatusOr<CorrelativeResult> found =
+      CorrelativeSearch(*correlative_grid_, scan, pivot, search_);
+  if (!found.ok()) return guess;  // options were validated; an empty grid was checked above
+  result->search_guess_score = found->guess_score;
+  result->search_score = found->score;
+  result->search_runner_up_score = found->runner_up_score;
+  result->search_correction = Eigen::Vector3d(found->dx_m, found->dy_m, found->dyaw_rad);
+  // p' = Rz (p − pivot) + pivot + (dx, dy), applied after the guess.
+  Eigen::Matrix4f delta = Eigen::Matrix4f::Identity();
+  const Eigen::Matrix2f rz = Eigen::Rotation2D<float>(static_cast<float>(found->dyaw_rad)).matrix();
+  delta.block<2, 2>(0, 0) = rz;
+  delta.block<2, 1>(0, 3) =
+      pivot - rz * pivot + Eigen::Vector2f(static_cast<float>(found->dx_m),
+                                           static_cast<float>(found->dy_m));
+  return delta * guess;
+}
+
+void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core::Pose& sensor) {
+  local_map_.Insert(map_points.points, sensor.translation);
+  has_map_ = true;
+  ++scans_since_target_;
+  if (options_.local_map_keep_radius_m > 0.0) Evict(sensor.translation);
+}
+
+absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& scan,
+                                                        const core::Pose& odometry,
+                                                        const core::Pose& extrinsic,
+                                                        const ScanContext& context) {
+  if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
+    return absl::InvalidArgumentError("AddScan: odometry or extrinsic pose is not finite");
+  }
+  const Clock::time_point start = Clock::now();
+  ++scans_added_;
+  Begin(context, odometry);
+  ScanResult result;
+  result.input_points = scan.size();
+
+  const core::PointCloud cloud = Preprocess(scan, options_.preprocess);
+  result.preprocessed_points = cloud.size();
+  result.times_ms.preprocess = MsSince(start);
+
+  result.guess = Guess(odometry);
+  result.pose = result.guess;
+  floor_z_ = static_cast<float>(result.guess.translation.z());
+  const core::Pose guess_sensor = result.guess * extrinsic;
+  core::Pose pose_sensor = guess_sensor;
+  const Matrix6d predicted = Predicted(odometry);
+  Matrix6d posterior_covariance = predicted;
+  Gate(predicted, odometry, &result.gate_m, &result.gate_rad);
+  result.joined = has_map_ && ref_ == nullptr;
+  // Stop-and-scan: the search covers what the odometry allows (up to max_search_window_*), so an
+  // answer inside the gate was the best of everything the gate admits.
+  search_ = options_.correlative;
+  if (!options_.odometry_prior) {
+    search_.window_xy_m =
+        std::clamp(result.gate_m, search_.window_xy_m,
+                   std::max(search_.window_xy_m, options_.max_search_window_m));
+    search_.window_yaw_rad =
+        std::clamp(result.gate_rad, search_.window_yaw_rad,
+                   std::max(search_.window_yaw_rad, options_.max_search_window_rad));
+  }
+
+  auto finish = [&](UnregisteredReason reason, std::string detail) {
+    result.reason = reason;
+    result.detail = std::move(detail);
+    result.status =
+        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+    if (result.status == ScanStatus::kRegistered ||
+        (options_.insert_unregistered && !retry_)) {
+      const Clock::time_point insert_start = Clock::now();
+      result.map_points = Transform(cloud, pose_sensor);
+      Insert(result.map_points, pose_sensor);
+      result.times_ms.insert = MsSince(insert_start);
+    }
+    if (result.status == ScanStatus::kRegistered) {
+      // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
+      // nothing, and the laser stays the anchor.
+      if (options_.planar_odometry) ClearTilt(&posterior_covariance);
+      session_->Record(Anchor{result.pose, odometry, posterior_covariance}, /*live=*/!retry_);
+      if (!options_.follow_planar_laser && !retry_) session_->anchor_from_laser = false;
+    }
+    result.times_ms.total = MsSince(start);
+    return result;
+  };
+
+  if (cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
+    return finish(
+        UnregisteredReason::kTooFewPoints,
+        absl::StrCat(cloud.size(), " points after preprocessing, need ", options_.min_scan_points));
+  }
+  // With a planar laser the laser holds the heading, better than the walls' axes do: the
+  // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
+  // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
+  const bool manhattan =
+      options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
+  if (session_->anchor_from_laser && options_.follow_planar_laser && !retry_) {
+    result.converged = true;
+    result.fitness_rmse_m = session_->laser_fitness_rmse_m;
+    result.inlier_ratio = session_->laser_inlier_ratio;
+    posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
+    if (!has_map_) result.defined_map = true;
+    return finish(UnregisteredReason::kNone,
+                  absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
+                                  "and the odometry since",
+                                  session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
+  }
+  if (!has_map_) {
+    if (manhattan) {
+      MaybeFixManhattanAxes(
+          PlanarNormals(VoxelDownsample(cloud, options_.registration_leaf_m).points),
+          guess_sensor);
+    }
+    result.defined_map = true;
+    result.converged = true;
+    posterior_covariance.setZero();  // the map frame is this scan's
+    return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
+  }
+
+  // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
+  // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
+  // Refused; retried once the robot has a registered scan nearer in odometry.
+  if (!options_.odometry_prior && options_.correlative_search &&
+      (result.gate_m > options_.max_search_window_m ||
+       result.gate_rad > options_.max_search_window_rad)) {
+    return finish(UnregisteredReason::kAmbiguous,
+                  absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
+                                  "scan, more than the search covers (%.3f m / %.3f rad)",
+                                  result.gate_m, result.gate_rad, options_.max_search_window_m,
+                                  options_.max_search_window_rad));
+  }
+  if (!EnsureTarget(guess_sensor, cloud, &result.times_ms.submap)) {
+    return finish(UnregisteredReason::kEmptySubmap,
+                  absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
+                               options_.submap_radius_m, " m of the guess"));
+  }
+  const Clock::time_point registration_start = Clock::now();
+  const core::PointCloud source =
+      CropRange(VoxelDownsample(cloud, options_.registration_leaf_m), options_.submap_radius_m,
+                options_.max_registration_points);
+  if (source.size() < static_cast<size_t>(options_.min_scan_points)) {
+    result.times_ms.registration = MsSince(registration_start);
+    return finish(UnregisteredReason::kTooFewPoints,
+                  absl::StrCat(source.size(), " registration points within ",
+                               options_.submap_radius_m, " m, need ", options_.min_scan_points));
+  }
+  const std::vector<Eigen::Vector3f> walls =
+      manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
+  core::Pose corrected_sensor;
+  Register(source, guess_sensor, Motion(odometry), walls, predicted, &corrected_sensor,
+           &posterior_covariance, &result);
+  result.times_ms.registration = MsSince(registration_start);
+
+  core::Pose corrected = corrected_sensor * extrinsic.Inverse();
+  result.correction_m = (corrected.translation - result.guess.translation).norm();
+  result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
+  std::string figures = absl::StrFormat(
+      "%s: %d iterations, inliers %.3f, rmse %.4f m, correction %.4f m / %.4f rad (the "
+      "odometry allows %.3f m / %.3f rad)%s",
+      RegistrationMethodName(options_.method), result.iterations, result.inlier_ratio,
+      result.fitness_rmse_m, result.correction_m, result.correction_rad, result.gate_m,
+      result.gate_rad, result.joined ? ", joining the map" : "");
+  if (result.search_score > 0.0) {
+    absl::StrAppendFormat(&figures, ", search %.3f (runner-up %.3f)", result.search_score,
+                          result.search_runner_up_score);
+  }
+  if (!result.converged) return finish(UnregisteredReason::kNotConverged, figures);
+  // Only where the odometry leaves more room than the default window: within it, the search's
+  // distance cost rightly prefers the basin nearer the guess (a corridor's stops score alike
+  // along it; lab seed 1, 10 stops: 3 of them within 0.9 of their runner-up, all right).
+  const bool uncertain = result.gate_m > options_.correlative.window_xy_m ||
+                         result.gate_rad > options_.correlative.window_yaw_rad;
+  if (uncertain && result.search_score > 0.0 &&
+      result.search_runner_up_score >= options_.max_runner_up_share * result.search_score) {
+    return finish(UnregisteredReason::kAmbiguous,
+                  absl::StrCat(figures, "; another basin scores nearly as well"));
+  }
+  if (result.inlier_ratio < options_.min_inlier_ratio ||
+      result.fitness_rmse_m > options_.max_fitness_rmse_m) {
+    return finish(UnregisteredReason::kPoorFitness, figures);
+  }
+  if (result.correction_m > options_.max_correction_m ||
+      result.correction_rad > options_.max_correction_rad) {
+    return finish(UnregisteredReason::kCorrectionTooLarge,
+                  absl::StrCat(figures, "; beyond the bounds ", options_.max_correction_m, " m / ",
+                               options_.max_correction_rad, " rad"));
+  }
+  if (options_.max_see_through_ratio > 0.0 && last_source_ != nullptr) {
+    result.see_through_ratio = SeeThroughRatio(*last_source_, ToMatrix(corrected_sensor));
+    absl::StrAppendFormat(&figures, ", sees through %.3f", result.see_through_ratio);
+    if (result.see_through_ratio > options_.max_see_through_ratio) {
+      return finish(UnregisteredReason::kFreeSpaceConflict, figures);
+    }
+  }
+  // With the odometry prior the correction is already weighed against the odometry's covariance
+  // in the fine stage; the gate is for the matchers alone (stop-and-scan).
+  const bool beyond_gate =
+      result.correction_m > result.gate_m || result.correction_rad > result.gate_rad;
+  if (!options_.odometry_prior && beyond_gate) {
+    if (options_.verify_starts == 0) {
+      return finish(UnregisteredReason::kCorrectionTooLarge, figures);
+    }
+    std::string verdict;
+    std::optional<Eigen::Matrix4f> majority;
+    bool unique = OneBasin(ToMatrix(guess_sensor), ToMatrix(corrected_sensor), result.gate_rad,
+                           &verdict, &majority);
+    absl::StrAppend(&figures, "; beyond the odometry's gate: ", verdict);
+    if (!unique && majority.has_value()) {
+      // Most starts agree on another pose: the second hypothesis, verified in turn (its own
+      // starts, its fitness in AlignFrom, its free space, the hard bounds).
+      const core::Pose alternative = FromMatrix(*majority);
+      const core::Pose alternative_base = alternative * extrinsic.Inverse();
+      const double alt_m = (alternative_base.translation - result.guess.translation).norm();
+      const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
+      const double see_through = options_.max_see_through_ratio > 0.0
+                                     ? SeeThroughRatio(*last_source_, *majority)
+                                     : 0.0;
+      if (alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
+          see_through <= options_.max_see_through_ratio) {
+        std::string second;
+        unique = OneBasin(ToMatrix(guess_sensor), *majority, result.gate_rad, &second);
+        absl::StrAppendFormat(&figures,
+                              "; most starts agree on a pose %.4f m / %.4f rad from the guess "
+                              "(sees through %.3f): %s",
+                              alt_m, alt_rad, see_through, second);
+        if (unique) {
+          corrected_sensor = alternative;
+          corrected = alternative_base;
+          result.correction_m = alt_m;
+          result.correction_rad = alt_rad;
+          result.see_through_ratio = see_through;
+        }
+      }
+    }
+    if (!unique) return finish(UnregisteredReason::kAmbiguous, figures);
+  }
+  result.pose = corrected;
+  pose_sensor = corrected_sensor;
+  if (options_.planar_odometry) {  // the scan is placed, reported and carried on level
+    result.pose = LevelAboutSensor(corrected_sensor, odometry, extrinsic);
+    pose_sensor = result.pose * extrinsic;
+  }
+  if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
+  return finish(UnregisteredReason::kNone, figures);
+}
+
+double ScanRegistrar::Impl::SeeThroughRatio(const internal::PclCloud& source,
+                                            const Eigen::Matrix4f& pose) const {
+  if (source.empty() || target_normals_.empty()) return 0.0;
+  const float step = static_cast<float>(options_.submap_leaf_m);
+  const float near_sq = 0.25f * step * step;
+  const float margin = static_cast<float>(options_.see_through_margin_m);
+  const Eigen::Matrix3f r = pose.block<3, 3>(0, 0);
+  const Eigen::Vector3f origin = pose.block<3, 1>(0, 3);
+  const size_t stride =
+      std::max<size_t>(1, source.size() / static_cast<size_t>(options_.see_through_rays));
+  size_t rays = 0;
+  size_t crossed = 0;
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  for (size_t i = 0; i < source.size(); i += stride) {
+    const Eigen::Vector3f end = r * source[i].getVector3fMap() + origin;
+    const Eigen::Vector3f ray = end - origin;
+    const float length = ray.norm();
+    if (length <= margin + step) continue;
+    const Eigen::Vector3f dir = ray / length;
+    ++rays;
+    for (float d = step; d < length - margin; d += step) {
+      if (!target_index_.Nearest(origin + d * dir, near_sq, &index, &distance_sq)) continue;
+      const Eigen::Vector3f& n = target_normals_[index];
+      if (n.squaredNorm() > 0.5f && std::abs(n.dot(dir)) > 0.5f) {  // crossed, not grazed
+        ++crossed;
+        break;
+      }
+    }
+  }
+  return rays == 0 ? 0.0 : static_cast<double>(crossed) / static_cast<double>(rays);
+}
+
+void ScanRegistrar::Impl::Evict(const Eigen::Vector3d& latest) {
+  std::vector<Eigen::Vector3d> keep_near = {latest};
+  for (const auto& [name, session] : sessions_) {
+    if (session.anchored && scans_added_ - session.last_scan <= kActiveSessionScans) {
+      keep_near.push_back(session.anchor.pose.translation);
+    }
+  }
+  local_map_.EvictFarFrom(keep_near, options_.local_map_keep_radius_m);
+}
+
+// Fitness, the same for every method: the nearest map point of each registration point.
+bool ScanRegistrar::Impl::Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
+                                  double* inlier_ratio, double* rmse_m) const {
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  size_t inliers = 0;
+  double sum_sq = 0.0;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector4f q = pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (target_index_.Nearest(q.head<3>(), max_sq, &index, &distance_sq)) {
+      ++inliers;
+      sum_sq += distance_sq;
+    }
+  }
+  *inlier_ratio = source.empty() ? 0.0 : static_cast<double>(inliers) / source.size();
+  *rmse_m = inliers == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(inliers));
+  return inliers > 0;
+}
+
+bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
+                                    const Eigen::Matrix4f& start, Eigen::Matrix4f* out,
+                                    double* inlier_ratio) {
+  if (!matchers_have_target_) SetMatcherTargets();
+  Eigen::Matrix4f from = start;
+  if (coarse_ != nullptr) {
+    const internal::MatchResult coarse = coarse_->Align(source, from);
+    if (coarse.converged) from = coarse.transform;
+  }
+  internal::MatchResult match = matcher_->Align(source, from);
+  if (!match.converged) return false;
+  if (refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, match.transform);
+    if (fine.converged) match.transform = fine.transform;
+  }
+  *out = match.transform;
+  double ratio = 0.0;
+  double rmse = 0.0;
+  if (!Fitness(*source, match.transform, &ratio, &rmse)) return false;
+  if (inlier_ratio != nullptr) *inlier_ratio = ratio;
+  return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
+}
+
+// The starts: the guess itself, and verify_starts poses on a ring around the answer (radius half
+// the correction, 0.1..0.5 m) with the yaw turned alternately by ± half the gate.
+bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer,
+                                   double gate_rad, std::string* detail,
+                                   std::optional<Eigen::Matrix4f>* majority) {
+  if (last_source_ == nullptr || last_source_->empty()) {
+    *detail = "no registration points to verify with";
+    return false;
+  }
+  const double correction = (answer.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).norm();
+  const float radius = static_cast<float>(std::clamp(0.5 * correction, 0.1, 0.5));
+  gate_rad = std::min(gate_rad, kMaxVerifyTurnRad);
+  std::vector<Eigen::Matrix4f> starts = {guess};
+  for (int i = 0; i < options_.verify_starts; ++i) {
+    const double angle = 2.0 * M_PI * i / options_.verify_starts;
+    const double yaw = (i % 2 == 0 ? 0.5 : -0.5) * gate_rad;
+    Eigen::Matrix4f start = answer;
+    const Eigen::Matrix3f turn =
+        Eigen::AngleAxisf(static_cast<float>(yaw), Eigen::Vector3f::UnitZ()).toRotationMatrix();
+    start.block<3, 3>(0, 0) = turn * answer.block<3, 3>(0, 0);
+    start(0, 3) += radius * static_cast<float>(std::cos(angle));
+    start(1, 3) += radius * static_cast<float>(std::sin(angle));
+    starts.push_back(start);
+  }
+  auto apart = [](const Eigen::Matrix4f& a, const Eigen::Matrix4f& b, double* dt, double* da) {
+    *dt = (a.block<3, 1>(0, 3) - b.block<3, 1>(0, 3)).norm();
+    const Eigen::Matrix3d dr =
+        a.block<3, 3>(0, 0).cast<double>() * b.block<3, 3>(0, 0).cast<double>().transpose();
+    *da = Eigen::AngleAxisd(dr).angle();
+  };
+  int agreed = 0;
+  int disagreed = 0;
+  double farthest_m = 0.0;
+  double farthest_rad = 0.0;
+  std::vector<Eigen::Matrix4f> elsewhere;
+  // The answer's own inlier ratio: a start that ends in a basin explaining clearly fewer points
+  // (a local minimum) does not compete with it.
+  double answer_ratio = 0.0;
+  double answer_rmse = 0.0;
+  Fitness(*last_source_, answer, &answer_ratio, &answer_rmse);
+  int weaker = 0;
+  for (const Eigen::Matrix4f& start : starts) {
+    Eigen::Matrix4f found;
+    double ratio = 0.0;
+    if (!AlignFrom(last_source_, start, &found, &ratio)) continue;
+    double dt = 0.0;
+    double da = 0.0;
+    apart(found, answer, &dt, &da);
+    if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) {
+      ++agreed;
+    } else if (dt <= kDistinctBasins * options_.verify_agree_m &&
+               da <= kDistinctBasins * options_.verify_agree_rad) {
+      continue;  // the same basin, a start that stopped short: neither for nor against
+    } else if (ratio < kCompetingInlierShare * answer_ratio) {
+      ++weaker;
+    } else {
+      ++disagreed;
+      farthest_m = std::max(farthest_m, dt);
+      farthest_rad = std::max(farthest_rad, da);
+      elsewhere.push_back(found);
+    }
+  }
+  const int needed = kMinAgreeingStarts;
+  if (majority != nullptr) {
+    majority->reset();
+    for (const Eigen::Matrix4f& candidate : elsewhere) {
+      int votes = 0;
+      for (const Eigen::Matrix4f& other : elsewhere) {
+        double dt = 0.0;
+        double da = 0.0;
+        apart(candidate, other, &dt, &da);
+        if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) ++votes;
+      }
+      if (2 * votes > static_cast<int>(starts.size())) {
+        *majority = candidate;
+        break;
+      }
+    }
+  }
+  *detail = absl::StrFormat("%d of %d starts converged to it, %d to weaker minima, %d elsewhere "
+                            "as good (up to %.3f m / %.3f rad away)",
+                            agreed, starts.size(), weaker, disagreed, farthest_m, farthest_rad);
+  return disagreed == 0 && agreed >= needed;
+}
+
+void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                        const core::Pose& extrinsic) {
+  laser_map_.Insert(LaserReturns(scan, extrinsic),
+                    Pose2(pose.translation.x(), pose.translation.y(), YawOf(pose.rotation)));
+}
+
+absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
+                                                                   const core::Pose& odometry,
+                                                                   const core::Pose& extrinsic,
+                                                                   const ScanContext& context) {
+  if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
+    return absl::InvalidArgumentError(
+        "AddPlanarLaserScan: odometry or extrinsic pose is not finite");
+  }
+  const Clock::time_point start = Clock::now();
+  ++scans_added_;
+  Begin(context, odometry);
+  ScanResult result;
+  result.input_points = scan.size();
+  const std::vector<Eigen::Vector2d> returns = LaserReturns(scan, extrinsic);
+  result.preprocessed_points = returns.size();
+  result.times_ms.preprocess = MsSince(start);
+
+  result.guess = Guess(odometry);
+  result.pose = result.guess;
+  const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
+                    YawOf(result.guess.rotation));
+  Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
+  auto finish = [&](UnregisteredReason reason, std::string detail, const Pose2& pose) {
+    result.reason = reason;
+    result.detail = std::move(detail);
+    result.status =
+        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+    if (result.status == ScanStatus::kRegistered) {
+      core::Pose planar;
+      planar.translation = Eigen::Vector3d(pose.x(), pose.y(), 0.0);
+      planar.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(pose.z(), Eigen::Vector3d::UnitZ()));
+      result.pose = WithTiltOf(planar, odometry);
+      const Clock::time_point insert_start = Clock::now();
+      laser_map_.Insert(returns, pose);
+      result.times_ms.insert = MsSince(insert_start);
+      session_->Record(Anchor{result.pose, odometry, covariance}, /*live=*/!retry_);
+      if (!retry_) {
+        session_->anchor_from_laser = true;
+        session_->laser_fitness_rmse_m = result.fitness_rmse_m;
+        session_->laser_inlier_ratio = result.inlier_ratio;
+      }
+    } else if (!retry_) {
+      session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
+    }
+    result.times_ms.total = MsSince(start);
+    return result;
+  };
+  const int min_points = options_.planar_laser.min_points;
+  if (returns.size() < static_cast<size_t>(min_points)) {
+    return finish(UnregisteredReason::kTooFewPoints,
+                  absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points),
+                  guess);
+  }
+  if (laser_map_.confirmed_points() < static_cast<size_t>(min_points)) {
+    result.converged = true;
+    // The first scan defines the map; the next ones, until its returns are confirmed, keep the
+    // prior's pose and covariance.
+    if (laser_map_.empty()) {
+      covariance.setZero();
+    } else {
+      covariance = Predicted(odometry);
+      ClearTilt(&covariance);
+    }
+    return finish(UnregisteredReason::kNone,
+                  laser_map_.empty()
+                      ? "first laser scan: defines the laser map at its guess"
+                      : "the laser map's first returns are not confirmed yet: placed at its guess",
+                  guess);
+  }
+  // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).
+  const Matrix6d predicted = Predicted(odometry);
+  const Clock::time_point registration_start = Clock::now();
+  const PlanarMatch match = laser_map_.Match(returns, guess, PlanarBlock(predicted).inverse());
+  result.times_ms.registration = MsSince(registration_start);
+  result.converged = match.converged;
+  result.iterations = match.iterations;
+  result.inlier_ratio = match.inlier_ratio;
+  result.fitness_rmse_m = match.rmse_m;
+  result.correction_m = (match.pose.head<2>() - guess.head<2>()).norm();
+  result.correction_rad = std::abs(std::remainder(match.pose.z() - guess.z(), 2.0 * M_PI));
+  const PlanarLaserOptions& o = options_.planar_laser;
+  const std::string figures = absl::StrFormat(
+      "planar laser: %d iterations, %d pairs, inliers %.3f, rmse %.4f m, correction %.4f m / "
+      "%.4f rad",
+      match.iterations, match.pairs, match.inlier_ratio, match.rmse_m, result.correction_m,
+      result.correction_rad);
+  if (!match.converged) return finish(UnregisteredReason::kNotConverged, figures, guess);
+  if (match.inlier_ratio < o.min_inlier_ratio) {
+    return finish(UnregisteredReason::kPoorFitness, figures, guess);
+  }
+  if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
+    return finish(UnregisteredReason::kCorrectionTooLarge, figures, guess);
+  }
+  covariance = FromPlanarBlock(match.covariance);
+  return finish(UnregisteredReason::kNone, figures, match.pose);
+}
+
+absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
+    const ScanRegistrarOptions& options) {
+  if (absl::Status status = ValidateOptions(options); !status.ok()) return status;
+  return std::unique_ptr<ScanRegistrar>(new ScanRegistrar(std::make_unique<Impl>(options)));
+}
+
+ScanRegistrar::ScanRegistrar(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+ScanRegistrar::~ScanRegistrar() = default;
+
+absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
+                                                  const core::Pose& odometry,
+                                                  const core::Pose& extrinsic,
+                                                  const ScanContext& context) {
+  return impl_->AddScan(scan, odometry, extrinsic, context);
+}
+
+absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCloud& scan,
+                                                             const core::Pose& odometry,
+                                                             const core::Pose& extrinsic,
+                                                             const ScanContext& context) {
+  return impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context);
+}
+
+size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(); }
+
+void ScanRegistrar::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
+                                  const core::Pose& extrinsic) {
+  impl_->SeedLaserScan(scan, pose, extrinsic);
+}
+
+void ScanRegistrar::SeedSession(const std::string& session, const core::Pose& pose,
+                                const core::Pose& odometry) {
+  impl_->SeedSession(session, pose, odometry);
+}
+
+void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
+                            const core::Pose& last_odometry) {
+  impl_->SeedMap(map_points, last_pose, last_odometry);
+}
+
+const ScanRegistrarOptions& ScanRegistrar::options() const { return impl_->options(); }
+int64_t ScanRegistrar::scans_added() const { return impl_->scans_added(); }
+size_t ScanRegistrar::local_map_voxels() const { return impl_->local_map_voxels(); }
+
+}  // namespace hybridmap::mapping

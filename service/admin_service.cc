@@ -1,0 +1,254 @@
+#include "service/admin_service.h"
+
+#include <map>
+#include <utility>
+
+#include <spdlog/spdlog.h>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/string_view.h"
+#include "service/query_map_info.h"
+#include "engine/hybrid_models.h"
+#include "service/scan_intake.h"
+#include "service/status.h"
+
+namespace hybridmap::service {
+namespace {
+
+constexpr size_t kMaxDescriptionBytes = 1024;
+// Ranges of the map settings (admin.proto); 0 in a request means the storage default.
+constexpr double kMinTileEdgeM = 1.0;
+constexpr double kMaxTileEdgeM = 64.0;
+constexpr double kMinVoxelLeafM = 0.005;
+constexpr double kMaxVoxelLeafM = 0.5;
+
+// `value` within [min, max] (false for NaN).
+absl::Status CheckRange(double value, double min, double max, absl::string_view field) {
+  if (value >= min && value <= max) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, " ", value, " is out of range ", min, "..", max, " (0: default)"));
+}
+
+// The request's settings over the defaults. INVALID_ARGUMENT naming the field.
+absl::StatusOr<storage::MapSettings> SettingsFromRequest(const v1::CreateMapRequest& request) {
+  storage::MapSettings settings;
+  if (!request.registration_method().empty()) {
+    if (!storage::IsRegistrationMethod(request.registration_method())) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("registration_method \"", request.registration_method(), "\" is not one of ",
+                       absl::StrJoin(storage::kRegistrationMethods, ", ")));
+    }
+    settings.registration_method = request.registration_method();
+  }
+  if (request.tile_edge_m() != 0.0) {
+    if (absl::Status s =
+            CheckRange(request.tile_edge_m(), kMinTileEdgeM, kMaxTileEdgeM, "tile_edge_m");
+        !s.ok()) {
+      return s;
+    }
+    settings.tile_edge_m = request.tile_edge_m();
+  }
+  if (request.voxel_leaf_m() != 0.0) {
+    if (absl::Status s =
+            CheckRange(request.voxel_leaf_m(), kMinVoxelLeafM, kMaxVoxelLeafM, "voxel_leaf_m");
+        !s.ok()) {
+      return s;
+    }
+    settings.voxel_leaf_m = request.voxel_leaf_m();
+  }
+  if (request.history_keep_versions() < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("history_keep_versions ",
+                                                   request.history_keep_versions(),
+                                                   " is negative (0 keeps every version)"));
+  }
+  settings.history_keep_versions = request.history_keep_versions();
+  return settings;
+}
+
+void SummaryToProto(const storage::MapRecord& map, v1::MapSummary* out) {
+  out->set_map_id(map.name);
+  out->set_description(map.description);
+  out->set_created_ns(map.created_ns);
+}
+
+void ModelToProto(const storage::ModelRecord& m, v1::ModelSource source, v1::ModelInfo* out) {
+  out->set_model_id(m.model_id);
+  out->set_class_name(m.class_name);
+  out->mutable_size_m()->set_x(m.size_m.x());
+  out->mutable_size_m()->set_y(m.size_m.y());
+  out->mutable_size_m()->set_z(m.size_m.z());
+  out->set_vertices(m.vertices);
+  out->set_triangles(m.triangles);
+  out->set_source(source);
+  out->set_uploaded_ns(m.uploaded_ns);
+  out->set_mesh_bytes(m.mesh_bytes);
+}
+
+}  // namespace
+
+grpc::Status AdminService::CreateMap(grpc::ServerContext* /*context*/,
+                                     const v1::CreateMapRequest* request,
+                                     v1::MapSummary* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (request->description().size() > kMaxDescriptionBytes) {
+    return ToGrpcStatus(
+        absl::InvalidArgumentError(absl::StrCat("description is ", request->description().size(),
+                                                " bytes; at most ", kMaxDescriptionBytes)));
+  }
+  absl::StatusOr<storage::MapSettings> settings = SettingsFromRequest(*request);
+  if (!settings.ok()) return ToGrpcStatus(settings.status());
+  absl::StatusOr<storage::MapRecord> map =
+      context_.writer->CreateMap(request->map_id(), request->description(), *settings);
+  if (!map.ok()) return ToGrpcStatus(map.status());
+  spdlog::info("created map \"{}\" ({}, tile edge {} m, voxel leaf {} m)", map->name,
+               map->settings.registration_method, map->settings.tile_edge_m,
+               map->settings.voxel_leaf_m);
+  SummaryToProto(*map, response);
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::ListMaps(grpc::ServerContext* /*context*/,
+                                    const v1::ListMapsRequest* /*request*/,
+                                    v1::ListMapsResponse* response) {
+  absl::StatusOr<std::vector<storage::MapRecord>> maps = context_.reader->ListMaps();
+  if (!maps.ok()) return ToGrpcStatus(maps.status());
+  for (const storage::MapRecord& map : *maps) SummaryToProto(map, response->add_maps());
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
+                                      const v1::GetMapInfoRequest* request, v1::MapInfo* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<storage::MapStats> stats = context_.reader->GetMapStats(request->map_id());
+  if (!stats.ok()) return ToGrpcStatus(stats.status());
+  SummaryToProto(stats->map, response->mutable_summary());
+  response->set_scans(stats->scans);
+  response->set_robots(stats->robots);
+  response->set_sessions(stats->sessions);
+  response->set_bytes(stats->payload_bytes);
+  response->set_points(stats->points);
+  for (const std::string& robot : stats->robot_names) response->add_robot_ids(robot);
+  for (const storage::SessionRecord& s : stats->session_list) {
+    v1::SessionInfo* info = response->add_session_infos();
+    info->set_session_id(s.session_name);
+    info->set_robot_id(s.robot_name);
+    info->set_scan_count(s.scan_count);
+    info->set_last_seq(s.last_seq);
+    info->set_first_stamp_ns(s.first_stamp_ns);
+    info->set_last_stamp_ns(s.last_stamp_ns);
+  }
+  response->set_version(stats->latest_version);
+  response->set_oldest_version(stats->oldest_version);
+  response->set_registered(stats->registered);
+  response->set_unregistered(stats->unregistered);
+  response->set_pending(stats->pending);
+  response->set_registration_method(stats->map.settings.registration_method);
+  response->set_tile_edge_m(stats->map.settings.tile_edge_m);
+  response->set_voxel_leaf_m(stats->map.settings.voxel_leaf_m);
+  response->set_history_keep_versions(stats->map.settings.history_keep_versions);
+  if (absl::Status s = FillMapContent(*context_.reader, stats->map.name, response); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  absl::StatusOr<storage::HybridState> hybrid = context_.reader->GetHybridState(request->map_id());
+  if (!hybrid.ok()) return ToGrpcStatus(hybrid.status());
+  response->set_hybrid_version(hybrid->hybrid_version);
+  response->set_hybrid_source_version(hybrid->source_version);
+  response->set_hybrid_passes(hybrid->passes);
+  response->set_hybrid_rebuild_pending(hybrid->rebuild_requested_ns > 0);
+  absl::StatusOr<std::vector<storage::ModelRecord>> models =
+      context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
+  if (!models.ok()) return ToGrpcStatus(models.status());
+  response->set_models(context_.builtin_models.size() + models->size());
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
+                                       const v1::UploadModelRequest* request,
+                                       v1::ModelInfo* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<storage::ModelRecord> model =
+      engine::ModelFromUpload(request->model_id(), request->class_name(), request->mesh_ply());
+  if (!model.ok()) return ToGrpcStatus(model.status());
+  for (const storage::ModelRecord& builtin : context_.builtin_models) {
+    if (builtin.model_id == model->model_id) {
+      return ToGrpcStatus(absl::AlreadyExistsError(
+          absl::StrCat("model '", model->model_id,
+                       "' is a built-in library model and cannot be replaced; pick another id")));
+    }
+  }
+  if (absl::Status s = context_.writer->PutModel(request->map_id(), *model, request->replace());
+      !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  absl::StatusOr<storage::ModelRecord> stored =
+      context_.writer->GetModel(request->map_id(), model->model_id);
+  if (!stored.ok()) return ToGrpcStatus(stored.status());
+  spdlog::info("map \"{}\": model \"{}\" ({}) uploaded, {} triangles, {:.3f} x {:.3f} x {:.3f} m",
+               request->map_id(), stored->model_id, stored->class_name, stored->triangles,
+               stored->size_m.x(), stored->size_m.y(), stored->size_m.z());
+  ModelToProto(*stored, v1::MODEL_SOURCE_UPLOADED, response);
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::ListModels(grpc::ServerContext* /*context*/,
+                                      const v1::ListModelsRequest* request,
+                                      v1::ListModelsResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<storage::ModelRecord>> uploaded =
+      context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
+  if (!uploaded.ok()) return ToGrpcStatus(uploaded.status());
+  std::map<std::string, std::pair<const storage::ModelRecord*, v1::ModelSource>> all;
+  for (const auto& m : context_.builtin_models) all[m.model_id] = {&m, v1::MODEL_SOURCE_BUILTIN};
+  for (const auto& m : *uploaded) all[m.model_id] = {&m, v1::MODEL_SOURCE_UPLOADED};
+  for (const auto& [id, entry] : all) ModelToProto(*entry.first, entry.second, response->add_models());
+  return grpc::Status::OK;
+}
+
+grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
+                                      const v1::CompactMapRequest* request,
+                                      v1::CompactMapResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  const bool by_version = request->keep_from_version() != 0;
+  const bool by_count = request->keep_last() != 0;
+  if (by_version == by_count) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        "give exactly one of keep_from_version and keep_last"));
+  }
+  if (request->keep_from_version() < 0 || request->keep_last() < 0) {
+    return ToGrpcStatus(absl::InvalidArgumentError("keep_from_version and keep_last must be >= 1"));
+  }
+  core::Version keep_from = request->keep_from_version();
+  if (by_count) {
+    absl::StatusOr<core::Version> latest = context_.writer->LatestVersion(request->map_id());
+    if (!latest.ok()) return ToGrpcStatus(latest.status());
+    keep_from = std::max<core::Version>(0, *latest - request->keep_last() + 1);
+  }
+  absl::StatusOr<storage::CompactionResult> result =
+      context_.writer->CompactHistory(request->map_id(), keep_from);
+  if (!result.ok()) return ToGrpcStatus(result.status());
+  spdlog::info("map \"{}\": history compacted, oldest version {} ({} versions, {} tile rows freed)",
+               request->map_id(), result->oldest_version, result->versions_deleted,
+               result->tile_rows_deleted);
+  response->set_oldest_version(result->oldest_version);
+  response->set_versions_deleted(result->versions_deleted);
+  response->set_tile_rows_deleted(result->tile_rows_deleted);
+  return grpc::Status::OK;
+}
+
+// Recorded in the store (MapStore::RequestHybridRebuild): the background pass answers it, now or
+// after a restart; this daemon may even run with the pass off (another start will do it).
+grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* /*context*/,
+                                         const v1::RebuildHybridRequest* request,
+                                         v1::RebuildHybridResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<core::Version> version = context_.writer->RequestHybridRebuild(request->map_id());
+  if (!version.ok()) return ToGrpcStatus(version.status());
+  spdlog::info("map \"{}\": full hybrid rebuild requested at version {}", request->map_id(),
+               *version);
+  response->set_version(*version);
+  return grpc::Status::OK;
+}
+
+}  // namespace hybridmap::service

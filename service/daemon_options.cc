@@ -1,0 +1,150 @@
+#include "service/daemon_options.h"
+
+#include <malloc.h>
+
+#include <set>
+
+#include <yaml-cpp/yaml.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+
+namespace hybridmap::service {
+namespace {
+
+const std::set<std::string>& KnownKeys() {
+  static const std::set<std::string> kKeys = {
+      "listen",    "db",          "port_file",         "log_level",
+      "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
+      "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
+      "query_threads", "query_nice_increment", "query_inline_when_idle",
+      "query_share_while_writing", "grpc_max_pollers",
+      "malloc_trim_threshold_mb"};
+  return kKeys;
+}
+
+template <typename T>
+absl::Status Read(const YAML::Node& node, const std::string& key, const std::string& path, T* out) {
+  try {
+    *out = node.as<T>();
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": key \"", key, "\" has a value of the wrong type: ", e.what()));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    return absl::NotFoundError(absl::StrCat("cannot read config file ", path));
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not valid YAML: ", e.what()));
+  }
+  if (root.IsNull()) return base;  // empty file
+  if (!root.IsMap()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": expected a mapping of option: value"));
+  }
+  for (const auto& entry : root) {
+    const std::string key = entry.first.as<std::string>();
+    const YAML::Node& value = entry.second;
+    if (KnownKeys().count(key) == 0) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key \"", key,
+                                                     "\"; known keys: ",
+                                                     absl::StrJoin(KnownKeys(), ", ")));
+    }
+    absl::Status s;
+    if (key == "listen") s = Read(value, key, path, &base.listen);
+    if (key == "db") s = Read(value, key, path, &base.db);
+    if (key == "port_file") s = Read(value, key, path, &base.port_file);
+    if (key == "log_level") s = Read(value, key, path, &base.log_level);
+    if (key == "durability") s = Read(value, key, path, &base.durability);
+    if (key == "shutdown_grace_ms") s = Read(value, key, path, &base.shutdown_grace_ms);
+    if (key == "max_points_per_scan") s = Read(value, key, path, &base.limits.max_points_per_scan);
+    if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
+    if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
+    if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
+    if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
+    if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
+    if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
+    if (key == "query_nice_increment") s = Read(value, key, path, &base.query_nice_increment);
+    if (key == "query_inline_when_idle") s = Read(value, key, path, &base.query_inline_when_idle);
+    if (key == "query_share_while_writing") {
+      s = Read(value, key, path, &base.query_share_while_writing);
+    }
+    if (key == "grpc_max_pollers") s = Read(value, key, path, &base.grpc_max_pollers);
+    if (key == "malloc_trim_threshold_mb") {
+      s = Read(value, key, path, &base.malloc_trim_threshold_mb);
+    }
+    if (!s.ok()) return s;
+  }
+  if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", s.message()));
+  }
+  return base;
+}
+
+absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
+  static const std::set<std::string> kLevels = {"trace", "debug", "info", "warn", "error"};
+  if (o.listen.empty()) return absl::InvalidArgumentError("listen is empty");
+  if (o.db.empty()) return absl::InvalidArgumentError("db is empty");
+  if (kLevels.count(o.log_level) == 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("log_level \"", o.log_level, "\" is not one of ", absl::StrJoin(kLevels, ", ")));
+  }
+  if (o.durability != "full" && o.durability != "normal") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("durability \"", o.durability, "\" is not one of full, normal"));
+  }
+  if (o.shutdown_grace_ms < 0 || o.shutdown_grace_ms > 600'000) {
+    return absl::InvalidArgumentError("shutdown_grace_ms must be within 0..600000");
+  }
+  if (o.hybrid_settle_ms < 0 || o.hybrid_settle_ms > 600'000) {
+    return absl::InvalidArgumentError("hybrid_settle_ms must be within 0..600000");
+  }
+  if (o.watch_poll_ms < 1 || o.watch_poll_ms > 600'000) {
+    return absl::InvalidArgumentError("watch_poll_ms must be within 1..600000");
+  }
+  if (o.query_threads < 0 || o.query_threads > kMaxQueryThreads) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("query_threads must be within 0..", kMaxQueryThreads, " (0: no query lane)"));
+  }
+  if (o.query_nice_increment < 0 || o.query_nice_increment > 19) {
+    return absl::InvalidArgumentError("query_nice_increment must be within 0..19");
+  }
+  if (!(o.query_share_while_writing > 0.0 && o.query_share_while_writing <= 1.0)) {
+    return absl::InvalidArgumentError(
+        "query_share_while_writing must be within 0 (excluded)..1 (1: no cap while writing)");
+  }
+  if (o.grpc_max_pollers < 1 || o.grpc_max_pollers > 1024) {
+    return absl::InvalidArgumentError("grpc_max_pollers must be within 1..1024");
+  }
+  if (o.malloc_trim_threshold_mb < 0 || o.malloc_trim_threshold_mb > kMaxMallocTrimThresholdMb) {
+    return absl::InvalidArgumentError(absl::StrCat("malloc_trim_threshold_mb must be within 0..",
+                                                   kMaxMallocTrimThresholdMb,
+                                                   " (0: glibc's defaults)"));
+  }
+  if (o.limits.max_points_per_scan < 1 || o.limits.max_points_per_scan > 50'000'000) {
+    return absl::InvalidArgumentError("max_points_per_scan must be within 1..50000000");
+  }
+  if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
+    return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ApplyMallocOptions(const DaemonOptions& options) {
+  if (options.malloc_trim_threshold_mb == 0) return absl::OkStatus();
+  // Either call also turns off glibc's dynamic thresholds, which would otherwise move them again.
+  if (mallopt(M_MMAP_THRESHOLD, kMallocMmapThresholdBytes) != 1 ||
+      mallopt(M_TRIM_THRESHOLD, options.malloc_trim_threshold_mb * (1 << 20)) != 1) {
+    return absl::InternalError("mallopt refused the malloc thresholds");
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace hybridmap::service

@@ -1,0 +1,80 @@
+// hybridmapd's options: typed, with defaults and units in their names, parsed once at start-up.
+//
+// Sources, later ones winning: built-in defaults, the YAML config file (--config), command-line
+// flags. A config key that is not listed here is an error, never silently ignored.
+#ifndef HYBRIDMAP_SERVICE_DAEMON_OPTIONS_H_
+#define HYBRIDMAP_SERVICE_DAEMON_OPTIONS_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "engine/ingest_limits.h"
+#include "service/query_lane.h"
+
+namespace hybridmap::service {
+
+inline constexpr int kDefaultMallocTrimThresholdMb = 64;
+inline constexpr int kMaxMallocTrimThresholdMb = 1024;  // mallopt takes an int
+// The mmap threshold set with a trim threshold: above glibc's ceiling (32 MiB) mallopt fails.
+inline constexpr int kMallocMmapThresholdBytes = 4 << 20;
+
+struct DaemonOptions {
+  std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
+  std::string db = "hybridmap.sqlite";     // SQLite file, created when absent
+  std::string port_file;                   // when set, the bound port is written here
+  std::string log_level = "info";          // trace|debug|info|warn|error
+  // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
+  std::string durability = "full";
+  int shutdown_grace_ms = 2000;            // in-flight calls get this long after SIGTERM
+  // The hybrid pass: the built-in model library (a models/ directory with library.json; empty:
+  // none, only uploaded models are recognised), whether the background pass runs, and how long
+  // it waits after a registration commit for more to coalesce.
+  std::string models_dir;
+  bool hybrid_pass = true;
+  int hybrid_settle_ms = 1000;
+  // WatchMap: commits made by this process wake watchers at once; the store is also polled this
+  // often for commits made by another process on the same database file.
+  int watch_poll_ms = 20;
+  // The query lane (docs/query.md, "Ingest before reads"): query RPCs run on this many threads
+  // (at most this many at once, the rest queued; 0: inline on gRPC's threads, all at once), each
+  // this much below the daemon's CPU priority (nice), so that readers do not starve ingest.
+  int query_threads = kDefaultQueryThreads;
+  int query_nice_increment = kDefaultQueryNiceIncrement;
+  // GetTiles / QueryRegion steps run right on gRPC's callback threads while the writer is idle
+  // (no scan message for a moment, no registration outstanding) and nothing is queued: the lane's
+  // hand-off is paid only while there is a writer to yield to.
+  bool query_inline_when_idle = true;
+  // While the writer is busy, the lane threads use at most this share of one core (0 < s <= 1;
+  // 1: no cap, only the lower priority).
+  double query_share_while_writing = kDefaultQueryShareWhileWriting;
+  // gRPC's sync server: a handler thread that finishes a call goes back to polling only while
+  // fewer than this many threads poll, otherwise it exits (and the next call spawns a new one).
+  // gRPC's default, 2, made a thread per call under concurrent reads (docs/query.md).
+  int grpc_max_pollers = 64;
+  // glibc malloc: free memory at the top of a heap is returned to the kernel only above this many
+  // MiB (and blocks up to 4 MiB come from the heaps, not from mmap). glibc's default (128 KiB,
+  // raised dynamically) made every 50-100 KB tile answer return its buffers with madvise/brk and
+  // fault them in again: a third of the server's CPU per call (docs/query.md). 0: glibc's defaults.
+  int malloc_trim_threshold_mb = kDefaultMallocTrimThresholdMb;
+  engine::IngestLimits limits;
+};
+
+// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
+// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
+// query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
+// grpc_max_pollers, malloc_trim_threshold_mb,
+// max_points_per_scan, max_scan_bytes)
+// over `base`.
+// INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
+absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
+
+// Checks value ranges; called after all sources are merged.
+absl::Status ValidateDaemonOptions(const DaemonOptions& options);
+
+// Applies malloc_trim_threshold_mb to this process's glibc malloc (mallopt M_TRIM_THRESHOLD and
+// M_MMAP_THRESHOLD; nothing for 0). Call once at start-up. INTERNAL when mallopt refuses.
+absl::Status ApplyMallocOptions(const DaemonOptions& options);
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVICE_DAEMON_OPTIONS_H_

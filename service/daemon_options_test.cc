@@ -1,0 +1,130 @@
+#include "service/daemon_options.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+namespace hybridmap::service {
+namespace {
+
+std::string WriteTemp(const std::string& text) {
+  char name[] = "/tmp/hybridmapd_config_XXXXXX";
+  const int fd = mkstemp(name);
+  EXPECT_GE(fd, 0);
+  std::FILE* f = fdopen(fd, "w");
+  std::fputs(text.c_str(), f);
+  std::fclose(f);
+  return name;
+}
+
+// Loads a config file holding `text`.
+absl::StatusOr<DaemonOptions> LoadText(const std::string& text) {
+  const std::string path = WriteTemp(text);
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  return o;
+}
+
+// Every line of `bad` ("key: value") is rejected with INVALID_ARGUMENT naming the key.
+void ExpectRejected(const std::vector<std::string>& bad) {
+  for (const std::string& line : bad) {
+    const auto o = LoadText(line);
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << line;
+    EXPECT_NE(o.status().message().find(line.substr(0, line.find(':'))), std::string::npos)
+        << o.status();
+  }
+}
+
+TEST(DaemonOptionsTest, ReadsKnownKeys) {
+  const std::string path = WriteTemp(
+      "listen: 127.0.0.1:0\ndb: /tmp/x.sqlite\ndurability: normal\nmax_points_per_scan: 1000\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->listen, "127.0.0.1:0");
+  EXPECT_EQ(o->db, "/tmp/x.sqlite");
+  EXPECT_EQ(o->durability, "normal");
+  EXPECT_EQ(o->limits.max_points_per_scan, 1000u);
+  EXPECT_EQ(o->log_level, "info");  // default kept
+}
+
+TEST(DaemonOptionsTest, UnknownKeyIsAnError) {
+  const std::string path = WriteTemp("listen: 127.0.0.1:0\nlisten_port: 5\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("unknown key \"listen_port\""), std::string::npos);
+}
+
+TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
+  std::string path = WriteTemp("max_points_per_scan: lots\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("max_points_per_scan"), std::string::npos);
+  path = WriteTemp("durability: sometimes\n");
+  o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("durability"), std::string::npos);
+}
+
+TEST(DaemonOptionsTest, QueryLaneOptions) {
+  EXPECT_EQ(DaemonOptions{}.query_threads, kDefaultQueryThreads);
+  EXPECT_EQ(DaemonOptions{}.query_nice_increment, kDefaultQueryNiceIncrement);
+  EXPECT_EQ(DaemonOptions{}.grpc_max_pollers, 64);
+  std::string path = WriteTemp("query_threads: 0\nquery_nice_increment: 5\ngrpc_max_pollers: 3\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->query_threads, 0);
+  EXPECT_EQ(o->query_nice_increment, 5);
+  EXPECT_EQ(o->grpc_max_pollers, 3);
+  ExpectRejected({"query_threads: -1\n", "query_threads: 65\n", "query_nice_increment: 20\n",
+                  "query_nice_increment: -3\n", "query_threads: two\n", "grpc_max_pollers: 0\n",
+                  "grpc_max_pollers: 2000\n"});
+}
+
+TEST(DaemonOptionsTest, QueryLaneWhileWriting) {
+  EXPECT_TRUE(DaemonOptions{}.query_inline_when_idle);
+  EXPECT_EQ(DaemonOptions{}.query_share_while_writing, kDefaultQueryShareWhileWriting);
+  auto o = LoadText("query_inline_when_idle: false\nquery_share_while_writing: 0.25\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_FALSE(o->query_inline_when_idle);
+  EXPECT_EQ(o->query_share_while_writing, 0.25);
+  o = LoadText("query_share_while_writing: 1\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->query_share_while_writing, 1.0);
+  ExpectRejected({"query_share_while_writing: 0\n", "query_share_while_writing: -0.5\n",
+                  "query_share_while_writing: 1.5\n", "query_share_while_writing: .nan\n",
+                  "query_share_while_writing: half\n", "query_inline_when_idle: sometimes\n"});
+}
+
+TEST(DaemonOptionsTest, MallocTrimThreshold) {
+  EXPECT_EQ(DaemonOptions{}.malloc_trim_threshold_mb, 64);
+  auto o = LoadText("malloc_trim_threshold_mb: 0\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->malloc_trim_threshold_mb, 0);
+  ExpectRejected({"malloc_trim_threshold_mb: -1\n", "malloc_trim_threshold_mb: 1025\n",
+                  "malloc_trim_threshold_mb: lots\n"});
+  // The largest value is accepted by glibc (the byte count fits mallopt's int), and 0 changes
+  // nothing.
+  DaemonOptions largest;
+  largest.malloc_trim_threshold_mb = kMaxMallocTrimThresholdMb;
+  EXPECT_TRUE(ValidateDaemonOptions(largest).ok());
+  EXPECT_TRUE(ApplyMallocOptions(largest).ok());
+  DaemonOptions off;
+  off.malloc_trim_threshold_mb = 0;
+  EXPECT_TRUE(ApplyMallocOptions(off).ok());
+}
+
+TEST(DaemonOptionsTest, MissingFileIsNotFound) {
+  EXPECT_EQ(LoadDaemonConfig("/nonexistent/h.yaml", DaemonOptions{}).status().code(),
+            absl::StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace hybridmap::service

@@ -1,0 +1,169 @@
+#include "service/ingest_service.h"
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+
+#include <spdlog/spdlog.h>
+
+#include "absl/strings/str_cat.h"
+#include "service/ack_stream.h"
+#include "proto/wire.h"
+#include "engine/map_worker.h"
+#include "service/scan_intake.h"
+#include "service/status.h"
+
+namespace hybridmap::service {
+namespace {
+
+const grpc::Status& DrainingStatus() {
+  static const grpc::Status kStatus(grpc::StatusCode::UNAVAILABLE,
+                                    "server is shutting down; resume from GetSessionState");
+  return kStatus;
+}
+
+grpc::Status ScanError(const v1::ScanHeader& header, const absl::Status& status) {
+  return ToGrpcStatus(absl::Status(
+      status.code(), absl::StrCat("scan seq ", header.seq(), " of session \"", header.session_id(),
+                                  "\": ", status.message())));
+}
+
+v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
+  v1::ScanAck ack;
+  ack.set_session_id(outcome.session);
+  ack.set_seq(outcome.seq);
+  ack.set_scan_id(outcome.scan_id);
+  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
+  wire::ToProto(outcome.pose, ack.mutable_corrected_pose());
+  v1::RegistrationQuality* q = ack.mutable_quality();
+  q->set_fitness_rmse_m(outcome.fitness_rmse_m);
+  q->set_inlier_ratio(outcome.inlier_ratio);
+  q->set_iterations(outcome.iterations);
+  q->set_converged(outcome.converged);
+  q->set_correction_m(outcome.correction_m);
+  q->set_correction_rad(outcome.correction_rad);
+  ack.set_version(outcome.version);
+  ack.set_reason(outcome.reason);
+  return ack;
+}
+
+}  // namespace
+
+grpc::Status IngestService::StreamScans(
+    grpc::ServerContext* context, grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) {
+  auto acks = std::make_shared<AckStream>(stream, &context_.draining);
+  ScanAssembler assembler(context_.limits);
+  v1::ScanUpload message;
+  uint64_t acked = 0;
+  uint64_t duplicates = 0;
+  // Every return goes through here: the writer thread stops before the stream goes away.
+  auto finish = [&](grpc::Status status) {
+    acks->Close();
+    return status;
+  };
+  while (stream->Read(&message)) {
+    context_.writer_activity.Touch();  // the query lane yields while scans arrive
+    if (context_.draining.load()) return finish(DrainingStatus());
+    if (acks->broken()) return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+    absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
+    if (!step.ok()) {
+      spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
+      return finish(ToGrpcStatus(step.status()));
+    }
+    if (!step->has_value()) continue;  // more chunks of this scan to come
+    const v1::ScanHeader header = (*step)->header;
+    absl::StatusOr<ValidatedScan> scan = ValidateScan(std::move(**step), context_.limits);
+    if (!scan.ok()) {
+      spdlog::warn("{}: scan refused: {}", context->peer(), std::string(scan.status().message()));
+      return finish(ScanError(header, scan.status()));
+    }
+    absl::StatusOr<storage::InsertResult> stored = context_.writer->InsertScan(scan->record);
+    if (!stored.ok()) {
+      spdlog::warn("{}: scan not stored: {}", context->peer(),
+                   std::string(stored.status().message()));
+      return finish(ScanError(header, stored.status()));
+    }
+    // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
+    // duplicate acknowledgement for it (and the worker registers it at the next start).
+    if (context_.draining.load()) return finish(DrainingStatus());
+    v1::ScanAck ack;
+    ack.set_session_id(header.session_id());
+    ack.set_seq(header.seq());
+    ack.set_state(v1::SCAN_STATE_RECEIVED);
+    ack.set_scan_id(stored->scan_id);
+    ack.set_duplicate(stored->duplicate);
+    acks->Push(std::move(ack));
+    ++acked;
+    if (stored->duplicate) {
+      ++duplicates;
+      continue;
+    }
+    if (context_.workers == nullptr) continue;
+    engine::RegistrationJob job;
+    job.scan_id = stored->scan_id;
+    job.map_name = scan->record.map_name;
+    job.session = scan->record.session_name;
+    job.robot = scan->record.robot_name;
+    job.seq = scan->record.seq;
+    job.sensor_kind = scan->record.sensor_kind;
+    job.cloud = std::move(scan->cloud);
+    job.odom_pose = scan->record.odom_pose;
+    job.extrinsic = scan->record.extrinsic;
+    acks->ExpectRegistration();
+    // Registration is the writer too: the query lane yields until the job is gone (done, or
+    // dropped unrun at shutdown: the count goes down when the last copy of on_done is destroyed).
+    engine::WriterActivity* activity = &context_.writer_activity;
+    activity->Begin();
+    std::shared_ptr<void> outstanding(nullptr, [activity](void*) { activity->End(); });
+    job.on_done = [acks, outstanding](const engine::RegistrationOutcome& outcome) {
+      if (outcome.status.ok()) acks->Push(RegistrationAck(outcome));
+      acks->RegistrationDone();
+    };
+    outstanding.reset();
+    // Blocks while the map's queue is full: this stream is not read meanwhile (flow control).
+    if (absl::Status s = context_.workers->Enqueue(std::move(job)); !s.ok()) {
+      acks->RegistrationDone();
+      if (absl::IsUnavailable(s)) return finish(DrainingStatus());
+      spdlog::error("map {}: {}", header.map_id(), std::string(s.message()));
+    }
+  }
+  if (assembler.in_progress()) {
+    return finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                               "stream ended in the middle of a chunked scan; its chunks do not add up"));
+  }
+  // The client half-closed: send the registration acks still owed on this stream, then end.
+  acks->WaitForRegistrations(context);
+  if (context_.draining.load()) return finish(DrainingStatus());
+  spdlog::info("{}: upload stream closed, {} scans acknowledged ({} duplicates)", context->peer(),
+               acked, duplicates);
+  return finish(grpc::Status::OK);
+}
+
+grpc::Status IngestService::GetSessionState(grpc::ServerContext* /*context*/,
+                                            const v1::GetSessionStateRequest* request,
+                                            v1::SessionState* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateSessionId(request->session_id(), "session_id"); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  if (auto map = context_.reader->GetMap(request->map_id()); !map.ok()) {
+    return ToGrpcStatus(map.status());
+  }
+  response->set_map_id(request->map_id());
+  response->set_session_id(request->session_id());
+  absl::StatusOr<storage::SessionRecord> session =
+      context_.reader->GetSession(request->map_id(), request->session_id());
+  if (absl::IsNotFound(session.status())) {
+    response->set_exists(false);
+    return grpc::Status::OK;
+  }
+  if (!session.ok()) return ToGrpcStatus(session.status());
+  response->set_exists(true);
+  response->set_robot_id(session->robot_name);
+  response->set_last_seq(session->last_seq);
+  response->set_scan_count(session->scan_count);
+  return grpc::Status::OK;
+}
+
+}  // namespace hybridmap::service

@@ -1,0 +1,889 @@
+#include "service/query_service.h"
+
+#include <algorithm>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <string>
+#include <tuple>
+#include <utility>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "core/tile_key.h"
+#include "proto/wire.h"
+#include "service/query_args.h"
+#include "service/scan_intake.h"
+#include "service/status.h"
+#include "service/tile_encoding.h"
+#include "storage/map_store.h"
+
+namespace hybridmap::service {
+namespace {
+
+// How long a watcher sleeps between checks of its call's cancellation.
+constexpr std::chrono::milliseconds kWatchWakeInterval{250};
+
+void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
+  wire::ToProto(tile.key, out->mutable_key());
+  out->set_written_in_version(tile.written_in);
+  out->set_parts(tile.part_count);
+  out->set_bytes(tile.payload_bytes);
+  out->set_point_count(tile.point_count);
+  out->set_content_hash(tile.content_hash);
+}
+
+v1::ScanState ToProto(storage::RegistrationStatus status) {
+  switch (status) {
+    case storage::RegistrationStatus::kRegistered:
+      return v1::SCAN_STATE_REGISTERED;
+    case storage::RegistrationStatus::kUnregistered:
+      return v1::SCAN_STATE_UNREGISTERED;
+    case storage::RegistrationStatus::kPending:
+      break;
+  }
+  return v1::SCAN_STATE_RECEIVED;
+}
+
+void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPose* out) {
+  out->set_session_id(r.session_name);
+  out->set_robot_id(r.robot_name);
+  out->set_seq(r.seq);
+  out->set_stamp_ns(r.stamp_ns);
+  out->set_state(ToProto(r.status));
+  wire::ToProto(r.guess, out->mutable_odom_pose());
+  wire::ToProto(r.corrected, out->mutable_pose());
+  v1::RegistrationQuality* quality = out->mutable_quality();
+  quality->set_fitness_rmse_m(r.fitness);
+  quality->set_iterations(r.iterations);
+  quality->set_converged(r.status == storage::RegistrationStatus::kRegistered);
+  const core::Pose correction = r.guess.Inverse() * r.corrected;
+  quality->set_correction_m(correction.translation.norm());
+  quality->set_correction_rad(Eigen::AngleAxisd(correction.rotation).angle());
+  out->set_version(r.status == storage::RegistrationStatus::kPending ? 0 : r.version);
+}
+
+// A stored scan without a result at the answered version: RECEIVED, pose = odometry.
+void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
+  out->set_session_id(scan.session_name);
+  out->set_robot_id(scan.robot_name);
+  out->set_seq(scan.seq);
+  out->set_stamp_ns(scan.stamp_ns);
+  out->set_state(v1::SCAN_STATE_RECEIVED);
+  out->set_sensor_kind(static_cast<v1::SensorKind>(scan.sensor_kind));
+  wire::ToProto(scan.odom_pose, out->mutable_odom_pose());
+  wire::ToProto(scan.odom_pose, out->mutable_pose());
+  out->set_version(0);
+}
+
+// A raw method's request, parsed as gRPC's typed handlers do. INVALID_ARGUMENT when it does not
+// parse (gRPC's own handlers answer INTERNAL with an empty message).
+template <typename Request>
+absl::Status ParseRequest(grpc::ByteBuffer* raw, Request* out) {
+  const grpc::Status parsed = grpc::SerializationTraits<Request>::Deserialize(raw, out);
+  if (parsed.ok()) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat("the request does not parse as ",
+                                                 out->GetTypeName(), " (protobuf wire format)"));
+}
+
+absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::string_view hint) {
+  return absl::ResourceExhaustedError(
+      absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
+}
+
+// One streamed answer, produced one message at a time: a callback handler runs each step on the
+// query lane (LaneWriteReactor).
+template <typename Message>
+class MessageSource {
+ public:
+  virtual ~MessageSource() = default;
+  // Fills *out with the next message and returns true (*last: it is the final one), or returns
+  // false when the answer is complete. The first call also checks the request and resolves the
+  // version; an error ends the call with that status (before any message: nothing is sent).
+  virtual absl::StatusOr<bool> Next(Message* out, bool* last) = 0;
+};
+
+// A server-streaming call on gRPC's callback API whose steps run on the query lane: each step
+// produces one message of `source` and starts its write (the final one together with the status,
+// StartWriteAndFinish), then returns; the write's completion queues the next step. No gRPC thread
+// waits for the lane, and a lane thread is not held while the client reads (between two steps the
+// call is queued behind the others). A call cancelled while a step is queued is withdrawn at once.
+// Without lane threads, and with inline_when_idle while the writer is idle and nothing is queued
+// (QueryLane::TakeInline), a step runs right on gRPC's callback thread. Deletes itself when done.
+template <typename Message>
+class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
+ public:
+  LaneWriteReactor(QueryLane* lane, std::unique_ptr<MessageSource<Message>> source)
+      : lane_(*lane), source_(std::move(source)) {
+    Schedule();
+  }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      this->Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+      return;
+    }
+    Schedule();
+  }
+  void OnCancel() override {
+    bool withdrawn = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      withdrawn = lane_.Withdraw(ticket_);
+      if (withdrawn) ticket_.reset();
+    }
+    if (withdrawn) {
+      this->Finish(
+          grpc::Status(grpc::StatusCode::CANCELLED, "cancelled while waiting for a query thread"));
+    }
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  void Schedule() {
+    if (lane_.TakeInline()) {  // no lane threads, or the writer idle and nothing queued
+      Step();
+      return;
+    }
+    // Under mu_: the step (already running on a lane thread, maybe) waits until ticket_ is set.
+    std::lock_guard<std::mutex> lock(mu_);
+    ticket_ = lane_.Submit([this] { Step(); });
+  }
+  // Nothing of `this` is touched after the write or Finish is started: OnDone may delete it.
+  void Step() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      ticket_.reset();
+    }
+    bool last = false;
+    absl::StatusOr<bool> produced = source_->Next(&message_, &last);
+    if (!produced.ok()) {
+      this->Finish(ToGrpcStatus(produced.status()));
+    } else if (!*produced) {
+      this->Finish(grpc::Status::OK);
+    } else if (last) {
+      this->StartWriteAndFinish(&message_, grpc::WriteOptions(), grpc::Status::OK);
+    } else {
+      this->StartWrite(&message_);
+    }
+  }
+
+  QueryLane& lane_;
+  const std::unique_ptr<MessageSource<Message>> source_;
+  Message message_;  // being written; reused by the next step
+  std::mutex mu_;
+  std::shared_ptr<QueryLane::Ticket> ticket_;  // the queued step, if any (under mu_)
+};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Construction and shared steps
+
+absl::StatusOr<std::unique_ptr<QueryService>> QueryService::Create(
+    engine::ServiceContext* context, const QueryServiceOptions& options) {
+  std::unique_ptr<engine::QueryReaderPool> pool;
+  if (options.db_path.empty()) {
+    pool = std::make_unique<engine::QueryReaderPool>(context->reader);
+  } else {
+    absl::StatusOr<std::unique_ptr<engine::QueryReaderPool>> opened =
+        engine::QueryReaderPool::Open(options.db_path, options.reader_connections);
+    if (!opened.ok()) return opened.status();
+    pool = std::move(*opened);
+  }
+  return std::unique_ptr<QueryService>(new QueryService(context, std::move(pool), options));
+}
+
+QueryService::QueryService(engine::ServiceContext* context)
+    : QueryService(context, std::make_unique<engine::QueryReaderPool>(context->reader),
+                   QueryServiceOptions{}) {}
+
+QueryService::QueryService(engine::ServiceContext* context, std::unique_ptr<engine::QueryReaderPool> pool,
+                           const QueryServiceOptions& options)
+    : context_(*context),
+      pool_(std::move(pool)),
+      cache_(options.tile_cache_bytes),
+      lane_(std::make_unique<QueryLane>(options.lane)) {
+  hub_ = std::make_unique<engine::WatchHub>(
+      [this](const std::string& map) -> absl::StatusOr<core::Version> {
+        engine::QueryReaderPool::Lease store = pool_->Acquire();
+        return store->LatestVersion(map);
+      },
+      kMaxWatchers, options.watch_poll_interval);
+}
+
+absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string& map_id,
+                                                             int64_t requested,
+                                                             const char* field) {
+  if (absl::Status s = engine::ValidateName(map_id, "map_id"); !s.ok()) return s;
+  if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
+  MapRead read{pool_->Acquire(), nullptr, {}};
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      read.store->BeginRead(map_id);
+  if (!snapshot.ok()) return snapshot.status();
+  read.snapshot = std::move(*snapshot);
+  read.at.map = read.snapshot->map();
+  read.at.range = read.snapshot->versions();
+  absl::StatusOr<core::Version> version = ResolveVersion(requested, read.at.range, map_id, field);
+  if (!version.ok()) return version.status();
+  read.at.version = *version;
+  return read;
+}
+
+absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
+                                                             int64_t requested,
+                                                             const char* field) {
+  absl::StatusOr<MapRead> read = BeginRead(map_id, requested, field);
+  if (!read.ok()) return read.status();
+  return std::move(read->at);
+}
+
+absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
+    const MapAt& at, const std::vector<core::Layer>& layers, int lod,
+    const v1::BoundingBox* bbox) {
+  engine::QueryReaderPool::Lease store = pool_->Acquire();
+  absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
+      store->BeginRead(at.map.name);
+  if (!snapshot.ok()) return snapshot.status();
+  return ListLayersIn(**snapshot, at, layers, lod, bbox);
+}
+
+absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayersIn(
+    storage::MapStore::ReadSnapshot& snapshot, const MapAt& at,
+    const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox) {
+  std::optional<storage::TileBox> box;
+  if (bbox != nullptr) box = ToTileBox(*bbox, at.map.settings.tile_edge_m);
+  const size_t limit = kMaxListedTiles;
+  std::vector<storage::TileInfo> tiles;
+  for (const core::Layer layer : layers) {
+    absl::StatusOr<std::vector<storage::TileInfo>> listed =
+        snapshot.ListTiles(layer, lod, at.version, box);
+    if (!listed.ok()) return listed.status();
+    tiles.insert(tiles.end(), listed->begin(), listed->end());
+    if (tiles.size() > limit) {
+      return TooMany("tiles in the region", tiles.size(), limit,
+                     "narrow the bbox or ask for fewer layers");
+    }
+  }
+  return tiles;
+}
+
+absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile(
+    const std::string& map, const storage::TileInfo& info, core::Version version,
+    storage::MapStore::ReadSnapshot* snapshot) {
+  if (std::shared_ptr<const storage::TileData> hit = cache_.Find(map, info)) return hit;
+  absl::StatusOr<storage::TileData> tile;
+  if (snapshot != nullptr) {
+    tile = snapshot->GetTile(info.key, version);
+  } else {
+    engine::QueryReaderPool::Lease store = pool_->Acquire();
+    tile = store->GetTile(map, info.key, version);
+  }
+  if (!tile.ok()) return tile.status();
+  if (tile->written_in != info.written_in || tile->content_hash != info.content_hash) {
+    return absl::InternalError(absl::StrCat("tile ", info.key.ToString(), " at version ", version,
+                                            " changed between two reads"));
+  }
+  auto shared = std::make_shared<const storage::TileData>(std::move(*tile));
+  cache_.Insert(map, shared);
+  return shared;
+}
+
+absl::Status QueryService::VisitParts(
+    grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
+    const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit) {
+  for (const storage::TileInfo& info : tiles) {
+    if (context->IsCancelled()) return absl::CancelledError("cancelled");
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
+        FetchTile(at.map.name, info, at.version);
+    if (!tile.ok()) return tile.status();
+    for (const storage::TilePart& part : (*tile)->parts) {
+      if (absl::Status s = visit(info, part); !s.ok()) return s;
+    }
+  }
+  return absl::OkStatus();
+}
+
+// ---------------------------------------------------------------------------------------------
+// The RPCs: every one but WatchMap (which mostly sleeps) on the query lane
+
+grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
+                                     const v1::ListTilesRequest* request,
+                                     v1::ListTilesResponse* response) {
+  return lane_->Run(context, [&] { return ListTilesNow(context, request, response); });
+}
+grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
+                                   v1::MapDiff* response) {
+  return lane_->Run(context, [&] { return GetDiffNow(context, request, response); });
+}
+grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
+                                            const v1::GetOccupancyGridRequest* request,
+                                            v1::OccupancyGrid* response) {
+  return lane_->Run(context, [&] { return GetOccupancyGridNow(context, request, response); });
+}
+grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
+                                       const v1::ListObjectsRequest* request,
+                                       v1::ListObjectsResponse* response) {
+  return lane_->Run(context, [&] { return ListObjectsNow(context, request, response); });
+}
+grpc::Status QueryService::GetModel(grpc::ServerContext* context, const v1::GetModelRequest* request,
+                                    v1::Model* response) {
+  return lane_->Run(context, [&] { return GetModelNow(context, request, response); });
+}
+grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
+                                         const v1::GetTrajectoryRequest* request,
+                                         v1::Trajectory* response) {
+  return lane_->Run(context, [&] { return GetTrajectoryNow(context, request, response); });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tiles
+
+grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
+                                     const v1::ListTilesRequest* request,
+                                     v1::ListTilesResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (!request->layer().empty() && !request->layers().empty()) {
+    return ToGrpcStatus(absl::InvalidArgumentError("give layer or layers, not both"));
+  }
+  absl::StatusOr<core::Layer> single = ParseLayerArg(request->layer(), "layer");
+  if (!single.ok()) return ToGrpcStatus(single.status());
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", {*single});
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  if (absl::Status s = CheckLod(request->lod(), "lod"); !s.ok()) return ToGrpcStatus(s);
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  absl::StatusOr<MapRead> read = BeginRead(request->map_id(), request->version());
+  if (!read.ok()) return ToGrpcStatus(read.status());
+  const MapAt* at = &read->at;
+  absl::StatusOr<std::vector<storage::TileInfo>> tiles =
+      ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request->lod()),
+                   request->has_bbox() ? &request->bbox() : nullptr);
+  if (!tiles.ok()) return ToGrpcStatus(tiles.status());
+
+  response->set_map_id(at->map.name);
+  response->set_version(at->version);
+  response->set_tile_edge_m(at->map.settings.tile_edge_m);
+  response->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
+  for (const storage::TileInfo& tile : *tiles) TileInfoToProto(tile, response->add_tiles());
+  return grpc::Status::OK;
+}
+
+// The parts of the tiles a GetTilesRequest names (checked on the first Next), or of given tiles,
+// encoded with the payload by reference (EncodeTilePart).
+class QueryService::TilesSource : public MessageSource<grpc::ByteBuffer> {
+ public:
+  TilesSource(QueryService* service, const v1::GetTilesRequest* request)
+      : service_(*service), request_(request) {}
+  // A raw GetTilesRequest (parsed on the first Next).
+  TilesSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
+  // The parts of `tiles` (already listed at `version` of `map`); `first`: tiles[0], when already
+  // fetched; `in_region`: encoded as QueryRegion's RegionMessage.
+  TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
+              core::Version version, std::shared_ptr<const storage::TileData> first,
+              bool in_region)
+      : service_(*service),
+        map_(std::move(map)),
+        tiles_(std::move(tiles)),
+        version_(version),
+        in_region_(in_region),
+        tile_(std::move(first)) {}
+
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (raw_.has_value()) {
+      if (absl::Status s = ParseRequest(&*raw_, &parsed_); !s.ok()) return s;
+      raw_.reset();
+      request_ = &parsed_;
+    }
+    if (request_ != nullptr) {
+      if (absl::Status s = Prepare(*request_); !s.ok()) return s;
+      request_ = nullptr;
+    }
+    if (next_tile_ >= tiles_.size()) return false;
+    if (tile_ == nullptr) {
+      absl::StatusOr<std::shared_ptr<const storage::TileData>> tile =
+          service_.FetchTile(map_, tiles_[next_tile_], version_);
+      if (!tile.ok()) return tile.status();
+      tile_ = std::move(*tile);
+      next_part_ = 0;
+    }
+    // No IsCancelled() per part: a cancelled call's next write fails instead.
+    EncodeTilePart(tile_, next_part_, version_, in_region_, out);
+    if (++next_part_ == tile_->parts.size()) {
+      tile_.reset();
+      ++next_tile_;
+    }
+    *last = next_tile_ == tiles_.size();
+    return true;
+  }
+
+ private:
+  // Checks every key and the limits before the first byte is sent.
+  absl::Status Prepare(const v1::GetTilesRequest& request) {
+    if (absl::Status s = engine::ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+    if (request.keys().empty()) return absl::InvalidArgumentError("keys is empty");
+    if (static_cast<size_t>(request.keys_size()) > kMaxGetTilesKeys) {
+      return TooMany("keys", request.keys_size(), kMaxGetTilesKeys,
+                     "split the request into several calls");
+    }
+    std::vector<core::TileKey> keys;
+    std::set<core::TileKey> seen;
+    for (int i = 0; i < request.keys_size(); ++i) {
+      const std::string field = request.keys_size() == 1 ? "key" : absl::StrCat("keys[", i, "]");
+      absl::StatusOr<core::TileKey> key = TileKeyArg(request.keys(i), field);
+      if (!key.ok()) return key.status();
+      if (!seen.insert(*key).second) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(field, " ", key->ToString(), " is asked for twice"));
+      }
+      keys.push_back(*key);
+    }
+    // One read transaction: the map, its versions, every key's tile and the first tile's payload
+    // unless cached (the whole call's store reads when it asks for one tile).
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
+    absl::StatusOr<std::vector<std::optional<storage::TileInfo>>> infos =
+        read->snapshot->GetTileInfos(keys, at->version);
+    if (!infos.ok()) return infos.status();
+    uint64_t bytes = 0;
+    for (size_t i = 0; i < keys.size(); ++i) {
+      if (!(*infos)[i].has_value()) {
+        return absl::NotFoundError(absl::StrCat("tile ", keys[i].ToString(),
+                                                " does not exist at version ", at->version,
+                                                " of map \"", at->map.name, "\""));
+      }
+      bytes += (*infos)[i]->payload_bytes;
+      tiles_.push_back(*(*infos)[i]);
+    }
+    if (bytes > kMaxStreamBytes) {
+      return TooMany("payload bytes of the requested tiles", bytes, kMaxStreamBytes,
+                     "ask for fewer tiles per call");
+    }
+    map_ = at->map.name;
+    version_ = at->version;
+    absl::StatusOr<std::shared_ptr<const storage::TileData>> first =
+        service_.FetchTile(map_, tiles_.front(), version_, read->snapshot.get());
+    if (!first.ok()) return first.status();
+    tile_ = std::move(*first);
+    return absl::OkStatus();
+  }
+
+  QueryService& service_;
+  std::optional<grpc::ByteBuffer> raw_;  // not yet parsed (into parsed_)
+  v1::GetTilesRequest parsed_;
+  const v1::GetTilesRequest* request_ = nullptr;  // not yet checked; null once prepared
+  std::string map_;
+  std::vector<storage::TileInfo> tiles_;
+  core::Version version_ = 0;
+  bool in_region_ = false;
+  size_t next_tile_ = 0;
+  uint32_t next_part_ = 0;
+  std::shared_ptr<const storage::TileData> tile_;  // tiles_[next_tile_] once fetched
+};
+
+// QueryRegion's answer: the RegionSummary, then the parts of the missing or changed tiles.
+// Encoded (grpc::ByteBuffer): the parts by reference (EncodeTilePart), the summary serialised.
+class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
+ public:
+  RegionSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
+
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (parts_ != nullptr) return parts_->Next(out, last);
+    if (absl::Status s = ParseRequest(&raw_, &request_); !s.ok()) return s;
+    v1::RegionMessage first;
+    if (absl::Status s = Summarise(first.mutable_summary(), last); !s.ok()) return s;
+    bool own_buffer = false;
+    const grpc::Status encoded =
+        grpc::SerializationTraits<v1::RegionMessage>::Serialize(first, out, &own_buffer);
+    if (!encoded.ok()) return absl::InternalError(encoded.error_message());
+    return true;
+  }
+
+ private:
+  // The first message; sets parts_ to the tiles that follow.
+  absl::Status Summarise(v1::RegionSummary* summary, bool* last) {
+    const v1::QueryRegionRequest& request = request_;
+    if (absl::Status s = engine::ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+    absl::StatusOr<std::vector<core::Layer>> layers =
+        ParseLayersArg(request.layers(), "layers", {core::Layer::kPoints});
+    if (!layers.ok()) return layers.status();
+    if (absl::Status s = CheckLod(request.lod(), "lod"); !s.ok()) return s;
+    if (request.has_bbox()) {
+      if (absl::Status s = CheckBox(request.bbox()); !s.ok()) return s;
+    }
+    if (static_cast<size_t>(request.known_size()) > kMaxKnownTiles) {
+      return TooMany("known tiles", request.known_size(), kMaxKnownTiles,
+                     "send the tiles of a smaller region");
+    }
+    std::map<core::TileKey, uint64_t> known;
+    for (int i = 0; i < request.known_size(); ++i) {
+      const std::string field = absl::StrCat("known[", i, "].key");
+      absl::StatusOr<core::TileKey> key = TileKeyArg(request.known(i).key(), field);
+      if (!key.ok()) return key.status();
+      if (!known.emplace(*key, request.known(i).content_hash()).second) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(field, " ", key->ToString(), " is given twice"));
+      }
+    }
+    // One read transaction: the map, its versions, the listing of every layer and the first
+    // missing tile's payload unless cached.
+    absl::StatusOr<MapRead> read = service_.BeginRead(request.map_id(), request.version());
+    if (!read.ok()) return read.status();
+    const MapAt* at = &read->at;
+    absl::StatusOr<std::vector<storage::TileInfo>> tiles =
+        service_.ListLayersIn(*read->snapshot, *at, *layers, static_cast<int>(request.lod()),
+                              request.has_bbox() ? &request.bbox() : nullptr);
+    if (!tiles.ok()) return tiles.status();
+
+    summary->set_map_id(at->map.name);
+    summary->set_version(at->version);
+    summary->set_tile_edge_m(at->map.settings.tile_edge_m);
+    summary->set_voxel_leaf_m(at->map.settings.voxel_leaf_m);
+    std::vector<storage::TileInfo> send;
+    std::set<core::TileKey> in_region;
+    uint64_t bytes = 0;
+    uint32_t unchanged = 0;
+    for (const storage::TileInfo& tile : *tiles) {
+      in_region.insert(tile.key);
+      const auto it = known.find(tile.key);
+      if (it != known.end() && it->second == tile.content_hash) {
+        ++unchanged;
+        continue;
+      }
+      bytes += tile.payload_bytes;
+      send.push_back(tile);
+      TileInfoToProto(tile, summary->add_send());
+    }
+    if (bytes > kMaxStreamBytes) {
+      return TooMany("payload bytes of the missing tiles", bytes, kMaxStreamBytes,
+                     "narrow the bbox");
+    }
+    for (const auto& [key, hash] : known) {
+      if (in_region.count(key) == 0) wire::ToProto(key, summary->add_drop());
+    }
+    summary->set_unchanged(unchanged);
+    *last = send.empty();
+    std::shared_ptr<const storage::TileData> first;
+    if (!send.empty()) {
+      absl::StatusOr<std::shared_ptr<const storage::TileData>> fetched =
+          service_.FetchTile(at->map.name, send.front(), at->version, read->snapshot.get());
+      if (!fetched.ok()) return fetched.status();
+      first = std::move(*fetched);
+    }
+    parts_ = std::make_unique<TilesSource>(
+        &service_, at->map.name, std::move(send), at->version, std::move(first),
+        /*in_region=*/true);
+    return absl::OkStatus();
+  }
+
+  QueryService& service_;
+  grpc::ByteBuffer raw_;  // the request, parsed into request_ by the first Next
+  v1::QueryRegionRequest request_;
+  std::unique_ptr<TilesSource> parts_;  // after the summary
+};
+
+// GetTile: a GetTiles of one key (the same checks, messages and errors, "key" for the field).
+class QueryService::GetTileSource : public MessageSource<grpc::ByteBuffer> {
+ public:
+  GetTileSource(QueryService* service, const grpc::ByteBuffer& raw)
+      : service_(*service), raw_(raw) {}
+
+  absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
+    if (tiles_ == nullptr) {
+      v1::GetTileRequest request;
+      if (absl::Status s = ParseRequest(&raw_, &request); !s.ok()) return s;
+      if (absl::Status s = engine::ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
+      if (!request.has_key()) return absl::InvalidArgumentError("key is missing");
+      many_.set_map_id(request.map_id());
+      *many_.add_keys() = request.key();
+      many_.set_version(request.version());
+      tiles_ = std::make_unique<TilesSource>(&service_, &many_);
+    }
+    return tiles_->Next(out, last);
+  }
+
+ private:
+  QueryService& service_;
+  grpc::ByteBuffer raw_;  // the request, parsed by the first Next
+  v1::GetTilesRequest many_;
+  std::unique_ptr<TilesSource> tiles_;  // reads many_
+};
+
+// GetTile, GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTile(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<GetTileSource>(this, *request));
+}
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(
+      lane_.get(), std::make_unique<TilesSource>(this, *request));
+}
+grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
+    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<RegionSource>(this, *request));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Diff and watch
+
+grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
+                                   const v1::GetDiffRequest* request, v1::MapDiff* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", AllLayers());
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  std::vector<int> lods;
+  for (int i = 0; i < request->lods_size(); ++i) {
+    if (absl::Status s = CheckLod(request->lods(i), absl::StrCat("lods[", i, "]")); !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+    lods.push_back(static_cast<int>(request->lods(i)));
+  }
+  if (lods.empty()) {
+    for (int lod = 0; lod < core::kLodCount; ++lod) lods.push_back(lod);
+  }
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  if (absl::Status s = CheckVersionArg(request->from_version(), "from_version"); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  absl::StatusOr<MapAt> to = ResolveMap(request->map_id(), request->to_version(), "to_version");
+  if (!to.ok()) return ToGrpcStatus(to.status());
+  const core::Version from_version = request->from_version();
+  if (from_version > to->version) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("from_version ", from_version, " is after to_version ", to->version)));
+  }
+  if (from_version < to->range.oldest) {
+    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+        "from_version ", from_version, " of map \"", to->map.name,
+        "\" was folded by history compaction; the oldest readable version is ", to->range.oldest)));
+  }
+  MapAt from = *to;
+  from.version = from_version;
+  const v1::BoundingBox* bbox = request->has_bbox() ? &request->bbox() : nullptr;
+
+  response->set_map_id(to->map.name);
+  response->set_from_version(from_version);
+  response->set_to_version(to->version);
+  std::vector<std::pair<core::TileKey, v1::TileChange>> found;
+  for (const int lod : lods) {
+    absl::StatusOr<std::vector<storage::TileInfo>> before =
+        ListLayers(from, *layers, lod, bbox);
+    if (!before.ok()) return ToGrpcStatus(before.status());
+    absl::StatusOr<std::vector<storage::TileInfo>> after =
+        ListLayers(*to, *layers, lod, bbox);
+    if (!after.ok()) return ToGrpcStatus(after.status());
+    std::map<core::TileKey, const storage::TileInfo*> old_tiles;
+    for (const storage::TileInfo& tile : *before) old_tiles[tile.key] = &tile;
+    for (const storage::TileInfo& tile : *after) {
+      const auto it = old_tiles.find(tile.key);
+      v1::TileChange change;
+      if (it == old_tiles.end()) {
+        change.set_kind(v1::CHANGE_KIND_ADDED);
+      } else {
+        const uint64_t from_hash = it->second->content_hash;
+        old_tiles.erase(it);
+        if (from_hash == tile.content_hash) continue;  // rewritten with the same bytes
+        change.set_kind(v1::CHANGE_KIND_CHANGED);
+        change.set_from_hash(from_hash);
+      }
+      wire::ToProto(tile.key, change.mutable_key());
+      change.set_to_hash(tile.content_hash);
+      change.set_to_bytes(tile.payload_bytes);
+      change.set_written_in_version(tile.written_in);
+      found.emplace_back(tile.key, std::move(change));
+    }
+    for (const auto& [key, tile] : old_tiles) {
+      v1::TileChange change;
+      change.set_kind(v1::CHANGE_KIND_REMOVED);
+      wire::ToProto(key, change.mutable_key());
+      change.set_from_hash(tile->content_hash);
+      found.emplace_back(key, std::move(change));
+    }
+    if (found.size() > kMaxDiffChanges) {
+      return ToGrpcStatus(TooMany("tile changes", found.size(), kMaxDiffChanges,
+                                  "narrow the bbox, layers, lods or the version range"));
+    }
+  }
+  std::sort(found.begin(), found.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (auto& [key, change] : found) *response->add_tiles() = std::move(change);
+  const bool objects =
+      std::find(layers->begin(), layers->end(), core::Layer::kObjects) != layers->end() &&
+      std::find(lods.begin(), lods.end(), 0) != lods.end();
+  if (!objects) return grpc::Status::OK;
+  return DiffObjects(context, from, *to, bbox, kMaxDiffChanges - found.size(), response);
+}
+
+grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
+                                    const v1::WatchMapRequest* request,
+                                    grpc::ServerWriter<v1::MapEvent>* writer) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  absl::StatusOr<std::vector<core::Layer>> layers =
+      ParseLayersArg(request->layers(), "layers", AllLayers());
+  if (!layers.ok()) return ToGrpcStatus(layers.status());
+  if (request->has_bbox()) {
+    if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
+  }
+  const int64_t from = request->start_at_latest() ? 0 : request->from_version();
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), from, "from_version");
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  // from_version 0 is the empty map (events from version 1), not "the latest".
+  core::Version sent = request->start_at_latest() ? at->range.latest : from;
+  if (sent < at->range.oldest) {
+    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+        "from_version ", sent, " of map \"", at->map.name,
+        "\" was folded by history compaction; the oldest readable version is ", at->range.oldest)));
+  }
+  absl::StatusOr<engine::WatchHub::Subscription> subscription = hub_->Subscribe(at->map.name);
+  if (!subscription.ok()) return ToGrpcStatus(subscription.status());
+  std::set<core::Layer> wanted(layers->begin(), layers->end());
+  std::optional<storage::TileBox> box;
+  if (request->has_bbox()) box = ToTileBox(request->bbox(), at->map.settings.tile_edge_m);
+  hub_->Notify(at->map.name, at->range.latest);
+
+  while (!context->IsCancelled() && !context_.draining.load()) {
+    const core::Version latest = subscription->WaitAbove(sent, kWatchWakeInterval);
+    if (latest <= sent) continue;
+    // Read what changed after `sent`, one version at a time: nothing is buffered per watcher.
+    absl::StatusOr<std::vector<storage::VersionRecord>> versions;
+    {
+      engine::QueryReaderPool::Lease store = pool_->Acquire();
+      versions = store->ListVersionsAfter(at->map.name, sent, /*max_count=*/64);
+    }
+    if (!versions.ok()) return ToGrpcStatus(versions.status());
+    if (versions->empty() || versions->front().version != sent + 1) {
+      // The versions after `sent` are gone: compaction passed this watcher.
+      return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+          "watcher of map \"", at->map.name, "\" fell behind history compaction after version ",
+          sent, "; list the region again and watch from the oldest readable version")));
+    }
+    for (const storage::VersionRecord& record : *versions) {
+      absl::StatusOr<std::vector<core::TileKey>> changed;
+      {
+        engine::QueryReaderPool::Lease store = pool_->Acquire();
+        changed = store->ListChangedTiles(at->map.name, record.version);
+      }
+      if (!changed.ok()) {
+        if (absl::IsOutOfRange(changed.status())) {
+          return ToGrpcStatus(absl::OutOfRangeError(
+              absl::StrCat("watcher of map \"", at->map.name,
+                           "\" fell behind history compaction at version ", record.version)));
+        }
+        return ToGrpcStatus(changed.status());
+      }
+      // Compaction up to record.version deletes the rows that version closed: the read was
+      // complete only when the oldest readable version is still below it afterwards.
+      absl::StatusOr<storage::VersionRange> range;
+      {
+        engine::QueryReaderPool::Lease store = pool_->Acquire();
+        range = store->GetVersionRange(at->map.name);
+      }
+      if (!range.ok()) return ToGrpcStatus(range.status());
+      if (range->oldest >= record.version) {
+        return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
+            "watcher of map \"", at->map.name, "\" fell behind history compaction at version ",
+            record.version, "; the oldest readable version is ", range->oldest)));
+      }
+      v1::MapEvent event;
+      for (const core::TileKey& key : *changed) {
+        if (wanted.count(key.layer) == 0 || (box.has_value() && !InTileBox(key, *box))) continue;
+        wire::ToProto(key, event.add_changed());
+      }
+      sent = record.version;
+      if (event.changed().empty()) continue;
+      event.set_map_id(at->map.name);
+      event.set_version(record.version);
+      event.set_cause(record.cause);
+      event.set_created_ns(record.created_ns);
+      if (!writer->Write(event)) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      }
+    }
+  }
+  return grpc::Status(grpc::StatusCode::CANCELLED,
+                      context_.draining.load() ? "server shutting down" : "cancelled");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Trajectory
+
+grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
+                                         const v1::GetTrajectoryRequest* request,
+                                         v1::Trajectory* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (!request->session_id().empty()) {
+    if (absl::Status s = engine::ValidateSessionId(request->session_id(), "session_id"); !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+  }
+  if (!request->robot_id().empty()) {
+    if (absl::Status s = engine::ValidateName(request->robot_id(), "robot_id"); !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+  }
+  absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
+  if (!at.ok()) return ToGrpcStatus(at.status());
+  engine::QueryReaderPool::Lease store = pool_->Acquire();
+  // Results first, then the scans: a scan registered in between is listed as pending, which it
+  // was at the answered version.
+  absl::StatusOr<std::vector<storage::RegistrationRecord>> results =
+      store->GetRegistrations(request->map_id(), request->session_id(), at->version);
+  if (!results.ok()) return ToGrpcStatus(results.status());
+  absl::StatusOr<std::vector<storage::ScanRecord>> scans =
+      store->ListScans(request->map_id(), request->session_id(), /*with_payload=*/false);
+  if (!scans.ok()) return ToGrpcStatus(scans.status());
+
+  // The results carry no sensor kind; the scans (listed after them, so a superset) do.
+  std::map<std::tuple<std::string, uint64_t>, int> sensor_kinds;
+  for (const storage::ScanRecord& scan : *scans) {
+    sensor_kinds[std::make_tuple(scan.session_name, scan.seq)] = scan.sensor_kind;
+  }
+  std::vector<std::tuple<std::string, uint64_t>> with_result;
+  with_result.reserve(results->size());
+  for (const storage::RegistrationRecord& r : *results) {
+    if (!request->robot_id().empty() && r.robot_name != request->robot_id()) continue;
+    if (r.status == storage::RegistrationStatus::kPending) continue;
+    with_result.emplace_back(r.session_name, r.seq);
+    v1::TrajectoryPose* pose = response->add_poses();
+    RegistrationToProto(r, pose);
+    if (auto it = sensor_kinds.find(with_result.back()); it != sensor_kinds.end()) {
+      pose->set_sensor_kind(static_cast<v1::SensorKind>(it->second));
+    }
+  }
+  std::sort(with_result.begin(), with_result.end());
+  for (const storage::ScanRecord& scan : *scans) {
+    if (!request->robot_id().empty() && scan.robot_name != request->robot_id()) continue;
+    if (std::binary_search(with_result.begin(), with_result.end(),
+                           std::make_tuple(scan.session_name, scan.seq))) {
+      continue;
+    }
+    PendingToProto(scan, response->add_poses());
+  }
+  auto* poses = response->mutable_poses();
+  std::sort(poses->begin(), poses->end(),
+            [](const v1::TrajectoryPose& a, const v1::TrajectoryPose& b) {
+              if (a.session_id() != b.session_id()) return a.session_id() < b.session_id();
+              return a.seq() < b.seq();
+            });
+  response->set_map_id(request->map_id());
+  response->set_version(at->version);
+  return grpc::Status::OK;
+}
+
+}  // namespace hybridmap::service

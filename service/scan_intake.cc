@@ -1,0 +1,186 @@
+#include "service/scan_intake.h"
+
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "core/draco_codec.h"
+#include "proto/wire.h"
+#include "service/conversion.h"
+
+namespace hybridmap::service {
+
+absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits& limits) {
+  if (absl::Status s = engine::ValidateName(h.map_id(), "header.map_id"); !s.ok()) return s;
+  if (absl::Status s = engine::ValidateName(h.robot_id(), "header.robot_id"); !s.ok()) return s;
+  if (absl::Status s = engine::ValidateSessionId(h.session_id(), "header.session_id"); !s.ok()) return s;
+  if (h.seq() == 0) return absl::InvalidArgumentError("header.seq must be >= 1");
+  if (h.seq() > static_cast<uint64_t>(INT64_MAX)) {
+    return absl::InvalidArgumentError("header.seq is larger than 2^63-1");
+  }
+  if (h.stamp_ns() < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("header.stamp_ns is negative (", h.stamp_ns(), ")"));
+  }
+  if (!h.has_odom_pose()) return absl::InvalidArgumentError("header.odom_pose is missing");
+  if (auto p = PoseFromProto(h.odom_pose(), true, "header.odom_pose"); !p.ok()) return p.status();
+  if (auto p = PoseFromProto(h.extrinsic(), h.has_extrinsic(), "header.extrinsic"); !p.ok()) {
+    return p.status();
+  }
+  if (!v1::SensorKind_IsValid(h.sensor_kind())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("header.sensor_kind ", h.sensor_kind(), " is not a known SensorKind"));
+  }
+  const v1::PointCloudEncoding& e = h.encoding();
+  if (e.codec() != core::kDracoCodecName) {
+    return absl::InvalidArgumentError(absl::StrCat("header.encoding.codec \"", e.codec(),
+                                                   "\" is not supported; expected \"draco\""));
+  }
+  if (e.codec_version().empty()) {
+    return absl::InvalidArgumentError("header.encoding.codec_version is empty");
+  }
+  if (e.point_count() == 0) {
+    return absl::InvalidArgumentError("header.encoding.point_count must be >= 1");
+  }
+  if (e.point_count() > limits.max_points_per_scan) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("header.encoding.point_count ", e.point_count(), " is over the cap of ",
+                     limits.max_points_per_scan, " points per scan"));
+  }
+  if (e.quantization_bits() < 1 || e.quantization_bits() > 30) {
+    return absl::InvalidArgumentError(absl::StrCat("header.encoding.quantization_bits ",
+                                                   e.quantization_bits(), " is outside 1..30"));
+  }
+  if (h.payload_bytes() == 0) return absl::InvalidArgumentError("header.payload_bytes is 0");
+  if (h.payload_bytes() > limits.max_scan_bytes) {
+    return absl::ResourceExhaustedError(absl::StrCat("header.payload_bytes ", h.payload_bytes(),
+                                                     " is over the cap of ", limits.max_scan_bytes,
+                                                     " bytes per scan"));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ScanAssembler::Fail(absl::Status status) {
+  in_progress_ = false;
+  current_ = AssembledScan{};
+  return status;
+}
+
+absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& m) {
+  if (!in_progress_) {
+    if (m.chunk_index() != 0) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "chunk_index is ", m.chunk_index(), " but no scan is in progress; a scan starts at 0")));
+    }
+    if (!m.has_header()) {
+      return Fail(absl::InvalidArgumentError("header is missing in chunk 0 of a scan"));
+    }
+    if (absl::Status s = ValidateHeader(m.header(), limits_); !s.ok()) return Fail(s);
+    if (m.chunk_count() == 0) {
+      return Fail(absl::InvalidArgumentError("chunk_count must be >= 1"));
+    }
+    if (m.chunk_count() > m.header().payload_bytes()) {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("chunk_count ", m.chunk_count(), " exceeds header.payload_bytes ",
+                       m.header().payload_bytes(), " (every chunk carries at least one byte)")));
+    }
+    in_progress_ = true;
+    next_chunk_ = 0;
+    chunk_count_ = m.chunk_count();
+    current_.header = std::move(*m.mutable_header());
+    current_.payload.clear();
+    current_.payload.reserve(current_.header.payload_bytes());
+  } else {
+    if (m.has_header()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "header present in chunk ", m.chunk_index(), "; only chunk 0 carries it (seq ",
+          current_.header.seq(), " is still missing chunks ", next_chunk_, "..",
+          chunk_count_ - 1, ")")));
+    }
+    if (m.chunk_index() != next_chunk_) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "chunk_index ", m.chunk_index(), " out of order; expected ", next_chunk_)));
+    }
+    if (m.chunk_count() != chunk_count_) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "chunk_count changed from ", chunk_count_, " to ", m.chunk_count(), " within a scan")));
+    }
+  }
+  if (m.data().empty()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("chunk ", m.chunk_index(), " has no data")));
+  }
+  if (current_.payload.size() + m.data().size() > current_.header.payload_bytes()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(
+        "chunks add up to more than header.payload_bytes (", current_.header.payload_bytes(), ")")));
+  }
+  current_.payload.append(m.data());
+  ++next_chunk_;
+  if (next_chunk_ < chunk_count_) return std::optional<AssembledScan>();
+
+  in_progress_ = false;
+  if (current_.payload.size() != current_.header.payload_bytes()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(
+        "chunks add up to ", current_.payload.size(), " bytes; header.payload_bytes says ",
+        current_.header.payload_bytes())));
+  }
+  const uint32_t crc = wire::PayloadCrc32(current_.payload);
+  if (crc != current_.header.payload_crc32()) {
+    return Fail(absl::InvalidArgumentError(
+        absl::StrCat("header.payload_crc32 mismatch: header says ", current_.header.payload_crc32(),
+                     ", payload has ", crc)));
+  }
+  AssembledScan done = std::move(current_);
+  current_ = AssembledScan{};
+  return std::optional<AssembledScan>(std::move(done));
+}
+
+absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const engine::IngestLimits& limits) {
+  const v1::ScanHeader& h = scan.header;  // validated by ScanAssembler at chunk 0
+  core::DracoDecodeLimits decode_limits;
+  decode_limits.max_points = limits.max_points_per_scan;
+  decode_limits.max_bytes = limits.max_scan_bytes;
+  absl::StatusOr<core::DracoHeader> draco = core::InspectDraco(scan.payload, decode_limits);
+  if (!draco.ok()) {
+    return absl::Status(draco.status().code(), absl::StrCat("data: ", draco.status().message()));
+  }
+  if (draco->Version() != h.encoding().codec_version()) {
+    return absl::InvalidArgumentError(absl::StrCat("header.encoding.codec_version \"",
+                                                   h.encoding().codec_version(),
+                                                   "\" does not match the payload's Draco ",
+                                                   draco->Version()));
+  }
+  if (draco->num_points != h.encoding().point_count()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "header.encoding.point_count ", h.encoding().point_count(),
+        " does not match the payload, which holds ", draco->num_points, " points"));
+  }
+  absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(scan.payload, decode_limits);
+  if (!cloud.ok()) {
+    return absl::Status(cloud.status().code(), absl::StrCat("data: ", cloud.status().message()));
+  }
+  if (cloud->has_intensity() != h.encoding().has_intensity()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "header.encoding.has_intensity is ", h.encoding().has_intensity() ? "true" : "false",
+        " but the payload ", cloud->has_intensity() ? "has" : "has no", " intensity attribute"));
+  }
+
+  ValidatedScan out;
+  out.cloud = std::move(*cloud);
+  storage::ScanRecord& record = out.record;
+  record.map_name = h.map_id();
+  record.robot_name = h.robot_id();
+  record.session_name = h.session_id();
+  record.seq = h.seq();
+  record.stamp_ns = h.stamp_ns();
+  record.sensor_kind = h.sensor_kind();
+  record.odom_pose = wire::FromProto(h.odom_pose());
+  record.extrinsic = h.has_extrinsic() ? wire::FromProto(h.extrinsic()) : core::Pose::Identity();
+  record.codec = h.encoding().codec();
+  record.codec_version = h.encoding().codec_version();
+  record.point_count = h.encoding().point_count();
+  record.quantization_bits = static_cast<int>(h.encoding().quantization_bits());
+  record.has_intensity = h.encoding().has_intensity();
+  record.payload_crc32 = h.payload_crc32();
+  record.payload = std::move(scan.payload);
+  return out;
+}
+
+}  // namespace hybridmap::service
