@@ -28,9 +28,9 @@
 #include <string>
 #include <vector>
 
+#include "engine/ingest_limits.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "engine/ingest_limits.h"
 #include "service/tile_encoding.h"
 #include "storage/map_store.h"
 

@@ -11,10 +11,9 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/hybrid_size.h"
 #include "mapping/baselines/hybrid_baseline.h"
@@ -145,8 +144,9 @@ int Main(int argc, char** argv) {
       os.precision, os.recall, os.true_positives, os.truth_library, os.detected,
       os.distractors_labelled, os.max_position_error_m, os.median_position_error_m,
       os.max_yaw_error_deg, os.median_yaw_error_deg);
-  std::printf("%s", core::FormatHybridSizeReport(core::ComputeHybridSizeReport(map->points.size(), true,
-                                                                   st.downsampled_points, hybrid))
+  std::printf("%s", core::FormatHybridSizeReport(
+                        core::ComputeHybridSizeReport(map->points.size(), true,
+                                                      st.downsampled_points, hybrid))
                         .c_str());
 
   // Incremental pass after the last stop: the dirty region is where that stop added voxels the

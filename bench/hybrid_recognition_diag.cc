@@ -12,10 +12,10 @@
 #include <string>
 #include <vector>
 
+#include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
 #include "mapping/hybrid/pass.h"
 #include "mapping/testing/hybrid_lab.h"
-#include "mapping/geometry/voxel.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -82,9 +82,10 @@ int Main(int argc, char** argv) {
               st.recognition_s, st.clusters, st.objects);
   const testing::ObjectScore os = testing::ScoreObjects(hybrid->objects, map->objects, *library);
   for (const std::string& l : os.lines) std::printf("  %s\n", l.c_str());
-  std::printf("precision %.3f recall %.3f (%d of %d), %d on distractors; yaw max %.2f median %.2f\n",
-              os.precision, os.recall, os.true_positives, os.truth_library,
-              os.distractors_labelled, os.max_yaw_error_deg, os.median_yaw_error_deg);
+  std::printf(
+      "precision %.3f recall %.3f (%d of %d), %d on distractors; yaw max %.2f median %.2f\n",
+      os.precision, os.recall, os.true_positives, os.truth_library, os.distractors_labelled,
+      os.max_yaw_error_deg, os.median_yaw_error_deg);
 
   const internal::Points points = VoxelDownsample(map->points, o.leaf_m).points;
   const internal::Recogniser recogniser(*library, o, hybrid->planes, points);

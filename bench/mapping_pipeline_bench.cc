@@ -29,8 +29,8 @@
 #include <vector>
 
 #include "core/draco_codec.h"
-#include "mapping/geometry/ate.h"
 #include "mapping/baselines/registration_baseline.h"
+#include "mapping/geometry/ate.h"
 #include "mapping/registration/scan_registrar.h"
 #include "mapping/testing/sim_run.h"
 #include "mapping/testing/synthetic_room.h"
@@ -106,24 +106,24 @@ Throughput BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOp
         "  scan %zu: error (%.3f %.3f %.3f) m (%.2f %.2f %.2f) deg, guess off %.3f m %.2f deg, "
         "%s%s; ms pre %.1f submap %.1f reg %.1f insert %.1f total %.1f\n",
         i, d.x(), d.y(), d.z(), rpy.x(), rpy.y(), rpy.z(),
-                (r.guess.translation - run.truth[i].translation).norm(),
-                RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
-                r.status == ScanStatus::kRegistered ? "" : "UNREGISTERED ", r.detail.c_str(),
+        (r.guess.translation - run.truth[i].translation).norm(),
+        RotationAngleRad(r.guess.rotation, run.truth[i].rotation) * 180 / M_PI,
+        r.status == ScanStatus::kRegistered ? "" : "UNREGISTERED ", r.detail.c_str(),
         r.times_ms.preprocess, r.times_ms.submap, r.times_ms.registration, r.times_ms.insert,
         r.times_ms.total);
   }
   std::printf(
       "%-28s ours/%s   %4zu scans  %6.1f scans/s  median ms: pre %6.1f submap %6.1f "
       "reg %6.1f insert %5.1f total %6.1f  ATE %.4f m rot %.3f deg (odom %.4f m)  "
-      "unregistered %d (laser %d)\n%-28s             mean ms: pre %6.1f submap %6.1f reg %6.1f insert %5.1f "
+      "unregistered %d (laser %d)\n%-28s             mean ms: pre %6.1f submap %6.1f reg %6.1f "
+      "insert %5.1f "
       "total %6.1f\n",
       label, RegistrationMethodName(options.method), run.scans.size(), report->scans_per_s,
       report->median_ms.preprocess, report->median_ms.submap, report->median_ms.registration,
       report->median_ms.insert, report->median_ms.total, report->registered.ate_rmse_m,
       report->registered.rotation_rmse_deg, report->odometry.ate_rmse_m, report->unregistered,
-      report->laser_unregistered, "",
-      report->mean_ms.preprocess, report->mean_ms.submap, report->mean_ms.registration,
-      report->mean_ms.insert, report->mean_ms.total);
+      report->laser_unregistered, "", report->mean_ms.preprocess, report->mean_ms.submap,
+      report->mean_ms.registration, report->mean_ms.insert, report->mean_ms.total);
   return {report->scans_per_s, cpu_s > 0 ? static_cast<double>(run.scans.size()) / cpu_s : 0.0,
           report->registered.ate_rmse_m};
 }

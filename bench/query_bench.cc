@@ -40,17 +40,16 @@
 // Nothing is asserted: this is a benchmark (--smoke runs every step briefly so that ctest keeps it
 // working).
 #include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sqlite3.h>
-#include <sys/resource.h>
-#include <spawn.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <grpcpp/create_channel.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/security/credentials.h>
+#include <netinet/in.h>
+#include <spawn.h>
+#include <sqlite3.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -153,9 +152,12 @@ core::PointCloud TileCloud(int seed, int points) {
   core::PointCloud cloud;
   for (int i = 0; i < points; ++i) {
     const float a = u(rng), b = u(rng);
-    if (i % 3 == 0) cloud.points.emplace_back(a, b, noise(rng));
-    else if (i % 3 == 1) cloud.points.emplace_back(a, 0.5f + noise(rng), b * 0.4f);
-    else cloud.points.emplace_back(7.5f + noise(rng), a, b * 0.4f);
+    if (i % 3 == 0)
+      cloud.points.emplace_back(a, b, noise(rng));
+    else if (i % 3 == 1)
+      cloud.points.emplace_back(a, 0.5f + noise(rng), b * 0.4f);
+    else
+      cloud.points.emplace_back(7.5f + noise(rng), a, b * 0.4f);
   }
   return cloud;
 }
@@ -260,7 +262,9 @@ double StatCpuSeconds(const std::string& path) {
          static_cast<double>(sysconf(_SC_CLK_TCK));
 }
 
-double ProcessCpuSeconds(pid_t pid) { return StatCpuSeconds("/proc/" + std::to_string(pid) + "/stat"); }
+double ProcessCpuSeconds(pid_t pid) {
+  return StatCpuSeconds("/proc/" + std::to_string(pid) + "/stat");
+}
 
 // CPU seconds of the threads of `pid` named `name` (the daemon's query lane: "hm-query-lane").
 double ThreadsCpuSeconds(pid_t pid, const std::string& name) {
@@ -309,8 +313,12 @@ Rate SqliteRate(const std::string& db, double seconds) {
   const double secs = SecondsSince(start);
   sqlite3_finalize(get);
   sqlite3_close(con);
-  return {0.0, static_cast<double>(lat.size()) / secs, bytes / secs / 1e6, Percentile(lat, 0.5),
-          Percentile(lat, 0.99), 0};
+  return {0.0,
+          static_cast<double>(lat.size()) / secs,
+          bytes / secs / 1e6,
+          Percentile(lat, 0.5),
+          Percentile(lat, 0.99),
+          0};
 }
 
 // --- the load generator -------------------------------------------------------------------------
@@ -341,7 +349,8 @@ class Load {
   // `tiles_per_call`: distinct random tiles per GetTiles call (1: one tile per call).
   Load(const std::string& address, pid_t server_pid, const std::vector<core::TileKey>& keys,
        int clients, int tiles_per_call = 1)
-      : keys_(keys), server_pid_(server_pid),
+      : keys_(keys),
+        server_pid_(server_pid),
         tiles_per_call_(std::min<int>(tiles_per_call, static_cast<int>(keys.size()))) {
     for (int c = 0; c < clients; ++c) {
       stubs_.push_back(v1::Query::NewStub(OwnChannel(address)));
@@ -363,8 +372,8 @@ class Load {
   Rate Closed(double seconds, const std::atomic<bool>* stop = nullptr) {
     Reset();
     closed_ = true;
-    end_ = start_ + std::chrono::duration_cast<Clock::duration>(
-                        std::chrono::duration<double>(seconds));
+    end_ = start_ +
+           std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
     stop_ = stop;
     for (int c = 0; c < static_cast<int>(stubs_.size()); ++c) Send(c, Clock::now());
     return Wait(seconds);
@@ -381,8 +390,8 @@ class Load {
     std::mt19937 rng(99);
     std::exponential_distribution<double> gap(per_client);
     auto after = [&](Clock::time_point t) {
-      return t + std::chrono::duration_cast<Clock::duration>(
-                     std::chrono::duration<double>(gap(rng)));
+      return t +
+             std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(gap(rng)));
     };
     for (int c = 0; c < static_cast<int>(stubs_.size()); ++c) next.push({after(start_), c});
     const auto end = start_ + std::chrono::duration_cast<Clock::duration>(
@@ -514,9 +523,10 @@ class Load {
     if (server_pid_ > 0) {
       const double server_cpu = ProcessCpuSeconds(server_pid_) - server_cpu_start_;
       r.server_cpu_us = server_cpu * 1e6 / tiles;
-      r.lane_share = server_cpu > 0
-                         ? (ThreadsCpuSeconds(server_pid_, kLaneThreads) - lane_cpu_start_) / server_cpu
-                         : 0.0;
+      r.lane_share =
+          server_cpu > 0
+              ? (ThreadsCpuSeconds(server_pid_, kLaneThreads) - lane_cpu_start_) / server_cpu
+              : 0.0;
     }
     r.client_cpu_us = (SelfCpuSeconds() - client_cpu_start_) * 1e6 / tiles;
     if (errors_ > 0) std::cerr << "query_bench: " << errors_ << " failed calls\n";
@@ -654,9 +664,9 @@ class ReaderProcess {
     posix_spawn_file_actions_adddup2(&actions, out[1], STDOUT_FILENO);
     posix_spawn_file_actions_addclose(&actions, in[1]);
     posix_spawn_file_actions_addclose(&actions, out[0]);
-    const std::vector<std::string> args = {g_self_exe,          "--reader-child", address,
-                                           std::to_string(mode), std::to_string(rate),
-                                           std::to_string(tiles)};
+    const std::vector<std::string> args = {
+        g_self_exe,           "--reader-child",     address,
+        std::to_string(mode), std::to_string(rate), std::to_string(tiles)};
     std::vector<char*> argv;
     for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);
@@ -691,8 +701,8 @@ class ReaderProcess {
 
 // One ingest phase of one repeat against `d`, into a fresh map: 0 alone, 1 under 8 closed-loop
 // readers, 2 under the open-loop fleet at `fleet_rate`.
-void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fleet_rate,
-                   int scans, int repeat, int mode, bool reader_process) {
+void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fleet_rate, int scans,
+                   int repeat, int mode, bool reader_process) {
   const std::string address = d.server->address();
   client::Client admin(OwnChannel(address));
   const std::string n = std::to_string(repeat);
@@ -793,9 +803,8 @@ int Run(const Options& o) {
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));
     daemons.push_back({"B", other.get(), {}, {}, {}, {}, {}, {}});
-    std::printf("A: %s %s\nB: %s %s\n", o.server_bin.c_str(),
-                absl::StrJoin(args, " ").c_str(), bin.c_str(),
-                absl::StrJoin(other_args, " ").c_str());
+    std::printf("A: %s %s\nB: %s %s\n", o.server_bin.c_str(), absl::StrJoin(args, " ").c_str(),
+                bin.c_str(), absl::StrJoin(other_args, " ").c_str());
   }
   // "64" for A alone, "64 A" / "64 B" with two daemons.
   auto labelled = [&](const std::string& row, const Daemon& d) {
@@ -822,8 +831,8 @@ int Run(const Options& o) {
       }
       std::vector<std::unique_ptr<Load>> loads;
       for (const Daemon& d : daemons) {
-        loads.push_back(std::make_unique<Load>(d.server->address(), d.server->pid(), keys,
-                                               clients, per_call));
+        loads.push_back(
+            std::make_unique<Load>(d.server->address(), d.server->pid(), keys, clients, per_call));
       }
       std::vector<std::vector<Rate>> runs(daemons.size());
       for (int r = 0; r < o.repeats; ++r) {
@@ -855,8 +864,8 @@ int Run(const Options& o) {
                   "P99<=5", "SERVER CPU");
       std::vector<std::unique_ptr<Load>> loads;
       for (const Daemon& d : daemons) {
-        loads.push_back(std::make_unique<Load>(d.server->address(), d.server->pid(), keys,
-                                               kOpenLoopClients));
+        loads.push_back(
+            std::make_unique<Load>(d.server->address(), d.server->pid(), keys, kOpenLoopClients));
       }
       std::vector<double> best_of(daemons.size(), 0.0);
       for (const double rate : o.rates) {
@@ -912,16 +921,17 @@ int Run(const Options& o) {
   std::printf("\ningest (scans of 20k points stored/s)\n");
   for (const Daemon& d : daemons) {
     const double a = Median(d.alone);
-    std::printf("%s: alone %s; under 8 closed-loop readers %s (%.0f%% of alone; the readers got "
-                "%s tiles/s); under the open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
-                d.label.c_str(), Spread(d.alone, 1).c_str(), Spread(d.closed8, 1).c_str(),
-                a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, Spread(d.reader_tiles, 0).c_str(),
-                fleet_rate,
-                Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
-    std::printf("%s: kept per pair (loaded / alone measured right before it): under 8 readers %s "
-                "%%, under the fleet %s %%\n",
-                d.label.c_str(), Spread(Kept(d.closed8, d.alone_before_closed8), 0).c_str(),
-                Spread(Kept(d.open64, d.alone_before_open64), 0).c_str());
+    std::printf(
+        "%s: alone %s; under 8 closed-loop readers %s (%.0f%% of alone; the readers got "
+        "%s tiles/s); under the open-loop fleet at %.0f tiles/s %s (%.0f%% of alone)\n",
+        d.label.c_str(), Spread(d.alone, 1).c_str(), Spread(d.closed8, 1).c_str(),
+        a > 0 ? 100.0 * Median(d.closed8) / a : 0.0, Spread(d.reader_tiles, 0).c_str(), fleet_rate,
+        Spread(d.open64, 1).c_str(), a > 0 ? 100.0 * Median(d.open64) / a : 0.0);
+    std::printf(
+        "%s: kept per pair (loaded / alone measured right before it): under 8 readers %s "
+        "%%, under the fleet %s %%\n",
+        d.label.c_str(), Spread(Kept(d.closed8, d.alone_before_closed8), 0).c_str(),
+        Spread(Kept(d.open64, d.alone_before_open64), 0).c_str());
   }
   if (other && other->Terminate() != 0) return 1;
   return server.Terminate() == 0 ? 0 : 1;
@@ -947,27 +957,42 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (arg == "--seconds") o.seconds = std::atof(next().c_str());
-    else if (arg == "--repeats") o.repeats = std::atoi(next().c_str());
-    else if (arg == "--tiles") o.tiles = std::atoi(next().c_str());
-    else if (arg == "--ingest-scans") o.ingest_scans = std::max(1, std::atoi(next().c_str()));
-    else if (arg == "--server-bin") o.server_bin = next();
-    else if (arg == "--server-args") o.server_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
+    if (arg == "--seconds")
+      o.seconds = std::atof(next().c_str());
+    else if (arg == "--repeats")
+      o.repeats = std::atoi(next().c_str());
+    else if (arg == "--tiles")
+      o.tiles = std::atoi(next().c_str());
+    else if (arg == "--ingest-scans")
+      o.ingest_scans = std::max(1, std::atoi(next().c_str()));
+    else if (arg == "--server-bin")
+      o.server_bin = next();
+    else if (arg == "--server-args")
+      o.server_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
     else if (arg == "--ab-args") {
       o.ab = true;
       o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
     } else if (arg == "--ab-bin") {
       o.ab = true;
       o.ab_bin = next();
-    } else if (arg == "--region-tiles") o.region_tiles = std::atoi(next().c_str());
-    else if (arg == "--client-window") hybridmap::g_client_window = std::atoi(next().c_str());
-    else if (arg == "--client-frame") hybridmap::g_client_frame = std::atoi(next().c_str());
-    else if (arg == "--client-no-bdp") hybridmap::g_client_bdp = false;
-    else if (arg == "--no-ingest") o.ingest = false;
-    else if (arg == "--no-open") o.open_loop = false;
-    else if (arg == "--reader-process") o.reader_process = true;
-    else if (arg == "--rows") o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
-    else if (arg == "--ingest-only") o.queries = false;
+    } else if (arg == "--region-tiles")
+      o.region_tiles = std::atoi(next().c_str());
+    else if (arg == "--client-window")
+      hybridmap::g_client_window = std::atoi(next().c_str());
+    else if (arg == "--client-frame")
+      hybridmap::g_client_frame = std::atoi(next().c_str());
+    else if (arg == "--client-no-bdp")
+      hybridmap::g_client_bdp = false;
+    else if (arg == "--no-ingest")
+      o.ingest = false;
+    else if (arg == "--no-open")
+      o.open_loop = false;
+    else if (arg == "--reader-process")
+      o.reader_process = true;
+    else if (arg == "--rows")
+      o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
+    else if (arg == "--ingest-only")
+      o.queries = false;
     else if (arg == "--rates") {
       o.rates.clear();
       for (absl::string_view r : absl::StrSplit(next(), ',')) {

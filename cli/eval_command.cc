@@ -4,10 +4,9 @@
 #include <iostream>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -45,8 +44,8 @@ mapping::TrajectoryError Score(const std::string& path, const std::vector<core::
   std::map<int64_t, size_t> truth_at;
   for (size_t i = 0; i < truth_stamps.size(); ++i) {
     if (!truth_at.emplace(truth_stamps[i], i).second) {
-      Fail(absl::InvalidArgumentError(absl::StrCat("the ground truth has time stamp ",
-                                                   truth_stamps[i], " twice")),
+      Fail(absl::InvalidArgumentError(
+               absl::StrCat("the ground truth has time stamp ", truth_stamps[i], " twice")),
            kExitBadArguments);
     }
   }

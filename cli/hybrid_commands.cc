@@ -143,20 +143,21 @@ void PrintStats(const HybridArgs& args) {
                                FormatBytes(downsampled_stored))
             << absl::StrFormat("  hybrid map                               %10s  (stored %s)\n",
                                FormatBytes(r.hybrid_bytes), FormatBytes(hybrid->stored_bytes))
-            << absl::StrFormat("    structure  %3d planes   %10s  (inliers %d points %s, outlines "
-                               "%d points %s; 2 float32 a point in the plane)\n",
-                               r.planes, FormatBytes(r.structure_bytes), r.inlier_points,
-                               FormatBytes(r.inlier_bytes), r.outline_points,
-                               FormatBytes(r.outline_bytes))
+            << absl::StrFormat(
+                   "    structure  %3d planes   %10s  (inliers %d points %s, outlines "
+                   "%d points %s; 2 float32 a point in the plane)\n",
+                   r.planes, FormatBytes(r.structure_bytes), r.inlier_points,
+                   FormatBytes(r.inlier_bytes), r.outline_points, FormatBytes(r.outline_bytes))
             << absl::StrFormat("    objects    %3d          %10s\n", r.objects,
                                FormatBytes(r.object_bytes))
             << absl::StrFormat("    meshes     %3d          %10s  (%d vertices, %d triangles)\n",
                                r.meshes, FormatBytes(r.mesh_bytes), r.mesh_vertices,
                                r.mesh_triangles)
-            << absl::StrFormat("  clusters   %3d          %10s  (stored %s; %d points; the pass's "
-                               "intermediate data, not part of the hybrid map)\n",
-                               r.clusters, FormatBytes(r.cluster_bytes),
-                               FormatBytes(hybrid->cluster_stored_bytes), r.cluster_points)
+            << absl::StrFormat(
+                   "  clusters   %3d          %10s  (stored %s; %d points; the pass's "
+                   "intermediate data, not part of the hybrid map)\n",
+                   r.clusters, FormatBytes(r.cluster_bytes),
+                   FormatBytes(hybrid->cluster_stored_bytes), r.cluster_points)
             << absl::StrFormat("  raw → downsampled %.1fx, raw → hybrid %.1fx\n",
                                r.RawToDownsampledRatio(), r.RawToHybridRatio());
 }

@@ -22,8 +22,8 @@
 #include "cli/commands.h"
 #include "cli/hybrid_commands.h"
 #include "client/client.h"
-#include "export/hybrid_export.h"
 #include "core/draco_codec.h"
+#include "export/hybrid_export.h"
 #include "io/scan_io.h"
 
 namespace hybridmap::cli {
@@ -302,9 +302,8 @@ void ExportHybrid(const MapArgs& args, exports::ExportFormat format) {
   // Models the directory has; objects of other (uploaded) models are written as their box.
   exports::ModelLibrary library;
   for (const std::string& id : ids) {
-    absl::StatusOr<exports::ModelLibrary> one =
-        exports::LoadModelLibrary(args.models_dir.empty() ? DefaultModelsDir() : args.models_dir,
-                                  {id});
+    absl::StatusOr<exports::ModelLibrary> one = exports::LoadModelLibrary(
+        args.models_dir.empty() ? DefaultModelsDir() : args.models_dir, {id});
     if (one.ok()) library.merge(*one);
   }
   exports::ExportOptions options;
@@ -337,9 +336,10 @@ void ExportMap(const MapArgs& args) {
   const std::string format = args.format.empty() ? extension : args.format;
   exports::ExportFormat hybrid_format;
   if (!exports::ParseExportFormat(format, &hybrid_format)) {
-    Fail(absl::InvalidArgumentError(absl::StrCat(
-             args.out, ": give --format vrml|gltf|ply|pcd|xml or an output ending in "
-                       ".wrl/.glb/.ply/.pcd/.xml")),
+    Fail(absl::InvalidArgumentError(
+             absl::StrCat(args.out,
+                          ": give --format vrml|gltf|ply|pcd|xml or an output ending in "
+                          ".wrl/.glb/.ply/.pcd/.xml")),
          kExitBadArguments);
   }
   // pcd and ply are the registered points unless --hybrid; the others are always the hybrid map.
@@ -441,8 +441,7 @@ void PrintTrajectory(const MapArgs& args) {
   }
   std::cerr << absl::StrFormat(
       "map %s at version %d: %d poses%s (%d registered, %d unregistered, %d pending)\n",
-      trajectory->map_id, trajectory->version,
-      counts[0] + counts[1] + counts[2] + counts[3],
+      trajectory->map_id, trajectory->version, counts[0] + counts[1] + counts[2] + counts[3],
       args.sensor.empty() ? std::string() : absl::StrCat(" of sensor ", args.sensor),
       counts[static_cast<int>(client::ScanState::kRegistered)],
       counts[static_cast<int>(client::ScanState::kUnregistered)],

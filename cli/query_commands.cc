@@ -169,8 +169,10 @@ void Diff(const QueryArgs& args) {
     }
     const auto record = [](const client::ObjectRecord& o) {
       const Eigen::Vector3d& p = o.pose.translation;
-      return nlohmann::json{{"class", o.class_name}, {"model_id", o.model_id},
-                            {"position", {p.x(), p.y(), p.z()}}, {"score", o.score}};
+      return nlohmann::json{{"class", o.class_name},
+                            {"model_id", o.model_id},
+                            {"position", {p.x(), p.y(), p.z()}},
+                            {"score", o.score}};
     };
     nlohmann::json objects = nlohmann::json::array();
     for (const client::ObjectChange& c : diff->objects) {
@@ -194,12 +196,11 @@ void Diff(const QueryArgs& args) {
                                diff->from_version, diff->to_version, counts[0], counts[1],
                                counts[2]);
   for (const client::TileChange& c : diff->tiles) {
-    std::cout << absl::StrFormat("%-8s %-28s %s\n", client::ChangeKindName(c.kind),
-                                 c.key.ToString(),
-                                 c.kind == client::ChangeKind::kRemoved
-                                     ? std::string()
-                                     : absl::StrCat(FormatBytes(c.to_bytes), ", written in ",
-                                                    c.written_in_version));
+    std::cout << absl::StrFormat(
+        "%-8s %-28s %s\n", client::ChangeKindName(c.kind), c.key.ToString(),
+        c.kind == client::ChangeKind::kRemoved
+            ? std::string()
+            : absl::StrCat(FormatBytes(c.to_bytes), ", written in ", c.written_in_version));
   }
   for (const client::ObjectChange& c : diff->objects) {
     const client::ObjectRecord& o = c.to.has_value() ? *c.to : *c.from;
@@ -309,13 +310,18 @@ void Grid(const QueryArgs& args) {
   }
   if (absl::Status s = WritePgmYaml(*grid, base); !s.ok()) Fail(s, kExitFailure);
   if (args.json) {
-    std::cout << nlohmann::json{{"map_id", grid->map_id},     {"version", grid->version},
-                                {"width", grid->width},       {"height", grid->height},
+    std::cout << nlohmann::json{{"map_id", grid->map_id},
+                                {"version", grid->version},
+                                {"width", grid->width},
+                                {"height", grid->height},
                                 {"resolution_m", grid->resolution_m},
                                 {"origin", {grid->origin.x(), grid->origin.y()}},
-                                {"occupied", grid->occupied}, {"free", grid->free},
-                                {"poses", grid->poses},       {"lod", grid->lod},
-                                {"pgm", base + ".pgm"},       {"yaml", base + ".yaml"}}
+                                {"occupied", grid->occupied},
+                                {"free", grid->free},
+                                {"poses", grid->poses},
+                                {"lod", grid->lod},
+                                {"pgm", base + ".pgm"},
+                                {"yaml", base + ".yaml"}}
                      .dump(2)
               << "\n";
     return;
@@ -422,8 +428,8 @@ void Render(const QueryArgs& args) {
           top[i] = p.z();
           std::array<uint8_t, 3> c = kLayerColours[static_cast<size_t>(l)];
           if (l == 0) {
-            const double shade = std::clamp((p.z() - box->min.z()) / std::max(extent.z(), 1e-6),
-                                            0.0, 1.0);
+            const double shade =
+                std::clamp((p.z() - box->min.z()) / std::max(extent.z(), 1e-6), 0.0, 1.0);
             const auto g = static_cast<uint8_t>(200 - 170 * shade);
             c = {g, g, g};
           }
@@ -435,16 +441,21 @@ void Render(const QueryArgs& args) {
   }
   if (absl::Status s = WritePng(args.out, width, height, rgb); !s.ok()) Fail(s, kExitFailure);
   if (args.json) {
-    std::cout << nlohmann::json{{"map_id", args.map_id}, {"version", version},
-                                {"width", width},        {"height", height},
-                                {"pixel_m", pixel},      {"points_drawn", drawn},
-                                {"skipped_parts", skipped_tiles}, {"png", args.out}}
+    std::cout << nlohmann::json{{"map_id", args.map_id},
+                                {"version", version},
+                                {"width", width},
+                                {"height", height},
+                                {"pixel_m", pixel},
+                                {"points_drawn", drawn},
+                                {"skipped_parts", skipped_tiles},
+                                {"png", args.out}}
                      .dump(2)
               << "\n";
     return;
   }
-  std::cout << absl::StrFormat("rendered map %s at version %d: %d x %d px of %g m, %d points -> %s\n",
-                               args.map_id, version, width, height, pixel, drawn, args.out);
+  std::cout << absl::StrFormat(
+      "rendered map %s at version %d: %d x %d px of %g m, %d points -> %s\n", args.map_id, version,
+      width, height, pixel, drawn, args.out);
 }
 
 void AddCommon(CLI::App* command, QueryArgs* args, bool with_version = true) {

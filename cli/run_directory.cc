@@ -46,9 +46,10 @@ absl::StatusOr<SensorRun> ReadSensorRun(const fs::path& dir, bool extrinsic_requ
   }
   const std::string extrinsic_path = (dir / kExtrinsicFile).string();
   if (extrinsic_required && access(extrinsic_path.c_str(), F_OK) != 0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        extrinsic_path, " is missing: a planar laser's scans need its mounting base <- laser "
-                        "(tx ty tz qx qy qz qw)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(extrinsic_path,
+                     " is missing: a planar laser's scans need its mounting base <- laser "
+                     "(tx ty tz qx qy qz qw)"));
   }
   absl::StatusOr<core::Pose> extrinsic = io::ReadExtrinsicFile(extrinsic_path);
   if (!extrinsic.ok()) return extrinsic.status();
@@ -84,9 +85,9 @@ absl::StatusOr<RunDirectory> ReadRunDirectory(const std::string& directory, bool
   run.entries.reserve(run.main_scans + run.laser_scans);
   size_t m = 0, l = 0;
   while (m < run.main_scans || l < run.laser_scans) {
-    const bool take_laser = l < run.laser_scans &&
-                            (m >= run.main_scans ||
-                             laser.poses[l].stamp_ns <= main->poses[m].stamp_ns);
+    const bool take_laser =
+        l < run.laser_scans &&
+        (m >= run.main_scans || laser.poses[l].stamp_ns <= main->poses[m].stamp_ns);
     if (take_laser) {
       run.entries.push_back({laser.files[l], laser.poses[l], true});
       ++l;
@@ -116,9 +117,8 @@ absl::StatusOr<client::Scan> RunDirectorySource::Get(size_t index) {
   if (entry.planar_laser) scan.sensor_kind = client::SensorKind::kLidar2dPlanar;
   scan.cloud = *std::move(cloud);
   const fs::path path(entry.file);
-  scan.name = entry.planar_laser
-                  ? (fs::path(kLaserSubdirectory) / path.filename()).string()
-                  : path.filename().string();
+  scan.name = entry.planar_laser ? (fs::path(kLaserSubdirectory) / path.filename()).string()
+                                 : path.filename().string();
   return scan;
 }
 

@@ -1,12 +1,11 @@
 #include "cli/run_directory.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <filesystem>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "io/scan_io.h"
 
@@ -23,7 +22,8 @@ core::Pose At(double x) {
 
 // Writes a run of `stamps.size()` scans into `dir`: scan i holds i + 1 points (so a read scan
 // tells which file it came from), odometry x = stamp in s.
-void WriteRun(const fs::path& dir, const std::vector<int64_t>& stamps, const core::Pose* extrinsic) {
+void WriteRun(const fs::path& dir, const std::vector<int64_t>& stamps,
+              const core::Pose* extrinsic) {
   fs::create_directories(dir);
   std::vector<io::StampedPose> poses;
   for (size_t i = 0; i < stamps.size(); ++i) {
@@ -75,10 +75,9 @@ TEST_F(RunDirectoryTest, InterleavesTheLaserByStampLaserFirst) {
     bool laser;
     size_t points;
   };
-  const std::vector<Expected> expected = {{1 * kS, true, 1},  {1 * kS, false, 1},
-                                          {2 * kS, false, 2}, {2 * kS + kS / 2, true, 2},
-                                          {3 * kS, true, 3},  {3 * kS, false, 3},
-                                          {4 * kS, true, 4}};
+  const std::vector<Expected> expected = {
+      {1 * kS, true, 1}, {1 * kS, false, 1}, {2 * kS, false, 2}, {2 * kS + kS / 2, true, 2},
+      {3 * kS, true, 3}, {3 * kS, false, 3}, {4 * kS, true, 4}};
   RunDirectorySource source(*std::move(run));
   ASSERT_EQ(source.size(), expected.size());
   for (size_t i = 0; i < expected.size(); ++i) {
@@ -122,8 +121,8 @@ TEST_F(RunDirectoryTest, MalformedLaserDirectoryNamesTheFile) {
   EXPECT_NE(run.status().message().find("--no-laser"), std::string::npos) << run.status();
 
   // One pose too many for the laser's scan files.
-  ASSERT_TRUE(io::WriteExtrinsicFile((dir_ / "laser" / "extrinsic.txt").string(),
-                                     laser_extrinsic_).ok());
+  ASSERT_TRUE(
+      io::WriteExtrinsicFile((dir_ / "laser" / "extrinsic.txt").string(), laser_extrinsic_).ok());
   ASSERT_TRUE(io::WriteTumFile((dir_ / "laser" / "poses.txt").string(),
                                {{1 * kS, At(1)}, {2 * kS, At(2)}, {3 * kS, At(3)}})
                   .ok());

@@ -130,8 +130,8 @@ void WaitRegistered(client::Client& client, const UploadArgs& args) {
       std::cout << absl::StrFormat(
           "registered: %d, unregistered: %d of %d scans%s in session %s (map version %d)\n",
           registered, unregistered, trajectory->poses.size(),
-          laser > 0 ? absl::StrCat(" (", laser, " planar-laser)") : std::string(),
-          args.session_id, trajectory->version);
+          laser > 0 ? absl::StrCat(" (", laser, " planar-laser)") : std::string(), args.session_id,
+          trajectory->version);
       return;
     }
     if (now - last_change >= timeout) {

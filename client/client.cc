@@ -11,10 +11,10 @@
 #include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
 #include "client/proto_conversion.h"
+#include "core/content_hash.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
-#include "core/content_hash.h"
 
 namespace hybridmap::client {
 namespace {
@@ -59,8 +59,8 @@ class PartCollector {
       hash_ = core::kFnv1a64Offset;
     }
     Tile& tile = tiles_.back();
-    if (*key != tile.key || part.part_index() != next_ ||
-        part.part_count() != expected_ || part.content_hash() != tile.content_hash) {
+    if (*key != tile.key || part.part_index() != next_ || part.part_count() != expected_ ||
+        part.content_hash() != tile.content_hash) {
       return Fail(*key, part, next_);
     }
     hash_ = core::Fnv1a64(part.data(), hash_);
@@ -87,8 +87,8 @@ class PartCollector {
     if (tiles_.empty() || closed_ == tiles_.size()) return true;
     closed_ = tiles_.size();
     if (hash_ != tiles_.back().content_hash) {
-      problem_ = absl::DataLossError(absl::StrCat(
-          "tile ", tiles_.back().key.ToString(), ": parts do not match the content hash"));
+      problem_ = absl::DataLossError(absl::StrCat("tile ", tiles_.back().key.ToString(),
+                                                  ": parts do not match the content hash"));
       return false;
     }
     return true;
@@ -103,7 +103,7 @@ class PartCollector {
   std::vector<Tile> tiles_;
   size_t next_ = 0;      // next part index of the last tile
   size_t expected_ = 0;  // part count of the last tile
-  size_t closed_ = 0;   // tiles whose hash was checked
+  size_t closed_ = 0;    // tiles whose hash was checked
   uint64_t hash_ = core::kFnv1a64Offset;
   absl::Status problem_;
 };
@@ -381,8 +381,8 @@ absl::StatusOr<std::vector<Tile>> Client::GetTiles(const std::string& map_id,
   absl::StatusOr<std::vector<Tile>> tiles = collector.Finish(reader->Finish());
   if (!tiles.ok()) return tiles.status();
   if (tiles->size() != keys.size()) {
-    return absl::DataLossError(absl::StrCat("asked for ", keys.size(), " tiles, received ",
-                                            tiles->size()));
+    return absl::DataLossError(
+        absl::StrCat("asked for ", keys.size(), " tiles, received ", tiles->size()));
   }
   for (size_t i = 0; i < keys.size(); ++i) {
     if ((*tiles)[i].key != keys[i]) {
@@ -438,8 +438,8 @@ absl::StatusOr<RegionUpdate> Client::QueryRegion(const RegionQuery& query) {
   if (!problem.ok()) return problem;
   if (!tiles.ok()) return tiles.status();
   if (!have_summary || tiles->size() != expected) {
-    return absl::DataLossError(absl::StrCat("QueryRegion: received ", tiles->size(), " of ",
-                                            expected, " tiles"));
+    return absl::DataLossError(
+        absl::StrCat("QueryRegion: received ", tiles->size(), " of ", expected, " tiles"));
   }
   update.tiles = std::move(*tiles);
   return update;

@@ -56,9 +56,9 @@ struct SessionInfo {
 
 // Per-map settings of CreateMap (admin.proto). Empty / 0: the server's default.
 struct MapSettings {
-  std::string registration_method;  // "ndt" (default), "icp" or "gicp"
-  double tile_edge_m = 0.0;         // 1..64 m; 0: default 8 m
-  double voxel_leaf_m = 0.0;        // 0.005..0.5 m; 0: default 0.02 m
+  std::string registration_method;    // "ndt" (default), "icp" or "gicp"
+  double tile_edge_m = 0.0;           // 1..64 m; 0: default 8 m
+  double voxel_leaf_m = 0.0;          // 0.005..0.5 m; 0: default 0.02 m
   int64_t history_keep_versions = 0;  // 0: keep every version; N: the last N
 };
 
@@ -231,8 +231,8 @@ struct RegionQuery {
 struct RegionUpdate {
   std::string map_id;
   int64_t version = 0;
-  std::vector<Tile> tiles;           // missing or changed, complete and hash-checked
-  std::vector<core::TileKey> drop;   // known tiles no longer in the region at `version`
+  std::vector<Tile> tiles;          // missing or changed, complete and hash-checked
+  std::vector<core::TileKey> drop;  // known tiles no longer in the region at `version`
   uint32_t unchanged = 0;
 };
 
@@ -374,8 +374,8 @@ class Client {
                                        const MapSettings& settings = {});
   // Folds old versions: keep `keep_from_version` and later, or (keep_from_version = 0) the last
   // `keep_last` versions.
-  absl::StatusOr<CompactionResult> CompactMap(const std::string& map_id,
-                                              int64_t keep_from_version, int64_t keep_last);
+  absl::StatusOr<CompactionResult> CompactMap(const std::string& map_id, int64_t keep_from_version,
+                                              int64_t keep_last);
   // Asks for one full hybrid pass over the latest version (admin.proto RebuildHybrid); returns
   // that version. NOT_FOUND: unknown map; FAILED_PRECONDITION: the map has no version.
   absl::StatusOr<int64_t> RebuildHybrid(const std::string& map_id);

@@ -129,7 +129,7 @@ struct UploadOptions {
   // kLidar2dPlanar scans use this many position bits (1..30) instead of encode.quantization_bits
   // when it is more.
   int planar_laser_quantization_bits = kDefaultPlanarLaserQuantizationBits;
-  SensorKind sensor_kind = SensorKind::kUnspecified;  // of scans that do not name their own
+  SensorKind sensor_kind = SensorKind::kUnspecified;   // of scans that do not name their own
   size_t max_unacked_scans = kDefaultMaxUnackedScans;  // >= 1
   BackoffOptions backoff;
   std::chrono::milliseconds give_up_without_progress = kDefaultGiveUpWithoutProgress;

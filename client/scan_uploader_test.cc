@@ -10,14 +10,13 @@
 #include <random>
 #include <set>
 #include <thread>
-
-#include "proto/wire.h"
 #include <vector>
 
 #include "client/scan_message.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
 namespace {
@@ -53,7 +52,8 @@ class FakeIngest final : public v1::Ingest::Service {
       if (message.chunk_index() + 1 < message.chunk_count()) continue;
       std::lock_guard<std::mutex> lock(mu_);
       if (message.chunk_count() > 1) ++chunked_scans_;
-      if (payload.size() != header.payload_bytes() || wire::PayloadCrc32(payload) != header.payload_crc32()) {
+      if (payload.size() != header.payload_bytes() ||
+          wire::PayloadCrc32(payload) != header.payload_crc32()) {
         return {grpc::StatusCode::INVALID_ARGUMENT, "payload_crc32 mismatch"};
       }
       if (header.seq() == reject_seq_) {

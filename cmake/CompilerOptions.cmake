@@ -4,7 +4,10 @@ function(hybridmap_set_warnings target)
     -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast -Wcast-align
     -Woverloaded-virtual -Wnull-dereference -Wformat=2 -Wimplicit-fallthrough)
   if(HYBRIDMAP_WERROR)
-    target_compile_options(${target} PRIVATE -Werror)
+    # GCC 12 reports these two from inside libstdc++'s streambuf and Eigen's SSE loads, inlined
+    # into our code (false positives of its flow analysis): warnings, but not errors.
+    target_compile_options(${target} PRIVATE -Werror -Wno-error=null-dereference
+                                             -Wno-error=array-bounds)
   endif()
 endfunction()
 

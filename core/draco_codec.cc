@@ -35,9 +35,7 @@ absl::Status CheckBits(int bits, absl::string_view name) {
 
 }  // namespace
 
-std::string DracoHeader::Version() const {
-  return absl::StrCat(version_major, ".", version_minor);
-}
+std::string DracoHeader::Version() const { return absl::StrCat(version_major, ".", version_minor); }
 
 double DracoQuantizationBound(double largest_extent_m, int quantization_bits) {
   const double max_quantized = std::ldexp(1.0, quantization_bits) - 1.0;
@@ -47,8 +45,8 @@ double DracoQuantizationBound(double largest_extent_m, int quantization_bits) {
 absl::StatusOr<DracoHeader> InspectDraco(absl::string_view bytes, const DracoDecodeLimits& limits) {
   if (bytes.empty()) return absl::InvalidArgumentError("payload is empty");
   if (bytes.size() > limits.max_bytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("payload has ", bytes.size(),
-                                                     " bytes, over the cap of ", limits.max_bytes));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("payload has ", bytes.size(), " bytes, over the cap of ", limits.max_bytes));
   }
   if (bytes.size() < kPointCountOffset + 4) {
     return absl::InvalidArgumentError(
@@ -63,17 +61,18 @@ absl::StatusOr<DracoHeader> InspectDraco(absl::string_view bytes, const DracoDec
   header.version_minor = u[6];
   if (header.version_major != draco::kDracoPointCloudBitstreamVersionMajor ||
       header.version_minor > draco::kDracoPointCloudBitstreamVersionMinor) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "unsupported Draco bitstream version ", header.Version(), " (this build reads ",
-        int{draco::kDracoPointCloudBitstreamVersionMajor}, ".0 to ",
-        int{draco::kDracoPointCloudBitstreamVersionMajor}, ".",
-        int{draco::kDracoPointCloudBitstreamVersionMinor}, ")"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("unsupported Draco bitstream version ", header.Version(),
+                     " (this build reads ", int{draco::kDracoPointCloudBitstreamVersionMajor},
+                     ".0 to ", int{draco::kDracoPointCloudBitstreamVersionMajor}, ".",
+                     int{draco::kDracoPointCloudBitstreamVersionMinor}, ")"));
   }
   if (u[7] != kPointCloudGeometry) {
     return absl::InvalidArgumentError(
         absl::StrCat("Draco payload holds geometry type ", int{u[7]}, ", expected a point cloud"));
   }
-  if (u[8] != draco::POINT_CLOUD_SEQUENTIAL_ENCODING && u[8] != draco::POINT_CLOUD_KD_TREE_ENCODING) {
+  if (u[8] != draco::POINT_CLOUD_SEQUENTIAL_ENCODING &&
+      u[8] != draco::POINT_CLOUD_KD_TREE_ENCODING) {
     return absl::InvalidArgumentError(
         absl::StrCat("unknown Draco point cloud encoding method ", int{u[8]}));
   }
@@ -91,14 +90,14 @@ absl::StatusOr<DracoHeader> InspectDraco(absl::string_view bytes, const DracoDec
   header.num_points = static_cast<uint32_t>(num_points);
   if (header.num_points > limits.max_points) {
     return absl::ResourceExhaustedError(absl::StrCat("payload claims ", header.num_points,
-                                                     " points, over the cap of ",
-                                                     limits.max_points, " points per scan"));
+                                                     " points, over the cap of ", limits.max_points,
+                                                     " points per scan"));
   }
   const uint64_t plausible = uint64_t{limits.max_points_per_byte} * bytes.size();
   if (header.num_points > plausible) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "payload claims ", header.num_points, " points but its ", bytes.size(),
-        " bytes can hold at most ", plausible, " (truncated or corrupt)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("payload claims ", header.num_points, " points but its ", bytes.size(),
+                     " bytes can hold at most ", plausible, " (truncated or corrupt)"));
   }
   return header;
 }
@@ -134,12 +133,12 @@ absl::StatusOr<EncodedCloud> EncodeDraco(const PointCloud& cloud,
   const auto n = static_cast<draco::PointIndex::ValueType>(cloud.size());
   draco::PointCloudBuilder builder;
   builder.Start(n);
-  const int pos_att = builder.AddAttribute(draco::GeometryAttribute::POSITION, 3,
-                                           draco::DT_FLOAT32);
+  const int pos_att =
+      builder.AddAttribute(draco::GeometryAttribute::POSITION, 3, draco::DT_FLOAT32);
   builder.SetAttributeValuesForAllPoints(pos_att, cloud.points.data(), sizeof(Eigen::Vector3f));
   if (cloud.has_intensity()) {
-    const int int_att = builder.AddAttribute(draco::GeometryAttribute::GENERIC, 1,
-                                             draco::DT_FLOAT32);
+    const int int_att =
+        builder.AddAttribute(draco::GeometryAttribute::GENERIC, 1, draco::DT_FLOAT32);
     builder.SetAttributeValuesForAllPoints(int_att, cloud.intensity.data(), sizeof(float));
   }
   std::unique_ptr<draco::PointCloud> pc = builder.Finalize(/*deduplicate_points=*/false);

@@ -40,8 +40,8 @@ struct EncodedCloud {
 
 // Hard limits applied before Draco allocates anything.
 struct DracoDecodeLimits {
-  uint32_t max_points = 5'000'000;        // per scan
-  size_t max_bytes = size_t{64} << 20;    // encoded size
+  uint32_t max_points = 5'000'000;      // per scan
+  size_t max_bytes = size_t{64} << 20;  // encoded size
   // A payload may not claim more points than its bytes can hold: at least one bit per point
   // (kd-tree coding of dense quantised scans stays far above that).
   uint32_t max_points_per_byte = 8;
@@ -51,8 +51,8 @@ struct DracoDecodeLimits {
 struct DracoHeader {
   int version_major = 0;
   int version_minor = 0;
-  bool sequential = false;   // sequential (order preserved) vs kd-tree
-  uint32_t num_points = 0;   // as claimed by the payload
+  bool sequential = false;  // sequential (order preserved) vs kd-tree
+  uint32_t num_points = 0;  // as claimed by the payload
   std::string Version() const;
 };
 
@@ -63,7 +63,8 @@ absl::StatusOr<DracoHeader> InspectDraco(absl::string_view bytes, const DracoDec
 
 // Encodes positions (and intensity when present). INVALID_ARGUMENT for empty clouds, non-finite
 // points, intensity of the wrong length or options out of range.
-absl::StatusOr<EncodedCloud> EncodeDraco(const PointCloud& cloud, const DracoEncodeOptions& options);
+absl::StatusOr<EncodedCloud> EncodeDraco(const PointCloud& cloud,
+                                         const DracoEncodeOptions& options);
 
 // Inspects, then decodes. Refuses payloads with attributes other than one float3 POSITION and at
 // most one float1 GENERIC (intensity), and payloads that decode to non-finite coordinates.

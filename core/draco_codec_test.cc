@@ -1,11 +1,11 @@
 #include "core/draco_codec.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstring>
 #include <limits>
 #include <random>
-
-#include <gtest/gtest.h>
 
 namespace hybridmap::core {
 namespace {

@@ -8,11 +8,10 @@
 #ifndef HYBRIDMAP_CORE_HYBRID_MAP_H_
 #define HYBRIDMAP_CORE_HYBRID_MAP_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/pose.h"
 

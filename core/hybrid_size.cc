@@ -48,8 +48,8 @@ HybridSizeReport ComputeHybridSizeReport(size_t raw_points, bool raw_has_intensi
     r.mesh_vertices += m.vertices.size();
     r.mesh_triangles += m.triangles.size();
   }
-  r.mesh_bytes =
-      r.meshes * kMeshHeaderBytes + r.mesh_vertices * kPointBytes + r.mesh_triangles * kTriangleBytes;
+  r.mesh_bytes = r.meshes * kMeshHeaderBytes + r.mesh_vertices * kPointBytes +
+                 r.mesh_triangles * kTriangleBytes;
   r.clusters = map.clusters.size();
   for (const Cluster& c : map.clusters) r.cluster_points += c.points.size();
   r.cluster_bytes = r.clusters * sizeof(uint64_t) + r.cluster_points * kPointBytes;
@@ -70,8 +70,8 @@ std::string FormatHybridSizeReport(const HybridSizeReport& r) {
              r.raw_points, Bytes(r.raw_bytes), r.downsampled_points, Bytes(r.downsampled_bytes),
              r.RawToDownsampledRatio(), Bytes(r.hybrid_bytes), r.RawToHybridRatio(), r.planes,
              Bytes(r.structure_bytes), r.inlier_points, Bytes(r.inlier_bytes), r.outline_points,
-             Bytes(r.outline_bytes), r.objects, Bytes(r.object_bytes), r.meshes,
-             r.mesh_vertices, Bytes(r.mesh_bytes), r.mesh_triangles) +
+             Bytes(r.outline_bytes), r.objects, Bytes(r.object_bytes), r.meshes, r.mesh_vertices,
+             Bytes(r.mesh_bytes), r.mesh_triangles) +
          absl::StrFormat("clusters   %5d  %8d points        %10s  (intermediate, not counted)\n",
                          r.clusters, r.cluster_points, Bytes(r.cluster_bytes));
 }

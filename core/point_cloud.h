@@ -2,9 +2,8 @@
 #ifndef HYBRIDMAP_CORE_POINT_CLOUD_H_
 #define HYBRIDMAP_CORE_POINT_CLOUD_H_
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 namespace hybridmap::core {
 

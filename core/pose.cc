@@ -41,9 +41,9 @@ Eigen::Vector3d Pose::operator*(const Eigen::Vector3d& p) const {
 absl::Status ValidatePose(const Eigen::Vector3d& translation, const Eigen::Vector4d& xyzw,
                           absl::string_view field) {
   if (!translation.allFinite()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(field, ".translation is not finite (", translation.x(), ", ",
-                     translation.y(), ", ", translation.z(), ")"));
+    return absl::InvalidArgumentError(absl::StrCat(field, ".translation is not finite (",
+                                                   translation.x(), ", ", translation.y(), ", ",
+                                                   translation.z(), ")"));
   }
   if (!xyzw.allFinite()) {
     return absl::InvalidArgumentError(absl::StrCat(field, ".rotation is not finite"));

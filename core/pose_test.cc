@@ -1,9 +1,9 @@
 #include "core/pose.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <limits>
-
-#include <gtest/gtest.h>
 
 namespace hybridmap::core {
 namespace {

@@ -6,11 +6,16 @@ namespace hybridmap::core {
 
 const char* LayerName(Layer layer) {
   switch (layer) {
-    case Layer::kPoints: return "points";
-    case Layer::kStructure: return "structure";
-    case Layer::kObjects: return "objects";
-    case Layer::kMeshes: return "meshes";
-    case Layer::kClusters: return "clusters";
+    case Layer::kPoints:
+      return "points";
+    case Layer::kStructure:
+      return "structure";
+    case Layer::kObjects:
+      return "objects";
+    case Layer::kMeshes:
+      return "meshes";
+    case Layer::kClusters:
+      return "clusters";
   }
   return "unknown";
 }

@@ -6,12 +6,11 @@
 #ifndef HYBRIDMAP_CORE_TILE_KEY_H_
 #define HYBRIDMAP_CORE_TILE_KEY_H_
 
+#include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
 #include <string>
 #include <tuple>
-
-#include <Eigen/Core>
 
 namespace hybridmap::core {
 
@@ -41,9 +40,7 @@ struct TileKey {
   int32_t iy = 0;
   int32_t iz = 0;
 
-  friend bool operator==(const TileKey& a, const TileKey& b) {
-    return a.Tuple() == b.Tuple();
-  }
+  friend bool operator==(const TileKey& a, const TileKey& b) { return a.Tuple() == b.Tuple(); }
   friend bool operator!=(const TileKey& a, const TileKey& b) { return !(a == b); }
   friend bool operator<(const TileKey& a, const TileKey& b) { return a.Tuple() < b.Tuple(); }
   std::tuple<int, int, int32_t, int32_t, int32_t> Tuple() const {

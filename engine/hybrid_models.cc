@@ -5,8 +5,8 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
-#include "export/hybrid_export.h"
 #include "engine/names.h"
+#include "export/hybrid_export.h"
 
 namespace hybridmap::engine {
 

@@ -7,9 +7,9 @@
 
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
-#include "mapping/testing/hybrid_lab.h"
-#include "mapping/geometry/tiles.h"
 #include "engine/hybrid_scheduler.h"
+#include "mapping/geometry/tiles.h"
+#include "mapping/testing/hybrid_lab.h"
 
 namespace hybridmap::engine {
 namespace {

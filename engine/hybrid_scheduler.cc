@@ -11,8 +11,8 @@
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
-#include "export/hybrid_export.h"
 #include "engine/hybrid_models.h"
+#include "export/hybrid_export.h"
 
 namespace hybridmap::engine {
 namespace {
@@ -75,8 +75,8 @@ absl::Status LoadHybrid(storage::MapStore& store, const std::string& map, core::
 // when none.
 absl::StatusOr<std::vector<Eigen::AlignedBox3f>> DirtyBoxes(storage::MapStore& store,
                                                             const std::string& map,
-                                                            core::Version after,
-                                                            core::Version upto, double edge) {
+                                                            core::Version after, core::Version upto,
+                                                            double edge) {
   std::set<core::TileKey> changed;
   for (core::Version v = after + 1; v <= upto; ++v) {
     absl::StatusOr<std::vector<core::TileKey>> keys = store.ListChangedTiles(map, v);

@@ -37,8 +37,8 @@
 #include "core/hybrid_map.h"
 #include "core/point_cloud.h"
 #include "core/tile_key.h"
-#include "mapping/hybrid/pass.h"
 #include "engine/commit_listener.h"
+#include "mapping/hybrid/pass.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::engine {

@@ -1,5 +1,7 @@
 #include "engine/map_worker.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
@@ -11,20 +13,18 @@
 #include <utility>
 #include <vector>
 
-#include <spdlog/spdlog.h>
-
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
+#include "mapping/geometry/tiles.h"
 #include "mapping/registration/options.h"
 #include "mapping/registration/scan_registrar.h"
-#include "mapping/geometry/tiles.h"
 
 namespace hybridmap::engine {
 namespace {
 
-constexpr int kSensorKindTofCamera = 2;     // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
-constexpr int kSensorKindPlanarLaser = 5;   // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
+constexpr int kSensorKindTofCamera = 2;    // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
+constexpr int kSensorKindPlanarLaser = 5;  // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
 // Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
 constexpr size_t kLaserSeedChunkScans = 256;
 // A refused scan is retried at most this many times, each time after a scan registered within
@@ -44,9 +44,9 @@ core::DracoDecodeLimits StoredScanDecodeLimits() {
 // The reasons of a refusal that may change when the map grows (not too few points; an
 // undecodable payload has no reason of the registrar's).
 using Reason = mapping::UnregisteredReason;
-constexpr Reason kRetryableReasons[] = {Reason::kEmptySubmap,  Reason::kNotConverged,
-                                        Reason::kPoorFitness,  Reason::kCorrectionTooLarge,
-                                        Reason::kAmbiguous,    Reason::kFreeSpaceConflict};
+constexpr Reason kRetryableReasons[] = {Reason::kEmptySubmap, Reason::kNotConverged,
+                                        Reason::kPoorFitness, Reason::kCorrectionTooLarge,
+                                        Reason::kAmbiguous,   Reason::kFreeSpaceConflict};
 
 bool Retryable(Reason reason) {
   return std::find(std::begin(kRetryableReasons), std::end(kRetryableReasons), reason) !=
@@ -55,11 +55,9 @@ bool Retryable(Reason reason) {
 
 // The same for a stored reason ("name: detail", as ProcessBatch writes it).
 bool RetryableReason(const std::string& reason) {
-  return std::any_of(std::begin(kRetryableReasons), std::end(kRetryableReasons),
-                     [&](Reason r) {
-                       return absl::StartsWith(
-                           reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"));
-                     });
+  return std::any_of(std::begin(kRetryableReasons), std::end(kRetryableReasons), [&](Reason r) {
+    return absl::StartsWith(reason, absl::StrCat(mapping::UnregisteredReasonName(r), ":"));
+  });
 }
 
 double MillisSince(std::chrono::steady_clock::time_point start) {
@@ -80,8 +78,8 @@ absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::Point
     auto e = core::EncodeDraco(points, options);
     if (!e.ok()) return e.status();
     if (e->bytes.size() > storage::kMaxTilePartBytes) {
-      return absl::InternalError(absl::StrCat("tile part of ", e->bytes.size(),
-                                              " bytes exceeds the part cap"));
+      return absl::InternalError(
+          absl::StrCat("tile part of ", e->bytes.size(), " bytes exceeds the part cap"));
     }
     storage::TilePart part;
     part.codec = e->codec;
@@ -102,9 +100,8 @@ absl::StatusOr<std::vector<storage::TilePart>> EncodeTileParts(const core::Point
   (b.max - b.min).maxCoeff(&axis);
   std::vector<uint32_t> order(cloud.size());
   std::iota(order.begin(), order.end(), 0u);
-  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t c) {
-    return cloud.points[a][axis] < cloud.points[c][axis];
-  });
+  std::sort(order.begin(), order.end(),
+            [&](uint32_t a, uint32_t c) { return cloud.points[a][axis] < cloud.points[c][axis]; });
   const size_t n_parts = (cloud.size() + kTilePartPoints - 1) / kTilePartPoints;
   const size_t per_part = (cloud.size() + n_parts - 1) / n_parts;  // balanced slabs
   for (size_t begin = 0; begin < cloud.size(); begin += per_part) {
@@ -126,8 +123,8 @@ absl::StatusOr<core::PointCloud> DecodeTile(const storage::TileData& tile) {
   for (const storage::TilePart& part : tile.parts) {
     auto decoded = core::DecodeDraco(part.payload, limits);
     if (!decoded.ok()) {
-      return absl::DataLossError(absl::StrCat("tile ", tile.key.ToString(), ": ",
-                                              decoded.status().message()));
+      return absl::DataLossError(
+          absl::StrCat("tile ", tile.key.ToString(), ": ", decoded.status().message()));
     }
     cloud.points.insert(cloud.points.end(), decoded->points.begin(), decoded->points.end());
   }
@@ -336,7 +333,8 @@ class MapWorker {
     if (last != nullptr) {
       last_pose = last->corrected;
       last_odom = last->guess;
-      if (auto scan = store_->ListScansById(map_name_, {last->scan_id}); scan.ok() && !scan->empty()) {
+      if (auto scan = store_->ListScansById(map_name_, {last->scan_id});
+          scan.ok() && !scan->empty()) {
         last_odom = scan->front().odom_pose;
       }
     }
@@ -353,9 +351,8 @@ class MapWorker {
       auto scan = by_id.find(r->scan_id);
       if (scan == by_id.end()) continue;
       if (r->status == storage::RegistrationStatus::kRegistered) {
-        registrar_->SeedSession(
-            r->robot_name.empty() ? r->session_name : r->robot_name, r->corrected,
-            scan->second->odom_pose);
+        registrar_->SeedSession(r->robot_name.empty() ? r->session_name : r->robot_name,
+                                r->corrected, scan->second->odom_pose);
       } else if (r->status == storage::RegistrationStatus::kUnregistered &&
                  RetryableReason(r->reason)) {
         refused_[r->scan_id].guess = r->guess.translation;
@@ -428,11 +425,9 @@ class MapWorker {
         // its result, as for an unregistered scan).
         const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
         n_laser += laser ? 1 : 0;
-        const mapping::ScanContext context{job.robot.empty() ? job.session : job.robot,
-                                           job.retry};
+        const mapping::ScanContext context{job.robot.empty() ? job.session : job.robot, job.retry};
         absl::StatusOr<mapping::ScanResult> r =
-            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic,
-                                                   context)
+            laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic, context)
                   : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);
         if (!r.ok()) {
           reg.status = storage::RegistrationStatus::kUnregistered;
@@ -489,9 +484,10 @@ class MapWorker {
     if (batch_status.ok()) {
       for (auto& [key, points] : added) {
         auto it = tiles_.find(key);
-        core::PointCloud m = it == tiles_.end()
-                                 ? mapping::MergeTile(core::PointCloud{}, points, tile_options_, key.lod)
-                                 : mapping::MergeTile(it->second, points, tile_options_, key.lod);
+        core::PointCloud m =
+            it == tiles_.end()
+                ? mapping::MergeTile(core::PointCloud{}, points, tile_options_, key.lod)
+                : mapping::MergeTile(it->second, points, tile_options_, key.lod);
         auto parts = EncodeTileParts(m);
         if (!parts.ok()) {
           batch_status = parts.status();
@@ -531,9 +527,11 @@ class MapWorker {
       spdlog::error("map {}: batch of {} scans not committed: {}", map_name_, batch.size(),
                     std::string(batch_status.message()));
     } else {
-      spdlog::debug("map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
-                    "commit {:.0f} ms", map_name_, version, commit.cause, commit.put_tiles.size(),
-                    register_ms, tiles_ms, MillisSince(commit_start));
+      spdlog::debug(
+          "map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
+          "commit {:.0f} ms",
+          map_name_, version, commit.cause, commit.put_tiles.size(), register_ms, tiles_ms,
+          MillisSince(commit_start));
     }
     for (size_t i = 0; i < batch.size(); ++i) {
       outcomes[i].version = version;
@@ -542,8 +540,7 @@ class MapWorker {
       std::vector<std::function<void(const RegistrationOutcome&)>> late;
       {
         std::lock_guard<std::mutex> lock(mu_);
-        if (auto it = recovery_in_flight_.find(batch[i].scan_id);
-            it != recovery_in_flight_.end()) {
+        if (auto it = recovery_in_flight_.find(batch[i].scan_id); it != recovery_in_flight_.end()) {
           late = std::move(it->second);
           recovery_in_flight_.erase(it);
         }
@@ -632,7 +629,7 @@ class MapWorker {
   // A refused scan awaiting a retry (its payload is read back from the store then).
   struct RefusedScan {
     Eigen::Vector3d guess = Eigen::Vector3d::Zero();  // map frame, where it was tried
-    int attempts = 0;       // retries so far
+    int attempts = 0;                                 // retries so far
     bool map_grew = false;  // a scan registered within the submap radius since the last try
   };
   std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
@@ -671,7 +668,8 @@ absl::Status MapWorkerPool::Recover(storage::MapStore& reader) {
     if (!counts.ok()) return counts.status();
     if (counts->pending == 0) continue;
     if (auto w = WorkerFor(map.name); !w.ok()) {
-      spdlog::error("map {}: worker did not start: {}", map.name, std::string(w.status().message()));
+      spdlog::error("map {}: worker did not start: {}", map.name,
+                    std::string(w.status().message()));
     }
   }
   return absl::OkStatus();

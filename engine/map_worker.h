@@ -47,7 +47,7 @@ inline constexpr int kTileQuantizationBits = 16;
 struct MapWorkerOptions {
   std::string db_path;
   bool synchronous_full = true;
-  size_t queue_scans = kDefaultQueueScans;       // per map; Enqueue blocks beyond it
+  size_t queue_scans = kDefaultQueueScans;         // per map; Enqueue blocks beyond it
   size_t max_batch_scans = kDefaultMaxBatchScans;  // scans per committed version, at most
   // Called after every committed version (before the jobs' on_done), on the worker thread.
   CommitListener on_commit;
@@ -79,10 +79,10 @@ struct RegistrationJob {
   // continues it): the registrar anchors each robot's guesses on that robot's own scans.
   std::string robot;
   uint64_t seq = 0;
-  int sensor_kind = 0;   // hybridmap.v1.SensorKind
-  core::PointCloud cloud;  // sensor frame
-  core::Pose odom_pose;    // map ← base
-  core::Pose extrinsic;    // base ← sensor
+  int sensor_kind = 0;                                      // hybridmap.v1.SensorKind
+  core::PointCloud cloud;                                   // sensor frame
+  core::Pose odom_pose;                                     // map ← base
+  core::Pose extrinsic;                                     // base ← sensor
   std::function<void(const RegistrationOutcome&)> on_done;  // optional
   // A retry of a scan refused earlier (the worker's own, once the map around it grew): when it
   // is refused again nothing is written for it.

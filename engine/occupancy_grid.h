@@ -11,10 +11,9 @@
 #ifndef HYBRIDMAP_ENGINE_OCCUPANCY_GRID_H_
 #define HYBRIDMAP_ENGINE_OCCUPANCY_GRID_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
-
-#include <Eigen/Core>
 
 namespace hybridmap::engine {
 
@@ -27,9 +26,9 @@ struct GridSpec {
   double origin_x = 0.0;  // map-frame corner of cell (0, 0), metres
   double origin_y = 0.0;
   double resolution_m = 0.05;
-  uint32_t width = 0;  // cells along x
+  uint32_t width = 0;   // cells along x
   uint32_t height = 0;  // cells along y
-  double min_z = 0.0;  // obstacle band, metres
+  double min_z = 0.0;   // obstacle band, metres
   double max_z = 0.0;
   double max_range_m = 10.0;
 };

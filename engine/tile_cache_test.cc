@@ -33,7 +33,7 @@ TEST(TileCacheTest, EvictsLeastRecentlyUsedByBytes) {
   cache.Insert("m", a);
   cache.Insert("m", b);
   ASSERT_EQ(cache.Find("m", InfoOf(*a)), a);  // a is now the most recent
-  cache.Insert("m", c);                         // 1200 bytes > 1000: evicts b
+  cache.Insert("m", c);                       // 1200 bytes > 1000: evicts b
   EXPECT_EQ(cache.Find("m", InfoOf(*b)), nullptr);
   EXPECT_EQ(cache.Find("m", InfoOf(*a)), a);
   EXPECT_EQ(cache.Find("m", InfoOf(*c)), c);

@@ -30,9 +30,7 @@ core::Version WatchHub::Subscription::WaitAbove(core::Version seen,
                                                 std::chrono::milliseconds timeout) {
   absl::MutexLock lock(&hub_->mu_);
   const MapState& state = hub_->maps_[map_];
-  const auto above = [&]() {
-    return hub_->stopping_ || state.latest > seen;
-  };
+  const auto above = [&]() { return hub_->stopping_ || state.latest > seen; };
   hub_->mu_.AwaitWithTimeout(absl::Condition(&above), absl::FromChrono(timeout));
   return state.latest;
 }
@@ -40,9 +38,9 @@ core::Version WatchHub::Subscription::WaitAbove(core::Version seen,
 absl::StatusOr<WatchHub::Subscription> WatchHub::Subscribe(const std::string& map) {
   absl::MutexLock lock(&mu_);
   if (watchers_ >= max_watchers_) {
-    return absl::ResourceExhaustedError(absl::StrCat(
-        "the server already serves ", watchers_, " map watchers (limit ", max_watchers_,
-        "); cancel one or retry later"));
+    return absl::ResourceExhaustedError(absl::StrCat("the server already serves ", watchers_,
+                                                     " map watchers (limit ", max_watchers_,
+                                                     "); cancel one or retry later"));
   }
   ++watchers_;
   ++maps_[map].watchers;

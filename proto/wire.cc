@@ -54,8 +54,8 @@ absl::StatusOr<core::TileKey> FromProto(const v1::TileKey& key, absl::string_vie
         absl::StrCat(field, ".layer \"", key.layer(), "\" is not a known layer (", known, ")"));
   }
   if (key.lod() >= static_cast<uint32_t>(core::kLodCount)) {
-    return absl::InvalidArgumentError(absl::StrCat(field, ".lod ", key.lod(),
-                                                   " is out of range 0..", core::kLodCount - 1));
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".lod ", key.lod(), " is out of range 0..", core::kLodCount - 1));
   }
   out.lod = static_cast<int>(key.lod());
   out.ix = key.ix();

@@ -4,9 +4,8 @@
 #ifndef HYBRIDMAP_PROTO_WIRE_H_
 #define HYBRIDMAP_PROTO_WIRE_H_
 
-#include <cstdint>
-
 #include <Eigen/Core>
+#include <cstdint>
 
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"

@@ -1,4 +1,11 @@
 // hybridmapd: the hybridmap server process. Thin: parse options, open the store, serve, drain.
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <pthread.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -7,24 +14,17 @@
 #include <string>
 #include <thread>
 
-#include <CLI/CLI.hpp>
-#include <grpcpp/ext/proto_server_reflection_plugin.h>
-#include <grpcpp/grpcpp.h>
-#include <grpcpp/health_check_service_interface.h>
-#include <pthread.h>
-#include <spdlog/spdlog.h>
-
 #include "absl/synchronization/mutex.h"
-#include "service/admin_service.h"
 #include "engine/commit_listener.h"
-#include "service/daemon_options.h"
 #include "engine/hybrid_models.h"
 #include "engine/hybrid_scheduler.h"
 #include "engine/ingest_limits.h"
-#include "service/ingest_service.h"
 #include "engine/map_worker.h"
-#include "service/query_service.h"
 #include "engine/service_context.h"
+#include "service/admin_service.h"
+#include "service/daemon_options.h"
+#include "service/ingest_service.h"
+#include "service/query_service.h"
 #include "storage/map_store.h"
 
 namespace hybridmap {
@@ -61,7 +61,8 @@ int Run(const service::DaemonOptions& options) {
   spdlog::set_level(spdlog::level::from_str(options.log_level));
   auto writer = OpenStore(options, /*read_only=*/false);
   if (!writer.ok()) {
-    spdlog::error("cannot open database {}: {}", options.db, std::string(writer.status().message()));
+    spdlog::error("cannot open database {}: {}", options.db,
+                  std::string(writer.status().message()));
     return kExitStartup;
   }
   auto reader = OpenStore(options, /*read_only=*/true);
@@ -209,7 +210,8 @@ int main(int argc, char** argv) {
   app.add_option("--port-file", port_file, "write the bound port to this file once listening");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error");
   app.add_option("--durability", durability, "full (survive power loss) | normal (survive crash)");
-  app.add_option("--models", models_dir, "built-in model library (a models/ dir with library.json)");
+  app.add_option("--models", models_dir,
+                 "built-in model library (a models/ dir with library.json)");
   app.add_option("--hybrid-pass", hybrid_pass, "on|off: the background hybrid pass")
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-settle-ms", hybrid_settle_ms,

@@ -8,13 +8,13 @@
 #ifndef HYBRIDMAP_SERVICE_ACK_STREAM_H_
 #define HYBRIDMAP_SERVICE_ACK_STREAM_H_
 
+#include <grpcpp/grpcpp.h>
+
 #include <atomic>
 #include <condition_variable>
 #include <deque>
 #include <mutex>
 #include <thread>
-
-#include <grpcpp/grpcpp.h>
 
 #include "absl/base/thread_annotations.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"

@@ -1,16 +1,16 @@
 #include "service/admin_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <map>
 #include <utility>
-
-#include <spdlog/spdlog.h>
 
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
-#include "service/query_map_info.h"
 #include "engine/hybrid_models.h"
+#include "service/query_map_info.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
 
@@ -91,7 +91,8 @@ void ModelToProto(const storage::ModelRecord& m, v1::ModelSource source, v1::Mod
 grpc::Status AdminService::CreateMap(grpc::ServerContext* /*context*/,
                                      const v1::CreateMapRequest* request,
                                      v1::MapSummary* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (request->description().size() > kMaxDescriptionBytes) {
     return ToGrpcStatus(
         absl::InvalidArgumentError(absl::StrCat("description is ", request->description().size(),
@@ -120,7 +121,8 @@ grpc::Status AdminService::ListMaps(grpc::ServerContext* /*context*/,
 
 grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
                                       const v1::GetMapInfoRequest* request, v1::MapInfo* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<storage::MapStats> stats = context_.reader->GetMapStats(request->map_id());
   if (!stats.ok()) return ToGrpcStatus(stats.status());
   SummaryToProto(stats->map, response->mutable_summary());
@@ -167,7 +169,8 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
 grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
                                        const v1::UploadModelRequest* request,
                                        v1::ModelInfo* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<storage::ModelRecord> model =
       engine::ModelFromUpload(request->model_id(), request->class_name(), request->mesh_ply());
   if (!model.ok()) return ToGrpcStatus(model.status());
@@ -195,26 +198,29 @@ grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
 grpc::Status AdminService::ListModels(grpc::ServerContext* /*context*/,
                                       const v1::ListModelsRequest* request,
                                       v1::ListModelsResponse* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<std::vector<storage::ModelRecord>> uploaded =
       context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
   if (!uploaded.ok()) return ToGrpcStatus(uploaded.status());
   std::map<std::string, std::pair<const storage::ModelRecord*, v1::ModelSource>> all;
   for (const auto& m : context_.builtin_models) all[m.model_id] = {&m, v1::MODEL_SOURCE_BUILTIN};
   for (const auto& m : *uploaded) all[m.model_id] = {&m, v1::MODEL_SOURCE_UPLOADED};
-  for (const auto& [id, entry] : all) ModelToProto(*entry.first, entry.second, response->add_models());
+  for (const auto& [id, entry] : all)
+    ModelToProto(*entry.first, entry.second, response->add_models());
   return grpc::Status::OK;
 }
 
 grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
                                       const v1::CompactMapRequest* request,
                                       v1::CompactMapResponse* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   const bool by_version = request->keep_from_version() != 0;
   const bool by_count = request->keep_last() != 0;
   if (by_version == by_count) {
-    return ToGrpcStatus(absl::InvalidArgumentError(
-        "give exactly one of keep_from_version and keep_last"));
+    return ToGrpcStatus(
+        absl::InvalidArgumentError("give exactly one of keep_from_version and keep_last"));
   }
   if (request->keep_from_version() < 0 || request->keep_last() < 0) {
     return ToGrpcStatus(absl::InvalidArgumentError("keep_from_version and keep_last must be >= 1"));
@@ -242,7 +248,8 @@ grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
 grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* /*context*/,
                                          const v1::RebuildHybridRequest* request,
                                          v1::RebuildHybridResponse* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<core::Version> version = context_.writer->RequestHybridRebuild(request->map_id());
   if (!version.ok()) return ToGrpcStatus(version.status());
   spdlog::info("map \"{}\": full hybrid rebuild requested at version {}", request->map_id(),

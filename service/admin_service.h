@@ -2,8 +2,8 @@
 #ifndef HYBRIDMAP_SERVICE_ADMIN_SERVICE_H_
 #define HYBRIDMAP_SERVICE_ADMIN_SERVICE_H_
 
-#include "hybridmap/v1/admin.grpc.pb.h"
 #include "engine/service_context.h"
+#include "hybridmap/v1/admin.grpc.pb.h"
 
 namespace hybridmap::service {
 

@@ -1,10 +1,9 @@
 #include "service/daemon_options.h"
 
 #include <malloc.h>
+#include <yaml-cpp/yaml.h>
 
 #include <set>
-
-#include <yaml-cpp/yaml.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -13,13 +12,24 @@ namespace hybridmap::service {
 namespace {
 
 const std::set<std::string>& KnownKeys() {
-  static const std::set<std::string> kKeys = {
-      "listen",    "db",          "port_file",         "log_level",
-      "durability", "shutdown_grace_ms", "max_points_per_scan", "max_scan_bytes",
-      "models_dir", "hybrid_pass", "hybrid_settle_ms", "watch_poll_ms",
-      "query_threads", "query_nice_increment", "query_inline_when_idle",
-      "query_share_while_writing", "grpc_max_pollers",
-      "malloc_trim_threshold_mb"};
+  static const std::set<std::string> kKeys = {"listen",
+                                              "db",
+                                              "port_file",
+                                              "log_level",
+                                              "durability",
+                                              "shutdown_grace_ms",
+                                              "max_points_per_scan",
+                                              "max_scan_bytes",
+                                              "models_dir",
+                                              "hybrid_pass",
+                                              "hybrid_settle_ms",
+                                              "watch_poll_ms",
+                                              "query_threads",
+                                              "query_nice_increment",
+                                              "query_inline_when_idle",
+                                              "query_share_while_writing",
+                                              "grpc_max_pollers",
+                                              "malloc_trim_threshold_mb"};
   return kKeys;
 }
 
@@ -53,9 +63,8 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     const std::string key = entry.first.as<std::string>();
     const YAML::Node& value = entry.second;
     if (KnownKeys().count(key) == 0) {
-      return absl::InvalidArgumentError(absl::StrCat(path, ": unknown key \"", key,
-                                                     "\"; known keys: ",
-                                                     absl::StrJoin(KnownKeys(), ", ")));
+      return absl::InvalidArgumentError(absl::StrCat(
+          path, ": unknown key \"", key, "\"; known keys: ", absl::StrJoin(KnownKeys(), ", ")));
     }
     absl::Status s;
     if (key == "listen") s = Read(value, key, path, &base.listen);
@@ -93,8 +102,8 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   if (o.listen.empty()) return absl::InvalidArgumentError("listen is empty");
   if (o.db.empty()) return absl::InvalidArgumentError("db is empty");
   if (kLevels.count(o.log_level) == 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("log_level \"", o.log_level, "\" is not one of ", absl::StrJoin(kLevels, ", ")));
+    return absl::InvalidArgumentError(absl::StrCat("log_level \"", o.log_level, "\" is not one of ",
+                                                   absl::StrJoin(kLevels, ", ")));
   }
   if (o.durability != "full" && o.durability != "normal") {
     return absl::InvalidArgumentError(

@@ -25,7 +25,7 @@ struct DaemonOptions {
   std::string log_level = "info";          // trace|debug|info|warn|error
   // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
   std::string durability = "full";
-  int shutdown_grace_ms = 2000;            // in-flight calls get this long after SIGTERM
+  int shutdown_grace_ms = 2000;  // in-flight calls get this long after SIGTERM
   // The hybrid pass: the built-in model library (a models/ directory with library.json; empty:
   // none, only uploaded models are recognised), whether the background pass runs, and how long
   // it waits after a registration commit for more to coalesce.

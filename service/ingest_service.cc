@@ -1,16 +1,16 @@
 #include "service/ingest_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <memory>
 #include <optional>
 #include <string>
 #include <utility>
 
-#include <spdlog/spdlog.h>
-
 #include "absl/strings/str_cat.h"
-#include "service/ack_stream.h"
-#include "proto/wire.h"
 #include "engine/map_worker.h"
+#include "proto/wire.h"
+#include "service/ack_stream.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
 
@@ -24,9 +24,9 @@ const grpc::Status& DrainingStatus() {
 }
 
 grpc::Status ScanError(const v1::ScanHeader& header, const absl::Status& status) {
-  return ToGrpcStatus(absl::Status(
-      status.code(), absl::StrCat("scan seq ", header.seq(), " of session \"", header.session_id(),
-                                  "\": ", status.message())));
+  return ToGrpcStatus(
+      absl::Status(status.code(), absl::StrCat("scan seq ", header.seq(), " of session \"",
+                                               header.session_id(), "\": ", status.message())));
 }
 
 v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
@@ -65,7 +65,8 @@ grpc::Status IngestService::StreamScans(
   while (stream->Read(&message)) {
     context_.writer_activity.Touch();  // the query lane yields while scans arrive
     if (context_.draining.load()) return finish(DrainingStatus());
-    if (acks->broken()) return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+    if (acks->broken())
+      return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
       spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
@@ -129,8 +130,9 @@ grpc::Status IngestService::StreamScans(
     }
   }
   if (assembler.in_progress()) {
-    return finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                               "stream ended in the middle of a chunked scan; its chunks do not add up"));
+    return finish(
+        grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                     "stream ended in the middle of a chunked scan; its chunks do not add up"));
   }
   // The client half-closed: send the registration acks still owed on this stream, then end.
   acks->WaitForRegistrations(context);
@@ -143,7 +145,8 @@ grpc::Status IngestService::StreamScans(
 grpc::Status IngestService::GetSessionState(grpc::ServerContext* /*context*/,
                                             const v1::GetSessionStateRequest* request,
                                             v1::SessionState* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (absl::Status s = engine::ValidateSessionId(request->session_id(), "session_id"); !s.ok()) {
     return ToGrpcStatus(s);
   }

@@ -3,8 +3,8 @@
 #ifndef HYBRIDMAP_SERVICE_INGEST_SERVICE_H_
 #define HYBRIDMAP_SERVICE_INGEST_SERVICE_H_
 
-#include "hybridmap/v1/ingest.grpc.pb.h"
 #include "engine/service_context.h"
+#include "hybridmap/v1/ingest.grpc.pb.h"
 
 namespace hybridmap::service {
 

@@ -19,15 +19,15 @@
 namespace hybridmap::service {
 
 // Documented limits (docs/query.md); exceeding one answers RESOURCE_EXHAUSTED.
-inline constexpr size_t kMaxListedTiles = 100'000;      // ListTiles, QueryRegion tiles in region
-inline constexpr size_t kMaxGetTilesKeys = 4096;        // GetTiles keys per call
+inline constexpr size_t kMaxListedTiles = 100'000;  // ListTiles, QueryRegion tiles in region
+inline constexpr size_t kMaxGetTilesKeys = 4096;    // GetTiles keys per call
 inline constexpr uint64_t kMaxStreamBytes = uint64_t{256} << 20;  // GetTiles / QueryRegion payload
-inline constexpr size_t kMaxKnownTiles = 100'000;       // QueryRegion known tiles
-inline constexpr size_t kMaxDiffChanges = 100'000;      // GetDiff changes
-inline constexpr size_t kMaxWatchers = 64;              // concurrent WatchMap streams
+inline constexpr size_t kMaxKnownTiles = 100'000;                 // QueryRegion known tiles
+inline constexpr size_t kMaxDiffChanges = 100'000;                // GetDiff changes
+inline constexpr size_t kMaxWatchers = 64;                        // concurrent WatchMap streams
 inline constexpr uint64_t kMaxGridCells = uint64_t{1} << 24;  // GetOccupancyGrid width · height
-inline constexpr double kMaxGridRayCells = 2e9;         // cells visited by all rays of one grid
-inline constexpr double kDefaultGridRangeM = 10.0;      // SR4000: 0..10 m
+inline constexpr double kMaxGridRayCells = 2e9;     // cells visited by all rays of one grid
+inline constexpr double kDefaultGridRangeM = 10.0;  // SR4000: 0..10 m
 inline constexpr double kMaxGridRangeM = 100.0;
 
 // The layer a request with no layer asks for.

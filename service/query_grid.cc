@@ -11,8 +11,8 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
-#include "proto/wire.h"
 #include "engine/occupancy_grid.h"
+#include "proto/wire.h"
 #include "service/query_args.h"
 #include "service/query_service.h"
 #include "service/scan_intake.h"
@@ -30,9 +30,8 @@ absl::Status CheckGridRequest(const v1::GetOccupancyGridRequest& request) {
   }
   if (!std::isfinite(request.min_z()) || !std::isfinite(request.max_z()) ||
       request.min_z() > request.max_z()) {
-    return absl::InvalidArgumentError(absl::StrCat("z range ", request.min_z(), "..",
-                                                   request.max_z(),
-                                                   " is not finite or min_z > max_z"));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "z range ", request.min_z(), "..", request.max_z(), " is not finite or min_z > max_z"));
   }
   if (!std::isfinite(request.max_range_m()) || request.max_range_m() < 0.0 ||
       request.max_range_m() > kMaxGridRangeM) {
@@ -40,10 +39,10 @@ absl::Status CheckGridRequest(const v1::GetOccupancyGridRequest& request) {
                                                    " is outside 0..", kMaxGridRangeM,
                                                    " (0: default ", kDefaultGridRangeM, ")"));
   }
-  const double cells_x = std::ceil((request.bbox().max().x() - request.bbox().min().x()) /
-                                   request.resolution_m());
-  const double cells_y = std::ceil((request.bbox().max().y() - request.bbox().min().y()) /
-                                   request.resolution_m());
+  const double cells_x =
+      std::ceil((request.bbox().max().x() - request.bbox().min().x()) / request.resolution_m());
+  const double cells_y =
+      std::ceil((request.bbox().max().y() - request.bbox().min().y()) / request.resolution_m());
   if (std::max(cells_x, 1.0) * std::max(cells_y, 1.0) > static_cast<double>(kMaxGridCells)) {
     return absl::ResourceExhaustedError(
         absl::StrCat("a grid of ", cells_x, " x ", cells_y, " cells is above the limit of ",
@@ -66,9 +65,10 @@ int LodFor(double resolution_m, double voxel_leaf_m) {
 }  // namespace
 
 grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
-                                            const v1::GetOccupancyGridRequest* request,
-                                            v1::OccupancyGrid* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+                                               const v1::GetOccupancyGridRequest* request,
+                                               v1::OccupancyGrid* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (absl::Status s = CheckGridRequest(*request); !s.ok()) return ToGrpcStatus(s);
   absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
   if (!at.ok()) return ToGrpcStatus(at.status());
@@ -77,10 +77,10 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
   spec.resolution_m = request->resolution_m();
   spec.origin_x = request->bbox().min().x();
   spec.origin_y = request->bbox().min().y();
-  spec.width = static_cast<uint32_t>(std::max(
-      1.0, std::ceil((request->bbox().max().x() - spec.origin_x) / spec.resolution_m)));
-  spec.height = static_cast<uint32_t>(std::max(
-      1.0, std::ceil((request->bbox().max().y() - spec.origin_y) / spec.resolution_m)));
+  spec.width = static_cast<uint32_t>(
+      std::max(1.0, std::ceil((request->bbox().max().x() - spec.origin_x) / spec.resolution_m)));
+  spec.height = static_cast<uint32_t>(
+      std::max(1.0, std::ceil((request->bbox().max().y() - spec.origin_y) / spec.resolution_m)));
   const bool all_z = request->min_z() == 0.0 && request->max_z() == 0.0;
   spec.min_z = all_z ? -std::numeric_limits<double>::infinity() : request->min_z();
   spec.max_z = all_z ? std::numeric_limits<double>::infinity() : request->max_z();
@@ -132,10 +132,10 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
   }
   const double work = grid.RayCellsPerPosition() * static_cast<double>(sensors.size());
   if (work > kMaxGridRayCells) {
-    return ToGrpcStatus(absl::ResourceExhaustedError(absl::StrCat(
-        "casting rays from ", sensors.size(), " sensor positions would visit about ", work,
-        " cells, above the limit of ", kMaxGridRayCells,
-        "; use a coarser resolution_m, a smaller max_range_m or a smaller bbox")));
+    return ToGrpcStatus(absl::ResourceExhaustedError(
+        absl::StrCat("casting rays from ", sensors.size(), " sensor positions would visit about ",
+                     work, " cells, above the limit of ", kMaxGridRayCells,
+                     "; use a coarser resolution_m, a smaller max_range_m or a smaller bbox")));
   }
   for (const Eigen::Vector3d& sensor : sensors) {
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");

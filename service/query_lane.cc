@@ -1,7 +1,7 @@
 #include "service/query_lane.h"
 
-#include <spdlog/spdlog.h>
 #include <pthread.h>
+#include <spdlog/spdlog.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -188,8 +188,7 @@ std::chrono::nanoseconds QueryLane::BudgetWaitLocked() {
       std::chrono::duration_cast<std::chrono::nanoseconds>(now - budget_refilled_).count());
   budget_refilled_ = now;
   budget_ns_ = std::min<int64_t>(
-      kBudgetBurstNs,
-      budget_ns_ + static_cast<int64_t>(elapsed * options_.share_while_writing));
+      kBudgetBurstNs, budget_ns_ + static_cast<int64_t>(elapsed * options_.share_while_writing));
   if (budget_ns_ > 0) return std::chrono::nanoseconds(0);
   // Until the debt is repaid (at least a millisecond: no busy polling; at most 20 ms, so that a
   // writer gone idle meanwhile is noticed soon even after a long step left a large debt).

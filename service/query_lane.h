@@ -44,8 +44,8 @@ inline constexpr char kQueryLaneThreadName[] = "hm-query-lane";  // at most 15 c
 struct QueryLaneOptions {
   int threads = kDefaultQueryThreads;               // 0: no lane, bodies run inline
   int nice_increment = kDefaultQueryNiceIncrement;  // 0..19, added to the daemon's nice
-  // Whether the map writer is busy now (engine::WriterActivity::Busy); empty: never. Called often, from
-  // any thread, under the lane's lock: must be cheap and must not block.
+  // Whether the map writer is busy now (engine::WriterActivity::Busy); empty: never. Called often,
+  // from any thread, under the lane's lock: must be cheap and must not block.
   std::function<bool()> writer_busy;
   // TakeInline (the callback handlers' steps): while the writer is idle and no task is queued, the
   // caller runs its step inline on its own (gRPC's) thread instead of handing it to a lane thread,
@@ -59,12 +59,12 @@ struct QueryLaneOptions {
 };
 
 struct QueryLaneStats {
-  uint64_t executed = 0;   // bodies run to completion
-  uint64_t withdrawn = 0;  // calls cancelled while queued
-  int running = 0;         // bodies executing now
-  int queued = 0;          // calls waiting now
-  int peak_running = 0;    // most bodies ever executing at once
-  uint64_t inlined = 0;    // of `executed`: submitted tasks run inline (inline_when_idle)
+  uint64_t executed = 0;      // bodies run to completion
+  uint64_t withdrawn = 0;     // calls cancelled while queued
+  int running = 0;            // bodies executing now
+  int queued = 0;             // calls waiting now
+  int peak_running = 0;       // most bodies ever executing at once
+  uint64_t inlined = 0;       // of `executed`: submitted tasks run inline (inline_when_idle)
   uint64_t budget_waits = 0;  // times a lane thread waited for the budget (share_while_writing)
 };
 

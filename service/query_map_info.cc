@@ -38,7 +38,8 @@ absl::Status FillMapContent(storage::MapStore& store, const std::string& map, v1
       v1::LayerInfo* out = info->add_layers();
       out->set_layer(core::LayerName(layer));
       out->set_lod(static_cast<uint32_t>(lod));
-      int32_t min[3] = {INT32_MAX, INT32_MAX, INT32_MAX}, max[3] = {INT32_MIN, INT32_MIN, INT32_MIN};
+      int32_t min[3] = {INT32_MAX, INT32_MAX, INT32_MAX},
+              max[3] = {INT32_MIN, INT32_MIN, INT32_MIN};
       for (const storage::TileInfo& tile : *listed_tiles) {
         out->set_tiles(out->tiles() + 1);
         out->set_bytes(out->bytes() + tile.payload_bytes);

@@ -11,9 +11,9 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "google/protobuf/util/message_differencer.h"
 #include "core/hybrid_codec.h"
 #include "core/hybrid_map.h"
+#include "google/protobuf/util/message_differencer.h"
 #include "proto/wire.h"
 #include "service/query_args.h"
 #include "service/query_service.h"
@@ -139,8 +139,8 @@ grpc::Status QueryService::DiffObjects(grpc::ServerContext* context, const MapAt
 }
 
 grpc::Status QueryService::ListObjectsNow(grpc::ServerContext* context,
-                                       const v1::ListObjectsRequest* request,
-                                       v1::ListObjectsResponse* response) {
+                                          const v1::ListObjectsRequest* request,
+                                          v1::ListObjectsResponse* response) {
   if (request->has_bbox()) {
     if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
   }
@@ -152,8 +152,9 @@ grpc::Status QueryService::ListObjectsNow(grpc::ServerContext* context,
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
   absl::StatusOr<std::vector<core::ObjectInstance>> objects = ReadObjects(context, *at, *tiles);
   if (!objects.ok()) return ToGrpcStatus(objects.status());
-  std::sort(objects->begin(), objects->end(),
-            [](const core::ObjectInstance& a, const core::ObjectInstance& b) { return a.id < b.id; });
+  std::sort(
+      objects->begin(), objects->end(),
+      [](const core::ObjectInstance& a, const core::ObjectInstance& b) { return a.id < b.id; });
   for (const core::ObjectInstance& o : *objects) {
     if (!request->class_name().empty() && o.class_name != request->class_name()) continue;
     if (request->has_bbox() && !Inside(o.pose.translation, request->bbox())) continue;
@@ -165,8 +166,9 @@ grpc::Status QueryService::ListObjectsNow(grpc::ServerContext* context,
 }
 
 grpc::Status QueryService::GetModelNow(grpc::ServerContext* /*context*/,
-                                    const v1::GetModelRequest* request, v1::Model* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+                                       const v1::GetModelRequest* request, v1::Model* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (absl::Status s = engine::ValidateName(request->model_id(), "model_id"); !s.ok()) {
     return ToGrpcStatus(s);
   }

@@ -203,7 +203,8 @@ QueryService::QueryService(engine::ServiceContext* context)
     : QueryService(context, std::make_unique<engine::QueryReaderPool>(context->reader),
                    QueryServiceOptions{}) {}
 
-QueryService::QueryService(engine::ServiceContext* context, std::unique_ptr<engine::QueryReaderPool> pool,
+QueryService::QueryService(engine::ServiceContext* context,
+                           std::unique_ptr<engine::QueryReaderPool> pool,
                            const QueryServiceOptions& options)
     : context_(*context),
       pool_(std::move(pool)),
@@ -218,8 +219,8 @@ QueryService::QueryService(engine::ServiceContext* context, std::unique_ptr<engi
 }
 
 absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string& map_id,
-                                                             int64_t requested,
-                                                             const char* field) {
+                                                              int64_t requested,
+                                                              const char* field) {
   if (absl::Status s = engine::ValidateName(map_id, "map_id"); !s.ok()) return s;
   if (absl::Status s = CheckVersionArg(requested, field); !s.ok()) return s;
   MapRead read{pool_->Acquire(), nullptr, {}};
@@ -236,16 +237,14 @@ absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string&
 }
 
 absl::StatusOr<QueryService::MapAt> QueryService::ResolveMap(const std::string& map_id,
-                                                             int64_t requested,
-                                                             const char* field) {
+                                                             int64_t requested, const char* field) {
   absl::StatusOr<MapRead> read = BeginRead(map_id, requested, field);
   if (!read.ok()) return read.status();
   return std::move(read->at);
 }
 
 absl::StatusOr<std::vector<storage::TileInfo>> QueryService::ListLayers(
-    const MapAt& at, const std::vector<core::Layer>& layers, int lod,
-    const v1::BoundingBox* bbox) {
+    const MapAt& at, const std::vector<core::Layer>& layers, int lod, const v1::BoundingBox* bbox) {
   engine::QueryReaderPool::Lease store = pool_->Acquire();
   absl::StatusOr<std::unique_ptr<storage::MapStore::ReadSnapshot>> snapshot =
       store->BeginRead(at.map.name);
@@ -331,8 +330,8 @@ grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
                                        v1::ListObjectsResponse* response) {
   return lane_->Run(context, [&] { return ListObjectsNow(context, request, response); });
 }
-grpc::Status QueryService::GetModel(grpc::ServerContext* context, const v1::GetModelRequest* request,
-                                    v1::Model* response) {
+grpc::Status QueryService::GetModel(grpc::ServerContext* context,
+                                    const v1::GetModelRequest* request, v1::Model* response) {
   return lane_->Run(context, [&] { return GetModelNow(context, request, response); });
 }
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
@@ -345,9 +344,10 @@ grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
 // Tiles
 
 grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
-                                     const v1::ListTilesRequest* request,
-                                     v1::ListTilesResponse* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+                                        const v1::ListTilesRequest* request,
+                                        v1::ListTilesResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (!request->layer().empty() && !request->layers().empty()) {
     return ToGrpcStatus(absl::InvalidArgumentError("give layer or layers, not both"));
   }
@@ -383,13 +383,11 @@ class QueryService::TilesSource : public MessageSource<grpc::ByteBuffer> {
   TilesSource(QueryService* service, const v1::GetTilesRequest* request)
       : service_(*service), request_(request) {}
   // A raw GetTilesRequest (parsed on the first Next).
-  TilesSource(QueryService* service, const grpc::ByteBuffer& raw)
-      : service_(*service), raw_(raw) {}
+  TilesSource(QueryService* service, const grpc::ByteBuffer& raw) : service_(*service), raw_(raw) {}
   // The parts of `tiles` (already listed at `version` of `map`); `first`: tiles[0], when already
   // fetched; `in_region`: encoded as QueryRegion's RegionMessage.
   TilesSource(QueryService* service, std::string map, std::vector<storage::TileInfo> tiles,
-              core::Version version, std::shared_ptr<const storage::TileData> first,
-              bool in_region)
+              core::Version version, std::shared_ptr<const storage::TileData> first, bool in_region)
       : service_(*service),
         map_(std::move(map)),
         tiles_(std::move(tiles)),
@@ -580,9 +578,9 @@ class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
       if (!fetched.ok()) return fetched.status();
       first = std::move(*fetched);
     }
-    parts_ = std::make_unique<TilesSource>(
-        &service_, at->map.name, std::move(send), at->version, std::move(first),
-        /*in_region=*/true);
+    parts_ = std::make_unique<TilesSource>(&service_, at->map.name, std::move(send), at->version,
+                                           std::move(first),
+                                           /*in_region=*/true);
     return absl::OkStatus();
   }
 
@@ -627,8 +625,8 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTile(
 }
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
     grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
-  return new LaneWriteReactor<grpc::ByteBuffer>(
-      lane_.get(), std::make_unique<TilesSource>(this, *request));
+  return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
+                                                std::make_unique<TilesSource>(this, *request));
 }
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
     grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
@@ -640,8 +638,9 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
 // Diff and watch
 
 grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
-                                   const v1::GetDiffRequest* request, v1::MapDiff* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+                                      const v1::GetDiffRequest* request, v1::MapDiff* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =
       ParseLayersArg(request->layers(), "layers", AllLayers());
   if (!layers.ok()) return ToGrpcStatus(layers.status());
@@ -682,11 +681,9 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
   response->set_to_version(to->version);
   std::vector<std::pair<core::TileKey, v1::TileChange>> found;
   for (const int lod : lods) {
-    absl::StatusOr<std::vector<storage::TileInfo>> before =
-        ListLayers(from, *layers, lod, bbox);
+    absl::StatusOr<std::vector<storage::TileInfo>> before = ListLayers(from, *layers, lod, bbox);
     if (!before.ok()) return ToGrpcStatus(before.status());
-    absl::StatusOr<std::vector<storage::TileInfo>> after =
-        ListLayers(*to, *layers, lod, bbox);
+    absl::StatusOr<std::vector<storage::TileInfo>> after = ListLayers(*to, *layers, lod, bbox);
     if (!after.ok()) return ToGrpcStatus(after.status());
     std::map<core::TileKey, const storage::TileInfo*> old_tiles;
     for (const storage::TileInfo& tile : *before) old_tiles[tile.key] = &tile;
@@ -733,7 +730,8 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
 grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
                                     const v1::WatchMapRequest* request,
                                     grpc::ServerWriter<v1::MapEvent>* writer) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =
       ParseLayersArg(request->layers(), "layers", AllLayers());
   if (!layers.ok()) return ToGrpcStatus(layers.status());
@@ -824,9 +822,10 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
 // Trajectory
 
 grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
-                                         const v1::GetTrajectoryRequest* request,
-                                         v1::Trajectory* response) {
-  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) return ToGrpcStatus(s);
+                                            const v1::GetTrajectoryRequest* request,
+                                            v1::Trajectory* response) {
+  if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
+    return ToGrpcStatus(s);
   if (!request->session_id().empty()) {
     if (absl::Status s = engine::ValidateSessionId(request->session_id(), "session_id"); !s.ok()) {
       return ToGrpcStatus(s);

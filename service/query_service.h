@@ -20,12 +20,12 @@
 
 #include "absl/status/statusor.h"
 #include "core/hybrid_map.h"
-#include "hybridmap/v1/query.grpc.pb.h"
-#include "service/query_lane.h"
 #include "engine/reader_pool.h"
 #include "engine/service_context.h"
 #include "engine/tile_cache.h"
 #include "engine/watch_hub.h"
+#include "hybridmap/v1/query.grpc.pb.h"
+#include "service/query_lane.h"
 
 namespace hybridmap::service {
 
@@ -44,8 +44,8 @@ struct QueryServiceOptions {
 // run on the query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those
 // three are raw methods (requests and messages as grpc::ByteBuffer, parsed and encoded here):
 // their tile parts go out without copying the payload (tile_encoding.h).
-using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTile<
-    v1::Query::WithRawCallbackMethod_GetTiles<
+using QueryServiceBase =
+    v1::Query::WithRawCallbackMethod_GetTile<v1::Query::WithRawCallbackMethod_GetTiles<
         v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>>;
 
 class QueryService final : public QueryServiceBase {
@@ -108,8 +108,7 @@ class QueryService final : public QueryServiceBase {
   grpc::Status GetModelNow(grpc::ServerContext* context, const v1::GetModelRequest* request,
                            v1::Model* response);
   grpc::Status GetTrajectoryNow(grpc::ServerContext* context,
-                                const v1::GetTrajectoryRequest* request,
-                                v1::Trajectory* response);
+                                const v1::GetTrajectoryRequest* request, v1::Trajectory* response);
 
   // A map and the version one answer is computed at.
   struct MapAt {

@@ -12,13 +12,15 @@ namespace hybridmap::service {
 absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits& limits) {
   if (absl::Status s = engine::ValidateName(h.map_id(), "header.map_id"); !s.ok()) return s;
   if (absl::Status s = engine::ValidateName(h.robot_id(), "header.robot_id"); !s.ok()) return s;
-  if (absl::Status s = engine::ValidateSessionId(h.session_id(), "header.session_id"); !s.ok()) return s;
+  if (absl::Status s = engine::ValidateSessionId(h.session_id(), "header.session_id"); !s.ok())
+    return s;
   if (h.seq() == 0) return absl::InvalidArgumentError("header.seq must be >= 1");
   if (h.seq() > static_cast<uint64_t>(INT64_MAX)) {
     return absl::InvalidArgumentError("header.seq is larger than 2^63-1");
   }
   if (h.stamp_ns() < 0) {
-    return absl::InvalidArgumentError(absl::StrCat("header.stamp_ns is negative (", h.stamp_ns(), ")"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("header.stamp_ns is negative (", h.stamp_ns(), ")"));
   }
   if (!h.has_odom_pose()) return absl::InvalidArgumentError("header.odom_pose is missing");
   if (auto p = PoseFromProto(h.odom_pose(), true, "header.odom_pose"); !p.ok()) return p.status();
@@ -90,14 +92,14 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
     current_.payload.reserve(current_.header.payload_bytes());
   } else {
     if (m.has_header()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(
-          "header present in chunk ", m.chunk_index(), "; only chunk 0 carries it (seq ",
-          current_.header.seq(), " is still missing chunks ", next_chunk_, "..",
-          chunk_count_ - 1, ")")));
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("header present in chunk ", m.chunk_index(),
+                       "; only chunk 0 carries it (seq ", current_.header.seq(),
+                       " is still missing chunks ", next_chunk_, "..", chunk_count_ - 1, ")")));
     }
     if (m.chunk_index() != next_chunk_) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(
-          "chunk_index ", m.chunk_index(), " out of order; expected ", next_chunk_)));
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("chunk_index ", m.chunk_index(), " out of order; expected ", next_chunk_)));
     }
     if (m.chunk_count() != chunk_count_) {
       return Fail(absl::InvalidArgumentError(absl::StrCat(
@@ -105,11 +107,13 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
     }
   }
   if (m.data().empty()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat("chunk ", m.chunk_index(), " has no data")));
+    return Fail(
+        absl::InvalidArgumentError(absl::StrCat("chunk ", m.chunk_index(), " has no data")));
   }
   if (current_.payload.size() + m.data().size() > current_.header.payload_bytes()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat(
-        "chunks add up to more than header.payload_bytes (", current_.header.payload_bytes(), ")")));
+    return Fail(
+        absl::InvalidArgumentError(absl::StrCat("chunks add up to more than header.payload_bytes (",
+                                                current_.header.payload_bytes(), ")")));
   }
   current_.payload.append(m.data());
   ++next_chunk_;
@@ -117,9 +121,9 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
 
   in_progress_ = false;
   if (current_.payload.size() != current_.header.payload_bytes()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat(
-        "chunks add up to ", current_.payload.size(), " bytes; header.payload_bytes says ",
-        current_.header.payload_bytes())));
+    return Fail(absl::InvalidArgumentError(
+        absl::StrCat("chunks add up to ", current_.payload.size(),
+                     " bytes; header.payload_bytes says ", current_.header.payload_bytes())));
   }
   const uint32_t crc = wire::PayloadCrc32(current_.payload);
   if (crc != current_.header.payload_crc32()) {
@@ -142,15 +146,14 @@ absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const engine::Ing
     return absl::Status(draco.status().code(), absl::StrCat("data: ", draco.status().message()));
   }
   if (draco->Version() != h.encoding().codec_version()) {
-    return absl::InvalidArgumentError(absl::StrCat("header.encoding.codec_version \"",
-                                                   h.encoding().codec_version(),
-                                                   "\" does not match the payload's Draco ",
-                                                   draco->Version()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("header.encoding.codec_version \"", h.encoding().codec_version(),
+                     "\" does not match the payload's Draco ", draco->Version()));
   }
   if (draco->num_points != h.encoding().point_count()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "header.encoding.point_count ", h.encoding().point_count(),
-        " does not match the payload, which holds ", draco->num_points, " points"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("header.encoding.point_count ", h.encoding().point_count(),
+                     " does not match the payload, which holds ", draco->num_points, " points"));
   }
   absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(scan.payload, decode_limits);
   if (!cloud.ok()) {

@@ -13,9 +13,9 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "core/point_cloud.h"
-#include "hybridmap/v1/ingest.pb.h"
 #include "engine/ingest_limits.h"
 #include "engine/names.h"
+#include "hybridmap/v1/ingest.pb.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::service {

@@ -1,11 +1,11 @@
 #include "service/scan_intake.h"
 
+#include <gtest/gtest.h>
+#include <zlib.h>
+
 #include <cmath>
 #include <limits>
 #include <random>
-
-#include <gtest/gtest.h>
-#include <zlib.h>
 
 #include "core/draco_codec.h"
 
@@ -164,7 +164,8 @@ TEST_F(ScanIntakeTest, RefusesBadHeadersNamingTheField) {
     absl::StatusCode code;
   };
   const std::vector<Case> cases = {
-      {"header.map_id", [](v1::ScanHeader* h) { h->set_map_id(""); }, absl::StatusCode::kInvalidArgument},
+      {"header.map_id", [](v1::ScanHeader* h) { h->set_map_id(""); },
+       absl::StatusCode::kInvalidArgument},
       {"header.robot_id", [](v1::ScanHeader* h) { h->set_robot_id("a b"); },
        absl::StatusCode::kInvalidArgument},
       {"header.seq", [](v1::ScanHeader* h) { h->set_seq(0); }, absl::StatusCode::kInvalidArgument},
@@ -177,8 +178,7 @@ TEST_F(ScanIntakeTest, RefusesBadHeadersNamingTheField) {
       {"header.extrinsic.rotation",
        [](v1::ScanHeader* h) { h->mutable_extrinsic()->mutable_translation()->set_z(1.4); },
        absl::StatusCode::kInvalidArgument},  // rotation left all-zero: not unit
-      {"header.encoding.codec",
-       [](v1::ScanHeader* h) { h->mutable_encoding()->set_codec("zip"); },
+      {"header.encoding.codec", [](v1::ScanHeader* h) { h->mutable_encoding()->set_codec("zip"); },
        absl::StatusCode::kInvalidArgument},
       {"header.encoding.point_count",
        [](v1::ScanHeader* h) { h->mutable_encoding()->set_point_count(6'000'000); },
@@ -189,8 +189,7 @@ TEST_F(ScanIntakeTest, RefusesBadHeadersNamingTheField) {
       {"header.encoding.codec_version",
        [](v1::ScanHeader* h) { h->mutable_encoding()->set_codec_version("9.9"); },
        absl::StatusCode::kInvalidArgument},
-      {"header.payload_bytes",
-       [](v1::ScanHeader* h) { h->set_payload_bytes(size_t{65} << 20); },
+      {"header.payload_bytes", [](v1::ScanHeader* h) { h->set_payload_bytes(size_t{65} << 20); },
        absl::StatusCode::kResourceExhausted},
   };
   for (const Case& c : cases) {

@@ -38,7 +38,9 @@ void HeadToProto(const storage::TileData& tile, uint32_t index, core::Version ve
 }
 
 // The slice's reference to the tile whose payload it points into.
-void ReleaseTile(void* tile) { delete static_cast<std::shared_ptr<const storage::TileData>*>(tile); }
+void ReleaseTile(void* tile) {
+  delete static_cast<std::shared_ptr<const storage::TileData>*>(tile);
+}
 
 }  // namespace
 

@@ -80,9 +80,9 @@ absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
   const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
   std::vector<std::unique_ptr<SimulatorScanSource>> sources;
   std::vector<RobotStreamResult> results(static_cast<size_t>(options.robots));
-  const std::string run = absl::StrCat(scene.name, "_", SensorTypeName(options.simulation.sensor),
-                                       "_seed", options.simulation.seed,
-                                       options.simulation.planar_laser ? "_laser" : "");
+  const std::string run =
+      absl::StrCat(scene.name, "_", SensorTypeName(options.simulation.sensor), "_seed",
+                   options.simulation.seed, options.simulation.planar_laser ? "_laser" : "");
   for (int k = 0; k < options.robots; ++k) {
     SimulationOptions sim = options.simulation;
     sim.robot = k;

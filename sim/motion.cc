@@ -93,8 +93,7 @@ Pose2D OdometrySimulator::Step(const Pose2D& from, const Pose2D& to) {
     pose_.x += options_.slip_m * std::cos(direction);
     pose_.y += options_.slip_m * std::sin(direction);
     pose_.yaw_rad = WrapAngle(pose_.yaw_rad + (coin(slip_rng_) ? 1.0 : -1.0) * options_.slip_rad);
-    next_slip_m_ +=
-        std::exponential_distribution<double>(1.0 / options_.slip_every_m)(slip_rng_);
+    next_slip_m_ += std::exponential_distribution<double>(1.0 / options_.slip_every_m)(slip_rng_);
     ++slips_;
   }
   return pose_;

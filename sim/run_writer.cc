@@ -32,7 +32,8 @@ double Round(float v) { return std::round(static_cast<double>(v) * 1e5) / 1e5; }
 absl::Status WriteLaserRun(Simulator& simulator, const fs::path& dir) {
   std::error_code ec;
   fs::create_directories(dir, ec);
-  if (ec) return absl::InternalError(absl::StrCat("cannot create ", dir.string(), ": ", ec.message()));
+  if (ec)
+    return absl::InternalError(absl::StrCat("cannot create ", dir.string(), ": ", ec.message()));
   std::vector<io::StampedPose> odometry, truth;
   for (int i = 0; i < simulator.num_scans(); ++i) {
     absl::StatusOr<SimulatedScan> scan = simulator.LaserScan(i);

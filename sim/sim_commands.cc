@@ -67,7 +67,7 @@ struct SimulateArgs {
   int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
-  std::string start_offset;  // "dx,dy,dyaw_deg", empty: none
+  std::string start_offset;               // "dx,dy,dyaw_deg", empty: none
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
 };

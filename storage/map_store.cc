@@ -1,8 +1,8 @@
 #include "storage/map_store.h"
 
 #include <algorithm>
-#include <cmath>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <iterator>
 #include <system_error>
@@ -252,7 +252,6 @@ SessionRecord SessionFromRow(const Statement& row) {
 
 }  // namespace
 
-
 absl::StatusOr<MapRecord> MapStore::Impl::CreateMap(const std::string& name,
                                                     const std::string& description,
                                                     const MapSettings& settings) {
@@ -288,9 +287,9 @@ absl::Status MapStore::Impl::SetMapSettings(const std::string& map_name,
   const bool geometry_changes = settings.tile_edge_m != map.settings.tile_edge_m ||
                                 settings.voxel_leaf_m != map.settings.voxel_leaf_m;
   if (geometry_changes && bounds.latest > 0) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", map_name, "' has ", bounds.latest,
-        " version(s): its tile_edge_m and voxel_leaf_m can no longer change"));
+    return absl::FailedPreconditionError(
+        absl::StrCat("map '", map_name, "' has ", bounds.latest,
+                     " version(s): its tile_edge_m and voxel_leaf_m can no longer change"));
   }
   STORAGE_ASSIGN_OR_RETURN(
       Statement * update,
@@ -306,9 +305,8 @@ absl::Status MapStore::Impl::SetMapSettings(const std::string& map_name,
 
 absl::StatusOr<std::vector<MapRecord>> MapStore::Impl::ListMaps() {
   absl::MutexLock lock(&mu_);
-  STORAGE_ASSIGN_OR_RETURN(
-      Statement * list,
-      db_->Cached(absl::StrCat("SELECT ", kMapColumns, " FROM maps ORDER BY name")));
+  STORAGE_ASSIGN_OR_RETURN(Statement * list, db_->Cached(absl::StrCat("SELECT ", kMapColumns,
+                                                                      " FROM maps ORDER BY name")));
   ScopedReset reset(list);
   std::vector<MapRecord> maps;
   while (true) {
@@ -325,9 +323,8 @@ absl::StatusOr<MapRecord> MapStore::Impl::GetMap(const std::string& name) {
 }
 
 absl::StatusOr<MapRecord> MapStore::Impl::GetMapLocked(const std::string& name) {
-  STORAGE_ASSIGN_OR_RETURN(
-      Statement * get,
-      db_->Cached(absl::StrCat("SELECT ", kMapColumns, " FROM maps WHERE name = ?")));
+  STORAGE_ASSIGN_OR_RETURN(Statement * get, db_->Cached(absl::StrCat("SELECT ", kMapColumns,
+                                                                     " FROM maps WHERE name = ?")));
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(name));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());

@@ -134,10 +134,10 @@ const char* RegistrationStatusName(RegistrationStatus status);  // "registered",
 struct ScanRegistration {
   int64_t scan_id = 0;  // ScanRecord::id; must belong to the commit's map
   RegistrationStatus status = RegistrationStatus::kRegistered;
-  std::string reason;       // why unregistered (empty when registered)
-  core::Pose guess;         // initial guess map ← base
-  core::Pose corrected;     // result map ← base (the guess when unregistered)
-  double fitness = 0.0;     // the registration's own figure (finite)
+  std::string reason;    // why unregistered (empty when registered)
+  core::Pose guess;      // initial guess map ← base
+  core::Pose corrected;  // result map ← base (the guess when unregistered)
+  double fitness = 0.0;  // the registration's own figure (finite)
   int iterations = 0;
   int64_t registered_ns = 0;  // server clock; now when 0
 };
@@ -145,14 +145,14 @@ struct ScanRegistration {
 // Everything one commit changes; CommitVersion applies it in one transaction.
 struct VersionCommit {
   std::string map_name;
-  std::string cause;     // e.g. "scan 17 registered"
-  int64_t scan_id = 0;   // the scan that caused the commit; 0 = none
+  std::string cause;       // e.g. "scan 17 registered"
+  int64_t scan_id = 0;     // the scan that caused the commit; 0 = none
   int64_t created_ns = 0;  // now when 0
   // When not kLatestVersion, the commit is refused (ABORTED, nothing written) unless the map's
   // latest version is this one: guards against a second writer.
   core::Version expected_latest = kLatestVersion;
-  std::vector<TileWrite> put_tiles;         // new or replaced tiles (each key at most once)
-  std::vector<core::TileKey> remove_tiles;  // tiles that must exist and are removed
+  std::vector<TileWrite> put_tiles;             // new or replaced tiles (each key at most once)
+  std::vector<core::TileKey> remove_tiles;      // tiles that must exist and are removed
   std::vector<ScanRegistration> registrations;  // upserted; version = the new version
   // Schema v3: set (> 0) by the hybrid pass to the version whose points it computed the hybrid
   // layers from; recorded in hybrid_state in the same transaction (see GetHybridState).
@@ -247,8 +247,8 @@ struct ModelRecord {
   uint32_t vertices = 0;
   uint32_t triangles = 0;
   Eigen::Vector3d size_m = Eigen::Vector3d::Zero();  // model-frame extent (w, d, h)
-  int64_t uploaded_ns = 0;  // now when 0
-  std::string mesh;         // the file as uploaded (empty in listings without meshes)
+  int64_t uploaded_ns = 0;                           // now when 0
+  std::string mesh;  // the file as uploaded (empty in listings without meshes)
   uint64_t mesh_bytes = 0;
 };
 
@@ -369,8 +369,7 @@ class MapStore {
   // Oldest and latest version in one snapshot. NOT_FOUND: unknown map.
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
   // The map's record and version range in one snapshot (one transaction). NOT_FOUND.
-  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
-      const std::string& map_name);
+  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(const std::string& map_name);
   // NOT_FOUND when the tile does not exist at `version`; DATA_LOSS when its parts are not
   // contiguous or do not match the stored hash.
   absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
@@ -412,8 +411,7 @@ class MapStore {
   // kMaxModelMeshBytes. ALREADY_EXISTS: the id is taken and replace is false. NOT_FOUND: map.
   absl::Status PutModel(const std::string& map_name, const ModelRecord& model, bool replace);
   // The map's models ordered by id; meshes only with with_mesh.
-  absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name,
-                                                      bool with_mesh);
+  absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name, bool with_mesh);
   // NOT_FOUND: unknown map or model.
   absl::StatusOr<ModelRecord> GetModel(const std::string& map_name, const std::string& model_id);
   // NOT_FOUND: unknown map. A map without a pass has everything 0.
@@ -454,8 +452,7 @@ class MapStore::ReadSnapshot {
   const MapRecord& map() const { return map_; }
   const VersionRange& versions() const { return versions_; }
 
-  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod,
-                                                  core::Version version,
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod, core::Version version,
                                                   const std::optional<TileBox>& box = {});
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::vector<core::TileKey>& keys, core::Version version);

@@ -116,8 +116,7 @@ class MapStore::Impl {
   absl::StatusOr<TileData> GetTileIn(const MapRecord& map, const VersionBounds& bounds,
                                      const core::TileKey& key, core::Version version);
   absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
-  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
-      const std::string& map_name);
+  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(const std::string& map_name);
   absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
                                                               core::Version version);
   absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,
@@ -141,7 +140,6 @@ class MapStore::Impl {
   absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name);
 
  private:
-
   absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Session id of (map, session); NOT_FOUND when absent.
@@ -167,8 +165,7 @@ class MapStore::Impl {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Sets valid_to = version on the current rows of `key`; returns how many rows it closed.
   absl::StatusOr<int64_t> CloseTileLocked(int64_t map_id, const core::TileKey& key,
-                                          core::Version version)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+                                          core::Version version) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status InsertTileLocked(int64_t map_id, const TileWrite& tile, core::Version version)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status UpsertRegistrationLocked(int64_t map_id, const ScanRegistration& registration,

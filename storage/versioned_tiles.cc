@@ -212,9 +212,12 @@ std::string KeyRowsAt(bool latest) {
 
 const char* RegistrationStatusName(RegistrationStatus status) {
   switch (status) {
-    case RegistrationStatus::kPending: return "pending";
-    case RegistrationStatus::kRegistered: return "registered";
-    case RegistrationStatus::kUnregistered: return "unregistered";
+    case RegistrationStatus::kPending:
+      return "pending";
+    case RegistrationStatus::kRegistered:
+      return "registered";
+    case RegistrationStatus::kUnregistered:
+      return "unregistered";
   }
   return "unknown";
 }
@@ -271,9 +274,8 @@ absl::StatusOr<core::Version> MapStore::Impl::CommitLocked(const VersionCommit& 
         db_->Cached("INSERT INTO map_versions(map_id, version, cause, created_ns, scan_id, "
                     "tiles_put, tiles_removed) VALUES (?,?,?,?,?,?,?)"));
     ScopedReset reset(insert);
-    STORAGE_RETURN_IF_ERROR(
-        insert->BindAll(map.id, version, commit.cause,
-                        commit.created_ns != 0 ? commit.created_ns : now_ns));
+    STORAGE_RETURN_IF_ERROR(insert->BindAll(map.id, version, commit.cause,
+                                            commit.created_ns != 0 ? commit.created_ns : now_ns));
     STORAGE_RETURN_IF_ERROR(commit.scan_id != 0 ? insert->Bind(5, commit.scan_id)
                                                 : insert->BindNull(5));
     STORAGE_RETURN_IF_ERROR(insert->Bind(6, commit.put_tiles.size()));
@@ -380,11 +382,11 @@ absl::Status MapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
   STORAGE_RETURN_IF_ERROR(upsert->Bind(19, registration.fitness));
   STORAGE_RETURN_IF_ERROR(upsert->Bind(20, registration.iterations));
   STORAGE_RETURN_IF_ERROR(upsert->Bind(21, version));
-  STORAGE_RETURN_IF_ERROR(upsert->Bind(
-      22, registration.registered_ns != 0 ? registration.registered_ns : now_ns));
-  return Annotate(upsert->Run(), absl::StrCat("recording the registration of scan ",
-                                              registration.scan_id,
-                                              " (it must be a scan of this map)"));
+  STORAGE_RETURN_IF_ERROR(
+      upsert->Bind(22, registration.registered_ns != 0 ? registration.registered_ns : now_ns));
+  return Annotate(upsert->Run(),
+                  absl::StrCat("recording the registration of scan ", registration.scan_id,
+                               " (it must be a scan of this map)"));
 }
 
 absl::StatusOr<core::Version> MapStore::Impl::LatestVersion(const std::string& map_name) {
@@ -513,7 +515,8 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTilesIn(
       db_->Cached(absl::StrCat(
           "SELECT ix, iy, iz, COUNT(*), SUM(payload_bytes), SUM(point_count), MIN(content_hash), "
           "MIN(valid_from) FROM tiles WHERE map_id = ?1 AND layer = ?2 AND lod = ?3 AND ",
-          latest ? "valid_to IS NULL" : "valid_from <= ?10 AND (valid_to IS NULL OR valid_to > ?10)",
+          latest ? "valid_to IS NULL"
+                 : "valid_from <= ?10 AND (valid_to IS NULL OR valid_to > ?10)",
           " AND ix BETWEEN ?4 AND ?5 AND iy BETWEEN ?6 AND ?7 AND iz BETWEEN ?8 AND ?9 "
           "GROUP BY ix, iy, iz ORDER BY ix, iy, iz")));
   ScopedReset reset(list);

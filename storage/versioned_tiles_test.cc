@@ -11,9 +11,9 @@
 #include <thread>
 #include <vector>
 
+#include "core/content_hash.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "core/content_hash.h"
 #include "storage/map_store.h"
 #include "storage/schema_migrations.h"
 #include "storage/sqlite.h"
@@ -237,7 +237,8 @@ TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommit
   EXPECT_EQ(at3.tiles.count(Key(0, 0)), 0u);
   // Infos sum the parts and carry the hash of the concatenated payloads.
   const TileData& c = at1.tiles.at(Key(-1, 2, 1));
-  EXPECT_EQ(c.content_hash, core::Fnv1a64(c.parts[0].payload + c.parts[1].payload + c.parts[2].payload));
+  EXPECT_EQ(c.content_hash,
+            core::Fnv1a64(c.parts[0].payload + c.parts[1].payload + c.parts[2].payload));
   EXPECT_EQ(at1.infos[0].key, Key(-1, 2, 1));  // ordered by ix, iy, iz
   EXPECT_EQ(at1.infos[0].part_count, 3u);
   EXPECT_EQ(at1.infos[0].payload_bytes, 3000u + 3001u + 3002u);
@@ -341,8 +342,8 @@ TEST_F(VersionedTilesTest, ReadSnapshotReadsEqualTheOneCallReadsAtEveryVersion) 
     EXPECT_EQ(snapshot.map().name, "lab");
     EXPECT_EQ(snapshot.versions().latest, 3);
     EXPECT_EQ(snapshot.versions().oldest, 0);
-    for (const core::Version v : {core::Version{1}, core::Version{2}, core::Version{3},
-                                  kLatestVersion}) {
+    for (const core::Version v :
+         {core::Version{1}, core::Version{2}, core::Version{3}, kLatestVersion}) {
       Reads& reads = in_snapshot[v];
       auto listed = snapshot.ListTiles(core::Layer::kPoints, 0, v);
       ASSERT_TRUE(listed.ok()) << listed.status();
@@ -393,8 +394,7 @@ TEST_F(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
     EXPECT_TRUE(absl::IsInvalidArgument(snapshot.GetTile(Key(1, 0), -3).status()));
     EXPECT_TRUE(absl::IsInvalidArgument(snapshot.GetTile(Key(1, 0, 0, 7), 1).status()));
     EXPECT_TRUE(absl::IsOutOfRange(snapshot.ListTiles(core::Layer::kPoints, 0, 9).status()));
-    EXPECT_TRUE(
-        absl::IsInvalidArgument(snapshot.GetTileInfos({Key(0, 0, 0, 9)}, 1).status()));
+    EXPECT_TRUE(absl::IsInvalidArgument(snapshot.GetTileInfos({Key(0, 0, 0, 9)}, 1).status()));
     auto removed = snapshot.GetTile(Key(0, 0), 3);
     EXPECT_TRUE(absl::IsNotFound(removed.status())) << removed.status();
     EXPECT_THAT(removed.status().message(), HasSubstr("points/0/0_0_0"));
@@ -514,14 +514,17 @@ TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
       ASSERT_TRUE(tile.ok()) << tile.status();
       EXPECT_EQ(tile->written_in, latest);
       // The payload is the one version `latest` wrote (seed = version), and matches the info.
-      EXPECT_TRUE(SameTile(*tile, [&] {
-        TileData expected;
-        expected.key = keys[i];
-        expected.written_in = latest;
-        expected.parts = Tile(keys[i], static_cast<uint32_t>(latest), 2, 2000).parts;
-        expected.content_hash = TileContentHash(expected.parts);
-        return expected;
-      }())) << keys[i].ToString() << " at " << latest;
+      EXPECT_TRUE(SameTile(*tile,
+                           [&] {
+                             TileData expected;
+                             expected.key = keys[i];
+                             expected.written_in = latest;
+                             expected.parts =
+                                 Tile(keys[i], static_cast<uint32_t>(latest), 2, 2000).parts;
+                             expected.content_hash = TileContentHash(expected.parts);
+                             return expected;
+                           }()))
+          << keys[i].ToString() << " at " << latest;
       EXPECT_EQ(tile->content_hash, (*infos)[i]->content_hash);
     }
   }
@@ -770,8 +773,7 @@ TEST_F(VersionedTilesTest, FailedCommitWritesNothing) {
 
   VersionCommit unknown_map = wrong_scan;
   unknown_map.map_name = "nope";
-  expect_nothing_written(store_->CommitVersion(unknown_map).status(),
-                         absl::StatusCode::kNotFound);
+  expect_nothing_written(store_->CommitVersion(unknown_map).status(), absl::StatusCode::kNotFound);
 
   VersionCommit stale = wrong_scan;
   stale.registrations.clear();
@@ -781,8 +783,7 @@ TEST_F(VersionedTilesTest, FailedCommitWritesNothing) {
   VersionCommit twice = stale;
   twice.expected_latest = kLatestVersion;
   twice.put_tiles.push_back(Tile(Key(0, 0), 8));
-  expect_nothing_written(store_->CommitVersion(twice).status(),
-                         absl::StatusCode::kInvalidArgument);
+  expect_nothing_written(store_->CommitVersion(twice).status(), absl::StatusCode::kInvalidArgument);
 
   VersionCommit too_big = stale;
   too_big.expected_latest = kLatestVersion;
@@ -819,11 +820,11 @@ TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
   store_ = std::move(*reopened);
 
   std::vector<TileData> visited;
-  auto version = store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0,
-                                            [&visited](const TileData& tile) {
-                                              visited.push_back(tile);
-                                              return absl::OkStatus();
-                                            });
+  auto version =
+      store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0, [&visited](const TileData& tile) {
+        visited.push_back(tile);
+        return absl::OkStatus();
+      });
   ASSERT_TRUE(version.ok()) << version.status();
   EXPECT_EQ(*version, 3);
   ASSERT_EQ(visited.size(), at3.tiles.size());
@@ -836,11 +837,11 @@ TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
 
   // A visitor's error stops the walk and is returned as is.
   int calls = 0;
-  auto stopped = store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0,
-                                            [&calls](const TileData&) {
-                                              ++calls;
-                                              return absl::CancelledError("enough");
-                                            });
+  auto stopped =
+      store_->ForEachCurrentTile("lab", core::Layer::kPoints, 0, [&calls](const TileData&) {
+        ++calls;
+        return absl::CancelledError("enough");
+      });
   EXPECT_TRUE(absl::IsCancelled(stopped.status()));
   EXPECT_EQ(calls, 1);
 }
@@ -921,7 +922,7 @@ TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
     commit.cause = "scan registered";
     commit.scan_id = scan_ids[static_cast<size_t>(i)];
     for (int t = 0; t < kTilesPerCommit; ++t) {
-      commit.put_tiles.push_back(Tile(Key(i / 20 + t % 8, t / 8 + (i % 3)), 
+      commit.put_tiles.push_back(Tile(Key(i / 20 + t % 8, t / 8 + (i % 3)),
                                       static_cast<uint32_t>(i * 16 + t), 1, kTileBytes));
     }
     commit.registrations = {Registered(commit.scan_id, i)};
@@ -933,8 +934,8 @@ TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
     const auto t0 = std::chrono::steady_clock::now();
     auto version = store_->CommitVersion(commit);
     ASSERT_TRUE(version.ok()) << version.status();
-    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                     .count());
+    ms.push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
   const double total_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
@@ -967,12 +968,13 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
     ASSERT_TRUE(db.ok()) << db.status();
     ASSERT_EQ(internal::kMigrations[0].version, 1);
     ASSERT_TRUE((*db)->Exec(internal::kMigrations[0].sql).ok());
-    ASSERT_TRUE((*db)->Exec("INSERT INTO meta VALUES ('schema_version', '1');"
-                            "INSERT INTO maps(id, name, description, created_ns) "
-                            "VALUES (1, 'old', 'from v1', 5);"
-                            "INSERT INTO robots(id, name, created_ns) VALUES (1, 'r1', 5);"
-                            "INSERT INTO sessions(id, map_id, robot_id, name, created_ns) "
-                            "VALUES (1, 1, 1, 's', 5);")
+    ASSERT_TRUE((*db)
+                    ->Exec("INSERT INTO meta VALUES ('schema_version', '1');"
+                           "INSERT INTO maps(id, name, description, created_ns) "
+                           "VALUES (1, 'old', 'from v1', 5);"
+                           "INSERT INTO robots(id, name, created_ns) VALUES (1, 'r1', 5);"
+                           "INSERT INTO sessions(id, map_id, robot_id, name, created_ns) "
+                           "VALUES (1, 1, 1, 's', 5);")
                     .ok());
     auto insert = (*db)->Prepare(
         "INSERT INTO scans(map_id, session_id, seq, stamp_ns, received_ns, sensor_kind, "
@@ -984,8 +986,9 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
     ASSERT_TRUE(insert.ok()) << insert.status();
     for (int i = 0; i < kScans; ++i) {
       const std::string payload = Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i));
-      ASSERT_TRUE(insert->BindAll(int64_t{i}, int64_t{1000} + i, 0.5 * i, int64_t{10} + i,
-                                  static_cast<int64_t>(payload.size()))
+      ASSERT_TRUE(insert
+                      ->BindAll(int64_t{i}, int64_t{1000} + i, 0.5 * i, int64_t{10} + i,
+                                static_cast<int64_t>(payload.size()))
                       .ok());
       ASSERT_TRUE(insert->Bind(6, Blob{payload}).ok());
       ASSERT_TRUE(insert->Run().ok());

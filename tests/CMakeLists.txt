@@ -117,3 +117,6 @@ set_tests_properties(layering PROPERTIES TIMEOUT 60 LABELS lint)
 add_test(NAME layering_check_test
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/layering/check_test.py)
 set_tests_properties(layering_check_test PROPERTIES TIMEOUT 60 LABELS lint)
+add_test(NAME clang_format
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/check_format.py --root ${PROJECT_SOURCE_DIR})
+set_tests_properties(clang_format PROPERTIES TIMEOUT 120 LABELS lint)

@@ -65,9 +65,9 @@ absl::Status ValidateCorrelativeSearchOptions(const CorrelativeSearchOptions& o)
     return absl::InvalidArgumentError("correlative search: costs must be finite and >= 0");
   }
   if (o.window_xy_m / o.resolution_m > 2000.0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("correlative search: window_xy_m / resolution_m = ",
-                     o.window_xy_m / o.resolution_m, " steps, at most 2000"));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "correlative search: window_xy_m / resolution_m = ", o.window_xy_m / o.resolution_m,
+        " steps, at most 2000"));
   }
   return absl::OkStatus();
 }
@@ -86,9 +86,8 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
       hi = hi.cwiseMax(p);
     }
   }
-  const float margin =
-      static_cast<float>(std::max(3.0 * options.sigma_m, options.known_radius_m)) +
-      2.0f * resolution;
+  const float margin = static_cast<float>(std::max(3.0 * options.sigma_m, options.known_radius_m)) +
+                       2.0f * resolution;
   origin_ = lo - Eigen::Vector2f::Constant(margin);
   const Eigen::Vector2f extent = hi - lo + Eigen::Vector2f::Constant(2.0f * margin);
   const double cells =
@@ -111,8 +110,8 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
       const int cx = cell.x();
       const int cy = cell.y();
       if (cx >= 0 && cx < width_ && cy >= 0 && cy < height_) {
-        uint8_t& done =
-            centred[static_cast<size_t>(cy) * static_cast<size_t>(width_) + static_cast<size_t>(cx)];
+        uint8_t& done = centred[static_cast<size_t>(cy) * static_cast<size_t>(width_) +
+                                static_cast<size_t>(cx)];
         if (done != 0) continue;
         done = 1;
       }
@@ -185,8 +184,8 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
   }
   if (std::abs(grid.resolution_m() - options.resolution_m) > 1e-6 * options.resolution_m) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "correlative search: resolution_m ", options.resolution_m,
-        " differs from the grid's ", grid.resolution_m(), " (translations step whole cells)"));
+        "correlative search: resolution_m ", options.resolution_m, " differs from the grid's ",
+        grid.resolution_m(), " (translations step whole cells)"));
   }
   // Scan points relative to the pivot, and their reach: the yaw step moves the farthest point by
   // about one cell (Olson).
@@ -198,8 +197,8 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
     reach = std::max(reach, local.back().norm());
   }
   const double yaw_step =
-      std::clamp(options.resolution_m / std::max(1e-3, static_cast<double>(reach)),
-                 kMinYawStepRad, kMaxYawStepRad);
+      std::clamp(options.resolution_m / std::max(1e-3, static_cast<double>(reach)), kMinYawStepRad,
+                 kMaxYawStepRad);
   const int yaw_half = static_cast<int>(std::ceil(options.window_yaw_rad / yaw_step));
   if (2 * yaw_half + 1 > kMaxYawSteps) {
     return absl::InvalidArgumentError("correlative search: yaw window too wide for the reach");
@@ -259,9 +258,9 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
       for (int ix = 0; ix < coarse_count; ++ix) {
         const Eigen::Vector2i t(-fine_half + ix * f, -fine_half + iy * f);
         ++result.poses_scored;
-        candidates.push_back({score_of(pts, t, true, nullptr) *
-                                  cost(block_min_distance(ix, iy), yaw),
-                              k + yaw_half, ix, iy});
+        candidates.push_back(
+            {score_of(pts, t, true, nullptr) * cost(block_min_distance(ix, iy), yaw), k + yaw_half,
+             ix, iy});
       }
     }
   }
@@ -308,9 +307,8 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
   // options.distinct_m or options.distinct_rad).
   double runner_up = -1.0;
   for (const Refined& r : refined) {
-    const bool distinct =
-        std::hypot(r.dx - result.dx_m, r.dy - result.dy_m) > options.distinct_m ||
-        std::abs(r.yaw - result.dyaw_rad) > options.distinct_rad;
+    const bool distinct = std::hypot(r.dx - result.dx_m, r.dy - result.dy_m) > options.distinct_m ||
+                          std::abs(r.yaw - result.dyaw_rad) > options.distinct_rad;
     if (distinct && r.objective > runner_up) {
       runner_up = r.objective;
       result.runner_up_score = r.score;

@@ -37,7 +37,7 @@ struct CorrelativeSearchOptions {
   double window_yaw_rad = 0.26;  // search ±this in yaw (15°)
   double resolution_m = 0.05;    // fine grid cell and translation step
   int coarse_factor = 4;         // coarse cell = resolution_m × this
-  double sigma_m = 0.07;         // likelihood of a point at distance d from the map: exp(-d²/2σ²)
+  double sigma_m = 0.07;  // likelihood of a point at distance d from the map: exp(-d²/2σ²)
   // Known space: within known_radius_m of any map point (floor and ceiling included).
   double known_radius_m = 0.3;
   double min_known_fraction = 0.5;
@@ -113,8 +113,8 @@ struct CorrelativeResult {
   double dx_m = 0.0;
   double dy_m = 0.0;
   double dyaw_rad = 0.0;
-  double score = 0.0;        // the winner's score (see above), before the cost, in [0, 1]
-  double guess_score = 0.0;  // the same at the guess (no correction)
+  double score = 0.0;           // the winner's score (see above), before the cost, in [0, 1]
+  double guess_score = 0.0;     // the same at the guess (no correction)
   double known_fraction = 0.0;  // of the scan points, in known space at the winner
   int poses_scored = 0;
   // The best refined pose in another basin (options.distinct_*): its score (0 when none) and its

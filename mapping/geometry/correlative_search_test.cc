@@ -1,10 +1,9 @@
 #include "mapping/geometry/correlative_search.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <random>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "gtest/gtest.h"
 
@@ -48,7 +47,8 @@ std::vector<Eigen::Vector2f> Displace(const std::vector<Eigen::Vector2f>& points
                                       float dyaw) {
   const Eigen::Rotation2D<float> r(-dyaw);
   std::vector<Eigen::Vector2f> out;
-  for (const Eigen::Vector2f& p : points) out.push_back(r * (p - pivot - Eigen::Vector2f(dx, dy)) + pivot);
+  for (const Eigen::Vector2f& p : points)
+    out.push_back(r * (p - pivot - Eigen::Vector2f(dx, dy)) + pivot);
   return out;
 }
 
@@ -61,9 +61,8 @@ TEST(CorrelativeSearchTest, RecoversAKnownOffsetInARoom) {
   std::vector<Eigen::Vector2f> seen = Room(0.08f);
   for (Eigen::Vector2f& p : seen) p += Eigen::Vector2f(noise(rng), noise(rng));
   const Eigen::Vector2f pivot(4.0f, 2.5f);
-  for (const auto& [dx, dy, dyaw_deg] :
-       std::vector<std::tuple<float, float, float>>{{0.4f, -0.3f, 6.0f}, {-0.7f, 0.2f, -9.0f},
-                                                    {0.0f, 0.0f, 0.0f}}) {
+  for (const auto& [dx, dy, dyaw_deg] : std::vector<std::tuple<float, float, float>>{
+           {0.4f, -0.3f, 6.0f}, {-0.7f, 0.2f, -9.0f}, {0.0f, 0.0f, 0.0f}}) {
     const float dyaw = dyaw_deg * static_cast<float>(M_PI / 180.0);
     absl::StatusOr<CorrelativeResult> r =
         CorrelativeSearch(grid, Displace(seen, pivot, dx, dy, dyaw), pivot, options);

@@ -12,9 +12,7 @@ namespace {
 
 double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
 
-Eigen::Matrix2d Rotation(double yaw) {
-  return Eigen::Rotation2Dd(yaw).toRotationMatrix();
-}
+Eigen::Matrix2d Rotation(double yaw) { return Eigen::Rotation2Dd(yaw).toRotationMatrix(); }
 
 // A map line for a target return: a point on it and its unit normal (zero when the
 // neighbourhood is no line).
@@ -86,10 +84,9 @@ struct PlanarLaserMap::Impl {
   void ExpireCandidates(int64_t lifetime) {
     for (auto it = candidates.begin(); it != candidates.end();) {
       std::vector<Candidate>& list = it->second;
-      list.erase(std::remove_if(list.begin(), list.end(),
-                                [&](const Candidate& c) {
-                                  return scans_inserted - c.last_scan > lifetime;
-                                }),
+      list.erase(std::remove_if(
+                     list.begin(), list.end(),
+                     [&](const Candidate& c) { return scans_inserted - c.last_scan > lifetime; }),
                  list.end());
       it = list.empty() ? candidates.erase(it) : std::next(it);
     }
@@ -198,7 +195,8 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
   for (const Eigen::Vector2d& q : returns) {
     const Eigen::Vector2d p = r * q + pose.head<2>();
     uint64_t cell = 0;
-    const double radius = std::max(options_.confirm_radius_m, options_.confirm_radius_per_m * q.norm());
+    const double radius =
+        std::max(options_.confirm_radius_m, options_.confirm_radius_per_m * q.norm());
     if (!impl_->provisional.empty() && !define) {
       // A return near one of the first scan's points confirms it (there are at most a scan's
       // worth of them, for the map's first few scans).
@@ -229,9 +227,9 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
       continue;
     }
     uint64_t candidate_cell = 0;
-    Impl::Candidate* c = impl_->FindCandidate(p, options_.confirm_radius_per_m * options_.max_range_m +
-                                                     options_.confirm_radius_m,
-                                              &candidate_cell);
+    Impl::Candidate* c = impl_->FindCandidate(
+        p, options_.confirm_radius_per_m * options_.max_range_m + options_.confirm_radius_m,
+        &candidate_cell);
     if (c == nullptr) {
       impl_->candidates[candidate_cell].push_back({p, radius * radius, 1, scan});
       continue;
@@ -240,7 +238,7 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
     c->last_scan = scan;
     if (++c->scans < options_.confirm_scans) continue;
     impl_->AddPoint(p, cell);  // confirmed: this scan's return enters the map
-    c->scans = 0;  // the candidate may confirm a neighbouring return of a later scan
+    c->scans = 0;              // the candidate may confirm a neighbouring return of a later scan
     ++added;
   }
   if (scan % 10 == 0) impl_->ExpireCandidates(options_.candidate_lifetime_scans);

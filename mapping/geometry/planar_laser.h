@@ -47,18 +47,19 @@ struct PlanarLaserOptions {
   double confirm_radius_m = 0.03;
   double confirm_radius_per_m = 0.01;  // about the beams' spacing at that range, 0.5° apart
   int candidate_lifetime_scans = 10;
-  double min_range_m = 0.1;       // returns closer or farther are ignored
+  double min_range_m = 0.1;  // returns closer or farther are ignored
   double max_range_m = 30.0;
   double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
-  double match_radius_m = 30.0;   // map returns within this of the guess take part
+  double match_radius_m = 30.0;     // map returns within this of the guess take part
   // A map return's line: PCA of its `normal_neighbours` nearest map returns within
   // `normal_radius_m` (far walls are sampled sparsely: 0.5° beams are 17 cm apart at 20 m).
   int normal_neighbours = 10;
   double normal_radius_m = 0.3;
   double max_line_ratio = 0.1;    // λmin / λmax above this: not a line (corner, clutter)
   double correspondence_m = 0.3;  // first iterations' pair distance; then `fine_correspondence_m`
-  double fine_correspondence_m = 0.05;  // 0.1 let a person beside a wall pull the scan (docs/mapping.md)
-  double point_sigma_m = 0.01;    // σ of one return's point-to-line residual
+  double fine_correspondence_m =
+      0.05;                     // 0.1 let a person beside a wall pull the scan (docs/mapping.md)
+  double point_sigma_m = 0.01;  // σ of one return's point-to-line residual
   int max_iterations = 20;
   double epsilon = 1e-5;          // stop when the step is below this (m, rad)
   int min_points = 20;            // fewer usable returns: unregistered
@@ -79,9 +80,9 @@ struct PlanarMatch {
   Pose2 pose = Pose2::Zero();
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of pose: x, y, yaw
   int iterations = 0;
-  int pairs = 0;             // returns paired with a map line in the last iteration
+  int pairs = 0;              // returns paired with a map line in the last iteration
   double inlier_ratio = 0.0;  // share of the scan's returns within fine_correspondence_m
-  double rmse_m = 0.0;       // point-to-line residuals of the inliers paired with a line
+  double rmse_m = 0.0;        // point-to-line residuals of the inliers paired with a line
 };
 
 class PlanarLaserMap {

@@ -105,12 +105,12 @@ TEST(PlanarLaserMapTest, KeepsThePriorAlongACorridorWhoseEndsItCannotSee) {
 
 TEST(PlanarLaserMapTest, ReturnsOutOfThePlaneOrRangeAreDropped) {
   PlanarLaserMap map({});
-  const std::vector<Eigen::Vector3d> points = {
-      {1.0, 0.0, 0.3}, {2.0, 0.5, 0.31}, {3.0, -1.0, 0.29},  // the scan plane
-      {1.0, 1.0, 1.3},                                      // 1 m above it
-      {0.05, 0.0, 0.3},                                     // closer than min_range_m
-      {40.0, 0.0, 0.3},                                     // beyond max_range_m
-      {std::nan(""), 0.0, 0.3}};
+  const std::vector<Eigen::Vector3d> points = {{1.0, 0.0, 0.3},         {2.0, 0.5, 0.31},
+                                               {3.0, -1.0, 0.29},  // the scan plane
+                                               {1.0, 1.0, 1.3},    // 1 m above it
+                                               {0.05, 0.0, 0.3},   // closer than min_range_m
+                                               {40.0, 0.0, 0.3},   // beyond max_range_m
+                                               {std::nan(""), 0.0, 0.3}};
   const std::vector<Eigen::Vector2d> kept = map.PlanarReturns(points, Eigen::Vector2d::Zero());
   ASSERT_EQ(kept.size(), 3u);
   EXPECT_EQ(kept[1], Eigen::Vector2d(2.0, 0.5));
@@ -159,7 +159,8 @@ TEST(PlanarLaserMapTest, AWalkingPersonLeavesNoTrailAndTheFirstScansGhostIsTaken
     for (double x = 2.9; x < 6.5; x += 0.05) {
       for (double y = 1.7; y < 2.3; y += 0.05) probe.emplace_back(x - robot.x(), y - robot.y());
     }
-    const PlanarMatch m = map.Match(probe, Pose2(robot.x(), robot.y(), 0.0), Information(1e-4, 1e-4));
+    const PlanarMatch m =
+        map.Match(probe, Pose2(robot.x(), robot.y(), 0.0), Information(1e-4, 1e-4));
     n = static_cast<size_t>(m.pairs);
     return n;
   };
@@ -204,8 +205,8 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   extrinsic.translation = Eigen::Vector3d(0.0, 0.0, 0.3);
 
   const Pose2 t0(1.5, 2.0, 0.0);
-  auto first = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, 5)), PoseOf(t0),
-                                                extrinsic);
+  auto first =
+      (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, 5)), PoseOf(t0), extrinsic);
   ASSERT_TRUE(first.ok()) << first.status();
   EXPECT_EQ(first->status, ScanStatus::kRegistered);
   EXPECT_TRUE(first->map_points.empty());
@@ -213,8 +214,9 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   // Standing, two more scans confirm the first one's returns; until then a scan is placed at its
   // guess (nothing confirmed to match against).
   for (uint32_t seed : {51u, 52u}) {
-    auto standing = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, seed)),
-                                                     PoseOf(t0), extrinsic);
+    auto standing =
+        (*registrar)
+            ->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, seed)), PoseOf(t0), extrinsic);
     ASSERT_TRUE(standing.ok());
     EXPECT_EQ(standing->status, ScanStatus::kRegistered);
     EXPECT_NE(standing->detail.find("not confirmed yet"), std::string::npos) << standing->detail;
@@ -223,8 +225,9 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   // The robot drove 0.3 m; the odometry says 0.33 m and 0.5° more.
   const Pose2 t1(1.8, 2.0, 0.0);
   const Pose2 odom1(1.83, 2.0, 0.5 * M_PI / 180.0);
-  auto second = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 6)),
-                                                 PoseOf(odom1), extrinsic);
+  auto second =
+      (*registrar)
+          ->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 6)), PoseOf(odom1), extrinsic);
   ASSERT_TRUE(second.ok()) << second.status();
   ASSERT_EQ(second->status, ScanStatus::kRegistered) << second->detail;
   EXPECT_NEAR(second->pose.translation.x(), t1.x(), 0.006);
@@ -234,8 +237,9 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
 
   // The next scan's guess starts from the laser's pose, moved by the odometry since then.
   const Pose2 odom2(2.13, 2.0, 0.5 * M_PI / 180.0);
-  auto third = (*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, Pose2(2.1, 2.0, 0.0), 0.01, 7)),
-                                                PoseOf(odom2), extrinsic);
+  auto third = (*registrar)
+                   ->AddPlanarLaserScan(ToCloud(CastFan(walls, Pose2(2.1, 2.0, 0.0), 0.01, 7)),
+                                        PoseOf(odom2), extrinsic);
   ASSERT_TRUE(third.ok());
   const core::Pose expected_guess = second->pose * (PoseOf(odom1).Inverse() * PoseOf(odom2));
   EXPECT_NEAR((third->guess.translation - expected_guess.translation).norm(), 0.0, 1e-6);
@@ -246,8 +250,7 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   core::Pose camera_extrinsic;
   camera_extrinsic.translation = Eigen::Vector3d(-0.77, 0.0, 1.4);
   const core::Pose camera_truth = PoseOf(Pose2(2.1, 2.0, 0.0)) * camera_extrinsic;
-  const core::PointCloud frame =
-      testing::ScanRoom(room, camera_truth, testing::Sr4000Frame(), 11);
+  const core::PointCloud frame = testing::ScanRoom(room, camera_truth, testing::Sr4000Frame(), 11);
   auto placed = (*registrar)->AddScan(frame, PoseOf(odom2), camera_extrinsic);
   ASSERT_TRUE(placed.ok()) << placed.status();
   EXPECT_EQ(placed->status, ScanStatus::kRegistered);
@@ -256,8 +259,8 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   EXPECT_FALSE(placed->map_points.empty());  // the camera's points make the 3D map
 
   // Too few returns: unregistered, nothing changes.
-  auto sparse = (*registrar)->AddPlanarLaserScan(ToCloud({{1.0, 0.0}, {2.0, 0.0}}), PoseOf(odom2),
-                                                 extrinsic);
+  auto sparse =
+      (*registrar)->AddPlanarLaserScan(ToCloud({{1.0, 0.0}, {2.0, 0.0}}), PoseOf(odom2), extrinsic);
   ASSERT_TRUE(sparse.ok());
   EXPECT_EQ(sparse->status, ScanStatus::kUnregistered);
   EXPECT_EQ(sparse->reason, UnregisteredReason::kTooFewPoints);
@@ -265,7 +268,8 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   // Non-finite poses are the caller's error.
   core::Pose bad = PoseOf(odom2);
   bad.translation.x() = std::nan("");
-  EXPECT_EQ((*registrar)->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 8)), bad, extrinsic)
+  EXPECT_EQ((*registrar)
+                ->AddPlanarLaserScan(ToCloud(CastFan(walls, t1, 0.01, 8)), bad, extrinsic)
                 .status()
                 .code(),
             absl::StatusCode::kInvalidArgument);

@@ -18,8 +18,8 @@ struct Cloud {
   }
 };
 
-using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, Cloud>,
-                                                 Cloud, 3, size_t>;
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, Cloud>, Cloud,
+                                                 3, size_t>;
 
 // The closest point strictly inside a fixed bound: the bound prunes the search from the start,
 // where a 1-NN result set would first descend to the nearest leaf at any distance.
@@ -91,8 +91,8 @@ size_t PointIndex::Knn(const Eigen::Vector3f& query, size_t k, std::vector<size_
   if (impl_->tree == nullptr || impl_->cloud.points.empty() || k == 0) return 0;
   indices->resize(k);
   distances_sq->resize(k);
-  const size_t found = impl_->tree->knnSearch(query.data(), k, indices->data(),
-                                              distances_sq->data());
+  const size_t found =
+      impl_->tree->knnSearch(query.data(), k, indices->data(), distances_sq->data());
   indices->resize(found);
   distances_sq->resize(found);
   return found;

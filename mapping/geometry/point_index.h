@@ -26,8 +26,7 @@ class PointIndex {
   // the tree (O(n log n)). Replaces what was indexed before.
   void Build(const float* xyz, size_t count, size_t stride_bytes);
   void Build(const std::vector<Eigen::Vector3f>& points) {
-    Build(points.empty() ? nullptr : points.front().data(), points.size(),
-          sizeof(Eigen::Vector3f));
+    Build(points.empty() ? nullptr : points.front().data(), points.size(), sizeof(Eigen::Vector3f));
   }
 
   size_t size() const;

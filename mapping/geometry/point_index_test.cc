@@ -66,7 +66,7 @@ TEST(PointIndexTest, NearestAndKnnEqualBruteForce) {
     within_total += inside;
   }
   EXPECT_GT(within_total, 200u);  // the radius held points, more than one per query
-  EXPECT_GT(bounded_misses, 0);  // the bound case was exercised both ways
+  EXPECT_GT(bounded_misses, 0);   // the bound case was exercised both ways
   EXPECT_LT(bounded_misses, 200);
 }
 

@@ -66,8 +66,8 @@ struct RecognitionTrace {
     double coverage = 0, rmse = 0, fitness = 0;
     double wall_penetration = 0;               // how far the model reaches into a wall (m)
     int explained = 0, in_box = 0, spill = 0;  // spill: unexplained points near the box
-    bool kept = false;      // passed the coverage gate
-    bool accepted = false;  // in the final selection
+    bool kept = false;                         // passed the coverage gate
+    bool accepted = false;                     // in the final selection
   };
   std::vector<Candidate> candidates;  // every library model, nearest VFH first
   std::vector<Hypothesis> hypotheses;

@@ -15,8 +15,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "mapping/hybrid/internal.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/hybrid/internal.h"
 
 namespace hybridmap::mapping {
 namespace internal {

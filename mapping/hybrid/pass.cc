@@ -8,13 +8,13 @@
 #include <cmath>
 #include <limits>
 #include <set>
-#include <unordered_set>
 #include <thread>
+#include <unordered_set>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_format.h"
-#include "mapping/hybrid/internal.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/hybrid/internal.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -475,8 +475,8 @@ void AddCells(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi, float grow,
   const int64_t y1 = static_cast<int64_t>(std::floor((hi.y() + grow) / c));
   for (int64_t ix = x0; ix <= x1; ++ix) {
     for (int64_t iy = y0; iy <= y1; ++iy) {
-      cells->insert(r->CellKey((static_cast<float>(ix) + 0.5f) * c,
-                               (static_cast<float>(iy) + 0.5f) * c));
+      cells->insert(
+          r->CellKey((static_cast<float>(ix) + 0.5f) * c, (static_cast<float>(iy) + 0.5f) * c));
     }
   }
 }

@@ -59,10 +59,11 @@ struct HybridOptions {
   double max_map_tilt_rad = 0.35;
   // One surface, one plane: planes of one kind whose normals (walls: their horizontal
   // directions) are within plane_merge_angle_rad and whose offsets differ by at most
-  // plane_merge_distance_m (walls: overlapping along the wall too) are merged. 6 cm = 2 × plane_distance_m: the two planes' inlier bands touch, and a
-  // surface seen with the sensor's range noise (LMS200: σ ≈ 1 cm, ±3 cm at 3σ) plus a few cm of
-  // registration error cannot be told from two surfaces that close. A real ceiling tilted
-  // against a level plane came out as 3–7 "ceilings" 2–7 cm apart without it.
+  // plane_merge_distance_m (walls: overlapping along the wall too) are merged. 6 cm = 2 ×
+  // plane_distance_m: the two planes' inlier bands touch, and a surface seen with the sensor's
+  // range noise (LMS200: σ ≈ 1 cm, ±3 cm at 3σ) plus a few cm of registration error cannot be told
+  // from two surfaces that close. A real ceiling tilted against a level plane came out as 3–7
+  // "ceilings" 2–7 cm apart without it.
   double plane_merge_distance_m = 0.06;
   double plane_merge_angle_rad = 0.035;  // 2°, as plane_angle_tolerance_rad
   // Horizontal planes: the floor is the lowest horizontal plane of at least min_floor_area_m2
@@ -70,9 +71,10 @@ struct HybridOptions {
   // than floor_band_m below it (a table top has its legs, chairs and the walls' lower parts
   // below it, a few to tens of percent of the map; a floor only noise, reflections and the odd
   // return of the robot itself: almost none in the real scans). 1 m²: a cluttered office
-  // shows ~2 m² of its floor between desks (A601); smaller low patches are steps and pits. Ceilings are horizontal planes whose height is within ceiling_band_m of the
-  // highest points of their region (the map is split into ceiling_region_m square columns so
-  // rooms with different ceiling heights each get theirs).
+  // shows ~2 m² of its floor between desks (A601); smaller low patches are steps and pits. Ceilings
+  // are horizontal planes whose height is within ceiling_band_m of the highest points of their
+  // region (the map is split into ceiling_region_m square columns so rooms with different ceiling
+  // heights each get theirs).
   double min_floor_area_m2 = 1.0;
   double max_points_below_floor_fraction = 0.01;
   double floor_band_m = 0.25;
@@ -265,8 +267,8 @@ absl::StatusOr<core::HybridMap> BuildHybridMap(const core::PointCloud& map_point
 struct HybridUpdateRegion {
   double cell_m = 0.25;
   std::unordered_set<int64_t> dirty, work, read;  // packed cell keys (CellKey); dirty ⊆ work
-  std::vector<uint64_t> recomputed_clusters;  // ids of the previous clusters re-clustered
-  Eigen::AlignedBox2f read_bounds;            // x-y bounds of `read`
+  std::vector<uint64_t> recomputed_clusters;      // ids of the previous clusters re-clustered
+  Eigen::AlignedBox2f read_bounds;                // x-y bounds of `read`
 
   int64_t CellKey(float x, float y) const;
   bool Dirty(const Eigen::Vector3f& p) const { return dirty.count(CellKey(p.x(), p.y())) > 0; }

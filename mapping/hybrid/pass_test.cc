@@ -323,7 +323,8 @@ TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
   EXPECT_LE(d.max_object_position_m, 0.01);
   EXPECT_LE(d.max_object_yaw_deg, 1.0);
   ExpectStructure(updated.planes, room.map.scene, 1);
-  const testing::ObjectScore us = testing::ScoreObjects(updated.objects, room.map.objects, Library());
+  const testing::ObjectScore us =
+      testing::ScoreObjects(updated.objects, room.map.objects, Library());
   Log(us.lines);
   EXPECT_EQ(us.true_positives, 6);
   EXPECT_EQ(us.detected, 6);
@@ -342,7 +343,8 @@ TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
     }
   }
   std::set<std::string> ids;
-  for (const core::ObjectInstance& u : updated.objects) EXPECT_TRUE(ids.insert(u.id).second) << u.id;
+  for (const core::ObjectInstance& u : updated.objects)
+    EXPECT_TRUE(ids.insert(u.id).second) << u.id;
 
   auto cluster_points = [](const core::HybridMap& m) {
     size_t n = 0;
@@ -354,21 +356,23 @@ TEST(HybridPassTest, IncrementalPassAfterOneStopEqualsTheFullPassAndKeepsIds) {
     for (const core::TriangleMesh& t : m.meshes) n += t.vertices.size();
     return n;
   };
-  std::printf("  clusters: incremental %zu (%zu points), full %zu (%zu points); meshes %zu (%zu "
-              "vertices) vs %zu (%zu)\n",
-              updated.clusters.size(), cluster_points(updated), room.full->clusters.size(),
-              cluster_points(*room.full), updated.meshes.size(), mesh_vertices(updated),
-              room.full->meshes.size(), mesh_vertices(*room.full));
+  std::printf(
+      "  clusters: incremental %zu (%zu points), full %zu (%zu points); meshes %zu (%zu "
+      "vertices) vs %zu (%zu)\n",
+      updated.clusters.size(), cluster_points(updated), room.full->clusters.size(),
+      cluster_points(*room.full), updated.meshes.size(), mesh_vertices(updated),
+      room.full->meshes.size(), mesh_vertices(*room.full));
   // The clutter too, not only planes and objects.
   EXPECT_NEAR(static_cast<double>(cluster_points(updated)),
               static_cast<double>(cluster_points(*room.full)),
               0.01 * static_cast<double>(cluster_points(*room.full)));
   // Proportional work: part of the map read, unchanged clusters not recognised again.
   const HybridStats& st = room.incremental_stats;
-  std::printf("  incremental: %zu of %zu points read; %d clusters recognised, %d kept; %.2f s "
-              "(full %.2f s)\n",
-              st.input_points, room.map.points.size(), st.recognised_clusters,
-              st.reused_clusters, st.total_s, room.full_stats.total_s);
+  std::printf(
+      "  incremental: %zu of %zu points read; %d clusters recognised, %d kept; %.2f s "
+      "(full %.2f s)\n",
+      st.input_points, room.map.points.size(), st.recognised_clusters, st.reused_clusters,
+      st.total_s, room.full_stats.total_s);
   EXPECT_LT(st.input_points, room.map.points.size());
   absl::StatusOr<HybridUpdateRegion> region = PlanHybridUpdate(room.dirty, first, room.options);
   ASSERT_TRUE(region.ok()) << region.status();
@@ -617,4 +621,3 @@ TEST(HybridPassTest, ATiltedRoomIsOneFloorOneCeilingAndOneWallPerFace) {
 
 }  // namespace
 }  // namespace hybridmap::mapping
-

@@ -15,9 +15,9 @@
 #include <vector>
 
 #include "io/scan_io.h"
+#include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
 #include "mapping/hybrid/pass.h"
-#include "mapping/geometry/voxel.h"
 
 namespace hybridmap::mapping {
 namespace {

@@ -13,9 +13,9 @@
 #include <memory>
 #include <unordered_set>
 
-#include "mapping/hybrid/internal.h"
 #include "mapping/geometry/point_index.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/hybrid/internal.h"
 
 namespace hybridmap::mapping::internal {
 namespace {
@@ -51,7 +51,7 @@ constexpr double kNearTie = 0.9;
 constexpr double kBoxMarginM = 0.05;    // a point "in the model's box"
 constexpr double kSpillMarginM = 0.15;  // unexplained points this close speak against it
 constexpr double kMaxSpillFraction = 0.2;
-constexpr double kLoosePrecision = 0.6;  // greedy selection; strict check afterwards
+constexpr double kLoosePrecision = 0.6;   // greedy selection; strict check afterwards
 constexpr double kOcclusionCellM = 0.08;  // voxels of the map that occlude model samples
 constexpr double kLeastPrecisionForOcclusion = 0.2;
 
@@ -232,8 +232,7 @@ struct Recogniser::Impl {
 };
 
 Recogniser::Recogniser(const RecognitionLibrary& library, const HybridOptions& options,
-                       const std::vector<core::StructurePlane>& structure,
-                       const Points& map_points)
+                       const std::vector<core::StructurePlane>& structure, const Points& map_points)
     : impl_(new Impl) {
   impl_->options = options;
   const float inv = static_cast<float>(1.0 / kOcclusionCellM);
@@ -310,8 +309,7 @@ bool Recogniser::Impl::LineOfSight(const Eigen::Vector3f& from, const Eigen::Vec
   const float inv = static_cast<float>(1.0 / kOcclusionCellM);
   const float step = static_cast<float>(0.75 * kOcclusionCellM);
   int64_t last = std::numeric_limits<int64_t>::min();
-  for (float t = static_cast<float>(2 * options.fitness_distance_m); t < length - 0.3f;
-       t += step) {
+  for (float t = static_cast<float>(2 * options.fitness_distance_m); t < length - 0.3f; t += step) {
     const int64_t key = VoxelKeyOf(from + t * dir, inv);
     if (key == last) continue;
     last = key;
@@ -393,8 +391,7 @@ std::vector<Hypothesis> Recogniser::Impl::Search(const ModelData& m, int places,
 
 // Point-to-point ICP in the plane (x, y, yaw) of the model's fine samples to the cluster, with a
 // shrinking pairing distance.
-void Recogniser::Impl::Refine(const Points& cluster, const PointIndex& index,
-                              Hypothesis* h) const {
+void Recogniser::Impl::Refine(const Points& cluster, const PointIndex& index, Hypothesis* h) const {
   size_t nearest = 0;
   float nearest_sq = 0.0f;
   for (int it = 0; it < options.icp_max_iterations; ++it) {
@@ -434,8 +431,7 @@ void Recogniser::Impl::Refine(const Points& cluster, const PointIndex& index,
   }
 }
 
-void Recogniser::Impl::Score(const Points& cluster, const PointIndex& index,
-                             Hypothesis* h) const {
+void Recogniser::Impl::Score(const Points& cluster, const PointIndex& index, Hypothesis* h) const {
   const ModelData& m = *h->model;
   const float fd2 = static_cast<float>(options.fitness_distance_m * options.fitness_distance_m);
   size_t nearest = 0;
@@ -461,8 +457,8 @@ void Recogniser::Impl::Score(const Points& cluster, const PointIndex& index,
   }
   // The chance that a visible sample has a return within the fitness distance: the disc of that
   // radius over the area one beam covers on its surface ((r·step)² / cos incidence), at most 1.
-  const float disc = static_cast<float>(M_PI * options.fitness_distance_m *
-                                        options.fitness_distance_m);
+  const float disc =
+      static_cast<float>(M_PI * options.fitness_distance_m * options.fitness_distance_m);
   const float step = static_cast<float>(options.sensor_angular_step_rad);
   const float c = std::cos(static_cast<float>(h->pose.yaw)),
               s = std::sin(static_cast<float>(h->pose.yaw));
@@ -645,8 +641,8 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<std::pair<double, const ModelData*>> candidates;
   for (size_t k = 0; k < ranked.size(); ++k) {
     const bool single = single_radius <= ranked[k].second->radius_xy + 0.25;
-    const bool by_box = std::find(box_match.begin(), box_match.end(), ranked[k].second) !=
-                        box_match.end();
+    const bool by_box =
+        std::find(box_match.begin(), box_match.end(), ranked[k].second) != box_match.end();
     if (single && !by_box &&
         (static_cast<int>(k) >= o.vfh_neighbours || ranked[k].first > o.vfh_max_distance)) {
       continue;
@@ -671,8 +667,7 @@ std::vector<int> Recogniser::Recognise(const Points& cluster, const Points& norm
   std::vector<Hypothesis> hyps;
   // A hypothesis refined against `fit` (the cluster, or what the selected objects leave of it)
   // and scored against the whole cluster; kept when it passes the coverage gate.
-  auto add = [&](Hypothesis h, const Points& fit, const PointIndex& fit_tree,
-                 double dist) {
+  auto add = [&](Hypothesis h, const Points& fit, const PointIndex& fit_tree, double dist) {
     impl_->Refine(fit, fit_tree, &h);
     impl_->Score(cluster, tree, &h);
     h.vfh_distance = dist;

@@ -20,8 +20,8 @@
 #include <numeric>
 #include <utility>
 
-#include "mapping/hybrid/internal.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/hybrid/internal.h"
 
 namespace hybridmap::mapping::internal {
 namespace {

@@ -15,9 +15,9 @@ TEST(LocalMapTest, ExtractGivesCentroidsViewsAndInsertionOrder) {
   LocalMap map(/*leaf_m=*/0.1, /*block_m=*/2.0);
   const Eigen::Vector3d origin(0, 0, 0);
   // Three voxels of one block, inserted in the order c, a, b; a gets two points.
-  map.Insert({{0.55f, 0.35f, 0.05f}, {0.15f, 0.15f, 0.05f}, {0.17f, 0.13f, 0.05f},
-              {1.05f, 1.05f, 0.05f}},
-             origin);
+  map.Insert(
+      {{0.55f, 0.35f, 0.05f}, {0.15f, 0.15f, 0.05f}, {0.17f, 0.13f, 0.05f}, {1.05f, 1.05f, 0.05f}},
+      origin);
   ASSERT_EQ(map.voxel_count(), 3u);
   ASSERT_EQ(map.block_count(), 1u);
   std::vector<Eigen::Vector3f> views;

@@ -112,12 +112,11 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "coarse_ndt_resolution_m, preprocess.min_intensity and preprocess.outlier_cell_per_m "
         "must be ≥ 0");
   }
-  if (o.odometry_prior &&
-      !(o.registration_point_sigma_m > 0.0 && o.odometry_sigma_per_m >= 0.0 &&
-        o.odometry_yaw_sigma_rad_per_m >= 0.0 && o.odometry_min_sigma_m > 0.0 &&
-        o.odometry_min_sigma_rad > 0.0 && o.odometry_z_sigma_m > 0.0 &&
-        o.odometry_tilt_sigma_rad > 0.0 && o.matcher_min_motion_m >= 0.0 &&
-        o.matcher_min_turn_rad >= 0.0)) {
+  if (o.odometry_prior && !(o.registration_point_sigma_m > 0.0 && o.odometry_sigma_per_m >= 0.0 &&
+                            o.odometry_yaw_sigma_rad_per_m >= 0.0 && o.odometry_min_sigma_m > 0.0 &&
+                            o.odometry_min_sigma_rad > 0.0 && o.odometry_z_sigma_m > 0.0 &&
+                            o.odometry_tilt_sigma_rad > 0.0 && o.matcher_min_motion_m >= 0.0 &&
+                            o.matcher_min_turn_rad >= 0.0)) {
     return absl::InvalidArgumentError(
         "mapping options with odometry_prior: registration_point_sigma_m, odometry_min_sigma_m, "
         "odometry_min_sigma_rad, odometry_z_sigma_m and odometry_tilt_sigma_rad must be > 0, "
@@ -168,7 +167,7 @@ ScanRegistrarOptions Sr4000Options() {
   ScanRegistrarOptions options;
   options.preprocess.min_range_m = 0.10;
   options.preprocess.max_range_m = 10.0;
-  options.preprocess.min_intensity = 0.02;  // amplitude below ~0.005: noise, wrapped phase
+  options.preprocess.min_intensity = 0.02;       // amplitude below ~0.005: noise, wrapped phase
   options.preprocess.outlier_cell_per_m = 0.01;  // 0.25° pixels: 4 mm/m
   options.submap_radius_m = 10.0;
   // A 43° camera looking along a corridor sees its walls from ~3 to ~5 m and the floor only at

@@ -53,7 +53,7 @@ struct PreprocessOptions {
   // the range (the sensor's angular step spreads far returns apart). About twice the coarsest
   // angular step in radians; 0 keeps cells fixed (far surfaces then look isolated and are lost).
   double outlier_cell_per_m = 0.0;
-  int outlier_min_neighbours = 3;          // kNeighbourCount: fewer in the 27 cells → outlier
+  int outlier_min_neighbours = 3;  // kNeighbourCount: fewer in the 27 cells → outlier
 };
 
 struct ScanRegistrarOptions {
@@ -128,8 +128,8 @@ struct ScanRegistrarOptions {
   double odometry_yaw_sigma_rad_per_m = 0.0175;  // yaw: σ per metre driven (1°/m drift)
   double odometry_min_sigma_m = 0.005;           // x, y floor (a robot standing still)
   double odometry_min_sigma_rad = 0.002;         // yaw floor
-  double odometry_z_sigma_m = 0.02;        // z: a ground robot's odometry is planar
-  double odometry_tilt_sigma_rad = 0.01;   // roll, pitch
+  double odometry_z_sigma_m = 0.02;              // z: a ground robot's odometry is planar
+  double odometry_tilt_sigma_rad = 0.01;         // roll, pitch
   // With odometry_prior: the method's matcher (and the coarse stage) run only when the odometry
   // moved at least this far or turned at least matcher_min_turn_rad since the last registered
   // scan; closer, the fine stage alone converges from the guess (consecutive frames of a ToF

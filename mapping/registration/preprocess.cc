@@ -7,8 +7,8 @@
 #include <vector>
 
 #include "absl/container/flat_hash_map.h"
-#include "mapping/internal/pcl_util.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/internal/pcl_util.h"
 
 namespace hybridmap::mapping {
 

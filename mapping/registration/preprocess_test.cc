@@ -6,8 +6,8 @@
 #include <set>
 
 #include "gtest/gtest.h"
-#include "mapping/testing/synthetic_room.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/testing/synthetic_room.h"
 
 namespace hybridmap::mapping {
 namespace {

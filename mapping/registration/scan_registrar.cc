@@ -22,13 +22,13 @@
 #include "core/parallel_for.h"
 #include "mapping/geometry/ate.h"
 #include "mapping/geometry/correlative_search.h"
-#include "mapping/registration/matchers/matcher.h"
-#include "mapping/internal/pcl_util.h"
-#include "mapping/registration/local_map.h"
 #include "mapping/geometry/planar_laser.h"
 #include "mapping/geometry/point_index.h"
-#include "mapping/registration/preprocess.h"
 #include "mapping/geometry/voxel.h"
+#include "mapping/internal/pcl_util.h"
+#include "mapping/registration/local_map.h"
+#include "mapping/registration/matchers/matcher.h"
+#include "mapping/registration/preprocess.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -95,10 +95,10 @@ double YawOf(const Eigen::Quaterniond& q) {
 
 core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
   core::Pose out = pose;
-  out.rotation = (Eigen::AngleAxisd(YawOf(pose.rotation) - YawOf(tilt.rotation),
-                                    Eigen::Vector3d::UnitZ()) *
-                  tilt.rotation)
-                     .normalized();
+  out.rotation =
+      (Eigen::AngleAxisd(YawOf(pose.rotation) - YawOf(tilt.rotation), Eigen::Vector3d::UnitZ()) *
+       tilt.rotation)
+          .normalized();
   out.translation.z() = tilt.translation.z();
   return out;
 }
@@ -167,29 +167,29 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   const std::vector<Eigen::Vector3f>& cloud = submap.points;
   PointIndex tree;
   tree.Build(cloud);
-  const size_t k = fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours)
-                                     : kBackFaceNeighbours;
+  const size_t k =
+      fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours) : kBackFaceNeighbours;
   // Each point's k nearest (closest first), kept for the fitted normals. Every pass below writes
   // only the entries of its own points: the threads' chunks never share one.
   std::vector<uint32_t> neighbours(cloud.size() * k);
   std::vector<uint8_t> neighbour_count(cloud.size(), 0);
   std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
-  core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
-                    [&](size_t begin, size_t end, size_t /*chunk*/) {
-    std::vector<size_t> found;
-    std::vector<float> distances;
-    std::vector<size_t> subset;
-    for (size_t i = begin; i < end; ++i) {
-      const size_t n = tree.Knn(cloud[i], k, &found, &distances);
-      neighbour_count[i] = static_cast<uint8_t>(n);
-      for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
-      const size_t planar_count = std::min(n, kBackFaceNeighbours);
-      if (planar_count < 5) continue;
-      subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
-      const LocalPlane plane = FitLocalPlane(tree, subset);
-      if (IsPlanar(plane)) planes[i] = plane.normal;
-    }
-  });
+  core::ParallelFor(
+      cloud.size(), threads, kMinPointsPerThread, [&](size_t begin, size_t end, size_t /*chunk*/) {
+        std::vector<size_t> found;
+        std::vector<float> distances;
+        std::vector<size_t> subset;
+        for (size_t i = begin; i < end; ++i) {
+          const size_t n = tree.Knn(cloud[i], k, &found, &distances);
+          neighbour_count[i] = static_cast<uint8_t>(n);
+          for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
+          const size_t planar_count = std::min(n, kBackFaceNeighbours);
+          if (planar_count < 5) continue;
+          subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
+          const LocalPlane plane = FitLocalPlane(tree, subset);
+          if (IsPlanar(plane)) planes[i] = plane.normal;
+        }
+      });
   const Eigen::Vector3f c = center.cast<float>();
   std::vector<char> keep(cloud.size(), 1);
   for (size_t i = 0; i < cloud.size(); ++i) {
@@ -207,17 +207,19 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
     fitted_all.assign(cloud.size(), Eigen::Vector3f::Zero());
     core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
                       [&](size_t begin, size_t end, size_t /*chunk*/) {
-      std::vector<size_t> subset;
-      for (size_t i = begin; i < end; ++i) {
-        if (!keep[i]) continue;
-        subset.clear();
-        const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
-        for (size_t j = 0; j < n; ++j) {
-          if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
-        }
-        if (subset.size() >= 3) fitted_all[i] = FitLocalPlane(tree, subset).normal;
-      }
-    });
+                        std::vector<size_t> subset;
+                        for (size_t i = begin; i < end; ++i) {
+                          if (!keep[i]) continue;
+                          subset.clear();
+                          const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
+                          for (size_t j = 0; j < n; ++j) {
+                            if (keep[neighbours[i * k + j]])
+                              subset.push_back(neighbours[i * k + j]);
+                          }
+                          if (subset.size() >= 3)
+                            fitted_all[i] = FitLocalPlane(tree, subset).normal;
+                        }
+                      });
   }
   core::PointCloud out;
   out.points.reserve(cloud.size());
@@ -521,9 +523,7 @@ class ScanRegistrar::Impl {
     }
     session_->last_scan = scans_added_;
     retry_ = context.retry;
-    ref_ = !session_->anchored ? nullptr
-           : retry_            ? session_->Nearest(odometry)
-                               : &session_->anchor;
+    ref_ = !session_->anchored ? nullptr : retry_ ? session_->Nearest(odometry) : &session_->anchor;
   }
   int64_t scans_added() const { return scans_added_; }
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
@@ -592,10 +592,10 @@ class ScanRegistrar::Impl {
   double manhattan_axis_rad_ = 0.0;
 
   std::unique_ptr<internal::Matcher> matcher_;
-  std::unique_ptr<internal::Matcher> coarse_;    // null when the coarse stage is off
-  std::unique_ptr<internal::Matcher> refiner_;   // null when the refine stage is off
-  PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
-  std::vector<Eigen::Vector3f> target_normals_;  // per target point; zero when not planar
+  std::unique_ptr<internal::Matcher> coarse_;   // null when the coarse stage is off
+  std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
+  PointIndex target_index_;                     // over target_: the fine stage's pairs, the fitness
+  std::vector<Eigen::Vector3f> target_normals_;         // per target point; zero when not planar
   std::vector<Eigen::Vector3f> target_fitted_normals_;  // per target point: the ICP's normals
   internal::PclCloud::Ptr target_;
   std::unique_ptr<CorrelativeGrid> correlative_grid_;  // when correlative_search is on
@@ -605,7 +605,7 @@ class ScanRegistrar::Impl {
   bool has_map_ = false;
   bool target_valid_ = false;
   bool matchers_have_target_ = false;  // matcher_ and coarse_ hold the current target_
-  core::Pose target_center_;  // sensor pose the target was built around
+  core::Pose target_center_;           // sensor pose the target was built around
   int scans_since_target_ = 0;
   // A registered scan a session's guesses are re-anchored on.
   struct Anchor {
@@ -627,8 +627,8 @@ class ScanRegistrar::Impl {
     bool anchor_from_laser = false;
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
-    int64_t last_scan = 0;  // scans_added_ when the session last added a scan
-    bool started = false;      // it added a scan
+    int64_t last_scan = 0;      // scans_added_ when the session last added a scan
+    bool started = false;       // it added a scan
     core::Pose first_odometry;  // the odometry of its first scan
     // `live`: in upload order (the anchor moves on); a retry only adds a reference.
     void Record(const Anchor& a, bool live) {
@@ -663,8 +663,8 @@ class ScanRegistrar::Impl {
   // transform, and whether it converged with acceptable fitness.
   // Inlier ratio and inlier RMSE of `source` placed by `pose` (fitness_inlier_m); false when no
   // point has a map point that close.
-  bool Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
-               double* inlier_ratio, double* rmse_m) const;
+  bool Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose, double* inlier_ratio,
+               double* rmse_m) const;
   bool AlignFrom(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
                  Eigen::Matrix4f* out, double* inlier_ratio = nullptr);
   // A correction beyond the gate: whether the matcher converges to `answer` from every start of
@@ -683,7 +683,7 @@ class ScanRegistrar::Impl {
   const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
   bool retry_ = false;
   float floor_z_ = 0.0f;  // map-frame height of the scan's base (the correlative band's floor)
-  CorrelativeSearchOptions search_;  // of the scan being added: the window follows its gate
+  CorrelativeSearchOptions search_;      // of the scan being added: the window follows its gate
   internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
   int64_t scans_added_ = 0;
   PlanarLaserMap laser_map_{options_.planar_laser};
@@ -700,7 +700,8 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   if (!stale) return true;
   const Clock::time_point start = Clock::now();
   std::vector<Eigen::Vector3f> views;
-  core::PointCloud around = local_map_.Extract(sensor.translation, options_.submap_radius_m, &views);
+  core::PointCloud around =
+      local_map_.Extract(sensor.translation, options_.submap_radius_m, &views);
   if (options_.submap_view_cone) {
     KeepInCone(ViewConeOf(scan), sensor, options_.submap_rebuild_angle_rad,
                options_.submap_rebuild_distance_m, &around, &views);
@@ -712,9 +713,8 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   if (!icp_normals) target_fitted_normals_.clear();
   const core::PointCloud submap =
       CullBackFaces(around, views, sensor.translation,
-                    static_cast<size_t>(internal::IcpParams().normal_neighbours),
-                    options_.threads, &target_normals_,
-                    icp_normals ? &target_fitted_normals_ : nullptr);
+                    static_cast<size_t>(internal::IcpParams().normal_neighbours), options_.threads,
+                    &target_normals_, icp_normals ? &target_fitted_normals_ : nullptr);
   target_valid_ = false;
   if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
     *ms += MsSince(start);
@@ -757,10 +757,9 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     start = CorrelativeStart(*source, start, result);
     source = KnownOverlap(source, start);
   }
-  const bool fine_only =
-      options_.odometry_prior && ref_ != nullptr &&
-      motion.translation.norm() < options_.matcher_min_motion_m &&
-      Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
+  const bool fine_only = options_.odometry_prior && ref_ != nullptr &&
+                         motion.translation.norm() < options_.matcher_min_motion_m &&
+                         Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
   if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
   int coarse_iterations = 0;
   if (coarse_ != nullptr && !fine_only) {
@@ -779,9 +778,8 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->iterations = coarse_iterations + match.iterations;
   if (match.converged && options_.odometry_prior) {
     Matrix6d posterior = predicted;
-    const internal::MatchResult fine =
-        RefineWithOdometryPrior(*source, walls, ToMatrix(guess_sensor), match.transform,
-                                predicted.inverse(), &posterior);
+    const internal::MatchResult fine = RefineWithOdometryPrior(
+        *source, walls, ToMatrix(guess_sensor), match.transform, predicted.inverse(), &posterior);
     if (fine.converged) {
       match.transform = fine.transform;
       *posterior_covariance = posterior;
@@ -869,8 +867,7 @@ Eigen::Matrix4f ApplyCorrection(const Eigen::Matrix4f& guess, const Vector6d& de
                                  : Eigen::Matrix3d::Identity();
   Eigen::Matrix4f out = Eigen::Matrix4f::Identity();
   out.block<3, 3>(0, 0) = (dr * guess.block<3, 3>(0, 0).cast<double>()).cast<float>();
-  out.block<3, 1>(0, 3) =
-      (guess.block<3, 1>(0, 3).cast<double>() + delta.head<3>()).cast<float>();
+  out.block<3, 1>(0, 3) = (guess.block<3, 1>(0, 3).cast<double>() + delta.head<3>()).cast<float>();
   return out;
 }
 
@@ -1018,8 +1015,8 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
     // step(5) / L in correction coordinates.
     double manhattan_offset = 0.0;
     if (manhattan_fixed_ &&
-        ManhattanOffset(walls, out.transform.block<3, 3>(0, 0).cast<double>(),
-                        manhattan_axis_rad_, &manhattan_offset) &&
+        ManhattanOffset(walls, out.transform.block<3, 3>(0, 0).cast<double>(), manhattan_axis_rad_,
+                        &manhattan_offset) &&
         std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
       const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
       h(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
@@ -1049,7 +1046,7 @@ void ScanRegistrar::Impl::MaybeFixManhattanAxes(const std::vector<Eigen::Vector3
 }
 
 internal::PclCloud::Ptr ScanRegistrar::Impl::KnownOverlap(const internal::PclCloud::Ptr& source,
-                                                         const Eigen::Matrix4f& pose) const {
+                                                          const Eigen::Matrix4f& pose) const {
   if (correlative_grid_ == nullptr || correlative_grid_->empty()) return source;
   internal::PclCloud::Ptr known(new internal::PclCloud);
   known->reserve(source->size());
@@ -1088,8 +1085,8 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   const Eigen::Matrix2f rz = Eigen::Rotation2D<float>(static_cast<float>(found->dyaw_rad)).matrix();
   delta.block<2, 2>(0, 0) = rz;
   delta.block<2, 1>(0, 3) =
-      pivot - rz * pivot + Eigen::Vector2f(static_cast<float>(found->dx_m),
-                                           static_cast<float>(found->dy_m));
+      pivot - rz * pivot +
+      Eigen::Vector2f(static_cast<float>(found->dx_m), static_cast<float>(found->dy_m));
   return delta * guess;
 }
 
@@ -1130,9 +1127,8 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   // answer inside the gate was the best of everything the gate admits.
   search_ = options_.correlative;
   if (!options_.odometry_prior) {
-    search_.window_xy_m =
-        std::clamp(result.gate_m, search_.window_xy_m,
-                   std::max(search_.window_xy_m, options_.max_search_window_m));
+    search_.window_xy_m = std::clamp(result.gate_m, search_.window_xy_m,
+                                     std::max(search_.window_xy_m, options_.max_search_window_m));
     search_.window_yaw_rad =
         std::clamp(result.gate_rad, search_.window_yaw_rad,
                    std::max(search_.window_yaw_rad, options_.max_search_window_rad));
@@ -1143,8 +1139,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     result.detail = std::move(detail);
     result.status =
         reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
-    if (result.status == ScanStatus::kRegistered ||
-        (options_.insert_unregistered && !retry_)) {
+    if (result.status == ScanStatus::kRegistered || (options_.insert_unregistered && !retry_)) {
       const Clock::time_point insert_start = Clock::now();
       result.map_points = Transform(cloud, pose_sensor);
       Insert(result.map_points, pose_sensor);
@@ -1177,16 +1172,16 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     result.inlier_ratio = session_->laser_inlier_ratio;
     posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
     if (!has_map_) result.defined_map = true;
-    return finish(UnregisteredReason::kNone,
-                  absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
-                                  "and the odometry since",
-                                  session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
+    return finish(
+        UnregisteredReason::kNone,
+        absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
+                        "and the odometry since",
+                        session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
   }
   if (!has_map_) {
     if (manhattan) {
       MaybeFixManhattanAxes(
-          PlanarNormals(VoxelDownsample(cloud, options_.registration_leaf_m).points),
-          guess_sensor);
+          PlanarNormals(VoxelDownsample(cloud, options_.registration_leaf_m).points), guess_sensor);
     }
     result.defined_map = true;
     result.converged = true;
@@ -1289,9 +1284,8 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
       const core::Pose alternative_base = alternative * extrinsic.Inverse();
       const double alt_m = (alternative_base.translation - result.guess.translation).norm();
       const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
-      const double see_through = options_.max_see_through_ratio > 0.0
-                                     ? SeeThroughRatio(*last_source_, *majority)
-                                     : 0.0;
+      const double see_through =
+          options_.max_see_through_ratio > 0.0 ? SeeThroughRatio(*last_source_, *majority) : 0.0;
       if (alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
           see_through <= options_.max_see_through_ratio) {
         std::string second;
@@ -1486,9 +1480,10 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
       }
     }
   }
-  *detail = absl::StrFormat("%d of %d starts converged to it, %d to weaker minima, %d elsewhere "
-                            "as good (up to %.3f m / %.3f rad away)",
-                            agreed, starts.size(), weaker, disagreed, farthest_m, farthest_rad);
+  *detail = absl::StrFormat(
+      "%d of %d starts converged to it, %d to weaker minima, %d elsewhere "
+      "as good (up to %.3f m / %.3f rad away)",
+      agreed, starts.size(), weaker, disagreed, farthest_m, farthest_rad);
   return disagreed == 0 && agreed >= needed;
 }
 
@@ -1547,9 +1542,9 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   };
   const int min_points = options_.planar_laser.min_points;
   if (returns.size() < static_cast<size_t>(min_points)) {
-    return finish(UnregisteredReason::kTooFewPoints,
-                  absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points),
-                  guess);
+    return finish(
+        UnregisteredReason::kTooFewPoints,
+        absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points), guess);
   }
   if (laser_map_.confirmed_points() < static_cast<size_t>(min_points)) {
     result.converged = true;

@@ -24,10 +24,10 @@ enum class ScanStatus { kRegistered = 0, kUnregistered = 1 };
 // Why a scan is unregistered (kNone when registered). Values may be stored: never renumber.
 enum class UnregisteredReason {
   kNone = 0,
-  kTooFewPoints = 1,       // fewer than min_scan_points after preprocessing
-  kEmptySubmap = 2,        // nothing of the map near the guess
-  kNotConverged = 3,       // the matcher did not converge
-  kPoorFitness = 4,        // inlier ratio or inlier RMSE outside the thresholds
+  kTooFewPoints = 1,  // fewer than min_scan_points after preprocessing
+  kEmptySubmap = 2,   // nothing of the map near the guess
+  kNotConverged = 3,  // the matcher did not converge
+  kPoorFitness = 4,   // inlier ratio or inlier RMSE outside the thresholds
   // correction from the guess beyond what the odometry's covariance allows (correction_gate_*)
   // or beyond the hard bounds max_correction_m / _rad
   kCorrectionTooLarge = 5,
@@ -67,13 +67,13 @@ struct ScanResult {
   double search_score = 0.0;
   double search_runner_up_score = 0.0;  // the best pose in another basin (0: none)
   Eigen::Vector3d search_correction = Eigen::Vector3d::Zero();  // its (dx m, dy m, dyaw rad)
-  double correction_m = 0.0;      // |pose.t − guess.t|
-  double correction_rad = 0.0;    // angle of guess.R⁻¹ pose.R
+  double correction_m = 0.0;                                    // |pose.t − guess.t|
+  double correction_rad = 0.0;                                  // angle of guess.R⁻¹ pose.R
   // What the odometry allowed: correction_gate_sigmas × the predicted σ of the guess (x, y and
   // yaw), floored; a correction beyond it is accepted only when confirmed from several starts.
   double gate_m = 0.0;
   double gate_rad = 0.0;
-  bool joined = false;  // the session's first registration against a map others built
+  bool joined = false;             // the session's first registration against a map others built
   double see_through_ratio = 0.0;  // share of checked rays that crossed a mapped surface
 
   size_t input_points = 0;
@@ -130,8 +130,7 @@ class ScanRegistrar {
   // After a restart: one registered scan of `session` (map ← base `pose`, its uploaded
   // `odometry`), so the session's next scans are re-anchored on its own registered scans. Call in
   // upload order; the last one becomes the session's anchor.
-  void SeedSession(const std::string& session, const core::Pose& pose,
-                   const core::Pose& odometry);
+  void SeedSession(const std::string& session, const core::Pose& pose, const core::Pose& odometry);
   // Rebuilds the laser map after a restart: adds the returns of one already registered planar
   // laser scan (as given to AddPlanarLaserScan) at its registered pose `pose` (map ← base; its x,
   // y and yaw are used), exactly as AddPlanarLaserScan inserted them. Call for every registered

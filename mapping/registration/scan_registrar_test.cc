@@ -145,15 +145,13 @@ TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
   const testing::SensorModel model = testing::Lms200Stop();
   std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(Lms200Options());
   const core::Pose first = PlanarPose(3.0, 2.5, 0.2);
-  ASSERT_TRUE(registrar
-                  ->AddScan(ScanRoom(room, first * Extrinsic(), model, 1), first, Extrinsic(),
-                            {"a"})
-                  ->defined_map);
+  ASSERT_TRUE(
+      registrar->AddScan(ScanRoom(room, first * Extrinsic(), model, 1), first, Extrinsic(), {"a"})
+          ->defined_map);
   const core::Pose a2 = PlanarPose(3.9, 3.1, 0.45);
   const core::Pose a2_odometry = Perturb(a2, {0.15, -0.10, 0.0}, 3.0 * kDeg, 0.0);
-  const absl::StatusOr<ScanResult> ra =
-      registrar->AddScan(ScanRoom(room, a2 * Extrinsic(), model, 2), a2_odometry, Extrinsic(),
-                         {"a"});
+  const absl::StatusOr<ScanResult> ra = registrar->AddScan(
+      ScanRoom(room, a2 * Extrinsic(), model, 2), a2_odometry, Extrinsic(), {"a"});
   ASSERT_TRUE(ra.ok());
   ASSERT_EQ(ra->status, ScanStatus::kRegistered) << ra->detail;
   EXPECT_LT((ra->pose.translation - a2.translation).norm(), 0.01);
@@ -171,9 +169,8 @@ TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
   // a's next guess: a's corrected pose moved by a's own odometry since, whatever b did.
   const core::Pose a3 = PlanarPose(3.4, 3.3, 0.6);
   const core::Pose a3_odometry = a2_odometry * (a2.Inverse() * a3);
-  const absl::StatusOr<ScanResult> ra3 =
-      registrar->AddScan(ScanRoom(room, a3 * Extrinsic(), model, 4), a3_odometry, Extrinsic(),
-                         {"a"});
+  const absl::StatusOr<ScanResult> ra3 = registrar->AddScan(
+      ScanRoom(room, a3 * Extrinsic(), model, 4), a3_odometry, Extrinsic(), {"a"});
   ASSERT_TRUE(ra3.ok());
   const core::Pose expected = ra->pose * (a2_odometry.Inverse() * a3_odometry);
   EXPECT_LT((ra3->guess.translation - expected.translation).norm(), 1e-6);
@@ -262,9 +259,8 @@ TEST(OdometryPriorTest, CorridorLengthKeepsTheOdometryWhileAcrossAndHeadingAreCo
         plain->AddScan(CorridorView(truth1 * extrinsic), odometry1, extrinsic);
     ASSERT_TRUE(p.ok()) << p.status();
     EXPECT_TRUE(p->pose.translation.allFinite() && p->pose.rotation.coeffs().allFinite());
-    std::printf("corridor: prior x error %.4f m (odometry 0.03), %s without it %.4f m\n",
-                error.x(), RegistrationMethodName(method),
-                p->pose.translation.x() - truth1.translation.x());
+    std::printf("corridor: prior x error %.4f m (odometry 0.03), %s without it %.4f m\n", error.x(),
+                RegistrationMethodName(method), p->pose.translation.x() - truth1.translation.x());
   }
 }
 
@@ -397,7 +393,8 @@ TEST(SyntheticRunTest, TenLms200StopsWithDefaultDrift) {
 TEST(SyntheticRunTest, ThreadCountDoesNotChangeTheResult) {
   std::vector<core::Pose> truth;
   for (int i = 0; i < 6; ++i) truth.push_back(PlanarPose(1.8 + 0.8 * i, 1.5 + 0.3 * i, 0.4 * i));
-  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp}) {
+  for (RegistrationMethod method :
+       {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp}) {
     ScanRegistrarOptions one = Lms200Options();
     one.method = method;
     one.threads = 1;
@@ -463,8 +460,7 @@ TEST(SyntheticRunTest, ViewConeSubmapRegistersLikeTheWholeSphere) {
   const RunFigures a = RunSynthetic(sphere, testing::Sr4000Frame(), truth, extrinsic);
   const RunFigures b = RunSynthetic(cone, testing::Sr4000Frame(), truth, extrinsic);
   std::printf("view cone: ATE %.4f m (sphere %.4f m), %.1f vs %.1f ms submap per frame\n",
-              b.registered.ate_rmse_m, a.registered.ate_rmse_m, b.mean_ms.submap,
-              a.mean_ms.submap);
+              b.registered.ate_rmse_m, a.registered.ate_rmse_m, b.mean_ms.submap, a.mean_ms.submap);
   EXPECT_LE(b.registered.ate_rmse_m, 0.03);
   EXPECT_EQ(b.unregistered, a.unregistered);
   ASSERT_EQ(a.estimate.size(), b.estimate.size());

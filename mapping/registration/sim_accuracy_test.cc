@@ -139,8 +139,7 @@ TEST_F(SimAccuracyTest, Sr4000WithPlanarLaserThreeHundredFrames) {
   for (int seed : {1, 2, 3}) {
     SCOPED_TRACE(seed);
     std::string skip;
-    const SimRun* run =
-        GetRun("sr4000", &skip, "--planar-laser --seed " + std::to_string(seed));
+    const SimRun* run = GetRun("sr4000", &skip, "--planar-laser --seed " + std::to_string(seed));
     if (run == nullptr) GTEST_SKIP() << skip;
     ASSERT_EQ(run->scans.size(), 300u);
     ASSERT_EQ(run->laser_scans.size(), 300u);
@@ -155,7 +154,8 @@ TEST_F(SimAccuracyTest, Sr4000WithPlanarLaserThreeHundredFrames) {
       // speed: their returns are never confirmed into the laser map.
       const SimRun* people = GetRun("sr4000", &skip, "--planar-laser --people --seed 1");
       ASSERT_NE(people, nullptr);
-      const RunReport with_people = Register(*people, Sr4000Options(), "sim SR4000 + laser, people");
+      const RunReport with_people =
+          Register(*people, Sr4000Options(), "sim SR4000 + laser, people");
       EXPECT_LE(with_people.registered.ate_rmse_m, 0.03);
       EXPECT_EQ(with_people.unregistered, 0);
       SimRun camera_only = *run;

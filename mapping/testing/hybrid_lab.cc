@@ -256,8 +256,8 @@ std::vector<Eigen::AlignedBox3f> NewVoxelCells(const core::PointCloud& before,
     if (box.isEmpty()) {
       const Eigen::Vector3f lo(static_cast<float>(c.first * cell_m),
                                static_cast<float>(c.second * cell_m), p.z());
-      box = Eigen::AlignedBox3f(lo, lo + Eigen::Vector3f(static_cast<float>(cell_m),
-                                                         static_cast<float>(cell_m), 0));
+      box = Eigen::AlignedBox3f(
+          lo, lo + Eigen::Vector3f(static_cast<float>(cell_m), static_cast<float>(cell_m), 0));
     }
     box.extend(p);
   }
@@ -323,8 +323,8 @@ HybridDifference CompareHybridMaps(const core::HybridMap& a, const core::HybridM
     taken[best] = 1;
     const RecognitionModel* model = library.Find(o.model_id);
     const double period = model ? SymmetryPeriodRad(*model) : 2 * M_PI;
-    const double yaw = std::abs(std::remainder(
-        YawOf(o.pose.rotation) - YawOf(b.objects[best].pose.rotation), period));
+    const double yaw = std::abs(
+        std::remainder(YawOf(o.pose.rotation) - YawOf(b.objects[best].pose.rotation), period));
     d.max_object_position_m = std::max(d.max_object_position_m, best_m);
     d.max_object_yaw_deg = std::max(d.max_object_yaw_deg, yaw * 180 / M_PI);
   }

@@ -59,9 +59,8 @@ absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
     absl::StatusOr<SimRun> laser = LoadRun(laser_dir);
     if (!laser.ok()) return laser.status();
     if (laser->scans.size() != run.scans.size()) {
-      return absl::InvalidArgumentError(absl::StrCat(laser_dir, ": ", laser->scans.size(),
-                                                     " laser scans for ", run.scans.size(),
-                                                     " scans"));
+      return absl::InvalidArgumentError(absl::StrCat(
+          laser_dir, ": ", laser->scans.size(), " laser scans for ", run.scans.size(), " scans"));
     }
     run.laser_scans = std::move(laser->scans);
     run.laser_extrinsic = laser->extrinsic;
@@ -97,7 +96,8 @@ absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOpti
     StageTimesMs laser_ms;
     if (i < run.laser_scans.size()) {
       absl::StatusOr<ScanResult> laser =
-          (*registrar)->AddPlanarLaserScan(run.laser_scans[i], run.odometry[i], run.laser_extrinsic);
+          (*registrar)
+              ->AddPlanarLaserScan(run.laser_scans[i], run.odometry[i], run.laser_extrinsic);
       if (!laser.ok()) return laser.status();
       if (laser->status != ScanStatus::kRegistered) ++report.laser_unregistered;
       laser_ms = laser->times_ms;

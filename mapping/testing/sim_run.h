@@ -42,8 +42,8 @@ struct RunReport {
   TrajectoryError odometry;
   int unregistered = 0;
   int laser_unregistered = 0;  // of the planar laser's scans
-  StageTimesMs median_ms;  // per stage, over the scans after the first
-  StageTimesMs mean_ms;    // the same scans: periodic work (submap rebuilds) shows here
+  StageTimesMs median_ms;      // per stage, over the scans after the first
+  StageTimesMs mean_ms;        // the same scans: periodic work (submap rebuilds) shows here
   double scans_per_s = 0.0;
 };
 // Registers every scan of `run` with a fresh ScanRegistrar: with a planar laser, its scan i

@@ -9,13 +9,13 @@
 // met by every robot yet (docs/mapping.md, "Several robots"), so this test asserts what must
 // hold now: every scan registered, none accepted wrong (more than 10 cm or 2° from the truth),
 // ATE ≤ 5 cm.
+#include <gtest/gtest.h>
+
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "io/scan_io.h"
 #include "mapping/geometry/ate.h"
@@ -63,9 +63,20 @@ class FleetE2ETest : public ::testing::Test {
   static std::string Run(int k) { return dir_->File("run" + std::to_string(k)); }
 
   static std::vector<std::string> UploadArgs(const std::string& map, int k) {
-    return {HYBRIDMAP_CLI_PATH, "upload",  "--server", server_->address(), "--map",
-            map,                "--robot", "r" + std::to_string(k), "--sensor", "lms200",
-            "--wait-registered", "--registration-timeout", "600", Run(k)};
+    return {HYBRIDMAP_CLI_PATH,
+            "upload",
+            "--server",
+            server_->address(),
+            "--map",
+            map,
+            "--robot",
+            "r" + std::to_string(k),
+            "--sensor",
+            "lms200",
+            "--wait-registered",
+            "--registration-timeout",
+            "600",
+            Run(k)};
   }
 
   static void CreateMap(const std::string& map) {

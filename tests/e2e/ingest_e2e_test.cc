@@ -1,5 +1,6 @@
 // End to end: the real hybridmapd process on 127.0.0.1, a real SQLite file, the real client
 // library and CLI, real Draco payloads.
+#include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <unistd.h>
 
@@ -10,8 +11,6 @@
 #include <random>
 #include <string>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "client/client.h"
 #include "client/scan_uploader.h"
@@ -184,14 +183,13 @@ TEST(IngestE2ETest, CliUploadOfARecordedRunResumesAfterSigkill) {
   ServerProcess server(HYBRIDMAPD_PATH, db, dir.path());
   ASSERT_TRUE(server.Start());
   std::string out;
-  ASSERT_EQ(testing::RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(),
-                                 "lab"},
-                                &out),
+  ASSERT_EQ(testing::RunCommand(
+                {HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"}, &out),
             0)
       << out;
-  const std::vector<std::string> upload = {HYBRIDMAP_CLI_PATH, "upload", "--server",
-                                           server.address(), "--map", "lab", "--robot", "r2",
-                                           "--sensor", "sr4000", run};
+  const std::vector<std::string> upload = {
+      HYBRIDMAP_CLI_PATH, "upload", "--server", server.address(), "--map", "lab",
+      "--robot",          "r2",     "--sensor", "sr4000",         run};
   // First run: kill the server part-way, the CLI gives up or keeps retrying; either way a second
   // run against the restarted server must complete without storing anything twice.
   std::thread killer([&] {
@@ -216,10 +214,10 @@ TEST(IngestE2ETest, CliUploadOfARecordedRunResumesAfterSigkill) {
   // A third run sends nothing: everything is already stored.
   ASSERT_EQ(testing::RunCommand(upload, &out), 0) << out;
   EXPECT_EQ(StoredSeqs(db, "r2.run").size(), static_cast<size_t>(kScans));
-  ASSERT_EQ(testing::RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server.address(),
-                                 "lab", "--json"},
-                                &out),
-            0);
+  ASSERT_EQ(
+      testing::RunCommand(
+          {HYBRIDMAP_CLI_PATH, "map", "info", "--server", server.address(), "lab", "--json"}, &out),
+      0);
   EXPECT_NE(out.find("\"scans\": 50"), std::string::npos) << out;
   EXPECT_EQ(server.Terminate(), 0);
   EXPECT_EQ(IntegrityCheck(db), "ok");

@@ -1,15 +1,15 @@
 // End to end through the real processes: `hybridmap simulate` → `hybridmap upload
 // --wait-registered` into hybridmapd → `hybridmap map trajectory` and `map export`, scored against
-// the simulator's ground truth. The library-level accuracy tests live in mapping/registration/; this
-// one proves the service wiring (worker, versions, tiles, queries) keeps that accuracy.
+// the simulator's ground truth. The library-level accuracy tests live in mapping/registration/;
+// this one proves the service wiring (worker, versions, tiles, queries) keeps that accuracy.
+#include <gtest/gtest.h>
+
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "io/scan_io.h"
 #include "mapping/geometry/ate.h"
@@ -37,19 +37,20 @@ class MappingE2ETest : public ::testing::Test {
         << out;
     server_ = new ServerProcess(HYBRIDMAPD_PATH, dir_->File("map.sqlite"), dir_->path());
     ASSERT_TRUE(server_->Start());
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server_->address(), "lab"},
-                         &out),
-              0)
+    ASSERT_EQ(
+        RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server_->address(), "lab"},
+                   &out),
+        0)
         << out;
     ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "upload", "--server", server_->address(), "--map",
                           "lab", "--robot", "r1", "--sensor", "lms200", "--wait-registered", run_},
                          &out),
               0)
         << out;
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(),
-                          "lab"},
-                         &out),
-              0)
+    ASSERT_EQ(
+        RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(), "lab"},
+                   &out),
+        0)
         << out;
     const std::string traj_file = dir_->File("trajectory.txt");
     { std::ofstream(traj_file) << out; }
@@ -98,10 +99,11 @@ TEST_F(MappingE2ETest, TrajectoryHasOnePosePerScanAndIsNoWorseThanOdometry) {
   auto err = mapping::ComputeTrajectoryError(io::PosesOf(*estimate_), io::PosesOf(*truth_));
   auto odom_err = mapping::ComputeTrajectoryError(io::PosesOf(*odometry_), io::PosesOf(*truth_));
   ASSERT_TRUE(err.ok() && odom_err.ok());
-  std::printf("service ATE RMSE %.4f m (max %.4f m), rotation RMSE %.3f deg; odometry ATE %.4f m, "
-              "rotation RMSE %.3f deg\n",
-              err->ate_rmse_m, err->max_translation_m, err->rotation_rmse_deg,
-              odom_err->ate_rmse_m, odom_err->rotation_rmse_deg);
+  std::printf(
+      "service ATE RMSE %.4f m (max %.4f m), rotation RMSE %.3f deg; odometry ATE %.4f m, "
+      "rotation RMSE %.3f deg\n",
+      err->ate_rmse_m, err->max_translation_m, err->rotation_rmse_deg, odom_err->ate_rmse_m,
+      odom_err->rotation_rmse_deg);
   // The first scan defines the map at its (true) odometry pose.
   EXPECT_LT(((*estimate_)[0].pose.translation - (*truth_)[0].pose.translation).norm(), 0.01);
   EXPECT_LE(err->ate_rmse_m, odom_err->ate_rmse_m);

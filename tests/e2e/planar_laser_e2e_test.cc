@@ -4,15 +4,15 @@
 // trajectory --sensor sr4000`, scored against the simulator's ground truth (issue 4: a 300-frame
 // SR4000 run with ATE ≤ 3 cm). The second test restarts the server halfway: the laser map is
 // rebuilt from the stored laser scans, so the second half is matched against the same map.
+#include <gtest/gtest.h>
+
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "io/scan_io.h"
 #include "mapping/geometry/ate.h"
@@ -53,12 +53,12 @@ class PlanarLaserE2ETest : public ::testing::Test {
     dir_ = new TempDir();
     run_ = dir_->File("run");
     std::string out;
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
-                          HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "sr4000",
-                          "--frames", std::to_string(kFrames), "--seed", "1", "--planar-laser",
-                          "--out", run_},
-                         &out),
-              0)
+    ASSERT_EQ(
+        RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                    HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "sr4000", "--frames",
+                    std::to_string(kFrames), "--seed", "1", "--planar-laser", "--out", run_},
+                   &out),
+        0)
         << out;
     auto truth = io::ReadTumFile(run_ + "/groundtruth.txt");
     ASSERT_TRUE(truth.ok()) << truth.status();
@@ -88,7 +88,7 @@ class PlanarLaserE2ETest : public ::testing::Test {
                                                  const std::string& file) {
     std::string out;
     std::vector<std::string> argv = {HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server",
-                                     server.address(), "lab"};
+                                     server.address(),   "lab"};
     if (!sensor.empty()) argv.insert(argv.end(), {"--sensor", sensor});
     EXPECT_EQ(RunCommand(argv, &out), 0) << out;
     { std::ofstream(file) << out; }
@@ -121,9 +121,9 @@ TEST_F(PlanarLaserE2ETest, Sr4000WithPlanarLaserMeetsTheTarget) {
   ServerProcess server(HYBRIDMAPD_PATH, dir_->File("one.sqlite"), dir_->path());
   ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
   std::string out;
-  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
-                       &out),
-            0)
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"}, &out),
+      0)
       << out;
   out = Upload(server, run_);
   EXPECT_NE(out.find("300 scans + 300 planar-laser scans"), std::string::npos) << out;
@@ -132,20 +132,21 @@ TEST_F(PlanarLaserE2ETest, Sr4000WithPlanarLaserMeetsTheTarget) {
   const std::vector<io::StampedPose> camera =
       Trajectory(server, "sr4000", dir_->File("camera.txt"));
   const mapping::TrajectoryError err = CameraError(camera);
-  std::printf("service SR4000 + planar laser, %zu frames: ATE RMSE %.4f m (max %.4f m), rotation "
-              "RMSE %.3f deg (max %.3f deg)\n",
-              camera.size(), err.ate_rmse_m, err.max_translation_m, err.rotation_rmse_deg,
-              err.max_rotation_deg);
+  std::printf(
+      "service SR4000 + planar laser, %zu frames: ATE RMSE %.4f m (max %.4f m), rotation "
+      "RMSE %.3f deg (max %.3f deg)\n",
+      camera.size(), err.ate_rmse_m, err.max_translation_m, err.rotation_rmse_deg,
+      err.max_rotation_deg);
   EXPECT_LE(err.ate_rmse_m, kMaxAteM);
   EXPECT_LE(err.rotation_rmse_deg, 0.5);
 
   // Every scan, laser included, in the trajectory: two poses per stamp, each registered.
   const std::vector<io::StampedPose> all = Trajectory(server, "", dir_->File("all.txt"));
   ASSERT_EQ(all.size(), 2 * kFrames);
-  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server.address(), "lab",
-                        "--json"},
-                       &out),
-            0)
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server.address(), "lab", "--json"},
+                 &out),
+      0)
       << out;
   const nlohmann::json info = nlohmann::json::parse(out);
   EXPECT_EQ(info.at("registered").get<int>() + info.at("unregistered").get<int>(), 600) << out;
@@ -176,8 +177,7 @@ TEST_F(PlanarLaserE2ETest, RestartHalfwayKeepsTheLaserMap) {
   {
     ServerProcess server(HYBRIDMAPD_PATH, db, dir_->path());
     ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(),
-                          "lab"},
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
                          &out),
               0)
         << out;
@@ -194,11 +194,13 @@ TEST_F(PlanarLaserE2ETest, RestartHalfwayKeepsTheLaserMap) {
   const mapping::TrajectoryError err = CameraError(camera);
   std::vector<io::StampedPose> second_half(camera.begin() + kFrames / 2, camera.end());
   std::vector<io::StampedPose> second_truth(truth_->begin() + kFrames / 2, truth_->end());
-  auto second_err = mapping::ComputeTrajectoryError(io::PosesOf(second_half), io::PosesOf(second_truth));
+  auto second_err =
+      mapping::ComputeTrajectoryError(io::PosesOf(second_half), io::PosesOf(second_truth));
   ASSERT_TRUE(second_err.ok());
-  std::printf("service SR4000 + planar laser, restart after %zu frames: ATE RMSE %.4f m, "
-              "rotation RMSE %.3f deg; frames after the restart: ATE RMSE %.4f m\n",
-              kFrames / 2, err.ate_rmse_m, err.rotation_rmse_deg, second_err->ate_rmse_m);
+  std::printf(
+      "service SR4000 + planar laser, restart after %zu frames: ATE RMSE %.4f m, "
+      "rotation RMSE %.3f deg; frames after the restart: ATE RMSE %.4f m\n",
+      kFrames / 2, err.ate_rmse_m, err.rotation_rmse_deg, second_err->ate_rmse_m);
   EXPECT_LE(err.ate_rmse_m, kMaxAteM);
   EXPECT_LE(second_err->ate_rmse_m, kMaxAteM);
   EXPECT_EQ(server.Terminate(), 0);

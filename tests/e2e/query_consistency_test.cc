@@ -3,6 +3,8 @@
 // answer is compared with a fresh read of that version: same tiles, same content hashes, same
 // payload bytes (FNV-1a over the received bytes). An answer mixing two versions, or a version
 // that changed after it was answered, fails the comparison.
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -13,8 +15,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "client/client.h"
 #include "client/scan_uploader.h"
@@ -40,11 +40,21 @@ std::vector<Eigen::Vector3f> Hall() {
   for (int i = 0; i < 60000; ++i) {
     const float a = u(rng), b = u(rng);
     switch (i % 6) {
-      case 0: pts.emplace_back(24 * a, 12 * b, 0.0f); break;
-      case 1: pts.emplace_back(24 * a, 0.0f, 3 * b); break;
-      case 2: pts.emplace_back(24 * a, 12.0f, 3 * b); break;
-      case 3: pts.emplace_back(0.0f, 12 * a, 3 * b); break;
-      case 4: pts.emplace_back(24.0f, 12 * a, 3 * b); break;
+      case 0:
+        pts.emplace_back(24 * a, 12 * b, 0.0f);
+        break;
+      case 1:
+        pts.emplace_back(24 * a, 0.0f, 3 * b);
+        break;
+      case 2:
+        pts.emplace_back(24 * a, 12.0f, 3 * b);
+        break;
+      case 3:
+        pts.emplace_back(0.0f, 12 * a, 3 * b);
+        break;
+      case 4:
+        pts.emplace_back(24.0f, 12 * a, 3 * b);
+        break;
       default: {
         const int pillar = static_cast<int>(a * 5.999f);
         const float angle = 6.2831853f * b;
@@ -188,16 +198,15 @@ void Read(const std::string& address, int id, const std::atomic<bool>* stop,
       diff_from = diff->to_version;
     }
     if (answer.version < last_version) {
-      failures->push_back(answer.what + " went back from version " +
-                          std::to_string(last_version) + " to " + std::to_string(answer.version));
+      failures->push_back(answer.what + " went back from version " + std::to_string(last_version) +
+                          " to " + std::to_string(answer.version));
     }
     last_version = answer.version;
     answers->push_back(std::move(answer));
   }
 }
 
-std::map<core::TileKey, client::TileInfo> ListAll(client::Client& client, int lod,
-                                                  int64_t version,
+std::map<core::TileKey, client::TileInfo> ListAll(client::Client& client, int lod, int64_t version,
                                                   const std::optional<client::BoundingBox>& box) {
   client::TileQuery query;
   query.map_id = kMap;

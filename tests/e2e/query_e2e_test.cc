@@ -3,6 +3,10 @@
 // GetModel serves a built-in model of the library (mesh and VRML as in models/), and the query
 // lane options reach the daemon; GetTiles streams cancelled or expired in the lane's queue or
 // mid-stream leave the daemon answering exactly.
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -10,6 +14,7 @@
 #include <fstream>
 #include <map>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <set>
 #include <sstream>
@@ -17,19 +22,14 @@
 #include <thread>
 #include <vector>
 
-#include <grpcpp/generic/generic_stub.h>
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
-
 #include "absl/strings/str_cat.h"
 #include "client/client.h"
 #include "client/scan_uploader.h"
+#include "core/content_hash.h"
 #include "core/hybrid_codec.h"
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "core/content_hash.h"
 #include "storage/map_store.h"
 #include "tests/testing/server_process.h"
 
@@ -47,12 +47,24 @@ std::vector<Eigen::Vector3f> Room() {
   for (int i = 0; i < 40000; ++i) {
     const float a = u(rng), b = u(rng);
     switch (i % 6) {
-      case 0: pts.emplace_back(12 * a, 8 * b, 0.0f); break;
-      case 1: pts.emplace_back(12 * a, 0.0f, 2.5f * b); break;
-      case 2: pts.emplace_back(0.0f, 8 * a, 2.5f * b); break;
-      case 3: pts.emplace_back(12.0f, 8 * a, 2.5f * b); break;
-      case 4: pts.emplace_back(3.0f + a, 5.0f, 1.2f * b); break;
-      default: pts.emplace_back(8.0f, 2.0f + a, 0.8f * b); break;
+      case 0:
+        pts.emplace_back(12 * a, 8 * b, 0.0f);
+        break;
+      case 1:
+        pts.emplace_back(12 * a, 0.0f, 2.5f * b);
+        break;
+      case 2:
+        pts.emplace_back(0.0f, 8 * a, 2.5f * b);
+        break;
+      case 3:
+        pts.emplace_back(12.0f, 8 * a, 2.5f * b);
+        break;
+      case 4:
+        pts.emplace_back(3.0f + a, 5.0f, 1.2f * b);
+        break;
+      default:
+        pts.emplace_back(8.0f, 2.0f + a, 0.8f * b);
+        break;
     }
   }
   return pts;
@@ -239,9 +251,9 @@ TEST_F(QueryE2ETest, DiffListsObjectsAddedChangedAndRemoved) {
                               {2, {Object("d", "desk", 9, 1)}}});
   // Version 2: a moves to tile (2, 0) and turns, b is gone, e is new in tile (0, 0); c and d
   // stay as they were (d shares its tile with a's new place, c's tile is untouched).
-  const core::Version v2 = CommitObjects(
-      **store, {{0, {Object("e", "stool", 3, 3)}},
-                {2, {Object("d", "desk", 9, 1), Object("a", "chair", 10, 2, 0.5)}}});
+  const core::Version v2 =
+      CommitObjects(**store, {{0, {Object("e", "stool", 3, 3)}},
+                              {2, {Object("d", "desk", 9, 1), Object("a", "chair", 10, 2, 0.5)}}});
   ASSERT_EQ(v2, v1 + 1);
 
   const auto diff = [&](int64_t from, int64_t to, const v1::BoundingBox* box,
@@ -574,7 +586,7 @@ TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
   StartServer({"--hybrid-pass", "off"});
   ASSERT_TRUE(client_->CreateMap("sizes", "").ok());
   // Per tile, its parts' payload lengths; the largest part the store accepts is 1 MiB.
-  const std::vector<std::vector<size_t>> sizes = {{1},     {127},     {128},      {16383},
+  const std::vector<std::vector<size_t>> sizes = {{1},     {127},     {128},          {16383},
                                                   {16384}, {1 << 20}, {16384, 128, 1}};
   const absl::StatusOr<std::vector<std::vector<std::string>>> payloads =
       CommitRandomTiles(dir_.File("q.sqlite"), "sizes", sizes, 11);
@@ -631,8 +643,8 @@ TEST_F(QueryE2ETest, GetTileAnswersTheSameBytesAsGetTilesAtVarintBoundaries) {
   EXPECT_TRUE(none.empty());
 }
 
-// GetTile, GetTiles and QueryRegion parse their requests themselves (raw methods): bytes that are not a
-// request answer INVALID_ARGUMENT naming the message type, and the daemon goes on answering.
+// GetTile, GetTiles and QueryRegion parse their requests themselves (raw methods): bytes that are
+// not a request answer INVALID_ARGUMENT naming the message type, and the daemon goes on answering.
 TEST_F(QueryE2ETest, RawTileMethodsRefuseRequestsThatDoNotParse) {
   StartServer({"--hybrid-pass", "off"});
   ASSERT_TRUE(client_->CreateMap("m", "").ok());
@@ -749,10 +761,10 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
     EXPECT_EQ(server.Terminate(), 0);
   }
   std::string out;
-  for (const auto& [flag, value] : std::vector<std::pair<std::string, std::string>>{
-           {"--query-threads", "65"},
-           {"--malloc-trim-threshold-mb", "1025"},
-           {"--query-share-while-writing", "0"}}) {
+  for (const auto& [flag, value] :
+       std::vector<std::pair<std::string, std::string>>{{"--query-threads", "65"},
+                                                        {"--malloc-trim-threshold-mb", "1025"},
+                                                        {"--query-share-while-writing", "0"}}) {
     EXPECT_EQ(
         testing::RunCommand({HYBRIDMAPD_PATH, "--db", dir.File("usage.sqlite"), flag, value}, &out),
         2)

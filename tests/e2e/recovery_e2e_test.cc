@@ -1,14 +1,14 @@
 // The registration backlog survives a crash: scans acknowledged RECEIVED but not yet registered
 // when hybridmapd is SIGKILLed are registered after the restart, the map continues from its stored
 // tiles, and versions committed before the crash read back unchanged.
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "tests/testing/server_process.h"
 
@@ -21,9 +21,9 @@ using testing::TempDir;
 
 nlohmann::json MapInfo(const std::string& address) {
   std::string out;
-  EXPECT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", address, "lab", "--json"},
-                       &out),
-            0)
+  EXPECT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", address, "lab", "--json"}, &out),
+      0)
       << out;
   return nlohmann::json::parse(out, nullptr, /*allow_exceptions=*/false);
 }
@@ -40,9 +40,9 @@ TEST(RecoveryE2ETest, PendingScansAreRegisteredAfterSigkillAndRestart) {
       << out;
   ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
   ASSERT_TRUE(server.Start());
-  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
-                       &out),
-            0)
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"}, &out),
+      0)
       << out;
   // Without --wait-registered the upload returns once every scan is durable; registration of a
   // stop takes a few hundred ms, so most of the run is still queued when the server dies.
@@ -73,10 +73,10 @@ TEST(RecoveryE2ETest, PendingScansAreRegisteredAfterSigkillAndRestart) {
     EXPECT_GT(after.value("version", int64_t{0}), version_before) << after.dump();
   }
   // One trajectory line per scan, none pending.
-  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server.address(),
-                        "lab"},
-                       &out),
-            0);
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server.address(), "lab"},
+                 &out),
+      0);
   EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 6) << out;
   // A version committed before the crash still exports.
   if (version_before > 0) {

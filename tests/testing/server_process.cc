@@ -1,5 +1,6 @@
 #include "tests/testing/server_process.h"
 
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -10,8 +11,6 @@
 #include <filesystem>
 #include <fstream>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 namespace hybridmap::testing {
 
@@ -55,9 +54,9 @@ ServerProcess::~ServerProcess() {
 bool ServerProcess::Start(int port, const std::vector<std::string>& extra_args) {
   const std::string port_file = workdir_ + "/hybridmapd.port";
   std::filesystem::remove(port_file);
-  std::vector<std::string> argv = {binary_,      "--listen",    "127.0.0.1:" + std::to_string(port),
-                                   "--db",       db_,           "--port-file",
-                                   port_file,    "--log-level", "warn"};
+  std::vector<std::string> argv = {binary_,   "--listen",    "127.0.0.1:" + std::to_string(port),
+                                   "--db",    db_,           "--port-file",
+                                   port_file, "--log-level", "warn"};
   argv.insert(argv.end(), extra_args.begin(), extra_args.end());
   pid_ = Spawn(argv, -1);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);

@@ -29,8 +29,8 @@ class ServerProcess {
   // Starts hybridmapd on 127.0.0.1:port (0: any free port) and waits until it listens.
   // Returns false (with a gtest failure) when it does not come up within 20 s.
   bool Start(int port = 0, const std::vector<std::string>& extra_args = {});
-  void Kill();           // SIGKILL, waits for the process
-  int Terminate();       // SIGTERM, returns the exit status (-1 on signal death)
+  void Kill();      // SIGKILL, waits for the process
+  int Terminate();  // SIGTERM, returns the exit status (-1 on signal death)
   bool running() const { return pid_ > 0; }
   pid_t pid() const { return pid_; }  // -1 when not running
   int port() const { return port_; }

@@ -2,7 +2,6 @@
 // pcl/registration/icp.h.
 #include <pcl/registration/icp.h>
 #include <pcl/registration/transformation_estimation_point_to_plane_lls.h>
-
 #include <pcl/search/kdtree.h>
 
 #include <algorithm>
@@ -10,8 +9,8 @@
 #include <limits>
 #include <vector>
 
-#include "mapping/registration/matchers/matcher.h"
 #include "mapping/geometry/point_index.h"
+#include "mapping/registration/matchers/matcher.h"
 
 namespace hybridmap::mapping::internal {
 namespace {
@@ -71,11 +70,10 @@ NormalCloud::Ptr WithoutNormals(const PclCloud& cloud) {
 // onto what it had.
 class FiniteTransformationEstimation final
     : public pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
-                                                                         pcl::PointNormal> {
+                                                                        pcl::PointNormal> {
  public:
-  using Base =
-      pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
-                                                                 pcl::PointNormal>;
+  using Base = pcl::registration::TransformationEstimationPointToPlaneLLS<pcl::PointNormal,
+                                                                          pcl::PointNormal>;
   using Base::estimateRigidTransformation;
   void estimateRigidTransformation(const pcl::PointCloud<pcl::PointNormal>& source,
                                    const pcl::PointCloud<pcl::PointNormal>& target,
@@ -128,8 +126,8 @@ class NanoflannSearch final : public pcl::search::KdTree<pcl::PointNormal> {
   int radiusSearch(const pcl::PointNormal& point, double radius, pcl::Indices& k_indices,
                    std::vector<float>& k_sqr_distances, unsigned int max_nn = 0) const override {
     // PCL's radius is inclusive; ours is a strict bound on the squared distance.
-    const float bound = std::nextafter(static_cast<float>(radius * radius),
-                                       std::numeric_limits<float>::max());
+    const float bound =
+        std::nextafter(static_cast<float>(radius * radius), std::numeric_limits<float>::max());
     index_.Within(point.getVector3fMap(), bound, &found_, &k_sqr_distances);
     if (max_nn > 0 && found_.size() > max_nn) {
       found_.resize(max_nn);
