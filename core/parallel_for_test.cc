@@ -30,7 +30,9 @@ TEST(ParallelForTest, CoversEveryIndexOnceInContiguousChunks) {
       });
       for (size_t i = 0; i < count; ++i) {
         ASSERT_EQ(visits[i], 1) << count << " " << threads << " " << i;
-        if (i > 0) ASSERT_GE(chunk_of[i], chunk_of[i - 1]);  // contiguous, in order
+        if (i > 0) {
+          ASSERT_GE(chunk_of[i], chunk_of[i - 1]);  // contiguous, in order
+        }
       }
       EXPECT_EQ(chunks, std::min<int>(threads, static_cast<int>(count))) << count;
       EXPECT_TRUE(first_on_caller);
