@@ -413,6 +413,192 @@ double HeightAt(const Eigen::Vector4d& c, const Eigen::Vector3f& p) {
   return -(c(0) * p.x() + c(1) * p.y() + c(3)) / c(2);
 }
 
+// The map's robust bottom: the z of the point at this fraction's rank from the lowest (0.1 %;
+// stray low returns stay below it).
+constexpr size_t kBottomRankDivisor = 1000;
+
+// The map in the level frame while ExtractPlanes works on it: points, normals, their cloud,
+// and which points no plane has taken (`free`).
+struct Level {
+  Points points, normals;
+  Cloud::Ptr cloud;
+  std::vector<char> free;
+};
+
+Level ToLevelFrame(const Points& map_points, const Points& map_normals,
+                   const Eigen::Matrix3f& to_level) {
+  const size_t n = map_points.size();
+  Level level;
+  level.points.resize(n);
+  level.normals.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    level.points[i] = to_level * map_points[i];
+    level.normals[i] = to_level * map_normals[i];
+  }
+  level.cloud = ToPcl(level.points);
+  level.free.assign(n, 1);
+  return level;
+}
+
+// The points whose normals are within kCandidateNormalCos of vertical (horizontal planes) and
+// of horizontal (vertical planes); points without a normal are in neither.
+void CandidatePools(const Points& normals, std::vector<int>* horizontal,
+                    std::vector<int>* vertical) {
+  for (size_t i = 0; i < normals.size(); ++i) {
+    const Eigen::Vector3f& nn = normals[i];
+    if (!std::isfinite(nn.x())) continue;
+    if (std::abs(nn.z()) >= kCandidateNormalCos) horizontal->push_back(static_cast<int>(i));
+    if (std::abs(nn.z()) <= std::sqrt(1 - kCandidateNormalCos * kCandidateNormalCos)) {
+      vertical->push_back(static_cast<int>(i));
+    }
+  }
+}
+
+// What the ceiling test compares a horizontal plane's points with: the map's robust bottom and
+// the top of the horizontal-normal points of each ceiling region.
+struct CeilingTest {
+  float bottom = 0;
+  std::map<int64_t, float> column_top;
+};
+
+CeilingTest MakeCeilingTest(const Points& points, const std::vector<int>& horizontal_pool,
+                            const HybridOptions& o) {
+  CeilingTest test;
+  std::vector<float> sorted;
+  sorted.reserve(points.size());
+  for (const Eigen::Vector3f& p : points) sorted.push_back(p.z());
+  const size_t k = points.size() / kBottomRankDivisor;
+  std::nth_element(sorted.begin(), sorted.begin() + k, sorted.end());
+  test.bottom = sorted[k];
+  for (int i : horizontal_pool) {
+    float& top = test.column_top
+                     .try_emplace(ColumnOf(points[i], o.ceiling_region_m),
+                                  -std::numeric_limits<float>::infinity())
+                     .first->second;
+    top = std::max(top, points[i].z());
+  }
+  return test;
+}
+
+// Horizontal planes of `pool` (which loses each plane's points), largest first, each surface
+// once (MergeSurfaces). Their points are left free: the floor and ceilings take theirs.
+std::vector<Fit> FitHorizontalPlanes(const HybridOptions& o, std::vector<int>* pool, Level* level) {
+  const size_t n = level->points.size();
+  std::vector<Fit> horizontal;
+  for (int round = 0; round < kMaxHorizontalPlanes; ++round) {
+    Fit fit = FitPlane(level->cloud, level->normals, *pool, level->free, true, o);
+    if (static_cast<int>(fit.inliers.size()) < o.min_wall_inliers) break;
+    std::vector<char> tried(n, 0);
+    for (int i : fit.inliers) tried[i] = 1;
+    RemoveFrom(pool, tried);
+    for (int i : fit.inliers) level->free[i] = 0;
+    horizontal.push_back(std::move(fit));
+  }
+  MergeSurfaces(*level->cloud, level->normals, true, o, &level->free, &horizontal);
+  for (const Fit& f : horizontal) {
+    for (int i : f.inliers) level->free[i] = 1;
+  }
+  return horizontal;
+}
+
+// The floor: the lowest horizontal plane of at least min_floor_area_m2 with (nearly) nothing
+// below it; -1 when the lowest large one has too much below it. Not the plane nearest the
+// lowest points: reflections and the robot's own returns lie below a real floor, and the
+// lowest points of a tilted map are at one end of its floor.
+int FindFloor(const std::vector<Fit>& horizontal, const Points& points, const HybridOptions& o) {
+  const size_t n = points.size();
+  std::vector<size_t> by_height(horizontal.size());
+  std::iota(by_height.begin(), by_height.end(), 0);
+  std::sort(by_height.begin(), by_height.end(), [&](size_t a, size_t b) {
+    return -horizontal[a].coefficients(3) < -horizontal[b].coefficients(3);
+  });
+  const double leaf_area = o.leaf_m * o.leaf_m;
+  for (size_t f : by_height) {
+    const Fit& fit = horizontal[f];
+    if (static_cast<double>(fit.inliers.size()) * leaf_area < o.min_floor_area_m2) continue;
+    size_t below = 0;
+    for (size_t i = 0; i < n; ++i) {
+      below += HeightAt(fit.coefficients, points[i]) - points[i].z() > o.floor_band_m;
+    }
+    // Planes above the lowest large one have more below them.
+    return static_cast<double>(below) <= o.max_points_below_floor_fraction * static_cast<double>(n)
+               ? static_cast<int>(f)
+               : -1;
+  }
+  return -1;
+}
+
+// The inliers of a horizontal fit that are the top of their ceiling region (within
+// ceiling_band_m) and min_ceiling_height_m above the map's bottom.
+std::vector<int> CeilingInliers(const Fit& fit, const Points& points, const CeilingTest& test,
+                                const HybridOptions& o) {
+  std::vector<int> kept;
+  for (int i : fit.inliers) {
+    const double height = HeightAt(fit.coefficients, points[i]);
+    const auto it = test.column_top.find(ColumnOf(points[i], o.ceiling_region_m));
+    if (it != test.column_top.end() && height >= it->second - o.ceiling_band_m &&
+        height > test.bottom + o.min_ceiling_height_m) {
+      kept.push_back(i);
+    }
+  }
+  return kept;
+}
+
+// The floor (`floor_fit`, -1 for none) and the ceilings among the horizontal fits take their
+// points; `lowest_ceiling` goes down to each ceiling's height. Others (table tops) stay free.
+void TakeFloorAndCeilings(const std::vector<Fit>& horizontal, int floor_fit,
+                          const CeilingTest& test, const HybridOptions& o, Level* level,
+                          std::vector<Found>* found, double* lowest_ceiling) {
+  for (size_t f = 0; f < horizontal.size(); ++f) {
+    const Fit& fit = horizontal[f];
+    if (static_cast<int>(f) == floor_fit) {
+      for (int i : fit.inliers) level->free[i] = 0;
+      found->push_back({core::PlaneKind::kFloor, fit.coefficients, fit.inliers});
+      continue;
+    }
+    // A ceiling where it is the top of its region; elsewhere the points stay.
+    const std::vector<int> kept = CeilingInliers(fit, level->points, test, o);
+    if (static_cast<int>(kept.size()) >= o.min_wall_inliers) {
+      for (int i : kept) level->free[i] = 0;
+      found->push_back({core::PlaneKind::kCeiling, -fit.coefficients, kept});  // facing down
+      *lowest_ceiling = std::min(*lowest_ceiling, -fit.coefficients(3));
+    }
+  }
+}
+
+// Walls of `pool` (which loses each tried plane's points): vertical, long and tall enough,
+// reaching up to `wall_top_min`; each takes its points. Stops after kMaxFailedWalls planes in
+// a row fail, at max_walls, or when the pool is too small for a wall.
+std::vector<Fit> FitWalls(const HybridOptions& o, double wall_top_min, std::vector<int>* pool,
+                          Level* level) {
+  const size_t n = level->points.size();
+  std::vector<Fit> walls;
+  int failed = 0;
+  while (static_cast<int>(walls.size()) < o.max_walls && failed < kMaxFailedWalls &&
+         static_cast<int>(pool->size()) >= o.min_wall_inliers) {
+    Fit fit = FitPlane(level->cloud, level->normals, *pool, level->free, false, o);
+    if (fit.inliers.empty()) break;
+    // Only the largest piece is judged; the rest of the plane's points may form other walls.
+    fit.inliers =
+        LargestPiece(*level->cloud, fit.inliers, fit.coefficients.head<3>(), o.wall_connect_cell_m);
+    std::vector<char> tried(n, 0);
+    for (int i : fit.inliers) tried[i] = 1;
+    double length = 0, z_min = 0, z_max = 0;
+    WallExtent(*level->cloud, fit.inliers, fit.coefficients.head<3>(), &length, &z_min, &z_max);
+    if (static_cast<int>(fit.inliers.size()) >= o.min_wall_inliers &&
+        length >= o.min_wall_length_m && z_max - z_min >= o.min_wall_height_m &&
+        z_max >= wall_top_min) {
+      for (int i : fit.inliers) level->free[i] = 0;
+      OrientWall(*level->cloud, fit.inliers, &fit.coefficients);
+      walls.push_back(std::move(fit));
+      failed = 0;
+    } else {
+      ++failed;
+    }
+    RemoveFrom(pool, tried);
+  }
+  return walls;
+}
 }  // namespace
 
 Points EstimateNormals(const Points& points, double radius_m) {
@@ -498,110 +684,22 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& map_points, const 
                                  : EstimateUp(map_normals, o);
   const Eigen::Matrix3d to_level =
       Eigen::Quaterniond::FromTwoVectors(up, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-  const Eigen::Matrix3f to_level_f = to_level.cast<float>();
-  Points points(n), normals(n);
-  for (size_t i = 0; i < n; ++i) {
-    points[i] = to_level_f * map_points[i];
-    normals[i] = to_level_f * map_normals[i];
-  }
-  Cloud::Ptr cloud = ToPcl(points);
-  std::vector<char> free(n, 1);
+  Level level = ToLevelFrame(map_points, map_normals, to_level.cast<float>());
   std::vector<int> horizontal_pool, vertical_pool;
-  std::vector<float> zs;
-  zs.reserve(n);
-  for (size_t i = 0; i < n; ++i) {
-    zs.push_back(points[i].z());
-    const Eigen::Vector3f& nn = normals[i];
-    if (!std::isfinite(nn.x())) continue;
-    if (std::abs(nn.z()) >= kCandidateNormalCos) horizontal_pool.push_back(static_cast<int>(i));
-    if (std::abs(nn.z()) <= std::sqrt(1 - kCandidateNormalCos * kCandidateNormalCos)) {
-      vertical_pool.push_back(static_cast<int>(i));
-    }
-  }
-  // Robust bottom of the map, and the top of each ceiling region.
-  std::vector<float> sorted = zs;
-  const size_t k = n / 1000;
-  std::nth_element(sorted.begin(), sorted.begin() + k, sorted.end());
-  const float bottom = sorted[k];
-  std::map<int64_t, float> column_top;
-  for (int i : horizontal_pool) {
-    float& top = column_top
-                     .try_emplace(ColumnOf(points[i], o.ceiling_region_m),
-                                  -std::numeric_limits<float>::infinity())
-                     .first->second;
-    top = std::max(top, points[i].z());
-  }
+  CandidatePools(level.normals, &horizontal_pool, &vertical_pool);
+  const CeilingTest ceiling_test = MakeCeilingTest(level.points, horizontal_pool, o);
 
-  // Horizontal planes, largest first, each surface once (MergeSurfaces); then the floor and the
-  // ceilings among them. Others (table tops) stay in the remainder.
-  std::vector<Fit> horizontal;
-  for (int round = 0; round < kMaxHorizontalPlanes; ++round) {
-    Fit fit = FitPlane(cloud, normals, horizontal_pool, free, true, o);
-    if (static_cast<int>(fit.inliers.size()) < o.min_wall_inliers) break;
-    std::vector<char> tried(n, 0);
-    for (int i : fit.inliers) tried[i] = 1;
-    RemoveFrom(&horizontal_pool, tried);
-    for (int i : fit.inliers) free[i] = 0;
-    horizontal.push_back(std::move(fit));
-  }
-  MergeSurfaces(*cloud, normals, true, o, &free, &horizontal);
-  for (const Fit& f : horizontal) {
-    for (int i : f.inliers) free[i] = 1;
-  }
-
-  // The floor: the lowest horizontal plane of at least min_floor_area_m2 with (nearly) nothing
-  // below it. Not the plane nearest the lowest points: reflections and the robot's own returns
-  // lie below a real floor, and the lowest points of a tilted map are at one end of its floor.
-  std::vector<size_t> by_height(horizontal.size());
-  std::iota(by_height.begin(), by_height.end(), 0);
-  std::sort(by_height.begin(), by_height.end(), [&](size_t a, size_t b) {
-    return -horizontal[a].coefficients(3) < -horizontal[b].coefficients(3);
-  });
-  const double leaf_area = o.leaf_m * o.leaf_m;
-  int floor_fit = -1;
-  for (size_t f : by_height) {
-    if (floor_known) break;
-    const Fit& fit = horizontal[f];
-    if (static_cast<double>(fit.inliers.size()) * leaf_area < o.min_floor_area_m2) continue;
-    size_t below = 0;
-    for (size_t i = 0; i < n; ++i) {
-      below += HeightAt(fit.coefficients, points[i]) - points[i].z() > o.floor_band_m;
-    }
-    if (static_cast<double>(below) <= o.max_points_below_floor_fraction * static_cast<double>(n)) {
-      floor_fit = static_cast<int>(f);
-    }
-    break;  // planes above the lowest large one have more below them
-  }
+  // Horizontal planes; then the floor and the ceilings among them.
+  const std::vector<Fit> horizontal = FitHorizontalPlanes(o, &horizontal_pool, &level);
+  const int floor_fit = floor_known ? -1 : FindFloor(horizontal, level.points, o);
   std::vector<Found> found;
   double lowest_ceiling = std::isfinite(known_lowest_ceiling)
                               ? known_lowest_ceiling
                               : std::numeric_limits<double>::infinity();
-  for (size_t f = 0; f < horizontal.size(); ++f) {
-    const Fit& fit = horizontal[f];
-    if (static_cast<int>(f) == floor_fit) {
-      for (int i : fit.inliers) free[i] = 0;
-      found.push_back({core::PlaneKind::kFloor, fit.coefficients, fit.inliers});
-      continue;
-    }
-    // A ceiling where it is the top of its region; elsewhere the points stay.
-    std::vector<int> kept;
-    for (int i : fit.inliers) {
-      const double height = HeightAt(fit.coefficients, points[i]);
-      const auto it = column_top.find(ColumnOf(points[i], o.ceiling_region_m));
-      if (it != column_top.end() && height >= it->second - o.ceiling_band_m &&
-          height > bottom + o.min_ceiling_height_m) {
-        kept.push_back(i);
-      }
-    }
-    if (static_cast<int>(kept.size()) >= o.min_wall_inliers) {
-      for (int i : kept) free[i] = 0;
-      found.push_back({core::PlaneKind::kCeiling, -fit.coefficients, kept});  // facing down
-      lowest_ceiling = std::min(lowest_ceiling, -fit.coefficients(3));
-    }
-  }
+  TakeFloorAndCeilings(horizontal, floor_fit, ceiling_test, o, &level, &found, &lowest_ceiling);
   RemoveFrom(&vertical_pool, [&] {
     std::vector<char> t(n);
-    for (size_t i = 0; i < n; ++i) t[i] = !free[i];
+    for (size_t i = 0; i < n; ++i) t[i] = !level.free[i];
     return t;
   }());
 
@@ -609,32 +707,8 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& map_points, const 
   const double wall_top_min = std::isfinite(lowest_ceiling)
                                   ? lowest_ceiling - o.wall_top_below_ceiling_m
                                   : -std::numeric_limits<double>::infinity();
-  std::vector<Fit> walls;
-  int failed = 0;
-  while (static_cast<int>(walls.size()) < o.max_walls && failed < kMaxFailedWalls &&
-         static_cast<int>(vertical_pool.size()) >= o.min_wall_inliers) {
-    Fit fit = FitPlane(cloud, normals, vertical_pool, free, false, o);
-    if (fit.inliers.empty()) break;
-    // Only the largest piece is judged; the rest of the plane's points may form other walls.
-    fit.inliers =
-        LargestPiece(*cloud, fit.inliers, fit.coefficients.head<3>(), o.wall_connect_cell_m);
-    std::vector<char> tried(n, 0);
-    for (int i : fit.inliers) tried[i] = 1;
-    double length = 0, z_min = 0, z_max = 0;
-    WallExtent(*cloud, fit.inliers, fit.coefficients.head<3>(), &length, &z_min, &z_max);
-    if (static_cast<int>(fit.inliers.size()) >= o.min_wall_inliers &&
-        length >= o.min_wall_length_m && z_max - z_min >= o.min_wall_height_m &&
-        z_max >= wall_top_min) {
-      for (int i : fit.inliers) free[i] = 0;
-      OrientWall(*cloud, fit.inliers, &fit.coefficients);
-      walls.push_back(std::move(fit));
-      failed = 0;
-    } else {
-      ++failed;
-    }
-    RemoveFrom(&vertical_pool, tried);
-  }
-  MergeSurfaces(*cloud, normals, false, o, &free, &walls);
+  std::vector<Fit> walls = FitWalls(o, wall_top_min, &vertical_pool, &level);
+  MergeSurfaces(*level.cloud, level.normals, false, o, &level.free, &walls);
   for (Fit& w : walls) found.push_back({core::PlaneKind::kWall, w.coefficients, w.inliers});
 
   // Back to the map frame: the normal turns back, the offset stays.
@@ -646,7 +720,7 @@ std::vector<core::StructurePlane> ExtractPlanes(const Points& map_points, const 
     planes.push_back(MakePlane(*map_cloud, f.inliers, c, f.kind));
   }
   for (size_t i = 0; i < n; ++i) {
-    if (free[i]) remainder->push_back(static_cast<int>(i));
+    if (level.free[i]) remainder->push_back(static_cast<int>(i));
   }
   return planes;
 }
