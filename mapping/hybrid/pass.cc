@@ -42,6 +42,13 @@ Points Downsample(const Points& points, double leaf) {
   return VoxelDownsample(c, leaf).points;
 }
 
+// The points of `indices`, in their order.
+Points Gather(const Points& points, const std::vector<int>& indices) {
+  Points out(indices.size());
+  for (size_t i = 0; i < indices.size(); ++i) out[i] = points[indices[i]];
+  return out;
+}
+
 Eigen::AlignedBox3f BoxOf(const Points& points) {
   Eigen::AlignedBox3f box;
   for (const Eigen::Vector3f& p : points) box.extend(p);
@@ -184,20 +191,14 @@ std::vector<std::vector<int>> MergeStacked(const Points& points,
   return clusters;
 }
 
-// A cluster wider than any furniture (max_recognition_extent_m) is mostly a strip of wall
-// residue (points just beyond the plane distance of a wall: door frames, uneven plaster) with
-// whatever stands against the wall in it. Its points within twice the plane distance of a wall
-// (inside the wall's outline) are taken out and the rest is clustered again, so an object
-// against the wall reaches recognition on its own; the residue and the pieces below the
-// minimum size stay together as one cluster (meshed as before).
-std::vector<std::vector<int>> SplitWallResidue(const Points& points,
-                                               std::vector<std::vector<int>> clusters,
-                                               const std::vector<core::StructurePlane>& structure,
-                                               const HybridOptions& o, int min_points) {
-  struct WallBand {
-    Eigen::Vector3f n, u;
-    float d = 0, u_lo = 0, u_hi = 0;
-  };
+// A wall of the structure as SplitWallResidue sees it: unit normal, offset, and the extent of
+// its outline along the wall (u).
+struct WallBand {
+  Eigen::Vector3f n, u;
+  float d = 0, u_lo = 0, u_hi = 0;
+};
+
+std::vector<WallBand> WallBands(const std::vector<core::StructurePlane>& structure) {
   std::vector<WallBand> walls;
   for (const core::StructurePlane& p : structure) {
     if (p.kind != core::PlaneKind::kWall || p.outline.empty()) continue;
@@ -214,7 +215,68 @@ std::vector<std::vector<int>> SplitWallResidue(const Points& points,
     }
     walls.push_back(w);
   }
+  return walls;
+}
+
+// Whether `q` is within `band` of a wall's plane, inside the wall's outline along it.
+bool NearWall(const Eigen::Vector3f& q, const std::vector<WallBand>& walls, float band) {
+  bool near = false;
+  for (const WallBand& w : walls) {
+    const float u = w.u.dot(q);
+    near = near || (std::abs(w.n.dot(q) + w.d) <= band && u >= w.u_lo && u <= w.u_hi);
+  }
+  return near;
+}
+
+// One wide cluster `c` split (see SplitWallResidue): appends to `out` the Euclidean clusters of
+// its points off the walls, then (if not empty) the residue with the pieces too small.
+void SplitCluster(const Points& points, const std::vector<int>& c,
+                  const std::vector<WallBand>& walls, const HybridOptions& o, int min_points,
+                  std::vector<std::vector<int>>* out) {
   const float band = static_cast<float>(2 * o.plane_distance_m);
+  std::vector<int> residue;
+  Points off_wall;
+  std::vector<int> off_index;
+  for (int i : c) {
+    const Eigen::Vector3f& q = points[i];
+    if (NearWall(q, walls, band)) {
+      residue.push_back(i);
+    } else {
+      off_wall.push_back(q);
+      off_index.push_back(i);
+    }
+  }
+  std::vector<char> placed(off_wall.size(), 0);
+  for (const std::vector<int>& piece : internal::EuclideanClusters(
+           off_wall, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
+    std::vector<int> members;
+    for (int k : piece) {
+      members.push_back(off_index[k]);
+      placed[k] = 1;
+    }
+    std::sort(members.begin(), members.end());
+    out->push_back(std::move(members));
+  }
+  for (size_t k = 0; k < off_wall.size(); ++k) {
+    if (!placed[k]) residue.push_back(off_index[k]);
+  }
+  if (!residue.empty()) {
+    std::sort(residue.begin(), residue.end());
+    out->push_back(std::move(residue));
+  }
+}
+
+// A cluster wider than any furniture (max_recognition_extent_m) is mostly a strip of wall
+// residue (points just beyond the plane distance of a wall: door frames, uneven plaster) with
+// whatever stands against the wall in it. Its points within twice the plane distance of a wall
+// (inside the wall's outline) are taken out and the rest is clustered again, so an object
+// against the wall reaches recognition on its own; the residue and the pieces below the
+// minimum size stay together as one cluster (meshed as before).
+std::vector<std::vector<int>> SplitWallResidue(const Points& points,
+                                               std::vector<std::vector<int>> clusters,
+                                               const std::vector<core::StructurePlane>& structure,
+                                               const HybridOptions& o, int min_points) {
+  const std::vector<WallBand> walls = WallBands(structure);
   std::vector<std::vector<int>> out;
   for (std::vector<int>& c : clusters) {
     Eigen::AlignedBox2f box;
@@ -223,41 +285,7 @@ std::vector<std::vector<int>> SplitWallResidue(const Points& points,
       out.push_back(std::move(c));
       continue;
     }
-    std::vector<int> residue;
-    Points off_wall;
-    std::vector<int> off_index;
-    for (int i : c) {
-      const Eigen::Vector3f& q = points[i];
-      bool near = false;
-      for (const WallBand& w : walls) {
-        const float u = w.u.dot(q);
-        near = near || (std::abs(w.n.dot(q) + w.d) <= band && u >= w.u_lo && u <= w.u_hi);
-      }
-      if (near) {
-        residue.push_back(i);
-      } else {
-        off_wall.push_back(q);
-        off_index.push_back(i);
-      }
-    }
-    std::vector<char> placed(off_wall.size(), 0);
-    for (const std::vector<int>& piece : internal::EuclideanClusters(
-             off_wall, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
-      std::vector<int> members;
-      for (int k : piece) {
-        members.push_back(off_index[k]);
-        placed[k] = 1;
-      }
-      std::sort(members.begin(), members.end());
-      out.push_back(std::move(members));
-    }
-    for (size_t k = 0; k < off_wall.size(); ++k) {
-      if (!placed[k]) residue.push_back(off_index[k]);
-    }
-    if (!residue.empty()) {
-      std::sort(residue.begin(), residue.end());
-      out.push_back(std::move(residue));
-    }
+    SplitCluster(points, c, walls, o, min_points, &out);
   }
   return out;
 }
@@ -290,77 +318,76 @@ const core::Cluster* FindSame(const Reusable* reuse, const Points& points, doubl
   return nullptr;
 }
 
-void ClustersObjectsMeshes(const Points& points, const Points& normals,
-                           const std::vector<int>& remainder, double floor_z,
-                           const std::vector<core::StructurePlane>& structure,
-                           const RecognitionLibrary& library, const HybridOptions& o,
-                           uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
-                           HybridStats* stats, const Reusable* reuse = nullptr) {
-  Clock::time_point t = Clock::now();
-  Points rest(remainder.size()), rest_n(remainder.size());
-  for (size_t i = 0; i < remainder.size(); ++i) {
-    rest[i] = points[remainder[i]];
-    rest_n[i] = normals[remainder[i]];
-  }
-  const int min_points = EffectiveMinClusterPoints(o);
+// The largest footprint diagonal of the library's models (0 for an empty library).
+double LargestObjectDiagonal(const RecognitionLibrary& library) {
   double object_diagonal = 0;
   for (const RecognitionModel& m : library.models()) {
     object_diagonal = std::max<double>(object_diagonal, m.size_m.head<2>().norm());
   }
-  const std::vector<std::vector<int>> clusters =
-      SplitWallResidue(rest,
-                       MergeStacked(rest,
-                                    internal::EuclideanClusters(rest, o.cluster_tolerance_m,
-                                                                min_points, o.max_cluster_points),
-                                    2 * o.cluster_tolerance_m, object_diagonal),
-                       structure, o, min_points);
-  // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
-  // appended in cluster order, so they do not depend on the thread count.
-  struct Result {
-    core::Cluster cluster;
-    const core::Cluster* same = nullptr;  // the previous cluster it equals (incremental passes)
-    std::vector<core::ObjectInstance> objects;
-    std::vector<core::TriangleMesh> meshes;
-    double recognition_s = 0, mesh_s = 0;
-  };
-  std::vector<Result> results(clusters.size());
-  std::vector<char> taken(reuse ? reuse->clusters.size() : 0, 0);
-  for (size_t k = 0; k < clusters.size(); ++k) {
-    for (int i : clusters[k]) results[k].cluster.points.push_back(rest[i]);
-    results[k].same = FindSame(reuse, results[k].cluster.points, o.leaf_m, &taken);
+  return object_diagonal;
+}
+
+// The clusters of `rest`: Euclidean clusters, pieces of one object merged (MergeStacked), wall
+// residue split off the wide ones (SplitWallResidue).
+std::vector<std::vector<int>> ClusterRemainder(const Points& rest,
+                                               const std::vector<core::StructurePlane>& structure,
+                                               const RecognitionLibrary& library,
+                                               const HybridOptions& o, int min_points) {
+  return SplitWallResidue(
+      rest,
+      MergeStacked(rest,
+                   internal::EuclideanClusters(rest, o.cluster_tolerance_m, min_points,
+                                               o.max_cluster_points),
+                   2 * o.cluster_tolerance_m, LargestObjectDiagonal(library)),
+      structure, o, min_points);
+}
+
+// What recognition and meshing made of one cluster.
+struct ClusterResult {
+  core::Cluster cluster;
+  const core::Cluster* same = nullptr;  // the previous cluster it equals (incremental passes)
+  std::vector<core::ObjectInstance> objects;
+  std::vector<core::TriangleMesh> meshes;
+  double recognition_s = 0, mesh_s = 0;
+};
+
+// Recognition of `r`'s cluster (`normals`: of its points), then one mesh per connected piece of
+// what no object explains.
+void RecogniseAndMesh(const internal::Recogniser& recogniser, const Points& normals, double floor_z,
+                      const HybridOptions& o, int min_points, ClusterResult* r) {
+  Clock::time_point t0 = Clock::now();
+  const std::vector<int> unexplained =
+      recogniser.Recognise(r->cluster.points, normals, 0, floor_z, &r->objects);
+  r->recognition_s = Since(t0);
+  t0 = Clock::now();
+  // What no object explains: one mesh per connected piece.
+  Points left;
+  for (int i : unexplained) left.push_back(r->cluster.points[i]);
+  for (const std::vector<int>& piece :
+       internal::EuclideanClusters(left, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
+    Points pts;
+    for (int i : piece) pts.push_back(left[i]);
+    core::TriangleMesh mesh = internal::TriangulateCluster(pts, o);
+    if (!mesh.triangles.empty()) r->meshes.push_back(std::move(mesh));
   }
-  stats->cluster_s += Since(t);
-  const internal::Recogniser recogniser(library, o, structure, points);
-  std::atomic<size_t> next{0};
-  auto work = [&] {
-    for (size_t k = next++; k < clusters.size(); k = next++) {
-      Result& r = results[k];
-      if (r.same != nullptr) continue;
-      Points cn;
-      for (int i : clusters[k]) cn.push_back(rest_n[i]);
-      Clock::time_point t0 = Clock::now();
-      const std::vector<int> unexplained =
-          recogniser.Recognise(r.cluster.points, cn, 0, floor_z, &r.objects);
-      r.recognition_s = Since(t0);
-      t0 = Clock::now();
-      // What no object explains: one mesh per connected piece.
-      Points left;
-      for (int i : unexplained) left.push_back(r.cluster.points[i]);
-      for (const std::vector<int>& piece : internal::EuclideanClusters(
-               left, o.cluster_tolerance_m, min_points, o.max_cluster_points)) {
-        Points pts;
-        for (int i : piece) pts.push_back(left[i]);
-        core::TriangleMesh mesh = internal::TriangulateCluster(pts, o);
-        if (!mesh.triangles.empty()) r.meshes.push_back(std::move(mesh));
-      }
-      r.mesh_s = Since(t0);
-    }
-  };
+  r->mesh_s = Since(t0);
+}
+
+// Runs `work` on `threads` threads, this one among them, and waits for all.
+template <typename Work>
+void RunOnThreads(int threads, const Work& work) {
   std::vector<std::thread> workers;
-  for (int w = 1; w < o.threads; ++w) workers.emplace_back(work);
+  for (int w = 1; w < threads; ++w) workers.emplace_back(work);
   work();
   for (std::thread& w : workers) w.join();
-  for (Result& r : results) {
+}
+
+// Appends the results to `map` in cluster order: a cluster equal to a previous one as that
+// one, with its objects and meshes as they were; a new one with new cluster and mesh ids.
+void AppendResults(std::vector<ClusterResult>* results, const Reusable* reuse,
+                   uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
+                   HybridStats* stats) {
+  for (ClusterResult& r : *results) {
     if (r.same != nullptr) {  // the previous cluster, with its objects and meshes as they were
       ++stats->reused_clusters;
       for (const core::ObjectInstance& obj : reuse->previous->objects) {
@@ -387,6 +414,38 @@ void ClustersObjectsMeshes(const Points& points, const Points& normals,
     stats->recognition_s += r.recognition_s;
     stats->mesh_s += r.mesh_s;
   }
+}
+
+void ClustersObjectsMeshes(const Points& points, const Points& normals,
+                           const std::vector<int>& remainder, double floor_z,
+                           const std::vector<core::StructurePlane>& structure,
+                           const RecognitionLibrary& library, const HybridOptions& o,
+                           uint64_t* next_cluster, uint64_t* next_mesh, core::HybridMap* map,
+                           HybridStats* stats, const Reusable* reuse = nullptr) {
+  Clock::time_point t = Clock::now();
+  const Points rest = Gather(points, remainder), rest_n = Gather(normals, remainder);
+  const int min_points = EffectiveMinClusterPoints(o);
+  const std::vector<std::vector<int>> clusters =
+      ClusterRemainder(rest, structure, library, o, min_points);
+  // Recognition and meshing per cluster on o.threads workers; results kept per cluster and
+  // appended in cluster order, so they do not depend on the thread count.
+  std::vector<ClusterResult> results(clusters.size());
+  std::vector<char> taken(reuse ? reuse->clusters.size() : 0, 0);
+  for (size_t k = 0; k < clusters.size(); ++k) {
+    for (int i : clusters[k]) results[k].cluster.points.push_back(rest[i]);
+    results[k].same = FindSame(reuse, results[k].cluster.points, o.leaf_m, &taken);
+  }
+  stats->cluster_s += Since(t);
+  const internal::Recogniser recogniser(library, o, structure, points);
+  std::atomic<size_t> next{0};
+  RunOnThreads(o.threads, [&] {
+    for (size_t k = next++; k < clusters.size(); k = next++) {
+      if (results[k].same != nullptr) continue;
+      RecogniseAndMesh(recogniser, Gather(rest_n, clusters[k]), floor_z, o, min_points,
+                       &results[k]);
+    }
+  });
+  AppendResults(&results, reuse, next_cluster, next_mesh, map, stats);
 }
 
 void FillCounts(const core::HybridMap& map, HybridStats* s) {
@@ -481,6 +540,165 @@ void AddCells(const Eigen::Vector2f& lo, const Eigen::Vector2f& hi, float grow,
   }
 }
 
+// A previous plane explains points this far outside its outline's (or inliers') box, with
+// normals within this of its own (60°, as the structure's inlier test).
+constexpr float kPlaneBoxMarginM = 1.0f;
+constexpr double kPlaneNormalCos = 0.5;
+
+// What an incremental pass keeps of the previous one (see CarryOver).
+struct Carried {
+  Reusable reuse;                            // the previous clusters that are re-clustered
+  std::unordered_set<int64_t> voxels;        // voxels of carried clusters: not re-clustered
+  uint64_t next_cluster = 1, next_mesh = 1;  // after the previous ids
+};
+
+// The previous clusters outside the work region (not recomputed), with their objects and meshes,
+// appended to `map`; the recomputed ones may be reused as they were (FindSame).
+Carried CarryOver(const core::HybridMap& previous, const HybridUpdateRegion& region,
+                  const HybridOptions& options, core::HybridMap* map) {
+  Carried carried;
+  const std::set<uint64_t> dropped(region.recomputed_clusters.begin(),
+                                   region.recomputed_clusters.end());
+  const float inv_leaf = static_cast<float>(1.0 / options.leaf_m);
+  carried.reuse.previous = &previous;
+  for (const core::Cluster& c : previous.clusters) {
+    carried.next_cluster = std::max(carried.next_cluster, c.id + 1);
+    if (dropped.count(c.id)) {
+      carried.reuse.clusters.push_back(&c);
+      continue;
+    }
+    map->clusters.push_back(c);
+    for (const Eigen::Vector3f& p : c.points) {
+      if (region.Works(p)) carried.voxels.insert(VoxelKeyOf(p, inv_leaf));
+    }
+  }
+  for (const core::ObjectInstance& o : previous.objects) {
+    if (!dropped.count(o.cluster_id)) map->objects.push_back(o);
+  }
+  for (const core::TriangleMesh& m : previous.meshes) {
+    carried.next_mesh = std::max(carried.next_mesh, m.id + 1);
+    if (!dropped.count(m.cluster_id)) map->meshes.push_back(m);
+  }
+  return carried;
+}
+
+// The map points of the read region only, voxel-downsampled; `st` gets both counts.
+Points ReadRegionPoints(const core::PointCloud& map_points, const HybridUpdateRegion& region,
+                        const HybridOptions& options, HybridStats* st) {
+  core::PointCloud cropped;
+  for (const Eigen::Vector3f& p : map_points.points) {
+    if (region.Reads(p)) cropped.points.push_back(p);
+  }
+  st->input_points = cropped.points.size();
+  Points points = VoxelDownsample(cropped, options.leaf_m).points;
+  st->downsampled_points = points.size();
+  return points;
+}
+
+// The work points no carried cluster holds: those a plane explains, per plane, and the rest.
+struct PlaneAssignment {
+  std::vector<Points> plane_points;
+  std::vector<int> unassigned;  // indices into the points
+};
+
+// Each work point not in a carried voxel goes to the first of `planes` it lies within
+// plane_distance_m of, with an agreeing normal (or none) and inside the plane's box.
+PlaneAssignment AssignToPlanes(const Points& points, const Points& normals,
+                               const HybridUpdateRegion& region,
+                               const std::unordered_set<int64_t>& carried_voxels,
+                               const std::vector<core::StructurePlane>& planes,
+                               const HybridOptions& options) {
+  const float inv_leaf = static_cast<float>(1.0 / options.leaf_m);
+  PlaneAssignment a;
+  a.plane_points.resize(planes.size());
+  std::vector<Eigen::AlignedBox3f> plane_boxes;
+  for (const core::StructurePlane& p : planes) {
+    Eigen::AlignedBox3f b = BoxOf(p.outline.empty() ? p.inliers : p.outline);
+    b.min() -= Eigen::Vector3f::Constant(kPlaneBoxMarginM);
+    b.max() += Eigen::Vector3f::Constant(kPlaneBoxMarginM);
+    plane_boxes.push_back(b);
+  }
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (!region.Works(points[i]) || carried_voxels.count(VoxelKeyOf(points[i], inv_leaf))) {
+      continue;
+    }
+    int owner = -1;
+    for (size_t k = 0; k < planes.size() && owner < 0; ++k) {
+      const Eigen::Vector3d n = planes[k].coefficients.head<3>();
+      const double dist = n.dot(points[i].cast<double>()) + planes[k].coefficients(3);
+      const bool normal_ok =
+          !normals[i].allFinite() || std::abs(normals[i].cast<double>().dot(n)) >= kPlaneNormalCos;
+      if (std::abs(dist) <= options.plane_distance_m && normal_ok &&
+          plane_boxes[k].contains(points[i])) {
+        owner = static_cast<int>(k);
+      }
+    }
+    if (owner >= 0) {
+      a.plane_points[owner].push_back(points[i]);
+    } else {
+      a.unassigned.push_back(static_cast<int>(i));
+    }
+  }
+  return a;
+}
+
+// The lowest ceiling's height along up (its offset: the normal faces down); NaN without one.
+double LowestCeiling(const std::vector<core::StructurePlane>& planes) {
+  double lowest_ceiling = std::numeric_limits<double>::quiet_NaN();
+  for (const core::StructurePlane& p : planes) {
+    if (p.kind != core::PlaneKind::kCeiling) continue;
+    const double h = p.coefficients(3);  // along up: the normal faces down
+    if (!(h >= lowest_ceiling)) lowest_ceiling = h;
+  }
+  return lowest_ceiling;
+}
+
+bool HasFloor(const std::vector<core::StructurePlane>& planes) {
+  return std::any_of(planes.begin(), planes.end(), [](const core::StructurePlane& p) {
+    return p.kind == core::PlaneKind::kFloor;
+  });
+}
+
+// Each `found` plane that is one of `planes` (SamePlane) adds its inliers to that plane's
+// points; the others are appended to `planes` (with no points yet).
+void AddFoundPlanes(const std::vector<core::StructurePlane>& found,
+                    std::vector<core::StructurePlane>* planes, std::vector<Points>* plane_points) {
+  for (const core::StructurePlane& plane : found) {
+    bool merged = false;
+    for (size_t k = 0; k < planes->size() && !merged; ++k) {
+      if (SamePlane(plane, (*planes)[k])) {
+        (*plane_points)[k].insert((*plane_points)[k].end(), plane.inliers.begin(),
+                                  plane.inliers.end());
+        merged = true;
+      }
+    }
+    if (!merged) {
+      planes->push_back(plane);
+      plane_points->emplace_back();
+    }
+  }
+}
+
+// A previous plane's inliers in the work region are replaced by the points it explains now;
+// new planes (from index `previous_planes` on) keep theirs and add those. Every plane that
+// changed is finished again and its inliers counted in `st`.
+void RefreshInliers(size_t previous_planes, const HybridUpdateRegion& region,
+                    const std::vector<Points>& plane_points, const HybridOptions& options,
+                    std::vector<core::StructurePlane>* planes, HybridStats* st) {
+  for (size_t k = 0; k < planes->size(); ++k) {
+    core::StructurePlane& plane = (*planes)[k];
+    const bool is_new = k >= previous_planes;
+    Points inliers;
+    for (const Eigen::Vector3f& p : plane.inliers) {
+      if (is_new || !region.Works(p)) inliers.push_back(p);
+    }
+    if (inliers.size() == plane.inliers.size() && plane_points[k].empty() && !is_new) continue;
+    inliers.insert(inliers.end(), plane_points[k].begin(), plane_points[k].end());
+    plane.inliers = std::move(inliers);
+    st->structure_points += plane.inliers.size();
+    FinishPlane(options, &plane);
+  }
+}
 }  // namespace
 
 absl::StatusOr<HybridUpdateRegion> PlanHybridUpdate(const std::vector<Eigen::AlignedBox3f>& dirty,
@@ -559,41 +777,11 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
 
   // Carry over the clusters (and their objects and meshes) outside the work region.
   core::HybridMap map;
-  const std::set<uint64_t> dropped(region.recomputed_clusters.begin(),
-                                   region.recomputed_clusters.end());
-  uint64_t next_cluster = 1, next_mesh = 1;
-  const float inv_leaf = static_cast<float>(1.0 / options.leaf_m);
-  std::unordered_set<int64_t> carried_voxels;  // voxels of carried clusters: not re-clustered
-  Reusable reuse;
-  reuse.previous = &previous;
-  for (const core::Cluster& c : previous.clusters) {
-    next_cluster = std::max(next_cluster, c.id + 1);
-    if (dropped.count(c.id)) {
-      reuse.clusters.push_back(&c);
-      continue;
-    }
-    map.clusters.push_back(c);
-    for (const Eigen::Vector3f& p : c.points) {
-      if (region.Works(p)) carried_voxels.insert(VoxelKeyOf(p, inv_leaf));
-    }
-  }
-  for (const core::ObjectInstance& o : previous.objects) {
-    if (!dropped.count(o.cluster_id)) map.objects.push_back(o);
-  }
-  for (const core::TriangleMesh& m : previous.meshes) {
-    next_mesh = std::max(next_mesh, m.id + 1);
-    if (!dropped.count(m.cluster_id)) map.meshes.push_back(m);
-  }
+  Carried carried = CarryOver(previous, region, options, &map);
 
   // The map points of the read region only.
   Clock::time_point t = Clock::now();
-  core::PointCloud cropped;
-  for (const Eigen::Vector3f& p : map_points.points) {
-    if (region.Reads(p)) cropped.points.push_back(p);
-  }
-  st.input_points = cropped.points.size();
-  const Points points = VoxelDownsample(cropped, options.leaf_m).points;
-  st.downsampled_points = points.size();
+  const Points points = ReadRegionPoints(map_points, region, options, &st);
   st.downsample_s = Since(t);
 
   // Structure: work points explained by a previous plane go to it; the rest may hold new planes.
@@ -601,86 +789,20 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   const Points normals = internal::EstimateNormals(points, options.normal_radius_m);
   st.normals_s = Since(t);
   map.planes = previous.planes;
-  std::vector<Points> plane_points(map.planes.size());
-  std::vector<int> unassigned;
-  std::vector<Eigen::AlignedBox3f> plane_boxes;
-  for (const core::StructurePlane& p : map.planes) {
-    Eigen::AlignedBox3f b = BoxOf(p.outline.empty() ? p.inliers : p.outline);
-    b.min() -= Eigen::Vector3f::Constant(1.0f);
-    b.max() += Eigen::Vector3f::Constant(1.0f);
-    plane_boxes.push_back(b);
-  }
-  for (size_t i = 0; i < points.size(); ++i) {
-    if (!region.Works(points[i]) || carried_voxels.count(VoxelKeyOf(points[i], inv_leaf))) {
-      continue;
-    }
-    int owner = -1;
-    for (size_t k = 0; k < map.planes.size() && owner < 0; ++k) {
-      const Eigen::Vector3d n = map.planes[k].coefficients.head<3>();
-      const double dist = n.dot(points[i].cast<double>()) + map.planes[k].coefficients(3);
-      const bool normal_ok =
-          !normals[i].allFinite() || std::abs(normals[i].cast<double>().dot(n)) >= 0.5;
-      if (std::abs(dist) <= options.plane_distance_m && normal_ok &&
-          plane_boxes[k].contains(points[i])) {
-        owner = static_cast<int>(k);
-      }
-    }
-    if (owner >= 0) {
-      plane_points[owner].push_back(points[i]);
-    } else {
-      unassigned.push_back(static_cast<int>(i));
-    }
-  }
+  PlaneAssignment assigned =
+      AssignToPlanes(points, normals, region, carried.voxels, map.planes, options);
   // New planes in what is left in the dirty cells (their floor/ceiling tests see those only);
   // the rest of the work region was judged by the previous pass and stays remainder.
   std::vector<int> searched, remainder;
-  for (int i : unassigned) (region.Dirty(points[i]) ? searched : remainder).push_back(i);
-  Points left(searched.size()), left_n(searched.size());
-  for (size_t i = 0; i < searched.size(); ++i) {
-    left[i] = points[searched[i]];
-    left_n[i] = normals[searched[i]];
-  }
+  for (int i : assigned.unassigned) (region.Dirty(points[i]) ? searched : remainder).push_back(i);
   std::vector<int> left_rest;
-  double lowest_ceiling = std::numeric_limits<double>::quiet_NaN();
-  for (const core::StructurePlane& p : previous.planes) {
-    if (p.kind != core::PlaneKind::kCeiling) continue;
-    const double h = p.coefficients(3);  // along up: the normal faces down
-    if (!(h >= lowest_ceiling)) lowest_ceiling = h;
-  }
   // The previous pass's level frame (the dirty cells alone may show too little floor to tell),
   // and its floor if it has one.
-  const bool floor_known =
-      std::any_of(previous.planes.begin(), previous.planes.end(),
-                  [](const core::StructurePlane& p) { return p.kind == core::PlaneKind::kFloor; });
-  std::vector<core::StructurePlane> found = internal::ExtractPlanes(
-      left, left_n, options, &left_rest, lowest_ceiling, UpOfPlanes(previous.planes), floor_known);
-  for (core::StructurePlane& plane : found) {
-    bool merged = false;
-    for (size_t k = 0; k < map.planes.size() && !merged; ++k) {
-      if (SamePlane(plane, map.planes[k])) {
-        plane_points[k].insert(plane_points[k].end(), plane.inliers.begin(), plane.inliers.end());
-        merged = true;
-      }
-    }
-    if (!merged) {
-      map.planes.push_back(plane);
-      plane_points.emplace_back();
-    }
-  }
-  // A previous plane's inliers in the work region are replaced by the points it explains now.
-  for (size_t k = 0; k < map.planes.size(); ++k) {
-    core::StructurePlane& plane = map.planes[k];
-    const bool is_new = k >= previous.planes.size();
-    Points inliers;
-    for (const Eigen::Vector3f& p : plane.inliers) {
-      if (is_new || !region.Works(p)) inliers.push_back(p);
-    }
-    if (inliers.size() == plane.inliers.size() && plane_points[k].empty() && !is_new) continue;
-    inliers.insert(inliers.end(), plane_points[k].begin(), plane_points[k].end());
-    plane.inliers = std::move(inliers);
-    st.structure_points += plane.inliers.size();
-    FinishPlane(options, &plane);
-  }
+  const std::vector<core::StructurePlane> found = internal::ExtractPlanes(
+      Gather(points, searched), Gather(normals, searched), options, &left_rest,
+      LowestCeiling(previous.planes), UpOfPlanes(previous.planes), HasFloor(previous.planes));
+  AddFoundPlanes(found, &map.planes, &assigned.plane_points);
+  RefreshInliers(previous.planes.size(), region, assigned.plane_points, options, &map.planes, &st);
   AssignPlaneIds(&previous, &map.planes);
   st.structure_s = Since(t);
 
@@ -691,7 +813,7 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   double floor_z = PlaneHeightOrNan(map.planes);
   if (!std::isfinite(floor_z)) floor_z = BoxOf(points).min().z();
   ClustersObjectsMeshes(points, normals, remainder, floor_z, map.planes, library, options,
-                        &next_cluster, &next_mesh, &map, &st, &reuse);
+                        &carried.next_cluster, &carried.next_mesh, &map, &st, &carried.reuse);
   AssignObjectIds(&previous, &map.objects);
   FillCounts(map, &st);
   st.total_s = Since(start);
