@@ -16,9 +16,9 @@ absl::Status CheckRange(const char* field, double value, double lo, double hi) {
   return absl::OkStatus();
 }
 
-}  // namespace
-
-absl::Status ValidateHybridOptions(const HybridOptions& o) {
+// Every numeric option within its allowed range (the first one outside named), in the order
+// of HybridOptions.
+absl::Status CheckRanges(const HybridOptions& o) {
   struct Check {
     const char* field;
     double value, lo, hi;
@@ -70,6 +70,12 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
   for (const Check& c : checks) {
     if (absl::Status s = CheckRange(c.field, c.value, c.lo, c.hi); !s.ok()) return s;
   }
+  return absl::OkStatus();
+}
+
+// What the ranges cannot say: the outline implemented, finite viewpoints, and options that
+// must agree with each other.
+absl::Status CheckCombinations(const HybridOptions& o) {
   if (o.outline_alpha_m != 0.0) {
     return absl::InvalidArgumentError(
         "hybrid option outline_alpha_m: only 0 (convex outline) is implemented");
@@ -89,6 +95,13 @@ absl::Status ValidateHybridOptions(const HybridOptions& o) {
         EffectiveMinClusterPoints(o), o.max_cluster_points));
   }
   return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status ValidateHybridOptions(const HybridOptions& o) {
+  if (absl::Status s = CheckRanges(o); !s.ok()) return s;
+  return CheckCombinations(o);
 }
 
 int EffectiveMinClusterPoints(const HybridOptions& options) {
