@@ -12,9 +12,19 @@
 
 namespace hybridmap::mapping::internal {
 
-core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& o) {
-  core::TriangleMesh mesh;
-  if (points.size() < 3) return mesh;
+namespace {
+
+using PointNormals = pcl::PointCloud<pcl::PointNormal>;
+
+constexpr int kNormalNeighbours = 20;  // k of the clusters' normal estimation
+// Greedy projection triangulation angles (PCL's tutorial values).
+constexpr double kMaxSurfaceAngleRad = M_PI / 4;
+constexpr double kMinTriangleAngleRad = M_PI / 18;
+constexpr double kMaxTriangleAngleRad = 2 * M_PI / 3;
+
+// The points with a normal (k nearest), oriented away from the cluster's centroid axis:
+// "outside" for convex-ish objects. Points without a normal are left out.
+PointNormals::Ptr OrientedNormals(const Points& points) {
   pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
   cloud->resize(points.size());
   for (size_t i = 0; i < points.size(); ++i) (*cloud)[i].getVector3fMap() = points[i];
@@ -23,14 +33,13 @@ core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions&
   pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
   ne.setInputCloud(cloud);
   ne.setSearchMethod(tree);
-  ne.setKSearch(20);
-  // Orient normals away from the cluster's centroid axis: "outside" for convex-ish objects.
+  ne.setKSearch(kNormalNeighbours);
   pcl::PointCloud<pcl::Normal> normals;
   ne.compute(normals);
   Eigen::Vector3f centre = Eigen::Vector3f::Zero();
   for (const Eigen::Vector3f& p : points) centre += p;
   centre /= points.size();
-  pcl::PointCloud<pcl::PointNormal>::Ptr with_normals(new pcl::PointCloud<pcl::PointNormal>);
+  PointNormals::Ptr with_normals(new PointNormals);
   for (size_t i = 0; i < points.size(); ++i) {
     Eigen::Vector3f n = normals[i].getNormalVector3fMap();
     if (!n.allFinite()) continue;
@@ -42,23 +51,15 @@ core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions&
     pn.getNormalVector3fMap() = n;
     with_normals->push_back(pn);
   }
-  if (with_normals->size() < 3) return mesh;
-  pcl::search::KdTree<pcl::PointNormal>::Ptr tree2(new pcl::search::KdTree<pcl::PointNormal>);
-  tree2->setInputCloud(with_normals);
-  pcl::GreedyProjectionTriangulation<pcl::PointNormal> gp3;
-  gp3.setSearchRadius(o.mesh_search_radius_m);
-  gp3.setMu(o.mesh_mu);
-  gp3.setMaximumNearestNeighbors(o.mesh_max_neighbours);
-  gp3.setMaximumSurfaceAngle(M_PI / 4);
-  gp3.setMinimumAngle(M_PI / 18);
-  gp3.setMaximumAngle(2 * M_PI / 3);
-  gp3.setNormalConsistency(false);
-  gp3.setInputCloud(with_normals);
-  gp3.setSearchMethod(tree2);
-  std::vector<pcl::Vertices> polygons;
-  gp3.reconstruct(polygons);
-  // Keep only the vertices triangles use.
-  std::vector<int> remap(with_normals->size(), -1);
+  return with_normals;
+}
+
+// The triangles of `polygons` (indices into `with_normals`) with only the vertices they use,
+// counter-clockwise seen from outside (the normals' side).
+core::TriangleMesh ToMesh(const std::vector<pcl::Vertices>& polygons,
+                          const PointNormals& with_normals) {
+  core::TriangleMesh mesh;
+  std::vector<int> remap(with_normals.size(), -1);
   for (const pcl::Vertices& v : polygons) {
     if (v.vertices.size() != 3) continue;
     Eigen::Vector3i t;
@@ -66,17 +67,40 @@ core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions&
       int& r = remap[v.vertices[k]];
       if (r < 0) {
         r = static_cast<int>(mesh.vertices.size());
-        mesh.vertices.push_back((*with_normals)[v.vertices[k]].getVector3fMap());
+        mesh.vertices.push_back(with_normals[v.vertices[k]].getVector3fMap());
       }
       t[k] = r;
     }
     // Counter-clockwise seen from outside (the normals' side).
     const Eigen::Vector3f a = mesh.vertices[t[0]], b = mesh.vertices[t[1]], c = mesh.vertices[t[2]];
-    const Eigen::Vector3f n = (*with_normals)[v.vertices[0]].getNormalVector3fMap();
+    const Eigen::Vector3f n = with_normals[v.vertices[0]].getNormalVector3fMap();
     if ((b - a).cross(c - a).dot(n) < 0) std::swap(t[1], t[2]);
     mesh.triangles.push_back(t);
   }
   return mesh;
+}
+
+}  // namespace
+
+core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& o) {
+  if (points.size() < 3) return core::TriangleMesh();
+  const PointNormals::Ptr with_normals = OrientedNormals(points);
+  if (with_normals->size() < 3) return core::TriangleMesh();
+  pcl::search::KdTree<pcl::PointNormal>::Ptr tree2(new pcl::search::KdTree<pcl::PointNormal>);
+  tree2->setInputCloud(with_normals);
+  pcl::GreedyProjectionTriangulation<pcl::PointNormal> gp3;
+  gp3.setSearchRadius(o.mesh_search_radius_m);
+  gp3.setMu(o.mesh_mu);
+  gp3.setMaximumNearestNeighbors(o.mesh_max_neighbours);
+  gp3.setMaximumSurfaceAngle(kMaxSurfaceAngleRad);
+  gp3.setMinimumAngle(kMinTriangleAngleRad);
+  gp3.setMaximumAngle(kMaxTriangleAngleRad);
+  gp3.setNormalConsistency(false);
+  gp3.setInputCloud(with_normals);
+  gp3.setSearchMethod(tree2);
+  std::vector<pcl::Vertices> polygons;
+  gp3.reconstruct(polygons);
+  return ToMesh(polygons, *with_normals);
 }
 
 Points PlaneOutline(const Points& inliers, const Eigen::Vector4d& coefficients) {
