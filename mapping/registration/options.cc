@@ -13,30 +13,9 @@ absl::Status Positive(double value, const char* name) {
       absl::StrCat("mapping option ", name, " must be > 0, got ", value));
 }
 
-}  // namespace
+// ValidateOptions' checks, one group of options each: OK, or the first wrong option's error.
 
-const char* RegistrationMethodName(RegistrationMethod method) {
-  switch (method) {
-    case RegistrationMethod::kNdt:
-      return "ndt";
-    case RegistrationMethod::kPointToPlaneIcp:
-      return "icp";
-    case RegistrationMethod::kGicp:
-      return "gicp";
-  }
-  return "unknown";
-}
-
-absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name) {
-  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
-                                    RegistrationMethod::kGicp}) {
-    if (name == RegistrationMethodName(method)) return method;
-  }
-  return absl::InvalidArgumentError(
-      absl::StrCat("unknown registration method \"", name, "\" (expected ndt, icp or gicp)"));
-}
-
-absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
+absl::Status CheckPositiveOptions(const ScanRegistrarOptions& o) {
   const PreprocessOptions& p = o.preprocess;
   for (const auto& [value, name] : std::initializer_list<std::pair<double, const char*>>{
            {p.max_range_m, "preprocess.max_range_m"},
@@ -69,6 +48,12 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
            {o.manhattan_max_offset_rad, "manhattan_max_offset_rad"}}) {
     if (absl::Status s = Positive(value, name); !s.ok()) return s;
   }
+  return absl::OkStatus();
+}
+
+// The range band and the statistical outlier filter.
+absl::Status CheckPreprocessOptions(const ScanRegistrarOptions& o) {
+  const PreprocessOptions& p = o.preprocess;
   if (!(p.min_range_m >= 0.0 && p.min_range_m < p.max_range_m)) {
     return absl::InvalidArgumentError(absl::StrCat(
         "mapping option preprocess.min_range_m must be in [0, max_range_m), got ", p.min_range_m));
@@ -79,6 +64,11 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "mapping option preprocess.outlier_mean_k must be ≥ 2 and "
         "outlier_stddev_multiplier > 0");
   }
+  return absl::OkStatus();
+}
+
+// The free-space check, the search's runner-up and the verification starts.
+absl::Status CheckAcceptanceOptions(const ScanRegistrarOptions& o) {
   if (!(o.max_see_through_ratio >= 0.0 && o.max_see_through_ratio <= 1.0) ||
       o.see_through_rays < 1) {
     return absl::InvalidArgumentError(
@@ -90,6 +80,12 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
   if (o.verify_starts < 0 || o.verify_starts > 64) {
     return absl::InvalidArgumentError("mapping option verify_starts must be within 0..64");
   }
+  return absl::OkStatus();
+}
+
+// Iterations, point counts and threads.
+absl::Status CheckCountOptions(const ScanRegistrarOptions& o) {
+  const PreprocessOptions& p = o.preprocess;
   if (o.max_iterations < 1 || o.refine_max_iterations < 0 || o.submap_rebuild_every_scans < 1 ||
       o.min_scan_points < 3 || o.max_registration_points < o.min_scan_points ||
       p.outlier_min_neighbours < 1) {
@@ -102,6 +98,12 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
     return absl::InvalidArgumentError(absl::StrCat("mapping option threads must be within 1..",
                                                    kMaxRegistrationThreads, ", got ", o.threads));
   }
+  return absl::OkStatus();
+}
+
+// min_inlier_ratio in [0, 1], and the options for which 0 means off or none.
+absl::Status CheckNonNegativeOptions(const ScanRegistrarOptions& o) {
+  const PreprocessOptions& p = o.preprocess;
   if (!(o.min_inlier_ratio >= 0.0 && o.min_inlier_ratio <= 1.0)) {
     return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
   }
@@ -112,6 +114,11 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "coarse_ndt_resolution_m, preprocess.min_intensity and preprocess.outlier_cell_per_m "
         "must be ≥ 0");
   }
+  return absl::OkStatus();
+}
+
+// The odometry's σ, checked only when odometry_prior is on.
+absl::Status CheckOdometryPriorOptions(const ScanRegistrarOptions& o) {
   if (o.odometry_prior && !(o.registration_point_sigma_m > 0.0 && o.odometry_sigma_per_m >= 0.0 &&
                             o.odometry_yaw_sigma_rad_per_m >= 0.0 && o.odometry_min_sigma_m > 0.0 &&
                             o.odometry_min_sigma_rad > 0.0 && o.odometry_z_sigma_m > 0.0 &&
@@ -123,6 +130,11 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
         "odometry_sigma_per_m, odometry_yaw_sigma_rad_per_m, matcher_min_motion_m and "
         "matcher_min_turn_rad ≥ 0");
   }
+  return absl::OkStatus();
+}
+
+// The correlative search's, when it is on.
+absl::Status CheckCorrelativeOptions(const ScanRegistrarOptions& o) {
   if (o.correlative_search) {
     if (absl::Status s = ValidateCorrelativeSearchOptions(o.correlative); !s.ok()) return s;
     if (!(std::isfinite(o.correlative_min_height_m) &&
@@ -131,9 +143,47 @@ absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
           "mapping option correlative_max_height_m must be > correlative_min_height_m");
     }
   }
+  return absl::OkStatus();
+}
+
+absl::Status CheckLocalMapOptions(const ScanRegistrarOptions& o) {
   if (o.local_map_keep_radius_m > 0.0 && o.local_map_keep_radius_m < o.submap_radius_m) {
     return absl::InvalidArgumentError(
         "mapping option local_map_keep_radius_m must be 0 or ≥ submap_radius_m");
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+const char* RegistrationMethodName(RegistrationMethod method) {
+  switch (method) {
+    case RegistrationMethod::kNdt:
+      return "ndt";
+    case RegistrationMethod::kPointToPlaneIcp:
+      return "icp";
+    case RegistrationMethod::kGicp:
+      return "gicp";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name) {
+  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
+                                    RegistrationMethod::kGicp}) {
+    if (name == RegistrationMethodName(method)) return method;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown registration method \"", name, "\" (expected ndt, icp or gicp)"));
+}
+
+absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
+  // In this order: the first option found wrong is the one reported.
+  for (absl::Status (*check)(const ScanRegistrarOptions&) :
+       {CheckPositiveOptions, CheckPreprocessOptions, CheckAcceptanceOptions, CheckCountOptions,
+        CheckNonNegativeOptions, CheckOdometryPriorOptions, CheckCorrelativeOptions,
+        CheckLocalMapOptions}) {
+    if (absl::Status s = check(o); !s.ok()) return s;
   }
   return absl::OkStatus();
 }
