@@ -15,6 +15,10 @@ constexpr int kMaxGridCells = 64 * 1024 * 1024;
 constexpr int kMaxYawSteps = 2000;
 constexpr double kMinYawStepRad = 0.002;
 constexpr double kMaxYawStepRad = 0.02;
+// The likelihood splat (and the grid's margin) reaches this many σ: exp(−3²/2) ≈ 1 % beyond.
+constexpr double kLikelihoodReachSigmas = 3.0;
+// Cells of margin beyond the splats' reach around the points.
+constexpr float kGridMarginCells = 2.0f;
 
 // Sliding maximum over `k` consecutive entries starting at each index (van Herk / Gil–Werman
 // would be O(n); k is ≤ 8 here, so the direct form is as fast and obviously right).
@@ -24,6 +28,56 @@ void SlidingMax(const float* in, int n, int stride, int k, float* out) {
     for (int j = i; j < std::min(n, i + k); ++j) m = std::max(m, in[j * stride]);
     out[i * stride] = m;
   }
+}
+
+// Splats a disc (known space) or a Gaussian (likelihood; max, not sum: a dense wall is not more
+// likely than a sparse one) around each point of `points` on the width × height cells of `grid`:
+// apply(cell index, squared distance in cells) for every cell within radius_m (cells of
+// 1 / inv_resolution) of the point's cell. Both are idempotent per centre cell, so a cell is
+// splatted once however many points fall into it (a wall's points at every height: the submap's 3D
+// points project onto far fewer 2D cells). `centred`: scratch, the centre cells done.
+template <typename Apply>
+void Splat(const CorrelativeGrid& grid, int width, int height, float inv_resolution,
+           const std::vector<Eigen::Vector2f>& points, double radius_m,
+           std::vector<uint8_t>* centred, Apply&& apply) {
+  const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution));
+  centred->assign(static_cast<size_t>(width) * static_cast<size_t>(height), 0);
+  for (const Eigen::Vector2f& p : points) {
+    const Eigen::Vector2i cell = grid.Cell(p);
+    const int cx = cell.x();
+    const int cy = cell.y();
+    if (cx >= 0 && cx < width && cy >= 0 && cy < height) {
+      uint8_t& done = (*centred)[static_cast<size_t>(cy) * static_cast<size_t>(width) +
+                                 static_cast<size_t>(cx)];
+      if (done != 0) continue;
+      done = 1;
+    }
+    for (int dy = -radius; dy <= radius; ++dy) {
+      const int y = cy + dy;
+      if (y < 0 || y >= height) continue;
+      for (int dx = -radius; dx <= radius; ++dx) {
+        const int x = cx + dx;
+        if (x < 0 || x >= width || dx * dx + dy * dy > radius * radius) continue;
+        apply(static_cast<size_t>(y) * static_cast<size_t>(width) + static_cast<size_t>(x),
+              dx * dx + dy * dy);
+      }
+    }
+  }
+}
+
+// Coarse level at the fine grid's size: coarse(x, y) = max of fine over [x, x+f) × [y, y+f).
+// A scan point that lands at p under the coarse pose lands in that square under each of the
+// f × f fine translations the coarse pose stands for.
+std::vector<float> CoarseLevel(const std::vector<float>& fine, int width, int height, int factor) {
+  const size_t size = fine.size();
+  std::vector<float> rows(size);
+  for (int y = 0; y < height; ++y) {
+    const size_t row = static_cast<size_t>(y) * static_cast<size_t>(width);
+    SlidingMax(&fine[row], width, 1, factor, &rows[row]);
+  }
+  std::vector<float> coarse(size, 0.0f);
+  for (int x = 0; x < width; ++x) SlidingMax(&rows[x], height, width, factor, &coarse[x]);
+  return coarse;
 }
 
 struct Candidate {
@@ -86,8 +140,9 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
       hi = hi.cwiseMax(p);
     }
   }
-  const float margin = static_cast<float>(std::max(3.0 * options.sigma_m, options.known_radius_m)) +
-                       2.0f * resolution;
+  const float margin = static_cast<float>(std::max(kLikelihoodReachSigmas * options.sigma_m,
+                                                   options.known_radius_m)) +
+                       kGridMarginCells * resolution;
   origin_ = lo - Eigen::Vector2f::Constant(margin);
   const Eigen::Vector2f extent = hi - lo + Eigen::Vector2f::Constant(2.0f * margin);
   const double cells =
@@ -97,60 +152,23 @@ CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
   height_ = static_cast<int>(std::ceil(extent.y() * inv_resolution_)) + 1;
   const size_t size = static_cast<size_t>(width_) * static_cast<size_t>(height_);
 
-  // Splat a disc (known space) or a Gaussian (likelihood; max, not sum: a dense wall is not more
-  // likely than a sparse one) around each point. Both are idempotent per centre cell, so a cell
-  // is splatted once however many points fall into it (a wall's points at every height: the
-  // submap's 3D points project onto far fewer 2D cells).
   std::vector<uint8_t> centred;
-  auto splat = [&](const std::vector<Eigen::Vector2f>& points, double radius_m, auto&& apply) {
-    const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution_));
-    centred.assign(size, 0);
-    for (const Eigen::Vector2f& p : points) {
-      const Eigen::Vector2i cell = Cell(p);
-      const int cx = cell.x();
-      const int cy = cell.y();
-      if (cx >= 0 && cx < width_ && cy >= 0 && cy < height_) {
-        uint8_t& done = centred[static_cast<size_t>(cy) * static_cast<size_t>(width_) +
-                                static_cast<size_t>(cx)];
-        if (done != 0) continue;
-        done = 1;
-      }
-      for (int dy = -radius; dy <= radius; ++dy) {
-        const int y = cy + dy;
-        if (y < 0 || y >= height_) continue;
-        for (int dx = -radius; dx <= radius; ++dx) {
-          const int x = cx + dx;
-          if (x < 0 || x >= width_ || dx * dx + dy * dy > radius * radius) continue;
-          apply(static_cast<size_t>(y) * static_cast<size_t>(width_) + static_cast<size_t>(x),
-                dx * dx + dy * dy);
-        }
-      }
-    }
-  };
   known_.assign(size, 0);
-  splat(seen, options.known_radius_m, [&](size_t i, int) { known_[i] = 1; });
-  splat(structure, options.known_radius_m, [&](size_t i, int) { known_[i] = 1; });
+  Splat(*this, width_, height_, inv_resolution_, seen, options.known_radius_m, &centred,
+        [&](size_t i, int) { known_[i] = 1; });
+  Splat(*this, width_, height_, inv_resolution_, structure, options.known_radius_m, &centred,
+        [&](size_t i, int) { known_[i] = 1; });
   std::vector<float> likelihood(size, 0.0f);
   const double inv_two_sigma_sq = 1.0 / (2.0 * options.sigma_m * options.sigma_m);
   const double cell_sq = options.resolution_m * options.resolution_m;
-  splat(structure, 3.0 * options.sigma_m, [&](size_t i, int d_sq) {
-    likelihood[i] =
-        std::max(likelihood[i], static_cast<float>(std::exp(-d_sq * cell_sq * inv_two_sigma_sq)));
-  });
+  Splat(*this, width_, height_, inv_resolution_, structure,
+        kLikelihoodReachSigmas * options.sigma_m, &centred, [&](size_t i, int d_sq) {
+          likelihood[i] = std::max(
+              likelihood[i], static_cast<float>(std::exp(-d_sq * cell_sq * inv_two_sigma_sq)));
+        });
   fine_.resize(size);
   for (size_t i = 0; i < size; ++i) fine_[i] = known_[i] != 0 ? likelihood[i] : kUnknown;
-
-  // Coarse level at the fine grid's size: coarse(x, y) = max of fine over [x, x+f) × [y, y+f).
-  // A scan point that lands at p under the coarse pose lands in that square under each of the
-  // f × f fine translations the coarse pose stands for.
-  const int factor = options.coarse_factor;
-  std::vector<float> rows(size);
-  for (int y = 0; y < height_; ++y) {
-    const size_t row = static_cast<size_t>(y) * static_cast<size_t>(width_);
-    SlidingMax(&fine_[row], width_, 1, factor, &rows[row]);
-  }
-  coarse_.assign(size, 0.0f);
-  for (int x = 0; x < width_; ++x) SlidingMax(&rows[x], height_, width_, factor, &coarse_[x]);
+  coarse_ = CoarseLevel(fine_, width_, height_, options.coarse_factor);
 }
 
 Eigen::Vector2i CorrelativeGrid::Cell(const Eigen::Vector2f& p) const {
@@ -173,11 +191,12 @@ bool CorrelativeGrid::Known(const Eigen::Vector2f& p) const {
   return Inside(cell) && known_[IndexOf(cell)] != 0;
 }
 
-absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
-                                                    const std::vector<Eigen::Vector2f>& scan,
-                                                    const Eigen::Vector2f& pivot,
-                                                    const CorrelativeSearchOptions& options) {
-  if (absl::Status s = ValidateCorrelativeSearchOptions(options); !s.ok()) return s;
+namespace {
+
+// CorrelativeSearch's checks of its inputs beyond the options.
+absl::Status CheckSearchInputs(const CorrelativeGrid& grid,
+                               const std::vector<Eigen::Vector2f>& scan,
+                               const CorrelativeSearchOptions& options) {
   if (scan.empty()) return absl::InvalidArgumentError("correlative search: empty scan");
   if (grid.empty()) {
     return absl::FailedPreconditionError("correlative search: the map grid is empty");
@@ -187,140 +206,206 @@ absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
         "correlative search: resolution_m ", options.resolution_m, " differs from the grid's ",
         grid.resolution_m(), " (translations step whole cells)"));
   }
-  // Scan points relative to the pivot, and their reach: the yaw step moves the farthest point by
-  // about one cell (Olson).
-  std::vector<Eigen::Vector2f> local;
-  local.reserve(scan.size());
-  float reach = 0.0f;
-  for (const Eigen::Vector2f& p : scan) {
-    local.push_back(p - pivot);
-    reach = std::max(reach, local.back().norm());
-  }
-  const double yaw_step =
-      std::clamp(options.resolution_m / std::max(1e-3, static_cast<double>(reach)), kMinYawStepRad,
-                 kMaxYawStepRad);
-  const int yaw_half = static_cast<int>(std::ceil(options.window_yaw_rad / yaw_step));
-  if (2 * yaw_half + 1 > kMaxYawSteps) {
-    return absl::InvalidArgumentError("correlative search: yaw window too wide for the reach");
-  }
-  const int f = options.coarse_factor;
-  const double res = options.resolution_m;
-  const int fine_half = static_cast<int>(std::ceil(options.window_xy_m / res));
-  // Coarse translation blocks cover fine steps [-fine_half, fine_half].
-  const int coarse_count = (2 * fine_half + 1 + f - 1) / f;
-  const double n = static_cast<double>(local.size());
+  return absl::OkStatus();
+}
 
-  auto cost = [&](double t_m, double yaw_rad) {
-    return std::exp(-(options.translation_cost_per_m * t_m +
-                      options.rotation_cost_per_rad * std::abs(yaw_rad)));
-  };
+// A refined pose: its objective (score × cost), its score and its correction.
+struct Refined {
+  double objective, score, dx, dy, yaw;
+};
+
+// The window of one search around the guess, its steps, and how a pose in it scores.
+class SearchWindow {
+ public:
+  SearchWindow(const CorrelativeGrid& grid, const CorrelativeSearchOptions& options)
+      : grid_(grid), options_(options) {}
+
+  // Places the window for `scan` about `pivot`: its points relative to the pivot, and their
+  // reach: the yaw step moves the farthest point by about one cell (Olson). INVALID_ARGUMENT
+  // when the yaw window needs more than kMaxYawSteps steps.
+  absl::Status Place(const std::vector<Eigen::Vector2f>& scan, const Eigen::Vector2f& pivot) {
+    pivot_ = pivot;
+    local_.reserve(scan.size());
+    float reach = 0.0f;
+    for (const Eigen::Vector2f& p : scan) {
+      local_.push_back(p - pivot);
+      reach = std::max(reach, local_.back().norm());
+    }
+    yaw_step_ = std::clamp(options_.resolution_m / std::max(kMinReachM, static_cast<double>(reach)),
+                           kMinYawStepRad, kMaxYawStepRad);
+    yaw_half_ = static_cast<int>(std::ceil(options_.window_yaw_rad / yaw_step_));
+    if (2 * yaw_half_ + 1 > kMaxYawSteps) {
+      return absl::InvalidArgumentError("correlative search: yaw window too wide for the reach");
+    }
+    f_ = options_.coarse_factor;
+    res_ = options_.resolution_m;
+    fine_half_ = static_cast<int>(std::ceil(options_.window_xy_m / res_));
+    // Coarse translation blocks cover fine steps [-fine_half, fine_half].
+    coarse_count_ = (2 * fine_half_ + 1 + f_ - 1) / f_;
+    n_ = static_cast<double>(local_.size());
+    min_denominator_ = options_.min_known_fraction * n_;
+    return absl::OkStatus();
+  }
+
+  // Every yaw step at every coarse translation block, scored by its bound, the best
+  // options.candidates first; `rotated` receives the scan's cells per yaw step.
+  std::vector<Candidate> CoarseCandidates(std::vector<std::vector<Eigen::Vector2i>>* rotated,
+                                          int* poses_scored) const {
+    rotated->assign(static_cast<size_t>(2 * yaw_half_ + 1), {});
+    std::vector<Candidate> candidates;
+    candidates.reserve(static_cast<size_t>(2 * yaw_half_ + 1) * coarse_count_ * coarse_count_);
+    for (int k = -yaw_half_; k <= yaw_half_; ++k) {
+      const double yaw = k * yaw_step_;
+      const Eigen::Rotation2D<float> r(static_cast<float>(yaw));
+      std::vector<Eigen::Vector2i>& pts = (*rotated)[static_cast<size_t>(k + yaw_half_)];
+      pts.reserve(local_.size());
+      for (const Eigen::Vector2f& p : local_) pts.push_back(grid_.Cell(r * p + pivot_));
+      for (int iy = 0; iy < coarse_count_; ++iy) {
+        for (int ix = 0; ix < coarse_count_; ++ix) {
+          const Eigen::Vector2i t(-fine_half_ + ix * f_, -fine_half_ + iy * f_);
+          ++*poses_scored;
+          candidates.push_back({Score(pts, t, true, nullptr) * Cost(BlockMinDistance(ix, iy), yaw),
+                                k + yaw_half_, ix, iy});
+        }
+      }
+    }
+    const size_t keep = std::min(candidates.size(), static_cast<size_t>(options_.candidates));
+    std::partial_sort(candidates.begin(), candidates.begin() + static_cast<ptrdiff_t>(keep),
+                      candidates.end(),
+                      [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
+    candidates.resize(keep);
+    return candidates;
+  }
+
+  // The coarse poses `candidates` at the fine resolution (each stands for f × f fine
+  // translations): every refined pose, for the runner-up; the winner into `result`.
+  std::vector<Refined> Refine(const std::vector<Candidate>& candidates,
+                              const std::vector<std::vector<Eigen::Vector2i>>& rotated,
+                              CorrelativeResult* result) const {
+    std::vector<Refined> refined;
+    refined.reserve(candidates.size() * static_cast<size_t>(f_ * f_));
+    double best = -1.0;
+    for (const Candidate& c : candidates) {
+      const std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(c.yaw_index)];
+      const double yaw = (c.yaw_index - yaw_half_) * yaw_step_;
+      for (int sy = 0; sy < f_; ++sy) {
+        const int fy = -fine_half_ + c.iy * f_ + sy;
+        if (fy > fine_half_) break;
+        for (int sx = 0; sx < f_; ++sx) {
+          const int fx = -fine_half_ + c.ix * f_ + sx;
+          if (fx > fine_half_) break;
+          double known_fraction = 0.0;
+          const double score = Score(pts, Eigen::Vector2i(fx, fy), false, &known_fraction);
+          ++result->poses_scored;
+          const double objective = score * Cost(std::hypot(fx, fy) * res_, yaw);
+          refined.push_back({objective, score, fx * res_, fy * res_, yaw});
+          if (objective > best) {
+            best = objective;
+            result->dx_m = fx * res_;
+            result->dy_m = fy * res_;
+            result->dyaw_rad = yaw;
+            result->score = score;
+            result->known_fraction = known_fraction;
+          }
+        }
+      }
+    }
+    return refined;
+  }
+
+  // The score of `scan` (map frame) as placed by the guess.
+  double GuessScore(const std::vector<Eigen::Vector2f>& scan) const {
+    std::vector<Eigen::Vector2i> guess_cells;
+    guess_cells.reserve(scan.size());
+    for (const Eigen::Vector2f& p : scan) guess_cells.push_back(grid_.Cell(p));
+    return Score(guess_cells, Eigen::Vector2i::Zero(), false, nullptr);
+  }
+
+ private:
+  // A yaw step moves the farthest point by about a cell; its reach counts as at least this.
+  static constexpr double kMinReachM = 1e-3;
+
+  double Cost(double t_m, double yaw_rad) const {
+    return std::exp(-(options_.translation_cost_per_m * t_m +
+                      options_.rotation_cost_per_rad * std::abs(yaw_rad)));
+  }
   // Smallest distance from the guess of any translation in a coarse block (for the bound).
-  auto block_min_distance = [&](int ix, int iy) {
+  double BlockMinDistance(int ix, int iy) const {
     auto axis = [&](int i) {
-      const int lo = -fine_half + i * f;
-      const int hi = std::min(fine_half, lo + f - 1);
+      const int lo = -fine_half_ + i * f_;
+      const int hi = std::min(fine_half_, lo + f_ - 1);
       if (lo <= 0 && hi >= 0) return 0.0;
-      return std::min(std::abs(lo), std::abs(hi)) * res;
+      return std::min(std::abs(lo), std::abs(hi)) * res_;
     };
     return std::hypot(axis(ix), axis(iy));
-  };
-
-  const double min_denominator = options.min_known_fraction * n;
-  // Mean likelihood over the points in known space (denominator at least min_denominator).
+  }
+  // Mean likelihood over the points in known space (denominator at least min_denominator_).
   // Translations are whole cells: each point's cell is rounded once per yaw, a translation
   // adds the integer offset `t`.
-  auto score_of = [&](const std::vector<Eigen::Vector2i>& cells, const Eigen::Vector2i& t,
-                      bool coarse, double* known_fraction) {
+  double Score(const std::vector<Eigen::Vector2i>& cells, const Eigen::Vector2i& t, bool coarse,
+               double* known_fraction) const {
     double sum = 0.0;
     int known = 0;
     for (const Eigen::Vector2i& c : cells) {
-      const float v = coarse ? grid.CoarseAt(c + t) : grid.FineAt(c + t);
+      const float v = coarse ? grid_.CoarseAt(c + t) : grid_.FineAt(c + t);
       if (v >= 0.0f) {
         sum += v;
         ++known;
       }
     }
-    if (known_fraction != nullptr) *known_fraction = known / n;
-    return sum / std::max(static_cast<double>(known), min_denominator);
-  };
-
-  CorrelativeResult result;
-  std::vector<std::vector<Eigen::Vector2i>> rotated(static_cast<size_t>(2 * yaw_half + 1));
-  std::vector<Candidate> candidates;
-  candidates.reserve(static_cast<size_t>(2 * yaw_half + 1) * coarse_count * coarse_count);
-  for (int k = -yaw_half; k <= yaw_half; ++k) {
-    const double yaw = k * yaw_step;
-    const Eigen::Rotation2D<float> r(static_cast<float>(yaw));
-    std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(k + yaw_half)];
-    pts.reserve(local.size());
-    for (const Eigen::Vector2f& p : local) pts.push_back(grid.Cell(r * p + pivot));
-    for (int iy = 0; iy < coarse_count; ++iy) {
-      for (int ix = 0; ix < coarse_count; ++ix) {
-        const Eigen::Vector2i t(-fine_half + ix * f, -fine_half + iy * f);
-        ++result.poses_scored;
-        candidates.push_back(
-            {score_of(pts, t, true, nullptr) * cost(block_min_distance(ix, iy), yaw), k + yaw_half,
-             ix, iy});
-      }
-    }
+    if (known_fraction != nullptr) *known_fraction = known / n_;
+    return sum / std::max(static_cast<double>(known), min_denominator_);
   }
-  const size_t keep = std::min(candidates.size(), static_cast<size_t>(options.candidates));
-  std::partial_sort(candidates.begin(), candidates.begin() + static_cast<ptrdiff_t>(keep),
-                    candidates.end(),
-                    [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
 
-  // The best coarse poses at the fine resolution (each stands for f × f fine translations).
-  // Every refined pose is kept for the runner-up below.
-  struct Refined {
-    double objective, score, dx, dy, yaw;
-  };
-  std::vector<Refined> refined;
-  refined.reserve(keep * static_cast<size_t>(f * f));
-  double best = -1.0;
-  for (size_t i = 0; i < keep; ++i) {
-    const Candidate& c = candidates[i];
-    const std::vector<Eigen::Vector2i>& pts = rotated[static_cast<size_t>(c.yaw_index)];
-    const double yaw = (c.yaw_index - yaw_half) * yaw_step;
-    for (int sy = 0; sy < f; ++sy) {
-      const int fy = -fine_half + c.iy * f + sy;
-      if (fy > fine_half) break;
-      for (int sx = 0; sx < f; ++sx) {
-        const int fx = -fine_half + c.ix * f + sx;
-        if (fx > fine_half) break;
-        double known_fraction = 0.0;
-        const double score = score_of(pts, Eigen::Vector2i(fx, fy), false, &known_fraction);
-        ++result.poses_scored;
-        const double objective = score * cost(std::hypot(fx, fy) * res, yaw);
-        refined.push_back({objective, score, fx * res, fy * res, yaw});
-        if (objective > best) {
-          best = objective;
-          result.dx_m = fx * res;
-          result.dy_m = fy * res;
-          result.dyaw_rad = yaw;
-          result.score = score;
-          result.known_fraction = known_fraction;
-        }
-      }
-    }
-  }
-  // The runner-up: the best refined pose in another basin (farther from the winner than
-  // options.distinct_m or options.distinct_rad).
+  const CorrelativeGrid& grid_;
+  const CorrelativeSearchOptions& options_;
+  Eigen::Vector2f pivot_ = Eigen::Vector2f::Zero();
+  std::vector<Eigen::Vector2f> local_;  // the scan's points relative to the pivot
+  double yaw_step_ = 0.0;
+  int yaw_half_ = 0;      // yaw steps on either side of the guess
+  int f_ = 1;             // options.coarse_factor
+  double res_ = 0.0;      // options.resolution_m
+  int fine_half_ = 0;     // fine translation steps on either side of the guess, per axis
+  int coarse_count_ = 0;  // coarse translation blocks per axis
+  double n_ = 0.0;        // the scan's points
+  double min_denominator_ = 0.0;
+};
+
+// The runner-up into `result`: the best refined pose in another basin (farther from the
+// winner than options.distinct_m or options.distinct_rad).
+void PickRunnerUp(const std::vector<Refined>& refined, const CorrelativeSearchOptions& options,
+                  CorrelativeResult* result) {
   double runner_up = -1.0;
   for (const Refined& r : refined) {
-    const bool distinct = std::hypot(r.dx - result.dx_m, r.dy - result.dy_m) > options.distinct_m ||
-                          std::abs(r.yaw - result.dyaw_rad) > options.distinct_rad;
+    const bool distinct =
+        std::hypot(r.dx - result->dx_m, r.dy - result->dy_m) > options.distinct_m ||
+        std::abs(r.yaw - result->dyaw_rad) > options.distinct_rad;
     if (distinct && r.objective > runner_up) {
       runner_up = r.objective;
-      result.runner_up_score = r.score;
-      result.runner_up_dx_m = r.dx;
-      result.runner_up_dy_m = r.dy;
-      result.runner_up_dyaw_rad = r.yaw;
+      result->runner_up_score = r.score;
+      result->runner_up_dx_m = r.dx;
+      result->runner_up_dy_m = r.dy;
+      result->runner_up_dyaw_rad = r.yaw;
     }
   }
-  std::vector<Eigen::Vector2i> guess_cells;
-  guess_cells.reserve(scan.size());
-  for (const Eigen::Vector2f& p : scan) guess_cells.push_back(grid.Cell(p));
-  result.guess_score = score_of(guess_cells, Eigen::Vector2i::Zero(), false, nullptr);
+}
+
+}  // namespace
+
+absl::StatusOr<CorrelativeResult> CorrelativeSearch(const CorrelativeGrid& grid,
+                                                    const std::vector<Eigen::Vector2f>& scan,
+                                                    const Eigen::Vector2f& pivot,
+                                                    const CorrelativeSearchOptions& options) {
+  if (absl::Status s = ValidateCorrelativeSearchOptions(options); !s.ok()) return s;
+  if (absl::Status s = CheckSearchInputs(grid, scan, options); !s.ok()) return s;
+  SearchWindow window(grid, options);
+  if (absl::Status s = window.Place(scan, pivot); !s.ok()) return s;
+  CorrelativeResult result;
+  std::vector<std::vector<Eigen::Vector2i>> rotated;
+  const std::vector<Candidate> candidates = window.CoarseCandidates(&rotated, &result.poses_scored);
+  const std::vector<Refined> refined = window.Refine(candidates, rotated, &result);
+  PickRunnerUp(refined, options, &result);
+  result.guess_score = window.GuessScore(scan);
   return result;
 }
 
