@@ -43,7 +43,15 @@ struct PlanarLaserMap::Impl {
     int64_t last_scan = 1;
   };
   std::unordered_map<uint32_t, Provisional> provisional;  // by index into `points`
-  std::vector<Line> lines;  // per indexed point, computed on first use
+  std::vector<Line> lines;              // per indexed point, computed on first use
+  std::vector<size_t> line_neighbours;  // LineOf's scratch
+  std::vector<float> line_distances;
+  // The target is rebuilt when the guess moved this share of match_radius_m, and takes the
+  // points within this margin × match_radius_m.
+  static constexpr float kTargetMoveShare = 0.1f;
+  static constexpr float kTargetReachMargin = 1.1f;
+  static constexpr size_t kMinLinePoints = 3;  // neighbours a line is fitted to, at least
+  static constexpr double kHuberSigmas = 2.0;  // the residuals' Huber threshold, in σ
 
   // Returns not yet in the map: each waits until returns of confirm_scans different scans fell
   // within its confirmation radius (a wall), and is dropped when that does not happen within
@@ -131,6 +139,111 @@ struct PlanarLaserMap::Impl {
           .push_back(static_cast<uint32_t>(i));
     }
     index_stale = true;
+  }
+
+  // Match's target: the confirmed points within `reach` of `centre`, so a scan's cost is
+  // bounded by what lies around it, not by the size of the map. Rebuilt after inserts (nearly
+  // every scan) and when the guess moved a tenth of the radius.
+  void SelectTarget(const Eigen::Vector2f& centre, float reach) {
+    if (!(index_stale || (centre - target_centre).norm() > kTargetMoveShare * reach)) return;
+    index_stale = false;
+    target_centre = centre;
+    target.clear();
+    const float reach_sq = (kTargetReachMargin * reach) * (kTargetReachMargin * reach);
+    for (size_t i = 0; i < points.size(); ++i) {
+      if ((points[i].head<2>() - centre).squaredNorm() <= reach_sq &&
+          provisional.count(static_cast<uint32_t>(i)) == 0) {
+        target.push_back(points[i]);
+      }
+    }
+    index.Build(target);
+    lines.assign(target.size(), Line());
+  }
+  // The map line of target point `m` (computed on first use): its normal is zero when the
+  // neighbourhood is no line.
+  const Line& LineOf(size_t m, const PlanarLaserOptions& options) {
+    Line& line = lines[m];
+    if (line.computed) return line;
+    line.computed = true;
+    const float normal_sq = static_cast<float>(options.normal_radius_m * options.normal_radius_m);
+    const size_t found = index.Knn(target[m], static_cast<size_t>(options.normal_neighbours),
+                                   &line_neighbours, &line_distances);
+    while (!line_neighbours.empty() && line_distances.back() > normal_sq) {
+      line_neighbours.pop_back();
+      line_distances.pop_back();
+    }
+    if (found < kMinLinePoints || line_neighbours.size() < kMinLinePoints) return line;
+    // The line through the neighbours' mean: single returns carry the sensor's noise, their mean
+    // over the neighbourhood much less.
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (size_t k : line_neighbours) mean += target[k].head<2>().cast<double>();
+    mean /= static_cast<double>(line_neighbours.size());
+    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+    for (size_t k : line_neighbours) {
+      const Eigen::Vector2d d = target[k].head<2>().cast<double>() - mean;
+      cov += d * d.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
+    const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
+    if (lambda(1) <= 0.0 || lambda(0) > options.max_line_ratio * lambda(1)) return line;
+    line.point = mean;
+    line.normal = solver.eigenvectors().col(0);
+    return line;
+  }
+  // One Gauss-Newton step's point-to-line system of `returns` placed at `pose`, each paired with
+  // its nearest target point within `pair_reach_m` when that point has a line: H and g (Huber
+  // weights, σ = point_sigma_m) added to `h`, `g`; returns the pairs.
+  int PointToLineSystem(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose,
+                        double pair_reach_m, const PlanarLaserOptions& options, Eigen::Matrix3d* h,
+                        Eigen::Vector3d* g) {
+    const double sigma_sq = options.point_sigma_m * options.point_sigma_m;
+    const double huber = kHuberSigmas * options.point_sigma_m;
+    const float max_sq = static_cast<float>(pair_reach_m * pair_reach_m);
+    const Eigen::Matrix2d r = Rotation(pose.z());
+    size_t m = 0;
+    float distance_sq = 0.0f;
+    int pairs = 0;
+    for (const Eigen::Vector2d& q : returns) {
+      const Eigen::Vector2d rq = r * q;
+      const Eigen::Vector2d p = rq + pose.head<2>();
+      const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+      if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
+      const Line& line = LineOf(m, options);
+      if (line.normal.squaredNorm() < 0.5) continue;
+      const double residual = line.normal.dot(p - line.point);
+      const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
+      Eigen::Vector3d j;
+      j << line.normal.x(), line.normal.y(), line.normal.dot(Eigen::Vector2d(-rq.y(), rq.x()));
+      *h += (w / sigma_sq) * j * j.transpose();
+      *g += (w * residual / sigma_sq) * j;
+      ++pairs;
+    }
+    return pairs;
+  }
+  // Fitness over every return placed at `pose`: the share within fine_correspondence_m of the
+  // map, and the RMSE of the point-to-line residuals of those paired with a line.
+  void Fitness(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose,
+               const PlanarLaserOptions& options, double* inlier_ratio, double* rmse_m) {
+    const float inlier_sq =
+        static_cast<float>(options.fine_correspondence_m * options.fine_correspondence_m);
+    const Eigen::Matrix2d r = Rotation(pose.z());
+    size_t m = 0;
+    float distance_sq = 0.0f;
+    size_t inliers = 0, on_lines = 0;
+    double sum_sq = 0.0;
+    for (const Eigen::Vector2d& q : returns) {
+      const Eigen::Vector2d p = r * q + pose.head<2>();
+      const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+      if (!index.Nearest(pf, inlier_sq, &m, &distance_sq)) continue;
+      ++inliers;
+      const Line& line = LineOf(m, options);
+      if (line.normal.squaredNorm() < 0.5) continue;
+      const double e = line.normal.dot(p - line.point);
+      sum_sq += e * e;
+      ++on_lines;
+    }
+    *inlier_ratio = static_cast<double>(inliers) / static_cast<double>(returns.size());
+    *rmse_m = on_lines == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(on_lines));
   }
 
   static uint64_t Key(int64_t ix, int64_t iy) {
@@ -254,91 +367,17 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
       confirmed_points() < static_cast<size_t>(options_.min_points)) {
     return out;
   }
-  // The target: the confirmed points within match_radius_m of the guess, so a scan's cost is
-  // bounded by what lies around it, not by the size of the map. Rebuilt after inserts (nearly
-  // every scan) and when the guess moved a tenth of the radius.
-  const Eigen::Vector2f centre = guess.head<2>().cast<float>();
-  const float reach = static_cast<float>(options_.match_radius_m);
-  if (impl_->index_stale || (centre - impl_->target_centre).norm() > 0.1f * reach) {
-    impl_->index_stale = false;
-    impl_->target_centre = centre;
-    impl_->target.clear();
-    const float reach_sq = (1.1f * reach) * (1.1f * reach);
-    for (size_t i = 0; i < impl_->points.size(); ++i) {
-      if ((impl_->points[i].head<2>() - centre).squaredNorm() <= reach_sq &&
-          impl_->provisional.count(static_cast<uint32_t>(i)) == 0) {
-        impl_->target.push_back(impl_->points[i]);
-      }
-    }
-    impl_->index.Build(impl_->target);
-    impl_->lines.assign(impl_->target.size(), Line());
-  }
+  impl_->SelectTarget(guess.head<2>().cast<float>(), static_cast<float>(options_.match_radius_m));
   if (impl_->target.size() < static_cast<size_t>(options_.min_points)) return out;
-  const PointIndex& index = impl_->index;
-  const std::vector<Eigen::Vector3f>& map_points = impl_->target;
-  std::vector<Line>& lines = impl_->lines;
-  std::vector<size_t> neighbours;
-  std::vector<float> distances;
-  const float normal_sq = static_cast<float>(options_.normal_radius_m * options_.normal_radius_m);
-  auto line_of = [&](size_t m) -> const Line& {
-    Line& line = lines[m];
-    if (line.computed) return line;
-    line.computed = true;
-    const size_t found = index.Knn(map_points[m], static_cast<size_t>(options_.normal_neighbours),
-                                   &neighbours, &distances);
-    while (!neighbours.empty() && distances.back() > normal_sq) {
-      neighbours.pop_back();
-      distances.pop_back();
-    }
-    if (found < 3 || neighbours.size() < 3) return line;
-    // The line through the neighbours' mean: single returns carry the sensor's noise, their mean
-    // over the neighbourhood much less.
-    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
-    for (size_t k : neighbours) mean += map_points[k].head<2>().cast<double>();
-    mean /= static_cast<double>(neighbours.size());
-    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
-    for (size_t k : neighbours) {
-      const Eigen::Vector2d d = map_points[k].head<2>().cast<double>() - mean;
-      cov += d * d.transpose();
-    }
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(cov);
-    const Eigen::Vector2d lambda = solver.eigenvalues();  // ascending
-    if (lambda(1) <= 0.0 || lambda(0) > options_.max_line_ratio * lambda(1)) return line;
-    line.point = mean;
-    line.normal = solver.eigenvectors().col(0);
-    return line;
-  };
 
-  const double sigma_sq = options_.point_sigma_m * options_.point_sigma_m;
-  const double huber = 2.0 * options_.point_sigma_m;
   Eigen::Matrix3d h_last = Eigen::Matrix3d::Zero();
-  size_t m = 0;
-  float distance_sq = 0.0f;
   bool fine = false;
   for (int iteration = 0; iteration < options_.max_iterations; ++iteration) {
     const double pair_reach = fine ? options_.fine_correspondence_m : options_.correspondence_m;
-    const float max_sq = static_cast<float>(pair_reach * pair_reach);
-    const Eigen::Matrix2d r = Rotation(out.pose.z());
     Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
     Eigen::Vector3d g = Eigen::Vector3d::Zero();
-    int pairs = 0;
-    for (const Eigen::Vector2d& q : returns) {
-      const Eigen::Vector2d rq = r * q;
-      const Eigen::Vector2d p = rq + out.pose.head<2>();
-      const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
-      if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
-      const Line& line = line_of(m);
-      if (line.normal.squaredNorm() < 0.5) continue;
-      const double residual = line.normal.dot(p - line.point);
-      const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
-      Eigen::Vector3d j;
-      j << line.normal.x(), line.normal.y(), line.normal.dot(Eigen::Vector2d(-rq.y(), rq.x()));
-      h += (w / sigma_sq) * j * j.transpose();
-      g += (w * residual / sigma_sq) * j;
-      ++pairs;
-    }
-    out.pairs = pairs;
-    if (pairs < options_.min_points) return out;  // not converged: too little overlap
+    out.pairs = impl_->PointToLineSystem(returns, out.pose, pair_reach, options_, &h, &g);
+    if (out.pairs < options_.min_points) return out;  // not converged: too little overlap
     Eigen::Vector3d delta = out.pose - guess;
     delta.z() = WrapAngle(delta.z());
     const Eigen::Matrix3d a = h + prior_information;
@@ -359,27 +398,7 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
   out.covariance(0, 0) = std::max(out.covariance(0, 0), min_var_m);
   out.covariance(1, 1) = std::max(out.covariance(1, 1), min_var_m);
   out.covariance(2, 2) = std::max(out.covariance(2, 2), min_var_rad);
-
-  // Fitness over every return: the share within the fine distance of the map, and the RMSE of
-  // the point-to-line residuals of those paired with a line.
-  const float inlier_sq =
-      static_cast<float>(options_.fine_correspondence_m * options_.fine_correspondence_m);
-  const Eigen::Matrix2d r = Rotation(out.pose.z());
-  size_t inliers = 0, on_lines = 0;
-  double sum_sq = 0.0;
-  for (const Eigen::Vector2d& q : returns) {
-    const Eigen::Vector2d p = r * q + out.pose.head<2>();
-    const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
-    if (!index.Nearest(pf, inlier_sq, &m, &distance_sq)) continue;
-    ++inliers;
-    const Line& line = line_of(m);
-    if (line.normal.squaredNorm() < 0.5) continue;
-    const double e = line.normal.dot(p - line.point);
-    sum_sq += e * e;
-    ++on_lines;
-  }
-  out.inlier_ratio = static_cast<double>(inliers) / static_cast<double>(returns.size());
-  out.rmse_m = on_lines == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(on_lines));
+  impl_->Fitness(returns, out.pose, options_, &out.inlier_ratio, &out.rmse_m);
   return out;
 }
 
