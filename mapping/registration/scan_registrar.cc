@@ -145,18 +145,100 @@ constexpr float kMaxFlatness = 0.15f;  // λ0 / λ1
 constexpr float kMinSide = 0.1f;       // |cos| between normal and view / direction to center
 // Fewer points than this per thread: not worth a thread (its start costs ~50 µs).
 constexpr size_t kMinPointsPerThread = 4096;
+// Fewer neighbours than this: no local plane for the back-face test (nor a wall normal); fewer
+// kept neighbours than kMinFitPoints: no fitted normal.
+constexpr size_t kMinPlanePoints = 5;
+constexpr size_t kMinFitPoints = 3;
 
 // Whether a local plane is flat: λ0 < kMaxFlatness·λ1.
 bool IsPlanar(const LocalPlane& plane) {
   return plane.eigenvalues(0) < kMaxFlatness * plane.eigenvalues(1);
 }
 
+// CullBackFaces' steps. The k nearest (closest first) of every point of `cloud` into
+// `neighbours` (k entries per point, `neighbour_count` of them used), and the normal of the
+// local plane over its kBackFaceNeighbours nearest into `planes` where it is planar (zero where
+// not, or with fewer than kMinPlanePoints of them). Every pass writes only the entries of its
+// own points: the threads' chunks never share one.
+void PlanarNeighbourhoods(const PointIndex& tree, const std::vector<Eigen::Vector3f>& cloud,
+                          size_t k, int threads, std::vector<uint32_t>* neighbours,
+                          std::vector<uint8_t>* neighbour_count,
+                          std::vector<Eigen::Vector3f>* planes) {
+  neighbours->assign(cloud.size() * k, 0);
+  neighbour_count->assign(cloud.size(), 0);
+  planes->assign(cloud.size(), Eigen::Vector3f::Zero());
+  core::ParallelFor(
+      cloud.size(), threads, kMinPointsPerThread, [&](size_t begin, size_t end, size_t /*chunk*/) {
+        std::vector<size_t> found;
+        std::vector<float> distances;
+        std::vector<size_t> subset;
+        for (size_t i = begin; i < end; ++i) {
+          const size_t n = tree.Knn(cloud[i], k, &found, &distances);
+          (*neighbour_count)[i] = static_cast<uint8_t>(n);
+          for (size_t j = 0; j < n; ++j) {
+            (*neighbours)[i * k + j] = static_cast<uint32_t>(found[j]);
+          }
+          const size_t planar_count = std::min(n, kBackFaceNeighbours);
+          if (planar_count < kMinPlanePoints) continue;
+          subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
+          const LocalPlane plane = FitLocalPlane(tree, subset);
+          if (IsPlanar(plane)) (*planes)[i] = plane.normal;
+        }
+      });
+}
+
+// Per point of `cloud`: whether it is kept, i.e. its plane (`planes`, zero: not planar, kept)
+// is not seen from the other side from `center` than from where it was observed (`views`).
+std::vector<char> FrontFacing(const std::vector<Eigen::Vector3f>& cloud,
+                              const std::vector<Eigen::Vector3f>& planes,
+                              const std::vector<Eigen::Vector3f>& views,
+                              const Eigen::Vector3d& center) {
+  const Eigen::Vector3f c = center.cast<float>();
+  std::vector<char> keep(cloud.size(), 1);
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    const Eigen::Vector3f& normal = planes[i];
+    if (normal.squaredNorm() < 0.5f) continue;  // not planar: kept
+    const float view_norm = views[i].norm();
+    const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
+    const float side_now = normal.dot((c - cloud[i]).normalized());
+    keep[i] = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
+                side_seen * side_now < 0.0f);
+  }
+  return keep;
+}
+
+// The fitted normals by point (see CullBackFaces): over those of each kept point's
+// `fit_neighbours` nearest (`neighbours`, `neighbour_count`: PlanarNeighbourhoods') that are
+// kept too, where there are at least kMinFitPoints of them; zero elsewhere.
+std::vector<Eigen::Vector3f> FittedNormals(const PointIndex& tree, const std::vector<char>& keep,
+                                           const std::vector<uint32_t>& neighbours,
+                                           const std::vector<uint8_t>& neighbour_count, size_t k,
+                                           size_t fit_neighbours, int threads) {
+  std::vector<Eigen::Vector3f> fitted_all(keep.size(), Eigen::Vector3f::Zero());
+  core::ParallelFor(keep.size(), threads, kMinPointsPerThread,
+                    [&](size_t begin, size_t end, size_t /*chunk*/) {
+                      std::vector<size_t> subset;
+                      for (size_t i = begin; i < end; ++i) {
+                        if (!keep[i]) continue;
+                        subset.clear();
+                        const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
+                        for (size_t j = 0; j < n; ++j) {
+                          if (keep[neighbours[i * k + j]]) subset.push_back(neighbours[i * k + j]);
+                        }
+                        if (subset.size() >= kMinFitPoints) {
+                          fitted_all[i] = FitLocalPlane(tree, subset).normal;
+                        }
+                      }
+                    });
+  return fitted_all;
+}
+
 // Back-face culling, and the kept points' normals from one k-nearest search per point (the
 // costliest part of a submap rebuild). `normals`: over the kBackFaceNeighbours nearest, zero
-// where that neighbourhood is not planar or has fewer than 5 points. `fitted` (when not null):
-// over those of the `fit_neighbours` nearest that were kept too (a back face's points would
-// bend a thin wall's normals), for every kept point with at least 3 of them, corners too; zero
-// otherwise. The point-to-plane ICP's target normals.
+// where that neighbourhood is not planar or has fewer than kMinPlanePoints points. `fitted` (when
+// not null): over those of the `fit_neighbours` nearest that were kept too (a back face's points
+// would bend a thin wall's normals), for every kept point with at least kMinFitPoints of them,
+// corners too; zero otherwise. The point-to-plane ICP's target normals.
 core::PointCloud CullBackFaces(const core::PointCloud& submap,
                                const std::vector<Eigen::Vector3f>& views,
                                const Eigen::Vector3d& center, size_t fit_neighbours, int threads,
@@ -169,57 +251,16 @@ core::PointCloud CullBackFaces(const core::PointCloud& submap,
   tree.Build(cloud);
   const size_t k =
       fitted != nullptr ? std::max(kBackFaceNeighbours, fit_neighbours) : kBackFaceNeighbours;
-  // Each point's k nearest (closest first), kept for the fitted normals. Every pass below writes
-  // only the entries of its own points: the threads' chunks never share one.
-  std::vector<uint32_t> neighbours(cloud.size() * k);
-  std::vector<uint8_t> neighbour_count(cloud.size(), 0);
-  std::vector<Eigen::Vector3f> planes(cloud.size(), Eigen::Vector3f::Zero());
-  core::ParallelFor(
-      cloud.size(), threads, kMinPointsPerThread, [&](size_t begin, size_t end, size_t /*chunk*/) {
-        std::vector<size_t> found;
-        std::vector<float> distances;
-        std::vector<size_t> subset;
-        for (size_t i = begin; i < end; ++i) {
-          const size_t n = tree.Knn(cloud[i], k, &found, &distances);
-          neighbour_count[i] = static_cast<uint8_t>(n);
-          for (size_t j = 0; j < n; ++j) neighbours[i * k + j] = static_cast<uint32_t>(found[j]);
-          const size_t planar_count = std::min(n, kBackFaceNeighbours);
-          if (planar_count < 5) continue;
-          subset.assign(found.begin(), found.begin() + static_cast<ptrdiff_t>(planar_count));
-          const LocalPlane plane = FitLocalPlane(tree, subset);
-          if (IsPlanar(plane)) planes[i] = plane.normal;
-        }
-      });
-  const Eigen::Vector3f c = center.cast<float>();
-  std::vector<char> keep(cloud.size(), 1);
-  for (size_t i = 0; i < cloud.size(); ++i) {
-    const Eigen::Vector3f& normal = planes[i];
-    if (normal.squaredNorm() < 0.5f) continue;  // not planar: kept
-    const float view_norm = views[i].norm();
-    const float side_seen = view_norm > 0.0f ? normal.dot(views[i]) / view_norm : 0.0f;
-    const float side_now = normal.dot((c - cloud[i]).normalized());
-    keep[i] = !(std::abs(side_seen) > kMinSide && std::abs(side_now) > kMinSide &&
-                side_seen * side_now < 0.0f);
-  }
+  // Each point's k nearest (closest first), kept for the fitted normals.
+  std::vector<uint32_t> neighbours;
+  std::vector<uint8_t> neighbour_count;
+  std::vector<Eigen::Vector3f> planes;
+  PlanarNeighbourhoods(tree, cloud, k, threads, &neighbours, &neighbour_count, &planes);
+  const std::vector<char> keep = FrontFacing(cloud, planes, views, center);
   // The fitted normals over the kept neighbours, by point, then compacted with the kept points.
   std::vector<Eigen::Vector3f> fitted_all;
   if (fitted != nullptr) {
-    fitted_all.assign(cloud.size(), Eigen::Vector3f::Zero());
-    core::ParallelFor(cloud.size(), threads, kMinPointsPerThread,
-                      [&](size_t begin, size_t end, size_t /*chunk*/) {
-                        std::vector<size_t> subset;
-                        for (size_t i = begin; i < end; ++i) {
-                          if (!keep[i]) continue;
-                          subset.clear();
-                          const size_t n = std::min<size_t>(neighbour_count[i], fit_neighbours);
-                          for (size_t j = 0; j < n; ++j) {
-                            if (keep[neighbours[i * k + j]])
-                              subset.push_back(neighbours[i * k + j]);
-                          }
-                          if (subset.size() >= 3)
-                            fitted_all[i] = FitLocalPlane(tree, subset).normal;
-                        }
-                      });
+    fitted_all = FittedNormals(tree, keep, neighbours, neighbour_count, k, fit_neighbours, threads);
   }
   core::PointCloud out;
   out.points.reserve(cloud.size());
@@ -252,7 +293,7 @@ std::vector<Eigen::Vector3f> PlanarNormals(const std::vector<Eigen::Vector3f>& c
   const size_t stride = (cloud.size() + kManhattanMaxNormals - 1) / kManhattanMaxNormals;
   for (size_t i = 0; i < cloud.size(); i += std::max<size_t>(stride, 1)) {
     const Eigen::Vector3f& p = cloud[i];
-    if (tree.Knn(p, kBackFaceNeighbours, &found, &distances) < 5) continue;
+    if (tree.Knn(p, kBackFaceNeighbours, &found, &distances) < kMinPlanePoints) continue;
     const LocalPlane plane = FitLocalPlane(tree, found);
     if (IsPlanar(plane)) out.push_back(plane.normal);
   }
@@ -529,6 +570,79 @@ class ScanRegistrar::Impl {
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
 
  private:
+  // A scan's refusal: why, and the detail to report.
+  struct Refusal {
+    UnregisteredReason reason;
+    std::string detail;
+  };
+  // The scan AddScan is adding: what its steps share until FinishScan.
+  struct PendingScan {
+    Clock::time_point start;
+    core::Pose odometry;
+    core::Pose extrinsic;
+    core::PointCloud cloud;  // preprocessed (sensor frame)
+    core::Pose guess_sensor;
+    core::Pose pose_sensor;  // where the scan is inserted: the guess until it is registered
+    Matrix6d predicted = Matrix6d::Zero();  // the guess's covariance
+    // Recorded with the anchor when the scan is registered: the registration's posterior, the
+    // laser scan's covariance when it places the scan, zero for the map's first scan.
+    Matrix6d posterior_covariance = Matrix6d::Zero();
+    bool manhattan = false;  // the Manhattan heading is in use for this scan
+    ScanResult result;
+  };
+  // AddScan's steps, in order. The guess, its covariance and gate, the search window.
+  void StartAtGuess(PendingScan* s);
+  // The scan's outcome: its status; the scan inserted into the local map (when registered, or
+  // with insert_unregistered) and, when registered, recorded as its session's anchor.
+  ScanResult FinishScan(PendingScan* s, UnregisteredReason reason, std::string detail);
+  // follow_planar_laser: placed by the session's last laser scan and the odometry since.
+  ScanResult PlaceByLaser(PendingScan* s);
+  // The map's first scan: it defines the map frame at its guess.
+  ScanResult DefineMap(PendingScan* s);
+  // The registration: the target around the guess, the registration points (their wall normals
+  // into `walls` with the Manhattan heading), Register. A refusal when the submap or the
+  // registration points are too few.
+  std::optional<Refusal> MatchScan(PendingScan* s, std::vector<Eigen::Vector3f>* walls,
+                                   core::Pose* corrected_sensor);
+  // The registered pose `corrected_sensor` through the acceptance gates: refused, or accepted
+  // (levelled with planar_odometry, fixing the Manhattan axes from `walls`).
+  ScanResult JudgeMatch(PendingScan* s, const std::vector<Eigen::Vector3f>& walls,
+                        core::Pose corrected_sensor);
+  // The gates, in order: not converged, another basin scoring nearly as well where the odometry
+  // leaves more room than the default window, poor fitness, beyond the hard bounds, seeing
+  // through the map (its ratio into `result` and `figures`).
+  std::optional<Refusal> CheckAcceptance(const core::Pose& corrected_sensor, std::string* figures,
+                                         ScanResult* result) const;
+  // A correction beyond the odometry's gate (stop-and-scan): refused without verify_starts;
+  // accepted when the matcher converges to it from the starts around it (OneBasin) or, when
+  // most starts agree on another pose, that pose in turn (AcceptMajority); else ambiguous.
+  // Appends the verdicts to `figures`.
+  std::optional<Refusal> VerifyBeyondGate(PendingScan* s, core::Pose* corrected_sensor,
+                                          core::Pose* corrected, std::string* figures);
+  // Most starts agree on another pose `majority` (sensor): the second hypothesis, verified in
+  // turn (its own starts, its fitness in AlignFrom, its free space, the hard bounds). Whether
+  // it is one basin; it then replaces the correction (`corrected_sensor`, the base pose
+  // `corrected`, the result's correction and see-through figures).
+  bool AcceptMajority(PendingScan* s, const Eigen::Matrix4f& majority, core::Pose* corrected_sensor,
+                      core::Pose* corrected, std::string* figures);
+
+  // The planar-laser scan AddPlanarLaserScan is adding: what its steps share.
+  struct PendingLaserScan {
+    Clock::time_point start;
+    core::Pose odometry;
+    std::vector<Eigen::Vector2d> returns;    // base frame, in the scan plane
+    Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
+    ScanResult result;
+  };
+  // AddPlanarLaserScan's steps. The outcome: its status; when registered at `pose`, the returns
+  // inserted into the laser map and the scan recorded as its session's (laser) anchor.
+  ScanResult FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason, std::string detail,
+                             const Pose2& pose);
+  // The laser map's first scan, or one before its returns are confirmed: placed at `guess`.
+  ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess);
+  // Matched against the laser map from `guess`, through the laser's acceptance gates.
+  ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
+
   // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
   // local map has nothing near it.
   // `scan`: the preprocessed scan (sensor frame), for the view cone.
@@ -545,6 +659,20 @@ class ScanRegistrar::Impl {
                 const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
                 const Matrix6d& predicted, core::Pose* corrected_sensor,
                 Matrix6d* posterior_covariance, ScanResult* result);
+  // Register's steps. The coarse stage and the method from `start` (`fine_only`: neither, the
+  // start as it is); sets result->converged and result->iterations.
+  internal::MatchResult LocalMatch(const internal::PclCloud::Ptr& source, Eigen::Matrix4f start,
+                                   bool fine_only, ScanResult* result);
+  // The fine stage of a converged `match`: RefineWithOdometryPrior (with its posterior into
+  // `posterior_covariance`) or the refine stage, when on; adds its iterations to `result`.
+  void RefineMatch(const internal::PclCloud::Ptr& source, const std::vector<Eigen::Vector3f>& walls,
+                   const core::Pose& guess_sensor, const Matrix6d& predicted,
+                   internal::MatchResult* match, Matrix6d* posterior_covariance,
+                   ScanResult* result);
+  // The posterior covariance of `source` registered at `result` from the guess at `center`
+  // whose covariance is `predicted` (without the odometry prior).
+  Matrix6d FusedCovariance(const internal::PclCloud& source, const Eigen::Matrix4f& result,
+                           const Eigen::Vector3d& center, const Matrix6d& predicted) const;
   void Insert(const core::PointCloud& map_points, const core::Pose& sensor);
   // The part of `source` that lands in space the map has seen when placed by `pose` (all of it
   // when too little would be left): points beyond the map's reach would pull the local matchers
@@ -573,6 +701,15 @@ class ScanRegistrar::Impl {
                                                 const Eigen::Matrix4f& start,
                                                 const Matrix6d& prior_information,
                                                 Matrix6d* posterior_covariance) const;
+  // RefineWithOdometryPrior's steps. One Gauss-Newton step's point-to-plane system of `source`
+  // placed by `transform` (the pairs within the target's surface): H and g added to `h`, `g`;
+  // returns the pairs.
+  int PointToPlaneSystem(const internal::PclCloud& source, const Eigen::Matrix4f& transform,
+                         Matrix6d* h, Vector6d* g) const;
+  // With the Manhattan axes fixed: the heading residual of `walls` placed by `transform`, added
+  // to `h`, `g` when the walls agree on an offset within manhattan_max_offset_rad.
+  void AddManhattanHeading(const std::vector<Eigen::Vector3f>& walls,
+                           const Eigen::Matrix4f& transform, Matrix6d* h, Vector6d* g) const;
   // Covariance of the odometry's motion since the anchor, in correction coordinates.
   Matrix6d MotionCovariance(const core::Pose& motion) const;
   // Manhattan heading: fixes the axes from the first scan whose walls agree on them (its
@@ -675,6 +812,10 @@ class ScanRegistrar::Impl {
   // hypothesis for the caller to verify in turn.
   bool OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer, double gate_rad,
                 std::string* detail, std::optional<Eigen::Matrix4f>* majority = nullptr);
+  // Of the verification's starts that converged elsewhere than the answer (`elsewhere`), the
+  // first that more than half of all `starts` agree on (within verify_agree_*), if any.
+  std::optional<Eigen::Matrix4f> MajorityOf(const std::vector<Eigen::Matrix4f>& elsewhere,
+                                            size_t starts) const;
   // The share of up to see_through_rays rays (sensor → registration point of `source` placed by
   // `pose`) that pass through a planar map point of the target (ScanRegistrarOptions).
   double SeeThroughRatio(const internal::PclCloud& source, const Eigen::Matrix4f& pose) const;
@@ -760,6 +901,27 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   const bool fine_only = options_.odometry_prior && ref_ != nullptr &&
                          motion.translation.norm() < options_.matcher_min_motion_m &&
                          Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
+  internal::MatchResult match = LocalMatch(source, start, fine_only, result);
+  if (match.converged) {
+    RefineMatch(source, walls, guess_sensor, predicted, &match, posterior_covariance, result);
+  }
+  if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
+    match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
+                                           &result->degenerate_directions);
+  }
+  *corrected_sensor = FromMatrix(match.transform);
+
+  const Eigen::Matrix4f t = match.transform;
+  Fitness(*source, t, &result->inlier_ratio, &result->fitness_rmse_m);
+  if (!options_.odometry_prior && match.converged) {
+    *posterior_covariance = FusedCovariance(*source, t, guess_sensor.translation, predicted);
+  }
+  last_source_ = source;
+}
+
+internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::Ptr& source,
+                                                      Eigen::Matrix4f start, bool fine_only,
+                                                      ScanResult* result) {
   if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
   int coarse_iterations = 0;
   if (coarse_ != nullptr && !fine_only) {
@@ -776,40 +938,43 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   }
   result->converged = match.converged;
   result->iterations = coarse_iterations + match.iterations;
-  if (match.converged && options_.odometry_prior) {
+  return match;
+}
+
+void ScanRegistrar::Impl::RefineMatch(const internal::PclCloud::Ptr& source,
+                                      const std::vector<Eigen::Vector3f>& walls,
+                                      const core::Pose& guess_sensor, const Matrix6d& predicted,
+                                      internal::MatchResult* match, Matrix6d* posterior_covariance,
+                                      ScanResult* result) {
+  if (options_.odometry_prior) {
     Matrix6d posterior = predicted;
     const internal::MatchResult fine = RefineWithOdometryPrior(
-        *source, walls, ToMatrix(guess_sensor), match.transform, predicted.inverse(), &posterior);
+        *source, walls, ToMatrix(guess_sensor), match->transform, predicted.inverse(), &posterior);
     if (fine.converged) {
-      match.transform = fine.transform;
+      match->transform = fine.transform;
       *posterior_covariance = posterior;
     }
     result->iterations += fine.iterations;
-  } else if (match.converged && refiner_ != nullptr) {
-    const internal::MatchResult fine = refiner_->Align(source, match.transform);
-    if (fine.converged) match.transform = fine.transform;
+  } else if (refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, match->transform);
+    if (fine.converged) match->transform = fine.transform;
     result->iterations += fine.iterations;
   }
-  if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
-    match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
-                                           &result->degenerate_directions);
-  }
-  *corrected_sensor = FromMatrix(match.transform);
+}
 
-  const Eigen::Matrix4f t = match.transform;
-  Fitness(*source, t, &result->inlier_ratio, &result->fitness_rmse_m);
-  if (!options_.odometry_prior && match.converged) {
-    // The result's covariance: the scan's point-to-plane information (σ per point) fused with
-    // the guess's; directions the geometry does not observe keep the guess's uncertainty.
-    // Neighbouring points' errors are correlated (one surface, one calibration): at most
-    // kMaxIndependentRows of them count as independent.
-    int rows = 0;
-    Matrix6d h = Information(*source, t, guess_sensor.translation, &rows) /
-                 (options_.registration_point_sigma_m * options_.registration_point_sigma_m);
-    if (rows > kMaxIndependentRows) h *= static_cast<double>(kMaxIndependentRows) / rows;
-    *posterior_covariance = (h + predicted.inverse()).inverse();
-  }
-  last_source_ = source;
+// The result's covariance: the scan's point-to-plane information (σ per point) fused with the
+// guess's; directions the geometry does not observe keep the guess's uncertainty. Neighbouring
+// points' errors are correlated (one surface, one calibration): at most kMaxIndependentRows of
+// them count as independent.
+Matrix6d ScanRegistrar::Impl::FusedCovariance(const internal::PclCloud& source,
+                                              const Eigen::Matrix4f& result,
+                                              const Eigen::Vector3d& center,
+                                              const Matrix6d& predicted) const {
+  int rows = 0;
+  Matrix6d h = Information(source, result, center, &rows) /
+               (options_.registration_point_sigma_m * options_.registration_point_sigma_m);
+  if (rows > kMaxIndependentRows) h *= static_cast<double>(kMaxIndependentRows) / rows;
+  return (h + predicted.inverse()).inverse();
 }
 
 // Point-to-plane information H = Σ J Jᵀ at the result, J = [n; (q − c) × n / L] (c: the
@@ -966,62 +1131,77 @@ std::vector<char> ScanRegistrar::Impl::InteriorFlags() const {
 }
 
 constexpr double kMaxTangentialLeaves = 0.3;  // in submap leaves
+constexpr double kHuberSigmas = 2.0;          // the residuals' Huber threshold, in σ
+// Fewer pairs than the correction's degrees of freedom: not converged (too little overlap).
+constexpr int kMinRefinePairs = 6;
 
-internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
-    const internal::PclCloud& source, const std::vector<Eigen::Vector3f>& walls,
-    const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start, const Matrix6d& lambda,
-    Matrix6d* posterior_covariance) const {
+int ScanRegistrar::Impl::PointToPlaneSystem(const internal::PclCloud& source,
+                                            const Eigen::Matrix4f& transform, Matrix6d* h,
+                                            Vector6d* g) const {
   const double point_sigma = options_.registration_point_sigma_m;
-  const double huber = 2.0 * point_sigma;
+  const double huber = kHuberSigmas * point_sigma;
   const float max_sq =
       static_cast<float>(options_.refine_correspondence_m * options_.refine_correspondence_m);
 
   const double max_tangential_sq =
       kMaxTangentialLeaves * kMaxTangentialLeaves * options_.submap_leaf_m * options_.submap_leaf_m;
-
-  internal::MatchResult out;
-  out.transform = start;
+  const Eigen::Vector3d center = transform.block<3, 1>(0, 3).cast<double>();
   size_t m = 0;
   float distance_sq = 0.0f;
+  int pairs = 0;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector4f q = transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
+    if (!target_index_.Nearest(q.head<3>(), max_sq, &m, &distance_sq)) continue;
+    const Eigen::Vector3d n = target_normals_[m].cast<double>();
+    if (n.squaredNorm() < 0.5) continue;
+    const Eigen::Vector3d qd = q.head<3>().cast<double>();
+    const Eigen::Vector3d offset = qd - (*target_)[m].getVector3fMap().cast<double>();
+    const double r = n.dot(offset);
+    // A point beyond the edge of the known surface pairs with the edge's last point, off
+    // along the plane: its residual under a slightly tilted normal pulls the scan back onto
+    // the known part. Pairs are taken only within the surface.
+    if ((offset - r * n).squaredNorm() > max_tangential_sq) continue;
+    if (!target_interior_[m]) continue;
+    const double w = std::abs(r) <= huber ? 1.0 : huber / std::abs(r);
+    Vector6d j;
+    j.head<3>() = n;
+    j.tail<3>() = (qd - center).cross(n) / kDegeneracyLengthM;
+    *h += (w / (point_sigma * point_sigma)) * j * j.transpose();
+    *g += (w * r / (point_sigma * point_sigma)) * j;
+    ++pairs;
+  }
+  return pairs;
+}
+
+// Manhattan heading: residual = the walls' offset from the axes under the current estimate,
+// d/d(step yaw) = 1 (a map-frame yaw turns every wall normal by as much); step yaw is
+// step(5) / L in correction coordinates.
+void ScanRegistrar::Impl::AddManhattanHeading(const std::vector<Eigen::Vector3f>& walls,
+                                              const Eigen::Matrix4f& transform, Matrix6d* h,
+                                              Vector6d* g) const {
+  double manhattan_offset = 0.0;
+  if (manhattan_fixed_ &&
+      ManhattanOffset(walls, transform.block<3, 3>(0, 0).cast<double>(), manhattan_axis_rad_,
+                      &manhattan_offset) &&
+      std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
+    const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
+    (*h)(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
+    (*g)(5) += info * manhattan_offset / kDegeneracyLengthM;
+  }
+}
+
+internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
+    const internal::PclCloud& source, const std::vector<Eigen::Vector3f>& walls,
+    const Eigen::Matrix4f& guess, const Eigen::Matrix4f& start, const Matrix6d& lambda,
+    Matrix6d* posterior_covariance) const {
+  internal::MatchResult out;
+  out.transform = start;
   for (int iteration = 0; iteration < options_.refine_max_iterations; ++iteration) {
-    const Eigen::Vector3d center = out.transform.block<3, 1>(0, 3).cast<double>();
     Matrix6d h = Matrix6d::Zero();
     Vector6d g = Vector6d::Zero();
-    int pairs = 0;
-    for (const pcl::PointXYZ& p : source) {
-      const Eigen::Vector4f q = out.transform * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
-      if (!target_index_.Nearest(q.head<3>(), max_sq, &m, &distance_sq)) continue;
-      const Eigen::Vector3d n = target_normals_[m].cast<double>();
-      if (n.squaredNorm() < 0.5) continue;
-      const Eigen::Vector3d qd = q.head<3>().cast<double>();
-      const Eigen::Vector3d offset = qd - (*target_)[m].getVector3fMap().cast<double>();
-      const double r = n.dot(offset);
-      // A point beyond the edge of the known surface pairs with the edge's last point, off
-      // along the plane: its residual under a slightly tilted normal pulls the scan back onto
-      // the known part. Pairs are taken only within the surface.
-      if ((offset - r * n).squaredNorm() > max_tangential_sq) continue;
-      if (!target_interior_[m]) continue;
-      const double w = std::abs(r) <= huber ? 1.0 : huber / std::abs(r);
-      Vector6d j;
-      j.head<3>() = n;
-      j.tail<3>() = (qd - center).cross(n) / kDegeneracyLengthM;
-      h += (w / (point_sigma * point_sigma)) * j * j.transpose();
-      g += (w * r / (point_sigma * point_sigma)) * j;
-      ++pairs;
-    }
-    if (pairs < 6) return out;  // not converged: too little overlap
-    // Manhattan heading: residual = the walls' offset from the axes under the current estimate,
-    // d/d(step yaw) = 1 (a map-frame yaw turns every wall normal by as much); step yaw is
-    // step(5) / L in correction coordinates.
-    double manhattan_offset = 0.0;
-    if (manhattan_fixed_ &&
-        ManhattanOffset(walls, out.transform.block<3, 3>(0, 0).cast<double>(), manhattan_axis_rad_,
-                        &manhattan_offset) &&
-        std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
-      const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
-      h(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
-      g(5) += info * manhattan_offset / kDegeneracyLengthM;
-    }
+    const int pairs = PointToPlaneSystem(source, out.transform, &h, &g);
+    if (pairs < kMinRefinePairs) return out;  // not converged: too little overlap
+    AddManhattanHeading(walls, out.transform, &h, &g);
     *posterior_covariance = (h + lambda).inverse();
     const Vector6d delta = CorrectionOf(guess, out.transform);
     const Vector6d step = (h + lambda).ldlt().solve(-(g + lambda * delta));
@@ -1104,24 +1284,65 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   if (!IsFinite(odometry) || !IsFinite(extrinsic)) {
     return absl::InvalidArgumentError("AddScan: odometry or extrinsic pose is not finite");
   }
-  const Clock::time_point start = Clock::now();
+  PendingScan s;
+  s.start = Clock::now();
   ++scans_added_;
   Begin(context, odometry);
-  ScanResult result;
-  result.input_points = scan.size();
+  s.odometry = odometry;
+  s.extrinsic = extrinsic;
+  s.result.input_points = scan.size();
 
-  const core::PointCloud cloud = Preprocess(scan, options_.preprocess);
-  result.preprocessed_points = cloud.size();
-  result.times_ms.preprocess = MsSince(start);
+  s.cloud = Preprocess(scan, options_.preprocess);
+  s.result.preprocessed_points = s.cloud.size();
+  s.result.times_ms.preprocess = MsSince(s.start);
+  StartAtGuess(&s);
 
-  result.guess = Guess(odometry);
+  if (s.cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
+    return FinishScan(&s, UnregisteredReason::kTooFewPoints,
+                      absl::StrCat(s.cloud.size(), " points after preprocessing, need ",
+                                   options_.min_scan_points));
+  }
+  // With a planar laser the laser holds the heading, better than the walls' axes do: the
+  // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
+  // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
+  s.manhattan = options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
+  if (session_->anchor_from_laser && options_.follow_planar_laser && !retry_) {
+    return PlaceByLaser(&s);
+  }
+  if (!has_map_) return DefineMap(&s);
+
+  // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
+  // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
+  // Refused; retried once the robot has a registered scan nearer in odometry.
+  const ScanResult& result = s.result;
+  if (!options_.odometry_prior && options_.correlative_search &&
+      (result.gate_m > options_.max_search_window_m ||
+       result.gate_rad > options_.max_search_window_rad)) {
+    return FinishScan(
+        &s, UnregisteredReason::kAmbiguous,
+        absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
+                        "scan, more than the search covers (%.3f m / %.3f rad)",
+                        result.gate_m, result.gate_rad, options_.max_search_window_m,
+                        options_.max_search_window_rad));
+  }
+  std::vector<Eigen::Vector3f> walls;
+  core::Pose corrected_sensor;
+  if (std::optional<Refusal> refused = MatchScan(&s, &walls, &corrected_sensor)) {
+    return FinishScan(&s, refused->reason, std::move(refused->detail));
+  }
+  return JudgeMatch(&s, walls, corrected_sensor);
+}
+
+void ScanRegistrar::Impl::StartAtGuess(PendingScan* s) {
+  ScanResult& result = s->result;
+  result.guess = Guess(s->odometry);
   result.pose = result.guess;
   floor_z_ = static_cast<float>(result.guess.translation.z());
-  const core::Pose guess_sensor = result.guess * extrinsic;
-  core::Pose pose_sensor = guess_sensor;
-  const Matrix6d predicted = Predicted(odometry);
-  Matrix6d posterior_covariance = predicted;
-  Gate(predicted, odometry, &result.gate_m, &result.gate_rad);
+  s->guess_sensor = result.guess * s->extrinsic;
+  s->pose_sensor = s->guess_sensor;
+  s->predicted = Predicted(s->odometry);
+  s->posterior_covariance = s->predicted;
+  Gate(s->predicted, s->odometry, &result.gate_m, &result.gate_rad);
   result.joined = has_map_ && ref_ == nullptr;
   // Stop-and-scan: the search covers what the odometry allows (up to max_search_window_*), so an
   // answer inside the gate was the best of everything the gate admits.
@@ -1133,186 +1354,211 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
         std::clamp(result.gate_rad, search_.window_yaw_rad,
                    std::max(search_.window_yaw_rad, options_.max_search_window_rad));
   }
+}
 
-  auto finish = [&](UnregisteredReason reason, std::string detail) {
-    result.reason = reason;
-    result.detail = std::move(detail);
-    result.status =
-        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
-    if (result.status == ScanStatus::kRegistered || (options_.insert_unregistered && !retry_)) {
-      const Clock::time_point insert_start = Clock::now();
-      result.map_points = Transform(cloud, pose_sensor);
-      Insert(result.map_points, pose_sensor);
-      result.times_ms.insert = MsSince(insert_start);
-    }
-    if (result.status == ScanStatus::kRegistered) {
-      // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
-      // nothing, and the laser stays the anchor.
-      if (options_.planar_odometry) ClearTilt(&posterior_covariance);
-      session_->Record(Anchor{result.pose, odometry, posterior_covariance}, /*live=*/!retry_);
-      if (!options_.follow_planar_laser && !retry_) session_->anchor_from_laser = false;
-    }
-    result.times_ms.total = MsSince(start);
-    return result;
-  };
+ScanResult ScanRegistrar::Impl::FinishScan(PendingScan* s, UnregisteredReason reason,
+                                           std::string detail) {
+  ScanResult& result = s->result;
+  result.reason = reason;
+  result.detail = std::move(detail);
+  result.status =
+      reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+  if (result.status == ScanStatus::kRegistered || (options_.insert_unregistered && !retry_)) {
+    const Clock::time_point insert_start = Clock::now();
+    result.map_points = Transform(s->cloud, s->pose_sensor);
+    Insert(result.map_points, s->pose_sensor);
+    result.times_ms.insert = MsSince(insert_start);
+  }
+  if (result.status == ScanStatus::kRegistered) {
+    // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
+    // nothing, and the laser stays the anchor.
+    if (options_.planar_odometry) ClearTilt(&s->posterior_covariance);
+    session_->Record(Anchor{result.pose, s->odometry, s->posterior_covariance}, /*live=*/!retry_);
+    if (!options_.follow_planar_laser && !retry_) session_->anchor_from_laser = false;
+  }
+  result.times_ms.total = MsSince(s->start);
+  return result;
+}
 
-  if (cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
-    return finish(
-        UnregisteredReason::kTooFewPoints,
-        absl::StrCat(cloud.size(), " points after preprocessing, need ", options_.min_scan_points));
-  }
-  // With a planar laser the laser holds the heading, better than the walls' axes do: the
-  // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
-  // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
-  const bool manhattan =
-      options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
-  if (session_->anchor_from_laser && options_.follow_planar_laser && !retry_) {
-    result.converged = true;
-    result.fitness_rmse_m = session_->laser_fitness_rmse_m;
-    result.inlier_ratio = session_->laser_inlier_ratio;
-    posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
-    if (!has_map_) result.defined_map = true;
-    return finish(
-        UnregisteredReason::kNone,
-        absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
-                        "and the odometry since",
-                        session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
-  }
-  if (!has_map_) {
-    if (manhattan) {
-      MaybeFixManhattanAxes(
-          PlanarNormals(VoxelDownsample(cloud, options_.registration_leaf_m).points), guess_sensor);
-    }
-    result.defined_map = true;
-    result.converged = true;
-    posterior_covariance.setZero();  // the map frame is this scan's
-    return finish(UnregisteredReason::kNone, "first scan: defines the map at its guess");
-  }
+ScanResult ScanRegistrar::Impl::PlaceByLaser(PendingScan* s) {
+  ScanResult& result = s->result;
+  result.converged = true;
+  result.fitness_rmse_m = session_->laser_fitness_rmse_m;
+  result.inlier_ratio = session_->laser_inlier_ratio;
+  s->posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
+  if (!has_map_) result.defined_map = true;
+  return FinishScan(
+      s, UnregisteredReason::kNone,
+      absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
+                      "and the odometry since",
+                      session_->laser_inlier_ratio, session_->laser_fitness_rmse_m));
+}
 
-  // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
-  // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
-  // Refused; retried once the robot has a registered scan nearer in odometry.
-  if (!options_.odometry_prior && options_.correlative_search &&
-      (result.gate_m > options_.max_search_window_m ||
-       result.gate_rad > options_.max_search_window_rad)) {
-    return finish(UnregisteredReason::kAmbiguous,
-                  absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
-                                  "scan, more than the search covers (%.3f m / %.3f rad)",
-                                  result.gate_m, result.gate_rad, options_.max_search_window_m,
-                                  options_.max_search_window_rad));
+ScanResult ScanRegistrar::Impl::DefineMap(PendingScan* s) {
+  if (s->manhattan) {
+    MaybeFixManhattanAxes(
+        PlanarNormals(VoxelDownsample(s->cloud, options_.registration_leaf_m).points),
+        s->guess_sensor);
   }
-  if (!EnsureTarget(guess_sensor, cloud, &result.times_ms.submap)) {
-    return finish(UnregisteredReason::kEmptySubmap,
-                  absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
-                               options_.submap_radius_m, " m of the guess"));
+  s->result.defined_map = true;
+  s->result.converged = true;
+  s->posterior_covariance.setZero();  // the map frame is this scan's
+  return FinishScan(s, UnregisteredReason::kNone, "first scan: defines the map at its guess");
+}
+
+std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
+    PendingScan* s, std::vector<Eigen::Vector3f>* walls, core::Pose* corrected_sensor) {
+  ScanResult& result = s->result;
+  if (!EnsureTarget(s->guess_sensor, s->cloud, &result.times_ms.submap)) {
+    return Refusal{UnregisteredReason::kEmptySubmap,
+                   absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
+                                options_.submap_radius_m, " m of the guess")};
   }
   const Clock::time_point registration_start = Clock::now();
   const core::PointCloud source =
-      CropRange(VoxelDownsample(cloud, options_.registration_leaf_m), options_.submap_radius_m,
+      CropRange(VoxelDownsample(s->cloud, options_.registration_leaf_m), options_.submap_radius_m,
                 options_.max_registration_points);
   if (source.size() < static_cast<size_t>(options_.min_scan_points)) {
     result.times_ms.registration = MsSince(registration_start);
-    return finish(UnregisteredReason::kTooFewPoints,
-                  absl::StrCat(source.size(), " registration points within ",
-                               options_.submap_radius_m, " m, need ", options_.min_scan_points));
+    return Refusal{UnregisteredReason::kTooFewPoints,
+                   absl::StrCat(source.size(), " registration points within ",
+                                options_.submap_radius_m, " m, need ", options_.min_scan_points)};
   }
-  const std::vector<Eigen::Vector3f> walls =
-      manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
-  core::Pose corrected_sensor;
-  Register(source, guess_sensor, Motion(odometry), walls, predicted, &corrected_sensor,
-           &posterior_covariance, &result);
+  *walls = s->manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
+  Register(source, s->guess_sensor, Motion(s->odometry), *walls, s->predicted, corrected_sensor,
+           &s->posterior_covariance, &result);
   result.times_ms.registration = MsSince(registration_start);
+  return std::nullopt;
+}
 
-  core::Pose corrected = corrected_sensor * extrinsic.Inverse();
-  result.correction_m = (corrected.translation - result.guess.translation).norm();
-  result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
+namespace {
+
+// The figures of a registration, for its ScanResult::detail.
+std::string RegistrationFigures(const ScanResult& result, RegistrationMethod method) {
   std::string figures = absl::StrFormat(
       "%s: %d iterations, inliers %.3f, rmse %.4f m, correction %.4f m / %.4f rad (the "
       "odometry allows %.3f m / %.3f rad)%s",
-      RegistrationMethodName(options_.method), result.iterations, result.inlier_ratio,
-      result.fitness_rmse_m, result.correction_m, result.correction_rad, result.gate_m,
-      result.gate_rad, result.joined ? ", joining the map" : "");
+      RegistrationMethodName(method), result.iterations, result.inlier_ratio, result.fitness_rmse_m,
+      result.correction_m, result.correction_rad, result.gate_m, result.gate_rad,
+      result.joined ? ", joining the map" : "");
   if (result.search_score > 0.0) {
     absl::StrAppendFormat(&figures, ", search %.3f (runner-up %.3f)", result.search_score,
                           result.search_runner_up_score);
   }
-  if (!result.converged) return finish(UnregisteredReason::kNotConverged, figures);
-  // Only where the odometry leaves more room than the default window: within it, the search's
-  // distance cost rightly prefers the basin nearer the guess (a corridor's stops score alike
-  // along it; lab seed 1, 10 stops: 3 of them within 0.9 of their runner-up, all right).
-  const bool uncertain = result.gate_m > options_.correlative.window_xy_m ||
-                         result.gate_rad > options_.correlative.window_yaw_rad;
-  if (uncertain && result.search_score > 0.0 &&
-      result.search_runner_up_score >= options_.max_runner_up_share * result.search_score) {
-    return finish(UnregisteredReason::kAmbiguous,
-                  absl::StrCat(figures, "; another basin scores nearly as well"));
-  }
-  if (result.inlier_ratio < options_.min_inlier_ratio ||
-      result.fitness_rmse_m > options_.max_fitness_rmse_m) {
-    return finish(UnregisteredReason::kPoorFitness, figures);
-  }
-  if (result.correction_m > options_.max_correction_m ||
-      result.correction_rad > options_.max_correction_rad) {
-    return finish(UnregisteredReason::kCorrectionTooLarge,
-                  absl::StrCat(figures, "; beyond the bounds ", options_.max_correction_m, " m / ",
-                               options_.max_correction_rad, " rad"));
-  }
-  if (options_.max_see_through_ratio > 0.0 && last_source_ != nullptr) {
-    result.see_through_ratio = SeeThroughRatio(*last_source_, ToMatrix(corrected_sensor));
-    absl::StrAppendFormat(&figures, ", sees through %.3f", result.see_through_ratio);
-    if (result.see_through_ratio > options_.max_see_through_ratio) {
-      return finish(UnregisteredReason::kFreeSpaceConflict, figures);
-    }
+  return figures;
+}
+
+}  // namespace
+
+ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
+                                           const std::vector<Eigen::Vector3f>& walls,
+                                           core::Pose corrected_sensor) {
+  ScanResult& result = s->result;
+  core::Pose corrected = corrected_sensor * s->extrinsic.Inverse();
+  result.correction_m = (corrected.translation - result.guess.translation).norm();
+  result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
+  std::string figures = RegistrationFigures(result, options_.method);
+  if (std::optional<Refusal> refused = CheckAcceptance(corrected_sensor, &figures, &result)) {
+    return FinishScan(s, refused->reason, std::move(refused->detail));
   }
   // With the odometry prior the correction is already weighed against the odometry's covariance
   // in the fine stage; the gate is for the matchers alone (stop-and-scan).
   const bool beyond_gate =
       result.correction_m > result.gate_m || result.correction_rad > result.gate_rad;
   if (!options_.odometry_prior && beyond_gate) {
-    if (options_.verify_starts == 0) {
-      return finish(UnregisteredReason::kCorrectionTooLarge, figures);
+    if (std::optional<Refusal> refused =
+            VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures)) {
+      return FinishScan(s, refused->reason, std::move(refused->detail));
     }
-    std::string verdict;
-    std::optional<Eigen::Matrix4f> majority;
-    bool unique = OneBasin(ToMatrix(guess_sensor), ToMatrix(corrected_sensor), result.gate_rad,
-                           &verdict, &majority);
-    absl::StrAppend(&figures, "; beyond the odometry's gate: ", verdict);
-    if (!unique && majority.has_value()) {
-      // Most starts agree on another pose: the second hypothesis, verified in turn (its own
-      // starts, its fitness in AlignFrom, its free space, the hard bounds).
-      const core::Pose alternative = FromMatrix(*majority);
-      const core::Pose alternative_base = alternative * extrinsic.Inverse();
-      const double alt_m = (alternative_base.translation - result.guess.translation).norm();
-      const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
-      const double see_through =
-          options_.max_see_through_ratio > 0.0 ? SeeThroughRatio(*last_source_, *majority) : 0.0;
-      if (alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
-          see_through <= options_.max_see_through_ratio) {
-        std::string second;
-        unique = OneBasin(ToMatrix(guess_sensor), *majority, result.gate_rad, &second);
-        absl::StrAppendFormat(&figures,
-                              "; most starts agree on a pose %.4f m / %.4f rad from the guess "
-                              "(sees through %.3f): %s",
-                              alt_m, alt_rad, see_through, second);
-        if (unique) {
-          corrected_sensor = alternative;
-          corrected = alternative_base;
-          result.correction_m = alt_m;
-          result.correction_rad = alt_rad;
-          result.see_through_ratio = see_through;
-        }
-      }
-    }
-    if (!unique) return finish(UnregisteredReason::kAmbiguous, figures);
   }
   result.pose = corrected;
-  pose_sensor = corrected_sensor;
+  s->pose_sensor = corrected_sensor;
   if (options_.planar_odometry) {  // the scan is placed, reported and carried on level
-    result.pose = LevelAboutSensor(corrected_sensor, odometry, extrinsic);
-    pose_sensor = result.pose * extrinsic;
+    result.pose = LevelAboutSensor(corrected_sensor, s->odometry, s->extrinsic);
+    s->pose_sensor = result.pose * s->extrinsic;
   }
-  if (manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
-  return finish(UnregisteredReason::kNone, figures);
+  if (s->manhattan) MaybeFixManhattanAxes(walls, corrected_sensor);
+  return FinishScan(s, UnregisteredReason::kNone, figures);
+}
+
+std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::CheckAcceptance(
+    const core::Pose& corrected_sensor, std::string* figures, ScanResult* result) const {
+  if (!result->converged) return Refusal{UnregisteredReason::kNotConverged, *figures};
+  // Only where the odometry leaves more room than the default window: within it, the search's
+  // distance cost rightly prefers the basin nearer the guess (a corridor's stops score alike
+  // along it; lab seed 1, 10 stops: 3 of them within 0.9 of their runner-up, all right).
+  const bool uncertain = result->gate_m > options_.correlative.window_xy_m ||
+                         result->gate_rad > options_.correlative.window_yaw_rad;
+  if (uncertain && result->search_score > 0.0 &&
+      result->search_runner_up_score >= options_.max_runner_up_share * result->search_score) {
+    return Refusal{UnregisteredReason::kAmbiguous,
+                   absl::StrCat(*figures, "; another basin scores nearly as well")};
+  }
+  if (result->inlier_ratio < options_.min_inlier_ratio ||
+      result->fitness_rmse_m > options_.max_fitness_rmse_m) {
+    return Refusal{UnregisteredReason::kPoorFitness, *figures};
+  }
+  if (result->correction_m > options_.max_correction_m ||
+      result->correction_rad > options_.max_correction_rad) {
+    return Refusal{UnregisteredReason::kCorrectionTooLarge,
+                   absl::StrCat(*figures, "; beyond the bounds ", options_.max_correction_m,
+                                " m / ", options_.max_correction_rad, " rad")};
+  }
+  if (options_.max_see_through_ratio > 0.0 && last_source_ != nullptr) {
+    result->see_through_ratio = SeeThroughRatio(*last_source_, ToMatrix(corrected_sensor));
+    absl::StrAppendFormat(figures, ", sees through %.3f", result->see_through_ratio);
+    if (result->see_through_ratio > options_.max_see_through_ratio) {
+      return Refusal{UnregisteredReason::kFreeSpaceConflict, *figures};
+    }
+  }
+  return std::nullopt;
+}
+
+std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::VerifyBeyondGate(
+    PendingScan* s, core::Pose* corrected_sensor, core::Pose* corrected, std::string* figures) {
+  if (options_.verify_starts == 0) {
+    return Refusal{UnregisteredReason::kCorrectionTooLarge, *figures};
+  }
+  std::string verdict;
+  std::optional<Eigen::Matrix4f> majority;
+  bool unique = OneBasin(ToMatrix(s->guess_sensor), ToMatrix(*corrected_sensor), s->result.gate_rad,
+                         &verdict, &majority);
+  absl::StrAppend(figures, "; beyond the odometry's gate: ", verdict);
+  if (!unique && majority.has_value()) {
+    unique = AcceptMajority(s, *majority, corrected_sensor, corrected, figures);
+  }
+  if (!unique) return Refusal{UnregisteredReason::kAmbiguous, *figures};
+  return std::nullopt;
+}
+
+bool ScanRegistrar::Impl::AcceptMajority(PendingScan* s, const Eigen::Matrix4f& majority,
+                                         core::Pose* corrected_sensor, core::Pose* corrected,
+                                         std::string* figures) {
+  ScanResult& result = s->result;
+  const core::Pose alternative = FromMatrix(majority);
+  const core::Pose alternative_base = alternative * s->extrinsic.Inverse();
+  const double alt_m = (alternative_base.translation - result.guess.translation).norm();
+  const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
+  const double see_through =
+      options_.max_see_through_ratio > 0.0 ? SeeThroughRatio(*last_source_, majority) : 0.0;
+  if (!(alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
+        see_through <= options_.max_see_through_ratio)) {
+    return false;
+  }
+  std::string second;
+  const bool unique = OneBasin(ToMatrix(s->guess_sensor), majority, result.gate_rad, &second);
+  absl::StrAppendFormat(figures,
+                        "; most starts agree on a pose %.4f m / %.4f rad from the guess "
+                        "(sees through %.3f): %s",
+                        alt_m, alt_rad, see_through, second);
+  if (unique) {
+    *corrected_sensor = alternative;
+    *corrected = alternative_base;
+    result.correction_m = alt_m;
+    result.correction_rad = alt_rad;
+    result.see_through_ratio = see_through;
+  }
+  return unique;
 }
 
 double ScanRegistrar::Impl::SeeThroughRatio(const internal::PclCloud& source,
@@ -1401,22 +1647,29 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
   return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
 }
 
-// The starts: the guess itself, and verify_starts poses on a ring around the answer (radius half
-// the correction, 0.1..0.5 m) with the yaw turned alternately by ± half the gate.
-bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer,
-                                   double gate_rad, std::string* detail,
-                                   std::optional<Eigen::Matrix4f>* majority) {
-  if (last_source_ == nullptr || last_source_->empty()) {
-    *detail = "no registration points to verify with";
-    return false;
-  }
+namespace {
+
+// The verification's starts (OneBasin) ring the answer at this share of the correction, within
+// [kVerifyRingMinM, kVerifyRingMaxM], and turn its yaw alternately by ± this share of the gate
+// (at most kMaxVerifyTurnRad).
+constexpr double kVerifyRingShare = 0.5;
+constexpr double kVerifyRingMinM = 0.1;
+constexpr double kVerifyRingMaxM = 0.5;
+constexpr double kVerifyTurnShare = 0.5;
+
+// The starts: the guess itself, and `count` poses on a ring around the answer (radius half the
+// correction, 0.1..0.5 m) with the yaw turned alternately by ± half the gate.
+std::vector<Eigen::Matrix4f> VerifyStarts(const Eigen::Matrix4f& guess,
+                                          const Eigen::Matrix4f& answer, double gate_rad,
+                                          int count) {
   const double correction = (answer.block<3, 1>(0, 3) - guess.block<3, 1>(0, 3)).norm();
-  const float radius = static_cast<float>(std::clamp(0.5 * correction, 0.1, 0.5));
+  const float radius = static_cast<float>(
+      std::clamp(kVerifyRingShare * correction, kVerifyRingMinM, kVerifyRingMaxM));
   gate_rad = std::min(gate_rad, kMaxVerifyTurnRad);
   std::vector<Eigen::Matrix4f> starts = {guess};
-  for (int i = 0; i < options_.verify_starts; ++i) {
-    const double angle = 2.0 * M_PI * i / options_.verify_starts;
-    const double yaw = (i % 2 == 0 ? 0.5 : -0.5) * gate_rad;
+  for (int i = 0; i < count; ++i) {
+    const double angle = 2.0 * M_PI * i / count;
+    const double yaw = (i % 2 == 0 ? kVerifyTurnShare : -kVerifyTurnShare) * gate_rad;
     Eigen::Matrix4f start = answer;
     const Eigen::Matrix3f turn =
         Eigen::AngleAxisf(static_cast<float>(yaw), Eigen::Vector3f::UnitZ()).toRotationMatrix();
@@ -1425,12 +1678,28 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
     start(1, 3) += radius * static_cast<float>(std::sin(angle));
     starts.push_back(start);
   }
-  auto apart = [](const Eigen::Matrix4f& a, const Eigen::Matrix4f& b, double* dt, double* da) {
-    *dt = (a.block<3, 1>(0, 3) - b.block<3, 1>(0, 3)).norm();
-    const Eigen::Matrix3d dr =
-        a.block<3, 3>(0, 0).cast<double>() * b.block<3, 3>(0, 0).cast<double>().transpose();
-    *da = Eigen::AngleAxisd(dr).angle();
-  };
+  return starts;
+}
+
+// How far apart two poses are: translation `dt` (m), rotation `da` (rad).
+void Apart(const Eigen::Matrix4f& a, const Eigen::Matrix4f& b, double* dt, double* da) {
+  *dt = (a.block<3, 1>(0, 3) - b.block<3, 1>(0, 3)).norm();
+  const Eigen::Matrix3d dr =
+      a.block<3, 3>(0, 0).cast<double>() * b.block<3, 3>(0, 0).cast<double>().transpose();
+  *da = Eigen::AngleAxisd(dr).angle();
+}
+
+}  // namespace
+
+bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Matrix4f& answer,
+                                   double gate_rad, std::string* detail,
+                                   std::optional<Eigen::Matrix4f>* majority) {
+  if (last_source_ == nullptr || last_source_->empty()) {
+    *detail = "no registration points to verify with";
+    return false;
+  }
+  const std::vector<Eigen::Matrix4f> starts =
+      VerifyStarts(guess, answer, gate_rad, options_.verify_starts);
   int agreed = 0;
   int disagreed = 0;
   double farthest_m = 0.0;
@@ -1448,7 +1717,7 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
     if (!AlignFrom(last_source_, start, &found, &ratio)) continue;
     double dt = 0.0;
     double da = 0.0;
-    apart(found, answer, &dt, &da);
+    Apart(found, answer, &dt, &da);
     if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) {
       ++agreed;
     } else if (dt <= kDistinctBasins * options_.verify_agree_m &&
@@ -1464,27 +1733,27 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
     }
   }
   const int needed = kMinAgreeingStarts;
-  if (majority != nullptr) {
-    majority->reset();
-    for (const Eigen::Matrix4f& candidate : elsewhere) {
-      int votes = 0;
-      for (const Eigen::Matrix4f& other : elsewhere) {
-        double dt = 0.0;
-        double da = 0.0;
-        apart(candidate, other, &dt, &da);
-        if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) ++votes;
-      }
-      if (2 * votes > static_cast<int>(starts.size())) {
-        *majority = candidate;
-        break;
-      }
-    }
-  }
+  if (majority != nullptr) *majority = MajorityOf(elsewhere, starts.size());
   *detail = absl::StrFormat(
       "%d of %d starts converged to it, %d to weaker minima, %d elsewhere "
       "as good (up to %.3f m / %.3f rad away)",
       agreed, starts.size(), weaker, disagreed, farthest_m, farthest_rad);
   return disagreed == 0 && agreed >= needed;
+}
+
+std::optional<Eigen::Matrix4f> ScanRegistrar::Impl::MajorityOf(
+    const std::vector<Eigen::Matrix4f>& elsewhere, size_t starts) const {
+  for (const Eigen::Matrix4f& candidate : elsewhere) {
+    int votes = 0;
+    for (const Eigen::Matrix4f& other : elsewhere) {
+      double dt = 0.0;
+      double da = 0.0;
+      Apart(candidate, other, &dt, &da);
+      if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) ++votes;
+    }
+    if (2 * votes > static_cast<int>(starts)) return candidate;
+  }
+  return std::nullopt;
 }
 
 void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
@@ -1501,71 +1770,86 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
     return absl::InvalidArgumentError(
         "AddPlanarLaserScan: odometry or extrinsic pose is not finite");
   }
-  const Clock::time_point start = Clock::now();
+  PendingLaserScan s;
+  s.start = Clock::now();
   ++scans_added_;
   Begin(context, odometry);
-  ScanResult result;
+  s.odometry = odometry;
+  ScanResult& result = s.result;
   result.input_points = scan.size();
-  const std::vector<Eigen::Vector2d> returns = LaserReturns(scan, extrinsic);
-  result.preprocessed_points = returns.size();
-  result.times_ms.preprocess = MsSince(start);
+  s.returns = LaserReturns(scan, extrinsic);
+  result.preprocessed_points = s.returns.size();
+  result.times_ms.preprocess = MsSince(s.start);
 
   result.guess = Guess(odometry);
   result.pose = result.guess;
   const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
                     YawOf(result.guess.rotation));
-  Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
-  auto finish = [&](UnregisteredReason reason, std::string detail, const Pose2& pose) {
-    result.reason = reason;
-    result.detail = std::move(detail);
-    result.status =
-        reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
-    if (result.status == ScanStatus::kRegistered) {
-      core::Pose planar;
-      planar.translation = Eigen::Vector3d(pose.x(), pose.y(), 0.0);
-      planar.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(pose.z(), Eigen::Vector3d::UnitZ()));
-      result.pose = WithTiltOf(planar, odometry);
-      const Clock::time_point insert_start = Clock::now();
-      laser_map_.Insert(returns, pose);
-      result.times_ms.insert = MsSince(insert_start);
-      session_->Record(Anchor{result.pose, odometry, covariance}, /*live=*/!retry_);
-      if (!retry_) {
-        session_->anchor_from_laser = true;
-        session_->laser_fitness_rmse_m = result.fitness_rmse_m;
-        session_->laser_inlier_ratio = result.inlier_ratio;
-      }
-    } else if (!retry_) {
-      session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
-    }
-    result.times_ms.total = MsSince(start);
-    return result;
-  };
   const int min_points = options_.planar_laser.min_points;
-  if (returns.size() < static_cast<size_t>(min_points)) {
-    return finish(
-        UnregisteredReason::kTooFewPoints,
-        absl::StrCat(returns.size(), " laser returns in the scan plane, need ", min_points), guess);
+  if (s.returns.size() < static_cast<size_t>(min_points)) {
+    return FinishLaserScan(
+        &s, UnregisteredReason::kTooFewPoints,
+        absl::StrCat(s.returns.size(), " laser returns in the scan plane, need ", min_points),
+        guess);
   }
   if (laser_map_.confirmed_points() < static_cast<size_t>(min_points)) {
-    result.converged = true;
-    // The first scan defines the map; the next ones, until its returns are confirmed, keep the
-    // prior's pose and covariance.
-    if (laser_map_.empty()) {
-      covariance.setZero();
-    } else {
-      covariance = Predicted(odometry);
-      ClearTilt(&covariance);
-    }
-    return finish(UnregisteredReason::kNone,
-                  laser_map_.empty()
-                      ? "first laser scan: defines the laser map at its guess"
-                      : "the laser map's first returns are not confirmed yet: placed at its guess",
-                  guess);
+    return PlaceAtLaserGuess(&s, guess);
   }
+  return MatchLaserScan(&s, guess);
+}
+
+ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason,
+                                                std::string detail, const Pose2& pose) {
+  ScanResult& result = s->result;
+  result.reason = reason;
+  result.detail = std::move(detail);
+  result.status =
+      reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
+  if (result.status == ScanStatus::kRegistered) {
+    core::Pose planar;
+    planar.translation = Eigen::Vector3d(pose.x(), pose.y(), 0.0);
+    planar.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(pose.z(), Eigen::Vector3d::UnitZ()));
+    result.pose = WithTiltOf(planar, s->odometry);
+    const Clock::time_point insert_start = Clock::now();
+    laser_map_.Insert(s->returns, pose);
+    result.times_ms.insert = MsSince(insert_start);
+    session_->Record(Anchor{result.pose, s->odometry, s->covariance}, /*live=*/!retry_);
+    if (!retry_) {
+      session_->anchor_from_laser = true;
+      session_->laser_fitness_rmse_m = result.fitness_rmse_m;
+      session_->laser_inlier_ratio = result.inlier_ratio;
+    }
+  } else if (!retry_) {
+    session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
+  }
+  result.times_ms.total = MsSince(s->start);
+  return result;
+}
+
+ScanResult ScanRegistrar::Impl::PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess) {
+  s->result.converged = true;
+  // The first scan defines the map; the next ones, until its returns are confirmed, keep the
+  // prior's pose and covariance.
+  if (laser_map_.empty()) {
+    s->covariance.setZero();
+  } else {
+    s->covariance = Predicted(s->odometry);
+    ClearTilt(&s->covariance);
+  }
+  return FinishLaserScan(
+      s, UnregisteredReason::kNone,
+      laser_map_.empty()
+          ? "first laser scan: defines the laser map at its guess"
+          : "the laser map's first returns are not confirmed yet: placed at its guess",
+      guess);
+}
+
+ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2& guess) {
+  ScanResult& result = s->result;
   // The prior: the anchor's covariance plus the motion's, in (x, y, yaw).
-  const Matrix6d predicted = Predicted(odometry);
+  const Matrix6d predicted = Predicted(s->odometry);
   const Clock::time_point registration_start = Clock::now();
-  const PlanarMatch match = laser_map_.Match(returns, guess, PlanarBlock(predicted).inverse());
+  const PlanarMatch match = laser_map_.Match(s->returns, guess, PlanarBlock(predicted).inverse());
   result.times_ms.registration = MsSince(registration_start);
   result.converged = match.converged;
   result.iterations = match.iterations;
@@ -1579,15 +1863,16 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
       "%.4f rad",
       match.iterations, match.pairs, match.inlier_ratio, match.rmse_m, result.correction_m,
       result.correction_rad);
-  if (!match.converged) return finish(UnregisteredReason::kNotConverged, figures, guess);
+  if (!match.converged)
+    return FinishLaserScan(s, UnregisteredReason::kNotConverged, figures, guess);
   if (match.inlier_ratio < o.min_inlier_ratio) {
-    return finish(UnregisteredReason::kPoorFitness, figures, guess);
+    return FinishLaserScan(s, UnregisteredReason::kPoorFitness, figures, guess);
   }
   if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
-    return finish(UnregisteredReason::kCorrectionTooLarge, figures, guess);
+    return FinishLaserScan(s, UnregisteredReason::kCorrectionTooLarge, figures, guess);
   }
-  covariance = FromPlanarBlock(match.covariance);
-  return finish(UnregisteredReason::kNone, figures, match.pose);
+  s->covariance = FromPlanarBlock(match.covariance);
+  return FinishLaserScan(s, UnregisteredReason::kNone, figures, match.pose);
 }
 
 absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
