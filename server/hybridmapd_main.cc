@@ -13,6 +13,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "absl/synchronization/mutex.h"
 #include "engine/commit_listener.h"
@@ -54,39 +55,128 @@ absl::StatusOr<std::unique_ptr<storage::MapStore>> OpenStore(const service::Daem
   return storage::MapStore::Open(so);
 }
 
-int Run(const service::DaemonOptions& options) {
-  if (absl::Status s = service::ApplyMallocOptions(options); !s.ok()) {
-    spdlog::warn("{}; glibc's defaults stay", std::string(s.message()));
-  }
-  spdlog::set_level(spdlog::level::from_str(options.log_level));
-  auto writer = OpenStore(options, /*read_only=*/false);
-  if (!writer.ok()) {
+// The writer's and the reader's connection to the database; false (logged) when one fails.
+bool OpenStores(const service::DaemonOptions& options, std::unique_ptr<storage::MapStore>* writer,
+                std::unique_ptr<storage::MapStore>* reader) {
+  auto opened_writer = OpenStore(options, /*read_only=*/false);
+  if (!opened_writer.ok()) {
     spdlog::error("cannot open database {}: {}", options.db,
-                  std::string(writer.status().message()));
-    return kExitStartup;
+                  std::string(opened_writer.status().message()));
+    return false;
   }
-  auto reader = OpenStore(options, /*read_only=*/true);
-  if (!reader.ok()) {
+  auto opened_reader = OpenStore(options, /*read_only=*/true);
+  if (!opened_reader.ok()) {
     spdlog::error("cannot open database {} for reading: {}", options.db,
-                  std::string(reader.status().message()));
-    return kExitStartup;
+                  std::string(opened_reader.status().message()));
+    return false;
   }
+  *writer = std::move(*opened_writer);
+  *reader = std::move(*opened_reader);
+  return true;
+}
 
-  engine::ServiceContext context;
-  context.writer = writer->get();
-  context.reader = reader->get();
-  context.limits = options.limits;
-  // The query service first: its watch hub is told of every commit by the committers below, so
-  // it outlives them.
+// The query lane's settings; it yields while `context`'s writer is busy.
+service::QueryServiceOptions QueryOptionsFor(const service::DaemonOptions& options,
+                                             engine::ServiceContext* context) {
   service::QueryServiceOptions query_options;
   query_options.db_path = options.db;
   query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
   query_options.lane.threads = options.query_threads;
   query_options.lane.nice_increment = options.query_nice_increment;
-  query_options.lane.writer_busy = [&context] { return context.writer_activity.Busy(); };
+  query_options.lane.writer_busy = [context] { return context->writer_activity.Busy(); };
   query_options.lane.inline_when_idle = options.query_inline_when_idle;
   query_options.lane.share_while_writing = options.query_share_while_writing;
-  auto query = service::QueryService::Create(&context, query_options);
+  return query_options;
+}
+
+// The built-in model library into `context` (none without --models); false (logged) on an error.
+bool LoadModels(const service::DaemonOptions& options, engine::ServiceContext* context) {
+  context->models_dir = options.models_dir;
+  if (options.models_dir.empty()) return true;
+  auto builtin = engine::LoadBuiltinModels(options.models_dir);
+  if (!builtin.ok()) {
+    spdlog::error("cannot read the model library: {}", std::string(builtin.status().message()));
+    return false;
+  }
+  context->builtin_models = std::move(*builtin);
+  spdlog::info("model library {}: {} built-in models", options.models_dir,
+               context->builtin_models.size());
+  return true;
+}
+
+// The background hybrid pass, started: its own thread and connections, below registration's
+// priority. Null when disabled, or when it cannot start (logged).
+std::unique_ptr<engine::HybridScheduler> StartHybridPass(const service::DaemonOptions& options,
+                                                         const engine::CommitListener& on_commit) {
+  if (!options.hybrid_pass) return nullptr;
+  engine::HybridSchedulerOptions hybrid_options;
+  hybrid_options.db_path = options.db;
+  hybrid_options.synchronous_full = options.durability == "full";
+  hybrid_options.models_dir = options.models_dir;
+  hybrid_options.settle_ms = options.hybrid_settle_ms;
+  hybrid_options.on_commit = on_commit;
+  auto hybrid = std::make_unique<engine::HybridScheduler>(
+      hybrid_options, engine::PaperHybridBuilder(mapping::HybridOptions{}));
+  if (absl::Status s = hybrid->Start(); !s.ok()) {
+    // Serving goes on without it: registration and queries do not depend on the pass.
+    spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
+    hybrid.reset();
+  }
+  return hybrid;
+}
+
+// The gRPC server on options.listen with `services`; sets *port to the bound port (0: none).
+std::unique_ptr<grpc::Server> StartServer(const service::DaemonOptions& options,
+                                          const std::vector<grpc::Service*>& services, int* port) {
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), port);
+  builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
+  builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
+                              options.grpc_max_pollers);
+  for (grpc::Service* service : services) builder.RegisterService(service);
+  return builder.BuildAndStart();
+}
+
+// Serves until SIGTERM or SIGINT, then drains: no acknowledgement after the signal, in-flight
+// calls get options.shutdown_grace_ms.
+void ServeUntilSignal(const service::DaemonOptions& options, grpc::Server* server,
+                      engine::ServiceContext* context) {
+  // SIGTERM/SIGINT are blocked in every thread (set in main before any thread exists) and taken
+  // here synchronously, so shutdown runs as ordinary code, not in a signal handler.
+  std::thread signal_thread([&] {
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGINT);
+    int sig = 0;
+    sigwait(&set, &sig);
+    spdlog::info("signal {} received: draining, no acknowledgement after this point", sig);
+    context->draining.store(true);
+    server->Shutdown(std::chrono::system_clock::now() +
+                     std::chrono::milliseconds(options.shutdown_grace_ms));
+  });
+  server->Wait();
+  signal_thread.join();
+}
+
+int Run(const service::DaemonOptions& options) {
+  if (absl::Status s = service::ApplyMallocOptions(options); !s.ok()) {
+    spdlog::warn("{}; glibc's defaults stay", std::string(s.message()));
+  }
+  spdlog::set_level(spdlog::level::from_str(options.log_level));
+  std::unique_ptr<storage::MapStore> writer, reader;
+  if (!OpenStores(options, &writer, &reader)) return kExitStartup;
+
+  engine::ServiceContext context;
+  context.writer = writer.get();
+  context.reader = reader.get();
+  context.limits = options.limits;
+  // The query service first: its watch hub is told of every commit by the committers below, so
+  // it outlives them.
+  auto query = service::QueryService::Create(&context, QueryOptionsFor(options, &context));
   if (!query.ok()) {
     spdlog::error("cannot open database {} for queries: {}", options.db,
                   std::string(query.status().message()));
@@ -102,54 +192,18 @@ int Run(const service::DaemonOptions& options) {
   worker_options.synchronous_full = options.durability == "full";
   worker_options.on_commit = on_commit;
   engine::MapWorkerPool workers(worker_options);
-  if (absl::Status s = workers.Recover(**reader); !s.ok()) {
+  if (absl::Status s = workers.Recover(*reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
     return kExitStartup;
   }
   context.workers = &workers;
-  context.models_dir = options.models_dir;
-  if (!options.models_dir.empty()) {
-    auto builtin = engine::LoadBuiltinModels(options.models_dir);
-    if (!builtin.ok()) {
-      spdlog::error("cannot read the model library: {}", std::string(builtin.status().message()));
-      return kExitStartup;
-    }
-    context.builtin_models = std::move(*builtin);
-    spdlog::info("model library {}: {} built-in models", options.models_dir,
-                 context.builtin_models.size());
-  }
-  // The background hybrid pass: its own thread and connections, below registration's priority.
-  std::unique_ptr<engine::HybridScheduler> hybrid;
-  if (options.hybrid_pass) {
-    engine::HybridSchedulerOptions hybrid_options;
-    hybrid_options.db_path = options.db;
-    hybrid_options.synchronous_full = options.durability == "full";
-    hybrid_options.models_dir = options.models_dir;
-    hybrid_options.settle_ms = options.hybrid_settle_ms;
-    hybrid_options.on_commit = on_commit;
-    hybrid = std::make_unique<engine::HybridScheduler>(
-        hybrid_options, engine::PaperHybridBuilder(mapping::HybridOptions{}));
-    if (absl::Status s = hybrid->Start(); !s.ok()) {
-      // Serving goes on without it: registration and queries do not depend on the pass.
-      spdlog::error("hybrid pass disabled: {}", std::string(s.message()));
-      hybrid.reset();
-    }
-  }
+  if (!LoadModels(options, &context)) return kExitStartup;
+  std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, on_commit);
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
   int port = 0;
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &port);
-  builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
-  builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
-  builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
-                              options.grpc_max_pollers);
-  builder.RegisterService(&ingest);
-  builder.RegisterService(&admin);
-  builder.RegisterService(query->get());
-  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  std::unique_ptr<grpc::Server> server =
+      StartServer(options, {&ingest, &admin, query->get()}, &port);
   if (!server || port == 0) {
     spdlog::error("cannot listen on {}", options.listen);
     return kExitStartup;
@@ -161,27 +215,91 @@ int Run(const service::DaemonOptions& options) {
     server->Shutdown();
     return kExitStartup;
   }
-
-  // SIGTERM/SIGINT are blocked in every thread (set in main before any thread exists) and taken
-  // here synchronously, so shutdown runs as ordinary code, not in a signal handler.
-  std::thread signal_thread([&] {
-    sigset_t set;
-    sigemptyset(&set);
-    sigaddset(&set, SIGTERM);
-    sigaddset(&set, SIGINT);
-    int sig = 0;
-    sigwait(&set, &sig);
-    spdlog::info("signal {} received: draining, no acknowledgement after this point", sig);
-    context.draining.store(true);
-    server->Shutdown(std::chrono::system_clock::now() +
-                     std::chrono::milliseconds(options.shutdown_grace_ms));
-  });
-  server->Wait();
-  signal_thread.join();
+  ServeUntilSignal(options, server.get(), &context);
   workers.Stop();  // finishes each map's batch in progress; queued scans stay pending on disk
   if (hybrid) hybrid->Stop();  // finishes the pass in progress; the next start resumes
   spdlog::info("hybridmapd stopped; every acknowledged scan is committed");
   return kExitOk;
+}
+
+// SIGTERM and SIGINT blocked in the calling thread and every thread it starts afterwards; the
+// server takes them with sigwait (ServeUntilSignal).
+void BlockShutdownSignals() {
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGTERM);
+  sigaddset(&set, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+}
+
+// The command line; a flag given overrides the config file (not given: empty, or -1).
+struct Flags {
+  std::string config;
+  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  int hybrid_settle_ms = -1;
+  int watch_poll_ms = -1;
+  int query_threads = -1, query_nice_increment = -1;
+  std::string query_inline_when_idle;
+  double query_share_while_writing = -1;
+  int grpc_max_pollers = -1;
+  int malloc_trim_threshold_mb = -1;
+};
+
+void AddFlags(CLI::App& app, Flags* f) {
+  app.add_option("--config", f->config, "YAML config file (unknown keys are an error)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--listen", f->listen, "address to listen on, host:port (port 0: any free port)");
+  app.add_option("--db", f->db, "SQLite database file (created when absent)");
+  app.add_option("--port-file", f->port_file, "write the bound port to this file once listening");
+  app.add_option("--log-level", f->log_level, "trace|debug|info|warn|error");
+  app.add_option("--durability", f->durability,
+                 "full (survive power loss) | normal (survive crash)");
+  app.add_option("--models", f->models_dir,
+                 "built-in model library (a models/ dir with library.json)");
+  app.add_option("--hybrid-pass", f->hybrid_pass, "on|off: the background hybrid pass")
+      ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--hybrid-settle-ms", f->hybrid_settle_ms,
+                 "wait this long after a registration commit before a hybrid pass");
+  app.add_option("--watch-poll-ms", f->watch_poll_ms,
+                 "how often watchers poll for commits made by another process");
+  app.add_option("--query-threads", f->query_threads,
+                 "query RPCs run on this many threads below ingest's priority (0: on gRPC's)");
+  app.add_option("--query-nice-increment", f->query_nice_increment,
+                 "how far below the daemon's CPU priority the query threads run (nice, 0..19)");
+  app.add_option("--query-inline-when-idle", f->query_inline_when_idle,
+                 "on|off: tile streams run on gRPC's threads while no scan arrives")
+      ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--query-share-while-writing", f->query_share_while_writing,
+                 "while scans arrive, query threads use at most this share of a core (1: no cap)");
+  app.add_option("--grpc-max-pollers", f->grpc_max_pollers,
+                 "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
+  app.add_option("--malloc-trim-threshold-mb", f->malloc_trim_threshold_mb,
+                 "return free heap memory to the kernel only above this many MiB (0: glibc's)");
+}
+
+// The flags given, over `options` (the config file's, or the defaults).
+void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
+  if (!f.listen.empty()) options->listen = f.listen;
+  if (!f.db.empty()) options->db = f.db;
+  if (!f.port_file.empty()) options->port_file = f.port_file;
+  if (!f.log_level.empty()) options->log_level = f.log_level;
+  if (!f.durability.empty()) options->durability = f.durability;
+  if (!f.models_dir.empty()) options->models_dir = f.models_dir;
+  if (!f.hybrid_pass.empty()) options->hybrid_pass = f.hybrid_pass == "on";
+  if (f.hybrid_settle_ms >= 0) options->hybrid_settle_ms = f.hybrid_settle_ms;
+  if (f.watch_poll_ms >= 0) options->watch_poll_ms = f.watch_poll_ms;
+  if (f.query_threads >= 0) options->query_threads = f.query_threads;
+  if (f.query_nice_increment >= 0) options->query_nice_increment = f.query_nice_increment;
+  if (!f.query_inline_when_idle.empty()) {
+    options->query_inline_when_idle = f.query_inline_when_idle == "on";
+  }
+  if (f.query_share_while_writing >= 0) {
+    options->query_share_while_writing = f.query_share_while_writing;
+  }
+  if (f.grpc_max_pollers >= 0) options->grpc_max_pollers = f.grpc_max_pollers;
+  if (f.malloc_trim_threshold_mb >= 0) {
+    options->malloc_trim_threshold_mb = f.malloc_trim_threshold_mb;
+  }
 }
 
 }  // namespace
@@ -192,78 +310,23 @@ int main(int argc, char** argv) {
   // a global graph (measured ~4x the cost of an uncontended lock), and gRPC takes absl::Mutex
   // locks many times per call. The daemon's lock order is reviewed, not discovered at run time.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGTERM);
-  sigaddset(&set, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  hybridmap::BlockShutdownSignals();
 
   hybridmap::service::DaemonOptions options;
   CLI::App app{"hybridmapd: the hybridmap mapping server"};
-  std::string config;
-  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
-  int hybrid_settle_ms = -1;
-  app.add_option("--config", config, "YAML config file (unknown keys are an error)")
-      ->check(CLI::ExistingFile);
-  app.add_option("--listen", listen, "address to listen on, host:port (port 0: any free port)");
-  app.add_option("--db", db, "SQLite database file (created when absent)");
-  app.add_option("--port-file", port_file, "write the bound port to this file once listening");
-  app.add_option("--log-level", log_level, "trace|debug|info|warn|error");
-  app.add_option("--durability", durability, "full (survive power loss) | normal (survive crash)");
-  app.add_option("--models", models_dir,
-                 "built-in model library (a models/ dir with library.json)");
-  app.add_option("--hybrid-pass", hybrid_pass, "on|off: the background hybrid pass")
-      ->check(CLI::IsMember({"on", "off"}));
-  app.add_option("--hybrid-settle-ms", hybrid_settle_ms,
-                 "wait this long after a registration commit before a hybrid pass");
-  int watch_poll_ms = -1;
-  app.add_option("--watch-poll-ms", watch_poll_ms,
-                 "how often watchers poll for commits made by another process");
-  int query_threads = -1, query_nice_increment = -1;
-  app.add_option("--query-threads", query_threads,
-                 "query RPCs run on this many threads below ingest's priority (0: on gRPC's)");
-  app.add_option("--query-nice-increment", query_nice_increment,
-                 "how far below the daemon's CPU priority the query threads run (nice, 0..19)");
-  std::string query_inline_when_idle;
-  app.add_option("--query-inline-when-idle", query_inline_when_idle,
-                 "on|off: tile streams run on gRPC's threads while no scan arrives")
-      ->check(CLI::IsMember({"on", "off"}));
-  double query_share_while_writing = -1;
-  app.add_option("--query-share-while-writing", query_share_while_writing,
-                 "while scans arrive, query threads use at most this share of a core (1: no cap)");
-  int grpc_max_pollers = -1;
-  app.add_option("--grpc-max-pollers", grpc_max_pollers,
-                 "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
-  int malloc_trim_threshold_mb = -1;
-  app.add_option("--malloc-trim-threshold-mb", malloc_trim_threshold_mb,
-                 "return free heap memory to the kernel only above this many MiB (0: glibc's)");
+  hybridmap::Flags flags;
+  hybridmap::AddFlags(app, &flags);
   CLI11_PARSE(app, argc, argv);
 
-  if (!config.empty()) {
-    auto loaded = hybridmap::service::LoadDaemonConfig(config, options);
+  if (!flags.config.empty()) {
+    auto loaded = hybridmap::service::LoadDaemonConfig(flags.config, options);
     if (!loaded.ok()) {
       std::fprintf(stderr, "hybridmapd: %s\n", std::string(loaded.status().message()).c_str());
       return hybridmap::kExitUsage;
     }
     options = *loaded;
   }
-  if (!listen.empty()) options.listen = listen;
-  if (!db.empty()) options.db = db;
-  if (!port_file.empty()) options.port_file = port_file;
-  if (!log_level.empty()) options.log_level = log_level;
-  if (!durability.empty()) options.durability = durability;
-  if (!models_dir.empty()) options.models_dir = models_dir;
-  if (!hybrid_pass.empty()) options.hybrid_pass = hybrid_pass == "on";
-  if (hybrid_settle_ms >= 0) options.hybrid_settle_ms = hybrid_settle_ms;
-  if (watch_poll_ms >= 0) options.watch_poll_ms = watch_poll_ms;
-  if (query_threads >= 0) options.query_threads = query_threads;
-  if (query_nice_increment >= 0) options.query_nice_increment = query_nice_increment;
-  if (!query_inline_when_idle.empty()) {
-    options.query_inline_when_idle = query_inline_when_idle == "on";
-  }
-  if (query_share_while_writing >= 0) options.query_share_while_writing = query_share_while_writing;
-  if (grpc_max_pollers >= 0) options.grpc_max_pollers = grpc_max_pollers;
-  if (malloc_trim_threshold_mb >= 0) options.malloc_trim_threshold_mb = malloc_trim_threshold_mb;
+  hybridmap::ApplyFlags(flags, &options);
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;
