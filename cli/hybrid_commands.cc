@@ -68,8 +68,17 @@ void PrintObjects(const HybridArgs& args) {
                                objects.size());
 }
 
-void PrintStats(const HybridArgs& args) {
-  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+// What `map stats` reports: the sizes as the first paper counts them and what the server stores.
+struct MapStats {
+  client::MapInfo info;
+  int64_t version = 0;              // of the points read (0 asked = latest, resolved)
+  uint64_t downsampled_stored = 0;  // encoded bytes of the LOD-0 point tiles
+  FetchedHybridMap hybrid;          // the hybrid layers at `version`, clusters included
+  core::HybridSizeReport report;
+  bool current = false;  // the hybrid pass has covered `version`
+};
+
+MapStats FetchStats(const HybridArgs& args) {
   client::Client client(client::CreateChannel(args.server));
   absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
   if (!info.ok()) Fail(info.status(), kExitFailure);
@@ -83,66 +92,76 @@ void PrintStats(const HybridArgs& args) {
   absl::StatusOr<FetchedHybridMap> hybrid =
       FetchHybridMap(client, args.map_id, points->version, /*with_clusters=*/true);
   if (!hybrid.ok()) Fail(hybrid.status(), kExitFailure);
+  MapStats stats;
   // Bytes as the first paper counts them (uncompressed; core/hybrid_size.h): raw = every stored
   // scan's points, downsampled = the LOD-0 points.
-  uint64_t downsampled_points = 0, downsampled_stored = 0;
+  uint64_t downsampled_points = 0;
   for (const auto& t : points->tiles) {
     downsampled_points += t.point_count;
-    downsampled_stored += t.bytes;
+    stats.downsampled_stored += t.bytes;
   }
-  const core::HybridSizeReport r =
+  stats.report =
       core::ComputeHybridSizeReport(info->points, false, downsampled_points, hybrid->map);
-  const bool current = info->hybrid_version == points->version && points->version > 0 &&
-                       !info->hybrid_rebuild_pending;
-  if (args.json) {
-    std::cout << nlohmann::json{{"map_id", args.map_id},
-                                {"version", points->version},
-                                {"hybrid_version", info->hybrid_version},
-                                {"hybrid_current", current},
-                                {"raw",
-                                 {{"points", r.raw_points},
-                                  {"bytes", r.raw_bytes},
-                                  {"stored_bytes", info->bytes}}},
-                                {"downsampled",
-                                 {{"points", r.downsampled_points},
-                                  {"bytes", r.downsampled_bytes},
-                                  {"stored_bytes", downsampled_stored}}},
-                                {"hybrid",
-                                 {{"bytes", r.hybrid_bytes},
-                                  {"structure_bytes", r.structure_bytes},
-                                  {"inlier_points", r.inlier_points},
-                                  {"inlier_bytes", r.inlier_bytes},
-                                  {"outline_points", r.outline_points},
-                                  {"outline_bytes", r.outline_bytes},
-                                  {"object_bytes", r.object_bytes},
-                                  {"mesh_bytes", r.mesh_bytes},
-                                  {"mesh_vertices", r.mesh_vertices},
-                                  {"mesh_triangles", r.mesh_triangles},
-                                  {"stored_bytes", hybrid->stored_bytes},
-                                  {"planes", r.planes},
-                                  {"objects", r.objects},
-                                  {"meshes", r.meshes}}},
-                                {"clusters_not_counted",
-                                 {{"clusters", r.clusters},
-                                  {"points", r.cluster_points},
-                                  {"bytes", r.cluster_bytes},
-                                  {"stored_bytes", hybrid->cluster_stored_bytes}}},
-                                {"raw_to_hybrid", r.RawToHybridRatio()},
-                                {"raw_to_downsampled", r.RawToDownsampledRatio()}}
-                     .dump(2)
-              << "\n";
-    return;
-  }
-  std::cout << absl::StrFormat("map %s at version %d (hybrid pass %s)\n", args.map_id,
-                               points->version,
-                               current ? "done" : absl::StrCat("at version ", info->hybrid_version))
+  stats.current = info->hybrid_version == points->version && points->version > 0 &&
+                  !info->hybrid_rebuild_pending;
+  stats.info = *std::move(info);
+  stats.version = points->version;
+  stats.hybrid = *std::move(hybrid);
+  return stats;
+}
+
+void PrintStatsJson(const HybridArgs& args, const MapStats& s) {
+  const core::HybridSizeReport& r = s.report;
+  std::cout << nlohmann::json{{"map_id", args.map_id},
+                              {"version", s.version},
+                              {"hybrid_version", s.info.hybrid_version},
+                              {"hybrid_current", s.current},
+                              {"raw",
+                               {{"points", r.raw_points},
+                                {"bytes", r.raw_bytes},
+                                {"stored_bytes", s.info.bytes}}},
+                              {"downsampled",
+                               {{"points", r.downsampled_points},
+                                {"bytes", r.downsampled_bytes},
+                                {"stored_bytes", s.downsampled_stored}}},
+                              {"hybrid",
+                               {{"bytes", r.hybrid_bytes},
+                                {"structure_bytes", r.structure_bytes},
+                                {"inlier_points", r.inlier_points},
+                                {"inlier_bytes", r.inlier_bytes},
+                                {"outline_points", r.outline_points},
+                                {"outline_bytes", r.outline_bytes},
+                                {"object_bytes", r.object_bytes},
+                                {"mesh_bytes", r.mesh_bytes},
+                                {"mesh_vertices", r.mesh_vertices},
+                                {"mesh_triangles", r.mesh_triangles},
+                                {"stored_bytes", s.hybrid.stored_bytes},
+                                {"planes", r.planes},
+                                {"objects", r.objects},
+                                {"meshes", r.meshes}}},
+                              {"clusters_not_counted",
+                               {{"clusters", r.clusters},
+                                {"points", r.cluster_points},
+                                {"bytes", r.cluster_bytes},
+                                {"stored_bytes", s.hybrid.cluster_stored_bytes}}},
+                              {"raw_to_hybrid", r.RawToHybridRatio()},
+                              {"raw_to_downsampled", r.RawToDownsampledRatio()}}
+                   .dump(2)
+            << "\n";
+}
+
+void PrintStatsText(const HybridArgs& args, const MapStats& s) {
+  const core::HybridSizeReport& r = s.report;
+  std::cout << absl::StrFormat(
+                   "map %s at version %d (hybrid pass %s)\n", args.map_id, s.version,
+                   s.current ? "done" : absl::StrCat("at version ", s.info.hybrid_version))
             << absl::StrFormat("  raw cloud (all scans) %10d points  %10s  (stored Draco %s)\n",
-                               r.raw_points, FormatBytes(r.raw_bytes), FormatBytes(info->bytes))
+                               r.raw_points, FormatBytes(r.raw_bytes), FormatBytes(s.info.bytes))
             << absl::StrFormat("  downsampled (LOD 0)   %10d points  %10s  (stored Draco %s)\n",
                                r.downsampled_points, FormatBytes(r.downsampled_bytes),
-                               FormatBytes(downsampled_stored))
+                               FormatBytes(s.downsampled_stored))
             << absl::StrFormat("  hybrid map                               %10s  (stored %s)\n",
-                               FormatBytes(r.hybrid_bytes), FormatBytes(hybrid->stored_bytes))
+                               FormatBytes(r.hybrid_bytes), FormatBytes(s.hybrid.stored_bytes))
             << absl::StrFormat(
                    "    structure  %3d planes   %10s  (inliers %d points %s, outlines "
                    "%d points %s; 2 float32 a point in the plane)\n",
@@ -157,9 +176,19 @@ void PrintStats(const HybridArgs& args) {
                    "  clusters   %3d          %10s  (stored %s; %d points; the pass's "
                    "intermediate data, not part of the hybrid map)\n",
                    r.clusters, FormatBytes(r.cluster_bytes),
-                   FormatBytes(hybrid->cluster_stored_bytes), r.cluster_points)
+                   FormatBytes(s.hybrid.cluster_stored_bytes), r.cluster_points)
             << absl::StrFormat("  raw → downsampled %.1fx, raw → hybrid %.1fx\n",
                                r.RawToDownsampledRatio(), r.RawToHybridRatio());
+}
+
+void PrintStats(const HybridArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  const MapStats stats = FetchStats(args);
+  if (args.json) {
+    PrintStatsJson(args, stats);
+  } else {
+    PrintStatsText(args, stats);
+  }
 }
 
 }  // namespace

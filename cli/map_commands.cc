@@ -326,36 +326,27 @@ void ExportHybrid(const MapArgs& args, exports::ExportFormat format) {
       args.out);
 }
 
-void ExportMap(const MapArgs& args) {
-  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
-  std::string extension =
-      absl::AsciiStrToLower(std::filesystem::path(args.out).extension().string());
-  if (!extension.empty()) extension.erase(0, 1);
-  if (extension == "wrl") extension = "vrml";
-  if (extension == "glb") extension = "gltf";
-  const std::string format = args.format.empty() ? extension : args.format;
-  exports::ExportFormat hybrid_format;
-  if (!exports::ParseExportFormat(format, &hybrid_format)) {
+// The format of `map export`: --format, else from the output's extension (.wrl: vrml, .glb:
+// gltf); *extension is that extension without its dot. Ends the command on an unknown one.
+std::string ExportFormatOf(const MapArgs& args, exports::ExportFormat* hybrid_format,
+                           std::string* extension) {
+  *extension = absl::AsciiStrToLower(std::filesystem::path(args.out).extension().string());
+  if (!extension->empty()) extension->erase(0, 1);
+  if (*extension == "wrl") *extension = "vrml";
+  if (*extension == "glb") *extension = "gltf";
+  const std::string format = args.format.empty() ? *extension : args.format;
+  if (!exports::ParseExportFormat(format, hybrid_format)) {
     Fail(absl::InvalidArgumentError(
              absl::StrCat(args.out,
                           ": give --format vrml|gltf|ply|pcd|xml or an output ending in "
                           ".wrl/.glb/.ply/.pcd/.xml")),
          kExitBadArguments);
   }
-  // pcd and ply are the registered points unless --hybrid; the others are always the hybrid map.
-  if (args.hybrid || (format != "pcd" && format != "ply")) {
-    if (args.lod != 0 || !args.bbox.empty()) {
-      Fail(absl::InvalidArgumentError("--lod and --bbox apply to the points export only"),
-           kExitBadArguments);
-    }
-    ExportHybrid(args, hybrid_format);
-    return;
-  }
-  if (extension != format) {
-    Fail(absl::InvalidArgumentError(absl::StrCat(args.out, ": the output file must end in .",
-                                                 format, " for --format ", format)),
-         kExitBadArguments);
-  }
+  return format;
+}
+
+// The registered points of one LOD at one version (inside --bbox) as a .pcd or .ply file.
+void ExportPoints(const MapArgs& args) {
   std::optional<client::BoundingBox> box;
   if (!args.bbox.empty()) {
     absl::StatusOr<client::BoundingBox> parsed = ParseBox(args.bbox);
@@ -395,6 +386,28 @@ void ExportMap(const MapArgs& args) {
       "exported %d points from %d tiles of map %s at version %d "
       "(lod %d) to %s\n",
       cloud.size(), list->tiles.size(), args.map_id, list->version, args.lod, args.out);
+}
+
+void ExportMap(const MapArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map_id, false); !s.ok()) Fail(s, kExitBadArguments);
+  exports::ExportFormat hybrid_format;
+  std::string extension;
+  const std::string format = ExportFormatOf(args, &hybrid_format, &extension);
+  // pcd and ply are the registered points unless --hybrid; the others are always the hybrid map.
+  if (args.hybrid || (format != "pcd" && format != "ply")) {
+    if (args.lod != 0 || !args.bbox.empty()) {
+      Fail(absl::InvalidArgumentError("--lod and --bbox apply to the points export only"),
+           kExitBadArguments);
+    }
+    ExportHybrid(args, hybrid_format);
+    return;
+  }
+  if (extension != format) {
+    Fail(absl::InvalidArgumentError(absl::StrCat(args.out, ": the output file must end in .",
+                                                 format, " for --format ", format)),
+         kExitBadArguments);
+  }
+  ExportPoints(args);
 }
 
 void PrintTrajectory(const MapArgs& args) {
@@ -448,32 +461,35 @@ void PrintTrajectory(const MapArgs& args) {
       counts[static_cast<int>(client::ScanState::kReceived)]);
 }
 
-}  // namespace
+// `map create` accepts these settings (help texts name the same bounds and defaults).
+constexpr double kMinTileEdgeM = 1.0;
+constexpr double kMaxTileEdgeM = 64.0;
+constexpr double kMinVoxelLeafM = 0.005;
+constexpr double kMaxVoxelLeafM = 0.5;
 
-void AddMapCommands(CLI::App& app) {
-  auto args = std::make_shared<MapArgs>();
-  CLI::App* map = app.add_subcommand("map", "create, list and inspect maps");
-  map->require_subcommand(1);
-
-  CLI::App* create = map->add_subcommand("create", "create an empty map");
+void AddCreateCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
+  CLI::App* create = map.add_subcommand("create", "create an empty map");
   AddServerOption(*create, &args->server);
   create->add_option("map", args->map_id, "map id: 1..64 of [A-Za-z0-9_.-]")->required();
   create->add_option("--description", args->description, "free text, at most 1024 bytes");
   create->add_option("--method", args->method, "registration method (default: ndt)")
       ->check(CLI::IsMember({"ndt", "icp", "gicp"}));
   create->add_option("--tile-edge", args->tile_edge_m, "tile cube edge, metres, 1..64 (default 8)")
-      ->check(CLI::Range(1.0, 64.0));
+      ->check(CLI::Range(kMinTileEdgeM, kMaxTileEdgeM));
   create
       ->add_option("--voxel-leaf", args->voxel_leaf_m,
                    "LOD 0 voxel leaf, metres, 0.005..0.5 (default 0.02)")
-      ->check(CLI::Range(0.005, 0.5));
+      ->check(CLI::Range(kMinVoxelLeafM, kMaxVoxelLeafM));
   create
       ->add_option("--keep-versions", args->keep_versions,
                    "history kept: the last N versions (default 0: every version)")
       ->check(CLI::NonNegativeNumber);
   create->callback([args] { CreateMap(*args); });
+}
 
-  CLI::App* compact = map->add_subcommand(
+// `map compact` and `map rebuild-hybrid`: the commands that change a map's history or layers.
+void AddMaintenanceCommands(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
+  CLI::App* compact = map.add_subcommand(
       "compact", "fold old versions; reads below the new oldest version fail afterwards");
   AddServerOption(*compact, &args->server);
   compact->add_option("map", args->map_id, "map id")->required();
@@ -484,7 +500,7 @@ void AddMapCommands(CLI::App& app) {
   compact->add_flag("--json", args->json, "print JSON");
   compact->callback([args] { CompactMap(*args); });
 
-  CLI::App* rebuild = map->add_subcommand(
+  CLI::App* rebuild = map.add_subcommand(
       "rebuild-hybrid",
       "recompute the hybrid layers of the latest version by one full pass (after a library "
       "change, or for a result that does not depend on how scans fell into incremental passes)");
@@ -496,19 +512,23 @@ void AddMapCommands(CLI::App& app) {
       ->capture_default_str();
   rebuild->add_flag("--json", args->json, "print JSON");
   rebuild->callback([args] { RebuildHybrid(*args); });
+}
 
-  CLI::App* list = map->add_subcommand("list", "list every map, ordered by name");
+void AddListAndInfoCommands(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
+  CLI::App* list = map.add_subcommand("list", "list every map, ordered by name");
   AddServerOption(*list, &args->server);
   list->add_flag("--json", args->json, "print JSON");
   list->callback([args] { ListMaps(*args); });
 
-  CLI::App* info = map->add_subcommand("info", "counts and sessions of one map");
+  CLI::App* info = map.add_subcommand("info", "counts and sessions of one map");
   AddServerOption(*info, &args->server);
   info->add_option("map", args->map_id, "map id")->required();
   info->add_flag("--json", args->json, "print JSON");
   info->callback([args] { MapInfo(*args); });
+}
 
-  CLI::App* exp = map->add_subcommand(
+void AddExportCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
+  CLI::App* exp = map.add_subcommand(
       "export",
       "write the hybrid map (vrml, gltf, xml; ply/pcd with --hybrid) or the registered points "
       "(ply, pcd) at one version (docs/export.md)");
@@ -532,8 +552,10 @@ void AddMapCommands(CLI::App& app) {
                   "minx,miny,minz,maxx,maxy,maxz in metres: tiles touching it, points inside it");
   exp->add_option("out", args->out, "output file (.wrl .glb .ply .pcd .xml)")->required();
   exp->callback([args] { ExportMap(*args); });
+}
 
-  CLI::App* trajectory = map->add_subcommand(
+void AddTrajectoryCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
+  CLI::App* trajectory = map.add_subcommand(
       "trajectory",
       "print corrected poses map<-base in TUM format, one line per scan (planar-laser scans "
       "included: --sensor selects one kind)");
@@ -553,7 +575,19 @@ void AddMapCommands(CLI::App& app) {
                        "print JSON: per scan its session, robot, seq, stamp, state "
                        "(registered | unregistered | received), version and pose (t, q xyzw)");
   trajectory->callback([args] { PrintTrajectory(*args); });
+}
 
+}  // namespace
+
+void AddMapCommands(CLI::App& app) {
+  auto args = std::make_shared<MapArgs>();
+  CLI::App* map = app.add_subcommand("map", "create, list and inspect maps");
+  map->require_subcommand(1);
+  AddCreateCommand(*map, args);
+  AddMaintenanceCommands(*map, args);
+  AddListAndInfoCommands(*map, args);
+  AddExportCommand(*map, args);
+  AddTrajectoryCommand(*map, args);
   AddMapStatsCommand(*map);
 }
 

@@ -371,30 +371,105 @@ absl::Status WritePng(const std::string& path, uint32_t width, uint32_t height,
   return absl::OkStatus();
 }
 
+// Grey of a point of the points layer, by its height in the box: the lowest kLowestGrey, the
+// highest kLowestGrey - kGreySpan (darker is higher).
+constexpr int kLowestGrey = 200;
+constexpr int kGreySpan = 170;
+// A box of no height shades every point as the lowest: its height is taken as at least this.
+constexpr double kMinShadeExtentM = 1e-6;
+
+// The top view being painted: one pixel per pixel_m square of the box, row 0 at max y, white.
+struct Canvas {
+  client::BoundingBox box;
+  Eigen::Vector3d extent;
+  double pixel_m = 0.0;
+  uint32_t width = 0, height = 0;
+  std::vector<uint8_t> rgb;
+  std::vector<float> top;  // per pixel, the height of the last point drawn (-inf: none)
+};
+
+// The canvas over `box`: pixels of --resolution, coarser when --max-pixels needs it.
+Canvas CanvasOver(const client::BoundingBox& box, const QueryArgs& args) {
+  Canvas c;
+  c.box = box;
+  c.extent = box.max - box.min;
+  double pixel = args.resolution_m;
+  pixel = std::max(pixel, std::max(c.extent.x(), c.extent.y()) / args.max_pixels);
+  c.pixel_m = pixel;
+  c.width = static_cast<uint32_t>(std::max(1.0, std::ceil(c.extent.x() / pixel)));
+  c.height = static_cast<uint32_t>(std::max(1.0, std::ceil(c.extent.y() / pixel)));
+  c.rgb.assign(static_cast<size_t>(c.width) * c.height * 3, 255);
+  c.top.assign(static_cast<size_t>(c.width) * c.height, -INFINITY);
+  return c;
+}
+
+// Paints the points of `cloud` inside the box in the colour of layer `l` (points: grey by height,
+// the highest one of a pixel wins; other layers over them). Returns the points painted.
+size_t Paint(const core::PointCloud& cloud, int l, Canvas* canvas) {
+  const client::BoundingBox& box = canvas->box;
+  const double pixel = canvas->pixel_m;
+  const uint32_t width = canvas->width, height = canvas->height;
+  size_t drawn = 0;
+  for (const Eigen::Vector3f& p : cloud.points) {
+    const double fx = (p.x() - box.min.x()) / pixel;
+    const double fy = (box.max.y() - p.y()) / pixel;  // row 0 at the top (max y)
+    if (fx < 0 || fy < 0 || fx >= width || fy >= height || p.z() < box.min.z() ||
+        p.z() > box.max.z()) {
+      continue;
+    }
+    const size_t i = static_cast<size_t>(fy) * width + static_cast<size_t>(fx);
+    if (l == 0 && p.z() < canvas->top[i]) continue;  // points: the highest one wins
+    canvas->top[i] = p.z();
+    std::array<uint8_t, 3> c = kLayerColours[static_cast<size_t>(l)];
+    if (l == 0) {
+      const double shade = std::clamp(
+          (p.z() - box.min.z()) / std::max(canvas->extent.z(), kMinShadeExtentM), 0.0, 1.0);
+      const auto g = static_cast<uint8_t>(kLowestGrey - kGreySpan * shade);
+      c = {g, g, g};
+    }
+    std::copy(c.begin(), c.end(), canvas->rgb.begin() + static_cast<std::ptrdiff_t>(i * 3));
+    ++drawn;
+  }
+  return drawn;
+}
+
+// --bbox, else the map's bounds; ends the command when the map is empty.
+client::BoundingBox RenderBox(const QueryArgs& args, const client::MapInfo& info) {
+  std::optional<client::BoundingBox> box = BoxArg(args);
+  if (box.has_value()) return *box;
+  if ((info.bounds_min.array() > info.bounds_max.array()).any()) {
+    Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " is empty; nothing to render")),
+         kExitFailure);
+  }
+  return client::BoundingBox{info.bounds_min, info.bounds_max};
+}
+
+void PrintRendered(const QueryArgs& args, const Canvas& canvas, int64_t version, size_t drawn,
+                   size_t skipped_tiles) {
+  if (args.json) {
+    std::cout << nlohmann::json{{"map_id", args.map_id},          {"version", version},
+                                {"width", canvas.width},          {"height", canvas.height},
+                                {"pixel_m", canvas.pixel_m},      {"points_drawn", drawn},
+                                {"skipped_parts", skipped_tiles}, {"png", args.out}}
+                     .dump(2)
+              << "\n";
+    return;
+  }
+  std::cout << absl::StrFormat(
+      "rendered map %s at version %d: %d x %d px of %g m, %d points -> %s\n", args.map_id, version,
+      canvas.width, canvas.height, canvas.pixel_m, drawn, args.out);
+}
+
 void Render(const QueryArgs& args) {
   CheckMap(args);
   client::Client client(client::CreateChannel(args.server));
   absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
   if (!info.ok()) Fail(info.status(), kExitFailure);
-  std::optional<client::BoundingBox> box = BoxArg(args);
-  if (!box.has_value()) {
-    if ((info->bounds_min.array() > info->bounds_max.array()).any()) {
-      Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " is empty; nothing to render")),
-           kExitFailure);
-    }
-    box = client::BoundingBox{info->bounds_min, info->bounds_max};
-  }
-  const Eigen::Vector3d extent = box->max - box->min;
-  double pixel = args.resolution_m;
-  pixel = std::max(pixel, std::max(extent.x(), extent.y()) / args.max_pixels);
-  const auto width = static_cast<uint32_t>(std::max(1.0, std::ceil(extent.x() / pixel)));
-  const auto height = static_cast<uint32_t>(std::max(1.0, std::ceil(extent.y() / pixel)));
-  std::vector<uint8_t> rgb(static_cast<size_t>(width) * height * 3, 255);
-  std::vector<float> top(static_cast<size_t>(width) * height, -INFINITY);
+  Canvas canvas = CanvasOver(RenderBox(args, *info), args);
 
   client::TileQuery query;
   query.map_id = args.map_id;
-  query.bbox = box;
+  query.bbox = canvas.box;
   query.lod = args.lod;
   query.version = args.version;
   int64_t version = args.version;
@@ -416,46 +491,14 @@ void Render(const QueryArgs& args) {
           ++skipped_tiles;  // not a point cloud (structured records of a later layer)
           continue;
         }
-        for (const Eigen::Vector3f& p : cloud->points) {
-          const double fx = (p.x() - box->min.x()) / pixel;
-          const double fy = (box->max.y() - p.y()) / pixel;  // row 0 at the top (max y)
-          if (fx < 0 || fy < 0 || fx >= width || fy >= height || p.z() < box->min.z() ||
-              p.z() > box->max.z()) {
-            continue;
-          }
-          const size_t i = static_cast<size_t>(fy) * width + static_cast<size_t>(fx);
-          if (l == 0 && p.z() < top[i]) continue;  // points: the highest one wins
-          top[i] = p.z();
-          std::array<uint8_t, 3> c = kLayerColours[static_cast<size_t>(l)];
-          if (l == 0) {
-            const double shade =
-                std::clamp((p.z() - box->min.z()) / std::max(extent.z(), 1e-6), 0.0, 1.0);
-            const auto g = static_cast<uint8_t>(200 - 170 * shade);
-            c = {g, g, g};
-          }
-          std::copy(c.begin(), c.end(), rgb.begin() + static_cast<std::ptrdiff_t>(i * 3));
-          ++drawn;
-        }
+        drawn += Paint(*cloud, l, &canvas);
       }
     }
   }
-  if (absl::Status s = WritePng(args.out, width, height, rgb); !s.ok()) Fail(s, kExitFailure);
-  if (args.json) {
-    std::cout << nlohmann::json{{"map_id", args.map_id},
-                                {"version", version},
-                                {"width", width},
-                                {"height", height},
-                                {"pixel_m", pixel},
-                                {"points_drawn", drawn},
-                                {"skipped_parts", skipped_tiles},
-                                {"png", args.out}}
-                     .dump(2)
-              << "\n";
-    return;
+  if (absl::Status s = WritePng(args.out, canvas.width, canvas.height, canvas.rgb); !s.ok()) {
+    Fail(s, kExitFailure);
   }
-  std::cout << absl::StrFormat(
-      "rendered map %s at version %d: %d x %d px of %g m, %d points -> %s\n", args.map_id, version,
-      width, height, pixel, drawn, args.out);
+  PrintRendered(args, canvas, version, drawn, skipped_tiles);
 }
 
 void AddCommon(CLI::App* command, QueryArgs* args, bool with_version = true) {
