@@ -169,18 +169,23 @@ absl::Status WritePlyMesh(const std::string& path, const TriangleMesh& mesh,
   return absl::OkStatus();
 }
 
-absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot open mesh ", path));
-  auto bad = [&](const std::string& what) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ": ", what));
-  };
-  std::string line;
-  if (!std::getline(in, line) || line != "ply") return bad("not a PLY file");
+namespace {
+
+// What the header of a PLY file declares, in the subset ReadPlyMesh reads.
+struct PlyHeader {
   int64_t num_vertices = -1;
   int64_t num_faces = -1;
-  int vertex_props = 0;
+  int vertex_props = 0;  // float properties of a vertex, x y z first
   bool binary_le = false;
+};
+
+absl::Status BadPly(const std::string& path, const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat(path, ": ", what));
+}
+
+// Reads the header lines after "ply" up to end_header.
+absl::Status ReadPlyHeader(std::istream& in, const std::string& path, PlyHeader* h) {
+  std::string line;
   std::string element;
   while (std::getline(in, line)) {
     std::istringstream words(line);
@@ -189,55 +194,69 @@ absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
     if (word == "format") {
       std::string fmt;
       words >> fmt;
-      binary_le = fmt == "binary_little_endian";
+      h->binary_le = fmt == "binary_little_endian";
     } else if (word == "element") {
       int64_t count = -1;
       words >> element >> count;
       if (element == "vertex")
-        num_vertices = count;
+        h->num_vertices = count;
       else if (element == "face")
-        num_faces = count;
+        h->num_faces = count;
       else
-        return bad(absl::StrCat("unsupported element '", element, "'"));
+        return BadPly(path, absl::StrCat("unsupported element '", element, "'"));
     } else if (word == "property") {
       std::string type;
       words >> type;
       if (element == "vertex") {
-        if (type != "float") return bad("vertex properties must be float");
-        ++vertex_props;
+        if (type != "float") return BadPly(path, "vertex properties must be float");
+        ++h->vertex_props;
       } else if (element == "face") {
         std::string count_type, index_type;
         words >> count_type >> index_type;
         if (type != "list" || count_type != "uchar" ||
             (index_type != "int" && index_type != "uint")) {
-          return bad("face property must be 'list uchar int'");
+          return BadPly(path, "face property must be 'list uchar int'");
         }
       }
     } else if (word == "end_header") {
       break;
     } else if (word != "comment" && word != "obj_info") {
-      return bad(absl::StrCat("unexpected header line '", line, "'"));
+      return BadPly(path, absl::StrCat("unexpected header line '", line, "'"));
     }
   }
-  if (!binary_le) return bad("only binary_little_endian PLY is supported");
-  if (num_vertices < 0 || num_faces < 0 || vertex_props < 3) {
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot open mesh ", path));
+  auto bad = [&](const std::string& what) { return BadPly(path, what); };
+  std::string line;
+  if (!std::getline(in, line) || line != "ply") return bad("not a PLY file");
+  PlyHeader h;
+  if (absl::Status s = ReadPlyHeader(in, path, &h); !s.ok()) return s;
+  if (!h.binary_le) return bad("only binary_little_endian PLY is supported");
+  if (h.num_vertices < 0 || h.num_faces < 0 || h.vertex_props < 3) {
     return bad("needs vertex (x y z) and face elements");
   }
   TriangleMesh mesh;
-  mesh.vertices.resize(static_cast<size_t>(num_vertices));
-  std::vector<float> row(static_cast<size_t>(vertex_props));
+  mesh.vertices.resize(static_cast<size_t>(h.num_vertices));
+  std::vector<float> row(static_cast<size_t>(h.vertex_props));
   for (auto& v : mesh.vertices) {
-    in.read(reinterpret_cast<char*>(row.data()), static_cast<std::streamsize>(4 * row.size()));
+    in.read(reinterpret_cast<char*>(row.data()),
+            static_cast<std::streamsize>(sizeof(float) * row.size()));
     v = Eigen::Vector3f(row[0], row[1], row[2]);
   }
-  mesh.triangles.resize(static_cast<size_t>(num_faces));
+  mesh.triangles.resize(static_cast<size_t>(h.num_faces));
   for (auto& t : mesh.triangles) {
     const int n = in.get();
     int32_t idx[3];
     if (n != 3) return bad("only triangle faces are supported");
     in.read(reinterpret_cast<char*>(idx), sizeof(idx));
     for (int k = 0; k < 3; ++k) {
-      if (idx[k] < 0 || idx[k] >= num_vertices) return bad("face index out of range");
+      if (idx[k] < 0 || idx[k] >= h.num_vertices) return bad("face index out of range");
       t[k] = idx[k];
     }
   }

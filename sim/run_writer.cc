@@ -49,6 +49,62 @@ absl::Status WriteLaserRun(Simulator& simulator, const fs::path& dir) {
   return io::WriteExtrinsicFile((dir / "extrinsic.txt").string(), simulator.laser_extrinsic());
 }
 
+// Every scan of the main sensor as dir/<scan file> with its labels as labels_dir/<label file>;
+// their odometry and true poses appended. Returns the points written.
+absl::StatusOr<size_t> WriteScans(Simulator& simulator, const fs::path& dir,
+                                  const fs::path& labels_dir,
+                                  std::vector<io::StampedPose>* odometry,
+                                  std::vector<io::StampedPose>* truth) {
+  static_assert(sizeof(int32_t) == 4, "labels are int32");
+  size_t points = 0;
+  for (int i = 0; i < simulator.num_scans(); ++i) {
+    absl::StatusOr<SimulatedScan> scan = simulator.Scan(i);
+    if (!scan.ok()) return scan.status();
+    const std::string path = (dir / ScanFileName(i)).string();
+    if (absl::Status s = io::WriteScanFile(path, scan->cloud); !s.ok()) return s;
+    const std::string labels(reinterpret_cast<const char*>(scan->labels.data()),
+                             sizeof(int32_t) * scan->labels.size());
+    if (absl::Status s = WriteText(labels_dir / LabelFileName(i), labels); !s.ok()) return s;
+    odometry->push_back({scan->stamp_ns, scan->odometry});
+    truth->push_back({scan->stamp_ns, scan->truth});
+    points += scan->cloud.size();
+  }
+  return points;
+}
+
+// labels/surfaces.json: what the label values mean.
+json LabelsLegend(const Simulator& simulator) {
+  json surfaces = json::array();
+  for (const std::string& id : simulator.surface_ids()) surfaces.push_back(id);
+  return {{"labels", "int32 little-endian, one per point of the scan file, same order"},
+          {"surfaces", surfaces},
+          {"noise", kLabelNoise},
+          {"mixed_pixel", kLabelMixedPixel}};
+}
+
+// simulation.json: how the run was made.
+json SimulationInfo(const Simulator& simulator, const SimulationOptions& options,
+                    const std::string& scene_path, size_t points) {
+  json info;
+  info["format"] = "hybridmap.simulation";
+  info["version"] = 1;
+  info["scene"] = fs::path(scene_path).filename().string();
+  info["sensor"] = SensorTypeName(options.sensor);
+  info["mode"] = options.mode == RunMode::kStopAndScan ? "stop_and_scan" : "continuous";
+  info["seed"] = options.seed;
+  info["robot"] = options.robot;
+  info["scans"] = simulator.num_scans();
+  info["points"] = points;
+  info["people"] = options.people;
+  info["odometry"] = {{"scale_error", options.odometry.scale_error},
+                      {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
+                      {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
+                      {"yaw_noise_rad_per_sqrt_m", options.odometry.yaw_noise_rad_per_sqrt_m}};
+  if (options.mode == RunMode::kContinuous) info["rate_hz"] = options.rate_hz;
+  if (simulator.has_planar_laser()) info["planar_laser"] = kLaserDir;
+  return info;
+}
+
 }  // namespace
 
 std::string ScanFileName(int index) {
@@ -104,22 +160,10 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   const fs::path labels_dir = fs::path(out_dir) / kLabelsDir;
   fs::create_directories(labels_dir, ec);
   if (ec) return absl::InternalError(absl::StrCat("cannot create ", labels_dir.string()));
-  static_assert(sizeof(int32_t) == 4, "labels are int32");
-  std::vector<io::StampedPose> odometry, truth;
-  size_t points = 0;
-  for (int i = 0; i < simulator.num_scans(); ++i) {
-    absl::StatusOr<SimulatedScan> scan = simulator.Scan(i);
-    if (!scan.ok()) return scan.status();
-    const std::string path = (fs::path(out_dir) / ScanFileName(i)).string();
-    if (absl::Status s = io::WriteScanFile(path, scan->cloud); !s.ok()) return s;
-    const std::string labels(reinterpret_cast<const char*>(scan->labels.data()),
-                             sizeof(int32_t) * scan->labels.size());
-    if (absl::Status s = WriteText(labels_dir / LabelFileName(i), labels); !s.ok()) return s;
-    odometry.push_back({scan->stamp_ns, scan->odometry});
-    truth.push_back({scan->stamp_ns, scan->truth});
-    points += scan->cloud.size();
-  }
   const fs::path dir(out_dir);
+  std::vector<io::StampedPose> odometry, truth;
+  absl::StatusOr<size_t> points = WriteScans(simulator, dir, labels_dir, &odometry, &truth);
+  if (!points.ok()) return points.status();
   if (absl::Status s = io::WriteTumFile((dir / "poses.txt").string(), odometry); !s.ok()) return s;
   if (absl::Status s = io::WriteTumFile((dir / "groundtruth.txt").string(), truth); !s.ok())
     return s;
@@ -131,13 +175,9 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
   if (absl::Status s = WriteText(dir / "objects.json", ObjectsJson(simulator.objects())); !s.ok()) {
     return s;
   }
-  json surfaces = json::array();
-  for (const std::string& id : simulator.surface_ids()) surfaces.push_back(id);
-  json legend = {{"labels", "int32 little-endian, one per point of the scan file, same order"},
-                 {"surfaces", surfaces},
-                 {"noise", kLabelNoise},
-                 {"mixed_pixel", kLabelMixedPixel}};
-  if (absl::Status s = WriteText(labels_dir / "surfaces.json", legend.dump(1) + "\n"); !s.ok()) {
+  if (absl::Status s =
+          WriteText(labels_dir / "surfaces.json", LabelsLegend(simulator).dump(1) + "\n");
+      !s.ok()) {
     return s;
   }
   if (!simulator.people().empty()) {
@@ -152,24 +192,8 @@ absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,
     if (ec)
       return absl::InternalError(absl::StrCat("cannot copy ", scene_path, ": ", ec.message()));
   }
-  json info;
-  info["format"] = "hybridmap.simulation";
-  info["version"] = 1;
-  info["scene"] = fs::path(scene_path).filename().string();
-  info["sensor"] = SensorTypeName(options.sensor);
-  info["mode"] = options.mode == RunMode::kStopAndScan ? "stop_and_scan" : "continuous";
-  info["seed"] = options.seed;
-  info["robot"] = options.robot;
-  info["scans"] = simulator.num_scans();
-  info["points"] = points;
-  info["people"] = options.people;
-  info["odometry"] = {{"scale_error", options.odometry.scale_error},
-                      {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
-                      {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
-                      {"yaw_noise_rad_per_sqrt_m", options.odometry.yaw_noise_rad_per_sqrt_m}};
-  if (options.mode == RunMode::kContinuous) info["rate_hz"] = options.rate_hz;
-  if (simulator.has_planar_laser()) info["planar_laser"] = kLaserDir;
-  return WriteText(dir / "simulation.json", info.dump(2) + "\n");
+  return WriteText(dir / "simulation.json",
+                   SimulationInfo(simulator, options, scene_path, *points).dump(2) + "\n");
 }
 
 }  // namespace hybridmap::sim

@@ -109,89 +109,80 @@ Wall ParseWall(const json& j, const std::string& where) {
   return w;
 }
 
-Scene ParseSceneJson(const json& root, const std::string& base_dir, const std::string& what) {
-  CheckKeys(root, what,
-            {"format", "version", "name", "floor", "ceilings", "walls", "objects", "robot"},
-            {"models_dir", "people", "description"});
+// root[key], which must be an array.
+const json& ArrayAt(const json& root, const char* key, const std::string& what) {
+  if (!root[key].is_array()) Fail(absl::StrCat(what, ".", key), "must be an array");
+  return root[key];
+}
+
+void CheckFormat(const json& root, const std::string& what) {
   if (root["format"] != kSceneFormat)
     Fail(what + ".format", absl::StrCat("must be \"", kSceneFormat, "\""));
   if (!root["version"].is_number_integer() || root["version"].get<int>() != kSceneFormatVersion) {
     Fail(what + ".version", absl::StrCat("must be ", kSceneFormatVersion,
                                          " (this build reads version ", kSceneFormatVersion, ")"));
   }
-  Scene s;
-  s.name = String(root["name"], what + ".name");
+}
+
+// models_dir (default "models"), relative to the scene file's directory unless absolute.
+std::string ModelsDir(const json& root, const std::string& base_dir, const std::string& what) {
   const std::string models = root.contains("models_dir")
                                  ? String(root["models_dir"], what + ".models_dir")
                                  : std::string("models");
-  s.models_dir = fs::path(models).is_absolute()
-                     ? models
-                     : (fs::path(base_dir) / models).lexically_normal().string();
-  const json& floor = root["floor"];
-  CheckKeys(floor, what + ".floor", {"min", "max"});
-  s.floor_min = Point2(floor["min"], what + ".floor.min");
-  s.floor_max = Point2(floor["max"], what + ".floor.max");
-  if ((s.floor_max.array() <= s.floor_min.array()).any())
-    Fail(what + ".floor", "max must exceed min");
-  auto array = [&](const char* key) -> const json& {
-    if (!root[key].is_array()) Fail(absl::StrCat(what, ".", key), "must be an array");
-    return root[key];
-  };
-  for (size_t i = 0; i < array("ceilings").size(); ++i) {
-    const std::string w = absl::StrCat(what, ".ceilings[", i, "]");
-    const json& c = root["ceilings"][i];
-    CheckKeys(c, w, {"min", "max", "height_m"}, {"name"});
-    CeilingRegion region;
-    if (c.contains("name")) region.name = String(c["name"], w + ".name");
-    region.min = Point2(c["min"], w + ".min");
-    region.max = Point2(c["max"], w + ".max");
-    region.height_m = Positive(c["height_m"], w + ".height_m");
-    if ((region.max.array() <= region.min.array()).any()) Fail(w, "max must exceed min");
-    s.ceilings.push_back(region);
-  }
-  for (size_t i = 0; i < array("walls").size(); ++i) {
-    s.walls.push_back(ParseWall(root["walls"][i], absl::StrCat(what, ".walls[", i, "]")));
-  }
-  std::set<std::string> ids;
-  for (size_t i = 0; i < array("objects").size(); ++i) {
-    const std::string w = absl::StrCat(what, ".objects[", i, "]");
-    const json& o = root["objects"][i];
-    CheckKeys(o, w, {"id", "model", "x", "y"}, {"z", "yaw_deg"});
-    PlacedObject p;
-    p.id = String(o["id"], w + ".id");
-    if (!ids.insert(p.id).second) Fail(w + ".id", absl::StrCat("duplicate id '", p.id, "'"));
-    p.model_id = String(o["model"], w + ".model");
-    p.position = Eigen::Vector3d(Number(o["x"], w + ".x"), Number(o["y"], w + ".y"),
-                                 o.contains("z") ? Number(o["z"], w + ".z") : 0.0);
-    p.yaw_rad = o.contains("yaw_deg") ? Number(o["yaw_deg"], w + ".yaw_deg") * kDegToRad : 0.0;
-    s.objects.push_back(p);
-  }
-  if (root.contains("people")) {
-    if (!root["people"].is_array()) Fail(what + ".people", "must be an array");
-    for (size_t i = 0; i < root["people"].size(); ++i) {
-      const std::string w = absl::StrCat(what, ".people[", i, "]");
-      const json& o = root["people"][i];
-      CheckKeys(o, w, {"id", "path"}, {"speed_m_s", "radius_m", "height_m"});
-      Person p;
-      p.id = String(o["id"], w + ".id");
-      p.path = Path(o["path"], w + ".path");
-      if (o.contains("speed_m_s")) p.speed_m_s = Positive(o["speed_m_s"], w + ".speed_m_s");
-      if (o.contains("radius_m")) p.radius_m = Positive(o["radius_m"], w + ".radius_m");
-      if (o.contains("height_m")) p.height_m = Positive(o["height_m"], w + ".height_m");
-      s.people.push_back(p);
-    }
-  }
-  const json& robot = root["robot"];
+  return fs::path(models).is_absolute() ? models
+                                        : (fs::path(base_dir) / models).lexically_normal().string();
+}
+
+CeilingRegion ParseCeiling(const json& c, const std::string& w) {
+  CheckKeys(c, w, {"min", "max", "height_m"}, {"name"});
+  CeilingRegion region;
+  if (c.contains("name")) region.name = String(c["name"], w + ".name");
+  region.min = Point2(c["min"], w + ".min");
+  region.max = Point2(c["max"], w + ".max");
+  region.height_m = Positive(c["height_m"], w + ".height_m");
+  if ((region.max.array() <= region.min.array()).any()) Fail(w, "max must exceed min");
+  return region;
+}
+
+// An object; its id must not be in `ids` yet (it is added).
+PlacedObject ParseObject(const json& o, const std::string& w, std::set<std::string>* ids) {
+  CheckKeys(o, w, {"id", "model", "x", "y"}, {"z", "yaw_deg"});
+  PlacedObject p;
+  p.id = String(o["id"], w + ".id");
+  if (!ids->insert(p.id).second) Fail(w + ".id", absl::StrCat("duplicate id '", p.id, "'"));
+  p.model_id = String(o["model"], w + ".model");
+  p.position = Eigen::Vector3d(Number(o["x"], w + ".x"), Number(o["y"], w + ".y"),
+                               o.contains("z") ? Number(o["z"], w + ".z") : 0.0);
+  p.yaw_rad = o.contains("yaw_deg") ? Number(o["yaw_deg"], w + ".yaw_deg") * kDegToRad : 0.0;
+  return p;
+}
+
+Person ParsePerson(const json& o, const std::string& w) {
+  CheckKeys(o, w, {"id", "path"}, {"speed_m_s", "radius_m", "height_m"});
+  Person p;
+  p.id = String(o["id"], w + ".id");
+  p.path = Path(o["path"], w + ".path");
+  if (o.contains("speed_m_s")) p.speed_m_s = Positive(o["speed_m_s"], w + ".speed_m_s");
+  if (o.contains("radius_m")) p.radius_m = Positive(o["radius_m"], w + ".radius_m");
+  if (o.contains("height_m")) p.height_m = Positive(o["height_m"], w + ".height_m");
+  return p;
+}
+
+// The robot's path and its extra paths into `s`.
+void ParseRobot(const json& robot, const std::string& what, Scene* s) {
   CheckKeys(robot, what + ".robot", {"path"}, {"extra_paths"});
-  s.robot_path = Path(robot["path"], what + ".robot.path");
+  s->robot_path = Path(robot["path"], what + ".robot.path");
   if (robot.contains("extra_paths")) {
     if (!robot["extra_paths"].is_array()) Fail(what + ".robot.extra_paths", "must be an array");
     for (size_t i = 0; i < robot["extra_paths"].size(); ++i) {
-      s.extra_robot_paths.push_back(
+      s->extra_robot_paths.push_back(
           Path(robot["extra_paths"][i], absl::StrCat(what, ".robot.extra_paths[", i, "]")));
     }
   }
-  // Everything that moves or stands must be on the floor.
+}
+
+// Everything that moves or stands must be on the floor.
+void CheckOnFloor(const Scene& s, const std::string& what) {
   auto inside = [&s](const Eigen::Vector2d& p) {
     return (p.array() >= s.floor_min.array()).all() && (p.array() <= s.floor_max.array()).all();
   };
@@ -212,6 +203,43 @@ Scene ParseSceneJson(const json& root, const std::string& base_dir, const std::s
       Fail(absl::StrCat(what, ".objects[", i, "]"), "is outside the floor");
     }
   }
+}
+
+Scene ParseSceneJson(const json& root, const std::string& base_dir, const std::string& what) {
+  CheckKeys(root, what,
+            {"format", "version", "name", "floor", "ceilings", "walls", "objects", "robot"},
+            {"models_dir", "people", "description"});
+  CheckFormat(root, what);
+  Scene s;
+  s.name = String(root["name"], what + ".name");
+  s.models_dir = ModelsDir(root, base_dir, what);
+  const json& floor = root["floor"];
+  CheckKeys(floor, what + ".floor", {"min", "max"});
+  s.floor_min = Point2(floor["min"], what + ".floor.min");
+  s.floor_max = Point2(floor["max"], what + ".floor.max");
+  if ((s.floor_max.array() <= s.floor_min.array()).any())
+    Fail(what + ".floor", "max must exceed min");
+  const json& ceilings = ArrayAt(root, "ceilings", what);
+  for (size_t i = 0; i < ceilings.size(); ++i) {
+    s.ceilings.push_back(ParseCeiling(ceilings[i], absl::StrCat(what, ".ceilings[", i, "]")));
+  }
+  const json& walls = ArrayAt(root, "walls", what);
+  for (size_t i = 0; i < walls.size(); ++i) {
+    s.walls.push_back(ParseWall(walls[i], absl::StrCat(what, ".walls[", i, "]")));
+  }
+  std::set<std::string> ids;
+  const json& objects = ArrayAt(root, "objects", what);
+  for (size_t i = 0; i < objects.size(); ++i) {
+    s.objects.push_back(ParseObject(objects[i], absl::StrCat(what, ".objects[", i, "]"), &ids));
+  }
+  if (root.contains("people")) {
+    if (!root["people"].is_array()) Fail(what + ".people", "must be an array");
+    for (size_t i = 0; i < root["people"].size(); ++i) {
+      s.people.push_back(ParsePerson(root["people"][i], absl::StrCat(what, ".people[", i, "]")));
+    }
+  }
+  ParseRobot(root["robot"], what, &s);
+  CheckOnFloor(s, what);
   return s;
 }
 
