@@ -277,66 +277,51 @@ absl::StatusOr<const mapping::RecognitionLibrary*> HybridScheduler::LibraryFor(
   return &libraries_[map_name].library;
 }
 
-absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_name) {
-  const Clock::time_point start = Clock::now();
-  HybridPassReport report;
-  report.map_name = map_name;
-  absl::StatusOr<storage::MapRecord> map = reader_->GetMap(map_name);
-  if (!map.ok()) return map.status();
-  absl::StatusOr<storage::HybridState> state = reader_->GetHybridState(map_name);
-  if (!state.ok()) return state.status();
-  const core::Version source = state->latest_version;
-  report.source_version = source;
-  if (source == 0 || state->current()) return report;
-  absl::StatusOr<core::Version> oldest = reader_->OldestVersion(map_name);
-  if (!oldest.ok()) return oldest.status();
+namespace {
 
+// What a pass starts from: the hybrid layers at the source version and the content hash of each
+// of their tiles; unless the pass is full, the boxes of the point tiles changed since the last
+// pass (empty: no point changed).
+struct PassStart {
   core::HybridMap previous;
   std::map<core::TileKey, uint64_t> hashes;
-  if (absl::Status s = LoadHybrid(*reader_, map_name, source, &previous, &hashes); !s.ok()) {
+  std::optional<std::vector<Eigen::AlignedBox3f>> dirty;
+};
+
+// Reads what a pass over state.latest_version starts from; sets report->rebuild and ->full.
+absl::Status StartPass(storage::MapStore& reader, const std::string& map_name,
+                       const storage::MapRecord& map, const storage::HybridState& state,
+                       core::Version oldest, HybridPassReport* report, PassStart* out) {
+  const core::Version source = state.latest_version;
+  if (absl::Status s = LoadHybrid(reader, map_name, source, &out->previous, &out->hashes);
+      !s.ok()) {
     return s;
   }
   // Incremental when the last pass's source is still readable history; else the whole map.
-  std::optional<std::vector<Eigen::AlignedBox3f>> dirty;
   // A requested rebuild is a full pass whatever the history (docs/hybrid.md, "Rebuilds").
-  report.rebuild = state->rebuild_requested_ns > 0;
-  report.full = report.rebuild || state->source_version == 0 || state->source_version < *oldest ||
-                hashes.empty();
-  if (!report.full) {
-    absl::StatusOr<std::vector<Eigen::AlignedBox3f>> boxes =
-        DirtyBoxes(*reader_, map_name, state->source_version, source, map->settings.tile_edge_m);
-    if (!boxes.ok()) return boxes.status();
-    if (boxes->empty()) {  // only versions without point changes since the last pass
-      if (absl::Status s = writer_->RecordHybridCovered(map_name, source); !s.ok()) return s;
-      ++passes_done_;
-      return report;
-    }
-    dirty = *std::move(boxes);
-  }
-  absl::StatusOr<const mapping::RecognitionLibrary*> library = LibraryFor(map_name);
-  if (!library.ok()) return library.status();
-  const double edge = map->settings.tile_edge_m;
-  PointLoader load = [&](const TileFilter& wanted) -> absl::StatusOr<core::PointCloud> {
-    absl::StatusOr<core::PointCloud> points = LoadPoints(*reader_, map_name, source, edge, wanted);
-    if (points.ok()) report.input_points += points->size();
-    return points;
-  };
+  report->rebuild = state.rebuild_requested_ns > 0;
+  report->full = report->rebuild || state.source_version == 0 || state.source_version < oldest ||
+                 out->hashes.empty();
+  if (report->full) return absl::OkStatus();
+  absl::StatusOr<std::vector<Eigen::AlignedBox3f>> boxes =
+      DirtyBoxes(reader, map_name, state.source_version, source, map.settings.tile_edge_m);
+  if (!boxes.ok()) return boxes.status();
+  out->dirty = *std::move(boxes);
+  return absl::OkStatus();
+}
 
-  absl::StatusOr<core::HybridMap> result =
-      builder_(HybridPassInput{load, &previous, dirty, *library});
-  if (!result.ok()) return result.status();
-
+// The tiles of `result` as a version commit against the stored hybrid tiles (`hashes`): a tile
+// is put when its bytes differ from the stored one's, a stored tile not written is removed.
+absl::StatusOr<storage::VersionCommit> EncodeCommit(
+    const core::HybridMap& result, double tile_edge_m,
+    const std::map<core::TileKey, uint64_t>& hashes) {
   core::HybridEncodeOptions encode;
-  encode.tile_edge_m = map->settings.tile_edge_m;
+  encode.tile_edge_m = tile_edge_m;
   encode.target_part_bytes = storage::kTargetTilePartBytes;
-  absl::StatusOr<std::vector<core::HybridTile>> tiles = core::EncodeHybridTiles(*result, encode);
+  absl::StatusOr<std::vector<core::HybridTile>> tiles = core::EncodeHybridTiles(result, encode);
   if (!tiles.ok()) return Annotate(tiles.status(), "encoding the hybrid layers");
 
   storage::VersionCommit commit;
-  commit.map_name = map_name;
-  commit.cause = kHybridPassCause;
-  commit.hybrid_source_version = source;
-  commit.hybrid_rebuild_ns = state->rebuild_requested_ns;
   std::set<core::TileKey> written;
   for (core::HybridTile& tile : *tiles) {
     storage::TileWrite write;
@@ -353,30 +338,93 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   for (const auto& [key, hash] : hashes) {
     if (!written.count(key)) commit.remove_tiles.push_back(key);
   }
-  report.tiles_put = commit.put_tiles.size();
-  report.tiles_removed = commit.remove_tiles.size();
+  return commit;
+}
+
+// Commits `commit`; when it changes no tile, only records that its source version is covered.
+// Returns the version committed, 0 when none.
+absl::StatusOr<core::Version> CommitOrRecordCovered(storage::MapStore& writer,
+                                                    const storage::VersionCommit& commit) {
   if (commit.put_tiles.empty() && commit.remove_tiles.empty()) {
-    if (absl::Status s =
-            writer_->RecordHybridCovered(map_name, source, state->rebuild_requested_ns);
+    if (absl::Status s = writer.RecordHybridCovered(commit.map_name, commit.hybrid_source_version,
+                                                    commit.hybrid_rebuild_ns);
         !s.ok()) {
       return s;
     }
-  } else {
-    absl::StatusOr<core::Version> v = writer_->CommitVersion(commit);
-    if (!v.ok()) return Annotate(v.status(), "committing the hybrid pass");
-    report.committed_version = *v;
-    if (options_.on_commit) options_.on_commit(map_name, *v);
+    return 0;
   }
-  ++passes_done_;
-  report.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  absl::StatusOr<core::Version> v = writer.CommitVersion(commit);
+  if (!v.ok()) return Annotate(v.status(), "committing the hybrid pass");
+  return *v;
+}
+
+void LogPass(const HybridPassReport& report, const core::HybridMap& result) {
   spdlog::info(
       "map \"{}\": hybrid pass over version {} ({}, {} points) -> {} planes, {} objects, {} "
       "meshes, {} clusters; version {} ({} tiles put, {} removed) in {:.2f} s",
-      map_name, source,
+      report.map_name, report.source_version,
       report.rebuild ? "full, requested" : (report.full ? "full" : "dirty region"),
-      report.input_points, result->planes.size(), result->objects.size(), result->meshes.size(),
-      result->clusters.size(), report.committed_version, report.tiles_put, report.tiles_removed,
+      report.input_points, result.planes.size(), result.objects.size(), result.meshes.size(),
+      result.clusters.size(), report.committed_version, report.tiles_put, report.tiles_removed,
       report.seconds);
+}
+
+}  // namespace
+
+absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_name) {
+  const Clock::time_point start = Clock::now();
+  HybridPassReport report;
+  report.map_name = map_name;
+  absl::StatusOr<storage::MapRecord> map = reader_->GetMap(map_name);
+  if (!map.ok()) return map.status();
+  absl::StatusOr<storage::HybridState> state = reader_->GetHybridState(map_name);
+  if (!state.ok()) return state.status();
+  const core::Version source = state->latest_version;
+  report.source_version = source;
+  if (source == 0 || state->current()) return report;
+  absl::StatusOr<core::Version> oldest = reader_->OldestVersion(map_name);
+  if (!oldest.ok()) return oldest.status();
+
+  PassStart in;
+  if (absl::Status s = StartPass(*reader_, map_name, *map, *state, *oldest, &report, &in);
+      !s.ok()) {
+    return s;
+  }
+  if (in.dirty.has_value() && in.dirty->empty()) {
+    // Only versions without point changes since the last pass.
+    if (absl::Status s = writer_->RecordHybridCovered(map_name, source); !s.ok()) return s;
+    ++passes_done_;
+    return report;
+  }
+  absl::StatusOr<const mapping::RecognitionLibrary*> library = LibraryFor(map_name);
+  if (!library.ok()) return library.status();
+  const double edge = map->settings.tile_edge_m;
+  PointLoader load = [&](const TileFilter& wanted) -> absl::StatusOr<core::PointCloud> {
+    absl::StatusOr<core::PointCloud> points = LoadPoints(*reader_, map_name, source, edge, wanted);
+    if (points.ok()) report.input_points += points->size();
+    return points;
+  };
+
+  absl::StatusOr<core::HybridMap> result =
+      builder_(HybridPassInput{load, &in.previous, in.dirty, *library});
+  if (!result.ok()) return result.status();
+
+  absl::StatusOr<storage::VersionCommit> commit =
+      EncodeCommit(*result, map->settings.tile_edge_m, in.hashes);
+  if (!commit.ok()) return commit.status();
+  commit->map_name = map_name;
+  commit->cause = kHybridPassCause;
+  commit->hybrid_source_version = source;
+  commit->hybrid_rebuild_ns = state->rebuild_requested_ns;
+  report.tiles_put = commit->put_tiles.size();
+  report.tiles_removed = commit->remove_tiles.size();
+  absl::StatusOr<core::Version> committed = CommitOrRecordCovered(*writer_, *commit);
+  if (!committed.ok()) return committed.status();
+  report.committed_version = *committed;
+  if (*committed != 0 && options_.on_commit) options_.on_commit(map_name, *committed);
+  ++passes_done_;
+  report.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  LogPass(report, *result);
   return report;
 }
 
