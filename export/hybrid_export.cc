@@ -348,95 +348,136 @@ class PlyBody {
   size_t pos_ = 0;
 };
 
-}  // namespace
+constexpr absl::string_view kPlyEndHeader = "end_header\n";
 
-absl::StatusOr<core::TriangleMesh> ParsePlyMesh(absl::string_view bytes, uint32_t max_vertices,
-                                                uint32_t max_faces) {
-  auto bad = [](const std::string& what) {
-    return absl::InvalidArgumentError(absl::StrCat("PLY: ", what));
-  };
-  const size_t end = bytes.find("end_header\n");
-  if (bytes.substr(0, 4) != "ply\n" && bytes.substr(0, 5) != "ply\r\n") {
-    return bad("not a PLY file (no 'ply' magic line)");
-  }
-  if (end == absl::string_view::npos) return bad("no end_header line");
-  std::istringstream header{std::string(bytes.substr(0, end))};
-  std::string line, format, element;
+absl::Status BadPly(const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat("PLY: ", what));
+}
+
+// What a PLY header declares: its format, element counts (-1: absent) and properties.
+struct PlyLayout {
+  std::string format;
   int64_t vertices = -1, faces = -1;
   std::vector<PlyProperty> vprops, fprops;
+};
+
+// The header's lines (before end_header) into `out`.
+absl::Status ParsePlyHeader(absl::string_view text, PlyLayout* out) {
+  std::istringstream header{std::string(text)};
+  std::string line, element;
   while (std::getline(header, line)) {
     std::istringstream w(line);
     std::string word;
     w >> word;
     if (word == "format") {
-      w >> format;
+      w >> out->format;
     } else if (word == "element") {
       int64_t n = -1;
       w >> element >> n;
-      if (n < 0) return bad(absl::StrCat("element '", element, "' has no count"));
+      if (n < 0) return BadPly(absl::StrCat("element '", element, "' has no count"));
       if (element == "vertex")
-        vertices = n;
+        out->vertices = n;
       else if (element == "face")
-        faces = n;
+        out->faces = n;
       else
-        return bad(absl::StrCat("unsupported element '", element, "' (vertex and face only)"));
+        return BadPly(absl::StrCat("unsupported element '", element, "' (vertex and face only)"));
     } else if (word == "property") {
       PlyProperty p;
       w >> p.type;
       if (p.type == "list") w >> p.count_type >> p.type;
       w >> p.name;
       if (TypeSize(p.type) == 0 || (!p.count_type.empty() && TypeSize(p.count_type) == 0)) {
-        return bad(absl::StrCat("unknown property type in '", line, "'"));
+        return BadPly(absl::StrCat("unknown property type in '", line, "'"));
       }
-      (element == "vertex" ? vprops : fprops).push_back(p);
+      (element == "vertex" ? out->vprops : out->fprops).push_back(p);
     }
   }
-  if (format != "binary_little_endian" && format != "ascii") {
-    return bad(
-        absl::StrCat("format '", format, "' is not supported (binary_little_endian, ascii)"));
+  return absl::OkStatus();
+}
+
+// A layout ParsePlyMesh reads: binary little-endian or ASCII, vertices starting with x y z, faces
+// with one list of indices, within the limits.
+absl::Status CheckPlyLayout(const PlyLayout& l, uint32_t max_vertices, uint32_t max_faces) {
+  if (l.format != "binary_little_endian" && l.format != "ascii") {
+    return BadPly(
+        absl::StrCat("format '", l.format, "' is not supported (binary_little_endian, ascii)"));
   }
-  if (vertices <= 0 || faces <= 0) return bad("needs a vertex and a face element, both non-empty");
-  if (vertices > max_vertices || faces > max_faces) {
-    return absl::ResourceExhaustedError(absl::StrCat("PLY has ", vertices, " vertices and ", faces,
-                                                     " faces; the limit is ", max_vertices, " and ",
-                                                     max_faces));
+  if (l.vertices <= 0 || l.faces <= 0) {
+    return BadPly("needs a vertex and a face element, both non-empty");
   }
-  if (vprops.size() < 3 || vprops[0].name != "x" || vprops[1].name != "y" ||
-      vprops[2].name != "z" || !vprops[0].count_type.empty()) {
-    return bad("vertex must start with x y z");
+  if (l.vertices > max_vertices || l.faces > max_faces) {
+    return absl::ResourceExhaustedError(absl::StrCat("PLY has ", l.vertices, " vertices and ",
+                                                     l.faces, " faces; the limit is ", max_vertices,
+                                                     " and ", max_faces));
   }
-  if (fprops.size() != 1 || fprops[0].count_type.empty()) {
-    return bad("face must have exactly one list property (vertex_indices)");
+  if (l.vprops.size() < 3 || l.vprops[0].name != "x" || l.vprops[1].name != "y" ||
+      l.vprops[2].name != "z" || !l.vprops[0].count_type.empty()) {
+    return BadPly("vertex must start with x y z");
   }
-  PlyBody body(bytes.substr(end + 11), format == "ascii");
-  core::TriangleMesh mesh;
-  mesh.vertices.resize(static_cast<size_t>(vertices));
-  for (int64_t i = 0; i < vertices; ++i) {
-    for (size_t k = 0; k < vprops.size(); ++k) {
+  if (l.fprops.size() != 1 || l.fprops[0].count_type.empty()) {
+    return BadPly("face must have exactly one list property (vertex_indices)");
+  }
+  return absl::OkStatus();
+}
+
+// The vertices' x y z (finite); their other properties are read and dropped.
+absl::Status ReadPlyVertices(const PlyLayout& l, PlyBody* body, core::TriangleMesh* mesh) {
+  mesh->vertices.resize(static_cast<size_t>(l.vertices));
+  for (int64_t i = 0; i < l.vertices; ++i) {
+    for (size_t k = 0; k < l.vprops.size(); ++k) {
       double v = 0;
-      if (vprops[k].count_type.size() || !body.Next(vprops[k].type, &v)) {
-        return bad(absl::StrCat("truncated in vertex ", i));
+      if (l.vprops[k].count_type.size() || !body->Next(l.vprops[k].type, &v)) {
+        return BadPly(absl::StrCat("truncated in vertex ", i));
       }
-      if (k < 3) mesh.vertices[static_cast<size_t>(i)][static_cast<int>(k)] = static_cast<float>(v);
+      if (k < 3) {
+        mesh->vertices[static_cast<size_t>(i)][static_cast<int>(k)] = static_cast<float>(v);
+      }
     }
-    if (!mesh.vertices[static_cast<size_t>(i)].allFinite()) {
-      return bad(absl::StrCat("vertex ", i, " is not finite"));
+    if (!mesh->vertices[static_cast<size_t>(i)].allFinite()) {
+      return BadPly(absl::StrCat("vertex ", i, " is not finite"));
     }
   }
-  mesh.triangles.resize(static_cast<size_t>(faces));
-  for (int64_t f = 0; f < faces; ++f) {
+  return absl::OkStatus();
+}
+
+// The faces, triangles only, each index below the vertex count.
+absl::Status ReadPlyFaces(const PlyLayout& l, PlyBody* body, core::TriangleMesh* mesh) {
+  mesh->triangles.resize(static_cast<size_t>(l.faces));
+  for (int64_t f = 0; f < l.faces; ++f) {
     double n = 0;
-    if (!body.Next(fprops[0].count_type, &n)) return bad(absl::StrCat("truncated in face ", f));
-    if (n != 3) return bad(absl::StrCat("face ", f, " has ", n, " corners; triangles only"));
+    if (!body->Next(l.fprops[0].count_type, &n))
+      return BadPly(absl::StrCat("truncated in face ", f));
+    if (n != 3) return BadPly(absl::StrCat("face ", f, " has ", n, " corners; triangles only"));
     for (int k = 0; k < 3; ++k) {
       double idx = 0;
-      if (!body.Next(fprops[0].type, &idx)) return bad(absl::StrCat("truncated in face ", f));
-      if (idx < 0 || idx >= static_cast<double>(vertices)) {
-        return bad(absl::StrCat("face ", f, " refers to vertex ", idx, " of ", vertices));
+      if (!body->Next(l.fprops[0].type, &idx)) {
+        return BadPly(absl::StrCat("truncated in face ", f));
       }
-      mesh.triangles[static_cast<size_t>(f)][k] = static_cast<int>(idx);
+      if (idx < 0 || idx >= static_cast<double>(l.vertices)) {
+        return BadPly(absl::StrCat("face ", f, " refers to vertex ", idx, " of ", l.vertices));
+      }
+      mesh->triangles[static_cast<size_t>(f)][k] = static_cast<int>(idx);
     }
   }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<core::TriangleMesh> ParsePlyMesh(absl::string_view bytes, uint32_t max_vertices,
+                                                uint32_t max_faces) {
+  const size_t end = bytes.find(kPlyEndHeader);
+  if (bytes.substr(0, 4) != "ply\n" && bytes.substr(0, 5) != "ply\r\n") {
+    return BadPly("not a PLY file (no 'ply' magic line)");
+  }
+  if (end == absl::string_view::npos) return BadPly("no end_header line");
+  PlyLayout layout;
+  if (absl::Status s = ParsePlyHeader(bytes.substr(0, end), &layout); !s.ok()) return s;
+  if (absl::Status s = CheckPlyLayout(layout, max_vertices, max_faces); !s.ok()) return s;
+  PlyBody body(bytes.substr(end + kPlyEndHeader.size()), layout.format == "ascii");
+  core::TriangleMesh mesh;
+  if (absl::Status s = ReadPlyVertices(layout, &body, &mesh); !s.ok()) return s;
+  if (absl::Status s = ReadPlyFaces(layout, &body, &mesh); !s.ok()) return s;
   return mesh;
 }
 

@@ -57,6 +57,56 @@ void FaceSet(const core::TriangleMesh& m, const Eigen::Vector3f& rgb, const std:
   absl::StrAppend(out, "        ]\n      }\n    }\n");
 }
 
+// Copies a model's VRML file into models_dir as <model id>.wrl and lists it in `result`.
+absl::Status CopyModel(const std::string& from, const std::string& models_dir,
+                       const std::string& model_id, ExportResult* result) {
+  std::error_code ec;
+  fs::create_directories(models_dir, ec);
+  const std::string target = (fs::path(models_dir) / (model_id + ".wrl")).string();
+  fs::copy_file(from, target, fs::copy_options::overwrite_existing, ec);
+  if (ec) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("cannot copy ", from, " to ", target, ": ", ec.message()));
+  }
+  result->files.push_back({target, fs::file_size(target)});
+  return absl::OkStatus();
+}
+
+// Objects: Transform { Inline <models dir>/<model>.wrl } when the model has a VRML file,
+// otherwise the model mesh (or the object's box) inlined as an IndexedFaceSet.
+absl::Status AppendObjects(const core::HybridMap& map, const ModelLibrary& library,
+                           const std::string& out_path, ExportResult* result, std::string* out) {
+  const std::string models_dir = SideDir(out_path, "models");
+  const std::string models_rel = SideDirName(out_path, "models");
+  std::set<std::string> copied;
+  absl::StrAppend(out, "DEF objects Group { children [\n");
+  for (const auto& o : map.objects) {
+    const Eigen::AngleAxisd aa(o.pose.rotation.normalized());
+    const Eigen::Vector3d axis = aa.angle() == 0.0 ? Eigen::Vector3d::UnitZ() : aa.axis();
+    absl::StrAppend(out, "  DEF ", DefName("object_", o.id), " Transform {\n    translation ",
+                    Vec(o.pose.translation.cast<float>()), "\n    rotation ",
+                    Vec(axis.cast<float>()), " ", Num(aa.angle()), "\n    children [\n");
+    auto it = library.find(o.model_id);
+    if (it != library.end() && !it->second.vrml_path.empty()) {
+      if (copied.insert(o.model_id).second) {
+        if (absl::Status s = CopyModel(it->second.vrml_path, models_dir, o.model_id, result);
+            !s.ok()) {
+          return s;
+        }
+      }
+      absl::StrAppend(out, "      Inline { url \"", models_rel, "/", o.model_id, ".wrl\" }\n");
+    } else {
+      const bool have_mesh = it != library.end() && !it->second.mesh.triangles.empty();
+      if (!have_mesh) result->objects_without_model.push_back(o.id);
+      FaceSet(have_mesh ? it->second.mesh : BoxMesh(o.size), kObjectColour, DefName("model_", o.id),
+              out);
+    }
+    absl::StrAppend(out, "    ]\n  }\n");
+  }
+  absl::StrAppend(out, "] }\n");
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<ExportResult> WriteVrml(const core::HybridMap& map, const ModelLibrary& library,
@@ -76,42 +126,7 @@ absl::StatusOr<ExportResult> WriteVrml(const core::HybridMap& map, const ModelLi
     PointSet(p.inliers, PlaneColour(p.kind), absl::StrCat("plane_", p.id), &out);
   }
   absl::StrAppend(&out, "] }\n");
-
-  // Objects: Transform { Inline <models dir>/<model>.wrl } when the model has a VRML file,
-  // otherwise the model mesh (or the object's box) inlined as an IndexedFaceSet.
-  const std::string models_dir = SideDir(out_path, "models");
-  const std::string models_rel = SideDirName(out_path, "models");
-  std::set<std::string> copied;
-  absl::StrAppend(&out, "DEF objects Group { children [\n");
-  for (const auto& o : map.objects) {
-    const Eigen::AngleAxisd aa(o.pose.rotation.normalized());
-    const Eigen::Vector3d axis = aa.angle() == 0.0 ? Eigen::Vector3d::UnitZ() : aa.axis();
-    absl::StrAppend(&out, "  DEF ", DefName("object_", o.id), " Transform {\n    translation ",
-                    Vec(o.pose.translation.cast<float>()), "\n    rotation ",
-                    Vec(axis.cast<float>()), " ", Num(aa.angle()), "\n    children [\n");
-    auto it = library.find(o.model_id);
-    if (it != library.end() && !it->second.vrml_path.empty()) {
-      if (copied.insert(o.model_id).second) {
-        std::error_code ec;
-        fs::create_directories(models_dir, ec);
-        const std::string target = (fs::path(models_dir) / (o.model_id + ".wrl")).string();
-        fs::copy_file(it->second.vrml_path, target, fs::copy_options::overwrite_existing, ec);
-        if (ec) {
-          return absl::FailedPreconditionError(absl::StrCat("cannot copy ", it->second.vrml_path,
-                                                            " to ", target, ": ", ec.message()));
-        }
-        result.files.push_back({target, fs::file_size(target)});
-      }
-      absl::StrAppend(&out, "      Inline { url \"", models_rel, "/", o.model_id, ".wrl\" }\n");
-    } else {
-      const bool have_mesh = it != library.end() && !it->second.mesh.triangles.empty();
-      if (!have_mesh) result.objects_without_model.push_back(o.id);
-      FaceSet(have_mesh ? it->second.mesh : BoxMesh(o.size), kObjectColour, DefName("model_", o.id),
-              &out);
-    }
-    absl::StrAppend(&out, "    ]\n  }\n");
-  }
-  absl::StrAppend(&out, "] }\n");
+  if (absl::Status s = AppendObjects(map, library, out_path, &result, &out); !s.ok()) return s;
 
   absl::StrAppend(&out, "DEF meshes Group { children [\n");
   for (const auto& m : map.meshes) {
