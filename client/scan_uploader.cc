@@ -137,8 +137,24 @@ class UploadRun {
   UploadResult Run();
 
  private:
+  // One StreamScans call: how far it got and how it failed.
+  struct StreamState {
+    size_t written = 0;  // entries of window_ written on this stream
+    absl::Status load_error;
+    uint64_t load_error_seq = 0;
+    bool write_failed = false;
+    bool read_failed = false;
+  };
   absl::Status Resume();
   absl::Status Stream();
+  // Writes the scans of window_ not yet written, loading more from the source, until
+  // max_unacked_scans are written and unacked, the source is done, or a load or a write fails.
+  void WriteWindow(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
+                   Watchdog& watchdog, StreamState* st);
+  // What a stream that was not cut by an out-of-order ack ended with, after Finish gave
+  // `status`; `drained`: every written scan was acknowledged.
+  absl::Status StreamOutcome(const StreamState& st, bool drained, grpc::Status status,
+                             bool watchdog_fired);
   absl::Status LoadScan(uint64_t seq);
   // Reads acks until the RECEIVED ack of window_.front(), collecting registration acks on the
   // way; false when the stream ended (sets *read_failed) or the ack is out of order (sets fatal_).
@@ -377,6 +393,70 @@ bool UploadRun::DrainRegistrations(grpc::ClientReaderWriter<v1::ScanUpload, v1::
   }
 }
 
+void UploadRun::WriteWindow(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream,
+                            Watchdog& watchdog, StreamState* st) {
+  while (st->load_error.ok() && st->written < options_.max_unacked_scans) {
+    if (st->written == window_.size()) {
+      const uint64_t next = window_.empty() ? confirmed_ + 1 : window_.back().seq + 1;
+      if (next > summary_.total) break;
+      st->load_error = LoadScan(next);
+      if (!st->load_error.ok()) {
+        st->load_error_seq = next;
+        break;
+      }
+    }
+    const Pending& pending = window_[st->written];
+    {
+      ScopedArm arm(watchdog, WaitBound());
+      for (const auto& message : pending.messages) {
+        if (!stream.Write(message)) {
+          st->write_failed = true;
+          break;
+        }
+      }
+    }
+    if (st->write_failed) break;
+    ++st->written;
+    ++summary_.scans_sent;
+    summary_.bytes_sent += pending.payload_bytes;
+  }
+}
+
+absl::Status UploadRun::StreamOutcome(const StreamState& st, bool drained, grpc::Status status,
+                                      bool watchdog_fired) {
+  if (drained && window_.empty()) {
+    // Nothing of the upload is at stake any more: a stream cancelled or ended with an error
+    // while waiting for registration acks leaves those results to the map
+    // (summary.registration_unknown); the scans are stored.
+    status = grpc::Status::OK;
+  }
+  const bool in_flight = !window_.empty() && st.written > 0;
+  if (watchdog_fired && !(drained && window_.empty())) {
+    failed_seq_ = window_.empty() ? 0 : window_.front().seq;
+    return absl::DeadlineExceededError(absl::StrCat(
+        window_.empty() ? "stream" : ScanContext(window_.front().seq, window_.front().name),
+        ": no progress on the stream within ", options_.ack_timeout.count(), " ms"));
+  }
+  if (!status.ok()) {
+    if (in_flight || !window_.empty()) {
+      failed_seq_ = window_.front().seq;
+      return Annotate(FromGrpcStatus(status),
+                      ScanContext(window_.front().seq, window_.front().name));
+    }
+    return Annotate(FromGrpcStatus(status), "StreamScans");
+  }
+  if (!st.load_error.ok()) {
+    fatal_ = true;
+    failed_seq_ = st.load_error_seq;
+    return st.load_error;
+  }
+  if (confirmed_ < summary_.total) {
+    return absl::UnavailableError(absl::StrCat("StreamScans ended at seq ", confirmed_, " of ",
+                                               summary_.total, " without an error"));
+  }
+  return absl::OkStatus();
+}
+
 absl::Status UploadRun::Stream() {
   grpc::ClientContext context;
   std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream =
@@ -384,45 +464,18 @@ absl::Status UploadRun::Stream() {
   // Scans of an earlier stream that still await a registration ack will not get it here.
   awaiting_registration_.clear();
   Watchdog watchdog(&context);
-  size_t written = 0;  // entries of window_ written on this stream
-  absl::Status load_error;
-  uint64_t load_error_seq = 0;
-  bool write_failed = false;
-  bool read_failed = false;
+  StreamState st;
   while (true) {
-    while (load_error.ok() && written < options_.max_unacked_scans) {
-      if (written == window_.size()) {
-        const uint64_t next = window_.empty() ? confirmed_ + 1 : window_.back().seq + 1;
-        if (next > summary_.total) break;
-        load_error = LoadScan(next);
-        if (!load_error.ok()) {
-          load_error_seq = next;
-          break;
-        }
-      }
-      const Pending& pending = window_[written];
-      {
-        ScopedArm arm(watchdog, WaitBound());
-        for (const auto& message : pending.messages) {
-          if (!stream->Write(message)) {
-            write_failed = true;
-            break;
-          }
-        }
-      }
-      if (write_failed) break;
-      ++written;
-      ++summary_.scans_sent;
-      summary_.bytes_sent += pending.payload_bytes;
-    }
-    if (write_failed || written == 0) break;
-    if (!ReadAck(*stream, watchdog, written, &read_failed)) break;
+    WriteWindow(*stream, watchdog, &st);
+    if (st.write_failed || st.written == 0) break;
+    if (!ReadAck(*stream, watchdog, st.written, &st.read_failed)) break;
   }
   // A failed write means the server ended the stream; the acks it sent before still count.
-  while (write_failed && written > 0 && ReadAck(*stream, watchdog, written, &read_failed)) {
+  while (st.write_failed && st.written > 0 &&
+         ReadAck(*stream, watchdog, st.written, &st.read_failed)) {
   }
   // Every written scan is acknowledged when the loop ended without a failed read or write.
-  const bool drained = !fatal_ && !write_failed && !read_failed;
+  const bool drained = !fatal_ && !st.write_failed && !st.read_failed;
   if (drained) DrainRegistrations(*stream, context, watchdog);
   if (fatal_) {
     context.TryCancel();
@@ -439,37 +492,7 @@ absl::Status UploadRun::Stream() {
     ScopedArm arm(watchdog, options_.ack_timeout);
     status = stream->Finish();
   }
-  if (drained && window_.empty()) {
-    // Nothing of the upload is at stake any more: a stream cancelled or ended with an error
-    // while waiting for registration acks leaves those results to the map
-    // (summary.registration_unknown); the scans are stored.
-    status = grpc::Status::OK;
-  }
-  const bool in_flight = !window_.empty() && written > 0;
-  if (watchdog.fired() && !(drained && window_.empty())) {
-    failed_seq_ = window_.empty() ? 0 : window_.front().seq;
-    return absl::DeadlineExceededError(absl::StrCat(
-        window_.empty() ? "stream" : ScanContext(window_.front().seq, window_.front().name),
-        ": no progress on the stream within ", options_.ack_timeout.count(), " ms"));
-  }
-  if (!status.ok()) {
-    if (in_flight || !window_.empty()) {
-      failed_seq_ = window_.front().seq;
-      return Annotate(FromGrpcStatus(status),
-                      ScanContext(window_.front().seq, window_.front().name));
-    }
-    return Annotate(FromGrpcStatus(status), "StreamScans");
-  }
-  if (!load_error.ok()) {
-    fatal_ = true;
-    failed_seq_ = load_error_seq;
-    return load_error;
-  }
-  if (confirmed_ < summary_.total) {
-    return absl::UnavailableError(absl::StrCat("StreamScans ended at seq ", confirmed_, " of ",
-                                               summary_.total, " without an error"));
-  }
-  return absl::OkStatus();
+  return StreamOutcome(st, drained, status, watchdog.fired());
 }
 
 }  // namespace
