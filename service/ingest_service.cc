@@ -48,6 +48,74 @@ v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
   return ack;
 }
 
+// Checks an assembled scan against its header and stores it; the error (logged) ends the stream.
+grpc::Status StoreScan(engine::ServiceContext& service, grpc::ServerContext* context,
+                       const v1::ScanHeader& header, AssembledScan assembled, ValidatedScan* scan,
+                       storage::InsertResult* stored) {
+  absl::StatusOr<ValidatedScan> validated = ValidateScan(std::move(assembled), service.limits);
+  if (!validated.ok()) {
+    spdlog::warn("{}: scan refused: {}", context->peer(),
+                 std::string(validated.status().message()));
+    return ScanError(header, validated.status());
+  }
+  *scan = *std::move(validated);
+  absl::StatusOr<storage::InsertResult> inserted = service.writer->InsertScan(scan->record);
+  if (!inserted.ok()) {
+    spdlog::warn("{}: scan not stored: {}", context->peer(),
+                 std::string(inserted.status().message()));
+    return ScanError(header, inserted.status());
+  }
+  *stored = *inserted;
+  return grpc::Status::OK;
+}
+
+v1::ScanAck ReceivedAck(const v1::ScanHeader& header, const storage::InsertResult& stored) {
+  v1::ScanAck ack;
+  ack.set_session_id(header.session_id());
+  ack.set_seq(header.seq());
+  ack.set_state(v1::SCAN_STATE_RECEIVED);
+  ack.set_scan_id(stored.scan_id);
+  ack.set_duplicate(stored.duplicate);
+  return ack;
+}
+
+// The registration job of a newly stored scan; its cloud is moved out of `scan`.
+engine::RegistrationJob RegistrationJobFor(int64_t scan_id, ValidatedScan* scan) {
+  engine::RegistrationJob job;
+  job.scan_id = scan_id;
+  job.map_name = scan->record.map_name;
+  job.session = scan->record.session_name;
+  job.robot = scan->record.robot_name;
+  job.seq = scan->record.seq;
+  job.sensor_kind = scan->record.sensor_kind;
+  job.cloud = std::move(scan->cloud);
+  job.odom_pose = scan->record.odom_pose;
+  job.extrinsic = scan->record.extrinsic;
+  return job;
+}
+
+// Hands `job` to its map's worker; the registration ack goes to `acks` when it is done. Blocks
+// while the map's queue is full: the stream is not read meanwhile (flow control). The error of
+// Enqueue when the job was not taken (UNAVAILABLE: shutting down).
+absl::Status EnqueueRegistration(engine::ServiceContext& context,
+                                 const std::shared_ptr<AckStream>& acks,
+                                 engine::RegistrationJob job) {
+  acks->ExpectRegistration();
+  // Registration is the writer too: the query lane yields until the job is gone (done, or
+  // dropped unrun at shutdown: the count goes down when the last copy of on_done is destroyed).
+  engine::WriterActivity* activity = &context.writer_activity;
+  activity->Begin();
+  std::shared_ptr<void> outstanding(nullptr, [activity](void*) { activity->End(); });
+  job.on_done = [acks, outstanding](const engine::RegistrationOutcome& outcome) {
+    if (outcome.status.ok()) acks->Push(RegistrationAck(outcome));
+    acks->RegistrationDone();
+  };
+  outstanding.reset();
+  absl::Status s = context.workers->Enqueue(std::move(job));
+  if (!s.ok()) acks->RegistrationDone();
+  return s;
+}
+
 }  // namespace
 
 grpc::Status IngestService::StreamScans(
@@ -74,57 +142,25 @@ grpc::Status IngestService::StreamScans(
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
     const v1::ScanHeader header = (*step)->header;
-    absl::StatusOr<ValidatedScan> scan = ValidateScan(std::move(**step), context_.limits);
-    if (!scan.ok()) {
-      spdlog::warn("{}: scan refused: {}", context->peer(), std::string(scan.status().message()));
-      return finish(ScanError(header, scan.status()));
-    }
-    absl::StatusOr<storage::InsertResult> stored = context_.writer->InsertScan(scan->record);
-    if (!stored.ok()) {
-      spdlog::warn("{}: scan not stored: {}", context->peer(),
-                   std::string(stored.status().message()));
-      return finish(ScanError(header, stored.status()));
+    ValidatedScan scan;
+    storage::InsertResult stored;
+    if (grpc::Status s = StoreScan(context_, context, header, std::move(**step), &scan, &stored);
+        !s.ok()) {
+      return finish(s);
     }
     // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
     // duplicate acknowledgement for it (and the worker registers it at the next start).
     if (context_.draining.load()) return finish(DrainingStatus());
-    v1::ScanAck ack;
-    ack.set_session_id(header.session_id());
-    ack.set_seq(header.seq());
-    ack.set_state(v1::SCAN_STATE_RECEIVED);
-    ack.set_scan_id(stored->scan_id);
-    ack.set_duplicate(stored->duplicate);
-    acks->Push(std::move(ack));
+    acks->Push(ReceivedAck(header, stored));
     ++acked;
-    if (stored->duplicate) {
+    if (stored.duplicate) {
       ++duplicates;
       continue;
     }
     if (context_.workers == nullptr) continue;
-    engine::RegistrationJob job;
-    job.scan_id = stored->scan_id;
-    job.map_name = scan->record.map_name;
-    job.session = scan->record.session_name;
-    job.robot = scan->record.robot_name;
-    job.seq = scan->record.seq;
-    job.sensor_kind = scan->record.sensor_kind;
-    job.cloud = std::move(scan->cloud);
-    job.odom_pose = scan->record.odom_pose;
-    job.extrinsic = scan->record.extrinsic;
-    acks->ExpectRegistration();
-    // Registration is the writer too: the query lane yields until the job is gone (done, or
-    // dropped unrun at shutdown: the count goes down when the last copy of on_done is destroyed).
-    engine::WriterActivity* activity = &context_.writer_activity;
-    activity->Begin();
-    std::shared_ptr<void> outstanding(nullptr, [activity](void*) { activity->End(); });
-    job.on_done = [acks, outstanding](const engine::RegistrationOutcome& outcome) {
-      if (outcome.status.ok()) acks->Push(RegistrationAck(outcome));
-      acks->RegistrationDone();
-    };
-    outstanding.reset();
-    // Blocks while the map's queue is full: this stream is not read meanwhile (flow control).
-    if (absl::Status s = context_.workers->Enqueue(std::move(job)); !s.ok()) {
-      acks->RegistrationDone();
+    if (absl::Status s =
+            EnqueueRegistration(context_, acks, RegistrationJobFor(stored.scan_id, &scan));
+        !s.ok()) {
       if (absl::IsUnavailable(s)) return finish(DrainingStatus());
       spdlog::error("map {}: {}", header.map_id(), std::string(s.message()));
     }

@@ -62,6 +62,79 @@ int LodFor(double resolution_m, double voxel_leaf_m) {
   return lod;
 }
 
+// The tiles' box of a request without a z band reaches this far below and above (metres).
+constexpr double kUnboundedZM = 1e12;
+
+// min_z = max_z = 0: every height.
+bool AllHeights(const v1::GetOccupancyGridRequest& request) {
+  return request.min_z() == 0.0 && request.max_z() == 0.0;
+}
+
+engine::GridSpec GridSpecFor(const v1::GetOccupancyGridRequest& request) {
+  engine::GridSpec spec;
+  spec.resolution_m = request.resolution_m();
+  spec.origin_x = request.bbox().min().x();
+  spec.origin_y = request.bbox().min().y();
+  spec.width = static_cast<uint32_t>(
+      std::max(1.0, std::ceil((request.bbox().max().x() - spec.origin_x) / spec.resolution_m)));
+  spec.height = static_cast<uint32_t>(
+      std::max(1.0, std::ceil((request.bbox().max().y() - spec.origin_y) / spec.resolution_m)));
+  const bool all_z = AllHeights(request);
+  spec.min_z = all_z ? -std::numeric_limits<double>::infinity() : request.min_z();
+  spec.max_z = all_z ? std::numeric_limits<double>::infinity() : request.max_z();
+  spec.max_range_m = request.max_range_m() > 0.0 ? request.max_range_m() : kDefaultGridRangeM;
+  return spec;
+}
+
+// The sensor positions in the grid: registered scans, pose ∘ extrinsic.
+std::vector<Eigen::Vector3d> SensorPositions(
+    const std::vector<storage::RegistrationRecord>& results,
+    const std::vector<storage::ScanRecord>& scans, const engine::OccupancyGridBuilder& grid) {
+  std::map<int64_t, core::Pose> extrinsics;
+  for (const storage::ScanRecord& scan : scans) extrinsics[scan.id] = scan.extrinsic;
+  std::vector<Eigen::Vector3d> sensors;
+  for (const storage::RegistrationRecord& r : results) {
+    if (r.status != storage::RegistrationStatus::kRegistered) continue;
+    const auto it = extrinsics.find(r.scan_id);
+    const core::Pose sensor = it != extrinsics.end() ? r.corrected * it->second : r.corrected;
+    if (grid.Contains(sensor.translation.x(), sensor.translation.y())) {
+      sensors.push_back(sensor.translation);
+    }
+  }
+  return sensors;
+}
+
+// RESOURCE_EXHAUSTED when casting rays from `sensors` positions would visit too many cells.
+absl::Status CheckRayWork(const engine::OccupancyGridBuilder& grid, size_t sensors) {
+  const double work = grid.RayCellsPerPosition() * static_cast<double>(sensors);
+  if (work > kMaxGridRayCells) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("casting rays from ", sensors, " sensor positions would visit about ", work,
+                     " cells, above the limit of ", kMaxGridRayCells,
+                     "; use a coarser resolution_m, a smaller max_range_m or a smaller bbox"));
+  }
+  return absl::OkStatus();
+}
+
+void FillGridResponse(const std::string& map_name, core::Version version,
+                      const engine::GridSpec& spec, bool all_z, int lod,
+                      const engine::OccupancyGridBuilder& grid, uint32_t poses,
+                      v1::OccupancyGrid* response) {
+  response->set_map_id(map_name);
+  response->set_version(version);
+  response->set_resolution_m(spec.resolution_m);
+  response->set_width(spec.width);
+  response->set_height(spec.height);
+  response->mutable_origin()->set_x(spec.origin_x);
+  response->mutable_origin()->set_y(spec.origin_y);
+  response->mutable_origin()->set_z(all_z ? 0.0 : spec.min_z);
+  response->set_cells(reinterpret_cast<const char*>(grid.cells().data()), grid.cells().size());
+  response->set_lod(static_cast<uint32_t>(lod));
+  response->set_occupied(grid.occupied());
+  response->set_free(grid.free());
+  response->set_poses(poses);
+}
+
 }  // namespace
 
 grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
@@ -73,24 +146,14 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
   absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
   if (!at.ok()) return ToGrpcStatus(at.status());
 
-  engine::GridSpec spec;
-  spec.resolution_m = request->resolution_m();
-  spec.origin_x = request->bbox().min().x();
-  spec.origin_y = request->bbox().min().y();
-  spec.width = static_cast<uint32_t>(
-      std::max(1.0, std::ceil((request->bbox().max().x() - spec.origin_x) / spec.resolution_m)));
-  spec.height = static_cast<uint32_t>(
-      std::max(1.0, std::ceil((request->bbox().max().y() - spec.origin_y) / spec.resolution_m)));
-  const bool all_z = request->min_z() == 0.0 && request->max_z() == 0.0;
-  spec.min_z = all_z ? -std::numeric_limits<double>::infinity() : request->min_z();
-  spec.max_z = all_z ? std::numeric_limits<double>::infinity() : request->max_z();
-  spec.max_range_m = request->max_range_m() > 0.0 ? request->max_range_m() : kDefaultGridRangeM;
+  const engine::GridSpec spec = GridSpecFor(*request);
+  const bool all_z = AllHeights(*request);
   const int lod = LodFor(spec.resolution_m, at->map.settings.voxel_leaf_m);
 
   // Points: the tiles over the grid and the z band.
   v1::BoundingBox tiles_box = request->bbox();
-  tiles_box.mutable_min()->set_z(all_z ? -1e12 : spec.min_z);
-  tiles_box.mutable_max()->set_z(all_z ? 1e12 : spec.max_z);
+  tiles_box.mutable_min()->set_z(all_z ? -kUnboundedZM : spec.min_z);
+  tiles_box.mutable_max()->set_z(all_z ? kUnboundedZM : spec.max_z);
   absl::StatusOr<std::vector<storage::TileInfo>> tiles =
       ListLayers(*at, {core::Layer::kPoints}, lod, &tiles_box);
   if (!tiles.ok()) return ToGrpcStatus(tiles.status());
@@ -109,7 +172,6 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
       });
   if (!points.ok()) return ToGrpcStatus(points);
 
-  // Sensor positions: registered scans at the version, pose ∘ extrinsic.
   absl::StatusOr<std::vector<storage::RegistrationRecord>> results;
   absl::StatusOr<std::vector<storage::ScanRecord>> scans;
   {
@@ -119,43 +181,15 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
   }
   if (!results.ok()) return ToGrpcStatus(results.status());
   if (!scans.ok()) return ToGrpcStatus(scans.status());
-  std::map<int64_t, core::Pose> extrinsics;
-  for (const storage::ScanRecord& scan : *scans) extrinsics[scan.id] = scan.extrinsic;
-  std::vector<Eigen::Vector3d> sensors;
-  for (const storage::RegistrationRecord& r : *results) {
-    if (r.status != storage::RegistrationStatus::kRegistered) continue;
-    const auto it = extrinsics.find(r.scan_id);
-    const core::Pose sensor = it != extrinsics.end() ? r.corrected * it->second : r.corrected;
-    if (grid.Contains(sensor.translation.x(), sensor.translation.y())) {
-      sensors.push_back(sensor.translation);
-    }
-  }
-  const double work = grid.RayCellsPerPosition() * static_cast<double>(sensors.size());
-  if (work > kMaxGridRayCells) {
-    return ToGrpcStatus(absl::ResourceExhaustedError(
-        absl::StrCat("casting rays from ", sensors.size(), " sensor positions would visit about ",
-                     work, " cells, above the limit of ", kMaxGridRayCells,
-                     "; use a coarser resolution_m, a smaller max_range_m or a smaller bbox")));
-  }
+  const std::vector<Eigen::Vector3d> sensors = SensorPositions(*results, *scans, grid);
+  if (absl::Status s = CheckRayWork(grid, sensors.size()); !s.ok()) return ToGrpcStatus(s);
   for (const Eigen::Vector3d& sensor : sensors) {
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
     grid.CastFrom(sensor);
   }
-  const auto poses = static_cast<uint32_t>(sensors.size());
 
-  response->set_map_id(at->map.name);
-  response->set_version(at->version);
-  response->set_resolution_m(spec.resolution_m);
-  response->set_width(spec.width);
-  response->set_height(spec.height);
-  response->mutable_origin()->set_x(spec.origin_x);
-  response->mutable_origin()->set_y(spec.origin_y);
-  response->mutable_origin()->set_z(all_z ? 0.0 : spec.min_z);
-  response->set_cells(reinterpret_cast<const char*>(grid.cells().data()), grid.cells().size());
-  response->set_lod(static_cast<uint32_t>(lod));
-  response->set_occupied(grid.occupied());
-  response->set_free(grid.free());
-  response->set_poses(poses);
+  FillGridResponse(at->map.name, at->version, spec, all_z, lod, grid,
+                   static_cast<uint32_t>(sensors.size()), response);
   return grpc::Status::OK;
 }
 

@@ -637,6 +637,119 @@ grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
 // ---------------------------------------------------------------------------------------------
 // Diff and watch
 
+namespace {
+
+// Versions a watcher reads per round; it reads again while more are there.
+constexpr size_t kWatchVersionsPerRead = 64;
+
+absl::Status FoldedByCompaction(core::Version from, const std::string& map_name,
+                                core::Version oldest) {
+  return absl::OutOfRangeError(
+      absl::StrCat("from_version ", from, " of map \"", map_name,
+                   "\" was folded by history compaction; the oldest readable version is ", oldest));
+}
+
+// The LODs a diff covers: the request's (checked), or every LOD when it names none.
+absl::StatusOr<std::vector<int>> DiffLods(const v1::GetDiffRequest& request) {
+  std::vector<int> lods;
+  for (int i = 0; i < request.lods_size(); ++i) {
+    if (absl::Status s = CheckLod(request.lods(i), absl::StrCat("lods[", i, "]")); !s.ok()) {
+      return s;
+    }
+    lods.push_back(static_cast<int>(request.lods(i)));
+  }
+  if (lods.empty()) {
+    for (int lod = 0; lod < core::kLodCount; ++lod) lods.push_back(lod);
+  }
+  return lods;
+}
+
+// Appends what changed from the tiles `before` to the tiles `after` (the same layers and LOD):
+// tiles added, tiles whose content hash changed, tiles removed.
+void AppendTileChanges(const std::vector<storage::TileInfo>& before,
+                       const std::vector<storage::TileInfo>& after,
+                       std::vector<std::pair<core::TileKey, v1::TileChange>>* found) {
+  std::map<core::TileKey, const storage::TileInfo*> old_tiles;
+  for (const storage::TileInfo& tile : before) old_tiles[tile.key] = &tile;
+  for (const storage::TileInfo& tile : after) {
+    const auto it = old_tiles.find(tile.key);
+    v1::TileChange change;
+    if (it == old_tiles.end()) {
+      change.set_kind(v1::CHANGE_KIND_ADDED);
+    } else {
+      const uint64_t from_hash = it->second->content_hash;
+      old_tiles.erase(it);
+      if (from_hash == tile.content_hash) continue;  // rewritten with the same bytes
+      change.set_kind(v1::CHANGE_KIND_CHANGED);
+      change.set_from_hash(from_hash);
+    }
+    wire::ToProto(tile.key, change.mutable_key());
+    change.set_to_hash(tile.content_hash);
+    change.set_to_bytes(tile.payload_bytes);
+    change.set_written_in_version(tile.written_in);
+    found->emplace_back(tile.key, std::move(change));
+  }
+  for (const auto& [key, tile] : old_tiles) {
+    v1::TileChange change;
+    change.set_kind(v1::CHANGE_KIND_REMOVED);
+    wire::ToProto(key, change.mutable_key());
+    change.set_from_hash(tile->content_hash);
+    found->emplace_back(key, std::move(change));
+  }
+}
+
+// The tiles `version` changed, read completely: OUT_OF_RANGE when history compaction folded
+// the version before or while they were read.
+absl::StatusOr<std::vector<core::TileKey>> ChangedTilesOf(engine::QueryReaderPool& pool,
+                                                          const std::string& map_name,
+                                                          core::Version version) {
+  absl::StatusOr<std::vector<core::TileKey>> changed;
+  {
+    engine::QueryReaderPool::Lease store = pool.Acquire();
+    changed = store->ListChangedTiles(map_name, version);
+  }
+  if (!changed.ok()) {
+    if (absl::IsOutOfRange(changed.status())) {
+      return absl::OutOfRangeError(absl::StrCat(
+          "watcher of map \"", map_name, "\" fell behind history compaction at version ", version));
+    }
+    return changed.status();
+  }
+  // Compaction up to `version` deletes the rows that version closed: the read was complete only
+  // when the oldest readable version is still below it afterwards.
+  absl::StatusOr<storage::VersionRange> range;
+  {
+    engine::QueryReaderPool::Lease store = pool.Acquire();
+    range = store->GetVersionRange(map_name);
+  }
+  if (!range.ok()) return range.status();
+  if (range->oldest >= version) {
+    return absl::OutOfRangeError(
+        absl::StrCat("watcher of map \"", map_name, "\" fell behind history compaction at version ",
+                     version, "; the oldest readable version is ", range->oldest));
+  }
+  return changed;
+}
+
+// The event of `record` for a watcher: the changed tiles of the `wanted` layers (in `box` when
+// there is one); no changed tile: nothing to send.
+v1::MapEvent EventOf(const std::string& map_name, const storage::VersionRecord& record,
+                     const std::vector<core::TileKey>& changed, const std::set<core::Layer>& wanted,
+                     const std::optional<storage::TileBox>& box) {
+  v1::MapEvent event;
+  for (const core::TileKey& key : changed) {
+    if (wanted.count(key.layer) == 0 || (box.has_value() && !InTileBox(key, *box))) continue;
+    wire::ToProto(key, event.add_changed());
+  }
+  event.set_map_id(map_name);
+  event.set_version(record.version);
+  event.set_cause(record.cause);
+  event.set_created_ns(record.created_ns);
+  return event;
+}
+
+}  // namespace
+
 grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
                                       const v1::GetDiffRequest* request, v1::MapDiff* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
@@ -644,16 +757,8 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
   absl::StatusOr<std::vector<core::Layer>> layers =
       ParseLayersArg(request->layers(), "layers", AllLayers());
   if (!layers.ok()) return ToGrpcStatus(layers.status());
-  std::vector<int> lods;
-  for (int i = 0; i < request->lods_size(); ++i) {
-    if (absl::Status s = CheckLod(request->lods(i), absl::StrCat("lods[", i, "]")); !s.ok()) {
-      return ToGrpcStatus(s);
-    }
-    lods.push_back(static_cast<int>(request->lods(i)));
-  }
-  if (lods.empty()) {
-    for (int lod = 0; lod < core::kLodCount; ++lod) lods.push_back(lod);
-  }
+  absl::StatusOr<std::vector<int>> lods = DiffLods(*request);
+  if (!lods.ok()) return ToGrpcStatus(lods.status());
   if (request->has_bbox()) {
     if (absl::Status s = CheckBox(request->bbox()); !s.ok()) return ToGrpcStatus(s);
   }
@@ -668,9 +773,7 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
         absl::StrCat("from_version ", from_version, " is after to_version ", to->version)));
   }
   if (from_version < to->range.oldest) {
-    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
-        "from_version ", from_version, " of map \"", to->map.name,
-        "\" was folded by history compaction; the oldest readable version is ", to->range.oldest)));
+    return ToGrpcStatus(FoldedByCompaction(from_version, to->map.name, to->range.oldest));
   }
   MapAt from = *to;
   from.version = from_version;
@@ -680,38 +783,12 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
   response->set_from_version(from_version);
   response->set_to_version(to->version);
   std::vector<std::pair<core::TileKey, v1::TileChange>> found;
-  for (const int lod : lods) {
+  for (const int lod : *lods) {
     absl::StatusOr<std::vector<storage::TileInfo>> before = ListLayers(from, *layers, lod, bbox);
     if (!before.ok()) return ToGrpcStatus(before.status());
     absl::StatusOr<std::vector<storage::TileInfo>> after = ListLayers(*to, *layers, lod, bbox);
     if (!after.ok()) return ToGrpcStatus(after.status());
-    std::map<core::TileKey, const storage::TileInfo*> old_tiles;
-    for (const storage::TileInfo& tile : *before) old_tiles[tile.key] = &tile;
-    for (const storage::TileInfo& tile : *after) {
-      const auto it = old_tiles.find(tile.key);
-      v1::TileChange change;
-      if (it == old_tiles.end()) {
-        change.set_kind(v1::CHANGE_KIND_ADDED);
-      } else {
-        const uint64_t from_hash = it->second->content_hash;
-        old_tiles.erase(it);
-        if (from_hash == tile.content_hash) continue;  // rewritten with the same bytes
-        change.set_kind(v1::CHANGE_KIND_CHANGED);
-        change.set_from_hash(from_hash);
-      }
-      wire::ToProto(tile.key, change.mutable_key());
-      change.set_to_hash(tile.content_hash);
-      change.set_to_bytes(tile.payload_bytes);
-      change.set_written_in_version(tile.written_in);
-      found.emplace_back(tile.key, std::move(change));
-    }
-    for (const auto& [key, tile] : old_tiles) {
-      v1::TileChange change;
-      change.set_kind(v1::CHANGE_KIND_REMOVED);
-      wire::ToProto(key, change.mutable_key());
-      change.set_from_hash(tile->content_hash);
-      found.emplace_back(key, std::move(change));
-    }
+    AppendTileChanges(*before, *after, &found);
     if (found.size() > kMaxDiffChanges) {
       return ToGrpcStatus(TooMany("tile changes", found.size(), kMaxDiffChanges,
                                   "narrow the bbox, layers, lods or the version range"));
@@ -722,7 +799,7 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
   for (auto& [key, change] : found) *response->add_tiles() = std::move(change);
   const bool objects =
       std::find(layers->begin(), layers->end(), core::Layer::kObjects) != layers->end() &&
-      std::find(lods.begin(), lods.end(), 0) != lods.end();
+      std::find(lods->begin(), lods->end(), 0) != lods->end();
   if (!objects) return grpc::Status::OK;
   return DiffObjects(context, from, *to, bbox, kMaxDiffChanges - found.size(), response);
 }
@@ -744,9 +821,7 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
   // from_version 0 is the empty map (events from version 1), not "the latest".
   core::Version sent = request->start_at_latest() ? at->range.latest : from;
   if (sent < at->range.oldest) {
-    return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
-        "from_version ", sent, " of map \"", at->map.name,
-        "\" was folded by history compaction; the oldest readable version is ", at->range.oldest)));
+    return ToGrpcStatus(FoldedByCompaction(sent, at->map.name, at->range.oldest));
   }
   absl::StatusOr<engine::WatchHub::Subscription> subscription = hub_->Subscribe(at->map.name);
   if (!subscription.ok()) return ToGrpcStatus(subscription.status());
@@ -762,7 +837,7 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
     absl::StatusOr<std::vector<storage::VersionRecord>> versions;
     {
       engine::QueryReaderPool::Lease store = pool_->Acquire();
-      versions = store->ListVersionsAfter(at->map.name, sent, /*max_count=*/64);
+      versions = store->ListVersionsAfter(at->map.name, sent, kWatchVersionsPerRead);
     }
     if (!versions.ok()) return ToGrpcStatus(versions.status());
     if (versions->empty() || versions->front().version != sent + 1) {
@@ -772,43 +847,12 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
           sent, "; list the region again and watch from the oldest readable version")));
     }
     for (const storage::VersionRecord& record : *versions) {
-      absl::StatusOr<std::vector<core::TileKey>> changed;
-      {
-        engine::QueryReaderPool::Lease store = pool_->Acquire();
-        changed = store->ListChangedTiles(at->map.name, record.version);
-      }
-      if (!changed.ok()) {
-        if (absl::IsOutOfRange(changed.status())) {
-          return ToGrpcStatus(absl::OutOfRangeError(
-              absl::StrCat("watcher of map \"", at->map.name,
-                           "\" fell behind history compaction at version ", record.version)));
-        }
-        return ToGrpcStatus(changed.status());
-      }
-      // Compaction up to record.version deletes the rows that version closed: the read was
-      // complete only when the oldest readable version is still below it afterwards.
-      absl::StatusOr<storage::VersionRange> range;
-      {
-        engine::QueryReaderPool::Lease store = pool_->Acquire();
-        range = store->GetVersionRange(at->map.name);
-      }
-      if (!range.ok()) return ToGrpcStatus(range.status());
-      if (range->oldest >= record.version) {
-        return ToGrpcStatus(absl::OutOfRangeError(absl::StrCat(
-            "watcher of map \"", at->map.name, "\" fell behind history compaction at version ",
-            record.version, "; the oldest readable version is ", range->oldest)));
-      }
-      v1::MapEvent event;
-      for (const core::TileKey& key : *changed) {
-        if (wanted.count(key.layer) == 0 || (box.has_value() && !InTileBox(key, *box))) continue;
-        wire::ToProto(key, event.add_changed());
-      }
+      absl::StatusOr<std::vector<core::TileKey>> changed =
+          ChangedTilesOf(*pool_, at->map.name, record.version);
+      if (!changed.ok()) return ToGrpcStatus(changed.status());
+      const v1::MapEvent event = EventOf(at->map.name, record, *changed, wanted, box);
       sent = record.version;
       if (event.changed().empty()) continue;
-      event.set_map_id(at->map.name);
-      event.set_version(record.version);
-      event.set_cause(record.cause);
-      event.set_created_ns(record.created_ns);
       if (!writer->Write(event)) {
         return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
       }
@@ -820,6 +864,50 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
 
 // ---------------------------------------------------------------------------------------------
 // Trajectory
+
+namespace {
+
+// The trajectory's poses of `robot_id`'s scans (empty: every robot's) into `response`: the
+// results (not pending) at the answered version, then the scans without one as RECEIVED, sorted
+// by session and seq.
+void AppendPoses(const std::vector<storage::RegistrationRecord>& results,
+                 const std::vector<storage::ScanRecord>& scans, const std::string& robot_id,
+                 v1::Trajectory* response) {
+  // The results carry no sensor kind; the scans (listed after them, so a superset) do.
+  std::map<std::tuple<std::string, uint64_t>, int> sensor_kinds;
+  for (const storage::ScanRecord& scan : scans) {
+    sensor_kinds[std::make_tuple(scan.session_name, scan.seq)] = scan.sensor_kind;
+  }
+  std::vector<std::tuple<std::string, uint64_t>> with_result;
+  with_result.reserve(results.size());
+  for (const storage::RegistrationRecord& r : results) {
+    if (!robot_id.empty() && r.robot_name != robot_id) continue;
+    if (r.status == storage::RegistrationStatus::kPending) continue;
+    with_result.emplace_back(r.session_name, r.seq);
+    v1::TrajectoryPose* pose = response->add_poses();
+    RegistrationToProto(r, pose);
+    if (auto it = sensor_kinds.find(with_result.back()); it != sensor_kinds.end()) {
+      pose->set_sensor_kind(static_cast<v1::SensorKind>(it->second));
+    }
+  }
+  std::sort(with_result.begin(), with_result.end());
+  for (const storage::ScanRecord& scan : scans) {
+    if (!robot_id.empty() && scan.robot_name != robot_id) continue;
+    if (std::binary_search(with_result.begin(), with_result.end(),
+                           std::make_tuple(scan.session_name, scan.seq))) {
+      continue;
+    }
+    PendingToProto(scan, response->add_poses());
+  }
+  auto* poses = response->mutable_poses();
+  std::sort(poses->begin(), poses->end(),
+            [](const v1::TrajectoryPose& a, const v1::TrajectoryPose& b) {
+              if (a.session_id() != b.session_id()) return a.session_id() < b.session_id();
+              return a.seq() < b.seq();
+            });
+}
+
+}  // namespace
 
 grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
                                             const v1::GetTrajectoryRequest* request,
@@ -847,39 +935,7 @@ grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
   absl::StatusOr<std::vector<storage::ScanRecord>> scans =
       store->ListScans(request->map_id(), request->session_id(), /*with_payload=*/false);
   if (!scans.ok()) return ToGrpcStatus(scans.status());
-
-  // The results carry no sensor kind; the scans (listed after them, so a superset) do.
-  std::map<std::tuple<std::string, uint64_t>, int> sensor_kinds;
-  for (const storage::ScanRecord& scan : *scans) {
-    sensor_kinds[std::make_tuple(scan.session_name, scan.seq)] = scan.sensor_kind;
-  }
-  std::vector<std::tuple<std::string, uint64_t>> with_result;
-  with_result.reserve(results->size());
-  for (const storage::RegistrationRecord& r : *results) {
-    if (!request->robot_id().empty() && r.robot_name != request->robot_id()) continue;
-    if (r.status == storage::RegistrationStatus::kPending) continue;
-    with_result.emplace_back(r.session_name, r.seq);
-    v1::TrajectoryPose* pose = response->add_poses();
-    RegistrationToProto(r, pose);
-    if (auto it = sensor_kinds.find(with_result.back()); it != sensor_kinds.end()) {
-      pose->set_sensor_kind(static_cast<v1::SensorKind>(it->second));
-    }
-  }
-  std::sort(with_result.begin(), with_result.end());
-  for (const storage::ScanRecord& scan : *scans) {
-    if (!request->robot_id().empty() && scan.robot_name != request->robot_id()) continue;
-    if (std::binary_search(with_result.begin(), with_result.end(),
-                           std::make_tuple(scan.session_name, scan.seq))) {
-      continue;
-    }
-    PendingToProto(scan, response->add_poses());
-  }
-  auto* poses = response->mutable_poses();
-  std::sort(poses->begin(), poses->end(),
-            [](const v1::TrajectoryPose& a, const v1::TrajectoryPose& b) {
-              if (a.session_id() != b.session_id()) return a.session_id() < b.session_id();
-              return a.seq() < b.seq();
-            });
+  AppendPoses(*results, *scans, request->robot_id(), response);
   response->set_map_id(request->map_id());
   response->set_version(at->version);
   return grpc::Status::OK;

@@ -60,6 +60,46 @@ absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits&
   return absl::OkStatus();
 }
 
+namespace {
+
+// Chunk 0 of a scan: it carries a valid header and a chunk count the payload can fill.
+absl::Status CheckFirstChunk(const v1::ScanUpload& m, const engine::IngestLimits& limits) {
+  if (m.chunk_index() != 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "chunk_index is ", m.chunk_index(), " but no scan is in progress; a scan starts at 0"));
+  }
+  if (!m.has_header()) return absl::InvalidArgumentError("header is missing in chunk 0 of a scan");
+  if (absl::Status s = ValidateHeader(m.header(), limits); !s.ok()) return s;
+  if (m.chunk_count() == 0) return absl::InvalidArgumentError("chunk_count must be >= 1");
+  if (m.chunk_count() > m.header().payload_bytes()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("chunk_count ", m.chunk_count(), " exceeds header.payload_bytes ",
+                     m.header().payload_bytes(), " (every chunk carries at least one byte)"));
+  }
+  return absl::OkStatus();
+}
+
+// A later chunk of the scan `seq` in progress: no header, the next index, the same count.
+absl::Status CheckNextChunk(const v1::ScanUpload& m, uint64_t seq, uint32_t next_chunk,
+                            uint32_t chunk_count) {
+  if (m.has_header()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("header present in chunk ", m.chunk_index(), "; only chunk 0 carries it (seq ",
+                     seq, " is still missing chunks ", next_chunk, "..", chunk_count - 1, ")"));
+  }
+  if (m.chunk_index() != next_chunk) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("chunk_index ", m.chunk_index(), " out of order; expected ", next_chunk));
+  }
+  if (m.chunk_count() != chunk_count) {
+    return absl::InvalidArgumentError(absl::StrCat("chunk_count changed from ", chunk_count, " to ",
+                                                   m.chunk_count(), " within a scan"));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 absl::Status ScanAssembler::Fail(absl::Status status) {
   in_progress_ = false;
   current_ = AssembledScan{};
@@ -68,43 +108,16 @@ absl::Status ScanAssembler::Fail(absl::Status status) {
 
 absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& m) {
   if (!in_progress_) {
-    if (m.chunk_index() != 0) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(
-          "chunk_index is ", m.chunk_index(), " but no scan is in progress; a scan starts at 0")));
-    }
-    if (!m.has_header()) {
-      return Fail(absl::InvalidArgumentError("header is missing in chunk 0 of a scan"));
-    }
-    if (absl::Status s = ValidateHeader(m.header(), limits_); !s.ok()) return Fail(s);
-    if (m.chunk_count() == 0) {
-      return Fail(absl::InvalidArgumentError("chunk_count must be >= 1"));
-    }
-    if (m.chunk_count() > m.header().payload_bytes()) {
-      return Fail(absl::InvalidArgumentError(
-          absl::StrCat("chunk_count ", m.chunk_count(), " exceeds header.payload_bytes ",
-                       m.header().payload_bytes(), " (every chunk carries at least one byte)")));
-    }
+    if (absl::Status s = CheckFirstChunk(m, limits_); !s.ok()) return Fail(s);
     in_progress_ = true;
     next_chunk_ = 0;
     chunk_count_ = m.chunk_count();
     current_.header = std::move(*m.mutable_header());
     current_.payload.clear();
     current_.payload.reserve(current_.header.payload_bytes());
-  } else {
-    if (m.has_header()) {
-      return Fail(absl::InvalidArgumentError(
-          absl::StrCat("header present in chunk ", m.chunk_index(),
-                       "; only chunk 0 carries it (seq ", current_.header.seq(),
-                       " is still missing chunks ", next_chunk_, "..", chunk_count_ - 1, ")")));
-    }
-    if (m.chunk_index() != next_chunk_) {
-      return Fail(absl::InvalidArgumentError(
-          absl::StrCat("chunk_index ", m.chunk_index(), " out of order; expected ", next_chunk_)));
-    }
-    if (m.chunk_count() != chunk_count_) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(
-          "chunk_count changed from ", chunk_count_, " to ", m.chunk_count(), " within a scan")));
-    }
+  } else if (absl::Status s = CheckNextChunk(m, current_.header.seq(), next_chunk_, chunk_count_);
+             !s.ok()) {
+    return Fail(s);
   }
   if (m.data().empty()) {
     return Fail(
