@@ -657,9 +657,12 @@ absl::StatusOr<std::string> EncodeClustersPayload(const std::vector<Cluster>& cl
   return WrapRecords(Layer::kClusters, static_cast<uint32_t>(clusters.size()), Concat(*bodies));
 }
 
-absl::StatusOr<std::vector<HybridTile>> EncodeHybridTiles(const HybridMap& map,
-                                                          const HybridEncodeOptions& options) {
-  HYBRID_RETURN_IF_ERROR(CheckOptions(options));
+namespace {
+
+using PendingTiles = std::map<TileKey, std::vector<PendingRecord>>;
+
+// No two planes, objects, meshes or clusters of `map` share an id.
+absl::Status CheckAllUniqueIds(const HybridMap& map) {
   if (!map.planes.empty())
     HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
         map.planes, [](const auto& p) { return p.id; }, "plane"));
@@ -672,34 +675,50 @@ absl::StatusOr<std::vector<HybridTile>> EncodeHybridTiles(const HybridMap& map,
   if (!map.clusters.empty())
     HYBRID_RETURN_IF_ERROR(CheckUniqueIds(
         map.clusters, [](const auto& c) { return c.id; }, "cluster"));
+  return absl::OkStatus();
+}
+
+// A plane's records into `tiles`: one fragment per tile its inliers fall in, each with the
+// whole outline; a plane without inliers goes to the tile of its outline's centroid.
+absl::Status AddPlane(const StructurePlane& p, const HybridEncodeOptions& options,
+                      PendingTiles* tiles) {
+  HYBRID_RETURN_IF_ERROR(CheckPoints(p.inliers, absl::StrCat("plane ", p.id, " inliers")));
+  HYBRID_RETURN_IF_ERROR(CheckPoints(p.outline, absl::StrCat("plane ", p.id, " outline")));
   const double edge = options.tile_edge_m;
-  std::map<TileKey, std::vector<PendingRecord>> tiles;
+  std::map<TileKey, StructurePlane> fragments;
+  for (const Eigen::Vector3f& v : p.inliers) {
+    const TileKey key = KeyAt(v.cast<double>(), edge, Layer::kStructure);
+    auto [it, fresh] = fragments.try_emplace(key);
+    if (fresh) {
+      it->second = p;
+      it->second.inliers.clear();
+    }
+    it->second.inliers.push_back(v);
+  }
+  if (fragments.empty()) {  // no inliers: the tile of the outline's centroid
+    fragments.emplace(KeyAt(Centroid(p.outline), edge, Layer::kStructure), p);
+  }
+  for (auto& [key, fragment] : fragments) {
+    std::string body;
+    HYBRID_RETURN_IF_ERROR(EncodePlaneRecord(fragment, options, &body));
+    (*tiles)[key].push_back({std::move(body), static_cast<uint32_t>(fragment.inliers.size())});
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<HybridTile>> EncodeHybridTiles(const HybridMap& map,
+                                                          const HybridEncodeOptions& options) {
+  HYBRID_RETURN_IF_ERROR(CheckOptions(options));
+  HYBRID_RETURN_IF_ERROR(CheckAllUniqueIds(map));
+  const double edge = options.tile_edge_m;
+  PendingTiles tiles;
   auto add = [&](const TileKey& key, std::string body, size_t points) {
     tiles[key].push_back({std::move(body), static_cast<uint32_t>(points)});
   };
 
-  for (const StructurePlane& p : map.planes) {
-    HYBRID_RETURN_IF_ERROR(CheckPoints(p.inliers, absl::StrCat("plane ", p.id, " inliers")));
-    HYBRID_RETURN_IF_ERROR(CheckPoints(p.outline, absl::StrCat("plane ", p.id, " outline")));
-    std::map<TileKey, StructurePlane> fragments;
-    for (const Eigen::Vector3f& v : p.inliers) {
-      const TileKey key = KeyAt(v.cast<double>(), edge, Layer::kStructure);
-      auto [it, fresh] = fragments.try_emplace(key);
-      if (fresh) {
-        it->second = p;
-        it->second.inliers.clear();
-      }
-      it->second.inliers.push_back(v);
-    }
-    if (fragments.empty()) {  // no inliers: the tile of the outline's centroid
-      fragments.emplace(KeyAt(Centroid(p.outline), edge, Layer::kStructure), p);
-    }
-    for (auto& [key, fragment] : fragments) {
-      std::string body;
-      HYBRID_RETURN_IF_ERROR(EncodePlaneRecord(fragment, options, &body));
-      add(key, std::move(body), fragment.inliers.size());
-    }
-  }
+  for (const StructurePlane& p : map.planes) HYBRID_RETURN_IF_ERROR(AddPlane(p, options, &tiles));
   for (const ObjectInstance& ob : map.objects) {
     std::string body;
     HYBRID_RETURN_IF_ERROR(EncodeObjectRecord(ob, &body));
