@@ -23,7 +23,7 @@ endif()
 # run in ctest keeps it working (no timing is asserted).
 if(TARGET hybridmap_testing)
   add_executable(query_bench query_bench.cc)
-  target_link_libraries(query_bench PRIVATE hybridmap_client hybridmap_storage hybridmap_core
+  target_link_libraries(query_bench PRIVATE hybridmap_client hybridmap_storage_sqlite hybridmap_core
     hybridmap_testing PkgConfig::SQLITE3 absl::synchronization Threads::Threads)
   target_compile_definitions(query_bench PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
   add_dependencies(query_bench hybridmapd)
@@ -48,7 +48,7 @@ endif()
 # else per call (bench/grpc_floor_server.cc).
 if(TARGET hybridmap_service)
   add_executable(grpc_floor_server grpc_floor_server.cc)
-  target_link_libraries(grpc_floor_server PRIVATE hybridmap_service CLI11::CLI11)
+  target_link_libraries(grpc_floor_server PRIVATE hybridmap_service hybridmap_storage_sqlite CLI11::CLI11)
   hybridmap_set_warnings(grpc_floor_server)
   if(HYBRIDMAP_BUILD_TESTS AND TARGET query_bench)
     add_test(NAME query_bench_floor_smoke

@@ -32,7 +32,7 @@
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
 #include "service/tile_encoding.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap {
 namespace {
@@ -107,10 +107,10 @@ class FloorQuery final : public v1::Query::WithRawCallbackMethod_GetTiles<v1::Qu
 };
 
 absl::StatusOr<std::map<core::TileKey, Parts>> LoadTiles(const std::string& db) {
-  storage::MapStoreOptions so;
+  storage::SqliteOptions so;
   so.path = db;
   so.read_only = true;
-  absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::MapStore::Open(so);
+  absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::SqliteMapStore::Open(so);
   if (!store.ok()) return store.status();
   absl::StatusOr<std::vector<storage::MapRecord>> maps = (*store)->ListMaps();
   if (!maps.ok()) return maps.status();

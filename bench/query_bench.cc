@@ -78,7 +78,7 @@
 #include "core/draco_codec.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -164,10 +164,10 @@ core::PointCloud TileCloud(int seed, int points) {
 
 // Writes `count` tiles of 50–100 KB into map "bench" (one version); returns the mean tile bytes.
 double PrepareTiles(const std::string& db, int count) {
-  storage::MapStoreOptions so;
+  storage::SqliteOptions so;
   so.path = db;
   so.synchronous_full = false;
-  auto store = storage::MapStore::Open(so);
+  auto store = storage::SqliteMapStore::Open(so);
   if (!store.ok()) std::abort();
   if (!(*store)->CreateMap("bench", "query bench").ok()) std::abort();
   core::DracoEncodeOptions eo;

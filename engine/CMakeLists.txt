@@ -23,12 +23,13 @@ if(HYBRIDMAP_BUILD_TESTS)
     LIBS hybridmap_engine hybridmap_core)
   hybridmap_add_test(NAME hybrid_scheduler_test
     SOURCES hybrid_scheduler_test.cc
-    LIBS hybridmap_engine hybridmap_core
+    LIBS hybridmap_engine hybridmap_storage_sqlite hybridmap_core
     TIMEOUT 120)
   # The real pass through the scheduler on the simulated lab (mapping/testing's lab maps).
   hybridmap_add_test(NAME hybrid_pass_engine_test
     SOURCES hybrid_pass_engine_test.cc
-    LIBS hybridmap_engine hybridmap_hybrid_testing hybridmap_mapping_geometry hybridmap_core
+    LIBS hybridmap_engine hybridmap_storage_sqlite hybridmap_hybrid_testing hybridmap_mapping_geometry
+         hybridmap_core
     TIMEOUT 180)
   target_compile_definitions(hybrid_pass_engine_test PRIVATE
     HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -53,17 +53,16 @@ TEST(HybridPassServiceTest, FullThenIncrementalPassOnTheSimulatedLab) {
 
   const fs::path dir = fs::temp_directory_path() / ("hybrid_pass_svc_" + std::to_string(getpid()));
   fs::create_directories(dir);
-  storage::MapStoreOptions o;
+  storage::SqliteOptions o;
   o.path = (dir / "map.db").string();
   o.synchronous_full = false;
-  auto store = std::move(*storage::MapStore::Open(o));
+  auto store = std::move(*storage::SqliteMapStore::Open(o));
   ASSERT_TRUE(store->CreateMap("lab", "").ok());
   std::map<core::TileKey, core::PointCloud> tiles;
   for (int i = 0; i < 3; ++i) CommitStop(*store, sim->scans[static_cast<size_t>(i)], &tiles);
 
   HybridSchedulerOptions options;
-  options.db_path = o.path;
-  options.synchronous_full = false;
+  options.store = std::make_shared<storage::SqliteBackend>(o);
   options.background = false;
   HybridScheduler scheduler(options, PaperHybridBuilder(mapping::HybridOptions{}));
   ASSERT_TRUE(scheduler.Start().ok());

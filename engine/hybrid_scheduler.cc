@@ -130,13 +130,10 @@ HybridScheduler::HybridScheduler(HybridSchedulerOptions options, HybridBuilder b
 HybridScheduler::~HybridScheduler() { Stop(); }
 
 absl::Status HybridScheduler::Start() {
-  storage::MapStoreOptions so;
-  so.path = options_.db_path;
-  so.synchronous_full = options_.synchronous_full;
-  absl::StatusOr<std::unique_ptr<storage::MapStore>> writer = storage::MapStore::Open(so);
+  if (options_.store == nullptr) return absl::FailedPreconditionError("hybrid pass has no store");
+  absl::StatusOr<std::unique_ptr<storage::MapStore>> writer = options_.store->OpenWriter();
   if (!writer.ok()) return writer.status();
-  so.read_only = true;
-  absl::StatusOr<std::unique_ptr<storage::MapStore>> reader = storage::MapStore::Open(so);
+  absl::StatusOr<std::unique_ptr<storage::MapStore>> reader = options_.store->OpenReader();
   if (!reader.ok()) return reader.status();
   writer_ = std::move(*writer);
   reader_ = std::move(*reader);

@@ -66,8 +66,8 @@ using HybridBuilder = std::function<absl::StatusOr<core::HybridMap>(const Hybrid
 HybridBuilder PaperHybridBuilder(const mapping::HybridOptions& options);
 
 struct HybridSchedulerOptions {
-  std::string db_path;
-  bool synchronous_full = true;
+  // Where the maps live: the scheduler opens a writer and a reader connection through it.
+  std::shared_ptr<const storage::MapStoreBackend> store;
   std::string models_dir;     // built-in library (RecognitionLibrary::Load); empty: none
   int settle_ms = 1000;       // quiet time after the last commit before a pass
   int max_delay_ms = 15'000;  // a pass starts at the latest this long after the first change

@@ -83,10 +83,10 @@ class HybridSchedulerTest : public ::testing::Test {
            ("hybrid_sched_" + std::to_string(getpid()) + "_" +
             ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::create_directories(dir_);
-    storage::MapStoreOptions o;
+    storage::SqliteOptions o;
     o.path = (dir_ / "map.db").string();
     o.synchronous_full = false;
-    store_ = std::move(*storage::MapStore::Open(o));
+    store_ = std::move(*storage::SqliteMapStore::Open(o));
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
   }
   void TearDown() override {
@@ -96,8 +96,10 @@ class HybridSchedulerTest : public ::testing::Test {
   }
   void StartScheduler() {
     HybridSchedulerOptions o;
-    o.db_path = (dir_ / "map.db").string();
-    o.synchronous_full = false;
+    storage::SqliteOptions sqlite;
+    sqlite.path = (dir_ / "map.db").string();
+    sqlite.synchronous_full = false;
+    o.store = std::make_shared<storage::SqliteBackend>(sqlite);
     o.settle_ms = 150;
     o.poll_ms = 20;
     o.retry_ms = 100;

@@ -646,10 +646,8 @@ absl::StatusOr<MapWorker*> MapWorkerPool::WorkerFor(const std::string& map_name)
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_) return absl::UnavailableError("server is shutting down");
   if (auto it = workers_.find(map_name); it != workers_.end()) return it->second.get();
-  storage::MapStoreOptions so;
-  so.path = options_.db_path;
-  so.synchronous_full = options_.synchronous_full;
-  auto store = storage::MapStore::Open(so);
+  if (options_.store == nullptr) return absl::FailedPreconditionError("map workers have no store");
+  auto store = options_.store->OpenWriter();
   if (!store.ok()) return store.status();
   auto map = (*store)->GetMap(map_name);
   if (!map.ok()) return map.status();

@@ -45,8 +45,8 @@ inline constexpr size_t kDefaultMaxBatchScans = 16;
 inline constexpr int kTileQuantizationBits = 16;
 
 struct MapWorkerOptions {
-  std::string db_path;
-  bool synchronous_full = true;
+  // Where the maps live: each worker opens its own writer connection through it. Required.
+  std::shared_ptr<const storage::MapStoreBackend> store;
   size_t queue_scans = kDefaultQueueScans;         // per map; Enqueue blocks beyond it
   size_t max_batch_scans = kDefaultMaxBatchScans;  // scans per committed version, at most
   // Called after every committed version (before the jobs' on_done), on the worker thread.

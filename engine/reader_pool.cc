@@ -11,21 +11,18 @@ QueryReaderPool::Lease::~Lease() {
   if (store_ != nullptr) pool_->Release(store_);
 }
 
-absl::StatusOr<std::unique_ptr<QueryReaderPool>> QueryReaderPool::Open(const std::string& db_path,
-                                                                       int connections) {
+absl::StatusOr<std::unique_ptr<QueryReaderPool>> QueryReaderPool::Open(
+    const storage::MapStoreBackend& store, int connections) {
   if (connections < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("query reader connections ", connections, " must be >= 1"));
   }
   std::unique_ptr<QueryReaderPool> pool(new QueryReaderPool());
   for (int i = 0; i < connections; ++i) {
-    storage::MapStoreOptions options;
-    options.path = db_path;
-    options.read_only = true;
-    absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::MapStore::Open(options);
-    if (!store.ok()) return store.status();
-    pool->idle_.push_back(store->get());
-    pool->owned_.push_back(std::move(*store));
+    absl::StatusOr<std::unique_ptr<storage::MapStore>> reader = store.OpenReader();
+    if (!reader.ok()) return reader.status();
+    pool->idle_.push_back(reader->get());
+    pool->owned_.push_back(std::move(*reader));
   }
   return pool;
 }

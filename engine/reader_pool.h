@@ -40,9 +40,9 @@ class QueryReaderPool {
     storage::MapStore* store_;
   };
 
-  // Opens `connections` read-only connections to `db_path`.
-  static absl::StatusOr<std::unique_ptr<QueryReaderPool>> Open(const std::string& db_path,
-                                                               int connections);
+  // Opens `connections` read-only connections through `store`.
+  static absl::StatusOr<std::unique_ptr<QueryReaderPool>> Open(
+      const storage::MapStoreBackend& store, int connections);
   // A pool over one connection owned elsewhere (tests, or a daemon without a path).
   explicit QueryReaderPool(storage::MapStore* shared);
 

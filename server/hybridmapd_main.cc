@@ -25,7 +25,7 @@
 #include "service/daemon_options.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap {
 namespace {
@@ -45,13 +45,11 @@ bool WritePortFile(const std::string& path, int port) {
   return std::rename(tmp.c_str(), path.c_str()) == 0;
 }
 
-absl::StatusOr<std::unique_ptr<storage::MapStore>> OpenStore(const service::DaemonOptions& o,
-                                                             bool read_only) {
-  storage::MapStoreOptions so;
+std::shared_ptr<const storage::MapStoreBackend> OpenBackend(const service::DaemonOptions& o) {
+  storage::SqliteOptions so;
   so.path = o.db;
   so.synchronous_full = o.durability == "full";
-  so.read_only = read_only;
-  return storage::MapStore::Open(so);
+  return std::make_shared<storage::SqliteBackend>(so);
 }
 
 int Run(const service::DaemonOptions& options) {
@@ -59,13 +57,14 @@ int Run(const service::DaemonOptions& options) {
     spdlog::warn("{}; glibc's defaults stay", std::string(s.message()));
   }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
-  auto writer = OpenStore(options, /*read_only=*/false);
+  const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
+  auto writer = backend->OpenWriter();
   if (!writer.ok()) {
     spdlog::error("cannot open database {}: {}", options.db,
                   std::string(writer.status().message()));
     return kExitStartup;
   }
-  auto reader = OpenStore(options, /*read_only=*/true);
+  auto reader = backend->OpenReader();
   if (!reader.ok()) {
     spdlog::error("cannot open database {} for reading: {}", options.db,
                   std::string(reader.status().message()));
@@ -79,7 +78,7 @@ int Run(const service::DaemonOptions& options) {
   // The query service first: its watch hub is told of every commit by the committers below, so
   // it outlives them.
   service::QueryServiceOptions query_options;
-  query_options.db_path = options.db;
+  query_options.store = backend;
   query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
   query_options.lane.threads = options.query_threads;
   query_options.lane.nice_increment = options.query_nice_increment;
@@ -98,8 +97,7 @@ int Run(const service::DaemonOptions& options) {
   };
 
   engine::MapWorkerOptions worker_options;
-  worker_options.db_path = options.db;
-  worker_options.synchronous_full = options.durability == "full";
+  worker_options.store = backend;
   worker_options.on_commit = on_commit;
   engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(**reader); !s.ok()) {
@@ -122,8 +120,7 @@ int Run(const service::DaemonOptions& options) {
   std::unique_ptr<engine::HybridScheduler> hybrid;
   if (options.hybrid_pass) {
     engine::HybridSchedulerOptions hybrid_options;
-    hybrid_options.db_path = options.db;
-    hybrid_options.synchronous_full = options.durability == "full";
+    hybrid_options.store = backend;
     hybrid_options.models_dir = options.models_dir;
     hybrid_options.settle_ms = options.hybrid_settle_ms;
     hybrid_options.on_commit = on_commit;

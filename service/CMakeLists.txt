@@ -27,4 +27,10 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME service_test
     SOURCES scan_intake_test.cc daemon_options_test.cc tile_encoding_test.cc query_lane_test.cc
     LIBS hybridmap_service hybridmap_core)
+  # Every RPC group in-process (no listening port) over the real engine and a real SQLite file.
+  hybridmap_add_test(NAME handlers_test
+    SOURCES handlers_test.cc
+    LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
+         hybridmap_mapping_testing
+    TIMEOUT 120)
 endif()

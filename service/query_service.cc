@@ -188,11 +188,11 @@ class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
 absl::StatusOr<std::unique_ptr<QueryService>> QueryService::Create(
     engine::ServiceContext* context, const QueryServiceOptions& options) {
   std::unique_ptr<engine::QueryReaderPool> pool;
-  if (options.db_path.empty()) {
+  if (options.store == nullptr) {
     pool = std::make_unique<engine::QueryReaderPool>(context->reader);
   } else {
     absl::StatusOr<std::unique_ptr<engine::QueryReaderPool>> opened =
-        engine::QueryReaderPool::Open(options.db_path, options.reader_connections);
+        engine::QueryReaderPool::Open(*options.store, options.reader_connections);
     if (!opened.ok()) return opened.status();
     pool = std::move(*opened);
   }

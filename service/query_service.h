@@ -30,8 +30,8 @@
 namespace hybridmap::service {
 
 struct QueryServiceOptions {
-  // Database file for the service's own read-only connections; empty: share context->reader.
-  std::string db_path;
+  // Where the service's own read-only connections come from; null: share context->reader.
+  std::shared_ptr<const storage::MapStoreBackend> store;
   int reader_connections = engine::kDefaultQueryReaders;
   size_t tile_cache_bytes = engine::kDefaultTileCacheBytes;
   std::chrono::milliseconds watch_poll_interval = engine::kDefaultWatchPollInterval;

@@ -1,10 +1,12 @@
-// The SQLite map store: maps, robots, sessions and the raw scans robots uploaded; map versions,
-// copy-on-write tiles and the registration result of every scan (schema v2, docs/storage.md).
+// The map store's interface and its record types: maps, robots, sessions and the raw scans robots
+// uploaded; map versions, copy-on-write tiles and the registration result of every scan; models
+// and the hybrid pass's state (docs/storage.md). No backend here: storage/sqlite/ implements it
+// (SqliteMapStore), and the engine and the handlers only ever see this interface.
 //
-// One file per deployment, WAL mode. A MapStore owns exactly one connection and serialises the
-// calls made on it with an internal mutex, so it is safe to share, but writers and readers that
-// must not wait on each other open a MapStore each (WAL lets readers run beside the one writer).
-// Every call returns absl::Status; nothing here aborts on bad data.
+// A MapStore is one connection to the deployment's database. Implementations serialise the calls
+// made on one MapStore, so it is safe to share, but writers and readers that must not wait on each
+// other open a MapStore each (MapStoreBackend). Every call returns absl::Status; nothing here
+// aborts on bad data.
 #ifndef HYBRIDMAP_STORAGE_MAP_STORE_H_
 #define HYBRIDMAP_STORAGE_MAP_STORE_H_
 
@@ -23,9 +25,6 @@
 #include "core/tile_key.h"
 
 namespace hybridmap::storage {
-
-// The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 4;
 
 // Registration methods a map may use (MapSettings::registration_method).
 inline constexpr const char* kRegistrationMethods[] = {"ndt", "icp", "gicp"};
@@ -271,62 +270,52 @@ struct HybridState {
   }
 };
 
-struct MapStoreOptions {
-  std::string path;
-  int busy_timeout_ms = 5000;
-  // FULL: a committed scan survives power loss. NORMAL: survives a crash of the process only.
-  bool synchronous_full = true;
-  bool read_only = false;
-};
-
-class Transaction;  // storage/sqlite.h
-
 class MapStore {
  public:
   class ReadSnapshot;
 
-  // Opens (creating when absent and not read_only) and migrates the database to kSchemaVersion.
-  // FAILED_PRECONDITION for a database written by newer code; UNAVAILABLE/INTERNAL for I/O errors.
-  static absl::StatusOr<std::unique_ptr<MapStore>> Open(const MapStoreOptions& options);
-  ~MapStore();
+  virtual ~MapStore() = default;
   MapStore(const MapStore&) = delete;
   MapStore& operator=(const MapStore&) = delete;
 
   // ALREADY_EXISTS when taken. The first form uses the default MapSettings.
-  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description);
+  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description) {
+    return CreateMap(name, description, MapSettings());
+  }
   // INVALID_ARGUMENT for an unknown method, a non-positive size or a negative retention.
-  absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description,
-                                      const MapSettings& settings);
+  virtual absl::StatusOr<MapRecord> CreateMap(const std::string& name,
+                                              const std::string& description,
+                                              const MapSettings& settings) = 0;
   // Replaces the settings. FAILED_PRECONDITION when tile_edge_m or voxel_leaf_m would change on
   // a map that has a version. Lowering history_keep_versions folds history at the next commit.
-  absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings);
-  absl::StatusOr<std::vector<MapRecord>> ListMaps();
+  virtual absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings) = 0;
+  virtual absl::StatusOr<std::vector<MapRecord>> ListMaps() = 0;
   // NOT_FOUND for an unknown map.
-  absl::StatusOr<MapRecord> GetMap(const std::string& name);
+  virtual absl::StatusOr<MapRecord> GetMap(const std::string& name) = 0;
 
   // Stores one scan in one transaction; returns only after the commit. Creates robot and session
   // on first use. NOT_FOUND: unknown map. FAILED_PRECONDITION: session bound to another robot, or
   // seq below the session's last stored seq. An already stored (session, seq) is not an error:
   // returns its id with duplicate = true and writes nothing.
-  absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan);
+  virtual absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan) = 0;
 
   // NOT_FOUND for an unknown map or session.
-  absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
-                                           const std::string& session_name);
-  absl::StatusOr<MapStats> GetMapStats(const std::string& map_name);
+  virtual absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
+                                                   const std::string& session_name) = 0;
+  virtual absl::StatusOr<MapStats> GetMapStats(const std::string& map_name) = 0;
   // Scans of a map (all sessions when session_name is empty), ordered by id. With
   // with_payload = false the payload field is left empty.
-  absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
-                                                    const std::string& session_name,
-                                                    bool with_payload);
+  virtual absl::StatusOr<std::vector<ScanRecord>> ListScans(const std::string& map_name,
+                                                            const std::string& session_name,
+                                                            bool with_payload) = 0;
   // The scans of `map_name` with these ids, with payloads, in the order of `ids`; ids that are
   // not scans of the map are skipped. NOT_FOUND: unknown map.
-  absl::StatusOr<std::vector<ScanRecord>> ListScansById(const std::string& map_name,
-                                                        const std::vector<int64_t>& ids);
+  virtual absl::StatusOr<std::vector<ScanRecord>> ListScansById(
+      const std::string& map_name, const std::vector<int64_t>& ids) = 0;
   // `PRAGMA integrity_check`: "ok" when the file is sound.
-  absl::StatusOr<std::string> IntegrityCheck();
+  virtual absl::StatusOr<std::string> IntegrityCheck() = 0;
   // Schema version stored in the file.
-  absl::StatusOr<int> SchemaVersion();
+  virtual absl::StatusOr<int> SchemaVersion() = 0;
 
   // --- Versions, tiles, registrations (schema v2) ---------------------------------------------
   // Reads at a version take `version` = kLatestVersion for the latest one and run in one read
@@ -342,94 +331,98 @@ class MapStore {
   // FAILED_PRECONDITION: a removed tile that is not current, a registration of a scan of another
   // map or of no scan. ABORTED: expected_latest does not match. Cost: O(tiles + registrations)
   // indexed statements, prepared once.
-  absl::StatusOr<core::Version> CommitVersion(const VersionCommit& commit);
+  virtual absl::StatusOr<core::Version> CommitVersion(const VersionCommit& commit) = 0;
   // 0 when nothing was committed. NOT_FOUND: unknown map.
-  absl::StatusOr<core::Version> LatestVersion(const std::string& map_name);
+  virtual absl::StatusOr<core::Version> LatestVersion(const std::string& map_name) = 0;
   // Oldest readable version (0 until compaction).
-  absl::StatusOr<core::Version> OldestVersion(const std::string& map_name);
+  virtual absl::StatusOr<core::Version> OldestVersion(const std::string& map_name) = 0;
   // Kept versions, ascending.
-  absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name);
+  virtual absl::StatusOr<std::vector<VersionRecord>> ListVersions(const std::string& map_name) = 0;
   // Kept versions above `after`, ascending, at most `max_count` (for watchers).
-  absl::StatusOr<std::vector<VersionRecord>> ListVersionsAfter(const std::string& map_name,
-                                                               core::Version after,
-                                                               size_t max_count);
+  virtual absl::StatusOr<std::vector<VersionRecord>> ListVersionsAfter(const std::string& map_name,
+                                                                       core::Version after,
+                                                                       size_t max_count) = 0;
   // Tiles of (layer, lod) visible at `version`, optionally within `box`, ordered by (ix, iy, iz).
   // INVALID_ARGUMENT: bad layer or lod.
-  absl::StatusOr<std::vector<TileInfo>> ListTiles(const std::string& map_name, core::Layer layer,
-                                                  int lod, core::Version version,
-                                                  const std::optional<TileBox>& box = {});
+  virtual absl::StatusOr<std::vector<TileInfo>> ListTiles(
+      const std::string& map_name, core::Layer layer, int lod, core::Version version,
+      const std::optional<TileBox>& box = {}) = 0;
   // The tiles `keys` at `version`, without payloads, in one read snapshot: element i describes
   // keys[i], or is empty when that tile does not exist at `version`. INVALID_ARGUMENT: bad key.
-  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
-      const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
+  virtual absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::string& map_name, const std::vector<core::TileKey>& keys,
+      core::Version version) = 0;
   // Begins one read transaction on this store's connection for `map_name`: the reads made
   // through the ReadSnapshot (see below) all see the same committed state, and the map's record
   // and version range are read once, here, not once per read. NOT_FOUND: unknown map.
-  absl::StatusOr<std::unique_ptr<ReadSnapshot>> BeginRead(const std::string& map_name);
+  virtual absl::StatusOr<std::unique_ptr<ReadSnapshot>> BeginRead(const std::string& map_name) = 0;
   // Oldest and latest version in one snapshot. NOT_FOUND: unknown map.
-  absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name);
+  virtual absl::StatusOr<VersionRange> GetVersionRange(const std::string& map_name) = 0;
   // The map's record and version range in one snapshot (one transaction). NOT_FOUND.
-  absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(const std::string& map_name);
+  virtual absl::StatusOr<std::pair<MapRecord, VersionRange>> GetMapAndVersions(
+      const std::string& map_name) = 0;
   // NOT_FOUND when the tile does not exist at `version`; DATA_LOSS when its parts are not
   // contiguous or do not match the stored hash.
-  absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
-                                   core::Version version);
+  virtual absl::StatusOr<TileData> GetTile(const std::string& map_name, const core::TileKey& key,
+                                           core::Version version) = 0;
   // Keys whose content changed in `version` (put or removed), sorted. For watchers.
-  absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
-                                                              core::Version version);
+  virtual absl::StatusOr<std::vector<core::TileKey>> ListChangedTiles(const std::string& map_name,
+                                                                      core::Version version) = 0;
   // Registration results of the scans contained at `version` (result version <= version), all
   // sessions when session_name is empty, ordered by session name then seq. A scan's latest
   // result is the one returned. NOT_FOUND: unknown map or session.
-  absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(const std::string& map_name,
-                                                                   const std::string& session_name,
-                                                                   core::Version version);
-  absl::StatusOr<RegistrationCounts> GetRegistrationCounts(const std::string& map_name);
+  virtual absl::StatusOr<std::vector<RegistrationRecord>> GetRegistrations(
+      const std::string& map_name, const std::string& session_name, core::Version version) = 0;
+  virtual absl::StatusOr<RegistrationCounts> GetRegistrationCounts(const std::string& map_name) = 0;
   // Folds every version below keep_from_version into it: deletes the tile rows no read at or
   // after it can see (valid_to <= keep_from) and the version rows below it, and records it as the
   // oldest kept version. Reads at/after it are unchanged. A keep_from at or below the oldest kept
   // version is a no-op. OUT_OF_RANGE: keep_from > latest. The file does not shrink (freed pages
   // are reused; VACUUM to shrink).
-  absl::StatusOr<CompactionResult> CompactHistory(const std::string& map_name,
-                                                  core::Version keep_from_version);
+  virtual absl::StatusOr<CompactionResult> CompactHistory(const std::string& map_name,
+                                                          core::Version keep_from_version) = 0;
 
   // Start-up of the mapping worker. Calls `visit` for every current tile of (layer, lod), with
   // payloads, in (ix, iy, iz) order, inside one read snapshot; returns the version read. The
   // callback must not call this MapStore (its lock is held); a non-OK status from it stops the
   // walk and is returned.
-  absl::StatusOr<core::Version> ForEachCurrentTile(
+  virtual absl::StatusOr<core::Version> ForEachCurrentTile(
       const std::string& map_name, core::Layer layer, int lod,
-      const std::function<absl::Status(const TileData&)>& visit);
+      const std::function<absl::Status(const TileData&)>& visit) = 0;
   // The same, collected (the whole layer in memory).
-  absl::StatusOr<std::vector<TileData>> ListCurrentTiles(const std::string& map_name,
-                                                         core::Layer layer, int lod);
+  virtual absl::StatusOr<std::vector<TileData>> ListCurrentTiles(const std::string& map_name,
+                                                                 core::Layer layer, int lod) = 0;
   // Ids of the map's scans with no result yet (no row or status pending), ascending.
-  absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(const std::string& map_name);
+  virtual absl::StatusOr<std::vector<int64_t>> ListScansWithoutRegistration(
+      const std::string& map_name) = 0;
 
   // --- Schema v3: uploaded models, hybrid pass (storage/hybrid_store.cc) ----------------------
   // Stores a model in the map's library. INVALID_ARGUMENT: bad id/class length, empty mesh or
   // counts, non-finite size, format other than "ply". RESOURCE_EXHAUSTED: mesh above
   // kMaxModelMeshBytes. ALREADY_EXISTS: the id is taken and replace is false. NOT_FOUND: map.
-  absl::Status PutModel(const std::string& map_name, const ModelRecord& model, bool replace);
+  virtual absl::Status PutModel(const std::string& map_name, const ModelRecord& model,
+                                bool replace) = 0;
   // The map's models ordered by id; meshes only with with_mesh.
-  absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name, bool with_mesh);
+  virtual absl::StatusOr<std::vector<ModelRecord>> ListModels(const std::string& map_name,
+                                                              bool with_mesh) = 0;
   // NOT_FOUND: unknown map or model.
-  absl::StatusOr<ModelRecord> GetModel(const std::string& map_name, const std::string& model_id);
+  virtual absl::StatusOr<ModelRecord> GetModel(const std::string& map_name,
+                                               const std::string& model_id) = 0;
   // NOT_FOUND: unknown map. A map without a pass has everything 0.
-  absl::StatusOr<HybridState> GetHybridState(const std::string& map_name);
+  virtual absl::StatusOr<HybridState> GetHybridState(const std::string& map_name) = 0;
   // The pass found nothing to do for `source_version` (no point tile changed since the last
   // pass): records it as covered without a commit. FAILED_PRECONDITION when source_version is
   // below the recorded one or above the latest version.
   // `rebuild_ns`: as VersionCommit::hybrid_rebuild_ns.
-  absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version,
-                                   int64_t rebuild_ns = 0);
+  virtual absl::Status RecordHybridCovered(const std::string& map_name,
+                                           core::Version source_version,
+                                           int64_t rebuild_ns = 0) = 0;
   // Records a request for one full hybrid pass over the latest version (Admin.RebuildHybrid) and
   // returns that version. NOT_FOUND: unknown map; FAILED_PRECONDITION: no version yet.
-  absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name);
+  virtual absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name) = 0;
 
- private:
-  class Impl;
-  explicit MapStore(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+ protected:
+  MapStore() = default;
 };
 
 // One read transaction of a map (MapStore::BeginRead). The map's record and version range are
@@ -438,34 +431,47 @@ class MapStore {
 // re-reading the map or its versions and all in the same snapshot: however many commits or
 // compactions land meanwhile, they see none of them.
 //
-// It holds the MapStore's lock and the connection's read transaction until destroyed: keep it
-// short (not across network writes: it blocks the connection's other users and keeps the WAL from
-// being checkpointed past its snapshot), make no other call on that MapStore while it lives (the
-// call would wait for it: a deadlock on the same thread), and destroy it on the thread that began
-// it, before the MapStore.
+// An implementation may hold a lock and a read transaction until it is destroyed (SQLite's does:
+// the MapStore's lock and the connection's read transaction): keep it short (not across network
+// writes: it blocks the connection's other users and keeps the WAL from being checkpointed past its
+// snapshot), make no other call on that MapStore while it lives (the call would wait for it: a
+// deadlock on the same thread), and destroy it on the thread that began it, before the MapStore.
 class MapStore::ReadSnapshot {
  public:
-  ~ReadSnapshot();
+  virtual ~ReadSnapshot() = default;
   ReadSnapshot(const ReadSnapshot&) = delete;
   ReadSnapshot& operator=(const ReadSnapshot&) = delete;
 
   const MapRecord& map() const { return map_; }
   const VersionRange& versions() const { return versions_; }
 
-  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod, core::Version version,
-                                                  const std::optional<TileBox>& box = {});
-  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
-      const std::vector<core::TileKey>& keys, core::Version version);
-  absl::StatusOr<TileData> GetTile(const core::TileKey& key, core::Version version);
+  virtual absl::StatusOr<std::vector<TileInfo>> ListTiles(
+      core::Layer layer, int lod, core::Version version,
+      const std::optional<TileBox>& box = {}) = 0;
+  virtual absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::vector<core::TileKey>& keys, core::Version version) = 0;
+  virtual absl::StatusOr<TileData> GetTile(const core::TileKey& key, core::Version version) = 0;
+
+ protected:
+  ReadSnapshot(MapRecord map, VersionRange versions) : map_(std::move(map)), versions_(versions) {}
 
  private:
-  friend class MapStore;
-  ReadSnapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map, VersionRange versions);
-
-  Impl* const impl_;
-  std::unique_ptr<Transaction> txn_;
   const MapRecord map_;
   const VersionRange versions_;
+};
+
+// Where a deployment's maps live: opens connections (MapStores) to one database. The engine
+// opens one writer per map, one for the hybrid pass and a pool of readers through it, so it never
+// names a backend. Thread-safe.
+class MapStoreBackend {
+ public:
+  virtual ~MapStoreBackend() = default;
+  // A read-write connection: creates and migrates the database when needed.
+  virtual absl::StatusOr<std::unique_ptr<MapStore>> OpenWriter() const = 0;
+  // A read-only connection (queries); fails when the database does not exist.
+  virtual absl::StatusOr<std::unique_ptr<MapStore>> OpenReader() const = 0;
+  // For logs and errors, e.g. "sqlite:/var/lib/hybridmap/map.sqlite".
+  virtual std::string Describe() const = 0;
 };
 
 }  // namespace hybridmap::storage

@@ -78,7 +78,7 @@ add_dependencies(recovery_e2e_test hybridmapd hybridmap)
 find_program(HYBRIDMAP_NODE_E2E node)
 hybridmap_add_test(NAME hybrid_e2e_test
   SOURCES e2e/hybrid_e2e_test.cc
-  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage_sqlite hybridmap_core
        nlohmann_json::nlohmann_json
   LABELS e2e TIMEOUT 300)
 target_compile_definitions(hybrid_e2e_test PRIVATE
@@ -101,7 +101,7 @@ add_dependencies(query_consistency_test hybridmapd)
 # Watch wake-up by the commit, GetDiff's objects, GetModel of a built-in model.
 hybridmap_add_test(NAME query_e2e_test
   SOURCES e2e/query_e2e_test.cc
-  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage_sqlite hybridmap_core
        nlohmann_json::nlohmann_json
   LABELS e2e TIMEOUT 120)
 target_compile_definitions(query_e2e_test PRIVATE

@@ -18,7 +18,10 @@ SKIP_DIRS = {".git", "build", "node_modules", "out"}
 
 def cpp_files(root):
     for dirpath, dirnames, filenames in os.walk(root):
-        dirnames[:] = sorted(d for d in dirnames if d not in SKIP_DIRS and not d.startswith("."))
+        # Build trees (any name: they hold a CMakeCache.txt) and generated code are not the tree's.
+        dirnames[:] = sorted(
+            d for d in dirnames if d not in SKIP_DIRS and not d.startswith(".") and
+            not os.path.exists(os.path.join(dirpath, d, "CMakeCache.txt")))
         for name in sorted(filenames):
             if name.endswith((".cc", ".h")):
                 yield os.path.relpath(os.path.join(dirpath, name), root)

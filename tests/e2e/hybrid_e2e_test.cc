@@ -17,7 +17,7 @@
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
 #include "core/testing/hybrid_fixture.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -44,10 +44,10 @@ core::PointCloud ScanCloud(int i) {
 // The database the daemon serves: 3 registered scans, their points at LOD 0 (version 1) and the
 // fixture's hybrid layers committed as a pass over version 1 (version 2).
 void BuildDatabase(const std::string& path, size_t* lod0_points) {
-  storage::MapStoreOptions o;
+  storage::SqliteOptions o;
   o.path = path;
   o.synchronous_full = false;
-  auto store = std::move(*storage::MapStore::Open(o));
+  auto store = std::move(*storage::SqliteMapStore::Open(o));
   ASSERT_TRUE(store->CreateMap("lab", "hybrid e2e").ok());
   storage::VersionCommit points;
   points.map_name = "lab";

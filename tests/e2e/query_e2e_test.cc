@@ -30,7 +30,7 @@
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -240,9 +240,9 @@ TEST_F(QueryE2ETest, DiffListsObjectsAddedChangedAndRemoved) {
   client::MapSettings settings;
   settings.tile_edge_m = 4.0;
   ASSERT_TRUE(client_->CreateMap("objs", "", settings).ok());
-  storage::MapStoreOptions so;
+  storage::SqliteOptions so;
   so.path = dir_.File("q.sqlite");
-  auto store = storage::MapStore::Open(so);
+  auto store = storage::SqliteMapStore::Open(so);
   ASSERT_TRUE(store.ok()) << store.status();
   // Version 1: a and b in tile (0, 0), c in tile (1, 0), d in tile (2, 0).
   const core::Version v1 =
@@ -438,9 +438,9 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
 absl::StatusOr<std::vector<std::vector<std::string>>> CommitRandomTiles(
     const std::string& db, const std::string& map, const std::vector<std::vector<size_t>>& sizes,
     uint32_t seed) {
-  storage::MapStoreOptions so;
+  storage::SqliteOptions so;
   so.path = db;
-  auto store = storage::MapStore::Open(so);
+  auto store = storage::SqliteMapStore::Open(so);
   if (!store.ok()) return store.status();
   storage::VersionCommit commit;
   commit.map_name = map;

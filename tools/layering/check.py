@@ -135,7 +135,10 @@ def describe(rule, is_test):
 
 def source_files(root):
     for dirpath, dirnames, filenames in os.walk(root):
-        dirnames[:] = sorted(d for d in dirnames if d not in SKIP_DIRS and not d.startswith("."))
+        # Build trees (any name: they hold a CMakeCache.txt) and generated code are not the tree's.
+        dirnames[:] = sorted(
+            d for d in dirnames if d not in SKIP_DIRS and not d.startswith(".") and
+            not os.path.exists(os.path.join(dirpath, d, "CMakeCache.txt")))
         for name in sorted(filenames):
             if name.endswith((".cc", ".h")) or name == "CMakeLists.txt":
                 yield os.path.relpath(os.path.join(dirpath, name), root).replace(os.sep, "/")
@@ -216,7 +219,7 @@ def check_links(root, cmake_files, rules, errors):
         folder, is_test = owner[target]
         rule = rules[folder]
         for item in items:
-            if item in rule.forbid_link:
+            if item in rule.forbid_link and not is_test:  # tests may use the real backends
                 errors.append(f"{rel}: {target} links {item}: {folder} never links it")
             if item in owner:
                 dep_folder = owner[item][0]

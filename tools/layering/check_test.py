@@ -104,6 +104,13 @@ class LayeringCheckTest(unittest.TestCase):
         self.assertEqual(code, 1, out)
         self.assertIn("stray/x.cc: in no folder of the rules", out)
 
+    def test_build_trees_are_not_checked(self):
+        files = self.clean_files()
+        files["my-build/CMakeCache.txt"] = "# a build tree\n"
+        files["my-build/gen/x.pb.cc"] = '#include "app/main.h"\n'
+        code, out = self.run_check(self.make_tree(files), SMALL_RULES)
+        self.assertEqual(code, 0, out)
+
     # The project's own rules catch the mistakes the layout issue found on the old tree.
     def test_real_rules_refuse_the_old_trees_mistakes(self):
         root = self.make_tree({

@@ -1,4 +1,4 @@
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 #include <chrono>
 #include <cstdint>
@@ -10,7 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "storage/sqlite.h"
+#include "storage/sqlite/sqlite.h"
 #include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
@@ -90,14 +90,14 @@ void ExpectSameScan(const ScanRecord& actual, const ScanRecord& expected, bool w
 
 class MapStoreTest : public ::testing::Test {
  protected:
-  MapStoreOptions Options(bool read_only = false) const {
-    MapStoreOptions options;
+  SqliteOptions Options(bool read_only = false) const {
+    SqliteOptions options;
     options.path = path_;
     options.read_only = read_only;
     return options;
   }
   std::unique_ptr<MapStore> OpenStore(bool read_only = false) {
-    auto store = MapStore::Open(Options(read_only));
+    auto store = SqliteMapStore::Open(Options(read_only));
     EXPECT_TRUE(store.ok()) << store.status();
     return store.ok() ? std::move(*store) : nullptr;
   }
@@ -336,7 +336,7 @@ TEST_F(MapStoreTest, NewerSchemaIsRefusedAndFileLeftUnchanged) {
   const std::string before = ReadFileBytes(path_);
   ASSERT_FALSE(before.empty());
   for (const bool read_only : {false, true}) {
-    auto store = MapStore::Open(Options(read_only));
+    auto store = SqliteMapStore::Open(Options(read_only));
     ASSERT_FALSE(store.ok());
     EXPECT_EQ(store.status().code(), absl::StatusCode::kFailedPrecondition);
     EXPECT_THAT(std::string(store.status().message()),
@@ -378,9 +378,9 @@ TEST_F(MapStoreTest, ReaderSeesCommittedScansWhileWriterHoldsTransaction) {
   EXPECT_EQ(reader->GetMapStats("lab")->scans, 1u);
 
   // A second writer waits busy_timeout for the lock, then reports UNAVAILABLE.
-  MapStoreOptions impatient = Options();
+  SqliteOptions impatient = Options();
   impatient.busy_timeout_ms = 20;
-  auto second_writer = MapStore::Open(impatient);
+  auto second_writer = SqliteMapStore::Open(impatient);
   ASSERT_TRUE(second_writer.ok()) << second_writer.status();
   EXPECT_EQ((*second_writer)->InsertScan(MakeScan("lab", "r1", "s1", 2)).status().code(),
             absl::StatusCode::kUnavailable);
@@ -403,10 +403,10 @@ TEST_F(MapStoreTest, ReadOnlyStoreRefusesWritesAndMissingFiles) {
   EXPECT_EQ(reader->CreateMap("x", "").status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(reader->InsertScan(MakeScan("lab", "r1", "s1", 1)).status().code(),
             absl::StatusCode::kFailedPrecondition);
-  MapStoreOptions missing;
+  SqliteOptions missing;
   missing.path = dir_.File("missing.db");
   missing.read_only = true;
-  EXPECT_EQ(MapStore::Open(missing).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(SqliteMapStore::Open(missing).status().code(), absl::StatusCode::kNotFound);
 }
 
 TEST_F(MapStoreTest, StatsAreExact) {
@@ -481,7 +481,7 @@ TEST_F(MapStoreTest, RandomBytesFileIsRefusedClearly) {
   const std::string garbage = RandomBytes(64 * 1024, 1234);
   WriteFileBytes(path_, garbage);
   for (const bool read_only : {false, true}) {
-    auto store = MapStore::Open(Options(read_only));
+    auto store = SqliteMapStore::Open(Options(read_only));
     ASSERT_FALSE(store.ok());
     EXPECT_EQ(store.status().code(), absl::StatusCode::kDataLoss) << store.status();
     EXPECT_THAT(std::string(store.status().message()), HasSubstr("not a database"));
@@ -496,7 +496,7 @@ TEST_F(MapStoreTest, ForeignSqliteDatabaseIsRefused) {
     ASSERT_TRUE(raw.ok());
     ASSERT_TRUE((*raw)->Exec("CREATE TABLE photos (id INTEGER PRIMARY KEY)").ok());
   }
-  const absl::Status status = MapStore::Open(Options()).status();
+  const absl::Status status = SqliteMapStore::Open(Options()).status();
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(std::string(status.message()), HasSubstr("not a hybridmap one"));
 }

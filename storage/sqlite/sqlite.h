@@ -4,8 +4,8 @@
 // message (see StatusFromSqlite for the code mapping). Values are only ever bound with `?`.
 // Thread safety: none. A Database (and every Statement prepared on it) must be used by one thread
 // at a time; callers serialise access (MapStore does it with a mutex). No exceptions are thrown.
-#ifndef HYBRIDMAP_STORAGE_SQLITE_H_
-#define HYBRIDMAP_STORAGE_SQLITE_H_
+#ifndef HYBRIDMAP_STORAGE_SQLITE_SQLITE_H_
+#define HYBRIDMAP_STORAGE_SQLITE_SQLITE_H_
 
 #include <cstdint>
 #include <memory>
@@ -177,4 +177,4 @@ class Transaction {
 
 }  // namespace hybridmap::storage
 
-#endif  // HYBRIDMAP_STORAGE_SQLITE_H_
+#endif  // HYBRIDMAP_STORAGE_SQLITE_SQLITE_H_

@@ -3,10 +3,10 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
-#include "storage/map_store.h"
-#include "storage/map_store_impl.h"
-#include "storage/sqlite.h"
-#include "storage/status_macros.h"
+#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/sqlite/sqlite_map_store_impl.h"
+#include "storage/sqlite/sqlite.h"
+#include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {
@@ -62,7 +62,7 @@ ModelRecord ModelFromRow(const Statement& row, bool with_mesh) {
 
 }  // namespace
 
-absl::Status MapStore::Impl::PutModel(const std::string& map_name, const ModelRecord& model,
+absl::Status SqliteMapStore::Impl::PutModel(const std::string& map_name, const ModelRecord& model,
                                       bool replace) {
   STORAGE_RETURN_IF_ERROR(ValidateModel(model));
   absl::MutexLock lock(&mu_);
@@ -91,7 +91,7 @@ absl::Status MapStore::Impl::PutModel(const std::string& map_name, const ModelRe
   return txn.Commit();
 }
 
-absl::StatusOr<std::vector<ModelRecord>> MapStore::Impl::ListModels(const std::string& map_name,
+absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::Impl::ListModels(const std::string& map_name,
                                                                     bool with_mesh) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -112,7 +112,7 @@ absl::StatusOr<std::vector<ModelRecord>> MapStore::Impl::ListModels(const std::s
   return out;
 }
 
-absl::StatusOr<ModelRecord> MapStore::Impl::GetModel(const std::string& map_name,
+absl::StatusOr<ModelRecord> SqliteMapStore::Impl::GetModel(const std::string& map_name,
                                                      const std::string& model_id) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -132,7 +132,7 @@ absl::StatusOr<ModelRecord> MapStore::Impl::GetModel(const std::string& map_name
   return ModelFromRow(*get, true);
 }
 
-absl::StatusOr<HybridState> MapStore::Impl::HybridStateLocked(int64_t map_id) {
+absl::StatusOr<HybridState> SqliteMapStore::Impl::HybridStateLocked(int64_t map_id) {
   HybridState state;
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map_id));
   state.latest_version = bounds.latest;
@@ -154,7 +154,7 @@ absl::StatusOr<HybridState> MapStore::Impl::HybridStateLocked(int64_t map_id) {
   return state;
 }
 
-absl::StatusOr<HybridState> MapStore::Impl::GetHybridState(const std::string& map_name) {
+absl::StatusOr<HybridState> SqliteMapStore::Impl::GetHybridState(const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -162,7 +162,7 @@ absl::StatusOr<HybridState> MapStore::Impl::GetHybridState(const std::string& ma
   return HybridStateLocked(map.id);
 }
 
-absl::Status MapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Version source_version,
+absl::Status SqliteMapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Version source_version,
                                                     core::Version pass_version, int64_t rebuild_ns,
                                                     int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map_id));
@@ -188,7 +188,7 @@ absl::Status MapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Versio
 
 // The request a full pass answered is cleared only if it is still the recorded one: a request
 // made while the pass ran asks for a pass over newer points.
-absl::Status MapStore::Impl::ClearRebuildLocked(int64_t map_id, int64_t rebuild_ns) {
+absl::Status SqliteMapStore::Impl::ClearRebuildLocked(int64_t map_id, int64_t rebuild_ns) {
   if (rebuild_ns <= 0) return absl::OkStatus();
   STORAGE_ASSIGN_OR_RETURN(Statement * clear,
                            db_->Cached("UPDATE hybrid_state SET rebuild_requested_ns = 0 "
@@ -198,7 +198,7 @@ absl::Status MapStore::Impl::ClearRebuildLocked(int64_t map_id, int64_t rebuild_
   return clear->Run();
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::RequestHybridRebuild(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::RequestHybridRebuild(const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
@@ -224,7 +224,7 @@ absl::StatusOr<core::Version> MapStore::Impl::RequestHybridRebuild(const std::st
   return before.latest_version;
 }
 
-absl::Status MapStore::Impl::RecordHybridCovered(const std::string& map_name,
+absl::Status SqliteMapStore::Impl::RecordHybridCovered(const std::string& map_name,
                                                  core::Version source_version, int64_t rebuild_ns) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -252,26 +252,26 @@ absl::Status MapStore::Impl::RecordHybridCovered(const std::string& map_name,
 
 // ---- MapStore forwarding ---------------------------------------------------------------------
 
-absl::Status MapStore::PutModel(const std::string& map_name, const ModelRecord& model,
+absl::Status SqliteMapStore::PutModel(const std::string& map_name, const ModelRecord& model,
                                 bool replace) {
   return impl_->PutModel(map_name, model, replace);
 }
-absl::StatusOr<std::vector<ModelRecord>> MapStore::ListModels(const std::string& map_name,
+absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::ListModels(const std::string& map_name,
                                                               bool with_mesh) {
   return impl_->ListModels(map_name, with_mesh);
 }
-absl::StatusOr<ModelRecord> MapStore::GetModel(const std::string& map_name,
+absl::StatusOr<ModelRecord> SqliteMapStore::GetModel(const std::string& map_name,
                                                const std::string& model_id) {
   return impl_->GetModel(map_name, model_id);
 }
-absl::StatusOr<HybridState> MapStore::GetHybridState(const std::string& map_name) {
+absl::StatusOr<HybridState> SqliteMapStore::GetHybridState(const std::string& map_name) {
   return impl_->GetHybridState(map_name);
 }
-absl::Status MapStore::RecordHybridCovered(const std::string& map_name,
+absl::Status SqliteMapStore::RecordHybridCovered(const std::string& map_name,
                                            core::Version source_version, int64_t rebuild_ns) {
   return impl_->RecordHybridCovered(map_name, source_version, rebuild_ns);
 }
-absl::StatusOr<core::Version> MapStore::RequestHybridRebuild(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::RequestHybridRebuild(const std::string& map_name) {
   return impl_->RequestHybridRebuild(map_name);
 }
 

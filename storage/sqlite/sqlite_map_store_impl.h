@@ -1,8 +1,8 @@
-// Private to the storage library: MapStore::Impl and the helpers its .cc files share.
-// map_store.cc holds maps, sessions and scans; versioned_tiles.cc holds versions, tiles and
+// Private to the storage library: SqliteMapStore::Impl and the helpers its .cc files share.
+// sqlite_map_store.cc holds maps, sessions and scans; versioned_tiles.cc holds versions, tiles and
 // registration results.
-#ifndef HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_
-#define HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_
+#ifndef HYBRIDMAP_STORAGE_SQLITE_SQLITE_MAP_STORE_IMPL_H_
+#define HYBRIDMAP_STORAGE_SQLITE_SQLITE_MAP_STORE_IMPL_H_
 
 #include <cstdint>
 #include <functional>
@@ -17,8 +17,8 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/synchronization/mutex.h"
-#include "storage/map_store.h"
-#include "storage/sqlite.h"
+#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/sqlite/sqlite.h"
 
 namespace hybridmap::storage::internal {
 
@@ -48,11 +48,11 @@ struct VersionBounds {
 
 namespace hybridmap::storage {
 
-class MapStore::Impl {
+class SqliteMapStore::Impl {
  public:
   using VersionBounds = internal::VersionBounds;
 
-  Impl(std::unique_ptr<Database> db, MapStoreOptions options)
+  Impl(std::unique_ptr<Database> db, SqliteOptions options)
       : options_(std::move(options)), db_(std::move(db)) {}
 
   absl::StatusOr<MapRecord> CreateMap(const std::string& name, const std::string& description,
@@ -87,7 +87,7 @@ class MapStore::Impl {
                                    core::Version version);
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
-  // MapStore::BeginRead: takes mu_ and, when it succeeds, returns with mu_ still held and a read
+  // SqliteMapStore::BeginRead: takes mu_ and, when it succeeds, returns with mu_ still held and a read
   // transaction open in which the map and its bounds were read; EndRead ends both.
   absl::Status BeginRead(const std::string& map_name, std::unique_ptr<Transaction>* txn,
                          MapRecord* map, VersionBounds* bounds) ABSL_NO_THREAD_SAFETY_ANALYSIS;
@@ -180,11 +180,30 @@ class MapStore::Impl {
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<HybridState> HybridStateLocked(int64_t map_id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
-  const MapStoreOptions options_;
+  const SqliteOptions options_;
   absl::Mutex mu_;
   std::unique_ptr<Database> db_ ABSL_GUARDED_BY(mu_);
 };
 
+// MapStore::BeginRead's snapshot: holds the Impl's lock and the connection's read transaction
+// until destroyed.
+class SqliteMapStore::Snapshot final : public MapStore::ReadSnapshot {
+ public:
+  Snapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map, VersionRange versions);
+  ~Snapshot() override;
+
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod,
+                                                  core::Version version,
+                                                  const std::optional<TileBox>& box) override;
+  absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
+      const std::vector<core::TileKey>& keys, core::Version version) override;
+  absl::StatusOr<TileData> GetTile(const core::TileKey& key, core::Version version) override;
+
+ private:
+  Impl* const impl_;
+  std::unique_ptr<Transaction> txn_;
+};
+
 }  // namespace hybridmap::storage
 
-#endif  // HYBRIDMAP_STORAGE_MAP_STORE_IMPL_H_
+#endif  // HYBRIDMAP_STORAGE_SQLITE_SQLITE_MAP_STORE_IMPL_H_

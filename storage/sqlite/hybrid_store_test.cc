@@ -1,7 +1,7 @@
 // Schema v3: uploaded models and the hybrid pass's state; v4: requested rebuilds.
 #include <gtest/gtest.h>
 
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 #include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
@@ -30,10 +30,10 @@ TilePart Part() {
 class HybridStoreTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    MapStoreOptions options;
+    SqliteOptions options;
     options.path = dir_.File("map.db");
     options.synchronous_full = false;
-    auto store = MapStore::Open(options);
+    auto store = SqliteMapStore::Open(options);
     ASSERT_TRUE(store.ok()) << store.status();
     store_ = std::move(*store);
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
@@ -203,10 +203,10 @@ TEST_F(HybridStoreTest, StateSurvivesReopen) {
   ASSERT_TRUE(store_->PutModel("lab", Model("m"), false).ok());
   ASSERT_TRUE(store_->RequestHybridRebuild("lab").ok());
   store_.reset();
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = dir_.File("map.db");
   options.read_only = true;
-  auto store = MapStore::Open(options);
+  auto store = SqliteMapStore::Open(options);
   ASSERT_TRUE(store.ok()) << store.status();
   auto s = (*store)->GetHybridState("lab");
   ASSERT_TRUE(s.ok());

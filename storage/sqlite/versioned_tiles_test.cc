@@ -14,9 +14,9 @@
 #include "core/content_hash.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "storage/map_store.h"
-#include "storage/schema_migrations.h"
-#include "storage/sqlite.h"
+#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/sqlite/schema_migrations.h"
+#include "storage/sqlite/sqlite.h"
 #include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
@@ -130,9 +130,9 @@ bool SameInfos(const std::vector<TileInfo>& a, const std::vector<TileInfo>& b) {
 class VersionedTilesTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    MapStoreOptions options;
+    SqliteOptions options;
     options.path = path_;
-    auto store = MapStore::Open(options);
+    auto store = SqliteMapStore::Open(options);
     ASSERT_TRUE(store.ok()) << store.status();
     store_ = std::move(*store);
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
@@ -217,10 +217,10 @@ TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommit
 
   // Reopening changes nothing either.
   store_.reset();
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = path_;
   options.read_only = true;
-  auto reader = MapStore::Open(options);
+  auto reader = SqliteMapStore::Open(options);
   ASSERT_TRUE(reader.ok()) << reader.status();
   store_ = std::move(*reader);
   ExpectSame(at1, Read(1));
@@ -418,10 +418,10 @@ TEST_F(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
 TEST_F(VersionedTilesTest, ReadSnapshotIgnoresCommitsAndCompactionWhileOpen) {
   CommitThreeVersions();
   const Snapshot at3 = Read(3);
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = path_;
   options.read_only = true;
-  auto reader = MapStore::Open(options);
+  auto reader = SqliteMapStore::Open(options);
   ASSERT_TRUE(reader.ok()) << reader.status();
   {
     auto read = (*reader)->BeginRead("lab");
@@ -480,10 +480,10 @@ TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
     return Commit(commit);
   };
   ASSERT_EQ(commit_all(1), 1);
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = path_;
   options.read_only = true;
-  auto reader = MapStore::Open(options);
+  auto reader = SqliteMapStore::Open(options);
   ASSERT_TRUE(reader.ok()) << reader.status();
 
   constexpr int kCommits = 40;
@@ -813,9 +813,9 @@ TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
   CommitThreeVersions();
   const Snapshot at3 = Read(3);
   store_.reset();
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = path_;
-  auto reopened = MapStore::Open(options);
+  auto reopened = SqliteMapStore::Open(options);
   ASSERT_TRUE(reopened.ok()) << reopened.status();
   store_ = std::move(*reopened);
 
@@ -995,9 +995,9 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
       insert->Reset();
     }
   }
-  MapStoreOptions options;
+  SqliteOptions options;
   options.path = path;
-  auto store = MapStore::Open(options);
+  auto store = SqliteMapStore::Open(options);
   ASSERT_TRUE(store.ok()) << store.status();
   auto version = (*store)->SchemaVersion();
   ASSERT_TRUE(version.ok());
@@ -1047,7 +1047,7 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
   EXPECT_EQ(*check, "ok");
   // Re-opening an up-to-date file migrates nothing.
   store->reset();
-  auto again = MapStore::Open(options);
+  auto again = SqliteMapStore::Open(options);
   ASSERT_TRUE(again.ok()) << again.status();
   auto stats = (*again)->GetMapStats("old");
   ASSERT_TRUE(stats.ok());

@@ -1,11 +1,11 @@
-#include "storage/sqlite.h"
+#include "storage/sqlite/sqlite.h"
 
 #include <sqlite3.h>
 
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "storage/status_macros.h"
+#include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
 

@@ -10,10 +10,10 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "core/content_hash.h"
-#include "storage/map_store.h"
-#include "storage/map_store_impl.h"
-#include "storage/sqlite.h"
-#include "storage/status_macros.h"
+#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/sqlite/sqlite_map_store_impl.h"
+#include "storage/sqlite/sqlite.h"
+#include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {
@@ -210,28 +210,10 @@ std::string KeyRowsAt(bool latest) {
 
 }  // namespace
 
-const char* RegistrationStatusName(RegistrationStatus status) {
-  switch (status) {
-    case RegistrationStatus::kPending:
-      return "pending";
-    case RegistrationStatus::kRegistered:
-      return "registered";
-    case RegistrationStatus::kUnregistered:
-      return "unregistered";
-  }
-  return "unknown";
-}
-
-uint64_t TileContentHash(const std::vector<TilePart>& parts) {
-  uint64_t hash = core::kFnv1a64Offset;
-  for (const TilePart& part : parts) hash = core::Fnv1a64(part.payload, hash);
-  return hash;
-}
-
 // ---------------------------------------------------------------------------------------------
 // Versions
 
-absl::StatusOr<VersionBounds> MapStore::Impl::VersionBoundsLocked(int64_t map_id) {
+absl::StatusOr<VersionBounds> SqliteMapStore::Impl::VersionBoundsLocked(int64_t map_id) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * get,
       db_->Cached("SELECT m.oldest_version, COALESCE((SELECT version FROM map_versions "
@@ -244,19 +226,19 @@ absl::StatusOr<VersionBounds> MapStore::Impl::VersionBoundsLocked(int64_t map_id
   return VersionBounds{get->ColumnInt64(0), get->ColumnInt64(1)};
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::VersionAtLocked(const MapRecord& map,
+absl::StatusOr<core::Version> SqliteMapStore::Impl::VersionAtLocked(const MapRecord& map,
                                                               core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
   return ResolveVersion(map.name, version, bounds);
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::CommitVersion(const VersionCommit& commit) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::CommitVersion(const VersionCommit& commit) {
   STORAGE_RETURN_IF_ERROR(ValidateCommit(commit));
   absl::MutexLock lock(&mu_);
   return CommitLocked(commit);
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::CommitLocked(const VersionCommit& commit) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::CommitLocked(const VersionCommit& commit) {
   const int64_t now_ns = NowNs();
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
@@ -313,7 +295,7 @@ absl::StatusOr<core::Version> MapStore::Impl::CommitLocked(const VersionCommit& 
   return version;
 }
 
-absl::StatusOr<int64_t> MapStore::Impl::CloseTileLocked(int64_t map_id, const core::TileKey& key,
+absl::StatusOr<int64_t> SqliteMapStore::Impl::CloseTileLocked(int64_t map_id, const core::TileKey& key,
                                                         core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * close,
@@ -326,7 +308,7 @@ absl::StatusOr<int64_t> MapStore::Impl::CloseTileLocked(int64_t map_id, const co
   return db_->Changes();
 }
 
-absl::Status MapStore::Impl::InsertTileLocked(int64_t map_id, const TileWrite& tile,
+absl::Status SqliteMapStore::Impl::InsertTileLocked(int64_t map_id, const TileWrite& tile,
                                               core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * insert,
@@ -352,7 +334,7 @@ absl::Status MapStore::Impl::InsertTileLocked(int64_t map_id, const TileWrite& t
   return absl::OkStatus();
 }
 
-absl::Status MapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
+absl::Status SqliteMapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
                                                       const ScanRegistration& registration,
                                                       core::Version version, int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(
@@ -389,7 +371,7 @@ absl::Status MapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
                                " (it must be a scan of this map)"));
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::LatestVersion(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::LatestVersion(const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -398,7 +380,7 @@ absl::StatusOr<core::Version> MapStore::Impl::LatestVersion(const std::string& m
   return bounds.latest;
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::OldestVersion(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::OldestVersion(const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -407,12 +389,12 @@ absl::StatusOr<core::Version> MapStore::Impl::OldestVersion(const std::string& m
   return bounds.oldest;
 }
 
-absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersions(
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::Impl::ListVersions(
     const std::string& map_name) {
   return ListVersionsAfter(map_name, -1, static_cast<size_t>(INT64_MAX));
 }
 
-absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersionsAfter(
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::Impl::ListVersionsAfter(
     const std::string& map_name, core::Version after, size_t max_count) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -444,7 +426,7 @@ absl::StatusOr<std::vector<VersionRecord>> MapStore::Impl::ListVersionsAfter(
 // ---------------------------------------------------------------------------------------------
 // Tiles
 
-absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::string& map_name,
+absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTiles(const std::string& map_name,
                                                                 core::Layer layer, int lod,
                                                                 core::Version version,
                                                                 const std::optional<TileBox>& box) {
@@ -457,7 +439,7 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTiles(const std::strin
   });
 }
 
-absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
+absl::StatusOr<TileData> SqliteMapStore::Impl::GetTile(const std::string& map_name,
                                                  const core::TileKey& key, core::Version version) {
   STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
@@ -465,7 +447,7 @@ absl::StatusOr<TileData> MapStore::Impl::GetTile(const std::string& map_name,
   });
 }
 
-absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfos(
+absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Impl::GetTileInfos(
     const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
   for (const core::TileKey& key : keys) STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
@@ -476,7 +458,7 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfo
 // ---------------------------------------------------------------------------------------------
 // Read snapshots
 
-absl::Status MapStore::Impl::BeginRead(const std::string& map_name,
+absl::Status SqliteMapStore::Impl::BeginRead(const std::string& map_name,
                                        std::unique_ptr<Transaction>* txn, MapRecord* map,
                                        VersionBounds* bounds) {
   mu_.Lock();
@@ -493,13 +475,13 @@ absl::Status MapStore::Impl::BeginRead(const std::string& map_name,
   return status;
 }
 
-void MapStore::Impl::EndRead(std::unique_ptr<Transaction> txn) {
+void SqliteMapStore::Impl::EndRead(std::unique_ptr<Transaction> txn) {
   mu_.AssertHeld();
   txn.reset();  // a read transaction: nothing to commit, the rollback ends the snapshot
   mu_.Unlock();
 }
 
-absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTilesIn(
+absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTilesIn(
     const MapRecord& map, const VersionBounds& bounds, core::Layer layer, int lod,
     core::Version version, const std::optional<TileBox>& box) {
   mu_.AssertHeld();
@@ -544,7 +526,7 @@ absl::StatusOr<std::vector<TileInfo>> MapStore::Impl::ListTilesIn(
   return tiles;
 }
 
-absl::StatusOr<TileData> MapStore::Impl::GetTileIn(const MapRecord& map,
+absl::StatusOr<TileData> SqliteMapStore::Impl::GetTileIn(const MapRecord& map,
                                                    const VersionBounds& bounds,
                                                    const core::TileKey& key,
                                                    core::Version version) {
@@ -573,7 +555,7 @@ absl::StatusOr<TileData> MapStore::Impl::GetTileIn(const MapRecord& map,
   return std::move(tile).Finish();
 }
 
-absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfosIn(
+absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Impl::GetTileInfosIn(
     const MapRecord& map, const VersionBounds& bounds, const std::vector<core::TileKey>& keys,
     core::Version version) {
   mu_.AssertHeld();
@@ -608,12 +590,12 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::Impl::GetTileInfo
   return infos;
 }
 
-absl::StatusOr<VersionRange> MapStore::Impl::GetVersionRange(const std::string& map_name) {
+absl::StatusOr<VersionRange> SqliteMapStore::Impl::GetVersionRange(const std::string& map_name) {
   STORAGE_ASSIGN_OR_RETURN(auto map_and_range, GetMapAndVersions(map_name));
   return map_and_range.second;
 }
 
-absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::Impl::GetMapAndVersions(
+absl::StatusOr<std::pair<MapRecord, VersionRange>> SqliteMapStore::Impl::GetMapAndVersions(
     const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -623,7 +605,7 @@ absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::Impl::GetMapAndVers
   return std::make_pair(std::move(map), VersionRange{bounds.oldest, bounds.latest});
 }
 
-absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
+absl::StatusOr<std::vector<core::TileKey>> SqliteMapStore::Impl::ListChangedTiles(
     const std::string& map_name, core::Version version) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -653,7 +635,7 @@ absl::StatusOr<std::vector<core::TileKey>> MapStore::Impl::ListChangedTiles(
   return keys;
 }
 
-absl::StatusOr<core::Version> MapStore::Impl::ForEachCurrentTile(
+absl::StatusOr<core::Version> SqliteMapStore::Impl::ForEachCurrentTile(
     const std::string& map_name, core::Layer layer, int lod,
     const std::function<absl::Status(const TileData&)>& visit) {
   core::TileKey key;
@@ -696,7 +678,7 @@ absl::StatusOr<core::Version> MapStore::Impl::ForEachCurrentTile(
 // ---------------------------------------------------------------------------------------------
 // History
 
-absl::StatusOr<CompactionResult> MapStore::Impl::CompactHistory(const std::string& map_name,
+absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactHistory(const std::string& map_name,
                                                                 core::Version keep_from_version) {
   if (keep_from_version < 0) {
     return absl::InvalidArgumentError(
@@ -713,7 +695,7 @@ absl::StatusOr<CompactionResult> MapStore::Impl::CompactHistory(const std::strin
   return result;
 }
 
-absl::StatusOr<CompactionResult> MapStore::Impl::CompactLocked(const MapRecord& map,
+absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactLocked(const MapRecord& map,
                                                                core::Version keep_from,
                                                                const VersionBounds& bounds) {
   CompactionResult result;
@@ -754,7 +736,7 @@ absl::StatusOr<CompactionResult> MapStore::Impl::CompactLocked(const MapRecord& 
 // ---------------------------------------------------------------------------------------------
 // Registrations
 
-absl::StatusOr<std::vector<RegistrationRecord>> MapStore::Impl::GetRegistrations(
+absl::StatusOr<std::vector<RegistrationRecord>> SqliteMapStore::Impl::GetRegistrations(
     const std::string& map_name, const std::string& session_name, core::Version version) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -805,7 +787,7 @@ absl::StatusOr<std::vector<RegistrationRecord>> MapStore::Impl::GetRegistrations
   return records;
 }
 
-absl::StatusOr<RegistrationCounts> MapStore::Impl::RegistrationCountsLocked(int64_t map_id) {
+absl::StatusOr<RegistrationCounts> SqliteMapStore::Impl::RegistrationCountsLocked(int64_t map_id) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * count,
       db_->Cached("SELECT (SELECT COUNT(*) FROM scans WHERE map_id = ?1), "
@@ -825,7 +807,7 @@ absl::StatusOr<RegistrationCounts> MapStore::Impl::RegistrationCountsLocked(int6
   return counts;
 }
 
-absl::StatusOr<RegistrationCounts> MapStore::Impl::GetRegistrationCounts(
+absl::StatusOr<RegistrationCounts> SqliteMapStore::Impl::GetRegistrationCounts(
     const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -834,7 +816,7 @@ absl::StatusOr<RegistrationCounts> MapStore::Impl::GetRegistrationCounts(
   return RegistrationCountsLocked(map.id);
 }
 
-absl::StatusOr<std::vector<int64_t>> MapStore::Impl::ListScansWithoutRegistration(
+absl::StatusOr<std::vector<int64_t>> SqliteMapStore::Impl::ListScansWithoutRegistration(
     const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -859,96 +841,96 @@ absl::StatusOr<std::vector<int64_t>> MapStore::Impl::ListScansWithoutRegistratio
 // ---------------------------------------------------------------------------------------------
 // MapStore forwarding
 
-absl::StatusOr<core::Version> MapStore::CommitVersion(const VersionCommit& commit) {
+absl::StatusOr<core::Version> SqliteMapStore::CommitVersion(const VersionCommit& commit) {
   return impl_->CommitVersion(commit);
 }
-absl::StatusOr<core::Version> MapStore::LatestVersion(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::LatestVersion(const std::string& map_name) {
   return impl_->LatestVersion(map_name);
 }
-absl::StatusOr<core::Version> MapStore::OldestVersion(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::OldestVersion(const std::string& map_name) {
   return impl_->OldestVersion(map_name);
 }
-absl::StatusOr<std::vector<VersionRecord>> MapStore::ListVersions(const std::string& map_name) {
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersions(const std::string& map_name) {
   return impl_->ListVersions(map_name);
 }
-absl::StatusOr<std::vector<VersionRecord>> MapStore::ListVersionsAfter(const std::string& map_name,
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersionsAfter(const std::string& map_name,
                                                                        core::Version after,
                                                                        size_t max_count) {
   return impl_->ListVersionsAfter(map_name, after, max_count);
 }
-absl::StatusOr<std::vector<TileInfo>> MapStore::ListTiles(const std::string& map_name,
+absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::ListTiles(const std::string& map_name,
                                                           core::Layer layer, int lod,
                                                           core::Version version,
                                                           const std::optional<TileBox>& box) {
   return impl_->ListTiles(map_name, layer, lod, version, box);
 }
-absl::StatusOr<TileData> MapStore::GetTile(const std::string& map_name, const core::TileKey& key,
+absl::StatusOr<TileData> SqliteMapStore::GetTile(const std::string& map_name, const core::TileKey& key,
                                            core::Version version) {
   return impl_->GetTile(map_name, key, version);
 }
-absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::GetTileInfos(
+absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::GetTileInfos(
     const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version) {
   return impl_->GetTileInfos(map_name, keys, version);
 }
-absl::StatusOr<VersionRange> MapStore::GetVersionRange(const std::string& map_name) {
+absl::StatusOr<VersionRange> SqliteMapStore::GetVersionRange(const std::string& map_name) {
   return impl_->GetVersionRange(map_name);
 }
-absl::StatusOr<std::unique_ptr<MapStore::ReadSnapshot>> MapStore::BeginRead(
+absl::StatusOr<std::unique_ptr<MapStore::ReadSnapshot>> SqliteMapStore::BeginRead(
     const std::string& map_name) {
   std::unique_ptr<Transaction> txn;
   MapRecord map;
   VersionBounds bounds;
   STORAGE_RETURN_IF_ERROR(impl_->BeginRead(map_name, &txn, &map, &bounds));
-  return std::unique_ptr<ReadSnapshot>(new ReadSnapshot(
+  return std::unique_ptr<ReadSnapshot>(new Snapshot(
       impl_.get(), std::move(txn), std::move(map), VersionRange{bounds.oldest, bounds.latest}));
 }
 
-MapStore::ReadSnapshot::ReadSnapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map,
-                                     VersionRange versions)
-    : impl_(impl), txn_(std::move(txn)), map_(std::move(map)), versions_(versions) {}
+SqliteMapStore::Snapshot::Snapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map,
+                                   VersionRange versions)
+    : ReadSnapshot(std::move(map), versions), impl_(impl), txn_(std::move(txn)) {}
 
-MapStore::ReadSnapshot::~ReadSnapshot() { impl_->EndRead(std::move(txn_)); }
+SqliteMapStore::Snapshot::~Snapshot() { impl_->EndRead(std::move(txn_)); }
 
-absl::StatusOr<std::vector<TileInfo>> MapStore::ReadSnapshot::ListTiles(
+absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Snapshot::ListTiles(
     core::Layer layer, int lod, core::Version version, const std::optional<TileBox>& box) {
-  return impl_->ListTilesIn(map_, {versions_.oldest, versions_.latest}, layer, lod, version, box);
+  return impl_->ListTilesIn(map(), {versions().oldest, versions().latest}, layer, lod, version, box);
 }
 
-absl::StatusOr<std::vector<std::optional<TileInfo>>> MapStore::ReadSnapshot::GetTileInfos(
+absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Snapshot::GetTileInfos(
     const std::vector<core::TileKey>& keys, core::Version version) {
-  return impl_->GetTileInfosIn(map_, {versions_.oldest, versions_.latest}, keys, version);
+  return impl_->GetTileInfosIn(map(), {versions().oldest, versions().latest}, keys, version);
 }
 
-absl::StatusOr<TileData> MapStore::ReadSnapshot::GetTile(const core::TileKey& key,
+absl::StatusOr<TileData> SqliteMapStore::Snapshot::GetTile(const core::TileKey& key,
                                                          core::Version version) {
-  return impl_->GetTileIn(map_, {versions_.oldest, versions_.latest}, key, version);
+  return impl_->GetTileIn(map(), {versions().oldest, versions().latest}, key, version);
 }
 
-absl::StatusOr<std::pair<MapRecord, VersionRange>> MapStore::GetMapAndVersions(
+absl::StatusOr<std::pair<MapRecord, VersionRange>> SqliteMapStore::GetMapAndVersions(
     const std::string& map_name) {
   return impl_->GetMapAndVersions(map_name);
 }
-absl::StatusOr<std::vector<core::TileKey>> MapStore::ListChangedTiles(const std::string& map_name,
+absl::StatusOr<std::vector<core::TileKey>> SqliteMapStore::ListChangedTiles(const std::string& map_name,
                                                                       core::Version version) {
   return impl_->ListChangedTiles(map_name, version);
 }
-absl::StatusOr<std::vector<RegistrationRecord>> MapStore::GetRegistrations(
+absl::StatusOr<std::vector<RegistrationRecord>> SqliteMapStore::GetRegistrations(
     const std::string& map_name, const std::string& session_name, core::Version version) {
   return impl_->GetRegistrations(map_name, session_name, version);
 }
-absl::StatusOr<RegistrationCounts> MapStore::GetRegistrationCounts(const std::string& map_name) {
+absl::StatusOr<RegistrationCounts> SqliteMapStore::GetRegistrationCounts(const std::string& map_name) {
   return impl_->GetRegistrationCounts(map_name);
 }
-absl::StatusOr<CompactionResult> MapStore::CompactHistory(const std::string& map_name,
+absl::StatusOr<CompactionResult> SqliteMapStore::CompactHistory(const std::string& map_name,
                                                           core::Version keep_from_version) {
   return impl_->CompactHistory(map_name, keep_from_version);
 }
-absl::StatusOr<core::Version> MapStore::ForEachCurrentTile(
+absl::StatusOr<core::Version> SqliteMapStore::ForEachCurrentTile(
     const std::string& map_name, core::Layer layer, int lod,
     const std::function<absl::Status(const TileData&)>& visit) {
   return impl_->ForEachCurrentTile(map_name, layer, lod, visit);
 }
-absl::StatusOr<std::vector<TileData>> MapStore::ListCurrentTiles(const std::string& map_name,
+absl::StatusOr<std::vector<TileData>> SqliteMapStore::ListCurrentTiles(const std::string& map_name,
                                                                  core::Layer layer, int lod) {
   std::vector<TileData> tiles;
   STORAGE_RETURN_IF_ERROR(ForEachCurrentTile(map_name, layer, lod, [&tiles](const TileData& tile) {
@@ -957,7 +939,7 @@ absl::StatusOr<std::vector<TileData>> MapStore::ListCurrentTiles(const std::stri
                           }).status());
   return tiles;
 }
-absl::StatusOr<std::vector<int64_t>> MapStore::ListScansWithoutRegistration(
+absl::StatusOr<std::vector<int64_t>> SqliteMapStore::ListScansWithoutRegistration(
     const std::string& map_name) {
   return impl_->ListScansWithoutRegistration(map_name);
 }

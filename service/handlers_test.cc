@@ -1,0 +1,237 @@
+// The gRPC handlers in-process: Ingest, Admin and Query registered on a grpc::Server with no
+// listening port, called through its in-process channel by the real client library, over the real
+// engine (map workers, watch hub, reader pool) and a real SQLite file. Assembled as hybridmapd
+// assembles them (server/hybridmapd_main.cc), without a subprocess, so each RPC group's contract
+// is checked in milliseconds; tests/e2e/ runs the same paths through the real process.
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/client.h"
+#include "client/scan_uploader.h"
+#include "engine/map_worker.h"
+#include "engine/service_context.h"
+#include "mapping/testing/synthetic_room.h"
+#include "service/admin_service.h"
+#include "service/ingest_service.h"
+#include "service/query_service.h"
+#include "storage/sqlite/sqlite_map_store.h"
+
+namespace hybridmap::service {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Five LMS200 stops 0.5 m apart in the synthetic lab room, odometry exact: each registers.
+constexpr int kStops = 5;
+
+core::Pose StopPose(int i) { return mapping::testing::PlanarPose(2.0 + 0.5 * i, 2.5, 0.05 * i); }
+
+class RoomStops : public client::ScanSource {
+ public:
+  RoomStops() : room_(mapping::testing::MakeLabRoom()) {}
+  size_t size() const override { return kStops; }
+  absl::StatusOr<client::Scan> Get(size_t index) override {
+    client::Scan scan;
+    const int i = static_cast<int>(index);
+    scan.stamp_ns = 1'700'000'000'000'000'000 + int64_t{i} * 1'000'000'000;
+    scan.odom_pose = StopPose(i);
+    scan.extrinsic.translation = {0.0, 0.0, 0.5};
+    scan.cloud = mapping::testing::ScanRoom(room_, scan.odom_pose * scan.extrinsic,
+                                            mapping::testing::Lms200Stop(), 100 + i);
+    return scan;
+  }
+
+ private:
+  const mapping::testing::Room room_;
+};
+
+class HandlersTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("hm_handlers_" + std::to_string(getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    storage::SqliteOptions sqlite;
+    sqlite.path = (dir_ / "map.sqlite").string();
+    sqlite.synchronous_full = false;
+    backend_ = std::make_shared<storage::SqliteBackend>(sqlite);
+    auto writer = backend_->OpenWriter();
+    ASSERT_TRUE(writer.ok()) << writer.status();
+    writer_ = std::move(*writer);
+    auto reader = backend_->OpenReader();
+    ASSERT_TRUE(reader.ok()) << reader.status();
+    reader_ = std::move(*reader);
+    context_.writer = writer_.get();
+    context_.reader = reader_.get();
+
+    QueryServiceOptions query_options;
+    query_options.store = backend_;
+    query_options.watch_poll_interval = std::chrono::milliseconds(20);
+    auto query = QueryService::Create(&context_, query_options);
+    ASSERT_TRUE(query.ok()) << query.status();
+    query_ = std::move(*query);
+    engine::WatchHub* hub = &query_->watch_hub();
+    engine::MapWorkerOptions worker_options;
+    worker_options.store = backend_;
+    worker_options.on_commit = [hub](const std::string& map, core::Version version) {
+      hub->Notify(map, version);
+    };
+    workers_ = std::make_unique<engine::MapWorkerPool>(worker_options);
+    ASSERT_TRUE(workers_->Recover(*reader_).ok());
+    context_.workers = workers_.get();
+    ingest_ = std::make_unique<IngestService>(&context_);
+    admin_ = std::make_unique<AdminService>(&context_);
+
+    grpc::ServerBuilder builder;  // no listening port: in-process channel only
+    builder.RegisterService(ingest_.get());
+    builder.RegisterService(admin_.get());
+    builder.RegisterService(query_.get());
+    server_ = builder.BuildAndStart();
+    ASSERT_NE(server_, nullptr);
+    client_ = std::make_unique<client::Client>(server_->InProcessChannel(grpc::ChannelArguments()));
+  }
+
+  void TearDown() override {
+    client_.reset();
+    if (server_ != nullptr) server_->Shutdown(std::chrono::system_clock::now());
+    if (workers_ != nullptr) workers_->Stop();
+    server_.reset();
+    ingest_.reset();
+    admin_.reset();
+    query_.reset();
+    workers_.reset();
+    reader_.reset();
+    writer_.reset();
+    fs::remove_all(dir_);
+  }
+
+  client::UploadResult UploadStops(const std::string& map, const std::string& session) {
+    RoomStops source;
+    client::UploadOptions options;
+    options.wait_for_registration = true;
+    options.jitter_seed = 1;
+    client::ScanUploader uploader(*client_, {map, "r1", session}, options);
+    return uploader.Run(source);
+  }
+
+  fs::path dir_;
+  std::shared_ptr<storage::SqliteBackend> backend_;
+  std::unique_ptr<storage::MapStore> writer_;
+  std::unique_ptr<storage::MapStore> reader_;
+  engine::ServiceContext context_;
+  std::unique_ptr<QueryService> query_;
+  std::unique_ptr<engine::MapWorkerPool> workers_;
+  std::unique_ptr<IngestService> ingest_;
+  std::unique_ptr<AdminService> admin_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<client::Client> client_;
+};
+
+TEST_F(HandlersTest, AdminCreatesListsAndRefusesWithTheRightCodes) {
+  auto created = client_->CreateMap("lab", "the lab");
+  ASSERT_TRUE(created.ok()) << created.status();
+  EXPECT_EQ(created->map_id, "lab");
+
+  EXPECT_EQ(client_->CreateMap("lab", "again").status().code(), absl::StatusCode::kAlreadyExists);
+  const absl::Status bad = client_->CreateMap("no spaces", "").status();
+  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.message().find("map_id"), absl::string_view::npos) << bad.message();
+  client::MapSettings unknown_method;
+  unknown_method.registration_method = "sift";
+  EXPECT_EQ(client_->CreateMap("lab2", "", unknown_method).status().code(),
+            absl::StatusCode::kInvalidArgument);
+
+  auto maps = client_->ListMaps();
+  ASSERT_TRUE(maps.ok()) << maps.status();
+  ASSERT_EQ(maps->size(), 1u);
+  EXPECT_EQ((*maps)[0].map_id, "lab");
+  EXPECT_EQ(client_->GetMapInfo("nowhere").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(client_->RebuildHybrid("lab").status().code(),
+            absl::StatusCode::kFailedPrecondition);  // no version yet
+}
+
+TEST_F(HandlersTest, IngestStoresRegistersAndResumes) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  const client::UploadResult first = UploadStops("lab", "r1.run");
+  ASSERT_TRUE(first.status.ok()) << first.status;
+  EXPECT_EQ(first.summary.acked, static_cast<size_t>(kStops));
+  EXPECT_EQ(first.summary.registered, static_cast<size_t>(kStops));
+
+  auto state = client_->GetSessionState("lab", "r1.run");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_TRUE(state->exists);
+  EXPECT_EQ(state->robot_id, "r1");
+  EXPECT_EQ(state->last_seq, static_cast<uint64_t>(kStops));
+
+  // The same run again resumes after the last stored seq: nothing is sent or stored twice.
+  const client::UploadResult again = UploadStops("lab", "r1.run");
+  ASSERT_TRUE(again.status.ok()) << again.status;
+  EXPECT_EQ(again.summary.skipped_by_resume, static_cast<size_t>(kStops));
+  EXPECT_EQ(again.summary.scans_sent, 0u);
+  auto info = client_->GetMapInfo("lab");
+  ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_EQ(info->scans, static_cast<uint64_t>(kStops));
+
+  // Into a map that does not exist: NOT_FOUND, nothing stored.
+  const client::UploadResult missing = UploadStops("nowhere", "r1.run");
+  EXPECT_EQ(missing.status.code(), absl::StatusCode::kNotFound) << missing.status;
+}
+
+TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  const client::UploadResult upload = UploadStops("lab", "r1.run");
+  ASSERT_TRUE(upload.status.ok()) << upload.status;
+  ASSERT_EQ(upload.summary.registered, static_cast<size_t>(kStops));
+
+  client::TileQuery tiles_query;
+  tiles_query.map_id = "lab";
+  auto tiles = client_->ListTiles(tiles_query);
+  ASSERT_TRUE(tiles.ok()) << tiles.status();
+  ASSERT_GT(tiles->version, 0);
+  ASSERT_FALSE(tiles->tiles.empty());
+  std::vector<core::TileKey> keys;
+  for (const client::TileInfo& t : tiles->tiles) keys.push_back(t.key);
+  auto fetched = client_->GetTiles("lab", keys, tiles->version);
+  ASSERT_TRUE(fetched.ok()) << fetched.status();
+  ASSERT_EQ(fetched->size(), keys.size());
+  for (size_t i = 0; i < keys.size(); ++i) {
+    EXPECT_EQ((*fetched)[i].key, keys[i]);
+    EXPECT_EQ((*fetched)[i].content_hash, tiles->tiles[i].content_hash);
+    EXPECT_EQ((*fetched)[i].parts.size(), tiles->tiles[i].parts);
+  }
+
+  client::TrajectoryQuery trajectory_query;
+  trajectory_query.map_id = "lab";
+  auto trajectory = client_->GetTrajectory(trajectory_query);
+  ASSERT_TRUE(trajectory.ok()) << trajectory.status();
+  ASSERT_EQ(trajectory->poses.size(), static_cast<size_t>(kStops));
+  for (int i = 0; i < kStops; ++i) {
+    const client::TrajectoryPose& p = trajectory->poses[static_cast<size_t>(i)];
+    EXPECT_EQ(p.seq, static_cast<uint64_t>(i + 1));
+    EXPECT_EQ(p.state, client::ScanState::kRegistered);
+    // Exact odometry in a room the scans see whole: registration keeps the pose within 2 cm.
+    EXPECT_LT((p.pose.translation - StopPose(i).translation).norm(), 0.02) << "seq " << p.seq;
+  }
+
+  tiles_query.map_id = "nowhere";
+  EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kNotFound);
+  tiles_query.map_id = "lab";
+  tiles_query.version = tiles->version + 100;
+  EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kOutOfRange);
+  tiles_query.version = 0;
+  tiles_query.lod = 9;
+  EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace hybridmap::service
