@@ -10,6 +10,7 @@
 #include "engine/hybrid_scheduler.h"
 #include "mapping/geometry/tiles.h"
 #include "mapping/testing/hybrid_lab.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap::engine {
 namespace {
@@ -56,7 +57,7 @@ TEST(HybridPassServiceTest, FullThenIncrementalPassOnTheSimulatedLab) {
   storage::SqliteOptions o;
   o.path = (dir / "map.db").string();
   o.synchronous_full = false;
-  auto store = std::move(*storage::SqliteMapStore::Open(o));
+  std::unique_ptr<storage::MapStore> store = std::move(*storage::SqliteMapStore::Open(o));
   ASSERT_TRUE(store->CreateMap("lab", "").ok());
   std::map<core::TileKey, core::PointCloud> tiles;
   for (int i = 0; i < 3; ++i) CommitStop(*store, sim->scans[static_cast<size_t>(i)], &tiles);

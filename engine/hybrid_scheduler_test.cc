@@ -13,6 +13,7 @@
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
 #include "engine/hybrid_models.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap::engine {
 namespace {

@@ -47,7 +47,7 @@ void BuildDatabase(const std::string& path, size_t* lod0_points) {
   storage::SqliteOptions o;
   o.path = path;
   o.synchronous_full = false;
-  auto store = std::move(*storage::SqliteMapStore::Open(o));
+  std::unique_ptr<storage::MapStore> store = std::move(*storage::SqliteMapStore::Open(o));
   ASSERT_TRUE(store->CreateMap("lab", "hybrid e2e").ok());
   storage::VersionCommit points;
   points.map_name = "lab";
