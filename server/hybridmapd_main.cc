@@ -26,7 +26,7 @@
 #include "service/daemon_options.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
-#include "storage/map_store.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap {
 namespace {
@@ -46,25 +46,25 @@ bool WritePortFile(const std::string& path, int port) {
   return std::rename(tmp.c_str(), path.c_str()) == 0;
 }
 
-absl::StatusOr<std::unique_ptr<storage::MapStore>> OpenStore(const service::DaemonOptions& o,
-                                                             bool read_only) {
-  storage::MapStoreOptions so;
+// The deployment's store: the SQLite file of --db, durability from --durability.
+std::shared_ptr<const storage::MapStoreBackend> OpenBackend(const service::DaemonOptions& o) {
+  storage::SqliteOptions so;
   so.path = o.db;
   so.synchronous_full = o.durability == "full";
-  so.read_only = read_only;
-  return storage::MapStore::Open(so);
+  return std::make_shared<storage::SqliteBackend>(so);
 }
 
 // The writer's and the reader's connection to the database; false (logged) when one fails.
-bool OpenStores(const service::DaemonOptions& options, std::unique_ptr<storage::MapStore>* writer,
+bool OpenStores(const service::DaemonOptions& options, const storage::MapStoreBackend& backend,
+                std::unique_ptr<storage::MapStore>* writer,
                 std::unique_ptr<storage::MapStore>* reader) {
-  auto opened_writer = OpenStore(options, /*read_only=*/false);
+  auto opened_writer = backend.OpenWriter();
   if (!opened_writer.ok()) {
     spdlog::error("cannot open database {}: {}", options.db,
                   std::string(opened_writer.status().message()));
     return false;
   }
-  auto opened_reader = OpenStore(options, /*read_only=*/true);
+  auto opened_reader = backend.OpenReader();
   if (!opened_reader.ok()) {
     spdlog::error("cannot open database {} for reading: {}", options.db,
                   std::string(opened_reader.status().message()));
@@ -76,10 +76,11 @@ bool OpenStores(const service::DaemonOptions& options, std::unique_ptr<storage::
 }
 
 // The query lane's settings; it yields while `context`'s writer is busy.
-service::QueryServiceOptions QueryOptionsFor(const service::DaemonOptions& options,
-                                             engine::ServiceContext* context) {
+service::QueryServiceOptions QueryOptionsFor(
+    const service::DaemonOptions& options, std::shared_ptr<const storage::MapStoreBackend> backend,
+    engine::ServiceContext* context) {
   service::QueryServiceOptions query_options;
-  query_options.db_path = options.db;
+  query_options.store = std::move(backend);
   query_options.watch_poll_interval = std::chrono::milliseconds(options.watch_poll_ms);
   query_options.lane.threads = options.query_threads;
   query_options.lane.nice_increment = options.query_nice_increment;
@@ -106,12 +107,12 @@ bool LoadModels(const service::DaemonOptions& options, engine::ServiceContext* c
 
 // The background hybrid pass, started: its own thread and connections, below registration's
 // priority. Null when disabled, or when it cannot start (logged).
-std::unique_ptr<engine::HybridScheduler> StartHybridPass(const service::DaemonOptions& options,
-                                                         const engine::CommitListener& on_commit) {
+std::unique_ptr<engine::HybridScheduler> StartHybridPass(
+    const service::DaemonOptions& options, std::shared_ptr<const storage::MapStoreBackend> backend,
+    const engine::CommitListener& on_commit) {
   if (!options.hybrid_pass) return nullptr;
   engine::HybridSchedulerOptions hybrid_options;
-  hybrid_options.db_path = options.db;
-  hybrid_options.synchronous_full = options.durability == "full";
+  hybrid_options.store = std::move(backend);
   hybrid_options.models_dir = options.models_dir;
   hybrid_options.settle_ms = options.hybrid_settle_ms;
   hybrid_options.on_commit = on_commit;
@@ -168,7 +169,8 @@ int Run(const service::DaemonOptions& options) {
   }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
   std::unique_ptr<storage::MapStore> writer, reader;
-  if (!OpenStores(options, &writer, &reader)) return kExitStartup;
+  const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
+  if (!OpenStores(options, *backend, &writer, &reader)) return kExitStartup;
 
   engine::ServiceContext context;
   context.writer = writer.get();
@@ -176,7 +178,7 @@ int Run(const service::DaemonOptions& options) {
   context.limits = options.limits;
   // The query service first: its watch hub is told of every commit by the committers below, so
   // it outlives them.
-  auto query = service::QueryService::Create(&context, QueryOptionsFor(options, &context));
+  auto query = service::QueryService::Create(&context, QueryOptionsFor(options, backend, &context));
   if (!query.ok()) {
     spdlog::error("cannot open database {} for queries: {}", options.db,
                   std::string(query.status().message()));
@@ -188,8 +190,7 @@ int Run(const service::DaemonOptions& options) {
   };
 
   engine::MapWorkerOptions worker_options;
-  worker_options.db_path = options.db;
-  worker_options.synchronous_full = options.durability == "full";
+  worker_options.store = backend;
   worker_options.on_commit = on_commit;
   engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(*reader); !s.ok()) {
@@ -198,7 +199,7 @@ int Run(const service::DaemonOptions& options) {
   }
   context.workers = &workers;
   if (!LoadModels(options, &context)) return kExitStartup;
-  std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, on_commit);
+  std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, backend, on_commit);
   service::IngestService ingest(&context);
   service::AdminService admin(&context);
   int port = 0;
