@@ -120,3 +120,6 @@ set_tests_properties(layering_check_test PROPERTIES TIMEOUT 60 LABELS lint)
 add_test(NAME clang_format
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/check_format.py --root ${PROJECT_SOURCE_DIR})
 set_tests_properties(clang_format PROPERTIES TIMEOUT 120 LABELS lint)
+add_test(NAME function_length
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/function_length.py --root ${PROJECT_SOURCE_DIR})
+set_tests_properties(function_length PROPERTIES TIMEOUT 120 LABELS lint)

@@ -3,9 +3,9 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
@@ -63,7 +63,7 @@ ModelRecord ModelFromRow(const Statement& row, bool with_mesh) {
 }  // namespace
 
 absl::Status SqliteMapStore::Impl::PutModel(const std::string& map_name, const ModelRecord& model,
-                                      bool replace) {
+                                            bool replace) {
   STORAGE_RETURN_IF_ERROR(ValidateModel(model));
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -91,8 +91,8 @@ absl::Status SqliteMapStore::Impl::PutModel(const std::string& map_name, const M
   return txn.Commit();
 }
 
-absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::Impl::ListModels(const std::string& map_name,
-                                                                    bool with_mesh) {
+absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::Impl::ListModels(
+    const std::string& map_name, bool with_mesh) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -113,7 +113,7 @@ absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::Impl::ListModels(const 
 }
 
 absl::StatusOr<ModelRecord> SqliteMapStore::Impl::GetModel(const std::string& map_name,
-                                                     const std::string& model_id) {
+                                                           const std::string& model_id) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -162,9 +162,10 @@ absl::StatusOr<HybridState> SqliteMapStore::Impl::GetHybridState(const std::stri
   return HybridStateLocked(map.id);
 }
 
-absl::Status SqliteMapStore::Impl::RecordHybridPassLocked(int64_t map_id, core::Version source_version,
-                                                    core::Version pass_version, int64_t rebuild_ns,
-                                                    int64_t now_ns) {
+absl::Status SqliteMapStore::Impl::RecordHybridPassLocked(int64_t map_id,
+                                                          core::Version source_version,
+                                                          core::Version pass_version,
+                                                          int64_t rebuild_ns, int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map_id));
   if (source_version >= pass_version || source_version < before.source_version) {
     return absl::FailedPreconditionError(
@@ -198,7 +199,8 @@ absl::Status SqliteMapStore::Impl::ClearRebuildLocked(int64_t map_id, int64_t re
   return clear->Run();
 }
 
-absl::StatusOr<core::Version> SqliteMapStore::Impl::RequestHybridRebuild(const std::string& map_name) {
+absl::StatusOr<core::Version> SqliteMapStore::Impl::RequestHybridRebuild(
+    const std::string& map_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
@@ -225,7 +227,8 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::RequestHybridRebuild(const s
 }
 
 absl::Status SqliteMapStore::Impl::RecordHybridCovered(const std::string& map_name,
-                                                 core::Version source_version, int64_t rebuild_ns) {
+                                                       core::Version source_version,
+                                                       int64_t rebuild_ns) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
@@ -253,22 +256,22 @@ absl::Status SqliteMapStore::Impl::RecordHybridCovered(const std::string& map_na
 // ---- MapStore forwarding ---------------------------------------------------------------------
 
 absl::Status SqliteMapStore::PutModel(const std::string& map_name, const ModelRecord& model,
-                                bool replace) {
+                                      bool replace) {
   return impl_->PutModel(map_name, model, replace);
 }
 absl::StatusOr<std::vector<ModelRecord>> SqliteMapStore::ListModels(const std::string& map_name,
-                                                              bool with_mesh) {
+                                                                    bool with_mesh) {
   return impl_->ListModels(map_name, with_mesh);
 }
 absl::StatusOr<ModelRecord> SqliteMapStore::GetModel(const std::string& map_name,
-                                               const std::string& model_id) {
+                                                     const std::string& model_id) {
   return impl_->GetModel(map_name, model_id);
 }
 absl::StatusOr<HybridState> SqliteMapStore::GetHybridState(const std::string& map_name) {
   return impl_->GetHybridState(map_name);
 }
 absl::Status SqliteMapStore::RecordHybridCovered(const std::string& map_name,
-                                           core::Version source_version, int64_t rebuild_ns) {
+                                                 core::Version source_version, int64_t rebuild_ns) {
   return impl_->RecordHybridCovered(map_name, source_version, rebuild_ns);
 }
 absl::StatusOr<core::Version> SqliteMapStore::RequestHybridRebuild(const std::string& map_name) {

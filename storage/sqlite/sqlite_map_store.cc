@@ -14,9 +14,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/synchronization/mutex.h"
-#include "storage/sqlite/sqlite_map_store_impl.h"
 #include "storage/sqlite/schema_migrations.h"
 #include "storage/sqlite/sqlite.h"
+#include "storage/sqlite/sqlite_map_store_impl.h"
 #include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
@@ -248,8 +248,8 @@ SessionRecord SessionFromRow(const Statement& row) {
 }  // namespace
 
 absl::StatusOr<MapRecord> SqliteMapStore::Impl::CreateMap(const std::string& name,
-                                                    const std::string& description,
-                                                    const MapSettings& settings) {
+                                                          const std::string& description,
+                                                          const MapSettings& settings) {
   if (name.empty()) return absl::InvalidArgumentError("map name is empty");
   STORAGE_RETURN_IF_ERROR(internal::ValidateMapSettings(settings));
   absl::MutexLock lock(&mu_);
@@ -272,7 +272,7 @@ absl::StatusOr<MapRecord> SqliteMapStore::Impl::CreateMap(const std::string& nam
 }
 
 absl::Status SqliteMapStore::Impl::SetMapSettings(const std::string& map_name,
-                                            const MapSettings& settings) {
+                                                  const MapSettings& settings) {
   STORAGE_RETURN_IF_ERROR(internal::ValidateMapSettings(settings));
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -328,7 +328,7 @@ absl::StatusOr<MapRecord> SqliteMapStore::Impl::GetMapLocked(const std::string& 
 }
 
 absl::StatusOr<int64_t> SqliteMapStore::Impl::SessionIdLocked(const MapRecord& map,
-                                                        const std::string& session_name) {
+                                                              const std::string& session_name) {
   STORAGE_ASSIGN_OR_RETURN(Statement * get,
                            db_->Cached("SELECT id FROM sessions WHERE map_id = ? AND name = ?"));
   ScopedReset reset(get);
@@ -356,7 +356,7 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScan(const ScanRecord& 
 }
 
 absl::StatusOr<int64_t> SqliteMapStore::Impl::GetOrCreateRobotLocked(const std::string& name,
-                                                               int64_t now_ns) {
+                                                                     int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(Statement * get, db_->Cached("SELECT id FROM robots WHERE name = ?"));
   ScopedReset reset_get(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(name));
@@ -450,7 +450,7 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
 }
 
 absl::StatusOr<SessionRecord> SqliteMapStore::Impl::GetSession(const std::string& map_name,
-                                                         const std::string& session_name) {
+                                                               const std::string& session_name) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -526,9 +526,8 @@ absl::StatusOr<MapStats> SqliteMapStore::Impl::GetMapStats(const std::string& ma
   return stats;
 }
 
-absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::Impl::ListScans(const std::string& map_name,
-                                                                  const std::string& session_name,
-                                                                  bool with_payload) {
+absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::Impl::ListScans(
+    const std::string& map_name, const std::string& session_name, bool with_payload) {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
                            Transaction::Begin(db_.get(), Transaction::Mode::kDeferred));
@@ -632,39 +631,43 @@ absl::StatusOr<std::unique_ptr<SqliteMapStore>> SqliteMapStore::Open(const Sqlit
     STORAGE_RETURN_IF_ERROR(Annotate(ConfigureWriter(db.get(), options), context));
     STORAGE_RETURN_IF_ERROR(Annotate(Migrate(db.get(), *version), context));
   }
-  return std::unique_ptr<SqliteMapStore>(new SqliteMapStore(std::make_unique<Impl>(std::move(db), options)));
+  return std::unique_ptr<SqliteMapStore>(
+      new SqliteMapStore(std::make_unique<Impl>(std::move(db), options)));
 }
 
 SqliteMapStore::SqliteMapStore(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 SqliteMapStore::~SqliteMapStore() = default;
 
 absl::StatusOr<MapRecord> SqliteMapStore::CreateMap(const std::string& name,
-                                              const std::string& description,
-                                              const MapSettings& settings) {
+                                                    const std::string& description,
+                                                    const MapSettings& settings) {
   return impl_->CreateMap(name, description, settings);
 }
-absl::Status SqliteMapStore::SetMapSettings(const std::string& map_name, const MapSettings& settings) {
+absl::Status SqliteMapStore::SetMapSettings(const std::string& map_name,
+                                            const MapSettings& settings) {
   return impl_->SetMapSettings(map_name, settings);
 }
 absl::StatusOr<std::vector<MapRecord>> SqliteMapStore::ListMaps() { return impl_->ListMaps(); }
-absl::StatusOr<MapRecord> SqliteMapStore::GetMap(const std::string& name) { return impl_->GetMap(name); }
+absl::StatusOr<MapRecord> SqliteMapStore::GetMap(const std::string& name) {
+  return impl_->GetMap(name);
+}
 absl::StatusOr<InsertResult> SqliteMapStore::InsertScan(const ScanRecord& scan) {
   return impl_->InsertScan(scan);
 }
 absl::StatusOr<SessionRecord> SqliteMapStore::GetSession(const std::string& map_name,
-                                                   const std::string& session_name) {
+                                                         const std::string& session_name) {
   return impl_->GetSession(map_name, session_name);
 }
 absl::StatusOr<MapStats> SqliteMapStore::GetMapStats(const std::string& map_name) {
   return impl_->GetMapStats(map_name);
 }
 absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::ListScans(const std::string& map_name,
-                                                            const std::string& session_name,
-                                                            bool with_payload) {
+                                                                  const std::string& session_name,
+                                                                  bool with_payload) {
   return impl_->ListScans(map_name, session_name, with_payload);
 }
-absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::ListScansById(const std::string& map_name,
-                                                                const std::vector<int64_t>& ids) {
+absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::ListScansById(
+    const std::string& map_name, const std::vector<int64_t>& ids) {
   return impl_->ListScansById(map_name, ids);
 }
 absl::StatusOr<std::string> SqliteMapStore::IntegrityCheck() { return impl_->IntegrityCheck(); }

@@ -17,8 +17,8 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/synchronization/mutex.h"
-#include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite.h"
+#include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap::storage::internal {
 
@@ -87,8 +87,8 @@ class SqliteMapStore::Impl {
                                    core::Version version);
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::string& map_name, const std::vector<core::TileKey>& keys, core::Version version);
-  // SqliteMapStore::BeginRead: takes mu_ and, when it succeeds, returns with mu_ still held and a read
-  // transaction open in which the map and its bounds were read; EndRead ends both.
+  // SqliteMapStore::BeginRead: takes mu_ and, when it succeeds, returns with mu_ still held and a
+  // read transaction open in which the map and its bounds were read; EndRead ends both.
   absl::Status BeginRead(const std::string& map_name, std::unique_ptr<Transaction>* txn,
                          MapRecord* map, VersionBounds* bounds) ABSL_NO_THREAD_SAFETY_ANALYSIS;
   void EndRead(std::unique_ptr<Transaction> txn) ABSL_NO_THREAD_SAFETY_ANALYSIS;
@@ -192,8 +192,7 @@ class SqliteMapStore::Snapshot final : public MapStore::ReadSnapshot {
   Snapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map, VersionRange versions);
   ~Snapshot() override;
 
-  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod,
-                                                  core::Version version,
+  absl::StatusOr<std::vector<TileInfo>> ListTiles(core::Layer layer, int lod, core::Version version,
                                                   const std::optional<TileBox>& box) override;
   absl::StatusOr<std::vector<std::optional<TileInfo>>> GetTileInfos(
       const std::vector<core::TileKey>& keys, core::Version version) override;

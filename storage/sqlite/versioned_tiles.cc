@@ -10,9 +10,9 @@
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "core/content_hash.h"
+#include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/status_macros.h"
 
 namespace hybridmap::storage {
@@ -227,7 +227,7 @@ absl::StatusOr<VersionBounds> SqliteMapStore::Impl::VersionBoundsLocked(int64_t 
 }
 
 absl::StatusOr<core::Version> SqliteMapStore::Impl::VersionAtLocked(const MapRecord& map,
-                                                              core::Version version) {
+                                                                    core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
   return ResolveVersion(map.name, version, bounds);
 }
@@ -295,8 +295,9 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::CommitLocked(const VersionCo
   return version;
 }
 
-absl::StatusOr<int64_t> SqliteMapStore::Impl::CloseTileLocked(int64_t map_id, const core::TileKey& key,
-                                                        core::Version version) {
+absl::StatusOr<int64_t> SqliteMapStore::Impl::CloseTileLocked(int64_t map_id,
+                                                              const core::TileKey& key,
+                                                              core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * close,
       db_->Cached("UPDATE tiles SET valid_to = ?1 WHERE map_id = ?2 AND layer = ?3 AND lod = ?4 "
@@ -309,7 +310,7 @@ absl::StatusOr<int64_t> SqliteMapStore::Impl::CloseTileLocked(int64_t map_id, co
 }
 
 absl::Status SqliteMapStore::Impl::InsertTileLocked(int64_t map_id, const TileWrite& tile,
-                                              core::Version version) {
+                                                    core::Version version) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * insert,
       db_->Cached("INSERT INTO tiles(map_id, layer, lod, ix, iy, iz, part, valid_from, codec, "
@@ -335,8 +336,8 @@ absl::Status SqliteMapStore::Impl::InsertTileLocked(int64_t map_id, const TileWr
 }
 
 absl::Status SqliteMapStore::Impl::UpsertRegistrationLocked(int64_t map_id,
-                                                      const ScanRegistration& registration,
-                                                      core::Version version, int64_t now_ns) {
+                                                            const ScanRegistration& registration,
+                                                            core::Version version, int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(
       Statement * upsert,
       db_->Cached(
@@ -426,10 +427,9 @@ absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::Impl::ListVersionsAft
 // ---------------------------------------------------------------------------------------------
 // Tiles
 
-absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTiles(const std::string& map_name,
-                                                                core::Layer layer, int lod,
-                                                                core::Version version,
-                                                                const std::optional<TileBox>& box) {
+absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTiles(
+    const std::string& map_name, core::Layer layer, int lod, core::Version version,
+    const std::optional<TileBox>& box) {
   core::TileKey probe;
   probe.layer = layer;
   probe.lod = lod;
@@ -440,7 +440,8 @@ absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTiles(const std:
 }
 
 absl::StatusOr<TileData> SqliteMapStore::Impl::GetTile(const std::string& map_name,
-                                                 const core::TileKey& key, core::Version version) {
+                                                       const core::TileKey& key,
+                                                       core::Version version) {
   STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   return InRead(map_name, [&](const MapRecord& map, const VersionBounds& bounds) {
     return GetTileIn(map, bounds, key, version);
@@ -459,8 +460,8 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Impl::GetTi
 // Read snapshots
 
 absl::Status SqliteMapStore::Impl::BeginRead(const std::string& map_name,
-                                       std::unique_ptr<Transaction>* txn, MapRecord* map,
-                                       VersionBounds* bounds) {
+                                             std::unique_ptr<Transaction>* txn, MapRecord* map,
+                                             VersionBounds* bounds) {
   mu_.Lock();
   absl::Status status = [&]() -> absl::Status {
     STORAGE_ASSIGN_OR_RETURN(Transaction begun,
@@ -527,9 +528,9 @@ absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Impl::ListTilesIn(
 }
 
 absl::StatusOr<TileData> SqliteMapStore::Impl::GetTileIn(const MapRecord& map,
-                                                   const VersionBounds& bounds,
-                                                   const core::TileKey& key,
-                                                   core::Version version) {
+                                                         const VersionBounds& bounds,
+                                                         const core::TileKey& key,
+                                                         core::Version version) {
   mu_.AssertHeld();
   STORAGE_RETURN_IF_ERROR(ValidateKey(key));
   STORAGE_ASSIGN_OR_RETURN(const core::Version at, ResolveVersion(map.name, version, bounds));
@@ -678,8 +679,8 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::ForEachCurrentTile(
 // ---------------------------------------------------------------------------------------------
 // History
 
-absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactHistory(const std::string& map_name,
-                                                                core::Version keep_from_version) {
+absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactHistory(
+    const std::string& map_name, core::Version keep_from_version) {
   if (keep_from_version < 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("keep_from_version ", keep_from_version, " is negative"));
@@ -696,8 +697,8 @@ absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactHistory(const std:
 }
 
 absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactLocked(const MapRecord& map,
-                                                               core::Version keep_from,
-                                                               const VersionBounds& bounds) {
+                                                                     core::Version keep_from,
+                                                                     const VersionBounds& bounds) {
   CompactionResult result;
   result.oldest_version = bounds.oldest;
   if (keep_from <= bounds.oldest) return result;
@@ -850,22 +851,22 @@ absl::StatusOr<core::Version> SqliteMapStore::LatestVersion(const std::string& m
 absl::StatusOr<core::Version> SqliteMapStore::OldestVersion(const std::string& map_name) {
   return impl_->OldestVersion(map_name);
 }
-absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersions(const std::string& map_name) {
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersions(
+    const std::string& map_name) {
   return impl_->ListVersions(map_name);
 }
-absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersionsAfter(const std::string& map_name,
-                                                                       core::Version after,
-                                                                       size_t max_count) {
+absl::StatusOr<std::vector<VersionRecord>> SqliteMapStore::ListVersionsAfter(
+    const std::string& map_name, core::Version after, size_t max_count) {
   return impl_->ListVersionsAfter(map_name, after, max_count);
 }
 absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::ListTiles(const std::string& map_name,
-                                                          core::Layer layer, int lod,
-                                                          core::Version version,
-                                                          const std::optional<TileBox>& box) {
+                                                                core::Layer layer, int lod,
+                                                                core::Version version,
+                                                                const std::optional<TileBox>& box) {
   return impl_->ListTiles(map_name, layer, lod, version, box);
 }
-absl::StatusOr<TileData> SqliteMapStore::GetTile(const std::string& map_name, const core::TileKey& key,
-                                           core::Version version) {
+absl::StatusOr<TileData> SqliteMapStore::GetTile(const std::string& map_name,
+                                                 const core::TileKey& key, core::Version version) {
   return impl_->GetTile(map_name, key, version);
 }
 absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::GetTileInfos(
@@ -881,8 +882,8 @@ absl::StatusOr<std::unique_ptr<MapStore::ReadSnapshot>> SqliteMapStore::BeginRea
   MapRecord map;
   VersionBounds bounds;
   STORAGE_RETURN_IF_ERROR(impl_->BeginRead(map_name, &txn, &map, &bounds));
-  return std::unique_ptr<ReadSnapshot>(new Snapshot(
-      impl_.get(), std::move(txn), std::move(map), VersionRange{bounds.oldest, bounds.latest}));
+  return std::unique_ptr<ReadSnapshot>(new Snapshot(impl_.get(), std::move(txn), std::move(map),
+                                                    VersionRange{bounds.oldest, bounds.latest}));
 }
 
 SqliteMapStore::Snapshot::Snapshot(Impl* impl, std::unique_ptr<Transaction> txn, MapRecord map,
@@ -893,7 +894,8 @@ SqliteMapStore::Snapshot::~Snapshot() { impl_->EndRead(std::move(txn_)); }
 
 absl::StatusOr<std::vector<TileInfo>> SqliteMapStore::Snapshot::ListTiles(
     core::Layer layer, int lod, core::Version version, const std::optional<TileBox>& box) {
-  return impl_->ListTilesIn(map(), {versions().oldest, versions().latest}, layer, lod, version, box);
+  return impl_->ListTilesIn(map(), {versions().oldest, versions().latest}, layer, lod, version,
+                            box);
 }
 
 absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Snapshot::GetTileInfos(
@@ -902,7 +904,7 @@ absl::StatusOr<std::vector<std::optional<TileInfo>>> SqliteMapStore::Snapshot::G
 }
 
 absl::StatusOr<TileData> SqliteMapStore::Snapshot::GetTile(const core::TileKey& key,
-                                                         core::Version version) {
+                                                           core::Version version) {
   return impl_->GetTileIn(map(), {versions().oldest, versions().latest}, key, version);
 }
 
@@ -910,19 +912,20 @@ absl::StatusOr<std::pair<MapRecord, VersionRange>> SqliteMapStore::GetMapAndVers
     const std::string& map_name) {
   return impl_->GetMapAndVersions(map_name);
 }
-absl::StatusOr<std::vector<core::TileKey>> SqliteMapStore::ListChangedTiles(const std::string& map_name,
-                                                                      core::Version version) {
+absl::StatusOr<std::vector<core::TileKey>> SqliteMapStore::ListChangedTiles(
+    const std::string& map_name, core::Version version) {
   return impl_->ListChangedTiles(map_name, version);
 }
 absl::StatusOr<std::vector<RegistrationRecord>> SqliteMapStore::GetRegistrations(
     const std::string& map_name, const std::string& session_name, core::Version version) {
   return impl_->GetRegistrations(map_name, session_name, version);
 }
-absl::StatusOr<RegistrationCounts> SqliteMapStore::GetRegistrationCounts(const std::string& map_name) {
+absl::StatusOr<RegistrationCounts> SqliteMapStore::GetRegistrationCounts(
+    const std::string& map_name) {
   return impl_->GetRegistrationCounts(map_name);
 }
 absl::StatusOr<CompactionResult> SqliteMapStore::CompactHistory(const std::string& map_name,
-                                                          core::Version keep_from_version) {
+                                                                core::Version keep_from_version) {
   return impl_->CompactHistory(map_name, keep_from_version);
 }
 absl::StatusOr<core::Version> SqliteMapStore::ForEachCurrentTile(
@@ -931,7 +934,7 @@ absl::StatusOr<core::Version> SqliteMapStore::ForEachCurrentTile(
   return impl_->ForEachCurrentTile(map_name, layer, lod, visit);
 }
 absl::StatusOr<std::vector<TileData>> SqliteMapStore::ListCurrentTiles(const std::string& map_name,
-                                                                 core::Layer layer, int lod) {
+                                                                       core::Layer layer, int lod) {
   std::vector<TileData> tiles;
   STORAGE_RETURN_IF_ERROR(ForEachCurrentTile(map_name, layer, lod, [&tiles](const TileData& tile) {
                             tiles.push_back(tile);

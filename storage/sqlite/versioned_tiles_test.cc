@@ -14,9 +14,9 @@
 #include "core/content_hash.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/schema_migrations.h"
 #include "storage/sqlite/sqlite.h"
+#include "storage/sqlite/sqlite_map_store.h"
 #include "storage/testing/test_util.h"
 
 namespace hybridmap::storage {
