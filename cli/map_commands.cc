@@ -23,6 +23,7 @@
 #include "cli/hybrid_commands.h"
 #include "client/client.h"
 #include "core/draco_codec.h"
+#include "core/registration_methods.h"
 #include "export/hybrid_export.h"
 #include "io/scan_io.h"
 
@@ -473,7 +474,8 @@ void AddCreateCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
   create->add_option("map", args->map_id, "map id: 1..64 of [A-Za-z0-9_.-]")->required();
   create->add_option("--description", args->description, "free text, at most 1024 bytes");
   create->add_option("--method", args->method, "registration method (default: ndt)")
-      ->check(CLI::IsMember({"ndt", "icp", "gicp"}));
+      ->check(CLI::IsMember(std::vector<std::string>(std::begin(core::kRegistrationMethodNames),
+                                                     std::end(core::kRegistrationMethodNames))));
   create->add_option("--tile-edge", args->tile_edge_m, "tile cube edge, metres, 1..64 (default 8)")
       ->check(CLI::Range(kMinTileEdgeM, kMaxTileEdgeM));
   create
@@ -536,7 +538,8 @@ void AddExportCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
   exp->add_option("map", args->map_id, "map id")->required();
   exp->add_option("--format", args->format,
                   "vrml|gltf|ply|pcd|xml (default: from OUT's extension .wrl .glb .ply .pcd .xml)")
-      ->check(CLI::IsMember({"vrml", "gltf", "ply", "pcd", "xml"}));
+      ->check(CLI::IsMember(std::vector<std::string>(std::begin(exports::kExportFormatNames),
+                                                     std::end(exports::kExportFormatNames))));
   exp->add_flag("--hybrid", args->hybrid, "ply/pcd: the hybrid map instead of the points");
   exp->add_flag("--draco", args->draco, "gltf: KHR_draco_mesh_compression for the meshes");
   exp->add_flag("--clusters", args->clusters, "also write the clusters layer as points");

@@ -3,11 +3,15 @@
 #define HYBRIDMAP_CORE_POSE_H_
 
 #include <Eigen/Geometry>
+#include <cmath>
 
 #include "absl/status/status.h"
 #include "absl/strings/string_view.h"
 
 namespace hybridmap::core {
+
+// An angle in radians wrapped into [-π, π].
+inline double WrapAngle(double rad) { return std::atan2(std::sin(rad), std::cos(rad)); }
 
 // A rigid transform `parent ← child` (p_parent = rotation * p_child + translation), metres.
 // Value type; the quaternion is kept unit length by every function that builds one.

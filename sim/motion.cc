@@ -4,11 +4,8 @@
 #include <cmath>
 
 namespace hybridmap::sim {
-namespace {
 
-double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
-
-}  // namespace
+using core::WrapAngle;
 
 core::Pose Pose2D::To3D() const {
   core::Pose p;

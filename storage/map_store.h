@@ -22,20 +22,22 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/pose.h"
+#include "core/registration_methods.h"
 #include "core/tile_key.h"
 
 namespace hybridmap::storage {
 
-// Registration methods a map may use (MapSettings::registration_method).
-inline constexpr const char* kRegistrationMethods[] = {"ndt", "icp", "gicp"};
+// Registration methods a map may use (MapSettings::registration_method): core's one table.
+inline constexpr const auto& kRegistrationMethods = core::kRegistrationMethodNames;
 bool IsRegistrationMethod(const std::string& method);
 
 // Per-map options, stored with the map. tile_edge_m and voxel_leaf_m are fixed once the map has a
 // version (its tiles depend on them); the others may change at any time.
 struct MapSettings {
-  std::string registration_method = "ndt";  // one of kRegistrationMethods
-  double tile_edge_m = 8.0;                 // edge of a tile cube, metres (> 0)
-  double voxel_leaf_m = 0.02;               // LOD 0 voxel leaf, metres (> 0)
+  std::string registration_method =
+      core::kDefaultRegistrationMethod;  // one of kRegistrationMethods
+  double tile_edge_m = 8.0;              // edge of a tile cube, metres (> 0)
+  double voxel_leaf_m = 0.02;            // LOD 0 voxel leaf, metres (> 0)
   // History retention: 0 keeps every version; N > 0 keeps the last N versions (each commit folds
   // older ones as CompactHistory does).
   int64_t history_keep_versions = 0;

@@ -5,12 +5,13 @@
 #include <unordered_map>
 
 #include "Eigen/Eigenvalues"
+#include "core/pose.h"
 #include "mapping/geometry/point_index.h"
 
 namespace hybridmap::mapping {
 namespace {
 
-double WrapAngle(double a) { return std::atan2(std::sin(a), std::cos(a)); }
+using core::WrapAngle;
 
 Eigen::Matrix2d Rotation(double yaw) { return Eigen::Rotation2Dd(yaw).toRotationMatrix(); }
 

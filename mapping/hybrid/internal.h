@@ -16,6 +16,9 @@ namespace hybridmap::mapping::internal {
 
 using Points = std::vector<Eigen::Vector3f>;
 
+// The centroids of the occupied voxels of edge `leaf_m` (VoxelDownsample on bare points).
+Points Downsample(const Points& points, double leaf_m);
+
 // Unit normals (k nearest within `radius_m`, flipped towards +z for horizontal ones and, for the
 // rest, towards `view_hint`'s side when finite: not needed by the pass). Points without enough
 // neighbours get a NaN normal.

@@ -19,6 +19,7 @@
 namespace hybridmap::mapping {
 namespace {
 
+using internal::Downsample;
 using internal::Points;
 using Clock = std::chrono::steady_clock;
 
@@ -34,12 +35,6 @@ absl::Status CheckFinite(const core::PointCloud& cloud) {
     }
   }
   return absl::OkStatus();
-}
-
-Points Downsample(const Points& points, double leaf) {
-  core::PointCloud c;
-  c.points = points;
-  return VoxelDownsample(c, leaf).points;
 }
 
 // The points of `indices`, in their order.
@@ -820,4 +815,13 @@ absl::StatusOr<core::HybridMap> UpdateHybridMap(const core::PointCloud& map_poin
   return map;
 }
 
+namespace internal {
+
+Points Downsample(const Points& points, double leaf_m) {
+  core::PointCloud c;
+  c.points = points;
+  return VoxelDownsample(c, leaf_m).points;
+}
+
+}  // namespace internal
 }  // namespace hybridmap::mapping

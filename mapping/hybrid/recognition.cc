@@ -16,24 +16,12 @@
 #include "mapping/geometry/point_index.h"
 #include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
+#include "mapping/internal/pcl_util.h"
 
 namespace hybridmap::mapping::internal {
 namespace {
 
 using Cloud = pcl::PointCloud<pcl::PointXYZ>;
-
-Cloud::Ptr ToPcl(const Points& points) {
-  Cloud::Ptr cloud(new Cloud);
-  cloud->resize(points.size());
-  for (size_t i = 0; i < points.size(); ++i) (*cloud)[i].getVector3fMap() = points[i];
-  return cloud;
-}
-
-Points Downsample(const Points& points, double leaf) {
-  core::PointCloud c;
-  c.points = points;
-  return VoxelDownsample(c, leaf).points;
-}
 
 constexpr double kCoarseCellM = 0.05;   // occupancy grid of the position search
 constexpr double kPositionStepM = 0.1;  // two cells

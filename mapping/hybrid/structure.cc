@@ -22,20 +22,12 @@
 
 #include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
+#include "mapping/internal/pcl_util.h"
 
 namespace hybridmap::mapping::internal {
 namespace {
 
 using Cloud = pcl::PointCloud<pcl::PointXYZ>;
-
-Cloud::Ptr ToPcl(const Points& points) {
-  Cloud::Ptr cloud(new Cloud);
-  cloud->resize(points.size());
-  for (size_t i = 0; i < points.size(); ++i) {
-    (*cloud)[i].getVector3fMap() = points[i];
-  }
-  return cloud;
-}
 
 // How far a point's normal may be from the plane's for the point to count as its inlier (edges
 // and corners have tilted normals; legs touching the floor have horizontal ones).

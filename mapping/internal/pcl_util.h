@@ -12,18 +12,20 @@ namespace hybridmap::mapping::internal {
 
 using PclCloud = pcl::PointCloud<pcl::PointXYZ>;
 
-inline PclCloud::Ptr ToPcl(const core::PointCloud& cloud) {
+inline PclCloud::Ptr ToPcl(const std::vector<Eigen::Vector3f>& points) {
   PclCloud::Ptr out(new PclCloud);
-  out->resize(cloud.size());
-  for (size_t i = 0; i < cloud.size(); ++i) {
-    const Eigen::Vector3f& p = cloud.points[i];
+  out->resize(points.size());
+  for (size_t i = 0; i < points.size(); ++i) {
+    const Eigen::Vector3f& p = points[i];
     (*out)[i] = pcl::PointXYZ(p.x(), p.y(), p.z());
   }
-  out->width = static_cast<uint32_t>(cloud.size());
+  out->width = static_cast<uint32_t>(points.size());
   out->height = 1;
   out->is_dense = true;
   return out;
 }
+
+inline PclCloud::Ptr ToPcl(const core::PointCloud& cloud) { return ToPcl(cloud.points); }
 
 inline core::PointCloud FromPcl(const PclCloud& cloud) {
   core::PointCloud out;

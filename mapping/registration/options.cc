@@ -157,21 +157,13 @@ absl::Status CheckLocalMapOptions(const ScanRegistrarOptions& o) {
 }  // namespace
 
 const char* RegistrationMethodName(RegistrationMethod method) {
-  switch (method) {
-    case RegistrationMethod::kNdt:
-      return "ndt";
-    case RegistrationMethod::kPointToPlaneIcp:
-      return "icp";
-    case RegistrationMethod::kGicp:
-      return "gicp";
-  }
-  return "unknown";
+  const auto index = static_cast<size_t>(method);
+  return index < core::kRegistrationMethodCount ? core::kRegistrationMethodNames[index] : "unknown";
 }
 
 absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name) {
-  for (RegistrationMethod method : {RegistrationMethod::kNdt, RegistrationMethod::kPointToPlaneIcp,
-                                    RegistrationMethod::kGicp}) {
-    if (name == RegistrationMethodName(method)) return method;
+  for (size_t i = 0; i < core::kRegistrationMethodCount; ++i) {
+    if (name == core::kRegistrationMethodNames[i]) return static_cast<RegistrationMethod>(i);
   }
   return absl::InvalidArgumentError(
       absl::StrCat("unknown registration method \"", name, "\" (expected ndt, icp or gicp)"));

@@ -3,11 +3,13 @@
 #ifndef HYBRIDMAP_MAPPING_REGISTRATION_OPTIONS_H_
 #define HYBRIDMAP_MAPPING_REGISTRATION_OPTIONS_H_
 
+#include <cstddef>
 #include <string>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "core/registration_methods.h"
 #include "mapping/geometry/correlative_search.h"
 #include "mapping/geometry/planar_laser.h"
 
@@ -17,11 +19,14 @@ namespace hybridmap::mapping {
 inline constexpr int kMaxRegistrationThreads = 64;
 
 // Registration method, chosen per map. Names on the wire/config: "ndt", "icp", "gicp".
+// The values index core::kRegistrationMethodNames (core/registration_methods.h).
 enum class RegistrationMethod {
   kNdt = 0,              // pcl::NormalDistributionsTransform (the first paper; default)
   kPointToPlaneIcp = 1,  // pcl::IterativeClosestPointWithNormals, point-to-plane LLS
   kGicp = 2,             // pcl::GeneralizedIterativeClosestPoint
 };
+static_assert(static_cast<size_t>(RegistrationMethod::kGicp) + 1 == core::kRegistrationMethodCount,
+              "one name per method in core/registration_methods.h");
 const char* RegistrationMethodName(RegistrationMethod method);
 // INVALID_ARGUMENT for an unknown name (never a silent default).
 absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view name);
