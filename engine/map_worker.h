@@ -35,6 +35,7 @@
 #include "core/pose.h"
 #include "core/tile_key.h"
 #include "engine/commit_listener.h"
+#include "engine/registration_queue.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::engine {
@@ -53,48 +54,14 @@ struct MapWorkerOptions {
   CommitListener on_commit;
 };
 
-// What happened to one scan.
-struct RegistrationOutcome {
-  int64_t scan_id = 0;
-  std::string session;
-  uint64_t seq = 0;
-  bool registered = false;
-  std::string reason;  // when not registered
-  core::Pose pose;     // corrected map ← base (the guess when not registered)
-  double fitness_rmse_m = 0.0;
-  double inlier_ratio = 0.0;
-  int iterations = 0;
-  bool converged = false;
-  double correction_m = 0.0;
-  double correction_rad = 0.0;
-  core::Version version = 0;  // the commit containing the result; 0 when the commit failed
-  absl::Status status;        // not OK when the result could not be committed
-};
-
-struct RegistrationJob {
-  int64_t scan_id = 0;
-  std::string map_name;
-  std::string session;
-  // The robot's odometry is one frame across its sessions (a new session after a server restart
-  // continues it): the registrar anchors each robot's guesses on that robot's own scans.
-  std::string robot;
-  uint64_t seq = 0;
-  int sensor_kind = 0;                                      // hybridmap.v1.SensorKind
-  core::PointCloud cloud;                                   // sensor frame
-  core::Pose odom_pose;                                     // map ← base
-  core::Pose extrinsic;                                     // base ← sensor
-  std::function<void(const RegistrationOutcome&)> on_done;  // optional
-  // A retry of a scan refused earlier (the worker's own, once the map around it grew): when it
-  // is refused again nothing is written for it.
-  bool retry = false;
-};
-
 class MapWorker;
 
-class MapWorkerPool {
+// The engine's RegistrationQueue: one MapWorker (thread, writer connection, registrar) per map,
+// started on its first job.
+class MapWorkerPool final : public RegistrationQueue {
  public:
   explicit MapWorkerPool(MapWorkerOptions options);
-  ~MapWorkerPool();  // Stop()s
+  ~MapWorkerPool() override;  // Stop()s
   MapWorkerPool(const MapWorkerPool&) = delete;
   MapWorkerPool& operator=(const MapWorkerPool&) = delete;
 
@@ -104,7 +71,7 @@ class MapWorkerPool {
 
   // Queues a stored scan for registration; blocks while the map's queue is full.
   // UNAVAILABLE once stopping; INTERNAL when the map's worker could not start.
-  absl::Status Enqueue(RegistrationJob job);
+  absl::Status Enqueue(RegistrationJob job) override;
 
   // Finishes the batch in progress of every map, then joins. Scans still queued stay pending in
   // the database and are recovered at the next start.

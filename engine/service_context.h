@@ -11,16 +11,16 @@
 #include <vector>
 
 #include "engine/ingest_limits.h"
-#include "engine/map_worker.h"
+#include "engine/registration_queue.h"
 #include "engine/writer_activity.h"
 #include "storage/map_store.h"
 
 namespace hybridmap::engine {
 
 struct ServiceContext {
-  storage::MapStore* writer = nullptr;  // not owned
-  storage::MapStore* reader = nullptr;  // not owned
-  MapWorkerPool* workers = nullptr;     // not owned; registers what `writer` stored
+  storage::MapStore* writer = nullptr;   // not owned
+  storage::MapStore* reader = nullptr;   // not owned
+  RegistrationQueue* workers = nullptr;  // not owned; registers what `writer` stored
   IngestLimits limits;
   // The server's built-in model library (daemon option models_dir; empty: none), read at
   // start-up: metadata only. Uploaded models live in the store per map.

@@ -1,8 +1,10 @@
 // The gRPC handlers in-process: Ingest, Admin and Query registered on a grpc::Server with no
-// listening port, called through its in-process channel by the real client library, over the real
-// engine (map workers, watch hub, reader pool) and a real SQLite file. Assembled as hybridmapd
-// assembles them (server/hybridmapd_main.cc), without a subprocess, so each RPC group's contract
-// is checked in milliseconds; tests/e2e/ runs the same paths through the real process.
+// listening port, called through its in-process channel by the real client library, over a real
+// SQLite file and either the real engine (map workers, watch hub, reader pool; HandlersTest,
+// assembled as server/hybridmapd_main.cc assembles them) or a fake registration queue
+// (FakeEngineHandlersTest: the handler's side of the engine seam alone). No subprocess, so each
+// RPC group's contract is checked in milliseconds; tests/e2e/ runs the same paths through the real
+// process.
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -10,6 +12,7 @@
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -17,6 +20,7 @@
 #include "client/client.h"
 #include "client/scan_uploader.h"
 #include "engine/map_worker.h"
+#include "engine/registration_queue.h"
 #include "engine/service_context.h"
 #include "mapping/testing/synthetic_room.h"
 #include "service/admin_service.h"
@@ -231,6 +235,140 @@ TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
   tiles_query.version = 0;
   tiles_query.lod = 9;
   EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// The engine's side of ingest, faked: every job is answered at once, odd seqs registered 2 cm
+// ahead of their odometry at version 100 + seq, even seqs refused.
+class FakeRegistrationQueue final : public engine::RegistrationQueue {
+ public:
+  absl::Status Enqueue(engine::RegistrationJob job) override {
+    engine::RegistrationOutcome outcome;
+    outcome.scan_id = job.scan_id;
+    outcome.session = job.session;
+    outcome.seq = job.seq;
+    outcome.registered = job.seq % 2 == 1;
+    outcome.pose = job.odom_pose;
+    if (outcome.registered) {
+      outcome.pose.translation.x() += 0.02;
+      outcome.fitness_rmse_m = 0.004;
+      outcome.inlier_ratio = 0.9;
+      outcome.iterations = 7;
+      outcome.converged = true;
+      outcome.correction_m = 0.02;
+    } else {
+      outcome.reason = "fake: refused";
+    }
+    outcome.version = 100 + static_cast<int64_t>(job.seq);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      jobs_.push_back(
+          {job.map_name, job.robot, job.session, job.seq, job.cloud.size(), job.odom_pose});
+    }
+    if (job.on_done) job.on_done(outcome);
+    return absl::OkStatus();
+  }
+
+  struct Seen {
+    std::string map, robot, session;
+    uint64_t seq;
+    size_t points;
+    core::Pose odom;
+  };
+  std::vector<Seen> jobs() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return jobs_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::vector<Seen> jobs_;
+};
+
+class FakeEngineHandlersTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("hm_fake_engine_" + std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    storage::SqliteOptions sqlite;
+    sqlite.path = (dir_ / "map.sqlite").string();
+    sqlite.synchronous_full = false;
+    auto writer = storage::SqliteMapStore::Open(sqlite);
+    ASSERT_TRUE(writer.ok()) << writer.status();
+    writer_ = std::move(*writer);
+    context_.writer = writer_.get();
+    context_.reader = writer_.get();
+    context_.workers = &queue_;
+    ingest_ = std::make_unique<IngestService>(&context_);
+    admin_ = std::make_unique<AdminService>(&context_);
+    grpc::ServerBuilder builder;
+    builder.RegisterService(ingest_.get());
+    builder.RegisterService(admin_.get());
+    server_ = builder.BuildAndStart();
+    ASSERT_NE(server_, nullptr);
+    client_ = std::make_unique<client::Client>(server_->InProcessChannel(grpc::ChannelArguments()));
+  }
+  void TearDown() override {
+    client_.reset();
+    if (server_ != nullptr) server_->Shutdown(std::chrono::system_clock::now());
+    server_.reset();
+    ingest_.reset();
+    admin_.reset();
+    writer_.reset();
+    fs::remove_all(dir_);
+  }
+
+  fs::path dir_;
+  FakeRegistrationQueue queue_;
+  std::unique_ptr<storage::MapStore> writer_;
+  engine::ServiceContext context_;
+  std::unique_ptr<IngestService> ingest_;
+  std::unique_ptr<AdminService> admin_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<client::Client> client_;
+};
+
+TEST_F(FakeEngineHandlersTest, IngestHandsEachStoredScanToTheEngineAndAcksItsOutcome) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  RoomStops source;
+  client::UploadOptions options;
+  options.wait_for_registration = true;
+  options.jitter_seed = 1;
+  client::ScanUploader uploader(*client_, {"lab", "r1", "r1.run"}, options);
+  const client::UploadResult result = uploader.Run(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_EQ(result.summary.registered, 3u);  // seqs 1, 3, 5
+  EXPECT_EQ(result.summary.unregistered, 2u);
+
+  // The engine saw every stored scan once, decoded, with the robot and the uploaded odometry.
+  const std::vector<FakeRegistrationQueue::Seen> jobs = queue_.jobs();
+  ASSERT_EQ(jobs.size(), static_cast<size_t>(kStops));
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    EXPECT_EQ(jobs[i].map, "lab");
+    EXPECT_EQ(jobs[i].robot, "r1");
+    EXPECT_EQ(jobs[i].session, "r1.run");
+    EXPECT_EQ(jobs[i].seq, i + 1);
+    EXPECT_GT(jobs[i].points, 1000u);
+    EXPECT_LT((jobs[i].odom.translation - StopPose(static_cast<int>(i)).translation).norm(), 1e-9);
+  }
+
+  // Each ack carries the engine's outcome as it was given.
+  ASSERT_EQ(result.registrations.size(), static_cast<size_t>(kStops));
+  for (const client::RegistrationResult& r : result.registrations) {
+    const core::Pose odom = StopPose(static_cast<int>(r.seq) - 1);
+    EXPECT_EQ(r.version, 100 + static_cast<int64_t>(r.seq));
+    if (r.seq % 2 == 1) {
+      EXPECT_EQ(r.state, client::ScanState::kRegistered) << r.seq;
+      EXPECT_NEAR(r.corrected_pose.translation.x(), odom.translation.x() + 0.02, 1e-9);
+      EXPECT_DOUBLE_EQ(r.quality.fitness_rmse_m, 0.004);
+      EXPECT_EQ(r.quality.iterations, 7);
+      EXPECT_TRUE(r.quality.converged);
+    } else {
+      EXPECT_EQ(r.state, client::ScanState::kUnregistered) << r.seq;
+      EXPECT_EQ(r.reason, "fake: refused");
+      EXPECT_NEAR(r.corrected_pose.translation.x(), odom.translation.x(), 1e-9);
+    }
+  }
 }
 
 }  // namespace

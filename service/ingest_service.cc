@@ -8,7 +8,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "engine/map_worker.h"
+#include "engine/registration_queue.h"
 #include "proto/wire.h"
 #include "service/ack_stream.h"
 #include "service/scan_intake.h"
