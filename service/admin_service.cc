@@ -10,6 +10,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
 #include "engine/hybrid_models.h"
+#include "service/conversion.h"
 #include "service/query_map_info.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
@@ -65,25 +66,6 @@ absl::StatusOr<storage::MapSettings> SettingsFromRequest(const v1::CreateMapRequ
   }
   settings.history_keep_versions = request.history_keep_versions();
   return settings;
-}
-
-void SummaryToProto(const storage::MapRecord& map, v1::MapSummary* out) {
-  out->set_map_id(map.name);
-  out->set_description(map.description);
-  out->set_created_ns(map.created_ns);
-}
-
-void ModelToProto(const storage::ModelRecord& m, v1::ModelSource source, v1::ModelInfo* out) {
-  out->set_model_id(m.model_id);
-  out->set_class_name(m.class_name);
-  out->mutable_size_m()->set_x(m.size_m.x());
-  out->mutable_size_m()->set_y(m.size_m.y());
-  out->mutable_size_m()->set_z(m.size_m.z());
-  out->set_vertices(m.vertices);
-  out->set_triangles(m.triangles);
-  out->set_source(source);
-  out->set_uploaded_ns(m.uploaded_ns);
-  out->set_mesh_bytes(m.mesh_bytes);
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "core/hybrid_map.h"
 #include "google/protobuf/util/message_differencer.h"
 #include "proto/wire.h"
+#include "service/conversion.h"
 #include "service/query_args.h"
 #include "service/query_service.h"
 #include "service/scan_intake.h"
@@ -28,18 +29,6 @@ inline constexpr size_t kMaxListedObjects = 100'000;
 bool Inside(const Eigen::Vector3d& p, const v1::BoundingBox& box) {
   return p.x() >= box.min().x() && p.x() <= box.max().x() && p.y() >= box.min().y() &&
          p.y() <= box.max().y() && p.z() >= box.min().z() && p.z() <= box.max().z();
-}
-
-void ObjectToProto(const core::ObjectInstance& o, v1::MapObject* out) {
-  out->set_object_id(o.id);
-  out->set_class_name(o.class_name);
-  out->set_model_id(o.model_id);
-  wire::ToProto(o.pose, out->mutable_pose());
-  wire::ToProto(o.bbox_min, out->mutable_bbox()->mutable_min());
-  wire::ToProto(o.bbox_max, out->mutable_bbox()->mutable_max());
-  out->set_score(o.confidence);
-  wire::ToProto(o.size, out->mutable_size());
-  out->set_fitness_rmse_m(o.fitness_rmse_m);
 }
 
 // The whole file, or NOT_FOUND naming it.

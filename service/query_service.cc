@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/tile_key.h"
 #include "proto/wire.h"
+#include "service/conversion.h"
 #include "service/query_args.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
@@ -28,58 +29,6 @@ namespace {
 
 // How long a watcher sleeps between checks of its call's cancellation.
 constexpr std::chrono::milliseconds kWatchWakeInterval{250};
-
-void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out) {
-  wire::ToProto(tile.key, out->mutable_key());
-  out->set_written_in_version(tile.written_in);
-  out->set_parts(tile.part_count);
-  out->set_bytes(tile.payload_bytes);
-  out->set_point_count(tile.point_count);
-  out->set_content_hash(tile.content_hash);
-}
-
-v1::ScanState ToProto(storage::RegistrationStatus status) {
-  switch (status) {
-    case storage::RegistrationStatus::kRegistered:
-      return v1::SCAN_STATE_REGISTERED;
-    case storage::RegistrationStatus::kUnregistered:
-      return v1::SCAN_STATE_UNREGISTERED;
-    case storage::RegistrationStatus::kPending:
-      break;
-  }
-  return v1::SCAN_STATE_RECEIVED;
-}
-
-void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPose* out) {
-  out->set_session_id(r.session_name);
-  out->set_robot_id(r.robot_name);
-  out->set_seq(r.seq);
-  out->set_stamp_ns(r.stamp_ns);
-  out->set_state(ToProto(r.status));
-  wire::ToProto(r.guess, out->mutable_odom_pose());
-  wire::ToProto(r.corrected, out->mutable_pose());
-  v1::RegistrationQuality* quality = out->mutable_quality();
-  quality->set_fitness_rmse_m(r.fitness);
-  quality->set_iterations(r.iterations);
-  quality->set_converged(r.status == storage::RegistrationStatus::kRegistered);
-  const core::Pose correction = r.guess.Inverse() * r.corrected;
-  quality->set_correction_m(correction.translation.norm());
-  quality->set_correction_rad(Eigen::AngleAxisd(correction.rotation).angle());
-  out->set_version(r.status == storage::RegistrationStatus::kPending ? 0 : r.version);
-}
-
-// A stored scan without a result at the answered version: RECEIVED, pose = odometry.
-void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
-  out->set_session_id(scan.session_name);
-  out->set_robot_id(scan.robot_name);
-  out->set_seq(scan.seq);
-  out->set_stamp_ns(scan.stamp_ns);
-  out->set_state(v1::SCAN_STATE_RECEIVED);
-  out->set_sensor_kind(static_cast<v1::SensorKind>(scan.sensor_kind));
-  wire::ToProto(scan.odom_pose, out->mutable_odom_pose());
-  wire::ToProto(scan.odom_pose, out->mutable_pose());
-  out->set_version(0);
-}
 
 // A raw method's request, parsed as gRPC's typed handlers do. INVALID_ARGUMENT when it does not
 // parse (gRPC's own handlers answer INTERNAL with an empty message).
