@@ -101,4 +101,23 @@ void ObjectToProto(const core::ObjectInstance& o, v1::MapObject* out) {
   out->set_fitness_rmse_m(o.fitness_rmse_m);
 }
 
+v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
+  v1::ScanAck ack;
+  ack.set_session_id(outcome.session);
+  ack.set_seq(outcome.seq);
+  ack.set_scan_id(outcome.scan_id);
+  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
+  wire::ToProto(outcome.pose, ack.mutable_corrected_pose());
+  v1::RegistrationQuality* q = ack.mutable_quality();
+  q->set_fitness_rmse_m(outcome.fitness_rmse_m);
+  q->set_inlier_ratio(outcome.inlier_ratio);
+  q->set_iterations(outcome.iterations);
+  q->set_converged(outcome.converged);
+  q->set_correction_m(outcome.correction_m);
+  q->set_correction_rad(outcome.correction_rad);
+  ack.set_version(outcome.version);
+  ack.set_reason(outcome.reason);
+  return ack;
+}
+
 }  // namespace hybridmap::service

@@ -9,7 +9,9 @@
 #include "absl/strings/string_view.h"
 #include "core/hybrid_map.h"
 #include "core/pose.h"
+#include "engine/registration_queue.h"
 #include "hybridmap/v1/admin.pb.h"
+#include "hybridmap/v1/ingest.pb.h"
 #include "hybridmap/v1/query.pb.h"
 #include "hybridmap/v1/types.pb.h"
 #include "storage/map_store.h"
@@ -31,6 +33,8 @@ void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPos
 // A stored scan without a result at the answered version: RECEIVED, pose = odometry.
 void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out);
 void ObjectToProto(const core::ObjectInstance& o, v1::MapObject* out);
+// The REGISTERED / UNREGISTERED ack of one scan from the engine's outcome.
+v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome);
 
 }  // namespace hybridmap::service
 

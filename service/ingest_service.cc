@@ -11,6 +11,7 @@
 #include "engine/registration_queue.h"
 #include "proto/wire.h"
 #include "service/ack_stream.h"
+#include "service/conversion.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
 
@@ -27,25 +28,6 @@ grpc::Status ScanError(const v1::ScanHeader& header, const absl::Status& status)
   return ToGrpcStatus(
       absl::Status(status.code(), absl::StrCat("scan seq ", header.seq(), " of session \"",
                                                header.session_id(), "\": ", status.message())));
-}
-
-v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
-  v1::ScanAck ack;
-  ack.set_session_id(outcome.session);
-  ack.set_seq(outcome.seq);
-  ack.set_scan_id(outcome.scan_id);
-  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
-  wire::ToProto(outcome.pose, ack.mutable_corrected_pose());
-  v1::RegistrationQuality* q = ack.mutable_quality();
-  q->set_fitness_rmse_m(outcome.fitness_rmse_m);
-  q->set_inlier_ratio(outcome.inlier_ratio);
-  q->set_iterations(outcome.iterations);
-  q->set_converged(outcome.converged);
-  q->set_correction_m(outcome.correction_m);
-  q->set_correction_rad(outcome.correction_rad);
-  ack.set_version(outcome.version);
-  ack.set_reason(outcome.reason);
-  return ack;
 }
 
 // Checks an assembled scan against its header and stores it; the error (logged) ends the stream.
