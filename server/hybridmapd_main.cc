@@ -26,6 +26,7 @@
 #include "service/daemon_options.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
+#include "storage/sqlite/process_lock.h"
 #include "storage/sqlite/sqlite_map_store.h"
 
 namespace hybridmap {
@@ -132,6 +133,9 @@ std::unique_ptr<grpc::Server> StartServer(const service::DaemonOptions& options,
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  // A port another server listens on is refused (gRPC sets SO_REUSEPORT by default, so a second
+  // hybridmapd would share the port with the first and half the calls would reach each).
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), port);
   builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
   builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
@@ -168,6 +172,13 @@ int Run(const service::DaemonOptions& options) {
     spdlog::warn("{}; glibc's defaults stay", std::string(s.message()));
   }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
+  // One hybridmapd per database, before anything opens it.
+  absl::StatusOr<std::unique_ptr<storage::ProcessLock>> lock =
+      storage::ProcessLock::Acquire(options.db);
+  if (!lock.ok()) {
+    spdlog::error("{}", std::string(lock.status().message()));
+    return kExitStartup;
+  }
   std::unique_ptr<storage::MapStore> writer, reader;
   const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
   if (!OpenStores(options, *backend, &writer, &reader)) return kExitStartup;

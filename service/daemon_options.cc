@@ -5,6 +5,7 @@
 
 #include <set>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 
@@ -97,9 +98,28 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
   return base;
 }
 
+// host:port with a port of 0..65535 (0: any free port). gRPC would take "127.0.0.1:99999" and
+// listen on a random port without a word.
+absl::Status ValidateListenAddress(const std::string& listen) {
+  const size_t colon = listen.rfind(':');
+  if (colon == std::string::npos || colon + 1 == listen.size()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "listen \"", listen, "\" has no port (expected host:port, e.g. 127.0.0.1:50051)"));
+  }
+  const std::string port = listen.substr(colon + 1);
+  uint32_t value = 0;
+  if (port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos ||
+      !absl::SimpleAtoi(port, &value) || value > 65535) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("listen \"", listen, "\": port \"", port, "\" is not a number in 0..65535"));
+  }
+  return absl::OkStatus();
+}
+
 absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   static const std::set<std::string> kLevels = {"trace", "debug", "info", "warn", "error"};
   if (o.listen.empty()) return absl::InvalidArgumentError("listen is empty");
+  if (absl::Status s = ValidateListenAddress(o.listen); !s.ok()) return s;
   if (o.db.empty()) return absl::InvalidArgumentError("db is empty");
   if (kLevels.count(o.log_level) == 0) {
     return absl::InvalidArgumentError(absl::StrCat("log_level \"", o.log_level, "\" is not one of ",

@@ -68,7 +68,9 @@ struct DaemonOptions {
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 
-// Checks value ranges; called after all sources are merged.
+// INVALID_ARGUMENT unless `listen` is host:port with a port of 0..65535.
+absl::Status ValidateListenAddress(const std::string& listen);
+// Checks value ranges (and the listen address); called after all sources are merged.
 absl::Status ValidateDaemonOptions(const DaemonOptions& options);
 
 // Applies malloc_trim_threshold_mb to this process's glibc malloc (mallopt M_TRIM_THRESHOLD and

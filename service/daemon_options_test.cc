@@ -121,6 +121,22 @@ TEST(DaemonOptionsTest, MallocTrimThreshold) {
   EXPECT_TRUE(ApplyMallocOptions(off).ok());
 }
 
+TEST(DaemonOptionsTest, ListenNeedsAPortInRange) {
+  for (const char* good : {"127.0.0.1:0", "127.0.0.1:50051", "[::1]:65535", "localhost:1"}) {
+    DaemonOptions o;
+    o.listen = good;
+    EXPECT_TRUE(ValidateDaemonOptions(o).ok()) << good;
+  }
+  for (const char* bad : {"127.0.0.1:99999", "127.0.0.1:65536", "127.0.0.1",
+                          "127.0.0.1:", "127.0.0.1:-1", "127.0.0.1:80x", "127.0.0.1:0000001"}) {
+    DaemonOptions o;
+    o.listen = bad;
+    const absl::Status s = ValidateDaemonOptions(o);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_NE(s.message().find(bad), absl::string_view::npos) << s.message();
+  }
+}
+
 TEST(DaemonOptionsTest, MissingFileIsNotFound) {
   EXPECT_EQ(LoadDaemonConfig("/nonexistent/h.yaml", DaemonOptions{}).status().code(),
             absl::StatusCode::kNotFound);
