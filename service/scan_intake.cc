@@ -98,9 +98,18 @@ absl::Status CheckNextChunk(const v1::ScanUpload& m, uint64_t seq, uint32_t next
   return absl::OkStatus();
 }
 
+// The scan an error is about, in front of it (docs/api.md "Error codes"): `scan seq 12 of session
+// "r1.run": …`. Unchanged when the header does not say (no seq or no session).
+absl::Status NameScan(const v1::ScanHeader& header, const absl::Status& status) {
+  if (header.seq() == 0 || header.session_id().empty()) return status;
+  return absl::Status(status.code(), absl::StrCat("scan seq ", header.seq(), " of session \"",
+                                                  header.session_id(), "\": ", status.message()));
+}
+
 }  // namespace
 
 absl::Status ScanAssembler::Fail(absl::Status status) {
+  status = NameScan(current_.header, status);  // empty header before chunk 0 is taken: unnamed
   in_progress_ = false;
   current_ = AssembledScan{};
   return status;
@@ -108,7 +117,9 @@ absl::Status ScanAssembler::Fail(absl::Status status) {
 
 absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& m) {
   if (!in_progress_) {
-    if (absl::Status s = CheckFirstChunk(m, limits_); !s.ok()) return Fail(s);
+    if (absl::Status s = CheckFirstChunk(m, limits_); !s.ok()) {
+      return Fail(m.has_header() ? NameScan(m.header(), s) : s);
+    }
     in_progress_ = true;
     next_chunk_ = 0;
     chunk_count_ = m.chunk_count();

@@ -201,6 +201,34 @@ TEST_F(ScanIntakeTest, RefusesBadHeadersNamingTheField) {
   }
 }
 
+TEST_F(ScanIntakeTest, ErrorsNameTheScan) {
+  // A header error (docs/api.md "Error codes": `scan seq 12 of session "r1.run": header...`).
+  v1::ScanUpload bad = MakeUpload(encoded_, 12);
+  bad.mutable_header()->mutable_odom_pose()->mutable_rotation()->set_w(1.2);
+  const absl::Status header = Feed(bad);
+  EXPECT_EQ(header.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(
+      header.message().rfind("scan seq 12 of session \"r1.run-1\": header.odom_pose.rotation", 0),
+      0u)
+      << header.message();
+
+  // A chunk error after chunk 0 names the scan chunk 0 began.
+  ScanAssembler a(limits_);
+  v1::ScanUpload m0 = MakeUpload(encoded_, 7);
+  const std::string payload = m0.data();
+  m0.set_chunk_count(2);
+  m0.set_data(payload.substr(0, 10));
+  ASSERT_TRUE(a.Add(m0).ok());
+  v1::ScanUpload m2;
+  m2.set_chunk_index(2);
+  m2.set_chunk_count(2);
+  m2.set_data("x");
+  const absl::Status chunk = a.Add(m2).status();
+  EXPECT_EQ(chunk.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(chunk.message().rfind("scan seq 7 of session \"r1.run-1\": ", 0), 0u)
+      << chunk.message();
+}
+
 TEST_F(ScanIntakeTest, RefusesBadPayloads) {
   v1::ScanUpload m = MakeUpload(encoded_);
   std::string junk(500, 'x');

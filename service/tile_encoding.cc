@@ -5,6 +5,8 @@
 
 #include <string>
 
+#include "core/draco_codec.h"
+#include "engine/map_worker.h"
 #include "proto/wire.h"
 
 namespace hybridmap::service {
@@ -35,6 +37,11 @@ void HeadToProto(const storage::TileData& tile, uint32_t index, core::Version ve
   out->mutable_encoding()->set_codec(part.codec);
   out->mutable_encoding()->set_codec_version(part.codec_version);
   out->mutable_encoding()->set_point_count(part.point_count);
+  // Every points tile is written by the map workers at one quantisation (its error bound is
+  // PointCloudEncoding's); the hybrid layers' records carry their own (docs/hybrid_map_format.md).
+  if (tile.key.layer == core::Layer::kPoints && part.codec == core::kDracoCodecName) {
+    out->mutable_encoding()->set_quantization_bits(engine::kTileQuantizationBits);
+  }
 }
 
 // The slice's reference to the tile whose payload it points into.

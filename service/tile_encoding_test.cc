@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/map_worker.h"
 #include "gtest/gtest.h"
 
 namespace hybridmap::service {
@@ -73,6 +74,9 @@ TEST(TileEncodingTest, EncodedPartParsesToThePartToProtoMessage) {
     EXPECT_EQ(expected.part_count(), sizes.size());
     EXPECT_EQ(expected.content_hash(), 0xfedcba9876543210ull);
     EXPECT_EQ(expected.key().ix(), -3);
+    EXPECT_EQ(expected.encoding().point_count(), 1000 + index);
+    // A hybrid layer's part: its records carry their own quantisation.
+    EXPECT_EQ(expected.encoding().quantization_bits(), 0u);
 
     grpc::ByteBuffer plain;
     EncodeTilePart(tile, index, 15, /*in_region=*/false, &plain);
@@ -92,6 +96,24 @@ TEST(TileEncodingTest, EncodedPartParsesToThePartToProtoMessage) {
     v1::RegionMessage expected_region;
     *expected_region.mutable_part() = expected;
     EXPECT_EQ(wrapped.Length(), expected_region.ByteSizeLong());
+  }
+}
+
+// A points tile's parts say their quantisation, so a client can bound each coordinate's error.
+TEST(TileEncodingTest, PointsPartsCarryTheirQuantisation) {
+  auto tile = std::make_shared<storage::TileData>(*Tile({100, 200}));
+  tile->key.layer = core::Layer::kPoints;
+  for (uint32_t index = 0; index < 2; ++index) {
+    v1::TilePart part;
+    PartToProto(*tile, index, 3, &part);
+    EXPECT_EQ(part.encoding().quantization_bits(),
+              static_cast<uint32_t>(engine::kTileQuantizationBits));
+    grpc::ByteBuffer encoded;
+    EncodeTilePart(tile, index, 3, /*in_region=*/false, &encoded);
+    v1::TilePart parsed;
+    ASSERT_TRUE(parsed.ParseFromString(Flatten(encoded)));
+    EXPECT_EQ(parsed.encoding().quantization_bits(),
+              static_cast<uint32_t>(engine::kTileQuantizationBits));
   }
 }
 
