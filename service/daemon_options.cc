@@ -60,12 +60,17 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
   if (!root.IsMap()) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": expected a mapping of option: value"));
   }
+  std::set<std::string> seen;
   for (const auto& entry : root) {
     const std::string key = entry.first.as<std::string>();
     const YAML::Node& value = entry.second;
     if (KnownKeys().count(key) == 0) {
       return absl::InvalidArgumentError(absl::StrCat(
           path, ": unknown key \"", key, "\"; known keys: ", absl::StrJoin(KnownKeys(), ", ")));
+    }
+    // YAML says keys are unique; yaml-cpp keeps both and the last would silently win.
+    if (!seen.insert(key).second) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": key \"", key, "\" is given twice"));
     }
     absl::Status s;
     if (key == "listen") s = Read(value, key, path, &base.listen);

@@ -59,6 +59,15 @@ TEST(DaemonOptionsTest, UnknownKeyIsAnError) {
   EXPECT_NE(o.status().message().find("unknown key \"listen_port\""), std::string::npos);
 }
 
+TEST(DaemonOptionsTest, ADuplicateKeyIsAnError) {
+  const std::string path = WriteTemp("db: a.sqlite\nlisten: 127.0.0.1:0\ndb: b.sqlite\n");
+  auto o = LoadDaemonConfig(path, DaemonOptions{});
+  std::remove(path.c_str());
+  EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("key \"db\" is given twice"), std::string::npos)
+      << o.status().message();
+}
+
 TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
   std::string path = WriteTemp("max_points_per_scan: lots\n");
   auto o = LoadDaemonConfig(path, DaemonOptions{});
