@@ -245,6 +245,10 @@ absl::StatusOr<core::PointCloud> ReadScanFile(const std::string& path) {
   if (!fs::is_regular_file(path, ec)) {
     return absl::NotFoundError(absl::StrCat(path, ": no such file"));
   }
+  // PCL's readers crash on an empty file (they map it): refuse it first.
+  if (fs::file_size(path, ec) == 0 || ec) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": empty file (0 bytes), not a scan"));
+  }
   pcl::PCLPointCloud2 blob;
   int rc = 0;
   if (*format == ScanFormat::kPcd) {

@@ -99,6 +99,13 @@ TEST_F(ScanIoTest, ScanErrors) {
   WriteText("garbage.ply", "this is not a ply file\n");
   EXPECT_EQ(ReadScanFile(Path("garbage.ply")).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(ReadScanFile(Path("scan.xyz")).status().code(), absl::StatusCode::kInvalidArgument);
+  // Empty files: PCL's readers crash on them, so they are refused before PCL sees them.
+  for (const char* name : {"empty.pcd", "empty.ply"}) {
+    WriteText(name, "");
+    const absl::Status empty = ReadScanFile(Path(name)).status();
+    EXPECT_EQ(empty.code(), absl::StatusCode::kInvalidArgument) << name;
+    EXPECT_NE(empty.message().find("empty file (0 bytes)"), absl::string_view::npos) << empty;
+  }
   core::PointCloud bad = RandomCloud(3, false);
   bad.intensity = {1.0f};
   EXPECT_EQ(WriteScanFile(Path("bad.pcd"), bad).code(), absl::StatusCode::kInvalidArgument);
