@@ -227,6 +227,17 @@ TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
     EXPECT_LT((p.pose.translation - StopPose(i).translation).norm(), 0.02) << "seq " << p.seq;
   }
 
+  // A robot of the map, and one that has not uploaded yet (an empty trajectory, by contract).
+  trajectory_query.robot_id = "r1";
+  auto of_r1 = client_->GetTrajectory(trajectory_query);
+  ASSERT_TRUE(of_r1.ok()) << of_r1.status();
+  EXPECT_EQ(of_r1->poses.size(), static_cast<size_t>(kStops));
+  trajectory_query.robot_id = "r9";
+  auto of_r9 = client_->GetTrajectory(trajectory_query);
+  ASSERT_TRUE(of_r9.ok()) << of_r9.status();
+  EXPECT_TRUE(of_r9->poses.empty());
+  EXPECT_EQ(of_r9->version, trajectory->version);
+
   tiles_query.map_id = "nowhere";
   EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kNotFound);
   tiles_query.map_id = "lab";
