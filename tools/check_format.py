@@ -13,18 +13,24 @@ import shutil
 import subprocess
 import sys
 
-SKIP_DIRS = {".git", "build", "node_modules", "out"}
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "layering"))
+from check import source_files  # noqa: E402  (the layering check's walk of the tree)
+
+BATCH = 64
 
 
 def cpp_files(root):
-    for dirpath, dirnames, filenames in os.walk(root):
-        # Build trees (any name: they hold a CMakeCache.txt) and generated code are not the tree's.
-        dirnames[:] = sorted(
-            d for d in dirnames if d not in SKIP_DIRS and not d.startswith(".") and
-            not os.path.exists(os.path.join(dirpath, d, "CMakeCache.txt")))
-        for name in sorted(filenames):
-            if name.endswith((".cc", ".h")):
-                yield os.path.relpath(os.path.join(dirpath, name), root)
+    return [rel for rel in source_files(root) if rel.endswith((".cc", ".h"))]
+
+
+def unformatted(binary, root, batch):
+    """The files of `batch` clang-format would change (one process per batch)."""
+    result = subprocess.run([binary, "--dry-run", "-Werror"] + batch, cwd=root,
+                            capture_output=True, text=True, check=False)
+    if result.returncode == 0:
+        return []
+    named = {line.split(":", 1)[0] for line in result.stderr.splitlines() if ":" in line}
+    return [rel for rel in batch if rel in named]
 
 
 def main():
@@ -37,18 +43,14 @@ def main():
     if binary is None:
         print("check_format: clang-format not found; run scripts/setup", file=sys.stderr)
         return 2
-    files = list(cpp_files(args.root))
+    files = cpp_files(args.root)
     bad = []
-    for i in range(0, len(files), 50):
-        batch = files[i:i + 50]
+    for i in range(0, len(files), BATCH):
+        batch = files[i:i + BATCH]
         if args.fix:
             subprocess.run([binary, "-i"] + batch, cwd=args.root, check=True)
-            continue
-        for rel in batch:
-            result = subprocess.run([binary, "--dry-run", "-Werror", rel], cwd=args.root,
-                                    capture_output=True, text=True, check=False)
-            if result.returncode != 0:
-                bad.append(rel)
+        else:
+            bad.extend(unformatted(binary, args.root, batch))
     for rel in bad:
         print(f"{rel}: not clang-format clean (tools/check_format.py --fix formats it)")
     print(f"check_format: {len(files)} files, {len(bad)} not formatted ({binary})")

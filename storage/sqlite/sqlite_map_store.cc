@@ -673,18 +673,10 @@ absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::ListScansById(
 absl::StatusOr<std::string> SqliteMapStore::IntegrityCheck() { return impl_->IntegrityCheck(); }
 absl::StatusOr<int> SqliteMapStore::SchemaVersion() { return impl_->SchemaVersion(); }
 
-absl::StatusOr<std::unique_ptr<MapStore>> SqliteBackend::OpenWriter() const {
-  SqliteOptions writer = options_;
-  writer.read_only = false;
-  absl::StatusOr<std::unique_ptr<SqliteMapStore>> store = SqliteMapStore::Open(writer);
-  if (!store.ok()) return store.status();
-  return std::unique_ptr<MapStore>(std::move(*store));
-}
-
-absl::StatusOr<std::unique_ptr<MapStore>> SqliteBackend::OpenReader() const {
-  SqliteOptions reader = options_;
-  reader.read_only = true;
-  absl::StatusOr<std::unique_ptr<SqliteMapStore>> store = SqliteMapStore::Open(reader);
+absl::StatusOr<std::unique_ptr<MapStore>> SqliteBackend::Open(bool read_only) const {
+  SqliteOptions options = options_;
+  options.read_only = read_only;
+  absl::StatusOr<std::unique_ptr<SqliteMapStore>> store = SqliteMapStore::Open(options);
   if (!store.ok()) return store.status();
   return std::unique_ptr<MapStore>(std::move(*store));
 }

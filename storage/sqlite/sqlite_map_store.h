@@ -112,12 +112,13 @@ class SqliteMapStore final : public MapStore {
 class SqliteBackend final : public MapStoreBackend {
  public:
   explicit SqliteBackend(SqliteOptions options) : options_(std::move(options)) {}
-  absl::StatusOr<std::unique_ptr<MapStore>> OpenWriter() const override;
-  absl::StatusOr<std::unique_ptr<MapStore>> OpenReader() const override;
+  absl::StatusOr<std::unique_ptr<MapStore>> OpenWriter() const override { return Open(false); }
+  absl::StatusOr<std::unique_ptr<MapStore>> OpenReader() const override { return Open(true); }
   std::string Describe() const override { return "sqlite:" + options_.path; }
   const SqliteOptions& options() const { return options_; }
 
  private:
+  absl::StatusOr<std::unique_ptr<MapStore>> Open(bool read_only) const;
   const SqliteOptions options_;
 };
 
