@@ -185,6 +185,15 @@ struct ScanRegistrarOptions {
   double max_search_window_m = 2.5;
   double max_search_window_rad = 0.6;
   int verify_starts = 8;
+  // Verify also within the gate when the gate exceeds correlative.window_* (a guess more
+  // uncertain than the default search): where the prior cannot tell basins apart, the answer must
+  // show it is the only one (lab route 0, stops 7.7 m apart: a stop accepted 2.3° off within a
+  // 2 m / 0.47 rad gate, inliers 0.37, which every method reached from the search's start).
+  bool verify_uncertain = true;
+  // Stop-and-scan with a method other than point-to-plane ICP: point-to-plane ICP also runs from
+  // the same start and the answer explaining more registration points (inlier ratio) is taken
+  // (real room pair: NDT settled 12 cm / 8° off with inliers 0.41 where ICP reached 0.68).
+  bool icp_hypothesis = true;
   double verify_agree_m = 0.05;
   double verify_agree_rad = 0.02;
   // Free-space consistency, evidence independent of the matcher's cost: of up to

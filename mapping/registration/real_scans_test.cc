@@ -80,7 +80,7 @@ TEST_P(RealScansTest, PclTutorialRoomPair) {
 // the map names) and nothing tuned: the tutorial's guess is 0.69 m from the answer after 1.97 m
 // of motion, beyond what the odometry's covariance allows, so the answer is taken only when the
 // matcher reaches it from every start spread around it. Reference: ICP from every start,
-// (1.974, 0.059) m, yaw 0.712 rad; within 2 cm / 0.5° of it, or refused — never elsewhere.
+// (1.974, 0.059) m, yaw 0.712 rad; every method within 2 cm / 0.5° of it.
 TEST_P(RealScansTest, PclTutorialRoomPairWithTheDaemonsDefaults) {
   const std::string dir = RealDataDir();
   if (dir.empty()) GTEST_SKIP() << "set HYBRIDMAP_REAL_DATA (data root, or 1) to run on real scans";
@@ -103,13 +103,11 @@ TEST_P(RealScansTest, PclTutorialRoomPairWithTheDaemonsDefaults) {
               result->status == ScanStatus::kRegistered ? "registered" : "refused",
               result->detail.c_str(), result->pose.translation.x(), result->pose.translation.y(),
               yaw);
-  // NDT from this guess converges 12 cm / 8° from the answer, and its verification starts do
-  // not agree on one pose: refused (measured 2026-12-20), never accepted wrong. ICP and GICP
-  // must register.
-  if (GetParam() != RegistrationMethod::kNdt) {
-    EXPECT_EQ(result->status, ScanStatus::kRegistered)
-        << UnregisteredReasonName(result->reason) << ": " << result->detail;
-  }
+  // Every method registers: NDT alone settles 12 cm / 8° from the answer from the search's start
+  // (inliers 0.41), and point-to-plane ICP's hypothesis from the same start (icp_hypothesis,
+  // inliers 0.68) is taken instead.
+  EXPECT_EQ(result->status, ScanStatus::kRegistered)
+      << UnregisteredReasonName(result->reason) << ": " << result->detail;
   if (result->status != ScanStatus::kRegistered) {
     EXPECT_TRUE(result->map_points.empty());
     return;

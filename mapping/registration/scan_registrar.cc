@@ -53,6 +53,9 @@ constexpr double kDistinctBasins = 3.0;
 // Of the paired registration points, at most this many count as independent measurements in a
 // registration's posterior covariance.
 constexpr int kMaxIndependentRows = 100;
+// A registration point is tight on its map plane within this distance (a few σ of the sensor's
+// range noise plus the plane's own fit).
+constexpr double kTightPlaneResidualM = 0.03;
 
 double MsSince(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
@@ -454,6 +457,10 @@ class ScanRegistrar::Impl {
         matcher_ = internal::MakeGicpMatcher(icp);
         break;
     }
+    if (options.icp_hypothesis && !options.odometry_prior &&
+        options.method != RegistrationMethod::kPointToPlaneIcp) {
+      alternative_ = internal::MakePointToPlaneIcpMatcher(icp);
+    }
     if (options.coarse_ndt_resolution_m > 0.0) {
       internal::NdtParams coarse;
       coarse.resolution_m = options.coarse_ndt_resolution_m;
@@ -613,12 +620,14 @@ class ScanRegistrar::Impl {
   // through the map (its ratio into `result` and `figures`).
   std::optional<Refusal> CheckAcceptance(const core::Pose& corrected_sensor, std::string* figures,
                                          ScanResult* result) const;
-  // A correction beyond the odometry's gate (stop-and-scan): refused without verify_starts;
-  // accepted when the matcher converges to it from the starts around it (OneBasin) or, when
-  // most starts agree on another pose, that pose in turn (AcceptMajority); else ambiguous.
+  // A correction beyond the odometry's gate, or any answer to a guess more uncertain than the
+  // search window (verify_uncertain; `why` says which), stop-and-scan: refused without
+  // verify_starts; accepted when the matcher converges to it from the starts around it (OneBasin)
+  // or, when most starts agree on another pose, that pose in turn (AcceptMajority); else ambiguous.
   // Appends the verdicts to `figures`.
   std::optional<Refusal> VerifyBeyondGate(PendingScan* s, core::Pose* corrected_sensor,
-                                          core::Pose* corrected, std::string* figures);
+                                          core::Pose* corrected, std::string* figures,
+                                          const char* why);
   // Most starts agree on another pose `majority` (sensor): the second hypothesis, verified in
   // turn (its own starts, its fitness in AlignFrom, its free space, the hard bounds). Whether
   // it is one basin; it then replaces the correction (`corrected_sensor`, the base pose
@@ -731,7 +740,9 @@ class ScanRegistrar::Impl {
   std::unique_ptr<internal::Matcher> matcher_;
   std::unique_ptr<internal::Matcher> coarse_;   // null when the coarse stage is off
   std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
-  PointIndex target_index_;                     // over target_: the fine stage's pairs, the fitness
+  // null unless icp_hypothesis applies: the second hypothesis's matcher
+  std::unique_ptr<internal::Matcher> alternative_;
+  PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
   std::vector<Eigen::Vector3f> target_normals_;         // per target point; zero when not planar
   std::vector<Eigen::Vector3f> target_fitted_normals_;  // per target point: the ICP's normals
   internal::PclCloud::Ptr target_;
@@ -819,6 +830,13 @@ class ScanRegistrar::Impl {
   // The share of up to see_through_rays rays (sensor → registration point of `source` placed by
   // `pose`) that pass through a planar map point of the target (ScanRegistrarOptions).
   double SeeThroughRatio(const internal::PclCloud& source, const Eigen::Matrix4f& pose) const;
+  // icp_hypothesis: point-to-plane ICP (and the refine stage) from `start`; replaces `match` when
+  // it converges explaining more registration points.
+  void SecondHypothesis(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
+                        internal::MatchResult* match, ScanResult* result);
+  // ScanResult::plane_tight_share and plane_residual_m of `source` placed by `pose`.
+  void PlaneEvidence(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
+                     ScanResult* result) const;
   std::map<std::string, Session> sessions_;
   Session* session_ = nullptr;   // of the scan being added
   const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
@@ -867,6 +885,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   matchers_have_target_ = false;
   if (!options_.odometry_prior) SetMatcherTargets();
   if (refiner_ != nullptr) refiner_->SetTarget(target_, target_fitted_normals_);
+  if (alternative_ != nullptr) alternative_->SetTarget(target_, target_fitted_normals_);
   target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
   if (options_.odometry_prior) target_interior_ = InteriorFlags();
   if (options_.correlative_search) {
@@ -905,6 +924,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   if (match.converged) {
     RefineMatch(source, walls, guess_sensor, predicted, &match, posterior_covariance, result);
   }
+  if (alternative_ != nullptr) SecondHypothesis(source, start, &match, result);
   if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
@@ -916,7 +936,37 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   if (!options_.odometry_prior && match.converged) {
     *posterior_covariance = FusedCovariance(*source, t, guess_sensor.translation, predicted);
   }
+  PlaneEvidence(*source, t, result);
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> horizontal(
+      posterior_covariance->block<2, 2>(0, 0));
+  result->posterior_sigma_m = std::sqrt(std::max(horizontal.eigenvalues()(1), 0.0));
+  result->posterior_sigma_rad =
+      std::sqrt(std::max((*posterior_covariance)(5, 5), 0.0)) / kDegeneracyLengthM;
   last_source_ = source;
+}
+
+void ScanRegistrar::Impl::PlaneEvidence(const internal::PclCloud& source,
+                                        const Eigen::Matrix4f& pose, ScanResult* result) const {
+  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  std::vector<float> residuals;
+  residuals.reserve(source.size());
+  size_t index = 0;
+  float distance_sq = 0.0f;
+  for (const pcl::PointXYZ& p : source) {
+    const Eigen::Vector3f q = (pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f)).head<3>();
+    if (!target_index_.Nearest(q, max_sq, &index, &distance_sq)) continue;
+    const Eigen::Vector3f& n = target_normals_[index];
+    if (n.squaredNorm() < 0.5f) continue;
+    residuals.push_back(std::abs(n.dot(q - target_index_.point(index))));
+  }
+  if (residuals.empty()) return;
+  const auto tight = std::count_if(residuals.begin(), residuals.end(), [](float r) {
+    return r <= static_cast<float>(kTightPlaneResidualM);
+  });
+  result->plane_tight_share = static_cast<double>(tight) / static_cast<double>(residuals.size());
+  const auto middle = residuals.begin() + static_cast<std::ptrdiff_t>(residuals.size() / 2);
+  std::nth_element(residuals.begin(), middle, residuals.end());
+  result->plane_residual_m = *middle;
 }
 
 internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::Ptr& source,
@@ -939,6 +989,29 @@ internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::
   result->converged = match.converged;
   result->iterations = coarse_iterations + match.iterations;
   return match;
+}
+
+void ScanRegistrar::Impl::SecondHypothesis(const internal::PclCloud::Ptr& source,
+                                           const Eigen::Matrix4f& start,
+                                           internal::MatchResult* match, ScanResult* result) {
+  internal::MatchResult other = alternative_->Align(source, start);
+  if (!other.converged) return;
+  if (refiner_ != nullptr) {
+    const internal::MatchResult fine = refiner_->Align(source, other.transform);
+    if (fine.converged) other.transform = fine.transform;
+  }
+  double other_ratio = 0.0;
+  double other_rmse = 0.0;
+  Fitness(*source, other.transform, &other_ratio, &other_rmse);
+  double ratio = 0.0;
+  double rmse = 0.0;
+  if (match->converged) Fitness(*source, match->transform, &ratio, &rmse);
+  if (other_ratio <= ratio) return;
+  match->transform = other.transform;
+  match->converged = true;
+  result->converged = true;
+  result->iterations += other.iterations;
+  result->icp_hypothesis = true;
 }
 
 void ScanRegistrar::Impl::RefineMatch(const internal::PclCloud::Ptr& source,
@@ -1441,10 +1514,14 @@ std::string RegistrationFigures(const ScanResult& result, RegistrationMethod met
       RegistrationMethodName(method), result.iterations, result.inlier_ratio, result.fitness_rmse_m,
       result.correction_m, result.correction_rad, result.gate_m, result.gate_rad,
       result.joined ? ", joining the map" : "");
+  if (result.icp_hypothesis) absl::StrAppend(&figures, ", point-to-plane ICP's hypothesis");
   if (result.search_score > 0.0) {
     absl::StrAppendFormat(&figures, ", search %.3f (runner-up %.3f)", result.search_score,
                           result.search_runner_up_score);
   }
+  absl::StrAppendFormat(&figures, ", on planes %.3f (median %.4f m), posterior σ %.4f m / %.4f rad",
+                        result.plane_tight_share, result.plane_residual_m, result.posterior_sigma_m,
+                        result.posterior_sigma_rad);
   return figures;
 }
 
@@ -1465,9 +1542,14 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   // in the fine stage; the gate is for the matchers alone (stop-and-scan).
   const bool beyond_gate =
       result.correction_m > result.gate_m || result.correction_rad > result.gate_rad;
-  if (!options_.odometry_prior && beyond_gate) {
+  const bool uncertain = options_.verify_uncertain && options_.verify_starts > 0 &&
+                         (result.gate_m > options_.correlative.window_xy_m ||
+                          result.gate_rad > options_.correlative.window_yaw_rad);
+  if (!options_.odometry_prior && (beyond_gate || uncertain)) {
     if (std::optional<Refusal> refused =
-            VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures)) {
+            VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures,
+                             beyond_gate ? "beyond the odometry's gate"
+                                         : "a guess more uncertain than the search window")) {
       return FinishScan(s, refused->reason, std::move(refused->detail));
     }
   }
@@ -1515,7 +1597,8 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::CheckAcceptance
 }
 
 std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::VerifyBeyondGate(
-    PendingScan* s, core::Pose* corrected_sensor, core::Pose* corrected, std::string* figures) {
+    PendingScan* s, core::Pose* corrected_sensor, core::Pose* corrected, std::string* figures,
+    const char* why) {
   if (options_.verify_starts == 0) {
     return Refusal{UnregisteredReason::kCorrectionTooLarge, *figures};
   }
@@ -1523,7 +1606,7 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::VerifyBeyondGat
   std::optional<Eigen::Matrix4f> majority;
   bool unique = OneBasin(ToMatrix(s->guess_sensor), ToMatrix(*corrected_sensor), s->result.gate_rad,
                          &verdict, &majority);
-  absl::StrAppend(figures, "; beyond the odometry's gate: ", verdict);
+  absl::StrAppend(figures, "; ", why, ": ", verdict);
   if (!unique && majority.has_value()) {
     unique = AcceptMajority(s, *majority, corrected_sensor, corrected, figures);
   }
@@ -1634,11 +1717,13 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
     if (coarse.converged) from = coarse.transform;
   }
   internal::MatchResult match = matcher_->Align(source, from);
-  if (!match.converged) return false;
-  if (refiner_ != nullptr) {
+  if (match.converged && refiner_ != nullptr) {
     const internal::MatchResult fine = refiner_->Align(source, match.transform);
     if (fine.converged) match.transform = fine.transform;
   }
+  ScanResult unused;
+  if (alternative_ != nullptr) SecondHypothesis(source, start, &match, &unused);
+  if (!match.converged) return false;
   *out = match.transform;
   double ratio = 0.0;
   double rmse = 0.0;

@@ -74,7 +74,17 @@ struct ScanResult {
   double gate_m = 0.0;
   double gate_rad = 0.0;
   bool joined = false;             // the session's first registration against a map others built
+  bool icp_hypothesis = false;     // point-to-plane ICP's answer was taken (icp_hypothesis)
   double see_through_ratio = 0.0;  // share of checked rays that crossed a mapped surface
+  // Point-to-plane evidence at the answer, independent of the matcher's cost: of the registration
+  // points whose nearest map point (within fitness_inlier_m) lies on a plane, the share within
+  // kTightPlaneResidualM of that plane, and the median distance to it.
+  double plane_tight_share = 0.0;
+  double plane_residual_m = 0.0;
+  // The answer's posterior σ (the geometry's information fused with the guess's): the worst
+  // horizontal direction and yaw.
+  double posterior_sigma_m = 0.0;
+  double posterior_sigma_rad = 0.0;
 
   size_t input_points = 0;
   size_t preprocessed_points = 0;  // after sanitise + voxel + outliers (sensor frame)

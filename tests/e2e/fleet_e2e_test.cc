@@ -11,6 +11,7 @@
 // ATE ≤ 5 cm.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -138,6 +139,65 @@ TEST_F(FleetE2ETest, FourRobotsOneAfterAnotherAreEachPlacedByTheirOwnOdometry) {
     ASSERT_EQ(RunCommand(UploadArgs("sequential", k), &out), 0) << out;
   }
   for (int k = 0; k < kRobots; ++k) ExpectRobotPlaced("sequential", k);
+}
+
+// Stops 7.7 m apart (5 per route) with the default drift: the guess is up to ~0.5 m and 8° off
+// and the overlap with the map small. Route 0 of seed 1 (robot r0), then route 3 (robot r3), into
+// one map: every scan registered is within 10 cm and 2° of the truth, none accepted wrong; a scan
+// the evidence cannot place is refused (and retried when the map grows). Before multi-start
+// verification of uncertain guesses, r0's second stop was accepted 2.3° off inside its 2 m gate
+// (inliers 0.37, all three methods agreed from the search's start) and its third 31 cm off.
+TEST_F(FleetE2ETest, StopsFarApartAreRegisteredRightOrRefusedNeverWrong) {
+  CreateMap("sparse");
+  std::string out;
+  for (int k : {0, 3}) {
+    const std::string run = dir_->File("sparse" + std::to_string(k));
+    ASSERT_EQ(
+        RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                    HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "lms200", "--stops",
+                    "5", "--seed", "1", "--robot", std::to_string(k), "--out", run},
+                   &out),
+        0)
+        << out;
+    std::vector<std::string> args = UploadArgs("sparse", k);
+    args.back() = run;
+    ASSERT_EQ(RunCommand(args, &out), 0) << out;
+  }
+  int registered = 0;
+  for (int k : {0, 3}) {
+    SCOPED_TRACE("robot r" + std::to_string(k));
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(),
+                          "sparse", "--robot", "r" + std::to_string(k), "--json"},
+                         &out),
+              0)
+        << out;
+    const nlohmann::json json = nlohmann::json::parse(out, nullptr, /*allow_exceptions=*/false);
+    ASSERT_TRUE(json.is_object()) << out;
+    auto truth = io::ReadTumFile(dir_->File("sparse" + std::to_string(k)) + "/groundtruth.txt");
+    ASSERT_TRUE(truth.ok());
+    const nlohmann::json& poses = json["poses"];
+    ASSERT_EQ(poses.size(), truth->size());
+    for (size_t i = 0; i < poses.size(); ++i) {
+      if (poses[i]["state"] != "registered") continue;
+      ++registered;
+      const core::Pose& t = (*truth)[i].pose;
+      const nlohmann::json& pt = poses[i]["t"];
+      const nlohmann::json& pq = poses[i]["q"];
+      const Eigen::Vector3d at(pt[0].get<double>(), pt[1].get<double>(), pt[2].get<double>());
+      const Eigen::Quaterniond q(pq[3].get<double>(), pq[0].get<double>(), pq[1].get<double>(),
+                                 pq[2].get<double>());
+      const double off_m = (at - t.translation).norm();
+      const double off_deg = t.rotation.angularDistance(q) * 180.0 / M_PI;
+      std::printf("sparse r%d scan %zu: registered %.3f m / %.2f deg from the truth\n", k, i, off_m,
+                  off_deg);
+      EXPECT_LE(off_m, 0.10) << "scan " << i;
+      EXPECT_LE(off_deg, 2.0) << "scan " << i;
+    }
+  }
+  // Measured: r0's first stop defines the map and the others are refused (the geometry between
+  // stops 7.7 m apart is ambiguous along the corridor); r3 starts far from that one scan and never
+  // joins. Before, r0 had 3 of 5 "registered" with ATE 0.93 m (bench/fleet_survey.sh, seed 1).
+  std::printf("sparse: %d of 10 scans registered\n", registered);
 }
 
 // Disabled: not met yet. All four at once (seed 5, 9 stops) placed r0, r1 and r3 within 4 mm but
