@@ -24,7 +24,8 @@ endif()
 if(TARGET hybridmap_testing)
   add_executable(query_bench query_bench.cc)
   target_link_libraries(query_bench PRIVATE hybridmap_client hybridmap_storage_sqlite hybridmap_core
-    hybridmap_testing PkgConfig::SQLITE3 absl::synchronization Threads::Threads)
+    hybridmap_testing PkgConfig::SQLITE3 absl::synchronization Threads::Threads
+    nlohmann_json::nlohmann_json)
   target_compile_definitions(query_bench PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
   add_dependencies(query_bench hybridmapd)
   hybridmap_set_warnings(query_bench)
@@ -61,6 +62,7 @@ endif()
 if(TARGET hybridmap_mapping_testing)
   add_executable(mapping_pipeline_bench mapping_pipeline_bench.cc)
   target_link_libraries(mapping_pipeline_bench PRIVATE
-    hybridmap_mapping hybridmap_mapping_baseline hybridmap_mapping_testing hybridmap_io)
+    hybridmap_mapping hybridmap_mapping_baseline hybridmap_mapping_testing hybridmap_io
+    nlohmann_json::nlohmann_json)
   hybridmap_set_warnings(mapping_pipeline_bench)
 endif()

@@ -2,11 +2,17 @@
 // after one new stop, beside the naive PCL sequence (mapping/baselines/hybrid_baseline.h) on the
 // same points; accuracy against the simulator's truth and the paper's size report.
 //
-//   hybrid_bench [--runs N] [--no-baseline] [--threads N] [--scene PATH]
+//   hybrid_bench [--runs N] [--no-baseline] [--threads N] [--scene PATH] [--stops A,B,C,D]
+//                [--sizes N] [--growth-runs N] [--json FILE]
 //   hybrid_bench --score-objects OBJECTS.json   the objects a hybridmapd built of the same survey
 //                                               (bench/fleet_survey.sh --objects) scored instead
 // The map: LMS200 stops along the lab's four routes (9 + 5 + 5 + 5 = 24 stops, ~3.1 M points),
-// every scan at its ground-truth pose (docs/hybrid.md).
+// every scan at its ground-truth pose (docs/hybrid.md); --stops changes the stops per route.
+// --sizes N (default 1) also times the full pass and the naive sequence on the first 1/N, 2/N, …
+// of the stops (the whole map is the last size): how the pass's cost grows with the map;
+// --growth-runs N (default: --runs) runs of each smaller size.
+// --json FILE writes the figures per run and that growth (bench/bench_json.h) for
+// tools/bench_report.py; the text output stays as it is.
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
@@ -15,6 +21,9 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "bench/bench_json.h"
 #include "core/hybrid_size.h"
 #include "mapping/baselines/hybrid_baseline.h"
 #include "mapping/hybrid/pass.h"
@@ -64,9 +73,64 @@ int ScoreServerObjects(const std::string& path, const testing::SimulatedMap& map
   return 0;
 }
 
+// Column `i` of per-run rows.
+std::vector<double> ColumnOf(const std::vector<std::vector<double>>& rows, size_t i) {
+  std::vector<double> column;
+  for (const std::vector<double>& row : rows) column.push_back(row[i]);
+  return column;
+}
+
+// The points of the first `stops` scans of the map.
+core::PointCloud FirstStops(const testing::SimulatedMap& map, size_t stops) {
+  core::PointCloud cloud;
+  for (size_t i = 0; i < stops && i < map.scans.size(); ++i) {
+    cloud.points.insert(cloud.points.end(), map.scans[i].points.begin(), map.scans[i].points.end());
+  }
+  return cloud;
+}
+
+// Full pass and naive sequence seconds per run on growing prefixes of the map's stops (all but
+// the whole map, whose runs the caller measured already), into `json`'s plot "hybrid_cost".
+void BenchGrowth(const testing::SimulatedMap& map, const RecognitionLibrary& library,
+                 const HybridOptions& o, int runs, int sizes, bool baseline,
+                 const std::vector<double>& whole_full, const std::vector<double>& whole_naive,
+                 bench::JsonReport* json) {
+  std::vector<double> x;
+  std::vector<std::vector<double>> full(static_cast<size_t>(runs)), naive(full.size());
+  for (int k = 1; k <= sizes; ++k) {
+    const size_t stops = map.scans.size() * static_cast<size_t>(k) / static_cast<size_t>(sizes);
+    const core::PointCloud cloud = k == sizes ? map.points : FirstStops(map, stops);
+    x.push_back(static_cast<double>(cloud.points.size()) / 1e6);
+    for (size_t r = 0; r < full.size(); ++r) {
+      if (k == sizes) {
+        full[r].push_back(whole_full[r]);
+        if (baseline) naive[r].push_back(whole_naive[r]);
+        continue;
+      }
+      HybridStats st;
+      if (!BuildHybridMap(cloud, library, o, &st).ok()) std::abort();
+      full[r].push_back(st.total_s);
+      if (baseline) naive[r].push_back(RunNaiveHybridBaseline(cloud, library, o.leaf_m).total_s);
+    }
+    std::printf(
+        "growth: %zu stops, %.2f M points: full pass median %.2f s%s\n", stops, x.back(),
+        Median(ColumnOf(full, x.size() - 1)),
+        baseline ? absl::StrFormat(", naive %.2f s", Median(ColumnOf(naive, x.size() - 1))).c_str()
+                 : "");
+  }
+  bench::PlotAxes axes;
+  axes.title = "Hybrid pass time against map size";
+  axes.x_label = "map size (M raw points)";
+  axes.y_label = "seconds per pass";
+  json->AddPlot("hybrid_cost", axes);
+  json->AddLine("hybrid_cost", "ours: full pass", x, full);
+  if (baseline) json->AddLine("hybrid_cost", "naive PCL sequence", x, naive);
+}
+
 int Main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
-  int runs = 3, threads = 2;
+  int runs = 3, threads = 2, sizes = 1, growth_runs = 0;
+  std::string json_path;
   bool baseline = true;
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
@@ -81,7 +145,17 @@ int Main(int argc, char** argv) {
       threads = std::stoi(argv[++i]);
     else if (a == "--no-baseline")
       baseline = false;
-    else if (a == "--scene" && i + 1 < argc) {
+    else if (a == "--sizes" && i + 1 < argc)
+      sizes = std::max(1, std::stoi(argv[++i]));
+    else if (a == "--growth-runs" && i + 1 < argc)
+      growth_runs = std::max(1, std::stoi(argv[++i]));
+    else if (a == "--json" && i + 1 < argc)
+      json_path = argv[++i];
+    else if (a == "--stops" && i + 1 < argc) {
+      mo.stops_per_route.clear();
+      for (absl::string_view n : absl::StrSplit(argv[++i], ','))
+        mo.stops_per_route.push_back(std::stoi(std::string(n)));
+    } else if (a == "--scene" && i + 1 < argc) {
       mo.scene_path = argv[++i];
       mo.stops_per_route = {8};
     } else {
@@ -151,11 +225,7 @@ int Main(int argc, char** argv) {
 
   // Incremental pass after the last stop: the dirty region is where that stop added voxels the
   // map did not have, limited to 4 m around the stop, as the 0.5 m columns holding them.
-  core::PointCloud before;
-  for (size_t i = 0; i + 1 < map->scans.size(); ++i) {
-    before.points.insert(before.points.end(), map->scans[i].points.begin(),
-                         map->scans[i].points.end());
-  }
+  const core::PointCloud before = FirstStops(*map, map->scans.size() - 1);
   absl::StatusOr<core::HybridMap> first = BuildHybridMap(before, *library, o);
   if (!first.ok()) {
     std::fprintf(stderr, "%s\n", first.status().ToString().c_str());
@@ -201,8 +271,8 @@ int Main(int argc, char** argv) {
       ist.downsample_s, ist.normals_s, ist.structure_s, ist.cluster_s, ist.recognition_s,
       ist.mesh_s, ist.clusters);
 
+  std::vector<double> naive;
   if (baseline) {
-    std::vector<double> naive;
     NaiveHybridResult nr;
     for (int r = 0; r < runs; ++r) {
       nr = RunNaiveHybridBaseline(map->points, *library, o.leaf_m);
@@ -215,7 +285,20 @@ int Main(int argc, char** argv) {
         Median(naive), nr.planes, nr.clusters, nr.labelled, nr.triangles,
         Median(full) / Median(naive));
   }
-  return 0;
+  if (json_path.empty()) return 0;
+  bench::JsonReport json("hybrid", "Hybrid pass against the naive PCL sequence", argc, argv);
+  json.SetRuns(runs);
+  json.SetWork(absl::StrFormat("simulated lab, %zu LMS200 stops at their true poses, %.2f M points",
+                               map->scans.size(), map->points.size() / 1e6));
+  if (baseline) {
+    json.AddFigure("full pass over the whole map", "s", false, full,
+                   "naive PCL sequence (RANSAC, Euclidean clusters, VFH, GP3), same points", naive);
+  }
+  json.AddFigure("incremental pass after the last stop", "s", false, incremental,
+                 "full pass over the same map", full);
+  BenchGrowth(*map, *library, o, growth_runs > 0 ? std::min(growth_runs, runs) : runs, sizes,
+              baseline, full, naive, &json);
+  return json.Write(json_path) ? 0 : 1;
 }
 
 }  // namespace

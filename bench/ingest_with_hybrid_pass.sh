@@ -3,16 +3,22 @@
 # stops in the lab) is uploaded with `--wait-registered` into a fresh hybridmapd with the pass off
 # (the baseline) and on with no settle delay (a pass after every commit: the most interference),
 # REPS times each, alternating; prints the median wall time of each and their ratio.
-#   bench/ingest_with_hybrid_pass.sh [BUILD_DIR]      (called by scripts/bench)
+#   bench/ingest_with_hybrid_pass.sh [BUILD_DIR] [--json FILE]     (called by scripts/bench)
+# --json FILE also writes the times per run, on beside off (bench/bench_json.h's schema), for
+# tools/bench_report.py. HYBRIDMAP_BENCH_REPS sets the runs (default 3), HYBRIDMAP_BENCH_STOPS the
+# stops (default 10).
 set -euo pipefail
 BUILD_DIR=${1:-build}
+JSON=""
+[[ "${2:-}" == --json ]] && JSON=${3:?--json needs a file}
 REPS=${HYBRIDMAP_BENCH_REPS:-3}
+STOPS=${HYBRIDMAP_BENCH_STOPS:-10}
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
 HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 
-"$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor lms200 --stops 10 --seed 1 \
+"$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor lms200 --stops "$STOPS" --seed 1 \
   --out "$WORK/run" > /dev/null
 
 # One upload into a fresh server; prints the seconds `upload --wait-registered` took.
@@ -44,7 +50,20 @@ for ((i = 1; i <= REPS; i++)); do
 done
 m_off=$(printf '%s\n' "${off[@]}" | median)
 m_on=$(printf '%s\n' "${on[@]}" | median)
-echo "upload --wait-registered, 10 LMS200 stops, median of $REPS runs each:"
+echo "upload --wait-registered, $STOPS LMS200 stops, median of $REPS runs each:"
 echo "  hybrid pass off (baseline): ${m_off} s   [${off[*]}]"
 echo "  hybrid pass on, settle 0:   ${m_on} s   [${on[*]}]"
 awk -v a="$m_on" -v b="$m_off" 'BEGIN {printf "  ratio on / off = %.3f\n", a / b}'
+if [[ -n "$JSON" ]]; then
+  join() { local IFS=,; echo "$*"; }
+  cat > "$JSON" <<EOF
+{"schema": "hybridmap-bench/1", "bench": "ingest_hybrid_pass",
+ "title": "Registration with the background hybrid pass on against off",
+ "command": "bench/ingest_with_hybrid_pass.sh $BUILD_DIR", "runs": $REPS,
+ "work": "upload --wait-registered of $STOPS LMS200 stops of the lab into a fresh hybridmapd, alternating",
+ "figures": [{"name": "upload until every scan is registered, hybrid pass on (settle 0 ms)",
+              "unit": "s", "better": "lower", "ours": [$(join "${on[@]}")],
+              "baseline_name": "hybrid pass off", "baseline": [$(join "${off[@]}")]}],
+ "plots": []}
+EOF
+fi

@@ -4,7 +4,7 @@
 //
 //   mapping_pipeline_bench [--lms RUN_DIR] [--tof RUN_DIR] [--no-baseline] [--flat-frames N]
 //                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
-//                          [--verbose] [--repeats N] [--exact-odometry]
+//                          [--verbose] [--repeats N] [--exact-odometry] [--json FILE]
 // --draco-bits N round-trips every scan through the upload's Draco codec (N position bits), as
 // hybridmapd receives it.
 // --exact-odometry registers the runs with their ground truth as the odometry: what is left of
@@ -13,7 +13,11 @@
 // `none` skips that sensor. --method (repeatable) limits the methods (default: all three).
 // Each case prints, per method, our throughput over the baseline's, by wall clock and by process
 // CPU time (the CPU ratio depends far less on the other load of a shared machine), each the
-// median over --repeats runs of both (default 1).
+// median over --repeats runs of both (default 1). --frames N also shortens the synthetic SR4000
+// run (300 frames by default).
+// --json FILE writes the figures (per repeat: scans/s by wall clock and CPU time, ATE, ours beside
+// the baseline) and each run's per-scan cost as the map grows (bench/bench_json.h), for
+// tools/bench_report.py; the text output stays as it is.
 #include <sys/resource.h>
 #include <time.h>
 
@@ -28,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/bench_json.h"
 #include "core/draco_codec.h"
 #include "mapping/baselines/registration_baseline.h"
 #include "mapping/geometry/ate.h"
@@ -85,6 +90,7 @@ struct Throughput {
   double wall_scans_per_s = 0.0;
   double cpu_scans_per_s = 0.0;  // scans per second of process CPU time
   double ate_m = -1.0;
+  std::vector<double> scan_ms;  // total per scan, in order (the map grows with each)
 };
 
 Throughput BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOptions& options,
@@ -124,21 +130,26 @@ Throughput BenchOurs(const char* label, const SimRun& run, const ScanRegistrarOp
       report->registered.rotation_rmse_deg, report->odometry.ate_rmse_m, report->unregistered,
       report->laser_unregistered, "", report->mean_ms.preprocess, report->mean_ms.submap,
       report->mean_ms.registration, report->mean_ms.insert, report->mean_ms.total);
-  return {report->scans_per_s, cpu_s > 0 ? static_cast<double>(run.scans.size()) / cpu_s : 0.0,
-          report->registered.ate_rmse_m};
+  Throughput t{report->scans_per_s,
+               cpu_s > 0 ? static_cast<double>(run.scans.size()) / cpu_s : 0.0,
+               report->registered.ate_rmse_m,
+               {}};
+  for (const ScanResult& r : report->results) t.scan_ms.push_back(r.times_ms.total);
+  return t;
 }
 
 Throughput BenchBaseline(const char* label, const SimRun& run, double max_range_m) {
   BaselineOptions options;
   options.max_range_m = max_range_m;
   NaiveBaseline baseline(options);
-  std::vector<double> sor, voxel, ndt, insert, total;
+  std::vector<double> sor, voxel, ndt, insert, total, every_total;
   std::vector<core::Pose> estimate;
   const double cpu_start = ProcessCpuSeconds();
   const auto start = std::chrono::steady_clock::now();
   for (size_t i = 0; i < run.scans.size(); ++i) {
     const BaselineResult r = baseline.AddScan(run.scans[i], run.odometry[i], run.extrinsic);
     estimate.push_back(r.pose);
+    every_total.push_back(r.total_ms);
     if (i == 0) continue;
     sor.push_back(r.sor_ms);
     voxel.push_back(r.voxel_ms);
@@ -156,13 +167,14 @@ Throughput BenchBaseline(const char* label, const SimRun& run, double max_range_
       Median(insert), Median(total), ate.ok() ? ate->ate_rmse_m : -1.0,
       ate.ok() ? ate->rotation_rmse_deg : -1.0);
   const double n = static_cast<double>(run.scans.size());
-  return {n / s, cpu_s > 0 ? n / cpu_s : 0.0, ate.ok() ? ate->ate_rmse_m : -1.0};
+  return {n / s, cpu_s > 0 ? n / cpu_s : 0.0, ate.ok() ? ate->ate_rmse_m : -1.0, every_total};
 }
 
-void BenchFlatness(int frames) {
+// Median total ms around scan 10 and around scan 500 of one synthetic SR4000 run ({0, 0}: failed).
+std::pair<double, double> BenchFlatness(int frames) {
   const SimRun run = SyntheticRun(false, frames);
   absl::StatusOr<testing::RunReport> report = testing::RegisterRun(run, Sr4000Options());
-  if (!report.ok() || report->results.size() < 506) return;
+  if (!report.ok() || report->results.size() < 506) return {0.0, 0.0};
   auto window = [&](size_t center) {
     std::vector<double> v;
     for (size_t i = center - 5; i < center + 5; ++i) v.push_back(report->results[i].times_ms.total);
@@ -174,6 +186,56 @@ void BenchFlatness(int frames) {
       "flatness (synthetic SR4000, %d frames): median total ms around scan 10 %.1f, "
       "around scan 500 %.1f, ratio %.2f (target ≤ 1.3); ATE %.4f m\n",
       frames, early, late, late / early, report->registered.ate_rmse_m);
+  return {early, late};
+}
+
+// Per method: each repeat's figures, ours and the baseline's of the same repeat.
+struct CaseRuns {
+  std::map<RegistrationMethod, std::vector<Throughput>> ours;
+  std::vector<Throughput> baseline;
+};
+
+std::vector<double> Field(const std::vector<Throughput>& runs, double Throughput::*field) {
+  std::vector<double> v;
+  for (const Throughput& t : runs) v.push_back(t.*field);
+  return v;
+}
+
+// The figures of one case, and its per-scan cost plot when the run is long enough to show a trend.
+void AddCaseToJson(const std::string& label, const CaseRuns& runs, bench::JsonReport* json) {
+  const std::string naive = "naive PCL sequence (SOR, VoxelGrid, NDT against the whole map)";
+  for (const auto& [method, ours] : runs.ours) {
+    const std::string who = label + ", " + RegistrationMethodName(method);
+    json->AddFigure(who + ": scans/s by wall clock", "scans/s", true,
+                    Field(ours, &Throughput::wall_scans_per_s), naive,
+                    Field(runs.baseline, &Throughput::wall_scans_per_s));
+    json->AddFigure(who + ": scans/s by process CPU time", "scans/s", true,
+                    Field(ours, &Throughput::cpu_scans_per_s), naive,
+                    Field(runs.baseline, &Throughput::cpu_scans_per_s));
+    json->AddFigure(who + ": ATE", "m", false, Field(ours, &Throughput::ate_m), naive,
+                    Field(runs.baseline, &Throughput::ate_m));
+  }
+  if (runs.baseline.empty() || runs.baseline.front().scan_ms.size() < 20) return;
+  const std::string id =
+      "registration_cost_" + std::to_string(runs.baseline.front().scan_ms.size());
+  bench::PlotAxes axes;
+  axes.title = "Per-scan registration cost as the map grows: " + label;
+  axes.x_label = "map size: scans registered before this one";
+  axes.y_label = "ms per scan (running median of 9)";
+  axes.log_y = true;
+  axes.smooth = 9;
+  json->AddPlot(id, axes);
+  auto add = [&](const std::string& line, const std::vector<Throughput>& per_run) {
+    std::vector<std::vector<double>> y;
+    for (const Throughput& t : per_run) y.push_back(t.scan_ms);
+    std::vector<double> x;
+    for (size_t i = 0; i < per_run.front().scan_ms.size(); ++i) x.push_back(static_cast<double>(i));
+    json->AddLine(id, line, x, y);
+  };
+  for (const auto& [method, ours] : runs.ours) {
+    add(std::string("ours (") + RegistrationMethodName(method) + ")", ours);
+  }
+  add("naive PCL sequence", runs.baseline);
 }
 
 // `--set name=value`: one registration option by its field name (the numeric and boolean ones
@@ -274,6 +336,7 @@ int Main(int argc, char** argv) {
   bool exact_odometry = false;
   int draco_bits = 0;  // 0: the files as read
   bool no_laser = false;
+  std::string json_path;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--lms") && i + 1 < argc)
       lms_dir = argv[++i];
@@ -304,11 +367,13 @@ int Main(int argc, char** argv) {
       draco_bits = std::atoi(argv[++i]);  // scans as hybridmapd receives them
     } else if (!std::strcmp(argv[i], "--no-laser")) {
       no_laser = true;  // ignore a run's laser/ directory
+    } else if (!std::strcmp(argv[i], "--json") && i + 1 < argc) {
+      json_path = argv[++i];
     } else {
       std::fprintf(stderr,
                    "usage: %s [--lms DIR|none] [--tof DIR|none] [--no-baseline] [--flat-frames N] "
                    "[--method ndt|icp|gicp]... [--set option=value]... [--frames N] [--verbose] "
-                   "[--repeats N] [--exact-odometry] [--no-laser] [--draco-bits N]\n",
+                   "[--repeats N] [--exact-odometry] [--no-laser] [--draco-bits N] [--json FILE]\n",
                    argv[0]);
       return 2;
     }
@@ -326,8 +391,10 @@ int Main(int argc, char** argv) {
   for (const auto& [dir, lms] : {std::pair{lms_dir, true}, std::pair{tof_dir, false}}) {
     if (dir == "none") continue;
     if (dir.empty()) {
-      cases.push_back({lms ? "synthetic LMS200 10 stops" : "synthetic SR4000 300 frames",
-                       SyntheticRun(lms, 300), lms});
+      const int frames = max_frames > 0 ? static_cast<int>(max_frames) : 300;
+      cases.push_back({lms ? "synthetic LMS200 10 stops"
+                           : "synthetic SR4000 " + std::to_string(frames) + " frames",
+                       SyntheticRun(lms, frames), lms});
       continue;
     }
     absl::StatusOr<SimRun> run = testing::LoadRun(dir);
@@ -371,9 +438,15 @@ int Main(int argc, char** argv) {
                          (run->laser_scans.empty() ? "" : " + laser"),
                      *std::move(run), lms});
   }
+  bench::JsonReport json("registration", "Registration pipeline against the naive PCL sequence",
+                         argc, argv);
+  json.SetRuns(repeats);
+  std::string work;
   for (const Case& c : cases) {
     // Per method: the ratios of each repeat (ours over the baseline of the same repeat).
     std::map<RegistrationMethod, std::vector<double>> wall_ratio, cpu_ratio;
+    CaseRuns case_runs;
+    work += (work.empty() ? "" : "; ") + c.label;
     for (int repeat = 0; repeat < repeats; ++repeat) {
       std::map<RegistrationMethod, Throughput> ours;
       for (RegistrationMethod method : methods) {
@@ -389,6 +462,8 @@ int Main(int argc, char** argv) {
       }
       if (!baseline) continue;
       const Throughput base = BenchBaseline(c.label.c_str(), c.run, c.lms ? 30.0 : 10.0);
+      case_runs.baseline.push_back(base);
+      for (const auto& [method, t] : ours) case_runs.ours[method].push_back(t);
       for (const auto& [method, t] : ours) {
         if (base.wall_scans_per_s <= 0 || base.cpu_scans_per_s <= 0) continue;
         wall_ratio[method].push_back(t.wall_scans_per_s / base.wall_scans_per_s);
@@ -401,8 +476,22 @@ int Main(int argc, char** argv) {
           c.label.c_str(), RegistrationMethodName(method), Median(ratios),
           Median(cpu_ratio[method]), ratios.size());
     }
+    if (baseline) AddCaseToJson(c.label, case_runs, &json);
   }
-  if (flat_frames >= 506) BenchFlatness(flat_frames);
+  if (flat_frames >= 506) {
+    std::vector<double> early, late;
+    for (int repeat = 0; repeat < (json_path.empty() ? 1 : repeats); ++repeat) {
+      const auto [e, l] = BenchFlatness(flat_frames);
+      early.push_back(e);
+      late.push_back(l);
+    }
+    json.AddFigure("cost flatness, synthetic SR4000 " + std::to_string(flat_frames) +
+                       " frames: median ms per scan around scan 500",
+                   "ms", false, late, "the same pipeline around scan 10", early);
+    work += "; flatness: synthetic SR4000 " + std::to_string(flat_frames) + " frames";
+  }
+  json.SetWork(work);
+  if (!json.Write(json_path)) return 1;
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
   std::printf("peak RSS %.1f MB\n", usage.ru_maxrss / 1024.0);

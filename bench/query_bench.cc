@@ -8,8 +8,12 @@
 //               [--ab-bin HYBRIDMAPD]
 //               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
 //               [--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16]
-//               [--no-open] [--reader-process] [--smoke]
+//               [--no-open] [--reader-process] [--smoke] [--clients 1,8,64] [--json FILE]
 //
+// --clients: the client counts of the closed-loop rows of one tile per call (default 1,8,64).
+// --json FILE: the closed-loop figures per repeat (daemon A beside B, beside loopback TCP), the
+// latency per client count and the ingest figures (bench/bench_json.h), for
+// tools/bench_report.py; the text output stays as it is.
 // --server-args: extra hybridmapd flags (both daemons). --ab-args / --ab-bin: every phase also runs
 // against a second daemon B started with these extra flags (e.g. "--query-threads 0") and/or from
 // another build's binary (a before/after of a change), interleaved repeat by repeat with A; rows
@@ -73,6 +77,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
+#include "bench/bench_json.h"
 #include "client/client.h"
 #include "client/scan_uploader.h"
 #include "core/draco_codec.h"
@@ -116,6 +121,10 @@ struct Options {
   // again, --reader-child), so that they do not share this process's gRPC runtime (its polling
   // threads) with the uploader; they still share the machine's two cores.
   bool reader_process = false;
+  std::vector<int> clients = {1, 8, 64};  // --clients: the closed-loop rows of one tile per call
+  std::string json_path;                  // --json
+  int argc = 0;                           // the command line, for the JSON's "command"
+  char** argv = nullptr;
 };
 
 std::string g_self_exe;  // this binary, for --reader-process
@@ -740,6 +749,58 @@ void MeasureIngest(Daemon& d, const std::vector<core::TileKey>& keys, double fle
   WaitRegistered(admin, map);
 }
 
+// What --json writes: the closed-loop rows of each daemon, per repeat.
+struct JsonRows {
+  std::vector<std::string> names;                        // per daemon: what it is
+  std::vector<int> clients;                              // of the one-tile rows, in order
+  std::vector<std::vector<std::vector<Rate>>> one_tile;  // [row][daemon][repeat]
+};
+
+// The daemon `bin` started with `args`, as the report names it.
+std::string DaemonName(const std::string& bin, const std::vector<std::string>& args) {
+  std::string name = std::filesystem::path(bin).filename().string();
+  return args.empty() ? name : name + " " + absl::StrJoin(args, " ");
+}
+
+// The closed-loop figures: A beside B (when there is one) and beside loopback TCP, and the
+// latency per client count.
+void AddQueriesToJson(const JsonRows& rows, const std::vector<double>& loopback_mbps,
+                      double tile_kb, bench::JsonReport* json) {
+  const std::string& a = rows.names[0];
+  for (size_t row = 0; row < rows.clients.size(); ++row) {
+    const std::vector<std::vector<Rate>>& runs = rows.one_tile[row];
+    const std::string what = absl::StrFormat(
+        "GetTiles of one %.1f KB tile, closed-loop clients: %d", tile_kb, rows.clients[row]);
+    json->AddFigure(what + ": MB/s", "MB/s", true, Field(runs[0], &Rate::mb_per_s),
+                    "loopback TCP (1 stream, 64 KiB writes)", loopback_mbps);
+    if (runs.size() < 2) continue;
+    json->AddFigure(what + ": tiles/s", "tiles/s", true, Field(runs[0], &Rate::tiles_per_s),
+                    rows.names[1], Field(runs[1], &Rate::tiles_per_s));
+    json->AddFigure(what + ": p99 latency", "ms", false, Field(runs[0], &Rate::p99_ms),
+                    rows.names[1], Field(runs[1], &Rate::p99_ms));
+  }
+  bench::PlotAxes axes;
+  axes.title = "Query latency against the number of clients (closed loop, one tile per call)";
+  axes.x_label = "closed-loop clients";
+  axes.y_label = "latency per call (ms)";
+  axes.log_x = true;
+  axes.log_y = true;
+  json->AddPlot("query_latency", axes);
+  std::vector<double> x(rows.clients.begin(), rows.clients.end());
+  for (size_t d = 0; d < rows.names.size(); ++d) {
+    for (const auto& [label, field] :
+         {std::pair{"p50", &Rate::p50_ms}, std::pair{"p99", &Rate::p99_ms}}) {
+      std::vector<std::vector<double>> y;  // [repeat][row]
+      for (size_t row = 0; row < rows.clients.size(); ++row) {
+        const std::vector<double> v = Field(rows.one_tile[row][d], field);
+        y.resize(v.size());
+        for (size_t r = 0; r < v.size(); ++r) y[r].push_back(v[r]);
+      }
+      json->AddLine("query_latency", (d == 0 ? a : rows.names[d]) + " " + label, x, y);
+    }
+  }
+}
+
 // Per pair, the kept share under load (`loaded[r] / alone[r]`, alone measured right before):
 // less sensitive to the shared machine's slow swings than a ratio of medians.
 std::vector<double> Kept(const std::vector<double>& loaded, const std::vector<double>& alone) {
@@ -787,6 +848,8 @@ int Run(const Options& o) {
   }
   std::vector<Daemon> daemons;
   daemons.push_back({"A", &server, {}, {}, {}, {}, {}, {}});
+  JsonRows json_rows;
+  json_rows.names.push_back(DaemonName(o.server_bin, {}));
   // With --ab-args / --ab-bin: a second daemon B (its own copy of the database) that every phase
   // also runs against, interleaved repeat by repeat.
   std::unique_ptr<testing::ServerProcess> other;
@@ -803,6 +866,7 @@ int Run(const Options& o) {
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));
     daemons.push_back({"B", other.get(), {}, {}, {}, {}, {}, {}});
+    json_rows.names.push_back(DaemonName(bin, o.ab_args));
     std::printf("A: %s %s\nB: %s %s\n", o.server_bin.c_str(), absl::StrJoin(args, " ").c_str(),
                 bin.c_str(), absl::StrJoin(other_args, " ").c_str());
   }
@@ -819,8 +883,10 @@ int Run(const Options& o) {
     // The last rows: the operator pattern, a region of `region_tiles` tiles in one GetTiles stream
     // (latency per call, tiles/s and CPU per tile).
     const int region = std::min(o.region_tiles, o.tiles);
-    for (const auto& [clients, per_call] : std::vector<std::pair<int, int>>{
-             {1, 1}, {8, 1}, {64, 1}, {1, region}, {8, region}, {64, region}}) {
+    std::vector<std::pair<int, int>> closed_rows;
+    for (int clients : o.clients) closed_rows.push_back({clients, 1});
+    for (int clients : {1, 8, 64}) closed_rows.push_back({clients, region});
+    for (const auto& [clients, per_call] : closed_rows) {
       const std::string label =
           per_call == 1 ? std::to_string(clients) : absl::StrFormat("%d x%d", clients, per_call);
       if (!o.rows.empty() &&
@@ -837,6 +903,10 @@ int Run(const Options& o) {
       std::vector<std::vector<Rate>> runs(daemons.size());
       for (int r = 0; r < o.repeats; ++r) {
         for (size_t i = 0; i < daemons.size(); ++i) runs[i].push_back(loads[i]->Closed(o.seconds));
+      }
+      if (per_call == 1) {
+        json_rows.clients.push_back(clients);
+        json_rows.one_tile.push_back(runs);
       }
       for (size_t i = 0; i < daemons.size(); ++i) {
         const double mbps = Median(Field(runs[i], &Rate::mb_per_s));
@@ -902,8 +972,20 @@ int Run(const Options& o) {
   // Ingest alone, then under 8 closed-loop readers, then under the 64-client open-loop load at
   // the rate found above for A (alternating, median of the repeats), against every daemon,
   // interleaved repeat by repeat.
+  bench::JsonReport json(o.queries ? "queries" : "ingest",
+                         o.queries ? "Queries of hybridmapd against the gRPC floor and loopback TCP"
+                                   : "Ingest of hybridmapd under read load",
+                         o.argc, o.argv);
+  json.SetRuns(o.repeats);
+  json.SetWork(o.queries ? absl::StrFormat("%d tiles of %.1f KB (Draco, 16-bit), %g s per point",
+                                           o.tiles, tile_bytes / 1024.0, o.seconds)
+                         : absl::StrFormat("%d synthetic scans of 20k points uploaded per "
+                                           "measurement, alone and under readers, alternating",
+                                           o.ingest_scans));
+  if (!json_rows.one_tile.empty()) AddQueriesToJson(json_rows, loop, tile_bytes / 1024.0, &json);
   if (!o.ingest) {
     if (other && other->Terminate() != 0) return 1;
+    if (!json.Write(o.json_path)) return 1;
     return server.Terminate() == 0 ? 0 : 1;
   }
   const double fleet_rate = best > 0 ? best : o.rates.front();
@@ -933,6 +1015,14 @@ int Run(const Options& o) {
         d.label.c_str(), Spread(Kept(d.closed8, d.alone_before_closed8), 0).c_str(),
         Spread(Kept(d.open64, d.alone_before_open64), 0).c_str());
   }
+  json.AddFigure("ingest (scans stored/s) under 8 closed-loop readers", "scans/s", true,
+                 daemons[0].closed8, "ingest alone, right before", daemons[0].alone_before_closed8);
+  json.AddFigure(
+      absl::StrFormat("ingest (scans stored/s) under 64 open-loop readers at %.0f tiles/s",
+                      fleet_rate),
+      "scans/s", true, daemons[0].open64, "ingest alone, right before",
+      daemons[0].alone_before_open64);
+  if (!json.Write(o.json_path)) return 1;
   if (other && other->Terminate() != 0) return 1;
   return server.Terminate() == 0 ? 0 : 1;
 }
@@ -942,6 +1032,8 @@ int Run(const Options& o) {
 
 int main(int argc, char** argv) {
   hybridmap::Options o;
+  o.argc = argc;
+  o.argv = argv;
   hybridmap::g_self_exe = argv[0];
   if (argc == 6 && std::string(argv[1]) == "--reader-child") {
     absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
@@ -993,7 +1085,14 @@ int main(int argc, char** argv) {
       o.rows = absl::StrSplit(next(), ',', absl::SkipEmpty());
     else if (arg == "--ingest-only")
       o.queries = false;
-    else if (arg == "--rates") {
+    else if (arg == "--json")
+      o.json_path = next();
+    else if (arg == "--clients") {
+      o.clients.clear();
+      for (absl::string_view c : absl::StrSplit(next(), ',', absl::SkipEmpty())) {
+        o.clients.push_back(std::atoi(std::string(c).c_str()));
+      }
+    } else if (arg == "--rates") {
       o.rates.clear();
       for (absl::string_view r : absl::StrSplit(next(), ',')) {
         o.rates.push_back(std::atof(std::string(r).c_str()));
@@ -1014,7 +1113,7 @@ int main(int argc, char** argv) {
                    "[--ab-bin HYBRIDMAPD] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
                    "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] "
-                   "[--no-open] [--reader-process] [--smoke]\n");
+                   "[--no-open] [--reader-process] [--smoke] [--clients 1,8,64] [--json FILE]\n");
       return 2;
     }
   }
