@@ -131,3 +131,7 @@ set_tests_properties(clang_format PROPERTIES TIMEOUT 120 LABELS lint)
 add_test(NAME function_length
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/function_length.py --root ${PROJECT_SOURCE_DIR})
 set_tests_properties(function_length PROPERTIES TIMEOUT 120 LABELS lint)
+# The benchmark report's generator on a small fixture (no benchmark runs; scripts/bench runs them).
+add_test(NAME bench_report_test
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/bench_report_test.py)
+set_tests_properties(bench_report_test PROPERTIES TIMEOUT 120 LABELS tools)
