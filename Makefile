@@ -1,6 +1,8 @@
 # The two commands of the README, and the few others a developer wants.
 #   make demo   set-up if needed, build, run a simulated robot into a fresh hybridmapd, print the map
 #   make test   set-up if needed, build, run the whole test suite (ctest)
+#   make bench  the benchmarks, each beside its baseline: bench/results/*.json, docs/BENCHMARKS.md
+#               and its plots (~20 min); make bench-quick: the same report on smaller work (< 3 min)
 BUILD_DIR ?= build
 JOBS ?= 2
 CMAKE_FLAGS ?=
@@ -10,7 +12,7 @@ HYBRIDMAP_WERROR ?= OFF
 export CCACHE_BASEDIR ?= $(CURDIR)
 export CCACHE_NOHASHDIR ?= 1
 
-.PHONY: all setup configure build test demo bench clean
+.PHONY: all setup configure build test demo bench bench-quick clean
 
 all: build
 
@@ -31,6 +33,9 @@ demo: build
 
 bench: build
 	@bash scripts/bench $(BUILD_DIR)
+
+bench-quick: build
+	@bash scripts/bench $(BUILD_DIR) --quick
 
 clean:
 	@rm -rf $(BUILD_DIR)
