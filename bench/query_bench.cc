@@ -977,11 +977,12 @@ int Run(const Options& o) {
                                    : "Ingest of hybridmapd under read load",
                          o.argc, o.argv);
   json.SetRuns(o.repeats);
-  json.SetWork(o.queries ? absl::StrFormat("%d tiles of %.1f KB (Draco, 16-bit), %g s per point",
-                                           o.tiles, tile_bytes / 1024.0, o.seconds)
-                         : absl::StrFormat("%d synthetic scans of 20k points uploaded per "
-                                           "measurement, alone and under readers, alternating",
-                                           o.ingest_scans));
+  json.SetWork(o.queries
+                   ? absl::StrFormat("%d tiles of %.1f KB (Draco, 16-bit), %g s per measurement",
+                                     o.tiles, tile_bytes / 1024.0, o.seconds)
+                   : absl::StrFormat("%d synthetic scans of 20k points uploaded per "
+                                     "measurement, alone and under readers, alternating",
+                                     o.ingest_scans));
   if (!json_rows.one_tile.empty()) AddQueriesToJson(json_rows, loop, tile_bytes / 1024.0, &json);
   if (!o.ingest) {
     if (other && other->Terminate() != 0) return 1;
