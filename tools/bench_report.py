@@ -270,7 +270,7 @@ def draw(plot, path):
                 linewidth=1.5, label=line["label"])
     if plot.get("log_x"):
         ax.set_xscale("log", base=2)
-        ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     if plot.get("log_y"):
         ax.set_yscale("log")
     ax.set_title(plot["title"], fontsize=9)
