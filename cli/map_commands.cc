@@ -54,7 +54,8 @@ struct MapArgs {
   std::string out;
   std::string robot_id;
   std::string session_id;
-  std::string sensor;  // trajectory: only this sensor kind (empty: all)
+  std::string sensor;              // trajectory: only this sensor kind (empty: all)
+  std::string pose = "corrected";  // trajectory: which pose (corrected | odometry | guess)
   // hybrid export
   bool hybrid = false;
   bool draco = false;
@@ -432,17 +433,27 @@ void PrintTrajectory(const MapArgs& args) {
   for (const client::TrajectoryPose& pose : trajectory->poses) {
     if (!args.sensor.empty() && pose.sensor_kind != SensorNames().at(args.sensor)) continue;
     if (args.json) {
-      const core::Pose& p = pose.pose;
+      const auto t = [](const core::Pose& p) {
+        return nlohmann::json{p.translation.x(), p.translation.y(), p.translation.z()};
+      };
+      const auto q = [](const core::Pose& p) {
+        return nlohmann::json{p.rotation.x(), p.rotation.y(), p.rotation.z(), p.rotation.w()};
+      };
       poses.push_back({{"session", pose.session_id},
                        {"robot", pose.robot_id},
                        {"seq", pose.seq},
                        {"stamp_ns", pose.stamp_ns},
                        {"state", client::ScanStateName(pose.state)},
                        {"version", pose.version},
-                       {"t", {p.translation.x(), p.translation.y(), p.translation.z()}},
-                       {"q", {p.rotation.x(), p.rotation.y(), p.rotation.z(), p.rotation.w()}}});
+                       {"t", t(pose.pose)},
+                       {"q", q(pose.pose)},
+                       {"odom", {{"t", t(pose.odom_pose)}, {"q", q(pose.odom_pose)}}},
+                       {"guess", {{"t", t(pose.guess_pose)}, {"q", q(pose.guess_pose)}}}});
     } else {
-      std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, pose.pose}) << "\n";
+      const core::Pose& p = args.pose == "odometry" ? pose.odom_pose
+                            : args.pose == "guess"  ? pose.guess_pose
+                                                    : pose.pose;
+      std::cout << io::FormatTumLine(io::StampedPose{pose.stamp_ns, p}) << "\n";
     }
     ++counts[static_cast<int>(pose.state)];
   }
@@ -560,8 +571,9 @@ void AddExportCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
 void AddTrajectoryCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
   CLI::App* trajectory = map.add_subcommand(
       "trajectory",
-      "print corrected poses map<-base in TUM format, one line per scan (planar-laser scans "
-      "included: --sensor selects one kind)");
+      "print poses map<-base in TUM format, one line per scan: corrected, or with --pose the "
+      "uploaded odometry (the baseline of `eval ate`) or the re-anchored guess (planar-laser "
+      "scans included: --sensor selects one kind)");
   AddServerOption(*trajectory, &args->server);
   trajectory->add_option("map", args->map_id, "map id")->required();
   trajectory->add_option("--robot", args->robot_id, "only this robot");
@@ -574,9 +586,16 @@ void AddTrajectoryCommand(CLI::App& map, const std::shared_ptr<MapArgs>& args) {
   trajectory->add_option("--version", args->version, "map version (0: latest)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  trajectory
+      ->add_option("--pose", args->pose,
+                   "which pose to print: corrected (after registration), odometry (as uploaded) "
+                   "or guess (odometry re-anchored on the robot's earlier corrections)")
+      ->check(CLI::IsMember({"corrected", "odometry", "guess"}))
+      ->capture_default_str();
   trajectory->add_flag("--json", args->json,
                        "print JSON: per scan its session, robot, seq, stamp, state "
-                       "(registered | unregistered | received), version and pose (t, q xyzw)");
+                       "(registered | unregistered | received), version, pose (t, q xyzw), odom "
+                       "and guess ({t, q})");
   trajectory->callback([args] { PrintTrajectory(*args); });
 }
 

@@ -608,6 +608,8 @@ absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {
     pose.stamp_ns = p.stamp_ns();
     pose.state = FromProto(p.state());
     pose.odom_pose = FromProto(p.odom_pose());
+    // A server before guess_pose sent the guess as odom_pose.
+    pose.guess_pose = p.has_guess_pose() ? FromProto(p.guess_pose()) : pose.odom_pose;
     pose.pose = FromProto(p.pose());
     pose.quality = FromProto(p.quality());
     pose.version = p.version();

@@ -337,8 +337,11 @@ struct TrajectoryPose {
   uint64_t seq = 0;
   int64_t stamp_ns = 0;                       // the upload's time stamp
   ScanState state = ScanState::kUnspecified;  // kRegistered, kUnregistered or kReceived (pending)
-  core::Pose odom_pose;                       // map ← base from odometry
-  core::Pose pose;  // map ← base after registration (odom_pose when not registered)
+  core::Pose odom_pose;  // map ← base from odometry, as uploaded (the same at every version)
+  // map ← base registration started from: odom_pose re-anchored on the robot's earlier
+  // corrections (odom_pose when pending); quality's correction is measured from it.
+  core::Pose guess_pose;
+  core::Pose pose;  // map ← base after registration (guess_pose when not registered)
   RegistrationQuality quality;
   int64_t version = 0;  // version that recorded the result (0 when pending)
   // As uploaded; a session with a planar laser has two poses per stamp (laser and 3D scan).

@@ -40,13 +40,15 @@ v1::ScanState ScanStateToProto(storage::RegistrationStatus status) {
   return v1::SCAN_STATE_RECEIVED;
 }
 
-void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPose* out) {
+void RegistrationToProto(const storage::RegistrationRecord& r, const core::Pose& odom_pose,
+                         v1::TrajectoryPose* out) {
   out->set_session_id(r.session_name);
   out->set_robot_id(r.robot_name);
   out->set_seq(r.seq);
   out->set_stamp_ns(r.stamp_ns);
   out->set_state(ScanStateToProto(r.status));
-  wire::ToProto(r.guess, out->mutable_odom_pose());
+  wire::ToProto(odom_pose, out->mutable_odom_pose());
+  wire::ToProto(r.guess, out->mutable_guess_pose());
   wire::ToProto(r.corrected, out->mutable_pose());
   v1::RegistrationQuality* quality = out->mutable_quality();
   quality->set_fitness_rmse_m(r.fitness);
@@ -66,6 +68,7 @@ void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out) {
   out->set_state(v1::SCAN_STATE_RECEIVED);
   out->set_sensor_kind(static_cast<v1::SensorKind>(scan.sensor_kind));
   wire::ToProto(scan.odom_pose, out->mutable_odom_pose());
+  wire::ToProto(scan.odom_pose, out->mutable_guess_pose());
   wire::ToProto(scan.odom_pose, out->mutable_pose());
   out->set_version(0);
 }

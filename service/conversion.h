@@ -28,8 +28,10 @@ void ModelToProto(const storage::ModelRecord& m, v1::ModelSource source, v1::Mod
 void TileInfoToProto(const storage::TileInfo& tile, v1::TileInfo* out);
 // kPending (no result yet) is RECEIVED.
 v1::ScanState ScanStateToProto(storage::RegistrationStatus status);
-// A scan's registration result at the answered version.
-void RegistrationToProto(const storage::RegistrationRecord& r, v1::TrajectoryPose* out);
+// A scan's registration result at the answered version; `odom_pose`: the scan's uploaded
+// odometry (ScanRecord::odom_pose; the record's guess is the re-anchored one).
+void RegistrationToProto(const storage::RegistrationRecord& r, const core::Pose& odom_pose,
+                         v1::TrajectoryPose* out);
 // A stored scan without a result at the answered version: RECEIVED, pose = odometry.
 void PendingToProto(const storage::ScanRecord& scan, v1::TrajectoryPose* out);
 void ObjectToProto(const core::ObjectInstance& o, v1::MapObject* out);

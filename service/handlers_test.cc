@@ -38,23 +38,32 @@ constexpr int kStops = 5;
 
 core::Pose StopPose(int i) { return mapping::testing::PlanarPose(2.0 + 0.5 * i, 2.5, 0.05 * i); }
 
+// Stop i's odometry with `drift_m` of error along x per stop (0: exact).
+core::Pose OdomPose(int i, double drift_m) {
+  core::Pose odom = StopPose(i);
+  odom.translation.x() += drift_m * i;
+  return odom;
+}
+
 class RoomStops : public client::ScanSource {
  public:
-  RoomStops() : room_(mapping::testing::MakeLabRoom()) {}
+  explicit RoomStops(double drift_m = 0.0)
+      : room_(mapping::testing::MakeLabRoom()), drift_m_(drift_m) {}
   size_t size() const override { return kStops; }
   absl::StatusOr<client::Scan> Get(size_t index) override {
     client::Scan scan;
     const int i = static_cast<int>(index);
     scan.stamp_ns = 1'700'000'000'000'000'000 + int64_t{i} * 1'000'000'000;
-    scan.odom_pose = StopPose(i);
+    scan.odom_pose = OdomPose(i, drift_m_);
     scan.extrinsic.translation = {0.0, 0.0, 0.5};
-    scan.cloud = mapping::testing::ScanRoom(room_, scan.odom_pose * scan.extrinsic,
+    scan.cloud = mapping::testing::ScanRoom(room_, StopPose(i) * scan.extrinsic,
                                             mapping::testing::Lms200Stop(), 100 + i);
     return scan;
   }
 
  private:
   const mapping::testing::Room room_;
+  const double drift_m_;
 };
 
 class HandlersTest : public ::testing::Test {
@@ -119,12 +128,13 @@ class HandlersTest : public ::testing::Test {
     fs::remove_all(dir_);
   }
 
-  client::UploadResult UploadStops(const std::string& map, const std::string& session) {
-    RoomStops source;
+  client::UploadResult UploadStops(const std::string& map, const std::string& session,
+                                   double drift_m = 0.0, const std::string& robot = "r1") {
+    RoomStops source(drift_m);
     client::UploadOptions options;
     options.wait_for_registration = true;
     options.jitter_seed = 1;
-    client::ScanUploader uploader(*client_, {map, "r1", session}, options);
+    client::ScanUploader uploader(*client_, {map, robot, session}, options);
     return uploader.Run(source);
   }
 
@@ -246,6 +256,49 @@ TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
   tiles_query.version = 0;
   tiles_query.lod = 9;
   EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// TrajectoryPose.odom_pose is the odometry as uploaded, at every version; the pose registration
+// started from (the odometry re-anchored on the robot's earlier corrections) is guess_pose.
+TEST_F(HandlersTest, TrajectoryOdomPoseIsTheUploadedOdometryAtEveryVersion) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  constexpr double kDriftM = 0.03;  // per stop: the re-anchored guess is 3 cm · (i - 1) from it
+  const client::UploadResult upload = UploadStops("lab", "r1.run", kDriftM);
+  ASSERT_TRUE(upload.status.ok()) << upload.status;
+  ASSERT_EQ(upload.summary.registered, static_cast<size_t>(kStops));
+  client::TrajectoryQuery query;
+  query.map_id = "lab";
+  query.session_id = "r1.run";
+  auto first = client_->GetTrajectory(query);
+  ASSERT_TRUE(first.ok()) << first.status();
+  ASSERT_EQ(first->poses.size(), static_cast<size_t>(kStops));
+  for (int i = 0; i < kStops; ++i) {
+    const client::TrajectoryPose& p = first->poses[static_cast<size_t>(i)];
+    const core::Pose uploaded = OdomPose(i, kDriftM);
+    ASSERT_EQ(p.state, client::ScanState::kRegistered) << "seq " << p.seq;
+    // Translation bit for bit; the quaternion as the server normalised it on intake.
+    EXPECT_EQ(p.odom_pose.translation, uploaded.translation) << "seq " << p.seq;
+    EXPECT_LT(p.odom_pose.rotation.angularDistance(uploaded.rotation), 1e-12) << "seq " << p.seq;
+    if (i >= 2) {
+      EXPECT_GT((p.guess_pose.translation - p.odom_pose.translation).norm(), 0.01)
+          << "seq " << p.seq << ": the guess is re-anchored, not the odometry";
+    }
+    // Registration corrects the drift: the pose is near the truth, not the odometry.
+    EXPECT_LT((p.pose.translation - StopPose(i).translation).norm(), 0.02) << "seq " << p.seq;
+  }
+
+  // Later versions (another robot's scans) leave every odom_pose as it was.
+  const client::UploadResult other = UploadStops("lab", "r2.run", 0.0, "r2");
+  ASSERT_TRUE(other.status.ok()) << other.status;
+  auto later = client_->GetTrajectory(query);
+  ASSERT_TRUE(later.ok()) << later.status();
+  ASSERT_GT(later->version, first->version);
+  ASSERT_EQ(later->poses.size(), first->poses.size());
+  for (size_t i = 0; i < first->poses.size(); ++i) {
+    EXPECT_EQ(later->poses[i].odom_pose.translation, first->poses[i].odom_pose.translation);
+    EXPECT_EQ(later->poses[i].odom_pose.rotation.coeffs(),
+              first->poses[i].odom_pose.rotation.coeffs());
+  }
 }
 
 // The engine's side of ingest, faked: every job is answered at once, odd seqs registered 2 cm

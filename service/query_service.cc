@@ -822,10 +822,11 @@ namespace {
 void AppendPoses(const std::vector<storage::RegistrationRecord>& results,
                  const std::vector<storage::ScanRecord>& scans, const std::string& robot_id,
                  v1::Trajectory* response) {
-  // The results carry no sensor kind; the scans (listed after them, so a superset) do.
-  std::map<std::tuple<std::string, uint64_t>, int> sensor_kinds;
+  // The results carry neither the sensor kind nor the uploaded odometry (their guess is the
+  // re-anchored one); the scans (listed after them, so a superset) do.
+  std::map<std::tuple<std::string, uint64_t>, const storage::ScanRecord*> by_seq;
   for (const storage::ScanRecord& scan : scans) {
-    sensor_kinds[std::make_tuple(scan.session_name, scan.seq)] = scan.sensor_kind;
+    by_seq[std::make_tuple(scan.session_name, scan.seq)] = &scan;
   }
   std::vector<std::tuple<std::string, uint64_t>> with_result;
   with_result.reserve(results.size());
@@ -833,11 +834,12 @@ void AppendPoses(const std::vector<storage::RegistrationRecord>& results,
     if (!robot_id.empty() && r.robot_name != robot_id) continue;
     if (r.status == storage::RegistrationStatus::kPending) continue;
     with_result.emplace_back(r.session_name, r.seq);
+    const auto it = by_seq.find(with_result.back());
+    const storage::ScanRecord* scan = it != by_seq.end() ? it->second : nullptr;
     v1::TrajectoryPose* pose = response->add_poses();
-    RegistrationToProto(r, pose);
-    if (auto it = sensor_kinds.find(with_result.back()); it != sensor_kinds.end()) {
-      pose->set_sensor_kind(static_cast<v1::SensorKind>(it->second));
-    }
+    // Scans are never deleted, so `scan` is there; without it the guess is all there is.
+    RegistrationToProto(r, scan != nullptr ? scan->odom_pose : r.guess, pose);
+    if (scan != nullptr) pose->set_sensor_kind(static_cast<v1::SensorKind>(scan->sensor_kind));
   }
   std::sort(with_result.begin(), with_result.end());
   for (const storage::ScanRecord& scan : scans) {
