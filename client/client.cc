@@ -3,8 +3,11 @@
 #include <grpcpp/create_channel.h>
 #include <grpcpp/security/credentials.h>
 
+#include <chrono>
 #include <cstdlib>
 #include <functional>
+#include <memory>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -107,6 +110,61 @@ class PartCollector {
   uint64_t hash_ = core::kFnv1a64Offset;
   absl::Status problem_;
 };
+
+// The pages of a streamed answer as one message: MergeFrom concatenates their repeated fields
+// (the others are the same on every page).
+template <typename Response>
+bool MergePage(const Response& page, Response* whole) {
+  whole->MergeFrom(page);
+  return true;
+}
+// A grid's pieces: their cells appended in order (false when a piece is not the next one).
+bool MergePage(const v1::OccupancyGrid& piece, v1::OccupancyGrid* whole) {
+  if (piece.cells_offset() != whole->cells().size()) return false;
+  std::string cells = std::move(*whole->mutable_cells());
+  cells.append(piece.cells());
+  *whole = piece;
+  whole->set_cells(std::move(cells));
+  whole->set_cells_offset(0);
+  return true;
+}
+
+// A big answer through its streamed form (query.proto, "Message size"), the pages merged into
+// *whole, under one deadline. A server before the streamed form (UNIMPLEMENTED, nothing sent)
+// is asked the unary RPC instead: what fits one message still works against it.
+template <typename Request, typename Response>
+grpc::Status ReadWhole(
+    std::chrono::milliseconds deadline, v1::Query::Stub& stub,
+    std::unique_ptr<grpc::ClientReader<Response>> (v1::Query::Stub::*stream)(grpc::ClientContext*,
+                                                                             const Request&),
+    grpc::Status (v1::Query::Stub::*unary)(grpc::ClientContext*, const Request&, Response*),
+    const Request& request, Response* whole) {
+  {
+    grpc::ClientContext context;
+    SetDeadline(context, deadline);
+    std::unique_ptr<grpc::ClientReader<Response>> reader = (stub.*stream)(&context, request);
+    Response page;
+    size_t pages = 0;
+    bool in_order = true;
+    while (reader->Read(&page)) {
+      ++pages;
+      if (in_order && !MergePage(page, whole)) {
+        in_order = false;
+        context.TryCancel();
+      }
+    }
+    const grpc::Status status = reader->Finish();
+    if (!in_order) {
+      return grpc::Status(grpc::StatusCode::DATA_LOSS,
+                          "a streamed answer's pages are out of order");
+    }
+    if (status.error_code() != grpc::StatusCode::UNIMPLEMENTED || pages > 0) return status;
+  }
+  whole->Clear();
+  grpc::ClientContext context;
+  SetDeadline(context, deadline);
+  return (stub.*unary)(&context, request, whole);
+}
 
 }  // namespace
 
@@ -325,8 +383,6 @@ absl::StatusOr<SessionState> Client::GetSessionState(const std::string& map_id,
 }
 
 absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
-  grpc::ClientContext context;
-  SetDeadline(context, options_.deadline);
   v1::ListTilesRequest request;
   request.set_map_id(query.map_id);
   if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());
@@ -334,7 +390,10 @@ absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {
   request.set_lod(static_cast<uint32_t>(query.lod));
   request.set_version(query.version);
   v1::ListTilesResponse response;
-  if (grpc::Status s = stubs_->query->ListTiles(&context, request, &response); !s.ok()) {
+  if (grpc::Status s =
+          ReadWhole(options_.deadline, *stubs_->query, &v1::Query::Stub::ListTilesStream,
+                    &v1::Query::Stub::ListTiles, request, &response);
+      !s.ok()) {
     return FromGrpcStatus(s);
   }
   TileList list;
@@ -402,6 +461,7 @@ absl::StatusOr<RegionUpdate> Client::QueryRegion(const RegionQuery& query) {
   for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
   request.set_lod(static_cast<uint32_t>(query.lod));
   request.set_version(query.version);
+  request.set_split_summary(true);  // a summary over 4 MiB comes in several messages
   for (const KnownTile& known : query.known) {
     v1::KnownTile* out = request.add_known();
     wire::ToProto(known.key, out->mutable_key());
@@ -413,21 +473,23 @@ absl::StatusOr<RegionUpdate> Client::QueryRegion(const RegionQuery& query) {
   PartCollector collector;
   v1::RegionMessage message;
   bool have_summary = false;
+  bool summary_continues = false;  // the last summary message said more follow
   size_t expected = 0;
   absl::Status problem;
   while (reader->Read(&message)) {
-    if (message.has_summary() && !have_summary) {
+    if (message.has_summary() && (!have_summary || summary_continues)) {
       have_summary = true;
+      summary_continues = message.summary().continued();
       update.map_id = message.summary().map_id();
       update.version = message.summary().version();
       update.unchanged = message.summary().unchanged();
-      expected = static_cast<size_t>(message.summary().send_size());
+      expected += static_cast<size_t>(message.summary().send_size());
       for (const v1::TileKey& key : message.summary().drop()) {
         absl::StatusOr<core::TileKey> k = FromProto(key, "drop");
         if (!k.ok()) problem = absl::DataLossError(k.status().message());
         if (k.ok()) update.drop.push_back(*k);
       }
-    } else if (message.has_part() && have_summary) {
+    } else if (message.has_part() && have_summary && !summary_continues) {
       if (!collector.Add(*message.mutable_part())) context.TryCancel();
     } else {
       problem = absl::DataLossError("QueryRegion: the summary is not the first message");
@@ -458,8 +520,6 @@ const char* ChangeKindName(ChangeKind kind) {
 }
 
 absl::StatusOr<MapDiff> Client::GetDiff(const DiffQuery& query) {
-  grpc::ClientContext context;
-  SetDeadline(context, options_.deadline);
   v1::GetDiffRequest request;
   request.set_map_id(query.map_id);
   request.set_from_version(query.from_version);
@@ -468,7 +528,9 @@ absl::StatusOr<MapDiff> Client::GetDiff(const DiffQuery& query) {
   for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
   for (const int lod : query.lods) request.add_lods(static_cast<uint32_t>(lod));
   v1::MapDiff response;
-  if (grpc::Status s = stubs_->query->GetDiff(&context, request, &response); !s.ok()) {
+  if (grpc::Status s = ReadWhole(options_.deadline, *stubs_->query, &v1::Query::Stub::GetDiffStream,
+                                 &v1::Query::Stub::GetDiff, request, &response);
+      !s.ok()) {
     return FromGrpcStatus(s);
   }
   MapDiff diff;
@@ -516,18 +578,31 @@ absl::Status Client::WatchMap(const WatchQuery& query,
   for (const core::Layer layer : query.layers) request.add_layers(core::LayerName(layer));
   request.set_from_version(query.from_version);
   request.set_start_at_latest(query.start_at_latest);
+  request.set_split_events(true);  // an event over 4 MiB comes in several messages
   std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader =
       stubs_->query->WatchMap(&context, request);
   v1::MapEvent proto;
   bool stopped = false;
+  bool continues = false;  // the last message said more keys of its version follow
+  MapEvent event;
   absl::Status problem;
   while (reader->Read(&proto)) {
     if (stopped) continue;
-    MapEvent event;
-    event.map_id = proto.map_id();
-    event.version = proto.version();
-    event.cause = proto.cause();
-    event.created_ns = proto.created_ns();
+    if (continues && proto.version() != event.version) {
+      problem = absl::DataLossError(absl::StrCat("the event of version ", event.version,
+                                                 " was cut off by version ", proto.version()));
+      stopped = true;
+      context.TryCancel();
+      continue;
+    }
+    if (!continues) {
+      event = MapEvent{};
+      event.map_id = proto.map_id();
+      event.version = proto.version();
+      event.cause = proto.cause();
+      event.created_ns = proto.created_ns();
+    }
+    continues = proto.continued();
     for (const v1::TileKey& key : proto.changed()) {
       absl::StatusOr<core::TileKey> k = FromProto(key, "changed");
       if (!k.ok()) {
@@ -536,6 +611,7 @@ absl::Status Client::WatchMap(const WatchQuery& query,
       }
       event.changed.push_back(*k);
     }
+    if (problem.ok() && continues) continue;
     if (!problem.ok() || !on_event(event)) {
       stopped = true;
       context.TryCancel();
@@ -551,8 +627,6 @@ absl::Status Client::WatchMap(const WatchQuery& query,
 }
 
 absl::StatusOr<OccupancyGrid> Client::GetOccupancyGrid(const GridQuery& query) {
-  grpc::ClientContext context;
-  SetDeadline(context, options_.deadline);
   v1::GetOccupancyGridRequest request;
   request.set_map_id(query.map_id);
   BoxToProto(query.bbox, request.mutable_bbox());
@@ -562,7 +636,10 @@ absl::StatusOr<OccupancyGrid> Client::GetOccupancyGrid(const GridQuery& query) {
   request.set_max_range_m(query.max_range_m);
   request.set_version(query.version);
   v1::OccupancyGrid response;
-  if (grpc::Status s = stubs_->query->GetOccupancyGrid(&context, request, &response); !s.ok()) {
+  if (grpc::Status s =
+          ReadWhole(options_.deadline, *stubs_->query, &v1::Query::Stub::GetOccupancyGridStream,
+                    &v1::Query::Stub::GetOccupancyGrid, request, &response);
+      !s.ok()) {
     return FromGrpcStatus(s);
   }
   if (response.cells().size() != static_cast<size_t>(response.width()) * response.height()) {
@@ -585,15 +662,16 @@ absl::StatusOr<OccupancyGrid> Client::GetOccupancyGrid(const GridQuery& query) {
 }
 
 absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {
-  grpc::ClientContext context;
-  SetDeadline(context, options_.deadline);
   v1::GetTrajectoryRequest request;
   request.set_map_id(query.map_id);
   request.set_session_id(query.session_id);
   request.set_robot_id(query.robot_id);
   request.set_version(query.version);
   v1::Trajectory response;
-  if (grpc::Status s = stubs_->query->GetTrajectory(&context, request, &response); !s.ok()) {
+  if (grpc::Status s =
+          ReadWhole(options_.deadline, *stubs_->query, &v1::Query::Stub::GetTrajectoryStream,
+                    &v1::Query::Stub::GetTrajectory, request, &response);
+      !s.ok()) {
     return FromGrpcStatus(s);
   }
   Trajectory trajectory;

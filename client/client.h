@@ -2,7 +2,10 @@
 //
 // Every call carries a deadline (ClientOptions::deadline, default kDefaultDeadline) and returns
 // the server's status translated to absl::Status (same code, the server's message). Calls do not
-// retry; ScanUploader does that for uploads.
+// retry; ScanUploader does that for uploads. Answers that can exceed one gRPC message (4 MiB: tile
+// lists, diffs, grids, trajectories, region summaries, watch events) are read through their
+// streamed forms and returned whole (query.proto, "Message size"); against a server without those
+// forms the unary RPC is used (what fits one message still works).
 //
 // Thread safety: a Client may be used from several threads at once (gRPC stubs are thread-safe).
 #ifndef HYBRIDMAP_CLIENT_CLIENT_H_

@@ -3,6 +3,7 @@
 add_library(hybridmap_service STATIC
   ack_stream.cc
   admin_service.cc
+  answer_pages.cc
   conversion.cc
   daemon_options.cc
   ingest_service.cc

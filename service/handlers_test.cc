@@ -19,10 +19,13 @@
 
 #include "client/client.h"
 #include "client/scan_uploader.h"
+#include "core/content_hash.h"
 #include "engine/map_worker.h"
 #include "engine/registration_queue.h"
 #include "engine/service_context.h"
+#include "hybridmap/v1/query.grpc.pb.h"
 #include "mapping/testing/synthetic_room.h"
+#include "proto/wire.h"
 #include "service/admin_service.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
@@ -136,6 +139,42 @@ class HandlersTest : public ::testing::Test {
     options.jitter_seed = 1;
     client::ScanUploader uploader(*client_, {map, robot, session}, options);
     return uploader.Run(source);
+  }
+
+  // Commits version 1 of `map` straight through the store: kBigTiles points tiles at LOD 0 with
+  // negative indices (ix -1..-1000, iy -1..-100, iz -1: every index a 10-byte varint on the wire,
+  // so each listed tile is ~63 bytes and the answers are > 4 MiB), plus one more at iz -2.
+  // Payloads are 4 bytes (nothing here decodes them).
+  core::Version CommitBigMap(const std::string& map) {
+    storage::VersionCommit commit;
+    commit.map_name = map;
+    commit.cause = "test: many tiles";
+    for (int32_t i = 0; i < kBigTiles + 1; ++i) {
+      storage::TileWrite tile;
+      tile.key.ix = -1 - i % 1000;
+      tile.key.iy = -1 - (i / 1000) % 100;
+      tile.key.iz = i < kBigTiles ? -1 : -2;
+      storage::TilePart part;
+      part.codec = "draco";
+      part.codec_version = "2.3";
+      part.point_count = 1000 + static_cast<uint32_t>(i % 7);
+      part.payload.assign(reinterpret_cast<const char*>(&i), sizeof(i));
+      tile.parts.push_back(std::move(part));
+      commit.put_tiles.push_back(std::move(tile));
+    }
+    auto version = writer_->CommitVersion(commit);
+    EXPECT_TRUE(version.ok()) << version.status();
+    return version.ok() ? *version : 0;
+  }
+  // The box holding exactly the kBigTiles tiles of iz -1 (8 m tiles).
+  static client::BoundingBox BigBox() {
+    return {Eigen::Vector3d(-8000.0, -800.0, -8.0), Eigen::Vector3d(-0.5, -0.5, -0.5)};
+  }
+  static constexpr int32_t kBigTiles = 100'000;  // = the documented limit of listed tiles
+
+  // A stub without the client library: what an older client sends.
+  std::unique_ptr<v1::Query::Stub> RawQuery() {
+    return v1::Query::NewStub(server_->InProcessChannel(grpc::ChannelArguments()));
   }
 
   fs::path dir_;
@@ -256,6 +295,259 @@ TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
   tiles_query.version = 0;
   tiles_query.lod = 9;
   EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Answers above the 4 MiB message limit (issue 22): a listing of 100 000 tiles (~6.3 MB), their
+// diff and a watch event of 100 001 keys (~4.5 MB) arrive whole through the client library (the
+// streamed forms), equal to the store's; the unary forms refuse them with RESOURCE_EXHAUSTED
+// naming the streamed form (never the transport's "larger than max"); 100 001 tiles or changes
+// reach the documented limit of 100 000 with its documented error.
+TEST_F(HandlersTest, TileListsAndDiffsAboveFourMebibytesArriveWholeAndTheLimitIsReachable) {
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  const core::Version version = CommitBigMap("big");
+  ASSERT_EQ(version, 1);
+  storage::TileBox box;
+  box.min_iz = box.max_iz = -1;
+  auto stored = writer_->ListTiles("big", core::Layer::kPoints, 0, version, box);
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_EQ(stored->size(), static_cast<size_t>(kBigTiles));
+
+  client::TileQuery query;
+  query.map_id = "big";
+  query.bbox = BigBox();
+  auto listed = client_->ListTiles(query);
+  ASSERT_TRUE(listed.ok()) << listed.status();
+  EXPECT_EQ(listed->version, version);
+  ASSERT_EQ(listed->tiles.size(), stored->size());
+  // The hash of the content hashes in order, and every key.
+  const auto chain = [](uint64_t hash, uint64_t state) {
+    return core::Fnv1a64(absl::string_view(reinterpret_cast<const char*>(&hash), sizeof(hash)),
+                         state);
+  };
+  uint64_t listed_hash = core::kFnv1a64Offset, stored_hash = core::kFnv1a64Offset;
+  for (size_t i = 0; i < stored->size(); ++i) {
+    ASSERT_EQ(listed->tiles[i].key, (*stored)[i].key) << i;
+    listed_hash = chain(listed->tiles[i].content_hash, listed_hash);
+    stored_hash = chain((*stored)[i].content_hash, stored_hash);
+  }
+  EXPECT_EQ(listed_hash, stored_hash);
+
+  // The unary form: the same answer does not fit one message.
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  v1::ListTilesRequest request;
+  request.set_map_id("big");
+  wire::ToProto(BigBox().min, request.mutable_bbox()->mutable_min());
+  wire::ToProto(BigBox().max, request.mutable_bbox()->mutable_max());
+  {
+    grpc::ClientContext context;
+    v1::ListTilesResponse response;
+    const grpc::Status s = raw->ListTiles(&context, request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use ListTilesStream"), std::string::npos)
+        << s.error_message();
+    EXPECT_NE(s.error_message().find("4 MiB message limit"), std::string::npos)
+        << s.error_message();
+  }
+  // The whole map is 100 001 tiles: the documented limit, through the stream too.
+  query.bbox.reset();
+  const absl::Status above = client_->ListTiles(query).status();
+  EXPECT_EQ(above.code(), absl::StatusCode::kResourceExhausted) << above;
+  EXPECT_NE(above.message().find("above the limit of 100000"), absl::string_view::npos) << above;
+
+  // GetDiff from the empty map: 100 000 tiles added (~7 MB), then 100 001 above the limit.
+  client::DiffQuery diff_query;
+  diff_query.map_id = "big";
+  diff_query.from_version = 0;
+  diff_query.bbox = BigBox();
+  diff_query.layers = {core::Layer::kPoints};
+  auto diff = client_->GetDiff(diff_query);
+  ASSERT_TRUE(diff.ok()) << diff.status();
+  ASSERT_EQ(diff->tiles.size(), stored->size());
+  for (size_t i = 0; i < stored->size(); ++i) {
+    ASSERT_EQ(diff->tiles[i].key, (*stored)[i].key) << i;
+    ASSERT_EQ(diff->tiles[i].kind, client::ChangeKind::kAdded) << i;
+    ASSERT_EQ(diff->tiles[i].to_hash, (*stored)[i].content_hash) << i;
+  }
+  {
+    v1::GetDiffRequest diff_request;
+    diff_request.set_map_id("big");
+    *diff_request.mutable_bbox() = request.bbox();
+    diff_request.add_layers("points");
+    grpc::ClientContext context;
+    v1::MapDiff response;
+    const grpc::Status s = raw->GetDiff(&context, diff_request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use GetDiffStream"), std::string::npos) << s.error_message();
+  }
+  diff_query.bbox.reset();
+  const absl::Status too_many = client_->GetDiff(diff_query).status();
+  EXPECT_EQ(too_many.code(), absl::StatusCode::kResourceExhausted) << too_many;
+  EXPECT_NE(too_many.message().find("above the limit of 100000"), absl::string_view::npos)
+      << too_many;
+}
+
+// A watch event above 4 MiB (version 1 of a map of 100 001 tiles) reaches a watcher resuming from
+// 0 whole, in several messages the client library joins; a watcher that does not accept split
+// events is told so with RESOURCE_EXHAUSTED instead of failing in the transport on every retry.
+// A region summary above 4 MiB likewise.
+TEST_F(HandlersTest, WatchEventsAndRegionSummariesAboveFourMebibytesArriveWhole) {
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  ASSERT_EQ(CommitBigMap("big"), 1);
+  auto all = writer_->ListTiles("big", core::Layer::kPoints, 0, 1);
+  ASSERT_TRUE(all.ok()) << all.status();
+  ASSERT_EQ(all->size(), static_cast<size_t>(kBigTiles) + 1);
+
+  client::WatchQuery watch;
+  watch.map_id = "big";
+  watch.from_version = 0;
+  watch.duration = std::chrono::seconds(20);
+  std::vector<client::MapEvent> events;
+  const absl::Status watched = client_->WatchMap(watch, [&](const client::MapEvent& e) {
+    events.push_back(e);
+    return false;  // the first event is all this test needs
+  });
+  ASSERT_TRUE(watched.ok()) << watched;
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].version, 1);
+  ASSERT_EQ(events[0].changed.size(), all->size());
+  for (size_t i = 0; i < all->size(); ++i) ASSERT_EQ(events[0].changed[i], (*all)[i].key) << i;
+  storage::TileBox box;
+  box.min_iz = box.max_iz = -1;
+  auto in_box = writer_->ListTiles("big", core::Layer::kPoints, 0, 1, box);
+  ASSERT_TRUE(in_box.ok()) << in_box.status();
+
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  {
+    v1::WatchMapRequest request;
+    request.set_map_id("big");
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+    std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader = raw->WatchMap(&context, request);
+    v1::MapEvent event;
+    EXPECT_FALSE(reader->Read(&event));
+    const grpc::Status s = reader->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("split_events"), std::string::npos) << s.error_message();
+  }
+
+  // QueryRegion of the 100 000 tiles, none known: the summary lists them all (~6.3 MB).
+  v1::QueryRegionRequest region;
+  region.set_map_id("big");
+  wire::ToProto(BigBox().min, region.mutable_bbox()->mutable_min());
+  wire::ToProto(BigBox().max, region.mutable_bbox()->mutable_max());
+  {
+    grpc::ClientContext context;
+    std::unique_ptr<grpc::ClientReader<v1::RegionMessage>> reader =
+        raw->QueryRegion(&context, region);
+    v1::RegionMessage message;
+    EXPECT_FALSE(reader->Read(&message));
+    const grpc::Status s = reader->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("split_summary"), std::string::npos) << s.error_message();
+  }
+  region.set_split_summary(true);
+  {
+    grpc::ClientContext context;
+    std::unique_ptr<grpc::ClientReader<v1::RegionMessage>> reader =
+        raw->QueryRegion(&context, region);
+    v1::RegionMessage message;
+    size_t summaries = 0, send = 0;
+    bool continued = true;
+    while (continued && reader->Read(&message)) {
+      ASSERT_TRUE(message.has_summary());
+      EXPECT_LE(message.ByteSizeLong(), size_t{1} << 20);
+      for (const v1::TileInfo& info : message.summary().send()) {
+        ASSERT_EQ(info.content_hash(), (*in_box)[send].content_hash) << send;
+        ++send;
+      }
+      continued = message.summary().continued();
+      ++summaries;
+    }
+    EXPECT_FALSE(continued);
+    EXPECT_GE(summaries, 5u);
+    EXPECT_EQ(send, static_cast<size_t>(kBigTiles));
+    ASSERT_TRUE(reader->Read(&message));  // the parts follow the last summary
+    EXPECT_TRUE(message.has_part());
+    context.TryCancel();
+    reader->Finish();
+  }
+}
+
+// Occupancy grids above 4 MiB (2048 x 2048 cells, up to the documented 4096 x 4096) arrive whole
+// through the client library in pieces; the unary form refuses them naming the stream; one cell
+// more than 16 777 216 is the documented RESOURCE_EXHAUSTED.
+TEST_F(HandlersTest, OccupancyGridsAboveFourMebibytesArriveWholeUpToTheDocumentedLimit) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  const client::UploadResult upload = UploadStops("lab", "r1.run");
+  ASSERT_TRUE(upload.status.ok()) << upload.status;
+  // 16 m square at 1/128 m: 2048 x 2048 cells, every boundary exact in binary.
+  client::GridQuery query;
+  query.map_id = "lab";
+  query.bbox = {Eigen::Vector3d(0.0, 0.0, 0.0), Eigen::Vector3d(16.0, 16.0, 0.0)};
+  query.resolution_m = 1.0 / 128;
+  query.min_z = 0.3;  // walls and furniture, not the floor
+  query.max_z = 1.5;
+  query.max_range_m = 4.0;
+  auto grid = client_->GetOccupancyGrid(query);
+  ASSERT_TRUE(grid.ok()) << grid.status();
+  ASSERT_EQ(grid->width, 2048u);
+  ASSERT_EQ(grid->height, 2048u);
+  ASSERT_EQ(grid->cells.size(), size_t{2048} * 2048);
+  uint64_t occupied = 0, free = 0;
+  for (const int8_t c : grid->cells) {
+    occupied += c == 100 ? 1 : 0;
+    free += c == 0 ? 1 : 0;
+  }
+  EXPECT_EQ(occupied, grid->occupied);
+  EXPECT_EQ(free, grid->free);
+  EXPECT_GT(occupied, 1000u);
+  EXPECT_GT(free, 10000u);
+  // Four bands of 512 rows, each one unary message: their obstacles are the big grid's rows.
+  for (int band = 0; band < 4; ++band) {
+    client::GridQuery part = query;
+    part.bbox.min.y() = 4.0 * band;
+    part.bbox.max.y() = 4.0 * (band + 1);
+    part.bbox.max.x() = 16.0;
+    auto rows = client_->GetOccupancyGrid(part);
+    ASSERT_TRUE(rows.ok()) << rows.status();
+    ASSERT_EQ(rows->width, 2048u);
+    ASSERT_EQ(rows->height, 512u);
+    const size_t offset = size_t{2048} * 512 * band;
+    for (size_t i = 0; i < rows->cells.size(); ++i) {
+      ASSERT_EQ(rows->cells[i] == 100, grid->cells[offset + i] == 100)
+          << "band " << band << " " << i;
+    }
+  }
+
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  v1::GetOccupancyGridRequest request;
+  request.set_map_id("lab");
+  wire::ToProto(query.bbox.min, request.mutable_bbox()->mutable_min());
+  wire::ToProto(query.bbox.max, request.mutable_bbox()->mutable_max());
+  request.set_resolution_m(query.resolution_m);
+  request.set_min_z(query.min_z);
+  request.set_max_z(query.max_z);
+  request.set_max_range_m(query.max_range_m);
+  {
+    grpc::ClientContext context;
+    v1::OccupancyGrid response;
+    const grpc::Status s = raw->GetOccupancyGrid(&context, request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use GetOccupancyGridStream"), std::string::npos)
+        << s.error_message();
+  }
+
+  // The documented limit: 4096 x 4096 cells arrive, 4097 x 4096 do not.
+  query.resolution_m = 1.0 / 256;
+  query.max_range_m = 1.0;
+  auto largest = client_->GetOccupancyGrid(query);
+  ASSERT_TRUE(largest.ok()) << largest.status();
+  EXPECT_EQ(largest->cells.size(), size_t{4096} * 4096);
+  query.bbox.max.x() += query.resolution_m;
+  const absl::Status above = client_->GetOccupancyGrid(query).status();
+  EXPECT_EQ(above.code(), absl::StatusCode::kResourceExhausted) << above;
+  EXPECT_NE(above.message().find("above the limit of 16777216 cells"), absl::string_view::npos)
+      << above;
 }
 
 // TrajectoryPose.odom_pose is the odometry as uploaded, at every version; the pose registration

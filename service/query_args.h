@@ -29,6 +29,10 @@ inline constexpr uint64_t kMaxGridCells = uint64_t{1} << 24;  // GetOccupancyGri
 inline constexpr double kMaxGridRayCells = 2e9;     // cells visited by all rays of one grid
 inline constexpr double kDefaultGridRangeM = 10.0;  // SR4000: 0..10 m
 inline constexpr double kMaxGridRangeM = 100.0;
+// What a GetOccupancyGrid whose answer does not fit one message is told.
+inline constexpr char kGridStreamHint[] =
+    "use GetOccupancyGridStream, which sends it in pieces (client::Client::GetOccupancyGrid and "
+    "`hybridmap grid` do), or a coarser resolution_m or a smaller bbox";
 
 // The layer a request with no layer asks for.
 inline constexpr char kDefaultLayer[] = "points";

@@ -13,6 +13,8 @@
 #include "core/draco_codec.h"
 #include "engine/occupancy_grid.h"
 #include "proto/wire.h"
+#include "service/answer_pages.h"
+#include "service/lane_reactor.h"
 #include "service/query_args.h"
 #include "service/query_service.h"
 #include "service/scan_intake.h"
@@ -137,16 +139,22 @@ void FillGridResponse(const std::string& map_name, core::Version version,
 
 }  // namespace
 
-grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
+grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContextBase* context,
                                                const v1::GetOccupancyGridRequest* request,
-                                               v1::OccupancyGrid* response) {
+                                               v1::OccupancyGrid* response, bool one_message) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   if (absl::Status s = CheckGridRequest(*request); !s.ok()) return ToGrpcStatus(s);
+  const engine::GridSpec spec = GridSpecFor(*request);
+  const uint64_t cells = uint64_t{spec.width} * spec.height;
+  if (one_message && cells > engine::kMaxMessageBytes) {
+    return ToGrpcStatus(absl::ResourceExhaustedError(absl::StrCat(
+        "a grid of ", spec.width, " x ", spec.height, " cells is ", cells, " bytes, above the ",
+        engine::kMaxMessageBytes >> 20, " MiB message limit; ", kGridStreamHint)));
+  }
   absl::StatusOr<MapAt> at = ResolveMap(request->map_id(), request->version());
   if (!at.ok()) return ToGrpcStatus(at.status());
 
-  const engine::GridSpec spec = GridSpecFor(*request);
   const bool all_z = AllHeights(*request);
   const int lod = LodFor(spec.resolution_m, at->map.settings.voxel_leaf_m);
 
@@ -191,6 +199,49 @@ grpc::Status QueryService::GetOccupancyGridNow(grpc::ServerContext* context,
   FillGridResponse(at->map.name, at->version, spec, all_z, lod, grid,
                    static_cast<uint32_t>(sensors.size()), response);
   return grpc::Status::OK;
+}
+
+// GetOccupancyGridStream: the grid computed whole on the first step, then its cells in pieces of
+// at most kPageBytes, each message with the whole header and its cells_offset.
+class QueryService::GridSource final : public MessageSource<v1::OccupancyGrid> {
+ public:
+  GridSource(QueryService* service, grpc::CallbackServerContext* context,
+             const v1::GetOccupancyGridRequest& request)
+      : service_(*service), context_(context), request_(request) {}
+
+  absl::StatusOr<bool> Next(v1::OccupancyGrid* out, bool* last) override {
+    if (!computed_) {
+      const grpc::Status s =
+          service_.GetOccupancyGridNow(context_, &request_, &header_, /*one_message=*/false);
+      if (!s.ok()) return FromGrpcStatus(s);
+      cells_ = std::move(*header_.mutable_cells());
+      header_.clear_cells();
+      computed_ = true;
+    }
+    if (offset_ >= cells_.size()) return false;
+    *out = header_;
+    const size_t n = std::min(kPageBytes, cells_.size() - offset_);
+    out->set_cells_offset(offset_);
+    out->set_cells(cells_.substr(offset_, n));
+    offset_ += n;
+    *last = offset_ >= cells_.size();
+    return true;
+  }
+
+ private:
+  QueryService& service_;
+  grpc::CallbackServerContext* const context_;
+  const v1::GetOccupancyGridRequest request_;
+  bool computed_ = false;
+  v1::OccupancyGrid header_;  // the answer without its cells
+  std::string cells_;
+  size_t offset_ = 0;  // of the next piece
+};
+
+grpc::ServerWriteReactor<v1::OccupancyGrid>* QueryService::GetOccupancyGridStream(
+    grpc::CallbackServerContext* context, const v1::GetOccupancyGridRequest* request) {
+  return new LaneWriteReactor<v1::OccupancyGrid>(
+      lane_.get(), std::make_unique<GridSource>(this, context, *request));
 }
 
 }  // namespace hybridmap::service

@@ -43,7 +43,8 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
 }  // namespace
 
 absl::StatusOr<std::vector<core::ObjectInstance>> QueryService::ReadObjects(
-    grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles) {
+    grpc::ServerContextBase* context, const MapAt& at,
+    const std::vector<storage::TileInfo>& tiles) {
   core::HybridMap objects;
   const core::HybridDecodeLimits limits;
   absl::Status read = VisitParts(
@@ -63,7 +64,7 @@ absl::StatusOr<std::vector<core::ObjectInstance>> QueryService::ReadObjects(
   return std::move(objects.objects);
 }
 
-grpc::Status QueryService::DiffObjects(grpc::ServerContext* context, const MapAt& from,
+grpc::Status QueryService::DiffObjects(grpc::ServerContextBase* context, const MapAt& from,
                                        const MapAt& to, const v1::BoundingBox* bbox, size_t limit,
                                        v1::MapDiff* response) {
   absl::StatusOr<std::vector<storage::TileInfo>> from_tiles =
@@ -127,7 +128,7 @@ grpc::Status QueryService::DiffObjects(grpc::ServerContext* context, const MapAt
   return grpc::Status::OK;
 }
 
-grpc::Status QueryService::ListObjectsNow(grpc::ServerContext* context,
+grpc::Status QueryService::ListObjectsNow(grpc::ServerContextBase* context,
                                           const v1::ListObjectsRequest* request,
                                           v1::ListObjectsResponse* response) {
   if (request->has_bbox()) {

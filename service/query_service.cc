@@ -17,7 +17,9 @@
 #include "absl/strings/str_cat.h"
 #include "core/tile_key.h"
 #include "proto/wire.h"
+#include "service/answer_pages.h"
 #include "service/conversion.h"
+#include "service/lane_reactor.h"
 #include "service/query_args.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
@@ -45,89 +47,12 @@ absl::Status TooMany(absl::string_view what, size_t count, size_t limit, absl::s
       absl::StrCat(what, ": ", count, " is above the limit of ", limit, "; ", hint));
 }
 
-// One streamed answer, produced one message at a time: a callback handler runs each step on the
-// query lane (LaneWriteReactor).
-template <typename Message>
-class MessageSource {
- public:
-  virtual ~MessageSource() = default;
-  // Fills *out with the next message and returns true (*last: it is the final one), or returns
-  // false when the answer is complete. The first call also checks the request and resolves the
-  // version; an error ends the call with that status (before any message: nothing is sent).
-  virtual absl::StatusOr<bool> Next(Message* out, bool* last) = 0;
-};
-
-// A server-streaming call on gRPC's callback API whose steps run on the query lane: each step
-// produces one message of `source` and starts its write (the final one together with the status,
-// StartWriteAndFinish), then returns; the write's completion queues the next step. No gRPC thread
-// waits for the lane, and a lane thread is not held while the client reads (between two steps the
-// call is queued behind the others). A call cancelled while a step is queued is withdrawn at once.
-// Without lane threads, and with inline_when_idle while the writer is idle and nothing is queued
-// (QueryLane::TakeInline), a step runs right on gRPC's callback thread. Deletes itself when done.
-template <typename Message>
-class LaneWriteReactor final : public grpc::ServerWriteReactor<Message> {
- public:
-  LaneWriteReactor(QueryLane* lane, std::unique_ptr<MessageSource<Message>> source)
-      : lane_(*lane), source_(std::move(source)) {
-    Schedule();
-  }
-
-  void OnWriteDone(bool ok) override {
-    if (!ok) {
-      this->Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
-      return;
-    }
-    Schedule();
-  }
-  void OnCancel() override {
-    bool withdrawn = false;
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      withdrawn = lane_.Withdraw(ticket_);
-      if (withdrawn) ticket_.reset();
-    }
-    if (withdrawn) {
-      this->Finish(
-          grpc::Status(grpc::StatusCode::CANCELLED, "cancelled while waiting for a query thread"));
-    }
-  }
-  void OnDone() override { delete this; }
-
- private:
-  void Schedule() {
-    if (lane_.TakeInline()) {  // no lane threads, or the writer idle and nothing queued
-      Step();
-      return;
-    }
-    // Under mu_: the step (already running on a lane thread, maybe) waits until ticket_ is set.
-    std::lock_guard<std::mutex> lock(mu_);
-    ticket_ = lane_.Submit([this] { Step(); });
-  }
-  // Nothing of `this` is touched after the write or Finish is started: OnDone may delete it.
-  void Step() {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      ticket_.reset();
-    }
-    bool last = false;
-    absl::StatusOr<bool> produced = source_->Next(&message_, &last);
-    if (!produced.ok()) {
-      this->Finish(ToGrpcStatus(produced.status()));
-    } else if (!*produced) {
-      this->Finish(grpc::Status::OK);
-    } else if (last) {
-      this->StartWriteAndFinish(&message_, grpc::WriteOptions(), grpc::Status::OK);
-    } else {
-      this->StartWrite(&message_);
-    }
-  }
-
-  QueryLane& lane_;
-  const std::unique_ptr<MessageSource<Message>> source_;
-  Message message_;  // being written; reused by the next step
-  std::mutex mu_;
-  std::shared_ptr<QueryLane::Ticket> ticket_;  // the queued step, if any (under mu_)
-};
+// A unary answer `built` into `answer`, refused when it does not fit one message.
+grpc::Status WithinOneMessage(const grpc::Status& built, const google::protobuf::Message& answer,
+                              absl::string_view what, absl::string_view hint) {
+  if (!built.ok()) return built;
+  return ToGrpcStatus(CheckFitsOneMessage(answer, what, hint));
+}
 
 }  // namespace
 
@@ -243,7 +168,7 @@ absl::StatusOr<std::shared_ptr<const storage::TileData>> QueryService::FetchTile
 }
 
 absl::Status QueryService::VisitParts(
-    grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
+    grpc::ServerContextBase* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
     const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit) {
   for (const storage::TileInfo& info : tiles) {
     if (context->IsCancelled()) return absl::CancelledError("cancelled");
@@ -263,21 +188,38 @@ absl::Status QueryService::VisitParts(
 grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
                                      const v1::ListTilesRequest* request,
                                      v1::ListTilesResponse* response) {
-  return lane_->Run(context, [&] { return ListTilesNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(
+        ListTilesNow(context, request, response), *response, "the tile list",
+        "use ListTilesStream, which sends it in pages (client::Client::ListTiles"
+        " does), or narrow the bbox");
+  });
 }
 grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                                    v1::MapDiff* response) {
-  return lane_->Run(context, [&] { return GetDiffNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(GetDiffNow(context, request, response), *response, "the diff",
+                            "use GetDiffStream, which sends it in pages (client::Client::GetDiff "
+                            "does), or narrow the bbox, layers, lods or the version range");
+  });
 }
 grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
                                             const v1::GetOccupancyGridRequest* request,
                                             v1::OccupancyGrid* response) {
-  return lane_->Run(context, [&] { return GetOccupancyGridNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(GetOccupancyGridNow(context, request, response, /*one_message=*/true),
+                            *response, "the grid", kGridStreamHint);
+  });
 }
 grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
                                        const v1::ListObjectsRequest* request,
                                        v1::ListObjectsResponse* response) {
-  return lane_->Run(context, [&] { return ListObjectsNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(ListObjectsNow(context, request, response), *response,
+                            "the object list",
+                            "use ListObjectsStream, which sends it in pages "
+                            "(client::Client::ListObjects does), or narrow the bbox or class_name");
+  });
 }
 grpc::Status QueryService::GetModel(grpc::ServerContext* context,
                                     const v1::GetModelRequest* request, v1::Model* response) {
@@ -286,13 +228,39 @@ grpc::Status QueryService::GetModel(grpc::ServerContext* context,
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
                                          const v1::GetTrajectoryRequest* request,
                                          v1::Trajectory* response) {
-  return lane_->Run(context, [&] { return GetTrajectoryNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(
+        GetTrajectoryNow(context, request, response), *response, "the trajectory",
+        "use GetTrajectoryStream, which sends it in pages "
+        "(client::Client::GetTrajectory does), or ask for one session or robot");
+  });
+}
+
+grpc::ServerWriteReactor<v1::ListTilesResponse>* QueryService::ListTilesStream(
+    grpc::CallbackServerContext* context, const v1::ListTilesRequest* request) {
+  return PagedAnswer(lane_.get(), this, &QueryService::ListTilesNow, context, *request,
+                     {v1::ListTilesResponse::kTilesFieldNumber});
+}
+grpc::ServerWriteReactor<v1::MapDiff>* QueryService::GetDiffStream(
+    grpc::CallbackServerContext* context, const v1::GetDiffRequest* request) {
+  return PagedAnswer(lane_.get(), this, &QueryService::GetDiffNow, context, *request,
+                     {v1::MapDiff::kTilesFieldNumber, v1::MapDiff::kObjectsFieldNumber});
+}
+grpc::ServerWriteReactor<v1::ListObjectsResponse>* QueryService::ListObjectsStream(
+    grpc::CallbackServerContext* context, const v1::ListObjectsRequest* request) {
+  return PagedAnswer(lane_.get(), this, &QueryService::ListObjectsNow, context, *request,
+                     {v1::ListObjectsResponse::kObjectsFieldNumber});
+}
+grpc::ServerWriteReactor<v1::Trajectory>* QueryService::GetTrajectoryStream(
+    grpc::CallbackServerContext* context, const v1::GetTrajectoryRequest* request) {
+  return PagedAnswer(lane_.get(), this, &QueryService::GetTrajectoryNow, context, *request,
+                     {v1::Trajectory::kPosesFieldNumber});
 }
 
 // ---------------------------------------------------------------------------------------------
 // Tiles
 
-grpc::Status QueryService::ListTilesNow(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::ListTilesNow(grpc::ServerContextBase* /*context*/,
                                         const v1::ListTilesRequest* request,
                                         v1::ListTilesResponse* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
@@ -445,19 +413,37 @@ class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
       : service_(*service), raw_(raw) {}
 
   absl::StatusOr<bool> Next(grpc::ByteBuffer* out, bool* last) override {
-    if (parts_ != nullptr) return parts_->Next(out, last);
-    if (absl::Status s = ParseRequest(&raw_, &request_); !s.ok()) return s;
-    v1::RegionMessage first;
-    if (absl::Status s = Summarise(first.mutable_summary(), last); !s.ok()) return s;
+    if (summary_ != nullptr && summary_->done()) return parts_->Next(out, last);
+    if (summary_ == nullptr) {
+      if (absl::Status s = ParseRequest(&raw_, &request_); !s.ok()) return s;
+      auto whole = std::make_unique<v1::RegionSummary>();
+      if (absl::Status s = Summarise(whole.get(), &no_parts_); !s.ok()) return s;
+      std::vector<int> paged;
+      if (request_.split_summary()) {
+        paged = {v1::RegionSummary::kSendFieldNumber, v1::RegionSummary::kDropFieldNumber};
+      } else if (absl::Status s = CheckFitsOneMessage(
+                     *whole, "the region summary",
+                     "set QueryRegionRequest.split_summary (client::Client::QueryRegion does), "
+                     "or narrow the bbox");
+                 !s.ok()) {
+        return s;
+      }
+      summary_ = std::make_unique<AnswerPager>(std::move(whole), paged);
+    }
+    v1::RegionMessage message;  // the summary, or (split_summary) its next page
+    summary_->Next(message.mutable_summary());
+    message.mutable_summary()->set_continued(!summary_->done());
+    *last = summary_->done() && no_parts_;
+    out->Clear();  // the reactor's buffer, still holding the previous message
     bool own_buffer = false;
     const grpc::Status encoded =
-        grpc::SerializationTraits<v1::RegionMessage>::Serialize(first, out, &own_buffer);
+        grpc::SerializationTraits<v1::RegionMessage>::Serialize(message, out, &own_buffer);
     if (!encoded.ok()) return absl::InternalError(encoded.error_message());
     return true;
   }
 
  private:
-  // The first message; sets parts_ to the tiles that follow.
+  // The whole summary; sets parts_ to the tiles that follow (*last: there are none).
   absl::Status Summarise(v1::RegionSummary* summary, bool* last) {
     const v1::QueryRegionRequest& request = request_;
     if (absl::Status s = engine::ValidateName(request.map_id(), "map_id"); !s.ok()) return s;
@@ -536,7 +522,9 @@ class QueryService::RegionSource : public MessageSource<grpc::ByteBuffer> {
   QueryService& service_;
   grpc::ByteBuffer raw_;  // the request, parsed into request_ by the first Next
   v1::QueryRegionRequest request_;
-  std::unique_ptr<TilesSource> parts_;  // after the summary
+  std::unique_ptr<AnswerPager> summary_;  // the summary's messages (one unless split_summary)
+  bool no_parts_ = false;                 // no tile follows the summary
+  std::unique_ptr<TilesSource> parts_;    // after the summary
 };
 
 // GetTile: a GetTiles of one key (the same checks, messages and errors, "key" for the field).
@@ -697,9 +685,37 @@ v1::MapEvent EventOf(const std::string& map_name, const storage::VersionRecord& 
   return event;
 }
 
+// Writes `event` whole, or (split) in pages of about kPageBytes, `continued` on all but the last.
+// RESOURCE_EXHAUSTED when it does not fit one message and may not be split; CANCELLED when the
+// client went away.
+grpc::Status WriteEvent(v1::MapEvent event, bool split, grpc::ServerWriter<v1::MapEvent>* writer) {
+  if (!split) {
+    if (absl::Status s = CheckFitsOneMessage(
+            event,
+            absl::StrCat("the event of version ", event.version(), " of map \"", event.map_id(),
+                         "\" (", event.changed_size(), " changed tiles)"),
+            "set WatchMapRequest.split_events (client::Client::WatchMap does), or narrow the "
+            "bbox or layers");
+        !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+    if (writer->Write(event)) return grpc::Status::OK;
+    return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+  }
+  AnswerPager pages(std::make_unique<v1::MapEvent>(std::move(event)),
+                    {v1::MapEvent::kChangedFieldNumber});
+  while (!pages.done()) {
+    v1::MapEvent page;
+    pages.Next(&page);
+    page.set_continued(!pages.done());
+    if (!writer->Write(page)) return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+  }
+  return grpc::Status::OK;
+}
+
 }  // namespace
 
-grpc::Status QueryService::GetDiffNow(grpc::ServerContext* context,
+grpc::Status QueryService::GetDiffNow(grpc::ServerContextBase* context,
                                       const v1::GetDiffRequest* request, v1::MapDiff* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
@@ -799,11 +815,11 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
       absl::StatusOr<std::vector<core::TileKey>> changed =
           ChangedTilesOf(*pool_, at->map.name, record.version);
       if (!changed.ok()) return ToGrpcStatus(changed.status());
-      const v1::MapEvent event = EventOf(at->map.name, record, *changed, wanted, box);
+      v1::MapEvent event = EventOf(at->map.name, record, *changed, wanted, box);
       sent = record.version;
       if (event.changed().empty()) continue;
-      if (!writer->Write(event)) {
-        return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+      if (grpc::Status s = WriteEvent(std::move(event), request->split_events(), writer); !s.ok()) {
+        return s;
       }
     }
   }
@@ -860,7 +876,7 @@ void AppendPoses(const std::vector<storage::RegistrationRecord>& results,
 
 }  // namespace
 
-grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContext* /*context*/,
+grpc::Status QueryService::GetTrajectoryNow(grpc::ServerContextBase* /*context*/,
                                             const v1::GetTrajectoryRequest* request,
                                             v1::Trajectory* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())

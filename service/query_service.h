@@ -40,13 +40,17 @@ struct QueryServiceOptions {
   QueryLaneOptions lane;
 };
 
-// GetTile, GetTiles and QueryRegion use gRPC's callback API (a write reactor per call whose steps
-// run on the query lane: no gRPC thread waits for the lane), the other RPCs the sync API. Those
-// three are raw methods (requests and messages as grpc::ByteBuffer, parsed and encoded here):
-// their tile parts go out without copying the payload (tile_encoding.h).
-using QueryServiceBase =
-    v1::Query::WithRawCallbackMethod_GetTile<v1::Query::WithRawCallbackMethod_GetTiles<
-        v1::Query::WithRawCallbackMethod_QueryRegion<v1::Query::Service>>>;
+// GetTile, GetTiles, QueryRegion and the streamed forms of the big answers (*Stream: the unary
+// answer in pages, answer_pages.h) use gRPC's callback API (a write reactor per call whose steps
+// run on the query lane: no gRPC thread waits for the lane), the other RPCs the sync API. GetTile,
+// GetTiles and QueryRegion are raw methods (requests and messages as grpc::ByteBuffer, parsed and
+// encoded here): their tile parts go out without copying the payload (tile_encoding.h).
+using QueryServiceBase = v1::Query::WithRawCallbackMethod_GetTile<
+    v1::Query::WithRawCallbackMethod_GetTiles<v1::Query::WithRawCallbackMethod_QueryRegion<
+        v1::Query::WithCallbackMethod_ListTilesStream<v1::Query::WithCallbackMethod_GetDiffStream<
+            v1::Query::WithCallbackMethod_GetOccupancyGridStream<
+                v1::Query::WithCallbackMethod_ListObjectsStream<
+                    v1::Query::WithCallbackMethod_GetTrajectoryStream<v1::Query::Service>>>>>>>>;
 
 class QueryService final : public QueryServiceBase {
  public:
@@ -80,6 +84,19 @@ class QueryService final : public QueryServiceBase {
                         v1::Model* response) override;
   grpc::Status GetTrajectory(grpc::ServerContext* context, const v1::GetTrajectoryRequest* request,
                              v1::Trajectory* response) override;
+  // The unary answers above in pages of about kPageBytes (answer_pages.h); each computes the whole
+  // answer on its first step (every check and error before the first page).
+  grpc::ServerWriteReactor<v1::ListTilesResponse>* ListTilesStream(
+      grpc::CallbackServerContext* context, const v1::ListTilesRequest* request) override;
+  grpc::ServerWriteReactor<v1::MapDiff>* GetDiffStream(grpc::CallbackServerContext* context,
+                                                       const v1::GetDiffRequest* request) override;
+  // Pieces of at most kPageBytes cells (OccupancyGrid.cells_offset).
+  grpc::ServerWriteReactor<v1::OccupancyGrid>* GetOccupancyGridStream(
+      grpc::CallbackServerContext* context, const v1::GetOccupancyGridRequest* request) override;
+  grpc::ServerWriteReactor<v1::ListObjectsResponse>* ListObjectsStream(
+      grpc::CallbackServerContext* context, const v1::ListObjectsRequest* request) override;
+  grpc::ServerWriteReactor<v1::Trajectory>* GetTrajectoryStream(
+      grpc::CallbackServerContext* context, const v1::GetTrajectoryRequest* request) override;
 
   engine::TileCacheStats cache_stats() const { return cache_.stats(); }
   QueryLaneStats lane_stats() const { return lane_->stats(); }
@@ -90,24 +107,29 @@ class QueryService final : public QueryServiceBase {
   QueryService(engine::ServiceContext* context, std::unique_ptr<engine::QueryReaderPool> pool,
                const QueryServiceOptions& options);
 
-  // The handlers' bodies, run on the query lane by the overrides above.
-  grpc::Status ListTilesNow(grpc::ServerContext* context, const v1::ListTilesRequest* request,
+  // The handlers' bodies, run on the query lane by the overrides above: the whole answer, whatever
+  // its size (the unary overrides check that it fits one message, the *Stream ones page it).
+  grpc::Status ListTilesNow(grpc::ServerContextBase* context, const v1::ListTilesRequest* request,
                             v1::ListTilesResponse* response);
-  // The streamed answers, one message per Next (see MessageSource in query_service.cc); tile parts
+  // The streamed answers, one message per Next (see MessageSource in lane_reactor.h); tile parts
   // encoded (grpc::ByteBuffer, the payload by reference).
   class TilesSource;
   class GetTileSource;
   class RegionSource;
-  grpc::Status GetDiffNow(grpc::ServerContext* context, const v1::GetDiffRequest* request,
+  class GridSource;
+  grpc::Status GetDiffNow(grpc::ServerContextBase* context, const v1::GetDiffRequest* request,
                           v1::MapDiff* response);
-  grpc::Status GetOccupancyGridNow(grpc::ServerContext* context,
+  // one_message: RESOURCE_EXHAUSTED (naming the stream) for a grid whose cells alone are over the
+  // message limit, before any work.
+  grpc::Status GetOccupancyGridNow(grpc::ServerContextBase* context,
                                    const v1::GetOccupancyGridRequest* request,
-                                   v1::OccupancyGrid* response);
-  grpc::Status ListObjectsNow(grpc::ServerContext* context, const v1::ListObjectsRequest* request,
+                                   v1::OccupancyGrid* response, bool one_message);
+  grpc::Status ListObjectsNow(grpc::ServerContextBase* context,
+                              const v1::ListObjectsRequest* request,
                               v1::ListObjectsResponse* response);
   grpc::Status GetModelNow(grpc::ServerContext* context, const v1::GetModelRequest* request,
                            v1::Model* response);
-  grpc::Status GetTrajectoryNow(grpc::ServerContext* context,
+  grpc::Status GetTrajectoryNow(grpc::ServerContextBase* context,
                                 const v1::GetTrajectoryRequest* request, v1::Trajectory* response);
 
   // A map and the version one answer is computed at.
@@ -147,17 +169,19 @@ class QueryService final : public QueryServiceBase {
   // Calls `visit` for every part of `tiles` at `at.version`, in order; a non-OK status from it
   // (or a cancelled call) stops the walk and is returned.
   absl::Status VisitParts(
-      grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles,
+      grpc::ServerContextBase* context, const MapAt& at,
+      const std::vector<storage::TileInfo>& tiles,
       const std::function<absl::Status(const storage::TileInfo&, const storage::TilePart&)>& visit);
   // The objects of the objects-layer `tiles` at `at.version`, in tile order. DATA_LOSS when a
   // part does not decode, RESOURCE_EXHAUSTED above kMaxListedObjects.
   absl::StatusOr<std::vector<core::ObjectInstance>> ReadObjects(
-      grpc::ServerContext* context, const MapAt& at, const std::vector<storage::TileInfo>& tiles);
+      grpc::ServerContextBase* context, const MapAt& at,
+      const std::vector<storage::TileInfo>& tiles);
   // GetDiff's object changes between `from` and `to`, by id, into `response`: the objects of the
   // objects tiles that differ (over the whole map, so that an object moving into `bbox` is
   // CHANGED, not ADDED), kept when their position at either version is inside `bbox` (null: all).
   // RESOURCE_EXHAUSTED beyond `limit` changes.
-  grpc::Status DiffObjects(grpc::ServerContext* context, const MapAt& from, const MapAt& to,
+  grpc::Status DiffObjects(grpc::ServerContextBase* context, const MapAt& from, const MapAt& to,
                            const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
   engine::ServiceContext& context_;
   std::unique_ptr<engine::QueryReaderPool> pool_;

@@ -9,6 +9,8 @@
 namespace hybridmap::service {
 
 grpc::Status ToGrpcStatus(const absl::Status& status);
+// The other way, for a handler's body answered through an absl::Status seam (same codes).
+absl::Status FromGrpcStatus(const grpc::Status& status);
 
 }  // namespace hybridmap::service
 
