@@ -193,7 +193,11 @@ absl::Status DecodePoints(absl::string_view blob, const HybridDecodeLimits& limi
   return absl::OkStatus();
 }
 
-absl::StatusOr<std::string> EncodeMesh(const TriangleMesh& mesh, const HybridEncodeOptions& o) {
+// The Draco blob of `mesh`; *points: the vertices a decoder gets back (Draco merges duplicate
+// positions, drops vertices no triangle uses and splits non-manifold ones).
+absl::StatusOr<std::string> EncodeMesh(const TriangleMesh& mesh, const HybridEncodeOptions& o,
+                                       uint32_t* points) {
+  *points = 0;
   if (mesh.triangles.empty()) return std::string();
   draco::TriangleSoupMeshBuilder builder;
   builder.Start(static_cast<int>(mesh.triangles.size()));
@@ -211,11 +215,13 @@ absl::StatusOr<std::string> EncodeMesh(const TriangleMesh& mesh, const HybridEnc
   const int speed = 10 - o.compression_level;
   encoder.SetSpeedOptions(speed, speed);
   encoder.SetEncodingMethod(draco::MESH_EDGEBREAKER_ENCODING);
+  encoder.SetTrackEncodedProperties(true);  // num_encoded_points(): the decoded vertex count
   draco::EncoderBuffer buffer;
   const draco::Status s = encoder.EncodeMeshToBuffer(*dm, &buffer);
   if (!s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("Draco mesh encode: ", s.error_msg_string()));
   }
+  *points = static_cast<uint32_t>(encoder.num_encoded_points());
   return std::string(buffer.data(), buffer.size());
 }
 
@@ -370,8 +376,9 @@ absl::Status DecodeObjectRecord(Reader& r, const HybridDecodeLimits& limits, Obj
   return r.FiniteOrError("object fitness", std::isfinite(ob->fitness_rmse_m));
 }
 
-absl::Status EncodeMeshRecord(const TriangleMesh& m, const HybridEncodeOptions& o,
-                              std::string* out) {
+// *points (when given): the vertices the record decodes to (EncodeMesh).
+absl::Status EncodeMeshRecord(const TriangleMesh& m, const HybridEncodeOptions& o, std::string* out,
+                              uint32_t* points = nullptr) {
   HYBRID_RETURN_IF_ERROR(CheckPoints(m.vertices, absl::StrCat("mesh ", m.id)));
   const int n = static_cast<int>(m.vertices.size());
   for (size_t f = 0; f < m.triangles.size(); ++f) {
@@ -380,8 +387,10 @@ absl::Status EncodeMeshRecord(const TriangleMesh& m, const HybridEncodeOptions& 
           absl::StrCat("mesh ", m.id, " triangle ", f, " has an index out of 0..", n - 1));
     }
   }
-  absl::StatusOr<std::string> blob = EncodeMesh(m, o);
+  uint32_t encoded_points = 0;
+  absl::StatusOr<std::string> blob = EncodeMesh(m, o, &encoded_points);
   if (!blob.ok()) return blob.status();
+  if (points != nullptr) *points = encoded_points;
   Writer w(out);
   w.Put<uint64_t>(m.id);
   w.Put<uint64_t>(m.cluster_id);
@@ -726,8 +735,9 @@ absl::StatusOr<std::vector<HybridTile>> EncodeHybridTiles(const HybridMap& map,
   }
   for (const TriangleMesh& m : map.meshes) {
     std::string body;
-    HYBRID_RETURN_IF_ERROR(EncodeMeshRecord(m, options, &body));
-    add(KeyAt(Centroid(m.vertices), edge, Layer::kMeshes), std::move(body), m.vertices.size());
+    uint32_t decoded_vertices = 0;  // what a reader gets back, not m.vertices.size()
+    HYBRID_RETURN_IF_ERROR(EncodeMeshRecord(m, options, &body, &decoded_vertices));
+    add(KeyAt(Centroid(m.vertices), edge, Layer::kMeshes), std::move(body), decoded_vertices);
   }
   for (const Cluster& c : map.clusters) {
     std::string body;

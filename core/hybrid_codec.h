@@ -57,7 +57,9 @@ struct HybridDecodeLimits {
 
 struct HybridTilePart {
   std::string payload;
-  uint32_t point_count = 0;  // points + mesh vertices in the part (TilePart::point_count)
+  // Points + mesh vertices in the part as a decoder gets them back (TilePart::point_count): for a
+  // mesh Draco's count (duplicates merged, unused vertices dropped, non-manifold ones split).
+  uint32_t point_count = 0;
 };
 
 struct HybridTile {

@@ -154,6 +154,39 @@ TEST(HybridCodecTest, MeshRoundTripKeepsTrianglesAndOrientation) {
   }
 }
 
+// A part's point_count is what a reader decodes (issue 22: a mesh part claimed 333 vertices and
+// decoded 526): also for a mesh whose vertices Draco splits, here a non-manifold fin (three
+// triangles on one edge).
+TEST(HybridCodecTest, MeshPartsCountTheVerticesTheyDecodeTo) {
+  TriangleMesh fin;
+  fin.id = 1;
+  fin.vertices = {{1.0f, 1.0f, 0.0f},
+                  {1.0f, 1.0f, 1.0f},
+                  {1.5f, 1.0f, 0.5f},
+                  {1.0f, 1.5f, 0.5f},
+                  {0.5f, 0.6f, 0.5f}};
+  fin.triangles = {{0, 1, 2}, {1, 0, 3}, {0, 1, 4}};
+  HybridMap map;
+  map.meshes = {
+      fin, MakeBox(2, 0, Eigen::Vector3f(1.0f, 2.0f, 0.0f), Eigen::Vector3f(1.6f, 2.5f, 0.8f))};
+  auto tiles = EncodeHybridTiles(map, HybridEncodeOptions{});
+  ASSERT_TRUE(tiles.ok()) << tiles.status();
+  size_t decoded_total = 0, claimed_before = 0;
+  for (const HybridTile& tile : *tiles) {
+    for (const HybridTilePart& part : tile.parts) {
+      HybridMap back;
+      ASSERT_TRUE(DecodeHybridPayload(part.payload, {}, &back).ok());
+      size_t decoded = 0;
+      for (const TriangleMesh& m : back.meshes) decoded += m.vertices.size();
+      EXPECT_EQ(part.point_count, decoded) << tile.key.ToString();
+      decoded_total += decoded;
+    }
+  }
+  for (const TriangleMesh& m : map.meshes) claimed_before += m.vertices.size();
+  // The fin makes the input's vertex count (what parts claimed before) differ from the decoded.
+  EXPECT_NE(decoded_total, claimed_before);
+}
+
 TEST(HybridCodecTest, ManyRecordsAreSplitIntoParts) {
   HybridMap map;
   std::mt19937 rng(3);
