@@ -30,6 +30,7 @@
 #include "service/ingest_service.h"
 #include "service/query_service.h"
 #include "storage/sqlite/sqlite_map_store.h"
+#include "storage/testing/many_tiles.h"
 
 namespace hybridmap::service {
 namespace {
@@ -141,28 +142,10 @@ class HandlersTest : public ::testing::Test {
     return uploader.Run(source);
   }
 
-  // Commits version 1 of `map` straight through the store: kBigTiles points tiles at LOD 0 with
-  // negative indices (ix -1..-1000, iy -1..-100, iz -1: every index a 10-byte varint on the wire,
-  // so each listed tile is ~63 bytes and the answers are > 4 MiB), plus one more at iz -2.
-  // Payloads are 4 bytes (nothing here decodes them).
+  // Commits version 1 of `map` straight through the store: kBigTiles + 1 points tiles at LOD 0
+  // (storage::testing::ManyTilesCommit), kBigTiles at iz -1 and one at iz -2.
   core::Version CommitBigMap(const std::string& map) {
-    storage::VersionCommit commit;
-    commit.map_name = map;
-    commit.cause = "test: many tiles";
-    for (int32_t i = 0; i < kBigTiles + 1; ++i) {
-      storage::TileWrite tile;
-      tile.key.ix = -1 - i % 1000;
-      tile.key.iy = -1 - (i / 1000) % 100;
-      tile.key.iz = i < kBigTiles ? -1 : -2;
-      storage::TilePart part;
-      part.codec = "draco";
-      part.codec_version = "2.3";
-      part.point_count = 1000 + static_cast<uint32_t>(i % 7);
-      part.payload.assign(reinterpret_cast<const char*>(&i), sizeof(i));
-      tile.parts.push_back(std::move(part));
-      commit.put_tiles.push_back(std::move(tile));
-    }
-    auto version = writer_->CommitVersion(commit);
+    auto version = writer_->CommitVersion(storage::testing::ManyTilesCommit(map, kBigTiles + 1));
     EXPECT_TRUE(version.ok()) << version.status();
     return version.ok() ? *version : 0;
   }

@@ -106,7 +106,8 @@ hybridmap_add_test(NAME query_consistency_test
 target_compile_definitions(query_consistency_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
 add_dependencies(query_consistency_test hybridmapd)
 
-# Watch wake-up by the commit, GetDiff's objects, GetModel of a built-in model.
+# Watch wake-up by the commit, GetDiff's objects, GetModel of a built-in model, answers above
+# 4 MiB through the CLI.
 hybridmap_add_test(NAME query_e2e_test
   SOURCES e2e/query_e2e_test.cc
   LIBS hybridmap_testing hybridmap_client hybridmap_storage_sqlite hybridmap_core
@@ -114,8 +115,9 @@ hybridmap_add_test(NAME query_e2e_test
   LABELS e2e TIMEOUT 120)
 target_compile_definitions(query_e2e_test PRIVATE
   HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(query_e2e_test hybridmapd)
+add_dependencies(query_e2e_test hybridmapd hybridmap)
 
 # The folder dependency rules (tools/layering/rules.txt) on the whole tree, and the checker's own
 # tests (it fails on a deliberately wrong include, link, forbidden header and rule cycle).

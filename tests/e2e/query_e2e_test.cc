@@ -10,11 +10,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <set>
 #include <sstream>
@@ -31,6 +33,7 @@
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
 #include "storage/sqlite/sqlite_map_store.h"
+#include "storage/testing/many_tiles.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -776,6 +779,62 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
                                 &out),
             0)
       << out;
+}
+
+// Answers above the 4 MiB message limit through the real daemon (its send limit is 4 MiB) and the
+// CLI: 100 000 tiles (~6.3 MB listed) written straight into the database. `hybridmap tiles --json`
+// lists them all, equal to the store's listing (keys and content hashes), `hybridmap diff` counts
+// them all; the unary ListTiles answers RESOURCE_EXHAUSTED naming ListTilesStream, not the
+// transport's "Sent message larger than max".
+TEST_F(QueryE2ETest, TheCliGetsAnswersAboveFourMebibytesWhole) {
+  StartServer({"--hybrid-pass", "off"});
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  storage::SqliteOptions so;
+  so.path = dir_.File("q.sqlite");
+  so.synchronous_full = false;
+  auto store = storage::SqliteMapStore::Open(so);
+  ASSERT_TRUE(store.ok()) << store.status();
+  auto version = (*store)->CommitVersion(storage::testing::ManyTilesCommit("big", 100'000));
+  ASSERT_TRUE(version.ok()) << version.status();
+  auto stored = (*store)->ListTiles("big", core::Layer::kPoints, 0, *version, std::nullopt);
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_EQ(stored->size(), 100'000u);
+
+  std::string out;
+  ASSERT_EQ(
+      testing::RunCommand(
+          {HYBRIDMAP_CLI_PATH, "tiles", "big", "--server", server_->address(), "--json"}, &out),
+      0)
+      << out.substr(0, 1000);
+  const nlohmann::json listed = nlohmann::json::parse(out);
+  EXPECT_EQ(listed["version"], *version);
+  ASSERT_EQ(listed["tiles"].size(), stored->size());
+  for (size_t i = 0; i < stored->size(); ++i) {
+    const nlohmann::json& t = listed["tiles"][i];
+    const storage::TileInfo& want = (*stored)[i];
+    ASSERT_EQ(t["key"]["ix"], want.key.ix) << i;
+    ASSERT_EQ(t["key"]["iy"], want.key.iy) << i;
+    ASSERT_EQ(t["key"]["iz"], want.key.iz) << i;
+    char hash[17];
+    std::snprintf(hash, sizeof(hash), "%016llx",
+                  static_cast<unsigned long long>(want.content_hash));
+    ASSERT_EQ(t["content_hash"], std::string(hash)) << i;
+  }
+  ASSERT_EQ(
+      testing::RunCommand(
+          {HYBRIDMAP_CLI_PATH, "diff", "big", "--server", server_->address(), "--from", "0"}, &out),
+      0)
+      << out.substr(0, 1000);
+  EXPECT_NE(out.find("0 -> 1: 100000 added, 0 changed, 0 removed"), std::string::npos) << out;
+
+  v1::ListTilesRequest request;
+  request.set_map_id("big");
+  grpc::ClientContext context;
+  v1::ListTilesResponse response;
+  const grpc::Status unary = query_->ListTiles(&context, request, &response);
+  EXPECT_EQ(unary.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << unary.error_message();
+  EXPECT_NE(unary.error_message().find("use ListTilesStream"), std::string::npos)
+      << unary.error_message();
 }
 
 }  // namespace
