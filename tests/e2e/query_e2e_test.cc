@@ -22,6 +22,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -342,6 +343,41 @@ TEST_F(QueryE2ETest, DiffListsObjectsAddedChangedAndRemoved) {
   s = diff(v2, v2, nullptr, {}, &answer);
   ASSERT_TRUE(s.ok()) << s.error_message();
   EXPECT_EQ(answer.objects_size() + answer.tiles_size(), 0);
+
+  // The streamed forms answer the same (one page each here: the answers are small).
+  v1::GetDiffRequest diff_request;
+  diff_request.set_map_id("objs");
+  diff_request.set_from_version(v1);
+  diff_request.set_to_version(v2);
+  v1::ListObjectsRequest objects_request;
+  objects_request.set_map_id("objs");
+  const auto read_all = [](auto reader, auto* whole) {
+    std::decay_t<decltype(*whole)> page;
+    size_t pages = 0;
+    while (reader->Read(&page)) {
+      whole->MergeFrom(page);
+      ++pages;
+    }
+    EXPECT_TRUE(reader->Finish().ok());
+    return pages;
+  };
+  for (int form = 0; form < 2; ++form) {
+    grpc::ClientContext unary_context, stream_context;
+    v1::MapDiff unary_diff, streamed_diff;
+    v1::ListObjectsResponse unary_objects, streamed_objects;
+    if (form == 0) {
+      ASSERT_TRUE(query_->GetDiff(&unary_context, diff_request, &unary_diff).ok());
+      EXPECT_EQ(read_all(query_->GetDiffStream(&stream_context, diff_request), &streamed_diff), 1u);
+      EXPECT_EQ(streamed_diff.SerializeAsString(), unary_diff.SerializeAsString());
+    } else {
+      ASSERT_TRUE(query_->ListObjects(&unary_context, objects_request, &unary_objects).ok());
+      EXPECT_EQ(unary_objects.objects_size(), 4);  // a, c, d, e at the latest version
+      EXPECT_EQ(
+          read_all(query_->ListObjectsStream(&stream_context, objects_request), &streamed_objects),
+          1u);
+      EXPECT_EQ(streamed_objects.SerializeAsString(), unary_objects.SerializeAsString());
+    }
+  }
 }
 
 // PLY header counts, the VRML's point and face counts, both against library.json.
