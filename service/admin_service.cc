@@ -10,6 +10,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
 #include "engine/hybrid_models.h"
+#include "service/answer_pages.h"
 #include "service/conversion.h"
 #include "service/query_map_info.h"
 #include "service/scan_intake.h"
@@ -145,7 +146,10 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
       context_.reader->ListModels(request->map_id(), /*with_mesh=*/false);
   if (!models.ok()) return ToGrpcStatus(models.status());
   response->set_models(context_.builtin_models.size() + models->size());
-  return grpc::Status::OK;
+  // It lists every robot and session: bounded only by the map's history.
+  return ToGrpcStatus(CheckFitsOneMessage(
+      *response, absl::StrCat("the info of map \"", stats->map.name, "\""),
+      "it lists every session (session_infos); GetSessionState answers one session at a time"));
 }
 
 grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,

@@ -11,6 +11,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -531,6 +532,30 @@ TEST_F(HandlersTest, OccupancyGridsAboveFourMebibytesArriveWholeUpToTheDocumente
   EXPECT_EQ(above.code(), absl::StatusCode::kResourceExhausted) << above;
   EXPECT_NE(above.message().find("above the limit of 16777216 cells"), absl::string_view::npos)
       << above;
+}
+
+// A built-in model whose files do not fit one message (the only query answer without a streamed
+// form that can) is refused with RESOURCE_EXHAUSTED naming the model, not the transport's error.
+TEST_F(HandlersTest, AModelAboveFourMebibytesIsRefusedNamingIt) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  {
+    std::ofstream ply(dir_ / "huge.ply", std::ios::binary);
+    ply << std::string(size_t{5} << 20, 'x');  // GetModel serves the file as it is
+  }
+  storage::ModelRecord huge;
+  huge.model_id = "huge";
+  huge.class_name = "chair";
+  context_.models_dir = dir_.string();
+  context_.builtin_models = {huge};
+  v1::GetModelRequest request;
+  request.set_map_id("lab");
+  request.set_model_id("huge");
+  grpc::ClientContext context;
+  v1::Model model;
+  const grpc::Status s = RawQuery()->GetModel(&context, request, &model);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  EXPECT_NE(s.error_message().find("model \"huge\" (mesh and VRML) is 5242"), std::string::npos)
+      << s.error_message();
 }
 
 // TrajectoryPose.odom_pose is the odometry as uploaded, at every version; the pose registration

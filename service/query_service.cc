@@ -223,7 +223,12 @@ grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
 }
 grpc::Status QueryService::GetModel(grpc::ServerContext* context,
                                     const v1::GetModelRequest* request, v1::Model* response) {
-  return lane_->Run(context, [&] { return GetModelNow(context, request, response); });
+  return lane_->Run(context, [&] {
+    return WithinOneMessage(GetModelNow(context, request, response), *response,
+                            absl::StrCat("model \"", request->model_id(), "\" (mesh and VRML)"),
+                            "a built-in model must stay below it (an uploaded mesh is at most 3 "
+                            "MiB); ask the server's operator to simplify the model's files");
+  });
 }
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
                                          const v1::GetTrajectoryRequest* request,
