@@ -499,9 +499,10 @@ absl::StatusOr<RegionUpdate> Client::QueryRegion(const RegionQuery& query) {
   absl::StatusOr<std::vector<Tile>> tiles = collector.Finish(reader->Finish());
   if (!problem.ok()) return problem;
   if (!tiles.ok()) return tiles.status();
-  if (!have_summary || tiles->size() != expected) {
-    return absl::DataLossError(
-        absl::StrCat("QueryRegion: received ", tiles->size(), " of ", expected, " tiles"));
+  if (!have_summary || summary_continues || tiles->size() != expected) {
+    return absl::DataLossError(absl::StrCat("QueryRegion: received ", tiles->size(), " of ",
+                                            expected, " tiles",
+                                            summary_continues ? " (the summary was cut off)" : ""));
   }
   update.tiles = std::move(*tiles);
   return update;

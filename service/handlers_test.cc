@@ -455,6 +455,19 @@ TEST_F(HandlersTest, WatchEventsAndRegionSummariesAboveFourMebibytesArriveWhole)
     context.TryCancel();
     reader->Finish();
   }
+  // The client library joins the summaries and collects every tile, hash-checked.
+  client::RegionQuery query;
+  query.map_id = "big";
+  query.bbox = BigBox();
+  query.known = {{(*in_box)[0].key, (*in_box)[0].content_hash}};  // held already: not sent
+  auto update = client_->QueryRegion(query);
+  ASSERT_TRUE(update.ok()) << update.status();
+  EXPECT_EQ(update->unchanged, 1u);
+  ASSERT_EQ(update->tiles.size(), in_box->size() - 1);
+  for (size_t i = 0; i < update->tiles.size(); ++i) {
+    ASSERT_EQ(update->tiles[i].key, (*in_box)[i + 1].key) << i;
+    ASSERT_EQ(update->tiles[i].content_hash, (*in_box)[i + 1].content_hash) << i;
+  }
 }
 
 // Occupancy grids above 4 MiB (2048 x 2048 cells, up to the documented 4096 x 4096) arrive whole
