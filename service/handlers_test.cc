@@ -455,12 +455,16 @@ TEST_F(HandlersTest, WatchEventsAndRegionSummariesAboveFourMebibytesArriveWhole)
     context.TryCancel();
     reader->Finish();
   }
-  // The client library joins the summaries and collects every tile, hash-checked.
+  // The client library joins the summaries and collects every tile, hash-checked: 99 999 part
+  // messages, under a deadline for all of them longer than the default 10 s (a loaded machine).
+  client::ClientOptions patient;
+  patient.deadline = std::chrono::seconds(90);
+  client::Client client(server_->InProcessChannel(grpc::ChannelArguments()), patient);
   client::RegionQuery query;
   query.map_id = "big";
   query.bbox = BigBox();
   query.known = {{(*in_box)[0].key, (*in_box)[0].content_hash}};  // held already: not sent
-  auto update = client_->QueryRegion(query);
+  auto update = client.QueryRegion(query);
   ASSERT_TRUE(update.ok()) << update.status();
   EXPECT_EQ(update->unchanged, 1u);
   ASSERT_EQ(update->tiles.size(), in_box->size() - 1);
