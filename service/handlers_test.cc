@@ -11,6 +11,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -19,14 +20,18 @@
 
 #include "client/client.h"
 #include "client/scan_uploader.h"
+#include "core/content_hash.h"
 #include "engine/map_worker.h"
 #include "engine/registration_queue.h"
 #include "engine/service_context.h"
+#include "hybridmap/v1/query.grpc.pb.h"
 #include "mapping/testing/synthetic_room.h"
+#include "proto/wire.h"
 #include "service/admin_service.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
 #include "storage/sqlite/sqlite_map_store.h"
+#include "storage/testing/many_tiles.h"
 
 namespace hybridmap::service {
 namespace {
@@ -38,23 +43,32 @@ constexpr int kStops = 5;
 
 core::Pose StopPose(int i) { return mapping::testing::PlanarPose(2.0 + 0.5 * i, 2.5, 0.05 * i); }
 
+// Stop i's odometry with `drift_m` of error along x per stop (0: exact).
+core::Pose OdomPose(int i, double drift_m) {
+  core::Pose odom = StopPose(i);
+  odom.translation.x() += drift_m * i;
+  return odom;
+}
+
 class RoomStops : public client::ScanSource {
  public:
-  RoomStops() : room_(mapping::testing::MakeLabRoom()) {}
+  explicit RoomStops(double drift_m = 0.0)
+      : room_(mapping::testing::MakeLabRoom()), drift_m_(drift_m) {}
   size_t size() const override { return kStops; }
   absl::StatusOr<client::Scan> Get(size_t index) override {
     client::Scan scan;
     const int i = static_cast<int>(index);
     scan.stamp_ns = 1'700'000'000'000'000'000 + int64_t{i} * 1'000'000'000;
-    scan.odom_pose = StopPose(i);
+    scan.odom_pose = OdomPose(i, drift_m_);
     scan.extrinsic.translation = {0.0, 0.0, 0.5};
-    scan.cloud = mapping::testing::ScanRoom(room_, scan.odom_pose * scan.extrinsic,
+    scan.cloud = mapping::testing::ScanRoom(room_, StopPose(i) * scan.extrinsic,
                                             mapping::testing::Lms200Stop(), 100 + i);
     return scan;
   }
 
  private:
   const mapping::testing::Room room_;
+  const double drift_m_;
 };
 
 class HandlersTest : public ::testing::Test {
@@ -119,13 +133,32 @@ class HandlersTest : public ::testing::Test {
     fs::remove_all(dir_);
   }
 
-  client::UploadResult UploadStops(const std::string& map, const std::string& session) {
-    RoomStops source;
+  client::UploadResult UploadStops(const std::string& map, const std::string& session,
+                                   double drift_m = 0.0, const std::string& robot = "r1") {
+    RoomStops source(drift_m);
     client::UploadOptions options;
     options.wait_for_registration = true;
     options.jitter_seed = 1;
-    client::ScanUploader uploader(*client_, {map, "r1", session}, options);
+    client::ScanUploader uploader(*client_, {map, robot, session}, options);
     return uploader.Run(source);
+  }
+
+  // Commits version 1 of `map` straight through the store: kBigTiles + 1 points tiles at LOD 0
+  // (storage::testing::ManyTilesCommit), kBigTiles at iz -1 and one at iz -2.
+  core::Version CommitBigMap(const std::string& map) {
+    auto version = writer_->CommitVersion(storage::testing::ManyTilesCommit(map, kBigTiles + 1));
+    EXPECT_TRUE(version.ok()) << version.status();
+    return version.ok() ? *version : 0;
+  }
+  // The box holding exactly the kBigTiles tiles of iz -1 (8 m tiles).
+  static client::BoundingBox BigBox() {
+    return {Eigen::Vector3d(-8000.0, -800.0, -8.0), Eigen::Vector3d(-0.5, -0.5, -0.5)};
+  }
+  static constexpr int32_t kBigTiles = 100'000;  // = the documented limit of listed tiles
+
+  // A stub without the client library: what an older client sends.
+  std::unique_ptr<v1::Query::Stub> RawQuery() {
+    return v1::Query::NewStub(server_->InProcessChannel(grpc::ChannelArguments()));
   }
 
   fs::path dir_;
@@ -246,6 +279,343 @@ TEST_F(HandlersTest, QueryAnswersAtOneVersionWithTheStoredTilesAndPoses) {
   tiles_query.version = 0;
   tiles_query.lod = 9;
   EXPECT_EQ(client_->ListTiles(tiles_query).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Answers above the 4 MiB message limit (issue 22): a listing of 100 000 tiles (~6.3 MB), their
+// diff and a watch event of 100 001 keys (~4.5 MB) arrive whole through the client library (the
+// streamed forms), equal to the store's; the unary forms refuse them with RESOURCE_EXHAUSTED
+// naming the streamed form (never the transport's "larger than max"); 100 001 tiles or changes
+// reach the documented limit of 100 000 with its documented error.
+TEST_F(HandlersTest, TileListsAndDiffsAboveFourMebibytesArriveWholeAndTheLimitIsReachable) {
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  const core::Version version = CommitBigMap("big");
+  ASSERT_EQ(version, 1);
+  storage::TileBox box;
+  box.min_iz = box.max_iz = -1;
+  auto stored = writer_->ListTiles("big", core::Layer::kPoints, 0, version, box);
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_EQ(stored->size(), static_cast<size_t>(kBigTiles));
+
+  client::TileQuery query;
+  query.map_id = "big";
+  query.bbox = BigBox();
+  auto listed = client_->ListTiles(query);
+  ASSERT_TRUE(listed.ok()) << listed.status();
+  EXPECT_EQ(listed->version, version);
+  ASSERT_EQ(listed->tiles.size(), stored->size());
+  // The hash of the content hashes in order, and every key.
+  const auto chain = [](uint64_t hash, uint64_t state) {
+    return core::Fnv1a64(absl::string_view(reinterpret_cast<const char*>(&hash), sizeof(hash)),
+                         state);
+  };
+  uint64_t listed_hash = core::kFnv1a64Offset, stored_hash = core::kFnv1a64Offset;
+  for (size_t i = 0; i < stored->size(); ++i) {
+    ASSERT_EQ(listed->tiles[i].key, (*stored)[i].key) << i;
+    listed_hash = chain(listed->tiles[i].content_hash, listed_hash);
+    stored_hash = chain((*stored)[i].content_hash, stored_hash);
+  }
+  EXPECT_EQ(listed_hash, stored_hash);
+
+  // The unary form: the same answer does not fit one message.
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  v1::ListTilesRequest request;
+  request.set_map_id("big");
+  wire::ToProto(BigBox().min, request.mutable_bbox()->mutable_min());
+  wire::ToProto(BigBox().max, request.mutable_bbox()->mutable_max());
+  {
+    grpc::ClientContext context;
+    v1::ListTilesResponse response;
+    const grpc::Status s = raw->ListTiles(&context, request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use ListTilesStream"), std::string::npos)
+        << s.error_message();
+    EXPECT_NE(s.error_message().find("4 MiB message limit"), std::string::npos)
+        << s.error_message();
+  }
+  // The whole map is 100 001 tiles: the documented limit, through the stream too.
+  query.bbox.reset();
+  const absl::Status above = client_->ListTiles(query).status();
+  EXPECT_EQ(above.code(), absl::StatusCode::kResourceExhausted) << above;
+  EXPECT_NE(above.message().find("above the limit of 100000"), absl::string_view::npos) << above;
+
+  // GetDiff from the empty map: 100 000 tiles added (~7 MB), then 100 001 above the limit.
+  client::DiffQuery diff_query;
+  diff_query.map_id = "big";
+  diff_query.from_version = 0;
+  diff_query.bbox = BigBox();
+  diff_query.layers = {core::Layer::kPoints};
+  auto diff = client_->GetDiff(diff_query);
+  ASSERT_TRUE(diff.ok()) << diff.status();
+  ASSERT_EQ(diff->tiles.size(), stored->size());
+  for (size_t i = 0; i < stored->size(); ++i) {
+    ASSERT_EQ(diff->tiles[i].key, (*stored)[i].key) << i;
+    ASSERT_EQ(diff->tiles[i].kind, client::ChangeKind::kAdded) << i;
+    ASSERT_EQ(diff->tiles[i].to_hash, (*stored)[i].content_hash) << i;
+  }
+  {
+    v1::GetDiffRequest diff_request;
+    diff_request.set_map_id("big");
+    *diff_request.mutable_bbox() = request.bbox();
+    diff_request.add_layers("points");
+    grpc::ClientContext context;
+    v1::MapDiff response;
+    const grpc::Status s = raw->GetDiff(&context, diff_request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use GetDiffStream"), std::string::npos) << s.error_message();
+  }
+  diff_query.bbox.reset();
+  const absl::Status too_many = client_->GetDiff(diff_query).status();
+  EXPECT_EQ(too_many.code(), absl::StatusCode::kResourceExhausted) << too_many;
+  EXPECT_NE(too_many.message().find("above the limit of 100000"), absl::string_view::npos)
+      << too_many;
+}
+
+// A watch event above 4 MiB (version 1 of a map of 100 001 tiles) reaches a watcher resuming from
+// 0 whole, in several messages the client library joins; a watcher that does not accept split
+// events is told so with RESOURCE_EXHAUSTED instead of failing in the transport on every retry.
+// A region summary above 4 MiB likewise.
+TEST_F(HandlersTest, WatchEventsAndRegionSummariesAboveFourMebibytesArriveWhole) {
+  ASSERT_TRUE(client_->CreateMap("big", "").ok());
+  ASSERT_EQ(CommitBigMap("big"), 1);
+  auto all = writer_->ListTiles("big", core::Layer::kPoints, 0, 1);
+  ASSERT_TRUE(all.ok()) << all.status();
+  ASSERT_EQ(all->size(), static_cast<size_t>(kBigTiles) + 1);
+
+  client::WatchQuery watch;
+  watch.map_id = "big";
+  watch.from_version = 0;
+  watch.duration = std::chrono::seconds(20);
+  std::vector<client::MapEvent> events;
+  const absl::Status watched = client_->WatchMap(watch, [&](const client::MapEvent& e) {
+    events.push_back(e);
+    return false;  // the first event is all this test needs
+  });
+  ASSERT_TRUE(watched.ok()) << watched;
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].version, 1);
+  ASSERT_EQ(events[0].changed.size(), all->size());
+  for (size_t i = 0; i < all->size(); ++i) ASSERT_EQ(events[0].changed[i], (*all)[i].key) << i;
+  storage::TileBox box;
+  box.min_iz = box.max_iz = -1;
+  auto in_box = writer_->ListTiles("big", core::Layer::kPoints, 0, 1, box);
+  ASSERT_TRUE(in_box.ok()) << in_box.status();
+
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  {
+    v1::WatchMapRequest request;
+    request.set_map_id("big");
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+    std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader = raw->WatchMap(&context, request);
+    v1::MapEvent event;
+    EXPECT_FALSE(reader->Read(&event));
+    const grpc::Status s = reader->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("split_events"), std::string::npos) << s.error_message();
+  }
+
+  // QueryRegion of the 100 000 tiles, none known: the summary lists them all (~6.3 MB).
+  v1::QueryRegionRequest region;
+  region.set_map_id("big");
+  wire::ToProto(BigBox().min, region.mutable_bbox()->mutable_min());
+  wire::ToProto(BigBox().max, region.mutable_bbox()->mutable_max());
+  {
+    grpc::ClientContext context;
+    std::unique_ptr<grpc::ClientReader<v1::RegionMessage>> reader =
+        raw->QueryRegion(&context, region);
+    v1::RegionMessage message;
+    EXPECT_FALSE(reader->Read(&message));
+    const grpc::Status s = reader->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("split_summary"), std::string::npos) << s.error_message();
+  }
+  region.set_split_summary(true);
+  {
+    grpc::ClientContext context;
+    std::unique_ptr<grpc::ClientReader<v1::RegionMessage>> reader =
+        raw->QueryRegion(&context, region);
+    v1::RegionMessage message;
+    size_t summaries = 0, send = 0;
+    bool continued = true;
+    while (continued && reader->Read(&message)) {
+      ASSERT_TRUE(message.has_summary());
+      EXPECT_LE(message.ByteSizeLong(), size_t{1} << 20);
+      for (const v1::TileInfo& info : message.summary().send()) {
+        ASSERT_EQ(info.content_hash(), (*in_box)[send].content_hash) << send;
+        ++send;
+      }
+      continued = message.summary().continued();
+      ++summaries;
+    }
+    EXPECT_FALSE(continued);
+    EXPECT_GE(summaries, 5u);
+    EXPECT_EQ(send, static_cast<size_t>(kBigTiles));
+    ASSERT_TRUE(reader->Read(&message));  // the parts follow the last summary
+    EXPECT_TRUE(message.has_part());
+    context.TryCancel();
+    reader->Finish();
+  }
+  // The client library joins the summaries and collects every tile, hash-checked: 99 999 part
+  // messages, under a deadline for all of them longer than the default 10 s (a loaded machine).
+  client::ClientOptions patient;
+  patient.deadline = std::chrono::seconds(90);
+  client::Client client(server_->InProcessChannel(grpc::ChannelArguments()), patient);
+  client::RegionQuery query;
+  query.map_id = "big";
+  query.bbox = BigBox();
+  query.known = {{(*in_box)[0].key, (*in_box)[0].content_hash}};  // held already: not sent
+  auto update = client.QueryRegion(query);
+  ASSERT_TRUE(update.ok()) << update.status();
+  EXPECT_EQ(update->unchanged, 1u);
+  ASSERT_EQ(update->tiles.size(), in_box->size() - 1);
+  for (size_t i = 0; i < update->tiles.size(); ++i) {
+    ASSERT_EQ(update->tiles[i].key, (*in_box)[i + 1].key) << i;
+    ASSERT_EQ(update->tiles[i].content_hash, (*in_box)[i + 1].content_hash) << i;
+  }
+}
+
+// Occupancy grids above 4 MiB (2048 x 2048 cells, up to the documented 4096 x 4096) arrive whole
+// through the client library in pieces; the unary form refuses them naming the stream; one cell
+// more than 16 777 216 is the documented RESOURCE_EXHAUSTED.
+TEST_F(HandlersTest, OccupancyGridsAboveFourMebibytesArriveWholeUpToTheDocumentedLimit) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  const client::UploadResult upload = UploadStops("lab", "r1.run");
+  ASSERT_TRUE(upload.status.ok()) << upload.status;
+  // 16 m square at 1/128 m: 2048 x 2048 cells, every boundary exact in binary.
+  client::GridQuery query;
+  query.map_id = "lab";
+  query.bbox = {Eigen::Vector3d(0.0, 0.0, 0.0), Eigen::Vector3d(16.0, 16.0, 0.0)};
+  query.resolution_m = 1.0 / 128;
+  query.min_z = 0.3;  // walls and furniture, not the floor
+  query.max_z = 1.5;
+  query.max_range_m = 4.0;
+  auto grid = client_->GetOccupancyGrid(query);
+  ASSERT_TRUE(grid.ok()) << grid.status();
+  ASSERT_EQ(grid->width, 2048u);
+  ASSERT_EQ(grid->height, 2048u);
+  ASSERT_EQ(grid->cells.size(), size_t{2048} * 2048);
+  uint64_t occupied = 0, free = 0;
+  for (const int8_t c : grid->cells) {
+    occupied += c == 100 ? 1 : 0;
+    free += c == 0 ? 1 : 0;
+  }
+  EXPECT_EQ(occupied, grid->occupied);
+  EXPECT_EQ(free, grid->free);
+  EXPECT_GT(occupied, 1000u);
+  EXPECT_GT(free, 10000u);
+  // Four bands of 512 rows, each one unary message: their obstacles are the big grid's rows.
+  for (int band = 0; band < 4; ++band) {
+    client::GridQuery part = query;
+    part.bbox.min.y() = 4.0 * band;
+    part.bbox.max.y() = 4.0 * (band + 1);
+    part.bbox.max.x() = 16.0;
+    auto rows = client_->GetOccupancyGrid(part);
+    ASSERT_TRUE(rows.ok()) << rows.status();
+    ASSERT_EQ(rows->width, 2048u);
+    ASSERT_EQ(rows->height, 512u);
+    const size_t offset = size_t{2048} * 512 * band;
+    for (size_t i = 0; i < rows->cells.size(); ++i) {
+      ASSERT_EQ(rows->cells[i] == 100, grid->cells[offset + i] == 100)
+          << "band " << band << " " << i;
+    }
+  }
+
+  std::unique_ptr<v1::Query::Stub> raw = RawQuery();
+  v1::GetOccupancyGridRequest request;
+  request.set_map_id("lab");
+  wire::ToProto(query.bbox.min, request.mutable_bbox()->mutable_min());
+  wire::ToProto(query.bbox.max, request.mutable_bbox()->mutable_max());
+  request.set_resolution_m(query.resolution_m);
+  request.set_min_z(query.min_z);
+  request.set_max_z(query.max_z);
+  request.set_max_range_m(query.max_range_m);
+  {
+    grpc::ClientContext context;
+    v1::OccupancyGrid response;
+    const grpc::Status s = raw->GetOccupancyGrid(&context, request, &response);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+    EXPECT_NE(s.error_message().find("use GetOccupancyGridStream"), std::string::npos)
+        << s.error_message();
+  }
+
+  // The documented limit: 4096 x 4096 cells arrive, 4097 x 4096 do not.
+  query.resolution_m = 1.0 / 256;
+  query.max_range_m = 1.0;
+  auto largest = client_->GetOccupancyGrid(query);
+  ASSERT_TRUE(largest.ok()) << largest.status();
+  EXPECT_EQ(largest->cells.size(), size_t{4096} * 4096);
+  query.bbox.max.x() += query.resolution_m;
+  const absl::Status above = client_->GetOccupancyGrid(query).status();
+  EXPECT_EQ(above.code(), absl::StatusCode::kResourceExhausted) << above;
+  EXPECT_NE(above.message().find("above the limit of 16777216 cells"), absl::string_view::npos)
+      << above;
+}
+
+// A built-in model whose files do not fit one message (the only query answer without a streamed
+// form that can) is refused with RESOURCE_EXHAUSTED naming the model, not the transport's error.
+TEST_F(HandlersTest, AModelAboveFourMebibytesIsRefusedNamingIt) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  {
+    std::ofstream ply(dir_ / "huge.ply", std::ios::binary);
+    ply << std::string(size_t{5} << 20, 'x');  // GetModel serves the file as it is
+  }
+  storage::ModelRecord huge;
+  huge.model_id = "huge";
+  huge.class_name = "chair";
+  context_.models_dir = dir_.string();
+  context_.builtin_models = {huge};
+  v1::GetModelRequest request;
+  request.set_map_id("lab");
+  request.set_model_id("huge");
+  grpc::ClientContext context;
+  v1::Model model;
+  const grpc::Status s = RawQuery()->GetModel(&context, request, &model);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  EXPECT_NE(s.error_message().find("model \"huge\" (mesh and VRML) is 5242"), std::string::npos)
+      << s.error_message();
+}
+
+// TrajectoryPose.odom_pose is the odometry as uploaded, at every version; the pose registration
+// started from (the odometry re-anchored on the robot's earlier corrections) is guess_pose.
+TEST_F(HandlersTest, TrajectoryOdomPoseIsTheUploadedOdometryAtEveryVersion) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  constexpr double kDriftM = 0.03;  // per stop: the re-anchored guess is 3 cm · (i - 1) from it
+  const client::UploadResult upload = UploadStops("lab", "r1.run", kDriftM);
+  ASSERT_TRUE(upload.status.ok()) << upload.status;
+  ASSERT_EQ(upload.summary.registered, static_cast<size_t>(kStops));
+  client::TrajectoryQuery query;
+  query.map_id = "lab";
+  query.session_id = "r1.run";
+  auto first = client_->GetTrajectory(query);
+  ASSERT_TRUE(first.ok()) << first.status();
+  ASSERT_EQ(first->poses.size(), static_cast<size_t>(kStops));
+  for (int i = 0; i < kStops; ++i) {
+    const client::TrajectoryPose& p = first->poses[static_cast<size_t>(i)];
+    const core::Pose uploaded = OdomPose(i, kDriftM);
+    ASSERT_EQ(p.state, client::ScanState::kRegistered) << "seq " << p.seq;
+    // Translation bit for bit; the quaternion as the server normalised it on intake.
+    EXPECT_EQ(p.odom_pose.translation, uploaded.translation) << "seq " << p.seq;
+    EXPECT_LT(p.odom_pose.rotation.angularDistance(uploaded.rotation), 1e-12) << "seq " << p.seq;
+    if (i >= 2) {
+      EXPECT_GT((p.guess_pose.translation - p.odom_pose.translation).norm(), 0.01)
+          << "seq " << p.seq << ": the guess is re-anchored, not the odometry";
+    }
+    // Registration corrects the drift: the pose is near the truth, not the odometry.
+    EXPECT_LT((p.pose.translation - StopPose(i).translation).norm(), 0.02) << "seq " << p.seq;
+  }
+
+  // Later versions (another robot's scans) leave every odom_pose as it was.
+  const client::UploadResult other = UploadStops("lab", "r2.run", 0.0, "r2");
+  ASSERT_TRUE(other.status.ok()) << other.status;
+  auto later = client_->GetTrajectory(query);
+  ASSERT_TRUE(later.ok()) << later.status();
+  ASSERT_GT(later->version, first->version);
+  ASSERT_EQ(later->poses.size(), first->poses.size());
+  for (size_t i = 0; i < first->poses.size(); ++i) {
+    EXPECT_EQ(later->poses[i].odom_pose.translation, first->poses[i].odom_pose.translation);
+    EXPECT_EQ(later->poses[i].odom_pose.rotation.coeffs(),
+              first->poses[i].odom_pose.rotation.coeffs());
+  }
 }
 
 // The engine's side of ingest, faked: every job is answered at once, odd seqs registered 2 cm
