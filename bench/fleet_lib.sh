@@ -33,15 +33,19 @@ stop_server() {
   SERVER_PID=
 }
 
-# settle: until map lab's registered count is the same in 3 polls 0.5 s apart (the worker retries
-# refused scans after the uploads' last batch).
+# settle: until map lab's registered count and version are the same for SETTLE_S seconds (15),
+# polled every 0.5 s, at most 4 min. The worker retries refused scans after the uploads' last batch
+# and commits them in one version once the whole retry pass is done: a retry pass verified from
+# several starts takes seconds per scan (3.4 s for two scans, lab route 2 joining route 0), so a
+# shorter quiet period scores the scans before their retries land.
 settle() {
-  local last="" same=0 now
-  for _ in $(seq 1 240); do
+  local last="" quiet=0 now
+  local needed=$(( ${SETTLE_S:-15} * 2 ))
+  for _ in $(seq 1 480); do
     now=$("$HYBRIDMAP" map info --server "$ADDR" lab --json |
-          /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["registered"])')
-    if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last=$now; fi
-    [[ $same -ge 2 ]] && return 0
+          /usr/bin/python3 -c 'import json,sys; j=json.load(sys.stdin); print(j["registered"], j["version"])')
+    if [[ "$now" == "$last" ]]; then quiet=$((quiet + 1)); else quiet=0; last=$now; fi
+    [[ $quiet -ge $needed ]] && return 0
     sleep 0.5
   done
 }
