@@ -830,10 +830,10 @@ class ScanRegistrar::Impl {
   // The share of up to see_through_rays rays (sensor → registration point of `source` placed by
   // `pose`) that pass through a planar map point of the target (ScanRegistrarOptions).
   double SeeThroughRatio(const internal::PclCloud& source, const Eigen::Matrix4f& pose) const;
-  // icp_hypothesis: point-to-plane ICP (and the refine stage) from `start`; replaces `match` when
-  // it converges explaining more registration points.
-  void SecondHypothesis(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
-                        internal::MatchResult* match, ScanResult* result);
+  // icp_hypothesis: point-to-plane ICP (and the refine stage) from `start`; replaces `match`
+  // (returns true) when it converges explaining more registration points.
+  bool SecondHypothesis(const internal::PclCloud::Ptr& source, const Eigen::Matrix4f& start,
+                        internal::MatchResult* match);
   // ScanResult::plane_tight_share and plane_residual_m of `source` placed by `pose`.
   void PlaneEvidence(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
                      ScanResult* result) const;
@@ -924,7 +924,11 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   if (match.converged) {
     RefineMatch(source, walls, guess_sensor, predicted, &match, posterior_covariance, result);
   }
-  if (alternative_ != nullptr) SecondHypothesis(source, start, &match, result);
+  if (alternative_ != nullptr && SecondHypothesis(source, start, &match)) {
+    result->converged = true;
+    result->iterations += match.iterations;
+    result->icp_hypothesis = true;
+  }
   if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
@@ -936,7 +940,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   if (!options_.odometry_prior && match.converged) {
     *posterior_covariance = FusedCovariance(*source, t, guess_sensor.translation, predicted);
   }
-  PlaneEvidence(*source, t, result);
+  if (!options_.odometry_prior) PlaneEvidence(*source, t, result);  // not on the 30 Hz path
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> horizontal(
       posterior_covariance->block<2, 2>(0, 0));
   result->posterior_sigma_m = std::sqrt(std::max(horizontal.eigenvalues()(1), 0.0));
@@ -991,11 +995,11 @@ internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::
   return match;
 }
 
-void ScanRegistrar::Impl::SecondHypothesis(const internal::PclCloud::Ptr& source,
+bool ScanRegistrar::Impl::SecondHypothesis(const internal::PclCloud::Ptr& source,
                                            const Eigen::Matrix4f& start,
-                                           internal::MatchResult* match, ScanResult* result) {
+                                           internal::MatchResult* match) {
   internal::MatchResult other = alternative_->Align(source, start);
-  if (!other.converged) return;
+  if (!other.converged) return false;
   if (refiner_ != nullptr) {
     const internal::MatchResult fine = refiner_->Align(source, other.transform);
     if (fine.converged) other.transform = fine.transform;
@@ -1006,12 +1010,9 @@ void ScanRegistrar::Impl::SecondHypothesis(const internal::PclCloud::Ptr& source
   double ratio = 0.0;
   double rmse = 0.0;
   if (match->converged) Fitness(*source, match->transform, &ratio, &rmse);
-  if (other_ratio <= ratio) return;
-  match->transform = other.transform;
-  match->converged = true;
-  result->converged = true;
-  result->iterations += other.iterations;
-  result->icp_hypothesis = true;
+  if (other_ratio <= ratio) return false;
+  *match = other;
+  return true;
 }
 
 void ScanRegistrar::Impl::RefineMatch(const internal::PclCloud::Ptr& source,
@@ -1721,8 +1722,7 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
     const internal::MatchResult fine = refiner_->Align(source, match.transform);
     if (fine.converged) match.transform = fine.transform;
   }
-  ScanResult unused;
-  if (alternative_ != nullptr) SecondHypothesis(source, start, &match, &unused);
+  if (alternative_ != nullptr) SecondHypothesis(source, start, &match);
   if (!match.converged) return false;
   *out = match.transform;
   double ratio = 0.0;

@@ -78,7 +78,8 @@ struct ScanResult {
   double see_through_ratio = 0.0;  // share of checked rays that crossed a mapped surface
   // Point-to-plane evidence at the answer, independent of the matcher's cost: of the registration
   // points whose nearest map point (within fitness_inlier_m) lies on a plane, the share within
-  // kTightPlaneResidualM of that plane, and the median distance to it.
+  // kTightPlaneResidualM of that plane, and the median distance to it (stop-and-scan only: not
+  // computed on the odometry-prior path, which runs at the camera's frame rate).
   double plane_tight_share = 0.0;
   double plane_residual_m = 0.0;
   // The answer's posterior σ (the geometry's information fused with the guess's): the worst
