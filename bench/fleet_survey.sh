@@ -8,11 +8,13 @@
 #
 #   bench/fleet_survey.sh [BUILD_DIR] [--stops N | --stops "9 5 5 5"] [--seeds "1 2 3"]
 #                         [--mode sequential|parallel] [--sensor lms200|sr4000] [--frames N]
-#                         [--objects]
+#                         [--objects] [--planar-laser] [--keyframes M,DEG]
 # --stops with four numbers: stops per route (the hybrid bench's survey is "9 5 5 5").
 # --objects: the daemon runs with --models models; after the uploads one full hybrid pass
 # (`map rebuild-hybrid --wait`), and its objects (`hybridmap objects --json`) are scored against the
 # lab's truth by `hybrid_bench --score-objects` (precision, recall).
+# --planar-laser, --keyframes M,DEG (sr4000): the robots carry a horizontal 2D laser; they send
+# only keyframes, a frame per M metres or DEG degrees of odometry motion (`simulate --keyframes`).
 # Not part of ctest (minutes); the suite's multi-robot test is tests/e2e/fleet_e2e_test.cc.
 set -euo pipefail
 BUILD_DIR=build
@@ -23,6 +25,7 @@ MODE=sequential
 SENSOR=lms200
 FRAMES=200
 OBJECTS=0
+SIM_EXTRA=()
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --stops) STOPS=$2; shift 2 ;;
@@ -31,6 +34,8 @@ while [[ $# -gt 0 ]]; do
     --sensor) SENSOR=$2; shift 2 ;;
     --frames) FRAMES=$2; shift 2 ;;
     --objects) OBJECTS=1; shift ;;
+    --planar-laser) SIM_EXTRA+=(--planar-laser); shift ;;
+    --keyframes) SIM_EXTRA+=(--keyframes "$2"); shift 2 ;;
     *) echo "fleet_survey: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -38,7 +43,7 @@ NAME=fleet
 # shellcheck source=bench/fleet_lib.sh
 source "$(dirname "$0")/fleet_lib.sh"
 
-echo "# fleet survey: sensor $SENSOR, mode $MODE, $([[ $SENSOR == lms200 ]] && echo "$STOPS stops" || echo "$FRAMES frames") per route"
+echo "# fleet survey: sensor $SENSOR, mode $MODE, $([[ $SENSOR == lms200 ]] && echo "$STOPS stops" || echo "$FRAMES frames ${SIM_EXTRA[*]}") per route"
 printf "%-5s %-6s %10s %10s %12s\n" seed robot ate_m odom_ate_m registered
 for SEED in $SEEDS; do
   rm -rf "$WORK/s"; mkdir -p "$WORK/s"
@@ -49,7 +54,7 @@ for SEED in $SEEDS; do
         --stops "${STOPS_OF[$K]:-${STOPS_OF[0]}}" --out "$WORK/s/run$K" >/dev/null 2>&1
     else
       "$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor sr4000 --seed "$SEED" --robot "$K" \
-        --frames "$FRAMES" --out "$WORK/s/run$K" >/dev/null 2>&1
+        --frames "$FRAMES" "${SIM_EXTRA[@]}" --out "$WORK/s/run$K" >/dev/null 2>&1
     fi
   done
   MODELS_ARGS=()

@@ -273,6 +273,8 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"planar_laser.min_spacing_m", &o->planar_laser.min_spacing_m},
       {"planar_laser.confirm_radius_m", &o->planar_laser.confirm_radius_m},
       {"planar_laser.confirm_radius_per_m", &o->planar_laser.confirm_radius_per_m},
+      {"planar_laser.keyframe_spacing_m", &o->planar_laser.keyframe_spacing_m},
+      {"planar_laser.keyframe_spacing_rad", &o->planar_laser.keyframe_spacing_rad},
       {"planar_laser.normal_radius_m", &o->planar_laser.normal_radius_m},
       {"planar_laser.max_line_ratio", &o->planar_laser.max_line_ratio},
       {"planar_laser.correspondence_m", &o->planar_laser.correspondence_m},

@@ -68,6 +68,7 @@ struct SimulateArgs {
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
   std::string start_offset;               // "dx,dy,dyaw_deg", empty: none
+  std::string keyframes;                  // "metres,degrees", empty: every frame
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
 };
@@ -141,6 +142,17 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.odometry.start_offset_y_m = v[1];
     o.odometry.start_offset_yaw_rad = v[2] * M_PI / 180.0;
   }
+  if (!args.keyframes.empty()) {
+    const std::vector<std::string> parts = absl::StrSplit(args.keyframes, ',');
+    double m = 0.0, deg = 0.0;
+    if (parts.size() != 2 || !absl::SimpleAtod(parts[0], &m) || !absl::SimpleAtod(parts[1], &deg) ||
+        !(m >= 0.0) || !(deg >= 0.0)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--keyframes: expected METRES,DEGREES (both >= 0), got \"", args.keyframes, "\""));
+    }
+    o.keyframe_spacing_m = m;
+    o.keyframe_spacing_rad = deg * M_PI / 180.0;
+  }
   if (args.mixed_pixel_probability >= 0.0) {
     o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
     o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
@@ -181,9 +193,11 @@ void AddSimulateCommand(CLI::App& app) {
   CLI::Option* stops = cmd->add_option("--stops", o.stops, "stop-and-scan: number of stops")
                            ->check(CLI::PositiveNumber)
                            ->capture_default_str();
-  CLI::Option* frames = cmd->add_option("--frames", o.frames, "continuous: number of frames")
-                            ->check(CLI::PositiveNumber)
-                            ->capture_default_str();
+  CLI::Option* frames =
+      cmd->add_option("--frames", o.frames,
+                      "continuous: number of frames (of the stream, before --keyframes)")
+          ->check(CLI::PositiveNumber)
+          ->capture_default_str();
   cmd->add_option("--mode", args->mode,
                   "stop-and-scan | continuous (default: lms200 stop-and-scan, sr4000 continuous)");
   cmd->add_option("--rate", o.rate_hz, "continuous: frame rate, Hz")
@@ -196,6 +210,9 @@ void AddSimulateCommand(CLI::App& app) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_flag("--people", o.people, "move the scene's people");
+  cmd->add_option("--keyframes", args->keyframes,
+                  "continuous: keep only keyframes, a frame per METRES,DEGREES of odometry motion "
+                  "(e.g. 1,30), as a robot that sends keyframes instead of a stream does");
   cmd->add_flag("--planar-laser", o.planar_laser,
                 "continuous: add a horizontal 2D laser (180°, 30 m) as the robot's pose sensor; "
                 "its scans go to DIR/laser/ (with --server: into each robot's session, "

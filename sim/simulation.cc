@@ -46,6 +46,9 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
   if (options.mode == RunMode::kContinuous && options.frames < 1) {
     return absl::InvalidArgumentError("frames must be >= 1");
   }
+  if (!(options.keyframe_spacing_m >= 0.0) || !(options.keyframe_spacing_rad >= 0.0)) {
+    return absl::InvalidArgumentError("keyframe spacing must be >= 0 (0: every frame)");
+  }
   if (options.rate_hz < 10.0 || options.rate_hz > 30.0) {
     return absl::InvalidArgumentError(
         absl::StrCat("rate_hz must be in [10, 30], got ", options.rate_hz));
@@ -131,7 +134,33 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
     odometry_.push_back(odometry.pose().To3D());
     stamps_ns_.push_back(options_.start_stamp_ns + SecondsToNs(t_of_scan[i]));
   }
+  if (options_.mode == RunMode::kContinuous &&
+      (options_.keyframe_spacing_m > 0.0 || options_.keyframe_spacing_rad > 0.0)) {
+    KeepKeyframes();
+  }
   return absl::OkStatus();
+}
+
+void Simulator::KeepKeyframes() {
+  std::vector<core::Pose> truth, odometry;
+  std::vector<int64_t> stamps;
+  for (size_t i = 0; i < odometry_.size(); ++i) {
+    if (!odometry.empty()) {
+      const core::Pose motion = odometry.back().Inverse() * odometry_[i];
+      const bool far = options_.keyframe_spacing_m > 0.0 &&
+                       motion.translation.head<2>().norm() >= options_.keyframe_spacing_m;
+      const bool turned =
+          options_.keyframe_spacing_rad > 0.0 &&
+          Eigen::AngleAxisd(motion.rotation).angle() >= options_.keyframe_spacing_rad;
+      if (!far && !turned) continue;
+    }
+    truth.push_back(truth_[i]);
+    odometry.push_back(odometry_[i]);
+    stamps.push_back(stamps_ns_[i]);
+  }
+  truth_ = std::move(truth);
+  odometry_ = std::move(odometry);
+  stamps_ns_ = std::move(stamps);
 }
 
 std::vector<std::string> Simulator::surface_ids() const {

@@ -42,6 +42,11 @@ struct SimulationOptions {
   double scan_duration_s = 10.0;  // stop-and-scan: time standing at each stop
   int64_t start_stamp_ns = 1'000'000'000;
   bool people = false;  // move the scene's people
+  // Continuous: keep only keyframes, as a robot that sends a scan per metre or per 30° does: a
+  // frame whose odometry moved keyframe_spacing_m or turned keyframe_spacing_rad since the last
+  // kept one (the first frame is kept). 0 and 0: every frame.
+  double keyframe_spacing_m = 0.0;
+  double keyframe_spacing_rad = 0.0;
   int num_threads = 0;  // ray casting threads (0: all cores)
   OdometryOptions odometry;
   Lms200Options lms200;
@@ -106,6 +111,8 @@ class Simulator {
  private:
   Simulator() = default;
   absl::Status PlanTrajectory(const Scene& scene);
+  // Drops the planned frames that are not keyframes (SimulationOptions::keyframe_spacing_m).
+  void KeepKeyframes();
   absl::Status Cast(int i, const SensorModel& sensor, const core::Pose& extrinsic,
                     std::vector<RayHit>* hits);
   absl::StatusOr<SimulatedScan> Measure(int i, const SensorModel& sensor,

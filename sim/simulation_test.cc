@@ -257,6 +257,38 @@ TEST(SimulationTest, Sr4000ContinuousRunStaysAtTheConfiguredRate) {
   EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(SimulationTest, KeyframesKeepAFramePerMetreOrTurnOfTheStream) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kSr4000, 1);
+  o.frames = 600;
+  auto stream = Simulator::Create(*scene, o);
+  ASSERT_TRUE(stream.ok());
+  o.keyframe_spacing_m = 1.0;
+  o.keyframe_spacing_rad = 30.0 * M_PI / 180.0;
+  auto keyframes = Simulator::Create(*scene, o);
+  ASSERT_TRUE(keyframes.ok());
+  const int n = (*keyframes)->num_scans();
+  EXPECT_GT(n, 20);  // the lab's 34 m route
+  EXPECT_LT(n, 60);
+  // The first frame of the stream, then each one the odometry moved 1 m or turned 30° from the
+  // last kept: every kept frame is one of the stream's, in order.
+  EXPECT_EQ((*keyframes)->stamp_ns(0), (*stream)->stamp_ns(0));
+  int j = 0;
+  for (int i = 1; i < n; ++i) {
+    const core::Pose motion = (*keyframes)->odometry(i - 1).Inverse() * (*keyframes)->odometry(i);
+    EXPECT_TRUE(motion.translation.head<2>().norm() >= 1.0 ||
+                Eigen::AngleAxisd(motion.rotation).angle() >= 30.0 * M_PI / 180.0)
+        << "keyframe " << i;
+    while (j < (*stream)->num_scans() && (*stream)->stamp_ns(j) < (*keyframes)->stamp_ns(i)) ++j;
+    ASSERT_LT(j, (*stream)->num_scans());
+    EXPECT_EQ((*stream)->stamp_ns(j), (*keyframes)->stamp_ns(i));
+    EXPECT_EQ((*stream)->odometry(j).translation, (*keyframes)->odometry(i).translation);
+  }
+  o.keyframe_spacing_m = -1.0;
+  EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(SimulationTest, PlanarLaserScansAHorizontalFanAtItsMountHeight) {
   // Frame 0: the corridor's west end (walls at y = 0.1 and 2.4), the laser 0.3 m up.
   absl::StatusOr<Scene> scene = LoadScene(kLabScene);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <deque>
 #include <unordered_map>
 
 #include "Eigen/Eigenvalues"
@@ -32,13 +33,20 @@ struct Line {
 // kd-tree over the confirmed returns around the scan serves the matching.
 struct PlanarLaserMap::Impl {
   std::vector<Eigen::Vector3f> points;  // z = 0
+  // Per point: the unit direction from it towards the robot that saw it. A wall's two faces are
+  // a wall's thickness apart; a return pairs only with a line seen from its own side, or a
+  // robot on the far side of a partition would be pulled onto its near face (lab route 1 joining
+  // route 0's map: 19 cm, the east lab's wall).
+  std::vector<Eigen::Vector2f> views;
   std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
   PointIndex index;
-  std::vector<Eigen::Vector3f> target;  // the confirmed points near target_centre, in `index`
+  std::vector<Eigen::Vector3f> target;        // the confirmed points near target_centre, in `index`
+  std::vector<Eigen::Vector2f> target_views;  // views[] of target[]
   Eigen::Vector2f target_centre = Eigen::Vector2f::Zero();
   bool index_stale = true;  // points changed since `index` was built
-  // The first scan's returns, in the map at once (the second scan needs a target) but only
-  // provisionally: each must be confirmed like a candidate or it is taken out again.
+  bool target_with_provisional = false;
+  // The first scan's and keyframes' returns, in the map at once (the next scan needs a target)
+  // but only provisionally: each must be confirmed like a candidate or it is taken out again.
   struct Provisional {
     int scans = 1;
     int64_t last_scan = 1;
@@ -66,6 +74,21 @@ struct PlanarLaserMap::Impl {
   static constexpr double kCandidateCellM = 0.1;
   std::unordered_map<uint64_t, std::vector<Candidate>> candidates;
   int64_t scans_inserted = 0;
+  // The poses of the last inserted scans, newest last, for IsKeyframe.
+  static constexpr size_t kRecentScans = 16;
+  std::deque<Pose2> recent_poses;
+
+  // True when none of the recently inserted scans lies within the keyframe spacing of `pose`.
+  bool IsKeyframe(const Pose2& pose, const PlanarLaserOptions& options) const {
+    return std::none_of(recent_poses.begin(), recent_poses.end(), [&](const Pose2& q) {
+      return (q.head<2>() - pose.head<2>()).norm() < options.keyframe_spacing_m &&
+             std::abs(WrapAngle(q.z() - pose.z())) < options.keyframe_spacing_rad;
+    });
+  }
+  void RememberPose(const Pose2& pose) {
+    recent_poses.push_back(pose);
+    if (recent_poses.size() > kRecentScans) recent_poses.pop_front();
+  }
 
   // The candidate within its radius of p, or null; `cell` gets p's candidate cell.
   Candidate* FindCandidate(const Eigen::Vector2d& p, double max_radius, uint64_t* cell) {
@@ -100,9 +123,11 @@ struct PlanarLaserMap::Impl {
       it = list.empty() ? candidates.erase(it) : std::next(it);
     }
   }
-  void AddPoint(const Eigen::Vector2d& p, uint64_t cell) {
+  // `viewpoint`: where the robot that saw p stood.
+  void AddPoint(const Eigen::Vector2d& p, const Eigen::Vector2d& viewpoint, uint64_t cell) {
     grid[cell].push_back(static_cast<uint32_t>(points.size()));
     points.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
+    views.push_back(ViewFrom(p, viewpoint));
     index_stale = true;
   }
   // Takes the provisional points that were not confirmed in time out of the map.
@@ -121,7 +146,9 @@ struct PlanarLaserMap::Impl {
     }
     if (dropped == 0) return;
     std::vector<Eigen::Vector3f> kept;
+    std::vector<Eigen::Vector2f> kept_views;
     kept.reserve(points.size() - dropped);
+    kept_views.reserve(points.size() - dropped);
     std::unordered_map<uint32_t, Provisional> renumbered;
     for (size_t i = 0; i < points.size(); ++i) {
       if (drop[i]) continue;
@@ -129,8 +156,10 @@ struct PlanarLaserMap::Impl {
         renumbered[static_cast<uint32_t>(kept.size())] = it->second;
       }
       kept.push_back(points[i]);
+      kept_views.push_back(views[i]);
     }
     points = std::move(kept);
+    views = std::move(kept_views);
     provisional = std::move(renumbered);
     grid.clear();
     for (size_t i = 0; i < points.size(); ++i) {
@@ -145,23 +174,31 @@ struct PlanarLaserMap::Impl {
   // Match's target: the confirmed points within `reach` of `centre`, so a scan's cost is
   // bounded by what lies around it, not by the size of the map. Rebuilt after inserts (nearly
   // every scan) and when the guess moved a tenth of the radius.
-  void SelectTarget(const Eigen::Vector2f& centre, float reach) {
-    if (!(index_stale || (centre - target_centre).norm() > kTargetMoveShare * reach)) return;
+  // `with_provisional`: the provisional returns (not confirmed yet) take part too.
+  void SelectTarget(const Eigen::Vector2f& centre, float reach, bool with_provisional) {
+    if (!(index_stale || with_provisional != target_with_provisional ||
+          (centre - target_centre).norm() > kTargetMoveShare * reach)) {
+      return;
+    }
     index_stale = false;
     target_centre = centre;
+    target_with_provisional = with_provisional;
     target.clear();
+    target_views.clear();
     const float reach_sq = (kTargetReachMargin * reach) * (kTargetReachMargin * reach);
     for (size_t i = 0; i < points.size(); ++i) {
       if ((points[i].head<2>() - centre).squaredNorm() <= reach_sq &&
-          provisional.count(static_cast<uint32_t>(i)) == 0) {
+          (with_provisional || provisional.count(static_cast<uint32_t>(i)) == 0)) {
         target.push_back(points[i]);
+        target_views.push_back(views[i]);
       }
     }
     index.Build(target);
     lines.assign(target.size(), Line());
   }
-  // The map line of target point `m` (computed on first use): its normal is zero when the
-  // neighbourhood is no line.
+  // The map line of target point `m` (computed on first use), through its neighbours seen from
+  // its side (their views within 90° of its own), its normal towards that side; the normal is
+  // zero when the neighbourhood is no line.
   const Line& LineOf(size_t m, const PlanarLaserOptions& options) {
     Line& line = lines[m];
     if (line.computed) return line;
@@ -173,6 +210,11 @@ struct PlanarLaserMap::Impl {
       line_neighbours.pop_back();
       line_distances.pop_back();
     }
+    const Eigen::Vector2f view = target_views[m];
+    line_neighbours.erase(
+        std::remove_if(line_neighbours.begin(), line_neighbours.end(),
+                       [&](size_t k) { return target_views[k].dot(view) <= 0.0f; }),
+        line_neighbours.end());
     if (found < kMinLinePoints || line_neighbours.size() < kMinLinePoints) return line;
     // The line through the neighbours' mean: single returns carry the sensor's noise, their mean
     // over the neighbourhood much less.
@@ -189,6 +231,7 @@ struct PlanarLaserMap::Impl {
     if (lambda(1) <= 0.0 || lambda(0) > options.max_line_ratio * lambda(1)) return line;
     line.point = mean;
     line.normal = solver.eigenvectors().col(0);
+    if (line.normal.dot(view.cast<double>()) < 0.0) line.normal = -line.normal;
     return line;
   }
   // One Gauss-Newton step's point-to-line system of `returns` placed at `pose`, each paired with
@@ -210,7 +253,7 @@ struct PlanarLaserMap::Impl {
       const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
       if (!index.Nearest(pf, max_sq, &m, &distance_sq)) continue;
       const Line& line = LineOf(m, options);
-      if (line.normal.squaredNorm() < 0.5) continue;
+      if (line.normal.squaredNorm() < 0.5 || !SeenFromItsSide(line, p, pose)) continue;
       const double residual = line.normal.dot(p - line.point);
       const double w = std::abs(residual) <= huber ? 1.0 : huber / std::abs(residual);
       Eigen::Vector3d j;
@@ -236,15 +279,29 @@ struct PlanarLaserMap::Impl {
       const Eigen::Vector2d p = r * q + pose.head<2>();
       const Eigen::Vector3f pf(static_cast<float>(p.x()), static_cast<float>(p.y()), 0.0f);
       if (!index.Nearest(pf, inlier_sq, &m, &distance_sq)) continue;
-      ++inliers;
       const Line& line = LineOf(m, options);
-      if (line.normal.squaredNorm() < 0.5) continue;
+      const bool on_line = line.normal.squaredNorm() >= 0.5;
+      if (on_line && !SeenFromItsSide(line, p, pose)) continue;  // a wall's far face
+      ++inliers;
+      if (!on_line) continue;
       const double e = line.normal.dot(p - line.point);
       sum_sq += e * e;
       ++on_lines;
     }
     *inlier_ratio = static_cast<double>(inliers) / static_cast<double>(returns.size());
     *rmse_m = on_lines == 0 ? 0.0 : std::sqrt(sum_sq / static_cast<double>(on_lines));
+  }
+
+  // The unit direction from p towards `viewpoint`.
+  static Eigen::Vector2f ViewFrom(const Eigen::Vector2d& p, const Eigen::Vector2d& viewpoint) {
+    const Eigen::Vector2d d = viewpoint - p;
+    const double norm = d.norm();
+    return norm > 0.0 ? Eigen::Vector2f((d / norm).cast<float>()) : Eigen::Vector2f::Zero();
+  }
+  // True when the robot at `pose` sees the line, at its return p, from the side the line's
+  // normal faces (the robot's base stands for the laser: they are centimetres apart).
+  static bool SeenFromItsSide(const Line& line, const Eigen::Vector2d& p, const Pose2& pose) {
+    return line.normal.dot(pose.head<2>() - p) > 0.0;
   }
 
   static uint64_t Key(int64_t ix, int64_t iy) {
@@ -303,7 +360,11 @@ std::vector<Eigen::Vector2d> PlanarLaserMap::PlanarReturns(
 
 size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose) {
   const Eigen::Matrix2d r = Rotation(pose.z());
-  const bool define = impl_->points.empty() || options_.confirm_scans <= 1;
+  const bool direct = options_.confirm_scans <= 1;
+  // The map's first scan and keyframes: in at once, provisionally.
+  const bool provisionally =
+      !direct && (impl_->points.empty() || impl_->IsKeyframe(pose, options_));
+  impl_->RememberPose(pose);
   const int64_t scan = ++impl_->scans_inserted;
   size_t added = 0;
   for (const Eigen::Vector2d& q : returns) {
@@ -311,9 +372,9 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
     uint64_t cell = 0;
     const double radius =
         std::max(options_.confirm_radius_m, options_.confirm_radius_per_m * q.norm());
-    if (!impl_->provisional.empty() && !define) {
-      // A return near one of the first scan's points confirms it (there are at most a scan's
-      // worth of them, for the map's first few scans).
+    if (!impl_->provisional.empty() && !direct) {
+      // A return near a provisional point confirms it (there are at most a scan's worth of them
+      // in a stream, candidate_lifetime_scans scans' worth with keyframes).
       auto best = impl_->provisional.end();
       double best_sq = radius * radius;
       for (auto it = impl_->provisional.begin(); it != impl_->provisional.end(); ++it) {
@@ -332,11 +393,10 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
       }
     }
     if (impl_->Occupied(p, options_.min_spacing_m, &cell)) continue;
-    if (define) {  // the map's first scan: in at once, provisionally
-      if (options_.confirm_scans > 1) {
+    if (direct || provisionally) {
+      if (provisionally)
         impl_->provisional[static_cast<uint32_t>(impl_->points.size())] = {1, scan};
-      }
-      impl_->AddPoint(p, cell);
+      impl_->AddPoint(p, pose.head<2>(), cell);
       ++added;
       continue;
     }
@@ -351,8 +411,8 @@ size_t PlanarLaserMap::Insert(const std::vector<Eigen::Vector2d>& returns, const
     if (c->last_scan == scan) continue;  // the same scan twice: no confirmation
     c->last_scan = scan;
     if (++c->scans < options_.confirm_scans) continue;
-    impl_->AddPoint(p, cell);  // confirmed: this scan's return enters the map
-    c->scans = 0;              // the candidate may confirm a neighbouring return of a later scan
+    impl_->AddPoint(p, pose.head<2>(), cell);  // confirmed: this scan's return enters the map
+    c->scans = 0;  // the candidate may confirm a neighbouring return of a later scan
     ++added;
   }
   if (scan % 10 == 0) impl_->ExpireCandidates(options_.candidate_lifetime_scans);
@@ -364,11 +424,13 @@ PlanarMatch PlanarLaserMap::Match(const std::vector<Eigen::Vector2d>& returns, c
                                   const Eigen::Matrix3d& prior_information) {
   PlanarMatch out;
   out.pose = guess;
-  if (returns.size() < static_cast<size_t>(options_.min_points) ||
-      confirmed_points() < static_cast<size_t>(options_.min_points)) {
-    return out;
-  }
-  impl_->SelectTarget(guess.head<2>().cast<float>(), static_cast<float>(options_.match_radius_m));
+  const auto min_points = static_cast<size_t>(options_.min_points);
+  if (returns.size() < min_points || points() < min_points) return out;
+  // Provisional returns take part while too few are confirmed (the map's first scans) and for a
+  // keyframe (keyframe_spacing_m).
+  impl_->SelectTarget(
+      guess.head<2>().cast<float>(), static_cast<float>(options_.match_radius_m),
+      /*with_provisional=*/confirmed_points() < min_points || impl_->IsKeyframe(guess, options_));
   if (impl_->target.size() < static_cast<size_t>(options_.min_points)) return out;
 
   Eigen::Matrix3d h_last = Eigen::Matrix3d::Zero();

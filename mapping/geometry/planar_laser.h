@@ -41,12 +41,23 @@ struct PlanarLaserOptions {
   // ... and only once returns of `confirm_scans` scans fell within max(confirm_radius_m,
   // confirm_radius_per_m × range) of where it was first seen, within candidate_lifetime_scans:
   // a person walking past leaves no trail in the map. The map's first scan is taken whole but
-  // provisionally: its returns are matched against only once confirmed the same way, and taken
-  // out again if they are not. 1: every return at once.
+  // provisionally: its returns are matched against once confirmed the same way (all of them
+  // while fewer than min_points are: the next scans need a target), and taken out again if they
+  // are not confirmed. 1: every return at once.
   int confirm_scans = 3;
   double confirm_radius_m = 0.03;
   double confirm_radius_per_m = 0.01;  // about the beams' spacing at that range, 0.5° apart
   int candidate_lifetime_scans = 10;
+  // Keyframes: a scan with none of the map's last kRecentScans inserted scans within
+  // keyframe_spacing_m and keyframe_spacing_rad of its pose (a robot that sends a scan per metre
+  // or per 30° of motion, not a 10 Hz stream). A wall spot is then seen by a few scans, metres
+  // apart, rather than by dozens: a keyframe's unconfirmed returns enter the map at once,
+  // provisionally like the first scan's (taken out again unless confirm_scans scans see them
+  // within candidate_lifetime_scans), and a keyframe is matched against the provisional returns
+  // too; else the map would lag confirm_scans keyframes behind the robot and the next keyframe
+  // would find nothing to match.
+  double keyframe_spacing_m = 0.3;
+  double keyframe_spacing_rad = 0.3;
   double min_range_m = 0.1;  // returns closer or farther are ignored
   double max_range_m = 30.0;
   double max_plane_offset_m = 0.2;  // base-frame height band around the scan's median height
@@ -95,7 +106,7 @@ class PlanarLaserMap {
   const PlanarLaserOptions& options() const { return options_; }
   bool empty() const;
   size_t points() const;
-  // Those matched against: all but the map's first scan's returns not confirmed yet.
+  // All but the map's first scan's returns not confirmed yet (see confirm_scans).
   size_t confirmed_points() const;
 
   // The returns of one scan in the base frame, projected onto the plane: points of `base_points`
@@ -111,7 +122,8 @@ class PlanarLaserMap {
                     const Eigen::Matrix3d& prior_information);
 
   // Adds the returns (base frame) placed at `pose` that have no map return within
-  // min_spacing_m; returns how many were added.
+  // min_spacing_m (as candidates, or provisionally for a keyframe: see confirm_scans and
+  // keyframe_spacing_m); returns how many entered the map.
   size_t Insert(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
 
  private:

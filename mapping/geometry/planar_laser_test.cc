@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -180,6 +183,80 @@ TEST(PlanarLaserMapTest, AWalkingPersonLeavesNoTrailAndTheFirstScansGhostIsTaken
   EXPECT_GT(m.inlier_ratio, 0.95);  // the person's returns pair with the map
 }
 
+// A corridor 3 m wide and 40 m long, a pillar in every recess of its north wall (every 4 m), for
+// a robot that sends keyframes a metre apart.
+std::vector<Segment> Corridor() {
+  std::vector<Segment> walls = {
+      {{0.0, 0.0}, {40.0, 0.0}}, {{0.0, 0.0}, {0.0, 3.0}}, {{40.0, 0.0}, {40.0, 3.0}}};
+  for (double x = 0.0; x < 40.0; x += 4.0) {
+    walls.push_back({{x, 3.0}, {x + 3.0, 3.0}});  // the wall, then a 1 m recess 0.5 m deep
+    walls.push_back({{x + 3.0, 3.0}, {x + 3.0, 3.5}});
+    walls.push_back({{x + 3.0, 3.5}, {x + 4.0, 3.5}});
+    walls.push_back({{x + 4.0, 3.5}, {x + 4.0, 3.0}});
+    for (const Segment& p : Box(x + 1.5, 2.6, x + 1.7, 2.8)) walls.push_back(p);
+  }
+  return walls;
+}
+
+// Keyframes 1 m apart along the corridor, heading swinging ±15°, each matched from a guess 4 cm
+// and 1° off and inserted at its match: the largest position error (m), or infinity when one
+// keyframe did not converge or fell below the registrar's 0.3 inlier share.
+double KeyframeRun(const PlanarLaserOptions& options) {
+  const std::vector<Segment> walls = Corridor();
+  PlanarLaserMap map(options);
+  double worst = 0.0;
+  for (int k = 0; k < 30; ++k) {
+    const Pose2 truth(2.0 + k, 1.5, (k % 2 == 0 ? 15.0 : -15.0) * M_PI / 180.0);
+    const std::vector<Eigen::Vector2d> fan = CastFan(walls, truth, 0.01, 300 + k);
+    if (map.empty()) {
+      map.Insert(fan, truth);
+      continue;
+    }
+    const Pose2 guess = truth + Pose2(0.03, -0.025, 1.0 * M_PI / 180.0);
+    const PlanarMatch m = map.Match(fan, guess, Information(0.1, 3.0 * M_PI / 180.0));
+    if (!m.converged || m.inlier_ratio < 0.3) return std::numeric_limits<double>::infinity();
+    worst = std::max(worst, (m.pose.head<2>() - truth.head<2>()).norm());
+    map.Insert(fan, m.pose);
+  }
+  return worst;
+}
+
+TEST(PlanarLaserMapTest, KeyframesAMetreApartAreMatchedAgainstTheirProvisionalReturns) {
+  const double keyframes = KeyframeRun({});
+  EXPECT_LT(keyframes, 0.01);
+  // Treated as a dense stream (each return waits for three scans' confirmation before it is
+  // matched against), the map lags behind the keyframes and the matches slide (5 cm) or fail
+  // (the lab's SR4000 route sent as keyframes: 26 of 34 laser scans refused): the test can fail.
+  PlanarLaserOptions stream;
+  stream.keyframe_spacing_m = 1e9;
+  stream.keyframe_spacing_rad = 10.0;
+  const double as_stream = KeyframeRun(stream);
+  EXPECT_GT(as_stream, 0.03);
+  std::printf("  keyframes 1 m apart: worst error %.4f m; matched as a stream %.4f m\n", keyframes,
+              as_stream);
+}
+
+TEST(PlanarLaserMapTest, AWallSeenFromItsOtherSideDoesNotPullTheScanOntoItsNearFace) {
+  // Two rooms split by a partition 0.2 m thick (x 9.9–10.1) with a door in its north half. The
+  // map is robot A's view of the west room, facing east and west. Robot B, in the east room
+  // facing west, sees the partition's east face, 0.2 m from the west face the map holds, and
+  // the west room's far wall through the door.
+  std::vector<Segment> walls = Box(0.0, 0.0, 20.0, 8.0);
+  for (const Segment& w : Box(9.9, 0.0, 10.1, 4.0)) walls.push_back(w);
+  PlanarLaserMap map(Immediate());
+  for (const Pose2& a : {Pose2(5.0, 2.0, 0.0), Pose2(5.0, 2.0, M_PI)}) {
+    map.Insert(CastFan(walls, a, 0.01, 21), a);
+  }
+  const Pose2 b(15.0, 6.0, M_PI);
+  const PlanarMatch m = map.Match(CastFan(walls, b, 0.01, 22), b + Pose2(0.03, -0.02, 0.005),
+                                  Information(0.5, 5.0 * M_PI / 180.0));
+  ASSERT_TRUE(m.converged);
+  // Paired with the near face regardless of side, the scan slid towards it (the fault this
+  // checks: lab route 1 joining route 0's map came out 19–21 cm off at the east lab's wall).
+  EXPECT_NEAR(m.pose.x(), b.x(), 0.01);
+  EXPECT_NEAR(m.pose.y(), b.y(), 0.01);
+}
+
 // The planar laser scan 3D-embedded (laser frame = fan in its x–y plane) for the registrar.
 core::PointCloud ToCloud(const std::vector<Eigen::Vector2d>& fan) {
   core::PointCloud cloud;
@@ -211,15 +288,16 @@ TEST(PlanarLaserRegistrarTest, LaserScansCorrectTheOdometryAndAnchorTheNextGuess
   EXPECT_EQ(first->status, ScanStatus::kRegistered);
   EXPECT_TRUE(first->map_points.empty());
   EXPECT_GT((*registrar)->laser_map_points(), 100u);
-  // Standing, two more scans confirm the first one's returns; until then a scan is placed at its
-  // guess (nothing confirmed to match against).
+  // Standing, two more scans confirm the first one's returns; until then they are matched
+  // against its provisional returns.
   for (uint32_t seed : {51u, 52u}) {
     auto standing =
         (*registrar)
             ->AddPlanarLaserScan(ToCloud(CastFan(walls, t0, 0.01, seed)), PoseOf(t0), extrinsic);
     ASSERT_TRUE(standing.ok());
     EXPECT_EQ(standing->status, ScanStatus::kRegistered);
-    EXPECT_NE(standing->detail.find("not confirmed yet"), std::string::npos) << standing->detail;
+    EXPECT_NE(standing->detail.find("planar laser:"), std::string::npos) << standing->detail;
+    EXPECT_LT(standing->correction_m, 0.005) << standing->detail;
   }
 
   // The robot drove 0.3 m; the odometry says 0.33 m and 0.5° more.

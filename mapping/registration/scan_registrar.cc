@@ -647,7 +647,7 @@ class ScanRegistrar::Impl {
   // inserted into the laser map and the scan recorded as its session's (laser) anchor.
   ScanResult FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason, std::string detail,
                              const Pose2& pose);
-  // The laser map's first scan, or one before its returns are confirmed: placed at `guess`.
+  // The laser map's first scan: placed at `guess`, where it defines the map.
   ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess);
   // Matched against the laser map from `guess`, through the laser's acceptance gates.
   ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
@@ -1877,9 +1877,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
         absl::StrCat(s.returns.size(), " laser returns in the scan plane, need ", min_points),
         guess);
   }
-  if (laser_map_.confirmed_points() < static_cast<size_t>(min_points)) {
-    return PlaceAtLaserGuess(&s, guess);
-  }
+  if (laser_map_.empty()) return PlaceAtLaserGuess(&s, guess);
   return MatchLaserScan(&s, guess);
 }
 
@@ -1913,20 +1911,9 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
 
 ScanResult ScanRegistrar::Impl::PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess) {
   s->result.converged = true;
-  // The first scan defines the map; the next ones, until its returns are confirmed, keep the
-  // prior's pose and covariance.
-  if (laser_map_.empty()) {
-    s->covariance.setZero();
-  } else {
-    s->covariance = Predicted(s->odometry);
-    ClearTilt(&s->covariance);
-  }
-  return FinishLaserScan(
-      s, UnregisteredReason::kNone,
-      laser_map_.empty()
-          ? "first laser scan: defines the laser map at its guess"
-          : "the laser map's first returns are not confirmed yet: placed at its guess",
-      guess);
+  s->covariance.setZero();  // the first scan defines the map
+  return FinishLaserScan(s, UnregisteredReason::kNone,
+                         "first laser scan: defines the laser map at its guess", guess);
 }
 
 ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2& guess) {

@@ -72,24 +72,26 @@ class PlanarLaserE2ETest : public ::testing::Test {
     if (truth_ == nullptr) GTEST_SKIP() << "the simulation failed in SetUpTestSuite";
   }
 
-  static std::string Upload(const ServerProcess& server, const std::string& run) {
+  static std::string Upload(const ServerProcess& server, const std::string& run,
+                            const std::string& robot = "r1") {
     std::string out;
     EXPECT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "upload", "--server", server.address(), "--map",
-                          "lab", "--robot", "r1", "--sensor", "sr4000", "--wait-registered", run},
+                          "lab", "--robot", robot, "--sensor", "sr4000", "--wait-registered", run},
                          &out),
               0)
         << out;
     return out;
   }
 
-  // `hybridmap map trajectory lab [--sensor S]`, parsed.
+  // `hybridmap map trajectory lab [--sensor S] [--robot R]`, parsed.
   static std::vector<io::StampedPose> Trajectory(const ServerProcess& server,
-                                                 const std::string& sensor,
-                                                 const std::string& file) {
+                                                 const std::string& sensor, const std::string& file,
+                                                 const std::string& robot = "") {
     std::string out;
     std::vector<std::string> argv = {HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server",
                                      server.address(),   "lab"};
     if (!sensor.empty()) argv.insert(argv.end(), {"--sensor", sensor});
+    if (!robot.empty()) argv.insert(argv.end(), {"--robot", robot});
     EXPECT_EQ(RunCommand(argv, &out), 0) << out;
     { std::ofstream(file) << out; }
     auto poses = io::ReadTumFile(file);
@@ -203,6 +205,53 @@ TEST_F(PlanarLaserE2ETest, RestartHalfwayKeepsTheLaserMap) {
       kFrames / 2, err.ate_rmse_m, err.rotation_rmse_deg, second_err->ate_rmse_m);
   EXPECT_LE(err.ate_rmse_m, kMaxAteM);
   EXPECT_LE(second_err->ate_rmse_m, kMaxAteM);
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+// Two robots that send keyframes (a scan per metre or 30° of odometry, `simulate --keyframes
+// 1,30`) instead of a 10 Hz stream, one after the other into one map: route 0 from the lab's
+// west end, route 1 from its east end, so the second robot sees the east lab's partition from
+// the side the first did not. Every scan, laser and camera, is registered and both trajectories
+// are within the target with no alignment. Before the keyframe rule the first robot registered
+// 41 of its 68 scans (ATE 1.9 m); before the same-side pairing the second came out 20 cm off.
+TEST_F(PlanarLaserE2ETest, KeyframesOfTwoRobotsFromOppositeEndsShareOneMap) {
+  ServerProcess server(HYBRIDMAPD_PATH, dir_->File("keyframes.sqlite"), dir_->path());
+  ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
+  std::string out;
+  ASSERT_EQ(
+      RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"}, &out),
+      0)
+      << out;
+  for (const char* route : {"0", "1"}) {
+    const std::string run = dir_->File(std::string("keyframes") + route);
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                          HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "sr4000",
+                          "--frames", "600", "--keyframes", "1,30", "--seed", "1", "--robot", route,
+                          "--planar-laser", "--out", run},
+                         &out),
+              0)
+        << out;
+    const std::string robot = std::string("r") + route;
+    out = Upload(server, run, robot);
+    // "registered: N, unregistered: 0 of N scans (K planar-laser) in session ..."
+    EXPECT_NE(out.find("unregistered: 0 of"), std::string::npos) << out;
+    auto truth = io::ReadTumFile(run + "/groundtruth.txt");
+    ASSERT_TRUE(truth.ok()) << truth.status();
+    EXPECT_EQ(
+        Trajectory(server, "planar-laser", dir_->File("laser_" + robot + ".txt"), robot).size(),
+        truth->size());
+    const std::vector<io::StampedPose> camera =
+        Trajectory(server, "sr4000", dir_->File("camera_" + robot + ".txt"), robot);
+    ASSERT_EQ(camera.size(), truth->size());
+    auto err = mapping::ComputeTrajectoryError(io::PosesOf(camera), io::PosesOf(*truth));
+    ASSERT_TRUE(err.ok()) << err.status();
+    std::printf(
+        "service SR4000 + planar laser keyframes, robot %s: %zu keyframes, ATE RMSE %.4f m "
+        "(max %.4f m)\n",
+        robot.c_str(), truth->size(), err->ate_rmse_m, err->max_translation_m);
+    EXPECT_LE(err->ate_rmse_m, kMaxAteM) << robot;
+    EXPECT_LE(err->max_translation_m, 0.05) << robot;
+  }
   EXPECT_EQ(server.Terminate(), 0);
 }
 
