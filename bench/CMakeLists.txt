@@ -39,7 +39,7 @@ endif()
 if(TARGET hybridmap_hybrid_testing)
   add_executable(hybrid_recognition_diag hybrid_recognition_diag.cc)
   target_link_libraries(hybrid_recognition_diag PRIVATE
-    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_mapping_geometry)
+    hybridmap_hybrid hybridmap_hybrid_testing hybridmap_mapping_geometry hybridmap_io)
   target_compile_definitions(hybrid_recognition_diag PRIVATE
     HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   hybridmap_set_warnings(hybrid_recognition_diag)

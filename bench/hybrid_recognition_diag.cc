@@ -3,15 +3,19 @@
 // clusters holding its points (segmentation), the rank of its model among the VFH neighbours,
 // the best hypothesis of its model (pose error, coverage, precision, RMSE) and what won.
 //
-//   hybrid_recognition_diag [--east] [--all]
+//   hybrid_recognition_diag [--east] [--all] [--points FILE]
 // --east: the east lab of HybridLabTest (route 2, 8 stops, x >= 18.2 m); default the full
 // survey of hybrid_bench. --all: every object, not only the misses and wrong poses.
+// --points FILE: the pass on these map points instead (a PCD/PLY, e.g. `hybridmap map export
+// lab points.pcd` of the survey a hybridmapd registered: bench/fleet_survey.sh --objects),
+// scored against the same truth; the viewpoints stay the survey's true sensor poses.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
 #include <vector>
 
+#include "io/scan_io.h"
 #include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
 #include "mapping/hybrid/pass.h"
@@ -50,6 +54,7 @@ int Main(int argc, char** argv) {
   testing::SimulatedMapOptions mo;
   mo.scene_path = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
   bool all = false;
+  std::string points_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--east") {
@@ -57,6 +62,8 @@ int Main(int argc, char** argv) {
       mo.crop = Eigen::AlignedBox2d(Eigen::Vector2d(18.2, 0.0), Eigen::Vector2d(30.0, 15.0));
     } else if (a == "--all") {
       all = true;
+    } else if (a == "--points" && i + 1 < argc) {
+      points_path = argv[++i];
     } else {
       std::fprintf(stderr, "unknown argument %s\n", a.c_str());
       return 2;
@@ -69,6 +76,14 @@ int Main(int argc, char** argv) {
     std::fprintf(stderr, "%s %s\n", map.status().ToString().c_str(),
                  library.status().ToString().c_str());
     return 1;
+  }
+  if (!points_path.empty()) {
+    absl::StatusOr<core::PointCloud> points = io::ReadScanFile(points_path);
+    if (!points.ok()) {
+      std::fprintf(stderr, "%s\n", points.status().ToString().c_str());
+      return 1;
+    }
+    map->points = *std::move(points);
   }
   HybridOptions o;
   for (const core::Pose& p : map->sensor_poses) o.viewpoints.push_back(p.translation.cast<float>());
