@@ -1,4 +1,5 @@
 // Surfaces: greedy projection triangulation of unrecognised clusters, convex outlines of planes.
+#include <pcl/console/print.h>
 #include <pcl/features/normal_3d.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
@@ -7,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 
 #include "mapping/hybrid/internal.h"
 
@@ -83,6 +85,11 @@ core::TriangleMesh ToMesh(const std::vector<pcl::Vertices>& polygons,
 }  // namespace
 
 core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& o) {
+  // PCL's greedy triangulation warns on stderr for every fringe vertex it marks as a boundary
+  // ("Not enough neighbors are considered"), dozens of lines per hybrid pass of the daemon: the
+  // boundary is the outcome we want there, so PCL prints errors only.
+  static std::once_flag quiet;
+  std::call_once(quiet, [] { pcl::console::setVerbosityLevel(pcl::console::L_ERROR); });
   if (points.size() < 3) return core::TriangleMesh();
   const PointNormals::Ptr with_normals = OrientedNormals(points);
   if (with_normals->size() < 3) return core::TriangleMesh();
