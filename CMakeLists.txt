@@ -31,6 +31,10 @@ if(NOT HYBRIDMAP_REAL_DATA_DIR)
                            ABSOLUTE)
   endif()
 endif()
+include(GNUInstallDirs)
+# The model library and the scenes, installed (cmake --install) under DATADIR/hybridmap.
+set(HYBRIDMAP_INSTALL_DATADIR "${CMAKE_INSTALL_DATADIR}/hybridmap")
+set(HYBRIDMAP_INSTALL_FULL_DATADIR "${CMAKE_INSTALL_FULL_DATADIR}/hybridmap")
 include(cmake/CompilerOptions.cmake)
 include(cmake/Dependencies.cmake)
 
@@ -46,10 +50,37 @@ add_subdirectory(engine)
 add_subdirectory(service)
 add_subdirectory(server)
 add_subdirectory(client)
+add_subdirectory(web)
 add_subdirectory(cli)
 add_subdirectory(sim)
 if(HYBRIDMAP_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+
+# `cmake --install build [--prefix P]`: the two programs, the model library and the scenes, where
+# core/data_dirs.h looks for them.
+install(TARGETS hybridmapd hybridmap RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY models/ DESTINATION ${HYBRIDMAP_INSTALL_DATADIR}/models)
+install(DIRECTORY sim/scenes/ DESTINATION ${HYBRIDMAP_INSTALL_DATADIR}/sim/scenes)
+# The web viewer (`hybridmap web`): its page and the npm files it loads (scripts/setup installs
+# them into tools/node_modules; without them the viewer says so and the API still works).
+install(DIRECTORY web/page/ DESTINATION ${HYBRIDMAP_INSTALL_DATADIR}/web/page)
+set(HYBRIDMAP_NODE_MODULES "${PROJECT_SOURCE_DIR}/tools/node_modules")
+if(EXISTS "${HYBRIDMAP_NODE_MODULES}/three/package.json")
+  set(web_modules "${HYBRIDMAP_INSTALL_DATADIR}/web/node_modules")
+  install(FILES "${HYBRIDMAP_NODE_MODULES}/three/package.json"
+          "${HYBRIDMAP_NODE_MODULES}/three/LICENSE" DESTINATION ${web_modules}/three)
+  install(FILES "${HYBRIDMAP_NODE_MODULES}/three/build/three.module.js"
+          "${HYBRIDMAP_NODE_MODULES}/three/build/three.core.js"
+          DESTINATION ${web_modules}/three/build OPTIONAL)
+  foreach(addon controls/OrbitControls.js renderers/CSS2DRenderer.js)
+    get_filename_component(addon_dir "${addon}" DIRECTORY)
+    install(FILES "${HYBRIDMAP_NODE_MODULES}/three/examples/jsm/${addon}"
+            DESTINATION ${web_modules}/three/examples/jsm/${addon_dir})
+  endforeach()
+  install(FILES "${HYBRIDMAP_NODE_MODULES}/draco3d/draco_decoder_nodejs.js"
+          "${HYBRIDMAP_NODE_MODULES}/draco3d/draco_decoder.wasm"
+          "${HYBRIDMAP_NODE_MODULES}/draco3d/package.json" DESTINATION ${web_modules}/draco3d)
 endif()
 if(HYBRIDMAP_BUILD_BENCH AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt")
   add_subdirectory(bench)

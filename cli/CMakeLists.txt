@@ -5,6 +5,8 @@ add_library(hybridmap_cli STATIC
   hybrid_commands.cc
   map_commands.cc
   query_commands.cc
+  raster.cc
+  render_command.cc
   run_directory.cc
   upload_command.cc)
 find_package(PNG REQUIRED)  # `hybridmap render`
@@ -18,7 +20,7 @@ hybridmap_set_warnings(hybridmap_cli)
 
 add_executable(hybridmap hybridmap_main.cc)
 # sim/ registers `simulate` and `library` (defined after client/ in the top level; CMake resolves it).
-target_link_libraries(hybridmap PRIVATE hybridmap_cli hybridmap_sim_commands spdlog::spdlog)
+target_link_libraries(hybridmap PRIVATE hybridmap_cli hybridmap_sim_commands hybridmap_web spdlog::spdlog)
 hybridmap_set_warnings(hybridmap)
 
 if(HYBRIDMAP_BUILD_TESTS)

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <ctime>
+#include <exception>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -75,10 +76,23 @@ int RunApp(CLI::App& app, int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {
+    // Fail() printed its message before throwing the bare error; commands of other folders (sim/)
+    // throw theirs with the message, printed here: no failure ends without saying why.
+    if (e.what() != std::string(CLI::RuntimeError().what())) {
+      std::cerr << "error: " << e.what() << "\n";
+    }
     return e.get_exit_code();
   } catch (const CLI::ParseError& e) {
+    // "A subcommand is required" hides what was typed: name the words not understood.
+    if (!app.remaining().empty() && app.get_subcommands().empty()) {
+      std::cerr << "error: unknown command '" << app.remaining().front() << "'\n";
+    }
     const int code = app.exit(e);
     return code == 0 ? kExitOk : kExitBadArguments;
+  } catch (const std::exception& e) {
+    // Anything a command did not turn into a status (a file system or JSON error) still says what.
+    std::cerr << "error: " << e.what() << "\n";
+    return kExitFailure;
   }
   return kExitOk;
 }

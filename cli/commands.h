@@ -15,8 +15,10 @@ void AddObjectsCommand(CLI::App& app);
 void AddUploadCommand(CLI::App& app);
 // `eval ate ESTIMATE TRUTH [--baseline B]`.
 void AddEvalCommand(CLI::App& app);
-// `tiles`, `diff`, `watch`, `grid`, `render` (query_commands.cc).
+// `tiles`, `diff`, `watch`, `grid` (query_commands.cc).
 void AddQueryCommands(CLI::App& app);
+// `render` (render_command.cc).
+void AddRenderCommand(CLI::App& app);
 
 }  // namespace hybridmap::cli
 

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "cli/cli_common.h"
+#include "core/data_dirs.h"
 #include "core/hybrid_codec.h"
 #include "core/hybrid_size.h"
 
@@ -195,46 +196,17 @@ void PrintStats(const HybridArgs& args) {
 
 std::string DefaultModelsDir() {
   const char* env = std::getenv("HYBRIDMAP_MODELS");
-  return env != nullptr && *env != '\0' ? env : "models";
+  if (env != nullptr && *env != '\0') return env;
+  const std::string found = core::FindModelsDir();
+  return found.empty() ? "models" : found;
 }
 
 absl::StatusOr<FetchedHybridMap> FetchHybridMap(client::Client& client, const std::string& map_id,
                                                 int64_t version, bool with_clusters) {
-  FetchedHybridMap out;
-  out.version = version;
   std::vector<core::Layer> layers = {core::Layer::kStructure, core::Layer::kObjects,
                                      core::Layer::kMeshes};
   if (with_clusters) layers.push_back(core::Layer::kClusters);
-  for (core::Layer layer : layers) {
-    client::TileQuery query;
-    query.map_id = map_id;
-    query.layer = layer;
-    query.lod = 0;
-    query.version = out.version;
-    absl::StatusOr<client::TileList> list = client.ListTiles(query);
-    if (!list.ok()) return list.status();
-    out.version = list->version;  // every layer at the version the first answer resolved
-    for (const client::TileInfo& info : list->tiles) {
-      absl::StatusOr<client::Tile> tile = client.GetTile(map_id, info.key, out.version);
-      if (!tile.ok()) return tile.status();
-      ++out.tiles;
-      for (size_t i = 0; i < tile->parts.size(); ++i) {
-        const client::TilePartData& part = tile->parts[i];
-        (layer == core::Layer::kClusters ? out.cluster_stored_bytes : out.stored_bytes) +=
-            part.data.size();
-        if (part.codec != core::kHybridCodecName) {
-          return absl::UnimplementedError(absl::StrCat("tile ", info.key.ToString(), " part ", i,
-                                                       ": codec \"", part.codec, "\" is not ",
-                                                       core::kHybridCodecName));
-        }
-        if (absl::Status s = core::DecodeHybridPayload(part.data, {}, &out.map); !s.ok()) {
-          return absl::Status(
-              s.code(), absl::StrCat("tile ", info.key.ToString(), " part ", i, ": ", s.message()));
-        }
-      }
-    }
-  }
-  return out;
+  return FetchHybridLayers(client, map_id, version, layers);
 }
 
 void AddObjectsCommand(CLI::App& app) {

@@ -6,28 +6,25 @@
 #include <CLI/CLI.hpp>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "client/client.h"
+#include "client/hybrid_layers.h"
 #include "core/hybrid_map.h"
+#include "core/tile_key.h"
 
 namespace hybridmap::cli {
 
-struct FetchedHybridMap {
-  core::HybridMap map;
-  int64_t version = 0;        // the version read (0 asked = latest, resolved)
-  uint64_t stored_bytes = 0;  // encoded bytes of the tiles read, clusters not included
-  uint64_t cluster_stored_bytes = 0;
-  uint64_t tiles = 0;
-};
+using client::FetchedHybridMap;
+using client::FetchHybridLayers;
 
 // Reads the hybrid layers (structure, objects, meshes; clusters too when asked) of `map_id` at
 // `version` (0: latest) through the Query service and decodes them (core/hybrid_codec.h).
 absl::StatusOr<FetchedHybridMap> FetchHybridMap(client::Client& client, const std::string& map_id,
                                                 int64_t version, bool with_clusters);
-
 // Where library models are read from when a command needs their meshes: --models, else
-// $HYBRIDMAP_MODELS, else "models".
+// $HYBRIDMAP_MODELS, else the library found (core/data_dirs.h), else "models".
 std::string DefaultModelsDir();
 
 // `objects MAP [--version V] [--json]`.

@@ -5,6 +5,7 @@
 #include "cli/cli_common.h"
 #include "cli/commands.h"
 #include "sim/sim_commands.h"
+#include "web/web_command.h"
 
 int main(int argc, char** argv) {
   spdlog::set_default_logger(spdlog::stderr_color_mt("hybridmap"));
@@ -21,7 +22,9 @@ int main(int argc, char** argv) {
   hybridmap::cli::AddUploadCommand(app);
   hybridmap::cli::AddEvalCommand(app);
   hybridmap::cli::AddQueryCommands(app);
+  hybridmap::cli::AddRenderCommand(app);
   hybridmap::sim::AddSimulateCommand(app);
   hybridmap::sim::AddLibraryCommand(app);
+  hybridmap::web::AddWebCommand(app);
   return hybridmap::cli::RunApp(app, argc, argv);
 }

@@ -1,5 +1,4 @@
-// `hybridmap tiles|diff|watch|grid|render`: reading a map at a version (docs/query.md).
-#include <png.h>
+// `hybridmap tiles|diff|watch|grid`: reading a map at a version (docs/query.md).
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -19,6 +18,7 @@
 #include "absl/strings/str_format.h"
 #include "cli/cli_common.h"
 #include "cli/commands.h"
+#include "cli/hybrid_commands.h"
 #include "client/client.h"
 #include "core/draco_codec.h"
 
@@ -43,9 +43,10 @@ struct QueryArgs {
   double resolution_m = 0.05;
   double min_z = 0.0;
   double max_z = 0.0;
+  bool band_given = false;      // grid: --min-z or --max-z given
+  double robot_height_m = 2.0;  // grid: the default band's top above the floor
   double max_range_m = 0.0;
   std::string out;
-  int max_pixels = 2048;
 };
 
 std::string HashHex(uint64_t hash) { return absl::StrFormat("%016x", hash); }
@@ -279,6 +280,85 @@ absl::Status WritePgmYaml(const client::OccupancyGrid& grid, const std::string& 
   return absl::OkStatus();
 }
 
+// The obstacle band the grid is computed with, and where it came from.
+struct Band {
+  double min_z = 0.0, max_z = 0.0;  // both 0: every z
+  std::string source;               // "given", "floor" or "none"
+  double floor_z = 0.0;             // source "floor": the floor plane's height at the box centre
+};
+
+// The default band's bottom above the floor: the floor's own points (and its noise) are not
+// obstacles.
+constexpr double kBandAboveFloorM = 0.1;
+
+// --min-z/--max-z when given; else floor + kBandAboveFloorM .. floor + --robot-height from the
+// floor plane with the most inliers of the structure layer at `version`; else every z.
+Band ObstacleBand(const QueryArgs& args, client::Client& client, const client::BoundingBox& box) {
+  if (args.band_given) return Band{args.min_z, args.max_z, "given"};
+  absl::StatusOr<FetchedHybridMap> structure =
+      FetchHybridLayers(client, args.map_id, args.version, {core::Layer::kStructure});
+  if (!structure.ok()) Fail(structure.status(), kExitFailure);
+  const core::StructurePlane* floor = nullptr;
+  for (const core::StructurePlane& p : structure->map.planes) {
+    if (p.kind == core::PlaneKind::kFloor &&
+        (floor == nullptr || p.inliers.size() > floor->inliers.size())) {
+      floor = &p;
+    }
+  }
+  if (floor == nullptr || std::abs(floor->coefficients.z()) < 0.5) return Band{0.0, 0.0, "none"};
+  const Eigen::Vector3d centre = 0.5 * (box.min + box.max);
+  const Eigen::Vector4d& c = floor->coefficients;
+  const double floor_z = -(c.x() * centre.x() + c.y() * centre.y() + c.w()) / c.z();
+  // (a floor a fraction of a millimetre below 0 is printed as 0.00, not -0.00)
+  const double shown_z = std::abs(floor_z) < 5e-3 ? 0.0 : floor_z;
+  return Band{floor_z + kBandAboveFloorM, floor_z + args.robot_height_m, "floor", shown_z};
+}
+
+std::string BandText(const Band& band) {
+  if (band.source == "floor") {
+    return absl::StrFormat(
+        "obstacle band z %.2f..%.2f m (floor plane at %.2f m: +%.1f m to + robot height %.1f m)",
+        band.min_z, band.max_z, band.floor_z, kBandAboveFloorM, band.max_z - band.floor_z);
+  }
+  if (band.source == "given") {
+    if (band.min_z == 0.0 && band.max_z == 0.0) return "obstacle band: every z (given)";
+    return absl::StrFormat("obstacle band z %.2f..%.2f m (given)", band.min_z, band.max_z);
+  }
+  return "obstacle band: every z (no floor plane in the hybrid layers yet; give --min-z/--max-z)";
+}
+
+void PrintGrid(const QueryArgs& args, const client::OccupancyGrid& grid, const Band& band,
+               const std::string& base) {
+  if (args.json) {
+    std::cout << nlohmann::json{{"map_id", grid.map_id},
+                                {"version", grid.version},
+                                {"width", grid.width},
+                                {"height", grid.height},
+                                {"resolution_m", grid.resolution_m},
+                                {"origin", {grid.origin.x(), grid.origin.y()}},
+                                {"occupied", grid.occupied},
+                                {"free", grid.free},
+                                {"poses", grid.poses},
+                                {"lod", grid.lod},
+                                {"band",
+                                 {{"min_z", band.min_z},
+                                  {"max_z", band.max_z},
+                                  {"source", band.source},
+                                  {"floor_z", band.floor_z}}},
+                                {"pgm", base + ".pgm"},
+                                {"yaml", base + ".yaml"}}
+                     .dump(2)
+              << "\n";
+    return;
+  }
+  std::cout << absl::StrFormat(
+      "grid of map %s at version %d: %d x %d cells of %g m, %d occupied, %d free, %d unknown "
+      "(rays from %d poses, lod %d) -> %s.pgm, %s.yaml\n%s\n",
+      grid.map_id, grid.version, grid.width, grid.height, grid.resolution_m, grid.occupied,
+      grid.free, grid.cells.size() - grid.occupied - grid.free, grid.poses, grid.lod, base, base,
+      BandText(band));
+}
+
 void Grid(const QueryArgs& args) {
   CheckMap(args);
   std::optional<client::BoundingBox> box = BoxArg(args);
@@ -292,12 +372,13 @@ void Grid(const QueryArgs& args) {
     }
     box = client::BoundingBox{info->bounds_min, info->bounds_max};
   }
+  const Band band = ObstacleBand(args, client, *box);
   client::GridQuery query;
   query.map_id = args.map_id;
   query.bbox = *box;
   query.resolution_m = args.resolution_m;
-  query.min_z = args.min_z;
-  query.max_z = args.max_z;
+  query.min_z = band.min_z;
+  query.max_z = band.max_z;
   query.max_range_m = args.max_range_m;
   query.version = args.version;
   absl::StatusOr<client::OccupancyGrid> grid = client.GetOccupancyGrid(query);
@@ -309,196 +390,7 @@ void Grid(const QueryArgs& args) {
     }
   }
   if (absl::Status s = WritePgmYaml(*grid, base); !s.ok()) Fail(s, kExitFailure);
-  if (args.json) {
-    std::cout << nlohmann::json{{"map_id", grid->map_id},
-                                {"version", grid->version},
-                                {"width", grid->width},
-                                {"height", grid->height},
-                                {"resolution_m", grid->resolution_m},
-                                {"origin", {grid->origin.x(), grid->origin.y()}},
-                                {"occupied", grid->occupied},
-                                {"free", grid->free},
-                                {"poses", grid->poses},
-                                {"lod", grid->lod},
-                                {"pgm", base + ".pgm"},
-                                {"yaml", base + ".yaml"}}
-                     .dump(2)
-              << "\n";
-    return;
-  }
-  std::cout << absl::StrFormat(
-      "grid of map %s at version %d: %d x %d cells of %g m, %d occupied, %d free, %d unknown "
-      "(rays from %d poses, lod %d) -> %s.pgm, %s.yaml\n",
-      grid->map_id, grid->version, grid->width, grid->height, grid->resolution_m, grid->occupied,
-      grid->free, grid->cells.size() - grid->occupied - grid->free, grid->poses, grid->lod, base,
-      base);
-}
-
-// --- render -----------------------------------------------------------------------------------
-
-// Colour of each layer, RGB.
-constexpr std::array<std::array<uint8_t, 3>, core::kLayerCount> kLayerColours = {{
-    {{150, 150, 150}},  // points: grey (shaded by height)
-    {{40, 90, 220}},    // structure: blue
-    {{220, 40, 40}},    // objects: red
-    {{40, 170, 60}},    // meshes: green
-    {{240, 150, 20}},   // clusters: orange
-}};
-
-absl::Status WritePng(const std::string& path, uint32_t width, uint32_t height,
-                      const std::vector<uint8_t>& rgb) {
-  std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "wb"), &std::fclose);
-  if (!file) return absl::UnavailableError(absl::StrCat("cannot open ", path));
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
-  png_infop info = png != nullptr ? png_create_info_struct(png) : nullptr;
-  if (png == nullptr || info == nullptr) {
-    png_destroy_write_struct(&png, &info);
-    return absl::InternalError("libpng could not start");
-  }
-  if (setjmp(png_jmpbuf(png))) {
-    png_destroy_write_struct(&png, &info);
-    return absl::UnavailableError(absl::StrCat("libpng failed writing ", path));
-  }
-  png_init_io(png, file.get());
-  png_set_IHDR(png, info, width, height, 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
-               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-  png_write_info(png, info);
-  for (uint32_t y = 0; y < height; ++y) {
-    png_write_row(png, const_cast<png_bytep>(&rgb[static_cast<size_t>(y) * width * 3]));
-  }
-  png_write_end(png, nullptr);
-  png_destroy_write_struct(&png, &info);
-  return absl::OkStatus();
-}
-
-// Grey of a point of the points layer, by its height in the box: the lowest kLowestGrey, the
-// highest kLowestGrey - kGreySpan (darker is higher).
-constexpr int kLowestGrey = 200;
-constexpr int kGreySpan = 170;
-// A box of no height shades every point as the lowest: its height is taken as at least this.
-constexpr double kMinShadeExtentM = 1e-6;
-
-// The top view being painted: one pixel per pixel_m square of the box, row 0 at max y, white.
-struct Canvas {
-  client::BoundingBox box;
-  Eigen::Vector3d extent;
-  double pixel_m = 0.0;
-  uint32_t width = 0, height = 0;
-  std::vector<uint8_t> rgb;
-  std::vector<float> top;  // per pixel, the height of the last point drawn (-inf: none)
-};
-
-// The canvas over `box`: pixels of --resolution, coarser when --max-pixels needs it.
-Canvas CanvasOver(const client::BoundingBox& box, const QueryArgs& args) {
-  Canvas c;
-  c.box = box;
-  c.extent = box.max - box.min;
-  double pixel = args.resolution_m;
-  pixel = std::max(pixel, std::max(c.extent.x(), c.extent.y()) / args.max_pixels);
-  c.pixel_m = pixel;
-  c.width = static_cast<uint32_t>(std::max(1.0, std::ceil(c.extent.x() / pixel)));
-  c.height = static_cast<uint32_t>(std::max(1.0, std::ceil(c.extent.y() / pixel)));
-  c.rgb.assign(static_cast<size_t>(c.width) * c.height * 3, 255);
-  c.top.assign(static_cast<size_t>(c.width) * c.height, -INFINITY);
-  return c;
-}
-
-// Paints the points of `cloud` inside the box in the colour of layer `l` (points: grey by height,
-// the highest one of a pixel wins; other layers over them). Returns the points painted.
-size_t Paint(const core::PointCloud& cloud, int l, Canvas* canvas) {
-  const client::BoundingBox& box = canvas->box;
-  const double pixel = canvas->pixel_m;
-  const uint32_t width = canvas->width, height = canvas->height;
-  size_t drawn = 0;
-  for (const Eigen::Vector3f& p : cloud.points) {
-    const double fx = (p.x() - box.min.x()) / pixel;
-    const double fy = (box.max.y() - p.y()) / pixel;  // row 0 at the top (max y)
-    if (fx < 0 || fy < 0 || fx >= width || fy >= height || p.z() < box.min.z() ||
-        p.z() > box.max.z()) {
-      continue;
-    }
-    const size_t i = static_cast<size_t>(fy) * width + static_cast<size_t>(fx);
-    if (l == 0 && p.z() < canvas->top[i]) continue;  // points: the highest one wins
-    canvas->top[i] = p.z();
-    std::array<uint8_t, 3> c = kLayerColours[static_cast<size_t>(l)];
-    if (l == 0) {
-      const double shade = std::clamp(
-          (p.z() - box.min.z()) / std::max(canvas->extent.z(), kMinShadeExtentM), 0.0, 1.0);
-      const auto g = static_cast<uint8_t>(kLowestGrey - kGreySpan * shade);
-      c = {g, g, g};
-    }
-    std::copy(c.begin(), c.end(), canvas->rgb.begin() + static_cast<std::ptrdiff_t>(i * 3));
-    ++drawn;
-  }
-  return drawn;
-}
-
-// --bbox, else the map's bounds; ends the command when the map is empty.
-client::BoundingBox RenderBox(const QueryArgs& args, const client::MapInfo& info) {
-  std::optional<client::BoundingBox> box = BoxArg(args);
-  if (box.has_value()) return *box;
-  if ((info.bounds_min.array() > info.bounds_max.array()).any()) {
-    Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " is empty; nothing to render")),
-         kExitFailure);
-  }
-  return client::BoundingBox{info.bounds_min, info.bounds_max};
-}
-
-void PrintRendered(const QueryArgs& args, const Canvas& canvas, int64_t version, size_t drawn,
-                   size_t skipped_tiles) {
-  if (args.json) {
-    std::cout << nlohmann::json{{"map_id", args.map_id},          {"version", version},
-                                {"width", canvas.width},          {"height", canvas.height},
-                                {"pixel_m", canvas.pixel_m},      {"points_drawn", drawn},
-                                {"skipped_parts", skipped_tiles}, {"png", args.out}}
-                     .dump(2)
-              << "\n";
-    return;
-  }
-  std::cout << absl::StrFormat(
-      "rendered map %s at version %d: %d x %d px of %g m, %d points -> %s\n", args.map_id, version,
-      canvas.width, canvas.height, canvas.pixel_m, drawn, args.out);
-}
-
-void Render(const QueryArgs& args) {
-  CheckMap(args);
-  client::Client client(client::CreateChannel(args.server));
-  absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
-  if (!info.ok()) Fail(info.status(), kExitFailure);
-  Canvas canvas = CanvasOver(RenderBox(args, *info), args);
-
-  client::TileQuery query;
-  query.map_id = args.map_id;
-  query.bbox = canvas.box;
-  query.lod = args.lod;
-  query.version = args.version;
-  int64_t version = args.version;
-  size_t drawn = 0, skipped_tiles = 0;
-  core::DracoDecodeLimits limits;
-  // Points first, other layers painted over them.
-  for (int l = 0; l < core::kLayerCount; ++l) {
-    query.layer = static_cast<core::Layer>(l);
-    query.version = version;
-    absl::StatusOr<client::TileList> list = client.ListTiles(query);
-    if (!list.ok()) Fail(list.status(), kExitFailure);
-    version = list->version;
-    for (const client::TileInfo& t : list->tiles) {
-      absl::StatusOr<client::Tile> tile = client.GetTile(args.map_id, t.key, version);
-      if (!tile.ok()) Fail(tile.status(), kExitFailure);
-      for (const client::TilePartData& part : tile->parts) {
-        absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(part.data, limits);
-        if (!cloud.ok()) {
-          ++skipped_tiles;  // not a point cloud (structured records of a later layer)
-          continue;
-        }
-        drawn += Paint(*cloud, l, &canvas);
-      }
-    }
-  }
-  if (absl::Status s = WritePng(args.out, canvas.width, canvas.height, canvas.rgb); !s.ok()) {
-    Fail(s, kExitFailure);
-  }
-  PrintRendered(args, canvas, version, drawn, skipped_tiles);
+  PrintGrid(args, *grid, band, base);
 }
 
 void AddCommon(CLI::App* command, QueryArgs* args, bool with_version = true) {
@@ -549,24 +441,23 @@ void AddQueryCommands(CLI::App& app) {
       "grid", "2D occupancy grid of the points layer as ROS map_server PGM + YAML");
   AddCommon(grid, args.get());
   grid->add_option("--resolution", args->resolution_m, "cell edge, metres")->capture_default_str();
-  grid->add_option("--min-z", args->min_z, "obstacle band bottom, metres");
-  grid->add_option("--max-z", args->max_z, "obstacle band top, metres (both 0: every z)");
+  CLI::Option* min_z =
+      grid->add_option("--min-z", args->min_z,
+                       "obstacle band bottom, metres (default: 0.1 m above the map's floor plane)");
+  CLI::Option* max_z = grid->add_option(
+      "--max-z", args->max_z,
+      "obstacle band top, metres (default: floor + --robot-height; both 0: every z)");
+  grid->add_option("--robot-height", args->robot_height_m,
+                   "the default band's top above the floor plane, metres")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   grid->add_option("--max-range", args->max_range_m, "ray length for free space (0: 10 m)");
   grid->add_option("--out", args->out, "output base name: writes BASE.pgm and BASE.yaml")
       ->required();
-  grid->callback([args] { Grid(*args); });
-
-  CLI::App* render = app.add_subcommand(
-      "render", "top-down PNG of the map, coloured by layer (points shaded by height)");
-  AddCommon(render, args.get());
-  render->add_option("--pixel", args->resolution_m, "pixel edge, metres")->capture_default_str();
-  render->add_option("--max-pixels", args->max_pixels, "longest side at most, pixels")
-      ->check(CLI::Range(16, 16384))
-      ->capture_default_str();
-  render->add_option("--lod", args->lod, "level of detail 0..3")
-      ->check(CLI::Range(0, core::kLodCount - 1));
-  render->add_option("--out", args->out, "output PNG")->required();
-  render->callback([args] { Render(*args); });
+  grid->callback([args, min_z, max_z] {
+    args->band_given = min_z->count() + max_z->count() > 0;
+    Grid(*args);
+  });
 }
 
 }  // namespace hybridmap::cli

@@ -2,6 +2,7 @@
 add_library(hybridmap_client STATIC
   backoff.cc
   client.cc
+  hybrid_layers.cc
   proto_conversion.cc
   scan_message.cc
   scan_uploader.cc)

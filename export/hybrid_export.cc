@@ -27,18 +27,6 @@ Eigen::Vector3f PlaneColour(core::PlaneKind kind) {
   return {1.0f, 0.0f, 1.0f};
 }
 
-const char* PlaneKindName(core::PlaneKind kind) {
-  switch (kind) {
-    case core::PlaneKind::kFloor:
-      return "floor";
-    case core::PlaneKind::kCeiling:
-      return "ceiling";
-    case core::PlaneKind::kWall:
-      return "wall";
-  }
-  return "plane";
-}
-
 namespace {
 absl::Status CheckFinite(const std::vector<Eigen::Vector3f>& pts, const std::string& what) {
   for (size_t i = 0; i < pts.size(); ++i) {

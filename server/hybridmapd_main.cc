@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "absl/synchronization/mutex.h"
+#include "core/data_dirs.h"
 #include "engine/commit_listener.h"
 #include "engine/hybrid_models.h"
 #include "engine/hybrid_scheduler.h"
@@ -35,6 +36,8 @@ namespace {
 // Exit codes.
 constexpr int kExitOk = 0;
 constexpr int kExitUsage = 2;
+// --models none: no built-in model library (only uploaded models are recognised).
+constexpr char kNoModels[] = "none";
 constexpr int kExitStartup = 3;
 
 bool WritePortFile(const std::string& path, int port) {
@@ -267,7 +270,8 @@ void AddFlags(CLI::App& app, Flags* f) {
   app.add_option("--durability", f->durability,
                  "full (survive power loss) | normal (survive crash)");
   app.add_option("--models", f->models_dir,
-                 "built-in model library (a models/ dir with library.json)");
+                 "built-in model library (a models/ dir with library.json; default: the one of the "
+                 "build tree or the install, see core/data_dirs.h; none: only uploaded models)");
   app.add_option("--hybrid-pass", f->hybrid_pass, "on|off: the background hybrid pass")
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-settle-ms", f->hybrid_settle_ms,
@@ -314,6 +318,15 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   }
 }
 
+// models_dir "none": no built-in library; empty: the one found (core/data_dirs.h), if any.
+void ResolveModelsDir(service::DaemonOptions* options) {
+  if (options->models_dir == kNoModels) {
+    options->models_dir.clear();
+  } else if (options->models_dir.empty()) {
+    options->models_dir = core::FindModelsDir();
+  }
+}
+
 }  // namespace
 }  // namespace hybridmap
 
@@ -339,6 +352,7 @@ int main(int argc, char** argv) {
     options = *loaded;
   }
   hybridmap::ApplyFlags(flags, &options);
+  hybridmap::ResolveModelsDir(&options);
   if (absl::Status s = hybridmap::service::ValidateDaemonOptions(options); !s.ok()) {
     std::fprintf(stderr, "hybridmapd: %s\n", std::string(s.message()).c_str());
     return hybridmap::kExitUsage;

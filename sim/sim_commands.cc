@@ -7,7 +7,9 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "core/data_dirs.h"
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
 #include "sim/model_library.h"
@@ -54,8 +56,14 @@ void AddLibraryCommand(CLI::App& app) {
 
 namespace {
 
+// The lab of the scenes directory found (core/data_dirs.h); empty when there is none.
+std::string DefaultScene() {
+  const std::string dir = core::FindScenesDir();
+  return dir.empty() ? std::string() : dir + "/lab.json";
+}
+
 struct SimulateArgs {
-  std::string scene = "sim/scenes/lab.json";
+  std::string scene = DefaultScene();
   std::string sensor = "lms200";
   std::string mode;  // empty: by sensor
   std::string out;
@@ -145,8 +153,17 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
     o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
   }
+  if (args.scene.empty()) {
+    return absl::NotFoundError(
+        absl::StrCat("simulate: no --scene given and no scenes directory found (looked in ",
+                     absl::StrJoin(core::ScenesDirCandidates(), ", "), "; set $",
+                     core::kDataDirEnvVar, " or install with cmake --install)"));
+  }
   absl::StatusOr<Scene> scene = LoadScene(args.scene);
-  if (!scene.ok()) return scene.status();
+  if (!scene.ok()) {
+    return absl::Status(scene.status().code(),
+                        absl::StrCat("simulate: --scene: ", scene.status().message()));
+  }
   if (!args.server.empty()) return RunLive(args, *scene);
   if (args.out.empty())
     return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");

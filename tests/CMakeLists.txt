@@ -137,3 +137,9 @@ set_tests_properties(function_length PROPERTIES TIMEOUT 120 LABELS lint)
 add_test(NAME bench_report_test
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/bench_report_test.py)
 set_tests_properties(bench_report_test PROPERTIES TIMEOUT 120 LABELS tools)
+
+# Every failure of the CLI says what failed and why; the scenes and models are found by default.
+add_test(NAME cli_messages
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/e2e/cli_messages_test.py
+          --cli-bin $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>)
+set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)

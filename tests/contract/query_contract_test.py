@@ -52,9 +52,11 @@ def room(extra=False):
 
 class Server(base.Server):
     """base.Server with extra daemon flags: the hybrid pass is off, so that only the scans this
-    test uploads commit versions (the pass would add versions at times the test does not know)."""
+    test uploads commit versions (the pass would add versions at times the test does not know);
+    no built-in model library (the daemon's default is the one it finds), so that this test's
+    uploaded models (e.g. "stool") are not refused as replacing a built-in one."""
 
-    def __init__(self, binary, db, workdir, extra=("--hybrid-pass", "off")):
+    def __init__(self, binary, db, workdir, extra=("--hybrid-pass", "off", "--models", "none")):
         import subprocess
         real = subprocess.Popen
         base.subprocess.Popen = lambda args, **kw: real(list(args) + list(extra), **kw)

@@ -334,6 +334,46 @@ class HybridPassE2ETest : public ::testing::Test {
         << out;
     return json::parse(out, nullptr, false);
   }
+  // `grid` with its defaults takes its obstacle band from the floor plane (floor + 0.1 m to floor +
+  // 2 m) and says so; its free-space fraction is within 5 % of the grid with the band given by
+  // hand (0.1..1.8 m; the lab's floor is at z = 0), while every z (the old default) leaves no
+  // cell free.
+  void ExpectDefaultGridBandsFromTheFloor(const ServerProcess& server) {
+    json grids[3];
+    const std::vector<std::vector<std::string>> bands = {
+        {}, {"--min-z", "0.1", "--max-z", "1.8"}, {"--min-z", "0", "--max-z", "0"}};
+    for (size_t i = 0; i < bands.size(); ++i) {
+      std::vector<std::string> argv = {HYBRIDMAP_CLI_PATH,
+                                       "grid",
+                                       "--server",
+                                       server.address(),
+                                       "lab",
+                                       "--json",
+                                       "--out",
+                                       dir_.File("grid" + std::to_string(i))};
+      argv.insert(argv.end(), bands[i].begin(), bands[i].end());
+      std::string out;
+      ASSERT_EQ(RunCommand(argv, &out), 0) << out;
+      grids[i] = json::parse(out);
+    }
+    const auto free_fraction = [](const json& g) {
+      return g["free"].get<double>() / (g["width"].get<double>() * g["height"].get<double>());
+    };
+    EXPECT_EQ(grids[0]["band"]["source"], "floor");
+    EXPECT_NEAR(grids[0]["band"]["floor_z"].get<double>(), 0.0, 0.03);
+    EXPECT_NEAR(grids[0]["band"]["min_z"].get<double>(), 0.1, 0.03);
+    EXPECT_NEAR(grids[0]["band"]["max_z"].get<double>(), 2.0, 0.03);
+    EXPECT_EQ(grids[1]["band"]["source"], "given");
+    ASSERT_GT(free_fraction(grids[1]), 0.02);
+    EXPECT_NEAR(free_fraction(grids[0]), free_fraction(grids[1]), 0.05 * free_fraction(grids[1]));
+    EXPECT_EQ(grids[2]["free"], 0) << "every z: the floor is an obstacle everywhere";
+    std::string text;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "grid", "--server", server.address(), "lab", "--out",
+                          dir_.File("grid_text")},
+                         &text),
+              0);
+    EXPECT_NE(text.find("obstacle band z 0.10..2.00 m (floor plane at"), std::string::npos) << text;
+  }
   bool WaitHybridCurrent(const ServerProcess& server, int timeout_s) {
     for (int i = 0; i < timeout_s * 4; ++i) {
       const json info = Info(server);
@@ -433,6 +473,7 @@ TEST_F(HybridPassE2ETest, PassRunsAfterRegistrationResumesAfterRestartAndCommits
             0)
       << "an unknown map fails the command (the message goes to stderr)";
   EXPECT_EQ(Info(server)["version"], version_before);
+  ExpectDefaultGridBandsFromTheFloor(server);
   EXPECT_EQ(server.Terminate(), 0);
 }
 
