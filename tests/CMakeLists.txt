@@ -143,3 +143,16 @@ add_test(NAME cli_messages
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/e2e/cli_messages_test.py
           --cli-bin $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>)
 set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)
+
+# The web viewer in headless chromium (puppeteer-core from tools/node_modules): console errors,
+# pixels, objects drawn, live updates within 2 s, the version slider. Screenshots are kept in
+# build/web_test/. Skipped (exit 77) where chromium is absent.
+find_program(HYBRIDMAP_NODE_WEB node)
+if(HYBRIDMAP_NODE_WEB)
+  add_test(NAME viewer_browser
+    COMMAND ${HYBRIDMAP_NODE_WEB} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/viewer_browser_test.mjs
+            --cli $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>
+            --artefacts ${CMAKE_BINARY_DIR}/web_test)
+  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 120 LABELS "e2e;browser"
+    SKIP_RETURN_CODE 77)
+endif()

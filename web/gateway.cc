@@ -48,17 +48,23 @@ int HttpStatus(absl::StatusCode code) {
   }
 }
 
+// httplib compresses "application/json" and "text/*" answers with brotli when the browser accepts
+// it: seconds for a megabyte, for nothing on loopback. These types, with their charset, are not
+// in its list.
+constexpr char kJsonType[] = "application/json; charset=utf-8";
+constexpr char kJavaScriptType[] = "application/javascript; charset=utf-8";
+
 void SendError(const absl::Status& status, httplib::Response& res) {
   res.status = HttpStatus(status.code());
   res.set_content(json{{"error", std::string(status.message())},
                        {"code", absl::StatusCodeToString(status.code())}}
                       .dump(),
-                  "application/json");
+                  kJsonType);
 }
 
 void SendJson(const json& body, httplib::Response& res) {
   res.set_header("Cache-Control", "no-store");
-  res.set_content(body.dump(), "application/json");
+  res.set_content(body.dump(), kJsonType);
 }
 
 // Query parameters, checked: an unparsable one is INVALID_ARGUMENT naming it.
@@ -343,7 +349,7 @@ Gateway::Gateway(GatewayOptions options) : impl_(std::make_unique<Impl>(std::mov
   impl_->Routes();
   httplib::Server& http = impl_->http;
   http.set_file_extension_and_mimetype_mapping("wasm", "application/wasm");
-  http.set_file_extension_and_mimetype_mapping("js", "text/javascript");
+  http.set_file_extension_and_mimetype_mapping("js", kJavaScriptType);
   if (!impl_->options.page_dir.empty()) http.set_mount_point("/", impl_->options.page_dir);
   if (!impl_->options.node_modules_dir.empty()) {
     for (const char* package : {"three", "draco3d"}) {

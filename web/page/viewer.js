@@ -19,9 +19,14 @@ const CHANGED = 0xff00cc;
 const $ = (id) => document.getElementById(id);
 const state = {
   mapId: null, info: null, versions: [], version: 0, live: true, ready: false, loads: 0,
-  floorZ: 0, bytesLoaded: 0, pointsDrawn: 0, objectsDrawn: 0, structureDrawn: 0, meshesDrawn: 0,
-  trajectoryPoses: 0, changedTiles: 0, changedObjects: 0, frames: 0, errors: [],
+  floorZ: 0, ceilingZ: Infinity, bytesLoaded: 0, pointsDrawn: 0, objectsDrawn: 0, structureDrawn: 0, meshesDrawn: 0,
+  trajectoryPoses: 0, changedTiles: 0, changedObjects: 0, frames: 0, errors: [], events: 0,
+  streamErrors: 0, streamOpens: 0,
 };
+// Points above the lowest ceiling (less this) are hidden while "hide ceilings" is on: seen from
+// above they would cover the map.
+const CEILING_CLEARANCE_M = 0.08;
+const ceilingClip = new THREE.Plane(new THREE.Vector3(0, 0, -1), Infinity);
 const cache = new Map();   // "lod/ix/iy/iz/hash" -> THREE.Points (kept across versions)
 const drawn = new Map();   // "ix/iy/iz" -> cache key drawn now
 let draco = null;
@@ -35,6 +40,7 @@ async function api(path) {
 
 // --- scene --------------------------------------------------------------------------------
 const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+renderer.localClippingEnabled = true;
 renderer.setPixelRatio(window.devicePixelRatio);
 renderer.setSize(window.innerWidth, window.innerHeight);
 $('view').appendChild(renderer.domElement);
@@ -103,12 +109,14 @@ function decodePoints(bytes) {
     if (!status.ok()) throw new Error(`draco: ${status.error_msg()}`);
     const n = cloud.num_points();
     const attribute = decoder.GetAttribute(cloud, decoder.GetAttributeId(cloud, draco.POSITION));
-    const values = new draco.DracoFloat32Array();
-    decoder.GetAttributeFloatForAllPoints(cloud, attribute, values);
-    const positions = new Float32Array(n * 3);
-    for (let i = 0; i < n * 3; i++) positions[i] = values.GetValue(i);
-    draco.destroy(values);
-    return positions;
+    const bytes = n * 3 * 4;
+    const at = draco._malloc(bytes);
+    try {
+      decoder.GetAttributeDataArrayForAllPoints(cloud, attribute, draco.DT_FLOAT32, bytes, at);
+      return new Float32Array(draco.HEAPF32.buffer, at, n * 3).slice();
+    } finally {
+      draco._free(at);
+    }
   } finally {
     draco.destroy(cloud);
     draco.destroy(buffer);
@@ -138,7 +146,8 @@ async function loadTile(tile, version) {
   const geometry = new THREE.BufferGeometry();
   geometry.setAttribute('position', new THREE.BufferAttribute(positions, 3));
   geometry.setAttribute('color', new THREE.BufferAttribute(colours, 3));
-  const points = new THREE.Points(geometry, new THREE.PointsMaterial({ size: 2, sizeAttenuation: false, vertexColors: true }));
+  const points = new THREE.Points(geometry, new THREE.PointsMaterial({
+    size: 2, sizeAttenuation: false, vertexColors: true, clippingPlanes: [ceilingClip] }));
   points.userData = { cached: true, count: total / 3 };
   cache.set(id, points);
   return id;
@@ -229,12 +238,26 @@ function drawHybrid(hybrid, changedObjects) {
     const t = controls.target;
     state.floorZ = -(a * t.x + b * t.y + d) / c;
   }
-  for (const plane of hybrid.structure) groups.structure.add(planeMesh(plane));
+  const ceilings = hybrid.structure.filter((p) => p.kind === 'ceiling')
+    .map((p) => -(p.coefficients[0] * controls.target.x + p.coefficients[1] * controls.target.y + p.coefficients[3]) / p.coefficients[2]);
+  state.ceilingZ = ceilings.length > 0 ? Math.min(...ceilings) : Infinity;
+  clipCeilings();
+  for (const plane of hybrid.structure) {
+    const mesh = planeMesh(plane);
+    if (plane.kind === 'ceiling') mesh.userData.ceiling = true;
+    groups.structure.add(mesh);
+  }
   for (const o of hybrid.objects) groups.objects.add(objectMesh(o, changedObjects.has(o.id)));
   for (const m of hybrid.meshes) groups.meshes.add(meshObject(m));
   state.structureDrawn = hybrid.structure.length;
   state.objectsDrawn = hybrid.objects.length;
   state.meshesDrawn = hybrid.meshes.length;
+}
+
+function clipCeilings() {
+  const hide = $('hide-ceilings').checked;
+  ceilingClip.constant = hide ? state.ceilingZ - CEILING_CLEARANCE_M : Infinity;
+  for (const mesh of groups.structure.children) if (mesh.userData.ceiling) mesh.visible = !hide;
 }
 
 function drawTrajectory(trajectory) {
@@ -307,6 +330,7 @@ async function loadVersion(version) {
       const changes = await versionChanges(resolved);
       drawHybrid(hybrid, changes.objects);
       const lod0 = await drawPoints(resolved);
+      if (state.loads === 0) frameCamera();
       drawChanges(changes, lod0.tile_edge_m);
       drawTrajectory(await api(`/api/maps/${state.mapId}/trajectory?version=${resolved}`));
       await drawGrid(resolved);
@@ -343,18 +367,26 @@ async function refreshVersions() {
 function followLive() {
   const events = new EventSource(`/api/maps/${state.mapId}/events?from_version=${state.info.version}`);
   events.addEventListener('version', async () => {
-    await refreshVersions();
-    if (state.live) await loadVersion(0);
+    state.events++;
+    try {
+      await refreshVersions();
+      if (state.live) await loadVersion(0);
+    } catch (e) {
+      state.errors.push(String(e));
+    }
   });
+  events.addEventListener('error', () => { state.streamErrors++; });
+  events.addEventListener('open', () => { state.streamOpens++; });
 }
 
+// Frames what is drawn, seen from the south-west and above, the target on the floor.
 function frameCamera() {
-  const b = state.info.bounds;
-  if (!b) return;
-  const centre = new THREE.Vector3((b.min[0] + b.max[0]) / 2, (b.min[1] + b.max[1]) / 2, b.min[2]);
-  const span = Math.max(b.max[0] - b.min[0], b.max[1] - b.min[1], 4);
+  const box = new THREE.Box3().setFromObject(groups.points);
+  if (box.isEmpty()) return;
+  const centre = new THREE.Vector3((box.min.x + box.max.x) / 2, (box.min.y + box.max.y) / 2, state.floorZ);
+  const span = Math.max(box.max.x - box.min.x, box.max.y - box.min.y, 4);
   controls.target.copy(centre);
-  camera.position.set(centre.x, centre.y - span * 0.7, centre.z + span * 0.75);
+  camera.position.set(centre.x - span * 0.1, centre.y - span * 0.6, centre.z + span * 0.7);
   controls.update();
 }
 
@@ -368,7 +400,8 @@ function wireControls() {
     state.live = $('live').checked;
     if (state.live) { $('version').value = $('version').max; loadVersion(0); }
   });
-  for (const box of $('layers').querySelectorAll('input')) {
+  $('hide-ceilings').addEventListener('change', clipCeilings);
+  for (const box of $('layers').querySelectorAll('input[data-layer]')) {
     box.addEventListener('change', () => {
       groups[box.dataset.layer].visible = box.checked;
       if (box.dataset.layer === 'grid') drawGrid(state.version);
@@ -398,7 +431,6 @@ async function main() {
   select.value = state.mapId;
   select.addEventListener('change', () => { location.search = `?map=${select.value}`; });
   await refreshVersions();
-  frameCamera();
   wireControls();
   animate();
   await loadVersion(0);
@@ -406,7 +438,8 @@ async function main() {
 }
 
 window.hybridmapViewer = {
-  state: () => ({ ...state, tilesDrawn: drawn.size }),
+  // What is drawn now; tiles: "lod/ix/iy/iz/content_hash" of each points tile drawn.
+  state: () => ({ ...state, tilesDrawn: drawn.size, tiles: [...drawn.values()] }),
   camera, controls, renderer,
 };
 main().catch((e) => { state.errors.push(String(e)); $('status').textContent = `error: ${e.message}`; });
