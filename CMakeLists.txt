@@ -82,6 +82,23 @@ if(EXISTS "${HYBRIDMAP_NODE_MODULES}/three/package.json")
           "${HYBRIDMAP_NODE_MODULES}/draco3d/draco_decoder.wasm"
           "${HYBRIDMAP_NODE_MODULES}/draco3d/package.json" DESTINATION ${web_modules}/draco3d)
 endif()
+# `make package`: a Debian package of the above and a systemd unit (packaging/hybridmapd.service),
+# its Depends computed by dpkg-shlibdeps. The programs find the data relative to themselves
+# (/usr/bin/../share/hybridmap), whatever prefix this tree was configured with.
+install(FILES packaging/hybridmapd.service DESTINATION lib/systemd/system)
+# (cpack and `cmake --install` install what is built; `make package` builds first, with -j2)
+set(CMAKE_SKIP_INSTALL_ALL_DEPENDENCY ON)
+set(CPACK_GENERATOR DEB)
+set(CPACK_PACKAGE_NAME hybridmap)
+set(CPACK_PACKAGE_CONTACT "hybridmap developers <hybridmap@localhost>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "mapping service for indoor robots (hybridmapd, hybridmap, models, scenes, web viewer)")
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SECTION misc)
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+set(CPACK_STRIP_FILES ON)
+include(CPack)
+
 if(HYBRIDMAP_BUILD_BENCH AND EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt")
   add_subdirectory(bench)
 endif()

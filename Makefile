@@ -1,6 +1,7 @@
 # The two commands of the README, and the few others a developer wants.
 #   make demo   set-up if needed, build, run a simulated robot into a fresh hybridmapd, print the map
 #   make test   set-up if needed, build, run the whole test suite (ctest)
+#   make package  a .deb of the programs, models, scenes, viewer and a systemd unit (CPack)
 #   make bench  the benchmarks, each beside its baseline: bench/results/*.json, docs/BENCHMARKS.md
 #               and its plots (~20 min); make bench-quick: the same report on smaller work (< 3 min)
 BUILD_DIR ?= build
@@ -12,7 +13,7 @@ HYBRIDMAP_WERROR ?= OFF
 export CCACHE_BASEDIR ?= $(CURDIR)
 export CCACHE_NOHASHDIR ?= 1
 
-.PHONY: all setup configure build test demo bench bench-quick clean
+.PHONY: all setup configure build test demo bench bench-quick package clean
 
 all: build
 
@@ -36,6 +37,11 @@ bench: build
 
 bench-quick: build
 	@bash scripts/bench $(BUILD_DIR) --quick
+
+# A Debian package (CPack): hybridmapd, hybridmap, the model library, the scenes, the viewer and a
+# systemd unit, into $(BUILD_DIR)/hybridmap_*.deb.
+package: build
+	@cd $(BUILD_DIR) && cpack -G DEB
 
 clean:
 	@rm -rf $(BUILD_DIR)

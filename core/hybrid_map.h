@@ -24,19 +24,6 @@ enum class PlaneKind : uint8_t {
   kWall = 2,
 };
 
-// "floor", "ceiling", "wall" (the exports' and the web API's name of a kind).
-inline const char* PlaneKindName(PlaneKind kind) {
-  switch (kind) {
-    case PlaneKind::kFloor:
-      return "floor";
-    case PlaneKind::kCeiling:
-      return "ceiling";
-    case PlaneKind::kWall:
-      return "wall";
-  }
-  return "plane";
-}
-
 // One plane of the static structure. `id` is stable across versions: a later pass that finds the
 // same plane (same kind, normal within a few degrees, offset within a few cm) keeps its id.
 struct StructurePlane {

@@ -8,12 +8,13 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/plane_kind_name.h"
 #include "export/hybrid_export.h"
 
 namespace hybridmap::exports::internal {
 
 Eigen::Vector3f PlaneColour(core::PlaneKind kind);
-using core::PlaneKindName;  // "floor", "ceiling", "wall" (core/hybrid_map.h)
+using core::PlaneKindName;  // "floor", "ceiling", "wall" (core/plane_kind_name.h)
 inline const Eigen::Vector3f kObjectColour{0.20f, 0.40f, 0.80f};
 inline const Eigen::Vector3f kMeshColour{0.85f, 0.55f, 0.20f};
 inline const Eigen::Vector3f kClusterColour{0.45f, 0.75f, 0.45f};

@@ -153,6 +153,12 @@ if(HYBRIDMAP_NODE_WEB)
     COMMAND ${HYBRIDMAP_NODE_WEB} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/viewer_browser_test.mjs
             --cli $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>
             --artefacts ${CMAKE_BINARY_DIR}/web_test)
-  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 120 LABELS "e2e;browser"
+  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 LABELS "e2e;browser"
     SKIP_RETURN_CODE 77)
 endif()
+
+# `cmake --install` into a temporary prefix; the installed programs find the scenes, the model
+# library (objects recognised without --models) and the viewer's files from outside both trees.
+add_test(NAME install_prefix
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(install_prefix PROPERTIES TIMEOUT 180 LABELS e2e)

@@ -36,7 +36,7 @@ int HttpStatus(absl::StatusCode code) {
     case absl::StatusCode::kAlreadyExists:
       return 409;
     case absl::StatusCode::kOutOfRange:
-      return 410;  // a version no longer kept
+      return 410;  // a version not (or no longer) kept
     case absl::StatusCode::kResourceExhausted:
       return 429;
     case absl::StatusCode::kUnavailable:

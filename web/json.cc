@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_format.h"
+#include "core/plane_kind_name.h"
 
 namespace hybridmap::web {
 namespace {
@@ -11,7 +12,13 @@ namespace {
 using nlohmann::json;
 
 json Vec(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
-json Vec(const Eigen::Vector3f& v) { return {v.x(), v.y(), v.z()}; }
+
+// Mesh vertices and plane outlines to the millimetre (the map's voxels are 2 cm): the JSON of the
+// demo map's meshes is 2.5× smaller than with every float digit.
+double Millimetres(float v) { return std::round(static_cast<double>(v) * 1000.0) / 1000.0; }
+json MillimetreVec(const Eigen::Vector3f& v) {
+  return {Millimetres(v.x()), Millimetres(v.y()), Millimetres(v.z())};
+}
 
 }  // namespace
 
@@ -94,7 +101,7 @@ json StructureJson(const std::vector<core::StructurePlane>& planes) {
   json out = json::array();
   for (const core::StructurePlane& p : planes) {
     json outline = json::array();
-    for (const Eigen::Vector3f& v : p.outline) outline.push_back(Vec(v));
+    for (const Eigen::Vector3f& v : p.outline) outline.push_back(MillimetreVec(v));
     out.push_back(
         {{"id", p.id},
          {"kind", core::PlaneKindName(p.kind)},
@@ -125,14 +132,16 @@ json ObjectsJson(const std::vector<core::ObjectInstance>& objects) {
 json MeshesJson(const std::vector<core::TriangleMesh>& meshes) {
   json out = json::array();
   for (const core::TriangleMesh& m : meshes) {
-    std::vector<float> vertices;
+    std::vector<double> vertices;
     vertices.reserve(m.vertices.size() * 3);
-    for (const Eigen::Vector3f& v : m.vertices)
-      vertices.insert(vertices.end(), {v.x(), v.y(), v.z()});
+    for (const Eigen::Vector3f& v : m.vertices) {
+      vertices.insert(vertices.end(), {Millimetres(v.x()), Millimetres(v.y()), Millimetres(v.z())});
+    }
     std::vector<int> triangles;
     triangles.reserve(m.triangles.size() * 3);
-    for (const Eigen::Vector3i& t : m.triangles)
+    for (const Eigen::Vector3i& t : m.triangles) {
       triangles.insert(triangles.end(), {t[0], t[1], t[2]});
+    }
     out.push_back({{"id", m.id}, {"vertices", vertices}, {"triangles", triangles}});
   }
   return out;

@@ -7,31 +7,20 @@
 //
 //   node viewer_browser_test.mjs --cli build/cli/hybridmap --server-bin build/server/hybridmapd
 //        --artefacts build/web_test [--chromium /usr/bin/chromium]
-import { execFileSync, spawn } from 'node:child_process';
+import { execFileSync } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
-const args = Object.fromEntries(process.argv.slice(2).reduce((pairs, a, i, all) =>
-  (a.startsWith('--') ? [...pairs, [a.slice(2), all[i + 1]]] : pairs), []));
+const { launchChromium, parseArgs, sleep, startListening, until } = await import(path.join(here, '../../tools/browser.mjs'));
+const args = parseArgs(process.argv.slice(2));
 const chromium = args.chromium ?? '/usr/bin/chromium';
 if (!fs.existsSync(chromium)) {
   console.log(`SKIP: ${chromium} is absent (scripts/setup installs Debian's chromium)`);
   process.exit(77);
 }
-const { default: puppeteer } = await import(path.join(here, '../../tools/node_modules/puppeteer-core/lib/esm/puppeteer/puppeteer-core.js'));
-
-// Every allowed browser flag keeps it on loopback: no background traffic, no updates, no sync,
-// every host name but 127.0.0.1 unresolvable.
-const CHROMIUM_FLAGS = [
-  '--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--window-size=1024,700',
-  '--disable-background-networking', '--disable-component-update', '--disable-sync',
-  '--disable-default-apps', '--disable-domain-reliability', '--no-first-run', '--no-pings',
-  '--disable-client-side-phishing-detection', '--metrics-recording-only', '--disable-breakpad',
-  '--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1',
-];
 const LIVE_LIMIT_MS = 2000;
 
 const tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'viewer_test_'));
@@ -47,22 +36,7 @@ function check(ok, what) {
 function cli(...argv) {
   return execFileSync(args.cli, argv, { encoding: 'utf8', stdio: ['ignore', 'pipe', 'inherit'] });
 }
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-async function until(what, predicate, timeoutMs) {
-  const end = Date.now() + timeoutMs;
-  while (Date.now() < end) {
-    const value = await predicate();
-    if (value) return value;
-    await sleep(50);
-  }
-  throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}`);
-}
-async function start(binary, argv, portFile) {
-  const child = spawn(binary, argv, { stdio: ['ignore', 'inherit', 'inherit'] });
-  children.push(child);
-  await until(`${path.basename(binary)} to listen`, () => fs.existsSync(portFile) && fs.readFileSync(portFile, 'utf8').trim(), 20000);
-  return `127.0.0.1:${fs.readFileSync(portFile, 'utf8').trim()}`;
-}
+const start = (binary, argv, portFile) => startListening(binary, argv, portFile, children);
 
 // A simulated run of 8 stops (fewer, farther apart, are partly refused), and the same run cut
 // after its 7th stop (one session: uploading the whole run later resumes at the 8th scan).
@@ -132,7 +106,7 @@ async function main() {
     path.join(tmp, 'web_port'));
   console.log(`set-up ${Date.now() - t0} ms`);
 
-  const browser = await puppeteer.launch({ executablePath: chromium, headless: true, args: CHROMIUM_FLAGS });
+  const browser = await launchChromium(chromium);
   try {
     const page = await browser.newPage();
     await page.setViewport({ width: 1024, height: 700 });
@@ -178,8 +152,19 @@ async function main() {
     const listed = new Set(await apiTiles(page, oldest));
     const oldObjects = JSON.parse(cli('objects', '--server', server, 'lab', '--version', String(oldest), '--json'));
     check(old.tiles.length > 0 && old.tiles.every((t) => listed.has(t)) && old.pointsDrawn !== live.pointsDrawn &&
-          old.objectsDrawn === oldObjects.length && !old.live,
-          `slider to version ${oldest}: ${old.tiles.length} tiles of that version, ${old.pointsDrawn} points, ${old.objectsDrawn} objects`);
+          old.objectsDrawn === oldObjects.length && !old.live && old.changedTiles > 0,
+          `slider to version ${oldest}: ${old.tiles.length} tiles of that version, ${old.pointsDrawn} points, ` +
+          `${old.objectsDrawn} objects, ${old.changedTiles} tiles it changed highlighted`);
+
+    // The HTTP API's errors: the gRPC code's HTTP status and name, the message naming the input.
+    const errors = await page.evaluate(async () => {
+      const get = async (p) => { const r = await fetch(p); return [r.status, (await r.json()).code]; };
+      return [await get('/api/maps/nomap'), await get('/api/maps/lab/tiles?lod=x'),
+              await get('/api/maps/lab/tiles?layer=nolayer'), await get('/api/maps/lab/tiles?version=99999')];
+    });
+    check(JSON.stringify(errors) === JSON.stringify([[404, 'NOT_FOUND'], [400, 'INVALID_ARGUMENT'],
+                                                     [400, 'INVALID_ARGUMENT'], [410, 'OUT_OF_RANGE']]),
+          `API errors ${JSON.stringify(errors)}`);
   } finally {
     await browser.close();
   }

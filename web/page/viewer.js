@@ -39,7 +39,8 @@ async function api(path) {
 }
 
 // --- scene --------------------------------------------------------------------------------
-const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+// (no multisampling: points and thin lines gain little from it, software WebGL loses a lot)
+const renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
 renderer.localClippingEnabled = true;
 renderer.setPixelRatio(window.devicePixelRatio);
 renderer.setSize(window.innerWidth, window.innerHeight);
@@ -297,12 +298,14 @@ async function drawGrid(version) {
   groups.grid.add(plane);
 }
 
-// What version `version` changed against the kept version before it: its points tiles (LOD 0)
+// What version `version` changed against the kept version before it (the oldest kept: against
+// the empty map): its points tiles (LOD 0)
 // outlined, its objects tinted.
 async function versionChanges(version) {
   const index = state.versions.indexOf(version);
-  if (index <= 0) return { tiles: [], objects: new Set() };
-  const diff = await api(`/api/maps/${state.mapId}/diff?from=${state.versions[index - 1]}&to=${version}`);
+  if (index < 0) return { tiles: [], objects: new Set() };
+  const from = index > 0 ? state.versions[index - 1] : 0;  // 0: the empty map
+  const diff = await api(`/api/maps/${state.mapId}/diff?from=${from}&to=${version}`);
   const tiles = diff.tiles.filter((c) => c.key.layer === 'points' && c.key.lod === 0 && c.kind !== 'removed');
   return { tiles, objects: new Set(diff.objects.filter((c) => c.kind !== 'removed').map((c) => c.object_id)) };
 }
