@@ -139,6 +139,18 @@ async function main() {
     check(seen <= LIVE_LIMIT_MS && live.pointsDrawn !== first.pointsDrawn,
           `uploaded scan drawn ${seen} ms after registration (version ${live.version}, ${live.pointsDrawn} points)`);
 
+    // Level of detail by distance: moving the orbit target 12 m along x draws other tiles at LOD 0.
+    const lod0 = (s) => s.tiles.filter((t) => t.startsWith('0/')).map((t) => t.split('/').slice(1, 4).join('/')).sort();
+    await page.evaluate(() => {
+      const { controls } = window.hybridmapViewer;
+      controls.target.x += 12;
+      controls.dispatchEvent({ type: 'end' });
+    });
+    await until('the tiles near the new target', () => page.evaluate((n) => window.hybridmapViewer.state().loads > n, live.loads), 10000);
+    const moved = await viewerState(page);
+    check(lod0(moved).length > 0 && JSON.stringify(lod0(moved)) !== JSON.stringify(lod0(live)),
+          `LOD 0 follows the target: cells ${lod0(live).join(' ')} -> ${lod0(moved).join(' ')}`);
+
     // Time travel: the slider at the oldest kept version draws that version's tiles and objects.
     const oldest = live.versions[0];
     await page.evaluate(() => {

@@ -11,6 +11,8 @@ import { CSS2DRenderer, CSS2DObject } from 'three/addons/renderers/CSS2DRenderer
 // Tiles whose centre is within this of the orbit target (in x, y) are drawn at LOD 0, the others
 // at LOD 1 (docs/web.md, "Level of detail").
 const NEAR_M = 6.0;
+// The tiles are chosen again when the orbit target has moved this far since they were.
+const REFINE_MOVE_M = 2.0;
 const RAMP_TOP_M = 2.0;
 const RAMP = [[40, 80, 200], [40, 170, 200], [90, 190, 90], [235, 190, 40], [200, 60, 40]];
 const KIND_COLOUR = { floor: 0xece4d0, wall: 0x233c96, ceiling: 0x78aae6 };
@@ -19,7 +21,7 @@ const CHANGED = 0xff00cc;
 const $ = (id) => document.getElementById(id);
 const state = {
   mapId: null, info: null, versions: [], version: 0, live: true, ready: false, loads: 0,
-  floorZ: 0, ceilingZ: Infinity, bytesLoaded: 0, pointsDrawn: 0, objectsDrawn: 0, structureDrawn: 0, meshesDrawn: 0,
+  floorZ: 0, ceilingZ: Infinity, lodTarget: new THREE.Vector3(), bytesLoaded: 0, pointsDrawn: 0, objectsDrawn: 0, structureDrawn: 0, meshesDrawn: 0,
   trajectoryPoses: 0, changedTiles: 0, changedObjects: 0, frames: 0, errors: [], events: 0,
   streamErrors: 0, streamOpens: 0,
 };
@@ -173,6 +175,7 @@ async function drawPoints(version) {
   const q = `/api/maps/${state.mapId}/tiles?layer=points&version=${version}`;
   const [lod0, lod1] = await Promise.all([api(`${q}&lod=0`), api(`${q}&lod=1`)]);
   const cells = chooseTiles(lod0, lod1, lod0.tile_edge_m);
+  state.lodTarget = controls.target.clone();
   const ids = new Map();
   await Promise.all([...cells].map(async ([cell, tile]) => ids.set(cell, await loadTile(tile, version))));
   clear(groups.points);
@@ -404,6 +407,11 @@ function wireControls() {
     if (state.live) { $('version').value = $('version').max; loadVersion(0); }
   });
   $('hide-ceilings').addEventListener('change', clipCeilings);
+  // Level of detail follows the orbit target: when it has moved, the tiles are chosen again (the
+  // ones already decoded are reused).
+  controls.addEventListener('end', () => {
+    if (controls.target.distanceTo(state.lodTarget) > REFINE_MOVE_M) loadVersion(state.live ? 0 : state.version);
+  });
   for (const box of $('layers').querySelectorAll('input[data-layer]')) {
     box.addEventListener('change', () => {
       groups[box.dataset.layer].visible = box.checked;
