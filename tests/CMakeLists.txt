@@ -137,3 +137,28 @@ set_tests_properties(function_length PROPERTIES TIMEOUT 120 LABELS lint)
 add_test(NAME bench_report_test
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/bench_report_test.py)
 set_tests_properties(bench_report_test PROPERTIES TIMEOUT 120 LABELS tools)
+
+# Every failure of the CLI says what failed and why; the scenes and models are found by default.
+add_test(NAME cli_messages
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/e2e/cli_messages_test.py
+          --cli-bin $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>)
+set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)
+
+# The web viewer in headless chromium (puppeteer-core from tools/node_modules): console errors,
+# pixels, objects drawn, live updates within 2 s, the version slider. Screenshots are kept in
+# build/web_test/. Skipped (exit 77) where chromium is absent.
+find_program(HYBRIDMAP_NODE_WEB node)
+if(HYBRIDMAP_NODE_WEB)
+  add_test(NAME viewer_browser
+    COMMAND ${HYBRIDMAP_NODE_WEB} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/viewer_browser_test.mjs
+            --cli $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>
+            --artefacts ${CMAKE_BINARY_DIR}/web_test)
+  set_tests_properties(viewer_browser PROPERTIES TIMEOUT 300 LABELS "e2e;browser"
+    SKIP_RETURN_CODE 77)
+endif()
+
+# `cmake --install` into a temporary prefix; the installed programs find the scenes, the model
+# library (objects recognised without --models) and the viewer's files from outside both trees.
+add_test(NAME install_prefix
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(install_prefix PROPERTIES TIMEOUT 180 LABELS e2e)
