@@ -1,5 +1,6 @@
 # `hybridmap`: a thin shell over hybridmap_client. One file per command group.
 add_library(hybridmap_cli STATIC
+  admin_commands.cc
   cli_common.cc
   eval_command.cc
   hybrid_commands.cc

@@ -18,6 +18,11 @@ void AddEvalCommand(CLI::App& app);
 // `tiles`, `diff`, `watch`, `grid`, `render` (query_commands.cc).
 void AddQueryCommands(CLI::App& app);
 
+// `admin token create|list|revoke`, `admin audit` (admin_commands.cc).
+void AddAdminCommands(CLI::App& app);
+// --token, --tls-ca, --tls-cert, --tls-key on the top-level app, for every command.
+void AddConnectionOptions(CLI::App& app);
+
 }  // namespace hybridmap::cli
 
 #endif  // HYBRIDMAP_CLI_COMMANDS_H_

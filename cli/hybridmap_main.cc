@@ -16,11 +16,13 @@ int main(int argc, char** argv) {
   app.add_flag("-v,--verbose", verbose, "log details to stderr")->each([](const std::string&) {
     spdlog::set_level(spdlog::level::debug);
   });
+  hybridmap::cli::AddConnectionOptions(app);
   hybridmap::cli::AddMapCommands(app);
   hybridmap::cli::AddObjectsCommand(app);
   hybridmap::cli::AddUploadCommand(app);
   hybridmap::cli::AddEvalCommand(app);
   hybridmap::cli::AddQueryCommands(app);
+  hybridmap::cli::AddAdminCommands(app);
   hybridmap::sim::AddSimulateCommand(app);
   hybridmap::sim::AddLibraryCommand(app);
   return hybridmap::cli::RunApp(app, argc, argv);

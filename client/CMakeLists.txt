@@ -1,7 +1,9 @@
 # The client library robots embed (core + proto + gRPC; no PCL, no SQLite) and the `hybridmap` CLI.
 add_library(hybridmap_client STATIC
+  access_client.cc
   backoff.cc
   client.cc
+  connection.cc
   proto_conversion.cc
   scan_message.cc
   scan_uploader.cc)

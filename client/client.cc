@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "client/connection.h"
 #include "client/grpc_status.h"
 #include "client/proto_conversion.h"
 #include "core/content_hash.h"
@@ -188,7 +189,12 @@ std::string DefaultServerAddress() {
 }
 
 std::shared_ptr<grpc::Channel> CreateChannel(const std::string& address) {
-  return grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+      CreateChannel(address, ConnectionOptionsFromEnvironment());
+  if (channel.ok()) return *channel;
+  // Unreadable TLS files: fail closed, never plaintext. Without credentials gRPC makes a "lame"
+  // channel: every call fails INVALID_ARGUMENT ("Invalid credentials").
+  return grpc::CreateChannel(address, nullptr);
 }
 
 struct Client::Stubs {

@@ -39,7 +39,9 @@ inline constexpr char kServerAddressEnvVar[] = "HYBRIDMAP_SERVER";
 // $HYBRIDMAP_SERVER when set and non-empty, else kDefaultServerAddress.
 std::string DefaultServerAddress();
 
-// An insecure channel to `address` ("host:port"). Connects lazily.
+// A channel to `address` ("host:port") with the token and TLS of the environment
+// (client/connection.h: $HYBRIDMAP_TOKEN, $HYBRIDMAP_TLS_CA, ...; none set: plaintext, no token).
+// Connects lazily. Unreadable TLS files give a channel whose calls all fail, never plaintext.
 std::shared_ptr<grpc::Channel> CreateChannel(const std::string& address);
 
 struct MapSummary {

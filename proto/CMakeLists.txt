@@ -3,7 +3,8 @@ set(HYBRIDMAP_PROTOS
   ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/types.proto
   ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/ingest.proto
   ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/admin.proto
-  ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/query.proto)
+  ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/query.proto
+  ${CMAKE_CURRENT_SOURCE_DIR}/hybridmap/v1/access.proto)
 set(HYBRIDMAP_PROTOS ${HYBRIDMAP_PROTOS} PARENT_SCOPE)
 
 set(GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)

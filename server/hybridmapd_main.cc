@@ -9,6 +9,7 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <memory>
 #include <string>
@@ -22,10 +23,15 @@
 #include "engine/ingest_limits.h"
 #include "engine/map_worker.h"
 #include "engine/service_context.h"
+#include "service/access_control.h"
+#include "service/access_service.h"
+#include "service/access_token.h"
 #include "service/admin_service.h"
 #include "service/daemon_options.h"
 #include "service/ingest_service.h"
 #include "service/query_service.h"
+#include "service/reflection_gate.h"
+#include "service/server_security.h"
 #include "storage/sqlite/process_lock.h"
 #include "storage/sqlite/sqlite_map_store.h"
 
@@ -127,8 +133,11 @@ std::unique_ptr<engine::HybridScheduler> StartHybridPass(
   return hybrid;
 }
 
-// The gRPC server on options.listen with `services`; sets *port to the bound port (0: none).
+// The gRPC server on options.listen with `services` behind `credentials`, reflection gated by
+// `access`; sets *port to the bound port (0: none).
 std::unique_ptr<grpc::Server> StartServer(const service::DaemonOptions& options,
+                                          std::shared_ptr<grpc::ServerCredentials> credentials,
+                                          const service::AccessControl* access,
                                           const std::vector<grpc::Service*>& services, int* port) {
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
@@ -136,13 +145,81 @@ std::unique_ptr<grpc::Server> StartServer(const service::DaemonOptions& options,
   // A port another server listens on is refused (gRPC sets SO_REUSEPORT by default, so a second
   // hybridmapd would share the port with the first and half the calls would reach each).
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), port);
+  builder.AddListeningPort(options.listen, std::move(credentials), port);
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> gates;
+  gates.push_back(std::make_unique<service::ReflectionGateFactory>(access));
+  builder.experimental().SetInterceptorCreators(std::move(gates));
   builder.SetMaxReceiveMessageSize(static_cast<int>(engine::kMaxMessageBytes));
   builder.SetMaxSendMessageSize(static_cast<int>(engine::kMaxMessageBytes));
   builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MAX_POLLERS,
                               options.grpc_max_pollers);
   for (grpc::Service* service : services) builder.RegisterService(service);
   return builder.BuildAndStart();
+}
+
+// Who may call (tokens from `store`, the admin token configured) and over which transport; false
+// (logged) when the server must not start so.
+bool SetUpSecurity(const service::DaemonOptions& options, storage::MapStore* store,
+                   service::AccessOptions* access,
+                   std::shared_ptr<grpc::ServerCredentials>* credentials) {
+  absl::StatusOr<std::string> admin_token =
+      service::ReadAdminToken(options, std::getenv(service::kAdminTokenEnvVar));
+  if (!admin_token.ok()) {
+    spdlog::error("{}", std::string(admin_token.status().message()));
+    return false;
+  }
+  absl::StatusOr<std::vector<storage::AccessTokenRecord>> stored = store->ListAccessTokens();
+  if (!stored.ok()) {
+    spdlog::error("cannot read the access tokens: {}", std::string(stored.status().message()));
+    return false;
+  }
+  // On once there is an admin token or any stored token: a database with tokens is never served
+  // open because the admin token was left out of one start.
+  access->enabled = !admin_token->empty() || !stored->empty();
+  if (!admin_token->empty()) access->bootstrap_sha256 = service::Sha256(*admin_token);
+  access->audit_keep_rows = static_cast<size_t>(options.audit_keep_rows);
+  if (absl::Status s = service::CheckExposure(options, access->enabled); !s.ok()) {
+    spdlog::error("{}", std::string(s.message()));
+    return false;
+  }
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> made =
+      service::ServerCredentialsFor(options);
+  if (!made.ok()) {
+    spdlog::error("{}", std::string(made.status().message()));
+    return false;
+  }
+  *credentials = std::move(*made);
+  spdlog::info("authentication {}{}; transport {}", access->enabled ? "on" : "off",
+               access->enabled ? "" : " (no admin token configured, loopback or --insecure)",
+               options.tls_cert.empty()        ? "plaintext"
+               : options.tls_client_ca.empty() ? "TLS"
+                                               : "mutual TLS");
+  return true;
+}
+
+// Who may call and over which transport (SetUpSecurity), with the store of tokens and the audit
+// trail: a connection of its own, so that tokens are never read behind a scan's fsync.
+struct Security {
+  std::unique_ptr<storage::MapStore> store;
+  std::unique_ptr<service::AccessControl> access;
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+};
+
+bool OpenSecurity(const service::DaemonOptions& options, const storage::MapStoreBackend& backend,
+                  Security* security) {
+  auto store = backend.OpenWriter();
+  if (!store.ok()) {
+    spdlog::error("cannot open database {}: {}", options.db, std::string(store.status().message()));
+    return false;
+  }
+  security->store = std::move(*store);
+  service::AccessOptions access_options;
+  if (!SetUpSecurity(options, security->store.get(), &access_options, &security->credentials)) {
+    return false;
+  }
+  security->access = std::make_unique<service::AccessControl>(
+      access_options.enabled ? security->store.get() : nullptr, access_options);
+  return true;
 }
 
 // Serves until SIGTERM or SIGINT, then drains: no acknowledgement after the signal, in-flight
@@ -183,13 +260,19 @@ int Run(const service::DaemonOptions& options) {
   const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
   if (!OpenStores(options, *backend, &writer, &reader)) return kExitStartup;
 
+  Security security;
+  if (!OpenSecurity(options, *backend, &security)) return kExitStartup;
+  const service::AccessControl* access = security.access.get();
+
   engine::ServiceContext context;
   context.writer = writer.get();
   context.reader = reader.get();
   context.limits = options.limits;
   // The query service first: its watch hub is told of every commit by the committers below, so
   // it outlives them.
-  auto query = service::QueryService::Create(&context, QueryOptionsFor(options, backend, &context));
+  service::QueryServiceOptions query_options = QueryOptionsFor(options, backend, &context);
+  query_options.access = access;
+  auto query = service::QueryService::Create(&context, query_options);
   if (!query.ok()) {
     spdlog::error("cannot open database {} for queries: {}", options.db,
                   std::string(query.status().message()));
@@ -211,11 +294,13 @@ int Run(const service::DaemonOptions& options) {
   context.workers = &workers;
   if (!LoadModels(options, &context)) return kExitStartup;
   std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, backend, on_commit);
-  service::IngestService ingest(&context);
-  service::AdminService admin(&context);
+  service::IngestService ingest(&context, access);
+  service::AdminService admin(&context, access);
+  service::AccessService access_service(access);
   int port = 0;
   std::unique_ptr<grpc::Server> server =
-      StartServer(options, {&ingest, &admin, query->get()}, &port);
+      StartServer(options, std::move(security.credentials), access,
+                  {&ingest, &admin, query->get(), &access_service}, &port);
   if (!server || port == 0) {
     spdlog::error("cannot listen on {}", options.listen);
     return kExitStartup;
@@ -255,6 +340,8 @@ struct Flags {
   double query_share_while_writing = -1;
   int grpc_max_pollers = -1;
   int malloc_trim_threshold_mb = -1;
+  std::string admin_token_file, tls_cert, tls_key, tls_client_ca;
+  bool insecure = false;
 };
 
 void AddFlags(CLI::App& app, Flags* f) {
@@ -287,6 +374,15 @@ void AddFlags(CLI::App& app, Flags* f) {
                  "gRPC sync-server threads kept polling between calls (more exit, 1..1024)");
   app.add_option("--malloc-trim-threshold-mb", f->malloc_trim_threshold_mb,
                  "return free heap memory to the kernel only above this many MiB (0: glibc's)");
+  app.add_option(
+      "--admin-token-file", f->admin_token_file,
+      "the first admin token (else $HYBRIDMAP_ADMIN_TOKEN); with one, calls need tokens");
+  app.add_option("--tls-cert", f->tls_cert, "PEM certificate chain of the server: TLS");
+  app.add_option("--tls-key", f->tls_key, "PEM private key of --tls-cert");
+  app.add_option("--tls-client-ca", f->tls_client_ca,
+                 "PEM CA bundle: clients must present a certificate it signed (mutual TLS)");
+  app.add_flag("--insecure", f->insecure,
+               "allow listening beyond loopback without TLS or without tokens");
 }
 
 // The flags given, over `options` (the config file's, or the defaults).
@@ -312,6 +408,11 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (f.malloc_trim_threshold_mb >= 0) {
     options->malloc_trim_threshold_mb = f.malloc_trim_threshold_mb;
   }
+  if (!f.admin_token_file.empty()) options->admin_token_file = f.admin_token_file;
+  if (!f.tls_cert.empty()) options->tls_cert = f.tls_cert;
+  if (!f.tls_key.empty()) options->tls_key = f.tls_key;
+  if (!f.tls_client_ca.empty()) options->tls_client_ca = f.tls_client_ca;
+  if (f.insecure) options->insecure = true;
 }
 
 }  // namespace

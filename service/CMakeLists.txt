@@ -1,6 +1,10 @@
 # service/: the gRPC handlers. Each parses and checks its request, calls the engine and the store,
 # and answers; wire <-> domain conversion lives in proto/wire.h and conversion.h.
 add_library(hybridmap_service STATIC
+  access_control.cc
+  access_policy.cc
+  access_service.cc
+  access_token.cc
   ack_stream.cc
   admin_service.cc
   answer_pages.cc
@@ -13,20 +17,23 @@ add_library(hybridmap_service STATIC
   query_map_info.cc
   query_objects.cc
   query_service.cc
+  reflection_gate.cc
   tile_encoding.cc
   scan_intake.cc
+  server_security.cc
   status.cc)
 target_include_directories(hybridmap_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_service
   PUBLIC hybridmap_proto hybridmap_wire hybridmap_core hybridmap_storage hybridmap_engine
          gRPC::grpc++
   PRIVATE hybridmap_export hybridmap_mapping_geometry spdlog::spdlog yaml-cpp
-          nlohmann_json::nlohmann_json absl::str_format)
+          nlohmann_json::nlohmann_json absl::str_format OpenSSL::Crypto)
 hybridmap_set_warnings(hybridmap_service)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME service_test
     SOURCES scan_intake_test.cc daemon_options_test.cc tile_encoding_test.cc query_lane_test.cc
+            access_policy_test.cc
     LIBS hybridmap_service hybridmap_core)
   # Every RPC group in-process (no listening port) over the real engine and a real SQLite file.
   hybridmap_add_test(NAME handlers_test

@@ -71,9 +71,8 @@ absl::StatusOr<storage::MapSettings> SettingsFromRequest(const v1::CreateMapRequ
 
 }  // namespace
 
-grpc::Status AdminService::CreateMap(grpc::ServerContext* /*context*/,
-                                     const v1::CreateMapRequest* request,
-                                     v1::MapSummary* response) {
+grpc::Status AdminService::DoCreateMap(const v1::CreateMapRequest* request,
+                                       v1::MapSummary* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   if (request->description().size() > kMaxDescriptionBytes) {
@@ -93,17 +92,16 @@ grpc::Status AdminService::CreateMap(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-grpc::Status AdminService::ListMaps(grpc::ServerContext* /*context*/,
-                                    const v1::ListMapsRequest* /*request*/,
-                                    v1::ListMapsResponse* response) {
+grpc::Status AdminService::DoListMaps(const v1::ListMapsRequest* /*request*/,
+                                      v1::ListMapsResponse* response) {
   absl::StatusOr<std::vector<storage::MapRecord>> maps = context_.reader->ListMaps();
   if (!maps.ok()) return ToGrpcStatus(maps.status());
   for (const storage::MapRecord& map : *maps) SummaryToProto(map, response->add_maps());
   return grpc::Status::OK;
 }
 
-grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
-                                      const v1::GetMapInfoRequest* request, v1::MapInfo* response) {
+grpc::Status AdminService::DoGetMapInfo(const v1::GetMapInfoRequest* request,
+                                        v1::MapInfo* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<storage::MapStats> stats = context_.reader->GetMapStats(request->map_id());
@@ -152,9 +150,8 @@ grpc::Status AdminService::GetMapInfo(grpc::ServerContext* /*context*/,
       "it lists every session (session_infos); GetSessionState answers one session at a time"));
 }
 
-grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
-                                       const v1::UploadModelRequest* request,
-                                       v1::ModelInfo* response) {
+grpc::Status AdminService::DoUploadModel(const v1::UploadModelRequest* request,
+                                         v1::ModelInfo* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<storage::ModelRecord> model =
@@ -181,9 +178,8 @@ grpc::Status AdminService::UploadModel(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-grpc::Status AdminService::ListModels(grpc::ServerContext* /*context*/,
-                                      const v1::ListModelsRequest* request,
-                                      v1::ListModelsResponse* response) {
+grpc::Status AdminService::DoListModels(const v1::ListModelsRequest* request,
+                                        v1::ListModelsResponse* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<std::vector<storage::ModelRecord>> uploaded =
@@ -197,9 +193,8 @@ grpc::Status AdminService::ListModels(grpc::ServerContext* /*context*/,
   return grpc::Status::OK;
 }
 
-grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
-                                      const v1::CompactMapRequest* request,
-                                      v1::CompactMapResponse* response) {
+grpc::Status AdminService::DoCompactMap(const v1::CompactMapRequest* request,
+                                        v1::CompactMapResponse* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   const bool by_version = request->keep_from_version() != 0;
@@ -231,9 +226,8 @@ grpc::Status AdminService::CompactMap(grpc::ServerContext* /*context*/,
 
 // Recorded in the store (MapStore::RequestHybridRebuild): the background pass answers it, now or
 // after a restart; this daemon may even run with the pass off (another start will do it).
-grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* /*context*/,
-                                         const v1::RebuildHybridRequest* request,
-                                         v1::RebuildHybridResponse* response) {
+grpc::Status AdminService::DoRebuildHybrid(const v1::RebuildHybridRequest* request,
+                                           v1::RebuildHybridResponse* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<core::Version> version = context_.writer->RequestHybridRebuild(request->map_id());
@@ -242,6 +236,65 @@ grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* /*context*/,
                *version);
   response->set_version(*version);
   return grpc::Status::OK;
+}
+
+// ---- the gates: MethodRules() decides, before any work ---------------------------------------
+
+grpc::Status AdminService::CreateMap(grpc::ServerContext* context,
+                                     const v1::CreateMapRequest* request,
+                                     v1::MapSummary* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/CreateMap", request->map_id(),
+                      [&] { return DoCreateMap(request, response); });
+}
+
+grpc::Status AdminService::ListMaps(grpc::ServerContext* context,
+                                    const v1::ListMapsRequest* request,
+                                    v1::ListMapsResponse* response) {
+  absl::StatusOr<Principal> principal = access_.Check(*context, "/hybridmap.v1.Admin/ListMaps");
+  if (!principal.ok()) return ToGrpcStatus(principal.status());
+  grpc::Status listed = DoListMaps(request, response);
+  if (!listed.ok() || principal->maps.empty()) return listed;
+  // A token limited to some maps sees only those.
+  v1::ListMapsResponse all;
+  all.Swap(response);
+  for (const v1::MapSummary& map : all.maps()) {
+    if (principal->MayUseMap(map.map_id())) *response->add_maps() = map;
+  }
+  return listed;
+}
+
+grpc::Status AdminService::GetMapInfo(grpc::ServerContext* context,
+                                      const v1::GetMapInfoRequest* request, v1::MapInfo* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/GetMapInfo", request->map_id(),
+                      [&] { return DoGetMapInfo(request, response); });
+}
+
+grpc::Status AdminService::CompactMap(grpc::ServerContext* context,
+                                      const v1::CompactMapRequest* request,
+                                      v1::CompactMapResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/CompactMap", request->map_id(),
+                      [&] { return DoCompactMap(request, response); });
+}
+
+grpc::Status AdminService::UploadModel(grpc::ServerContext* context,
+                                       const v1::UploadModelRequest* request,
+                                       v1::ModelInfo* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/UploadModel", request->map_id(),
+                      [&] { return DoUploadModel(request, response); });
+}
+
+grpc::Status AdminService::ListModels(grpc::ServerContext* context,
+                                      const v1::ListModelsRequest* request,
+                                      v1::ListModelsResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/ListModels", request->map_id(),
+                      [&] { return DoListModels(request, response); });
+}
+
+grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* context,
+                                         const v1::RebuildHybridRequest* request,
+                                         v1::RebuildHybridResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/RebuildHybrid", request->map_id(),
+                      [&] { return DoRebuildHybrid(request, response); });
 }
 
 }  // namespace hybridmap::service

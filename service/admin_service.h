@@ -4,12 +4,16 @@
 
 #include "engine/service_context.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
+#include "service/access_control.h"
 
 namespace hybridmap::service {
 
 class AdminService final : public v1::Admin::Service {
  public:
-  explicit AdminService(engine::ServiceContext* context) : context_(*context) {}
+  // Every call passes `access` first (not owned; default: authentication off).
+  explicit AdminService(engine::ServiceContext* context,
+                        const AccessControl* access = &AccessControl::Disabled())
+      : context_(*context), access_(*access) {}
 
   grpc::Status CreateMap(grpc::ServerContext* context, const v1::CreateMapRequest* request,
                          v1::MapSummary* response) override;
@@ -27,7 +31,18 @@ class AdminService final : public v1::Admin::Service {
                              v1::RebuildHybridResponse* response) override;
 
  private:
+  // The handlers' bodies, once the call is allowed.
+  grpc::Status DoCreateMap(const v1::CreateMapRequest* request, v1::MapSummary* response);
+  grpc::Status DoListMaps(const v1::ListMapsRequest* request, v1::ListMapsResponse* response);
+  grpc::Status DoGetMapInfo(const v1::GetMapInfoRequest* request, v1::MapInfo* response);
+  grpc::Status DoCompactMap(const v1::CompactMapRequest* request, v1::CompactMapResponse* response);
+  grpc::Status DoUploadModel(const v1::UploadModelRequest* request, v1::ModelInfo* response);
+  grpc::Status DoListModels(const v1::ListModelsRequest* request, v1::ListModelsResponse* response);
+  grpc::Status DoRebuildHybrid(const v1::RebuildHybridRequest* request,
+                               v1::RebuildHybridResponse* response);
+
   engine::ServiceContext& context_;
+  const AccessControl& access_;
 };
 
 }  // namespace hybridmap::service

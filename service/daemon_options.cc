@@ -30,7 +30,13 @@ const std::set<std::string>& KnownKeys() {
                                               "query_inline_when_idle",
                                               "query_share_while_writing",
                                               "grpc_max_pollers",
-                                              "malloc_trim_threshold_mb"};
+                                              "malloc_trim_threshold_mb",
+                                              "admin_token_file",
+                                              "tls_cert",
+                                              "tls_key",
+                                              "tls_client_ca",
+                                              "insecure",
+                                              "audit_keep_rows"};
   return kKeys;
 }
 
@@ -41,6 +47,32 @@ absl::Status Read(const YAML::Node& node, const std::string& key, const std::str
   } catch (const YAML::Exception& e) {
     return absl::InvalidArgumentError(
         absl::StrCat(path, ": key \"", key, "\" has a value of the wrong type: ", e.what()));
+  }
+  return absl::OkStatus();
+}
+
+// The security keys of the config file (no-op for the others).
+absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
+                             const std::string& path, DaemonOptions* o) {
+  if (key == "admin_token_file") return Read(value, key, path, &o->admin_token_file);
+  if (key == "tls_cert") return Read(value, key, path, &o->tls_cert);
+  if (key == "tls_key") return Read(value, key, path, &o->tls_key);
+  if (key == "tls_client_ca") return Read(value, key, path, &o->tls_client_ca);
+  if (key == "insecure") return Read(value, key, path, &o->insecure);
+  if (key == "audit_keep_rows") return Read(value, key, path, &o->audit_keep_rows);
+  return absl::OkStatus();
+}
+
+absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
+  if (o.tls_cert.empty() != o.tls_key.empty()) {
+    return absl::InvalidArgumentError("tls_cert and tls_key go together: give both or neither");
+  }
+  if (!o.tls_client_ca.empty() && o.tls_cert.empty()) {
+    return absl::InvalidArgumentError(
+        "tls_client_ca (mutual TLS) needs TLS: give tls_cert and tls_key too");
+  }
+  if (o.audit_keep_rows < 1 || o.audit_keep_rows > 100'000'000) {
+    return absl::InvalidArgumentError("audit_keep_rows must be within 1..100000000");
   }
   return absl::OkStatus();
 }
@@ -95,6 +127,7 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "malloc_trim_threshold_mb") {
       s = Read(value, key, path, &base.malloc_trim_threshold_mb);
     }
+    if (s.ok()) s = ReadSecurityKey(value, key, path, &base);
     if (!s.ok()) return s;
   }
   if (absl::Status s = ValidateDaemonOptions(base); !s.ok()) {
@@ -168,7 +201,7 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
     return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
   }
-  return absl::OkStatus();
+  return ValidateSecurityOptions(o);
 }
 
 absl::Status ApplyMallocOptions(const DaemonOptions& options) {

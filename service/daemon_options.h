@@ -5,6 +5,7 @@
 #ifndef HYBRIDMAP_SERVICE_DAEMON_OPTIONS_H_
 #define HYBRIDMAP_SERVICE_DAEMON_OPTIONS_H_
 
+#include <cstdint>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -57,13 +58,29 @@ struct DaemonOptions {
   // fault them in again: a third of the server's CPU per call (docs/query.md). 0: glibc's defaults.
   int malloc_trim_threshold_mb = kDefaultMallocTrimThresholdMb;
   engine::IngestLimits limits;
+  // Security (docs/security.md). The first admin token: this file's content (trimmed), else
+  // $HYBRIDMAP_ADMIN_TOKEN; with one configured (or any token stored) every call needs a token.
+  std::string admin_token_file;
+  // TLS: the server's PEM certificate chain and private key (both or neither), and a PEM CA
+  // bundle whose certificates clients must present (mutual TLS). Re-read from disk while serving
+  // (every kTlsRefreshIntervalS), so replaced files take effect without dropping streams.
+  std::string tls_cert;
+  std::string tls_key;
+  std::string tls_client_ca;
+  // Listening beyond loopback needs TLS and tokens; `insecure` allows it without them.
+  bool insecure = false;
+  // Rows of the audit trail kept (the oldest are dropped beyond).
+  int64_t audit_keep_rows = 100'000;
 };
+
+inline constexpr int kTlsRefreshIntervalS = 5;
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
 // durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
 // query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
 // grpc_max_pollers, malloc_trim_threshold_mb,
-// max_points_per_scan, max_scan_bytes)
+// max_points_per_scan, max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca,
+// insecure, audit_keep_rows)
 // over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);

@@ -102,6 +102,9 @@ absl::Status EnqueueRegistration(engine::ServiceContext& context,
 
 grpc::Status IngestService::StreamScans(
     grpc::ServerContext* context, grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) {
+  constexpr char kMethod[] = "/hybridmap.v1.Ingest/StreamScans";
+  absl::StatusOr<Principal> principal = access_.Admit(*context, kMethod);
+  if (!principal.ok()) return ToGrpcStatus(principal.status());
   auto acks = std::make_shared<AckStream>(stream, &context_.draining);
   ScanAssembler assembler(context_.limits);
   v1::ScanUpload message;
@@ -117,6 +120,14 @@ grpc::Status IngestService::StreamScans(
     if (context_.draining.load()) return finish(DrainingStatus());
     if (acks->broken())
       return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+    if (message.has_header()) {  // a scan's first chunk: whose and where, before its bytes
+      if (absl::Status s =
+              access_.CheckScope(*context, *principal, kMethod, message.header().map_id(),
+                                 message.header().robot_id());
+          !s.ok()) {
+        return finish(ToGrpcStatus(s));
+      }
+    }
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
       spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
@@ -160,9 +171,15 @@ grpc::Status IngestService::StreamScans(
   return finish(grpc::Status::OK);
 }
 
-grpc::Status IngestService::GetSessionState(grpc::ServerContext* /*context*/,
+grpc::Status IngestService::GetSessionState(grpc::ServerContext* context,
                                             const v1::GetSessionStateRequest* request,
                                             v1::SessionState* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Ingest/GetSessionState", request->map_id(),
+                      [&] { return DoGetSessionState(request, response); });
+}
+
+grpc::Status IngestService::DoGetSessionState(const v1::GetSessionStateRequest* request,
+                                              v1::SessionState* response) {
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   if (absl::Status s = engine::ValidateSessionId(request->session_id(), "session_id"); !s.ok()) {

@@ -5,12 +5,18 @@
 
 #include "engine/service_context.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
+#include "service/access_control.h"
 
 namespace hybridmap::service {
 
 class IngestService final : public v1::Ingest::Service {
  public:
-  explicit IngestService(engine::ServiceContext* context) : context_(*context) {}
+  // Every call passes `access` first (not owned; default: authentication off). A stream's
+  // token is checked when it opens, and each scan's map and robot id against it as its header
+  // arrives (a robot token uploads only as its own robot, into its maps).
+  explicit IngestService(engine::ServiceContext* context,
+                         const AccessControl* access = &AccessControl::Disabled())
+      : context_(*context), access_(*access) {}
 
   // Blocks the calling gRPC thread for the life of the stream. Acks only after the commit.
   grpc::Status StreamScans(grpc::ServerContext* context,
@@ -20,7 +26,11 @@ class IngestService final : public v1::Ingest::Service {
                                v1::SessionState* response) override;
 
  private:
+  grpc::Status DoGetSessionState(const v1::GetSessionStateRequest* request,
+                                 v1::SessionState* response);
+
   engine::ServiceContext& context_;
+  const AccessControl& access_;
 };
 
 }  // namespace hybridmap::service

@@ -17,6 +17,7 @@
 #include "service/lane_reactor.h"
 #include "service/query_args.h"
 #include "service/query_service.h"
+#include "service/refused_reactor.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
 
@@ -240,6 +241,11 @@ class QueryService::GridSource final : public MessageSource<v1::OccupancyGrid> {
 
 grpc::ServerWriteReactor<v1::OccupancyGrid>* QueryService::GetOccupancyGridStream(
     grpc::CallbackServerContext* context, const v1::GetOccupancyGridRequest* request) {
+  if (absl::Status s =
+          Allowed(*context, "/hybridmap.v1.Query/GetOccupancyGridStream", request->map_id());
+      !s.ok()) {
+    return Refused<v1::OccupancyGrid>(s);
+  }
   return new LaneWriteReactor<v1::OccupancyGrid>(
       lane_.get(), std::make_unique<GridSource>(this, context, *request));
 }

@@ -21,6 +21,7 @@
 #include "service/conversion.h"
 #include "service/lane_reactor.h"
 #include "service/query_args.h"
+#include "service/refused_reactor.h"
 #include "service/scan_intake.h"
 #include "service/status.h"
 #include "service/tile_encoding.h"
@@ -83,13 +84,32 @@ QueryService::QueryService(engine::ServiceContext* context,
     : context_(*context),
       pool_(std::move(pool)),
       cache_(options.tile_cache_bytes),
-      lane_(std::make_unique<QueryLane>(options.lane)) {
+      lane_(std::make_unique<QueryLane>(options.lane)),
+      access_(options.access != nullptr ? *options.access : AccessControl::Disabled()) {
   hub_ = std::make_unique<engine::WatchHub>(
       [this](const std::string& map) -> absl::StatusOr<core::Version> {
         engine::QueryReaderPool::Lease store = pool_->Acquire();
         return store->LatestVersion(map);
       },
       kMaxWatchers, options.watch_poll_interval);
+}
+
+absl::Status QueryService::Allowed(const grpc::ServerContextBase& context, absl::string_view method,
+                                   absl::string_view map_id) const {
+  if (!access_.enabled()) return absl::OkStatus();
+  return access_.Check(context, method, map_id).status();
+}
+
+template <typename Request>
+absl::Status QueryService::AllowedRaw(const grpc::ServerContextBase& context,
+                                      absl::string_view method, const grpc::ByteBuffer& raw) const {
+  if (!access_.enabled()) return absl::OkStatus();
+  absl::StatusOr<Principal> principal = access_.Admit(context, method);
+  if (!principal.ok()) return principal.status();
+  grpc::ByteBuffer copy(raw);  // shares the slices
+  Request request;
+  if (absl::Status s = ParseRequest(&copy, &request); !s.ok()) return s;
+  return access_.CheckScope(context, *principal, method, request.map_id(), {});
 }
 
 absl::StatusOr<QueryService::MapRead> QueryService::BeginRead(const std::string& map_id,
@@ -188,6 +208,9 @@ absl::Status QueryService::VisitParts(
 grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
                                      const v1::ListTilesRequest* request,
                                      v1::ListTilesResponse* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/ListTiles", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(
         ListTilesNow(context, request, response), *response, "the tile list",
@@ -197,6 +220,8 @@ grpc::Status QueryService::ListTiles(grpc::ServerContext* context,
 }
 grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDiffRequest* request,
                                    v1::MapDiff* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/GetDiff", request->map_id()); !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(GetDiffNow(context, request, response), *response, "the diff",
                             "use GetDiffStream, which sends it in pages (client::Client::GetDiff "
@@ -206,6 +231,9 @@ grpc::Status QueryService::GetDiff(grpc::ServerContext* context, const v1::GetDi
 grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
                                             const v1::GetOccupancyGridRequest* request,
                                             v1::OccupancyGrid* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/GetOccupancyGrid", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(GetOccupancyGridNow(context, request, response, /*one_message=*/true),
                             *response, "the grid", kGridStreamHint);
@@ -214,6 +242,9 @@ grpc::Status QueryService::GetOccupancyGrid(grpc::ServerContext* context,
 grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
                                        const v1::ListObjectsRequest* request,
                                        v1::ListObjectsResponse* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/ListObjects", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(ListObjectsNow(context, request, response), *response,
                             "the object list",
@@ -223,6 +254,9 @@ grpc::Status QueryService::ListObjects(grpc::ServerContext* context,
 }
 grpc::Status QueryService::GetModel(grpc::ServerContext* context,
                                     const v1::GetModelRequest* request, v1::Model* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/GetModel", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(GetModelNow(context, request, response), *response,
                             absl::StrCat("model \"", request->model_id(), "\" (mesh and VRML)"),
@@ -233,6 +267,9 @@ grpc::Status QueryService::GetModel(grpc::ServerContext* context,
 grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
                                          const v1::GetTrajectoryRequest* request,
                                          v1::Trajectory* response) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/GetTrajectory", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   return lane_->Run(context, [&] {
     return WithinOneMessage(
         GetTrajectoryNow(context, request, response), *response, "the trajectory",
@@ -243,21 +280,35 @@ grpc::Status QueryService::GetTrajectory(grpc::ServerContext* context,
 
 grpc::ServerWriteReactor<v1::ListTilesResponse>* QueryService::ListTilesStream(
     grpc::CallbackServerContext* context, const v1::ListTilesRequest* request) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/ListTilesStream", request->map_id());
+      !s.ok())
+    return Refused<v1::ListTilesResponse>(s);
   return PagedAnswer(lane_.get(), this, &QueryService::ListTilesNow, context, *request,
                      {v1::ListTilesResponse::kTilesFieldNumber});
 }
 grpc::ServerWriteReactor<v1::MapDiff>* QueryService::GetDiffStream(
     grpc::CallbackServerContext* context, const v1::GetDiffRequest* request) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/GetDiffStream", request->map_id());
+      !s.ok())
+    return Refused<v1::MapDiff>(s);
   return PagedAnswer(lane_.get(), this, &QueryService::GetDiffNow, context, *request,
                      {v1::MapDiff::kTilesFieldNumber, v1::MapDiff::kObjectsFieldNumber});
 }
 grpc::ServerWriteReactor<v1::ListObjectsResponse>* QueryService::ListObjectsStream(
     grpc::CallbackServerContext* context, const v1::ListObjectsRequest* request) {
+  if (absl::Status s =
+          Allowed(*context, "/hybridmap.v1.Query/ListObjectsStream", request->map_id());
+      !s.ok())
+    return Refused<v1::ListObjectsResponse>(s);
   return PagedAnswer(lane_.get(), this, &QueryService::ListObjectsNow, context, *request,
                      {v1::ListObjectsResponse::kObjectsFieldNumber});
 }
 grpc::ServerWriteReactor<v1::Trajectory>* QueryService::GetTrajectoryStream(
     grpc::CallbackServerContext* context, const v1::GetTrajectoryRequest* request) {
+  if (absl::Status s =
+          Allowed(*context, "/hybridmap.v1.Query/GetTrajectoryStream", request->map_id());
+      !s.ok())
+    return Refused<v1::Trajectory>(s);
   return PagedAnswer(lane_.get(), this, &QueryService::GetTrajectoryNow, context, *request,
                      {v1::Trajectory::kPosesFieldNumber});
 }
@@ -561,17 +612,29 @@ class QueryService::GetTileSource : public MessageSource<grpc::ByteBuffer> {
 
 // GetTile, GetTiles and QueryRegion: callback handlers, each step on the lane (LaneWriteReactor).
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTile(
-    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+    grpc::CallbackServerContext* context, const grpc::ByteBuffer* request) {
+  if (absl::Status s =
+          AllowedRaw<v1::GetTileRequest>(*context, "/hybridmap.v1.Query/GetTile", *request);
+      !s.ok())
+    return Refused<grpc::ByteBuffer>(s);
   return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
                                                 std::make_unique<GetTileSource>(this, *request));
 }
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::GetTiles(
-    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+    grpc::CallbackServerContext* context, const grpc::ByteBuffer* request) {
+  if (absl::Status s =
+          AllowedRaw<v1::GetTilesRequest>(*context, "/hybridmap.v1.Query/GetTiles", *request);
+      !s.ok())
+    return Refused<grpc::ByteBuffer>(s);
   return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
                                                 std::make_unique<TilesSource>(this, *request));
 }
 grpc::ServerWriteReactor<grpc::ByteBuffer>* QueryService::QueryRegion(
-    grpc::CallbackServerContext* /*context*/, const grpc::ByteBuffer* request) {
+    grpc::CallbackServerContext* context, const grpc::ByteBuffer* request) {
+  if (absl::Status s =
+          AllowedRaw<v1::QueryRegionRequest>(*context, "/hybridmap.v1.Query/QueryRegion", *request);
+      !s.ok())
+    return Refused<grpc::ByteBuffer>(s);
   return new LaneWriteReactor<grpc::ByteBuffer>(lane_.get(),
                                                 std::make_unique<RegionSource>(this, *request));
 }
@@ -777,6 +840,9 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContextBase* context,
 grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
                                     const v1::WatchMapRequest* request,
                                     grpc::ServerWriter<v1::MapEvent>* writer) {
+  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/WatchMap", request->map_id());
+      !s.ok())
+    return ToGrpcStatus(s);
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =

@@ -25,6 +25,7 @@
 #include "engine/tile_cache.h"
 #include "engine/watch_hub.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "service/access_control.h"
 #include "service/query_lane.h"
 
 namespace hybridmap::service {
@@ -38,6 +39,8 @@ struct QueryServiceOptions {
   // Every RPC but WatchMap runs on the query lane (see query_lane.h): below the map writer's CPU
   // priority, at most lane.threads at once.
   QueryLaneOptions lane;
+  // Every call passes it first (not owned; null: authentication off).
+  const AccessControl* access = nullptr;
 };
 
 // GetTile, GetTiles, QueryRegion and the streamed forms of the big answers (*Stream: the unary
@@ -132,6 +135,14 @@ class QueryService final : public QueryServiceBase {
   grpc::Status GetTrajectoryNow(grpc::ServerContextBase* context,
                                 const v1::GetTrajectoryRequest* request, v1::Trajectory* response);
 
+  // OK when access_ lets the call use `map_id` (MethodRules()); the refusal otherwise.
+  absl::Status Allowed(const grpc::ServerContextBase& context, absl::string_view method,
+                       absl::string_view map_id) const;
+  // The same for a raw method: its map_id parsed from `raw` (INVALID_ARGUMENT: it does not parse).
+  template <typename Request>
+  absl::Status AllowedRaw(const grpc::ServerContextBase& context, absl::string_view method,
+                          const grpc::ByteBuffer& raw) const;
+
   // A map and the version one answer is computed at.
   struct MapAt {
     storage::MapRecord map;
@@ -189,6 +200,7 @@ class QueryService final : public QueryServiceBase {
   std::unique_ptr<engine::WatchHub> hub_;
   // Last: its threads stop (after the calls in flight) before the members they use go.
   std::unique_ptr<QueryLane> lane_;
+  const AccessControl& access_;
 };
 
 }  // namespace hybridmap::service

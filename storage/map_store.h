@@ -272,6 +272,36 @@ struct HybridState {
   }
 };
 
+// ---------------------------------------------------------------------------------------------
+// Schema v5: access tokens and the audit trail (storage/sqlite/access_store.cc,
+// docs/security.md). The store keeps what the service decides with; it decides nothing itself.
+
+// One bearer token. Only a hash of its secret is kept; the token is shown once, when made.
+struct AccessTokenRecord {
+  std::string token_id;           // public half, unique; 1..64 bytes
+  std::string secret_sha256;      // 32 bytes: SHA-256 of the secret half
+  std::string role;               // "robot", "operator" or "admin"
+  std::string robot_id;           // role robot: the robot id it may upload as
+  std::vector<std::string> maps;  // the maps it may use; empty: every map
+  std::string created_by;         // token id of the identity that made it
+  int64_t created_ns = 0;         // now when 0
+  int64_t expires_ns = 0;         // 0: never
+  int64_t revoked_ns = 0;         // 0: not revoked
+  int64_t last_used_ns = 0;       // 0: never used
+};
+
+// One row of the audit trail: an admin action or a refused call.
+struct AuditRecord {
+  int64_t id = 0;         // assigned by AppendAudit, increasing
+  int64_t at_ns = 0;      // now when 0
+  std::string principal;  // token id; "" for a call without a valid token
+  std::string method;     // full gRPC method name
+  std::string target;     // what the call was about (map, robot, token), as given
+  std::string peer;       // the caller's address
+  int code = 0;           // gRPC status code of the answer
+  std::string message;
+};
+
 class MapStore {
  public:
   class ReadSnapshot;
@@ -422,6 +452,23 @@ class MapStore {
   // Records a request for one full hybrid pass over the latest version (Admin.RebuildHybrid) and
   // returns that version. NOT_FOUND: unknown map; FAILED_PRECONDITION: no version yet.
   virtual absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name) = 0;
+
+  // --- Schema v5: access tokens and the audit trail (storage/sqlite/access_store.cc) --------
+  // INVALID_ARGUMENT: empty or over-long id, a hash that is not 32 bytes, an unknown role.
+  // ALREADY_EXISTS: the id is taken.
+  virtual absl::Status CreateAccessToken(const AccessTokenRecord& token) = 0;
+  // NOT_FOUND for an unknown id.
+  virtual absl::StatusOr<AccessTokenRecord> GetAccessToken(const std::string& token_id) = 0;
+  // Every token (revoked and expired ones too), ordered by creation time.
+  virtual absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens() = 0;
+  // Marks the token revoked at `revoked_ns`; revoking again keeps the first time. NOT_FOUND.
+  virtual absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns) = 0;
+  // Records a use at `used_ns` (kept when later than the stored one). NOT_FOUND.
+  virtual absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) = 0;
+  // Appends one row and drops the oldest beyond `keep_rows` (>= 1), in one transaction.
+  virtual absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) = 0;
+  // Rows at or after `since_ns`, oldest first, at most `max_rows` (the newest ones when more).
+  virtual absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows) = 0;
 
  protected:
   MapStore() = default;

@@ -5,7 +5,8 @@
 # Migrations, in order: schema/v<N>.sql takes a database from version N-1 to N. They are embedded
 # into the library (a generated header), so the binary never reads the source tree at run time.
 # Editing a .sql file re-runs CMake, which regenerates the header.
-set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql)
+set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql
+  schema/v5.sql)
 
 set(_migration_entries "")
 set(_expected_version 1)
@@ -52,7 +53,8 @@ add_library(hybridmap_storage_sqlite STATIC
   process_lock.cc
   sqlite.cc
   versioned_tiles.cc
-  hybrid_store.cc)
+  hybrid_store.cc
+  access_store.cc)
 target_include_directories(hybridmap_storage_sqlite
   PUBLIC ${PROJECT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -65,7 +67,7 @@ hybridmap_set_warnings(hybridmap_storage_sqlite)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME storage_test
     SOURCES sqlite_map_store_test.cc sqlite_test.cc versioned_tiles_test.cc hybrid_store_test.cc
-            process_lock_test.cc
+            process_lock_test.cc access_store_test.cc
     LIBS hybridmap_storage_sqlite)
   # The migration test builds a version 1 file from the embedded v1 script.
   target_include_directories(storage_test PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

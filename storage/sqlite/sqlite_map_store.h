@@ -20,7 +20,7 @@
 namespace hybridmap::storage {
 
 // The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 4;
+inline constexpr int kSchemaVersion = 5;
 
 struct SqliteOptions {
   std::string path;
@@ -100,6 +100,13 @@ class SqliteMapStore final : public MapStore {
   absl::Status RecordHybridCovered(const std::string& map_name, core::Version source_version,
                                    int64_t rebuild_ns = 0) override;
   absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name) override;
+  absl::Status CreateAccessToken(const AccessTokenRecord& token) override;
+  absl::StatusOr<AccessTokenRecord> GetAccessToken(const std::string& token_id) override;
+  absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens() override;
+  absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns) override;
+  absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) override;
+  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) override;
+  absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows) override;
 
  private:
   class Impl;

@@ -139,6 +139,15 @@ class SqliteMapStore::Impl {
                                    int64_t rebuild_ns);
   absl::StatusOr<core::Version> RequestHybridRebuild(const std::string& map_name);
 
+  // access_store.cc (schema v5)
+  absl::Status CreateAccessToken(const AccessTokenRecord& token);
+  absl::StatusOr<AccessTokenRecord> GetAccessToken(const std::string& token_id);
+  absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens();
+  absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns);
+  absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns);
+  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows);
+  absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows);
+
  private:
   absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

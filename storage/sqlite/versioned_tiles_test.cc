@@ -1001,8 +1001,8 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
   ASSERT_TRUE(store.ok()) << store.status();
   auto version = (*store)->SchemaVersion();
   ASSERT_TRUE(version.ok());
-  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4
-  EXPECT_EQ(kSchemaVersion, 4);
+  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5
+  EXPECT_EQ(kSchemaVersion, 5);
 
   auto scans = (*store)->ListScans("old", "", true);
   ASSERT_TRUE(scans.ok()) << scans.status();

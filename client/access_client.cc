@@ -1,0 +1,97 @@
+#include "client/access_client.h"
+
+#include <grpcpp/channel.h>
+
+#include <utility>
+
+#include "client/grpc_status.h"
+#include "hybridmap/v1/access.grpc.pb.h"
+
+namespace hybridmap::client {
+namespace {
+
+TokenInfo FromProto(const v1::TokenInfo& t) {
+  TokenInfo out;
+  out.token_id = t.token_id();
+  out.role = t.role();
+  out.robot_id = t.robot_id();
+  out.maps.assign(t.maps().begin(), t.maps().end());
+  out.created_by = t.created_by();
+  out.created_ns = t.created_ns();
+  out.expires_ns = t.expires_ns();
+  out.revoked_ns = t.revoked_ns();
+  out.last_used_ns = t.last_used_ns();
+  return out;
+}
+
+}  // namespace
+
+struct AccessClient::Stub {
+  std::unique_ptr<v1::Access::Stub> access;
+};
+
+AccessClient::AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options)
+    : options_(options), stub_(new Stub{v1::Access::NewStub(std::move(channel))}) {}
+
+AccessClient::~AccessClient() = default;
+
+absl::StatusOr<NewToken> AccessClient::CreateToken(const TokenRequest& request) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::CreateTokenRequest wire;
+  wire.set_role(request.role);
+  wire.set_robot_id(request.robot_id);
+  for (const std::string& map : request.maps) wire.add_maps(map);
+  wire.set_expires_in_s(request.expires_in_s);
+  v1::CreateTokenResponse response;
+  if (grpc::Status s = stub_->access->CreateToken(&context, wire, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return NewToken{FromProto(response.info()), response.token()};
+}
+
+absl::StatusOr<std::vector<TokenInfo>> AccessClient::ListTokens() {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::ListTokensResponse response;
+  if (grpc::Status s = stub_->access->ListTokens(&context, v1::ListTokensRequest(), &response);
+      !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  std::vector<TokenInfo> out;
+  for (const v1::TokenInfo& t : response.tokens()) out.push_back(FromProto(t));
+  return out;
+}
+
+absl::StatusOr<TokenInfo> AccessClient::RevokeToken(const std::string& token_id) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::RevokeTokenRequest request;
+  request.set_token_id(token_id);
+  v1::TokenInfo response;
+  if (grpc::Status s = stub_->access->RevokeToken(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return FromProto(response);
+}
+
+absl::StatusOr<std::vector<AuditEntry>> AccessClient::ListAudit(int64_t since_ns,
+                                                                uint32_t max_rows) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::ListAuditRequest request;
+  request.set_since_ns(since_ns);
+  request.set_max_rows(max_rows);
+  v1::ListAuditResponse response;
+  if (grpc::Status s = stub_->access->ListAudit(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  std::vector<AuditEntry> out;
+  for (const v1::AuditEntry& e : response.entries()) {
+    out.push_back(
+        {e.at_ns(), e.principal(), e.method(), e.target(), e.peer(), e.code(), e.message()});
+  }
+  return out;
+}
+
+}  // namespace hybridmap::client

@@ -1,0 +1,73 @@
+// The admin's calls of hybridmap.v1.Access (proto/hybridmap/v1/access.proto): tokens and the
+// audit trail, as plain structs. Deadlines and status translation as client::Client.
+#ifndef HYBRIDMAP_CLIENT_ACCESS_CLIENT_H_
+#define HYBRIDMAP_CLIENT_ACCESS_CLIENT_H_
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "client/client.h"
+
+namespace hybridmap::client {
+
+struct TokenInfo {
+  std::string token_id;
+  std::string role;
+  std::string robot_id;
+  std::vector<std::string> maps;  // empty: every map
+  std::string created_by;
+  int64_t created_ns = 0;  // server clock, ns since the epoch; 0: never / not yet
+  int64_t expires_ns = 0;
+  int64_t revoked_ns = 0;
+  int64_t last_used_ns = 0;
+};
+
+struct TokenRequest {
+  std::string role;  // robot, operator, admin
+  std::string robot_id;
+  std::vector<std::string> maps;
+  int64_t expires_in_s = 0;  // 0: never
+};
+
+struct NewToken {
+  TokenInfo info;
+  std::string token;  // shown once
+};
+
+struct AuditEntry {
+  int64_t at_ns = 0;
+  std::string principal;
+  std::string method;
+  std::string target;
+  std::string peer;
+  int code = 0;  // gRPC status code
+  std::string message;
+};
+
+class AccessClient {
+ public:
+  explicit AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options = {});
+  ~AccessClient();
+  AccessClient(const AccessClient&) = delete;
+  AccessClient& operator=(const AccessClient&) = delete;
+
+  absl::StatusOr<NewToken> CreateToken(const TokenRequest& request);
+  absl::StatusOr<std::vector<TokenInfo>> ListTokens();
+  // NOT_FOUND for an unknown id.
+  absl::StatusOr<TokenInfo> RevokeToken(const std::string& token_id);
+  // Rows at or after since_ns (0: all kept), the newest max_rows (0: 1000), oldest first.
+  absl::StatusOr<std::vector<AuditEntry>> ListAudit(int64_t since_ns, uint32_t max_rows);
+
+ private:
+  struct Stub;
+  const ClientOptions options_;
+  std::unique_ptr<Stub> stub_;
+};
+
+}  // namespace hybridmap::client
+
+#endif  // HYBRIDMAP_CLIENT_ACCESS_CLIENT_H_

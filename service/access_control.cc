@@ -1,0 +1,196 @@
+#include "service/access_control.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "service/access_token.h"
+
+namespace hybridmap::service {
+namespace {
+
+constexpr absl::string_view kAuthorizationKey = "authorization";
+constexpr int64_t kNsPerSecond = 1'000'000'000;
+
+// The one `authorization` value of the call; empty when absent. Several: INVALID.
+absl::StatusOr<absl::string_view> AuthorizationOf(const grpc::ServerContextBase& context) {
+  const auto& metadata = context.client_metadata();
+  auto [first, last] =
+      metadata.equal_range(grpc::string_ref(kAuthorizationKey.data(), kAuthorizationKey.size()));
+  if (first == last) return absl::string_view();
+  if (std::next(first) != last) {
+    return absl::UnauthenticatedError("the call has more than one authorization header");
+  }
+  return absl::string_view(first->second.data(), first->second.size());
+}
+
+absl::Status NoToken() {
+  return absl::UnauthenticatedError(
+      "this server requires a token: send `authorization: Bearer <token>` (hybridmap --token, "
+      "$HYBRIDMAP_TOKEN); an admin makes one with `hybridmap admin token create`");
+}
+
+absl::Status UnknownToken() {
+  return absl::UnauthenticatedError("the token is not known to this server");
+}
+
+}  // namespace
+
+AccessControl::AccessControl(storage::MapStore* store, AccessOptions options)
+    : store_(store), options_(std::move(options)) {}
+
+AccessControl& AccessControl::Disabled() {
+  static AccessControl* disabled = new AccessControl(nullptr, AccessOptions{});
+  return *disabled;
+}
+
+absl::StatusOr<Principal> AccessControl::Check(const grpc::ServerContextBase& context,
+                                               absl::string_view method, absl::string_view map_id,
+                                               absl::string_view robot_id) const {
+  absl::StatusOr<Principal> principal = Admit(context, method);
+  if (!principal.ok()) return principal;
+  if (absl::Status s = CheckScope(context, *principal, method, map_id, robot_id); !s.ok()) return s;
+  return principal;
+}
+
+absl::StatusOr<Principal> AccessControl::Admit(const grpc::ServerContextBase& context,
+                                               absl::string_view method) const {
+  if (!options_.enabled) return Principal{kAnonymousPrincipal, Role::kAdmin, "", {}};
+  const MethodRule* rule = FindMethodRule(method);
+  if (rule == nullptr) {
+    // A handler named a method the table lacks: a programming error, refused (fail closed).
+    return Refuse(context, "", method, "",
+                  absl::InternalError(absl::StrCat(method, " has no access rule")));
+  }
+  absl::StatusOr<Principal> principal = PrincipalOf(context);
+  if (!principal.ok()) return Refuse(context, "", method, "", principal.status());
+  absl::Status allowed = Authorize(*principal, *rule, {}, {});
+  if (!allowed.ok()) return Refuse(context, principal->token_id, method, "", allowed);
+  return principal;
+}
+
+absl::Status AccessControl::CheckScope(const grpc::ServerContextBase& context,
+                                       const Principal& principal, absl::string_view method,
+                                       absl::string_view map_id, absl::string_view robot_id) const {
+  if (!options_.enabled) return absl::OkStatus();
+  const MethodRule* rule = FindMethodRule(method);
+  if (rule == nullptr) {
+    return Refuse(context, principal.token_id, method, map_id,
+                  absl::InternalError(absl::StrCat(method, " has no access rule")));
+  }
+  absl::Status allowed = Authorize(principal, *rule, map_id, robot_id);
+  if (allowed.ok()) return allowed;
+  return Refuse(context, principal.token_id, method,
+                robot_id.empty() ? std::string(map_id) : absl::StrCat(map_id, "/", robot_id),
+                allowed);
+}
+
+grpc::Status AccessControl::Record(const grpc::ServerContextBase& context,
+                                   const Principal& principal, absl::string_view method,
+                                   absl::string_view target, const grpc::Status& outcome) const {
+  if (!options_.enabled) return outcome;
+  storage::AuditRecord record;
+  record.principal = principal.token_id;
+  record.method = std::string(method);
+  record.target = std::string(target);
+  record.peer = context.peer();
+  record.code = static_cast<int>(outcome.error_code());
+  record.message = outcome.error_message();
+  Append(std::move(record));
+  return outcome;
+}
+
+absl::StatusOr<Principal> AccessControl::PrincipalOf(const grpc::ServerContextBase& context) const {
+  absl::StatusOr<absl::string_view> header = AuthorizationOf(context);
+  if (!header.ok()) return header.status();
+  if (header->empty()) return NoToken();
+  const absl::string_view token = BearerToken(*header);
+  if (token.empty()) {
+    return absl::UnauthenticatedError("the authorization header is not `Bearer <token>`");
+  }
+  return Authenticate(token);
+}
+
+absl::StatusOr<Principal> AccessControl::Authenticate(absl::string_view token) const {
+  if (!options_.bootstrap_sha256.empty() && SameDigest(Sha256(token), options_.bootstrap_sha256)) {
+    return Principal{kBootstrapPrincipal, Role::kAdmin, "", {}};
+  }
+  return StoredPrincipal(token);
+}
+
+absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token) const {
+  std::string token_id, secret;
+  if (store_ == nullptr || !SplitToken(token, &token_id, &secret)) return UnknownToken();
+  absl::StatusOr<storage::AccessTokenRecord> stored = store_->GetAccessToken(token_id);
+  if (absl::IsNotFound(stored.status())) return UnknownToken();
+  if (!stored.ok()) return stored.status();
+  // The same answer for a wrong secret as for an unknown id: nothing to learn from it.
+  if (!SameDigest(Sha256(secret), stored->secret_sha256)) return UnknownToken();
+  const int64_t now_ns = WallClockNs();
+  if (stored->revoked_ns != 0) {
+    return absl::UnauthenticatedError(absl::StrCat("token ", token_id, " was revoked"));
+  }
+  if (stored->expires_ns != 0 && now_ns >= stored->expires_ns) {
+    return absl::UnauthenticatedError(
+        absl::StrCat("token ", token_id, " has expired; ask an admin for a new one"));
+  }
+  absl::StatusOr<Role> role = ParseRole(stored->role);
+  if (!role.ok()) return absl::InternalError(absl::StrCat("token ", token_id, ": bad role"));
+  TouchLater(token_id, now_ns);
+  return Principal{token_id, *role, stored->robot_id, stored->maps};
+}
+
+void AccessControl::TouchLater(const std::string& token_id, int64_t now_ns) const {
+  {
+    absl::MutexLock lock(&mu_);
+    int64_t& last = touched_ns_[token_id];
+    if (last != 0 && now_ns - last < kTokenTouchIntervalNs) return;
+    last = now_ns;
+  }
+  if (absl::Status s = store_->TouchAccessToken(token_id, now_ns); !s.ok()) {
+    spdlog::warn("cannot record the use of token {}: {}", token_id, std::string(s.message()));
+  }
+}
+
+absl::Status AccessControl::Refuse(const grpc::ServerContextBase& context,
+                                   absl::string_view principal, absl::string_view method,
+                                   absl::string_view target, const absl::Status& status) const {
+  uint64_t unrecorded = 0;
+  {
+    absl::MutexLock lock(&mu_);
+    const int64_t second = WallClockNs() / kNsPerSecond;
+    if (second != refusal_second_) {
+      refusal_second_ = second;
+      refusals_this_second_ = 0;
+    }
+    if (++refusals_this_second_ > options_.audit_refusals_per_second) {
+      ++refusals_unrecorded_;
+      return status;
+    }
+    unrecorded = std::exchange(refusals_unrecorded_, 0);
+  }
+  spdlog::info("{}: {} refused: {}", context.peer(), std::string(method),
+               std::string(status.message()));
+  storage::AuditRecord record;
+  record.principal = std::string(principal);
+  record.method = std::string(method);
+  record.target = std::string(target);
+  record.peer = context.peer();
+  record.code = static_cast<int>(status.code());
+  record.message = unrecorded == 0 ? std::string(status.message())
+                                   : absl::StrCat(status.message(), " (and ", unrecorded,
+                                                  " earlier refusals not recorded)");
+  Append(std::move(record));
+  return status;
+}
+
+void AccessControl::Append(storage::AuditRecord record) const {
+  if (store_ == nullptr) return;
+  if (absl::Status s = store_->AppendAudit(record, options_.audit_keep_rows); !s.ok()) {
+    spdlog::warn("cannot write the audit trail: {}", std::string(s.message()));
+  }
+}
+
+}  // namespace hybridmap::service

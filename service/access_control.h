@@ -1,0 +1,112 @@
+// The one gate every handler passes first: who the call is (its `authorization: Bearer` metadata,
+// never a request field) and whether MethodRules() lets it do what it asks. Refusals and admin
+// actions go to the audit trail. docs/security.md describes the model.
+//
+// Thread safety: every method may be called from any RPC thread at once; the store serialises its
+// own calls (it should be a connection of its own, so that tokens are never read behind a scan's
+// fsync).
+#ifndef HYBRIDMAP_SERVICE_ACCESS_CONTROL_H_
+#define HYBRIDMAP_SERVICE_ACCESS_CONTROL_H_
+
+#include <grpcpp/server_context.h>
+
+#include <cstdint>
+#include <map>
+#include <string>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "absl/synchronization/mutex.h"
+#include "service/access_policy.h"
+#include "service/status.h"
+#include "storage/map_store.h"
+
+namespace hybridmap::service {
+
+inline constexpr size_t kDefaultAuditKeepRows = 100'000;
+// Refused calls recorded per second at most; more are counted, and the count recorded with the
+// next one, so that a flood of bad tokens cannot turn into a flood of database writes.
+inline constexpr int kDefaultAuditRefusalsPerSecond = 20;
+// A token's last use is written at most this often (ns).
+inline constexpr int64_t kTokenTouchIntervalNs = 60'000'000'000;
+// The principal of the configured admin token and of every call while authentication is off.
+inline constexpr char kBootstrapPrincipal[] = "bootstrap";
+inline constexpr char kAnonymousPrincipal[] = "anonymous";
+
+struct AccessOptions {
+  // Off: every call is an admin ("anonymous"); nothing is checked or recorded.
+  bool enabled = false;
+  // SHA-256 of the configured admin token (--admin-token-file, $HYBRIDMAP_ADMIN_TOKEN); empty:
+  // none, only stored tokens.
+  std::string bootstrap_sha256;
+  size_t audit_keep_rows = kDefaultAuditKeepRows;
+  int audit_refusals_per_second = kDefaultAuditRefusalsPerSecond;
+};
+
+class AccessControl {
+ public:
+  // `store` keeps the tokens and the audit trail; not owned; may be null only when disabled.
+  AccessControl(storage::MapStore* store, AccessOptions options);
+  // Authentication off, no store: what handlers built without a gate (in-process tests) use.
+  static AccessControl& Disabled();
+
+  bool enabled() const { return options_.enabled; }
+  storage::MapStore* store() const { return store_; }
+
+  // The call's principal when it may call `method` about `map_id` as `robot_id` (MethodRules()).
+  // UNAUTHENTICATED: no token, or an unknown, revoked or expired one; PERMISSION_DENIED: outside
+  // its role or scope. Refusals are recorded in the audit trail.
+  absl::StatusOr<Principal> Check(const grpc::ServerContextBase& context, absl::string_view method,
+                                  absl::string_view map_id = {},
+                                  absl::string_view robot_id = {}) const;
+  // The first half of Check: the token and the role, not the scope (a stream whose scope comes
+  // with each message: then CheckScope for each).
+  absl::StatusOr<Principal> Admit(const grpc::ServerContextBase& context,
+                                  absl::string_view method) const;
+  absl::Status CheckScope(const grpc::ServerContextBase& context, const Principal& principal,
+                          absl::string_view method, absl::string_view map_id,
+                          absl::string_view robot_id) const;
+  // Records an admin action (a rule with `audited`) and its outcome; returns `outcome`.
+  grpc::Status Record(const grpc::ServerContextBase& context, const Principal& principal,
+                      absl::string_view method, absl::string_view target,
+                      const grpc::Status& outcome) const;
+
+  // A unary handler's gate: Check(context, method, map_id), then `body()` (a grpc::Status) only
+  // when allowed, recorded when the method is an admin action. The refusal's status otherwise.
+  template <typename Body>
+  grpc::Status Gate(const grpc::ServerContextBase& context, absl::string_view method,
+                    absl::string_view map_id, Body&& body) const {
+    absl::StatusOr<Principal> principal = Check(context, method, map_id);
+    if (!principal.ok()) return ToGrpcStatus(principal.status());
+    grpc::Status outcome = body();
+    const MethodRule* rule = FindMethodRule(method);
+    if (rule == nullptr || !rule->audited) return outcome;
+    return Record(context, *principal, method, map_id, outcome);
+  }
+
+  // The principal of a bearer token, as Admit finds it (no role check, nothing recorded).
+  absl::StatusOr<Principal> Authenticate(absl::string_view token) const;
+
+ private:
+  absl::StatusOr<Principal> PrincipalOf(const grpc::ServerContextBase& context) const;
+  absl::StatusOr<Principal> StoredPrincipal(absl::string_view token) const;
+  void TouchLater(const std::string& token_id, int64_t now_ns) const;
+  // Refusal `status` of a call by `principal` ("" unknown): audited (rate-bounded) and returned.
+  absl::Status Refuse(const grpc::ServerContextBase& context, absl::string_view principal,
+                      absl::string_view method, absl::string_view target,
+                      const absl::Status& status) const;
+  void Append(storage::AuditRecord record) const;
+
+  storage::MapStore* const store_;
+  const AccessOptions options_;
+  mutable absl::Mutex mu_;
+  mutable std::map<std::string, int64_t> touched_ns_ ABSL_GUARDED_BY(mu_);
+  mutable int64_t refusal_second_ ABSL_GUARDED_BY(mu_) = 0;
+  mutable int refusals_this_second_ ABSL_GUARDED_BY(mu_) = 0;
+  mutable uint64_t refusals_unrecorded_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+}  // namespace hybridmap::service
+
+#endif  // HYBRIDMAP_SERVICE_ACCESS_CONTROL_H_
