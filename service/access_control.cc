@@ -66,7 +66,9 @@ absl::StatusOr<Principal> AccessControl::Admit(const grpc::ServerContextBase& co
   }
   absl::StatusOr<Principal> principal = PrincipalOf(context);
   if (!principal.ok()) return Refuse(context, "", method, "", principal.status());
-  absl::Status allowed = Authorize(*principal, *rule, {}, {});
+  MethodRule role_only = *rule;  // the scope comes with the request: CheckScope
+  role_only.scope = Scope::kNone;
+  absl::Status allowed = Authorize(*principal, role_only, {}, {});
   if (!allowed.ok()) return Refuse(context, principal->token_id, method, "", allowed);
   return principal;
 }

@@ -36,7 +36,8 @@ const std::set<std::string>& KnownKeys() {
                                               "tls_key",
                                               "tls_client_ca",
                                               "insecure",
-                                              "audit_keep_rows"};
+                                              "audit_keep_rows",
+                                              "audit_refusals_per_second"};
   return kKeys;
 }
 
@@ -60,6 +61,9 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
   if (key == "tls_client_ca") return Read(value, key, path, &o->tls_client_ca);
   if (key == "insecure") return Read(value, key, path, &o->insecure);
   if (key == "audit_keep_rows") return Read(value, key, path, &o->audit_keep_rows);
+  if (key == "audit_refusals_per_second") {
+    return Read(value, key, path, &o->audit_refusals_per_second);
+  }
   return absl::OkStatus();
 }
 
@@ -73,6 +77,9 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   }
   if (o.audit_keep_rows < 1 || o.audit_keep_rows > 100'000'000) {
     return absl::InvalidArgumentError("audit_keep_rows must be within 1..100000000");
+  }
+  if (o.audit_refusals_per_second < 1 || o.audit_refusals_per_second > 1'000'000) {
+    return absl::InvalidArgumentError("audit_refusals_per_second must be within 1..1000000");
   }
   return absl::OkStatus();
 }

@@ -137,3 +137,11 @@ set_tests_properties(function_length PROPERTIES TIMEOUT 120 LABELS lint)
 add_test(NAME bench_report_test
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tools/bench_report_test.py)
 set_tests_properties(bench_report_test PROPERTIES TIMEOUT 120 LABELS tools)
+
+# Who may do what (issue 19): the role matrix through a real hybridmapd with tokens.
+hybridmap_add_test(NAME access_e2e_test
+  SOURCES e2e/access_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(access_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(access_e2e_test hybridmapd)

@@ -1,0 +1,507 @@
+// Who may do what, through the real hybridmapd (issue 19): every RPC × {no token, bad, expired,
+// revoked, robot (own id / other id / other map), operator, admin} answers the exact status code
+// of its cell, and nothing a refused call sent is stored. The expected matrix below is written
+// from the issue's roles, not read from the server's table (service/access_policy.cc).
+#include <grpcpp/create_channel.h>
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/access_client.h"
+#include "client/client.h"
+#include "client/connection.h"
+#include "client/scan_uploader.h"
+#include "hybridmap/v1/access.grpc.pb.h"
+#include "hybridmap/v1/admin.grpc.pb.h"
+#include "hybridmap/v1/ingest.grpc.pb.h"
+#include "hybridmap/v1/query.grpc.pb.h"
+#include "tests/testing/server_process.h"
+
+namespace hybridmap {
+namespace {
+
+using grpc::StatusCode;
+using testing::ServerProcess;
+using testing::TempDir;
+
+constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
+constexpr char kOwnMap[] = "lab";
+constexpr char kOtherMap[] = "depot";
+constexpr char kRobot[] = "r1";
+
+// The columns of the matrix.
+enum Who {
+  kNone,
+  kBad,
+  kExpired,
+  kRevoked,
+  kRobotOwn,
+  kRobotOtherId,
+  kRobotOtherMap,
+  kOperator,
+  kAdmin,
+  kWhoCount
+};
+const char* const kWhoNames[] = {
+    "none",     "bad",  "expired", "revoked", "robot own", "robot other id", "robot other map",
+    "operator", "admin"};
+
+// One call about `map` as robot `robot`, with `token` ("" none): its status.
+using Call = std::function<grpc::Status(grpc::ClientContext*, const std::string& map,
+                                        const std::string& robot)>;
+
+struct Row {
+  std::string method;
+  bool robot = false, op = false, admin = false;  // the roles the issue allows
+  bool scoped = true;                             // about one map
+  StatusCode allowed;                             // the answer to an allowed call (the handler ran)
+  Call call;
+};
+
+// Reads a server stream to its end.
+template <typename Response>
+grpc::Status ReadAll(std::unique_ptr<grpc::ClientReader<Response>> reader) {
+  Response message;
+  while (reader->Read(&message)) {
+  }
+  return reader->Finish();
+}
+
+class AccessE2ETest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const std::string token_file = dir_.File("admin-token");
+    std::ofstream(token_file) << kAdminToken << "\n";
+    // Every refusal of the matrix recorded (the default records 20 a second).
+    const std::string config = dir_.File("hybridmapd.yaml");
+    std::ofstream(config) << "audit_refusals_per_second: 100000\n";
+    server_ =
+        std::make_unique<ServerProcess>(HYBRIDMAPD_PATH, dir_.File("map.sqlite"), dir_.path());
+    ASSERT_TRUE(server_->Start(
+        0, {"--admin-token-file", token_file, "--hybrid-pass", "off", "--config", config}));
+    channel_ = grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials());
+    admin_ = std::make_unique<client::Client>(Channel(kAdminToken));
+    ASSERT_TRUE(admin_->CreateMap(kOwnMap, "").ok());
+    ASSERT_TRUE(admin_->CreateMap(kOtherMap, "").ok());
+    MakeTokens();
+  }
+
+  std::shared_ptr<grpc::Channel> Channel(const std::string& token) {
+    client::ConnectionOptions options;
+    options.token = token;
+    auto channel = client::CreateChannel(server_->address(), options);
+    EXPECT_TRUE(channel.ok()) << channel.status();
+    return *channel;
+  }
+
+  std::string Make(const client::TokenRequest& request) {
+    client::AccessClient access(Channel(kAdminToken));
+    auto made = access.CreateToken(request);
+    EXPECT_TRUE(made.ok()) << made.status();
+    return made.ok() ? made->token : "";
+  }
+
+  void MakeTokens() {
+    tokens_[kNone] = "";
+    tokens_[kBad] = "hm_0123456789abcdef_" + std::string(64, 'a');
+    tokens_[kRobotOwn] = tokens_[kRobotOtherId] = tokens_[kRobotOtherMap] =
+        Make({"robot", kRobot, {kOwnMap}, 0});
+    tokens_[kOperator] = Make({"operator", "", {kOwnMap}, 0});
+    tokens_[kAdmin] = Make({"admin", "", {}, 0});
+    tokens_[kExpired] = Make({"robot", kRobot, {kOwnMap}, 1});
+    const std::string revoked = Make({"operator", "", {}, 0});
+    tokens_[kRevoked] = revoked;
+    client::AccessClient access(Channel(kAdminToken));
+    ASSERT_TRUE(access.RevokeToken(revoked.substr(3, 16)).ok());
+    std::this_thread::sleep_for(std::chrono::milliseconds(1100));  // kExpired's 1 s runs out
+  }
+
+  // The map and robot id a column's call names.
+  static std::string MapOf(Who who) { return who == kRobotOtherMap ? kOtherMap : kOwnMap; }
+  static std::string RobotOf(Who who) { return who == kRobotOtherId ? "r2" : kRobot; }
+
+  static StatusCode Expected(const Row& row, Who who) {
+    switch (who) {
+      case kNone:
+      case kBad:
+      case kExpired:
+      case kRevoked:
+        return StatusCode::UNAUTHENTICATED;
+      case kAdmin:
+        return row.admin ? row.allowed : StatusCode::PERMISSION_DENIED;
+      case kOperator:
+        return row.op ? row.allowed : StatusCode::PERMISSION_DENIED;
+      case kRobotOwn:
+        return row.robot ? row.allowed : StatusCode::PERMISSION_DENIED;
+      case kRobotOtherMap:
+        return row.robot && !row.scoped ? row.allowed : StatusCode::PERMISSION_DENIED;
+      case kRobotOtherId:  // only an upload names a robot id
+        if (!row.robot) return StatusCode::PERMISSION_DENIED;
+        return row.method == "Ingest/StreamScans" ? StatusCode::PERMISSION_DENIED : row.allowed;
+      default:
+        return StatusCode::UNKNOWN;
+    }
+  }
+
+  std::vector<Row> Rows();
+
+  TempDir dir_;
+  std::unique_ptr<ServerProcess> server_;
+  std::shared_ptr<grpc::Channel> channel_;  // plain: the test sets the metadata itself
+  std::unique_ptr<client::Client> admin_;
+  std::string tokens_[kWhoCount];
+  int created_maps_ = 0;
+};
+
+// A scan whose payload is empty: refused by intake (INVALID_ARGUMENT) once the call is allowed,
+// so an allowed upload in the matrix stores nothing either.
+grpc::Status UploadEmptyScan(v1::Ingest::Stub* ingest, grpc::ClientContext* context,
+                             const std::string& map, const std::string& robot) {
+  auto stream = ingest->StreamScans(context);
+  v1::ScanUpload upload;
+  v1::ScanHeader* header = upload.mutable_header();
+  header->set_map_id(map);
+  header->set_robot_id(robot);
+  header->set_session_id(robot + ".matrix");
+  header->set_seq(1);
+  header->mutable_odom_pose()->mutable_rotation()->set_w(1.0);
+  header->set_payload_bytes(0);
+  upload.set_chunk_count(1);
+  stream->Write(upload);
+  stream->WritesDone();
+  v1::ScanAck ack;
+  while (stream->Read(&ack)) {
+  }
+  return stream->Finish();
+}
+
+using QueryStub = std::shared_ptr<v1::Query::Stub>;
+
+// A unary query about `map`, its request filled by `fill`.
+template <typename Request, typename Response>
+Call Unary(QueryStub q,
+           grpc::Status (v1::Query::Stub::*method)(grpc::ClientContext*, const Request&, Response*),
+           std::function<void(Request*)> fill = nullptr) {
+  return [q, method, fill](grpc::ClientContext* c, const std::string& map, const std::string&) {
+    Request r;
+    r.set_map_id(map);
+    if (fill) fill(&r);
+    Response out;
+    return ((*q).*method)(c, r, &out);
+  };
+}
+
+// A server-streaming query about `map`, read to its end.
+template <typename Request, typename Response>
+Call Streamed(QueryStub q,
+              std::unique_ptr<grpc::ClientReader<Response>> (v1::Query::Stub::*method)(
+                  grpc::ClientContext*, const Request&),
+              std::function<void(Request*)> fill = nullptr) {
+  return [q, method, fill](grpc::ClientContext* c, const std::string& map, const std::string&) {
+    Request r;
+    r.set_map_id(map);
+    if (fill) fill(&r);
+    return ReadAll(((*q).*method)(c, r));
+  };
+}
+
+void OneKey(v1::TileKey* key) {
+  key->set_layer("points");
+  key->set_lod(0);
+}
+
+void GridOf(v1::GetOccupancyGridRequest* r) {
+  r->mutable_bbox()->mutable_min();
+  r->mutable_bbox()->mutable_max()->set_x(1.0);
+  r->mutable_bbox()->mutable_max()->set_y(1.0);
+  r->set_resolution_m(0.1);
+}
+
+// The query RPCs on an empty map: every role may read the maps of its scope.
+std::vector<Row> QueryRows(QueryStub q) {
+  using S = StatusCode;
+  using V = v1::Query::Stub;
+  return {
+      {"Query/ListTiles", true, true, true, true, S::OK, Unary(q, &V::ListTiles)},
+      {"Query/ListTilesStream", true, true, true, true, S::OK, Streamed(q, &V::ListTilesStream)},
+      {"Query/GetTile", true, true, true, true, S::NOT_FOUND,
+       Streamed<v1::GetTileRequest>(q, &V::GetTile,
+                                    [](v1::GetTileRequest* r) { OneKey(r->mutable_key()); })},
+      {"Query/GetTiles", true, true, true, true, S::NOT_FOUND,
+       Streamed<v1::GetTilesRequest>(q, &V::GetTiles,
+                                     [](v1::GetTilesRequest* r) { OneKey(r->add_keys()); })},
+      {"Query/QueryRegion", true, true, true, true, S::OK, Streamed(q, &V::QueryRegion)},
+      {"Query/GetDiff", true, true, true, true, S::OK, Unary(q, &V::GetDiff)},
+      {"Query/GetDiffStream", true, true, true, true, S::OK, Streamed(q, &V::GetDiffStream)},
+      {"Query/WatchMap", true, true, true, true, S::DEADLINE_EXCEEDED,
+       [q](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         c->set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(300));
+         v1::WatchMapRequest r;  // nothing is committed: an allowed watch waits to its deadline
+         r.set_map_id(map);
+         r.set_start_at_latest(true);
+         return ReadAll(q->WatchMap(c, r));
+       }},
+      {"Query/GetOccupancyGrid", true, true, true, true, S::OK,
+       Unary<v1::GetOccupancyGridRequest, v1::OccupancyGrid>(q, &V::GetOccupancyGrid, GridOf)},
+      {"Query/GetOccupancyGridStream", true, true, true, true, S::OK,
+       Streamed<v1::GetOccupancyGridRequest>(q, &V::GetOccupancyGridStream, GridOf)},
+      {"Query/ListObjects", true, true, true, true, S::OK, Unary(q, &V::ListObjects)},
+      {"Query/ListObjectsStream", true, true, true, true, S::OK,
+       Streamed(q, &V::ListObjectsStream)},
+      {"Query/GetModel", true, true, true, true, S::NOT_FOUND,
+       Unary<v1::GetModelRequest, v1::Model>(
+           q, &V::GetModel, [](v1::GetModelRequest* r) { r->set_model_id("nope"); })},
+      {"Query/GetTrajectory", true, true, true, true, S::OK, Unary(q, &V::GetTrajectory)},
+      {"Query/GetTrajectoryStream", true, true, true, true, S::OK,
+       Streamed(q, &V::GetTrajectoryStream)},
+  };
+}
+
+// Token management: admins only.
+std::vector<Row> AccessRows(std::shared_ptr<v1::Access::Stub> a) {
+  using S = StatusCode;
+  return {
+      {"Access/CreateToken", false, false, true, false, S::OK,
+       [a](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::CreateTokenRequest r;
+         r.set_role("operator");
+         v1::CreateTokenResponse out;
+         return a->CreateToken(c, r, &out);
+       }},
+      {"Access/ListTokens", false, false, true, false, S::OK,
+       [a](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::ListTokensResponse out;
+         return a->ListTokens(c, v1::ListTokensRequest(), &out);
+       }},
+      {"Access/RevokeToken", false, false, true, false, S::NOT_FOUND,
+       [a](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::RevokeTokenRequest r;
+         r.set_token_id("ffffffffffffffff");
+         v1::TokenInfo out;
+         return a->RevokeToken(c, r, &out);
+       }},
+      {"Access/ListAudit", false, false, true, false, S::OK,
+       [a](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::ListAuditResponse out;
+         return a->ListAudit(c, v1::ListAuditRequest(), &out);
+       }},
+  };
+}
+
+std::vector<Row> AccessE2ETest::Rows() {
+  auto admin = std::make_shared<v1::Admin::Stub>(channel_);
+  auto ingest = std::make_shared<v1::Ingest::Stub>(channel_);
+  auto query = std::make_shared<v1::Query::Stub>(channel_);
+  auto access = std::make_shared<v1::Access::Stub>(channel_);
+  using S = StatusCode;
+  std::vector<Row> rows = {
+      {"Admin/CreateMap", false, false, true, true, S::OK,
+       [this, admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::CreateMapRequest r;
+         r.set_map_id("made" + std::to_string(++created_maps_));
+         v1::MapSummary out;
+         return admin->CreateMap(c, r, &out);
+       }},
+      {"Admin/ListMaps", true, true, true, false, S::OK,
+       [admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::ListMapsResponse out;
+         return admin->ListMaps(c, v1::ListMapsRequest(), &out);
+       }},
+      {"Admin/GetMapInfo", true, true, true, true, S::OK,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::GetMapInfoRequest r;
+         r.set_map_id(map);
+         v1::MapInfo out;
+         return admin->GetMapInfo(c, r, &out);
+       }},
+      {"Admin/CompactMap", false, false, true, true, S::OK,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::CompactMapRequest r;
+         r.set_map_id(map);
+         r.set_keep_last(1);
+         v1::CompactMapResponse out;
+         return admin->CompactMap(c, r, &out);
+       }},
+      {"Admin/UploadModel", false, true, true, true, S::INVALID_ARGUMENT,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::UploadModelRequest r;  // not a PLY: refused by the handler, nothing stored
+         r.set_map_id(map);
+         r.set_model_id("chair-x");
+         r.set_class_name("chair");
+         r.set_mesh_ply("not a mesh");
+         v1::ModelInfo out;
+         return admin->UploadModel(c, r, &out);
+       }},
+      {"Admin/ListModels", true, true, true, true, S::OK,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::ListModelsRequest r;
+         r.set_map_id(map);
+         v1::ListModelsResponse out;
+         return admin->ListModels(c, r, &out);
+       }},
+      {"Admin/RebuildHybrid", false, false, true, true, S::FAILED_PRECONDITION,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::RebuildHybridRequest r;  // the map has no version yet
+         r.set_map_id(map);
+         v1::RebuildHybridResponse out;
+         return admin->RebuildHybrid(c, r, &out);
+       }},
+      {"Ingest/StreamScans", true, false, true, true, S::INVALID_ARGUMENT,
+       [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
+         return UploadEmptyScan(ingest.get(), c, map, robot);
+       }},
+      {"Ingest/GetSessionState", true, false, true, true, S::OK,
+       [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
+         v1::GetSessionStateRequest r;
+         r.set_map_id(map);
+         r.set_session_id(robot + ".matrix");
+         v1::SessionState out;
+         return ingest->GetSessionState(c, r, &out);
+       }},
+  };
+  for (Row& row : QueryRows(query)) rows.push_back(std::move(row));
+  for (Row& row : AccessRows(access)) rows.push_back(std::move(row));
+  return rows;
+}
+
+std::string CodeName(StatusCode code) {
+  static const std::map<StatusCode, std::string> kNames = {
+      {StatusCode::OK, "OK"},
+      {StatusCode::INVALID_ARGUMENT, "INVALID_ARGUMENT"},
+      {StatusCode::DEADLINE_EXCEEDED, "DEADLINE_EXCEEDED"},
+      {StatusCode::NOT_FOUND, "NOT_FOUND"},
+      {StatusCode::PERMISSION_DENIED, "PERMISSION_DENIED"},
+      {StatusCode::FAILED_PRECONDITION, "FAILED_PRECONDITION"},
+      {StatusCode::OUT_OF_RANGE, "OUT_OF_RANGE"},
+      {StatusCode::UNAUTHENTICATED, "UNAUTHENTICATED"}};
+  auto it = kNames.find(code);
+  return it != kNames.end() ? it->second : std::to_string(static_cast<int>(code));
+}
+
+TEST_F(AccessE2ETest, EveryRpcTimesEveryIdentityAnswersItsCell) {
+  const std::vector<Row> rows = Rows();
+  std::ostringstream matrix;
+  int cells = 0;
+  for (const Row& row : rows) {
+    matrix << row.method;
+    for (int w = 0; w < kWhoCount; ++w) {
+      const Who who = static_cast<Who>(w);
+      grpc::ClientContext context;
+      context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+      if (!tokens_[who].empty()) context.AddMetadata("authorization", "Bearer " + tokens_[who]);
+      const grpc::Status got = row.call(&context, MapOf(who), RobotOf(who));
+      EXPECT_EQ(CodeName(got.error_code()), CodeName(Expected(row, who)))
+          << row.method << " as " << kWhoNames[who] << ": " << got.error_message();
+      matrix << " | " << kWhoNames[who] << " " << CodeName(got.error_code());
+      ++cells;
+    }
+    matrix << "\n";
+  }
+  std::cout << matrix.str();
+  EXPECT_EQ(cells, 28 * kWhoCount);  // every RPC of Admin, Ingest, Query and Access
+}
+
+TEST_F(AccessE2ETest, RefusedCallsStoreNothingAndAreAudited) {
+  for (const Row& row : Rows()) {
+    for (Who who : {kNone, kBad, kExpired, kRevoked, kRobotOtherId, kRobotOtherMap, kOperator}) {
+      if (Expected(row, who) == row.allowed) continue;  // only the refused cells
+      grpc::ClientContext context;
+      context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+      if (!tokens_[who].empty()) context.AddMetadata("authorization", "Bearer " + tokens_[who]);
+      ASSERT_FALSE(row.call(&context, MapOf(who), RobotOf(who)).ok()) << row.method;
+    }
+  }
+  // No map, scan, session or model came from them.
+  auto maps = admin_->ListMaps();
+  ASSERT_TRUE(maps.ok()) << maps.status();
+  ASSERT_EQ(maps->size(), 2u);
+  for (const char* map : {kOwnMap, kOtherMap}) {
+    auto info = admin_->GetMapInfo(map);
+    ASSERT_TRUE(info.ok()) << info.status();
+    EXPECT_EQ(info->scans, 0u) << map;
+    EXPECT_EQ(info->sessions, 0u) << map;
+    EXPECT_EQ(info->models, 0u) << map;
+  }
+  client::AccessClient access(Channel(kAdminToken));
+  auto tokens = access.ListTokens();
+  ASSERT_TRUE(tokens.ok());
+  EXPECT_EQ(tokens->size(), 5u);  // robot, operator, admin, expired, revoked: none added
+  // Each refusal is in the audit trail with who, what, peer and code.
+  auto audit = access.ListAudit(0, 0);
+  ASSERT_TRUE(audit.ok()) << audit.status();
+  const std::string robot_id = tokens_[kRobotOwn].substr(3, 16);
+  int unauthenticated = 0, denied = 0;
+  std::set<std::string> robot_denials;
+  for (const client::AuditEntry& e : *audit) {
+    EXPECT_NE(e.peer.find("127.0.0.1"), std::string::npos) << e.peer;
+    if (e.code == static_cast<int>(StatusCode::UNAUTHENTICATED)) ++unauthenticated;
+    if (e.code == static_cast<int>(StatusCode::PERMISSION_DENIED)) {
+      ++denied;
+      if (e.method == "/hybridmap.v1.Ingest/StreamScans" && e.principal == robot_id) {
+        robot_denials.insert(e.target);  // which map / robot the robot token tried
+      }
+    }
+  }
+  EXPECT_EQ(unauthenticated, 28 * 4);
+  EXPECT_GT(denied, 0);
+  EXPECT_EQ(robot_denials, (std::set<std::string>{"lab/r2", "depot/r1"}));
+}
+
+TEST_F(AccessE2ETest, ARobotUploadsAsItselfAndTheTokenRecordsItsUse) {
+  client::Client robot(Channel(tokens_[kRobotOwn]));
+  client::UploadOptions options;
+  options.wait_for_registration = false;
+  client::ScanUploader uploader(robot, {kOwnMap, kRobot, "r1.run"}, options);
+  class OneScan : public client::ScanSource {
+   public:
+    size_t size() const override { return 1; }
+    absl::StatusOr<client::Scan> Get(size_t) override {
+      client::Scan scan;
+      scan.stamp_ns = 1;
+      for (int i = 0; i < 1000; ++i) scan.cloud.points.emplace_back(0.01f * i, 1.0f, 0.5f);
+      return scan;
+    }
+  } source;
+  const client::UploadResult result = uploader.Run(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  auto info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 1u);
+  ASSERT_EQ(info->robot_ids.size(), 1u);
+  EXPECT_EQ(info->robot_ids[0], kRobot);
+
+  // As another robot id the same uploader is refused, and nothing more is stored.
+  client::ScanUploader as_other(robot, {kOwnMap, "r2", "r2.run"}, options);
+  const client::UploadResult refused = as_other.Run(source);
+  EXPECT_EQ(refused.status.code(), absl::StatusCode::kPermissionDenied) << refused.status;
+  info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 1u);
+
+  client::AccessClient access(Channel(kAdminToken));
+  auto tokens = access.ListTokens();
+  ASSERT_TRUE(tokens.ok());
+  const std::string id = tokens_[kRobotOwn].substr(3, 16);
+  bool found = false;
+  for (const client::TokenInfo& t : *tokens) {
+    if (t.token_id != id) continue;
+    found = true;
+    EXPECT_GT(t.last_used_ns, t.created_ns);
+    EXPECT_EQ(t.created_by, "bootstrap");
+    EXPECT_EQ(t.maps, std::vector<std::string>{kOwnMap});
+  }
+  EXPECT_TRUE(found);
+}
+
+}  // namespace
+}  // namespace hybridmap
