@@ -28,15 +28,17 @@ pb = {}  # generated modules
 
 def generate_stubs(proto_dir, out_dir):
     os.makedirs(out_dir, exist_ok=True)
-    protos = [os.path.join("hybridmap", "v1", f) for f in ("types.proto", "ingest.proto", "admin.proto", "query.proto")]
+    protos = [os.path.join("hybridmap", "v1", f)
+              for f in ("types.proto", "ingest.proto", "admin.proto", "query.proto", "access.proto")]
     subprocess.run(
         ["protoc", f"--proto_path={proto_dir}", f"--python_out={out_dir}", f"--grpc_out={out_dir}",
          "--plugin=protoc-gen-grpc=/usr/bin/grpc_python_plugin", *protos],
         check=True)
     sys.path.insert(0, out_dir)
     from hybridmap.v1 import types_pb2, ingest_pb2, ingest_pb2_grpc, admin_pb2, admin_pb2_grpc
-    from hybridmap.v1 import query_pb2, query_pb2_grpc
-    pb.update(query=query_pb2, query_grpc=query_pb2_grpc)
+    from hybridmap.v1 import query_pb2, query_pb2_grpc, access_pb2, access_pb2_grpc
+    pb.update(query=query_pb2, query_grpc=query_pb2_grpc, access=access_pb2,
+              access_grpc=access_pb2_grpc)
     pb.update(types=types_pb2, ingest=ingest_pb2, ingest_grpc=ingest_pb2_grpc,
               admin=admin_pb2, admin_grpc=admin_pb2_grpc)
 
@@ -57,13 +59,13 @@ def draco_encode(points, workdir, qp=14):
 
 
 class Server:
-    def __init__(self, binary, db, workdir):
+    def __init__(self, binary, db, workdir, extra_args=(), env=None):
         self.port_file = os.path.join(workdir, "port")
         if os.path.exists(self.port_file):
             os.remove(self.port_file)
         self.proc = subprocess.Popen(
             [binary, "--listen", "127.0.0.1:0", "--db", db, "--port-file", self.port_file,
-             "--log-level", "warn"])
+             "--log-level", "warn", *extra_args], env=env)
         deadline = time.time() + 20
         while not os.path.exists(self.port_file):
             if self.proc.poll() is not None or time.time() > deadline:
@@ -477,6 +479,144 @@ class QueryContractTest(unittest.TestCase):
         self.assertEqual(len(filtered.poses), 0)
         self.expect(self.grpc.StatusCode.NOT_FOUND, "", self.query.GetTrajectory,
                     self.q.GetTrajectoryRequest(map_id="traj", session_id="no.such.session"))
+
+
+class AccessContractTest(unittest.TestCase):
+    """Who may do what (docs/security.md), from a second language: a server with an admin token
+    answers every RPC by the role table, health checking stays open and reflection needs a
+    token."""
+
+    ADMIN = "contract-admin-token-0123456789"
+    @classmethod
+    def setUpClass(cls):
+        import grpc
+        cls.grpc = grpc
+        cls.tmp = tempfile.TemporaryDirectory()
+        generate_stubs(ARGS.proto_dir, os.path.join(cls.tmp.name, "gen"))
+        config = os.path.join(cls.tmp.name, "hybridmapd.yaml")
+        with open(config, "w") as f:
+            f.write("audit_refusals_per_second: 100000\n")
+        env = dict(os.environ, HYBRIDMAP_ADMIN_TOKEN=cls.ADMIN)
+        cls.server = Server(ARGS.server_bin, os.path.join(cls.tmp.name, "access.sqlite"),
+                            cls.tmp.name, ["--hybrid-pass", "off", "--config", config], env)
+        cls.channel = grpc.insecure_channel(cls.server.address)
+        grpc.channel_ready_future(cls.channel).result(timeout=10)
+        cls.stubs = {"Admin": pb["admin_grpc"].AdminStub(cls.channel),
+                     "Ingest": pb["ingest_grpc"].IngestStub(cls.channel),
+                     "Query": pb["query_grpc"].QueryStub(cls.channel),
+                     "Access": pb["access_grpc"].AccessStub(cls.channel)}
+        A = pb["admin"]
+        for name in ("lab", "depot"):
+            cls.call("Admin", "CreateMap", A.CreateMapRequest(map_id=name), cls.ADMIN)
+        make = lambda **kw: cls.call("Access", "CreateToken", pb["access"].CreateTokenRequest(**kw),
+                                     cls.ADMIN).token
+        cls.tokens = {"none": "", "bad": "hm_0123456789abcdef_" + "a" * 64}
+        cls.tokens["robot"] = make(role="robot", robot_id="r1", maps=["lab"])
+        cls.tokens["operator"] = make(role="operator", maps=["lab"])
+        cls.tokens["admin"] = make(role="admin")
+        cls.tokens["expired"] = make(role="admin", expires_in_s=1)
+        cls.tokens["revoked"] = make(role="admin")
+        cls.call("Access", "RevokeToken",
+                 pb["access"].RevokeTokenRequest(token_id=cls.tokens["revoked"][3:19]), cls.ADMIN)
+        time.sleep(1.1)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.channel.close()
+        code = cls.server.stop()
+        assert code == 0, "hybridmapd exit code %d after SIGTERM" % code
+        cls.tmp.cleanup()
+
+    @classmethod
+    def call(cls, service, method, request, token, streamed=False, timeout=10):
+        metadata = (("authorization", "Bearer " + token),) if token else ()
+        rpc = getattr(cls.stubs[service], method)
+        if streamed:
+            return list(rpc(request, metadata=metadata, timeout=timeout))
+        return rpc(request, metadata=metadata, timeout=timeout)
+
+    def code_of(self, *args, **kwargs):
+        try:
+            self.call(*args, **kwargs)
+            return self.grpc.StatusCode.OK
+        except self.grpc.RpcError as e:
+            return e.code()
+
+    def rows(self):
+        A, Q, I, X = pb["admin"], pb["query"], pb["ingest"], pb["access"]
+        SC = self.grpc.StatusCode
+        key = Q.TileKey(layer="points")
+        R, O, D = "robot", "operator", "admin"
+        # (service, method, roles, scoped, request for a map, streamed, answer when allowed)
+        return [
+            ("Admin", "GetMapInfo", {R, O, D}, True, lambda m: A.GetMapInfoRequest(map_id=m), False, SC.OK),
+            ("Admin", "ListMaps", {R, O, D}, False, lambda m: A.ListMapsRequest(), False, SC.OK),
+            ("Admin", "CompactMap", {D}, True, lambda m: A.CompactMapRequest(map_id=m, keep_last=1), False, SC.OK),
+            ("Admin", "RebuildHybrid", {D}, True, lambda m: A.RebuildHybridRequest(map_id=m), False,
+             SC.FAILED_PRECONDITION),
+            ("Admin", "ListModels", {R, O, D}, True, lambda m: A.ListModelsRequest(map_id=m), False, SC.OK),
+            ("Ingest", "GetSessionState", {R, D}, True,
+             lambda m: I.GetSessionStateRequest(map_id=m, session_id="s1"), False, SC.OK),
+            ("Query", "ListTiles", {R, O, D}, True, lambda m: Q.ListTilesRequest(map_id=m), False, SC.OK),
+            ("Query", "GetTiles", {R, O, D}, True, lambda m: Q.GetTilesRequest(map_id=m, keys=[key]), True,
+             SC.NOT_FOUND),
+            ("Query", "QueryRegion", {R, O, D}, True, lambda m: Q.QueryRegionRequest(map_id=m), True, SC.OK),
+            ("Query", "GetTrajectoryStream", {R, O, D}, True, lambda m: Q.GetTrajectoryRequest(map_id=m),
+             True, SC.OK),
+            ("Access", "ListTokens", {D}, False, lambda m: X.ListTokensRequest(), False, SC.OK),
+            ("Access", "ListAudit", {D}, False, lambda m: X.ListAuditRequest(), False, SC.OK),
+        ]
+
+    def test_01_role_matrix(self):
+        SC = self.grpc.StatusCode
+        for service, method, roles, scoped, request, streamed, allowed in self.rows():
+            for who, token in self.tokens.items():
+                for map_id in ("lab", "depot"):
+                    if who in ("none", "bad", "expired", "revoked"):
+                        want = SC.UNAUTHENTICATED
+                    elif who not in roles:
+                        want = SC.PERMISSION_DENIED
+                    elif scoped and who != "admin" and map_id != "lab":
+                        want = SC.PERMISSION_DENIED
+                    else:
+                        want = allowed
+                    got = self.code_of(service, method, request(map_id), token, streamed=streamed)
+                    self.assertEqual(got, want, "%s/%s as %s on %s" % (service, method, who, map_id))
+
+    def test_02_a_robot_uploads_only_as_itself_and_nothing_refused_is_stored(self):
+        SC = self.grpc.StatusCode
+        I, T = pb["ingest"], pb["types"]
+        def upload(robot, map_id, token):
+            header = I.ScanHeader(map_id=map_id, robot_id=robot, session_id=robot + ".s", seq=1,
+                                  odom_pose=T.Pose(rotation=T.Quaternion(w=1.0)), payload_bytes=0)
+            messages = [I.ScanUpload(header=header, chunk_index=0, chunk_count=1)]
+            return self.code_of("Ingest", "StreamScans", iter(messages), token, streamed=True)
+        robot = self.tokens["robot"]
+        self.assertEqual(upload("r2", "lab", robot), SC.PERMISSION_DENIED)
+        self.assertEqual(upload("r1", "depot", robot), SC.PERMISSION_DENIED)
+        self.assertEqual(upload("r1", "lab", self.tokens["operator"]), SC.PERMISSION_DENIED)
+        self.assertEqual(upload("r1", "lab", ""), SC.UNAUTHENTICATED)
+        # Allowed, it reaches intake, which refuses the empty payload: nothing stored either way.
+        self.assertEqual(upload("r1", "lab", robot), SC.INVALID_ARGUMENT)
+        for map_id in ("lab", "depot"):
+            info = self.call("Admin", "GetMapInfo", pb["admin"].GetMapInfoRequest(map_id=map_id), self.ADMIN)
+            self.assertEqual((info.scans, info.sessions), (0, 0), map_id)
+
+    def test_03_health_is_open_and_reflection_needs_a_token(self):
+        health = self.channel.unary_unary("/grpc.health.v1.Health/Check",
+                                          request_serializer=lambda x: x,
+                                          response_deserializer=lambda x: x)
+        self.assertEqual(health(b"", timeout=5), b"\x08\x01")
+        refl = self.channel.stream_stream(
+            "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
+            request_serializer=lambda x: x, response_deserializer=lambda x: x)
+        with self.assertRaises(self.grpc.RpcError) as ctx:
+            answer = b"".join(refl(iter([b"\x3a\x00"]), timeout=5))
+            self.assertNotIn(b"hybridmap.v1", answer)
+        self.assertEqual(ctx.exception.code(), self.grpc.StatusCode.UNAUTHENTICATED)
+        answer = b"".join(refl(iter([b"\x3a\x00"]), timeout=5,
+                               metadata=(("authorization", "Bearer " + self.tokens["operator"]),)))
+        self.assertIn(b"hybridmap.v1.Access", answer)
 
 
 def main():
