@@ -234,8 +234,13 @@ void ServeUntilSignal(const service::DaemonOptions& options, grpc::Server* serve
     sigemptyset(&set);
     sigaddset(&set, SIGTERM);
     sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGHUP);
     int sig = 0;
-    sigwait(&set, &sig);
+    // SIGHUP (a "reload") must not end the server: the TLS files are re-read by themselves.
+    while (sigwait(&set, &sig) == 0 && sig == SIGHUP) {
+      spdlog::info("SIGHUP: TLS certificate files are re-read every {} s; nothing else reloads",
+                   service::kTlsRefreshIntervalS);
+    }
     spdlog::info("signal {} received: draining, no acknowledgement after this point", sig);
     context->draining.store(true);
     server->Shutdown(std::chrono::system_clock::now() +
@@ -320,13 +325,14 @@ int Run(const service::DaemonOptions& options) {
   return kExitOk;
 }
 
-// SIGTERM and SIGINT blocked in the calling thread and every thread it starts afterwards; the
-// server takes them with sigwait (ServeUntilSignal).
+// SIGTERM, SIGINT and SIGHUP blocked in the calling thread and every thread it starts afterwards;
+// the server takes them with sigwait (ServeUntilSignal).
 void BlockShutdownSignals() {
   sigset_t set;
   sigemptyset(&set);
   sigaddset(&set, SIGTERM);
   sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
 }
 

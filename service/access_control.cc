@@ -64,8 +64,9 @@ absl::StatusOr<Principal> AccessControl::Admit(const grpc::ServerContextBase& co
     return Refuse(context, "", method, "",
                   absl::InternalError(absl::StrCat(method, " has no access rule")));
   }
-  absl::StatusOr<Principal> principal = PrincipalOf(context);
-  if (!principal.ok()) return Refuse(context, "", method, "", principal.status());
+  std::string known_id;
+  absl::StatusOr<Principal> principal = PrincipalOf(context, &known_id);
+  if (!principal.ok()) return Refuse(context, known_id, method, "", principal.status());
   MethodRule role_only = *rule;  // the scope comes with the request: CheckScope
   role_only.scope = Scope::kNone;
   absl::Status allowed = Authorize(*principal, role_only, {}, {});
@@ -104,7 +105,8 @@ grpc::Status AccessControl::Record(const grpc::ServerContextBase& context,
   return outcome;
 }
 
-absl::StatusOr<Principal> AccessControl::PrincipalOf(const grpc::ServerContextBase& context) const {
+absl::StatusOr<Principal> AccessControl::PrincipalOf(const grpc::ServerContextBase& context,
+                                                     std::string* known_id) const {
   absl::StatusOr<absl::string_view> header = AuthorizationOf(context);
   if (!header.ok()) return header.status();
   if (header->empty()) return NoToken();
@@ -112,17 +114,19 @@ absl::StatusOr<Principal> AccessControl::PrincipalOf(const grpc::ServerContextBa
   if (token.empty()) {
     return absl::UnauthenticatedError("the authorization header is not `Bearer <token>`");
   }
-  return Authenticate(token);
+  return Authenticate(token, known_id);
 }
 
-absl::StatusOr<Principal> AccessControl::Authenticate(absl::string_view token) const {
+absl::StatusOr<Principal> AccessControl::Authenticate(absl::string_view token,
+                                                      std::string* known_id) const {
   if (!options_.bootstrap_sha256.empty() && SameDigest(Sha256(token), options_.bootstrap_sha256)) {
     return Principal{kBootstrapPrincipal, Role::kAdmin, "", {}};
   }
-  return StoredPrincipal(token);
+  return StoredPrincipal(token, known_id);
 }
 
-absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token) const {
+absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token,
+                                                         std::string* known_id) const {
   std::string token_id, secret;
   if (store_ == nullptr || !SplitToken(token, &token_id, &secret)) return UnknownToken();
   absl::StatusOr<storage::AccessTokenRecord> stored = store_->GetAccessToken(token_id);
@@ -130,6 +134,7 @@ absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token
   if (!stored.ok()) return stored.status();
   // The same answer for a wrong secret as for an unknown id: nothing to learn from it.
   if (!SameDigest(Sha256(secret), stored->secret_sha256)) return UnknownToken();
+  if (known_id != nullptr) *known_id = token_id;
   const int64_t now_ns = WallClockNs();
   if (stored->revoked_ns != 0) {
     return absl::UnauthenticatedError(absl::StrCat("token ", token_id, " was revoked"));

@@ -86,11 +86,15 @@ class AccessControl {
   }
 
   // The principal of a bearer token, as Admit finds it (no role check, nothing recorded).
-  absl::StatusOr<Principal> Authenticate(absl::string_view token) const;
+  // `known_id`, when given, is set to the token's id once its secret matched (a revoked or
+  // expired token is still known: the audit names it).
+  absl::StatusOr<Principal> Authenticate(absl::string_view token,
+                                         std::string* known_id = nullptr) const;
 
  private:
-  absl::StatusOr<Principal> PrincipalOf(const grpc::ServerContextBase& context) const;
-  absl::StatusOr<Principal> StoredPrincipal(absl::string_view token) const;
+  absl::StatusOr<Principal> PrincipalOf(const grpc::ServerContextBase& context,
+                                        std::string* known_id) const;
+  absl::StatusOr<Principal> StoredPrincipal(absl::string_view token, std::string* known_id) const;
   void TouchLater(const std::string& token_id, int64_t now_ns) const;
   // Refusal `status` of a call by `principal` ("" unknown): audited (rate-bounded) and returned.
   absl::Status Refuse(const grpc::ServerContextBase& context, absl::string_view principal,

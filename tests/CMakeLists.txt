@@ -143,5 +143,14 @@ hybridmap_add_test(NAME access_e2e_test
   SOURCES e2e/access_e2e_test.cc
   LIBS hybridmap_testing hybridmap_client
   LABELS e2e TIMEOUT 300)
-target_compile_definitions(access_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
-add_dependencies(access_e2e_test hybridmapd)
+target_compile_definitions(access_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
+add_dependencies(access_e2e_test hybridmapd hybridmap)
+
+# TLS, mutual TLS and the refusal to serve beyond loopback unprotected (issue 19); own CA via openssl.
+hybridmap_add_test(NAME tls_e2e_test
+  SOURCES e2e/tls_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(tls_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(tls_e2e_test hybridmapd)

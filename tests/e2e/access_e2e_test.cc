@@ -503,5 +503,54 @@ TEST_F(AccessE2ETest, ARobotUploadsAsItselfAndTheTokenRecordsItsUse) {
   EXPECT_TRUE(found);
 }
 
+TEST_F(AccessE2ETest, TheCliMakesListsRevokesTokensAndShowsTheAudit) {
+  const std::string cli = HYBRIDMAP_CLI_PATH;
+  const std::string server = " --server " + server_->address();
+  const std::string admin = std::string(" --token ") + kAdminToken;
+  std::string out;
+  ASSERT_EQ(testing::RunCommand({"/bin/sh", "-c",
+                                 cli +
+                                     " admin token create --role robot --robot r9 --maps lab "
+                                     "--expires 30d" +
+                                     server + admin},
+                                &out),
+            0);
+  // The token alone on stdout, once.
+  ASSERT_EQ(out.rfind("hm_", 0), 0u) << out;
+  const std::string token = out.substr(0, out.find('\n'));
+  EXPECT_EQ(token.size(), 3u + 16 + 1 + 64);
+  // Usable at once, through $HYBRIDMAP_TOKEN, and only for its map.
+  EXPECT_EQ(
+      testing::RunCommand(
+          {"/bin/sh", "-c", "HYBRIDMAP_TOKEN=" + token + " " + cli + " map list" + server}, &out),
+      0);
+  EXPECT_NE(out.find("lab"), std::string::npos) << out;
+  EXPECT_EQ(out.find("depot"), std::string::npos) << out;
+  ASSERT_EQ(
+      testing::RunCommand({"/bin/sh", "-c", cli + " admin token list" + server + admin}, &out), 0);
+  const std::string id = token.substr(3, 16);
+  EXPECT_NE(out.find(id + "\trobot\tr9\tlab\tactive\tbootstrap"), std::string::npos) << out;
+  EXPECT_EQ(out.find(token.substr(20)), std::string::npos) << "the secret is never listed";
+  ASSERT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " admin token revoke " + id + server + admin}, &out),
+            0);
+  // Revoked: the next call is refused, with the CLI's failure code and the server's reason.
+  EXPECT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " map list --token " + token + server + " 2>&1"}, &out),
+            1);
+  EXPECT_NE(out.find("was revoked (UNAUTHENTICATED)"), std::string::npos) << out;
+  ASSERT_EQ(testing::RunCommand({"/bin/sh", "-c", cli + " admin audit --since 1h" + server + admin},
+                                &out),
+            0);
+  EXPECT_NE(out.find("bootstrap\t/hybridmap.v1.Access/RevokeToken\t" + id), std::string::npos)
+      << out;
+  // The refusal of the revoked token names it (its secret matched) and says why.
+  EXPECT_NE(out.find(id + "\t/hybridmap.v1.Admin/ListMaps\t-\t"), std::string::npos) << out;
+  EXPECT_NE(out.find("\t16\ttoken " + id + " was revoked"), std::string::npos) << out;
+  EXPECT_EQ(testing::RunCommand({"/bin/sh", "-c", cli + " admin audit --since 1y" + server + admin},
+                                &out),
+            2);
+}
+
 }  // namespace
 }  // namespace hybridmap
