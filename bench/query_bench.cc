@@ -5,7 +5,7 @@
 //
 //   query_bench [--seconds S] [--repeats N] [--tiles T] [--ingest-scans N] [--rates R1,R2,...]
 //               [--server-bin HYBRIDMAPD] [--server-args "FLAGS"] [--ab-args "FLAGS"]
-//               [--ab-bin HYBRIDMAPD]
+//               [--ab-bin HYBRIDMAPD] [--ab-secure|--ab-auth]
 //               [--region-tiles N] [--client-window BYTES] [--client-frame BYTES]
 //               [--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16]
 //               [--no-open] [--reader-process] [--smoke] [--clients 1,8,64] [--json FILE]
@@ -14,6 +14,9 @@
 // --json FILE: the closed-loop figures per repeat (daemon A beside B, beside loopback TCP), the
 // latency per client count and the ingest figures (bench/bench_json.h), for
 // tools/bench_report.py; the text output stays as it is.
+// --ab-secure: daemon B serves TLS with an admin token and its readers use both (the cost of
+// auth + TLS beside plaintext A); --ab-auth: the token alone over plaintext (auth's share). Both
+// with --no-ingest (the uploader would connect without them).
 // --server-args: extra hybridmapd flags (both daemons). --ab-args / --ab-bin: every phase also runs
 // against a second daemon B started with these extra flags (e.g. "--query-threads 0") and/or from
 // another build's binary (a before/after of a change), interleaved repeat by repeat with A; rows
@@ -65,10 +68,12 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <queue>
 #include <random>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -76,6 +81,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
 #include "absl/synchronization/mutex.h"
 #include "bench/bench_json.h"
 #include "client/client.h"
@@ -113,6 +119,10 @@ struct Options {
   std::vector<std::string> ab_args;
   std::string ab_bin;  // --ab-bin: daemon B is this binary (another build) instead
   bool ab = false;
+  // --ab-secure: daemon B serves TLS with an admin token (a CA, certificate and token made here
+  // with openssl); its readers connect over TLS and send the token: the cost of auth + TLS.
+  bool ab_secure = false;
+  bool ab_tls = true;     // --ab-auth: the token alone, over plaintext (auth's share of the cost)
   int region_tiles = 16;  // tiles per GetTiles call of the "region" rows
   // --rows: only these closed-loop rows ("64" one tile per call, "64x16" regions); empty: all.
   std::vector<std::string> rows;
@@ -340,6 +350,20 @@ int g_client_window = 0;
 int g_client_frame = 0;
 bool g_client_bdp = true;  // --client-no-bdp: no BDP probing (pings) by the readers
 
+// Daemons served over TLS with a token (--ab-secure): address → the CA's PEM and the token.
+struct Secured {
+  std::string ca_pem;
+  std::string token;
+};
+std::map<std::string, Secured> g_secured;
+
+// The token a reader of `address` sends ("" none).
+const std::string& TokenOf(const std::string& address) {
+  static const std::string kNone;
+  auto it = g_secured.find(address);
+  return it == g_secured.end() ? kNone : it->second.token;
+}
+
 std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // one TCP connection per client
@@ -347,6 +371,12 @@ std::shared_ptr<grpc::Channel> OwnChannel(const std::string& address) {
   if (g_client_frame > 0) args.SetInt(GRPC_ARG_HTTP2_MAX_FRAME_SIZE, g_client_frame);
   if (!g_client_bdp) args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
   args.SetMaxReceiveMessageSize(8 << 20);
+  auto secured = g_secured.find(address);
+  if (secured != g_secured.end() && !secured->second.ca_pem.empty()) {
+    grpc::SslCredentialsOptions tls;
+    tls.pem_root_certs = secured->second.ca_pem;
+    return grpc::CreateCustomChannel(address, grpc::SslCredentials(tls), args);
+  }
   return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
 }
 
@@ -360,7 +390,8 @@ class Load {
        int clients, int tiles_per_call = 1)
       : keys_(keys),
         server_pid_(server_pid),
-        tiles_per_call_(std::min<int>(tiles_per_call, static_cast<int>(keys.size()))) {
+        tiles_per_call_(std::min<int>(tiles_per_call, static_cast<int>(keys.size()))),
+        authorization_(TokenOf(address).empty() ? "" : "Bearer " + TokenOf(address)) {
     for (int c = 0; c < clients; ++c) {
       stubs_.push_back(v1::Query::NewStub(OwnChannel(address)));
       rngs_.emplace_back(static_cast<uint32_t>(c + 7));
@@ -368,6 +399,7 @@ class Load {
     // Connect every channel before measuring.
     for (auto& stub : stubs_) {
       grpc::ClientContext context;
+      if (!authorization_.empty()) context.AddMetadata("authorization", authorization_);
       v1::ListTilesRequest request;
       request.set_map_id("bench");
       v1::ListTilesResponse response;
@@ -429,6 +461,9 @@ class Load {
       request_.set_map_id("bench");
       for (const core::TileKey& key : keys) wire::ToProto(key, request_.add_keys());
       context_.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+      if (!load_->authorization_.empty()) {
+        context_.AddMetadata("authorization", load_->authorization_);
+      }
       stub->async()->GetTiles(&context_, &request_, this);
       StartRead(&part_);
       StartCall();
@@ -545,6 +580,7 @@ class Load {
   const std::vector<core::TileKey> keys_;
   const pid_t server_pid_;
   const int tiles_per_call_;
+  const std::string authorization_;  // "Bearer <token>" for a secured daemon; "" none
   double server_cpu_start_ = 0, client_cpu_start_ = 0, lane_cpu_start_ = 0;
   std::vector<std::unique_ptr<v1::Query::Stub>> stubs_;
   std::mutex mu_;
@@ -613,6 +649,38 @@ std::vector<double> Field(const std::vector<Rate>& v, double Rate::*f) {
 }
 
 // A daemon the ingest phases run against, with its figures.
+// --ab-secure: a CA, a server certificate for 127.0.0.1 and an admin token in `dir` (openssl),
+// the flags that make daemon B serve them into *args, and what its readers need into *secured.
+bool MakeSecurity(const testing::TempDir& dir, bool tls, std::vector<std::string>* args,
+                  Secured* secured) {
+  const std::string d = dir.path();
+  const std::string script =
+      "cd " + d +
+      " && openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 "
+      "-nodes -keyout ca.key -out ca.pem -days 2 -subj /CN=bench-ca && openssl req -newkey ec "
+      "-pkeyopt ec_paramgen_curve:prime256v1 -nodes -keyout b.key -out b.csr -subj /CN=b && "
+      "printf 'subjectAltName=IP:127.0.0.1\\n' > san.ext && openssl x509 -req -in b.csr -CA "
+      "ca.pem -CAkey ca.key -CAcreateserial -out b.pem -days 2 -extfile san.ext && "
+      "openssl rand -hex 32 > token";
+  std::string output;
+  if (testing::RunCommand({"/bin/sh", "-c", script + " 2>&1"}, &output) != 0) {
+    std::fprintf(stderr, "query_bench: openssl failed:\n%s", output.c_str());
+    return false;
+  }
+  auto read = [](const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream content;
+    content << in.rdbuf();
+    return content.str();
+  };
+  secured->token = std::string(absl::StripAsciiWhitespace(read(d + "/token")));
+  args->insert(args->end(), {"--admin-token-file", d + "/token"});
+  if (!tls) return true;
+  secured->ca_pem = read(d + "/ca.pem");
+  args->insert(args->end(), {"--tls-cert", d + "/b.pem", "--tls-key", d + "/b.key"});
+  return true;
+}
+
 struct Daemon {
   std::string label;
   testing::ServerProcess* server;
@@ -860,8 +928,11 @@ int Run(const Options& o) {
     other_args.insert(other_args.end(), o.server_args.begin(), o.server_args.end());
     other_args.insert(other_args.end(), o.ab_args.begin(), o.ab_args.end());
     const std::string& bin = o.ab_bin.empty() ? o.server_bin : o.ab_bin;
+    Secured secured;
+    if (o.ab_secure && !MakeSecurity(dir, o.ab_tls, &other_args, &secured)) return 1;
     other = std::make_unique<testing::ServerProcess>(bin, other_db, dir.path());
     if (!other->Start(0, other_args)) return 1;
+    if (o.ab_secure) g_secured[other->address()] = secured;
     std::printf("server B pid %d\n", static_cast<int>(other->pid()));
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));
@@ -1065,6 +1136,10 @@ int main(int argc, char** argv) {
     else if (arg == "--ab-args") {
       o.ab = true;
       o.ab_args = absl::StrSplit(next(), ' ', absl::SkipEmpty());
+    } else if (arg == "--ab-secure" || arg == "--ab-auth") {
+      o.ab = true;
+      o.ab_secure = true;
+      o.ab_tls = arg == "--ab-secure";
     } else if (arg == "--ab-bin") {
       o.ab = true;
       o.ab_bin = next();
@@ -1111,12 +1186,16 @@ int main(int argc, char** argv) {
                    "usage: query_bench [--seconds S] [--repeats N] [--tiles T] [--ingest-scans N] "
                    "[--rates R1,R2,...] "
                    "[--server-bin HYBRIDMAPD] [--server-args \"FLAGS\"] [--ab-args \"FLAGS\"] "
-                   "[--ab-bin HYBRIDMAPD] "
+                   "[--ab-bin HYBRIDMAPD] [--ab-secure|--ab-auth] "
                    "[--region-tiles N] [--client-window BYTES] [--client-frame BYTES] "
                    "[--client-no-bdp] [--no-ingest] [--ingest-only] [--rows 1,8,64,64x16] "
                    "[--no-open] [--reader-process] [--smoke] [--clients 1,8,64] [--json FILE]\n");
       return 2;
     }
+  }
+  if (o.ab_secure && o.ingest) {
+    std::fprintf(stderr, "query_bench: --ab-secure measures queries only; add --no-ingest\n");
+    return 2;
   }
   setvbuf(stdout, nullptr, _IOLBF, 0);
   // As in hybridmapd: Debian's Abseil tracks every Mutex acquisition for deadlock detection,

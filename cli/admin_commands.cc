@@ -1,5 +1,5 @@
-// `hybridmap admin token create|list|revoke`, `hybridmap admin audit`, and the connection options
-// every command shares (--token, --tls-ca, --tls-cert, --tls-key): docs/security.md.
+// `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, and the connection
+// options every command shares (--token, --tls-ca, --tls-cert, --tls-key): docs/security.md.
 #include <chrono>
 #include <cstdlib>
 #include <iostream>
@@ -27,6 +27,7 @@ struct AdminArgs {
   std::string expires;  // e.g. 30d
   std::string token_id;
   std::string since;  // e.g. 1h
+  std::string backup_name;
   uint32_t max_rows = 0;
 };
 
@@ -118,6 +119,17 @@ void ShowAudit(const AdminArgs& args) {
   }
 }
 
+void Backup(const AdminArgs& args) {
+  if (absl::Status s = CheckId("backup name", args.backup_name, false); !s.ok()) {
+    Fail(s, kExitBadArguments);
+  }
+  client::AccessClient access(client::CreateChannel(args.server));
+  absl::StatusOr<client::BackupInfo> backup = access.Backup(args.backup_name);
+  if (!backup.ok()) Fail(backup.status(), kExitFailure);
+  std::cout << "backup " << backup->path << ": " << FormatBytes(backup->bytes) << " in "
+            << backup->duration_ms << " ms\n";
+}
+
 void AddTokenCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {
   CLI::App* token = admin.add_subcommand("token", "access tokens (admin only)");
   token->require_subcommand(1);
@@ -157,6 +169,12 @@ void AddAdminCommands(CLI::App& app) {
   audit->add_option("--max", args->max_rows, "at most this many, the newest (default: 1000)");
   AddServerOption(*audit, &args->server);
   audit->callback([args] { ShowAudit(*args); });
+  CLI::App* backup = admin->add_subcommand(
+      "backup", "a consistent copy of the whole database, on the server, while it serves");
+  backup->add_option("name", args->backup_name, "file name in the server's backup directory")
+      ->required();
+  AddServerOption(*backup, &args->server);
+  backup->callback([args] { Backup(*args); });
 }
 
 void AddConnectionOptions(CLI::App& app) {

@@ -2,13 +2,17 @@
 
 #include <grpcpp/channel.h>
 
+#include <algorithm>
 #include <utility>
 
 #include "client/grpc_status.h"
 #include "hybridmap/v1/access.grpc.pb.h"
+#include "hybridmap/v1/admin.grpc.pb.h"
 
 namespace hybridmap::client {
 namespace {
+
+constexpr std::chrono::milliseconds kBackupDeadline{600'000};
 
 TokenInfo FromProto(const v1::TokenInfo& t) {
   TokenInfo out;
@@ -28,10 +32,12 @@ TokenInfo FromProto(const v1::TokenInfo& t) {
 
 struct AccessClient::Stub {
   std::unique_ptr<v1::Access::Stub> access;
+  std::unique_ptr<v1::Admin::Stub> admin;
 };
 
 AccessClient::AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options)
-    : options_(options), stub_(new Stub{v1::Access::NewStub(std::move(channel))}) {}
+    : options_(options),
+      stub_(new Stub{v1::Access::NewStub(channel), v1::Admin::NewStub(channel)}) {}
 
 AccessClient::~AccessClient() = default;
 
@@ -92,6 +98,19 @@ absl::StatusOr<std::vector<AuditEntry>> AccessClient::ListAudit(int64_t since_ns
         {e.at_ns(), e.principal(), e.method(), e.target(), e.peer(), e.code(), e.message()});
   }
   return out;
+}
+
+absl::StatusOr<BackupInfo> AccessClient::Backup(const std::string& name) {
+  grpc::ClientContext context;
+  // A copy of a large database takes longer than an ordinary call.
+  SetDeadline(context, std::max(options_.deadline, kBackupDeadline));
+  v1::BackupRequest request;
+  request.set_name(name);
+  v1::BackupResponse response;
+  if (grpc::Status s = stub_->admin->Backup(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return BackupInfo{response.path(), response.bytes(), response.duration_ms()};
 }
 
 }  // namespace hybridmap::client

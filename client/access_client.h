@@ -1,5 +1,6 @@
 // The admin's calls of hybridmap.v1.Access (proto/hybridmap/v1/access.proto): tokens and the
-// audit trail, as plain structs. Deadlines and status translation as client::Client.
+// audit trail, and Admin.Backup, as plain structs. Deadlines and status translation as
+// client::Client.
 #ifndef HYBRIDMAP_CLIENT_ACCESS_CLIENT_H_
 #define HYBRIDMAP_CLIENT_ACCESS_CLIENT_H_
 
@@ -48,6 +49,12 @@ struct AuditEntry {
   std::string message;
 };
 
+struct BackupInfo {
+  std::string path;  // on the server's file system
+  uint64_t bytes = 0;
+  int64_t duration_ms = 0;
+};
+
 class AccessClient {
  public:
   explicit AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options = {});
@@ -61,6 +68,9 @@ class AccessClient {
   absl::StatusOr<TokenInfo> RevokeToken(const std::string& token_id);
   // Rows at or after since_ns (0: all kept), the newest max_rows (0: 1000), oldest first.
   absl::StatusOr<std::vector<AuditEntry>> ListAudit(int64_t since_ns, uint32_t max_rows);
+  // Admin.Backup: a consistent copy of the whole database named `name` in the server's backup
+  // directory. ALREADY_EXISTS when taken.
+  absl::StatusOr<BackupInfo> Backup(const std::string& name);
 
  private:
   struct Stub;

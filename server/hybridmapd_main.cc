@@ -301,7 +301,8 @@ int Run(const service::DaemonOptions& options) {
   if (!LoadModels(options, &context)) return kExitStartup;
   std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, backend, on_commit);
   service::IngestService ingest(&context, access);
-  service::AdminService admin(&context, access);
+  service::AdminService admin(
+      &context, access, options.backup_dir.empty() ? options.db + ".backups" : options.backup_dir);
   service::AccessService access_service(access);
   int port = 0;
   std::unique_ptr<grpc::Server> server =
@@ -347,7 +348,7 @@ struct Flags {
   double query_share_while_writing = -1;
   int grpc_max_pollers = -1;
   int malloc_trim_threshold_mb = -1;
-  std::string admin_token_file, tls_cert, tls_key, tls_client_ca;
+  std::string admin_token_file, tls_cert, tls_key, tls_client_ca, backup_dir;
   bool insecure = false;
 };
 
@@ -388,6 +389,8 @@ void AddFlags(CLI::App& app, Flags* f) {
   app.add_option("--tls-key", f->tls_key, "PEM private key of --tls-cert");
   app.add_option("--tls-client-ca", f->tls_client_ca,
                  "PEM CA bundle: clients must present a certificate it signed (mutual TLS)");
+  app.add_option("--backup-dir", f->backup_dir,
+                 "where Admin.Backup writes its copies (default: <db>.backups)");
   app.add_flag("--insecure", f->insecure,
                "allow listening beyond loopback without TLS or without tokens");
 }
@@ -420,6 +423,7 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.tls_key.empty()) options->tls_key = f.tls_key;
   if (!f.tls_client_ca.empty()) options->tls_client_ca = f.tls_client_ca;
   if (f.insecure) options->insecure = true;
+  if (!f.backup_dir.empty()) options->backup_dir = f.backup_dir;
 }
 
 }  // namespace

@@ -2,7 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
+#include <chrono>
+#include <filesystem>
 #include <map>
+#include <system_error>
 #include <utility>
 
 #include "absl/status/statusor.h"
@@ -238,6 +241,32 @@ grpc::Status AdminService::DoRebuildHybrid(const v1::RebuildHybridRequest* reque
   return grpc::Status::OK;
 }
 
+grpc::Status AdminService::DoBackup(const v1::BackupRequest* request,
+                                    v1::BackupResponse* response) {
+  if (absl::Status s = engine::ValidateName(request->name(), "name"); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  if (backup_dir_.empty()) {
+    return ToGrpcStatus(absl::FailedPreconditionError("this server has no backup directory"));
+  }
+  std::error_code error;
+  std::filesystem::create_directories(backup_dir_, error);
+  if (error) {
+    return ToGrpcStatus(absl::InternalError(
+        absl::StrCat("cannot make the backup directory ", backup_dir_, ": ", error.message())));
+  }
+  const std::string path = (std::filesystem::path(backup_dir_) / request->name()).string();
+  const auto start = std::chrono::steady_clock::now();
+  if (absl::Status s = context_.writer->BackupTo(path); !s.ok()) return ToGrpcStatus(s);
+  const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(
+      std::chrono::steady_clock::now() - start);
+  response->set_path(path);
+  response->set_bytes(std::filesystem::file_size(path, error));
+  response->set_duration_ms(took.count());
+  spdlog::info("backup {}: {} bytes in {} ms", path, response->bytes(), took.count());
+  return grpc::Status::OK;
+}
+
 // ---- the gates: MethodRules() decides, before any work ---------------------------------------
 
 grpc::Status AdminService::CreateMap(grpc::ServerContext* context,
@@ -295,6 +324,12 @@ grpc::Status AdminService::RebuildHybrid(grpc::ServerContext* context,
                                          v1::RebuildHybridResponse* response) {
   return access_.Gate(*context, "/hybridmap.v1.Admin/RebuildHybrid", request->map_id(),
                       [&] { return DoRebuildHybrid(request, response); });
+}
+
+grpc::Status AdminService::Backup(grpc::ServerContext* context, const v1::BackupRequest* request,
+                                  v1::BackupResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/Backup", request->name(),
+                      [&] { return DoBackup(request, response); });
 }
 
 }  // namespace hybridmap::service

@@ -2,6 +2,9 @@
 #ifndef HYBRIDMAP_SERVICE_ADMIN_SERVICE_H_
 #define HYBRIDMAP_SERVICE_ADMIN_SERVICE_H_
 
+#include <string>
+#include <utility>
+
 #include "engine/service_context.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "service/access_control.h"
@@ -10,10 +13,12 @@ namespace hybridmap::service {
 
 class AdminService final : public v1::Admin::Service {
  public:
-  // Every call passes `access` first (not owned; default: authentication off).
+  // Every call passes `access` first (not owned; default: authentication off). Backups go into
+  // `backup_dir` (created when absent; empty: Backup is FAILED_PRECONDITION).
   explicit AdminService(engine::ServiceContext* context,
-                        const AccessControl* access = &AccessControl::Disabled())
-      : context_(*context), access_(*access) {}
+                        const AccessControl* access = &AccessControl::Disabled(),
+                        std::string backup_dir = "")
+      : context_(*context), access_(*access), backup_dir_(std::move(backup_dir)) {}
 
   grpc::Status CreateMap(grpc::ServerContext* context, const v1::CreateMapRequest* request,
                          v1::MapSummary* response) override;
@@ -29,6 +34,8 @@ class AdminService final : public v1::Admin::Service {
                           v1::ListModelsResponse* response) override;
   grpc::Status RebuildHybrid(grpc::ServerContext* context, const v1::RebuildHybridRequest* request,
                              v1::RebuildHybridResponse* response) override;
+  grpc::Status Backup(grpc::ServerContext* context, const v1::BackupRequest* request,
+                      v1::BackupResponse* response) override;
 
  private:
   // The handlers' bodies, once the call is allowed.
@@ -41,8 +48,11 @@ class AdminService final : public v1::Admin::Service {
   grpc::Status DoRebuildHybrid(const v1::RebuildHybridRequest* request,
                                v1::RebuildHybridResponse* response);
 
+  grpc::Status DoBackup(const v1::BackupRequest* request, v1::BackupResponse* response);
+
   engine::ServiceContext& context_;
   const AccessControl& access_;
+  const std::string backup_dir_;
 };
 
 }  // namespace hybridmap::service

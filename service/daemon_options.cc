@@ -37,7 +37,8 @@ const std::set<std::string>& KnownKeys() {
                                               "tls_client_ca",
                                               "insecure",
                                               "audit_keep_rows",
-                                              "audit_refusals_per_second"};
+                                              "audit_refusals_per_second",
+                                              "backup_dir"};
   return kKeys;
 }
 
@@ -60,6 +61,7 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
   if (key == "tls_key") return Read(value, key, path, &o->tls_key);
   if (key == "tls_client_ca") return Read(value, key, path, &o->tls_client_ca);
   if (key == "insecure") return Read(value, key, path, &o->insecure);
+  if (key == "backup_dir") return Read(value, key, path, &o->backup_dir);
   if (key == "audit_keep_rows") return Read(value, key, path, &o->audit_keep_rows);
   if (key == "audit_refusals_per_second") {
     return Read(value, key, path, &o->audit_refusals_per_second);

@@ -69,6 +69,8 @@ struct DaemonOptions {
   std::string tls_client_ca;
   // Listening beyond loopback needs TLS and tokens; `insecure` allows it without them.
   bool insecure = false;
+  // Where Admin.Backup writes its copies (created when absent); empty: "<db>.backups".
+  std::string backup_dir;
   // Rows of the audit trail kept (the oldest are dropped beyond).
   int64_t audit_keep_rows = 100'000;
   // Refused calls recorded per second at most (more are counted into the next row).
@@ -82,7 +84,7 @@ inline constexpr int kTlsRefreshIntervalS = 5;
 // query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
 // grpc_max_pollers, malloc_trim_threshold_mb,
 // max_points_per_scan, max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca,
-// insecure, audit_keep_rows, audit_refusals_per_second)
+// insecure, audit_keep_rows, audit_refusals_per_second, backup_dir)
 // over `base`.
 // INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);

@@ -467,6 +467,10 @@ class MapStore {
   virtual absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) = 0;
   // Appends one row and drops the oldest beyond `keep_rows` (>= 1), in one transaction.
   virtual absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) = 0;
+  // Writes a consistent copy of the whole database (every map) to `path`, a new file that this
+  // backend opens as a database, while other connections go on writing. ALREADY_EXISTS when
+  // `path` exists; INTERNAL / UNAVAILABLE for I/O errors (a partial file is removed).
+  virtual absl::Status BackupTo(const std::string& path) = 0;
   // Rows at or after `since_ns`, oldest first, at most `max_rows` (the newest ones when more).
   virtual absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows) = 0;
 

@@ -154,3 +154,11 @@ hybridmap_add_test(NAME tls_e2e_test
   LABELS e2e TIMEOUT 300)
 target_compile_definitions(tls_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
 add_dependencies(tls_e2e_test hybridmapd)
+
+# Admin.Backup during an upload: integrity_check and the same tiles at the backup's version.
+hybridmap_add_test(NAME backup_e2e_test
+  SOURCES e2e/backup_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(backup_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(backup_e2e_test hybridmapd)

@@ -54,7 +54,8 @@ add_library(hybridmap_storage_sqlite STATIC
   sqlite.cc
   versioned_tiles.cc
   hybrid_store.cc
-  access_store.cc)
+  access_store.cc
+  backup.cc)
 target_include_directories(hybridmap_storage_sqlite
   PUBLIC ${PROJECT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -67,7 +68,7 @@ hybridmap_set_warnings(hybridmap_storage_sqlite)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME storage_test
     SOURCES sqlite_map_store_test.cc sqlite_test.cc versioned_tiles_test.cc hybrid_store_test.cc
-            process_lock_test.cc access_store_test.cc
+            process_lock_test.cc access_store_test.cc backup_test.cc
     LIBS hybridmap_storage_sqlite)
   # The migration test builds a version 1 file from the embedded v1 script.
   target_include_directories(storage_test PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

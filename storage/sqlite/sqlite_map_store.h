@@ -107,6 +107,7 @@ class SqliteMapStore final : public MapStore {
   absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) override;
   absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) override;
   absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows) override;
+  absl::Status BackupTo(const std::string& path) override;
 
  private:
   class Impl;

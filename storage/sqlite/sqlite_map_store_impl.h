@@ -147,6 +147,7 @@ class SqliteMapStore::Impl {
   absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns);
   absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows);
   absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows);
+  absl::Status BackupTo(const std::string& path) const;
 
  private:
   absl::StatusOr<MapRecord> GetMapLocked(const std::string& name)

@@ -38,6 +38,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
+constexpr int kRpcs = 29;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -356,6 +357,13 @@ std::vector<Row> AccessE2ETest::Rows() {
          v1::RebuildHybridResponse out;
          return admin->RebuildHybrid(c, r, &out);
        }},
+      {"Admin/Backup", false, false, true, false, S::OK,
+       [this, admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::BackupRequest r;
+         r.set_name("backup" + std::to_string(++created_maps_));
+         v1::BackupResponse out;
+         return admin->Backup(c, r, &out);
+       }},
       {"Ingest/StreamScans", true, false, true, true, S::INVALID_ARGUMENT,
        [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
          return UploadEmptyScan(ingest.get(), c, map, robot);
@@ -408,7 +416,7 @@ TEST_F(AccessE2ETest, EveryRpcTimesEveryIdentityAnswersItsCell) {
     matrix << "\n";
   }
   std::cout << matrix.str();
-  EXPECT_EQ(cells, 28 * kWhoCount);  // every RPC of Admin, Ingest, Query and Access
+  EXPECT_EQ(cells, kRpcs * kWhoCount);
 }
 
 TEST_F(AccessE2ETest, RefusedCallsStoreNothingAndAreAudited) {
@@ -452,7 +460,7 @@ TEST_F(AccessE2ETest, RefusedCallsStoreNothingAndAreAudited) {
       }
     }
   }
-  EXPECT_EQ(unauthenticated, 28 * 4);
+  EXPECT_EQ(unauthenticated, kRpcs * 4);
   EXPECT_GT(denied, 0);
   EXPECT_EQ(robot_denials, (std::set<std::string>{"lab/r2", "depot/r1"}));
 }
