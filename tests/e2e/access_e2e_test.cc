@@ -560,5 +560,40 @@ TEST_F(AccessE2ETest, TheCliMakesListsRevokesTokensAndShowsTheAudit) {
             2);
 }
 
+// With the default bound (20 refusals recorded a second), a flood of bad calls writes few rows,
+// and the rows that are written count the others: nothing is lost from the tally.
+TEST(AccessAuditBoundTest, AFloodOfRefusalsIsCountedNotWrittenRowByRow) {
+  TempDir dir;
+  std::ofstream(dir.File("admin-token")) << kAdminToken << "\n";
+  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
+  ASSERT_TRUE(
+      server.Start(0, {"--admin-token-file", dir.File("admin-token"), "--hybrid-pass", "off"}));
+  constexpr int kFlood = 60;
+  client::Client anonymous(client::CreateChannel(server.address()));
+  for (int i = 0; i < kFlood; ++i) {
+    ASSERT_EQ(anonymous.ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  ASSERT_EQ(anonymous.ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
+
+  client::ConnectionOptions admin;
+  admin.token = kAdminToken;
+  auto channel = client::CreateChannel(server.address(), admin);
+  ASSERT_TRUE(channel.ok());
+  auto rows = client::AccessClient(*channel).ListAudit(0, 0);
+  ASSERT_TRUE(rows.ok()) << rows.status();
+  int recorded = 0, counted = 0;
+  for (const client::AuditEntry& e : *rows) {
+    ASSERT_EQ(e.code, static_cast<int>(StatusCode::UNAUTHENTICATED)) << e.message;
+    ++recorded;
+    const size_t at = e.message.find("(and ");
+    if (at != std::string::npos) counted += std::stoi(e.message.substr(at + 5));
+  }
+  EXPECT_LT(recorded, kFlood);  // bounded: at most 20 a second were written
+  EXPECT_GT(counted, 0);
+  EXPECT_EQ(recorded + counted, kFlood + 1);
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
 }  // namespace
 }  // namespace hybridmap
