@@ -1,5 +1,5 @@
-// The role table and the token format, without a server (the role matrix through a real
-// hybridmapd is tests/e2e/access_e2e_test.cc).
+// The role table, the token format and the start-up security decisions, without a server (the role
+// matrix through a real hybridmapd is tests/e2e/access_e2e_test.cc).
 #include "service/access_policy.h"
 
 #include <gtest/gtest.h>
@@ -12,6 +12,7 @@
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "service/access_token.h"
+#include "service/server_security.h"
 
 namespace hybridmap::service {
 namespace {
@@ -109,6 +110,43 @@ TEST(AccessTokenTest, BearerHeaders) {
   EXPECT_EQ(BearerToken("Basic abc"), "");
   EXPECT_EQ(BearerToken("Bearer "), "");
   EXPECT_EQ(BearerToken("abc"), "");
+}
+
+TEST(ServerSecurityTest, LoopbackAndExposure) {
+  EXPECT_TRUE(IsLoopbackListen("127.0.0.1:50051"));
+  EXPECT_TRUE(IsLoopbackListen("127.1.2.3:0"));
+  EXPECT_TRUE(IsLoopbackListen("localhost:1"));
+  EXPECT_TRUE(IsLoopbackListen("[::1]:1"));
+  EXPECT_FALSE(IsLoopbackListen("0.0.0.0:50051"));
+  EXPECT_FALSE(IsLoopbackListen("[::]:50051"));
+  EXPECT_FALSE(IsLoopbackListen(":50051"));
+  EXPECT_FALSE(IsLoopbackListen("10.0.0.5:50051"));
+  EXPECT_FALSE(IsLoopbackListen("127.example.org:1"));
+
+  DaemonOptions o;
+  o.listen = "0.0.0.0:50051";
+  EXPECT_EQ(CheckExposure(o, /*auth_enabled=*/true).code(), absl::StatusCode::kFailedPrecondition);
+  o.tls_cert = "s.pem";
+  o.tls_key = "s.key";
+  EXPECT_EQ(CheckExposure(o, false).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(CheckExposure(o, true).ok());
+  o.tls_cert.clear();
+  o.insecure = true;
+  EXPECT_TRUE(CheckExposure(o, false).ok());
+  o.listen = "127.0.0.1:1";
+  o.insecure = false;
+  EXPECT_TRUE(CheckExposure(o, false).ok());
+}
+
+TEST(ServerSecurityTest, TheAdminTokenComesFromTheFileElseTheEnvironment) {
+  DaemonOptions o;
+  EXPECT_EQ(*ReadAdminToken(o, nullptr), "");
+  EXPECT_EQ(*ReadAdminToken(o, "  0123456789abcdef0123\n"), "0123456789abcdef0123");
+  EXPECT_EQ(ReadAdminToken(o, "short").status().code(), absl::StatusCode::kInvalidArgument);
+  o.admin_token_file = "/nonexistent/admin-token";
+  const auto missing = ReadAdminToken(o, "0123456789abcdef0123");
+  EXPECT_EQ(missing.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(missing.status().message().find("/nonexistent/admin-token"), std::string::npos);
 }
 
 }  // namespace

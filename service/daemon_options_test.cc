@@ -97,6 +97,30 @@ TEST(DaemonOptionsTest, QueryLaneOptions) {
                   "grpc_max_pollers: 2000\n"});
 }
 
+TEST(DaemonOptionsTest, SecurityKeys) {
+  auto o = LoadText(
+      "admin_token_file: /etc/hm/admin\ntls_cert: s.pem\ntls_key: s.key\ntls_client_ca: ca.pem\n"
+      "insecure: true\naudit_keep_rows: 50\naudit_refusals_per_second: 7\nbackup_dir: /b\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->admin_token_file, "/etc/hm/admin");
+  EXPECT_EQ(o->tls_cert, "s.pem");
+  EXPECT_EQ(o->tls_key, "s.key");
+  EXPECT_EQ(o->tls_client_ca, "ca.pem");
+  EXPECT_TRUE(o->insecure);
+  EXPECT_EQ(o->audit_keep_rows, 50);
+  EXPECT_EQ(o->audit_refusals_per_second, 7);
+  EXPECT_EQ(o->backup_dir, "/b");
+  EXPECT_FALSE(DaemonOptions{}.insecure);
+  ExpectRejected({"audit_keep_rows: 0\n", "audit_refusals_per_second: 0\n", "insecure: maybe\n"});
+  // A certificate without its key, or mutual TLS without TLS: refused, saying what goes together.
+  const auto half = LoadText("tls_cert: s.pem\n");
+  EXPECT_EQ(half.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(half.status().message().find("tls_cert and tls_key go together"), std::string::npos);
+  const auto mutual = LoadText("tls_client_ca: ca.pem\n");
+  EXPECT_EQ(mutual.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(mutual.status().message().find("needs TLS"), std::string::npos);
+}
+
 TEST(DaemonOptionsTest, QueryLaneWhileWriting) {
   EXPECT_TRUE(DaemonOptions{}.query_inline_when_idle);
   EXPECT_EQ(DaemonOptions{}.query_share_while_writing, kDefaultQueryShareWhileWriting);

@@ -1,5 +1,6 @@
 #include "service/server_security.h"
 
+#include <arpa/inet.h>
 #include <grpcpp/security/tls_certificate_provider.h>
 #include <grpcpp/security/tls_credentials_options.h>
 
@@ -7,7 +8,6 @@
 #include <sstream>
 
 #include "absl/strings/ascii.h"
-#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "service/access_token.h"
 
@@ -27,7 +27,10 @@ absl::StatusOr<std::string> ReadFile(const std::string& path, absl::string_view 
 bool IsLoopbackListen(const std::string& listen) {
   const size_t colon = listen.rfind(':');
   const std::string host = colon == std::string::npos ? listen : listen.substr(0, colon);
-  return absl::StartsWith(host, "127.") || host == "localhost" || host == "[::1]";
+  if (host == "localhost" || host == "[::1]") return true;
+  // 127.0.0.0/8 as an address, not a host name that happens to start with "127.".
+  in_addr v4{};
+  return inet_pton(AF_INET, host.c_str(), &v4) == 1 && (ntohl(v4.s_addr) >> 24) == 127;
 }
 
 absl::StatusOr<std::string> ReadAdminToken(const DaemonOptions& options, const char* env_token) {
