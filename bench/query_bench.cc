@@ -84,7 +84,9 @@
 #include "absl/strings/strip.h"
 #include "absl/synchronization/mutex.h"
 #include "bench/bench_json.h"
+#include "client/access_client.h"
 #include "client/client.h"
+#include "client/connection.h"
 #include "client/scan_uploader.h"
 #include "core/draco_codec.h"
 #include "hybridmap/v1/query.grpc.pb.h"
@@ -353,8 +355,26 @@ bool g_client_bdp = true;  // --client-no-bdp: no BDP probing (pings) by the rea
 // Daemons served over TLS with a token (--ab-secure): address → the CA's PEM and the token.
 struct Secured {
   std::string ca_pem;
+  std::string ca_path;
   std::string token;
 };
+
+// An operator token for the readers of the secured daemon at `address`, made with its admin
+// token: the readers then go the way a fleet's do (a stored token, not the configured one).
+bool UseOperatorToken(const std::string& address, Secured* secured) {
+  client::ConnectionOptions admin;
+  admin.token = secured->token;
+  admin.tls_ca = secured->ca_path;
+  auto channel = client::CreateChannel(address, admin);
+  if (!channel.ok()) return false;
+  auto made = client::AccessClient(*channel).CreateToken({"operator", "", {}, 0});
+  if (!made.ok()) {
+    std::fprintf(stderr, "query_bench: no operator token: %s\n", made.status().ToString().c_str());
+    return false;
+  }
+  secured->token = made->token;
+  return true;
+}
 std::map<std::string, Secured> g_secured;
 
 // The token a reader of `address` sends ("" none).
@@ -677,6 +697,7 @@ bool MakeSecurity(const testing::TempDir& dir, bool tls, std::vector<std::string
   args->insert(args->end(), {"--admin-token-file", d + "/token"});
   if (!tls) return true;
   secured->ca_pem = read(d + "/ca.pem");
+  secured->ca_path = d + "/ca.pem";
   args->insert(args->end(), {"--tls-cert", d + "/b.pem", "--tls-key", d + "/b.key"});
   return true;
 }
@@ -932,7 +953,10 @@ int Run(const Options& o) {
     if (o.ab_secure && !MakeSecurity(dir, o.ab_tls, &other_args, &secured)) return 1;
     other = std::make_unique<testing::ServerProcess>(bin, other_db, dir.path());
     if (!other->Start(0, other_args)) return 1;
-    if (o.ab_secure) g_secured[other->address()] = secured;
+    if (o.ab_secure) {
+      if (!UseOperatorToken(other->address(), &secured)) return 1;
+      g_secured[other->address()] = secured;
+    }
     std::printf("server B pid %d\n", static_cast<int>(other->pid()));
     Load warm(other->address(), other->pid(), keys, 4);
     warm.Closed(std::min(o.seconds, 1.0));

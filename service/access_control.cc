@@ -129,7 +129,7 @@ absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token
                                                          std::string* known_id) const {
   std::string token_id, secret;
   if (store_ == nullptr || !SplitToken(token, &token_id, &secret)) return UnknownToken();
-  absl::StatusOr<storage::AccessTokenRecord> stored = store_->GetAccessToken(token_id);
+  absl::StatusOr<storage::AccessTokenRecord> stored = Lookup(token_id);
   if (absl::IsNotFound(stored.status())) return UnknownToken();
   if (!stored.ok()) return stored.status();
   // The same answer for a wrong secret as for an unknown id: nothing to learn from it.
@@ -147,6 +147,27 @@ absl::StatusOr<Principal> AccessControl::StoredPrincipal(absl::string_view token
   if (!role.ok()) return absl::InternalError(absl::StrCat("token ", token_id, ": bad role"));
   TouchLater(token_id, now_ns);
   return Principal{token_id, *role, stored->robot_id, stored->maps};
+}
+
+absl::StatusOr<storage::AccessTokenRecord> AccessControl::Lookup(
+    const std::string& token_id) const {
+  {
+    absl::MutexLock lock(&mu_);
+    auto cached = tokens_.find(token_id);
+    if (cached != tokens_.end()) return cached->second;
+  }
+  absl::StatusOr<storage::AccessTokenRecord> stored = store_->GetAccessToken(token_id);
+  // Only tokens that exist are kept: unknown ids cost a lookup each, never memory.
+  if (stored.ok()) {
+    absl::MutexLock lock(&mu_);
+    tokens_.emplace(token_id, *stored);
+  }
+  return stored;
+}
+
+void AccessControl::Forget(const std::string& token_id) const {
+  absl::MutexLock lock(&mu_);
+  tokens_.erase(token_id);
 }
 
 void AccessControl::TouchLater(const std::string& token_id, int64_t now_ns) const {

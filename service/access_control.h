@@ -85,6 +85,11 @@ class AccessControl {
     return Record(context, *principal, method, map_id, outcome);
   }
 
+  // Drops what is known of a token (after the store changed it: a revocation), so that its next
+  // call reads it again. Stored tokens are otherwise read once: this process is the database's
+  // only server (storage::ProcessLock), so nobody else changes them.
+  void Forget(const std::string& token_id) const;
+
   // The principal of a bearer token, as Admit finds it (no role check, nothing recorded).
   // `known_id`, when given, is set to the token's id once its secret matched (a revoked or
   // expired token is still known: the audit names it).
@@ -95,6 +100,8 @@ class AccessControl {
   absl::StatusOr<Principal> PrincipalOf(const grpc::ServerContextBase& context,
                                         std::string* known_id) const;
   absl::StatusOr<Principal> StoredPrincipal(absl::string_view token, std::string* known_id) const;
+  // The stored token `token_id`, from tokens_ or the store (then kept). NOT_FOUND.
+  absl::StatusOr<storage::AccessTokenRecord> Lookup(const std::string& token_id) const;
   void TouchLater(const std::string& token_id, int64_t now_ns) const;
   // Refusal `status` of a call by `principal` ("" unknown): audited (rate-bounded) and returned.
   absl::Status Refuse(const grpc::ServerContextBase& context, absl::string_view principal,
@@ -105,6 +112,7 @@ class AccessControl {
   storage::MapStore* const store_;
   const AccessOptions options_;
   mutable absl::Mutex mu_;
+  mutable std::map<std::string, storage::AccessTokenRecord> tokens_ ABSL_GUARDED_BY(mu_);
   mutable std::map<std::string, int64_t> touched_ns_ ABSL_GUARDED_BY(mu_);
   mutable int64_t refusal_second_ ABSL_GUARDED_BY(mu_) = 0;
   mutable int refusals_this_second_ ABSL_GUARDED_BY(mu_) = 0;

@@ -139,6 +139,7 @@ grpc::Status AccessService::RevokeToken(grpc::ServerContext* context,
     return access_.Record(*context, *principal, kRevokeToken, id, ToGrpcStatus(s));
   }
   absl::Status revoked = access_.store()->RevokeAccessToken(id, WallClockNs());
+  access_.Forget(id);  // its next call reads the revocation
   absl::StatusOr<storage::AccessTokenRecord> after =
       revoked.ok() ? access_.store()->GetAccessToken(id) : revoked;
   if (!after.ok()) {
