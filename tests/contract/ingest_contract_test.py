@@ -610,10 +610,12 @@ class AccessContractTest(unittest.TestCase):
         refl = self.channel.stream_stream(
             "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
             request_serializer=lambda x: x, response_deserializer=lambda x: x)
+        got = []
         with self.assertRaises(self.grpc.RpcError) as ctx:
-            answer = b"".join(refl(iter([b"\x3a\x00"]), timeout=5))
-            self.assertNotIn(b"hybridmap.v1", answer)
+            for message in refl(iter([b"\x3a\x00"]), timeout=5):
+                got.append(message)
         self.assertEqual(ctx.exception.code(), self.grpc.StatusCode.UNAUTHENTICATED)
+        self.assertNotIn(b"hybridmap.v1", b"".join(got), "nothing of the API leaks")
         answer = b"".join(refl(iter([b"\x3a\x00"]), timeout=5,
                                metadata=(("authorization", "Bearer " + self.tokens["operator"]),)))
         self.assertIn(b"hybridmap.v1.Access", answer)
