@@ -20,6 +20,11 @@ void AddQueryCommands(CLI::App& app);
 // `render` (render_command.cc).
 void AddRenderCommand(CLI::App& app);
 
+// `admin token create|list|revoke`, `admin audit` (admin_commands.cc).
+void AddAdminCommands(CLI::App& app);
+// --token, --tls-ca, --tls-cert, --tls-key on the top-level app, for every command.
+void AddConnectionOptions(CLI::App& app);
+
 }  // namespace hybridmap::cli
 
 #endif  // HYBRIDMAP_CLI_COMMANDS_H_

@@ -162,3 +162,28 @@ endif()
 add_test(NAME install_prefix
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(install_prefix PROPERTIES TIMEOUT 180 LABELS e2e)
+
+# Who may do what (issue 19): the role matrix through a real hybridmapd with tokens.
+hybridmap_add_test(NAME access_e2e_test
+  SOURCES e2e/access_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(access_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
+add_dependencies(access_e2e_test hybridmapd hybridmap)
+
+# TLS, mutual TLS and the refusal to serve beyond loopback unprotected (issue 19); own CA via openssl.
+hybridmap_add_test(NAME tls_e2e_test
+  SOURCES e2e/tls_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(tls_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(tls_e2e_test hybridmapd)
+
+# Admin.Backup during an upload: integrity_check and the same tiles at the backup's version.
+hybridmap_add_test(NAME backup_e2e_test
+  SOURCES e2e/backup_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(backup_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(backup_e2e_test hybridmapd)
