@@ -88,8 +88,10 @@ class AccessE2ETest : public ::testing::Test {
     std::ofstream(config) << "audit_refusals_per_second: 100000\n";
     server_ =
         std::make_unique<ServerProcess>(HYBRIDMAPD_PATH, dir_.File("map.sqlite"), dir_.path());
-    ASSERT_TRUE(server_->Start(
-        0, {"--admin-token-file", token_file, "--hybrid-pass", "off", "--config", config}));
+    // --models none: the built-in library would count among the maps' models, and the test
+    // checks that no refused upload added one.
+    ASSERT_TRUE(server_->Start(0, {"--admin-token-file", token_file, "--hybrid-pass", "off",
+                                   "--models", "none", "--config", config}));
     channel_ = grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials());
     admin_ = std::make_unique<client::Client>(Channel(kAdminToken));
     ASSERT_TRUE(admin_->CreateMap(kOwnMap, "").ok());
