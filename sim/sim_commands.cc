@@ -81,6 +81,16 @@ struct SimulateArgs {
   SimulationOptions options;
 };
 
+// `n` comma-separated numbers of `text` into `out`; false unless there are exactly n.
+bool ParseNumbers(const std::string& text, size_t n, double* out) {
+  const std::vector<std::string> parts = absl::StrSplit(text, ',');
+  if (parts.size() != n) return false;
+  for (size_t i = 0; i < n; ++i) {
+    if (!absl::SimpleAtod(parts[i], &out[i])) return false;
+  }
+  return true;
+}
+
 absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
   LiveStreamOptions live;
   live.server = args.server;
@@ -138,10 +148,8 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   }
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
   if (!args.start_offset.empty()) {
-    const std::vector<std::string> parts = absl::StrSplit(args.start_offset, ',');
     double v[3] = {0.0, 0.0, 0.0};
-    if (parts.size() != 3 || !absl::SimpleAtod(parts[0], &v[0]) ||
-        !absl::SimpleAtod(parts[1], &v[1]) || !absl::SimpleAtod(parts[2], &v[2])) {
+    if (!ParseNumbers(args.start_offset, 3, v)) {
       return absl::InvalidArgumentError(absl::StrCat(
           "--odom-start-offset: expected DX,DY,DYAW_DEG (metres, metres, degrees), got \"",
           args.start_offset, "\""));
@@ -151,15 +159,13 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.odometry.start_offset_yaw_rad = v[2] * M_PI / 180.0;
   }
   if (!args.keyframes.empty()) {
-    const std::vector<std::string> parts = absl::StrSplit(args.keyframes, ',');
-    double m = 0.0, deg = 0.0;
-    if (parts.size() != 2 || !absl::SimpleAtod(parts[0], &m) || !absl::SimpleAtod(parts[1], &deg) ||
-        !(m >= 0.0) || !(deg >= 0.0)) {
+    double v[2] = {0.0, 0.0};  // metres, degrees
+    if (!ParseNumbers(args.keyframes, 2, v) || !(v[0] >= 0.0) || !(v[1] >= 0.0)) {
       return absl::InvalidArgumentError(absl::StrCat(
           "--keyframes: expected METRES,DEGREES (both >= 0), got \"", args.keyframes, "\""));
     }
-    o.keyframe_spacing_m = m;
-    o.keyframe_spacing_rad = deg * M_PI / 180.0;
+    o.keyframe_spacing_m = v[0];
+    o.keyframe_spacing_rad = v[1] * M_PI / 180.0;
   }
   if (args.mixed_pixel_probability >= 0.0) {
     o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
