@@ -285,6 +285,7 @@ struct Band {
   double min_z = 0.0, max_z = 0.0;  // both 0: every z
   std::string source;               // "given", "floor" or "none"
   double floor_z = 0.0;             // source "floor": the floor plane's height at the box centre
+  int64_t version = 0;              // the structure layer's version it was read from (0: none read)
 };
 
 // The default band's bottom above the floor: the floor's own points (and its noise) are not
@@ -305,13 +306,16 @@ Band ObstacleBand(const QueryArgs& args, client::Client& client, const client::B
       floor = &p;
     }
   }
-  if (floor == nullptr || std::abs(floor->coefficients.z()) < 0.5) return Band{0.0, 0.0, "none"};
+  if (floor == nullptr || std::abs(floor->coefficients.z()) < 0.5) {
+    return Band{0.0, 0.0, "none", 0.0, structure->version};
+  }
   const Eigen::Vector3d centre = 0.5 * (box.min + box.max);
   const Eigen::Vector4d& c = floor->coefficients;
   const double floor_z = -(c.x() * centre.x() + c.y() * centre.y() + c.w()) / c.z();
   // (a floor a fraction of a millimetre below 0 is printed as 0.00, not -0.00)
   const double shown_z = std::abs(floor_z) < 5e-3 ? 0.0 : floor_z;
-  return Band{floor_z + kBandAboveFloorM, floor_z + args.robot_height_m, "floor", shown_z};
+  return Band{floor_z + kBandAboveFloorM, floor_z + args.robot_height_m, "floor", shown_z,
+              structure->version};
 }
 
 std::string BandText(const Band& band) {
@@ -366,7 +370,7 @@ void Grid(const QueryArgs& args) {
   if (!box.has_value()) {
     absl::StatusOr<client::MapInfo> info = client.GetMapInfo(args.map_id);
     if (!info.ok()) Fail(info.status(), kExitFailure);
-    if ((info->bounds_min.array() > info->bounds_max.array()).any()) {
+    if (info->bounds_empty()) {
       Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " has no points; give --bbox")),
            kExitFailure);
     }
@@ -380,7 +384,8 @@ void Grid(const QueryArgs& args) {
   query.min_z = band.min_z;
   query.max_z = band.max_z;
   query.max_range_m = args.max_range_m;
-  query.version = args.version;
+  // The band's version when it came from the floor (latest resolved once, for both reads).
+  query.version = band.version != 0 ? band.version : args.version;
   absl::StatusOr<client::OccupancyGrid> grid = client.GetOccupancyGrid(query);
   if (!grid.ok()) Fail(grid.status(), kExitFailure);
   std::string base = args.out;

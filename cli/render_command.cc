@@ -204,14 +204,14 @@ void PaintPoints(const core::PointCloud& cloud, const View& view, const Levels& 
   drawn->layers.insert("points");
 }
 
-// The points layer at `version` (0: latest) inside the view; returns the version read.
-int64_t PaintPointsLayer(client::Client& client, const RenderArgs& args, const View& view,
-                         const Levels& levels, Raster* r, Drawn* drawn) {
+// The points layer at `version` (the hybrid layers' resolved version) inside the view.
+void PaintPointsLayer(client::Client& client, const RenderArgs& args, int64_t version,
+                      const View& view, const Levels& levels, Raster* r, Drawn* drawn) {
   client::TileQuery query;
   query.map_id = args.map_id;
   query.bbox = view.box;
   query.lod = args.lod;
-  query.version = args.version;
+  query.version = version;
   query.layer = core::Layer::kPoints;
   absl::StatusOr<client::TileList> list = client.ListTiles(query);
   if (!list.ok()) Fail(list.status(), kExitFailure);
@@ -229,7 +229,6 @@ int64_t PaintPointsLayer(client::Client& client, const RenderArgs& args, const V
       PaintPoints(*cloud, view, levels, &top, r, drawn);
     }
   }
-  return list->version;
 }
 
 // A scale bar of a round length (1, 2 or 5 × 10^k m) near a fifth of the image's width.
@@ -282,7 +281,7 @@ client::BoundingBox RenderBox(const RenderArgs& args, const client::MapInfo& inf
     if (!box.ok()) Fail(box.status(), kExitBadArguments);
     return *box;
   }
-  if ((info.bounds_min.array() > info.bounds_max.array()).any()) {
+  if (info.bounds_empty()) {
     Fail(absl::NotFoundError(absl::StrCat("map ", args.map_id, " is empty; nothing to render")),
          kExitFailure);
   }
@@ -342,10 +341,10 @@ void Render(const RenderArgs& args) {
   if (!hybrid.ok()) Fail(hybrid.status(), kExitFailure);
   const Levels levels = FindLevels(hybrid->map, view.box);
   Drawn drawn;
-  RenderArgs at = args;
-  at.version = hybrid->version;
   if (layers.count("structure") > 0) PaintFloors(hybrid->map, view, &r, &drawn);
-  if (layers.count("points") > 0) PaintPointsLayer(client, at, view, levels, &r, &drawn);
+  if (layers.count("points") > 0) {
+    PaintPointsLayer(client, args, hybrid->version, view, levels, &r, &drawn);
+  }
   if (layers.count("structure") > 0) PaintWallsAndCeilings(hybrid->map, view, &r, &drawn);
   if (layers.count("meshes") > 0) PaintMeshes(hybrid->map, view, &r, &drawn);
   if (layers.count("objects") > 0) PaintObjects(hybrid->map, view, &r, &drawn);

@@ -116,6 +116,7 @@ struct MapInfo {
   std::vector<LayerInfo> layers;
   Eigen::Vector3d bounds_min = Eigen::Vector3d::Constant(1.0);
   Eigen::Vector3d bounds_max = Eigen::Vector3d::Constant(-1.0);
+  bool bounds_empty() const { return (bounds_min.array() > bounds_max.array()).any(); }
   uint64_t tiles = 0;
   uint64_t tile_bytes = 0;
   // The hybrid pass (admin.proto): newest version whose hybrid layers cover every registered

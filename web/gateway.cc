@@ -270,7 +270,7 @@ absl::Status Gateway::Impl::Grid(const httplib::Request& req, httplib::Response&
   }
   absl::StatusOr<client::MapInfo> info = client.GetMapInfo(req.matches[1]);
   if (!info.ok()) return info.status();
-  if ((info->bounds_min.array() > info->bounds_max.array()).any()) {
+  if (info->bounds_empty()) {
     return absl::NotFoundError(absl::StrCat("map ", std::string(req.matches[1]), " has no points"));
   }
   client::GridQuery query;

@@ -61,7 +61,7 @@ json MapInfoJson(const client::MapInfo& info) {
                         {"tiles_put", v.tiles_put},
                         {"tiles_removed", v.tiles_removed}});
   }
-  const bool empty = (info.bounds_min.array() > info.bounds_max.array()).any();
+  const bool empty = info.bounds_empty();
   return {{"map_id", info.summary.map_id},
           {"description", info.summary.description},
           {"version", info.version},

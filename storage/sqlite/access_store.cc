@@ -68,19 +68,6 @@ absl::Status TokenNotFound(const std::string& token_id) {
 absl::Status SqliteMapStore::Impl::CreateAccessToken(const AccessTokenRecord& token) {
   STORAGE_RETURN_IF_ERROR(ValidateToken(token));
   absl::MutexLock lock(&mu_);
-  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
-                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
-  STORAGE_ASSIGN_OR_RETURN(Statement * exists,
-                           db_->Cached("SELECT 1 FROM access_tokens WHERE token_id = ?"));
-  {
-    ScopedReset reset(exists);
-    STORAGE_RETURN_IF_ERROR(exists->BindAll(token.token_id));
-    STORAGE_ASSIGN_OR_RETURN(const bool row, exists->Step());
-    if (row) {
-      return absl::AlreadyExistsError(
-          absl::StrCat("access token '", token.token_id, "' already exists"));
-    }
-  }
   STORAGE_ASSIGN_OR_RETURN(Statement * insert,
                            db_->Cached(absl::StrCat("INSERT INTO access_tokens(", kTokenColumns,
                                                     ") VALUES (?,?,?,?,?,?,?,?,?,?)")));
@@ -90,8 +77,13 @@ absl::Status SqliteMapStore::Impl::CreateAccessToken(const AccessTokenRecord& to
                                           token.created_by,
                                           token.created_ns != 0 ? token.created_ns : NowNs(),
                                           token.expires_ns, token.revoked_ns, token.last_used_ns));
-  STORAGE_RETURN_IF_ERROR(insert->Run());
-  return txn.Commit();
+  // token_id is the primary key: a clash comes back ALREADY_EXISTS (StatusCodeFromSqlite).
+  const absl::Status status = insert->Run();
+  if (absl::IsAlreadyExists(status)) {
+    return absl::AlreadyExistsError(
+        absl::StrCat("access token '", token.token_id, "' already exists"));
+  }
+  return status;
 }
 
 absl::StatusOr<AccessTokenRecord> SqliteMapStore::Impl::GetAccessToken(
