@@ -354,6 +354,25 @@ async function loadVersion(version) {
   if (queued !== null) { const next = queued; queued = null; await loadVersion(next); }
 }
 
+// The orbit target moved: only the points tiles depend on it, so only they are chosen again, at
+// the version drawn (a load in progress draws them anyway; then the drawn version is reloaded).
+async function refinePoints() {
+  if (loading) { queued = state.live ? 0 : state.version; return loading; }
+  loading = (async () => {
+    try {
+      await drawPoints(state.version);
+      state.loads++;  // draws done (the browser test waits on it)
+      showStatus();
+    } catch (e) {
+      state.errors.push(String(e));
+      $('status').textContent = `error: ${e.message}`;
+    }
+  })();
+  await loading;
+  loading = null;
+  if (queued !== null) { const next = queued; queued = null; await loadVersion(next); }
+}
+
 function showStatus() {
   $('version-label').textContent = `${state.version}${state.live ? ' (live)' : ''}`;
   $('status').textContent = `${state.pointsDrawn.toLocaleString()} points in ${drawn.size} tiles, ` +
@@ -410,7 +429,7 @@ function wireControls() {
   // Level of detail follows the orbit target: when it has moved, the tiles are chosen again (the
   // ones already decoded are reused).
   controls.addEventListener('end', () => {
-    if (controls.target.distanceTo(state.lodTarget) > REFINE_MOVE_M) loadVersion(state.live ? 0 : state.version);
+    if (controls.target.distanceTo(state.lodTarget) > REFINE_MOVE_M) refinePoints();
   });
   for (const box of $('layers').querySelectorAll('input[data-layer]')) {
     box.addEventListener('change', () => {
