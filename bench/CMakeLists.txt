@@ -66,3 +66,11 @@ if(TARGET hybridmap_mapping_testing)
     nlohmann_json::nlohmann_json)
   hybridmap_set_warnings(mapping_pipeline_bench)
 endif()
+
+# Global localisation: the branch and bound beside the exhaustive search on a 40 × 20 m floor.
+if(TARGET hybridmap_mapping_testing)
+  add_executable(global_search_bench global_search_bench.cc)
+  target_link_libraries(global_search_bench PRIVATE
+    hybridmap_mapping_geometry hybridmap_mapping_testing nlohmann_json::nlohmann_json)
+  hybridmap_set_warnings(global_search_bench)
+endif()

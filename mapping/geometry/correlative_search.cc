@@ -6,19 +6,15 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "mapping/geometry/likelihood_raster.h"
 
 namespace hybridmap::mapping {
 namespace {
 
 // Guard against a window or a reach that would make the search explode.
-constexpr int kMaxGridCells = 64 * 1024 * 1024;
 constexpr int kMaxYawSteps = 2000;
 constexpr double kMinYawStepRad = 0.002;
 constexpr double kMaxYawStepRad = 0.02;
-// The likelihood splat (and the grid's margin) reaches this many σ: exp(−3²/2) ≈ 1 % beyond.
-constexpr double kLikelihoodReachSigmas = 3.0;
-// Cells of margin beyond the splats' reach around the points.
-constexpr float kGridMarginCells = 2.0f;
 
 // Sliding maximum over `k` consecutive entries starting at each index (van Herk / Gil–Werman
 // would be O(n); k is ≤ 8 here, so the direct form is as fast and obviously right).
@@ -27,41 +23,6 @@ void SlidingMax(const float* in, int n, int stride, int k, float* out) {
     float m = CorrelativeGrid::kUnknown;
     for (int j = i; j < std::min(n, i + k); ++j) m = std::max(m, in[j * stride]);
     out[i * stride] = m;
-  }
-}
-
-// Splats a disc (known space) or a Gaussian (likelihood; max, not sum: a dense wall is not more
-// likely than a sparse one) around each point of `points` on the width × height cells of `grid`:
-// apply(cell index, squared distance in cells) for every cell within radius_m (cells of
-// 1 / inv_resolution) of the point's cell. Both are idempotent per centre cell, so a cell is
-// splatted once however many points fall into it (a wall's points at every height: the submap's 3D
-// points project onto far fewer 2D cells). `centred`: scratch, the centre cells done.
-template <typename Apply>
-void Splat(const CorrelativeGrid& grid, int width, int height, float inv_resolution,
-           const std::vector<Eigen::Vector2f>& points, double radius_m,
-           std::vector<uint8_t>* centred, Apply&& apply) {
-  const int radius = static_cast<int>(std::ceil(radius_m * inv_resolution));
-  centred->assign(static_cast<size_t>(width) * static_cast<size_t>(height), 0);
-  for (const Eigen::Vector2f& p : points) {
-    const Eigen::Vector2i cell = grid.Cell(p);
-    const int cx = cell.x();
-    const int cy = cell.y();
-    if (cx >= 0 && cx < width && cy >= 0 && cy < height) {
-      uint8_t& done = (*centred)[static_cast<size_t>(cy) * static_cast<size_t>(width) +
-                                 static_cast<size_t>(cx)];
-      if (done != 0) continue;
-      done = 1;
-    }
-    for (int dy = -radius; dy <= radius; ++dy) {
-      const int y = cy + dy;
-      if (y < 0 || y >= height) continue;
-      for (int dx = -radius; dx <= radius; ++dx) {
-        const int x = cx + dx;
-        if (x < 0 || x >= width || dx * dx + dy * dy > radius * radius) continue;
-        apply(static_cast<size_t>(y) * static_cast<size_t>(width) + static_cast<size_t>(x),
-              dx * dx + dy * dy);
-      }
-    }
   }
 }
 
@@ -129,57 +90,24 @@ absl::Status ValidateCorrelativeSearchOptions(const CorrelativeSearchOptions& o)
 CorrelativeGrid::CorrelativeGrid(const std::vector<Eigen::Vector2f>& structure,
                                  const std::vector<Eigen::Vector2f>& seen,
                                  const CorrelativeSearchOptions& options) {
-  if (structure.empty()) return;
-  const float resolution = static_cast<float>(options.resolution_m);
-  inv_resolution_ = 1.0f / resolution;
-  Eigen::Vector2f lo = structure.front();
-  Eigen::Vector2f hi = structure.front();
-  for (const std::vector<Eigen::Vector2f>* points : {&structure, &seen}) {
-    for (const Eigen::Vector2f& p : *points) {
-      lo = lo.cwiseMin(p);
-      hi = hi.cwiseMax(p);
-    }
+  internal::LikelihoodRaster raster = internal::BuildLikelihoodRaster(
+      structure, seen, options.resolution_m, options.sigma_m, options.known_radius_m);
+  if (raster.width == 0) return;  // empty(): the caller reports it
+  origin_ = raster.origin;
+  inv_resolution_ = raster.inv_resolution;
+  width_ = raster.width;
+  height_ = raster.height;
+  known_ = std::move(raster.known);
+  fine_.resize(known_.size());
+  for (size_t i = 0; i < fine_.size(); ++i) {
+    fine_[i] = known_[i] != 0 ? raster.likelihood[i] : kUnknown;
   }
-  const float margin = static_cast<float>(std::max(kLikelihoodReachSigmas * options.sigma_m,
-                                                   options.known_radius_m)) +
-                       kGridMarginCells * resolution;
-  origin_ = lo - Eigen::Vector2f::Constant(margin);
-  const Eigen::Vector2f extent = hi - lo + Eigen::Vector2f::Constant(2.0f * margin);
-  const double cells =
-      std::ceil(extent.x() * inv_resolution_) * std::ceil(extent.y() * inv_resolution_);
-  if (cells > kMaxGridCells) return;  // empty(): the caller reports it
-  width_ = static_cast<int>(std::ceil(extent.x() * inv_resolution_)) + 1;
-  height_ = static_cast<int>(std::ceil(extent.y() * inv_resolution_)) + 1;
-  const size_t size = static_cast<size_t>(width_) * static_cast<size_t>(height_);
-
-  std::vector<uint8_t> centred;
-  known_.assign(size, 0);
-  Splat(*this, width_, height_, inv_resolution_, seen, options.known_radius_m, &centred,
-        [&](size_t i, int) { known_[i] = 1; });
-  Splat(*this, width_, height_, inv_resolution_, structure, options.known_radius_m, &centred,
-        [&](size_t i, int) { known_[i] = 1; });
-  std::vector<float> likelihood(size, 0.0f);
-  const double inv_two_sigma_sq = 1.0 / (2.0 * options.sigma_m * options.sigma_m);
-  const double cell_sq = options.resolution_m * options.resolution_m;
-  Splat(*this, width_, height_, inv_resolution_, structure,
-        kLikelihoodReachSigmas * options.sigma_m, &centred, [&](size_t i, int d_sq) {
-          likelihood[i] = std::max(
-              likelihood[i], static_cast<float>(std::exp(-d_sq * cell_sq * inv_two_sigma_sq)));
-        });
-  fine_.resize(size);
-  for (size_t i = 0; i < size; ++i) fine_[i] = known_[i] != 0 ? likelihood[i] : kUnknown;
   coarse_ = CoarseLevel(fine_, width_, height_, options.coarse_factor);
 }
 
 Eigen::Vector2i CorrelativeGrid::Cell(const Eigen::Vector2f& p) const {
-  // Round half up, inline (std::lround is a libm call, and this runs per point and pose).
-  auto round = [](float v) {
-    const float shifted = v + 0.5f;
-    const int i = static_cast<int>(shifted);
-    return static_cast<float>(i) > shifted ? i - 1 : i;
-  };
-  return {round((p.x() - origin_.x()) * inv_resolution_),
-          round((p.y() - origin_.y()) * inv_resolution_)};
+  return {internal::RoundHalfUp((p.x() - origin_.x()) * inv_resolution_),
+          internal::RoundHalfUp((p.y() - origin_.y()) * inv_resolution_)};
 }
 
 float CorrelativeGrid::Fine(const Eigen::Vector2f& p) const { return FineAt(Cell(p)); }

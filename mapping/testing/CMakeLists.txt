@@ -1,6 +1,6 @@
 # Test and benchmark support for mapping/: the only mapping folder that may depend on sim/.
 # Synthetic scenes with known ground truth (plain Eigen ray casting) and simulated runs.
-add_library(hybridmap_mapping_testing STATIC synthetic_room.cc sim_run.cc)
+add_library(hybridmap_mapping_testing STATIC synthetic_room.cc sim_run.cc floor_plan.cc)
 target_link_libraries(hybridmap_mapping_testing
   PUBLIC hybridmap_mapping hybridmap_core
   PRIVATE hybridmap_io absl::strings)

@@ -1,0 +1,151 @@
+// Global localisation in the plane: where in the whole map, at any heading, a set of 2D points
+// fits — the points of a robot that does not know where it is (the vertical structure of one or
+// a few of its scans, or its planar laser's returns, in its own frame).
+//
+// Cartographer's fast correlative scan matcher (Hess, Kohler, Rapp, Andor, "Real-time loop
+// closure in 2D LIDAR SLAM", ICRA 2016, section V): the map is a smoothed likelihood grid; a stack
+// of precomputed grids holds, at depth h, the maximum of the likelihood over the 2^h × 2^h cells
+// whose lower corner is the cell, so the score of the points on a depth-h grid bounds the score of
+// every translation inside that 2^h-cell square. For each heading (step from the points' extent:
+// one cell at the farthest point), a branch and bound over translations visits the squares best
+// first and prunes those whose bound cannot beat what it must find.
+//
+// What it must find is not only the best pose: an indoor map repeats (two identical rooms, a long
+// corridor), and a pose that scores as well as another somewhere else is not an answer. The
+// search therefore prunes against ambiguity_ratio × the best score so far and keeps, besides the
+// winner, the best pose in another basin (farther than distinct_m or distinct_rad from it): the
+// answer is `unique` when that runner-up scores below ambiguity_ratio × the winner and the winner
+// reaches min_score.
+//
+// Score: the mean over ALL points of the likelihood at the point, exp(−d²/2σ²) of the distance d
+// to the nearest map structure, with points in space the map has not seen (farther than
+// known_radius_m from any map point) scoring 0 — a pose that puts the points into the unknown does
+// not pay, one that puts them on the structure does.
+//
+// The likelihoods are stored as 16-bit fixed point, so scores are exact sums and a bound is
+// exactly ≥ every score it bounds: GlobalSearch and BruteForceGlobalSearch give identical answers
+// (ties go to the lower heading index, then y, then x). Memory: depth × 2 bytes per cell (the lab,
+// 40 × 20 m at 5 cm: 4.6 MB at depth 7); a grid of more than 16 M cells is left empty.
+//
+// No PCL. Thread-compatible: a GlobalGrid is immutable after construction; GlobalSearch is a
+// pure function.
+#ifndef HYBRIDMAP_MAPPING_GEOMETRY_GLOBAL_SEARCH_H_
+#define HYBRIDMAP_MAPPING_GEOMETRY_GLOBAL_SEARCH_H_
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace hybridmap::mapping {
+
+struct GlobalSearchOptions {
+  double resolution_m = 0.05;  // finest grid cell and translation step
+  double sigma_m = 0.07;       // likelihood of a point at distance d: exp(−d²/2σ²)
+  // Known space: within known_radius_m of a point of `seen` (GlobalGrid).
+  double known_radius_m = 0.3;
+  int depth = 7;  // precomputed grids of 1, 2, 4, ... 2^(depth−1) cells; 1..10
+  // Heading step; 0: from the points' extent, acos(1 − r²/(2 d²)) with r = resolution_m and d
+  // the largest distance of a point from the origin (Cartographer's rule), at least 0.1°.
+  double angular_step_rad = 0.0;
+  double min_score = 0.5;  // the winner must reach it to be an answer at all
+  // Another basin: a pose farther than distinct_m (translation) or distinct_rad (heading) from
+  // the winner.
+  double distinct_m = 0.5;
+  double distinct_rad = 0.2;
+  // A runner-up in another basin scoring at least this × the winner makes the answer not unique.
+  double ambiguity_ratio = 0.9;
+  // The points are first thinned to one per resolution_m cell (the first of each: a near wall's
+  // dense returns would otherwise outweigh the far structure that tells places apart); beyond
+  // this many, those are subsampled (evenly, deterministically) before the search.
+  size_t max_points = 600;
+};
+
+// INVALID_ARGUMENT naming the field.
+absl::Status ValidateGlobalSearchOptions(const GlobalSearchOptions& options);
+
+// The map side: the likelihood grid of the map's vertical structure (map frame x, y) and its
+// precomputed max-pooled stack. Building costs O(cells × depth).
+class GlobalGrid {
+ public:
+  // `structure`: the map's vertical structure projected to the plane (walls, furniture; or planar
+  // laser returns); `seen`: every map point projected (floor and ceiling too), which marks the
+  // known space. Options other than resolution_m, sigma_m, known_radius_m and depth are not used;
+  // invalid options or no structure leave it empty().
+  GlobalGrid(const std::vector<Eigen::Vector2f>& structure,
+             const std::vector<Eigen::Vector2f>& seen, const GlobalSearchOptions& options);
+  ~GlobalGrid();
+  GlobalGrid(GlobalGrid&&) noexcept;
+  GlobalGrid& operator=(GlobalGrid&&) noexcept;
+
+  bool empty() const;
+  // Likelihood at a map-frame position (to 1/65535), 0 in unknown space and outside the grid.
+  float Likelihood(const Eigen::Vector2f& p) const;
+  // Map-frame bounds of the structure (min x, min y, max x, max y); zero when empty.
+  Eigen::Vector4f bounds() const;
+
+  struct Impl;
+  const Impl& impl() const { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+// A planar pose map ← points frame: p_map = R(yaw) p + (x, y).
+struct PlanarPose {
+  double x_m = 0.0;
+  double y_m = 0.0;
+  double yaw_rad = 0.0;
+};
+
+// Restricts the search to a window around a guess (Query.Localize with a guess); absent: the whole
+// map (every translation of the grid), every heading. A window may reach beyond the grid.
+struct GlobalSearchWindow {
+  PlanarPose center;
+  double xy_m = 1.0;      // ± in x and y
+  double yaw_rad = 0.35;  // ± in heading (≥ π: every heading)
+};
+
+// When no pose reaches min_score × ambiguity_ratio (the search prunes below it), there is no
+// winner: score 0, unique false, every pose at zero.
+struct GlobalMatch {
+  PlanarPose pose;              // the winner
+  double score = 0.0;           // its score, in [0, 1]
+  double known_fraction = 0.0;  // of the points, in known space at the winner
+  bool unique = false;  // score ≥ min_score and runner_up_score < ambiguity_ratio × score
+  // The best pose in another basin (0 and the winner's pose when none was found above
+  // ambiguity_ratio × the winner's score: the search prunes below that).
+  PlanarPose runner_up;
+  double runner_up_score = 0.0;
+  // Covariance of (x, y, yaw) at the winner, from the score surface around it at the finest
+  // level (Olson 2009: score-weighted second moments of the poses within 3 steps of the winner).
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  int64_t nodes_scored = 0;  // grid poses scored over all levels (the work done)
+  double angular_step_rad = 0.0;
+  size_t points_used = 0;
+};
+
+// Searches the map for the pose of `points` (2D, in their own frame, origin at the robot).
+// INVALID_ARGUMENT for bad options (naming the field), a bad window (window.xy_m, window.yaw_rad,
+// window.center), no points, a non-finite point, or resolution_m / depth other than the grid's;
+// FAILED_PRECONDITION for an empty grid.
+absl::StatusOr<GlobalMatch> GlobalSearch(
+    const GlobalGrid& grid, const std::vector<Eigen::Vector2f>& points,
+    const GlobalSearchOptions& options,
+    const std::optional<GlobalSearchWindow>& window = std::nullopt);
+
+// The same score, exhaustively over every grid pose of the window (or the whole map): the
+// baseline the benchmark and the tests compare the branch and bound with. Slow; for tests.
+absl::StatusOr<GlobalMatch> BruteForceGlobalSearch(
+    const GlobalGrid& grid, const std::vector<Eigen::Vector2f>& points,
+    const GlobalSearchOptions& options,
+    const std::optional<GlobalSearchWindow>& window = std::nullopt);
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_MAPPING_GEOMETRY_GLOBAL_SEARCH_H_
