@@ -24,10 +24,7 @@
 namespace hybridmap::mapping {
 namespace {
 
-double YawOf(const Eigen::Quaterniond& q) {
-  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
-  return std::atan2(x.y(), x.x());
-}
+using core::YawOf;
 
 double Deg(double rad) { return rad * 180 / M_PI; }
 

@@ -48,6 +48,7 @@ struct UploadArgs {
   bool create_map = false;
   bool wait_registered = false;
   bool no_laser = false;
+  bool own_odom_frame = false;
   int registration_timeout_s = kDefaultRegistrationTimeoutS;
   std::string directory;
 };
@@ -97,7 +98,12 @@ class ProgressPrinter {
 // Polls the session's trajectory until none of its scans is pending. Registration acks of this
 // run arrive on the upload stream; scans stored by earlier runs (or on a stream that broke) only
 // show in the map. Fails with DEADLINE_EXCEEDED after `timeout` without a newly decided scan.
-void WaitRegistered(client::Client& client, const UploadArgs& args) {
+// `held`: HELD acks of this run (own_odom_frame: not merged until the session is localised). When
+// the scans still pending are no more than those and stay so for kHeldSettlePolls polls, they
+// wait for a later scan of the session to localise it: said so, and done.
+void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held) {
+  constexpr int kHeldSettlePolls = 4;
+  int held_polls = 0;
   const auto timeout = std::chrono::seconds(args.registration_timeout_s);
   const bool tty = isatty(STDERR_FILENO) == 1;
   size_t last_pending = SIZE_MAX;
@@ -131,6 +137,17 @@ void WaitRegistered(client::Client& client, const UploadArgs& args) {
           "registered: %d, unregistered: %d of %d scans%s in session %s (map version %d)\n",
           registered, unregistered, trajectory->poses.size(),
           laser > 0 ? absl::StrCat(" (", laser, " planar-laser)") : std::string(), args.session_id,
+          trajectory->version);
+      return;
+    }
+    held_polls = pending > 0 && pending <= held ? held_polls + 1 : 0;
+    if (held_polls >= kHeldSettlePolls) {
+      if (tty) std::fprintf(stderr, "\r\x1b[K");
+      std::cout << absl::StrFormat(
+          "registered: %d, unregistered: %d, held: %d of %d scans in session %s (map version %d)\n"
+          "  held: the server has not localised the session in the map yet (no unique place "
+          "found); they are merged when a later scan of the session localises it\n",
+          registered, unregistered, pending, trajectory->poses.size(), args.session_id,
           trajectory->version);
       return;
     }
@@ -203,7 +220,8 @@ void Upload(UploadArgs args) {
   spdlog::debug("uploading {} scans from {} to map {} as session {} on {}", run->entries.size(),
                 args.directory, args.map_id, args.session_id, args.server);
   RunDirectorySource source(*std::move(run));
-  client::ScanUploader uploader(client, {args.map_id, args.robot_id, args.session_id}, options);
+  client::ScanUploader uploader(
+      client, {args.map_id, args.robot_id, args.session_id, args.own_odom_frame}, options);
   const client::UploadResult result = uploader.Run(source);
   printer->Finish();
 
@@ -220,9 +238,9 @@ void Upload(UploadArgs args) {
   }
   if (!args.wait_registered) return;
   std::cout << absl::StrFormat(
-      "  registration acks on the stream: %d registered, %d unregistered\n", s.registered,
-      s.unregistered);
-  WaitRegistered(client, args);
+      "  registration acks on the stream: %d registered, %d unregistered, %d held\n", s.registered,
+      s.unregistered, s.held);
+  WaitRegistered(client, args, s.held);
 }
 
 }  // namespace
@@ -258,6 +276,10 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_flag("--create-map", args->create_map, "create the map first if it does not exist");
   upload->add_flag("--no-laser", args->no_laser,
                    "ignore DIR/laser/ (a planar laser's run, uploaded interleaved by default)");
+  upload->add_flag("--own-odom-frame", args->own_odom_frame,
+                   "poses.txt is odometry in the robot's own frame (e.g. from where it booted), "
+                   "not map poses: the server localises the session in the map before merging "
+                   "its scans (held until then)");
   upload->add_flag("--wait-registered", args->wait_registered,
                    "return only when every scan of the session is registered or marked "
                    "unregistered; print how many of each");

@@ -177,6 +177,8 @@ const char* ScanStateName(ScanState state) {
       return "registered";
     case ScanState::kUnregistered:
       return "unregistered";
+    case ScanState::kHeld:
+      return "held";
     case ScanState::kUnspecified:
       break;
   }

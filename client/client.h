@@ -156,7 +156,8 @@ enum class SensorKind {
 };
 
 // What the server has done with a scan (ingest.proto ScanState).
-enum class ScanState { kUnspecified, kReceived, kRegistered, kUnregistered };
+// kHeld: stored, not merged until the server localises its session (ScanHeader.own_odom_frame).
+enum class ScanState { kUnspecified, kReceived, kRegistered, kUnregistered, kHeld };
 const char* ScanStateName(ScanState state);  // "received", "registered", ...
 
 // How well a scan matched the map (ingest.proto RegistrationQuality).

@@ -10,6 +10,8 @@ ScanState FromProto(v1::ScanState state) {
       return ScanState::kRegistered;
     case v1::SCAN_STATE_UNREGISTERED:
       return ScanState::kUnregistered;
+    case v1::SCAN_STATE_HELD:
+      return ScanState::kHeld;
     default:
       break;
   }

@@ -35,6 +35,7 @@ absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFie
   wire::ToProto(fields.odom_pose, header.mutable_odom_pose());
   wire::ToProto(fields.extrinsic, header.mutable_extrinsic());
   header.set_sensor_kind(fields.sensor_kind);
+  header.set_own_odom_frame(fields.own_odom_frame);
   v1::PointCloudEncoding& encoding = *header.mutable_encoding();
   encoding.set_codec(encoded.codec);
   encoding.set_codec_version(encoded.codec_version);

@@ -31,9 +31,10 @@ struct ScanHeaderFields {
   std::string session_id;
   uint64_t seq = 0;
   int64_t stamp_ns = 0;
-  core::Pose odom_pose;  // map ← base
+  core::Pose odom_pose;  // map ← base (odom ← base with own_odom_frame)
   core::Pose extrinsic;  // base ← sensor
   v1::SensorKind sensor_kind = v1::SENSOR_KIND_UNSPECIFIED;
+  bool own_odom_frame = false;  // ingest.proto ScanHeader.own_odom_frame
 };
 
 // The messages of one scan, in send order. Sets encoding, payload_bytes and payload_crc32 from

@@ -35,7 +35,8 @@ absl::Status Annotate(const absl::Status& status, absl::string_view context) {
 }
 
 bool IsRegistrationAck(const v1::ScanAck& ack) {
-  return ack.state() == v1::SCAN_STATE_REGISTERED || ack.state() == v1::SCAN_STATE_UNREGISTERED;
+  return ack.state() == v1::SCAN_STATE_REGISTERED || ack.state() == v1::SCAN_STATE_UNREGISTERED ||
+         ack.state() == v1::SCAN_STATE_HELD;
 }
 
 // Cancels a stream that has been blocked (armed) for longer than the timeout of the arming.
@@ -175,7 +176,7 @@ class UploadRun {
   void MarkProgress();
   void ReportProgress(const RegistrationResult* registration = nullptr) const;
   UploadResult Result(absl::Status status) {
-    const size_t results = summary_.registered + summary_.unregistered;
+    const size_t results = summary_.registered + summary_.unregistered + summary_.held;
     summary_.registration_unknown = stored_new_ > results ? stored_new_ - results : 0;
     return {std::move(status), summary_, failed_seq_, std::move(registrations_)};
   }
@@ -310,6 +311,7 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   fields.odom_pose = scan->odom_pose;
   fields.extrinsic = scan->extrinsic;
   fields.sensor_kind = ToProto(kind);
+  fields.own_odom_frame = target_.own_odom_frame;
   absl::StatusOr<std::vector<v1::ScanUpload>> messages = BuildScanUploads(fields, *encoded);
   if (!messages.ok()) return Annotate(messages.status(), context);
   window_.push_back(Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)});
@@ -327,6 +329,8 @@ void UploadRun::RecordRegistration(const v1::ScanAck& ack) {
   result.reason = ack.reason();
   if (result.state == ScanState::kRegistered) {
     ++summary_.registered;
+  } else if (result.state == ScanState::kHeld) {
+    ++summary_.held;
   } else {
     ++summary_.unregistered;
   }

@@ -81,6 +81,9 @@ struct UploadTarget {
   std::string map_id;  // must exist
   std::string robot_id;
   std::string session_id;  // see MakeSessionId
+  // The scans' odometry is in the robot's own frame, not the map's: the server localises the
+  // session before it merges them (ingest.proto ScanHeader.own_odom_frame).
+  bool own_odom_frame = false;
 };
 
 // Un-acknowledged scans in flight on one stream.
@@ -92,11 +95,11 @@ inline constexpr std::chrono::milliseconds kDefaultAckTimeout{30'000};
 // RECEIVED ack, a cancellation for this reason does not fail the upload (every scan is stored).
 inline constexpr std::chrono::milliseconds kDefaultRegistrationWait{120'000};
 
-// The registration result of one scan, from a REGISTERED / UNREGISTERED ack.
+// The registration result of one scan, from a REGISTERED / UNREGISTERED / HELD ack.
 struct RegistrationResult {
   uint64_t seq = 0;
   int64_t scan_id = 0;
-  ScanState state = ScanState::kUnspecified;  // kRegistered or kUnregistered
+  ScanState state = ScanState::kUnspecified;  // kRegistered, kUnregistered or kHeld
   core::Pose corrected_pose;                  // map ← base (odometry when unregistered)
   RegistrationQuality quality;
   int64_t version = 0;  // first map version that contains the result
@@ -154,6 +157,9 @@ struct UploadSummary {
   uint64_t bytes_acked = 0;
   size_t registered = 0;    // REGISTERED acks received
   size_t unregistered = 0;  // UNREGISTERED acks received
+  // HELD acks received: stored, not merged until the server localises the session (own_odom_frame);
+  // their results show later in Client::GetTrajectory.
+  size_t held = 0;
   // Scans newly stored by this run whose registration ack did not arrive (the stream broke, was
   // cancelled, or wait_for_registration is off): look them up with Client::GetTrajectory.
   size_t registration_unknown = 0;

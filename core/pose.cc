@@ -38,6 +38,19 @@ Eigen::Vector3d Pose::operator*(const Eigen::Vector3d& p) const {
   return rotation * p + translation;
 }
 
+double YawOf(const Eigen::Quaterniond& q) {
+  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
+  return std::atan2(x.y(), x.x());
+}
+
+Pose PlanarPart(const Pose& pose) {
+  Pose out;
+  out.translation = Eigen::Vector3d(pose.translation.x(), pose.translation.y(), 0.0);
+  out.rotation =
+      Eigen::Quaterniond(Eigen::AngleAxisd(YawOf(pose.rotation), Eigen::Vector3d::UnitZ()));
+  return out;
+}
+
 absl::Status ValidatePose(const Eigen::Vector3d& translation, const Eigen::Vector4d& xyzw,
                           absl::string_view field) {
   if (!translation.allFinite()) {

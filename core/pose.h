@@ -28,6 +28,11 @@ struct Pose {
   Eigen::Vector3d operator*(const Eigen::Vector3d& p) const;
 };
 
+// Heading of a rotation: the angle of its x axis in the x–y plane, radians in [-π, π].
+double YawOf(const Eigen::Quaterniond& q);
+// The planar part of a pose: (x, y, 0) and its heading about z (no roll, pitch or height).
+Pose PlanarPart(const Pose& pose);
+
 // Largest accepted deviation of a quaternion's norm from 1.
 inline constexpr double kMaxQuaternionNormError = 1e-3;
 

@@ -9,6 +9,7 @@
 #include <iterator>
 #include <map>
 #include <numeric>
+#include <set>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -228,6 +229,7 @@ class MapWorker {
     job.sensor_kind = s.sensor_kind;
     job.odom_pose = s.odom_pose;
     job.extrinsic = s.extrinsic;
+    job.own_odom_frame = s.own_odom_frame;
     auto cloud = core::DecodeDraco(s.payload, StoredScanDecodeLimits());
     if (cloud.ok()) job.cloud = std::move(*cloud);
     return job;
@@ -351,8 +353,9 @@ class MapWorker {
       auto scan = by_id.find(r->scan_id);
       if (scan == by_id.end()) continue;
       if (r->status == storage::RegistrationStatus::kRegistered) {
-        registrar_->SeedSession(r->robot_name.empty() ? r->session_name : r->robot_name,
-                                r->corrected, scan->second->odom_pose);
+        registrar_->SeedSession(
+            RegistrarSession(r->robot_name, r->session_name, scan->second->own_odom_frame),
+            r->corrected, scan->second->odom_pose);
       } else if (r->status == storage::RegistrationStatus::kUnregistered &&
                  RetryableReason(r->reason)) {
         refused_[r->scan_id].guess = r->guess.translation;
@@ -396,6 +399,34 @@ class MapWorker {
     return seeded;
   }
 
+  // The registrar's session of a scan: the robot's (its odometry is one frame across its
+  // sessions), or, when the session's odometry frame is its own, the session's.
+  static std::string RegistrarSession(const std::string& robot, const std::string& session,
+                                      bool own_odom_frame) {
+    if (own_odom_frame) return absl::StrCat("session:", session);
+    return robot.empty() ? session : robot;
+  }
+
+  // Calls every job's on_done (and those of streams that re-sent a recovered scan meanwhile).
+  void Deliver(const std::vector<RegistrationJob>& batch,
+               std::vector<RegistrationOutcome>& outcomes, core::Version version,
+               const absl::Status& status) {
+    for (size_t i = 0; i < batch.size(); ++i) {
+      outcomes[i].version = outcomes[i].held ? 0 : version;
+      outcomes[i].status = status;
+      if (batch[i].on_done) batch[i].on_done(outcomes[i]);
+      std::vector<std::function<void(const RegistrationOutcome&)>> late;
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (auto it = recovery_in_flight_.find(batch[i].scan_id); it != recovery_in_flight_.end()) {
+          late = std::move(it->second);
+          recovery_in_flight_.erase(it);
+        }
+      }
+      for (const auto& done : late) done(outcomes[i]);
+    }
+  }
+
   void ProcessBatch(std::vector<RegistrationJob>& batch) {
     const auto start = std::chrono::steady_clock::now();
     std::vector<RegistrationOutcome> outcomes(batch.size());
@@ -404,6 +435,8 @@ class MapWorker {
     size_t n_registered = 0;
     size_t n_laser = 0;
     size_t n_retried = 0;
+    size_t n_released = 0;
+    std::set<std::string> localised;             // registrar sessions localised in this batch
     std::vector<Eigen::Vector3d> registered_at;  // map-frame positions of the scans registered
     absl::Status batch_status = EnsureRegistrar();
     for (size_t i = 0; i < batch.size() && batch_status.ok(); ++i) {
@@ -425,7 +458,8 @@ class MapWorker {
         // its result, as for an unregistered scan).
         const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
         n_laser += laser ? 1 : 0;
-        const mapping::ScanContext context{job.robot.empty() ? job.session : job.robot, job.retry};
+        const std::string session = RegistrarSession(job.robot, job.session, job.own_odom_frame);
+        const mapping::ScanContext context{session, job.retry, job.own_odom_frame};
         absl::StatusOr<mapping::ScanResult> r =
             laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic, context)
                   : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);
@@ -439,6 +473,7 @@ class MapWorker {
                             ? "registered"
                             : mapping::UnregisteredReasonName(r->reason),
                         r->detail);
+          if (r->localised && held_.count(session) > 0) localised.insert(session);
           reg.guess = r->guess;
           reg.corrected = r->pose;
           reg.fitness = r->fitness_rmse_m;
@@ -451,7 +486,9 @@ class MapWorker {
             reg.status = storage::RegistrationStatus::kRegistered;
             ++n_registered;
             registered_at.push_back(r->pose.translation);
-            if (job.retry) {
+            if (job.released) {
+              ++n_released;
+            } else if (job.retry) {
               ++n_retried;
               refused_.erase(job.scan_id);
             }
@@ -460,6 +497,11 @@ class MapWorker {
               core::PointCloud& acc = added[key];
               acc.points.insert(acc.points.end(), cloud.points.begin(), cloud.points.end());
             }
+          } else if (r->status == mapping::ScanStatus::kHeld) {
+            // Nothing is written: the scan stays pending (a restart holds it again).
+            out.held = true;
+            reg.reason = r->detail;
+            held_[session].push_back(job.scan_id);
           } else {
             reg.status = storage::RegistrationStatus::kUnregistered;
             reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
@@ -472,10 +514,15 @@ class MapWorker {
       out.pose = reg.corrected;
       out.fitness_rmse_m = reg.fitness;
       out.iterations = reg.iterations;
-      // A retry refused again keeps its stored result (nothing to write).
-      if (!job.retry || out.registered) registrations.push_back(std::move(reg));
+      // A retry refused again keeps its stored result (nothing to write); a held scan has none.
+      if (!out.held && (!job.retry || job.released || out.registered)) {
+        registrations.push_back(std::move(reg));
+      }
     }
-    if (batch_status.ok() && registrations.empty() && added.empty()) return;  // retries only
+    if (batch_status.ok() && registrations.empty() && added.empty()) {  // retries, held scans
+      Deliver(batch, outcomes, 0, batch_status);
+      return;
+    }
 
     const double register_ms = MillisSince(start);
     const auto tiles_start = std::chrono::steady_clock::now();
@@ -513,6 +560,10 @@ class MapWorker {
       if (n_retried > 0) {
         absl::StrAppend(&commit.cause, " (", n_retried, " refused earlier, merged on retry)");
       }
+      if (n_released > 0) {
+        absl::StrAppend(&commit.cause, " (", n_released,
+                        " held until their session was localised)");
+      }
       commit.registrations = std::move(registrations);
       auto committed = store_->CommitVersion(commit);
       if (committed.ok()) {
@@ -533,22 +584,59 @@ class MapWorker {
           map_name_, version, commit.cause, commit.put_tiles.size(), register_ms, tiles_ms,
           MillisSince(commit_start));
     }
-    for (size_t i = 0; i < batch.size(); ++i) {
-      outcomes[i].version = version;
-      outcomes[i].status = batch_status;
-      if (batch[i].on_done) batch[i].on_done(outcomes[i]);
-      std::vector<std::function<void(const RegistrationOutcome&)>> late;
-      {
-        std::lock_guard<std::mutex> lock(mu_);
-        if (auto it = recovery_in_flight_.find(batch[i].scan_id); it != recovery_in_flight_.end()) {
-          late = std::move(it->second);
-          recovery_in_flight_.erase(it);
-        }
-      }
-      for (const auto& done : late) done(outcomes[i]);
+    Deliver(batch, outcomes, version, batch_status);
+    // Sessions localised now: their held scans are registered, newest first.
+    if (batch_status.ok()) {
+      for (const std::string& session : localised) ReleaseHeld(session);
     }
     // The map grew: scans refused earlier near what was just added are tried again.
     if (batch_status.ok() && !registered_at.empty()) RetryRefused(registered_at);
+  }
+
+  // The scans held for `session` until it was localised (the scan that localised it is
+  // registered already): each as a retry, newest first, so that each is re-anchored on the
+  // session's registered scan nearest in odometry — the scan that localised the session, then
+  // the held scans registered before it — rather than on odometry that drifted over the whole
+  // held stretch. Their results are written whatever they are.
+  void ReleaseHeld(const std::string& session) {
+    auto it = held_.find(session);
+    if (it == held_.end()) return;
+    std::vector<int64_t> ids(it->second.rbegin(), it->second.rend());
+    held_.erase(it);
+    spdlog::info("map {}: session {} localised; registering its {} held scans", map_name_, session,
+                 ids.size());
+    for (size_t begin = 0; begin < ids.size(); begin += options_.max_batch_scans) {
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (stopping_) return;  // still pending: held again at the next start
+      }
+      const std::vector<int64_t> chunk(
+          ids.begin() + static_cast<std::ptrdiff_t>(begin),
+          ids.begin() +
+              static_cast<std::ptrdiff_t>(std::min(ids.size(), begin + options_.max_batch_scans)));
+      auto scans = store_->ListScansById(map_name_, chunk);
+      if (!scans.ok()) {
+        spdlog::warn(
+            "map {}: cannot load held scans of session {}: {} (registered at the next "
+            "start)",
+            map_name_, session, std::string(scans.status().message()));
+        return;
+      }
+      // Newest first; of one time stamp, in upload order (a frame's planar-laser scan before its
+      // 3D scan, which it then places).
+      std::sort(scans->begin(), scans->end(),
+                [](const storage::ScanRecord& a, const storage::ScanRecord& b) {
+                  return a.stamp_ns != b.stamp_ns ? a.stamp_ns > b.stamp_ns : a.id < b.id;
+                });
+      std::vector<RegistrationJob> batch;
+      for (const storage::ScanRecord& s : *scans) {
+        RegistrationJob job = JobOf(s);
+        job.retry = true;
+        job.released = true;
+        batch.push_back(std::move(job));
+      }
+      if (!batch.empty()) ProcessBatch(batch);
+    }
   }
 
   // A scan refused now, kept for a retry once the map around `guess` (map frame) grows.
@@ -633,6 +721,8 @@ class MapWorker {
     bool map_grew = false;  // a scan registered within the submap radius since the last try
   };
   std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
+  // Scans held until their registrar session is localised, in upload order, by that session.
+  std::map<std::string, std::vector<int64_t>> held_;
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded

@@ -21,6 +21,9 @@ struct RegistrationOutcome {
   std::string session;
   uint64_t seq = 0;
   bool registered = false;
+  // Held: its session's odometry frame is its own and the session is not localised in the map
+  // yet; nothing was written for it (it stays pending) and `reason` says how far the search got.
+  bool held = false;
   std::string reason;  // when not registered
   core::Pose pose;     // corrected map ← base (the guess when not registered)
   double fitness_rmse_m = 0.0;
@@ -41,14 +44,18 @@ struct RegistrationJob {
   // continues it): the registrar anchors each robot's guesses on that robot's own scans.
   std::string robot;
   uint64_t seq = 0;
-  int sensor_kind = 0;                                      // hybridmap.v1.SensorKind
-  core::PointCloud cloud;                                   // sensor frame
-  core::Pose odom_pose;                                     // map ← base
-  core::Pose extrinsic;                                     // base ← sensor
+  int sensor_kind = 0;          // hybridmap.v1.SensorKind
+  core::PointCloud cloud;       // sensor frame
+  core::Pose odom_pose;         // map ← base (own_odom_frame: odom ← base)
+  core::Pose extrinsic;         // base ← sensor
+  bool own_odom_frame = false;  // ingest.proto ScanHeader.own_odom_frame (the session's)
   std::function<void(const RegistrationOutcome&)> on_done;  // optional
   // A retry of a scan refused earlier (the worker's own, once the map around it grew): when it
   // is refused again nothing is written for it.
   bool retry = false;
+  // A held scan registered once its session was localised (a retry whose result is written
+  // whatever it is: nothing was written for it before).
+  bool released = false;
 };
 
 class RegistrationQueue {

@@ -109,7 +109,9 @@ v1::ScanAck RegistrationAck(const engine::RegistrationOutcome& outcome) {
   ack.set_session_id(outcome.session);
   ack.set_seq(outcome.seq);
   ack.set_scan_id(outcome.scan_id);
-  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED : v1::SCAN_STATE_UNREGISTERED);
+  ack.set_state(outcome.registered ? v1::SCAN_STATE_REGISTERED
+                : outcome.held     ? v1::SCAN_STATE_HELD
+                                   : v1::SCAN_STATE_UNREGISTERED);
   wire::ToProto(outcome.pose, ack.mutable_corrected_pose());
   v1::RegistrationQuality* q = ack.mutable_quality();
   q->set_fitness_rmse_m(outcome.fitness_rmse_m);

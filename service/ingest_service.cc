@@ -73,6 +73,7 @@ engine::RegistrationJob RegistrationJobFor(int64_t scan_id, ValidatedScan* scan)
   job.cloud = std::move(scan->cloud);
   job.odom_pose = scan->record.odom_pose;
   job.extrinsic = scan->record.extrinsic;
+  job.own_odom_frame = scan->record.own_odom_frame;
   return job;
 }
 
@@ -201,6 +202,7 @@ grpc::Status IngestService::DoGetSessionState(const v1::GetSessionStateRequest* 
   response->set_robot_id(session->robot_name);
   response->set_last_seq(session->last_seq);
   response->set_scan_count(session->scan_count);
+  response->set_own_odom_frame(session->own_odom_frame);
   return grpc::Status::OK;
 }
 

@@ -200,6 +200,7 @@ absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const engine::Ing
   record.sensor_kind = h.sensor_kind();
   record.odom_pose = wire::FromProto(h.odom_pose());
   record.extrinsic = h.has_extrinsic() ? wire::FromProto(h.extrinsic()) : core::Pose::Identity();
+  record.own_odom_frame = h.own_odom_frame();
   record.codec = h.encoding().codec();
   record.codec_version = h.encoding().codec_version();
   record.point_count = h.encoding().point_count();

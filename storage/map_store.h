@@ -61,8 +61,12 @@ struct ScanRecord {
   int64_t stamp_ns = 0;
   int64_t received_ns = 0;  // server clock; set by InsertScan when 0
   int sensor_kind = 0;      // hybridmap.v1.SensorKind value
-  core::Pose odom_pose;     // map ← base
+  core::Pose odom_pose;     // map ← base (the robot's own frame when own_odom_frame)
   core::Pose extrinsic;     // base ← sensor
+  // The session's odometry frame is the robot's own (hybridmap.v1.ScanHeader.own_odom_frame): a
+  // property of the session, fixed by its first scan; InsertScan refuses a scan that differs
+  // (FAILED_PRECONDITION).
+  bool own_odom_frame = false;
   std::string codec;
   std::string codec_version;
   uint32_t point_count = 0;
@@ -84,6 +88,7 @@ struct SessionRecord {
   uint64_t last_seq = 0;
   int64_t first_stamp_ns = 0;
   int64_t last_stamp_ns = 0;
+  bool own_odom_frame = false;  // ScanRecord::own_odom_frame of its scans
 };
 
 struct MapStats {

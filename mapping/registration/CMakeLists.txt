@@ -6,12 +6,13 @@ add_library(hybridmap_mapping STATIC
   preprocess.cc
   local_map.cc
   scan_registrar.cc
+  session_localiser.cc
   matchers/ndt.cc
   matchers/icp.cc
   matchers/gicp.cc)
 target_include_directories(hybridmap_mapping PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping
-  PUBLIC hybridmap_mapping_geometry hybridmap_core absl::status absl::statusor
+  PUBLIC hybridmap_mapping_geometry hybridmap_core absl::status absl::statusor absl::flat_hash_set
   PRIVATE absl::flat_hash_map absl::strings absl::str_format Threads::Threads)
 hybridmap_use_pcl(hybridmap_mapping)
 hybridmap_set_warnings(hybridmap_mapping)
@@ -23,6 +24,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       preprocess_test.cc
       scan_registrar_test.cc
       sim_accuracy_test.cc
+      own_frame_test.cc
       real_scans_test.cc
     LIBS hybridmap_mapping hybridmap_mapping_testing hybridmap_io
     TIMEOUT 600)

@@ -1,6 +1,7 @@
 #include "mapping/registration/options.h"
 
 #include <cmath>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 
@@ -169,12 +170,51 @@ absl::StatusOr<RegistrationMethod> ParseRegistrationMethod(absl::string_view nam
       absl::StrCat("unknown registration method \"", name, "\" (expected ndt, icp or gicp)"));
 }
 
+namespace {
+
+absl::Status CheckLocaliserOptions(const ScanRegistrarOptions& o) {
+  const SessionLocaliserOptions& l = o.localiser;
+  if (absl::Status s = ValidateGlobalSearchOptions(l.search); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("localiser.search: ", s.message()));
+  }
+  if (!(l.band_max_m > l.band_min_m)) {
+    return absl::InvalidArgumentError("localiser.band_max_m must be above localiser.band_min_m");
+  }
+  for (const auto& [value, name] : {std::pair{l.evidence_path_m, "evidence_path_m"},
+                                    {l.search_every_m, "search_every_m"},
+                                    {l.search_every_rad, "search_every_rad"},
+                                    {l.localised_sigma_m, "localised_sigma_m"},
+                                    {l.localised_sigma_rad, "localised_sigma_rad"},
+                                    {l.rebuild_growth, "rebuild_growth"},
+                                    {l.confirm_after_m, "confirm_after_m"},
+                                    {l.confirm_after_rad, "confirm_after_rad"},
+                                    {l.confirm_m, "confirm_m"},
+                                    {l.confirm_rad, "confirm_rad"}}) {
+    if (!(value > 0.0)) {
+      return absl::InvalidArgumentError(absl::StrCat("localiser.", name, " must be > 0"));
+    }
+  }
+  for (const auto& [value, name] : {std::pair{l.confirm_m_per_m, "confirm_m_per_m"},
+                                    {l.confirm_rad_per_m, "confirm_rad_per_m"}}) {
+    if (!(value >= 0.0)) {
+      return absl::InvalidArgumentError(absl::StrCat("localiser.", name, " must be >= 0"));
+    }
+  }
+  if (l.evidence_max_scans < 1 || l.search_every_scans < 1) {
+    return absl::InvalidArgumentError(
+        "localiser.evidence_max_scans and localiser.search_every_scans must be >= 1");
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 absl::Status ValidateOptions(const ScanRegistrarOptions& o) {
   // In this order: the first option found wrong is the one reported.
   for (absl::Status (*check)(const ScanRegistrarOptions&) :
        {CheckPositiveOptions, CheckPreprocessOptions, CheckAcceptanceOptions, CheckCountOptions,
         CheckNonNegativeOptions, CheckOdometryPriorOptions, CheckCorrelativeOptions,
-        CheckLocalMapOptions}) {
+        CheckLocalMapOptions, CheckLocaliserOptions}) {
     if (absl::Status s = check(o); !s.ok()) return s;
   }
   return absl::OkStatus();

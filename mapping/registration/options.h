@@ -12,6 +12,7 @@
 #include "core/registration_methods.h"
 #include "mapping/geometry/correlative_search.h"
 #include "mapping/geometry/planar_laser.h"
+#include "mapping/registration/session_localiser.h"
 
 namespace hybridmap::mapping {
 
@@ -209,6 +210,9 @@ struct ScanRegistrarOptions {
   // as uploaded (a pose in the map frame), this uncertain (σ of x and y, and of yaw).
   double join_sigma_m = 0.25;
   double join_sigma_rad = 0.05;
+  // Sessions whose odometry frame is their own (ScanContext::own_frame): how they are localised
+  // in the map before their scans are merged (session_localiser.h).
+  SessionLocaliserOptions localiser;
   int min_scan_points = 50;  // after preprocessing; fewer → unregistered
 
   // Guess = odometry ∘ extrinsic, re-anchored on the last registered scan: the odometry's motion

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <deque>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <unordered_set>
@@ -29,6 +30,7 @@
 #include "mapping/registration/local_map.h"
 #include "mapping/registration/matchers/matcher.h"
 #include "mapping/registration/preprocess.h"
+#include "mapping/registration/session_localiser.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -89,13 +91,10 @@ core::PointCloud Transform(const core::PointCloud& cloud, const core::Pose& pose
   return out;
 }
 
+using core::YawOf;
+
 // `pose` with the height, roll and pitch of `tilt`: rotation Rz(yaw of pose) · Rz(yaw of tilt)ᵀ ·
 // R(tilt), translation (x, y of pose, z of tilt).
-double YawOf(const Eigen::Quaterniond& q) {
-  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
-  return std::atan2(x.y(), x.x());
-}
-
 core::Pose WithTiltOf(const core::Pose& pose, const core::Pose& tilt) {
   core::Pose out = pose;
   out.rotation =
@@ -502,6 +501,7 @@ class ScanRegistrar::Impl {
   void SeedMap(const core::PointCloud& map_points, const core::Pose& last_pose,
                const core::Pose& last_odometry) {
     local_map_.Insert(map_points.points, last_pose.translation);
+    AddToFootprint(map_points.points, last_pose.translation.z());
     has_map_ = !local_map_.empty();
     target_valid_ = false;
     SeedSession("", last_pose, last_odometry);
@@ -523,24 +523,36 @@ class ScanRegistrar::Impl {
   core::Pose Guess(const core::Pose& odometry) const {
     core::Pose guess = options_.reanchor_odometry && ref_ != nullptr
                            ? ref_->pose * (ref_->odometry.Inverse() * odometry)
-                           : odometry;
+                       : session_->localised ? session_->map_from_odom * odometry
+                                             : odometry;
     return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
   }
+  // How uncertain a session with no registered scan is about its place in the map: join_sigma_m
+  // / _rad (its uploaded odometry is a map pose), or, localised from its own frame, the
+  // localisation's σ.
+  double UnanchoredSigmaM() const {
+    return session_->localised ? options_.localiser.localised_sigma_m : options_.join_sigma_m;
+  }
+  double UnanchoredSigmaRad() const {
+    return session_->localised ? options_.localiser.localised_sigma_rad : options_.join_sigma_rad;
+  }
   // Covariance of the guess (correction coordinates): the reference's plus the odometry's motion
-  // since; for a session joining a map others built, join_sigma_m / _rad at its first scan plus
-  // the odometry's motion since that scan (its odometry is the only link to the map frame).
+  // since; for a session joining a map others built, UnanchoredSigma*() at its first scan (or
+  // where it was localised) plus the odometry's motion since (its odometry is the only link to
+  // the map frame).
   Matrix6d Predicted(const core::Pose& odometry) const {
     if (ref_ != nullptr) return ref_->covariance + MotionCovariance(Motion(odometry));
     const double tilt = options_.odometry_tilt_sigma_rad * kDegeneracyLengthM;
     Vector6d sigma;
-    sigma << options_.join_sigma_m, options_.join_sigma_m, options_.odometry_z_sigma_m, tilt, tilt,
-        options_.join_sigma_rad * kDegeneracyLengthM;
+    sigma << UnanchoredSigmaM(), UnanchoredSigmaM(), options_.odometry_z_sigma_m, tilt, tilt,
+        UnanchoredSigmaRad() * kDegeneracyLengthM;
     const Matrix6d join = sigma.cwiseAbs2().asDiagonal();
     return join + MotionCovariance(Motion(odometry));
   }
   // The odometry's motion since the reference, or, with none yet, since the session's first scan.
   core::Pose Motion(const core::Pose& odometry) const {
     if (ref_ != nullptr) return ref_->odometry.Inverse() * odometry;
+    if (session_->localised) return session_->localised_odometry.Inverse() * odometry;
     return session_->first_odometry.Inverse() * odometry;
   }
   // The acceptance gate of a scan at `odometry` (ScanRegistrarOptions::correction_gate_sigmas):
@@ -552,7 +564,7 @@ class ScanRegistrar::Impl {
     const double driven = Motion(odometry).translation.head<2>().norm();
     constexpr double kLeverSq = kDegeneracyLengthM * kDegeneracyLengthM;
     const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / kLeverSq
-                                               : options_.join_sigma_rad * options_.join_sigma_rad;
+                                               : UnanchoredSigmaRad() * UnanchoredSigmaRad();
     const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
     const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
                          driven * driven * drift_yaw * drift_yaw / 3.0;
@@ -568,6 +580,7 @@ class ScanRegistrar::Impl {
     if (!session_->started) {
       session_->started = true;
       session_->first_odometry = odometry;
+      session_->own_frame = context.own_frame;
     }
     session_->last_scan = scans_added_;
     retry_ = context.retry;
@@ -763,7 +776,15 @@ class ScanRegistrar::Impl {
     // otherwise the registration's posterior ((H / σ² + predicted⁻¹)⁻¹). With planar_odometry
     // its z, roll and pitch stay zero (they are absolute).
     Matrix6d covariance = Matrix6d::Zero();
+    bool from_laser = false;  // a planar-laser scan
   };
+  // Two odometry poses of one spot: a frame's laser scan and its 3D scan (kSameSpotM / _Rad).
+  static bool SameSpot(const core::Pose& a, const core::Pose& b) {
+    constexpr double kSameSpotM = 0.05;
+    constexpr double kSameSpotRad = 0.02;
+    return (a.translation - b.translation).norm() <= kSameSpotM &&
+           std::abs(core::WrapAngle(YawOf(a.rotation) - YawOf(b.rotation))) <= kSameSpotRad;
+  }
   // Every robot session's own anchoring: its odometry is its own frame's.
   struct Session {
     bool anchored = false;
@@ -778,6 +799,14 @@ class ScanRegistrar::Impl {
     int64_t last_scan = 0;      // scans_added_ when the session last added a scan
     bool started = false;       // it added a scan
     core::Pose first_odometry;  // the odometry of its first scan
+    // ScanContext::own_frame: until `localised`, its scans are held and their structure is the
+    // evidence of a global search; then map ← odom is `map_from_odom`, found at the odometry
+    // `localised_odometry`.
+    bool own_frame = false;
+    bool localised = false;
+    core::Pose map_from_odom;
+    core::Pose localised_odometry;
+    std::shared_ptr<HeldEvidence> evidence;
     // `live`: in upload order (the anchor moves on); a retry only adds a reference.
     void Record(const Anchor& a, bool live) {
       if (live) {
@@ -846,7 +875,79 @@ class ScanRegistrar::Impl {
   internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
   int64_t scans_added_ = 0;
   PlanarLaserMap laser_map_{options_.planar_laser};
+  // The whole map's plane footprint, where own-frame sessions are localised.
+  MapFootprint footprint_{options_.localiser};
+  std::string localised_detail_;  // of the scan that localised its session, for its detail
+
+ public:
+  // ScanContext::own_frame: whether the scan at `odometry` (odom ← base), whose structure in the
+  // session's odometry frame is `odom_structure`, waits for its session to be localised. False
+  // when the session is anchored or localised — now, by this scan (result->localised), or because
+  // it meets an empty map, whose frame its odometry's becomes. True: *result is the held result.
+  bool HoldUnlocalised(const std::vector<Eigen::Vector2f>& odom_structure,
+                       const core::Pose& odometry, ScanResult* result);
+  // A registered scan's points (map frame, its base at height base_z) into the footprint.
+  void AddToFootprint(const std::vector<Eigen::Vector3f>& map_points, double base_z);
+  // Laser returns (base frame) of a scan at planar pose `pose` into the footprint.
+  void AddLaserToFootprint(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
+  std::string TakeLocalisedDetail() { return std::exchange(localised_detail_, {}); }
 };
+
+bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& odom_structure,
+                                          const core::Pose& odometry, ScanResult* result) {
+  Session& session = *session_;
+  if (!session.own_frame || session.anchored || session.localised) return false;
+  if (footprint_.empty() && !has_map_ && laser_map_.empty()) {
+    session.localised = true;  // the map's first session: its odometry frame is the map frame
+    session.map_from_odom = core::Pose::Identity();
+    session.localised_odometry = odometry;
+    result->localised = true;
+    localised_detail_ = "the map was empty: the session's odometry frame is the map frame";
+    return false;
+  }
+  if (session.evidence == nullptr) {
+    session.evidence = std::make_shared<HeldEvidence>(options_.localiser);
+  }
+  session.evidence->Add(odom_structure, odometry);
+  const LocaliseAttempt attempt = session.evidence->TryLocalise(footprint_);
+  if (attempt.searched) {
+    result->localise_score = attempt.match.score;
+    result->localise_runner_up_score = attempt.match.runner_up_score;
+  }
+  if (!attempt.localised) {
+    result->status = ScanStatus::kHeld;
+    result->guess = odometry;
+    result->pose = odometry;
+    result->detail = absl::StrCat(
+        "session not localised in the map yet (its odometry frame is its own): ", attempt.detail);
+    return true;
+  }
+  session.localised = true;
+  session.map_from_odom = attempt.map_from_odom;
+  session.localised_odometry = odometry;
+  session.evidence.reset();
+  result->localised = true;
+  localised_detail_ = attempt.detail;
+  return false;
+}
+
+void ScanRegistrar::Impl::AddToFootprint(const std::vector<Eigen::Vector3f>& map_points,
+                                         double base_z) {
+  footprint_.AddStructure(StructureBand(map_points, base_z, options_.localiser));
+  std::vector<Eigen::Vector2f> seen;
+  seen.reserve(map_points.size());
+  for (const Eigen::Vector3f& p : map_points) seen.push_back(p.head<2>());
+  footprint_.AddSeen(seen);
+}
+
+void ScanRegistrar::Impl::AddLaserToFootprint(const std::vector<Eigen::Vector2d>& returns,
+                                              const Pose2& pose) {
+  const Eigen::Rotation2Dd r(pose.z());
+  std::vector<Eigen::Vector2f> points;
+  points.reserve(returns.size());
+  for (const Eigen::Vector2d& q : returns) points.push_back((r * q + pose.head<2>()).cast<float>());
+  footprint_.AddStructure(points);
+}
 
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
                                        double* ms) {
@@ -1369,6 +1470,15 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   s.cloud = Preprocess(scan, options_.preprocess);
   s.result.preprocessed_points = s.cloud.size();
   s.result.times_ms.preprocess = MsSince(s.start);
+  if (session_->own_frame && !session_->anchored && !session_->localised) {
+    const core::PointCloud odom_points = Transform(s.cloud, odometry * extrinsic);
+    if (HoldUnlocalised(
+            StructureBand(odom_points.points, odometry.translation.z(), options_.localiser),
+            odometry, &s.result)) {
+      s.result.times_ms.total = MsSince(s.start);
+      return s.result;
+    }
+  }
   StartAtGuess(&s);
 
   if (s.cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
@@ -1380,9 +1490,13 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
   // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
   s.manhattan = options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
-  if (session_->anchor_from_laser && options_.follow_planar_laser && !retry_) {
-    return PlaceByLaser(&s);
-  }
+  // A retry is placed by a laser scan too when it is re-anchored on one taken where it was (the
+  // laser scan of its own time stamp, registered just before it: a session's held scans are
+  // released newest first, each frame's laser scan before it).
+  const bool laser_ref =
+      retry_ ? ref_ != nullptr && ref_->from_laser && SameSpot(ref_->odometry, odometry)
+             : session_->anchor_from_laser;
+  if (laser_ref && options_.follow_planar_laser) return PlaceByLaser(&s);
   if (!has_map_) return DefineMap(&s);
 
   // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
@@ -1441,6 +1555,9 @@ ScanResult ScanRegistrar::Impl::FinishScan(PendingScan* s, UnregisteredReason re
     const Clock::time_point insert_start = Clock::now();
     result.map_points = Transform(s->cloud, s->pose_sensor);
     Insert(result.map_points, s->pose_sensor);
+    if (result.status == ScanStatus::kRegistered) {
+      AddToFootprint(result.map_points.points, result.pose.translation.z());
+    }
     result.times_ms.insert = MsSince(insert_start);
   }
   if (result.status == ScanStatus::kRegistered) {
@@ -1843,8 +1960,10 @@ std::optional<Eigen::Matrix4f> ScanRegistrar::Impl::MajorityOf(
 
 void ScanRegistrar::Impl::SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
                                         const core::Pose& extrinsic) {
-  laser_map_.Insert(LaserReturns(scan, extrinsic),
-                    Pose2(pose.translation.x(), pose.translation.y(), YawOf(pose.rotation)));
+  const std::vector<Eigen::Vector2d> returns = LaserReturns(scan, extrinsic);
+  const Pose2 planar(pose.translation.x(), pose.translation.y(), YawOf(pose.rotation));
+  laser_map_.Insert(returns, planar);
+  AddLaserToFootprint(returns, planar);
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::PointCloud& scan,
@@ -1865,6 +1984,18 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   s.returns = LaserReturns(scan, extrinsic);
   result.preprocessed_points = s.returns.size();
   result.times_ms.preprocess = MsSince(s.start);
+  if (session_->own_frame && !session_->anchored && !session_->localised) {
+    const Eigen::Rotation2Dd r(YawOf(odometry.rotation));
+    std::vector<Eigen::Vector2f> odom_returns;
+    odom_returns.reserve(s.returns.size());
+    for (const Eigen::Vector2d& q : s.returns) {
+      odom_returns.push_back((r * q + odometry.translation.head<2>()).cast<float>());
+    }
+    if (HoldUnlocalised(odom_returns, odometry, &result)) {
+      result.times_ms.total = MsSince(s.start);
+      return result;
+    }
+  }
 
   result.guess = Guess(odometry);
   result.pose = result.guess;
@@ -1895,8 +2026,10 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
     result.pose = WithTiltOf(planar, s->odometry);
     const Clock::time_point insert_start = Clock::now();
     laser_map_.Insert(s->returns, pose);
+    AddLaserToFootprint(s->returns, pose);
     result.times_ms.insert = MsSince(insert_start);
-    session_->Record(Anchor{result.pose, s->odometry, s->covariance}, /*live=*/!retry_);
+    session_->Record(Anchor{result.pose, s->odometry, s->covariance, /*from_laser=*/true},
+                     /*live=*/!retry_);
     if (!retry_) {
       session_->anchor_from_laser = true;
       session_->laser_fitness_rmse_m = result.fitness_rmse_m;
@@ -1960,14 +2093,22 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
                                                   const core::Pose& odometry,
                                                   const core::Pose& extrinsic,
                                                   const ScanContext& context) {
-  return impl_->AddScan(scan, odometry, extrinsic, context);
+  return WithLocalisedDetail(impl_->AddScan(scan, odometry, extrinsic, context));
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCloud& scan,
                                                              const core::Pose& odometry,
                                                              const core::Pose& extrinsic,
                                                              const ScanContext& context) {
-  return impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context);
+  return WithLocalisedDetail(impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context));
+}
+
+absl::StatusOr<ScanResult> ScanRegistrar::WithLocalisedDetail(absl::StatusOr<ScanResult> result) {
+  std::string localised = impl_->TakeLocalisedDetail();
+  if (result.ok() && result->localised) {
+    result->detail = absl::StrCat("localised the session (", localised, "); ", result->detail);
+  }
+  return result;
 }
 
 size_t ScanRegistrar::laser_map_points() const { return impl_->laser_map_points(); }

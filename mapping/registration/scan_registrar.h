@@ -19,7 +19,10 @@
 
 namespace hybridmap::mapping {
 
-enum class ScanStatus { kRegistered = 0, kUnregistered = 1 };
+// kHeld: a scan of a session whose odometry frame is its own (ScanContext::own_frame) while the
+// session is not localised in the map: nothing of it is merged; register it again (as a retry)
+// once a later scan of the session localised it (ScanResult::localised).
+enum class ScanStatus { kRegistered = 0, kUnregistered = 1, kHeld = 2 };
 
 // Why a scan is unregistered (kNone when registered). Values may be stored: never renumber.
 enum class UnregisteredReason {
@@ -53,6 +56,14 @@ struct ScanResult {
   UnregisteredReason reason = UnregisteredReason::kNone;
   std::string detail;        // human-readable figures behind the status
   bool defined_map = false;  // the first scan of the map: accepted at its guess
+  // This scan localised its session (ScanContext::own_frame) in the map: it was then registered
+  // from the localisation's pose, and the session's held scans can be registered now. Also set
+  // when the session's first scan met an empty map (its odometry frame becomes the map frame).
+  bool localised = false;
+  // Own-frame sessions not localised yet: the global search's best and runner-up scores (0: no
+  // search ran for this scan).
+  double localise_score = 0.0;
+  double localise_runner_up_score = 0.0;
 
   core::Pose guess;             // map ← base the registration started from
   core::Pose pose;              // map ← base: corrected when registered, the guess otherwise
@@ -103,6 +114,12 @@ struct ScanContext {
   // its guess is re-anchored on the session's registered scan nearest in odometry, and it does
   // not become the session's anchor (later scans of the session may already be registered).
   bool retry = false;
+  // The session's odometry is in the robot's own frame, not the map's: until the session is
+  // localised (a unique global match of its recent scans' structure against the whole map,
+  // session_localiser.h), its scans are kHeld; then its guesses are that placement composed with
+  // its odometry. In an empty map the session's frame becomes the map frame. Fixed by the
+  // session's first scan.
+  bool own_frame = false;
 };
 
 class ScanRegistrar {
@@ -157,6 +174,8 @@ class ScanRegistrar {
  private:
   class Impl;
   explicit ScanRegistrar(std::unique_ptr<Impl> impl);
+  // Prefixes the detail of a scan that localised its session with what the localisation found.
+  absl::StatusOr<ScanResult> WithLocalisedDetail(absl::StatusOr<ScanResult> result);
   std::unique_ptr<Impl> impl_;
 };
 

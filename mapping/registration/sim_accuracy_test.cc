@@ -13,7 +13,7 @@
 
 #include "gtest/gtest.h"
 #include "mapping/registration/preprocess.h"
-#include "mapping/testing/sim_run.h"
+#include "mapping/testing/sim_run_gtest.h"
 
 namespace hybridmap::mapping {
 namespace {
@@ -28,31 +28,8 @@ class SimAccuracyTest : public ::testing::Test {
   // Simulates each sensor's run once for the whole suite.
   static const SimRun* GetRun(const std::string& sensor, std::string* skip_reason,
                               const std::string& extra_args = "") {
-    static std::map<std::string, SimRun>* runs = new std::map<std::string, SimRun>();
-    const std::string key = sensor + extra_args;
-    if (auto it = runs->find(key); it != runs->end()) return &it->second;
-    const std::string simulator = testing::FindSimulator(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim");
-    if (simulator.empty()) {
-      *skip_reason = "simulator not built: build target hybridmap-sim or set HYBRIDMAP_SIM_BINARY";
-      return nullptr;
-    }
-    if (access(kScene, R_OK) != 0) {
-      *skip_reason = std::string("scene missing: ") + kScene;
-      return nullptr;
-    }
-    const std::string dir =
-        ::testing::TempDir() + "mapping_sim_" + sensor + "_" + std::to_string(getpid());
-    if (absl::Status s = testing::Simulate(simulator, kScene, sensor, dir, extra_args); !s.ok()) {
-      ADD_FAILURE() << s;
-      return nullptr;
-    }
-    absl::StatusOr<SimRun> run = testing::LoadRun(dir);
-    if (!run.ok()) {
-      ADD_FAILURE() << run.status();
-      return nullptr;
-    }
-    std::system(("rm -rf '" + dir + "'").c_str());
-    return &runs->emplace(key, *std::move(run)).first->second;
+    return testing::SimRunOrSkip(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim", kScene, sensor,
+                                 extra_args, skip_reason);
   }
 
   static RunReport Register(const SimRun& run, const ScanRegistrarOptions& options,

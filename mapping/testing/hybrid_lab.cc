@@ -19,10 +19,7 @@ double Median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-double YawOf(const Eigen::Quaterniond& q) {
-  const Eigen::Vector3d x = q * Eigen::Vector3d::UnitX();
-  return std::atan2(x.y(), x.x());
-}
+using core::YawOf;
 
 // Smallest rotation about z (22.5° … 180°, or 360° = none) that maps the model's surface onto
 // itself: 95 % of the rotated samples land on an occupied 2 cm voxel (or a neighbour). 0 for a

@@ -5,6 +5,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdlib>
+#include <map>
+#include <memory>
+#include <mutex>
 
 #include "absl/strings/str_cat.h"
 #include "io/scan_io.h"
@@ -84,6 +87,32 @@ absl::Status Simulate(const std::string& simulator, const std::string& scene,
     return absl::InternalError(absl::StrCat("simulator failed: ", command));
   }
   return absl::OkStatus();
+}
+
+absl::StatusOr<const SimRun*> CachedSimRun(const std::string& default_simulator,
+                                           const std::string& scene, const std::string& sensor,
+                                           const std::string& extra_args) {
+  static std::mutex* mu = new std::mutex();
+  static auto* runs = new std::map<std::string, std::unique_ptr<SimRun>>();
+  std::lock_guard<std::mutex> lock(*mu);
+  const std::string key = absl::StrCat(scene, "|", sensor, "|", extra_args);
+  if (auto it = runs->find(key); it != runs->end()) return it->second.get();
+  const std::string simulator = FindSimulator(default_simulator);
+  if (simulator.empty()) {
+    return absl::NotFoundError(
+        "simulator not built: build target hybridmap-sim or set HYBRIDMAP_SIM_BINARY");
+  }
+  if (access(scene.c_str(), R_OK) != 0) return absl::NotFoundError("scene missing: " + scene);
+  const char* tmp = std::getenv("TMPDIR");
+  const std::string dir = absl::StrCat(tmp != nullptr && *tmp != '\0' ? tmp : "/tmp",
+                                       "/mapping_sim_", sensor, "_", getpid(), "_", runs->size());
+  if (absl::Status s = Simulate(simulator, scene, sensor, dir, extra_args); !s.ok()) return s;
+  absl::StatusOr<SimRun> run = LoadRun(dir);
+  std::system(("rm -rf '" + dir + "'").c_str());
+  if (!run.ok()) return run.status();
+  auto& slot = (*runs)[key];
+  slot = std::make_unique<SimRun>(*std::move(run));
+  return slot.get();
 }
 
 absl::StatusOr<RunReport> RegisterRun(const SimRun& run, const ScanRegistrarOptions& options) {

@@ -35,6 +35,14 @@ absl::Status Simulate(const std::string& simulator, const std::string& scene,
                       const std::string& sensor, const std::string& out_dir,
                       const std::string& extra_args = "");
 
+// Simulates `scene` with `sensor` and `extra_args` into a temporary directory once per process
+// (cached by those arguments, never freed) and loads the run. NOT_FOUND when the simulator
+// (FindSimulator(default_simulator)) or the scene is missing — the caller skips; other errors
+// when the simulation or the loading fails.
+absl::StatusOr<const SimRun*> CachedSimRun(const std::string& default_simulator,
+                                           const std::string& scene, const std::string& sensor,
+                                           const std::string& extra_args = "");
+
 struct RunReport {
   std::vector<ScanResult> results;  // map_points dropped to save memory
   std::vector<core::Pose> estimate;

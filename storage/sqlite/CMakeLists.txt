@@ -6,7 +6,7 @@
 # into the library (a generated header), so the binary never reads the source tree at run time.
 # Editing a .sql file re-runs CMake, which regenerates the header.
 set(HYBRIDMAP_STORAGE_MIGRATIONS schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql
-  schema/v5.sql)
+  schema/v5.sql schema/v6.sql)
 
 set(_migration_entries "")
 set(_expected_version 1)

@@ -201,7 +201,7 @@ constexpr absl::string_view kScanColumns =
     "sc.odom_tx, sc.odom_ty, sc.odom_tz, sc.odom_qx, sc.odom_qy, sc.odom_qz, sc.odom_qw, "
     "sc.ext_tx, sc.ext_ty, sc.ext_tz, sc.ext_qx, sc.ext_qy, sc.ext_qz, sc.ext_qw, "
     "sc.codec, sc.codec_version, sc.point_count, sc.quantization_bits, sc.has_intensity, "
-    "sc.payload_crc32, ";
+    "s.own_odom_frame, sc.payload_crc32, ";
 
 ScanRecord ScanFromRow(const Statement& row) {
   ScanRecord scan;
@@ -220,8 +220,9 @@ ScanRecord ScanFromRow(const Statement& row) {
   scan.point_count = static_cast<uint32_t>(row.ColumnInt64(24));
   scan.quantization_bits = static_cast<int>(row.ColumnInt64(25));
   scan.has_intensity = row.ColumnInt64(26) != 0;
-  scan.payload_crc32 = static_cast<uint32_t>(row.ColumnInt64(27));
-  scan.payload = row.ColumnBlob(28);
+  scan.own_odom_frame = row.ColumnInt64(27) != 0;
+  scan.payload_crc32 = static_cast<uint32_t>(row.ColumnInt64(28));
+  scan.payload = row.ColumnBlob(29);
   return scan;
 }
 
@@ -231,8 +232,8 @@ constexpr absl::string_view kSessionColumns =
     "(SELECT COUNT(*) FROM scans WHERE session_id = s.id), "
     "(SELECT COALESCE(MAX(seq), 0) FROM scans WHERE session_id = s.id), "
     "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq ASC LIMIT 1), "
-    "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq DESC LIMIT 1) "
-    "FROM sessions s JOIN robots r ON r.id = s.robot_id ";
+    "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq DESC LIMIT 1), "
+    "s.own_odom_frame FROM sessions s JOIN robots r ON r.id = s.robot_id ";
 
 SessionRecord SessionFromRow(const Statement& row) {
   SessionRecord session;
@@ -242,6 +243,7 @@ SessionRecord SessionFromRow(const Statement& row) {
   session.last_seq = static_cast<uint64_t>(row.ColumnInt64(3));
   session.first_stamp_ns = row.ColumnInt64(4);  // NULL reads as 0
   session.last_stamp_ns = row.ColumnInt64(5);
+  session.own_odom_frame = row.ColumnInt64(6) != 0;
   return session;
 }
 
@@ -370,6 +372,29 @@ absl::StatusOr<int64_t> SqliteMapStore::Impl::GetOrCreateRobotLocked(const std::
   return db_->LastInsertRowId();
 }
 
+namespace {
+
+// FAILED_PRECONDITION when `scan` may not join its stored session: the session is bound to
+// `bound_robot` and keeps the odometry frame of its first scan (`own_odom_frame`).
+absl::Status CheckSessionBinding(const ScanRecord& scan, const std::string& bound_robot,
+                                 bool own_odom_frame) {
+  if (bound_robot != scan.robot_name) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "session '", scan.session_name, "' of map '", scan.map_name, "' is bound to robot '",
+        bound_robot, "'; robot '", scan.robot_name, "' cannot upload to it"));
+  }
+  if (own_odom_frame != scan.own_odom_frame) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "session '", scan.session_name, "' of map '", scan.map_name, "' was started ",
+        own_odom_frame ? "with" : "without",
+        " own_odom_frame and keeps one odometry frame; start a new session for odometry in ",
+        scan.own_odom_frame ? "the robot's own frame" : "the map frame"));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRecord& scan) {
   const int64_t now_ns = NowNs();
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -379,8 +404,8 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
 
   STORAGE_ASSIGN_OR_RETURN(
       Statement * find_session,
-      db_->Cached("SELECT s.id, r.name, (SELECT MAX(seq) FROM scans WHERE session_id = s.id) "
-                  "FROM sessions s JOIN robots r ON r.id = s.robot_id "
+      db_->Cached("SELECT s.id, r.name, (SELECT MAX(seq) FROM scans WHERE session_id = s.id), "
+                  "s.own_odom_frame FROM sessions s JOIN robots r ON r.id = s.robot_id "
                   "WHERE s.map_id = ? AND s.name = ?"));
   ScopedReset reset_find(find_session);
   STORAGE_RETURN_IF_ERROR(find_session->BindAll(map.id, scan.session_name));
@@ -391,11 +416,8 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
     const std::string bound_robot = find_session->ColumnText(1);
     const bool has_scans = !find_session->ColumnIsNull(2);
     const int64_t max_seq = find_session->ColumnInt64(2);
-    if (bound_robot != scan.robot_name) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "session '", scan.session_name, "' of map '", scan.map_name, "' is bound to robot '",
-          bound_robot, "'; robot '", scan.robot_name, "' cannot upload to it"));
-    }
+    STORAGE_RETURN_IF_ERROR(
+        CheckSessionBinding(scan, bound_robot, find_session->ColumnInt64(3) != 0));
     STORAGE_ASSIGN_OR_RETURN(Statement * find_scan,
                              db_->Cached("SELECT id FROM scans WHERE session_id = ? AND seq = ?"));
     ScopedReset reset_scan(find_scan);
@@ -412,9 +434,11 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
                              GetOrCreateRobotLocked(scan.robot_name, now_ns));
     STORAGE_ASSIGN_OR_RETURN(
         Statement * insert_session,
-        db_->Cached("INSERT INTO sessions(map_id, robot_id, name, created_ns) VALUES (?,?,?,?)"));
+        db_->Cached("INSERT INTO sessions(map_id, robot_id, name, created_ns, own_odom_frame) "
+                    "VALUES (?,?,?,?,?)"));
     ScopedReset reset_session(insert_session);
-    STORAGE_RETURN_IF_ERROR(insert_session->BindAll(map.id, robot_id, scan.session_name, now_ns));
+    STORAGE_RETURN_IF_ERROR(
+        insert_session->BindAll(map.id, robot_id, scan.session_name, now_ns, scan.own_odom_frame));
     STORAGE_RETURN_IF_ERROR(insert_session->Run());
     session_id = db_->LastInsertRowId();
   }

@@ -81,6 +81,7 @@ void ExpectSameScan(const ScanRecord& actual, const ScanRecord& expected, bool w
   EXPECT_EQ(actual.quantization_bits, expected.quantization_bits);
   EXPECT_EQ(actual.has_intensity, expected.has_intensity);
   EXPECT_EQ(actual.payload_crc32, expected.payload_crc32);
+  EXPECT_EQ(actual.own_odom_frame, expected.own_odom_frame);
   if (with_payload) {
     EXPECT_TRUE(actual.payload == expected.payload) << "payload differs";
   } else {
@@ -265,6 +266,34 @@ TEST_F(MapStoreTest, SessionOfAnotherRobotIsRefusedAndWritesNothing) {
   // Same session name in another map is another session.
   ASSERT_TRUE(store->CreateMap("hall", "").ok());
   EXPECT_TRUE(store->InsertScan(MakeScan("hall", "bob", "s1", 1)).ok());
+}
+
+TEST_F(MapStoreTest, SessionKeepsTheOdometryFrameOfItsFirstScan) {
+  auto store = OpenWithMap();
+  ASSERT_NE(store, nullptr);
+  ScanRecord own = MakeScan("lab", "alice", "boot-1", 1);
+  own.own_odom_frame = true;
+  ASSERT_TRUE(store->InsertScan(own).ok());
+  const absl::Status mixed = store->InsertScan(MakeScan("lab", "alice", "boot-1", 2)).status();
+  EXPECT_EQ(mixed.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(std::string(mixed.message()), HasSubstr("'boot-1'"));
+  EXPECT_THAT(std::string(mixed.message()), HasSubstr("own_odom_frame"));
+  own.seq = 2;
+  ASSERT_TRUE(store->InsertScan(own).ok());
+  ASSERT_TRUE(store->InsertScan(MakeScan("lab", "alice", "map-frame", 1)).ok());
+
+  auto scans = store->ListScans("lab", "boot-1", /*with_payload=*/true);
+  ASSERT_TRUE(scans.ok()) << scans.status();
+  ASSERT_EQ(scans->size(), 2u);
+  EXPECT_TRUE((*scans)[0].own_odom_frame);
+  EXPECT_TRUE((*scans)[1].own_odom_frame);
+  auto session = store->GetSession("lab", "boot-1");
+  ASSERT_TRUE(session.ok()) << session.status();
+  EXPECT_TRUE(session->own_odom_frame);
+  EXPECT_EQ(session->scan_count, 2u);
+  auto other = store->GetSession("lab", "map-frame");
+  ASSERT_TRUE(other.ok()) << other.status();
+  EXPECT_FALSE(other->own_odom_frame);
 }
 
 TEST_F(MapStoreTest, UnknownMapAndBadInputWriteNothing) {

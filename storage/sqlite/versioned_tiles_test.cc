@@ -1001,8 +1001,8 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
   ASSERT_TRUE(store.ok()) << store.status();
   auto version = (*store)->SchemaVersion();
   ASSERT_TRUE(version.ok());
-  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5
-  EXPECT_EQ(kSchemaVersion, 5);
+  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5 → v6
+  EXPECT_EQ(kSchemaVersion, 6);
 
   auto scans = (*store)->ListScans("old", "", true);
   ASSERT_TRUE(scans.ok()) << scans.status();
@@ -1014,6 +1014,7 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
     EXPECT_EQ(scan.odom_pose.translation.x(), 0.5 * i);
     EXPECT_EQ(scan.point_count, static_cast<uint32_t>(10 + i));
     EXPECT_EQ(scan.payload, Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i)));
+    EXPECT_FALSE(scan.own_odom_frame);  // v6: sessions from before are in the map frame
   }
   auto map = (*store)->GetMap("old");
   ASSERT_TRUE(map.ok());

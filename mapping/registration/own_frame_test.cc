@@ -1,0 +1,195 @@
+// Sessions whose odometry frame is their own (ScanContext::own_frame) on the simulator's lab: a
+// robot that joins a map without knowing where it is is held until the global search finds one
+// place for its recent scans, then registered within centimetres of the truth, and never merged
+// at a wrong place. The registrar is driven as the map worker drives it: held scans are added
+// again, as retries and newest first, once a later scan localised the session. Skipped, with a
+// message, when the simulator binary or the scene is not available.
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "gtest/gtest.h"
+#include "mapping/registration/scan_registrar.h"
+#include "mapping/testing/sim_run_gtest.h"
+
+namespace hybridmap::mapping {
+namespace {
+
+using testing::SimRun;
+
+constexpr char kScene[] = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
+
+const SimRun* GetRun(const std::string& sensor, const std::string& extra_args, std::string* skip) {
+  return testing::SimRunOrSkip(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim", kScene, sensor,
+                               extra_args, skip);
+}
+
+// The run's odometry as a robot that booted at its first pose reports it: odom ← base, starting
+// at the identity.
+std::vector<core::Pose> OwnFrameOdometry(const SimRun& run) {
+  std::vector<core::Pose> own;
+  const core::Pose origin_inv = run.odometry.front().Inverse();
+  for (const core::Pose& odometry : run.odometry) own.push_back(origin_inv * odometry);
+  return own;
+}
+
+struct Drive {
+  std::vector<ScanResult> results;  // the main sensor's, final (a held scan's after its retry)
+  int localised_at = -1;            // index of the scan (laser or 3D) that localised the session
+  int held = 0;                     // main-sensor scans held at some point
+};
+
+// Adds every scan of `run` (its laser scan i just before scan i) as session `session` with the
+// odometry `odometry`, like the map worker: a held scan is added again, as a retry, newest frame
+// first (its laser scan before its 3D scan), right after a scan localised the session.
+Drive DriveSession(ScanRegistrar& registrar, const SimRun& run,
+                   const std::vector<core::Pose>& odometry, const std::string& session,
+                   bool own_frame) {
+  Drive drive;
+  drive.results.resize(run.scans.size());
+  struct Held {
+    size_t index;
+    bool laser;
+  };
+  std::vector<Held> held;
+  const ScanContext context{session, /*retry=*/false, own_frame};
+  const ScanContext retry{session, /*retry=*/true, own_frame};
+  auto add = [&](size_t i, bool laser, const ScanContext& c) {
+    absl::StatusOr<ScanResult> r =
+        laser
+            ? registrar.AddPlanarLaserScan(run.laser_scans[i], odometry[i], run.laser_extrinsic, c)
+            : registrar.AddScan(run.scans[i], odometry[i], run.extrinsic, c);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return ScanResult();
+    r->map_points = core::PointCloud();
+    return *std::move(r);
+  };
+  for (size_t i = 0; i < run.scans.size(); ++i) {
+    for (bool laser : {true, false}) {
+      if (laser && i >= run.laser_scans.size()) continue;
+      ScanResult r = add(i, laser, context);
+      const bool localised = r.localised;
+      if (r.status == ScanStatus::kHeld) {
+        held.push_back({i, laser});
+        if (!laser) ++drive.held;
+      }
+      if (!laser) drive.results[i] = std::move(r);
+      if (!localised) continue;
+      if (drive.localised_at < 0) drive.localised_at = static_cast<int>(i);
+      std::stable_sort(held.begin(), held.end(), [](const Held& a, const Held& b) {
+        return a.index != b.index ? a.index > b.index : a.laser && !b.laser;
+      });
+      for (auto it = held.begin(); it != held.end(); ++it) {
+        ScanResult again = add(it->index, it->laser, retry);
+        EXPECT_NE(again.status, ScanStatus::kHeld) << "held again after localisation";
+        if (!it->laser) drive.results[it->index] = std::move(again);
+      }
+      held.clear();
+    }
+  }
+  return drive;
+}
+
+struct Errors {
+  int registered = 0;
+  int held = 0;
+  double max_m = 0.0;
+  double rmse_m = 0.0;
+};
+
+Errors ErrorsOf(const Drive& drive, const SimRun& run, const char* label) {
+  Errors e;
+  double sum_sq = 0.0;
+  for (size_t i = 0; i < drive.results.size(); ++i) {
+    const ScanResult& r = drive.results[i];
+    if (r.status == ScanStatus::kHeld) ++e.held;
+    if (r.status != ScanStatus::kRegistered) {
+      std::printf("  %s scan %zu %s: %s\n", label, i,
+                  r.status == ScanStatus::kHeld ? "held" : UnregisteredReasonName(r.reason),
+                  r.detail.c_str());
+      continue;
+    }
+    ++e.registered;
+    const double d = (r.pose.translation - run.truth[i].translation).head<2>().norm();
+    e.max_m = std::max(e.max_m, d);
+    sum_sq += d * d;
+  }
+  e.rmse_m = e.registered > 0 ? std::sqrt(sum_sq / e.registered) : 0.0;
+  std::printf(
+      "%s: %d of %zu registered (%d held at first), localised at scan %d, error RMSE %.4f m, "
+      "max %.4f m\n",
+      label, e.registered, drive.results.size(), drive.held, drive.localised_at, e.rmse_m, e.max_m);
+  return e;
+}
+
+// Two LMS200 stop-and-scan robots: route 0 builds the map (its odometry a map pose, as today);
+// route K joins it with odometry from its own origin, in another part of the lab.
+TEST(OwnFrameTest, StopAndScanRobotJoinsWithoutKnowingWhereItIs) {
+  std::string skip;
+  const SimRun* map_run = GetRun("lms200", "--stops 9 --seed 5", &skip);
+  if (map_run == nullptr) GTEST_SKIP() << skip;
+  for (int robot : {1, 2, 3}) {
+    SCOPED_TRACE(robot);
+    const SimRun* joining =
+        GetRun("lms200", "--stops 9 --seed 5 --robot " + std::to_string(robot), &skip);
+    ASSERT_NE(joining, nullptr);
+    auto registrar = ScanRegistrar::Create(Lms200Options());
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
+    const Drive first = DriveSession(**registrar, *map_run, map_run->odometry, "r0", false);
+    EXPECT_EQ(first.held, 0);
+    const Drive drive =
+        DriveSession(**registrar, *joining, OwnFrameOdometry(*joining), "r1", /*own_frame=*/true);
+    const std::string label = "LMS200 route " + std::to_string(robot) + " from its own origin";
+    const Errors e = ErrorsOf(drive, *joining, label.c_str());
+    if (drive.localised_at >= 0) {
+      std::printf("  localising scan %d: %s\n", drive.localised_at,
+                  drive.results[static_cast<size_t>(drive.localised_at)].detail.c_str());
+    }
+    EXPECT_GE(drive.localised_at, 0) << "never localised";
+    EXPECT_GE(e.registered, 7);
+    EXPECT_LE(e.max_m, 0.05) << "a scan merged at a wrong place";
+  }
+}
+
+// The map's first session with its own frame defines the map frame: its first scan is accepted
+// at its (own-frame) odometry, nothing is held.
+TEST(OwnFrameTest, FirstSessionOfAnEmptyMapDefinesTheMapFrame) {
+  std::string skip;
+  const SimRun* run = GetRun("lms200", "--stops 9 --seed 5", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  auto registrar = ScanRegistrar::Create(Lms200Options());
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  const std::vector<core::Pose> own = OwnFrameOdometry(*run);
+  const Drive drive = DriveSession(**registrar, *run, own, "boot", /*own_frame=*/true);
+  EXPECT_EQ(drive.held, 0);
+  EXPECT_EQ(drive.localised_at, 0);
+  ASSERT_EQ(drive.results.front().status, ScanStatus::kRegistered);
+  EXPECT_TRUE(drive.results.front().defined_map);
+  EXPECT_LT((drive.results.front().pose.translation - own.front().translation).norm(), 1e-9);
+  int registered = 0;
+  for (const ScanResult& r : drive.results) registered += r.status == ScanStatus::kRegistered;
+  EXPECT_EQ(registered, 9);
+}
+
+// A camera robot with a planar laser (continuous, 10 Hz) joins the map of another one from its own
+// origin: its laser scans localise it.
+TEST(OwnFrameTest, CameraAndLaserRobotJoinsWithoutKnowingWhereItIs) {
+  std::string skip;
+  const SimRun* map_run = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
+  if (map_run == nullptr) GTEST_SKIP() << skip;
+  const SimRun* joining = GetRun("sr4000", "--planar-laser --frames 300 --seed 1 --robot 2", &skip);
+  ASSERT_NE(joining, nullptr);
+  auto registrar = ScanRegistrar::Create(Sr4000Options());
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  DriveSession(**registrar, *map_run, map_run->odometry, "r0", false);
+  const Drive drive =
+      DriveSession(**registrar, *joining, OwnFrameOdometry(*joining), "r2", /*own_frame=*/true);
+  const Errors e = ErrorsOf(drive, *joining, "SR4000 + laser route 2 from its own origin");
+  EXPECT_GE(drive.localised_at, 0) << "never localised";
+  EXPECT_GE(e.registered, 280);
+  EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
+}
+
+}  // namespace
+}  // namespace hybridmap::mapping

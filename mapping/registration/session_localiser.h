@@ -1,0 +1,162 @@
+// Where a robot that does not know where it is stands in the map (ScanContext::own_frame): the
+// map's footprint in the plane, the evidence of the robot's recent scans in its own odometry
+// frame, and the global search between them (mapping/geometry/global_search.h).
+//
+// The map side (MapFootprint) is kept for the whole map, unlike the registrar's rolling local
+// map: a 5 cm cell set of its vertical structure (the height band of every registered 3D scan
+// above its base, the returns of every registered planar-laser scan) and of everything it has
+// seen. Its GlobalGrid is rebuilt lazily, when a search needs it and the footprint grew.
+//
+// The robot side (HeldEvidence): the same projection of each held scan, in the session's odometry
+// frame, kept over the last evidence_path_m of odometry only — odometry drifts (the simulator's
+// default 1°/m bends a 5 m path by 5°), so older scans would distort the picture more than they
+// add to it. A search runs when the robot has moved on since the last one (search_every_*), and
+// its answer is taken only when unique (GlobalMatch::unique) and confirmed: two rooms alike are
+// told apart once the robot sees what differs, not before.
+//
+// Confirmed: a unique answer is a candidate; the session is localised when a later search, after
+// the robot moved confirm_after_m (or turned confirm_after_rad) on, finds a unique answer that
+// places the robot where the candidate does (confirm_m, confirm_rad). Uniqueness alone cannot
+// refuse a look-alike of a place the map does not hold yet: on the lab, route 2's first stop
+// stands in a room the first robot never entered, and its one scan matched the room 27 m away
+// that the first robot did map — score 0.84, no runner-up, NDT inliers 0.97 there. Its next stop,
+// outside that room, does not agree.
+//
+// No PCL. Not thread-safe (the registrar's worker thread).
+#ifndef HYBRIDMAP_MAPPING_REGISTRATION_SESSION_LOCALISER_H_
+#define HYBRIDMAP_MAPPING_REGISTRATION_SESSION_LOCALISER_H_
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/container/flat_hash_set.h"
+#include "core/pose.h"
+#include "mapping/geometry/global_search.h"
+
+namespace hybridmap::mapping {
+
+// The global search of a session: a runner-up in another basin at 0.75 × the winner is enough to
+// wait. The map's far parts are sparse (an LMS200 maps a wall 25 m away with a point per 45 cm),
+// so the true place, seen from afar by the robots before, scores below a look-alike they mapped
+// from close by: lab route 2's second stop scored 0.51 at its true place, 0.82 at the room 23 m
+// away that mirrors it; the look-alike corridor of the wrong place scored 0.68 there. A lab
+// corridor seen from either end: 0.6 against 0.9.
+inline GlobalSearchOptions SessionGlobalSearchOptions() {
+  GlobalSearchOptions options;
+  options.ambiguity_ratio = 0.75;
+  return options;
+}
+
+struct SessionLocaliserOptions {
+  GlobalSearchOptions search = SessionGlobalSearchOptions();
+  // Height band above the base whose 3D points are vertical structure (walls, furniture), as the
+  // correlative search's (ScanRegistrarOptions::correlative_min/max_height_m).
+  double band_min_m = 0.15;
+  double band_max_m = 2.2;
+  double evidence_path_m = 3.0;  // odometry path length of the held scans searched together
+  size_t evidence_max_scans = 40;
+  // A new search once the robot moved this far or turned this much since the last one (or this
+  // many scans were held since).
+  double search_every_m = 0.5;
+  double search_every_rad = 0.3;
+  int search_every_scans = 20;
+  // A candidate is confirmed by a unique answer this far on (odometry path, or heading) that
+  // places the robot within confirm_m + confirm_m_per_m × d (confirm_rad + confirm_rad_per_m × d)
+  // of where the candidate does, d the odometry path between them: the odometry drifts between
+  // the two (the simulator's default 1°/m: 4° over the 4 m between two lab stops).
+  double confirm_after_m = 1.0;
+  double confirm_after_rad = 0.5;
+  double confirm_m = 0.1;
+  double confirm_m_per_m = 0.05;
+  double confirm_rad = 0.02;
+  double confirm_rad_per_m = 0.02;
+  // Evidence too small to say anything: fewer structure cells than this.
+  size_t min_evidence_cells = 60;
+  // Rebuild the map's grid when the footprint grew by this share (or it has none).
+  double rebuild_growth = 0.02;
+  // σ of the pose a unique answer gives (x, y; yaw), the prior of the session's first
+  // registrations: at least the search's own resolution.
+  double localised_sigma_m = 0.08;
+  double localised_sigma_rad = 0.03;
+};
+
+// The map's plane footprint at the search's resolution.
+class MapFootprint {
+ public:
+  explicit MapFootprint(const SessionLocaliserOptions& options);
+  void AddStructure(const std::vector<Eigen::Vector2f>& points);
+  void AddSeen(const std::vector<Eigen::Vector2f>& points);
+  bool empty() const { return structure_.empty(); }
+  size_t structure_cells() const { return structure_.size(); }
+  // The grid of the current footprint; rebuilt when it grew by rebuild_growth since the last
+  // build. Null when empty.
+  const GlobalGrid* Grid();
+
+ private:
+  SessionLocaliserOptions options_;
+  absl::flat_hash_set<uint64_t> structure_;
+  absl::flat_hash_set<uint64_t> seen_;
+  std::unique_ptr<GlobalGrid> grid_;
+  size_t built_at_cells_ = 0;
+};
+
+// What one localisation attempt found.
+struct LocaliseAttempt {
+  bool searched = false;   // a search ran (else: too little new evidence since the last one)
+  bool candidate = false;  // a unique answer, not confirmed yet
+  bool localised = false;  // a unique answer that confirmed the candidate: map_from_odom is set
+  core::Pose map_from_odom;
+  GlobalMatch match;
+  size_t evidence_scans = 0;
+  size_t evidence_cells = 0;
+  std::string detail;  // for people: what the search found and why it was (not) taken
+};
+
+// The evidence of one session whose odometry frame is its own.
+class HeldEvidence {
+ public:
+  explicit HeldEvidence(const SessionLocaliserOptions& options) : options_(options) {}
+  // One held scan: its structure points projected to the plane in the odometry frame, taken at
+  // `odometry` (odom ← base).
+  void Add(const std::vector<Eigen::Vector2f>& odom_points, const core::Pose& odometry);
+  // Searches `footprint` when the robot moved on enough since the last search.
+  LocaliseAttempt TryLocalise(MapFootprint& footprint);
+  size_t scans() const { return scans_.size(); }
+
+ private:
+  struct HeldScan {
+    core::Pose odometry;
+    double path_m = 0.0;  // odometry path length from the session's first held scan
+    std::vector<Eigen::Vector2f> points;
+  };
+  SessionLocaliserOptions options_;
+  std::deque<HeldScan> scans_;
+  std::optional<core::Pose> last_search_;
+  int scans_since_search_ = 0;
+  // The last unique answer (map ← odom), where it was found: odometry, path length, heading.
+  struct Candidate {
+    core::Pose map_from_odom;
+    double path_m = 0.0;
+    double yaw_rad = 0.0;
+  };
+  // A unique answer `map_base` (map ← base of the latest scan): confirms the candidate (localised),
+  // or becomes the candidate. `figures` describe the search.
+  void Confirm(const core::Pose& map_base, const std::string& figures, LocaliseAttempt* attempt);
+  std::optional<Candidate> candidate_;
+  double path_m_ = 0.0;  // odometry path length of every held scan so far
+};
+
+// The plane projection of the points (already in a frame whose z is up) that lie between
+// base_z + band_min_m and base_z + band_max_m.
+std::vector<Eigen::Vector2f> StructureBand(const std::vector<Eigen::Vector3f>& points,
+                                           double base_z, const SessionLocaliserOptions& options);
+
+}  // namespace hybridmap::mapping
+
+#endif  // HYBRIDMAP_MAPPING_REGISTRATION_SESSION_LOCALISER_H_
