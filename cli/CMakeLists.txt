@@ -4,6 +4,7 @@ add_library(hybridmap_cli STATIC
   cli_common.cc
   eval_command.cc
   hybrid_commands.cc
+  localize_command.cc
   map_commands.cc
   query_commands.cc
   raster.cc

@@ -17,14 +17,21 @@
 
 namespace hybridmap::cli {
 
-absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
+bool ParseNumbers(const std::string& text, size_t n, double* out) {
   const std::vector<std::string> parts = absl::StrSplit(text, ',');
-  double v[6];
-  bool ok = parts.size() == 6;
-  for (size_t i = 0; ok && i < 6; ++i) {
-    ok = absl::SimpleAtod(absl::StripAsciiWhitespace(parts[i]), &v[i]) && std::isfinite(v[i]);
+  if (parts.size() != n) return false;
+  for (size_t i = 0; i < n; ++i) {
+    if (!absl::SimpleAtod(absl::StripAsciiWhitespace(parts[i]), &out[i]) ||
+        !std::isfinite(out[i])) {
+      return false;
+    }
   }
-  if (!ok) {
+  return true;
+}
+
+absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text) {
+  double v[6];
+  if (!ParseNumbers(text, 6, v)) {
     return absl::InvalidArgumentError(absl::StrCat(
         "--bbox '", text, "' must be six finite numbers minx,miny,minz,maxx,maxy,maxz (metres)"));
   }

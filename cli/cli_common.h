@@ -36,6 +36,9 @@ int RunApp(CLI::App& app, int argc, char** argv);
 // Ids per the API: 1..64 of [A-Za-z0-9_.-] (map, robot); 1..128 of [A-Za-z0-9_.:/-] (session).
 absl::Status CheckId(absl::string_view what, absl::string_view id, bool session);
 
+// Exactly `n` finite comma-separated numbers of `text` into `out` (spaces around them allowed).
+bool ParseNumbers(const std::string& text, size_t n, double* out);
+
 // --bbox "minx,miny,minz,maxx,maxy,maxz" in metres, finite, min <= max. INVALID_ARGUMENT.
 absl::StatusOr<client::BoundingBox> ParseBox(const std::string& text);
 

@@ -17,6 +17,8 @@ void AddUploadCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
 // `tiles`, `diff`, `watch`, `grid` (query_commands.cc).
 void AddQueryCommands(CLI::App& app);
+// `localize --map M SCAN` (localize_command.cc).
+void AddLocalizeCommand(CLI::App& app);
 // `render` (render_command.cc).
 void AddRenderCommand(CLI::App& app);
 

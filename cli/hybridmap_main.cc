@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
   hybridmap::cli::AddUploadCommand(app);
   hybridmap::cli::AddEvalCommand(app);
   hybridmap::cli::AddQueryCommands(app);
+  hybridmap::cli::AddLocalizeCommand(app);
   hybridmap::cli::AddRenderCommand(app);
   hybridmap::cli::AddAdminCommands(app);
   hybridmap::sim::AddSimulateCommand(app);

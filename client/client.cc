@@ -15,10 +15,12 @@
 #include "client/connection.h"
 #include "client/grpc_status.h"
 #include "client/proto_conversion.h"
+#include "client/scan_message.h"
 #include "core/content_hash.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
 namespace {
@@ -702,6 +704,48 @@ absl::StatusOr<Trajectory> Client::GetTrajectory(const TrajectoryQuery& query) {
     trajectory.poses.push_back(std::move(pose));
   }
   return trajectory;
+}
+
+absl::StatusOr<LocalizeResult> Client::Localize(const LocalizeQuery& query) {
+  v1::LocalizeRequest request;
+  request.set_map_id(query.map_id);
+  request.set_version(query.version);
+  request.set_sensor_kind(ToProto(query.sensor_kind));
+  wire::ToProto(query.extrinsic, request.mutable_extrinsic());
+  EncodingToProto(query.scan, request.mutable_encoding());
+  request.set_data(query.scan.bytes);
+  if (query.guess) {
+    wire::ToProto(*query.guess, request.mutable_guess());
+    request.set_sigma_xy_m(query.sigma_xy_m);
+    request.set_sigma_yaw_rad(query.sigma_yaw_rad);
+  }
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::LocalizeResponse response;
+  if (grpc::Status s = stubs_->query->Localize(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  if (response.covariance_size() != 9) {
+    return absl::DataLossError(absl::StrCat("Localize answered ", response.covariance_size(),
+                                            " covariance values, not 9"));
+  }
+  LocalizeResult result;
+  result.map_id = response.map_id();
+  result.version = response.version();
+  result.pose = wire::FromProto(response.pose());
+  result.score = response.score();
+  result.runner_up_score = response.runner_up_score();
+  result.runner_up = wire::FromProto(response.runner_up());
+  result.unique = response.unique();
+  for (int i = 0; i < 9; ++i) result.covariance(i / 3, i % 3) = response.covariance(i);
+  result.known_fraction = response.known_fraction();
+  result.points_used = response.points_used();
+  result.nodes_scored = response.nodes_scored();
+  result.angular_step_rad = response.angular_step_rad();
+  result.grid_built = response.grid_built();
+  result.grid_ms = response.grid_ms();
+  result.search_ms = response.search_ms();
+  return result;
 }
 
 }  // namespace hybridmap::client

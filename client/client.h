@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/draco_codec.h"
 #include "core/pose.h"
 #include "core/tile_key.h"
 
@@ -304,6 +305,36 @@ struct MapEvent {
   std::vector<core::TileKey> changed;
 };
 
+// Query.Localize (query.proto): one scan's pose in the map.
+struct LocalizeQuery {
+  std::string map_id;
+  int64_t version = 0;  // 0: latest
+  SensorKind sensor_kind = SensorKind::kLidar2dRotating;
+  core::Pose extrinsic;             // base ← sensor
+  core::EncodedCloud scan;          // core::EncodeDraco of the scan (sensor frame)
+  std::optional<core::Pose> guess;  // map ← base; with both sigmas > 0
+  double sigma_xy_m = 0.0;
+  double sigma_yaw_rad = 0.0;
+};
+
+struct LocalizeResult {
+  std::string map_id;
+  int64_t version = 0;
+  core::Pose pose;  // map ← base
+  double score = 0.0;
+  double runner_up_score = 0.0;
+  core::Pose runner_up;
+  bool unique = false;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // x [m], y [m], yaw [rad]
+  double known_fraction = 0.0;
+  uint32_t points_used = 0;
+  uint64_t nodes_scored = 0;
+  double angular_step_rad = 0.0;
+  bool grid_built = false;  // this call built the map's grid (not cached)
+  double grid_ms = 0.0;
+  double search_ms = 0.0;
+};
+
 struct GridQuery {
   std::string map_id;
   BoundingBox bbox;  // x, y extent
@@ -430,6 +461,8 @@ class Client {
   // Poses of the map's scans at a version, by session then seq; scans without a result yet are
   // listed as kReceived with pose = odometry.
   absl::StatusOr<Trajectory> GetTrajectory(const TrajectoryQuery& query);
+  // The scan's pose in the map (query.proto Localize for the codes).
+  absl::StatusOr<LocalizeResult> Localize(const LocalizeQuery& query);
 
   const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
   const ClientOptions& options() const { return options_; }

@@ -14,6 +14,14 @@ uint32_t ChunkCount(size_t payload_bytes, size_t chunk_bytes) {
   return static_cast<uint32_t>((payload_bytes + chunk_bytes - 1) / chunk_bytes);
 }
 
+void EncodingToProto(const core::EncodedCloud& encoded, v1::PointCloudEncoding* out) {
+  out->set_codec(encoded.codec);
+  out->set_codec_version(encoded.codec_version);
+  out->set_point_count(encoded.point_count);
+  out->set_quantization_bits(static_cast<uint32_t>(encoded.quantization_bits));
+  out->set_has_intensity(encoded.has_intensity);
+}
+
 absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFields& fields,
                                                              const core::EncodedCloud& encoded,
                                                              size_t chunk_bytes) {
@@ -35,12 +43,7 @@ absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFie
   wire::ToProto(fields.odom_pose, header.mutable_odom_pose());
   wire::ToProto(fields.extrinsic, header.mutable_extrinsic());
   header.set_sensor_kind(fields.sensor_kind);
-  v1::PointCloudEncoding& encoding = *header.mutable_encoding();
-  encoding.set_codec(encoded.codec);
-  encoding.set_codec_version(encoded.codec_version);
-  encoding.set_point_count(encoded.point_count);
-  encoding.set_quantization_bits(static_cast<uint32_t>(encoded.quantization_bits));
-  encoding.set_has_intensity(encoded.has_intensity);
+  EncodingToProto(encoded, header.mutable_encoding());
   header.set_payload_bytes(encoded.bytes.size());
   header.set_payload_crc32(wire::PayloadCrc32(encoded.bytes));
   messages[0].set_allocated_header(owned_header.release());

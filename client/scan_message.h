@@ -36,6 +36,9 @@ struct ScanHeaderFields {
   v1::SensorKind sensor_kind = v1::SENSOR_KIND_UNSPECIFIED;
 };
 
+// The encoding facts of `encoded` (codec, version, count, bits, intensity) as sent.
+void EncodingToProto(const core::EncodedCloud& encoded, v1::PointCloudEncoding* out);
+
 // The messages of one scan, in send order. Sets encoding, payload_bytes and payload_crc32 from
 // `encoded`. INVALID_ARGUMENT for an empty payload.
 absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFields& fields,

@@ -3,6 +3,7 @@
 add_library(hybridmap_engine STATIC
   hybrid_models.cc
   hybrid_scheduler.cc
+  localizer.cc
   map_worker.cc
   names.cc
   occupancy_grid.cc
@@ -11,15 +12,15 @@ add_library(hybridmap_engine STATIC
   watch_hub.cc)
 target_include_directories(hybridmap_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_engine
-  PUBLIC hybridmap_core hybridmap_storage hybridmap_mapping hybridmap_hybrid absl::status
+  PUBLIC hybridmap_core hybridmap_storage hybridmap_mapping hybridmap_mapping_geometry hybridmap_hybrid absl::status
          absl::statusor absl::synchronization
-  PRIVATE hybridmap_export hybridmap_mapping_geometry spdlog::spdlog nlohmann_json::nlohmann_json
+  PRIVATE hybridmap_export spdlog::spdlog nlohmann_json::nlohmann_json
           absl::strings absl::str_format Threads::Threads)
 hybridmap_set_warnings(hybridmap_engine)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME engine_test
-    SOURCES tile_cache_test.cc occupancy_grid_test.cc watch_hub_test.cc
+    SOURCES tile_cache_test.cc occupancy_grid_test.cc watch_hub_test.cc localizer_test.cc
     LIBS hybridmap_engine hybridmap_core)
   hybridmap_add_test(NAME hybrid_scheduler_test
     SOURCES hybrid_scheduler_test.cc

@@ -13,6 +13,7 @@ add_library(hybridmap_service STATIC
   ingest_service.cc
   query_args.cc
   query_grid.cc
+  query_localize.cc
   query_lane.cc
   query_map_info.cc
   query_objects.cc

@@ -41,6 +41,7 @@ constexpr MethodRule kRules[] = {
     {"/hybridmap.v1.Query/GetModel", kReaders, Scope::kMap, false},
     {"/hybridmap.v1.Query/GetTrajectory", kReaders, Scope::kMap, false},
     {"/hybridmap.v1.Query/GetTrajectoryStream", kReaders, Scope::kMap, false},
+    {"/hybridmap.v1.Query/Localize", kReaders, Scope::kMap, false},
     {"/hybridmap.v1.Access/CreateToken", kAdmin, Scope::kNone, true},
     {"/hybridmap.v1.Access/ListTokens", kAdmin, Scope::kNone, false},
     {"/hybridmap.v1.Access/RevokeToken", kAdmin, Scope::kNone, true},

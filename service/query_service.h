@@ -20,6 +20,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/hybrid_map.h"
+#include "engine/localizer.h"
 #include "engine/reader_pool.h"
 #include "engine/service_context.h"
 #include "engine/tile_cache.h"
@@ -87,6 +88,10 @@ class QueryService final : public QueryServiceBase {
                         v1::Model* response) override;
   grpc::Status GetTrajectory(grpc::ServerContext* context, const v1::GetTrajectoryRequest* request,
                              v1::Trajectory* response) override;
+  // Global localisation of one scan (query_localize.cc); the map's grid per (map, version) is
+  // built on the first call and kept in a small cache.
+  grpc::Status Localize(grpc::ServerContext* context, const v1::LocalizeRequest* request,
+                        v1::LocalizeResponse* response) override;
   // The unary answers above in pages of about kPageBytes (answer_pages.h); each computes the whole
   // answer on its first step (every check and error before the first page).
   grpc::ServerWriteReactor<v1::ListTilesResponse>* ListTilesStream(
@@ -134,6 +139,8 @@ class QueryService final : public QueryServiceBase {
                            v1::Model* response);
   grpc::Status GetTrajectoryNow(grpc::ServerContextBase* context,
                                 const v1::GetTrajectoryRequest* request, v1::Trajectory* response);
+  grpc::Status LocalizeNow(grpc::ServerContextBase* context, const v1::LocalizeRequest* request,
+                           v1::LocalizeResponse* response);
 
   // OK when access_ lets the call use `map_id` (MethodRules()); the refusal otherwise.
   absl::Status Allowed(const grpc::ServerContextBase& context, absl::string_view method,
@@ -194,10 +201,16 @@ class QueryService final : public QueryServiceBase {
   // RESOURCE_EXHAUSTED beyond `limit` changes.
   grpc::Status DiffObjects(grpc::ServerContextBase* context, const MapAt& from, const MapAt& to,
                            const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
+  // The global-search grid of the map's LOD 0 points at `at.version`, from the cache or built
+  // (then cached; *built set). DATA_LOSS for a tile that does not decode.
+  absl::StatusOr<std::shared_ptr<const mapping::GlobalGrid>> LocalizeGrid(
+      grpc::ServerContextBase* context, const MapAt& at, bool* built);
   engine::ServiceContext& context_;
   std::unique_ptr<engine::QueryReaderPool> pool_;
   engine::TileCache cache_;
   std::unique_ptr<engine::WatchHub> hub_;
+  const engine::LocalizerOptions localizer_;
+  engine::GlobalGridCache grids_{localizer_.cached_grids};
   // Last: its threads stop (after the calls in flight) before the members they use go.
   std::unique_ptr<QueryLane> lane_;
   const AccessControl& access_;

@@ -9,6 +9,66 @@
 
 namespace hybridmap::service {
 
+absl::Status ValidateEncoding(const v1::PointCloudEncoding& e, absl::string_view field,
+                              const engine::IngestLimits& limits) {
+  if (e.codec() != core::kDracoCodecName) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".codec \"", e.codec(), "\" is not supported; expected \"draco\""));
+  }
+  if (e.codec_version().empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(field, ".codec_version is empty"));
+  }
+  if (e.point_count() == 0) {
+    return absl::InvalidArgumentError(absl::StrCat(field, ".point_count must be >= 1"));
+  }
+  if (e.point_count() > limits.max_points_per_scan) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat(field, ".point_count ", e.point_count(), " is over the cap of ",
+                     limits.max_points_per_scan, " points per scan"));
+  }
+  if (e.quantization_bits() < 1 || e.quantization_bits() > 30) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".quantization_bits ", e.quantization_bits(), " is outside 1..30"));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<core::PointCloud> DecodePayload(const std::string& payload,
+                                               const v1::PointCloudEncoding& encoding,
+                                               absl::string_view field,
+                                               absl::string_view data_field,
+                                               const engine::IngestLimits& limits) {
+  core::DracoDecodeLimits decode_limits;
+  decode_limits.max_points = limits.max_points_per_scan;
+  decode_limits.max_bytes = limits.max_scan_bytes;
+  absl::StatusOr<core::DracoHeader> draco = core::InspectDraco(payload, decode_limits);
+  if (!draco.ok()) {
+    return absl::Status(draco.status().code(),
+                        absl::StrCat(data_field, ": ", draco.status().message()));
+  }
+  if (draco->Version() != encoding.codec_version()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, ".codec_version \"", encoding.codec_version(),
+                     "\" does not match the payload's Draco ", draco->Version()));
+  }
+  if (draco->num_points != encoding.point_count()) {
+    return absl::InvalidArgumentError(absl::StrCat(field, ".point_count ", encoding.point_count(),
+                                                   " does not match the payload, which holds ",
+                                                   draco->num_points, " points"));
+  }
+  absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(payload, decode_limits);
+  if (!cloud.ok()) {
+    return absl::Status(cloud.status().code(),
+                        absl::StrCat(data_field, ": ", cloud.status().message()));
+  }
+  if (cloud->has_intensity() != encoding.has_intensity()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        field, ".has_intensity is ", encoding.has_intensity() ? "true" : "false",
+        " but the payload ", cloud->has_intensity() ? "has" : "has no", " intensity attribute"));
+  }
+  return cloud;
+}
+
 absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits& limits) {
   if (absl::Status s = engine::ValidateName(h.map_id(), "header.map_id"); !s.ok()) return s;
   if (absl::Status s = engine::ValidateName(h.robot_id(), "header.robot_id"); !s.ok()) return s;
@@ -31,25 +91,8 @@ absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits&
     return absl::InvalidArgumentError(
         absl::StrCat("header.sensor_kind ", h.sensor_kind(), " is not a known SensorKind"));
   }
-  const v1::PointCloudEncoding& e = h.encoding();
-  if (e.codec() != core::kDracoCodecName) {
-    return absl::InvalidArgumentError(absl::StrCat("header.encoding.codec \"", e.codec(),
-                                                   "\" is not supported; expected \"draco\""));
-  }
-  if (e.codec_version().empty()) {
-    return absl::InvalidArgumentError("header.encoding.codec_version is empty");
-  }
-  if (e.point_count() == 0) {
-    return absl::InvalidArgumentError("header.encoding.point_count must be >= 1");
-  }
-  if (e.point_count() > limits.max_points_per_scan) {
-    return absl::ResourceExhaustedError(
-        absl::StrCat("header.encoding.point_count ", e.point_count(), " is over the cap of ",
-                     limits.max_points_per_scan, " points per scan"));
-  }
-  if (e.quantization_bits() < 1 || e.quantization_bits() > 30) {
-    return absl::InvalidArgumentError(absl::StrCat("header.encoding.quantization_bits ",
-                                                   e.quantization_bits(), " is outside 1..30"));
+  if (absl::Status s = ValidateEncoding(h.encoding(), "header.encoding", limits); !s.ok()) {
+    return s;
   }
   if (h.payload_bytes() == 0) return absl::InvalidArgumentError("header.payload_bytes is 0");
   if (h.payload_bytes() > limits.max_scan_bytes) {
@@ -162,32 +205,9 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
 
 absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const engine::IngestLimits& limits) {
   const v1::ScanHeader& h = scan.header;  // validated by ScanAssembler at chunk 0
-  core::DracoDecodeLimits decode_limits;
-  decode_limits.max_points = limits.max_points_per_scan;
-  decode_limits.max_bytes = limits.max_scan_bytes;
-  absl::StatusOr<core::DracoHeader> draco = core::InspectDraco(scan.payload, decode_limits);
-  if (!draco.ok()) {
-    return absl::Status(draco.status().code(), absl::StrCat("data: ", draco.status().message()));
-  }
-  if (draco->Version() != h.encoding().codec_version()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("header.encoding.codec_version \"", h.encoding().codec_version(),
-                     "\" does not match the payload's Draco ", draco->Version()));
-  }
-  if (draco->num_points != h.encoding().point_count()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("header.encoding.point_count ", h.encoding().point_count(),
-                     " does not match the payload, which holds ", draco->num_points, " points"));
-  }
-  absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(scan.payload, decode_limits);
-  if (!cloud.ok()) {
-    return absl::Status(cloud.status().code(), absl::StrCat("data: ", cloud.status().message()));
-  }
-  if (cloud->has_intensity() != h.encoding().has_intensity()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "header.encoding.has_intensity is ", h.encoding().has_intensity() ? "true" : "false",
-        " but the payload ", cloud->has_intensity() ? "has" : "has no", " intensity attribute"));
-  }
+  absl::StatusOr<core::PointCloud> cloud =
+      DecodePayload(scan.payload, h.encoding(), "header.encoding", "data", limits);
+  if (!cloud.ok()) return cloud.status();
 
   ValidatedScan out;
   out.cloud = std::move(*cloud);

@@ -20,6 +20,18 @@
 
 namespace hybridmap::service {
 
+// Checks an encoding's fields (codec, version present, point count within the cap, bits);
+// messages name them as `field`.codec and so on.
+absl::Status ValidateEncoding(const v1::PointCloudEncoding& encoding, absl::string_view field,
+                              const engine::IngestLimits& limits);
+// Decodes a payload and checks it against its (validated) encoding: Draco version, point count,
+// intensity; decoding errors name `data_field`, mismatches `field`.*.
+absl::StatusOr<core::PointCloud> DecodePayload(const std::string& payload,
+                                               const v1::PointCloudEncoding& encoding,
+                                               absl::string_view field,
+                                               absl::string_view data_field,
+                                               const engine::IngestLimits& limits);
+
 // Checks the header alone: ids, seq, stamp, poses, encoding fields, sizes against the caps.
 absl::Status ValidateHeader(const v1::ScanHeader& header, const engine::IngestLimits& limits);
 

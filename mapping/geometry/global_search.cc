@@ -498,12 +498,9 @@ GlobalMatch Search::Answer() const {
   return match;
 }
 
-// The checks and set-up both searches share; the search itself is `run`.
-template <typename Run>
-absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
-                                      const std::vector<Eigen::Vector2f>& points,
-                                      const GlobalSearchOptions& options,
-                                      const std::optional<GlobalSearchWindow>& window, Run&& run) {
+// What every entry point checks: options, points, the grid and its agreement with the options.
+absl::Status CheckInputs(const GlobalGrid& grid, const std::vector<Eigen::Vector2f>& points,
+                         const GlobalSearchOptions& options) {
   if (absl::Status s = ValidateGlobalSearchOptions(options); !s.ok()) return s;
   if (points.empty()) return absl::InvalidArgumentError("global search: no points");
   for (const Eigen::Vector2f& p : points) {
@@ -520,13 +517,90 @@ absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
     return absl::InvalidArgumentError(absl::StrCat("global search: depth ", options.depth,
                                                    " exceeds the grid's ", impl.levels.size()));
   }
-  Search search(impl, Thin(points, options), options);
+  return absl::OkStatus();
+}
+
+// The set-up both searches share; the search itself is `run`.
+template <typename Run>
+absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
+                                      const std::vector<Eigen::Vector2f>& points,
+                                      const GlobalSearchOptions& options,
+                                      const std::optional<GlobalSearchWindow>& window, Run&& run) {
+  if (absl::Status s = CheckInputs(grid, points, options); !s.ok()) return s;
+  Search search(grid.impl(), Thin(points, options), options);
   if (absl::Status s = search.Place(window); !s.ok()) return s;
   if (!search.empty()) run(search);
   return search.Answer();
 }
 
+// The finest level's likelihood at a continuous cell position, bilinearly interpolated.
+double Interpolated(const Level& finest, const Eigen::Vector2d& u) {
+  const double fx = std::floor(u.x());
+  const double fy = std::floor(u.y());
+  const int x = static_cast<int>(fx);
+  const int y = static_cast<int>(fy);
+  const double ax = u.x() - fx;
+  const double ay = u.y() - fy;
+  return (1 - ay) * ((1 - ax) * finest.At(x, y) + ax * finest.At(x + 1, y)) +
+         ay * ((1 - ax) * finest.At(x, y + 1) + ax * finest.At(x + 1, y + 1));
+}
+
+double InterpolatedScore(const GlobalGrid::Impl& grid, const std::vector<Eigen::Vector2f>& points,
+                         const PlanarPose& pose) {
+  const Eigen::Rotation2D<double> r(pose.yaw_rad);
+  const Eigen::Vector2d t(pose.x_m, pose.y_m);
+  const Eigen::Vector2d origin = grid.raster.origin.cast<double>();
+  double sum = 0.0;
+  for (const Eigen::Vector2f& p : points) {
+    sum +=
+        Interpolated(grid.levels.front(), (r * p.cast<double>() + t - origin) / grid.resolution_m);
+  }
+  return sum / (kQuantum * static_cast<double>(points.size()));
+}
+
 }  // namespace
+
+absl::StatusOr<PlanarPose> RefineGlobalPose(const GlobalGrid& grid,
+                                            const std::vector<Eigen::Vector2f>& points,
+                                            const GlobalSearchOptions& options,
+                                            const PlanarPose& start, double angular_step_rad,
+                                            double* score) {
+  if (absl::Status s = CheckInputs(grid, points, options); !s.ok()) return s;
+  if (!std::isfinite(angular_step_rad) || angular_step_rad < 0.0) {
+    return absl::InvalidArgumentError("global search: angular_step_rad must be finite and >= 0");
+  }
+  constexpr int kHalvings = 4;  // steps 1/2 .. 1/16 of a cell and a heading step
+  const std::vector<Eigen::Vector2f> thinned = Thin(points, options);
+  PlanarPose best = start;
+  double best_score = InterpolatedScore(grid.impl(), thinned, best);
+  double step_m = options.resolution_m / 2;
+  double step_rad = angular_step_rad / 2;
+  for (int level = 0; level < kHalvings; ++level, step_m /= 2, step_rad /= 2) {
+    for (bool moved = true; moved;) {
+      moved = false;
+      for (const Eigen::Vector3d& d :
+           {Eigen::Vector3d(step_m, 0, 0), Eigen::Vector3d(-step_m, 0, 0),
+            Eigen::Vector3d(0, step_m, 0), Eigen::Vector3d(0, -step_m, 0),
+            Eigen::Vector3d(0, 0, step_rad), Eigen::Vector3d(0, 0, -step_rad)}) {
+        const PlanarPose next{best.x_m + d.x(), best.y_m + d.y(), best.yaw_rad + d.z()};
+        if (std::abs(next.x_m - start.x_m) > options.resolution_m ||
+            std::abs(next.y_m - start.y_m) > options.resolution_m ||
+            std::abs(next.yaw_rad - start.yaw_rad) > angular_step_rad) {
+          continue;
+        }
+        const double s = InterpolatedScore(grid.impl(), thinned, next);
+        if (s > best_score) {
+          best = next;
+          best_score = s;
+          moved = true;
+        }
+      }
+    }
+  }
+  best.yaw_rad = WrapAngle(best.yaw_rad);
+  if (score != nullptr) *score = best_score;
+  return best;
+}
 
 absl::StatusOr<GlobalMatch> GlobalSearch(const GlobalGrid& grid,
                                          const std::vector<Eigen::Vector2f>& points,

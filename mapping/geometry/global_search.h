@@ -139,6 +139,17 @@ absl::StatusOr<GlobalMatch> GlobalSearch(
     const GlobalSearchOptions& options,
     const std::optional<GlobalSearchWindow>& window = std::nullopt);
 
+// Refines `start` (a GlobalMatch's pose) below the grid's cell and heading step: a pattern search
+// over (x, y, yaw), steps from half a cell and half of `angular_step_rad` halving down to 1/16,
+// on the bilinearly interpolated likelihood (the same points, thinned as GlobalSearch thins
+// them). Never moves farther than one cell and one step from `start`. *score (optional): the
+// interpolated score at the answer. INVALID_ARGUMENT / FAILED_PRECONDITION as GlobalSearch.
+absl::StatusOr<PlanarPose> RefineGlobalPose(const GlobalGrid& grid,
+                                            const std::vector<Eigen::Vector2f>& points,
+                                            const GlobalSearchOptions& options,
+                                            const PlanarPose& start, double angular_step_rad,
+                                            double* score = nullptr);
+
 // The same score, exhaustively over every grid pose of the window (or the whole map): the
 // baseline the benchmark and the tests compare the branch and bound with. Slow; for tests.
 absl::StatusOr<GlobalMatch> BruteForceGlobalSearch(

@@ -258,6 +258,35 @@ TEST(GlobalSearchTest, CovarianceIsSmallAndPositiveInARoom) {
   EXPECT_LT(m->covariance(2, 2), std::pow(3 * m->angular_step_rad, 2));
 }
 
+// The refinement moves the answer below the cell: over random poses its error is well under the
+// grid's, and never beyond one cell and one step from the search's pose.
+TEST(GlobalSearchTest, RefinementGoesBelowTheCell) {
+  const GlobalSearchOptions options;
+  const Map map(testing::LShapedRoom(), options);
+  std::mt19937 rng(21);
+  double grid_error = 0.0;
+  double refined_error = 0.0;
+  for (int i = 0; i < 10; ++i) {
+    const Shot shot = RandomShot(map.plan, &rng);
+    const absl::StatusOr<GlobalMatch> m = GlobalSearch(map.grid, shot.points, options);
+    ASSERT_TRUE(m.ok());
+    ASSERT_TRUE(WithinOneStep(*m, shot.truth, options.resolution_m));
+    double score = 0.0;
+    const absl::StatusOr<PlanarPose> refined =
+        RefineGlobalPose(map.grid, shot.points, options, m->pose, m->angular_step_rad, &score);
+    ASSERT_TRUE(refined.ok());
+    EXPECT_LE(std::abs(refined->x_m - m->pose.x_m), options.resolution_m + 1e-9);
+    EXPECT_LE(AngleError(refined->yaw_rad, m->pose.yaw_rad), m->angular_step_rad + 1e-9);
+    EXPECT_GE(score, m->score - 0.05);  // interpolation lowers the peak a little
+    grid_error += std::hypot(m->pose.x_m - shot.truth.x_m, m->pose.y_m - shot.truth.y_m);
+    refined_error += std::hypot(refined->x_m - shot.truth.x_m, refined->y_m - shot.truth.y_m);
+  }
+  std::fprintf(stderr, "mean error: grid %.4f m, refined %.4f m\n", grid_error / 10,
+               refined_error / 10);
+  EXPECT_LT(refined_error, 0.6 * grid_error);
+  EXPECT_LT(refined_error / 10, 0.015);  // mean below 1.5 cm (the grid's 5 cm cells)
+}
+
 TEST(GlobalSearchTest, RejectsBadOptionsNamingTheField) {
   const Map map(testing::LShapedRoom());
   const std::vector<Eigen::Vector2f> points = {{1.0f, 0.0f}};

@@ -563,6 +563,9 @@ class AccessContractTest(unittest.TestCase):
             ("Query", "QueryRegion", {R, O, D}, True, lambda m: Q.QueryRegionRequest(map_id=m), True, SC.OK),
             ("Query", "GetTrajectoryStream", {R, O, D}, True, lambda m: Q.GetTrajectoryRequest(map_id=m),
              True, SC.OK),
+            # An allowed Localize without a scan is refused by its checks (encoding.codec).
+            ("Query", "Localize", {R, O, D}, True, lambda m: Q.LocalizeRequest(map_id=m), False,
+             SC.INVALID_ARGUMENT),
             ("Access", "ListTokens", {D}, False, lambda m: X.ListTokensRequest(), False, SC.OK),
             ("Access", "ListAudit", {D}, False, lambda m: X.ListAuditRequest(), False, SC.OK),
         ]

@@ -20,7 +20,9 @@
 #include "client/access_client.h"
 #include "client/client.h"
 #include "client/connection.h"
+#include "client/scan_message.h"
 #include "client/scan_uploader.h"
+#include "core/draco_codec.h"
 #include "hybridmap/v1/access.grpc.pb.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
@@ -38,7 +40,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
-constexpr int kRpcs = 29;  // every RPC of Admin, Ingest, Query and Access
+constexpr int kRpcs = 30;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -230,6 +232,17 @@ void GridOf(v1::GetOccupancyGridRequest* r) {
   r->set_resolution_m(0.1);
 }
 
+// A valid scan of a few points 1 m up: an allowed Localize on an empty map is FAILED_PRECONDITION
+// (no structure), so the row tells an allowed call from a refused one.
+void ScanOf(v1::LocalizeRequest* r) {
+  core::PointCloud cloud;
+  for (int i = 0; i < 20; ++i) cloud.points.emplace_back(2.0f, 0.1f * static_cast<float>(i), 1.0f);
+  const absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(cloud, {});
+  if (!encoded.ok()) return;
+  client::EncodingToProto(*encoded, r->mutable_encoding());
+  r->set_data(encoded->bytes);
+}
+
 // The query RPCs on an empty map: every role may read the maps of its scope.
 std::vector<Row> QueryRows(QueryStub q) {
   using S = StatusCode;
@@ -267,6 +280,8 @@ std::vector<Row> QueryRows(QueryStub q) {
       {"Query/GetTrajectory", true, true, true, true, S::OK, Unary(q, &V::GetTrajectory)},
       {"Query/GetTrajectoryStream", true, true, true, true, S::OK,
        Streamed(q, &V::GetTrajectoryStream)},
+      {"Query/Localize", true, true, true, true, S::FAILED_PRECONDITION,
+       Unary<v1::LocalizeRequest, v1::LocalizeResponse>(q, &V::Localize, ScanOf)},
   };
 }
 

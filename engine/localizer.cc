@@ -1,0 +1,82 @@
+#include "engine/localizer.h"
+
+#include <Eigen/Geometry>
+#include <cmath>
+
+#include "mapping/registration/options.h"
+
+namespace hybridmap::engine {
+
+LocalizerOptions::LocalizerOptions() {
+  const mapping::ScanRegistrarOptions registrar;
+  min_height_m = registrar.correlative_min_height_m;
+  max_height_m = registrar.correlative_max_height_m;
+}
+
+void MapProjection::Add(const core::PointCloud& cloud, const LocalizerOptions& options) {
+  for (const Eigen::Vector3f& p : cloud.points) {
+    if (!p.allFinite()) continue;
+    seen.push_back(p.head<2>());
+    if (p.z() >= options.min_height_m && p.z() <= options.max_height_m) {
+      structure.push_back(p.head<2>());
+    }
+  }
+}
+
+std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const core::Pose& extrinsic,
+                                         bool planar, const LocalizerOptions& options) {
+  const Eigen::Isometry3f base_from_sensor = extrinsic.ToIsometry().cast<float>();
+  std::vector<Eigen::Vector2f> out;
+  out.reserve(cloud.points.size());
+  for (const Eigen::Vector3f& p : cloud.points) {
+    if (!p.allFinite()) continue;
+    const Eigen::Vector3f b = base_from_sensor * p;
+    if (planar || (b.z() >= options.min_height_m && b.z() <= options.max_height_m)) {
+      out.push_back(b.head<2>());
+    }
+  }
+  return out;
+}
+
+mapping::PlanarPose ToPlanarPose(const core::Pose& pose) {
+  const Eigen::Matrix3d r = pose.rotation.toRotationMatrix();
+  return {pose.translation.x(), pose.translation.y(), std::atan2(r(1, 0), r(0, 0))};
+}
+
+core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess) {
+  core::Pose pose;
+  pose.translation = Eigen::Vector3d(planar.x_m, planar.y_m, guess ? guess->translation.z() : 0.0);
+  const Eigen::Quaterniond yaw(Eigen::AngleAxisd(planar.yaw_rad, Eigen::Vector3d::UnitZ()));
+  if (guess == nullptr) {
+    pose.rotation = yaw;
+    return pose;
+  }
+  // The guess's tilt: its rotation with its own heading taken off.
+  const Eigen::Quaterniond guess_yaw(
+      Eigen::AngleAxisd(ToPlanarPose(*guess).yaw_rad, Eigen::Vector3d::UnitZ()));
+  pose.rotation = (yaw * guess_yaw.conjugate() * guess->rotation).normalized();
+  return pose;
+}
+
+std::shared_ptr<const mapping::GlobalGrid> GlobalGridCache::Get(const std::string& map,
+                                                                core::Version version) {
+  absl::MutexLock lock(&mu_);
+  for (auto it = entries_.begin(); it != entries_.end(); ++it) {
+    if (it->first.first == map && it->first.second == version) {
+      entries_.splice(entries_.begin(), entries_, it);
+      return entries_.front().second;
+    }
+  }
+  return nullptr;
+}
+
+void GlobalGridCache::Put(const std::string& map, core::Version version,
+                          std::shared_ptr<const mapping::GlobalGrid> grid) {
+  absl::MutexLock lock(&mu_);
+  entries_.remove_if(
+      [&](const Entry& e) { return e.first.first == map && e.first.second == version; });
+  entries_.push_front({{map, version}, std::move(grid)});
+  while (entries_.size() > capacity_) entries_.pop_back();
+}
+
+}  // namespace hybridmap::engine

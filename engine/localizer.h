@@ -1,0 +1,79 @@
+// Global localisation against a stored map, without gRPC (Query.Localize's engine side): the
+// planar projections of a map's points and of a scan that mapping::GlobalSearch matches, and a
+// bounded cache of the map grids per (map, version).
+//
+// Heights: a map's floor is the map frame's z = 0 plane and a scan's base frame is
+// gravity-aligned with z = 0 on the floor (a ground robot). Vertical structure is what lies in
+// the registrar's correlative band above the floor (ScanRegistrarOptions::correlative_min/
+// max_height_m: walls, furniture, pillars, not the floor or the ceiling); the map's known space
+// is every map point. A planar laser's returns are structure as they are.
+//
+// Thread safety: the projections are pure; GlobalGridCache is internally synchronised. Two calls
+// that miss the cache for the same (map, version) at once both build the grid (the second Put
+// replaces the first); nothing waits on a build.
+#ifndef HYBRIDMAP_ENGINE_LOCALIZER_H_
+#define HYBRIDMAP_ENGINE_LOCALIZER_H_
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <list>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
+#include "core/point_cloud.h"
+#include "core/pose.h"
+#include "core/tile_key.h"
+#include "mapping/geometry/global_search.h"
+
+namespace hybridmap::engine {
+
+struct LocalizerOptions {
+  mapping::GlobalSearchOptions search;
+  double min_height_m;  // structure band above the floor; the registrar's defaults
+  double max_height_m;
+  size_t cached_grids = 4;  // (map, version) grids kept, least recently used dropped
+  LocalizerOptions();
+};
+
+// The map's points (map frame) projected: structure (z in the band) and seen (every point).
+struct MapProjection {
+  std::vector<Eigen::Vector2f> structure;
+  std::vector<Eigen::Vector2f> seen;
+  void Add(const core::PointCloud& cloud, const LocalizerOptions& options);
+};
+
+// A scan's structure in its base frame, projected: `cloud` in the sensor frame, mapped by
+// `extrinsic` (base ← sensor); `planar`: every point (a horizontal 2D laser), else the points in
+// the height band. Non-finite points are dropped.
+std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const core::Pose& extrinsic,
+                                         bool planar, const LocalizerOptions& options);
+
+// The map ← base pose of a planar answer, with z, roll and pitch taken from `guess` (the
+// identity's without one): yaw about the map's z, then the guess's tilt.
+core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess);
+// The planar part of a pose: x, y and the heading of its x axis.
+mapping::PlanarPose ToPlanarPose(const core::Pose& pose);
+
+class GlobalGridCache {
+ public:
+  explicit GlobalGridCache(size_t capacity) : capacity_(capacity) {}
+  // The grid of (map, version), or null.
+  std::shared_ptr<const mapping::GlobalGrid> Get(const std::string& map, core::Version version);
+  void Put(const std::string& map, core::Version version,
+           std::shared_ptr<const mapping::GlobalGrid> grid);
+
+ private:
+  using Entry =
+      std::pair<std::pair<std::string, core::Version>, std::shared_ptr<const mapping::GlobalGrid>>;
+  const size_t capacity_;
+  absl::Mutex mu_;
+  std::list<Entry> entries_ ABSL_GUARDED_BY(mu_);  // most recently used first
+};
+
+}  // namespace hybridmap::engine
+
+#endif  // HYBRIDMAP_ENGINE_LOCALIZER_H_
