@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 
+#include "core/content_hash.h"
 #include "mapping/registration/options.h"
 
 namespace hybridmap::engine {
@@ -58,11 +59,21 @@ core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess)
   return pose;
 }
 
+uint64_t PointsContentKey(const std::vector<PointsTile>& tiles) {
+  uint64_t state = core::kFnv1a64Offset;
+  for (const PointsTile& t : tiles) {
+    const int64_t fields[] = {t.ix, t.iy, t.iz, static_cast<int64_t>(t.content_hash)};
+    state = core::Fnv1a64(absl::string_view(reinterpret_cast<const char*>(fields), sizeof(fields)),
+                          state);
+  }
+  return state;
+}
+
 std::shared_ptr<const mapping::GlobalGrid> GlobalGridCache::Get(const std::string& map,
-                                                                core::Version version) {
+                                                                uint64_t content) {
   absl::MutexLock lock(&mu_);
   for (auto it = entries_.begin(); it != entries_.end(); ++it) {
-    if (it->first.first == map && it->first.second == version) {
+    if (it->first.first == map && it->first.second == content) {
       entries_.splice(entries_.begin(), entries_, it);
       return entries_.front().second;
     }
@@ -70,12 +81,12 @@ std::shared_ptr<const mapping::GlobalGrid> GlobalGridCache::Get(const std::strin
   return nullptr;
 }
 
-void GlobalGridCache::Put(const std::string& map, core::Version version,
+void GlobalGridCache::Put(const std::string& map, uint64_t content,
                           std::shared_ptr<const mapping::GlobalGrid> grid) {
   absl::MutexLock lock(&mu_);
   entries_.remove_if(
-      [&](const Entry& e) { return e.first.first == map && e.first.second == version; });
-  entries_.push_front({{map, version}, std::move(grid)});
+      [&](const Entry& e) { return e.first.first == map && e.first.second == content; });
+  entries_.push_front({{map, content}, std::move(grid)});
   while (entries_.size() > capacity_) entries_.pop_back();
 }
 

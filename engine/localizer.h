@@ -1,6 +1,7 @@
 // Global localisation against a stored map, without gRPC (Query.Localize's engine side): the
 // planar projections of a map's points and of a scan that mapping::GlobalSearch matches, and a
-// bounded cache of the map grids per (map, version).
+// bounded cache of the map grids per (map, points content): versions that change only other
+// layers (the hybrid pass commits its own) share one grid.
 //
 // Heights: a map's floor is the map frame's z = 0 plane and a scan's base frame is
 // gravity-aligned with z = 0 on the floor (a ground robot). Vertical structure is what lies in
@@ -9,13 +10,14 @@
 // is every map point. A planar laser's returns are structure as they are.
 //
 // Thread safety: the projections are pure; GlobalGridCache is internally synchronised. Two calls
-// that miss the cache for the same (map, version) at once both build the grid (the second Put
+// that miss the cache for the same map content at once both build the grid (the second Put
 // replaces the first); nothing waits on a build.
 #ifndef HYBRIDMAP_ENGINE_LOCALIZER_H_
 #define HYBRIDMAP_ENGINE_LOCALIZER_H_
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
 #include <list>
 #include <memory>
 #include <string>
@@ -26,7 +28,6 @@
 #include "absl/synchronization/mutex.h"
 #include "core/point_cloud.h"
 #include "core/pose.h"
-#include "core/tile_key.h"
 #include "mapping/geometry/global_search.h"
 
 namespace hybridmap::engine {
@@ -35,7 +36,7 @@ struct LocalizerOptions {
   mapping::GlobalSearchOptions search;
   double min_height_m;  // structure band above the floor; the registrar's defaults
   double max_height_m;
-  size_t cached_grids = 4;  // (map, version) grids kept, least recently used dropped
+  size_t cached_grids = 4;  // (map, points content) grids kept, least recently used dropped
   LocalizerOptions();
 };
 
@@ -58,17 +59,27 @@ core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess)
 // The planar part of a pose: x, y and the heading of its x axis.
 mapping::PlanarPose ToPlanarPose(const core::Pose& pose);
 
+// The content key of a map's points at a version: a hash of its LOD 0 points tiles' keys and
+// content hashes (storage::TileInfo), in the order given.
+struct PointsTile {
+  int32_t ix = 0;
+  int32_t iy = 0;
+  int32_t iz = 0;
+  uint64_t content_hash = 0;
+};
+uint64_t PointsContentKey(const std::vector<PointsTile>& tiles);
+
 class GlobalGridCache {
  public:
   explicit GlobalGridCache(size_t capacity) : capacity_(capacity) {}
-  // The grid of (map, version), or null.
-  std::shared_ptr<const mapping::GlobalGrid> Get(const std::string& map, core::Version version);
-  void Put(const std::string& map, core::Version version,
+  // The grid of (map, content key), or null.
+  std::shared_ptr<const mapping::GlobalGrid> Get(const std::string& map, uint64_t content);
+  void Put(const std::string& map, uint64_t content,
            std::shared_ptr<const mapping::GlobalGrid> grid);
 
  private:
   using Entry =
-      std::pair<std::pair<std::string, core::Version>, std::shared_ptr<const mapping::GlobalGrid>>;
+      std::pair<std::pair<std::string, uint64_t>, std::shared_ptr<const mapping::GlobalGrid>>;
   const size_t capacity_;
   absl::Mutex mu_;
   std::list<Entry> entries_ ABSL_GUARDED_BY(mu_);  // most recently used first

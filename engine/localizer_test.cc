@@ -72,5 +72,18 @@ TEST(LocalizerTest, TheGridCacheKeepsTheMostRecentlyUsed) {
   EXPECT_EQ(cache.Get("n", 2), nullptr);
 }
 
+TEST(LocalizerTest, TheContentKeyChangesWithAnyTile) {
+  const std::vector<PointsTile> tiles = {{0, 0, 0, 11}, {1, 0, 0, 12}};
+  std::vector<PointsTile> changed = tiles;
+  changed[1].content_hash = 13;
+  std::vector<PointsTile> moved = tiles;
+  moved[1].iy = 1;
+  const uint64_t key = PointsContentKey(tiles);
+  EXPECT_EQ(key, PointsContentKey(tiles));
+  EXPECT_NE(key, PointsContentKey(changed));
+  EXPECT_NE(key, PointsContentKey(moved));
+  EXPECT_NE(key, PointsContentKey({tiles[0]}));
+}
+
 }  // namespace
 }  // namespace hybridmap::engine

@@ -105,12 +105,18 @@ void FillLocalizeResponse(const std::string& map, core::Version version,
 absl::StatusOr<std::shared_ptr<const mapping::GlobalGrid>> QueryService::LocalizeGrid(
     grpc::ServerContextBase* context, const MapAt& at, bool* built) {
   *built = false;
-  if (std::shared_ptr<const mapping::GlobalGrid> grid = grids_.Get(at.map.name, at.version)) {
-    return grid;
-  }
   absl::StatusOr<std::vector<storage::TileInfo>> tiles =
       ListLayers(at, {core::Layer::kPoints}, 0, nullptr);
   if (!tiles.ok()) return tiles.status();
+  std::vector<engine::PointsTile> content;
+  content.reserve(tiles->size());
+  for (const storage::TileInfo& t : *tiles) {
+    content.push_back({t.key.ix, t.key.iy, t.key.iz, t.content_hash});
+  }
+  const uint64_t key = engine::PointsContentKey(content);
+  if (std::shared_ptr<const mapping::GlobalGrid> grid = grids_.Get(at.map.name, key)) {
+    return grid;
+  }
   engine::MapProjection projection;
   const core::DracoDecodeLimits limits;
   absl::Status points = VisitParts(
@@ -127,7 +133,7 @@ absl::StatusOr<std::shared_ptr<const mapping::GlobalGrid>> QueryService::Localiz
   if (!points.ok()) return points;
   auto grid = std::make_shared<const mapping::GlobalGrid>(projection.structure, projection.seen,
                                                           localizer_.search);
-  grids_.Put(at.map.name, at.version, grid);
+  grids_.Put(at.map.name, key, grid);
   *built = true;
   return grid;
 }

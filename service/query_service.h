@@ -88,8 +88,8 @@ class QueryService final : public QueryServiceBase {
                         v1::Model* response) override;
   grpc::Status GetTrajectory(grpc::ServerContext* context, const v1::GetTrajectoryRequest* request,
                              v1::Trajectory* response) override;
-  // Global localisation of one scan (query_localize.cc); the map's grid per (map, version) is
-  // built on the first call and kept in a small cache.
+  // Global localisation of one scan (query_localize.cc); the map's grid per (map, points
+  // content) is built on the first call and kept in a small cache.
   grpc::Status Localize(grpc::ServerContext* context, const v1::LocalizeRequest* request,
                         v1::LocalizeResponse* response) override;
   // The unary answers above in pages of about kPageBytes (answer_pages.h); each computes the whole
@@ -201,8 +201,9 @@ class QueryService final : public QueryServiceBase {
   // RESOURCE_EXHAUSTED beyond `limit` changes.
   grpc::Status DiffObjects(grpc::ServerContextBase* context, const MapAt& from, const MapAt& to,
                            const v1::BoundingBox* bbox, size_t limit, v1::MapDiff* response);
-  // The global-search grid of the map's LOD 0 points at `at.version`, from the cache or built
-  // (then cached; *built set). DATA_LOSS for a tile that does not decode.
+  // The global-search grid of the map's LOD 0 points at `at.version`, from the cache (keyed by
+  // the tiles' content, engine::PointsContentKey) or built (then cached; *built set). DATA_LOSS for
+  // a tile that does not decode.
   absl::StatusOr<std::shared_ptr<const mapping::GlobalGrid>> LocalizeGrid(
       grpc::ServerContextBase* context, const MapAt& at, bool* built);
   engine::ServiceContext& context_;

@@ -42,6 +42,17 @@ target_compile_definitions(mapping_e2e_test PRIVATE
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(mapping_e2e_test hybridmapd hybridmap)
 
+# Query.Localize through hybridmapd: scans of other routes at their true poses, and the codes.
+hybridmap_add_test(NAME localize_e2e_test
+  SOURCES e2e/localize_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client hybridmap_io
+  LABELS e2e TIMEOUT 180)
+target_compile_definitions(localize_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(localize_e2e_test hybridmapd hybridmap)
+
 # SR4000 + planar laser through hybridmapd (one session, and a restart halfway): ATE <= 3 cm.
 hybridmap_add_test(NAME planar_laser_e2e_test
   SOURCES e2e/planar_laser_e2e_test.cc
