@@ -74,3 +74,17 @@ if(TARGET hybridmap_mapping_testing)
     hybridmap_mapping_geometry hybridmap_mapping_testing nlohmann_json::nlohmann_json)
   hybridmap_set_warnings(global_search_bench)
 endif()
+
+# Query.Localize through hybridmapd on simulated lab stops (the issue's figure), beside the
+# exhaustive search on the same grid.
+if(TARGET hybridmap_testing)
+  add_executable(localize_bench localize_bench.cc)
+  target_link_libraries(localize_bench PRIVATE hybridmap_client hybridmap_engine
+    hybridmap_mapping_geometry hybridmap_io hybridmap_testing nlohmann_json::nlohmann_json)
+  target_compile_definitions(localize_bench PRIVATE
+    HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+    HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+    HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(localize_bench hybridmapd hybridmap)
+  hybridmap_set_warnings(localize_bench)
+endif()
