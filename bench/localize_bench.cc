@@ -189,10 +189,12 @@ ServerFigures LocalizeAll(client::Client& client, const std::vector<QueryScan>& 
     if (!(right && r->unique)) {
       std::printf(
           "  route %d scan %zu: truth (%.2f, %.2f, %.1f deg) answer (%.2f, %.2f, %.1f deg) "
-          "error %.3f m %.2f deg, score %.3f runner-up %.3f unique %d\n",
+          "error %.3f m %.2f deg, score %.3f, runner-up %.3f at (%.2f, %.2f, %.1f deg), unique "
+          "%d\n",
           s.route, i, s.truth.translation.x(), s.truth.translation.y(), Yaw(s.truth) * 180 / M_PI,
           r->pose.translation.x(), r->pose.translation.y(), Yaw(r->pose) * 180 / M_PI, d,
-          a * 180 / M_PI, r->score, r->runner_up_score, r->unique);
+          a * 180 / M_PI, r->score, r->runner_up_score, r->runner_up.translation.x(),
+          r->runner_up.translation.y(), Yaw(r->runner_up) * 180 / M_PI, r->unique);
     }
   }
   return f;
