@@ -742,6 +742,7 @@ absl::StatusOr<LocalizeResult> Client::Localize(const LocalizeQuery& query) {
   result.points_used = response.points_used();
   result.nodes_scored = response.nodes_scored();
   result.angular_step_rad = response.angular_step_rad();
+  result.truncated = response.truncated();
   result.grid_built = response.grid_built();
   result.grid_ms = response.grid_ms();
   result.search_ms = response.search_ms();

@@ -330,6 +330,7 @@ struct LocalizeResult {
   uint32_t points_used = 0;
   uint64_t nodes_scored = 0;
   double angular_step_rad = 0.0;
+  bool truncated = false;   // the search stopped at the server's work limit (not unique)
   bool grid_built = false;  // this call built the map's grid (not cached)
   double grid_ms = 0.0;
   double search_ms = 0.0;

@@ -12,6 +12,7 @@ LocalizerOptions::LocalizerOptions() {
   const mapping::ScanRegistrarOptions registrar;
   min_height_m = registrar.correlative_min_height_m;
   max_height_m = registrar.correlative_max_height_m;
+  search.max_nodes = kLocalizeMaxNodes;
 }
 
 void MapProjection::Add(const core::PointCloud& cloud, const LocalizerOptions& options) {
@@ -32,6 +33,7 @@ std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const co
   for (const Eigen::Vector3f& p : cloud.points) {
     if (!p.allFinite()) continue;
     const Eigen::Vector3f b = base_from_sensor * p;
+    if (b.head<2>().norm() > options.max_range_m) continue;
     if (planar || (b.z() >= options.min_height_m && b.z() <= options.max_height_m)) {
       out.push_back(b.head<2>());
     }

@@ -32,10 +32,17 @@
 
 namespace hybridmap::engine {
 
+// A call's work limit (GlobalSearchOptions::max_nodes): 5 M grid poses, about 2 s here; the lab's
+// searches score 0.15 to 0.4 M.
+inline constexpr int64_t kLocalizeMaxNodes = 5'000'000;
+
 struct LocalizerOptions {
-  mapping::GlobalSearchOptions search;
-  double min_height_m;  // structure band above the floor; the registrar's defaults
+  mapping::GlobalSearchOptions search;  // max_nodes = kLocalizeMaxNodes
+  double min_height_m;                  // structure band above the floor; the registrar's defaults
   double max_height_m;
+  // Scan points farther than this from the base are dropped (beyond any indoor sensor's range;
+  // far points would only make the heading step finer and the call slower).
+  double max_range_m = 40.0;
   size_t cached_grids = 4;  // (map, points content) grids kept, least recently used dropped
   LocalizerOptions();
 };
@@ -49,7 +56,7 @@ struct MapProjection {
 
 // A scan's structure in its base frame, projected: `cloud` in the sensor frame, mapped by
 // `extrinsic` (base ← sensor); `planar`: every point (a horizontal 2D laser), else the points in
-// the height band. Non-finite points are dropped.
+// the height band. Non-finite points and points beyond max_range_m are dropped.
 std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const core::Pose& extrinsic,
                                          bool planar, const LocalizerOptions& options);
 

@@ -29,7 +29,10 @@ TEST(LocalizerTest, AScanIsProjectedInItsBaseFrame) {
   extrinsic.translation = {0.2, 0.0, 1.0};
   extrinsic.rotation = Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ());
   core::PointCloud cloud;
-  cloud.points = {{2.0f, 0.0f, 0.0f}, {2.0f, 0.0f, -0.95f}, {2.0f, 0.0f, 1.5f}};
+  cloud.points = {{2.0f, 0.0f, 0.0f},
+                  {2.0f, 0.0f, -0.95f},
+                  {2.0f, 0.0f, 1.5f},
+                  {50.0f, 0.0f, 0.0f}};  // beyond max_range_m
   const std::vector<Eigen::Vector2f> band = ProjectScan(cloud, extrinsic, false, options);
   ASSERT_EQ(band.size(), 1u);  // z 1.0 in the base; 0.05 and 2.5 are outside the band
   EXPECT_NEAR(band[0].x(), 0.2f, 1e-5f);

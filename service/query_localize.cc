@@ -98,6 +98,7 @@ void FillLocalizeResponse(const std::string& map, core::Version version,
   response->set_points_used(static_cast<uint32_t>(match.points_used));
   response->set_nodes_scored(static_cast<uint64_t>(match.nodes_scored));
   response->set_angular_step_rad(match.angular_step_rad);
+  response->set_truncated(match.truncated);
 }
 
 }  // namespace

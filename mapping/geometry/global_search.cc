@@ -27,7 +27,7 @@ constexpr double kQuantum = 65535.0;
 constexpr int kCovarianceSteps = 3;
 // Limits of a search's extent (hard, against options or windows that would never finish).
 constexpr int kMaxHeadings = 36000;
-constexpr double kMaxWindowCells = 100000.0;
+constexpr double kMaxWindowCells = 1e8;  // cell indices stay ints
 
 double WrapAngle(double a) { return std::remainder(a, kTwoPi); }
 
@@ -99,6 +99,7 @@ absl::Status ValidateGlobalSearchOptions(const GlobalSearchOptions& o) {
     return bad("ambiguity_ratio must be in (0, 1]");
   }
   if (o.max_points < 1) return bad("max_points must be >= 1");
+  if (o.max_nodes < 0) return bad("max_nodes must be >= 0 (0: no limit)");
   return absl::OkStatus();
 }
 
@@ -300,6 +301,7 @@ class Search {
   Range range_;
   Leaves leaves_;
   int64_t nodes_scored_ = 0;
+  bool truncated_ = false;  // the branch and bound stopped at options.max_nodes
 };
 
 absl::Status CheckWindow(const GlobalSearchWindow& w) {
@@ -350,7 +352,9 @@ absl::Status Search::Place(const std::optional<GlobalSearchWindow>& window) {
     const Eigen::Vector2i c = r.Cell(Eigen::Vector2f(static_cast<float>(window->center.x_m),
                                                      static_cast<float>(window->center.y_m)));
     const int h = static_cast<int>(half);
-    range_ = {c.x() - h, c.x() + h, c.y() - h, c.y() + h};
+    // The robot stands on the grid (it reaches known_radius_m and more beyond every map point).
+    range_ = {std::max(0, c.x() - h), std::min(r.width - 1, c.x() + h), std::max(0, c.y() - h),
+              std::min(r.height - 1, c.y() + h)};
   }
   return absl::OkStatus();
 }
@@ -389,7 +393,7 @@ std::vector<Candidate> Search::Roots() const {
 void Search::Descend(std::vector<Candidate> candidates, int level) {
   std::sort(candidates.begin(), candidates.end(), Better);
   for (const Candidate& c : candidates) {
-    if (static_cast<double>(c.sum) < leaves_.threshold()) return;
+    if (truncated_ || static_cast<double>(c.sum) < leaves_.threshold()) return;
     if (level == 0) {
       leaves_.Offer(c);
       continue;
@@ -407,6 +411,10 @@ void Search::Descend(std::vector<Candidate> candidates, int level) {
       }
     }
     nodes_scored_ += static_cast<int64_t>(children.size());
+    if (options_.max_nodes > 0 && nodes_scored_ >= options_.max_nodes) {
+      truncated_ = true;
+      return;
+    }
     Descend(std::move(children), level - 1);
   }
 }
@@ -471,6 +479,7 @@ Eigen::Matrix3d Search::Covariance(const Candidate& winner) const {
 GlobalMatch Search::Answer() const {
   GlobalMatch match;
   match.nodes_scored = nodes_scored_;
+  match.truncated = truncated_;
   match.angular_step_rad = step_rad_;
   match.points_used = points_.size();
   if (!leaves_.found()) return match;
@@ -492,7 +501,7 @@ GlobalMatch Search::Answer() const {
     match.runner_up = PoseOf(*runner_up);
     match.runner_up_score = static_cast<double>(runner_up->sum) / scale;
   }
-  match.unique = match.score >= options_.min_score &&
+  match.unique = !truncated_ && match.score >= options_.min_score &&
                  match.runner_up_score < options_.ambiguity_ratio * match.score;
   match.covariance = Covariance(best);
   return match;

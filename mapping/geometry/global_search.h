@@ -64,6 +64,11 @@ struct GlobalSearchOptions {
   // dense returns would otherwise outweigh the far structure that tells places apart); beyond
   // this many, those are subsampled (evenly, deterministically) before the search.
   size_t max_points = 600;
+  // Work limit of the branch and bound: once it has scored this many grid poses it stops, and its
+  // answer (the best found so far) is truncated and never unique. 0: no limit. A map that
+  // constrains nothing (a featureless hall) prunes little; a server bounds its calls with it. The
+  // exhaustive search ignores it.
+  int64_t max_nodes = 0;
 };
 
 // INVALID_ARGUMENT naming the field.
@@ -104,7 +109,8 @@ struct PlanarPose {
 };
 
 // Restricts the search to a window around a guess (Query.Localize with a guess); absent: the whole
-// map (every translation of the grid), every heading. A window may reach beyond the grid.
+// map (every translation of the grid), every heading. A window is cut to the grid (the robot
+// stands where the map reaches).
 struct GlobalSearchWindow {
   PlanarPose center;
   double xy_m = 1.0;      // ± in x and y
@@ -126,6 +132,7 @@ struct GlobalMatch {
   // level (Olson 2009: score-weighted second moments of the poses within 3 steps of the winner).
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   int64_t nodes_scored = 0;  // grid poses scored over all levels (the work done)
+  bool truncated = false;    // the search stopped at options.max_nodes (then not unique)
   double angular_step_rad = 0.0;
   size_t points_used = 0;
 };

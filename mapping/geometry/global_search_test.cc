@@ -205,7 +205,8 @@ TEST(GlobalSearchTest, PointsInUnknownSpaceScoreZero) {
   // A wall along x = 0 seen only around it: beyond known_radius_m (0.3 m) is unknown.
   std::vector<Eigen::Vector2f> wall;
   for (int i = 0; i <= 100; ++i) wall.emplace_back(0.0f, 0.05f * static_cast<float>(i));
-  const GlobalGrid grid(wall, {}, options);
+  // One seen point at the robot's position: the grid reaches it.
+  const GlobalGrid grid(wall, {{1.0f, 2.5f}}, options);
   EXPECT_GT(grid.Likelihood({0.0f, 2.0f}), 0.99f);
   EXPECT_EQ(grid.Likelihood({0.5f, 2.0f}), 0.0f);   // unknown
   EXPECT_EQ(grid.Likelihood({50.0f, 2.0f}), 0.0f);  // outside the grid
@@ -305,6 +306,7 @@ TEST(GlobalSearchTest, RejectsBadOptionsNamingTheField) {
       {"distinct_rad", [](GlobalSearchOptions* o) { o->distinct_rad = INFINITY; }},
       {"ambiguity_ratio", [](GlobalSearchOptions* o) { o->ambiguity_ratio = 0.0; }},
       {"max_points", [](GlobalSearchOptions* o) { o->max_points = 0; }},
+      {"max_nodes", [](GlobalSearchOptions* o) { o->max_nodes = -1; }},
   };
   for (const Case& c : cases) {
     GlobalSearchOptions options;
@@ -337,6 +339,28 @@ TEST(GlobalSearchTest, AnEmptyGridIsAFailedPrecondition) {
             absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(BruteForceGlobalSearch(grid, {{1.0f, 0.0f}}, options).status().code(),
             absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(GlobalSearchTest, AWorkLimitTruncatesTheSearchAndItsAnswerIsNotUnique) {
+  GlobalSearchOptions options;
+  const Map map(testing::LShapedRoom(), options);
+  const std::vector<Eigen::Vector2f> scan =
+      map.plan.Scan(3.0, 2.0, 0.3, kScanRangeM, kRayStepRad, 0.005f, 5);
+  const absl::StatusOr<GlobalMatch> full = GlobalSearch(map.grid, scan, options);
+  ASSERT_TRUE(full.ok() && full->unique && !full->truncated);
+  options.max_nodes = full->nodes_scored / 2;
+  const absl::StatusOr<GlobalMatch> cut = GlobalSearch(map.grid, scan, options);
+  ASSERT_TRUE(cut.ok());
+  EXPECT_TRUE(cut->truncated);
+  EXPECT_FALSE(cut->unique);
+  EXPECT_LT(cut->nodes_scored, full->nodes_scored);
+  // A window far bigger than the map is cut to the grid: the same work as no window.
+  const GlobalSearchWindow huge{{6.0, 5.0, 0.0}, 1e4, M_PI};
+  options.max_nodes = 0;
+  const absl::StatusOr<GlobalMatch> windowed = GlobalSearch(map.grid, scan, options, huge);
+  ASSERT_TRUE(windowed.ok());
+  EXPECT_TRUE(windowed->unique);
+  EXPECT_LE(windowed->nodes_scored, 2 * full->nodes_scored);
 }
 
 TEST(GlobalSearchTest, NoPoseReachingTheFloorIsNoAnswer) {
