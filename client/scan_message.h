@@ -37,6 +37,9 @@ struct ScanHeaderFields {
   bool own_odom_frame = false;  // ingest.proto ScanHeader.own_odom_frame
 };
 
+// The encoding facts of `encoded` (codec, version, count, bits, intensity) as sent.
+void EncodingToProto(const core::EncodedCloud& encoded, v1::PointCloudEncoding* out);
+
 // The messages of one scan, in send order. Sets encoding, payload_bytes and payload_crc32 from
 // `encoded`. INVALID_ARGUMENT for an empty payload.
 absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFields& fields,

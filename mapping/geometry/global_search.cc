@@ -27,7 +27,7 @@ constexpr double kQuantum = 65535.0;
 constexpr int kCovarianceSteps = 3;
 // Limits of a search's extent (hard, against options or windows that would never finish).
 constexpr int kMaxHeadings = 36000;
-constexpr double kMaxWindowCells = 100000.0;
+constexpr double kMaxWindowCells = 1e8;  // cell indices stay ints
 
 double WrapAngle(double a) { return std::remainder(a, kTwoPi); }
 
@@ -99,6 +99,7 @@ absl::Status ValidateGlobalSearchOptions(const GlobalSearchOptions& o) {
     return bad("ambiguity_ratio must be in (0, 1]");
   }
   if (o.max_points < 1) return bad("max_points must be >= 1");
+  if (o.max_nodes < 0) return bad("max_nodes must be >= 0 (0: no limit)");
   return absl::OkStatus();
 }
 
@@ -300,6 +301,7 @@ class Search {
   Range range_;
   Leaves leaves_;
   int64_t nodes_scored_ = 0;
+  bool truncated_ = false;  // the branch and bound stopped at options.max_nodes
 };
 
 absl::Status CheckWindow(const GlobalSearchWindow& w) {
@@ -350,7 +352,9 @@ absl::Status Search::Place(const std::optional<GlobalSearchWindow>& window) {
     const Eigen::Vector2i c = r.Cell(Eigen::Vector2f(static_cast<float>(window->center.x_m),
                                                      static_cast<float>(window->center.y_m)));
     const int h = static_cast<int>(half);
-    range_ = {c.x() - h, c.x() + h, c.y() - h, c.y() + h};
+    // The robot stands on the grid (it reaches known_radius_m and more beyond every map point).
+    range_ = {std::max(0, c.x() - h), std::min(r.width - 1, c.x() + h), std::max(0, c.y() - h),
+              std::min(r.height - 1, c.y() + h)};
   }
   return absl::OkStatus();
 }
@@ -389,7 +393,7 @@ std::vector<Candidate> Search::Roots() const {
 void Search::Descend(std::vector<Candidate> candidates, int level) {
   std::sort(candidates.begin(), candidates.end(), Better);
   for (const Candidate& c : candidates) {
-    if (static_cast<double>(c.sum) < leaves_.threshold()) return;
+    if (truncated_ || static_cast<double>(c.sum) < leaves_.threshold()) return;
     if (level == 0) {
       leaves_.Offer(c);
       continue;
@@ -407,6 +411,10 @@ void Search::Descend(std::vector<Candidate> candidates, int level) {
       }
     }
     nodes_scored_ += static_cast<int64_t>(children.size());
+    if (options_.max_nodes > 0 && nodes_scored_ >= options_.max_nodes) {
+      truncated_ = true;
+      return;
+    }
     Descend(std::move(children), level - 1);
   }
 }
@@ -471,6 +479,7 @@ Eigen::Matrix3d Search::Covariance(const Candidate& winner) const {
 GlobalMatch Search::Answer() const {
   GlobalMatch match;
   match.nodes_scored = nodes_scored_;
+  match.truncated = truncated_;
   match.angular_step_rad = step_rad_;
   match.points_used = points_.size();
   if (!leaves_.found()) return match;
@@ -492,18 +501,15 @@ GlobalMatch Search::Answer() const {
     match.runner_up = PoseOf(*runner_up);
     match.runner_up_score = static_cast<double>(runner_up->sum) / scale;
   }
-  match.unique = match.score >= options_.min_score &&
+  match.unique = !truncated_ && match.score >= options_.min_score &&
                  match.runner_up_score < options_.ambiguity_ratio * match.score;
   match.covariance = Covariance(best);
   return match;
 }
 
-// The checks and set-up both searches share; the search itself is `run`.
-template <typename Run>
-absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
-                                      const std::vector<Eigen::Vector2f>& points,
-                                      const GlobalSearchOptions& options,
-                                      const std::optional<GlobalSearchWindow>& window, Run&& run) {
+// What every entry point checks: options, points, the grid and its agreement with the options.
+absl::Status CheckInputs(const GlobalGrid& grid, const std::vector<Eigen::Vector2f>& points,
+                         const GlobalSearchOptions& options) {
   if (absl::Status s = ValidateGlobalSearchOptions(options); !s.ok()) return s;
   if (points.empty()) return absl::InvalidArgumentError("global search: no points");
   for (const Eigen::Vector2f& p : points) {
@@ -520,13 +526,90 @@ absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
     return absl::InvalidArgumentError(absl::StrCat("global search: depth ", options.depth,
                                                    " exceeds the grid's ", impl.levels.size()));
   }
-  Search search(impl, Thin(points, options), options);
+  return absl::OkStatus();
+}
+
+// The set-up both searches share; the search itself is `run`.
+template <typename Run>
+absl::StatusOr<GlobalMatch> RunSearch(const GlobalGrid& grid,
+                                      const std::vector<Eigen::Vector2f>& points,
+                                      const GlobalSearchOptions& options,
+                                      const std::optional<GlobalSearchWindow>& window, Run&& run) {
+  if (absl::Status s = CheckInputs(grid, points, options); !s.ok()) return s;
+  Search search(grid.impl(), Thin(points, options), options);
   if (absl::Status s = search.Place(window); !s.ok()) return s;
   if (!search.empty()) run(search);
   return search.Answer();
 }
 
+// The finest level's likelihood at a continuous cell position, bilinearly interpolated.
+double Interpolated(const Level& finest, const Eigen::Vector2d& u) {
+  const double fx = std::floor(u.x());
+  const double fy = std::floor(u.y());
+  const int x = static_cast<int>(fx);
+  const int y = static_cast<int>(fy);
+  const double ax = u.x() - fx;
+  const double ay = u.y() - fy;
+  return (1 - ay) * ((1 - ax) * finest.At(x, y) + ax * finest.At(x + 1, y)) +
+         ay * ((1 - ax) * finest.At(x, y + 1) + ax * finest.At(x + 1, y + 1));
+}
+
+double InterpolatedScore(const GlobalGrid::Impl& grid, const std::vector<Eigen::Vector2f>& points,
+                         const PlanarPose& pose) {
+  const Eigen::Rotation2D<double> r(pose.yaw_rad);
+  const Eigen::Vector2d t(pose.x_m, pose.y_m);
+  const Eigen::Vector2d origin = grid.raster.origin.cast<double>();
+  double sum = 0.0;
+  for (const Eigen::Vector2f& p : points) {
+    sum +=
+        Interpolated(grid.levels.front(), (r * p.cast<double>() + t - origin) / grid.resolution_m);
+  }
+  return sum / (kQuantum * static_cast<double>(points.size()));
+}
+
 }  // namespace
+
+absl::StatusOr<PlanarPose> RefineGlobalPose(const GlobalGrid& grid,
+                                            const std::vector<Eigen::Vector2f>& points,
+                                            const GlobalSearchOptions& options,
+                                            const PlanarPose& start, double angular_step_rad,
+                                            double* score) {
+  if (absl::Status s = CheckInputs(grid, points, options); !s.ok()) return s;
+  if (!std::isfinite(angular_step_rad) || angular_step_rad < 0.0) {
+    return absl::InvalidArgumentError("global search: angular_step_rad must be finite and >= 0");
+  }
+  constexpr int kHalvings = 4;  // steps 1/2 .. 1/16 of a cell and a heading step
+  const std::vector<Eigen::Vector2f> thinned = Thin(points, options);
+  PlanarPose best = start;
+  double best_score = InterpolatedScore(grid.impl(), thinned, best);
+  double step_m = options.resolution_m / 2;
+  double step_rad = angular_step_rad / 2;
+  for (int level = 0; level < kHalvings; ++level, step_m /= 2, step_rad /= 2) {
+    for (bool moved = true; moved;) {
+      moved = false;
+      for (const Eigen::Vector3d& d :
+           {Eigen::Vector3d(step_m, 0, 0), Eigen::Vector3d(-step_m, 0, 0),
+            Eigen::Vector3d(0, step_m, 0), Eigen::Vector3d(0, -step_m, 0),
+            Eigen::Vector3d(0, 0, step_rad), Eigen::Vector3d(0, 0, -step_rad)}) {
+        const PlanarPose next{best.x_m + d.x(), best.y_m + d.y(), best.yaw_rad + d.z()};
+        if (std::abs(next.x_m - start.x_m) > options.resolution_m ||
+            std::abs(next.y_m - start.y_m) > options.resolution_m ||
+            std::abs(next.yaw_rad - start.yaw_rad) > angular_step_rad) {
+          continue;
+        }
+        const double s = InterpolatedScore(grid.impl(), thinned, next);
+        if (s > best_score) {
+          best = next;
+          best_score = s;
+          moved = true;
+        }
+      }
+    }
+  }
+  best.yaw_rad = WrapAngle(best.yaw_rad);
+  if (score != nullptr) *score = best_score;
+  return best;
+}
 
 absl::StatusOr<GlobalMatch> GlobalSearch(const GlobalGrid& grid,
                                          const std::vector<Eigen::Vector2f>& points,
