@@ -81,6 +81,8 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
       nlohmann::json::parse(ReadAll(base / "a" / "labels" / "surfaces.json"));
   EXPECT_EQ(legend["surfaces"][0], "structure");
   EXPECT_EQ(legend["surfaces"].size(), 1 + objects.size());
+  const nlohmann::json info = nlohmann::json::parse(ReadAll(base / "a" / "simulation.json"));
+  EXPECT_EQ(info["odom_frame"], "map");
   EXPECT_FALSE(fs::exists(base / "a" / "people.json"));  // people stand still unless asked
   fs::remove_all(base);
 }

@@ -75,7 +75,8 @@ struct SimulateArgs {
   int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
-  std::string start_offset;               // "dx,dy,dyaw_deg", empty: none
+  std::string start_offset;  // "dx,dy,dyaw_deg", empty: none
+  std::string odom_origin = "map";
   std::string keyframes;                  // "metres,degrees", empty: every frame
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
@@ -118,7 +119,8 @@ absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
   return first_error;
 }
 
-absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
+// The sensor, its mode and its model's options of `args` into args.options.
+absl::Status ApplySensorArgs(SimulateArgs& args, bool stops_given, bool frames_given) {
   absl::StatusOr<SensorType> sensor = ParseSensorType(args.sensor);
   if (!sensor.ok()) return sensor.status();
   SimulationOptions& o = args.options;
@@ -146,6 +148,16 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   } else if (args.low_amplitude != "noise") {
     return absl::InvalidArgumentError("--low-amplitude must be drop or noise");
   }
+  if (args.mixed_pixel_probability >= 0.0) {
+    o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
+    o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
+  }
+  return absl::OkStatus();
+}
+
+// The odometry's and the route's options of `args` into args.options.
+absl::Status ApplyMotionArgs(SimulateArgs& args) {
+  SimulationOptions& o = args.options;
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
   if (!args.start_offset.empty()) {
     double v[3] = {0.0, 0.0, 0.0};
@@ -158,6 +170,9 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.odometry.start_offset_y_m = v[1];
     o.odometry.start_offset_yaw_rad = v[2] * M_PI / 180.0;
   }
+  absl::StatusOr<OdometryOrigin> origin = ParseOdometryOrigin(args.odom_origin);
+  if (!origin.ok()) return origin.status();
+  o.odom_origin = *origin;
   if (!args.keyframes.empty()) {
     double v[2] = {0.0, 0.0};  // metres, degrees
     if (!ParseNumbers(args.keyframes, 2, v) || !(v[0] >= 0.0) || !(v[1] >= 0.0)) {
@@ -167,10 +182,13 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.keyframe_spacing_m = v[0];
     o.keyframe_spacing_rad = v[1] * M_PI / 180.0;
   }
-  if (args.mixed_pixel_probability >= 0.0) {
-    o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
-    o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
-  }
+  return absl::OkStatus();
+}
+
+absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
+  if (absl::Status s = ApplySensorArgs(args, stops_given, frames_given); !s.ok()) return s;
+  if (absl::Status s = ApplyMotionArgs(args); !s.ok()) return s;
+  const SimulationOptions& o = args.options;
   if (args.scene.empty()) {
     return absl::NotFoundError(
         absl::StrCat("simulate: no --scene given and no scenes directory found (looked in ",
@@ -257,6 +275,11 @@ void AddSimulateCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--odom-start-offset", args->start_offset,
                   "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
+  cmd->add_option("--odom-origin", args->odom_origin,
+                  "map: odometry starts at the true start (the map frame); own: at the robot's "
+                  "own origin (identity), as a robot that boots not knowing where it is")
+      ->check(CLI::IsMember({"map", "own"}))
+      ->capture_default_str();
   cmd->add_option("--threads", o.num_threads, "ray casting threads (0: all cores)")
       ->capture_default_str();
   cmd->callback([args, stops, frames] {

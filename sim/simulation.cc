@@ -38,6 +38,17 @@ std::string SensorTypeName(SensorType type) {
   return type == SensorType::kLms200 ? "lms200" : "sr4000";
 }
 
+absl::StatusOr<OdometryOrigin> ParseOdometryOrigin(const std::string& name) {
+  if (name == "map") return OdometryOrigin::kMap;
+  if (name == "own") return OdometryOrigin::kOwn;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown odometry origin '", name, "' (map | own)"));
+}
+
+std::string OdometryOriginName(OdometryOrigin origin) {
+  return origin == OdometryOrigin::kMap ? "map" : "own";
+}
+
 absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
                                                              const SimulationOptions& options) {
   if (options.mode == RunMode::kStopAndScan && options.stops < 1) {
@@ -54,6 +65,13 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
         absl::StrCat("rate_hz must be in [10, 30], got ", options.rate_hz));
   }
   if (options.robot < 0) return absl::InvalidArgumentError("robot must be >= 0");
+  const OdometryOptions& odo = options.odometry;
+  if (options.odom_origin == OdometryOrigin::kOwn &&
+      (odo.start_offset_x_m != 0.0 || odo.start_offset_y_m != 0.0 ||
+       odo.start_offset_yaw_rad != 0.0)) {
+    return absl::InvalidArgumentError(
+        "an odometry start offset is for a map origin (the own origin starts at identity)");
+  }
   std::unique_ptr<Simulator> sim(new Simulator());
   sim->options_ = options;
   absl::StatusOr<SceneGeometry> geometry = BuildSceneGeometry(scene);
@@ -117,8 +135,9 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
       t_of_scan.push_back(t);
     }
   }
+  // The own origin: the same increments composed from identity instead of the true start.
   OdometrySimulator odometry(
-      options_.odometry, path.At(0.0),
+      options_.odometry, options_.odom_origin == OdometryOrigin::kOwn ? Pose2D{} : path.At(0.0),
       MixSeed(options_.seed, kOdometryStream, static_cast<uint64_t>(options_.robot)));
   double s_done = 0.0;
   Pose2D previous = path.At(0.0);

@@ -25,9 +25,15 @@ namespace hybridmap::sim {
 
 enum class SensorType { kLms200, kSr4000 };
 enum class RunMode { kStopAndScan, kContinuous };
+// Where the odometry starts: at the true start in the map frame (the ground-truth frame), or at
+// the robot's own origin (identity: x = y = yaw = 0), as a robot that boots without knowing
+// where it is in the map.
+enum class OdometryOrigin { kMap, kOwn };
 
 absl::StatusOr<SensorType> ParseSensorType(const std::string& name);  // "lms200" | "sr4000"
 std::string SensorTypeName(SensorType type);
+absl::StatusOr<OdometryOrigin> ParseOdometryOrigin(const std::string& name);  // "map" | "own"
+std::string OdometryOriginName(OdometryOrigin origin);
 
 struct SimulationOptions {
   SensorType sensor = SensorType::kLms200;
@@ -49,6 +55,10 @@ struct SimulationOptions {
   double keyframe_spacing_rad = 0.0;
   int num_threads = 0;  // ray casting threads (0: all cores)
   OdometryOptions odometry;
+  // kOwn: odometry(i) = truth(0)⁻¹ ∘ (the kMap run's odometry(i)), the same drift; the truth
+  // stays in the map frame. Not with a start offset (odometry.start_offset_*), which is a map
+  // origin's.
+  OdometryOrigin odom_origin = OdometryOrigin::kMap;
   Lms200Options lms200;
   Sr4000Options sr4000;
   // Continuous runs: a fixed horizontal 2D laser beside the main sensor, as on the SR4000
@@ -69,7 +79,7 @@ inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at thi
 struct SimulatedScan {
   int index = 0;
   int64_t stamp_ns = 0;
-  core::Pose odometry;     // map ← base from drifting odometry
+  core::Pose odometry;     // odom ← base from drifting odometry (odom = map with kMap origin)
   core::Pose truth;        // map ← base, true
   core::PointCloud cloud;  // sensor frame
   // Per point: the surface it came from (index into Simulator::surface_ids()), or

@@ -328,6 +328,50 @@ TEST(SimulationTest, PlanarLaserScansAHorizontalFanAtItsMountHeight) {
   EXPECT_EQ(Simulator::Create(*scene, stops).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(SimulationTest, OwnOriginOdometryIsTheMapRunsSeenFromTheTrueStart) {
+  // Same seed: own(i) composed with the true start is the map-origin run's odometry(i); the
+  // truth and the scans' bytes do not change. Both modes, the laser too.
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions stops = SmallRun(SensorType::kLms200, 4);
+  stops.robot = 2;
+  SimulationOptions frames = SmallRun(SensorType::kSr4000, 4);
+  frames.frames = 40;
+  frames.planar_laser = true;
+  for (const SimulationOptions& map_options : {stops, frames}) {
+    SimulationOptions own_options = map_options;
+    own_options.odom_origin = OdometryOrigin::kOwn;
+    auto map = Simulator::Create(*scene, map_options), own = Simulator::Create(*scene, own_options);
+    ASSERT_TRUE(map.ok() && own.ok()) << own.status();
+    ASSERT_EQ((*own)->num_scans(), (*map)->num_scans());
+    const core::Pose start = (*map)->truth(0);
+    EXPECT_GT(start.translation.norm(), 1.0);  // the test means something
+    EXPECT_NEAR((*own)->odometry(0).translation.norm(), 0.0, 1e-12);
+    for (int i = 0; i < (*own)->num_scans(); ++i) {
+      const core::Pose composed = start * (*own)->odometry(i);
+      EXPECT_NEAR((composed.translation - (*map)->odometry(i).translation).norm(), 0.0, 1e-9) << i;
+      EXPECT_NEAR(composed.rotation.angularDistance((*map)->odometry(i).rotation), 0.0, 1e-9) << i;
+      EXPECT_EQ((*own)->truth(i).translation, (*map)->truth(i).translation);
+      EXPECT_EQ((*own)->stamp_ns(i), (*map)->stamp_ns(i));
+    }
+    const int last = (*own)->num_scans() - 1;
+    auto a = (*map)->Scan(last), b = (*own)->Scan(last);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(a->cloud.points, b->cloud.points);
+    EXPECT_EQ(a->labels, b->labels);
+    if ((*own)->has_planar_laser()) {
+      auto laser = (*own)->LaserScan(last);
+      ASSERT_TRUE(laser.ok());
+      EXPECT_EQ(laser->odometry.translation, b->odometry.translation);
+    }
+  }
+  // A start offset belongs to a map origin.
+  SimulationOptions offset = stops;
+  offset.odom_origin = OdometryOrigin::kOwn;
+  offset.odometry.start_offset_x_m = 0.5;
+  EXPECT_EQ(Simulator::Create(*scene, offset).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
   // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
   OdometryOptions o;
