@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace hybridmap::sim {
 
@@ -42,6 +43,22 @@ Pose2D PathFollower::At(double s) const {
   }
   const Eigen::Vector2d d = PointAt(ahead) - PointAt(back);
   return {p.x(), p.y(), d.norm() > 1e-9 ? std::atan2(d.y(), d.x()) : 0.0};
+}
+
+RouteMotion::RouteMotion(PathFollower path, std::vector<Knot> knots)
+    : path_(std::move(path)), knots_(std::move(knots)) {}
+
+Pose2D RouteMotion::At(int64_t stamp_ns) const {
+  const auto later =
+      std::upper_bound(knots_.begin(), knots_.end(), stamp_ns,
+                       [](int64_t stamp, const Knot& knot) { return stamp < knot.stamp_ns; });
+  if (later == knots_.begin()) return path_.At(knots_.front().s_m);
+  if (later == knots_.end()) return path_.At(knots_.back().s_m);
+  const Knot& a = *(later - 1);
+  const Knot& b = *later;
+  const double f =
+      static_cast<double>(stamp_ns - a.stamp_ns) / static_cast<double>(b.stamp_ns - a.stamp_ns);
+  return path_.At(a.s_m + f * (b.s_m - a.s_m));
 }
 
 OdometrySimulator::OdometrySimulator(const OdometryOptions& options, const Pose2D& start,

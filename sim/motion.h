@@ -36,6 +36,24 @@ class PathFollower {
   std::vector<double> cumulative_;
 };
 
+// Where a robot truly is at any time stamp: its arc length along a route, linear in time between
+// knots (stamp_ns, s_m) in increasing stamp order (driving, or standing where s does not change),
+// held before the first knot and after the last. What another robot of a fleet sees.
+class RouteMotion {
+ public:
+  struct Knot {
+    int64_t stamp_ns = 0;
+    double s_m = 0.0;
+  };
+  RouteMotion(PathFollower path, std::vector<Knot> knots);  // knots not empty
+  Pose2D At(int64_t stamp_ns) const;
+  const std::vector<Knot>& knots() const { return knots_; }
+
+ private:
+  PathFollower path_;
+  std::vector<Knot> knots_;
+};
+
 // Odometry error model. Each run draws a sign for a systematic scale error and a systematic yaw
 // drift (so the defaults give about 2 % of distance and 1°/m), plus a random walk whose variance
 // grows with distance (independent of how finely the motion is stepped).

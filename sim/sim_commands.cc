@@ -211,6 +211,42 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   return WriteRun(**simulator, o, args.scene, args.out);
 }
 
+// --robot, --start-at, --reverse, --length: which route and which part of it.
+void AddRouteOptions(CLI::App* cmd, SimulationOptions& o) {
+  cmd->add_option("--robot", o.robot, "which route of the scene (0: robot.path)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--start-at", o.start_at_m,
+                  "start this many metres along the route (from its end with --reverse)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_flag("--reverse", o.reverse, "drive the route backwards, from its end");
+  cmd->add_option("--length", o.length_m,
+                  "cover only this many metres of the route from the start (0: to its end)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+}
+
+// --odom-*: the odometry's error model and origin.
+void AddOdometryOptions(CLI::App* cmd, SimulateArgs& a) {
+  SimulationOptions& o = a.options;
+  cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
+      ->capture_default_str();
+  cmd->add_option("--odom-yaw-drift", a.yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
+      ->capture_default_str();
+  cmd->add_option("--odom-slip-every", o.odometry.slip_every_m,
+                  "odometry: a wheel slip (10 cm, 3°) on average every this many metres (0: none)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--odom-start-offset", a.start_offset,
+                  "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
+  cmd->add_option("--odom-origin", a.odom_origin,
+                  "map: odometry starts at the true start (the map frame); own: at the robot's "
+                  "own origin (identity), as a robot that boots not knowing where it is")
+      ->check(CLI::IsMember({"map", "own"}))
+      ->capture_default_str();
+}
+
 }  // namespace
 
 void AddSimulateCommand(CLI::App& app) {
@@ -247,9 +283,6 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_option("--speed", o.speed_m_s, "continuous: speed, m/s (0: cover the route)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  cmd->add_option("--robot", o.robot, "which route of the scene (0: robot.path)")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
   cmd->add_flag("--people", o.people, "move the scene's people");
   cmd->add_option("--keyframes", args->keyframes,
                   "continuous: keep only keyframes, a frame per METRES,DEGREES of odometry motion "
@@ -265,21 +298,8 @@ void AddSimulateCommand(CLI::App& app) {
                   "chance that a ray at a depth edge returns a range between the two surfaces "
                   "(default: the sensor's, 0.5)")
       ->check(CLI::Range(0.0, 1.0));
-  cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
-      ->capture_default_str();
-  cmd->add_option("--odom-yaw-drift", args->yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
-      ->capture_default_str();
-  cmd->add_option("--odom-slip-every", o.odometry.slip_every_m,
-                  "odometry: a wheel slip (10 cm, 3°) on average every this many metres (0: none)")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
-  cmd->add_option("--odom-start-offset", args->start_offset,
-                  "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
-  cmd->add_option("--odom-origin", args->odom_origin,
-                  "map: odometry starts at the true start (the map frame); own: at the robot's "
-                  "own origin (identity), as a robot that boots not knowing where it is")
-      ->check(CLI::IsMember({"map", "own"}))
-      ->capture_default_str();
+  AddRouteOptions(cmd, o);
+  AddOdometryOptions(cmd, *args);
   cmd->add_option("--threads", o.num_threads, "ray casting threads (0: all cores)")
       ->capture_default_str();
   cmd->callback([args, stops, frames] {

@@ -26,6 +26,56 @@ uint64_t MixSeed(uint64_t seed, uint64_t stream, uint64_t a, uint64_t b = 0) {
 
 int64_t SecondsToNs(double s) { return static_cast<int64_t>(std::llround(s * 1e9)); }
 
+// The route robot `options.robot` drives (0: robot.path, k: extra_paths[(k-1) mod n]), reversed
+// with options.reverse.
+absl::StatusOr<std::vector<Eigen::Vector2d>> RobotRoute(const Scene& scene,
+                                                        const SimulationOptions& options) {
+  std::vector<Eigen::Vector2d> route = scene.robot_path;
+  if (options.robot > 0) {
+    if (scene.extra_robot_paths.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("robot ", options.robot, ": the scene has no robot.extra_paths"));
+    }
+    route = scene.extra_robot_paths[static_cast<size_t>(options.robot - 1) %
+                                    scene.extra_robot_paths.size()];
+  }
+  if (options.reverse) std::reverse(route.begin(), route.end());
+  return route;
+}
+
+// The arc length (from s0, over `length`) and time (s from the run's start) of every scan, and
+// the knots of the robot's motion (stamps from options.start_stamp_ns): stop-and-scan drives
+// at stop_speed_m_s and stands scan_duration_s at each stop (its scan stamped on arrival);
+// continuous drives at one speed, covering `length` in the run unless speed_m_s is given.
+void PlanScans(const SimulationOptions& options, double s0, double length,
+               std::vector<double>* s_of_scan, std::vector<double>* t_of_scan,
+               std::vector<RouteMotion::Knot>* knots) {
+  const auto stamp = [&](double t) { return options.start_stamp_ns + SecondsToNs(t); };
+  if (options.mode == RunMode::kStopAndScan) {
+    for (int i = 0; i < options.stops; ++i) {
+      const double s = s0 + (options.stops == 1 ? 0.0 : length * i / (options.stops - 1));
+      const double t = (s - s0) / options.stop_speed_m_s + i * options.scan_duration_s;
+      s_of_scan->push_back(s);
+      t_of_scan->push_back(t);
+      knots->push_back({stamp(t), s});
+      knots->push_back({stamp(t + options.scan_duration_s), s});
+    }
+    return;
+  }
+  const double duration = options.frames / options.rate_hz;
+  const double speed = options.speed_m_s > 0.0
+                           ? options.speed_m_s
+                           : std::min(kMaxContinuousSpeedMS,
+                                      length / std::max(duration - 1.0 / options.rate_hz, 1e-9));
+  for (int i = 0; i < options.frames; ++i) {
+    const double t = i / options.rate_hz;
+    s_of_scan->push_back(s0 + std::min(length, speed * t));
+    t_of_scan->push_back(t);
+  }
+  knots->push_back({stamp(0.0), s0});
+  if (length > 0.0 && speed > 0.0) knots->push_back({stamp(length / speed), s0 + length});
+}
+
 }  // namespace
 
 absl::StatusOr<SensorType> ParseSensorType(const std::string& name) {
@@ -104,43 +154,26 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
 }
 
 absl::Status Simulator::PlanTrajectory(const Scene& scene) {
-  const std::vector<Eigen::Vector2d>* route = &scene.robot_path;
-  if (options_.robot > 0) {
-    if (scene.extra_robot_paths.empty()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("robot ", options_.robot, ": the scene has no robot.extra_paths"));
-    }
-    route = &scene.extra_robot_paths[static_cast<size_t>(options_.robot - 1) %
-                                     scene.extra_robot_paths.size()];
+  absl::StatusOr<std::vector<Eigen::Vector2d>> route = RobotRoute(scene, options_);
+  if (!route.ok()) return route.status();
+  const PathFollower path(*std::move(route));
+  const double total = path.length_m();
+  const double s0 = options_.start_at_m;
+  if (!(s0 >= 0.0) || (s0 >= total && s0 > 0.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("start_at_m must be in [0, ", total, ") (the route's length), got ", s0));
   }
-  const PathFollower path(*route);
-  const double length = path.length_m();
-  // Arc length and time of every scan.
-  std::vector<double> s_of_scan, t_of_scan;
-  if (options_.mode == RunMode::kStopAndScan) {
-    for (int i = 0; i < options_.stops; ++i) {
-      const double s = options_.stops == 1 ? 0.0 : length * i / (options_.stops - 1);
-      s_of_scan.push_back(s);
-      t_of_scan.push_back(s / options_.stop_speed_m_s + i * options_.scan_duration_s);
-    }
-  } else {
-    const double duration = options_.frames / options_.rate_hz;
-    const double speed = options_.speed_m_s > 0.0
-                             ? options_.speed_m_s
-                             : std::min(kMaxContinuousSpeedMS,
-                                        length / std::max(duration - 1.0 / options_.rate_hz, 1e-9));
-    for (int i = 0; i < options_.frames; ++i) {
-      const double t = i / options_.rate_hz;
-      s_of_scan.push_back(std::min(length, speed * t));
-      t_of_scan.push_back(t);
-    }
-  }
-  // The own origin: the same increments composed from identity instead of the true start.
+  if (!(options_.length_m >= 0.0)) return absl::InvalidArgumentError("length_m must be >= 0");
+  const double length =
+      options_.length_m > 0.0 ? std::min(options_.length_m, total - s0) : total - s0;
+  std::vector<double> s_of_scan, t_of_scan;  // arc length and time of every scan
+  std::vector<RouteMotion::Knot> knots;
+  PlanScans(options_, s0, length, &s_of_scan, &t_of_scan, &knots);
   OdometrySimulator odometry(
-      options_.odometry, options_.odom_origin == OdometryOrigin::kOwn ? Pose2D{} : path.At(0.0),
+      options_.odometry, options_.odom_origin == OdometryOrigin::kOwn ? Pose2D{} : path.At(s0),
       MixSeed(options_.seed, kOdometryStream, static_cast<uint64_t>(options_.robot)));
-  double s_done = 0.0;
-  Pose2D previous = path.At(0.0);
+  double s_done = s0;
+  Pose2D previous = path.At(s0);
   for (size_t i = 0; i < s_of_scan.size(); ++i) {
     // Integrate odometry along the route in small steps up to this scan.
     while (s_done < s_of_scan[i]) {
@@ -153,6 +186,7 @@ absl::Status Simulator::PlanTrajectory(const Scene& scene) {
     odometry_.push_back(odometry.pose().To3D());
     stamps_ns_.push_back(options_.start_stamp_ns + SecondsToNs(t_of_scan[i]));
   }
+  motion_ = std::make_unique<RouteMotion>(path, std::move(knots));
   if (options_.mode == RunMode::kContinuous &&
       (options_.keyframe_spacing_m > 0.0 || options_.keyframe_spacing_rad > 0.0)) {
     KeepKeyframes();

@@ -47,6 +47,16 @@ struct SimulationOptions {
   double stop_speed_m_s = 0.5;  // stop-and-scan: driving speed between stops (time stamps)
   double scan_duration_s = 10.0;  // stop-and-scan: time standing at each stop
   int64_t start_stamp_ns = 1'000'000'000;
+  // The stamp at which the scene's people start walking: a fleet's shared clock (0: the run's
+  // start_stamp_ns).
+  int64_t clock_start_ns = 0;
+  // Where the run starts and how much of the route it covers: from start_at_m along the route
+  // (along the reversed route, from its end, with `reverse`: the robot drives it backwards), to
+  // the route's end or length_m further (0: to the end). Stops are spread evenly over that part,
+  // ends included; a continuous run covers it.
+  double start_at_m = 0.0;
+  bool reverse = false;
+  double length_m = 0.0;
   bool people = false;  // move the scene's people
   // Continuous: keep only keyframes, as a robot that sends a scan per metre or per 30° does: a
   // frame whose odometry moved keyframe_spacing_m or turned keyframe_spacing_rad since the last
@@ -100,10 +110,17 @@ class Simulator {
   int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
   const core::Pose& truth(int i) const { return truth_[static_cast<size_t>(i)]; }
   const core::Pose& odometry(int i) const { return odometry_[static_cast<size_t>(i)]; }
-  // Seconds since the run's start (where the people are: PersonPosition(people()[k], time_s(i))).
+  // Seconds since the clock's start (SimulationOptions::clock_start_ns, by default the run's):
+  // where the people are, PersonPosition(people()[k], time_s(i)).
   double time_s(int i) const {
-    return static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+    return static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - clock_start_ns()) * 1e-9;
   }
+  int64_t clock_start_ns() const {
+    return options_.clock_start_ns != 0 ? options_.clock_start_ns : options_.start_stamp_ns;
+  }
+  // Where the robot truly is at any stamp (standing at its start before the run, at its last
+  // pose after it): truth(i) == motion().At(stamp_ns(i)).To3D().
+  const RouteMotion& motion() const { return *motion_; }
   // The people that move in this run (none without SimulationOptions::people).
   const std::vector<Person>& people() const { return people_; }
 
@@ -140,6 +157,7 @@ class Simulator {
   std::vector<int64_t> stamps_ns_;
   std::vector<core::Pose> truth_;
   std::vector<core::Pose> odometry_;
+  std::unique_ptr<RouteMotion> motion_;
 };
 
 }  // namespace hybridmap::sim

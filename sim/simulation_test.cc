@@ -372,6 +372,79 @@ TEST(SimulationTest, OwnOriginOdometryIsTheMapRunsSeenFromTheTrueStart) {
   EXPECT_EQ(Simulator::Create(*scene, offset).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(SimulationTest, StartAtReverseAndLengthChooseThePartOfTheRoute) {
+  // The lab's route 0 begins (1.5, 1.25) → (8, 1.25) east along the corridor (docs/simulator.md).
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  const PathFollower route(scene->robot_path);
+  std::vector<Eigen::Vector2d> backwards(scene->robot_path.rbegin(), scene->robot_path.rend());
+  const PathFollower reversed(backwards);
+  for (const RunMode mode : {RunMode::kStopAndScan, RunMode::kContinuous}) {
+    SimulationOptions o = SmallRun(SensorType::kLms200, 2);
+    o.mode = mode;
+    o.stops = 4;
+    o.frames = 300;  // at most 1.2 m/s: the rest of the route in 30 s
+    o.start_at_m = 2.0;
+    auto rest = Simulator::Create(*scene, o);
+    ASSERT_TRUE(rest.ok()) << rest.status();
+    const Pose2D start = route.At(2.0), end = route.At(route.length_m());
+    EXPECT_NEAR(((*rest)->truth(0).translation.head<2>() - Eigen::Vector2d(3.5, 1.25)).norm(), 0,
+                1e-9);
+    const int last = (*rest)->num_scans() - 1;
+    EXPECT_NEAR(((*rest)->truth(last).translation.head<2>() - Eigen::Vector2d(end.x, end.y)).norm(),
+                0.0, 1e-9);
+    EXPECT_EQ((*rest)->odometry(0).translation, (*rest)->truth(0).translation);
+    EXPECT_NEAR(Eigen::AngleAxisd((*rest)->truth(0).rotation).angle(), std::abs(start.yaw_rad),
+                1e-9);
+    // 6 m from there, driven backwards from the route's end.
+    o.start_at_m = 1.0;
+    o.length_m = 6.0;
+    o.reverse = true;
+    auto part = Simulator::Create(*scene, o);
+    ASSERT_TRUE(part.ok());
+    const int n = (*part)->num_scans();
+    const Pose2D from = reversed.At(1.0), to = reversed.At(7.0);
+    EXPECT_NEAR(((*part)->truth(0).translation.head<2>() - Eigen::Vector2d(from.x, from.y)).norm(),
+                0.0, 1e-9);
+    EXPECT_NEAR(((*part)->truth(n - 1).translation.head<2>() - Eigen::Vector2d(to.x, to.y)).norm(),
+                0.0, 1e-9);
+    // Heading along the reversed route: opposite to the forward route's at the same place.
+    const Pose2D forward = route.At(route.length_m() - 3.0), backward = reversed.At(3.0);
+    EXPECT_NEAR(std::abs(core::WrapAngle(forward.yaw_rad - backward.yaw_rad)), M_PI, 1e-6);
+    // The true pose at any stamp: the scans' truth at theirs; held before and after the run.
+    for (int i = 0; i < n; ++i) {
+      const Pose2D at = (*part)->motion().At((*part)->stamp_ns(i));
+      EXPECT_NEAR((at.To3D().translation - (*part)->truth(i).translation).norm(), 0.0, 1e-6) << i;
+    }
+    const Pose2D before = (*part)->motion().At(0), after = (*part)->motion().At(int64_t{1} << 60);
+    EXPECT_NEAR(before.x, from.x, 1e-9);
+    EXPECT_NEAR(after.y, to.y, 1e-9);
+    // Deterministic.
+    auto again = Simulator::Create(*scene, o);
+    ASSERT_TRUE(again.ok());
+    auto a = (*part)->Scan(n - 1), b = (*again)->Scan(n - 1);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(Bytes(*a), Bytes(*b));
+    o.start_at_m = 1000.0;
+    EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
+  }
+}
+
+TEST(SimulationTest, StopAndScanMotionStandsAtEachStopThenDrives) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kLms200, 2);
+  o.stops = 3;
+  o.length_m = 4.0;  // along the corridor: stops 2 m apart
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  // Stop 0 at t = 1 s, standing 10 s, then 4 s to the next stop at 0.5 m/s.
+  EXPECT_EQ((*sim)->stamp_ns(1), 1'000'000'000 + 14'000'000'000);
+  EXPECT_NEAR((*sim)->motion().At(6'000'000'000).x, 1.5, 1e-9);   // standing at stop 0
+  EXPECT_NEAR((*sim)->motion().At(13'000'000'000).x, 2.5, 1e-9);  // halfway to stop 1
+  EXPECT_NEAR((*sim)->motion().At(20'000'000'000).x, 3.5, 1e-9);  // standing at stop 1
+}
+
 TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
   // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
   OdometryOptions o;
