@@ -445,6 +445,65 @@ TEST(SimulationTest, StopAndScanMotionStandsAtEachStopThenDrives) {
   EXPECT_NEAR((*sim)->motion().At(20'000'000'000).x, 3.5, 1e-9);  // standing at stop 1
 }
 
+TEST(TwinRoomsTest, TheTwoRoomsLookTheSameFromInsideAndTheRouteLeavesIntoTheCorridor) {
+  absl::StatusOr<Scene> scene = LoadScene(HYBRIDMAP_SIM_DIR "/scenes/twin_rooms.json");
+  ASSERT_TRUE(scene.ok()) << scene.status();
+  ASSERT_EQ(scene->extra_robot_paths.size(), 2u);
+  // The same models at the same poses, room B 8 m east of room A.
+  std::map<std::string, const PlacedObject*> by_id;
+  for (const PlacedObject& o : scene->objects) by_id[o.id] = &o;
+  size_t pairs = 0;
+  for (const PlacedObject& a : scene->objects) {
+    if (a.id.rfind("room_a_", 0) != 0) continue;
+    const PlacedObject* b = by_id["room_b_" + a.id.substr(7)];
+    ASSERT_NE(b, nullptr) << a.id;
+    EXPECT_EQ(b->model_id, a.model_id);
+    EXPECT_NEAR((b->position - a.position - Eigen::Vector3d(8, 0, 0)).norm(), 0.0, 1e-9) << a.id;
+    EXPECT_EQ(b->yaw_rad, a.yaw_rad);
+    ++pairs;
+  }
+  EXPECT_EQ(2 * pairs, scene->objects.size());
+  EXPECT_GE(pairs, 8u);
+  // Route 0 starts in room A; route 2 is its loop in room B: the same relative pose, and (but
+  // for the rays that leave through the doorway) the same ranges.
+  SimulationOptions o = SmallRun(SensorType::kLms200, 1);
+  o.people = false;
+  o.stops = 6;
+  auto in_a = Simulator::Create(*scene, o);
+  o.robot = 2;
+  auto in_b = Simulator::Create(*scene, o);
+  ASSERT_TRUE(in_a.ok() && in_b.ok()) << in_a.status();
+  EXPECT_NEAR(((*in_b)->truth(0).translation - (*in_a)->truth(0).translation).x(), 8.0, 1e-9);
+  std::vector<RayHit> a, b;
+  ASSERT_TRUE((*in_a)->CastScan(0, &a).ok());
+  ASSERT_TRUE((*in_b)->CastScan(0, &b).ok());
+  ASSERT_EQ(a.size(), b.size());
+  size_t same = 0;
+  for (size_t i = 0; i < a.size(); ++i)
+    same += std::abs(a[i].range_m - b[i].range_m) < 1e-3 ? 1 : 0;
+  EXPECT_GT(static_cast<double>(same) / static_cast<double>(a.size()), 0.99);
+  // The route leaves room A (x < 8, y > 2.5) through its doorway into the corridor (y < 2.5);
+  // every stop's scan is a closed scene's.
+  const int last = (*in_a)->num_scans() - 1;
+  EXPECT_LT((*in_a)->truth(0).translation.x(), 8.0);
+  EXPECT_GT((*in_a)->truth(0).translation.y(), 2.5);
+  EXPECT_LT((*in_a)->truth(last).translation.y(), 2.5);
+  auto scan = (*in_a)->Scan(last);
+  ASSERT_TRUE(scan.ok());
+  EXPECT_GT(scan->cloud.size(), 120000u);
+  // The mapping robot (route 1) covers both rooms and the corridor's branch.
+  SimulationOptions mapper = SmallRun(SensorType::kSr4000, 1);
+  mapper.robot = 1;
+  mapper.frames = 700;  // 74 m at 1.2 m/s
+  mapper.odom_origin = OdometryOrigin::kOwn;
+  auto sim = Simulator::Create(*scene, mapper);
+  ASSERT_TRUE(sim.ok()) << sim.status();
+  auto frame = (*sim)->Scan(699);
+  ASSERT_TRUE(frame.ok());
+  EXPECT_GT(frame->cloud.size(), 10000u);
+  EXPECT_GT((*sim)->truth(699).translation.y(), 10.0);  // the branch's dead end
+}
+
 TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
   // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
   OdometryOptions o;
