@@ -34,6 +34,7 @@ hybridmap_set_warnings(hybridmap_sim_signatures)
 # Live streaming (`--server`) goes through the client library.
 add_library(hybridmap_sim_commands STATIC
   run_writer.cc
+  fleet.cc
   live_stream.cc
   sim_commands.cc)
 target_link_libraries(hybridmap_sim_commands
@@ -49,7 +50,7 @@ hybridmap_set_warnings(hybridmap-sim)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME sim_test
     SOURCES mesh_test.cc model_library_test.cc sensors_test.cc simulation_test.cc run_writer_test.cc
-            live_stream_test.cc
+            live_stream_test.cc fleet_test.cc
     LIBS hybridmap_sim hybridmap_sim_commands hybridmap_io nlohmann_json::nlohmann_json
     TIMEOUT 60)
   target_compile_definitions(sim_test PRIVATE

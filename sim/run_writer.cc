@@ -18,10 +18,7 @@ using nlohmann::json;
 constexpr char kLabelsDir[] = "labels";
 
 absl::Status WriteText(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-  if (!out.good()) return absl::InternalError(absl::StrCat("cannot write ", path.string()));
-  return absl::OkStatus();
+  return WriteTextFile(path.string(), text);
 }
 
 // Sizes come from float metadata: printed to 0.01 mm, not as 0.4000000059604645.
@@ -110,6 +107,13 @@ json SimulationInfo(const Simulator& simulator, const SimulationOptions& options
 }
 
 }  // namespace
+
+absl::Status WriteTextFile(const std::string& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << text;
+  if (!out.good()) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return absl::OkStatus();
+}
 
 std::string ScanFileName(int index) {
   char name[32];

@@ -41,6 +41,9 @@ std::string ObjectsJson(const std::vector<ObjectTruth>& objects);
 // per scan (the person's centre on the floor, map frame).
 std::string PeopleJson(const Simulator& simulator);
 
+// Writes `text` to `path` (truncating); INTERNAL when it cannot.
+absl::Status WriteTextFile(const std::string& path, const std::string& text);
+
 // Generates every scan of `simulator` and writes the run into `out_dir` (created if missing).
 // `scene_path` is copied; `options` are recorded in simulation.json.
 absl::Status WriteRun(Simulator& simulator, const SimulationOptions& options,

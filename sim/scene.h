@@ -83,6 +83,7 @@ struct SurfaceReflectivity {
   float structure = 0.6f;
   float furniture = 0.7f;
   float person = 0.5f;
+  float robot = 0.4f;  // another robot of a fleet
 };
 
 // One rigid piece of the scene's geometry, in the map frame.

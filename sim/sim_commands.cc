@@ -10,6 +10,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "core/data_dirs.h"
+#include "sim/fleet.h"
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
 #include "sim/model_library.h"
@@ -77,6 +78,7 @@ struct SimulateArgs {
   double yaw_drift_deg_per_m = 1.0;
   std::string start_offset;  // "dx,dy,dyaw_deg", empty: none
   std::string odom_origin = "map";
+  std::string fleet;                      // --fleet FILE: several robots on one clock
   std::string keyframes;                  // "metres,degrees", empty: every frame
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
@@ -185,6 +187,15 @@ absl::Status ApplyMotionArgs(SimulateArgs& args) {
   return absl::OkStatus();
 }
 
+// --fleet FILE --out DIR: DIR/robot_K/ per robot of the file and DIR/fleet.json.
+absl::Status RunFleet(const SimulateArgs& args, const Scene& scene) {
+  absl::StatusOr<FleetSpec> fleet = LoadFleet(args.fleet, args.options);
+  if (!fleet.ok()) return fleet.status();
+  spdlog::info("simulating a fleet of {} robots in scene '{}' into {}", fleet->robots.size(),
+               scene.name, args.out);
+  return WriteFleetRun(scene, *fleet, args.scene, args.out);
+}
+
 absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
   if (absl::Status s = ApplySensorArgs(args, stops_given, frames_given); !s.ok()) return s;
   if (absl::Status s = ApplyMotionArgs(args); !s.ok()) return s;
@@ -200,9 +211,14 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     return absl::Status(scene.status().code(),
                         absl::StrCat("simulate: --scene: ", scene.status().message()));
   }
-  if (!args.server.empty()) return RunLive(args, *scene);
+  if (!args.server.empty()) {
+    if (!args.fleet.empty())
+      return absl::InvalidArgumentError("--fleet writes --out, not --server");
+    return RunLive(args, *scene);
+  }
   if (args.out.empty())
     return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
+  if (!args.fleet.empty()) return RunFleet(args, *scene);
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
   if (!simulator.ok()) return simulator.status();
   spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),
@@ -259,6 +275,9 @@ void AddSimulateCommand(CLI::App& app) {
       ->check(CLI::IsMember({"lms200", "sr4000"}))
       ->capture_default_str();
   cmd->add_option("--out", args->out, "output directory (without --server)");
+  cmd->add_option("--fleet", args->fleet,
+                  "several robots on one clock, each seeing the others (a fleet file, "
+                  "docs/simulator.md): DIR/robot_K/ per robot and DIR/fleet.json");
   cmd->add_option("--server", args->server, "stream live to this hybridmapd (host:port) instead");
   cmd->add_option("--robots", args->robots, "--server: simulated robots, one session each")
       ->check(CLI::PositiveNumber)

@@ -24,6 +24,9 @@ uint64_t MixSeed(uint64_t seed, uint64_t stream, uint64_t a, uint64_t b = 0) {
   return (static_cast<uint64_t>(out[0]) << 32) | out[1];
 }
 
+// Where a fleet robot's box goes while it is not seen: a point this far below the floor.
+constexpr float kAbsentRobotDepthM = 1.0e4f;
+
 int64_t SecondsToNs(double s) { return static_cast<int64_t>(std::llround(s * 1e9)); }
 
 // The route robot `options.robot` drives (0: robot.path, k: extra_paths[(k-1) mod n]), reversed
@@ -41,6 +44,20 @@ absl::StatusOr<std::vector<Eigen::Vector2d>> RobotRoute(const Scene& scene,
   }
   if (options.reverse) std::reverse(route.begin(), route.end());
   return route;
+}
+
+// Where on `path` the run starts (s0) and how much of it it covers.
+absl::Status RoutePart(const PathFollower& path, const SimulationOptions& options, double* s0,
+                       double* length) {
+  const double total = path.length_m();
+  *s0 = options.start_at_m;
+  if (!(*s0 >= 0.0) || (*s0 >= total && *s0 > 0.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("start_at_m must be in [0, ", total, ") (the route's length), got ", *s0));
+  }
+  if (!(options.length_m >= 0.0)) return absl::InvalidArgumentError("length_m must be >= 0");
+  *length = options.length_m > 0.0 ? std::min(options.length_m, total - *s0) : total - *s0;
+  return absl::OkStatus();
 }
 
 // The arc length (from s0, over `length`) and time (s from the run's start) of every scan, and
@@ -72,8 +89,10 @@ void PlanScans(const SimulationOptions& options, double s0, double length,
     s_of_scan->push_back(s0 + std::min(length, speed * t));
     t_of_scan->push_back(t);
   }
+  // Driving until the route's part is covered or the last frame, whichever comes first.
   knots->push_back({stamp(0.0), s0});
-  if (length > 0.0 && speed > 0.0) knots->push_back({stamp(length / speed), s0 + length});
+  const double t_end = speed > 0.0 ? std::min(length / speed, t_of_scan->back()) : 0.0;
+  if (t_end > 0.0) knots->push_back({stamp(t_end), s0 + std::min(length, speed * t_end)});
 }
 
 }  // namespace
@@ -100,7 +119,8 @@ std::string OdometryOriginName(OdometryOrigin origin) {
 }
 
 absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
-                                                             const SimulationOptions& options) {
+                                                             const SimulationOptions& options,
+                                                             std::vector<MovingRobot> robots) {
   if (options.mode == RunMode::kStopAndScan && options.stops < 1) {
     return absl::InvalidArgumentError("stops must be >= 1");
   }
@@ -128,6 +148,10 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
   if (!geometry.ok()) return geometry.status();
   sim->geometry_ = std::move(*geometry);
   if (options.people) sim->people_ = scene.people;
+  for (const MovingRobot& r : robots) {
+    if (r.motion == nullptr) return absl::InvalidArgumentError(absl::StrCat(r.id, ": no motion"));
+  }
+  sim->robots_ = std::move(robots);
   std::vector<const TriangleMesh*> meshes;
   for (const Surface& s : sim->geometry_.surfaces) {
     meshes.push_back(&s.mesh);
@@ -135,8 +159,10 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
   }
   for (size_t i = 0; i < sim->people_.size(); ++i)
     sim->reflectivity_.push_back(SurfaceReflectivity{}.person);
-  absl::StatusOr<std::unique_ptr<Raycaster>> raycaster =
-      Raycaster::Create(meshes, static_cast<int>(sim->people_.size()), options.num_threads);
+  for (size_t i = 0; i < sim->robots_.size(); ++i)
+    sim->reflectivity_.push_back(SurfaceReflectivity{}.robot);
+  absl::StatusOr<std::unique_ptr<Raycaster>> raycaster = Raycaster::Create(
+      meshes, static_cast<int>(sim->people_.size() + sim->robots_.size()), options.num_threads);
   if (!raycaster.ok()) return raycaster.status();
   sim->raycaster_ = std::move(*raycaster);
   sim->sensor_ = options.sensor == SensorType::kLms200 ? MakeLms200(options.lms200)
@@ -153,19 +179,37 @@ absl::StatusOr<std::unique_ptr<Simulator>> Simulator::Create(const Scene& scene,
   return sim;
 }
 
+absl::StatusOr<RouteMotion> PlanRouteMotion(const Scene& scene, const SimulationOptions& options) {
+  absl::StatusOr<std::vector<Eigen::Vector2d>> route = RobotRoute(scene, options);
+  if (!route.ok()) return route.status();
+  PathFollower path(*std::move(route));
+  double s0 = 0.0, length = 0.0;
+  if (absl::Status s = RoutePart(path, options, &s0, &length); !s.ok()) return s;
+  std::vector<double> s_of_scan, t_of_scan;
+  std::vector<RouteMotion::Knot> knots;
+  PlanScans(options, s0, length, &s_of_scan, &t_of_scan, &knots);
+  return RouteMotion(std::move(path), std::move(knots));
+}
+
+TriangleMesh RobotMesh(const MovingRobot& robot, const Pose2D& pose, int64_t stamp_ns) {
+  const Eigen::Vector3f half = 0.5f * robot.size_m.cast<float>();
+  TriangleMesh box, mesh;
+  box.AddBox(Eigen::Vector3f(-half.x(), -half.y(), 0.0f),
+             Eigen::Vector3f(half.x(), half.y(), 2.0f * half.z()));
+  mesh.Append(box, pose.To3D().ToIsometry().cast<float>());
+  if (stamp_ns < robot.from_ns || stamp_ns > robot.to_ns) {
+    // The same vertex count (Raycaster::UpdateDynamic), collapsed out of range.
+    for (Eigen::Vector3f& v : mesh.vertices) v = Eigen::Vector3f(0.0f, 0.0f, -kAbsentRobotDepthM);
+  }
+  return mesh;
+}
+
 absl::Status Simulator::PlanTrajectory(const Scene& scene) {
   absl::StatusOr<std::vector<Eigen::Vector2d>> route = RobotRoute(scene, options_);
   if (!route.ok()) return route.status();
   const PathFollower path(*std::move(route));
-  const double total = path.length_m();
-  const double s0 = options_.start_at_m;
-  if (!(s0 >= 0.0) || (s0 >= total && s0 > 0.0)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("start_at_m must be in [0, ", total, ") (the route's length), got ", s0));
-  }
-  if (!(options_.length_m >= 0.0)) return absl::InvalidArgumentError("length_m must be >= 0");
-  const double length =
-      options_.length_m > 0.0 ? std::min(options_.length_m, total - s0) : total - s0;
+  double s0 = 0.0, length = 0.0;
+  if (absl::Status s = RoutePart(path, options_, &s0, &length); !s.ok()) return s;
   std::vector<double> s_of_scan, t_of_scan;  // arc length and time of every scan
   std::vector<RouteMotion::Knot> knots;
   PlanScans(options_, s0, length, &s_of_scan, &t_of_scan, &knots);
@@ -220,6 +264,7 @@ std::vector<std::string> Simulator::surface_ids() const {
   std::vector<std::string> ids;
   for (const Surface& s : geometry_.surfaces) ids.push_back(s.id);
   for (const Person& p : people_) ids.push_back(p.id);
+  for (const MovingRobot& r : robots_) ids.push_back(r.id);
   return ids;
 }
 
@@ -234,6 +279,14 @@ absl::Status Simulator::Cast(int i, const SensorModel& sensor, const core::Pose&
   for (size_t p = 0; p < people_.size(); ++p) {
     const TriangleMesh mesh = PersonMesh(people_[p], PersonPosition(people_[p], t));
     if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(p), mesh); !s.ok()) return s;
+  }
+  for (size_t r = 0; r < robots_.size(); ++r) {
+    const TriangleMesh mesh =
+        RobotMesh(robots_[r], robots_[r].motion->At(stamp_ns(i)), stamp_ns(i));
+    if (absl::Status s = raycaster_->UpdateDynamic(static_cast<int>(people_.size() + r), mesh);
+        !s.ok()) {
+      return s;
+    }
   }
   const core::Pose map_from_sensor = truth_[static_cast<size_t>(i)] * extrinsic;
   raycaster_->Cast(map_from_sensor.ToIsometry().cast<float>(), sensor.directions(),

@@ -9,6 +9,7 @@
 #define HYBRIDMAP_SIM_SIMULATION_H_
 
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -86,6 +87,24 @@ core::Pose PlanarLaserExtrinsic();
 inline constexpr double kMaxContinuousSpeedMS = 1.2;
 inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at this spacing
 
+// Another robot of a fleet as this one's sensors see it: a solid box (base at the centre of its
+// bottom face, x forward) at the robot's true pose at each scan's stamp.
+struct MovingRobot {
+  std::string id;  // its surface id, "robot:<fleet id>"
+  Eigen::Vector3d size_m = Eigen::Vector3d(0.5, 0.5, 1.0);
+  std::shared_ptr<const RouteMotion> motion;
+  // Seen only at stamps in [from_ns, to_ns] (a robot not yet started or gone); elsewhere its box
+  // is out of every sensor's range.
+  int64_t from_ns = std::numeric_limits<int64_t>::min();
+  int64_t to_ns = std::numeric_limits<int64_t>::max();
+};
+// The robot's box at `pose` (map frame), or far out of range outside its [from_ns, to_ns].
+TriangleMesh RobotMesh(const MovingRobot& robot, const Pose2D& pose, int64_t stamp_ns);
+
+// Where a run with `options` truly drives, at any stamp (what Simulator::motion() gives, without
+// building the scene's geometry): for the other robots of a fleet.
+absl::StatusOr<RouteMotion> PlanRouteMotion(const Scene& scene, const SimulationOptions& options);
+
 struct SimulatedScan {
   int index = 0;
   int64_t stamp_ns = 0;
@@ -99,12 +118,15 @@ struct SimulatedScan {
 
 class Simulator {
  public:
+  // `robots`: the other robots of a fleet, seen as moving boxes (surfaces after the people).
   static absl::StatusOr<std::unique_ptr<Simulator>> Create(const Scene& scene,
-                                                           const SimulationOptions& options);
+                                                           const SimulationOptions& options,
+                                                           std::vector<MovingRobot> robots = {});
   int num_scans() const { return static_cast<int>(stamps_ns_.size()); }
   const core::Pose& extrinsic() const { return extrinsic_; }  // base ← sensor
   const std::vector<ObjectTruth>& objects() const { return geometry_.objects; }
-  // What a label means: "structure", an object's id, a person's id; by surface index.
+  // What a label means: "structure", an object's id, a person's id, then the other robots'
+  // ("robot:<id>"); by surface index.
   std::vector<std::string> surface_ids() const;
   const SensorModel& sensor() const { return *sensor_; }
   int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
@@ -123,6 +145,8 @@ class Simulator {
   const RouteMotion& motion() const { return *motion_; }
   // The people that move in this run (none without SimulationOptions::people).
   const std::vector<Person>& people() const { return people_; }
+  // The other robots of a fleet this one sees.
+  const std::vector<MovingRobot>& robots() const { return robots_; }
 
   // Scan i (0 <= i < num_scans()).
   absl::StatusOr<SimulatedScan> Scan(int i);
@@ -147,6 +171,7 @@ class Simulator {
 
   SimulationOptions options_;
   std::vector<Person> people_;
+  std::vector<MovingRobot> robots_;
   SceneGeometry geometry_;
   std::vector<float> reflectivity_;  // per surface, people last
   std::unique_ptr<Raycaster> raycaster_;

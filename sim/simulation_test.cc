@@ -445,7 +445,7 @@ TEST(SimulationTest, StopAndScanMotionStandsAtEachStopThenDrives) {
   EXPECT_NEAR((*sim)->motion().At(20'000'000'000).x, 3.5, 1e-9);  // standing at stop 1
 }
 
-TEST(TwinRoomsTest, TheTwoRoomsLookTheSameFromInsideAndTheRouteLeavesIntoTheCorridor) {
+TEST(SimulationTest, TwinRoomsLookTheSameFromInsideAndRouteZeroLeavesIntoTheCorridor) {
   absl::StatusOr<Scene> scene = LoadScene(HYBRIDMAP_SIM_DIR "/scenes/twin_rooms.json");
   ASSERT_TRUE(scene.ok()) << scene.status();
   ASSERT_EQ(scene->extra_robot_paths.size(), 2u);
