@@ -31,6 +31,11 @@ SimulatorScanSource::SimulatorScanSource(std::unique_ptr<Simulator> simulator, s
       per_frame_(simulator_->has_planar_laser() ? 2 : 1),
       realtime_(realtime) {}
 
+void SimulatorScanSource::ShareClock(int64_t clock_stamp_ns, int64_t wall_ns) {
+  started_ = true;
+  start_wall_ns_ = wall_ns + (simulator_->stamp_ns(0) - clock_stamp_ns);
+}
+
 size_t SimulatorScanSource::size() const {
   return static_cast<size_t>(simulator_->num_scans()) * static_cast<size_t>(per_frame_);
 }
@@ -65,20 +70,57 @@ absl::StatusOr<client::Scan> SimulatorScanSource::Get(size_t index) {
   return scan;
 }
 
-absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
-                                                            const LiveStreamOptions& options) {
-  if (options.robots < 1) return absl::InvalidArgumentError("robots must be >= 1");
+namespace {
+
+// One robot to stream: its source and how it uploads.
+struct LiveRobot {
+  std::unique_ptr<SimulatorScanSource> source;
+  client::SensorKind sensor_kind = client::SensorKind::kLidar2dRotating;
+  uint64_t jitter_seed = 0;
+};
+
+absl::Status PrepareMap(client::Client& client, const LiveStreamOptions& options) {
   if (options.map_id.empty()) return absl::InvalidArgumentError("a map id is required");
-  client::Client client(client::CreateChannel(options.server));
   if (options.create_map) {
     absl::StatusOr<client::MapSummary> created = client.CreateMap(options.map_id, "simulated run");
     if (!created.ok() && created.status().code() != absl::StatusCode::kAlreadyExists) {
       return created.status();
     }
   }
-  // Build every robot first so a bad scene or route fails before anything is sent.
+  return absl::OkStatus();
+}
+
+// Streams every robot on its own thread to the end (or its failure) into results[k].upload.
+void StreamAll(client::Client& client, const LiveStreamOptions& options,
+               std::vector<LiveRobot>& robots, std::vector<RobotStreamResult>& results) {
+  std::vector<std::thread> threads;
+  for (size_t k = 0; k < robots.size(); ++k) {
+    threads.emplace_back([&, k] {
+      RobotStreamResult& r = results[k];
+      client::UploadOptions upload;
+      upload.sensor_kind = robots[k].sensor_kind;
+      upload.jitter_seed = robots[k].jitter_seed;
+      client::ScanUploader uploader(client, {options.map_id, r.robot_id, r.session_id}, upload);
+      r.upload = uploader.Run(*robots[k].source);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+}
+
+int ThreadsPerRobot(size_t robots) {
   const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
-  std::vector<std::unique_ptr<SimulatorScanSource>> sources;
+  return static_cast<int>(std::max(1u, cores / static_cast<unsigned>(std::max<size_t>(robots, 1))));
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
+                                                            const LiveStreamOptions& options) {
+  if (options.robots < 1) return absl::InvalidArgumentError("robots must be >= 1");
+  client::Client client(client::CreateChannel(options.server));
+  if (absl::Status s = PrepareMap(client, options); !s.ok()) return s;
+  // Build every robot first so a bad scene or route fails before anything is sent.
+  std::vector<LiveRobot> robots;
   std::vector<RobotStreamResult> results(static_cast<size_t>(options.robots));
   const std::string run =
       absl::StrCat(scene.name, "_", SensorTypeName(options.simulation.sensor), "_seed",
@@ -86,27 +128,49 @@ absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
   for (int k = 0; k < options.robots; ++k) {
     SimulationOptions sim = options.simulation;
     sim.robot = k;
-    sim.num_threads = static_cast<int>(std::max(1u, cores / static_cast<unsigned>(options.robots)));
+    sim.num_threads = ThreadsPerRobot(static_cast<size_t>(options.robots));
     absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(scene, sim);
     if (!simulator.ok()) return simulator.status();
-    results[static_cast<size_t>(k)].robot_id = absl::StrCat("sim_robot_", k + 1);
-    results[static_cast<size_t>(k)].session_id =
-        client::MakeSessionId(results[static_cast<size_t>(k)].robot_id, run);
-    sources.push_back(std::make_unique<SimulatorScanSource>(
-        std::move(*simulator), results[static_cast<size_t>(k)].robot_id, options.realtime));
+    RobotStreamResult& r = results[static_cast<size_t>(k)];
+    r.robot_id = absl::StrCat("sim_robot_", k + 1);
+    r.session_id = client::MakeSessionId(r.robot_id, run);
+    robots.push_back(
+        {std::make_unique<SimulatorScanSource>(std::move(*simulator), r.robot_id, options.realtime),
+         KindOf(options.simulation.sensor),
+         options.simulation.seed + static_cast<uint64_t>(k) + 1});
   }
-  std::vector<std::thread> threads;
-  for (int k = 0; k < options.robots; ++k) {
-    threads.emplace_back([&, k] {
-      RobotStreamResult& r = results[static_cast<size_t>(k)];
-      client::UploadOptions upload;
-      upload.sensor_kind = KindOf(options.simulation.sensor);
-      upload.jitter_seed = options.simulation.seed + static_cast<uint64_t>(k) + 1;
-      client::ScanUploader uploader(client, {options.map_id, r.robot_id, r.session_id}, upload);
-      r.upload = uploader.Run(*sources[static_cast<size_t>(k)]);
-    });
+  StreamAll(client, options, robots, results);
+  return results;
+}
+
+absl::StatusOr<std::vector<RobotStreamResult>> StreamFleet(const Scene& scene,
+                                                           const FleetSpec& fleet,
+                                                           const LiveStreamOptions& options) {
+  client::Client client(client::CreateChannel(options.server));
+  if (absl::Status s = PrepareMap(client, options); !s.ok()) return s;
+  FleetSpec threaded = fleet;
+  for (FleetRobot& robot : threaded.robots) {
+    robot.options.num_threads = ThreadsPerRobot(fleet.robots.size());
   }
-  for (std::thread& t : threads) t.join();
+  absl::StatusOr<std::vector<std::unique_ptr<Simulator>>> sims = CreateFleet(scene, threaded);
+  if (!sims.ok()) return sims.status();
+  std::vector<LiveRobot> robots;
+  std::vector<RobotStreamResult> results(fleet.robots.size());
+  const int64_t wall_start_ns = WallNs();
+  for (size_t k = 0; k < fleet.robots.size(); ++k) {
+    const SimulationOptions& o = fleet.robots[k].options;
+    RobotStreamResult& r = results[k];
+    r.robot_id = fleet.robots[k].id;
+    r.session_id = client::MakeSessionId(
+        r.robot_id, absl::StrCat(scene.name, "_fleet_", SensorTypeName(o.sensor), "_seed", o.seed,
+                                 o.planar_laser ? "_laser" : ""));
+    const int64_t clock_ns = (*sims)[k]->clock_start_ns();
+    auto source =
+        std::make_unique<SimulatorScanSource>(std::move((*sims)[k]), r.robot_id, options.realtime);
+    if (options.realtime) source->ShareClock(clock_ns, wall_start_ns);
+    robots.push_back({std::move(source), KindOf(o.sensor), o.seed + k + 1});
+  }
+  StreamAll(client, options, robots, results);
   return results;
 }
 

@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "client/scan_uploader.h"
+#include "sim/fleet.h"
 #include "sim/scene.h"
 #include "sim/simulation.h"
 
@@ -24,6 +25,9 @@ namespace hybridmap::sim {
 class SimulatorScanSource : public client::ScanSource {
  public:
   SimulatorScanSource(std::unique_ptr<Simulator> simulator, std::string name, bool realtime);
+  // Realtime pacing on a clock shared with other sources (a fleet): scan i is due at
+  // wall_ns + (stamp_ns(i) - clock_stamp_ns) instead of relative to this source's first Get.
+  void ShareClock(int64_t clock_stamp_ns, int64_t wall_ns);
   size_t size() const override;
   absl::StatusOr<client::Scan> Get(size_t index) override;
 
@@ -55,6 +59,14 @@ struct RobotStreamResult {
 // only when the run could not start (bad options, scene, map creation).
 absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
                                                             const LiveStreamOptions& options);
+
+// A fleet (sim/fleet.h) streamed live: each robot in its own session (robot id = its fleet id,
+// run "<scene>_fleet_seed<N>"), on its own thread, each seeing the others; with
+// options.realtime every scan is sent at its stamp on the fleet's one clock.
+// options.simulation and options.robots are not used (the fleet has its robots' options).
+absl::StatusOr<std::vector<RobotStreamResult>> StreamFleet(const Scene& scene,
+                                                           const FleetSpec& fleet,
+                                                           const LiveStreamOptions& options);
 
 }  // namespace hybridmap::sim
 

@@ -89,5 +89,17 @@ TEST(SimulatorScanSourceTest, RealtimePacesScansAtTheirStamps) {
   EXPECT_GE(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(100));
 }
 
+TEST(SimulatorScanSourceTest, ASharedClockPacesAFleetRobotFromTheFleetsStart) {
+  // The robot's first frame is at 1 s; on a clock that started at 0.85 s it is due 150 ms after
+  // the shared wall start, not at once.
+  SimulatorScanSource source(MakeSim(0), "r", /*realtime=*/true);
+  const auto start = std::chrono::steady_clock::now();
+  source.ShareClock(
+      850'000'000,
+      std::chrono::duration_cast<std::chrono::nanoseconds>(start.time_since_epoch()).count());
+  ASSERT_TRUE(source.Get(0).ok());
+  EXPECT_GE(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(150));
+}
+
 }  // namespace
 }  // namespace hybridmap::sim

@@ -94,17 +94,8 @@ bool ParseNumbers(const std::string& text, size_t n, double* out) {
   return true;
 }
 
-absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
-  LiveStreamOptions live;
-  live.server = args.server;
-  live.map_id = args.map_id;
-  live.create_map = args.create_map;
-  live.robots = args.robots;
-  live.realtime = args.realtime;
-  live.simulation = args.options;
-  spdlog::info("streaming {} simulated robot(s) ({}) in scene '{}' to {} map '{}'", args.robots,
-               args.sensor, scene.name, args.server, args.map_id);
-  absl::StatusOr<std::vector<RobotStreamResult>> results = StreamRobots(scene, live);
+// Logs each robot's upload; the first failure is the result.
+absl::Status ReportLive(const absl::StatusOr<std::vector<RobotStreamResult>>& results) {
   if (!results.ok()) return results.status();
   absl::Status first_error;
   for (const RobotStreamResult& r : *results) {
@@ -119,6 +110,38 @@ absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
     }
   }
   return first_error;
+}
+
+LiveStreamOptions LiveOptions(const SimulateArgs& args) {
+  LiveStreamOptions live;
+  live.server = args.server;
+  live.map_id = args.map_id;
+  live.create_map = args.create_map;
+  live.robots = args.robots;
+  live.realtime = args.realtime;
+  live.simulation = args.options;
+  return live;
+}
+
+absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
+  spdlog::info("streaming {} simulated robot(s) ({}) in scene '{}' to {} map '{}'", args.robots,
+               args.sensor, scene.name, args.server, args.map_id);
+  return ReportLive(StreamRobots(scene, LiveOptions(args)));
+}
+
+// --fleet FILE: DIR/robot_K/ per robot of the file and DIR/fleet.json, or with --server each
+// robot in its own session.
+absl::Status RunFleet(const SimulateArgs& args, const Scene& scene) {
+  absl::StatusOr<FleetSpec> fleet = LoadFleet(args.fleet, args.options);
+  if (!fleet.ok()) return fleet.status();
+  if (!args.server.empty()) {
+    spdlog::info("streaming a fleet of {} robots in scene '{}' to {} map '{}'",
+                 fleet->robots.size(), scene.name, args.server, args.map_id);
+    return ReportLive(StreamFleet(scene, *fleet, LiveOptions(args)));
+  }
+  spdlog::info("simulating a fleet of {} robots in scene '{}' into {}", fleet->robots.size(),
+               scene.name, args.out);
+  return WriteFleetRun(scene, *fleet, args.scene, args.out);
 }
 
 // The sensor, its mode and its model's options of `args` into args.options.
@@ -187,15 +210,6 @@ absl::Status ApplyMotionArgs(SimulateArgs& args) {
   return absl::OkStatus();
 }
 
-// --fleet FILE --out DIR: DIR/robot_K/ per robot of the file and DIR/fleet.json.
-absl::Status RunFleet(const SimulateArgs& args, const Scene& scene) {
-  absl::StatusOr<FleetSpec> fleet = LoadFleet(args.fleet, args.options);
-  if (!fleet.ok()) return fleet.status();
-  spdlog::info("simulating a fleet of {} robots in scene '{}' into {}", fleet->robots.size(),
-               scene.name, args.out);
-  return WriteFleetRun(scene, *fleet, args.scene, args.out);
-}
-
 absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
   if (absl::Status s = ApplySensorArgs(args, stops_given, frames_given); !s.ok()) return s;
   if (absl::Status s = ApplyMotionArgs(args); !s.ok()) return s;
@@ -211,14 +225,11 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     return absl::Status(scene.status().code(),
                         absl::StrCat("simulate: --scene: ", scene.status().message()));
   }
-  if (!args.server.empty()) {
-    if (!args.fleet.empty())
-      return absl::InvalidArgumentError("--fleet writes --out, not --server");
-    return RunLive(args, *scene);
-  }
-  if (args.out.empty())
+  if (args.server.empty() && args.out.empty()) {
     return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
+  }
   if (!args.fleet.empty()) return RunFleet(args, *scene);
+  if (!args.server.empty()) return RunLive(args, *scene);
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
   if (!simulator.ok()) return simulator.status();
   spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),
@@ -277,7 +288,8 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_option("--out", args->out, "output directory (without --server)");
   cmd->add_option("--fleet", args->fleet,
                   "several robots on one clock, each seeing the others (a fleet file, "
-                  "docs/simulator.md): DIR/robot_K/ per robot and DIR/fleet.json");
+                  "docs/simulator.md): DIR/robot_K/ per robot and DIR/fleet.json, or with "
+                  "--server one session per robot");
   cmd->add_option("--server", args->server, "stream live to this hybridmapd (host:port) instead");
   cmd->add_option("--robots", args->robots, "--server: simulated robots, one session each")
       ->check(CLI::PositiveNumber)
