@@ -48,6 +48,7 @@ class RouteMotion {
   RouteMotion(PathFollower path, std::vector<Knot> knots);  // knots not empty
   Pose2D At(int64_t stamp_ns) const;
   const std::vector<Knot>& knots() const { return knots_; }
+  const PathFollower& path() const { return path_; }  // the whole route, as driven
 
  private:
   PathFollower path_;

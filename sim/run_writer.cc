@@ -96,7 +96,8 @@ json SimulationInfo(const Simulator& simulator, const SimulationOptions& options
   info["odom_frame"] = OdometryOriginName(options.odom_origin);
   info["route"] = {{"start_at_m", options.start_at_m},
                    {"reverse", options.reverse},
-                   {"length_m", options.length_m}};
+                   {"length_m", options.length_m},
+                   {"route_length_m", simulator.motion().path().length_m()}};
   info["odometry"] = {{"scale_error", options.odometry.scale_error},
                       {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
                       {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},

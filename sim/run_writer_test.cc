@@ -83,6 +83,7 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   EXPECT_EQ(legend["surfaces"].size(), 1 + objects.size());
   const nlohmann::json info = nlohmann::json::parse(ReadAll(base / "a" / "simulation.json"));
   EXPECT_EQ(info["odom_frame"], "map");
+  EXPECT_NEAR(info["route"]["route_length_m"].get<double>(), 33.6, 0.1);  // the lab's route 0
   EXPECT_FALSE(fs::exists(base / "a" / "people.json"));  // people stand still unless asked
   fs::remove_all(base);
 }
