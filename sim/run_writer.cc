@@ -18,10 +18,7 @@ using nlohmann::json;
 constexpr char kLabelsDir[] = "labels";
 
 absl::Status WriteText(const fs::path& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-  if (!out.good()) return absl::InternalError(absl::StrCat("cannot write ", path.string()));
-  return absl::OkStatus();
+  return WriteTextFile(path.string(), text);
 }
 
 // Sizes come from float metadata: printed to 0.01 mm, not as 0.4000000059604645.
@@ -96,6 +93,11 @@ json SimulationInfo(const Simulator& simulator, const SimulationOptions& options
   info["scans"] = simulator.num_scans();
   info["points"] = points;
   info["people"] = options.people;
+  info["odom_frame"] = OdometryOriginName(options.odom_origin);
+  info["route"] = {{"start_at_m", options.start_at_m},
+                   {"reverse", options.reverse},
+                   {"length_m", options.length_m},
+                   {"route_length_m", simulator.motion().path().length_m()}};
   info["odometry"] = {{"scale_error", options.odometry.scale_error},
                       {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
                       {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
@@ -106,6 +108,13 @@ json SimulationInfo(const Simulator& simulator, const SimulationOptions& options
 }
 
 }  // namespace
+
+absl::Status WriteTextFile(const std::string& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << text;
+  if (!out.good()) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return absl::OkStatus();
+}
 
 std::string ScanFileName(int index) {
   char name[32];

@@ -10,6 +10,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "core/data_dirs.h"
+#include "sim/fleet.h"
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
 #include "sim/model_library.h"
@@ -75,7 +76,9 @@ struct SimulateArgs {
   int robots = 1;
   bool mm_mode = false;
   double yaw_drift_deg_per_m = 1.0;
-  std::string start_offset;               // "dx,dy,dyaw_deg", empty: none
+  std::string start_offset;  // "dx,dy,dyaw_deg", empty: none
+  std::string odom_origin = "map";
+  std::string fleet;                      // --fleet FILE: several robots on one clock
   std::string keyframes;                  // "metres,degrees", empty: every frame
   double mixed_pixel_probability = -1.0;  // < 0: each sensor's default
   SimulationOptions options;
@@ -91,17 +94,8 @@ bool ParseNumbers(const std::string& text, size_t n, double* out) {
   return true;
 }
 
-absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
-  LiveStreamOptions live;
-  live.server = args.server;
-  live.map_id = args.map_id;
-  live.create_map = args.create_map;
-  live.robots = args.robots;
-  live.realtime = args.realtime;
-  live.simulation = args.options;
-  spdlog::info("streaming {} simulated robot(s) ({}) in scene '{}' to {} map '{}'", args.robots,
-               args.sensor, scene.name, args.server, args.map_id);
-  absl::StatusOr<std::vector<RobotStreamResult>> results = StreamRobots(scene, live);
+// Logs each robot's upload; the first failure is the result.
+absl::Status ReportLive(const absl::StatusOr<std::vector<RobotStreamResult>>& results) {
   if (!results.ok()) return results.status();
   absl::Status first_error;
   for (const RobotStreamResult& r : *results) {
@@ -118,7 +112,40 @@ absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
   return first_error;
 }
 
-absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
+LiveStreamOptions LiveOptions(const SimulateArgs& args) {
+  LiveStreamOptions live;
+  live.server = args.server;
+  live.map_id = args.map_id;
+  live.create_map = args.create_map;
+  live.robots = args.robots;
+  live.realtime = args.realtime;
+  live.simulation = args.options;
+  return live;
+}
+
+absl::Status RunLive(const SimulateArgs& args, const Scene& scene) {
+  spdlog::info("streaming {} simulated robot(s) ({}) in scene '{}' to {} map '{}'", args.robots,
+               args.sensor, scene.name, args.server, args.map_id);
+  return ReportLive(StreamRobots(scene, LiveOptions(args)));
+}
+
+// --fleet FILE: DIR/robot_K/ per robot of the file and DIR/fleet.json, or with --server each
+// robot in its own session.
+absl::Status RunFleet(const SimulateArgs& args, const Scene& scene) {
+  absl::StatusOr<FleetSpec> fleet = LoadFleet(args.fleet, args.options);
+  if (!fleet.ok()) return fleet.status();
+  if (!args.server.empty()) {
+    spdlog::info("streaming a fleet of {} robots in scene '{}' to {} map '{}'",
+                 fleet->robots.size(), scene.name, args.server, args.map_id);
+    return ReportLive(StreamFleet(scene, *fleet, LiveOptions(args)));
+  }
+  spdlog::info("simulating a fleet of {} robots in scene '{}' into {}", fleet->robots.size(),
+               scene.name, args.out);
+  return WriteFleetRun(scene, *fleet, args.scene, args.out);
+}
+
+// The sensor, its mode and its model's options of `args` into args.options.
+absl::Status ApplySensorArgs(SimulateArgs& args, bool stops_given, bool frames_given) {
   absl::StatusOr<SensorType> sensor = ParseSensorType(args.sensor);
   if (!sensor.ok()) return sensor.status();
   SimulationOptions& o = args.options;
@@ -146,6 +173,16 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
   } else if (args.low_amplitude != "noise") {
     return absl::InvalidArgumentError("--low-amplitude must be drop or noise");
   }
+  if (args.mixed_pixel_probability >= 0.0) {
+    o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
+    o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
+  }
+  return absl::OkStatus();
+}
+
+// The odometry's and the route's options of `args` into args.options.
+absl::Status ApplyMotionArgs(SimulateArgs& args) {
+  SimulationOptions& o = args.options;
   o.odometry.yaw_drift_rad_per_m = args.yaw_drift_deg_per_m * M_PI / 180.0;
   if (!args.start_offset.empty()) {
     double v[3] = {0.0, 0.0, 0.0};
@@ -158,6 +195,9 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.odometry.start_offset_y_m = v[1];
     o.odometry.start_offset_yaw_rad = v[2] * M_PI / 180.0;
   }
+  absl::StatusOr<OdometryOrigin> origin = ParseOdometryOrigin(args.odom_origin);
+  if (!origin.ok()) return origin.status();
+  o.odom_origin = *origin;
   if (!args.keyframes.empty()) {
     double v[2] = {0.0, 0.0};  // metres, degrees
     if (!ParseNumbers(args.keyframes, 2, v) || !(v[0] >= 0.0) || !(v[1] >= 0.0)) {
@@ -167,10 +207,13 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     o.keyframe_spacing_m = v[0];
     o.keyframe_spacing_rad = v[1] * M_PI / 180.0;
   }
-  if (args.mixed_pixel_probability >= 0.0) {
-    o.lms200.mixed_pixel_probability = args.mixed_pixel_probability;
-    o.sr4000.mixed_pixel_probability = args.mixed_pixel_probability;
-  }
+  return absl::OkStatus();
+}
+
+absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given) {
+  if (absl::Status s = ApplySensorArgs(args, stops_given, frames_given); !s.ok()) return s;
+  if (absl::Status s = ApplyMotionArgs(args); !s.ok()) return s;
+  const SimulationOptions& o = args.options;
   if (args.scene.empty()) {
     return absl::NotFoundError(
         absl::StrCat("simulate: no --scene given and no scenes directory found (looked in ",
@@ -182,15 +225,53 @@ absl::Status RunSimulate(SimulateArgs& args, bool stops_given, bool frames_given
     return absl::Status(scene.status().code(),
                         absl::StrCat("simulate: --scene: ", scene.status().message()));
   }
-  if (!args.server.empty()) return RunLive(args, *scene);
-  if (args.out.empty())
+  if (args.server.empty() && args.out.empty()) {
     return absl::InvalidArgumentError("--out DIR (or --server ADDR) is required");
+  }
+  if (!args.fleet.empty()) return RunFleet(args, *scene);
+  if (!args.server.empty()) return RunLive(args, *scene);
   absl::StatusOr<std::unique_ptr<Simulator>> simulator = Simulator::Create(*scene, o);
   if (!simulator.ok()) return simulator.status();
   spdlog::info("simulating {} scans ({}, {}) in scene '{}' into {}", (*simulator)->num_scans(),
                args.sensor, o.mode == RunMode::kStopAndScan ? "stop-and-scan" : "continuous",
                scene->name, args.out);
   return WriteRun(**simulator, o, args.scene, args.out);
+}
+
+// --robot, --start-at, --reverse, --length: which route and which part of it.
+void AddRouteOptions(CLI::App* cmd, SimulationOptions& o) {
+  cmd->add_option("--robot", o.robot, "which route of the scene (0: robot.path)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--start-at", o.start_at_m,
+                  "start this many metres along the route (from its end with --reverse)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_flag("--reverse", o.reverse, "drive the route backwards, from its end");
+  cmd->add_option("--length", o.length_m,
+                  "cover only this many metres of the route from the start (0: to its end)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+}
+
+// --odom-*: the odometry's error model and origin.
+void AddOdometryOptions(CLI::App* cmd, SimulateArgs& a) {
+  SimulationOptions& o = a.options;
+  cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
+      ->capture_default_str();
+  cmd->add_option("--odom-yaw-drift", a.yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
+      ->capture_default_str();
+  cmd->add_option("--odom-slip-every", o.odometry.slip_every_m,
+                  "odometry: a wheel slip (10 cm, 3°) on average every this many metres (0: none)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--odom-start-offset", a.start_offset,
+                  "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
+  cmd->add_option("--odom-origin", a.odom_origin,
+                  "map: odometry starts at the true start (the map frame); own: at the robot's "
+                  "own origin (identity), as a robot that boots not knowing where it is")
+      ->check(CLI::IsMember({"map", "own"}))
+      ->capture_default_str();
 }
 
 }  // namespace
@@ -205,6 +286,10 @@ void AddSimulateCommand(CLI::App& app) {
       ->check(CLI::IsMember({"lms200", "sr4000"}))
       ->capture_default_str();
   cmd->add_option("--out", args->out, "output directory (without --server)");
+  cmd->add_option("--fleet", args->fleet,
+                  "several robots on one clock, each seeing the others (a fleet file, "
+                  "docs/simulator.md): DIR/robot_K/ per robot and DIR/fleet.json, or with "
+                  "--server one session per robot");
   cmd->add_option("--server", args->server, "stream live to this hybridmapd (host:port) instead");
   cmd->add_option("--robots", args->robots, "--server: simulated robots, one session each")
       ->check(CLI::PositiveNumber)
@@ -229,9 +314,6 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_option("--speed", o.speed_m_s, "continuous: speed, m/s (0: cover the route)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  cmd->add_option("--robot", o.robot, "which route of the scene (0: robot.path)")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
   cmd->add_flag("--people", o.people, "move the scene's people");
   cmd->add_option("--keyframes", args->keyframes,
                   "continuous: keep only keyframes, a frame per METRES,DEGREES of odometry motion "
@@ -247,16 +329,8 @@ void AddSimulateCommand(CLI::App& app) {
                   "chance that a ray at a depth edge returns a range between the two surfaces "
                   "(default: the sensor's, 0.5)")
       ->check(CLI::Range(0.0, 1.0));
-  cmd->add_option("--odom-scale-error", o.odometry.scale_error, "odometry scale error (fraction)")
-      ->capture_default_str();
-  cmd->add_option("--odom-yaw-drift", args->yaw_drift_deg_per_m, "odometry yaw drift, deg/m")
-      ->capture_default_str();
-  cmd->add_option("--odom-slip-every", o.odometry.slip_every_m,
-                  "odometry: a wheel slip (10 cm, 3°) on average every this many metres (0: none)")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
-  cmd->add_option("--odom-start-offset", args->start_offset,
-                  "odometry starts off the true start by DX,DY,DYAW_DEG (the start's frame)");
+  AddRouteOptions(cmd, o);
+  AddOdometryOptions(cmd, *args);
   cmd->add_option("--threads", o.num_threads, "ray casting threads (0: all cores)")
       ->capture_default_str();
   cmd->callback([args, stops, frames] {

@@ -9,6 +9,7 @@
 #define HYBRIDMAP_SIM_SIMULATION_H_
 
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -25,9 +26,15 @@ namespace hybridmap::sim {
 
 enum class SensorType { kLms200, kSr4000 };
 enum class RunMode { kStopAndScan, kContinuous };
+// Where the odometry starts: at the true start in the map frame (the ground-truth frame), or at
+// the robot's own origin (identity: x = y = yaw = 0), as a robot that boots without knowing
+// where it is in the map.
+enum class OdometryOrigin { kMap, kOwn };
 
 absl::StatusOr<SensorType> ParseSensorType(const std::string& name);  // "lms200" | "sr4000"
 std::string SensorTypeName(SensorType type);
+absl::StatusOr<OdometryOrigin> ParseOdometryOrigin(const std::string& name);  // "map" | "own"
+std::string OdometryOriginName(OdometryOrigin origin);
 
 struct SimulationOptions {
   SensorType sensor = SensorType::kLms200;
@@ -41,6 +48,16 @@ struct SimulationOptions {
   double stop_speed_m_s = 0.5;  // stop-and-scan: driving speed between stops (time stamps)
   double scan_duration_s = 10.0;  // stop-and-scan: time standing at each stop
   int64_t start_stamp_ns = 1'000'000'000;
+  // The stamp at which the scene's people start walking: a fleet's shared clock (0: the run's
+  // start_stamp_ns).
+  int64_t clock_start_ns = 0;
+  // Where the run starts and how much of the route it covers: from start_at_m along the route
+  // (along the reversed route, from its end, with `reverse`: the robot drives it backwards), to
+  // the route's end or length_m further (0: to the end). Stops are spread evenly over that part,
+  // ends included; a continuous run covers it.
+  double start_at_m = 0.0;
+  bool reverse = false;
+  double length_m = 0.0;
   bool people = false;  // move the scene's people
   // Continuous: keep only keyframes, as a robot that sends a scan per metre or per 30° does: a
   // frame whose odometry moved keyframe_spacing_m or turned keyframe_spacing_rad since the last
@@ -49,6 +66,10 @@ struct SimulationOptions {
   double keyframe_spacing_rad = 0.0;
   int num_threads = 0;  // ray casting threads (0: all cores)
   OdometryOptions odometry;
+  // kOwn: odometry(i) = truth(0)⁻¹ ∘ (the kMap run's odometry(i)), the same drift; the truth
+  // stays in the map frame. Not with a start offset (odometry.start_offset_*), which is a map
+  // origin's.
+  OdometryOrigin odom_origin = OdometryOrigin::kMap;
   Lms200Options lms200;
   Sr4000Options sr4000;
   // Continuous runs: a fixed horizontal 2D laser beside the main sensor, as on the SR4000
@@ -66,10 +87,28 @@ core::Pose PlanarLaserExtrinsic();
 inline constexpr double kMaxContinuousSpeedMS = 1.2;
 inline constexpr double kOdometryStepM = 0.05;  // odometry is integrated at this spacing
 
+// Another robot of a fleet as this one's sensors see it: a solid box (base at the centre of its
+// bottom face, x forward) at the robot's true pose at each scan's stamp.
+struct MovingRobot {
+  std::string id;  // its surface id, "robot:<fleet id>"
+  Eigen::Vector3d size_m = Eigen::Vector3d(0.5, 0.5, 1.0);
+  std::shared_ptr<const RouteMotion> motion;
+  // Seen only at stamps in [from_ns, to_ns] (a robot not yet started or gone); elsewhere its box
+  // is out of every sensor's range.
+  int64_t from_ns = std::numeric_limits<int64_t>::min();
+  int64_t to_ns = std::numeric_limits<int64_t>::max();
+};
+// The robot's box at `pose` (map frame), or far out of range outside its [from_ns, to_ns].
+TriangleMesh RobotMesh(const MovingRobot& robot, const Pose2D& pose, int64_t stamp_ns);
+
+// Where a run with `options` truly drives, at any stamp (what Simulator::motion() gives, without
+// building the scene's geometry): for the other robots of a fleet.
+absl::StatusOr<RouteMotion> PlanRouteMotion(const Scene& scene, const SimulationOptions& options);
+
 struct SimulatedScan {
   int index = 0;
   int64_t stamp_ns = 0;
-  core::Pose odometry;     // map ← base from drifting odometry
+  core::Pose odometry;     // odom ← base from drifting odometry (odom = map with kMap origin)
   core::Pose truth;        // map ← base, true
   core::PointCloud cloud;  // sensor frame
   // Per point: the surface it came from (index into Simulator::surface_ids()), or
@@ -79,23 +118,35 @@ struct SimulatedScan {
 
 class Simulator {
  public:
+  // `robots`: the other robots of a fleet, seen as moving boxes (surfaces after the people).
   static absl::StatusOr<std::unique_ptr<Simulator>> Create(const Scene& scene,
-                                                           const SimulationOptions& options);
+                                                           const SimulationOptions& options,
+                                                           std::vector<MovingRobot> robots = {});
   int num_scans() const { return static_cast<int>(stamps_ns_.size()); }
   const core::Pose& extrinsic() const { return extrinsic_; }  // base ← sensor
   const std::vector<ObjectTruth>& objects() const { return geometry_.objects; }
-  // What a label means: "structure", an object's id, a person's id; by surface index.
+  // What a label means: "structure", an object's id, a person's id, then the other robots'
+  // ("robot:<id>"); by surface index.
   std::vector<std::string> surface_ids() const;
   const SensorModel& sensor() const { return *sensor_; }
   int64_t stamp_ns(int i) const { return stamps_ns_[static_cast<size_t>(i)]; }
   const core::Pose& truth(int i) const { return truth_[static_cast<size_t>(i)]; }
   const core::Pose& odometry(int i) const { return odometry_[static_cast<size_t>(i)]; }
-  // Seconds since the run's start (where the people are: PersonPosition(people()[k], time_s(i))).
+  // Seconds since the clock's start (SimulationOptions::clock_start_ns, by default the run's):
+  // where the people are, PersonPosition(people()[k], time_s(i)).
   double time_s(int i) const {
-    return static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - options_.start_stamp_ns) * 1e-9;
+    return static_cast<double>(stamps_ns_[static_cast<size_t>(i)] - clock_start_ns()) * 1e-9;
   }
+  int64_t clock_start_ns() const {
+    return options_.clock_start_ns != 0 ? options_.clock_start_ns : options_.start_stamp_ns;
+  }
+  // Where the robot truly is at any stamp (standing at its start before the run, at its last
+  // pose after it): truth(i) == motion().At(stamp_ns(i)).To3D().
+  const RouteMotion& motion() const { return *motion_; }
   // The people that move in this run (none without SimulationOptions::people).
   const std::vector<Person>& people() const { return people_; }
+  // The other robots of a fleet this one sees.
+  const std::vector<MovingRobot>& robots() const { return robots_; }
 
   // Scan i (0 <= i < num_scans()).
   absl::StatusOr<SimulatedScan> Scan(int i);
@@ -120,6 +171,7 @@ class Simulator {
 
   SimulationOptions options_;
   std::vector<Person> people_;
+  std::vector<MovingRobot> robots_;
   SceneGeometry geometry_;
   std::vector<float> reflectivity_;  // per surface, people last
   std::unique_ptr<Raycaster> raycaster_;
@@ -130,6 +182,7 @@ class Simulator {
   std::vector<int64_t> stamps_ns_;
   std::vector<core::Pose> truth_;
   std::vector<core::Pose> odometry_;
+  std::unique_ptr<RouteMotion> motion_;
 };
 
 }  // namespace hybridmap::sim

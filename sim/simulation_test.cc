@@ -328,6 +328,182 @@ TEST(SimulationTest, PlanarLaserScansAHorizontalFanAtItsMountHeight) {
   EXPECT_EQ(Simulator::Create(*scene, stops).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(SimulationTest, OwnOriginOdometryIsTheMapRunsSeenFromTheTrueStart) {
+  // Same seed: own(i) composed with the true start is the map-origin run's odometry(i); the
+  // truth and the scans' bytes do not change. Both modes, the laser too.
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions stops = SmallRun(SensorType::kLms200, 4);
+  stops.robot = 2;
+  SimulationOptions frames = SmallRun(SensorType::kSr4000, 4);
+  frames.frames = 40;
+  frames.planar_laser = true;
+  for (const SimulationOptions& map_options : {stops, frames}) {
+    SimulationOptions own_options = map_options;
+    own_options.odom_origin = OdometryOrigin::kOwn;
+    auto map = Simulator::Create(*scene, map_options), own = Simulator::Create(*scene, own_options);
+    ASSERT_TRUE(map.ok() && own.ok()) << own.status();
+    ASSERT_EQ((*own)->num_scans(), (*map)->num_scans());
+    const core::Pose start = (*map)->truth(0);
+    EXPECT_GT(start.translation.norm(), 1.0);  // the test means something
+    EXPECT_NEAR((*own)->odometry(0).translation.norm(), 0.0, 1e-12);
+    for (int i = 0; i < (*own)->num_scans(); ++i) {
+      const core::Pose composed = start * (*own)->odometry(i);
+      EXPECT_NEAR((composed.translation - (*map)->odometry(i).translation).norm(), 0.0, 1e-9) << i;
+      EXPECT_NEAR(composed.rotation.angularDistance((*map)->odometry(i).rotation), 0.0, 1e-9) << i;
+      EXPECT_EQ((*own)->truth(i).translation, (*map)->truth(i).translation);
+      EXPECT_EQ((*own)->stamp_ns(i), (*map)->stamp_ns(i));
+    }
+    const int last = (*own)->num_scans() - 1;
+    auto a = (*map)->Scan(last), b = (*own)->Scan(last);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(a->cloud.points, b->cloud.points);
+    EXPECT_EQ(a->labels, b->labels);
+    if ((*own)->has_planar_laser()) {
+      auto laser = (*own)->LaserScan(last);
+      ASSERT_TRUE(laser.ok());
+      EXPECT_EQ(laser->odometry.translation, b->odometry.translation);
+    }
+  }
+  // A start offset belongs to a map origin.
+  SimulationOptions offset = stops;
+  offset.odom_origin = OdometryOrigin::kOwn;
+  offset.odometry.start_offset_x_m = 0.5;
+  EXPECT_EQ(Simulator::Create(*scene, offset).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(SimulationTest, StartAtReverseAndLengthChooseThePartOfTheRoute) {
+  // The lab's route 0 begins (1.5, 1.25) → (8, 1.25) east along the corridor (docs/simulator.md).
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  const PathFollower route(scene->robot_path);
+  std::vector<Eigen::Vector2d> backwards(scene->robot_path.rbegin(), scene->robot_path.rend());
+  const PathFollower reversed(backwards);
+  for (const RunMode mode : {RunMode::kStopAndScan, RunMode::kContinuous}) {
+    SimulationOptions o = SmallRun(SensorType::kLms200, 2);
+    o.mode = mode;
+    o.stops = 4;
+    o.frames = 300;  // at most 1.2 m/s: the rest of the route in 30 s
+    o.start_at_m = 2.0;
+    auto rest = Simulator::Create(*scene, o);
+    ASSERT_TRUE(rest.ok()) << rest.status();
+    const Pose2D start = route.At(2.0), end = route.At(route.length_m());
+    EXPECT_NEAR(((*rest)->truth(0).translation.head<2>() - Eigen::Vector2d(3.5, 1.25)).norm(), 0,
+                1e-9);
+    const int last = (*rest)->num_scans() - 1;
+    EXPECT_NEAR(((*rest)->truth(last).translation.head<2>() - Eigen::Vector2d(end.x, end.y)).norm(),
+                0.0, 1e-9);
+    EXPECT_EQ((*rest)->odometry(0).translation, (*rest)->truth(0).translation);
+    EXPECT_NEAR(Eigen::AngleAxisd((*rest)->truth(0).rotation).angle(), std::abs(start.yaw_rad),
+                1e-9);
+    // 6 m from there, driven backwards from the route's end.
+    o.start_at_m = 1.0;
+    o.length_m = 6.0;
+    o.reverse = true;
+    auto part = Simulator::Create(*scene, o);
+    ASSERT_TRUE(part.ok());
+    const int n = (*part)->num_scans();
+    const Pose2D from = reversed.At(1.0), to = reversed.At(7.0);
+    EXPECT_NEAR(((*part)->truth(0).translation.head<2>() - Eigen::Vector2d(from.x, from.y)).norm(),
+                0.0, 1e-9);
+    EXPECT_NEAR(((*part)->truth(n - 1).translation.head<2>() - Eigen::Vector2d(to.x, to.y)).norm(),
+                0.0, 1e-9);
+    // Heading along the reversed route: opposite to the forward route's at the same place.
+    const Pose2D forward = route.At(route.length_m() - 3.0), backward = reversed.At(3.0);
+    EXPECT_NEAR(std::abs(core::WrapAngle(forward.yaw_rad - backward.yaw_rad)), M_PI, 1e-6);
+    // The true pose at any stamp: the scans' truth at theirs; held before and after the run.
+    for (int i = 0; i < n; ++i) {
+      const Pose2D at = (*part)->motion().At((*part)->stamp_ns(i));
+      EXPECT_NEAR((at.To3D().translation - (*part)->truth(i).translation).norm(), 0.0, 1e-6) << i;
+    }
+    const Pose2D before = (*part)->motion().At(0), after = (*part)->motion().At(int64_t{1} << 60);
+    EXPECT_NEAR(before.x, from.x, 1e-9);
+    EXPECT_NEAR(after.y, to.y, 1e-9);
+    // Deterministic.
+    auto again = Simulator::Create(*scene, o);
+    ASSERT_TRUE(again.ok());
+    auto a = (*part)->Scan(n - 1), b = (*again)->Scan(n - 1);
+    ASSERT_TRUE(a.ok() && b.ok());
+    EXPECT_EQ(Bytes(*a), Bytes(*b));
+    o.start_at_m = 1000.0;
+    EXPECT_EQ(Simulator::Create(*scene, o).status().code(), absl::StatusCode::kInvalidArgument);
+  }
+}
+
+TEST(SimulationTest, StopAndScanMotionStandsAtEachStopThenDrives) {
+  absl::StatusOr<Scene> scene = LoadScene(kLabScene);
+  ASSERT_TRUE(scene.ok());
+  SimulationOptions o = SmallRun(SensorType::kLms200, 2);
+  o.stops = 3;
+  o.length_m = 4.0;  // along the corridor: stops 2 m apart
+  auto sim = Simulator::Create(*scene, o);
+  ASSERT_TRUE(sim.ok());
+  // Stop 0 at t = 1 s, standing 10 s, then 4 s to the next stop at 0.5 m/s.
+  EXPECT_EQ((*sim)->stamp_ns(1), 1'000'000'000 + 14'000'000'000);
+  EXPECT_NEAR((*sim)->motion().At(6'000'000'000).x, 1.5, 1e-9);   // standing at stop 0
+  EXPECT_NEAR((*sim)->motion().At(13'000'000'000).x, 2.5, 1e-9);  // halfway to stop 1
+  EXPECT_NEAR((*sim)->motion().At(20'000'000'000).x, 3.5, 1e-9);  // standing at stop 1
+}
+
+TEST(SimulationTest, TwinRoomsLookTheSameFromInsideAndRouteZeroLeavesIntoTheCorridor) {
+  absl::StatusOr<Scene> scene = LoadScene(HYBRIDMAP_SIM_DIR "/scenes/twin_rooms.json");
+  ASSERT_TRUE(scene.ok()) << scene.status();
+  ASSERT_EQ(scene->extra_robot_paths.size(), 2u);
+  // The same models at the same poses, room B 8 m east of room A.
+  std::map<std::string, const PlacedObject*> by_id;
+  for (const PlacedObject& o : scene->objects) by_id[o.id] = &o;
+  size_t pairs = 0;
+  for (const PlacedObject& a : scene->objects) {
+    if (a.id.rfind("room_a_", 0) != 0) continue;
+    const PlacedObject* b = by_id["room_b_" + a.id.substr(7)];
+    ASSERT_NE(b, nullptr) << a.id;
+    EXPECT_EQ(b->model_id, a.model_id);
+    EXPECT_NEAR((b->position - a.position - Eigen::Vector3d(8, 0, 0)).norm(), 0.0, 1e-9) << a.id;
+    EXPECT_EQ(b->yaw_rad, a.yaw_rad);
+    ++pairs;
+  }
+  EXPECT_EQ(2 * pairs, scene->objects.size());
+  EXPECT_GE(pairs, 8u);
+  // Route 0 starts in room A; route 2 is its loop in room B: the same relative pose, and (but
+  // for the rays that leave through the doorway) the same ranges.
+  SimulationOptions o = SmallRun(SensorType::kLms200, 1);
+  o.people = false;
+  o.stops = 6;
+  auto in_a = Simulator::Create(*scene, o);
+  o.robot = 2;
+  auto in_b = Simulator::Create(*scene, o);
+  ASSERT_TRUE(in_a.ok() && in_b.ok()) << in_a.status();
+  EXPECT_NEAR(((*in_b)->truth(0).translation - (*in_a)->truth(0).translation).x(), 8.0, 1e-9);
+  std::vector<RayHit> a, b;
+  ASSERT_TRUE((*in_a)->CastScan(0, &a).ok());
+  ASSERT_TRUE((*in_b)->CastScan(0, &b).ok());
+  ASSERT_EQ(a.size(), b.size());
+  size_t same = 0;
+  for (size_t i = 0; i < a.size(); ++i)
+    same += std::abs(a[i].range_m - b[i].range_m) < 1e-3 ? 1 : 0;
+  EXPECT_GT(static_cast<double>(same) / static_cast<double>(a.size()), 0.99);
+  // The route leaves room A (x < 8, y > 2.5) through its doorway into the corridor (y < 2.5);
+  // every stop's scan is a closed scene's.
+  const int last = (*in_a)->num_scans() - 1;
+  EXPECT_LT((*in_a)->truth(0).translation.x(), 8.0);
+  EXPECT_GT((*in_a)->truth(0).translation.y(), 2.5);
+  EXPECT_LT((*in_a)->truth(last).translation.y(), 2.5);
+  auto scan = (*in_a)->Scan(last);
+  ASSERT_TRUE(scan.ok());
+  EXPECT_GT(scan->cloud.size(), 120000u);
+  // The mapping robot (route 1) covers both rooms and the corridor's branch.
+  SimulationOptions mapper = SmallRun(SensorType::kSr4000, 1);
+  mapper.robot = 1;
+  mapper.frames = 700;  // 74 m at 1.2 m/s
+  mapper.odom_origin = OdometryOrigin::kOwn;
+  auto sim = Simulator::Create(*scene, mapper);
+  ASSERT_TRUE(sim.ok()) << sim.status();
+  auto frame = (*sim)->Scan(699);
+  ASSERT_TRUE(frame.ok());
+  EXPECT_GT(frame->cloud.size(), 10000u);
+  EXPECT_GT((*sim)->truth(699).translation.y(), 10.0);  // the branch's dead end
+}
+
 TEST(OdometryTest, DriftMatchesTheConfiguredModelOnAStraightLine) {
   // 10 m straight in 5 cm steps, noise off: the error is exactly the systematic part.
   OdometryOptions o;
