@@ -5,9 +5,11 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 #include <vector>
@@ -182,6 +184,15 @@ void CheckOrExit(const absl::Status& status) {
   if (!status.ok()) Fail(status, kExitBadArguments);
 }
 
+// A simulated run says which frame its poses.txt is in: simulation.json's "odom_frame" ("own":
+// the robot's own, `hybridmap simulate --odom-origin own`). False when there is no such file.
+bool RunSaysOwnOdomFrame(const std::string& directory) {
+  std::ifstream in(fs::path(directory) / "simulation.json");
+  if (!in) return false;
+  const nlohmann::json json = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  return json.is_object() && json.value("odom_frame", "") == "own";
+}
+
 void Upload(UploadArgs args) {
   CheckOrExit(CheckId("map id", args.map_id, false));
   CheckOrExit(CheckId("robot id", args.robot_id, false));
@@ -192,6 +203,12 @@ void Upload(UploadArgs args) {
   // Everything local is checked before anything is sent.
   absl::StatusOr<RunDirectory> run = ReadRunDirectory(args.directory, args.no_laser);
   CheckOrExit(run.status());
+  if (!args.own_odom_frame && RunSaysOwnOdomFrame(args.directory)) {
+    args.own_odom_frame = true;
+    std::cout << args.directory
+              << ": simulation.json says the odometry is in the robot's own frame: uploading "
+                 "with --own-odom-frame\n";
+  }
   std::cout << (run->laser_scans > 0
                     ? absl::StrFormat("%s: %d scans + %d planar-laser scans (%s/)\n",
                                       args.directory, run->main_scans, run->laser_scans,
@@ -279,7 +296,8 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_flag("--own-odom-frame", args->own_odom_frame,
                    "poses.txt is odometry in the robot's own frame (e.g. from where it booted), "
                    "not map poses: the server localises the session in the map before merging "
-                   "its scans (held until then)");
+                   "its scans (held until then); implied by a simulated run's simulation.json "
+                   "\"odom_frame\": \"own\"");
   upload->add_flag("--wait-registered", args->wait_registered,
                    "return only when every scan of the session is registered or marked "
                    "unregistered; print how many of each");

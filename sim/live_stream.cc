@@ -77,6 +77,7 @@ struct LiveRobot {
   std::unique_ptr<SimulatorScanSource> source;
   client::SensorKind sensor_kind = client::SensorKind::kLidar2dRotating;
   uint64_t jitter_seed = 0;
+  bool own_odom_frame = false;  // its odometry starts at its own origin (OdometryOrigin::kOwn)
 };
 
 absl::Status PrepareMap(client::Client& client, const LiveStreamOptions& options) {
@@ -100,7 +101,8 @@ void StreamAll(client::Client& client, const LiveStreamOptions& options,
       client::UploadOptions upload;
       upload.sensor_kind = robots[k].sensor_kind;
       upload.jitter_seed = robots[k].jitter_seed;
-      client::ScanUploader uploader(client, {options.map_id, r.robot_id, r.session_id}, upload);
+      client::ScanUploader uploader(
+          client, {options.map_id, r.robot_id, r.session_id, robots[k].own_odom_frame}, upload);
       r.upload = uploader.Run(*robots[k].source);
     });
   }
@@ -136,8 +138,8 @@ absl::StatusOr<std::vector<RobotStreamResult>> StreamRobots(const Scene& scene,
     r.session_id = client::MakeSessionId(r.robot_id, run);
     robots.push_back(
         {std::make_unique<SimulatorScanSource>(std::move(*simulator), r.robot_id, options.realtime),
-         KindOf(options.simulation.sensor),
-         options.simulation.seed + static_cast<uint64_t>(k) + 1});
+         KindOf(options.simulation.sensor), options.simulation.seed + static_cast<uint64_t>(k) + 1,
+         options.simulation.odom_origin == OdometryOrigin::kOwn});
   }
   StreamAll(client, options, robots, results);
   return results;
@@ -168,7 +170,8 @@ absl::StatusOr<std::vector<RobotStreamResult>> StreamFleet(const Scene& scene,
     auto source =
         std::make_unique<SimulatorScanSource>(std::move((*sims)[k]), r.robot_id, options.realtime);
     if (options.realtime) source->ShareClock(clock_ns, wall_start_ns);
-    robots.push_back({std::move(source), KindOf(o.sensor), o.seed + k + 1});
+    robots.push_back({std::move(source), KindOf(o.sensor), o.seed + k + 1,
+                      o.odom_origin == OdometryOrigin::kOwn});
   }
   StreamAll(client, options, robots, results);
   return results;

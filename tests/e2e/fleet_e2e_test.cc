@@ -91,26 +91,30 @@ class FleetE2ETest : public ::testing::Test {
   // Robot k's trajectory in `map` against its ground truth: every scan registered, ATE ≤ 5 cm,
   // no pose farther than 10 cm / 2° from the truth (a wrong pose accepted was metres off).
   static void ExpectRobotPlaced(const std::string& map, int k) {
-    SCOPED_TRACE("map " + map + ", robot r" + std::to_string(k));
+    ExpectRobotPlaced(map, "r" + std::to_string(k), Run(k));
+  }
+  static void ExpectRobotPlaced(const std::string& map, const std::string& robot,
+                                const std::string& run) {
+    SCOPED_TRACE("map " + map + ", robot " + robot);
     std::string out;
     ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(),
-                          map, "--robot", "r" + std::to_string(k)},
+                          map, "--robot", robot},
                          &out),
               0)
         << out;
-    const std::string file = dir_->File(map + "_r" + std::to_string(k) + ".txt");
+    const std::string file = dir_->File(map + "_" + robot + ".txt");
     { std::ofstream(file) << out; }
     auto estimate = io::ReadTumFile(file);
-    auto truth = io::ReadTumFile(Run(k) + "/groundtruth.txt");
-    auto odometry = io::ReadTumFile(Run(k) + "/poses.txt");
+    auto truth = io::ReadTumFile(run + "/groundtruth.txt");
+    auto odometry = io::ReadTumFile(run + "/poses.txt");
     ASSERT_TRUE(estimate.ok() && truth.ok() && odometry.ok()) << out;
     ASSERT_EQ(estimate->size(), truth->size());
     auto err = mapping::ComputeTrajectoryError(io::PosesOf(*estimate), io::PosesOf(*truth));
     auto odom = mapping::ComputeTrajectoryError(io::PosesOf(*odometry), io::PosesOf(*truth));
     ASSERT_TRUE(err.ok() && odom.ok());
-    std::printf("%s r%d: ATE %.4f m (max %.4f m, rotation max %.3f deg); odometry %.4f m\n",
-                map.c_str(), k, err->ate_rmse_m, err->max_translation_m, err->max_rotation_deg,
-                odom->ate_rmse_m);
+    std::printf("%s %s: ATE %.4f m (max %.4f m, rotation max %.3f deg); odometry %.4f m\n",
+                map.c_str(), robot.c_str(), err->ate_rmse_m, err->max_translation_m,
+                err->max_rotation_deg, odom->ate_rmse_m);
     EXPECT_LE(err->ate_rmse_m, 0.05);
     EXPECT_LE(err->max_translation_m, 0.10);
     EXPECT_LE(err->max_rotation_deg, 2.0);
@@ -139,6 +143,36 @@ TEST_F(FleetE2ETest, FourRobotsOneAfterAnotherAreEachPlacedByTheirOwnOdometry) {
     ASSERT_EQ(RunCommand(UploadArgs("sequential", k), &out), 0) << out;
   }
   for (int k = 0; k < kRobots; ++k) ExpectRobotPlaced("sequential", k);
+}
+
+// Robots that boot with odometry at their own origin (`simulate --odom-origin own`, uploaded as
+// the run's simulation.json says): routes 1..3 join the map route 0 built without knowing where
+// they are. Each session's scans are held until the server localised it (a unique global match,
+// confirmed further on), then every scan is registered in the map frame, as close to the truth
+// as when the robots knew their start: the lab's route 2 starts in the east room, which route 0
+// saw only from afar, and its first stops match the west room that mirrors it.
+TEST_F(FleetE2ETest, RobotsThatDoNotKnowWhereTheyAreAreLocalisedThenMerged) {
+  CreateMap("ownframe");
+  std::string out;
+  ASSERT_EQ(RunCommand(UploadArgs("ownframe", 0), &out), 0) << out;
+  for (int k = 1; k < kRobots; ++k) {
+    const std::string run = dir_->File("own" + std::to_string(k));
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                          HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "lms200",
+                          "--stops", std::to_string(kStops), "--seed", std::to_string(kSeed),
+                          "--robot", std::to_string(k), "--odom-origin", "own", "--out", run},
+                         &out),
+              0)
+        << out;
+    std::vector<std::string> args = UploadArgs("ownframe", k);
+    args[7] = "o" + std::to_string(k);  // --robot
+    args.back() = run;
+    ASSERT_EQ(RunCommand(args, &out), 0) << out;
+    EXPECT_NE(out.find("own frame"), std::string::npos) << out;
+  }
+  for (int k = 1; k < kRobots; ++k) {
+    ExpectRobotPlaced("ownframe", "o" + std::to_string(k), dir_->File("own" + std::to_string(k)));
+  }
 }
 
 // Stops 7.7 m apart (5 per route) with the default drift: the guess is up to ~0.5 m and 8° off
