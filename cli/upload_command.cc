@@ -142,7 +142,9 @@ void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held)
           trajectory->version);
       return;
     }
-    held_polls = pending > 0 && pending <= held ? held_polls + 1 : 0;
+    // Held, not merely not yet released: no scan of the session is registered (once one is, the
+    // session is localised and its held scans are being registered).
+    held_polls = pending > 0 && pending <= held && registered == 0 ? held_polls + 1 : 0;
     if (held_polls >= kHeldSettlePolls) {
       if (tty) std::fprintf(stderr, "\r\x1b[K");
       std::cout << absl::StrFormat(

@@ -499,6 +499,7 @@ class MapWorker {
             }
           } else if (r->status == mapping::ScanStatus::kHeld) {
             // Nothing is written: the scan stays pending (a restart holds it again).
+            reg.status = storage::RegistrationStatus::kPending;
             out.held = true;
             reg.reason = r->detail;
             held_[session].push_back(job.scan_id);

@@ -85,10 +85,10 @@ void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
                        const core::Pose& odometry) {
   HeldScan held;
   held.odometry = odometry;
-  if (!scans_.empty()) {
-    path_m_ +=
-        (odometry.translation.head<2>() - scans_.back().odometry.translation.head<2>()).norm();
+  if (last_odometry_.has_value()) {
+    path_m_ += (odometry.translation.head<2>() - last_odometry_->translation.head<2>()).norm();
   }
+  last_odometry_ = odometry;
   held.path_m = path_m_;
   held.points = odom_points;
   scans_.push_back(std::move(held));
@@ -188,8 +188,11 @@ void HeldEvidence::Confirm(const core::Pose& map_base, const std::string& figure
     const core::Pose before = candidate_->map_from_odom * core::PlanarPart(latest);
     const double apart_m = (before.translation - map_base.translation).head<2>().norm();
     const double apart_rad = std::abs(core::WrapAngle(core::YawOf(before.rotation) - map_yaw));
-    if (apart_m <= options_.confirm_m + options_.confirm_m_per_m * on_m &&
-        apart_rad <= options_.confirm_rad + options_.confirm_rad_per_m * on_m) {
+    // The odometry's heading drift over the path also moves the robot sideways (its lever arm).
+    const double tolerance_rad = options_.confirm_rad + options_.confirm_rad_per_m * on_m;
+    const double tolerance_m =
+        options_.confirm_m + options_.confirm_m_per_m * on_m + tolerance_rad * on_m;
+    if (apart_m <= tolerance_m && apart_rad <= tolerance_rad) {
       attempt->map_from_odom = map_from_odom;
       attempt->localised = true;
       attempt->detail = absl::StrFormat(
@@ -207,6 +210,9 @@ void HeldEvidence::Confirm(const core::Pose& map_base, const std::string& figure
   }
   candidate_ = Candidate{map_from_odom, path_m_, yaw};
   attempt->candidate = true;
+  // The confirmation must come from other scans than the candidate's: a look-alike that one
+  // scan fits is not confirmed by the same scan again.
+  scans_.clear();
 }
 
 }  // namespace hybridmap::mapping

@@ -16,7 +16,8 @@
 //
 // Confirmed: a unique answer is a candidate; the session is localised when a later search, after
 // the robot moved confirm_after_m (or turned confirm_after_rad) on, finds a unique answer that
-// places the robot where the candidate does (confirm_m, confirm_rad). Uniqueness alone cannot
+// places the robot where the candidate does (confirm_m, confirm_rad), from other scans (the
+// evidence starts anew at each candidate). Uniqueness alone cannot
 // refuse a look-alike of a place the map does not hold yet: on the lab, route 2's first stop
 // stands in a room the first robot never entered, and its one scan matched the room 27 m away
 // that the first robot did map — score 0.84, no runner-up, NDT inliers 0.97 there. Its next stop,
@@ -67,15 +68,16 @@ struct SessionLocaliserOptions {
   double search_every_rad = 0.3;
   int search_every_scans = 20;
   // A candidate is confirmed by a unique answer this far on (odometry path, or heading) that
-  // places the robot within confirm_m + confirm_m_per_m × d (confirm_rad + confirm_rad_per_m × d)
-  // of where the candidate does, d the odometry path between them: the odometry drifts between
-  // the two (the simulator's default 1°/m: 4° over the 4 m between two lab stops).
+  // places the robot within ε_rad = confirm_rad + confirm_rad_per_m × d in heading and
+  // confirm_m + confirm_m_per_m × d + ε_rad × d in position of where the candidate does, d the
+  // odometry path between them: the odometry drifts between the two (the simulator's default
+  // 1°/m: 4° over the 4 m between two lab stops, which moves the robot 0.27 m sideways).
   double confirm_after_m = 1.0;
   double confirm_after_rad = 0.5;
   double confirm_m = 0.1;
   double confirm_m_per_m = 0.05;
   double confirm_rad = 0.02;
-  double confirm_rad_per_m = 0.02;
+  double confirm_rad_per_m = 0.035;
   // Evidence too small to say anything: fewer structure cells than this.
   size_t min_evidence_cells = 60;
   // Rebuild the map's grid when the footprint grew by this share (or it has none).
@@ -149,7 +151,8 @@ class HeldEvidence {
   // or becomes the candidate. `figures` describe the search.
   void Confirm(const core::Pose& map_base, const std::string& figures, LocaliseAttempt* attempt);
   std::optional<Candidate> candidate_;
-  double path_m_ = 0.0;  // odometry path length of every held scan so far
+  double path_m_ = 0.0;                      // odometry path length of every held scan so far
+  std::optional<core::Pose> last_odometry_;  // of the last held scan
 };
 
 // The plane projection of the points (already in a frame whose z is up) that lie between

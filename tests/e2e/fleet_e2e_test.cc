@@ -169,6 +169,19 @@ TEST_F(FleetE2ETest, RobotsThatDoNotKnowWhereTheyAreAreLocalisedThenMerged) {
     args.back() = run;
     ASSERT_EQ(RunCommand(args, &out), 0) << out;
     EXPECT_NE(out.find("own frame"), std::string::npos) << out;
+    // Its first scans are acknowledged HELD: a session is localised only when a second unique
+    // answer further on confirms the first.
+    int registered = -1, unregistered = -1, held = -1;
+    const size_t at = out.find("registration acks on the stream:");
+    ASSERT_NE(at, std::string::npos) << out;
+    ASSERT_EQ(
+        std::sscanf(out.c_str() + at,
+                    "registration acks on the stream: %d registered, %d unregistered, %d held",
+                    &registered, &unregistered, &held),
+        3)
+        << out;
+    EXPECT_GE(held, 1) << out;
+    EXPECT_EQ(registered + held, kStops) << out;
   }
   for (int k = 1; k < kRobots; ++k) {
     ExpectRobotPlaced("ownframe", "o" + std::to_string(k), dir_->File("own" + std::to_string(k)));
