@@ -1,10 +1,15 @@
 // `hybridmap tiles|diff|watch|grid`: reading a map at a version (docs/query.md).
+#include <pthread.h>
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
 #include <array>
+#include <atomic>
+#include <cerrno>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -20,6 +25,7 @@
 #include "cli/commands.h"
 #include "cli/hybrid_commands.h"
 #include "client/client.h"
+#include "client/region_replica.h"
 #include "core/draco_codec.h"
 
 namespace hybridmap::cli {
@@ -39,6 +45,7 @@ struct QueryArgs {
   bool from_latest = false;
   int64_t count = 0;
   double duration_s = 0.0;
+  std::string replica_dir;  // watch --replica
   // grid / render
   double resolution_m = 0.05;
   double min_z = 0.0;
@@ -214,8 +221,96 @@ void Diff(const QueryArgs& args) {
 
 // --- watch ------------------------------------------------------------------------------------
 
+// One line (or JSON object) per replica update; the latency is from the version's commit when
+// the server gave its time, else from the event's arrival.
+void PrintReplicaUpdate(const client::ReplicaUpdate& u, size_t tiles, bool json) {
+  const auto ms_since = [&](int64_t ns) {
+    const int64_t applied_ns =
+        std::chrono::duration_cast<std::chrono::nanoseconds>(u.applied.time_since_epoch()).count();
+    return static_cast<double>(applied_ns - ns) / 1e6;
+  };
+  const bool from_commit = u.commit_ns > 0;
+  const bool timed = !u.initial;
+  const double latency_ms =
+      !timed ? 0.0
+             : ms_since(from_commit ? u.commit_ns
+                                    : std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                          u.event_received.time_since_epoch())
+                                          .count());
+  if (json) {
+    nlohmann::json line{{"version", u.version},        {"from_version", u.from_version},
+                        {"initial", u.initial},        {"added", u.added.size()},
+                        {"changed", u.changed.size()}, {"removed", u.removed.size()},
+                        {"unchanged", u.unchanged},    {"tiles", tiles}};
+    if (timed) {
+      line["latency_ms"] = latency_ms;
+      line["latency_from"] = from_commit ? "commit" : "event";
+    }
+    std::cout << line.dump() << std::endl;
+    return;
+  }
+  std::cout << absl::StrFormat("version %d  +%d ~%d -%d  (%d unchanged, %d tiles)", u.version,
+                               u.added.size(), u.changed.size(), u.removed.size(), u.unchanged,
+                               tiles);
+  if (u.initial)
+    std::cout << (u.from_version > 0 ? absl::StrFormat("  resumed from version %d", u.from_version)
+                                     : std::string("  initial"));
+  if (timed) {
+    std::cout << absl::StrFormat("  %.1f ms from %s", latency_ms, from_commit ? "commit" : "event");
+  }
+  std::cout << std::endl;
+}
+
+// Waits for SIGINT / SIGTERM (blocked in every thread), the replica's end, --count updates or
+// --duration; returns the replica's final status.
+absl::Status WaitForReplicaEnd(const client::RegionReplica& replica, const sigset_t& signals,
+                               const QueryArgs& args, const std::atomic<int64_t>& updates) {
+  const auto start = std::chrono::steady_clock::now();
+  const timespec poll{0, 200'000'000};
+  while (replica.running()) {
+    if (sigtimedwait(&signals, nullptr, &poll) > 0) break;
+    if (args.count > 0 && updates.load() >= args.count) break;
+    const double elapsed_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (args.duration_s > 0.0 && elapsed_s >= args.duration_s) break;
+  }
+  return replica.final_status();
+}
+
+// `watch --replica DIR`: keeps DIR a current replica of the region (client/region_replica.h).
+void WatchReplica(const QueryArgs& args) {
+  client::RegionReplicaOptions options;
+  options.map_id = args.map_id;
+  options.bbox = BoxArg(args);
+  options.layers = LayersArg(args);
+  options.lod = args.lod;
+  options.directory = args.replica_dir;
+  // Signals are taken by sigtimedwait below: blocked before gRPC and the replica start threads.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  client::Client client(client::CreateChannel(args.server));
+  client::RegionReplica replica(client, options);
+  std::atomic<int64_t> updates{0};
+  replica.set_on_update([&](const client::ReplicaUpdate& update) {
+    PrintReplicaUpdate(update, replica.snapshot().tiles->size(), args.json);
+    if (!update.initial) ++updates;
+  });
+  replica.set_on_error([](const absl::Status& status, std::chrono::milliseconds retry_in) {
+    std::cerr << "watch: " << status.message() << " (" << absl::StatusCodeToString(status.code())
+              << "); retrying in " << retry_in.count() << " ms" << std::endl;
+  });
+  if (absl::Status s = replica.Start(); !s.ok()) Fail(s, kExitFailure);
+  const absl::Status status = WaitForReplicaEnd(replica, signals, args, updates);
+  replica.Stop();
+  if (!status.ok()) Fail(status, kExitFailure);
+}
+
 void Watch(const QueryArgs& args) {
   CheckMap(args);
+  if (!args.replica_dir.empty()) return WatchReplica(args);
   client::Client client(client::CreateChannel(args.server));
   client::WatchQuery query;
   query.map_id = args.map_id;
@@ -440,6 +535,14 @@ void AddQueryCommands(CLI::App& app) {
   watch->add_option("--layer", args->layers, "layer (repeat; default every layer)");
   watch->add_option("--count", args->count, "stop after this many events (0: never)");
   watch->add_option("--duration", args->duration_s, "stop after this many seconds (0: never)");
+  watch
+      ->add_option("--replica", args->replica_dir,
+                   "keep DIR a local replica of the region (tile files + manifest.txt; resumes "
+                   "from it); one line per update")
+      ->type_name("DIR");
+  watch->add_option("--lod", args->lod, "with --replica: level of detail 0..3")
+      ->check(CLI::Range(0, core::kLodCount - 1))
+      ->capture_default_str();
   watch->callback([args] { Watch(*args); });
 
   CLI::App* grid = app.add_subcommand(

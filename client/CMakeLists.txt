@@ -6,6 +6,8 @@ add_library(hybridmap_client STATIC
   connection.cc
   hybrid_layers.cc
   proto_conversion.cc
+  region_replica.cc
+  region_replica_store.cc
   scan_message.cc
   scan_uploader.cc)
 target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})

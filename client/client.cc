@@ -578,11 +578,47 @@ absl::StatusOr<MapDiff> Client::GetDiff(const DiffQuery& query) {
   return diff;
 }
 
+void WatchCanceller::Cancel() {
+  std::lock_guard<std::mutex> lock(mu_);
+  cancelled_ = true;
+  if (context_ != nullptr) context_->TryCancel();
+}
+
+bool WatchCanceller::cancelled() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return cancelled_;
+}
+
+bool WatchCanceller::Attach(grpc::ClientContext* context) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (cancelled_) return false;
+  context_ = context;
+  return true;
+}
+
+void WatchCanceller::Detach() {
+  std::lock_guard<std::mutex> lock(mu_);
+  context_ = nullptr;
+}
+
 absl::Status Client::WatchMap(const WatchQuery& query,
                               const std::function<bool(const MapEvent&)>& on_event) {
   grpc::ClientContext context;
   const bool timed = query.duration.count() > 0;
   if (timed) SetDeadline(context, query.duration);
+  WatchCanceller* const canceller = query.canceller.get();
+  if (canceller != nullptr && !canceller->Attach(&context)) return absl::OkStatus();
+  const absl::Status status = WatchStream(query, context, on_event);
+  if (canceller != nullptr) {
+    canceller->Detach();
+    if (canceller->cancelled()) return absl::OkStatus();
+  }
+  return status;
+}
+
+absl::Status Client::WatchStream(const WatchQuery& query, grpc::ClientContext& context,
+                                 const std::function<bool(const MapEvent&)>& on_event) {
+  const bool timed = query.duration.count() > 0;
   v1::WatchMapRequest request;
   request.set_map_id(query.map_id);
   if (query.bbox.has_value()) BoxToProto(*query.bbox, request.mutable_bbox());

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -27,6 +28,7 @@
 
 namespace grpc {
 class Channel;
+class ClientContext;
 }  // namespace grpc
 
 namespace hybridmap::client {
@@ -288,6 +290,23 @@ struct MapDiff {
   std::vector<ObjectChange> objects;  // by object_id
 };
 
+// Ends a running (or a later) Client::WatchMap from another thread: Cancel() makes the watch
+// return OK as if its callback had returned false. Thread-safe; once cancelled, stays cancelled.
+class WatchCanceller {
+ public:
+  void Cancel();
+  bool cancelled() const;
+
+ private:
+  friend class Client;
+  // False (and nothing attached) when already cancelled.
+  bool Attach(grpc::ClientContext* context);
+  void Detach();
+  mutable std::mutex mu_;
+  grpc::ClientContext* context_ = nullptr;  // guarded by mu_: the running watch's call
+  bool cancelled_ = false;                  // guarded by mu_
+};
+
 struct WatchQuery {
   std::string map_id;
   std::optional<BoundingBox> bbox;
@@ -296,6 +315,8 @@ struct WatchQuery {
   bool start_at_latest = false;     // only versions committed after the call starts
   // Ends the watch (OK) after this long; 0: until the callback returns false or an error.
   std::chrono::milliseconds duration{0};
+  // Optional: lets another thread end the watch (WatchCanceller::Cancel).
+  std::shared_ptr<WatchCanceller> canceller;
 };
 
 struct MapEvent {
@@ -455,7 +476,8 @@ class Client {
   absl::StatusOr<MapDiff> GetDiff(const DiffQuery& query);
   // Calls `on_event` for every committed version touching the region, in order, until it returns
   // false (then OK), `duration` passes (OK) or the stream fails (the server's status; OUT_OF_RANGE
-  // when the watcher fell behind compaction). Blocks the calling thread.
+  // when the watcher fell behind compaction). Blocks the calling thread; query.canceller ends it
+  // from another thread (OK).
   absl::Status WatchMap(const WatchQuery& query,
                         const std::function<bool(const MapEvent&)>& on_event);
   // A 2D occupancy grid of the points layer.
@@ -471,6 +493,9 @@ class Client {
 
  private:
   struct Stubs;
+  // WatchMap's stream on `context` (deadline set, canceller attached).
+  absl::Status WatchStream(const WatchQuery& query, grpc::ClientContext& context,
+                           const std::function<bool(const MapEvent&)>& on_event);
   std::shared_ptr<grpc::Channel> channel_;
   const ClientOptions options_;
   std::unique_ptr<Stubs> stubs_;
