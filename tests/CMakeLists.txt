@@ -198,3 +198,15 @@ hybridmap_add_test(NAME backup_e2e_test
   LABELS e2e TIMEOUT 300)
 target_compile_definitions(backup_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
 add_dependencies(backup_e2e_test hybridmapd)
+
+# A fleet on one map: a RegionReplica follows another robot's uploads to exactly the latest tiles
+# (commit → replica latency printed), resumes from its directory; `hybridmap watch --replica`.
+hybridmap_add_test(NAME replica_e2e_test
+  SOURCES e2e/replica_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(replica_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(replica_e2e_test hybridmapd hybridmap)
