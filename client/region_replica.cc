@@ -1,5 +1,7 @@
 #include "client/region_replica.h"
 
+#include <grpcpp/channel.h>
+
 #include <algorithm>
 #include <filesystem>
 #include <system_error>
@@ -183,7 +185,6 @@ void RegionReplica::Run() {
     absl::Status status = synced ? absl::OkStatus() : Synchronise(0, 0, {}, true);
     if (status.ok()) {
       synced = true;
-      backoff.Reset();
       status = Follow();
       if (stopping()) break;
       if (status.ok()) status = absl::UnavailableError("the server ended the watch stream");
@@ -194,19 +195,35 @@ void RegionReplica::Run() {
       fatal = status;
       break;
     }
+    if (progress_) backoff.Reset();  // a synchronisation succeeded since the last failure
+    progress_ = false;
     const std::chrono::milliseconds delay = backoff.Next();
     {
       std::lock_guard<std::mutex> lock(mu_);
       last_error_ = status;
     }
     if (on_error_) on_error_(status, delay);
-    if (!Sleep(delay)) break;
+    if (!Sleep(delay) || !AwaitConnection()) break;
   }
   std::lock_guard<std::mutex> lock(mu_);
   running_ = false;
   final_status_ = fatal;
   if (!fatal.ok()) last_error_ = fatal;
   cv_.notify_all();
+}
+
+bool RegionReplica::AwaitConnection() {
+  const std::shared_ptr<grpc::Channel>& channel = client_.channel();
+  if (channel == nullptr) return !stopping();
+  // Our backoff paces the retries, not gRPC's reconnection backoff (which grows to 120 s): a
+  // fresh connection attempt now, and a short wait for it before the next call.
+  grpc::experimental::ChannelResetConnectionBackoff(channel.get());
+  const auto until = std::chrono::system_clock::now() + kReplicaConnectWait;
+  while (!stopping()) {
+    const auto slice = std::min(until, std::chrono::system_clock::now() + kReplicaStopPoll);
+    if (channel->WaitForConnected(slice) || std::chrono::system_clock::now() >= until) return true;
+  }
+  return false;
 }
 
 bool RegionReplica::Relevant(const MapEvent& event) const {
@@ -294,6 +311,7 @@ void RegionReplica::Publish(ReplicaSnapshot next, const ReplicaUpdate& update) {
     synchronised_ = true;
     last_error_ = absl::OkStatus();
   }
+  progress_ = true;
   cv_.notify_all();
   if (news && on_update_) {
     ReplicaUpdate published = update;

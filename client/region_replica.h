@@ -49,6 +49,10 @@ namespace hybridmap::client {
 
 inline constexpr char kReplicaManifestName[] = "manifest.txt";
 inline constexpr int kReplicaManifestFormat = 1;
+// Before a retry: how long to wait for the channel to (re)connect, and how often Stop() is
+// checked meanwhile.
+inline constexpr std::chrono::milliseconds kReplicaConnectWait{1'000};
+inline constexpr std::chrono::milliseconds kReplicaStopPoll{100};
 
 struct RegionReplicaOptions {
   std::string map_id;
@@ -140,6 +144,9 @@ class RegionReplica {
   void Publish(ReplicaSnapshot next, const ReplicaUpdate& update);
   // Waits `delay` unless Stop() comes first (false then).
   bool Sleep(std::chrono::milliseconds delay);
+  // Restarts gRPC's connection attempt and waits for it (at most kReplicaConnectWait); false when
+  // Stop() came first.
+  bool AwaitConnection();
   bool stopping() const;
 
   Client& client_;
@@ -149,6 +156,7 @@ class RegionReplica {
   std::thread thread_;
   std::shared_ptr<WatchCanceller> canceller_;
   bool persist_failed_ = false;  // the replica's thread only: writing the directory failed
+  bool progress_ = false;        // the replica's thread only: synchronised since the last failure
 
   mutable std::mutex mu_;
   mutable std::condition_variable cv_;

@@ -191,6 +191,49 @@ TEST_F(ReplicaE2ETest, FollowsAnotherRobotAndResumesFromItsDirectory) {
   EXPECT_EQ(first.unchanged, resumed.snapshot().tiles->size());
 }
 
+// The server goes away (SIGTERM) and comes back on the same port: the replica reports the
+// failure, retries with backoff, and follows the next upload from where it was.
+TEST_F(ReplicaE2ETest, ReconnectsWhenTheServerComesBack) {
+  client::Client client(client::CreateChannel(server_->address()));
+  client::RegionReplicaOptions options;
+  options.map_id = "lab";
+  options.backoff.max_backoff = std::chrono::milliseconds(500);
+  client::RegionReplica replica(client, options);
+  std::mutex mu;
+  std::vector<absl::Status> errors;
+  replica.set_on_error([&](const absl::Status& status, std::chrono::milliseconds) {
+    std::lock_guard<std::mutex> lock(mu);
+    errors.push_back(status);
+  });
+  ASSERT_TRUE(replica.Start().ok());
+  ASSERT_TRUE(replica.WaitForVersion(0, std::chrono::seconds(10))) << replica.last_error();
+  Upload(0);
+  ASSERT_TRUE(Converge(replica, client));
+  const int64_t before = replica.version();
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto seconds = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  };
+  ASSERT_EQ(server_->Terminate(), 0);
+  std::printf("server stopped after %.2f s\n", seconds());
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  EXPECT_TRUE(replica.running());
+  EXPECT_EQ(replica.version(), before);  // the tiles are kept meanwhile
+  ASSERT_TRUE(server_->Start(server_->port()));
+  std::printf("server back after %.2f s\n", seconds());
+  Upload(1);
+  std::printf("uploaded after %.2f s\n", seconds());
+  ASSERT_TRUE(Converge(replica, client));
+  std::printf("converged after %.2f s\n", seconds());
+  EXPECT_GT(replica.version(), before);
+  replica.Stop();
+  EXPECT_TRUE(replica.final_status().ok()) << replica.final_status();
+  std::lock_guard<std::mutex> lock(mu);
+  ASSERT_FALSE(errors.empty());
+  std::printf("replica: %zu failures while the server was away, first: %s, last: %s\n",
+              errors.size(), errors.front().ToString().c_str(), errors.back().ToString().c_str());
+}
+
 // `hybridmap watch --replica DIR` as a process while another robot uploads; SIGINT stops it.
 TEST_F(ReplicaE2ETest, WatchReplicaCommandKeepsItsDirectoryCurrent) {
   const std::string dir = dir_->File("cli_replica");
