@@ -133,14 +133,18 @@ TEST_F(ReplicaE2ETest, FollowsAnotherRobotAndResumesFromItsDirectory) {
   options.directory = dir_->File("replica");
   std::mutex mu;
   std::vector<double> latencies_ms;  // commit → replica, per update
+  std::vector<double> event_ms;      // commit → the event's arrival
   {
     client::RegionReplica replica(client, options);
     replica.set_on_update([&](const client::ReplicaUpdate& u) {
       if (u.initial || u.commit_ns <= 0) return;
       const auto applied_ns =
           std::chrono::duration_cast<std::chrono::nanoseconds>(u.applied.time_since_epoch());
+      const auto received_ns =
+          std::chrono::duration_cast<std::chrono::nanoseconds>(u.event_received.time_since_epoch());
       std::lock_guard<std::mutex> lock(mu);
       latencies_ms.push_back(static_cast<double>(applied_ns.count() - u.commit_ns) / 1e6);
+      event_ms.push_back(static_cast<double>(received_ns.count() - u.commit_ns) / 1e6);
     });
     ASSERT_TRUE(replica.Start().ok());
     ASSERT_TRUE(replica.WaitForVersion(0, std::chrono::seconds(10))) << replica.last_error();
@@ -169,8 +173,10 @@ TEST_F(ReplicaE2ETest, FollowsAnotherRobotAndResumesFromItsDirectory) {
     std::lock_guard<std::mutex> lock(mu);
     ASSERT_FALSE(latencies_ms.empty());
     const double worst = *std::max_element(latencies_ms.begin(), latencies_ms.end());
-    std::printf("replica: %zu updates, commit -> replica median %.1f ms, max %.1f ms\n",
-                latencies_ms.size(), Median(latencies_ms), worst);
+    std::printf(
+        "replica: %zu updates, commit -> replica median %.1f ms, max %.1f ms (commit -> event "
+        "median %.1f ms)\n",
+        latencies_ms.size(), Median(latencies_ms), worst, Median(event_ms));
     const double bound_ms = std::chrono::duration<double, std::milli>(kMaxCommitToReplica).count();
     EXPECT_LE(worst, bound_ms);
   }
