@@ -279,6 +279,12 @@ absl::Status WaitForReplicaEnd(const client::RegionReplica& replica, const sigse
 
 // `watch --replica DIR`: keeps DIR a current replica of the region (client/region_replica.h).
 void WatchReplica(const QueryArgs& args) {
+  if (args.version != 0 || args.from_latest) {
+    Fail(absl::InvalidArgumentError(
+             "--replica follows the map from its latest version (or the directory's): no "
+             "--version or --latest"),
+         kExitBadArguments);
+  }
   client::RegionReplicaOptions options;
   options.map_id = args.map_id;
   options.bbox = BoxArg(args);
