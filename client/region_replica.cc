@@ -203,7 +203,8 @@ void RegionReplica::Run() {
       last_error_ = status;
     }
     if (on_error_) on_error_(status, delay);
-    if (!Sleep(delay) || !AwaitConnection()) break;
+    if (!Sleep(delay)) break;
+    if (absl::IsUnavailable(status) && !AwaitConnection()) break;
   }
   std::lock_guard<std::mutex> lock(mu_);
   running_ = false;
@@ -214,11 +215,11 @@ void RegionReplica::Run() {
 
 bool RegionReplica::AwaitConnection() {
   const std::shared_ptr<grpc::Channel>& channel = client_.channel();
-  if (channel == nullptr) return !stopping();
+  if (channel == nullptr || options_.connect_wait.count() <= 0) return !stopping();
   // Our backoff paces the retries, not gRPC's reconnection backoff (which grows to 120 s): a
   // fresh connection attempt now, and a short wait for it before the next call.
   grpc::experimental::ChannelResetConnectionBackoff(channel.get());
-  const auto until = std::chrono::system_clock::now() + kReplicaConnectWait;
+  const auto until = std::chrono::system_clock::now() + options_.connect_wait;
   while (!stopping()) {
     const auto slice = std::min(until, std::chrono::system_clock::now() + kReplicaStopPoll);
     if (channel->WaitForConnected(slice) || std::chrono::system_clock::now() >= until) return true;

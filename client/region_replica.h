@@ -49,8 +49,8 @@ namespace hybridmap::client {
 
 inline constexpr char kReplicaManifestName[] = "manifest.txt";
 inline constexpr int kReplicaManifestFormat = 1;
-// Before a retry: how long to wait for the channel to (re)connect, and how often Stop() is
-// checked meanwhile.
+// Before a retry after UNAVAILABLE: how long to wait for the channel to (re)connect by default,
+// and how often Stop() is checked meanwhile.
 inline constexpr std::chrono::milliseconds kReplicaConnectWait{1'000};
 inline constexpr std::chrono::milliseconds kReplicaStopPoll{100};
 
@@ -61,6 +61,10 @@ struct RegionReplicaOptions {
   int lod = 0;                      // 0..core::kLodCount-1
   std::string directory;            // empty: memory only
   BackoffOptions backoff;           // between reconnection attempts
+  // After an UNAVAILABLE and its backoff: how long to wait for the channel to reconnect (gRPC's
+  // own reconnection backoff reset first). 0: do not wait — required for channels without a
+  // connectivity state (grpc::Server::InProcessChannel).
+  std::chrono::milliseconds connect_wait = kReplicaConnectWait;
 };
 
 // One tile as the replica holds it (the server's parts, hash checked by the client).
@@ -144,8 +148,8 @@ class RegionReplica {
   void Publish(ReplicaSnapshot next, const ReplicaUpdate& update);
   // Waits `delay` unless Stop() comes first (false then).
   bool Sleep(std::chrono::milliseconds delay);
-  // Restarts gRPC's connection attempt and waits for it (at most kReplicaConnectWait); false when
-  // Stop() came first.
+  // Restarts gRPC's connection attempt and waits for it (at most options_.connect_wait); false
+  // when Stop() came first.
   bool AwaitConnection();
   bool stopping() const;
 
