@@ -6,6 +6,8 @@ add_library(hybridmap_client STATIC
   connection.cc
   hybrid_layers.cc
   proto_conversion.cc
+  region_replica.cc
+  region_replica_store.cc
   scan_message.cc
   scan_uploader.cc)
 target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})
@@ -16,6 +18,7 @@ hybridmap_set_warnings(hybridmap_client)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME client_test
-    SOURCES backoff_test.cc scan_message_test.cc scan_uploader_test.cc
+    SOURCES backoff_test.cc region_replica_fake_test.cc region_replica_test.cc scan_message_test.cc
+            scan_uploader_test.cc
     LIBS hybridmap_client PkgConfig::GRPCPP)
 endif()
