@@ -8,7 +8,8 @@ add_library(hybridmap_mapping_geometry STATIC
   correlative_search.cc
   global_search.cc
   point_index.cc
-  planar_laser.cc)
+  planar_laser.cc
+  free_space.cc)
 target_include_directories(hybridmap_mapping_geometry PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_mapping_geometry
   PUBLIC hybridmap_core absl::status absl::statusor
@@ -25,5 +26,6 @@ if(HYBRIDMAP_BUILD_TESTS)
       global_search_test.cc
       point_index_test.cc
       planar_laser_test.cc
+      free_space_test.cc
     LIBS hybridmap_mapping_geometry hybridmap_mapping_testing)
 endif()
