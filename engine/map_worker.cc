@@ -17,6 +17,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
+#include "mapping/geometry/free_space.h"
 #include "mapping/geometry/tiles.h"
 #include "mapping/registration/options.h"
 #include "mapping/registration/scan_registrar.h"
@@ -300,6 +301,11 @@ class MapWorker {
     registrar_ = std::move(*registrar);
     tile_options_.tile_edge_m = settings_.tile_edge_m;
     tile_options_.leaf_m = settings_.voxel_leaf_m;
+    if (options_.clear_free_space) {
+      auto free_space = mapping::FreeSpaceMap::Create(mapping::FreeSpaceOptions{});
+      if (!free_space.ok()) return free_space.status();
+      free_space_ = std::move(*free_space);
+    }
     return LoadMapState(*scans);
   }
 
@@ -493,6 +499,9 @@ class MapWorker {
               refused_.erase(job.scan_id);
             }
             r->map_points.intensity.clear();
+            if (free_space_) {
+              free_space_->AddScan(r->map_points, (r->pose * job.extrinsic).translation);
+            }
             for (auto& [key, cloud] : mapping::BinIntoTilesAllLods(r->map_points, tile_options_)) {
               core::PointCloud& acc = added[key];
               acc.points.insert(acc.points.end(), cloud.points.begin(), cloud.points.end());
@@ -531,17 +540,21 @@ class MapWorker {
     if (batch_status.ok()) {
       for (auto& [key, points] : added) {
         auto it = tiles_.find(key);
-        core::PointCloud m =
-            it == tiles_.end()
-                ? mapping::MergeTile(core::PointCloud{}, points, tile_options_, key.lod)
-                : mapping::MergeTile(it->second, points, tile_options_, key.lod);
+        merged[key] = mapping::MergeTile(it == tiles_.end() ? core::PointCloud{} : it->second,
+                                         points, tile_options_, key.lod);
+      }
+      RemoveSeenThrough(&merged);
+      for (auto& [key, m] : merged) {
+        if (m.empty()) {  // all of it seen through
+          if (tiles_.count(key) > 0) commit.remove_tiles.push_back(key);
+          continue;
+        }
         auto parts = EncodeTileParts(m);
         if (!parts.ok()) {
           batch_status = parts.status();
           break;
         }
         commit.put_tiles.push_back({key, std::move(*parts)});
-        merged[key] = std::move(m);
       }
     }
     const double tiles_ms = MillisSince(tiles_start);
@@ -568,7 +581,13 @@ class MapWorker {
       auto committed = store_->CommitVersion(commit);
       if (committed.ok()) {
         version = *committed;
-        for (auto& [key, cloud] : merged) tiles_[key] = std::move(cloud);
+        for (auto& [key, cloud] : merged) {
+          if (cloud.empty()) {
+            tiles_.erase(key);
+          } else {
+            tiles_[key] = std::move(cloud);
+          }
+        }
         if (options_.on_commit) options_.on_commit(map_name_, version);
       } else {
         batch_status = committed.status();
@@ -580,9 +599,9 @@ class MapWorker {
     } else {
       spdlog::debug(
           "map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
-          "commit {:.0f} ms",
+          "commit {:.0f} ms; trail points removed so far {}",
           map_name_, version, commit.cause, commit.put_tiles.size(), register_ms, tiles_ms,
-          MillisSince(commit_start));
+          MillisSince(commit_start), trail_points_removed_);
     }
     Deliver(batch, outcomes, version, batch_status);
     // Sessions localised now: their held scans are registered, newest first.
@@ -591,6 +610,41 @@ class MapWorker {
     }
     // The map grew: scans refused earlier near what was just added are tried again.
     if (batch_status.ok() && !registered_at.empty()) RetryRefused(registered_at);
+  }
+
+  // Moving things' trails (mapping/geometry/free_space.h): the LOD 0 tiles holding voxels that
+  // this batch's scans saw through (or new points in voxels seen through before) lose their
+  // points in those voxels, and their coarser LODs are rebuilt from what is left. `merged` gets
+  // every tile that changes (empty: the tile is removed).
+  void RemoveSeenThrough(std::map<core::TileKey, core::PointCloud>* merged) {
+    if (!free_space_) return;
+    std::set<core::TileKey> lod0;
+    for (const mapping::FreeSpaceMap::Box& box : free_space_->TakeChangedFree()) {
+      for (const Eigen::Vector3d& corner : {box.min, box.max}) {
+        lod0.insert(core::TileOf(corner, tile_options_.tile_edge_m, tile_options_.layer, 0));
+      }
+    }
+    for (const core::TileKey& key : lod0) {
+      auto in_batch = merged->find(key);
+      auto stored = tiles_.find(key);
+      if (in_batch == merged->end() && stored == tiles_.end()) continue;
+      size_t removed = 0;
+      core::PointCloud kept = free_space_->RemoveFree(
+          in_batch != merged->end() ? in_batch->second : stored->second, &removed);
+      if (removed == 0) continue;
+      mapping::TileClouds lods = mapping::BinIntoTilesAllLods(kept, tile_options_);
+      for (int lod = 1; lod < tile_options_.lod_count; ++lod) {
+        core::TileKey coarse = key;
+        coarse.lod = lod;
+        auto it = lods.find(coarse);
+        (*merged)[coarse] = it == lods.end() ? core::PointCloud{} : std::move(it->second);
+      }
+      (*merged)[key] = std::move(kept);
+      trail_points_removed_ += removed;
+    }
+    for (auto it = merged->begin(); it != merged->end();) {  // empty and never stored: nothing
+      it = it->second.empty() && tiles_.count(it->first) == 0 ? merged->erase(it) : std::next(it);
+    }
   }
 
   // The scans held for `session` until it was localised (the scan that localised it is
@@ -726,6 +780,10 @@ class MapWorker {
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
+  // Free-space evidence of the scans registered since the worker started (none with
+  // MapWorkerOptions::clear_free_space off), and the LOD 0 points it removed so far.
+  std::unique_ptr<mapping::FreeSpaceMap> free_space_;
+  size_t trail_points_removed_ = 0;
 };
 
 MapWorkerPool::MapWorkerPool(MapWorkerOptions options) : options_(std::move(options)) {}

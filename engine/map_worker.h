@@ -50,6 +50,10 @@ struct MapWorkerOptions {
   std::shared_ptr<const storage::MapStoreBackend> store;
   size_t queue_scans = kDefaultQueueScans;         // per map; Enqueue blocks beyond it
   size_t max_batch_scans = kDefaultMaxBatchScans;  // scans per committed version, at most
+  // Moving things leave no trail: points of voxels later scans saw through leave the LOD 0 tiles
+  // (and are rebuilt out of the coarser LODs) in the version of the batch that saw through them
+  // (mapping/geometry/free_space.h, docs/mapping.md "Moving things"). Off: naive accumulation.
+  bool clear_free_space = true;
   // Called after every committed version (before the jobs' on_done), on the worker thread.
   CommitListener on_commit;
 };

@@ -295,6 +295,7 @@ int Run(const service::DaemonOptions& options) {
   engine::MapWorkerOptions worker_options;
   worker_options.store = backend;
   worker_options.on_commit = on_commit;
+  worker_options.clear_free_space = options.clear_free_space;
   engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(*reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
@@ -344,6 +345,7 @@ void BlockShutdownSignals() {
 struct Flags {
   std::string config;
   std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  std::string clear_free_space;
   int hybrid_settle_ms = -1;
   int watch_poll_ms = -1;
   int query_threads = -1, query_nice_increment = -1;
@@ -367,6 +369,9 @@ void AddFlags(CLI::App& app, Flags* f) {
   app.add_option("--models", f->models_dir,
                  "built-in model library (a models/ dir with library.json; default: the one of the "
                  "build tree or the install, see core/data_dirs.h; none: only uploaded models)");
+  app.add_option("--clear-free-space", f->clear_free_space,
+                 "on|off: points later scans see through leave the map (moving things)")
+      ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-pass", f->hybrid_pass, "on|off: the background hybrid pass")
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-settle-ms", f->hybrid_settle_ms,
@@ -408,6 +413,7 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.durability.empty()) options->durability = f.durability;
   if (!f.models_dir.empty()) options->models_dir = f.models_dir;
   if (!f.hybrid_pass.empty()) options->hybrid_pass = f.hybrid_pass == "on";
+  if (!f.clear_free_space.empty()) options->clear_free_space = f.clear_free_space == "on";
   if (f.hybrid_settle_ms >= 0) options->hybrid_settle_ms = f.hybrid_settle_ms;
   if (f.watch_poll_ms >= 0) options->watch_poll_ms = f.watch_poll_ms;
   if (f.query_threads >= 0) options->query_threads = f.query_threads;

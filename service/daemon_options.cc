@@ -23,6 +23,7 @@ const std::set<std::string>& KnownKeys() {
                                               "max_scan_bytes",
                                               "models_dir",
                                               "hybrid_pass",
+                                              "clear_free_space",
                                               "hybrid_settle_ms",
                                               "watch_poll_ms",
                                               "query_threads",
@@ -124,6 +125,7 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
+    if (key == "clear_free_space") s = Read(value, key, path, &base.clear_free_space);
     if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
     if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
     if (key == "query_threads") s = Read(value, key, path, &base.query_threads);

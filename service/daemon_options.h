@@ -32,6 +32,9 @@ struct DaemonOptions {
   // it waits after a registration commit for more to coalesce.
   std::string models_dir;
   bool hybrid_pass = true;
+  // Moving things' points leave the LOD 0 tiles once later scans see through them
+  // (engine::MapWorkerOptions::clear_free_space); off: every registered point stays.
+  bool clear_free_space = true;
   int hybrid_settle_ms = 1000;
   // WatchMap: commits made by this process wake watchers at once; the store is also polled this
   // often for commits made by another process on the same database file.
