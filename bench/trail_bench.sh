@@ -39,7 +39,7 @@ source bench/fleet_lib.sh
   --out "$WORK/run" >/dev/null
 ROBOTS=$(/usr/bin/python3 -c 'import json,sys; print(" ".join(r["id"] + ":" + r["dir"] for r in json.load(open(sys.argv[1]))["robots"]))' "$WORK/run/fleet.json")
 declare -A TRAIL
-printf "%-6s %10s %10s %8s %12s %s\n" mode map_points in_volume trail objects "upload s"
+printf "%-6s %10s %10s %10s %8s %12s %s\n" mode map_points static in_volume trail objects "upload s"
 for MODE in $MODES; do
   mkdir -p "$WORK/$MODE"
   start_server "$WORK/$MODE" --models models --clear-free-space "$MODE"
@@ -65,7 +65,7 @@ for MODE in $MODES; do
 import json, sys
 c = json.load(open(sys.argv[3]))
 o = c["objects"]
-print("%-6s %10d %10d %8d %12s %s" % (sys.argv[1], c["map_points"], c["in_swept_volumes"],
+print("%-6s %10d %10d %10d %8d %12s %s" % (sys.argv[1], c["map_points"], c["static_points"], c["in_swept_volumes"],
       c["trail_points"], "%d/%d" % (o["recognised"], o["library_objects"]), sys.argv[2]))
 print("       recognised: " + " ".join(o["recognised_ids"]))
 EOF

@@ -10,6 +10,7 @@ every other robot's box (robots.json: size, yaw) at each scan's stamp, widened b
 `hybridmap map export --lod 0`) inside them is a trail point unless it lies within --margin of a
 static surface's point of the simulation's truth (labels/*.labels of every scan, not a person nor
 a robot, placed by groundtruth.txt ∘ extrinsic.txt): a desk a person walked past stays static.
+static_points: the map points within --margin of a static surface (what clearing must keep).
 With --objects (`hybridmap objects --json`), the recognised objects are matched to the truth
 (objects.json: same model within 0.3 m). Prints one JSON object.
 """
@@ -187,8 +188,10 @@ def main():
     if inside.any():
         dist, _ = tree.query(points[inside], distance_upper_bound=a.margin)
         near_static[np.flatnonzero(inside)] = np.isfinite(dist)
+    dist, _ = tree.query(points, distance_upper_bound=a.margin)
     out = {"map_points": int(len(points)), "in_swept_volumes": int(inside.sum()),
            "trail_points": int((inside & ~near_static).sum()),
+           "static_points": int(np.isfinite(dist).sum()),
            "moving_points_in_scans": n_moving}
     if a.objects:
         out["objects"] = score_objects(a.objects, runs)

@@ -36,7 +36,7 @@ struct Cell {
   uint16_t passes = 0;         // distinct scans whose rays passed through it
   uint32_t last_hit_scan = 0;  // the scans that counted last (1-based)
   uint32_t last_pass_scan = 0;
-  uint32_t last_near_hit_scan = 0;  // the last scan that hit this voxel or one of its 26 neighbours
+  uint32_t last_near_hit_scan = 0;  // the last scan that hit it or one of its 8 level neighbours
   uint32_t points = 0;  // hit points summed into the moments, relative to the voxel's corner
   Eigen::Vector3f sum = Eigen::Vector3f::Zero();
   Eigen::Matrix<float, 6, 1> squares = Eigen::Matrix<float, 6, 1>::Zero();  // xx xy xz yy yz zz
@@ -107,7 +107,7 @@ struct FreeSpaceMap::Impl {
 
   bool Free(const Cell& c) const {
     return c.passes >= options.min_pass_scans &&
-           static_cast<double>(c.passes) > options.pass_hit_ratio * static_cast<double>(c.hits);
+           static_cast<double>(c.passes) >= options.pass_hit_ratio * static_cast<double>(c.hits);
   }
 
   // Counts the scan's hits; returns its end voxels' centroids in first-seen order.
@@ -144,9 +144,7 @@ struct FreeSpaceMap::Impl {
       const Eigen::Vector3i v = IndexOfKey(key);
       for (int dx = -1; dx <= 1; ++dx) {
         for (int dy = -1; dy <= 1; ++dy) {
-          for (int dz = -1; dz <= 1; ++dz) {
-            cells[KeyOf(v + Eigen::Vector3i(dx, dy, dz))].last_near_hit_scan = scan;
-          }
+          cells[KeyOf(v + Eigen::Vector3i(dx, dy, 0))].last_near_hit_scan = scan;
         }
       }
     }

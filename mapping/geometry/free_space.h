@@ -5,8 +5,11 @@
 // seen through. So, per map, a sparse voxel set (`voxel_m`, 10 cm) counts for every voxel the
 // distinct scans that hit it (a point of the scan ends in it) and the distinct scans whose rays
 // passed through it (OctoMap-style ray clearing, counts instead of log-odds). A voxel passed
-// through by at least `min_pass_scans` scans and by more scans than `pass_hit_ratio` × the scans
-// that hit it is *free*: its map points are a trail and leave the tiles (engine/map_worker.cc).
+// through by at least `min_pass_scans` scans and by at least `pass_hit_ratio` × the scans that hit
+// it is *free*: its map points are a trail and leave the tiles (engine/map_worker.cc). One pass
+// against one hit is enough by default: the passes that count are strict (below), and a person
+// is often seen through only once before the robot leaves, the robot's own later views being
+// shadowed by the person walking ahead of it.
 //
 // What keeps static surfaces (the hazards of ray clearing):
 // - A ray clears only voxels it passes *through*, up to `end_margin_m` + `end_margin_per_m` ×
