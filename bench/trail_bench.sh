@@ -11,8 +11,8 @@
 #   bench/trail_bench.sh [BUILD_DIR] [--scene FILE] [--fleet FILE] [--seed N] [--modes "off on"]
 #                        [--keep DIR]
 #
-# Prints one line per mode and the ratio. Not part of ctest (a minute or two); the suite's tests
-# are mapping/geometry/free_space_test.cc and engine's MapWorker test of a person walking away.
+# Prints one line per mode and the ratio. Not part of ctest (~5 min); the suite's tests are
+# mapping/geometry/free_space_test.cc (FreeSpaceTest.*). docs/mapping.md, "Moving things".
 set -euo pipefail
 BUILD_DIR=build
 if [[ $# -gt 0 && "$1" != --* ]]; then BUILD_DIR=$1; shift; fi
