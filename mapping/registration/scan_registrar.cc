@@ -394,19 +394,6 @@ void KeepInCone(const ViewCone& cone, const core::Pose& sensor, double turn_rad,
   views->resize(kept);
 }
 
-// The plane projection of the points in the height band [z_min, z_max] (map frame): walls,
-// furniture, pillars; not the floor or the ceiling. The structure a correlative search in
-// (x, y, yaw) can use.
-std::vector<Eigen::Vector2f> HeightBand(const std::vector<Eigen::Vector3f>& points, float z_min,
-                                        float z_max) {
-  std::vector<Eigen::Vector2f> out;
-  out.reserve(points.size());
-  for (const Eigen::Vector3f& p : points) {
-    if (p.z() >= z_min && p.z() <= z_max) out.push_back(p.head<2>());
-  }
-  return out;
-}
-
 }  // namespace
 
 const char* UnregisteredReasonName(UnregisteredReason reason) {

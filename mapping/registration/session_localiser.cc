@@ -42,12 +42,16 @@ Eigen::Vector2f Into(const core::Pose& a, const Eigen::Vector2f& p) {
 
 std::vector<Eigen::Vector2f> StructureBand(const std::vector<Eigen::Vector3f>& points,
                                            double base_z, const SessionLocaliserOptions& options) {
-  const auto lo = static_cast<float>(base_z + options.band_min_m);
-  const auto hi = static_cast<float>(base_z + options.band_max_m);
+  return HeightBand(points, static_cast<float>(base_z + options.band_min_m),
+                    static_cast<float>(base_z + options.band_max_m));
+}
+
+std::vector<Eigen::Vector2f> HeightBand(const std::vector<Eigen::Vector3f>& points, float z_min,
+                                        float z_max) {
   std::vector<Eigen::Vector2f> out;
-  out.reserve(points.size() / 2);
+  out.reserve(points.size());
   for (const Eigen::Vector3f& p : points) {
-    if (p.z() >= lo && p.z() <= hi) out.push_back(p.head<2>());
+    if (p.z() >= z_min && p.z() <= z_max) out.push_back(p.head<2>());
   }
   return out;
 }

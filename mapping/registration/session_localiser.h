@@ -159,6 +159,10 @@ class HeldEvidence {
 // base_z + band_min_m and base_z + band_max_m.
 std::vector<Eigen::Vector2f> StructureBand(const std::vector<Eigen::Vector3f>& points,
                                            double base_z, const SessionLocaliserOptions& options);
+// The plane projection of the points in the height band [z_min, z_max]: walls, furniture,
+// pillars; not the floor or the ceiling (the correlative search's structure too).
+std::vector<Eigen::Vector2f> HeightBand(const std::vector<Eigen::Vector3f>& points, float z_min,
+                                        float z_max);
 
 }  // namespace hybridmap::mapping
 
