@@ -150,7 +150,8 @@ void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held)
       std::cout << absl::StrFormat(
           "registered: %d, unregistered: %d, held: %d of %d scans in session %s (map version %d)\n"
           "  held: the server has not localised the session in the map yet (no unique place "
-          "found); they are merged when a later scan of the session localises it\n",
+          "found); they are merged when a later scan of the session localises it, or when the map "
+          "has grown where the robot was (other robots mapping there)\n",
           registered, unregistered, pending, trajectory->poses.size(), args.session_id,
           trajectory->version);
       return;

@@ -7,6 +7,7 @@
 #include <condition_variable>
 #include <deque>
 #include <iterator>
+#include <limits>
 #include <map>
 #include <numeric>
 #include <set>
@@ -198,6 +199,11 @@ class MapWorker {
     while (true) {
       std::vector<RegistrationJob> batch;
       if (!TakeRecoveryBatch(&batch)) {
+        // Idle with a replay of held sessions under way: one step of it, then look again.
+        if (registrar_ && registrar_->relocalising() && QueueEmpty()) {
+          RelocaliseHeld();
+          continue;
+        }
         std::unique_lock<std::mutex> lock(mu_);
         work_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
         if (stopping_) break;
@@ -217,6 +223,11 @@ class MapWorker {
       spdlog::info("map {}: stopping with {} scans pending; they are registered at next start",
                    map_name_, queue_.size() + recovering_.size());
     }
+  }
+
+  bool QueueEmpty() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return queue_.empty() && !stopping_;
   }
 
   // A stored scan as a job of this map (an empty cloud when its payload does not decode).
@@ -512,6 +523,8 @@ class MapWorker {
             out.held = true;
             reg.reason = r->detail;
             held_[session].push_back(job.scan_id);
+            spdlog::debug("map {}: scan {} of session {} held: {}", map_name_, job.scan_id, session,
+                          r->detail);
           } else {
             reg.status = storage::RegistrationStatus::kUnregistered;
             reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);
@@ -608,6 +621,7 @@ class MapWorker {
     // Sessions localised now: their held scans are registered, newest first.
     if (batch_status.ok()) {
       for (const std::string& session : localised) ReleaseHeld(session);
+      RelocaliseHeld();
     }
     // The map grew: scans refused earlier near what was just added are tried again.
     if (batch_status.ok() && !registered_at.empty()) RetryRefused(registered_at);
@@ -648,22 +662,39 @@ class MapWorker {
     }
   }
 
-  // The scans held for `session` until it was localised (the scan that localised it is
-  // registered already): each as a retry, newest first, so that each is re-anchored on the
-  // session's registered scan nearest in odometry — the scan that localised the session, then
-  // the held scans registered before it — rather than on odometry that drifted over the whole
-  // held stretch. Their results are written whatever they are.
-  void ReleaseHeld(const std::string& session) {
+  // The scans held for `session` until it was localised, each as a retry, outward from where it
+  // was localised so that each is re-anchored on the session's registered scan nearest in
+  // odometry rather than on odometry that drifted over the whole held stretch: the held scan
+  // `from` (index in held_[session]) and the later ones in upload order, then the earlier ones
+  // newest first. By default (`from` past the last: the scan that localised the session is
+  // registered already, and newer than all of them) newest first. Their results are written
+  // whatever they are.
+  void ReleaseHeld(const std::string& session, size_t from = std::numeric_limits<size_t>::max()) {
     auto it = held_.find(session);
     if (it == held_.end()) return;
-    std::vector<int64_t> ids(it->second.rbegin(), it->second.rend());
+    const std::vector<int64_t> held = std::move(it->second);
     held_.erase(it);
+    const auto start = static_cast<std::ptrdiff_t>(std::min(from, held.size()));
     spdlog::info("map {}: session {} localised; registering its {} held scans", map_name_, session,
-                 ids.size());
+                 held.size());
+    if (ReleaseInOrder(session, {held.begin() + start, held.end()}, /*newest_first=*/false)) {
+      ReleaseInOrder(
+          session,
+          {held.rbegin() + (static_cast<std::ptrdiff_t>(held.size()) - start), held.rend()},
+          /*newest_first=*/true);
+    }
+  }
+
+  // ReleaseHeld's batches of `ids`, in that order, each sorted by time stamp (newest or oldest
+  // first) and, of one stamp, in upload order (a frame's planar-laser scan before its 3D scan,
+  // which it then places). False when it stopped (shutdown: the rest stays pending, held again
+  // at the next start; or the store failed).
+  bool ReleaseInOrder(const std::string& session, const std::vector<int64_t>& ids,
+                      bool newest_first) {
     for (size_t begin = 0; begin < ids.size(); begin += options_.max_batch_scans) {
       {
         std::lock_guard<std::mutex> lock(mu_);
-        if (stopping_) return;  // still pending: held again at the next start
+        if (stopping_) return false;
       }
       const std::vector<int64_t> chunk(
           ids.begin() + static_cast<std::ptrdiff_t>(begin),
@@ -675,13 +706,14 @@ class MapWorker {
             "map {}: cannot load held scans of session {}: {} (registered at the next "
             "start)",
             map_name_, session, std::string(scans.status().message()));
-        return;
+        return false;
       }
-      // Newest first; of one time stamp, in upload order (a frame's planar-laser scan before its
-      // 3D scan, which it then places).
       std::sort(scans->begin(), scans->end(),
-                [](const storage::ScanRecord& a, const storage::ScanRecord& b) {
-                  return a.stamp_ns != b.stamp_ns ? a.stamp_ns > b.stamp_ns : a.id < b.id;
+                [newest_first](const storage::ScanRecord& a, const storage::ScanRecord& b) {
+                  if (a.stamp_ns != b.stamp_ns) {
+                    return newest_first ? a.stamp_ns > b.stamp_ns : a.stamp_ns < b.stamp_ns;
+                  }
+                  return a.id < b.id;
                 });
       std::vector<RegistrationJob> batch;
       for (const storage::ScanRecord& s : *scans) {
@@ -691,6 +723,18 @@ class MapWorker {
         batch.push_back(std::move(job));
       }
       if (!batch.empty()) ProcessBatch(batch);
+    }
+    return true;
+  }
+
+  // Held sessions that the map, grown since, localises when their held scans are searched again
+  // (ScanRegistrar::RelocaliseHeldSessions): their held scans are registered.
+  void RelocaliseHeld() {
+    if (held_.empty()) return;
+    for (const mapping::ScanRegistrar::Relocalised& r : registrar_->RelocaliseHeldSessions()) {
+      spdlog::info("map {}: session {} localised from its held scans ({})", map_name_, r.session,
+                   r.detail);
+      ReleaseHeld(r.session, r.held_index);
     }
   }
 

@@ -7,6 +7,7 @@
 #include <tuple>
 #include <utility>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
 #include "absl/strings/str_cat.h"
 #include "mapping/geometry/likelihood_raster.h"
@@ -20,9 +21,9 @@ constexpr double kTwoPi = 2.0 * M_PI;
 constexpr double kMinAngularStepRad = 0.1 * M_PI / 180.0;
 // A grid larger than this many finest cells is left empty (depth levels × 2 bytes each).
 constexpr double kMaxGlobalGridCells = 16.0 * 1024.0 * 1024.0;
-// Likelihoods are stored as 16-bit fixed point: sums are exact integers, so a bound is exactly
-// ≥ every score it bounds and the two searches break ties identically.
-constexpr double kQuantum = 65535.0;
+// Likelihoods are stored as 16-bit signed fixed point: sums are exact integers, so a bound is
+// exactly ≥ every score it bounds and the two searches break ties identically.
+constexpr double kQuantum = 32767.0;
 // The covariance's neighbourhood: poses within this many steps (x, y, heading) of the winner.
 constexpr int kCovarianceSteps = 3;
 // Limits of a search's extent (hard, against options or windows that would never finish).
@@ -37,9 +38,9 @@ struct Level {
   int offset = 0;
   int width = 0;
   int height = 0;
-  std::vector<uint16_t> values;
+  std::vector<int16_t> values;
 
-  uint32_t At(int x, int y) const {
+  int32_t At(int x, int y) const {
     x += offset;
     y += offset;
     if (static_cast<unsigned>(x) >= static_cast<unsigned>(width) ||
@@ -63,8 +64,8 @@ Level CoarserLevel(const Level& finer, int finest_width, int finest_height) {
   for (int y = -level.offset; y < finest_height; ++y) {
     for (int x = -level.offset; x < finest_width; ++x) {
       level.values[i++] =
-          static_cast<uint16_t>(std::max(std::max(finer.At(x, y), finer.At(x + s, y)),
-                                         std::max(finer.At(x, y + s), finer.At(x + s, y + s))));
+          static_cast<int16_t>(std::max(std::max(finer.At(x, y), finer.At(x + s, y)),
+                                        std::max(finer.At(x, y + s), finer.At(x + s, y + s))));
     }
   }
   return level;
@@ -93,11 +94,14 @@ absl::Status ValidateGlobalSearchOptions(const GlobalSearchOptions& o) {
     return bad("angular_step_rad must be in [0, pi] (0: from the points' extent)");
   }
   if (!(o.min_score >= 0.0 && o.min_score <= 1.0)) return bad("min_score must be in [0, 1]");
-  if (!non_negative(o.distinct_m)) return bad("distinct_m must be >= 0");
-  if (!non_negative(o.distinct_rad)) return bad("distinct_rad must be >= 0");
+  if (!non_negative(o.basin_reach_m)) return bad("basin_reach_m must be >= 0");
+  if (!non_negative(o.basin_reach_rad)) return bad("basin_reach_rad must be >= 0");
   if (!(o.ambiguity_ratio > 0.0 && o.ambiguity_ratio <= 1.0)) {
     return bad("ambiguity_ratio must be in (0, 1]");
   }
+  if (!(o.free_penalty >= 0.0 && o.free_penalty <= 1.0))
+    return bad("free_penalty must be in [0, 1]");
+  if (!non_negative(o.free_clearance_m)) return bad("free_clearance_m must be >= 0");
   if (o.max_points < 1) return bad("max_points must be >= 1");
   if (o.max_nodes < 0) return bad("max_nodes must be >= 0 (0: no limit)");
   return absl::OkStatus();
@@ -117,9 +121,13 @@ GlobalGrid::GlobalGrid(const std::vector<Eigen::Vector2f>& structure,
   finest.width = raster.width;
   finest.height = raster.height;
   finest.values.resize(raster.known.size());
+  const std::vector<uint8_t> near_structure =
+      internal::NearMask(raster, structure, options.free_clearance_m);
   for (size_t i = 0; i < finest.values.size(); ++i) {
-    const double v = raster.known[i] != 0 ? raster.likelihood[i] : 0.0;
-    finest.values[i] = static_cast<uint16_t>(std::lround(v * kQuantum));
+    double v = 0.0;  // unknown
+    if (raster.known[i] != 0)
+      v = near_structure[i] != 0 ? raster.likelihood[i] : -options.free_penalty;
+    finest.values[i] = static_cast<int16_t>(std::lround(v * kQuantum));
   }
   raster.likelihood = {};
   impl_->levels.push_back(std::move(finest));
@@ -159,7 +167,7 @@ namespace {
 // corner of the square of translations it stands for); `sum` is its score in quanta × points
 // (at a coarser level, the bound).
 struct Candidate {
-  uint64_t sum = 0;
+  int64_t sum = 0;
   int heading = 0;
   int x = 0;
   int y = 0;
@@ -183,8 +191,8 @@ struct Range {
   bool empty() const { return x_hi < x_lo || y_hi < y_lo; }
 };
 
-uint64_t Score(const Level& level, const std::vector<Eigen::Vector2i>& cells, int tx, int ty) {
-  uint64_t sum = 0;
+int64_t Score(const Level& level, const std::vector<Eigen::Vector2i>& cells, int tx, int ty) {
+  int64_t sum = 0;
   for (const Eigen::Vector2i& c : cells) sum += level.At(c.x() + tx, c.y() + ty);
   return sum;
 }
@@ -239,15 +247,13 @@ class Leaves {
   }
   bool found() const { return !kept_.empty(); }
   const Candidate& best() const { return best_; }
-  // The best kept leaf for which distinct(leaf) holds and that scores at least ratio × the best.
-  template <typename Distinct>
-  std::optional<Candidate> RunnerUp(Distinct&& distinct) const {
-    std::optional<Candidate> runner_up;
+  // Every kept leaf scoring at least ratio × the best (each pose once).
+  std::vector<Candidate> Contenders() const {
+    std::vector<Candidate> out;
     for (const Candidate& c : kept_) {
-      if (static_cast<double>(c.sum) < ratio_ * static_cast<double>(best_.sum)) continue;
-      if (distinct(c) && (!runner_up || Better(c, *runner_up))) runner_up = c;
+      if (static_cast<double>(c.sum) >= ratio_ * static_cast<double>(best_.sum)) out.push_back(c);
     }
-    return runner_up;
+    return out;
   }
 
  private:
@@ -290,7 +296,7 @@ class Search {
   std::vector<Candidate> Roots() const;
   void Descend(std::vector<Candidate> candidates, int level);
   PlanarPose PoseOf(const Candidate& c) const;
-  bool Distinct(const Candidate& a, const Candidate& b) const;
+  void Basin(const Candidate& winner, GlobalMatch* match) const;
   Eigen::Matrix3d Covariance(const Candidate& winner) const;
 
   const GlobalGrid::Impl& grid_;
@@ -298,6 +304,7 @@ class Search {
   std::vector<Eigen::Vector2f> points_;
   double step_rad_ = 0.0;
   std::vector<Heading> headings_;
+  bool full_circle_ = false;  // headings_ go round (the heading after the last is the first)
   Range range_;
   Leaves leaves_;
   int64_t nodes_scored_ = 0;
@@ -323,11 +330,11 @@ absl::Status Search::Place(const std::optional<GlobalSearchWindow>& window) {
     if (absl::Status s = CheckWindow(*window); !s.ok()) return s;
   }
   step_rad_ = AngularStep(points_, options_);
-  const bool full_circle = !window || window->yaw_rad >= M_PI;
+  full_circle_ = !window || window->yaw_rad >= M_PI;
   const double centre_yaw = window ? window->center.yaw_rad : 0.0;
   int k_lo = 0;
   int k_hi = 0;
-  if (full_circle) {
+  if (full_circle_) {
     const int n = static_cast<int>(std::ceil(kTwoPi / step_rad_ - 1e-9));
     step_rad_ = kTwoPi / n;
     k_hi = n - 1;
@@ -444,11 +451,55 @@ PlanarPose Search::PoseOf(const Candidate& c) const {
           headings_[static_cast<size_t>(c.heading)].yaw_rad};
 }
 
-bool Search::Distinct(const Candidate& a, const Candidate& b) const {
-  const double d_m = std::hypot(a.x - b.x, a.y - b.y) * grid_.resolution_m;
-  const double d_rad = std::abs(WrapAngle(headings_[static_cast<size_t>(a.heading)].yaw_rad -
-                                          headings_[static_cast<size_t>(b.heading)].yaw_rad));
-  return d_m > options_.distinct_m || d_rad > options_.distinct_rad;
+// The winner's basin: the contenders (poses scoring ≥ ambiguity_ratio × the winner) connected to
+// it through neighbours (x, y, heading ± 1, the heading round the circle); the runner-up is the
+// best contender outside it.
+void Search::Basin(const Candidate& winner, GlobalMatch* match) const {
+  const std::vector<Candidate> contenders = leaves_.Contenders();
+  absl::flat_hash_map<std::tuple<int, int, int>, size_t> index;
+  index.reserve(contenders.size());
+  for (size_t i = 0; i < contenders.size(); ++i) {
+    const Candidate& c = contenders[i];
+    index.emplace(std::make_tuple(c.heading, c.x, c.y), i);
+  }
+  const int headings = static_cast<int>(headings_.size());
+  std::vector<uint8_t> in_basin(contenders.size(), 0);
+  std::vector<size_t> queue = {index.at(std::make_tuple(winner.heading, winner.x, winner.y))};
+  in_basin[queue.front()] = 1;
+  const double winner_yaw = headings_[static_cast<size_t>(winner.heading)].yaw_rad;
+  while (!queue.empty()) {
+    const Candidate c = contenders[queue.back()];
+    queue.pop_back();
+    ++match->basin_poses;
+    match->basin_reach_m = std::max(
+        match->basin_reach_m, std::hypot(c.x - winner.x, c.y - winner.y) * grid_.resolution_m);
+    match->basin_reach_rad = std::max(
+        match->basin_reach_rad,
+        std::abs(WrapAngle(headings_[static_cast<size_t>(c.heading)].yaw_rad - winner_yaw)));
+    for (int dk = -1; dk <= 1; ++dk) {
+      int k = c.heading + dk;
+      if (full_circle_) k = (k + headings) % headings;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const auto it = index.find(std::make_tuple(k, c.x + dx, c.y + dy));
+          if (it == index.end() || in_basin[it->second] != 0) continue;
+          in_basin[it->second] = 1;
+          queue.push_back(it->second);
+        }
+      }
+    }
+  }
+  const double scale = kQuantum * static_cast<double>(points_.size());
+  std::optional<Candidate> runner_up;
+  for (size_t i = 0; i < contenders.size(); ++i) {
+    if (in_basin[i] == 0 && (!runner_up || Better(contenders[i], *runner_up))) {
+      runner_up = contenders[i];
+    }
+  }
+  if (runner_up) {
+    match->runner_up = PoseOf(*runner_up);
+    match->runner_up_score = static_cast<double>(runner_up->sum) / scale;
+  }
 }
 
 // Olson 2009: the score-weighted second moments of (x, y, yaw) over the finest poses within
@@ -495,14 +546,11 @@ GlobalMatch Search::Answer() const {
   }
   match.known_fraction = static_cast<double>(known) / static_cast<double>(points_.size());
   match.runner_up = match.pose;
-  const std::optional<Candidate> runner_up =
-      leaves_.RunnerUp([&](const Candidate& c) { return Distinct(c, best); });
-  if (runner_up) {
-    match.runner_up = PoseOf(*runner_up);
-    match.runner_up_score = static_cast<double>(runner_up->sum) / scale;
-  }
+  Basin(best, &match);
   match.unique = !truncated_ && match.score >= options_.min_score &&
-                 match.runner_up_score < options_.ambiguity_ratio * match.score;
+                 match.runner_up_score < options_.ambiguity_ratio * match.score &&
+                 match.basin_reach_m <= options_.basin_reach_m &&
+                 match.basin_reach_rad <= options_.basin_reach_rad;
   match.covariance = Covariance(best);
   return match;
 }

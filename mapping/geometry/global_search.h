@@ -12,20 +12,25 @@
 //
 // What it must find is not only the best pose: an indoor map repeats (two identical rooms, a long
 // corridor), and a pose that scores as well as another somewhere else is not an answer. The
-// search therefore prunes against ambiguity_ratio × the best score so far and keeps, besides the
-// winner, the best pose in another basin (farther than distinct_m or distinct_rad from it): the
-// answer is `unique` when that runner-up scores below ambiguity_ratio × the winner and the winner
-// reaches min_score.
+// search therefore prunes against ambiguity_ratio × the best score so far and keeps every pose
+// that scores at least ambiguity_ratio × the winner. The winner's basin is the set of those poses
+// connected to it (neighbours in x, y and heading); the runner-up is the best of the others: the
+// answer is `unique` when there is none, the basin stays within basin_reach_m / basin_reach_rad of
+// the winner (else it is a ridge — a corridor's length, along which the points do not say where
+// the robot stands) and the winner reaches min_score. A fixed distance would not do: along a
+// corridor a pose 0.55 m on still scores 0.83 × the winner on the parallel walls, and it is the
+// same answer, not another place.
 //
 // Score: the mean over ALL points of the likelihood at the point, exp(−d²/2σ²) of the distance d
 // to the nearest map structure, with points in space the map has not seen (farther than
 // known_radius_m from any map point) scoring 0 — a pose that puts the points into the unknown does
-// not pay, one that puts them on the structure does.
+// not pay, one that puts them on the structure does — and points on open floor the map saw
+// scoring −free_penalty (see the option).
 //
-// The likelihoods are stored as 16-bit fixed point, so scores are exact sums and a bound is
-// exactly ≥ every score it bounds: GlobalSearch and BruteForceGlobalSearch give identical answers
-// (ties go to the lower heading index, then y, then x). Memory: depth × 2 bytes per cell (the lab,
-// 40 × 20 m at 5 cm: 4.6 MB at depth 7); a grid of more than 16 M cells is left empty.
+// The likelihoods are stored as 16-bit signed fixed point, so scores are exact sums and a bound
+// is exactly ≥ every score it bounds: GlobalSearch and BruteForceGlobalSearch give identical
+// answers (ties go to the lower heading index, then y, then x). Memory: depth × 2 bytes per cell
+// (the lab, 40 × 20 m at 5 cm: 4.6 MB at depth 7); a grid of more than 16 M cells is left empty.
 //
 // No PCL. Thread-compatible: a GlobalGrid is immutable after construction; GlobalSearch is a
 // pure function.
@@ -54,12 +59,22 @@ struct GlobalSearchOptions {
   // the largest distance of a point from the origin (Cartographer's rule), at least 0.1°.
   double angular_step_rad = 0.0;
   double min_score = 0.5;  // the winner must reach it to be an answer at all
-  // Another basin: a pose farther than distinct_m (translation) or distinct_rad (heading) from
-  // the winner.
-  double distinct_m = 0.5;
-  double distinct_rad = 0.2;
+  // The winner's basin (above) reaching farther than this from it (translation, heading) makes
+  // the answer not unique: the points leave the pose free along a ridge.
+  double basin_reach_m = 1.0;
+  double basin_reach_rad = 0.35;
   // A runner-up in another basin scoring at least this × the winner makes the answer not unique.
   double ambiguity_ratio = 0.9;
+  // Open space: known (see known_radius_m) and farther than free_clearance_m from any structure —
+  // floor the map saw, with no wall near. A point there scores −free_penalty instead of 0: a pose
+  // that puts the robot's walls where the map saw open floor pays for it, one that puts them into
+  // the unknown does not. Look-alike places differ there: a robot in one of two identical rooms
+  // matches the other as well, but once it sees the corridor outside, the wrong place puts the
+  // corridor's dead end onto the floor the map saw beyond the other room's door. The clearance
+  // keeps sparse structure (a wall 25 m from every scan of it, a point per 45 cm) from counting
+  // as open between its points. In [0, 1] (scores are 16-bit fixed point).
+  double free_penalty = 1.0;
+  double free_clearance_m = 0.35;
   // The points are first thinned to one per resolution_m cell (the first of each: a near wall's
   // dense returns would otherwise outweigh the far structure that tells places apart); beyond
   // this many, those are subsampled (evenly, deterministically) before the search.
@@ -80,7 +95,8 @@ class GlobalGrid {
  public:
   // `structure`: the map's vertical structure projected to the plane (walls, furniture; or planar
   // laser returns); `seen`: every map point projected (floor and ceiling too), which marks the
-  // known space. Options other than resolution_m, sigma_m, known_radius_m and depth are not used;
+  // known space. Options other than resolution_m, sigma_m, known_radius_m, free_penalty,
+  // free_clearance_m and depth are not used;
   // invalid options or no structure leave it empty().
   GlobalGrid(const std::vector<Eigen::Vector2f>& structure,
              const std::vector<Eigen::Vector2f>& seen, const GlobalSearchOptions& options);
@@ -89,7 +105,8 @@ class GlobalGrid {
   GlobalGrid& operator=(GlobalGrid&&) noexcept;
 
   bool empty() const;
-  // Likelihood at a map-frame position (to 1/65535), 0 in unknown space and outside the grid.
+  // Likelihood at a map-frame position (to 1/32767), 0 in unknown space and outside the grid,
+  // −free_penalty in open space.
   float Likelihood(const Eigen::Vector2f& p) const;
   // Map-frame bounds of the structure (min x, min y, max x, max y); zero when empty.
   Eigen::Vector4f bounds() const;
@@ -121,13 +138,18 @@ struct GlobalSearchWindow {
 // winner: score 0, unique false, every pose at zero.
 struct GlobalMatch {
   PlanarPose pose;              // the winner
-  double score = 0.0;           // its score, in [0, 1]
+  double score = 0.0;           // its score, in [−free_penalty, 1]
   double known_fraction = 0.0;  // of the points, in known space at the winner
-  bool unique = false;  // score ≥ min_score and runner_up_score < ambiguity_ratio × score
+  // score ≥ min_score, no runner-up and a basin within basin_reach_m / basin_reach_rad
+  bool unique = false;
   // The best pose in another basin (0 and the winner's pose when none was found above
   // ambiguity_ratio × the winner's score: the search prunes below that).
   PlanarPose runner_up;
   double runner_up_score = 0.0;
+  // How far the winner's basin reaches from it (translation, heading) and how many poses it holds.
+  double basin_reach_m = 0.0;
+  double basin_reach_rad = 0.0;
+  size_t basin_poses = 0;
   // Covariance of (x, y, yaw) at the winner, from the score surface around it at the finest
   // level (Olson 2009: score-weighted second moments of the poses within 3 steps of the winner).
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();

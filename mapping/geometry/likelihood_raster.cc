@@ -88,4 +88,12 @@ LikelihoodRaster BuildLikelihoodRaster(const std::vector<Eigen::Vector2f>& struc
   return raster;
 }
 
+std::vector<uint8_t> NearMask(const LikelihoodRaster& raster,
+                              const std::vector<Eigen::Vector2f>& points, double radius_m) {
+  std::vector<uint8_t> near(raster.known.size(), 0);
+  std::vector<uint8_t> centred;
+  Splat(raster, points, radius_m, &centred, [&](size_t i, int) { near[i] = 1; });
+  return near;
+}
+
 }  // namespace hybridmap::mapping::internal

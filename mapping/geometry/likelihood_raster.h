@@ -53,6 +53,11 @@ LikelihoodRaster BuildLikelihoodRaster(const std::vector<Eigen::Vector2f>& struc
                                        const std::vector<Eigen::Vector2f>& seen,
                                        double resolution_m, double sigma_m, double known_radius_m);
 
+// 1 for every cell of `raster` within radius_m of a point of `points`, else 0 (width × height,
+// row-major).
+std::vector<uint8_t> NearMask(const LikelihoodRaster& raster,
+                              const std::vector<Eigen::Vector2f>& points, double radius_m);
+
 }  // namespace hybridmap::mapping::internal
 
 #endif  // HYBRIDMAP_MAPPING_GEOMETRY_LIKELIHOOD_RASTER_H_

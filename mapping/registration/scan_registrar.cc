@@ -878,7 +878,32 @@ class ScanRegistrar::Impl {
   // Laser returns (base frame) of a scan at planar pose `pose` into the footprint.
   void AddLaserToFootprint(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
   std::string TakeLocalisedDetail() { return std::exchange(localised_detail_, {}); }
+  std::vector<ScanRegistrar::Relocalised> RelocaliseHeldSessions();
+  bool relocalising() const {
+    for (const auto& [name, session] : sessions_) {
+      if (session.evidence != nullptr && session.evidence->replaying()) return true;
+    }
+    return false;
+  }
 };
+
+std::vector<ScanRegistrar::Relocalised> ScanRegistrar::Impl::RelocaliseHeldSessions() {
+  std::vector<ScanRegistrar::Relocalised> out;
+  for (auto& [name, session] : sessions_) {
+    if (!session.own_frame || session.anchored || session.localised || !session.evidence) {
+      continue;
+    }
+    std::optional<HeldEvidence::Replayed> replayed = session.evidence->ReplayStep(footprint_);
+    if (!replayed || !replayed->attempt.localised) continue;
+    session.localised = true;
+    session.map_from_odom = replayed->attempt.map_from_odom;
+    session.localised_odometry = replayed->odometry;
+    session.evidence.reset();
+    out.push_back({name, replayed->held_index,
+                   absl::StrCat("its held scans searched again: ", replayed->attempt.detail)});
+  }
+  return out;
+}
 
 bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& odom_structure,
                                           const core::Pose& odometry, ScanResult* result) {
@@ -2114,6 +2139,12 @@ void ScanRegistrar::SeedMap(const core::PointCloud& map_points, const core::Pose
                             const core::Pose& last_odometry) {
   impl_->SeedMap(map_points, last_pose, last_odometry);
 }
+
+std::vector<ScanRegistrar::Relocalised> ScanRegistrar::RelocaliseHeldSessions() {
+  return impl_->RelocaliseHeldSessions();
+}
+
+bool ScanRegistrar::relocalising() const { return impl_->relocalising(); }
 
 const ScanRegistrarOptions& ScanRegistrar::options() const { return impl_->options(); }
 int64_t ScanRegistrar::scans_added() const { return impl_->scans_added(); }

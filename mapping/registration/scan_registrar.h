@@ -166,6 +166,23 @@ class ScanRegistrar {
   void SeedLaserScan(const core::PointCloud& scan, const core::Pose& pose,
                      const core::Pose& extrinsic);
 
+  // Held sessions (ScanContext::own_frame, not localised yet) whose held scans, searched again
+  // from the first against the map as it grows (HeldEvidence::ReplayStep: once the map grew
+  // enough since they were last; one global search per session and call), localise them. Robots
+  // that map at once reach a held robot's place only after it left, and its own later scans
+  // search only where it is then. Each returned session is localised: its next scans (and
+  // retries of its held ones) are registered with the placement found at its `held_index`-th
+  // held scan (0: its first held scan, in the order they were added). Call between scans (the
+  // worker: after a batch, and while relocalising() when it has nothing else to do).
+  struct Relocalised {
+    std::string session;
+    size_t held_index = 0;
+    std::string detail;  // what the search found
+  };
+  std::vector<Relocalised> RelocaliseHeldSessions();
+  // A replay of RelocaliseHeldSessions is under way (more calls continue it).
+  bool relocalising() const;
+
   const ScanRegistrarOptions& options() const;
   int64_t scans_added() const;
   size_t local_map_voxels() const;

@@ -1,6 +1,7 @@
 #include "mapping/registration/session_localiser.h"
 
 #include <cmath>
+#include <limits>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -36,6 +37,27 @@ Eigen::Vector2f Into(const core::Pose& a, const Eigen::Vector2f& p) {
   const Eigen::Vector2d d = p.cast<double>() - a.translation.head<2>();
   const double c = std::cos(yaw), s = std::sin(yaw);
   return Eigen::Vector2d(c * d.x() + s * d.y(), -s * d.x() + c * d.y()).cast<float>();
+}
+
+// The first of the points in each cell.
+std::vector<Eigen::Vector2f> FirstPerCell(const std::vector<Eigen::Vector2f>& points,
+                                          float inv_resolution) {
+  absl::flat_hash_set<uint64_t> cells;
+  std::vector<Eigen::Vector2f> out;
+  for (const Eigen::Vector2f& p : points) {
+    if (cells.insert(CellKey(p, inv_resolution)).second) out.push_back(p);
+  }
+  return out;
+}
+
+// Why a search's answer is not taken, for people.
+std::string WhyNotUnique(const GlobalMatch& match, const GlobalSearchOptions& options) {
+  if (match.truncated) return ": the search stopped at its work limit";
+  if (match.score < options.min_score) return ": best below the minimum score";
+  if (match.runner_up_score >= options.ambiguity_ratio * match.score) {
+    return ": another place scores alike, waiting for more evidence";
+  }
+  return ": the pose is free along a ridge (a corridor's length), waiting for more evidence";
 }
 
 }  // namespace
@@ -95,6 +117,13 @@ void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
   last_odometry_ = odometry;
   held.path_m = path_m_;
   held.points = odom_points;
+  HeldScan kept = held;
+  kept.points = FirstPerCell(odom_points, static_cast<float>(1.0 / options_.search.resolution_m));
+  history_.push_back(std::move(kept));
+  while (history_.size() > options_.replay_max_scans) {
+    history_.pop_front();
+    ++history_dropped_;
+  }
   scans_.push_back(std::move(held));
   while (scans_.size() > options_.evidence_max_scans ||
          (scans_.size() > 1 &&
@@ -107,6 +136,7 @@ void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
 LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
   LocaliseAttempt attempt;
   attempt.evidence_scans = scans_.size();
+  if (replayed_at_cells_ == 0) replayed_at_cells_ = footprint.structure_cells();
   if (scans_.empty()) return attempt;
   const core::Pose& latest = scans_.back().odometry;
   if (last_search_.has_value()) {
@@ -152,14 +182,13 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
   attempt.match = *match;
   const std::string figures = absl::StrFormat(
       "global search over %d scans (%d cells): best %.3f at (%.2f, %.2f, %.1f°), runner-up %.3f "
-      "at (%.2f, %.2f, %.1f°)",
+      "at (%.2f, %.2f, %.1f°), basin %.2f m / %.1f°",
       scans_.size(), points.size(), match->score, match->pose.x_m, match->pose.y_m,
       match->pose.yaw_rad * 180.0 / M_PI, match->runner_up_score, match->runner_up.x_m,
-      match->runner_up.y_m, match->runner_up.yaw_rad * 180.0 / M_PI);
+      match->runner_up.y_m, match->runner_up.yaw_rad * 180.0 / M_PI, match->basin_reach_m,
+      match->basin_reach_rad * 180.0 / M_PI);
   if (!match->unique) {
-    attempt.detail = absl::StrCat(figures, match->score < options_.search.min_score
-                                               ? ": best below the minimum score"
-                                               : ": not unique, waiting for more evidence");
+    attempt.detail = absl::StrCat(figures, WhyNotUnique(*match, options_.search));
     return attempt;
   }
   // map ← base(latest) = match, the odometry keeping its own height and tilt.
@@ -217,6 +246,42 @@ void HeldEvidence::Confirm(const core::Pose& map_base, const std::string& figure
   // The confirmation must come from other scans than the candidate's: a look-alike that one
   // scan fits is not confirmed by the same scan again.
   scans_.clear();
+}
+
+std::optional<HeldEvidence::Replayed> HeldEvidence::ReplayStep(MapFootprint& footprint) {
+  const size_t cells = footprint.structure_cells();
+  if (replay_ == nullptr) {
+    if (history_.empty() || cells == 0 ||
+        static_cast<double>(cells) <
+            static_cast<double>(replayed_at_cells_) * (1.0 + options_.replay_growth)) {
+      return std::nullopt;
+    }
+    replayed_at_cells_ = cells;
+    SessionLocaliserOptions options = options_;
+    options.search_every_m = options_.replay_every_m;
+    options.search_every_rad = M_PI;
+    options.search_every_scans = std::numeric_limits<int>::max();
+    options.replay_max_scans = 0;  // the replay keeps no history of its own
+    replay_ = std::make_unique<HeldEvidence>(options);
+    replay_next_ = history_dropped_;
+    replay_last_ = LocaliseAttempt();
+  }
+  replay_next_ = std::max(replay_next_, history_dropped_);
+  while (replay_next_ - history_dropped_ < history_.size()) {
+    const HeldScan& held = history_[replay_next_ - history_dropped_];
+    replay_->Add(held.points, held.odometry);
+    LocaliseAttempt attempt = replay_->TryLocalise(footprint);
+    ++replay_next_;
+    if (!attempt.searched) continue;
+    replay_last_ = std::move(attempt);
+    if (replay_last_.localised) {
+      replay_.reset();
+      return Replayed{std::move(replay_last_), replay_next_ - 1, held.odometry};
+    }
+    return std::nullopt;  // one search per step
+  }
+  replay_.reset();  // every held scan replayed, not localised
+  return Replayed{std::move(replay_last_), 0, core::Pose()};
 }
 
 }  // namespace hybridmap::mapping

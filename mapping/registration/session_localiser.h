@@ -82,6 +82,14 @@ struct SessionLocaliserOptions {
   size_t min_evidence_cells = 60;
   // Rebuild the map's grid when the footprint grew by this share (or it has none).
   double rebuild_growth = 0.02;
+  // A held session's scans are searched again from the first (HeldEvidence::ReplayStep) once the
+  // map's footprint grew by this share since they were last: robots mapping at once reach the
+  // place where a held robot was only after it left (and its stream may have ended), and its new
+  // scans alone search only where it is now. The replay searches every replay_every_m of the
+  // path, one search per step (the worker's thread does not stall on a whole replay).
+  double replay_growth = 0.5;
+  double replay_every_m = 1.5;
+  size_t replay_max_scans = 4000;  // the held scans kept for it (the oldest are dropped)
   // σ of the pose a unique answer gives (x, y; yaw), the prior of the session's first
   // registrations: at least the search's own resolution.
   double localised_sigma_m = 0.08;
@@ -131,6 +139,22 @@ class HeldEvidence {
   LocaliseAttempt TryLocalise(MapFootprint& footprint);
   size_t scans() const { return scans_.size(); }
 
+  // What a replay found: `attempt` as TryLocalise's; when localised, map_from_odom holds at the
+  // odometry of the held scan `held_index` (0: the first Add) that localised it.
+  struct Replayed {
+    LocaliseAttempt attempt;
+    size_t held_index = 0;
+    core::Pose odometry;
+  };
+  // One step of a replay: every held scan so far searched again from the first against
+  // `footprint` as it is then (a search every replay_every_m, with the same confirmation), at
+  // most one search per step. A replay starts when the footprint grew by replay_growth since the
+  // last one started (or since this session's first search). Returns the replay's answer when it
+  // localised the session or went through every held scan without, nullopt while none runs or it
+  // is under way (replaying()).
+  std::optional<Replayed> ReplayStep(MapFootprint& footprint);
+  bool replaying() const { return replay_ != nullptr; }
+
  private:
   struct HeldScan {
     core::Pose odometry;
@@ -139,6 +163,14 @@ class HeldEvidence {
   };
   SessionLocaliserOptions options_;
   std::deque<HeldScan> scans_;
+  // Every held scan (at most replay_max_scans, the newest), one point per search cell, for Replay;
+  // `history_dropped_`: how many older ones were dropped.
+  std::deque<HeldScan> history_;
+  size_t history_dropped_ = 0;
+  size_t replayed_at_cells_ = 0;  // the footprint's structure cells at the last replay's start
+  std::unique_ptr<HeldEvidence> replay_;  // the replay under way
+  size_t replay_next_ = 0;                // its next held scan (absolute index, as held_index)
+  LocaliseAttempt replay_last_;           // its last search
   std::optional<core::Pose> last_search_;
   int scans_since_search_ = 0;
   // The last unique answer (map ← odom), where it was found: odometry, path length, heading.

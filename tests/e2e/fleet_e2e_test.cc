@@ -11,11 +11,14 @@
 // ATE ≤ 5 cm.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
+#include <utility>
 #include <vector>
 
 #include "io/scan_io.h"
@@ -32,6 +35,16 @@ using testing::TempDir;
 constexpr int kRobots = 4;
 constexpr int kStops = 9;
 constexpr int kSeed = 5;
+
+// How far a trajectory pose of `map trajectory --json` is from the truth: metres, degrees.
+std::pair<double, double> OffTheTruth(const nlohmann::json& pose, const core::Pose& truth) {
+  const nlohmann::json& pt = pose["t"];
+  const nlohmann::json& pq = pose["q"];
+  const Eigen::Vector3d at(pt[0].get<double>(), pt[1].get<double>(), pt[2].get<double>());
+  const Eigen::Quaterniond q(pq[3].get<double>(), pq[0].get<double>(), pq[1].get<double>(),
+                             pq[2].get<double>());
+  return {(at - truth.translation).norm(), truth.rotation.angularDistance(q) * 180.0 / M_PI};
+}
 
 class FleetE2ETest : public ::testing::Test {
  protected:
@@ -188,6 +201,72 @@ TEST_F(FleetE2ETest, RobotsThatDoNotKnowWhereTheyAreAreLocalisedThenMerged) {
   }
 }
 
+// A robot whose place nobody mapped yet when it drove there: route 2 (own odometry frame) into
+// the map of route 3, which never reached the east of the lab, is held whole, its stream ended.
+// Then route 0 maps the corridor to the east room: the held scans, searched again from the first
+// once the map grew (ScanRegistrar::RelocaliseHeldSessions), localise the session and are
+// registered — none wrong. Before, a session was searched only when a new scan of it arrived, so
+// it stayed held for good (the fleet bench's robots mapping at once: r2 never localised).
+TEST_F(FleetE2ETest, AHeldRobotIsLocalisedWhenOthersMapWhereItWas) {
+  CreateMap("late");
+  std::string out;
+  ASSERT_EQ(RunCommand(UploadArgs("late", 3), &out), 0) << out;
+  const std::string run = dir_->File("late_own2");
+  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+                        HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "lms200",
+                        "--stops", std::to_string(kStops), "--seed", std::to_string(kSeed),
+                        "--robot", "2", "--odom-origin", "own", "--out", run},
+                       &out),
+            0)
+      << out;
+  std::vector<std::string> args = UploadArgs("late", 2);
+  args[7] = "o2";  // --robot
+  args.back() = run;
+  ASSERT_EQ(RunCommand(args, &out), 0) << out;
+  ASSERT_NE(out.find("held: " + std::to_string(kStops) + " of " + std::to_string(kStops)),
+            std::string::npos)
+      << "route 3's map alone must not place route 2: " << out;
+  ASSERT_EQ(RunCommand(UploadArgs("late", 0), &out), 0) << out;
+  // Until nothing is pending (the held scans are registered in the batches after the one that
+  // grew the map enough).
+  nlohmann::json info;
+  for (int i = 0; i < 600; ++i) {
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "info", "--server", server_->address(), "late",
+                          "--json"},
+                         &out),
+              0);
+    info = nlohmann::json::parse(out, nullptr, /*allow_exceptions=*/false);
+    ASSERT_TRUE(info.is_object()) << out;
+    if (info.value("pending", -1) == 0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  }
+  EXPECT_EQ(info.value("pending", -1), 0) << info.dump();
+  ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "trajectory", "--server", server_->address(),
+                        "late", "--robot", "o2", "--json"},
+                       &out),
+            0)
+      << out;
+  const nlohmann::json json = nlohmann::json::parse(out, nullptr, /*allow_exceptions=*/false);
+  ASSERT_TRUE(json.is_object()) << out;
+  auto truth = io::ReadTumFile(run + "/groundtruth.txt");
+  ASSERT_TRUE(truth.ok());
+  const nlohmann::json& poses = json["poses"];
+  ASSERT_EQ(poses.size(), truth->size());
+  int registered = 0;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    if (poses[i]["state"] != "registered") continue;
+    ++registered;
+    const auto [off_m, off_deg] = OffTheTruth(poses[i], (*truth)[i].pose);
+    std::printf("late o2 scan %zu: registered %.3f m / %.2f deg from the truth\n", i, off_m,
+                off_deg);
+    EXPECT_LE(off_m, 0.05) << "scan " << i;
+    EXPECT_LE(off_deg, 2.0) << "scan " << i;
+  }
+  // Measured: 8 of 9 within 5 mm; the first stop, in the east room that route 0 sees only
+  // through its door, is refused.
+  EXPECT_GE(registered, kStops - 2) << out;
+}
+
 // Stops 7.7 m apart (5 per route) with the default drift: the guess is up to ~0.5 m and 8° off
 // and the overlap with the map small. Route 0 of seed 1 (robot r0), then route 3 (robot r3), into
 // one map: every scan registered is within 10 cm and 2° of the truth, none accepted wrong; a scan
@@ -227,14 +306,7 @@ TEST_F(FleetE2ETest, StopsFarApartAreRegisteredRightOrRefusedNeverWrong) {
     for (size_t i = 0; i < poses.size(); ++i) {
       if (poses[i]["state"] != "registered") continue;
       ++registered;
-      const core::Pose& t = (*truth)[i].pose;
-      const nlohmann::json& pt = poses[i]["t"];
-      const nlohmann::json& pq = poses[i]["q"];
-      const Eigen::Vector3d at(pt[0].get<double>(), pt[1].get<double>(), pt[2].get<double>());
-      const Eigen::Quaterniond q(pq[3].get<double>(), pq[0].get<double>(), pq[1].get<double>(),
-                                 pq[2].get<double>());
-      const double off_m = (at - t.translation).norm();
-      const double off_deg = t.rotation.angularDistance(q) * 180.0 / M_PI;
+      const auto [off_m, off_deg] = OffTheTruth(poses[i], (*truth)[i].pose);
       std::printf("sparse r%d scan %zu: registered %.3f m / %.2f deg from the truth\n", k, i, off_m,
                   off_deg);
       EXPECT_LE(off_m, 0.10) << "scan " << i;
