@@ -37,6 +37,7 @@ set(HYBRIDMAP_INSTALL_DATADIR "${CMAKE_INSTALL_DATADIR}/hybridmap")
 set(HYBRIDMAP_INSTALL_FULL_DATADIR "${CMAKE_INSTALL_FULL_DATADIR}/hybridmap")
 include(cmake/CompilerOptions.cmake)
 include(cmake/Dependencies.cmake)
+include(cmake/EmbedMigrations.cmake)
 
 enable_testing()
 

@@ -11,6 +11,7 @@ find_package(gRPC 1.51 CONFIG REQUIRED)  # gRPC::grpc++, gRPC::grpc++_reflection
 pkg_check_modules(GRPCPP REQUIRED IMPORTED_TARGET grpc++>=1.51)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SQLITE3 REQUIRED IMPORTED_TARGET sqlite3>=3.40)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq>=13)
 set(GRPC_CPP_PLUGIN $<TARGET_FILE:gRPC::grpc_cpp_plugin>)
 find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin)
 find_package(absl REQUIRED)

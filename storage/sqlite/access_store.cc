@@ -8,36 +8,15 @@
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/status_macros.h"
+#include "storage/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {
 
 using internal::NowNs;
 
-constexpr size_t kMaxTokenIdBytes = 64;
-constexpr size_t kSha256Bytes = 32;
-
-absl::Status ValidateToken(const AccessTokenRecord& t) {
-  if (t.token_id.empty() || t.token_id.size() > kMaxTokenIdBytes) {
-    return absl::InvalidArgumentError(absl::StrCat("token id must have 1..", kMaxTokenIdBytes,
-                                                   " bytes, got ", t.token_id.size()));
-  }
-  if (t.secret_sha256.size() != kSha256Bytes) {
-    return absl::InvalidArgumentError(absl::StrCat("token hash must have ", kSha256Bytes,
-                                                   " bytes, got ", t.secret_sha256.size()));
-  }
-  if (t.role != "robot" && t.role != "operator" && t.role != "admin") {
-    return absl::InvalidArgumentError(
-        absl::StrCat("token role '", t.role, "' is not robot, operator or admin"));
-  }
-  for (const std::string& map : t.maps) {
-    if (map.empty() || map.find(',') != std::string::npos) {
-      return absl::InvalidArgumentError(absl::StrCat("token map '", map, "' is empty or has ','"));
-    }
-  }
-  return absl::OkStatus();
-}
+using internal::TokenNotFound;
+using internal::ValidateToken;
 
 constexpr char kTokenColumns[] =
     "token_id, secret_sha256, role, robot_id, maps, created_by, created_ns, expires_ns, "
@@ -59,10 +38,6 @@ AccessTokenRecord TokenFromRow(const Statement& row) {
   return t;
 }
 
-absl::Status TokenNotFound(const std::string& token_id) {
-  return absl::NotFoundError(absl::StrCat("no access token '", token_id, "'"));
-}
-
 }  // namespace
 
 absl::Status SqliteMapStore::Impl::CreateAccessToken(const AccessTokenRecord& token) {
@@ -79,10 +54,7 @@ absl::Status SqliteMapStore::Impl::CreateAccessToken(const AccessTokenRecord& to
                                           token.expires_ns, token.revoked_ns, token.last_used_ns));
   // token_id is the primary key: a clash comes back ALREADY_EXISTS (StatusCodeFromSqlite).
   const absl::Status status = insert->Run();
-  if (absl::IsAlreadyExists(status)) {
-    return absl::AlreadyExistsError(
-        absl::StrCat("access token '", token.token_id, "' already exists"));
-  }
+  if (absl::IsAlreadyExists(status)) return internal::TokenExists(token.token_id);
   return status;
 }
 

@@ -9,7 +9,7 @@
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/status_macros.h"
+#include "storage/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {

@@ -6,41 +6,14 @@
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/status_macros.h"
+#include "storage/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {
 
 using internal::NowNs;
 
-constexpr size_t kMaxModelNameBytes = 64;
-
-absl::Status ValidateModel(const ModelRecord& m) {
-  for (const auto& [value, field] :
-       {std::pair<const std::string&, const char*>{m.model_id, "model id"},
-        std::pair<const std::string&, const char*>{m.class_name, "model class"}}) {
-    if (value.empty() || value.size() > kMaxModelNameBytes) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(field, " must have 1..", kMaxModelNameBytes, " bytes, got ", value.size()));
-    }
-  }
-  if (m.mesh_format != "ply") {
-    return absl::InvalidArgumentError(
-        absl::StrCat("mesh format '", m.mesh_format, "' is not supported (ply)"));
-  }
-  if (m.mesh.empty() || m.vertices == 0 || m.triangles == 0) {
-    return absl::InvalidArgumentError(absl::StrCat("model '", m.model_id, "' has no mesh"));
-  }
-  if (m.mesh.size() > kMaxModelMeshBytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("model '", m.model_id, "' mesh has ",
-                                                     m.mesh.size(), " bytes, over the limit of ",
-                                                     kMaxModelMeshBytes));
-  }
-  if (!m.size_m.allFinite() || (m.size_m.array() < 0).any()) {
-    return absl::InvalidArgumentError(absl::StrCat("model '", m.model_id, "' has a bad size"));
-  }
-  return absl::OkStatus();
-}
+using internal::ValidateModel;
 
 constexpr char kModelColumns[] =
     "model_id, class_name, mesh_format, vertices, triangles, size_x, size_y, size_z, "
@@ -83,10 +56,7 @@ absl::Status SqliteMapStore::Impl::PutModel(const std::string& map_name, const M
       model.size_m.x(), model.size_m.y(), model.size_m.z(),
       model.uploaded_ns != 0 ? model.uploaded_ns : NowNs(), model.mesh.size(), Blob{model.mesh}));
   const absl::Status status = insert->Run();
-  if (absl::IsAlreadyExists(status)) {
-    return absl::AlreadyExistsError(absl::StrCat("map '", map_name, "' already has a model '",
-                                                 model.model_id, "' (replace it explicitly)"));
-  }
+  if (absl::IsAlreadyExists(status)) return internal::ModelExists(map_name, model.model_id);
   STORAGE_RETURN_IF_ERROR(status);
   return txn.Commit();
 }
@@ -125,10 +95,7 @@ absl::StatusOr<ModelRecord> SqliteMapStore::Impl::GetModel(const std::string& ma
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(map.id, model_id));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
-  if (!row) {
-    return absl::NotFoundError(
-        absl::StrCat("map '", map_name, "' has no uploaded model '", model_id, "'"));
-  }
+  if (!row) return internal::ModelNotFound(map_name, model_id);
   return ModelFromRow(*get, true);
 }
 
@@ -167,14 +134,8 @@ absl::Status SqliteMapStore::Impl::RecordHybridPassLocked(int64_t map_id,
                                                           core::Version pass_version,
                                                           int64_t rebuild_ns, int64_t now_ns) {
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map_id));
-  if (source_version >= pass_version || source_version < before.source_version) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("hybrid pass over version ", source_version, " cannot commit version ",
-                     pass_version, " (the last pass covered version ", before.source_version, ")"));
-  }
-  // The pass's commit is complete when nothing else was committed since its source version.
-  const core::Version complete =
-      pass_version == source_version + 1 ? pass_version : before.hybrid_version;
+  STORAGE_ASSIGN_OR_RETURN(const core::Version complete,
+                           internal::HybridPassComplete(before, source_version, pass_version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * upsert,
       db_->Cached("INSERT INTO hybrid_state(map_id, source_version, pass_version, "
@@ -206,13 +167,8 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::RequestHybridRebuild(
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map.id));
-  if (before.latest_version == 0) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", map_name, "' has no version yet: there is nothing to build hybrid layers from"));
-  }
-  // Strictly newer than any earlier request, so that a pass answering that one does not clear
-  // this one.
-  const int64_t requested = std::max(NowNs(), before.rebuild_requested_ns + 1);
+  STORAGE_ASSIGN_OR_RETURN(const int64_t requested,
+                           internal::NextRebuildRequestNs(map_name, before));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * upsert,
       db_->Cached("INSERT INTO hybrid_state(map_id, source_version, pass_version, "
@@ -234,12 +190,7 @@ absl::Status SqliteMapStore::Impl::RecordHybridCovered(const std::string& map_na
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const HybridState before, HybridStateLocked(map.id));
-  if (source_version < before.source_version || source_version > before.latest_version) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("map '", map_name, "': hybrid coverage of version ", source_version,
-                     " is outside the last pass's ", before.source_version, " .. latest ",
-                     before.latest_version));
-  }
+  STORAGE_RETURN_IF_ERROR(internal::CheckHybridCovered(map_name, before, source_version));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * upsert,
       db_->Cached("INSERT INTO hybrid_state(map_id, source_version, pass_version, "

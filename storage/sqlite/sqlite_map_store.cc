@@ -17,25 +17,10 @@
 #include "storage/sqlite/schema_migrations.h"
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/status_macros.h"
+#include "storage/status_macros.h"
 
 namespace hybridmap::storage {
 namespace internal {
-
-int64_t NowNs() {
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
-bool IsFinite(const core::Pose& pose) {
-  return pose.translation.allFinite() && pose.rotation.coeffs().allFinite();
-}
-
-absl::Status Annotate(const absl::Status& status, absl::string_view prefix) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(prefix, ": ", status.message()));
-}
 
 core::Pose PoseFromColumns(const Statement& row, int first) {
   core::Pose pose;
@@ -51,27 +36,6 @@ absl::Status BindPose(Statement* statement, int first, const core::Pose& pose) {
                             pose.rotation.x(),    pose.rotation.y(),    pose.rotation.z(),
                             pose.rotation.w()};
   for (int i = 0; i < 7; ++i) STORAGE_RETURN_IF_ERROR(statement->Bind(first + i, values[i]));
-  return absl::OkStatus();
-}
-
-absl::Status ValidateMapSettings(const MapSettings& settings) {
-  if (!IsRegistrationMethod(settings.registration_method)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("unknown registration method '", settings.registration_method,
-                     "' (known: ", absl::StrJoin(kRegistrationMethods, ", "), ")"));
-  }
-  if (!(settings.tile_edge_m > 0.0) || !std::isfinite(settings.tile_edge_m)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("tile_edge_m must be a positive length, got ", settings.tile_edge_m));
-  }
-  if (!(settings.voxel_leaf_m > 0.0) || !std::isfinite(settings.voxel_leaf_m)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("voxel_leaf_m must be a positive length, got ", settings.voxel_leaf_m));
-  }
-  if (settings.history_keep_versions < 0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "history_keep_versions must be >= 0 (0 keeps all), got ", settings.history_keep_versions));
-  }
   return absl::OkStatus();
 }
 
@@ -94,7 +58,6 @@ namespace {
 
 using internal::Annotate;
 using internal::BindPose;
-using internal::IsFinite;
 using internal::kMapColumns;
 using internal::MapFromRow;
 using internal::NowNs;
@@ -281,13 +244,7 @@ absl::Status SqliteMapStore::Impl::SetMapSettings(const std::string& map_name,
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  const bool geometry_changes = settings.tile_edge_m != map.settings.tile_edge_m ||
-                                settings.voxel_leaf_m != map.settings.voxel_leaf_m;
-  if (geometry_changes && bounds.latest > 0) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("map '", map_name, "' has ", bounds.latest,
-                     " version(s): its tile_edge_m and voxel_leaf_m can no longer change"));
-  }
+  STORAGE_RETURN_IF_ERROR(internal::CheckSettingsChange(map, settings, bounds.latest));
   STORAGE_ASSIGN_OR_RETURN(
       Statement * update,
       db_->Cached("UPDATE maps SET registration_method = ?, tile_edge_m = ?, voxel_leaf_m = ?, "
@@ -325,7 +282,7 @@ absl::StatusOr<MapRecord> SqliteMapStore::Impl::GetMapLocked(const std::string& 
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(name));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
-  if (!row) return absl::NotFoundError(absl::StrCat("map '", name, "' does not exist"));
+  if (!row) return internal::MapNotFound(name);
   return MapFromRow(*get);
 }
 
@@ -336,23 +293,12 @@ absl::StatusOr<int64_t> SqliteMapStore::Impl::SessionIdLocked(const MapRecord& m
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(map.id, session_name));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
-  if (!row) {
-    return absl::NotFoundError(
-        absl::StrCat("session '", session_name, "' does not exist in map '", map.name, "'"));
-  }
+  if (!row) return internal::SessionNotFound(map.name, session_name);
   return get->ColumnInt64(0);
 }
 
 absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScan(const ScanRecord& scan) {
-  if (scan.map_name.empty() || scan.robot_name.empty() || scan.session_name.empty()) {
-    return absl::InvalidArgumentError("scan needs a map, a robot and a session name");
-  }
-  if (scan.seq > static_cast<uint64_t>(INT64_MAX)) {
-    return absl::InvalidArgumentError(absl::StrCat("seq ", scan.seq, " is above INT64_MAX"));
-  }
-  if (!IsFinite(scan.odom_pose) || !IsFinite(scan.extrinsic)) {
-    return absl::InvalidArgumentError("scan pose has a non-finite component");
-  }
+  STORAGE_RETURN_IF_ERROR(internal::ValidateScan(scan));
   absl::MutexLock lock(&mu_);
   return InsertScanLocked(scan);
 }
@@ -371,29 +317,6 @@ absl::StatusOr<int64_t> SqliteMapStore::Impl::GetOrCreateRobotLocked(const std::
   STORAGE_RETURN_IF_ERROR(insert->Run());
   return db_->LastInsertRowId();
 }
-
-namespace {
-
-// FAILED_PRECONDITION when `scan` may not join its stored session: the session is bound to
-// `bound_robot` and keeps the odometry frame of its first scan (`own_odom_frame`).
-absl::Status CheckSessionBinding(const ScanRecord& scan, const std::string& bound_robot,
-                                 bool own_odom_frame) {
-  if (bound_robot != scan.robot_name) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "session '", scan.session_name, "' of map '", scan.map_name, "' is bound to robot '",
-        bound_robot, "'; robot '", scan.robot_name, "' cannot upload to it"));
-  }
-  if (own_odom_frame != scan.own_odom_frame) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "session '", scan.session_name, "' of map '", scan.map_name, "' was started ",
-        own_odom_frame ? "with" : "without",
-        " own_odom_frame and keeps one odometry frame; start a new session for odometry in ",
-        scan.own_odom_frame ? "the robot's own frame" : "the map frame"));
-  }
-  return absl::OkStatus();
-}
-
-}  // namespace
 
 absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRecord& scan) {
   const int64_t now_ns = NowNs();
@@ -417,18 +340,14 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
     const bool has_scans = !find_session->ColumnIsNull(2);
     const int64_t max_seq = find_session->ColumnInt64(2);
     STORAGE_RETURN_IF_ERROR(
-        CheckSessionBinding(scan, bound_robot, find_session->ColumnInt64(3) != 0));
+        internal::CheckSessionBinding(scan, bound_robot, find_session->ColumnInt64(3) != 0));
     STORAGE_ASSIGN_OR_RETURN(Statement * find_scan,
                              db_->Cached("SELECT id FROM scans WHERE session_id = ? AND seq = ?"));
     ScopedReset reset_scan(find_scan);
     STORAGE_RETURN_IF_ERROR(find_scan->BindAll(session_id, seq));
     STORAGE_ASSIGN_OR_RETURN(const bool stored, find_scan->Step());
     if (stored) return InsertResult{find_scan->ColumnInt64(0), true};  // txn rolls back
-    if (has_scans && seq < max_seq) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "seq ", scan.seq, " of session '", scan.session_name, "' is below its last stored seq ",
-          max_seq, " and was never stored; resume after seq ", max_seq));
-    }
+    if (has_scans && seq < max_seq) return internal::SeqBelowLast(scan, max_seq);
   } else {
     STORAGE_ASSIGN_OR_RETURN(const int64_t robot_id,
                              GetOrCreateRobotLocked(scan.robot_name, now_ns));
@@ -485,10 +404,7 @@ absl::StatusOr<SessionRecord> SqliteMapStore::Impl::GetSession(const std::string
   ScopedReset reset(get);
   STORAGE_RETURN_IF_ERROR(get->BindAll(map.id, session_name));
   STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
-  if (!row) {
-    return absl::NotFoundError(
-        absl::StrCat("session '", session_name, "' does not exist in map '", map_name, "'"));
-  }
+  if (!row) return internal::SessionNotFound(map_name, session_name);
   SessionRecord session = SessionFromRow(*get);
   return session;  // the read transaction ends (rolls back) with nothing to undo
 }

@@ -19,30 +19,20 @@
 #include "absl/synchronization/mutex.h"
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
+#include "storage/store_checks.h"
 
 namespace hybridmap::storage::internal {
 
-int64_t NowNs();
-bool IsFinite(const core::Pose& pose);
-// Prefixes a status message, keeping its code.
-absl::Status Annotate(const absl::Status& status, absl::string_view prefix);
 // Reads 7 columns tx ty tz qx qy qz qw starting at `first`.
 core::Pose PoseFromColumns(const Statement& row, int first);
 // Binds tx ty tz qx qy qz qw to parameters first .. first + 6.
 absl::Status BindPose(Statement* statement, int first, const core::Pose& pose);
-absl::Status ValidateMapSettings(const MapSettings& settings);
 
 // Columns of a maps row, in MapFromRow's order.
 inline constexpr absl::string_view kMapColumns =
     "id, name, description, created_ns, registration_method, tile_edge_m, voxel_leaf_m, "
     "history_keep_versions";
 MapRecord MapFromRow(const Statement& row);
-
-// The versions of a map that reads may use: oldest .. latest.
-struct VersionBounds {
-  core::Version oldest = 0;
-  core::Version latest = 0;
-};
 
 }  // namespace hybridmap::storage::internal
 

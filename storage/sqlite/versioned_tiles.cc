@@ -13,135 +13,23 @@
 #include "storage/sqlite/sqlite.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/sqlite/sqlite_map_store_impl.h"
-#include "storage/sqlite/status_macros.h"
+#include "storage/status_macros.h"
 
 namespace hybridmap::storage {
 namespace {
 
 using internal::Annotate;
 using internal::BindPose;
-using internal::IsFinite;
 using internal::NowNs;
 using internal::PoseFromColumns;
+using internal::ResolveVersion;
+using internal::ValidateCommit;
+using internal::ValidateKey;
 using internal::VersionBounds;
 
 // content_hash is a uint64 stored in SQLite's signed INTEGER (two's complement).
 int64_t HashToSql(uint64_t hash) { return static_cast<int64_t>(hash); }
 uint64_t HashFromSql(int64_t value) { return static_cast<uint64_t>(value); }
-
-bool ParseStatus(const std::string& name, RegistrationStatus* status) {
-  for (const auto s : {RegistrationStatus::kPending, RegistrationStatus::kRegistered,
-                       RegistrationStatus::kUnregistered}) {
-    if (name == RegistrationStatusName(s)) {
-      *status = s;
-      return true;
-    }
-  }
-  return false;
-}
-
-absl::Status ValidateKey(const core::TileKey& key) {
-  if (static_cast<int>(key.layer) >= core::kLayerCount) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("unknown tile layer ", static_cast<int>(key.layer)));
-  }
-  if (key.lod < 0 || key.lod >= core::kLodCount) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("tile lod ", key.lod, " is outside 0..", core::kLodCount - 1));
-  }
-  return absl::OkStatus();
-}
-
-absl::Status ValidateTile(const TileWrite& tile) {
-  STORAGE_RETURN_IF_ERROR(ValidateKey(tile.key));
-  const std::string name = tile.key.ToString();
-  if (tile.parts.empty() || tile.parts.size() > kMaxTileParts) {
-    return absl::InvalidArgumentError(absl::StrCat("tile ", name, " has ", tile.parts.size(),
-                                                   " parts; 1..", kMaxTileParts, " allowed"));
-  }
-  for (size_t i = 0; i < tile.parts.size(); ++i) {
-    const TilePart& part = tile.parts[i];
-    if (part.payload.size() > kMaxTilePartBytes) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("part ", i, " of tile ", name, " is ", part.payload.size(),
-                       " bytes, above the limit of ", kMaxTilePartBytes, "; split the tile"));
-    }
-    if (part.codec.empty() || part.codec_version.empty()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("part ", i, " of tile ", name, " has no codec or codec version"));
-    }
-  }
-  return absl::OkStatus();
-}
-
-absl::Status ValidateRegistration(const ScanRegistration& registration) {
-  const std::string scan = absl::StrCat("registration of scan ", registration.scan_id);
-  if (registration.scan_id <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat(scan, ": scan id must be positive"));
-  }
-  if (!IsFinite(registration.guess) || !IsFinite(registration.corrected)) {
-    return absl::InvalidArgumentError(absl::StrCat(scan, ": pose has a non-finite component"));
-  }
-  if (!std::isfinite(registration.fitness)) {
-    return absl::InvalidArgumentError(absl::StrCat(scan, ": fitness is not finite"));
-  }
-  if (registration.iterations < 0) {
-    return absl::InvalidArgumentError(absl::StrCat(scan, ": negative iteration count"));
-  }
-  if (static_cast<int>(registration.status) > static_cast<int>(RegistrationStatus::kUnregistered)) {
-    return absl::InvalidArgumentError(absl::StrCat(scan, ": unknown status"));
-  }
-  return absl::OkStatus();
-}
-
-absl::Status ValidateCommit(const VersionCommit& commit) {
-  if (commit.map_name.empty()) return absl::InvalidArgumentError("commit names no map");
-  if (commit.cause.empty()) return absl::InvalidArgumentError("commit has no cause");
-  if (commit.scan_id < 0) return absl::InvalidArgumentError("commit scan id is negative");
-  std::set<core::TileKey> keys;
-  for (const TileWrite& tile : commit.put_tiles) {
-    STORAGE_RETURN_IF_ERROR(ValidateTile(tile));
-    if (!keys.insert(tile.key).second) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("tile ", tile.key.ToString(), " appears twice in one commit"));
-    }
-  }
-  for (const core::TileKey& key : commit.remove_tiles) {
-    STORAGE_RETURN_IF_ERROR(ValidateKey(key));
-    if (!keys.insert(key).second) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("tile ", key.ToString(), " appears twice in one commit"));
-    }
-  }
-  std::set<int64_t> scans;
-  for (const ScanRegistration& registration : commit.registrations) {
-    STORAGE_RETURN_IF_ERROR(ValidateRegistration(registration));
-    if (!scans.insert(registration.scan_id).second) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("scan ", registration.scan_id, " is registered twice in one commit"));
-    }
-  }
-  return absl::OkStatus();
-}
-
-// Resolves kLatestVersion and checks `version` against the readable range.
-absl::StatusOr<core::Version> ResolveVersion(const std::string& map_name, core::Version version,
-                                             const VersionBounds& bounds) {
-  if (version == kLatestVersion) return bounds.latest;
-  if (version < 0) {
-    return absl::InvalidArgumentError(absl::StrCat("version ", version, " is negative"));
-  }
-  if (version > bounds.latest) {
-    return absl::OutOfRangeError(absl::StrCat("version ", version, " of map '", map_name,
-                                              "' does not exist (latest is ", bounds.latest, ")"));
-  }
-  if (version < bounds.oldest) {
-    return absl::OutOfRangeError(absl::StrCat(
-        "version ", version, " of map '", map_name,
-        "' was folded by history compaction (oldest kept version is ", bounds.oldest, ")"));
-  }
-  return version;
-}
 
 absl::Status BindKey(Statement* statement, int first, int64_t map_id, const core::TileKey& key) {
   STORAGE_RETURN_IF_ERROR(statement->Bind(first, map_id));
@@ -152,44 +40,19 @@ absl::Status BindKey(Statement* statement, int first, int64_t map_id, const core
   return statement->Bind(first + 5, key.iz);
 }
 
-// Collects the part rows of one tile (columns: part, valid_from, codec, codec_version,
-// point_count, content_hash, payload, starting at `first`) and checks them when complete.
-class TileAssembler {
- public:
-  explicit TileAssembler(const core::TileKey& key) { tile_.key = key; }
-  void Add(const Statement& row, int first) {
-    if (tile_.parts.empty()) {
-      tile_.written_in = row.ColumnInt64(first + 1);
-      tile_.content_hash = HashFromSql(row.ColumnInt64(first + 5));
-    }
-    contiguous_ = contiguous_ && row.ColumnInt64(first) == static_cast<int64_t>(tile_.parts.size());
-    TilePart part;
-    part.codec = row.ColumnText(first + 2);
-    part.codec_version = row.ColumnText(first + 3);
-    part.point_count = static_cast<uint32_t>(row.ColumnInt64(first + 4));
-    part.payload = row.ColumnBlob(first + 6);
-    tile_.parts.push_back(std::move(part));
-  }
-  bool empty() const { return tile_.parts.empty(); }
-  const core::TileKey& key() const { return tile_.key; }
-  // DATA_LOSS when parts are missing or the payloads do not match the stored hash.
-  absl::StatusOr<TileData> Finish() && {
-    if (!contiguous_) {
-      return absl::DataLossError(
-          absl::StrCat("tile ", tile_.key.ToString(), " has missing or duplicate parts"));
-    }
-    if (TileContentHash(tile_.parts) != tile_.content_hash) {
-      return absl::DataLossError(absl::StrCat("tile ", tile_.key.ToString(), " (version ",
-                                              tile_.written_in,
-                                              ") does not match its stored content hash"));
-    }
-    return std::move(tile_);
-  }
+using internal::TileAssembler;
 
- private:
-  TileData tile_;
-  bool contiguous_ = true;
-};
+// Adds the part row at `first` (columns: part, valid_from, codec, codec_version, point_count,
+// content_hash, payload) to `tile`.
+void AddPartRow(const Statement& row, int first, TileAssembler* tile) {
+  TilePart part;
+  part.codec = row.ColumnText(first + 2);
+  part.codec_version = row.ColumnText(first + 3);
+  part.point_count = static_cast<uint32_t>(row.ColumnInt64(first + 4));
+  part.payload = row.ColumnBlob(first + 6);
+  tile->Add(row.ColumnInt64(first), row.ColumnInt64(first + 1),
+            HashFromSql(row.ColumnInt64(first + 5)), std::move(part));
+}
 
 constexpr absl::string_view kPartColumns =
     "part, valid_from, codec, codec_version, point_count, content_hash, payload";
@@ -244,11 +107,7 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::CommitLocked(const VersionCo
                            Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
   STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(commit.map_name));
   STORAGE_ASSIGN_OR_RETURN(const VersionBounds bounds, VersionBoundsLocked(map.id));
-  if (commit.expected_latest != kLatestVersion && commit.expected_latest != bounds.latest) {
-    return absl::AbortedError(absl::StrCat("map '", map.name, "' is at version ", bounds.latest,
-                                           ", the commit expected ", commit.expected_latest,
-                                           "; another writer committed"));
-  }
+  STORAGE_RETURN_IF_ERROR(internal::CheckExpectedLatest(commit, bounds.latest));
   const core::Version version = bounds.latest + 1;
   {
     STORAGE_ASSIGN_OR_RETURN(
@@ -269,11 +128,7 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::CommitLocked(const VersionCo
   }
   for (const core::TileKey& key : commit.remove_tiles) {
     STORAGE_ASSIGN_OR_RETURN(const int64_t closed, CloseTileLocked(map.id, key, version));
-    if (closed == 0) {
-      return absl::FailedPreconditionError(absl::StrCat("cannot remove tile ", key.ToString(),
-                                                        ": it is not in map '", map.name,
-                                                        "' at version ", bounds.latest));
-    }
+    if (closed == 0) return internal::RemovedTileMissing(map, key, bounds.latest);
   }
   for (const TileWrite& tile : commit.put_tiles) {
     STORAGE_RETURN_IF_ERROR(CloseTileLocked(map.id, tile.key, version).status());
@@ -547,12 +402,9 @@ absl::StatusOr<TileData> SqliteMapStore::Impl::GetTileIn(const MapRecord& map,
   while (true) {
     STORAGE_ASSIGN_OR_RETURN(const bool row, get->Step());
     if (!row) break;
-    tile.Add(*get, 0);
+    AddPartRow(*get, 0, &tile);
   }
-  if (tile.empty()) {
-    return absl::NotFoundError(absl::StrCat("tile ", key.ToString(), " does not exist in map '",
-                                            map.name, "' at version ", at));
-  }
+  if (tile.empty()) return internal::TileNotFound(map, key, at);
   return std::move(tile).Finish();
 }
 
@@ -670,7 +522,7 @@ absl::StatusOr<core::Version> SqliteMapStore::Impl::ForEachCurrentTile(
     key.iz = static_cast<int32_t>(list->ColumnInt64(2));
     if (tile.has_value() && tile->key() != key) STORAGE_RETURN_IF_ERROR(flush());
     if (!tile.has_value()) tile.emplace(key);
-    tile->Add(*list, 3);
+    AddPartRow(*list, 3, &*tile);
   }
   STORAGE_RETURN_IF_ERROR(flush());
   return bounds.latest;
@@ -702,11 +554,7 @@ absl::StatusOr<CompactionResult> SqliteMapStore::Impl::CompactLocked(const MapRe
   CompactionResult result;
   result.oldest_version = bounds.oldest;
   if (keep_from <= bounds.oldest) return result;
-  if (keep_from > bounds.latest) {
-    return absl::OutOfRangeError(absl::StrCat("cannot keep history from version ", keep_from,
-                                              " of map '", map.name, "': the latest is ",
-                                              bounds.latest));
-  }
+  STORAGE_RETURN_IF_ERROR(internal::CheckCompactionTarget(map, keep_from, bounds));
   {
     STORAGE_ASSIGN_OR_RETURN(
         Statement * drop,
@@ -772,7 +620,7 @@ absl::StatusOr<std::vector<RegistrationRecord>> SqliteMapStore::Impl::GetRegistr
     record.robot_name = list->ColumnText(2);
     record.seq = static_cast<uint64_t>(list->ColumnInt64(3));
     record.stamp_ns = list->ColumnInt64(4);
-    if (!ParseStatus(list->ColumnText(5), &record.status)) {
+    if (!internal::ParseRegistrationStatus(list->ColumnText(5), &record.status)) {
       return absl::DataLossError(absl::StrCat("scan ", record.scan_id, " has an unknown status '",
                                               list->ColumnText(5), "'"));
     }

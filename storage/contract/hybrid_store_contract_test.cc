@@ -1,8 +1,8 @@
-// Schema v3: uploaded models and the hybrid pass's state; v4: requested rebuilds.
+// MapStore contract, every backend: uploaded models and the hybrid pass's state (SQLite schema
+// v3), requested rebuilds (v4).
 #include <gtest/gtest.h>
 
-#include "storage/sqlite/sqlite_map_store.h"
-#include "storage/testing/test_util.h"
+#include "storage/contract/store_harness.h"
 
 namespace hybridmap::storage {
 namespace {
@@ -27,15 +27,11 @@ TilePart Part() {
   return p;
 }
 
-class HybridStoreTest : public ::testing::Test {
+class HybridStoreTest : public testing::StoreContractTest {
  protected:
   void SetUp() override {
-    SqliteOptions options;
-    options.path = dir_.File("map.db");
-    options.synchronous_full = false;
-    auto store = SqliteMapStore::Open(options);
-    ASSERT_TRUE(store.ok()) << store.status();
-    store_ = std::move(*store);
+    StoreContractTest::SetUp();
+    if (IsSkipped() || HasFatalFailure()) return;
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
   }
   // A commit of one tile of `layer`; returns the version. `rebuild_ns`: the request a hybrid
@@ -61,12 +57,10 @@ class HybridStoreTest : public ::testing::Test {
     return s.value_or(HybridState{});
   }
 
-  testing::TempDir dir_;
-  std::unique_ptr<MapStore> store_;
   int next_ = 0;
 };
 
-TEST_F(HybridStoreTest, ModelsArePutListedAndRefusedWithReasons) {
+TEST_P(HybridStoreTest, ModelsArePutListedAndRefusedWithReasons) {
   ASSERT_TRUE(store_->PutModel("lab", Model("b_chair"), false).ok());
   ASSERT_TRUE(store_->PutModel("lab", Model("a_table", 300), false).ok());
   auto again = store_->PutModel("lab", Model("b_chair"), false);
@@ -104,7 +98,7 @@ TEST_F(HybridStoreTest, ModelsArePutListedAndRefusedWithReasons) {
   EXPECT_EQ(store_->ListModels("lab", true)->size(), 2u);
 }
 
-TEST_F(HybridStoreTest, HybridVersionFollowsPassesAndRegistrations) {
+TEST_P(HybridStoreTest, HybridVersionFollowsPassesAndRegistrations) {
   EXPECT_EQ(State().hybrid_version, 0);
   EXPECT_FALSE(State().current());
   const core::Version v1 = Commit(core::Layer::kPoints);
@@ -158,7 +152,7 @@ TEST_F(HybridStoreTest, HybridVersionFollowsPassesAndRegistrations) {
   EXPECT_EQ(*store_->LatestVersion("lab"), v7);
 }
 
-TEST_F(HybridStoreTest, RebuildRequestIsClearedOnlyByThePassThatAnswersIt) {
+TEST_P(HybridStoreTest, RebuildRequestIsClearedOnlyByThePassThatAnswersIt) {
   EXPECT_EQ(store_->RequestHybridRebuild("nomap").status().code(), absl::StatusCode::kNotFound);
   auto empty = store_->RequestHybridRebuild("lab");
   EXPECT_EQ(empty.status().code(), absl::StatusCode::kFailedPrecondition);
@@ -197,24 +191,23 @@ TEST_F(HybridStoreTest, RebuildRequestIsClearedOnlyByThePassThatAnswersIt) {
   EXPECT_TRUE(State().current());
 }
 
-TEST_F(HybridStoreTest, StateSurvivesReopen) {
+TEST_P(HybridStoreTest, StateSurvivesReopen) {
   const core::Version v1 = Commit(core::Layer::kPoints);
   const core::Version v2 = Commit(core::Layer::kStructure, v1);
   ASSERT_TRUE(store_->PutModel("lab", Model("m"), false).ok());
   ASSERT_TRUE(store_->RequestHybridRebuild("lab").ok());
   store_.reset();
-  SqliteOptions options;
-  options.path = dir_.File("map.db");
-  options.read_only = true;
-  auto store = SqliteMapStore::Open(options);
+  auto store = harness().backend().OpenReader();
   ASSERT_TRUE(store.ok()) << store.status();
   auto s = (*store)->GetHybridState("lab");
   ASSERT_TRUE(s.ok());
   EXPECT_EQ(s->hybrid_version, v2);
   EXPECT_GT(s->rebuild_requested_ns, 0) << "a pending rebuild survives a restart";
   EXPECT_EQ((*store)->ListModels("lab", false)->size(), 1u);
-  EXPECT_EQ(*(*store)->SchemaVersion(), kSchemaVersion);
+  EXPECT_EQ(*(*store)->SchemaVersion(), harness().schema_version());
 }
+
+INSTANTIATE_STORE_CONTRACT(HybridStoreTest);
 
 }  // namespace
 }  // namespace hybridmap::storage

@@ -1,4 +1,5 @@
-// Schema v2: map versions, copy-on-write tiles, registration results, compaction, migration.
+// Schema v2 (MapStore contract, every backend): map versions, copy-on-write tiles, registration
+// results, compaction, read snapshots.
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -14,17 +15,13 @@
 #include "core/content_hash.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "storage/sqlite/schema_migrations.h"
-#include "storage/sqlite/sqlite.h"
-#include "storage/sqlite/sqlite_map_store.h"
-#include "storage/testing/test_util.h"
+#include "storage/contract/store_harness.h"
 
 namespace hybridmap::storage {
 namespace {
 
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
-using testing::TempDir;
 
 std::string Bytes(size_t size, uint32_t seed) {
   std::mt19937 rng(seed);
@@ -127,14 +124,11 @@ bool SameInfos(const std::vector<TileInfo>& a, const std::vector<TileInfo>& b) {
   return true;
 }
 
-class VersionedTilesTest : public ::testing::Test {
+class VersionedTilesTest : public testing::StoreContractTest {
  protected:
   void SetUp() override {
-    SqliteOptions options;
-    options.path = path_;
-    auto store = SqliteMapStore::Open(options);
-    ASSERT_TRUE(store.ok()) << store.status();
-    store_ = std::move(*store);
+    StoreContractTest::SetUp();
+    if (IsSkipped() || HasFatalFailure()) return;
     ASSERT_TRUE(store_->CreateMap("lab", "").ok());
   }
 
@@ -171,9 +165,7 @@ class VersionedTilesTest : public ::testing::Test {
   }
 
   int64_t TileRows() {
-    auto db = Database::Open(path_, {true, false});
-    EXPECT_TRUE(db.ok());
-    auto rows = (*db)->QueryInt64("SELECT COUNT(*) FROM tiles");
+    auto rows = harness().QueryInt64("SELECT COUNT(*) FROM tiles");
     EXPECT_TRUE(rows.ok()) << rows.status();
     return rows.value_or(-1);
   }
@@ -190,13 +182,9 @@ class VersionedTilesTest : public ::testing::Test {
     v3.remove_tiles = {Key(0, 0)};
     ASSERT_EQ(Commit(v3), 3);
   }
-
-  TempDir dir_;
-  std::string path_ = dir_.File("map.db");
-  std::unique_ptr<MapStore> store_;
 };
 
-TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommits) {
+TEST_P(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommits) {
   VersionCommit v1;
   v1.put_tiles = {Tile(Key(0, 0), 1), Tile(Key(1, 0), 2), Tile(Key(-1, 2, 1), 3, 3)};
   ASSERT_EQ(Commit(v1), 1);
@@ -217,12 +205,8 @@ TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommit
 
   // Reopening changes nothing either.
   store_.reset();
-  SqliteOptions options;
-  options.path = path_;
-  options.read_only = true;
-  auto reader = SqliteMapStore::Open(options);
-  ASSERT_TRUE(reader.ok()) << reader.status();
-  store_ = std::move(*reader);
+  store_ = OpenStore(/*read_only=*/true);
+  ASSERT_NE(store_, nullptr);
   ExpectSame(at1, Read(1));
   ExpectSame(at2, Read(2));
 
@@ -253,7 +237,7 @@ TEST_F(VersionedTilesTest, ReadAtVersionIsByteIdenticalBeforeAndAfterLaterCommit
   EXPECT_THAT(*changed3, ElementsAre(Key(0, 0)));
 }
 
-TEST_F(VersionedTilesTest, MissingTilesAndVersionsOutOfRange) {
+TEST_P(VersionedTilesTest, MissingTilesAndVersionsOutOfRange) {
   CommitThreeVersions();
   auto before = store_->GetTile("lab", Key(5, 5), 1);  // written in v2
   EXPECT_TRUE(absl::IsNotFound(before.status())) << before.status();
@@ -291,7 +275,7 @@ TEST_F(VersionedTilesTest, MissingTilesAndVersionsOutOfRange) {
   EXPECT_EQ((*boxed)[1].key, Key(1, 0));
 }
 
-TEST_F(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
+TEST_P(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
   CommitThreeVersions();
   const std::vector<core::TileKey> keys = {Key(5, 5), Key(0, 0), Key(1, 0), Key(9, 9)};
   for (core::Version v = 1; v <= 3; ++v) {
@@ -327,7 +311,7 @@ TEST_F(VersionedTilesTest, TileInfosByKeyMatchTheListAtEachVersion) {
 }
 
 // MapStore::BeginRead: everything a snapshot reads equals the one-call reads at that version.
-TEST_F(VersionedTilesTest, ReadSnapshotReadsEqualTheOneCallReadsAtEveryVersion) {
+TEST_P(VersionedTilesTest, ReadSnapshotReadsEqualTheOneCallReadsAtEveryVersion) {
   CommitThreeVersions();
   const std::vector<core::TileKey> keys = {Key(5, 5), Key(0, 0), Key(1, 0), Key(9, 9)};
   struct Reads {
@@ -377,7 +361,7 @@ TEST_F(VersionedTilesTest, ReadSnapshotReadsEqualTheOneCallReadsAtEveryVersion) 
   ExpectSame(in_snapshot[3].snapshot, in_snapshot[kLatestVersion].snapshot);
 }
 
-TEST_F(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
+TEST_P(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
   CommitThreeVersions();
   auto unknown = store_->BeginRead("nope");
   EXPECT_TRUE(absl::IsNotFound(unknown.status())) << unknown.status();
@@ -415,13 +399,10 @@ TEST_F(VersionedTilesTest, ReadSnapshotErrorsKeepItUsableAndReleaseTheStore) {
 
 // A snapshot on a reader connection sees none of the commits and compactions a writer makes
 // while it is open, then the next snapshot sees all of them.
-TEST_F(VersionedTilesTest, ReadSnapshotIgnoresCommitsAndCompactionWhileOpen) {
+TEST_P(VersionedTilesTest, ReadSnapshotIgnoresCommitsAndCompactionWhileOpen) {
   CommitThreeVersions();
   const Snapshot at3 = Read(3);
-  SqliteOptions options;
-  options.path = path_;
-  options.read_only = true;
-  auto reader = SqliteMapStore::Open(options);
+  auto reader = harness().backend().OpenReader();
   ASSERT_TRUE(reader.ok()) << reader.status();
   {
     auto read = (*reader)->BeginRead("lab");
@@ -472,7 +453,7 @@ TEST_F(VersionedTilesTest, ReadSnapshotIgnoresCommitsAndCompactionWhileOpen) {
 // While a writer thread commits version after version (each rewriting every tile), every
 // snapshot taken meanwhile reads one version only: the listing, the infos and the payloads of all
 // tiles are those that version wrote.
-TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
+TEST_P(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
   const std::vector<core::TileKey> keys = {Key(0, 0), Key(1, 0), Key(0, 1), Key(1, 1)};
   auto commit_all = [&](uint32_t seed) {
     VersionCommit commit;
@@ -480,10 +461,7 @@ TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
     return Commit(commit);
   };
   ASSERT_EQ(commit_all(1), 1);
-  SqliteOptions options;
-  options.path = path_;
-  options.read_only = true;
-  auto reader = SqliteMapStore::Open(options);
+  auto reader = harness().backend().OpenReader();
   ASSERT_TRUE(reader.ok()) << reader.status();
 
   constexpr int kCommits = 40;
@@ -536,7 +514,7 @@ TEST_F(VersionedTilesTest, ReadSnapshotIsOneVersionWhileAWriterCommits) {
   EXPECT_EQ(last->latest, kCommits);
 }
 
-TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
+TEST_P(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
   auto none = store_->LatestVersion("lab");
   ASSERT_TRUE(none.ok());
   EXPECT_EQ(*none, 0);
@@ -572,7 +550,7 @@ TEST_F(VersionedTilesTest, VersionsAreListedAndLatestIsTracked) {
   EXPECT_EQ(stats->pending, 1u);
 }
 
-TEST_F(VersionedTilesTest, CompactionFoldsHistoryAndKeepsLaterReads) {
+TEST_P(VersionedTilesTest, CompactionFoldsHistoryAndKeepsLaterReads) {
   CommitThreeVersions();
   const Snapshot at2 = Read(2);
   const Snapshot at3 = Read(3);
@@ -619,7 +597,7 @@ TEST_F(VersionedTilesTest, CompactionFoldsHistoryAndKeepsLaterReads) {
   ExpectSame(at3, Read(3));
 }
 
-TEST_F(VersionedTilesTest, RetentionKeepsTheLastVersions) {
+TEST_P(VersionedTilesTest, RetentionKeepsTheLastVersions) {
   MapSettings settings;
   settings.history_keep_versions = 3;
   ASSERT_TRUE(store_->CreateMap("kept", "", settings).ok());
@@ -642,7 +620,7 @@ TEST_F(VersionedTilesTest, RetentionKeepsTheLastVersions) {
   EXPECT_EQ(TileRows(), 3);
 }
 
-TEST_F(VersionedTilesTest, RegistrationsRoundTrip) {
+TEST_P(VersionedTilesTest, RegistrationsRoundTrip) {
   std::vector<int64_t> ids;
   for (const auto& [session, seq] : std::vector<std::pair<std::string, uint64_t>>{
            {"b", 1}, {"a", 1}, {"a", 2}, {"b", 2}, {"a", 3}}) {
@@ -728,7 +706,7 @@ TEST_F(VersionedTilesTest, RegistrationsRoundTrip) {
   EXPECT_EQ(counts->unregistered, 0u);
 }
 
-TEST_F(VersionedTilesTest, FailedCommitWritesNothing) {
+TEST_P(VersionedTilesTest, FailedCommitWritesNothing) {
   ASSERT_TRUE(store_->CreateMap("other", "").ok());
   auto foreign = store_->InsertScan(Scan("other", "s", 1));
   ASSERT_TRUE(foreign.ok());
@@ -809,13 +787,11 @@ TEST_F(VersionedTilesTest, FailedCommitWritesNothing) {
   EXPECT_EQ(Commit(good), 2);
 }
 
-TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
+TEST_P(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
   CommitThreeVersions();
   const Snapshot at3 = Read(3);
   store_.reset();
-  SqliteOptions options;
-  options.path = path_;
-  auto reopened = SqliteMapStore::Open(options);
+  auto reopened = harness().backend().OpenWriter();
   ASSERT_TRUE(reopened.ok()) << reopened.status();
   store_ = std::move(*reopened);
 
@@ -846,20 +822,17 @@ TEST_F(VersionedTilesTest, CurrentTilesReloadAfterRestart) {
   EXPECT_EQ(calls, 1);
 }
 
-TEST_F(VersionedTilesTest, DamagedPayloadIsReportedAsDataLoss) {
+TEST_P(VersionedTilesTest, DamagedPayloadIsReportedAsDataLoss) {
   VersionCommit v1;
   v1.put_tiles = {Tile(Key(0, 0), 1)};
   ASSERT_EQ(Commit(v1), 1);
-  {
-    auto db = Database::Open(path_, {});
-    ASSERT_TRUE(db.ok());
-    ASSERT_TRUE((*db)->Exec("UPDATE tiles SET payload = X'00112233', payload_bytes = 4").ok());
-  }
+  ASSERT_TRUE(
+      harness().Exec("UPDATE tiles SET payload = substr(payload, 1, 4), payload_bytes = 4").ok());
   auto tile = store_->GetTile("lab", Key(0, 0), 1);
   EXPECT_TRUE(absl::IsDataLoss(tile.status())) << tile.status();
 }
 
-TEST_F(VersionedTilesTest, MapSettings) {
+TEST_P(VersionedTilesTest, MapSettings) {
   auto lab = store_->GetMap("lab");
   ASSERT_TRUE(lab.ok());
   EXPECT_EQ(lab->settings.registration_method, "ndt");
@@ -903,7 +876,7 @@ TEST_F(VersionedTilesTest, MapSettings) {
 }
 
 // Measures (does not assert) the writer's hot path: one commit per registered scan.
-TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
+TEST_P(VersionedTilesTest, CommitTiming500x10Tiles) {
   constexpr int kCommits = 500;
   constexpr int kTilesPerCommit = 10;
   constexpr size_t kTileBytes = 16 * 1024;
@@ -945,7 +918,7 @@ TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
     return sum / static_cast<double>(to - from);
   };
   std::cout << "[timing] " << kCommits << " CommitVersion x " << kTilesPerCommit << " tiles x "
-            << kTileBytes / 1024 << " KiB (synchronous=FULL, WAL): total " << total_ms
+            << kTileBytes / 1024 << " KiB (" << GetParam() << "): total " << total_ms
             << " ms, mean " << total_ms / kCommits << " ms/commit, first 50 " << mean(0, 50)
             << " ms, last 50 " << mean(kCommits - 50, kCommits) << " ms\n";
   RecordProperty("commit_total_ms", std::to_string(total_ms));
@@ -957,105 +930,7 @@ TEST_F(VersionedTilesTest, CommitTiming500x10Tiles) {
   EXPECT_EQ(*latest, kCommits);
 }
 
-// --- Migration from schema version 1 ----------------------------------------------------------
-
-TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
-  TempDir dir;
-  const std::string path = dir.File("v1.db");
-  constexpr int kScans = 25;
-  {
-    auto db = Database::Open(path, {});
-    ASSERT_TRUE(db.ok()) << db.status();
-    ASSERT_EQ(internal::kMigrations[0].version, 1);
-    ASSERT_TRUE((*db)->Exec(internal::kMigrations[0].sql).ok());
-    ASSERT_TRUE((*db)
-                    ->Exec("INSERT INTO meta VALUES ('schema_version', '1');"
-                           "INSERT INTO maps(id, name, description, created_ns) "
-                           "VALUES (1, 'old', 'from v1', 5);"
-                           "INSERT INTO robots(id, name, created_ns) VALUES (1, 'r1', 5);"
-                           "INSERT INTO sessions(id, map_id, robot_id, name, created_ns) "
-                           "VALUES (1, 1, 1, 's', 5);")
-                    .ok());
-    auto insert = (*db)->Prepare(
-        "INSERT INTO scans(map_id, session_id, seq, stamp_ns, received_ns, sensor_kind, "
-        "odom_tx, odom_ty, odom_tz, odom_qx, odom_qy, odom_qz, odom_qw, "
-        "ext_tx, ext_ty, ext_tz, ext_qx, ext_qy, ext_qz, ext_qw, codec, codec_version, "
-        "point_count, quantization_bits, has_intensity, payload_crc32, payload_bytes, payload) "
-        "VALUES (1, 1, ?, ?, 9, 1, ?, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 'draco', '1.5.5', "
-        "?, 11, 0, 7, ?, ?)");
-    ASSERT_TRUE(insert.ok()) << insert.status();
-    for (int i = 0; i < kScans; ++i) {
-      const std::string payload = Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i));
-      ASSERT_TRUE(insert
-                      ->BindAll(int64_t{i}, int64_t{1000} + i, 0.5 * i, int64_t{10} + i,
-                                static_cast<int64_t>(payload.size()))
-                      .ok());
-      ASSERT_TRUE(insert->Bind(6, Blob{payload}).ok());
-      ASSERT_TRUE(insert->Run().ok());
-      insert->Reset();
-    }
-  }
-  SqliteOptions options;
-  options.path = path;
-  auto store = SqliteMapStore::Open(options);
-  ASSERT_TRUE(store.ok()) << store.status();
-  auto version = (*store)->SchemaVersion();
-  ASSERT_TRUE(version.ok());
-  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5 → v6
-  EXPECT_EQ(kSchemaVersion, 6);
-
-  auto scans = (*store)->ListScans("old", "", true);
-  ASSERT_TRUE(scans.ok()) << scans.status();
-  ASSERT_EQ(scans->size(), static_cast<size_t>(kScans));
-  for (int i = 0; i < kScans; ++i) {
-    const ScanRecord& scan = (*scans)[static_cast<size_t>(i)];
-    EXPECT_EQ(scan.seq, static_cast<uint64_t>(i));
-    EXPECT_EQ(scan.stamp_ns, 1000 + i);
-    EXPECT_EQ(scan.odom_pose.translation.x(), 0.5 * i);
-    EXPECT_EQ(scan.point_count, static_cast<uint32_t>(10 + i));
-    EXPECT_EQ(scan.payload, Bytes(100 + static_cast<size_t>(i), static_cast<uint32_t>(i)));
-    EXPECT_FALSE(scan.own_odom_frame);  // v6: sessions from before are in the map frame
-  }
-  auto map = (*store)->GetMap("old");
-  ASSERT_TRUE(map.ok());
-  EXPECT_EQ(map->description, "from v1");
-  EXPECT_EQ(map->settings.registration_method, "ndt");
-  EXPECT_EQ(map->settings.tile_edge_m, 8.0);
-  EXPECT_EQ(map->settings.voxel_leaf_m, 0.02);
-  auto latest = (*store)->LatestVersion("old");
-  ASSERT_TRUE(latest.ok());
-  EXPECT_EQ(*latest, 0);
-  auto counts = (*store)->GetRegistrationCounts("old");
-  ASSERT_TRUE(counts.ok());
-  EXPECT_EQ(counts->pending, static_cast<uint64_t>(kScans));
-  auto unregistered = (*store)->ListScansWithoutRegistration("old");
-  ASSERT_TRUE(unregistered.ok());
-  ASSERT_EQ(unregistered->size(), static_cast<size_t>(kScans));
-  EXPECT_EQ(unregistered->front(), scans->front().id);
-
-  // The migrated map takes commits, and the file is sound.
-  VersionCommit commit;
-  commit.map_name = "old";
-  commit.cause = "scan registered";
-  commit.scan_id = scans->front().id;
-  commit.put_tiles = {Tile(Key(0, 0), 1)};
-  commit.registrations = {Registered(scans->front().id, 0.0)};
-  auto v1 = (*store)->CommitVersion(commit);
-  ASSERT_TRUE(v1.ok()) << v1.status();
-  EXPECT_EQ(*v1, 1);
-  auto check = (*store)->IntegrityCheck();
-  ASSERT_TRUE(check.ok());
-  EXPECT_EQ(*check, "ok");
-  // Re-opening an up-to-date file migrates nothing.
-  store->reset();
-  auto again = SqliteMapStore::Open(options);
-  ASSERT_TRUE(again.ok()) << again.status();
-  auto stats = (*again)->GetMapStats("old");
-  ASSERT_TRUE(stats.ok());
-  EXPECT_EQ(stats->scans, static_cast<uint64_t>(kScans));
-  EXPECT_EQ(stats->registered, 1u);
-  EXPECT_EQ(stats->latest_version, 1);
-}
+INSTANTIATE_STORE_CONTRACT(VersionedTilesTest);
 
 }  // namespace
 }  // namespace hybridmap::storage

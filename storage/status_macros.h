@@ -1,6 +1,6 @@
-// Early-return helpers for absl::Status / absl::StatusOr, private to the storage library.
-#ifndef HYBRIDMAP_STORAGE_SQLITE_STATUS_MACROS_H_
-#define HYBRIDMAP_STORAGE_SQLITE_STATUS_MACROS_H_
+// Early-return helpers for absl::Status / absl::StatusOr, private to the storage backends.
+#ifndef HYBRIDMAP_STORAGE_STATUS_MACROS_H_
+#define HYBRIDMAP_STORAGE_STATUS_MACROS_H_
 
 #include <utility>
 
@@ -25,4 +25,4 @@
   if (!var.ok()) return std::move(var).status();       \
   lhs = std::move(var).value()
 
-#endif  // HYBRIDMAP_STORAGE_SQLITE_STATUS_MACROS_H_
+#endif  // HYBRIDMAP_STORAGE_STATUS_MACROS_H_

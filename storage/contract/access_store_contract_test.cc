@@ -1,8 +1,7 @@
-// Schema v5: access tokens and the bounded audit trail.
+// MapStore contract, every backend: access tokens and the bounded audit trail (SQLite schema v5).
 #include <gtest/gtest.h>
 
-#include "storage/sqlite/sqlite_map_store.h"
-#include "storage/testing/test_util.h"
+#include "storage/contract/store_harness.h"
 
 namespace hybridmap::storage {
 namespace {
@@ -20,21 +19,11 @@ AccessTokenRecord Token(const std::string& id, const std::string& role = "robot"
   return t;
 }
 
-class AccessStoreTest : public ::testing::Test {
+class AccessStoreTest : public testing::StoreContractTest {
  protected:
-  void SetUp() override {
-    SqliteOptions options;
-    options.path = dir_.File("map.db");
-    options.synchronous_full = false;
-    auto store = SqliteMapStore::Open(options);
-    ASSERT_TRUE(store.ok()) << store.status();
-    store_ = std::move(*store);
-  }
-  testing::TempDir dir_;
-  std::unique_ptr<SqliteMapStore> store_;
 };
 
-TEST_F(AccessStoreTest, ATokenRoundTripsWithItsScope) {
+TEST_P(AccessStoreTest, ATokenRoundTripsWithItsScope) {
   ASSERT_TRUE(store_->CreateAccessToken(Token("t1")).ok());
   auto got = store_->GetAccessToken("t1");
   ASSERT_TRUE(got.ok()) << got.status();
@@ -52,7 +41,7 @@ TEST_F(AccessStoreTest, ATokenRoundTripsWithItsScope) {
   EXPECT_EQ(store_->GetAccessToken("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
-TEST_F(AccessStoreTest, BadTokensAreRefused) {
+TEST_P(AccessStoreTest, BadTokensAreRefused) {
   AccessTokenRecord bad_hash = Token("a");
   bad_hash.secret_sha256 = "short";
   EXPECT_EQ(store_->CreateAccessToken(bad_hash).code(), absl::StatusCode::kInvalidArgument);
@@ -67,7 +56,7 @@ TEST_F(AccessStoreTest, BadTokensAreRefused) {
   EXPECT_TRUE(all->empty());
 }
 
-TEST_F(AccessStoreTest, RevokeKeepsTheFirstTimeAndTouchOnlyMovesForward) {
+TEST_P(AccessStoreTest, RevokeKeepsTheFirstTimeAndTouchOnlyMovesForward) {
   ASSERT_TRUE(store_->CreateAccessToken(Token("t1")).ok());
   AccessTokenRecord every_map = Token("t2", "operator");
   every_map.maps.clear();
@@ -92,7 +81,7 @@ TEST_F(AccessStoreTest, RevokeKeepsTheFirstTimeAndTouchOnlyMovesForward) {
   EXPECT_EQ((*all)[1].revoked_ns, 0);
 }
 
-TEST_F(AccessStoreTest, TheAuditTrailIsBoundedAndFiltersByTime) {
+TEST_P(AccessStoreTest, TheAuditTrailIsBoundedAndFiltersByTime) {
   for (int i = 1; i <= 10; ++i) {
     AuditRecord r;
     r.at_ns = i * 10;
@@ -122,6 +111,8 @@ TEST_F(AccessStoreTest, TheAuditTrailIsBoundedAndFiltersByTime) {
   EXPECT_EQ(newest->front().principal, "t10");
   EXPECT_EQ(store_->AppendAudit(AuditRecord{}, 0).code(), absl::StatusCode::kInvalidArgument);
 }
+
+INSTANTIATE_STORE_CONTRACT(AccessStoreTest);
 
 }  // namespace
 }  // namespace hybridmap::storage
