@@ -33,6 +33,8 @@
 #include "service/query_service.h"
 #include "service/reflection_gate.h"
 #include "service/server_security.h"
+#include "storage/postgres/postgres_map_store.h"
+#include "storage/postgres/writer_lock.h"
 #include "storage/sqlite/process_lock.h"
 #include "storage/sqlite/sqlite_map_store.h"
 
@@ -56,27 +58,43 @@ bool WritePortFile(const std::string& path, int port) {
   return std::rename(tmp.c_str(), path.c_str()) == 0;
 }
 
-// The deployment's store: the SQLite file of --db, durability from --durability.
+// The deployment's store: PostgreSQL with --store, else the SQLite file of --db (durability from
+// --durability).
 std::shared_ptr<const storage::MapStoreBackend> OpenBackend(const service::DaemonOptions& o) {
+  if (!o.store.empty()) return std::make_shared<storage::PostgresBackend>(o.store);
   storage::SqliteOptions so;
   so.path = o.db;
   so.synchronous_full = o.durability == "full";
   return std::make_shared<storage::SqliteBackend>(so);
 }
 
+// One writer process per database, held while the result lives: the SQLite file's lock file, or
+// the PostgreSQL database's advisory lock.
+absl::StatusOr<std::shared_ptr<void>> LockDatabase(const service::DaemonOptions& options) {
+  if (!options.store.empty()) {
+    absl::StatusOr<std::unique_ptr<storage::PostgresWriterLock>> lock =
+        storage::PostgresWriterLock::Acquire(options.store);
+    if (!lock.ok()) return lock.status();
+    return std::shared_ptr<void>(std::move(*lock));
+  }
+  absl::StatusOr<std::unique_ptr<storage::ProcessLock>> lock =
+      storage::ProcessLock::Acquire(options.db);
+  if (!lock.ok()) return lock.status();
+  return std::shared_ptr<void>(std::move(*lock));
+}
+
 // The writer's and the reader's connection to the database; false (logged) when one fails.
-bool OpenStores(const service::DaemonOptions& options, const storage::MapStoreBackend& backend,
-                std::unique_ptr<storage::MapStore>* writer,
+bool OpenStores(const storage::MapStoreBackend& backend, std::unique_ptr<storage::MapStore>* writer,
                 std::unique_ptr<storage::MapStore>* reader) {
   auto opened_writer = backend.OpenWriter();
   if (!opened_writer.ok()) {
-    spdlog::error("cannot open database {}: {}", options.db,
+    spdlog::error("cannot open database {}: {}", backend.Describe(),
                   std::string(opened_writer.status().message()));
     return false;
   }
   auto opened_reader = backend.OpenReader();
   if (!opened_reader.ok()) {
-    spdlog::error("cannot open database {} for reading: {}", options.db,
+    spdlog::error("cannot open database {} for reading: {}", backend.Describe(),
                   std::string(opened_reader.status().message()));
     return false;
   }
@@ -213,7 +231,8 @@ bool OpenSecurity(const service::DaemonOptions& options, const storage::MapStore
                   Security* security) {
   auto store = backend.OpenWriter();
   if (!store.ok()) {
-    spdlog::error("cannot open database {}: {}", options.db, std::string(store.status().message()));
+    spdlog::error("cannot open database {}: {}", backend.Describe(),
+                  std::string(store.status().message()));
     return false;
   }
   security->store = std::move(*store);
@@ -259,15 +278,14 @@ int Run(const service::DaemonOptions& options) {
   }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
   // One hybridmapd per database, before anything opens it.
-  absl::StatusOr<std::unique_ptr<storage::ProcessLock>> lock =
-      storage::ProcessLock::Acquire(options.db);
+  absl::StatusOr<std::shared_ptr<void>> lock = LockDatabase(options);
   if (!lock.ok()) {
     spdlog::error("{}", std::string(lock.status().message()));
     return kExitStartup;
   }
   std::unique_ptr<storage::MapStore> writer, reader;
   const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
-  if (!OpenStores(options, *backend, &writer, &reader)) return kExitStartup;
+  if (!OpenStores(*backend, &writer, &reader)) return kExitStartup;
 
   Security security;
   if (!OpenSecurity(options, *backend, &security)) return kExitStartup;
@@ -283,7 +301,7 @@ int Run(const service::DaemonOptions& options) {
   query_options.access = access;
   auto query = service::QueryService::Create(&context, query_options);
   if (!query.ok()) {
-    spdlog::error("cannot open database {} for queries: {}", options.db,
+    spdlog::error("cannot open database {} for queries: {}", backend->Describe(),
                   std::string(query.status().message()));
     return kExitStartup;
   }
@@ -317,7 +335,7 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
   spdlog::info("hybridmapd listening on port {} ({}), database {}", port, options.listen,
-               options.db);
+               backend->Describe());
   if (!options.port_file.empty() && !WritePortFile(options.port_file, port)) {
     spdlog::error("cannot write port file {}", options.port_file);
     server->Shutdown();
@@ -344,7 +362,7 @@ void BlockShutdownSignals() {
 // The command line; a flag given overrides the config file (not given: empty, or -1).
 struct Flags {
   std::string config;
-  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  std::string listen, db, store, port_file, log_level, durability, models_dir, hybrid_pass;
   std::string clear_free_space;
   int hybrid_settle_ms = -1;
   int watch_poll_ms = -1;
@@ -361,7 +379,10 @@ void AddFlags(CLI::App& app, Flags* f) {
   app.add_option("--config", f->config, "YAML config file (unknown keys are an error)")
       ->check(CLI::ExistingFile);
   app.add_option("--listen", f->listen, "address to listen on, host:port (port 0: any free port)");
-  app.add_option("--db", f->db, "SQLite database file (created when absent)");
+  app.add_option("--db", f->db, "SQLite database file (created when absent; the default store)");
+  app.add_option("--store", f->store,
+                 "PostgreSQL instead of SQLite: postgres://user@host:port/database (libpq URI; "
+                 "exclusive with --db)");
   app.add_option("--port-file", f->port_file, "write the bound port to this file once listening");
   app.add_option("--log-level", f->log_level, "trace|debug|info|warn|error");
   app.add_option("--durability", f->durability,
@@ -407,7 +428,11 @@ void AddFlags(CLI::App& app, Flags* f) {
 // The flags given, over `options` (the config file's, or the defaults).
 void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.listen.empty()) options->listen = f.listen;
-  if (!f.db.empty()) options->db = f.db;
+  if (!f.db.empty()) {
+    options->db = f.db;
+    options->db_given = true;
+  }
+  if (!f.store.empty()) options->store = f.store;
   if (!f.port_file.empty()) options->port_file = f.port_file;
   if (!f.log_level.empty()) options->log_level = f.log_level;
   if (!f.durability.empty()) options->durability = f.durability;

@@ -5,6 +5,7 @@
 
 #include <set>
 
+#include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -15,6 +16,7 @@ namespace {
 const std::set<std::string>& KnownKeys() {
   static const std::set<std::string> kKeys = {"listen",
                                               "db",
+                                              "store",
                                               "port_file",
                                               "log_level",
                                               "durability",
@@ -87,6 +89,22 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   return absl::OkStatus();
 }
 
+// store: a postgres:// URI, and not together with db.
+absl::Status ValidateStore(const DaemonOptions& o) {
+  if (o.store.empty()) return absl::OkStatus();
+  if (!absl::StartsWith(o.store, "postgres://") && !absl::StartsWith(o.store, "postgresql://")) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("store \"", o.store,
+                     "\" is not a postgres:// or postgresql:// URI (an SQLite file is --db FILE)"));
+  }
+  if (o.db_given) {
+    return absl::InvalidArgumentError(
+        "store and db are exclusive: --store postgres://... keeps the maps in PostgreSQL, "
+        "--db FILE in an SQLite file; give one of them");
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base) {
@@ -116,7 +134,11 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     }
     absl::Status s;
     if (key == "listen") s = Read(value, key, path, &base.listen);
-    if (key == "db") s = Read(value, key, path, &base.db);
+    if (key == "db") {
+      s = Read(value, key, path, &base.db);
+      base.db_given = true;
+    }
+    if (key == "store") s = Read(value, key, path, &base.store);
     if (key == "port_file") s = Read(value, key, path, &base.port_file);
     if (key == "log_level") s = Read(value, key, path, &base.log_level);
     if (key == "durability") s = Read(value, key, path, &base.durability);
@@ -170,6 +192,7 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   if (o.listen.empty()) return absl::InvalidArgumentError("listen is empty");
   if (absl::Status s = ValidateListenAddress(o.listen); !s.ok()) return s;
   if (o.db.empty()) return absl::InvalidArgumentError("db is empty");
+  if (absl::Status s = ValidateStore(o); !s.ok()) return s;
   if (kLevels.count(o.log_level) == 0) {
     return absl::InvalidArgumentError(absl::StrCat("log_level \"", o.log_level, "\" is not one of ",
                                                    absl::StrJoin(kLevels, ", ")));

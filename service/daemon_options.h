@@ -22,8 +22,13 @@ inline constexpr int kMallocMmapThresholdBytes = 4 << 20;
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   std::string db = "hybridmap.sqlite";     // SQLite file, created when absent
-  std::string port_file;                   // when set, the bound port is written here
-  std::string log_level = "info";          // trace|debug|info|warn|error
+  // PostgreSQL instead of SQLite (docs/storage.md, "PostgreSQL"): a libpq URI,
+  // postgres://user@host:port/database or postgresql://... Empty: the SQLite file `db`. Exclusive
+  // with an explicit db (key db or --db): `db_given` records one.
+  std::string store;
+  bool db_given = false;
+  std::string port_file;           // when set, the bound port is written here
+  std::string log_level = "info";  // trace|debug|info|warn|error
   // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
   std::string durability = "full";
   int shutdown_grace_ms = 2000;  // in-flight calls get this long after SIGTERM
@@ -82,14 +87,13 @@ struct DaemonOptions {
 
 inline constexpr int kTlsRefreshIntervalS = 5;
 
-// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
-// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
-// grpc_max_pollers, malloc_trim_threshold_mb,
-// max_points_per_scan, max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca,
-// insecure, audit_keep_rows, audit_refusals_per_second, backup_dir)
-// over `base`.
-// INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
+// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, store, port_file,
+// log_level, durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms,
+// watch_poll_ms, query_threads, query_nice_increment, query_inline_when_idle,
+// query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
+// max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
+// audit_refusals_per_second, backup_dir) over `base`. INVALID_ARGUMENT naming the key for unknown
+// keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 
 // INVALID_ARGUMENT unless `listen` is host:port with a port of 0..65535.

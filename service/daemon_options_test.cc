@@ -170,6 +170,29 @@ TEST(DaemonOptionsTest, ListenNeedsAPortInRange) {
   }
 }
 
+TEST(DaemonOptionsTest, StoreIsAPostgresUriAndExclusiveWithDb) {
+  auto o = LoadText("store: postgres://hm@db.example:5432/maps\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->store, "postgres://hm@db.example:5432/maps");
+  EXPECT_FALSE(o->db_given);
+  EXPECT_TRUE(LoadText("store: postgresql://hm@/maps?host=/run/pg\n").ok());
+
+  auto both = LoadText("db: /tmp/x.sqlite\nstore: postgres://hm@db.example/maps\n");
+  EXPECT_EQ(both.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(both.status().message().find("store and db are exclusive"), std::string::npos)
+      << both.status();
+  auto sqlite = LoadText("store: /tmp/x.sqlite\n");
+  EXPECT_EQ(sqlite.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(sqlite.status().message().find("--db FILE"), std::string::npos) << sqlite.status();
+
+  // The same rule after the flags are merged (hybridmapd --db F --store U).
+  DaemonOptions flags;
+  flags.store = "postgres://hm@db.example/maps";
+  EXPECT_TRUE(ValidateDaemonOptions(flags).ok());
+  flags.db_given = true;
+  EXPECT_EQ(ValidateDaemonOptions(flags).code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(DaemonOptionsTest, MissingFileIsNotFound) {
   EXPECT_EQ(LoadDaemonConfig("/nonexistent/h.yaml", DaemonOptions{}).status().code(),
             absl::StatusCode::kNotFound);

@@ -1,4 +1,5 @@
-# End-to-end and contract tests: real hybridmapd processes on 127.0.0.1, real SQLite files.
+# End-to-end and contract tests: real hybridmapd processes on 127.0.0.1, real SQLite files (and a
+# private PostgreSQL server for postgres_e2e_test).
 add_library(hybridmap_testing STATIC testing/server_process.cc)
 target_include_directories(hybridmap_testing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_testing PUBLIC GTest::gtest)
@@ -12,6 +13,17 @@ target_compile_definitions(ingest_e2e_test PRIVATE
   HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
 add_dependencies(ingest_e2e_test hybridmapd hybridmap)
+
+# hybridmapd --store postgres://... on a PostgreSQL server the test starts: answers as on SQLite.
+hybridmap_add_test(NAME postgres_e2e_test
+  SOURCES e2e/postgres_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_postgres_testing nlohmann_json::nlohmann_json
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(postgres_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
+  HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(postgres_e2e_test hybridmapd hybridmap)
 
 # Contract test from a second language: Debian's /usr/bin/python3 with python3-grpcio.
 add_test(NAME contract_python

@@ -11,7 +11,8 @@ add_library(hybridmap_storage_postgres STATIC
   pg.cc
   postgres_map_store.cc
   pg_versioned_tiles.cc
-  pg_hybrid_access.cc)
+  pg_hybrid_access.cc
+  writer_lock.cc)
 target_include_directories(hybridmap_storage_postgres
   PUBLIC ${PROJECT_SOURCE_DIR}
   PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)

@@ -54,9 +54,17 @@ ServerProcess::~ServerProcess() {
 bool ServerProcess::Start(int port, const std::vector<std::string>& extra_args) {
   const std::string port_file = workdir_ + "/hybridmapd.port";
   std::filesystem::remove(port_file);
-  std::vector<std::string> argv = {binary_,   "--listen",    "127.0.0.1:" + std::to_string(port),
-                                   "--db",    db_,           "--port-file",
-                                   port_file, "--log-level", "warn"};
+  // A PostgreSQL URI is a --store, anything else an SQLite --db file.
+  const bool postgres = db_.rfind("postgres://", 0) == 0 || db_.rfind("postgresql://", 0) == 0;
+  std::vector<std::string> argv = {binary_,
+                                   "--listen",
+                                   "127.0.0.1:" + std::to_string(port),
+                                   postgres ? "--store" : "--db",
+                                   db_,
+                                   "--port-file",
+                                   port_file,
+                                   "--log-level",
+                                   "warn"};
   argv.insert(argv.end(), extra_args.begin(), extra_args.end());
   pid_ = Spawn(argv, -1);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);

@@ -23,6 +23,7 @@ class TempDir {
 
 class ServerProcess {
  public:
+  // `db`: an SQLite file (--db), or a postgres:// URI (--store).
   ServerProcess(std::string binary, std::string db, std::string workdir);
   ~ServerProcess();  // SIGKILLs a server still running
 
