@@ -24,4 +24,7 @@ hybridmap_set_warnings(hybridmap_storage_postgres)
 
 if(HYBRIDMAP_BUILD_TESTS)
   add_subdirectory(testing)
+  hybridmap_add_test(NAME postgres_store_test
+    SOURCES postgres_map_store_test.cc
+    LIBS hybridmap_storage_postgres hybridmap_postgres_testing)
 endif()
