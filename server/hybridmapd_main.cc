@@ -83,6 +83,13 @@ absl::StatusOr<std::shared_ptr<void>> LockDatabase(const service::DaemonOptions&
   return std::shared_ptr<void>(std::move(*lock));
 }
 
+// Where Admin.Backup writes: --backup-dir, else "<db>.backups" beside an SQLite file; none by
+// default for PostgreSQL (its store refuses backups, naming pg_dump: docs/storage.md).
+std::string BackupDir(const service::DaemonOptions& options) {
+  if (!options.backup_dir.empty() || !options.store.empty()) return options.backup_dir;
+  return options.db + ".backups";
+}
+
 // The writer's and the reader's connection to the database; false (logged) when one fails.
 bool OpenStores(const storage::MapStoreBackend& backend, std::unique_ptr<storage::MapStore>* writer,
                 std::unique_ptr<storage::MapStore>* reader) {
@@ -323,8 +330,7 @@ int Run(const service::DaemonOptions& options) {
   if (!LoadModels(options, &context)) return kExitStartup;
   std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, backend, on_commit);
   service::IngestService ingest(&context, access);
-  service::AdminService admin(
-      &context, access, options.backup_dir.empty() ? options.db + ".backups" : options.backup_dir);
+  service::AdminService admin(&context, access, BackupDir(options));
   service::AccessService access_service(access);
   int port = 0;
   std::unique_ptr<grpc::Server> server =

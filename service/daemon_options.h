@@ -77,7 +77,8 @@ struct DaemonOptions {
   std::string tls_client_ca;
   // Listening beyond loopback needs TLS and tokens; `insecure` allows it without them.
   bool insecure = false;
-  // Where Admin.Backup writes its copies (created when absent); empty: "<db>.backups".
+  // Where Admin.Backup writes its copies (created when absent); empty: "<db>.backups" (SQLite),
+  // none (PostgreSQL, whose store refuses backups: pg_dump).
   std::string backup_dir;
   // Rows of the audit trail kept (the oldest are dropped beyond).
   int64_t audit_keep_rows = 100'000;

@@ -194,8 +194,34 @@ absl::StatusOr<std::string> Connection::Prepared(const std::string& sql, const P
   return name;
 }
 
+bool Connection::Reconnected() {
+  if (transaction_open_ || PQstatus(conn_) == CONNECTION_OK) return false;
+  PQreset(conn_);
+  if (PQstatus(conn_) != CONNECTION_OK) return false;
+  prepared_.clear();  // the server forgot them with the session
+  for (const std::string& sql : setup_) {
+    PGresult* result = PQexec(conn_, sql.c_str());
+    const bool ok = PQresultStatus(result) == PGRES_COMMAND_OK;
+    PQclear(result);
+    if (!ok) return false;
+  }
+  return true;
+}
+
+absl::Status Connection::Configure(const std::string& sql) {
+  setup_.push_back(sql);
+  return Exec(sql, "configuring the connection");
+}
+
 absl::StatusOr<Result> Connection::Run(const std::string& sql, const Params& params,
                                        absl::string_view context) {
+  absl::StatusOr<Result> result = RunOnce(sql, params, context);
+  if (!result.ok() && Reconnected()) result = RunOnce(sql, params, context);
+  return result;
+}
+
+absl::StatusOr<Result> Connection::RunOnce(const std::string& sql, const Params& params,
+                                           absl::string_view context) {
   absl::StatusOr<std::string> name = Prepared(sql, params);
   if (!name.ok()) return name.status();
   const std::vector<const char*> values = params.values();
@@ -210,10 +236,12 @@ absl::StatusOr<Result> Connection::Run(const std::string& sql, const Params& par
 }
 
 absl::Status Connection::Exec(const std::string& sql, absl::string_view context) {
-  PGresult* result = PQexec(conn_, sql.c_str());
-  const absl::Status status = StatusOf(result, conn_, context);
-  PQclear(result);
-  return status;
+  for (int attempt = 0;; ++attempt) {
+    PGresult* result = PQexec(conn_, sql.c_str());
+    const absl::Status status = StatusOf(result, conn_, context);
+    PQclear(result);
+    if (status.ok() || attempt > 0 || !Reconnected()) return status;
+  }
 }
 
 // ---- Transaction -----------------------------------------------------------------------------
@@ -223,11 +251,13 @@ absl::StatusOr<std::unique_ptr<Transaction>> Transaction::Begin(Connection* conn
       mode == Mode::kWrite ? "BEGIN" : "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY",
       "beginning a transaction");
   if (!begun.ok()) return begun;
+  connection->transaction_open_ = true;
   return std::unique_ptr<Transaction>(new Transaction(connection));
 }
 
 Transaction::~Transaction() {
   if (open_) connection_->Exec("ROLLBACK").IgnoreError();
+  connection_->transaction_open_ = false;
 }
 
 absl::Status Transaction::Commit() {
@@ -236,6 +266,7 @@ absl::Status Transaction::Commit() {
   // COMMIT of a failed transaction answers ROLLBACK without an error: check the state first.
   const bool failed = connection_->in_transaction_failed();
   absl::Status committed = connection_->Exec("COMMIT", "committing");
+  connection_->transaction_open_ = false;
   if (committed.ok() && failed) {
     return absl::AbortedError("the transaction had failed and was rolled back");
   }

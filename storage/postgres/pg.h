@@ -82,18 +82,33 @@ class Connection {
   Connection& operator=(const Connection&) = delete;
 
   // Runs one statement (prepared on first use and reused); `context` prefixes errors.
+  //
+  // A lost connection (server restart, terminated backend) is re-established, once, by the
+  // first statement that finds it lost outside a Transaction, which then runs again: a call
+  // between transactions does not see the loss. Inside a Transaction the loss fails the
+  // statement (UNAVAILABLE) and the transaction; the next one reconnects.
   absl::StatusOr<Result> Run(const std::string& sql, const Params& params = Params(),
                              absl::string_view context = "");
   // Runs a script of several statements without parameters (migrations, BEGIN, COMMIT).
   absl::Status Exec(const std::string& sql, absl::string_view context = "");
+  // Exec, and again after every reconnection (session settings such as SET ...).
+  absl::Status Configure(const std::string& sql);
   bool in_transaction() const;
   bool in_transaction_failed() const;  // a statement of the open transaction failed
 
  private:
+  friend class Transaction;
   explicit Connection(pg_conn* conn) : conn_(conn) {}
   absl::StatusOr<std::string> Prepared(const std::string& sql, const Params& params);
+  absl::StatusOr<Result> RunOnce(const std::string& sql, const Params& params,
+                                 absl::string_view context);
+  // True when the connection was lost outside a transaction and is back (prepared statements
+  // and session settings renewed).
+  bool Reconnected();
   pg_conn* conn_;
   std::map<std::string, std::string> prepared_;  // SQL -> statement name
+  std::vector<std::string> setup_;               // Configure()'s statements, in order
+  bool transaction_open_ = false;                // a Transaction object is open
 };
 
 // BEGIN on construction (Begin), ROLLBACK in the destructor unless Commit() ran.

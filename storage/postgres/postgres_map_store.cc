@@ -189,9 +189,9 @@ absl::StatusOr<std::unique_ptr<PostgresMapStore>> PostgresMapStore::Open(
   if (options.conninfo.empty()) return absl::InvalidArgumentError("PostgreSQL conninfo is empty");
   STORAGE_ASSIGN_OR_RETURN(std::unique_ptr<pg::Connection> db,
                            pg::Connection::Open(options.conninfo));
-  STORAGE_RETURN_IF_ERROR(db->Exec("SET client_min_messages = warning", "configuring"));
+  STORAGE_RETURN_IF_ERROR(db->Configure("SET client_min_messages = warning"));
   if (options.read_only) {
-    STORAGE_RETURN_IF_ERROR(db->Exec("SET default_transaction_read_only = on", "configuring"));
+    STORAGE_RETURN_IF_ERROR(db->Configure("SET default_transaction_read_only = on"));
   }
   absl::StatusOr<int> version = ReadSchemaVersion(db.get());
   STORAGE_RETURN_IF_ERROR(Annotate(version.status(), "opening the PostgreSQL map store"));

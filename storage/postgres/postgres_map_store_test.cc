@@ -175,6 +175,34 @@ TEST_F(PostgresMapStoreTest, BackupNamesPgDumpAndDescribeHidesThePassword) {
   EXPECT_EQ(backend.Describe().find("s3cret"), std::string::npos) << backend.Describe();
 }
 
+// A server restart or a terminated backend between calls is not seen by the next call: it
+// reconnects, renews its prepared statements and keeps its session settings (read-only).
+TEST_F(PostgresMapStoreTest, ALostConnectionIsReestablishedBetweenCalls) {
+  auto writer = Open();
+  ASSERT_NE(writer, nullptr);
+  ASSERT_TRUE(writer->CreateMap("lab", "").ok());
+  auto reader = Open(/*read_only=*/true);
+  ASSERT_NE(reader, nullptr);
+  ASSERT_TRUE(reader->GetMap("lab").ok());  // its statements are prepared
+  const std::string kill_all =
+      "SELECT COUNT(pg_terminate_backend(pid)) FROM pg_stat_activity WHERE datname = '" +
+      database_ + "' AND pid <> pg_backend_pid()";
+  auto killed = server_->QueryInt64(database_, kill_all);
+  ASSERT_TRUE(killed.ok()) << killed.status();
+  EXPECT_EQ(*killed, 2);
+  auto map = reader->GetMap("lab");
+  EXPECT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ(reader->CreateMap("x", "").status().code(), absl::StatusCode::kFailedPrecondition)
+      << "the reader stays read-only after reconnecting";
+  ASSERT_TRUE(server_->QueryInt64(database_, kill_all).ok());
+  VersionCommit commit;
+  commit.map_name = "lab";
+  commit.cause = "after the loss";
+  auto version = writer->CommitVersion(commit);
+  ASSERT_TRUE(version.ok()) << version.status();
+  EXPECT_EQ(*version, 1);
+}
+
 TEST_F(PostgresMapStoreTest, IntegrityCheckReportsABrokenTile) {
   auto store = Open();
   ASSERT_NE(store, nullptr);
