@@ -321,6 +321,7 @@ int Run(const service::DaemonOptions& options) {
   worker_options.store = backend;
   worker_options.on_commit = on_commit;
   worker_options.clear_free_space = options.clear_free_space;
+  worker_options.max_batch_scans = static_cast<size_t>(options.max_batch_scans);
   engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(*reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
@@ -371,6 +372,7 @@ struct Flags {
   std::string listen, db, store, port_file, log_level, durability, models_dir, hybrid_pass;
   std::string clear_free_space;
   int hybrid_settle_ms = -1;
+  int max_batch_scans = -1;
   int watch_poll_ms = -1;
   int query_threads = -1, query_nice_increment = -1;
   std::string query_inline_when_idle;
@@ -401,6 +403,8 @@ void AddFlags(CLI::App& app, Flags* f) {
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-pass", f->hybrid_pass, "on|off: the background hybrid pass")
       ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--max-batch-scans", f->max_batch_scans,
+                 "scans registered per committed version at most (1: one version per scan)");
   app.add_option("--hybrid-settle-ms", f->hybrid_settle_ms,
                  "wait this long after a registration commit before a hybrid pass");
   app.add_option("--watch-poll-ms", f->watch_poll_ms,
@@ -446,6 +450,7 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.hybrid_pass.empty()) options->hybrid_pass = f.hybrid_pass == "on";
   if (!f.clear_free_space.empty()) options->clear_free_space = f.clear_free_space == "on";
   if (f.hybrid_settle_ms >= 0) options->hybrid_settle_ms = f.hybrid_settle_ms;
+  if (f.max_batch_scans >= 0) options->max_batch_scans = f.max_batch_scans;
   if (f.watch_poll_ms >= 0) options->watch_poll_ms = f.watch_poll_ms;
   if (f.query_threads >= 0) options->query_threads = f.query_threads;
   if (f.query_nice_increment >= 0) options->query_nice_increment = f.query_nice_increment;

@@ -26,6 +26,7 @@ const std::set<std::string>& KnownKeys() {
                                               "models_dir",
                                               "hybrid_pass",
                                               "clear_free_space",
+                                              "max_batch_scans",
                                               "hybrid_settle_ms",
                                               "watch_poll_ms",
                                               "query_threads",
@@ -148,6 +149,7 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "clear_free_space") s = Read(value, key, path, &base.clear_free_space);
+    if (key == "max_batch_scans") s = Read(value, key, path, &base.max_batch_scans);
     if (key == "hybrid_settle_ms") s = Read(value, key, path, &base.hybrid_settle_ms);
     if (key == "watch_poll_ms") s = Read(value, key, path, &base.watch_poll_ms);
     if (key == "query_threads") s = Read(value, key, path, &base.query_threads);
@@ -206,6 +208,9 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.hybrid_settle_ms < 0 || o.hybrid_settle_ms > 600'000) {
     return absl::InvalidArgumentError("hybrid_settle_ms must be within 0..600000");
+  }
+  if (o.max_batch_scans < 1 || o.max_batch_scans > 1024) {
+    return absl::InvalidArgumentError("max_batch_scans must be within 1..1024");
   }
   if (o.watch_poll_ms < 1 || o.watch_poll_ms > 600'000) {
     return absl::InvalidArgumentError("watch_poll_ms must be within 1..600000");

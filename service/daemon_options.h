@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "engine/ingest_limits.h"
+#include "engine/map_worker.h"
 #include "service/query_lane.h"
 
 namespace hybridmap::service {
@@ -40,6 +41,10 @@ struct DaemonOptions {
   // Moving things' points leave the LOD 0 tiles once later scans see through them
   // (engine::MapWorkerOptions::clear_free_space); off: every registered point stays.
   bool clear_free_space = true;
+  // Registration: scans a map's worker takes from its queue at most per committed version
+  // (engine::MapWorkerOptions::max_batch_scans, 1..1024). Which scans fall into one batch depends
+  // on when they arrive; 1 makes every scan its own version (reproducible maps, for tests).
+  int max_batch_scans = static_cast<int>(engine::kDefaultMaxBatchScans);
   int hybrid_settle_ms = 1000;
   // WatchMap: commits made by this process wake watchers at once; the store is also polled this
   // often for commits made by another process on the same database file.
@@ -90,7 +95,7 @@ inline constexpr int kTlsRefreshIntervalS = 5;
 
 // Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, store, port_file,
 // log_level, durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms,
-// watch_poll_ms, query_threads, query_nice_increment, query_inline_when_idle,
+// watch_poll_ms, max_batch_scans, query_threads, query_nice_increment, query_inline_when_idle,
 // query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
 // max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
 // audit_refusals_per_second, backup_dir) over `base`. INVALID_ARGUMENT naming the key for unknown

@@ -170,6 +170,14 @@ TEST(DaemonOptionsTest, ListenNeedsAPortInRange) {
   }
 }
 
+TEST(DaemonOptionsTest, MaxBatchScans) {
+  auto o = LoadText("max_batch_scans: 1\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->max_batch_scans, 1);
+  EXPECT_EQ(DaemonOptions{}.max_batch_scans, 16);
+  ExpectRejected({"max_batch_scans: 0", "max_batch_scans: 1025", "max_batch_scans: many"});
+}
+
 TEST(DaemonOptionsTest, StoreIsAPostgresUriAndExclusiveWithDb) {
   auto o = LoadText("store: postgres://hm@db.example:5432/maps\n");
   ASSERT_TRUE(o.ok()) << o.status();

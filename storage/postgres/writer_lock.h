@@ -1,7 +1,9 @@
 // One writer process per PostgreSQL database: a session-level advisory lock held on a connection
 // of its own for the life of the returned object (released by PostgreSQL when the process or its
 // connection dies). The PostgreSQL counterpart of storage/sqlite/process_lock.h; several
-// hybridmapd writing one database need per-map leases instead (issue 21, not yet).
+// hybridmapd writing one database need per-map leases instead (issue 21, not yet). Limit: when
+// the lock's connection is lost (the server restarts) the lock is gone and is not taken again
+// until hybridmapd restarts; the per-map row locks still keep each commit whole.
 #ifndef HYBRIDMAP_STORAGE_POSTGRES_WRITER_LOCK_H_
 #define HYBRIDMAP_STORAGE_POSTGRES_WRITER_LOCK_H_
 

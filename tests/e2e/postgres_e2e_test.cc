@@ -9,6 +9,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "storage/postgres/testing/postgres_server.h"
 #include "tests/testing/server_process.h"
@@ -64,13 +65,15 @@ TEST(PostgresE2ETest, AnLms200RunAnswersAsOnSqlite) {
        "--stops", std::to_string(kStops), "--seed", "5", "--out", run});
 
   ServerProcess sqlite(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
-  ASSERT_TRUE(sqlite.Start(0, {"--hybrid-pass", "off"}));
+  // One version per scan and no hybrid pass: the map does not depend on when scans arrive.
+  const std::vector<std::string> reproducible = {"--hybrid-pass", "off", "--max-batch-scans", "1"};
+  ASSERT_TRUE(sqlite.Start(0, reproducible));
   const Answers on_sqlite = UploadAndRead(sqlite, run);
   EXPECT_EQ(sqlite.Terminate(), 0);
 
   const std::string uri = (*postgres)->Uri("e2e");
   ServerProcess pg(HYBRIDMAPD_PATH, uri, dir.path());
-  ASSERT_TRUE(pg.Start(0, {"--hybrid-pass", "off"}));
+  ASSERT_TRUE(pg.Start(0, reproducible));
   const Answers on_postgres = UploadAndRead(pg, run);
 
   ASSERT_EQ(on_postgres.info.value("scans", 0), kStops) << on_postgres.info.dump();
@@ -89,7 +92,7 @@ TEST(PostgresE2ETest, AnLms200RunAnswersAsOnSqlite) {
 
   // What was stored survives a restart of the server.
   EXPECT_EQ(pg.Terminate(), 0);
-  ASSERT_TRUE(pg.Start());
+  ASSERT_TRUE(pg.Start(0, reproducible));
   EXPECT_EQ(Cli({"tiles", "--server", pg.address(), "lab", "--json", "--lod", "0"}) +
                 Cli({"tiles", "--server", pg.address(), "lab", "--json", "--lod", "1"}),
             on_sqlite.points_tiles);
