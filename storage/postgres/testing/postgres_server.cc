@@ -23,7 +23,8 @@ namespace {
 
 constexpr char kSuperuser[] = "hybridmap";
 constexpr char kUnprivilegedUser[] = "nobody";
-constexpr int kSocketPort = 5432;  // names the socket file only: no TCP listener
+constexpr int kSocketPort = 5432;                 // names the socket file only: no TCP listener
+constexpr char kRunuser[] = "/usr/sbin/runuser";  // util-linux: root runs the server as nobody
 
 // The directory holding initdb, pg_ctl and postgres; empty when none is installed.
 std::string FindBinDir() {
@@ -41,27 +42,52 @@ std::string FindBinDir() {
   return found.empty() ? std::string() : found.back();
 }
 
-// Runs argv (as kUnprivilegedUser when we are root) with output appended to `log`; its exit code.
-int Run(std::vector<std::string> argv, const std::string& cwd, const std::string& log) {
-  if (geteuid() == 0) argv.insert(argv.begin(), {"runuser", "-u", kUnprivilegedUser, "--"});
+// An argv for execv, built before fork (the child of a threaded process may not allocate).
+class Argv {
+ public:
+  explicit Argv(std::vector<std::string> args) : args_(std::move(args)) {
+    for (std::string& arg : args_) pointers_.push_back(arg.data());
+    pointers_.push_back(nullptr);
+  }
+  char* const* get() const { return pointers_.data(); }
+
+ private:
+  std::vector<std::string> args_;
+  std::vector<char*> pointers_;
+};
+
+// argv run as kUnprivilegedUser when we are root (PostgreSQL refuses to run as root).
+std::vector<std::string> AsServerUser(std::vector<std::string> argv) {
+  if (geteuid() == 0) argv.insert(argv.begin(), {kRunuser, "-u", kUnprivilegedUser, "--"});
+  return argv;
+}
+
+// Runs argv[0] (an absolute path) in `cwd`, its output appended to `log_fd` (-1: inherited), and
+// waits; its exit code, -1 when it did not exit normally. Only async-signal-safe calls after fork.
+int RunArgv(const Argv& argv, const char* cwd, int log_fd) {
   const pid_t pid = fork();
   if (pid < 0) return -1;
   if (pid == 0) {
-    const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    if (fd >= 0) {
-      dup2(fd, STDOUT_FILENO);
-      dup2(fd, STDERR_FILENO);
+    if (log_fd >= 0) {
+      dup2(log_fd, STDOUT_FILENO);
+      dup2(log_fd, STDERR_FILENO);
     }
-    if (chdir(cwd.c_str()) != 0) _exit(126);
-    std::vector<char*> args;
-    for (std::string& arg : argv) args.push_back(arg.data());
-    args.push_back(nullptr);
-    execvp(args[0], args.data());
+    if (chdir(cwd) != 0) _exit(126);
+    execv(argv.get()[0], argv.get());
     _exit(127);
   }
   int status = 0;
   if (waitpid(pid, &status, 0) != pid) return -1;
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// Runs argv as the server's user with its output appended to `log`; its exit code.
+int Run(std::vector<std::string> argv, const std::string& cwd, const std::string& log) {
+  const Argv prepared(AsServerUser(std::move(argv)));
+  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  const int code = RunArgv(prepared, cwd.c_str(), fd);
+  if (fd >= 0) close(fd);
+  return code;
 }
 
 std::string ReadAll(const std::string& path) {
@@ -88,17 +114,57 @@ absl::StatusOr<std::unique_ptr<PostgresServer>> PostgresServer::Start() {
         "PostgreSQL's server binaries are not installed (no /usr/lib/postgresql/*/bin/initdb; "
         "scripts/setup installs package postgresql, or set HYBRIDMAP_PG_BINDIR)");
   }
+  if (geteuid() == 0 && access(kRunuser, X_OK) != 0) {
+    return absl::UnavailableError(
+        absl::StrCat("running as root, the PostgreSQL server must run as ", kUnprivilegedUser,
+                     " through ", kRunuser, ", which is missing"));
+  }
   // Short and in /tmp: a Unix socket path has at most 107 bytes.
   std::string pattern = "/tmp/hmpg_XXXXXX";
   if (mkdtemp(pattern.data()) == nullptr || chmod(pattern.c_str(), 0755) != 0) {
     return absl::UnavailableError("cannot make a temporary directory for PostgreSQL");
   }
   std::unique_ptr<PostgresServer> server(new PostgresServer(pattern, bindir));
+  server->StartWatchdog();
   const auto start = std::chrono::steady_clock::now();
   if (absl::Status s = server->Boot(); !s.ok()) return s;
   server->startup_ms_ =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return server;
+}
+
+void PostgresServer::StartWatchdog() {
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) return;  // no watchdog: only a crash would leak the server
+  const Argv stop(
+      AsServerUser({bindir_ + "/pg_ctl", "-D", dir_ + "/data", "-m", "immediate", "-w", "stop"}));
+  const Argv remove({"/bin/rm", "-rf", dir_});
+  const std::string pid_file = dir_ + "/data/postmaster.pid";
+  const int devnull = open("/dev/null", O_RDWR | O_CLOEXEC);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    close(fds[1]);
+    if (devnull >= 0) {  // holds none of the test's output open (ctest waits for it)
+      dup2(devnull, STDIN_FILENO);
+      dup2(devnull, STDOUT_FILENO);
+      dup2(devnull, STDERR_FILENO);
+    }
+    char byte;
+    while (read(fds[0], &byte, 1) > 0) {
+    }
+    // EOF: this process ended, however it ended. Stop what it left running, remove the rest.
+    if (access(pid_file.c_str(), F_OK) == 0) RunArgv(stop, "/", -1);
+    RunArgv(remove, "/", -1);
+    _exit(0);
+  }
+  close(fds[0]);
+  if (devnull >= 0) close(devnull);
+  if (pid < 0) {
+    close(fds[1]);
+    return;
+  }
+  watchdog_pid_ = pid;
+  watchdog_fd_ = fds[1];
 }
 
 absl::Status PostgresServer::Boot() {
@@ -135,6 +201,10 @@ PostgresServer::~PostgresServer() {
   }
   std::error_code error;
   std::filesystem::remove_all(dir_, error);
+  if (watchdog_pid_ > 0) {
+    close(watchdog_fd_);  // the watchdog finds nothing left to do
+    waitpid(watchdog_pid_, nullptr, 0);
+  }
 }
 
 PostgresServer* PostgresServer::Shared(std::string* why_not) {

@@ -2,7 +2,8 @@
 // a new temporary directory (as `nobody` when the test runs as root: PostgreSQL refuses root),
 // and the server listens only on a Unix socket in that directory (listen_addresses = '', so no
 // TCP port at all; the port number only names the socket file). fsync is off: the tests check
-// the store's semantics, not the disk's. Stopped (immediate) and removed when destroyed.
+// the store's semantics, not the disk's. Stopped (immediate) and removed when destroyed, and by a
+// watchdog process when the test process dies without destroying it (crash, SIGKILL, timeout).
 #ifndef HYBRIDMAP_STORAGE_POSTGRES_TESTING_POSTGRES_SERVER_H_
 #define HYBRIDMAP_STORAGE_POSTGRES_TESTING_POSTGRES_SERVER_H_
 
@@ -42,10 +43,14 @@ class PostgresServer {
   PostgresServer(std::string dir, std::string bindir)
       : dir_(std::move(dir)), bindir_(std::move(bindir)) {}
   absl::Status Boot();
+  // Forks the watchdog: it waits for EOF on a pipe only this process holds open.
+  void StartWatchdog();
   std::string dir_;
   std::string bindir_;
   bool running_ = false;
   double startup_ms_ = 0;
+  int watchdog_pid_ = -1;
+  int watchdog_fd_ = -1;
 };
 
 }  // namespace hybridmap::storage::testing
