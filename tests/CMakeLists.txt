@@ -1,8 +1,9 @@
 # End-to-end and contract tests: real hybridmapd processes on 127.0.0.1, real SQLite files (and a
 # private PostgreSQL server for postgres_e2e_test).
-add_library(hybridmap_testing STATIC testing/server_process.cc)
+add_library(hybridmap_testing STATIC testing/server_process.cc testing/test_store.cc)
 target_include_directories(hybridmap_testing PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(hybridmap_testing PUBLIC GTest::gtest)
+target_link_libraries(hybridmap_testing PUBLIC GTest::gtest hybridmap_storage
+  PRIVATE hybridmap_storage_sqlite hybridmap_storage_postgres hybridmap_postgres_testing)
 hybridmap_set_warnings(hybridmap_testing)
 
 hybridmap_add_test(NAME ingest_e2e_test
@@ -109,7 +110,7 @@ add_dependencies(recovery_e2e_test hybridmapd hybridmap)
 find_program(HYBRIDMAP_NODE_E2E node)
 hybridmap_add_test(NAME hybrid_e2e_test
   SOURCES e2e/hybrid_e2e_test.cc
-  LIBS hybridmap_testing hybridmap_client hybridmap_storage_sqlite hybridmap_core
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
        nlohmann_json::nlohmann_json
   LABELS e2e TIMEOUT 300)
 target_compile_definitions(hybrid_e2e_test PRIVATE
@@ -133,7 +134,7 @@ add_dependencies(query_consistency_test hybridmapd)
 # 4 MiB through the CLI.
 hybridmap_add_test(NAME query_e2e_test
   SOURCES e2e/query_e2e_test.cc
-  LIBS hybridmap_testing hybridmap_client hybridmap_storage_sqlite hybridmap_core
+  LIBS hybridmap_testing hybridmap_client hybridmap_storage hybridmap_core
        nlohmann_json::nlohmann_json
   LABELS e2e TIMEOUT 120)
 target_compile_definitions(query_e2e_test PRIVATE

@@ -17,8 +17,9 @@
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
 #include "core/testing/hybrid_fixture.h"
-#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/map_store.h"
 #include "tests/testing/server_process.h"
+#include "tests/testing/test_store.h"
 
 namespace hybridmap {
 namespace {
@@ -44,10 +45,7 @@ core::PointCloud ScanCloud(int i) {
 // The database the daemon serves: 3 registered scans, their points at LOD 0 (version 1) and the
 // fixture's hybrid layers committed as a pass over version 1 (version 2).
 void BuildDatabase(const std::string& path, size_t* lod0_points) {
-  storage::SqliteOptions o;
-  o.path = path;
-  o.synchronous_full = false;
-  std::unique_ptr<storage::MapStore> store = std::move(*storage::SqliteMapStore::Open(o));
+  std::unique_ptr<storage::MapStore> store = std::move(*testing::OpenTestStore(path));
   ASSERT_TRUE(store->CreateMap("lab", "hybrid e2e").ok());
   storage::VersionCommit points;
   points.map_name = "lab";

@@ -33,9 +33,10 @@
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
-#include "storage/sqlite/sqlite_map_store.h"
+#include "storage/map_store.h"
 #include "storage/testing/many_tiles.h"
 #include "tests/testing/server_process.h"
+#include "tests/testing/test_store.h"
 
 namespace hybridmap {
 namespace {
@@ -244,9 +245,7 @@ TEST_F(QueryE2ETest, DiffListsObjectsAddedChangedAndRemoved) {
   client::MapSettings settings;
   settings.tile_edge_m = 4.0;
   ASSERT_TRUE(client_->CreateMap("objs", "", settings).ok());
-  storage::SqliteOptions so;
-  so.path = dir_.File("q.sqlite");
-  auto store = storage::SqliteMapStore::Open(so);
+  auto store = testing::OpenTestStore(dir_.File("q.sqlite"));
   ASSERT_TRUE(store.ok()) << store.status();
   // Version 1: a and b in tile (0, 0), c in tile (1, 0), d in tile (2, 0).
   const core::Version v1 =
@@ -477,9 +476,7 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
 absl::StatusOr<std::vector<std::vector<std::string>>> CommitRandomTiles(
     const std::string& db, const std::string& map, const std::vector<std::vector<size_t>>& sizes,
     uint32_t seed) {
-  storage::SqliteOptions so;
-  so.path = db;
-  auto store = storage::SqliteMapStore::Open(so);
+  auto store = testing::OpenTestStore(db);
   if (!store.ok()) return store.status();
   storage::VersionCommit commit;
   commit.map_name = map;
@@ -825,10 +822,7 @@ TEST(QueryLaneE2ETest, DaemonAnswersQueriesOnItsLaneThreadsAtTheConfiguredPriori
 TEST_F(QueryE2ETest, TheCliGetsAnswersAboveFourMebibytesWhole) {
   StartServer({"--hybrid-pass", "off"});
   ASSERT_TRUE(client_->CreateMap("big", "").ok());
-  storage::SqliteOptions so;
-  so.path = dir_.File("q.sqlite");
-  so.synchronous_full = false;
-  auto store = storage::SqliteMapStore::Open(so);
+  auto store = testing::OpenTestStore(dir_.File("q.sqlite"));
   ASSERT_TRUE(store.ok()) << store.status();
   auto version = (*store)->CommitVersion(storage::testing::ManyTilesCommit("big", 100'000));
   ASSERT_TRUE(version.ok()) << version.status();

@@ -12,6 +12,8 @@
 #include <fstream>
 #include <thread>
 
+#include "tests/testing/test_store.h"
+
 namespace hybridmap::testing {
 
 TempDir::TempDir() {
@@ -45,7 +47,7 @@ pid_t Spawn(const std::vector<std::string>& argv, int stdout_fd) {
 }  // namespace
 
 ServerProcess::ServerProcess(std::string binary, std::string db, std::string workdir)
-    : binary_(std::move(binary)), db_(std::move(db)), workdir_(std::move(workdir)) {}
+    : binary_(std::move(binary)), db_(StoreFor(db)), workdir_(std::move(workdir)) {}
 
 ServerProcess::~ServerProcess() {
   if (running()) Kill();
@@ -55,7 +57,7 @@ bool ServerProcess::Start(int port, const std::vector<std::string>& extra_args) 
   const std::string port_file = workdir_ + "/hybridmapd.port";
   std::filesystem::remove(port_file);
   // A PostgreSQL URI is a --store, anything else an SQLite --db file.
-  const bool postgres = db_.rfind("postgres://", 0) == 0 || db_.rfind("postgresql://", 0) == 0;
+  const bool postgres = IsPostgresUri(db_);
   std::vector<std::string> argv = {binary_,
                                    "--listen",
                                    "127.0.0.1:" + std::to_string(port),

@@ -23,7 +23,10 @@ class TempDir {
 
 class ServerProcess {
  public:
-  // `db`: an SQLite file (--db), or a postgres:// URI (--store).
+  // `db`: an SQLite file (--db), or a postgres:// URI (--store). With HYBRIDMAP_E2E_STORE=postgres
+  // in the environment an SQLite path stands for a PostgreSQL database of its own (one per path,
+  // on a server the test process starts), so an e2e test that only talks to hybridmapd runs on
+  // PostgreSQL unchanged.
   ServerProcess(std::string binary, std::string db, std::string workdir);
   ~ServerProcess();  // SIGKILLs a server still running
 
