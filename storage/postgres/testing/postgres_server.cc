@@ -144,6 +144,7 @@ void PostgresServer::StartWatchdog() {
   const pid_t pid = fork();
   if (pid == 0) {
     close(fds[1]);
+    setsid();  // outlives a kill of the test's process group (ctest, timeout, a job runner)
     if (devnull >= 0) {  // holds none of the test's output open (ctest waits for it)
       dup2(devnull, STDIN_FILENO);
       dup2(devnull, STDOUT_FILENO);
