@@ -33,6 +33,8 @@
 #include "service/query_service.h"
 #include "service/reflection_gate.h"
 #include "service/server_security.h"
+#include "storage/postgres/postgres_map_store.h"
+#include "storage/postgres/writer_lock.h"
 #include "storage/sqlite/process_lock.h"
 #include "storage/sqlite/sqlite_map_store.h"
 
@@ -56,27 +58,50 @@ bool WritePortFile(const std::string& path, int port) {
   return std::rename(tmp.c_str(), path.c_str()) == 0;
 }
 
-// The deployment's store: the SQLite file of --db, durability from --durability.
+// The deployment's store: PostgreSQL with --store, else the SQLite file of --db (durability from
+// --durability).
 std::shared_ptr<const storage::MapStoreBackend> OpenBackend(const service::DaemonOptions& o) {
+  if (!o.store.empty()) return std::make_shared<storage::PostgresBackend>(o.store);
   storage::SqliteOptions so;
   so.path = o.db;
   so.synchronous_full = o.durability == "full";
   return std::make_shared<storage::SqliteBackend>(so);
 }
 
+// One writer process per database, held while the result lives: the SQLite file's lock file, or
+// the PostgreSQL database's advisory lock.
+absl::StatusOr<std::shared_ptr<void>> LockDatabase(const service::DaemonOptions& options) {
+  if (!options.store.empty()) {
+    absl::StatusOr<std::unique_ptr<storage::PostgresWriterLock>> lock =
+        storage::PostgresWriterLock::Acquire(options.store);
+    if (!lock.ok()) return lock.status();
+    return std::shared_ptr<void>(std::move(*lock));
+  }
+  absl::StatusOr<std::unique_ptr<storage::ProcessLock>> lock =
+      storage::ProcessLock::Acquire(options.db);
+  if (!lock.ok()) return lock.status();
+  return std::shared_ptr<void>(std::move(*lock));
+}
+
+// Where Admin.Backup writes: --backup-dir, else "<db>.backups" beside an SQLite file; none by
+// default for PostgreSQL (its store refuses backups, naming pg_dump: docs/storage.md).
+std::string BackupDir(const service::DaemonOptions& options) {
+  if (!options.backup_dir.empty() || !options.store.empty()) return options.backup_dir;
+  return options.db + ".backups";
+}
+
 // The writer's and the reader's connection to the database; false (logged) when one fails.
-bool OpenStores(const service::DaemonOptions& options, const storage::MapStoreBackend& backend,
-                std::unique_ptr<storage::MapStore>* writer,
+bool OpenStores(const storage::MapStoreBackend& backend, std::unique_ptr<storage::MapStore>* writer,
                 std::unique_ptr<storage::MapStore>* reader) {
   auto opened_writer = backend.OpenWriter();
   if (!opened_writer.ok()) {
-    spdlog::error("cannot open database {}: {}", options.db,
+    spdlog::error("cannot open database {}: {}", backend.Describe(),
                   std::string(opened_writer.status().message()));
     return false;
   }
   auto opened_reader = backend.OpenReader();
   if (!opened_reader.ok()) {
-    spdlog::error("cannot open database {} for reading: {}", options.db,
+    spdlog::error("cannot open database {} for reading: {}", backend.Describe(),
                   std::string(opened_reader.status().message()));
     return false;
   }
@@ -213,7 +238,8 @@ bool OpenSecurity(const service::DaemonOptions& options, const storage::MapStore
                   Security* security) {
   auto store = backend.OpenWriter();
   if (!store.ok()) {
-    spdlog::error("cannot open database {}: {}", options.db, std::string(store.status().message()));
+    spdlog::error("cannot open database {}: {}", backend.Describe(),
+                  std::string(store.status().message()));
     return false;
   }
   security->store = std::move(*store);
@@ -259,15 +285,14 @@ int Run(const service::DaemonOptions& options) {
   }
   spdlog::set_level(spdlog::level::from_str(options.log_level));
   // One hybridmapd per database, before anything opens it.
-  absl::StatusOr<std::unique_ptr<storage::ProcessLock>> lock =
-      storage::ProcessLock::Acquire(options.db);
+  absl::StatusOr<std::shared_ptr<void>> lock = LockDatabase(options);
   if (!lock.ok()) {
     spdlog::error("{}", std::string(lock.status().message()));
     return kExitStartup;
   }
   std::unique_ptr<storage::MapStore> writer, reader;
   const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
-  if (!OpenStores(options, *backend, &writer, &reader)) return kExitStartup;
+  if (!OpenStores(*backend, &writer, &reader)) return kExitStartup;
 
   Security security;
   if (!OpenSecurity(options, *backend, &security)) return kExitStartup;
@@ -283,7 +308,7 @@ int Run(const service::DaemonOptions& options) {
   query_options.access = access;
   auto query = service::QueryService::Create(&context, query_options);
   if (!query.ok()) {
-    spdlog::error("cannot open database {} for queries: {}", options.db,
+    spdlog::error("cannot open database {} for queries: {}", backend->Describe(),
                   std::string(query.status().message()));
     return kExitStartup;
   }
@@ -296,6 +321,7 @@ int Run(const service::DaemonOptions& options) {
   worker_options.store = backend;
   worker_options.on_commit = on_commit;
   worker_options.clear_free_space = options.clear_free_space;
+  worker_options.max_batch_scans = static_cast<size_t>(options.max_batch_scans);
   engine::MapWorkerPool workers(worker_options);
   if (absl::Status s = workers.Recover(*reader); !s.ok()) {
     spdlog::error("cannot resume registration: {}", std::string(s.message()));
@@ -305,8 +331,7 @@ int Run(const service::DaemonOptions& options) {
   if (!LoadModels(options, &context)) return kExitStartup;
   std::unique_ptr<engine::HybridScheduler> hybrid = StartHybridPass(options, backend, on_commit);
   service::IngestService ingest(&context, access);
-  service::AdminService admin(
-      &context, access, options.backup_dir.empty() ? options.db + ".backups" : options.backup_dir);
+  service::AdminService admin(&context, access, BackupDir(options));
   service::AccessService access_service(access);
   int port = 0;
   std::unique_ptr<grpc::Server> server =
@@ -317,7 +342,7 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
   spdlog::info("hybridmapd listening on port {} ({}), database {}", port, options.listen,
-               options.db);
+               backend->Describe());
   if (!options.port_file.empty() && !WritePortFile(options.port_file, port)) {
     spdlog::error("cannot write port file {}", options.port_file);
     server->Shutdown();
@@ -344,9 +369,10 @@ void BlockShutdownSignals() {
 // The command line; a flag given overrides the config file (not given: empty, or -1).
 struct Flags {
   std::string config;
-  std::string listen, db, port_file, log_level, durability, models_dir, hybrid_pass;
+  std::string listen, db, store, port_file, log_level, durability, models_dir, hybrid_pass;
   std::string clear_free_space;
   int hybrid_settle_ms = -1;
+  int max_batch_scans = -1;
   int watch_poll_ms = -1;
   int query_threads = -1, query_nice_increment = -1;
   std::string query_inline_when_idle;
@@ -361,7 +387,10 @@ void AddFlags(CLI::App& app, Flags* f) {
   app.add_option("--config", f->config, "YAML config file (unknown keys are an error)")
       ->check(CLI::ExistingFile);
   app.add_option("--listen", f->listen, "address to listen on, host:port (port 0: any free port)");
-  app.add_option("--db", f->db, "SQLite database file (created when absent)");
+  app.add_option("--db", f->db, "SQLite database file (created when absent; the default store)");
+  app.add_option("--store", f->store,
+                 "PostgreSQL instead of SQLite: postgres://user@host:port/database (libpq URI; "
+                 "exclusive with --db)");
   app.add_option("--port-file", f->port_file, "write the bound port to this file once listening");
   app.add_option("--log-level", f->log_level, "trace|debug|info|warn|error");
   app.add_option("--durability", f->durability,
@@ -374,6 +403,8 @@ void AddFlags(CLI::App& app, Flags* f) {
       ->check(CLI::IsMember({"on", "off"}));
   app.add_option("--hybrid-pass", f->hybrid_pass, "on|off: the background hybrid pass")
       ->check(CLI::IsMember({"on", "off"}));
+  app.add_option("--max-batch-scans", f->max_batch_scans,
+                 "scans registered per committed version at most (1: one version per scan)");
   app.add_option("--hybrid-settle-ms", f->hybrid_settle_ms,
                  "wait this long after a registration commit before a hybrid pass");
   app.add_option("--watch-poll-ms", f->watch_poll_ms,
@@ -407,7 +438,11 @@ void AddFlags(CLI::App& app, Flags* f) {
 // The flags given, over `options` (the config file's, or the defaults).
 void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.listen.empty()) options->listen = f.listen;
-  if (!f.db.empty()) options->db = f.db;
+  if (!f.db.empty()) {
+    options->db = f.db;
+    options->db_given = true;
+  }
+  if (!f.store.empty()) options->store = f.store;
   if (!f.port_file.empty()) options->port_file = f.port_file;
   if (!f.log_level.empty()) options->log_level = f.log_level;
   if (!f.durability.empty()) options->durability = f.durability;
@@ -415,6 +450,7 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.hybrid_pass.empty()) options->hybrid_pass = f.hybrid_pass == "on";
   if (!f.clear_free_space.empty()) options->clear_free_space = f.clear_free_space == "on";
   if (f.hybrid_settle_ms >= 0) options->hybrid_settle_ms = f.hybrid_settle_ms;
+  if (f.max_batch_scans >= 0) options->max_batch_scans = f.max_batch_scans;
   if (f.watch_poll_ms >= 0) options->watch_poll_ms = f.watch_poll_ms;
   if (f.query_threads >= 0) options->query_threads = f.query_threads;
   if (f.query_nice_increment >= 0) options->query_nice_increment = f.query_nice_increment;

@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "engine/ingest_limits.h"
+#include "engine/map_worker.h"
 #include "service/query_lane.h"
 
 namespace hybridmap::service {
@@ -22,8 +23,13 @@ inline constexpr int kMallocMmapThresholdBytes = 4 << 20;
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   std::string db = "hybridmap.sqlite";     // SQLite file, created when absent
-  std::string port_file;                   // when set, the bound port is written here
-  std::string log_level = "info";          // trace|debug|info|warn|error
+  // PostgreSQL instead of SQLite (docs/storage.md, "PostgreSQL"): a libpq URI,
+  // postgres://user@host:port/database or postgresql://... Empty: the SQLite file `db`. Exclusive
+  // with an explicit db (key db or --db): `db_given` records one.
+  std::string store;
+  bool db_given = false;
+  std::string port_file;           // when set, the bound port is written here
+  std::string log_level = "info";  // trace|debug|info|warn|error
   // "full": an acknowledged scan survives power loss; "normal": survives a crash of hybridmapd.
   std::string durability = "full";
   int shutdown_grace_ms = 2000;  // in-flight calls get this long after SIGTERM
@@ -35,6 +41,10 @@ struct DaemonOptions {
   // Moving things' points leave the LOD 0 tiles once later scans see through them
   // (engine::MapWorkerOptions::clear_free_space); off: every registered point stays.
   bool clear_free_space = true;
+  // Registration: scans a map's worker takes from its queue at most per committed version
+  // (engine::MapWorkerOptions::max_batch_scans, 1..1024). Which scans fall into one batch depends
+  // on when they arrive; 1 makes every scan its own version (reproducible maps, for tests).
+  int max_batch_scans = static_cast<int>(engine::kDefaultMaxBatchScans);
   int hybrid_settle_ms = 1000;
   // WatchMap: commits made by this process wake watchers at once; the store is also polled this
   // often for commits made by another process on the same database file.
@@ -72,7 +82,8 @@ struct DaemonOptions {
   std::string tls_client_ca;
   // Listening beyond loopback needs TLS and tokens; `insecure` allows it without them.
   bool insecure = false;
-  // Where Admin.Backup writes its copies (created when absent); empty: "<db>.backups".
+  // Where Admin.Backup writes its copies (created when absent); empty: "<db>.backups" (SQLite),
+  // none (PostgreSQL, whose store refuses backups: pg_dump).
   std::string backup_dir;
   // Rows of the audit trail kept (the oldest are dropped beyond).
   int64_t audit_keep_rows = 100'000;
@@ -82,14 +93,13 @@ struct DaemonOptions {
 
 inline constexpr int kTlsRefreshIntervalS = 5;
 
-// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, port_file, log_level,
-// durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms, watch_poll_ms,
-// query_threads, query_nice_increment, query_inline_when_idle, query_share_while_writing,
-// grpc_max_pollers, malloc_trim_threshold_mb,
-// max_points_per_scan, max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca,
-// insecure, audit_keep_rows, audit_refusals_per_second, backup_dir)
-// over `base`.
-// INVALID_ARGUMENT naming the key for unknown keys, wrong types or out-of-range values.
+// Reads a YAML mapping whose keys are DaemonOptions fields (listen, db, store, port_file,
+// log_level, durability, shutdown_grace_ms, models_dir, hybrid_pass, hybrid_settle_ms,
+// watch_poll_ms, max_batch_scans, query_threads, query_nice_increment, query_inline_when_idle,
+// query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
+// max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
+// audit_refusals_per_second, backup_dir) over `base`. INVALID_ARGUMENT naming the key for unknown
+// keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 
 // INVALID_ARGUMENT unless `listen` is host:port with a port of 0..65535.
