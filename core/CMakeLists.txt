@@ -3,6 +3,7 @@ add_library(hybridmap_core STATIC
   pose.cc
   point_cloud.cc
   draco_codec.cc
+  isolated_call.cc
   hybrid_codec.cc
   hybrid_size.cc
   tile_key.cc
@@ -22,6 +23,6 @@ hybridmap_set_warnings(hybridmap_core)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME core_test
     SOURCES pose_test.cc draco_codec_test.cc hybrid_codec_test.cc hybrid_size_test.cc
-      parallel_for_test.cc data_dirs_test.cc
+      parallel_for_test.cc data_dirs_test.cc isolated_call_test.cc
     LIBS hybridmap_core Threads::Threads)
 endif()

@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "absl/strings/str_cat.h"
+#include "core/isolated_call.h"
 #include "draco/compression/config/compression_shared.h"
 #include "draco/compression/decode.h"
 #include "draco/compression/encode.h"
@@ -221,6 +222,81 @@ absl::StatusOr<PointCloud> DecodeDraco(absl::string_view bytes, const DracoDecod
     }
   }
   return cloud;
+}
+
+namespace {
+
+// DecodeDraco's answer as the child sends it: 'E', the status code (int32) and its message; or
+// 'C', the point count (uint64), whether intensity follows (uint8), the points, the intensities.
+// Parent and child are the same binary, so values go as their bytes in memory.
+std::string SerializeDecoded(const absl::StatusOr<PointCloud>& cloud) {
+  std::string out;
+  auto put = [&out](const void* data, size_t size) {
+    out.append(static_cast<const char*>(data), size);
+  };
+  if (!cloud.ok()) {
+    const int32_t code = static_cast<int32_t>(cloud.status().code());
+    out.push_back('E');
+    put(&code, sizeof(code));
+    out.append(cloud.status().message().data(), cloud.status().message().size());
+    return out;
+  }
+  const uint64_t n = cloud->size();
+  const uint8_t has_intensity = cloud->has_intensity() ? 1 : 0;
+  out.push_back('C');
+  put(&n, sizeof(n));
+  put(&has_intensity, sizeof(has_intensity));
+  put(cloud->points.data(), n * sizeof(Eigen::Vector3f));
+  if (has_intensity) put(cloud->intensity.data(), n * sizeof(float));
+  return out;
+}
+
+absl::StatusOr<PointCloud> ParseDecoded(absl::string_view in) {
+  const absl::Status malformed = absl::InternalError("Draco's decoder sent a malformed answer");
+  if (in.empty()) return malformed;
+  const char kind = in.front();
+  in.remove_prefix(1);
+  if (kind == 'E' && in.size() >= sizeof(int32_t)) {
+    int32_t code = 0;
+    std::memcpy(&code, in.data(), sizeof(code));
+    return absl::Status(static_cast<absl::StatusCode>(code), in.substr(sizeof(code)));
+  }
+  uint64_t n = 0;
+  if (kind != 'C' || in.size() < sizeof(n) + 1) return malformed;
+  std::memcpy(&n, in.data(), sizeof(n));
+  const bool has_intensity = in[sizeof(n)] != 0;
+  in.remove_prefix(sizeof(n) + 1);
+  const size_t per_point = sizeof(Eigen::Vector3f) + (has_intensity ? sizeof(float) : 0);
+  if (n > in.size() / per_point || in.size() != n * per_point) return malformed;
+  PointCloud cloud;
+  cloud.points.resize(n);
+  std::memcpy(static_cast<void*>(cloud.points.data()), in.data(), n * sizeof(Eigen::Vector3f));
+  if (has_intensity) {
+    cloud.intensity.resize(n);
+    std::memcpy(cloud.intensity.data(), in.data() + n * sizeof(Eigen::Vector3f), n * sizeof(float));
+  }
+  return cloud;
+}
+
+}  // namespace
+
+absl::StatusOr<PointCloud> DecodeDracoIsolated(absl::string_view bytes,
+                                               const DracoDecodeLimits& limits) {
+  absl::StatusOr<DracoHeader> header = InspectDraco(bytes, limits);  // validate first
+  if (!header.ok()) return header.status();
+  IsolatedCallLimits bounds;
+  bounds.timeout_ms = kDracoDecodeTimeoutMs;
+  bounds.memory_budget_bytes =
+      kDracoDecodeBaseBudgetBytes + kDracoDecodeBudgetBytesPerPoint * size_t{header->num_points};
+  absl::StatusOr<std::string> answer =
+      RunIsolated([&]() { return SerializeDecoded(DecodeDraco(bytes, limits)); }, bounds);
+  if (!answer.ok()) {
+    if (answer.status().code() == absl::StatusCode::kUnavailable) return answer.status();
+    return absl::InvalidArgumentError(absl::StrCat(
+        "Draco's decoder ", answer.status().message(), " on this payload (", bytes.size(),
+        " bytes claiming ", header->num_points, " points): malformed or crafted"));
+  }
+  return ParseDecoded(*answer);
 }
 
 }  // namespace hybridmap::core

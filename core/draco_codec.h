@@ -70,6 +70,21 @@ absl::StatusOr<EncodedCloud> EncodeDraco(const PointCloud& cloud,
 // most one float1 GENERIC (intensity), and payloads that decode to non-finite coordinates.
 absl::StatusOr<PointCloud> DecodeDraco(absl::string_view bytes, const DracoDecodeLimits& limits);
 
+// Bounds of DecodeDracoIsolated's child process.
+inline constexpr int kDracoDecodeTimeoutMs = 30'000;
+inline constexpr size_t kDracoDecodeBaseBudgetBytes = size_t{256} << 20;
+inline constexpr size_t kDracoDecodeBudgetBytesPerPoint = 128;
+
+// As DecodeDraco (the same checks, the same answers), with Draco's decoder run in a child process
+// (core/isolated_call.h) bounded by kDracoDecodeTimeoutMs and an address-space budget of
+// kDracoDecodeBaseBudgetBytes + kDracoDecodeBudgetBytesPerPoint per claimed point. For payloads
+// from clients: Draco 1.5.5's decoder crashes on crafted payloads (google/draco issues
+// 1100-1105) and fuzz_draco_scan found a 64-byte one that makes it ask for 13.5 GB. A crash, an
+// exhausted budget or a timeout is INVALID_ARGUMENT ("Draco's decoder crashed ... on this
+// payload"); nothing of it reaches the caller. Costs a fork (a few ms in a large process).
+absl::StatusOr<PointCloud> DecodeDracoIsolated(absl::string_view bytes,
+                                               const DracoDecodeLimits& limits);
+
 // The largest error a decoded coordinate may have for a cloud of the given largest extent.
 double DracoQuantizationBound(double largest_extent_m, int quantization_bits);
 

@@ -158,6 +158,49 @@ TEST(DracoCodecTest, RefusesBadPayloads) {
             absl::StatusCode::kResourceExhausted);
 }
 
+// Found by fuzz_draco_scan (fuzz/corpus/fuzz_draco_scan/regress_draco_kdtree_13gb_alloc.drc): a
+// 64-byte kd-tree payload claiming 2 points for which Draco 1.5.5's decoder asks for 13.5 GB
+// (KdTreeAttributesDecoder::DecodeDataNeededByPortableTransforms; google/draco issues 1100 and
+// 1105 are in the same code). In-process that is std::bad_alloc or the OOM killer; isolated, it
+// is an error of this payload.
+TEST(DracoCodecTest, IsolatedDecodeSurvivesADecoderAskingForGigabytes) {
+  const std::string payload(
+      "\x44\x52\x41\x43\x4f\x02\x00\x00\x01\x00\x03\x02\x00\x00\x00\x01\x01\x00\x09\x03\x00\x00"
+      "\x00\x00\x00\x00\x41\x43\x4f\x02\x00\x00\x01\x00\x03\x02\x00\x00\x00\x01\x01\x00\x09\x00"
+      "\x00\x00\xd5\x13\x03\xed\x01\xff\xff\x01\x01\x01\xa6\xff\x00\x10\x01\x01\x01\x00",
+      64);
+  ASSERT_TRUE(InspectDraco(payload, {}).ok());  // the header alone looks fine
+  const absl::StatusOr<PointCloud> cloud = DecodeDracoIsolated(payload, {});
+  EXPECT_EQ(cloud.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(cloud.status().message().find("Draco's decoder"), absl::string_view::npos)
+      << cloud.status();
+}
+
+TEST(DracoCodecTest, IsolatedDecodeAnswersAsDecodeDraco) {
+  for (bool with_intensity : {false, true}) {
+    PointCloud cloud = RandomCloud(500, with_intensity, 3);
+    auto encoded = EncodeDraco(cloud, DracoEncodeOptions{});
+    ASSERT_TRUE(encoded.ok());
+    const absl::StatusOr<PointCloud> direct = DecodeDraco(encoded->bytes, {});
+    const absl::StatusOr<PointCloud> isolated = DecodeDracoIsolated(encoded->bytes, {});
+    ASSERT_TRUE(direct.ok() && isolated.ok()) << isolated.status();
+    ASSERT_EQ(isolated->size(), direct->size());
+    EXPECT_EQ(isolated->has_intensity(), with_intensity);
+    for (size_t i = 0; i < direct->size(); ++i) {
+      ASSERT_EQ(isolated->points[i], direct->points[i]) << i;
+      if (with_intensity) {
+        ASSERT_EQ(isolated->intensity[i], direct->intensity[i]) << i;
+      }
+    }
+  }
+  // A refusal from inside the decoder comes back with its code and message.
+  std::string corrupt = EncodeDraco(RandomCloud(500, false, 4), DracoEncodeOptions{})->bytes;
+  corrupt.resize(corrupt.size() / 2);
+  const absl::StatusOr<PointCloud> direct = DecodeDraco(corrupt, {});
+  const absl::StatusOr<PointCloud> isolated = DecodeDracoIsolated(corrupt, {});
+  EXPECT_EQ(isolated.status(), direct.status());
+}
+
 TEST(DracoCodecTest, EncodeRefusesBadInput) {
   EXPECT_FALSE(EncodeDraco(PointCloud{}, DracoEncodeOptions{}).ok());
   PointCloud cloud = RandomCloud(10, false, 1);

@@ -24,6 +24,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
+#include "core/isolated_call.h"
 
 namespace hybridmap::io {
 namespace {
@@ -75,6 +76,54 @@ const pcl::PCLPointField* FindField(const pcl::PCLPointCloud2& blob, const std::
   return nullptr;
 }
 
+// The bytes of one value of a PCLPointField type; 0 for an unknown type.
+size_t ScalarBytes(uint8_t datatype) {
+  switch (datatype) {
+    case pcl::PCLPointField::INT8:
+    case pcl::PCLPointField::UINT8:
+      return 1;
+    case pcl::PCLPointField::INT16:
+    case pcl::PCLPointField::UINT16:
+      return 2;
+    case pcl::PCLPointField::INT32:
+    case pcl::PCLPointField::UINT32:
+    case pcl::PCLPointField::FLOAT32:
+      return 4;
+    case pcl::PCLPointField::FLOAT64:
+      return 8;
+    default:
+      return 0;
+  }
+}
+
+// Every field read lies inside a point, and every point inside the data (the header a file
+// declares is not trusted: a PLY with a vertex of 0 bytes, or more points than bytes, is refused).
+absl::Status CheckLayout(const std::string& path, const pcl::PCLPointCloud2& blob,
+                         const std::array<const pcl::PCLPointField*, 3>& xyz,
+                         const pcl::PCLPointField* intensity) {
+  if (blob.point_step == 0) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": points of 0 bytes"));
+  }
+  std::vector<const pcl::PCLPointField*> used(xyz.begin(), xyz.end());
+  if (intensity != nullptr) used.push_back(intensity);
+  for (const pcl::PCLPointField* field : used) {
+    const size_t bytes = ScalarBytes(field->datatype);
+    if (bytes == 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": unsupported type of field ", field->name));
+    }
+    if (size_t{field->offset} + bytes > blob.point_step) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": field ", field->name, " lies outside its point"));
+    }
+  }
+  const size_t count = static_cast<size_t>(blob.width) * blob.height;
+  if (count > blob.data.size() / blob.point_step) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": truncated point data"));
+  }
+  return absl::OkStatus();
+}
+
 // Copies x y z (and intensity when present) out of a PCL blob, dropping non-finite points.
 absl::StatusOr<core::PointCloud> FromBlob(const std::string& path,
                                           const pcl::PCLPointCloud2& blob) {
@@ -86,10 +135,8 @@ absl::StatusOr<core::PointCloud> FromBlob(const std::string& path,
     }
   }
   const pcl::PCLPointField* intensity = FindField(blob, "intensity");
+  if (absl::Status s = CheckLayout(path, blob, xyz, intensity); !s.ok()) return s;
   const size_t count = static_cast<size_t>(blob.width) * blob.height;
-  if (count > 0 && blob.data.size() < (count - 1) * blob.point_step + blob.point_step) {
-    return absl::InvalidArgumentError(absl::StrCat(path, ": truncated point data"));
-  }
   core::PointCloud cloud;
   cloud.points.reserve(count);
   if (intensity != nullptr) cloud.intensity.reserve(count);
@@ -115,6 +162,118 @@ absl::StatusOr<core::PointCloud> FromBlob(const std::string& path,
     cloud.points.push_back(p);
   }
   return cloud;
+}
+
+// What the child process of ReadScanFile sends back: PCL's return code and the blob, as
+// little-endian-in-memory integers (parent and child are the same binary) and raw bytes.
+class BlobWriter {
+ public:
+  template <typename T>
+  void Put(T value) {
+    out_.append(reinterpret_cast<const char*>(&value), sizeof(value));
+  }
+  void PutBytes(const void* data, size_t size) {
+    Put(static_cast<uint64_t>(size));
+    out_.append(static_cast<const char*>(data), size);
+  }
+  std::string Take() { return std::move(out_); }
+
+ private:
+  std::string out_;
+};
+
+class BlobReader {
+ public:
+  explicit BlobReader(absl::string_view in) : in_(in) {}
+  template <typename T>
+  bool Get(T* value) {
+    if (in_.size() < sizeof(T)) return false;
+    std::memcpy(value, in_.data(), sizeof(T));
+    in_.remove_prefix(sizeof(T));
+    return true;
+  }
+  bool GetBytes(absl::string_view* bytes) {
+    uint64_t size = 0;
+    if (!Get(&size) || size > in_.size()) return false;
+    *bytes = in_.substr(0, size);
+    in_.remove_prefix(size);
+    return true;
+  }
+  bool done() const { return in_.empty(); }
+
+ private:
+  absl::string_view in_;
+};
+
+std::string SerializeBlob(int rc, const pcl::PCLPointCloud2& blob) {
+  BlobWriter w;
+  w.Put(static_cast<int32_t>(rc));
+  w.Put(blob.width);
+  w.Put(blob.height);
+  w.Put(blob.point_step);
+  w.Put(static_cast<uint64_t>(blob.fields.size()));
+  for (const pcl::PCLPointField& f : blob.fields) {
+    w.PutBytes(f.name.data(), f.name.size());
+    w.Put(f.offset);
+    w.Put(f.datatype);
+    w.Put(f.count);
+  }
+  w.PutBytes(blob.data.data(), blob.data.size());
+  return w.Take();
+}
+
+// The blob a child sent; false when the bytes are not what SerializeBlob writes.
+bool ParseBlob(absl::string_view bytes, int* rc, pcl::PCLPointCloud2* blob) {
+  BlobReader r(bytes);
+  int32_t code = 0;
+  uint64_t fields = 0;
+  if (!r.Get(&code) || !r.Get(&blob->width) || !r.Get(&blob->height) || !r.Get(&blob->point_step) ||
+      !r.Get(&fields) || fields > bytes.size()) {
+    return false;
+  }
+  for (uint64_t i = 0; i < fields; ++i) {
+    pcl::PCLPointField f;
+    absl::string_view name;
+    if (!r.GetBytes(&name) || !r.Get(&f.offset) || !r.Get(&f.datatype) || !r.Get(&f.count)) {
+      return false;
+    }
+    f.name = std::string(name);
+    blob->fields.push_back(std::move(f));
+  }
+  absl::string_view data;
+  if (!r.GetBytes(&data) || !r.done()) return false;
+  blob->data.assign(data.begin(), data.end());
+  *rc = code;
+  return true;
+}
+
+// PCL's reader for `format` on `path`, in a child process (core/isolated_call.h): a reader that
+// crashes on a malformed file ends the child, not this process.
+absl::Status ReadBlobIsolated(const std::string& path, ScanFormat format,
+                              pcl::PCLPointCloud2* blob) {
+  const char* reader_name = format == ScanFormat::kPcd ? "PCD" : "PLY";
+  absl::StatusOr<std::string> answer = core::RunIsolated([&path, format]() {
+    pcl::PCLPointCloud2 read;
+    int rc = 0;
+    if (format == ScanFormat::kPcd) {
+      rc = pcl::PCDReader().read(path, read);
+    } else {
+      rc = pcl::PLYReader().read(path, read);
+    }
+    return SerializeBlob(rc, read);
+  });
+  if (!answer.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not a readable scan file (PCL's ",
+                                                   reader_name, " reader ",
+                                                   answer.status().message(), " on it)"));
+  }
+  int rc = 0;
+  if (!ParseBlob(*answer, &rc, blob)) {
+    return absl::InternalError(absl::StrCat(path, ": the ", reader_name,
+                                            " reader's child process sent a malformed answer"));
+  }
+  if (rc < 0) return absl::InvalidArgumentError(absl::StrCat(path, ": not a readable scan file"));
+  return absl::OkStatus();
 }
 
 template <typename PointT>
@@ -250,15 +409,7 @@ absl::StatusOr<core::PointCloud> ReadScanFile(const std::string& path) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": empty file (0 bytes), not a scan"));
   }
   pcl::PCLPointCloud2 blob;
-  int rc = 0;
-  if (*format == ScanFormat::kPcd) {
-    pcl::PCDReader reader;
-    rc = reader.read(path, blob);
-  } else {
-    pcl::PLYReader reader;
-    rc = reader.read(path, blob);
-  }
-  if (rc < 0) return absl::InvalidArgumentError(absl::StrCat(path, ": not a readable scan file"));
+  if (absl::Status s = ReadBlobIsolated(path, *format, &blob); !s.ok()) return s;
   return FromBlob(path, blob);
 }
 

@@ -111,6 +111,30 @@ TEST_F(ScanIoTest, ScanErrors) {
   EXPECT_EQ(WriteScanFile(Path("bad.pcd"), bad).code(), absl::StatusCode::kInvalidArgument);
 }
 
+// Files PCL's readers crash on (found by fuzz_pcd_scan / fuzz_ply_scan; the inputs are in
+// fuzz/corpus/): INVALID_ARGUMENT naming the file, and this process goes on.
+TEST_F(ScanIoTest, FilesThatCrashPclsReadersAreRefused) {
+  // No VERSION line, and a TYPE line with types PCL does not know: PCDReader segfaults.
+  WriteText("bad_type.pcd",
+            "# .PCD v0.7\nVISROEN 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\n"
+            "TYPE F FT 0 0 0 R1 0 0 0\nPOINTS 3\nDATA ascii\n0 0 0 1\n1 0 0 2\n"
+            "nan nan nan 0\n");
+  // More vertices than the organised cloud's num_cols x num_rows: PLYReader fails an assert().
+  WriteText("bad_size.ply",
+            "ply\nformat ascii 1.0\nobj_info num_cols 1\nobj_info num_rows 1\n"
+            "element vertex 2\nproperty float x\nproperty float y\nproperty float z\n"
+            "end_header\n0 0 0\n1 1 1\n");
+  for (const char* name : {"bad_type.pcd", "bad_size.ply"}) {
+    const absl::Status status = ReadScanFile(Path(name)).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << name;
+    EXPECT_THAT(status.message(), HasSubstr(Path(name))) << status;
+  }
+  EXPECT_THAT(ReadScanFile(Path("bad_type.pcd")).status().message(),
+              HasSubstr("PCD reader crashed (signal 11"));
+  EXPECT_THAT(ReadScanFile(Path("bad_size.ply")).status().message(),
+              HasSubstr("PLY reader crashed (signal 6"));
+}
+
 TEST_F(ScanIoTest, TumRoundTripsWithExactStamps) {
   std::vector<StampedPose> poses;
   const int64_t stamps[] = {0,

@@ -56,7 +56,8 @@ absl::StatusOr<core::PointCloud> DecodePayload(const std::string& payload,
                                                    " does not match the payload, which holds ",
                                                    draco->num_points, " points"));
   }
-  absl::StatusOr<core::PointCloud> cloud = core::DecodeDraco(payload, decode_limits);
+  // In a child process: Draco's decoder crashes or exhausts memory on crafted payloads.
+  absl::StatusOr<core::PointCloud> cloud = core::DecodeDracoIsolated(payload, decode_limits);
   if (!cloud.ok()) {
     return absl::Status(cloud.status().code(),
                         absl::StrCat(data_field, ": ", cloud.status().message()));
