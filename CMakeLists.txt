@@ -19,6 +19,17 @@ endif()
 
 option(HYBRIDMAP_BUILD_TESTS "Build the test suite" ON)
 option(HYBRIDMAP_BUILD_BENCH "Build the benchmarks" ON)
+# The libFuzzer targets of fuzz/ (clang only, ASan + UBSan) and only the libraries they call, in a
+# build directory of their own (scripts/fuzz makes it); nothing else is built then.
+option(HYBRIDMAP_FUZZ "Build only the fuzz targets (clang, -fsanitize=fuzzer,address,undefined)" OFF)
+if(HYBRIDMAP_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "HYBRIDMAP_FUZZ=ON needs clang (libFuzzer): configure with "
+                        "-DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang (scripts/fuzz does)")
+  endif()
+  set(HYBRIDMAP_BUILD_TESTS OFF)
+  set(HYBRIDMAP_BUILD_BENCH OFF)
+endif()
 
 # Real scans recorded by others (see ../shared/data/real/README.md): tests that need them run when
 # they are found here or given with -DHYBRIDMAP_REAL_DATA_DIR / $HYBRIDMAP_REAL_DATA, and say that
@@ -43,8 +54,12 @@ enable_testing()
 add_subdirectory(proto)
 add_subdirectory(core)
 add_subdirectory(io)
-add_subdirectory(storage)
 add_subdirectory(export)
+if(HYBRIDMAP_FUZZ)
+  add_subdirectory(fuzz)
+  return()
+endif()
+add_subdirectory(storage)
 add_subdirectory(mapping)
 add_subdirectory(engine)
 add_subdirectory(service)
@@ -55,6 +70,7 @@ add_subdirectory(cli)
 add_subdirectory(sim)
 if(HYBRIDMAP_BUILD_TESTS)
   add_subdirectory(tests)
+  add_subdirectory(fuzz)  # the suite's short fuzz run (fuzz_short)
 endif()
 
 # `cmake --install build [--prefix P]`: the two programs, the model library and the scenes, where
