@@ -104,7 +104,14 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
   }
   std::set<std::string> seen;
   for (const auto& entry : root) {
-    const std::string key = entry.first.as<std::string>();
+    // A key that is a sequence or a mapping (`[a, b]: 1`) has no string form: as<std::string>()
+    // would throw out of here and abort hybridmapd (found by fuzz_daemon_config).
+    if (!entry.first.IsScalar()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(path, ": a key must be a plain name, not a list or a mapping (line ",
+                       entry.first.Mark().line + 1, ")"));
+    }
+    const std::string key = entry.first.Scalar();
     const YAML::Node& value = entry.second;
     if (KnownKeys().count(key) == 0) {
       return absl::InvalidArgumentError(absl::StrCat(

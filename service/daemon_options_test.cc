@@ -68,6 +68,17 @@ TEST(DaemonOptionsTest, ADuplicateKeyIsAnError) {
       << o.status().message();
 }
 
+// Found by fuzz_daemon_config (fuzz/corpus/fuzz_daemon_config/regress_*): a key that is a list
+// or a mapping threw YAML::BadConversion out of LoadDaemonConfig, and hybridmapd aborted.
+TEST(DaemonOptionsTest, AKeyThatIsNotANameIsAnError) {
+  for (const char* text : {"[1, 2]: 3\n", "{a: 1}: 3\n", "db: x\n? [listen]\n: 1\n"}) {
+    const auto o = LoadText(text);
+    EXPECT_EQ(o.status().code(), absl::StatusCode::kInvalidArgument) << text;
+    EXPECT_NE(o.status().message().find("a key must be a plain name"), std::string::npos)
+        << o.status();
+  }
+}
+
 TEST(DaemonOptionsTest, WrongTypeAndRangeAreErrors) {
   std::string path = WriteTemp("max_points_per_scan: lots\n");
   auto o = LoadDaemonConfig(path, DaemonOptions{});

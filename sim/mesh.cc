@@ -227,6 +227,25 @@ absl::Status ReadPlyHeader(std::istream& in, const std::string& path, PlyHeader*
   return absl::OkStatus();
 }
 
+// The counts of the header fit in the bytes after it (float vertex properties; faces of one
+// uchar and three 4-byte indices), so that nothing is allocated for what the file cannot hold:
+// `element vertex 100000000000` in a 150-byte file asked for 1.2 TB (found by fuzz_sim_mesh_ply).
+absl::Status CheckPlyCounts(std::istream& in, const std::string& path, const PlyHeader& h) {
+  const std::streampos data_start = in.tellg();
+  in.seekg(0, std::ios::end);
+  const int64_t data_bytes = static_cast<int64_t>(in.tellg() - data_start);
+  in.seekg(data_start);
+  constexpr int64_t kFaceBytes = 1 + 3 * 4;
+  const int64_t vertex_bytes = int64_t{4} * h.vertex_props;
+  if (data_start < 0 || h.num_vertices > data_bytes / vertex_bytes ||
+      h.num_faces > (data_bytes - h.num_vertices * vertex_bytes) / kFaceBytes) {
+    return BadPly(path,
+                  absl::StrCat("the header claims ", h.num_vertices, " vertices and ", h.num_faces,
+                               " faces but only ", data_bytes, " bytes follow it"));
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
@@ -241,6 +260,7 @@ absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
   if (h.num_vertices < 0 || h.num_faces < 0 || h.vertex_props < 3) {
     return bad("needs vertex (x y z) and face elements");
   }
+  if (absl::Status s = CheckPlyCounts(in, path, h); !s.ok()) return s;
   TriangleMesh mesh;
   mesh.vertices.resize(static_cast<size_t>(h.num_vertices));
   std::vector<float> row(static_cast<size_t>(h.vertex_props));

@@ -97,6 +97,25 @@ TEST(MeshTest, ReadPlyRejectsAsciiAndMissingFiles) {
   std::remove(path.c_str());
 }
 
+// A header claiming more than the file holds is refused before anything is allocated (before,
+// `element vertex 100000000000` asked for 1.2 TB: std::bad_alloc, an abort).
+TEST(MeshTest, ReadPlyRefusesCountsTheFileCannotHold) {
+  const std::string path = TempPath("claims.ply");
+  for (const char* counts : {"element vertex 100000000000\nproperty float x\nproperty float y\n"
+                             "property float z\nelement face 0\n",
+                             "element vertex 1\nproperty float x\nproperty float y\n"
+                             "property float z\nelement face 4000000000\n"}) {
+    std::ofstream(path, std::ios::binary | std::ios::trunc)
+        << "ply\nformat binary_little_endian 1.0\n"
+        << counts << "property list uchar int vertex_indices\nend_header\n"
+        << std::string(12, '\0');
+    const absl::Status status = ReadPlyMesh(path).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << counts;
+    EXPECT_NE(status.message().find("bytes follow it"), std::string::npos) << status;
+  }
+  std::remove(path.c_str());
+}
+
 TEST(MeshTest, VrmlStartsWithTheVrml2Header) {
   TriangleMesh m;
   m.AddBox(Eigen::Vector3f::Zero(), Eigen::Vector3f::Ones());
