@@ -57,15 +57,17 @@ fuzz: setup
 
 # The unit and end-to-end tests built with sanitizers (gcc), each in a build directory of its own:
 # ASan + UBSan (build-asan/), TSan (build-tsan/). A cold build of either takes longer than the
-# normal one; CI does not run them (docs/reliability.md). CHECK_TESTS: a ctest -R regex.
+# normal one; CI does not run them (docs/reliability.md). CHECK_TESTS: a ctest -R regex;
+# CHECK_TARGETS: build only these targets (e.g. `CHECK_TARGETS=io_test CHECK_TESTS=ScanIo`).
 CHECK_TESTS ?= .
+CHECK_TARGETS ?=
 SANITIZER_CMAKE = -S . -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHYBRIDMAP_BUILD_BENCH=OFF
 ASAN_FLAGS = -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 TSAN_FLAGS = -fsanitize=thread -fno-omit-frame-pointer
 # $(call sanitizer_check,build dir,compile and link flags,environment of ctest)
 define sanitizer_check
 	@cmake $(SANITIZER_CMAKE) -B $(1) "-DCMAKE_CXX_FLAGS=$(2)" "-DCMAKE_EXE_LINKER_FLAGS=$(2)" >/dev/null
-	@cmake --build $(1) -j$(JOBS)
+	@cmake --build $(1) -j$(JOBS) $(if $(CHECK_TARGETS),--target $(CHECK_TARGETS))
 	@$(3) ctest --test-dir $(1) --output-on-failure -j$(JOBS) -R '$(CHECK_TESTS)' -LE fuzz
 endef
 

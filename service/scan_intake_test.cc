@@ -248,5 +248,24 @@ TEST_F(ScanIntakeTest, RefusesBadPayloads) {
   EXPECT_EQ(Feed(t).code(), absl::StatusCode::kInvalidArgument);
 }
 
+// A payload Draco's decoder asks 13.5 GB for (fuzz_draco_scan; core/draco_codec_test.cc has the
+// decoder-level test): the scan is refused naming the data, and this process goes on.
+TEST_F(ScanIntakeTest, APayloadThatExhaustsDracosDecoderIsRefused) {
+  const std::string crafted(
+      "\x44\x52\x41\x43\x4f\x02\x00\x00\x01\x00\x03\x02\x00\x00\x00\x01\x01\x00\x09\x03\x00\x00"
+      "\x00\x00\x00\x00\x41\x43\x4f\x02\x00\x00\x01\x00\x03\x02\x00\x00\x00\x01\x01\x00\x09\x00"
+      "\x00\x00\xd5\x13\x03\xed\x01\xff\xff\x01\x01\x01\xa6\xff\x00\x10\x01\x01\x01\x00",
+      64);
+  v1::ScanUpload m = MakeUpload(encoded_);
+  m.set_data(crafted);
+  m.mutable_header()->mutable_encoding()->set_codec_version("2.0");
+  m.mutable_header()->mutable_encoding()->set_point_count(2);
+  m.mutable_header()->set_payload_bytes(crafted.size());
+  m.mutable_header()->set_payload_crc32(Crc(crafted));
+  const absl::Status s = Feed(m);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("data: Draco's decoder"), std::string::npos) << s;
+}
+
 }  // namespace
 }  // namespace hybridmap::service
