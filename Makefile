@@ -64,6 +64,9 @@ CHECK_TARGETS ?=
 SANITIZER_CMAKE = -S . -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHYBRIDMAP_BUILD_BENCH=OFF
 ASAN_FLAGS = -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer
 TSAN_FLAGS = -fsanitize=thread -fno-omit-frame-pointer
+# An allocation over 1 GiB fails at once: the isolated decoders' children have no address-space
+# limit under ASan (core/isolated_call.h), and Draco asks for 13.5 GB on a crafted payload.
+CHECK_ASAN_OPTIONS = detect_leaks=1:allocator_may_return_null=1:max_allocation_size_mb=1024
 # $(call sanitizer_check,build dir,compile and link flags,environment of ctest)
 define sanitizer_check
 	@cmake $(SANITIZER_CMAKE) -B $(1) "-DCMAKE_CXX_FLAGS=$(2)" "-DCMAKE_EXE_LINKER_FLAGS=$(2)" >/dev/null
@@ -72,7 +75,7 @@ define sanitizer_check
 endef
 
 check-asan: setup
-	$(call sanitizer_check,build-asan,$(ASAN_FLAGS),ASAN_OPTIONS=detect_leaks=1)
+	$(call sanitizer_check,build-asan,$(ASAN_FLAGS),ASAN_OPTIONS=$(CHECK_ASAN_OPTIONS))
 
 check-tsan: setup
 	$(call sanitizer_check,build-tsan,$(TSAN_FLAGS),TSAN_OPTIONS=halt_on_error=1)
