@@ -199,7 +199,12 @@ class MapWorker {
     while (true) {
       std::vector<RegistrationJob> batch;
       if (!TakeRecoveryBatch(&batch)) {
-        // Idle with a replay of held sessions under way: one step of it, then look again.
+        // Idle with held scans to register or a replay of held sessions under way: a step of it,
+        // then look again.
+        if (!releases_.empty() && QueueEmpty()) {
+          ReleaseStep();
+          continue;
+        }
         if (registrar_ && registrar_->relocalising() && QueueEmpty()) {
           RelocaliseHeld();
           continue;
@@ -215,6 +220,7 @@ class MapWorker {
       }
       if (batch.empty()) continue;
       ProcessBatch(batch);
+      ReleaseStep();  // held scans of localised sessions, a batch after each batch of new ones
       std::lock_guard<std::mutex> lock(mu_);
       if (stopping_) break;
     }
@@ -668,7 +674,9 @@ class MapWorker {
   // `from` (index in held_[session]) and the later ones in upload order, then the earlier ones
   // newest first. By default (`from` past the last: the scan that localised the session is
   // registered already, and newer than all of them) newest first. Their results are written
-  // whatever they are.
+  // whatever they are. Queued: ReleaseStep registers them a batch at a time, between the batches
+  // of new scans (hundreds of held scans registered at once would stall every upload for minutes:
+  // the queue fills and nothing is acknowledged).
   void ReleaseHeld(const std::string& session, size_t from = std::numeric_limits<size_t>::max()) {
     auto it = held_.find(session);
     if (it == held_.end()) return;
@@ -677,54 +685,48 @@ class MapWorker {
     const auto start = static_cast<std::ptrdiff_t>(std::min(from, held.size()));
     spdlog::info("map {}: session {} localised; registering its {} held scans", map_name_, session,
                  held.size());
-    if (ReleaseInOrder(session, {held.begin() + start, held.end()}, /*newest_first=*/false)) {
-      ReleaseInOrder(
-          session,
-          {held.rbegin() + (static_cast<std::ptrdiff_t>(held.size()) - start), held.rend()},
-          /*newest_first=*/true);
-    }
+    releases_.push_back({session, {held.begin() + start, held.end()}, /*newest_first=*/false});
+    releases_.push_back(
+        {session,
+         {held.rbegin() + (static_cast<std::ptrdiff_t>(held.size()) - start), held.rend()},
+         /*newest_first=*/true});
   }
 
-  // ReleaseHeld's batches of `ids`, in that order, each sorted by time stamp (newest or oldest
-  // first) and, of one stamp, in upload order (a frame's planar-laser scan before its 3D scan,
-  // which it then places). False when it stopped (shutdown: the rest stays pending, held again
-  // at the next start; or the store failed).
-  bool ReleaseInOrder(const std::string& session, const std::vector<int64_t>& ids,
-                      bool newest_first) {
-    for (size_t begin = 0; begin < ids.size(); begin += options_.max_batch_scans) {
-      {
-        std::lock_guard<std::mutex> lock(mu_);
-        if (stopping_) return false;
-      }
-      const std::vector<int64_t> chunk(
-          ids.begin() + static_cast<std::ptrdiff_t>(begin),
-          ids.begin() +
-              static_cast<std::ptrdiff_t>(std::min(ids.size(), begin + options_.max_batch_scans)));
-      auto scans = store_->ListScansById(map_name_, chunk);
-      if (!scans.ok()) {
-        spdlog::warn(
-            "map {}: cannot load held scans of session {}: {} (registered at the next "
-            "start)",
-            map_name_, session, std::string(scans.status().message()));
-        return false;
-      }
-      std::sort(scans->begin(), scans->end(),
-                [newest_first](const storage::ScanRecord& a, const storage::ScanRecord& b) {
-                  if (a.stamp_ns != b.stamp_ns) {
-                    return newest_first ? a.stamp_ns > b.stamp_ns : a.stamp_ns < b.stamp_ns;
-                  }
-                  return a.id < b.id;
-                });
-      std::vector<RegistrationJob> batch;
-      for (const storage::ScanRecord& s : *scans) {
-        RegistrationJob job = JobOf(s);
-        job.retry = true;
-        job.released = true;
-        batch.push_back(std::move(job));
-      }
-      if (!batch.empty()) ProcessBatch(batch);
+  // One batch of the queued releases (ReleaseHeld), sorted by time stamp (newest or oldest first)
+  // and, of one stamp, in upload order (a frame's planar-laser scan before its 3D scan, which it
+  // then places). A store failure drops the rest of that release (registered at the next start).
+  void ReleaseStep() {
+    while (!releases_.empty() && releases_.front().ids.empty()) releases_.pop_front();
+    if (releases_.empty()) return;
+    Release& release = releases_.front();
+    const size_t n = std::min(release.ids.size(), options_.max_batch_scans);
+    const std::vector<int64_t> chunk(release.ids.begin(),
+                                     release.ids.begin() + static_cast<std::ptrdiff_t>(n));
+    release.ids.erase(release.ids.begin(), release.ids.begin() + static_cast<std::ptrdiff_t>(n));
+    auto scans = store_->ListScansById(map_name_, chunk);
+    if (!scans.ok()) {
+      spdlog::warn(
+          "map {}: cannot load held scans of session {}: {} (registered at the next start)",
+          map_name_, release.session, std::string(scans.status().message()));
+      release.ids.clear();
+      return;
     }
-    return true;
+    const bool newest_first = release.newest_first;
+    std::sort(scans->begin(), scans->end(),
+              [newest_first](const storage::ScanRecord& a, const storage::ScanRecord& b) {
+                if (a.stamp_ns != b.stamp_ns) {
+                  return newest_first ? a.stamp_ns > b.stamp_ns : a.stamp_ns < b.stamp_ns;
+                }
+                return a.id < b.id;
+              });
+    std::vector<RegistrationJob> batch;
+    for (const storage::ScanRecord& s : *scans) {
+      RegistrationJob job = JobOf(s);
+      job.retry = true;
+      job.released = true;
+      batch.push_back(std::move(job));
+    }
+    if (!batch.empty()) ProcessBatch(batch);
   }
 
   // Held sessions that the map, grown since, localises when their held scans are searched again
@@ -822,6 +824,13 @@ class MapWorker {
   std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
   // Scans held until their registrar session is localised, in upload order, by that session.
   std::map<std::string, std::vector<int64_t>> held_;
+  // Held scans of localised sessions still to be registered, in order (ReleaseStep).
+  struct Release {
+    std::string session;
+    std::vector<int64_t> ids;
+    bool newest_first = false;
+  };
+  std::deque<Release> releases_;
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
