@@ -49,7 +49,7 @@ clean:
 	@rm -rf $(BUILD_DIR)
 
 # The fuzz targets of fuzz/ (clang, ASan + UBSan, build-fuzz/), each for FUZZ_SECONDS over its
-# corpus (docs/reliability.md, "Fuzzing"); `make fuzz FUZZ_TARGETS=fuzz_scene FUZZ_SECONDS=60`.
+# corpus (docs/reliability.md, "Hostile input: the fuzz targets"); `make fuzz FUZZ_TARGETS=fuzz_scene FUZZ_SECONDS=60`.
 FUZZ_SECONDS ?= 600
 FUZZ_TARGETS ?=
 fuzz: setup
