@@ -1,5 +1,6 @@
 // `hybridmap localize --map M SCAN`: one scan's pose in the map (Query.Localize).
 #include <Eigen/Geometry>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -29,6 +30,7 @@ struct LocalizeArgs {
   std::string sigma;      // m,deg
   bool laser = false;
   bool json = false;
+  double timeout_s = 30.0;
 };
 
 [[noreturn]] void BadArgument(const std::string& message) {
@@ -123,7 +125,9 @@ void Localize(const LocalizeArgs& args) {
   absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(*cloud, encode);
   if (!encoded.ok()) Fail(encoded.status(), kExitBadArguments);
   query.scan = std::move(*encoded);
-  client::Client client(client::CreateChannel(args.server));
+  client::ClientOptions options;
+  options.deadline = std::chrono::milliseconds(static_cast<int64_t>(args.timeout_s * 1000.0));
+  client::Client client(client::CreateChannel(args.server), options);
   absl::StatusOr<client::LocalizeResult> result = client.Localize(query);
   if (!result.ok()) Fail(result.status(), kExitFailure);
   PrintResult(*result, args.json);
@@ -149,6 +153,10 @@ void AddLocalizeCommand(CLI::App& app) {
   cmd->add_flag("--laser", args->laser,
                 "the scan is a fixed horizontal 2D laser's (every return is structure)");
   cmd->add_flag("--json", args->json, "print JSON");
+  cmd->add_option("--timeout", args->timeout_s,
+                  "seconds the call may take (a large map's first call builds its grid)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->callback([args] { Localize(*args); });
 }
 
