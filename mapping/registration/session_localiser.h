@@ -42,15 +42,18 @@
 
 namespace hybridmap::mapping {
 
-// The global search of a session: a runner-up in another basin at 0.75 × the winner is enough to
-// wait. The map's far parts are sparse (an LMS200 maps a wall 25 m away with a point per 45 cm),
-// so the true place, seen from afar by the robots before, scores below a look-alike they mapped
-// from close by: lab route 2's second stop scored 0.51 at its true place, 0.82 at the room 23 m
-// away that mirrors it; the look-alike corridor of the wrong place scored 0.68 there. A lab
-// corridor seen from either end: 0.6 against 0.9.
+// The global search of a session: a runner-up outside the winner's basin at 0.85 × the winner
+// is enough to wait. Stricter than that (0.75, before open floor counted against a placement and
+// basins were told by connectivity), a robot that left one of two identical rooms never
+// localised: in the corridor outside, the mirrored place still scored 0.81 × the true one (its
+// dead end and far doorway are a few % of the points). Looser is not safe alone: the map's far
+// parts are sparse (an LMS200 maps a wall 25 m away with a point per 45 cm), so the true place,
+// seen from afar by the robots before, can score below a look-alike they mapped from close by
+// (lab route 2's second stop: 0.51 at its true place, 0.82 at the room 23 m away that mirrors
+// it) — which is why a unique answer is only a candidate until later scans confirm it.
 inline GlobalSearchOptions SessionGlobalSearchOptions() {
   GlobalSearchOptions options;
-  options.ambiguity_ratio = 0.75;
+  options.ambiguity_ratio = 0.85;
   return options;
 }
 
