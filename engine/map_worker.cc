@@ -529,8 +529,6 @@ class MapWorker {
             out.held = true;
             reg.reason = r->detail;
             held_[session].push_back(job.scan_id);
-            spdlog::debug("map {}: scan {} of session {} held: {}", map_name_, job.scan_id, session,
-                          r->detail);
           } else {
             reg.status = storage::RegistrationStatus::kUnregistered;
             reg.reason = absl::StrCat(mapping::UnregisteredReasonName(r->reason), ": ", r->detail);

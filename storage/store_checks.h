@@ -15,6 +15,15 @@
 
 namespace hybridmap::storage::internal {
 
+// A tile part's content_hash is a uint64 kept in the backends' signed 64-bit integer column (two's
+// complement).
+inline int64_t HashToSql(uint64_t hash) { return static_cast<int64_t>(hash); }
+inline uint64_t HashFromSql(int64_t value) { return static_cast<uint64_t>(value); }
+
+// The columns of one tile part row, in the order both backends' row readers take them.
+inline constexpr absl::string_view kPartColumns =
+    "part, valid_from, codec, codec_version, point_count, content_hash, payload";
+
 int64_t NowNs();
 bool IsFinite(const core::Pose& pose);
 // Prefixes a status message, keeping its code.

@@ -873,6 +873,15 @@ class ScanRegistrar::Impl {
   // it meets an empty map, whose frame its odometry's becomes. True: *result is the held result.
   bool HoldUnlocalised(const std::vector<Eigen::Vector2f>& odom_structure,
                        const core::Pose& odometry, ScanResult* result);
+  // The session is placed: map ← odom is `map_from_odom`, found at its odometry `odometry`; its
+  // evidence is dropped.
+  static void Localise(Session* session, const core::Pose& map_from_odom,
+                       const core::Pose& odometry) {
+    session->localised = true;
+    session->map_from_odom = map_from_odom;
+    session->localised_odometry = odometry;
+    session->evidence.reset();
+  }
   // A registered scan's points (map frame, its base at height base_z) into the footprint.
   void AddToFootprint(const std::vector<Eigen::Vector3f>& map_points, double base_z);
   // Laser returns (base frame) of a scan at planar pose `pose` into the footprint.
@@ -895,10 +904,7 @@ std::vector<ScanRegistrar::Relocalised> ScanRegistrar::Impl::RelocaliseHeldSessi
     }
     std::optional<HeldEvidence::Replayed> replayed = session.evidence->ReplayStep(footprint_);
     if (!replayed || !replayed->attempt.localised) continue;
-    session.localised = true;
-    session.map_from_odom = replayed->attempt.map_from_odom;
-    session.localised_odometry = replayed->odometry;
-    session.evidence.reset();
+    Localise(&session, replayed->attempt.map_from_odom, replayed->odometry);
     out.push_back({name, replayed->held_index,
                    absl::StrCat("its held scans searched again: ", replayed->attempt.detail)});
   }
@@ -910,9 +916,8 @@ bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& od
   Session& session = *session_;
   if (!session.own_frame || session.anchored || session.localised) return false;
   if (footprint_.empty() && !has_map_ && laser_map_.empty()) {
-    session.localised = true;  // the map's first session: its odometry frame is the map frame
-    session.map_from_odom = core::Pose::Identity();
-    session.localised_odometry = odometry;
+    // The map's first session: its odometry frame is the map frame.
+    Localise(&session, core::Pose::Identity(), odometry);
     result->localised = true;
     localised_detail_ = "the map was empty: the session's odometry frame is the map frame";
     return false;
@@ -934,10 +939,7 @@ bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& od
         "session not localised in the map yet (its odometry frame is its own): ", attempt.detail);
     return true;
   }
-  session.localised = true;
-  session.map_from_odom = attempt.map_from_odom;
-  session.localised_odometry = odometry;
-  session.evidence.reset();
+  Localise(&session, attempt.map_from_odom, odometry);
   result->localised = true;
   localised_detail_ = attempt.detail;
   return false;

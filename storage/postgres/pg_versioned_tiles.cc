@@ -14,16 +14,15 @@
 namespace hybridmap::storage {
 namespace {
 
+using internal::HashFromSql;
+using internal::HashToSql;
+using internal::kPartColumns;
 using internal::NowNs;
 using internal::ResolveVersion;
 using internal::TileAssembler;
 using internal::ValidateKey;
 using internal::VersionBounds;
 using pg_internal::PoseFromColumns;
-
-// content_hash is a uint64 kept in a signed bigint (two's complement).
-int64_t HashToSql(uint64_t hash) { return static_cast<int64_t>(hash); }
-uint64_t HashFromSql(int64_t value) { return static_cast<uint64_t>(value); }
 
 void AddKey(pg::Params* params, int64_t map_id, const core::TileKey& key) {
   params->Int64(map_id).Int64(static_cast<int64_t>(key.layer)).Int64(key.lod);
@@ -38,9 +37,6 @@ std::string KeyRowsAt(bool latest) {
                 : absl::StrCat(" FROM tiles WHERE ", kKey,
                                " AND valid_from <= $7 AND (valid_to IS NULL OR valid_to > $7)");
 }
-
-constexpr absl::string_view kPartColumns =
-    "part, valid_from, codec, codec_version, point_count, content_hash, payload";
 
 // Adds the part row `row` with kPartColumns from column `first` to `tile`.
 void AddPartRow(const pg::Result& rows, int row, int first, TileAssembler* tile) {

@@ -20,16 +20,15 @@ namespace {
 
 using internal::Annotate;
 using internal::BindPose;
+using internal::HashFromSql;
+using internal::HashToSql;
+using internal::kPartColumns;
 using internal::NowNs;
 using internal::PoseFromColumns;
 using internal::ResolveVersion;
 using internal::ValidateCommit;
 using internal::ValidateKey;
 using internal::VersionBounds;
-
-// content_hash is a uint64 stored in SQLite's signed INTEGER (two's complement).
-int64_t HashToSql(uint64_t hash) { return static_cast<int64_t>(hash); }
-uint64_t HashFromSql(int64_t value) { return static_cast<uint64_t>(value); }
 
 absl::Status BindKey(Statement* statement, int first, int64_t map_id, const core::TileKey& key) {
   STORAGE_RETURN_IF_ERROR(statement->Bind(first, map_id));
@@ -53,9 +52,6 @@ void AddPartRow(const Statement& row, int first, TileAssembler* tile) {
   tile->Add(row.ColumnInt64(first), row.ColumnInt64(first + 1),
             HashFromSql(row.ColumnInt64(first + 5)), std::move(part));
 }
-
-constexpr absl::string_view kPartColumns =
-    "part, valid_from, codec, codec_version, point_count, content_hash, payload";
 
 // FROM and WHERE of the rows of one tile key (?1 map id, ?2..?6 the key) visible at a version:
 // at the latest one its current rows (the partial index tiles_current: one row per part), else
