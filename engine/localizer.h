@@ -32,9 +32,8 @@
 
 namespace hybridmap::engine {
 
-// A call's work limit (GlobalSearchOptions::max_nodes): 5 M grid poses, about 2 s here; the lab's
-// searches score 0.15 to 0.4 M.
-inline constexpr int64_t kLocalizeMaxNodes = 5'000'000;
+// A call's work limit (GlobalSearchOptions::max_nodes), as a held session's.
+inline constexpr int64_t kLocalizeMaxNodes = mapping::kServerSearchMaxNodes;
 
 struct LocalizerOptions {
   mapping::GlobalSearchOptions search;  // max_nodes = kLocalizeMaxNodes

@@ -86,6 +86,12 @@ struct GlobalSearchOptions {
   int64_t max_nodes = 0;
 };
 
+// The work limit of a search a server runs for a client or a held session (max_nodes): 5 M grid
+// poses, about 2 s on this project's machine; the lab's searches score 0.15 to 0.4 M. Without it
+// one held session's evidence (40 SR4000 + laser frames on a corridor-like map, which prune
+// little) held a map's worker for 100 s and every uploader of the map gave up.
+inline constexpr int64_t kServerSearchMaxNodes = 5'000'000;
+
 // INVALID_ARGUMENT naming the field.
 absl::Status ValidateGlobalSearchOptions(const GlobalSearchOptions& options);
 

@@ -25,6 +25,7 @@ if(HYBRIDMAP_BUILD_TESTS)
       scan_registrar_test.cc
       sim_accuracy_test.cc
       own_frame_test.cc
+      session_localiser_test.cc
       real_scans_test.cc
     LIBS hybridmap_mapping hybridmap_mapping_testing hybridmap_io
     TIMEOUT 600)

@@ -182,11 +182,11 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
   attempt.match = *match;
   const std::string figures = absl::StrFormat(
       "global search over %d scans (%d cells): best %.3f at (%.2f, %.2f, %.1f°), runner-up %.3f "
-      "at (%.2f, %.2f, %.1f°), basin %.2f m / %.1f°",
+      "at (%.2f, %.2f, %.1f°), basin %.2f m / %.1f°, %.2f M poses scored",
       scans_.size(), points.size(), match->score, match->pose.x_m, match->pose.y_m,
       match->pose.yaw_rad * 180.0 / M_PI, match->runner_up_score, match->runner_up.x_m,
       match->runner_up.y_m, match->runner_up.yaw_rad * 180.0 / M_PI, match->basin_reach_m,
-      match->basin_reach_rad * 180.0 / M_PI);
+      match->basin_reach_rad * 180.0 / M_PI, static_cast<double>(match->nodes_scored) * 1e-6);
   if (!match->unique) {
     attempt.detail = absl::StrCat(figures, WhyNotUnique(*match, options_.search));
     return attempt;

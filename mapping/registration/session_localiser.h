@@ -51,9 +51,12 @@ namespace hybridmap::mapping {
 // seen from afar by the robots before, can score below a look-alike they mapped from close by
 // (lab route 2's second stop: 0.51 at its true place, 0.82 at the room 23 m away that mirrors
 // it) — which is why a unique answer is only a candidate until later scans confirm it.
+// Bounded by kServerSearchMaxNodes: a truncated search is not unique, and the next one (more
+// evidence, which prunes better) tries again.
 inline GlobalSearchOptions SessionGlobalSearchOptions() {
   GlobalSearchOptions options;
   options.ambiguity_ratio = 0.85;
+  options.max_nodes = kServerSearchMaxNodes;
   return options;
 }
 
