@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -130,6 +131,33 @@ TEST(SimFleetTest, ARobotIsSeenOnlyDuringItsRunUnlessParkedRobotsAreVisible) {
     const size_t seen =
         PointsInBox(r0, *scan, SurfaceIndex(r0, "robot:r1"), start, fleet->robot_size_m);
     EXPECT_EQ(seen > 50, parked) << seen;
+  }
+}
+
+// Two robots whose runs ended before the third's scans: both are absent at once. Collapsed onto
+// one point they aborted the simulator inside Embree's BVH build (an assertion on the mixed
+// fleet of two LMS200 stop-and-scan robots and two shorter SR4000 runs).
+TEST(SimFleetTest, RobotsAbsentAtOnceDoNotBreakTheOthersScans) {
+  const Scene scene = Room();
+  const std::string fleet_text = R"({"format":"hybridmap.fleet","version":1,"robots":[
+    {"route":0,"sensor":"lms200","stops":2,"start_s":3},
+    {"route":1,"sensor":"sr4000","frames":5},
+    {"route":1,"sensor":"sr4000","frames":5,"start_at_m":1.5}]})";
+  absl::StatusOr<FleetSpec> fleet = ParseFleet(fleet_text, Defaults());
+  ASSERT_TRUE(fleet.ok()) << fleet.status();
+  auto sims = CreateFleet(scene, *fleet);
+  ASSERT_TRUE(sims.ok()) << sims.status();
+  Simulator& r0 = *(*sims)[0];
+  ASSERT_EQ(r0.robots().size(), 2u);
+  for (int i = 0; i < r0.num_scans(); ++i) {
+    auto scan = r0.Scan(i);
+    ASSERT_TRUE(scan.ok()) << scan.status();
+    // Neither absent robot is seen: no point carries its label.
+    for (const char* id : {"robot:r1", "robot:r2"}) {
+      const int surface = SurfaceIndex(r0, id);
+      ASSERT_GT(surface, 0) << id;
+      EXPECT_EQ(std::count(scan->labels.begin(), scan->labels.end(), surface), 0) << id;
+    }
   }
 }
 

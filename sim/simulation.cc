@@ -198,8 +198,11 @@ TriangleMesh RobotMesh(const MovingRobot& robot, const Pose2D& pose, int64_t sta
              Eigen::Vector3f(half.x(), half.y(), 2.0f * half.z()));
   mesh.Append(box, pose.To3D().ToIsometry().cast<float>());
   if (stamp_ns < robot.from_ns || stamp_ns > robot.to_ns) {
-    // The same vertex count (Raycaster::UpdateDynamic), collapsed out of range.
-    for (Eigen::Vector3f& v : mesh.vertices) v = Eigen::Vector3f(0.0f, 0.0f, -kAbsentRobotDepthM);
+    // The same vertex count (Raycaster::UpdateDynamic), sunk far below the floor out of range.
+    // Still a box, where the robot stands: robots collapsed onto one point (two robots whose
+    // runs ended before a third's) made Embree's two-level BVH build fail an assertion
+    // (heuristic_openmerge_array.h: `diag[dim] > 0`) and abort the simulator.
+    for (Eigen::Vector3f& v : mesh.vertices) v.z() -= kAbsentRobotDepthM;
   }
   return mesh;
 }
