@@ -287,12 +287,13 @@ class MapWorker {
     return true;
   }
 
-  // The registrar's options follow the map's main sensor: the kind of its first stored scan that
-  // is not a planar-laser scan (a planar laser is the pose source beside a 3D sensor and says
-  // nothing about how the 3D scans move). A ToF camera gets Sr4000Options, every other kind
-  // Lms200Options. When only planar-laser scans are stored so far, Sr4000Options: a robot with a
-  // pose laser moves continuously, which those defaults are made for (the registrar is not
-  // re-created when the first 3D scan arrives: its laser map and anchor are the map's state).
+  // The registrar's sensor profiles: the map's main sensor's options first — the kind of its
+  // first stored scan that is not a planar-laser scan (a planar laser is the pose source beside a
+  // 3D sensor and says nothing about how the 3D scans move); a ToF camera gets Sr4000Options,
+  // every other kind Lms200Options — then the other of the two, for robots with the other kind
+  // in the same map (ProfileOf). When only planar-laser scans are stored so far, the ToF camera's:
+  // a robot with a pose laser moves continuously, which those defaults are made for. The map-wide
+  // parts (local map, laser map, footprint) follow the main profile (ScanRegistrar::Create).
   // Every scan is stored before it is queued, so the first batch's scans are among those read.
   static int MainSensorKind(const std::vector<storage::ScanRecord>& scans) {
     for (const storage::ScanRecord& scan : scans) {
@@ -300,20 +301,29 @@ class MapWorker {
     }
     return kSensorKindTofCamera;
   }
+  static bool TofProfile(int sensor_kind) {
+    return sensor_kind == kSensorKindTofCamera || sensor_kind == kSensorKindPlanarLaser;
+  }
+  // The profile of a scan of `sensor_kind`: 0 when it is the main profile's kind, else 1. A planar
+  // laser's scans go with the ToF camera (the pose laser beside it).
+  int ProfileOf(int sensor_kind) const { return TofProfile(sensor_kind) == tof_main_ ? 0 : 1; }
 
   absl::Status EnsureRegistrar() {
     if (registrar_) return absl::OkStatus();
     // The map's stored scans (without payloads), for the options and the laser map's rebuild.
     auto scans = store_->ListScans(map_name_, "", /*with_payload=*/false);
     if (!scans.ok()) return scans.status();
-    mapping::ScanRegistrarOptions options = MainSensorKind(*scans) == kSensorKindTofCamera
-                                                ? mapping::Sr4000Options()
-                                                : mapping::Lms200Options();
+    tof_main_ = TofProfile(MainSensorKind(*scans));
     auto method = mapping::ParseRegistrationMethod(settings_.registration_method);
     if (!method.ok()) return method.status();
-    options.method = *method;
-    options.preprocess.voxel_leaf_m = settings_.voxel_leaf_m;
-    auto registrar = mapping::ScanRegistrar::Create(options);
+    std::vector<mapping::ScanRegistrarOptions> profiles = {mapping::Sr4000Options(),
+                                                           mapping::Lms200Options()};
+    if (!tof_main_) std::swap(profiles[0], profiles[1]);
+    for (mapping::ScanRegistrarOptions& options : profiles) {
+      options.method = *method;
+      options.preprocess.voxel_leaf_m = settings_.voxel_leaf_m;
+    }
+    auto registrar = mapping::ScanRegistrar::Create(profiles[0], {profiles[1]});
     if (!registrar.ok()) return registrar.status();
     registrar_ = std::move(*registrar);
     tile_options_.tile_edge_m = settings_.tile_edge_m;
@@ -381,7 +391,9 @@ class MapWorker {
             r->corrected, scan->second->odom_pose);
       } else if (r->status == storage::RegistrationStatus::kUnregistered &&
                  RetryableReason(r->reason)) {
-        refused_[r->scan_id].guess = r->guess.translation;
+        RefusedScan& refused = refused_[r->scan_id];
+        refused.guess = r->guess.translation;
+        refused.profile = ProfileOf(scan->second->sensor_kind);
       }
     }
     spdlog::info("map {}: continued from {} tiles ({} LOD 0 points), laser map of {} scans",
@@ -482,7 +494,8 @@ class MapWorker {
         const bool laser = job.sensor_kind == kSensorKindPlanarLaser;
         n_laser += laser ? 1 : 0;
         const std::string session = RegistrarSession(job.robot, job.session, job.own_odom_frame);
-        const mapping::ScanContext context{session, job.retry, job.own_odom_frame};
+        const mapping::ScanContext context{session, job.retry, job.own_odom_frame,
+                                           ProfileOf(job.sensor_kind)};
         absl::StatusOr<mapping::ScanResult> r =
             laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic, context)
                   : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);
@@ -743,6 +756,7 @@ class MapWorker {
     auto [it, inserted] = refused_.try_emplace(job.scan_id);
     RefusedScan& r = it->second;
     r.guess = guess;
+    r.profile = ProfileOf(job.sensor_kind);
     r.map_grew = false;
     if (job.retry) ++r.attempts;
     if (inserted && refused_.size() > kMaxRetryScans) refused_.erase(refused_.begin());
@@ -753,7 +767,6 @@ class MapWorker {
   // times. Those that register now are committed as a new version (their state moves from
   // UNREGISTERED to REGISTERED); the others keep their stored result.
   void RetryRefused(const std::vector<Eigen::Vector3d>& registered_at) {
-    const double radius = registrar_->options().submap_radius_m;
     std::vector<int64_t> ids;
     for (auto it = refused_.begin(); it != refused_.end();) {
       RefusedScan& r = it->second;
@@ -761,6 +774,7 @@ class MapWorker {
         it = refused_.erase(it);  // refused for good
         continue;
       }
+      const double radius = registrar_->options(r.profile).submap_radius_m;
       for (const Eigen::Vector3d& p : registered_at) {
         if ((p - r.guess).norm() <= radius) r.map_grew = true;
       }
@@ -817,6 +831,7 @@ class MapWorker {
   struct RefusedScan {
     Eigen::Vector3d guess = Eigen::Vector3d::Zero();  // map frame, where it was tried
     int attempts = 0;                                 // retries so far
+    int profile = 0;                                  // its sensor profile (ProfileOf)
     bool map_grew = false;  // a scan registered within the submap radius since the last try
   };
   std::map<int64_t, RefusedScan> refused_;  // by scan id (upload order)
@@ -830,6 +845,7 @@ class MapWorker {
   };
   std::deque<Release> releases_;
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
+  bool tof_main_ = true;  // the main profile is the ToF camera's (EnsureRegistrar)
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
   // Free-space evidence of the scans registered since the worker started (none with

@@ -420,8 +420,26 @@ const char* UnregisteredReasonName(UnregisteredReason reason) {
 
 class ScanRegistrar::Impl {
  public:
-  explicit Impl(const ScanRegistrarOptions& options)
-      : options_(options), local_map_(options.submap_leaf_m, kLocalMapBlockM) {
+  // `profiles`: validated; the first is the map's, whose map-wide fields (MapWideFields) the
+  // others already carry.
+  explicit Impl(const std::vector<ScanRegistrarOptions>& profiles)
+      : profiles_(MakeProfiles(profiles)),
+        profile_(profiles_.front().get()),
+        options_(&profile_->options),
+        local_map_(options_->submap_leaf_m, kLocalMapBlockM) {}
+
+  // One sensor's options and the matchers they call for.
+  struct Profile {
+    ScanRegistrarOptions options;
+    std::unique_ptr<internal::Matcher> matcher;
+    std::unique_ptr<internal::Matcher> coarse;   // null when the coarse stage is off
+    std::unique_ptr<internal::Matcher> refiner;  // null when the refine stage is off
+    // null unless icp_hypothesis applies: the second hypothesis's matcher
+    std::unique_ptr<internal::Matcher> alternative;
+  };
+  static std::unique_ptr<Profile> MakeProfile(const ScanRegistrarOptions& options) {
+    auto p = std::make_unique<Profile>();
+    p->options = options;
     internal::IcpParams icp;
     icp.max_correspondence_m = options.max_correspondence_m;
     icp.max_iterations = options.max_iterations;
@@ -433,19 +451,19 @@ class ScanRegistrar::Impl {
         ndt.step_size_m = options.ndt_step_size_m;
         ndt.max_iterations = options.max_iterations;
         ndt.transformation_epsilon = options.transformation_epsilon;
-        matcher_ = internal::MakeNdtMatcher(ndt);
+        p->matcher = internal::MakeNdtMatcher(ndt);
         break;
       }
       case RegistrationMethod::kPointToPlaneIcp:
-        matcher_ = internal::MakePointToPlaneIcpMatcher(icp);
+        p->matcher = internal::MakePointToPlaneIcpMatcher(icp);
         break;
       case RegistrationMethod::kGicp:
-        matcher_ = internal::MakeGicpMatcher(icp);
+        p->matcher = internal::MakeGicpMatcher(icp);
         break;
     }
     if (options.icp_hypothesis && !options.odometry_prior &&
         options.method != RegistrationMethod::kPointToPlaneIcp) {
-      alternative_ = internal::MakePointToPlaneIcpMatcher(icp);
+      p->alternative = internal::MakePointToPlaneIcpMatcher(icp);
     }
     if (options.coarse_ndt_resolution_m > 0.0) {
       internal::NdtParams coarse;
@@ -453,7 +471,7 @@ class ScanRegistrar::Impl {
       coarse.step_size_m = 2.0 * options.ndt_step_size_m;
       coarse.max_iterations = options.max_iterations;
       coarse.transformation_epsilon = 10.0 * options.transformation_epsilon;
-      coarse_ = internal::MakeNdtMatcher(coarse);
+      p->coarse = internal::MakeNdtMatcher(coarse);
     }
     // With the odometry prior the fine stage is our own (RefineWithOdometryPrior).
     if (options.refine_correspondence_m > 0.0 && options.refine_max_iterations > 0 &&
@@ -461,8 +479,15 @@ class ScanRegistrar::Impl {
       internal::IcpParams refine = icp;
       refine.max_correspondence_m = options.refine_correspondence_m;
       refine.max_iterations = options.refine_max_iterations;
-      refiner_ = internal::MakePointToPlaneIcpMatcher(refine);
+      p->refiner = internal::MakePointToPlaneIcpMatcher(refine);
     }
+    return p;
+  }
+  static std::vector<std::unique_ptr<Profile>> MakeProfiles(
+      const std::vector<ScanRegistrarOptions>& profiles) {
+    std::vector<std::unique_ptr<Profile>> out;
+    for (const ScanRegistrarOptions& options : profiles) out.push_back(MakeProfile(options));
+    return out;
   }
 
   absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
@@ -503,25 +528,28 @@ class ScanRegistrar::Impl {
     session.last_scan = scans_added_;
   }
 
-  const ScanRegistrarOptions& options() const { return options_; }
+  const ScanRegistrarOptions& options(int profile) const {
+    return profiles_[static_cast<size_t>(profile)]->options;
+  }
+  int profiles() const { return static_cast<int>(profiles_.size()); }
   // The guess of a scan taken at `odometry`: re-anchored on the session's reference scan (its
   // last registered scan, 3D or laser; for a retry the one nearest in odometry), levelled by the
   // odometry with planar_odometry. A session with no registered scan yet: its odometry as given.
   core::Pose Guess(const core::Pose& odometry) const {
-    core::Pose guess = options_.reanchor_odometry && ref_ != nullptr
+    core::Pose guess = options_->reanchor_odometry && ref_ != nullptr
                            ? ref_->pose * (ref_->odometry.Inverse() * odometry)
                        : session_->localised ? session_->map_from_odom * odometry
                                              : odometry;
-    return options_.planar_odometry ? WithTiltOf(guess, odometry) : guess;
+    return options_->planar_odometry ? WithTiltOf(guess, odometry) : guess;
   }
   // How uncertain a session with no registered scan is about its place in the map: join_sigma_m
   // / _rad (its uploaded odometry is a map pose), or, localised from its own frame, the
   // localisation's σ.
   double UnanchoredSigmaM() const {
-    return session_->localised ? options_.localiser.localised_sigma_m : options_.join_sigma_m;
+    return session_->localised ? options_->localiser.localised_sigma_m : options_->join_sigma_m;
   }
   double UnanchoredSigmaRad() const {
-    return session_->localised ? options_.localiser.localised_sigma_rad : options_.join_sigma_rad;
+    return session_->localised ? options_->localiser.localised_sigma_rad : options_->join_sigma_rad;
   }
   // Covariance of the guess (correction coordinates): the reference's plus the odometry's motion
   // since; for a session joining a map others built, UnanchoredSigma*() at its first scan (or
@@ -529,9 +557,9 @@ class ScanRegistrar::Impl {
   // the map frame).
   Matrix6d Predicted(const core::Pose& odometry) const {
     if (ref_ != nullptr) return ref_->covariance + MotionCovariance(Motion(odometry));
-    const double tilt = options_.odometry_tilt_sigma_rad * kDegeneracyLengthM;
+    const double tilt = options_->odometry_tilt_sigma_rad * kDegeneracyLengthM;
     Vector6d sigma;
-    sigma << UnanchoredSigmaM(), UnanchoredSigmaM(), options_.odometry_z_sigma_m, tilt, tilt,
+    sigma << UnanchoredSigmaM(), UnanchoredSigmaM(), options_->odometry_z_sigma_m, tilt, tilt,
         UnanchoredSigmaRad() * kDegeneracyLengthM;
     const Matrix6d join = sigma.cwiseAbs2().asDiagonal();
     return join + MotionCovariance(Motion(odometry));
@@ -552,17 +580,24 @@ class ScanRegistrar::Impl {
     constexpr double kLeverSq = kDegeneracyLengthM * kDegeneracyLengthM;
     const double ref_yaw_var = ref_ != nullptr ? ref_->covariance(5, 5) / kLeverSq
                                                : UnanchoredSigmaRad() * UnanchoredSigmaRad();
-    const double drift_yaw = options_.odometry_yaw_sigma_rad_per_m * driven;
+    const double drift_yaw = options_->odometry_yaw_sigma_rad_per_m * driven;
     const double var_t = predicted(0, 0) + predicted(1, 1) + driven * driven * ref_yaw_var +
                          driven * driven * drift_yaw * drift_yaw / 3.0;
     const double var_yaw = predicted(5, 5) / (kDegeneracyLengthM * kDegeneracyLengthM);
-    *gate_m = std::max(options_.min_correction_gate_m,
-                       options_.correction_gate_sigmas * std::sqrt(std::max(var_t, 0.0)));
-    *gate_rad = std::max(options_.min_correction_gate_rad,
-                         options_.correction_gate_sigmas * std::sqrt(std::max(var_yaw, 0.0)));
+    *gate_m = std::max(options_->min_correction_gate_m,
+                       options_->correction_gate_sigmas * std::sqrt(std::max(var_t, 0.0)));
+    *gate_rad = std::max(options_->min_correction_gate_rad,
+                         options_->correction_gate_sigmas * std::sqrt(std::max(var_yaw, 0.0)));
   }
   // Selects the session of `context` and its reference scan for a scan at `odometry`.
   void Begin(const ScanContext& context, const core::Pose& odometry) {
+    const Profile* profile = profiles_[static_cast<size_t>(context.profile)].get();
+    if (profile != profile_) {  // its submap radius and matchers: the target is rebuilt
+      profile_ = profile;
+      options_ = &profile->options;
+      target_valid_ = false;
+      matchers_have_target_ = false;
+    }
     session_ = &sessions_[context.session];
     if (!session_->started) {
       session_->started = true;
@@ -657,8 +692,8 @@ class ScanRegistrar::Impl {
   // `scan`: the preprocessed scan (sensor frame), for the view cone.
   bool EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan, double* ms);
   void SetMatcherTargets() {
-    matcher_->SetTarget(target_, target_fitted_normals_);
-    if (coarse_ != nullptr) coarse_->SetTarget(target_, target_fitted_normals_);
+    profile_->matcher->SetTarget(target_, target_fitted_normals_);
+    if (profile_->coarse != nullptr) profile_->coarse->SetTarget(target_, target_fitted_normals_);
     matchers_have_target_ = true;
   }
   // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
@@ -700,7 +735,7 @@ class ScanRegistrar::Impl {
   Eigen::Matrix4f ProjectOutDegenerate(const internal::PclCloud& source,
                                        const Eigen::Matrix4f& guess, const Eigen::Matrix4f& result,
                                        int* degenerate);
-  // The fine stage with the odometry prior (options_.odometry_prior): Gauss-Newton on the
+  // The fine stage with the odometry prior (options_->odometry_prior): Gauss-Newton on the
   // point-to-plane residuals of `source` from `start`, plus the odometry's information on the
   // correction from `guess`; `motion`: the odometry's motion since the last registered scan;
   // with the Manhattan axes fixed, the heading residual of `walls` (see Register).
@@ -725,7 +760,11 @@ class ScanRegistrar::Impl {
   // sensor-frame wall normals `walls`, placed by `pose`); no-op once fixed or when off.
   void MaybeFixManhattanAxes(const std::vector<Eigen::Vector3f>& walls, const core::Pose& pose);
 
-  const ScanRegistrarOptions options_;
+  // The sensor profiles (Create's options, then its others) and the one of the scan being added
+  // (ScanContext::profile); options_ is its options.
+  std::vector<std::unique_ptr<Profile>> profiles_;
+  const Profile* profile_ = nullptr;
+  const ScanRegistrarOptions* options_ = nullptr;
   LocalMap local_map_;
   // Per target point: whether its surface continues on all four sides along its plane (a cell
   // of edge submap_leaf_m occupied kInteriorLeaves leaves away); false where not planar.
@@ -737,11 +776,6 @@ class ScanRegistrar::Impl {
   bool manhattan_fixed_ = false;
   double manhattan_axis_rad_ = 0.0;
 
-  std::unique_ptr<internal::Matcher> matcher_;
-  std::unique_ptr<internal::Matcher> coarse_;   // null when the coarse stage is off
-  std::unique_ptr<internal::Matcher> refiner_;  // null when the refine stage is off
-  // null unless icp_hypothesis applies: the second hypothesis's matcher
-  std::unique_ptr<internal::Matcher> alternative_;
   PointIndex target_index_;  // over target_: the fine stage's pairs, the fitness
   std::vector<Eigen::Vector3f> target_normals_;         // per target point; zero when not planar
   std::vector<Eigen::Vector3f> target_fitted_normals_;  // per target point: the ICP's normals
@@ -752,7 +786,7 @@ class ScanRegistrar::Impl {
 
   bool has_map_ = false;
   bool target_valid_ = false;
-  bool matchers_have_target_ = false;  // matcher_ and coarse_ hold the current target_
+  bool matchers_have_target_ = false;  // the profile's matcher and coarse hold target_
   core::Pose target_center_;           // sensor pose the target was built around
   int scans_since_target_ = 0;
   // A registered scan a session's guesses are re-anchored on.
@@ -861,9 +895,9 @@ class ScanRegistrar::Impl {
   CorrelativeSearchOptions search_;      // of the scan being added: the window follows its gate
   internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
   int64_t scans_added_ = 0;
-  PlanarLaserMap laser_map_{options_.planar_laser};
+  PlanarLaserMap laser_map_{options_->planar_laser};
   // The whole map's plane footprint, where own-frame sessions are localised.
-  MapFootprint footprint_{options_.localiser};
+  MapFootprint footprint_{options_->localiser};
   std::string localised_detail_;  // of the scan that localised its session, for its detail
 
  public:
@@ -923,7 +957,7 @@ bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& od
     return false;
   }
   if (session.evidence == nullptr) {
-    session.evidence = std::make_shared<HeldEvidence>(options_.localiser);
+    session.evidence = std::make_shared<HeldEvidence>(options_->localiser);
   }
   session.evidence->Add(odom_structure, odometry);
   const LocaliseAttempt attempt = session.evidence->TryLocalise(footprint_);
@@ -947,7 +981,7 @@ bool ScanRegistrar::Impl::HoldUnlocalised(const std::vector<Eigen::Vector2f>& od
 
 void ScanRegistrar::Impl::AddToFootprint(const std::vector<Eigen::Vector3f>& map_points,
                                          double base_z) {
-  footprint_.AddStructure(StructureBand(map_points, base_z, options_.localiser));
+  footprint_.AddStructure(StructureBand(map_points, base_z, options_->localiser));
   std::vector<Eigen::Vector2f> seen;
   seen.reserve(map_points.size());
   for (const Eigen::Vector3f& p : map_points) seen.push_back(p.head<2>());
@@ -966,31 +1000,31 @@ void ScanRegistrar::Impl::AddLaserToFootprint(const std::vector<Eigen::Vector2d>
 bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::PointCloud& scan,
                                        double* ms) {
   const bool stale =
-      !target_valid_ || scans_since_target_ >= options_.submap_rebuild_every_scans ||
+      !target_valid_ || scans_since_target_ >= options_->submap_rebuild_every_scans ||
       (sensor.translation - target_center_.translation).norm() >
-          options_.submap_rebuild_distance_m ||
+          options_->submap_rebuild_distance_m ||
       (scans_since_target_ > 0 && RotationAngleRad(sensor.rotation, target_center_.rotation) >
-                                      options_.submap_rebuild_angle_rad);
+                                      options_->submap_rebuild_angle_rad);
   if (!stale) return true;
   const Clock::time_point start = Clock::now();
   std::vector<Eigen::Vector3f> views;
   core::PointCloud around =
-      local_map_.Extract(sensor.translation, options_.submap_radius_m, &views);
-  if (options_.submap_view_cone) {
-    KeepInCone(ViewConeOf(scan), sensor, options_.submap_rebuild_angle_rad,
-               options_.submap_rebuild_distance_m, &around, &views);
+      local_map_.Extract(sensor.translation, options_->submap_radius_m, &views);
+  if (options_->submap_view_cone) {
+    KeepInCone(ViewConeOf(scan), sensor, options_->submap_rebuild_angle_rad,
+               options_->submap_rebuild_distance_m, &around, &views);
   }
   // The ICP's target normals only when PCL's point-to-plane ICP (the method or the refine stage)
   // will use them: with the odometry prior and NDT they would be computed for nothing.
   const bool icp_normals =
-      options_.method == RegistrationMethod::kPointToPlaneIcp || refiner_ != nullptr;
+      options_->method == RegistrationMethod::kPointToPlaneIcp || profile_->refiner != nullptr;
   if (!icp_normals) target_fitted_normals_.clear();
   const core::PointCloud submap =
       CullBackFaces(around, views, sensor.translation,
-                    static_cast<size_t>(internal::IcpParams().normal_neighbours), options_.threads,
+                    static_cast<size_t>(internal::IcpParams().normal_neighbours), options_->threads,
                     &target_normals_, icp_normals ? &target_fitted_normals_ : nullptr);
   target_valid_ = false;
-  if (submap.size() < static_cast<size_t>(options_.min_scan_points)) {
+  if (submap.size() < static_cast<size_t>(options_->min_scan_points)) {
     *ms += MsSince(start);
     return false;
   }
@@ -998,20 +1032,21 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   // With the odometry prior most scans use the fine stage alone: the matchers' own structures
   // (NDT cells, ICP normals) are then built when first needed.
   matchers_have_target_ = false;
-  if (!options_.odometry_prior) SetMatcherTargets();
-  if (refiner_ != nullptr) refiner_->SetTarget(target_, target_fitted_normals_);
-  if (alternative_ != nullptr) alternative_->SetTarget(target_, target_fitted_normals_);
+  if (!options_->odometry_prior) SetMatcherTargets();
+  if (profile_->refiner != nullptr) profile_->refiner->SetTarget(target_, target_fitted_normals_);
+  if (profile_->alternative != nullptr)
+    profile_->alternative->SetTarget(target_, target_fitted_normals_);
   target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
-  if (options_.odometry_prior) target_interior_ = InteriorFlags();
-  if (options_.correlative_search) {
+  if (options_->odometry_prior) target_interior_ = InteriorFlags();
+  if (options_->correlative_search) {
     std::vector<Eigen::Vector2f> seen;
     seen.reserve(submap.size());
     for (const Eigen::Vector3f& p : submap.points) seen.push_back(p.head<2>());
     const float floor_z = floor_z_;
     correlative_grid_ = std::make_unique<CorrelativeGrid>(
-        HeightBand(submap.points, floor_z + static_cast<float>(options_.correlative_min_height_m),
-                   floor_z + static_cast<float>(options_.correlative_max_height_m)),
-        seen, options_.correlative);
+        HeightBand(submap.points, floor_z + static_cast<float>(options_->correlative_min_height_m),
+                   floor_z + static_cast<float>(options_->correlative_max_height_m)),
+        seen, options_->correlative);
   }
   target_valid_ = true;
   target_center_ = sensor;
@@ -1028,23 +1063,24 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   *posterior_covariance = predicted;
   internal::PclCloud::Ptr source = internal::ToPcl(source_sensor);
   Eigen::Matrix4f start = ToMatrix(guess_sensor);
-  if (options_.correlative_search) {
+  if (options_->correlative_search) {
     start = CorrelativeStart(*source, start, result);
     source = KnownOverlap(source, start);
   }
-  const bool fine_only = options_.odometry_prior && ref_ != nullptr &&
-                         motion.translation.norm() < options_.matcher_min_motion_m &&
-                         Eigen::AngleAxisd(motion.rotation).angle() < options_.matcher_min_turn_rad;
+  const bool fine_only =
+      options_->odometry_prior && ref_ != nullptr &&
+      motion.translation.norm() < options_->matcher_min_motion_m &&
+      Eigen::AngleAxisd(motion.rotation).angle() < options_->matcher_min_turn_rad;
   internal::MatchResult match = LocalMatch(source, start, fine_only, result);
   if (match.converged) {
     RefineMatch(source, walls, guess_sensor, predicted, &match, posterior_covariance, result);
   }
-  if (alternative_ != nullptr && SecondHypothesis(source, start, &match)) {
+  if (profile_->alternative != nullptr && SecondHypothesis(source, start, &match)) {
     result->converged = true;
     result->iterations += match.iterations;
     result->icp_hypothesis = true;
   }
-  if (options_.degeneracy_min_eigen_ratio > 0.0 && !options_.odometry_prior) {
+  if (options_->degeneracy_min_eigen_ratio > 0.0 && !options_->odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
   }
@@ -1052,10 +1088,10 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
 
   const Eigen::Matrix4f t = match.transform;
   Fitness(*source, t, &result->inlier_ratio, &result->fitness_rmse_m);
-  if (!options_.odometry_prior && match.converged) {
+  if (!options_->odometry_prior && match.converged) {
     *posterior_covariance = FusedCovariance(*source, t, guess_sensor.translation, predicted);
   }
-  if (!options_.odometry_prior) PlaneEvidence(*source, t, result);  // not on the 30 Hz path
+  if (!options_->odometry_prior) PlaneEvidence(*source, t, result);  // not on the 30 Hz path
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> horizontal(
       posterior_covariance->block<2, 2>(0, 0));
   result->posterior_sigma_m = std::sqrt(std::max(horizontal.eigenvalues()(1), 0.0));
@@ -1066,7 +1102,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
 
 void ScanRegistrar::Impl::PlaneEvidence(const internal::PclCloud& source,
                                         const Eigen::Matrix4f& pose, ScanResult* result) const {
-  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  const float max_sq = static_cast<float>(options_->fitness_inlier_m * options_->fitness_inlier_m);
   std::vector<float> residuals;
   residuals.reserve(source.size());
   size_t index = 0;
@@ -1093,8 +1129,8 @@ internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::
                                                       ScanResult* result) {
   if (!fine_only && !matchers_have_target_) SetMatcherTargets();  // deferred by EnsureTarget
   int coarse_iterations = 0;
-  if (coarse_ != nullptr && !fine_only) {
-    const internal::MatchResult coarse = coarse_->Align(source, start);
+  if (profile_->coarse != nullptr && !fine_only) {
+    const internal::MatchResult coarse = profile_->coarse->Align(source, start);
     coarse_iterations = coarse.iterations;
     if (coarse.converged) start = coarse.transform;
   }
@@ -1103,7 +1139,7 @@ internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::
     match.transform = start;
     match.converged = true;
   } else {
-    match = matcher_->Align(source, start);
+    match = profile_->matcher->Align(source, start);
   }
   result->converged = match.converged;
   result->iterations = coarse_iterations + match.iterations;
@@ -1113,10 +1149,10 @@ internal::MatchResult ScanRegistrar::Impl::LocalMatch(const internal::PclCloud::
 bool ScanRegistrar::Impl::SecondHypothesis(const internal::PclCloud::Ptr& source,
                                            const Eigen::Matrix4f& start,
                                            internal::MatchResult* match) {
-  internal::MatchResult other = alternative_->Align(source, start);
+  internal::MatchResult other = profile_->alternative->Align(source, start);
   if (!other.converged) return false;
-  if (refiner_ != nullptr) {
-    const internal::MatchResult fine = refiner_->Align(source, other.transform);
+  if (profile_->refiner != nullptr) {
+    const internal::MatchResult fine = profile_->refiner->Align(source, other.transform);
     if (fine.converged) other.transform = fine.transform;
   }
   double other_ratio = 0.0;
@@ -1135,7 +1171,7 @@ void ScanRegistrar::Impl::RefineMatch(const internal::PclCloud::Ptr& source,
                                       const core::Pose& guess_sensor, const Matrix6d& predicted,
                                       internal::MatchResult* match, Matrix6d* posterior_covariance,
                                       ScanResult* result) {
-  if (options_.odometry_prior) {
+  if (options_->odometry_prior) {
     Matrix6d posterior = predicted;
     const internal::MatchResult fine = RefineWithOdometryPrior(
         *source, walls, ToMatrix(guess_sensor), match->transform, predicted.inverse(), &posterior);
@@ -1144,8 +1180,8 @@ void ScanRegistrar::Impl::RefineMatch(const internal::PclCloud::Ptr& source,
       *posterior_covariance = posterior;
     }
     result->iterations += fine.iterations;
-  } else if (refiner_ != nullptr) {
-    const internal::MatchResult fine = refiner_->Align(source, match->transform);
+  } else if (profile_->refiner != nullptr) {
+    const internal::MatchResult fine = profile_->refiner->Align(source, match->transform);
     if (fine.converged) match->transform = fine.transform;
     result->iterations += fine.iterations;
   }
@@ -1161,7 +1197,7 @@ Matrix6d ScanRegistrar::Impl::FusedCovariance(const internal::PclCloud& source,
                                               const Matrix6d& predicted) const {
   int rows = 0;
   Matrix6d h = Information(source, result, center, &rows) /
-               (options_.registration_point_sigma_m * options_.registration_point_sigma_m);
+               (options_->registration_point_sigma_m * options_->registration_point_sigma_m);
   if (rows > kMaxIndependentRows) h *= static_cast<double>(kMaxIndependentRows) / rows;
   return (h + predicted.inverse()).inverse();
 }
@@ -1228,7 +1264,7 @@ Eigen::Matrix4f ApplyCorrection(const Eigen::Matrix4f& guess, const Vector6d& de
 Matrix6d ScanRegistrar::Impl::Information(const internal::PclCloud& source,
                                           const Eigen::Matrix4f& result,
                                           const Eigen::Vector3d& center, int* rows) const {
-  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  const float max_sq = static_cast<float>(options_->fitness_inlier_m * options_->fitness_inlier_m);
   Matrix6d h = Matrix6d::Zero();
   size_t index = 0;
   float distance_sq = 0.0f;
@@ -1261,7 +1297,7 @@ Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclClo
   const Eigen::SelfAdjointEigenSolver<Matrix6d> solver(h);
   Vector6d delta = CorrectionOf(guess, result);
   for (int i = 0; i < 6; ++i) {
-    if (solver.eigenvalues()(i) < options_.degeneracy_min_eigen_ratio * rows) {
+    if (solver.eigenvalues()(i) < options_->degeneracy_min_eigen_ratio * rows) {
       const Vector6d v = solver.eigenvectors().col(i);
       delta -= v * v.dot(delta);
       ++*degenerate;
@@ -1283,18 +1319,18 @@ Eigen::Matrix4f ScanRegistrar::Impl::ProjectOutDegenerate(const internal::PclClo
 Matrix6d ScanRegistrar::Impl::MotionCovariance(const core::Pose& motion) const {
   const double driven = motion.translation.head<2>().norm();
   const double sigma_xy =
-      std::max(options_.odometry_min_sigma_m, options_.odometry_sigma_per_m * driven);
+      std::max(options_->odometry_min_sigma_m, options_->odometry_sigma_per_m * driven);
   const double sigma_yaw =
-      std::max(options_.odometry_min_sigma_rad, options_.odometry_yaw_sigma_rad_per_m * driven);
+      std::max(options_->odometry_min_sigma_rad, options_->odometry_yaw_sigma_rad_per_m * driven);
   Vector6d sigma;
-  sigma << sigma_xy, sigma_xy, options_.odometry_z_sigma_m,
-      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM,
-      options_.odometry_tilt_sigma_rad * kDegeneracyLengthM, sigma_yaw * kDegeneracyLengthM;
+  sigma << sigma_xy, sigma_xy, options_->odometry_z_sigma_m,
+      options_->odometry_tilt_sigma_rad * kDegeneracyLengthM,
+      options_->odometry_tilt_sigma_rad * kDegeneracyLengthM, sigma_yaw * kDegeneracyLengthM;
   return sigma.cwiseAbs2().asDiagonal();
 }
 
 std::vector<char> ScanRegistrar::Impl::InteriorFlags() const {
-  const float leaf = static_cast<float>(options_.submap_leaf_m);
+  const float leaf = static_cast<float>(options_->submap_leaf_m);
   auto cell = [leaf](const Eigen::Vector3f& p) {
     auto bits = [](float v) {
       return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v)) + (1 << 20)) & 0x1FFFFF;
@@ -1327,13 +1363,13 @@ constexpr int kMinRefinePairs = 6;
 int ScanRegistrar::Impl::PointToPlaneSystem(const internal::PclCloud& source,
                                             const Eigen::Matrix4f& transform, Matrix6d* h,
                                             Vector6d* g) const {
-  const double point_sigma = options_.registration_point_sigma_m;
+  const double point_sigma = options_->registration_point_sigma_m;
   const double huber = kHuberSigmas * point_sigma;
   const float max_sq =
-      static_cast<float>(options_.refine_correspondence_m * options_.refine_correspondence_m);
+      static_cast<float>(options_->refine_correspondence_m * options_->refine_correspondence_m);
 
-  const double max_tangential_sq =
-      kMaxTangentialLeaves * kMaxTangentialLeaves * options_.submap_leaf_m * options_.submap_leaf_m;
+  const double max_tangential_sq = kMaxTangentialLeaves * kMaxTangentialLeaves *
+                                   options_->submap_leaf_m * options_->submap_leaf_m;
   const Eigen::Vector3d center = transform.block<3, 1>(0, 3).cast<double>();
   size_t m = 0;
   float distance_sq = 0.0f;
@@ -1372,8 +1408,8 @@ void ScanRegistrar::Impl::AddManhattanHeading(const std::vector<Eigen::Vector3f>
   if (manhattan_fixed_ &&
       ManhattanOffset(walls, transform.block<3, 3>(0, 0).cast<double>(), manhattan_axis_rad_,
                       &manhattan_offset) &&
-      std::abs(manhattan_offset) <= options_.manhattan_max_offset_rad) {
-    const double info = 1.0 / (options_.manhattan_sigma_rad * options_.manhattan_sigma_rad);
+      std::abs(manhattan_offset) <= options_->manhattan_max_offset_rad) {
+    const double info = 1.0 / (options_->manhattan_sigma_rad * options_->manhattan_sigma_rad);
     (*h)(5, 5) += info / (kDegeneracyLengthM * kDegeneracyLengthM);
     (*g)(5) += info * manhattan_offset / kDegeneracyLengthM;
   }
@@ -1385,7 +1421,7 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
     Matrix6d* posterior_covariance) const {
   internal::MatchResult out;
   out.transform = start;
-  for (int iteration = 0; iteration < options_.refine_max_iterations; ++iteration) {
+  for (int iteration = 0; iteration < options_->refine_max_iterations; ++iteration) {
     Matrix6d h = Matrix6d::Zero();
     Vector6d g = Vector6d::Zero();
     const int pairs = PointToPlaneSystem(source, out.transform, &h, &g);
@@ -1396,8 +1432,8 @@ internal::MatchResult ScanRegistrar::Impl::RefineWithOdometryPrior(
     const Vector6d step = (h + lambda).ldlt().solve(-(g + lambda * delta));
     out.transform = ApplyCorrection(out.transform, step);
     out.iterations = iteration + 1;
-    if (step.head<3>().norm() < options_.transformation_epsilon &&
-        step.tail<3>().norm() / kDegeneracyLengthM < options_.transformation_epsilon) {
+    if (step.head<3>().norm() < options_->transformation_epsilon &&
+        step.tail<3>().norm() / kDegeneracyLengthM < options_->transformation_epsilon) {
       break;
     }
   }
@@ -1423,7 +1459,7 @@ internal::PclCloud::Ptr ScanRegistrar::Impl::KnownOverlap(const internal::PclClo
     const Eigen::Vector4f q = pose * Eigen::Vector4f(p.x, p.y, p.z, 1.0f);
     if (correlative_grid_->Known(q.head<2>())) known->push_back(p);
   }
-  if (known->size() < static_cast<size_t>(options_.min_scan_points)) return source;
+  if (known->size() < static_cast<size_t>(options_->min_scan_points)) return source;
   return known;
 }
 
@@ -1438,9 +1474,9 @@ Eigen::Matrix4f ScanRegistrar::Impl::CorrelativeStart(const internal::PclCloud& 
   for (const pcl::PointXYZ& p : source) points.push_back(r * p.getVector3fMap() + t);
   const float floor_z = floor_z_;
   const std::vector<Eigen::Vector2f> scan =
-      HeightBand(points, floor_z + static_cast<float>(options_.correlative_min_height_m),
-                 floor_z + static_cast<float>(options_.correlative_max_height_m));
-  if (scan.size() < static_cast<size_t>(options_.min_scan_points)) return guess;
+      HeightBand(points, floor_z + static_cast<float>(options_->correlative_min_height_m),
+                 floor_z + static_cast<float>(options_->correlative_max_height_m));
+  if (scan.size() < static_cast<size_t>(options_->min_scan_points)) return guess;
   const Eigen::Vector2f pivot = t.head<2>();
   const absl::StatusOr<CorrelativeResult> found =
       CorrelativeSearch(*correlative_grid_, scan, pivot, search_);
@@ -1463,7 +1499,7 @@ void ScanRegistrar::Impl::Insert(const core::PointCloud& map_points, const core:
   local_map_.Insert(map_points.points, sensor.translation);
   has_map_ = true;
   ++scans_since_target_;
-  if (options_.local_map_keep_radius_m > 0.0) Evict(sensor.translation);
+  if (options_->local_map_keep_radius_m > 0.0) Evict(sensor.translation);
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& scan,
@@ -1481,13 +1517,13 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   s.extrinsic = extrinsic;
   s.result.input_points = scan.size();
 
-  s.cloud = Preprocess(scan, options_.preprocess);
+  s.cloud = Preprocess(scan, options_->preprocess);
   s.result.preprocessed_points = s.cloud.size();
   s.result.times_ms.preprocess = MsSince(s.start);
   if (session_->own_frame && !session_->anchored && !session_->localised) {
     const core::PointCloud odom_points = Transform(s.cloud, odometry * extrinsic);
     if (HoldUnlocalised(
-            StructureBand(odom_points.points, odometry.translation.z(), options_.localiser),
+            StructureBand(odom_points.points, odometry.translation.z(), options_->localiser),
             odometry, &s.result)) {
       s.result.times_ms.total = MsSince(s.start);
       return s.result;
@@ -1495,37 +1531,37 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   }
   StartAtGuess(&s);
 
-  if (s.cloud.size() < static_cast<size_t>(options_.min_scan_points)) {
+  if (s.cloud.size() < static_cast<size_t>(options_->min_scan_points)) {
     return FinishScan(&s, UnregisteredReason::kTooFewPoints,
                       absl::StrCat(s.cloud.size(), " points after preprocessing, need ",
-                                   options_.min_scan_points));
+                                   options_->min_scan_points));
   }
   // With a planar laser the laser holds the heading, better than the walls' axes do: the
   // Manhattan residual is biased by up to 1.4° per frame in the hall (docs/mapping.md), and on the
   // lab's SR4000 + laser runs it raised the frames' rotation RMSE from 0.07° to 0.26°.
-  s.manhattan = options_.manhattan_heading && options_.odometry_prior && laser_map_.empty();
+  s.manhattan = options_->manhattan_heading && options_->odometry_prior && laser_map_.empty();
   // A retry is placed by a laser scan too when it is re-anchored on one taken where it was (the
   // laser scan of its own time stamp, registered just before it: a session's held scans are
   // released newest first, each frame's laser scan before it).
   const bool laser_ref =
       retry_ ? ref_ != nullptr && ref_->from_laser && SameSpot(ref_->odometry, odometry)
              : session_->anchor_from_laser;
-  if (laser_ref && options_.follow_planar_laser) return PlaceByLaser(&s);
+  if (laser_ref && options_->follow_planar_laser) return PlaceByLaser(&s);
   if (!has_map_) return DefineMap(&s);
 
   // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
   // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
   // Refused; retried once the robot has a registered scan nearer in odometry.
   const ScanResult& result = s.result;
-  if (!options_.odometry_prior && options_.correlative_search &&
-      (result.gate_m > options_.max_search_window_m ||
-       result.gate_rad > options_.max_search_window_rad)) {
+  if (!options_->odometry_prior && options_->correlative_search &&
+      (result.gate_m > options_->max_search_window_m ||
+       result.gate_rad > options_->max_search_window_rad)) {
     return FinishScan(
         &s, UnregisteredReason::kAmbiguous,
         absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
                         "scan, more than the search covers (%.3f m / %.3f rad)",
-                        result.gate_m, result.gate_rad, options_.max_search_window_m,
-                        options_.max_search_window_rad));
+                        result.gate_m, result.gate_rad, options_->max_search_window_m,
+                        options_->max_search_window_rad));
   }
   std::vector<Eigen::Vector3f> walls;
   core::Pose corrected_sensor;
@@ -1548,13 +1584,13 @@ void ScanRegistrar::Impl::StartAtGuess(PendingScan* s) {
   result.joined = has_map_ && ref_ == nullptr;
   // Stop-and-scan: the search covers what the odometry allows (up to max_search_window_*), so an
   // answer inside the gate was the best of everything the gate admits.
-  search_ = options_.correlative;
-  if (!options_.odometry_prior) {
+  search_ = options_->correlative;
+  if (!options_->odometry_prior) {
     search_.window_xy_m = std::clamp(result.gate_m, search_.window_xy_m,
-                                     std::max(search_.window_xy_m, options_.max_search_window_m));
+                                     std::max(search_.window_xy_m, options_->max_search_window_m));
     search_.window_yaw_rad =
         std::clamp(result.gate_rad, search_.window_yaw_rad,
-                   std::max(search_.window_yaw_rad, options_.max_search_window_rad));
+                   std::max(search_.window_yaw_rad, options_->max_search_window_rad));
   }
 }
 
@@ -1565,7 +1601,7 @@ ScanResult ScanRegistrar::Impl::FinishScan(PendingScan* s, UnregisteredReason re
   result.detail = std::move(detail);
   result.status =
       reason == UnregisteredReason::kNone ? ScanStatus::kRegistered : ScanStatus::kUnregistered;
-  if (result.status == ScanStatus::kRegistered || (options_.insert_unregistered && !retry_)) {
+  if (result.status == ScanStatus::kRegistered || (options_->insert_unregistered && !retry_)) {
     const Clock::time_point insert_start = Clock::now();
     result.map_points = Transform(s->cloud, s->pose_sensor);
     Insert(result.map_points, s->pose_sensor);
@@ -1577,9 +1613,9 @@ ScanResult ScanRegistrar::Impl::FinishScan(PendingScan* s, UnregisteredReason re
   if (result.status == ScanStatus::kRegistered) {
     // A placed scan's pose is the anchor's composition itself: re-anchoring on it changes
     // nothing, and the laser stays the anchor.
-    if (options_.planar_odometry) ClearTilt(&s->posterior_covariance);
+    if (options_->planar_odometry) ClearTilt(&s->posterior_covariance);
     session_->Record(Anchor{result.pose, s->odometry, s->posterior_covariance}, /*live=*/!retry_);
-    if (!options_.follow_planar_laser && !retry_) session_->anchor_from_laser = false;
+    if (!options_->follow_planar_laser && !retry_) session_->anchor_from_laser = false;
   }
   result.times_ms.total = MsSince(s->start);
   return result;
@@ -1602,7 +1638,7 @@ ScanResult ScanRegistrar::Impl::PlaceByLaser(PendingScan* s) {
 ScanResult ScanRegistrar::Impl::DefineMap(PendingScan* s) {
   if (s->manhattan) {
     MaybeFixManhattanAxes(
-        PlanarNormals(VoxelDownsample(s->cloud, options_.registration_leaf_m).points),
+        PlanarNormals(VoxelDownsample(s->cloud, options_->registration_leaf_m).points),
         s->guess_sensor);
   }
   s->result.defined_map = true;
@@ -1616,18 +1652,18 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
   ScanResult& result = s->result;
   if (!EnsureTarget(s->guess_sensor, s->cloud, &result.times_ms.submap)) {
     return Refusal{UnregisteredReason::kEmptySubmap,
-                   absl::StrCat("fewer than ", options_.min_scan_points, " map points within ",
-                                options_.submap_radius_m, " m of the guess")};
+                   absl::StrCat("fewer than ", options_->min_scan_points, " map points within ",
+                                options_->submap_radius_m, " m of the guess")};
   }
   const Clock::time_point registration_start = Clock::now();
   const core::PointCloud source =
-      CropRange(VoxelDownsample(s->cloud, options_.registration_leaf_m), options_.submap_radius_m,
-                options_.max_registration_points);
-  if (source.size() < static_cast<size_t>(options_.min_scan_points)) {
+      CropRange(VoxelDownsample(s->cloud, options_->registration_leaf_m), options_->submap_radius_m,
+                options_->max_registration_points);
+  if (source.size() < static_cast<size_t>(options_->min_scan_points)) {
     result.times_ms.registration = MsSince(registration_start);
     return Refusal{UnregisteredReason::kTooFewPoints,
                    absl::StrCat(source.size(), " registration points within ",
-                                options_.submap_radius_m, " m, need ", options_.min_scan_points)};
+                                options_->submap_radius_m, " m, need ", options_->min_scan_points)};
   }
   *walls = s->manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
   Register(source, s->guess_sensor, Motion(s->odometry), *walls, s->predicted, corrected_sensor,
@@ -1666,7 +1702,7 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   core::Pose corrected = corrected_sensor * s->extrinsic.Inverse();
   result.correction_m = (corrected.translation - result.guess.translation).norm();
   result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
-  std::string figures = RegistrationFigures(result, options_.method);
+  std::string figures = RegistrationFigures(result, options_->method);
   if (std::optional<Refusal> refused = CheckAcceptance(corrected_sensor, &figures, &result)) {
     return FinishScan(s, refused->reason, std::move(refused->detail));
   }
@@ -1674,10 +1710,10 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   // in the fine stage; the gate is for the matchers alone (stop-and-scan).
   const bool beyond_gate =
       result.correction_m > result.gate_m || result.correction_rad > result.gate_rad;
-  const bool uncertain = options_.verify_uncertain && options_.verify_starts > 0 &&
-                         (result.gate_m > options_.correlative.window_xy_m ||
-                          result.gate_rad > options_.correlative.window_yaw_rad);
-  if (!options_.odometry_prior && (beyond_gate || uncertain)) {
+  const bool uncertain = options_->verify_uncertain && options_->verify_starts > 0 &&
+                         (result.gate_m > options_->correlative.window_xy_m ||
+                          result.gate_rad > options_->correlative.window_yaw_rad);
+  if (!options_->odometry_prior && (beyond_gate || uncertain)) {
     if (std::optional<Refusal> refused =
             VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures,
                              beyond_gate ? "beyond the odometry's gate"
@@ -1687,7 +1723,7 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   }
   result.pose = corrected;
   s->pose_sensor = corrected_sensor;
-  if (options_.planar_odometry) {  // the scan is placed, reported and carried on level
+  if (options_->planar_odometry) {  // the scan is placed, reported and carried on level
     result.pose = LevelAboutSensor(corrected_sensor, s->odometry, s->extrinsic);
     s->pose_sensor = result.pose * s->extrinsic;
   }
@@ -1701,27 +1737,27 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::CheckAcceptance
   // Only where the odometry leaves more room than the default window: within it, the search's
   // distance cost rightly prefers the basin nearer the guess (a corridor's stops score alike
   // along it; lab seed 1, 10 stops: 3 of them within 0.9 of their runner-up, all right).
-  const bool uncertain = result->gate_m > options_.correlative.window_xy_m ||
-                         result->gate_rad > options_.correlative.window_yaw_rad;
+  const bool uncertain = result->gate_m > options_->correlative.window_xy_m ||
+                         result->gate_rad > options_->correlative.window_yaw_rad;
   if (uncertain && result->search_score > 0.0 &&
-      result->search_runner_up_score >= options_.max_runner_up_share * result->search_score) {
+      result->search_runner_up_score >= options_->max_runner_up_share * result->search_score) {
     return Refusal{UnregisteredReason::kAmbiguous,
                    absl::StrCat(*figures, "; another basin scores nearly as well")};
   }
-  if (result->inlier_ratio < options_.min_inlier_ratio ||
-      result->fitness_rmse_m > options_.max_fitness_rmse_m) {
+  if (result->inlier_ratio < options_->min_inlier_ratio ||
+      result->fitness_rmse_m > options_->max_fitness_rmse_m) {
     return Refusal{UnregisteredReason::kPoorFitness, *figures};
   }
-  if (result->correction_m > options_.max_correction_m ||
-      result->correction_rad > options_.max_correction_rad) {
+  if (result->correction_m > options_->max_correction_m ||
+      result->correction_rad > options_->max_correction_rad) {
     return Refusal{UnregisteredReason::kCorrectionTooLarge,
-                   absl::StrCat(*figures, "; beyond the bounds ", options_.max_correction_m,
-                                " m / ", options_.max_correction_rad, " rad")};
+                   absl::StrCat(*figures, "; beyond the bounds ", options_->max_correction_m,
+                                " m / ", options_->max_correction_rad, " rad")};
   }
-  if (options_.max_see_through_ratio > 0.0 && last_source_ != nullptr) {
+  if (options_->max_see_through_ratio > 0.0 && last_source_ != nullptr) {
     result->see_through_ratio = SeeThroughRatio(*last_source_, ToMatrix(corrected_sensor));
     absl::StrAppendFormat(figures, ", sees through %.3f", result->see_through_ratio);
-    if (result->see_through_ratio > options_.max_see_through_ratio) {
+    if (result->see_through_ratio > options_->max_see_through_ratio) {
       return Refusal{UnregisteredReason::kFreeSpaceConflict, *figures};
     }
   }
@@ -1731,7 +1767,7 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::CheckAcceptance
 std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::VerifyBeyondGate(
     PendingScan* s, core::Pose* corrected_sensor, core::Pose* corrected, std::string* figures,
     const char* why) {
-  if (options_.verify_starts == 0) {
+  if (options_->verify_starts == 0) {
     return Refusal{UnregisteredReason::kCorrectionTooLarge, *figures};
   }
   std::string verdict;
@@ -1755,9 +1791,9 @@ bool ScanRegistrar::Impl::AcceptMajority(PendingScan* s, const Eigen::Matrix4f& 
   const double alt_m = (alternative_base.translation - result.guess.translation).norm();
   const double alt_rad = RotationAngleRad(result.guess.rotation, alternative_base.rotation);
   const double see_through =
-      options_.max_see_through_ratio > 0.0 ? SeeThroughRatio(*last_source_, majority) : 0.0;
-  if (!(alt_m <= options_.max_correction_m && alt_rad <= options_.max_correction_rad &&
-        see_through <= options_.max_see_through_ratio)) {
+      options_->max_see_through_ratio > 0.0 ? SeeThroughRatio(*last_source_, majority) : 0.0;
+  if (!(alt_m <= options_->max_correction_m && alt_rad <= options_->max_correction_rad &&
+        see_through <= options_->max_see_through_ratio)) {
     return false;
   }
   std::string second;
@@ -1779,13 +1815,13 @@ bool ScanRegistrar::Impl::AcceptMajority(PendingScan* s, const Eigen::Matrix4f& 
 double ScanRegistrar::Impl::SeeThroughRatio(const internal::PclCloud& source,
                                             const Eigen::Matrix4f& pose) const {
   if (source.empty() || target_normals_.empty()) return 0.0;
-  const float step = static_cast<float>(options_.submap_leaf_m);
+  const float step = static_cast<float>(options_->submap_leaf_m);
   const float near_sq = 0.25f * step * step;
-  const float margin = static_cast<float>(options_.see_through_margin_m);
+  const float margin = static_cast<float>(options_->see_through_margin_m);
   const Eigen::Matrix3f r = pose.block<3, 3>(0, 0);
   const Eigen::Vector3f origin = pose.block<3, 1>(0, 3);
   const size_t stride =
-      std::max<size_t>(1, source.size() / static_cast<size_t>(options_.see_through_rays));
+      std::max<size_t>(1, source.size() / static_cast<size_t>(options_->see_through_rays));
   size_t rays = 0;
   size_t crossed = 0;
   size_t index = 0;
@@ -1816,13 +1852,13 @@ void ScanRegistrar::Impl::Evict(const Eigen::Vector3d& latest) {
       keep_near.push_back(session.anchor.pose.translation);
     }
   }
-  local_map_.EvictFarFrom(keep_near, options_.local_map_keep_radius_m);
+  local_map_.EvictFarFrom(keep_near, options_->local_map_keep_radius_m);
 }
 
 // Fitness, the same for every method: the nearest map point of each registration point.
 bool ScanRegistrar::Impl::Fitness(const internal::PclCloud& source, const Eigen::Matrix4f& pose,
                                   double* inlier_ratio, double* rmse_m) const {
-  const float max_sq = static_cast<float>(options_.fitness_inlier_m * options_.fitness_inlier_m);
+  const float max_sq = static_cast<float>(options_->fitness_inlier_m * options_->fitness_inlier_m);
   size_t index = 0;
   float distance_sq = 0.0f;
   size_t inliers = 0;
@@ -1844,23 +1880,23 @@ bool ScanRegistrar::Impl::AlignFrom(const internal::PclCloud::Ptr& source,
                                     double* inlier_ratio) {
   if (!matchers_have_target_) SetMatcherTargets();
   Eigen::Matrix4f from = start;
-  if (coarse_ != nullptr) {
-    const internal::MatchResult coarse = coarse_->Align(source, from);
+  if (profile_->coarse != nullptr) {
+    const internal::MatchResult coarse = profile_->coarse->Align(source, from);
     if (coarse.converged) from = coarse.transform;
   }
-  internal::MatchResult match = matcher_->Align(source, from);
-  if (match.converged && refiner_ != nullptr) {
-    const internal::MatchResult fine = refiner_->Align(source, match.transform);
+  internal::MatchResult match = profile_->matcher->Align(source, from);
+  if (match.converged && profile_->refiner != nullptr) {
+    const internal::MatchResult fine = profile_->refiner->Align(source, match.transform);
     if (fine.converged) match.transform = fine.transform;
   }
-  if (alternative_ != nullptr) SecondHypothesis(source, start, &match);
+  if (profile_->alternative != nullptr) SecondHypothesis(source, start, &match);
   if (!match.converged) return false;
   *out = match.transform;
   double ratio = 0.0;
   double rmse = 0.0;
   if (!Fitness(*source, match.transform, &ratio, &rmse)) return false;
   if (inlier_ratio != nullptr) *inlier_ratio = ratio;
-  return ratio >= options_.min_inlier_ratio && rmse <= options_.max_fitness_rmse_m;
+  return ratio >= options_->min_inlier_ratio && rmse <= options_->max_fitness_rmse_m;
 }
 
 namespace {
@@ -1915,7 +1951,7 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
     return false;
   }
   const std::vector<Eigen::Matrix4f> starts =
-      VerifyStarts(guess, answer, gate_rad, options_.verify_starts);
+      VerifyStarts(guess, answer, gate_rad, options_->verify_starts);
   int agreed = 0;
   int disagreed = 0;
   double farthest_m = 0.0;
@@ -1934,10 +1970,10 @@ bool ScanRegistrar::Impl::OneBasin(const Eigen::Matrix4f& guess, const Eigen::Ma
     double dt = 0.0;
     double da = 0.0;
     Apart(found, answer, &dt, &da);
-    if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) {
+    if (dt <= options_->verify_agree_m && da <= options_->verify_agree_rad) {
       ++agreed;
-    } else if (dt <= kDistinctBasins * options_.verify_agree_m &&
-               da <= kDistinctBasins * options_.verify_agree_rad) {
+    } else if (dt <= kDistinctBasins * options_->verify_agree_m &&
+               da <= kDistinctBasins * options_->verify_agree_rad) {
       continue;  // the same basin, a start that stopped short: neither for nor against
     } else if (ratio < kCompetingInlierShare * answer_ratio) {
       ++weaker;
@@ -1965,7 +2001,7 @@ std::optional<Eigen::Matrix4f> ScanRegistrar::Impl::MajorityOf(
       double dt = 0.0;
       double da = 0.0;
       Apart(candidate, other, &dt, &da);
-      if (dt <= options_.verify_agree_m && da <= options_.verify_agree_rad) ++votes;
+      if (dt <= options_->verify_agree_m && da <= options_->verify_agree_rad) ++votes;
     }
     if (2 * votes > static_cast<int>(starts)) return candidate;
   }
@@ -2015,7 +2051,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   result.pose = result.guess;
   const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
                     YawOf(result.guess.rotation));
-  const int min_points = options_.planar_laser.min_points;
+  const int min_points = options_->planar_laser.min_points;
   if (s.returns.size() < static_cast<size_t>(min_points)) {
     return FinishLaserScan(
         &s, UnregisteredReason::kTooFewPoints,
@@ -2076,7 +2112,7 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
   result.fitness_rmse_m = match.rmse_m;
   result.correction_m = (match.pose.head<2>() - guess.head<2>()).norm();
   result.correction_rad = std::abs(std::remainder(match.pose.z() - guess.z(), 2.0 * M_PI));
-  const PlanarLaserOptions& o = options_.planar_laser;
+  const PlanarLaserOptions& o = options_->planar_laser;
   const std::string figures = absl::StrFormat(
       "planar laser: %d iterations, %d pairs, inliers %.3f, rmse %.4f m, correction %.4f m / "
       "%.4f rad",
@@ -2095,18 +2131,39 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
 }
 
 absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
-    const ScanRegistrarOptions& options) {
+    const ScanRegistrarOptions& options, const std::vector<ScanRegistrarOptions>& others) {
   if (absl::Status status = ValidateOptions(options); !status.ok()) return status;
-  return std::unique_ptr<ScanRegistrar>(new ScanRegistrar(std::make_unique<Impl>(options)));
+  std::vector<ScanRegistrarOptions> profiles = {options};
+  for (const ScanRegistrarOptions& other : others) {
+    ScanRegistrarOptions p = other;
+    p.submap_leaf_m = options.submap_leaf_m;
+    p.local_map_keep_radius_m = options.local_map_keep_radius_m;
+    p.planar_laser = options.planar_laser;
+    p.localiser = options.localiser;
+    p.threads = options.threads;
+    if (absl::Status status = ValidateOptions(p); !status.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("sensor profile ", profiles.size(), ": ", status.message()));
+    }
+    profiles.push_back(std::move(p));
+  }
+  return std::unique_ptr<ScanRegistrar>(new ScanRegistrar(std::make_unique<Impl>(profiles)));
 }
 
 ScanRegistrar::ScanRegistrar(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 ScanRegistrar::~ScanRegistrar() = default;
 
+absl::Status ScanRegistrar::CheckProfile(const ScanContext& context) const {
+  if (context.profile >= 0 && context.profile < impl_->profiles()) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(
+      "sensor profile ", context.profile, " out of range: the registrar has ", impl_->profiles()));
+}
+
 absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
                                                   const core::Pose& odometry,
                                                   const core::Pose& extrinsic,
                                                   const ScanContext& context) {
+  if (absl::Status status = CheckProfile(context); !status.ok()) return status;
   return WithLocalisedDetail(impl_->AddScan(scan, odometry, extrinsic, context));
 }
 
@@ -2114,6 +2171,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCl
                                                              const core::Pose& odometry,
                                                              const core::Pose& extrinsic,
                                                              const ScanContext& context) {
+  if (absl::Status status = CheckProfile(context); !status.ok()) return status;
   return WithLocalisedDetail(impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context));
 }
 
@@ -2148,7 +2206,10 @@ std::vector<ScanRegistrar::Relocalised> ScanRegistrar::RelocaliseHeldSessions() 
 
 bool ScanRegistrar::relocalising() const { return impl_->relocalising(); }
 
-const ScanRegistrarOptions& ScanRegistrar::options() const { return impl_->options(); }
+const ScanRegistrarOptions& ScanRegistrar::options(int profile) const {
+  return impl_->options(profile);
+}
+int ScanRegistrar::profiles() const { return impl_->profiles(); }
 int64_t ScanRegistrar::scans_added() const { return impl_->scans_added(); }
 size_t ScanRegistrar::local_map_voxels() const { return impl_->local_map_voxels(); }
 

@@ -120,19 +120,29 @@ struct ScanContext {
   // its odometry. In an empty map the session's frame becomes the map frame. Fixed by the
   // session's first scan.
   bool own_frame = false;
+  // The sensor profile the scan is registered with: 0 the options given to Create, k its
+  // others[k − 1] (a map shared by robots with different sensors).
+  int profile = 0;
 };
 
 class ScanRegistrar {
  public:
-  // INVALID_ARGUMENT when the options do not validate.
-  static absl::StatusOr<std::unique_ptr<ScanRegistrar>> Create(const ScanRegistrarOptions& options);
+  // `options`: the map's; `others`: the options of further sensors sharing the map (a stop-and-
+  // scan LMS200 beside SR4000 + laser robots), for scans whose ScanContext::profile names them.
+  // A scan is preprocessed, guessed, matched and accepted by its profile's options; what the map
+  // keeps for every sensor alike — the local map (submap_leaf_m, local_map_keep_radius_m), the
+  // laser map (planar_laser), the held sessions' footprint (localiser) and threads — follows
+  // `options` (the others' values of those fields are replaced). INVALID_ARGUMENT when any of them
+  // does not validate (naming which).
+  static absl::StatusOr<std::unique_ptr<ScanRegistrar>> Create(
+      const ScanRegistrarOptions& options, const std::vector<ScanRegistrarOptions>& others = {});
   ~ScanRegistrar();
   ScanRegistrar(const ScanRegistrar&) = delete;
   ScanRegistrar& operator=(const ScanRegistrar&) = delete;
 
   // Registers one scan (`scan` in the sensor frame, `odometry` map ← base, `extrinsic`
-  // base ← sensor). INVALID_ARGUMENT only for a non-finite pose; a scan that cannot be registered
-  // is an OK result with status kUnregistered.
+  // base ← sensor). INVALID_ARGUMENT only for a non-finite pose or an unknown context.profile;
+  // a scan that cannot be registered is an OK result with status kUnregistered.
   absl::StatusOr<ScanResult> AddScan(const core::PointCloud& scan, const core::Pose& odometry,
                                      const core::Pose& extrinsic,
                                      const ScanContext& context = ScanContext());
@@ -183,7 +193,9 @@ class ScanRegistrar {
   // A replay of RelocaliseHeldSessions is under way (more calls continue it).
   bool relocalising() const;
 
-  const ScanRegistrarOptions& options() const;
+  // The options of sensor profile `profile` (0: Create's `options`); profile < profiles().
+  const ScanRegistrarOptions& options(int profile = 0) const;
+  int profiles() const;
   int64_t scans_added() const;
   size_t local_map_voxels() const;
   size_t laser_map_points() const;
@@ -193,6 +205,8 @@ class ScanRegistrar {
   explicit ScanRegistrar(std::unique_ptr<Impl> impl);
   // Prefixes the detail of a scan that localised its session with what the localisation found.
   absl::StatusOr<ScanResult> WithLocalisedDetail(absl::StatusOr<ScanResult> result);
+  // INVALID_ARGUMENT unless context.profile names one of the registrar's sensor profiles.
+  absl::Status CheckProfile(const ScanContext& context) const;
   std::unique_ptr<Impl> impl_;
 };
 

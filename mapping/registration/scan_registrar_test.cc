@@ -7,6 +7,7 @@
 
 #include "gtest/gtest.h"
 #include "mapping/geometry/ate.h"
+#include "mapping/registration/preprocess.h"
 #include "mapping/testing/synthetic_room.h"
 
 namespace hybridmap::mapping {
@@ -176,6 +177,54 @@ TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
   EXPECT_LT((ra3->guess.translation - expected.translation).norm(), 1e-6);
   EXPECT_FALSE(ra3->joined);
   EXPECT_EQ(ra3->status, ScanStatus::kRegistered) << ra3->detail;
+}
+
+// A map shared by robots with different sensors: each scan is preprocessed and registered with
+// its own sensor's options (ScanContext::profile), while the map-wide fields follow the map's.
+TEST(SensorProfilesTest, EachScanUsesItsSensorsOptions) {
+  ScanRegistrarOptions camera = Sr4000Options();
+  camera.submap_leaf_m = 0.05;  // map-wide: replaced by the map's
+  absl::StatusOr<std::unique_ptr<ScanRegistrar>> created =
+      ScanRegistrar::Create(Lms200Options(), {camera});
+  ASSERT_TRUE(created.ok()) << created.status();
+  ScanRegistrar& registrar = **created;
+  ASSERT_EQ(registrar.profiles(), 2);
+  EXPECT_EQ(registrar.options(1).submap_leaf_m, Lms200Options().submap_leaf_m);
+  EXPECT_EQ(registrar.options(1).preprocess.max_range_m, camera.preprocess.max_range_m);
+
+  const testing::Room room = MakeLabRoom();
+  const testing::SensorModel model = testing::Lms200Stop();
+  const core::Pose first = PlanarPose(3.0, 2.5, 0.2);
+  const core::PointCloud first_scan = ScanRoom(room, first * Extrinsic(), model, 1);
+  const absl::StatusOr<ScanResult> r0 =
+      registrar.AddScan(first_scan, first, Extrinsic(), {"a", false, false, 0});
+  ASSERT_TRUE(r0.ok() && r0->defined_map);
+  EXPECT_EQ(r0->preprocessed_points, Preprocess(first_scan, Lms200Options().preprocess).size());
+
+  // Robot b's scans go through the camera's profile: its 10 m range, its acceptance.
+  const core::Pose b = PlanarPose(3.6, 2.8, 0.35);
+  const core::PointCloud b_scan = ScanRoom(room, b * Extrinsic(), model, 2);
+  const size_t within_camera_range = Preprocess(b_scan, camera.preprocess).size();
+  ASSERT_LT(within_camera_range, Preprocess(b_scan, Lms200Options().preprocess).size());
+  const absl::StatusOr<ScanResult> rb = registrar.AddScan(
+      b_scan, Perturb(b, {0.03, -0.02, 0.0}, 0.5 * kDeg, 0.0), Extrinsic(), {"b", false, false, 1});
+  ASSERT_TRUE(rb.ok()) << rb.status();
+  EXPECT_EQ(rb->preprocessed_points, within_camera_range);
+  ASSERT_EQ(rb->status, ScanStatus::kRegistered) << rb->detail;
+  EXPECT_LT((rb->pose.translation - b.translation).norm(), 0.01) << rb->detail;
+
+  for (const int bad : {-1, 2}) {
+    const absl::StatusOr<ScanResult> r =
+        registrar.AddScan(b_scan, b, Extrinsic(), {"b", false, false, bad});
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << bad;
+  }
+  ScanRegistrarOptions invalid = Sr4000Options();
+  invalid.max_correction_m = -1.0;
+  const absl::StatusOr<std::unique_ptr<ScanRegistrar>> refused =
+      ScanRegistrar::Create(Lms200Options(), {invalid});
+  ASSERT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(refused.status().message().find("sensor profile 1"), std::string::npos)
+      << refused.status();
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, ScanRegistrarTest,
