@@ -5,6 +5,7 @@ add_library(hybridmap_client STATIC
   client.cc
   connection.cc
   hybrid_layers.cc
+  object_history.cc
   proto_conversion.cc
   region_replica.cc
   region_replica_store.cc
@@ -18,7 +19,7 @@ hybridmap_set_warnings(hybridmap_client)
 
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME client_test
-    SOURCES backoff_test.cc region_replica_fake_test.cc region_replica_test.cc scan_message_test.cc
+    SOURCES backoff_test.cc object_history_test.cc region_replica_fake_test.cc region_replica_test.cc scan_message_test.cc
             scan_uploader_test.cc
     LIBS hybridmap_client PkgConfig::GRPCPP)
 endif()

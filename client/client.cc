@@ -326,6 +326,26 @@ absl::StatusOr<std::vector<ModelInfo>> Client::ListModels(const std::string& map
   return out;
 }
 
+absl::StatusOr<ModelMesh> Client::GetModel(const std::string& map_id, const std::string& model_id) {
+  grpc::ClientContext context;
+  SetDeadline(context, options_.deadline);
+  v1::GetModelRequest request;
+  request.set_map_id(map_id);
+  request.set_model_id(model_id);
+  v1::Model response;
+  if (grpc::Status s = stubs_->query->GetModel(&context, request, &response); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  ModelMesh out;
+  out.model_id = response.model_id();
+  out.class_name = response.class_name();
+  out.mesh_format = response.mesh_format();
+  out.mesh = std::move(*response.mutable_mesh());
+  out.size_m = {response.size().x(), response.size().y(), response.size().z()};
+  out.uploaded = response.uploaded();
+  return out;
+}
+
 absl::StatusOr<MapInfo> Client::GetMapInfo(const std::string& map_id) {
   grpc::ClientContext context;
   SetDeadline(context, options_.deadline);

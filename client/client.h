@@ -147,6 +147,16 @@ struct ModelInfo {
   uint64_t mesh_bytes = 0;
 };
 
+// A model of a map's library with its mesh file (query.proto Model).
+struct ModelMesh {
+  std::string model_id;
+  std::string class_name;
+  std::string mesh_format;  // "ply"
+  std::string mesh;         // the mesh file: the library's PLY, or an upload as uploaded
+  Eigen::Vector3d size_m = Eigen::Vector3d::Zero();  // model-frame extent (w, d, h)
+  bool uploaded = false;
+};
+
 // What produced a scan (types.proto SensorKind). kLidar2dPlanar: a fixed horizontal 2D scanner
 // beside the 3D sensor, the robot's pose source (registered in the plane; no map points).
 enum class SensorKind {
@@ -452,6 +462,8 @@ class Client {
                                         bool replace);
   // Built-in and uploaded models of the map, by id.
   absl::StatusOr<std::vector<ModelInfo>> ListModels(const std::string& map_id);
+  // One model of the map's library with its mesh (query.proto GetModel for the codes).
+  absl::StatusOr<ModelMesh> GetModel(const std::string& map_id, const std::string& model_id);
   // Last durable seq of a session (exists == false when nothing is stored yet).
   absl::StatusOr<SessionState> GetSessionState(const std::string& map_id,
                                                const std::string& session_id);

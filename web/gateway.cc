@@ -13,6 +13,7 @@
 #include "absl/strings/str_split.h"
 #include "client/client.h"
 #include "client/hybrid_layers.h"
+#include "client/object_history.h"
 #include "web/json.h"
 
 // After Eigen (client.h): httplib includes <resolv.h>, whose `_res` macro breaks Eigen's headers.
@@ -126,6 +127,9 @@ struct Gateway::Impl {
   absl::Status Tiles(const httplib::Request& req, httplib::Response& res);
   absl::Status TileBytes(const httplib::Request& req, httplib::Response& res);
   absl::Status Hybrid(const httplib::Request& req, httplib::Response& res, bool objects_only);
+  absl::Status ObjectHistory(const httplib::Request& req, httplib::Response& res);
+  absl::Status Models(const httplib::Request& req, httplib::Response& res);
+  absl::Status ModelMesh(const httplib::Request& req, httplib::Response& res);
   absl::Status Trajectory(const httplib::Request& req, httplib::Response& res);
   absl::Status Grid(const httplib::Request& req, httplib::Response& res);
   absl::Status Diff(const httplib::Request& req, httplib::Response& res);
@@ -161,6 +165,9 @@ void Gateway::Impl::Routes() {
       };
   route("/tiles", &Impl::Tiles);
   route("/tile", &Impl::TileBytes);
+  route("/objects/history", &Impl::ObjectHistory);
+  route("/models", &Impl::Models);
+  route(R"(/models/([A-Za-z0-9_.\-]{1,64})/mesh)", &Impl::ModelMesh);
   route("/trajectory", &Impl::Trajectory);
   route("/grid", &Impl::Grid);
   route("/diff", &Impl::Diff);
@@ -244,6 +251,36 @@ absl::Status Gateway::Impl::Hybrid(const httplib::Request& req, httplib::Respons
     body["meshes"] = MeshesJson(fetched->map.meshes);
   }
   SendJson(body, res);
+  return absl::OkStatus();
+}
+
+absl::Status Gateway::Impl::ObjectHistory(const httplib::Request& req, httplib::Response& res) {
+  absl::StatusOr<int64_t> version = Params(req).Int("version", 0);
+  if (!version.ok()) return version.status();
+  absl::StatusOr<client::ObjectHistory> history =
+      client::FetchObjectHistory(client, req.matches[1], *version);
+  if (!history.ok()) return history.status();
+  json body = ObjectHistoryJson(*history);
+  body["map_id"] = std::string(req.matches[1]);
+  SendJson(body, res);
+  return absl::OkStatus();
+}
+
+absl::Status Gateway::Impl::Models(const httplib::Request& req, httplib::Response& res) {
+  absl::StatusOr<std::vector<client::ModelInfo>> models = client.ListModels(req.matches[1]);
+  if (!models.ok()) return models.status();
+  SendJson(json{{"map_id", std::string(req.matches[1])}, {"models", ModelsJson(*models)}}, res);
+  return absl::OkStatus();
+}
+
+absl::Status Gateway::Impl::ModelMesh(const httplib::Request& req, httplib::Response& res) {
+  absl::StatusOr<client::ModelMesh> model = client.GetModel(req.matches[1], req.matches[2]);
+  if (!model.ok()) return model.status();
+  res.set_header("X-Hybridmap-Class", model->class_name);
+  res.set_header("X-Hybridmap-Mesh-Format", model->mesh_format);
+  res.set_header("X-Hybridmap-Uploaded", model->uploaded ? "true" : "false");
+  res.set_header("Cache-Control", "no-store");  // an uploaded model may be replaced
+  res.set_content(model->mesh, "application/octet-stream");
   return absl::OkStatus();
 }
 

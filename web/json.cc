@@ -205,4 +205,29 @@ json EventJson(const client::MapEvent& event) {
           {"changed", changed}};
 }
 
+json ModelsJson(const std::vector<client::ModelInfo>& models) {
+  json out = json::array();
+  for (const client::ModelInfo& m : models) {
+    out.push_back({{"model_id", m.model_id},
+                   {"class", m.class_name},
+                   {"size", {m.size_m.x(), m.size_m.y(), m.size_m.z()}},
+                   {"vertices", m.vertices},
+                   {"triangles", m.triangles},
+                   {"uploaded", m.uploaded},
+                   {"mesh_bytes", m.mesh_bytes}});
+  }
+  return out;
+}
+
+json ObjectHistoryJson(const client::ObjectHistory& history) {
+  json objects = json::array();
+  for (const auto& [id, v] : history.objects) {
+    objects.push_back(
+        {{"id", id}, {"first_version", v.first_version}, {"changed_in", v.changed_in}});
+  }
+  return {{"version", history.version},
+          {"since_version", history.since_version},
+          {"objects", std::move(objects)}};
+}
+
 }  // namespace hybridmap::web

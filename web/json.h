@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "client/client.h"
+#include "client/object_history.h"
 #include "core/hybrid_map.h"
 #include "core/pose.h"
 #include "core/tile_key.h"
@@ -27,6 +28,10 @@ nlohmann::json TrajectoryJson(const client::Trajectory& trajectory);
 nlohmann::json GridJson(const client::OccupancyGrid& grid);
 nlohmann::json DiffJson(const client::MapDiff& diff);
 nlohmann::json EventJson(const client::MapEvent& event);
+// [{model_id, class, size, vertices, triangles, uploaded, mesh_bytes}]
+nlohmann::json ModelsJson(const std::vector<client::ModelInfo>& models);
+// {version, since_version, objects: [{id, first_version, changed_in}]}, objects by id.
+nlohmann::json ObjectHistoryJson(const client::ObjectHistory& history);
 
 }  // namespace hybridmap::web
 
