@@ -87,10 +87,10 @@ if(EXISTS "${HYBRIDMAP_NODE_MODULES}/three/package.json")
   set(web_modules "${HYBRIDMAP_INSTALL_DATADIR}/web/node_modules")
   install(FILES "${HYBRIDMAP_NODE_MODULES}/three/package.json"
           "${HYBRIDMAP_NODE_MODULES}/three/LICENSE" DESTINATION ${web_modules}/three)
-  install(FILES "${HYBRIDMAP_NODE_MODULES}/three/build/three.module.js"
-          "${HYBRIDMAP_NODE_MODULES}/three/build/three.core.js"
-          DESTINATION ${web_modules}/three/build OPTIONAL)
-  foreach(addon controls/OrbitControls.js renderers/CSS2DRenderer.js)
+  # The page loads the minified module (0.69 MB against 1.31 MB: the first view's bytes).
+  install(FILES "${HYBRIDMAP_NODE_MODULES}/three/build/three.module.min.js"
+          DESTINATION ${web_modules}/three/build)
+  foreach(addon controls/OrbitControls.js renderers/CSS2DRenderer.js loaders/PLYLoader.js)
     get_filename_component(addon_dir "${addon}" DIRECTORY)
     install(FILES "${HYBRIDMAP_NODE_MODULES}/three/examples/jsm/${addon}"
             DESTINATION ${web_modules}/three/examples/jsm/${addon_dir})

@@ -62,6 +62,9 @@ try {
       const sum = (filter) => resources.filter(filter).reduce((n, e) => n + e.encodedBodySize, 0);
       return {
         version: s.version, points: s.pointsDrawn, tiles: s.tilesDrawn, objects: s.objectsDrawn,
+        lod0_cells: s.tiles.filter((t) => t.startsWith('0/')).map((t) => t.split('/').slice(1, 4).join('/')),
+        target: window.hybridmapViewer.controls.target.toArray().map((x) => Number(x.toFixed(2))),
+        model_bytes: sum((e) => e.name.includes('/models/')),
         tile_bytes: s.bytesLoaded, api_bytes: sum((e) => e.name.includes('/api/')),
         all_bytes: sum(() => true) + new TextEncoder().encode(document.documentElement.outerHTML).length,
       };

@@ -78,7 +78,7 @@ echo "ok   the installed hybridmapd recognises $with_default objects with no --m
 PIDS+=($!)
 wait_port web.port "hybridmap web"
 WEB="http://127.0.0.1:$(cat web.port)"
-for path in / /viewer.js /vendor/three/build/three.module.js /vendor/draco3d/draco_decoder.wasm; do
+for path in / /viewer.js /vendor/three/build/three.module.min.js /vendor/draco3d/draco_decoder.wasm; do
   code=$(curl -s -o /dev/null -w '%{http_code}' "$WEB$path")
   [[ $code == 200 ]] || fail "the installed web gateway answers $path with $code"
 done

@@ -28,12 +28,13 @@ export function parseArgs(argv) {
 
 export const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
-export async function until(what, predicate, timeoutMs) {
+// Polls `predicate` every `everyMs` until it holds (its value) or `timeoutMs` passes (throws).
+export async function until(what, predicate, timeoutMs, everyMs = 50) {
   const end = Date.now() + timeoutMs;
   while (Date.now() < end) {
     const value = await predicate();
     if (value) return value;
-    await sleep(50);
+    await sleep(everyMs);
   }
   throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}`);
 }

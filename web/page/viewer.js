@@ -7,6 +7,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { CSS2DRenderer, CSS2DObject } from 'three/addons/renderers/CSS2DRenderer.js';
+import { PLYLoader } from 'three/addons/loaders/PLYLoader.js';
 
 // Tiles whose centre is within this of the orbit target (in x, y) are drawn at LOD 0, the others
 // at LOD 1 (docs/web.md, "Level of detail").
@@ -20,10 +21,11 @@ const CHANGED = 0xff00cc;
 
 const $ = (id) => document.getElementById(id);
 const state = {
-  mapId: null, info: null, versions: [], version: 0, live: true, ready: false, loads: 0,
+  mapId: null, info: null, loadMs: 0, renderMs: 0, shownAt: 0, versions: [], version: 0, live: true, ready: false, loads: 0,
   floorZ: 0, ceilingZ: Infinity, lodTarget: new THREE.Vector3(), bytesLoaded: 0, pointsDrawn: 0, objectsDrawn: 0, structureDrawn: 0, meshesDrawn: 0,
   trajectoryPoses: 0, changedTiles: 0, changedObjects: 0, frames: 0, errors: [], events: 0,
-  streamErrors: 0, streamOpens: 0,
+  streamErrors: 0, streamOpens: 0, objectsAsModels: 0, modelsLoaded: 0, gridLoads: 0, grid: null,
+  selected: null,
 };
 // Points above the lowest ceiling (less this) are hidden while "hide ceilings" is on: seen from
 // above they would cover the map.
@@ -31,6 +33,8 @@ const CEILING_CLEARANCE_M = 0.08;
 const ceilingClip = new THREE.Plane(new THREE.Vector3(0, 0, -1), Infinity);
 const cache = new Map();   // "lod/ix/iy/iz/hash" -> THREE.Points (kept across versions)
 const drawn = new Map();   // "ix/iy/iz" -> cache key drawn now
+const models = new Map();  // model id -> Promise of its BufferGeometry (null: drawn as its box)
+const histories = new Map();  // version -> Promise of /objects/history at it
 let draco = null;
 
 async function api(path) {
@@ -84,13 +88,24 @@ window.addEventListener('resize', () => {
   camera.updateProjectionMatrix();
   renderer.setSize(window.innerWidth, window.innerHeight);
   labels.setSize(window.innerWidth, window.innerHeight);
+  requestRender();
 });
+
+// Frames are drawn on demand: when the camera moved (controls.update() dispatches 'change') or
+// something drawn changed (requestRender). A still view costs no CPU, which software WebGL would
+// otherwise spend at the display's rate.
+let renderWanted = true;
+function requestRender() { renderWanted = true; }
 
 function animate() {
   requestAnimationFrame(animate);
   controls.update();
+  if (!renderWanted) return;
+  renderWanted = false;
+  const started = performance.now();
   renderer.render(scene, camera);
   labels.render(scene, camera);
+  state.renderMs = Math.round(performance.now() - started);  // submitting, not the GPU's work
   state.frames++;
 }
 
@@ -171,9 +186,14 @@ function chooseTiles(lod0, lod1, edge) {
   return cells;
 }
 
-async function drawPoints(version) {
+// The points tiles listed at `version`, LOD 0 and 1.
+function tileLists(version) {
   const q = `/api/maps/${state.mapId}/tiles?layer=points&version=${version}`;
-  const [lod0, lod1] = await Promise.all([api(`${q}&lod=0`), api(`${q}&lod=1`)]);
+  return Promise.all([api(`${q}&lod=0`), api(`${q}&lod=1`)]);
+}
+
+async function drawPoints(version, lists) {
+  const [lod0, lod1] = lists ?? await tileLists(version);
   const cells = chooseTiles(lod0, lod1, lod0.tile_edge_m);
   state.lodTarget = controls.target.clone();
   const ids = new Map();
@@ -208,22 +228,51 @@ function planeMesh(plane) {
   }));
 }
 
-function objectMesh(o, changed) {
-  const size = o.size;
-  const box = new THREE.Mesh(new THREE.BoxGeometry(size[0], size[1], size[2]),
-    new THREE.MeshLambertMaterial({ color: changed ? CHANGED : 0xd72828, transparent: true, opacity: 0.55 }));
-  box.position.set((o.bbox_min[0] + o.bbox_max[0]) / 2, (o.bbox_min[1] + o.bbox_max[1]) / 2,
-                   (o.bbox_min[2] + o.bbox_max[2]) / 2);
-  box.rotation.z = o.pose.yaw;
-  box.add(new THREE.LineSegments(new THREE.EdgesGeometry(box.geometry), new THREE.LineBasicMaterial({ color: 0x600000 })));
+// The model's mesh (PLY from the map's library, model frame: origin at the bottom centre), once per
+// model id; null when the model cannot be read (the object is then drawn as its box).
+function modelGeometry(modelId) {
+  if (!models.has(modelId)) {
+    models.set(modelId, (async () => {
+      const response = await fetch(`/api/maps/${state.mapId}/models/${encodeURIComponent(modelId)}/mesh`);
+      if (!response.ok) return null;
+      const geometry = new PLYLoader().parse(await response.arrayBuffer());
+      geometry.computeVertexNormals();
+      state.modelsLoaded++;
+      return geometry;
+    })().catch(() => null));
+  }
+  return models.get(modelId);
+}
+
+const OBJECT_COLOUR = 0xd72828;
+
+// A recognised object: its library model's mesh at its pose (else its box), labelled with class
+// and confidence.
+function objectMesh(o, geometry, changed) {
+  const colour = changed ? CHANGED : OBJECT_COLOUR;
+  let body;
+  if (geometry) {
+    body = new THREE.Mesh(geometry, new THREE.MeshLambertMaterial({ color: colour, flatShading: true }));
+    body.position.set(o.pose.x, o.pose.y, o.pose.z);
+    body.quaternion.set(o.pose.qx, o.pose.qy, o.pose.qz, o.pose.qw);
+    body.userData = { cached: true };  // the geometry is shared by the model's objects
+  } else {
+    body = new THREE.Mesh(new THREE.BoxGeometry(o.size[0], o.size[1], o.size[2]),
+      new THREE.MeshLambertMaterial({ color: colour, transparent: true, opacity: 0.55 }));
+    body.position.set((o.bbox_min[0] + o.bbox_max[0]) / 2, (o.bbox_min[1] + o.bbox_max[1]) / 2,
+                      (o.bbox_min[2] + o.bbox_max[2]) / 2);
+    body.rotation.z = o.pose.yaw;
+  }
   const label = document.createElement('div');
   label.className = changed ? 'label changed' : 'label';
   label.textContent = `${o.class} ${Math.round(o.confidence * 100)}%`;
   const tag = new CSS2DObject(label);
-  tag.position.set(0, 0, size[2] / 2 + 0.15);
-  box.add(tag);
-  box.userData = { object: o };
-  return box;
+  // Above the object's top: the label's offset is in the body's frame (z up in both).
+  tag.position.set(0, 0, geometry ? o.size[2] + 0.15 : o.size[2] / 2 + 0.15);
+  body.add(tag);
+  body.userData.object = o;
+  body.userData.model = Boolean(geometry);
+  return body;
 }
 
 function meshObject(m) {
@@ -234,7 +283,7 @@ function meshObject(m) {
   return new THREE.Mesh(geometry, new THREE.MeshLambertMaterial({ color: 0x3ca050, side: THREE.DoubleSide }));
 }
 
-function drawHybrid(hybrid, changedObjects) {
+function drawHybrid(hybrid, changedObjects, geometries) {
   for (const name of ['structure', 'objects', 'meshes']) clear(groups[name]);
   const floors = hybrid.structure.filter((p) => p.kind === 'floor').sort((a, b) => b.inliers - a.inliers);
   if (floors.length > 0) {
@@ -251,7 +300,11 @@ function drawHybrid(hybrid, changedObjects) {
     if (plane.kind === 'ceiling') mesh.userData.ceiling = true;
     groups.structure.add(mesh);
   }
-  for (const o of hybrid.objects) groups.objects.add(objectMesh(o, changedObjects.has(o.id)));
+  state.objectsAsModels = 0;
+  hybrid.objects.forEach((o, i) => {
+    groups.objects.add(objectMesh(o, geometries[i], changedObjects.has(o.id)));
+    if (geometries[i]) state.objectsAsModels++;
+  });
   for (const m of hybrid.meshes) groups.meshes.add(meshObject(m));
   state.structureDrawn = hybrid.structure.length;
   state.objectsDrawn = hybrid.objects.length;
@@ -262,6 +315,7 @@ function clipCeilings() {
   const hide = $('hide-ceilings').checked;
   ceilingClip.constant = hide ? state.ceilingZ - CEILING_CLEARANCE_M : Infinity;
   for (const mesh of groups.structure.children) if (mesh.userData.ceiling) mesh.visible = !hide;
+  requestRender();
 }
 
 function drawTrajectory(trajectory) {
@@ -283,6 +337,7 @@ function drawTrajectory(trajectory) {
 
 async function drawGrid(version) {
   clear(groups.grid);
+  state.grid = null;
   if (!$('layers').querySelector('[data-layer=grid]').checked) return;
   const z = state.floorZ;
   const grid = await api(`/api/maps/${state.mapId}/grid?resolution=0.1&version=${version}` +
@@ -299,6 +354,9 @@ async function drawGrid(version) {
   plane.position.set(grid.origin[0] + grid.width * grid.resolution_m / 2,
                      grid.origin[1] + grid.height * grid.resolution_m / 2, z + 0.02);
   groups.grid.add(plane);
+  requestRender();
+  state.grid = { version: grid.version, width: grid.width, height: grid.height, occupied: grid.occupied, free: grid.free };
+  state.gridLoads++;
 }
 
 // What version `version` changed against the kept version before it (the oldest kept: against
@@ -331,19 +389,28 @@ async function loadVersion(version) {
   if (loading) { queued = version; return loading; }
   loading = (async () => {
     try {
-      const hybrid = await api(`/api/maps/${state.mapId}/hybrid?version=${version}`);
+      const started = performance.now();
+      // 0: the newest version the page knows of (refreshVersions), so that every request below
+      // names the same version and they can run at once.
+      const wanted = version || state.info?.version || 0;
+      const [hybrid, changes, trajectory, lists] = await Promise.all([
+        api(`/api/maps/${state.mapId}/hybrid?version=${wanted}`), versionChanges(wanted),
+        api(`/api/maps/${state.mapId}/trajectory?version=${wanted}`), tileLists(wanted)]);
       const resolved = hybrid.version;
-      const changes = await versionChanges(resolved);
-      drawHybrid(hybrid, changes.objects);
-      const lod0 = await drawPoints(resolved);
-      if (state.loads === 0) frameCamera();
-      drawChanges(changes, lod0.tile_edge_m);
-      drawTrajectory(await api(`/api/maps/${state.mapId}/trajectory?version=${resolved}`));
+      const geometries = await Promise.all(hybrid.objects.map((o) => modelGeometry(o.model_id)));
+      drawHybrid(hybrid, changes.objects, geometries);  // the floor first: points are coloured above it
+      if (state.loads === 0) await frameCamera(lists[1], resolved);  // before LOD is chosen round it
+      await drawPoints(resolved, lists);
+      drawChanges(changes, lists[0].tile_edge_m);
+      drawTrajectory(trajectory);
       await drawGrid(resolved);
+      state.loadMs = Math.round(performance.now() - started);
       state.version = resolved;
+      state.shownAt = Date.now();  // when this version was drawn (wall clock, for the tests)
       state.loads++;
       state.ready = true;
       showStatus();
+      requestRender();
     } catch (e) {
       state.errors.push(String(e));
       $('status').textContent = `error: ${e.message}`;
@@ -363,6 +430,7 @@ async function refinePoints() {
       await drawPoints(state.version);
       state.loads++;  // draws done (the browser test waits on it)
       showStatus();
+      requestRender();
     } catch (e) {
       state.errors.push(String(e));
       $('status').textContent = `error: ${e.message}`;
@@ -404,9 +472,15 @@ function followLive() {
   events.addEventListener('open', () => { state.streamOpens++; });
 }
 
-// Frames what is drawn, seen from the south-west and above, the target on the floor.
-function frameCamera() {
-  const box = new THREE.Box3().setFromObject(groups.points);
+// Frames the map's points (its LOD 1 tiles, kept for drawing), seen from the south-west and
+// above, the target on the floor.
+async function frameCamera(lod1, version) {
+  const box = new THREE.Box3();
+  for (const id of await Promise.all(lod1.tiles.map((t) => loadTile(t, version)))) {
+    const geometry = cache.get(id).geometry;
+    geometry.computeBoundingBox();
+    box.union(geometry.boundingBox);
+  }
   if (box.isEmpty()) return;
   const centre = new THREE.Vector3((box.min.x + box.max.x) / 2, (box.min.y + box.max.y) / 2, state.floorZ);
   const span = Math.max(box.max.x - box.min.x, box.max.y - box.min.y, 4);
@@ -428,12 +502,14 @@ function wireControls() {
   $('hide-ceilings').addEventListener('change', clipCeilings);
   // Level of detail follows the orbit target: when it has moved, the tiles are chosen again (the
   // ones already decoded are reused).
+  controls.addEventListener('change', requestRender);
   controls.addEventListener('end', () => {
     if (controls.target.distanceTo(state.lodTarget) > REFINE_MOVE_M) refinePoints();
   });
   for (const box of $('layers').querySelectorAll('input[data-layer]')) {
     box.addEventListener('change', () => {
       groups[box.dataset.layer].visible = box.checked;
+      requestRender();
       if (box.dataset.layer === 'grid') drawGrid(state.version);
     });
   }
@@ -442,12 +518,39 @@ function wireControls() {
     const at = new THREE.Vector2((event.clientX / window.innerWidth) * 2 - 1, -(event.clientY / window.innerHeight) * 2 + 1);
     ray.setFromCamera(at, camera);
     const hit = ray.intersectObjects(groups.objects.children, false)[0];
-    if (!hit) return;
-    const o = hit.object.userData.object;
-    $('info').textContent = `${o.id}: ${o.class} (model ${o.model_id})\nat ${o.pose.x.toFixed(2)}, ` +
-      `${o.pose.y.toFixed(2)}, ${o.pose.z.toFixed(2)} m, yaw ${(o.pose.yaw * 180 / Math.PI).toFixed(1)}°\n` +
-      `confidence ${o.confidence.toFixed(2)}, fit ${(o.fitness_rmse_m * 100).toFixed(1)} cm, version ${state.version}`;
+    if (hit) showObject(hit.object.userData.object, hit.object.userData.model);
   });
+}
+
+// The versions an object was seen in (the gateway's /objects/history at the version drawn).
+function objectHistory(version) {
+  if (!histories.has(version)) {
+    const request = api(`/api/maps/${state.mapId}/objects/history?version=${version}`);
+    request.catch(() => histories.delete(version));
+    histories.set(version, request);
+  }
+  return histories.get(version);
+}
+
+async function showObject(o, asModel) {
+  const version = state.version;
+  const text = `${o.id}: ${o.class} (model ${o.model_id}${asModel ? '' : ', drawn as its box'})\n` +
+    `at ${o.pose.x.toFixed(2)}, ${o.pose.y.toFixed(2)}, ${o.pose.z.toFixed(2)} m, yaw ${(o.pose.yaw * 180 / Math.PI).toFixed(1)}°\n` +
+    `confidence ${o.confidence.toFixed(2)}, fit ${(o.fitness_rmse_m * 100).toFixed(1)} cm, version shown ${version}`;
+  $('info').textContent = `${text}\nversions seen: …`;
+  try {
+    const history = await objectHistory(version);
+    const seen = history.objects.find((h) => h.id === o.id);
+    if (state.version !== version) return;
+    const since = seen && seen.first_version === history.since_version ? ' (the oldest kept: or before)' : '';
+    $('info').textContent = `${text}\nfirst seen in version ${seen?.first_version ?? '?'}${since}\n` +
+      `changed in ${seen?.changed_in.join(', ') ?? '?'}`;
+    state.selected = { id: o.id, model_id: o.model_id, version, first_version: seen?.first_version,
+                       changed_in: seen?.changed_in ?? [] };
+  } catch (e) {
+    state.errors.push(String(e));
+    $('info').textContent = `${text}\nversions seen: ${e.message}`;
+  }
 }
 
 async function main() {
@@ -469,7 +572,13 @@ async function main() {
 
 window.hybridmapViewer = {
   // What is drawn now; tiles: "lod/ix/iy/iz/content_hash" of each points tile drawn.
-  state: () => ({ ...state, tilesDrawn: drawn.size, tiles: [...drawn.values()] }),
-  camera, controls, renderer,
+  // objectMeshes: per object drawn, its id, model, whether drawn as the model's mesh, triangles.
+  state: () => ({
+    ...state, cameraAt: camera.position.toArray().map((x) => x.toFixed(3)).join(','), tilesDrawn: drawn.size, tiles: [...drawn.values()], gridMeshes: groups.grid.children.length,
+    objectMeshes: groups.objects.children.map((m) => ({
+      id: m.userData.object.id, model_id: m.userData.object.model_id, model: m.userData.model,
+      triangles: m.geometry.index ? m.geometry.index.count / 3 : m.geometry.attributes.position.count / 3 })),
+  }),
+  camera, controls, renderer, requestRender, groups,
 };
 main().catch((e) => { state.errors.push(String(e)); $('status').textContent = `error: ${e.message}`; });
