@@ -187,6 +187,13 @@ add_test(NAME install_prefix
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(install_prefix PROPERTIES TIMEOUT 180 LABELS e2e)
 
+# The Debian package (CPack, as `make package` makes it) installed by `dpkg --root` into a
+# temporary root whose dpkg database holds its dependencies as this machine has them (refused
+# without them), the same checks from there, then `dpkg --purge` leaves no file. Root only.
+add_test(NAME install_deb
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh --build-deb ${CMAKE_BINARY_DIR})
+set_tests_properties(install_deb PROPERTIES TIMEOUT 300 LABELS e2e SKIP_RETURN_CODE 77)
+
 # Who may do what (issue 19): the role matrix through a real hybridmapd with tokens.
 hybridmap_add_test(NAME access_e2e_test
   SOURCES e2e/access_e2e_test.cc
