@@ -169,7 +169,8 @@ add_test(NAME cli_messages
 set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)
 
 # The web viewer in headless chromium (puppeteer-core from tools/node_modules): console errors,
-# pixels, objects drawn, live updates within 2 s, the version slider. Screenshots are kept in
+# pixels, objects drawn as their models' meshes, a click's versions seen, the grid overlay, live
+# updates within 2 s, the version slider. Screenshots are kept in
 # build/web_test/. Skipped (exit 77) where chromium is absent.
 find_program(HYBRIDMAP_NODE_WEB node)
 if(HYBRIDMAP_NODE_WEB)

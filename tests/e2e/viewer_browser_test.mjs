@@ -134,12 +134,10 @@ function installPixelTools() {
 }
 const percent = (x) => `${(x * 100).toFixed(1)} %`;
 
-// A frame drawn with what the page holds now (the viewer draws on demand).
+// The frame the page asked for, if any, drawn (the viewer draws on demand: a change asks for one
+// frame, drawn in the next animation frame; the canvas keeps it).
 async function settle(page) {
-  await page.evaluate(() => new Promise((resolve) => {
-    window.hybridmapViewer.requestRender();
-    requestAnimationFrame(() => requestAnimationFrame(resolve));
-  }));
+  await page.evaluate(() => new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve))));
 }
 
 // The 7 stops are registered with the hybrid pass off, then hybridmapd is started again on the

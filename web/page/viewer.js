@@ -399,7 +399,8 @@ async function loadVersion(version) {
       const resolved = hybrid.version;
       const geometries = await Promise.all(hybrid.objects.map((o) => modelGeometry(o.model_id)));
       drawHybrid(hybrid, changes.objects, geometries);  // the floor first: points are coloured above it
-      if (state.loads === 0) await frameCamera(lists[1], resolved);  // before LOD is chosen round it
+      // Before LOD is chosen round its target; on the LOD 1 tiles (LOD 0 when there are none).
+      if (state.loads === 0) await frameCamera(lists[1].tiles.length > 0 ? lists[1] : lists[0], resolved);
       await drawPoints(resolved, lists);
       drawChanges(changes, lists[0].tile_edge_m);
       drawTrajectory(trajectory);
@@ -472,11 +473,11 @@ function followLive() {
   events.addEventListener('open', () => { state.streamOpens++; });
 }
 
-// Frames the map's points (its LOD 1 tiles, kept for drawing), seen from the south-west and
-// above, the target on the floor.
-async function frameCamera(lod1, version) {
+// Frames the points of the tiles `list` (loaded and kept for drawing), seen from the south-west
+// and above, the target on the floor.
+async function frameCamera(list, version) {
   const box = new THREE.Box3();
-  for (const id of await Promise.all(lod1.tiles.map((t) => loadTile(t, version)))) {
+  for (const id of await Promise.all(list.tiles.map((t) => loadTile(t, version)))) {
     const geometry = cache.get(id).geometry;
     geometry.computeBoundingBox();
     box.union(geometry.boundingBox);
