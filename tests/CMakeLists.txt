@@ -169,7 +169,8 @@ add_test(NAME cli_messages
 set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)
 
 # The web viewer in headless chromium (puppeteer-core from tools/node_modules): console errors,
-# pixels, objects drawn, live updates within 2 s, the version slider. Screenshots are kept in
+# pixels, objects drawn as their models' meshes, a click's versions seen, the grid overlay, live
+# updates within 2 s, the version slider. Screenshots are kept in
 # build/web_test/. Skipped (exit 77) where chromium is absent.
 find_program(HYBRIDMAP_NODE_WEB node)
 if(HYBRIDMAP_NODE_WEB)
@@ -186,6 +187,13 @@ endif()
 add_test(NAME install_prefix
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(install_prefix PROPERTIES TIMEOUT 180 LABELS e2e)
+
+# The Debian package (CPack, as `make package` makes it) installed by `dpkg --root` into a
+# temporary root whose dpkg database holds its dependencies as this machine has them (refused
+# without them), the same checks from there, then `dpkg --purge` leaves no file. Root only.
+add_test(NAME install_deb
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh --build-deb ${CMAKE_BINARY_DIR})
+set_tests_properties(install_deb PROPERTIES TIMEOUT 300 LABELS e2e SKIP_RETURN_CODE 77)
 
 # Who may do what (issue 19): the role matrix through a real hybridmapd with tokens.
 hybridmap_add_test(NAME access_e2e_test
