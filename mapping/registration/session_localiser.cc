@@ -232,8 +232,8 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
   scans_since_search_ = 0;
   const SearchStart start{latest, path_m_, added_ - 1, scans_.size(), points.size()};
   if (options_.search_in_background) {
-    pending_ =
-        std::make_unique<BackgroundSearch>(std::move(grid), std::move(points), options_.search);
+    pending_ = std::make_unique<BackgroundSearch>(std::move(grid), std::move(points),
+                                                  options_.search);
     pending_start_ = start;
     attempt.detail = absl::StrFormat("a global search over %d scans (%d cells) started",
                                      start.scans, start.cells);
@@ -366,7 +366,8 @@ std::optional<HeldEvidence::Replayed> HeldEvidence::ReplayStep(MapFootprint& foo
     replay_last_ = std::move(attempt);
     if (replay_last_.localised) {
       replay_.reset();
-      return Replayed{replay_last_, replay_first_ + replay_last_.held_index, replay_last_.odometry};
+      return Replayed{replay_last_, replay_first_ + replay_last_.held_index,
+                      replay_last_.odometry};
     }
     return std::nullopt;  // one search per step
   }

@@ -211,7 +211,7 @@ class HeldEvidence {
   LocaliseAttempt replay_last_;           // its last search
   std::optional<core::Pose> last_search_;
   int scans_since_search_ = 0;
-  size_t added_ = 0;                           // Add calls so far
+  size_t added_ = 0;  // Add calls so far
   std::unique_ptr<BackgroundSearch> pending_;  // the search under way (search_in_background)
   SearchStart pending_start_;
   // The last unique answer (map ← odom), where it was found: odometry, path length, heading.
