@@ -28,8 +28,6 @@ namespace {
 
 constexpr int kSensorKindTofCamera = 2;    // hybridmap.v1.SENSOR_KIND_TOF_CAMERA
 constexpr int kSensorKindPlanarLaser = 5;  // hybridmap.v1.SENSOR_KIND_LIDAR_2D_PLANAR
-// How often an idle worker looks for the answer of a held session's background search.
-constexpr std::chrono::milliseconds kSearchPoll{50};
 // Stored laser scans are read back in chunks of this many when the laser map is rebuilt.
 constexpr size_t kLaserSeedChunkScans = 256;
 // A refused scan is retried at most this many times, each time after a scan registered within
@@ -212,17 +210,7 @@ class MapWorker {
           continue;
         }
         std::unique_lock<std::mutex> lock(mu_);
-        const auto woken = [&] { return stopping_ || !queue_.empty(); };
-        if (registrar_ && registrar_->searching()) {
-          // A held session's search runs beside the worker: look for its answer now and then.
-          if (!work_.wait_for(lock, kSearchPoll, woken)) {
-            lock.unlock();
-            RelocaliseHeld();
-            continue;
-          }
-        } else {
-          work_.wait(lock, woken);
-        }
+        work_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
         if (stopping_) break;
         while (!queue_.empty() && batch.size() < options_.max_batch_scans) {
           batch.push_back(std::move(queue_.front()));
@@ -335,8 +323,6 @@ class MapWorker {
       options.method = *method;
       options.preprocess.voxel_leaf_m = settings_.voxel_leaf_m;
     }
-    // Held sessions' global searches beside the worker, which goes on registering the others.
-    profiles[0].localiser.search_in_background = true;
     auto registrar = mapping::ScanRegistrar::Create(profiles[0], {profiles[1]});
     if (!registrar.ok()) return registrar.status();
     registrar_ = std::move(*registrar);

@@ -922,19 +922,9 @@ class ScanRegistrar::Impl {
   void AddLaserToFootprint(const std::vector<Eigen::Vector2d>& returns, const Pose2& pose);
   std::string TakeLocalisedDetail() { return std::exchange(localised_detail_, {}); }
   std::vector<ScanRegistrar::Relocalised> RelocaliseHeldSessions();
-  // A replay is under way and can take a step now (not waiting on a background search).
   bool relocalising() const {
     for (const auto& [name, session] : sessions_) {
-      if (session.evidence != nullptr && session.evidence->replaying() &&
-          !session.evidence->searching()) {
-        return true;
-      }
-    }
-    return false;
-  }
-  bool searching() const {
-    for (const auto& [name, session] : sessions_) {
-      if (session.evidence != nullptr && session.evidence->searching()) return true;
+      if (session.evidence != nullptr && session.evidence->replaying()) return true;
     }
     return false;
   }
@@ -946,14 +936,6 @@ std::vector<ScanRegistrar::Relocalised> ScanRegistrar::Impl::RelocaliseHeldSessi
     if (!session.own_frame || session.anchored || session.localised || !session.evidence) {
       continue;
     }
-    // The answer of a background search of its latest held scans, once ready.
-    const LocaliseAttempt polled = session.evidence->Poll();
-    if (polled.localised) {
-      Localise(&session, polled.map_from_odom, polled.odometry);
-      out.push_back({name, polled.held_index, polled.detail});
-      continue;
-    }
-    if (session.evidence->search_pending()) continue;  // not ready: no replay beside it
     std::optional<HeldEvidence::Replayed> replayed = session.evidence->ReplayStep(footprint_);
     if (!replayed || !replayed->attempt.localised) continue;
     Localise(&session, replayed->attempt.map_from_odom, replayed->odometry);
@@ -2222,7 +2204,6 @@ std::vector<ScanRegistrar::Relocalised> ScanRegistrar::RelocaliseHeldSessions() 
   return impl_->RelocaliseHeldSessions();
 }
 
-bool ScanRegistrar::searching() const { return impl_->searching(); }
 bool ScanRegistrar::relocalising() const { return impl_->relocalising(); }
 
 const ScanRegistrarOptions& ScanRegistrar::options(int profile) const {

@@ -190,11 +190,8 @@ class ScanRegistrar {
     std::string detail;  // what the search found
   };
   std::vector<Relocalised> RelocaliseHeldSessions();
-  // A replay of RelocaliseHeldSessions is under way and can take a step (more calls continue it).
+  // A replay of RelocaliseHeldSessions is under way (more calls continue it).
   bool relocalising() const;
-  // A held session's global search runs in the background (localiser.search_in_background):
-  // RelocaliseHeldSessions, called again later, takes its answer.
-  bool searching() const;
 
   // The options of sensor profile `profile` (0: Create's `options`); profile < profiles().
   const ScanRegistrarOptions& options(int profile = 0) const;

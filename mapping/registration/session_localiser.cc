@@ -2,8 +2,6 @@
 
 #include <cmath>
 #include <limits>
-#include <mutex>
-#include <thread>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -96,70 +94,17 @@ void MapFootprint::AddSeen(const std::vector<Eigen::Vector2f>& points) {
   for (const Eigen::Vector2f& p : points) seen_.insert(CellKey(p, inv));
 }
 
-std::shared_ptr<const GlobalGrid> MapFootprint::Grid() {
+const GlobalGrid* MapFootprint::Grid() {
   if (structure_.empty()) return nullptr;
   const bool grew = static_cast<double>(structure_.size()) >
                     static_cast<double>(built_at_cells_) * (1.0 + options_.rebuild_growth);
   if (grid_ == nullptr || grew) {
     const auto resolution = static_cast<float>(options_.search.resolution_m);
-    grid_ = std::make_shared<const GlobalGrid>(Centres(structure_, resolution),
-                                               Centres(seen_, resolution), options_.search);
+    grid_ = std::make_unique<GlobalGrid>(Centres(structure_, resolution),
+                                         Centres(seen_, resolution), options_.search);
     built_at_cells_ = structure_.size();
   }
-  return grid_;
-}
-
-// A GlobalSearch on a thread of its own. The thread owns what it reads (the grid, the points,
-// the options) and writes its answer into state shared with this handle, so dropping the handle
-// never waits: the thread finishes on its own, bounded by max_nodes.
-class HeldEvidence::BackgroundSearch {
- public:
-  BackgroundSearch(std::shared_ptr<const GlobalGrid> grid, std::vector<Eigen::Vector2f> points,
-                   const GlobalSearchOptions& options)
-      : state_(std::make_shared<State>()) {
-    std::thread([state = state_, grid = std::move(grid), points = std::move(points), options] {
-      absl::StatusOr<GlobalMatch> match = GlobalSearch(*grid, points, options);
-      std::lock_guard<std::mutex> lock(state->mu);
-      state->match = std::move(match);
-      state->ready = true;
-    }).detach();
-  }
-  bool ready() const {
-    std::lock_guard<std::mutex> lock(state_->mu);
-    return state_->ready;
-  }
-  absl::StatusOr<GlobalMatch> Take() {
-    std::lock_guard<std::mutex> lock(state_->mu);
-    return std::move(state_->match);
-  }
-
- private:
-  struct State {
-    std::mutex mu;
-    bool ready = false;
-    absl::StatusOr<GlobalMatch> match = absl::UnknownError("not searched");
-  };
-  std::shared_ptr<State> state_;
-};
-
-HeldEvidence::HeldEvidence(const SessionLocaliserOptions& options) : options_(options) {}
-HeldEvidence::~HeldEvidence() = default;
-
-bool HeldEvidence::searching() const {
-  return pending_ != nullptr || (replay_ != nullptr && replay_->searching());
-}
-
-LocaliseAttempt HeldEvidence::Poll() {
-  LocaliseAttempt attempt;
-  attempt.evidence_scans = scans_.size();
-  if (pending_ == nullptr) return attempt;
-  if (!pending_->ready()) {
-    attempt.detail = "a global search of its held scans is under way";
-    return attempt;
-  }
-  const absl::StatusOr<GlobalMatch> match = pending_->Take();
-  pending_.reset();
-  return Answer(match, pending_start_);
+  return grid_.get();
 }
 
 void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
@@ -172,7 +117,6 @@ void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
   last_odometry_ = odometry;
   held.path_m = path_m_;
   held.points = odom_points;
-  ++added_;
   HeldScan kept = held;
   kept.points = FirstPerCell(odom_points, static_cast<float>(1.0 / options_.search.resolution_m));
   history_.push_back(std::move(kept));
@@ -190,7 +134,6 @@ void HeldEvidence::Add(const std::vector<Eigen::Vector2f>& odom_points,
 }
 
 LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
-  if (pending_ != nullptr) return Poll();  // one search at a time
   LocaliseAttempt attempt;
   attempt.evidence_scans = scans_.size();
   if (replayed_at_cells_ == 0) replayed_at_cells_ = footprint.structure_cells();
@@ -223,33 +166,15 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
                                      points.size(), scans_.size(), options_.min_evidence_cells);
     return attempt;
   }
-  std::shared_ptr<const GlobalGrid> grid = footprint.Grid();
+  const GlobalGrid* grid = footprint.Grid();
   if (grid == nullptr) {
     attempt.detail = "the map has no structure to search yet";
     return attempt;
   }
+  absl::StatusOr<GlobalMatch> match = GlobalSearch(*grid, points, options_.search);
   last_search_ = latest;
   scans_since_search_ = 0;
-  const SearchStart start{latest, path_m_, added_ - 1, scans_.size(), points.size()};
-  if (options_.search_in_background) {
-    pending_ = std::make_unique<BackgroundSearch>(std::move(grid), std::move(points),
-                                                  options_.search);
-    pending_start_ = start;
-    attempt.detail = absl::StrFormat("a global search over %d scans (%d cells) started",
-                                     start.scans, start.cells);
-    return attempt;
-  }
-  return Answer(GlobalSearch(*grid, points, options_.search), start);
-}
-
-LocaliseAttempt HeldEvidence::Answer(const absl::StatusOr<GlobalMatch>& match,
-                                     const SearchStart& start) {
-  LocaliseAttempt attempt;
   attempt.searched = true;
-  attempt.evidence_scans = start.scans;
-  attempt.evidence_cells = start.cells;
-  attempt.held_index = start.held_index;
-  attempt.odometry = start.latest;
   if (!match.ok()) {
     attempt.detail = absl::StrCat("global search failed: ", match.status().message());
     return attempt;
@@ -258,7 +183,7 @@ LocaliseAttempt HeldEvidence::Answer(const absl::StatusOr<GlobalMatch>& match,
   const std::string figures = absl::StrFormat(
       "global search over %d scans (%d cells): best %.3f at (%.2f, %.2f, %.1f°), runner-up %.3f "
       "at (%.2f, %.2f, %.1f°), basin %.2f m / %.1f°, %.2f M poses scored",
-      start.scans, start.cells, match->score, match->pose.x_m, match->pose.y_m,
+      scans_.size(), points.size(), match->score, match->pose.x_m, match->pose.y_m,
       match->pose.yaw_rad * 180.0 / M_PI, match->runner_up_score, match->runner_up.x_m,
       match->runner_up.y_m, match->runner_up.yaw_rad * 180.0 / M_PI, match->basin_reach_m,
       match->basin_reach_rad * 180.0 / M_PI, static_cast<double>(match->nodes_scored) * 1e-6);
@@ -266,24 +191,24 @@ LocaliseAttempt HeldEvidence::Answer(const absl::StatusOr<GlobalMatch>& match,
     attempt.detail = absl::StrCat(figures, WhyNotUnique(*match, options_.search));
     return attempt;
   }
-  // map ← base(start) = match, the odometry keeping its own height and tilt.
+  // map ← base(latest) = match, the odometry keeping its own height and tilt.
   core::Pose map_base;
   map_base.translation = Eigen::Vector3d(match->pose.x_m, match->pose.y_m, 0.0);
   map_base.rotation =
       Eigen::Quaterniond(Eigen::AngleAxisd(match->pose.yaw_rad, Eigen::Vector3d::UnitZ()));
-  Confirm(map_base, start, figures, &attempt);
+  Confirm(map_base, figures, &attempt);
   return attempt;
 }
 
-void HeldEvidence::Confirm(const core::Pose& map_base, const SearchStart& start,
-                           const std::string& figures, LocaliseAttempt* attempt) {
-  const core::Pose& latest = start.latest;
+void HeldEvidence::Confirm(const core::Pose& map_base, const std::string& figures,
+                           LocaliseAttempt* attempt) {
+  const core::Pose& latest = scans_.back().odometry;
   // map ← odom = (map ← base) ∘ (odom ← base)⁻¹, in the plane.
   const core::Pose map_from_odom = map_base * core::PlanarPart(latest).Inverse();
   const double yaw = core::YawOf(latest.rotation);
   const double map_yaw = core::YawOf(map_base.rotation);
   if (candidate_.has_value()) {
-    const double on_m = start.path_m - candidate_->path_m;
+    const double on_m = path_m_ - candidate_->path_m;
     const double on_rad = std::abs(core::WrapAngle(yaw - candidate_->yaw_rad));
     if (on_m < options_.confirm_after_m && on_rad < options_.confirm_after_rad) {
       attempt->detail = absl::StrFormat(
@@ -316,7 +241,7 @@ void HeldEvidence::Confirm(const core::Pose& map_base, const SearchStart& start,
   } else {
     attempt->detail = absl::StrCat(figures, ": a candidate, to be confirmed further on");
   }
-  candidate_ = Candidate{map_from_odom, start.path_m, yaw};
+  candidate_ = Candidate{map_from_odom, path_m_, yaw};
   attempt->candidate = true;
   // The confirmation must come from other scans than the candidate's: a look-alike that one
   // scan fits is not confirmed by the same scan again.
@@ -339,35 +264,19 @@ std::optional<HeldEvidence::Replayed> HeldEvidence::ReplayStep(MapFootprint& foo
     options.replay_max_scans = 0;  // the replay keeps no history of its own
     replay_ = std::make_unique<HeldEvidence>(options);
     replay_next_ = history_dropped_;
-    replay_first_ = history_dropped_;
     replay_last_ = LocaliseAttempt();
   }
   replay_next_ = std::max(replay_next_, history_dropped_);
-  while (true) {
-    LocaliseAttempt attempt;
-    if (replay_->searching()) {
-      attempt = replay_->Poll();
-      if (!attempt.searched) return std::nullopt;  // its search is still under way
-    } else if (replay_next_ - history_dropped_ < history_.size()) {
-      const HeldScan& held = history_[replay_next_ - history_dropped_];
-      // Held indices of the replay's answers: replay_first_ + its own Add count (kept so when
-      // the oldest history was dropped under the replay).
-      replay_first_ = replay_next_ - replay_->added_;
-      replay_->Add(held.points, held.odometry);
-      ++replay_next_;
-      attempt = replay_->TryLocalise(footprint);
-      if (!attempt.searched) {
-        if (replay_->searching()) return std::nullopt;  // started: a later step takes its answer
-        continue;
-      }
-    } else {
-      break;
-    }
+  while (replay_next_ - history_dropped_ < history_.size()) {
+    const HeldScan& held = history_[replay_next_ - history_dropped_];
+    replay_->Add(held.points, held.odometry);
+    LocaliseAttempt attempt = replay_->TryLocalise(footprint);
+    ++replay_next_;
+    if (!attempt.searched) continue;
     replay_last_ = std::move(attempt);
     if (replay_last_.localised) {
       replay_.reset();
-      return Replayed{replay_last_, replay_first_ + replay_last_.held_index,
-                      replay_last_.odometry};
+      return Replayed{std::move(replay_last_), replay_next_ - 1, held.odometry};
     }
     return std::nullopt;  // one search per step
   }

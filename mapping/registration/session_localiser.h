@@ -100,12 +100,6 @@ struct SessionLocaliserOptions {
   // registrations: at least the search's own resolution.
   double localised_sigma_m = 0.08;
   double localised_sigma_rad = 0.03;
-  // Each global search on a thread of its own, its answer taken by a later call once it is ready
-  // (HeldEvidence::TryLocalise, Poll, ReplayStep), so the caller — a map's worker, which registers
-  // every robot's scans — never waits on one: a search bounded at kServerSearchMaxNodes took
-  // 107 s on the loaded two-core machine (the fleet run with a CI beside it). Off: searched in
-  // the call, which is deterministic (in-process tests and benches).
-  bool search_in_background = false;
 };
 
 // The map's plane footprint at the search's resolution.
@@ -117,14 +111,14 @@ class MapFootprint {
   bool empty() const { return structure_.empty(); }
   size_t structure_cells() const { return structure_.size(); }
   // The grid of the current footprint; rebuilt when it grew by rebuild_growth since the last
-  // build. Null when empty. Shared: a search under way keeps the grid it started on.
-  std::shared_ptr<const GlobalGrid> Grid();
+  // build. Null when empty.
+  const GlobalGrid* Grid();
 
  private:
   SessionLocaliserOptions options_;
   absl::flat_hash_set<uint64_t> structure_;
   absl::flat_hash_set<uint64_t> seen_;
-  std::shared_ptr<const GlobalGrid> grid_;
+  std::unique_ptr<GlobalGrid> grid_;
   size_t built_at_cells_ = 0;
 };
 
@@ -135,10 +129,6 @@ struct LocaliseAttempt {
   bool localised = false;  // a unique answer that confirmed the candidate: map_from_odom is set
   core::Pose map_from_odom;
   GlobalMatch match;
-  // The held scan the search placed (the latest when it started; with search_in_background an
-  // earlier one than the latest): its index (0: the first Add) and odometry.
-  size_t held_index = 0;
-  core::Pose odometry;
   size_t evidence_scans = 0;
   size_t evidence_cells = 0;
   std::string detail;  // for people: what the search found and why it was (not) taken
@@ -147,22 +137,12 @@ struct LocaliseAttempt {
 // The evidence of one session whose odometry frame is its own.
 class HeldEvidence {
  public:
-  explicit HeldEvidence(const SessionLocaliserOptions& options);
-  // A search still under way is left to finish on its own thread (bounded by max_nodes).
-  ~HeldEvidence();
+  explicit HeldEvidence(const SessionLocaliserOptions& options) : options_(options) {}
   // One held scan: its structure points projected to the plane in the odometry frame, taken at
   // `odometry` (odom ← base).
   void Add(const std::vector<Eigen::Vector2f>& odom_points, const core::Pose& odometry);
-  // Searches `footprint` when the robot moved on enough since the last search. In the background
-  // (search_in_background): takes the answer of the search under way when it is ready (searched),
-  // else starts one when the robot moved on (not searched yet: a later call takes its answer).
+  // Searches `footprint` when the robot moved on enough since the last search.
   LocaliseAttempt TryLocalise(MapFootprint& footprint);
-  // The answer of the search under way, when it is ready (searched); never starts one.
-  LocaliseAttempt Poll();
-  // A search runs in the background (its own, or its replay's).
-  bool searching() const;
-  // Its own search (not its replay's) runs in the background.
-  bool search_pending() const { return pending_ != nullptr; }
   size_t scans() const { return scans_.size(); }
 
   // What a replay found: `attempt` as TryLocalise's; when localised, map_from_odom holds at the
@@ -182,17 +162,6 @@ class HeldEvidence {
   bool replaying() const { return replay_ != nullptr; }
 
  private:
-  class BackgroundSearch;
-  // What a search was started on, for its answer.
-  struct SearchStart {
-    core::Pose latest;    // odometry of the latest held scan then
-    double path_m = 0.0;  // path length then
-    size_t held_index = 0;
-    size_t scans = 0;
-    size_t cells = 0;
-  };
-  // The answer `match` of a search started at `start`, confirmed or not (Confirm).
-  LocaliseAttempt Answer(const absl::StatusOr<GlobalMatch>& match, const SearchStart& start);
   struct HeldScan {
     core::Pose odometry;
     double path_m = 0.0;  // odometry path length from the session's first held scan
@@ -207,23 +176,18 @@ class HeldEvidence {
   size_t replayed_at_cells_ = 0;  // the footprint's structure cells at the last replay's start
   std::unique_ptr<HeldEvidence> replay_;  // the replay under way
   size_t replay_next_ = 0;                // its next held scan (absolute index, as held_index)
-  size_t replay_first_ = 0;               // the held scan it started at (absolute index)
   LocaliseAttempt replay_last_;           // its last search
   std::optional<core::Pose> last_search_;
   int scans_since_search_ = 0;
-  size_t added_ = 0;  // Add calls so far
-  std::unique_ptr<BackgroundSearch> pending_;  // the search under way (search_in_background)
-  SearchStart pending_start_;
   // The last unique answer (map ← odom), where it was found: odometry, path length, heading.
   struct Candidate {
     core::Pose map_from_odom;
     double path_m = 0.0;
     double yaw_rad = 0.0;
   };
-  // A unique answer `map_base` (map ← base of the scan the search started at): confirms the
-  // candidate (localised), or becomes the candidate. `figures` describe the search.
-  void Confirm(const core::Pose& map_base, const SearchStart& start, const std::string& figures,
-               LocaliseAttempt* attempt);
+  // A unique answer `map_base` (map ← base of the latest scan): confirms the candidate (localised),
+  // or becomes the candidate. `figures` describe the search.
+  void Confirm(const core::Pose& map_base, const std::string& figures, LocaliseAttempt* attempt);
   std::optional<Candidate> candidate_;
   double path_m_ = 0.0;                      // odometry path length of every held scan so far
   std::optional<core::Pose> last_odometry_;  // of the last held scan

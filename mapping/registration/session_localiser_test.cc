@@ -6,9 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
-#include <chrono>
 #include <cmath>
-#include <thread>
 #include <vector>
 
 #include "core/pose.h"
@@ -101,48 +99,6 @@ TEST(SessionLocaliserTest, ASearchStoppedAtItsWorkLimitIsNeverTaken) {
     EXPECT_FALSE(attempt.candidate) << attempt.detail;
     EXPECT_FALSE(attempt.localised) << attempt.detail;
     EXPECT_NE(attempt.detail.find("work limit"), std::string::npos) << attempt.detail;
-  }
-}
-
-// In the background the caller never waits: the first call starts the search and returns, a later
-// one takes its answer, which is the answer the search in the call gives.
-TEST(SessionLocaliserTest, ABackgroundSearchGivesTheSameAnswerLater) {
-  SessionLocaliserOptions options;
-  MapFootprint in_call_footprint = RoomFootprint(options);
-  HeldEvidence in_call(options);
-  options.search_in_background = true;
-  MapFootprint footprint = RoomFootprint(options);
-  HeldEvidence background(options);
-  const core::Pose stops[] = {PlanarPose(2.0, 2.0, 0.3), PlanarPose(3.5, 2.2, 0.5)};
-  uint32_t seed = 1;
-  for (const core::Pose& stop : stops) {
-    core::Pose odometry;
-    const LocaliseAttempt expected =
-        HoldScanAt(stop, seed, &in_call, &in_call_footprint, &odometry);
-    ASSERT_TRUE(expected.searched) << expected.detail;
-    const LocaliseAttempt started = HoldScanAt(stop, seed, &background, &footprint, &odometry);
-    ++seed;
-    EXPECT_FALSE(started.searched) << started.detail;
-    LocaliseAttempt answer = started;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-    while (!answer.searched && std::chrono::steady_clock::now() < deadline) {
-      EXPECT_TRUE(background.searching());
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-      answer = background.Poll();
-    }
-    ASSERT_TRUE(answer.searched) << answer.detail;
-    EXPECT_FALSE(background.searching());
-    EXPECT_EQ(answer.candidate, expected.candidate) << answer.detail;
-    EXPECT_EQ(answer.localised, expected.localised) << answer.detail;
-    EXPECT_EQ(answer.match.nodes_scored, expected.match.nodes_scored);
-    EXPECT_EQ(answer.match.pose.x_m, expected.match.pose.x_m);
-    EXPECT_EQ(answer.match.pose.yaw_rad, expected.match.pose.yaw_rad);
-    EXPECT_EQ(answer.held_index, static_cast<size_t>(seed - 2));
-    EXPECT_LT((answer.odometry.translation - odometry.translation).norm(), 1e-12);
-    if (expected.localised) {
-      EXPECT_LT((answer.map_from_odom.translation - expected.map_from_odom.translation).norm(),
-                1e-9);
-    }
   }
 }
 
