@@ -122,14 +122,6 @@ struct ScanRegistrarOptions {
   // point-to-plane information below this × paired points), keep the guess. 0 disables it.
   double degeneracy_min_eigen_ratio = 0.0;
   int refine_max_iterations = 15;
-  // Without the odometry prior: a last point-to-plane ICP pass from the chosen answer over every
-  // registration voxel within submap_radius_m (not the max_registration_points subsample), at
-  // this tighter pairing distance; taken when it converges within this distance of the answer.
-  // The subsample's even stride over the voxels makes which voxels are matched, and with them
-  // the answer, jump with any change of the scan's points (the upload's Draco quantisation,
-  // 10 µm of noise: lab route 0, 9 stops, ATE 4–17 mm from copies of one run); the pairing
-  // distance of the refine stage leaves the answer up to ~0.1° off. 0 disables it.
-  double polish_correspondence_m = 0.0;
   // Odometry prior: the registration's correction from the guess is fused with the odometry's
   // motion since the last registered scan, each weighted by its information — the
   // point-to-plane information of the paired points (σ registration_point_sigma_m each) and the

@@ -10,7 +10,6 @@
 #include <cmath>
 #include <cstdint>
 #include <deque>
-#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -433,9 +432,8 @@ class ScanRegistrar::Impl {
   struct Profile {
     ScanRegistrarOptions options;
     std::unique_ptr<internal::Matcher> matcher;
-    std::unique_ptr<internal::Matcher> coarse;    // null when the coarse stage is off
-    std::unique_ptr<internal::Matcher> refiner;   // null when the refine stage is off
-    std::unique_ptr<internal::Matcher> polisher;  // null unless polish_correspondence_m applies
+    std::unique_ptr<internal::Matcher> coarse;   // null when the coarse stage is off
+    std::unique_ptr<internal::Matcher> refiner;  // null when the refine stage is off
     // null unless icp_hypothesis applies: the second hypothesis's matcher
     std::unique_ptr<internal::Matcher> alternative;
   };
@@ -482,10 +480,6 @@ class ScanRegistrar::Impl {
       refine.max_correspondence_m = options.refine_correspondence_m;
       refine.max_iterations = options.refine_max_iterations;
       p->refiner = internal::MakePointToPlaneIcpMatcher(refine);
-      if (options.polish_correspondence_m > 0.0) {
-        refine.max_correspondence_m = options.polish_correspondence_m;
-        p->polisher = internal::MakePointToPlaneIcpMatcher(refine);
-      }
     }
     return p;
   }
@@ -705,16 +699,10 @@ class ScanRegistrar::Impl {
   // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
   // when it is off).
   // `predicted`: the guess's covariance; `posterior_covariance` receives the result's.
-  // `dense_sensor`: every registration voxel `source_sensor` was drawn from, for the polish.
-  void Register(const core::PointCloud& source_sensor, const core::PointCloud& dense_sensor,
-                const core::Pose& guess_sensor, const core::Pose& motion,
-                const std::vector<Eigen::Vector3f>& walls, const Matrix6d& predicted,
-                core::Pose* corrected_sensor, Matrix6d* posterior_covariance, ScanResult* result);
-  // Register's last step: the profile's polisher from the converged `match` over `dense_sensor`
-  // (the part of it the correlative grid knows from `start`, as for the source); its answer
-  // replaces the match's when it converges and moves the sensor at most polish_correspondence_m.
-  void Polish(const core::PointCloud& dense_sensor, const Eigen::Matrix4f& start,
-              internal::MatchResult* match, ScanResult* result);
+  void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
+                const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
+                const Matrix6d& predicted, core::Pose* corrected_sensor,
+                Matrix6d* posterior_covariance, ScanResult* result);
   // Register's steps. The coarse stage and the method from `start` (`fine_only`: neither, the
   // start as it is); sets result->converged and result->iterations.
   internal::MatchResult LocalMatch(const internal::PclCloud::Ptr& source, Eigen::Matrix4f start,
@@ -1048,7 +1036,6 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   if (profile_->refiner != nullptr) profile_->refiner->SetTarget(target_, target_fitted_normals_);
   if (profile_->alternative != nullptr)
     profile_->alternative->SetTarget(target_, target_fitted_normals_);
-  if (profile_->polisher != nullptr) profile_->polisher->SetTarget(target_, target_fitted_normals_);
   target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
   if (options_->odometry_prior) target_interior_ = InteriorFlags();
   if (options_->correlative_search) {
@@ -1069,7 +1056,6 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
 }
 
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
-                                   const core::PointCloud& dense_sensor,
                                    const core::Pose& guess_sensor, const core::Pose& motion,
                                    const std::vector<Eigen::Vector3f>& walls,
                                    const Matrix6d& predicted, core::Pose* corrected_sensor,
@@ -1094,7 +1080,6 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     result->iterations += match.iterations;
     result->icp_hypothesis = true;
   }
-  if (profile_->polisher != nullptr && match.converged) Polish(dense_sensor, start, &match, result);
   if (options_->degeneracy_min_eigen_ratio > 0.0 && !options_->odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
@@ -1113,18 +1098,6 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->posterior_sigma_rad =
       std::sqrt(std::max((*posterior_covariance)(5, 5), 0.0)) / kDegeneracyLengthM;
   last_source_ = source;
-}
-
-void ScanRegistrar::Impl::Polish(const core::PointCloud& dense_sensor, const Eigen::Matrix4f& start,
-                                 internal::MatchResult* match, ScanResult* result) {
-  const internal::MatchResult fine = profile_->polisher->Align(
-      KnownOverlap(internal::ToPcl(dense_sensor), start), match->transform);
-  result->iterations += fine.iterations;
-  if (!fine.converged) return;
-  const Eigen::Vector3f moved =
-      fine.transform.block<3, 1>(0, 3) - match->transform.block<3, 1>(0, 3);
-  if (moved.norm() > options_->polish_correspondence_m) return;  // not a polish: keep the answer
-  match->transform = fine.transform;
 }
 
 void ScanRegistrar::Impl::PlaneEvidence(const internal::PclCloud& source,
@@ -1683,11 +1656,9 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
                                 options_->submap_radius_m, " m of the guess")};
   }
   const Clock::time_point registration_start = Clock::now();
-  const core::PointCloud dense =
-      CropRange(VoxelDownsample(s->cloud, options_->registration_leaf_m), options_->submap_radius_m,
-                std::numeric_limits<int>::max());
   const core::PointCloud source =
-      CropRange(dense, options_->submap_radius_m, options_->max_registration_points);
+      CropRange(VoxelDownsample(s->cloud, options_->registration_leaf_m), options_->submap_radius_m,
+                options_->max_registration_points);
   if (source.size() < static_cast<size_t>(options_->min_scan_points)) {
     result.times_ms.registration = MsSince(registration_start);
     return Refusal{UnregisteredReason::kTooFewPoints,
@@ -1695,8 +1666,8 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
                                 options_->submap_radius_m, " m, need ", options_->min_scan_points)};
   }
   *walls = s->manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
-  Register(source, dense, s->guess_sensor, Motion(s->odometry), *walls, s->predicted,
-           corrected_sensor, &s->posterior_covariance, &result);
+  Register(source, s->guess_sensor, Motion(s->odometry), *walls, s->predicted, corrected_sensor,
+           &s->posterior_covariance, &result);
   result.times_ms.registration = MsSince(registration_start);
   return std::nullopt;
 }
