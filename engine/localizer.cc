@@ -12,7 +12,7 @@ LocalizerOptions::LocalizerOptions() {
   const mapping::ScanRegistrarOptions registrar;
   min_height_m = registrar.correlative_min_height_m;
   max_height_m = registrar.correlative_max_height_m;
-  search.max_nodes = kLocalizeMaxNodes;
+  search.max_nodes = mapping::kServerSearchMaxNodes;
 }
 
 void MapProjection::Add(const core::PointCloud& cloud, const LocalizerOptions& options) {

@@ -32,11 +32,8 @@
 
 namespace hybridmap::engine {
 
-// A call's work limit (GlobalSearchOptions::max_nodes), as a held session's.
-inline constexpr int64_t kLocalizeMaxNodes = mapping::kServerSearchMaxNodes;
-
 struct LocalizerOptions {
-  mapping::GlobalSearchOptions search;  // max_nodes = kLocalizeMaxNodes
+  mapping::GlobalSearchOptions search;  // max_nodes = mapping::kServerSearchMaxNodes
   double min_height_m;                  // structure band above the floor; the registrar's defaults
   double max_height_m;
   // Scan points farther than this from the base are dropped (beyond any indoor sensor's range;
