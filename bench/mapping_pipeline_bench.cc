@@ -6,7 +6,11 @@
 //                          [--method ndt|icp|gicp]... [--set option=value]... [--frames N]
 //                          [--verbose] [--repeats N] [--exact-odometry] [--json FILE]
 // --draco-bits N round-trips every scan through the upload's Draco codec (N position bits), as
-// hybridmapd receives it.
+// hybridmapd receives it (--draco-keep-order: Draco's sequential coder, quantised but not
+// reordered). --shuffle SEED puts every scan's points in a random order; --jitter M moves every
+// coordinate by uniform noise in ±M metres (SEED, or 1): copies of one run that registration
+// must treat alike (lab route 0: the order changes nothing, 10 µm of noise moved the ATE
+// 7 → 17 mm before the polish stage, options.h polish_correspondence_m).
 // --exact-odometry registers the runs with their ground truth as the odometry: what is left of
 // the ATE then is the registration's own drift (docs/mapping.md, SR4000).
 // Without run directories it uses the synthetic room (mapping/testing/synthetic_room.h);
@@ -29,6 +33,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <map>
+#include <numeric>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -252,6 +258,7 @@ absl::Status SetOption(const std::string& assignment, ScanRegistrarOptions* o) {
       {"max_correspondence_m", &o->max_correspondence_m},
       {"ndt_resolution_m", &o->ndt_resolution_m},
       {"refine_correspondence_m", &o->refine_correspondence_m},
+      {"polish_correspondence_m", &o->polish_correspondence_m},
       {"degeneracy_min_eigen_ratio", &o->degeneracy_min_eigen_ratio},
       {"registration_point_sigma_m", &o->registration_point_sigma_m},
       {"odometry_sigma_per_m", &o->odometry_sigma_per_m},
@@ -337,6 +344,9 @@ int Main(int argc, char** argv) {
   int repeats = 1;
   bool exact_odometry = false;
   int draco_bits = 0;  // 0: the files as read
+  bool draco_keep_order = false;
+  int shuffle_seed = 0;   // 0: the points in the files' order
+  double jitter_m = 0.0;  // 0: the files' coordinates
   bool no_laser = false;
   std::string json_path;
   for (int i = 1; i < argc; ++i) {
@@ -367,6 +377,12 @@ int Main(int argc, char** argv) {
       exact_odometry = true;
     } else if (!std::strcmp(argv[i], "--draco-bits") && i + 1 < argc) {
       draco_bits = std::atoi(argv[++i]);  // scans as hybridmapd receives them
+    } else if (!std::strcmp(argv[i], "--draco-keep-order")) {
+      draco_keep_order = true;  // Draco's sequential coder: quantised, not reordered
+    } else if (!std::strcmp(argv[i], "--shuffle") && i + 1 < argc) {
+      shuffle_seed = std::atoi(argv[++i]);  // the points of every scan in a random order
+    } else if (!std::strcmp(argv[i], "--jitter") && i + 1 < argc) {
+      jitter_m = std::atof(argv[++i]);  // every coordinate moved by uniform noise in ±this
     } else if (!std::strcmp(argv[i], "--no-laser")) {
       no_laser = true;  // ignore a run's laser/ directory
     } else if (!std::strcmp(argv[i], "--json") && i + 1 < argc) {
@@ -418,6 +434,7 @@ int Main(int argc, char** argv) {
       // the daemon registers is the decoded scan, not the file.
       core::DracoEncodeOptions encode;
       encode.quantization_bits = draco_bits;
+      encode.preserve_order = draco_keep_order;
       for (core::PointCloud& scan : run->scans) {
         absl::StatusOr<core::EncodedCloud> bytes = core::EncodeDraco(scan, encode);
         absl::StatusOr<core::PointCloud> decoded =
@@ -428,6 +445,29 @@ int Main(int argc, char** argv) {
           return 1;
         }
         scan = *std::move(decoded);
+      }
+    }
+    if (jitter_m > 0.0) {
+      std::mt19937 rng(shuffle_seed != 0 ? static_cast<uint32_t>(shuffle_seed) : 1u);
+      std::uniform_real_distribution<float> noise(static_cast<float>(-jitter_m),
+                                                  static_cast<float>(jitter_m));
+      for (core::PointCloud& scan : run->scans) {
+        for (Eigen::Vector3f& p : scan.points)
+          p += Eigen::Vector3f(noise(rng), noise(rng), noise(rng));
+      }
+    }
+    if (shuffle_seed != 0) {
+      std::mt19937 rng(static_cast<uint32_t>(shuffle_seed));
+      for (core::PointCloud& scan : run->scans) {
+        std::vector<size_t> order(scan.size());
+        std::iota(order.begin(), order.end(), size_t{0});
+        std::shuffle(order.begin(), order.end(), rng);
+        core::PointCloud shuffled;
+        for (size_t i : order) {
+          shuffled.points.push_back(scan.points[i]);
+          if (scan.intensity.size() == scan.size()) shuffled.intensity.push_back(scan.intensity[i]);
+        }
+        scan = std::move(shuffled);
       }
     }
     if (max_frames > 0 && run->scans.size() > max_frames) {

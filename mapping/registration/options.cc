@@ -108,10 +108,12 @@ absl::Status CheckNonNegativeOptions(const ScanRegistrarOptions& o) {
   if (!(o.min_inlier_ratio >= 0.0 && o.min_inlier_ratio <= 1.0)) {
     return absl::InvalidArgumentError("mapping option min_inlier_ratio must be in [0, 1]");
   }
-  if (o.refine_correspondence_m < 0.0 || o.local_map_keep_radius_m < 0.0 ||
-      o.coarse_ndt_resolution_m < 0.0 || p.min_intensity < 0.0 || p.outlier_cell_per_m < 0.0) {
+  if (o.refine_correspondence_m < 0.0 || o.polish_correspondence_m < 0.0 ||
+      o.local_map_keep_radius_m < 0.0 || o.coarse_ndt_resolution_m < 0.0 || p.min_intensity < 0.0 ||
+      p.outlier_cell_per_m < 0.0) {
     return absl::InvalidArgumentError(
-        "mapping options refine_correspondence_m, local_map_keep_radius_m, "
+        "mapping options refine_correspondence_m, polish_correspondence_m, "
+        "local_map_keep_radius_m, "
         "coarse_ndt_resolution_m, preprocess.min_intensity and preprocess.outlier_cell_per_m "
         "must be ≥ 0");
   }
@@ -242,6 +244,10 @@ ScanRegistrarOptions Lms200Options() {
   // leaf, enough for NDT and the ICP refine (measured on three seeds: ATE 5.2 / 3.4 / 3.5 mm
   // against 6.8 / 3.5 / 4.0 mm with 5000) at 60 % of the registration time.
   options.max_registration_points = 2500;
+  // Lab route 0, seed 1, 9 stops, 7 copies of the run (the files, five with 10 µm of noise and
+  // another point order, 14-bit Draco): ATE 7.2–17 mm without, 6.9–9.4 mm with; every voxel in
+  // the refine stage itself at its 8 cm instead: 16–18 mm.
+  options.polish_correspondence_m = 0.04;
   return options;
 }
 

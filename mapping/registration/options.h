@@ -122,6 +122,14 @@ struct ScanRegistrarOptions {
   // point-to-plane information below this × paired points), keep the guess. 0 disables it.
   double degeneracy_min_eigen_ratio = 0.0;
   int refine_max_iterations = 15;
+  // Without the odometry prior: a last point-to-plane ICP pass from the chosen answer over every
+  // registration voxel within submap_radius_m (not the max_registration_points subsample), at
+  // this tighter pairing distance; taken when it converges within this distance of the answer.
+  // The subsample's even stride over the voxels makes which voxels are matched, and with them
+  // the answer, jump with any change of the scan's points (the upload's Draco quantisation,
+  // 10 µm of noise: lab route 0, 9 stops, ATE 4–17 mm from copies of one run); the pairing
+  // distance of the refine stage leaves the answer up to ~0.1° off. 0 disables it.
+  double polish_correspondence_m = 0.0;
   // Odometry prior: the registration's correction from the guess is fused with the odometry's
   // motion since the last registered scan, each weighted by its information — the
   // point-to-plane information of the paired points (σ registration_point_sigma_m each) and the
@@ -185,6 +193,16 @@ struct ScanRegistrarOptions {
   double max_runner_up_share = 0.9;
   double max_search_window_m = 2.5;
   double max_search_window_rad = 0.6;
+  // A guess more uncertain than that window (stops far apart, a robot far from its last
+  // registered scan, the stops after a refused one): the global search of the scan's vertical
+  // structure (mapping/geometry/global_search.h, the options of localiser.search) over the map's
+  // whole footprint within the gate. A unique answer becomes the guess, as uncertain as a
+  // localisation (localiser.localised_sigma_*), and the registration from it is verified from
+  // several starts like an uncertain guess. Otherwise (off, or no unique answer) the scan is
+  // refused as ambiguous and retried when the map grows. Without it one refused stop left every
+  // later stop of its run refused: each one's gate grows with the path since the last registered
+  // scan (lab, a robot joining a map surveyed from another route: 2.9 to 18 m).
+  bool relocate_beyond_window = true;
   int verify_starts = 8;
   // Verify also within the gate when the gate exceeds correlative.window_* (a guess more
   // uncertain than the default search): where the prior cannot tell basins apart, the answer must

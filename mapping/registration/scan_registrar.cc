@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdint>
 #include <deque>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -432,8 +433,9 @@ class ScanRegistrar::Impl {
   struct Profile {
     ScanRegistrarOptions options;
     std::unique_ptr<internal::Matcher> matcher;
-    std::unique_ptr<internal::Matcher> coarse;   // null when the coarse stage is off
-    std::unique_ptr<internal::Matcher> refiner;  // null when the refine stage is off
+    std::unique_ptr<internal::Matcher> coarse;    // null when the coarse stage is off
+    std::unique_ptr<internal::Matcher> refiner;   // null when the refine stage is off
+    std::unique_ptr<internal::Matcher> polisher;  // null unless polish_correspondence_m applies
     // null unless icp_hypothesis applies: the second hypothesis's matcher
     std::unique_ptr<internal::Matcher> alternative;
   };
@@ -480,6 +482,10 @@ class ScanRegistrar::Impl {
       refine.max_correspondence_m = options.refine_correspondence_m;
       refine.max_iterations = options.refine_max_iterations;
       p->refiner = internal::MakePointToPlaneIcpMatcher(refine);
+      if (options.polish_correspondence_m > 0.0) {
+        refine.max_correspondence_m = options.polish_correspondence_m;
+        p->polisher = internal::MakePointToPlaneIcpMatcher(refine);
+      }
     }
     return p;
   }
@@ -630,6 +636,9 @@ class ScanRegistrar::Impl {
     // laser scan's covariance when it places the scan, zero for the map's first scan.
     Matrix6d posterior_covariance = Matrix6d::Zero();
     bool manhattan = false;  // the Manhattan heading is in use for this scan
+    // Relocate moved the guess to the global search's answer; what it found, for the detail.
+    bool relocated = false;
+    std::string relocation;
     ScanResult result;
   };
   // AddScan's steps, in order. The guess, its covariance and gate, the search window.
@@ -641,6 +650,13 @@ class ScanRegistrar::Impl {
   ScanResult PlaceByLaser(PendingScan* s);
   // The map's first scan: it defines the map frame at its guess.
   ScanResult DefineMap(PendingScan* s);
+  // A guess more uncertain than the widest correlative search (relocate_beyond_window): the
+  // global search within the gate; a unique answer becomes the guess (s->relocated), else the
+  // refusal.
+  std::optional<Refusal> Relocate(PendingScan* s);
+  // The guess moved to `map_base` (the plane pose of a global search's answer; the guess keeps its
+  // height and tilt), as uncertain as a localisation: its covariance, gate and search window.
+  void MoveGuess(PendingScan* s, const PlanarPose& map_base);
   // The registration: the target around the guess, the registration points (their wall normals
   // into `walls` with the Manhattan heading), Register. A refusal when the submap or the
   // registration points are too few.
@@ -699,10 +715,16 @@ class ScanRegistrar::Impl {
   // `walls`: the sensor-frame wall normals of `source_sensor` for the Manhattan heading (empty
   // when it is off).
   // `predicted`: the guess's covariance; `posterior_covariance` receives the result's.
-  void Register(const core::PointCloud& source_sensor, const core::Pose& guess_sensor,
-                const core::Pose& motion, const std::vector<Eigen::Vector3f>& walls,
-                const Matrix6d& predicted, core::Pose* corrected_sensor,
-                Matrix6d* posterior_covariance, ScanResult* result);
+  // `dense_sensor`: every registration voxel `source_sensor` was drawn from, for the polish.
+  void Register(const core::PointCloud& source_sensor, const core::PointCloud& dense_sensor,
+                const core::Pose& guess_sensor, const core::Pose& motion,
+                const std::vector<Eigen::Vector3f>& walls, const Matrix6d& predicted,
+                core::Pose* corrected_sensor, Matrix6d* posterior_covariance, ScanResult* result);
+  // Register's last step: the profile's polisher from the converged `match` over `dense_sensor`
+  // (the part of it the correlative grid knows from `start`, as for the source); its answer
+  // replaces the match's when it converges and moves the sensor at most polish_correspondence_m.
+  void Polish(const core::PointCloud& dense_sensor, const Eigen::Matrix4f& start,
+              internal::MatchResult* match, ScanResult* result);
   // Register's steps. The coarse stage and the method from `start` (`fine_only`: neither, the
   // start as it is); sets result->converged and result->iterations.
   internal::MatchResult LocalMatch(const internal::PclCloud::Ptr& source, Eigen::Matrix4f start,
@@ -1036,6 +1058,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
   if (profile_->refiner != nullptr) profile_->refiner->SetTarget(target_, target_fitted_normals_);
   if (profile_->alternative != nullptr)
     profile_->alternative->SetTarget(target_, target_fitted_normals_);
+  if (profile_->polisher != nullptr) profile_->polisher->SetTarget(target_, target_fitted_normals_);
   target_index_.Build(&target_->front().x, target_->size(), sizeof(pcl::PointXYZ));
   if (options_->odometry_prior) target_interior_ = InteriorFlags();
   if (options_->correlative_search) {
@@ -1056,6 +1079,7 @@ bool ScanRegistrar::Impl::EnsureTarget(const core::Pose& sensor, const core::Poi
 }
 
 void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
+                                   const core::PointCloud& dense_sensor,
                                    const core::Pose& guess_sensor, const core::Pose& motion,
                                    const std::vector<Eigen::Vector3f>& walls,
                                    const Matrix6d& predicted, core::Pose* corrected_sensor,
@@ -1080,6 +1104,7 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
     result->iterations += match.iterations;
     result->icp_hypothesis = true;
   }
+  if (profile_->polisher != nullptr && match.converged) Polish(dense_sensor, start, &match, result);
   if (options_->degeneracy_min_eigen_ratio > 0.0 && !options_->odometry_prior) {
     match.transform = ProjectOutDegenerate(*source, ToMatrix(guess_sensor), match.transform,
                                            &result->degenerate_directions);
@@ -1098,6 +1123,18 @@ void ScanRegistrar::Impl::Register(const core::PointCloud& source_sensor,
   result->posterior_sigma_rad =
       std::sqrt(std::max((*posterior_covariance)(5, 5), 0.0)) / kDegeneracyLengthM;
   last_source_ = source;
+}
+
+void ScanRegistrar::Impl::Polish(const core::PointCloud& dense_sensor, const Eigen::Matrix4f& start,
+                                 internal::MatchResult* match, ScanResult* result) {
+  const internal::MatchResult fine = profile_->polisher->Align(
+      KnownOverlap(internal::ToPcl(dense_sensor), start), match->transform);
+  result->iterations += fine.iterations;
+  if (!fine.converged) return;
+  const Eigen::Vector3f moved =
+      fine.transform.block<3, 1>(0, 3) - match->transform.block<3, 1>(0, 3);
+  if (moved.norm() > options_->polish_correspondence_m) return;  // not a polish: keep the answer
+  match->transform = fine.transform;
 }
 
 void ScanRegistrar::Impl::PlaneEvidence(const internal::PclCloud& source,
@@ -1552,16 +1589,14 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
   // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
   // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
   // Refused; retried once the robot has a registered scan nearer in odometry.
+  // Searched over the whole gate instead (relocate_beyond_window).
   const ScanResult& result = s.result;
   if (!options_->odometry_prior && options_->correlative_search &&
       (result.gate_m > options_->max_search_window_m ||
        result.gate_rad > options_->max_search_window_rad)) {
-    return FinishScan(
-        &s, UnregisteredReason::kAmbiguous,
-        absl::StrFormat("the odometry allows %.3f m / %.3f rad since the last registered "
-                        "scan, more than the search covers (%.3f m / %.3f rad)",
-                        result.gate_m, result.gate_rad, options_->max_search_window_m,
-                        options_->max_search_window_rad));
+    if (std::optional<Refusal> refused = Relocate(&s)) {
+      return FinishScan(&s, refused->reason, std::move(refused->detail));
+    }
   }
   std::vector<Eigen::Vector3f> walls;
   core::Pose corrected_sensor;
@@ -1647,6 +1682,77 @@ ScanResult ScanRegistrar::Impl::DefineMap(PendingScan* s) {
   return FinishScan(s, UnregisteredReason::kNone, "first scan: defines the map at its guess");
 }
 
+std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(PendingScan* s) {
+  ScanResult& result = s->result;
+  std::string why = absl::StrFormat(
+      "the odometry allows %.3f m / %.3f rad since the last registered scan, more than the "
+      "correlative search covers (%.3f m / %.3f rad)",
+      result.gate_m, result.gate_rad, options_->max_search_window_m,
+      options_->max_search_window_rad);
+  const GlobalGrid* grid = options_->relocate_beyond_window ? footprint_.Grid() : nullptr;
+  if (grid == nullptr) return Refusal{UnregisteredReason::kAmbiguous, std::move(why)};
+  // The scan's vertical structure in the plane of the guess's base (x ahead, origin at the robot).
+  const std::vector<Eigen::Vector2f> band =
+      StructureBand(Transform(s->cloud, s->guess_sensor).points, result.guess.translation.z(),
+                    options_->localiser);
+  const double yaw = core::YawOf(result.guess.rotation);
+  const Eigen::Rotation2Dd into(-yaw);
+  std::vector<Eigen::Vector2f> points;
+  points.reserve(band.size());
+  for (const Eigen::Vector2f& p : band) {
+    points.push_back(
+        (into * (p.cast<double>() - result.guess.translation.head<2>())).cast<float>());
+  }
+  const GlobalSearchOptions& search = options_->localiser.search;
+  const GlobalSearchWindow window{
+      PlanarPose{result.guess.translation.x(), result.guess.translation.y(), yaw}, result.gate_m,
+      std::min(result.gate_rad, M_PI)};
+  const absl::StatusOr<GlobalMatch> match = points.empty()
+                                                ? absl::InvalidArgumentError("no structure points")
+                                                : GlobalSearch(*grid, points, search, window);
+  if (!match.ok()) {
+    return Refusal{UnregisteredReason::kAmbiguous,
+                   absl::StrCat(why, "; no global search: ", match.status().message())};
+  }
+  result.localise_score = match->score;
+  result.localise_runner_up_score = match->runner_up_score;
+  absl::StrAppend(&why, "; global search within it: ", GlobalMatchFigures(*match));
+  if (!match->unique) {
+    return Refusal{UnregisteredReason::kAmbiguous,
+                   absl::StrCat(why, ": ", WhyNotUnique(*match, search))};
+  }
+  MoveGuess(s, match->pose);
+  s->relocated = true;
+  s->relocation = absl::StrCat(why, ": the guess moved there");
+  return std::nullopt;
+}
+
+void ScanRegistrar::Impl::MoveGuess(PendingScan* s, const PlanarPose& map_base) {
+  ScanResult& result = s->result;
+  core::Pose to;
+  to.translation = Eigen::Vector3d(map_base.x_m, map_base.y_m, 0.0);
+  to.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(map_base.yaw_rad, Eigen::Vector3d::UnitZ()));
+  result.guess = to * core::PlanarPart(result.guess).Inverse() * result.guess;
+  result.pose = result.guess;
+  s->guess_sensor = result.guess * s->extrinsic;
+  s->pose_sensor = s->guess_sensor;
+  // x, y and yaw as uncertain as a localisation (correction coordinates: yaw × its lever arm).
+  const double sigma_m = options_->localiser.localised_sigma_m;
+  const double sigma_yaw = options_->localiser.localised_sigma_rad * kDegeneracyLengthM;
+  for (int i : {0, 1, 5}) {
+    s->predicted.row(i).setZero();
+    s->predicted.col(i).setZero();
+  }
+  s->predicted(0, 0) = s->predicted(1, 1) = sigma_m * sigma_m;
+  s->predicted(5, 5) = sigma_yaw * sigma_yaw;
+  s->posterior_covariance = s->predicted;
+  result.gate_m = std::max(options_->min_correction_gate_m,
+                           options_->correction_gate_sigmas * std::sqrt(2.0) * sigma_m);
+  result.gate_rad = std::max(options_->min_correction_gate_rad,
+                             options_->correction_gate_sigmas * sigma_yaw / kDegeneracyLengthM);
+  search_ = options_->correlative;
+}
+
 std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
     PendingScan* s, std::vector<Eigen::Vector3f>* walls, core::Pose* corrected_sensor) {
   ScanResult& result = s->result;
@@ -1656,9 +1762,11 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
                                 options_->submap_radius_m, " m of the guess")};
   }
   const Clock::time_point registration_start = Clock::now();
-  const core::PointCloud source =
+  const core::PointCloud dense =
       CropRange(VoxelDownsample(s->cloud, options_->registration_leaf_m), options_->submap_radius_m,
-                options_->max_registration_points);
+                std::numeric_limits<int>::max());
+  const core::PointCloud source =
+      CropRange(dense, options_->submap_radius_m, options_->max_registration_points);
   if (source.size() < static_cast<size_t>(options_->min_scan_points)) {
     result.times_ms.registration = MsSince(registration_start);
     return Refusal{UnregisteredReason::kTooFewPoints,
@@ -1666,8 +1774,8 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::MatchScan(
                                 options_->submap_radius_m, " m, need ", options_->min_scan_points)};
   }
   *walls = s->manhattan ? PlanarNormals(source.points) : std::vector<Eigen::Vector3f>();
-  Register(source, s->guess_sensor, Motion(s->odometry), *walls, s->predicted, corrected_sensor,
-           &s->posterior_covariance, &result);
+  Register(source, dense, s->guess_sensor, Motion(s->odometry), *walls, s->predicted,
+           corrected_sensor, &s->posterior_covariance, &result);
   result.times_ms.registration = MsSince(registration_start);
   return std::nullopt;
 }
@@ -1703,6 +1811,7 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   result.correction_m = (corrected.translation - result.guess.translation).norm();
   result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
   std::string figures = RegistrationFigures(result, options_->method);
+  if (s->relocated) figures = absl::StrCat(s->relocation, "; ", figures);
   if (std::optional<Refusal> refused = CheckAcceptance(corrected_sensor, &figures, &result)) {
     return FinishScan(s, refused->reason, std::move(refused->detail));
   }
@@ -1713,11 +1822,14 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   const bool uncertain = options_->verify_uncertain && options_->verify_starts > 0 &&
                          (result.gate_m > options_->correlative.window_xy_m ||
                           result.gate_rad > options_->correlative.window_yaw_rad);
-  if (!options_->odometry_prior && (beyond_gate || uncertain)) {
+  // A relocated guess is verified too: the global search saw the scan's structure in the plane,
+  // not the whole scan.
+  if (!options_->odometry_prior && (beyond_gate || uncertain || s->relocated)) {
+    const char* why = beyond_gate ? "beyond the odometry's gate"
+                      : uncertain ? "a guess more uncertain than the search window"
+                                  : "a guess from the global search";
     if (std::optional<Refusal> refused =
-            VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures,
-                             beyond_gate ? "beyond the odometry's gate"
-                                         : "a guess more uncertain than the search window")) {
+            VerifyBeyondGate(s, &corrected_sensor, &corrected, &figures, why)) {
       return FinishScan(s, refused->reason, std::move(refused->detail));
     }
   }

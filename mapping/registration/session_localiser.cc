@@ -50,17 +50,26 @@ std::vector<Eigen::Vector2f> FirstPerCell(const std::vector<Eigen::Vector2f>& po
   return out;
 }
 
-// Why a search's answer is not taken, for people.
+}  // namespace
+
 std::string WhyNotUnique(const GlobalMatch& match, const GlobalSearchOptions& options) {
-  if (match.truncated) return ": the search stopped at its work limit";
-  if (match.score < options.min_score) return ": best below the minimum score";
+  if (match.truncated) return "the search stopped at its work limit";
+  if (match.score < options.min_score) return "best below the minimum score";
   if (match.runner_up_score >= options.ambiguity_ratio * match.score) {
-    return ": another place scores alike, waiting for more evidence";
+    return "another place scores alike, waiting for more evidence";
   }
-  return ": the pose is free along a ridge (a corridor's length), waiting for more evidence";
+  return "the pose is free along a ridge (a corridor's length), waiting for more evidence";
 }
 
-}  // namespace
+std::string GlobalMatchFigures(const GlobalMatch& match) {
+  return absl::StrFormat(
+      "best %.3f at (%.2f, %.2f, %.1f°), runner-up %.3f at (%.2f, %.2f, %.1f°), basin %.2f m / "
+      "%.1f°, %.2f M poses scored",
+      match.score, match.pose.x_m, match.pose.y_m, match.pose.yaw_rad * 180.0 / M_PI,
+      match.runner_up_score, match.runner_up.x_m, match.runner_up.y_m,
+      match.runner_up.yaw_rad * 180.0 / M_PI, match.basin_reach_m,
+      match.basin_reach_rad * 180.0 / M_PI, static_cast<double>(match.nodes_scored) * 1e-6);
+}
 
 std::vector<Eigen::Vector2f> StructureBand(const std::vector<Eigen::Vector3f>& points,
                                            double base_z, const SessionLocaliserOptions& options) {
@@ -180,15 +189,11 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
     return attempt;
   }
   attempt.match = *match;
-  const std::string figures = absl::StrFormat(
-      "global search over %d scans (%d cells): best %.3f at (%.2f, %.2f, %.1f°), runner-up %.3f "
-      "at (%.2f, %.2f, %.1f°), basin %.2f m / %.1f°, %.2f M poses scored",
-      scans_.size(), points.size(), match->score, match->pose.x_m, match->pose.y_m,
-      match->pose.yaw_rad * 180.0 / M_PI, match->runner_up_score, match->runner_up.x_m,
-      match->runner_up.y_m, match->runner_up.yaw_rad * 180.0 / M_PI, match->basin_reach_m,
-      match->basin_reach_rad * 180.0 / M_PI, static_cast<double>(match->nodes_scored) * 1e-6);
+  const std::string figures =
+      absl::StrFormat("global search over %d scans (%d cells): %s", scans_.size(), points.size(),
+                      GlobalMatchFigures(*match));
   if (!match->unique) {
-    attempt.detail = absl::StrCat(figures, WhyNotUnique(*match, options_.search));
+    attempt.detail = absl::StrCat(figures, ": ", WhyNotUnique(*match, options_.search));
     return attempt;
   }
   // map ← base(latest) = match, the odometry keeping its own height and tilt.

@@ -193,6 +193,11 @@ class HeldEvidence {
   std::optional<core::Pose> last_odometry_;  // of the last held scan
 };
 
+// Why a search's answer is not unique, for people ("the search stopped at its work limit", ...).
+std::string WhyNotUnique(const GlobalMatch& match, const GlobalSearchOptions& options);
+// A search's figures, for people: best and runner-up (score, pose), basin, work done.
+std::string GlobalMatchFigures(const GlobalMatch& match);
+
 // The plane projection of the points (already in a frame whose z is up) that lie between
 // base_z + band_min_m and base_z + band_max_m.
 std::vector<Eigen::Vector2f> StructureBand(const std::vector<Eigen::Vector3f>& points,

@@ -4,11 +4,13 @@
 // binary (build target hybridmap-sim, or $HYBRIDMAP_SIM_BINARY) or the scene is not available.
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <memory>
+#include <random>
 #include <string>
 
 #include "gtest/gtest.h"
@@ -86,6 +88,42 @@ TEST_P(SimLms200Test, TenStopsWithDefaultDrift) {
   EXPECT_LE(report.registered.ate_rmse_m, 0.02);
   EXPECT_LE(report.registered.ate_rmse_m, report.odometry.ate_rmse_m / 5);
   EXPECT_EQ(report.unregistered, 0);
+}
+
+// The scans as an upload could deliver them: every coordinate moved by up to 10 µm (below a
+// 20-bit Draco step over a 60 m scan) and the points in another order. The stop-and-scan
+// trajectory must not move with them: before the polish stage the stride subsample of the
+// registration voxels picked other voxels and stops of the lab's route 0 landed 0.1° apart
+// (ATE 4–17 mm from copies of one run).
+TEST_F(SimAccuracyTest, Lms200TrajectoryIgnoresPointOrderAndMicronNoise) {
+  std::string skip;
+  const SimRun* run = GetRun("lms200", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  SimRun copy = *run;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> noise(-1e-5f, 1e-5f);
+  for (core::PointCloud& scan : copy.scans) {
+    for (Eigen::Vector3f& p : scan.points) p += Eigen::Vector3f(noise(rng), noise(rng), noise(rng));
+    std::shuffle(scan.points.begin(), scan.points.end(), rng);
+    scan.intensity.clear();  // no longer in the points' order
+  }
+  const ScanRegistrarOptions options = Lms200Options();
+  const RunReport a = Register(*run, options, "sim LMS200 files");
+  const RunReport b = Register(copy, options, "sim LMS200 perturbed copy");
+  ASSERT_EQ(a.estimate.size(), b.estimate.size());
+  double max_m = 0.0;
+  double max_deg = 0.0;
+  for (size_t i = 0; i < a.estimate.size(); ++i) {
+    max_m = std::max(max_m, (a.estimate[i].translation - b.estimate[i].translation).norm());
+    max_deg = std::max(
+        max_deg, RotationAngleRad(a.estimate[i].rotation, b.estimate[i].rotation) * 180.0 / M_PI);
+  }
+  std::printf("files against the perturbed copy: stops at most %.4f m / %.3f deg apart\n", max_m,
+              max_deg);
+  EXPECT_LE(max_m, 0.005);
+  EXPECT_LE(max_deg, 0.05);
+  EXPECT_EQ(a.unregistered, 0);
+  EXPECT_EQ(b.unregistered, 0);
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, SimLms200Test,
