@@ -179,6 +179,56 @@ TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
   EXPECT_EQ(ra3->status, ScanStatus::kRegistered) << ra3->detail;
 }
 
+// Stop-and-scan, a guess more uncertain than the widest correlative search (a robot joining with
+// join_sigma_m 1.5 m / join_sigma_rad 1 rad: a gate of 8.5 m at every heading): the global search
+// within the gate places it 2.2 m and 25° from its guess (relocate_beyond_window); without it the
+// scan is refused. In a bare rectangular room, whose half-turn fits as well, it is refused, never
+// placed.
+ScanResult JoinFarFromTheGuess(const testing::Room& room, const ScanRegistrarOptions& options,
+                               const core::Pose& truth) {
+  const testing::SensorModel model = testing::Lms200Stop();
+  std::unique_ptr<ScanRegistrar> registrar = MakeRegistrar(options);
+  const core::Pose first = PlanarPose(3.0, 2.5, 0.2);
+  EXPECT_TRUE(
+      registrar->AddScan(ScanRoom(room, first * Extrinsic(), model, 1), first, Extrinsic(), {"a"})
+          ->defined_map);
+  const core::Pose guess = Perturb(truth, {-2.0, 0.9, 0.0}, 25.0 * kDeg, 0.0);
+  const absl::StatusOr<ScanResult> result =
+      registrar->AddScan(ScanRoom(room, truth * Extrinsic(), model, 2), guess, Extrinsic(), {"b"});
+  EXPECT_TRUE(result.ok()) << result.status();
+  return result.ok() ? *result : ScanResult();
+}
+
+TEST(RelocateTest, AGuessBeyondTheWidestSearchIsPlacedByTheGlobalSearchOrRefused) {
+  ScanRegistrarOptions options = Lms200Options();
+  options.join_sigma_m = 1.5;
+  options.join_sigma_rad = 1.0;
+  const core::Pose truth = PlanarPose(5.6, 1.9, -0.4);
+
+  const ScanResult placed = JoinFarFromTheGuess(MakeLabRoom(), options, truth);
+  ASSERT_EQ(placed.status, ScanStatus::kRegistered) << placed.detail;
+  EXPECT_NE(placed.detail.find("the guess moved there"), std::string::npos) << placed.detail;
+  EXPECT_GT(placed.localise_score, 0.5);
+  EXPECT_LT((placed.pose.translation - truth.translation).norm(), 0.02) << placed.detail;
+  EXPECT_LT(RotationAngleRad(placed.pose.rotation, truth.rotation), 0.3 * kDeg) << placed.detail;
+  EXPECT_LT((placed.guess.translation - truth.translation).norm(), 0.15);  // the moved guess
+
+  ScanRegistrarOptions off = options;
+  off.relocate_beyond_window = false;
+  const ScanResult refused = JoinFarFromTheGuess(MakeLabRoom(), off, truth);
+  EXPECT_EQ(refused.status, ScanStatus::kUnregistered);
+  EXPECT_EQ(refused.reason, UnregisteredReason::kAmbiguous);
+  EXPECT_NE(refused.detail.find("more than the correlative search covers"), std::string::npos)
+      << refused.detail;
+
+  const ScanResult bare = JoinFarFromTheGuess(testing::Room(), options, truth);
+  std::printf("placed: %s\nbare room: %s\n", placed.detail.c_str(), bare.detail.c_str());
+  EXPECT_EQ(bare.status, ScanStatus::kUnregistered) << bare.detail;
+  EXPECT_EQ(bare.reason, UnregisteredReason::kAmbiguous) << bare.detail;
+  EXPECT_NE(bare.detail.find("global search within it"), std::string::npos) << bare.detail;
+  EXPECT_TRUE(bare.map_points.empty());
+}
+
 // A map shared by robots with different sensors: each scan is preprocessed and registered with
 // its own sensor's options (ScanContext::profile), while the map-wide fields follow the map's.
 TEST(SensorProfilesTest, EachScanUsesItsSensorsOptions) {
