@@ -191,7 +191,9 @@ absl::Status CheckLocaliserOptions(const ScanRegistrarOptions& o) {
                                     {l.confirm_after_m, "confirm_after_m"},
                                     {l.confirm_after_rad, "confirm_after_rad"},
                                     {l.confirm_m, "confirm_m"},
-                                    {l.confirm_rad, "confirm_rad"}}) {
+                                    {l.confirm_rad, "confirm_rad"},
+                                    {l.confirm_max_m, "confirm_max_m"},
+                                    {l.confirm_max_rad, "confirm_max_rad"}}) {
     if (!(value > 0.0)) {
       return absl::InvalidArgumentError(absl::StrCat("localiser.", name, " must be > 0"));
     }

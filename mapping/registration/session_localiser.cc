@@ -1,5 +1,6 @@
 #include "mapping/registration/session_localiser.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <utility>
@@ -227,9 +228,11 @@ void HeldEvidence::Confirm(const core::Pose& map_base, const std::string& figure
     const double apart_m = (before.translation - map_base.translation).head<2>().norm();
     const double apart_rad = std::abs(core::WrapAngle(core::YawOf(before.rotation) - map_yaw));
     // The odometry's heading drift over the path also moves the robot sideways (its lever arm).
-    const double tolerance_rad = options_.confirm_rad + options_.confirm_rad_per_m * on_m;
+    const double tolerance_rad = std::min(options_.confirm_rad + options_.confirm_rad_per_m * on_m,
+                                          options_.confirm_max_rad);
     const double tolerance_m =
-        options_.confirm_m + options_.confirm_m_per_m * on_m + tolerance_rad * on_m;
+        std::min(options_.confirm_m + options_.confirm_m_per_m * on_m + tolerance_rad * on_m,
+                 options_.confirm_max_m);
     if (apart_m <= tolerance_m && apart_rad <= tolerance_rad) {
       attempt->map_from_odom = map_from_odom;
       attempt->localised = true;

@@ -84,6 +84,12 @@ struct SessionLocaliserOptions {
   double confirm_m_per_m = 0.05;
   double confirm_rad = 0.02;
   double confirm_rad_per_m = 0.035;
+  // ... and never looser than these: over a long path the tolerance above grows without bound
+  // (22.8 m between two searches of a held SR4000 robot: 19.8 m), and a confirmation that loose
+  // confirms nothing. A candidate too far back is replaced by the new answer, which a nearer
+  // search confirms. (The simulator's drift over 15 m: 0.26 rad, 1.3 m sideways at the end.)
+  double confirm_max_m = 1.5;
+  double confirm_max_rad = 0.3;
   // Evidence too small to say anything: fewer structure cells than this.
   size_t min_evidence_cells = 60;
   // Rebuild the map's grid when the footprint grew by this share (or it has none).

@@ -39,14 +39,16 @@ const core::Pose& OdomFromMap() {
 
 // Holds a scan of the room taken at the true pose (map frame) into `evidence`, in the robot's
 // odometry frame; returns the attempt and, in *odometry, the scan's odometry.
+// `drift`: the odometry's error at this scan (odometry = odom ← map ∘ drift ∘ truth).
 LocaliseAttempt HoldScanAt(const core::Pose& truth, uint32_t seed, HeldEvidence* evidence,
-                           MapFootprint* footprint, core::Pose* odometry) {
+                           MapFootprint* footprint, core::Pose* odometry,
+                           const core::Pose& drift = core::Pose()) {
   const testing::FloorPlan room = testing::LShapedRoom();
   const double yaw = core::YawOf(truth.rotation);
   const std::vector<Eigen::Vector2f> scan =
       room.Scan(truth.translation.x(), truth.translation.y(), yaw, 30.0F,
                 static_cast<float>(0.5 * M_PI / 180.0), 0.01F, seed);
-  *odometry = OdomFromMap() * truth;
+  *odometry = OdomFromMap() * drift * truth;
   std::vector<Eigen::Vector2f> odom_points;
   for (const Eigen::Vector2f& p : scan) {
     const Eigen::Vector3d q = *odometry * Eigen::Vector3d(p.x(), p.y(), 0.0);
@@ -99,6 +101,34 @@ TEST(SessionLocaliserTest, ASearchStoppedAtItsWorkLimitIsNeverTaken) {
     EXPECT_FALSE(attempt.candidate) << attempt.detail;
     EXPECT_FALSE(attempt.localised) << attempt.detail;
     EXPECT_NE(attempt.detail.find("work limit"), std::string::npos) << attempt.detail;
+  }
+}
+
+// A candidate confirmed 40 m of odometry path later by an answer 2 m from where it puts the
+// robot: the drift rule alone (0.1 m + 5 % + ε × path) allows 58 m there and would localise the
+// session 2 m off; capped at confirm_max_m (1.5 m) the answer is a new candidate instead.
+TEST(SessionLocaliserTest, AConfirmationFarOnIsNoLooserThanItsCap) {
+  for (const bool capped : {true, false}) {
+    SessionLocaliserOptions options;
+    if (!capped) options.confirm_max_m = options.confirm_max_rad = 1000.0;
+    MapFootprint footprint = RoomFootprint(options);
+    HeldEvidence evidence(options);
+    core::Pose odometry;
+    const LocaliseAttempt first =
+        HoldScanAt(PlanarPose(2.0, 2.0, 0.3), 1, &evidence, &footprint, &odometry);
+    ASSERT_TRUE(first.candidate) << first.detail;
+    // 20 m out and back in odometry, no structure seen on the way.
+    evidence.Add({}, odometry * PlanarPose(20.0, 0.0, 0.0));
+    evidence.Add({}, odometry);
+    const LocaliseAttempt second = HoldScanAt(PlanarPose(3.5, 2.2, 0.5), 2, &evidence, &footprint,
+                                              &odometry, PlanarPose(0.0, 2.0, 0.0));
+    ASSERT_TRUE(second.searched) << second.detail;
+    ASSERT_TRUE(second.match.unique) << second.detail;
+    EXPECT_EQ(second.localised, !capped) << second.detail;
+    EXPECT_EQ(second.candidate, capped) << second.detail;
+    if (capped) {
+      EXPECT_NE(second.detail.find("a new candidate"), std::string::npos) << second.detail;
+    }
   }
 }
 
