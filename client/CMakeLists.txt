@@ -13,7 +13,7 @@ add_library(hybridmap_client STATIC
   scan_uploader.cc)
 target_include_directories(hybridmap_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_client
-  PUBLIC hybridmap_core hybridmap_proto hybridmap_wire absl::status absl::statusor absl::strings
+  PUBLIC hybridmap_core hybridmap_proto hybridmap_wire absl::status absl::statusor absl::strings absl::synchronization
   PRIVATE PkgConfig::GRPCPP Threads::Threads)
 hybridmap_set_warnings(hybridmap_client)
 

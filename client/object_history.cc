@@ -31,35 +31,72 @@ ObjectHistory FoldObjectChanges(const std::vector<MapDiff>& diffs) {
   return history;
 }
 
-absl::StatusOr<ObjectHistory> FetchObjectHistory(Client& client, const std::string& map_id,
-                                                 int64_t version) {
-  absl::StatusOr<MapInfo> info = client.GetMapInfo(map_id);
-  if (!info.ok()) return info.status();
-  const int64_t last = version == 0 ? info->version : version;
-  std::vector<int64_t> kept;
-  for (const VersionInfo& v : info->versions) {
-    if (v.version <= last) kept.push_back(v.version);
+bool ObjectDiffCache::Find(const Key& key, MapDiff* diff) const {
+  absl::MutexLock lock(&mu_);
+  const auto it = diffs_.find(key);
+  if (it == diffs_.end()) return false;
+  *diff = it->second;
+  return true;
+}
+
+void ObjectDiffCache::Insert(const Key& key, const MapDiff& diff) {
+  absl::MutexLock lock(&mu_);
+  if (!diffs_.emplace(key, diff).second) return;
+  order_.push_back(key);
+  while (diffs_.size() > max_diffs_) {
+    diffs_.erase(order_.front());
+    order_.pop_front();
   }
-  std::sort(kept.begin(), kept.end());
-  if (kept.empty() || kept.back() != last) {
+}
+
+size_t ObjectDiffCache::size() const {
+  absl::MutexLock lock(&mu_);
+  return diffs_.size();
+}
+
+absl::StatusOr<ObjectHistory> FoldKeptVersions(const MapInfo& info, int64_t version,
+                                               const DiffFetcher& get_diff,
+                                               ObjectDiffCache* cache) {
+  const int64_t last = version == 0 ? info.version : version;
+  std::vector<const VersionInfo*> kept;
+  for (const VersionInfo& v : info.versions) {
+    if (v.version <= last) kept.push_back(&v);
+  }
+  std::sort(kept.begin(), kept.end(),
+            [](const VersionInfo* a, const VersionInfo* b) { return a->version < b->version; });
+  if (kept.empty() || kept.back()->version != last) {
     return absl::OutOfRangeError(
-        absl::StrCat("version ", last, " of map ", map_id, " is not kept"));
+        absl::StrCat("version ", last, " of map ", info.summary.map_id, " is not kept"));
   }
   std::vector<MapDiff> diffs;
   int64_t from = 0;  // the empty map
-  for (const int64_t to : kept) {
-    DiffQuery query;
-    query.map_id = map_id;
-    query.from_version = from;
-    query.to_version = to;
-    query.layers = {core::Layer::kObjects};
-    query.lods = {0};
-    absl::StatusOr<MapDiff> diff = client.GetDiff(query);
-    if (!diff.ok()) return diff.status();
-    diffs.push_back(*std::move(diff));
-    from = to;
+  for (const VersionInfo* to : kept) {
+    const ObjectDiffCache::Key key{info.summary.map_id, info.summary.created_ns, from, to->version};
+    MapDiff diff;
+    if (cache == nullptr || !cache->Find(key, &diff)) {
+      DiffQuery query;
+      query.map_id = info.summary.map_id;
+      query.from_version = from;
+      query.to_version = to->version;
+      query.layers = {core::Layer::kObjects};
+      query.lods = {0};
+      absl::StatusOr<MapDiff> fetched = get_diff(query);
+      if (!fetched.ok()) return fetched.status();
+      diff = *std::move(fetched);
+      if (cache != nullptr) cache->Insert(key, diff);
+    }
+    diffs.push_back(std::move(diff));
+    from = to->version;
   }
   return FoldObjectChanges(diffs);
+}
+
+absl::StatusOr<ObjectHistory> FetchObjectHistory(Client& client, const std::string& map_id,
+                                                 int64_t version, ObjectDiffCache* cache) {
+  absl::StatusOr<MapInfo> info = client.GetMapInfo(map_id);
+  if (!info.ok()) return info.status();
+  return FoldKeptVersions(
+      *info, version, [&client](const DiffQuery& query) { return client.GetDiff(query); }, cache);
 }
 
 }  // namespace hybridmap::client

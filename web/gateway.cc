@@ -138,6 +138,7 @@ struct Gateway::Impl {
 
   GatewayOptions options;
   client::Client client;
+  client::ObjectDiffCache object_diffs;  // /objects/history's diffs, across requests
   httplib::Server http;
   int port = 0;
 };
@@ -258,7 +259,7 @@ absl::Status Gateway::Impl::ObjectHistory(const httplib::Request& req, httplib::
   absl::StatusOr<int64_t> version = Params(req).Int("version", 0);
   if (!version.ok()) return version.status();
   absl::StatusOr<client::ObjectHistory> history =
-      client::FetchObjectHistory(client, req.matches[1], *version);
+      client::FetchObjectHistory(client, req.matches[1], *version, &object_diffs);
   if (!history.ok()) return history.status();
   json body = ObjectHistoryJson(*history);
   body["map_id"] = std::string(req.matches[1]);
