@@ -60,8 +60,9 @@ struct ScanResult {
   // from the localisation's pose, and the session's held scans can be registered now. Also set
   // when the session's first scan met an empty map (its odometry frame becomes the map frame).
   bool localised = false;
-  // Own-frame sessions not localised yet: the global search's best and runner-up scores (0: no
-  // search ran for this scan).
+  // The global search's best and runner-up scores, for own-frame sessions not localised yet and
+  // for a stop whose guess was more uncertain than the correlative search covers
+  // (relocate_beyond_window); 0: no global search ran for this scan.
   double localise_score = 0.0;
   double localise_runner_up_score = 0.0;
 
