@@ -322,7 +322,10 @@ TEST_F(FleetE2ETest, StopsFarApartAreRegisteredRightOrRefusedNeverWrong) {
 // Disabled: not met yet. All four at once (seed 5, 9 stops) placed r0, r1 and r3 within 4 mm but
 // accepted poses of r2 up to 29 cm from the truth in one run (the interleaving is not
 // deterministic): a wrong pose within the odometry's gate, whose free space and fitness looked
-// right. Kept as the target; bench/fleet_survey.sh --mode parallel measures it.
+// right. Since the global search beyond the correlative window (relocate_beyond_window), seeds
+// 1-3 and 5 (twice) registered all 36 scans within 7 mm, but seed 4 once left r3 unregistered
+// (refused, not wrong) and all 36 within 1.2 cm in a rerun. Kept as the target;
+// bench/fleet_survey.sh --mode parallel measures it.
 TEST_F(FleetE2ETest, DISABLED_FourRobotsAtOnceShareOneMap) {
   CreateMap("parallel");
   std::string script;
