@@ -201,7 +201,8 @@ struct ScanRegistrarOptions {
   // several starts like an uncertain guess. Otherwise (off, or no unique answer) the scan is
   // refused as ambiguous and retried when the map grows. Without it one refused stop left every
   // later stop of its run refused: each one's gate grows with the path since the last registered
-  // scan (lab, a robot joining a map surveyed from another route: 2.9 to 18 m).
+  // scan (lab, a robot joining a map surveyed from another route: 2.9 to 18 m). Not for sessions
+  // whose odometry frame is their own (ScanContext::own_frame; see Relocate).
   bool relocate_beyond_window = true;
   int verify_starts = 8;
   // Verify also within the gate when the gate exceeds correlative.window_* (a guess more

@@ -1689,7 +1689,12 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
       "correlative search covers (%.3f m / %.3f rad)",
       result.gate_m, result.gate_rad, options_->max_search_window_m,
       options_->max_search_window_rad);
-  const GlobalGrid* grid = options_->relocate_beyond_window ? footprint_.Grid() : nullptr;
+  // Not for a session whose odometry frame is its own: its tie to the map is one localisation,
+  // and its held scans, released from there, were relocated in a chain (the mixed fleet with
+  // people, a map of ToF frames: in 1 of 4 runs two LMS200 stops of each robot 2.5 m along a
+  // corridor the map held only in part, each answer unique and confirmed from 9 starts).
+  const bool relocate = options_->relocate_beyond_window && !session_->own_frame;
+  const GlobalGrid* grid = relocate ? footprint_.Grid() : nullptr;
   if (grid == nullptr) return Refusal{UnregisteredReason::kAmbiguous, std::move(why)};
   // The scan's vertical structure in the plane of the guess's base (x ahead, origin at the robot).
   const std::vector<Eigen::Vector2f> band =
@@ -1716,7 +1721,8 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
   }
   result.localise_score = match->score;
   result.localise_runner_up_score = match->runner_up_score;
-  absl::StrAppend(&why, "; global search within it: ", GlobalMatchFigures(*match));
+  absl::StrAppendFormat(&why, "; global search within it: %s, %.2f of the points in known space",
+                        GlobalMatchFigures(*match), match->known_fraction);
   if (!match->unique) {
     return Refusal{UnregisteredReason::kAmbiguous,
                    absl::StrCat(why, ": ", WhyNotUnique(*match, search))};
