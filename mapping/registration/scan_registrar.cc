@@ -1691,7 +1691,7 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
       options_->max_search_window_rad);
   // Not for a session whose odometry frame is its own: its tie to the map is one localisation,
   // and its held scans, released from there, were relocated in a chain (the mixed fleet with
-  // people, a map of ToF frames: in 1 of 4 runs two LMS200 stops of each robot 2.5 m along a
+  // people, a map of ToF frames: in 2 of 4 runs one or two LMS200 stops of each robot 2.5 m along a
   // corridor the map held only in part, each answer unique and confirmed from 9 starts).
   const bool relocate = options_->relocate_beyond_window && !session_->own_frame;
   const GlobalGrid* grid = relocate ? footprint_.Grid() : nullptr;
