@@ -45,6 +45,7 @@ absl::Status CheckPositiveOptions(const ScanRegistrarOptions& o) {
            {o.see_through_margin_m, "see_through_margin_m"},
            {o.max_search_window_m, "max_search_window_m"},
            {o.max_search_window_rad, "max_search_window_rad"},
+           {o.relocate_max_gate_m, "relocate_max_gate_m"},
            {o.manhattan_sigma_rad, "manhattan_sigma_rad"},
            {o.manhattan_max_offset_rad, "manhattan_max_offset_rad"}}) {
     if (absl::Status s = Positive(value, name); !s.ok()) return s;

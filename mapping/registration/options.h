@@ -202,8 +202,12 @@ struct ScanRegistrarOptions {
   // refused as ambiguous and retried when the map grows. Without it one refused stop left every
   // later stop of its run refused: each one's gate grows with the path since the last registered
   // scan (lab, a robot joining a map surveyed from another route: 2.9 to 18 m). Not for sessions
-  // whose odometry frame is their own (ScanContext::own_frame; see Relocate).
+  // whose odometry frame is their own (ScanContext::own_frame; see Relocate), nor for a gate wider
+  // than relocate_max_gate_m: one scan's unique answer in a window that wide was a look-alike
+  // (four robots at once, 5 stops: a first stop retried with a 16 m gate was placed in the room
+  // 18.7 m away that mirrors its own, score 0.53, no runner-up; the map then grew from it).
   bool relocate_beyond_window = true;
+  double relocate_max_gate_m = 5.0;
   int verify_starts = 8;
   // Verify also within the gate when the gate exceeds correlative.window_* (a guess more
   // uncertain than the default search): where the prior cannot tell basins apart, the answer must

@@ -1693,7 +1693,8 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
   // and its held scans, released from there, were relocated in a chain (the mixed fleet with
   // people, a map of ToF frames: in 2 of 4 runs one or two LMS200 stops of each robot 2.5 m along a
   // corridor the map held only in part, each answer unique and confirmed from 9 starts).
-  const bool relocate = options_->relocate_beyond_window && !session_->own_frame;
+  const bool relocate = options_->relocate_beyond_window && !session_->own_frame &&
+                        result.gate_m <= options_->relocate_max_gate_m;
   const GlobalGrid* grid = relocate ? footprint_.Grid() : nullptr;
   if (grid == nullptr) return Refusal{UnregisteredReason::kAmbiguous, std::move(why)};
   // The scan's vertical structure in the plane of the guess's base (x ahead, origin at the robot).

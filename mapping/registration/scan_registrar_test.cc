@@ -180,10 +180,10 @@ TEST(SessionsTest, EachSessionIsReanchoredOnItsOwnScansOnly) {
 }
 
 // Stop-and-scan, a guess more uncertain than the widest correlative search (a robot joining with
-// join_sigma_m 1.5 m / join_sigma_rad 1 rad: a gate of 8.5 m at every heading): the global search
-// within the gate places it 2.2 m and 25° from its guess (relocate_beyond_window); without it the
-// scan is refused. In a bare rectangular room, whose half-turn fits as well, it is refused, never
-// placed.
+// join_sigma_m 0.8 m / join_sigma_rad 1 rad: a gate of 4.5 m at every heading): the global search
+// within the gate places it 2.2 m and 25° from its guess (relocate_beyond_window); without it, or
+// with a gate wider than relocate_max_gate_m, the scan is refused. In a bare rectangular room,
+// whose half-turn fits as well, it is refused, never placed.
 ScanResult JoinFarFromTheGuess(const testing::Room& room, const ScanRegistrarOptions& options,
                                const core::Pose& truth) {
   const testing::SensorModel model = testing::Lms200Stop();
@@ -201,7 +201,7 @@ ScanResult JoinFarFromTheGuess(const testing::Room& room, const ScanRegistrarOpt
 
 TEST(RelocateTest, AGuessBeyondTheWidestSearchIsPlacedByTheGlobalSearchOrRefused) {
   ScanRegistrarOptions options = Lms200Options();
-  options.join_sigma_m = 1.5;
+  options.join_sigma_m = 0.8;
   options.join_sigma_rad = 1.0;
   const core::Pose truth = PlanarPose(5.6, 1.9, -0.4);
 
@@ -215,11 +215,16 @@ TEST(RelocateTest, AGuessBeyondTheWidestSearchIsPlacedByTheGlobalSearchOrRefused
 
   ScanRegistrarOptions off = options;
   off.relocate_beyond_window = false;
-  const ScanResult refused = JoinFarFromTheGuess(MakeLabRoom(), off, truth);
-  EXPECT_EQ(refused.status, ScanStatus::kUnregistered);
-  EXPECT_EQ(refused.reason, UnregisteredReason::kAmbiguous);
-  EXPECT_NE(refused.detail.find("more than the correlative search covers"), std::string::npos)
-      << refused.detail;
+  ScanRegistrarOptions narrow = options;
+  narrow.relocate_max_gate_m = 4.0;
+  for (const ScanRegistrarOptions& o : {off, narrow}) {
+    const ScanResult refused = JoinFarFromTheGuess(MakeLabRoom(), o, truth);
+    EXPECT_EQ(refused.status, ScanStatus::kUnregistered);
+    EXPECT_EQ(refused.reason, UnregisteredReason::kAmbiguous);
+    EXPECT_NE(refused.detail.find("more than the correlative search covers"), std::string::npos)
+        << refused.detail;
+    EXPECT_EQ(refused.detail.find("global search"), std::string::npos) << refused.detail;
+  }
 
   const ScanResult bare = JoinFarFromTheGuess(testing::Room(), options, truth);
   std::printf("placed: %s\nbare room: %s\n", placed.detail.c_str(), bare.detail.c_str());
