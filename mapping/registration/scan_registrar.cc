@@ -636,8 +636,8 @@ class ScanRegistrar::Impl {
     // laser scan's covariance when it places the scan, zero for the map's first scan.
     Matrix6d posterior_covariance = Matrix6d::Zero();
     bool manhattan = false;  // the Manhattan heading is in use for this scan
-    // Relocate moved the guess to the global search's answer; what it found, for the detail.
-    bool relocated = false;
+    // Relocate moved the guess to the global search's answer: what it found, for the detail
+    // (empty when it did not).
     std::string relocation;
     ScanResult result;
   };
@@ -651,7 +651,7 @@ class ScanRegistrar::Impl {
   // The map's first scan: it defines the map frame at its guess.
   ScanResult DefineMap(PendingScan* s);
   // A guess more uncertain than the widest correlative search (relocate_beyond_window): the
-  // global search within the gate; a unique answer becomes the guess (s->relocated), else the
+  // global search within the gate; a unique answer becomes the guess (s->relocation), else the
   // refusal.
   std::optional<Refusal> Relocate(PendingScan* s);
   // The guess moved to `map_base` (the plane pose of a global search's answer; the guess keeps its
@@ -1713,9 +1713,7 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
   const GlobalSearchWindow window{
       PlanarPose{result.guess.translation.x(), result.guess.translation.y(), yaw}, result.gate_m,
       std::min(result.gate_rad, M_PI)};
-  const absl::StatusOr<GlobalMatch> match = points.empty()
-                                                ? absl::InvalidArgumentError("no structure points")
-                                                : GlobalSearch(*grid, points, search, window);
+  const absl::StatusOr<GlobalMatch> match = GlobalSearch(*grid, points, search, window);
   if (!match.ok()) {
     return Refusal{UnregisteredReason::kAmbiguous,
                    absl::StrCat(why, "; no global search: ", match.status().message())};
@@ -1729,7 +1727,6 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
                    absl::StrCat(why, ": ", WhyNotUnique(*match, search))};
   }
   MoveGuess(s, match->pose);
-  s->relocated = true;
   s->relocation = absl::StrCat(why, ": the guess moved there");
   return std::nullopt;
 }
@@ -1818,7 +1815,7 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
   result.correction_m = (corrected.translation - result.guess.translation).norm();
   result.correction_rad = RotationAngleRad(result.guess.rotation, corrected.rotation);
   std::string figures = RegistrationFigures(result, options_->method);
-  if (s->relocated) figures = absl::StrCat(s->relocation, "; ", figures);
+  if (!s->relocation.empty()) figures = absl::StrCat(s->relocation, "; ", figures);
   if (std::optional<Refusal> refused = CheckAcceptance(corrected_sensor, &figures, &result)) {
     return FinishScan(s, refused->reason, std::move(refused->detail));
   }
@@ -1831,7 +1828,7 @@ ScanResult ScanRegistrar::Impl::JudgeMatch(PendingScan* s,
                           result.gate_rad > options_->correlative.window_yaw_rad);
   // A relocated guess is verified too: the global search saw the scan's structure in the plane,
   // not the whole scan.
-  if (!options_->odometry_prior && (beyond_gate || uncertain || s->relocated)) {
+  if (!options_->odometry_prior && (beyond_gate || uncertain || !s->relocation.empty())) {
     const char* why = beyond_gate ? "beyond the odometry's gate"
                       : uncertain ? "a guess more uncertain than the search window"
                                   : "a guess from the global search";
