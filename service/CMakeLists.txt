@@ -42,4 +42,11 @@ if(HYBRIDMAP_BUILD_TESTS)
     LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
          hybridmap_mapping_testing
     TIMEOUT 120)
+  # The Query handlers in-process over a store that fails mid-answer
+  # (storage/testing/faulty_map_store.h).
+  hybridmap_add_test(NAME query_fault_test
+    SOURCES query_fault_test.cc
+    LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
+         hybridmap_mapping_testing
+    TIMEOUT 120)
 endif()
