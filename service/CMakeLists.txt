@@ -43,10 +43,13 @@ if(HYBRIDMAP_BUILD_TESTS)
          hybridmap_mapping_testing
     TIMEOUT 120)
   # The Query handlers in-process over a store that fails mid-answer
-  # (storage/testing/faulty_map_store.h).
+  # (storage/testing/faulty_map_store.h), and the Access group behind its gate.
   hybridmap_add_test(NAME query_fault_test
     SOURCES query_fault_test.cc
     LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
          hybridmap_mapping_testing
     TIMEOUT 120)
+  hybridmap_add_test(NAME access_handlers_test
+    SOURCES access_handlers_test.cc
+    LIBS hybridmap_service hybridmap_storage_sqlite hybridmap_client)
 endif()
