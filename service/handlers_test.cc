@@ -4,7 +4,8 @@
 // assembled as server/hybridmapd_main.cc assembles them) or a fake registration queue
 // (FakeEngineHandlersTest: the handler's side of the engine seam alone). No subprocess, so each
 // RPC group's contract is checked in milliseconds; tests/e2e/ runs the same paths through the real
-// process.
+// process. query_fault_test.cc runs the Query handlers over a store that fails mid-answer, and
+// access_handlers_test.cc the Access group behind its gate.
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
