@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "bench/bench_json.h"
+#include "core/stats.h"
 #include "mapping/geometry/global_search.h"
 #include "mapping/testing/floor_plan.h"
 
@@ -57,11 +58,7 @@ bool ParseFlags(int argc, char** argv, Flags* flags) {
   return flags->poses > 0 && flags->runs > 0 && flags->brute_window_m > 0.0;
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
+using core::Median;
 
 template <typename F>
 double TimeMs(F&& f) {

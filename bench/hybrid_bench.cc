@@ -25,6 +25,7 @@
 #include "absl/strings/str_split.h"
 #include "bench/bench_json.h"
 #include "core/hybrid_size.h"
+#include "core/stats.h"
 #include "mapping/baselines/hybrid_baseline.h"
 #include "mapping/hybrid/pass.h"
 #include "mapping/testing/hybrid_lab.h"
@@ -32,10 +33,7 @@
 namespace hybridmap::mapping {
 namespace {
 
-double Median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using core::Median;
 
 // The objects a hybridmapd built of the survey (the JSON array `hybridmap objects --json`
 // prints) scored against the survey's ground truth, as the in-process pass is scored below.

@@ -245,7 +245,7 @@ InProcessFigures CompareWithBruteForce(const mapping::GlobalGrid& grid,
     auto t0 = std::chrono::steady_clock::now();
     const auto fast = mapping::GlobalSearch(grid, points, options.search);
     f.search_ms.push_back(MsSince(t0));
-    const mapping::GlobalSearchWindow window{engine::ToPlanarPose(scans[i].truth), kBruteWindowM,
+    const mapping::GlobalSearchWindow window{mapping::ToPlanarPose(scans[i].truth), kBruteWindowM,
                                              M_PI};
     t0 = std::chrono::steady_clock::now();
     const auto brute = mapping::BruteForceGlobalSearch(grid, points, options.search, window);

@@ -40,6 +40,7 @@
 
 #include "bench/bench_json.h"
 #include "core/draco_codec.h"
+#include "core/stats.h"
 #include "mapping/baselines/registration_baseline.h"
 #include "mapping/geometry/ate.h"
 #include "mapping/registration/scan_registrar.h"
@@ -51,11 +52,7 @@ namespace {
 
 using testing::SimRun;
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using core::Median;
 
 SimRun SyntheticRun(bool lms, int frames) {
   const testing::Room room = testing::MakeLabRoom();

@@ -89,6 +89,7 @@
 #include "client/connection.h"
 #include "client/scan_uploader.h"
 #include "core/draco_codec.h"
+#include "core/stats.h"
 #include "hybridmap/v1/query.grpc.pb.h"
 #include "proto/wire.h"
 #include "storage/sqlite/sqlite_map_store.h"
@@ -141,17 +142,8 @@ struct Options {
 
 std::string g_self_exe;  // this binary, for --reader-process
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 == 1 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
-
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size())))];
-}
+using core::Median;
+using core::Percentile;
 
 double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();

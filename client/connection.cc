@@ -5,12 +5,11 @@
 #include <grpcpp/support/client_interceptor.h>
 
 #include <cstdlib>
-#include <fstream>
-#include <sstream>
 #include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "core/file_io.h"
 
 namespace hybridmap::client {
 namespace {
@@ -21,11 +20,10 @@ std::string Env(const char* name) {
 }
 
 absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read ", what, " ", path));
-  std::stringstream content;
-  content << in.rdbuf();
-  return content.str();
+  absl::StatusOr<std::string> content = core::ReadFile(path);
+  if (!content.ok())
+    return absl::InvalidArgumentError(absl::StrCat("cannot read ", what, " ", path));
+  return content;
 }
 
 // Adds `authorization: Bearer <token>` to every call's initial metadata.

@@ -20,6 +20,7 @@
 #include "absl/strings/str_format.h"
 #include "client/region_replica.h"
 #include "core/content_hash.h"
+#include "core/file_io.h"
 
 namespace hybridmap::client {
 namespace {
@@ -34,21 +35,11 @@ std::string TilePrefix(const core::TileKey& key) {
                       key.iz, ".");
 }
 
-absl::Status WriteFile(const fs::path& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  out.close();
-  if (!out) return absl::InternalError(absl::StrCat("replica: cannot write ", path.string()));
-  return absl::OkStatus();
-}
-
-bool ReadFile(const fs::path& path, std::string* bytes) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return false;
-  std::ostringstream content;
-  content << in.rdbuf();
-  *bytes = std::move(content).str();
-  return static_cast<bool>(in) || in.eof();
+// A replica file that cannot be written is the client's own failure: INTERNAL, naming it.
+absl::Status WriteReplicaFile(const fs::path& path, const std::string& bytes) {
+  absl::Status s = core::WriteFile(path.string(), bytes);
+  if (!s.ok()) return absl::InternalError(absl::StrCat("replica: ", s.message()));
+  return s;
 }
 
 // Removes the part files of `key` from part `first` on (up to the first index without a file).
@@ -196,8 +187,10 @@ ReplicaTiles LoadReplicaTiles(const std::string& directory, const ReplicaManifes
     bool intact = true;
     for (size_t i = 0; intact && i < tile->parts.size(); ++i) {
       TilePartData& part = tile->parts[i];
-      intact =
-          ReadFile(fs::path(directory) / ReplicaPartFileName(tile->key, i, part.codec), &part.data);
+      absl::StatusOr<std::string> data = core::ReadFile(
+          (fs::path(directory) / ReplicaPartFileName(tile->key, i, part.codec)).string());
+      intact = data.ok();
+      if (intact) part.data = std::move(*data);
       hash = core::Fnv1a64(part.data, hash);
     }
     if (intact && hash == tile->content_hash) tiles[tile->key] = std::move(tile);
@@ -212,13 +205,14 @@ absl::Status WriteReplica(const std::string& directory, const ReplicaManifest& m
   for (const ReplicaTile* tile : written) {
     for (size_t i = 0; i < tile->parts.size(); ++i) {
       const TilePartData& part = tile->parts[i];
-      absl::Status s = WriteFile(dir / ReplicaPartFileName(tile->key, i, part.codec), part.data);
+      absl::Status s =
+          WriteReplicaFile(dir / ReplicaPartFileName(tile->key, i, part.codec), part.data);
       if (!s.ok()) return s;
     }
     RemoveTileFiles(dir, tile->key, tile->parts.size());  // a changed tile may have fewer parts
   }
   const fs::path temporary = dir / absl::StrCat(kReplicaManifestName, ".tmp");
-  if (absl::Status s = WriteFile(temporary, ManifestText(manifest)); !s.ok()) return s;
+  if (absl::Status s = WriteReplicaFile(temporary, ManifestText(manifest)); !s.ok()) return s;
   std::error_code ec;
   fs::rename(temporary, dir / kReplicaManifestName, ec);
   if (ec) {

@@ -1,4 +1,5 @@
-# Value types, geometry and the Draco codec. No network, no disk.
+# Value types, geometry and the Draco codec. No network; the disk only through file_io and
+# data_dirs.
 add_library(hybridmap_core STATIC
   pose.cc
   point_cloud.cc
@@ -7,7 +8,10 @@ add_library(hybridmap_core STATIC
   hybrid_codec.cc
   hybrid_size.cc
   tile_key.cc
-  data_dirs.cc)
+  data_dirs.cc
+  file_io.cc
+  ply_mesh.cc
+  stats.cc)
 # Where the shared data is found (core/data_dirs.h): the source and build trees, the install's
 # data dir and its place relative to the programs (GNUInstallDirs, included at the top level).
 file(RELATIVE_PATH HYBRIDMAP_BIN_TO_DATA "${CMAKE_INSTALL_FULL_BINDIR}"
@@ -23,6 +27,7 @@ hybridmap_set_warnings(hybridmap_core)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME core_test
     SOURCES pose_test.cc draco_codec_test.cc hybrid_codec_test.cc hybrid_size_test.cc
-      parallel_for_test.cc data_dirs_test.cc isolated_call_test.cc
+      parallel_for_test.cc data_dirs_test.cc isolated_call_test.cc stats_test.cc
+      file_io_test.cc ply_mesh_test.cc
     LIBS hybridmap_core Threads::Threads)
 endif()

@@ -10,8 +10,8 @@
 
 namespace hybridmap::core {
 
-// An angle in radians wrapped into [-π, π].
-inline double WrapAngle(double rad) { return std::atan2(std::sin(rad), std::cos(rad)); }
+// An angle in radians wrapped into [-π, π]: its remainder by 2π, exact (no sin/cos round trip).
+inline double WrapAngle(double rad) { return std::remainder(rad, 2.0 * M_PI); }
 
 // A rigid transform `parent ← child` (p_parent = rotation * p_child + translation), metres.
 // Value type; the quaternion is kept unit length by every function that builds one.

@@ -1,10 +1,10 @@
 #include "engine/hybrid_models.h"
 
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "core/file_io.h"
+#include "core/ply_mesh.h"
 #include "engine/names.h"
 #include "export/hybrid_export.h"
 
@@ -12,11 +12,9 @@ namespace hybridmap::engine {
 
 absl::StatusOr<std::vector<storage::ModelRecord>> LoadBuiltinModels(const std::string& models_dir) {
   const std::string path = models_dir + "/library.json";
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read the model library ", path));
-  std::stringstream text;
-  text << in.rdbuf();
-  const nlohmann::json doc = nlohmann::json::parse(text.str(), nullptr, /*allow_exceptions=*/false);
+  const absl::StatusOr<std::string> text = core::ReadFile(path);
+  if (!text.ok()) return absl::NotFoundError(absl::StrCat("cannot read the model library ", path));
+  const nlohmann::json doc = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
   if (!doc.is_object() || !doc.contains("models") || !doc["models"].is_array()) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": no \"models\" array"));
   }
@@ -49,7 +47,7 @@ absl::StatusOr<storage::ModelRecord> ModelFromUpload(const std::string& model_id
         absl::StrCat("mesh_ply has ", mesh_ply.size(), " bytes; at most ", kMaxUploadMeshBytes));
   }
   absl::StatusOr<core::TriangleMesh> mesh =
-      exports::ParsePlyMesh(mesh_ply, kMaxUploadVertices, kMaxUploadTriangles);
+      core::ParsePlyMesh(mesh_ply, kMaxUploadVertices, kMaxUploadTriangles);
   if (!mesh.ok()) {
     return absl::Status(mesh.status().code(), absl::StrCat("mesh_ply of model '", model_id,
                                                            "': ", mesh.status().message()));

@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
 #include "core/hybrid_codec.h"
+#include "core/ply_mesh.h"
 #include "engine/hybrid_models.h"
 #include "export/hybrid_export.h"
 
@@ -263,7 +264,7 @@ absl::StatusOr<const mapping::RecognitionLibrary*> HybridScheduler::LibraryFor(
     absl::StatusOr<storage::ModelRecord> full = reader_->GetModel(map_name, m.model_id);
     if (!full.ok()) return full.status();
     absl::StatusOr<core::TriangleMesh> mesh =
-        exports::ParsePlyMesh(full->mesh, kMaxUploadVertices, kMaxUploadTriangles);
+        core::ParsePlyMesh(full->mesh, kMaxUploadVertices, kMaxUploadTriangles);
     if (!mesh.ok()) return Annotate(mesh.status(), "uploaded model " + m.model_id);
     mapping::ModelMesh model{mesh->vertices, mesh->triangles};
     if (absl::Status s = lib.library.AddModel(m.model_id, m.class_name, model); !s.ok()) {

@@ -41,26 +41,6 @@ std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const co
   return out;
 }
 
-mapping::PlanarPose ToPlanarPose(const core::Pose& pose) {
-  const Eigen::Matrix3d r = pose.rotation.toRotationMatrix();
-  return {pose.translation.x(), pose.translation.y(), std::atan2(r(1, 0), r(0, 0))};
-}
-
-core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess) {
-  core::Pose pose;
-  pose.translation = Eigen::Vector3d(planar.x_m, planar.y_m, guess ? guess->translation.z() : 0.0);
-  const Eigen::Quaterniond yaw(Eigen::AngleAxisd(planar.yaw_rad, Eigen::Vector3d::UnitZ()));
-  if (guess == nullptr) {
-    pose.rotation = yaw;
-    return pose;
-  }
-  // The guess's tilt: its rotation with its own heading taken off.
-  const Eigen::Quaterniond guess_yaw(
-      Eigen::AngleAxisd(ToPlanarPose(*guess).yaw_rad, Eigen::Vector3d::UnitZ()));
-  pose.rotation = (yaw * guess_yaw.conjugate() * guess->rotation).normalized();
-  return pose;
-}
-
 uint64_t PointsContentKey(const std::vector<PointsTile>& tiles) {
   uint64_t state = core::kFnv1a64Offset;
   for (const PointsTile& t : tiles) {

@@ -56,12 +56,6 @@ struct MapProjection {
 std::vector<Eigen::Vector2f> ProjectScan(const core::PointCloud& cloud, const core::Pose& extrinsic,
                                          bool planar, const LocalizerOptions& options);
 
-// The map ← base pose of a planar answer, with z, roll and pitch taken from `guess` (the
-// identity's without one): yaw about the map's z, then the guess's tilt.
-core::Pose ToMapPose(const mapping::PlanarPose& planar, const core::Pose* guess);
-// The planar part of a pose: x, y and the heading of its x axis.
-mapping::PlanarPose ToPlanarPose(const core::Pose& pose);
-
 // The content key of a map's points at a version: a hash of its LOD 0 points tiles' keys and
 // content hashes (storage::TileInfo), in the order given.
 struct PointsTile {

@@ -40,23 +40,6 @@ TEST(LocalizerTest, AScanIsProjectedInItsBaseFrame) {
   EXPECT_EQ(ProjectScan(cloud, extrinsic, true, options).size(), 3u);  // a planar laser: all
 }
 
-TEST(LocalizerTest, TheMapPoseKeepsTheGuessTiltAndHeight) {
-  core::Pose guess;
-  guess.translation = {1.0, 2.0, 0.3};
-  guess.rotation = Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ()) *
-                   Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitY());
-  const mapping::PlanarPose planar{5.0, 6.0, -1.0};
-  const core::Pose pose = ToMapPose(planar, &guess);
-  EXPECT_DOUBLE_EQ(pose.translation.z(), 0.3);
-  const mapping::PlanarPose back = ToPlanarPose(pose);
-  EXPECT_NEAR(back.x_m, 5.0, 1e-12);
-  EXPECT_NEAR(back.yaw_rad, -1.0, 1e-9);
-  // The tilt (the angle between the base's z and the map's) is the guess's.
-  const double tilt = std::acos((pose.rotation * Eigen::Vector3d::UnitZ()).z());
-  EXPECT_NEAR(tilt, 0.05, 1e-9);
-  EXPECT_NEAR(ToPlanarPose(ToMapPose(planar, nullptr)).yaw_rad, -1.0, 1e-12);
-}
-
 TEST(LocalizerTest, TheGridCacheKeepsTheMostRecentlyUsed) {
   GlobalGridCache cache(2);
   const mapping::GlobalSearchOptions options;

@@ -67,12 +67,6 @@ absl::StatusOr<ExportResult> ExportHybridMap(const core::HybridMap& map,
                                              const std::string& out_path,
                                              const ExportOptions& options);
 
-// Triangle mesh from PLY bytes (binary little-endian or ASCII; float or double x y z first in
-// `vertex`, other vertex properties skipped; faces `list uchar|ushort|int|uint int|uint`,
-// triangles only). At most `max_vertices` / `max_faces`. INVALID_ARGUMENT saying what is wrong
-// (header, truncation, index out of range, non-finite vertex), RESOURCE_EXHAUSTED over a limit.
-absl::StatusOr<core::TriangleMesh> ParsePlyMesh(absl::string_view bytes, uint32_t max_vertices,
-                                                uint32_t max_faces);
 // Reads `<dir>/<id>.ply` (+ `<dir>/<id>.wrl` when present) for every id in `ids`, with the
 // class from `<dir>/<id>.json` when present. NOT_FOUND names a missing file.
 absl::StatusOr<ModelLibrary> LoadModelLibrary(const std::string& dir,

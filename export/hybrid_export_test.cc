@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core/ply_mesh.h"
 #include "core/testing/hybrid_fixture.h"
 
 namespace hybridmap::exports {
@@ -245,7 +246,9 @@ TEST_F(ExportTest, ObjectsWithoutModelBecomeBoxesAndBadInputIsRefused) {
   EXPECT_FALSE(ParseExportFormat("obj", &f));
 }
 
+// The PLY reader (core/ply_mesh.h) on the library's own binary files and on uploads' ASCII.
 TEST(PlyMeshTest, AsciiAndBinaryAndBadInput) {
+  using core::ParsePlyMesh;
   const std::string ascii =
       "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
       "property float z\nproperty uchar red\nelement face 2\nproperty list uchar int "

@@ -8,6 +8,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/file_io.h"
 #include "core/plane_kind_name.h"
 #include "export/hybrid_export.h"
 
@@ -29,9 +30,8 @@ core::TriangleMesh ObjectMeshInMap(const core::ObjectInstance& object, const Mod
 // An axis-aligned box [-w/2, w/2] × [-d/2, d/2] × [0, h] in the model frame.
 core::TriangleMesh BoxMesh(const Eigen::Vector3d& size);
 
-// Writes `bytes` to `path`; FAILED_PRECONDITION naming the path when it cannot.
-absl::Status WriteFile(const std::string& path, const std::string& bytes);
-absl::StatusOr<std::string> ReadFile(const std::string& path);
+using core::ReadFile;
+using core::WriteFile;
 
 // "<dir>/<stem>_<suffix>" for side files of `out_path`, and the same relative to the main file.
 std::string SideDir(const std::string& out_path, const std::string& suffix);

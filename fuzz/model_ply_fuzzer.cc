@@ -1,9 +1,10 @@
-// An uploaded model's mesh (Admin.UploadModel; exports::ParsePlyMesh with the server's upload
+// An uploaded model's mesh (Admin.UploadModel; core::ParsePlyMesh with the server's upload
 // limits): binary or ASCII PLY from a client.
 #include <cstddef>
 #include <cstdint>
 
 #include "absl/strings/string_view.h"
+#include "core/ply_mesh.h"
 #include "export/hybrid_export.h"
 
 namespace {
@@ -14,7 +15,7 @@ constexpr uint32_t kMaxFaces = 400'000;
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const absl::string_view bytes(reinterpret_cast<const char*>(data), size);
-  auto mesh = hybridmap::exports::ParsePlyMesh(bytes, kMaxVertices, kMaxFaces);
+  auto mesh = hybridmap::core::ParsePlyMesh(bytes, kMaxVertices, kMaxFaces);
   if (!mesh.ok()) return 0;
   if (mesh->vertices.size() > kMaxVertices || mesh->triangles.size() > kMaxFaces) __builtin_trap();
   const int n = static_cast<int>(mesh->vertices.size());

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/draco_codec.h"
+#include "core/file_io.h"
 #include "core/hybrid_codec.h"
 #include "core/testing/hybrid_fixture.h"
 #include "hybridmap/v1/ingest.pb.h"
@@ -23,11 +24,6 @@ namespace fs = std::filesystem;
 void WriteSeed(const fs::path& dir, const std::string& name, const std::string& bytes) {
   fs::create_directories(dir);
   std::ofstream(dir / name, std::ios::binary | std::ios::trunc) << bytes;
-}
-
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
 // A small scan: a 10 × 10 grid on a tilted plane, intensity rising along it when asked.
@@ -131,7 +127,7 @@ void WriteScanFileSeeds(const fs::path& corpus, const fs::path& scratch) {
       const fs::path file = scratch / (std::string("scan") + ext);
       if (!io::WriteScanFile(file.string(), SmallCloud(with_intensity)).ok()) std::exit(1);
       WriteSeed(dir, std::string(with_intensity ? "binary_intensity" : "binary") + ext,
-                ReadAll(file));
+                core::ReadFile(fs::path(file).string()).value_or(""));
     }
   }
   WriteSeed(corpus / "fuzz_pcd_scan", "ascii.pcd",
@@ -149,8 +145,10 @@ void WriteMeshSeeds(const fs::path& corpus, const fs::path& scratch) {
   box.AddBox(Eigen::Vector3f(0.0f, 0.0f, 0.0f), Eigen::Vector3f(0.5f, 0.4f, 0.8f));
   const fs::path file = scratch / "box.ply";
   if (!sim::WritePlyMesh(file.string(), box, {"fuzz seed"}).ok()) std::exit(1);
-  WriteSeed(corpus / "fuzz_sim_mesh_ply", "box.ply", ReadAll(file));
-  WriteSeed(corpus / "fuzz_model_ply", "box.ply", ReadAll(file));
+  WriteSeed(corpus / "fuzz_sim_mesh_ply", "box.ply",
+            core::ReadFile(fs::path(file).string()).value_or(""));
+  WriteSeed(corpus / "fuzz_model_ply", "box.ply",
+            core::ReadFile(fs::path(file).string()).value_or(""));
   WriteSeed(corpus / "fuzz_model_ply", "ascii_quad.ply",
             "ply\nformat ascii 1.0\nelement vertex 4\nproperty double x\nproperty double y\n"
             "property double z\nproperty uchar red\nelement face 2\n"

@@ -43,7 +43,7 @@ absl::Status CheckGuess(const v1::LocalizeRequest& request, LocalizeInput* input
     }
   }
   input->guess = *guess;
-  input->window = mapping::GlobalSearchWindow{engine::ToPlanarPose(*guess),
+  input->window = mapping::GlobalSearchWindow{mapping::ToPlanarPose(*guess),
                                               kWindowSigmas * request.sigma_xy_m(),
                                               kWindowSigmas * request.sigma_yaw_rad()};
   return absl::OkStatus();
@@ -86,10 +86,10 @@ void FillLocalizeResponse(const std::string& map, core::Version version,
   const core::Pose* guess = input.guess ? &*input.guess : nullptr;
   response->set_map_id(map);
   response->set_version(version);
-  wire::ToProto(engine::ToMapPose(pose, guess), response->mutable_pose());
+  wire::ToProto(mapping::ToMapPose(pose, guess), response->mutable_pose());
   response->set_score(match.score);
   response->set_runner_up_score(match.runner_up_score);
-  wire::ToProto(engine::ToMapPose(match.runner_up, guess), response->mutable_runner_up());
+  wire::ToProto(mapping::ToMapPose(match.runner_up, guess), response->mutable_runner_up());
   response->set_unique(match.unique);
   for (int r = 0; r < 3; ++r) {
     for (int c = 0; c < 3; ++c) response->add_covariance(match.covariance(r, c));

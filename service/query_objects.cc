@@ -1,16 +1,15 @@
 // Query.ListObjects, GetDiff's object changes and Query.GetModel: the objects layer (written by the
 // hybrid pass, tile codec core/hybrid_codec.h) and the map's model library (built-in + uploaded).
 #include <algorithm>
-#include <fstream>
 #include <map>
 #include <optional>
 #include <set>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "core/file_io.h"
 #include "core/hybrid_codec.h"
 #include "core/hybrid_map.h"
 #include "google/protobuf/util/message_differencer.h"
@@ -29,15 +28,6 @@ inline constexpr size_t kMaxListedObjects = 100'000;
 bool Inside(const Eigen::Vector3d& p, const v1::BoundingBox& box) {
   return p.x() >= box.min().x() && p.x() <= box.max().x() && p.y() >= box.min().y() &&
          p.y() <= box.max().y() && p.z() >= box.min().z() && p.z() <= box.max().z();
-}
-
-// The whole file, or NOT_FOUND naming it.
-absl::StatusOr<std::string> ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("model file ", path, " cannot be read"));
-  std::ostringstream bytes;
-  bytes << in.rdbuf();
-  return bytes.str();
 }
 
 }  // namespace
@@ -171,9 +161,12 @@ grpc::Status QueryService::GetModelNow(grpc::ServerContext* /*context*/,
       }
     }
     const std::string base = absl::StrCat(context_.models_dir, "/", builtin.model_id);
-    absl::StatusOr<std::string> mesh = ReadFile(base + ".ply");
-    if (!mesh.ok()) return ToGrpcStatus(absl::InternalError(mesh.status().message()));
-    absl::StatusOr<std::string> vrml = ReadFile(base + ".wrl");
+    absl::StatusOr<std::string> mesh = core::ReadFile(base + ".ply");
+    if (!mesh.ok()) {
+      return ToGrpcStatus(
+          absl::InternalError(absl::StrCat("built-in model's mesh: ", mesh.status().message())));
+    }
+    absl::StatusOr<std::string> vrml = core::ReadFile(base + ".wrl");
     response->set_model_id(builtin.model_id);
     response->set_class_name(builtin.class_name);
     response->set_mesh_format("ply");

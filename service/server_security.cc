@@ -4,22 +4,21 @@
 #include <grpcpp/security/tls_certificate_provider.h>
 #include <grpcpp/security/tls_credentials_options.h>
 
-#include <fstream>
-#include <sstream>
-
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
+#include "core/file_io.h"
 #include "service/access_token.h"
 
 namespace hybridmap::service {
 namespace {
 
+// The file's bytes, or INVALID_ARGUMENT naming the option and the file (a start-up error).
 absl::StatusOr<std::string> ReadFile(const std::string& path, absl::string_view what) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read ", what, " ", path));
-  std::stringstream content;
-  content << in.rdbuf();
-  return content.str();
+  absl::StatusOr<std::string> content = core::ReadFile(path);
+  if (!content.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot read ", what, " ", path));
+  }
+  return content;
 }
 
 }  // namespace

@@ -3,12 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <set>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "core/file_io.h"
 #include "nlohmann/json.hpp"
 #include "sim/run_writer.h"
 
@@ -268,11 +267,9 @@ absl::StatusOr<FleetSpec> ParseFleet(const std::string& json_text,
 }
 
 absl::StatusOr<FleetSpec> LoadFleet(const std::string& path, const SimulationOptions& defaults) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read fleet file ", path));
-  std::stringstream text;
-  text << in.rdbuf();
-  return ParseFleet(text.str(), defaults, path);
+  const absl::StatusOr<std::string> text = core::ReadFile(path);
+  if (!text.ok()) return absl::NotFoundError(absl::StrCat("cannot read fleet file ", path));
+  return ParseFleet(*text, defaults, path);
 }
 
 absl::StatusOr<std::vector<std::unique_ptr<Simulator>>> CreateFleet(const Scene& scene,

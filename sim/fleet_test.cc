@@ -5,9 +5,8 @@
 
 #include <algorithm>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
+#include "core/file_io.h"
 #include "nlohmann/json.hpp"
 
 namespace hybridmap::sim {
@@ -186,13 +185,6 @@ TEST(SimFleetTest, BadFleetFilesAreClearErrors) {
   }
 }
 
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 TEST(SimFleetTest, WritesARunDirectoryPerRobotAndTheSameBytesTwice) {
   const Scene scene = Room();
   absl::StatusOr<FleetSpec> fleet = ParseFleet(kFleet, Defaults());
@@ -208,19 +200,22 @@ TEST(SimFleetTest, WritesARunDirectoryPerRobotAndTheSameBytesTwice) {
         "robot_0/labels/scan_000001.labels", "robot_1/scan_000030.pcd", "robot_1/groundtruth.txt",
         "robot_1/simulation.json"}) {
     ASSERT_TRUE(fs::exists(base / "a" / name)) << name;
-    EXPECT_EQ(ReadAll(base / "a" / name), ReadAll(base / "b" / name)) << name;
+    EXPECT_EQ(core::ReadFile((base / "a" / name).string()).value_or(""),
+              core::ReadFile((base / "b" / name).string()).value_or(""))
+        << name;
   }
-  const nlohmann::json info = nlohmann::json::parse(ReadAll(base / "a" / "fleet.json"));
+  const nlohmann::json info =
+      nlohmann::json::parse(core::ReadFile((base / "a" / "fleet.json").string()).value_or(""));
   ASSERT_EQ(info["robots"].size(), 2u);
   EXPECT_EQ(info["robots"][0]["dir"], "robot_0");
   EXPECT_EQ(info["robots"][0]["surface"], "robot:r0");
   EXPECT_EQ(info["robots"][0]["odom_frame"], "own");
   EXPECT_EQ(info["clock_start_ns"], 1'000'000'000);
-  const nlohmann::json legend =
-      nlohmann::json::parse(ReadAll(base / "a" / "robot_0" / "labels" / "surfaces.json"));
+  const nlohmann::json legend = nlohmann::json::parse(
+      core::ReadFile((base / "a" / "robot_0" / "labels" / "surfaces.json").string()).value_or(""));
   EXPECT_EQ(legend["surfaces"].back(), "robot:r1");
-  const nlohmann::json others =
-      nlohmann::json::parse(ReadAll(base / "a" / "robot_0" / "robots.json"));
+  const nlohmann::json others = nlohmann::json::parse(
+      core::ReadFile((base / "a" / "robot_0" / "robots.json").string()).value_or(""));
   ASSERT_EQ(others.size(), 1u);
   EXPECT_EQ(others[0]["id"], "robot:r1");
   EXPECT_NEAR(others[0]["track"][0]["y"].get<double>(), 2.0, 1e-6);

@@ -5,13 +5,13 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
-#include <cstring>
 #include <fstream>
 #include <map>
 #include <set>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "core/file_io.h"
+#include "core/ply_mesh.h"
 
 namespace hybridmap::sim {
 namespace {
@@ -171,116 +171,24 @@ absl::Status WritePlyMesh(const std::string& path, const TriangleMesh& mesh,
 
 namespace {
 
-// What the header of a PLY file declares, in the subset ReadPlyMesh reads.
-struct PlyHeader {
-  int64_t num_vertices = -1;
-  int64_t num_faces = -1;
-  int vertex_props = 0;  // float properties of a vertex, x y z first
-  bool binary_le = false;
-};
-
-absl::Status BadPly(const std::string& path, const std::string& what) {
-  return absl::InvalidArgumentError(absl::StrCat(path, ": ", what));
-}
-
-// Reads the header lines after "ply" up to end_header.
-absl::Status ReadPlyHeader(std::istream& in, const std::string& path, PlyHeader* h) {
-  std::string line;
-  std::string element;
-  while (std::getline(in, line)) {
-    std::istringstream words(line);
-    std::string word;
-    words >> word;
-    if (word == "format") {
-      std::string fmt;
-      words >> fmt;
-      h->binary_le = fmt == "binary_little_endian";
-    } else if (word == "element") {
-      int64_t count = -1;
-      words >> element >> count;
-      if (element == "vertex")
-        h->num_vertices = count;
-      else if (element == "face")
-        h->num_faces = count;
-      else
-        return BadPly(path, absl::StrCat("unsupported element '", element, "'"));
-    } else if (word == "property") {
-      std::string type;
-      words >> type;
-      if (element == "vertex") {
-        if (type != "float") return BadPly(path, "vertex properties must be float");
-        ++h->vertex_props;
-      } else if (element == "face") {
-        std::string count_type, index_type;
-        words >> count_type >> index_type;
-        if (type != "list" || count_type != "uchar" ||
-            (index_type != "int" && index_type != "uint")) {
-          return BadPly(path, "face property must be 'list uchar int'");
-        }
-      }
-    } else if (word == "end_header") {
-      break;
-    } else if (word != "comment" && word != "obj_info") {
-      return BadPly(path, absl::StrCat("unexpected header line '", line, "'"));
-    }
-  }
-  return absl::OkStatus();
-}
-
-// The counts of the header fit in the bytes after it (float vertex properties; faces of one
-// uchar and three 4-byte indices), so that nothing is allocated for what the file cannot hold:
-// `element vertex 100000000000` in a 150-byte file asked for 1.2 TB (found by fuzz_sim_mesh_ply).
-absl::Status CheckPlyCounts(std::istream& in, const std::string& path, const PlyHeader& h) {
-  const std::streampos data_start = in.tellg();
-  in.seekg(0, std::ios::end);
-  const int64_t data_bytes = static_cast<int64_t>(in.tellg() - data_start);
-  in.seekg(data_start);
-  constexpr int64_t kFaceBytes = 1 + 3 * 4;
-  const int64_t vertex_bytes = int64_t{4} * h.vertex_props;
-  if (data_start < 0 || h.num_vertices > data_bytes / vertex_bytes ||
-      h.num_faces > (data_bytes - h.num_vertices * vertex_bytes) / kFaceBytes) {
-    return BadPly(path,
-                  absl::StrCat("the header claims ", h.num_vertices, " vertices and ", h.num_faces,
-                               " faces but only ", data_bytes, " bytes follow it"));
-  }
-  return absl::OkStatus();
-}
+// A library model's mesh: far more than any model of the furniture library holds.
+constexpr uint32_t kMaxPlyVertices = 5'000'000;
+constexpr uint32_t kMaxPlyFaces = 5'000'000;
 
 }  // namespace
 
 absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot open mesh ", path));
-  auto bad = [&](const std::string& what) { return BadPly(path, what); };
-  std::string line;
-  if (!std::getline(in, line) || line != "ply") return bad("not a PLY file");
-  PlyHeader h;
-  if (absl::Status s = ReadPlyHeader(in, path, &h); !s.ok()) return s;
-  if (!h.binary_le) return bad("only binary_little_endian PLY is supported");
-  if (h.num_vertices < 0 || h.num_faces < 0 || h.vertex_props < 3) {
-    return bad("needs vertex (x y z) and face elements");
+  absl::StatusOr<std::string> bytes = core::ReadFile(path);
+  if (!bytes.ok()) return absl::NotFoundError(absl::StrCat("cannot open mesh ", path));
+  absl::StatusOr<core::TriangleMesh> parsed =
+      core::ParsePlyMesh(*bytes, kMaxPlyVertices, kMaxPlyFaces);
+  if (!parsed.ok()) {
+    return absl::Status(parsed.status().code(),
+                        absl::StrCat(path, ": ", parsed.status().message()));
   }
-  if (absl::Status s = CheckPlyCounts(in, path, h); !s.ok()) return s;
   TriangleMesh mesh;
-  mesh.vertices.resize(static_cast<size_t>(h.num_vertices));
-  std::vector<float> row(static_cast<size_t>(h.vertex_props));
-  for (auto& v : mesh.vertices) {
-    in.read(reinterpret_cast<char*>(row.data()),
-            static_cast<std::streamsize>(sizeof(float) * row.size()));
-    v = Eigen::Vector3f(row[0], row[1], row[2]);
-  }
-  mesh.triangles.resize(static_cast<size_t>(h.num_faces));
-  for (auto& t : mesh.triangles) {
-    const int n = in.get();
-    int32_t idx[3];
-    if (n != 3) return bad("only triangle faces are supported");
-    in.read(reinterpret_cast<char*>(idx), sizeof(idx));
-    for (int k = 0; k < 3; ++k) {
-      if (idx[k] < 0 || idx[k] >= h.num_vertices) return bad("face index out of range");
-      t[k] = idx[k];
-    }
-  }
-  if (!in) return bad("truncated data");
+  mesh.vertices = std::move(parsed->vertices);
+  mesh.triangles = std::move(parsed->triangles);
   return mesh;
 }
 

@@ -46,8 +46,9 @@ TriangleMesh SimplifyByClustering(const TriangleMesh& mesh, float cell_m);
 // int indices). Deterministic bytes for a given mesh; `comment` lines go in the header.
 absl::Status WritePlyMesh(const std::string& path, const TriangleMesh& mesh,
                           const std::vector<std::string>& comments = {});
-// Reads what WritePlyMesh writes (and any binary little-endian PLY with float x,y,z vertices
-// first and uchar/int triangle faces). INVALID_ARGUMENT names the file and what is wrong.
+// Reads what WritePlyMesh writes, and any PLY that core::ParsePlyMesh reads (binary or ASCII,
+// triangles only). NOT_FOUND when the file cannot be opened; INVALID_ARGUMENT (or
+// RESOURCE_EXHAUSTED over 5 M vertices or faces) names the file and what is wrong.
 absl::StatusOr<TriangleMesh> ReadPlyMesh(const std::string& path);
 
 // VRML 2.0 (VRML97) file with one Shape: an IndexedFaceSet with a diffuse colour (0..1 RGB).

@@ -5,7 +5,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
+
+#include "core/file_io.h"
 
 namespace hybridmap::sim {
 namespace {
@@ -14,13 +15,6 @@ std::string TempPath(const std::string& name) {
   return (std::filesystem::temp_directory_path() /
           (std::to_string(::testing::UnitTest::GetInstance()->random_seed()) + "_" + name))
       .string();
-}
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
 }
 
 TEST(MeshTest, BoxHasTwelveTrianglesAndItsBounds) {
@@ -76,7 +70,7 @@ TEST(MeshTest, PlyRoundTripIsExactAndBytesAreStable) {
   const std::string a = TempPath("a.ply"), b = TempPath("b.ply");
   ASSERT_TRUE(WritePlyMesh(a, m, {"test"}).ok());
   ASSERT_TRUE(WritePlyMesh(b, m, {"test"}).ok());
-  EXPECT_EQ(ReadAll(a), ReadAll(b));
+  EXPECT_EQ(core::ReadFile(a).value_or(""), core::ReadFile(b).value_or(""));
   absl::StatusOr<TriangleMesh> back = ReadPlyMesh(a);
   ASSERT_TRUE(back.ok()) << back.status();
   ASSERT_EQ(back->vertices.size(), m.vertices.size());
@@ -87,7 +81,8 @@ TEST(MeshTest, PlyRoundTripIsExactAndBytesAreStable) {
   std::remove(b.c_str());
 }
 
-TEST(MeshTest, ReadPlyRejectsAsciiAndMissingFiles) {
+// An empty mesh is refused whatever its format (ASCII is read as the upload path reads it).
+TEST(MeshTest, ReadPlyRejectsEmptyMeshesAndMissingFiles) {
   const std::string path = TempPath("ascii.ply");
   std::ofstream(path) << "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
                          "property float y\nproperty float z\nelement face 0\n"
@@ -121,7 +116,7 @@ TEST(MeshTest, VrmlStartsWithTheVrml2Header) {
   m.AddBox(Eigen::Vector3f::Zero(), Eigen::Vector3f::Ones());
   const std::string path = TempPath("box.wrl");
   ASSERT_TRUE(WriteVrmlMesh(path, m, Eigen::Vector3f(1, 0, 0), {"box"}).ok());
-  const std::string text = ReadAll(path);
+  const std::string text = core::ReadFile(path).value_or("");
   EXPECT_EQ(text.rfind("#VRML V2.0 utf8\n", 0), 0u);
   EXPECT_NE(text.find("IndexedFaceSet"), std::string::npos);
   EXPECT_NE(text.find("1.000 1.000 1.000"), std::string::npos);

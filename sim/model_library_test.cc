@@ -3,10 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <fstream>
 #include <set>
-#include <sstream>
 
+#include "core/file_io.h"
 #include "sim/furniture_catalog.h"
 
 namespace hybridmap::sim {
@@ -15,13 +14,6 @@ namespace {
 namespace fs = std::filesystem;
 
 const char kModelsDir[] = HYBRIDMAP_MODELS_DIR;
-
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 TEST(ModelLibraryTest, CommittedLibraryHasTheModelsTheIssueAsksFor) {
   absl::StatusOr<std::vector<ModelInfo>> index = ReadLibraryIndex(kModelsDir);
@@ -82,7 +74,9 @@ TEST(ModelLibraryTest, RebuildFromTheCatalogIsByteForByteTheCommittedLibrary) {
   for (const auto& file : fs::recursive_directory_iterator(out)) {
     if (!file.is_regular_file()) continue;
     const fs::path rel = fs::relative(file.path(), out);
-    EXPECT_EQ(ReadAll(file.path()), ReadAll(fs::path(kModelsDir) / rel)) << rel;
+    EXPECT_EQ(core::ReadFile(fs::path(file.path()).string()).value_or(""),
+              core::ReadFile(fs::path(fs::path(kModelsDir) / rel).string()).value_or(""))
+        << rel;
     ++compared;
   }
   EXPECT_EQ(compared, 1 + 3 * static_cast<int>(built->size()));

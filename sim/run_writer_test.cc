@@ -4,9 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
+#include "core/file_io.h"
 #include "io/scan_io.h"
 #include "nlohmann/json.hpp"
 
@@ -15,13 +14,6 @@ namespace {
 
 namespace fs = std::filesystem;
 const char kLabScene[] = HYBRIDMAP_SIM_DIR "/scenes/lab.json";
-
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 absl::Status Write(uint64_t seed, const fs::path& out) {
   absl::StatusOr<Scene> scene = LoadScene(kLabScene);
@@ -47,9 +39,12 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   for (const char* name : {"scan_000001.pcd", "scan_000005.pcd", "poses.txt", "groundtruth.txt",
                            "extrinsic.txt", "objects.json", "lab.json", "simulation.json"}) {
     ASSERT_TRUE(fs::exists(base / "a" / name)) << name;
-    EXPECT_EQ(ReadAll(base / "a" / name), ReadAll(base / "b" / name)) << name;
+    EXPECT_EQ(core::ReadFile((base / "a" / name).string()).value_or(""),
+              core::ReadFile((base / "b" / name).string()).value_or(""))
+        << name;
   }
-  EXPECT_NE(ReadAll(base / "a" / "scan_000003.pcd"), ReadAll(base / "c" / "scan_000003.pcd"));
+  EXPECT_NE(core::ReadFile((base / "a" / "scan_000003.pcd").string()).value_or(""),
+            core::ReadFile((base / "c" / "scan_000003.pcd").string()).value_or(""));
   // Read back with the functions `hybridmap upload` uses.
   auto files = io::ListScanFiles((base / "a").string());
   ASSERT_TRUE(files.ok()) << files.status();
@@ -68,7 +63,8 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   ASSERT_TRUE(cloud.ok()) << cloud.status();
   EXPECT_GT(cloud->size(), 20000u);
   EXPECT_TRUE(cloud->has_intensity());
-  const nlohmann::json objects = nlohmann::json::parse(ReadAll(base / "a" / "objects.json"));
+  const nlohmann::json objects =
+      nlohmann::json::parse(core::ReadFile((base / "a" / "objects.json").string()).value_or(""));
   ASSERT_TRUE(objects.is_array());
   EXPECT_GE(objects.size(), 30u);
   for (const char* key : {"id", "model_id", "class", "in_library", "pose", "size"}) {
@@ -77,11 +73,12 @@ TEST(RunWriterTest, WritesAnUploadDirectoryAndTheSameSeedGivesTheSameBytes) {
   for (const char* key : {"x", "y", "z", "qx", "qy", "qz", "qw"})
     EXPECT_TRUE(objects[0]["pose"].contains(key));
   EXPECT_EQ(fs::file_size(base / "a" / "labels" / "scan_000001.labels"), 4 * cloud->size());
-  const nlohmann::json legend =
-      nlohmann::json::parse(ReadAll(base / "a" / "labels" / "surfaces.json"));
+  const nlohmann::json legend = nlohmann::json::parse(
+      core::ReadFile((base / "a" / "labels" / "surfaces.json").string()).value_or(""));
   EXPECT_EQ(legend["surfaces"][0], "structure");
   EXPECT_EQ(legend["surfaces"].size(), 1 + objects.size());
-  const nlohmann::json info = nlohmann::json::parse(ReadAll(base / "a" / "simulation.json"));
+  const nlohmann::json info =
+      nlohmann::json::parse(core::ReadFile((base / "a" / "simulation.json").string()).value_or(""));
   EXPECT_EQ(info["odom_frame"], "map");
   EXPECT_NEAR(info["route"]["route_length_m"].get<double>(), 33.6, 0.1);  // the lab's route 0
   EXPECT_FALSE(fs::exists(base / "a" / "people.json"));  // people stand still unless asked

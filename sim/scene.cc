@@ -3,13 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <set>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "core/file_io.h"
 #include "nlohmann/json.hpp"
 
 namespace hybridmap::sim {
@@ -294,11 +293,9 @@ absl::StatusOr<Scene> ParseScene(const std::string& json_text, const std::string
 }
 
 absl::StatusOr<Scene> LoadScene(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot open scene file ", path));
-  std::stringstream text;
-  text << in.rdbuf();
-  return ParseScene(text.str(), fs::path(path).parent_path().string(), path);
+  const absl::StatusOr<std::string> text = core::ReadFile(path);
+  if (!text.ok()) return absl::NotFoundError(absl::StrCat("cannot open scene file ", path));
+  return ParseScene(*text, fs::path(path).parent_path().string(), path);
 }
 
 TriangleMesh BuildStructureMesh(const Scene& scene) {

@@ -30,7 +30,7 @@ constexpr int kCovarianceSteps = 3;
 constexpr int kMaxHeadings = 36000;
 constexpr double kMaxWindowCells = 1e8;  // cell indices stay ints
 
-double WrapAngle(double a) { return std::remainder(a, kTwoPi); }
+using core::WrapAngle;
 
 // One level of the stack: value(x, y) = max of the finest level over the 2^h × 2^h cells whose
 // lower corner is (x, y), for x in [−offset, width_finest); 0 outside.
@@ -72,6 +72,25 @@ Level CoarserLevel(const Level& finer, int finest_width, int finest_height) {
 }
 
 }  // namespace
+
+core::Pose ToMapPose(const PlanarPose& planar, const core::Pose* guess) {
+  core::Pose pose;
+  pose.translation = Eigen::Vector3d(planar.x_m, planar.y_m, guess ? guess->translation.z() : 0.0);
+  const Eigen::Quaterniond yaw(Eigen::AngleAxisd(planar.yaw_rad, Eigen::Vector3d::UnitZ()));
+  if (guess == nullptr) {
+    pose.rotation = yaw;
+    return pose;
+  }
+  // The guess's tilt: its rotation with its own heading taken off.
+  const Eigen::Quaterniond guess_yaw(
+      Eigen::AngleAxisd(core::YawOf(guess->rotation), Eigen::Vector3d::UnitZ()));
+  pose.rotation = (yaw * guess_yaw.conjugate() * guess->rotation).normalized();
+  return pose;
+}
+
+PlanarPose ToPlanarPose(const core::Pose& pose) {
+  return {pose.translation.x(), pose.translation.y(), core::YawOf(pose.rotation)};
+}
 
 struct GlobalGrid::Impl {
   internal::LikelihoodRaster raster;  // origin, resolution, known (its likelihood is cleared)

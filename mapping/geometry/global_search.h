@@ -46,6 +46,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/pose.h"
 
 namespace hybridmap::mapping {
 
@@ -130,6 +131,12 @@ struct PlanarPose {
   double y_m = 0.0;
   double yaw_rad = 0.0;
 };
+
+// The map ← base pose of a planar answer, with z, roll and pitch taken from `guess` (the
+// identity's without one): yaw about the map's z, then the guess's tilt.
+core::Pose ToMapPose(const PlanarPose& planar, const core::Pose* guess);
+// The planar part of a pose: x, y and the heading of its x axis.
+PlanarPose ToPlanarPose(const core::Pose& pose);
 
 // Restricts the search to a window around a guess (Query.Localize with a guess); absent: the whole
 // map (every translation of the grid), every heading. A window is cut to the grid (the robot

@@ -1,6 +1,7 @@
 #include "mapping/geometry/global_search.h"
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -377,6 +378,23 @@ TEST(GlobalSearchTest, NoPoseReachingTheFloorIsNoAnswer) {
   ASSERT_TRUE(m.ok());
   EXPECT_FALSE(m->unique);
   EXPECT_LT(m->score, options.min_score);
+}
+
+TEST(GlobalSearchTest, TheMapPoseKeepsTheGuessTiltAndHeight) {
+  core::Pose guess;
+  guess.translation = {1.0, 2.0, 0.3};
+  guess.rotation = Eigen::AngleAxisd(0.4, Eigen::Vector3d::UnitZ()) *
+                   Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitY());
+  const PlanarPose planar{5.0, 6.0, -1.0};
+  const core::Pose pose = ToMapPose(planar, &guess);
+  EXPECT_DOUBLE_EQ(pose.translation.z(), 0.3);
+  const PlanarPose back = ToPlanarPose(pose);
+  EXPECT_NEAR(back.x_m, 5.0, 1e-12);
+  EXPECT_NEAR(back.yaw_rad, -1.0, 1e-9);
+  // The tilt (the angle between the base's z and the map's) is the guess's.
+  const double tilt = std::acos((pose.rotation * Eigen::Vector3d::UnitZ()).z());
+  EXPECT_NEAR(tilt, 0.05, 1e-9);
+  EXPECT_NEAR(ToPlanarPose(ToMapPose(planar, nullptr)).yaw_rad, -1.0, 1e-12);
 }
 
 }  // namespace

@@ -8,8 +8,8 @@
 #include <fstream>
 #include <random>
 #include <set>
-#include <sstream>
 
+#include "core/file_io.h"
 #include "mapping/hybrid/internal.h"
 #include "mapping/testing/hybrid_lab.h"
 #include "sim/model_signatures.h"
@@ -22,13 +22,6 @@ namespace fs = std::filesystem;
 const char kModelsDir[] = HYBRIDMAP_SOURCE_DIR "/models";
 const char kLabScene[] = HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json";
 const char kTestRoom[] = HYBRIDMAP_SOURCE_DIR "/mapping/testing/hybrid_test_room.json";
-
-std::string ReadAll(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 const RecognitionLibrary& Library() {
   static const RecognitionLibrary* library = [] {
@@ -177,7 +170,9 @@ TEST(SignatureFileTest, CommittedSignaturesRegenerateByteForByte) {
   EXPECT_EQ(*n, 21);
   int compared = 0;
   for (const auto& file : fs::directory_iterator(out)) {
-    EXPECT_EQ(ReadAll(file.path()), ReadAll(fs::path(kModelsDir) / file.path().filename()))
+    EXPECT_EQ(core::ReadFile(fs::path(file.path()).string()).value_or(""),
+              core::ReadFile(fs::path(fs::path(kModelsDir) / file.path().filename()).string())
+                  .value_or(""))
         << file.path().filename();
     ++compared;
   }

@@ -13,6 +13,7 @@
 #include <memory>
 #include <unordered_set>
 
+#include "core/pose.h"
 #include "mapping/geometry/point_index.h"
 #include "mapping/geometry/voxel.h"
 #include "mapping/hybrid/internal.h"
@@ -298,7 +299,7 @@ std::vector<Hypothesis> DistinctPoses(const ModelData& m, int places,
   for (const Placement& c : placements) {
     bool near = false;
     for (const Hypothesis& h : out) {
-      const double dyaw = std::abs(std::remainder(c.yaw - h.pose.yaw, 2 * M_PI));
+      const double dyaw = std::abs(core::WrapAngle(c.yaw - h.pose.yaw));
       if (std::hypot(c.x - h.pose.x, c.y - h.pose.y) < kDistinctPoseM && dyaw < kDistinctYawRad) {
         near = true;
       }
@@ -863,7 +864,7 @@ void Recogniser::Impl::Refine(const Points& cluster, const PointIndex& index, Hy
         mt + Eigen::Vector2d(c * rel.x() - s * rel.y(), s * rel.x() + c * rel.y());
     h->pose.x = t1.x();
     h->pose.y = t1.y();
-    h->pose.yaw = std::remainder(h->pose.yaw + dyaw, 2 * M_PI);
+    h->pose.yaw = core::WrapAngle(h->pose.yaw + dyaw);
     if (std::abs(dyaw) < 1e-4 && (t1 - t0).norm() < 1e-4 && frac >= 0.7) break;
   }
 }

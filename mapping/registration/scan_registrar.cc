@@ -22,6 +22,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/parallel_for.h"
+#include "core/pose.h"
 #include "mapping/geometry/ate.h"
 #include "mapping/geometry/correlative_search.h"
 #include "mapping/geometry/planar_laser.h"
@@ -303,8 +304,6 @@ std::vector<Eigen::Vector3f> PlanarNormals(const std::vector<Eigen::Vector3f>& c
   return out;
 }
 
-double WrapPi(double a) { return std::remainder(a, 2.0 * M_PI); }
-
 // The common yaw offset of the wall normals `normals` (rotated into the map frame by
 // `rotation`) from the axes at `axis_rad` and every 90° from it, in (−45°, 45°]: the circular
 // mean of 4(φ − axis) over the walls within kManhattanInlierRad of a first mean. False when
@@ -317,7 +316,7 @@ bool ManhattanOffset(const std::vector<Eigen::Vector3f>& normals, const Eigen::M
   for (const Eigen::Vector3f& n : normals) {
     const Eigen::Vector3d m = rotation * n.cast<double>();
     if (std::abs(m.z()) > kWallMaxNormalZ) continue;
-    angles.push_back(WrapPi(4.0 * (std::atan2(m.y(), m.x()) - axis_rad)));
+    angles.push_back(core::WrapAngle(4.0 * (std::atan2(m.y(), m.x()) - axis_rad)));
   }
   if (angles.size() < static_cast<size_t>(kManhattanMinWalls)) return false;
   double s = 0.0;
@@ -330,7 +329,7 @@ bool ManhattanOffset(const std::vector<Eigen::Vector3f>& normals, const Eigen::M
   s = c = 0.0;
   int inliers = 0;
   for (const double a : angles) {
-    if (std::abs(WrapPi(a - first)) > 4.0 * kManhattanInlierRad) continue;
+    if (std::abs(core::WrapAngle(a - first)) > 4.0 * kManhattanInlierRad) continue;
     s += std::sin(a);
     c += std::cos(a);
     ++inliers;
@@ -1733,10 +1732,7 @@ std::optional<ScanRegistrar::Impl::Refusal> ScanRegistrar::Impl::Relocate(Pendin
 
 void ScanRegistrar::Impl::MoveGuess(PendingScan* s, const PlanarPose& map_base) {
   ScanResult& result = s->result;
-  core::Pose to;
-  to.translation = Eigen::Vector3d(map_base.x_m, map_base.y_m, 0.0);
-  to.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(map_base.yaw_rad, Eigen::Vector3d::UnitZ()));
-  result.guess = to * core::PlanarPart(result.guess).Inverse() * result.guess;
+  result.guess = ToMapPose(map_base, &result.guess);  // the guess's height and tilt kept
   result.pose = result.guess;
   s->guess_sensor = result.guess * s->extrinsic;
   s->pose_sensor = s->guess_sensor;
@@ -2227,7 +2223,7 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
   result.inlier_ratio = match.inlier_ratio;
   result.fitness_rmse_m = match.rmse_m;
   result.correction_m = (match.pose.head<2>() - guess.head<2>()).norm();
-  result.correction_rad = std::abs(std::remainder(match.pose.z() - guess.z(), 2.0 * M_PI));
+  result.correction_rad = std::abs(core::WrapAngle(match.pose.z() - guess.z()));
   const PlanarLaserOptions& o = options_->planar_laser;
   const std::string figures = absl::StrFormat(
       "planar laser: %d iterations, %d pairs, inliers %.3f, rmse %.4f m, correction %.4f m / "

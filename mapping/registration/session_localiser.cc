@@ -198,11 +198,7 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
     return attempt;
   }
   // map ← base(latest) = match, the odometry keeping its own height and tilt.
-  core::Pose map_base;
-  map_base.translation = Eigen::Vector3d(match->pose.x_m, match->pose.y_m, 0.0);
-  map_base.rotation =
-      Eigen::Quaterniond(Eigen::AngleAxisd(match->pose.yaw_rad, Eigen::Vector3d::UnitZ()));
-  Confirm(map_base, figures, &attempt);
+  Confirm(ToMapPose(match->pose, nullptr), figures, &attempt);
   return attempt;
 }
 

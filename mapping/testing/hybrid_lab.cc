@@ -7,17 +7,14 @@
 #include <utility>
 
 #include "absl/strings/str_format.h"
+#include "core/stats.h"
 #include "mapping/geometry/voxel.h"
 #include "sim/simulation.h"
 
 namespace hybridmap::mapping::testing {
 namespace {
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using core::Median;
 
 using core::YawOf;
 

@@ -10,23 +10,14 @@
 #include <mutex>
 
 #include "absl/strings/str_cat.h"
+#include "core/stats.h"
 #include "io/scan_io.h"
 
 namespace hybridmap::mapping::testing {
 namespace {
 
-double Median(std::vector<double> values) {
-  if (values.empty()) return 0.0;
-  std::nth_element(values.begin(), values.begin() + values.size() / 2, values.end());
-  return values[values.size() / 2];
-}
-
-double Mean(const std::vector<double>& values) {
-  if (values.empty()) return 0.0;
-  double sum = 0.0;
-  for (double v : values) sum += v;
-  return sum / static_cast<double>(values.size());
-}
+using core::Mean;
+using core::Median;
 
 }  // namespace
 

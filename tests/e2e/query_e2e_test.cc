@@ -29,6 +29,7 @@
 #include "client/client.h"
 #include "client/scan_uploader.h"
 #include "core/content_hash.h"
+#include "core/file_io.h"
 #include "core/hybrid_codec.h"
 #include "core/hybrid_map.h"
 #include "hybridmap/v1/query.grpc.pb.h"
@@ -96,13 +97,6 @@ class RoomScans : public client::ScanSource {
   const std::vector<Eigen::Vector3f>* room_;
   size_t first_, count_;
 };
-
-std::string ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream out;
-  out << in.rdbuf();
-  return out.str();
-}
 
 class QueryE2ETest : public ::testing::Test {
  protected:
@@ -404,8 +398,10 @@ TEST_F(QueryE2ETest, GetModelServesABuiltInModelsMeshAndVrml) {
     EXPECT_FALSE(model.uploaded());
     EXPECT_EQ(model.mesh_format(), "ply");
     // Byte for byte the library's files.
-    EXPECT_EQ(model.mesh(), ReadFile(models + "/" + entry["mesh"].get<std::string>()));
-    EXPECT_EQ(model.vrml(), ReadFile(models + "/" + entry["vrml"].get<std::string>()));
+    EXPECT_EQ(model.mesh(),
+              core::ReadFile(models + "/" + entry["mesh"].get<std::string>()).value_or("?"));
+    EXPECT_EQ(model.vrml(),
+              core::ReadFile(models + "/" + entry["vrml"].get<std::string>()).value_or("?"));
     const std::vector<double> size = entry["size_m"];
     EXPECT_NEAR(model.size().x(), size[0], 1e-6);
     EXPECT_NEAR(model.size().y(), size[1], 1e-6);

@@ -21,6 +21,7 @@
 
 #include "client/client.h"
 #include "client/region_replica.h"
+#include "core/stats.h"
 #include "tests/testing/server_process.h"
 
 extern char** environ;
@@ -64,11 +65,7 @@ HashByKey ServerTiles(client::Client& client, int64_t version, int64_t* resolved
   return out;
 }
 
-double Median(std::vector<double> values) {
-  if (values.empty()) return 0.0;
-  std::sort(values.begin(), values.end());
-  return values[values.size() / 2];
-}
+using core::Median;
 
 class ReplicaE2ETest : public ::testing::Test {
  protected:

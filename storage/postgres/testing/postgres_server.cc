@@ -11,12 +11,11 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "core/file_io.h"
 
 namespace hybridmap::storage::testing {
 namespace {
@@ -88,13 +87,6 @@ int Run(std::vector<std::string> argv, const std::string& cwd, const std::string
   const int code = RunArgv(prepared, cwd.c_str(), fd);
   if (fd >= 0) close(fd);
   return code;
-}
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
 }
 
 // A directory owned by the user the server runs as.
@@ -180,7 +172,8 @@ absl::Status PostgresServer::Boot() {
   if (Run({bindir_ + "/initdb", "-D", data, "-A", "trust", "-U", kSuperuser, "-E", "UTF8",
            "--locale=C", "--no-sync", "--no-instructions"},
           run, log) != 0) {
-    return absl::UnavailableError(absl::StrCat("initdb failed: ", ReadAll(log)));
+    return absl::UnavailableError(
+        absl::StrCat("initdb failed: ", core::ReadFile(log).value_or("")));
   }
   const std::string server_options =
       absl::StrCat("-c listen_addresses='' -c unix_socket_directories=", run, " -p ", kSocketPort,
@@ -189,7 +182,8 @@ absl::Status PostgresServer::Boot() {
            server_options, "start"},
           run, log) != 0) {
     return absl::UnavailableError(
-        absl::StrCat("the PostgreSQL server did not start: ", ReadAll(log), ReadAll(server_log)));
+        absl::StrCat("the PostgreSQL server did not start: ", core::ReadFile(log).value_or(""),
+                     core::ReadFile(server_log).value_or("")));
   }
   running_ = true;
   return absl::OkStatus();
