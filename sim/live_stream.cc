@@ -32,8 +32,14 @@ SimulatorScanSource::SimulatorScanSource(std::unique_ptr<Simulator> simulator, s
       realtime_(realtime) {}
 
 void SimulatorScanSource::ShareClock(int64_t clock_stamp_ns, int64_t wall_ns) {
-  started_ = true;
   start_wall_ns_ = wall_ns + (simulator_->stamp_ns(0) - clock_stamp_ns);
+}
+
+int64_t SimulatorScanSource::DueWallNs(size_t index) const {
+  const int64_t start = start_wall_ns_.load();
+  if (!realtime_ || start == 0 || index >= size()) return 0;
+  const int i = static_cast<int>(index) / per_frame_;
+  return start + (simulator_->stamp_ns(i) - simulator_->stamp_ns(0));
 }
 
 size_t SimulatorScanSource::size() const {
@@ -45,12 +51,10 @@ absl::StatusOr<client::Scan> SimulatorScanSource::Get(size_t index) {
   const int i = static_cast<int>(index) / per_frame_;
   const bool laser = per_frame_ == 2 && index % 2 == 0;
   if (realtime_) {
-    if (!started_) {
-      started_ = true;
+    if (start_wall_ns_.load() == 0) {
       start_wall_ns_ = WallNs() - (simulator_->stamp_ns(i) - simulator_->stamp_ns(0));
     }
-    const int64_t due = start_wall_ns_ + (simulator_->stamp_ns(i) - simulator_->stamp_ns(0));
-    const int64_t wait = due - WallNs();
+    const int64_t wait = DueWallNs(index) - WallNs();
     if (wait > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(wait));
   }
   absl::StatusOr<SimulatedScan> simulated = laser ? simulator_->LaserScan(i) : simulator_->Scan(i);
@@ -101,6 +105,17 @@ void StreamAll(client::Client& client, const LiveStreamOptions& options,
       client::UploadOptions upload;
       upload.sensor_kind = robots[k].sensor_kind;
       upload.jitter_seed = robots[k].jitter_seed;
+      if (options.realtime) {
+        const SimulatorScanSource& source = *robots[k].source;
+        upload.on_progress = [&source, &r](const client::UploadProgress& progress) {
+          const client::RegistrationResult* ack = progress.registration;
+          if (ack == nullptr || ack->state != client::ScanState::kRegistered || ack->seq == 0) {
+            return;
+          }
+          const int64_t due = source.DueWallNs(static_cast<size_t>(ack->seq - 1));
+          if (due != 0) r.registration_lag_s.push_back(1e-9 * static_cast<double>(WallNs() - due));
+        };
+      }
       client::ScanUploader uploader(
           client, {options.map_id, r.robot_id, r.session_id, robots[k].own_odom_frame}, upload);
       r.upload = uploader.Run(*robots[k].source);

@@ -4,6 +4,8 @@
 #ifndef HYBRIDMAP_SIM_LIVE_STREAM_H_
 #define HYBRIDMAP_SIM_LIVE_STREAM_H_
 
+#include <atomic>
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -30,14 +32,17 @@ class SimulatorScanSource : public client::ScanSource {
   void ShareClock(int64_t clock_stamp_ns, int64_t wall_ns);
   size_t size() const override;
   absl::StatusOr<client::Scan> Get(size_t index) override;
+  // When scan `index` was due (steady clock, ns): a live robot has it from then on. 0 before the
+  // first Get (or ShareClock) and without realtime. Safe from any thread.
+  int64_t DueWallNs(size_t index) const;
 
  private:
   std::unique_ptr<Simulator> simulator_;
   std::string name_;
   int per_frame_ = 1;  // 2 with a planar laser
   bool realtime_ = false;
-  bool started_ = false;
-  int64_t start_wall_ns_ = 0;
+  // The wall time of scan 0's stamp, 0 until known (the first Get or ShareClock).
+  std::atomic<int64_t> start_wall_ns_{0};
 };
 
 struct LiveStreamOptions {
@@ -53,6 +58,9 @@ struct RobotStreamResult {
   std::string robot_id;
   std::string session_id;
   client::UploadResult upload;
+  // With realtime: for each scan acknowledged REGISTERED, seconds from when it was due (the robot
+  // had it) to its registration's acknowledgement (the map holds it), in ack order.
+  std::vector<double> registration_lag_s;
 };
 
 // Runs every robot to completion (or failure) and reports each. The returned status is not OK

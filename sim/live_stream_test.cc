@@ -101,5 +101,25 @@ TEST(SimulatorScanSourceTest, ASharedClockPacesAFleetRobotFromTheFleetsStart) {
   EXPECT_GE(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(150));
 }
 
+// The lag a fleet run reports is measured from when each scan was due: 0 until the source has
+// started (and always without realtime), then scan 0's wall time plus its stamp's offset.
+TEST(SimulatorScanSourceTest, EachScanIsDueAtItsStampFromTheFirstGet) {
+  SimulatorScanSource paced(MakeSim(0, /*planar_laser=*/true), "r", /*realtime=*/true);
+  ASSERT_EQ(paced.size(), 6u);  // laser and camera per frame
+  EXPECT_EQ(paced.DueWallNs(0), 0);
+  const int64_t before = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                             std::chrono::steady_clock::now().time_since_epoch())
+                             .count();
+  ASSERT_TRUE(paced.Get(0).ok());
+  const int64_t first = paced.DueWallNs(0);
+  EXPECT_GE(first, before);
+  EXPECT_EQ(paced.DueWallNs(1), first);  // the laser and camera of frame 0
+  EXPECT_NEAR(static_cast<double>(paced.DueWallNs(4) - first), 1e8, 1e6);  // frame 2 at 20 Hz
+  EXPECT_EQ(paced.DueWallNs(6), 0);                                        // no such scan
+  SimulatorScanSource unpaced(MakeSim(0), "r", /*realtime=*/false);
+  ASSERT_TRUE(unpaced.Get(0).ok());
+  EXPECT_EQ(unpaced.DueWallNs(0), 0);
+}
+
 }  // namespace
 }  // namespace hybridmap::sim

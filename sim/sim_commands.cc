@@ -1,5 +1,6 @@
 #include "sim/sim_commands.h"
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -10,6 +11,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "core/data_dirs.h"
+#include "core/stats.h"
 #include "sim/fleet.h"
 #include "sim/furniture_catalog.h"
 #include "sim/live_stream.h"
@@ -103,6 +105,15 @@ absl::Status ReportLive(const absl::StatusOr<std::vector<RobotStreamResult>>& re
     if (r.upload.status.ok()) {
       spdlog::info("{} session {}: {} of {} scans stored ({} bytes, {} retries)", r.robot_id,
                    r.session_id, s.acked + s.skipped_by_resume, s.total, s.bytes_acked, s.retries);
+      if (!r.registration_lag_s.empty()) {
+        const std::vector<double>& lag = r.registration_lag_s;
+        spdlog::info(
+            "{} registration lag: {} of {} scans registered, p50 {:.3f} s, p99 {:.3f} s, max "
+            "{:.3f} "
+            "s",
+            r.robot_id, lag.size(), s.total, core::Median(lag), core::Percentile(lag, 0.99),
+            *std::max_element(lag.begin(), lag.end()));
+      }
     } else {
       spdlog::error("{} session {}: failed at seq {}: {}", r.robot_id, r.session_id,
                     r.upload.failed_seq, std::string(r.upload.status.message()));
