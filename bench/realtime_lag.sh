@@ -10,7 +10,7 @@
 # interval of the client's own pacing (acks are read between sends).
 #
 #   bench/realtime_lag.sh [BUILD_DIR] [--robots "1 2 3 4"] [--frames 300] [--seed 1]
-#                         [--json FILE]
+#                         [--server-args "--clear-free-space off"] [--json FILE]
 #
 # Not part of ctest (about (frames / 10 Hz + 20 s) per fleet size). docs/evaluation/service.md.
 set -euo pipefail
@@ -20,12 +20,14 @@ ROBOTS="1 2 3 4"
 FRAMES=300
 SEED=1
 JSON=""
+SERVER_ARGS=""
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --robots) ROBOTS=$2; shift 2 ;;
     --frames) FRAMES=$2; shift 2 ;;
     --seed) SEED=$2; shift 2 ;;
     --json) JSON=$2; shift 2 ;;
+    --server-args) SERVER_ARGS=$2; shift 2 ;;  # hybridmapd options beyond the defaults
     *) echo "realtime_lag: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -39,7 +41,8 @@ ROWS="$WORK/rows.txt"
 for n in $ROBOTS; do
   dir="$WORK/n$n"
   mkdir -p "$dir"
-  start_server "$dir"
+  # shellcheck disable=SC2086  # the options are words
+  start_server "$dir" $SERVER_ARGS
   "$HYBRIDMAP" simulate --scene sim/scenes/lab.json --sensor sr4000 --planar-laser \
     --frames "$FRAMES" --seed "$SEED" --server "$ADDR" --map lab --create-map --robots "$n" \
     --realtime >"$dir/simulate.log" 2>&1 ||
