@@ -14,7 +14,7 @@ target_include_directories(hybridmap_engine PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(hybridmap_engine
   PUBLIC hybridmap_core hybridmap_storage hybridmap_mapping hybridmap_mapping_geometry hybridmap_hybrid absl::status
          absl::statusor absl::synchronization
-  PRIVATE hybridmap_export spdlog::spdlog nlohmann_json::nlohmann_json
+  PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json
           absl::strings absl::str_format Threads::Threads)
 hybridmap_set_warnings(hybridmap_engine)
 

@@ -6,7 +6,6 @@
 #include "core/file_io.h"
 #include "core/ply_mesh.h"
 #include "engine/names.h"
-#include "export/hybrid_export.h"
 
 namespace hybridmap::engine {
 

@@ -13,7 +13,6 @@
 #include "core/hybrid_codec.h"
 #include "core/ply_mesh.h"
 #include "engine/hybrid_models.h"
-#include "export/hybrid_export.h"
 
 namespace hybridmap::engine {
 namespace {

@@ -73,7 +73,7 @@ hybridmap_add_fuzzer(NAME fuzz_pcd_scan SOURCE scan_file_fuzzer.cc LIBS hybridma
   DEFINES HYBRIDMAP_FUZZ_SCAN_EXTENSION=".pcd")
 hybridmap_add_fuzzer(NAME fuzz_ply_scan SOURCE scan_file_fuzzer.cc LIBS hybridmap_io
   DEFINES HYBRIDMAP_FUZZ_SCAN_EXTENSION=".ply")
-hybridmap_add_fuzzer(NAME fuzz_model_ply SOURCE model_ply_fuzzer.cc LIBS hybridmap_export)
+hybridmap_add_fuzzer(NAME fuzz_model_ply SOURCE model_ply_fuzzer.cc LIBS hybridmap_core)
 hybridmap_add_fuzzer(NAME fuzz_sim_mesh_ply SOURCE sim_mesh_ply_fuzzer.cc LIBS hybridmap_fuzz_sim)
 hybridmap_add_fuzzer(NAME fuzz_scene SOURCE scene_fuzzer.cc LIBS hybridmap_fuzz_sim)
 hybridmap_add_fuzzer(NAME fuzz_daemon_config SOURCE daemon_config_fuzzer.cc

@@ -5,7 +5,6 @@
 
 #include "absl/strings/string_view.h"
 #include "core/ply_mesh.h"
-#include "export/hybrid_export.h"
 
 namespace {
 // engine/hybrid_models.h's kMaxUploadVertices / kMaxUploadTriangles.
