@@ -191,5 +191,52 @@ TEST(OwnFrameTest, CameraAndLaserRobotJoinsWithoutKnowingWhereItIs) {
   EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
 }
 
+// Camera + laser robots that start at their map poses, apart, and upload at once (each frame
+// of one robot after the same frame of the other, as a map worker interleaves two streams): the
+// laser map is defined by whichever laser scan came first, so the other robot's first scans find
+// no map returns near them. Each must extend the laser map at its pose rather than be refused
+// until it reaches the part the other robot mapped (then corrected by decimetres at once).
+TEST(OwnFrameTest, CameraAndLaserRobotsStartingApartMapAtOnce) {
+  std::string skip;
+  const SimRun* a = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
+  if (a == nullptr) GTEST_SKIP() << skip;
+  for (int robot : {1, 2, 3}) {
+    SCOPED_TRACE(robot);
+    const SimRun* b = GetRun(
+        "sr4000", "--planar-laser --frames 300 --seed 1 --robot " + std::to_string(robot), &skip);
+    ASSERT_NE(b, nullptr);
+    auto registrar = ScanRegistrar::Create(Sr4000Options());
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
+    const std::vector<const SimRun*> runs = {a, b};
+    std::vector<Drive> drives(runs.size());
+    for (size_t k = 0; k < runs.size(); ++k) drives[k].results.resize(runs[k]->scans.size());
+    for (size_t i = 0; i < a->scans.size() || i < b->scans.size(); ++i) {
+      for (size_t k = 0; k < runs.size(); ++k) {
+        const SimRun& run = *runs[k];
+        if (i >= run.scans.size()) continue;
+        const ScanContext context{"r" + std::to_string(k), /*retry=*/false, /*own_frame=*/false};
+        if (i < run.laser_scans.size()) {
+          ASSERT_TRUE((*registrar)
+                          ->AddPlanarLaserScan(run.laser_scans[i], run.odometry[i],
+                                               run.laser_extrinsic, context)
+                          .ok());
+        }
+        absl::StatusOr<ScanResult> r =
+            (*registrar)->AddScan(run.scans[i], run.odometry[i], run.extrinsic, context);
+        ASSERT_TRUE(r.ok()) << r.status();
+        r->map_points = core::PointCloud();
+        drives[k].results[i] = *std::move(r);
+      }
+    }
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const std::string label = "SR4000 + laser route " + std::to_string(k == 0 ? 0 : robot) +
+                                " at once with route " + std::to_string(k == 0 ? robot : 0);
+      const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
+      EXPECT_GE(e.registered, 290);
+      EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
+    }
+  }
+}
+
 }  // namespace
 }  // namespace hybridmap::mapping

@@ -701,6 +701,10 @@ class ScanRegistrar::Impl {
   ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess);
   // Matched against the laser map from `guess`, through the laser's acceptance gates.
   ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
+  // A scan that pairs with nothing of the laser map (PlanarLaserOptions::extend_where_unmapped):
+  // placed at `guess`, with the guess's covariance, when its session's guess is one the laser
+  // can build on; else refused as not converged.
+  ScanResult ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess, std::string figures);
 
   // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
   // local map has nothing near it.
@@ -2230,6 +2234,9 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
       "%.4f rad",
       match.iterations, match.pairs, match.inlier_ratio, match.rmse_m, result.correction_m,
       result.correction_rad);
+  if (!match.converged && match.iterations == 0) {
+    return ExtendOrRefuseLaserScan(s, guess, figures);
+  }
   if (!match.converged)
     return FinishLaserScan(s, UnregisteredReason::kNotConverged, figures, guess);
   if (match.inlier_ratio < o.min_inlier_ratio) {
@@ -2240,6 +2247,31 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
   }
   s->covariance = FromPlanarBlock(match.covariance);
   return FinishLaserScan(s, UnregisteredReason::kNone, figures, match.pose);
+}
+
+ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess,
+                                                        std::string figures) {
+  // Too few of the scan's returns (fewer than min_points) lie within correspondence_m of a map
+  // line seen from their side: this part of the site is not in the laser map (another robot
+  // defined it elsewhere). The guess is built on only when it is as good as the laser's own
+  // tracking: the session's first scan (its pose as uploaded or localised, join_sigma_m) or
+  // the session's last anchor a laser scan (10 Hz apart). After a 3D-only stretch the guess
+  // carries the 3D drift (decimetres to metres on a ToF camera), and a wall placed there would
+  // be a second, wrong copy of one the map may have: refused, as before.
+  const bool extend = options_->planar_laser.extend_where_unmapped &&
+                      (!session_->anchored || session_->anchor_from_laser);
+  if (!extend)
+    return FinishLaserScan(s, UnregisteredReason::kNotConverged, std::move(figures), guess);
+  s->result.converged = true;
+  s->covariance = Predicted(s->odometry);
+  const double sigma_m = std::sqrt(std::max(s->covariance(0, 0) + s->covariance(1, 1), 0.0));
+  return FinishLaserScan(
+      s, UnregisteredReason::kNone,
+      absl::StrFormat(
+          "extends the laser map at its guess (sigma %.3f m): nothing of the map in view "
+          "near its returns (%s)",
+          sigma_m, figures),
+      guess);
 }
 
 absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
