@@ -76,12 +76,13 @@ struct PlanarLaserOptions {
   int min_points = 20;            // fewer usable returns: unregistered
   double min_inlier_ratio = 0.3;  // returns within fine_correspondence_m of the map
   double max_correction_m = 0.5;  // beyond: unregistered (the guess is kept)
-  // A scan that pairs with none of the map (fewer than min_points returns near a map line seen
-  // from their side, at correspondence_m) is where the map has nothing yet: a second robot
-  // starting in another part of the site. It extends the map at its guess, as the map's first
-  // scan defined it, when the guess is as good as the laser's tracking (ScanRegistrar: the
-  // session's first scan, or one whose last anchor is a laser scan). false: refused (the robot
-  // is tracked by its 3D sensor alone until it reaches the mapped part).
+  // A scan that sees little or none of the map (fewer than min_points returns near a map line
+  // seen from their side at correspondence_m, or fewer than min_inlier_ratio of them within
+  // fine_correspondence_m at the end) is where the map has little yet: a robot starting in a part
+  // of the site another did not map. It extends the map at its guess, as the map's first scan
+  // began it, when the guess is as good as the laser's tracking (ScanRegistrar: the session's
+  // first scan, or one whose last anchor is a laser scan). false: refused (the robot is tracked
+  // by its 3D sensor alone until it sees enough of the mapped part).
   bool extend_where_unmapped = true;
   double max_correction_rad = 0.2;
   // Floors of the reported pose σ: the matcher's information counts every return as independent,

@@ -4,11 +4,14 @@
 // at a wrong place. The registrar is driven as the map worker drives it: held scans are added
 // again, as retries and newest first, once a later scan localised the session. Skipped, with a
 // message, when the simulator binary or the scene is not available.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "gtest/gtest.h"
 #include "mapping/registration/scan_registrar.h"
 #include "mapping/testing/sim_run_gtest.h"
@@ -191,50 +194,91 @@ TEST(OwnFrameTest, CameraAndLaserRobotJoinsWithoutKnowingWhereItIs) {
   EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
 }
 
-// Camera + laser robots that start at their map poses, apart, and upload at once (each frame
-// of one robot after the same frame of the other, as a map worker interleaves two streams): the
-// laser map is defined by whichever laser scan came first, so the other robot's first scans find
-// no map returns near them. Each must extend the laser map at its pose rather than be refused
-// until it reaches the part the other robot mapped (then corrected by decimetres at once).
-TEST(OwnFrameTest, CameraAndLaserRobotsStartingApartMapAtOnce) {
-  std::string skip;
-  const SimRun* a = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
-  if (a == nullptr) GTEST_SKIP() << skip;
-  for (int robot : {1, 2, 3}) {
-    SCOPED_TRACE(robot);
-    const SimRun* b = GetRun(
-        "sr4000", "--planar-laser --frames 300 --seed 1 --robot " + std::to_string(robot), &skip);
-    ASSERT_NE(b, nullptr);
-    auto registrar = ScanRegistrar::Create(Sr4000Options());
-    ASSERT_TRUE(registrar.ok()) << registrar.status();
-    const std::vector<const SimRun*> runs = {a, b};
-    std::vector<Drive> drives(runs.size());
-    for (size_t k = 0; k < runs.size(); ++k) drives[k].results.resize(runs[k]->scans.size());
-    for (size_t i = 0; i < a->scans.size() || i < b->scans.size(); ++i) {
-      for (size_t k = 0; k < runs.size(); ++k) {
-        const SimRun& run = *runs[k];
-        if (i >= run.scans.size()) continue;
-        const ScanContext context{"r" + std::to_string(k), /*retry=*/false, /*own_frame=*/false};
-        if (i < run.laser_scans.size()) {
-          ASSERT_TRUE((*registrar)
-                          ->AddPlanarLaserScan(run.laser_scans[i], run.odometry[i],
-                                               run.laser_extrinsic, context)
-                          .ok());
-        }
-        absl::StatusOr<ScanResult> r =
-            (*registrar)->AddScan(run.scans[i], run.odometry[i], run.extrinsic, context);
-        ASSERT_TRUE(r.ok()) << r.status();
-        r->map_points = core::PointCloud();
-        drives[k].results[i] = *std::move(r);
-      }
-    }
+// Camera + laser robots that start at their map poses and upload at once, robot k starting
+// k × `lag` frames after the first: frame i of every run (its laser scan, then its camera frame)
+// before frame i + 1 of any, as a map worker interleaves the streams. The laser map is begun by
+// whichever laser scan came first, so the others' first scans find none of it near them, or
+// little. The laser scans' results go to `laser`.
+std::vector<Drive> DriveAtOnce(ScanRegistrar& registrar, const std::vector<const SimRun*>& runs,
+                               size_t lag, std::vector<std::vector<ScanResult>>* laser) {
+  std::vector<Drive> drives(runs.size());
+  laser->assign(runs.size(), {});
+  size_t frames = 0;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    drives[k].results.resize(runs[k]->scans.size());
+    frames = std::max(frames, runs[k]->scans.size());
+  }
+  for (size_t j = 0; j < frames + runs.size() * lag; ++j) {
     for (size_t k = 0; k < runs.size(); ++k) {
-      const std::string label = "SR4000 + laser route " + std::to_string(k == 0 ? 0 : robot) +
-                                " at once with route " + std::to_string(k == 0 ? robot : 0);
-      const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
-      EXPECT_GE(e.registered, 290);
-      EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
+      const SimRun& run = *runs[k];
+      if (j < k * lag) continue;
+      const size_t i = j - k * lag;
+      if (i >= run.scans.size()) continue;
+      const ScanContext context{"r" + std::to_string(k), /*retry=*/false, /*own_frame=*/false};
+      if (i < run.laser_scans.size()) {
+        absl::StatusOr<ScanResult> l = registrar.AddPlanarLaserScan(
+            run.laser_scans[i], run.odometry[i], run.laser_extrinsic, context);
+        EXPECT_TRUE(l.ok()) << l.status();
+        if (l.ok()) (*laser)[k].push_back(*std::move(l));
+      }
+      absl::StatusOr<ScanResult> r =
+          registrar.AddScan(run.scans[i], run.odometry[i], run.extrinsic, context);
+      EXPECT_TRUE(r.ok()) << r.status();
+      if (!r.ok()) continue;
+      r->map_points = core::PointCloud();
+      drives[k].results[i] = *std::move(r);
     }
+  }
+  return drives;
+}
+
+// Every robot of `routes` at once (DriveAtOnce): each frame registered within 5 cm of the truth,
+// at most 10 of each robot's frames and laser scans refused. Each robot must extend the laser map
+// where it starts rather than be refused until it reaches the part another mapped (and be
+// tracked by its camera alone until then), PlanarLaserOptions::extend_where_unmapped. Before,
+// lab route 1 at once with route 0 drifted to 1.9 m RMSE, every frame "registered"; with the four
+// robots 6 s apart (lag 60), routes 1 and 2 refused 72 and 73 laser scans that saw a little of
+// the others' map (poor fitness) and came out 17 and 4 cm off.
+void ExpectPlacedAtOnce(const std::vector<int>& routes, size_t lag) {
+  std::string skip;
+  std::vector<const SimRun*> runs;
+  for (int route : routes) {
+    runs.push_back(GetRun(
+        "sr4000", "--planar-laser --frames 300 --seed 1 --robot " + std::to_string(route), &skip));
+    if (runs.back() == nullptr) GTEST_SKIP() << skip;
+  }
+  auto registrar = ScanRegistrar::Create(Sr4000Options());
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  std::vector<std::vector<ScanResult>> laser;
+  const std::vector<Drive> drives = DriveAtOnce(**registrar, runs, lag, &laser);
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const std::string label =
+        absl::StrCat("SR4000 + laser route ", routes[k], " of ", absl::StrJoin(routes, ", "),
+                     " at once, ", lag, " frames apart");
+    const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
+    int laser_refused = 0;
+    for (const ScanResult& l : laser[k]) {
+      if (l.status == ScanStatus::kRegistered) continue;
+      if (++laser_refused <= 5) std::printf("  laser: %s\n", l.detail.c_str());
+    }
+    std::printf("  %d laser scans refused\n", laser_refused);
+    EXPECT_GE(e.registered, static_cast<int>(runs[k]->scans.size()) - 10) << label;
+    EXPECT_LE(laser_refused, 10) << label;
+    EXPECT_LE(e.max_m, 0.05) << label << ": a frame merged at a wrong place";
+  }
+}
+
+TEST(OwnFrameTest, CameraAndLaserRobotsStartingApartMapAtOnce) {
+  for (int route : {1, 2, 3}) {
+    SCOPED_TRACE(route);
+    ExpectPlacedAtOnce({0, route}, 0);
+  }
+}
+
+TEST(OwnFrameTest, FourCameraAndLaserRobotsMapAtOnce) {
+  for (size_t lag : {0, 60, 120}) {
+    SCOPED_TRACE(lag);
+    ExpectPlacedAtOnce({0, 1, 2, 3}, lag);
   }
 }
 

@@ -701,10 +701,11 @@ class ScanRegistrar::Impl {
   ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess);
   // Matched against the laser map from `guess`, through the laser's acceptance gates.
   ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
-  // A scan that pairs with nothing of the laser map (PlanarLaserOptions::extend_where_unmapped):
+  // A scan that sees little or none of the laser map (PlanarLaserOptions::extend_where_unmapped):
   // placed at `guess`, with the guess's covariance, when its session's guess is one the laser
-  // can build on; else refused as not converged.
-  ScanResult ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess, std::string figures);
+  // can build on; else refused for `refusal`.
+  ScanResult ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess,
+                                     UnregisteredReason refusal, std::string figures);
 
   // Rebuilds the matchers' target around `sensor` when it is stale. Returns false when the
   // local map has nothing near it.
@@ -2235,12 +2236,12 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
       match.iterations, match.pairs, match.inlier_ratio, match.rmse_m, result.correction_m,
       result.correction_rad);
   if (!match.converged && match.iterations == 0) {
-    return ExtendOrRefuseLaserScan(s, guess, figures);
+    return ExtendOrRefuseLaserScan(s, guess, UnregisteredReason::kNotConverged, figures);
   }
   if (!match.converged)
     return FinishLaserScan(s, UnregisteredReason::kNotConverged, figures, guess);
   if (match.inlier_ratio < o.min_inlier_ratio) {
-    return FinishLaserScan(s, UnregisteredReason::kPoorFitness, figures, guess);
+    return ExtendOrRefuseLaserScan(s, guess, UnregisteredReason::kPoorFitness, figures);
   }
   if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
     return FinishLaserScan(s, UnregisteredReason::kCorrectionTooLarge, figures, guess);
@@ -2250,26 +2251,28 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
 }
 
 ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess,
+                                                        UnregisteredReason refusal,
                                                         std::string figures) {
-  // Too few of the scan's returns (fewer than min_points) lie within correspondence_m of a map
-  // line seen from their side: this part of the site is not in the laser map (another robot
-  // defined it elsewhere). The guess is built on only when it is as good as the laser's own
-  // tracking: the session's first scan (its pose as uploaded or localised, join_sigma_m) or
-  // the session's last anchor a laser scan (10 Hz apart). After a 3D-only stretch the guess
-  // carries the 3D drift (decimetres to metres on a ToF camera), and a wall placed there would
-  // be a second, wrong copy of one the map may have: refused, as before.
+  // The scan sees little or none of the laser map: fewer than min_points of its returns lie
+  // within correspondence_m of a map line seen from their side (another robot began the map
+  // elsewhere), or fewer than min_inlier_ratio of them end within fine_correspondence_m (it sees
+  // the edge of another robot's part: the few pairs pulled a route's first scan 13 cm). The
+  // guess is built on only when it is as good as the laser's own tracking: the session's first
+  // scan (its pose as uploaded or localised, join_sigma_m) or one whose last anchor is a laser
+  // scan (a tenth of a second of odometry ago). After a stretch without, the guess carries the
+  // camera's drift (decimetres to metres on a ToF camera), and a wall placed there would be a
+  // second, wrong copy of one the map may have: refused, as before.
   const bool extend = options_->planar_laser.extend_where_unmapped &&
                       (!session_->anchored || session_->anchor_from_laser);
-  if (!extend)
-    return FinishLaserScan(s, UnregisteredReason::kNotConverged, std::move(figures), guess);
+  if (!extend) return FinishLaserScan(s, refusal, std::move(figures), guess);
   s->result.converged = true;
   s->covariance = Predicted(s->odometry);
   const double sigma_m = std::sqrt(std::max(s->covariance(0, 0) + s->covariance(1, 1), 0.0));
   return FinishLaserScan(
       s, UnregisteredReason::kNone,
       absl::StrFormat(
-          "extends the laser map at its guess (sigma %.3f m): nothing of the map in view "
-          "near its returns (%s)",
+          "extends the laser map at its guess (sigma %.3f m): it sees too little of the map "
+          "(%s)",
           sigma_m, figures),
       guess);
 }

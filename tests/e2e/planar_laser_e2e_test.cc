@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
+#include "core/file_io.h"
 #include "io/scan_io.h"
 #include "mapping/geometry/ate.h"
 #include "tests/testing/server_process.h"
@@ -209,32 +211,37 @@ TEST_F(PlanarLaserE2ETest, RestartHalfwayKeepsTheLaserMap) {
 }
 
 // Two robots that send keyframes (a scan per metre or 30° of odometry, `simulate --keyframes
-// 1,30`) instead of a 10 Hz stream, one after the other into one map: route 0 from the lab's
-// west end, route 1 from its east end, so the second robot sees the east lab's partition from
-// the side the first did not. Every scan, laser and camera, is registered and both trajectories
-// are within the target with no alignment. Before the keyframe rule the first robot registered
-// 41 of its 68 scans (ATE 1.9 m); before the same-side pairing the second came out 20 cm off.
-TEST_F(PlanarLaserE2ETest, KeyframesOfTwoRobotsFromOppositeEndsShareOneMap) {
-  ServerProcess server(HYBRIDMAPD_PATH, dir_->File("keyframes.sqlite"), dir_->path());
-  ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
-  std::string out;
-  ASSERT_EQ(
-      RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"}, &out),
-      0)
-      << out;
-  for (const char* route : {"0", "1"}) {
+// 1,30`) instead of a 10 Hz stream: route 0 from the lab's west end, route 1 from its east end,
+// so the second robot sees the east lab's partition from the side the first did not.
+class KeyframeRobotsTest : public PlanarLaserE2ETest {
+ protected:
+  // Its own runs only (not the suite's 10 Hz run).
+  static void SetUpTestSuite() { dir_ = new TempDir(); }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  void SetUp() override {}
+  // Route `route`'s keyframe run, simulated once per test.
+  std::string KeyframeRun(const std::string& route) {
     const std::string run = dir_->File(std::string("keyframes") + route);
-    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
+    if (fs::exists(run + "/groundtruth.txt")) return run;
+    std::string out;
+    EXPECT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "simulate", "--scene",
                           HYBRIDMAP_SOURCE_DIR "/sim/scenes/lab.json", "--sensor", "sr4000",
                           "--frames", "600", "--keyframes", "1,30", "--seed", "1", "--robot", route,
                           "--planar-laser", "--out", run},
                          &out),
               0)
         << out;
-    const std::string robot = std::string("r") + route;
-    out = Upload(server, run, robot);
+    return run;
+  }
+  // Every scan of robot `robot` (its upload's output `upload`), laser and camera, registered, and
+  // its camera trajectory within the target with no alignment.
+  void ExpectPlaced(const ServerProcess& server, const std::string& run, const std::string& robot,
+                    const std::string& upload) {
     // "registered: N, unregistered: 0 of N scans (K planar-laser) in session ..."
-    EXPECT_NE(out.find("unregistered: 0 of"), std::string::npos) << out;
+    EXPECT_NE(upload.find("unregistered: 0 of"), std::string::npos) << upload;
     auto truth = io::ReadTumFile(run + "/groundtruth.txt");
     ASSERT_TRUE(truth.ok()) << truth.status();
     EXPECT_EQ(
@@ -251,6 +258,53 @@ TEST_F(PlanarLaserE2ETest, KeyframesOfTwoRobotsFromOppositeEndsShareOneMap) {
         robot.c_str(), truth->size(), err->ate_rmse_m, err->max_translation_m);
     EXPECT_LE(err->ate_rmse_m, kMaxAteM) << robot;
     EXPECT_LE(err->max_translation_m, 0.05) << robot;
+  }
+  void CreateLab(const ServerProcess& server) {
+    std::string out;
+    ASSERT_EQ(RunCommand({HYBRIDMAP_CLI_PATH, "map", "create", "--server", server.address(), "lab"},
+                         &out),
+              0)
+        << out;
+  }
+};
+
+// One after the other into one map. Before the keyframe rule the first robot registered 41 of its
+// 68 scans (ATE 1.9 m); before the same-side pairing the second came out 20 cm off.
+TEST_F(KeyframeRobotsTest, TwoRobotsFromOppositeEndsShareOneMap) {
+  ServerProcess server(HYBRIDMAPD_PATH, dir_->File("keyframes.sqlite"), dir_->path());
+  ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
+  CreateLab(server);
+  for (const char* route : {"0", "1"}) {
+    const std::string run = KeyframeRun(route);
+    const std::string robot = std::string("r") + route;
+    ExpectPlaced(server, run, robot, Upload(server, run, robot));
+  }
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+// Both uploaded at once: the laser map is defined by whichever laser scan the server took first,
+// so the other robot's first scans see nothing of it. Each extends the laser map where it starts;
+// before that rule the second robot's laser scans were refused until it reached the part the
+// first had mapped, and it was tracked by its camera alone.
+TEST_F(KeyframeRobotsTest, TwoRobotsFromOppositeEndsAtOnceShareOneMap) {
+  ServerProcess server(HYBRIDMAPD_PATH, dir_->File("at_once.sqlite"), dir_->path());
+  ASSERT_TRUE(server.Start(0, {"--hybrid-pass", "off"}));
+  CreateLab(server);
+  const std::vector<std::string> routes = {"0", "1"};
+  std::string script;
+  for (const std::string& route : routes) {
+    script += absl::StrCat("'", HYBRIDMAP_CLI_PATH, "' upload --server ", server.address(),
+                           " --map lab --robot r", route, " --sensor sr4000 --wait-registered '",
+                           KeyframeRun(route), "' >'", dir_->File("upload" + route + ".log"),
+                           "' 2>&1 & ");
+  }
+  script += "fail=0; for p in $(jobs -p); do wait $p || fail=1; done; exit $fail";
+  std::string out;
+  ASSERT_EQ(RunCommand({"/bin/bash", "-c", script}, &out), 0) << out;
+  for (const std::string& route : routes) {
+    absl::StatusOr<std::string> upload = core::ReadFile(dir_->File("upload" + route + ".log"));
+    ASSERT_TRUE(upload.ok()) << upload.status();
+    ExpectPlaced(server, KeyframeRun(route), "r" + route, *upload);
   }
   EXPECT_EQ(server.Terminate(), 0);
 }
