@@ -81,8 +81,9 @@ struct PlanarLaserOptions {
   // fine_correspondence_m at the end) is where the map has little yet: a robot starting in a part
   // of the site another did not map. It extends the map at its guess, as the map's first scan
   // began it, when the guess is as good as the laser's tracking (ScanRegistrar: the session's
-  // first scan, or one whose last anchor is a laser scan). false: refused (the robot is tracked
-  // by its 3D sensor alone until it sees enough of the mapped part).
+  // first scan, or one whose last anchor is a laser scan; not a session in its own frame).
+  // false: refused (the robot is tracked by its 3D sensor alone until it sees enough of the
+  // mapped part).
   bool extend_where_unmapped = true;
   double max_correction_rad = 0.2;
   // Floors of the reported pose σ: the matcher's information counts every return as independent,

@@ -2258,11 +2258,13 @@ ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, con
   // elsewhere), or fewer than min_inlier_ratio of them end within fine_correspondence_m (it sees
   // the edge of another robot's part: the few pairs pulled a route's first scan 13 cm). The
   // guess is built on only when it is as good as the laser's own tracking: the session's first
-  // scan (its pose as uploaded or localised, join_sigma_m) or one whose last anchor is a laser
+  // scan (its pose as uploaded, join_sigma_m) or one whose last anchor is a laser
   // scan (a tenth of a second of odometry ago). After a stretch without, the guess carries the
   // camera's drift (decimetres to metres on a ToF camera), and a wall placed there would be a
-  // second, wrong copy of one the map may have: refused, as before.
-  const bool extend = options_->planar_laser.extend_where_unmapped &&
+  // second, wrong copy of one the map may have: refused, as before. Not for a session in its
+  // own frame: its guess is a global search's placement (localised_sigma_m), and one run of the
+  // own-frame fleet with the rule came out 0.2–0.7 m off (bench/fleet_own_frame.sh; not traced).
+  const bool extend = options_->planar_laser.extend_where_unmapped && !session_->own_frame &&
                       (!session_->anchored || session_->anchor_from_laser);
   if (!extend) return FinishLaserScan(s, refusal, std::move(figures), guess);
   s->result.converged = true;
