@@ -90,18 +90,36 @@ absl::Status AccessControl::CheckScope(const grpc::ServerContextBase& context,
                 allowed);
 }
 
-grpc::Status AccessControl::Record(const grpc::ServerContextBase& context,
-                                   const Principal& principal, absl::string_view method,
-                                   absl::string_view target, const grpc::Status& outcome) const {
-  if (!options_.enabled) return outcome;
+absl::StatusOr<int64_t> AccessControl::BeginAction(const grpc::ServerContextBase& context,
+                                                   const Principal& principal,
+                                                   absl::string_view method,
+                                                   absl::string_view target) const {
+  if (!options_.enabled || store_ == nullptr) return 0;
   storage::AuditRecord record;
   record.principal = principal.token_id;
   record.method = std::string(method);
   record.target = std::string(target);
   record.peer = context.peer();
-  record.code = static_cast<int>(outcome.error_code());
-  record.message = outcome.error_message();
-  Append(std::move(record));
+  record.code = static_cast<int>(grpc::StatusCode::UNKNOWN);
+  record.message = kActionBegun;
+  absl::StatusOr<int64_t> row = store_->AppendAudit(record, options_.audit_keep_rows);
+  if (row.ok()) return row;
+  spdlog::error("{}: {} by {} not done: the audit trail cannot be written: {}", context.peer(),
+                std::string(method), principal.token_id, std::string(row.status().message()));
+  return absl::UnavailableError(absl::StrCat(
+      "audit trail cannot be written: ", row.status().message(), "; the action was not done"));
+}
+
+grpc::Status AccessControl::FinishAction(int64_t row, absl::string_view target,
+                                         const grpc::Status& outcome) const {
+  if (row == 0 || store_ == nullptr) return outcome;
+  const absl::Status written = store_->SetAuditOutcome(
+      row, std::string(target), static_cast<int>(outcome.error_code()), outcome.error_message());
+  if (!written.ok()) {
+    spdlog::error("audit row {} keeps no outcome (code {} \"{}\"): {}", row,
+                  static_cast<int>(outcome.error_code()), outcome.error_message(),
+                  std::string(written.message()));
+  }
   return outcome;
 }
 
@@ -216,8 +234,11 @@ absl::Status AccessControl::Refuse(const grpc::ServerContextBase& context,
 
 void AccessControl::Append(storage::AuditRecord record) const {
   if (store_ == nullptr) return;
-  if (absl::Status s = store_->AppendAudit(record, options_.audit_keep_rows); !s.ok()) {
-    spdlog::warn("cannot write the audit trail: {}", std::string(s.message()));
+  // A refusal is answered whether or not its row is written: refusing fails closed already.
+  if (absl::StatusOr<int64_t> row = store_->AppendAudit(record, options_.audit_keep_rows);
+      !row.ok()) {
+    spdlog::warn("cannot record a refusal in the audit trail: {}",
+                 std::string(row.status().message()));
   }
 }
 

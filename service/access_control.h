@@ -33,6 +33,10 @@ inline constexpr int64_t kTokenTouchIntervalNs = 60'000'000'000;
 // The principal of the configured admin token and of every call while authentication is off.
 inline constexpr char kBootstrapPrincipal[] = "bootstrap";
 inline constexpr char kAnonymousPrincipal[] = "anonymous";
+// The message of an admin action's audit row until the action's outcome replaces it.
+inline constexpr char kActionBegun[] =
+    "begun; no outcome recorded (the server stopped during the action, or its outcome could not "
+    "be written): it may have been done";
 
 struct AccessOptions {
   // Off: every call is an admin ("anonymous"); nothing is checked or recorded.
@@ -67,22 +71,37 @@ class AccessControl {
   absl::Status CheckScope(const grpc::ServerContextBase& context, const Principal& principal,
                           absl::string_view method, absl::string_view map_id,
                           absl::string_view robot_id) const;
-  // Records an admin action (a rule with `audited`) and its outcome; returns `outcome`.
-  grpc::Status Record(const grpc::ServerContextBase& context, const Principal& principal,
-                      absl::string_view method, absl::string_view target,
-                      const grpc::Status& outcome) const;
+  // An admin action (a rule with `audited`) fails closed: its audit row is committed *before*
+  // the action runs (BeginAction, code UNKNOWN, message kActionBegun), and the action is not
+  // done when that row cannot be written; the row then gets the action's outcome
+  // (FinishAction). A row left at kActionBegun is an action whose outcome was not recorded (the
+  // server stopped during it, or the outcome could not be written): it may have been done.
+  //
+  // The row's id (0 with authentication off: nothing recorded). UNAVAILABLE ("audit trail
+  // cannot be written: ...; the action was not done") when the store refused the row: the caller
+  // must not do the action and answers this status.
+  absl::StatusOr<int64_t> BeginAction(const grpc::ServerContextBase& context,
+                                      const Principal& principal, absl::string_view method,
+                                      absl::string_view target) const;
+  // Gives row `row` (BeginAction's) the outcome and `target` (the token an action made, or the
+  // request's target again); returns `outcome`. A failure to write it is logged, not answered:
+  // the action is done whatever the trail says, and its row still says it was begun.
+  grpc::Status FinishAction(int64_t row, absl::string_view target,
+                            const grpc::Status& outcome) const;
 
   // A unary handler's gate: Check(context, method, map_id), then `body()` (a grpc::Status) only
-  // when allowed, recorded when the method is an admin action. The refusal's status otherwise.
+  // when allowed; an admin action only once its audit row is written (BeginAction), and the row
+  // then gets its outcome. The refusal's status otherwise.
   template <typename Body>
   grpc::Status Gate(const grpc::ServerContextBase& context, absl::string_view method,
                     absl::string_view map_id, Body&& body) const {
     absl::StatusOr<Principal> principal = Check(context, method, map_id);
     if (!principal.ok()) return ToGrpcStatus(principal.status());
-    grpc::Status outcome = body();
     const MethodRule* rule = FindMethodRule(method);
-    if (rule == nullptr || !rule->audited) return outcome;
-    return Record(context, *principal, method, map_id, outcome);
+    if (rule == nullptr || !rule->audited) return body();
+    absl::StatusOr<int64_t> row = BeginAction(context, *principal, method, map_id);
+    if (!row.ok()) return ToGrpcStatus(row.status());
+    return FinishAction(*row, map_id, body());
   }
 
   // Drops what is known of a token (after the store changed it: a revocation), so that its next

@@ -14,6 +14,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <set>
@@ -23,10 +24,13 @@
 #include <vector>
 
 #include "client/access_client.h"
+#include "client/client.h"
+#include "engine/service_context.h"
 #include "gmock/gmock.h"
 #include "service/access_control.h"
 #include "service/access_service.h"
 #include "service/access_token.h"
+#include "service/admin_service.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/testing/faulty_map_store.h"
 #include "storage/testing/test_util.h"
@@ -118,8 +122,12 @@ class AccessHandlersTest : public ::testing::Test {
     options.audit_refusals_per_second = 1'000'000;  // every refusal recorded
     access_ = std::make_unique<AccessControl>(store_.get(), options);
     service_ = std::make_unique<AccessService>(access_.get());
+    // The Admin group over the same gated store (its admin actions go through the audit too).
+    context_.writer = context_.reader = store_.get();
+    admin_service_ = std::make_unique<AdminService>(&context_, access_.get(), dir_.File("backups"));
     grpc::ServerBuilder builder;  // no listening port: in-process channels only
     builder.RegisterService(service_.get());
+    builder.RegisterService(admin_service_.get());
     server_ = builder.BuildAndStart();
     ASSERT_NE(server_, nullptr);
 
@@ -136,6 +144,7 @@ class AccessHandlersTest : public ::testing::Test {
     if (server_ != nullptr) server_->Shutdown(std::chrono::system_clock::now());
     server_.reset();
     service_.reset();
+    admin_service_.reset();
     access_.reset();
     store_.reset();
     inspect_.reset();
@@ -159,12 +168,16 @@ class AccessHandlersTest : public ::testing::Test {
     return token.value_or(NewToken{});
   }
 
-  // The client library as `values` (the `authorization` metadata of every call).
-  client::AccessClient As(std::vector<std::string> values) {
+  // An in-process channel whose calls carry `values` (their `authorization` metadata).
+  std::shared_ptr<grpc::Channel> ChannelAs(std::vector<std::string> values) {
     std::vector<std::unique_ptr<grpc::experimental::ClientInterceptorFactoryInterface>> creators;
     creators.push_back(std::make_unique<AuthorizationFactory>(std::move(values)));
-    return client::AccessClient(server_->experimental().InProcessChannelWithInterceptors(
-        grpc::ChannelArguments(), std::move(creators)));
+    return server_->experimental().InProcessChannelWithInterceptors(grpc::ChannelArguments(),
+                                                                    std::move(creators));
+  }
+  // The client library as `values`.
+  client::AccessClient As(std::vector<std::string> values) {
+    return client::AccessClient(ChannelAs(std::move(values)));
   }
   client::AccessClient As(Caller caller) { return As(Headers(caller)); }
   client::AccessClient AsBootstrap() { return As(kBootstrap); }
@@ -257,6 +270,8 @@ class AccessHandlersTest : public ::testing::Test {
   std::unique_ptr<storage::MapStore> inspect_;  // the test's own connection
   std::unique_ptr<AccessControl> access_;
   std::unique_ptr<AccessService> service_;
+  engine::ServiceContext context_;
+  std::unique_ptr<AdminService> admin_service_;
   std::unique_ptr<grpc::Server> server_;
   NewToken robot_, operator_, admin_, expired_, revoked_, victim_;
 };
@@ -442,6 +457,99 @@ TEST_F(AccessHandlersTest, AStoreFailureIsTheStoresCodeNeverABadToken) {
   const int unavailable = static_cast<int>(absl::StatusCode::kUnavailable);
   EXPECT_EQ(codes,
             (std::map<std::string, int>{{kCreateToken, unavailable}, {kRevokeToken, unavailable}}));
+}
+
+// Everything a store holds that an admin action could change: maps, their settings and
+// stats, versions, models, tokens and the audit trail, as text.
+std::string Everything(storage::MapStore& store) {
+  std::string out;
+  auto maps = store.ListMaps();
+  EXPECT_TRUE(maps.ok()) << maps.status();
+  for (const storage::MapRecord& map : maps.value_or(std::vector<storage::MapRecord>{})) {
+    auto stats = store.GetMapStats(map.name);
+    auto hybrid = store.GetHybridState(map.name);
+    auto models = store.ListModels(map.name, /*with_mesh=*/true);
+    EXPECT_TRUE(stats.ok() && hybrid.ok() && models.ok()) << map.name;
+    out += map.name + " " + map.description + " " + map.settings.registration_method + " " +
+           std::to_string(stats.ok() ? stats->scans : 0) + " " +
+           std::to_string(stats.ok() ? stats->latest_version : -1) + " " +
+           std::to_string(stats.ok() ? stats->oldest_version : -1) + " " +
+           std::to_string(hybrid.ok() ? hybrid->rebuild_requested_ns : -1) + "\n";
+    for (const storage::ModelRecord& m : models.value_or(std::vector<storage::ModelRecord>{})) {
+      out += "  model " + m.model_id + " " + std::to_string(m.mesh.size()) + "\n";
+    }
+  }
+  auto tokens = store.ListAccessTokens();
+  EXPECT_TRUE(tokens.ok()) << tokens.status();
+  for (const auto& t : tokens.value_or(std::vector<storage::AccessTokenRecord>{})) {
+    out += "token " + t.token_id + " " + t.role + " " + std::to_string(t.revoked_ns) + "\n";
+  }
+  auto audit = store.ListAudit(0, 100'000);
+  EXPECT_TRUE(audit.ok()) << audit.status();
+  for (const storage::AuditRecord& r : audit.value_or(std::vector<storage::AuditRecord>{})) {
+    out += "audit " + std::to_string(r.id) + " " + r.method + " " + r.target + " " +
+           std::to_string(r.code) + " " + r.message + "\n";
+  }
+  return out;
+}
+
+// An admin action and its audit row never disagree: when the row cannot be written, the action
+// is not done (UNAVAILABLE saying so, nothing stored changes, the store's write never called);
+// once the trail answers again the same action is done and its one row has its outcome.
+TEST_F(AccessHandlersTest, AnAdminActionWhoseAuditRowCannotBeWrittenIsNotDone) {
+  ASSERT_TRUE(inspect_->CreateMap("lab", "the lab").ok());
+  const std::string before = Everything(*inspect_);
+  const absl::Status locked = absl::UnavailableError("sqlite:map.sqlite: database is locked");
+  plan_->FailFrom("AppendAudit", 1, locked);
+  client::Client admin(ChannelAs(Headers(kAdmin)));
+  client::AccessClient access = As(kBootstrap);
+  const std::vector<std::pair<std::string, absl::Status>> refused = {
+      {"CreateMap", admin.CreateMap("depot", "").status()},
+      {"CompactMap", admin.CompactMap("lab", 0, 1).status()},
+      {"RebuildHybrid", admin.RebuildHybrid("lab").status()},
+      {"UploadModel", admin.UploadModel("lab", "box", "box", "ply", false).status()},
+      {"Backup", access.Backup("copy").status()},
+      {"CreateToken", access.CreateToken({"operator", "", {}, 0}).status()},
+      {"RevokeToken", access.RevokeToken(victim_.token_id).status()},
+  };
+  for (const auto& [method, status] : refused) {
+    EXPECT_EQ(status.code(), absl::StatusCode::kUnavailable) << method << ": " << status;
+    EXPECT_THAT(std::string(status.message()),
+                HasSubstr("audit trail cannot be written: " + std::string(locked.message()) +
+                          "; the action was not done"))
+        << method;
+  }
+  EXPECT_EQ(plan_->failures("AppendAudit"), static_cast<int>(refused.size()));
+  for (const char* write : {"CreateMap", "CompactHistory", "LatestVersion", "RequestHybridRebuild",
+                            "PutModel", "BackupTo", "CreateAccessToken", "RevokeAccessToken"}) {
+    EXPECT_EQ(plan_->calls(write), 0) << write << " was called although its audit row failed";
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir_.File("backups/copy")));
+  EXPECT_EQ(Everything(*inspect_), before);
+
+  // The trail answers again: the action is done, its one row first written as begun, then given
+  // its outcome.
+  plan_->Clear();
+  ASSERT_TRUE(admin.CreateMap("depot", "").ok());
+  EXPECT_TRUE(inspect_->GetMap("depot").ok());
+  std::vector<storage::AuditRecord> rows = Audit();
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].method, "/hybridmap.v1.Admin/CreateMap");
+  EXPECT_EQ(rows[0].target, "depot");
+  EXPECT_EQ(rows[0].principal, admin_.token_id);
+  EXPECT_EQ(rows[0].code, 0);
+  EXPECT_EQ(rows[0].message, "");
+
+  // The outcome cannot be written: the action is done (it cannot be undone) and its row still
+  // says it was begun, with no outcome.
+  plan_->FailFrom("SetAuditOutcome", 1, locked);
+  ASSERT_TRUE(admin.CreateMap("yard", "").ok());
+  EXPECT_EQ(plan_->failures("SetAuditOutcome"), 1);
+  rows = Audit();
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].target, "yard");
+  EXPECT_EQ(rows[1].code, static_cast<int>(absl::StatusCode::kUnknown));
+  EXPECT_EQ(rows[1].message, kActionBegun);
 }
 
 // Without authentication (no admin token configured) there is no store of tokens: every token

@@ -101,19 +101,19 @@ grpc::Status AccessService::CreateToken(grpc::ServerContext* context,
   absl::StatusOr<Principal> principal = access_.Check(*context, kCreateToken);
   if (!principal.ok()) return ToGrpcStatus(principal.status());
   const std::string target = absl::StrCat(request->role(), ":", request->robot_id());
-  if (absl::Status s = NeedsStore(access_); !s.ok()) {
-    return access_.Record(*context, *principal, kCreateToken, target, ToGrpcStatus(s));
-  }
+  if (absl::Status s = NeedsStore(access_); !s.ok()) return ToGrpcStatus(s);  // nothing audited
+  absl::StatusOr<int64_t> row = access_.BeginAction(*context, *principal, kCreateToken, target);
+  if (!row.ok()) return ToGrpcStatus(row.status());
   NewToken made;
   absl::StatusOr<storage::AccessTokenRecord> record = NewRecord(*request, *principal, &made);
   absl::Status stored = record.ok() ? access_.store()->CreateAccessToken(*record) : record.status();
   if (!stored.ok()) {
-    return access_.Record(*context, *principal, kCreateToken, target, ToGrpcStatus(stored));
+    return access_.FinishAction(*row, target, ToGrpcStatus(stored));
   }
   spdlog::info("token {} ({}) made by {}", record->token_id, record->role, principal->token_id);
   InfoToProto(*record, response->mutable_info());
   response->set_token(made.token);
-  return access_.Record(*context, *principal, kCreateToken, record->token_id, grpc::Status::OK);
+  return access_.FinishAction(*row, record->token_id, grpc::Status::OK);
 }
 
 grpc::Status AccessService::ListTokens(grpc::ServerContext* context,
@@ -135,19 +135,19 @@ grpc::Status AccessService::RevokeToken(grpc::ServerContext* context,
   absl::StatusOr<Principal> principal = access_.Check(*context, kRevokeToken);
   if (!principal.ok()) return ToGrpcStatus(principal.status());
   const std::string& id = request->token_id();
-  if (absl::Status s = NeedsStore(access_); !s.ok()) {
-    return access_.Record(*context, *principal, kRevokeToken, id, ToGrpcStatus(s));
-  }
+  if (absl::Status s = NeedsStore(access_); !s.ok()) return ToGrpcStatus(s);  // nothing audited
+  absl::StatusOr<int64_t> row = access_.BeginAction(*context, *principal, kRevokeToken, id);
+  if (!row.ok()) return ToGrpcStatus(row.status());
   absl::Status revoked = access_.store()->RevokeAccessToken(id, WallClockNs());
   access_.Forget(id);  // its next call reads the revocation
   absl::StatusOr<storage::AccessTokenRecord> after =
       revoked.ok() ? access_.store()->GetAccessToken(id) : revoked;
   if (!after.ok()) {
-    return access_.Record(*context, *principal, kRevokeToken, id, ToGrpcStatus(after.status()));
+    return access_.FinishAction(*row, id, ToGrpcStatus(after.status()));
   }
   spdlog::info("token {} revoked by {}", id, principal->token_id);
   InfoToProto(*after, response);
-  return access_.Record(*context, *principal, kRevokeToken, id, grpc::Status::OK);
+  return access_.FinishAction(*row, id, grpc::Status::OK);
 }
 
 grpc::Status AccessService::ListAudit(grpc::ServerContext* context,

@@ -470,8 +470,13 @@ class MapStore {
   virtual absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns) = 0;
   // Records a use at `used_ns` (kept when later than the stored one). NOT_FOUND.
   virtual absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) = 0;
-  // Appends one row and drops the oldest beyond `keep_rows` (>= 1), in one transaction.
-  virtual absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) = 0;
+  // Appends one row and drops the oldest beyond `keep_rows` (>= 1), in one transaction; returns
+  // the row's id once committed.
+  virtual absl::StatusOr<int64_t> AppendAudit(const AuditRecord& record, size_t keep_rows) = 0;
+  // Sets the target, code and message of row `id` (an admin action's row, appended before the
+  // action, gets its outcome). NOT_FOUND when there is no such row (dropped beyond keep_rows).
+  virtual absl::Status SetAuditOutcome(int64_t id, const std::string& target, int code,
+                                       const std::string& message) = 0;
   // Writes a consistent copy of the whole database (every map) to `path`, a new file that this
   // backend opens as a database, while other connections go on writing. ALREADY_EXISTS when
   // `path` exists; INTERNAL / UNAVAILABLE for I/O errors (a partial file is removed).

@@ -1,6 +1,9 @@
 // MapStore contract, every backend: access tokens and the bounded audit trail (SQLite schema v5).
 #include <gtest/gtest.h>
 
+#include <string>
+#include <vector>
+
 #include "storage/contract/store_harness.h"
 
 namespace hybridmap::storage {
@@ -81,17 +84,24 @@ TEST_P(AccessStoreTest, RevokeKeepsTheFirstTimeAndTouchOnlyMovesForward) {
   EXPECT_EQ((*all)[1].revoked_ns, 0);
 }
 
+// Row i of a test's audit trail: at i * 10 ns, by "t<i>", about map lab.
+AuditRecord AuditRow(int i, const std::string& method, int code, const std::string& message) {
+  AuditRecord r;
+  r.at_ns = i * 10;
+  r.principal = "t" + std::to_string(i);
+  r.method = method;
+  r.target = "lab";
+  r.peer = "ipv4:127.0.0.1:1";
+  r.code = code;
+  r.message = message;
+  return r;
+}
+
 TEST_P(AccessStoreTest, TheAuditTrailIsBoundedAndFiltersByTime) {
   for (int i = 1; i <= 10; ++i) {
-    AuditRecord r;
-    r.at_ns = i * 10;
-    r.principal = "t" + std::to_string(i);
-    r.method = "/hybridmap.v1.Admin/CreateMap";
-    r.target = "lab";
-    r.peer = "ipv4:127.0.0.1:1";
-    r.code = 7;
-    r.message = "no";
-    ASSERT_TRUE(store_->AppendAudit(r, /*keep_rows=*/4).ok());
+    ASSERT_TRUE(
+        store_->AppendAudit(AuditRow(i, "/hybridmap.v1.Admin/CreateMap", 7, "no"), /*keep_rows=*/4)
+            .ok());
   }
   auto rows = store_->ListAudit(0, 100);
   ASSERT_TRUE(rows.ok()) << rows.status();
@@ -109,7 +119,43 @@ TEST_P(AccessStoreTest, TheAuditTrailIsBoundedAndFiltersByTime) {
   ASSERT_TRUE(newest.ok());
   ASSERT_EQ(newest->size(), 1u);
   EXPECT_EQ(newest->front().principal, "t10");
-  EXPECT_EQ(store_->AppendAudit(AuditRecord{}, 0).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(store_->AppendAudit(AuditRecord{}, 0).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// An admin action's row is appended before the action (its id returned once committed) and
+// given the action's outcome afterwards; only that row changes. A row dropped beyond keep_rows,
+// or no row at all, is NOT_FOUND.
+TEST_P(AccessStoreTest, AnAuditRowGetsItsOutcomeByIdAndOnlyThatRowChanges) {
+  std::vector<int64_t> ids;
+  for (int i = 1; i <= 3; ++i) {
+    absl::StatusOr<int64_t> id =
+        store_->AppendAudit(AuditRow(i, "/hybridmap.v1.Admin/CompactMap", 2, "begun"),
+                            /*keep_rows=*/3);
+    ASSERT_TRUE(id.ok()) << id.status();
+    if (!ids.empty()) {
+      EXPECT_GT(*id, ids.back());
+    }
+    ids.push_back(*id);
+  }
+  ASSERT_TRUE(store_->SetAuditOutcome(ids[1], "lab/done", 0, "").ok());
+  auto rows = store_->ListAudit(0, 100);
+  ASSERT_TRUE(rows.ok()) << rows.status();
+  ASSERT_EQ(rows->size(), 3u);
+  for (size_t i = 0; i < rows->size(); ++i) {
+    EXPECT_EQ((*rows)[i].id, ids[i]);
+    EXPECT_EQ((*rows)[i].principal, "t" + std::to_string(i + 1));
+    EXPECT_EQ((*rows)[i].at_ns, static_cast<int64_t>(i + 1) * 10);
+    EXPECT_EQ((*rows)[i].target, i == 1 ? "lab/done" : "lab");
+    EXPECT_EQ((*rows)[i].code, i == 1 ? 0 : 2);
+    EXPECT_EQ((*rows)[i].message, i == 1 ? "" : "begun");
+  }
+  AuditRecord fourth;
+  fourth.method = "/hybridmap.v1.Admin/CreateMap";
+  ASSERT_TRUE(store_->AppendAudit(fourth, /*keep_rows=*/3).ok());  // drops ids[0]
+  EXPECT_EQ(store_->SetAuditOutcome(ids[0], "x", 0, "").code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store_->SetAuditOutcome(ids.back() + 1000, "x", 0, "").code(),
+            absl::StatusCode::kNotFound);
 }
 
 INSTANTIATE_STORE_CONTRACT(AccessStoreTest);

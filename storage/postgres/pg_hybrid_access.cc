@@ -280,9 +280,9 @@ absl::Status PostgresMapStore::TouchAccessToken(const std::string& token_id, int
   return absl::OkStatus();
 }
 
-absl::Status PostgresMapStore::AppendAudit(const AuditRecord& r, size_t keep_rows) {
+absl::StatusOr<int64_t> PostgresMapStore::AppendAudit(const AuditRecord& r, size_t keep_rows) {
   if (keep_rows == 0) return absl::InvalidArgumentError("the audit trail must keep >= 1 row");
-  return InWrite([&]() -> absl::Status {
+  return InWrite([&]() -> absl::StatusOr<int64_t> {
     STORAGE_ASSIGN_OR_RETURN(
         const pg::Result inserted,
         db_->Run("INSERT INTO audit_log(at_ns, principal, method, target, peer, code, message) "
@@ -295,11 +295,25 @@ absl::Status PostgresMapStore::AppendAudit(const AuditRecord& r, size_t keep_row
                      .Text(r.peer)
                      .Int64(r.code)
                      .Text(r.message)));
-    return db_
-        ->Run("DELETE FROM audit_log WHERE id <= $1",
-              pg::Params().Int64(inserted.Int64(0, 0) - static_cast<int64_t>(keep_rows)))
-        .status();
+    const int64_t id = inserted.Int64(0, 0);
+    STORAGE_RETURN_IF_ERROR(db_->Run("DELETE FROM audit_log WHERE id <= $1",
+                                     pg::Params().Int64(id - static_cast<int64_t>(keep_rows)))
+                                .status());
+    return id;
   });
+}
+
+absl::Status PostgresMapStore::SetAuditOutcome(int64_t id, const std::string& target, int code,
+                                               const std::string& message) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(
+      const pg::Result updated,
+      db_->Run("UPDATE audit_log SET target = $1, code = $2, message = $3 WHERE id = $4",
+               pg::Params().Text(target).Int64(code).Text(message).Int64(id)));
+  if (updated.Affected() == 0) {
+    return absl::NotFoundError(absl::StrCat("audit row ", id, " is not kept"));
+  }
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::vector<AuditRecord>> PostgresMapStore::ListAudit(int64_t since_ns,

@@ -114,7 +114,7 @@ absl::Status SqliteMapStore::Impl::TouchAccessToken(const std::string& token_id,
   return absl::OkStatus();
 }
 
-absl::Status SqliteMapStore::Impl::AppendAudit(const AuditRecord& r, size_t keep_rows) {
+absl::StatusOr<int64_t> SqliteMapStore::Impl::AppendAudit(const AuditRecord& r, size_t keep_rows) {
   if (keep_rows == 0) return absl::InvalidArgumentError("the audit trail must keep >= 1 row");
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Transaction txn,
@@ -129,11 +129,27 @@ absl::Status SqliteMapStore::Impl::AppendAudit(const AuditRecord& r, size_t keep
                                             r.target, r.peer, r.code, r.message));
     STORAGE_RETURN_IF_ERROR(insert->Run());
   }
+  const int64_t id = db_->LastInsertRowId();
   STORAGE_ASSIGN_OR_RETURN(Statement * trim, db_->Cached("DELETE FROM audit_log WHERE id <= ?"));
   ScopedReset reset(trim);
-  STORAGE_RETURN_IF_ERROR(trim->BindAll(db_->LastInsertRowId() - static_cast<int64_t>(keep_rows)));
+  STORAGE_RETURN_IF_ERROR(trim->BindAll(id - static_cast<int64_t>(keep_rows)));
   STORAGE_RETURN_IF_ERROR(trim->Run());
-  return txn.Commit();
+  STORAGE_RETURN_IF_ERROR(txn.Commit());
+  return id;
+}
+
+absl::Status SqliteMapStore::Impl::SetAuditOutcome(int64_t id, const std::string& target, int code,
+                                                   const std::string& message) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(
+      Statement * update,
+      db_->Cached("UPDATE audit_log SET target = ?1, code = ?2, message = ?3 WHERE id = ?4"));
+  ScopedReset reset(update);
+  STORAGE_RETURN_IF_ERROR(update->BindAll(target, code, message, id));
+  STORAGE_RETURN_IF_ERROR(update->Run());
+  if (db_->Changes() == 0)
+    return absl::NotFoundError(absl::StrCat("audit row ", id, " is not kept"));
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::vector<AuditRecord>> SqliteMapStore::Impl::ListAudit(int64_t since_ns,
@@ -182,8 +198,12 @@ absl::Status SqliteMapStore::RevokeAccessToken(const std::string& token_id, int6
 absl::Status SqliteMapStore::TouchAccessToken(const std::string& token_id, int64_t used_ns) {
   return impl_->TouchAccessToken(token_id, used_ns);
 }
-absl::Status SqliteMapStore::AppendAudit(const AuditRecord& record, size_t keep_rows) {
+absl::StatusOr<int64_t> SqliteMapStore::AppendAudit(const AuditRecord& record, size_t keep_rows) {
   return impl_->AppendAudit(record, keep_rows);
+}
+absl::Status SqliteMapStore::SetAuditOutcome(int64_t id, const std::string& target, int code,
+                                             const std::string& message) {
+  return impl_->SetAuditOutcome(id, target, code, message);
 }
 absl::StatusOr<std::vector<AuditRecord>> SqliteMapStore::ListAudit(int64_t since_ns,
                                                                    size_t max_rows) {

@@ -105,7 +105,9 @@ class SqliteMapStore final : public MapStore {
   absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens() override;
   absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns) override;
   absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns) override;
-  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) override;
+  absl::StatusOr<int64_t> AppendAudit(const AuditRecord& record, size_t keep_rows) override;
+  absl::Status SetAuditOutcome(int64_t id, const std::string& target, int code,
+                               const std::string& message) override;
   absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows) override;
   absl::Status BackupTo(const std::string& path) override;
 

@@ -135,7 +135,9 @@ class SqliteMapStore::Impl {
   absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens();
   absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns);
   absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns);
-  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows);
+  absl::StatusOr<int64_t> AppendAudit(const AuditRecord& record, size_t keep_rows);
+  absl::Status SetAuditOutcome(int64_t id, const std::string& target, int code,
+                               const std::string& message);
   absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows);
   absl::Status BackupTo(const std::string& path) const;
 

@@ -280,8 +280,13 @@ class FaultyMapStore final : public MapStore {
     return Forward(plan_, "TouchAccessToken",
                    [&] { return real_->TouchAccessToken(token_id, used_ns); });
   }
-  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows) override {
+  absl::StatusOr<int64_t> AppendAudit(const AuditRecord& record, size_t keep_rows) override {
     return Forward(plan_, "AppendAudit", [&] { return real_->AppendAudit(record, keep_rows); });
+  }
+  absl::Status SetAuditOutcome(int64_t id, const std::string& target, int code,
+                               const std::string& message) override {
+    return Forward(plan_, "SetAuditOutcome",
+                   [&] { return real_->SetAuditOutcome(id, target, code, message); });
   }
   absl::Status BackupTo(const std::string& path) override {
     return Forward(plan_, "BackupTo", [&] { return real_->BackupTo(path); });
