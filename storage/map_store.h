@@ -91,6 +91,15 @@ struct SessionRecord {
   bool own_odom_frame = false;  // ScanRecord::own_odom_frame of its scans
 };
 
+// What MapStore::DeleteMap removed.
+struct MapDeletion {
+  uint64_t sessions = 0;
+  uint64_t scans = 0;
+  uint64_t versions = 0;
+  uint64_t tile_rows = 0;  // every kept row of every layer, LOD and version
+  uint64_t models = 0;
+};
+
 struct MapStats {
   MapRecord map;
   uint64_t scans = 0;
@@ -329,6 +338,12 @@ class MapStore {
   virtual absl::StatusOr<std::vector<MapRecord>> ListMaps() = 0;
   // NOT_FOUND for an unknown map.
   virtual absl::StatusOr<MapRecord> GetMap(const std::string& name) = 0;
+  // Deletes the map and everything of it — its sessions, scans, versions, tiles, registration
+  // results, uploaded models and hybrid state — in one transaction: on any error nothing is
+  // deleted. Robots stay (they are the deployment's, not a map's), and so do tokens naming the
+  // map. Every other map is untouched. A map of the same name made afterwards is a new, empty
+  // map. NOT_FOUND: unknown map. The file does not shrink (freed pages are reused).
+  virtual absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name) = 0;
 
   // Stores one scan in one transaction; returns only after the commit. Creates robot and session
   // on first use. NOT_FOUND: unknown map. FAILED_PRECONDITION: session bound to another robot, or

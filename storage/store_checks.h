@@ -30,6 +30,23 @@ bool IsFinite(const core::Pose& pose);
 absl::Status Annotate(const absl::Status& status, absl::string_view prefix);
 
 absl::Status MapNotFound(const std::string& map_name);
+
+// The tables holding a map's rows, in the order DeleteMap empties them (referencing rows first:
+// registrations and versions name scans, scans name sessions, everything names the map; the map's
+// own row last), each with the MapDeletion count it gives (null: none). `column` names the map.
+struct MapTable {
+  const char* table;
+  const char* column;
+  uint64_t MapDeletion::*count;
+};
+inline constexpr MapTable kMapTables[] = {{"scan_registrations", "map_id", nullptr},
+                                          {"map_versions", "map_id", &MapDeletion::versions},
+                                          {"tiles", "map_id", &MapDeletion::tile_rows},
+                                          {"map_models", "map_id", &MapDeletion::models},
+                                          {"hybrid_state", "map_id", nullptr},
+                                          {"scans", "map_id", &MapDeletion::scans},
+                                          {"sessions", "map_id", &MapDeletion::sessions},
+                                          {"maps", "id", nullptr}};
 absl::Status SessionNotFound(const std::string& map_name, const std::string& session_name);
 absl::Status ValidateMapSettings(const MapSettings& settings);
 // FAILED_PRECONDITION when `settings` would change the tile geometry of a map with a version.

@@ -4,5 +4,6 @@
 hybridmap_add_test(NAME store_contract_test
   SOURCES store_harness.cc map_store_contract_test.cc versioned_tiles_contract_test.cc
           hybrid_store_contract_test.cc access_store_contract_test.cc
+          delete_map_contract_test.cc
   LIBS hybridmap_storage_sqlite hybridmap_storage_postgres hybridmap_postgres_testing
   TIMEOUT 600)

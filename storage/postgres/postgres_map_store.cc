@@ -239,6 +239,27 @@ absl::StatusOr<MapRecord> PostgresMapStore::CreateMap(const std::string& name,
   });
 }
 
+absl::StatusOr<MapDeletion> PostgresMapStore::DeleteMap(const std::string& map_name) {
+  return InWrite([&]() -> absl::StatusOr<MapDeletion> {
+    // FOR UPDATE: a concurrent insert of a scan or a version of the map (which takes a key share
+    // of its row) waits for this transaction, then finds no map.
+    STORAGE_ASSIGN_OR_RETURN(
+        const pg::Result found,
+        db_->Run("SELECT id FROM maps WHERE name = $1 FOR UPDATE", pg::Params().Text(map_name)));
+    if (found.rows() == 0) return internal::MapNotFound(map_name);
+    const int64_t id = found.Int64(0, 0);
+    MapDeletion deleted;
+    for (const internal::MapTable& t : internal::kMapTables) {
+      STORAGE_ASSIGN_OR_RETURN(
+          const pg::Result removed,
+          db_->Run(absl::StrCat("DELETE FROM ", t.table, " WHERE ", t.column, " = $1"),
+                   pg::Params().Int64(id)));
+      if (t.count != nullptr) deleted.*t.count = static_cast<uint64_t>(removed.Affected());
+    }
+    return deleted;
+  });
+}
+
 absl::Status PostgresMapStore::SetMapSettings(const std::string& map_name,
                                               const MapSettings& settings) {
   STORAGE_RETURN_IF_ERROR(internal::ValidateMapSettings(settings));

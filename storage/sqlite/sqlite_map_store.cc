@@ -257,6 +257,25 @@ absl::Status SqliteMapStore::Impl::SetMapSettings(const std::string& map_name,
   return txn.Commit();
 }
 
+absl::StatusOr<MapDeletion> SqliteMapStore::Impl::DeleteMap(const std::string& map_name) {
+  absl::MutexLock lock(&mu_);
+  STORAGE_ASSIGN_OR_RETURN(Transaction txn,
+                           Transaction::Begin(db_.get(), Transaction::Mode::kImmediate));
+  STORAGE_ASSIGN_OR_RETURN(const MapRecord map, GetMapLocked(map_name));
+  MapDeletion deleted;
+  for (const internal::MapTable& t : internal::kMapTables) {
+    STORAGE_ASSIGN_OR_RETURN(
+        Statement * remove,
+        db_->Cached(absl::StrCat("DELETE FROM ", t.table, " WHERE ", t.column, " = ?")));
+    ScopedReset reset(remove);
+    STORAGE_RETURN_IF_ERROR(remove->BindAll(map.id));
+    STORAGE_RETURN_IF_ERROR(remove->Run());
+    if (t.count != nullptr) deleted.*t.count = static_cast<uint64_t>(db_->Changes());
+  }
+  STORAGE_RETURN_IF_ERROR(txn.Commit());
+  return deleted;
+}
+
 absl::StatusOr<std::vector<MapRecord>> SqliteMapStore::Impl::ListMaps() {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Statement * list, db_->Cached(absl::StrCat("SELECT ", kMapColumns,
@@ -588,6 +607,9 @@ absl::Status SqliteMapStore::SetMapSettings(const std::string& map_name,
   return impl_->SetMapSettings(map_name, settings);
 }
 absl::StatusOr<std::vector<MapRecord>> SqliteMapStore::ListMaps() { return impl_->ListMaps(); }
+absl::StatusOr<MapDeletion> SqliteMapStore::DeleteMap(const std::string& map_name) {
+  return impl_->DeleteMap(map_name);
+}
 absl::StatusOr<MapRecord> SqliteMapStore::GetMap(const std::string& name) {
   return impl_->GetMap(name);
 }

@@ -45,6 +45,7 @@ class SqliteMapStore final : public MapStore {
   absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings) override;
   absl::StatusOr<std::vector<MapRecord>> ListMaps() override;
   absl::StatusOr<MapRecord> GetMap(const std::string& name) override;
+  absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name) override;
   absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan) override;
   absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
                                            const std::string& session_name) override;

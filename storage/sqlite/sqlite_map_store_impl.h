@@ -50,6 +50,7 @@ class SqliteMapStore::Impl {
   absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings);
   absl::StatusOr<std::vector<MapRecord>> ListMaps();
   absl::StatusOr<MapRecord> GetMap(const std::string& name);
+  absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name);
   absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan);
   absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
                                            const std::string& session_name);

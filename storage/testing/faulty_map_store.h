@@ -126,6 +126,9 @@ class FaultyMapStore final : public MapStore {
   absl::StatusOr<MapRecord> GetMap(const std::string& name) override {
     return Forward(plan_, "GetMap", [&] { return real_->GetMap(name); });
   }
+  absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name) override {
+    return Forward(plan_, "DeleteMap", [&] { return real_->DeleteMap(map_name); });
+  }
   absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan) override {
     return Forward(plan_, "InsertScan", [&] { return real_->InsertScan(scan); });
   }
