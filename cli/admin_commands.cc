@@ -1,4 +1,5 @@
-// `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, and the connection
+// `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, `admin delete-map`,
+// and the connection
 // options every command shares (--token, --tls-ca, --tls-cert, --tls-key): docs/security.md.
 #include <chrono>
 #include <cstdlib>
@@ -29,6 +30,8 @@ struct AdminArgs {
   std::string since;  // e.g. 1h
   std::string backup_name;
   uint32_t max_rows = 0;
+  std::string map;  // delete-map
+  bool force = false;
 };
 
 // "30d", "12h", "15m", "45s" → seconds. INVALID_ARGUMENT otherwise.
@@ -130,6 +133,31 @@ void Backup(const AdminArgs& args) {
             << backup->duration_ms << " ms\n";
 }
 
+void DeleteMap(const AdminArgs& args) {
+  if (absl::Status s = CheckId("map id", args.map, false); !s.ok()) Fail(s, kExitBadArguments);
+  client::AccessClient access(client::CreateChannel(args.server));
+  absl::StatusOr<client::MapDeletion> deleted = access.DeleteMap(args.map, args.force);
+  if (!deleted.ok()) Fail(deleted.status(), kExitFailure);
+  std::cout << "deleted map " << args.map << ": " << deleted->sessions << " sessions, "
+            << deleted->scans << " scans, " << deleted->versions << " versions, "
+            << deleted->tile_rows << " tile rows, " << deleted->models << " models";
+  if (args.force) {
+    std::cout << " (forced: " << deleted->open_streams << " open streams ended, "
+              << deleted->pending_scans << " scans were awaiting registration)";
+  }
+  std::cout << "\n";
+}
+
+void AddMapCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {
+  CLI::App* remove = admin.add_subcommand(
+      "delete-map", "delete a map and everything of it (refused while robots upload to it)");
+  remove->add_option("map", args->map, "the map's id")->required();
+  remove->add_flag("--force", args->force,
+                   "delete although streams upload to it or scans await registration");
+  AddServerOption(*remove, &args->server);
+  remove->callback([args] { DeleteMap(*args); });
+}
+
 void AddTokenCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {
   CLI::App* token = admin.add_subcommand("token", "access tokens (admin only)");
   token->require_subcommand(1);
@@ -175,6 +203,7 @@ void AddAdminCommands(CLI::App& app) {
       ->required();
   AddServerOption(*backup, &args->server);
   backup->callback([args] { Backup(*args); });
+  AddMapCommands(*admin, args);
 }
 
 void AddConnectionOptions(CLI::App& app) {

@@ -113,4 +113,19 @@ absl::StatusOr<BackupInfo> AccessClient::Backup(const std::string& name) {
   return BackupInfo{response.path(), response.bytes(), response.duration_ms()};
 }
 
+absl::StatusOr<MapDeletion> AccessClient::DeleteMap(const std::string& map_id, bool force) {
+  grpc::ClientContext context;
+  // A large map's rows take longer to delete than an ordinary call.
+  SetDeadline(context, std::max(options_.deadline, kBackupDeadline));
+  v1::DeleteMapRequest request;
+  request.set_map_id(map_id);
+  request.set_force(force);
+  v1::DeleteMapResponse r;
+  if (grpc::Status s = stub_->admin->DeleteMap(&context, request, &r); !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return MapDeletion{r.sessions(), r.scans(),        r.versions(),     r.tile_rows(),
+                     r.models(),   r.open_streams(), r.pending_scans()};
+}
+
 }  // namespace hybridmap::client

@@ -55,6 +55,17 @@ struct BackupInfo {
   int64_t duration_ms = 0;
 };
 
+// What Admin.DeleteMap removed.
+struct MapDeletion {
+  uint64_t sessions = 0;
+  uint64_t scans = 0;
+  uint64_t versions = 0;
+  uint64_t tile_rows = 0;
+  uint64_t models = 0;
+  uint64_t open_streams = 0;   // streams that had the map open (ended: forced)
+  uint64_t pending_scans = 0;  // scans that were awaiting registration
+};
+
 class AccessClient {
  public:
   explicit AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options = {});
@@ -71,6 +82,8 @@ class AccessClient {
   // Admin.Backup: a consistent copy of the whole database named `name` in the server's backup
   // directory. ALREADY_EXISTS when taken.
   absl::StatusOr<BackupInfo> Backup(const std::string& name);
+  // Admin.DeleteMap (admin.proto for the codes): the map and everything of it.
+  absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_id, bool force);
 
  private:
   struct Stub;

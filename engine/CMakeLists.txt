@@ -4,6 +4,7 @@ add_library(hybridmap_engine STATIC
   hybrid_models.cc
   hybrid_scheduler.cc
   localizer.cc
+  map_lifecycle.cc
   map_worker.cc
   names.cc
   occupancy_grid.cc
@@ -21,6 +22,7 @@ hybridmap_set_warnings(hybridmap_engine)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME engine_test
     SOURCES tile_cache_test.cc occupancy_grid_test.cc watch_hub_test.cc localizer_test.cc
+            map_lifecycle_test.cc
     LIBS hybridmap_engine hybridmap_core)
   hybridmap_add_test(NAME hybrid_scheduler_test
     SOURCES hybrid_scheduler_test.cc

@@ -158,6 +158,15 @@ absl::Status HybridScheduler::Poll() {
   absl::StatusOr<std::vector<storage::MapRecord>> maps = reader_->ListMaps();
   if (!maps.ok()) return maps.status();
   const Clock::time_point now = Clock::now();
+  // A deleted map (Admin.DeleteMap) leaves nothing behind here: its clock and library go.
+  std::set<std::string> listed;
+  for (const storage::MapRecord& map : *maps) listed.insert(map.name);
+  for (auto it = clocks_.begin(); it != clocks_.end();) {
+    it = listed.count(it->first) ? std::next(it) : clocks_.erase(it);
+  }
+  for (auto it = libraries_.begin(); it != libraries_.end();) {
+    it = listed.count(it->first) ? std::next(it) : libraries_.erase(it);
+  }
   for (const storage::MapRecord& map : *maps) {
     absl::StatusOr<storage::HybridState> state = reader_->GetHybridState(map.name);
     if (!state.ok()) return state.status();
@@ -415,6 +424,13 @@ absl::StatusOr<HybridPassReport> HybridScheduler::Pass(const std::string& map_na
   commit->hybrid_rebuild_ns = state->rebuild_requested_ns;
   report.tiles_put = commit->put_tiles.size();
   report.tiles_removed = commit->remove_tiles.size();
+  // The map may have been deleted and made again under its name while the pass ran: these
+  // layers are not the new map's.
+  absl::StatusOr<storage::MapRecord> still = writer_->GetMap(map_name);
+  if (!still.ok()) return still.status();
+  if (still->id != map->id) {
+    return absl::AbortedError(absl::StrCat("map \"", map_name, "\" was deleted during the pass"));
+  }
   absl::StatusOr<core::Version> committed = CommitOrRecordCovered(*writer_, *commit);
   if (!committed.ok()) return committed.status();
   report.committed_version = *committed;

@@ -63,6 +63,11 @@ std::shared_ptr<const mapping::GlobalGrid> GlobalGridCache::Get(const std::strin
   return nullptr;
 }
 
+void GlobalGridCache::Forget(const std::string& map) {
+  absl::MutexLock lock(&mu_);
+  entries_.remove_if([&](const Entry& e) { return e.first.first == map; });
+}
+
 void GlobalGridCache::Put(const std::string& map, uint64_t content,
                           std::shared_ptr<const mapping::GlobalGrid> grid) {
   absl::MutexLock lock(&mu_);

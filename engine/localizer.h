@@ -73,6 +73,8 @@ class GlobalGridCache {
   std::shared_ptr<const mapping::GlobalGrid> Get(const std::string& map, uint64_t content);
   void Put(const std::string& map, uint64_t content,
            std::shared_ptr<const mapping::GlobalGrid> grid);
+  // Drops every grid of `map` (it was deleted).
+  void Forget(const std::string& map);
 
  private:
   using Entry =

@@ -177,10 +177,41 @@ class MapWorker {
       return absl::OkStatus();
     }
     space_.wait(lock, [&] { return stopping_ || queue_.size() < options_.queue_scans; });
+    if (!abandoned_.ok()) return abandoned_;
     if (stopping_) return absl::UnavailableError("server is shutting down");
     queue_.push_back(std::move(job));
     work_.notify_one();
     return absl::OkStatus();
+  }
+
+  // Stop(), then the scans still queued or awaiting recovery are not registered: each on_done
+  // gets `why`, and so does every later Enqueue (the map is being deleted).
+  void Abandon(const absl::Status& why) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      abandoned_ = why;
+    }
+    Stop();
+    std::deque<RegistrationJob> queued;
+    std::vector<std::pair<int64_t, std::function<void(const RegistrationOutcome&)>>> waiting;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      queued.swap(queue_);
+      for (auto& [id, done] : recovering_) waiting.emplace_back(id, std::move(done));
+      for (auto& [id, dones] : recovery_in_flight_) {
+        for (auto& done : dones) waiting.emplace_back(id, std::move(done));
+      }
+      recovering_.clear();
+      recovery_in_flight_.clear();
+    }
+    for (RegistrationJob& job : queued) waiting.emplace_back(job.scan_id, std::move(job.on_done));
+    for (auto& [id, done] : waiting) {
+      if (!done) continue;
+      RegistrationOutcome outcome;
+      outcome.scan_id = id;
+      outcome.status = why;
+      done(outcome);
+    }
   }
 
   void Stop() {
@@ -816,6 +847,7 @@ class MapWorker {
   std::condition_variable work_;   // queue not empty, or stopping
   std::condition_variable space_;  // queue has space, or stopping
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  absl::Status abandoned_ ABSL_GUARDED_BY(mu_);  // Abandon's `why`; OK until then
   std::deque<RegistrationJob> queue_ ABSL_GUARDED_BY(mu_);
   // Scans found pending at start, with the on_done of a stream that re-sent one meanwhile.
   std::map<int64_t, std::function<void(const RegistrationOutcome&)>> recovering_
@@ -858,20 +890,20 @@ MapWorkerPool::MapWorkerPool(MapWorkerOptions options) : options_(std::move(opti
 
 MapWorkerPool::~MapWorkerPool() { Stop(); }
 
-absl::StatusOr<MapWorker*> MapWorkerPool::WorkerFor(const std::string& map_name) {
+absl::StatusOr<std::shared_ptr<MapWorker>> MapWorkerPool::WorkerFor(const std::string& map_name) {
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_) return absl::UnavailableError("server is shutting down");
-  if (auto it = workers_.find(map_name); it != workers_.end()) return it->second.get();
+  if (auto it = closed_.find(map_name); it != closed_.end()) return it->second;
+  if (auto it = workers_.find(map_name); it != workers_.end()) return it->second;
   if (options_.store == nullptr) return absl::FailedPreconditionError("map workers have no store");
   auto store = options_.store->OpenWriter();
   if (!store.ok()) return store.status();
   auto map = (*store)->GetMap(map_name);
   if (!map.ok()) return map.status();
-  auto worker = std::make_unique<MapWorker>(map_name, options_, std::move(*store), map->settings);
+  auto worker = std::make_shared<MapWorker>(map_name, options_, std::move(*store), map->settings);
   if (absl::Status s = worker->Start(); !s.ok()) return s;
-  MapWorker* raw = worker.get();
-  workers_[map_name] = std::move(worker);
-  return raw;
+  workers_[map_name] = worker;
+  return worker;
 }
 
 absl::Status MapWorkerPool::Recover(storage::MapStore& reader) {
@@ -892,23 +924,44 @@ absl::Status MapWorkerPool::Recover(storage::MapStore& reader) {
 absl::Status MapWorkerPool::Enqueue(RegistrationJob job) {
   auto worker = WorkerFor(job.map_name);
   if (!worker.ok()) {
-    if (absl::IsUnavailable(worker.status())) return worker.status();
+    if (absl::IsUnavailable(worker.status()) || absl::IsAborted(worker.status())) {
+      return worker.status();
+    }
     return absl::InternalError(absl::StrCat("registration worker of map ", job.map_name,
                                             " did not start: ", worker.status().message()));
   }
   return (*worker)->Enqueue(std::move(job));
 }
 
+void MapWorkerPool::CloseMap(const std::string& map, const absl::Status& why) {
+  std::shared_ptr<MapWorker> worker;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    closed_[map] = why;
+    if (auto it = workers_.find(map); it != workers_.end()) {
+      worker = std::move(it->second);
+      workers_.erase(it);
+    }
+  }
+  if (worker != nullptr) worker->Abandon(why);
+  // The worker (its registrar, tiles and retry lists) goes with the last Enqueue holding it.
+}
+
+void MapWorkerPool::ReopenMap(const std::string& map) {
+  std::lock_guard<std::mutex> lock(mu_);
+  closed_.erase(map);
+}
+
 void MapWorkerPool::Stop() {
   // Workers stay allocated until the pool is destroyed: an Enqueue racing with Stop may still
   // hold a pointer to one (it returns UNAVAILABLE).
-  std::vector<MapWorker*> workers;
+  std::vector<std::shared_ptr<MapWorker>> workers;
   {
     std::lock_guard<std::mutex> lock(mu_);
     stopping_ = true;
-    for (auto& [name, worker] : workers_) workers.push_back(worker.get());
+    for (auto& [name, worker] : workers_) workers.push_back(worker);
   }
-  for (MapWorker* worker : workers) worker->Stop();
+  for (const std::shared_ptr<MapWorker>& worker : workers) worker->Stop();
 }
 
 }  // namespace hybridmap::engine

@@ -76,18 +76,22 @@ class MapWorkerPool final : public RegistrationQueue {
   // Queues a stored scan for registration; blocks while the map's queue is full.
   // UNAVAILABLE once stopping; INTERNAL when the map's worker could not start.
   absl::Status Enqueue(RegistrationJob job) override;
+  void CloseMap(const std::string& map, const absl::Status& why) override;
+  void ReopenMap(const std::string& map) override;
 
   // Finishes the batch in progress of every map, then joins. Scans still queued stay pending in
   // the database and are recovered at the next start.
   void Stop();
 
  private:
-  absl::StatusOr<MapWorker*> WorkerFor(const std::string& map_name);
+  absl::StatusOr<std::shared_ptr<MapWorker>> WorkerFor(const std::string& map_name);
 
   const MapWorkerOptions options_;
   std::mutex mu_;
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
-  std::map<std::string, std::unique_ptr<MapWorker>> workers_ ABSL_GUARDED_BY(mu_);
+  // Shared with the Enqueue calls under way: a worker CloseMap removes goes once they are done.
+  std::map<std::string, std::shared_ptr<MapWorker>> workers_ ABSL_GUARDED_BY(mu_);
+  std::map<std::string, absl::Status> closed_ ABSL_GUARDED_BY(mu_);  // CloseMap's `why`
 };
 
 }  // namespace hybridmap::engine

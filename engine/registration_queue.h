@@ -65,6 +65,12 @@ class RegistrationQueue {
   // control). `job.on_done`, when set, is called once with the outcome, on another thread.
   // UNAVAILABLE once stopping; INTERNAL when the map's worker could not start.
   virtual absl::Status Enqueue(RegistrationJob job) = 0;
+  // Admin.DeleteMap: ends the map's registration and drops all it keeps in memory. Waits for the
+  // batch in progress; the scans still queued are not registered (their on_done gets `why`),
+  // and Enqueue for the map answers `why` until ReopenMap. A queue that keeps nothing per map
+  // (a test's) does nothing.
+  virtual void CloseMap(const std::string& /*map*/, const absl::Status& /*why*/) {}
+  virtual void ReopenMap(const std::string& /*map*/) {}
 };
 
 }  // namespace hybridmap::engine

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "engine/ingest_limits.h"
+#include "engine/map_lifecycle.h"
 #include "engine/registration_queue.h"
 #include "engine/writer_activity.h"
 #include "storage/map_store.h"
@@ -30,6 +31,8 @@ struct ServiceContext {
   std::atomic<bool> draining{false};
   // Scans arriving or registrations outstanding: the query lane yields to them (query_lane.h).
   WriterActivity writer_activity;
+  // The maps ingest streams write to, in step with their deletion (Admin.DeleteMap).
+  MapLifecycle maps;
 };
 
 }  // namespace hybridmap::engine

@@ -49,6 +49,21 @@ void TileCache::EvictLocked() {
   }
 }
 
+void TileCache::Forget(const std::string& map) {
+  absl::MutexLock lock(&mu_);
+  for (auto it = entries_.begin(); it != entries_.end();) {
+    if (std::get<0>(it->first) != map) {
+      ++it;
+      continue;
+    }
+    bytes_ -= it->second.bytes;
+    lru_.erase(it->second.lru);
+    it = entries_.erase(it);
+  }
+  stats_.entries = entries_.size();
+  stats_.bytes = bytes_;
+}
+
 TileCacheStats TileCache::stats() const {
   absl::MutexLock lock(&mu_);
   TileCacheStats stats = stats_;

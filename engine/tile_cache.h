@@ -48,6 +48,9 @@ class TileCache {
   // Inserts (or refreshes) `tile` and evicts the least recently used entries beyond capacity.
   void Insert(const std::string& map, std::shared_ptr<const storage::TileData> tile);
 
+  // Drops every entry of `map` (it was deleted; its name may come back with new tiles).
+  void Forget(const std::string& map);
+
   TileCacheStats stats() const;
   size_t capacity_bytes() const { return capacity_bytes_; }
 

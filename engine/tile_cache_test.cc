@@ -62,5 +62,22 @@ TEST(TileCacheTest, KeysIncludeMapVersionAndHashAndOversizedTilesAreNotCached) {
   EXPECT_EQ(cache.stats().bytes, 100u);
 }
 
+// A deleted map's entries go, with their bytes; another map's stay.
+TEST(TileCacheTest, ForgetDropsOneMapsEntries) {
+  TileCache cache(10'000);
+  const auto a = Tile(1, 1, 100), b = Tile(2, 1, 200), c = Tile(3, 1, 300);
+  cache.Insert("lab", a);
+  cache.Insert("lab", b);
+  cache.Insert("depot", c);
+  cache.Forget("lab");
+  EXPECT_EQ(cache.Find("lab", InfoOf(*a)), nullptr);
+  EXPECT_EQ(cache.Find("lab", InfoOf(*b)), nullptr);
+  EXPECT_EQ(cache.Find("depot", InfoOf(*c)), c);
+  EXPECT_EQ(cache.stats().entries, 1u);
+  EXPECT_EQ(cache.stats().bytes, 300u);
+  cache.Insert("lab", a);  // the name again: cached afresh
+  EXPECT_EQ(cache.Find("lab", InfoOf(*a)), a);
+}
+
 }  // namespace
 }  // namespace hybridmap::engine

@@ -30,9 +30,11 @@ core::Version WatchHub::Subscription::WaitAbove(core::Version seen,
                                                 std::chrono::milliseconds timeout) {
   absl::MutexLock lock(&hub_->mu_);
   const MapState& state = hub_->maps_[map_];
-  const auto above = [&]() { return hub_->stopping_ || state.latest > seen; };
+  const auto above = [&]() {
+    return hub_->stopping_ || state.latest > seen || state.epoch != epoch_;
+  };
   hub_->mu_.AwaitWithTimeout(absl::Condition(&above), absl::FromChrono(timeout));
-  return state.latest;
+  return state.epoch != epoch_ ? kMapDeleted : state.latest;
 }
 
 absl::StatusOr<WatchHub::Subscription> WatchHub::Subscribe(const std::string& map) {
@@ -43,8 +45,9 @@ absl::StatusOr<WatchHub::Subscription> WatchHub::Subscribe(const std::string& ma
                                                      "); cancel one or retry later"));
   }
   ++watchers_;
-  ++maps_[map].watchers;
-  return Subscription(this, map);
+  MapState& state = maps_[map];
+  ++state.watchers;
+  return Subscription(this, map, state.epoch);
 }
 
 void WatchHub::Unsubscribe(const std::string& map) {
@@ -58,6 +61,14 @@ void WatchHub::Notify(const std::string& map, core::Version version) {
   absl::MutexLock lock(&mu_);
   const auto it = maps_.find(map);
   if (it != maps_.end() && version > it->second.latest) it->second.latest = version;
+}
+
+void WatchHub::Forget(const std::string& map) {
+  absl::MutexLock lock(&mu_);
+  const auto it = maps_.find(map);
+  if (it == maps_.end()) return;  // nobody watches it
+  ++it->second.epoch;
+  it->second.latest = -1;
 }
 
 size_t WatchHub::watchers() const {

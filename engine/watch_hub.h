@@ -42,37 +42,48 @@ class WatchHub {
   WatchHub(const WatchHub&) = delete;
   WatchHub& operator=(const WatchHub&) = delete;
 
+  // What WaitAbove returns once the map was deleted (Forget) after the watcher subscribed.
+  static constexpr core::Version kMapDeleted = -2;
+
   // A registered watcher of one map; unregisters when destroyed.
   class Subscription {
    public:
-    Subscription(WatchHub* hub, std::string map) : hub_(hub), map_(std::move(map)) {}
+    Subscription(WatchHub* hub, std::string map, uint64_t epoch)
+        : hub_(hub), map_(std::move(map)), epoch_(epoch) {}
     ~Subscription();
-    Subscription(Subscription&& other) noexcept : hub_(other.hub_), map_(std::move(other.map_)) {
+    Subscription(Subscription&& other) noexcept
+        : hub_(other.hub_), map_(std::move(other.map_)), epoch_(other.epoch_) {
       other.hub_ = nullptr;
     }
     Subscription(const Subscription&) = delete;
     Subscription& operator=(const Subscription&) = delete;
     Subscription& operator=(Subscription&&) = delete;
 
-    // Blocks until the map's latest known version is above `seen`, the hub stops, or `timeout`
-    // passes; returns the latest known version (<= seen when it timed out).
+    // Blocks until the map's latest known version is above `seen`, the hub stops, the map is
+    // deleted, or `timeout` passes; returns the latest known version (<= seen when it timed
+    // out), or kMapDeleted.
     core::Version WaitAbove(core::Version seen, std::chrono::milliseconds timeout);
 
    private:
     WatchHub* hub_;
     std::string map_;
+    uint64_t epoch_;  // the map's deletions when it subscribed
   };
 
   // RESOURCE_EXHAUSTED when max_watchers are registered already.
   absl::StatusOr<Subscription> Subscribe(const std::string& map);
   // Records that `map` reached `version` and wakes its watchers.
   void Notify(const std::string& map, core::Version version);
+  // `map` was deleted: its watchers wake (and find it gone when they read the store), and its
+  // latest version is read again (a map made again under the name starts at version 0).
+  void Forget(const std::string& map);
   size_t watchers() const;
 
  private:
   struct MapState {
     size_t watchers = 0;
     core::Version latest = -1;  // -1: not read yet
+    uint64_t epoch = 0;         // deletions (Forget) while it had watchers
   };
   void Unsubscribe(const std::string& map);
   void PollLoop();

@@ -313,6 +313,9 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
   engine::WatchHub* hub = &(*query)->watch_hub();
+  // A deleted map (Admin.DeleteMap): what the query side keeps of it goes.
+  service::QueryService* queries = query->get();
+  context.maps.OnDeleted([queries](const std::string& map) { queries->ForgetMap(map); });
   const engine::CommitListener on_commit = [hub](const std::string& map, core::Version version) {
     hub->Notify(map, version);
   };

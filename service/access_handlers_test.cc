@@ -33,6 +33,7 @@
 #include "service/admin_service.h"
 #include "storage/sqlite/sqlite_map_store.h"
 #include "storage/testing/faulty_map_store.h"
+#include "storage/testing/scan_records.h"
 #include "storage/testing/test_util.h"
 
 namespace hybridmap::service {
@@ -550,6 +551,50 @@ TEST_F(AccessHandlersTest, AnAdminActionWhoseAuditRowCannotBeWrittenIsNotDone) {
   EXPECT_EQ(rows[1].target, "yard");
   EXPECT_EQ(rows[1].code, static_cast<int>(absl::StatusCode::kUnknown));
   EXPECT_EQ(rows[1].message, kActionBegun);
+}
+
+// DeleteMap behind the gate: an admin's. Each refused caller gets its exact code and reason and
+// nothing is deleted; the admin's deletion is done, audited with its outcome, and NOT_FOUND the
+// second time.
+TEST_F(AccessHandlersTest, DeleteMapAnswersEachCallerItsCode) {
+  constexpr char kDeleteMap[] = "/hybridmap.v1.Admin/DeleteMap";
+  for (const char* map : {"lab", "depot"}) {
+    ASSERT_TRUE(inspect_->CreateMap(map, "").ok());
+    ASSERT_TRUE(
+        inspect_->InsertScan(storage::testing::MakeScan(map, "r1", std::string(map) + ".a", 1))
+            .ok());
+  }
+  for (const Caller caller : kRefused) {
+    client::AccessClient as = As(caller);
+    const absl::Status deleted = as.DeleteMap("lab", true).status();
+    const Refusal refusal = RefusalOf(caller, kDeleteMap);
+    EXPECT_EQ(deleted.code(), refusal.code) << kCallerNames[caller] << ": " << deleted;
+    EXPECT_THAT(std::string(deleted.message()), HasSubstr(refusal.says)) << kCallerNames[caller];
+  }
+  EXPECT_EQ(plan_->calls("DeleteMap"), 0);
+  EXPECT_TRUE(inspect_->GetMap("lab").ok());
+
+  client::AccessClient admin = As(kAdmin);
+  // Its scan awaits registration: refused unless forced.
+  EXPECT_EQ(admin.DeleteMap("lab", false).status().code(), absl::StatusCode::kFailedPrecondition);
+  absl::StatusOr<client::MapDeletion> deleted = admin.DeleteMap("lab", true);
+  ASSERT_TRUE(deleted.ok()) << deleted.status();
+  EXPECT_EQ(deleted->pending_scans, 1u);
+  EXPECT_EQ(deleted->scans, 1u);
+  EXPECT_EQ(inspect_->GetMap("lab").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(inspect_->GetMap("depot").ok());
+  EXPECT_EQ(admin.DeleteMap("lab", true).status().code(), absl::StatusCode::kNotFound);
+  std::vector<storage::AuditRecord> rows = Audit();
+  ASSERT_GE(rows.size(), 3u);
+  const int codes[] = {static_cast<int>(absl::StatusCode::kFailedPrecondition), 0,
+                       static_cast<int>(absl::StatusCode::kNotFound)};
+  for (size_t i = 0; i < 3; ++i) {
+    const storage::AuditRecord& row = rows[rows.size() - 3 + i];
+    EXPECT_EQ(row.method, kDeleteMap);
+    EXPECT_EQ(row.target, "lab");
+    EXPECT_EQ(row.principal, admin_.token_id);
+    EXPECT_EQ(row.code, codes[i]);
+  }
 }
 
 // Without authentication (no admin token configured) there is no store of tokens: every token

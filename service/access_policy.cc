@@ -24,6 +24,7 @@ constexpr MethodRule kRules[] = {
     {"/hybridmap.v1.Admin/ListModels", kReaders, Scope::kMap, false},
     {"/hybridmap.v1.Admin/RebuildHybrid", kAdmin, Scope::kMap, true},
     {"/hybridmap.v1.Admin/Backup", kAdmin, Scope::kNone, true},
+    {"/hybridmap.v1.Admin/DeleteMap", kAdmin, Scope::kMap, true},
     {"/hybridmap.v1.Ingest/StreamScans", kRobot | kAdmin, Scope::kMapAndRobot, false},
     {"/hybridmap.v1.Ingest/GetSessionState", kRobot | kAdmin, Scope::kMap, false},
     {"/hybridmap.v1.Query/ListTiles", kReaders, Scope::kMap, false},

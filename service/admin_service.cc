@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <map>
@@ -267,6 +268,56 @@ grpc::Status AdminService::DoBackup(const v1::BackupRequest* request,
   return grpc::Status::OK;
 }
 
+grpc::Status AdminService::DoDeleteMap(const v1::DeleteMapRequest* request,
+                                       v1::DeleteMapResponse* response) {
+  const std::string& map = request->map_id();
+  if (absl::Status s = engine::ValidateName(map, "map_id"); !s.ok()) return ToGrpcStatus(s);
+  if (absl::StatusOr<storage::MapRecord> known = context_.writer->GetMap(map); !known.ok()) {
+    return ToGrpcStatus(known.status());
+  }
+  response->set_open_streams(context_.maps.open_streams(map));
+  if (absl::Status s = context_.maps.BeginDelete(map, request->force()); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  const absl::Status deleted = DeleteStarted(map, request->force(), response);
+  context_.maps.EndDelete(map, deleted.ok());
+  if (deleted.ok()) {
+    spdlog::info("map \"{}\" deleted: {} sessions, {} scans, {} versions, {} tile rows{}", map,
+                 response->sessions(), response->scans(), response->versions(),
+                 response->tile_rows(), request->force() ? " (forced)" : "");
+  }
+  return ToGrpcStatus(deleted);
+}
+
+// New streams and writes of the map are refused now. Unless forced, scans awaiting
+// registration refuse the deletion; then the map's worker stops (its queued scans are not
+// registered), the writes under way end, and the store deletes the map in one transaction.
+absl::Status AdminService::DeleteStarted(const std::string& map, bool force,
+                                         v1::DeleteMapResponse* response) {
+  absl::StatusOr<storage::RegistrationCounts> counts = context_.writer->GetRegistrationCounts(map);
+  if (!counts.ok()) return counts.status();
+  response->set_pending_scans(counts->pending);
+  if (counts->pending > 0 && !force) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("map \"", map, "\" has ", counts->pending,
+                     " scans awaiting registration; wait for them (GetMapInfo pending), or force "
+                     "the deletion"));
+  }
+  const absl::Status why = absl::AbortedError(absl::StrCat("map \"", map, "\" is being deleted"));
+  if (context_.workers != nullptr) context_.workers->CloseMap(map, why);
+  context_.maps.AwaitNoWrites(map);
+  absl::StatusOr<storage::MapDeletion> deleted = context_.writer->DeleteMap(map);
+  // Deleted or not, the next scan of the map starts a worker afresh (from the store).
+  if (context_.workers != nullptr) context_.workers->ReopenMap(map);
+  if (!deleted.ok()) return deleted.status();
+  response->set_sessions(deleted->sessions);
+  response->set_scans(deleted->scans);
+  response->set_versions(deleted->versions);
+  response->set_tile_rows(deleted->tile_rows);
+  response->set_models(deleted->models);
+  return absl::OkStatus();
+}
+
 // ---- the gates: MethodRules() decides, before any work ---------------------------------------
 
 grpc::Status AdminService::CreateMap(grpc::ServerContext* context,
@@ -330,6 +381,13 @@ grpc::Status AdminService::Backup(grpc::ServerContext* context, const v1::Backup
                                   v1::BackupResponse* response) {
   return access_.Gate(*context, "/hybridmap.v1.Admin/Backup", request->name(),
                       [&] { return DoBackup(request, response); });
+}
+
+grpc::Status AdminService::DeleteMap(grpc::ServerContext* context,
+                                     const v1::DeleteMapRequest* request,
+                                     v1::DeleteMapResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/DeleteMap", request->map_id(),
+                      [&] { return DoDeleteMap(request, response); });
 }
 
 }  // namespace hybridmap::service

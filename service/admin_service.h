@@ -4,6 +4,7 @@
 
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "engine/service_context.h"
 #include "hybridmap/v1/admin.grpc.pb.h"
@@ -36,6 +37,8 @@ class AdminService final : public v1::Admin::Service {
                              v1::RebuildHybridResponse* response) override;
   grpc::Status Backup(grpc::ServerContext* context, const v1::BackupRequest* request,
                       v1::BackupResponse* response) override;
+  grpc::Status DeleteMap(grpc::ServerContext* context, const v1::DeleteMapRequest* request,
+                         v1::DeleteMapResponse* response) override;
 
  private:
   // The handlers' bodies, once the call is allowed.
@@ -49,6 +52,9 @@ class AdminService final : public v1::Admin::Service {
                                v1::RebuildHybridResponse* response);
 
   grpc::Status DoBackup(const v1::BackupRequest* request, v1::BackupResponse* response);
+  grpc::Status DoDeleteMap(const v1::DeleteMapRequest* request, v1::DeleteMapResponse* response);
+  // Every part of a deletion once MapLifecycle::BeginDelete let it start.
+  absl::Status DeleteStarted(const std::string& map, bool force, v1::DeleteMapResponse* response);
 
   engine::ServiceContext& context_;
   const AccessControl& access_;

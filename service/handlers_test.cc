@@ -19,9 +19,12 @@
 #include <thread>
 #include <vector>
 
+#include "client/access_client.h"
 #include "client/client.h"
+#include "client/scan_message.h"
 #include "client/scan_uploader.h"
 #include "core/content_hash.h"
+#include "core/draco_codec.h"
 #include "engine/map_worker.h"
 #include "engine/registration_queue.h"
 #include "engine/service_context.h"
@@ -100,6 +103,8 @@ class HandlersTest : public ::testing::Test {
     ASSERT_TRUE(query.ok()) << query.status();
     query_ = std::move(*query);
     engine::WatchHub* hub = &query_->watch_hub();
+    QueryService* queries = query_.get();  // a deleted map's caches go (as hybridmapd wires it)
+    context_.maps.OnDeleted([queries](const std::string& map) { queries->ForgetMap(map); });
     engine::MapWorkerOptions worker_options;
     worker_options.store = backend_;
     worker_options.on_commit = [hub](const std::string& map, core::Version version) {
@@ -196,6 +201,156 @@ TEST_F(HandlersTest, AdminCreatesListsAndRefusesWithTheRightCodes) {
   EXPECT_EQ(client_->GetMapInfo("nowhere").status().code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(client_->RebuildHybrid("lab").status().code(),
             absl::StatusCode::kFailedPrecondition);  // no version yet
+}
+
+// Points of the map's LOD 0 points tiles at its latest version.
+uint64_t MapPoints(const client::MapInfo& info) {
+  uint64_t points = 0;
+  for (const client::LayerInfo& layer : info.layers) {
+    if (layer.layer == "points" && layer.lod == 0) points += layer.points;
+  }
+  return points;
+}
+
+// Admin.DeleteMap: the map and all of it go (store and engine); another map is untouched; the
+// name made again is a new, empty map which an upload fills as it fills a fresh map (depot): no
+// point the deleted map's worker held shows through. (The deleted map's run had its odometry
+// 20 m off, so its points lie elsewhere: kept, they would about double the map's.)
+TEST_F(HandlersTest, DeleteMapRemovesAllOfAMapAndItsNameComesBackEmpty) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  ASSERT_TRUE(client_->CreateMap("depot", "").ok());
+  class Shifted : public RoomStops {
+   public:
+    absl::StatusOr<client::Scan> Get(size_t index) override {
+      absl::StatusOr<client::Scan> scan = RoomStops::Get(index);
+      if (scan.ok()) scan->odom_pose.translation.x() += 20.0;
+      return scan;
+    }
+  } shifted;
+  client::UploadOptions options;
+  options.wait_for_registration = true;
+  ASSERT_TRUE(
+      client::ScanUploader(*client_, {"lab", "r1", "r1.lab"}, options).Run(shifted).status.ok());
+  ASSERT_TRUE(UploadStops("depot", "r1.lab").status.ok());
+  auto lab = client_->GetMapInfo("lab");
+  auto depot = client_->GetMapInfo("depot");
+  ASSERT_TRUE(lab.ok() && depot.ok());
+  client::TileQuery tiles;
+  tiles.map_id = "depot";
+  auto depot_tiles = client_->ListTiles(tiles);
+  ASSERT_TRUE(depot_tiles.ok()) << depot_tiles.status();
+  tiles.map_id = "lab";
+  ASSERT_TRUE(client_->ListTiles(tiles).ok());
+
+  client::AccessClient admin(server_->InProcessChannel(grpc::ChannelArguments()));
+  EXPECT_EQ(admin.DeleteMap("nowhere", false).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(admin.DeleteMap("no spaces", false).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  absl::StatusOr<client::MapDeletion> deleted = admin.DeleteMap("lab", false);
+  ASSERT_TRUE(deleted.ok()) << deleted.status();
+  EXPECT_EQ(deleted->scans, static_cast<uint64_t>(kStops));
+  EXPECT_EQ(deleted->sessions, 1u);
+  EXPECT_EQ(deleted->versions, static_cast<uint64_t>(lab->version));
+  EXPECT_GT(deleted->tile_rows, 0u);
+  EXPECT_EQ(deleted->open_streams + deleted->pending_scans, 0u);
+
+  EXPECT_EQ(client_->GetMapInfo("lab").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(client_->ListTiles(tiles).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(admin.DeleteMap("lab", false).status().code(), absl::StatusCode::kNotFound);
+  auto depot_after = client_->GetMapInfo("depot");
+  ASSERT_TRUE(depot_after.ok());
+  EXPECT_EQ(depot_after->scans, depot->scans);
+  EXPECT_EQ(depot_after->version, depot->version);
+  EXPECT_EQ(depot_after->points, depot->points);
+  tiles.map_id = "depot";
+  auto depot_tiles_after = client_->ListTiles(tiles);
+  ASSERT_TRUE(depot_tiles_after.ok());
+  ASSERT_EQ(depot_tiles_after->tiles.size(), depot_tiles->tiles.size());
+  for (size_t i = 0; i < depot_tiles->tiles.size(); ++i) {
+    EXPECT_EQ(depot_tiles_after->tiles[i].content_hash, depot_tiles->tiles[i].content_hash);
+  }
+
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  auto empty = client_->GetMapInfo("lab");
+  ASSERT_TRUE(empty.ok());
+  EXPECT_EQ(empty->scans, 0u);
+  EXPECT_EQ(empty->version, 0);
+  const client::UploadResult again = UploadStops("lab", "r1.lab");
+  ASSERT_TRUE(again.status.ok()) << again.status;
+  EXPECT_EQ(again.summary.skipped_by_resume, 0u) << "the session starts afresh";
+  EXPECT_EQ(again.summary.registered, static_cast<size_t>(kStops));
+  auto refilled = client_->GetMapInfo("lab");
+  ASSERT_TRUE(refilled.ok());
+  EXPECT_EQ(refilled->scans, depot->scans);
+  EXPECT_EQ(refilled->registered, depot->registered);
+  // The same run into two fresh maps: the same points but for a few voxels (batching).
+  EXPECT_NEAR(static_cast<double>(MapPoints(*refilled)), static_cast<double>(MapPoints(*depot)),
+              0.001 * static_cast<double>(MapPoints(*depot)))
+      << "the deleted map's points show through";
+  EXPECT_GE(lab->bounds_min.x(), depot->bounds_max.x()) << "the two runs' tiles overlap";
+  EXPECT_NEAR(refilled->bounds_min.x(), depot->bounds_min.x(), 1e-6);
+}
+
+// One scan of `map` as the stream's messages (a few points 2 m ahead).
+std::vector<v1::ScanUpload> OneScan(const std::string& map, const std::string& session,
+                                    uint64_t seq) {
+  core::PointCloud cloud;
+  for (int i = 0; i < 500; ++i) {
+    cloud.points.emplace_back(2.0f, 0.01f * static_cast<float>(i), 0.5f);
+  }
+  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(cloud, {});
+  EXPECT_TRUE(encoded.ok()) << encoded.status();
+  client::ScanHeaderFields fields;
+  fields.map_id = map;
+  fields.robot_id = "r1";
+  fields.session_id = session;
+  fields.seq = seq;
+  fields.stamp_ns = 1'700'000'000'000'000'000 + static_cast<int64_t>(seq);
+  fields.sensor_kind = v1::SENSOR_KIND_TOF_CAMERA;
+  auto uploads = client::BuildScanUploads(fields, encoded.value_or(core::EncodedCloud{}));
+  EXPECT_TRUE(uploads.ok()) << uploads.status();
+  return uploads.value_or(std::vector<v1::ScanUpload>{});
+}
+
+// While a stream has the map open, DeleteMap refuses (FAILED_PRECONDITION) unless forced;
+// forced, the stream's next scan ends it with NOT_FOUND, cleanly, and nothing of it is stored
+// in the map made again under the name.
+TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  auto ingest = v1::Ingest::NewStub(server_->InProcessChannel(grpc::ChannelArguments()));
+  grpc::ClientContext stream_context;
+  auto stream = ingest->StreamScans(&stream_context);
+  for (const v1::ScanUpload& message : OneScan("lab", "r1.open", 1)) {
+    ASSERT_TRUE(stream->Write(message));
+  }
+  v1::ScanAck ack;
+  ASSERT_TRUE(stream->Read(&ack));
+  EXPECT_EQ(ack.state(), v1::SCAN_STATE_RECEIVED);
+
+  client::AccessClient admin(server_->InProcessChannel(grpc::ChannelArguments()));
+
+  const absl::Status refused = admin.DeleteMap("lab", false).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition) << refused;
+  EXPECT_NE(refused.message().find("1 open ingest stream"), absl::string_view::npos) << refused;
+  ASSERT_TRUE(client_->GetMapInfo("lab").ok());
+  absl::StatusOr<client::MapDeletion> forced = admin.DeleteMap("lab", true);
+  ASSERT_TRUE(forced.ok()) << forced.status();
+  EXPECT_EQ(forced->open_streams, 1u);
+  EXPECT_EQ(forced->scans, 1u);
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());  // the name again, before the stream goes on
+
+  for (const v1::ScanUpload& message : OneScan("lab", "r1.open", 2)) stream->Write(message);
+  stream->WritesDone();
+  while (stream->Read(&ack)) {
+  }
+  const grpc::Status ended = stream->Finish();
+  EXPECT_EQ(ended.error_code(), grpc::StatusCode::NOT_FOUND) << ended.error_message();
+  EXPECT_NE(ended.error_message().find("was deleted while this stream uploaded to it"),
+            std::string::npos)
+      << ended.error_message();
+  auto info = client_->GetMapInfo("lab");
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 0u) << "the old stream wrote into the new map";
 }
 
 TEST_F(HandlersTest, IngestStoresRegistersAndResumes) {

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -99,6 +100,85 @@ absl::Status EnqueueRegistration(engine::ServiceContext& context,
   return s;
 }
 
+// The maps one stream uploads to, opened in engine::MapLifecycle with the stream's first scan
+// header for each and closed when the stream ends: a deletion of such a map refuses
+// unless forced, and the stream finds it deleted at its next scan or at its end.
+class StreamMaps {
+ public:
+  explicit StreamMaps(engine::MapLifecycle* lifecycle) : lifecycle_(*lifecycle) {}
+  ~StreamMaps() {
+    for (const auto& [map, generation] : generations_) lifecycle_.Close(map);
+  }
+  StreamMaps(const StreamMaps&) = delete;
+  StreamMaps& operator=(const StreamMaps&) = delete;
+
+  // A scan header for `map`: ABORTED while the map is being deleted, NOT_FOUND once it was
+  // deleted since this stream opened it.
+  absl::Status Use(const std::string& map) {
+    auto known = generations_.find(map);
+    if (known == generations_.end()) {
+      absl::StatusOr<uint64_t> generation = lifecycle_.Open(map);
+      if (!generation.ok()) return generation.status();
+      generations_.emplace(map, *generation);
+      return absl::OkStatus();
+    }
+    return lifecycle_.CheckNotDeleted(map, known->second);
+  }
+  // Storing a scan of `map` (opened by Use) and handing it over: a deletion waits for it.
+  absl::Status BeginWrite(const std::string& map) {
+    auto known = generations_.find(map);
+    if (known == generations_.end()) return absl::InternalError("a scan of a map never opened");
+    return lifecycle_.BeginWrite(map, known->second);
+  }
+  void EndWrite(const std::string& map) { lifecycle_.EndWrite(map); }
+  // NOT_FOUND when a map of this stream was deleted since it opened it.
+  absl::Status CheckNoneDeleted() const {
+    for (const auto& [map, generation] : generations_) {
+      if (absl::Status s = lifecycle_.CheckNotDeleted(map, generation); !s.ok()) return s;
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  engine::MapLifecycle& lifecycle_;
+  std::map<std::string, uint64_t> generations_;
+};
+
+// Stores one assembled scan, acknowledges it and hands it to its map's worker, in one write of
+// its map (StreamMaps). Not OK: the stream ends with it.
+grpc::Status TakeScan(engine::ServiceContext& service, grpc::ServerContext* context,
+                      const std::shared_ptr<AckStream>& acks, StreamMaps* maps,
+                      AssembledScan assembled, uint64_t* acked, uint64_t* duplicates) {
+  const v1::ScanHeader header = assembled.header;
+  if (absl::Status s = maps->BeginWrite(header.map_id()); !s.ok()) return ToGrpcStatus(s);
+  const std::shared_ptr<void> write(nullptr,
+                                    [maps, &header](void*) { maps->EndWrite(header.map_id()); });
+  ValidatedScan scan;
+  storage::InsertResult stored;
+  if (grpc::Status s = StoreScan(service, context, header, std::move(assembled), &scan, &stored);
+      !s.ok()) {
+    return s;
+  }
+  // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
+  // duplicate acknowledgement for it (and the worker registers it at the next start).
+  if (service.draining.load()) return DrainingStatus();
+  acks->Push(ReceivedAck(header, stored));
+  ++*acked;
+  if (stored.duplicate) {
+    ++*duplicates;
+    return grpc::Status::OK;
+  }
+  if (service.workers == nullptr) return grpc::Status::OK;
+  if (absl::Status s =
+          EnqueueRegistration(service, acks, RegistrationJobFor(stored.scan_id, &scan));
+      !s.ok()) {
+    if (absl::IsUnavailable(s)) return DrainingStatus();
+    if (absl::IsAborted(s)) return ToGrpcStatus(s);  // the map is being deleted
+    spdlog::error("map {}: {}", header.map_id(), std::string(s.message()));
+  }
+  return grpc::Status::OK;
+}
+
 }  // namespace
 
 grpc::Status IngestService::StreamScans(
@@ -107,6 +187,7 @@ grpc::Status IngestService::StreamScans(
   absl::StatusOr<Principal> principal = access_.Admit(*context, kMethod);
   if (!principal.ok()) return ToGrpcStatus(principal.status());
   auto acks = std::make_shared<AckStream>(stream, &context_.draining);
+  StreamMaps maps(&context_.maps);
   ScanAssembler assembler(context_.limits);
   v1::ScanUpload message;
   uint64_t acked = 0;
@@ -128,6 +209,9 @@ grpc::Status IngestService::StreamScans(
           !s.ok()) {
         return finish(ToGrpcStatus(s));
       }
+      if (absl::Status s = maps.Use(message.header().map_id()); !s.ok()) {
+        return finish(ToGrpcStatus(s));
+      }
     }
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
@@ -135,28 +219,10 @@ grpc::Status IngestService::StreamScans(
       return finish(ToGrpcStatus(step.status()));
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
-    const v1::ScanHeader header = (*step)->header;
-    ValidatedScan scan;
-    storage::InsertResult stored;
-    if (grpc::Status s = StoreScan(context_, context, header, std::move(**step), &scan, &stored);
+    if (grpc::Status s =
+            TakeScan(context_, context, acks, &maps, std::move(**step), &acked, &duplicates);
         !s.ok()) {
       return finish(s);
-    }
-    // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
-    // duplicate acknowledgement for it (and the worker registers it at the next start).
-    if (context_.draining.load()) return finish(DrainingStatus());
-    acks->Push(ReceivedAck(header, stored));
-    ++acked;
-    if (stored.duplicate) {
-      ++duplicates;
-      continue;
-    }
-    if (context_.workers == nullptr) continue;
-    if (absl::Status s =
-            EnqueueRegistration(context_, acks, RegistrationJobFor(stored.scan_id, &scan));
-        !s.ok()) {
-      if (absl::IsUnavailable(s)) return finish(DrainingStatus());
-      spdlog::error("map {}: {}", header.map_id(), std::string(s.message()));
     }
   }
   if (assembler.in_progress()) {
@@ -167,6 +233,8 @@ grpc::Status IngestService::StreamScans(
   // The client half-closed: send the registration acks still owed on this stream, then end.
   acks->WaitForRegistrations(context);
   if (context_.draining.load()) return finish(DrainingStatus());
+  // A map deleted meanwhile (Admin.DeleteMap, forced): what it stored is gone with it.
+  if (absl::Status s = maps.CheckNoneDeleted(); !s.ok()) return finish(ToGrpcStatus(s));
   spdlog::info("{}: upload stream closed, {} scans acknowledged ({} duplicates)", context->peer(),
                acked, duplicates);
   return finish(grpc::Status::OK);

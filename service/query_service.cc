@@ -868,6 +868,10 @@ grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
 
   while (!context->IsCancelled() && !context_.draining.load()) {
     const core::Version latest = subscription->WaitAbove(sent, kWatchWakeInterval);
+    if (latest == engine::WatchHub::kMapDeleted) {
+      return ToGrpcStatus(absl::NotFoundError(
+          absl::StrCat("map \"", at->map.name, "\" was deleted while it was watched")));
+    }
     if (latest <= sent) continue;
     // Read what changed after `sent`, one version at a time: nothing is buffered per watcher.
     absl::StatusOr<std::vector<storage::VersionRecord>> versions;

@@ -110,6 +110,13 @@ class QueryService final : public QueryServiceBase {
   QueryLaneStats lane_stats() const { return lane_->stats(); }
   // Lets a committer wake watchers at once (otherwise they see a commit one poll interval late).
   engine::WatchHub& watch_hub() { return *hub_; }
+  // `map` was deleted (engine::MapLifecycle::OnDeleted): its cached tiles and localisation
+  // grids go, and its watchers end with NOT_FOUND.
+  void ForgetMap(const std::string& map) {
+    cache_.Forget(map);
+    grids_.Forget(map);
+    hub_->Forget(map);
+  }
 
  private:
   QueryService(engine::ServiceContext* context, std::unique_ptr<engine::QueryReaderPool> pool,

@@ -555,6 +555,9 @@ class AccessContractTest(unittest.TestCase):
             ("Admin", "RebuildHybrid", {D}, True, lambda m: A.RebuildHybridRequest(map_id=m), False,
              SC.FAILED_PRECONDITION),
             ("Admin", "ListModels", {R, O, D}, True, lambda m: A.ListModelsRequest(map_id=m), False, SC.OK),
+            # An unknown map: an admin's deletion runs and finds nothing to delete.
+            ("Admin", "DeleteMap", {D}, True, lambda m: A.DeleteMapRequest(map_id="gone", force=True), False,
+             SC.NOT_FOUND),
             ("Ingest", "GetSessionState", {R, D}, True,
              lambda m: I.GetSessionStateRequest(map_id=m, session_id="s1"), False, SC.OK),
             ("Query", "ListTiles", {R, O, D}, True, lambda m: Q.ListTilesRequest(map_id=m), False, SC.OK),

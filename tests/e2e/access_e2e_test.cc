@@ -40,7 +40,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
-constexpr int kRpcs = 30;  // every RPC of Admin, Ingest, Query and Access
+constexpr int kRpcs = 31;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -381,6 +381,14 @@ std::vector<Row> AccessE2ETest::Rows() {
          v1::BackupResponse out;
          return admin->Backup(c, r, &out);
        }},
+      {"Admin/DeleteMap", false, false, true, true, S::NOT_FOUND,
+       [admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::DeleteMapRequest r;  // an unknown map: the admin's call runs, nothing is deleted
+         r.set_map_id("gone");
+         r.set_force(true);
+         v1::DeleteMapResponse out;
+         return admin->DeleteMap(c, r, &out);
+       }},
       {"Ingest/StreamScans", true, false, true, true, S::INVALID_ARGUMENT,
        [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
          return UploadEmptyScan(ingest.get(), c, map, robot);
@@ -482,21 +490,24 @@ TEST_F(AccessE2ETest, RefusedCallsStoreNothingAndAreAudited) {
   EXPECT_EQ(robot_denials, (std::set<std::string>{"lab/r2", "depot/r1"}));
 }
 
+// One scan of 1000 points along a line 1 m ahead.
+class OneScan : public client::ScanSource {
+ public:
+  size_t size() const override { return 1; }
+  absl::StatusOr<client::Scan> Get(size_t) override {
+    client::Scan scan;
+    scan.stamp_ns = 1;
+    for (int i = 0; i < 1000; ++i) scan.cloud.points.emplace_back(0.01f * i, 1.0f, 0.5f);
+    return scan;
+  }
+};
+
 TEST_F(AccessE2ETest, ARobotUploadsAsItselfAndTheTokenRecordsItsUse) {
   client::Client robot(Channel(tokens_[kRobotOwn]));
   client::UploadOptions options;
   options.wait_for_registration = false;
   client::ScanUploader uploader(robot, {kOwnMap, kRobot, "r1.run"}, options);
-  class OneScan : public client::ScanSource {
-   public:
-    size_t size() const override { return 1; }
-    absl::StatusOr<client::Scan> Get(size_t) override {
-      client::Scan scan;
-      scan.stamp_ns = 1;
-      for (int i = 0; i < 1000; ++i) scan.cloud.points.emplace_back(0.01f * i, 1.0f, 0.5f);
-      return scan;
-    }
-  } source;
+  OneScan source;
   const client::UploadResult result = uploader.Run(source);
   ASSERT_TRUE(result.status.ok()) << result.status;
   auto info = admin_->GetMapInfo(kOwnMap);
@@ -575,6 +586,64 @@ TEST_F(AccessE2ETest, TheCliMakesListsRevokesTokensAndShowsTheAudit) {
   EXPECT_EQ(testing::RunCommand({"/bin/sh", "-c", cli + " admin audit --since 1y" + server + admin},
                                 &out),
             2);
+}
+
+// Admin.DeleteMap through hybridmapd and the CLI: the map and all of it deleted (audited),
+// NOT_FOUND a second time, and the name made again is an empty map into which the robot's token
+// (scoped to the name) uploads again.
+TEST_F(AccessE2ETest, TheCliDeletesAMap) {
+  client::Client robot(Channel(tokens_[kRobotOwn]));
+  client::UploadOptions options;
+  options.wait_for_registration = true;
+  client::ScanUploader uploader(robot, {kOwnMap, kRobot, "r1.run"}, options);
+  OneScan source;
+  ASSERT_TRUE(uploader.Run(source).status.ok());
+  const std::string cli = HYBRIDMAP_CLI_PATH;
+  const std::string server = " --server " + server_->address();
+  const std::string admin = std::string(" --token ") + kAdminToken;
+  std::string out;
+  // An operator may not delete.
+  EXPECT_EQ(testing::RunCommand({"/bin/sh", "-c",
+                                 cli + " admin delete-map " + kOwnMap + server + " --token " +
+                                     tokens_[kOperator] + " 2>&1"},
+                                &out),
+            1);
+  EXPECT_NE(out.find("PERMISSION_DENIED"), std::string::npos) << out;
+
+  ASSERT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " admin delete-map " + kOwnMap + server + admin}, &out),
+            0);
+  EXPECT_NE(out.find("deleted map lab: 1 sessions, 1 scans"), std::string::npos) << out;
+  EXPECT_EQ(admin_->GetMapInfo(kOwnMap).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(admin_->GetMapInfo(kOtherMap).ok());
+  EXPECT_EQ(
+      testing::RunCommand(
+          {"/bin/sh", "-c", cli + " admin delete-map " + kOwnMap + server + admin + " 2>&1"}, &out),
+      1);
+  EXPECT_NE(out.find("NOT_FOUND"), std::string::npos) << out;
+  // The robot's token names the map still: NOT_FOUND for it until the name is made again.
+  EXPECT_EQ(robot.GetMapInfo(kOwnMap).status().code(), absl::StatusCode::kNotFound);
+  ASSERT_TRUE(admin_->CreateMap(kOwnMap, "").ok());
+  auto info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 0u);
+  client::ScanUploader again(robot, {kOwnMap, kRobot, "r1.run"}, options);
+  const client::UploadResult uploaded = again.Run(source);
+  ASSERT_TRUE(uploaded.status.ok()) << uploaded.status;
+  EXPECT_EQ(uploaded.summary.skipped_by_resume, 0u);
+  info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 1u);
+
+  client::AccessClient access(Channel(kAdminToken));
+  auto audit = access.ListAudit(0, 0);
+  ASSERT_TRUE(audit.ok());
+  std::vector<int> codes;
+  for (const client::AuditEntry& e : *audit) {
+    if (e.method == "/hybridmap.v1.Admin/DeleteMap" && e.target == kOwnMap) codes.push_back(e.code);
+  }
+  // The operator's refusal is a row of its own (refused by role, before the map is looked at).
+  EXPECT_EQ(codes, (std::vector<int>{0, static_cast<int>(StatusCode::NOT_FOUND)}));
 }
 
 // With the default bound (20 refusals recorded a second), a flood of bad calls writes few rows,
