@@ -1,5 +1,5 @@
 // `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, `admin delete-map`,
-// and the connection
+// `admin sessions`, and the connection
 // options every command shares (--token, --tls-ca, --tls-cert, --tls-key): docs/security.md.
 #include <chrono>
 #include <cstdlib>
@@ -30,7 +30,7 @@ struct AdminArgs {
   std::string since;  // e.g. 1h
   std::string backup_name;
   uint32_t max_rows = 0;
-  std::string map;  // delete-map
+  std::string map;  // delete-map, sessions --map
   bool force = false;
 };
 
@@ -148,6 +148,23 @@ void DeleteMap(const AdminArgs& args) {
   std::cout << "\n";
 }
 
+void ListSessions(const AdminArgs& args) {
+  if (!args.map.empty()) {
+    if (absl::Status s = CheckId("map id", args.map, false); !s.ok()) Fail(s, kExitBadArguments);
+  }
+  client::AccessClient access(client::CreateChannel(args.server));
+  absl::StatusOr<std::vector<client::SessionSummary>> sessions = access.ListSessions(args.map);
+  if (!sessions.ok()) Fail(sessions.status(), kExitFailure);
+  std::cout << "map\tsession\trobot\tstate\tscans\tregistered\tunregistered\tpending\tfirst\t"
+               "last\n";
+  for (const client::SessionSummary& s : *sessions) {
+    std::cout << s.map_id << "\t" << s.session_id << "\t" << s.robot_id << "\t"
+              << (s.open ? "open" : "closed") << "\t" << s.scans << "\t" << s.registered << "\t"
+              << s.unregistered << "\t" << s.pending << "\t" << TimeOrDash(s.first_stamp_ns) << "\t"
+              << TimeOrDash(s.last_stamp_ns) << "\n";
+  }
+}
+
 void AddMapCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {
   CLI::App* remove = admin.add_subcommand(
       "delete-map", "delete a map and everything of it (refused while robots upload to it)");
@@ -156,6 +173,11 @@ void AddMapCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {
                    "delete although streams upload to it or scans await registration");
   AddServerOption(*remove, &args->server);
   remove->callback([args] { DeleteMap(*args); });
+  CLI::App* sessions = admin.add_subcommand(
+      "sessions", "upload sessions: robot, map, open or not, scans by registration state");
+  sessions->add_option("--map", args->map, "only this map (default: every map of the token)");
+  AddServerOption(*sessions, &args->server);
+  sessions->callback([args] { ListSessions(*args); });
 }
 
 void AddTokenCommands(CLI::App& admin, const std::shared_ptr<AdminArgs>& args) {

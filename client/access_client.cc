@@ -28,6 +28,22 @@ TokenInfo FromProto(const v1::TokenInfo& t) {
   return out;
 }
 
+SessionSummary FromProto(const v1::SessionSummary& s) {
+  SessionSummary out;
+  out.map_id = s.map_id();
+  out.session_id = s.session_id();
+  out.robot_id = s.robot_id();
+  out.open = s.open();
+  out.scans = s.scans();
+  out.registered = s.registered();
+  out.unregistered = s.unregistered();
+  out.pending = s.pending();
+  out.last_seq = s.last_seq();
+  out.first_stamp_ns = s.first_stamp_ns();
+  out.last_stamp_ns = s.last_stamp_ns();
+  return out;
+}
+
 }  // namespace
 
 struct AccessClient::Stub {
@@ -126,6 +142,25 @@ absl::StatusOr<MapDeletion> AccessClient::DeleteMap(const std::string& map_id, b
   }
   return MapDeletion{r.sessions(), r.scans(),        r.versions(),     r.tile_rows(),
                      r.models(),   r.open_streams(), r.pending_scans()};
+}
+
+absl::StatusOr<std::vector<SessionSummary>> AccessClient::ListSessions(const std::string& map_id,
+                                                                       uint32_t page_sessions) {
+  std::vector<SessionSummary> out;
+  v1::ListSessionsRequest request;
+  request.set_map_id(map_id);
+  request.set_max_sessions(page_sessions);
+  do {
+    grpc::ClientContext context;
+    SetDeadline(context, options_.deadline);
+    v1::ListSessionsResponse response;
+    if (grpc::Status s = stub_->admin->ListSessions(&context, request, &response); !s.ok()) {
+      return FromGrpcStatus(s);
+    }
+    for (const v1::SessionSummary& s : response.sessions()) out.push_back(FromProto(s));
+    request.set_page_token(response.next_page_token());
+  } while (!request.page_token().empty());
+  return out;
 }
 
 }  // namespace hybridmap::client

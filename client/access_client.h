@@ -66,6 +66,21 @@ struct MapDeletion {
   uint64_t pending_scans = 0;  // scans that were awaiting registration
 };
 
+// One upload session (Admin.ListSessions).
+struct SessionSummary {
+  std::string map_id;
+  std::string session_id;
+  std::string robot_id;
+  bool open = false;  // an ingest stream uploads to it now
+  uint64_t scans = 0;
+  uint64_t registered = 0;
+  uint64_t unregistered = 0;
+  uint64_t pending = 0;
+  uint64_t last_seq = 0;
+  int64_t first_stamp_ns = 0;  // sensor time stamps
+  int64_t last_stamp_ns = 0;
+};
+
 class AccessClient {
  public:
   explicit AccessClient(std::shared_ptr<grpc::Channel> channel, ClientOptions options = {});
@@ -84,6 +99,9 @@ class AccessClient {
   absl::StatusOr<BackupInfo> Backup(const std::string& name);
   // Admin.DeleteMap (admin.proto for the codes): the map and everything of it.
   absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_id, bool force);
+  // Admin.ListSessions of one map (or every map the token may read: `map_id` empty), every page.
+  absl::StatusOr<std::vector<SessionSummary>> ListSessions(const std::string& map_id,
+                                                           uint32_t page_sessions = 0);
 
  private:
   struct Stub;

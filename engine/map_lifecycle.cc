@@ -30,7 +30,30 @@ void MapLifecycle::Close(const std::string& map) {
 // costs memory only while its stream is open).
 void MapLifecycle::EraseIfIdle(std::map<std::string, State>::iterator it) {
   const State& s = it->second;
-  if (s.streams == 0 && s.writes == 0 && !s.deleting) maps_.erase(it);
+  if (s.streams == 0 && s.writes == 0 && s.sessions.empty() && !s.deleting) maps_.erase(it);
+}
+
+void MapLifecycle::OpenSession(const std::string& map, const std::string& session) {
+  absl::MutexLock lock(&mu_);
+  ++maps_[map].sessions[session];
+}
+
+void MapLifecycle::CloseSession(const std::string& map, const std::string& session) {
+  absl::MutexLock lock(&mu_);
+  auto it = maps_.find(map);
+  if (it == maps_.end()) return;
+  auto open = it->second.sessions.find(session);
+  if (open != it->second.sessions.end() && --open->second == 0) it->second.sessions.erase(open);
+  EraseIfIdle(it);
+}
+
+std::set<std::string> MapLifecycle::OpenSessions(const std::string& map) const {
+  absl::MutexLock lock(&mu_);
+  std::set<std::string> out;
+  auto it = maps_.find(map);
+  if (it == maps_.end()) return out;
+  for (const auto& [session, streams] : it->second.sessions) out.insert(session);
+  return out;
 }
 
 absl::Status MapLifecycle::BeginWrite(const std::string& map, uint64_t generation) {

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -34,6 +35,12 @@ class MapLifecycle {
   // ABORTED while the map is being deleted.
   absl::StatusOr<uint64_t> Open(const std::string& map);
   void Close(const std::string& map);
+  // A stream that opened `map` uploads to `session` of it (Admin.ListSessions: open), until
+  // CloseSession.
+  void OpenSession(const std::string& map, const std::string& session);
+  void CloseSession(const std::string& map, const std::string& session);
+  // The sessions of `map` open now.
+  std::set<std::string> OpenSessions(const std::string& map) const;
   // One scan of a stream that opened `map` at `generation`: ABORTED while the map is being
   // deleted, NOT_FOUND once it was deleted since. EndWrite after each OK.
   absl::Status BeginWrite(const std::string& map, uint64_t generation);
@@ -59,6 +66,7 @@ class MapLifecycle {
   struct State {
     size_t streams = 0;
     size_t writes = 0;
+    std::map<std::string, size_t> sessions;  // open ones, by the streams uploading to them
     uint64_t generation = 0;
     bool deleting = false;
   };

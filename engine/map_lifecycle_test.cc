@@ -21,7 +21,9 @@ TEST(MapLifecycleTest, ADeletionWaitsForWritesAndTheStreamsThatHadTheMapFindItDe
   maps.OnDeleted([&](const std::string& map) { told.push_back(map); });
   absl::StatusOr<uint64_t> stream = maps.Open("lab");
   ASSERT_TRUE(stream.ok());
+  maps.OpenSession("lab", "r1.a");
   EXPECT_EQ(maps.open_streams("lab"), 1u);
+  EXPECT_EQ(maps.OpenSessions("lab"), (std::set<std::string>{"r1.a"}));
   const absl::Status refused = maps.BeginDelete("lab", /*force=*/false);
   EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition) << refused;
   EXPECT_NE(refused.message().find("1 open ingest stream"), absl::string_view::npos);
@@ -52,8 +54,10 @@ TEST(MapLifecycleTest, ADeletionWaitsForWritesAndTheStreamsThatHadTheMapFindItDe
   EXPECT_TRUE(maps.BeginWrite("lab", *fresh).ok());
   maps.EndWrite("lab");
   maps.Close("lab");
+  maps.CloseSession("lab", "r1.a");
   maps.Close("lab");
   EXPECT_EQ(maps.open_streams("lab"), 0u);
+  EXPECT_TRUE(maps.OpenSessions("lab").empty());
 }
 
 // A deletion the store refused changes nothing for the streams: they go on writing.

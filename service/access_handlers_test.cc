@@ -553,11 +553,13 @@ TEST_F(AccessHandlersTest, AnAdminActionWhoseAuditRowCannotBeWrittenIsNotDone) {
   EXPECT_EQ(rows[1].message, kActionBegun);
 }
 
-// DeleteMap behind the gate: an admin's. Each refused caller gets its exact code and reason and
+// DeleteMap and ListSessions behind the gate: DeleteMap is an admin's; ListSessions an
+// operator's (its maps) or an admin's. Each refused caller gets its exact code and reason and
 // nothing is deleted; the admin's deletion is done, audited with its outcome, and NOT_FOUND the
 // second time.
-TEST_F(AccessHandlersTest, DeleteMapAnswersEachCallerItsCode) {
+TEST_F(AccessHandlersTest, DeleteMapAndListSessionsAnswerEachCallerItsCode) {
   constexpr char kDeleteMap[] = "/hybridmap.v1.Admin/DeleteMap";
+  constexpr char kListSessions[] = "/hybridmap.v1.Admin/ListSessions";
   for (const char* map : {"lab", "depot"}) {
     ASSERT_TRUE(inspect_->CreateMap(map, "").ok());
     ASSERT_TRUE(
@@ -570,11 +572,36 @@ TEST_F(AccessHandlersTest, DeleteMapAnswersEachCallerItsCode) {
     const Refusal refusal = RefusalOf(caller, kDeleteMap);
     EXPECT_EQ(deleted.code(), refusal.code) << kCallerNames[caller] << ": " << deleted;
     EXPECT_THAT(std::string(deleted.message()), HasSubstr(refusal.says)) << kCallerNames[caller];
+    const absl::Status listed = as.ListSessions("lab").status();
+    if (caller == kOperator) {
+      EXPECT_TRUE(listed.ok()) << listed;
+      continue;
+    }
+    Refusal list_refusal = RefusalOf(caller, kListSessions);
+    if (caller == kRobot) {
+      list_refusal.says =
+          "has role robot; " + std::string(kListSessions) + " needs operator or admin";
+    }
+    EXPECT_EQ(listed.code(), list_refusal.code) << kCallerNames[caller] << ": " << listed;
+    EXPECT_THAT(std::string(listed.message()), HasSubstr(list_refusal.says))
+        << kCallerNames[caller];
   }
   EXPECT_EQ(plan_->calls("DeleteMap"), 0);
   EXPECT_TRUE(inspect_->GetMap("lab").ok());
 
+  // The operator of lab lists lab's sessions, alone among every map; depot is not its.
+  client::AccessClient op = As(kOperator);
+  absl::StatusOr<std::vector<client::SessionSummary>> mine = op.ListSessions("");
+  ASSERT_TRUE(mine.ok()) << mine.status();
+  ASSERT_EQ(mine->size(), 1u);
+  EXPECT_EQ((*mine)[0].map_id, "lab");
+  EXPECT_EQ((*mine)[0].pending, 1u);
+  EXPECT_EQ(op.ListSessions("depot").status().code(), absl::StatusCode::kPermissionDenied);
+
   client::AccessClient admin = As(kAdmin);
+  absl::StatusOr<std::vector<client::SessionSummary>> every = admin.ListSessions("");
+  ASSERT_TRUE(every.ok()) << every.status();
+  EXPECT_EQ(every->size(), 2u);
   // Its scan awaits registration: refused unless forced.
   EXPECT_EQ(admin.DeleteMap("lab", false).status().code(), absl::StatusCode::kFailedPrecondition);
   absl::StatusOr<client::MapDeletion> deleted = admin.DeleteMap("lab", true);

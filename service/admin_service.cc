@@ -6,6 +6,7 @@
 #include <chrono>
 #include <filesystem>
 #include <map>
+#include <set>
 #include <system_error>
 #include <utility>
 
@@ -24,6 +25,9 @@ namespace hybridmap::service {
 namespace {
 
 constexpr size_t kMaxDescriptionBytes = 1024;
+// Sessions in one ListSessions answer: by default, and at most (admin.proto).
+constexpr size_t kDefaultSessions = 1000;
+constexpr size_t kMaxSessions = 10'000;
 // Ranges of the map settings (admin.proto); 0 in a request means the storage default.
 constexpr double kMinTileEdgeM = 1.0;
 constexpr double kMaxTileEdgeM = 64.0;
@@ -318,6 +322,49 @@ absl::Status AdminService::DeleteStarted(const std::string& map, bool force,
   return absl::OkStatus();
 }
 
+absl::Status AdminService::AddSessions(const std::vector<std::string>& maps,
+                                       const std::pair<std::string, std::string>& after, size_t max,
+                                       v1::ListSessionsResponse* response) {
+  for (const std::string& map : maps) {
+    if (map < after.first) continue;
+    absl::StatusOr<storage::MapStats> stats = context_.reader->GetMapStats(map);
+    if (absl::IsNotFound(stats.status())) continue;  // deleted since it was listed
+    if (!stats.ok()) return stats.status();
+    absl::StatusOr<std::vector<storage::RegistrationRecord>> results =
+        context_.reader->GetRegistrations(map, "", storage::kLatestVersion);
+    if (!results.ok()) return results.status();
+    // session → (registered, unregistered)
+    std::map<std::string, std::pair<uint64_t, uint64_t>> done;
+    for (const storage::RegistrationRecord& r : *results) {
+      if (r.status == storage::RegistrationStatus::kRegistered) ++done[r.session_name].first;
+      if (r.status == storage::RegistrationStatus::kUnregistered) ++done[r.session_name].second;
+    }
+    const std::set<std::string> open = context_.maps.OpenSessions(map);
+    for (const storage::SessionRecord& s : stats->session_list) {
+      if (map == after.first && s.session_name <= after.second) continue;
+      if (static_cast<size_t>(response->sessions_size()) == max) {
+        const v1::SessionSummary& last = response->sessions(response->sessions_size() - 1);
+        response->set_next_page_token(absl::StrCat(last.map_id(), "/", last.session_id()));
+        return absl::OkStatus();
+      }
+      v1::SessionSummary* out = response->add_sessions();
+      out->set_map_id(map);
+      out->set_session_id(s.session_name);
+      out->set_robot_id(s.robot_name);
+      out->set_open(open.count(s.session_name) > 0);
+      const auto [registered, unregistered] = done[s.session_name];
+      out->set_scans(s.scan_count);
+      out->set_registered(registered);
+      out->set_unregistered(unregistered);
+      out->set_pending(s.scan_count - std::min(s.scan_count, registered + unregistered));
+      out->set_last_seq(s.last_seq);
+      out->set_first_stamp_ns(s.first_stamp_ns);
+      out->set_last_stamp_ns(s.last_stamp_ns);
+    }
+  }
+  return absl::OkStatus();
+}
+
 // ---- the gates: MethodRules() decides, before any work ---------------------------------------
 
 grpc::Status AdminService::CreateMap(grpc::ServerContext* context,
@@ -388,6 +435,47 @@ grpc::Status AdminService::DeleteMap(grpc::ServerContext* context,
                                      v1::DeleteMapResponse* response) {
   return access_.Gate(*context, "/hybridmap.v1.Admin/DeleteMap", request->map_id(),
                       [&] { return DoDeleteMap(request, response); });
+}
+
+grpc::Status AdminService::ListSessions(grpc::ServerContext* context,
+                                        const v1::ListSessionsRequest* request,
+                                        v1::ListSessionsResponse* response) {
+  constexpr char kMethod[] = "/hybridmap.v1.Admin/ListSessions";
+  // One map: its scope checked; every map: the role, then only the token's maps.
+  absl::StatusOr<Principal> principal = request->map_id().empty()
+                                            ? access_.Admit(*context, kMethod)
+                                            : access_.Check(*context, kMethod, request->map_id());
+  if (!principal.ok()) return ToGrpcStatus(principal.status());
+  const size_t max = request->max_sessions() == 0 ? kDefaultSessions : request->max_sessions();
+  if (max > kMaxSessions) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("max_sessions ", max, " is over ", kMaxSessions, "; page with page_token")));
+  }
+  std::pair<std::string, std::string> after;
+  if (!request->page_token().empty()) {
+    const size_t slash = request->page_token().find('/');
+    if (slash == std::string::npos) {
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          "page_token is not a next_page_token of ListSessions (map/session)"));
+    }
+    after = {request->page_token().substr(0, slash), request->page_token().substr(slash + 1)};
+  }
+  std::vector<std::string> maps;
+  if (!request->map_id().empty()) {
+    if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok()) {
+      return ToGrpcStatus(s);
+    }
+    absl::StatusOr<storage::MapRecord> map = context_.reader->GetMap(request->map_id());
+    if (!map.ok()) return ToGrpcStatus(map.status());
+    maps.push_back(map->name);
+  } else {
+    absl::StatusOr<std::vector<storage::MapRecord>> all = context_.reader->ListMaps();
+    if (!all.ok()) return ToGrpcStatus(all.status());
+    for (const storage::MapRecord& map : *all) {
+      if (principal->MayUseMap(map.name)) maps.push_back(map.name);
+    }
+  }
+  return ToGrpcStatus(AddSessions(maps, after, max, response));
 }
 
 }  // namespace hybridmap::service

@@ -39,6 +39,8 @@ class AdminService final : public v1::Admin::Service {
                       v1::BackupResponse* response) override;
   grpc::Status DeleteMap(grpc::ServerContext* context, const v1::DeleteMapRequest* request,
                          v1::DeleteMapResponse* response) override;
+  grpc::Status ListSessions(grpc::ServerContext* context, const v1::ListSessionsRequest* request,
+                            v1::ListSessionsResponse* response) override;
 
  private:
   // The handlers' bodies, once the call is allowed.
@@ -55,6 +57,11 @@ class AdminService final : public v1::Admin::Service {
   grpc::Status DoDeleteMap(const v1::DeleteMapRequest* request, v1::DeleteMapResponse* response);
   // Every part of a deletion once MapLifecycle::BeginDelete let it start.
   absl::Status DeleteStarted(const std::string& map, bool force, v1::DeleteMapResponse* response);
+  // The sessions of `maps` (in order) after `after` ((map, session); empty: from the start), at
+  // most `max` of them; next_page_token set when more follow.
+  absl::Status AddSessions(const std::vector<std::string>& maps,
+                           const std::pair<std::string, std::string>& after, size_t max,
+                           v1::ListSessionsResponse* response);
 
   engine::ServiceContext& context_;
   const AccessControl& access_;

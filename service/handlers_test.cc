@@ -314,7 +314,7 @@ std::vector<v1::ScanUpload> OneScan(const std::string& map, const std::string& s
 
 // While a stream has the map open, DeleteMap refuses (FAILED_PRECONDITION) unless forced;
 // forced, the stream's next scan ends it with NOT_FOUND, cleanly, and nothing of it is stored
-// in the map made again under the name.
+// in the map made again under the name. ListSessions shows the session open, then gone.
 TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) {
   ASSERT_TRUE(client_->CreateMap("lab", "").ok());
   auto ingest = v1::Ingest::NewStub(server_->InProcessChannel(grpc::ChannelArguments()));
@@ -328,6 +328,12 @@ TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) 
   EXPECT_EQ(ack.state(), v1::SCAN_STATE_RECEIVED);
 
   client::AccessClient admin(server_->InProcessChannel(grpc::ChannelArguments()));
+  absl::StatusOr<std::vector<client::SessionSummary>> sessions = admin.ListSessions("lab");
+  ASSERT_TRUE(sessions.ok()) << sessions.status();
+  ASSERT_EQ(sessions->size(), 1u);
+  EXPECT_EQ((*sessions)[0].session_id, "r1.open");
+  EXPECT_TRUE((*sessions)[0].open);
+  EXPECT_EQ((*sessions)[0].scans, 1u);
 
   const absl::Status refused = admin.DeleteMap("lab", false).status();
   EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition) << refused;
@@ -351,6 +357,56 @@ TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) 
   auto info = client_->GetMapInfo("lab");
   ASSERT_TRUE(info.ok());
   EXPECT_EQ(info->scans, 0u) << "the old stream wrote into the new map";
+  sessions = admin.ListSessions("lab");
+  ASSERT_TRUE(sessions.ok());
+  EXPECT_TRUE(sessions->empty());
+}
+
+// ListSessions: every session of every map (or of one), ordered by map then session, with its
+// robot and its scans by registration state; paged without loss or repetition; its checks name
+// the field.
+TEST_F(HandlersTest, ListSessionsPagesEverySessionWithItsCounts) {
+  ASSERT_TRUE(client_->CreateMap("lab", "").ok());
+  ASSERT_TRUE(client_->CreateMap("depot", "").ok());
+  ASSERT_TRUE(UploadStops("lab", "r1.b").status.ok());
+  ASSERT_TRUE(UploadStops("lab", "r2.a", 0.0, "r2").status.ok());
+  ASSERT_TRUE(UploadStops("depot", "r1.c").status.ok());
+  client::AccessClient admin(server_->InProcessChannel(grpc::ChannelArguments()));
+  for (const uint32_t page : {0u, 1u, 2u}) {
+    absl::StatusOr<std::vector<client::SessionSummary>> all = admin.ListSessions("", page);
+    ASSERT_TRUE(all.ok()) << all.status();
+    ASSERT_EQ(all->size(), 3u) << "page " << page;
+    const std::vector<std::pair<std::string, std::string>> order = {
+        {"depot", "r1.c"}, {"lab", "r1.b"}, {"lab", "r2.a"}};
+    for (size_t i = 0; i < order.size(); ++i) {
+      const client::SessionSummary& s = (*all)[i];
+      EXPECT_EQ(std::make_pair(s.map_id, s.session_id), order[i]) << "page " << page;
+      EXPECT_EQ(s.robot_id, i == 2 ? "r2" : "r1");
+      EXPECT_FALSE(s.open);
+      EXPECT_EQ(s.scans, static_cast<uint64_t>(kStops));
+      EXPECT_EQ(s.registered + s.unregistered + s.pending, s.scans);
+      EXPECT_EQ(s.registered, static_cast<uint64_t>(kStops));
+      EXPECT_EQ(s.last_seq, static_cast<uint64_t>(kStops));
+      EXPECT_LT(s.first_stamp_ns, s.last_stamp_ns);
+    }
+  }
+  absl::StatusOr<std::vector<client::SessionSummary>> lab = admin.ListSessions("lab");
+  ASSERT_TRUE(lab.ok());
+  EXPECT_EQ(lab->size(), 2u);
+  EXPECT_EQ(admin.ListSessions("nowhere").status().code(), absl::StatusCode::kNotFound);
+
+  auto raw = v1::Admin::NewStub(server_->InProcessChannel(grpc::ChannelArguments()));
+  for (const auto& [request, says] : std::vector<std::pair<std::string, std::string>>{
+           {"max", "max_sessions 10001 is over"}, {"token", "page_token"}}) {
+    grpc::ClientContext context;
+    v1::ListSessionsRequest r;
+    if (request == "max") r.set_max_sessions(10'001);
+    if (request == "token") r.set_page_token("no slash");
+    v1::ListSessionsResponse out;
+    const grpc::Status s = raw->ListSessions(&context, r, &out);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << request;
+    EXPECT_NE(s.error_message().find(says), std::string::npos) << s.error_message();
+  }
 }
 
 TEST_F(HandlersTest, IngestStoresRegistersAndResumes) {

@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <utility>
 
@@ -100,29 +101,32 @@ absl::Status EnqueueRegistration(engine::ServiceContext& context,
   return s;
 }
 
-// The maps one stream uploads to, opened in engine::MapLifecycle with the stream's first scan
-// header for each and closed when the stream ends: a deletion of such a map refuses
+// The maps and sessions one stream uploads to, opened in engine::MapLifecycle with the stream's
+// first scan header for each and closed when the stream ends: a deletion of such a map refuses
 // unless forced, and the stream finds it deleted at its next scan or at its end.
 class StreamMaps {
  public:
   explicit StreamMaps(engine::MapLifecycle* lifecycle) : lifecycle_(*lifecycle) {}
   ~StreamMaps() {
+    for (const auto& [map, session] : sessions_) lifecycle_.CloseSession(map, session);
     for (const auto& [map, generation] : generations_) lifecycle_.Close(map);
   }
   StreamMaps(const StreamMaps&) = delete;
   StreamMaps& operator=(const StreamMaps&) = delete;
 
-  // A scan header for `map`: ABORTED while the map is being deleted, NOT_FOUND once it was
-  // deleted since this stream opened it.
-  absl::Status Use(const std::string& map) {
+  // A scan header for (map, session): ABORTED while the map is being deleted, NOT_FOUND once it
+  // was deleted since this stream opened it.
+  absl::Status Use(const std::string& map, const std::string& session) {
     auto known = generations_.find(map);
     if (known == generations_.end()) {
       absl::StatusOr<uint64_t> generation = lifecycle_.Open(map);
       if (!generation.ok()) return generation.status();
-      generations_.emplace(map, *generation);
-      return absl::OkStatus();
+      known = generations_.emplace(map, *generation).first;
+    } else if (absl::Status s = lifecycle_.CheckNotDeleted(map, known->second); !s.ok()) {
+      return s;
     }
-    return lifecycle_.CheckNotDeleted(map, known->second);
+    if (sessions_.emplace(map, session).second) lifecycle_.OpenSession(map, session);
+    return absl::OkStatus();
   }
   // Storing a scan of `map` (opened by Use) and handing it over: a deletion waits for it.
   absl::Status BeginWrite(const std::string& map) {
@@ -142,6 +146,7 @@ class StreamMaps {
  private:
   engine::MapLifecycle& lifecycle_;
   std::map<std::string, uint64_t> generations_;
+  std::set<std::pair<std::string, std::string>> sessions_;
 };
 
 // Stores one assembled scan, acknowledges it and hands it to its map's worker, in one write of
@@ -209,7 +214,8 @@ grpc::Status IngestService::StreamScans(
           !s.ok()) {
         return finish(ToGrpcStatus(s));
       }
-      if (absl::Status s = maps.Use(message.header().map_id()); !s.ok()) {
+      if (absl::Status s = maps.Use(message.header().map_id(), message.header().session_id());
+          !s.ok()) {
         return finish(ToGrpcStatus(s));
       }
     }

@@ -558,6 +558,7 @@ class AccessContractTest(unittest.TestCase):
             # An unknown map: an admin's deletion runs and finds nothing to delete.
             ("Admin", "DeleteMap", {D}, True, lambda m: A.DeleteMapRequest(map_id="gone", force=True), False,
              SC.NOT_FOUND),
+            ("Admin", "ListSessions", {O, D}, True, lambda m: A.ListSessionsRequest(map_id=m), False, SC.OK),
             ("Ingest", "GetSessionState", {R, D}, True,
              lambda m: I.GetSessionStateRequest(map_id=m, session_id="s1"), False, SC.OK),
             ("Query", "ListTiles", {R, O, D}, True, lambda m: Q.ListTilesRequest(map_id=m), False, SC.OK),

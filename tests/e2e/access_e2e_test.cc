@@ -40,7 +40,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
-constexpr int kRpcs = 31;  // every RPC of Admin, Ingest, Query and Access
+constexpr int kRpcs = 32;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -389,6 +389,13 @@ std::vector<Row> AccessE2ETest::Rows() {
          v1::DeleteMapResponse out;
          return admin->DeleteMap(c, r, &out);
        }},
+      {"Admin/ListSessions", false, true, true, true, S::OK,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::ListSessionsRequest r;
+         r.set_map_id(map);
+         v1::ListSessionsResponse out;
+         return admin->ListSessions(c, r, &out);
+       }},
       {"Ingest/StreamScans", true, false, true, true, S::INVALID_ARGUMENT,
        [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
          return UploadEmptyScan(ingest.get(), c, map, robot);
@@ -588,10 +595,10 @@ TEST_F(AccessE2ETest, TheCliMakesListsRevokesTokensAndShowsTheAudit) {
             2);
 }
 
-// Admin.DeleteMap through hybridmapd and the CLI: the map and all of it deleted (audited),
-// NOT_FOUND a second time, and the name made again is an empty map into which the robot's token
-// (scoped to the name) uploads again.
-TEST_F(AccessE2ETest, TheCliDeletesAMap) {
+// Admin.DeleteMap and Admin.ListSessions through hybridmapd and the CLI: the robot's session is
+// listed, the map and all of it deleted (audited), NOT_FOUND a second time, and the name made
+// again is an empty map into which the robot's token (scoped to the name) uploads again.
+TEST_F(AccessE2ETest, TheCliListsSessionsAndDeletesAMap) {
   client::Client robot(Channel(tokens_[kRobotOwn]));
   client::UploadOptions options;
   options.wait_for_registration = true;
@@ -602,7 +609,17 @@ TEST_F(AccessE2ETest, TheCliDeletesAMap) {
   const std::string server = " --server " + server_->address();
   const std::string admin = std::string(" --token ") + kAdminToken;
   std::string out;
-  // An operator may not delete.
+  ASSERT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " admin sessions --map " + kOwnMap + server + admin}, &out),
+            0);
+  EXPECT_NE(out.find(std::string(kOwnMap) + "\tr1.run\tr1\tclosed\t1\t"), std::string::npos) << out;
+  // An operator lists its map's sessions; a robot may not.
+  EXPECT_EQ(
+      testing::RunCommand(
+          {"/bin/sh", "-c", cli + " admin sessions" + server + " --token " + tokens_[kOperator]},
+          &out),
+      0);
+  EXPECT_NE(out.find("r1.run"), std::string::npos) << out;
   EXPECT_EQ(testing::RunCommand({"/bin/sh", "-c",
                                  cli + " admin delete-map " + kOwnMap + server + " --token " +
                                      tokens_[kOperator] + " 2>&1"},
