@@ -12,11 +12,13 @@
 #include <utility>
 #include <vector>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "client/grpc_status.h"
 #include "client/proto_conversion.h"
 #include "client/scan_message.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
+#include "proto/wire.h"
 
 namespace hybridmap::client {
 namespace {
@@ -28,6 +30,23 @@ constexpr size_t kMaxSessionIdLength = 128;
 
 bool IsRetryable(absl::StatusCode code) {
   return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded;
+}
+
+// The wait a refusal by quota asks for (RESOURCE_EXHAUSTED with wire::kRetryAfterMsKey in its
+// trailing metadata; at most a minute), zero for any other answer.
+std::chrono::milliseconds RetryAfter(const grpc::Status& status,
+                                     const grpc::ClientContext& context) {
+  if (status.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) {
+    return std::chrono::milliseconds(0);
+  }
+  const auto& trailers = context.GetServerTrailingMetadata();
+  const auto it = trailers.find(wire::kRetryAfterMsKey);
+  int64_t ms = 0;
+  if (it == trailers.end() ||
+      !absl::SimpleAtoi(absl::string_view(it->second.data(), it->second.size()), &ms) || ms <= 0) {
+    return std::chrono::milliseconds(0);
+  }
+  return std::chrono::milliseconds(std::min<int64_t>(ms, 60'000));
 }
 
 absl::Status Annotate(const absl::Status& status, absl::string_view context) {
@@ -193,6 +212,8 @@ class UploadRun {
   std::deque<Pending> window_;  // consecutive seqs from confirmed_ + 1, encoded, not yet acked
   bool resumed_once_ = false;
   bool fatal_ = false;  // the last error must not be retried
+  // The last stream was refused by a quota: retry after this (0: it was not).
+  std::chrono::milliseconds retry_after_{0};
   uint64_t failed_seq_ = 0;
   Clock::time_point last_progress_;
   // Registration acks: seqs newly stored on the current stream still waiting for theirs, scans
@@ -209,10 +230,13 @@ UploadResult UploadRun::Run() {
     return Result(absl::InvalidArgumentError("max_unacked_scans must be >= 1"));
   }
   while (true) {
+    retry_after_ = std::chrono::milliseconds(0);
     absl::Status status = Resume();
     if (status.ok() && confirmed_ < summary_.total) status = Stream();
     if (status.ok()) return Result(absl::OkStatus());
-    if (fatal_ || !IsRetryable(status.code())) return Result(status);
+    if (fatal_ || (!IsRetryable(status.code()) && retry_after_.count() == 0)) {
+      return Result(status);
+    }
     const auto idle = Clock::now() - last_progress_;
     if (idle >= options_.give_up_without_progress) {
       return Result(absl::Status(
@@ -223,7 +247,7 @@ UploadResult UploadRun::Run() {
     }
     ++summary_.retries;
     ReportProgress();
-    std::this_thread::sleep_for(backoff_.Next());
+    std::this_thread::sleep_for(std::max(backoff_.Next(), retry_after_));
   }
 }
 
@@ -496,6 +520,7 @@ absl::Status UploadRun::Stream() {
     ScopedArm arm(watchdog, options_.ack_timeout);
     status = stream->Finish();
   }
+  retry_after_ = RetryAfter(status, context);
   return StreamOutcome(st, drained, status, watchdog.fired());
 }
 

@@ -22,6 +22,8 @@
 //    of the stream still await their registration ack, any ack within `registration_wait`
 //    counts: a registration backlog holds acks back legitimately); it gives up after
 //    `give_up_without_progress` without a newly acknowledged scan;
+//  - retries a stream refused by a quota (RESOURCE_EXHAUSTED with the server's retry hint,
+//    wire::kRetryAfterMsKey) after the hinted wait, within the same `give_up_without_progress`;
 //  - stops at the first non-retryable status (INVALID_ARGUMENT, NOT_FOUND, RESOURCE_EXHAUSTED,
 //    FAILED_PRECONDITION, ...), or at a scan the source cannot produce or encode, and reports it
 //    with the seq (and name) of the scan and the server's message. Scans acknowledged before stay

@@ -16,6 +16,11 @@
 
 namespace hybridmap::wire {
 
+// Trailing metadata of a call refused by a quota (RESOURCE_EXHAUSTED; ingest.proto StreamScans):
+// milliseconds after which a retry may pass. A RESOURCE_EXHAUSTED without it is not worth a retry
+// (a message or scan over a limit).
+inline constexpr char kRetryAfterMsKey[] = "hybridmap-retry-after-ms";
+
 void ToProto(const Eigen::Vector3d& v, v1::Vector3* out);
 Eigen::Vector3d FromProto(const v1::Vector3& v);
 

@@ -183,6 +183,32 @@ absl::StatusOr<storage::AccessTokenRecord> AccessControl::Lookup(
   return stored;
 }
 
+absl::StatusOr<std::shared_ptr<void>> AccessControl::OpenStream(
+    const grpc::ServerContextBase& context, const Principal& principal,
+    absl::string_view method) const {
+  if (!options_.enabled || options_.max_streams_per_token <= 0) {
+    return std::shared_ptr<void>();
+  }
+  {
+    absl::MutexLock lock(&mu_);
+    int& open = open_streams_[principal.token_id];
+    if (open < options_.max_streams_per_token) {
+      ++open;
+      const std::string id = principal.token_id;
+      return std::shared_ptr<void>(nullptr, [this, id](void*) {
+        absl::MutexLock release(&mu_);
+        auto it = open_streams_.find(id);
+        if (it != open_streams_.end() && --it->second <= 0) open_streams_.erase(it);
+      });
+    }
+  }
+  return Refuse(context, principal.token_id, method, "",
+                absl::ResourceExhaustedError(absl::StrCat(
+                    "token ", principal.token_id, " has ", options_.max_streams_per_token,
+                    " ingest streams open, its limit (max_streams_per_token); retry in ",
+                    kQuotaRetryAfterMs, " ms or end one")));
+}
+
 void AccessControl::Forget(const std::string& token_id) const {
   absl::MutexLock lock(&mu_);
   tokens_.erase(token_id);

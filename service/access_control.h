@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <string>
 
 #include "absl/base/thread_annotations.h"
@@ -46,7 +47,13 @@ struct AccessOptions {
   std::string bootstrap_sha256;
   size_t audit_keep_rows = kDefaultAuditKeepRows;
   int audit_refusals_per_second = kDefaultAuditRefusalsPerSecond;
+  // Ingest streams one token may have open at once (0: no limit). The configured admin token
+  // counts as one token.
+  int max_streams_per_token = 0;
 };
+
+// What a stream refused by its quota is told to wait before it tries again (ms).
+inline constexpr int kQuotaRetryAfterMs = 2000;
 
 class AccessControl {
  public:
@@ -104,6 +111,15 @@ class AccessControl {
     return FinishAction(*row, map_id, body());
   }
 
+  // A stream of `principal` opens (method `method`): the quota of open streams per token
+  // (AccessOptions::max_streams_per_token). The returned handle holds its place until destroyed.
+  // RESOURCE_EXHAUSTED, saying to retry in kQuotaRetryAfterMs, when the token has its limit open
+  // already (audited as a refusal); the caller adds wire::kRetryAfterMsKey to the answer. No limit
+  // with authentication off.
+  absl::StatusOr<std::shared_ptr<void>> OpenStream(const grpc::ServerContextBase& context,
+                                                   const Principal& principal,
+                                                   absl::string_view method) const;
+
   // Drops what is known of a token (after the store changed it: a revocation), so that its next
   // call reads it again. Stored tokens are otherwise read once: this process is the database's
   // only server (storage::ProcessLock), so nobody else changes them.
@@ -136,6 +152,7 @@ class AccessControl {
   mutable int64_t refusal_second_ ABSL_GUARDED_BY(mu_) = 0;
   mutable int refusals_this_second_ ABSL_GUARDED_BY(mu_) = 0;
   mutable uint64_t refusals_unrecorded_ ABSL_GUARDED_BY(mu_) = 0;
+  mutable std::map<std::string, int> open_streams_ ABSL_GUARDED_BY(mu_);  // by token id
 };
 
 }  // namespace hybridmap::service

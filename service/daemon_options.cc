@@ -42,6 +42,7 @@ const std::set<std::string>& KnownKeys() {
                                               "insecure",
                                               "audit_keep_rows",
                                               "audit_refusals_per_second",
+                                              "max_streams_per_token",
                                               "backup_dir"};
   return kKeys;
 }
@@ -70,6 +71,7 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
   if (key == "audit_refusals_per_second") {
     return Read(value, key, path, &o->audit_refusals_per_second);
   }
+  if (key == "max_streams_per_token") return Read(value, key, path, &o->max_streams_per_token);
   return absl::OkStatus();
 }
 
@@ -86,6 +88,9 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   }
   if (o.audit_refusals_per_second < 1 || o.audit_refusals_per_second > 1'000'000) {
     return absl::InvalidArgumentError("audit_refusals_per_second must be within 1..1000000");
+  }
+  if (o.max_streams_per_token < 0 || o.max_streams_per_token > 100'000) {
+    return absl::InvalidArgumentError("max_streams_per_token must be within 0..100000 (0: none)");
   }
   return absl::OkStatus();
 }

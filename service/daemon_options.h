@@ -89,6 +89,9 @@ struct DaemonOptions {
   int64_t audit_keep_rows = 100'000;
   // Refused calls recorded per second at most (more are counted into the next row).
   int audit_refusals_per_second = 20;
+  // Ingest streams one token may have open at once, with authentication on (0: no limit). A
+  // robot needs one; over it StreamScans is RESOURCE_EXHAUSTED with a retry hint.
+  int max_streams_per_token = 16;
 };
 
 inline constexpr int kTlsRefreshIntervalS = 5;
@@ -98,8 +101,8 @@ inline constexpr int kTlsRefreshIntervalS = 5;
 // watch_poll_ms, max_batch_scans, query_threads, query_nice_increment, query_inline_when_idle,
 // query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
 // max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
-// audit_refusals_per_second, backup_dir) over `base`. INVALID_ARGUMENT naming the key for unknown
-// keys, wrong types or out-of-range values.
+// audit_refusals_per_second, max_streams_per_token, backup_dir) over `base`. INVALID_ARGUMENT
+// naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);
 
 // INVALID_ARGUMENT unless `listen` is host:port with a port of 0..65535.

@@ -191,6 +191,11 @@ grpc::Status IngestService::StreamScans(
   constexpr char kMethod[] = "/hybridmap.v1.Ingest/StreamScans";
   absl::StatusOr<Principal> principal = access_.Admit(*context, kMethod);
   if (!principal.ok()) return ToGrpcStatus(principal.status());
+  absl::StatusOr<std::shared_ptr<void>> quota = access_.OpenStream(*context, *principal, kMethod);
+  if (!quota.ok()) {
+    context->AddTrailingMetadata(wire::kRetryAfterMsKey, std::to_string(kQuotaRetryAfterMs));
+    return ToGrpcStatus(quota.status());
+  }
   auto acks = std::make_shared<AckStream>(stream, &context_.draining);
   StreamMaps maps(&context_.maps);
   ScanAssembler assembler(context_.limits);

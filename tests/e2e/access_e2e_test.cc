@@ -27,6 +27,7 @@
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "proto/wire.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -695,6 +696,114 @@ TEST(AccessAuditBoundTest, AFloodOfRefusalsIsCountedNotWrittenRowByRow) {
   EXPECT_LT(recorded, kFlood);  // bounded: at most 20 a second were written
   EXPECT_GT(counted, 0);
   EXPECT_EQ(recorded + counted, kFlood + 1);
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+// A stream of `robot` into `map` that has stored one scan (its RECEIVED ack read): the server
+// has admitted it and counts it against its token's quota until it ends.
+struct OpenStream {
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream;
+};
+
+std::unique_ptr<OpenStream> StreamOneScan(v1::Ingest::Stub* ingest, const std::string& token,
+                                          const std::string& session) {
+  auto open = std::make_unique<OpenStream>();
+  open->context.AddMetadata("authorization", "Bearer " + token);
+  open->stream = ingest->StreamScans(&open->context);
+  core::PointCloud cloud;
+  for (int i = 0; i < 200; ++i) cloud.points.emplace_back(2.0f, 0.01f * i, 0.5f);
+  auto encoded = core::EncodeDraco(cloud, {});
+  EXPECT_TRUE(encoded.ok());
+  client::ScanHeaderFields fields{kOwnMap, kRobot, session, 1,
+                                  1,       {},     {},      v1::SENSOR_KIND_TOF_CAMERA};
+  auto uploads = client::BuildScanUploads(fields, encoded.value_or(core::EncodedCloud{}));
+  EXPECT_TRUE(uploads.ok());
+  for (const v1::ScanUpload& m : uploads.value_or(std::vector<v1::ScanUpload>{})) {
+    open->stream->Write(m);
+  }
+  return open;
+}
+
+// Per-identity quota: with max_streams_per_token 2 a robot token's third concurrent stream is
+// RESOURCE_EXHAUSTED with the retry hint (message and trailing metadata), audited; another token
+// is not held by it; once one stream ends the token streams again, and the uploader, refused
+// meanwhile, waits as hinted and gets through.
+TEST(AccessQuotaTest, AThirdConcurrentStreamOfATokenWaitsAsHinted) {
+  TempDir dir;
+  std::ofstream(dir.File("admin-token")) << kAdminToken << "\n";
+  std::ofstream(dir.File("hybridmapd.yaml")) << "max_streams_per_token: 2\n";
+  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
+  ASSERT_TRUE(server.Start(0, {"--admin-token-file", dir.File("admin-token"), "--hybrid-pass",
+                               "off", "--config", dir.File("hybridmapd.yaml")}));
+  client::ConnectionOptions as_admin;
+  as_admin.token = kAdminToken;
+  auto admin_channel = client::CreateChannel(server.address(), as_admin);
+  ASSERT_TRUE(admin_channel.ok());
+  ASSERT_TRUE(client::Client(*admin_channel).CreateMap(kOwnMap, "").ok());
+  auto robot = client::AccessClient(*admin_channel).CreateToken({"robot", kRobot, {kOwnMap}, 0});
+  ASSERT_TRUE(robot.ok()) << robot.status();
+  auto channel = grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials());
+  auto ingest = v1::Ingest::NewStub(channel);
+
+  std::vector<std::unique_ptr<OpenStream>> held;
+  for (const char* session : {"r1.a", "r1.b"}) {
+    held.push_back(StreamOneScan(ingest.get(), robot->token, session));
+    v1::ScanAck ack;
+    ASSERT_TRUE(held.back()->stream->Read(&ack)) << session;  // admitted and stored
+  }
+  std::unique_ptr<OpenStream> third = StreamOneScan(ingest.get(), robot->token, "r1.c");
+  third->stream->WritesDone();
+  v1::ScanAck ack;
+  while (third->stream->Read(&ack)) {
+  }
+  const grpc::Status refused = third->stream->Finish();
+  EXPECT_EQ(refused.error_code(), StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("has 2 ingest streams open, its limit"), std::string::npos)
+      << refused.error_message();
+  const auto hint = third->context.GetServerTrailingMetadata().find(wire::kRetryAfterMsKey);
+  ASSERT_NE(hint, third->context.GetServerTrailingMetadata().end());
+  EXPECT_EQ(std::string(hint->second.data(), hint->second.size()), "2000");
+  // The admin's own stream is not the robot's quota.
+  std::unique_ptr<OpenStream> admin_stream = StreamOneScan(ingest.get(), kAdminToken, "r1.d");
+  ASSERT_TRUE(admin_stream->stream->Read(&ack));
+  admin_stream->stream->WritesDone();
+  while (admin_stream->stream->Read(&ack)) {
+  }
+  EXPECT_TRUE(admin_stream->stream->Finish().ok());
+
+  // The uploader as the robot, refused while both streams stay open, gets through once one ends.
+  client::ConnectionOptions as_robot;
+  as_robot.token = robot->token;
+  auto robot_channel = client::CreateChannel(server.address(), as_robot);
+  ASSERT_TRUE(robot_channel.ok());
+  client::Client robot_client(*robot_channel);
+  client::UploadOptions options;
+  options.wait_for_registration = false;
+  std::thread release([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    held[0]->stream->WritesDone();
+    v1::ScanAck drained;
+    while (held[0]->stream->Read(&drained)) {
+    }
+    held[0]->stream->Finish();
+  });
+  OneScan source;
+  const client::UploadResult uploaded =
+      client::ScanUploader(robot_client, {kOwnMap, kRobot, "r1.e"}, options).Run(source);
+  release.join();
+  EXPECT_TRUE(uploaded.status.ok()) << uploaded.status;
+  EXPECT_GE(uploaded.summary.retries, 1u) << "the uploader was never refused";
+  held[1]->context.TryCancel();
+  held[1]->stream->Finish();
+
+  auto audit = client::AccessClient(*admin_channel).ListAudit(0, 0);
+  ASSERT_TRUE(audit.ok());
+  int quota_refusals = 0;
+  for (const client::AuditEntry& e : *audit) {
+    if (e.code == static_cast<int>(StatusCode::RESOURCE_EXHAUSTED)) ++quota_refusals;
+  }
+  EXPECT_GE(quota_refusals, 2);  // the third stream, and the uploader's first try
   EXPECT_EQ(server.Terminate(), 0);
 }
 
