@@ -953,8 +953,7 @@ void MapWorkerPool::ReopenMap(const std::string& map) {
 }
 
 void MapWorkerPool::Stop() {
-  // Workers stay allocated until the pool is destroyed: an Enqueue racing with Stop may still
-  // hold a pointer to one (it returns UNAVAILABLE).
+  // An Enqueue racing with Stop holds its worker (shared) and gets UNAVAILABLE from it.
   std::vector<std::shared_ptr<MapWorker>> workers;
   {
     std::lock_guard<std::mutex> lock(mu_);

@@ -335,6 +335,17 @@ TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) 
   EXPECT_TRUE((*sessions)[0].open);
   EXPECT_EQ((*sessions)[0].scans, 1u);
 
+  // A watcher of the map: it ends NOT_FOUND with the deletion, not at the end of its 20 s.
+  absl::Status watched;
+  std::thread watcher([&] {
+    client::WatchQuery watch;
+    watch.map_id = "lab";
+    watch.start_at_latest = true;
+    watch.duration = std::chrono::seconds(20);
+    watched = client_->WatchMap(watch, [](const client::MapEvent&) { return true; });
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // subscribed by now, mostly
+  const auto deleting = std::chrono::steady_clock::now();
   const absl::Status refused = admin.DeleteMap("lab", false).status();
   EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition) << refused;
   EXPECT_NE(refused.message().find("1 open ingest stream"), absl::string_view::npos) << refused;
@@ -343,6 +354,9 @@ TEST_F(HandlersTest, DeleteMapRefusesWhileAStreamIsOpenAndForcedEndsItNotFound) 
   ASSERT_TRUE(forced.ok()) << forced.status();
   EXPECT_EQ(forced->open_streams, 1u);
   EXPECT_EQ(forced->scans, 1u);
+  watcher.join();
+  EXPECT_EQ(watched.code(), absl::StatusCode::kNotFound) << watched;
+  EXPECT_LT(std::chrono::steady_clock::now() - deleting, std::chrono::seconds(10));
   ASSERT_TRUE(client_->CreateMap("lab", "").ok());  // the name again, before the stream goes on
 
   for (const v1::ScanUpload& message : OneScan("lab", "r1.open", 2)) stream->Write(message);
