@@ -207,6 +207,7 @@ bool SetUpSecurity(const service::DaemonOptions& options, storage::MapStore* sto
   if (!admin_token->empty()) access->bootstrap_sha256 = service::Sha256(*admin_token);
   access->audit_keep_rows = static_cast<size_t>(options.audit_keep_rows);
   access->audit_refusals_per_second = options.audit_refusals_per_second;
+  access->max_streams_per_token = options.max_streams_per_token;
   if (absl::Status s = service::CheckExposure(options, access->enabled); !s.ok()) {
     spdlog::error("{}", std::string(s.message()));
     return false;
@@ -313,6 +314,9 @@ int Run(const service::DaemonOptions& options) {
     return kExitStartup;
   }
   engine::WatchHub* hub = &(*query)->watch_hub();
+  // A deleted map (Admin.DeleteMap): what the query side keeps of it goes.
+  service::QueryService* queries = query->get();
+  context.maps.OnDeleted([queries](const std::string& map) { queries->ForgetMap(map); });
   const engine::CommitListener on_commit = [hub](const std::string& map, core::Version version) {
     hub->Notify(map, version);
   };

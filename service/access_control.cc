@@ -90,18 +90,36 @@ absl::Status AccessControl::CheckScope(const grpc::ServerContextBase& context,
                 allowed);
 }
 
-grpc::Status AccessControl::Record(const grpc::ServerContextBase& context,
-                                   const Principal& principal, absl::string_view method,
-                                   absl::string_view target, const grpc::Status& outcome) const {
-  if (!options_.enabled) return outcome;
+absl::StatusOr<int64_t> AccessControl::BeginAction(const grpc::ServerContextBase& context,
+                                                   const Principal& principal,
+                                                   absl::string_view method,
+                                                   absl::string_view target) const {
+  if (!options_.enabled || store_ == nullptr) return 0;
   storage::AuditRecord record;
   record.principal = principal.token_id;
   record.method = std::string(method);
   record.target = std::string(target);
   record.peer = context.peer();
-  record.code = static_cast<int>(outcome.error_code());
-  record.message = outcome.error_message();
-  Append(std::move(record));
+  record.code = static_cast<int>(grpc::StatusCode::UNKNOWN);
+  record.message = kActionBegun;
+  absl::StatusOr<int64_t> row = store_->AppendAudit(record, options_.audit_keep_rows);
+  if (row.ok()) return row;
+  spdlog::error("{}: {} by {} not done: the audit trail cannot be written: {}", context.peer(),
+                std::string(method), principal.token_id, std::string(row.status().message()));
+  return absl::UnavailableError(absl::StrCat(
+      "audit trail cannot be written: ", row.status().message(), "; the action was not done"));
+}
+
+grpc::Status AccessControl::FinishAction(int64_t row, absl::string_view target,
+                                         const grpc::Status& outcome) const {
+  if (row == 0 || store_ == nullptr) return outcome;
+  const absl::Status written = store_->SetAuditOutcome(
+      row, std::string(target), static_cast<int>(outcome.error_code()), outcome.error_message());
+  if (!written.ok()) {
+    spdlog::error("audit row {} keeps no outcome (code {} \"{}\"): {}", row,
+                  static_cast<int>(outcome.error_code()), outcome.error_message(),
+                  std::string(written.message()));
+  }
   return outcome;
 }
 
@@ -165,6 +183,32 @@ absl::StatusOr<storage::AccessTokenRecord> AccessControl::Lookup(
   return stored;
 }
 
+absl::StatusOr<std::shared_ptr<void>> AccessControl::OpenStream(
+    const grpc::ServerContextBase& context, const Principal& principal,
+    absl::string_view method) const {
+  if (!options_.enabled || options_.max_streams_per_token <= 0) {
+    return std::shared_ptr<void>();
+  }
+  {
+    absl::MutexLock lock(&mu_);
+    int& open = open_streams_[principal.token_id];
+    if (open < options_.max_streams_per_token) {
+      ++open;
+      const std::string id = principal.token_id;
+      return std::shared_ptr<void>(nullptr, [this, id](void*) {
+        absl::MutexLock release(&mu_);
+        auto it = open_streams_.find(id);
+        if (it != open_streams_.end() && --it->second <= 0) open_streams_.erase(it);
+      });
+    }
+  }
+  return Refuse(context, principal.token_id, method, "",
+                absl::ResourceExhaustedError(absl::StrCat(
+                    "token ", principal.token_id, " has ", options_.max_streams_per_token,
+                    " ingest streams open, its limit (max_streams_per_token); retry in ",
+                    kQuotaRetryAfterMs, " ms or end one")));
+}
+
 void AccessControl::Forget(const std::string& token_id) const {
   absl::MutexLock lock(&mu_);
   tokens_.erase(token_id);
@@ -216,8 +260,11 @@ absl::Status AccessControl::Refuse(const grpc::ServerContextBase& context,
 
 void AccessControl::Append(storage::AuditRecord record) const {
   if (store_ == nullptr) return;
-  if (absl::Status s = store_->AppendAudit(record, options_.audit_keep_rows); !s.ok()) {
-    spdlog::warn("cannot write the audit trail: {}", std::string(s.message()));
+  // A refusal is answered whether or not its row is written: refusing fails closed already.
+  if (absl::StatusOr<int64_t> row = store_->AppendAudit(record, options_.audit_keep_rows);
+      !row.ok()) {
+    spdlog::warn("cannot record a refusal in the audit trail: {}",
+                 std::string(row.status().message()));
   }
 }
 

@@ -50,6 +50,7 @@ class SqliteMapStore::Impl {
   absl::Status SetMapSettings(const std::string& map_name, const MapSettings& settings);
   absl::StatusOr<std::vector<MapRecord>> ListMaps();
   absl::StatusOr<MapRecord> GetMap(const std::string& name);
+  absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name);
   absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan);
   absl::StatusOr<SessionRecord> GetSession(const std::string& map_name,
                                            const std::string& session_name);
@@ -135,7 +136,9 @@ class SqliteMapStore::Impl {
   absl::StatusOr<std::vector<AccessTokenRecord>> ListAccessTokens();
   absl::Status RevokeAccessToken(const std::string& token_id, int64_t revoked_ns);
   absl::Status TouchAccessToken(const std::string& token_id, int64_t used_ns);
-  absl::Status AppendAudit(const AuditRecord& record, size_t keep_rows);
+  absl::StatusOr<int64_t> AppendAudit(const AuditRecord& record, size_t keep_rows);
+  absl::Status SetAuditOutcome(int64_t id, const std::string& target, int code,
+                               const std::string& message);
   absl::StatusOr<std::vector<AuditRecord>> ListAudit(int64_t since_ns, size_t max_rows);
   absl::Status BackupTo(const std::string& path) const;
 

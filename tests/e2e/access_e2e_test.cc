@@ -27,6 +27,7 @@
 #include "hybridmap/v1/admin.grpc.pb.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "hybridmap/v1/query.grpc.pb.h"
+#include "proto/wire.h"
 #include "tests/testing/server_process.h"
 
 namespace hybridmap {
@@ -40,7 +41,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
-constexpr int kRpcs = 30;  // every RPC of Admin, Ingest, Query and Access
+constexpr int kRpcs = 32;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -381,6 +382,21 @@ std::vector<Row> AccessE2ETest::Rows() {
          v1::BackupResponse out;
          return admin->Backup(c, r, &out);
        }},
+      {"Admin/DeleteMap", false, false, true, true, S::NOT_FOUND,
+       [admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::DeleteMapRequest r;  // an unknown map: the admin's call runs, nothing is deleted
+         r.set_map_id("gone");
+         r.set_force(true);
+         v1::DeleteMapResponse out;
+         return admin->DeleteMap(c, r, &out);
+       }},
+      {"Admin/ListSessions", false, true, true, true, S::OK,
+       [admin](grpc::ClientContext* c, const std::string& map, const std::string&) {
+         v1::ListSessionsRequest r;
+         r.set_map_id(map);
+         v1::ListSessionsResponse out;
+         return admin->ListSessions(c, r, &out);
+       }},
       {"Ingest/StreamScans", true, false, true, true, S::INVALID_ARGUMENT,
        [ingest](grpc::ClientContext* c, const std::string& map, const std::string& robot) {
          return UploadEmptyScan(ingest.get(), c, map, robot);
@@ -482,21 +498,24 @@ TEST_F(AccessE2ETest, RefusedCallsStoreNothingAndAreAudited) {
   EXPECT_EQ(robot_denials, (std::set<std::string>{"lab/r2", "depot/r1"}));
 }
 
+// One scan of 1000 points along a line 1 m ahead.
+class OneScan : public client::ScanSource {
+ public:
+  size_t size() const override { return 1; }
+  absl::StatusOr<client::Scan> Get(size_t) override {
+    client::Scan scan;
+    scan.stamp_ns = 1;
+    for (int i = 0; i < 1000; ++i) scan.cloud.points.emplace_back(0.01f * i, 1.0f, 0.5f);
+    return scan;
+  }
+};
+
 TEST_F(AccessE2ETest, ARobotUploadsAsItselfAndTheTokenRecordsItsUse) {
   client::Client robot(Channel(tokens_[kRobotOwn]));
   client::UploadOptions options;
   options.wait_for_registration = false;
   client::ScanUploader uploader(robot, {kOwnMap, kRobot, "r1.run"}, options);
-  class OneScan : public client::ScanSource {
-   public:
-    size_t size() const override { return 1; }
-    absl::StatusOr<client::Scan> Get(size_t) override {
-      client::Scan scan;
-      scan.stamp_ns = 1;
-      for (int i = 0; i < 1000; ++i) scan.cloud.points.emplace_back(0.01f * i, 1.0f, 0.5f);
-      return scan;
-    }
-  } source;
+  OneScan source;
   const client::UploadResult result = uploader.Run(source);
   ASSERT_TRUE(result.status.ok()) << result.status;
   auto info = admin_->GetMapInfo(kOwnMap);
@@ -577,6 +596,74 @@ TEST_F(AccessE2ETest, TheCliMakesListsRevokesTokensAndShowsTheAudit) {
             2);
 }
 
+// Admin.DeleteMap and Admin.ListSessions through hybridmapd and the CLI: the robot's session is
+// listed, the map and all of it deleted (audited), NOT_FOUND a second time, and the name made
+// again is an empty map into which the robot's token (scoped to the name) uploads again.
+TEST_F(AccessE2ETest, TheCliListsSessionsAndDeletesAMap) {
+  client::Client robot(Channel(tokens_[kRobotOwn]));
+  client::UploadOptions options;
+  options.wait_for_registration = true;
+  client::ScanUploader uploader(robot, {kOwnMap, kRobot, "r1.run"}, options);
+  OneScan source;
+  ASSERT_TRUE(uploader.Run(source).status.ok());
+  const std::string cli = HYBRIDMAP_CLI_PATH;
+  const std::string server = " --server " + server_->address();
+  const std::string admin = std::string(" --token ") + kAdminToken;
+  std::string out;
+  ASSERT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " admin sessions --map " + kOwnMap + server + admin}, &out),
+            0);
+  EXPECT_NE(out.find(std::string(kOwnMap) + "\tr1.run\tr1\tclosed\t1\t"), std::string::npos) << out;
+  // An operator lists its map's sessions; a robot may not.
+  EXPECT_EQ(
+      testing::RunCommand(
+          {"/bin/sh", "-c", cli + " admin sessions" + server + " --token " + tokens_[kOperator]},
+          &out),
+      0);
+  EXPECT_NE(out.find("r1.run"), std::string::npos) << out;
+  EXPECT_EQ(testing::RunCommand({"/bin/sh", "-c",
+                                 cli + " admin delete-map " + kOwnMap + server + " --token " +
+                                     tokens_[kOperator] + " 2>&1"},
+                                &out),
+            1);
+  EXPECT_NE(out.find("PERMISSION_DENIED"), std::string::npos) << out;
+
+  ASSERT_EQ(testing::RunCommand(
+                {"/bin/sh", "-c", cli + " admin delete-map " + kOwnMap + server + admin}, &out),
+            0);
+  EXPECT_NE(out.find("deleted map lab: 1 sessions, 1 scans"), std::string::npos) << out;
+  EXPECT_EQ(admin_->GetMapInfo(kOwnMap).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(admin_->GetMapInfo(kOtherMap).ok());
+  EXPECT_EQ(
+      testing::RunCommand(
+          {"/bin/sh", "-c", cli + " admin delete-map " + kOwnMap + server + admin + " 2>&1"}, &out),
+      1);
+  EXPECT_NE(out.find("NOT_FOUND"), std::string::npos) << out;
+  // The robot's token names the map still: NOT_FOUND for it until the name is made again.
+  EXPECT_EQ(robot.GetMapInfo(kOwnMap).status().code(), absl::StatusCode::kNotFound);
+  ASSERT_TRUE(admin_->CreateMap(kOwnMap, "").ok());
+  auto info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 0u);
+  client::ScanUploader again(robot, {kOwnMap, kRobot, "r1.run"}, options);
+  const client::UploadResult uploaded = again.Run(source);
+  ASSERT_TRUE(uploaded.status.ok()) << uploaded.status;
+  EXPECT_EQ(uploaded.summary.skipped_by_resume, 0u);
+  info = admin_->GetMapInfo(kOwnMap);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->scans, 1u);
+
+  client::AccessClient access(Channel(kAdminToken));
+  auto audit = access.ListAudit(0, 0);
+  ASSERT_TRUE(audit.ok());
+  std::vector<int> codes;
+  for (const client::AuditEntry& e : *audit) {
+    if (e.method == "/hybridmap.v1.Admin/DeleteMap" && e.target == kOwnMap) codes.push_back(e.code);
+  }
+  // The operator's refusal is a row of its own (refused by role, before the map is looked at).
+  EXPECT_EQ(codes, (std::vector<int>{0, static_cast<int>(StatusCode::NOT_FOUND)}));
+}
+
 // With the default bound (20 refusals recorded a second), a flood of bad calls writes few rows,
 // and the rows that are written count the others: nothing is lost from the tally.
 TEST(AccessAuditBoundTest, AFloodOfRefusalsIsCountedNotWrittenRowByRow) {
@@ -609,6 +696,114 @@ TEST(AccessAuditBoundTest, AFloodOfRefusalsIsCountedNotWrittenRowByRow) {
   EXPECT_LT(recorded, kFlood);  // bounded: at most 20 a second were written
   EXPECT_GT(counted, 0);
   EXPECT_EQ(recorded + counted, kFlood + 1);
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+// A stream of `robot` into `map` that has stored one scan (its RECEIVED ack read): the server
+// has admitted it and counts it against its token's quota until it ends.
+struct OpenStream {
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream;
+};
+
+std::unique_ptr<OpenStream> StreamOneScan(v1::Ingest::Stub* ingest, const std::string& token,
+                                          const std::string& session) {
+  auto open = std::make_unique<OpenStream>();
+  open->context.AddMetadata("authorization", "Bearer " + token);
+  open->stream = ingest->StreamScans(&open->context);
+  core::PointCloud cloud;
+  for (int i = 0; i < 200; ++i) cloud.points.emplace_back(2.0f, 0.01f * i, 0.5f);
+  auto encoded = core::EncodeDraco(cloud, {});
+  EXPECT_TRUE(encoded.ok());
+  client::ScanHeaderFields fields{kOwnMap, kRobot, session, 1,
+                                  1,       {},     {},      v1::SENSOR_KIND_TOF_CAMERA};
+  auto uploads = client::BuildScanUploads(fields, encoded.value_or(core::EncodedCloud{}));
+  EXPECT_TRUE(uploads.ok());
+  for (const v1::ScanUpload& m : uploads.value_or(std::vector<v1::ScanUpload>{})) {
+    open->stream->Write(m);
+  }
+  return open;
+}
+
+// Per-identity quota: with max_streams_per_token 2 a robot token's third concurrent stream is
+// RESOURCE_EXHAUSTED with the retry hint (message and trailing metadata), audited; another token
+// is not held by it; once one stream ends the token streams again, and the uploader, refused
+// meanwhile, waits as hinted and gets through.
+TEST(AccessQuotaTest, AThirdConcurrentStreamOfATokenWaitsAsHinted) {
+  TempDir dir;
+  std::ofstream(dir.File("admin-token")) << kAdminToken << "\n";
+  std::ofstream(dir.File("hybridmapd.yaml")) << "max_streams_per_token: 2\n";
+  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
+  ASSERT_TRUE(server.Start(0, {"--admin-token-file", dir.File("admin-token"), "--hybrid-pass",
+                               "off", "--config", dir.File("hybridmapd.yaml")}));
+  client::ConnectionOptions as_admin;
+  as_admin.token = kAdminToken;
+  auto admin_channel = client::CreateChannel(server.address(), as_admin);
+  ASSERT_TRUE(admin_channel.ok());
+  ASSERT_TRUE(client::Client(*admin_channel).CreateMap(kOwnMap, "").ok());
+  auto robot = client::AccessClient(*admin_channel).CreateToken({"robot", kRobot, {kOwnMap}, 0});
+  ASSERT_TRUE(robot.ok()) << robot.status();
+  auto channel = grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials());
+  auto ingest = v1::Ingest::NewStub(channel);
+
+  std::vector<std::unique_ptr<OpenStream>> held;
+  for (const char* session : {"r1.a", "r1.b"}) {
+    held.push_back(StreamOneScan(ingest.get(), robot->token, session));
+    v1::ScanAck ack;
+    ASSERT_TRUE(held.back()->stream->Read(&ack)) << session;  // admitted and stored
+  }
+  std::unique_ptr<OpenStream> third = StreamOneScan(ingest.get(), robot->token, "r1.c");
+  third->stream->WritesDone();
+  v1::ScanAck ack;
+  while (third->stream->Read(&ack)) {
+  }
+  const grpc::Status refused = third->stream->Finish();
+  EXPECT_EQ(refused.error_code(), StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("has 2 ingest streams open, its limit"), std::string::npos)
+      << refused.error_message();
+  const auto hint = third->context.GetServerTrailingMetadata().find(wire::kRetryAfterMsKey);
+  ASSERT_NE(hint, third->context.GetServerTrailingMetadata().end());
+  EXPECT_EQ(std::string(hint->second.data(), hint->second.size()), "2000");
+  // The admin's own stream is not the robot's quota.
+  std::unique_ptr<OpenStream> admin_stream = StreamOneScan(ingest.get(), kAdminToken, "r1.d");
+  ASSERT_TRUE(admin_stream->stream->Read(&ack));
+  admin_stream->stream->WritesDone();
+  while (admin_stream->stream->Read(&ack)) {
+  }
+  EXPECT_TRUE(admin_stream->stream->Finish().ok());
+
+  // The uploader as the robot, refused while both streams stay open, gets through once one ends.
+  client::ConnectionOptions as_robot;
+  as_robot.token = robot->token;
+  auto robot_channel = client::CreateChannel(server.address(), as_robot);
+  ASSERT_TRUE(robot_channel.ok());
+  client::Client robot_client(*robot_channel);
+  client::UploadOptions options;
+  options.wait_for_registration = false;
+  std::thread release([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    held[0]->stream->WritesDone();
+    v1::ScanAck drained;
+    while (held[0]->stream->Read(&drained)) {
+    }
+    held[0]->stream->Finish();
+  });
+  OneScan source;
+  const client::UploadResult uploaded =
+      client::ScanUploader(robot_client, {kOwnMap, kRobot, "r1.e"}, options).Run(source);
+  release.join();
+  EXPECT_TRUE(uploaded.status.ok()) << uploaded.status;
+  EXPECT_GE(uploaded.summary.retries, 1u) << "the uploader was never refused";
+  held[1]->context.TryCancel();
+  held[1]->stream->Finish();
+
+  auto audit = client::AccessClient(*admin_channel).ListAudit(0, 0);
+  ASSERT_TRUE(audit.ok());
+  int quota_refusals = 0;
+  for (const client::AuditEntry& e : *audit) {
+    if (e.code == static_cast<int>(StatusCode::RESOURCE_EXHAUSTED)) ++quota_refusals;
+  }
+  EXPECT_GE(quota_refusals, 2);  // the third stream, and the uploader's first try
   EXPECT_EQ(server.Terminate(), 0);
 }
 
