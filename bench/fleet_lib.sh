@@ -1,5 +1,5 @@
 # Shared by bench/fleet_survey.sh and bench/trust_sweep.sh (sourced, not run): the binaries, a
-# scratch directory removed on exit, a hybridmapd on a free loopback port, and waiting until the
+# scratch directory removed on exit (kept, and named, when KEEP_WORK=1), a hybridmapd on a free loopback port, and waiting until the
 # worker's retries of refused scans have settled. Expects BUILD_DIR and NAME (for messages).
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
 HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
@@ -9,7 +9,7 @@ done
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/hybridmap-$NAME.XXXXXX")
 cleanup() {
   [[ -n "${SERVER_PID:-}" ]] && kill "$SERVER_PID" 2>/dev/null || true
-  rm -rf "$WORK"
+  if [[ "${KEEP_WORK:-0}" == 1 ]]; then echo "$NAME: work kept in $WORK" >&2; else rm -rf "$WORK"; fi
 }
 trap cleanup EXIT
 

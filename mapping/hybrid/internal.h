@@ -104,6 +104,13 @@ class Recogniser {
 
 // Greedy projection triangulation of one cluster.
 core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& options);
+
+// Silences PCL's console for the pass's expected outcomes, once per process: greedy
+// triangulation warns for every fringe vertex it marks as a boundary ("Not enough neighbors are
+// considered"), and RANSAC reports an error for every pool holding no plane ("RANSAC found no
+// model", "Error segmenting the model"): dozens of lines per hybrid pass in the daemon's log, all
+// of them answers the pass handles. Our own errors are statuses, never PCL's console.
+void QuietPclConsole();
 // Convex hull of plane inliers projected into the plane, counter-clockwise against the normal.
 Points PlaneOutline(const Points& inliers, const Eigen::Vector4d& coefficients);
 

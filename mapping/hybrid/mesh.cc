@@ -84,12 +84,13 @@ core::TriangleMesh ToMesh(const std::vector<pcl::Vertices>& polygons,
 
 }  // namespace
 
-core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& o) {
-  // PCL's greedy triangulation warns on stderr for every fringe vertex it marks as a boundary
-  // ("Not enough neighbors are considered"), dozens of lines per hybrid pass of the daemon: the
-  // boundary is the outcome we want there, so PCL prints errors only.
+void QuietPclConsole() {
   static std::once_flag quiet;
-  std::call_once(quiet, [] { pcl::console::setVerbosityLevel(pcl::console::L_ERROR); });
+  std::call_once(quiet, [] { pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS); });
+}
+
+core::TriangleMesh TriangulateCluster(const Points& points, const HybridOptions& o) {
+  QuietPclConsole();
   if (points.size() < 3) return core::TriangleMesh();
   const PointNormals::Ptr with_normals = OrientedNormals(points);
   if (with_normals->size() < 3) return core::TriangleMesh();

@@ -158,6 +158,7 @@ Fit FitPlane(const Cloud::Ptr& cloud, const Points& normals, const std::vector<i
              const std::vector<char>& free, bool horizontal, const HybridOptions& o) {
   Fit fit;
   if (pool.size() < 3) return fit;
+  QuietPclConsole();
   pcl::SACSegmentation<pcl::PointXYZ> seg;
   seg.setOptimizeCoefficients(true);
   seg.setModelType(horizontal ? pcl::SACMODEL_PERPENDICULAR_PLANE : pcl::SACMODEL_PARALLEL_PLANE);

@@ -41,57 +41,86 @@ struct Drive {
   std::vector<ScanResult> results;  // the main sensor's, final (a held scan's after its retry)
   int localised_at = -1;            // index of the scan (laser or 3D) that localised the session
   int held = 0;                     // main-sensor scans held at some point
+  std::vector<ScanResult> laser;    // the laser scans', in upload order (retries not replaced)
 };
 
-// Adds every scan of `run` (its laser scan i just before scan i) as session `session` with the
-// odometry `odometry`, like the map worker: a held scan is added again, as a retry, newest frame
-// first (its laser scan before its 3D scan), right after a scan localised the session.
-Drive DriveSession(ScanRegistrar& registrar, const SimRun& run,
-                   const std::vector<core::Pose>& odometry, const std::string& session,
-                   bool own_frame) {
-  Drive drive;
-  drive.results.resize(run.scans.size());
+// One robot's session as the map worker drives it: frame i is its laser scan, then its 3D scan;
+// a held scan is added again, as a retry, newest frame first (its laser scan before its 3D scan),
+// right after a scan localised the session.
+class SessionDriver {
+ public:
+  SessionDriver(const SimRun& run, const std::vector<core::Pose>& odometry, std::string session,
+                bool own_frame)
+      : run_(run),
+        odometry_(odometry),
+        context_{session, /*retry=*/false, own_frame},
+        retry_{session, /*retry=*/true, own_frame} {
+    drive_.results.resize(run.scans.size());
+  }
+
+  size_t frames() const { return run_.scans.size(); }
+  const Drive& drive() const { return drive_; }
+
+  void AddFrame(ScanRegistrar& registrar, size_t i) {
+    for (bool laser : {true, false}) {
+      if (laser && i >= run_.laser_scans.size()) continue;
+      ScanResult r = Add(registrar, i, laser, context_);
+      const bool localised = r.localised;
+      if (r.status == ScanStatus::kHeld) {
+        held_.push_back({i, laser});
+        if (!laser) ++drive_.held;
+      }
+      if (laser) drive_.laser.push_back(r);
+      if (!laser) drive_.results[i] = std::move(r);
+      if (localised) RetryHeld(registrar, i);
+    }
+  }
+
+ private:
   struct Held {
     size_t index;
     bool laser;
   };
-  std::vector<Held> held;
-  const ScanContext context{session, /*retry=*/false, own_frame};
-  const ScanContext retry{session, /*retry=*/true, own_frame};
-  auto add = [&](size_t i, bool laser, const ScanContext& c) {
+
+  ScanResult Add(ScanRegistrar& registrar, size_t i, bool laser, const ScanContext& c) {
     absl::StatusOr<ScanResult> r =
-        laser
-            ? registrar.AddPlanarLaserScan(run.laser_scans[i], odometry[i], run.laser_extrinsic, c)
-            : registrar.AddScan(run.scans[i], odometry[i], run.extrinsic, c);
+        laser ? registrar.AddPlanarLaserScan(run_.laser_scans[i], odometry_[i],
+                                             run_.laser_extrinsic, c)
+              : registrar.AddScan(run_.scans[i], odometry_[i], run_.extrinsic, c);
     EXPECT_TRUE(r.ok()) << r.status();
     if (!r.ok()) return ScanResult();
     r->map_points = core::PointCloud();
     return *std::move(r);
-  };
-  for (size_t i = 0; i < run.scans.size(); ++i) {
-    for (bool laser : {true, false}) {
-      if (laser && i >= run.laser_scans.size()) continue;
-      ScanResult r = add(i, laser, context);
-      const bool localised = r.localised;
-      if (r.status == ScanStatus::kHeld) {
-        held.push_back({i, laser});
-        if (!laser) ++drive.held;
-      }
-      if (!laser) drive.results[i] = std::move(r);
-      if (!localised) continue;
-      if (drive.localised_at < 0) drive.localised_at = static_cast<int>(i);
-      std::stable_sort(held.begin(), held.end(), [](const Held& a, const Held& b) {
-        return a.index != b.index ? a.index > b.index : a.laser && !b.laser;
-      });
-      for (auto it = held.begin(); it != held.end(); ++it) {
-        ScanResult again = add(it->index, it->laser, retry);
-        EXPECT_NE(again.status, ScanStatus::kHeld) << "held again after localisation";
-        if (!it->laser) drive.results[it->index] = std::move(again);
-      }
-      held.clear();
-    }
   }
-  return drive;
+
+  void RetryHeld(ScanRegistrar& registrar, size_t i) {
+    if (drive_.localised_at < 0) drive_.localised_at = static_cast<int>(i);
+    std::stable_sort(held_.begin(), held_.end(), [](const Held& a, const Held& b) {
+      return a.index != b.index ? a.index > b.index : a.laser && !b.laser;
+    });
+    for (const Held& h : held_) {
+      ScanResult again = Add(registrar, h.index, h.laser, retry_);
+      EXPECT_NE(again.status, ScanStatus::kHeld) << "held again after localisation";
+      if (!h.laser) drive_.results[h.index] = std::move(again);
+    }
+    held_.clear();
+  }
+
+  const SimRun& run_;
+  const std::vector<core::Pose>& odometry_;
+  const ScanContext context_;
+  const ScanContext retry_;
+  std::vector<Held> held_;
+  Drive drive_;
+};
+
+// Adds every scan of `run` as session `session` with the odometry `odometry` (SessionDriver).
+Drive DriveSession(ScanRegistrar& registrar, const SimRun& run,
+                   const std::vector<core::Pose>& odometry, const std::string& session,
+                   bool own_frame) {
+  SessionDriver driver(run, odometry, session, own_frame);
+  for (size_t i = 0; i < driver.frames(); ++i) driver.AddFrame(registrar, i);
+  return driver.drive();
 }
 
 struct Errors {
@@ -194,48 +223,29 @@ TEST(OwnFrameTest, CameraAndLaserRobotJoinsWithoutKnowingWhereItIs) {
   EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
 }
 
-// Camera + laser robots that start at their map poses and upload at once, robot k starting
-// k × `lag` frames after the first: frame i of every run (its laser scan, then its camera frame)
-// before frame i + 1 of any, as a map worker interleaves the streams. The laser map is begun by
-// whichever laser scan came first, so the others' first scans find none of it near them, or
-// little. The laser scans' results go to `laser`.
-std::vector<Drive> DriveAtOnce(ScanRegistrar& registrar, const std::vector<const SimRun*>& runs,
-                               size_t lag, std::vector<std::vector<ScanResult>>* laser) {
-  std::vector<Drive> drives(runs.size());
-  laser->assign(runs.size(), {});
+// Camera + laser robots that upload at once, robot k starting k × `lag` frames after the first:
+// frame i of every run (its laser scan, then its camera frame) before frame i + 1 of any, as a map
+// worker interleaves the streams. The laser map is begun by whichever laser scan came first, so
+// the others' first scans find none of it near them, or little.
+std::vector<Drive> DriveAtOnce(ScanRegistrar& registrar, std::vector<SessionDriver>& drivers,
+                               size_t lag) {
   size_t frames = 0;
-  for (size_t k = 0; k < runs.size(); ++k) {
-    drives[k].results.resize(runs[k]->scans.size());
-    frames = std::max(frames, runs[k]->scans.size());
-  }
-  for (size_t j = 0; j < frames + runs.size() * lag; ++j) {
-    for (size_t k = 0; k < runs.size(); ++k) {
-      const SimRun& run = *runs[k];
-      if (j < k * lag) continue;
-      const size_t i = j - k * lag;
-      if (i >= run.scans.size()) continue;
-      const ScanContext context{"r" + std::to_string(k), /*retry=*/false, /*own_frame=*/false};
-      if (i < run.laser_scans.size()) {
-        absl::StatusOr<ScanResult> l = registrar.AddPlanarLaserScan(
-            run.laser_scans[i], run.odometry[i], run.laser_extrinsic, context);
-        EXPECT_TRUE(l.ok()) << l.status();
-        if (l.ok()) (*laser)[k].push_back(*std::move(l));
-      }
-      absl::StatusOr<ScanResult> r =
-          registrar.AddScan(run.scans[i], run.odometry[i], run.extrinsic, context);
-      EXPECT_TRUE(r.ok()) << r.status();
-      if (!r.ok()) continue;
-      r->map_points = core::PointCloud();
-      drives[k].results[i] = *std::move(r);
+  for (const SessionDriver& d : drivers) frames = std::max(frames, d.frames());
+  for (size_t j = 0; j < frames + drivers.size() * lag; ++j) {
+    for (size_t k = 0; k < drivers.size(); ++k) {
+      if (j < k * lag || j - k * lag >= drivers[k].frames()) continue;
+      drivers[k].AddFrame(registrar, j - k * lag);
     }
   }
+  std::vector<Drive> drives;
+  for (const SessionDriver& d : drivers) drives.push_back(d.drive());
   return drives;
 }
 
 // Every robot of `routes` at once (DriveAtOnce): each frame registered within 5 cm of the truth,
-// at most 10 of each robot's frames and laser scans refused. Each robot must extend the laser map
-// where it starts rather than be refused until it reaches the part another mapped (and be
-// tracked by its camera alone until then), PlanarLaserOptions::extend_where_unmapped. Before,
+// at most 10 of each robot's frames and laser scans refused. Each robot must extend the
+// laser map where it starts rather than be refused until it reaches the part another mapped (and
+// be tracked by its camera alone until then), PlanarLaserOptions::extend_where_unmapped. Before,
 // lab route 1 at once with route 0 drifted to 1.9 m RMSE, every frame "registered"; with the four
 // robots 6 s apart (lag 60), routes 1 and 2 refused 72 and 73 laser scans that saw a little of
 // the others' map (poor fitness) and came out 17 and 4 cm off.
@@ -249,15 +259,18 @@ void ExpectPlacedAtOnce(const std::vector<int>& routes, size_t lag) {
   }
   auto registrar = ScanRegistrar::Create(Sr4000Options());
   ASSERT_TRUE(registrar.ok()) << registrar.status();
-  std::vector<std::vector<ScanResult>> laser;
-  const std::vector<Drive> drives = DriveAtOnce(**registrar, runs, lag, &laser);
+  std::vector<SessionDriver> drivers;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    drivers.emplace_back(*runs[k], runs[k]->odometry, "r" + std::to_string(k), false);
+  }
+  const std::vector<Drive> drives = DriveAtOnce(**registrar, drivers, lag);
   for (size_t k = 0; k < runs.size(); ++k) {
     const std::string label =
         absl::StrCat("SR4000 + laser route ", routes[k], " of ", absl::StrJoin(routes, ", "),
                      " at once, ", lag, " frames apart");
     const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
     int laser_refused = 0;
-    for (const ScanResult& l : laser[k]) {
+    for (const ScanResult& l : drives[k].laser) {
       if (l.status == ScanStatus::kRegistered) continue;
       if (++laser_refused <= 5) std::printf("  laser: %s\n", l.detail.c_str());
     }

@@ -691,14 +691,17 @@ class ScanRegistrar::Impl {
     core::Pose odometry;
     std::vector<Eigen::Vector2d> returns;    // base frame, in the scan plane
     Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
+    bool placed_at_guess = false;            // registered where it was guessed, not matched
     ScanResult result;
   };
   // AddPlanarLaserScan's steps. The outcome: its status; when registered at `pose`, the returns
   // inserted into the laser map and the scan recorded as its session's (laser) anchor.
   ScanResult FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason, std::string detail,
                              const Pose2& pose);
-  // The laser map's first scan: placed at `guess`, where it defines the map.
-  ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess);
+  // Placed at `guess` without a match, with `covariance` (zero for the laser map's first scan,
+  // which defines the map): no correction, the match's figures (if any) only reported.
+  ScanResult PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess, const Matrix6d& covariance,
+                               std::string detail);
   // Matched against the laser map from `guess`, through the laser's acceptance gates.
   ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
   // A scan that sees little or none of the laser map (PlanarLaserOptions::extend_where_unmapped):
@@ -843,9 +846,10 @@ class ScanRegistrar::Impl {
     bool anchor_from_laser = false;
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
-    int64_t last_scan = 0;      // scans_added_ when the session last added a scan
-    bool started = false;       // it added a scan
-    core::Pose first_odometry;  // the odometry of its first scan
+    bool laser_placed_at_guess = false;  // the anchor's laser scan was placed, not matched
+    int64_t last_scan = 0;               // scans_added_ when the session last added a scan
+    bool started = false;                // it added a scan
+    core::Pose first_odometry;           // the odometry of its first scan
     // ScanContext::own_frame: until `localised`, its scans are held and their structure is the
     // evidence of a global search; then map ← odom is `map_from_odom`, found at the odometry
     // `localised_odometry`.
@@ -1667,6 +1671,11 @@ ScanResult ScanRegistrar::Impl::PlaceByLaser(PendingScan* s) {
   result.inlier_ratio = session_->laser_inlier_ratio;
   s->posterior_covariance = ref_->covariance;  // the laser scan's, as it places this one
   if (!has_map_) result.defined_map = true;
+  if (session_->laser_placed_at_guess) {
+    return FinishScan(s, UnregisteredReason::kNone,
+                      "placed by the planar laser (its scan extended the laser map at its guess) "
+                      "and the odometry since");
+  }
   return FinishScan(
       s, UnregisteredReason::kNone,
       absl::StrFormat("placed by the planar laser (its scan: inliers %.3f, rmse %.4f m) "
@@ -2175,7 +2184,10 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
         absl::StrCat(s.returns.size(), " laser returns in the scan plane, need ", min_points),
         guess);
   }
-  if (laser_map_.empty()) return PlaceAtLaserGuess(&s, guess);
+  if (laser_map_.empty()) {
+    return PlaceAtLaserGuess(&s, guess, Matrix6d::Zero(),
+                             "first laser scan: defines the laser map at its guess");
+  }
   return MatchLaserScan(&s, guess);
 }
 
@@ -2201,6 +2213,7 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
       session_->anchor_from_laser = true;
       session_->laser_fitness_rmse_m = result.fitness_rmse_m;
       session_->laser_inlier_ratio = result.inlier_ratio;
+      session_->laser_placed_at_guess = s->placed_at_guess;
     }
   } else if (!retry_) {
     session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
@@ -2209,11 +2222,14 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
   return result;
 }
 
-ScanResult ScanRegistrar::Impl::PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess) {
+ScanResult ScanRegistrar::Impl::PlaceAtLaserGuess(PendingLaserScan* s, const Pose2& guess,
+                                                  const Matrix6d& covariance, std::string detail) {
   s->result.converged = true;
-  s->covariance.setZero();  // the first scan defines the map
-  return FinishLaserScan(s, UnregisteredReason::kNone,
-                         "first laser scan: defines the laser map at its guess", guess);
+  s->result.correction_m = 0.0;
+  s->result.correction_rad = 0.0;
+  s->placed_at_guess = true;
+  s->covariance = covariance;
+  return FinishLaserScan(s, UnregisteredReason::kNone, std::move(detail), guess);
 }
 
 ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2& guess) {
@@ -2267,16 +2283,13 @@ ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, con
   const bool extend = options_->planar_laser.extend_where_unmapped && !session_->own_frame &&
                       (!session_->anchored || session_->anchor_from_laser);
   if (!extend) return FinishLaserScan(s, refusal, std::move(figures), guess);
-  s->result.converged = true;
-  s->covariance = Predicted(s->odometry);
-  const double sigma_m = std::sqrt(std::max(s->covariance(0, 0) + s->covariance(1, 1), 0.0));
-  return FinishLaserScan(
-      s, UnregisteredReason::kNone,
-      absl::StrFormat(
-          "extends the laser map at its guess (sigma %.3f m): it sees too little of the map "
-          "(%s)",
-          sigma_m, figures),
-      guess);
+  const Matrix6d covariance = Predicted(s->odometry);
+  const double sigma_m = std::sqrt(std::max(covariance(0, 0) + covariance(1, 1), 0.0));
+  return PlaceAtLaserGuess(
+      s, guess, covariance,
+      absl::StrFormat("extends the laser map at its guess (sigma %.3f m): it sees too little of "
+                      "the map (%s)",
+                      sigma_m, figures));
 }
 
 absl::StatusOr<std::unique_ptr<ScanRegistrar>> ScanRegistrar::Create(
