@@ -275,6 +275,7 @@ class MapWorker {
     job.session = s.session_name;
     job.robot = s.robot_name;
     job.seq = s.seq;
+    job.stamp_ns = s.stamp_ns;
     job.sensor_kind = s.sensor_kind;
     job.odom_pose = s.odom_pose;
     job.extrinsic = s.extrinsic;
@@ -526,7 +527,7 @@ class MapWorker {
         n_laser += laser ? 1 : 0;
         const std::string session = RegistrarSession(job.robot, job.session, job.own_odom_frame);
         const mapping::ScanContext context{session, job.retry, job.own_odom_frame,
-                                           ProfileOf(job.sensor_kind)};
+                                           ProfileOf(job.sensor_kind), job.stamp_ns};
         absl::StatusOr<mapping::ScanResult> r =
             laser ? registrar_->AddPlanarLaserScan(job.cloud, job.odom_pose, job.extrinsic, context)
                   : registrar_->AddScan(job.cloud, job.odom_pose, job.extrinsic, context);

@@ -44,6 +44,7 @@ struct RegistrationJob {
   // continues it): the registrar anchors each robot's guesses on that robot's own scans.
   std::string robot;
   uint64_t seq = 0;
+  int64_t stamp_ns = 0;         // when the scan was taken (ScanHeader.stamp_ns)
   int sensor_kind = 0;          // hybridmap.v1.SensorKind
   core::PointCloud cloud;       // sensor frame
   core::Pose odom_pose;         // map ← base (own_odom_frame: odom ← base)

@@ -71,6 +71,7 @@ engine::RegistrationJob RegistrationJobFor(int64_t scan_id, ValidatedScan* scan)
   job.session = scan->record.session_name;
   job.robot = scan->record.robot_name;
   job.seq = scan->record.seq;
+  job.stamp_ns = scan->record.stamp_ns;
   job.sensor_kind = scan->record.sensor_kind;
   job.cloud = std::move(scan->cloud);
   job.odom_pose = scan->record.odom_pose;

@@ -233,6 +233,16 @@ struct ScanRegistrarOptions {
   // as uploaded (a pose in the map frame), this uncertain (σ of x and y, and of yaw).
   double join_sigma_m = 0.25;
   double join_sigma_rad = 0.05;
+  // A fleet's robots see each other: a scan's points (3D or planar laser) within
+  // other_robot_radius_m, in the plane, of another session's registered pose at the time stamp
+  // nearest the scan's (ScanContext::stamp_ns; within other_robot_max_dt_s) lie on that robot.
+  // They are left out of the scan's registration and of what it inserts: a robot passing another
+  // in a corridor filled most of its laser scan with the other's body, which was matched (5.7 cm
+  // off) and inserted as a wall that later scans matched (10 cm off; bench/fleet_own_frame.sh).
+  // The radius covers the robot's half-diagonal (0.35 m for a 0.5 m square base) and the other's
+  // motion within the time offset. 0 disables; so does a scan without a stamp.
+  double other_robot_radius_m = 0.5;
+  double other_robot_max_dt_s = 0.25;
   // Sessions whose odometry frame is their own (ScanContext::own_frame): how they are localised
   // in the map before their scans are merged (session_localiser.h).
   SessionLocaliserOptions localiser;

@@ -4,9 +4,15 @@
 // at a wrong place. The registrar is driven as the map worker drives it: held scans are added
 // again, as retries and newest first, once a later scan localised the session. Skipped, with a
 // message, when the simulator binary or the scene is not available.
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -82,7 +88,8 @@ class SessionDriver {
     bool laser;
   };
 
-  ScanResult Add(ScanRegistrar& registrar, size_t i, bool laser, const ScanContext& c) {
+  ScanResult Add(ScanRegistrar& registrar, size_t i, bool laser, ScanContext c) {
+    c.stamp_ns = run_.stamps_ns[i];
     absl::StatusOr<ScanResult> r =
         laser ? registrar.AddPlanarLaserScan(run_.laser_scans[i], odometry_[i],
                                              run_.laser_extrinsic, c)
@@ -292,6 +299,87 @@ TEST(OwnFrameTest, FourCameraAndLaserRobotsMapAtOnce) {
   for (size_t lag : {0, 60, 120}) {
     SCOPED_TRACE(lag);
     ExpectPlacedAtOnce({0, 1, 2, 3}, lag);
+  }
+}
+
+// The robots of a fleet file (sim/fleets/, docs/simulator.md) simulated at once, each seeing the
+// others: runs[k] is robot k's. Cached per file text; nullptr with *skip set without the
+// simulator or the scene.
+const std::vector<SimRun>* FleetRunsOrSkip(const std::string& fleet_json, std::string* skip) {
+  static auto* cache = new std::map<std::string, std::vector<SimRun>>();
+  if (auto it = cache->find(fleet_json); it != cache->end()) return &it->second;
+  const std::string simulator = testing::FindSimulator(HYBRIDMAP_BINARY_DIR "/sim/hybridmap-sim");
+  if (simulator.empty()) {
+    *skip = "simulator not built: build target hybridmap-sim or set HYBRIDMAP_SIM_BINARY";
+    return nullptr;
+  }
+  const char* tmp = std::getenv("TMPDIR");
+  const std::string dir = absl::StrCat(tmp != nullptr && *tmp != '\0' ? tmp : "/tmp",
+                                       "/own_frame_fleet_", getpid(), "_", cache->size());
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/fleet.in.json") << fleet_json;
+  const std::string command =
+      absl::StrCat("'", simulator, "' simulate --scene '", kScene, "' --fleet '", dir,
+                   "/fleet.in.json' --out '", dir, "/f' > /dev/null 2>&1");
+  EXPECT_EQ(std::system(command.c_str()), 0) << command;
+  std::vector<SimRun> runs;
+  for (int k = 0;; ++k) {
+    const std::string robot = absl::StrCat(dir, "/f/robot_", k);
+    if (!std::filesystem::exists(robot)) break;
+    absl::StatusOr<SimRun> run = testing::LoadRun(robot);
+    EXPECT_TRUE(run.ok()) << run.status();
+    if (run.ok()) runs.push_back(*std::move(run));
+  }
+  std::filesystem::remove_all(dir);
+  std::vector<SimRun>& slot = (*cache)[fleet_json];
+  slot = std::move(runs);
+  return &slot;
+}
+
+// The lab's four camera + laser robots of one fleet (sim/fleets/lab_four_own.json at their map
+// poses), of which routes 0 and 3 upload: they pass each other in the corridor near (4.8, 5.2)
+// 15 s in, where each sees the other's 0.5 m box (and the two robots that do not upload, as a
+// person or a forklift would be) fill much of its laser scan. Their scans' points on the other
+// uploading robot are left out (other_robot_radius_m), so neither is matched against nor inserts
+// the other's body. Before, robot 3's laser matched the other robot's side where it had inserted
+// it (a "wall" confirmed by three scans) and its frames came out 10 cm off, robot 0's 5.7 cm;
+// the same drive with the mask off shows the case is still that hard.
+TEST(OwnFrameTest, RobotsPassingEachOtherLeaveEachOtherOut) {
+  std::string skip;
+  std::string robots;
+  for (int route = 0; route < 4; ++route) {
+    absl::StrAppend(&robots, route == 0 ? "" : ",", R"({"id": "r)", route, R"(", "route": )", route,
+                    R"(, "sensor": "sr4000", "frames": 300, "planar_laser": true})");
+  }
+  const std::vector<SimRun>* all = FleetRunsOrSkip(
+      absl::StrCat(R"({"format": "hybridmap.fleet", "version": 1, "robots": [)", robots, "]}"),
+      &skip);
+  if (all == nullptr) GTEST_SKIP() << skip;
+  ASSERT_EQ(all->size(), 4u);
+  const std::vector<const SimRun*> runs = {&(*all)[0], &(*all)[3]};
+  for (const bool mask : {true, false}) {
+    ScanRegistrarOptions options = Sr4000Options();
+    if (!mask) options.other_robot_radius_m = 0.0;
+    auto registrar = ScanRegistrar::Create(options);
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
+    std::vector<SessionDriver> drivers;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      drivers.emplace_back(*runs[k], runs[k]->odometry, "r" + std::to_string(k), false);
+    }
+    const std::vector<Drive> drives = DriveAtOnce(**registrar, drivers, 0);
+    double worst_m = 0.0;
+    for (size_t k = 0; k < runs.size(); ++k) {
+      const std::string label =
+          absl::StrCat("fleet route ", k == 0 ? 0 : 3, mask ? "" : ", no mask");
+      const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
+      worst_m = std::max(worst_m, e.max_m);
+      if (!mask) continue;
+      EXPECT_GE(e.registered, 295) << label;
+      EXPECT_LE(e.max_m, 0.03) << label << ": a frame merged at a wrong place";
+    }
+    if (!mask) {
+      EXPECT_GT(worst_m, 0.05) << "the robots no longer disturb each other's scans";
+    }
   }
 }
 

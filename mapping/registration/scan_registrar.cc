@@ -611,10 +611,76 @@ class ScanRegistrar::Impl {
     }
     session_->last_scan = scans_added_;
     retry_ = context.retry;
+    stamp_ns_ = context.stamp_ns;
     ref_ = !session_->anchored ? nullptr : retry_ ? session_->Nearest(odometry) : &session_->anchor;
   }
   int64_t scans_added() const { return scans_added_; }
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
+
+  // The fleet mask (other_robot_radius_m): the session's registered pose at the scan's stamp
+  // into its track.
+  void Track(const core::Pose& pose) {
+    if (stamp_ns_ == 0) return;
+    session_->track.emplace_back(stamp_ns_, pose.translation.head<2>());
+    if (session_->track.size() > kMaxTrack) session_->track.pop_front();
+  }
+  // Where the other sessions' robots were (map frame, in the plane) at the scan's stamp: each
+  // one's tracked pose nearest in time, within other_robot_max_dt_s.
+  std::vector<Eigen::Vector2d> OtherRobots() const {
+    std::vector<Eigen::Vector2d> out;
+    if (stamp_ns_ == 0 || !(options_->other_robot_radius_m > 0.0)) return out;
+    const auto max_dt = static_cast<int64_t>(options_->other_robot_max_dt_s * 1e9);
+    for (const auto& [name, session] : sessions_) {
+      if (&session == session_) continue;
+      const Eigen::Vector2d* nearest = nullptr;
+      int64_t nearest_dt = max_dt;
+      for (const auto& [stamp, xy] : session.track) {
+        const int64_t dt = stamp > stamp_ns_ ? stamp - stamp_ns_ : stamp_ns_ - stamp;
+        if (dt <= nearest_dt) {
+          nearest_dt = dt;
+          nearest = &xy;
+        }
+      }
+      if (nearest != nullptr) out.push_back(*nearest);
+    }
+    return out;
+  }
+  // True when map point p (in the plane) lies on one of `others`.
+  bool OnOtherRobot(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& others) const {
+    const double r_sq = options_->other_robot_radius_m * options_->other_robot_radius_m;
+    return std::any_of(others.begin(), others.end(),
+                       [&](const Eigen::Vector2d& o) { return (o - p).squaredNorm() < r_sq; });
+  }
+  // Leaves out the returns (base frame, the scan at planar `pose`) on other robots; how many.
+  size_t LeaveOutOtherRobots(const Pose2& pose, std::vector<Eigen::Vector2d>* returns) const {
+    const std::vector<Eigen::Vector2d> others = OtherRobots();
+    if (others.empty()) return 0;
+    const Eigen::Rotation2Dd r(pose.z());
+    const size_t before = returns->size();
+    returns->erase(std::remove_if(returns->begin(), returns->end(),
+                                  [&](const Eigen::Vector2d& q) {
+                                    return OnOtherRobot(r * q + pose.head<2>(), others);
+                                  }),
+                   returns->end());
+    return before - returns->size();
+  }
+  // Leaves out the points (sensor frame, the sensor at `sensor`) on other robots; how many.
+  size_t LeaveOutOtherRobots(const core::Pose& sensor, core::PointCloud* cloud) const {
+    const std::vector<Eigen::Vector2d> others = OtherRobots();
+    if (others.empty()) return 0;
+    size_t kept = 0;
+    for (size_t i = 0; i < cloud->points.size(); ++i) {
+      const Eigen::Vector3d p = sensor * cloud->points[i].cast<double>();
+      if (OnOtherRobot(p.head<2>(), others)) continue;
+      cloud->points[kept] = cloud->points[i];
+      if (cloud->has_intensity()) cloud->intensity[kept] = cloud->intensity[i];
+      ++kept;
+    }
+    const size_t left_out = cloud->points.size() - kept;
+    cloud->points.resize(kept);
+    if (cloud->has_intensity()) cloud->intensity.resize(kept);
+    return left_out;
+  }
 
  private:
   // A scan's refusal: why, and the detail to report.
@@ -847,9 +913,12 @@ class ScanRegistrar::Impl {
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
     bool laser_placed_at_guess = false;  // the anchor's laser scan was placed, not matched
-    int64_t last_scan = 0;               // scans_added_ when the session last added a scan
-    bool started = false;                // it added a scan
-    core::Pose first_odometry;           // the odometry of its first scan
+    // Where its scans were registered, in the plane, by time stamp (at most kMaxTrack, newest
+    // last): where the others' scans see this robot (other_robot_radius_m).
+    std::deque<std::pair<int64_t, Eigen::Vector2d>> track;
+    int64_t last_scan = 0;      // scans_added_ when the session last added a scan
+    bool started = false;       // it added a scan
+    core::Pose first_odometry;  // the odometry of its first scan
     // ScanContext::own_frame: until `localised`, its scans are held and their structure is the
     // evidence of a global search; then map ← odom is `map_from_odom`, found at the odometry
     // `localised_odometry`.
@@ -882,6 +951,7 @@ class ScanRegistrar::Impl {
     }
   };
   static constexpr size_t kMaxSessionHistory = 8192;
+  static constexpr size_t kMaxTrack = 256;  // Session::track: 13 s of a 10 Hz camera + laser
   // A session that added no scan in this many scans of the map no longer keeps its part of the
   // local map from eviction.
   static constexpr int64_t kActiveSessionScans = 2000;
@@ -921,6 +991,7 @@ class ScanRegistrar::Impl {
   Session* session_ = nullptr;   // of the scan being added
   const Anchor* ref_ = nullptr;  // its reference; null: the session has none yet
   bool retry_ = false;
+  int64_t stamp_ns_ = 0;  // ScanContext::stamp_ns of the scan being added
   float floor_z_ = 0.0f;  // map-frame height of the scan's base (the correlative band's floor)
   CorrelativeSearchOptions search_;      // of the scan being added: the window follows its gate
   internal::PclCloud::Ptr last_source_;  // the registration points of the last Register
@@ -1575,6 +1646,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
     }
   }
   StartAtGuess(&s);
+  s.result.other_robot_points = LeaveOutOtherRobots(s.guess_sensor, &s.cloud);
 
   if (s.cloud.size() < static_cast<size_t>(options_->min_scan_points)) {
     return FinishScan(&s, UnregisteredReason::kTooFewPoints,
@@ -1658,6 +1730,7 @@ ScanResult ScanRegistrar::Impl::FinishScan(PendingScan* s, UnregisteredReason re
     // nothing, and the laser stays the anchor.
     if (options_->planar_odometry) ClearTilt(&s->posterior_covariance);
     session_->Record(Anchor{result.pose, s->odometry, s->posterior_covariance}, /*live=*/!retry_);
+    Track(result.pose);
     if (!options_->follow_planar_laser && !retry_) session_->anchor_from_laser = false;
   }
   result.times_ms.total = MsSince(s->start);
@@ -2177,6 +2250,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
   result.pose = result.guess;
   const Pose2 guess(result.guess.translation.x(), result.guess.translation.y(),
                     YawOf(result.guess.rotation));
+  result.other_robot_points = LeaveOutOtherRobots(guess, &s.returns);
   const int min_points = options_->planar_laser.min_points;
   if (s.returns.size() < static_cast<size_t>(min_points)) {
     return FinishLaserScan(
@@ -2209,6 +2283,7 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
     result.times_ms.insert = MsSince(insert_start);
     session_->Record(Anchor{result.pose, s->odometry, s->covariance, /*from_laser=*/true},
                      /*live=*/!retry_);
+    Track(result.pose);
     if (!retry_) {
       session_->anchor_from_laser = true;
       session_->laser_fitness_rmse_m = result.fitness_rmse_m;
@@ -2326,7 +2401,7 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddScan(const core::PointCloud& scan,
                                                   const core::Pose& extrinsic,
                                                   const ScanContext& context) {
   if (absl::Status status = CheckProfile(context); !status.ok()) return status;
-  return WithLocalisedDetail(impl_->AddScan(scan, odometry, extrinsic, context));
+  return WithDetail(impl_->AddScan(scan, odometry, extrinsic, context));
 }
 
 absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCloud& scan,
@@ -2334,13 +2409,17 @@ absl::StatusOr<ScanResult> ScanRegistrar::AddPlanarLaserScan(const core::PointCl
                                                              const core::Pose& extrinsic,
                                                              const ScanContext& context) {
   if (absl::Status status = CheckProfile(context); !status.ok()) return status;
-  return WithLocalisedDetail(impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context));
+  return WithDetail(impl_->AddPlanarLaserScan(scan, odometry, extrinsic, context));
 }
 
-absl::StatusOr<ScanResult> ScanRegistrar::WithLocalisedDetail(absl::StatusOr<ScanResult> result) {
+absl::StatusOr<ScanResult> ScanRegistrar::WithDetail(absl::StatusOr<ScanResult> result) {
   std::string localised = impl_->TakeLocalisedDetail();
   if (result.ok() && result->localised) {
     result->detail = absl::StrCat("localised the session (", localised, "); ", result->detail);
+  }
+  if (result.ok() && result->other_robot_points > 0) {
+    absl::StrAppend(&result->detail, "; ", result->other_robot_points,
+                    " points on other robots left out");
   }
   return result;
 }

@@ -81,6 +81,9 @@ struct ScanResult {
   Eigen::Vector3d search_correction = Eigen::Vector3d::Zero();  // its (dx m, dy m, dyaw rad)
   double correction_m = 0.0;                                    // |pose.t − guess.t|
   double correction_rad = 0.0;                                  // angle of guess.R⁻¹ pose.R
+  // Points (or laser returns) of the scan left out as lying on other robots of the fleet
+  // (ScanRegistrarOptions::other_robot_radius_m).
+  size_t other_robot_points = 0;
   // What the odometry allowed: correction_gate_sigmas × the predicted σ of the guess (x, y and
   // yaw), floored; a correction beyond it is accepted only when confirmed from several starts.
   double gate_m = 0.0;
@@ -124,6 +127,9 @@ struct ScanContext {
   // The sensor profile the scan is registered with: 0 the options given to Create, k its
   // others[k − 1] (a map shared by robots with different sensors).
   int profile = 0;
+  // When the scan was taken (the robots' clocks are one clock), for
+  // ScanRegistrarOptions::other_robot_radius_m; 0: unknown.
+  int64_t stamp_ns = 0;
 };
 
 class ScanRegistrar {
@@ -205,7 +211,8 @@ class ScanRegistrar {
   class Impl;
   explicit ScanRegistrar(std::unique_ptr<Impl> impl);
   // Prefixes the detail of a scan that localised its session with what the localisation found.
-  absl::StatusOr<ScanResult> WithLocalisedDetail(absl::StatusOr<ScanResult> result);
+  // The detail of what the session's localisation and the fleet mask did, added to the result's.
+  absl::StatusOr<ScanResult> WithDetail(absl::StatusOr<ScanResult> result);
   // INVALID_ARGUMENT unless context.profile names one of the registrar's sensor profiles.
   absl::Status CheckProfile(const ScanContext& context) const;
   std::unique_ptr<Impl> impl_;

@@ -33,6 +33,7 @@ absl::StatusOr<SimRun> LoadRun(const std::string& directory) {
   absl::StatusOr<std::vector<io::StampedPose>> odometry = io::ReadTumFile(directory + "/poses.txt");
   if (!odometry.ok()) return odometry.status();
   run.odometry = io::PosesOf(*odometry);
+  for (const io::StampedPose& p : *odometry) run.stamps_ns.push_back(p.stamp_ns);
   if (access((directory + "/groundtruth.txt").c_str(), R_OK) == 0) {
     absl::StatusOr<std::vector<io::StampedPose>> truth =
         io::ReadTumFile(directory + "/groundtruth.txt");

@@ -17,6 +17,7 @@ namespace hybridmap::mapping::testing {
 struct SimRun {
   std::vector<core::PointCloud> scans;  // sensor frame
   std::vector<core::Pose> odometry;     // map ← base (poses.txt)
+  std::vector<int64_t> stamps_ns;       // of the scans (poses.txt)
   std::vector<core::Pose> truth;        // map ← base (groundtruth.txt); empty when absent
   core::Pose extrinsic;                 // base ← sensor
   // The planar laser's scans (the run's laser/ directory), one per scan at the same odometry;
