@@ -11,7 +11,8 @@ add_library(hybridmap_core STATIC
   data_dirs.cc
   file_io.cc
   ply_mesh.cc
-  stats.cc)
+  stats.cc
+  scan_outliers.cc)
 # Where the shared data is found (core/data_dirs.h): the source and build trees, the install's
 # data dir and its place relative to the programs (GNUInstallDirs, included at the top level).
 file(RELATIVE_PATH HYBRIDMAP_BIN_TO_DATA "${CMAKE_INSTALL_FULL_BINDIR}"
@@ -28,6 +29,6 @@ if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME core_test
     SOURCES pose_test.cc draco_codec_test.cc hybrid_codec_test.cc hybrid_size_test.cc
       parallel_for_test.cc data_dirs_test.cc isolated_call_test.cc stats_test.cc
-      file_io_test.cc ply_mesh_test.cc
+      file_io_test.cc ply_mesh_test.cc scan_outliers_test.cc
     LIBS hybridmap_core Threads::Threads)
 endif()
