@@ -1,5 +1,5 @@
-// `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, `admin delete-map`,
-// `admin sessions`, and the connection
+// `hybridmap admin token create|list|revoke`, `admin audit`, `admin backup`, `admin check`,
+// `admin delete-map`, `admin sessions`, and the connection
 // options every command shares (--token, --tls-ca, --tls-cert, --tls-key): docs/security.md.
 #include <chrono>
 #include <cstdlib>
@@ -133,6 +133,23 @@ void Backup(const AdminArgs& args) {
             << backup->duration_ms << " ms\n";
 }
 
+// Exit 1 when the check finds a problem (each printed), as when it cannot run.
+void CheckIntegrity(const AdminArgs& args) {
+  client::AccessClient access(client::CreateChannel(args.server));
+  absl::StatusOr<client::IntegrityReport> report = access.CheckIntegrity();
+  if (!report.ok()) Fail(report.status(), kExitFailure);
+  if (report->ok) {
+    std::cout << "integrity: ok (" << report->duration_ms << " ms)\n";
+    return;
+  }
+  std::cout << "integrity: " << report->problems.size() << " problems (" << report->duration_ms
+            << " ms)\n";
+  for (const std::string& problem : report->problems) std::cout << "  " << problem << "\n";
+  Fail(absl::DataLossError("the database is damaged: restore it from a backup (hybridmap admin "
+                           "backup), or salvage it with `sqlite3 FILE .recover` (docs/storage.md)"),
+       kExitFailure);
+}
+
 void DeleteMap(const AdminArgs& args) {
   if (absl::Status s = CheckId("map id", args.map, false); !s.ok()) Fail(s, kExitBadArguments);
   client::AccessClient access(client::CreateChannel(args.server));
@@ -225,6 +242,10 @@ void AddAdminCommands(CLI::App& app) {
       ->required();
   AddServerOption(*backup, &args->server);
   backup->callback([args] { Backup(*args); });
+  CLI::App* check = admin->add_subcommand(
+      "check", "the database's full integrity check (PRAGMA integrity_check), while it serves");
+  AddServerOption(*check, &args->server);
+  check->callback([args] { CheckIntegrity(*args); });
   AddMapCommands(*admin, args);
 }
 

@@ -129,6 +129,21 @@ absl::StatusOr<BackupInfo> AccessClient::Backup(const std::string& name) {
   return BackupInfo{response.path(), response.bytes(), response.duration_ms()};
 }
 
+absl::StatusOr<IntegrityReport> AccessClient::CheckIntegrity() {
+  grpc::ClientContext context;
+  // It reads the whole database: as long as a backup may take.
+  SetDeadline(context, std::max(options_.deadline, kBackupDeadline));
+  v1::CheckIntegrityResponse response;
+  if (grpc::Status s =
+          stub_->admin->CheckIntegrity(&context, v1::CheckIntegrityRequest(), &response);
+      !s.ok()) {
+    return FromGrpcStatus(s);
+  }
+  return IntegrityReport{response.ok(),
+                         {response.problems().begin(), response.problems().end()},
+                         response.duration_ms()};
+}
+
 absl::StatusOr<MapDeletion> AccessClient::DeleteMap(const std::string& map_id, bool force) {
   grpc::ClientContext context;
   // A large map's rows take longer to delete than an ordinary call.

@@ -55,6 +55,13 @@ struct BackupInfo {
   int64_t duration_ms = 0;
 };
 
+// What Admin.CheckIntegrity found.
+struct IntegrityReport {
+  bool ok = false;
+  std::vector<std::string> problems;  // one line per problem; empty when ok
+  int64_t duration_ms = 0;
+};
+
 // What Admin.DeleteMap removed.
 struct MapDeletion {
   uint64_t sessions = 0;
@@ -97,6 +104,8 @@ class AccessClient {
   // Admin.Backup: a consistent copy of the whole database named `name` in the server's backup
   // directory. ALREADY_EXISTS when taken.
   absl::StatusOr<BackupInfo> Backup(const std::string& name);
+  // Admin.CheckIntegrity: the database's full consistency check (reads the whole file).
+  absl::StatusOr<IntegrityReport> CheckIntegrity();
   // Admin.DeleteMap (admin.proto for the codes): the map and everything of it.
   absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_id, bool force);
   // Admin.ListSessions of one map (or every map the token may read: `map_id` empty), every page.

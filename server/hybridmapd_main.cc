@@ -16,6 +16,8 @@
 #include <thread>
 #include <vector>
 
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "absl/synchronization/mutex.h"
 #include "core/data_dirs.h"
 #include "engine/commit_listener.h"
@@ -107,6 +109,45 @@ bool OpenStores(const storage::MapStoreBackend& backend, std::unique_ptr<storage
   }
   *writer = std::move(*opened_writer);
   *reader = std::move(*opened_reader);
+  return true;
+}
+
+// Start-up's check of the database (MapStore::QuickCheck, SQLite's PRAGMA quick_check) may take
+// this long; a larger file is served unchecked, said so (`hybridmap admin check` checks it all).
+constexpr std::chrono::milliseconds kStartupCheckBudget{10'000};
+// Lines of a failed check that are logged.
+constexpr size_t kStartupCheckLines = 10;
+
+// False (logged) when the start-up check finds the database damaged or cannot run.
+bool CheckDatabase(storage::MapStore& writer, const storage::MapStoreBackend& backend) {
+  const auto start = std::chrono::steady_clock::now();
+  absl::StatusOr<std::string> result = writer.QuickCheck(kStartupCheckBudget);
+  const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(
+      std::chrono::steady_clock::now() - start);
+  if (absl::IsDeadlineExceeded(result.status())) {
+    spdlog::warn("database {} not checked at start-up: {}; `hybridmap admin check` checks it",
+                 backend.Describe(), std::string(result.status().message()));
+    return true;
+  }
+  if (!result.ok()) {
+    spdlog::error("cannot check database {}: {}", backend.Describe(),
+                  std::string(result.status().message()));
+    return false;
+  }
+  if (*result != "ok") {
+    std::vector<std::string> lines = absl::StrSplit(*result, '\n');
+    const size_t total = lines.size();
+    if (lines.size() > kStartupCheckLines) lines.resize(kStartupCheckLines);
+    spdlog::error(
+        "database {} is damaged, not serving it; its quick check found {} problems:\n  {}{}\n"
+        "Restore it from a backup (`hybridmap admin backup` makes them) or salvage what is left "
+        "with `sqlite3 FILE .recover` (docs/storage.md)",
+        backend.Describe(), total, absl::StrJoin(lines, "\n  "),
+        total > lines.size() ? "\n  ..." : "");
+    return false;
+  }
+  spdlog::info("database {} checked at start-up (quick check ok, {} ms)", backend.Describe(),
+               took.count());
   return true;
 }
 
@@ -293,7 +334,9 @@ int Run(const service::DaemonOptions& options) {
   }
   std::unique_ptr<storage::MapStore> writer, reader;
   const std::shared_ptr<const storage::MapStoreBackend> backend = OpenBackend(options);
-  if (!OpenStores(*backend, &writer, &reader)) return kExitStartup;
+  if (!OpenStores(*backend, &writer, &reader) || !CheckDatabase(*writer, *backend)) {
+    return kExitStartup;
+  }
 
   Security security;
   if (!OpenSecurity(options, *backend, &security)) return kExitStartup;

@@ -24,6 +24,7 @@ constexpr MethodRule kRules[] = {
     {"/hybridmap.v1.Admin/ListModels", kReaders, Scope::kMap, false},
     {"/hybridmap.v1.Admin/RebuildHybrid", kAdmin, Scope::kMap, true},
     {"/hybridmap.v1.Admin/Backup", kAdmin, Scope::kNone, true},
+    {"/hybridmap.v1.Admin/CheckIntegrity", kAdmin, Scope::kNone, true},
     {"/hybridmap.v1.Admin/DeleteMap", kAdmin, Scope::kMap, true},
     // An empty map_id lists every map of the token's scope (the handler filters).
     {"/hybridmap.v1.Admin/ListSessions", kOperator | kAdmin, Scope::kMap, false},

@@ -13,6 +13,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
 #include "engine/hybrid_models.h"
 #include "service/answer_pages.h"
@@ -272,6 +273,23 @@ grpc::Status AdminService::DoBackup(const v1::BackupRequest* request,
   return grpc::Status::OK;
 }
 
+grpc::Status AdminService::DoCheckIntegrity(v1::CheckIntegrityResponse* response) {
+  const auto start = std::chrono::steady_clock::now();
+  absl::StatusOr<std::string> result = context_.reader->IntegrityCheck();
+  if (!result.ok()) return ToGrpcStatus(result.status());
+  const auto took = std::chrono::duration_cast<std::chrono::milliseconds>(
+      std::chrono::steady_clock::now() - start);
+  response->set_ok(*result == "ok");
+  if (!response->ok()) {
+    for (absl::string_view line : absl::StrSplit(*result, '\n')) {
+      response->add_problems(std::string(line));
+    }
+  }
+  response->set_duration_ms(took.count());
+  spdlog::info("integrity check: {} in {} ms", response->ok() ? "ok" : "PROBLEMS", took.count());
+  return grpc::Status::OK;
+}
+
 grpc::Status AdminService::DoDeleteMap(const v1::DeleteMapRequest* request,
                                        v1::DeleteMapResponse* response) {
   const std::string& map = request->map_id();
@@ -428,6 +446,13 @@ grpc::Status AdminService::Backup(grpc::ServerContext* context, const v1::Backup
                                   v1::BackupResponse* response) {
   return access_.Gate(*context, "/hybridmap.v1.Admin/Backup", request->name(),
                       [&] { return DoBackup(request, response); });
+}
+
+grpc::Status AdminService::CheckIntegrity(grpc::ServerContext* context,
+                                          const v1::CheckIntegrityRequest* /*request*/,
+                                          v1::CheckIntegrityResponse* response) {
+  return access_.Gate(*context, "/hybridmap.v1.Admin/CheckIntegrity", "",
+                      [&] { return DoCheckIntegrity(response); });
 }
 
 grpc::Status AdminService::DeleteMap(grpc::ServerContext* context,

@@ -41,6 +41,9 @@ class AdminService final : public v1::Admin::Service {
                          v1::DeleteMapResponse* response) override;
   grpc::Status ListSessions(grpc::ServerContext* context, const v1::ListSessionsRequest* request,
                             v1::ListSessionsResponse* response) override;
+  grpc::Status CheckIntegrity(grpc::ServerContext* context,
+                              const v1::CheckIntegrityRequest* request,
+                              v1::CheckIntegrityResponse* response) override;
 
  private:
   // The handlers' bodies, once the call is allowed.
@@ -54,6 +57,7 @@ class AdminService final : public v1::Admin::Service {
                                v1::RebuildHybridResponse* response);
 
   grpc::Status DoBackup(const v1::BackupRequest* request, v1::BackupResponse* response);
+  grpc::Status DoCheckIntegrity(v1::CheckIntegrityResponse* response);
   grpc::Status DoDeleteMap(const v1::DeleteMapRequest* request, v1::DeleteMapResponse* response);
   // Every part of a deletion once MapLifecycle::BeginDelete let it start.
   absl::Status DeleteStarted(const std::string& map, bool force, v1::DeleteMapResponse* response);

@@ -10,6 +10,7 @@
 #ifndef HYBRIDMAP_STORAGE_MAP_STORE_H_
 #define HYBRIDMAP_STORAGE_MAP_STORE_H_
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <functional>
@@ -366,6 +367,13 @@ class MapStore {
       const std::string& map_name, const std::vector<int64_t>& ids) = 0;
   // `PRAGMA integrity_check`: "ok" when the file is sound.
   virtual absl::StatusOr<std::string> IntegrityCheck() = 0;
+  // A cheaper check for start-up (SQLite: `PRAGMA quick_check`, which skips index contents):
+  // "ok" when sound, else what is wrong. DEADLINE_EXCEEDED when it did not finish within
+  // `budget` (then nothing is known). The default runs IntegrityCheck.
+  virtual absl::StatusOr<std::string> QuickCheck(std::chrono::milliseconds budget) {
+    (void)budget;
+    return IntegrityCheck();
+  }
   // Schema version stored in the file.
   virtual absl::StatusOr<int> SchemaVersion() = 0;
 

@@ -91,10 +91,11 @@ add_dependencies(fleet_e2e_test hybridmapd hybridmap)
 # Start-up refusals: a second server on one database, a busy port, a port out of range.
 hybridmap_add_test(NAME startup_e2e_test
   SOURCES e2e/startup_e2e_test.cc
-  LIBS hybridmap_testing
-  LABELS e2e TIMEOUT 120)
-target_compile_definitions(startup_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
-add_dependencies(startup_e2e_test hybridmapd)
+  LIBS hybridmap_testing PkgConfig::SQLITE3
+  LABELS e2e TIMEOUT 180)
+target_compile_definitions(startup_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
+add_dependencies(startup_e2e_test hybridmapd hybridmap)
 
 hybridmap_add_test(NAME recovery_e2e_test
   SOURCES e2e/recovery_e2e_test.cc

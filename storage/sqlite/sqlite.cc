@@ -246,6 +246,8 @@ int64_t Database::LastInsertRowId() const { return sqlite3_last_insert_rowid(db_
 
 int64_t Database::Changes() const { return sqlite3_changes64(db_); }
 
+bool Database::ReadOnly() const { return sqlite3_db_readonly(db_, "main") == 1; }
+
 // ---------------------------------------------------------------------------------------------
 // Transaction
 

@@ -142,6 +142,9 @@ class Database {
   int64_t LastInsertRowId() const;
   // Rows changed by the last INSERT, UPDATE or DELETE on this connection (sqlite3_changes64).
   int64_t Changes() const;
+  // The file could only be opened for reading (sqlite3_db_readonly: its permissions, an
+  // immutable attribute or a read-only mount), although it was asked for writing.
+  bool ReadOnly() const;
   const std::string& path() const { return path_; }
   sqlite3* handle() const { return db_; }
 

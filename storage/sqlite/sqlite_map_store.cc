@@ -1,5 +1,7 @@
 #include "storage/sqlite/sqlite_map_store.h"
 
+#include <sqlite3.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -535,6 +537,21 @@ absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::Impl::ListScansById(
   return scans;
 }
 
+namespace {
+
+// The first column of every row `sql` answers.
+absl::StatusOr<std::vector<std::string>> ReadTextRows(Database* db, absl::string_view sql) {
+  STORAGE_ASSIGN_OR_RETURN(Statement statement, db->Prepare(sql));
+  std::vector<std::string> rows;
+  while (true) {
+    STORAGE_ASSIGN_OR_RETURN(const bool row, statement.Step());
+    if (!row) return rows;
+    rows.push_back(statement.ColumnText(0));
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<std::string> SqliteMapStore::Impl::IntegrityCheck() {
   absl::MutexLock lock(&mu_);
   STORAGE_ASSIGN_OR_RETURN(Statement check, db_->Prepare("PRAGMA integrity_check"));
@@ -552,6 +569,28 @@ absl::StatusOr<std::string> SqliteMapStore::Impl::IntegrityCheck() {
                                  " rowid ", fk_check.ColumnInt64(1)));
   }
   return absl::StrJoin(lines, "\n");
+}
+
+absl::StatusOr<std::string> SqliteMapStore::Impl::QuickCheck(std::chrono::milliseconds budget) {
+  using Clock = std::chrono::steady_clock;
+  absl::MutexLock lock(&mu_);
+  Clock::time_point deadline = Clock::now() + budget;
+  // Asked every kProgressSteps virtual machine steps: a non-zero answer interrupts the statement.
+  constexpr int kProgressSteps = 10'000;
+  sqlite3_progress_handler(
+      db_->handle(), kProgressSteps,
+      [](void* at) { return Clock::now() >= *static_cast<Clock::time_point*>(at) ? 1 : 0; },
+      &deadline);
+  absl::StatusOr<std::vector<std::string>> lines = ReadTextRows(db_.get(), "PRAGMA quick_check");
+  sqlite3_progress_handler(db_->handle(), 0, nullptr, nullptr);
+  if (!lines.ok() && Clock::now() >= deadline) {
+    return absl::DeadlineExceededError(
+        absl::StrCat("PRAGMA quick_check did not finish within ", budget.count(), " ms"));
+  }
+  // A page so damaged that the check itself stops (SQLITE_CORRUPT) is its one finding.
+  if (absl::IsDataLoss(lines.status())) return std::string(lines.status().message());
+  if (!lines.ok()) return lines.status();
+  return absl::StrJoin(*lines, "\n");
 }
 
 absl::StatusOr<int> SqliteMapStore::Impl::SchemaVersion() {
@@ -587,6 +626,12 @@ absl::StatusOr<std::unique_ptr<SqliteMapStore>> SqliteMapStore::Open(const Sqlit
     }
     STORAGE_RETURN_IF_ERROR(db->Exec("PRAGMA query_only = ON"));
   } else {
+    if (db->ReadOnly()) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "database '", options.path,
+          "' can only be read (its file permissions, an immutable attribute (lsattr) or a "
+          "read-only mount): the writer needs to write it; make it writable, or serve a copy"));
+    }
     STORAGE_RETURN_IF_ERROR(Annotate(ConfigureWriter(db.get(), options), context));
     STORAGE_RETURN_IF_ERROR(Annotate(Migrate(db.get(), *version), context));
   }
@@ -633,6 +678,9 @@ absl::StatusOr<std::vector<ScanRecord>> SqliteMapStore::ListScansById(
   return impl_->ListScansById(map_name, ids);
 }
 absl::StatusOr<std::string> SqliteMapStore::IntegrityCheck() { return impl_->IntegrityCheck(); }
+absl::StatusOr<std::string> SqliteMapStore::QuickCheck(std::chrono::milliseconds budget) {
+  return impl_->QuickCheck(budget);
+}
 absl::StatusOr<int> SqliteMapStore::SchemaVersion() { return impl_->SchemaVersion(); }
 
 absl::StatusOr<std::unique_ptr<MapStore>> SqliteBackend::Open(bool read_only) const {

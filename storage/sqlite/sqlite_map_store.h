@@ -56,6 +56,8 @@ class SqliteMapStore final : public MapStore {
   absl::StatusOr<std::vector<ScanRecord>> ListScansById(const std::string& map_name,
                                                         const std::vector<int64_t>& ids) override;
   absl::StatusOr<std::string> IntegrityCheck() override;
+  // PRAGMA quick_check, interrupted (sqlite3_progress_handler) once `budget` has passed.
+  absl::StatusOr<std::string> QuickCheck(std::chrono::milliseconds budget) override;
   absl::StatusOr<int> SchemaVersion() override;
   absl::StatusOr<core::Version> CommitVersion(const VersionCommit& commit) override;
   absl::StatusOr<core::Version> LatestVersion(const std::string& map_name) override;

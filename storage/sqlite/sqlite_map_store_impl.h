@@ -61,6 +61,7 @@ class SqliteMapStore::Impl {
                                                     const std::string& session_name,
                                                     bool with_payload);
   absl::StatusOr<std::string> IntegrityCheck();
+  absl::StatusOr<std::string> QuickCheck(std::chrono::milliseconds budget);
   absl::StatusOr<int> SchemaVersion();
 
   // versioned_tiles.cc

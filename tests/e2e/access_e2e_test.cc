@@ -41,7 +41,7 @@ constexpr char kAdminToken[] = "e2e-admin-token-0123456789abcdef";
 constexpr char kOwnMap[] = "lab";
 constexpr char kOtherMap[] = "depot";
 constexpr char kRobot[] = "r1";
-constexpr int kRpcs = 32;  // every RPC of Admin, Ingest, Query and Access
+constexpr int kRpcs = 33;  // every RPC of Admin, Ingest, Query and Access
 
 // The columns of the matrix.
 enum Who {
@@ -381,6 +381,11 @@ std::vector<Row> AccessE2ETest::Rows() {
          r.set_name("backup" + std::to_string(++created_maps_));
          v1::BackupResponse out;
          return admin->Backup(c, r, &out);
+       }},
+      {"Admin/CheckIntegrity", false, false, true, false, S::OK,
+       [admin](grpc::ClientContext* c, const std::string&, const std::string&) {
+         v1::CheckIntegrityResponse out;
+         return admin->CheckIntegrity(c, v1::CheckIntegrityRequest(), &out);
        }},
       {"Admin/DeleteMap", false, false, true, true, S::NOT_FOUND,
        [admin](grpc::ClientContext* c, const std::string&, const std::string&) {
