@@ -17,7 +17,7 @@ target_link_libraries(hybridmap_cli
   PUBLIC hybridmap_client CLI11::CLI11
   PRIVATE hybridmap_io hybridmap_export hybridmap_mapping_geometry spdlog::spdlog nlohmann_json::nlohmann_json absl::strings
           PNG::PNG yaml-cpp
-          absl::str_format)
+          absl::str_format OpenSSL::Crypto)
 hybridmap_set_warnings(hybridmap_cli)
 
 add_executable(hybridmap hybridmap_main.cc)

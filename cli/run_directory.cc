@@ -1,11 +1,15 @@
 #include "cli/run_directory.h"
 
+#include <openssl/sha.h>
 #include <unistd.h>
 
 #include <filesystem>
 #include <utility>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/file_io.h"
 
 namespace hybridmap::cli {
 namespace {
@@ -97,6 +101,23 @@ absl::StatusOr<RunDirectory> ReadRunDirectory(const std::string& directory, bool
     }
   }
   return run;
+}
+
+absl::StatusOr<std::string> RunFingerprint(const RunDirectory& run) {
+  if (run.entries.empty()) return absl::InvalidArgumentError("a run without scans");
+  const RunEntry& first = run.entries.front();
+  absl::StatusOr<std::string> read = core::ReadFile(first.file);
+  if (!read.ok()) return read.status();
+  std::string bytes = *std::move(read);
+  const core::Pose& p = first.pose.pose;
+  absl::StrAppendFormat(&bytes, "\n%d %.17g %.17g %.17g %.17g %.17g %.17g %.17g",
+                        first.pose.stamp_ns, p.translation.x(), p.translation.y(),
+                        p.translation.z(), p.rotation.x(), p.rotation.y(), p.rotation.z(),
+                        p.rotation.w());
+  unsigned char digest[SHA256_DIGEST_LENGTH];
+  SHA256(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), digest);
+  return absl::BytesToHexString(
+      absl::string_view(reinterpret_cast<const char*>(digest), sizeof(digest)));
 }
 
 absl::StatusOr<client::Scan> RunDirectorySource::Get(size_t index) {

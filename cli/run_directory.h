@@ -47,6 +47,12 @@ struct RunDirectory {
 // stamp, a laser directory without extrinsic.txt.
 absl::StatusOr<RunDirectory> ReadRunDirectory(const std::string& directory, bool ignore_laser);
 
+// What the recording is, so that a new run recorded into a directory of the same name is not
+// taken for the old one's resumption: the SHA-256 (64 lower-case hex digits) of the first scan
+// file's bytes (in upload order), its time stamp and its odometry pose. The reader's error when
+// the file cannot be read.
+absl::StatusOr<std::string> RunFingerprint(const RunDirectory& run);
+
 // Scans of a RunDirectory, read one file at a time when the uploader asks for it.
 class RunDirectorySource : public client::ScanSource {
  public:

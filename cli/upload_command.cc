@@ -32,6 +32,9 @@ using Clock = std::chrono::steady_clock;
 inline constexpr std::chrono::milliseconds kBarRedrawPeriod{100};
 inline constexpr std::chrono::milliseconds kPlainProgressPeriod{5'000};
 inline constexpr int kBarWidth = 30;
+// --quantization-bits: fewer bits are no scan (10 m over 2^7 = 8 cm steps) and dense frames
+// encode to fewer bytes than the server accepts for their points (core::DracoDecodeLimits).
+inline constexpr int kMinQuantizationBits = 8;
 // --wait-registered: how often the session's trajectory is polled, and the default bound on the
 // time without a newly registered (or unregistered) scan.
 inline constexpr std::chrono::milliseconds kRegistrationPollPeriod{500};
@@ -51,6 +54,8 @@ struct UploadArgs {
   bool wait_registered = false;
   bool no_laser = false;
   bool own_odom_frame = false;
+  bool skip_bad = false;
+  bool keep_outliers = false;
   int registration_timeout_s = kDefaultRegistrationTimeoutS;
   std::string directory;
 };
@@ -196,6 +201,20 @@ bool RunSaysOwnOdomFrame(const std::string& directory) {
   return json.is_object() && json.value("odom_frame", "") == "own";
 }
 
+// What the client did to or left out of the run's scans: stray points removed, bad scans skipped.
+void PrintInputReport(const client::UploadSummary& s) {
+  if (s.outlier_points > 0) {
+    std::cout << absl::StrFormat(
+        "  removed %d stray points from %d scans before quantising them (up to %.0f m outside the "
+        "rest of their scan; --keep-outliers keeps them)\n",
+        s.outlier_points, s.scans_with_outliers, s.farthest_outlier_m);
+  }
+  if (s.bad_scans.empty()) return;
+  std::cout << absl::StrFormat("  left out %d bad scans (--skip-bad), never sent:\n",
+                               s.bad_scans.size());
+  for (const client::BadScan& bad : s.bad_scans) std::cout << "    " << bad.reason << "\n";
+}
+
 void Upload(UploadArgs args) {
   CheckOrExit(CheckId("map id", args.map_id, false));
   CheckOrExit(CheckId("robot id", args.robot_id, false));
@@ -206,6 +225,8 @@ void Upload(UploadArgs args) {
   // Everything local is checked before anything is sent.
   absl::StatusOr<RunDirectory> run = ReadRunDirectory(args.directory, args.no_laser);
   CheckOrExit(run.status());
+  absl::StatusOr<std::string> fingerprint = RunFingerprint(*run);
+  CheckOrExit(fingerprint.status());
   if (!args.own_odom_frame && RunSaysOwnOdomFrame(args.directory)) {
     args.own_odom_frame = true;
     std::cout << args.directory
@@ -234,6 +255,8 @@ void Upload(UploadArgs args) {
   options.encode.preserve_order = args.preserve_order;
   options.sensor_kind = SensorNames().at(args.sensor);
   options.wait_for_registration = args.wait_registered;
+  options.skip_bad_scans = args.skip_bad;
+  options.remove_outliers = !args.keep_outliers;
   auto printer = std::make_shared<ProgressPrinter>();
   options.on_progress = [printer](const client::UploadProgress& p) { printer->Update(p); };
 
@@ -241,7 +264,8 @@ void Upload(UploadArgs args) {
                 args.directory, args.map_id, args.session_id, args.server);
   RunDirectorySource source(*std::move(run));
   client::ScanUploader uploader(
-      client, {args.map_id, args.robot_id, args.session_id, args.own_odom_frame}, options);
+      client, {args.map_id, args.robot_id, args.session_id, args.own_odom_frame, *fingerprint},
+      options);
   const client::UploadResult result = uploader.Run(source);
   printer->Finish();
 
@@ -252,7 +276,8 @@ void Upload(UploadArgs args) {
       result.status.ok() && s.complete() ? "done" : "incomplete", s.acked + s.skipped_by_resume,
       s.total, args.map_id, args.session_id, s.scans_sent, FormatBytes(s.bytes_sent), s.duplicates,
       s.resumed_from_seq, s.skipped_by_resume, s.retries);
-  if (!result.status.ok()) Fail(result.status, source.failed() ? kExitBadArguments : kExitFailure);
+  PrintInputReport(s);
+  if (!result.status.ok()) Fail(result.status, result.bad_input ? kExitBadArguments : kExitFailure);
   if (!s.complete()) {
     Fail(absl::InternalError("not every scan was acknowledged"), kExitFailure);
   }
@@ -277,14 +302,16 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_option("--map", args->map_id, "map id")->required();
   upload->add_option("--robot", args->robot_id, "robot id: 1..64 of [A-Za-z0-9_.-]")->required();
   upload->add_option("--session", args->session_id,
-                     "session id (default: <robot>.<basename of DIR>, so a re-run resumes)");
+                     "session id (default: <robot>.<basename of DIR>, so a re-run resumes; a "
+                     "session holding another recording than DIR's is refused, never skipped)");
   upload->add_option("--sensor", args->sensor, "sensor kind of DIR's scans")
       ->check(CLI::IsMember(SensorNameList()))
       ->capture_default_str();
   upload
       ->add_option("--quantization-bits", args->quantization_bits,
-                   "Draco position quantisation bits")
-      ->check(CLI::Range(1, 30))
+                   "Draco position quantisation bits (below 8 a 10 m frame is 4 cm steps, and "
+                   "the server refuses such payloads as implausible)")
+      ->check(CLI::Range(kMinQuantizationBits, 30))
       ->capture_default_str();
   upload
       ->add_option("--compression-level", args->compression_level,
@@ -301,6 +328,12 @@ void AddUploadCommand(CLI::App& app) {
                    "not map poses: the server localises the session in the map before merging "
                    "its scans (held until then); implied by a simulated run's simulation.json "
                    "\"odom_frame\": \"own\"");
+  upload->add_flag("--skip-bad", args->skip_bad,
+                   "leave out a scan that cannot be read or sent (its seq is never sent) instead "
+                   "of stopping at it; the scans left out are listed at the end");
+  upload->add_flag("--keep-outliers", args->keep_outliers,
+                   "send every point: by default a scan's few stray points far outside the rest "
+                   "(which would stretch its quantisation grid) are removed first, and counted");
   upload->add_flag("--wait-registered", args->wait_registered,
                    "return only when every scan of the session is registered or marked "
                    "unregistered; print how many of each");

@@ -408,8 +408,11 @@ absl::StatusOr<SessionState> Client::GetSessionState(const std::string& map_id,
   if (grpc::Status s = stubs_->ingest->GetSessionState(&context, request, &response); !s.ok()) {
     return FromGrpcStatus(s);
   }
-  return SessionState{response.exists(), response.robot_id(), response.last_seq(),
-                      response.scan_count()};
+  SessionState state{response.exists(),     response.robot_id(),    response.last_seq(),
+                     response.scan_count(), response.fingerprint(), response.first_missing_seq()};
+  // A server older than first_missing_seq sends 0: it only knows the last seq.
+  if (state.first_missing_seq == 0) state.first_missing_seq = state.last_seq + 1;
+  return state;
 }
 
 absl::StatusOr<TileList> Client::ListTiles(const TileQuery& query) {

@@ -429,6 +429,8 @@ struct SessionState {
   std::string robot_id;   // robot the session is bound to; empty when it does not exist
   uint64_t last_seq = 0;  // highest durable seq
   uint64_t scan_count = 0;
+  std::string fingerprint{};       // ingest.proto SessionState.fingerprint; empty: none
+  uint64_t first_missing_seq = 1;  // lowest seq >= 1 not stored (last_seq + 1 without gaps)
 };
 
 struct ClientOptions {

@@ -44,6 +44,7 @@ absl::StatusOr<std::vector<v1::ScanUpload>> BuildScanUploads(const ScanHeaderFie
   wire::ToProto(fields.extrinsic, header.mutable_extrinsic());
   header.set_sensor_kind(fields.sensor_kind);
   header.set_own_odom_frame(fields.own_odom_frame);
+  header.set_session_fingerprint(fields.session_fingerprint);
   EncodingToProto(encoded, header.mutable_encoding());
   header.set_payload_bytes(encoded.bytes.size());
   header.set_payload_crc32(wire::PayloadCrc32(encoded.bytes));

@@ -34,7 +34,8 @@ struct ScanHeaderFields {
   core::Pose odom_pose;  // map ← base (odom ← base with own_odom_frame)
   core::Pose extrinsic;  // base ← sensor
   v1::SensorKind sensor_kind = v1::SENSOR_KIND_UNSPECIFIED;
-  bool own_odom_frame = false;  // ingest.proto ScanHeader.own_odom_frame
+  bool own_odom_frame = false;        // ingest.proto ScanHeader.own_odom_frame
+  std::string session_fingerprint{};  // ingest.proto ScanHeader.session_fingerprint; empty: none
 };
 
 // The encoding facts of `encoded` (codec, version, count, bits, intensity) as sent.

@@ -17,6 +17,7 @@
 #include "client/grpc_status.h"
 #include "client/proto_conversion.h"
 #include "client/scan_message.h"
+#include "core/scan_outliers.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "proto/wire.h"
 
@@ -166,6 +167,8 @@ class UploadRun {
     bool read_failed = false;
   };
   absl::Status Resume();
+  // FAILED_PRECONDITION when the stored session holds another recording than the target's.
+  absl::Status CheckFingerprint(const SessionState& state) const;
   absl::Status Stream();
   // Writes the scans of window_ not yet written, loading more from the source, until
   // max_unacked_scans are written and unacked, the source is done, or a load or a write fails.
@@ -175,7 +178,20 @@ class UploadRun {
   // `status`; `drained`: every written scan was acknowledged.
   absl::Status StreamOutcome(const StreamState& st, bool drained, grpc::Status status,
                              bool watchdog_fired);
+  // Loads scan `seq` into window_; with skip_bad_scans a bad scan is recorded and left out.
   absl::Status LoadScan(uint64_t seq);
+  // Reads scan `seq` from the source, checks it and encodes it.
+  absl::StatusOr<Pending> PrepareScan(uint64_t seq);
+  // Removes the scan's stray points (remove_outliers) and refuses non-finite or far ones.
+  absl::Status CheckPoints(uint64_t seq, const std::string& context, core::PointCloud* cloud);
+  // The next seq to send after `seq`: bad scans (skip_bad_scans) are left out.
+  uint64_t NextSeq(uint64_t seq) const {
+    ++seq;
+    while (bad_seqs_.count(seq) > 0) ++seq;
+    return seq;
+  }
+  // Every scan of the source is stored or left out as bad.
+  bool Finished() const { return NextSeq(confirmed_) > summary_.total; }
   // Reads acks until the RECEIVED ack of window_.front(), collecting registration acks on the
   // way; false when the stream ended (sets *read_failed) or the ack is out of order (sets fatal_).
   bool ReadAck(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>& stream, Watchdog& watchdog,
@@ -197,7 +213,7 @@ class UploadRun {
   UploadResult Result(absl::Status status) {
     const size_t results = summary_.registered + summary_.unregistered + summary_.held;
     summary_.registration_unknown = stored_new_ > results ? stored_new_ - results : 0;
-    return {std::move(status), summary_, failed_seq_, std::move(registrations_)};
+    return {std::move(status), summary_, failed_seq_, bad_input_, std::move(registrations_)};
   }
 
   Client& client_;
@@ -215,6 +231,9 @@ class UploadRun {
   // The last stream was refused by a quota: retry after this (0: it was not).
   std::chrono::milliseconds retry_after_{0};
   uint64_t failed_seq_ = 0;
+  bool bad_input_ = false;       // the error is about a scan the client could not send
+  std::set<uint64_t> bad_seqs_;  // skip_bad_scans: seqs left out
+  uint64_t prepared_up_to_ = 0;  // highest seq prepared (its outliers counted) so far
   Clock::time_point last_progress_;
   // Registration acks: seqs newly stored on the current stream still waiting for theirs, scans
   // newly stored by the run, the results received.
@@ -232,7 +251,7 @@ UploadResult UploadRun::Run() {
   while (true) {
     retry_after_ = std::chrono::milliseconds(0);
     absl::Status status = Resume();
-    if (status.ok() && confirmed_ < summary_.total) status = Stream();
+    if (status.ok() && !Finished()) status = Stream();
     if (status.ok()) return Result(absl::OkStatus());
     if (fatal_ || (!IsRetryable(status.code()) && retry_after_.count() == 0)) {
       return Result(status);
@@ -263,7 +282,7 @@ void UploadRun::ReportProgress(const RegistrationResult* registration) const {
   progress.total = summary_.total;
   progress.acked = summary_.acked;
   progress.skipped_by_resume = summary_.skipped_by_resume;
-  progress.done = summary_.acked + summary_.skipped_by_resume;
+  progress.done = summary_.acked + summary_.skipped_by_resume + summary_.bad_scans.size();
   progress.bytes_sent = summary_.bytes_sent;
   progress.bytes_acked = summary_.bytes_acked;
   progress.retries = summary_.retries;
@@ -278,6 +297,19 @@ std::string UploadRun::ScanContext(uint64_t seq, absl::string_view name) const {
                       : absl::StrCat("scan seq ", seq, " (", name, ")");
 }
 
+absl::Status UploadRun::CheckFingerprint(const SessionState& state) const {
+  if (!state.exists || state.fingerprint.empty() || target_.session_fingerprint.empty() ||
+      state.fingerprint == target_.session_fingerprint) {
+    return absl::OkStatus();
+  }
+  return absl::FailedPreconditionError(absl::StrCat(
+      "session ", target_.session_id, " of map ", target_.map_id,
+      " holds another recording (fingerprint ", state.fingerprint.substr(0, 12), "…, this one ",
+      target_.session_fingerprint.substr(0, 12), "…; ", state.scan_count,
+      " scans stored): nothing was uploaded. A new run recorded into a directory of the same name "
+      "needs a session of its own: upload it with --session NAME (or rename the directory)"));
+}
+
 absl::Status UploadRun::Resume() {
   absl::StatusOr<SessionState> state = client_.GetSessionState(target_.map_id, target_.session_id);
   if (!state.ok()) {
@@ -290,34 +322,84 @@ absl::Status UploadRun::Resume() {
                                                       " belongs to robot ", state->robot_id,
                                                       ", not ", target_.robot_id));
   }
+  if (absl::Status s = CheckFingerprint(*state); !s.ok()) {
+    fatal_ = true;
+    return s;
+  }
+  // Stored without a gap: a seq after a gap (another client's, or a lost one) is no reason to
+  // skip what the server lacks.
+  uint64_t contiguous = state->first_missing_seq > 0 ? state->first_missing_seq - 1 : 0;
+  // A seq this run left out as bad is a gap it made itself: what it acknowledged after it counts.
+  if (bad_seqs_.count(contiguous + 1) > 0) contiguous = std::max(contiguous, confirmed_);
   if (!resumed_once_) {
-    summary_.resumed_from_seq = state->last_seq;
+    summary_.resumed_from_seq = contiguous;
     resumed_once_ = true;
   }
-  if (state->last_seq < confirmed_) {
+  if (contiguous < confirmed_) {
     fatal_ = true;
-    return absl::DataLossError(absl::StrCat("session ", target_.session_id, " reports last seq ",
-                                            state->last_seq, " but seq ", confirmed_,
-                                            " was acknowledged"));
+    return absl::DataLossError(absl::StrCat("session ", target_.session_id,
+                                            " reports seqs stored up to ", contiguous, " but seq ",
+                                            confirmed_, " was acknowledged"));
   }
-  const uint64_t stored = std::min<uint64_t>(state->last_seq, summary_.total);
+  const uint64_t stored = std::min<uint64_t>(contiguous, summary_.total);
   if (stored > confirmed_) {
     summary_.skipped_by_resume += stored - confirmed_;
     confirmed_ = stored;
     while (!window_.empty() && window_.front().seq <= confirmed_) window_.pop_front();
-    if (!window_.empty() && window_.front().seq != confirmed_ + 1) window_.clear();
+    if (!window_.empty() && window_.front().seq != NextSeq(confirmed_)) window_.clear();
     MarkProgress();
   }
   return absl::OkStatus();
 }
 
 absl::Status UploadRun::LoadScan(uint64_t seq) {
+  absl::StatusOr<Pending> pending = PrepareScan(seq);
+  prepared_up_to_ = std::max(prepared_up_to_, seq);
+  if (pending.ok()) {
+    window_.push_back(*std::move(pending));
+    return absl::OkStatus();
+  }
+  if (!options_.skip_bad_scans) return pending.status();
+  bad_seqs_.insert(seq);
+  summary_.bad_scans.push_back({seq, std::string(pending.status().message())});
+  ReportProgress();
+  return absl::OkStatus();
+}
+
+absl::Status UploadRun::CheckPoints(uint64_t seq, const std::string& context,
+                                    core::PointCloud* cloud) {
+  for (size_t i = 0; i < cloud->size(); ++i) {
+    if (!cloud->points[i].allFinite()) {
+      return absl::InvalidArgumentError(absl::StrCat(context, ": point ", i, " is not finite"));
+    }
+  }
+  if (options_.remove_outliers) {
+    const core::OutlierRemoval removed = core::RemoveFarOutliers(cloud);
+    if (removed.removed > 0 && seq > prepared_up_to_) {  // counted once per scan
+      summary_.outlier_points += removed.removed;
+      ++summary_.scans_with_outliers;
+      summary_.farthest_outlier_m = std::max(summary_.farthest_outlier_m, removed.farthest_m);
+    }
+  }
+  for (size_t i = 0; i < cloud->size(); ++i) {
+    const Eigen::Vector3f& p = cloud->points[i];
+    if (p.cwiseAbs().maxCoeff() > kMaxScanCoordinateM) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          context, ": point ", i, " at (", p.x(), ", ", p.y(), ", ", p.z(), ") is more than ",
+          kMaxScanCoordinateM, " m from the sensor: not a measurement in metres"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Pending> UploadRun::PrepareScan(uint64_t seq) {
   absl::StatusOr<Scan> scan = source_.Get(seq - 1);
   if (!scan.ok()) return Annotate(scan.status(), ScanContext(seq, ""));
   const std::string context = ScanContext(seq, scan->name);
   if (scan->stamp_ns < 0) {
     return absl::InvalidArgumentError(absl::StrCat(context, ": negative time stamp"));
   }
+  if (absl::Status s = CheckPoints(seq, context, &scan->cloud); !s.ok()) return s;
   const SensorKind kind = scan->sensor_kind.value_or(options_.sensor_kind);
   core::DracoEncodeOptions encode = options_.encode;
   if (kind == SensorKind::kLidar2dPlanar) {
@@ -326,6 +408,14 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   }
   absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(scan->cloud, encode);
   if (!encoded.ok()) return Annotate(encoded.status(), context);
+  // The server's first check of a payload (ingest.proto: INVALID_ARGUMENT), made here so that
+  // an encoding it would refuse is the user's to fix, not a server error.
+  if (auto header = core::InspectDraco(encoded->bytes, core::DracoDecodeLimits{}); !header.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(context, ": its encoding at ", encode.quantization_bits,
+                     " quantisation bits would be refused by the server (",
+                     header.status().message(), "): use more quantisation bits"));
+  }
   ScanHeaderFields fields;
   fields.map_id = target_.map_id;
   fields.robot_id = target_.robot_id;
@@ -336,10 +426,10 @@ absl::Status UploadRun::LoadScan(uint64_t seq) {
   fields.extrinsic = scan->extrinsic;
   fields.sensor_kind = ToProto(kind);
   fields.own_odom_frame = target_.own_odom_frame;
+  fields.session_fingerprint = target_.session_fingerprint;
   absl::StatusOr<std::vector<v1::ScanUpload>> messages = BuildScanUploads(fields, *encoded);
   if (!messages.ok()) return Annotate(messages.status(), context);
-  window_.push_back(Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)});
-  return absl::OkStatus();
+  return Pending{seq, scan->name, encoded->bytes.size(), std::move(*messages)};
 }
 
 void UploadRun::RecordRegistration(const v1::ScanAck& ack) {
@@ -425,13 +515,14 @@ void UploadRun::WriteWindow(grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck
                             Watchdog& watchdog, StreamState* st) {
   while (st->load_error.ok() && st->written < options_.max_unacked_scans) {
     if (st->written == window_.size()) {
-      const uint64_t next = window_.empty() ? confirmed_ + 1 : window_.back().seq + 1;
+      const uint64_t next = NextSeq(window_.empty() ? confirmed_ : window_.back().seq);
       if (next > summary_.total) break;
       st->load_error = LoadScan(next);
       if (!st->load_error.ok()) {
         st->load_error_seq = next;
         break;
       }
+      if (st->written == window_.size()) continue;  // left out as bad: the next one
     }
     const Pending& pending = window_[st->written];
     {
@@ -475,10 +566,11 @@ absl::Status UploadRun::StreamOutcome(const StreamState& st, bool drained, grpc:
   }
   if (!st.load_error.ok()) {
     fatal_ = true;
+    bad_input_ = true;
     failed_seq_ = st.load_error_seq;
     return st.load_error;
   }
-  if (confirmed_ < summary_.total) {
+  if (!Finished()) {
     return absl::UnavailableError(absl::StrCat("StreamScans ended at seq ", confirmed_, " of ",
                                                summary_.total, " without an error"));
   }

@@ -5,8 +5,11 @@
 //   client::UploadResult result = uploader.Run(source);   // blocks until done or failed
 //
 // What Run does:
-//  - resume: before every (re)start of the stream it asks GetSessionState and skips every seq <=
-//    last_seq, so nothing is sent or stored twice after a disconnect or a server restart;
+//  - resume: before every (re)start of the stream it asks GetSessionState and skips every seq
+//    below the session's first_missing_seq (the first one the server lacks, never a seq after a
+//    gap), so nothing is sent or stored twice after a disconnect or a server restart; a session
+//    that holds another recording (its fingerprint is not UploadTarget::session_fingerprint) is
+//    refused before anything is sent (FAILED_PRECONDITION), never skipped;
 //  - streams scan i of the source as seq i + 1 (Draco-encoded, chunked per ingest.proto), keeping
 //    at most `max_unacked_scans` un-acknowledged scans in flight, and reads one ack per scan in
 //    order (a `duplicate` ack counts as acknowledged);
@@ -24,10 +27,16 @@
 //    `give_up_without_progress` without a newly acknowledged scan;
 //  - retries a stream refused by a quota (RESOURCE_EXHAUSTED with the server's retry hint,
 //    wire::kRetryAfterMsKey) after the hinted wait, within the same `give_up_without_progress`;
+//  - checks each scan before it is sent: stray points far outside the rest are removed first
+//    (core/scan_outliers.h, unless `remove_outliers` is off; counted in UploadSummary), since
+//    quantisation spans the bounding box; a point more than kMaxScanCoordinateM from the sensor
+//    and a payload the server would refuse as implausible (too few bytes for its points, e.g. at
+//    1-4 quantisation bits) are errors of that scan (UploadResult::bad_input);
 //  - stops at the first non-retryable status (INVALID_ARGUMENT, NOT_FOUND, RESOURCE_EXHAUSTED,
-//    FAILED_PRECONDITION, ...), or at a scan the source cannot produce or encode, and reports it
-//    with the seq (and name) of the scan and the server's message. Scans acknowledged before stay
-//    stored.
+//    FAILED_PRECONDITION, ...), or at a scan the source cannot produce or encode (unless
+//    `skip_bad_scans`: then the scan's seq is left out, the scan listed in
+//    UploadSummary::bad_scans, and the upload goes on), and reports it with the seq (and name) of
+//    the scan and the server's message. Scans acknowledged before stay stored.
 //
 // Thread safety: one Run at a time per uploader; Run calls the source and the progress callback
 // on the calling thread (plus one internal watchdog thread that only cancels the stream).
@@ -86,6 +95,10 @@ struct UploadTarget {
   // The scans' odometry is in the robot's own frame, not the map's: the server localises the
   // session before it merges them (ingest.proto ScanHeader.own_odom_frame).
   bool own_odom_frame = false;
+  // What the recording is (ingest.proto ScanHeader.session_fingerprint, e.g. RunFingerprint of
+  // cli/run_directory.h): sent with every scan, and checked against the stored session's before
+  // a resume. Empty: none (no check).
+  std::string session_fingerprint{};
 };
 
 // Un-acknowledged scans in flight on one stream.
@@ -123,6 +136,10 @@ struct UploadProgress {
   const RegistrationResult* registration = nullptr;
 };
 
+// A scan's points are metres in the sensor frame: one farther than this from the sensor is not
+// a measurement (a unit mix-up, a corrupt file) and the scan is refused before it is sent.
+inline constexpr double kMaxScanCoordinateM = 100'000.0;
+
 // Position quantisation of planar-laser scans: a fan of a few hundred returns spans up to 60 m,
 // where 14 bits are 1.8 mm steps (a ToF frame's 10 m: 0.3 mm); 20 bits are 0.03 mm for a few
 // hundred bytes more per scan (lab SR4000 + laser through hybridmapd, seed 1: camera ATE 2.15 cm
@@ -145,17 +162,32 @@ struct UploadOptions {
   std::chrono::milliseconds registration_wait = kDefaultRegistrationWait;
   std::function<void(const UploadProgress&)> on_progress;  // optional
   uint64_t jitter_seed = 0;                                // 0: random
+  // Remove each scan's stray points before it is encoded (core::RemoveFarOutliers).
+  bool remove_outliers = true;
+  // A scan the source cannot produce or the client refuses (unreadable file, a point beyond
+  // kMaxScanCoordinateM, an implausible payload) is left out instead of ending the upload; its
+  // seq is never sent. More than kMaxSeqAdvance (64) bad scans in a row end the upload anyway:
+  // the server refuses so large a jump.
+  bool skip_bad_scans = false;
+};
+
+// A scan left out by UploadOptions::skip_bad_scans.
+struct BadScan {
+  uint64_t seq = 0;
+  std::string reason;  // the error, naming the scan
 };
 
 struct UploadSummary {
   size_t total = 0;
-  size_t acked = 0;               // acknowledgements received (duplicates included)
-  size_t duplicates = 0;          // acks flagged duplicate: already stored, not stored again
-  size_t skipped_by_resume = 0;   // seqs the session already held (GetSessionState), not sent
-  uint64_t resumed_from_seq = 0;  // the session's last_seq when Run started (0: fresh session)
-  size_t retries = 0;             // reconnect attempts
-  size_t scans_sent = 0;          // scans written, retransmissions included
-  uint64_t bytes_sent = 0;        // payload bytes written, retransmissions included
+  size_t acked = 0;              // acknowledgements received (duplicates included)
+  size_t duplicates = 0;         // acks flagged duplicate: already stored, not stored again
+  size_t skipped_by_resume = 0;  // seqs the session already held (GetSessionState), not sent
+  // The last seq the session held without a gap when Run started (first_missing_seq - 1; 0: a
+  // fresh session); the upload continues after it.
+  uint64_t resumed_from_seq = 0;
+  size_t retries = 0;       // reconnect attempts
+  size_t scans_sent = 0;    // scans written, retransmissions included
+  uint64_t bytes_sent = 0;  // payload bytes written, retransmissions included
   uint64_t bytes_acked = 0;
   size_t registered = 0;    // REGISTERED acks received
   size_t unregistered = 0;  // UNREGISTERED acks received
@@ -165,14 +197,23 @@ struct UploadSummary {
   // Scans newly stored by this run whose registration ack did not arrive (the stream broke, was
   // cancelled, or wait_for_registration is off): look them up with Client::GetTrajectory.
   size_t registration_unknown = 0;
-  // True when every scan of the source is stored (acked or skipped by resume).
-  bool complete() const { return acked + skipped_by_resume >= total; }
+  // Stray points removed (UploadOptions::remove_outliers), the scans they were in, and the
+  // largest distance of one from the box the rest of its scan is in (m).
+  size_t outlier_points = 0;
+  size_t scans_with_outliers = 0;
+  double farthest_outlier_m = 0.0;
+  std::vector<BadScan> bad_scans;  // UploadOptions::skip_bad_scans, in seq order
+  // True when every scan of the source is stored (acked or skipped by resume) or left out as bad.
+  bool complete() const { return acked + skipped_by_resume + bad_scans.size() >= total; }
 };
 
 struct UploadResult {
   absl::Status status;  // OK only when every scan is stored
   UploadSummary summary;
-  uint64_t failed_seq = 0;                        // the scan the error is about (0 when none)
+  uint64_t failed_seq = 0;  // the scan the error is about (0 when none)
+  // The error is about a scan the source could not produce or the client refused before sending
+  // it (the user's data, not the network or the server).
+  bool bad_input = false;
   std::vector<RegistrationResult> registrations;  // in arrival order, one per scan at most
 };
 

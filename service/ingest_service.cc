@@ -32,9 +32,12 @@ grpc::Status ScanError(const v1::ScanHeader& header, const absl::Status& status)
                                                header.session_id(), "\": ", status.message())));
 }
 
-// Checks an assembled scan against its header and stores it; the error (logged) ends the stream.
+// Checks an assembled scan against its header and stores it as a scan of `owner` (the session's
+// owner when it opens one: the token id with authentication on, else empty); the error (logged)
+// ends the stream.
 grpc::Status StoreScan(engine::ServiceContext& service, grpc::ServerContext* context,
-                       const v1::ScanHeader& header, AssembledScan assembled, ValidatedScan* scan,
+                       const v1::ScanHeader& header, AssembledScan assembled,
+                       const std::string& owner, ValidatedScan* scan,
                        storage::InsertResult* stored) {
   absl::StatusOr<ValidatedScan> validated = ValidateScan(std::move(assembled), service.limits);
   if (!validated.ok()) {
@@ -43,6 +46,7 @@ grpc::Status StoreScan(engine::ServiceContext& service, grpc::ServerContext* con
     return ScanError(header, validated.status());
   }
   *scan = *std::move(validated);
+  scan->record.session_owner = owner;
   absl::StatusOr<storage::InsertResult> inserted = service.writer->InsertScan(scan->record);
   if (!inserted.ok()) {
     spdlog::warn("{}: scan not stored: {}", context->peer(),
@@ -153,14 +157,16 @@ class StreamMaps {
 // its map (StreamMaps). Not OK: the stream ends with it.
 grpc::Status TakeScan(engine::ServiceContext& service, grpc::ServerContext* context,
                       const std::shared_ptr<AckStream>& acks, StreamMaps* maps,
-                      AssembledScan assembled, uint64_t* acked, uint64_t* duplicates) {
+                      AssembledScan assembled, const std::string& owner, uint64_t* acked,
+                      uint64_t* duplicates) {
   const v1::ScanHeader header = assembled.header;
   if (absl::Status s = maps->BeginWrite(header.map_id()); !s.ok()) return ToGrpcStatus(s);
   const std::shared_ptr<void> write(nullptr,
                                     [maps, &header](void*) { maps->EndWrite(header.map_id()); });
   ValidatedScan scan;
   storage::InsertResult stored;
-  if (grpc::Status s = StoreScan(service, context, header, std::move(assembled), &scan, &stored);
+  if (grpc::Status s =
+          StoreScan(service, context, header, std::move(assembled), owner, &scan, &stored);
       !s.ok()) {
     return s;
   }
@@ -202,6 +208,8 @@ grpc::Status IngestService::StreamScans(
   v1::ScanUpload message;
   uint64_t acked = 0;
   uint64_t duplicates = 0;
+  // Sessions are bound to the token that opens them (storage::ScanRecord::session_owner).
+  const std::string owner = access_.enabled() ? principal->token_id : std::string();
   // Every return goes through here: the writer thread stops before the stream goes away.
   auto finish = [&](grpc::Status status) {
     acks->Close();
@@ -231,7 +239,7 @@ grpc::Status IngestService::StreamScans(
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
     if (grpc::Status s =
-            TakeScan(context_, context, acks, &maps, std::move(**step), &acked, &duplicates);
+            TakeScan(context_, context, acks, &maps, std::move(**step), owner, &acked, &duplicates);
         !s.ok()) {
       return finish(s);
     }
@@ -274,6 +282,7 @@ grpc::Status IngestService::DoGetSessionState(const v1::GetSessionStateRequest* 
       context_.reader->GetSession(request->map_id(), request->session_id());
   if (absl::IsNotFound(session.status())) {
     response->set_exists(false);
+    response->set_first_missing_seq(1);
     return grpc::Status::OK;
   }
   if (!session.ok()) return ToGrpcStatus(session.status());
@@ -282,6 +291,8 @@ grpc::Status IngestService::DoGetSessionState(const v1::GetSessionStateRequest* 
   response->set_last_seq(session->last_seq);
   response->set_scan_count(session->scan_count);
   response->set_own_odom_frame(session->own_odom_frame);
+  response->set_fingerprint(session->fingerprint);
+  response->set_first_missing_seq(session->first_missing_seq);
   return grpc::Status::OK;
 }
 

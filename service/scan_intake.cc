@@ -76,6 +76,11 @@ absl::Status ValidateHeader(const v1::ScanHeader& h, const engine::IngestLimits&
   if (absl::Status s = engine::ValidateSessionId(h.session_id(), "header.session_id"); !s.ok())
     return s;
   if (h.seq() == 0) return absl::InvalidArgumentError("header.seq must be >= 1");
+  if (h.session_fingerprint().size() > 64 ||
+      h.session_fingerprint().find_first_not_of("0123456789abcdef") != std::string::npos) {
+    return absl::InvalidArgumentError(
+        "header.session_fingerprint must be at most 64 characters of [0-9a-f]");
+  }
   if (h.seq() > static_cast<uint64_t>(INT64_MAX)) {
     return absl::InvalidArgumentError("header.seq is larger than 2^63-1");
   }
@@ -222,6 +227,7 @@ absl::StatusOr<ValidatedScan> ValidateScan(AssembledScan scan, const engine::Ing
   record.odom_pose = wire::FromProto(h.odom_pose());
   record.extrinsic = h.has_extrinsic() ? wire::FromProto(h.extrinsic()) : core::Pose::Identity();
   record.own_odom_frame = h.own_odom_frame();
+  record.session_fingerprint = h.session_fingerprint();
   record.codec = h.encoding().codec();
   record.codec_version = h.encoding().codec_version();
   record.point_count = h.encoding().point_count();

@@ -68,6 +68,14 @@ struct ScanRecord {
   // property of the session, fixed by its first scan; InsertScan refuses a scan that differs
   // (FAILED_PRECONDITION).
   bool own_odom_frame = false;
+  // What the session's recording is (hybridmap.v1.ScanHeader.session_fingerprint); empty: none.
+  // Fixed by the session's first scan: InsertScan refuses a scan whose non-empty fingerprint
+  // differs from the session's non-empty one (FAILED_PRECONDITION).
+  std::string session_fingerprint;
+  // Who opened the session: the token id of the call that stored its first scan, with
+  // authentication on; empty with it off. InsertScan refuses a scan of a session whose owner is
+  // not empty and differs (PERMISSION_DENIED). Not read back into ScanRecord by the List calls.
+  std::string session_owner;
   std::string codec;
   std::string codec_version;
   uint32_t point_count = 0;
@@ -90,7 +98,16 @@ struct SessionRecord {
   int64_t first_stamp_ns = 0;
   int64_t last_stamp_ns = 0;
   bool own_odom_frame = false;  // ScanRecord::own_odom_frame of its scans
+  std::string fingerprint;      // ScanRecord::session_fingerprint of its first scan
+  std::string owner;            // ScanRecord::session_owner of its first scan
+  // The lowest seq >= 1 not stored: last_seq + 1 without gaps.
+  uint64_t first_missing_seq = 1;
 };
+
+// How far past a session's last stored seq (0 for a new session) a scan's seq may be: InsertScan
+// refuses a larger jump (INVALID_ARGUMENT), so that no client can push a session's last seq
+// ahead of what its robot uploads (a resume would then skip what the server never got).
+inline constexpr uint64_t kMaxSeqAdvance = 64;
 
 // What MapStore::DeleteMap removed.
 struct MapDeletion {
@@ -347,9 +364,11 @@ class MapStore {
   virtual absl::StatusOr<MapDeletion> DeleteMap(const std::string& map_name) = 0;
 
   // Stores one scan in one transaction; returns only after the commit. Creates robot and session
-  // on first use. NOT_FOUND: unknown map. FAILED_PRECONDITION: session bound to another robot, or
-  // seq below the session's last stored seq. An already stored (session, seq) is not an error:
-  // returns its id with duplicate = true and writes nothing.
+  // on first use. NOT_FOUND: unknown map. FAILED_PRECONDITION: session bound to another robot or
+  // fingerprint, or seq below the session's last stored seq. PERMISSION_DENIED: the session's owner
+  // is another. INVALID_ARGUMENT: seq more than kMaxSeqAdvance past the session's last one. An
+  // already stored (session, seq) is not an error: returns its id with duplicate = true and writes
+  // nothing.
   virtual absl::StatusOr<InsertResult> InsertScan(const ScanRecord& scan) = 0;
 
   // NOT_FOUND for an unknown map or session.

@@ -136,27 +136,48 @@ absl::Status ValidateScan(const ScanRecord& scan) {
   return absl::OkStatus();
 }
 
-absl::Status CheckSessionBinding(const ScanRecord& scan, const std::string& bound_robot,
-                                 bool own_odom_frame) {
-  if (bound_robot != scan.robot_name) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "session '", scan.session_name, "' of map '", scan.map_name, "' is bound to robot '",
-        bound_robot, "'; robot '", scan.robot_name, "' cannot upload to it"));
+absl::Status CheckSessionBinding(const ScanRecord& scan, const BoundSession& bound) {
+  const std::string session =
+      absl::StrCat("session '", scan.session_name, "' of map '", scan.map_name, "'");
+  if (bound.robot != scan.robot_name) {
+    return absl::FailedPreconditionError(absl::StrCat(session, " is bound to robot '", bound.robot,
+                                                      "'; robot '", scan.robot_name,
+                                                      "' cannot upload to it"));
   }
-  if (own_odom_frame != scan.own_odom_frame) {
+  if (!bound.owner.empty() && bound.owner != scan.session_owner) {
+    return absl::PermissionDeniedError(absl::StrCat(session, " was opened by token '", bound.owner,
+                                                    "'; token '", scan.session_owner,
+                                                    "' cannot upload to it (start a new session)"));
+  }
+  if (bound.own_odom_frame != scan.own_odom_frame) {
     return absl::FailedPreconditionError(absl::StrCat(
-        "session '", scan.session_name, "' of map '", scan.map_name, "' was started ",
-        own_odom_frame ? "with" : "without",
+        session, " was started ", bound.own_odom_frame ? "with" : "without",
         " own_odom_frame and keeps one odometry frame; start a new session for odometry in ",
         scan.own_odom_frame ? "the robot's own frame" : "the map frame"));
   }
+  if (!bound.fingerprint.empty() && !scan.session_fingerprint.empty() &&
+      bound.fingerprint != scan.session_fingerprint) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        session, " holds another recording (fingerprint ", bound.fingerprint, ", this scan's ",
+        scan.session_fingerprint, "); upload this one as a new session"));
+  }
   return absl::OkStatus();
+}
+
+absl::Status CheckSeqAdvance(const ScanRecord& scan, int64_t max_seq) {
+  if (scan.seq <= static_cast<uint64_t>(max_seq) + kMaxSeqAdvance) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat("seq ", scan.seq, " of session '", scan.session_name, "' is more than ",
+                   kMaxSeqAdvance, " past its last stored seq ", max_seq,
+                   " (the window a session may advance by); send seq ", max_seq + 1, " next"));
 }
 
 absl::Status SeqBelowLast(const ScanRecord& scan, int64_t max_seq) {
   return absl::FailedPreconditionError(absl::StrCat(
       "seq ", scan.seq, " of session '", scan.session_name, "' is below its last stored seq ",
-      max_seq, " and was never stored; resume after seq ", max_seq));
+      max_seq,
+      " and was never stored: a session's gaps are not filled later; upload the rest as a new "
+      "session"));
 }
 
 bool ParseRegistrationStatus(const std::string& name, RegistrationStatus* status) {

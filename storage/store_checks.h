@@ -55,10 +55,20 @@ absl::Status CheckSettingsChange(const MapRecord& map, const MapSettings& settin
 
 // InsertScan's checks before any I/O: names, seq range, finite poses.
 absl::Status ValidateScan(const ScanRecord& scan);
-// FAILED_PRECONDITION when `scan` may not join its stored session: the session is bound to
-// `bound_robot` and keeps the odometry frame of its first scan (`own_odom_frame`).
-absl::Status CheckSessionBinding(const ScanRecord& scan, const std::string& bound_robot,
-                                 bool own_odom_frame);
+// What InsertScan reads of a stored session to check a scan against it.
+struct BoundSession {
+  std::string robot;
+  bool own_odom_frame = false;
+  std::string fingerprint;  // empty: none
+  std::string owner;        // empty: opened with authentication off
+};
+// When `scan` may not join its stored session: the session is bound to a robot, keeps the
+// odometry frame and the fingerprint of its first scan (FAILED_PRECONDITION), and, once opened
+// by a token, takes scans of that token only (PERMISSION_DENIED).
+absl::Status CheckSessionBinding(const ScanRecord& scan, const BoundSession& bound);
+// INVALID_ARGUMENT when `scan`'s seq is more than kMaxSeqAdvance past `max_seq` (the session's
+// last stored seq; 0 for a new session).
+absl::Status CheckSeqAdvance(const ScanRecord& scan, int64_t max_seq);
 // FAILED_PRECONDITION: `scan`'s seq is below `max_seq`, the session's last stored one.
 absl::Status SeqBelowLast(const ScanRecord& scan, int64_t max_seq);
 

@@ -15,6 +15,16 @@ target_compile_definitions(ingest_e2e_test PRIVATE
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
 add_dependencies(ingest_e2e_test hybridmapd hybridmap)
 
+# What an upload session is: its recording's fingerprint, the seq window, the token that opened it.
+hybridmap_add_test(NAME session_identity_e2e_test
+  SOURCES e2e/session_identity_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client hybridmap_io PkgConfig::SQLITE3
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(session_identity_e2e_test PRIVATE
+  HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>"
+  HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>")
+add_dependencies(session_identity_e2e_test hybridmapd hybridmap)
+
 # hybridmapd --store postgres://... on a PostgreSQL server the test starts: answers as on SQLite.
 hybridmap_add_test(NAME postgres_e2e_test
   SOURCES e2e/postgres_e2e_test.cc
@@ -168,6 +178,13 @@ add_test(NAME cli_messages
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/e2e/cli_messages_test.py
           --cli-bin $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>)
 set_tests_properties(cli_messages PROPERTIES TIMEOUT 120 LABELS e2e)
+
+# `hybridmap upload` does not trust its inputs: stray points, too few bits, a point at 1e30 m, a PCD
+# of random bytes, --skip-bad (issue 22).
+add_test(NAME upload_input
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/e2e/upload_input_test.py
+          --cli-bin $<TARGET_FILE:hybridmap> --server-bin $<TARGET_FILE:hybridmapd>)
+set_tests_properties(upload_input PROPERTIES TIMEOUT 180 LABELS e2e)
 
 # The web viewer in headless chromium (puppeteer-core from tools/node_modules): console errors,
 # pixels, objects drawn as their models' meshes, a click's versions seen, the grid overlay, live

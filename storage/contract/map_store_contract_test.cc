@@ -204,6 +204,60 @@ TEST_P(MapStoreContractTest, SessionKeepsTheOdometryFrameOfItsFirstScan) {
   EXPECT_FALSE(other->own_odom_frame);
 }
 
+// A session keeps the fingerprint and the owner of its first scan, advances by at most
+// kMaxSeqAdvance seqs a scan, and says where its first gap is.
+TEST_P(MapStoreContractTest, SessionKeepsItsFingerprintAndOwnerAndAdvancesWithinTheWindow) {
+  auto store = OpenWithMap();
+  ASSERT_NE(store, nullptr);
+  ScanRecord first = MakeScan("lab", "r1", "run", 1);
+  first.session_fingerprint = "ab12";
+  first.session_owner = "token-a";
+  ASSERT_TRUE(store->InsertScan(first).ok());
+
+  ScanRecord other_recording = MakeScan("lab", "r1", "run", 2);
+  other_recording.session_fingerprint = "cd34";
+  other_recording.session_owner = "token-a";
+  const absl::Status refused = store->InsertScan(other_recording).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(refused.message(),
+            "session 'run' of map 'lab' holds another recording (fingerprint ab12, this scan's "
+            "cd34); upload this one as a new session");
+  ScanRecord other_owner = MakeScan("lab", "r1", "run", 2);
+  other_owner.session_owner = "token-b";
+  const absl::Status denied = store->InsertScan(other_owner).status();
+  EXPECT_EQ(denied.code(), absl::StatusCode::kPermissionDenied);
+  EXPECT_EQ(denied.message(),
+            "session 'run' of map 'lab' was opened by token 'token-a'; token 'token-b' cannot "
+            "upload to it (start a new session)");
+
+  ScanRecord jump = MakeScan("lab", "r1", "run", 1 + kMaxSeqAdvance + 1);
+  jump.session_owner = "token-a";
+  EXPECT_EQ(store->InsertScan(jump).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(store->InsertScan(MakeScan("lab", "r1", "fresh", kMaxSeqAdvance + 1)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  ScanRecord far = MakeScan("lab", "r1", "run", 1 + kMaxSeqAdvance);  // the edge of the window
+  far.session_owner = "token-a";
+  ASSERT_TRUE(store->InsertScan(far).ok());
+
+  auto session = store->GetSession("lab", "run");
+  ASSERT_TRUE(session.ok()) << session.status();
+  EXPECT_EQ(session->fingerprint, "ab12");
+  EXPECT_EQ(session->owner, "token-a");
+  EXPECT_EQ(session->scan_count, 2u);
+  EXPECT_EQ(session->last_seq, 1 + kMaxSeqAdvance);
+  EXPECT_EQ(session->first_missing_seq, 2u);
+  ASSERT_TRUE(store->InsertScan(MakeScan("lab", "r1", "gapless", 1)).ok());
+  ASSERT_TRUE(store->InsertScan(MakeScan("lab", "r1", "gapless", 2)).ok());
+  auto gapless = store->GetSession("lab", "gapless");
+  ASSERT_TRUE(gapless.ok()) << gapless.status();
+  EXPECT_EQ(gapless->first_missing_seq, 3u);
+  EXPECT_EQ(gapless->owner, "");
+  ASSERT_TRUE(store->InsertScan(MakeScan("lab", "r1", "late", 2)).ok());
+  auto late = store->GetSession("lab", "late");
+  ASSERT_TRUE(late.ok()) << late.status();
+  EXPECT_EQ(late->first_missing_seq, 1u);
+}
+
 TEST_P(MapStoreContractTest, UnknownMapAndBadInputWriteNothing) {
   auto store = OpenWithMap();
   ASSERT_NE(store, nullptr);

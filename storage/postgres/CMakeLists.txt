@@ -5,7 +5,7 @@ hybridmap_embed_migrations(
   HEADER storage/postgres/schema_migrations.h
   NAMESPACE hybridmap::storage::pg_internal
   GUARD HYBRIDMAP_STORAGE_POSTGRES_SCHEMA_MIGRATIONS_H_
-  FILES schema/v1.sql)
+  FILES schema/v1.sql schema/v2.sql)
 
 add_library(hybridmap_storage_postgres STATIC
   pg.cc

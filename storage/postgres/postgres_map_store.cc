@@ -166,7 +166,12 @@ constexpr absl::string_view kSessionColumns =
     "(SELECT COALESCE(MAX(seq), 0) FROM scans WHERE session_id = s.id), "
     "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq ASC LIMIT 1), "
     "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq DESC LIMIT 1), "
-    "s.own_odom_frame FROM sessions s JOIN robots r ON r.id = s.robot_id WHERE s.map_id = $1";
+    "s.own_odom_frame, s.fingerprint, s.owner, "
+    // The first gap: seq 1, else the lowest stored seq whose successor is not stored.
+    "(SELECT CASE WHEN NOT EXISTS (SELECT 1 FROM scans WHERE session_id = s.id AND seq = 1) "
+    "THEN 1 ELSE (SELECT MIN(a.seq) + 1 FROM scans a WHERE a.session_id = s.id AND NOT EXISTS "
+    "(SELECT 1 FROM scans b WHERE b.session_id = s.id AND b.seq = a.seq + 1)) END) "
+    "FROM sessions s JOIN robots r ON r.id = s.robot_id WHERE s.map_id = $1";
 
 SessionRecord SessionFromRow(const pg::Result& rows, int row) {
   SessionRecord session;
@@ -177,6 +182,9 @@ SessionRecord SessionFromRow(const pg::Result& rows, int row) {
   session.first_stamp_ns = rows.Int64(row, 4);  // NULL reads as 0
   session.last_stamp_ns = rows.Int64(row, 5);
   session.own_odom_frame = rows.Bool(row, 6);
+  session.fingerprint = rows.Text(row, 7);
+  session.owner = rows.Text(row, 8);
+  session.first_missing_seq = static_cast<uint64_t>(rows.Int64(row, 9));
   return session;
 }
 
@@ -330,14 +338,17 @@ absl::StatusOr<int64_t> PostgresMapStore::NewSessionLocked(const MapRecord& map,
                               .status());
   STORAGE_ASSIGN_OR_RETURN(
       const pg::Result session,
-      db_->Run("INSERT INTO sessions(map_id, robot_id, name, created_ns, own_odom_frame) "
-               "SELECT $1, id, $3, $4, $5 FROM robots WHERE name = $2 RETURNING id",
+      db_->Run("INSERT INTO sessions(map_id, robot_id, name, created_ns, own_odom_frame, "
+               "fingerprint, owner) SELECT $1, id, $3, $4, $5, $6, $7 FROM robots WHERE name = $2 "
+               "RETURNING id",
                pg::Params()
                    .Int64(map.id)
                    .Text(scan.robot_name)
                    .Text(scan.session_name)
                    .Int64(now_ns)
-                   .Bool(scan.own_odom_frame)));
+                   .Bool(scan.own_odom_frame)
+                   .Text(scan.session_fingerprint)
+                   .Text(scan.session_owner)));
   if (session.rows() != 1) return absl::InternalError("the session's robot row is missing");
   return session.Int64(0, 0);
 }
@@ -349,20 +360,21 @@ absl::StatusOr<InsertResult> PostgresMapStore::InsertScanLocked(const ScanRecord
   STORAGE_ASSIGN_OR_RETURN(
       const pg::Result found,
       db_->Run("SELECT s.id, r.name, (SELECT MAX(seq) FROM scans WHERE session_id = s.id), "
-               "s.own_odom_frame, (SELECT id FROM scans WHERE session_id = s.id AND seq = $3) "
-               "FROM sessions s JOIN robots r ON r.id = s.robot_id "
+               "s.own_odom_frame, (SELECT id FROM scans WHERE session_id = s.id AND seq = $3), "
+               "s.fingerprint, s.owner FROM sessions s JOIN robots r ON r.id = s.robot_id "
                "WHERE s.map_id = $1 AND s.name = $2",
                pg::Params().Int64(map.id).Text(scan.session_name).Int64(seq)));
   int64_t session_id = 0;
   if (found.rows() == 1) {
     session_id = found.Int64(0, 0);
-    STORAGE_RETURN_IF_ERROR(
-        internal::CheckSessionBinding(scan, found.Text(0, 1), found.Bool(0, 3)));
+    STORAGE_RETURN_IF_ERROR(internal::CheckSessionBinding(
+        scan, {found.Text(0, 1), found.Bool(0, 3), found.Text(0, 5), found.Text(0, 6)}));
     if (!found.IsNull(0, 4)) return InsertResult{found.Int64(0, 4), true};
-    if (!found.IsNull(0, 2) && seq < found.Int64(0, 2)) {
-      return internal::SeqBelowLast(scan, found.Int64(0, 2));
-    }
+    const int64_t max_seq = found.IsNull(0, 2) ? 0 : found.Int64(0, 2);
+    if (!found.IsNull(0, 2) && seq < max_seq) return internal::SeqBelowLast(scan, max_seq);
+    STORAGE_RETURN_IF_ERROR(internal::CheckSeqAdvance(scan, max_seq));
   } else {
+    STORAGE_RETURN_IF_ERROR(internal::CheckSeqAdvance(scan, 0));
     STORAGE_ASSIGN_OR_RETURN(session_id, NewSessionLocked(map, scan, now_ns));
   }
   pg::Params params;

@@ -35,7 +35,7 @@ class Result;
 
 // The schema version this code writes and reads (storage/postgres/schema/v<N>.sql; version 1 has
 // the semantics of the SQLite schema version 6). A database with a newer version is refused.
-inline constexpr int kPostgresSchemaVersion = 1;
+inline constexpr int kPostgresSchemaVersion = 2;
 
 struct PostgresOptions {
   // A libpq connection string or URI: "postgres://user@host:5432/db", "host=/run/pg dbname=x".

@@ -8,7 +8,7 @@ hybridmap_embed_migrations(
   HEADER storage/sqlite/schema_migrations.h
   NAMESPACE hybridmap::storage::internal
   GUARD HYBRIDMAP_STORAGE_SQLITE_SCHEMA_MIGRATIONS_H_
-  FILES schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql schema/v5.sql schema/v6.sql)
+  FILES schema/v1.sql schema/v2.sql schema/v3.sql schema/v4.sql schema/v5.sql schema/v6.sql schema/v7.sql)
 
 add_library(hybridmap_storage_sqlite STATIC
   sqlite_map_store.cc

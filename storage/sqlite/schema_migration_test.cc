@@ -63,8 +63,8 @@ TEST(SchemaMigrationTest, Version1DatabaseMigratesInPlaceKeepingEveryScan) {
   ASSERT_TRUE(store.ok()) << store.status();
   auto version = (*store)->SchemaVersion();
   ASSERT_TRUE(version.ok());
-  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5 → v6
-  EXPECT_EQ(kSchemaVersion, 6);
+  EXPECT_EQ(*version, kSchemaVersion);  // v1 → v2 → v3 → v4 → v5 → v6 → v7
+  EXPECT_EQ(kSchemaVersion, 7);
 
   auto scans = (*store)->ListScans("old", "", true);
   ASSERT_TRUE(scans.ok()) << scans.status();

@@ -198,7 +198,12 @@ constexpr absl::string_view kSessionColumns =
     "(SELECT COALESCE(MAX(seq), 0) FROM scans WHERE session_id = s.id), "
     "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq ASC LIMIT 1), "
     "(SELECT stamp_ns FROM scans WHERE session_id = s.id ORDER BY seq DESC LIMIT 1), "
-    "s.own_odom_frame FROM sessions s JOIN robots r ON r.id = s.robot_id ";
+    "s.own_odom_frame, s.fingerprint, s.owner, "
+    // The first gap: seq 1, else the lowest stored seq whose successor is not stored.
+    "(SELECT CASE WHEN NOT EXISTS (SELECT 1 FROM scans WHERE session_id = s.id AND seq = 1) "
+    "THEN 1 ELSE (SELECT MIN(a.seq) + 1 FROM scans a WHERE a.session_id = s.id AND NOT EXISTS "
+    "(SELECT 1 FROM scans b WHERE b.session_id = s.id AND b.seq = a.seq + 1)) END) "
+    "FROM sessions s JOIN robots r ON r.id = s.robot_id ";
 
 SessionRecord SessionFromRow(const Statement& row) {
   SessionRecord session;
@@ -209,6 +214,9 @@ SessionRecord SessionFromRow(const Statement& row) {
   session.first_stamp_ns = row.ColumnInt64(4);  // NULL reads as 0
   session.last_stamp_ns = row.ColumnInt64(5);
   session.own_odom_frame = row.ColumnInt64(6) != 0;
+  session.fingerprint = row.ColumnText(7);
+  session.owner = row.ColumnText(8);
+  session.first_missing_seq = static_cast<uint64_t>(row.ColumnInt64(9));
   return session;
 }
 
@@ -349,8 +357,8 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
   STORAGE_ASSIGN_OR_RETURN(
       Statement * find_session,
       db_->Cached("SELECT s.id, r.name, (SELECT MAX(seq) FROM scans WHERE session_id = s.id), "
-                  "s.own_odom_frame FROM sessions s JOIN robots r ON r.id = s.robot_id "
-                  "WHERE s.map_id = ? AND s.name = ?"));
+                  "s.own_odom_frame, s.fingerprint, s.owner FROM sessions s "
+                  "JOIN robots r ON r.id = s.robot_id WHERE s.map_id = ? AND s.name = ?"));
   ScopedReset reset_find(find_session);
   STORAGE_RETURN_IF_ERROR(find_session->BindAll(map.id, scan.session_name));
   STORAGE_ASSIGN_OR_RETURN(const bool session_exists, find_session->Step());
@@ -360,8 +368,9 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
     const std::string bound_robot = find_session->ColumnText(1);
     const bool has_scans = !find_session->ColumnIsNull(2);
     const int64_t max_seq = find_session->ColumnInt64(2);
-    STORAGE_RETURN_IF_ERROR(
-        internal::CheckSessionBinding(scan, bound_robot, find_session->ColumnInt64(3) != 0));
+    STORAGE_RETURN_IF_ERROR(internal::CheckSessionBinding(
+        scan, {bound_robot, find_session->ColumnInt64(3) != 0, find_session->ColumnText(4),
+               find_session->ColumnText(5)}));
     STORAGE_ASSIGN_OR_RETURN(Statement * find_scan,
                              db_->Cached("SELECT id FROM scans WHERE session_id = ? AND seq = ?"));
     ScopedReset reset_scan(find_scan);
@@ -369,16 +378,19 @@ absl::StatusOr<InsertResult> SqliteMapStore::Impl::InsertScanLocked(const ScanRe
     STORAGE_ASSIGN_OR_RETURN(const bool stored, find_scan->Step());
     if (stored) return InsertResult{find_scan->ColumnInt64(0), true};  // txn rolls back
     if (has_scans && seq < max_seq) return internal::SeqBelowLast(scan, max_seq);
+    STORAGE_RETURN_IF_ERROR(internal::CheckSeqAdvance(scan, has_scans ? max_seq : 0));
   } else {
+    STORAGE_RETURN_IF_ERROR(internal::CheckSeqAdvance(scan, 0));
     STORAGE_ASSIGN_OR_RETURN(const int64_t robot_id,
                              GetOrCreateRobotLocked(scan.robot_name, now_ns));
     STORAGE_ASSIGN_OR_RETURN(
         Statement * insert_session,
-        db_->Cached("INSERT INTO sessions(map_id, robot_id, name, created_ns, own_odom_frame) "
-                    "VALUES (?,?,?,?,?)"));
+        db_->Cached("INSERT INTO sessions(map_id, robot_id, name, created_ns, own_odom_frame, "
+                    "fingerprint, owner) VALUES (?,?,?,?,?,?,?)"));
     ScopedReset reset_session(insert_session);
-    STORAGE_RETURN_IF_ERROR(
-        insert_session->BindAll(map.id, robot_id, scan.session_name, now_ns, scan.own_odom_frame));
+    STORAGE_RETURN_IF_ERROR(insert_session->BindAll(map.id, robot_id, scan.session_name, now_ns,
+                                                    scan.own_odom_frame, scan.session_fingerprint,
+                                                    scan.session_owner));
     STORAGE_RETURN_IF_ERROR(insert_session->Run());
     session_id = db_->LastInsertRowId();
   }

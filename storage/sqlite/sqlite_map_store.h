@@ -20,7 +20,7 @@
 namespace hybridmap::storage {
 
 // The schema version this code writes and reads. A database with a newer version is refused.
-inline constexpr int kSchemaVersion = 6;
+inline constexpr int kSchemaVersion = 7;
 
 struct SqliteOptions {
   std::string path;
