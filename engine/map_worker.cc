@@ -35,6 +35,11 @@ constexpr size_t kLaserSeedChunkScans = 256;
 constexpr int kMaxRetryAttempts = 8;
 // Refused scans remembered for retries (the oldest are given up beyond this).
 constexpr size_t kMaxRetryScans = 4096;
+// After a failed commit (or a failed read of what to register) the worker waits this long before
+// it reloads the map from the store and tries again, doubling the wait up to the maximum while
+// the store keeps failing (a full disk, a locked or broken database).
+constexpr std::chrono::milliseconds kStoreRetryInitialWait{100};
+constexpr std::chrono::milliseconds kStoreRetryMaxWait{5000};
 
 // Limits for decoding stored scans (already checked against the per-scan cap at intake).
 core::DracoDecodeLimits StoredScanDecodeLimits() {
@@ -134,6 +139,20 @@ absl::StatusOr<core::PointCloud> DecodeTile(const storage::TileData& tile) {
   return cloud;
 }
 
+// Jobs' on_done, by scan id, to answer without registering them.
+using Waiting = std::vector<std::pair<int64_t, std::function<void(const RegistrationOutcome&)>>>;
+
+// Calls each on_done (those set) with `why`.
+void AnswerAll(Waiting& waiting, const absl::Status& why) {
+  for (auto& [id, done] : waiting) {
+    if (!done) continue;
+    RegistrationOutcome outcome;
+    outcome.scan_id = id;
+    outcome.status = why;
+    done(outcome);
+  }
+}
+
 }  // namespace
 
 // One map's worker. Everything below `mu_` is touched only by the worker thread.
@@ -155,6 +174,7 @@ class MapWorker {
       std::lock_guard<std::mutex> lock(mu_);
       for (int64_t id : *pending) recovering_[id] = nullptr;
     }
+    recovery_batch_scans_ = 1;
     if (!pending->empty()) {
       spdlog::info("map {}: {} stored scans await registration; recovering them first", map_name_,
                    pending->size());
@@ -193,7 +213,7 @@ class MapWorker {
     }
     Stop();
     std::deque<RegistrationJob> queued;
-    std::vector<std::pair<int64_t, std::function<void(const RegistrationOutcome&)>>> waiting;
+    Waiting waiting;
     {
       std::lock_guard<std::mutex> lock(mu_);
       queued.swap(queue_);
@@ -205,13 +225,7 @@ class MapWorker {
       recovery_in_flight_.clear();
     }
     for (RegistrationJob& job : queued) waiting.emplace_back(job.scan_id, std::move(job.on_done));
-    for (auto& [id, done] : waiting) {
-      if (!done) continue;
-      RegistrationOutcome outcome;
-      outcome.scan_id = id;
-      outcome.status = why;
-      done(outcome);
-    }
+    AnswerAll(waiting, why);
   }
 
   void Stop() {
@@ -228,6 +242,7 @@ class MapWorker {
  private:
   void Run() {
     while (true) {
+      if (out_of_sync_ && !Resync()) break;  // stopping
       std::vector<RegistrationJob> batch;
       if (!TakeRecoveryBatch(&batch)) {
         // Idle with held scans to register or a replay of held sessions under way: a step of it,
@@ -262,6 +277,61 @@ class MapWorker {
     }
   }
 
+  // After a failed commit: what the worker holds in memory (the registrar's local map and
+  // sessions, the decoded tiles, free-space evidence, held, refused and released scans) may say
+  // more than the store does, so it is dropped; Resync reloads it from the store, as at a start.
+  // The queued scans wait for Resync too; their on_done (and those of recovered scans a stream
+  // re-sent) get `why` now, so no stream waits for the store to come back.
+  void RollBack(const absl::Status& why) {
+    registrar_.reset();
+    tiles_.clear();
+    free_space_.reset();
+    refused_.clear();
+    held_.clear();
+    releases_.clear();
+    out_of_sync_ = true;
+    Waiting waiting;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (RegistrationJob& job : queue_) recovering_[job.scan_id] = std::move(job.on_done);
+      queue_.clear();
+      for (auto& [id, done] : recovering_) {
+        if (done) waiting.emplace_back(id, std::move(done));
+        done = nullptr;
+      }
+      space_.notify_all();
+    }
+    AnswerAll(waiting, why);
+  }
+
+  // Waits (kStoreRetryInitialWait, doubling while the store keeps failing), then takes every
+  // scan the store holds without a result — the failed batch's, the queued ones (with their
+  // on_done), those held — for a recovery pass; the next batch reloads the registrar from the
+  // store (EnsureRegistrar). False when stopping.
+  bool Resync() {
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      if (work_.wait_for(lock, store_retry_wait_, [&] { return stopping_; })) return false;
+    }
+    store_retry_wait_ = std::min(store_retry_wait_ * 2, kStoreRetryMaxWait);
+    auto pending = store_->ListScansWithoutRegistration(map_name_);
+    if (!pending.ok()) {
+      spdlog::error("map {}: cannot list the scans to register again: {}", map_name_,
+                    std::string(pending.status().message()));
+      return true;  // out of sync still: waits longer
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    for (RegistrationJob& job : queue_) recovering_[job.scan_id] = std::move(job.on_done);
+    queue_.clear();
+    for (int64_t id : *pending) recovering_.try_emplace(id);
+    space_.notify_all();
+    recovery_batch_scans_ = 1;
+    out_of_sync_ = false;
+    spdlog::info("map {}: registering {} scans again after a store failure", map_name_,
+                 recovering_.size());
+    return true;
+  }
+
   bool QueueEmpty() {
     std::lock_guard<std::mutex> lock(mu_);
     return queue_.empty() && !stopping_;
@@ -292,16 +362,19 @@ class MapWorker {
       if (stopping_) return false;
       for (const auto& [id, done] : recovering_) {
         ids.push_back(id);
-        if (ids.size() >= options_.max_batch_scans) break;
+        if (ids.size() >= std::min(recovery_batch_scans_, options_.max_batch_scans)) break;
       }
     }
     if (ids.empty()) return false;
+    // Progress early and often: the first recovery batch is one scan, each next one twice the
+    // last up to max_batch_scans, so a restart commits after its first registration and a server
+    // restarted over and over still gets through its backlog.
+    recovery_batch_scans_ = std::min(recovery_batch_scans_ * 2, options_.max_batch_scans);
     auto scans = store_->ListScansById(map_name_, ids);
-    if (!scans.ok()) {
+    if (!scans.ok()) {  // they stay recovering: tried again after a wait
       spdlog::error("map {}: cannot load pending scans: {}", map_name_,
                     std::string(scans.status().message()));
-      std::lock_guard<std::mutex> lock(mu_);
-      for (int64_t id : ids) recovering_.erase(id);
+      RollBack(scans.status());
       return true;
     }
     for (const storage::ScanRecord& s : *scans) batch->push_back(JobOf(s));
@@ -656,9 +729,12 @@ class MapWorker {
       }
     }
     if (!batch_status.ok()) {
-      spdlog::error("map {}: batch of {} scans not committed: {}", map_name_, batch.size(),
-                    std::string(batch_status.message()));
+      spdlog::error("map {}: batch of {} scans not committed: {} (registered again in {} ms)",
+                    map_name_, batch.size(), std::string(batch_status.message()),
+                    store_retry_wait_.count());
+      RollBack(batch_status);
     } else {
+      store_retry_wait_ = kStoreRetryInitialWait;
       spdlog::debug(
           "map {}: version {} ({}), {} tiles; register {:.0f} ms, tiles {:.0f} ms, "
           "commit {:.0f} ms; trail points removed so far {}",
@@ -746,11 +822,10 @@ class MapWorker {
                                      release.ids.begin() + static_cast<std::ptrdiff_t>(n));
     release.ids.erase(release.ids.begin(), release.ids.begin() + static_cast<std::ptrdiff_t>(n));
     auto scans = store_->ListScansById(map_name_, chunk);
-    if (!scans.ok()) {
-      spdlog::warn(
-          "map {}: cannot load held scans of session {}: {} (registered at the next start)",
-          map_name_, release.session, std::string(scans.status().message()));
-      release.ids.clear();
+    if (!scans.ok()) {  // they are pending in the store: Resync takes them
+      spdlog::warn("map {}: cannot load held scans of session {}: {}", map_name_, release.session,
+                   std::string(scans.status().message()));
+      RollBack(scans.status());
       return;
     }
     const bool newest_first = release.newest_first;
@@ -877,7 +952,11 @@ class MapWorker {
   };
   std::deque<Release> releases_;
   std::unique_ptr<mapping::ScanRegistrar> registrar_;
-  bool tof_main_ = true;  // the main profile is the ToF camera's (EnsureRegistrar)
+  // The store failed under the worker: RollBack dropped its state, Resync reloads it.
+  bool out_of_sync_ = false;
+  std::chrono::milliseconds store_retry_wait_ = kStoreRetryInitialWait;
+  size_t recovery_batch_scans_ = 1;  // the next recovery batch, at most (TakeRecoveryBatch)
+  bool tof_main_ = true;             // the main profile is the ToF camera's (EnsureRegistrar)
   mapping::TileOptions tile_options_;
   std::map<core::TileKey, core::PointCloud> tiles_;  // current content of every tile, decoded
   // Free-space evidence of the scans registered since the worker started (none with

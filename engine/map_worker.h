@@ -16,7 +16,14 @@
 // Start-up recovery: scans stored but not yet registered (a crash, a shutdown with a backlog) are
 // re-queued from the database, the registrar's local map is seeded from the current LOD 0 tiles
 // and its 2D laser map rebuilt from the registered planar-laser scans at their corrected poses,
-// so a restart continues the map instead of starting a new one.
+// so a restart continues the map instead of starting a new one. Recovery commits early and often:
+// its first version holds one scan, each next one twice as many, up to `max_batch_scans`.
+//
+// A failed commit (or store read) loses nothing acknowledged and needs no restart: the worker
+// drops what it holds in memory (registrar, tiles, held and refused scans), waits (100 ms,
+// doubling to 5 s while the store keeps failing), reloads the map from the store and registers
+// every scan the store holds without a result again, as a start-up recovery would. The failed
+// batch's on_done get the store's error at once; their scans are committed by the retry.
 //
 // Thread safety: Enqueue/Stop may be called from any thread. on_done runs on the worker thread.
 #ifndef HYBRIDMAP_ENGINE_MAP_WORKER_H_

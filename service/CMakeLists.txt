@@ -49,6 +49,12 @@ if(HYBRIDMAP_BUILD_TESTS)
     LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
          hybridmap_mapping_testing
     TIMEOUT 120)
+  # The ingest handler and the map workers over a store whose commits fail (a full disk).
+  hybridmap_add_test(NAME ingest_fault_test
+    SOURCES ingest_fault_test.cc
+    LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
+         hybridmap_mapping_testing
+    TIMEOUT 300)
   hybridmap_add_test(NAME access_handlers_test
     SOURCES access_handlers_test.cc
     LIBS hybridmap_service hybridmap_storage_sqlite hybridmap_client)
