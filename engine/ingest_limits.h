@@ -15,10 +15,14 @@ inline constexpr size_t kChunkBytes = size_t{1} << 20;
 
 inline constexpr uint32_t kDefaultMaxPointsPerScan = 5'000'000;
 inline constexpr size_t kDefaultMaxScanBytes = size_t{64} << 20;
+// The payload bytes of partly received scans the server holds at once, over all streams (each
+// scan's header.payload_bytes from its first chunk to its last): what stalled clients can pin.
+inline constexpr size_t kDefaultMaxPartialScanBytes = size_t{256} << 20;
 
 struct IngestLimits {
   uint32_t max_points_per_scan = kDefaultMaxPointsPerScan;
   size_t max_scan_bytes = kDefaultMaxScanBytes;
+  size_t max_partial_scan_bytes = kDefaultMaxPartialScanBytes;  // at least max_scan_bytes
 };
 
 }  // namespace hybridmap::engine

@@ -43,6 +43,7 @@ const std::set<std::string>& KnownKeys() {
                                               "audit_keep_rows",
                                               "audit_refusals_per_second",
                                               "max_streams_per_token",
+                                              "max_partial_scan_bytes",
                                               "backup_dir"};
   return kKeys;
 }
@@ -158,6 +159,9 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "shutdown_grace_ms") s = Read(value, key, path, &base.shutdown_grace_ms);
     if (key == "max_points_per_scan") s = Read(value, key, path, &base.limits.max_points_per_scan);
     if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
+    if (key == "max_partial_scan_bytes") {
+      s = Read(value, key, path, &base.limits.max_partial_scan_bytes);
+    }
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "clear_free_space") s = Read(value, key, path, &base.clear_free_space);
@@ -251,6 +255,11 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
     return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
+  }
+  if (o.limits.max_partial_scan_bytes < o.limits.max_scan_bytes ||
+      o.limits.max_partial_scan_bytes > (size_t{1} << 40)) {
+    return absl::InvalidArgumentError(
+        "max_partial_scan_bytes must be within max_scan_bytes..1099511627776");
   }
   return ValidateSecurityOptions(o);
 }

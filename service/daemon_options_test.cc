@@ -193,6 +193,15 @@ TEST(DaemonOptionsTest, MaxBatchScans) {
   ExpectRejected({"max_batch_scans: 0", "max_batch_scans: 1025", "max_batch_scans: many"});
 }
 
+TEST(DaemonOptionsTest, MaxPartialScanBytesHoldsAtLeastOneScan) {
+  auto o = LoadText("max_scan_bytes: 2048\nmax_partial_scan_bytes: 4096\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->limits.max_partial_scan_bytes, 4096u);
+  EXPECT_EQ(DaemonOptions{}.limits.max_partial_scan_bytes, size_t{256} << 20);
+  ExpectRejected({"max_partial_scan_bytes: 1048576",  // below the default max_scan_bytes
+                  "max_partial_scan_bytes: 2199023255552", "max_partial_scan_bytes: lots"});
+}
+
 TEST(DaemonOptionsTest, StoreIsAPostgresUriAndExclusiveWithDb) {
   auto o = LoadText("store: postgres://hm@db.example:5432/maps\n");
   ASSERT_TRUE(o.ok()) << o.status();

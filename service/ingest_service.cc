@@ -198,7 +198,7 @@ grpc::Status IngestService::StreamScans(
   }
   auto acks = std::make_shared<AckStream>(stream, &context_.draining);
   StreamMaps maps(&context_.maps);
-  ScanAssembler assembler(context_.limits);
+  ScanAssembler assembler(context_.limits, &partial_scans_);
   v1::ScanUpload message;
   uint64_t acked = 0;
   uint64_t duplicates = 0;
@@ -227,6 +227,10 @@ grpc::Status IngestService::StreamScans(
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
       spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
+      if (assembler.refused_by_budget()) {
+        context->AddTrailingMetadata(wire::kRetryAfterMsKey,
+                                     std::to_string(kPartialScanRetryAfterMs));
+      }
       return finish(ToGrpcStatus(step.status()));
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come

@@ -6,6 +6,7 @@
 #include "engine/service_context.h"
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "service/access_control.h"
+#include "service/scan_intake.h"
 
 namespace hybridmap::service {
 
@@ -16,7 +17,9 @@ class IngestService final : public v1::Ingest::Service {
   // arrives (a robot token uploads only as its own robot, into its maps).
   explicit IngestService(engine::ServiceContext* context,
                          const AccessControl* access = &AccessControl::Disabled())
-      : context_(*context), access_(*access) {}
+      : context_(*context),
+        access_(*access),
+        partial_scans_(context->limits.max_partial_scan_bytes) {}
 
   // Blocks the calling gRPC thread for the life of the stream. Acks only after the commit.
   grpc::Status StreamScans(grpc::ServerContext* context,
@@ -31,6 +34,8 @@ class IngestService final : public v1::Ingest::Service {
 
   engine::ServiceContext& context_;
   const AccessControl& access_;
+  // The bytes of the scans every stream holds partly received (engine::IngestLimits).
+  PartialScanBudget partial_scans_;
 };
 
 }  // namespace hybridmap::service

@@ -1,5 +1,6 @@
 #include "service/scan_intake.h"
 
+#include <algorithm>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -152,17 +153,58 @@ absl::Status NameScan(const v1::ScanHeader& header, const absl::Status& status) 
 
 }  // namespace
 
+bool PartialScanBudget::TryTake(size_t bytes) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (bytes > max_bytes_ - held_) return false;
+  held_ += bytes;
+  return true;
+}
+
+void PartialScanBudget::Give(size_t bytes) {
+  std::lock_guard<std::mutex> lock(mu_);
+  held_ -= std::min(bytes, held_);
+}
+
+size_t PartialScanBudget::held() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return held_;
+}
+
+void ScanAssembler::GiveBack() {
+  if (budget_ != nullptr && taken_ > 0) budget_->Give(taken_);
+  taken_ = 0;
+}
+
 absl::Status ScanAssembler::Fail(absl::Status status) {
   status = NameScan(current_.header, status);  // empty header before chunk 0 is taken: unnamed
   in_progress_ = false;
   current_ = AssembledScan{};
+  GiveBack();
   return status;
 }
 
+// Takes the scan's payload bytes from the budget before they are allocated.
+absl::Status ScanAssembler::TakeBudget(size_t bytes) {
+  if (budget_ == nullptr) return absl::OkStatus();
+  if (!budget_->TryTake(bytes)) {
+    refused_by_budget_ = true;
+    return absl::ResourceExhaustedError(absl::StrCat(
+        "the scans partly received on all streams fill the server's ", budget_->max_bytes(),
+        " bytes for them (max_partial_scan_bytes): no room for this scan's ", bytes,
+        " bytes now; retry in ", kPartialScanRetryAfterMs, " ms"));
+  }
+  taken_ = bytes;
+  return absl::OkStatus();
+}
+
 absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& m) {
+  refused_by_budget_ = false;
   if (!in_progress_) {
     if (absl::Status s = CheckFirstChunk(m, limits_); !s.ok()) {
       return Fail(m.has_header() ? NameScan(m.header(), s) : s);
+    }
+    if (absl::Status s = TakeBudget(m.header().payload_bytes()); !s.ok()) {
+      return Fail(NameScan(m.header(), s));
     }
     in_progress_ = true;
     next_chunk_ = 0;
@@ -201,6 +243,7 @@ absl::StatusOr<std::optional<AssembledScan>> ScanAssembler::Add(v1::ScanUpload& 
   }
   AssembledScan done = std::move(current_);
   current_ = AssembledScan{};
+  GiveBack();
   return std::optional<AssembledScan>(std::move(done));
 }
 

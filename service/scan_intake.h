@@ -6,9 +6,11 @@
 #ifndef HYBRIDMAP_SERVICE_SCAN_INTAKE_H_
 #define HYBRIDMAP_SERVICE_SCAN_INTAKE_H_
 
+#include <mutex>
 #include <optional>
 #include <string>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
@@ -40,21 +42,56 @@ struct AssembledScan {
   std::string payload;
 };
 
+// The bytes of partly received scans held by every stream's ScanAssembler, against one limit
+// (engine::IngestLimits::max_partial_scan_bytes). Thread-safe.
+class PartialScanBudget {
+ public:
+  explicit PartialScanBudget(size_t max_bytes) : max_bytes_(max_bytes) {}
+  // Takes `bytes` when they fit beside what is held; false (nothing taken) when not.
+  bool TryTake(size_t bytes);
+  void Give(size_t bytes);
+  size_t held() const;
+  size_t max_bytes() const { return max_bytes_; }
+
+ private:
+  const size_t max_bytes_;
+  mutable std::mutex mu_;
+  size_t held_ ABSL_GUARDED_BY(mu_) = 0;
+};
+
+// The wait a refusal by the PartialScanBudget asks for (wire::kRetryAfterMsKey).
+inline constexpr int kPartialScanRetryAfterMs = 1000;
+
 class ScanAssembler {
  public:
-  explicit ScanAssembler(const engine::IngestLimits& limits) : limits_(limits) {}
+  // `budget` (optional, not owned, outlives the assembler): each scan's header.payload_bytes is
+  // taken from it at its first chunk and given back after its last one, on an error, or when the
+  // assembler goes.
+  explicit ScanAssembler(const engine::IngestLimits& limits, PartialScanBudget* budget = nullptr)
+      : limits_(limits), budget_(budget) {}
+  ~ScanAssembler() { GiveBack(); }
+  ScanAssembler(const ScanAssembler&) = delete;
+  ScanAssembler& operator=(const ScanAssembler&) = delete;
 
   // Feeds one message. Returns the complete scan after its last chunk, std::nullopt while more
   // chunks are expected, or an error (INVALID_ARGUMENT / RESOURCE_EXHAUSTED naming the field)
-  // after which the assembler is reset.
+  // after which the assembler is reset. RESOURCE_EXHAUSTED with refused_by_budget(): the budget
+  // holds no room for the scan now (retry in kPartialScanRetryAfterMs).
   absl::StatusOr<std::optional<AssembledScan>> Add(v1::ScanUpload& message);
   // True while a scan's chunks are partly received.
   bool in_progress() const { return in_progress_; }
+  // The last Add failed because the PartialScanBudget was full.
+  bool refused_by_budget() const { return refused_by_budget_; }
 
  private:
   absl::Status Fail(absl::Status status);
+  absl::Status TakeBudget(size_t bytes);
+  void GiveBack();
 
   engine::IngestLimits limits_;
+  PartialScanBudget* const budget_;
+  size_t taken_ = 0;  // from budget_, for the scan in progress
+  bool refused_by_budget_ = false;
   bool in_progress_ = false;
   uint32_t next_chunk_ = 0;
   uint32_t chunk_count_ = 0;

@@ -7,6 +7,7 @@
 #include <limits>
 #include <random>
 
+#include "absl/strings/str_cat.h"
 #include "core/draco_codec.h"
 
 namespace hybridmap::service {
@@ -111,6 +112,54 @@ TEST_F(ScanIntakeTest, ReassemblesChunks) {
       EXPECT_EQ((*r)->payload, bytes);
     }
   }
+}
+
+// A scan's payload_bytes are held from its first chunk until its last, an error, or the end of
+// its assembler; a scan that does not fit beside what others hold is refused at its first chunk.
+TEST_F(ScanIntakeTest, PartlyReceivedScansStayWithinTheirBudget) {
+  v1::ScanUpload full = MakeUpload(encoded_);
+  const size_t bytes = full.data().size();
+  PartialScanBudget budget(bytes * 3 / 2);  // room for one scan, not two
+  v1::ScanUpload first;
+  *first.mutable_header() = full.header();
+  first.set_chunk_index(0);
+  first.set_chunk_count(2);
+  first.set_data(full.data().substr(0, bytes / 2));
+  {
+    ScanAssembler stalled(limits_, &budget);
+    v1::ScanUpload m = first;
+    ASSERT_TRUE(stalled.Add(m).ok());
+    EXPECT_EQ(budget.held(), bytes);
+    ScanAssembler other(limits_, &budget);
+    m = MakeUpload(encoded_, 2);
+    auto refused = other.Add(m);
+    ASSERT_EQ(refused.status().code(), absl::StatusCode::kResourceExhausted);
+    EXPECT_TRUE(other.refused_by_budget());
+    EXPECT_EQ(refused.status().message(),
+              absl::StrCat("scan seq 2 of session \"r1.run-1\": the scans partly received on all "
+                           "streams fill the server's ",
+                           bytes * 3 / 2, " bytes for them (max_partial_scan_bytes): no room for ",
+                           "this scan's ", bytes, " bytes now; retry in 1000 ms"));
+    EXPECT_EQ(budget.held(), bytes);
+  }
+  EXPECT_EQ(budget.held(), 0u);  // the stalled assembler went: its room is back
+  ScanAssembler assembler(limits_, &budget);
+  v1::ScanUpload m = first;
+  ASSERT_TRUE(assembler.Add(m).ok());
+  m.clear_header();
+  m.set_chunk_index(1);
+  m.set_data(full.data().substr(bytes / 2));
+  auto done = assembler.Add(m);
+  ASSERT_TRUE(done.ok()) << done.status();
+  ASSERT_TRUE(done->has_value());
+  EXPECT_FALSE(assembler.refused_by_budget());
+  EXPECT_EQ(budget.held(), 0u);  // complete: given back
+  m = first;
+  ASSERT_TRUE(assembler.Add(m).ok());
+  m = first;  // chunk 0 again: refused, and the room is given back
+  EXPECT_FALSE(assembler.Add(m).ok());
+  EXPECT_FALSE(assembler.refused_by_budget());
+  EXPECT_EQ(budget.held(), 0u);
 }
 
 TEST_F(ScanIntakeTest, RefusesChunksThatDoNotAddUp) {

@@ -231,3 +231,11 @@ target_compile_definitions(replica_e2e_test PRIVATE
   HYBRIDMAP_CLI_PATH="$<TARGET_FILE:hybridmap>"
   HYBRIDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(replica_e2e_test hybridmapd hybridmap)
+
+# What stalled clients may pin in hybridmapd: partly received scans within their budget (issue 22).
+hybridmap_add_test(NAME limits_e2e_test
+  SOURCES e2e/limits_e2e_test.cc
+  LIBS hybridmap_testing hybridmap_client
+  LABELS e2e TIMEOUT 300)
+target_compile_definitions(limits_e2e_test PRIVATE HYBRIDMAPD_PATH="$<TARGET_FILE:hybridmapd>")
+add_dependencies(limits_e2e_test hybridmapd)

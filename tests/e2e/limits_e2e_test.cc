@@ -1,0 +1,167 @@
+// End to end: what clients that stall may pin in hybridmapd. The real server process on
+// 127.0.0.1 with a temporary SQLite file, raw Ingest streams and the real uploader, real Draco
+// payloads. What must hold (docs/reliability.md "Ingest"): the bytes of partly received scans
+// over all streams stay within max_partial_scan_bytes; a scan with no room is refused at its
+// first chunk with RESOURCE_EXHAUSTED, the retry hint the uploader follows, and a message naming
+// the scan; the room comes back when a stalled stream ends.
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <fstream>
+#include <memory>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/client.h"
+#include "client/scan_message.h"
+#include "client/scan_uploader.h"
+#include "core/draco_codec.h"
+#include "hybridmap/v1/ingest.grpc.pb.h"
+#include "proto/wire.h"
+#include "tests/testing/server_process.h"
+
+namespace hybridmap {
+namespace {
+
+using grpc::StatusCode;
+using testing::ServerProcess;
+using testing::TempDir;
+
+constexpr char kMap[] = "lab";
+constexpr char kRobot[] = "r1";
+constexpr int kChunks = 4;
+
+// 20 000 points scattered over a 12 × 12 × 3 m box (tens of KB once encoded).
+core::PointCloud RandomCloud(int seed) {
+  std::mt19937 rng(static_cast<uint32_t>(seed));
+  std::uniform_real_distribution<float> xy(-6.0f, 6.0f), z(0.0f, 3.0f);
+  core::PointCloud cloud;
+  cloud.points.resize(20000);
+  for (auto& p : cloud.points) p = {xy(rng), xy(rng), z(rng)};
+  return cloud;
+}
+
+// The messages of one scan (seq `seq` of `session`) in kChunks chunks.
+std::vector<v1::ScanUpload> ScanMessages(const core::EncodedCloud& encoded,
+                                         const std::string& session, uint64_t seq) {
+  client::ScanHeaderFields fields{
+      kMap, kRobot, session, seq, int64_t(seq) * 1'000'000, {}, {}, v1::SENSOR_KIND_TOF_CAMERA};
+  auto uploads = client::BuildScanUploads(fields, encoded, encoded.bytes.size() / kChunks + 1);
+  EXPECT_TRUE(uploads.ok()) << uploads.status();
+  return uploads.value_or(std::vector<v1::ScanUpload>{});
+}
+
+// A stream that sent the first chunk of a scan and then stalls (never half-closes).
+struct StalledStream {
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::ScanUpload, v1::ScanAck>> stream;
+};
+
+std::unique_ptr<StalledStream> StallAfterFirstChunk(v1::Ingest::Stub* ingest,
+                                                    const core::EncodedCloud& encoded,
+                                                    const std::string& session) {
+  auto open = std::make_unique<StalledStream>();
+  open->stream = ingest->StreamScans(&open->context);
+  EXPECT_TRUE(open->stream->Write(ScanMessages(encoded, session, 1).front()));
+  return open;
+}
+
+// One whole scan on a stream of its own, half-closed: the stream's status and trailers.
+struct Sent {
+  grpc::Status status;
+  std::string retry_after_ms;  // the hint, when the server gave one
+};
+
+Sent SendWholeScan(v1::Ingest::Stub* ingest, const core::EncodedCloud& encoded,
+                   const std::string& session, uint64_t seq) {
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  auto stream = ingest->StreamScans(&context);
+  for (const v1::ScanUpload& m : ScanMessages(encoded, session, seq)) {
+    if (!stream->Write(m)) break;
+  }
+  stream->WritesDone();
+  v1::ScanAck ack;
+  while (stream->Read(&ack)) {
+  }
+  Sent sent;
+  sent.status = stream->Finish();
+  const auto& trailers = context.GetServerTrailingMetadata();
+  if (auto it = trailers.find(wire::kRetryAfterMsKey); it != trailers.end()) {
+    sent.retry_after_ms.assign(it->second.data(), it->second.size());
+  }
+  return sent;
+}
+
+class OneScan final : public client::ScanSource {
+ public:
+  size_t size() const override { return 1; }
+  absl::StatusOr<client::Scan> Get(size_t) override {
+    client::Scan scan;
+    scan.stamp_ns = 1'000'000;
+    scan.cloud = RandomCloud(3);
+    return scan;
+  }
+};
+
+TEST(LimitsE2ETest, PartlyReceivedScansOfAllStreamsStayWithinTheirBudget) {
+  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(RandomCloud(1), {});
+  ASSERT_TRUE(encoded.ok()) << encoded.status();
+  const size_t scan_bytes = encoded->bytes.size();
+  // Room for two partly received scans, not three.
+  const size_t budget = scan_bytes * 5 / 2;
+  TempDir dir;
+  std::ofstream(dir.File("hybridmapd.yaml")) << "max_scan_bytes: " << scan_bytes * 2 << "\n"
+                                             << "max_partial_scan_bytes: " << budget << "\n";
+  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
+  ASSERT_TRUE(server.Start(
+      0, {"--hybrid-pass", "off", "--models", "none", "--config", dir.File("hybridmapd.yaml")}));
+  ASSERT_TRUE(client::Client(client::CreateChannel(server.address())).CreateMap(kMap, "").ok());
+  auto ingest = v1::Ingest::NewStub(
+      grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+
+  std::vector<std::unique_ptr<StalledStream>> stalled;
+  stalled.push_back(StallAfterFirstChunk(ingest.get(), *encoded, "r1.a"));
+  stalled.push_back(StallAfterFirstChunk(ingest.get(), *encoded, "r1.b"));
+  // A third scan is refused as soon as the server has taken both first chunks (until then it
+  // fits and is stored: the next seq is tried).
+  Sent third;
+  uint64_t seq = 0;
+  while (++seq <= 100) {
+    third = SendWholeScan(ingest.get(), *encoded, "r1.c", seq);
+    if (!third.status.ok()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(third.status.error_code(), StatusCode::RESOURCE_EXHAUSTED)
+      << third.status.error_message();
+  EXPECT_EQ(third.status.error_message(),
+            "scan seq " + std::to_string(seq) +
+                " of session \"r1.c\": the scans partly received on all streams fill the "
+                "server's " +
+                std::to_string(budget) +
+                " bytes for them (max_partial_scan_bytes): no room for this scan's " +
+                std::to_string(scan_bytes) + " bytes now; retry in 1000 ms");
+  EXPECT_EQ(third.retry_after_ms, "1000");
+
+  // The uploader, refused while both streams stall, gets through once one of them ends.
+  client::Client uploader_client(client::CreateChannel(server.address()));
+  client::UploadResult upload;
+  std::thread uploader([&] {
+    OneScan source;
+    upload = client::ScanUploader(uploader_client, {kMap, kRobot, "r1.d"}, {}).Run(source);
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  stalled.front()->context.TryCancel();
+  uploader.join();
+  EXPECT_TRUE(upload.status.ok()) << upload.status;
+  EXPECT_EQ(upload.summary.acked, 1u);
+  stalled.back()->context.TryCancel();
+  for (auto& s : stalled) s->stream->Finish();
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+}  // namespace
+}  // namespace hybridmap
