@@ -21,6 +21,7 @@ add_library(hybridmap_service STATIC
   reflection_gate.cc
   tile_encoding.cc
   scan_intake.cc
+  stream_watchdog.cc
   server_security.cc
   status.cc)
 target_include_directories(hybridmap_service PUBLIC ${PROJECT_SOURCE_DIR})

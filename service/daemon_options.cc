@@ -44,6 +44,8 @@ const std::set<std::string>& KnownKeys() {
                                               "audit_refusals_per_second",
                                               "max_streams_per_token",
                                               "max_partial_scan_bytes",
+                                              "upload_idle_ms",
+                                              "partial_scan_idle_ms",
                                               "backup_dir"};
   return kKeys;
 }
@@ -162,6 +164,10 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "max_partial_scan_bytes") {
       s = Read(value, key, path, &base.limits.max_partial_scan_bytes);
     }
+    if (key == "upload_idle_ms") s = Read(value, key, path, &base.limits.upload_idle_ms);
+    if (key == "partial_scan_idle_ms") {
+      s = Read(value, key, path, &base.limits.partial_scan_idle_ms);
+    }
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "clear_free_space") s = Read(value, key, path, &base.clear_free_space);
@@ -260,6 +266,13 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
       o.limits.max_partial_scan_bytes > (size_t{1} << 40)) {
     return absl::InvalidArgumentError(
         "max_partial_scan_bytes must be within max_scan_bytes..1099511627776");
+  }
+  for (const auto& [key, ms] : {std::pair{"upload_idle_ms", o.limits.upload_idle_ms},
+                                std::pair{"partial_scan_idle_ms", o.limits.partial_scan_idle_ms}}) {
+    if (ms < 0 || ms > 86'400'000) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(key, " must be within 0..86400000 (0: never)"));
+    }
   }
   return ValidateSecurityOptions(o);
 }

@@ -202,6 +202,17 @@ TEST(DaemonOptionsTest, MaxPartialScanBytesHoldsAtLeastOneScan) {
                   "max_partial_scan_bytes: 2199023255552", "max_partial_scan_bytes: lots"});
 }
 
+TEST(DaemonOptionsTest, UploadIdleTimeouts) {
+  auto o = LoadText("upload_idle_ms: 0\npartial_scan_idle_ms: 500\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->limits.upload_idle_ms, 0);
+  EXPECT_EQ(o->limits.partial_scan_idle_ms, 500);
+  EXPECT_EQ(DaemonOptions{}.limits.upload_idle_ms, 120'000);
+  EXPECT_EQ(DaemonOptions{}.limits.partial_scan_idle_ms, 30'000);
+  ExpectRejected({"upload_idle_ms: -1", "upload_idle_ms: 86400001", "partial_scan_idle_ms: -5",
+                  "partial_scan_idle_ms: soon"});
+}
+
 TEST(DaemonOptionsTest, StoreIsAPostgresUriAndExclusiveWithDb) {
   auto o = LoadText("store: postgres://hm@db.example:5432/maps\n");
   ASSERT_TRUE(o.ok()) << o.status();

@@ -207,7 +207,14 @@ grpc::Status IngestService::StreamScans(
     acks->Close();
     return status;
   };
-  while (stream->Read(&message)) {
+  StreamWatchdog::Watch watch(&watchdog_, context);
+  auto read = [&] {
+    watch.BeginRead(assembler.in_progress());
+    const bool more = stream->Read(&message);
+    watch.EndRead();
+    return more;
+  };
+  while (read()) {
     context_.writer_activity.Touch();  // the query lane yields while scans arrive
     if (context_.draining.load()) return finish(DrainingStatus());
     if (acks->broken())
@@ -239,6 +246,9 @@ grpc::Status IngestService::StreamScans(
         !s.ok()) {
       return finish(s);
     }
+  }
+  if (watch.cancelled()) {  // the client sees CANCELLED
+    return finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload stream idle"));
   }
   if (assembler.in_progress()) {
     return finish(

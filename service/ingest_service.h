@@ -7,6 +7,7 @@
 #include "hybridmap/v1/ingest.grpc.pb.h"
 #include "service/access_control.h"
 #include "service/scan_intake.h"
+#include "service/stream_watchdog.h"
 
 namespace hybridmap::service {
 
@@ -19,7 +20,9 @@ class IngestService final : public v1::Ingest::Service {
                          const AccessControl* access = &AccessControl::Disabled())
       : context_(*context),
         access_(*access),
-        partial_scans_(context->limits.max_partial_scan_bytes) {}
+        partial_scans_(context->limits.max_partial_scan_bytes),
+        watchdog_(std::chrono::milliseconds(context->limits.upload_idle_ms),
+                  std::chrono::milliseconds(context->limits.partial_scan_idle_ms)) {}
 
   // Blocks the calling gRPC thread for the life of the stream. Acks only after the commit.
   grpc::Status StreamScans(grpc::ServerContext* context,
@@ -36,6 +39,9 @@ class IngestService final : public v1::Ingest::Service {
   const AccessControl& access_;
   // The bytes of the scans every stream holds partly received (engine::IngestLimits).
   PartialScanBudget partial_scans_;
+  // Ends streams that leave the handler waiting (engine::IngestLimits upload_idle_ms and
+  // partial_scan_idle_ms).
+  StreamWatchdog watchdog_;
 };
 
 }  // namespace hybridmap::service

@@ -107,31 +107,52 @@ class OneScan final : public client::ScanSource {
   }
 };
 
-TEST(LimitsE2ETest, PartlyReceivedScansOfAllStreamsStayWithinTheirBudget) {
-  absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(RandomCloud(1), {});
-  ASSERT_TRUE(encoded.ok()) << encoded.status();
-  const size_t scan_bytes = encoded->bytes.size();
-  // Room for two partly received scans, not three.
-  const size_t budget = scan_bytes * 5 / 2;
-  TempDir dir;
-  std::ofstream(dir.File("hybridmapd.yaml")) << "max_scan_bytes: " << scan_bytes * 2 << "\n"
-                                             << "max_partial_scan_bytes: " << budget << "\n";
-  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
-  ASSERT_TRUE(server.Start(
-      0, {"--hybrid-pass", "off", "--models", "none", "--config", dir.File("hybridmapd.yaml")}));
-  ASSERT_TRUE(client::Client(client::CreateChannel(server.address())).CreateMap(kMap, "").ok());
-  auto ingest = v1::Ingest::NewStub(
-      grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+// hybridmapd with room for two partly received scans of `encoded_`, not three, and map kMap.
+class LimitsE2ETest : public ::testing::Test {
+ protected:
+  void StartServer(const std::string& more_config) {
+    absl::StatusOr<core::EncodedCloud> encoded = core::EncodeDraco(RandomCloud(1), {});
+    ASSERT_TRUE(encoded.ok()) << encoded.status();
+    encoded_ = *std::move(encoded);
+    scan_bytes_ = encoded_.bytes.size();
+    budget_ = scan_bytes_ * 5 / 2;
+    std::ofstream(dir_.File("hybridmapd.yaml"))
+        << "max_scan_bytes: " << scan_bytes_ * 2 << "\nmax_partial_scan_bytes: " << budget_ << "\n"
+        << more_config;
+    server_ =
+        std::make_unique<ServerProcess>(HYBRIDMAPD_PATH, dir_.File("map.sqlite"), dir_.path());
+    ASSERT_TRUE(server_->Start(
+        0, {"--hybrid-pass", "off", "--models", "none", "--config", dir_.File("hybridmapd.yaml")}));
+    ASSERT_TRUE(client::Client(client::CreateChannel(server_->address())).CreateMap(kMap, "").ok());
+    ingest_ = v1::Ingest::NewStub(
+        grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  }
+
+  TempDir dir_;
+  core::EncodedCloud encoded_;
+  size_t scan_bytes_ = 0;
+  size_t budget_ = 0;
+  std::unique_ptr<ServerProcess> server_;
+  std::unique_ptr<v1::Ingest::Stub> ingest_;
+};
+
+TEST_F(LimitsE2ETest, PartlyReceivedScansOfAllStreamsStayWithinTheirBudget) {
+  ASSERT_NO_FATAL_FAILURE(StartServer(""));
+  const core::EncodedCloud* encoded = &encoded_;
+  v1::Ingest::Stub* ingest = ingest_.get();
+  ServerProcess& server = *server_;
+  const size_t budget = budget_;
+  const size_t scan_bytes = scan_bytes_;
 
   std::vector<std::unique_ptr<StalledStream>> stalled;
-  stalled.push_back(StallAfterFirstChunk(ingest.get(), *encoded, "r1.a"));
-  stalled.push_back(StallAfterFirstChunk(ingest.get(), *encoded, "r1.b"));
+  stalled.push_back(StallAfterFirstChunk(ingest, *encoded, "r1.a"));
+  stalled.push_back(StallAfterFirstChunk(ingest, *encoded, "r1.b"));
   // A third scan is refused as soon as the server has taken both first chunks (until then it
   // fits and is stored: the next seq is tried).
   Sent third;
   uint64_t seq = 0;
   while (++seq <= 100) {
-    third = SendWholeScan(ingest.get(), *encoded, "r1.c", seq);
+    third = SendWholeScan(ingest, *encoded, "r1.c", seq);
     if (!third.status.ok()) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
@@ -160,6 +181,57 @@ TEST(LimitsE2ETest, PartlyReceivedScansOfAllStreamsStayWithinTheirBudget) {
   EXPECT_EQ(upload.summary.acked, 1u);
   stalled.back()->context.TryCancel();
   for (auto& s : stalled) s->stream->Finish();
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
+// A stream's status once the server ends it (the client waits up to kClientWaitS for that).
+constexpr int kClientWaitS = 20;
+
+grpc::Status FinishWhenServerEnds(StalledStream* s) {
+  v1::ScanAck ack;
+  while (s->stream->Read(&ack)) {
+  }
+  return s->stream->Finish();
+}
+
+TEST_F(LimitsE2ETest, IdleUploadStreamsAndHalfSentScansAreEnded) {
+  ASSERT_NO_FATAL_FAILURE(StartServer("upload_idle_ms: 3000\npartial_scan_idle_ms: 500\n"));
+  const core::EncodedCloud* encoded = &encoded_;
+  v1::Ingest::Stub* ingest = ingest_.get();
+  ServerProcess& server = *server_;
+
+  // A stream that stored a scan and then sends nothing, and two that stall in mid-scan, each
+  // holding its scan's bytes.
+  auto quiet = std::make_unique<StalledStream>();
+  quiet->context.set_deadline(std::chrono::system_clock::now() +
+                              std::chrono::seconds(kClientWaitS));
+  quiet->stream = ingest->StreamScans(&quiet->context);
+  for (const v1::ScanUpload& m : ScanMessages(*encoded, "r1.quiet", 1)) quiet->stream->Write(m);
+  v1::ScanAck ack;
+  ASSERT_TRUE(quiet->stream->Read(&ack));
+  EXPECT_EQ(ack.state(), v1::SCAN_STATE_RECEIVED);
+  std::vector<std::unique_ptr<StalledStream>> stalled;
+  for (const char* session : {"r1.a", "r1.b"}) {
+    stalled.push_back(std::make_unique<StalledStream>());
+    StalledStream& s = *stalled.back();
+    s.context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(kClientWaitS));
+    s.stream = ingest->StreamScans(&s.context);
+    ASSERT_TRUE(s.stream->Write(ScanMessages(*encoded, session, 1).front()));
+  }
+  // The server ends them (before: they stayed until the client's deadline, DEADLINE_EXCEEDED).
+  for (auto& s : stalled) {
+    const grpc::Status status = FinishWhenServerEnds(s.get());
+    EXPECT_EQ(status.error_code(), StatusCode::CANCELLED) << status.error_message();
+  }
+  // Their bytes are free again: a whole scan fits (it would not beside two held ones).
+  EXPECT_TRUE(SendWholeScan(ingest, *encoded, "r1.c", 1).status.ok());
+  const grpc::Status quiet_status = FinishWhenServerEnds(quiet.get());
+  EXPECT_EQ(quiet_status.error_code(), StatusCode::CANCELLED) << quiet_status.error_message();
+  // What the quiet stream stored stays.
+  client::Client reader(client::CreateChannel(server.address()));
+  absl::StatusOr<client::SessionState> state = reader.GetSessionState(kMap, "r1.quiet");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_EQ(state->last_seq, 1u);
   EXPECT_EQ(server.Terminate(), 0);
 }
 
