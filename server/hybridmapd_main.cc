@@ -208,6 +208,7 @@ bool SetUpSecurity(const service::DaemonOptions& options, storage::MapStore* sto
   access->audit_keep_rows = static_cast<size_t>(options.audit_keep_rows);
   access->audit_refusals_per_second = options.audit_refusals_per_second;
   access->max_streams_per_token = options.max_streams_per_token;
+  access->max_watchers_per_token = options.max_watchers_per_token;
   if (absl::Status s = service::CheckExposure(options, access->enabled); !s.ok()) {
     spdlog::error("{}", std::string(s.message()));
     return false;

@@ -13,6 +13,8 @@ namespace {
 
 constexpr absl::string_view kAuthorizationKey = "authorization";
 constexpr int64_t kNsPerSecond = 1'000'000'000;
+// Its streams have their own quota per token (AccessOptions::max_watchers_per_token).
+constexpr absl::string_view kWatchMapMethod = "/hybridmap.v1.Query/WatchMap";
 
 // The one `authorization` value of the call; empty when absent. Several: INVALID.
 absl::StatusOr<absl::string_view> AuthorizationOf(const grpc::ServerContextBase& context) {
@@ -186,15 +188,15 @@ absl::StatusOr<storage::AccessTokenRecord> AccessControl::Lookup(
 absl::StatusOr<std::shared_ptr<void>> AccessControl::OpenStream(
     const grpc::ServerContextBase& context, const Principal& principal,
     absl::string_view method) const {
-  if (!options_.enabled || options_.max_streams_per_token <= 0) {
-    return std::shared_ptr<void>();
-  }
+  const bool watch = method == kWatchMapMethod;
+  const int limit = watch ? options_.max_watchers_per_token : options_.max_streams_per_token;
+  if (!options_.enabled || limit <= 0) return std::shared_ptr<void>();
+  const std::string id = absl::StrCat(watch ? "watch:" : "", principal.token_id);
   {
     absl::MutexLock lock(&mu_);
-    int& open = open_streams_[principal.token_id];
-    if (open < options_.max_streams_per_token) {
+    int& open = open_streams_[id];
+    if (open < limit) {
       ++open;
-      const std::string id = principal.token_id;
       return std::shared_ptr<void>(nullptr, [this, id](void*) {
         absl::MutexLock release(&mu_);
         auto it = open_streams_.find(id);
@@ -204,9 +206,10 @@ absl::StatusOr<std::shared_ptr<void>> AccessControl::OpenStream(
   }
   return Refuse(context, principal.token_id, method, "",
                 absl::ResourceExhaustedError(absl::StrCat(
-                    "token ", principal.token_id, " has ", options_.max_streams_per_token,
-                    " ingest streams open, its limit (max_streams_per_token); retry in ",
-                    kQuotaRetryAfterMs, " ms or end one")));
+                    "token ", principal.token_id, " has ", limit,
+                    watch ? " WatchMap streams open, its limit (max_watchers_per_token)"
+                          : " ingest streams open, its limit (max_streams_per_token)",
+                    "; retry in ", kQuotaRetryAfterMs, " ms or end one")));
 }
 
 void AccessControl::Forget(const std::string& token_id) const {

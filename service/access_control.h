@@ -50,6 +50,9 @@ struct AccessOptions {
   // Ingest streams one token may have open at once (0: no limit). The configured admin token
   // counts as one token.
   int max_streams_per_token = 0;
+  // WatchMap streams one token may have open at once (0: no limit), apart from its ingest
+  // streams: watchers that never read cannot fill the server's cap for everyone else.
+  int max_watchers_per_token = 0;
 };
 
 // What a stream refused by its quota is told to wait before it tries again (ms).
@@ -112,7 +115,8 @@ class AccessControl {
   }
 
   // A stream of `principal` opens (method `method`): the quota of open streams per token
-  // (AccessOptions::max_streams_per_token). The returned handle holds its place until destroyed.
+  // (AccessOptions::max_streams_per_token; for Query/WatchMap max_watchers_per_token, counted
+  // apart). The returned handle holds its place until destroyed.
   // RESOURCE_EXHAUSTED, saying to retry in kQuotaRetryAfterMs, when the token has its limit open
   // already (audited as a refusal); the caller adds wire::kRetryAfterMsKey to the answer. No limit
   // with authentication off.
@@ -152,7 +156,8 @@ class AccessControl {
   mutable int64_t refusal_second_ ABSL_GUARDED_BY(mu_) = 0;
   mutable int refusals_this_second_ ABSL_GUARDED_BY(mu_) = 0;
   mutable uint64_t refusals_unrecorded_ ABSL_GUARDED_BY(mu_) = 0;
-  mutable std::map<std::string, int> open_streams_ ABSL_GUARDED_BY(mu_);  // by token id
+  // By token id (WatchMap streams by "watch:" and the token id).
+  mutable std::map<std::string, int> open_streams_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace hybridmap::service

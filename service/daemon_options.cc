@@ -43,6 +43,7 @@ const std::set<std::string>& KnownKeys() {
                                               "audit_keep_rows",
                                               "audit_refusals_per_second",
                                               "max_streams_per_token",
+                                              "max_watchers_per_token",
                                               "max_partial_scan_bytes",
                                               "upload_idle_ms",
                                               "partial_scan_idle_ms",
@@ -75,6 +76,7 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
     return Read(value, key, path, &o->audit_refusals_per_second);
   }
   if (key == "max_streams_per_token") return Read(value, key, path, &o->max_streams_per_token);
+  if (key == "max_watchers_per_token") return Read(value, key, path, &o->max_watchers_per_token);
   return absl::OkStatus();
 }
 
@@ -94,6 +96,9 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   }
   if (o.max_streams_per_token < 0 || o.max_streams_per_token > 100'000) {
     return absl::InvalidArgumentError("max_streams_per_token must be within 0..100000 (0: none)");
+  }
+  if (o.max_watchers_per_token < 0 || o.max_watchers_per_token > 100'000) {
+    return absl::InvalidArgumentError("max_watchers_per_token must be within 0..100000 (0: none)");
   }
   return absl::OkStatus();
 }

@@ -92,6 +92,9 @@ struct DaemonOptions {
   // Ingest streams one token may have open at once, with authentication on (0: no limit). A
   // robot needs one; over it StreamScans is RESOURCE_EXHAUSTED with a retry hint.
   int max_streams_per_token = 16;
+  // WatchMap streams one token may have open at once, with authentication on (0: no limit),
+  // apart from its ingest streams; over it WatchMap is RESOURCE_EXHAUSTED with a retry hint.
+  int max_watchers_per_token = 8;
 };
 
 inline constexpr int kTlsRefreshIntervalS = 5;
@@ -101,7 +104,8 @@ inline constexpr int kTlsRefreshIntervalS = 5;
 // watch_poll_ms, max_batch_scans, query_threads, query_nice_increment, query_inline_when_idle,
 // query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
 // max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
-// audit_refusals_per_second, max_streams_per_token, max_partial_scan_bytes, upload_idle_ms,
+// audit_refusals_per_second, max_streams_per_token, max_watchers_per_token,
+// max_partial_scan_bytes, upload_idle_ms,
 // partial_scan_idle_ms, backup_dir) over `base`. INVALID_ARGUMENT
 // naming the key for unknown keys, wrong types or out-of-range values.
 absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOptions base);

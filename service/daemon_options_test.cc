@@ -112,7 +112,7 @@ TEST(DaemonOptionsTest, SecurityKeys) {
   auto o = LoadText(
       "admin_token_file: /etc/hm/admin\ntls_cert: s.pem\ntls_key: s.key\ntls_client_ca: ca.pem\n"
       "insecure: true\naudit_keep_rows: 50\naudit_refusals_per_second: 7\nbackup_dir: /b\n"
-      "max_streams_per_token: 3\n");
+      "max_streams_per_token: 3\nmax_watchers_per_token: 4\n");
   ASSERT_TRUE(o.ok()) << o.status();
   EXPECT_EQ(o->admin_token_file, "/etc/hm/admin");
   EXPECT_EQ(o->tls_cert, "s.pem");
@@ -123,10 +123,13 @@ TEST(DaemonOptionsTest, SecurityKeys) {
   EXPECT_EQ(o->audit_refusals_per_second, 7);
   EXPECT_EQ(o->backup_dir, "/b");
   EXPECT_EQ(o->max_streams_per_token, 3);
+  EXPECT_EQ(o->max_watchers_per_token, 4);
   EXPECT_FALSE(DaemonOptions{}.insecure);
   EXPECT_EQ(DaemonOptions{}.max_streams_per_token, 16);
+  EXPECT_EQ(DaemonOptions{}.max_watchers_per_token, 8);
   ExpectRejected({"audit_keep_rows: 0\n", "audit_refusals_per_second: 0\n", "insecure: maybe\n",
-                  "max_streams_per_token: -1\n", "max_streams_per_token: 100001\n"});
+                  "max_streams_per_token: -1\n", "max_streams_per_token: 100001\n",
+                  "max_watchers_per_token: -1\n", "max_watchers_per_token: 100001\n"});
   // A certificate without its key, or mutual TLS without TLS: refused, saying what goes together.
   const auto half = LoadText("tls_cert: s.pem\n");
   EXPECT_EQ(half.status().code(), absl::StatusCode::kInvalidArgument);

@@ -100,6 +100,19 @@ absl::Status QueryService::Allowed(const grpc::ServerContextBase& context, absl:
   return access_.Check(context, method, map_id).status();
 }
 
+absl::StatusOr<std::shared_ptr<void>> QueryService::OpenWatch(grpc::ServerContext& context,
+                                                              absl::string_view map_id) const {
+  constexpr char kMethod[] = "/hybridmap.v1.Query/WatchMap";
+  if (!access_.enabled()) return std::shared_ptr<void>();
+  absl::StatusOr<Principal> principal = access_.Check(context, kMethod, map_id);
+  if (!principal.ok()) return principal.status();
+  absl::StatusOr<std::shared_ptr<void>> quota = access_.OpenStream(context, *principal, kMethod);
+  if (!quota.ok()) {
+    context.AddTrailingMetadata(wire::kRetryAfterMsKey, std::to_string(kQuotaRetryAfterMs));
+  }
+  return quota;
+}
+
 template <typename Request>
 absl::Status QueryService::AllowedRaw(const grpc::ServerContextBase& context,
                                       absl::string_view method, const grpc::ByteBuffer& raw) const {
@@ -840,9 +853,8 @@ grpc::Status QueryService::GetDiffNow(grpc::ServerContextBase* context,
 grpc::Status QueryService::WatchMap(grpc::ServerContext* context,
                                     const v1::WatchMapRequest* request,
                                     grpc::ServerWriter<v1::MapEvent>* writer) {
-  if (absl::Status s = Allowed(*context, "/hybridmap.v1.Query/WatchMap", request->map_id());
-      !s.ok())
-    return ToGrpcStatus(s);
+  absl::StatusOr<std::shared_ptr<void>> quota = OpenWatch(*context, request->map_id());
+  if (!quota.ok()) return ToGrpcStatus(quota.status());
   if (absl::Status s = engine::ValidateName(request->map_id(), "map_id"); !s.ok())
     return ToGrpcStatus(s);
   absl::StatusOr<std::vector<core::Layer>> layers =

@@ -152,6 +152,10 @@ class QueryService final : public QueryServiceBase {
   // OK when access_ lets the call use `map_id` (MethodRules()); the refusal otherwise.
   absl::Status Allowed(const grpc::ServerContextBase& context, absl::string_view method,
                        absl::string_view map_id) const;
+  // WatchMap's admission: Allowed, then the token's watcher quota (AccessOptions::
+  // max_watchers_per_token; the handle holds its place; a refusal carries the retry hint).
+  absl::StatusOr<std::shared_ptr<void>> OpenWatch(grpc::ServerContext& context,
+                                                  absl::string_view map_id) const;
   // The same for a raw method: its map_id parsed from `raw` (INVALID_ARGUMENT: it does not parse).
   template <typename Request>
   absl::Status AllowedRaw(const grpc::ServerContextBase& context, absl::string_view method,

@@ -725,24 +725,127 @@ std::unique_ptr<OpenStream> StreamOneScan(v1::Ingest::Stub* ingest, const std::s
   return open;
 }
 
+// A WatchMap stream of `token` (raw, never read by the test) that ends at `deadline_s`.
+struct OpenWatch {
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> stream;
+};
+
+std::unique_ptr<OpenWatch> Watch(v1::Query::Stub* query, const std::string& token, int deadline_s) {
+  auto open = std::make_unique<OpenWatch>();
+  open->context.AddMetadata("authorization", "Bearer " + token);
+  open->context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(deadline_s));
+  v1::WatchMapRequest request;
+  request.set_map_id(kOwnMap);
+  request.set_start_at_latest(true);
+  open->stream = query->WatchMap(&open->context, request);
+  return open;
+}
+
+// How a short watch of `token` ends: DEADLINE_EXCEEDED when it was admitted (no event came),
+// RESOURCE_EXHAUSTED when its quota refused it; the hint with it.
+std::pair<grpc::Status, std::string> ShortWatch(v1::Query::Stub* query, const std::string& token) {
+  std::unique_ptr<OpenWatch> watch = Watch(query, token, 2);
+  v1::MapEvent event;
+  while (watch->stream->Read(&event)) {
+  }
+  const grpc::Status status = watch->stream->Finish();
+  const auto& trailers = watch->context.GetServerTrailingMetadata();
+  const auto hint = trailers.find(wire::kRetryAfterMsKey);
+  return {status,
+          hint == trailers.end() ? "" : std::string(hint->second.data(), hint->second.size())};
+}
+
+// hybridmapd with the admin token and a quota of 2 (`config`), map kOwnMap and a robot token for
+// it.
+class AccessQuotaTest : public ::testing::Test {
+ protected:
+  void StartServer(const std::string& config) {
+    std::ofstream(dir_.File("admin-token")) << kAdminToken << "\n";
+    std::ofstream(dir_.File("hybridmapd.yaml")) << config;
+    server_ =
+        std::make_unique<ServerProcess>(HYBRIDMAPD_PATH, dir_.File("map.sqlite"), dir_.path());
+    ASSERT_TRUE(server_->Start(0, {"--admin-token-file", dir_.File("admin-token"), "--hybrid-pass",
+                                   "off", "--config", dir_.File("hybridmapd.yaml")}));
+    client::ConnectionOptions as_admin;
+    as_admin.token = kAdminToken;
+    admin_channel_ = client::CreateChannel(server_->address(), as_admin);
+    ASSERT_TRUE(admin_channel_.ok());
+    ASSERT_TRUE(client::Client(*admin_channel_).CreateMap(kOwnMap, "").ok());
+    auto robot = client::AccessClient(*admin_channel_).CreateToken({"robot", kRobot, {kOwnMap}, 0});
+    ASSERT_TRUE(robot.ok()) << robot.status();
+    robot_ = *std::move(robot);
+  }
+
+  TempDir dir_;
+  std::unique_ptr<ServerProcess> server_;
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> admin_channel_;
+  client::NewToken robot_;
+};
+
+// Per-identity watcher quota (before: only the global cap of 64, which watchers that never read
+// filled for everyone): with max_watchers_per_token 2 a token's third concurrent WatchMap is
+// RESOURCE_EXHAUSTED with the retry hint; another token is not held by it, nor are the token's
+// ingest streams; once one watch ends the token watches again.
+TEST_F(AccessQuotaTest, AThirdConcurrentWatcherOfATokenIsRefusedWithAHint) {
+  ASSERT_NO_FATAL_FAILURE(StartServer("max_watchers_per_token: 2\n"));
+  ServerProcess& server = *server_;
+  const client::NewToken* robot = &robot_;
+  auto query =
+      v1::Query::NewStub(grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+
+  std::vector<std::unique_ptr<OpenWatch>> held;
+  held.push_back(Watch(query.get(), robot->token, 120));
+  held.push_back(Watch(query.get(), robot->token, 120));
+  // Refused once the server holds both (until then a short watch is admitted and times out).
+  std::pair<grpc::Status, std::string> third;
+  for (int attempt = 0; attempt < 20; ++attempt) {
+    third = ShortWatch(query.get(), robot->token);
+    if (third.first.error_code() != StatusCode::DEADLINE_EXCEEDED) break;
+  }
+  EXPECT_EQ(third.first.error_code(), StatusCode::RESOURCE_EXHAUSTED)
+      << third.first.error_message();
+  EXPECT_NE(third.first.error_message().find(
+                "has 2 WatchMap streams open, its limit (max_watchers_per_token); retry in 2000 "
+                "ms or end one"),
+            std::string::npos)
+      << third.first.error_message();
+  EXPECT_EQ(third.second, "2000");
+  // Another token watches; the robot's uploads are not its watchers' quota.
+  EXPECT_EQ(ShortWatch(query.get(), kAdminToken).first.error_code(), StatusCode::DEADLINE_EXCEEDED);
+  auto ingest = v1::Ingest::NewStub(
+      grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+  std::unique_ptr<OpenStream> upload = StreamOneScan(ingest.get(), robot->token, "r1.w");
+  v1::ScanAck ack;
+  EXPECT_TRUE(upload->stream->Read(&ack));
+  upload->stream->WritesDone();
+  while (upload->stream->Read(&ack)) {
+  }
+  EXPECT_TRUE(upload->stream->Finish().ok());
+  // One watch ends: the token watches again (once its handler has seen the cancellation).
+  held[0]->context.TryCancel();
+  held[0]->stream->Finish();
+  grpc::Status again;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    again = ShortWatch(query.get(), robot->token).first;
+    if (again.error_code() != StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  EXPECT_EQ(again.error_code(), StatusCode::DEADLINE_EXCEEDED) << again.error_message();
+  held[1]->context.TryCancel();
+  held[1]->stream->Finish();
+  EXPECT_EQ(server.Terminate(), 0);
+}
+
 // Per-identity quota: with max_streams_per_token 2 a robot token's third concurrent stream is
 // RESOURCE_EXHAUSTED with the retry hint (message and trailing metadata), audited; another token
 // is not held by it; once one stream ends the token streams again, and the uploader, refused
 // meanwhile, waits as hinted and gets through.
-TEST(AccessQuotaTest, AThirdConcurrentStreamOfATokenWaitsAsHinted) {
-  TempDir dir;
-  std::ofstream(dir.File("admin-token")) << kAdminToken << "\n";
-  std::ofstream(dir.File("hybridmapd.yaml")) << "max_streams_per_token: 2\n";
-  ServerProcess server(HYBRIDMAPD_PATH, dir.File("map.sqlite"), dir.path());
-  ASSERT_TRUE(server.Start(0, {"--admin-token-file", dir.File("admin-token"), "--hybrid-pass",
-                               "off", "--config", dir.File("hybridmapd.yaml")}));
-  client::ConnectionOptions as_admin;
-  as_admin.token = kAdminToken;
-  auto admin_channel = client::CreateChannel(server.address(), as_admin);
-  ASSERT_TRUE(admin_channel.ok());
-  ASSERT_TRUE(client::Client(*admin_channel).CreateMap(kOwnMap, "").ok());
-  auto robot = client::AccessClient(*admin_channel).CreateToken({"robot", kRobot, {kOwnMap}, 0});
-  ASSERT_TRUE(robot.ok()) << robot.status();
+TEST_F(AccessQuotaTest, AThirdConcurrentStreamOfATokenWaitsAsHinted) {
+  ASSERT_NO_FATAL_FAILURE(StartServer("max_streams_per_token: 2\n"));
+  ServerProcess& server = *server_;
+  const absl::StatusOr<std::shared_ptr<grpc::Channel>>& admin_channel = admin_channel_;
+  const client::NewToken* robot = &robot_;
   auto channel = grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials());
   auto ingest = v1::Ingest::NewStub(channel);
 
