@@ -242,7 +242,10 @@ class MapWorker {
  private:
   void Run() {
     while (true) {
-      if (out_of_sync_ && !Resync()) break;  // stopping
+      if (out_of_sync_) {
+        if (!Resync()) break;        // stopping
+        if (out_of_sync_) continue;  // the store failed again: wait longer
+      }
       std::vector<RegistrationJob> batch;
       if (!TakeRecoveryBatch(&batch)) {
         // Idle with held scans to register or a replay of held sessions under way: a step of it,

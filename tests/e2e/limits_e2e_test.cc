@@ -223,8 +223,15 @@ TEST_F(LimitsE2ETest, IdleUploadStreamsAndHalfSentScansAreEnded) {
     const grpc::Status status = FinishWhenServerEnds(s.get());
     EXPECT_EQ(status.error_code(), StatusCode::CANCELLED) << status.error_message();
   }
-  // Their bytes are free again: a whole scan fits (it would not beside two held ones).
-  EXPECT_TRUE(SendWholeScan(ingest, *encoded, "r1.c", 1).status.ok());
+  // Their bytes are free again once their handlers have returned (the client may see CANCELLED
+  // a moment before): a whole scan fits, which it would not beside two held ones.
+  Sent after;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    after = SendWholeScan(ingest, *encoded, "r1.c", 1);
+    if (after.status.error_code() != StatusCode::RESOURCE_EXHAUSTED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_TRUE(after.status.ok()) << after.status.error_message();
   const grpc::Status quiet_status = FinishWhenServerEnds(quiet.get());
   EXPECT_EQ(quiet_status.error_code(), StatusCode::CANCELLED) << quiet_status.error_message();
   // What the quiet stream stored stays.
