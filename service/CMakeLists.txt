@@ -21,6 +21,7 @@ add_library(hybridmap_service STATIC
   reflection_gate.cc
   tile_encoding.cc
   scan_intake.cc
+  stream_watchdog.cc
   server_security.cc
   status.cc)
 target_include_directories(hybridmap_service PUBLIC ${PROJECT_SOURCE_DIR})
@@ -49,6 +50,12 @@ if(HYBRIDMAP_BUILD_TESTS)
     LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
          hybridmap_mapping_testing
     TIMEOUT 120)
+  # The ingest handler and the map workers over a store whose commits fail (a full disk).
+  hybridmap_add_test(NAME ingest_fault_test
+    SOURCES ingest_fault_test.cc
+    LIBS hybridmap_service hybridmap_engine hybridmap_storage_sqlite hybridmap_client
+         hybridmap_mapping_testing
+    TIMEOUT 300)
   hybridmap_add_test(NAME access_handlers_test
     SOURCES access_handlers_test.cc
     LIBS hybridmap_service hybridmap_storage_sqlite hybridmap_client)

@@ -43,6 +43,10 @@ const std::set<std::string>& KnownKeys() {
                                               "audit_keep_rows",
                                               "audit_refusals_per_second",
                                               "max_streams_per_token",
+                                              "max_watchers_per_token",
+                                              "max_partial_scan_bytes",
+                                              "upload_idle_ms",
+                                              "partial_scan_idle_ms",
                                               "backup_dir"};
   return kKeys;
 }
@@ -72,6 +76,7 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
     return Read(value, key, path, &o->audit_refusals_per_second);
   }
   if (key == "max_streams_per_token") return Read(value, key, path, &o->max_streams_per_token);
+  if (key == "max_watchers_per_token") return Read(value, key, path, &o->max_watchers_per_token);
   return absl::OkStatus();
 }
 
@@ -91,6 +96,9 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   }
   if (o.max_streams_per_token < 0 || o.max_streams_per_token > 100'000) {
     return absl::InvalidArgumentError("max_streams_per_token must be within 0..100000 (0: none)");
+  }
+  if (o.max_watchers_per_token < 0 || o.max_watchers_per_token > 100'000) {
+    return absl::InvalidArgumentError("max_watchers_per_token must be within 0..100000 (0: none)");
   }
   return absl::OkStatus();
 }
@@ -158,6 +166,13 @@ absl::StatusOr<DaemonOptions> LoadDaemonConfig(const std::string& path, DaemonOp
     if (key == "shutdown_grace_ms") s = Read(value, key, path, &base.shutdown_grace_ms);
     if (key == "max_points_per_scan") s = Read(value, key, path, &base.limits.max_points_per_scan);
     if (key == "max_scan_bytes") s = Read(value, key, path, &base.limits.max_scan_bytes);
+    if (key == "max_partial_scan_bytes") {
+      s = Read(value, key, path, &base.limits.max_partial_scan_bytes);
+    }
+    if (key == "upload_idle_ms") s = Read(value, key, path, &base.limits.upload_idle_ms);
+    if (key == "partial_scan_idle_ms") {
+      s = Read(value, key, path, &base.limits.partial_scan_idle_ms);
+    }
     if (key == "models_dir") s = Read(value, key, path, &base.models_dir);
     if (key == "hybrid_pass") s = Read(value, key, path, &base.hybrid_pass);
     if (key == "clear_free_space") s = Read(value, key, path, &base.clear_free_space);
@@ -251,6 +266,18 @@ absl::Status ValidateDaemonOptions(const DaemonOptions& o) {
   }
   if (o.limits.max_scan_bytes < 1024 || o.limits.max_scan_bytes > (size_t{1} << 30)) {
     return absl::InvalidArgumentError("max_scan_bytes must be within 1024..1073741824");
+  }
+  if (o.limits.max_partial_scan_bytes < o.limits.max_scan_bytes ||
+      o.limits.max_partial_scan_bytes > (size_t{1} << 40)) {
+    return absl::InvalidArgumentError(
+        "max_partial_scan_bytes must be within max_scan_bytes..1099511627776");
+  }
+  for (const auto& [key, ms] : {std::pair{"upload_idle_ms", o.limits.upload_idle_ms},
+                                std::pair{"partial_scan_idle_ms", o.limits.partial_scan_idle_ms}}) {
+    if (ms < 0 || ms > 86'400'000) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(key, " must be within 0..86400000 (0: never)"));
+    }
   }
   return ValidateSecurityOptions(o);
 }

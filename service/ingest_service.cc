@@ -205,7 +205,7 @@ grpc::Status IngestService::StreamScans(
   }
   auto acks = std::make_shared<AckStream>(stream, &context_.draining);
   StreamMaps maps(&context_.maps);
-  ScanAssembler assembler(context_.limits);
+  ScanAssembler assembler(context_.limits, &partial_scans_);
   v1::ScanUpload message;
   uint64_t acked = 0;
   uint64_t duplicates = 0;
@@ -216,7 +216,14 @@ grpc::Status IngestService::StreamScans(
     acks->Close();
     return status;
   };
-  while (stream->Read(&message)) {
+  StreamWatchdog::Watch watch(&watchdog_, context);
+  auto read = [&] {
+    watch.BeginRead(assembler.in_progress());
+    const bool more = stream->Read(&message);
+    watch.EndRead();
+    return more;
+  };
+  while (read()) {
     context_.writer_activity.Touch();  // the query lane yields while scans arrive
     if (context_.draining.load()) return finish(DrainingStatus());
     if (acks->broken())
@@ -236,6 +243,10 @@ grpc::Status IngestService::StreamScans(
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
     if (!step.ok()) {
       spdlog::warn("{}: upload refused: {}", context->peer(), std::string(step.status().message()));
+      if (assembler.refused_by_budget()) {
+        context->AddTrailingMetadata(wire::kRetryAfterMsKey,
+                                     std::to_string(kPartialScanRetryAfterMs));
+      }
       return finish(ToGrpcStatus(step.status()));
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
@@ -244,6 +255,9 @@ grpc::Status IngestService::StreamScans(
         !s.ok()) {
       return finish(s);
     }
+  }
+  if (watch.cancelled()) {  // the client sees CANCELLED
+    return finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload stream idle"));
   }
   if (assembler.in_progress()) {
     return finish(
