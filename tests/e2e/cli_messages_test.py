@@ -6,14 +6,13 @@ outside the build tree with no installed data names the places it looked.
 
 Usage: cli_messages_test.py --cli-bin build/cli/hybridmap --server-bin build/server/hybridmapd
 """
-import argparse
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
-import time
 import unittest
+
+import daemon_fixture
 
 ARGS = None
 
@@ -27,21 +26,8 @@ class CliMessagesTest(unittest.TestCase):
     def setUpClass(cls):
         cls.tmp = tempfile.TemporaryDirectory()
         cls.env = {k: v for k, v in os.environ.items() if not k.startswith("HYBRIDMAP_")}
-        port_file = os.path.join(cls.tmp.name, "port")
-        cls.server = subprocess.Popen(
-            [ARGS.server_bin, "--listen", "127.0.0.1:0", "--db", os.path.join(cls.tmp.name, "m.sqlite"),
-             "--port-file", port_file, "--log-level", "error", "--hybrid-pass", "off",
-             "--models", "none"], env=cls.env)
-        def port():
-            if not os.path.exists(port_file):
-                return ""
-            with open(port_file) as f:
-                return f.read().strip()
-        for _ in range(400):
-            if port():
-                break
-            time.sleep(0.05)
-        cls.address = "127.0.0.1:" + port()
+        cls.server, cls.address = daemon_fixture.start_daemon(ARGS.server_bin, cls.tmp.name,
+                                                              cls.env)
         assert run([ARGS.cli_bin, "map", "create", "--server", cls.address, "empty"]).returncode == 0
 
     @classmethod
@@ -121,11 +107,8 @@ class CliMessagesTest(unittest.TestCase):
 
 def main():
     global ARGS
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--cli-bin", required=True)
-    parser.add_argument("--server-bin", required=True)
-    ARGS, rest = parser.parse_known_args()
-    unittest.main(argv=[sys.argv[0]] + rest, verbosity=2)
+    ARGS, run_tests = daemon_fixture.parse_args_and_run_tests()
+    run_tests()
 
 
 if __name__ == "__main__":

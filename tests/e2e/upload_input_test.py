@@ -7,15 +7,14 @@ bad file out, uploads the rest and lists what it left out.
 
 Usage: upload_input_test.py --cli-bin build/cli/hybridmap --server-bin build/server/hybridmapd
 """
-import argparse
 import json
 import os
 import random
 import subprocess
-import sys
 import tempfile
-import time
 import unittest
+
+import daemon_fixture
 
 ARGS = None
 
@@ -57,17 +56,8 @@ class UploadInputTest(unittest.TestCase):
     def setUpClass(cls):
         cls.tmp = tempfile.TemporaryDirectory()
         cls.env = {k: v for k, v in os.environ.items() if not k.startswith("HYBRIDMAP_")}
-        port_file = os.path.join(cls.tmp.name, "port")
-        cls.server = subprocess.Popen(
-            [ARGS.server_bin, "--listen", "127.0.0.1:0", "--db",
-             os.path.join(cls.tmp.name, "m.sqlite"), "--port-file", port_file, "--log-level",
-             "error", "--hybrid-pass", "off", "--models", "none"], env=cls.env)
-        for _ in range(400):
-            if os.path.exists(port_file):
-                break
-            time.sleep(0.05)
-        with open(port_file) as f:
-            cls.address = "127.0.0.1:" + f.read().strip()
+        cls.server, cls.address = daemon_fixture.start_daemon(ARGS.server_bin, cls.tmp.name,
+                                                              cls.env)
         cls.maps = 0
 
     @classmethod
@@ -172,11 +162,8 @@ class UploadInputTest(unittest.TestCase):
 
 def main():
     global ARGS
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--cli-bin", required=True)
-    parser.add_argument("--server-bin", required=True)
-    ARGS, rest = parser.parse_known_args()
-    unittest.main(argv=[sys.argv[0]] + rest, verbosity=2)
+    ARGS, run_tests = daemon_fixture.parse_args_and_run_tests()
+    run_tests()
 
 
 if __name__ == "__main__":
