@@ -2354,7 +2354,8 @@ ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, con
   // camera's drift (decimetres to metres on a ToF camera), and a wall placed there would be a
   // second, wrong copy of one the map may have: refused, as before. Not for a session in its
   // own frame: its guess is a global search's placement (localised_sigma_m), and one run of the
-  // own-frame fleet with the rule came out 0.2–0.7 m off (bench/fleet_own_frame.sh; not traced).
+  // own-frame fleet with the rule came out 0.2–0.7 m off (bench/fleet_own_frame.sh, before the
+  // robots left each other out of their scans, other_robot_radius_m; not re-tried since).
   const bool extend = options_->planar_laser.extend_where_unmapped && !session_->own_frame &&
                       (!session_->anchored || session_->anchor_from_laser);
   if (!extend) return FinishLaserScan(s, refusal, std::move(figures), guess);
