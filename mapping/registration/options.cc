@@ -72,9 +72,11 @@ absl::Status CheckPreprocessOptions(const ScanRegistrarOptions& o) {
 // The free-space check, the search's runner-up and the verification starts.
 absl::Status CheckAcceptanceOptions(const ScanRegistrarOptions& o) {
   if (!(o.other_robot_radius_m >= 0.0 && o.other_robot_max_dt_s >= 0.0 &&
-        std::isfinite(o.other_robot_radius_m) && std::isfinite(o.other_robot_max_dt_s))) {
+        o.other_robot_max_lag_s >= 0.0 && std::isfinite(o.other_robot_radius_m) &&
+        std::isfinite(o.other_robot_max_dt_s) && std::isfinite(o.other_robot_max_lag_s))) {
     return absl::InvalidArgumentError(
-        "mapping options other_robot_radius_m and other_robot_max_dt_s must be finite and ≥ 0");
+        "mapping options other_robot_radius_m, other_robot_max_dt_s and other_robot_max_lag_s "
+        "must be finite and ≥ 0");
   }
   if (!(o.max_see_through_ratio >= 0.0 && o.max_see_through_ratio <= 1.0) ||
       o.see_through_rays < 1) {

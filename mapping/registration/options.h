@@ -243,6 +243,12 @@ struct ScanRegistrarOptions {
   // motion within the time offset. 0 disables; so does a scan without a stamp.
   double other_robot_radius_m = 0.5;
   double other_robot_max_dt_s = 0.25;
+  // Uploads drift apart (0.6 s seen with four robots on two cores): where another robot has no
+  // pose near the scan's stamp, it is taken between its tracked poses around it, or ahead of its
+  // newest at its speed, when they are at most this far in time from the stamp (s). Without it a
+  // robot whose upload ran ahead of another's matched the other's body (20 cm off,
+  // own_frame_test.cc).
+  double other_robot_max_lag_s = 2.0;
   // Sessions whose odometry frame is their own (ScanContext::own_frame): how they are localised
   // in the map before their scans are merged (session_localiser.h).
   SessionLocaliserOptions localiser;

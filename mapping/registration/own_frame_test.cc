@@ -343,7 +343,10 @@ const std::vector<SimRun>* FleetRunsOrSkip(const std::string& fleet_json, std::s
 // uploading robot are left out (other_robot_radius_m), so neither is matched against nor inserts
 // the other's body. Before, robot 3's laser matched the other robot's side where it had inserted
 // it (a "wall" confirmed by three scans) and its frames came out 10 cm off, robot 0's 5.7 cm;
-// the same drive with the mask off shows the case is still that hard.
+// the same drive with the mask off shows the case is still that hard. Uploads drift apart: with
+// robot 0's 0.6 s behind robot 3's, robot 3's scans saw robot 0 where it had no pose yet, and a
+// mask that only looked for a pose near the stamp left it in (robot 3 20 cm off); the mask takes
+// it ahead of its newest pose at its speed (other_robot_max_lag_s).
 TEST(OwnFrameTest, RobotsPassingEachOtherLeaveEachOtherOut) {
   std::string skip;
   std::string robots;
@@ -356,28 +359,41 @@ TEST(OwnFrameTest, RobotsPassingEachOtherLeaveEachOtherOut) {
       &skip);
   if (all == nullptr) GTEST_SKIP() << skip;
   ASSERT_EQ(all->size(), 4u);
-  const std::vector<const SimRun*> runs = {&(*all)[0], &(*all)[3]};
-  for (const bool mask : {true, false}) {
+  // Each case: the fleet mask on or off (and whether it follows a lagging upload), the route
+  // whose upload leads, and by how many frames (0.1 s each) the other's upload lags behind it.
+  struct Case {
+    bool mask;
+    bool lag_aware;
+    int leader;
+    size_t lag;
+  };
+  for (const Case c : {Case{true, true, 0, 0}, Case{true, true, 3, 6}, Case{false, false, 0, 0},
+                       Case{true, false, 3, 6}}) {
+    const int follower = c.leader == 0 ? 3 : 0;
+    const std::vector<const SimRun*> runs = {&(*all)[c.leader], &(*all)[follower]};
     ScanRegistrarOptions options = Sr4000Options();
-    if (!mask) options.other_robot_radius_m = 0.0;
+    if (!c.mask) options.other_robot_radius_m = 0.0;
+    if (!c.lag_aware) options.other_robot_max_lag_s = 0.0;
     auto registrar = ScanRegistrar::Create(options);
     ASSERT_TRUE(registrar.ok()) << registrar.status();
     std::vector<SessionDriver> drivers;
     for (size_t k = 0; k < runs.size(); ++k) {
       drivers.emplace_back(*runs[k], runs[k]->odometry, "r" + std::to_string(k), false);
     }
-    const std::vector<Drive> drives = DriveAtOnce(**registrar, drivers, 0);
+    const std::vector<Drive> drives = DriveAtOnce(**registrar, drivers, c.lag);
     double worst_m = 0.0;
     for (size_t k = 0; k < runs.size(); ++k) {
       const std::string label =
-          absl::StrCat("fleet route ", k == 0 ? 0 : 3, mask ? "" : ", no mask");
+          absl::StrCat("fleet route ", k == 0 ? c.leader : follower, c.mask ? "" : ", no mask",
+                       c.mask && !c.lag_aware ? ", mask not lag-aware" : "", ", route ", follower,
+                       "'s upload ", c.lag, " frames behind");
       const Errors e = ErrorsOf(drives[k], *runs[k], label.c_str());
       worst_m = std::max(worst_m, e.max_m);
-      if (!mask) continue;
+      if (!c.lag_aware) continue;
       EXPECT_GE(e.registered, 295) << label;
       EXPECT_LE(e.max_m, 0.03) << label << ": a frame merged at a wrong place";
     }
-    if (!mask) {
+    if (!c.lag_aware) {
       EXPECT_GT(worst_m, 0.05) << "the robots no longer disturb each other's scans";
     }
   }

@@ -621,39 +621,93 @@ class ScanRegistrar::Impl {
   // into its track.
   void Track(const core::Pose& pose) {
     if (stamp_ns_ == 0) return;
+    session_->newest_stamp_ns = std::max(session_->newest_stamp_ns, stamp_ns_);
     session_->track.emplace_back(stamp_ns_, pose.translation.head<2>());
     if (session_->track.size() > kMaxTrack) session_->track.pop_front();
   }
-  // Where the other sessions' robots were (map frame, in the plane) at the scan's stamp: each
-  // one's tracked pose nearest in time, within other_robot_max_dt_s.
-  std::vector<Eigen::Vector2d> OtherRobots() const {
-    std::vector<Eigen::Vector2d> out;
+  // Where another session's robot may be at the scan's stamp, in the plane (map frame): within
+  // `radius_m` of the segment a–b.
+  struct OtherRobot {
+    Eigen::Vector2d a;
+    Eigen::Vector2d b;
+    double radius_m;
+  };
+  // Where the other sessions' robots were at the scan's stamp (OtherRobotAt of each).
+  std::vector<OtherRobot> OtherRobots() const {
+    std::vector<OtherRobot> out;
     if (stamp_ns_ == 0 || !(options_->other_robot_radius_m > 0.0)) return out;
-    const auto max_dt = static_cast<int64_t>(options_->other_robot_max_dt_s * 1e9);
+    // A session whose newest pose is older than this has none to give (the sessions of earlier
+    // days: OtherRobotAt's whole track is not walked for them).
+    const auto horizon_ns = static_cast<int64_t>(
+        std::max(options_->other_robot_max_dt_s, options_->other_robot_max_lag_s) * 1e9);
     for (const auto& [name, session] : sessions_) {
-      if (&session == session_) continue;
-      const Eigen::Vector2d* nearest = nullptr;
-      int64_t nearest_dt = max_dt;
-      for (const auto& [stamp, xy] : session.track) {
-        const int64_t dt = stamp > stamp_ns_ ? stamp - stamp_ns_ : stamp_ns_ - stamp;
-        if (dt <= nearest_dt) {
-          nearest_dt = dt;
-          nearest = &xy;
-        }
-      }
-      if (nearest != nullptr) out.push_back(*nearest);
+      if (&session == session_ || session.newest_stamp_ns < stamp_ns_ - horizon_ns) continue;
+      if (std::optional<OtherRobot> o = OtherRobotAt(session.track)) out.push_back(*o);
     }
     return out;
   }
+  // Where the robot of `track` was at the scan's stamp t. Between two of its tracked poses at
+  // most other_robot_max_lag_s apart: the segment between them. After its newest (its upload
+  // lags behind this one's: streams drift apart by a second and more), within
+  // other_robot_max_lag_s: ahead of it at the speed of its last second (at most kMaxFleetSpeed),
+  // the radius grown by a quarter of the distance for a turn or a stop. Otherwise its pose
+  // nearest in time within other_robot_max_dt_s; none when there is none.
+  std::optional<OtherRobot> OtherRobotAt(
+      const std::deque<std::pair<int64_t, Eigen::Vector2d>>& track) const {
+    const int64_t t = stamp_ns_;
+    const auto ns = [](double s) { return static_cast<int64_t>(s * 1e9); };
+    const int64_t max_dt = ns(options_->other_robot_max_dt_s);
+    const int64_t max_lag = std::max(max_dt, ns(options_->other_robot_max_lag_s));
+    const std::pair<int64_t, Eigen::Vector2d>* before = nullptr;
+    const std::pair<int64_t, Eigen::Vector2d>* after = nullptr;
+    for (const auto& entry : track) {
+      if (entry.first <= t && (before == nullptr || entry.first > before->first)) before = &entry;
+      if (entry.first >= t && (after == nullptr || entry.first < after->first)) after = &entry;
+    }
+    const double r = options_->other_robot_radius_m;
+    if (before != nullptr && after != nullptr && after->first - before->first <= max_lag) {
+      return OtherRobot{before->second, after->second, r};
+    }
+    if (before != nullptr && after == nullptr && t - before->first <= max_lag) {
+      // Its speed over its last second of track, from the newest pose at least 0.1 s older.
+      const std::pair<int64_t, Eigen::Vector2d>* earlier = nullptr;
+      for (const auto& entry : track) {
+        const int64_t dt = before->first - entry.first;
+        if (dt >= ns(0.1) && dt <= ns(1.0) &&
+            (earlier == nullptr || entry.first > earlier->first)) {
+          earlier = &entry;
+        }
+      }
+      if (earlier != nullptr) {
+        Eigen::Vector2d v = (before->second - earlier->second) /
+                            (static_cast<double>(before->first - earlier->first) * 1e-9);
+        if (v.norm() > kMaxFleetSpeed) v *= kMaxFleetSpeed / v.norm();
+        const Eigen::Vector2d step = v * (static_cast<double>(t - before->first) * 1e-9);
+        const Eigen::Vector2d ahead = before->second + step;
+        return OtherRobot{ahead, ahead, r + 0.25 * step.norm()};
+      }
+    }
+    const std::pair<int64_t, Eigen::Vector2d>* nearest = nullptr;
+    if (before != nullptr && t - before->first <= max_dt) nearest = before;
+    if (after != nullptr && after->first - t <= max_dt &&
+        (nearest == nullptr || after->first - t < t - nearest->first)) {
+      nearest = after;
+    }
+    if (nearest == nullptr) return std::nullopt;
+    return OtherRobot{nearest->second, nearest->second, r};
+  }
   // True when map point p (in the plane) lies on one of `others`.
-  bool OnOtherRobot(const Eigen::Vector2d& p, const std::vector<Eigen::Vector2d>& others) const {
-    const double r_sq = options_->other_robot_radius_m * options_->other_robot_radius_m;
-    return std::any_of(others.begin(), others.end(),
-                       [&](const Eigen::Vector2d& o) { return (o - p).squaredNorm() < r_sq; });
+  static bool OnOtherRobot(const Eigen::Vector2d& p, const std::vector<OtherRobot>& others) {
+    return std::any_of(others.begin(), others.end(), [&](const OtherRobot& o) {
+      const Eigen::Vector2d ab = o.b - o.a;
+      const double len_sq = ab.squaredNorm();
+      const double u = len_sq > 0.0 ? std::clamp((p - o.a).dot(ab) / len_sq, 0.0, 1.0) : 0.0;
+      return (o.a + u * ab - p).squaredNorm() < o.radius_m * o.radius_m;
+    });
   }
   // Leaves out the returns (base frame, the scan at planar `pose`) on other robots; how many.
   size_t LeaveOutOtherRobots(const Pose2& pose, std::vector<Eigen::Vector2d>* returns) const {
-    const std::vector<Eigen::Vector2d> others = OtherRobots();
+    const std::vector<OtherRobot> others = OtherRobots();
     if (others.empty()) return 0;
     const Eigen::Rotation2Dd r(pose.z());
     const size_t before = returns->size();
@@ -666,7 +720,7 @@ class ScanRegistrar::Impl {
   }
   // Leaves out the points (sensor frame, the sensor at `sensor`) on other robots; how many.
   size_t LeaveOutOtherRobots(const core::Pose& sensor, core::PointCloud* cloud) const {
-    const std::vector<Eigen::Vector2d> others = OtherRobots();
+    const std::vector<OtherRobot> others = OtherRobots();
     if (others.empty()) return 0;
     size_t kept = 0;
     for (size_t i = 0; i < cloud->points.size(); ++i) {
@@ -916,9 +970,10 @@ class ScanRegistrar::Impl {
     // Where its scans were registered, in the plane, by time stamp (at most kMaxTrack, newest
     // last): where the others' scans see this robot (other_robot_radius_m).
     std::deque<std::pair<int64_t, Eigen::Vector2d>> track;
-    int64_t last_scan = 0;      // scans_added_ when the session last added a scan
-    bool started = false;       // it added a scan
-    core::Pose first_odometry;  // the odometry of its first scan
+    int64_t newest_stamp_ns = 0;  // of its track, ever
+    int64_t last_scan = 0;        // scans_added_ when the session last added a scan
+    bool started = false;         // it added a scan
+    core::Pose first_odometry;    // the odometry of its first scan
     // ScanContext::own_frame: until `localised`, its scans are held and their structure is the
     // evidence of a global search; then map ← odom is `map_from_odom`, found at the odometry
     // `localised_odometry`.
@@ -952,6 +1007,9 @@ class ScanRegistrar::Impl {
   };
   static constexpr size_t kMaxSessionHistory = 8192;
   static constexpr size_t kMaxTrack = 256;  // Session::track: 13 s of a 10 Hz camera + laser
+  // The fastest a fleet's robot is taken to drive where its pose is extrapolated (OtherRobotAt;
+  // m/s): a pose wrongly registered does not turn into a mask metres long.
+  static constexpr double kMaxFleetSpeed = 2.0;
   // A session that added no scan in this many scans of the map no longer keeps its part of the
   // local map from eviction.
   static constexpr int64_t kActiveSessionScans = 2000;
