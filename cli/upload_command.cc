@@ -108,7 +108,8 @@ class ProgressPrinter {
 // `held`: HELD acks of this run (own_odom_frame: not merged until the session is localised). When
 // the scans still pending are no more than those and stay so for kHeldSettlePolls polls, they
 // wait for a later scan of the session to localise it: said so, and done.
-void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held) {
+void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held,
+                    const std::string& last_held_reason) {
   constexpr int kHeldSettlePolls = 4;
   int held_polls = 0;
   const auto timeout = std::chrono::seconds(args.registration_timeout_s);
@@ -156,9 +157,12 @@ void WaitRegistered(client::Client& client, const UploadArgs& args, size_t held)
           "registered: %d, unregistered: %d, held: %d of %d scans in session %s (map version %d)\n"
           "  held: the server has not localised the session in the map yet (no unique place "
           "found); they are merged when a later scan of the session localises it, or when the map "
-          "has grown where the robot was (other robots mapping there)\n",
+          "has grown where the robot was (other robots mapping there)\n%s",
           registered, unregistered, pending, trajectory->poses.size(), args.session_id,
-          trajectory->version);
+          trajectory->version,
+          last_held_reason.empty()
+              ? ""
+              : absl::StrCat("  the last held scan: ", last_held_reason, "\n"));
       return;
     }
     if (now - last_change >= timeout) {
@@ -285,7 +289,7 @@ void Upload(UploadArgs args) {
   std::cout << absl::StrFormat(
       "  registration acks on the stream: %d registered, %d unregistered, %d held\n", s.registered,
       s.unregistered, s.held);
-  WaitRegistered(client, args, s.held);
+  WaitRegistered(client, args, s.held, s.last_held_reason);
 }
 
 }  // namespace

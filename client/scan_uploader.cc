@@ -445,6 +445,7 @@ void UploadRun::RecordRegistration(const v1::ScanAck& ack) {
     ++summary_.registered;
   } else if (result.state == ScanState::kHeld) {
     ++summary_.held;
+    summary_.last_held_reason = result.reason;
   } else {
     ++summary_.unregistered;
   }

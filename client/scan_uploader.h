@@ -194,6 +194,7 @@ struct UploadSummary {
   // HELD acks received: stored, not merged until the server localises the session (own_odom_frame);
   // their results show later in Client::GetTrajectory.
   size_t held = 0;
+  std::string last_held_reason;  // the reason of the last HELD ack: how far the search got
   // Scans newly stored by this run whose registration ack did not arrive (the stream broke, was
   // cancelled, or wait_for_registration is off): look them up with Client::GetTrajectory.
   size_t registration_unknown = 0;

@@ -226,6 +226,8 @@ TEST_F(FleetE2ETest, AHeldRobotIsLocalisedWhenOthersMapWhereItWas) {
   ASSERT_NE(out.find("held: " + std::to_string(kStops) + " of " + std::to_string(kStops)),
             std::string::npos)
       << "route 3's map alone must not place route 2: " << out;
+  EXPECT_NE(out.find("the last held scan: session not localised in the map yet"), std::string::npos)
+      << "the upload says why it is held: " << out;
   ASSERT_EQ(RunCommand(UploadArgs("late", 0), &out), 0) << out;
   // Until nothing is pending (the held scans are registered in the batches after the one that
   // grew the map enough).
