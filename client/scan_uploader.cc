@@ -33,8 +33,11 @@ bool IsRetryable(absl::StatusCode code) {
   return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded;
 }
 
+// A refusal by quota is retried after at most this long, whatever the server asks.
+constexpr std::chrono::milliseconds kMaxQuotaWait{60'000};
+
 // The wait a refusal by quota asks for (RESOURCE_EXHAUSTED with wire::kRetryAfterMsKey in its
-// trailing metadata; at most a minute), zero for any other answer.
+// trailing metadata), zero for any other answer.
 std::chrono::milliseconds RetryAfter(const grpc::Status& status,
                                      const grpc::ClientContext& context) {
   if (status.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) {
@@ -47,7 +50,7 @@ std::chrono::milliseconds RetryAfter(const grpc::Status& status,
       !absl::SimpleAtoi(absl::string_view(it->second.data(), it->second.size()), &ms) || ms <= 0) {
     return std::chrono::milliseconds(0);
   }
-  return std::chrono::milliseconds(std::min<int64_t>(ms, 60'000));
+  return std::chrono::milliseconds(ms);
 }
 
 absl::Status Annotate(const absl::Status& status, absl::string_view context) {
@@ -257,6 +260,16 @@ UploadResult UploadRun::Run() {
       return Result(status);
     }
     const auto idle = Clock::now() - last_progress_;
+    if (retry_after_.count() > 0 && retry_after_ > options_.give_up_without_progress - idle) {
+      // A quota that frees only later than this upload would wait (bytes per day): stop now.
+      return Result(absl::Status(
+          status.code(),
+          absl::StrCat(
+              status.message(), " (not retried: the wait is longer than the ",
+              std::chrono::duration_cast<std::chrono::seconds>(options_.give_up_without_progress)
+                  .count(),
+              " s the upload waits without progress)")));
+    }
     if (idle >= options_.give_up_without_progress) {
       return Result(absl::Status(
           status.code(),
@@ -266,7 +279,7 @@ UploadResult UploadRun::Run() {
     }
     ++summary_.retries;
     ReportProgress();
-    std::this_thread::sleep_for(std::max(backoff_.Next(), retry_after_));
+    std::this_thread::sleep_for(std::max(backoff_.Next(), std::min(retry_after_, kMaxQuotaWait)));
   }
 }
 

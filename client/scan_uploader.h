@@ -26,7 +26,10 @@
 //    counts: a registration backlog holds acks back legitimately); it gives up after
 //    `give_up_without_progress` without a newly acknowledged scan;
 //  - retries a stream refused by a quota (RESOURCE_EXHAUSTED with the server's retry hint,
-//    wire::kRetryAfterMsKey) after the hinted wait, within the same `give_up_without_progress`;
+//    wire::kRetryAfterMsKey: too many streams, scans per second) after the hinted wait (at most a
+//    minute), resuming at the session's first missing seq, within the same
+//    `give_up_without_progress`; a hint longer than what is left of it (bytes per day) stops the
+//    upload at once with the server's status;
 //  - checks each scan before it is sent: stray points far outside the rest are removed first
 //    (core/scan_outliers.h, unless `remove_outliers` is off; counted in UploadSummary), since
 //    quantisation spans the bounding box; a point more than kMaxScanCoordinateM from the sensor

@@ -1,6 +1,7 @@
 // ScanUploader against a fake Ingest service on 127.0.0.1:0: chunk reassembly and CRC, resume
-// after a dropped stream, idempotent re-runs, non-retryable errors, giving up; registration acks
-// (interleaved, after the half-close, delayed beyond the ack timeout, withheld).
+// after a dropped stream, idempotent re-runs, non-retryable errors, quota refusals and their
+// hints, giving up; registration acks (interleaved, after the half-close, delayed beyond the ack
+// timeout, withheld).
 #include "client/scan_uploader.h"
 
 #include <grpcpp/grpcpp.h>
@@ -9,6 +10,7 @@
 #include <mutex>
 #include <random>
 #include <set>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -55,6 +57,11 @@ class FakeIngest final : public v1::Ingest::Service {
       if (payload.size() != header.payload_bytes() ||
           wire::PayloadCrc32(payload) != header.payload_crc32()) {
         return {grpc::StatusCode::INVALID_ARGUMENT, "payload_crc32 mismatch"};
+      }
+      if (header.seq() == quota_seq_ && quota_refusals_ > 0) {  // nothing of it stored
+        --quota_refusals_;
+        context->AddTrailingMetadata(wire::kRetryAfterMsKey, std::to_string(quota_retry_after_ms_));
+        return {grpc::StatusCode::RESOURCE_EXHAUSTED, "token t is over its rate"};
       }
       if (header.seq() == reject_seq_) {
         return {grpc::StatusCode::INVALID_ARGUMENT, "header.odom_pose: quaternion not unit"};
@@ -135,6 +142,10 @@ class FakeIngest final : public v1::Ingest::Service {
   int state_calls_ = 0;
   int drop_after_storing_ = 0;  // > 0: end the stream UNAVAILABLE right after storing that scan
   uint64_t reject_seq_ = 0;
+  // A quota refuses scan quota_seq_ this many times, with this retry hint.
+  uint64_t quota_seq_ = 0;
+  int quota_refusals_ = 0;
+  int64_t quota_retry_after_ms_ = 0;
   bool forget_state_ = false;  // GetSessionState pretends nothing is stored
   // Registration acks: one per newly stored scan, after the half-close unless interleaved.
   bool interleave_ = false;
@@ -294,6 +305,38 @@ TEST_F(ScanUploaderTest, NonRetryableErrorNamesTheScan) {
   EXPECT_EQ(result.summary.acked, 2u);
   EXPECT_EQ(result.summary.retries, 0u);
   EXPECT_FALSE(result.summary.complete());
+}
+
+TEST_F(ScanUploaderTest, AScanRefusedByAQuotaIsSentAgainAfterTheHint) {
+  service_.quota_seq_ = 4;
+  service_.quota_refusals_ = 2;
+  service_.quota_retry_after_ms_ = 30;
+  TestSource source(10, 100);
+  const UploadResult result = Upload(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_TRUE(result.summary.complete());
+  EXPECT_EQ(result.summary.retries, 2u);
+  EXPECT_EQ(service_.stored_, 10);
+}
+
+// A wait beyond give_up_without_progress (bytes per day: hours) is not slept through: the upload
+// stops at the refused scan with the server's status.
+TEST_F(ScanUploaderTest, AQuotaThatFreesOnlyAfterTheGiveUpStopsTheUploadAtOnce) {
+  service_.quota_seq_ = 4;
+  service_.quota_refusals_ = 1;
+  service_.quota_retry_after_ms_ = 3'600'000;
+  TestSource source(10, 100);
+  const UploadResult result = Upload(source);
+  EXPECT_EQ(result.status.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(result.status.message(),
+              HasSubstr("scan seq 4 (scan3.pcd): token t is over its rate"));
+  EXPECT_THAT(result.status.message(),
+              HasSubstr("(not retried: the wait is longer than the 60 s the upload waits without "
+                        "progress)"));
+  EXPECT_EQ(result.failed_seq, 4u);
+  EXPECT_EQ(result.summary.acked, 3u);
+  EXPECT_EQ(result.summary.retries, 0u);
+  EXPECT_EQ(service_.stored_, 3);
 }
 
 TEST_F(ScanUploaderTest, SourceErrorStopsAfterDrainingAcks) {

@@ -8,10 +8,12 @@
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <csignal>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -250,6 +252,9 @@ bool SetUpSecurity(const service::DaemonOptions& options, storage::MapStore* sto
   access->audit_refusals_per_second = options.audit_refusals_per_second;
   access->max_streams_per_token = options.max_streams_per_token;
   access->max_watchers_per_token = options.max_watchers_per_token;
+  access->max_scans_per_second_per_token = options.max_scans_per_second_per_token;
+  access->max_scan_burst_per_token = options.max_scan_burst_per_token;
+  access->max_ingest_bytes_per_day_per_token = options.max_ingest_bytes_per_day_per_token;
   if (absl::Status s = service::CheckExposure(options, access->enabled); !s.ok()) {
     spdlog::error("{}", std::string(s.message()));
     return false;
@@ -429,6 +434,10 @@ struct Flags {
   int malloc_trim_threshold_mb = -1;
   std::string admin_token_file, tls_cert, tls_key, tls_client_ca, backup_dir;
   bool insecure = false;
+  // Given or not: a negative value reaches ValidateDaemonOptions (a clear error), not a default.
+  std::optional<double> max_scans_per_second_per_token;
+  std::optional<int> max_scan_burst_per_token;
+  std::optional<int64_t> max_ingest_bytes_per_day_per_token;
 };
 
 void AddFlags(CLI::App& app, Flags* f) {
@@ -481,6 +490,14 @@ void AddFlags(CLI::App& app, Flags* f) {
                  "where Admin.Backup writes its copies (default: <db>.backups)");
   app.add_flag("--insecure", f->insecure,
                "allow listening beyond loopback without TLS or without tokens");
+  app.add_option("--max-scans-per-second-per-token", f->max_scans_per_second_per_token,
+                 "scans one token may upload per second (0: no limit, the default); over it "
+                 "RESOURCE_EXHAUSTED with the wait");
+  app.add_option("--max-scan-burst-per-token", f->max_scan_burst_per_token,
+                 "scans one token may upload at once within that rate (0: one second's worth)");
+  app.add_option("--max-ingest-bytes-per-day-per-token", f->max_ingest_bytes_per_day_per_token,
+                 "scan payload bytes one token may upload in 24 h (0: no limit, the default; a "
+                 "restart resets the count)");
 }
 
 // The flags given, over `options` (the config file's, or the defaults).
@@ -518,6 +535,13 @@ void ApplyFlags(const Flags& f, service::DaemonOptions* options) {
   if (!f.tls_client_ca.empty()) options->tls_client_ca = f.tls_client_ca;
   if (f.insecure) options->insecure = true;
   if (!f.backup_dir.empty()) options->backup_dir = f.backup_dir;
+  if (f.max_scans_per_second_per_token) {
+    options->max_scans_per_second_per_token = *f.max_scans_per_second_per_token;
+  }
+  if (f.max_scan_burst_per_token) options->max_scan_burst_per_token = *f.max_scan_burst_per_token;
+  if (f.max_ingest_bytes_per_day_per_token) {
+    options->max_ingest_bytes_per_day_per_token = *f.max_ingest_bytes_per_day_per_token;
+  }
 }
 
 // models_dir "none": no built-in library; empty: the one found (core/data_dirs.h), if any.

@@ -10,6 +10,7 @@ add_library(hybridmap_service STATIC
   answer_pages.cc
   conversion.cc
   daemon_options.cc
+  ingest_quota.cc
   ingest_service.cc
   query_args.cc
   query_grid.cc
@@ -35,7 +36,7 @@ hybridmap_set_warnings(hybridmap_service)
 if(HYBRIDMAP_BUILD_TESTS)
   hybridmap_add_test(NAME service_test
     SOURCES scan_intake_test.cc daemon_options_test.cc tile_encoding_test.cc query_lane_test.cc
-            access_policy_test.cc
+            access_policy_test.cc ingest_quota_test.cc
     LIBS hybridmap_service hybridmap_core)
   # Every RPC group in-process (no listening port) over the real engine and a real SQLite file.
   hybridmap_add_test(NAME handlers_test

@@ -41,7 +41,11 @@ absl::Status UnknownToken() {
 }  // namespace
 
 AccessControl::AccessControl(storage::MapStore* store, AccessOptions options)
-    : store_(store), options_(std::move(options)) {}
+    : store_(store),
+      options_(std::move(options)),
+      ingest_quotas_({options_.max_scans_per_second_per_token, options_.max_scan_burst_per_token,
+                      options_.max_ingest_bytes_per_day_per_token},
+                     WallClockNs) {}
 
 AccessControl& AccessControl::Disabled() {
   static AccessControl* disabled = new AccessControl(nullptr, AccessOptions{});
@@ -210,6 +214,23 @@ absl::StatusOr<std::shared_ptr<void>> AccessControl::OpenStream(
                     watch ? " WatchMap streams open, its limit (max_watchers_per_token)"
                           : " ingest streams open, its limit (max_streams_per_token)",
                     "; retry in ", kQuotaRetryAfterMs, " ms or end one")));
+}
+
+absl::StatusOr<ScanCharge> AccessControl::AdmitScan(const grpc::ServerContextBase& context,
+                                                    const Principal& principal,
+                                                    absl::string_view method,
+                                                    absl::string_view target, int64_t payload_bytes,
+                                                    int64_t* retry_after_ms) const {
+  *retry_after_ms = 0;
+  if (!options_.enabled) return ScanCharge{};
+  absl::StatusOr<ScanCharge> charge =
+      ingest_quotas_.Admit(principal.token_id, payload_bytes, retry_after_ms);
+  if (charge.ok()) return charge;
+  return Refuse(context, principal.token_id, method, target, charge.status());
+}
+
+void AccessControl::ReturnScanCharge(const Principal& principal, const ScanCharge& charge) const {
+  if (options_.enabled) ingest_quotas_.Refund(principal.token_id, charge);
 }
 
 void AccessControl::Forget(const std::string& token_id) const {

@@ -20,6 +20,7 @@
 #include "absl/strings/string_view.h"
 #include "absl/synchronization/mutex.h"
 #include "service/access_policy.h"
+#include "service/ingest_quota.h"
 #include "service/status.h"
 #include "storage/map_store.h"
 
@@ -53,6 +54,12 @@ struct AccessOptions {
   // WatchMap streams one token may have open at once (0: no limit), apart from its ingest
   // streams: watchers that never read cannot fill the server's cap for everyone else.
   int max_watchers_per_token = 0;
+  // Scans one token may upload per second (0: no limit), in bursts of at most
+  // max_scan_burst_per_token (0: one second's worth), and payload bytes per 24 h (0: no limit):
+  // IngestQuotas, in memory (a restart resets them).
+  double max_scans_per_second_per_token = 0.0;
+  int max_scan_burst_per_token = 0;
+  int64_t max_ingest_bytes_per_day_per_token = 0;
 };
 
 // What a stream refused by its quota is told to wait before it tries again (ms).
@@ -124,6 +131,18 @@ class AccessControl {
                                                    const Principal& principal,
                                                    absl::string_view method) const;
 
+  // A scan of `principal` arrives (its header, before its bytes; `target` names it in the audit
+  // trail): the ingest quotas of its token (AccessOptions::max_scans_per_second_per_token,
+  // max_ingest_bytes_per_day_per_token). The charge, which the caller gives back with
+  // ReturnScanCharge unless the scan is newly stored; or RESOURCE_EXHAUSTED naming the quota
+  // (audited as a refusal), nothing taken, and *retry_after_ms the wait the caller adds as
+  // wire::kRetryAfterMsKey (0: no wait helps, add none). No limit with authentication off.
+  absl::StatusOr<ScanCharge> AdmitScan(const grpc::ServerContextBase& context,
+                                       const Principal& principal, absl::string_view method,
+                                       absl::string_view target, int64_t payload_bytes,
+                                       int64_t* retry_after_ms) const;
+  void ReturnScanCharge(const Principal& principal, const ScanCharge& charge) const;
+
   // Drops what is known of a token (after the store changed it: a revocation), so that its next
   // call reads it again. Stored tokens are otherwise read once: this process is the database's
   // only server (storage::ProcessLock), so nobody else changes them.
@@ -158,6 +177,7 @@ class AccessControl {
   mutable uint64_t refusals_unrecorded_ ABSL_GUARDED_BY(mu_) = 0;
   // By token id (WatchMap streams by "watch:" and the token id).
   mutable std::map<std::string, int> open_streams_ ABSL_GUARDED_BY(mu_);
+  mutable IngestQuotas ingest_quotas_;  // thread-safe on its own
 };
 
 }  // namespace hybridmap::service

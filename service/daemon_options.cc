@@ -44,6 +44,9 @@ const std::set<std::string>& KnownKeys() {
                                               "audit_refusals_per_second",
                                               "max_streams_per_token",
                                               "max_watchers_per_token",
+                                              "max_scans_per_second_per_token",
+                                              "max_scan_burst_per_token",
+                                              "max_ingest_bytes_per_day_per_token",
                                               "max_partial_scan_bytes",
                                               "upload_idle_ms",
                                               "partial_scan_idle_ms",
@@ -77,6 +80,47 @@ absl::Status ReadSecurityKey(const YAML::Node& value, const std::string& key,
   }
   if (key == "max_streams_per_token") return Read(value, key, path, &o->max_streams_per_token);
   if (key == "max_watchers_per_token") return Read(value, key, path, &o->max_watchers_per_token);
+  if (key == "max_scans_per_second_per_token") {
+    return Read(value, key, path, &o->max_scans_per_second_per_token);
+  }
+  if (key == "max_scan_burst_per_token") {
+    return Read(value, key, path, &o->max_scan_burst_per_token);
+  }
+  if (key == "max_ingest_bytes_per_day_per_token") {
+    return Read(value, key, path, &o->max_ingest_bytes_per_day_per_token);
+  }
+  return absl::OkStatus();
+}
+
+// The per-token quotas: 0 is no limit, a negative value an error.
+absl::Status ValidateQuotaOptions(const DaemonOptions& o) {
+  if (o.max_streams_per_token < 0 || o.max_streams_per_token > 100'000) {
+    return absl::InvalidArgumentError("max_streams_per_token must be within 0..100000 (0: none)");
+  }
+  if (o.max_watchers_per_token < 0 || o.max_watchers_per_token > 100'000) {
+    return absl::InvalidArgumentError("max_watchers_per_token must be within 0..100000 (0: none)");
+  }
+  // (Negated: NaN is out of range too.)
+  if (!(o.max_scans_per_second_per_token >= 0.0 &&
+        o.max_scans_per_second_per_token <= 1'000'000.0)) {
+    return absl::InvalidArgumentError(
+        "max_scans_per_second_per_token must be within 0..1000000 (0: no limit)");
+  }
+  if (o.max_scans_per_second_per_token > 0.0 && o.max_scans_per_second_per_token < 0.001) {
+    return absl::InvalidArgumentError(
+        "max_scans_per_second_per_token must be at least 0.001 (one scan in 1000 s) or 0 "
+        "(no limit)");
+  }
+  if (o.max_scan_burst_per_token < 0 || o.max_scan_burst_per_token > 1'000'000) {
+    return absl::InvalidArgumentError(
+        "max_scan_burst_per_token must be within 0..1000000 (0: one second of "
+        "max_scans_per_second_per_token)");
+  }
+  if (o.max_ingest_bytes_per_day_per_token < 0 ||
+      o.max_ingest_bytes_per_day_per_token > (int64_t{1} << 60)) {
+    return absl::InvalidArgumentError(
+        "max_ingest_bytes_per_day_per_token must be within 0..1152921504606846976 (0: no limit)");
+  }
   return absl::OkStatus();
 }
 
@@ -94,13 +138,7 @@ absl::Status ValidateSecurityOptions(const DaemonOptions& o) {
   if (o.audit_refusals_per_second < 1 || o.audit_refusals_per_second > 1'000'000) {
     return absl::InvalidArgumentError("audit_refusals_per_second must be within 1..1000000");
   }
-  if (o.max_streams_per_token < 0 || o.max_streams_per_token > 100'000) {
-    return absl::InvalidArgumentError("max_streams_per_token must be within 0..100000 (0: none)");
-  }
-  if (o.max_watchers_per_token < 0 || o.max_watchers_per_token > 100'000) {
-    return absl::InvalidArgumentError("max_watchers_per_token must be within 0..100000 (0: none)");
-  }
-  return absl::OkStatus();
+  return ValidateQuotaOptions(o);
 }
 
 // store: a postgres:// URI, and not together with db.

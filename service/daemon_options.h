@@ -95,6 +95,16 @@ struct DaemonOptions {
   // WatchMap streams one token may have open at once, with authentication on (0: no limit),
   // apart from its ingest streams; over it WatchMap is RESOURCE_EXHAUSTED with a retry hint.
   int max_watchers_per_token = 8;
+  // Scans one token may upload per second, with authentication on (0: no limit), in bursts of
+  // max_scan_burst_per_token (0: one second's worth); a scan over it is RESOURCE_EXHAUSTED with
+  // the wait until it would pass, and the uploader resumes after it. A live robot sends at most
+  // ~30 (an SR4000 frame and a laser scan each 1/15 s); uploading a recording sends as fast as
+  // the server stores, hence no limit by default.
+  double max_scans_per_second_per_token = 0.0;
+  int max_scan_burst_per_token = 0;
+  // Scan payload bytes one token may upload in 24 h (a window sliding by the hour), with
+  // authentication on (0: no limit); in memory: a restart resets it (docs/security.md).
+  int64_t max_ingest_bytes_per_day_per_token = 0;
 };
 
 inline constexpr int kTlsRefreshIntervalS = 5;
@@ -105,6 +115,7 @@ inline constexpr int kTlsRefreshIntervalS = 5;
 // query_share_while_writing, grpc_max_pollers, malloc_trim_threshold_mb, max_points_per_scan,
 // max_scan_bytes, admin_token_file, tls_cert, tls_key, tls_client_ca, insecure, audit_keep_rows,
 // audit_refusals_per_second, max_streams_per_token, max_watchers_per_token,
+// max_scans_per_second_per_token, max_scan_burst_per_token, max_ingest_bytes_per_day_per_token,
 // max_partial_scan_bytes, upload_idle_ms,
 // partial_scan_idle_ms, backup_dir) over `base`. INVALID_ARGUMENT
 // naming the key for unknown keys, wrong types or out-of-range values.

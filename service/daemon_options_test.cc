@@ -108,6 +108,32 @@ TEST(DaemonOptionsTest, QueryLaneOptions) {
                   "grpc_max_pollers: 2000\n"});
 }
 
+TEST(DaemonOptionsTest, IngestQuotaKeys) {
+  auto o = LoadText(
+      "max_scans_per_second_per_token: 2.5\nmax_scan_burst_per_token: 10\n"
+      "max_ingest_bytes_per_day_per_token: 5000000000\n");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->max_scans_per_second_per_token, 2.5);
+  EXPECT_EQ(o->max_scan_burst_per_token, 10);
+  EXPECT_EQ(o->max_ingest_bytes_per_day_per_token, 5'000'000'000);
+  // No limits by default.
+  EXPECT_EQ(DaemonOptions{}.max_scans_per_second_per_token, 0.0);
+  EXPECT_EQ(DaemonOptions{}.max_scan_burst_per_token, 0);
+  EXPECT_EQ(DaemonOptions{}.max_ingest_bytes_per_day_per_token, 0);
+  ExpectRejected({"max_scans_per_second_per_token: -1\n", "max_scans_per_second_per_token: .nan\n",
+                  "max_scans_per_second_per_token: 0.0001\n",
+                  "max_scans_per_second_per_token: 1000001\n",
+                  "max_scans_per_second_per_token: fast\n", "max_scan_burst_per_token: -1\n",
+                  "max_scan_burst_per_token: 1.5\n", "max_ingest_bytes_per_day_per_token: -1\n",
+                  "max_ingest_bytes_per_day_per_token: 2000000000000000000\n"});
+  // A negative value names its key and the range (what hybridmapd prints at start-up).
+  DaemonOptions negative;
+  negative.max_ingest_bytes_per_day_per_token = -5;
+  EXPECT_EQ(ValidateDaemonOptions(negative).message(),
+            "max_ingest_bytes_per_day_per_token must be within 0..1152921504606846976 (0: no "
+            "limit)");
+}
+
 TEST(DaemonOptionsTest, SecurityKeys) {
   auto o = LoadText(
       "admin_token_file: /etc/hm/admin\ntls_cert: s.pem\ntls_key: s.key\ntls_client_ca: ca.pem\n"

@@ -2,6 +2,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -19,6 +21,8 @@
 
 namespace hybridmap::service {
 namespace {
+
+constexpr char kStreamScansMethod[] = "/hybridmap.v1.Ingest/StreamScans";
 
 const grpc::Status& DrainingStatus() {
   static const grpc::Status kStatus(grpc::StatusCode::UNAVAILABLE,
@@ -154,12 +158,74 @@ class StreamMaps {
   std::set<std::pair<std::string, std::string>> sessions_;
 };
 
+// The quota charge of the scan being received (AccessControl::AdmitScan), given back unless the
+// scan is newly stored: a scan refused later, a duplicate, or one whose stream ends first.
+class PendingCharge {
+ public:
+  PendingCharge(const AccessControl& access, const Principal& principal)
+      : access_(access), principal_(principal) {}
+  ~PendingCharge() { GiveBack(); }
+  PendingCharge(const PendingCharge&) = delete;
+  PendingCharge& operator=(const PendingCharge&) = delete;
+
+  void Hold(const ScanCharge& charge) {
+    GiveBack();
+    charge_ = charge;
+  }
+  void Keep() { charge_ = ScanCharge{}; }
+  void GiveBack() {
+    if (charge_.bytes > 0) access_.ReturnScanCharge(principal_, charge_);
+    charge_ = ScanCharge{};
+  }
+
+ private:
+  const AccessControl& access_;
+  const Principal& principal_;
+  ScanCharge charge_;
+};
+
+// A scan's first chunk: whose and where, before its bytes. The token's scope, the map opened for
+// the stream, and the token's ingest quotas (a refusal by quota carries its retry hint); the
+// charge goes to `charge`.
+grpc::Status AdmitScanHeader(const AccessControl& access, grpc::ServerContext* context,
+                             const Principal& principal, const v1::ScanHeader& header,
+                             StreamMaps* maps, PendingCharge* charge) {
+  if (absl::Status s = access.CheckScope(*context, principal, kStreamScansMethod, header.map_id(),
+                                         header.robot_id());
+      !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  if (absl::Status s = maps->Use(header.map_id(), header.session_id()); !s.ok()) {
+    return ToGrpcStatus(s);
+  }
+  int64_t retry_after_ms = 0;
+  const auto bytes = static_cast<int64_t>(
+      std::min<uint64_t>(header.payload_bytes(), std::numeric_limits<int64_t>::max()));
+  absl::StatusOr<ScanCharge> admitted = access.AdmitScan(
+      *context, principal, kStreamScansMethod,
+      absl::StrCat(header.map_id(), "/", header.robot_id()), bytes, &retry_after_ms);
+  if (!admitted.ok()) {
+    if (retry_after_ms > 0) {
+      context->AddTrailingMetadata(wire::kRetryAfterMsKey, std::to_string(retry_after_ms));
+    }
+    return ScanError(header, admitted.status());
+  }
+  charge->Hold(*admitted);
+  return grpc::Status::OK;
+}
+
+// What one stream stored.
+struct StreamTally {
+  uint64_t acked = 0;
+  uint64_t duplicates = 0;
+  uint64_t stored_new = 0;  // newly stored, acknowledged or not
+};
+
 // Stores one assembled scan, acknowledges it and hands it to its map's worker, in one write of
 // its map (StreamMaps). Not OK: the stream ends with it.
 grpc::Status TakeScan(engine::ServiceContext& service, grpc::ServerContext* context,
                       const std::shared_ptr<AckStream>& acks, StreamMaps* maps,
-                      AssembledScan assembled, const std::string& owner, uint64_t* acked,
-                      uint64_t* duplicates) {
+                      AssembledScan assembled, const std::string& owner, StreamTally* tally) {
   const v1::ScanHeader header = assembled.header;
   if (absl::Status s = maps->BeginWrite(header.map_id()); !s.ok()) return ToGrpcStatus(s);
   const std::shared_ptr<void> write(nullptr,
@@ -171,13 +237,14 @@ grpc::Status TakeScan(engine::ServiceContext& service, grpc::ServerContext* cont
       !s.ok()) {
     return s;
   }
+  if (!stored.duplicate) ++tally->stored_new;
   // Committed. After shutdown began it stays unacknowledged; the client resumes and gets a
   // duplicate acknowledgement for it (and the worker registers it at the next start).
   if (service.draining.load()) return DrainingStatus();
   acks->Push(ReceivedAck(header, stored));
-  ++*acked;
+  ++tally->acked;
   if (stored.duplicate) {
-    ++*duplicates;
+    ++tally->duplicates;
     return grpc::Status::OK;
   }
   if (service.workers == nullptr) return grpc::Status::OK;
@@ -195,10 +262,10 @@ grpc::Status TakeScan(engine::ServiceContext& service, grpc::ServerContext* cont
 
 grpc::Status IngestService::StreamScans(
     grpc::ServerContext* context, grpc::ServerReaderWriter<v1::ScanAck, v1::ScanUpload>* stream) {
-  constexpr char kMethod[] = "/hybridmap.v1.Ingest/StreamScans";
-  absl::StatusOr<Principal> principal = access_.Admit(*context, kMethod);
+  absl::StatusOr<Principal> principal = access_.Admit(*context, kStreamScansMethod);
   if (!principal.ok()) return ToGrpcStatus(principal.status());
-  absl::StatusOr<std::shared_ptr<void>> quota = access_.OpenStream(*context, *principal, kMethod);
+  absl::StatusOr<std::shared_ptr<void>> quota =
+      access_.OpenStream(*context, *principal, kStreamScansMethod);
   if (!quota.ok()) {
     context->AddTrailingMetadata(wire::kRetryAfterMsKey, std::to_string(kQuotaRetryAfterMs));
     return ToGrpcStatus(quota.status());
@@ -207,8 +274,8 @@ grpc::Status IngestService::StreamScans(
   StreamMaps maps(&context_.maps);
   ScanAssembler assembler(context_.limits, &partial_scans_);
   v1::ScanUpload message;
-  uint64_t acked = 0;
-  uint64_t duplicates = 0;
+  StreamTally tally;
+  PendingCharge charge(access_, *principal);
   // Sessions are bound to the token that opens them (storage::ScanRecord::session_owner).
   const std::string owner = access_.enabled() ? principal->token_id : std::string();
   // Every return goes through here: the writer thread stops before the stream goes away.
@@ -228,16 +295,11 @@ grpc::Status IngestService::StreamScans(
     if (context_.draining.load()) return finish(DrainingStatus());
     if (acks->broken())
       return finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
-    if (message.has_header()) {  // a scan's first chunk: whose and where, before its bytes
-      if (absl::Status s =
-              access_.CheckScope(*context, *principal, kMethod, message.header().map_id(),
-                                 message.header().robot_id());
+    if (message.has_header()) {
+      if (grpc::Status s =
+              AdmitScanHeader(access_, context, *principal, message.header(), &maps, &charge);
           !s.ok()) {
-        return finish(ToGrpcStatus(s));
-      }
-      if (absl::Status s = maps.Use(message.header().map_id(), message.header().session_id());
-          !s.ok()) {
-        return finish(ToGrpcStatus(s));
+        return finish(s);
       }
     }
     absl::StatusOr<std::optional<AssembledScan>> step = assembler.Add(message);
@@ -250,11 +312,11 @@ grpc::Status IngestService::StreamScans(
       return finish(ToGrpcStatus(step.status()));
     }
     if (!step->has_value()) continue;  // more chunks of this scan to come
-    if (grpc::Status s =
-            TakeScan(context_, context, acks, &maps, std::move(**step), owner, &acked, &duplicates);
-        !s.ok()) {
-      return finish(s);
-    }
+    const uint64_t stored_before = tally.stored_new;
+    grpc::Status taken = TakeScan(context_, context, acks, &maps, std::move(**step), owner, &tally);
+    if (tally.stored_new > stored_before) charge.Keep();
+    charge.GiveBack();
+    if (!taken.ok()) return finish(taken);
   }
   if (watch.cancelled()) {  // the client sees CANCELLED
     return finish(grpc::Status(grpc::StatusCode::CANCELLED, "upload stream idle"));
@@ -270,7 +332,7 @@ grpc::Status IngestService::StreamScans(
   // A map deleted meanwhile (Admin.DeleteMap, forced): what it stored is gone with it.
   if (absl::Status s = maps.CheckNoneDeleted(); !s.ok()) return finish(ToGrpcStatus(s));
   spdlog::info("{}: upload stream closed, {} scans acknowledged ({} duplicates)", context->peer(),
-               acked, duplicates);
+               tally.acked, tally.duplicates);
   return finish(grpc::Status::OK);
 }
 

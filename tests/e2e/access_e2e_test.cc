@@ -11,12 +11,14 @@
 #include <fstream>
 #include <functional>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "client/access_client.h"
 #include "client/client.h"
 #include "client/connection.h"
@@ -782,6 +784,15 @@ class AccessQuotaTest : public ::testing::Test {
     robot_ = *std::move(robot);
   }
 
+  // A channel that sends the robot's token.
+  std::shared_ptr<grpc::Channel> RobotChannel() const {
+    client::ConnectionOptions as_robot;
+    as_robot.token = robot_.token;
+    auto channel = client::CreateChannel(server_->address(), as_robot);
+    EXPECT_TRUE(channel.ok()) << channel.status();
+    return channel.value_or(nullptr);
+  }
+
   TempDir dir_;
   std::unique_ptr<ServerProcess> server_;
   absl::StatusOr<std::shared_ptr<grpc::Channel>> admin_channel_;
@@ -913,6 +924,214 @@ TEST_F(AccessQuotaTest, AThirdConcurrentStreamOfATokenWaitsAsHinted) {
   }
   EXPECT_GE(quota_refusals, 2);  // the third stream, and the uploader's first try
   EXPECT_EQ(server.Terminate(), 0);
+}
+
+// A room seen from the same pose: floor, three walls and two boxes, 4000 points, the same in every
+// scan of a run (so every payload has the same size).
+core::PointCloud RoomScan() {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  core::PointCloud cloud;
+  for (int i = 0; i < 4000; ++i) {
+    const float a = u(rng), b = u(rng);
+    const Eigen::Vector3f walls[] = {
+        {6 * a - 3, 4 * b - 2, -0.3f},  {6 * a - 3, -2.0f, 2.5f * b},
+        {-3.0f, 4 * a - 2, 2.5f * b},   {3.0f, 4 * a - 2, 2.5f * b},
+        {a - 1, 1.0f, 1.2f * b - 0.3f}, {1.5f, a - 1, 0.8f * b - 0.3f}};
+    cloud.points.push_back(walls[i % 6]);
+  }
+  return cloud;
+}
+
+class RunOfScans : public client::ScanSource {
+ public:
+  explicit RunOfScans(size_t n) : n_(n) {}
+  size_t size() const override { return n_; }
+  absl::StatusOr<client::Scan> Get(size_t i) override {
+    client::Scan scan;
+    scan.stamp_ns = static_cast<int64_t>(i + 1) * 100'000'000;
+    scan.cloud = RoomScan();
+    return scan;
+  }
+
+ private:
+  size_t n_;
+};
+
+// Writes scans 1..n of `session` on one stream as fast as it may, reads the acks and the end:
+// the RECEIVED acks, the status and the retry hint ("" none).
+struct RawUpload {
+  size_t received = 0;
+  grpc::Status status;
+  std::string hint;
+};
+
+RawUpload UploadRaw(v1::Ingest::Stub* ingest, const std::string& token, const std::string& session,
+                    uint64_t n) {
+  grpc::ClientContext context;
+  context.AddMetadata("authorization", "Bearer " + token);
+  auto stream = ingest->StreamScans(&context);
+  auto encoded = core::EncodeDraco(RoomScan(), client::UploadOptions{}.encode);
+  EXPECT_TRUE(encoded.ok());
+  for (uint64_t seq = 1; seq <= n; ++seq) {
+    client::ScanHeaderFields fields{kOwnMap,
+                                    kRobot,
+                                    session,
+                                    seq,
+                                    static_cast<int64_t>(seq),
+                                    {},
+                                    {},
+                                    v1::SENSOR_KIND_TOF_CAMERA};
+    auto uploads = client::BuildScanUploads(fields, encoded.value_or(core::EncodedCloud{}));
+    EXPECT_TRUE(uploads.ok());
+    for (const v1::ScanUpload& m : uploads.value_or(std::vector<v1::ScanUpload>{})) {
+      if (!stream->Write(m)) break;
+    }
+  }
+  stream->WritesDone();
+  RawUpload out;
+  v1::ScanAck ack;
+  while (stream->Read(&ack)) {
+    if (ack.state() == v1::SCAN_STATE_RECEIVED) ++out.received;
+  }
+  out.status = stream->Finish();
+  const auto& trailers = context.GetServerTrailingMetadata();
+  const auto hint = trailers.find(wire::kRetryAfterMsKey);
+  if (hint != trailers.end()) out.hint = std::string(hint->second.data(), hint->second.size());
+  return out;
+}
+
+// The audit rows with code RESOURCE_EXHAUSTED whose message has `text`.
+int QuotaRefusals(const std::shared_ptr<grpc::Channel>& admin, const std::string& text) {
+  auto audit = client::AccessClient(admin).ListAudit(0, 0);
+  EXPECT_TRUE(audit.ok()) << audit.status();
+  int refusals = 0;
+  for (const client::AuditEntry& e : audit.value_or(std::vector<client::AuditEntry>{})) {
+    if (e.code == static_cast<int>(StatusCode::RESOURCE_EXHAUSTED) &&
+        e.message.find(text) != std::string::npos) {
+      ++refusals;
+    }
+  }
+  return refusals;
+}
+
+// Per-identity scan rate: at 2 scans/s in bursts of 2, a stream that writes 8 scans at once is
+// refused at a scan's header with RESOURCE_EXHAUSTED, the wait (at most 500 ms) in the message and
+// the trailing metadata, audited, and nothing of the refused scan stored. The real uploader, at
+// the same quota, is refused too, waits as hinted, resumes at the first missing seq and stores all
+// 12 scans of its run exactly once, each registered.
+TEST_F(AccessQuotaTest, ScansOverTheRateOfATokenAreRefusedWithAHintAndTheUploaderSendsThemLater) {
+  ASSERT_NO_FATAL_FAILURE(
+      StartServer("max_scans_per_second_per_token: 2\nmax_scan_burst_per_token: 2\n"));
+  client::Client robot(RobotChannel());
+  client::Client admin(*admin_channel_);
+
+  auto ingest = v1::Ingest::NewStub(
+      grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  const RawUpload raw = UploadRaw(ingest.get(), robot_.token, "r1.raw", 8);
+  EXPECT_EQ(raw.status.error_code(), StatusCode::RESOURCE_EXHAUSTED) << raw.status.error_message();
+  EXPECT_NE(raw.status.error_message().find(
+                "is over its rate of 2 scans/s in bursts of 2 (max_scans_per_second_per_token, "
+                "max_scan_burst_per_token); retry in "),
+            std::string::npos)
+      << raw.status.error_message();
+  ASSERT_FALSE(raw.hint.empty());
+  EXPECT_GT(std::stoi(raw.hint), 0);
+  EXPECT_LE(std::stoi(raw.hint), 500);
+  EXPECT_GE(raw.received, 2u);  // the burst
+  EXPECT_LT(raw.received, 8u);
+  auto state = admin.GetSessionState(kOwnMap, "r1.raw");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_EQ(state->scan_count, raw.received);  // the refused scan and those after it: nothing
+  EXPECT_EQ(state->last_seq, raw.received);
+
+  constexpr size_t kScans = 12;
+  RunOfScans source(kScans);
+  client::UploadOptions options;
+  const client::UploadResult uploaded =
+      client::ScanUploader(robot, {kOwnMap, kRobot, "r1.rate"}, options).Run(source);
+  ASSERT_TRUE(uploaded.status.ok()) << uploaded.status;
+  EXPECT_GE(uploaded.summary.retries, 1u) << "the uploader was never refused";
+  EXPECT_EQ(uploaded.summary.duplicates, 0u);
+  state = admin.GetSessionState(kOwnMap, "r1.rate");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_EQ(state->scan_count, kScans);
+  EXPECT_EQ(state->first_missing_seq, kScans + 1);
+  // Every scan registered once: the session's trajectory has each seq once, none pending (the
+  // registration acks of a refused stream are not sent: the map has them).
+  absl::StatusOr<client::Trajectory> trajectory;
+  bool pending = true;
+  for (int poll = 0; poll < 600 && pending; ++poll) {
+    trajectory = admin.GetTrajectory({kOwnMap, "r1.rate", "", 0});
+    ASSERT_TRUE(trajectory.ok()) << trajectory.status();
+    pending = trajectory->poses.size() != kScans;
+    for (const client::TrajectoryPose& pose : trajectory->poses) {
+      pending = pending || pose.state == client::ScanState::kReceived;
+    }
+    if (pending) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(trajectory->poses.size(), kScans);
+  std::set<uint64_t> seqs;
+  for (const client::TrajectoryPose& pose : trajectory->poses) {
+    seqs.insert(pose.seq);
+    EXPECT_EQ(pose.state, client::ScanState::kRegistered) << "seq " << pose.seq;
+  }
+  EXPECT_EQ(seqs.size(), kScans);
+  EXPECT_EQ(*seqs.begin(), 1u);
+  EXPECT_EQ(*seqs.rbegin(), kScans);
+  // The raw stream's refusal and the uploader's.
+  EXPECT_GE(QuotaRefusals(*admin_channel_, "max_scans_per_second_per_token"), 2);
+  EXPECT_EQ(server_->Terminate(), 0);
+}
+
+// Per-identity bytes a day: with room for 3.5 scans of the run, the uploader stores 3, is refused
+// at the header of the 4th with RESOURCE_EXHAUSTED naming the quota, and stops at once (the wait,
+// until the hour of the first scan leaves the 24 h window, is longer than it waits): nothing of
+// the 4th is stored, the refusal is audited, and a raw stream is told the wait (23..24 h). Another
+// token is not held by it.
+TEST_F(AccessQuotaTest, TheBytesOfADayStopTheUploadAtTheScanOverThemAndNothingOfItIsStored) {
+  auto encoded = core::EncodeDraco(RoomScan(), client::UploadOptions{}.encode);
+  ASSERT_TRUE(encoded.ok());
+  const uint64_t scan_bytes = encoded->bytes.size();
+  const uint64_t limit = 3 * scan_bytes + scan_bytes / 2;
+  ASSERT_NO_FATAL_FAILURE(
+      StartServer("max_ingest_bytes_per_day_per_token: " + std::to_string(limit) + "\n"));
+  client::Client robot(RobotChannel());
+  client::Client admin(*admin_channel_);
+
+  RunOfScans source(8);
+  client::UploadOptions options;
+  const client::UploadResult uploaded =
+      client::ScanUploader(robot, {kOwnMap, kRobot, "r1.day"}, options).Run(source);
+  EXPECT_EQ(uploaded.status.code(), absl::StatusCode::kResourceExhausted) << uploaded.status;
+  EXPECT_NE(uploaded.status.message().find(absl::StrCat(
+                "payload bytes in the last 24 h of its ", limit,
+                " a day (max_ingest_bytes_per_day_per_token); this scan's ", scan_bytes, " bytes")),
+            std::string::npos)
+      << uploaded.status;
+  EXPECT_NE(uploaded.status.message().find("(not retried: "), std::string::npos) << uploaded.status;
+  EXPECT_EQ(uploaded.summary.acked, 3u);
+  EXPECT_EQ(uploaded.summary.bytes_acked, 3 * scan_bytes);
+  EXPECT_EQ(uploaded.summary.retries, 0u);
+  EXPECT_EQ(uploaded.failed_seq, 4u);
+  auto state = admin.GetSessionState(kOwnMap, "r1.day");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_EQ(state->scan_count, 3u);
+  EXPECT_EQ(state->last_seq, 3u);
+
+  auto ingest = v1::Ingest::NewStub(
+      grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  const RawUpload raw = UploadRaw(ingest.get(), robot_.token, "r1.day2", 1);
+  EXPECT_EQ(raw.status.error_code(), StatusCode::RESOURCE_EXHAUSTED) << raw.status.error_message();
+  EXPECT_EQ(raw.received, 0u);
+  ASSERT_FALSE(raw.hint.empty());
+  EXPECT_GT(std::stoll(raw.hint), 23LL * 3'600'000);
+  EXPECT_LE(std::stoll(raw.hint), 24LL * 3'600'000);
+  EXPECT_FALSE(admin.GetSessionState(kOwnMap, "r1.day2")->exists);
+  // The admin's token has its own day.
+  EXPECT_TRUE(UploadRaw(ingest.get(), kAdminToken, "r1.admin", 3).status.ok());
+  EXPECT_GE(QuotaRefusals(*admin_channel_, "max_ingest_bytes_per_day_per_token"), 2);
+  EXPECT_EQ(server_->Terminate(), 0);
 }
 
 }  // namespace
