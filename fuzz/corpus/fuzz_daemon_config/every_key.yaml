@@ -1,4 +1,4 @@
-# every key of service/daemon_options.h, with valid values
+# every key of service/daemon_options.h but store (exclusive with db), with valid values
 listen: 127.0.0.1:0
 db: hybridmap.sqlite
 port_file: port.txt
@@ -26,3 +26,12 @@ insecure: false
 backup_dir: backups
 audit_keep_rows: 100000
 audit_refusals_per_second: 20
+max_batch_scans: 16
+max_streams_per_token: 16
+max_watchers_per_token: 8
+max_scans_per_second_per_token: 40
+max_scan_burst_per_token: 80
+max_ingest_bytes_per_day_per_token: 20000000000
+max_partial_scan_bytes: 268435456
+upload_idle_ms: 120000
+partial_scan_idle_ms: 30000
