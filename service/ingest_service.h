@@ -15,7 +15,8 @@ class IngestService final : public v1::Ingest::Service {
  public:
   // Every call passes `access` first (not owned; default: authentication off). A stream's
   // token is checked when it opens, and each scan's map and robot id against it as its header
-  // arrives (a robot token uploads only as its own robot, into its maps).
+  // arrives (a robot token uploads only as its own robot, into its maps), with the token's scan
+  // rate and bytes of the day (AccessControl::AdmitScan) before any of the scan's bytes are read.
   explicit IngestService(engine::ServiceContext* context,
                          const AccessControl* access = &AccessControl::Disabled())
       : context_(*context),
