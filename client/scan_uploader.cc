@@ -29,8 +29,11 @@ using Clock = std::chrono::steady_clock;
 // Longest session id ingest.proto accepts.
 constexpr size_t kMaxSessionIdLength = 128;
 
+// CANCELLED: the server ended the stream (one it waited on for upload_idle_ms, while the source
+// took long for its next scan; the uploader's own cancellations answer otherwise).
 bool IsRetryable(absl::StatusCode code) {
-  return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded;
+  return code == absl::StatusCode::kUnavailable || code == absl::StatusCode::kDeadlineExceeded ||
+         code == absl::StatusCode::kCancelled;
 }
 
 // A refusal by quota is retried after at most this long, whatever the server asks.
@@ -406,7 +409,10 @@ absl::Status UploadRun::CheckPoints(uint64_t seq, const std::string& context,
 }
 
 absl::StatusOr<Pending> UploadRun::PrepareScan(uint64_t seq) {
+  // The wait for the source (a robot between scans) is not the server's lack of progress.
+  const Clock::time_point asked = Clock::now();
   absl::StatusOr<Scan> scan = source_.Get(seq - 1);
+  last_progress_ += Clock::now() - asked;
   if (!scan.ok()) return Annotate(scan.status(), ScanContext(seq, ""));
   const std::string context = ScanContext(seq, scan->name);
   if (scan->stamp_ns < 0) {

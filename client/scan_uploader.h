@@ -20,11 +20,13 @@
 //    server ends the call (the server first sends the stream's outstanding registration acks).
 //    Scans stored on a stream that broke get their result only in the map (poll
 //    Client::GetTrajectory for them, as `hybridmap upload --wait-registered` does);
-//  - retries UNAVAILABLE and DEADLINE_EXCEEDED with exponential backoff + jitter (backoff.h); a
-//    stream that waits longer than `ack_timeout` for an ack is cancelled and retried (while scans
-//    of the stream still await their registration ack, any ack within `registration_wait`
-//    counts: a registration backlog holds acks back legitimately); it gives up after
-//    `give_up_without_progress` without a newly acknowledged scan;
+//  - retries UNAVAILABLE, DEADLINE_EXCEEDED and CANCELLED (the server ended a stream it waited on
+//    too long: upload_idle_ms, a source slow to give its next scan) with exponential backoff +
+//    jitter (backoff.h); a stream that waits longer than `ack_timeout` for an ack is cancelled
+//    and retried (while scans of the stream still await their registration ack, any ack within
+//    `registration_wait` counts: a registration backlog holds acks back legitimately); it gives
+//    up after `give_up_without_progress` without a newly acknowledged scan (time spent waiting
+//    for the source's next scan does not count);
 //  - retries a stream refused by a quota (RESOURCE_EXHAUSTED with the server's retry hint,
 //    wire::kRetryAfterMsKey: too many streams, scans per second) after the hinted wait (at most a
 //    minute), resuming at the session's first missing seq, within the same

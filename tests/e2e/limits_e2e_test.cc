@@ -242,5 +242,55 @@ TEST_F(LimitsE2ETest, IdleUploadStreamsAndHalfSentScansAreEnded) {
   EXPECT_EQ(server.Terminate(), 0);
 }
 
+// Scans of RandomCloud, the source taking `pause` before scan `slow` (0-based): a robot that
+// stands still for a while between two scans.
+class SlowSource : public client::ScanSource {
+ public:
+  SlowSource(size_t n, size_t slow, std::chrono::milliseconds pause)
+      : n_(n), slow_(slow), pause_(pause) {}
+  size_t size() const override { return n_; }
+  absl::StatusOr<client::Scan> Get(size_t i) override {
+    if (i == slow_ && !paused_) {
+      paused_ = true;
+      std::this_thread::sleep_for(pause_);
+    }
+    client::Scan scan;
+    scan.stamp_ns = static_cast<int64_t>(i + 1) * 100'000'000;
+    scan.cloud = RandomCloud(static_cast<int>(i) + 2);
+    return scan;
+  }
+
+ private:
+  size_t n_;
+  size_t slow_;
+  std::chrono::milliseconds pause_;
+  bool paused_ = false;
+};
+
+// The server ends an upload stream idle for upload_idle_ms (CANCELLED); the uploader, whose source
+// took longer than that for its next scan, opens another and goes on where the session stands:
+// every scan stored once. Its wait for the source is not counted as the server's lack of
+// progress (the pause is longer than give_up_without_progress). Before, the upload stopped with
+// CANCELLED.
+TEST_F(LimitsE2ETest, AnUploadWhoseStreamTheServerEndedWhileIdleGoesOnOnANewStream) {
+  ASSERT_NO_FATAL_FAILURE(StartServer("upload_idle_ms: 500\n"));
+  client::Client robot(client::CreateChannel(server_->address()));
+  client::UploadOptions options;
+  options.wait_for_registration = false;
+  options.give_up_without_progress = std::chrono::milliseconds(1500);
+  options.max_unacked_scans = 1;  // the pause comes after the last ack (as a live robot's)
+  SlowSource source(5, 2, std::chrono::milliseconds(2500));
+  const client::UploadResult result =
+      client::ScanUploader(robot, {kMap, kRobot, "r1.slow"}, options).Run(source);
+  ASSERT_TRUE(result.status.ok()) << result.status;
+  EXPECT_GE(result.summary.retries, 1u) << "the server did not end the idle stream";
+  EXPECT_EQ(result.summary.acked + result.summary.skipped_by_resume, 5u);
+  absl::StatusOr<client::SessionState> state = robot.GetSessionState(kMap, "r1.slow");
+  ASSERT_TRUE(state.ok()) << state.status();
+  EXPECT_EQ(state->last_seq, 5u);
+  EXPECT_EQ(state->scan_count, 5u);
+  EXPECT_EQ(server_->Terminate(), 0);
+}
+
 }  // namespace
 }  // namespace hybridmap
