@@ -622,8 +622,18 @@ class ScanRegistrar::Impl {
   void Track(const core::Pose& pose) {
     if (stamp_ns_ == 0) return;
     session_->newest_stamp_ns = std::max(session_->newest_stamp_ns, stamp_ns_);
-    session_->track.emplace_back(stamp_ns_, pose.translation.head<2>());
-    if (session_->track.size() > kMaxTrack) session_->track.pop_front();
+    auto& track = session_->track;
+    if (!track.empty() && track.back().first == stamp_ns_) {
+      track.back().second = pose.translation.head<2>();  // the camera frame of its laser's stamp
+    } else {
+      track.emplace_back(stamp_ns_, pose.translation.head<2>());
+    }
+    // Kept for the scans registered long after they were taken (a held session's, once it is
+    // localised; retries once the map grew), which see this robot where it was then.
+    while (track.size() > kMaxTrack ||
+           track.front().first < session_->newest_stamp_ns - kTrackKeepNs) {
+      track.pop_front();
+    }
   }
   // Where another session's robot may be at the scan's stamp, in the plane (map frame): within
   // `radius_m` of the segment a–b.
@@ -967,7 +977,7 @@ class ScanRegistrar::Impl {
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
     bool laser_placed_at_guess = false;  // the anchor's laser scan was placed, not matched
-    // Where its scans were registered, in the plane, by time stamp (at most kMaxTrack, newest
+    // Where its scans were registered, in the plane, by time stamp (kTrackKeepNs, kMaxTrack; newest
     // last): where the others' scans see this robot (other_robot_radius_m).
     std::deque<std::pair<int64_t, Eigen::Vector2d>> track;
     int64_t newest_stamp_ns = 0;  // of its track, ever
@@ -1006,7 +1016,9 @@ class ScanRegistrar::Impl {
     }
   };
   static constexpr size_t kMaxSessionHistory = 8192;
-  static constexpr size_t kMaxTrack = 256;  // Session::track: 13 s of a 10 Hz camera + laser
+  // Session::track: the last 10 min of poses, at most 12 000 (20 min of a 10 Hz robot).
+  static constexpr int64_t kTrackKeepNs = 600'000'000'000;
+  static constexpr size_t kMaxTrack = 12'000;
   // The fastest a fleet's robot is taken to drive where its pose is extrapolated (OtherRobotAt;
   // m/s): a pose wrongly registered does not turn into a mask metres long.
   static constexpr double kMaxFleetSpeed = 2.0;

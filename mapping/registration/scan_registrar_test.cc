@@ -1,6 +1,7 @@
 #include "mapping/registration/scan_registrar.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <vector>
@@ -572,6 +573,65 @@ TEST(SyntheticRunTest, ViewConeSubmapRegistersLikeTheWholeSphere) {
     EXPECT_LE((a.estimate[i].translation - b.estimate[i].translation).norm(), 0.01) << i;
     EXPECT_LE(RotationAngleRad(a.estimate[i].rotation, b.estimate[i].rotation), 0.0035) << i;
   }
+}
+
+// The fleet mask (ScanRegistrarOptions::other_robot_radius_m) on planar laser scans of a 10 × 10 m
+// room: robot "a" drives along y = 0 at `speed` m/s from x = -4, a scan every 0.1 s; then robot
+// "b", at (x, -3), scans "a"'s body (20 returns 0.25 m in front of where it is at b's stamp,
+// towards b). How many of b's returns are left out as on another robot.
+size_t OtherRobotReturns(const ScanRegistrarOptions& options, double speed, int a_scans,
+                         double b_stamp_s, double body_x) {
+  const auto room_scan = [](double x, double y) {
+    core::PointCloud cloud;
+    for (int i = 0; i < 720; ++i) {
+      const double angle = i * 2.0 * M_PI / 720.0;
+      const double c = std::cos(angle), s = std::sin(angle);
+      double t = 1e9;
+      if (std::abs(c) > 1e-9) t = std::min(t, ((c > 0 ? 5.0 : -5.0) - x) / c);
+      if (std::abs(s) > 1e-9) t = std::min(t, ((s > 0 ? 5.0 : -5.0) - y) / s);
+      cloud.points.emplace_back(static_cast<float>(t * c), static_cast<float>(t * s), 0.0f);
+    }
+    return cloud;
+  };
+  auto registrar = ScanRegistrar::Create(options);
+  EXPECT_TRUE(registrar.ok()) << registrar.status();
+  if (!registrar.ok()) return 0;
+  const auto stamp = [](double s) { return static_cast<int64_t>(std::llround(s * 1e9)) + 1; };
+  for (int i = 0; i < a_scans; ++i) {
+    const double x = -4.0 + speed * 0.1 * i;
+    auto r =
+        (*registrar)
+            ->AddPlanarLaserScan(room_scan(x, 0.0), PlanarPose(x, 0.0, 0.0), core::Pose::Identity(),
+                                 {"a", false, false, 0, stamp(0.1 * i)});
+    EXPECT_TRUE(r.ok() && r->status == ScanStatus::kRegistered) << "a's scan " << i;
+  }
+  const double bx = body_x;
+  core::PointCloud scan = room_scan(bx, -3.0);
+  for (int k = 0; k < 20; ++k) {
+    scan.points.emplace_back(static_cast<float>(-0.25 + 0.025 * k), 2.75f, 0.0f);  // a's body
+  }
+  auto r = (*registrar)
+               ->AddPlanarLaserScan(scan, PlanarPose(bx, -3.0, 0.0), core::Pose::Identity(),
+                                    {"b", false, false, 0, stamp(b_stamp_s)});
+  EXPECT_TRUE(r.ok()) << r.status();
+  return r.ok() ? r->other_robot_points : 0;
+}
+
+TEST(FleetMaskTest, AnotherRobotsBodyIsLeftOutWhereItWasAtTheScansStamp) {
+  const ScanRegistrarOptions options = Sr4000Options();
+  // Between two of a's poses (a at x = -3 at 2.0 s).
+  EXPECT_EQ(OtherRobotReturns(options, 0.5, 60, 2.0, -3.0), 20u);
+  // b's scan 1.5 s after a's newest pose (5.9 s, x = -1.05): a is 0.75 m further on.
+  EXPECT_EQ(OtherRobotReturns(options, 0.5, 60, 7.4, -0.3), 20u);
+  ScanRegistrarOptions not_lag_aware = options;
+  not_lag_aware.other_robot_max_lag_s = 0.0;
+  EXPECT_EQ(OtherRobotReturns(not_lag_aware, 0.5, 60, 7.4, -0.3), 0u)
+      << "the case needs the lag to be followed";
+  // A scan taken 55 s before a's newest pose (a held session's, registered once localised): a
+  // at x = -3.5 at 5 s. Before, only the last 256 poses were kept (25 s of a laser alone).
+  EXPECT_EQ(OtherRobotReturns(options, 0.1, 600, 5.0, -3.5), 20u);
+  // No robot there at that time: nothing left out.
+  EXPECT_EQ(OtherRobotReturns(options, 0.1, 600, 5.0, 2.0), 0u);
 }
 
 }  // namespace
