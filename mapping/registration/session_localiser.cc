@@ -156,7 +156,8 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
         core::WrapAngle(core::YawOf(latest.rotation) - core::YawOf(last_search_->rotation)));
     if (moved < options_.search_every_m && turned < options_.search_every_rad &&
         scans_since_search_ < options_.search_every_scans) {
-      attempt.detail = "waiting for the robot to move on since the last search";
+      attempt.detail = absl::StrCat("waiting for the robot to move on since the last search (",
+                                    last_search_detail_, ")");
       return attempt;
     }
   }
@@ -187,6 +188,7 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
   attempt.searched = true;
   if (!match.ok()) {
     attempt.detail = absl::StrCat("global search failed: ", match.status().message());
+    last_search_detail_ = attempt.detail;
     return attempt;
   }
   attempt.match = *match;
@@ -195,10 +197,11 @@ LocaliseAttempt HeldEvidence::TryLocalise(MapFootprint& footprint) {
                       GlobalMatchFigures(*match));
   if (!match->unique) {
     attempt.detail = absl::StrCat(figures, ": ", WhyNotUnique(*match, options_.search));
-    return attempt;
+  } else {
+    // map ← base(latest) = match, the odometry keeping its own height and tilt.
+    Confirm(ToMapPose(match->pose, nullptr), figures, &attempt);
   }
-  // map ← base(latest) = match, the odometry keeping its own height and tilt.
-  Confirm(ToMapPose(match->pose, nullptr), figures, &attempt);
+  last_search_detail_ = attempt.detail;
   return attempt;
 }
 

@@ -184,6 +184,7 @@ class HeldEvidence {
   size_t replay_next_ = 0;                // its next held scan (absolute index, as held_index)
   LocaliseAttempt replay_last_;           // its last search
   std::optional<core::Pose> last_search_;
+  std::string last_search_detail_;  // what it found (LocaliseAttempt::detail)
   int scans_since_search_ = 0;
   // The last unique answer (map ← odom), where it was found: odometry, path length, heading.
   struct Candidate {

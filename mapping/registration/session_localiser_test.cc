@@ -9,6 +9,7 @@
 #include <cmath>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "core/pose.h"
 #include "mapping/testing/floor_plan.h"
 
@@ -71,6 +72,12 @@ TEST(SessionLocaliserTest, AConfirmedAnswerGivesTheMapFromOdometry) {
   EXPECT_FALSE(first.localised) << first.detail;
   EXPECT_FALSE(first.match.truncated);
   EXPECT_LT(first.match.nodes_scored, kServerSearchMaxNodes);
+  // A scan from the same place searches nothing, and says what the last search found.
+  const LocaliseAttempt again =
+      HoldScanAt(PlanarPose(2.0, 2.0, 0.3), 3, &evidence, &footprint, &odometry);
+  EXPECT_FALSE(again.searched);
+  EXPECT_EQ(again.detail, absl::StrCat("waiting for the robot to move on since the last search (",
+                                       first.detail, ")"));
   const LocaliseAttempt second =
       HoldScanAt(PlanarPose(3.5, 2.2, 0.5), 2, &evidence, &footprint, &odometry);
   ASSERT_TRUE(second.localised) << second.detail;
