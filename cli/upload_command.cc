@@ -196,13 +196,33 @@ void CheckOrExit(const absl::Status& status) {
   if (!status.ok()) Fail(status, kExitBadArguments);
 }
 
-// A simulated run says which frame its poses.txt is in: simulation.json's "odom_frame" ("own":
-// the robot's own, `hybridmap simulate --odom-origin own`). False when there is no such file.
-bool RunSaysOwnOdomFrame(const std::string& directory) {
+// A simulated run's simulation.json (`hybridmap simulate`); an empty object when there is none.
+nlohmann::json SimulationOf(const std::string& directory) {
   std::ifstream in(fs::path(directory) / "simulation.json");
-  if (!in) return false;
-  const nlohmann::json json = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
-  return json.is_object() && json.value("odom_frame", "") == "own";
+  if (!in) return nlohmann::json::object();
+  nlohmann::json json = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  return json.is_object() ? json : nlohmann::json::object();
+}
+
+// What a simulated run says of itself, unless the command line said it: the frame of its
+// poses.txt ("odom_frame": "own", `--odom-origin own`) and its sensor ("sensor": "sr4000" /
+// "lms200"). Without the sensor its scans went up as unspecified and the server registered an
+// SR4000 camera's frames with the stop-and-scan scanner's options (every own-frame fleet run
+// before this did).
+void ApplyWhatTheRunSays(UploadArgs* args) {
+  const nlohmann::json simulation = SimulationOf(args->directory);
+  if (!args->own_odom_frame && simulation.value("odom_frame", "") == "own") {
+    args->own_odom_frame = true;
+    std::cout << args->directory
+              << ": simulation.json says the odometry is in the robot's own frame: uploading "
+                 "with --own-odom-frame\n";
+  }
+  const std::string sensor = simulation.value("sensor", "");
+  if (args->sensor == "unspecified" && SensorNames().count(sensor) > 0) {
+    args->sensor = sensor;
+    std::cout << args->directory << ": simulation.json says the sensor is " << sensor
+              << ": uploading with --sensor " << sensor << "\n";
+  }
 }
 
 // What the client did to or left out of the run's scans: stray points removed, bad scans skipped.
@@ -231,12 +251,7 @@ void Upload(UploadArgs args) {
   CheckOrExit(run.status());
   absl::StatusOr<std::string> fingerprint = RunFingerprint(*run);
   CheckOrExit(fingerprint.status());
-  if (!args.own_odom_frame && RunSaysOwnOdomFrame(args.directory)) {
-    args.own_odom_frame = true;
-    std::cout << args.directory
-              << ": simulation.json says the odometry is in the robot's own frame: uploading "
-                 "with --own-odom-frame\n";
-  }
+  ApplyWhatTheRunSays(&args);
   std::cout << (run->laser_scans > 0
                     ? absl::StrFormat("%s: %d scans + %d planar-laser scans (%s/)\n",
                                       args.directory, run->main_scans, run->laser_scans,
@@ -308,7 +323,9 @@ void AddUploadCommand(CLI::App& app) {
   upload->add_option("--session", args->session_id,
                      "session id (default: <robot>.<basename of DIR>, so a re-run resumes; a "
                      "session holding another recording than DIR's is refused, never skipped)");
-  upload->add_option("--sensor", args->sensor, "sensor kind of DIR's scans")
+  upload
+      ->add_option("--sensor", args->sensor,
+                   "sensor kind of DIR's scans (a simulated run's simulation.json names it)")
       ->check(CLI::IsMember(SensorNameList()))
       ->capture_default_str();
   upload

@@ -141,6 +141,24 @@ class UploadInputTest(unittest.TestCase):
         self.assertIn("scan_0001.pcd: not a readable scan file", result.stderr)
         self.assertEqual(self.map_info(name)["scans"], 1)
 
+    def test_a_simulated_runs_sensor_is_uploaded_as_its_kind(self):
+        # Before, the frames of `simulate --sensor sr4000` went up as unspecified unless --sensor
+        # was given, and the server registered them with the stop-and-scan scanner's options.
+        directory = os.path.join(self.tmp.name, "camera")
+        result = run([ARGS.cli_bin, "simulate", "--sensor", "sr4000", "--frames", "3", "--out",
+                      directory], timeout=300)
+        self.assertEqual(result.returncode, 0, result.stdout + result.stderr)
+        name = self.new_map()
+        result = self.upload(name, directory)
+        self.assertEqual(result.returncode, 0, result.stdout + result.stderr)
+        self.assertIn("simulation.json says the sensor is sr4000: uploading with --sensor sr4000",
+                      result.stdout)
+        for sensor, count in (("sr4000", 3), ("unspecified", 0)):
+            poses = run([ARGS.cli_bin, "map", "trajectory", "--server", self.address, name,
+                         "--sensor", sensor, "--json"])
+            self.assertEqual(poses.returncode, 0, poses.stderr)
+            self.assertEqual(len(json.loads(poses.stdout)["poses"]), count, sensor)
+
     def test_skip_bad_uploads_the_rest_and_lists_what_it_left_out(self):
         directory = os.path.join(self.tmp.name, "skip")
         write_run(directory, [box(2000, 5.0, 6), None, box(2000, 5.0, 7), None,
