@@ -646,15 +646,20 @@ class ScanRegistrar::Impl {
   std::vector<OtherRobot> OtherRobots() const {
     std::vector<OtherRobot> out;
     if (stamp_ns_ == 0 || !(options_->other_robot_radius_m > 0.0)) return out;
-    // A session whose newest pose is older than this has none to give (the sessions of earlier
-    // days: OtherRobotAt's whole track is not walked for them).
-    const auto horizon_ns = static_cast<int64_t>(
-        std::max(options_->other_robot_max_dt_s, options_->other_robot_max_lag_s) * 1e9);
+    // A session whose newest pose is older than the horizon has none to give (the sessions of
+    // earlier days: OtherRobotAt's whole track is not walked for them).
+    const int64_t horizon_ns = MaskHorizonNs();
     for (const auto& [name, session] : sessions_) {
       if (&session == session_ || session.newest_stamp_ns < stamp_ns_ - horizon_ns) continue;
       if (std::optional<OtherRobot> o = OtherRobotAt(session.track)) out.push_back(*o);
     }
     return out;
+  }
+  // How far in time from a scan's stamp another robot's poses still place it: the lag followed
+  // (other_robot_max_lag_s), at least the nearest pose's other_robot_max_dt_s (ns).
+  int64_t MaskHorizonNs() const {
+    return static_cast<int64_t>(
+        std::max(options_->other_robot_max_dt_s, options_->other_robot_max_lag_s) * 1e9);
   }
   // Where the robot of `track` was at the scan's stamp t. Between two of its tracked poses at
   // most other_robot_max_lag_s apart: the segment between them. After its newest (its upload
@@ -667,7 +672,7 @@ class ScanRegistrar::Impl {
     const int64_t t = stamp_ns_;
     const auto ns = [](double s) { return static_cast<int64_t>(s * 1e9); };
     const int64_t max_dt = ns(options_->other_robot_max_dt_s);
-    const int64_t max_lag = std::max(max_dt, ns(options_->other_robot_max_lag_s));
+    const int64_t max_lag = MaskHorizonNs();
     const std::pair<int64_t, Eigen::Vector2d>* before = nullptr;
     const std::pair<int64_t, Eigen::Vector2d>* after = nullptr;
     for (const auto& entry : track) {
