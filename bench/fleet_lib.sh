@@ -1,6 +1,7 @@
-# Shared by bench/fleet_survey.sh and bench/trust_sweep.sh (sourced, not run): the binaries, a
-# scratch directory removed on exit (kept, and named, when KEEP_WORK=1), a hybridmapd on a free loopback port, and waiting until the
-# worker's retries of refused scans have settled. Expects BUILD_DIR and NAME (for messages).
+# Shared by the fleet benches (sourced, not run): the binaries, a scratch directory removed on
+# exit (kept, and named, when KEEP_WORK=1), a hybridmapd on a free loopback port (its log in
+# DIR/server.log at SERVER_LOG_LEVEL, default warn), and waiting until the worker's retries of
+# refused scans have settled. Expects BUILD_DIR and NAME (for messages).
 HYBRIDMAPD="$BUILD_DIR/server/hybridmapd"
 HYBRIDMAP="$BUILD_DIR/cli/hybridmap"
 for bin in "$HYBRIDMAPD" "$HYBRIDMAP"; do
@@ -20,7 +21,7 @@ start_server() {
   shift
   rm -f "$dir/port"
   "$HYBRIDMAPD" --listen 127.0.0.1:0 --db "$dir/map.sqlite" --port-file "$dir/port" \
-    --log-level warn "$@" 2>>"$dir/server.log" &
+    --log-level "${SERVER_LOG_LEVEL:-warn}" "$@" 2>>"$dir/server.log" &
   SERVER_PID=$!
   for _ in $(seq 1 200); do [[ -s "$dir/port" ]] && break; sleep 0.05; done
   [[ -s "$dir/port" ]] || { echo "$NAME: hybridmapd did not start" >&2; exit 1; }

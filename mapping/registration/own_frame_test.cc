@@ -56,11 +56,11 @@ struct Drive {
 class SessionDriver {
  public:
   SessionDriver(const SimRun& run, const std::vector<core::Pose>& odometry, std::string session,
-                bool own_frame)
+                bool own_frame, int profile = 0)
       : run_(run),
         odometry_(odometry),
-        context_{session, /*retry=*/false, own_frame},
-        retry_{session, /*retry=*/true, own_frame} {
+        context_{session, /*retry=*/false, own_frame, profile},
+        retry_{session, /*retry=*/true, own_frame, profile} {
     drive_.results.resize(run.scans.size());
   }
 
@@ -121,11 +121,12 @@ class SessionDriver {
   Drive drive_;
 };
 
-// Adds every scan of `run` as session `session` with the odometry `odometry` (SessionDriver).
+// Adds every scan of `run` as session `session` with the odometry `odometry`, registered with
+// sensor profile `profile` (SessionDriver).
 Drive DriveSession(ScanRegistrar& registrar, const SimRun& run,
                    const std::vector<core::Pose>& odometry, const std::string& session,
-                   bool own_frame) {
-  SessionDriver driver(run, odometry, session, own_frame);
+                   bool own_frame, int profile = 0) {
+  SessionDriver driver(run, odometry, session, own_frame, profile);
   for (size_t i = 0; i < driver.frames(); ++i) driver.AddFrame(registrar, i);
   return driver.drive();
 }
@@ -228,6 +229,96 @@ TEST(OwnFrameTest, CameraAndLaserRobotJoinsWithoutKnowingWhereItIs) {
   EXPECT_GE(drive.localised_at, 0) << "never localised";
   EXPECT_GE(e.registered, 280);
   EXPECT_LE(e.max_m, 0.05) << "a frame merged at a wrong place";
+}
+
+// A camera robot with a planar laser joins a map that stop-and-scan robots built, with no planar
+// laser before it: its laser scans are the laser map's first. Placed at the localisation's guess
+// (σ 8 cm / 1.7°), the laser map would carry that error along the whole route and every frame
+// placed by the laser with it (the mixed fleet: a 0.5° turn, 14 cm at the lab's far end); matched
+// against the 3D map's walls at the laser's height, it starts in the map's own frame.
+TEST(OwnFrameTest, CameraAndLaserRobotJoinsAStopAndScanMap) {
+  std::string skip;
+  const SimRun* map_run = GetRun("lms200", "--stops 9 --seed 5", &skip);
+  if (map_run == nullptr) GTEST_SKIP() << skip;
+  for (int route : {2, 3}) {
+    SCOPED_TRACE(route);
+    const SimRun* joining = GetRun(
+        "sr4000", "--planar-laser --frames 300 --seed 1 --robot " + std::to_string(route), &skip);
+    ASSERT_NE(joining, nullptr);
+    auto registrar = ScanRegistrar::Create(Lms200Options(), {Sr4000Options()});
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
+    DriveSession(**registrar, *map_run, map_run->odometry, "r0", false);
+    const Drive drive = DriveSession(**registrar, *joining, OwnFrameOdometry(*joining), "r1",
+                                     /*own_frame=*/true, /*profile=*/1);
+    const std::string label =
+        absl::StrCat("SR4000 + laser route ", route, " joining LMS200 stops, from its own origin");
+    const Errors e = ErrorsOf(drive, *joining, label.c_str());
+    EXPECT_GE(drive.localised_at, 0) << "never localised";
+    EXPECT_GE(e.registered, 250);
+    EXPECT_LE(e.max_m, 0.03) << "the frames are not in the stop-and-scan map's frame";
+  }
+}
+
+// The odometry of a camera + laser robot jumps (a wheel spinning on a threshold, a bump) at frame
+// 80, and every guess from there is off by the jump: across the corridor, along it, or a turn.
+// The laser scan at the jump either finds the walls again (a turn of 0.15 rad) or it loses the
+// map it saw a tenth of a second before (SuddenLoss) or does not converge: refused, and the
+// camera frame of its stamp with it rather than matched from the same wrong guess. No frame is
+// merged at a wrong place. Before, each of these jumps but the turn extended the laser map at
+// the wrong guess (a second copy of the walls 0.5–0.7 m off), or was taken 0.39 m off.
+TEST(OwnFrameTest, AJumpOfTheOdometryIsRefusedNotMerged) {
+  std::string skip;
+  const SimRun* run = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  constexpr size_t kJumpAt = 80;
+  constexpr size_t kFrames = 100;
+  struct Jump {
+    double x, y, yaw;
+    bool found_again;  // the laser scan at the jump registers it
+  };
+  for (const Jump& j :
+       {Jump{0.0, 0.5, 0.0, false}, Jump{0.6, 0.0, 0.0, false}, Jump{0.7, 0.0, 0.0, false},
+        Jump{0.3, 0.45, 0.0, false}, Jump{0.0, 0.0, 0.15, true}, Jump{0.0, 0.0, 0.25, false}}) {
+    SCOPED_TRACE(absl::StrCat("jump ", j.x, " m, ", j.y, " m, ", j.yaw, " rad"));
+    core::Pose jump;
+    jump.translation = Eigen::Vector3d(j.x, j.y, 0.0);
+    jump.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(j.yaw, Eigen::Vector3d::UnitZ()));
+    // The jump in the robot's frame where it happens: odometry ← odometry(k) J odometry(k)⁻¹.
+    std::vector<core::Pose> odometry = run->odometry;
+    const core::Pose at = run->odometry[kJumpAt];
+    const core::Pose shift = at * jump * at.Inverse();
+    for (size_t i = kJumpAt; i < odometry.size(); ++i) odometry[i] = shift * odometry[i];
+    auto registrar = ScanRegistrar::Create(Sr4000Options());
+    ASSERT_TRUE(registrar.ok()) << registrar.status();
+    SessionDriver driver(*run, odometry, "r0", /*own_frame=*/false);
+    for (size_t i = 0; i < kFrames; ++i) driver.AddFrame(**registrar, i);
+    const Drive& drive = driver.drive();
+    const ScanResult& laser = drive.laser[kJumpAt];
+    const ScanResult& frame = drive.results[kJumpAt];
+    std::printf("jump %.2f m, %.2f m, %.2f rad\n  laser: %s: %s\n  frame: %s: %s\n", j.x, j.y,
+                j.yaw, UnregisteredReasonName(laser.reason), laser.detail.c_str(),
+                UnregisteredReasonName(frame.reason), frame.detail.c_str());
+    if (j.found_again) {
+      EXPECT_EQ(laser.status, ScanStatus::kRegistered);
+      EXPECT_EQ(frame.status, ScanStatus::kRegistered);
+    } else {
+      EXPECT_EQ(laser.status, ScanStatus::kUnregistered);
+      EXPECT_EQ(frame.status, ScanStatus::kUnregistered);
+      EXPECT_NE(frame.detail.find("planar laser scan of its spot was refused"), std::string::npos)
+          << frame.detail;
+    }
+    double max_m = 0.0;
+    int registered_after = 0;
+    for (size_t i = 0; i < kFrames; ++i) {
+      if (drive.results[i].status != ScanStatus::kRegistered) continue;
+      registered_after += i >= kJumpAt;
+      max_m = std::max(
+          max_m, (drive.results[i].pose.translation - run->truth[i].translation).head<2>().norm());
+    }
+    std::printf("  %d frames of %zu registered after the jump, max error %.3f m\n",
+                registered_after, kFrames - kJumpAt, max_m);
+    EXPECT_LE(max_m, 0.05) << "a frame merged at a wrong place";
+  }
 }
 
 // Camera + laser robots that upload at once, robot k starting k × `lag` frames after the first:

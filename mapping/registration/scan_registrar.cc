@@ -827,8 +827,30 @@ class ScanRegistrar::Impl {
     std::vector<Eigen::Vector2d> returns;    // base frame, in the scan plane
     Matrix6d covariance = Matrix6d::Zero();  // of the pose, when registered
     bool placed_at_guess = false;            // registered where it was guessed, not matched
+    double plane_z = 0.0;                    // map-frame height of the scan plane (at the guess)
     ScanResult result;
   };
+  // A jump of the odometry (a wheel slip, a bump on a threshold) under a live laser scan that
+  // explains `inlier_ratio` of its returns: the session's last laser scan matched against the map
+  // (Session::laser_sight) explained at least kSightInliers, within kJumpWindowM of odometry
+  // before, and this scan, which found enough of the laser map to iterate on (`iterations` > 0),
+  // explains less than half as much. (With no iteration the laser map is not there to lose: a
+  // young map whose first scan's returns are not confirmed yet, another robot's edge.) Scans a
+  // tenth of a second apart see the same walls; a robot driving onto new ground loses them over
+  // many scans, not at once. Without it, a jump of 0.5 m or 0.15 rad on the lab's SR4000 route
+  // extended the laser map at the wrong guess (a second copy of the walls, every frame placed
+  // there) and 0.6 m along the corridor was taken 0.39 m off with inliers 0.305
+  // (OwnFrameTest.*JumpOfTheOdometry*).
+  bool SuddenLoss(const core::Pose& odometry, int iterations, double inlier_ratio) const {
+    constexpr double kSightInliers = 0.6;
+    constexpr double kJumpWindowM = 1.0;
+    const std::optional<Session::LaserSight>& sight = session_->laser_sight;
+    if (retry_ || iterations == 0 || !sight.has_value() || sight->inlier_ratio < kSightInliers) {
+      return false;
+    }
+    const double moved = (odometry.translation - sight->odometry.translation).head<2>().norm();
+    return moved <= kJumpWindowM && inlier_ratio < 0.5 * sight->inlier_ratio;
+  }
   // AddPlanarLaserScan's steps. The outcome: its status; when registered at `pose`, the returns
   // inserted into the laser map and the scan recorded as its session's (laser) anchor.
   ScanResult FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason, std::string detail,
@@ -839,6 +861,33 @@ class ScanRegistrar::Impl {
                                std::string detail);
   // Matched against the laser map from `guess`, through the laser's acceptance gates.
   ScanResult MatchLaserScan(PendingLaserScan* s, const Pose2& guess);
+  // A 3D frame whose laser scan of the same spot (Session::laser_refused), guessed the same way,
+  // was refused: it converged beyond its bounds, lost the map at once (SuddenLoss), or found too
+  // little of it. The laser holds the pose better than the camera does; a 3D frame matched from a
+  // guess the laser could not confirm finds a wrong basin as readily as the right one — the mixed
+  // fleet with people: a ToF camera's frames 1.8 m off for 11 s, each fitting its neighbours to
+  // 3.5–3.9 cm, while every laser scan beside them was refused (1.5 m, then not converged); a
+  // jump of the odometry 0.6 m along a corridor: frames taken 0.6 m off with NDT inliers 0.96.
+  // Refused like the laser scan, and retried with it. (Not when the laser had too few returns:
+  // the camera alone then.)
+  ScanResult RefuseWithItsLaserScan(PendingScan* s) {
+    return FinishScan(s, session_->laser_refused->reason,
+                      absl::StrCat("the planar laser scan of its spot was refused (",
+                                   session_->laser_refused->detail,
+                                   "): the frame is not matched from the same guess"));
+  }
+  // Refused (kPoorFitness) by SuddenLoss, with `figures` and why.
+  ScanResult RefuseSuddenLoss(PendingLaserScan* s, std::string figures, const Pose2& guess);
+  // A laser scan that finds no laser map to match — the laser map begins with it, or it sees too
+  // little of it — where 3D scans mapped: its returns matched against the 3D map's structure in
+  // its scan plane (StructureSlice), so that the laser map begins, or grows, in the 3D map's frame
+  // rather than at the guess's error. Registered when that match converges with min_inlier_ratio
+  // and a correction within the laser's bounds; nullopt otherwise (the caller goes on as without).
+  std::optional<ScanResult> MatchLaserToStructure(PendingLaserScan* s, const Pose2& guess,
+                                                  const char* why);
+  // The local map's voxels within planar_laser.match_radius_m of `centre` and within
+  // kSliceHalfHeightM (at least a leaf) of height `plane_z`, in the plane (map frame).
+  std::vector<Eigen::Vector2d> StructureSlice(const Eigen::Vector2d& centre, double plane_z) const;
   // A scan that sees little or none of the laser map (PlanarLaserOptions::extend_where_unmapped):
   // placed at `guess`, with the guess's covariance, when its session's guess is one the laser
   // can build on; else refused for `refusal`.
@@ -982,6 +1031,20 @@ class ScanRegistrar::Impl {
     double laser_fitness_rmse_m = 0.0;
     double laser_inlier_ratio = 0.0;
     bool laser_placed_at_guess = false;  // the anchor's laser scan was placed, not matched
+    // The session's last laser scan (live or retried), when it was refused for another reason than
+    // too few returns: its odometry, reason and figures. Reset when one is registered.
+    struct LaserRefusal {
+      core::Pose odometry;
+      UnregisteredReason reason;
+      std::string detail;
+    };
+    std::optional<LaserRefusal> laser_refused;
+    // The last live laser scan matched against the map and registered: its odometry, inliers.
+    struct LaserSight {
+      core::Pose odometry;
+      double inlier_ratio = 0.0;
+    };
+    std::optional<LaserSight> laser_sight;
     // Where its scans were registered, in the plane, by time stamp (kTrackKeepNs, kMaxTrack; newest
     // last): where the others' scans see this robot (other_robot_radius_m).
     std::deque<std::pair<int64_t, Eigen::Vector2d>> track;
@@ -1740,6 +1803,10 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddScan(const core::PointCloud& 
              : session_->anchor_from_laser;
   if (laser_ref && options_->follow_planar_laser) return PlaceByLaser(&s);
   if (!has_map_) return DefineMap(&s);
+  if (session_->laser_refused.has_value() &&
+      SameSpot(session_->laser_refused->odometry, odometry)) {
+    return RefuseWithItsLaserScan(&s);
+  }
 
   // Stop-and-scan: a guess more uncertain than the widest search covers cannot be told from a
   // wrong basin inside the window (lab, drift × 4: accepted 0.9 m off with an 11 m gate).
@@ -2333,11 +2400,69 @@ absl::StatusOr<ScanResult> ScanRegistrar::Impl::AddPlanarLaserScan(const core::P
         absl::StrCat(s.returns.size(), " laser returns in the scan plane, need ", min_points),
         guess);
   }
+  s.plane_z = result.guess.translation.z() + extrinsic.translation.z();
   if (laser_map_.empty()) {
+    if (std::optional<ScanResult> r =
+            MatchLaserToStructure(&s, guess, "the laser map's first scan")) {
+      return *std::move(r);
+    }
     return PlaceAtLaserGuess(&s, guess, Matrix6d::Zero(),
                              "first laser scan: defines the laser map at its guess");
   }
   return MatchLaserScan(&s, guess);
+}
+
+std::vector<Eigen::Vector2d> ScanRegistrar::Impl::StructureSlice(const Eigen::Vector2d& centre,
+                                                                 double plane_z) const {
+  // Two or three leaves of the local map: walls are lines in it, furniture its outline near the
+  // laser's height (a 3D scan's voxel centroids lie within a centimetre or two of a wall).
+  constexpr double kSliceHalfHeightM = 0.1;
+  const double half = std::max(kSliceHalfHeightM, options_->submap_leaf_m);
+  const core::PointCloud around = local_map_.Extract(
+      Eigen::Vector3d(centre.x(), centre.y(), plane_z), options_->planar_laser.match_radius_m);
+  std::vector<Eigen::Vector2d> slice;
+  for (const Eigen::Vector3f& p : around.points) {
+    if (std::abs(static_cast<double>(p.z()) - plane_z) <= half) {
+      slice.push_back(p.head<2>().cast<double>());
+    }
+  }
+  return slice;
+}
+
+std::optional<ScanResult> ScanRegistrar::Impl::MatchLaserToStructure(PendingLaserScan* s,
+                                                                     const Pose2& guess,
+                                                                     const char* why) {
+  if (!has_map_ || local_map_.empty()) return std::nullopt;
+  const std::vector<Eigen::Vector2d> slice = StructureSlice(guess.head<2>(), s->plane_z);
+  PlanarLaserOptions o = options_->planar_laser;
+  if (slice.size() < static_cast<size_t>(o.min_points)) return std::nullopt;
+  o.confirm_scans = 1;  // the slice is the 3D map's, confirmed already: every voxel at once
+  PlanarLaserMap structure(o);
+  structure.Insert(slice, Pose2::Zero());
+  const Matrix6d predicted = Predicted(s->odometry);
+  const PlanarMatch match = structure.Match(s->returns, guess, PlanarBlock(predicted).inverse());
+  const double correction_m = (match.pose.head<2>() - guess.head<2>()).norm();
+  const double correction_rad = std::abs(core::WrapAngle(match.pose.z() - guess.z()));
+  if (!match.converged || match.inlier_ratio < o.min_inlier_ratio ||
+      correction_m > o.max_correction_m || correction_rad > o.max_correction_rad) {
+    return std::nullopt;
+  }
+  ScanResult& result = s->result;
+  result.converged = true;
+  result.iterations = match.iterations;
+  result.inlier_ratio = match.inlier_ratio;
+  result.fitness_rmse_m = match.rmse_m;
+  result.correction_m = correction_m;
+  result.correction_rad = correction_rad;
+  s->covariance = FromPlanarBlock(match.covariance);
+  return FinishLaserScan(
+      s, UnregisteredReason::kNone,
+      absl::StrFormat("%s, matched against the 3D map's structure in its plane (%d voxels): "
+                      "%d iterations, %d pairs, inliers %.3f, rmse %.4f m, correction %.4f m / "
+                      "%.4f rad",
+                      why, slice.size(), match.iterations, match.pairs, match.inlier_ratio,
+                      match.rmse_m, correction_m, correction_rad),
+      match.pose);
 }
 
 ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, UnregisteredReason reason,
@@ -2364,9 +2489,16 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
       session_->laser_fitness_rmse_m = result.fitness_rmse_m;
       session_->laser_inlier_ratio = result.inlier_ratio;
       session_->laser_placed_at_guess = s->placed_at_guess;
+      if (!s->placed_at_guess) {
+        session_->laser_sight = Session::LaserSight{s->odometry, result.inlier_ratio};
+      }
     }
   } else if (!retry_) {
     session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
+  }
+  session_->laser_refused.reset();
+  if (result.status == ScanStatus::kUnregistered && reason != UnregisteredReason::kTooFewPoints) {
+    session_->laser_refused = Session::LaserRefusal{s->odometry, reason, result.detail};
   }
   result.times_ms.total = MsSince(s->start);
   return result;
@@ -2412,8 +2544,24 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
   if (result.correction_m > o.max_correction_m || result.correction_rad > o.max_correction_rad) {
     return FinishLaserScan(s, UnregisteredReason::kCorrectionTooLarge, figures, guess);
   }
+  if (SuddenLoss(s->odometry, match.iterations, match.inlier_ratio)) {
+    return RefuseSuddenLoss(s, figures, guess);
+  }
   s->covariance = FromPlanarBlock(match.covariance);
   return FinishLaserScan(s, UnregisteredReason::kNone, figures, match.pose);
+}
+
+ScanResult ScanRegistrar::Impl::RefuseSuddenLoss(PendingLaserScan* s, std::string figures,
+                                                 const Pose2& guess) {
+  return FinishLaserScan(
+      s, UnregisteredReason::kPoorFitness,
+      absl::StrFormat(
+          "%s; the session's last laser scan matched, %.2f m of odometry before, "
+          "explained %.3f of its returns: the map lost at once, a jump of the odometry",
+          figures,
+          (s->odometry.translation - session_->laser_sight->odometry.translation).head<2>().norm(),
+          session_->laser_sight->inlier_ratio),
+      guess);
 }
 
 ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, const Pose2& guess,
@@ -2431,6 +2579,13 @@ ScanResult ScanRegistrar::Impl::ExtendOrRefuseLaserScan(PendingLaserScan* s, con
   // own frame: its guess is a global search's placement (localised_sigma_m), and one run of the
   // own-frame fleet with the rule came out 0.2–0.7 m off (bench/fleet_own_frame.sh, before the
   // robots left each other out of their scans, other_robot_radius_m; not re-tried since).
+  if (SuddenLoss(s->odometry, s->result.iterations, s->result.inlier_ratio)) {
+    return RefuseSuddenLoss(s, std::move(figures), guess);
+  }
+  if (std::optional<ScanResult> r =
+          MatchLaserToStructure(s, guess, "it sees too little of the laser map")) {
+    return *std::move(r);
+  }
   const bool extend = options_->planar_laser.extend_where_unmapped && !session_->own_frame &&
                       (!session_->anchored || session_->anchor_from_laser);
   if (!extend) return FinishLaserScan(s, refusal, std::move(figures), guess);
