@@ -259,6 +259,30 @@ TEST(OwnFrameTest, CameraAndLaserRobotJoinsAStopAndScanMap) {
   }
 }
 
+// `run`'s odometry with a jump `jump` (in the robot's frame where it happens) at frame `at`: every
+// later odometry pose moved by odometry(at) J odometry(at)⁻¹.
+std::vector<core::Pose> JumpedOdometry(const SimRun& run, size_t at, double x, double y,
+                                       double yaw) {
+  core::Pose jump;
+  jump.translation = Eigen::Vector3d(x, y, 0.0);
+  jump.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()));
+  std::vector<core::Pose> odometry = run.odometry;
+  const core::Pose shift = run.odometry[at] * jump * run.odometry[at].Inverse();
+  for (size_t i = at; i < odometry.size(); ++i) odometry[i] = shift * odometry[i];
+  return odometry;
+}
+
+// The largest error of a registered frame among the first `frames` of `drive` (plane, m).
+double MaxErrorM(const Drive& drive, const SimRun& run, size_t frames) {
+  double max_m = 0.0;
+  for (size_t i = 0; i < std::min(frames, drive.results.size()); ++i) {
+    if (drive.results[i].status != ScanStatus::kRegistered) continue;
+    max_m = std::max(
+        max_m, (drive.results[i].pose.translation - run.truth[i].translation).head<2>().norm());
+  }
+  return max_m;
+}
+
 // The odometry of a camera + laser robot jumps (a wheel spinning on a threshold, a bump) at frame
 // 80, and every guess from there is off by the jump: across the corridor, along it, or a turn.
 // The laser scan at the jump either finds the walls again (a turn of 0.15 rad) or it loses the
@@ -280,14 +304,7 @@ TEST(OwnFrameTest, AJumpOfTheOdometryIsRefusedNotMerged) {
        {Jump{0.0, 0.5, 0.0, false}, Jump{0.6, 0.0, 0.0, false}, Jump{0.7, 0.0, 0.0, false},
         Jump{0.3, 0.45, 0.0, false}, Jump{0.0, 0.0, 0.15, true}, Jump{0.0, 0.0, 0.25, false}}) {
     SCOPED_TRACE(absl::StrCat("jump ", j.x, " m, ", j.y, " m, ", j.yaw, " rad"));
-    core::Pose jump;
-    jump.translation = Eigen::Vector3d(j.x, j.y, 0.0);
-    jump.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(j.yaw, Eigen::Vector3d::UnitZ()));
-    // The jump in the robot's frame where it happens: odometry ← odometry(k) J odometry(k)⁻¹.
-    std::vector<core::Pose> odometry = run->odometry;
-    const core::Pose at = run->odometry[kJumpAt];
-    const core::Pose shift = at * jump * at.Inverse();
-    for (size_t i = kJumpAt; i < odometry.size(); ++i) odometry[i] = shift * odometry[i];
+    const std::vector<core::Pose> odometry = JumpedOdometry(*run, kJumpAt, j.x, j.y, j.yaw);
     auto registrar = ScanRegistrar::Create(Sr4000Options());
     ASSERT_TRUE(registrar.ok()) << registrar.status();
     SessionDriver driver(*run, odometry, "r0", /*own_frame=*/false);
@@ -307,14 +324,11 @@ TEST(OwnFrameTest, AJumpOfTheOdometryIsRefusedNotMerged) {
       EXPECT_NE(frame.detail.find("planar laser scan of its spot was refused"), std::string::npos)
           << frame.detail;
     }
-    double max_m = 0.0;
     int registered_after = 0;
-    for (size_t i = 0; i < kFrames; ++i) {
-      if (drive.results[i].status != ScanStatus::kRegistered) continue;
-      registered_after += i >= kJumpAt;
-      max_m = std::max(
-          max_m, (drive.results[i].pose.translation - run->truth[i].translation).head<2>().norm());
+    for (size_t i = kJumpAt; i < kFrames; ++i) {
+      registered_after += drive.results[i].status == ScanStatus::kRegistered;
     }
+    const double max_m = MaxErrorM(drive, *run, kFrames);
     std::printf("  %d frames of %zu registered after the jump, max error %.3f m\n",
                 registered_after, kFrames - kJumpAt, max_m);
     EXPECT_LE(max_m, 0.05) << "a frame merged at a wrong place";
@@ -338,6 +352,35 @@ std::vector<Drive> DriveAtOnce(ScanRegistrar& registrar, std::vector<SessionDriv
   std::vector<Drive> drives;
   for (const SessionDriver& d : drivers) drives.push_back(d.drive());
   return drives;
+}
+
+// Two camera + laser robots at once (routes 0 and 2, map poses), route 0's odometry jumping 0.6 m
+// along the corridor at frame 80: route 0 is refused from the jump until its laser finds the
+// walls again as well as before (then registered on, the jump corrected), never merged where the
+// jump put it, and the other robot maps on undisturbed. Before the lost state lasted (SuddenLoss
+// within 1 m of odometry only), one scan in the stretch of refusals matched the corridor's other
+// part with inliers 0.3 and route 0 went on there: 286 of 300 "registered", 41 cm RMSE.
+TEST(OwnFrameTest, AJumpOfOneRobotsOdometryLeavesTheOtherRobotsMapAlone) {
+  std::string skip;
+  const SimRun* route0 = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
+  if (route0 == nullptr) GTEST_SKIP() << skip;
+  const SimRun* route2 = GetRun("sr4000", "--planar-laser --frames 300 --seed 1 --robot 2", &skip);
+  ASSERT_NE(route2, nullptr);
+  constexpr size_t kJumpAt = 80;
+  const std::vector<core::Pose> jumped = JumpedOdometry(*route0, kJumpAt, 0.6, 0.0, 0.0);
+  auto registrar = ScanRegistrar::Create(Sr4000Options());
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  std::vector<SessionDriver> drivers;
+  drivers.emplace_back(*route0, jumped, "r0", false);
+  drivers.emplace_back(*route2, route2->odometry, "r2", false);
+  const std::vector<Drive> drives = DriveAtOnce(**registrar, drivers, 0);
+  const Errors jumping = ErrorsOf(drives[0], *route0, "route 0, its odometry jumping at frame 80");
+  const Errors other = ErrorsOf(drives[1], *route2, "route 2 beside it");
+  EXPECT_EQ(drives[0].results[kJumpAt].status, ScanStatus::kUnregistered);
+  EXPECT_LE(jumping.max_m, 0.05) << "route 0 merged at a wrong place";
+  EXPECT_GE(jumping.registered, 250) << "route 0 not found again after its jump";
+  EXPECT_GE(other.registered, 290);
+  EXPECT_LE(other.max_m, 0.02);
 }
 
 // Every robot of `routes` at once (DriveAtOnce): each frame registered within 5 cm of the truth,

@@ -833,13 +833,17 @@ class ScanRegistrar::Impl {
   // A jump of the odometry (a wheel slip, a bump on a threshold) under a live laser scan that
   // explains `inlier_ratio` of its returns: the session's last laser scan matched against the map
   // (Session::laser_sight) explained at least kSightInliers, within kJumpWindowM of odometry
-  // before, and this scan, which found enough of the laser map to iterate on (`iterations` > 0),
-  // explains less than half as much. (With no iteration the laser map is not there to lose: a
-  // young map whose first scan's returns are not confirmed yet, another robot's edge.) Scans a
-  // tenth of a second apart see the same walls; a robot driving onto new ground loses them over
-  // many scans, not at once. Without it, a jump of 0.5 m or 0.15 rad on the lab's SR4000 route
-  // extended the laser map at the wrong guess (a second copy of the walls, every frame placed
-  // there) and 0.6 m along the corridor was taken 0.39 m off with inliers 0.305
+  // before — or at any distance while the session is lost (Session::laser_lost: no laser scan
+  // registered since the last sudden loss) — and this scan, which found enough of the laser map
+  // to iterate on (`iterations` > 0), explains less than half as much. While lost, a scan is
+  // taken again only where it explains as much as the robot's scans did before the jump: after a
+  // jump along a corridor, one scan in a stretch of refusals matched the corridor's other part
+  // with inliers 0.3 and the robot went on there, 0.49 m off. (With no iteration the laser map is
+  // not there to lose: a young map whose first scan's returns are not confirmed yet, another
+  // robot's edge.) Scans a tenth of a second apart see the same walls; a robot driving onto new
+  // ground loses them over many scans, not at once. Without it, a jump of 0.5 m or 0.15 rad on the
+  // lab's SR4000 route extended the laser map at the wrong guess (a second copy of the walls, every
+  // frame placed there) and 0.6 m along the corridor was taken 0.39 m off with inliers 0.305
   // (OwnFrameTest.*JumpOfTheOdometry*).
   bool SuddenLoss(const core::Pose& odometry, int iterations, double inlier_ratio) const {
     constexpr double kSightInliers = 0.6;
@@ -849,7 +853,8 @@ class ScanRegistrar::Impl {
       return false;
     }
     const double moved = (odometry.translation - sight->odometry.translation).head<2>().norm();
-    return moved <= kJumpWindowM && inlier_ratio < 0.5 * sight->inlier_ratio;
+    return (session_->laser_lost || moved <= kJumpWindowM) &&
+           inlier_ratio < 0.5 * sight->inlier_ratio;
   }
   // AddPlanarLaserScan's steps. The outcome: its status; when registered at `pose`, the returns
   // inserted into the laser map and the scan recorded as its session's (laser) anchor.
@@ -1045,6 +1050,7 @@ class ScanRegistrar::Impl {
       double inlier_ratio = 0.0;
     };
     std::optional<LaserSight> laser_sight;
+    bool laser_lost = false;  // a live laser scan was refused by SuddenLoss, none registered since
     // Where its scans were registered, in the plane, by time stamp (kTrackKeepNs, kMaxTrack; newest
     // last): where the others' scans see this robot (other_robot_radius_m).
     std::deque<std::pair<int64_t, Eigen::Vector2d>> track;
@@ -2492,6 +2498,7 @@ ScanResult ScanRegistrar::Impl::FinishLaserScan(PendingLaserScan* s, Unregistere
       if (!s->placed_at_guess) {
         session_->laser_sight = Session::LaserSight{s->odometry, result.inlier_ratio};
       }
+      session_->laser_lost = false;
     }
   } else if (!retry_) {
     session_->anchor_from_laser = false;  // the next scans are matched, from the older anchor
@@ -2553,6 +2560,7 @@ ScanResult ScanRegistrar::Impl::MatchLaserScan(PendingLaserScan* s, const Pose2&
 
 ScanResult ScanRegistrar::Impl::RefuseSuddenLoss(PendingLaserScan* s, std::string figures,
                                                  const Pose2& guess) {
+  session_->laser_lost = true;
   return FinishLaserScan(
       s, UnregisteredReason::kPoorFitness,
       absl::StrFormat(
