@@ -9,7 +9,9 @@
 # to their ground truth: per robot, registered / total, ATE after that one alignment, max error;
 # and how long each robot was held (drive time to the scan that localised it).
 #
-#   bench/fleet_own_frame.sh [BUILD_DIR] [--fleet FILE] [--people] [--seed S] [--sequential]
+#   bench/fleet_own_frame.sh [BUILD_DIR] [--fleet FILE] [--people] [--seed S]
+#                            [--odom-slip-every M] [--sequential]
+# --odom-slip-every: the robots' wheels slip (10 cm, 3°) on average every M metres driven.
 # Not part of ctest (minutes).
 set -euo pipefail
 BUILD_DIR=build
@@ -22,6 +24,7 @@ while [[ $# -gt 0 ]]; do
     --fleet) FLEET=$2; shift 2 ;;
     --people) SIM_EXTRA+=(--people); shift ;;
     --seed) SIM_EXTRA+=(--seed "$2"); shift 2 ;;
+    --odom-slip-every) SIM_EXTRA+=(--odom-slip-every "$2"); shift 2 ;;
     --sequential) PARALLEL=0; shift ;;
     *) echo "fleet_own_frame: unknown argument $1" >&2; exit 2 ;;
   esac

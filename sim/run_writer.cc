@@ -102,6 +102,11 @@ json SimulationInfo(const Simulator& simulator, const SimulationOptions& options
                       {"yaw_drift_rad_per_m", options.odometry.yaw_drift_rad_per_m},
                       {"trans_noise_m_per_sqrt_m", options.odometry.trans_noise_m_per_sqrt_m},
                       {"yaw_noise_rad_per_sqrt_m", options.odometry.yaw_noise_rad_per_sqrt_m}};
+  if (options.odometry.slip_every_m > 0.0) {  // a run with wheel slips says so
+    info["odometry"]["slip_every_m"] = options.odometry.slip_every_m;
+    info["odometry"]["slip_m"] = options.odometry.slip_m;
+    info["odometry"]["slip_rad"] = options.odometry.slip_rad;
+  }
   if (options.mode == RunMode::kContinuous) info["rate_hz"] = options.rate_hz;
   if (simulator.has_planar_laser()) info["planar_laser"] = kLaserDir;
   return info;

@@ -335,6 +335,47 @@ TEST(OwnFrameTest, AJumpOfTheOdometryIsRefusedNotMerged) {
   }
 }
 
+// A session whose scans are all registered as retries — a robot localised from its held scans
+// (the worker's replay) registers every one of them so, none live — has no live anchor: each
+// retried camera frame is still re-anchored on the laser scan of its stamp, retried just before
+// it, and placed by it. Before, with no live anchor each retry was guessed from the odometry
+// alone and every camera frame matched from there (the four SR4000 robots through hybridmapd:
+// r3's frames 50–64, 7–19 cm off, in two runs).
+TEST(OwnFrameTest, RetriesOfASessionWithNoLiveScanArePlacedByTheirLaserScans) {
+  std::string skip;
+  const SimRun* run = GetRun("sr4000", "--planar-laser --frames 300 --seed 1", &skip);
+  if (run == nullptr) GTEST_SKIP() << skip;
+  auto registrar = ScanRegistrar::Create(Sr4000Options());
+  ASSERT_TRUE(registrar.ok()) << registrar.status();
+  SessionDriver first(*run, run->odometry, "first", /*own_frame=*/false);
+  for (size_t i = 0; i < 40; ++i) first.AddFrame(**registrar, i);
+  ScanContext retry{"late", /*retry=*/true, /*own_frame=*/false};
+  int placed = 0;
+  int frames = 0;
+  double max_m = 0.0;
+  for (size_t i = 20; i < 60; ++i) {
+    retry.stamp_ns = run->stamps_ns[i];
+    absl::StatusOr<ScanResult> laser =
+        (*registrar)
+            ->AddPlanarLaserScan(run->laser_scans[i], run->odometry[i], run->laser_extrinsic,
+                                 retry);
+    ASSERT_TRUE(laser.ok()) << laser.status();
+    absl::StatusOr<ScanResult> frame =
+        (*registrar)->AddScan(run->scans[i], run->odometry[i], run->extrinsic, retry);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    if (laser->status != ScanStatus::kRegistered) continue;
+    ++frames;
+    EXPECT_EQ(frame->status, ScanStatus::kRegistered) << i << ": " << frame->detail;
+    if (frame->detail.rfind("placed by the planar laser", 0) == 0) ++placed;
+    max_m = std::max(max_m, (frame->pose.translation - run->truth[i].translation).head<2>().norm());
+  }
+  std::printf("%d of %d retried frames whose laser scan registered were placed by it, max %.4f m\n",
+              placed, frames, max_m);
+  EXPECT_GE(frames, 35);
+  EXPECT_EQ(placed, frames);
+  EXPECT_LE(max_m, 0.02);
+}
+
 // Camera + laser robots that upload at once, robot k starting k × `lag` frames after the first:
 // frame i of every run (its laser scan, then its camera frame) before frame i + 1 of any, as a map
 // worker interleaves the streams. The laser map is begun by whichever laser scan came first, so

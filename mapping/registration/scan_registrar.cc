@@ -612,7 +612,12 @@ class ScanRegistrar::Impl {
     session_->last_scan = scans_added_;
     retry_ = context.retry;
     stamp_ns_ = context.stamp_ns;
-    ref_ = !session_->anchored ? nullptr : retry_ ? session_->Nearest(odometry) : &session_->anchor;
+    // A retry is re-anchored on the session's registered scan nearest in odometry, also before
+    // the session has a live anchor: a session localised from its held scans registers them all
+    // as retries, and with no reference each was guessed from the localisation alone — a camera
+    // frame matched from there rather than placed by its laser scan, registered just before it
+    // (the four SR4000 robots: r3's frames 50–64, 7–19 cm off, in two runs).
+    ref_ = retry_ ? session_->Nearest(odometry) : session_->anchored ? &session_->anchor : nullptr;
   }
   int64_t scans_added() const { return scans_added_; }
   size_t local_map_voxels() const { return local_map_.voxel_count(); }
@@ -1075,10 +1080,12 @@ class ScanRegistrar::Impl {
       registered.push_back(a);
       if (registered.size() > kMaxSessionHistory) registered.pop_front();
     }
-    // The registered scan whose odometry position is nearest `odometry`'s.
+    // The registered scan whose odometry position is nearest `odometry`'s (the live anchor too,
+    // once there is one); null when the session has none.
     const Anchor* Nearest(const core::Pose& odometry) const {
-      const Anchor* best = &anchor;
-      double best_d = (anchor.odometry.translation - odometry.translation).norm();
+      const Anchor* best = anchored ? &anchor : nullptr;
+      double best_d = anchored ? (anchor.odometry.translation - odometry.translation).norm()
+                               : std::numeric_limits<double>::infinity();
       for (const Anchor& a : registered) {
         const double d = (a.odometry.translation - odometry.translation).norm();
         if (d < best_d) {
