@@ -628,6 +628,7 @@ class MapWorker {
           out.correction_rad = r->correction_rad;
           if (r->status == mapping::ScanStatus::kRegistered) {
             reg.status = storage::RegistrationStatus::kRegistered;
+            reg.reason = r->detail;  // how it was placed: the matcher's figures, for people
             ++n_registered;
             registered_at.push_back(r->pose.translation);
             if (job.released) {

@@ -158,6 +158,8 @@ class IngestContractTest(unittest.TestCase):
         self.assertFalse(acks[0].duplicate)
         self.assertGreater(acks[0].scan_id, 0)
         self.assertEqual(acks[1].state, pb["ingest"].SCAN_STATE_REGISTERED, acks[1].reason)
+        # ... and says how it was placed.
+        self.assertEqual(acks[1].reason, "first scan: defines the map at its guess")
         self.assertEqual(acks[1].scan_id, acks[0].scan_id)
         self.assertGreaterEqual(acks[1].version, 1)
         self.assertAlmostEqual(acks[1].corrected_pose.translation.x, 1.0, delta=0.01)
